@@ -1,0 +1,64 @@
+"""The ``cbpa`` command line.
+
+Every module in this package that defines ``register(subparsers)`` adds one subcommand;
+``register`` adds a parser and sets ``func`` on it to a callable taking the parsed
+namespace and returning an exit code. Errors a user can fix raise :class:`CLIError` (or
+``ValueError``) and are printed as one line, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+from collections.abc import Sequence
+
+from console import __version__
+
+
+class CLIError(Exception):
+    """A user-facing error: printed as one line, exit status 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The top-level parser with every discovered subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="cbpa",
+        description=(
+            "cbpa-console: run, watch and tune fleets of robots that decide with "
+            "census-based population autonomy (nonlinear opinion dynamics + IvP helm)."
+        ),
+    )
+    parser.add_argument("--version", action="version", version=f"cbpa {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
+        if info.name.startswith("_"):
+            continue
+        module = importlib.import_module(f"{__name__}.{info.name}")
+        register = getattr(module, "register", None)
+        if register is not None:
+            register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``cbpa`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func = getattr(args, "func", None)
+    if func is None:
+        parser.print_help()
+        return 0
+    try:
+        return int(func(args) or 0)
+    except (CLIError, ValueError) as exc:
+        print(f"cbpa {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"cbpa {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
