@@ -12,11 +12,15 @@ neighbours, collinear points and agents outside the region without special cases
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import shapely
 from shapely.geometry import MultiPolygon, Point, Polygon
 from shapely.geometry.base import BaseGeometry
 from shapely.ops import nearest_points
+
+from console.agents.contacts import Contacts
 
 Cell = Polygon | MultiPolygon
 """A Voronoi cell clipped to a region; a MultiPolygon only when the region is not convex."""
@@ -134,7 +138,8 @@ def cpa_distance_grid(
 
 
 # -- Voronoi cells ----------------------------------------------------------------------
-def _check_region(region: BaseGeometry) -> Polygon | MultiPolygon:
+def check_region(region: BaseGeometry) -> Polygon | MultiPolygon:
+    """``region`` itself if it is a valid polygon with area, else ValueError."""
     if not isinstance(region, Polygon | MultiPolygon):
         raise ValueError(f"region must be a shapely Polygon, got {type(region).__name__}")
     if region.is_empty or not region.is_valid or region.area <= 0:
@@ -182,7 +187,7 @@ def voronoi_cell(own: np.ndarray, others: np.ndarray, region: Polygon) -> Cell:
     """
     p = _as_point(own, "own")
     q = _as_points(others, "others")
-    region = _check_region(region)
+    region = check_region(region)
     d = q - p
     dist = np.hypot(d[:, 0], d[:, 1])
     # A bisector farther from p than the farthest point of the region cannot cut it.
@@ -242,5 +247,57 @@ def cell_target(own: np.ndarray, cell: Cell, region: Polygon) -> np.ndarray:
     if not cell.is_empty and cell.area > 0:
         return lloyd_centroid(cell)
     p = _as_point(own, "own")
-    q = nearest_points(_check_region(region), Point(p))[0]
+    q = nearest_points(check_region(region), Point(p))[0]
     return np.array([q.x, q.y])
+
+
+def neighbor_rows(
+    contacts: Contacts,
+    *,
+    allowed_options: tuple[int, ...] | None = None,
+    neighbor_filter: Callable[[Contacts], np.ndarray] | None = None,
+) -> np.ndarray:
+    """Which report rows count as Voronoi neighbours, (E,) bool.
+
+    Args:
+        contacts: the fleet's report rows.
+        allowed_options: keep only reports whose sender's option is in this set
+            (e.g. only agents that also patrol); None keeps all.
+        neighbor_filter: ``filter(contacts) -> (E,) bool``, ANDed with the above.
+    """
+    keep = contacts.index != contacts.owner
+    if allowed_options is not None:
+        keep &= np.isin(contacts.option, np.asarray(allowed_options, dtype=np.int64))
+    if neighbor_filter is not None:
+        mask = np.asarray(neighbor_filter(contacts))
+        if mask.shape != (len(contacts),) or mask.dtype != bool:
+            raise ValueError(
+                f"neighbor_filter must return a ({len(contacts)},) bool array given the "
+                f"Contacts, got {getattr(mask, 'dtype', type(mask))} of shape {np.shape(mask)}"
+            )
+        keep &= mask
+    return keep
+
+
+def agent_cells(
+    position: np.ndarray, contacts: Contacts, agents: np.ndarray, region: Polygon,
+    keep: np.ndarray | None = None,
+) -> list[Cell]:
+    """Each listed agent's Voronoi cell from its own position and its own report rows only.
+
+    Args:
+        position: own positions of the fleet (m), (N, 2); only rows ``agents`` are read.
+        contacts: the fleet's report rows; agent i reads only the rows it owns.
+        agents: the agents to compute, (k,).
+        region: the polygon to partition.
+        keep: (E,) bool, which rows count as neighbours (see :func:`neighbor_rows`).
+    """
+    starts = contacts.starts
+    out: list[Cell] = []
+    for i in np.asarray(agents, dtype=np.int64):
+        rows = slice(int(starts[i]), int(starts[i + 1]))
+        others = contacts.position[rows]
+        if keep is not None:
+            others = others[keep[rows]]
+        out.append(voronoi_cell(position[i], others, region))
+    return out

@@ -1,0 +1,186 @@
+"""Collision avoidance by closest point of approach (after MOOS-IvP BHV_AvoidCollision).
+
+For every candidate (course, speed) of the ego agent and every contact it has a fresh
+report of, the behaviour predicts the closest point of approach (CPA) assuming both
+hold their velocities (the contact its reported heading and speed) for up to a
+horizon. CPA distance maps to utility linearly, 0 at ≤ ``min_util_cpa_dist`` and 100 at
+≥ ``max_util_cpa_dist``.
+
+Range weighting. MOOS scales each contact's priority weight from 0 at
+``pwt_outer_dist`` to full at ``pwt_inner_dist``. The helm here has one scalar weight
+per behaviour (its ``priority``), so the ramp is folded into the utility relative to a
+flat 100: u = 100 − ramp · (100 − u_cpa). At ramp 0 the function is flat (no bias at
+all); at ramp 1 it is the plain CPA utility, and the behaviour's priority is its weight.
+
+Several contacts. MOOS spawns one behaviour per contact and sums their weighted
+objectives. Here the agent's objective is the minimum over its contacts of the folded
+utilities: the most dangerous contact speaks for each (course, speed), the result stays
+in 0..100 whatever the number of contacts, and a single contact gives exactly the
+MOOS function.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from console.agents.behaviors._geometry import cpa_distance_grid, velocity
+from console.agents.contacts import Contacts
+from console.agents.ivp import Behavior, HelmContext, Objective
+
+ContactFilter = Callable[[Contacts], np.ndarray]
+"""filter(contacts) -> (E,) bool: which report rows to avoid (e.g. only teammates)."""
+
+_EDGE_CHUNK = 256
+"""Contacts evaluated per block, bounding the (E, C, S) work array to ~15 MB."""
+
+FLAT = 100.0
+"""The utility of every (course, speed) when nothing is near (MOOS maximum)."""
+
+
+def _finite_nonneg(name: str, v: float) -> float:
+    f = float(v)
+    if not (np.isfinite(f) and f >= 0):
+        raise ValueError(f"{name} must be finite and ≥ 0, got {v}")
+    return f
+
+
+class AvoidCollision(Behavior):
+    """Avoid the contacts in each agent's inbox by their predicted CPA.
+
+    Args:
+        name: behaviour name.
+        priority: weight w_q at full range ramp.
+        pwt_outer_dist: range (m) at and beyond which a contact has no influence.
+        pwt_inner_dist: range (m) at and within which a contact has full influence.
+        completed_dist: range (m) beyond which a contact is dropped; the behaviour is
+            active for an agent while it has a contact inside this range. Default:
+            ``pwt_outer_dist``; must be ≥ it.
+        min_util_cpa_dist: CPA distance (m) at or below which utility is 0.
+        max_util_cpa_dist: CPA distance (m) at or above which utility is 100.
+        cpa_horizon_s: how far ahead (s) the tracks are projected.
+        contact_filter: optional ``filter(contacts) -> (E,) bool`` choosing which
+            report rows to avoid, e.g. ``lambda c: np.isin(c.index, team)``.
+    """
+
+    def __init__(
+        self,
+        name: str = "avoid",
+        priority: float = 100.0,
+        *,
+        pwt_outer_dist: float = 200.0,
+        pwt_inner_dist: float = 50.0,
+        completed_dist: float | None = None,
+        min_util_cpa_dist: float = 10.0,
+        max_util_cpa_dist: float = 75.0,
+        cpa_horizon_s: float = 60.0,
+        contact_filter: ContactFilter | None = None,
+    ) -> None:
+        super().__init__(name, priority)
+        self.pwt_outer_dist = _finite_nonneg("pwt_outer_dist", pwt_outer_dist)
+        self.pwt_inner_dist = _finite_nonneg("pwt_inner_dist", pwt_inner_dist)
+        if self.pwt_inner_dist > self.pwt_outer_dist:
+            raise ValueError(
+                f"pwt_inner_dist ({pwt_inner_dist}) must be ≤ pwt_outer_dist ({pwt_outer_dist})"
+            )
+        self.completed_dist = (
+            self.pwt_outer_dist if completed_dist is None
+            else _finite_nonneg("completed_dist", completed_dist)
+        )
+        if self.completed_dist < self.pwt_outer_dist:
+            raise ValueError(
+                f"completed_dist ({completed_dist}) must be ≥ pwt_outer_dist ({pwt_outer_dist})"
+            )
+        self.min_util_cpa_dist = _finite_nonneg("min_util_cpa_dist", min_util_cpa_dist)
+        self.max_util_cpa_dist = _finite_nonneg("max_util_cpa_dist", max_util_cpa_dist)
+        if self.max_util_cpa_dist <= self.min_util_cpa_dist:
+            raise ValueError(
+                f"max_util_cpa_dist ({max_util_cpa_dist}) must be > "
+                f"min_util_cpa_dist ({min_util_cpa_dist})"
+            )
+        self.cpa_horizon_s = _finite_nonneg("cpa_horizon_s", cpa_horizon_s)
+        if contact_filter is not None and not callable(contact_filter):
+            raise ValueError("contact_filter must be callable: filter(contacts) -> (E,) bool")
+        self.contact_filter = contact_filter
+
+    # -- helpers ------------------------------------------------------------------
+    def _rows(self, ctx: HelmContext, agents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Report rows owned by ``agents`` that pass the filter, and their ranges (m)."""
+        c = ctx.contacts
+        agents = np.asarray(agents, dtype=np.int64)
+        wanted = np.zeros(ctx.n_agents, dtype=bool)
+        wanted[agents] = True
+        keep = wanted[c.owner]
+        if self.contact_filter is not None:
+            mask = np.asarray(self.contact_filter(c))
+            if mask.shape != (len(c),) or mask.dtype != bool:
+                raise ValueError(
+                    f"contact_filter must return a ({len(c)},) bool array, got "
+                    f"{getattr(mask, 'dtype', type(mask))} of shape {np.shape(mask)}"
+                )
+            keep &= mask
+        # Reports of oneself (if a comms model ever echoes them) are not contacts.
+        keep &= c.index != c.owner
+        rows = np.flatnonzero(keep)
+        rel = ctx.position[c.owner[rows]] - c.position[rows]
+        return rows, np.hypot(rel[:, 0], rel[:, 1])
+
+    def range_ramp(self, rng: np.ndarray) -> np.ndarray:
+        """Influence of a contact at range ``rng`` (m): 1 within inner, 0 beyond outer."""
+        span = self.pwt_outer_dist - self.pwt_inner_dist
+        if span <= 0:
+            return (rng <= self.pwt_inner_dist).astype(float)
+        return np.clip((self.pwt_outer_dist - rng) / span, 0.0, 1.0)
+
+    def cpa_utility(self, cpa: np.ndarray) -> np.ndarray:
+        """Utility (0..100) of a CPA distance (m)."""
+        lo, hi = self.min_util_cpa_dist, self.max_util_cpa_dist
+        return FLAT * np.clip((cpa - lo) / (hi - lo), 0.0, 1.0)
+
+    # -- Behavior -----------------------------------------------------------------
+    def active(self, ctx: HelmContext, agents: np.ndarray) -> np.ndarray:
+        """True for agents holding a (filtered) contact report inside ``completed_dist``."""
+        agents = np.asarray(agents, dtype=np.int64)
+        rows, rng = self._rows(ctx, agents)
+        near = np.zeros(ctx.n_agents, dtype=bool)
+        near[ctx.contacts.owner[rows[rng < self.completed_dist]]] = True
+        return near[agents]
+
+    def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
+        """Min over each agent's contacts of the range-folded CPA utility.
+
+        Agents with no contact inside ``pwt_outer_dist`` get a flat 100; if none of
+        ``agents`` has one the objective stays separable (no grid is built).
+        """
+        self._require_reset(ctx)
+        agents = np.asarray(agents, dtype=np.int64)
+        C, S = ctx.domain.shape
+        rows, rng = self._rows(ctx, agents)
+        near = rng < self.pwt_outer_dist
+        rows, rng = rows[near], rng[near]
+        if rows.size == 0:
+            return Objective.of_course(np.full((len(agents), C), FLAT, dtype=np.float32))
+        c = ctx.contacts
+        slot = np.full(ctx.n_agents, -1, dtype=np.int64)
+        slot[agents] = np.arange(len(agents))
+        grid = np.full((len(agents), C, S), FLAT, dtype=np.float32)
+        courses = ctx.domain.courses
+        for start in range(0, rows.size, _EDGE_CHUNK):
+            r = rows[start:start + _EDGE_CHUNK]
+            owner = c.owner[r]
+            cpa = cpa_distance_grid(
+                ctx.position[owner] - c.position[r],
+                velocity(c.heading[r], c.speed[r]),
+                courses,
+                ctx.domain.speed_grid(ctx.speed_max[owner]),
+                self.cpa_horizon_s,
+            )
+            ramp = self.range_ramp(rng[start:start + _EDGE_CHUNK])[:, None, None]
+            util = FLAT - ramp * (FLAT - self.cpa_utility(cpa))
+            # Rows are sorted by owner, so each owner's contacts are one contiguous run.
+            first = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
+            worst = np.minimum.reduceat(util, first, axis=0).astype(np.float32)
+            dest = slot[owner[first]]
+            grid[dest] = np.minimum(grid[dest], worst)
+        return Objective.of_grid(grid)

@@ -1,0 +1,180 @@
+"""Lloyd dispersal over a region: head for the centroid of one's own Voronoi cell.
+
+Paper §VII (patrolling) and §IX (searching): the region around the HVU (or a search
+zone) is partitioned into Voronoi cells among the agents that take part, and each
+agent steers toward its cell's centroid (Lloyd's algorithm run through the vehicles'
+motion). Agent i's cell is computed from its own position and the positions in its
+own inbox only — a neighbour it has no fresh report of does not exist for it — so
+the cells of two agents may overlap while the comm graph is incomplete, as they do on
+real boats.
+
+The objective is a MOOS waypoint-style pair of ZAIC peaks coupled by sum: course
+peaked at the bearing to the target (linear down to 0 at the opposite course) and
+speed peaked at the transit speed, each scaled to 0..50 so the sum is 0..100. Inside
+``capture_radius`` the course part is flat and the speed peak moves to 0: the agent
+is content to stop.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from shapely.geometry import Polygon
+
+from console.agents.behaviors._geometry import (
+    Cell,
+    agent_cells,
+    bearing_deg,
+    cell_target,
+    check_region,
+    neighbor_rows,
+)
+from console.agents.contacts import Contacts
+from console.agents.ivp import Behavior, HelmContext, Objective, course_peak, speed_peak
+
+HALF = 50.0
+"""Each of the course and speed parts peaks at 50 so their sum spans 0..100."""
+
+
+def steer_objective(
+    ctx: HelmContext,
+    agents: np.ndarray,
+    targets: np.ndarray,
+    speed: np.ndarray,
+    *,
+    capture_radius: float,
+    course_basewidth_deg: float = 180.0,
+) -> Objective:
+    """Course and speed peaks that take each agent to its target point.
+
+    Args:
+        ctx: the helm context (reads rows ``agents`` of position and speed_max).
+        agents: agent indices, (k,).
+        targets: target point of each listed agent (m), (k, 2).
+        speed: desired transit speed of each listed agent (m/s), (k,); clipped to the
+            agent's maximum.
+        capture_radius: within this distance (m) of the target the agent stops and
+            has no course preference.
+        course_basewidth_deg: course utility falls from 50 at the bearing to 0 this
+            many degrees away.
+    """
+    agents = np.asarray(agents, dtype=np.int64)
+    own = ctx.position[agents]
+    d = targets - own
+    dist = np.hypot(d[:, 0], d[:, 1])
+    arrived = dist <= capture_radius
+    vmax = ctx.speed_max[agents]
+    course = course_peak(
+        ctx.domain, bearing_deg(own, targets), peakwidth=0.0,
+        basewidth=course_basewidth_deg, maxutil=HALF,
+    )
+    course = np.broadcast_to(course, (len(agents), ctx.domain.course_points)).copy()
+    course[arrived] = HALF
+    summit = np.where(arrived, 0.0, np.minimum(speed, vmax))
+    spd = speed_peak(
+        ctx.domain.speed_grid(vmax), summit, peakwidth=0.0,
+        basewidth=np.maximum(vmax, 1e-6), maxutil=HALF,
+    )
+    return Objective.couple(course, spd)
+
+
+def _check_speed(speed: float) -> float:
+    v = float(speed)
+    if not (np.isfinite(v) and v >= 0):
+        raise ValueError(f"speed must be finite and ≥ 0 m/s, got {speed}")
+    return v
+
+
+def _check_options(allowed_options: tuple[int, ...] | None) -> tuple[int, ...] | None:
+    if allowed_options is None:
+        return None
+    opts = tuple(int(o) for o in allowed_options)
+    if not opts:
+        raise ValueError("allowed_options must name at least one option (or be None)")
+    return opts
+
+
+class Voronoi(Behavior):
+    """Lloyd dispersal: steer to the centroid of one's own Voronoi cell in ``region``.
+
+    Args:
+        name: behaviour name.
+        priority: weight w_q.
+        region: the polygon to partition (m); change it with :meth:`set_region`.
+        speed: transit speed toward the centroid (m/s).
+        capture_radius: within this distance of the centroid (m) the agent stops.
+        allowed_options: only reports from agents whose chosen option is in this
+            set take part (e.g. ``(PATROL,)``); None: every reported agent.
+        neighbor_filter: optional ``filter(contacts) -> (E,) bool`` on the report
+            rows, ANDed with ``allowed_options``.
+        course_basewidth_deg: width of the course peak's ramp (deg).
+
+    Attributes:
+        cells: the last cell computed for each agent (None until computed), length N.
+        centroids: the point each agent last steered to (m), (N, 2) — the cell centroid,
+            or the region's nearest point when the agent's cell was empty.
+        has_cell: which agents have a computed cell, (N,) bool.
+    """
+
+    def __init__(
+        self,
+        name: str = "voronoi",
+        priority: float = 100.0,
+        *,
+        region: Polygon,
+        speed: float,
+        capture_radius: float = 5.0,
+        allowed_options: tuple[int, ...] | None = None,
+        neighbor_filter: Callable[[Contacts], np.ndarray] | None = None,
+        course_basewidth_deg: float = 180.0,
+    ) -> None:
+        super().__init__(name, priority)
+        self.region = check_region(region)
+        self.speed = _check_speed(speed)
+        cr = float(capture_radius)
+        if not (np.isfinite(cr) and cr >= 0):
+            raise ValueError(f"capture_radius must be finite and ≥ 0 m, got {capture_radius}")
+        self.capture_radius = cr
+        self.allowed_options = _check_options(allowed_options)
+        if neighbor_filter is not None and not callable(neighbor_filter):
+            raise ValueError("neighbor_filter must be callable: filter(contacts) -> (E,) bool")
+        self.neighbor_filter = neighbor_filter
+        bw = float(course_basewidth_deg)
+        if not (np.isfinite(bw) and 0 <= bw <= 180):
+            raise ValueError(f"course_basewidth_deg must be in [0, 180], got {bw}")
+        self.course_basewidth_deg = bw
+        self.reset(0)
+
+    def reset(self, n_agents: int) -> None:
+        """Forget every cell; arrays sized for ``n_agents``."""
+        super().reset(n_agents)
+        self.cells: list[Cell | None] = [None] * self.n_agents
+        self.centroids = np.zeros((self.n_agents, 2))
+        self.has_cell = np.zeros(self.n_agents, dtype=bool)
+
+    def set_region(self, region: Polygon) -> None:
+        """Partition this polygon from the next tick on (e.g. the patrol area moved)."""
+        self.region = check_region(region)
+
+    def compute_cells(self, ctx: HelmContext, agents: np.ndarray) -> np.ndarray:
+        """Compute and store the cells and targets of ``agents``; returns targets (k, 2) m."""
+        self._require_reset(ctx)
+        agents = np.asarray(agents, dtype=np.int64)
+        keep = neighbor_rows(ctx.contacts, allowed_options=self.allowed_options,
+                             neighbor_filter=self.neighbor_filter)
+        cells = agent_cells(ctx.position, ctx.contacts, agents, self.region, keep)
+        targets = np.zeros((len(agents), 2))
+        for k, (i, cell) in enumerate(zip(agents, cells, strict=True)):
+            targets[k] = cell_target(ctx.position[i], cell, self.region)
+            self.cells[i] = cell
+        self.centroids[agents] = targets
+        self.has_cell[agents] = True
+        return targets
+
+    def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
+        """Course and speed peaks toward each agent's cell centroid."""
+        targets = self.compute_cells(ctx, agents)
+        speed = np.full(len(agents), self.speed)
+        return steer_objective(ctx, agents, targets, speed, capture_radius=self.capture_radius,
+                               course_basewidth_deg=self.course_basewidth_deg)
