@@ -6,6 +6,7 @@ those of the behaviours the chosen option activates (A_c) and takes the argmax.
 
 from console.agents.ivp.behavior import Behavior, HelmContext
 from console.agents.ivp.domain import IvPDomain
+from console.agents.ivp.helm import Helm, HelmInspection, HelmResult
 from console.agents.ivp.objective import Coupling, Objective
 from console.agents.ivp.pieces import (
     PiecewiseLinear,
@@ -15,11 +16,16 @@ from console.agents.ivp.pieces import (
     reflect,
     speed_peak,
 )
+from console.agents.ivp.solver import HelmDecision, solve
 
 __all__ = [
     "Behavior",
     "Coupling",
+    "Helm",
     "HelmContext",
+    "HelmDecision",
+    "HelmInspection",
+    "HelmResult",
     "IvPDomain",
     "Objective",
     "PiecewiseLinear",
@@ -27,5 +33,6 @@ __all__ = [
     "heq",
     "leq",
     "reflect",
+    "solve",
     "speed_peak",
 ]

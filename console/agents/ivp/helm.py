@@ -1,0 +1,172 @@
+"""The helm: which behaviours run (A_c and run conditions), their weights, the solve.
+
+Paper §IV-B: U = e_{z_max}ᵀ A_c W [f_1 … f_{N_b}]ᵀ. The option each agent chose by NOD
+selects a row of A_c (options × behaviours, 0/1); a behaviour's own run condition can
+switch it off further; the surviving behaviours' objectives, weighted by their
+priorities, are summed and maximised over the domain.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from console.agents.ivp.behavior import Behavior, HelmContext
+from console.agents.ivp.domain import IvPDomain
+from console.agents.ivp.solver import _Term, solve_terms
+
+
+@dataclass(frozen=True)
+class HelmResult:
+    """The helm's output for the fleet.
+
+    Attributes:
+        course: desired course (deg, nautical), (N,); the current heading when no
+            behaviour is active.
+        speed: desired speed (m/s), (N,); 0 when no behaviour is active.
+        utility: combined utility at the decision, (N,); 0 when none is active.
+        active: behaviour q ran for agent i (A_c row of its option and the run
+            condition), (N, N_b) bool.
+        weights: w_q applied to agent i (priority × active), (N, N_b).
+    """
+
+    course: np.ndarray
+    speed: np.ndarray
+    utility: np.ndarray
+    active: np.ndarray
+    weights: np.ndarray
+
+
+@dataclass(frozen=True)
+class HelmInspection:
+    """One agent's combined utility and each behaviour's share, for display.
+
+    Attributes:
+        combined: Σ_q w_q f_q over the domain, (C, S) float32.
+        shares: w_q f_q of each behaviour by name, (C, S) float32 (zeros when inactive).
+        weights: w_q applied by name (0 when inactive).
+        decision: (course deg, speed m/s) the helm chooses for this agent.
+    """
+
+    combined: np.ndarray
+    shares: dict[str, np.ndarray]
+    weights: dict[str, float]
+    decision: tuple[float, float]
+
+
+class Helm:
+    """Behaviours plus the option → behaviour map A_c, solved for the whole fleet at once.
+
+    Args:
+        domain: the decision domain.
+        behaviors: the N_b behaviours, with unique names.
+        option_behaviors: A_c, (N_o, N_b) of 0/1: behaviour q may run under option j.
+    """
+
+    def __init__(
+        self,
+        domain: IvPDomain,
+        behaviors: Sequence[Behavior],
+        option_behaviors: np.ndarray,
+    ) -> None:
+        self.domain = domain
+        self.behaviors = list(behaviors)
+        names = [b.name for b in self.behaviors]
+        if len(set(names)) != len(names):
+            raise ValueError(f"behaviour names must be unique, got {names}")
+        A = np.asarray(option_behaviors)
+        if A.ndim != 2 or A.shape[1] != len(self.behaviors):
+            raise ValueError(
+                f"option_behaviors must be (N_o, N_b={len(self.behaviors)}), got shape {A.shape}"
+            )
+        if not np.all((A == 0) | (A == 1)):
+            raise ValueError("option_behaviors entries must be 0 or 1")
+        self.option_behaviors = A.astype(bool)
+        self.priorities = np.array([b.priority for b in self.behaviors], dtype=float)
+
+    @property
+    def n_options(self) -> int:
+        """N_o."""
+        return int(self.option_behaviors.shape[0])
+
+    def reset(self, n_agents: int) -> None:
+        """Reset every behaviour's per-agent state for a fleet of ``n_agents``."""
+        for b in self.behaviors:
+            b.reset(n_agents)
+
+    def _check(self, ctx: HelmContext) -> None:
+        if ctx.domain != self.domain:
+            raise ValueError("context domain differs from the helm's domain")
+        if ctx.n_agents and (ctx.option.min() < 0 or ctx.option.max() >= self.n_options):
+            raise ValueError(f"option indices must be in [0, {self.n_options})")
+
+    def _run(self, ctx: HelmContext, agents: np.ndarray) -> tuple[np.ndarray, list[_Term]]:
+        """Active mask (len(agents), N_b) and weighted terms for a subset of agents."""
+        k = len(agents)
+        active = self.option_behaviors[ctx.option[agents]].copy()
+        terms: list[_Term] = []
+        for q, b in enumerate(self.behaviors):
+            local = np.flatnonzero(active[:, q])
+            if local.size == 0:
+                continue
+            run = np.asarray(b.active(ctx, agents[local]), dtype=bool)
+            if run.shape != (local.size,):
+                raise ValueError(
+                    f"behaviour {b.name!r}: active() returned shape {run.shape}, "
+                    f"expected ({local.size},)"
+                )
+            active[local[~run], q] = False
+            local = local[run]
+            if local.size == 0:
+                continue
+            obj = b.objective(ctx, agents[local])
+            if obj.n_agents != local.size:
+                raise ValueError(
+                    f"behaviour {b.name!r}: objective has {obj.n_agents} rows, "
+                    f"expected {local.size}"
+                )
+            obj.check_domain(self.domain)
+            rows = None if local.size == k else local
+            terms.append(_Term(obj, rows, np.full(local.size, b.priority, dtype=np.float32)))
+        return active, terms
+
+    def decide(self, ctx: HelmContext) -> HelmResult:
+        """Desired course and speed of every agent this tick."""
+        self._check(ctx)
+        n = ctx.n_agents
+        active, terms = self._run(ctx, np.arange(n))
+        dec = solve_terms(self.domain, n, terms, ctx.speed_max)
+        idle = ~active.any(axis=1)
+        return HelmResult(
+            course=np.where(idle, ctx.heading, dec.course),
+            speed=np.where(idle, 0.0, dec.speed),
+            utility=np.where(idle, 0.0, dec.utility),
+            active=active,
+            weights=self.priorities[None, :] * active,
+        )
+
+    def inspect(self, ctx: HelmContext, agent: int) -> HelmInspection:
+        """Agent ``agent``'s combined utility grid and each behaviour's weighted share."""
+        self._check(ctx)
+        if not 0 <= agent < ctx.n_agents:
+            raise ValueError(f"agent must be in [0, {ctx.n_agents}), got {agent}")
+        agents = np.array([agent])
+        active, terms = self._run(ctx, agents)
+        C, S = self.domain.shape
+        shares = {b.name: np.zeros((C, S), dtype=np.float32) for b in self.behaviors}
+        weights = {b.name: 0.0 for b in self.behaviors}
+        ran = [b for q, b in enumerate(self.behaviors) if active[0, q]]
+        for b, term in zip(ran, terms, strict=True):
+            shares[b.name] = term.objective.render(self.domain)[0] * np.float32(b.priority)
+            weights[b.name] = b.priority
+        combined = np.zeros((C, S), dtype=np.float32)
+        for grid in shares.values():
+            combined += grid
+        if not active.any():
+            decision = (float(ctx.heading[agent]), 0.0)
+        else:
+            dec = solve_terms(self.domain, 1, terms, ctx.speed_max[agents])
+            decision = (float(dec.course[0]), float(dec.speed[0]))
+        return HelmInspection(combined, shares, weights, decision)

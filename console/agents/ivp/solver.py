@@ -1,0 +1,153 @@
+"""The IvP solve: argmax over the domain of Σ_q w_q f_q, vectorised over the fleet.
+
+MOOS-IvP searches a tree of interval pieces; on the fixed course × speed grid the exact
+answer is simply the best grid point, which numpy finds fastest by brute force over
+an accumulated grid. Two shortcuts keep that cheap:
+
+* every sum-coupled separable objective is folded into one course vector (n, C) and one
+  speed vector (n, S) first, so they cost O(C + S) per agent, not O(C·S);
+* when *all* objectives are sum-coupled separable, max_{c,s} [a_c + b_s] = max a + max b,
+  and the grid is never built.
+
+Ties are broken deterministically by the lowest flat index (course-major,
+index = c·S + s), which is what ``argmax`` over the flattened grid returns; the
+decomposed path returns the same point (lowest c among best courses, then lowest s).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from console.agents.ivp.domain import IvPDomain
+from console.agents.ivp.objective import Objective
+
+
+@dataclass(frozen=True)
+class HelmDecision:
+    """The best decision of each agent.
+
+    Attributes:
+        course: desired course (deg, nautical), (n,).
+        speed: desired speed (m/s), (n,).
+        course_index: index into ``IvPDomain.courses``, (n,) int.
+        speed_index: index into the agent's speed grid, (n,) int.
+        utility: Σ_q w_q f_q at the decision, (n,).
+    """
+
+    course: np.ndarray
+    speed: np.ndarray
+    course_index: np.ndarray
+    speed_index: np.ndarray
+    utility: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Term:
+    """One weighted objective applied to a subset of agents (rows None = all n)."""
+
+    objective: Objective
+    rows: np.ndarray | None
+    weight: np.ndarray  # (k,) float32, one per row of the objective
+
+
+def solve(
+    domain: IvPDomain,
+    objectives: Sequence[Objective],
+    weights: np.ndarray,
+    speed_max: np.ndarray,
+) -> HelmDecision:
+    """Best (course, speed) per agent for Σ_q w_q f_q.
+
+    Args:
+        domain: the decision domain.
+        objectives: Q objectives, each with n rows.
+        weights: w_q per agent, (n, Q), finite.
+        speed_max: each agent's maximum speed (m/s), (n,).
+
+    Returns:
+        The argmax per agent, ties to the lowest flat index (c·S + s).
+    """
+    vmax = np.atleast_1d(np.asarray(speed_max, dtype=float))
+    n = vmax.shape[0]
+    w = np.asarray(weights, dtype=float)
+    if w.shape != (n, len(objectives)):
+        raise ValueError(f"weights must be (n, Q) = {(n, len(objectives))}, got {w.shape}")
+    if not np.all(np.isfinite(w)):
+        raise ValueError("weights must be finite")
+    terms = []
+    for q, obj in enumerate(objectives):
+        if obj.n_agents != n:
+            raise ValueError(f"objective {q} has {obj.n_agents} rows, expected {n}")
+        obj.check_domain(domain)
+        terms.append(_Term(obj, None, w[:, q].astype(np.float32)))
+    return solve_terms(domain, n, terms, vmax)
+
+
+def _add_rows(acc: np.ndarray, rows: np.ndarray | None, values: np.ndarray) -> None:
+    """acc[rows] += values (rows unique), in place."""
+    if rows is None:
+        acc += values
+    else:
+        acc[rows] += values
+
+
+def solve_terms(
+    domain: IvPDomain, n: int, terms: Sequence[_Term], speed_max: np.ndarray
+) -> HelmDecision:
+    """Solve for n agents given weighted objectives on row subsets (used by the helm)."""
+    C, S = domain.shape
+    course_acc = np.zeros((n, C), dtype=np.float32)
+    speed_acc = np.zeros((n, S), dtype=np.float32)
+    heavy: list[_Term] = []
+    for term in terms:
+        obj = term.objective
+        if obj.separable and obj.coupling == "sum":
+            w = term.weight[:, None]
+            if obj.course is not None:
+                _add_rows(course_acc, term.rows, obj.course * w)
+            if obj.speed is not None:
+                _add_rows(speed_acc, term.rows, obj.speed * w)
+        else:
+            heavy.append(term)
+
+    if not heavy:
+        ci = np.argmax(course_acc, axis=1) if n else np.zeros(0, dtype=np.int64)
+        si = np.argmax(speed_acc, axis=1) if n else np.zeros(0, dtype=np.int64)
+        ar = np.arange(n)
+        utility = course_acc[ar, ci].astype(float) + speed_acc[ar, si].astype(float)
+        return _decision(domain, ci, si, utility, speed_max)
+
+    grid = np.empty((n, C, S), dtype=np.float32)
+    np.add(course_acc[:, :, None], speed_acc[:, None, :], out=grid)
+    tmp: np.ndarray | None = None
+    for term in heavy:
+        obj = term.objective
+        k = obj.n_agents
+        if tmp is None or tmp.shape[0] < k:
+            tmp = np.empty((k, C, S), dtype=np.float32)
+        buf = tmp[:k]
+        if obj.grid is not None:
+            np.multiply(obj.grid, term.weight[:, None, None], out=buf)
+        else:  # separable, max-coupled
+            np.maximum(obj.course[:, :, None], obj.speed[:, None, :], out=buf)
+            buf *= term.weight[:, None, None]
+        _add_rows(grid, term.rows, buf)
+
+    flat_grid = grid.reshape(n, C * S)
+    flat = np.argmax(flat_grid, axis=1)
+    utility = flat_grid[np.arange(n), flat].astype(float)
+    ci, si = np.divmod(flat, S)
+    return _decision(domain, ci, si, utility, speed_max)
+
+
+def _decision(
+    domain: IvPDomain, ci: np.ndarray, si: np.ndarray, utility: np.ndarray,
+    speed_max: np.ndarray,
+) -> HelmDecision:
+    ci = ci.astype(np.int64)
+    si = si.astype(np.int64)
+    speed = np.asarray(speed_max, dtype=float) * si / (domain.speed_points - 1)
+    return HelmDecision(domain.courses[ci], speed, ci, si, utility)
