@@ -45,6 +45,7 @@ __all__ = [
 ]
 
 _MAX_DT = 60.0  # s; one step longer than this is a caller bug, not a physics question
+_STOPPED = 0.005  # m/s; a lagged speed decays forever, so below this with no thrust is rest
 
 
 @dataclass(frozen=True)
@@ -484,6 +485,7 @@ class FleetDynamics:
         else:
             new_v = target
         new_v = np.clip(new_v, v - self._max_dec * dt, v + self._max_acc * dt)
+        new_v[(new_v < _STOPPED) & (target <= 0.0)] = 0.0
         np.maximum(new_v, 0.0, out=new_v)
 
         # Heading (SimEngine::propagateHeading): thrust-scaled turn, none without way on.
