@@ -1,0 +1,85 @@
+"""What each agent knows of the others: the reports in its inbox, as flat edge arrays.
+
+The comms model fills a :class:`Contacts` every tick from the messages each agent has
+received and still considers fresh. Behaviours and option inputs read it instead of the
+true fleet state, which keeps every decision local: agent i sees only the rows whose
+``owner`` is i.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Contacts:
+    """Fresh reports held by the agents, one row per (holder, reported agent) pair.
+
+    Attributes:
+        n_agents: number of agents in the fleet (holders and reported agents).
+        owner: index of the agent holding the report, (E,) int, sorted ascending.
+        index: index of the reported agent, (E,) int.
+        position: reported position, x east and y north (m), (E, 2).
+        heading: reported heading, nautical degrees (0 = north, clockwise), (E,).
+        speed: reported speed over ground (m/s), (E,).
+        option: reported chosen option, (E,) int.
+        z: reported opinion vector, (E, N_o).
+        age: time since the report was sent (s), (E,).
+        extras: scenario fields carried in the messages, each (E, ...).
+    """
+
+    n_agents: int
+    owner: np.ndarray
+    index: np.ndarray
+    position: np.ndarray
+    heading: np.ndarray
+    speed: np.ndarray
+    option: np.ndarray
+    z: np.ndarray
+    age: np.ndarray
+    extras: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @classmethod
+    def empty(cls, n_agents: int, n_options: int = 2) -> Contacts:
+        """No reports at all (every agent isolated)."""
+        i = np.zeros(0, dtype=np.int64)
+        f = np.zeros(0)
+        return cls(n_agents, i, i.copy(), np.zeros((0, 2)), f, f.copy(), i.copy(),
+                   np.zeros((0, n_options)), f.copy())
+
+    def __len__(self) -> int:
+        return int(self.owner.shape[0])
+
+    @property
+    def starts(self) -> np.ndarray:
+        """Row offsets: agent i's reports are rows starts[i]:starts[i + 1], (N + 1,)."""
+        return np.searchsorted(self.owner, np.arange(self.n_agents + 1))
+
+    def rows_of(self, i: int) -> slice:
+        """The slice of rows holding agent i's reports."""
+        s = self.starts
+        return slice(int(s[i]), int(s[i + 1]))
+
+    def neighbors_of(self, i: int) -> np.ndarray:
+        """Indices of the agents that agent i has fresh reports from."""
+        return self.index[self.rows_of(i)]
+
+    def degree(self) -> np.ndarray:
+        """Number of fresh reports each agent holds, (N,)."""
+        return np.diff(self.starts)
+
+    def neighbor_sum(self, values: np.ndarray) -> np.ndarray:
+        """Σ over agent i's reports of ``values`` (E, ...) -> (N, ...)."""
+        out = np.zeros((self.n_agents, *values.shape[1:]), dtype=float)
+        np.add.at(out, self.owner, values)
+        return out
+
+    def subset(self, mask: np.ndarray) -> Contacts:
+        """Only the rows where ``mask`` (E,) is True."""
+        return Contacts(
+            self.n_agents, self.owner[mask], self.index[mask], self.position[mask],
+            self.heading[mask], self.speed[mask], self.option[mask], self.z[mask],
+            self.age[mask], {k: v[mask] for k, v in self.extras.items()},
+        )

@@ -1,0 +1,541 @@
+"""The runtime: the tick of DESIGN.md §1 for any scenario, deterministic for a seed.
+
+:class:`Simulation` owns the fleet's hot state as arrays (poses, opinions Z, attention u,
+inputs b, options, desired heading and speed) and advances it one tick at a time:
+
+1. ``scenario.world_update`` — world rules.
+2. comms — every agent broadcasts its pose, opinion and option (plus scenario extras);
+   the comms model decides who hears whom and fills each agent's inbox (``Contacts``).
+3. agents — per agent, from its own rows and its inbox only: b_i = f_opt(…), an NOD
+   step of z_i and u_i (neighbour opinions held at their received values), the
+   strongest option → active behaviours (A_c) → IvP solve → desired heading and speed.
+4. vehicles — the backend moves simulated boats or commands real ones.
+5. observers — recorders and viewers see the finished tick.
+
+It has no threads, clock or sockets: the server drives :meth:`Simulation.tick` from its
+own loop, and operator commands are applied with :meth:`Simulation.apply` between ticks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from console.agents.comms import CommsConfig, CommsModel, CommsState
+from console.agents.contacts import Contacts
+from console.agents.dynamics import FleetDynamics, FleetState, get_model
+from console.agents.ivp import HelmContext, IvPDomain
+from console.agents.ivp.helm import Helm, HelmResult
+from console.agents.nod import HillSaturation, NODParams, homogeneous_rate, strongest_option
+from console.commands import (
+    Command,
+    CommandError,
+    CutComms,
+    Hold,
+    ResetDefaults,
+    RestoreComms,
+    SetComms,
+    SetNOD,
+    SetScenario,
+)
+from console.scenarios import config as cfg
+from console.scenarios.base import Scenario
+
+NOD_KEYS = ("d", "u", "alpha", "beta", "gamma", "delta", "tau_u", "u_min", "u_max", "u_th",
+            "n_hill")
+
+
+@dataclass
+class AgentParams:
+    """Per-agent NOD parameters, each an (N,) array, editable live.
+
+    Attributes:
+        d: resistance (1/s). u_static: attention when static (1/s).
+        alpha, beta, gamma, delta: couplings (1/s per unit opinion).
+        dynamic: True where attention follows τ_u u̇ = −u + S_u(y).
+        tau_u: attention time constant (s). u_min, u_max, u_th, n_hill: S_u.
+        threshold: undecided threshold on the strongest opinion.
+    """
+
+    d: np.ndarray
+    u_static: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    gamma: np.ndarray
+    delta: np.ndarray
+    dynamic: np.ndarray
+    tau_u: np.ndarray
+    u_min: np.ndarray
+    u_max: np.ndarray
+    u_th: np.ndarray
+    n_hill: np.ndarray
+    threshold: np.ndarray
+
+    @classmethod
+    def from_nod(cls, p: NODParams, n: int, threshold: float = 0.0) -> AgentParams:
+        """Broadcast fleet-wide :class:`NODParams` to per-agent arrays."""
+        s = p.attention_saturation
+
+        def full(v: float | np.ndarray) -> np.ndarray:
+            return np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy()
+
+        return cls(
+            d=full(p.d), u_static=full(p.u), alpha=full(p.alpha), beta=full(p.beta),
+            gamma=full(p.gamma), delta=full(p.delta),
+            dynamic=np.full(n, p.dynamic_attention, dtype=bool), tau_u=full(p.tau),
+            u_min=full(s.u_min), u_max=full(s.u_max), u_th=full(s.u_th), n_hill=full(s.n),
+            threshold=full(threshold),
+        )
+
+    def copy(self) -> AgentParams:
+        """A deep copy."""
+        return AgentParams(**{f.name: getattr(self, f.name).copy()
+                              for f in dataclasses.fields(self)})
+
+    def row(self, i: int) -> dict[str, Any]:
+        """Agent i's parameters as plain values."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)[i]
+            out["u" if f.name == "u_static" else f.name] = (
+                bool(v) if f.name == "dynamic" else float(v))
+        out["dynamic_attention"] = out.pop("dynamic")
+        return out
+
+
+_NOD_LIMITS: dict[str, tuple[float, float]] = {
+    "d": (1e-6, 100.0), "u": (0.0, 100.0), "alpha": (0.0, 100.0), "beta": (-100.0, 100.0),
+    "gamma": (-100.0, 100.0), "delta": (-100.0, 100.0), "tau_u": (1e-3, 1e4),
+    "u_min": (0.0, 100.0), "u_max": (0.0, 100.0), "u_th": (1e-9, 100.0),
+    "n_hill": (1.0, 20.0), "threshold": (0.0, 10.0),
+}
+
+
+class VehicleBackend(Protocol):
+    """Moves or commands the vehicles (step 4 of the tick).
+
+    ``step`` reads ``sim.desired_heading`` / ``sim.desired_speed`` and ``sim.enabled``
+    and updates ``sim.state`` (pose, speed, battery) and ``sim.link_up`` in place.
+    A simulated fleet integrates USV dynamics; a MAVLink fleet sends the targets and
+    copies in its latest telemetry.
+    """
+
+    def step(self, sim: Simulation, dt: float) -> None:
+        """Advance (or command) every vehicle by dt seconds."""
+        ...
+
+
+class SimulatedBackend:
+    """In-process USV dynamics for every vehicle (the default backend)."""
+
+    def __init__(self, dynamics: FleetDynamics) -> None:
+        self.dynamics = dynamics
+
+    def step(self, sim: Simulation, dt: float) -> None:
+        """Integrate the boats' dynamics toward the helm's desired values."""
+        self.dynamics.step(sim.state, sim.desired_heading, sim.desired_speed, dt,
+                           enabled=sim.enabled)
+
+
+Observer = Callable[["Simulation"], None]
+
+
+class Simulation:
+    """A fleet of CBPA agents in a scenario's world.
+
+    Args:
+        scenario: the mission (its config is used as given).
+        seed: seeds every random draw of the run (world, comms, agents).
+        dt: tick length (s).
+        nod_substeps: NOD integration steps per tick (RK4 each).
+        backend_factory: builds the vehicle backend for this fleet; simulated by
+            default. Called at every reset with the simulation.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        seed: int = 0,
+        *,
+        dt: float = 0.1,
+        nod_substeps: int = 1,
+        backend_factory: Callable[[Simulation], VehicleBackend] | None = None,
+    ) -> None:
+        if not (math.isfinite(dt) and 0 < dt <= 1.0):
+            raise ValueError(f"dt must be within (0, 1] s, got {dt}")
+        if int(nod_substeps) != nod_substeps or nod_substeps < 1:
+            raise ValueError(f"nod_substeps must be a positive integer, got {nod_substeps}")
+        self.scenario = scenario
+        self.dt = float(dt)
+        self.nod_substeps = int(nod_substeps)
+        self.backend_factory = backend_factory
+        self.observers: list[Observer] = []
+        self.default_scenario_config = scenario.config
+        self.reset(seed)
+
+    # -- setup -------------------------------------------------------------------------------
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start the run again from t = 0 with ``seed`` (or the current seed)."""
+        if seed is not None:
+            if isinstance(seed, bool) or int(seed) != seed or seed < 0:
+                raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+            self.seed = int(seed)
+        streams = np.random.SeedSequence(self.seed).spawn(3)
+        self.rng_world, self.rng_comms, self.rng_agents = (
+            np.random.default_rng(s) for s in streams)
+        sc = self.scenario
+        specs = sc.vehicles(self.rng_world)
+        if not specs:
+            raise ValueError(f"scenario {sc.name} produced no vehicles")
+        names = [s.name for s in specs]
+        if len(set(names)) != len(names):
+            raise ValueError(f"scenario {sc.name} has duplicate vehicle names")
+        self.specs = specs
+        self.names: list[str] = names
+        self.n_agents = n = len(specs)
+        self.n_options = sc.n_options
+        self.models = [get_model(s.model) for s in specs]
+        self.dynamics = FleetDynamics(self.models)
+        self.state = FleetState.at(
+            np.array([[s.x, s.y] for s in specs], dtype=float),
+            np.array([s.heading for s in specs], dtype=float),
+            battery=np.array([s.battery for s in specs], dtype=float),
+        )
+        self.speed_max = np.array([m.max_speed for m in self.models], dtype=float)
+        self.default_params = AgentParams.from_nod(sc.nod_params(), n,
+                                                   sc.decision_threshold())
+        self.params = self.default_params.copy()
+        self.default_comms = sc.comms_config()
+        self.comms = CommsModel(n, self.default_comms, self.dt)
+        behaviors, A_c = sc.behaviors()
+        self.behaviors = behaviors
+        for b in behaviors:
+            b.reset(n)
+        self.domain = IvPDomain()
+        self.helm = Helm(self.domain, behaviors, np.asarray(A_c))
+        self.Z = np.asarray(sc.initial_opinions(n, self.rng_agents), dtype=float)
+        if self.Z.shape != (n, self.n_options):
+            raise ValueError(f"initial opinions must be ({n}, {self.n_options})")
+        self.u = self.params.u_static.copy()
+        self.b = np.zeros((n, self.n_options))
+        self.available = np.ones((n, self.n_options), dtype=bool)
+        self.option = strongest_option(self.Z).option
+        self.undecided = np.ones(n, dtype=bool)
+        self.option_switches = np.zeros(n, dtype=np.int64)
+        self.desired_heading = self.state.heading.copy()
+        self.desired_speed = np.zeros(n)
+        self.link_up = np.ones(n, dtype=bool)
+        self.radio_cut = np.zeros(n, dtype=bool)
+        self.held = np.zeros(n, dtype=bool)
+        self.tick_count = 0
+        self.t = 0.0
+        self.events: list[dict[str, Any]] = []
+        self.faults: dict[str, int] = {"nonfinite_inputs": 0}
+        self.comms_state: CommsState | None = None
+        self.contacts: Contacts = Contacts.empty(n, self.n_options)
+        self.helm_result: HelmResult | None = None
+        self.helm_ctx: HelmContext | None = None
+        sc.reset(self, self.rng_world)
+        self.backend: VehicleBackend = (
+            self.backend_factory(self) if self.backend_factory is not None
+            else SimulatedBackend(self.dynamics))
+
+    # -- properties -------------------------------------------------------------------------
+
+    @property
+    def position(self) -> np.ndarray:
+        """True positions (N, 2) m."""
+        return np.column_stack([self.state.x, self.state.y])
+
+    @property
+    def enabled(self) -> np.ndarray:
+        """Vehicles that may move: not held and with battery left, (N,) bool."""
+        return ~self.held & (self.state.battery > 0)
+
+    def index_of(self, name_or_index: str | int) -> int:
+        """Agent index by name or index; :class:`CommandError` if unknown."""
+        if isinstance(name_or_index, bool):
+            raise CommandError(f"unknown vehicle {name_or_index!r}")
+        if isinstance(name_or_index, int | np.integer):
+            if 0 <= int(name_or_index) < self.n_agents:
+                return int(name_or_index)
+        elif name_or_index in self.names:
+            return self.names.index(name_or_index)
+        raise CommandError(
+            f"unknown vehicle {name_or_index!r}; vehicles: {', '.join(self.names)}")
+
+    # -- the tick ---------------------------------------------------------------------------
+
+    def tick(self) -> None:
+        """Advance the whole fleet by one tick of dt seconds."""
+        sc, n, dt = self.scenario, self.n_agents, self.dt
+        sc.world_update(self, dt)
+
+        messages: dict[str, np.ndarray] = {
+            "position": self.position, "heading": self.state.heading.copy(),
+            "speed": self.state.speed.copy(), "option": self.option.copy(),
+            "z": self.Z.copy(),
+        }
+        messages.update(sc.message_extras(self))
+        self.comms_state = self.comms.exchange(
+            self.tick_count, messages, self.rng_comms, link_up=self.link_up & ~self.radio_cut)
+        contacts = self.comms_state.contacts
+        self.contacts = contacts
+
+        avail = np.asarray(sc.available_options(self), dtype=bool)
+        if avail.shape != (n, self.n_options) or not np.all(avail.any(axis=1)):
+            raise ValueError("available_options must be (N, N_o) with one option per agent")
+        self.available = avail
+        b = np.array(sc.inputs(self, contacts), dtype=float)
+        if b.shape != (n, self.n_options):
+            raise ValueError(f"inputs must be ({n}, {self.n_options}), got {b.shape}")
+        bad = ~np.isfinite(b)
+        if bad.any():
+            self.faults["nonfinite_inputs"] += int(bad.sum())
+            b[bad] = 0.0
+        self.b = b
+        self._nod_update(contacts, avail, b)
+
+        masked = np.where(avail, self.Z, -np.inf)
+        decision = strongest_option(masked, self.params.threshold, previous=self.option)
+        prev_ok = avail[np.arange(n), self.option]
+        option = np.where(decision.undecided & ~prev_ok, np.argmax(masked, axis=1),
+                          decision.option)
+        undecided = decision.undecided
+        self.option_switches += option != self.option
+        self.option = option
+        self.undecided = undecided
+
+        ctx = HelmContext(
+            t=self.t, position=self.position, heading=self.state.heading,
+            speed=self.state.speed, speed_max=self.speed_max, option=self.option,
+            contacts=contacts, domain=self.domain,
+        )
+        sc.configure_helm(self, ctx)
+        result = self.helm.decide(ctx)
+        self.helm_ctx, self.helm_result = ctx, result
+        self.desired_heading = np.asarray(result.course, dtype=float)
+        self.desired_speed = np.where(self.enabled, np.asarray(result.speed, dtype=float), 0.0)
+
+        self.backend.step(self, dt)
+        self.tick_count += 1
+        self.t = self.tick_count * dt
+        for obs in self.observers:
+            obs(self)
+
+    def run(self, duration: float, progress: Callable[[float], None] | None = None) -> None:
+        """Tick until sim time reaches ``duration`` seconds (or the scenario finishes)."""
+        end = int(round(duration / self.dt))
+        while self.tick_count < end and not self.scenario.finished(self):
+            self.tick()
+            if progress is not None and self.tick_count % 50 == 0:
+                progress(self.t)
+
+    def _nod_update(self, contacts: Contacts, avail: np.ndarray, b: np.ndarray) -> None:
+        """Integrate each agent's (z_i, u_i) over one tick from its own row and inbox.
+
+        The neighbour sums Σ_k a_ik z_k use the opinions as received and are held fixed
+        over the tick (each agent integrates only its own state, as onboard). Options
+        that are unavailable to an agent have z_ij held at 0; the projection acts on the
+        available ones only.
+        """
+        p, n, no = self.params, self.n_agents, self.n_options
+        M = contacts.neighbor_sum(contacts.z) if len(contacts) else np.zeros((n, no))
+        nbr_sq = (contacts.neighbor_sum((contacts.z ** 2).sum(axis=1))
+                  if len(contacts) else np.zeros(n))
+        col = (lambda a: a[:, None])
+        d, al, be, ga, de = col(p.d), col(p.alpha), col(p.beta), col(p.gamma), col(p.delta)
+        dyn = p.dynamic
+        sat = _VectorHill(p.u_min, p.u_max, p.u_th, p.n_hill)
+        full = bool(avail.all())
+        a = avail.astype(float)
+        n_avail = avail.sum(axis=1, keepdims=True)
+
+        def rate(Z: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            if full:
+                dZ = homogeneous_rate(Z, M, u, b, d, al, be, ga, de)
+            else:
+                dZ = _masked_rate(Z, M, u, b, d, al, be, ga, de, a, n_avail)
+            y = ((Z * Z).sum(axis=1) + nbr_sq) / no
+            du = np.where(dyn, (sat(y) - u) / p.tau_u, 0.0)
+            return dZ, du
+
+        h = self.dt / self.nod_substeps
+        Z = np.where(avail, self.Z, 0.0)
+        u = np.where(dyn, self.u, p.u_static)
+        for _ in range(self.nod_substeps):
+            k1z, k1u = rate(Z, u)
+            k2z, k2u = rate(Z + h / 2 * k1z, u + h / 2 * k1u)
+            k3z, k3u = rate(Z + h / 2 * k2z, u + h / 2 * k2u)
+            k4z, k4u = rate(Z + h * k3z, u + h * k3u)
+            Z = Z + h / 6 * (k1z + 2 * k2z + 2 * k3z + k4z)
+            u = u + h / 6 * (k1u + 2 * k2u + 2 * k3u + k4u)
+        Z = np.where(avail, Z, 0.0)
+        Z -= a * (Z.sum(axis=1, keepdims=True) / n_avail)
+        if not (np.all(np.isfinite(Z)) and np.all(np.isfinite(u))):
+            raise FloatingPointError("opinion state became non-finite")
+        self.Z, self.u = Z, np.maximum(u, 0.0)
+
+    # -- operator commands --------------------------------------------------------------------
+
+    def apply(self, command: Command) -> None:
+        """Carry out an operator command now (between ticks) and log it.
+
+        Validates fully before changing anything: a refused command raises
+        :class:`CommandError` (a ``ValueError``) and leaves the state untouched.
+        """
+        if command.clock:
+            self._log(command)
+            return
+        if isinstance(command, SetNOD):
+            self._set_nod(command)
+        elif isinstance(command, SetScenario):
+            new = _config_or_error(type(self.scenario.config), command.values,
+                                   self.scenario.config, tunable_only=True)
+            self.scenario.set_config(new)
+        elif isinstance(command, SetComms):
+            new = _config_or_error(CommsConfig, command.values, self.comms.config)
+            self.comms.set_config(new)
+        elif isinstance(command, ResetDefaults):
+            self.params = self.default_params.copy()
+            self.u = np.where(self.params.dynamic, self.u, self.params.u_static)
+            self.scenario.set_config(self.default_scenario_config)
+            self.comms.set_config(self.default_comms)
+        elif isinstance(command, CutComms):
+            self.radio_cut[self.index_of(command.agent)] = True
+        elif isinstance(command, RestoreComms):
+            self.radio_cut[self.index_of(command.agent)] = False
+        elif isinstance(command, Hold):
+            if command.agent is None:
+                self.held[:] = bool(command.on)
+            else:
+                self.held[self.index_of(command.agent)] = bool(command.on)
+        else:
+            self.scenario.handle(self, command)
+        self._log(command)
+
+    def _log(self, command: Command) -> None:
+        from console.commands import command_to_dict
+
+        self.events.append({"t": round(self.t, 6), "tick": self.tick_count,
+                            "command": command_to_dict(command)})
+
+    def _set_nod(self, cmd: SetNOD) -> None:
+        agents = (np.arange(self.n_agents) if cmd.agents is None
+                  else np.array([self.index_of(a) for a in cmd.agents], dtype=int))
+        if not isinstance(cmd.values, dict) or not cmd.values:
+            raise CommandError("set_nod needs a non-empty values object")
+        staged = self.params.copy()
+        for key, raw in cmd.values.items():
+            if key == "dynamic_attention":
+                if not isinstance(raw, bool):
+                    raise CommandError(f"dynamic_attention: expected true or false, got {raw!r}")
+                staged.dynamic[agents] = raw
+                continue
+            if key not in _NOD_LIMITS:
+                raise CommandError(
+                    f"unknown NOD parameter {key!r}; known: "
+                    f"{', '.join([*_NOD_LIMITS, 'dynamic_attention'])}")
+            if isinstance(raw, bool) or not isinstance(raw, int | float):
+                raise CommandError(f"{key}: expected a number, got {raw!r}")
+            v = float(raw)
+            lo, hi = _NOD_LIMITS[key]
+            if not math.isfinite(v) or not lo <= v <= hi:
+                raise CommandError(f"{key}: must be a finite number in [{lo}, {hi}], got {raw!r}")
+            getattr(staged, "u_static" if key == "u" else key)[agents] = v
+        if np.any(staged.u_max < staged.u_min):
+            raise CommandError("u_max must be ≥ u_min")
+        self.params = staged
+        static = ~staged.dynamic
+        self.u = np.where(static, staged.u_static, self.u)
+
+    # -- views --------------------------------------------------------------------------------
+
+    def census(self) -> dict[str, int]:
+        """How many agents hold each option, and how many are undecided."""
+        counts = {name: int(np.sum((self.option == j) & ~self.undecided))
+                  for j, name in enumerate(self.scenario.options)}
+        counts["undecided"] = int(self.undecided.sum())
+        return counts
+
+    def snapshot(self, *, metrics: bool = True) -> dict[str, Any]:
+        """The state a console or API client shows, as plain JSON-able data."""
+        st, opts = self.state, self.scenario.options
+        deg = self.contacts.degree() if self.contacts is not None else np.zeros(self.n_agents)
+        fleet = []
+        active = self.helm_result.active if self.helm_result is not None else None
+        for i, name in enumerate(self.names):
+            fleet.append({
+                "name": name, "index": i, "model": self.models[i].name,
+                "x": float(st.x[i]), "y": float(st.y[i]), "heading": float(st.heading[i]),
+                "speed": float(st.speed[i]), "battery": float(st.battery[i]),
+                "option": opts[int(self.option[i])], "option_index": int(self.option[i]),
+                "undecided": bool(self.undecided[i]),
+                "z": [float(v) for v in self.Z[i]], "u": float(self.u[i]),
+                "b": [float(v) for v in self.b[i]],
+                "desired_heading": float(self.desired_heading[i]),
+                "desired_speed": float(self.desired_speed[i]),
+                "link_up": bool(self.link_up[i]), "radio_cut": bool(self.radio_cut[i]),
+                "held": bool(self.held[i]), "degree": int(deg[i]),
+                "active_behaviors": ([bh.name for q, bh in enumerate(self.behaviors)
+                                      if active[i, q]] if active is not None else []),
+            })
+        edges = []
+        if self.comms_state is not None:
+            A = self.comms_state.adjacency().tocoo()
+            edges = sorted({(int(min(r, c)), int(max(r, c))) for r, c in
+                            zip(A.row, A.col, strict=True) if r != c})
+        out: dict[str, Any] = {
+            "scenario": self.scenario.name, "seed": self.seed, "t": self.t,
+            "tick": self.tick_count, "dt": self.dt, "options": list(opts),
+            "option_colors": list(self.scenario.option_colors[: len(opts)]),
+            "fleet": fleet, "edges": [list(e) for e in edges], "census": self.census(),
+            "connected": bool(self.comms_state.connected) if self.comms_state else False,
+            "world": self.scenario.render(self), "faults": dict(self.faults),
+        }
+        if metrics:
+            out["metrics"] = self.scenario.metrics(self)
+        return out
+
+
+class _VectorHill:
+    """S_u with per-agent parameters (N,), reusing :class:`HillSaturation`'s formula."""
+
+    def __init__(self, u_min: np.ndarray, u_max: np.ndarray, u_th: np.ndarray,
+                 n: np.ndarray) -> None:
+        self.u_min, self.u_max, self.u_th, self.n = u_min, u_max, u_th, n
+
+    def __call__(self, y: np.ndarray) -> np.ndarray:
+        return HillSaturation.__call__(self, y)  # type: ignore[arg-type]
+
+
+def _masked_rate(Z: np.ndarray, M: np.ndarray, u: np.ndarray, b: np.ndarray, d: np.ndarray,
+                 al: np.ndarray, be: np.ndarray, ga: np.ndarray, de: np.ndarray,
+                 a: np.ndarray, n_avail: np.ndarray) -> np.ndarray:
+    """The homogeneous rate restricted to each agent's available options (a = 0/1 mask)."""
+    same = np.tanh(al * Z + ga * M) * a
+    cross = np.tanh(be * Z + de * M) * a
+    social = same + cross.sum(axis=1, keepdims=True) - cross
+    F = (u[:, None] * social - d * Z + b) * a
+    F -= a * (F.sum(axis=1, keepdims=True) / n_avail)
+    return F
+
+
+def _config_or_error(cls: type, values: Any, base: Any, *, tunable_only: bool = False) -> Any:
+    if not isinstance(values, dict) or not values:
+        raise CommandError("expected a non-empty object of parameter values")
+    if tunable_only:
+        infos = {i.name: i for i in cfg.describe(cls)}
+        for k in values:
+            if k in infos and not infos[k].tunable:
+                raise CommandError(f"{k}: cannot change while running (reset with a config)")
+    try:
+        return cfg.build(cls, values, base=base)
+    except cfg.ConfigError as exc:
+        raise CommandError(str(exc)) from None
