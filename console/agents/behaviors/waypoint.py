@@ -1,0 +1,231 @@
+"""Waypoint following (MOOS BHV_Waypoint), and the steering objective it shares.
+
+Each agent has its own list of points. It heads for the current one — or, with
+``lead``, for a point that far ahead on the trackline from the previous point, which
+pulls the vehicle back onto the line instead of letting it crab toward the point —
+and moves on when it comes within ``capture_radius``, or within ``slip_radius`` and
+the range starts to open (it is passing the point and will not get closer).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from console.agents.behaviors._geometry import bearing_deg
+from console.agents.ivp import Behavior, HelmContext, Objective, course_peak, speed_peak
+
+HALF = 50.0
+"""Course and speed parts each peak at 50 so the coupled sum spans 0..100."""
+
+_OPENING_M = 0.05
+"""Range growth (m) beyond the closest approach that counts as passing a point."""
+
+
+def steer_toward(
+    ctx: HelmContext,
+    agents: np.ndarray,
+    targets: np.ndarray,
+    speed: np.ndarray | float,
+    *,
+    course_basewidth_deg: float = 180.0,
+) -> Objective:
+    """Course peak at the bearing to each target, speed peak at ``speed``, coupled by sum.
+
+    The course part falls linearly from 50 at the bearing to 0 at the opposite course
+    (basewidth 180°, every course keeps some utility so the objective trades well
+    against others); the speed part falls linearly from 50 at the desired speed to 0
+    a full ``speed_max`` away.
+
+    Args:
+        ctx: the helm context (reads rows ``agents`` of position and speed_max).
+        agents: agent indices, (k,).
+        targets: point to head for (m), (k, 2).
+        speed: desired speed (m/s), (k,) or scalar; clipped to [0, speed_max].
+        course_basewidth_deg: course utility reaches 0 this far from the bearing (deg).
+    """
+    own = ctx.position[agents]
+    vmax = ctx.speed_max[agents]
+    course = course_peak(ctx.domain, bearing_deg(own, targets), peakwidth=0.0,
+                         basewidth=course_basewidth_deg, maxutil=HALF)
+    course = np.broadcast_to(course, (len(agents), ctx.domain.course_points))
+    summit = np.clip(np.broadcast_to(np.asarray(speed, dtype=float), vmax.shape), 0.0, vmax)
+    spd = speed_peak(ctx.domain.speed_grid(vmax), summit, peakwidth=0.0,
+                     basewidth=np.maximum(vmax, 1e-6), maxutil=HALF)
+    return Objective.couple(course, spd)
+
+
+def steer_course(ctx: HelmContext, agents: np.ndarray, course_deg: np.ndarray,
+                 speed: np.ndarray | float) -> Objective:
+    """Like :func:`steer_toward` but for a given course (deg) instead of a target point."""
+    vmax = ctx.speed_max[agents]
+    course = course_peak(ctx.domain, course_deg, peakwidth=0.0, basewidth=180.0, maxutil=HALF)
+    course = np.broadcast_to(course, (len(agents), ctx.domain.course_points))
+    summit = np.clip(np.broadcast_to(np.asarray(speed, dtype=float), vmax.shape), 0.0, vmax)
+    spd = speed_peak(ctx.domain.speed_grid(vmax), summit, peakwidth=0.0,
+                     basewidth=np.maximum(vmax, 1e-6), maxutil=HALF)
+    return Objective.couple(course, spd)
+
+
+def check_positive(name: str, value: float, *, allow_zero: bool = False) -> float:
+    """``value`` as float if finite and > 0 (≥ 0 with allow_zero), else ValueError."""
+    v = float(value)
+    if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        bound = "≥ 0" if allow_zero else "> 0"
+        raise ValueError(f"{name} must be finite and {bound}, got {value}")
+    return v
+
+
+def check_points(points: np.ndarray, name: str) -> np.ndarray:
+    """Positions (m) as a finite (K, 2) float array, else ValueError."""
+    p = np.asarray(points, dtype=float)
+    if p.ndim == 1 and p.shape == (2,):
+        p = p[None, :]
+    if p.ndim != 2 or p.shape[1] != 2 or not np.all(np.isfinite(p)):
+        raise ValueError(f"{name} must be finite (K, 2) positions in m, got shape {p.shape}")
+    return p
+
+
+class Waypoint(Behavior):
+    """Visit each agent's list of points in order.
+
+    Args:
+        name: behaviour name.
+        priority: weight w_q.
+        speed: transit speed (m/s), clipped to each agent's maximum.
+        capture_radius: a point is reached within this range (m).
+        slip_radius: within this range (m) a point also counts as reached once the range
+            starts to grow again; ≥ capture_radius.
+        lead: steer for a point this far (m) ahead on the trackline (MOOS ``lead``),
+            or None to steer straight at the point.
+        repeat: start the list again after the last point instead of finishing.
+
+    Attributes:
+        done: per agent, the last point was reached (never with repeat), (N,) bool.
+        index: per agent, index of the current point in its list, (N,) int.
+    """
+
+    def __init__(
+        self,
+        name: str = "waypoint",
+        priority: float = 100.0,
+        *,
+        speed: float,
+        capture_radius: float = 3.0,
+        slip_radius: float = 15.0,
+        lead: float | None = None,
+        repeat: bool = False,
+    ) -> None:
+        super().__init__(name, priority)
+        self.speed = check_positive("speed", speed, allow_zero=True)
+        self.capture_radius = check_positive("capture_radius", capture_radius)
+        self.slip_radius = check_positive("slip_radius", slip_radius)
+        if self.slip_radius < self.capture_radius:
+            raise ValueError("slip_radius must be ≥ capture_radius")
+        self.lead = None if lead is None else check_positive("lead", lead)
+        self.repeat = bool(repeat)
+        self.reset(0)
+
+    def reset(self, n_agents: int) -> None:
+        """Forget all points: every agent has none and is not done."""
+        super().reset(n_agents)
+        self._points: list[np.ndarray] = [np.zeros((0, 2)) for _ in range(n_agents)]
+        self.index = np.zeros(n_agents, dtype=np.int64)
+        self.done = np.zeros(n_agents, dtype=bool)
+        self._target = np.zeros((n_agents, 2))
+        self._start = np.zeros((n_agents, 2))
+        self._has_start = np.zeros(n_agents, dtype=bool)
+        self._closest = np.full(n_agents, np.inf)
+
+    def _ensure(self, n_agents: int) -> None:
+        if self.n_agents != n_agents:
+            self.reset(n_agents)
+
+    # -- parameters set by the scenario ---------------------------------------------
+    def set_points(self, agent: int, points: np.ndarray) -> None:
+        """Give agent ``agent`` a new list of points (m), (K, 2); starts from the first."""
+        if not 0 <= agent < self.n_agents:
+            raise ValueError(f"agent must be in [0, {self.n_agents}), call reset(n) first")
+        p = check_points(points, "points")
+        self._points[agent] = p
+        self.index[agent] = 0
+        self.done[agent] = False
+        self._has_start[agent] = False
+        self._closest[agent] = np.inf
+        if len(p):
+            self._target[agent] = p[0]
+
+    def set_targets(self, points: np.ndarray) -> None:
+        """One target per agent (m), (N, 2); an agent whose target moves starts afresh."""
+        p = check_points(points, "points")
+        self._ensure(p.shape[0])
+        for i in range(self.n_agents):
+            same = len(self._points[i]) == 1 and np.array_equal(self._points[i][0], p[i])
+            if not same:  # a standing target keeps its progress (done stays done)
+                self.set_points(i, p[i : i + 1])
+
+    # -- what the console shows -------------------------------------------------------
+    @property
+    def has_target(self) -> np.ndarray:
+        """Per agent: it has a point to go to, (N,) bool."""
+        counts = np.array([len(p) for p in self._points], dtype=np.int64)
+        return (counts > 0) & ~self.done
+
+    @property
+    def target(self) -> np.ndarray:
+        """Each agent's current point (m), (N, 2); meaningful where ``has_target``."""
+        return self._target.copy()
+
+    # -- behaviour ----------------------------------------------------------------------
+    def active(self, ctx: HelmContext, agents: np.ndarray) -> np.ndarray:
+        """Runs while an agent has a point it has not finished."""
+        self._ensure(ctx.n_agents)
+        return self.has_target[agents]
+
+    def _advance(self, ctx: HelmContext, agents: np.ndarray) -> None:
+        """Move on past reached points (several in one tick if they are bunched)."""
+        for _ in range(max((len(self._points[i]) for i in agents), default=0) + 1):
+            pos = ctx.position[agents]
+            start_missing = ~self._has_start[agents]
+            self._start[agents[start_missing]] = pos[start_missing]
+            self._has_start[agents] = True
+            dist = np.hypot(*(self._target[agents] - pos).T)
+            passing = (dist <= self.slip_radius) & (dist > self._closest[agents] + _OPENING_M)
+            reached = ((dist <= self.capture_radius) | passing) & ~self.done[agents]
+            self._closest[agents] = np.minimum(self._closest[agents], dist)
+            if not reached.any():
+                return
+            for i in agents[reached]:
+                self._start[i] = self._target[i]
+                self._closest[i] = np.inf
+                nxt = self.index[i] + 1
+                if nxt >= len(self._points[i]):
+                    if not self.repeat:
+                        self.done[i] = True
+                        continue
+                    nxt = 0
+                self.index[i] = nxt
+                self._target[i] = self._points[i][nxt]
+            agents = agents[~self.done[agents]]
+
+    def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
+        """Head for the current (or lead) point at the transit speed."""
+        self._ensure(ctx.n_agents)
+        agents = np.asarray(agents, dtype=np.int64)
+        self._advance(ctx, agents[self.has_target[agents]])
+        aim = self._target[agents].copy()
+        if self.lead is not None:
+            aim = _lead_point(self._start[agents], aim, ctx.position[agents], self.lead)
+        # An agent that finished this very tick has nowhere to go: hold position.
+        speed = np.where(self.done[agents], 0.0, self.speed)
+        return steer_toward(ctx, agents, aim, speed)
+
+
+def _lead_point(start: np.ndarray, end: np.ndarray, pos: np.ndarray, lead: float) -> np.ndarray:
+    """The point ``lead`` m ahead of pos's projection on segment start→end (not past end)."""
+    seg = end - start
+    length = np.hypot(seg[:, 0], seg[:, 1])
+    ok = length > 1e-9
+    unit = np.where(ok[:, None], seg / np.where(ok, length, 1.0)[:, None], 0.0)
+    along = np.einsum("ij,ij->i", pos - start, unit)
+    s = np.clip(along + lead, 0.0, length)
+    return np.where(ok[:, None], start + unit * s[:, None], end)
