@@ -446,3 +446,53 @@ def test_external_value_grid_overrides_age() -> None:
     assert s.value_grid(0.0).max() == 100.0
     with pytest.raises(ValueError, match="grid_resolution_m"):
         VoronoiSearch(region=SQUARE, speed=1.0, grid_resolution_m=0.0)
+
+
+# -- through the helm -------------------------------------------------------------------
+def test_helm_disperses_a_clustered_fleet() -> None:
+    from console.agents.ivp.helm import Helm
+
+    lloyd = Voronoi(region=SQUARE, speed=2.0, capture_radius=3.0)
+    avoid = AvoidCollision(priority=100.0, pwt_outer_dist=60.0, pwt_inner_dist=15.0,
+                           min_util_cpa_dist=5.0, max_util_cpa_dist=20.0, cpa_horizon_s=20.0)
+    helm = Helm(DOMAIN, [lloyd, avoid], np.array([[1, 1]]))
+    pos = np.array([[10.0, 10.0], [20.0, 10.0], [10.0, 20.0], [20.0, 20.0]])
+    heading, speed = np.zeros(4), np.zeros(4)
+    closest = np.inf
+    for k in range(150):
+        ctx = make_ctx(pos, heading, speed, t=float(k))
+        out = helm.decide(ctx)
+        heading, speed = out.course, out.speed
+        pos = pos + velocity(heading, speed) * 1.0
+        gaps = np.hypot(*(pos[:, None] - pos[None]).transpose(2, 0, 1))
+        closest = min(closest, gaps[np.triu_indices(4, 1)].min())
+    assert closest > 5.0
+    quad = np.array([[25.0, 25.0], [75.0, 25.0], [25.0, 75.0], [75.0, 75.0]])
+    np.testing.assert_allclose(pos, quad, atol=6.0)
+
+
+def _swap_sides(with_avoid: bool) -> float:
+    """Two boats bound for each other's side of the field, head-on; closest gap (m)."""
+    from console.agents.ivp.helm import Helm
+
+    east = Voronoi("east", region=box(150.0, 0.0, 200.0, 100.0), speed=2.0, allowed_options=(0,))
+    west = Voronoi("west", region=box(0.0, 0.0, 50.0, 100.0), speed=2.0, allowed_options=(1,))
+    avoid = AvoidCollision(priority=150.0)
+    helm = Helm(DOMAIN, [east, west, avoid], np.array([[1, 0, int(with_avoid)],
+                                                       [0, 1, int(with_avoid)]]))
+    pos = np.array([[25.0, 50.0], [175.0, 50.0]])
+    option = np.array([0, 1])
+    heading, speed = np.array([90.0, 270.0]), np.zeros(2)
+    closest = np.inf
+    for k in range(120):
+        out = helm.decide(make_ctx(pos, heading, speed, option=option, t=float(k)))
+        heading, speed = out.course, out.speed
+        pos = pos + velocity(heading, speed) * 1.0
+        closest = min(closest, float(np.hypot(*(pos[0] - pos[1]))))
+    assert pos[0, 0] > 150.0 and pos[1, 0] < 50.0  # both got across
+    return closest
+
+
+def test_helm_avoids_a_head_on_swap() -> None:
+    assert _swap_sides(with_avoid=False) < 5.0
+    assert _swap_sides(with_avoid=True) > 30.0
