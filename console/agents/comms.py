@@ -1,0 +1,324 @@
+"""The inter-vehicle message layer, after MOOS-IvP's uFldNodeComms.
+
+Every tick each agent broadcasts one message (its pose, speed, chosen option, opinion
+vector and any scenario extras). :class:`CommsModel` decides who hears whom:
+
+* a message sent at tick t arrives at tick t + ``latency_ticks``;
+* only between agents within ``comm_range`` of each other at send time;
+* each directed link independently loses the message with ``drop_probability``,
+  except inside ``critical_range`` where delivery is guaranteed (uFldNodeComms's
+  always-connected range);
+* not if the sender's link was down at send time or the receiver's is down at arrival
+  (an operator "kill link" isolates a vehicle both ways).
+
+Each agent keeps the last message it got from every other agent; a report stays a
+*contact* while its age (now − send time) is at most ``staleness_s``. The fresh contacts
+are the comm graph of the tick: :meth:`CommsState.adjacency` is what NOD uses, and
+:attr:`CommsState.contacts` is every agent's inbox, holding the values exactly as the
+sender sent them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from numbers import Real
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from console.agents.contacts import Contacts
+
+__all__ = ["REQUIRED_FIELDS", "CommsConfig", "CommsModel", "CommsState"]
+
+REQUIRED_FIELDS: tuple[str, ...] = ("position", "heading", "speed", "option", "z")
+"""Message fields every exchange must carry; any others go to ``Contacts.extras``."""
+
+_NEVER = np.iinfo(np.int32).min // 2  # "no message yet": older than any staleness window
+
+
+@dataclass(frozen=True)
+class CommsConfig:
+    """Parameters of the message layer (uFldNodeComms defaults).
+
+    Attributes:
+        comm_range: maximum sender–receiver distance at send time (m, ≥ 0).
+        critical_range: inside this distance (m, ≥ 0) a message is never dropped; such
+            pairs are connected even beyond ``comm_range``.
+        drop_probability: chance that one message on one directed link is lost (0..1).
+        staleness_s: a report older than this (s, > 0) is forgotten.
+        latency_ticks: ticks between sending and arrival (int, ≥ 0).
+    """
+
+    comm_range: float = 100.0
+    critical_range: float = 30.0
+    drop_probability: float = 0.0
+    staleness_s: float = 5.0
+    latency_ticks: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("comm_range", "critical_range"):
+            value = getattr(self, name)
+            if not (isinstance(value, Real) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"CommsConfig.{name} must be a finite distance ≥ 0 m, "
+                                 f"got {value!r}")
+        p = self.drop_probability
+        if not (isinstance(p, Real) and 0.0 <= p <= 1.0):
+            raise ValueError(f"CommsConfig.drop_probability must be in [0, 1], got {p!r}")
+        s = self.staleness_s
+        if not (isinstance(s, Real) and math.isfinite(s) and s > 0):
+            raise ValueError(f"CommsConfig.staleness_s must be > 0 s, got {s!r}")
+        lat = self.latency_ticks
+        if isinstance(lat, bool) or not isinstance(lat, int | np.integer) or lat < 0:
+            raise ValueError(f"CommsConfig.latency_ticks must be an int ≥ 0, got {lat!r}")
+
+
+@dataclass(frozen=True)
+class CommsState:
+    """The comm graph after one exchange.
+
+    Attributes:
+        tick: the tick of the exchange.
+        delivered: (N, N) bool CSR; entry (i, k) is True if i received k's message this
+            tick.
+        contacts: every fresh report (age ≤ staleness), one row per (holder i, sender k),
+            sorted by holder then sender, with the values k sent.
+        degree: number of fresh contacts each agent holds, (N,) int.
+        n_components: strongly connected components of the fresh-contact graph (an
+            agent's opinion can reach every agent of its component).
+        connected: True when the fresh-contact graph has at most one component.
+    """
+
+    tick: int
+    delivered: sp.csr_matrix
+    contacts: Contacts
+    degree: np.ndarray
+    n_components: int
+    connected: bool
+    fresh_links: sp.csr_matrix = field(repr=False)
+
+    def adjacency(self) -> sp.csr_matrix:
+        """(N, N) float CSR, a_ik = 1 where i holds a fresh report from k (what NOD uses)."""
+        return self.fresh_links
+
+
+class CommsModel:
+    """Delivers the fleet's messages tick by tick and remembers each agent's inbox.
+
+    Memory: a ring buffer of every field for the last ``staleness/dt + latency`` ticks
+    (e.g. 51 × N × 9 floats at dt = 0.1 s), plus a dense int32 N × N table of the send
+    tick of the last message i got from k: 4 MB at 1,000 agents, 16 MB at 2,000. Beyond
+    a few thousand agents that table should become sparse.
+
+    Args:
+        n_agents: fleet size N (≥ 1).
+        config: the message-layer parameters.
+        dt: tick length (s, > 0); ages are tick differences × dt.
+    """
+
+    def __init__(self, n_agents: int, config: CommsConfig | None = None, dt: float = 0.1):
+        if isinstance(n_agents, bool) or not isinstance(n_agents, int | np.integer) \
+                or n_agents < 1:
+            raise ValueError(f"n_agents must be an int ≥ 1, got {n_agents!r}")
+        if not (isinstance(dt, Real) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be > 0 s, got {dt!r}")
+        if config is None:
+            config = CommsConfig()
+        if not isinstance(config, CommsConfig):
+            raise ValueError(f"config must be a CommsConfig, got {type(config).__name__}")
+        self.n_agents = int(n_agents)
+        self.dt = float(dt)
+        self._config = config
+        self._pending: CommsConfig | None = None
+        self._depth = self._depth_for(config)
+        self._last_rx = np.full((self.n_agents, self.n_agents), _NEVER, dtype=np.int32)
+        self._buffers: dict[str, np.ndarray] = {}
+        self._slot_tick = np.full(self._depth, _NEVER, dtype=np.int64)
+        self._sender_up = np.ones((self._depth, self.n_agents), dtype=bool)
+        self._tick: int | None = None
+
+    # -- configuration ----------------------------------------------------------------
+    @property
+    def config(self) -> CommsConfig:
+        """The parameters in force (a :meth:`set_config` takes effect at the next exchange)."""
+        return self._config
+
+    def set_config(self, config: CommsConfig) -> None:
+        """Use ``config`` from the next :meth:`exchange` on (for live edits)."""
+        if not isinstance(config, CommsConfig):
+            raise ValueError(f"config must be a CommsConfig, got {type(config).__name__}")
+        self._pending = config
+
+    def staleness_ticks(self, config: CommsConfig | None = None) -> int:
+        """The staleness window in whole ticks."""
+        c = config or self._config
+        return math.floor(c.staleness_s / self.dt + 1e-9)
+
+    def _depth_for(self, config: CommsConfig) -> int:
+        return max(self.staleness_ticks(config), config.latency_ticks) + 1
+
+    def _apply_pending(self) -> None:
+        if self._pending is None:
+            return
+        new, self._pending = self._pending, None
+        depth = self._depth_for(new)
+        if depth != self._depth:
+            self._resize(depth)
+        self._config = new
+
+    def _resize(self, depth: int) -> None:
+        """Move the retained history into a ring of a new depth."""
+        old_depth, old_slot_tick = self._depth, self._slot_tick
+        slot_tick = np.full(depth, _NEVER, dtype=np.int64)
+        sender_up = np.ones((depth, self.n_agents), dtype=bool)
+        buffers = {k: np.zeros((depth, *v.shape[1:]), dtype=v.dtype)
+                   for k, v in self._buffers.items()}
+        kept = sorted(t for t in old_slot_tick if t != _NEVER)[-depth:]
+        for t in kept:
+            o, n = int(t) % old_depth, int(t) % depth
+            slot_tick[n] = t
+            sender_up[n] = self._sender_up[o]
+            for k in buffers:
+                buffers[k][n] = self._buffers[k][o]
+        # Reports whose message left the ring can no longer be read: forget them.
+        oldest = kept[0] if kept else _NEVER
+        self._last_rx[self._last_rx < oldest] = _NEVER
+        self._depth, self._slot_tick, self._sender_up, self._buffers = (
+            depth, slot_tick, sender_up, buffers)
+
+    # -- one tick -----------------------------------------------------------------------
+    def _store(self, slot: int, messages: dict[str, np.ndarray]) -> None:
+        n = self.n_agents
+        for name in REQUIRED_FIELDS:
+            if name not in messages:
+                raise ValueError(f"messages lacks the required field {name!r}")
+        arrays = {k: np.asarray(v) for k, v in messages.items()}
+        for k in ("position", "heading", "speed", "z"):
+            arrays[k] = arrays[k].astype(float, copy=False)
+        arrays["option"] = arrays["option"].astype(np.int64, copy=False)
+        for k, v in arrays.items():
+            if v.ndim == 0 or v.shape[0] != n:
+                raise ValueError(f"messages[{k!r}] must have {n} rows, got shape {v.shape}")
+        if arrays["position"].shape != (n, 2):
+            raise ValueError(f"messages['position'] must have shape ({n}, 2)")
+        if arrays["z"].ndim != 2:
+            raise ValueError("messages['z'] must have shape (N, N_o)")
+        if not np.all(np.isfinite(arrays["position"])):
+            raise ValueError("messages['position'] must be finite")
+        if not self._buffers:
+            self._buffers = {k: np.zeros((self._depth, *v.shape), dtype=v.dtype)
+                             for k, v in arrays.items()}
+        if set(arrays) != set(self._buffers):
+            raise ValueError(
+                f"messages fields changed: expected {sorted(self._buffers)}, got {sorted(arrays)}"
+            )
+        for k, v in arrays.items():
+            buf = self._buffers[k]
+            if v.shape != buf.shape[1:]:
+                raise ValueError(f"messages[{k!r}] changed shape to {v.shape}")
+            buf[slot] = v
+
+    def exchange(
+        self,
+        tick: int,
+        messages: dict[str, np.ndarray],
+        rng: np.random.Generator,
+        *,
+        link_up: np.ndarray | None = None,
+    ) -> CommsState:
+        """Send this tick's messages, deliver those due, and return the comm graph.
+
+        Args:
+            tick: the tick number, strictly increasing across calls (sim time = tick·dt).
+            messages: what every agent broadcasts now: ``position`` (N, 2) m, ``heading``
+                (N,) deg, ``speed`` (N,) m/s, ``option`` (N,) int, ``z`` (N, N_o), and any
+                extra (N, ...) fields; the set of fields is fixed by the first call.
+            rng: the run's generator; drawn from only when ``drop_probability`` > 0.
+            link_up: (N,) bool, False for vehicles whose radio is off; default all up.
+
+        Returns:
+            The comm graph and every agent's fresh contacts after this tick.
+        """
+        tick = int(tick)
+        if self._tick is not None and tick <= self._tick:
+            raise ValueError(f"tick must increase: got {tick} after {self._tick}")
+        n = self.n_agents
+        if link_up is None:
+            up = np.ones(n, dtype=bool)
+        else:
+            up = np.asarray(link_up, dtype=bool)
+            if up.shape != (n,):
+                raise ValueError(f"link_up must have shape ({n},), got {up.shape}")
+        self._apply_pending()
+        cfg = self._config
+        depth = self._depth
+
+        slot = tick % depth
+        self._store(slot, messages)
+        self._slot_tick[slot] = tick
+        self._sender_up[slot] = up
+        self._tick = tick
+
+        recv, send = self._deliver(tick - cfg.latency_ticks, up, rng)
+        if recv.size:
+            self._last_rx[recv, send] = tick - cfg.latency_ticks
+        delivered = sp.csr_matrix(
+            (np.ones(recv.size, dtype=bool), (recv, send)), shape=(n, n))
+
+        contacts = self._contacts(tick)
+        adj = sp.csr_matrix(
+            (np.ones(len(contacts)), (contacts.owner, contacts.index)), shape=(n, n))
+        n_comp = int(connected_components(adj, directed=True, connection="strong")[0])
+        return CommsState(
+            tick=tick, delivered=delivered, contacts=contacts, degree=contacts.degree(),
+            n_components=n_comp, connected=n_comp <= 1, fresh_links=adj,
+        )
+
+    def _deliver(
+        self, sent: int, up_now: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(receiver, sender) index arrays of the messages sent at tick ``sent`` that arrive."""
+        none = np.zeros(0, dtype=np.int64)
+        if sent < 0 or self._slot_tick[sent % self._depth] != sent:
+            return none, none  # nothing was sent then (before the start, or a skipped tick)
+        cfg = self._config
+        s = sent % self._depth
+        pos = self._buffers["position"][s]
+        reach = max(cfg.comm_range, cfg.critical_range)
+        pairs = cKDTree(pos).query_pairs(reach, output_type="ndarray")
+        if pairs.shape[0] == 0:
+            return none, none
+        a, b = pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64)
+        recv = np.concatenate([a, b])
+        send = np.concatenate([b, a])
+        dist = np.hypot(*(pos[recv] - pos[send]).T)
+        critical = dist <= cfg.critical_range
+        ok = critical | (dist <= cfg.comm_range)
+        if cfg.drop_probability > 0.0:
+            kept = rng.random(recv.size) >= cfg.drop_probability
+            ok &= kept | critical
+        ok &= self._sender_up[s][send] & up_now[recv]
+        return recv[ok], send[ok]
+
+    def _contacts(self, tick: int) -> Contacts:
+        """Every (holder, sender) report still fresh at ``tick``, as the sender sent it."""
+        horizon = tick - self.staleness_ticks()
+        owner, index = np.nonzero(self._last_rx >= horizon)  # row-major: sorted by owner
+        sent = self._last_rx[owner, index].astype(np.int64)
+        slots = sent % self._depth
+        b = self._buffers
+        extras = {k: v[slots, index] for k, v in b.items() if k not in REQUIRED_FIELDS}
+        return Contacts(
+            n_agents=self.n_agents,
+            owner=owner.astype(np.int64),
+            index=index.astype(np.int64),
+            position=b["position"][slots, index],
+            heading=b["heading"][slots, index],
+            speed=b["speed"][slots, index],
+            option=b["option"][slots, index],
+            z=b["z"][slots, index],
+            age=(tick - sent) * self.dt,
+            extras=extras,
+        )
