@@ -436,7 +436,7 @@ class OpinionNetwork:
         """
         if not np.isfinite(t_end) or t_end <= 0:
             raise ValueError(f"t_end must be finite and > 0 s, got {t_end}")
-        n_steps = max(1, int(round(t_end / dt)))
+        n_steps = max(1, round(t_end / dt))
         Z = project(self._check(Z0))
         u = self.initial_attention() if u0 is None else np.broadcast_to(
             np.asarray(u0, float), (self.n_agents,)
@@ -497,6 +497,109 @@ class OpinionNetwork:
             fm = self.opinion_rate((flat - e).reshape(Z.shape), u, b).ravel()
             J[:, c] = (fp - fm) / (2 * eps)
         return J
+
+
+def _saturate(S: Saturation, x: np.ndarray) -> None:
+    """x ← S(x) in place (no temporary for numpy ufuncs such as tanh)."""
+    if isinstance(S, np.ufunc):
+        S(x, out=x)
+    else:
+        np.copyto(x, S(x))
+
+
+class HomogeneousStepper:
+    """A preallocated fixed-step Euler kernel for the homogeneous model (fleet-scale runs).
+
+    Computes the same update as ``network.step(Z, u, b, dt, method="euler")`` but in
+    place, with scratch arrays allocated once: per step one sparse product A Z, one or
+    two saturations (the cross-option one is skipped when β = δ = 0, since S2 is odd and
+    S2(0) = 0) and a few in-place passes. Row-wise sums and means over the N_o options are
+    small (N_o × N_o) matrix products, much faster in numpy than reductions or
+    broadcasts along a short last axis. One projection at the end, on Z + dt F, applies
+    P0 to the rate and removes floating-point drift (Z is on the sum-zero subspace).
+
+    Args:
+        network: a homogeneous :class:`OpinionNetwork` (not built ``from_tensor``).
+        dt: the step (s).
+    """
+
+    def __init__(self, network: OpinionNetwork, dt: float) -> None:
+        if network._tensor is not None:
+            raise ValueError("HomogeneousStepper needs a homogeneous network (no tensor)")
+        if not np.isfinite(dt) or dt <= 0:
+            raise ValueError(f"dt must be finite and > 0 s, got {dt}")
+        self.network = network
+        self.dt = float(dt)
+        n, no = network.n_agents, network.n_options
+        p = network.params
+        self._A = network.adjacency
+        d = network._d
+        # Scalars where the agents agree: a scalar multiply beats a column broadcast.
+        self._d: float | np.ndarray = float(d[0]) if np.all(d == d[0]) else d[:, None].copy()
+        u0 = network.initial_attention()
+        self._u0: float | np.ndarray = float(u0[0]) if np.all(u0 == u0[0]) else u0[:, None]
+        self._cross = not (p.beta == 0.0 and p.delta == 0.0)
+        self._dynamic = p.dynamic_attention
+        self._same = np.empty((n, no))
+        self._tmp = np.empty((n, no))
+        self._P0 = np.eye(no) - 1.0 / no
+        self._C = np.ones((no, no)) - np.eye(no)  # x ↦ Σ_{l≠j} x_l
+
+    def advance(self, Z: np.ndarray, u: np.ndarray | float | None = None,
+                b: np.ndarray | float = 0.0) -> None:
+        """Advance opinions Z (N_a, N_o) by one step, in place.
+
+        Args:
+            Z: opinions, C-contiguous float array, updated in place.
+            u: attention (1/s): None for the network's static ``params.u``; with dynamic
+                attention an (N_a,) float array, updated in place.
+            b: inputs (1/s), scalar or (N_a, N_o).
+        """
+        p = self.network.params
+        same, tmp = self._same, self._tmp
+        M = self._A @ Z
+        if self._dynamic:
+            if u is None or np.ndim(u) != 1:
+                raise ValueError("dynamic attention needs u as an (N_a,) array to update")
+            du = self.network.attention_rate(Z, u)
+            u_col: float | np.ndarray = np.reshape(u, (-1, 1))
+        elif u is None:
+            u_col = self._u0
+        else:
+            u_col = np.reshape(u, (-1, 1)) if np.ndim(u) else float(u)
+        # same = S1(α Z + γ M)
+        np.multiply(Z, p.alpha, out=same)
+        np.multiply(M, p.gamma, out=tmp)
+        same += tmp
+        _saturate(p.s1, same)
+        if self._cross:
+            # social = same + Σ_{l≠j} S2(β z_il + δ M_il)
+            np.multiply(Z, p.beta, out=tmp)
+            M *= p.delta
+            tmp += M
+            _saturate(p.s2, tmp)
+            np.matmul(tmp, self._C, out=M)
+            same += M
+        # F = u social − d Z + b (unprojected), then Z ← P0 (Z + dt F)
+        same *= u_col
+        np.multiply(Z, self._d, out=tmp)
+        same -= tmp
+        if np.ndim(b) or b != 0:
+            same += b
+        same *= self.dt
+        same += Z
+        np.matmul(same, self._P0, out=Z)
+        if self._dynamic:
+            u += self.dt * du  # type: ignore[operator]
+
+    def step(self, Z: np.ndarray, u: np.ndarray | float | None = None,
+             b: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """One Euler step on copies: (Z_next, u_next), like :meth:`OpinionNetwork.step`."""
+        Zn = np.array(self.network._check(Z), dtype=float, order="C", copy=True)
+        un = (self.network.initial_attention() if u is None
+              else np.broadcast_to(np.asarray(u, float), (self.network.n_agents,)).copy())
+        self.advance(Zn, un if self._dynamic else (None if u is None else un), b)
+        return Zn, un
 
 
 def scalar_two_option_rate(
