@@ -1,0 +1,541 @@
+"""Record a run to an MCAP file that Foxglove opens and ``cbpa replay`` replays.
+
+One file per run. Every channel carries JSON messages with a JSON schema
+(``encoding="jsonschema"``, message encoding ``json``) so Foxglove shows typed fields.
+Log time and publish time are both sim time in nanoseconds, so Foxglove's timeline is sim
+time. The topics, fields and units are documented in ``docs/recording.md``.
+
+Crash safety: the MCAP writer only writes whole chunks, so :class:`Recorder` closes the
+chunk in progress and flushes the file at least every ``chunk_seconds`` of wall time
+(and a chunk never grows past ``chunk_bytes``). A run killed with SIGKILL therefore loses
+at most the last ``chunk_seconds`` of wall time; :func:`console.server.replay.open_log`
+reads such a file without its summary section.
+
+Typical use::
+
+    rec = Recorder.for_simulation(sim, "runs/demo.mcap")
+    sim.observers.append(rec.on_tick)   # for_simulation does this unless attach=False
+    ...
+    sim.apply(cmd); rec.on_command(sim, cmd)
+    rec.close()
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import numpy as np
+from mcap.writer import CompressionType, Writer
+
+from console import __version__
+from console.commands import Command, command_to_dict
+from console.scenarios.config import to_dict
+
+#: Bumped when a topic's fields change incompatibly.
+FORMAT_VERSION = 1
+PROFILE = "cbpa"
+
+TOPIC_META = "/run/meta"
+TOPIC_POSES = "/fleet/poses"
+TOPIC_OPINIONS = "/fleet/opinions"
+TOPIC_HELM = "/fleet/helm"
+TOPIC_COMMS = "/comms/graph"
+TOPIC_WORLD = "/world"
+TOPIC_METRICS = "/metrics"
+TOPIC_COMMANDS = "/operator/commands"
+TOPIC_RESET = "/run/reset"
+
+#: Topics written once per tick (every one of them, for every recorded tick).
+TICK_TOPICS = (TOPIC_POSES, TOPIC_OPINIONS, TOPIC_HELM, TOPIC_COMMS)
+
+
+# -- JSON schemas ----------------------------------------------------------------------------
+
+def _num(desc: str) -> dict[str, Any]:
+    return {"type": "number", "description": desc}
+
+
+def _tick_schema(title: str, desc: str, props: dict[str, Any],
+                 vehicle_props: dict[str, Any] | None = None) -> dict[str, Any]:
+    """A per-tick message: ``tick``, ``t`` and (optionally) one object per vehicle."""
+    p: dict[str, Any] = {
+        "tick": {"type": "integer", "description": "tick number (sim time = tick·dt)"},
+        "t": _num("sim time (s)"),
+        **props,
+    }
+    if vehicle_props is not None:
+        p["vehicles"] = {
+            "type": "array", "description": "one entry per vehicle, in fleet order",
+            "items": {"type": "object",
+                      "properties": {"name": {"type": "string"}, **vehicle_props}},
+        }
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title,
+            "description": desc, "type": "object", "properties": p}
+
+
+_ANY_OBJ = {"type": "object"}
+_NUM_LIST = {"type": "array", "items": {"type": "number"}}
+
+SCHEMAS: dict[str, dict[str, Any]] = {
+    TOPIC_META: {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "cbpa.RunMeta", "type": "object",
+        "description": "How the run was made: enough to re-run it (cbpa replay --verify).",
+        "properties": {
+            "format_version": {"type": "integer"},
+            "scenario": {"type": "string"}, "title": {"type": "string"},
+            "config": {**_ANY_OBJ, "description": "scenario config (to_dict)"},
+            "seed": {"type": "integer"}, "dt": _num("tick length (s)"),
+            "nod_substeps": {"type": "integer"},
+            "start_tick": {"type": "integer"}, "run_index": {"type": "integer"},
+            "vehicles": {"type": "array", "items": {"type": "object", "properties": {
+                "name": {"type": "string"}, "model": {"type": "string"}}}},
+            "options": {"type": "array", "items": {"type": "string"}},
+            "option_colors": {"type": "array", "items": {"type": "string"}},
+            "behaviors": {"type": "array", "items": {"type": "string"}},
+            "actions": {"type": "array", "items": {"type": "string"}},
+            "signals": {"type": "array", "items": {"type": "string"}},
+            "backend": {"type": "string"}, "version": {"type": "string"},
+            "start_utc": {"type": "string", "description": "ISO 8601 wall time"},
+        },
+    },
+    TOPIC_POSES: _tick_schema(
+        "cbpa.FleetPoses", "True vehicle state after the tick.", {}, {
+            "x": _num("east (m)"), "y": _num("north (m)"),
+            "heading": _num("nautical degrees, 0 = north, clockwise"),
+            "speed": _num("m/s"), "battery": _num("fraction remaining 0..1"),
+        }),
+    TOPIC_OPINIONS: _tick_schema(
+        "cbpa.FleetOpinions", "NOD state after the tick.", {}, {
+            "z": {**_NUM_LIST, "description": "opinion per option (sums to 0)"},
+            "u": _num("attention (1/s)"),
+            "b": {**_NUM_LIST, "description": "input per option (1/s)"},
+            "option": {"type": "string", "description": "strongest option"},
+            "option_index": {"type": "integer"},
+            "undecided": {"type": "boolean"},
+        }),
+    TOPIC_HELM: _tick_schema(
+        "cbpa.FleetHelm", "Helm decision and operator state after the tick.", {}, {
+            "desired_heading": _num("nautical degrees"),
+            "desired_speed": _num("m/s"),
+            "active_behaviors": {"type": "array", "items": {"type": "string"}},
+            "held": {"type": "boolean"}, "link_up": {"type": "boolean"},
+            "radio_cut": {"type": "boolean"},
+        }),
+    TOPIC_COMMS: _tick_schema(
+        "cbpa.CommsGraph", "Fresh-contact graph after the tick (undirected pairs).", {
+            "edges": {"type": "array", "items": {"type": "array", "items": {
+                "type": "integer"}}, "description": "[i, j] vehicle index pairs, i < j"},
+            "degree": {"type": "array", "items": {"type": "integer"},
+                       "description": "fresh reports held, per vehicle"},
+            "connected": {"type": "boolean"},
+        }),
+    TOPIC_WORLD: _tick_schema(
+        "cbpa.World", "Scenario render data (written when it changed).", {
+            "regions": {"type": "array", "items": _ANY_OBJ},
+            "objects": {"type": "array", "items": _ANY_OBJ,
+                        "description": "{name, kind, x (m), y (m), heading (deg), color}"},
+            "lines": {"type": "array", "items": _ANY_OBJ},
+            "bounds": {**_NUM_LIST, "description": "[xmin, ymin, xmax, ymax] (m)"},
+        }),
+    TOPIC_METRICS: _tick_schema(
+        "cbpa.Metrics", "Census, faults and the scenario's metrics (1 Hz sim time).", {
+            "census": {**_ANY_OBJ, "description": "agents per option, and undecided"},
+            "faults": _ANY_OBJ, "metrics": _ANY_OBJ,
+        }),
+    TOPIC_COMMANDS: _tick_schema(
+        "cbpa.OperatorCommand",
+        "An operator command, applied before tick `tick` + 1 (refused if error is set).", {
+            "kind": {"type": "string"},
+            "command": {**_ANY_OBJ, "description": "command_to_dict(command)"},
+            "error": {"type": ["string", "null"]},
+            "clock": {"type": "boolean", "description": "carried out by the clock owner"},
+        }),
+    TOPIC_RESET: _tick_schema(
+        "cbpa.RunReset", "The simulation was reset; the run continues in `next_file`.", {
+            "next_file": {"type": "string"},
+        }),
+}
+
+
+# -- helpers ---------------------------------------------------------------------------------
+
+def _finite_or_none(obj: Any) -> Any:
+    """``obj`` with NaN/inf replaced by None (JSON has no NaN)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite_or_none(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite_or_none(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return _finite_or_none(obj.item())
+    if isinstance(obj, np.ndarray):
+        return _finite_or_none(obj.tolist())
+    return obj
+
+
+def encode(obj: Any) -> bytes:
+    """Compact JSON bytes; floats round-trip exactly (repr), NaN/inf become null."""
+    try:
+        return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+    except (ValueError, TypeError):
+        return json.dumps(_finite_or_none(obj), separators=(",", ":"),
+                          allow_nan=False).encode()
+
+
+def sim_time_ns(sim: Any) -> int:
+    """The sim time of ``sim`` as integer nanoseconds (exact for the tick grid)."""
+    return round(sim.tick_count * sim.dt * 1e9)
+
+
+def edges_of(sim: Any) -> list[list[int]]:
+    """Undirected comm-graph edges [i, j], i < j, sorted (as ``Simulation.snapshot``)."""
+    if sim.comms_state is None:
+        return []
+    A = sim.comms_state.adjacency().tocoo()
+    r, c = np.asarray(A.row), np.asarray(A.col)
+    keep = r != c
+    lo, hi = np.minimum(r[keep], c[keep]), np.maximum(r[keep], c[keep])
+    if lo.size == 0:
+        return []
+    pairs = np.unique(np.column_stack([lo, hi]), axis=0)
+    return pairs.astype(int).tolist()
+
+
+def run_meta(sim: Any, *, run_index: int = 0) -> dict[str, Any]:
+    """The ``/run/meta`` document of ``sim`` as it is now."""
+    sc = sim.scenario
+    return {
+        "format_version": FORMAT_VERSION,
+        "scenario": sc.name, "title": getattr(sc, "title", ""),
+        "config": to_dict(sc.config), "seed": int(sim.seed), "dt": float(sim.dt),
+        "nod_substeps": int(getattr(sim, "nod_substeps", 1)),
+        "start_tick": int(sim.tick_count), "run_index": run_index,
+        "vehicles": [{"name": n, "model": m.name}
+                     for n, m in zip(sim.names, sim.models, strict=True)],
+        "options": list(sc.options),
+        "option_colors": list(sc.option_colors[: len(sc.options)]),
+        "behaviors": [b.name for b in sim.behaviors],
+        "actions": list(getattr(sc, "actions", ())),
+        "signals": list(getattr(sc, "signals", ())),
+        "backend": type(sim.backend).__name__,
+        "version": __version__,
+        "start_utc": datetime.now(UTC).isoformat(timespec="milliseconds"),
+    }
+
+
+def default_run_path(scenario: str, seed: int, folder: str | Path = "runs") -> Path:
+    """``runs/<scenario>-seed<seed>-<UTC>.mcap`` (UTC to the millisecond, no colons)."""
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S.%fZ").replace(".", "-")
+    stamp = stamp[:-4] + "Z"  # microseconds -> milliseconds
+    return Path(folder) / f"{scenario}-seed{seed}-{stamp}.mcap"
+
+
+# -- the recorder ----------------------------------------------------------------------------
+
+class Recorder:
+    """Writes one run of a :class:`~console.runtime.Simulation` to an MCAP file.
+
+    Build it with :meth:`for_simulation`; it then records every tick through the
+    simulation's observer list. Operator commands are picked up from ``sim.events``
+    (every command :meth:`Simulation.apply` accepted); call :meth:`on_command` as well to
+    record refused commands with their error. If the simulation is reset, the recorder
+    closes this file (with a ``/run/reset`` message naming the next one) and continues
+    in ``<stem>-r<k>.mcap``, so every run gets its own file.
+
+    Args:
+        stream: the open binary file to write (the recorder closes it).
+        path: its path (for messages and rotation), if it has one.
+        chunk_seconds: the longest wall time (s) between chunk closes + file flushes.
+        chunk_bytes: the largest uncompressed chunk (bytes).
+        world_period: how often the scenario's render data is checked (sim s).
+        metrics_period: how often metrics are written (sim s).
+        clock: the wall clock used for flushing (s), injectable for tests.
+    """
+
+    def __init__(
+        self,
+        stream: BinaryIO,
+        *,
+        path: Path | None = None,
+        chunk_seconds: float = 1.0,
+        chunk_bytes: int = 512 * 1024,
+        world_period: float = 0.5,
+        metrics_period: float = 1.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if not (math.isfinite(chunk_seconds) and 0 < chunk_seconds <= 60):
+            raise ValueError(f"chunk_seconds must be within (0, 60] s, got {chunk_seconds}")
+        if int(chunk_bytes) != chunk_bytes or chunk_bytes < 1024:
+            raise ValueError(f"chunk_bytes must be an integer ≥ 1024, got {chunk_bytes}")
+        for name, v in (("world_period", world_period), ("metrics_period", metrics_period)):
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive number of seconds, got {v}")
+        self.path = path
+        self._base_path = path
+        self.chunk_seconds = float(chunk_seconds)
+        self.chunk_bytes = int(chunk_bytes)
+        self.world_period = float(world_period)
+        self.metrics_period = float(metrics_period)
+        self._clock = clock
+        self._stream = stream
+        self.closed = False
+        self.run_index = 0
+        self.files: list[Path] = [path] if path is not None else []
+        self._sim: Any = None
+        self._open_writer(stream)
+
+    # -- construction -------------------------------------------------------------------------
+
+    @classmethod
+    def for_simulation(
+        cls,
+        sim: Any,
+        path: str | Path,
+        *,
+        chunk_seconds: float = 1.0,
+        attach: bool = True,
+        **options: Any,
+    ) -> Recorder:
+        """Start recording ``sim`` to ``path`` (folders are created).
+
+        Writes ``/run/meta`` and, if the run has not started, the state at t = 0; with
+        ``attach`` the recorder adds its :meth:`on_tick` to ``sim.observers``.
+
+        Args:
+            sim: the simulation to record.
+            path: the ``.mcap`` file to create (overwritten if present).
+            chunk_seconds: the longest wall time between flushes (s).
+            attach: add :meth:`on_tick` to ``sim.observers``.
+            **options: further :class:`Recorder` options (``chunk_bytes``, …).
+        """
+        p = Path(path)
+        if p.exists() and p.is_dir():
+            raise ValueError(f"path: {p} is a folder, expected a .mcap file name")
+        p.parent.mkdir(parents=True, exist_ok=True)
+        rec = cls(open(p, "wb"), path=p, chunk_seconds=chunk_seconds, **options)  # noqa: SIM115
+        rec.start(sim)
+        if attach:
+            sim.observers.append(rec.on_tick)
+        return rec
+
+    def _open_writer(self, stream: BinaryIO) -> None:
+        self._stream = stream
+        self._writer = Writer(stream, chunk_size=self.chunk_bytes,
+                              compression=CompressionType.ZSTD)
+        self._writer.start(profile=PROFILE, library=f"cbpa-console/{__version__}")
+        self._channels: dict[str, int] = {}
+        self._seq: dict[str, int] = {}
+        for topic, schema in SCHEMAS.items():
+            sid = self._writer.register_schema(
+                name=schema["title"], encoding="jsonschema", data=encode(schema))
+            self._channels[topic] = self._writer.register_channel(
+                topic=topic, message_encoding="json", schema_id=sid)
+            self._seq[topic] = 0
+        self._last_flush = self._clock()
+        self._last_world: bytes | None = None
+        self._next_world_t = 0.0
+        self._next_metrics_t = 0.0
+        self.bytes_written = 0
+
+    def start(self, sim: Any) -> None:
+        """Write the header of a run of ``sim`` (and its t = 0 state if it has not started)."""
+        self._sim = sim
+        self._events = sim.events
+        self._events_seen = 0
+        self._last_tick = sim.tick_count
+        meta = run_meta(sim, run_index=self.run_index)
+        self.meta = meta
+        self._writer.add_metadata("cbpa.run", {"meta": encode(meta).decode()})
+        self._write(TOPIC_META, 0 if sim.tick_count == 0 else sim_time_ns(sim), meta)
+        self._drain_events(sim)
+        self._write_tick(sim)
+        self.flush()
+
+    # -- observer API -------------------------------------------------------------------------
+
+    def on_tick(self, sim: Any) -> None:
+        """Record the tick ``sim`` just finished (a simulation observer)."""
+        if self.closed:
+            return
+        if sim is not self._sim or sim.events is not self._events or (
+                sim.tick_count <= self._last_tick):
+            self._rotate(sim)  # writes the new run's header and this tick
+            return
+        self._drain_events(sim)
+        self._write_tick(sim)
+        self._last_tick = sim.tick_count
+        if self._clock() - self._last_flush >= self.chunk_seconds:
+            self.flush()
+
+    def on_command(self, sim: Any, command: Command, error: str | BaseException | None = None,
+                   ) -> None:
+        """Record an operator command just applied to ``sim`` (or refused, with ``error``).
+
+        Call it right after ``sim.apply(command)`` returned or raised. Accepted commands
+        are also picked up from ``sim.events`` if this is never called.
+        """
+        if self.closed:
+            return
+        if sim.events is not self._events:
+            return  # a reset is pending; the new run's events are read at its first tick
+        if error is None:
+            self._drain_events(sim)  # the accepted command is the last event
+            return
+        self._write_command(sim.tick_count, sim.t, command_to_dict(command), command.clock,
+                            str(error))
+
+    def flush(self) -> None:
+        """Close the chunk in progress and flush the file to the operating system."""
+        if self.closed:
+            return
+        self._writer.flush()
+        self._last_flush = self._clock()
+
+    def close(self) -> None:
+        """Record pending commands, write the summary and close the file (idempotent)."""
+        if self.closed:
+            return
+        if self._sim is not None and self._sim.events is self._events:
+            self._drain_events(self._sim)
+        self._writer.finish()
+        self._stream.close()
+        self.closed = True
+        if self._sim is not None and self.on_tick in self._sim.observers:
+            self._sim.observers.remove(self.on_tick)
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- internals ----------------------------------------------------------------------------
+
+    def _write(self, topic: str, log_time: int, doc: dict[str, Any]) -> None:
+        data = encode(doc)
+        self.bytes_written += len(data)
+        seq = self._seq[topic]
+        self._seq[topic] = seq + 1
+        self._writer.add_message(self._channels[topic], log_time=log_time, data=data,
+                                 publish_time=log_time, sequence=seq)
+
+    def _write_command(self, tick: int, t: float, cmd: dict[str, Any], clock: bool,
+                       error: str | None) -> None:
+        self._write(TOPIC_COMMANDS, round(t * 1e9), {
+            "tick": int(tick), "t": float(t), "kind": cmd.get("kind", "?"),
+            "command": cmd, "error": error, "clock": bool(clock)})
+
+    def _drain_events(self, sim: Any) -> None:
+        from console.commands import COMMANDS
+
+        events = sim.events
+        for ev in events[self._events_seen:]:
+            cmd = ev.get("command", {})
+            cls = COMMANDS.get(cmd.get("kind"))
+            self._write_command(ev.get("tick", sim.tick_count), ev.get("t", sim.t), cmd,
+                                bool(cls is not None and cls.clock), None)
+        self._events_seen = len(events)
+
+    def _rotate(self, sim: Any) -> None:
+        """The simulation was reset: finish this file and start the next run's."""
+        nxt: Path | None = None
+        if self._base_path is not None:
+            b = self._base_path
+            nxt = b.with_name(f"{b.stem}-r{self.run_index + 1}{b.suffix}")
+        last_t = float(self._last_tick * self._sim.dt) if self._sim is not None else 0.0
+        self._write(TOPIC_RESET, round(last_t * 1e9),
+                    {"tick": int(self._last_tick), "t": last_t,
+                     "next_file": str(nxt) if nxt else ""})
+        self._writer.finish()
+        self._stream.close()
+        if nxt is None:
+            self.closed = True
+            return
+        self.run_index += 1
+        self.path = nxt
+        self.files.append(nxt)
+        self._open_writer(open(nxt, "wb"))  # noqa: SIM115
+        self.start(sim)
+
+    def _write_tick(self, sim: Any) -> None:
+        tick, t = int(sim.tick_count), float(sim.t)
+        ns = sim_time_ns(sim)
+        names = sim.names
+        st = sim.state
+        x, y = st.x.tolist(), st.y.tolist()
+        hd, sp, bat = st.heading.tolist(), st.speed.tolist(), st.battery.tolist()
+        self._write(TOPIC_POSES, ns, {"tick": tick, "t": t, "vehicles": [
+            {"name": n, "x": x[i], "y": y[i], "heading": hd[i], "speed": sp[i],
+             "battery": bat[i]} for i, n in enumerate(names)]})
+
+        opts = sim.scenario.options
+        Z, u, b = sim.Z.tolist(), sim.u.tolist(), sim.b.tolist()
+        opt, und = sim.option.tolist(), sim.undecided.tolist()
+        self._write(TOPIC_OPINIONS, ns, {"tick": tick, "t": t, "vehicles": [
+            {"name": n, "z": Z[i], "u": u[i], "b": b[i], "option": opts[opt[i]],
+             "option_index": opt[i], "undecided": und[i]} for i, n in enumerate(names)]})
+
+        res = sim.helm_result
+        if res is not None:
+            act = np.asarray(res.active, dtype=bool)
+            bnames = [bh.name for bh in sim.behaviors]
+            active = [[bnames[q] for q in np.flatnonzero(act[i])] for i in range(len(names))]
+        else:
+            active = [[] for _ in names]
+        dh, ds = sim.desired_heading.tolist(), sim.desired_speed.tolist()
+        held, up, cut = sim.held.tolist(), sim.link_up.tolist(), sim.radio_cut.tolist()
+        self._write(TOPIC_HELM, ns, {"tick": tick, "t": t, "vehicles": [
+            {"name": n, "desired_heading": dh[i], "desired_speed": ds[i],
+             "active_behaviors": active[i], "held": held[i], "link_up": up[i],
+             "radio_cut": cut[i]} for i, n in enumerate(names)]})
+
+        deg = (sim.contacts.degree() if sim.contacts is not None
+               else np.zeros(len(names), dtype=int))
+        cs = sim.comms_state
+        self._write(TOPIC_COMMS, ns, {
+            "tick": tick, "t": t, "edges": edges_of(sim),
+            "degree": np.asarray(deg, dtype=int).tolist(),
+            "connected": bool(cs.connected) if cs is not None else False})
+
+        if t >= self._next_world_t - 1e-9:
+            self._next_world_t = t + self.world_period
+            world = sim.scenario.render(sim) or {}
+            data = encode(world)
+            if data != self._last_world:
+                self._last_world = data
+                self._write(TOPIC_WORLD, ns, {"tick": tick, "t": t, **world})
+        if t >= self._next_metrics_t - 1e-9:
+            self._next_metrics_t = t + self.metrics_period
+            self._write(TOPIC_METRICS, ns, {
+                "tick": tick, "t": t, "census": sim.census(), "faults": dict(sim.faults),
+                "metrics": sim.scenario.metrics(sim)})
+
+
+__all__ = [
+    "FORMAT_VERSION",
+    "SCHEMAS",
+    "TICK_TOPICS",
+    "TOPIC_COMMANDS",
+    "TOPIC_COMMS",
+    "TOPIC_HELM",
+    "TOPIC_META",
+    "TOPIC_METRICS",
+    "TOPIC_OPINIONS",
+    "TOPIC_POSES",
+    "TOPIC_RESET",
+    "TOPIC_WORLD",
+    "Recorder",
+    "default_run_path",
+    "edges_of",
+    "encode",
+    "run_meta",
+    "sim_time_ns",
+]

@@ -1,0 +1,644 @@
+"""Read recorded runs (MCAP), re-run them deterministically, and serve them to the console.
+
+* :func:`open_log` reads a whole run into a :class:`RunLog` (fleet arrays indexed by
+  recorded tick, world/metrics/commands as lists). It copes with a file whose run was
+  killed: without a summary section it streams the records in order and stops at the
+  first truncated one, keeping only ticks whose per-tick topics all arrived.
+* :func:`iter_messages` yields decoded messages of chosen topics, with the same tolerance.
+* :func:`verify_log` rebuilds the scenario from the log's ``/run/meta``, re-applies the
+  recorded operator commands before the ticks they preceded, and compares opinions.
+* :class:`ReplaySource` is a ``SnapshotSource`` for the console UI: snapshots of the log at
+  a timeline position that plays, pauses, changes speed and seeks.
+"""
+
+from __future__ import annotations
+
+import bisect
+import json
+import math
+import threading
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.reader import make_reader
+from mcap.records import Chunk, Message
+from mcap.stream_reader import StreamReader, breakup_chunk
+
+from console.commands import (
+    Command,
+    CommandError,
+    Pause,
+    Reset,
+    Resume,
+    Step,
+    Warp,
+    command_from_dict,
+)
+from console.server.recording import (
+    TICK_TOPICS,
+    TOPIC_COMMANDS,
+    TOPIC_COMMS,
+    TOPIC_HELM,
+    TOPIC_META,
+    TOPIC_METRICS,
+    TOPIC_OPINIONS,
+    TOPIC_POSES,
+    TOPIC_WORLD,
+)
+
+#: Replay speeds the viewer accepts (× sim time per wall time).
+SPEED_MIN, SPEED_MAX = 0.25, 20.0
+
+
+class LogError(ValueError):
+    """The file is not a cbpa run log (or holds no run header)."""
+
+
+# -- low-level reading -----------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class LogMessage:
+    """One decoded message: topic, log time (ns, = sim time) and its JSON document."""
+
+    topic: str
+    log_time: int
+    data: dict[str, Any]
+
+
+def _stream_messages(path: Path) -> tuple[list[tuple[str, int, bytes]], bool]:
+    """Every message in file order by a linear scan that stops at a truncated record.
+
+    Returns the messages and whether the file ended cleanly (footer reached).
+    """
+    out: list[tuple[str, int, bytes]] = []
+    channels: dict[int, str] = {}
+    complete = False
+    with open(path, "rb") as f:
+        reader = StreamReader(f, emit_chunks=True, record_size_limit=1 << 30)
+        try:
+            for rec in reader.records:
+                if isinstance(rec, Chunk):
+                    # a chunk cut short fails to decompress: everything before it is kept
+                    for inner in breakup_chunk(rec, validate_crc=True):
+                        if isinstance(inner, Message):
+                            out.append((channels.get(inner.channel_id, ""), inner.log_time,
+                                        inner.data))
+                        elif hasattr(inner, "topic"):
+                            channels[inner.id] = inner.topic
+                elif isinstance(rec, Message):
+                    out.append((channels.get(rec.channel_id, ""), rec.log_time, rec.data))
+                elif hasattr(rec, "topic") and hasattr(rec, "message_encoding"):
+                    channels[rec.id] = rec.topic
+            complete = True
+        except Exception:  # any damage past this point ends the readable data
+            pass
+    return out, complete
+
+
+def _raw_messages(path: Path) -> tuple[list[tuple[str, int, bytes]], bool]:
+    """Messages in file order: the indexed reader if the summary is intact, else a scan."""
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            if summary is not None and summary.chunk_indexes:
+                msgs = [(ch.topic, m.log_time, m.data) for _, ch, m in
+                        reader.iter_messages(log_time_order=False)]
+                return msgs, True
+    except Exception:  # a missing or damaged summary: fall back to scanning
+        pass
+    return _stream_messages(path)
+
+
+def iter_messages(path: str | Path, topics: Iterable[str] | str | None = None,
+                  ) -> Iterator[LogMessage]:
+    """Decoded messages of ``topics`` (all if None) in file order, tolerating truncation."""
+    p = Path(path)
+    if not p.is_file():
+        raise LogError(f"no such log file: {p}")
+    want = {topics} if isinstance(topics, str) else (set(topics) if topics else None)
+    raw, _ = _raw_messages(p)
+    for topic, t, data in raw:
+        if want is None or topic in want:
+            try:
+                doc = json.loads(data)
+            except ValueError:
+                continue
+            yield LogMessage(topic, t, doc)
+
+
+# -- the run log -----------------------------------------------------------------------------
+
+@dataclass
+class RunLog:
+    """A recorded run, with the per-tick fleet state as arrays.
+
+    Attributes:
+        path: the file read.
+        meta: the ``/run/meta`` document (scenario, config, seed, dt, vehicles, …).
+        complete: True if the file was closed properly (summary and footer present).
+        ticks: recorded tick numbers (T,), increasing; ``t`` their sim times (s).
+        x, y, heading, speed, battery: (T, N) pose arrays (m, m, deg, m/s, fraction).
+        z, b: (T, N, N_o) opinions and inputs (1/s); u: (T, N) attention (1/s).
+        option: (T, N) option index; undecided: (T, N) bool.
+        desired_heading, desired_speed: (T, N) helm output (deg, m/s).
+        held, link_up, radio_cut: (T, N) bool; degree: (T, N) int; connected: (T,) bool.
+        active: per tick, per vehicle, the active behaviour names.
+        edges: per tick, the undirected comm-graph edges [i, j].
+        world: (t, render document) pairs in time order.
+        metrics: ``/metrics`` documents in time order.
+        commands: ``/operator/commands`` documents in file order.
+    """
+
+    path: Path
+    meta: dict[str, Any]
+    complete: bool
+    ticks: np.ndarray
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    heading: np.ndarray
+    speed: np.ndarray
+    battery: np.ndarray
+    z: np.ndarray
+    u: np.ndarray
+    b: np.ndarray
+    option: np.ndarray
+    undecided: np.ndarray
+    desired_heading: np.ndarray
+    desired_speed: np.ndarray
+    held: np.ndarray
+    link_up: np.ndarray
+    radio_cut: np.ndarray
+    degree: np.ndarray
+    connected: np.ndarray
+    active: list[list[list[str]]]
+    edges: list[list[list[int]]]
+    world: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
+    metrics: list[dict[str, Any]] = field(default_factory=list)
+    commands: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def names(self) -> list[str]:
+        """Vehicle names in fleet order."""
+        return [v["name"] for v in self.meta["vehicles"]]
+
+    @property
+    def options(self) -> list[str]:
+        """Option names in opinion-vector order."""
+        return list(self.meta["options"])
+
+    @property
+    def duration(self) -> float:
+        """Sim time of the last recorded tick (s)."""
+        return float(self.t[-1]) if len(self.t) else 0.0
+
+    @property
+    def start(self) -> float:
+        """Sim time of the first recorded tick (s)."""
+        return float(self.t[0]) if len(self.t) else 0.0
+
+    def __len__(self) -> int:
+        return len(self.ticks)
+
+    def messages(self, topic: str) -> Iterator[LogMessage]:
+        """The decoded messages of one topic, read again from the file."""
+        return iter_messages(self.path, topic)
+
+    def index_at(self, t: float) -> int:
+        """Index of the last recorded tick at or before sim time t (clamped to the log)."""
+        if not len(self.t):
+            raise LogError(f"{self.path} holds no complete tick")
+        k = int(np.searchsorted(self.t, t + 1e-9, side="right")) - 1
+        return min(max(k, 0), len(self.t) - 1)
+
+    def snapshot_at(self, t: float) -> dict[str, Any]:
+        """The console snapshot (as ``Simulation.snapshot``) at sim time t (s)."""
+        k = self.index_at(t)
+        tk = float(self.t[k])
+        opts, meta = self.options, self.meta
+        fleet = []
+        for i, name in enumerate(self.names):
+            oi = int(self.option[k, i])
+            fleet.append({
+                "name": name, "index": i, "model": meta["vehicles"][i].get("model", ""),
+                "x": float(self.x[k, i]), "y": float(self.y[k, i]),
+                "heading": float(self.heading[k, i]), "speed": float(self.speed[k, i]),
+                "battery": float(self.battery[k, i]),
+                "option": opts[oi], "option_index": oi,
+                "undecided": bool(self.undecided[k, i]),
+                "z": self.z[k, i].tolist(), "u": float(self.u[k, i]),
+                "b": self.b[k, i].tolist(),
+                "desired_heading": float(self.desired_heading[k, i]),
+                "desired_speed": float(self.desired_speed[k, i]),
+                "link_up": bool(self.link_up[k, i]), "radio_cut": bool(self.radio_cut[k, i]),
+                "held": bool(self.held[k, i]), "degree": int(self.degree[k, i]),
+                "active_behaviors": list(self.active[k][i]),
+            })
+        census = {name: int(np.sum((self.option[k] == j) & ~self.undecided[k]))
+                  for j, name in enumerate(opts)}
+        census["undecided"] = int(self.undecided[k].sum())
+        world = _latest(self.world, tk, key=lambda w: w[0])
+        metric = _latest(self.metrics, tk, key=lambda m: m.get("t", 0.0))
+        return {
+            "scenario": meta["scenario"], "seed": meta["seed"], "t": tk,
+            "tick": int(self.ticks[k]), "dt": meta["dt"], "options": list(opts),
+            "option_colors": list(meta.get("option_colors", [])),
+            "fleet": fleet, "edges": [list(e) for e in self.edges[k]], "census": census,
+            "connected": bool(self.connected[k]),
+            "world": dict(world[1]) if world is not None else {},
+            "faults": dict(metric.get("faults", {})) if metric else {},
+            "metrics": dict(metric.get("metrics", {})) if metric else {},
+        }
+
+
+def _latest(items: list[Any], t: float, key: Callable[[Any], float]) -> Any:
+    """The last item whose key is ≤ t (items sorted by key), or None."""
+    if not items:
+        return None
+    keys = [key(it) for it in items]
+    k = bisect.bisect_right(keys, t + 1e-9) - 1
+    return items[k] if k >= 0 else None
+
+
+_WORLD_SKIP = ("tick", "t")
+
+
+def open_log(path: str | Path) -> RunLog:
+    """Read a recorded run (complete or cut short by a crash) into a :class:`RunLog`.
+
+    Raises:
+        LogError: the file does not exist, is not MCAP, or has no ``/run/meta``.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise LogError(f"no such log file: {p}")
+    with open(p, "rb") as f:
+        magic = f.read(8)
+    if magic != b"\x89MCAP0\r\n":
+        raise LogError(f"{p} is not an MCAP file")
+    raw, complete = _raw_messages(p)
+    meta: dict[str, Any] | None = None
+    per_tick: dict[str, dict[int, dict[str, Any]]] = {tp: {} for tp in TICK_TOPICS}
+    world: list[tuple[float, dict[str, Any]]] = []
+    metrics: list[dict[str, Any]] = []
+    commands: list[dict[str, Any]] = []
+    for topic, _t, data in raw:
+        try:
+            doc = json.loads(data)
+        except ValueError:
+            continue
+        if topic in per_tick:
+            per_tick[topic][int(doc["tick"])] = doc
+        elif topic == TOPIC_META and meta is None:
+            meta = doc
+        elif topic == TOPIC_WORLD:
+            world.append((float(doc["t"]),
+                          {k: v for k, v in doc.items() if k not in _WORLD_SKIP}))
+        elif topic == TOPIC_METRICS:
+            metrics.append(doc)
+        elif topic == TOPIC_COMMANDS:
+            commands.append(doc)
+    if meta is None:
+        raise LogError(f"{p} has no {TOPIC_META} message: not a cbpa run log")
+    ticks = sorted(set.intersection(*(set(d) for d in per_tick.values())))
+    return _build(p, meta, complete, ticks, per_tick, world, metrics, commands)
+
+
+def _build(p: Path, meta: dict[str, Any], complete: bool, ticks: list[int],
+           per_tick: dict[str, dict[int, dict[str, Any]]],
+           world: list[tuple[float, dict[str, Any]]], metrics: list[dict[str, Any]],
+           commands: list[dict[str, Any]]) -> RunLog:
+    n, no, T = len(meta["vehicles"]), len(meta["options"]), len(ticks)
+    poses = np.zeros((T, n, 5))
+    z = np.zeros((T, n, no))
+    b = np.zeros((T, n, no))
+    u = np.zeros((T, n))
+    option = np.zeros((T, n), dtype=np.int64)
+    flags = np.zeros((T, n, 4), dtype=bool)  # undecided, held, link_up, radio_cut
+    helm = np.zeros((T, n, 2))
+    degree = np.zeros((T, n), dtype=np.int64)
+    connected = np.zeros(T, dtype=bool)
+    t = np.zeros(T)
+    active: list[list[list[str]]] = []
+    edges: list[list[list[int]]] = []
+    nan = math.nan
+
+    def num(v: Any) -> float:
+        return nan if v is None else float(v)
+
+    for k, tick in enumerate(ticks):
+        pz, op = per_tick[TOPIC_POSES][tick], per_tick[TOPIC_OPINIONS][tick]
+        hm, cm = per_tick[TOPIC_HELM][tick], per_tick[TOPIC_COMMS][tick]
+        t[k] = pz["t"]
+        poses[k] = [[num(v["x"]), num(v["y"]), num(v["heading"]), num(v["speed"]),
+                     num(v["battery"])] for v in pz["vehicles"]]
+        z[k] = [v["z"] for v in op["vehicles"]]
+        b[k] = [v["b"] for v in op["vehicles"]]
+        u[k] = [v["u"] for v in op["vehicles"]]
+        option[k] = [v["option_index"] for v in op["vehicles"]]
+        hv = hm["vehicles"]
+        flags[k] = [[o["undecided"], h["held"], h["link_up"], h["radio_cut"]]
+                    for o, h in zip(op["vehicles"], hv, strict=True)]
+        helm[k] = [[num(h["desired_heading"]), num(h["desired_speed"])] for h in hv]
+        active.append([h["active_behaviors"] for h in hv])
+        degree[k] = cm["degree"]
+        connected[k] = cm["connected"]
+        edges.append(cm["edges"])
+    world.sort(key=lambda w: w[0])
+    metrics.sort(key=lambda m: m.get("t", 0.0))
+    return RunLog(
+        path=p, meta=meta, complete=complete, ticks=np.asarray(ticks, dtype=np.int64), t=t,
+        x=poses[:, :, 0], y=poses[:, :, 1], heading=poses[:, :, 2], speed=poses[:, :, 3],
+        battery=poses[:, :, 4], z=z, u=u, b=b, option=option, undecided=flags[:, :, 0],
+        desired_heading=helm[:, :, 0], desired_speed=helm[:, :, 1], held=flags[:, :, 1],
+        link_up=flags[:, :, 2], radio_cut=flags[:, :, 3], degree=degree,
+        connected=connected, active=active, edges=edges, world=world, metrics=metrics,
+        commands=commands,
+    )
+
+
+# -- deterministic re-run --------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class VerifyResult:
+    """The outcome of re-running a log.
+
+    Attributes:
+        ok: True when every compared tick matches within ``tolerance``.
+        ticks_compared: recorded ticks compared.
+        max_dz: largest |Δz| over all ticks, agents and options.
+        max_du: largest |Δu|.
+        max_dpos: largest |Δx|, |Δy| (m), informative.
+        option_mismatches: (tick, agent) pairs whose option differed.
+        first_bad_tick: the first tick beyond tolerance, or None.
+        commands_applied: operator commands re-applied.
+        tolerance: the tolerance used.
+        reason: why verification could not run or failed, in words.
+    """
+
+    ok: bool
+    ticks_compared: int
+    max_dz: float
+    max_du: float
+    max_dpos: float
+    option_mismatches: int
+    first_bad_tick: int | None
+    commands_applied: int
+    tolerance: float
+    reason: str = ""
+
+
+def rebuild_simulation(meta: dict[str, Any]) -> Any:
+    """A fresh simulation of the recorded scenario, config, seed, dt and substeps."""
+    from console.runtime import Simulation
+    from console.scenarios import scenario_class
+    from console.scenarios.config import build
+
+    cls = scenario_class(meta["scenario"])
+    scenario = cls(build(cls.Config, meta["config"]))
+    return Simulation(scenario, seed=int(meta["seed"]), dt=float(meta["dt"]),
+                      nod_substeps=int(meta.get("nod_substeps", 1)))
+
+
+def verify_log(log: RunLog, *, tolerance: float = 1e-9,
+               progress: Callable[[float], None] | None = None) -> VerifyResult:
+    """Re-run ``log`` from its seed, config and commands; compare opinions per tick.
+
+    Accepted non-clock commands are applied, in recorded order, just before the tick
+    that followed them (``sim.tick_count`` equal to the recorded ``tick``).
+    """
+    if not (math.isfinite(tolerance) and tolerance >= 0):
+        raise ValueError(f"tolerance must be a non-negative number, got {tolerance}")
+    meta = log.meta
+
+    def fail(reason: str, **kw: Any) -> VerifyResult:
+        base = dict(ok=False, ticks_compared=0, max_dz=math.nan, max_du=math.nan,
+                    max_dpos=math.nan, option_mismatches=0, first_bad_tick=None,
+                    commands_applied=0, tolerance=tolerance, reason=reason)
+        base.update(kw)
+        return VerifyResult(**base)
+
+    if meta.get("backend", "SimulatedBackend") != "SimulatedBackend":
+        return fail(f"the run used the {meta['backend']} backend; only simulated "
+                    "fleets re-run deterministically")
+    if int(meta.get("start_tick", 0)) != 0:
+        return fail(f"recording started at tick {meta['start_tick']}, not at the start")
+    if not len(log):
+        return fail("the log holds no complete tick")
+    sim = rebuild_simulation(meta)
+    if sim.names != log.names:
+        return fail(f"the rebuilt fleet {sim.names} differs from the log's {log.names}")
+    pending: dict[int, list[Command]] = {}
+    for c in log.commands:
+        if c.get("error") or c.get("clock"):
+            continue
+        pending.setdefault(int(c["tick"]), []).append(command_from_dict(c["command"]))
+    index = {int(tk): k for k, tk in enumerate(log.ticks)}
+    end = int(log.ticks[-1])
+    max_dz = max_du = max_dpos = 0.0
+    mism, compared, applied = 0, 0, 0
+    first_bad: int | None = None
+
+    def compare() -> None:
+        nonlocal max_dz, max_du, max_dpos, mism, compared, first_bad
+        k = index.get(sim.tick_count)
+        if k is None:
+            return
+        dz = float(np.max(np.abs(sim.Z - log.z[k]))) if sim.Z.size else 0.0
+        du = float(np.max(np.abs(sim.u - log.u[k])))
+        dp = float(max(np.max(np.abs(sim.state.x - log.x[k])),
+                       np.max(np.abs(sim.state.y - log.y[k]))))
+        bad_opt = int(np.sum(sim.option != log.option[k]))
+        if not (dz <= tolerance and du <= tolerance and bad_opt == 0) and first_bad is None:
+            first_bad = sim.tick_count
+        max_dz, max_du, max_dpos = max(max_dz, dz), max(max_du, du), max(max_dpos, dp)
+        mism += bad_opt
+        compared += 1
+
+    compare()
+    while sim.tick_count < end:
+        for cmd in pending.pop(sim.tick_count, []):
+            try:
+                sim.apply(cmd)
+                applied += 1
+            except CommandError as exc:
+                return fail(f"recorded command {cmd.kind} at tick {sim.tick_count} was "
+                            f"refused on re-run: {exc}", commands_applied=applied)
+        sim.tick()
+        compare()
+        if progress is not None and sim.tick_count % 100 == 0:
+            progress(sim.t)
+    ok = first_bad is None and compared == len(log)
+    reason = "" if ok else (
+        f"tick {first_bad}: opinions differ beyond {tolerance:g}" if first_bad is not None
+        else f"compared {compared} of {len(log)} recorded ticks")
+    return VerifyResult(ok=ok, ticks_compared=compared, max_dz=max_dz, max_du=max_du,
+                        max_dpos=max_dpos, option_mismatches=mism, first_bad_tick=first_bad,
+                        commands_applied=applied, tolerance=tolerance, reason=reason)
+
+
+# -- the viewer's data source ----------------------------------------------------------------
+
+class ReplaySource:
+    """A ``SnapshotSource`` that plays a :class:`RunLog` on a timeline.
+
+    The console UI asks for :meth:`latest_snapshot` as it would of a live run; the
+    timeline position advances with wall time × :attr:`speed` while playing. Operator
+    commands are refused except the clock ones, which drive the timeline (Pause, Resume,
+    Step, Warp → speed, Reset → back to the start).
+
+    Args:
+        log: the run to play.
+        speed: initial playback speed (× real time), 0.25 to 20.
+        playing: start playing at once.
+        clock: the wall clock (s), injectable for tests.
+    """
+
+    def __init__(self, log: RunLog, *, speed: float = 1.0, playing: bool = False,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        if not len(log):
+            raise LogError(f"{log.path} holds no complete tick to replay")
+        self.log = log
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._pos = log.start
+        self._anchor = clock()
+        self._playing = bool(playing)
+        self._speed = 1.0
+        self.set_speed(speed)
+
+    # -- timeline ------------------------------------------------------------------------------
+
+    @property
+    def start(self) -> float:
+        """First sim time of the log (s)."""
+        return self.log.start
+
+    @property
+    def end(self) -> float:
+        """Last sim time of the log (s)."""
+        return self.log.duration
+
+    @property
+    def speed(self) -> float:
+        """Playback speed (× real time)."""
+        return self._speed
+
+    @property
+    def playing(self) -> bool:
+        """True while the timeline advances (it stops by itself at the end)."""
+        with self._lock:
+            self._advance()
+            return self._playing
+
+    def position(self) -> float:
+        """The timeline position, sim time (s)."""
+        with self._lock:
+            self._advance()
+            return self._pos
+
+    def _advance(self) -> None:
+        now = self._clock()
+        if self._playing:
+            self._pos = min(self.end, self._pos + (now - self._anchor) * self._speed)
+            if self._pos >= self.end:
+                self._playing = False
+        self._anchor = now
+
+    def play(self) -> None:
+        """Start (or continue) playing; from the start if at the end."""
+        with self._lock:
+            self._advance()
+            if self._pos >= self.end:
+                self._pos = self.start
+            self._playing = True
+
+    def pause(self) -> None:
+        """Stop the timeline where it is."""
+        with self._lock:
+            self._advance()
+            self._playing = False
+
+    def set_speed(self, speed: float) -> None:
+        """Playback speed, 0.25 to 20 × real time."""
+        if isinstance(speed, bool) or not isinstance(speed, int | float) or not (
+                math.isfinite(speed) and SPEED_MIN <= speed <= SPEED_MAX):
+            raise ValueError(f"speed must be within {SPEED_MIN}..{SPEED_MAX}, got {speed!r}")
+        with self._lock:
+            self._advance()
+            self._speed = float(speed)
+
+    def seek(self, t: float) -> None:
+        """Jump to sim time t (s), clamped to the log."""
+        if isinstance(t, bool) or not isinstance(t, int | float) or not math.isfinite(t):
+            raise ValueError(f"t must be a finite number of seconds, got {t!r}")
+        with self._lock:
+            self._advance()
+            self._pos = min(max(float(t), self.start), self.end)
+
+    def step(self, ticks: int = 1) -> None:
+        """Pause and move by ``ticks`` recorded ticks (negative goes back)."""
+        with self._lock:
+            self._advance()
+            self._playing = False
+            k = min(max(self.log.index_at(self._pos) + int(ticks), 0), len(self.log) - 1)
+            self._pos = float(self.log.t[k])
+
+    # -- SnapshotSource ------------------------------------------------------------------------
+
+    def latest_snapshot(self) -> dict[str, Any]:
+        """The snapshot at the timeline position, with a ``replay`` block for the UI."""
+        with self._lock:
+            self._advance()
+            pos, playing, speed = self._pos, self._playing, self._speed
+        snap = self.log.snapshot_at(pos)
+        snap["replay"] = {"position": pos, "start": self.start, "end": self.end,
+                          "playing": playing, "speed": speed,
+                          "file": str(self.log.path), "complete": self.log.complete}
+        return snap
+
+    def submit(self, cmd: Command) -> None:
+        """Clock commands drive the timeline; anything else is refused (read-only)."""
+        if isinstance(cmd, Pause):
+            self.pause()
+        elif isinstance(cmd, Resume):
+            self.play()
+        elif isinstance(cmd, Step):
+            self.step(cmd.ticks)
+        elif isinstance(cmd, Warp):
+            self.set_speed(min(SPEED_MAX, cmd.factor))
+        elif isinstance(cmd, Reset):
+            self.seek(self.start)
+        else:
+            raise CommandError(f"{cmd.kind}: a replay is read-only")
+
+    def scenario_info(self) -> dict[str, Any]:
+        """What the UI needs to lay out its panels, from the log's header."""
+        m = self.log.meta
+        return {
+            "name": m["scenario"], "title": m.get("title", ""),
+            "options": list(m["options"]), "option_colors": list(m.get("option_colors", [])),
+            "actions": [], "signals": [], "vehicles": self.log.names,
+            "config": dict(m.get("config", {})), "seed": m["seed"], "dt": m["dt"],
+            "replay": True, "start": self.start, "end": self.end,
+        }
+
+
+__all__ = [
+    "SPEED_MAX",
+    "SPEED_MIN",
+    "LogError",
+    "LogMessage",
+    "ReplaySource",
+    "RunLog",
+    "VerifyResult",
+    "iter_messages",
+    "open_log",
+    "rebuild_simulation",
+    "verify_log",
+]
