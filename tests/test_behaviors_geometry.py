@@ -129,6 +129,9 @@ def test_cpa_grid_equals_pointwise_form() -> None:
         ov = heading_unit(DOMAIN.courses)[:, None, :] * speeds[e][None, :, None]
         np.testing.assert_allclose(grid[e], cpa_distance(own[e], ov, other[e], cv[e], 60.0),
                                    atol=1e-6)
+    fast = cpa_distance_grid(own - other, cv, DOMAIN.courses, speeds, 60.0, dtype=np.float32)
+    assert fast.dtype == np.float32
+    np.testing.assert_allclose(fast, grid, atol=0.2)
 
 
 def test_cpa_opening_range_is_range_now() -> None:

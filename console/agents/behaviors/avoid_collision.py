@@ -32,8 +32,8 @@ from console.agents.ivp import Behavior, HelmContext, Objective
 ContactFilter = Callable[[Contacts], np.ndarray]
 """filter(contacts) -> (E,) bool: which report rows to avoid (e.g. only teammates)."""
 
-_EDGE_CHUNK = 256
-"""Contacts evaluated per block, bounding the (E, C, S) work array to ~15 MB."""
+_EDGE_CHUNK = 32
+"""Contacts evaluated per block, bounding the (E, C, S) work array to ~2 MB."""
 
 FLAT = 100.0
 """The utility of every (course, speed) when nothing is near (MOOS maximum)."""
@@ -175,12 +175,21 @@ class AvoidCollision(Behavior):
                 courses,
                 ctx.domain.speed_grid(ctx.speed_max[owner]),
                 self.cpa_horizon_s,
+                dtype=np.float32,  # cm-level error, far below the 10 m utility floor
             )
-            ramp = self.range_ramp(rng[start:start + _EDGE_CHUNK])[:, None, None]
-            util = FLAT - ramp * (FLAT - self.cpa_utility(cpa))
+            ramp = self.range_ramp(rng[start:start + _EDGE_CHUNK])[:, None, None].astype(np.float32)
+            # In place: u = 100 · (1 − ramp · (1 − x)), x = clip((cpa − lo) / (hi − lo), 0, 1).
+            util = cpa
+            util -= self.min_util_cpa_dist
+            util *= 1.0 / (self.max_util_cpa_dist - self.min_util_cpa_dist)
+            np.clip(util, 0.0, 1.0, out=util)
+            util -= 1.0
+            util *= ramp
+            util += 1.0
+            util *= FLAT
             # Rows are sorted by owner, so each owner's contacts are one contiguous run.
             first = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
-            worst = np.minimum.reduceat(util, first, axis=0).astype(np.float32)
+            worst = np.minimum.reduceat(util, first, axis=0)
             dest = slot[owner[first]]
             grid[dest] = np.minimum(grid[dest], worst)
         return Objective.of_grid(grid)
