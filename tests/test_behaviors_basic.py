@@ -86,6 +86,18 @@ def test_waypoint_repeat_cycles():
     assert wp.index[0] == 0 and not wp.done[0]
 
 
+def test_waypoint_set_targets_keeps_standing_targets():
+    wp = Waypoint(speed=1.0)
+    wp.set_targets(np.array([[0.0, 10.0], [0.0, 50.0]]))
+    wp.objective(ctx_for([[0.0, 9.0], [0.0, 0.0]]), np.arange(2))
+    np.testing.assert_array_equal(wp.done, [True, False])
+    wp.set_targets(np.array([[0.0, 10.0], [0.0, 50.0]]))  # unchanged: still done
+    np.testing.assert_array_equal(wp.done, [True, False])
+    wp.set_targets(np.array([[5.0, 10.0], [0.0, 50.0]]))  # moved: go again
+    np.testing.assert_array_equal(wp.has_target, [True, True])
+    np.testing.assert_array_equal(wp.target, [[5.0, 10.0], [0.0, 50.0]])
+
+
 def test_waypoint_lead_point_pulls_onto_trackline():
     wp = Waypoint(speed=1.0, lead=20.0)
     wp.reset(1)

@@ -129,6 +129,7 @@ class Waypoint(Behavior):
         """Forget all points: every agent has none and is not done."""
         super().reset(n_agents)
         self._points: list[np.ndarray] = [np.zeros((0, 2)) for _ in range(n_agents)]
+        self._count = np.zeros(n_agents, dtype=np.int64)
         self.index = np.zeros(n_agents, dtype=np.int64)
         self.done = np.zeros(n_agents, dtype=bool)
         self._target = np.zeros((n_agents, 2))
@@ -147,6 +148,7 @@ class Waypoint(Behavior):
             raise ValueError(f"agent must be in [0, {self.n_agents}), call reset(n) first")
         p = check_points(points, "points")
         self._points[agent] = p
+        self._count[agent] = len(p)
         self.index[agent] = 0
         self.done[agent] = False
         self._has_start[agent] = False
@@ -158,17 +160,23 @@ class Waypoint(Behavior):
         """One target per agent (m), (N, 2); an agent whose target moves starts afresh."""
         p = check_points(points, "points")
         self._ensure(p.shape[0])
-        for i in range(self.n_agents):
-            same = len(self._points[i]) == 1 and np.array_equal(self._points[i][0], p[i])
-            if not same:  # a standing target keeps its progress (done stays done)
-                self.set_points(i, p[i : i + 1])
+        # A standing target keeps its progress (done stays done); a moved one starts over.
+        same = (self._count == 1) & np.all(self._target == p, axis=1)
+        changed = np.flatnonzero(~same)
+        for i in changed:
+            self._points[i] = p[i : i + 1]
+        self._count[changed] = 1
+        self.index[changed] = 0
+        self.done[changed] = False
+        self._has_start[changed] = False
+        self._closest[changed] = np.inf
+        self._target[changed] = p[changed]
 
     # -- what the console shows -------------------------------------------------------
     @property
     def has_target(self) -> np.ndarray:
         """Per agent: it has a point to go to, (N,) bool."""
-        counts = np.array([len(p) for p in self._points], dtype=np.int64)
-        return (counts > 0) & ~self.done
+        return (self._count > 0) & ~self.done
 
     @property
     def target(self) -> np.ndarray:
@@ -183,7 +191,7 @@ class Waypoint(Behavior):
 
     def _advance(self, ctx: HelmContext, agents: np.ndarray) -> None:
         """Move on past reached points (several in one tick if they are bunched)."""
-        for _ in range(max((len(self._points[i]) for i in agents), default=0) + 1):
+        for _ in range(int(self._count[agents].max(initial=0)) + 1):
             pos = ctx.position[agents]
             start_missing = ~self._has_start[agents]
             self._start[agents[start_missing]] = pos[start_missing]
