@@ -1,0 +1,112 @@
+"""The runtime's vehicle backend for a fleet of MAVLink boats, or of MAVLink and simulated.
+
+:class:`MavlinkBackend` is step 4 of the tick (``VehicleBackend.step``) when some or all
+rows of the fleet are real (or ``cbpa sim-vehicle``) boats:
+
+* MAVLink rows: push the helm's ``desired_heading`` / ``desired_speed`` to the boat (HOLD
+  instead while ``sim.held[i]``), copy its latest telemetry into ``sim.state`` (lat/lon →
+  x east, y north through the scenario's origin), and set ``sim.link_up[i] = not lost``.
+  The runtime passes ``link_up`` to the comms model, so a lost boat leaves the comm graph
+  and the rest of the fleet decides without it; it rejoins when heard again.
+* Simulated rows: integrate the project's USV dynamics for those rows only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from console.agents.dynamics import FleetDynamics, FleetState
+from console.agents.geodesy import GeoOrigin
+from console.server.mavlink.vehicle import MavlinkVehicle
+
+if TYPE_CHECKING:
+    from console.runtime import Simulation
+
+DEFAULT_ORIGIN = GeoOrigin(42.3580, -71.0870)
+"""Origin used when a scenario declares none: MIT Sailing Pavilion on the Charles River,
+where MOOS-IvP and Aquaticus boats are run (degrees)."""
+
+_STATE_FIELDS = ("x", "y", "heading", "speed", "thrust", "rudder", "battery", "energy_wh",
+                 "yaw_rate", "heading_integral", "speed_integral")
+
+
+def scenario_origin(scenario: Any) -> GeoOrigin:
+    """The scenario's ``origin`` (a :class:`GeoOrigin` or (lat, lon) degrees) or the default."""
+    o = getattr(scenario, "origin", None)
+    if o is None:
+        cfg = getattr(scenario, "config", None)
+        o = getattr(cfg, "origin", None)
+    if o is None:
+        return DEFAULT_ORIGIN
+    if isinstance(o, GeoOrigin):
+        return o
+    lat, lon = o
+    return GeoOrigin(float(lat), float(lon))
+
+
+class MavlinkBackend:
+    """Drives the MAVLink rows of a fleet and simulates the others.
+
+    Args:
+        sim: the simulation whose rows this backend serves.
+        vehicles: one entry per fleet row: a :class:`MavlinkVehicle`, or None for a
+            simulated boat. Shorter than the fleet: the remaining rows are simulated.
+        origin: geodetic origin of the local frame; default: the scenario's.
+
+    Raises:
+        ValueError: more vehicles than fleet rows.
+    """
+
+    def __init__(self, sim: Simulation, vehicles: Sequence[MavlinkVehicle | None], *,
+                 origin: GeoOrigin | None = None) -> None:
+        n = sim.n_agents
+        if len(vehicles) > n:
+            raise ValueError(
+                f"the fleet file lists {len(vehicles)} vehicles but scenario "
+                f"{sim.scenario.name} has {n} boats; set the scenario's boat count")
+        self.vehicles: list[MavlinkVehicle | None] = [*vehicles, *([None] * (n - len(vehicles)))]
+        self.origin = origin if origin is not None else scenario_origin(sim.scenario)
+        self.real = np.array([v is not None for v in self.vehicles], dtype=bool)
+        self.sim_rows = np.flatnonzero(~self.real)
+        self.dynamics = (FleetDynamics([sim.models[i] for i in self.sim_rows])
+                         if len(self.sim_rows) else None)
+        # Until a boat is heard it is not in the comm graph.
+        sim.link_up[self.real] = False
+
+    def step(self, sim: Simulation, dt: float) -> None:
+        """Command the MAVLink boats, read their telemetry, integrate the simulated ones."""
+        st = sim.state
+        for i, v in enumerate(self.vehicles):
+            if v is None:
+                continue
+            if sim.held[i]:
+                v.hold()
+            else:
+                v.release()
+                v.command(float(sim.desired_heading[i]),
+                          float(max(0.0, min(sim.desired_speed[i], sim.speed_max[i]))))
+            tel = v.telemetry
+            if tel.lat is not None and tel.lon is not None:
+                x, y = self.origin.to_local(tel.lat, tel.lon)
+                st.x[i], st.y[i] = float(x), float(y)
+            if tel.heading is not None:
+                st.heading[i] = tel.heading % 360.0
+            if tel.speed is not None:
+                st.speed[i] = tel.speed
+            if tel.battery is not None:
+                st.battery[i] = min(1.0, max(0.0, tel.battery))
+            sim.link_up[i] = not v.lost
+        if self.dynamics is not None:
+            rows = self.sim_rows
+            sub = FleetState(**{f: getattr(st, f)[rows] for f in _STATE_FIELDS})
+            self.dynamics.step(sub, sim.desired_heading[rows], sim.desired_speed[rows], dt,
+                               enabled=sim.enabled[rows])
+            for f in _STATE_FIELDS:
+                getattr(st, f)[rows] = getattr(sub, f)
+
+    def status(self) -> list[dict[str, Any] | None]:
+        """Per row: the MAVLink vehicle's status, or None for a simulated boat."""
+        return [v.status() if v is not None else None for v in self.vehicles]

@@ -1,0 +1,572 @@
+"""One MAVLink link: a transport (UDP or TCP), a reader thread and counted, checked parsing.
+
+URLs follow pymavlink/MAVProxy:
+
+* ``udpin:HOST:PORT`` — bind and listen; replies go to whoever sent from which system id.
+* ``udpout:HOST:PORT`` — send to HOST:PORT; read the replies on the same socket.
+* ``tcp:HOST:PORT`` — connect as a client (reconnects when the peer goes away).
+* ``tcpin:HOST:PORT`` — listen for TCP clients (any number).
+
+Everything read is parsed by pymavlink's MAVLink 2 parser (one parser per peer so that
+interleaved byte streams cannot corrupt each other) with robust parsing on, and then
+checked: garbage bytes, bad CRCs, bad signatures, unknown message ids, unknown system ids
+and out-of-range values are dropped and counted in :class:`LinkStats`; nothing a peer
+sends can stop the reader thread.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MAVLINK20", "1")  # signing and DEBUG_FLOAT_ARRAY need MAVLink 2
+
+import hashlib
+import math
+import select
+import socket
+import threading
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+GCS_SYSID = 255
+"""System id of the console's own heartbeat (a ground station)."""
+GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER
+"""Component id of the console (190, as ground stations use)."""
+SIGNING_EPOCH = 1_420_070_400
+"""MAVLink 2 signing timestamps count 10 µs units from 2015-01-01 (Unix s)."""
+
+MAX_SPEED_M_S = 50.0
+"""Any speed above this (m/s) on the link is treated as corrupt."""
+
+Peer = Any
+"""Opaque peer key of a transport (a UDP address, a TCP socket, or None)."""
+
+
+def signing_key(passphrase: str) -> bytes:
+    """The 32-byte MAVLink 2 secret key of a passphrase: sha256, as MAVProxy derives it."""
+    if not isinstance(passphrase, str) or not passphrase:
+        raise ValueError("signing passphrase must be a non-empty string")
+    return hashlib.sha256(passphrase.encode("utf-8")).digest()
+
+
+@dataclass
+class LinkStats:
+    """Counters of one link (all counts since the link opened).
+
+    Attributes:
+        bytes_in: bytes read from the transport.
+        accepted: messages parsed, checked and delivered.
+        garbage: runs of bytes that were not MAVLink (bad prefix, bad length).
+        bad_crc: frames whose checksum did not match.
+        bad_signature: frames refused by signing.
+        unknown_msgid: frames of a message id outside the dialect.
+        unknown_sysid: good messages from a system id nobody listens for.
+        out_of_range: good messages with values outside their range (NaN, lat/lon, speed).
+        sent: messages written.
+        send_errors: writes that failed (peer gone, buffer full).
+    """
+
+    bytes_in: int = 0
+    accepted: int = 0
+    garbage: int = 0
+    bad_crc: int = 0
+    bad_signature: int = 0
+    unknown_msgid: int = 0
+    unknown_sysid: int = 0
+    out_of_range: int = 0
+    sent: int = 0
+    send_errors: int = 0
+    last_error: str = field(default="", compare=False)
+
+    @property
+    def dropped(self) -> int:
+        """Everything read and not delivered."""
+        return (self.garbage + self.bad_crc + self.bad_signature + self.unknown_msgid
+                + self.unknown_sysid + self.out_of_range)
+
+    def as_dict(self) -> dict[str, int | str]:
+        """Plain counters for the API and logs."""
+        d: dict[str, int | str] = {k: getattr(self, k) for k in (
+            "bytes_in", "accepted", "garbage", "bad_crc", "bad_signature", "unknown_msgid",
+            "unknown_sysid", "out_of_range", "sent", "send_errors")}
+        d["dropped"] = self.dropped
+        d["last_error"] = self.last_error
+        return d
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """A parsed link URL.
+
+    Attributes:
+        kind: ``udpin``, ``udpout``, ``tcp`` or ``tcpin``.
+        host: address to bind (``*in``) or to reach.
+        port: UDP/TCP port (1..65535).
+    """
+
+    kind: str
+    host: str
+    port: int
+
+    def __str__(self) -> str:
+        return f"{self.kind}:{self.host}:{self.port}"
+
+
+KINDS = ("udpin", "udpout", "tcp", "tcpin")
+
+
+def parse_url(url: str) -> Endpoint:
+    """Parse ``kind:host:port``; a ``ValueError`` names the bad part.
+
+    ``udp:`` is read as ``udpin:`` (pymavlink's meaning) and a missing host as 127.0.0.1.
+    """
+    if not isinstance(url, str) or ":" not in url:
+        raise ValueError(f"MAVLink URL must look like udpin:HOST:PORT, got {url!r}")
+    kind, _, rest = url.strip().partition(":")
+    kind = {"udp": "udpin"}.get(kind.lower(), kind.lower())
+    if kind not in KINDS:
+        raise ValueError(f"MAVLink URL {url!r}: kind must be one of {', '.join(KINDS)}")
+    host, sep, port_s = rest.rpartition(":")
+    if not sep:
+        host, port_s = "", rest
+    host = host or "127.0.0.1"
+    try:
+        port = int(port_s)
+    except ValueError:
+        raise ValueError(f"MAVLink URL {url!r}: port must be an integer") from None
+    if not 1 <= port <= 65535:
+        raise ValueError(f"MAVLink URL {url!r}: port must be within 1..65535")
+    return Endpoint(kind, host, port)
+
+
+# -- transports --------------------------------------------------------------------------
+
+
+class _Transport:
+    """Bytes in and out, keyed by peer. ``recv`` waits at most ``timeout`` seconds."""
+
+    def recv(self, timeout: float) -> list[tuple[bytes, Peer]]:
+        raise NotImplementedError
+
+    def send(self, data: bytes, peer: Peer | None) -> None:
+        raise NotImplementedError
+
+    def peers(self) -> list[Peer]:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+
+class _Udp(_Transport):
+    def __init__(self, ep: Endpoint) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.listen = ep.kind == "udpin"
+        self.target = (ep.host, ep.port)
+        if self.listen:
+            self.sock.bind(self.target)
+        self._peers: dict[Peer, float] = {}
+
+    def recv(self, timeout: float) -> list[tuple[bytes, Peer]]:
+        r, _, _ = select.select([self.sock], [], [], timeout)
+        if not r:
+            return []
+        out = []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except BlockingIOError:
+                break
+            except OSError:  # ICMP port unreachable surfaces here on Linux: peer not up yet
+                break
+            if self.listen:
+                self._peers[addr] = time.monotonic()
+            out.append((data, addr))
+            self.sock.setblocking(False)
+        self.sock.setblocking(True)
+        return out
+
+    def send(self, data: bytes, peer: Peer | None) -> None:
+        if not self.listen:
+            self.sock.sendto(data, self.target)
+            return
+        targets = [peer] if peer is not None else list(self._peers)
+        for addr in targets:
+            self.sock.sendto(data, addr)
+
+    def peers(self) -> list[Peer]:
+        return list(self._peers) if self.listen else [self.target]
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class _TcpClient(_Transport):
+    def __init__(self, ep: Endpoint) -> None:
+        self.target = (ep.host, ep.port)
+        self.sock: socket.socket | None = None
+        self._next_try = 0.0
+
+    def _connect(self) -> socket.socket | None:
+        if self.sock is None and time.monotonic() >= self._next_try:
+            self._next_try = time.monotonic() + 1.0
+            try:
+                self.sock = socket.create_connection(self.target, timeout=1.0)
+                self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            except OSError:
+                self.sock = None
+        return self.sock
+
+    def recv(self, timeout: float) -> list[tuple[bytes, Peer]]:
+        sock = self._connect()
+        if sock is None:
+            time.sleep(timeout)
+            return []
+        r, _, _ = select.select([sock], [], [], timeout)
+        if not r:
+            return []
+        try:
+            data = sock.recv(65536)
+        except OSError:
+            data = b""
+        if not data:
+            self._drop()
+            return []
+        return [(data, None)]
+
+    def _drop(self) -> None:
+        if self.sock is not None:
+            self.sock.close()
+        self.sock = None
+
+    def send(self, data: bytes, peer: Peer | None) -> None:
+        sock = self._connect()
+        if sock is None:
+            raise OSError(f"not connected to {self.target}")
+        try:
+            sock.sendall(data)
+        except OSError:
+            self._drop()
+            raise
+
+    def peers(self) -> list[Peer]:
+        return [None] if self.sock is not None else []
+
+    def close(self) -> None:
+        self._drop()
+
+
+class _TcpServer(_Transport):
+    def __init__(self, ep: Endpoint) -> None:
+        self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.server.bind((ep.host, ep.port))
+        self.server.listen(8)
+        self.clients: list[socket.socket] = []
+        self._lock = threading.Lock()
+
+    def recv(self, timeout: float) -> list[tuple[bytes, Peer]]:
+        with self._lock:
+            socks = [self.server, *self.clients]
+        r, _, _ = select.select(socks, [], [], timeout)
+        out = []
+        for s in r:
+            if s is self.server:
+                conn, _ = self.server.accept()
+                conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                with self._lock:
+                    self.clients.append(conn)
+                continue
+            try:
+                data = s.recv(65536)
+            except OSError:
+                data = b""
+            if data:
+                out.append((data, s))
+            else:
+                self._drop(s)
+        return out
+
+    def _drop(self, s: socket.socket) -> None:
+        with self._lock:
+            if s in self.clients:
+                self.clients.remove(s)
+        s.close()
+
+    def send(self, data: bytes, peer: Peer | None) -> None:
+        with self._lock:
+            targets = [peer] if peer is not None else list(self.clients)
+        for s in targets:
+            try:
+                s.sendall(data)
+            except OSError:
+                self._drop(s)
+
+    def peers(self) -> list[Peer]:
+        with self._lock:
+            return list(self.clients)
+
+    def close(self) -> None:
+        for s in self.peers():
+            self._drop(s)
+        self.server.close()
+
+
+def _open(ep: Endpoint) -> _Transport:
+    if ep.kind in ("udpin", "udpout"):
+        return _Udp(ep)
+    if ep.kind == "tcp":
+        return _TcpClient(ep)
+    return _TcpServer(ep)
+
+
+# -- value checks ------------------------------------------------------------------------
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def check_values(msg: Any) -> str | None:
+    """Why a decoded message's values are out of range, or None when they are fine.
+
+    Checks what the console and the simulated boat consume: positions (lat/lon within
+    ±90/±180°, not exactly 0/0 which is "no fix"), speeds (≤ 50 m/s), angles and floats
+    (finite), battery percentages (−1..100), the opinion array (finite, |v| ≤ 1e6).
+    """
+    t = msg.get_type()
+    if t == "GLOBAL_POSITION_INT":
+        if not (-900_000_000 <= msg.lat <= 900_000_000 and -1_800_000_000 <= msg.lon
+                <= 1_800_000_000):
+            return "lat/lon out of range"
+        if msg.lat == 0 and msg.lon == 0:
+            return "no position fix (0, 0)"
+        if math.hypot(msg.vx, msg.vy) > MAX_SPEED_M_S * 100:
+            return "absurd ground speed"
+        if msg.hdg != 65535 and msg.hdg > 35999:
+            return "heading out of range"
+    elif t == "ATTITUDE":
+        if not _finite(msg.roll, msg.pitch, msg.yaw, msg.yawspeed) or abs(msg.yaw) > 7.0:
+            return "non-finite or out-of-range attitude"
+    elif t in ("SYS_STATUS", "BATTERY_STATUS"):
+        if not -1 <= msg.battery_remaining <= 100:
+            return "battery_remaining out of range"
+    elif t == "SET_POSITION_TARGET_GLOBAL_INT":
+        if not _finite(msg.vx, msg.vy, msg.vz, msg.yaw, msg.yaw_rate):
+            return "non-finite target"
+        if math.hypot(msg.vx, msg.vy) > MAX_SPEED_M_S:
+            return "absurd target speed"
+    elif t == "COMMAND_LONG":
+        if not _finite(msg.param1, msg.param2, msg.param3, msg.param4):
+            return "non-finite command parameter"
+    elif t == "DEBUG_FLOAT_ARRAY" and not all(math.isfinite(v) and abs(v) <= 1e6
+                                              for v in msg.data):
+        return "non-finite or huge array value"
+    return None
+
+
+# -- the link ------------------------------------------------------------------------------
+
+Handler = Callable[[Any], None]
+
+
+class MavlinkLink:
+    """A MAVLink 2 connection with a reader thread, per-sysid dispatch and counters.
+
+    Args:
+        url: ``udpin:``, ``udpout:``, ``tcp:`` or ``tcpin:`` HOST:PORT.
+        source_system: our own system id (255 for the console, the boat's sysid for a
+            simulated boat).
+        source_component: our component id.
+        accept_sysids: system ids whose messages are delivered; None accepts every id
+            (a vehicle or an agent listening to a ground station and peers). Others are
+            dropped and counted as ``unknown_sysid``.
+        passphrase: MAVLink 2 signing passphrase; when set, outgoing messages are signed
+            and unsigned or badly signed incoming ones are refused.
+        heartbeat: send our own HEARTBEAT (a ground station's) at 1 Hz.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        source_system: int = GCS_SYSID,
+        source_component: int = GCS_COMPID,
+        accept_sysids: Iterable[int] | None = None,
+        passphrase: str | None = None,
+        heartbeat: bool = False,
+    ) -> None:
+        self.endpoint = parse_url(url)
+        if not 1 <= int(source_system) <= 255:
+            raise ValueError(f"source_system must be within 1..255, got {source_system}")
+        self.url = str(self.endpoint)
+        self.stats = LinkStats()
+        self.accept_sysids: set[int] | None = (
+            None if accept_sysids is None else {int(s) for s in accept_sysids})
+        self._key = signing_key(passphrase) if passphrase else None
+        # The encoder: its own MAVLink object gives seq numbers and signing timestamps.
+        self.mav = mavlink.MAVLink(None, srcSystem=int(source_system),
+                                   srcComponent=int(source_component))
+        self._setup_signing(self.mav, sign_outgoing=True)
+        self._parsers: dict[Any, mavlink.MAVLink] = {}
+        self._sysid_peer: dict[int, Peer] = {}
+        self._handlers: dict[int | None, list[Handler]] = {}
+        self._send_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._transport = _open(self.endpoint)
+        self._heartbeat = heartbeat
+        self._threads = [threading.Thread(target=self._read_loop, daemon=True,
+                                          name=f"mavlink-read {self.url}")]
+        if heartbeat:
+            self._threads.append(threading.Thread(target=self._heartbeat_loop, daemon=True,
+                                                  name=f"mavlink-hb {self.url}"))
+        for th in self._threads:
+            th.start()
+
+    # -- setup ---------------------------------------------------------------------------
+
+    def _setup_signing(self, mav: mavlink.MAVLink, *, sign_outgoing: bool) -> None:
+        if self._key is None:
+            return
+        mav.signing.secret_key = self._key
+        mav.signing.sign_outgoing = sign_outgoing
+        mav.signing.link_id = 0
+        mav.signing.timestamp = int((max(time.time(), SIGNING_EPOCH) - SIGNING_EPOCH) * 1e5)
+        mav.signing.allow_unsigned_callback = None
+
+    def subscribe(self, handler: Handler, sysid: int | None = None) -> None:
+        """Call ``handler(msg)`` for every accepted message from ``sysid`` (None: all).
+
+        Handlers run on the reader thread and must be quick; an exception in one is
+        counted in ``stats.last_error`` and never stops the link.
+        """
+        self._handlers.setdefault(None if sysid is None else int(sysid), []).append(handler)
+        if sysid is not None and self.accept_sysids is not None:
+            self.accept_sysids.add(int(sysid))
+
+    # -- sending -------------------------------------------------------------------------
+
+    def send(self, msg: Any, *, sysid: int | None = None) -> bool:
+        """Pack and write one message; to the peer last heard as ``sysid`` when known.
+
+        Returns False (and counts a send error) when the transport could not write.
+        """
+        peer = self._sysid_peer.get(sysid) if sysid is not None else None
+        with self._send_lock:
+            buf = msg.pack(self.mav)
+            self.mav.seq = (self.mav.seq + 1) % 256
+            try:
+                self._transport.send(buf, peer)
+            except OSError as exc:
+                self.stats.send_errors += 1
+                self.stats.last_error = f"send: {exc}"
+                return False
+        self.stats.sent += 1
+        return True
+
+    def send_heartbeat(self) -> None:
+        """One ground-station HEARTBEAT (type GCS, autopilot INVALID)."""
+        self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
+                                            0, 0, mavlink.MAV_STATE_ACTIVE))
+
+    def _heartbeat_loop(self) -> None:
+        while not self._stop.is_set():
+            self.send_heartbeat()
+            self._stop.wait(1.0)
+
+    # -- reading -------------------------------------------------------------------------
+
+    def feed(self, data: bytes, peer: Peer = None) -> list[Any]:
+        """Parse raw bytes as if read from ``peer``; deliver and return the good messages.
+
+        The reader thread calls this; tests call it directly with crafted bytes.
+        """
+        self.stats.bytes_in += len(data)
+        parser = self._parsers.get(peer)
+        if parser is None:
+            parser = mavlink.MAVLink(None, srcSystem=self.mav.srcSystem)
+            parser.robust_parsing = True
+            if self._key is not None:
+                parser.signing = self.mav.signing  # one key and stream-timestamp table per link
+            self._parsers[peer] = parser
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception as exc:  # a parser bug must not stop the link
+            self.stats.garbage += 1
+            self.stats.last_error = f"parse: {exc}"
+            self._parsers.pop(peer, None)
+            return []
+        good = []
+        for m in msgs:
+            if self._accept(m, peer):
+                good.append(m)
+        return good
+
+    def _accept(self, m: Any, peer: Peer) -> bool:
+        t = m.get_type()
+        if t == "BAD_DATA":
+            reason = str(getattr(m, "reason", ""))
+            if "CRC" in reason:
+                self.stats.bad_crc += 1
+            elif "signature" in reason.lower():
+                self.stats.bad_signature += 1
+            else:
+                self.stats.garbage += 1
+            self.stats.last_error = reason[:120]
+            return False
+        if t.startswith("UNKNOWN"):
+            self.stats.unknown_msgid += 1
+            return False
+        src = m.get_srcSystem()
+        if self.accept_sysids is not None and src not in self.accept_sysids:
+            self.stats.unknown_sysid += 1
+            return False
+        why = check_values(m)
+        if why is not None:
+            self.stats.out_of_range += 1
+            self.stats.last_error = f"{t} from {src}: {why}"
+            return False
+        self._sysid_peer[src] = peer
+        self.stats.accepted += 1
+        for h in (*self._handlers.get(src, ()), *self._handlers.get(None, ())):
+            try:
+                h(m)
+            except Exception as exc:  # one bad handler must not stop the link
+                self.stats.last_error = f"handler: {type(exc).__name__}: {exc}"
+        return True
+
+    def _read_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                chunks = self._transport.recv(0.1)
+            except (OSError, ValueError) as exc:
+                if self._stop.is_set():
+                    return
+                self.stats.last_error = f"recv: {exc}"
+                time.sleep(0.1)
+                continue
+            for data, peer in chunks:
+                self.feed(data, peer)
+
+    # -- lifetime ------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Stop the threads and close the transport (idempotent)."""
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        for th in self._threads:
+            if th is not threading.current_thread():
+                th.join(timeout=1.0)
+        self._transport.close()
+
+    def __enter__(self) -> MavlinkLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

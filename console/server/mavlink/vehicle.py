@@ -1,0 +1,290 @@
+"""One MAVLink boat as the console sees it: telemetry, link watchdog, mode and targets.
+
+:class:`MavlinkVehicle` listens to one system id on a :class:`MavlinkLink`. It keeps the
+latest telemetry (HEARTBEAT, GLOBAL_POSITION_INT, ATTITUDE, SYS_STATUS, BATTERY_STATUS),
+marks the boat *lost* after ``timeout_s`` without a HEARTBEAT and *rejoined* when one
+arrives again, and drives it the way ArduRover wants to be driven in GUIDED: a sender
+thread resends the latest heading and speed target as SET_POSITION_TARGET_GLOBAL_INT
+(type_mask 2503: velocity + yaw) at ``rate_hz`` because the autopilot drops a target
+after 3 s, and keeps asking for the wanted mode (GUIDED, or HOLD while held) and arming
+until HEARTBEAT confirms them — a COMMAND_ACK alone is not proof (an early GUIDED
+request is ACKed and then fails before the EKF has a GPS fix).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
+
+from console.server.mavlink.link import MavlinkLink, mavlink
+
+# ArduRover custom_mode numbers (Rover/mode.h).
+MANUAL = 0
+HOLD = 4
+GUIDED = 15
+MODE_NAMES = {0: "MANUAL", 1: "ACRO", 3: "STEERING", 4: "HOLD", 5: "LOITER", 6: "FOLLOW",
+              7: "SIMPLE", 10: "AUTO", 11: "RTL", 12: "SMART_RTL", 15: "GUIDED",
+              16: "INITIALISING"}
+
+TYPE_MASK_VELOCITY_YAW = 2503
+"""SET_POSITION_TARGET type_mask: ignore position, acceleration and yaw rate; use vx, yaw."""
+
+
+def mode_name(custom_mode: int | None) -> str:
+    """ArduRover mode name of a custom_mode (``?`` when unknown)."""
+    if custom_mode is None:
+        return "?"
+    return MODE_NAMES.get(int(custom_mode), f"MODE{int(custom_mode)}")
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    """The latest telemetry of one boat (None where not yet received).
+
+    Attributes:
+        lat, lon: position (degrees).
+        heading: nautical degrees (from ATTITUDE yaw, else GLOBAL_POSITION_INT hdg).
+        speed: ground speed (m/s).
+        battery: fraction remaining (0..1), None when the autopilot does not know.
+        voltage: battery voltage (V).
+        custom_mode: ArduRover mode number from HEARTBEAT.
+        armed: from HEARTBEAT base_mode.
+        last_heartbeat: monotonic time of the last HEARTBEAT (s).
+        last_position: monotonic time of the last position (s).
+    """
+
+    lat: float | None = None
+    lon: float | None = None
+    heading: float | None = None
+    speed: float | None = None
+    battery: float | None = None
+    voltage: float | None = None
+    custom_mode: int | None = None
+    armed: bool = False
+    last_heartbeat: float | None = None
+    last_position: float | None = None
+
+
+class MavlinkVehicle:
+    """One autopilot (one system id) on a link.
+
+    Args:
+        link: the link that carries it (possibly shared with other system ids).
+        sysid: the boat's MAVLink system id (1..254).
+        name: display name.
+        timeout_s: no HEARTBEAT for this long (s) → lost.
+        rate_hz: resend rate of the heading/speed target (Hz, ≥ 4: ArduRover drops a
+            target after 3 s, and 4 Hz matches the MOOS helm).
+        engage: ask for GUIDED and arm the boat when heard; False only watches.
+        clock: monotonic time source (s), replaceable in tests.
+        start: start the sender thread now.
+    """
+
+    def __init__(
+        self,
+        link: MavlinkLink,
+        sysid: int,
+        *,
+        name: str | None = None,
+        timeout_s: float = 3.0,
+        rate_hz: float = 5.0,
+        engage: bool = True,
+        clock: Callable[[], float] = time.monotonic,
+        start: bool = True,
+    ) -> None:
+        if not 1 <= int(sysid) <= 254:
+            raise ValueError(f"sysid must be within 1..254, got {sysid}")
+        if not (math.isfinite(timeout_s) and timeout_s > 0):
+            raise ValueError(f"timeout_s must be a positive number of seconds, got {timeout_s}")
+        if not (math.isfinite(rate_hz) and 4.0 <= rate_hz <= 50.0):
+            raise ValueError(f"rate_hz must be within 4..50 Hz, got {rate_hz}")
+        self.link, self.sysid = link, int(sysid)
+        self.name = name or f"sysid{sysid}"
+        self.timeout_s, self.rate_hz, self.engage = float(timeout_s), float(rate_hz), engage
+        self.clock = clock
+        self._lock = threading.Lock()
+        self._tel = Telemetry()
+        self._target: tuple[float, float] | None = None
+        self._held = False
+        self._was_lost = True
+        self.lost_count = 0
+        self.rejoin_count = 0
+        self.acks: dict[int, int] = {}
+        self.opinion: list[float] | None = None  # DEBUG_FLOAT_ARRAY "cbpa_z", agent mode
+        self._last_mode_req = -math.inf
+        self._last_arm_req = -math.inf
+        self.targets_sent = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        link.subscribe(self._on_message, self.sysid)
+        if start:
+            self.start()
+
+    # -- telemetry ---------------------------------------------------------------------------
+
+    def _on_message(self, m: Any) -> None:
+        t = m.get_type()
+        now = self.clock()
+        with self._lock:
+            tel = self._tel
+            if t == "HEARTBEAT":
+                if m.type == mavlink.MAV_TYPE_GCS:
+                    return  # another ground station reusing the id: not the boat
+                tel = replace(tel, custom_mode=int(m.custom_mode),
+                              armed=bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
+                              last_heartbeat=now)
+            elif t == "GLOBAL_POSITION_INT":
+                hdg = tel.heading if m.hdg == 65535 or tel.heading is not None else m.hdg / 100
+                tel = replace(tel, lat=m.lat * 1e-7, lon=m.lon * 1e-7,
+                              speed=math.hypot(m.vx, m.vy) / 100.0, heading=hdg,
+                              last_position=now)
+            elif t == "ATTITUDE":
+                tel = replace(tel, heading=math.degrees(m.yaw) % 360.0)
+            elif t == "SYS_STATUS":
+                tel = replace(tel, voltage=m.voltage_battery / 1000.0 if m.voltage_battery
+                              != 65535 else tel.voltage,
+                              battery=(m.battery_remaining / 100.0 if m.battery_remaining >= 0
+                                       else tel.battery))
+            elif t == "BATTERY_STATUS":
+                if m.battery_remaining >= 0:
+                    tel = replace(tel, battery=m.battery_remaining / 100.0)
+            elif t == "COMMAND_ACK":
+                self.acks[int(m.command)] = int(m.result)
+            elif t == "DEBUG_FLOAT_ARRAY" and m.name == "cbpa_z":
+                self.opinion = [float(v) for v in m.data]
+            self._tel = tel
+
+    @property
+    def telemetry(self) -> Telemetry:
+        """The latest telemetry (an immutable snapshot)."""
+        return self._tel
+
+    @property
+    def lost(self) -> bool:
+        """True when never heard or no HEARTBEAT for ``timeout_s``; counts transitions."""
+        hb = self._tel.last_heartbeat
+        lost = hb is None or self.clock() - hb > self.timeout_s
+        if lost != self._was_lost:
+            if lost:
+                self.lost_count += 1
+            elif self.lost_count:
+                self.rejoin_count += 1
+            self._was_lost = lost
+        return lost
+
+    @property
+    def mode(self) -> int | None:
+        """ArduRover custom_mode as last confirmed by HEARTBEAT."""
+        return self._tel.custom_mode
+
+    @property
+    def armed(self) -> bool:
+        """Armed, as last confirmed by HEARTBEAT."""
+        return self._tel.armed
+
+    @property
+    def held(self) -> bool:
+        """True while the console holds this boat."""
+        return self._held
+
+    # -- commands ----------------------------------------------------------------------------
+
+    def command(self, heading_deg: float, speed: float) -> None:
+        """Set the heading (nautical degrees) and speed (m/s) target; the sender resends it.
+
+        Raises:
+            ValueError: a non-finite heading, or a speed outside 0..50 m/s.
+        """
+        if not math.isfinite(heading_deg):
+            raise ValueError(f"heading_deg must be finite, got {heading_deg}")
+        if not (math.isfinite(speed) and 0.0 <= speed <= 50.0):
+            raise ValueError(f"speed must be within 0..50 m/s, got {speed}")
+        self._target = (float(heading_deg) % 360.0, float(speed))
+
+    def hold(self) -> None:
+        """Stop in place: switch to HOLD and stop sending targets until released."""
+        if not self._held:
+            self._held = True
+            self._last_mode_req = -math.inf  # ask now, not at the next retry
+            self.set_mode(HOLD)
+
+    def release(self) -> None:
+        """Leave HOLD: back to GUIDED (when engaged) and resume the targets."""
+        if self._held:
+            self._held = False
+            self._last_mode_req = -math.inf
+
+    def set_mode(self, custom_mode: int) -> None:
+        """Ask for an ArduRover mode (MAV_CMD_DO_SET_MODE); HEARTBEAT confirms it."""
+        self._last_mode_req = self.clock()
+        self.link.send(self.link.mav.command_long_encode(
+            self.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1, mavlink.MAV_CMD_DO_SET_MODE, 0,
+            mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(custom_mode), 0, 0, 0, 0, 0),
+            sysid=self.sysid)
+
+    def arm(self, on: bool = True) -> None:
+        """Arm (or disarm) with MAV_CMD_COMPONENT_ARM_DISARM; HEARTBEAT confirms it."""
+        self._last_arm_req = self.clock()
+        self.link.send(self.link.mav.command_long_encode(
+            self.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+            0, 1.0 if on else 0.0, 0, 0, 0, 0, 0, 0), sysid=self.sysid)
+
+    def send_target(self) -> None:
+        """Send the current heading/speed target once (velocity + yaw, frame GLOBAL_INT)."""
+        target = self._target
+        if target is None:
+            return
+        heading, speed = target
+        self.link.send(self.link.mav.set_position_target_global_int_encode(
+            int(self.clock() * 1000) & 0xFFFFFFFF, self.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1,
+            mavlink.MAV_FRAME_GLOBAL_INT, TYPE_MASK_VELOCITY_YAW, 0, 0, 0.0,
+            speed, 0.0, 0.0, 0.0, 0.0, 0.0, math.radians(heading), 0.0), sysid=self.sysid)
+        self.targets_sent += 1
+
+    def service(self) -> None:
+        """One round of the sender: mode and arming requests (1 Hz retry) and the target."""
+        if self.lost:
+            return
+        now = self.clock()
+        want = HOLD if self._held else (GUIDED if self.engage else None)
+        if want is not None and self.mode != want and now - self._last_mode_req >= 1.0:
+            self.set_mode(want)
+        if (self.engage and not self._held and not self.armed
+                and now - self._last_arm_req >= 1.0):
+            self.arm(True)
+        if not self._held and self.mode == GUIDED:
+            self.send_target()
+
+    def _run(self) -> None:
+        period = 1.0 / self.rate_hz
+        while not self._stop.wait(period):
+            try:
+                self.service()
+            except Exception as exc:  # keep commanding whatever one round did
+                self.link.stats.last_error = f"{self.name} sender: {exc}"
+
+    def start(self) -> None:
+        """Start the sender thread (idempotent)."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, daemon=True,
+                                            name=f"mavlink-vehicle {self.name}")
+            self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the sender thread."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+
+    def status(self) -> dict[str, Any]:
+        """A JSON-able summary for the API and logs."""
+        tel = self._tel
+        return {"name": self.name, "sysid": self.sysid, "url": self.link.url,
+                "lost": self.lost, "mode": mode_name(tel.custom_mode), "armed": tel.armed,
+                "held": self._held, "lat": tel.lat, "lon": tel.lon, "heading": tel.heading,
+                "speed": tel.speed, "battery": tel.battery, "lost_count": self.lost_count,
+                "rejoin_count": self.rejoin_count, "targets_sent": self.targets_sent}
