@@ -104,13 +104,20 @@ class CommsState:
         return self.fresh_links
 
 
+def _csr(rows: np.ndarray, cols: np.ndarray, n: int, data: np.ndarray) -> sp.csr_matrix:
+    """An (n, n) CSR matrix from entries already sorted by row, then column, unique."""
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
+    return sp.csr_matrix((data, cols.astype(np.int64, copy=False), indptr), shape=(n, n))
+
+
 class CommsModel:
     """Delivers the fleet's messages tick by tick and remembers each agent's inbox.
 
     Memory: a ring buffer of every field for the last ``staleness/dt + latency`` ticks
-    (e.g. 51 × N × 9 floats at dt = 0.1 s), plus a dense int32 N × N table of the send
-    tick of the last message i got from k: 4 MB at 1,000 agents, 16 MB at 2,000. Beyond
-    a few thousand agents that table should become sparse.
+    (e.g. 51 × N × 9 floats at dt = 0.1 s: 3.7 MB at 1,000 agents), plus the inbox as
+    sorted (holder·N + sender, send tick) pairs, one per fresh report — O(N × degree),
+    not N × N, so a dense fleet of thousands costs what its links cost.
 
     Args:
         n_agents: fleet size N (≥ 1).
@@ -133,7 +140,10 @@ class CommsModel:
         self._config = config
         self._pending: CommsConfig | None = None
         self._depth = self._depth_for(config)
-        self._last_rx = np.full((self.n_agents, self.n_agents), _NEVER, dtype=np.int32)
+        # The inbox: for each fresh (holder i, sender k), key i·N + k (sorted, unique) and
+        # the tick k sent the last message i got from it.
+        self._keys = np.zeros(0, dtype=np.int64)
+        self._sent = np.zeros(0, dtype=np.int64)
         self._buffers: dict[str, np.ndarray] = {}
         self._slot_tick = np.full(self._depth, _NEVER, dtype=np.int64)
         self._sender_up = np.ones((self._depth, self.n_agents), dtype=bool)
@@ -184,7 +194,8 @@ class CommsModel:
                 buffers[k][n] = self._buffers[k][o]
         # Reports whose message left the ring can no longer be read: forget them.
         oldest = kept[0] if kept else _NEVER
-        self._last_rx[self._last_rx < oldest] = _NEVER
+        readable = self._sent >= oldest
+        self._keys, self._sent = self._keys[readable], self._sent[readable]
         self._depth, self._slot_tick, self._sender_up, self._buffers = (
             depth, slot_tick, sender_up, buffers)
 
@@ -261,15 +272,14 @@ class CommsModel:
         self._sender_up[slot] = up
         self._tick = tick
 
-        recv, send = self._deliver(tick - cfg.latency_ticks, up, rng)
-        if recv.size:
-            self._last_rx[recv, send] = tick - cfg.latency_ticks
-        delivered = sp.csr_matrix(
-            (np.ones(recv.size, dtype=bool), (recv, send)), shape=(n, n))
+        sent_at = tick - cfg.latency_ticks
+        recv, send = self._deliver(sent_at, up, rng)
+        new = np.sort(recv * n + send)
+        self._update_inbox(new, sent_at, tick - self.staleness_ticks())
+        delivered = _csr(new // n, new % n, n, np.ones(new.size, dtype=bool))
 
         contacts = self._contacts(tick)
-        adj = sp.csr_matrix(
-            (np.ones(len(contacts)), (contacts.owner, contacts.index)), shape=(n, n))
+        adj = _csr(contacts.owner, contacts.index, n, np.ones(len(contacts)))
         n_comp = int(connected_components(adj, directed=True, connection="strong")[0])
         return CommsState(
             tick=tick, delivered=delivered, contacts=contacts, degree=contacts.degree(),
@@ -293,32 +303,57 @@ class CommsModel:
         a, b = pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64)
         recv = np.concatenate([a, b])
         send = np.concatenate([b, a])
-        dist = np.hypot(*(pos[recv] - pos[send]).T)
-        critical = dist <= cfg.critical_range
-        ok = critical | (dist <= cfg.comm_range)
-        if cfg.drop_probability > 0.0:
-            kept = rng.random(recv.size) >= cfg.drop_probability
-            ok &= kept | critical
-        ok &= self._sender_up[s][send] & up_now[recv]
+        ok = self._sender_up[s][send] & up_now[recv]
+        # Every pair found is within reach; distances matter only for drops or when the
+        # critical range reaches past the comm range.
+        need_dist = cfg.drop_probability > 0.0 or cfg.critical_range > cfg.comm_range
+        if need_dist:
+            d = pos[a] - pos[b]
+            dist = np.tile(np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2), 2)
+            critical = dist <= cfg.critical_range
+            ok &= critical | (dist <= cfg.comm_range)
+            if cfg.drop_probability > 0.0:
+                kept = rng.random(recv.size) >= cfg.drop_probability
+                ok &= kept | critical
         return recv[ok], send[ok]
+
+    def _update_inbox(self, new_keys: np.ndarray, sent_at: int, horizon: int) -> None:
+        """Merge this tick's deliveries (sorted keys) into the inbox, forget stale reports."""
+        keys, sent = self._keys, self._sent
+        if new_keys.size:
+            keys = np.concatenate([keys, new_keys])
+            sent = np.concatenate([sent, np.full(new_keys.size, sent_at, dtype=np.int64)])
+            # Two sorted runs: a stable sort merges them in linear time and keeps a
+            # repeated key's new entry after its old one, so "last of each key" wins.
+            order = np.argsort(keys, kind="stable")
+            keys, sent = keys[order], sent[order]
+            last = np.ones(keys.size, dtype=bool)
+            last[:-1] = keys[1:] != keys[:-1]
+            keys, sent = keys[last], sent[last]
+        fresh = sent >= horizon
+        self._keys, self._sent = keys[fresh], sent[fresh]
 
     def _contacts(self, tick: int) -> Contacts:
         """Every (holder, sender) report still fresh at ``tick``, as the sender sent it."""
-        horizon = tick - self.staleness_ticks()
-        owner, index = np.nonzero(self._last_rx >= horizon)  # row-major: sorted by owner
-        sent = self._last_rx[owner, index].astype(np.int64)
-        slots = sent % self._depth
-        b = self._buffers
-        extras = {k: v[slots, index] for k, v in b.items() if k not in REQUIRED_FIELDS}
+        n = self.n_agents
+        owner, index = self._keys // n, self._keys % n  # keys sorted: owner, then index
+        sent = self._sent
+        flat = (sent % self._depth) * n + index  # row of (slot, sender) in a flat buffer
+
+        def gather(buf: np.ndarray) -> np.ndarray:
+            return np.take(buf.reshape(-1, *buf.shape[2:]), flat, axis=0)
+
+        b = {k: gather(v) for k, v in self._buffers.items()}
+        extras = {k: v for k, v in b.items() if k not in REQUIRED_FIELDS}
         return Contacts(
             n_agents=self.n_agents,
-            owner=owner.astype(np.int64),
-            index=index.astype(np.int64),
-            position=b["position"][slots, index],
-            heading=b["heading"][slots, index],
-            speed=b["speed"][slots, index],
-            option=b["option"][slots, index],
-            z=b["z"][slots, index],
+            owner=owner,
+            index=index,
+            position=b["position"],
+            heading=b["heading"],
+            speed=b["speed"],
+            option=b["option"],
+            z=b["z"],
             age=(tick - sent) * self.dt,
             extras=extras,
         )
