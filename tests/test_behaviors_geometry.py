@@ -103,7 +103,7 @@ vec = st.tuples(st.floats(-200, 200), st.floats(-200, 200))
 vel = st.tuples(st.floats(-3, 3), st.floats(-3, 3))
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(p=vec, q=vec, v=vel, u=vel, horizon=st.floats(0.0, 120.0))
 def test_cpa_matches_brute_force_sampling(p, q, v, u, horizon) -> None:
     p, q, v, u = (np.array(a) for a in (p, q, v, u))
@@ -237,6 +237,35 @@ def test_avoid_rows_follow_agents_order_and_locality() -> None:
     assert not np.array_equal(beh.objective(ctx2, np.array([1])).render(DOMAIN)[0], all_rows[1])
 
 
+@settings(max_examples=25, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 10_000))
+def test_avoid_utility_equals_pointwise_formula(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(-120.0, 120.0, (3, 2))
+    heading, speed = rng.uniform(0.0, 360.0, 3), rng.uniform(0.0, 2.5, 3)
+    ctx = make_ctx(pos, heading, speed, pairs=[(0, 1), (0, 2)], speed_max=2.5)
+    beh = AvoidCollision()
+    grid = beh.objective(ctx, np.array([0])).render(DOMAIN)[0]
+    assert grid.min() >= 0.0 and grid.max() <= 100.0
+    speeds = DOMAIN.speed_grid(ctx.speed_max[:1])[0]
+    for c, si in zip(rng.integers(0, 360, 8), rng.integers(0, 21, 8), strict=True):
+        own_v = velocity(DOMAIN.courses[c], speeds[si])
+        expect = 100.0
+        for j in (1, 2):
+            rng_j = np.hypot(*(pos[0] - pos[j]))
+            cpa = cpa_distance(pos[0], own_v, pos[j], velocity(heading[j], speed[j]), 60.0)
+            u = beh.cpa_utility(cpa)
+            expect = min(expect, 100.0 - beh.range_ramp(np.array(rng_j)) * (100.0 - u))
+        assert grid[c, si] == pytest.approx(float(expect), abs=0.05)
+
+
+def test_completed_dist_keeps_behaviour_alive_but_flat() -> None:
+    ctx = make_ctx([[0.0, 0.0], [0.0, 250.0]], heading=[0.0, 180.0], speed=[2.0, 2.0])
+    beh = AvoidCollision(completed_dist=300.0)
+    assert beh.active(ctx, np.array([0])).tolist() == [True]
+    np.testing.assert_array_equal(beh.objective(ctx, np.array([0])).render(DOMAIN), 100.0)
+
+
 def test_range_ramp_and_bad_parameters() -> None:
     beh = AvoidCollision(pwt_outer_dist=200.0, pwt_inner_dist=50.0)
     np.testing.assert_allclose(beh.range_ramp(np.array([10.0, 50.0, 125.0, 200.0, 300.0])),
@@ -264,7 +293,7 @@ def test_voronoi_cell_quadrant_and_empty_others() -> None:
         voronoi_cell(np.zeros(2), np.zeros((0, 2)), Point(0, 0).buffer(0))
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True)
 @given(seed=st.integers(0, 10_000), n=st.integers(1, 9))
 def test_full_knowledge_cells_tile_the_region(seed: int, n: int) -> None:
     pts = np.random.default_rng(seed).uniform(0.0, 100.0, (n, 2))
