@@ -328,6 +328,13 @@ def test_lloyd_iterations_converge_to_quadrant_centroids() -> None:
     assert beh.has_cell.all()
 
 
+def test_coincident_agents_split_their_cell() -> None:
+    beh = Voronoi(region=SQUARE, speed=1.0)
+    targets = beh.compute_cells(make_ctx([[40.0, 30.0], [40.0, 30.0]]), np.arange(2))
+    assert beh.cells[0].area + beh.cells[1].area == pytest.approx(SQUARE.area, rel=1e-4)
+    assert targets[0][0] < 40.0 < targets[1][0]  # lower index takes the west side
+
+
 def test_isolated_agent_heads_for_region_centroid() -> None:
     ctx = make_ctx([[10.0, 10.0], [90.0, 90.0]], pairs=[])
     beh = Voronoi(region=SQUARE, speed=1.5)

@@ -31,6 +31,9 @@ _CPA_BLOCK = 8
 _COINCIDENT_M = 1e-9
 """Neighbours closer than this (m) have no bisector and do not cut the cell."""
 
+_SPLIT_M = 1e-3
+"""How far (m) :func:`agent_cells` moves a coincident neighbour to split the cell."""
+
 
 # -- headings ---------------------------------------------------------------------
 def heading_unit(heading_deg: np.ndarray | float) -> np.ndarray:
@@ -319,13 +322,33 @@ def agent_cells(
         agents: the agents to compute, (k,).
         region: the polygon to partition.
         keep: (E,) bool, which rows count as neighbours (see :func:`neighbor_rows`).
+
+    A neighbour reported at the agent's own position splits the cell east/west by
+    index (lower index west), so coincident agents still disperse.
     """
     starts = contacts.starts
     out: list[Cell] = []
     for i in np.asarray(agents, dtype=np.int64):
         rows = slice(int(starts[i]), int(starts[i + 1]))
-        others = contacts.position[rows]
+        others, index = contacts.position[rows], contacts.index[rows]
         if keep is not None:
-            others = others[keep[rows]]
-        out.append(voronoi_cell(position[i], others, region))
+            others, index = others[keep[rows]], index[keep[rows]]
+        out.append(voronoi_cell(position[i], _split_coincident(position[i], i, others, index),
+                                region))
     return out
+
+
+def _split_coincident(own: np.ndarray, i: int, others: np.ndarray, index: np.ndarray
+                      ) -> np.ndarray:
+    """Move neighbours at the agent's very position a hair east (higher index) or west.
+
+    Boats launched from one point would otherwise share one cell and one centroid for
+    ever; with this both sides agree that the lower index takes the west half.
+    """
+    gap = np.hypot(*(others - own).T) if len(others) else np.zeros(0)
+    same = gap <= _COINCIDENT_M
+    if not same.any():
+        return others
+    others = others.copy()
+    others[same] = own + np.outer(np.where(index[same] > i, 1.0, -1.0), [_SPLIT_M, 0.0])
+    return others
