@@ -365,8 +365,10 @@ class Recorder:
         """Record the tick ``sim`` just finished (a simulation observer)."""
         if self.closed:
             return
-        if sim is not self._sim or sim.events is not self._events or (
-                sim.tick_count <= self._last_tick):
+        same_run = sim is self._sim and sim.events is self._events
+        if same_run and sim.tick_count == self._last_tick:
+            return  # already recorded (called both as observer and as a runner hook)
+        if not same_run or sim.tick_count < self._last_tick:
             self._rotate(sim)  # writes the new run's header and this tick
             return
         self._drain_events(sim)
@@ -437,6 +439,8 @@ class Recorder:
         from console.commands import COMMANDS
 
         events = sim.events
+        # a refused batch may have removed events already seen (the runner rolls back)
+        self._events_seen = min(self._events_seen, len(events))
         for ev in events[self._events_seen:]:
             cmd = ev.get("command", {})
             cls = COMMANDS.get(cmd.get("kind"))
