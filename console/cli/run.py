@@ -1,4 +1,5 @@
-"""``cbpa run SCENARIO``: a headless run as fast as the machine allows, metrics as JSON."""
+"""``cbpa run SCENARIO``: a headless run as fast as the machine allows, metrics as JSON, recorded
+to an MCAP file (``--out``, or ``runs/`` by default; ``--no-record`` to skip)."""
 
 from __future__ import annotations
 
@@ -31,6 +32,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plots", default=None, help="write the scenario's figures to this folder")
     p.add_argument("--dt", type=float, default=0.1, help="tick length (s)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--out", default=None, metavar="PATH",
+                   help="record the run to this MCAP file (default "
+                        "runs/<scenario>-seed<seed>-<UTC>.mcap)")
+    p.add_argument("--no-record", dest="record", action="store_false",
+                   help="do not record the run")
     p.set_defaults(func=run)
 
 
@@ -88,9 +94,14 @@ def run(args: argparse.Namespace) -> int:
     if not (duration > 0 and duration < 1e7):
         raise CLIError(f"--duration must be a positive number of seconds, got {duration}")
     sim = Simulation(scenario, seed=args.seed, dt=args.dt)
+    recorder = _start_recording(sim, args)
     progress = Progress(duration, enabled=sys.stderr.isatty() and not args.quiet)
-    sim.run(duration, progress=progress)
-    progress.close()
+    try:
+        sim.run(duration, progress=progress)
+    finally:
+        progress.close()
+        if recorder is not None:
+            recorder.close()
     doc = run_metrics(sim)
     text = json.dumps(doc, indent=2, sort_keys=True, allow_nan=False)
     if args.metrics == "-":
@@ -107,4 +118,21 @@ def run(args: argparse.Namespace) -> int:
             raise CLIError(f"scenario {args.scenario} has no figures")
         for path in plot(sim, Path(args.plots)):
             print(f"wrote {path}")
+    if recorder is not None and args.metrics != "-":
+        print(f"recorded {recorder.path}")
     return 0
+
+
+def _start_recording(sim: Any, args: argparse.Namespace) -> Any:
+    """The MCAP recorder of this run, attached to ``sim``, or None with --no-record."""
+    if not getattr(args, "record", True):
+        return None
+    from console.server.recording import Recorder, default_run_path
+
+    path = Path(args.out) if args.out else default_run_path(sim.scenario.name, sim.seed)
+    if path.is_dir():
+        raise CLIError(f"--out {path} is a folder; give a .mcap file name")
+    try:
+        return Recorder.for_simulation(sim, path)
+    except OSError as exc:
+        raise CLIError(f"cannot record to {path}: {exc.strerror or exc}") from None
