@@ -1,0 +1,594 @@
+"""The clock owner: one background thread that ticks the simulation and applies commands.
+
+:class:`Runner` owns a :class:`~console.runtime.Simulation` and everything that changes
+it. The UI and the REST API never touch the simulation: they call :meth:`Runner.submit`
+(one thread-safe queue, applied between ticks, even while paused) and read
+:meth:`Runner.latest_snapshot` (a plain dict published after ticks and commands).
+
+The loop ticks at ``warp`` × real time, i.e. ``warp / dt`` ticks per wall second, and
+sleeps on the command queue until each tick's deadline. Sleeping (rather than spinning)
+matters: viser serves its page from a thread of this process, and a loop that never
+releases the GIL starves it (viser issue 524).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import logging
+import math
+import queue
+import threading
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from console.commands import (
+    Command,
+    CommandError,
+    Pause,
+    Reset,
+    Resume,
+    Step,
+    Warp,
+)
+from console.runtime import Simulation, VehicleBackend
+from console.scenarios import available, make_scenario
+from console.scenarios.config import ConfigError, describe, to_dict
+
+log = logging.getLogger(__name__)
+
+SimulationFactory = Callable[[str, int], Simulation]
+"""Builds a fresh simulation for (scenario name, seed): used by Reset with a scenario."""
+
+TickHook = Callable[[Simulation], None]
+CommandHook = Callable[[Simulation, Command, "Exception | None"], None]
+
+EVENTS_IN_SNAPSHOT = 40
+"""How many of the latest operator events each snapshot carries (the UI's event feed)."""
+
+
+class RecorderLike(Protocol):
+    """What the runner needs of a recorder (``console.server.recording.Recorder``)."""
+
+    def on_tick(self, sim: Simulation) -> None: ...
+
+    def on_command(self, sim: Simulation, command: Command,
+                   error: Exception | None = None) -> None: ...
+
+    def close(self) -> None: ...
+
+
+RecorderFactory = Callable[[Simulation], RecorderLike]
+
+
+def make_simulation(
+    scenario_name: str,
+    seed: int = 0,
+    config_file: str | Path | None = None,
+    overrides: dict[str, Any] | None = None,
+    *,
+    dt: float = 0.1,
+    backend_factory: Callable[[Simulation], VehicleBackend] | None = None,
+) -> Simulation:
+    """A simulation of a registered scenario with its configuration validated.
+
+    Args:
+        scenario_name: registry name (``hvu``, ``demo``, …).
+        seed: seed of every random draw of the run.
+        config_file: scenario TOML file over the shipped defaults.
+        overrides: ``{key: value}`` over the file (strings are parsed).
+        dt: tick length (s).
+        backend_factory: vehicle backend (simulated boats when None).
+
+    Raises:
+        ConfigError: unknown scenario, bad file or bad override (a ``ValueError``).
+    """
+    scenario = make_scenario(scenario_name, config_file, overrides)
+    return Simulation(scenario, seed, dt=dt, backend_factory=backend_factory)
+
+
+def recording_path(out_dir: str | Path, sim: Simulation, *, now: datetime | None = None
+                   ) -> Path:
+    """``<out_dir>/<scenario>-<UTC time>-seed<seed>.mcap`` for a new run."""
+    stamp = (now or datetime.now(UTC)).strftime("%Y%m%dT%H%M%SZ")
+    return Path(out_dir) / f"{sim.scenario.name}-{stamp}-seed{sim.seed}.mcap"
+
+
+def mcap_recorder_factory(out_dir: str | Path) -> RecorderFactory | None:
+    """A factory writing each run to ``out_dir`` as MCAP, or None without the recorder.
+
+    The recorder module (``console.server.recording``) is imported lazily so the runner
+    works (unrecorded) in an installation that lacks it.
+    """
+    try:
+        from console.server.recording import Recorder
+    except ImportError:
+        log.warning("console.server.recording is not available: this run is not recorded")
+        return None
+
+    def factory(sim: Simulation) -> RecorderLike:
+        path = recording_path(out_dir, sim)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return Recorder.for_simulation(sim, path)
+
+    return factory
+
+
+@dataclasses.dataclass
+class _Job:
+    """One queue entry: commands to apply atomically, or a query to run between ticks."""
+
+    future: concurrent.futures.Future
+    commands: tuple[Command, ...] = ()
+    query: Callable[[Simulation], Any] | None = None
+
+
+_STOP = object()
+
+
+class Runner:
+    """Owns a simulation and its clock in one background thread.
+
+    Args:
+        sim: the simulation to run.
+        factory: builds a new simulation for ``Reset(seed, scenario=...)``; by default
+            :func:`make_simulation` with the current backend factory.
+        warp: start time warp (1 to 50 × real time).
+        paused: start with the clock stopped.
+        metrics_period_s: wall seconds between metric refreshes in the snapshot.
+        max_publish_hz: cap on snapshots published per wall second while running (at
+            high warp not every tick is published; every tick reaches ``on_tick``).
+        recorder_factory: opens a recorder for each run (None: no recording).
+    """
+
+    def __init__(
+        self,
+        sim: Simulation,
+        *,
+        factory: SimulationFactory | None = None,
+        warp: float = 1.0,
+        paused: bool = False,
+        metrics_period_s: float = 1.0,
+        max_publish_hz: float = 30.0,
+        recorder_factory: RecorderFactory | None = None,
+    ) -> None:
+        Warp(factor=warp)  # validates the range with the command's own message
+        if not (math.isfinite(metrics_period_s) and metrics_period_s > 0):
+            raise ValueError(f"metrics_period_s must be > 0 s, got {metrics_period_s}")
+        if not (math.isfinite(max_publish_hz) and max_publish_hz > 0):
+            raise ValueError(f"max_publish_hz must be > 0, got {max_publish_hz}")
+        self.sim = sim
+        backend = sim.backend_factory
+        self.factory: SimulationFactory = factory or (
+            lambda name, seed: make_simulation(name, seed, dt=sim.dt, backend_factory=backend))
+        self._warp = float(warp)
+        self._paused = bool(paused)
+        self.metrics_period_s = float(metrics_period_s)
+        self._publish_period = 1.0 / float(max_publish_hz)
+        self.recorder_factory = recorder_factory
+        self.recorder: RecorderLike | None = None
+        self.recording: Path | None = None
+        self.on_tick: list[TickHook] = []
+        self.on_command: list[CommandHook] = []
+        self.on_reset: list[TickHook] = []
+        self._queue: queue.Queue[Any] = queue.Queue()
+        self._cond = threading.Condition()
+        self._snapshot: dict[str, Any] = {}
+        self._metrics: dict[str, Any] = {}
+        self._metrics_at = -math.inf
+        self._published_at = -math.inf
+        self._params_cache: dict[str, Any] | None = None
+        self.params_version = 0
+        self.run_id = 0
+        self.last_error: str | None = None
+        self._thread: threading.Thread | None = None
+        self._stopping = False
+        self._tick_walls: list[float] = []
+        self._open_recorder()
+        self._publish(force=True, metrics=True)
+
+    # -- life cycle ---------------------------------------------------------------------
+
+    def start(self) -> Runner:
+        """Start the clock thread (idempotent)."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._loop, name="cbpa-runner",
+                                            daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop the thread, fail pending commands, close the recorder."""
+        if self._thread is not None and self._thread.is_alive():
+            self._queue.put(_STOP)
+            self._thread.join(timeout)
+        self._thread = None
+        while True:
+            try:
+                job = self._queue.get_nowait()
+            except queue.Empty:
+                break
+            if isinstance(job, _Job) and not job.future.done():
+                job.future.set_exception(RuntimeError("the runner stopped"))
+        self._close_recorder()
+
+    def __enter__(self) -> Runner:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    @property
+    def running(self) -> bool:
+        """True while the clock thread is alive."""
+        return self._thread is not None and self._thread.is_alive()
+
+    @property
+    def paused(self) -> bool:
+        """True while the clock is stopped."""
+        return self._paused
+
+    @property
+    def warp(self) -> float:
+        """Time warp (× real time)."""
+        return self._warp
+
+    # -- the one way in -------------------------------------------------------------------
+
+    def submit(self, command: Command) -> concurrent.futures.Future:
+        """Queue a command for the next tick boundary.
+
+        Returns:
+            A future resolved with ``{"t", "tick", "kind"}`` once applied, or with the
+            :class:`CommandError` that refused it (nothing changed then).
+        """
+        return self.submit_all([command])
+
+    def submit_all(self, commands: Sequence[Command]) -> concurrent.futures.Future:
+        """Queue several commands applied together: all of them, or none on an error.
+
+        A refused command rolls back the tunable state (NOD, scenario and comms
+        parameters, holds and radio cuts) the earlier ones changed.
+        """
+        cmds = tuple(commands)
+        for c in cmds:
+            if not isinstance(c, Command):
+                raise TypeError(f"not a command: {c!r}")
+        fut: concurrent.futures.Future = concurrent.futures.Future()
+        if not cmds:
+            fut.set_exception(CommandError("no commands given"))
+            return fut
+        self._enqueue(_Job(fut, commands=cmds))
+        return fut
+
+    def call(self, query: Callable[[Simulation], Any]) -> concurrent.futures.Future:
+        """Run ``query(sim)`` on the clock thread between ticks; its result on the future."""
+        fut: concurrent.futures.Future = concurrent.futures.Future()
+        self._enqueue(_Job(fut, query=query))
+        return fut
+
+    def _enqueue(self, job: _Job) -> None:
+        if self._thread is None:
+            # Not started (tests, scripts): carry it out now on the caller's thread.
+            self._handle(job)
+        else:
+            self._queue.put(job)
+
+    # -- views ----------------------------------------------------------------------------
+
+    def latest_snapshot(self) -> dict[str, Any]:
+        """The latest published state (do not mutate it; it is shared)."""
+        return self._snapshot
+
+    def wait_for(self, predicate: Callable[[dict[str, Any]], bool], timeout: float = 10.0
+                 ) -> dict[str, Any]:
+        """Block until a published snapshot satisfies ``predicate``; TimeoutError if not."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while not predicate(self._snapshot):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError("no snapshot satisfied the condition in time")
+                self._cond.wait(left)
+            return self._snapshot
+
+    def scenario_info(self) -> dict[str, Any]:
+        """What a client needs to build its controls for the current scenario."""
+        sim = self.sim
+        sc = sim.scenario
+        world = self._snapshot.get("world", {})
+        return {
+            "name": sc.name, "title": sc.title or sc.name, "options": list(sc.options),
+            "option_colors": list(sc.option_colors[: len(sc.options)]),
+            "actions": list(sc.actions), "signals": list(sc.signals),
+            "vehicles": list(sim.names), "available": available(), "dt": sim.dt,
+            "bounds": world.get("bounds"), "run": self.run_id,
+            "fields": [_field_dict(f) for f in describe(type(sc.config))],
+        }
+
+    def parameters(self) -> dict[str, Any]:
+        """The live tunable parameters: NOD (fleet and per agent), scenario, comms."""
+        cache = self._params_cache
+        if cache is None:
+            cache = self._params_cache = _parameters(self.sim)
+        return cache
+
+    def stats(self) -> dict[str, float]:
+        """Wall time per tick over the last ticks (s): mean and max."""
+        w = self._tick_walls[-200:]
+        return {"tick_wall_mean_s": float(np.mean(w)) if w else 0.0,
+                "tick_wall_max_s": float(np.max(w)) if w else 0.0}
+
+    # -- the loop -------------------------------------------------------------------------
+
+    def _loop(self) -> None:
+        next_tick = time.monotonic()
+        while True:
+            now = time.monotonic()
+            if self._paused:
+                timeout: float | None = 0.5
+            else:
+                # Always wait a little, even when behind, so other threads get the GIL.
+                timeout = max(next_tick - now, 0.0005)
+            try:
+                item = self._queue.get(timeout=timeout)
+            except queue.Empty:
+                item = None
+            if item is _STOP:
+                return
+            if item is not None:
+                was_paused = self._paused
+                self._handle(item)
+                if was_paused and not self._paused:
+                    next_tick = time.monotonic()
+                continue
+            if self._paused:
+                self._publish(force=False)
+                continue
+            now = time.monotonic()
+            if now >= next_tick:
+                self._tick()
+                next_tick += self.sim.dt / self._warp
+                if time.monotonic() - next_tick > 0.5:
+                    next_tick = time.monotonic()  # fell far behind: do not try to catch up
+                self._publish(force=False)
+
+    def _tick(self) -> None:
+        sim = self.sim
+        if sim.scenario.finished(sim):
+            self._paused = True
+            return
+        t0 = time.perf_counter()
+        try:
+            sim.tick()
+        except Exception as exc:  # keep the console alive; the operator sees the error
+            self._paused = True
+            self.last_error = f"tick {sim.tick_count}: {type(exc).__name__}: {exc}"
+            log.error("tick failed, clock paused:\n%s", traceback.format_exc())
+            return
+        self._tick_walls.append(time.perf_counter() - t0)
+        if len(self._tick_walls) > 1000:
+            del self._tick_walls[:500]
+        for hook in self._tick_hooks():
+            try:
+                hook(sim)
+            except Exception:
+                log.exception("on_tick hook failed")
+
+    def _tick_hooks(self) -> list[TickHook]:
+        hooks = list(self.on_tick)
+        if self.recorder is not None:
+            hooks.append(self.recorder.on_tick)
+        return hooks
+
+    def _handle(self, job: _Job) -> None:
+        fut = job.future
+        if not fut.set_running_or_notify_cancel():
+            return
+        if job.query is not None:
+            try:
+                fut.set_result(job.query(self.sim))
+            except Exception as exc:
+                fut.set_exception(exc)
+            return
+        saved = _TunableState.save(self.sim)
+        n_events = len(self.sim.events)
+        done: list[Command] = []
+        try:
+            for cmd in job.commands:
+                self._apply(cmd)
+                done.append(cmd)
+        except Exception as exc:
+            if not isinstance(exc, CommandError):
+                log.exception("command %s failed", job.commands)
+                exc = CommandError(f"{type(exc).__name__}: {exc}")
+            if done and not any(c.clock for c in done):
+                saved.restore(self.sim)
+                del self.sim.events[n_events:]
+            failed = job.commands[len(done)]
+            self._notify_command(failed, exc)
+            self._publish(force=True)
+            fut.set_exception(exc)
+            return
+        for cmd in done:
+            self._notify_command(cmd, None)
+        self._params_cache = None
+        self.params_version += 1
+        self._publish(force=True, metrics=True)
+        fut.set_result({"t": self.sim.t, "tick": self.sim.tick_count,
+                        "kind": [c.kind for c in done] if len(done) > 1 else done[0].kind})
+
+    def _apply(self, cmd: Command) -> None:
+        sim = self.sim
+        if isinstance(cmd, Pause):
+            self._paused = True
+            sim.apply(cmd)
+        elif isinstance(cmd, Resume):
+            if sim.scenario.finished(sim):
+                raise CommandError("the mission is over; reset to run again")
+            self._paused = False
+            self.last_error = None
+            sim.apply(cmd)
+        elif isinstance(cmd, Warp):
+            self._warp = float(cmd.factor)
+            sim.apply(cmd)
+        elif isinstance(cmd, Step):
+            self._paused = True
+            sim.apply(cmd)
+            for _ in range(cmd.ticks):
+                self._tick()
+                if self.last_error is not None:
+                    break
+        elif isinstance(cmd, Reset):
+            self._reset(cmd)
+        else:
+            sim.apply(cmd)
+
+    def _reset(self, cmd: Reset) -> None:
+        name = cmd.scenario or self.sim.scenario.name
+        if name not in available():
+            raise CommandError(
+                f"unknown scenario {name!r}; available: {', '.join(available())}")
+        if cmd.scenario is None or cmd.scenario == self.sim.scenario.name:
+            new = None
+        else:
+            try:
+                new = self.factory(name, cmd.seed)
+            except (ConfigError, ValueError) as exc:
+                raise CommandError(f"cannot start {name}: {exc}") from None
+        self._close_recorder()
+        if new is None:
+            self.sim.reset(cmd.seed)
+        else:
+            self.sim = new
+        self.last_error = None
+        self.run_id += 1
+        self._metrics_at = -math.inf
+        self.sim.apply(cmd)
+        self._open_recorder()
+        for hook in self.on_reset:
+            hook(self.sim)
+
+    def _notify_command(self, cmd: Command, error: Exception | None) -> None:
+        hooks = list(self.on_command)
+        if self.recorder is not None:
+            hooks.append(self.recorder.on_command)
+        for hook in hooks:
+            try:
+                hook(self.sim, cmd, error)
+            except Exception:
+                log.exception("on_command hook failed")
+
+    def _open_recorder(self) -> None:
+        if self.recorder_factory is None:
+            return
+        try:
+            self.recorder = self.recorder_factory(self.sim)
+            self.recording = getattr(self.recorder, "path", None)
+        except Exception:
+            log.exception("could not open the recorder: this run is not recorded")
+            self.recorder = None
+            self.recording = None
+
+    def _close_recorder(self) -> None:
+        if self.recorder is not None:
+            try:
+                self.recorder.close()
+            except Exception:
+                log.exception("closing the recorder failed")
+        self.recorder = None
+
+    def _publish(self, *, force: bool, metrics: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now - self._published_at < self._publish_period:
+            return
+        sim = self.sim
+        if metrics or now - self._metrics_at >= self.metrics_period_s:
+            try:
+                self._metrics = _plain(sim.scenario.metrics(sim))
+            except Exception as exc:
+                self._metrics = {"error": f"{type(exc).__name__}: {exc}"}
+            self._metrics_at = now
+        snap = sim.snapshot(metrics=False)
+        snap["metrics"] = self._metrics
+        snap["clock"] = {"paused": self._paused, "warp": self._warp,
+                         "finished": bool(sim.scenario.finished(sim))}
+        snap["events"] = list(sim.events[-EVENTS_IN_SNAPSHOT:])
+        snap["run"] = self.run_id
+        snap["params_version"] = self.params_version
+        snap["error"] = self.last_error
+        snap["recording"] = str(self.recording) if self.recording else None
+        with self._cond:
+            self._snapshot = snap
+            self._published_at = now
+            self._cond.notify_all()
+
+
+@dataclasses.dataclass
+class _TunableState:
+    """What a batch of commands may change, kept to roll back a refused batch."""
+
+    params: Any
+    u: np.ndarray
+    scenario_config: Any
+    comms_config: Any
+    held: np.ndarray
+    radio_cut: np.ndarray
+
+    @classmethod
+    def save(cls, sim: Simulation) -> _TunableState:
+        return cls(sim.params.copy(), sim.u.copy(), sim.scenario.config, comms_config(sim),
+                   sim.held.copy(), sim.radio_cut.copy())
+
+    def restore(self, sim: Simulation) -> None:
+        sim.params = self.params
+        sim.u = self.u
+        if sim.scenario.config is not self.scenario_config:
+            sim.scenario.set_config(self.scenario_config)
+        if comms_config(sim) is not self.comms_config:
+            sim.comms.set_config(self.comms_config)
+        sim.held[:] = self.held
+        sim.radio_cut[:] = self.radio_cut
+
+
+def comms_config(sim: Simulation) -> Any:
+    """The comms parameters that rule the next exchange (a live edit waits for it)."""
+    # CommsModel.set_config stages the change until the next exchange; the operator
+    # should see what they set, so report the staged config when there is one.
+    return getattr(sim.comms, "_pending", None) or sim.comms.config
+
+
+def _field_dict(f: Any) -> dict[str, Any]:
+    return _plain(dataclasses.asdict(f))
+
+
+def _plain(v: Any) -> Any:
+    """JSON-able copy: tuples → lists, numpy scalars → Python, non-finite floats → None."""
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _plain(v.tolist())
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def _parameters(sim: Simulation) -> dict[str, Any]:
+    rows = {name: sim.params.row(i) for i, name in enumerate(sim.names)}
+    first = rows[sim.names[0]]
+    mixed = sorted(k for k in first if any(r[k] != first[k] for r in rows.values()))
+    return {
+        "nod": {"fleet": dict(first), "heterogeneous": mixed, "agents": rows},
+        "scenario": _plain(to_dict(sim.scenario.config)),
+        "comms": _plain(dataclasses.asdict(comms_config(sim))),
+    }

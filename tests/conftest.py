@@ -1,0 +1,66 @@
+"""Shared fixtures for the server tests: a demo fleet that also accepts operator actions."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+from console.commands import AddIntruder, Command, CommandError, Signal
+from console.runtime import Simulation
+from console.scenarios.demo import DemoScenario
+from console.server.runner import Runner
+
+
+class ActionDemo(DemoScenario):
+    """The demo scenario plus the two operator actions the console offers.
+
+    Intruders only sit where they were dropped and a ``migrate`` signal is only
+    remembered: enough to check that UI and API commands reach the model.
+    """
+
+    actions = ("add_intruder", "signal")
+    signals = ("migrate",)
+
+    def reset(self, sim: Simulation, rng: Any) -> None:
+        super().reset(sim, rng)
+        self.intruders: list[dict[str, Any]] = []
+        self.signals_received: list[tuple[str, int | None]] = []
+
+    def handle(self, sim: Simulation, command: Command) -> None:
+        if isinstance(command, AddIntruder):
+            name = command.name or f"intruder{len(self.intruders) + 1}"
+            self.intruders.append({"name": name, "kind": "intruder", "x": command.x,
+                                   "y": command.y, "heading": command.heading,
+                                   "color": "#d62728"})
+        elif isinstance(command, Signal) and command.name in self.signals:
+            self.signals_received.append((command.name, command.agent))
+        else:
+            raise CommandError(f"scenario {self.name} does not accept {command.kind}")
+
+    def render(self, sim: Simulation) -> dict[str, Any]:
+        out = super().render(sim)
+        out["objects"] = list(self.intruders)
+        return out
+
+    def metrics(self, sim: Simulation) -> dict[str, Any]:
+        out = super().metrics(sim)
+        out["signals"] = len(self.signals_received)
+        return out
+
+
+def make_action_sim(seed: int = 0, **config: Any) -> Simulation:
+    """A seeded ActionDemo simulation."""
+    cfg = DemoScenario.Config(**config) if config else None
+    return Simulation(ActionDemo(cfg), seed)
+
+
+@pytest.fixture
+def runner() -> Iterator[Runner]:
+    """A started, paused runner on the action demo (commands still apply)."""
+    r = Runner(make_action_sim(), paused=True).start()
+    try:
+        yield r
+    finally:
+        r.stop()
