@@ -30,15 +30,15 @@ class DemoConfig:
     """Parameters of the demo scenario."""
 
     boats: int = param(5, min=1, max=50, help="number of Herons")
-    station_a: tuple[float, float] = param((-120.0, 140.0), unit="m", help="station A (x, y)")
-    station_b: tuple[float, float] = param((120.0, 140.0), unit="m", help="station B (x, y)")
+    station_a: tuple[float, float] = param((-60.0, 140.0), unit="m", help="station A (x, y)")
+    station_b: tuple[float, float] = param((60.0, 140.0), unit="m", help="station B (x, y)")
     start_spread: float = param(40.0, unit="m", min=0.0, max=500.0,
                                 help="half-width of the start box around the dock")
     transit_speed: float = param(1.8, unit="m/s", min=0.1, max=2.0, tunable=True,
                                  help="waypoint speed")
     input_gain: float = param(0.3, unit="1/s", min=0.0, max=10.0, tunable=True,
                               help="gain η of the nearer-station input")
-    comm_range: float = param(120.0, unit="m", min=1.0, max=10_000.0,
+    comm_range: float = param(150.0, unit="m", min=1.0, max=10_000.0,
                               help="comm range")
     d: float = param(1.0, unit="1/s", min=1e-3, max=100.0, help="resistance")
     u: float = param(2.0, unit="1/s", min=0.0, max=100.0, help="attention")
@@ -138,4 +138,4 @@ class DemoScenario(Scenario):
                             "points": [[x - r, y - r], [x + r, y - r], [x + r, y + r],
                                        [x - r, y + r]]})
         return {"regions": regions, "objects": [], "lines": [],
-                "bounds": [-200.0, -80.0, 200.0, 220.0]}
+                "bounds": [-140.0, -60.0, 140.0, 200.0]}
