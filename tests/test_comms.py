@@ -298,3 +298,16 @@ def test_bad_exchange_input() -> None:
         CommsModel(0, CommsConfig(), DT)
     with pytest.raises(ValueError, match="dt"):
         CommsModel(2, CommsConfig(), 0.0)
+
+
+def test_a_staleness_window_too_long_to_store_is_refused() -> None:
+    m = CommsModel(1000, CommsConfig(staleness_s=1e6), DT)
+    pos = np.zeros((1000, 2))
+    with pytest.raises(ValueError, match="staleness_s"):
+        m.exchange(0, _messages(pos), np.random.default_rng(0))
+    m2 = CommsModel(1000, CommsConfig(), DT)
+    m2.exchange(0, _messages(pos), np.random.default_rng(0))
+    with pytest.raises(ValueError, match="GiB"):
+        m2.set_config(CommsConfig(staleness_s=1e6))
+    m2.exchange(1, _messages(pos), np.random.default_rng(0))  # still running, as before
+    assert m2.config == CommsConfig()

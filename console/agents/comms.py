@@ -37,6 +37,7 @@ REQUIRED_FIELDS: tuple[str, ...] = ("position", "heading", "speed", "option", "z
 """Message fields every exchange must carry; any others go to ``Contacts.extras``."""
 
 _NEVER = np.iinfo(np.int32).min // 2  # "no message yet": older than any staleness window
+_MAX_RING_BYTES = 1 << 30  # a staleness window that needs more than 1 GiB is a config error
 
 
 @dataclass(frozen=True)
@@ -159,6 +160,9 @@ class CommsModel:
         """Use ``config`` from the next :meth:`exchange` on (for live edits)."""
         if not isinstance(config, CommsConfig):
             raise ValueError(f"config must be a CommsConfig, got {type(config).__name__}")
+        if self._buffers:  # refuse now, not at the next tick, a window too long to store
+            self._check_ring(self._depth_for(config),
+                             sum(v[0].nbytes for v in self._buffers.values()))
         self._pending = config
 
     def staleness_ticks(self, config: CommsConfig | None = None) -> int:
@@ -175,8 +179,17 @@ class CommsModel:
         new, self._pending = self._pending, None
         depth = self._depth_for(new)
         if depth != self._depth:
+            self._check_ring(depth, sum(v[0].nbytes for v in self._buffers.values()))
             self._resize(depth)
         self._config = new
+
+    def _check_ring(self, depth: int, bytes_per_tick: int) -> None:
+        need = depth * bytes_per_tick
+        if need > _MAX_RING_BYTES:
+            raise ValueError(
+                f"staleness_s / latency_ticks too long for {self.n_agents} agents: the message "
+                f"ring would hold {depth} ticks, {need / 2**30:.1f} GiB"
+            )
 
     def _resize(self, depth: int) -> None:
         """Move the retained history into a ring of a new depth."""
@@ -219,6 +232,7 @@ class CommsModel:
         if not np.all(np.isfinite(arrays["position"])):
             raise ValueError("messages['position'] must be finite")
         if not self._buffers:
+            self._check_ring(self._depth, sum(v.nbytes for v in arrays.values()))
             self._buffers = {k: np.zeros((self._depth, *v.shape), dtype=v.dtype)
                              for k, v in arrays.items()}
         if set(arrays) != set(self._buffers):
