@@ -123,6 +123,7 @@ def parse_url(url: str) -> Endpoint:
     """Parse ``kind:host:port``; a ``ValueError`` names the bad part.
 
     ``udp:`` is read as ``udpin:`` (pymavlink's meaning) and a missing host as 127.0.0.1.
+    A listening URL may give port 0 for any free port (see :attr:`MavlinkLink.port`).
     """
     if not isinstance(url, str) or ":" not in url:
         raise ValueError(f"MAVLink URL must look like udpin:HOST:PORT, got {url!r}")
@@ -138,8 +139,9 @@ def parse_url(url: str) -> Endpoint:
         port = int(port_s)
     except ValueError:
         raise ValueError(f"MAVLink URL {url!r}: port must be an integer") from None
-    if not 1 <= port <= 65535:
-        raise ValueError(f"MAVLink URL {url!r}: port must be within 1..65535")
+    lowest = 0 if kind in ("udpin", "tcpin") else 1  # port 0: any free port (tests)
+    if not lowest <= port <= 65535:
+        raise ValueError(f"MAVLink URL {url!r}: port must be within {lowest}..65535")
     return Endpoint(kind, host, port)
 
 
@@ -157,6 +159,10 @@ class _Transport:
 
     def peers(self) -> list[Peer]:
         raise NotImplementedError
+
+    def port(self) -> int:
+        """The local port (the bound one for listeners)."""
+        return 0
 
     def close(self) -> None:
         raise NotImplementedError
@@ -201,6 +207,9 @@ class _Udp(_Transport):
 
     def peers(self) -> list[Peer]:
         return list(self._peers) if self.listen else [self.target]
+
+    def port(self) -> int:
+        return int(self.sock.getsockname()[1])
 
     def close(self) -> None:
         self.sock.close()
@@ -311,6 +320,9 @@ class _TcpServer(_Transport):
         with self._lock:
             return list(self.clients)
 
+    def port(self) -> int:
+        return int(self.server.getsockname()[1])
+
     def close(self) -> None:
         for s in self.peers():
             self._drop(s)
@@ -419,6 +431,7 @@ class MavlinkLink:
         self._send_lock = threading.Lock()
         self._stop = threading.Event()
         self._transport = _open(self.endpoint)
+        self._datagrams = self.endpoint.kind.startswith("udp")
         self._heartbeat = heartbeat
         self._threads = [threading.Thread(target=self._read_loop, daemon=True,
                                           name=f"mavlink-read {self.url}")]
@@ -427,6 +440,11 @@ class MavlinkLink:
                                                   name=f"mavlink-hb {self.url}"))
         for th in self._threads:
             th.start()
+
+    @property
+    def port(self) -> int:
+        """The local port a listening link is bound to (resolves a URL's port 0)."""
+        return self._transport.port()
 
     # -- setup ---------------------------------------------------------------------------
 
@@ -481,10 +499,12 @@ class MavlinkLink:
 
     # -- reading -------------------------------------------------------------------------
 
-    def feed(self, data: bytes, peer: Peer = None) -> list[Any]:
+    def feed(self, data: bytes, peer: Peer = None, *, datagram: bool = False) -> list[Any]:
         """Parse raw bytes as if read from ``peer``; deliver and return the good messages.
 
-        The reader thread calls this; tests call it directly with crafted bytes.
+        The reader thread calls this; tests call it directly with crafted bytes. A
+        ``datagram`` is self-contained (UDP): a frame cut short at its end is garbage,
+        not the start of the next datagram.
         """
         self.stats.bytes_in += len(data)
         parser = self._parsers.get(peer)
@@ -501,10 +521,12 @@ class MavlinkLink:
             self.stats.last_error = f"parse: {exc}"
             self._parsers.pop(peer, None)
             return []
-        good = []
-        for m in msgs:
-            if self._accept(m, peer):
-                good.append(m)
+        good = [m for m in msgs if self._accept(m, peer)]
+        if datagram and parser.buf_len() > 0:
+            self.stats.garbage += 1
+            self.stats.last_error = "truncated frame at the end of a datagram"
+            parser.buf, parser.buf_index = bytearray(), 0
+            parser.expected_length = mavlink.HEADER_LEN_V1 + 2
         return good
 
     def _accept(self, m: Any, peer: Peer) -> bool:
@@ -551,7 +573,7 @@ class MavlinkLink:
                 time.sleep(0.1)
                 continue
             for data, peer in chunks:
-                self.feed(data, peer)
+                self.feed(data, peer, datagram=self._datagrams)
 
     # -- lifetime ------------------------------------------------------------------------
 
