@@ -1,0 +1,269 @@
+"""Recording runs to MCAP: round trip, schemas, flushing, crash safety, commands, resets."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from console.cli import main as cli_main
+from console.commands import CutComms, Hold, Pause, SetNOD
+from console.runtime import Simulation
+from console.scenarios import make_scenario
+from console.server.recording import (
+    SCHEMAS,
+    TICK_TOPICS,
+    TOPIC_COMMANDS,
+    TOPIC_META,
+    TOPIC_METRICS,
+    TOPIC_RESET,
+    TOPIC_WORLD,
+    Recorder,
+    default_run_path,
+    encode,
+)
+from console.server.replay import iter_messages, open_log
+
+
+def demo_sim(seed: int = 3, boats: int = 4) -> Simulation:
+    return Simulation(make_scenario("demo", overrides={"boats": boats}), seed=seed)
+
+
+class FakeClock:
+    """A wall clock the test moves by hand (s)."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_round_trip_matches_the_simulation(tmp_path: Path) -> None:
+    sim = demo_sim()
+    seen: dict[int, dict[str, Any]] = {0: sim.snapshot()}
+    rec = Recorder.for_simulation(sim, tmp_path / "run.mcap")
+    sim.observers.append(lambda s: seen.__setitem__(s.tick_count, s.snapshot()))
+    for _ in range(25):
+        sim.tick()
+    sim.apply(SetNOD({"u": 2.5}))
+    rec.on_command(sim, SetNOD({"u": 2.5}))
+    for _ in range(10):
+        sim.tick()
+    rec.close()
+
+    log = open_log(tmp_path / "run.mcap")
+    assert log.complete
+    assert log.meta["scenario"] == "demo" and log.meta["seed"] == 3
+    assert log.meta["config"]["boats"] == 4 and log.meta["dt"] == sim.dt
+    assert log.names == sim.names and log.options == list(sim.scenario.options)
+    assert log.ticks.tolist() == list(range(36))
+    for tick in (0, 1, 10, 25, 35):
+        got, want = log.snapshot_at(tick * sim.dt), seen[tick]
+        assert got["tick"] == tick
+        assert got["fleet"] == want["fleet"]  # exact: JSON floats round-trip
+        for key in ("edges", "census", "connected", "world", "options", "option_colors"):
+            assert got[key] == want[key], key
+        if tick % 10 == 0:  # metrics are written at 1 Hz sim time
+            assert got["metrics"] == json.loads(json.dumps(want["metrics"]))
+    np.testing.assert_array_equal(log.z[-1], sim.Z)
+    np.testing.assert_array_equal(log.u[-1], sim.u)
+    assert [c["kind"] for c in log.commands] == ["set_nod"]
+    assert log.commands[0]["tick"] == 25 and log.commands[0]["error"] is None
+
+
+def test_channels_have_json_schemas_and_sim_time_stamps(tmp_path: Path) -> None:
+    sim = demo_sim()
+    with Recorder.for_simulation(sim, tmp_path / "run.mcap"):
+        sim.run(2.0)
+    with open(tmp_path / "run.mcap", "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        topics = {ch.topic: ch for ch in summary.channels.values()}
+        assert set(topics) == set(SCHEMAS)
+        for ch in topics.values():
+            assert ch.message_encoding == "json"
+            schema = summary.schemas[ch.schema_id]
+            assert schema.encoding == "jsonschema"
+            assert json.loads(schema.data)["type"] == "object"
+        counts: dict[str, int] = {}
+        for _, ch, msg in reader.iter_messages():
+            doc = json.loads(msg.data)
+            props = SCHEMAS[ch.topic]["properties"]
+            assert set(doc) <= set(props), ch.topic
+            if "vehicles" in doc and ch.topic != TOPIC_META:
+                item = props["vehicles"]["items"]["properties"]
+                assert all(set(v) <= set(item) for v in doc["vehicles"]), ch.topic
+            if "t" in doc:  # log time and publish time are sim time in ns
+                assert msg.log_time == msg.publish_time == round(doc["t"] * 1e9)
+            counts[ch.topic] = counts.get(ch.topic, 0) + 1
+    assert all(counts[t] == 21 for t in TICK_TOPICS)  # t = 0 and 20 ticks
+    assert counts[TOPIC_META] == 1
+    assert counts[TOPIC_METRICS] == 3  # t = 0, 1, 2 s
+    assert counts[TOPIC_WORLD] == 1  # the demo's stations never change
+
+
+def test_flushes_by_wall_time_so_a_live_file_is_readable(tmp_path: Path) -> None:
+    clock = FakeClock()
+    sim = demo_sim()
+    path = tmp_path / "live.mcap"
+    rec = Recorder.for_simulation(sim, path, chunk_seconds=1.0, clock=clock)
+    for _ in range(20):
+        sim.tick()
+    # wall clock stood still: ticks are buffered in the open chunk, only t = 0 is on disk
+    assert open_log(path).ticks.tolist() == [0]
+    clock.now = 1.5
+    sim.tick()
+    live = open_log(path)
+    assert not live.complete and live.ticks.tolist() == list(range(22))
+    rec.close()
+    assert open_log(path).complete
+
+
+def test_chunks_are_bounded_in_size(tmp_path: Path) -> None:
+    sim = demo_sim()
+    with Recorder.for_simulation(sim, tmp_path / "run.mcap", chunk_bytes=4096,
+                                 clock=FakeClock()):
+        sim.run(5.0)
+    with open(tmp_path / "run.mcap", "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    assert len(chunks) > 10
+    # a chunk closes as soon as it passes chunk_bytes, so it exceeds it by ≤ one message
+    assert max(c.uncompressed_size for c in chunks) < 4096 + 4096
+
+
+def test_sigkill_loses_only_the_last_seconds(tmp_path: Path) -> None:
+    path = tmp_path / "killed.mcap"
+    progress = tmp_path / "progress.txt"
+    # paced at 5× real time so sim time and wall time are tied; a long run that we kill
+    script = textwrap.dedent(f"""
+        import time
+        from console.runtime import Simulation
+        from console.scenarios import make_scenario
+        from console.server.recording import Recorder
+        sim = Simulation(make_scenario("demo", overrides={{"boats": 3}}), seed=1)
+        Recorder.for_simulation(sim, {str(path)!r}, chunk_seconds=0.5)
+        start = time.monotonic()
+        with open({str(progress)!r}, "w", buffering=1) as out:
+            while True:
+                sim.tick()
+                out.write(f"{{sim.t}}\\n")
+                wait = start + sim.t / 5.0 - time.monotonic()
+                if wait > 0:
+                    time.sleep(wait)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:  # until the run has gone ~12 s of sim time
+            lines = progress.read_text().split() if progress.exists() else []
+            if lines and float(lines[-1]) >= 12.0:
+                break
+            assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    reached = float(progress.read_text().split()[-1])
+    assert reached >= 12.0
+    log = open_log(path)
+    assert not log.complete  # no summary: the writer never finished
+    # flushed every 0.5 s of wall time = 2.5 s of sim time; allow 1 s of wall slack
+    assert log.duration >= reached - 5 * 1.5
+    assert log.ticks.tolist() == list(range(len(log)))  # a clean prefix of the run
+
+
+def test_commands_from_events_refusals_and_no_duplicates(tmp_path: Path) -> None:
+    sim = demo_sim()
+    rec = Recorder.for_simulation(sim, tmp_path / "run.mcap")
+    sim.tick()
+    sim.apply(Hold(1, True))  # not reported by hand: picked up from sim.events
+    sim.tick()
+    sim.apply(CutComms(0))
+    rec.on_command(sim, CutComms(0))  # reported as well: recorded once
+    with pytest.raises(ValueError):
+        sim.apply(CutComms(17))
+    rec.on_command(sim, CutComms(17), ValueError("unknown vehicle 17"))
+    sim.apply(Pause())
+    rec.on_command(sim, Pause())
+    sim.tick()
+    sim.tick()
+    rec.on_tick(sim)  # a second call for the same tick (runner hook + observer) is ignored
+    sim.apply(SetNOD({"d": 1.5}))  # applied after the last tick: written at close
+    rec.close()
+    log = open_log(tmp_path / "run.mcap")
+    got = [(c["tick"], c["kind"], c["error"], c["clock"]) for c in log.commands]
+    assert got == [(1, "hold", None, False), (2, "cut_comms", None, False),
+                   (2, "cut_comms", "unknown vehicle 17", False), (2, "pause", None, True),
+                   (4, "set_nod", None, False)]
+    assert log.ticks.tolist() == [0, 1, 2, 3, 4]
+    # a command at tick k shows in the state recorded after tick k + 1
+    assert not log.held[1, 1] and log.held[2, 1]
+    assert not log.radio_cut[2, 0] and log.radio_cut[3, 0]
+
+
+def test_reset_starts_a_new_file(tmp_path: Path) -> None:
+    sim = demo_sim(seed=1)
+    rec = Recorder.for_simulation(sim, tmp_path / "run.mcap")
+    for _ in range(5):
+        sim.tick()
+    sim.reset(7)
+    for _ in range(3):
+        sim.tick()
+    rec.close()
+    assert rec.files == [tmp_path / "run.mcap", tmp_path / "run-r1.mcap"]
+    first, second = open_log(rec.files[0]), open_log(rec.files[1])
+    assert first.complete and first.ticks.tolist() == list(range(6))
+    resets = [m.data for m in iter_messages(rec.files[0], TOPIC_RESET)]
+    assert resets == [{"tick": 5, "t": 0.5, "next_file": str(rec.files[1])}]
+    assert second.meta["seed"] == 7 and second.meta["run_index"] == 1
+    assert second.ticks.tolist() == [1, 2, 3]
+    np.testing.assert_array_equal(second.z[-1], sim.Z)
+
+
+def test_refused_options_and_json_edge_cases(tmp_path: Path) -> None:
+    sim = demo_sim()
+    for kw in ({"chunk_seconds": 0.0}, {"chunk_seconds": math.nan}, {"chunk_bytes": 10},
+               {"world_period": -1.0}, {"metrics_period": math.inf}):
+        with pytest.raises(ValueError, match=next(iter(kw))):
+            Recorder.for_simulation(sim, tmp_path / "x.mcap", attach=False, **kw)
+    with pytest.raises(ValueError, match="folder"):
+        Recorder.for_simulation(sim, tmp_path)
+    assert json.loads(encode({"a": math.nan, "b": [1.0, math.inf], "c": np.float64(2.0)})) \
+        == {"a": None, "b": [1.0, None], "c": 2.0}
+    assert json.loads(encode({"z": [0.1 + 0.2]}))["z"][0] == 0.1 + 0.2
+
+
+def test_default_path_and_cli_run_records(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    p = default_run_path("demo", 4)
+    assert p.parent == Path("runs") and p.name.startswith("demo-seed4-")
+    assert p.suffix == ".mcap" and ":" not in p.name
+    monkeypatch.chdir(tmp_path)
+    assert cli_main(["run", "demo", "--duration", "1", "--quiet", "--set", "boats=2"]) == 0
+    files = list((tmp_path / "runs").glob("demo-seed0-*.mcap"))
+    assert len(files) == 1 and open_log(files[0]).duration == pytest.approx(1.0)
+    out = tmp_path / "sub" / "named.mcap"
+    assert cli_main(["run", "demo", "--duration", "0.5", "--quiet", "--set", "boats=2",
+                     "--out", str(out)]) == 0
+    assert len(open_log(out)) == 6
+    assert cli_main(["run", "demo", "--duration", "0.5", "--quiet", "--no-record",
+                     "--seed", "9"]) == 0
+    assert not list((tmp_path / "runs").glob("demo-seed9-*"))
+    assert f"recorded {out}" in capsys.readouterr().out
+    assert os.path.getsize(out) > 0
