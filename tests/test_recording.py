@@ -24,7 +24,6 @@ from console.scenarios import make_scenario
 from console.server.recording import (
     SCHEMAS,
     TICK_TOPICS,
-    TOPIC_COMMANDS,
     TOPIC_META,
     TOPIC_METRICS,
     TOPIC_RESET,
