@@ -44,6 +44,11 @@ def test_heron_turns_to_east_at_full_thrust_no_faster_than_its_turn_rate() -> No
     t88 = t[reached[0]]
     # The fastest possible turn is full rudder at full thrust.
     assert t88 >= 88.0 / HERON.max_turn_rate - 1e-9
+    # Step by step the turn never beats the model's maximum rate, and does reach it
+    # while the rudder is hard over at full thrust.
+    steps = np.diff(np.concatenate([[0.0], hs]))
+    assert steps.max() <= HERON.max_turn_rate * DT + 1e-9
+    assert steps.max() >= 0.99 * HERON.max_turn_rate * DT
     # Settles on 90° ± 2° and stays there.
     settled = np.flatnonzero(np.abs(hs - 90.0) > 2.0)
     assert settled[-1] < hs.size - 100
