@@ -1,0 +1,277 @@
+"""Replaying recorded runs: verify, truncation, the viewer's timeline source, export."""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+from console.cli import main as cli_main
+from console.commands import (
+    Command,
+    CutComms,
+    Hold,
+    Pause,
+    RestoreComms,
+    Resume,
+    SetComms,
+    SetNOD,
+    SetScenario,
+    Step,
+    Warp,
+)
+from console.runtime import Simulation
+from console.scenarios import make_scenario
+from console.server.recording import TOPIC_COMMANDS, TOPIC_OPINIONS, Recorder
+from console.server.replay import (
+    LogError,
+    ReplaySource,
+    open_log,
+    verify_log,
+)
+
+SCRIPT: dict[int, list[Command]] = {
+    8: [SetNOD({"u": 3.0, "gamma": -0.9}, agents=(0, 2))],
+    15: [CutComms(1), SetScenario({"input_gain": 0.6})],
+    22: [Hold(3, True), SetComms({"comm_range": 60.0})],
+    30: [RestoreComms(1), Hold(3, False)],
+}
+
+
+def record(path: Path, *, ticks: int = 45, script: dict[int, list[Command]] | None = None,
+           seed: int = 5) -> Path:
+    """A recorded demo run with operator commands applied at set ticks."""
+    sim = Simulation(make_scenario("demo", overrides={"boats": 4}), seed=seed)
+    rec = Recorder.for_simulation(sim, path)
+    script = script or {}
+    while sim.tick_count < ticks:
+        for cmd in script.get(sim.tick_count, []):
+            sim.apply(cmd)
+            rec.on_command(sim, cmd)
+        sim.tick()
+    rec.close()
+    return path
+
+
+def rewrite(src: Path, dst: Path, change: Callable[[str, dict[str, Any]], dict | None]) -> Path:
+    """A copy of an MCAP log with each message passed through ``change`` (None drops it)."""
+    with open(src, "rb") as f, open(dst, "wb") as out:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        w = Writer(out)
+        w.start(profile="cbpa")
+        ids: dict[int, int] = {}
+        for ch in summary.channels.values():
+            sc = summary.schemas[ch.schema_id]
+            sid = w.register_schema(sc.name, sc.encoding, sc.data)
+            ids[ch.id] = w.register_channel(ch.topic, ch.message_encoding, sid)
+        for _, ch, msg in reader.iter_messages(log_time_order=False):
+            doc = change(ch.topic, json.loads(msg.data))
+            if doc is not None:
+                w.add_message(ids[ch.id], msg.log_time, json.dumps(doc).encode(),
+                              msg.publish_time)
+        w.finish()
+    return dst
+
+
+@pytest.fixture(scope="module")
+def scripted_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return record(tmp_path_factory.mktemp("replay") / "scripted.mcap", script=SCRIPT)
+
+
+def test_verify_passes_on_an_untouched_log(tmp_path: Path) -> None:
+    path = record(tmp_path / "plain.mcap", ticks=30)
+    result = verify_log(open_log(path))
+    assert result.ok, result
+    assert result.ticks_compared == 31 and result.max_dz == 0.0 and result.max_du == 0.0
+    assert cli_main(["replay", str(path), "--verify", "--quiet"]) == 0
+
+
+def test_verify_fails_on_tampered_opinions(tmp_path: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    path = record(tmp_path / "plain.mcap", ticks=30)
+
+    def nudge(topic: str, doc: dict[str, Any]) -> dict[str, Any]:
+        if topic == TOPIC_OPINIONS and doc["tick"] == 17:
+            doc["vehicles"][2]["z"][0] += 1e-7
+        return doc
+
+    bad = rewrite(path, tmp_path / "tampered.mcap", nudge)
+    result = verify_log(open_log(bad))
+    assert not result.ok and result.first_bad_tick == 17
+    assert result.max_dz == pytest.approx(1e-7, rel=1e-3)
+    capsys.readouterr()
+    assert cli_main(["replay", str(bad), "--verify", "--quiet"]) == 1
+    out = capsys.readouterr().out
+    assert out.startswith("MISMATCH") and "tick 17" in out
+    # the same nudge passes a looser tolerance: the comparison is numeric, not textual
+    assert verify_log(open_log(bad), tolerance=1e-6).ok
+
+
+def test_recorded_commands_are_replayed(scripted_log: Path, tmp_path: Path) -> None:
+    log = open_log(scripted_log)
+    assert [(c["tick"], c["kind"]) for c in log.commands] == [
+        (8, "set_nod"), (15, "cut_comms"), (15, "set_scenario"), (22, "hold"),
+        (22, "set_comms"), (30, "restore_comms"), (30, "hold")]
+    result = verify_log(log)
+    assert result.ok, result
+    assert result.commands_applied == 7
+    # without its commands the re-run diverges: so they were needed and were applied
+    stripped = rewrite(scripted_log, tmp_path / "nocmd.mcap",
+                       lambda topic, doc: None if topic == TOPIC_COMMANDS else doc)
+    plain = verify_log(open_log(stripped))
+    assert not plain.ok and plain.first_bad_tick == 9
+
+
+def test_refused_and_clock_commands_are_not_replayed(tmp_path: Path) -> None:
+    sim = Simulation(make_scenario("demo", overrides={"boats": 3}), seed=2)
+    rec = Recorder.for_simulation(sim, tmp_path / "r.mcap")
+    sim.run(1.0)
+    for cmd in (Pause(), Warp(5.0), Resume()):
+        sim.apply(cmd)
+        rec.on_command(sim, cmd)
+    rec.on_command(sim, SetNOD({"d": 99.0}), "refused for the test")  # never applied
+    sim.run(2.0)
+    rec.close()
+    result = verify_log(open_log(tmp_path / "r.mcap"))
+    assert result.ok and result.commands_applied == 0
+
+
+def test_verify_refuses_logs_it_cannot_rerun(tmp_path: Path) -> None:
+    path = record(tmp_path / "plain.mcap", ticks=5)
+
+    def mavlink(topic: str, doc: dict[str, Any]) -> dict[str, Any]:
+        return {**doc, "backend": "MavlinkBackend"} if topic == "/run/meta" else doc
+
+    r = verify_log(open_log(rewrite(path, tmp_path / "real.mcap", mavlink)))
+    assert not r.ok and "simulated" in r.reason
+    with pytest.raises(ValueError, match="tolerance"):
+        verify_log(open_log(path), tolerance=-1.0)
+    (tmp_path / "junk.mcap").write_bytes(b"not an mcap file at all")
+    with pytest.raises(LogError, match="not an MCAP"):
+        open_log(tmp_path / "junk.mcap")
+    with pytest.raises(LogError, match="no such"):
+        open_log(tmp_path / "missing.mcap")
+    assert cli_main(["replay", str(tmp_path / "missing.mcap"), "--verify"]) == 2
+
+
+@pytest.fixture(scope="module")
+def full_bytes(scripted_log: Path) -> bytes:
+    return scripted_log.read_bytes()
+
+
+@settings(max_examples=25, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(frac=st.floats(0.0, 1.0))
+def test_any_truncation_reads_a_clean_prefix(full_bytes: bytes, scripted_log: Path,
+                                             tmp_path_factory: pytest.TempPathFactory,
+                                             frac: float) -> None:
+    full = open_log(scripted_log)
+    cut = tmp_path_factory.mktemp("cut") / "cut.mcap"
+    cut.write_bytes(full_bytes[: max(8, int(frac * len(full_bytes)))])
+    try:
+        log = open_log(cut)
+    except LogError:
+        return  # cut before the header's /run/meta: refused clearly
+    n = len(log)
+    assert log.ticks.tolist() == full.ticks[:n].tolist()
+    np.testing.assert_array_equal(log.z, full.z[:n])
+    assert log.commands == full.commands[: len(log.commands)]
+    if n:
+        assert verify_log(log).ok
+
+
+def test_replay_source_timeline(scripted_log: Path) -> None:
+    log = open_log(scripted_log)
+    now = [100.0]
+    src = ReplaySource(log, speed=2.0, clock=lambda: now[0])
+    assert src.position() == 0.0 and not src.playing
+    src.play()
+    now[0] += 1.0  # 1 s of wall at 2× = 2 s of sim
+    snap = src.latest_snapshot()
+    assert snap["t"] == pytest.approx(2.0) and snap["tick"] == 20
+    assert snap["replay"]["playing"] and snap["replay"]["end"] == pytest.approx(4.5)
+    assert {k: v for k, v in snap.items() if k != "replay"} == log.snapshot_at(2.0)
+    src.pause()
+    now[0] += 5.0
+    assert src.position() == pytest.approx(2.0)
+    src.seek(3.14)
+    assert src.latest_snapshot()["tick"] == 31  # the last tick at or before 3.14 s
+    src.seek(-5.0)
+    assert src.position() == 0.0
+    src.set_speed(20.0)
+    src.play()
+    now[0] += 10.0
+    assert src.position() == pytest.approx(4.5) and not src.playing  # stops at the end
+    src.play()  # at the end: starts again from the beginning
+    assert src.position() == 0.0
+    for bad in (0.1, 21.0, float("nan"), True):
+        with pytest.raises(ValueError, match="speed"):
+            src.set_speed(bad)
+
+
+def test_replay_source_takes_clock_commands_only(scripted_log: Path) -> None:
+    now = [0.0]
+    src = ReplaySource(open_log(scripted_log), clock=lambda: now[0])
+    src.submit(Resume())
+    assert src.playing
+    src.submit(Step(3))
+    assert not src.playing and src.latest_snapshot()["tick"] == 3
+    src.submit(Warp(8.0))
+    assert src.speed == 8.0
+    src.submit(Pause())
+    with pytest.raises(ValueError, match="read-only"):
+        src.submit(SetNOD({"u": 1.0}))
+    info = src.scenario_info()
+    assert info["name"] == "demo" and info["replay"] and info["vehicles"] == \
+        ["abe", "ben", "cal", "deb"]
+    assert info["options"] == ["station_a", "station_b"]
+
+
+def test_snapshot_shows_the_commands_effects(scripted_log: Path) -> None:
+    log = open_log(scripted_log)
+    before, after = log.snapshot_at(1.5), log.snapshot_at(1.6)  # CutComms(1) after tick 15
+    assert not before["fleet"][1]["radio_cut"] and after["fleet"][1]["radio_cut"]
+    assert log.snapshot_at(2.3)["fleet"][3]["held"]
+    assert log.snapshot_at(3.1)["fleet"][3]["held"] is False
+
+
+def test_export_csv(scripted_log: Path, tmp_path: Path,
+                    capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "csv"
+    assert cli_main(["export", str(scripted_log), "--csv", str(out)]) == 0
+    log = open_log(scripted_log)
+    with open(out / "poses.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == len(log) * 4
+    assert list(rows[0]) == ["t", "tick", "vehicle", "x", "y", "heading", "speed", "battery"]
+    r = rows[4 * 20 + 2]  # tick 20, vehicle cal
+    assert (r["tick"], r["vehicle"]) == ("20", "cal")
+    assert float(r["x"]) == log.x[20, 2] and float(r["battery"]) == log.battery[20, 2]
+    with open(out / "opinions.csv", newline="") as f:
+        op = list(csv.DictReader(f))
+    assert list(op[0])[3:5] == ["z_station_a", "z_station_b"]
+    assert float(op[-1]["z_station_b"]) == log.z[-1, 3, 1]
+    with open(out / "commands.csv", newline="") as f:
+        cmds = list(csv.DictReader(f))
+    assert [c["kind"] for c in cmds][:3] == ["set_nod", "cut_comms", "set_scenario"]
+    assert json.loads(cmds[0]["command"])["values"] == {"u": 3.0, "gamma": -0.9}
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert [m["t"] for m in metrics] == [0.0, 1.0, 2.0, 3.0, 4.0]
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["seed"] == 5
+    for name in ("helm", "comms", "edges"):
+        with open(out / f"{name}.csv", newline="") as f:
+            assert len(list(csv.reader(f))) > 1
+    assert cli_main(["export", str(scripted_log)]) == 2
+    assert cli_main(["replay", str(scripted_log), "--info"]) == 0
+    assert "operator commands: set_nod ×1" in capsys.readouterr().out
