@@ -289,9 +289,16 @@ def test_bad_exchange_input() -> None:
         m.exchange(0, msg | {"position": np.array([[0.0, np.nan], [1.0, 1.0]])}, rng)
     with pytest.raises(ValueError, match="link_up"):
         m.exchange(0, msg, rng, link_up=np.ones(3, bool))
+    with pytest.raises(ValueError, match="tick"):
+        m.exchange(-1, msg, rng)
     m.exchange(0, msg, rng)
     with pytest.raises(ValueError, match="tick"):
         m.exchange(0, msg, rng)
+    with pytest.raises(ValueError, match=r"\['z'\] changed shape"):
+        m.exchange(1, msg | {"z": np.zeros((2, 3))}, rng)
+    # The refused message left the stored tick-0 reports intact.
+    s = m.exchange(2, msg | {"heading": np.full(2, 7.0)}, rng)
+    np.testing.assert_array_equal(s.contacts.heading, [7.0, 7.0])
     with pytest.raises(ValueError, match="fields changed"):
         m.exchange(1, msg | {"battery": np.ones(2)}, rng)
     with pytest.raises(ValueError, match="n_agents"):

@@ -239,11 +239,11 @@ class CommsModel:
             raise ValueError(
                 f"messages fields changed: expected {sorted(self._buffers)}, got {sorted(arrays)}"
             )
-        for k, v in arrays.items():
-            buf = self._buffers[k]
-            if v.shape != buf.shape[1:]:
+        for k, v in arrays.items():  # check everything before overwriting the slot
+            if v.shape != self._buffers[k].shape[1:]:
                 raise ValueError(f"messages[{k!r}] changed shape to {v.shape}")
-            buf[slot] = v
+        for k, v in arrays.items():
+            self._buffers[k][slot] = v
 
     def exchange(
         self,
@@ -267,6 +267,8 @@ class CommsModel:
             The comm graph and every agent's fresh contacts after this tick.
         """
         tick = int(tick)
+        if tick < 0:
+            raise ValueError(f"tick must be ≥ 0, got {tick}")
         if self._tick is not None and tick <= self._tick:
             raise ValueError(f"tick must increase: got {tick} after {self._tick}")
         n = self.n_agents
