@@ -1,0 +1,119 @@
+"""End to end: three ``cbpa sim-vehicle`` processes driven by the server's runner.
+
+The boats move as the helm commands; killing one process marks it lost within 5 s and
+takes it out of the comm graph while the other two carry on and re-balance; restarting
+it rejoins. Uses the HVU mission when ``console/scenarios/hvu.py`` exists (its first three
+rows are the MAVLink boats, the rest simulated), else the 3-boat demo.
+"""
+
+from __future__ import annotations
+
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from console.scenarios import available
+from console.server.mavlink.backend import scenario_origin
+from console.server.mavlink.fleet import backend_factory_from_args
+from console.server.runner import Runner, make_simulation
+
+pytestmark = pytest.mark.slow
+
+SEED = 0
+USE_HVU = "hvu" in available()
+SCENARIO = "hvu" if USE_HVU else "demo"
+OVERRIDES: dict = {} if USE_HVU else {"boats": 3}
+
+
+def free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return int(port)
+
+
+def spawn(sysid: int, port: int, home: tuple[float, float], heading: float
+          ) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "console", "sim-vehicle", "--sysid", str(sysid), "--listen",
+         f"udpin:127.0.0.1:{port}", "--home", f"{home[0]:.9f},{home[1]:.9f}",
+         "--heading", str(heading)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+
+def rows(snap: dict, k: int) -> dict:
+    return snap["fleet"][k]
+
+
+def test_three_sim_vehicles_lost_and_rejoined():
+    probe = make_simulation(SCENARIO, SEED, overrides=OVERRIDES)
+    origin = scenario_origin(probe.scenario)
+    start = probe.position[:3].copy()
+    homes = [tuple(float(v) for v in origin.to_geodetic(x, y)) for x, y in start]
+    ports = [free_udp_port() for _ in range(3)]
+    procs = [spawn(k + 1, ports[k], homes[k], float(probe.state.heading[k]))
+             for k in range(3)]
+    fleet = backend_factory_from_args(",".join(f"udpout:127.0.0.1:{p}" for p in ports), None)
+    runner = None
+    try:
+        sim = make_simulation(SCENARIO, SEED, overrides=OVERRIDES, backend_factory=fleet)
+        runner = Runner(sim, warp=1.0).start()
+        runner.wait_for(lambda s: all(rows(s, k)["link_up"] for k in range(3)), timeout=20.0)
+
+        def moving(s: dict) -> bool:
+            return all(np.hypot(rows(s, k)["x"] - start[k, 0], rows(s, k)["y"] - start[k, 1])
+                       > 2.0 for k in range(3))
+        snap = runner.wait_for(moving, timeout=25.0)
+        for k in range(3):  # they go where the helm points them
+            r = rows(snap, k)
+            err = (r["heading"] - r["desired_heading"] + 180.0) % 360.0 - 180.0
+            assert abs(err) < 30.0, (k, r["heading"], r["desired_heading"])
+
+        if USE_HVU:
+            victim = 0
+        else:  # kill the boat that holds an option alone: the other two must re-balance
+            opts = [rows(snap, k)["option_index"] for k in range(3)]
+            victim = next(k for k in range(3) if opts.count(opts[k]) == 1)
+        others = [k for k in range(3) if k != victim]
+        procs[victim].send_signal(signal.SIGKILL)
+        procs[victim].wait(timeout=5.0)
+        snap = runner.wait_for(lambda s: not rows(s, victim)["link_up"], timeout=5.0)
+        assert all(rows(snap, k)["link_up"] for k in others)
+        # Out of the comm graph once its last report goes stale (comms staleness_s, 5 s).
+        runner.wait_for(lambda s: not any(victim in e for e in s["edges"]), timeout=10.0)
+        if not USE_HVU:
+            runner.wait_for(lambda s: rows(s, others[0])["option_index"]
+                            != rows(s, others[1])["option_index"], timeout=25.0)
+        before = {k: (rows(runner.latest_snapshot(), k)["x"],
+                      rows(runner.latest_snapshot(), k)["y"]) for k in others}
+        runner.wait_for(lambda s: all(np.hypot(rows(s, k)["x"] - before[k][0],
+                                               rows(s, k)["y"] - before[k][1]) > 0.5
+                                      for k in others), timeout=15.0)  # they carry on
+
+        procs[victim] = spawn(victim + 1, ports[victim], homes[victim], 0.0)
+        runner.wait_for(lambda s: rows(s, victim)["link_up"], timeout=15.0)
+        v = fleet.vehicles[victim]
+        assert v.lost_count == 1 and v.rejoin_count == 1
+        deadline = time.monotonic() + 10.0
+        while v.status()["mode"] != "GUIDED" and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert v.status()["mode"] == "GUIDED" and v.armed  # re-engaged after the restart
+        assert runner.last_error is None
+    finally:
+        if runner is not None:
+            runner.stop()
+        fleet.close()
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
