@@ -159,6 +159,8 @@ def critical_attention(adjacency: Any, params: NODParams) -> CriticalAttention:
     ab = params.alpha - params.beta
     mode: Mode = "dissensus" if g < 0 else "consensus"
     d = np.asarray(params.d, dtype=float)
+    if d.ndim and d.shape != (n,):
+        raise ValueError(f"d has shape {d.shape}; expected a scalar or ({n},)")
     if d.ndim == 0 or np.allclose(d, d.flat[0], rtol=1e-14, atol=0):
         d0 = float(d.flat[0])
         lam = lmin if g < 0 else lmax
@@ -170,11 +172,14 @@ def critical_attention(adjacency: Any, params: NODParams) -> CriticalAttention:
             )
         vec = vm if g < 0 else vp
         return CriticalAttention(d0 / denom, lam, mode, vec.copy(), vp, vm, lmax, lmin)
-    if d.shape != (n,):
-        raise ValueError(f"d has shape {d.shape}; expected a scalar or ({n},)")
     s = 1.0 / np.sqrt(d)
     K = sp.diags(s) @ (ab * sp.identity(n) + g * A) @ sp.diags(s)
-    kmax, y, _, _ = _extreme_eigenpairs(sp.csr_matrix(K))
+    K = sp.csr_matrix(K)
+    if n <= _DENSE_LIMIT:
+        kmax, y, _, _ = _extreme_eigenpairs(K)
+    else:
+        w_hi, V_hi = eigsh(K, k=1, which="LA", v0=np.ones(n) / np.sqrt(n), tol=1e-12)
+        kmax, y = float(w_hi[0]), V_hi[:, 0]
     if not kmax > 0:
         raise ValueError(
             f"no bifurcation: the largest eigenvalue of D^-1/2 ((α−β)I + (γ−δ)A) D^-1/2 is "
@@ -325,8 +330,10 @@ class _Equilibria:
         return max_real_eigenvalue(self.net, u, self.Z(q))
 
     def solve_fixed_u(self, q0: np.ndarray, u: float) -> np.ndarray | None:
-        sol = root(self.residual, q0, args=(u,), method="hybr", tol=1e-12)
-        if not sol.success or np.max(np.abs(self.residual(sol.x, u))) > 1e-9:
+        # Judge by the residual, not sol.success: hybr reports "not making good progress"
+        # once it sits at the root to machine precision.
+        sol = root(self.residual, q0, args=(u,), method="hybr", tol=1e-13)
+        if not np.all(np.isfinite(sol.x)) or np.max(np.abs(self.residual(sol.x, u))) > 1e-10:
             return None
         return sol.x
 
@@ -360,7 +367,8 @@ def _continue_branch(eq: _Equilibria, phi_q: np.ndarray, u_star: float, u_hi: fl
             guess_q, guess_u = s * phi_q, u_star
         sol = root(aug, np.concatenate([guess_q, [guess_u]]), args=(s,), method="hybr",
                    tol=1e-12)
-        ok = sol.success and np.max(np.abs(aug(sol.x, s))) < 1e-9 and sol.x[-1] >= 0
+        ok = bool(np.all(np.isfinite(sol.x)) and np.max(np.abs(aug(sol.x, s))) < 1e-10
+                  and sol.x[-1] >= 0)
         # A jump to another branch shows as a large move from the predictor.
         ok = ok and np.linalg.norm(sol.x[:-1] - guess_q) < 0.5 * max(abs(s), ds) + 10 * ds
         if not ok:
@@ -496,17 +504,18 @@ def selected_branch(adjacency: Any, params: NODParams, n_options: int,
 
 
 def simulated_branch(adjacency: Any, params: NODParams, n_options: int, b: np.ndarray, *,
-                     u_factor: float = 1.1, t_end: float = 150.0, dt: float = 0.1) -> int:
+                     u_factor: float = 1.1, t_end: float = 150.0) -> int:
     """The option the simulation picks from z = 0 at u = u_factor · u* with input b.
 
-    Returns argmax_j (v*ᵀ Z(t_end))_j: the option favoured along the critical mode, to
-    compare with :func:`selected_branch`.
+    Integrates t_end seconds with scipy's adaptive LSODA and returns
+    argmax_j (v*ᵀ Z(t_end))_j: the option favoured along the critical mode, to compare
+    with :func:`selected_branch`.
     """
     crit = critical_attention(adjacency, params)
     net = OpinionNetwork(adjacency, params.with_static_attention(u_factor * crit.u_star),
                          n_options=n_options)
-    traj = net.simulate(np.zeros((net.n_agents, net.n_options)), None, np.asarray(b, float),
-                        t_end, dt=dt, method="rk4", record_every=10**9)
+    traj = net.solve_ivp(np.zeros((net.n_agents, net.n_options)), None, np.asarray(b, float),
+                         t_end, t_eval=np.array([t_end]), rtol=1e-7, atol=1e-10)
     return int(np.argmax(crit.eigenvector @ traj.Z[-1]))
 
 
@@ -514,12 +523,13 @@ def simulated_branch(adjacency: Any, params: NODParams, n_options: int, b: np.nd
 
 
 def cascade_reached(network: OpinionNetwork, agent: int, option: int, magnitude: float, *,
-                    t_end: float = 200.0, dt: float = 0.1, decided: float = 0.1) -> bool:
+                    t_end: float = 200.0, dt: float = 0.2, decided: float = 0.1) -> bool:
     """Whether a constant input on one agent makes every agent choose that option.
 
     Starts from z = 0 and u = ``network.params.u`` (dynamic attention expected), applies
-    b[agent, option] = magnitude (1/s) and integrates t_end seconds with RK4. The cascade
-    happened when every agent's strongest option is ``option`` with z_i,option > decided.
+    b[agent, option] = magnitude (1/s) and integrates up to t_end seconds with RK4 (step
+    dt s). The cascade happened when every agent's strongest option is ``option`` with
+    z_i,option > decided; the run stops early once it has.
     """
     n, no = network.n_agents, network.n_options
     if not 0 <= agent < n:
@@ -528,16 +538,23 @@ def cascade_reached(network: OpinionNetwork, agent: int, option: int, magnitude:
         raise ValueError(f"option index {option} out of range 0..{no - 1}")
     b = np.zeros((n, no))
     b[agent, option] = magnitude
-    traj = network.simulate(np.zeros((n, no)), None, b, t_end, dt=dt, method="rk4",
-                            record_every=10**9)
-    Z = traj.Z[-1]
-    dec = strongest_option(Z)
-    return bool(np.all(dec.option == option) and np.all(Z[:, option] > decided))
+    Z, u = np.zeros((n, no)), network.initial_attention()
+
+    def done(Z: np.ndarray) -> bool:
+        return bool(np.all(strongest_option(Z).option == option)
+                    and np.all(Z[:, option] > decided))
+
+    n_steps = max(1, round(t_end / dt))
+    for k in range(1, n_steps + 1):
+        Z, u = network.step(Z, u, b, dt, method="rk4")
+        if k % 25 == 0 and done(Z):
+            return True
+    return done(Z)
 
 
 def cascade_threshold(network: OpinionNetwork, agent: int = 0, option: int = 0, *,
                       b_lo: float = 0.0, b_hi: float = 1.0, rtol: float = 1e-3,
-                      t_end: float = 200.0, dt: float = 0.1, decided: float = 0.1) -> float:
+                      t_end: float = 200.0, dt: float = 0.2, decided: float = 0.1) -> float:
     """The smallest constant input on one agent that triggers a full cascade, by bisection.
 
     Bisection on the magnitude between ``b_lo`` (no cascade) and ``b_hi`` (cascade)
