@@ -181,13 +181,27 @@ def _finite_or_none(obj: Any) -> Any:
     return obj
 
 
+def _encode_std(obj: Any) -> bytes:
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+
+
+try:  # msgspec (a viser dependency) encodes ~10× faster than json, with the same floats
+    import msgspec
+
+    _fast = msgspec.json.Encoder().encode
+    _ENCODE_ERRORS: tuple[type[BaseException], ...] = (TypeError, ValueError,
+                                                        msgspec.EncodeError)
+except ImportError:  # pragma: no cover - viser always brings msgspec
+    _fast = _encode_std
+    _ENCODE_ERRORS = (TypeError, ValueError)
+
+
 def encode(obj: Any) -> bytes:
-    """Compact JSON bytes; floats round-trip exactly (repr), NaN/inf become null."""
+    """Compact JSON bytes; floats round-trip exactly (shortest repr), NaN/inf become null."""
     try:
-        return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
-    except (ValueError, TypeError):
-        return json.dumps(_finite_or_none(obj), separators=(",", ":"),
-                          allow_nan=False).encode()
+        return _fast(obj)
+    except _ENCODE_ERRORS:
+        return _encode_std(_finite_or_none(obj))
 
 
 def sim_time_ns(sim: Any) -> int:
@@ -199,14 +213,17 @@ def edges_of(sim: Any) -> list[list[int]]:
     """Undirected comm-graph edges [i, j], i < j, sorted (as ``Simulation.snapshot``)."""
     if sim.comms_state is None:
         return []
-    A = sim.comms_state.adjacency().tocoo()
-    r, c = np.asarray(A.row), np.asarray(A.col)
-    keep = r != c
-    lo, hi = np.minimum(r[keep], c[keep]), np.maximum(r[keep], c[keep])
+    A = sim.comms_state.adjacency()
+    n = A.shape[0]
+    # straight from the CSR arrays: tocoo() and 2-D unique cost more than the rest
+    rows = np.repeat(np.arange(n), np.diff(A.indptr))
+    cols = np.asarray(A.indices)
+    keep = rows != cols
+    lo, hi = np.minimum(rows[keep], cols[keep]), np.maximum(rows[keep], cols[keep])
     if lo.size == 0:
         return []
-    pairs = np.unique(np.column_stack([lo, hi]), axis=0)
-    return pairs.astype(int).tolist()
+    keys = np.unique(lo.astype(np.int64) * n + hi)
+    return np.column_stack(np.divmod(keys, n)).tolist()
 
 
 def run_meta(sim: Any, *, run_index: int = 0) -> dict[str, Any]:
@@ -267,7 +284,7 @@ class Recorder:
         path: Path | None = None,
         chunk_seconds: float = 1.0,
         chunk_bytes: int = 512 * 1024,
-        world_period: float = 0.5,
+        world_period: float = 1.0,
         metrics_period: float = 1.0,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
@@ -489,9 +506,9 @@ class Recorder:
 
         res = sim.helm_result
         if res is not None:
-            act = np.asarray(res.active, dtype=bool)
             bnames = [bh.name for bh in sim.behaviors]
-            active = [[bnames[q] for q in np.flatnonzero(act[i])] for i in range(len(names))]
+            active = [[bn for bn, on in zip(bnames, row, strict=True) if on]
+                      for row in np.asarray(res.active, dtype=bool).tolist()]
         else:
             active = [[] for _ in names]
         dh, ds = sim.desired_heading.tolist(), sim.desired_speed.tolist()
