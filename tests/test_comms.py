@@ -300,7 +300,7 @@ def test_bad_exchange_input() -> None:
     s = m.exchange(2, msg | {"heading": np.full(2, 7.0)}, rng)
     np.testing.assert_array_equal(s.contacts.heading, [7.0, 7.0])
     with pytest.raises(ValueError, match="fields changed"):
-        m.exchange(1, msg | {"battery": np.ones(2)}, rng)
+        m.exchange(3, msg | {"battery": np.ones(2)}, rng)
     with pytest.raises(ValueError, match="n_agents"):
         CommsModel(0, CommsConfig(), DT)
     with pytest.raises(ValueError, match="dt"):
