@@ -17,6 +17,7 @@ from mcap.writer import Writer
 
 from console.cli import main as cli_main
 from console.commands import (
+    AddIntruder,
     Command,
     CutComms,
     Hold,
@@ -275,3 +276,28 @@ def test_export_csv(scripted_log: Path, tmp_path: Path,
     assert cli_main(["export", str(scripted_log)]) == 2
     assert cli_main(["replay", str(scripted_log), "--info"]) == 0
     assert "operator commands: set_nod ×1" in capsys.readouterr().out
+
+
+def test_hvu_dropped_intruder_replays_and_moves_smoothly(tmp_path: Path) -> None:
+    sim = Simulation(make_scenario("hvu", overrides={"protectors": 3}), seed=4)
+    rec = Recorder.for_simulation(sim, tmp_path / "hvu.mcap")
+    drop = AddIntruder(x=250.0, y=150.0, heading=225.0, speed=2.0, name="red")
+    while sim.tick_count < 25:
+        if sim.tick_count == 4:
+            sim.apply(drop)
+            rec.on_command(sim, drop)
+        sim.tick()
+    rec.close()
+    log = open_log(tmp_path / "hvu.mcap")
+    assert [c["kind"] for c in log.commands] == ["add_intruder"]
+    result = verify_log(log)
+    assert result.ok and result.commands_applied == 1
+    # the world is recorded at 1 Hz; in between, objects move linearly by name
+    (t0, w0), (t1, w1) = log.world[1], log.world[2]
+    a = {o["name"]: o for o in w0["objects"]}["red"]
+    b = {o["name"]: o for o in w1["objects"]}["red"]
+    assert (t0, t1) == (1.0, 2.0) and a["x"] != b["x"]
+    mid = {o["name"]: o for o in log.snapshot_at(1.5)["world"]["objects"]}["red"]
+    assert mid["x"] == pytest.approx((a["x"] + b["x"]) / 2)
+    assert mid["y"] == pytest.approx((a["y"] + b["y"]) / 2)
+    assert log.snapshot_at(1.0)["world"] == w0

@@ -242,7 +242,7 @@ class RunLog:
         census = {name: int(np.sum((self.option[k] == j) & ~self.undecided[k]))
                   for j, name in enumerate(opts)}
         census["undecided"] = int(self.undecided[k].sum())
-        world = _latest(self.world, tk, key=lambda w: w[0])
+        world = self._world_at(tk)
         metric = _latest(self.metrics, tk, key=lambda m: m.get("t", 0.0))
         return {
             "scenario": meta["scenario"], "seed": meta["seed"], "t": tk,
@@ -250,10 +250,47 @@ class RunLog:
             "option_colors": list(meta.get("option_colors", [])),
             "fleet": fleet, "edges": [list(e) for e in self.edges[k]], "census": census,
             "connected": bool(self.connected[k]),
-            "world": dict(world[1]) if world is not None else {},
+            "world": world,
             "faults": dict(metric.get("faults", {})) if metric else {},
             "metrics": dict(metric.get("metrics", {})) if metric else {},
         }
+
+
+    def _world_at(self, t: float) -> dict[str, Any]:
+        """Render data at t: the last record, objects moved linearly toward the next one.
+
+        The world is recorded about once a second (rendering costs more than a tick), so
+        moving objects (intruders, the HVU) are interpolated by name for a smooth replay.
+        """
+        if not self.world:
+            return {}
+        times = [w[0] for w in self.world]
+        k = bisect.bisect_right(times, t + 1e-9) - 1
+        if k < 0:
+            return dict(self.world[0][1])
+        t0, w0 = self.world[k]
+        out = dict(w0)
+        if k + 1 >= len(self.world) or t <= t0:
+            return out
+        t1, w1 = self.world[k + 1]
+        nxt = {o.get("name"): o for o in w1.get("objects", []) if isinstance(o, dict)}
+        a = (t - t0) / (t1 - t0)
+        objects = []
+        for o in w0.get("objects", []):
+            o2 = nxt.get(o.get("name")) if isinstance(o, dict) else None
+            if o2 is None or not all(isinstance(o.get(q), int | float) and
+                                     isinstance(o2.get(q), int | float) for q in ("x", "y")):
+                objects.append(o)
+                continue
+            moved = dict(o)
+            moved["x"] = o["x"] + a * (o2["x"] - o["x"])
+            moved["y"] = o["y"] + a * (o2["y"] - o["y"])
+            h0, h1 = o.get("heading"), o2.get("heading")
+            if isinstance(h0, int | float) and isinstance(h1, int | float):
+                moved["heading"] = (h0 + a * ((h1 - h0 + 180.0) % 360.0 - 180.0)) % 360.0
+            objects.append(moved)
+        out["objects"] = objects
+        return out
 
 
 def _latest(items: list[Any], t: float, key: Callable[[Any], float]) -> Any:
