@@ -153,6 +153,9 @@ class Simulation:
         seed: seeds every random draw of the run (world, comms, agents).
         dt: tick length (s).
         nod_substeps: NOD integration steps per tick (RK4 each).
+        helm_hz: how often the IvP helm decides (Hz); MOOS-IvP helms run at 4 Hz. The
+            helm runs every round(1 / (helm_hz · dt)) ticks (at least every tick) and the
+            vehicles track its last desired heading and speed in between.
         backend_factory: builds the vehicle backend for this fleet; simulated by
             default. Called at every reset with the simulation.
     """
@@ -164,6 +167,7 @@ class Simulation:
         *,
         dt: float = 0.1,
         nod_substeps: int = 1,
+        helm_hz: float = 4.0,
         backend_factory: Callable[[Simulation], VehicleBackend] | None = None,
     ) -> None:
         if not (math.isfinite(dt) and 0 < dt <= 1.0):
@@ -173,6 +177,9 @@ class Simulation:
         self.scenario = scenario
         self.dt = float(dt)
         self.nod_substeps = int(nod_substeps)
+        if not (math.isfinite(helm_hz) and helm_hz > 0):
+            raise ValueError(f"helm_hz must be > 0, got {helm_hz}")
+        self.helm_every = max(1, round(1.0 / (helm_hz * self.dt)))
         self.backend_factory = backend_factory
         self.observers: list[Observer] = []
         self.default_scenario_config = scenario.config
@@ -312,16 +319,18 @@ class Simulation:
         self.option = option
         self.undecided = undecided
 
-        ctx = HelmContext(
-            t=self.t, position=self.position, heading=self.state.heading,
-            speed=self.state.speed, speed_max=self.speed_max, option=self.option,
-            contacts=contacts, domain=self.domain,
-        )
-        sc.configure_helm(self, ctx)
-        result = self.helm.decide(ctx)
-        self.helm_ctx, self.helm_result = ctx, result
-        self.desired_heading = np.asarray(result.course, dtype=float)
-        self.desired_speed = np.where(self.enabled, np.asarray(result.speed, dtype=float), 0.0)
+        if self.tick_count % self.helm_every == 0 or self.helm_result is None:
+            ctx = HelmContext(
+                t=self.t, position=self.position, heading=self.state.heading,
+                speed=self.state.speed, speed_max=self.speed_max, option=self.option,
+                contacts=contacts, domain=self.domain,
+            )
+            sc.configure_helm(self, ctx)
+            result = self.helm.decide(ctx)
+            self.helm_ctx, self.helm_result = ctx, result
+            self.desired_heading = np.asarray(result.course, dtype=float)
+            self.desired_speed = np.asarray(result.speed, dtype=float)
+        self.desired_speed = np.where(self.enabled, self.desired_speed, 0.0)
 
         self.backend.step(self, dt)
         self.tick_count += 1

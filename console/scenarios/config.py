@@ -245,6 +245,8 @@ def to_toml(config: Any, scenario: str | None = None) -> str:
     lines = [f'scenario = "{scenario}"', ""] if scenario else []
     for info in describe(type(config)):
         v = getattr(config, info.name)
+        if v is None:  # TOML has no null: an absent key keeps the default (None)
+            continue
         note = " ".join(x for x in (f"[{info.unit}]" if info.unit else "", info.help) if x)
         if note:
             lines.append(f"# {note}")

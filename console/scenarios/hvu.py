@@ -1,0 +1,575 @@
+"""``hvu``: high-value-unit protection (paper §VII and its mission-design table).
+
+A WAM-V (the HVU) moves slowly along a looping path. A patrol region centred on it
+moves with it, and a smaller loiter region lies closer to it. Seven Heron protectors
+(2 to 50) allocate themselves among three options:
+
+- **patrol** — Voronoi (Lloyd) dispersal over the patrol region among the patrolling
+  boats, plus Voronoi-cell search (the oldest grid cell inside one's own cell);
+- **loiter** — Voronoi dispersal inside the loiter region among the loitering boats;
+- **intercept** — intercept the nearest known intruder (a lead point ahead of it),
+  available only while the HVU broadcasts at least one target.
+
+Option structure: patrol/loiter is a two-option dissensus; intercept joins as a third
+option whenever intruders are known (a three-way dissensus). Attention is chosen from
+the critical value u*: for a dissensus (γ − δ < 0) on any connected graph,
+λ_min(A) ≤ −1 with equality only for the complete graph, so
+u* = d / (α − β + (γ − δ) λ_min) ≤ d / (α − β + |γ − δ|) =: u*_max; the fleet runs
+at u = ``attention_margin`` × u*_max, above the bifurcation for every connected comm
+graph, so deadlock (the neutral state staying stable) cannot occur.
+
+Inputs (paper §VII): κ_i is the fraction of battery exhausted,
+f_patrol = −η1 (∂κ/∂z) κ_i and f_loiter = +η1 (∂κ/∂z) κ_i, with ∂κ/∂z the normalised
+marginal exhaustion of patrolling over loitering, (P(v_patrol) − P(v_loiter)) / P(v_patrol)
+from the Heron's power curve. f_intercept = f_max for J_i < J_min, linear down to 0 at
+J_max, 0 beyond, with J_i = η2 × the distance to the nearest known target.
+
+Ablations: ``nod=false`` zeroes the inter-agent couplings (γ = δ = 0: inputs only);
+``battery_inputs=false`` sets η1 = 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from shapely.geometry import Point, Polygon
+
+from console.agents.behaviors import AvoidCollision, Intercept, Voronoi, VoronoiSearch
+from console.agents.comms import CommsConfig
+from console.agents.contacts import Contacts
+from console.agents.dynamics import FleetDynamics, FleetState, get_model
+from console.agents.ivp import Behavior, HelmContext
+from console.agents.nod import NODParams
+from console.commands import AddIntruder, Command, CommandError
+from console.runtime import Simulation
+from console.scenarios.base import Scenario, VehicleSpec, vehicle_name
+from console.scenarios.config import param
+
+PATROL, LOITER, INTERCEPT = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class HVUConfig:
+    """Parameters of the HVU protection mission (defaults: ``hvu.toml``)."""
+
+    protectors: int = param(7, min=2, max=50, help="number of Heron protectors")
+    duration: float = param(1800.0, unit="s", min=1.0, max=86_400.0,
+                            help="default run length for cbpa run")
+    hvu_path: tuple[tuple[float, float], ...] = param(
+        ((0.0, 0.0), (400.0, 0.0), (400.0, 250.0), (0.0, 250.0)), unit="m",
+        help="HVU waypoints (x, y), looped")
+    hvu_speed: float = param(0.5, unit="m/s", min=0.0, max=2.5, help="HVU transit speed")
+    patrol_radius: float = param(120.0, unit="m", min=20.0, max=2000.0,
+                                 help="radius of the patrol region around the HVU")
+    loiter_radius: float = param(40.0, unit="m", min=5.0, max=1000.0,
+                                 help="radius of the loiter region around the HVU")
+    patrol_speed: float = param(1.8, unit="m/s", min=0.1, max=2.0, tunable=True,
+                                help="patrol transit speed")
+    loiter_speed: float = param(0.8, unit="m/s", min=0.1, max=2.0, tunable=True,
+                                help="loiter transit speed")
+    intercept_speed: float = param(2.0, unit="m/s", min=0.1, max=2.0, tunable=True,
+                                   help="intercept speed")
+    comm_range: float = param(300.0, unit="m", min=1.0, max=10_000.0, help="comm range")
+    drop_probability: float = param(0.0, min=0.0, max=1.0, help="message drop probability")
+    d: float = param(1.0, unit="1/s", min=1e-3, max=100.0, help="resistance d")
+    alpha: float = param(0.2, min=0.0, max=10.0, help="self same-option coupling α")
+    beta: float = param(0.0, min=-10.0, max=10.0, help="self cross-option coupling β")
+    gamma: float = param(-0.4, min=-10.0, max=10.0, help="neighbour same-option coupling γ")
+    delta: float = param(0.0, min=-10.0, max=10.0, help="neighbour cross-option coupling δ")
+    attention_margin: float = param(1.3, min=0.1, max=10.0,
+                                    help="u = margin × u*_max (u*_max: the complete graph)")
+    nod: bool = param(True, help="false: no coupling between agents (γ = δ = 0), inputs only")
+    battery_inputs: bool = param(True, help="false: η1 = 0 (no battery balancing)")
+    eta1: float = param(8.0, min=0.0, max=100.0, tunable=True,
+                        help="battery-balancing gain η1 (1/s)")
+    eta2: float = param(1.0, min=0.01, max=100.0, tunable=True,
+                        help="intercept cost scale η2 (J_i = η2 × distance)")
+    j_min: float = param(25.0, unit="m", min=0.0, max=10_000.0, tunable=True,
+                         help="J_min: full intercept input below this cost")
+    j_max: float = param(100.0, unit="m", min=1.0, max=10_000.0, tunable=True,
+                         help="J_max: no intercept input above this cost")
+    f_max: float = param(1.0, unit="1/s", min=0.0, max=100.0, tunable=True,
+                         help="f_intercept max")
+    start_battery_min: float = param(0.85, min=0.05, max=1.0,
+                                     help="protector start battery, lower bound (fraction)")
+    first_intrusion: float = param(120.0, unit="s", min=0.0, max=1e6,
+                                   help="time of the first scripted intrusion")
+    intrusion_interval: float = param(300.0, unit="s", min=10.0, max=1e6,
+                                      help="mean time between scripted intrusions")
+    scripted_intruders: bool = param(True, help="false: only operator-dropped intruders")
+    intruder_speed: float = param(1.2, unit="m/s", min=0.1, max=5.0,
+                                  help="scripted intruder speed")
+    intruder_start_range: float = param(230.0, unit="m", min=10.0, max=5000.0,
+                                        help="scripted intruders start this far from the HVU")
+    interrogate_radius: float = param(15.0, unit="m", min=1.0, max=200.0,
+                                      help="a protector this close interrogates an intruder")
+    interrogate_time: float = param(5.0, unit="s", min=0.0, max=600.0,
+                                    help="time within the radius to complete an interrogation")
+    decision_window: float = param(10.0, unit="s", min=0.0, max=600.0,
+                                   help="who intercepts is read this long after notification")
+
+    def __post_init__(self) -> None:
+        if self.loiter_radius >= self.patrol_radius:
+            raise ValueError("loiter_radius must be smaller than patrol_radius")
+        if len(self.hvu_path) < 2:
+            raise ValueError("hvu_path needs at least two points")
+        if self.j_max <= self.j_min:
+            raise ValueError("j_max must be greater than j_min")
+
+
+@dataclass
+class Intruder:
+    """A boat entering the protected area (kinematic, constant speed)."""
+
+    name: str
+    x: float
+    y: float
+    heading: float
+    speed: float
+    scripted: bool
+    aim: tuple[float, float] = (0.0, 0.0)
+    outbound: bool = False
+    known: bool = False
+    interrogated: bool = False
+    near_time: float = 0.0
+
+
+def _circle(x: float, y: float, r: float) -> Polygon:
+    return Point(x, y).buffer(r, quad_segs=8)
+
+
+def _bearing(dx: float, dy: float) -> float:
+    return math.degrees(math.atan2(dx, dy)) % 360.0
+
+
+class HVUScenario(Scenario):
+    """Protect a moving high-value unit: patrol, loiter, intercept."""
+
+    name = "hvu"
+    title = "High-value-unit protection"
+    Config = HVUConfig
+    options = ("patrol", "loiter", "intercept")
+    option_colors = ("#2c7fb8", "#41ab5d", "#e31a1c")
+    actions = ("add_intruder",)
+
+    config: HVUConfig
+
+    # -- structure -----------------------------------------------------------------------
+
+    def u_star_max(self) -> float:
+        """The largest critical attention over connected graphs (the complete graph)."""
+        c = self.config
+        gd = (c.gamma - c.delta) if c.nod else 0.0
+        denom = c.alpha - c.beta + abs(gd)
+        return math.inf if denom <= 0 else c.d / denom
+
+    def attention(self) -> float:
+        """The static attention u used by every protector (1/s)."""
+        us = self.u_star_max()
+        if not math.isfinite(us):
+            return self.config.attention_margin * self.config.d
+        return self.config.attention_margin * us
+
+    def vehicles(self, rng: np.random.Generator) -> list[VehicleSpec]:
+        """Protectors scattered inside the patrol region around the HVU's start."""
+        c = self.config
+        x0, y0 = c.hvu_path[0]
+        r = c.patrol_radius * np.sqrt(rng.uniform(0.05, 0.8, size=c.protectors))
+        th = rng.uniform(0, 2 * np.pi, size=c.protectors)
+        batt = rng.uniform(c.start_battery_min, 1.0, size=c.protectors)
+        head = rng.uniform(0, 360, size=c.protectors)
+        return [VehicleSpec(vehicle_name(i), "heron", float(x0 + r[i] * np.sin(th[i])),
+                            float(y0 + r[i] * np.cos(th[i])), float(head[i]), float(batt[i]))
+                for i in range(c.protectors)]
+
+    def nod_params(self) -> NODParams:
+        """Three-way dissensus with attention above u* for every connected graph."""
+        c = self.config
+        gamma, delta = (c.gamma, c.delta) if c.nod else (0.0, 0.0)
+        return NODParams(d=c.d, u=self.attention(), alpha=c.alpha, beta=c.beta,
+                         gamma=gamma, delta=delta)
+
+    def comms_config(self) -> CommsConfig:
+        """uFldNodeComms-style comms with the scenario's range."""
+        return CommsConfig(comm_range=self.config.comm_range,
+                           drop_probability=self.config.drop_probability)
+
+    def behaviors(self) -> tuple[list[Behavior], np.ndarray]:
+        """Voronoi + search (patrol), Voronoi (loiter), intercept; avoidance throughout."""
+        c = self.config
+        x0, y0 = c.hvu_path[0]
+        patrol = _circle(x0, y0, c.patrol_radius)
+        loiter = _circle(x0, y0, c.loiter_radius)
+        path = np.asarray(c.hvu_path, dtype=float)
+        pad = c.patrol_radius + 20.0
+        bounds = (float(path[:, 0].min() - pad), float(path[:, 1].min() - pad),
+                  float(path[:, 0].max() + pad), float(path[:, 1].max() + pad))
+        self.b_patrol = Voronoi(name="voronoi_patrol", priority=100.0, region=patrol,
+                                speed=c.patrol_speed, capture_radius=8.0,
+                                allowed_options=(PATROL,))
+        self.b_search = VoronoiSearch(name="cell_search", priority=70.0, region=patrol,
+                                      speed=c.patrol_speed, grid_resolution_m=20.0,
+                                      revisit_time_s=300.0, grid_bounds=bounds,
+                                      allowed_options=(PATROL,))
+        self.b_loiter = Voronoi(name="voronoi_loiter", priority=100.0, region=loiter,
+                                speed=c.loiter_speed, capture_radius=4.0,
+                                allowed_options=(LOITER,))
+        self.b_intercept = Intercept(name="intercept", priority=150.0, lead_time_s=8.0,
+                                     speed=c.intercept_speed)
+        self.b_avoid = AvoidCollision(name="avoid_protectors", priority=60.0,
+                                      pwt_outer_dist=40.0, pwt_inner_dist=12.0,
+                                      min_util_cpa_dist=4.0, max_util_cpa_dist=20.0,
+                                      cpa_horizon_s=20.0)
+        A_c = np.array([
+            [1, 1, 0, 0, 1],  # patrol
+            [0, 0, 1, 0, 1],  # loiter
+            [0, 0, 0, 1, 1],  # intercept
+        ])
+        return [self.b_patrol, self.b_search, self.b_loiter, self.b_intercept,
+                self.b_avoid], A_c
+
+    # -- per run -------------------------------------------------------------------------
+
+    def reset(self, sim: Simulation, rng: np.random.Generator) -> None:
+        """The HVU at the path start, the intrusion schedule, empty metrics."""
+        super().reset(sim, rng)
+        c = self.config
+        self.hvu_model = get_model("wamv")
+        self.hvu_dyn = FleetDynamics([self.hvu_model])
+        p0, p1 = np.asarray(c.hvu_path[0]), np.asarray(c.hvu_path[1])
+        self.hvu = FleetState.at(p0[None, :], np.array([_bearing(*(p1 - p0))]))
+        self.hvu_wp = 1
+        self.intruders: list[Intruder] = []
+        self._n_spawned = 0
+        self.next_intrusion = c.first_intrusion if c.scripted_intruders else math.inf
+        self.events: list[dict[str, Any]] = []
+        self._pending: list[dict[str, Any]] = []
+        self.battery_variance: list[list[float]] = []
+        self.history: list[tuple[float, np.ndarray, np.ndarray, bool]] = []
+        n = sim.n_agents
+        self.patrol_time = np.zeros(n)
+        self.quiet_time = 0.0
+        heron = get_model("heron")
+        p_pat, p_loi = heron.power_w(c.patrol_speed), heron.power_w(c.loiter_speed)
+        self.dkappa_dz = float((p_pat - p_loi) / p_pat)
+
+    def set_config(self, config: Any) -> None:
+        """Tunable fields: speeds and input gains."""
+        super().set_config(config)
+        for name, attr in (("b_patrol", "patrol_speed"), ("b_search", "patrol_speed"),
+                           ("b_loiter", "loiter_speed"), ("b_intercept", "intercept_speed")):
+            b = getattr(self, name, None)
+            if b is not None:
+                b.speed = getattr(config, attr)
+
+    @property
+    def hvu_xy(self) -> np.ndarray:
+        """The HVU's position (m), (2,)."""
+        return np.array([self.hvu.x[0], self.hvu.y[0]])
+
+    def known_targets(self) -> list[Intruder]:
+        """Intruders the HVU currently broadcasts (inside the patrol region)."""
+        return [t for t in self.intruders if t.known]
+
+    # -- world ---------------------------------------------------------------------------
+
+    def world_update(self, sim: Simulation, dt: float) -> None:
+        """Move the HVU and the intruders, detect, interrogate, score."""
+        c = self.config
+        self._move_hvu(dt)
+        if sim.t >= self.next_intrusion:
+            self._spawn_scripted()
+            jitter = self.rng.uniform(-0.25, 0.25) * c.intrusion_interval
+            self.next_intrusion = sim.t + c.intrusion_interval + jitter
+        hx, hy = self.hvu_xy
+        pos = sim.position
+        for t in list(self.intruders):
+            if t.scripted and not t.outbound:
+                t.heading = _bearing(hx + t.aim[0] - t.x, hy + t.aim[1] - t.y)
+            rad = math.radians(t.heading)
+            t.x += t.speed * math.sin(rad) * dt
+            t.y += t.speed * math.cos(rad) * dt
+            rng_hvu = math.hypot(t.x - hx, t.y - hy)
+            near = np.min(np.hypot(pos[:, 0] - t.x, pos[:, 1] - t.y))
+            t.near_time = t.near_time + dt if near <= c.interrogate_radius else 0.0
+            if not t.interrogated and t.near_time >= c.interrogate_time:
+                t.interrogated = True
+            if not t.outbound and (t.interrogated or (t.scripted and rng_hvu < 30.0)):
+                t.outbound = True
+                t.heading = _bearing(t.x - hx, t.y - hy)
+            was_known = t.known
+            t.known = rng_hvu <= c.patrol_radius
+            if t.known and not was_known:
+                self._notify(sim, t)
+            limit = (c.intruder_start_range + 40.0) if t.scripted else 2.0 * (
+                c.intruder_start_range + c.patrol_radius)
+            if t.outbound and rng_hvu > limit:
+                self.intruders.remove(t)
+        self._resolve_pending(sim)
+        self._track(sim, dt)
+
+    def _move_hvu(self, dt: float) -> None:
+        c = self.config
+        path = c.hvu_path
+        tgt = np.asarray(path[self.hvu_wp])
+        if np.hypot(*(tgt - self.hvu_xy)) < 10.0:
+            self.hvu_wp = (self.hvu_wp + 1) % len(path)
+            tgt = np.asarray(path[self.hvu_wp])
+        heading = np.array([_bearing(*(tgt - self.hvu_xy))])
+        self.hvu_dyn.step(self.hvu, heading, np.array([c.hvu_speed]), dt)
+
+    def _spawn_scripted(self) -> None:
+        c = self.config
+        hx, hy = self.hvu_xy
+        th = self.rng.uniform(0.0, 2 * np.pi)
+        x = hx + c.intruder_start_range * math.sin(th)
+        y = hy + c.intruder_start_range * math.cos(th)
+        aim = tuple(self.rng.uniform(-20.0, 20.0, size=2).tolist())
+        self._n_spawned += 1
+        self.intruders.append(Intruder(
+            name=f"intruder-{self._n_spawned}", x=x, y=y, heading=_bearing(hx - x, hy - y),
+            speed=c.intruder_speed, scripted=True, aim=(aim[0], aim[1])))
+
+    def intercept_costs(self, sim: Simulation) -> np.ndarray:
+        """J_i = η2 × distance to the nearest known target (m), (N,); inf with none."""
+        known = self.known_targets()
+        if not known:
+            return np.full(sim.n_agents, np.inf)
+        tp = np.array([[t.x, t.y] for t in known])
+        d = np.hypot(sim.position[:, None, 0] - tp[None, :, 0],
+                     sim.position[:, None, 1] - tp[None, :, 1])
+        return self.config.eta2 * d.min(axis=1)
+
+    def _notify(self, sim: Simulation, target: Intruder) -> None:
+        J = self.intercept_costs(sim)
+        self._pending.append({"time": round(sim.t, 3), "target": target.name,
+                              "costs": {n: round(float(j), 2) for n, j in
+                                        zip(sim.names, J, strict=True)},
+                              "due": sim.t + self.config.decision_window})
+
+    def _resolve_pending(self, sim: Simulation) -> None:
+        for ev in list(self._pending):
+            if sim.t + 1e-9 < ev["due"]:
+                continue
+            self._pending.remove(ev)
+            chosen = [n for n, o in zip(sim.names, sim.option, strict=True) if o == INTERCEPT]
+            costs = np.array([ev["costs"][n] for n in sim.names])
+            k = len(chosen)
+            optimal: list[str] = []
+            if k:
+                rows, _ = linear_sum_assignment(np.repeat(costs[:, None], k, axis=1))
+                optimal = sorted(sim.names[r] for r in rows)
+            ev.pop("due")
+            ev.update(chosen=sorted(chosen), optimal=optimal,
+                      match=bool(k > 0 and sorted(chosen) == optimal))
+            self.events.append(ev)
+
+    def _track(self, sim: Simulation, dt: float) -> None:
+        quiet = not self.known_targets()
+        if quiet:
+            self.quiet_time += dt
+            self.patrol_time += dt * (sim.option == PATROL)
+        if sim.tick_count % int(round(10.0 / sim.dt)) == 0:
+            kappa = 1.0 - sim.state.battery
+            self.battery_variance.append(
+                [round(sim.t, 3), float(np.sum((kappa - kappa.mean()) ** 2))])
+        if sim.tick_count % int(round(5.0 / sim.dt)) == 0:
+            self.history.append((sim.t, 1.0 - sim.state.battery.copy(), sim.option.copy(),
+                                 quiet))
+
+    # -- agents --------------------------------------------------------------------------
+
+    def available_options(self, sim: Simulation) -> np.ndarray:
+        """Intercept exists only while the HVU broadcasts a target."""
+        avail = np.ones((sim.n_agents, 3), dtype=bool)
+        if not self.known_targets():
+            avail[:, INTERCEPT] = False
+        return avail
+
+    def inputs(self, sim: Simulation, contacts: Contacts) -> np.ndarray:
+        """Battery balancing on patrol/loiter; distance-based intercept input."""
+        c = self.config
+        kappa = np.clip(1.0 - sim.state.battery, 0.0, 1.0)
+        eta1 = c.eta1 if c.battery_inputs else 0.0
+        f_bat = eta1 * self.dkappa_dz * kappa
+        J = self.intercept_costs(sim)
+        ramp = np.clip((c.j_max - J) / (c.j_max - c.j_min), 0.0, 1.0)
+        f_int = np.where(np.isfinite(J), c.f_max * ramp, 0.0)
+        return np.column_stack([-f_bat, f_bat, f_int])
+
+    def configure_helm(self, sim: Simulation, ctx: HelmContext) -> None:
+        """Regions follow the HVU; each interceptor chases its nearest known target."""
+        c = self.config
+        hx, hy = self.hvu_xy
+        patrol = _circle(hx, hy, c.patrol_radius)
+        self.b_patrol.set_region(patrol)
+        self.b_search.set_region(patrol)
+        self.b_loiter.set_region(_circle(hx, hy, c.loiter_radius))
+        known = self.known_targets()
+        n = sim.n_agents
+        if known:
+            tp = np.array([[t.x, t.y] for t in known])
+            d = np.hypot(ctx.position[:, None, 0] - tp[None, :, 0],
+                         ctx.position[:, None, 1] - tp[None, :, 1])
+            k = d.argmin(axis=1)
+            pos = tp[k]
+            head = np.array([known[j].heading for j in k])
+            spd = np.array([known[j].speed for j in k])
+            valid = np.ones(n, dtype=bool)
+        else:
+            pos, head, spd = np.zeros((n, 2)), np.zeros(n), np.zeros(n)
+            valid = np.zeros(n, dtype=bool)
+        self.b_intercept.set_target(pos, head, spd, valid)
+
+    # -- operator ------------------------------------------------------------------------
+
+    def handle(self, sim: Simulation, command: Command) -> None:
+        """Operator-dropped intruders."""
+        if not isinstance(command, AddIntruder):
+            raise CommandError(f"scenario hvu does not accept {command.kind}")
+        if math.hypot(command.x - self.hvu.x[0], command.y - self.hvu.y[0]) > 5000.0:
+            raise CommandError("intruder must be within 5 km of the HVU")
+        names = {t.name for t in self.intruders}
+        name = command.name or f"dropped-{len(self.events) + len(self.intruders) + 1}"
+        while name in names:
+            name += "'"
+        self.intruders.append(Intruder(name=name, x=float(command.x), y=float(command.y),
+                                       heading=float(command.heading) % 360.0,
+                                       speed=float(command.speed), scripted=False))
+
+    # -- outputs -------------------------------------------------------------------------
+
+    def metrics(self, sim: Simulation) -> dict[str, Any]:
+        """Intrusion allocation, battery variance, patrol share (paper §VII metrics)."""
+        kappa = 1.0 - sim.state.battery
+        matched = [e["match"] for e in self.events]
+        share = (self.patrol_time / self.quiet_time if self.quiet_time > 0
+                 else np.zeros(sim.n_agents))
+        return {
+            "intrusions": [dict(e) for e in self.events],
+            "intercept_match_rate": (round(sum(matched) / len(matched), 4)
+                                     if matched else None),
+            "battery_variance": [list(v) for v in self.battery_variance],
+            "battery_variance_final": float(np.sum((kappa - kappa.mean()) ** 2)),
+            "battery_exhausted": {n: round(float(k), 5) for n, k in
+                                  zip(sim.names, kappa, strict=True)},
+            "patrol_share": {n: round(float(s), 4) for n, s in
+                             zip(sim.names, share, strict=True)},
+            "attention": round(self.attention(), 6),
+            "u_star_max": (round(self.u_star_max(), 6) if math.isfinite(self.u_star_max())
+                           else None),
+            "intruders_active": len(self.intruders),
+        }
+
+    def render(self, sim: Simulation) -> dict[str, Any]:
+        """Patrol and loiter regions, the HVU, intruders, the HVU's path."""
+        c = self.config
+        hx, hy = (float(v) for v in self.hvu_xy)
+
+        def ring(r: float) -> list[list[float]]:
+            poly = _circle(hx, hy, r)
+            return [[round(x, 2), round(y, 2)] for x, y in poly.exterior.coords[:-1]]
+
+        objects = [{"name": "hvu", "kind": "hvu", "x": hx, "y": hy,
+                    "heading": float(self.hvu.heading[0]), "color": "#222222"}]
+        for t in self.intruders:
+            objects.append({"name": t.name, "kind": "intruder", "x": round(t.x, 3),
+                            "y": round(t.y, 3), "heading": round(t.heading, 3),
+                            "speed": t.speed, "known": t.known,
+                            "interrogated": t.interrogated,
+                            "color": "#b30000" if t.known else "#fc8d59"})
+        path = np.asarray(c.hvu_path, dtype=float)
+        pad = c.patrol_radius + 80.0
+        return {
+            "regions": [
+                {"name": "patrol region", "points": ring(c.patrol_radius),
+                 "color": "#2c7fb8", "fill": False},
+                {"name": "loiter region", "points": ring(c.loiter_radius),
+                 "color": "#41ab5d", "fill": False},
+            ],
+            "objects": objects,
+            "lines": [{"name": "hvu path", "color": "#999999",
+                       "points": [*path.tolist(), path[0].tolist()]}],
+            "bounds": [float(path[:, 0].min() - pad), float(path[:, 1].min() - pad),
+                       float(path[:, 0].max() + pad), float(path[:, 1].max() + pad)],
+        }
+
+    def plots(self, sim: Simulation, outdir: Path) -> list[Path]:
+        """Battery traces coloured by option (the paper's figure) and the cost table."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        outdir.mkdir(parents=True, exist_ok=True)
+        fig, ax = plt.subplots(figsize=(9, 4.5), dpi=120)
+        if self.history:
+            ts = np.array([h[0] for h in self.history]) / 60.0
+            kap = np.array([h[1] for h in self.history])
+            opt = np.array([h[2] for h in self.history])
+            quiet = np.array([h[3] for h in self.history])
+            for lo, hi in _runs(quiet, ts):
+                ax.axvspan(lo, hi, color="#fff7bc", lw=0)
+            for i in range(sim.n_agents):
+                level = 100.0 * (1.0 - kap[:, i])
+                for j, color in enumerate(self.option_colors):
+                    ax.plot(ts, np.where(opt[:, i] == j, level, np.nan), color=color, lw=1.6)
+            for name, color in zip(self.options, self.option_colors, strict=True):
+                ax.plot([], [], color=color, lw=2, label=name)
+            ax.legend(loc="lower left", frameon=False, ncol=3)
+        ax.set_xlabel("mission time (min)")
+        ax.set_ylabel("battery remaining (%)")
+        ax.set_title("Protector batteries, coloured by chosen option (yellow: no intruder)")
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        png = outdir / "hvu_battery.png"
+        fig.savefig(png)
+        plt.close(fig)
+        md = outdir / "hvu_intercept_costs.md"
+        md.write_text(intercept_table(self.events, sim.names))
+        return [png, md]
+
+
+def _runs(mask: np.ndarray, ts: np.ndarray) -> list[tuple[float, float]]:
+    out, start = [], None
+    for k, m in enumerate(mask):
+        if m and start is None:
+            start = ts[k]
+        if not m and start is not None:
+            out.append((start, ts[k]))
+            start = None
+    if start is not None:
+        out.append((start, ts[-1]))
+    return out
+
+
+def intercept_table(events: list[dict[str, Any]], names: list[str]) -> str:
+    """The paper's intercept-cost table as Markdown: **bold** = chose intercept,
+    † = in the centralized optimum."""
+    if not events:
+        return "No intrusions.\n"
+    head = "| Vehicle | " + " | ".join(str(k + 1) for k in range(len(events))) + " |"
+    sep = "|---|" + "---|" * len(events)
+    rows = [head, sep]
+    for n in names:
+        cells = []
+        for e in events:
+            v = f"{e['costs'][n]:.1f}"
+            if n in e["chosen"]:
+                v = f"**{v}**"
+            if n in e["optimal"]:
+                v += " †"
+            cells.append(v)
+        rows.append(f"| {n} | " + " | ".join(cells) + " |")
+    rows.append("| match | " + " | ".join("yes" if e["match"] else "no" for e in events)
+                + " |")
+    return ("Intercept cost J_i (m) at notification. **bold**: chose intercept; "
+            "†: centralized optimum (linear_sum_assignment).\n\n" + "\n".join(rows) + "\n")
+
+
+__all__ = ["HVUConfig", "HVUScenario", "Intruder", "intercept_table"]
