@@ -3,9 +3,32 @@
 Pure numpy/scipy/shapely: nothing here touches the network, threads or a UI.
 """
 
+from console.agents.analysis import (
+    BifurcationDiagram,
+    Branch,
+    CriticalAttention,
+    bifurcation_diagram,
+    cascade_reached,
+    cascade_threshold,
+    critical_attention,
+    graph_eigenvectors,
+    linearization,
+    max_real_eigenvalue,
+    selected_branch,
+    simulated_branch,
+)
+from console.agents.graphs import parse_graph_spec
+from console.agents.input_design import (
+    consensus_reduction_params,
+    grad_f_obs,
+    hessian_f_unobs,
+    mean_field_restriction,
+    second_order_rate,
+)
 from console.agents.nod import (
     Decision,
     HillSaturation,
+    HomogeneousStepper,
     NODParams,
     OpinionNetwork,
     Trajectory,
@@ -16,13 +39,32 @@ from console.agents.nod import (
 )
 
 __all__ = [
+    "BifurcationDiagram",
+    "Branch",
+    "CriticalAttention",
     "Decision",
     "HillSaturation",
+    "HomogeneousStepper",
     "NODParams",
     "OpinionNetwork",
     "Trajectory",
+    "bifurcation_diagram",
+    "cascade_reached",
+    "cascade_threshold",
+    "consensus_reduction_params",
+    "critical_attention",
+    "grad_f_obs",
+    "graph_eigenvectors",
+    "hessian_f_unobs",
     "homogeneous_rate",
+    "linearization",
+    "max_real_eigenvalue",
+    "mean_field_restriction",
+    "parse_graph_spec",
     "project",
     "scalar_two_option_rate",
+    "second_order_rate",
+    "selected_branch",
+    "simulated_branch",
     "strongest_option",
 ]
