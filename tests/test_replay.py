@@ -22,6 +22,7 @@ from console.commands import (
     CutComms,
     Hold,
     Pause,
+    Reset,
     RestoreComms,
     Resume,
     SetComms,
@@ -201,7 +202,8 @@ def test_replay_source_timeline(scripted_log: Path) -> None:
     snap = src.latest_snapshot()
     assert snap["t"] == pytest.approx(2.0) and snap["tick"] == 20
     assert snap["replay"]["playing"] and snap["replay"]["end"] == pytest.approx(4.5)
-    assert {k: v for k, v in snap.items() if k != "replay"} == log.snapshot_at(2.0)
+    base = log.snapshot_at(2.0)
+    assert {k: v for k, v in snap.items() if k in base} == base
     src.pause()
     now[0] += 5.0
     assert src.position() == pytest.approx(2.0)
@@ -223,19 +225,28 @@ def test_replay_source_timeline(scripted_log: Path) -> None:
 def test_replay_source_takes_clock_commands_only(scripted_log: Path) -> None:
     now = [0.0]
     src = ReplaySource(open_log(scripted_log), clock=lambda: now[0])
-    src.submit(Resume())
+    assert src.submit(Resume()).result()["kind"] == "resume"
     assert src.playing
     src.submit(Step(3))
-    assert not src.playing and src.latest_snapshot()["tick"] == 3
+    snap = src.latest_snapshot()
+    assert not src.playing and snap["tick"] == 3 and snap["clock"]["paused"]
     src.submit(Warp(8.0))
-    assert src.speed == 8.0
+    assert src.speed == 8.0 and src.latest_snapshot()["clock"]["warp"] == 8.0
+    src.submit(Warp(50.0))
+    assert src.speed == 20.0
     src.submit(Pause())
     with pytest.raises(ValueError, match="read-only"):
-        src.submit(SetNOD({"u": 1.0}))
+        src.submit(SetNOD({"u": 1.0})).result()
+    src.seek(2.0)  # the events feed shows the commands recorded so far
+    assert [e["command"]["kind"] for e in src.latest_snapshot()["events"]] == [
+        "set_nod", "cut_comms", "set_scenario"]
+    src.submit(Reset(seed=0))
+    assert src.position() == 0.0 and src.latest_snapshot()["events"] == []
     info = src.scenario_info()
     assert info["name"] == "demo" and info["replay"] and info["vehicles"] == \
         ["abe", "ben", "cal", "deb"]
     assert info["options"] == ["station_a", "station_b"]
+    assert info["actions"] == [] and info["fields"] == []
 
 
 def test_snapshot_shows_the_commands_effects(scripted_log: Path) -> None:

@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import bisect
+import concurrent.futures
 import json
 import math
 import threading
@@ -52,6 +53,8 @@ from console.server.recording import (
 
 #: Replay speeds the viewer accepts (× sim time per wall time).
 SPEED_MIN, SPEED_MAX = 0.25, 20.0
+#: Operator events carried in each snapshot (as the live runner does).
+EVENTS_IN_SNAPSHOT = 40
 
 
 class LogError(ValueError):
@@ -629,39 +632,71 @@ class ReplaySource:
     # -- SnapshotSource ------------------------------------------------------------------------
 
     def latest_snapshot(self) -> dict[str, Any]:
-        """The snapshot at the timeline position, with a ``replay`` block for the UI."""
+        """The snapshot at the timeline position, with the live runner's extra fields.
+
+        ``clock`` reads paused/warp/finished from the timeline, ``events`` holds the
+        operator commands recorded up to the position, and ``replay`` the timeline
+        itself (position, start, end, playing, speed, file).
+        """
         with self._lock:
             self._advance()
             pos, playing, speed = self._pos, self._playing, self._speed
         snap = self.log.snapshot_at(pos)
+        tk = snap["t"]
+        done = [c for c in self.log.commands if c.get("t", 0.0) <= tk + 1e-9]
+        snap["clock"] = {"paused": not playing, "warp": speed,
+                         "finished": pos >= self.end and not playing}
+        snap["events"] = [{"t": c["t"], "tick": c["tick"], "command": c["command"],
+                           **({"error": c["error"]} if c.get("error") else {})}
+                          for c in done[-EVENTS_IN_SNAPSHOT:]]
+        snap["run"] = 0
+        snap["params_version"] = 0
+        snap["error"] = None
+        snap["recording"] = None
         snap["replay"] = {"position": pos, "start": self.start, "end": self.end,
                           "playing": playing, "speed": speed,
                           "file": str(self.log.path), "complete": self.log.complete}
         return snap
 
-    def submit(self, cmd: Command) -> None:
-        """Clock commands drive the timeline; anything else is refused (read-only)."""
-        if isinstance(cmd, Pause):
-            self.pause()
-        elif isinstance(cmd, Resume):
-            self.play()
-        elif isinstance(cmd, Step):
-            self.step(cmd.ticks)
-        elif isinstance(cmd, Warp):
-            self.set_speed(min(SPEED_MAX, cmd.factor))
-        elif isinstance(cmd, Reset):
-            self.seek(self.start)
-        else:
-            raise CommandError(f"{cmd.kind}: a replay is read-only")
+    def submit(self, cmd: Command) -> concurrent.futures.Future:
+        """Clock commands drive the timeline; anything else is refused (read-only).
+
+        Returns a finished future, as the live runner's ``submit`` does: its result is
+        ``{"t", "kind"}``, or it holds the :class:`CommandError` of a refusal.
+        """
+        fut: concurrent.futures.Future = concurrent.futures.Future()
+        try:
+            if isinstance(cmd, Pause):
+                self.pause()
+            elif isinstance(cmd, Resume):
+                self.play()
+            elif isinstance(cmd, Step):
+                self.step(cmd.ticks)
+            elif isinstance(cmd, Warp):
+                self.set_speed(min(SPEED_MAX, cmd.factor))
+            elif isinstance(cmd, Reset):
+                self.seek(self.start)
+            else:
+                raise CommandError(f"{cmd.kind}: a replay is read-only")
+        except ValueError as exc:
+            fut.set_exception(exc if isinstance(exc, CommandError) else CommandError(str(exc)))
+            return fut
+        fut.set_result({"t": self.position(), "kind": cmd.kind})
+        return fut
 
     def scenario_info(self) -> dict[str, Any]:
-        """What the UI needs to lay out its panels, from the log's header."""
+        """What the UI needs to lay out its panels, from the log's header.
+
+        No actions, signals or tunable fields: a replay accepts no model commands.
+        """
         m = self.log.meta
+        world = self.log.world[0][1] if self.log.world else {}
         return {
-            "name": m["scenario"], "title": m.get("title", ""),
+            "name": m["scenario"], "title": m.get("title") or m["scenario"],
             "options": list(m["options"]), "option_colors": list(m.get("option_colors", [])),
             "actions": [], "signals": [], "vehicles": self.log.names,
-            "config": dict(m.get("config", {})), "seed": m["seed"], "dt": m["dt"],
+            "available": [m["scenario"]], "dt": m["dt"], "bounds": world.get("bounds"),
+            "run": 0, "fields": [], "config": dict(m.get("config", {})), "seed": m["seed"],
             "replay": True, "start": self.start, "end": self.end,
         }
 
