@@ -308,13 +308,15 @@ def test_bad_exchange_input() -> None:
 
 
 def test_a_staleness_window_too_long_to_store_is_refused() -> None:
-    m = CommsModel(1000, CommsConfig(staleness_s=1e6), DT)
-    pos = np.zeros((1000, 2))
     with pytest.raises(ValueError, match="staleness_s"):
-        m.exchange(0, _messages(pos), np.random.default_rng(0))
+        CommsModel(1000, CommsConfig(staleness_s=1e7), DT)  # refused before allocating
+    m = CommsModel(1000, CommsConfig(staleness_s=2000.0), DT)  # 20 MB of link flags: fine
+    pos = _line(*(1000.0 * np.arange(1000)))  # far apart: no links to compute
+    with pytest.raises(ValueError, match="staleness_s"):
+        m.exchange(0, _messages(pos), np.random.default_rng(0))  # + 20,001 × 56 kB messages
     m2 = CommsModel(1000, CommsConfig(), DT)
     m2.exchange(0, _messages(pos), np.random.default_rng(0))
     with pytest.raises(ValueError, match="GiB"):
-        m2.set_config(CommsConfig(staleness_s=1e6))
+        m2.set_config(CommsConfig(staleness_s=2000.0))
     m2.exchange(1, _messages(pos), np.random.default_rng(0))  # still running, as before
     assert m2.config == CommsConfig()

@@ -141,6 +141,7 @@ class CommsModel:
         self._config = config
         self._pending: CommsConfig | None = None
         self._depth = self._depth_for(config)
+        self._check_ring(self._depth, 0)  # before allocating anything of that depth
         # The inbox: for each fresh (holder i, sender k), key i·N + k (sorted, unique) and
         # the tick k sent the last message i got from it.
         self._keys = np.zeros(0, dtype=np.int64)
@@ -160,9 +161,9 @@ class CommsModel:
         """Use ``config`` from the next :meth:`exchange` on (for live edits)."""
         if not isinstance(config, CommsConfig):
             raise ValueError(f"config must be a CommsConfig, got {type(config).__name__}")
-        if self._buffers:  # refuse now, not at the next tick, a window too long to store
-            self._check_ring(self._depth_for(config),
-                             sum(v[0].nbytes for v in self._buffers.values()))
+        # Refuse now, not at the next tick, a window too long to store.
+        self._check_ring(self._depth_for(config),
+                         sum(v[0].nbytes for v in self._buffers.values()))
         self._pending = config
 
     def staleness_ticks(self, config: CommsConfig | None = None) -> int:
@@ -183,8 +184,9 @@ class CommsModel:
             self._resize(depth)
         self._config = new
 
-    def _check_ring(self, depth: int, bytes_per_tick: int) -> None:
-        need = depth * bytes_per_tick
+    def _check_ring(self, depth: int, message_bytes_per_tick: int) -> None:
+        # Per tick the ring holds the messages, the senders' link flags and the tick.
+        need = depth * (message_bytes_per_tick + self.n_agents + 8)
         if need > _MAX_RING_BYTES:
             raise ValueError(
                 f"staleness_s / latency_ticks too long for {self.n_agents} agents: the message "
