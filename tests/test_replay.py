@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -312,3 +313,41 @@ def test_hvu_dropped_intruder_replays_and_moves_smoothly(tmp_path: Path) -> None
     assert mid["x"] == pytest.approx((a["x"] + b["x"]) / 2)
     assert mid["y"] == pytest.approx((a["y"] + b["y"]) / 2)
     assert log.snapshot_at(1.0)["world"] == w0
+
+
+def test_replay_console_timeline_controls(scripted_log: Path) -> None:
+    import socket
+
+    import viser
+
+    pytest.importorskip("console.server.ui")  # the live console (its own module)
+    from console.server.replay_ui import ReplayConsole
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
+    try:
+        src = ReplaySource(open_log(scripted_log))
+        console = ReplayConsole(server, src)
+        console.on_scrub(3.0)
+        assert src.position() == pytest.approx(3.0) and console.scrub.value == 3.0
+        assert "0:03.0" in console.position_html.content
+        console.on_step("◀ 1 tick")
+        assert src.position() == pytest.approx(2.9)
+        console.on_speed("20")
+        assert src.speed == 20.0
+        console.on_transport("Start")
+        assert src.position() == 0.0 and not src.playing
+        console.start()
+        try:
+            console.on_transport("Play")
+            deadline = time.monotonic() + 20.0
+            while console.scrub.value < 1.0 and time.monotonic() < deadline:
+                time.sleep(0.05)  # the follower thread moves the slider as it plays
+            assert console.scrub.value >= 1.0
+            assert console.ui.frames > 0  # the live console drew the replayed fleet
+        finally:
+            console.stop()
+    finally:
+        server.stop()

@@ -30,8 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tolerance", type=float, default=1e-9,
                    help="largest allowed |Δz| and |Δu| when verifying (default 1e-9)")
     p.add_argument("--info", action="store_true", help="print what the log holds and exit")
-    p.add_argument("--host", default="127.0.0.1", help="viewer address (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=8080, help="viewer port (default 8080)")
+    p.add_argument("--port", type=int, default=8080,
+                   help="viewer port on 127.0.0.1 (default 8080)")
     p.add_argument("--speed", type=float, default=1.0,
                    help="initial playback speed, 0.25 to 20 (× real time)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
@@ -109,4 +109,4 @@ def _view(log: Any, args: argparse.Namespace) -> int:
     except ImportError:
         raise CLIError("the console UI is not available in this installation; "
                        "use --verify, --info or cbpa export") from None
-    return serve_replay(source, host=args.host, port=args.port)
+    return serve_replay(source, host="127.0.0.1", port=args.port)
