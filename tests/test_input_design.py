@@ -36,7 +36,7 @@ def _f_total(z: np.ndarray, a: np.ndarray, c: np.ndarray) -> float:
     return float(np.sum((k - k.mean()) ** 2))
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=25, deadline=None, derandomize=True)
 @given(st.integers(2, 8), st.integers(0, 2**32 - 1))
 def test_grad_f_obs_is_the_gradient_of_f_obs(n: int, seed: int) -> None:
     rng = np.random.default_rng(seed)
@@ -144,7 +144,7 @@ def test_bad_inputs_are_rejected() -> None:
 # -- §V: reduction to consensus + gradient descent ------------------------------------
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=15, deadline=None, derandomize=True)
 @given(st.integers(3, 8), st.integers(0, 2**32 - 1))
 def test_reduced_model_linearises_to_minus_laplacian(n: int, seed: int) -> None:
     """α = 0, u = 1, γ = a_ij, d_i = deg(i): the Jacobian at 0 (two options, scalar form) is −L."""

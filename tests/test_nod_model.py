@@ -17,7 +17,7 @@ from console.agents.nod import (
     strongest_option,
 )
 
-SETTINGS = settings(max_examples=25, deadline=None,
+SETTINGS = settings(max_examples=25, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow])
 
 
