@@ -400,7 +400,9 @@ class MavlinkLink:
             dropped and counted as ``unknown_sysid``.
         passphrase: MAVLink 2 signing passphrase; when set, outgoing messages are signed
             and unsigned or badly signed incoming ones are refused.
-        heartbeat: send our own HEARTBEAT (a ground station's) at 1 Hz.
+        heartbeat: send our own HEARTBEAT at 1 Hz (a ground station's by default).
+        heartbeat_type: MAV_TYPE of that heartbeat (``MAV_TYPE_ONBOARD_CONTROLLER`` for
+            an onboard agent).
     """
 
     def __init__(
@@ -412,6 +414,7 @@ class MavlinkLink:
         accept_sysids: Iterable[int] | None = None,
         passphrase: str | None = None,
         heartbeat: bool = False,
+        heartbeat_type: int = mavlink.MAV_TYPE_GCS,
     ) -> None:
         self.endpoint = parse_url(url)
         if not 1 <= int(source_system) <= 255:
@@ -432,7 +435,7 @@ class MavlinkLink:
         self._stop = threading.Event()
         self._transport = _open(self.endpoint)
         self._datagrams = self.endpoint.kind.startswith("udp")
-        self._heartbeat = heartbeat
+        self._heartbeat_type = int(heartbeat_type)
         self._threads = [threading.Thread(target=self._read_loop, daemon=True,
                                           name=f"mavlink-read {self.url}")]
         if heartbeat:
@@ -488,8 +491,8 @@ class MavlinkLink:
         return True
 
     def send_heartbeat(self) -> None:
-        """One ground-station HEARTBEAT (type GCS, autopilot INVALID)."""
-        self.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
+        """One HEARTBEAT of a non-autopilot (type GCS by default, autopilot INVALID)."""
+        self.send(self.mav.heartbeat_encode(self._heartbeat_type, mavlink.MAV_AUTOPILOT_INVALID,
                                             0, 0, mavlink.MAV_STATE_ACTIVE))
 
     def _heartbeat_loop(self) -> None:

@@ -132,8 +132,9 @@ class MavlinkVehicle:
         with self._lock:
             tel = self._tel
             if t == "HEARTBEAT":
-                if m.type == mavlink.MAV_TYPE_GCS:
-                    return  # another ground station reusing the id: not the boat
+                if m.autopilot == mavlink.MAV_AUTOPILOT_INVALID or m.type in (
+                        mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER):
+                    return  # a ground station or companion computer, not the autopilot
                 tel = replace(tel, custom_mode=int(m.custom_mode),
                               armed=bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
                               last_heartbeat=now)
