@@ -49,7 +49,7 @@ class ReplayConsole:
         dt = float(src.log.meta.get("dt", 0.1))
         with gui.add_folder("Timeline", order=1.5):
             self.position_html = gui.add_html(self._position_text())
-            self.transport = gui.add_button_group("Play", ("Play", "Pause", "Start"))
+            self.transport = gui.add_button_group("Transport", ("Play", "Pause", "Start"))
             self.transport.on_click(lambda ev: self.on_transport(ev.target.value))
             self.stepper = gui.add_button_group("Tick", ("◀ 1 tick", "1 tick ▶"))
             self.stepper.on_click(lambda ev: self.on_step(ev.target.value))
