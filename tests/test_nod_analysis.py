@@ -290,6 +290,41 @@ def test_pitchfork(spec: str, gamma: float) -> None:
     np.testing.assert_allclose(tr.Z[-1], plus.states[k], atol=1e-5)
 
 
+@settings(max_examples=10, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(models())
+def test_bifurcation_points_are_equilibria(case: tuple) -> None:
+    """Any model: neutral stability switches at u*, branch points are equilibria of the flow."""
+    A, params, no, _ = case
+    crit = critical_attention(A, params)
+    u_values = np.linspace(0.0, 2.5 * crit.u_star, 11)
+    diag = bifurcation_diagram(A, params, no, u_values)
+    neutral = diag.branch("neutral")
+    off = np.abs(u_values - crit.u_star) > 1e-9 * crit.u_star
+    np.testing.assert_array_equal(neutral.stable[off], (u_values < crit.u_star)[off])
+    net = OpinionNetwork(A, params.with_static_attention(), n_options=no)
+    found = 0
+    for label, sign in (("+", 1), ("−", -1)):
+        br = diag.branch(label)
+        found += br.u.size
+        assert np.all(np.sign(br.amplitude) == sign)
+        for Z, u in zip(br.states, br.u, strict=True):
+            assert np.max(np.abs(net.opinion_rate(Z, u))) < 1e-8
+            assert np.max(np.abs(Z.sum(axis=1))) < 1e-12
+    assert found > 0
+
+
+def test_bifurcation_three_options_with_cross_coupling() -> None:
+    """N_o = 3 with β, δ ≠ 0: the (N_o − 1)-fold kernel needs the tied-options subspace."""
+    A = parse_graph_spec("random:8:0.4:3")
+    params = NODParams(d=1.0, beta=0.2, gamma=1.0, delta=0.5)
+    diag = bifurcation_diagram(A, params, 3, np.linspace(0, 4, 21))
+    plus = diag.branch("+")
+    np.testing.assert_allclose(plus.u, diag.u_values[diag.u_values > diag.critical.u_star])
+    assert np.all(plus.stable)
+    assert np.all(np.argmax(plus.states[-1], axis=1) == 0)
+
+
 def test_bifurcation_three_options_and_bad_input() -> None:
     diag = bifurcation_diagram(ring(5), NODParams(d=1.0, gamma=1.0), 3,
                                np.linspace(0, 2, 11))

@@ -310,21 +310,29 @@ class BifurcationDiagram:
 
 
 class _Equilibria:
-    """Residual and stability of equilibria in reduced coordinates q (Z = q Qᵀ)."""
+    """Residual of equilibria of the form z_i = c_i w (w a unit vector of 1⊥ ⊂ R^{N_o}).
 
-    def __init__(self, network: OpinionNetwork) -> None:
+    With w ∝ e_0 − 1/N_o this is the set where every agent's options other than 0 are
+    tied; the homogeneous model is equivariant under permutations of the options, so the
+    flow leaves it invariant, and in it the critical eigenspace at u* is one-dimensional
+    (v* ⊗ w) even for N_o ≥ 3, where on the whole sum-zero subspace it is (N_o − 1)-fold.
+    The bifurcation is then a plain pitchfork in (c, u). Stability is always judged on
+    the whole sum-zero subspace.
+    """
+
+    def __init__(self, network: OpinionNetwork, w: np.ndarray) -> None:
         self.net = network
         self.n, self.no = network.n_agents, network.n_options
-        self.Q = sum_zero_basis(self.no)
+        self.w = w / np.linalg.norm(w)
 
     def Z(self, q: np.ndarray) -> np.ndarray:
-        return q.reshape(self.n, self.no - 1) @ self.Q.T
+        return np.outer(q, self.w)
 
     def q(self, Z: np.ndarray) -> np.ndarray:
-        return (np.asarray(Z) @ self.Q).ravel()
+        return np.asarray(Z) @ self.w
 
     def residual(self, q: np.ndarray, u: float) -> np.ndarray:
-        return (self.net.opinion_rate(self.Z(q), u) @ self.Q).ravel()
+        return self.net.opinion_rate(self.Z(q), u) @ self.w
 
     def max_real(self, q: np.ndarray, u: float) -> float:
         return max_real_eigenvalue(self.net, u, self.Z(q))
@@ -422,6 +430,9 @@ def bifurcation_diagram(adjacency: Any, params: NODParams, n_options: int,
     along ±φ (see :class:`BifurcationDiagram`), followed by amplitude-parametrised
     continuation and sampled at the given u by Newton (``scipy.optimize.root``), each
     point with its stability from the Jacobian eigenvalues on the sum-zero subspace.
+    The branches are sought among states z_i = c_i w, w ∝ e_0 − 1/N_o (options other
+    than 0 tied), an invariant set of the homogeneous model where the bifurcation is a
+    simple pitchfork for every N_o; for N_o = 2 that is the whole sum-zero subspace.
 
     Args:
         adjacency: connected undirected graph, (N, N).
@@ -441,13 +452,11 @@ def bifurcation_diagram(adjacency: Any, params: NODParams, n_options: int,
     u_values = np.sort(u_values)
     crit = critical_attention(adjacency, params)
     net = OpinionNetwork(adjacency, params.with_static_attention(), n_options=n_options)
-    eq = _Equilibria(net)
     v = crit.eigenvector
     if rng is not None:
         v = _eigenspace_vector(adjacency, params, crit, rng)
-    w = np.eye(net.n_options)[0] - 1.0 / net.n_options
-    phi = np.outer(v, w)
-    phi /= np.linalg.norm(phi)
+    eq = _Equilibria(net, np.eye(net.n_options)[0] - 1.0 / net.n_options)
+    phi = eq.Z(v / np.linalg.norm(v))
     phi_q = eq.q(phi)
 
     zeros = np.zeros((u_values.size, net.n_agents, net.n_options))
