@@ -27,10 +27,13 @@ from console.server.recording import (
     TOPIC_META,
     TOPIC_METRICS,
     TOPIC_RESET,
+    TOPIC_SCENE,
     TOPIC_WORLD,
     Recorder,
     default_run_path,
     encode,
+    heading_quaternion,
+    rgba,
 )
 from console.server.replay import iter_messages, open_log
 
@@ -140,7 +143,8 @@ def test_chunks_are_bounded_in_size(tmp_path: Path) -> None:
         chunks = make_reader(f).get_summary().chunk_indexes
     assert len(chunks) > 10
     # a chunk closes as soon as it passes chunk_bytes, so it exceeds it by ≤ one message
-    assert max(c.uncompressed_size for c in chunks) < 4096 + 4096
+    # (the first one also holds the schemas and channels)
+    assert max(c.uncompressed_size for c in chunks[1:]) < 4096 + 4096
 
 
 def test_sigkill_loses_only_the_last_seconds(tmp_path: Path) -> None:
@@ -266,3 +270,32 @@ def test_default_path_and_cli_run_records(tmp_path: Path, monkeypatch: pytest.Mo
     assert not list((tmp_path / "runs").glob("demo-seed9-*"))
     assert f"recorded {out}" in capsys.readouterr().out
     assert os.path.getsize(out) > 0
+
+
+def test_foxglove_scene_shows_boats_links_and_world(tmp_path: Path) -> None:
+    sim = demo_sim()
+    with Recorder.for_simulation(sim, tmp_path / "run.mcap"):
+        sim.run(1.2)
+    msgs = list(iter_messages(tmp_path / "run.mcap", TOPIC_SCENE))
+    assert [m.log_time for m in msgs] == [0, 500_000_000, 1_000_000_000]  # 2 Hz sim time
+    last = {e["id"]: e for e in msgs[-1].data["entities"]}
+    fleet = last["fleet"]
+    assert fleet["frame_id"] == "map" and fleet["timestamp"] == {"sec": 1, "nsec": 0}
+    assert [t["text"] for t in fleet["texts"]] == sim.names
+    log = open_log(tmp_path / "run.mcap")
+    k = log.index_at(1.0)
+    for i, arrow in enumerate(fleet["arrows"]):
+        assert arrow["pose"]["position"]["x"] == log.x[k, i]
+        q = arrow["pose"]["orientation"]  # ENU yaw = 90° − nautical heading
+        yaw = math.degrees(2 * math.atan2(q["z"], q["w"]))
+        diff = (90.0 - yaw - log.heading[k, i] + 180.0) % 360.0 - 180.0
+        assert abs(diff) < 1e-9
+    links = last["comms"]["lines"]
+    assert links and len(links[0]["points"]) == 2 * len(log.edges[k])
+    # the (static) world is sent once, with the first scene
+    world = {e["id"]: e for e in msgs[0].data["entities"]}["world"]
+    assert len(world["lines"]) == 2 and world["lines"][0]["type"] == 1
+    assert all("world" not in {e["id"] for e in m.data["entities"]} for m in msgs[1:])
+    assert heading_quaternion(90.0) == {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+    assert rgba("#ff8000") == {"r": 1.0, "g": 128 / 255, "b": 0.0, "a": 1.0}
+    assert rgba("teal")["r"] == 0.6

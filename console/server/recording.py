@@ -50,6 +50,7 @@ TOPIC_WORLD = "/world"
 TOPIC_METRICS = "/metrics"
 TOPIC_COMMANDS = "/operator/commands"
 TOPIC_RESET = "/run/reset"
+TOPIC_SCENE = "/foxglove/scene"
 
 #: Topics written once per tick (every one of them, for every recorded tick).
 TICK_TOPICS = (TOPIC_POSES, TOPIC_OPINIONS, TOPIC_HELM, TOPIC_COMMS)
@@ -163,6 +164,47 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         }),
 }
 
+_XYZ = {"type": "object", "properties": {q: {"type": "number"} for q in "xyz"}}
+_RGBA = {"type": "object", "properties": {q: {"type": "number"} for q in "rgba"}}
+_POSE = {"type": "object", "properties": {
+    "position": _XYZ,
+    "orientation": {"type": "object", "properties": {q: {"type": "number"} for q in "xyzw"}}}}
+_TIME = {"type": "object", "properties": {"sec": {"type": "integer"},
+                                          "nsec": {"type": "integer"}}}
+
+# Foxglove's well-known 3D-scene type (its panels recognise it by this schema name); only
+# the fields written here are described.
+SCHEMAS[TOPIC_SCENE] = {
+    "title": "foxglove.SceneUpdate", "type": "object",
+    "description": "Boats (arrows by option colour), names, comm links and the world, for "
+                   "Foxglove's 3D panel; frame 'map' is the local ENU frame (m).",
+    "properties": {
+        "deletions": {"type": "array", "items": _ANY_OBJ},
+        "entities": {"type": "array", "items": {"type": "object", "properties": {
+            "timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"},
+            "lifetime": _TIME, "frame_locked": {"type": "boolean"},
+            "metadata": {"type": "array", "items": _ANY_OBJ},
+            "arrows": {"type": "array", "items": {"type": "object", "properties": {
+                "pose": _POSE, "shaft_length": {"type": "number"},
+                "shaft_diameter": {"type": "number"}, "head_length": {"type": "number"},
+                "head_diameter": {"type": "number"}, "color": _RGBA}}},
+            "cubes": {"type": "array", "items": {"type": "object", "properties": {
+                "pose": _POSE, "size": _XYZ, "color": _RGBA}}},
+            "lines": {"type": "array", "items": {"type": "object", "properties": {
+                "type": {"type": "integer", "description": "0 strip, 1 loop, 2 list"},
+                "pose": _POSE, "thickness": {"type": "number"},
+                "scale_invariant": {"type": "boolean"},
+                "points": {"type": "array", "items": _XYZ}, "color": _RGBA,
+                "colors": {"type": "array", "items": _RGBA},
+                "indices": {"type": "array", "items": {"type": "integer"}}}}},
+            "texts": {"type": "array", "items": {"type": "object", "properties": {
+                "pose": _POSE, "billboard": {"type": "boolean"},
+                "font_size": {"type": "number"}, "scale_invariant": {"type": "boolean"},
+                "color": _RGBA, "text": {"type": "string"}}}},
+        }}},
+    },
+}
+
 
 # -- helpers ---------------------------------------------------------------------------------
 
@@ -255,6 +297,90 @@ def default_run_path(scenario: str, seed: int, folder: str | Path = "runs") -> P
     return Path(folder) / f"{scenario}-seed{seed}-{stamp}.mcap"
 
 
+# -- Foxglove 3D scene -----------------------------------------------------------------------
+
+_IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+_GREY = {"r": 0.6, "g": 0.6, "b": 0.6, "a": 1.0}
+
+
+def rgba(color: Any, alpha: float = 1.0) -> dict[str, float]:
+    """A CSS ``#rrggbb`` colour as a Foxglove Color (grey if it cannot be read)."""
+    if isinstance(color, str) and len(color) == 7 and color.startswith("#"):
+        try:
+            r, g, b = (int(color[k:k + 2], 16) / 255.0 for k in (1, 3, 5))
+            return {"r": r, "g": g, "b": b, "a": alpha}
+        except ValueError:
+            pass
+    return {**_GREY, "a": alpha}
+
+
+def heading_quaternion(heading_deg: float) -> dict[str, float]:
+    """Orientation in the ENU frame of a nautical heading (0 = north, clockwise)."""
+    yaw = math.radians(90.0 - heading_deg)  # ENU yaw: counter-clockwise from east
+    return {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}
+
+
+def _entity(entity_id: str, ns: int, **prims: Any) -> dict[str, Any]:
+    stamp = {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+    return {"timestamp": stamp, "frame_id": "map", "id": entity_id,
+            "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": False, "metadata": [],
+            "arrows": [], "cubes": [], "spheres": [], "cylinders": [], "lines": [],
+            "triangles": [], "texts": [], "models": [], **prims}
+
+
+def _p(x: float, y: float, z: float = 0.0) -> dict[str, float]:
+    return {"x": float(x), "y": float(y), "z": z}
+
+
+def scene_fleet(sim: Any, ns: int) -> list[dict[str, Any]]:
+    """Entities for the fleet (arrows coloured by option, names) and the comm links."""
+    colors = sim.scenario.option_colors
+    st = sim.state
+    x, y, hd = st.x.tolist(), st.y.tolist(), st.heading.tolist()
+    opt, und = sim.option.tolist(), sim.undecided.tolist()
+    arrows, texts = [], []
+    for i, name in enumerate(sim.names):
+        c = _GREY if und[i] else rgba(colors[opt[i] % len(colors)])
+        arrows.append({"pose": {"position": _p(x[i], y[i]),
+                                "orientation": heading_quaternion(hd[i])},
+                       "shaft_length": 4.0, "shaft_diameter": 1.2, "head_length": 2.5,
+                       "head_diameter": 3.0, "color": c})
+        texts.append({"pose": {"position": _p(x[i], y[i], 4.0), "orientation": _IDENTITY},
+                      "billboard": True, "font_size": 12.0, "scale_invariant": True,
+                      "color": {"r": 0.1, "g": 0.1, "b": 0.1, "a": 1.0}, "text": name})
+    pts = [_p(x[k], y[k]) for e in edges_of(sim) for k in e]
+    links = [{"type": 2, "pose": {"position": _p(0, 0), "orientation": _IDENTITY},
+              "thickness": 1.5, "scale_invariant": True, "points": pts,
+              "color": {"r": 0.4, "g": 0.5, "b": 0.6, "a": 0.6}, "colors": [],
+              "indices": []}] if pts else []
+    return [_entity("fleet", ns, arrows=arrows, texts=texts), _entity("comms", ns,
+                                                                      lines=links)]
+
+
+def scene_world(world: dict[str, Any], ns: int) -> dict[str, Any]:
+    """An entity for the scenario's render data: regions, lines, objects (with names)."""
+    ident = {"position": _p(0, 0), "orientation": _IDENTITY}
+    lines, cubes, texts = [], [], []
+    for kind, items in ((1, world.get("regions") or []), (0, world.get("lines") or [])):
+        for r in items:
+            pts = [_p(px, py) for px, py in r.get("points") or []]
+            if len(pts) >= 2:
+                lines.append({"type": kind, "pose": ident, "thickness": 2.0,
+                              "scale_invariant": True, "points": pts,
+                              "color": rgba(r.get("color")), "colors": [], "indices": []})
+    for o in world.get("objects") or []:
+        ox, oy = o.get("x"), o.get("y")
+        if not (isinstance(ox, int | float) and isinstance(oy, int | float)):
+            continue
+        h = o.get("heading") if isinstance(o.get("heading"), int | float) else 0.0
+        cubes.append({"pose": {"position": _p(ox, oy), "orientation": heading_quaternion(h)},
+                      "size": {"x": 5.0, "y": 3.0, "z": 1.5}, "color": rgba(o.get("color"))})
+        texts.append({"pose": {"position": _p(ox, oy, 4.0), "orientation": _IDENTITY},
+                      "billboard": True, "font_size": 12.0, "scale_invariant": True,
+                      "color": rgba(o.get("color")), "text": str(o.get("name", ""))})
+    return _entity("world", ns, lines=lines, cubes=cubes, texts=texts)
+
+
 # -- the recorder ----------------------------------------------------------------------------
 
 class Recorder:
@@ -274,6 +400,7 @@ class Recorder:
         chunk_bytes: the largest uncompressed chunk (bytes).
         world_period: how often the scenario's render data is checked (sim s).
         metrics_period: how often metrics are written (sim s).
+        scene_period: how often the Foxglove 3D scene is written (sim s).
         clock: the wall clock used for flushing (s), injectable for tests.
     """
 
@@ -286,13 +413,15 @@ class Recorder:
         chunk_bytes: int = 512 * 1024,
         world_period: float = 1.0,
         metrics_period: float = 1.0,
+        scene_period: float = 0.5,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if not (math.isfinite(chunk_seconds) and 0 < chunk_seconds <= 60):
             raise ValueError(f"chunk_seconds must be within (0, 60] s, got {chunk_seconds}")
         if int(chunk_bytes) != chunk_bytes or chunk_bytes < 1024:
             raise ValueError(f"chunk_bytes must be an integer ≥ 1024, got {chunk_bytes}")
-        for name, v in (("world_period", world_period), ("metrics_period", metrics_period)):
+        for name, v in (("world_period", world_period), ("metrics_period", metrics_period),
+                        ("scene_period", scene_period)):
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number of seconds, got {v}")
         self.path = path
@@ -301,6 +430,7 @@ class Recorder:
         self.chunk_bytes = int(chunk_bytes)
         self.world_period = float(world_period)
         self.metrics_period = float(metrics_period)
+        self.scene_period = float(scene_period)
         self._clock = clock
         self._stream = stream
         self.closed = False
@@ -360,6 +490,9 @@ class Recorder:
         self._last_world: bytes | None = None
         self._next_world_t = 0.0
         self._next_metrics_t = 0.0
+        self._next_scene_t = 0.0
+        self._world_doc: dict[str, Any] = {}
+        self._world_dirty = True
         self.bytes_written = 0
 
     def start(self, sim: Any) -> None:
@@ -532,7 +665,15 @@ class Recorder:
             data = encode(world)
             if data != self._last_world:
                 self._last_world = data
+                self._world_doc, self._world_dirty = world, True
                 self._write(TOPIC_WORLD, ns, {"tick": tick, "t": t, **world})
+        if t >= self._next_scene_t - 1e-9:
+            self._next_scene_t = t + self.scene_period
+            entities = scene_fleet(sim, ns)
+            if self._world_dirty:
+                entities.append(scene_world(self._world_doc, ns))
+                self._world_dirty = False
+            self._write(TOPIC_SCENE, ns, {"deletions": [], "entities": entities})
         if t >= self._next_metrics_t - 1e-9:
             self._next_metrics_t = t + self.metrics_period
             self._write(TOPIC_METRICS, ns, {
@@ -552,11 +693,14 @@ __all__ = [
     "TOPIC_OPINIONS",
     "TOPIC_POSES",
     "TOPIC_RESET",
+    "TOPIC_SCENE",
     "TOPIC_WORLD",
     "Recorder",
     "default_run_path",
     "edges_of",
     "encode",
+    "heading_quaternion",
+    "rgba",
     "run_meta",
     "sim_time_ns",
 ]
