@@ -158,6 +158,10 @@ def test_bad_parameters_are_rejected() -> None:
         net.step(np.zeros((3, 2)), None, 0.0, dt=0.0)
     with pytest.raises(ValueError, match="shape"):
         net.rate(np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="record_every"):
+        net.simulate(np.zeros((3, 2)), None, 0.0, t_end=1.0, record_every=0)
+    with pytest.raises(ValueError, match="homogeneous"):
+        HomogeneousStepper(OpinionNetwork.from_tensor(net.tensor(), net.params), 0.1)
 
 
 @SETTINGS

@@ -436,6 +436,10 @@ class OpinionNetwork:
         """
         if not np.isfinite(t_end) or t_end <= 0:
             raise ValueError(f"t_end must be finite and > 0 s, got {t_end}")
+        if not np.isfinite(dt) or dt <= 0:
+            raise ValueError(f"dt must be finite and > 0 s, got {dt}")
+        if int(record_every) != record_every or record_every < 1:
+            raise ValueError(f"record_every must be an integer ≥ 1, got {record_every}")
         n_steps = max(1, round(t_end / dt))
         Z = project(self._check(Z0))
         u = self.initial_attention() if u0 is None else np.broadcast_to(
