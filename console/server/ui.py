@@ -1,0 +1,715 @@
+"""The operator console in the browser (viser): map, actions, tuning, opinions, inspector.
+
+:class:`ConsoleUI` renders only from snapshot dicts and sends only commands, through a
+:class:`SnapshotSource` (the live :class:`~console.server.runner.Runner`, or later a
+replay). No model logic lives in a callback: each one builds a command from
+:mod:`console.commands` and submits it; what the operator sees comes back through the
+next snapshot. Every GUI element lives on the server, so every connected browser sees
+(and drives) the same console; only the camera is per client.
+
+Threads: viser runs callbacks in its thread pool; :class:`ConsoleUI` runs one render
+thread (map at ``map_hz``, panels at ``panel_hz``); the bifurcation analysis runs in its
+own worker (:mod:`console.server.ui_analysis`).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import viser
+
+from console.commands import (
+    AddIntruder,
+    Command,
+    CutComms,
+    Hold,
+    Pause,
+    Reset,
+    ResetDefaults,
+    RestoreComms,
+    Resume,
+    SetComms,
+    SetNOD,
+    SetScenario,
+    Signal,
+    Step,
+    Warp,
+)
+from console.server import ui_panels as panels
+from console.server.ui_analysis import BifurcationWorker, operating_point
+from console.server.ui_map import MapLayer, frame_camera, ray_to_ground
+
+log = logging.getLogger(__name__)
+
+
+@runtime_checkable
+class SnapshotSource(Protocol):
+    """What the console needs from whatever runs (or replays) the fleet.
+
+    Optional extras, used when present: ``parameters() -> dict`` (live tunables, as
+    :meth:`Runner.parameters`) and ``call(fn) -> Future`` (run ``fn(sim)`` between ticks,
+    for the helm inspection).
+    """
+
+    def latest_snapshot(self) -> dict[str, Any]:
+        """The latest state (a :meth:`Simulation.snapshot` dict plus clock fields)."""
+        ...
+
+    def submit(self, command: Command) -> concurrent.futures.Future:
+        """Queue an operator command; the future holds the result or the refusal."""
+        ...
+
+    def scenario_info(self) -> dict[str, Any]:
+        """Options, colours, actions, signals, vehicles and Config fields."""
+        ...
+
+
+# Fleet-wide NOD controls: key, label, min, max, step.
+NOD_CONTROLS: tuple[tuple[str, str, float, float, float], ...] = (
+    ("d", "d (resistance)", 0.01, 5.0, 0.01),
+    ("u", "u (static attention)", 0.0, 5.0, 0.01),
+    ("u_min", "u_min", 0.0, 3.0, 0.01),
+    ("u_max", "u_max", 0.0, 5.0, 0.01),
+    ("u_th", "u_th", 0.01, 2.0, 0.01),
+    ("tau_u", "τ_u (s)", 0.1, 60.0, 0.1),
+    ("alpha", "α (self, same)", 0.0, 3.0, 0.01),
+    ("beta", "β (self, cross)", -3.0, 3.0, 0.01),
+    ("gamma", "γ (neighbour, same)", -3.0, 3.0, 0.01),
+    ("delta", "δ (neighbour, cross)", -3.0, 3.0, 0.01),
+)
+COMMS_CONTROLS: tuple[tuple[str, str, float, float, float], ...] = (
+    ("comm_range", "comm range (m)", 0.0, 1000.0, 1.0),
+    ("drop_probability", "drop probability", 0.0, 1.0, 0.01),
+)
+FLEET = "whole fleet"
+NONE = "(none)"
+
+
+class ConsoleUI:
+    """The viser console over a snapshot source.
+
+    Args:
+        server: a viser server (its scene and GUI are shared by every client).
+        source: the live runner or a replay.
+        map_hz: map redraws per second.
+        panel_hz: plot, census, metrics and inspector updates per second (2–5 keeps the
+            plots' bandwidth small: each update resends every series).
+    """
+
+    def __init__(self, server: viser.ViserServer, source: SnapshotSource, *,
+                 map_hz: float = 10.0, panel_hz: float = 3.0) -> None:
+        self.server = server
+        self.source = source
+        self.map_hz = float(map_hz)
+        self.panel_hz = float(panel_hz)
+        self.map = MapLayer(server)
+        self.history = panels.History()
+        self.bifurcation = BifurcationWorker()
+        self.selected: int | None = None
+        self._info: dict[str, Any] = {}
+        self._run_key: Any = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._last_panels = -math.inf
+        self._last_inspect = -math.inf
+        self._last_bif = -math.inf
+        self._bif_version = -1
+        self._params_version = -1
+        self._html_cache: dict[str, str] = {}
+        self._scenario_controls: list[Any] = []
+        self._scenario_keys: dict[str, Any] = {}
+        self._plots: list[Any] = []
+        self._nod_sliders: dict[str, Any] = {}
+        self._comms_sliders: dict[str, Any] = {}
+        self._frames = 0
+        self._build_layout()
+        server.on_client_connect(self._on_connect)
+        server.scene.on_click()(self._on_map_click)
+
+    # -- life cycle ---------------------------------------------------------------------
+
+    def start(self) -> ConsoleUI:
+        """Start the render thread and the analysis worker."""
+        self.bifurcation.start()
+        self._render_once()
+        self._thread = threading.Thread(target=self._loop, name="cbpa-ui", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop the render thread and the analysis worker."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        self.bifurcation.stop()
+
+    @property
+    def frames(self) -> int:
+        """Map frames drawn so far."""
+        return self._frames
+
+    # -- layout -------------------------------------------------------------------------
+
+    def _build_layout(self) -> None:
+        gui = self.server.gui
+        gui.configure_theme(control_width="large", show_logo=False, show_share_button=False,
+                            brand_color=(31, 95, 168))
+        gui.main_panel.dock_left()
+        gui.main_panel.set_width(370)
+        self.status = gui.add_html(panels.status_html({}), order=0)
+        self.legend = gui.add_html("", order=1)
+        tabs = gui.add_tab_group(order=2)
+        self.tab_run = tabs.add_tab("Run", viser.Icon.PLAYER_PLAY)
+        self.tab_tune = tabs.add_tab("Tune", viser.Icon.ADJUSTMENTS)
+        self.tab_vehicle = tabs.add_tab("Vehicle", viser.Icon.SPEEDBOAT)
+        with self.tab_run:
+            self._build_run_tab()
+        with self.tab_tune:
+            self._build_tune_tab()
+        with self.tab_vehicle:
+            self._build_vehicle_tab()
+
+        self.side = gui.add_panel()
+        self.tab_opinions = self.side.add_tab("Opinions", viser.Icon.CHART_LINE)
+        self.tab_bif = self.side.add_tab("Bifurcation", viser.Icon.CHART_DOTS)
+        self.tab_inspect = self.side.add_tab("Inspector", viser.Icon.ZOOM_IN)
+        self.tab_metrics = self.side.add_tab("Metrics", viser.Icon.TABLE)
+        self.tab_events = self.side.add_tab("Events", viser.Icon.LIST)
+        with self.tab_opinions:
+            self.census = gui.add_html("", order=0)
+        with self.tab_bif:
+            self.bif_image = gui.add_image(np.full((240, 360, 3), 250, np.uint8),
+                                           format="png", order=0)
+            self.bif_text = gui.add_html("", order=1)
+        with self.tab_inspect:
+            self.inspect_text = gui.add_html(
+                '<div style="font-size:0.8rem;opacity:0.7">Click a vehicle on the map '
+                "(or pick one in the Vehicle tab) to inspect it.</div>", order=0)
+            self.inspect_image = gui.add_image(np.full((220, 220, 3), 245, np.uint8),
+                                               label="combined IvP utility: course (angle, "
+                                                     "north up) × speed (radius)",
+                                               format="png", order=1, visible=False)
+        with self.tab_metrics:
+            self.metrics = gui.add_html("", order=0)
+        with self.tab_events:
+            self.events = gui.add_html("", order=0)
+        self.side.dock_right()
+        self.side.set_width(400)
+
+    def _build_run_tab(self) -> None:
+        gui = self.server.gui
+        with gui.add_folder("Clock", order=0):
+            clock = gui.add_button_group("Clock", ("Pause", "Resume", "Step"))
+            clock.on_click(self._on_clock)
+            self.warp = gui.add_slider("Time warp ×", 1.0, 50.0, 1.0, 1.0)
+            self.warp.on_update(self._guarded(lambda h: self._submit(Warp(factor=h.value))))
+            self.seed = gui.add_number("Seed", 0, min=0, step=1)
+            self.scenario_dd = gui.add_dropdown("Scenario", ("…",))
+            reset = gui.add_button("Reset run", icon=viser.Icon.REFRESH)
+            reset.on_click(self._on_reset)
+        self.actions_folder = gui.add_folder("Operator actions", order=1)
+        with self.actions_folder:
+            self.drop_mode = gui.add_checkbox("Click map drops an intruder", True)
+            self.intr_heading = gui.add_slider("Intruder heading (°)", 0, 359, 1, 180)
+            self.intr_speed = gui.add_slider("Intruder speed (m/s)", 0.0, 5.0, 0.1, 1.0)
+        self.signals_folder = gui.add_folder("Signals", order=2)
+        with gui.add_folder("Map", order=3):
+            edges = gui.add_checkbox("Show comm links", True)
+            trails = gui.add_checkbox("Show trails", True)
+
+            @edges.on_update
+            def _(_: Any) -> None:
+                self.map.show_edges = edges.value
+
+            @trails.on_update
+            def _(_: Any) -> None:
+                self.map.show_trails = trails.value
+
+            recentre = gui.add_button("Re-centre map", icon=viser.Icon.FOCUS_CENTERED)
+
+            @recentre.on_click
+            def _(ev: Any) -> None:
+                if ev.client is not None:
+                    frame_camera(ev.client, self.map.extent)
+
+    def _build_tune_tab(self) -> None:
+        gui = self.server.gui
+        self.target = gui.add_dropdown("Apply to", (FLEET,), order=0)
+        self.target.on_update(lambda _: self._sync_controls(force=True))
+        with gui.add_folder("Opinion dynamics (NOD)", order=1):
+            self.dynamic = gui.add_checkbox("Dynamic attention", False)
+            self.dynamic.on_update(self._guarded(
+                lambda h: self._submit(SetNOD(values={"dynamic_attention": h.value},
+                                              agents=self._agents()))))
+            for key, label, lo, hi, step in NOD_CONTROLS:
+                s = gui.add_slider(label, lo, hi, step, lo)
+                s.on_update(self._guarded(self._nod_setter(key)))
+                self._nod_sliders[key] = s
+        self.scenario_folder = gui.add_folder("Scenario inputs", order=2)
+        with gui.add_folder("Comms", order=3):
+            for key, label, lo, hi, step in COMMS_CONTROLS:
+                s = gui.add_slider(label, lo, hi, step, lo)
+                s.on_update(self._guarded(self._comms_setter(key)))
+                self._comms_sliders[key] = s
+        defaults = gui.add_button("Reset to defaults", icon=viser.Icon.RESTORE, order=4)
+        defaults.on_click(self._guarded(lambda _: self._submit(ResetDefaults())))
+
+    def _build_vehicle_tab(self) -> None:
+        gui = self.server.gui
+        self.vehicle_dd = gui.add_dropdown("Vehicle", (NONE,))
+
+        @self.vehicle_dd.on_update
+        def _(_: Any) -> None:
+            v = self.vehicle_dd.value
+            names = self._info.get("vehicles", [])
+            self._select(names.index(v) if v in names else None, from_dropdown=True)
+
+        comms = gui.add_button_group("Radio", ("Cut comms", "Restore comms"))
+        comms.on_click(self._on_radio)
+        hold = gui.add_button_group("Hold", ("Hold", "Release"))
+        hold.on_click(self._on_hold)
+        fleet_hold = gui.add_button("HOLD whole fleet…", color="red", icon=viser.Icon.HAND_STOP)
+        fleet_hold.on_click(self._on_fleet_hold)
+        release = gui.add_button("Release whole fleet", icon=viser.Icon.HAND_OFF)
+        release.on_click(self._guarded(lambda _: self._submit(Hold(agent=None, on=False))))
+
+    def _rebuild_for_scenario(self, snap: dict[str, Any]) -> None:
+        """Controls, plots and map for a (new) scenario or run."""
+        info = self.source.scenario_info()
+        self._info = info
+        gui = self.server.gui
+        names = list(info.get("vehicles") or [v["name"] for v in snap["fleet"]])
+        self.scenario_dd.options = tuple(info.get("available") or [info["name"]])
+        self.scenario_dd.value = info["name"]
+        self.seed.value = int(snap.get("seed", 0))
+        self.target.options = (FLEET, *names)
+        self.vehicle_dd.options = (NONE, *names)
+        if self.selected is not None and self.selected >= len(names):
+            self._select(None)
+        self.legend.content = panels.legend_html(
+            list(info["options"]), list(info["option_colors"]),
+            intruders="add_intruder" in info.get("actions", []))
+        self.actions_folder.visible = "add_intruder" in info.get("actions", [])
+        for h in self._scenario_controls:
+            h.remove()
+        self._scenario_controls = []
+        self._scenario_keys = {}
+        with self.signals_folder:
+            for sig in info.get("signals") or []:
+                b = gui.add_button(f"Send “{sig}” signal", icon=viser.Icon.BROADCAST)
+                b.on_click(self._guarded(lambda _, s=sig: self._submit(Signal(name=s))))
+                self._scenario_controls.append(b)
+        self.signals_folder.visible = bool(info.get("signals"))
+        with self.scenario_folder:
+            for f in info.get("fields") or []:
+                h = self._scenario_control(f)
+                if h is not None:
+                    self._scenario_controls.append(h)
+        self.scenario_folder.visible = any(f.get("tunable") for f in info.get("fields") or [])
+        self._build_plots(snap)
+        self.history.clear()
+        self.map.reset(snap)
+        for client in self.server.get_clients().values():
+            self._frame(client)
+        self._params_version = -1
+        self._sync_controls(force=True)
+
+    def _scenario_control(self, f: dict[str, Any]) -> Any:
+        """A control generated from one tunable Config field (``describe(Config)``)."""
+        if not f.get("tunable"):
+            return None
+        gui = self.server.gui
+        name, typ, default = f["name"], f["type"], f["default"]
+        label = f"{name} ({f['unit']})" if f.get("unit") else name
+        hint = f.get("help") or None
+        if f.get("choices"):
+            h = gui.add_dropdown(label, tuple(str(c) for c in f["choices"]),
+                                 initial_value=str(default), hint=hint)
+        elif typ == "bool":
+            h = gui.add_checkbox(label, bool(default), hint=hint)
+        elif typ in ("float", "int") and f.get("min") is not None and f.get("max") is not None:
+            lo, hi = float(f["min"]), float(f["max"])
+            step = 1.0 if typ == "int" else _nice_step((hi - lo) / 200)
+            h = gui.add_slider(label, lo, hi, step, float(default), hint=hint)
+        elif typ in ("float", "int"):
+            h = gui.add_number(label, default, hint=hint)
+        else:
+            return None  # tuples and other structured values: TOML or the API only
+        cast: Callable[[Any], Any] = int if typ == "int" else (float if typ == "float"
+                                                                 else (lambda v: v))
+        h.on_update(self._guarded(
+            lambda hh, k=name: self._submit(SetScenario(values={k: cast(hh.value)}))))
+        self._scenario_keys[name] = h  # to show the live value when it changes elsewhere
+        return h
+
+    def _build_plots(self, snap: dict[str, Any]) -> None:
+        for p in self._plots:
+            p.remove()
+        self._plots = []
+        gui = self.server.gui
+        options = list(snap.get("options") or [])
+        n = len(snap["fleet"])
+        agents = panels.plotted_agents(n, self.selected)
+        shown = [0] if len(options) == 2 else list(range(min(len(options), 4)))
+        x = np.zeros(1)
+        with self.tab_opinions:
+            for k, j in enumerate(shown):
+                series = [{"label": "t (s)"}] + [
+                    {"label": snap["fleet"][i]["name"],
+                     "stroke": panels.AGENT_PALETTE[i % len(panels.AGENT_PALETTE)],
+                     "width": 1.5} for i in agents]
+                title = (f"opinion z_i,{options[j]} (z_i,{options[1]} = −z_i,{options[0]})"
+                         if len(options) == 2 else f"opinion z_i,{options[j]}")
+                self._plots.append(gui.add_uplot(
+                    tuple([x] + [np.zeros(1)] * len(agents)), tuple(series),
+                    title=title, scales={"x": {"time": False}}, aspect=2.0, order=1 + k))
+            series = [{"label": "t (s)"}] + [
+                {"label": snap["fleet"][i]["name"],
+                 "stroke": panels.AGENT_PALETTE[i % len(panels.AGENT_PALETTE)],
+                 "width": 1.5} for i in agents] + [
+                {"label": "u*", "stroke": "#d62728", "width": 1.0, "dash": [6, 4]}]
+            self._plots.append(gui.add_uplot(
+                tuple([x] + [np.zeros(1)] * (len(agents) + 1)), tuple(series),
+                title="attention u_i (1/s), u* dashed", scales={"x": {"time": False}},
+                aspect=2.0, order=10))
+        self._plot_agents = agents
+        self._plot_options = shown
+
+    # -- callbacks (each one only builds and submits a command) -------------------------
+
+    def _guarded(self, fn: Callable[[Any], None]) -> Callable[[Any], None]:
+        """Run ``fn(handle)`` for browser events only: programmatic syncs also fire
+        ``on_update`` (with no client), and must not echo back as commands."""
+        def cb(event: Any) -> None:
+            if getattr(event, "client", None) is None:
+                return
+            self._event_client = event.client
+            try:
+                fn(event.target)
+            except Exception as exc:
+                log.exception("UI callback failed")
+                self._notify(event.client, "Error", str(exc))
+        return cb
+
+    def _submit(self, command: Command, client: Any = None) -> concurrent.futures.Future:
+        client = client or getattr(self, "_event_client", None)
+        fut = self.source.submit(command)
+        self._last_edit = time.monotonic()
+
+        def done(f: concurrent.futures.Future) -> None:
+            exc = f.exception()
+            if exc is not None and client is not None:
+                self._notify(client, f"{command.kind} refused", str(exc))
+        fut.add_done_callback(done)
+        return fut
+
+    @staticmethod
+    def _notify(client: Any, title: str, body: str) -> None:
+        try:
+            client.add_notification(title, body, color="red", auto_close_seconds=6.0)
+        except Exception:
+            log.warning("%s: %s", title, body)
+
+    def _agents(self) -> tuple[int, ...] | None:
+        names = self._info.get("vehicles", [])
+        v = self.target.value
+        return None if v == FLEET or v not in names else (names.index(v),)
+
+    def _nod_setter(self, key: str) -> Callable[[Any], None]:
+        def set_value(h: Any) -> None:
+            self._submit(SetNOD(values={key: float(h.value)}, agents=self._agents()))
+        return set_value
+
+    def _comms_setter(self, key: str) -> Callable[[Any], None]:
+        def set_value(h: Any) -> None:
+            self._submit(SetComms(values={key: float(h.value)}))
+        return set_value
+
+    def _on_clock(self, event: Any) -> None:
+        if event.client is None:
+            return
+        self._event_client = event.client
+        cmd = {"Pause": Pause(), "Resume": Resume(), "Step": Step(ticks=1)}[event.target.value]
+        self._submit(cmd)
+
+    def _on_reset(self, event: Any) -> None:
+        if event.client is None:
+            return
+        self._event_client = event.client
+        name = self.scenario_dd.value
+        current = self._info.get("name")
+        self._submit(Reset(seed=max(0, int(self.seed.value)),
+                           scenario=None if name == current else name))
+
+    def _on_radio(self, event: Any) -> None:
+        if event.client is None:
+            return
+        self._event_client = event.client
+        if self.selected is None:
+            self._notify(event.client, "No vehicle", "Pick a vehicle first.")
+            return
+        cls = CutComms if event.target.value == "Cut comms" else RestoreComms
+        self._submit(cls(agent=self.selected))
+
+    def _on_hold(self, event: Any) -> None:
+        if event.client is None:
+            return
+        self._event_client = event.client
+        if self.selected is None:
+            self._notify(event.client, "No vehicle", "Pick a vehicle first.")
+            return
+        self._submit(Hold(agent=self.selected, on=event.target.value == "Hold"))
+
+    def _on_fleet_hold(self, event: Any) -> None:
+        client = event.client
+        if client is None:
+            return
+        with client.gui.add_modal("Hold the whole fleet?") as modal:
+            client.gui.add_markdown("Every vehicle stops in place until released.")
+            yes = client.gui.add_button("HOLD all vehicles", color="red")
+            no = client.gui.add_button("Cancel")
+
+            @yes.on_click
+            def _(_: Any) -> None:
+                self._submit(Hold(agent=None, on=True), client)
+                modal.close()
+
+            @no.on_click
+            def _(_: Any) -> None:
+                modal.close()
+
+    def _on_map_click(self, event: Any) -> None:
+        hit = ray_to_ground(event.ray_origin, event.ray_direction)
+        if hit is None:
+            return
+        snap = self.source.latest_snapshot()
+        x, y = hit
+        near = self.map.nearest_vehicle(snap, x, y)
+        self._event_client = event.client
+        if near is not None:
+            self._select(near)
+            return
+        if self.drop_mode.value and "add_intruder" in self._info.get("actions", []):
+            self._submit(AddIntruder(x=x, y=y, heading=float(self.intr_heading.value),
+                                     speed=float(self.intr_speed.value)), event.client)
+        else:
+            self._select(None)
+
+    def _select(self, index: int | None, *, from_dropdown: bool = False) -> None:
+        self.selected = index
+        self.map.selected = index
+        names = self._info.get("vehicles", [])
+        if not from_dropdown:
+            self.vehicle_dd.value = names[index] if index is not None else NONE
+        self.inspect_image.visible = index is not None
+        self._last_inspect = -math.inf
+        if index is not None and index not in getattr(self, "_plot_agents", []):
+            self._build_plots(self.source.latest_snapshot())
+            self.history.clear()
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        threading.Thread(target=self._frame, args=(client,), daemon=True).start()
+
+    def _frame(self, client: viser.ClientHandle) -> None:
+        """Point a client's camera down at the map, once its camera has reported."""
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            try:
+                frame_camera(client, self.map.extent)
+                return
+            except AssertionError:
+                time.sleep(0.1)  # the client has not sent its camera state yet
+            except Exception:
+                log.exception("could not set the camera")
+                return
+
+    # -- rendering ----------------------------------------------------------------------
+
+    def _loop(self) -> None:
+        period = 1.0 / self.map_hz
+        next_frame = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                self._render_once()
+            except Exception:
+                log.exception("console render failed")
+            next_frame += period
+            now = time.monotonic()
+            if next_frame < now:
+                next_frame = now
+            self._stop.wait(next_frame - now)
+
+    def _render_once(self) -> None:
+        snap = self.source.latest_snapshot()
+        if not snap or not snap.get("fleet"):
+            return
+        key = (snap.get("scenario"), snap.get("run"), len(snap["fleet"]))
+        if key != self._run_key:
+            self._run_key = key
+            self._rebuild_for_scenario(snap)
+        comm_range = self._comm_range()
+        self.map.update(snap, comm_range=comm_range)
+        self._frames += 1
+        now = time.monotonic()
+        if now - self._last_panels >= 1.0 / self.panel_hz:
+            self._last_panels = now
+            self._update_panels(snap)
+
+    def _comm_range(self) -> float | None:
+        params = self._parameters()
+        if params is None:
+            return None
+        return float(params.get("comms", {}).get("comm_range", 0.0)) or None
+
+    def _parameters(self) -> dict[str, Any] | None:
+        fn = getattr(self.source, "parameters", None)
+        return fn() if callable(fn) else None
+
+    def _set_html(self, handle: Any, key: str, content: str) -> None:
+        if self._html_cache.get(key) != content:
+            self._html_cache[key] = content
+            handle.content = content
+
+    def _update_panels(self, snap: dict[str, Any]) -> None:
+        options = list(snap.get("options") or [])
+        colors = list(snap.get("option_colors") or [])
+        self._set_html(self.status, "status", panels.status_html(snap))
+        self._set_html(self.census, "census", panels.census_html(snap["census"], options,
+                                                                 colors))
+        self._set_html(self.metrics, "metrics", panels.metrics_html(snap.get("metrics") or {}))
+        self._set_html(self.events, "events", panels.events_html(snap.get("events") or []))
+        if self.history.add(snap):
+            self._update_plots()
+        self._sync_controls()
+        self._update_bifurcation(snap)
+        self._update_inspector(snap, options, colors)
+
+    def _update_plots(self) -> None:
+        t, Z, U = self.history.arrays()
+        if t.size == 0 or Z.ndim != 3:
+            return
+        agents = self._plot_agents
+        if max(agents, default=-1) >= Z.shape[1]:
+            return
+        for k, j in enumerate(self._plot_options):
+            self._plots[k].data = tuple([t] + [Z[:, i, j] for i in agents])
+        res = self.bifurcation.result
+        ustar = res.get("u_star") if res else None
+        line = np.full(t.size, float(ustar) if ustar is not None else np.nan)
+        if ustar is None:
+            line = U[:, agents].mean(axis=1)  # keeps the series defined without u*
+        self._plots[-1].data = tuple([t] + [U[:, i] for i in agents] + [line])
+
+    def _update_bifurcation(self, snap: dict[str, Any]) -> None:
+        params = self._parameters()
+        self.bifurcation.request(snap, params["nod"]["fleet"] if params else None)
+        now = time.monotonic()
+        res = self.bifurcation.result
+        if res is None or now - self._last_bif < 1.0:
+            return
+        self._last_bif = now
+        point = operating_point(res, snap)
+        self.bif_image.image = panels.bifurcation_image(res, point)
+        ustar = res.get("u_star")
+        text = (f"u* = <b>{ustar:.4g}</b> 1/s ({res.get('mode')}) · fleet mean u = "
+                f"<b>{point[0]:.3g}</b>" if ustar is not None and point is not None
+                else "")
+        if res.get("error"):
+            text += f'<div style="opacity:0.8">{panels.esc(res["error"])}</div>'
+        text += ('<div style="opacity:0.7">Equilibria of the static-attention model on the '
+                 "current comm graph (solid: stable, dashed: unstable); the dot is the "
+                 "fleet now. Recomputed when the graph or NOD parameters change.</div>")
+        self._set_html(self.bif_text, "bif", f'<div style="font-size:0.8rem">{text}</div>')
+
+    def _update_inspector(self, snap: dict[str, Any], options: list[str],
+                          colors: list[str]) -> None:
+        i = self.selected
+        if i is None or i >= len(snap["fleet"]):
+            return
+        v = snap["fleet"][i]
+        nbrs = [snap["fleet"][b if a == i else a]["name"]
+                for a, b in snap.get("edges") or [] if i in (a, b)]
+        weights = None
+        call = getattr(self.source, "call", None)
+        now = time.monotonic()
+        if callable(call) and now - self._last_inspect >= 0.5:
+            self._last_inspect = now
+            try:
+                ins = call(lambda sim, k=i: _inspect(sim, k)).result(timeout=1.0)
+            except Exception:
+                ins = None
+            if ins is not None:
+                weights = ins["weights"]
+                self._weights = weights
+                self.inspect_image.image = panels.utility_image(
+                    ins["combined"], ins["speeds"], decision=ins["decision"],
+                    actual=(v["heading"], v["speed"]))
+        weights = weights if weights is not None else getattr(self, "_weights", None)
+        self._set_html(self.inspect_text, "inspect",
+                       panels.vehicle_html(v, options, colors, nbrs, weights))
+
+    def _sync_controls(self, *, force: bool = False) -> None:
+        """Show the live parameter values (they may change from the API or another
+        browser), unless this console edited them a moment ago."""
+        params = self._parameters()
+        if params is None:
+            return
+        version = self.source.latest_snapshot().get("params_version", 0)
+        if not force and version == self._params_version:
+            return
+        if not force and time.monotonic() - getattr(self, "_last_edit", -math.inf) < 0.8:
+            return
+        self._params_version = version
+        names = self._info.get("vehicles", [])
+        target = self.target.value
+        nod = (params["nod"]["agents"].get(target) if target in names
+               else params["nod"]["fleet"])
+        for key, s in self._nod_sliders.items():
+            if key in nod:
+                _set_slider(s, float(nod[key]))
+        self.dynamic.value = bool(nod.get("dynamic_attention", False))
+        for key, s in self._comms_sliders.items():
+            if key in params.get("comms", {}):
+                _set_slider(s, float(params["comms"][key]))
+        values = params.get("scenario", {})
+        for key, h in self._scenario_keys.items():
+            if key in values:
+                try:
+                    h.value = (str(values[key]) if isinstance(h, viser.GuiDropdownHandle)
+                               else values[key])
+                except (TypeError, ValueError, AssertionError):
+                    log.debug("cannot show %s = %r", key, values[key])
+
+
+def _set_slider(s: Any, value: float) -> None:
+    if not math.isfinite(value):
+        return
+    if value > s.max:
+        s.max = value
+    if value < s.min:
+        s.min = value
+    s.value = value
+
+
+def _nice_step(raw: float) -> float:
+    if raw <= 0:
+        return 0.01
+    mag = 10 ** math.floor(math.log10(raw))
+    return float(min((m * mag for m in (1, 2, 5, 10) if m * mag >= raw), default=mag))
+
+
+def _inspect(sim: Any, i: int) -> dict[str, Any] | None:
+    """Helm inspection of agent i, on the clock thread (reads the live helm context)."""
+    if sim.helm_ctx is None or not 0 <= i < sim.n_agents:
+        return None
+    ins = sim.helm.inspect(sim.helm_ctx, i)
+    speeds = sim.domain.speed_grid(sim.speed_max[i : i + 1])[0]
+    return {"combined": np.asarray(ins.combined), "weights": dict(ins.weights),
+            "decision": ins.decision, "speeds": speeds}

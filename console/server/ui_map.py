@@ -1,0 +1,471 @@
+"""The console's top-down map in viser's scene: world, fleet, trails, comm graph.
+
+Everything here is drawn from a snapshot dict (:meth:`Simulation.snapshot`), never from
+the simulation itself, so a replay can feed the same map. The fleet is one batched mesh
+(one draw call, one message per update) updated inside ``server.atomic()``.
+
+Frame: x east, y north, z up (``scene.set_up_direction("+z")``), metres; headings are
+nautical (0 = north, clockwise), so a boat's yaw about +z is 90° − heading.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any
+
+import numpy as np
+import shapely
+import viser
+
+GREY = (150, 150, 150)
+MARK_LOST = (220, 30, 30)
+MARK_ISOLATED = (240, 150, 0)
+MARK_HELD = (240, 210, 0)
+MARK_SELECTED = (20, 20, 20)
+EDGE_COLOR = (120, 140, 160)
+RING_COLOR = (40, 110, 200)
+
+TRAIL_PERIOD_S = 1.0
+"""Sim seconds between trail points."""
+TRAIL_POINTS = 40
+"""Trail length in points (so about 40 s of track)."""
+MAX_LABELS = 50
+"""Above this fleet size only the selected vehicle is labelled (labels cost bandwidth)."""
+
+
+def hex_rgb(color: str) -> tuple[int, int, int]:
+    """``"#1f77b4"`` -> (31, 119, 180); grey for anything unreadable."""
+    c = color.lstrip("#")
+    if len(c) == 3:
+        c = "".join(ch * 2 for ch in c)
+    try:
+        return (int(c[0:2], 16), int(c[2:4], 16), int(c[4:6], 16))
+    except (ValueError, IndexError):
+        return GREY
+
+
+def yaw_wxyz(heading_deg: np.ndarray) -> np.ndarray:
+    """Quaternions (N, 4) turning the +x-pointing boat mesh to nautical headings."""
+    yaw = np.radians(90.0 - np.asarray(heading_deg, dtype=float))
+    out = np.zeros((yaw.size, 4))
+    out[:, 0] = np.cos(yaw / 2)
+    out[:, 3] = np.sin(yaw / 2)
+    return out
+
+
+def boat_mesh() -> tuple[np.ndarray, np.ndarray]:
+    """A unit-length flat hull pointing +x: vertices (V, 3) and faces (F, 3)."""
+    outline = np.array([[0.55, 0.0], [0.25, 0.24], [-0.45, 0.22], [-0.45, -0.22],
+                        [0.25, -0.24]])
+    h = 0.12
+    k = len(outline)
+    verts = np.vstack([np.column_stack([outline, np.zeros(k)]),
+                       np.column_stack([outline, np.full(k, h)])])
+    faces = []
+    for i in range(1, k - 1):
+        faces.append([k, k + i, k + i + 1])     # deck (a convex fan)
+        faces.append([0, i + 1, i])             # bottom
+    for i in range(k):
+        j = (i + 1) % k
+        faces.append([i, j, k + j])
+        faces.append([i, k + j, k + i])
+    return verts.astype(np.float32), np.array(faces, dtype=np.uint32)
+
+
+def diamond_mesh() -> tuple[np.ndarray, np.ndarray]:
+    """A flat unit diamond (objects without a heading: flags, markers)."""
+    verts = np.array([[0.5, 0, 0.1], [0, 0.5, 0.1], [-0.5, 0, 0.1], [0, -0.5, 0.1],
+                      [0, 0, 0.35]], dtype=np.float32)
+    faces = np.array([[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4], [0, 2, 1], [0, 3, 2]],
+                     dtype=np.uint32)
+    return verts, faces
+
+
+def circle_segments(cx: float, cy: float, r: float, n: int = 64, *, z: float = 0.05,
+                    dashed: bool = False) -> np.ndarray:
+    """A circle as (n, 2, 3) line segments (every other one when dashed)."""
+    a = np.linspace(0.0, 2 * math.pi, n + 1)
+    p = np.column_stack([cx + r * np.cos(a), cy + r * np.sin(a), np.full(n + 1, z)])
+    seg = np.stack([p[:-1], p[1:]], axis=1)
+    return seg[::2] if dashed else seg
+
+
+def polygon_triangles(points: list[list[float]]) -> tuple[np.ndarray, np.ndarray] | None:
+    """Triangulate a simple polygon (concave allowed) for a filled region."""
+    if len(points) < 3:
+        return None
+    poly = shapely.Polygon(points)
+    if not poly.is_valid:
+        poly = poly.buffer(0)
+    if poly.is_empty or poly.area <= 0:
+        return None
+    tris = shapely.delaunay_triangles(poly)
+    verts: list[list[float]] = []
+    faces: list[list[int]] = []
+    for tri in shapely.get_parts(tris):
+        if not poly.contains(tri.representative_point()):
+            continue
+        c = np.asarray(tri.exterior.coords)[:3]
+        base = len(verts)
+        verts.extend([[x, y, 0.0] for x, y in c])
+        faces.append([base, base + 1, base + 2])
+    if not faces:
+        return None
+    return np.array(verts, dtype=np.float32), np.array(faces, dtype=np.uint32)
+
+
+def ray_to_ground(origin: tuple[float, float, float], direction: tuple[float, float, float]
+                  ) -> tuple[float, float] | None:
+    """Where a click ray meets the water plane z = 0, or None if it points away."""
+    oz, dz = float(origin[2]), float(direction[2])
+    if abs(dz) < 1e-9:
+        return None
+    s = -oz / dz
+    if s <= 0:
+        return None
+    x, y = origin[0] + s * direction[0], origin[1] + s * direction[1]
+    if not (math.isfinite(x) and math.isfinite(y)):
+        return None
+    return float(x), float(y)
+
+
+def fleet_extent(bounds: list[float] | None, fleet: list[dict[str, Any]]) -> list[float]:
+    """[xmin, ymin, xmax, ymax] to frame: the scenario's bounds, else the fleet's box."""
+    if bounds and len(bounds) == 4 and all(math.isfinite(float(b)) for b in bounds):
+        return [float(b) for b in bounds]
+    xs = [v["x"] for v in fleet] or [0.0]
+    ys = [v["y"] for v in fleet] or [0.0]
+    pad = 50.0
+    return [min(xs) - pad, min(ys) - pad, max(xs) + pad, max(ys) + pad]
+
+
+def frame_camera(client: viser.ClientHandle, extent: list[float], *,
+                 fov_deg: float = 50.0) -> None:
+    """Look straight down on ``extent`` with north up on the screen."""
+    xmin, ymin, xmax, ymax = extent
+    cx, cy = (xmin + xmax) / 2, (ymin + ymax) / 2
+    half_h = (ymax - ymin) / 2
+    half_w = (xmax - xmin) / 2
+    try:
+        aspect = float(client.camera.aspect) or 1.6
+    except Exception:
+        aspect = 1.6
+    # The control panels cover part of the canvas: frame a bit wider than the bounds.
+    half = max(half_h, half_w / max(aspect, 0.3)) * 1.15
+    height = half / math.tan(math.radians(fov_deg) / 2)
+    cam = client.camera
+    cam.fov = math.radians(fov_deg)
+    cam.far = height * 20
+    cam.near = max(height / 1000, 0.05)
+    cam.up_direction = (0.0, 0.0, 1.0)
+    # A hair south of straight down: north stays up and orbit controls have a pole.
+    cam.position = (cx, cy - height * 1e-3, height)
+    cam.look_at = (cx, cy, 0.0)
+
+
+class MapLayer:
+    """The scene graph of the map; :meth:`update` redraws it from a snapshot.
+
+    Args:
+        server: the viser server (scene is shared by every client).
+    """
+
+    def __init__(self, server: viser.ViserServer) -> None:
+        self.server = server
+        self.scene = server.scene
+        self.show_edges = True
+        self.show_trails = True
+        self.selected: int | None = None
+        self._boat_v, self._boat_f = boat_mesh()
+        self._diamond_v, self._diamond_f = diamond_mesh()
+        self._world_key: Any = None
+        self._world_handles: list[Any] = []
+        self._fleet: Any = None
+        self._fleet_n = -1
+        self._objects: Any = None
+        self._objects_key: Any = None
+        self._object_labels: list[Any] = []
+        self._labels: list[Any] = []
+        self._edges: Any = None
+        self._trails: Any = None
+        self._marks: Any = None
+        self._ring: Any = None
+        self._trail: list[deque] = []
+        self._trail_t = -math.inf
+        self.boat_length = 8.0
+        self.extent = [-100.0, -100.0, 100.0, 100.0]
+        self.scene.set_up_direction("+z")
+        # The default HDR environment washes flat colours out seen from above; the
+        # option colours must read true on the map, so light with the default lights only.
+        self.scene.configure_environment_map(None, environment_intensity=0.0)
+
+    # -- world ------------------------------------------------------------------------------
+
+    def reset(self, snap: dict[str, Any]) -> None:
+        """Rebuild everything for a new run or scenario."""
+        for h in self._world_handles + self._labels + self._object_labels:
+            h.remove()
+        for h in (self._fleet, self._objects, self._edges, self._trails, self._marks,
+                  self._ring):
+            if h is not None:
+                h.remove()
+        self._world_handles, self._labels, self._object_labels = [], [], []
+        self._fleet = self._objects = self._edges = self._trails = None
+        self._marks = self._ring = None
+        self._fleet_n, self._objects_key, self._world_key = -1, None, None
+        self._trail = [deque(maxlen=TRAIL_POINTS) for _ in snap["fleet"]]
+        self._trail_t = -math.inf
+        world = snap.get("world") or {}
+        self.extent = fleet_extent(world.get("bounds"), snap["fleet"])
+        span = max(self.extent[2] - self.extent[0], self.extent[3] - self.extent[1])
+        # Real boats (1–5 m) vanish on a 400 m map: draw them at a readable size.
+        self.boat_length = max(3.0, span / 32.0)
+        self._draw_grid()
+        self._draw_world(world)
+
+    def _draw_grid(self) -> None:
+        xmin, ymin, xmax, ymax = self.extent
+        w, h = xmax - xmin, ymax - ymin
+        span = max(w, h)
+        cell = 10.0 ** math.floor(math.log10(max(span / 10, 1.0)))
+        handle = self.scene.add_grid(
+            "/map/grid", width=w * 1.6, height=h * 1.6, plane="xy",
+            cell_size=cell, section_size=cell * 5, cell_color=(215, 222, 230),
+            section_color=(175, 188, 200), plane_color=(236, 243, 248), plane_opacity=1.0,
+            position=((xmin + xmax) / 2, (ymin + ymax) / 2, -0.2), shadow_opacity=0.0,
+            fade_distance=span * 20)
+        self._world_handles.append(handle)
+
+    def _draw_world(self, world: dict[str, Any]) -> None:
+        for k, reg in enumerate(world.get("regions") or []):
+            pts = [list(map(float, p)) for p in reg.get("points") or []]
+            if len(pts) < 2:
+                continue
+            rgb = hex_rgb(reg.get("color", "#888888"))
+            closed = np.array([*pts, pts[0]])
+            seg = np.stack([closed[:-1], closed[1:]], axis=1)
+            seg = np.concatenate([seg, np.full((len(seg), 2, 1), 0.02)], axis=2)
+            self._world_handles.append(self.scene.add_line_segments(
+                f"/map/regions/{k}/outline", seg, rgb, thickness=2.0,
+                thickness_units="screen"))
+            if reg.get("fill", False):
+                tri = polygon_triangles(pts)
+                if tri is not None:
+                    self._world_handles.append(self.scene.add_mesh_simple(
+                        f"/map/regions/{k}/fill", tri[0], tri[1], color=rgb, opacity=0.18,
+                        side="double", cast_shadow=False, receive_shadow=False,
+                        position=(0.0, 0.0, -0.1)))
+            name = reg.get("name")
+            if name:
+                top = max(pts, key=lambda p: (p[1], -p[0]))
+                self._world_handles.append(self.scene.add_label(
+                    f"/map/regions/{k}/label", str(name), position=(top[0], top[1], 0.3),
+                    font_screen_scale=0.75, anchor="bottom-left"))
+        for k, line in enumerate(world.get("lines") or []):
+            pts = np.array(line.get("points") or [], dtype=float)
+            if len(pts) < 2:
+                continue
+            seg = np.stack([pts[:-1], pts[1:]], axis=1)
+            seg = np.concatenate([seg, np.full((len(seg), 2, 1), 0.03)], axis=2)
+            self._world_handles.append(self.scene.add_line_segments(
+                f"/map/lines/{k}", seg, hex_rgb(line.get("color", "#555555")), thickness=2.0,
+                thickness_units="screen"))
+
+    # -- per frame ----------------------------------------------------------------------
+
+    def update(self, snap: dict[str, Any], *, comm_range: float | None = None) -> None:
+        """Redraw the moving parts (fleet, objects, edges, trails, marks)."""
+        fleet = snap["fleet"]
+        n = len(fleet)
+        if n == 0:
+            return
+        if len(self._trail) != n:
+            self._trail = [deque(maxlen=TRAIL_POINTS) for _ in fleet]
+        colors = np.array([hex_rgb(c) for c in snap.get("option_colors") or []] or [GREY])
+        xy = np.array([[v["x"], v["y"]] for v in fleet], dtype=float)
+        heading = np.array([v["heading"] for v in fleet], dtype=float)
+        opt = np.array([v.get("option_index", 0) for v in fleet], dtype=int) % len(colors)
+        rgb = colors[opt].astype(float)
+        undecided = np.array([v.get("undecided", False) for v in fleet])
+        rgb[undecided] = 0.45 * rgb[undecided] + 0.55 * 255  # pale while undecided
+        rgb_u8 = rgb.astype(np.uint8)
+        pos = np.column_stack([xy, np.full(n, 0.1)])
+        wxyz = yaw_wxyz(heading)
+        scales = np.full(n, self.boat_length, dtype=np.float32)
+        with self.server.atomic():
+            if self._fleet is None or self._fleet_n != n:
+                if self._fleet is not None:
+                    self._fleet.remove()
+                self._fleet = self.scene.add_batched_meshes_simple(
+                    "/map/fleet", self._boat_v, self._boat_f, batched_wxyzs=wxyz,
+                    batched_positions=pos, batched_scales=scales, batched_colors=rgb_u8,
+                    lod="off", flat_shading=True, side="double", cast_shadow=False,
+                    receive_shadow=False)
+                self._fleet_n = n
+                self._make_labels(fleet)
+            else:
+                self._fleet.batched_positions = pos
+                self._fleet.batched_wxyzs = wxyz
+                self._fleet.batched_colors = rgb_u8
+            self._update_labels(fleet, xy)
+            self._update_objects(snap.get("world") or {})
+            self._update_edges(snap.get("edges") or [], xy)
+            self._update_trails(snap["t"], xy, rgb_u8)
+            self._update_marks(fleet, xy, comm_range)
+
+    def _make_labels(self, fleet: list[dict[str, Any]]) -> None:
+        for h in self._labels:
+            h.remove()
+        self._labels = []
+        if len(fleet) > MAX_LABELS:
+            return
+        for i, v in enumerate(fleet):
+            self._labels.append(self.scene.add_label(
+                f"/map/labels/{i}", v["name"], position=(v["x"], v["y"], 0.5),
+                font_screen_scale=0.7, anchor="bottom-center"))
+
+    def _update_labels(self, fleet: list[dict[str, Any]], xy: np.ndarray) -> None:
+        off = 0.6 * self.boat_length
+        for i, h in enumerate(self._labels):
+            v = fleet[i]
+            flag = ""
+            if v.get("radio_cut") or not v.get("link_up", True):
+                flag = " ✕ no link"
+            elif v.get("held"):
+                flag = " ■ hold"
+            elif v.get("degree", 1) == 0:
+                flag = " ◌ isolated"
+            text = v["name"] + flag
+            if h.text != text:
+                h.text = text
+            h.position = (float(xy[i, 0]), float(xy[i, 1] + off), 0.5)
+
+    def _update_objects(self, world: dict[str, Any]) -> None:
+        objs = world.get("objects") or []
+        key = tuple(str(o.get("name", k)) for k, o in enumerate(objs))
+        if key != self._objects_key:
+            if self._objects is not None:
+                self._objects.remove()
+                self._objects = None
+            for h in self._object_labels:
+                h.remove()
+            self._object_labels = []
+            self._objects_key = key
+            for k, o in enumerate(objs):
+                self._object_labels.append(self.scene.add_label(
+                    f"/map/objects/labels/{k}", str(o.get("name", o.get("kind", ""))),
+                    position=(float(o["x"]), float(o["y"]), 0.5), font_screen_scale=0.7,
+                    anchor="top-center"))
+        if not objs:
+            return
+        pos = np.array([[float(o["x"]), float(o["y"]), 0.15] for o in objs])
+        wxyz = yaw_wxyz(np.array([float(o.get("heading", 0.0) or 0.0) for o in objs]))
+        rgb = np.array([hex_rgb(o.get("color", "#d62728")) for o in objs], dtype=np.uint8)
+        if self._objects is None:
+            self._objects = self.scene.add_batched_meshes_simple(
+                "/map/objects/meshes", self._boat_v, self._boat_f, batched_wxyzs=wxyz,
+                batched_positions=pos,
+                batched_scales=np.full(len(objs), self.boat_length, dtype=np.float32),
+                batched_colors=rgb, lod="off", flat_shading=True, side="double",
+                cast_shadow=False, receive_shadow=False)
+        else:
+            self._objects.batched_positions = pos
+            self._objects.batched_wxyzs = wxyz
+            self._objects.batched_colors = rgb
+        for h, p in zip(self._object_labels, pos, strict=False):
+            h.position = (float(p[0]), float(p[1] - 0.6 * self.boat_length), 0.5)
+
+    def _update_edges(self, edges: list[list[int]], xy: np.ndarray) -> None:
+        if not self.show_edges or not edges:
+            if self._edges is not None:
+                self._edges.remove()
+                self._edges = None
+            return
+        e = np.asarray(edges, dtype=int)
+        seg = np.stack([xy[e[:, 0]], xy[e[:, 1]]], axis=1)
+        seg = np.concatenate([seg, np.full((len(seg), 2, 1), 0.05)], axis=2)
+        if self._edges is not None:
+            self._edges.points = seg.astype(np.float32)  # one colour: only points change
+        else:
+            self._edges = self.scene.add_line_segments(
+                "/map/edges", seg, EDGE_COLOR, thickness=1.2, thickness_units="screen")
+
+    def _update_trails(self, t: float, xy: np.ndarray, rgb: np.ndarray) -> None:
+        if t < self._trail_t:
+            self._trail_t = -math.inf
+            for d in self._trail:
+                d.clear()
+        if not self.show_trails:
+            if self._trails is not None:
+                self._trails.remove()
+                self._trails = None
+            return
+        if t - self._trail_t < TRAIL_PERIOD_S and self._trails is not None:
+            return  # trails are redrawn once per trail point, not every frame (bandwidth)
+        self._trail_t = t
+        for i, d in enumerate(self._trail):
+            d.append(xy[i].copy())
+        segs, cols = [], []
+        for i, d in enumerate(self._trail):
+            if len(d) < 1:
+                continue
+            pts = np.array(d)
+            if len(pts) < 2:
+                continue
+            segs.append(np.stack([pts[:-1], pts[1:]], axis=1))
+            cols.append(np.repeat(rgb[i][None], len(pts) - 1, axis=0))
+        if not segs:
+            return
+        seg = np.concatenate(segs)
+        seg = np.concatenate([seg, np.full((len(seg), 2, 1), 0.04)], axis=2)
+        col = np.concatenate(cols)
+        col = np.repeat(col[:, None, :], 2, axis=1)
+        if self._trails is not None:
+            self._trails.remove()
+        self._trails = self.scene.add_line_segments("/map/trails", seg, col, thickness=1.5,
+                                                    thickness_units="screen")
+
+    def _update_marks(self, fleet: list[dict[str, Any]], xy: np.ndarray,
+                      comm_range: float | None) -> None:
+        r = 0.75 * self.boat_length
+        segs, cols = [], []
+        for i, v in enumerate(fleet):
+            if v.get("radio_cut") or not v.get("link_up", True):
+                color, dashed = MARK_LOST, False
+            elif v.get("held"):
+                color, dashed = MARK_HELD, False
+            elif v.get("degree", 1) == 0 and len(fleet) > 1:
+                color, dashed = MARK_ISOLATED, True
+            else:
+                continue
+            s = circle_segments(xy[i, 0], xy[i, 1], r, 24, z=0.2, dashed=dashed)
+            segs.append(s)
+            cols.append(np.tile(np.array(color, dtype=np.uint8), (len(s), 2, 1)))
+        sel = self.selected
+        if sel is not None and 0 <= sel < len(fleet):
+            s = circle_segments(xy[sel, 0], xy[sel, 1], r * 1.25, 32, z=0.2)
+            segs.append(s)
+            cols.append(np.tile(np.array(MARK_SELECTED, dtype=np.uint8), (len(s), 2, 1)))
+            if comm_range is not None and comm_range > 0:
+                s = circle_segments(xy[sel, 0], xy[sel, 1], comm_range, 96, z=0.05,
+                                    dashed=True)
+                segs.append(s)
+                cols.append(np.tile(np.array(RING_COLOR, dtype=np.uint8), (len(s), 2, 1)))
+        if self._marks is not None:
+            self._marks.remove()
+            self._marks = None
+        if segs:
+            self._marks = self.scene.add_line_segments(
+                "/map/marks", np.concatenate(segs), np.concatenate(cols), thickness=2.5,
+                thickness_units="screen")
+
+    def nearest_vehicle(self, snap: dict[str, Any], x: float, y: float) -> int | None:
+        """The vehicle under a click at (x, y) m, if any is within reach."""
+        fleet = snap.get("fleet") or []
+        if not fleet:
+            return None
+        xy = np.array([[v["x"], v["y"]] for v in fleet])
+        d = np.hypot(xy[:, 0] - x, xy[:, 1] - y)
+        i = int(np.argmin(d))
+        return i if d[i] <= 0.9 * self.boat_length else None

@@ -1,0 +1,361 @@
+"""Side-panel content of the console, rendered from snapshot dicts.
+
+Pure functions from plain data to HTML strings or RGB images, plus :class:`History`,
+the rolling window the opinion plots draw from. Nothing here touches viser, so all of
+it is testable without a browser.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from console.server.ui_map import hex_rgb
+
+AGENT_PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b",
+                 "#e377c2", "#7f7f7f", "#bcbd22", "#17becf", "#393b79", "#637939")
+"""Line colours of the per-agent plot series (agents are not option-coloured there: their
+option changes, their identity does not)."""
+
+_CSS = ("font-family: system-ui, sans-serif; font-size: 0.8rem; line-height: 1.35;")
+
+
+def esc(v: Any) -> str:
+    """HTML-escaped text of a value."""
+    return html.escape(str(v))
+
+
+def fmt(v: Any) -> str:
+    """A number as a short readable string; other values as text."""
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            return "—"
+        a = abs(v)
+        if a != 0 and (a >= 1e5 or a < 1e-3):
+            return f"{v:.3g}"
+        return f"{v:.3f}".rstrip("0").rstrip(".") if a < 100 else f"{v:.1f}"
+    if v is None:
+        return "—"
+    if isinstance(v, list | tuple):
+        return ", ".join(fmt(x) for x in v)
+    return str(v)
+
+
+def swatch(color: str, *, shape: str = "square") -> str:
+    """A small inline colour chip."""
+    radius = "50%" if shape == "round" else "2px"
+    return (f'<span style="display:inline-block;width:0.8em;height:0.8em;'
+            f'background:{esc(color)};border-radius:{radius};margin-right:0.35em;'
+            f'vertical-align:-0.1em;border:1px solid rgba(0,0,0,0.25)"></span>')
+
+
+def legend_html(options: list[str], colors: list[str], *, intruders: bool) -> str:
+    """The map legend: option colours and the vehicle marks."""
+    items = [f"{swatch(c)}{esc(o)}" for o, c in zip(options, colors, strict=False)]
+    items.append(f"{swatch('#dcdcdc')}undecided (pale)")
+    marks = [f"{swatch('#dc1e1e', shape='round')}no link",
+             f"{swatch('#f0d200', shape='round')}hold",
+             f"{swatch('#f09600', shape='round')}isolated",
+             f"{swatch('#2870c8', shape='round')}comm range"]
+    if intruders:
+        marks.insert(0, f"{swatch('#d62728')}intruder")
+    return (f'<div style="{_CSS}"><div>' + " &nbsp; ".join(items) + "</div>"
+            '<div style="opacity:0.85">' + " &nbsp; ".join(marks) + "</div></div>")
+
+
+def status_html(snap: dict[str, Any]) -> str:
+    """One status line: scenario, sim time, clock state, census."""
+    clock = snap.get("clock") or {}
+    state = ("finished" if clock.get("finished") else
+             "paused" if clock.get("paused") else f"running {fmt(clock.get('warp', 1.0))}×")
+    err = snap.get("error")
+    t = float(snap.get("t", 0.0))
+    mins, secs = divmod(t, 60.0)
+    line = (f"<b>{esc(snap.get('scenario', ''))}</b> · seed {esc(snap.get('seed', 0))} · "
+            f"t = {int(mins):d}:{secs:04.1f} · tick {esc(snap.get('tick', 0))} · "
+            f"<b>{esc(state)}</b> · {'connected' if snap.get('connected') else 'graph split'}")
+    if err:
+        line += f'<div style="color:#b00020">⚠ {esc(err)}</div>'
+    return f'<div style="{_CSS}" data-testid="status">{line}</div>'
+
+
+def census_html(census: dict[str, int], options: list[str], colors: list[str]) -> str:
+    """Counts per option (and undecided) as a stacked bar with numbers."""
+    total = max(1, sum(int(v) for v in census.values()))
+    parts, labels = [], []
+    for o, c in [*zip(options, colors, strict=False), ("undecided", "#c8c8c8")]:
+        k = int(census.get(o, 0))
+        if k:
+            parts.append(f'<div style="flex:{k};background:{esc(c)}"></div>')
+        labels.append(f"{swatch(c)}{esc(o)} <b>{k}</b>")
+    bar = ('<div style="display:flex;height:0.7em;border-radius:3px;overflow:hidden;'
+           'margin:0.2em 0 0.3em 0;background:#eee">' + "".join(parts) + "</div>")
+    return (f'<div style="{_CSS}" data-testid="census"><b>Census</b> ({total} agents)'
+            + bar + " &nbsp; ".join(labels) + "</div>")
+
+
+def _table(headers: list[str], rows: list[list[Any]], *, max_rows: int = 30) -> str:
+    th = "".join(f'<th style="text-align:left;padding:1px 6px">{esc(h)}</th>'
+                 for h in headers)
+    body = []
+    for r in rows[-max_rows:]:
+        tds = "".join(f'<td style="padding:1px 6px">{esc(fmt(v))}</td>' for v in r)
+        body.append(f"<tr>{tds}</tr>")
+    more = (f'<div style="opacity:0.7">… {len(rows) - max_rows} earlier rows</div>'
+            if len(rows) > max_rows else "")
+    return ('<table style="border-collapse:collapse;font-variant-numeric:tabular-nums">'
+            f"<thead><tr>{th}</tr></thead><tbody>{''.join(body)}</tbody></table>{more}")
+
+
+def metrics_html(metrics: dict[str, Any]) -> str:
+    """Any scenario's metrics: scalars as numbers, dict-of-dicts and lists as tables.
+
+    A dict of scalars keyed by vehicle is a two-column table; a dict of dicts is a table
+    with the inner keys as columns; a list of dicts (e.g. HVU ``intrusions``) is a table
+    with one row per entry, nested dicts flattened as ``key: value`` text.
+    """
+    if not metrics:
+        return f'<div style="{_CSS};opacity:0.7">No metrics for this scenario yet.</div>'
+    scalars, blocks = [], []
+    for key, val in metrics.items():
+        title = esc(key.replace("_", " "))
+        if isinstance(val, dict) and val and all(isinstance(v, dict) for v in val.values()):
+            cols = sorted({c for v in val.values() for c in v})
+            rows = [[k, *[v.get(c) for c in cols]] for k, v in val.items()]
+            blocks.append(f"<div><b>{title}</b>{_table(['', *cols], rows)}</div>")
+        elif isinstance(val, dict) and val:
+            rows = [[k, _cell(v)] for k, v in val.items()]
+            blocks.append(f"<div><b>{title}</b>{_table(['', 'value'], rows)}</div>")
+        elif isinstance(val, list) and val and all(isinstance(v, dict) for v in val):
+            cols = list(dict.fromkeys(c for v in val for c in v))
+            rows = [[_cell(v.get(c)) for c in cols] for v in val]
+            blocks.append(f"<div><b>{title}</b> ({len(val)}){_table(cols, rows)}</div>")
+        elif isinstance(val, list) and not val:
+            scalars.append((title, "none"))
+        else:
+            scalars.append((title, fmt(val)))
+    head = ""
+    if scalars:
+        head = "".join(f'<div><span style="opacity:0.75">{t}</span> <b>{esc(v)}</b></div>'
+                       for t, v in scalars)
+    return (f'<div style="{_CSS};display:flex;flex-direction:column;gap:0.5em" '
+            f'data-testid="metrics">{head}{"".join(blocks)}</div>')
+
+
+def _cell(v: Any) -> Any:
+    if isinstance(v, dict):
+        return ", ".join(f"{k}: {fmt(x)}" for k, x in v.items())
+    return v
+
+
+def events_html(events: list[dict[str, Any]], *, limit: int = 18) -> str:
+    """The operator event feed, newest first."""
+    if not events:
+        return f'<div style="{_CSS};opacity:0.7">No operator actions yet.</div>'
+    rows = []
+    for e in reversed(events[-limit:]):
+        cmd = dict(e.get("command") or {})
+        kind = cmd.pop("kind", "?")
+        args = ", ".join(f"{k}={fmt(v)}" for k, v in cmd.items() if v is not None)
+        rows.append(f'<div><span style="opacity:0.65;font-variant-numeric:tabular-nums">'
+                    f't={float(e.get("t", 0.0)):7.1f} s</span> <b>{esc(kind)}</b> '
+                    f'<span style="opacity:0.85">{esc(args)}</span></div>')
+    return f'<div style="{_CSS}" data-testid="events">' + "".join(rows) + "</div>"
+
+
+def vehicle_html(v: dict[str, Any], options: list[str], colors: list[str],
+                 neighbors: list[str], weights: dict[str, float] | None) -> str:
+    """The inspector's text: opinions, attention, inputs, behaviours, helm, battery."""
+    opt = int(v.get("option_index", 0))
+    color = colors[opt % len(colors)] if colors else "#888"
+    zs = v.get("z") or []
+    bs = v.get("b") or []
+    rows = "".join(
+        f'<tr><td style="padding:0 6px">{swatch(colors[j % len(colors)])}{esc(o)}</td>'
+        f'<td style="padding:0 6px">{fmt(zs[j] if j < len(zs) else None)}</td>'
+        f'<td style="padding:0 6px">{fmt(bs[j] if j < len(bs) else None)}</td></tr>'
+        for j, o in enumerate(options))
+    beh = weights if weights is not None else {b: None for b in v.get("active_behaviors", [])}
+    beh_txt = ", ".join(f"{esc(k)} (w {fmt(w)})" if w is not None else esc(k)
+                        for k, w in beh.items() if w is None or w > 0) or "none"
+    link = ("radio cut" if v.get("radio_cut") else "link up" if v.get("link_up", True)
+            else "link lost")
+    return (
+        f'<div style="{_CSS}" data-testid="inspector">'
+        f'<div style="font-size:0.95rem">{swatch(color)}<b>{esc(v["name"])}</b> · '
+        f'{esc(v.get("option", ""))}{" (undecided)" if v.get("undecided") else ""}</div>'
+        f'<table style="margin:0.2em 0"><thead><tr><th style="text-align:left;padding:0 6px">'
+        f'option</th><th style="padding:0 6px">z</th><th style="padding:0 6px">b</th></tr>'
+        f"</thead><tbody>{rows}</tbody></table>"
+        f'<div>attention u = <b>{fmt(v.get("u"))}</b></div>'
+        f"<div>behaviours: {beh_txt}</div>"
+        f'<div>heading {fmt(v.get("heading"))}° → desired {fmt(v.get("desired_heading"))}°; '
+        f'speed {fmt(v.get("speed"))} → {fmt(v.get("desired_speed"))} m/s</div>'
+        f'<div>battery {fmt(100 * float(v.get("battery", 0.0)))} % · {esc(link)}'
+        f'{" · HOLD" if v.get("held") else ""}</div>'
+        f'<div>neighbours ({len(neighbors)}): {esc(", ".join(neighbors) or "none")}</div>'
+        "</div>")
+
+
+class History:
+    """A rolling window of opinions and attention for the live plots.
+
+    Samples are taken every ``period`` sim seconds, so ``points × period`` seconds of
+    history are kept (120 s at the defaults) with at most ``points`` values per series,
+    which keeps each plot update small on the wire.
+    """
+
+    def __init__(self, *, period: float = 0.8, points: int = 150) -> None:
+        self.period = float(period)
+        self.t: deque[float] = deque(maxlen=points)
+        self.z: deque[np.ndarray] = deque(maxlen=points)
+        self.u: deque[np.ndarray] = deque(maxlen=points)
+        self._last = -math.inf
+
+    def clear(self) -> None:
+        self.t.clear()
+        self.z.clear()
+        self.u.clear()
+        self._last = -math.inf
+
+    def add(self, snap: dict[str, Any]) -> bool:
+        """Sample the snapshot if ``period`` has passed; True if a sample was added."""
+        t = float(snap["t"])
+        if t < self._last:
+            self.clear()
+        if t - self._last < self.period and self.t:
+            return False
+        fleet = snap["fleet"]
+        z = np.array([v["z"] for v in fleet], dtype=float)
+        u = np.array([v["u"] for v in fleet], dtype=float)
+        if self.z and self.z[-1].shape != z.shape:
+            self.clear()
+        self._last = t
+        self.t.append(t)
+        self.z.append(z)
+        self.u.append(u)
+        return True
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(t (K,), Z (K, N, N_o), u (K, N))."""
+        if not self.t:
+            return np.zeros(0), np.zeros((0, 0, 0)), np.zeros((0, 0))
+        return np.array(self.t), np.stack(self.z), np.stack(self.u)
+
+
+def plotted_agents(n: int, selected: int | None, limit: int = 12) -> list[int]:
+    """Which agents get a plot series: all up to ``limit``, always the selected one."""
+    if n <= limit:
+        return list(range(n))
+    chosen = list(range(limit - (1 if selected is not None else 0)))
+    if selected is not None and selected not in chosen:
+        chosen.append(selected)
+    return chosen
+
+
+def _colormap(values: np.ndarray) -> np.ndarray:
+    """Viridis for values in [0, 1] → uint8 RGB."""
+    from matplotlib import colormaps
+
+    return (colormaps["viridis"](np.clip(values, 0.0, 1.0))[..., :3] * 255).astype(np.uint8)
+
+
+def utility_image(combined: np.ndarray, speeds: np.ndarray, *, decision: tuple[float, float],
+                  actual: tuple[float, float], size: int = 220) -> np.ndarray:
+    """The combined IvP utility over course × speed as a polar heat map (RGB uint8).
+
+    Angle is the course (north up, clockwise, as on the map), radius the speed (centre
+    0, rim the domain's top speed). A white dot marks the helm's decision, a black ring
+    the vehicle's actual heading and speed.
+
+    Args:
+        combined: (C, S) utility over courses 0..360 (C points) and ``speeds``.
+        speeds: (S,) speed values of the domain (m/s), ascending.
+        decision: (course deg, speed m/s) chosen.
+        actual: (heading deg, speed m/s) now.
+    """
+    C, S = combined.shape
+    vmax = float(speeds[-1]) if len(speeds) and speeds[-1] > 0 else 1.0
+    lo, hi = float(np.min(combined)), float(np.max(combined))
+    norm = (combined - lo) / (hi - lo) if hi > lo else np.zeros_like(combined)
+    c = (size - 1) / 2
+    yy, xx = np.mgrid[0:size, 0:size]
+    dx, dy = xx - c, c - yy
+    r = np.hypot(dx, dy) / c
+    course = np.degrees(np.arctan2(dx, dy)) % 360.0
+    ci = np.clip(np.round(course / 360.0 * C).astype(int) % C, 0, C - 1)
+    si = np.clip(np.round(r * (S - 1)).astype(int), 0, S - 1)
+    img = _colormap(norm[ci, si])
+    img[r > 1.0] = (245, 245, 245)
+    # Rings every 1 m/s and the north tick, faint, for reading speeds off the plot.
+    for k in range(1, int(vmax) + 1):
+        ring = np.abs(r * vmax - k) < 0.012 * vmax
+        img[ring & (r <= 1.0)] = (img[ring & (r <= 1.0)] * 0.6 + 255 * 0.4).astype(np.uint8)
+
+    def dot(course_deg: float, speed: float, color: tuple[int, int, int], rad: float,
+            ring: bool) -> None:
+        rr = min(max(speed / vmax, 0.0), 1.0) * c
+        px = c + rr * math.sin(math.radians(course_deg))
+        py = c - rr * math.cos(math.radians(course_deg))
+        d = np.hypot(xx - px, yy - py)
+        mask = (np.abs(d - rad) < 1.2) if ring else (d <= rad)
+        img[mask] = color
+
+    dot(*actual, (0, 0, 0), 6.0, True)
+    dot(*decision, (255, 255, 255), 4.0, False)
+    dot(*decision, (0, 0, 0), 4.5, True)
+    return img
+
+
+def bifurcation_image(result: dict[str, Any], point: tuple[float, float] | None, *,
+                      width: int = 360, height: int = 240) -> np.ndarray:
+    """The z-vs-u diagram (stable solid, unstable dashed), u* and the operating point.
+
+    Args:
+        result: from :class:`console.server.ui_analysis.BifurcationWorker`.
+        point: the fleet's (mean u, amplitude ⟨Z, φ⟩), or None.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    dpi = 100
+    fig = Figure(figsize=(width / dpi, height / dpi), dpi=dpi)
+    ax = fig.add_axes((0.14, 0.18, 0.82, 0.72))
+    for br in result.get("branches", []):
+        u = np.asarray(br["u"], dtype=float)
+        a = np.asarray(br["amplitude"], dtype=float)
+        st = np.asarray(br["stable"], dtype=bool)
+        if u.size == 0:
+            continue
+        color = "#555555" if br["label"] == "neutral" else "#1f5fa8"
+        ax.plot(np.where(st, u, np.nan), np.where(st, a, np.nan), "-", color=color, lw=1.8)
+        ax.plot(np.where(~st, u, np.nan), np.where(~st, a, np.nan), "--", color=color,
+                lw=1.0)
+    us = result.get("u_star")
+    if us is not None:
+        ax.axvline(us, color="#d62728", lw=1.0, ls=":")
+        ax.annotate(f"u* = {us:.3g}", (us, 0), xytext=(4, 4), textcoords="offset points",
+                    fontsize=8, color="#d62728")
+    if point is not None:
+        ax.plot([point[0]], [point[1]], "o", ms=8, mfc="#ff7f0e", mec="black", zorder=5)
+    ax.set_xlabel("attention u (1/s)", fontsize=8)
+    ax.set_ylabel("opinion amplitude ⟨z, φ⟩", fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.set_title(result.get("title", ""), fontsize=8)
+    ax.grid(alpha=0.3)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+
+
+def option_rgb(colors: list[str]) -> np.ndarray:
+    """Option colours as (N_o, 3) uint8."""
+    return np.array([hex_rgb(c) for c in colors], dtype=np.uint8)
