@@ -69,6 +69,9 @@ def star(n: int) -> sp.csr_matrix:
 def erdos_renyi(n: int, p: float, rng: np.random.Generator) -> sp.csr_matrix:
     """A connected G(n, p) graph: sampled again until connected.
 
+    Draws all n(n − 1)/2 candidate edges, so it is meant for small and medium graphs
+    (a few thousand nodes); use :func:`random_geometric` for fleet-scale ones.
+
     Raises:
         ValueError: if no connected sample turns up in a bounded number of tries (p too
             small for n), or n / p are out of range.
