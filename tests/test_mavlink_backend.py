@@ -92,3 +92,30 @@ def test_scenario_origin_forms():
         origin = (10.0, 20.0)
     assert scenario_origin(S()).lat_deg == 10.0
     assert scenario_origin(object()) == DEFAULT_ORIGIN
+
+
+def test_one_shared_link_carries_two_system_ids():
+    import socket
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    from console.server.mavlink.fleet import backend_factory_from_args
+
+    fleet = backend_factory_from_args(
+        f"udpin:127.0.0.1:{port}@1,udpin:127.0.0.1:{port}@2", None)
+    sim = Simulation(DemoScenario(DemoConfig(boats=2)), seed=0, backend_factory=fleet)
+    assert len(fleet.links) == 1
+    boats = [SimVehicle(f"udpout:127.0.0.1:{port}", k + 1, (42.3580, -71.0870 + k * 1e-4))
+             for k in range(2)]
+    try:
+        run_until(sim, lambda: all(b.mode == GUIDED and b.armed for b in boats),
+                  "both boats engaged through one link")
+        run_until(sim, lambda: abs(sim.state.x[1] - sim.state.x[0]) > 5.0,
+                  "the two system ids kept apart")
+        assert sim.link_up.all()
+    finally:
+        fleet.close()
+        for b in boats:
+            b.stop()

@@ -2,8 +2,9 @@
 
 The boats move as the helm commands; killing one process marks it lost within 5 s and
 takes it out of the comm graph while the other two carry on and re-balance; restarting
-it rejoins. Uses the HVU mission when ``console/scenarios/hvu.py`` exists (its first three
-rows are the MAVLink boats, the rest simulated), else the 3-boat demo.
+it rejoins. Uses the HVU mission with three protectors when ``console/scenarios/hvu.py``
+exists, else the 3-boat demo; either way the fleet splits 2–1, and when the boat that
+holds an option alone is lost the other two re-balance onto different options.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ pytestmark = pytest.mark.slow
 SEED = 0
 USE_HVU = "hvu" in available()
 SCENARIO = "hvu" if USE_HVU else "demo"
-OVERRIDES: dict = {} if USE_HVU else {"boats": 3}
+OVERRIDES: dict = {"protectors": 3} if USE_HVU else {"boats": 3}
 
 
 def free_udp_port() -> int:
@@ -38,12 +39,12 @@ def free_udp_port() -> int:
     return int(port)
 
 
-def spawn(sysid: int, port: int, home: tuple[float, float], heading: float
-          ) -> subprocess.Popen:
+def spawn(sysid: int, port: int, home: tuple[float, float], heading: float,
+          battery: float) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "console", "sim-vehicle", "--sysid", str(sysid), "--listen",
          f"udpin:127.0.0.1:{port}", "--home", f"{home[0]:.9f},{home[1]:.9f}",
-         "--heading", str(heading)],
+         "--heading", str(heading), "--battery", str(battery)],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 
@@ -57,8 +58,9 @@ def test_three_sim_vehicles_lost_and_rejoined():
     start = probe.position[:3].copy()
     homes = [tuple(float(v) for v in origin.to_geodetic(x, y)) for x, y in start]
     ports = [free_udp_port() for _ in range(3)]
-    procs = [spawn(k + 1, ports[k], homes[k], float(probe.state.heading[k]))
-             for k in range(3)]
+    heads = [float(h) for h in probe.state.heading[:3]]
+    batts = [float(b) for b in probe.state.battery[:3]]
+    procs = [spawn(k + 1, ports[k], homes[k], heads[k], batts[k]) for k in range(3)]
     fleet = backend_factory_from_args(",".join(f"udpout:127.0.0.1:{p}" for p in ports), None)
     runner = None
     try:
@@ -75,11 +77,10 @@ def test_three_sim_vehicles_lost_and_rejoined():
             err = (r["heading"] - r["desired_heading"] + 180.0) % 360.0 - 180.0
             assert abs(err) < 30.0, (k, r["heading"], r["desired_heading"])
 
-        if USE_HVU:
-            victim = 0
-        else:  # kill the boat that holds an option alone: the other two must re-balance
-            opts = [rows(snap, k)["option_index"] for k in range(3)]
-            victim = next(k for k in range(3) if opts.count(opts[k]) == 1)
+        # Kill the boat that holds an option alone: the other two must re-balance.
+        opts = [rows(snap, k)["option_index"] for k in range(3)]
+        assert len(set(opts)) == 2, opts
+        victim = next(k for k in range(3) if opts.count(opts[k]) == 1)
         others = [k for k in range(3) if k != victim]
         procs[victim].send_signal(signal.SIGKILL)
         procs[victim].wait(timeout=5.0)
@@ -87,16 +88,16 @@ def test_three_sim_vehicles_lost_and_rejoined():
         assert all(rows(snap, k)["link_up"] for k in others)
         # Out of the comm graph once its last report goes stale (comms staleness_s, 5 s).
         runner.wait_for(lambda s: not any(victim in e for e in s["edges"]), timeout=10.0)
-        if not USE_HVU:
-            runner.wait_for(lambda s: rows(s, others[0])["option_index"]
-                            != rows(s, others[1])["option_index"], timeout=25.0)
+        runner.wait_for(lambda s: rows(s, others[0])["option_index"]
+                        != rows(s, others[1])["option_index"], timeout=25.0)
         before = {k: (rows(runner.latest_snapshot(), k)["x"],
                       rows(runner.latest_snapshot(), k)["y"]) for k in others}
         runner.wait_for(lambda s: all(np.hypot(rows(s, k)["x"] - before[k][0],
                                                rows(s, k)["y"] - before[k][1]) > 0.5
                                       for k in others), timeout=15.0)  # they carry on
 
-        procs[victim] = spawn(victim + 1, ports[victim], homes[victim], 0.0)
+        procs[victim] = spawn(victim + 1, ports[victim], homes[victim], heads[victim],
+                              batts[victim])
         runner.wait_for(lambda s: rows(s, victim)["link_up"], timeout=15.0)
         v = fleet.vehicles[victim]
         assert v.lost_count == 1 and v.rejoin_count == 1

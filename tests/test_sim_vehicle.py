@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import queue
 import time
@@ -51,6 +52,7 @@ def pair():
     boat = SimVehicle("udpin:127.0.0.1:0", 1, (42.0, -71.0), start=False)
     gcs = Gcs(boat.link.port)
     gcs.link.send_heartbeat()  # the boat learns where the ground station is
+    wait_until(lambda: boat.link.stats.accepted >= 1, "ground station heard")
     yield boat, gcs
     gcs.link.close()
     boat.stop()
@@ -155,4 +157,45 @@ def test_running_boat_streams_telemetry():
         gcs.wait("HEARTBEAT")
     finally:
         gcs.link.close()
+        boat.stop()
+
+
+def test_signed_link_refuses_an_unsigned_ground_station():
+    boat = SimVehicle("udpin:127.0.0.1:0", 1, (42.0, -71.0), passphrase="harbour", start=False)
+    plain = Gcs(boat.link.port)
+    signed = MavlinkLink(f"udpout:127.0.0.1:{boat.link.port}", accept_sysids={1},
+                         passphrase="harbour")
+    answers: queue.Queue = queue.Queue()
+    signed.subscribe(answers.put, 1)
+    try:
+        plain.link.send(plain.mav.command_long_encode(
+            1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+        wait_until(lambda: boat.link.stats.bad_signature >= 1, "unsigned refused")
+        assert not boat.armed
+        signed.send(signed.mav.command_long_encode(
+            1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+        wait_until(lambda: boat.armed, "armed by the signed ground station")
+        ack = answers.get(timeout=WAIT_S)
+        assert ack.get_type() == "COMMAND_ACK" and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        assert ack._signed  # the boat signs its answers too
+    finally:
+        plain.link.close()
+        signed.close()
+        boat.stop()
+
+
+def test_tcp_listen_and_connect():
+    boat = SimVehicle("tcpin:127.0.0.1:0", 1, (42.0, -71.0))
+    link = MavlinkLink(f"tcp:127.0.0.1:{boat.link.port}", accept_sysids={1}, heartbeat=True)
+    q: queue.Queue = queue.Queue()
+    link.subscribe(q.put, 1)
+    try:
+        end = time.monotonic() + WAIT_S
+        kinds: set[str] = set()
+        while time.monotonic() < end and not {"HEARTBEAT", "GLOBAL_POSITION_INT"} <= kinds:
+            with contextlib.suppress(queue.Empty):
+                kinds.add(q.get(timeout=0.2).get_type())
+        assert {"HEARTBEAT", "GLOBAL_POSITION_INT"} <= kinds
+    finally:
+        link.close()
         boat.stop()

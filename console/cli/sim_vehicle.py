@@ -38,6 +38,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="start position (degrees); default: MIT Sailing Pavilion")
     p.add_argument("--heading", type=float, default=0.0, help="start heading (deg)")
     p.add_argument("--model", default="heron", help="USV dynamics model (heron, …)")
+    p.add_argument("--battery", type=float, default=1.0,
+                   help="start battery, fraction remaining (0..1]")
     p.add_argument("--signing-passphrase", default=None,
                    help="MAVLink 2 signing passphrase (key = sha256 of it, as MAVProxy)")
     p.add_argument("--status-every", type=float, default=0.0, metavar="S",
@@ -59,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
     home = parse_latlon(args.home)
     try:
         boat = SimVehicle(url, args.sysid, home, model=args.model, heading=args.heading,
+                          battery=args.battery,
                           passphrase=args.signing_passphrase)
     except OSError as exc:
         raise CLIError(f"cannot open {url}: {exc.strerror or exc}") from None

@@ -164,8 +164,14 @@ class _Transport:
         """The local port (the bound one for listeners)."""
         return 0
 
+    def note_peer(self, peer: Peer) -> None:
+        """A valid message came from ``peer``: broadcasts should reach it."""
+
     def close(self) -> None:
         raise NotImplementedError
+
+
+_MAX_UDP_PEERS = 64  # senders a udpin link answers; random junk sources cannot grow it
 
 
 class _Udp(_Transport):
@@ -190,8 +196,6 @@ class _Udp(_Transport):
                 break
             except OSError:  # ICMP port unreachable surfaces here on Linux: peer not up yet
                 break
-            if self.listen:
-                self._peers[addr] = time.monotonic()
             out.append((data, addr))
             self.sock.setblocking(False)
         self.sock.setblocking(True)
@@ -207,6 +211,13 @@ class _Udp(_Transport):
 
     def peers(self) -> list[Peer]:
         return list(self._peers) if self.listen else [self.target]
+
+    def note_peer(self, peer: Peer) -> None:
+        # Only senders of valid MAVLink are answered, and only so many of them.
+        if self.listen and peer is not None:
+            self._peers[peer] = time.monotonic()
+            if len(self._peers) > _MAX_UDP_PEERS:  # forget the longest-silent sender
+                del self._peers[min(self._peers, key=self._peers.__getitem__)]
 
     def port(self) -> int:
         return int(self.sock.getsockname()[1])
@@ -557,6 +568,7 @@ class MavlinkLink:
             self.stats.last_error = f"{t} from {src}: {why}"
             return False
         self._sysid_peer[src] = peer
+        self._transport.note_peer(peer)
         self.stats.accepted += 1
         for h in (*self._handlers.get(src, ()), *self._handlers.get(None, ())):
             try:

@@ -53,6 +53,7 @@ class SimVehicle:
         model: USV dynamics model name (``heron`` …).
         heading: start heading (nautical degrees).
         offset: start position relative to home, (x east, y north) m.
+        battery: start battery, fraction remaining (0..1].
         passphrase: MAVLink 2 signing passphrase (refuses unsigned messages when set).
         physics_hz: dynamics step rate (Hz).
         start: start the simulation thread now.
@@ -67,6 +68,7 @@ class SimVehicle:
         model: str = "heron",
         heading: float = 0.0,
         offset: tuple[float, float] = (0.0, 0.0),
+        battery: float = 1.0,
         passphrase: str | None = None,
         physics_hz: float = 20.0,
         start: bool = True,
@@ -79,7 +81,10 @@ class SimVehicle:
         self.home = GeoOrigin(float(home[0]), float(home[1]))
         self.model = get_model(model)
         self.dynamics = FleetDynamics([self.model])
-        self.state = FleetState.at(np.array([offset], dtype=float), float(heading))
+        if not (math.isfinite(battery) and 0.0 < battery <= 1.0):
+            raise ValueError(f"battery must be a fraction in (0, 1], got {battery}")
+        self.state = FleetState.at(np.array([offset], dtype=float), float(heading),
+                                   battery=float(battery))
         self.physics_dt = 1.0 / physics_hz
         self.mode = MANUAL
         self.armed = False
