@@ -340,7 +340,7 @@ class Simulation:
 
     def run(self, duration: float, progress: Callable[[float], None] | None = None) -> None:
         """Tick until sim time reaches ``duration`` seconds (or the scenario finishes)."""
-        end = int(round(duration / self.dt))
+        end = round(duration / self.dt)
         while self.tick_count < end and not self.scenario.finished(self):
             self.tick()
             if progress is not None and self.tick_count % 50 == 0:
@@ -358,8 +358,7 @@ class Simulation:
         M = contacts.neighbor_sum(contacts.z) if len(contacts) else np.zeros((n, no))
         nbr_sq = (contacts.neighbor_sum((contacts.z ** 2).sum(axis=1))
                   if len(contacts) else np.zeros(n))
-        col = (lambda a: a[:, None])
-        d, al, be, ga, de = col(p.d), col(p.alpha), col(p.beta), col(p.gamma), col(p.delta)
+        d, al, be, ga, de = (a[:, None] for a in (p.d, p.alpha, p.beta, p.gamma, p.delta))
         dyn = p.dynamic
         sat = _VectorHill(p.u_min, p.u_max, p.u_th, p.n_hill)
         full = bool(avail.all())

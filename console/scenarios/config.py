@@ -30,9 +30,9 @@ def param(
     default: Any,
     *,
     unit: str = "",
-    min: float | None = None,  # noqa: A002 - mirrors the metadata key
-    max: float | None = None,  # noqa: A002
-    help: str = "",  # noqa: A002
+    min: float | None = None,
+    max: float | None = None,
+    help: str = "",
     choices: tuple[Any, ...] | None = None,
     tunable: bool = False,
 ) -> Any:
@@ -94,9 +94,9 @@ def _coerce(name: str, tp: Any, value: Any) -> Any:
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
         args = [a for a in typing.get_args(tp) if a is not type(None)]
-        if value is None or (isinstance(value, str) and value.lower() in ("none", "null")):
-            if type(None) in typing.get_args(tp):
-                return None
+        is_none = value is None or (isinstance(value, str) and value.lower() in ("none", "null"))
+        if is_none and type(None) in typing.get_args(tp):
+            return None
         errors = []
         for a in args:
             try:

@@ -253,6 +253,7 @@ class HVUScenario(Scenario):
         self.history: list[tuple[float, np.ndarray, np.ndarray, bool]] = []
         n = sim.n_agents
         self.patrol_time = np.zeros(n)
+        self.loiter_time = np.zeros(n)
         self.quiet_time = 0.0
         heron = get_model("heron")
         p_pat, p_loi = heron.power_w(c.patrol_speed), heron.power_w(c.loiter_speed)
@@ -371,14 +372,15 @@ class HVUScenario(Scenario):
 
     def _track(self, sim: Simulation, dt: float) -> None:
         quiet = not self.known_targets()
+        self.loiter_time += dt * (sim.option == LOITER)
         if quiet:
             self.quiet_time += dt
             self.patrol_time += dt * (sim.option == PATROL)
-        if sim.tick_count % int(round(10.0 / sim.dt)) == 0:
+        if sim.tick_count % round(10.0 / sim.dt) == 0:
             kappa = 1.0 - sim.state.battery
             self.battery_variance.append(
                 [round(sim.t, 3), float(np.sum((kappa - kappa.mean()) ** 2))])
-        if sim.tick_count % int(round(5.0 / sim.dt)) == 0:
+        if sim.tick_count % round(5.0 / sim.dt) == 0:
             self.history.append((sim.t, 1.0 - sim.state.battery.copy(), sim.option.copy(),
                                  quiet))
 
@@ -460,6 +462,8 @@ class HVUScenario(Scenario):
                                   zip(sim.names, kappa, strict=True)},
             "patrol_share": {n: round(float(s), 4) for n, s in
                              zip(sim.names, share, strict=True)},
+            "loiter_time_s": {n: round(float(v), 2) for n, v in
+                              zip(sim.names, self.loiter_time, strict=True)},
             "attention": round(self.attention(), 6),
             "u_star_max": (round(self.u_star_max(), 6) if math.isfinite(self.u_star_max())
                            else None),

@@ -1,0 +1,166 @@
+"""The HVU protection scenario: conformance, a seeded rollout, inputs, config handling."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from console.agents.analysis import critical_attention
+from console.cli import main
+from console.commands import AddIntruder, CommandError, Signal
+from console.runtime import Simulation
+from console.scenarios import ConfigError, check_scenario, make_config, make_scenario
+from console.scenarios.config import to_toml
+from console.scenarios.hvu import INTERCEPT, LOITER, PATROL, HVUConfig, HVUScenario
+
+
+def test_hvu_conforms() -> None:
+    check_scenario(HVUScenario, ticks=25)
+
+
+def test_attention_is_above_u_star_for_the_live_graph() -> None:
+    sim = Simulation(make_scenario("hvu"), seed=0)
+    for _ in range(5):
+        sim.tick()
+    A = sim.comms_state.adjacency()
+    u_star = critical_attention(A, sim.scenario.nod_params()).u_star
+    assert sim.u.min() > u_star
+    assert sim.scenario.attention() == pytest.approx(1.3 * sim.scenario.u_star_max())
+
+
+@pytest.fixture(scope="module")
+def intrusion_run() -> Simulation:
+    sc = make_scenario("hvu", overrides={"first_intrusion": "15", "intrusion_interval": "900",
+                                      "intruder_start_range": "150"})
+    sim = Simulation(sc, seed=4)
+    sim.run(90.0)
+    return sim
+
+
+def test_seeded_rollout_allocates_the_cheapest_interceptor(intrusion_run: Simulation) -> None:
+    m = intrusion_run.scenario.metrics(intrusion_run)
+    assert len(m["intrusions"]) == 1
+    ev = m["intrusions"][0]
+    assert ev["chosen"], "nobody chose to intercept"
+    assert ev["chosen"] == ev["optimal"] and ev["match"]
+    # The optimum is the k cheapest vehicles by J_i.
+    k = len(ev["chosen"])
+    cheapest = sorted(sorted(ev["costs"], key=ev["costs"].get)[:k])
+    assert ev["optimal"] == cheapest
+    assert set(ev["costs"]) == set(intrusion_run.names)
+    json.dumps(m)
+
+
+def test_metrics_keys(intrusion_run: Simulation) -> None:
+    m = intrusion_run.scenario.metrics(intrusion_run)
+    for key in ("intrusions", "battery_variance", "battery_variance_final", "patrol_share"):
+        assert key in m
+    t, v = m["battery_variance"][-1]
+    kappa = 1 - intrusion_run.state.battery
+    assert m["battery_variance_final"] == pytest.approx(np.sum((kappa - kappa.mean()) ** 2))
+    assert 0 <= t <= intrusion_run.t and v >= 0
+    assert all(0.0 <= s <= 1.0 for s in m["patrol_share"].values())
+
+
+def test_intercept_is_unavailable_without_targets() -> None:
+    sim = Simulation(make_scenario("hvu", overrides={"scripted_intruders": "false"}), seed=1)
+    for _ in range(50):
+        sim.tick()
+    assert np.all(sim.Z[:, INTERCEPT] == 0.0)
+    assert not np.any(sim.option == INTERCEPT)
+    assert set(np.unique(sim.option)) <= {PATROL, LOITER}
+
+
+def test_dropped_intruder_raises_intercept_opinion() -> None:
+    sim = Simulation(make_scenario("hvu", overrides={"scripted_intruders": "false"}), seed=2)
+    for _ in range(30):
+        sim.tick()
+    hx, hy = sim.scenario.hvu_xy
+    sim.apply(AddIntruder(x=float(hx + 60.0), y=float(hy), heading=270.0, speed=1.0))
+    assert sim.scenario.intruders[-1].x == pytest.approx(hx + 60.0)
+    for _ in range(40):
+        sim.tick()
+    assert sim.Z[:, INTERCEPT].max() > 0.3
+    assert np.any(sim.option == INTERCEPT)
+    with pytest.raises(CommandError):
+        sim.apply(Signal(name="migrate"))
+    with pytest.raises(CommandError):
+        AddIntruder(x=float("nan"), y=0.0)
+
+
+def test_inputs_follow_the_paper() -> None:
+    c = HVUConfig()
+    sim = Simulation(HVUScenario(c), seed=3)
+    sim.tick()
+    sc = sim.scenario
+    kappa = 1 - sim.state.battery
+    b = sc.inputs(sim, sim.contacts)
+    np.testing.assert_allclose(b[:, PATROL], -c.eta1 * sc.dkappa_dz * kappa)
+    np.testing.assert_allclose(b[:, LOITER], c.eta1 * sc.dkappa_dz * kappa)
+    assert np.all(b[:, INTERCEPT] == 0.0)
+    assert 0 < sc.dkappa_dz < 1
+    off = HVUScenario(make_config("hvu", overrides={"battery_inputs": "false"}))
+    sim_off = Simulation(off, seed=3)
+    sim_off.tick()
+    assert np.all(off.inputs(sim_off, sim_off.contacts) == 0.0)
+
+
+def test_intercept_input_is_linear_between_j_min_and_j_max() -> None:
+    sim = Simulation(make_scenario("hvu", overrides={"scripted_intruders": "false"}), seed=0)
+    sim.tick()
+    sc = sim.scenario
+    x0, y0 = sim.position[0]
+    for dist, expected in ((10.0, 1.0), (25.0, 1.0), (62.5, 0.5), (100.0, 0.0), (150.0, 0.0)):
+        sc.intruders.clear()
+        sc.handle(sim, AddIntruder(x=float(x0 + dist), y=float(y0), heading=0.0, speed=0.0))
+        sc.intruders[-1].known = True
+        J = sc.intercept_costs(sim)
+        assert J[0] == pytest.approx(dist)
+        f = sc.inputs(sim, sim.contacts)[0, INTERCEPT]
+        assert f == pytest.approx(expected, abs=1e-9)
+
+
+def test_nod_ablation_zeroes_coupling() -> None:
+    p = make_scenario("hvu", overrides={"nod": "false"}).nod_params()
+    assert p.gamma == 0.0 and p.delta == 0.0
+    q = make_scenario("hvu").nod_params()
+    assert q.gamma < q.delta  # dissensus
+
+
+def test_config_file_and_overrides(tmp_path) -> None:
+    cfg = make_config("hvu", overrides={"protectors": "12", "eta1": "4.5"})
+    path = tmp_path / "my_hvu.toml"
+    path.write_text(to_toml(cfg, "hvu"))
+    again = make_config("hvu", config_file=path)
+    assert again == cfg
+    sim = Simulation(HVUScenario(again), seed=0)
+    assert sim.n_agents == 12
+    with pytest.raises(ConfigError, match="protectors"):
+        make_config("hvu", overrides={"protectors": "51"})
+    with pytest.raises(ConfigError, match="loiter_radius"):
+        make_config("hvu", overrides={"loiter_radius": "500"})
+    bad = tmp_path / "bad.toml"
+    bad.write_text('scenario = "hvu"\nwidth = 3\n')
+    with pytest.raises(ConfigError, match="width"):
+        make_config("hvu", config_file=bad)
+    wrong = tmp_path / "wrong.toml"
+    wrong.write_text('scenario = "demo"\n')
+    with pytest.raises(ConfigError, match="demo"):
+        make_config("hvu", config_file=wrong)
+
+
+def test_cli_run_writes_metrics_and_plots(tmp_path, capsys) -> None:
+    out = tmp_path / "m.json"
+    rc = main(["run", "hvu", "--duration", "20", "--seed", "1", "--set", "protectors=3",
+               "--metrics", str(out), "--plots", str(tmp_path / "plots"), "--quiet",
+               "--no-record"])
+    assert rc == 0
+    doc = json.loads(out.read_text())
+    assert doc["scenario"] == "hvu" and len(doc["vehicles"]) == 3
+    assert (tmp_path / "plots" / "hvu_battery.png").stat().st_size > 5000
+    assert (tmp_path / "plots" / "hvu_intercept_costs.md").exists()
+    rc = main(["run", "hvu", "--duration", "5", "--set", "protectors=abc", "--no-record"])
+    assert rc == 2
+    assert "protectors" in capsys.readouterr().err
