@@ -51,6 +51,15 @@ from console.server.recording import (
     TOPIC_WORLD,
 )
 
+try:  # msgspec (a viser dependency) decodes several times faster than json
+    import msgspec
+
+    _decode: Callable[[bytes], Any] = msgspec.json.decode
+    _DECODE_ERRORS: tuple[type[BaseException], ...] = (ValueError, msgspec.DecodeError)
+except ImportError:  # pragma: no cover - viser always brings msgspec
+    _decode = json.loads
+    _DECODE_ERRORS = (ValueError,)
+
 #: Replay speeds the viewer accepts (× sim time per wall time).
 SPEED_MIN, SPEED_MAX = 0.25, 20.0
 #: Operator events carried in each snapshot (as the live runner does).
@@ -128,8 +137,8 @@ def iter_messages(path: str | Path, topics: Iterable[str] | str | None = None,
     for topic, t, data in raw:
         if want is None or topic in want:
             try:
-                doc = json.loads(data)
-            except ValueError:
+                doc = _decode(data)
+            except _DECODE_ERRORS:
                 continue
             yield LogMessage(topic, t, doc)
 
@@ -151,7 +160,7 @@ class RunLog:
         desired_heading, desired_speed: (T, N) helm output (deg, m/s).
         held, link_up, radio_cut: (T, N) bool; degree: (T, N) int; connected: (T,) bool.
         active: per tick, per vehicle, the active behaviour names.
-        edges: per tick, the undirected comm-graph edges [i, j].
+        edges: per tick, the undirected comm-graph edges as an (E, 2) int array, i < j.
         world: (t, render document) pairs in time order.
         metrics: ``/metrics`` documents in time order.
         commands: ``/operator/commands`` documents in file order.
@@ -179,8 +188,8 @@ class RunLog:
     radio_cut: np.ndarray
     degree: np.ndarray
     connected: np.ndarray
-    active: list[list[list[str]]]
-    edges: list[list[list[int]]]
+    active: list[list[tuple[str, ...]]]
+    edges: list[np.ndarray]
     world: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
     metrics: list[dict[str, Any]] = field(default_factory=list)
     commands: list[dict[str, Any]] = field(default_factory=list)
@@ -251,7 +260,7 @@ class RunLog:
             "scenario": meta["scenario"], "seed": meta["seed"], "t": tk,
             "tick": int(self.ticks[k]), "dt": meta["dt"], "options": list(opts),
             "option_colors": list(meta.get("option_colors", [])),
-            "fleet": fleet, "edges": [list(e) for e in self.edges[k]], "census": census,
+            "fleet": fleet, "edges": self.edges[k].tolist(), "census": census,
             "connected": bool(self.connected[k]),
             "world": world,
             "faults": dict(metric.get("faults", {})) if metric else {},
@@ -329,8 +338,8 @@ def open_log(path: str | Path) -> RunLog:
     commands: list[dict[str, Any]] = []
     for topic, _t, data in raw:
         try:
-            doc = json.loads(data)
-        except ValueError:
+            doc = _decode(data)
+        except _DECODE_ERRORS:
             continue
         if topic in per_tick:
             per_tick[topic][int(doc["tick"])] = doc
@@ -364,8 +373,9 @@ def _build(p: Path, meta: dict[str, Any], complete: bool, ticks: list[int],
     degree = np.zeros((T, n), dtype=np.int64)
     connected = np.zeros(T, dtype=bool)
     t = np.zeros(T)
-    active: list[list[list[str]]] = []
-    edges: list[list[list[int]]] = []
+    active: list[list[tuple[str, ...]]] = []
+    edges: list[np.ndarray] = []
+    shared: dict[tuple[str, ...], tuple[str, ...]] = {}  # one tuple per behaviour set
     nan = math.nan
 
     def num(v: Any) -> float:
@@ -385,10 +395,11 @@ def _build(p: Path, meta: dict[str, Any], complete: bool, ticks: list[int],
         flags[k] = [[o["undecided"], h["held"], h["link_up"], h["radio_cut"]]
                     for o, h in zip(op["vehicles"], hv, strict=True)]
         helm[k] = [[num(h["desired_heading"]), num(h["desired_speed"])] for h in hv]
-        active.append([h["active_behaviors"] for h in hv])
+        active.append([shared.setdefault(b, b) for b in
+                       (tuple(h["active_behaviors"]) for h in hv)])
         degree[k] = cm["degree"]
         connected[k] = cm["connected"]
-        edges.append(cm["edges"])
+        edges.append(np.asarray(cm["edges"], dtype=np.int32).reshape(-1, 2))
     world.sort(key=lambda w: w[0])
     metrics.sort(key=lambda m: m.get("t", 0.0))
     return RunLog(
