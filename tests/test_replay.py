@@ -351,3 +351,37 @@ def test_replay_console_timeline_controls(scripted_log: Path) -> None:
             console.stop()
     finally:
         server.stop()
+
+
+def test_runner_recordings_verify_across_a_reset(tmp_path: Path) -> None:
+    from console.server.runner import Runner, make_simulation, mcap_recorder_factory
+
+    sim = make_simulation("demo", 3, overrides={"boats": 3})
+    runner = Runner(sim, paused=True, recorder_factory=mcap_recorder_factory(tmp_path))
+    runner.start()
+    try:
+        runner.submit(Step(12)).result(30)
+        runner.submit(SetNOD({"u": 3.0})).result(30)
+        with pytest.raises(ValueError):
+            runner.submit(CutComms(44)).result(30)
+        runner.submit(Step(10)).result(30)
+        runner.submit(Reset(seed=8)).result(30)
+        runner.submit(CutComms(2)).result(30)
+        runner.submit(Step(9)).result(30)
+    finally:
+        runner.stop()
+    logs = sorted((open_log(p) for p in tmp_path.glob("*.mcap")),
+                  key=lambda lg: lg.meta["start_utc"])
+    assert [lg.meta["seed"] for lg in logs] == [3, 8]
+    first, second = logs
+    assert first.ticks[-1] == 22 and second.ticks[-1] == 9
+    assert [(c["tick"], c["kind"], c["error"] is None) for c in first.commands] == [
+        (0, "step", True), (12, "set_nod", True), (12, "cut_comms", False),
+        (12, "step", True)]
+    assert [(c["tick"], c["kind"]) for c in second.commands] == [
+        (0, "reset"), (0, "cut_comms"), (0, "step")]
+    for lg in logs:
+        result = verify_log(lg)
+        assert result.ok, result
+    assert verify_log(first).commands_applied == 1
+    assert verify_log(second).commands_applied == 1
