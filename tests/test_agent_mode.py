@@ -3,7 +3,8 @@ exchange opinions over MAVLink and reach the same team split as the in-process f
 from the same starting state (demo scenario, two stations, a dissensus 2–1 split).
 
 The seed is one whose in-process split is robust to comms latency (0–3 ticks) and to
-1 % opinion noise, so the comparison tests the distributed update, not a coin flip.
+1 % opinion noise, so the comparison tests the distributed update, not a coin flip; and
+one where isolated boats would split differently, so ignoring the peers cannot pass.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ pytestmark = pytest.mark.slow
 
 SEED = 3
 BOATS = 3
-DURATION_S = 15.0
+DURATION_S = 10.0
 
 
 def free_udp_ports(n: int) -> list[int]:
@@ -48,6 +49,11 @@ def test_three_agents_reach_the_in_process_split():
     reference.run(DURATION_S)
     expected = [int(o) for o in reference.option]
     assert len(set(expected)) == 2  # a real split, not a consensus
+    # Boats that ignored each other would split differently: the comparison below can
+    # only pass if the agents really exchange and use their opinions.
+    alone = Simulation(DemoScenario(DemoConfig(boats=BOATS, comm_range=1.0)), SEED)
+    alone.run(DURATION_S)
+    assert [int(o) for o in alone.option] != expected
 
     origin = scenario_origin(reference.scenario)
     ports = free_udp_ports(2 * BOATS)

@@ -199,3 +199,34 @@ def test_tcp_listen_and_connect():
     finally:
         link.close()
         boat.stop()
+
+
+def test_pymavlink_client_sees_an_ardurover():
+    """pymavlink's own ArduPilot-aware client names the modes and arms the boat."""
+    import os
+
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+
+    boat = SimVehicle("udpin:127.0.0.1:0", 1, (42.0, -71.0))
+    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{boat.link.port}",
+                                      source_system=255)
+    try:
+        end = time.monotonic() + WAIT_S
+        hb = None
+        while hb is None and time.monotonic() < end:
+            conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+        assert hb is not None
+        assert mavutil.mode_string_v10(hb) == "MANUAL"
+        assert "GUIDED" in conn.mode_mapping()  # pymavlink recognises a Rover
+        conn.set_mode("GUIDED")
+        conn.arducopter_arm()
+        wait_until(lambda: boat.mode == GUIDED and boat.armed, "GUIDED and armed")
+        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=WAIT_S)
+        while hb is not None and not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
+            hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=WAIT_S)
+        assert hb is not None and mavutil.mode_string_v10(hb) == "GUIDED"
+    finally:
+        conn.close()
+        boat.stop()
