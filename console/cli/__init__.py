@@ -35,7 +35,11 @@ def build_parser() -> argparse.ArgumentParser:
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
         if info.name.startswith("_"):
             continue
-        module = importlib.import_module(f"{__name__}.{info.name}")
+        try:
+            module = importlib.import_module(f"{__name__}.{info.name}")
+        except ImportError as exc:  # one broken subcommand must not take down the rest
+            print(f"cbpa: subcommand {info.name!r} unavailable: {exc}", file=sys.stderr)
+            continue
         register = getattr(module, "register", None)
         if register is not None:
             register(sub)
