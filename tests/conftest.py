@@ -22,6 +22,11 @@ class ActionDemo(DemoScenario):
 
     actions = ("add_intruder", "signal")
     signals = ("migrate",)
+    # Colours no region uses, so a test can find the boats' pixels on the map.
+    option_colors = ("#1b9e77", "#7b3294")
+
+    TARGET = (0.0, 100.0)
+    """Centre (m) of a magenta square drawn on the map, where the browser test clicks."""
 
     def reset(self, sim: Simulation, rng: Any) -> None:
         super().reset(sim, rng)
@@ -42,6 +47,11 @@ class ActionDemo(DemoScenario):
     def render(self, sim: Simulation) -> dict[str, Any]:
         out = super().render(sim)
         out["objects"] = list(self.intruders)
+        x, y = self.TARGET
+        r = 12.0
+        out["regions"] = [*out["regions"], {
+            "name": "", "color": "#ff00ff", "fill": False,
+            "points": [[x - r, y - r], [x + r, y - r], [x + r, y + r], [x - r, y + r]]}]
         return out
 
     def metrics(self, sim: Simulation) -> dict[str, Any]:

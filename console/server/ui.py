@@ -518,17 +518,26 @@ class ConsoleUI:
         threading.Thread(target=self._frame, args=(client,), daemon=True).start()
 
     def _frame(self, client: viser.ClientHandle) -> None:
-        """Point a client's camera down at the map, once its camera has reported."""
+        """Point a client's camera down at the map, once its camera has reported.
+
+        The canvas shrinks when the side panels dock a moment after the page loads, so
+        the view is framed again if the client's aspect ratio changes soon after.
+        """
         deadline = time.monotonic() + 10.0
+        framed_aspect: float | None = None
         while time.monotonic() < deadline:
             try:
-                frame_camera(client, self.map.extent)
-                return
+                aspect = float(client.camera.aspect)
+                if framed_aspect is None or abs(aspect / framed_aspect - 1.0) > 0.03:
+                    frame_camera(client, self.map.extent)
+                    framed_aspect = aspect
+                    deadline = min(deadline, time.monotonic() + 4.0)
             except AssertionError:
-                time.sleep(0.1)  # the client has not sent its camera state yet
+                pass  # the client has not sent its camera state yet
             except Exception:
                 log.exception("could not set the camera")
                 return
+            time.sleep(0.1)
 
     # -- rendering ----------------------------------------------------------------------
 

@@ -39,7 +39,9 @@ def fmt(v: Any) -> str:
         if not math.isfinite(v):
             return "—"
         a = abs(v)
-        if a != 0 and (a >= 1e5 or a < 1e-3):
+        if a < 5e-7:
+            return "0"
+        if a >= 1e5 or a < 1e-3:
             return f"{v:.3g}"
         return f"{v:.3f}".rstrip("0").rstrip(".") if a < 100 else f"{v:.1f}"
     if v is None:

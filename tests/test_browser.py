@@ -1,0 +1,196 @@
+"""The console in a real browser: Playwright driving Debian's headless Chromium.
+
+Checks happen server-side (viser's websocket lives in a Web Worker that Playwright's
+network events do not see) and on screenshot pixels (a blank canvas fails). Waits are
+bounded polls, never fixed sleeps. Set ``CBPA_SCREENSHOTS=DIR`` to keep the screenshots.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from conftest import ActionDemo, make_action_sim
+
+from console.server.app import ConsoleServer
+from console.server.runner import Runner
+
+pytestmark = pytest.mark.browser
+
+CHROMIUM = "/usr/bin/chromium"
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+VIEWPORT = {"width": 1600, "height": 900}
+
+
+def wait_until(pred: Callable[[], Any], timeout: float = 30.0, what: str = "condition") -> Any:
+    """Poll ``pred`` until it returns something truthy; fail after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = pred()
+        if value is not None and value is not False and (
+                isinstance(value, np.ndarray) or value):
+            return value
+        if time.monotonic() > deadline:
+            pytest.fail(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.05)
+
+
+def pixels(png: bytes) -> np.ndarray:
+    """A screenshot as (H, W, 3) uint8."""
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+
+
+def hue_mask(img: np.ndarray, color: str, *, tol: float = 0.035) -> np.ndarray:
+    """Pixels with the hue of ``color`` and clear saturation (shading changes value)."""
+    from matplotlib.colors import rgb_to_hsv, to_rgb
+
+    target = rgb_to_hsv(np.array(to_rgb(color)))[0]
+    hsv = rgb_to_hsv(img.astype(float) / 255.0)
+    dh = np.abs(hsv[..., 0] - target)
+    dh = np.minimum(dh, 1.0 - dh)
+    return (dh < tol) & (hsv[..., 1] > 0.35) & (hsv[..., 2] > 0.2)
+
+
+@pytest.fixture(scope="module")
+def console() -> Iterator[ConsoleServer]:
+    runner = Runner(make_action_sim(), warp=1.0)
+    server = ConsoleServer(runner, port=0, api_port=0).start()
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+@pytest.fixture(scope="module")
+def page(console: ConsoleServer) -> Iterator[Any]:
+    if not os.path.exists(CHROMIUM):
+        pytest.skip(f"{CHROMIUM} is not installed (apt-get install chromium)")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.skip("playwright is not installed (pip install playwright)")
+    with tempfile.TemporaryDirectory() as profile, sync_playwright() as p:
+        ctx = p.chromium.launch_persistent_context(
+            profile, executable_path=CHROMIUM, args=FLAGS, headless=True, viewport=VIEWPORT)
+        try:
+            pg = ctx.new_page()
+            pg.set_default_timeout(30_000)
+            pg.goto(console.urls.ui)
+            wait_until(lambda: console.viser.get_clients(), 30, "the browser to connect")
+            pg.locator("[data-testid=status]").wait_for(timeout=30_000)
+            yield pg
+        finally:
+            ctx.close()
+
+
+def shot(page: Any, name: str) -> np.ndarray:
+    """Screenshot the page; keep it under $CBPA_SCREENSHOTS when that is set."""
+    png = page.screenshot()
+    keep = os.environ.get("CBPA_SCREENSHOTS")
+    if keep:
+        Path(keep).mkdir(parents=True, exist_ok=True)
+        Path(keep, f"{name}.png").write_bytes(png)
+    return pixels(png)
+
+
+def canvas_box(page: Any) -> dict[str, float]:
+    return page.locator("canvas").first.bounding_box()
+
+
+def crop(img: np.ndarray, box: dict[str, float]) -> np.ndarray:
+    x0, y0 = int(box["x"]), int(box["y"])
+    return img[y0:y0 + int(box["height"]), x0:x0 + int(box["width"])]
+
+
+def test_page_renders_the_fleet(page: Any, console: ConsoleServer) -> None:
+    colors = ActionDemo.option_colors
+
+    def boats_drawn() -> np.ndarray | None:
+        img = shot(page, "01-fleet")
+        area = crop(img, canvas_box(page))
+        counts = [int(hue_mask(area, c).sum()) for c in colors]
+        return img if sum(counts) > 60 else None
+
+    img = wait_until(boats_drawn, 40, "option-coloured boats on the map")
+    area = crop(img, canvas_box(page))
+    assert area.std() > 5, "the map canvas is blank"
+    # The fleet is five boats, not a flood of colour: the counts stay small.
+    assert sum(int(hue_mask(area, c).sum()) for c in colors) < 0.05 * area.shape[0] * area.shape[1]
+    assert "demo" in page.locator("[data-testid=status]").inner_text()
+
+
+def test_click_on_map_drops_an_intruder_where_clicked(page: Any,
+                                                      console: ConsoleServer) -> None:
+    scenario = console.runner.sim.scenario
+    box = canvas_box(page)
+
+    def target_px() -> tuple[float, float] | None:
+        area = crop(shot(page, "02-before-click"), box).astype(int)
+        m = (area[..., 0] > 200) & (area[..., 1] < 90) & (area[..., 2] > 200)
+        if m.sum() < 20:
+            return None
+        ys, xs = np.nonzero(m)
+        return box["x"] + (xs.min() + xs.max()) / 2, box["y"] + (ys.min() + ys.max()) / 2
+
+    x, y = wait_until(target_px, 30, "the magenta click target on the map")
+    page.mouse.click(x, y)
+    wait_until(lambda: scenario.intruders, 30, "the intruder to reach the server")
+    got = scenario.intruders[-1]
+    tx, ty = ActionDemo.TARGET
+    assert np.hypot(got["x"] - tx, got["y"] - ty) < 2.0, (got, ActionDemo.TARGET)
+    assert console.runner.sim.events[-1]["command"]["kind"] == "add_intruder"
+    page.get_by_text("Events", exact=True).first.click()
+    page.locator("[data-testid=events]").get_by_text("add_intruder").first.wait_for()
+    shot(page, "03-intruder-dropped")
+
+
+def test_attention_slider_changes_u_on_the_server(page: Any, console: ConsoleServer) -> None:
+    sim = console.runner.sim
+    assert np.allclose(sim.params.u_static, 2.0)
+    page.get_by_text("Tune", exact=True).first.click()
+    label = page.locator("label", has_text="u (static attention)").first
+    slider_id = label.get_attribute("for")
+    track = page.locator(f'[id="{slider_id}"] .mantine-Slider-track').first
+    b = track.bounding_box()
+    page.mouse.click(b["x"] + 0.8 * b["width"], b["y"] + b["height"] / 2)
+    wait_until(lambda: abs(float(sim.params.u_static[0]) - 2.0) > 0.5, 30,
+               "the new attention on the server")
+    assert np.allclose(sim.params.u_static, sim.params.u_static[0])  # fleet-wide
+    assert 3.5 < float(sim.params.u_static[0]) <= 5.0
+    wait_until(lambda: all(abs(v["u"] - sim.params.u_static[0]) < 1e-9
+                           for v in console.runner.latest_snapshot()["fleet"]), 10,
+               "u in the snapshot")
+    shot(page, "04-tuned")
+
+
+def test_migration_button_reaches_the_server(page: Any, console: ConsoleServer) -> None:
+    scenario = console.runner.sim.scenario
+    page.get_by_text("Run", exact=True).first.click()
+    page.get_by_role("button", name="Send “migrate” signal").click()
+    wait_until(lambda: scenario.signals_received, 30, "the signal on the server")
+    assert scenario.signals_received[-1][0] == "migrate"
+
+
+def test_pause_stops_sim_time(page: Any, console: ConsoleServer) -> None:
+    runner = console.runner
+    page.get_by_role("button", name="Pause", exact=True).click()
+    wait_until(lambda: runner.paused, 30, "the clock to pause")
+    t0 = runner.latest_snapshot()["t"]
+    with pytest.raises(TimeoutError):
+        runner.wait_for(lambda s: s["t"] > t0, timeout=1.5)
+    assert runner.sim.t == t0
+    page.locator("[data-testid=status]").get_by_text("paused").wait_for()
+    shot(page, "05-paused")
+    page.get_by_role("button", name="Resume", exact=True).click()
+    runner.wait_for(lambda s: s["t"] > t0, timeout=30)
