@@ -1,0 +1,39 @@
+"""Capture the flag (paper §VIII): Aquaticus rules, the CBPA team, opponents, batches.
+
+``CTFScenario`` is the console adapter; :func:`play_game` and :func:`run_batch` the
+fast headless engine. See ``docs/ctf.md``.
+"""
+
+from console.scenarios.ctf.batch import evaluate, format_table, run_batch, summarise
+from console.scenarios.ctf.cbpa_team import CBPAParams, CBPATeam, CBPATeamLogic
+from console.scenarios.ctf.game import POLICIES, Game, GameResult, make_policy, play_game
+from console.scenarios.ctf.opponents import DefaultTeam, RuleBasedTeam
+from console.scenarios.ctf.policy import TeamObservation, TeamPolicy, observe
+from console.scenarios.ctf.rules import CTFRules, GameState, StepEvents, apply_rules
+from console.scenarios.ctf.scenario import CTFConfig, CTFScenario
+
+__all__ = [
+    "POLICIES",
+    "CBPAParams",
+    "CBPATeam",
+    "CBPATeamLogic",
+    "CTFConfig",
+    "CTFRules",
+    "CTFScenario",
+    "DefaultTeam",
+    "Game",
+    "GameResult",
+    "GameState",
+    "RuleBasedTeam",
+    "StepEvents",
+    "TeamObservation",
+    "TeamPolicy",
+    "apply_rules",
+    "evaluate",
+    "format_table",
+    "make_policy",
+    "observe",
+    "play_game",
+    "run_batch",
+    "summarise",
+]

@@ -1,0 +1,217 @@
+"""Many seeded games in parallel, and the paper's results table (Table II of §VIII).
+
+``run_batch("cbpa", "rule-based", games=200, seed=0, workers=2)`` plays games with
+seeds ``seed … seed + games − 1`` on a local process pool and summarises them from the
+blue team's side: games, win %, tie %, mean grabs, grabs allowed, captures and
+captures allowed, each with a 95 % confidence interval (Wilson for the rates, a seeded
+percentile bootstrap for the means). :func:`evaluate` does it against several
+opponents; ``cbpa batch ctf`` is the command line.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from console.scenarios.ctf.game import POLICIES, GameResult, play_game
+from console.scenarios.ctf.rules import CTFRules
+
+PAPER_WIN_RATES = {"default": 0.890, "rule-based": 0.650, "no-nod": 0.506}
+"""The paper's CBPA win rates over 200 simulated games (Table II)."""
+
+
+def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score 95 % interval of a proportion (fractions in [0, 1])."""
+    if n <= 0:
+        return (0.0, 1.0)
+    p = successes / n
+    den = 1.0 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, mid - half), min(1.0, mid + half))
+
+
+def bootstrap_mean(x: np.ndarray, *, resamples: int = 2000, seed: int = 0
+                   ) -> tuple[float, float]:
+    """Percentile-bootstrap 95 % interval of the mean of ``x`` (seeded)."""
+    x = np.asarray(x, dtype=float)
+    if x.size == 0:
+        return (0.0, 0.0)
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, x.size, size=(resamples, x.size))].mean(axis=1)
+    lo, hi = np.percentile(means, [2.5, 97.5])
+    return (float(lo), float(hi))
+
+
+@dataclass(frozen=True)
+class Summary:
+    """One row of the results table, from the blue team's side.
+
+    Attributes:
+        blue, red: policy names.
+        games: games played.
+        wins, ties, losses: counts.
+        win_rate, tie_rate: fractions, with ``*_ci`` Wilson 95 % intervals.
+        grabs, grabs_allowed, captures, captures_allowed, tags, tags_allowed: means
+            per game, with ``*_ci`` bootstrap 95 % intervals.
+    """
+
+    blue: str
+    red: str
+    games: int
+    wins: int
+    ties: int
+    losses: int
+    win_rate: float
+    win_rate_ci: tuple[float, float]
+    tie_rate: float
+    tie_rate_ci: tuple[float, float]
+    grabs: float
+    grabs_ci: tuple[float, float]
+    grabs_allowed: float
+    grabs_allowed_ci: tuple[float, float]
+    captures: float
+    captures_ci: tuple[float, float]
+    captures_allowed: float
+    captures_allowed_ci: tuple[float, float]
+    tags: float
+    tags_ci: tuple[float, float]
+    tags_allowed: float
+    tags_allowed_ci: tuple[float, float]
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able values."""
+        d = asdict(self)
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+
+def summarise(results: Sequence[GameResult]) -> Summary:
+    """The table row of a set of games between the same two policies."""
+    if not results:
+        raise ValueError("summarise needs at least one game")
+    n = len(results)
+    wins = sum(r.winner == "blue" for r in results)
+    ties = sum(r.winner == "tie" for r in results)
+    col = {k: np.array([getattr(r, k) for r in results], dtype=float)
+           for k in ("grabs", "captures", "tags")}
+
+    def mean_ci(a: np.ndarray, salt: int) -> tuple[float, tuple[float, float]]:
+        return float(a.mean()), bootstrap_mean(a, seed=salt)
+
+    g, gci = mean_ci(col["grabs"][:, 0], 1)
+    ga, gaci = mean_ci(col["grabs"][:, 1], 2)
+    c, cci = mean_ci(col["captures"][:, 0], 3)
+    ca, caci = mean_ci(col["captures"][:, 1], 4)
+    t, tci = mean_ci(col["tags"][:, 0], 5)
+    ta, taci = mean_ci(col["tags"][:, 1], 6)
+    return Summary(results[0].blue, results[0].red, n, wins, ties, n - wins - ties,
+                   wins / n, wilson(wins, n), ties / n, wilson(ties, n),
+                   g, gci, ga, gaci, c, cci, ca, caci, t, tci, ta, taci)
+
+
+def _play(args: tuple[str, str, CTFRules, int]) -> GameResult:
+    blue, red, rules, seed = args
+    return play_game(blue, red, rules, seed=seed)
+
+
+def run_batch(blue: str, red: str, *, games: int = 200, seed: int = 0, workers: int = 1,
+              rules: CTFRules | None = None,
+              progress: Callable[[int, int], None] | None = None) -> list[GameResult]:
+    """Play ``games`` seeded games (seeds seed … seed + games − 1), in parallel.
+
+    Args:
+        blue, red: policy names (see :data:`~console.scenarios.ctf.game.POLICIES`).
+        games: how many games.
+        seed: the first seed.
+        workers: processes (1 plays in this process).
+        rules: the rules (defaults if None).
+        progress: called with (done, total) after each game.
+
+    Returns:
+        The results in seed order (independent of ``workers``).
+    """
+    for name in (blue, red):
+        if name not in POLICIES:
+            raise ValueError(f"unknown team policy {name!r}; known: {', '.join(POLICIES)}")
+    if isinstance(games, bool) or int(games) != games or games < 1:
+        raise ValueError(f"games must be a positive integer, got {games!r}")
+    if isinstance(workers, bool) or int(workers) != workers or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    if isinstance(seed, bool) or int(seed) != seed or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    rules = rules or CTFRules()
+    jobs = [(blue, red, rules, seed + k) for k in range(int(games))]
+    out: dict[int, GameResult] = {}
+    if workers == 1:
+        for k, job in enumerate(jobs):
+            out[k] = _play(job)
+            if progress:
+                progress(k + 1, len(jobs))
+    else:
+        with ProcessPoolExecutor(max_workers=int(workers)) as pool:
+            futures = {pool.submit(_play, job): k for k, job in enumerate(jobs)}
+            for done, fut in enumerate(as_completed(futures), start=1):
+                out[futures[fut]] = fut.result()
+                if progress:
+                    progress(done, len(jobs))
+    return [out[k] for k in range(len(jobs))]
+
+
+def evaluate(opponents: Sequence[str] = ("default", "rule-based", "no-nod"), *,
+             blue: str = "cbpa", games: int = 200, seed: int = 0, workers: int | None = None,
+             rules: CTFRules | None = None,
+             progress: Callable[[str, int, int], None] | None = None
+             ) -> dict[str, tuple[Summary, list[GameResult]]]:
+    """The paper's evaluation: ``blue`` against each opponent over ``games`` games.
+
+    Returns:
+        opponent → (table row, games).
+    """
+    workers = workers or max(1, (os.cpu_count() or 1))
+    out = {}
+    for red in opponents:
+        cb = None if progress is None else (lambda d, t, r=red: progress(r, d, t))
+        res = run_batch(blue, red, games=games, seed=seed, workers=workers, rules=rules,
+                        progress=cb)
+        out[red] = (summarise(res), res)
+    return out
+
+
+def format_table(rows: Sequence[Summary]) -> str:
+    """The results table as text, one row per opponent (paper's columns, 95 % CIs)."""
+    head = (f"{'Ours vs.':<12} {'Games':>5} {'Win %':>17} {'Tie %':>17} {'Grabs':>16} "
+            f"{'Grabs allowed':>16} {'Captures':>16} {'Capt. allowed':>16}")
+    lines = [head, "-" * len(head)]
+
+    def pct(v: float, ci: tuple[float, float]) -> str:
+        return f"{100 * v:5.1f} [{100 * ci[0]:4.1f},{100 * ci[1]:5.1f}]"
+
+    def mean(v: float, ci: tuple[float, float]) -> str:
+        return f"{v:4.2f} [{ci[0]:4.2f},{ci[1]:4.2f}]"
+
+    for r in rows:
+        lines.append(
+            f"{r.red:<12} {r.games:>5} {pct(r.win_rate, r.win_rate_ci):>17} "
+            f"{pct(r.tie_rate, r.tie_rate_ci):>17} {mean(r.grabs, r.grabs_ci):>16} "
+            f"{mean(r.grabs_allowed, r.grabs_allowed_ci):>16} "
+            f"{mean(r.captures, r.captures_ci):>16} "
+            f"{mean(r.captures_allowed, r.captures_allowed_ci):>16}")
+    return "\n".join(lines)
+
+
+__all__ = [
+    "PAPER_WIN_RATES",
+    "Summary",
+    "bootstrap_mean",
+    "evaluate",
+    "format_table",
+    "run_batch",
+    "summarise",
+    "wilson",
+]

@@ -1,0 +1,221 @@
+"""Helm behaviours the CBPA team uses in capture the flag.
+
+Small CTF-specific behaviours on the IvP helm of :mod:`console.agents.ivp`:
+
+* :class:`GoTo` — head for a per-agent point at a per-agent speed (the attack
+  waypoint, the defenders' lead points, the guard station, the tagged boat's run home).
+  Its objective is the MOOS waypoint's: a course peak at the bearing falling linearly
+  to 0 at the reciprocal, plus a speed peak, each worth up to 50.
+* :class:`EnemyAvoid` — :class:`~console.agents.behaviors.AvoidCollision` (CPA) against
+  the enemy boats that could tag us; the enemy are not comm neighbours, so their
+  reports are handed over as a contact list of their own each decision.
+* :class:`KeepIn` — a course-only penalty on headings out of the rectangular field near
+  its edge (leaving the field is a tag).
+
+Every one has a per-agent on/off mask set by the team logic, so that for instance a
+tagged boat runs nothing but its way home. They are written for a fleet of a few boats
+deciding at 4 Hz: few numpy calls per decision.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from console.agents.behaviors import AvoidCollision
+from console.agents.contacts import Contacts
+from console.agents.ivp import Behavior, HelmContext, IvPDomain, Objective
+
+HALF = 50.0
+"""Course and speed parts of a steering objective each peak at 50 (sum up to 100)."""
+
+
+class _Masked:
+    """A per-agent on/off switch set by the team logic each decision."""
+
+    n_agents: int
+    enabled: np.ndarray
+
+    def set_enabled(self, enabled: np.ndarray) -> None:
+        """Which agents may run this behaviour, (N,) bool."""
+        e = np.array(enabled, dtype=bool)
+        if e.shape != (self.n_agents,):
+            self.reset(e.shape[0])  # type: ignore[attr-defined]
+        self.enabled = e
+
+    def _mask(self, agents: np.ndarray) -> np.ndarray:
+        if self.enabled.shape[0] != self.n_agents:
+            return np.zeros(len(agents), dtype=bool)
+        return self.enabled[agents]
+
+
+def steer_objective(domain: IvPDomain, own: np.ndarray, targets: np.ndarray,
+                    speed: np.ndarray, speed_max: np.ndarray) -> Objective:
+    """Course peak at the bearing to each target and speed peak at ``speed`` (sum-coupled).
+
+    The same shape as MOOS's waypoint (and :func:`console.agents.behaviors.waypoint.
+    steer_toward`): course utility 50 at the bearing, 0 at the reciprocal; speed
+    utility 50 at the wanted speed, 0 a full ``speed_max`` away.
+
+    Args:
+        domain: the decision domain.
+        own: own positions (m), (k, 2).
+        targets: points to head for (m), (k, 2).
+        speed: wanted speeds (m/s), (k,), clipped to [0, speed_max].
+        speed_max: each agent's top speed (m/s), (k,).
+    """
+    d = targets - own
+    bearing = np.degrees(np.arctan2(d[:, 0], d[:, 1]))
+    off = np.abs(np.mod(domain.courses[None, :] - bearing[:, None] + 180.0, 360.0) - 180.0)
+    course = (HALF / 180.0) * (180.0 - off)
+    vmax = np.maximum(speed_max, 1e-6)
+    frac = np.arange(domain.speed_points) / (domain.speed_points - 1)
+    want = np.minimum(np.maximum(speed, 0.0), speed_max) / vmax
+    spd = HALF * np.maximum(0.0, 1.0 - np.abs(frac[None, :] - want[:, None]))
+    return Objective(course=course.astype(np.float32), speed=spd.astype(np.float32))
+
+
+class GoTo(Behavior, _Masked):
+    """Head for each agent's own point at its own speed (no arrival state).
+
+    Args:
+        name: behaviour name.
+        priority: weight w_q.
+    """
+
+    def __init__(self, name: str, priority: float = 100.0) -> None:
+        super().__init__(name, priority)
+        self.reset(0)
+
+    def reset(self, n_agents: int) -> None:
+        """No targets; every agent off."""
+        super().reset(n_agents)
+        self.targets = np.zeros((n_agents, 2))
+        self.speed = np.zeros(n_agents)
+        self.enabled = np.zeros(n_agents, dtype=bool)
+
+    def set_targets(self, targets: np.ndarray, speed: np.ndarray | float) -> None:
+        """Each agent's point (m), (N, 2), and speed (m/s), (N,) or scalar."""
+        t = np.array(targets, dtype=float)
+        if t.ndim != 2 or t.shape[1] != 2 or not np.isfinite(t).all():
+            raise ValueError(f"targets must be finite (N, 2) m, got shape {t.shape}")
+        s = np.full(t.shape[0], speed, dtype=float) if np.ndim(speed) == 0 else np.array(
+            speed, dtype=float)
+        if s.shape != (t.shape[0],) or not np.isfinite(s).all() or (s < 0).any():
+            raise ValueError(f"speed must be finite, ≥ 0 m/s and ({t.shape[0]},)")
+        if t.shape[0] != self.n_agents:
+            self.reset(t.shape[0])
+        self.targets = t
+        self.speed = s
+
+    def active(self, ctx: HelmContext, agents: np.ndarray) -> np.ndarray:
+        """Runs where enabled."""
+        self._require_reset(ctx)
+        return self._mask(agents)
+
+    def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
+        """Steer for the point at the speed."""
+        return steer_objective(ctx.domain, ctx.position[agents], self.targets[agents],
+                               self.speed[agents], ctx.speed_max[agents])
+
+
+class KeepIn(Behavior):
+    """Stay inside the rectangle [0, length] × [0, width] (m).
+
+    Within ``margin_m`` of an edge, courses with a component out of the field lose
+    utility in proportion to that component and to how close the edge is; inside the
+    margin band nothing else changes. Course-only, so it costs the solver nothing.
+
+    Args:
+        length: field extent along x (m).
+        width: field extent along y (m).
+        name: behaviour name.
+        priority: weight w_q.
+        margin_m: depth of the band along the edges where it acts (m), > 0.
+    """
+
+    def __init__(self, length: float, width: float, name: str = "keep_in",
+                 priority: float = 100.0, *, margin_m: float = 8.0) -> None:
+        super().__init__(name, priority)
+        if not (np.isfinite(margin_m) and margin_m > 0):
+            raise ValueError(f"margin_m must be > 0 m, got {margin_m}")
+        if not (np.isfinite(length) and length > 0 and np.isfinite(width) and width > 0):
+            raise ValueError(f"length and width must be > 0 m, got {length}, {width}")
+        self.length, self.width, self.margin = float(length), float(width), float(margin_m)
+
+    def _urgency(self, pos: np.ndarray) -> np.ndarray:
+        """(k, 4) closeness to the west, east, south, north edges, 0 (far) … 1 (on/out)."""
+        m = self.margin
+        gaps = np.column_stack([pos[:, 0], self.length - pos[:, 0],
+                                pos[:, 1], self.width - pos[:, 1]])
+        return np.minimum(np.maximum(1.0 - gaps / m, 0.0), 1.0)
+
+    def active(self, ctx: HelmContext, agents: np.ndarray) -> np.ndarray:
+        """Runs for agents inside the margin band (or outside the field)."""
+        return self._urgency(ctx.position[agents]).max(axis=1) > 0.0
+
+    def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
+        """100 less, per near edge, urgency × 100 × the course's outward component."""
+        urg = self._urgency(ctx.position[agents])  # (k, 4)
+        c = np.radians(ctx.domain.courses)
+        # Outward components of each course toward W, E, S, N: (4, C).
+        out = np.maximum(0.0, np.stack([-np.sin(c), np.sin(c), -np.cos(c), np.cos(c)]))
+        penalty = np.minimum(1.0, urg @ out)  # (k, C)
+        return Objective.of_course((100.0 * (1.0 - penalty)).astype(np.float32))
+
+
+class EnemyAvoid(AvoidCollision, _Masked):
+    """Collision avoidance (CPA) against the enemy boats each agent should stay clear of.
+
+    The team logic hands over, each decision, one report per (own boat, threatening
+    enemy) pair with :meth:`set_threats`; the helm context's own comm contacts are not
+    used. Extra keyword arguments are :class:`AvoidCollision`'s.
+    """
+
+    def __init__(self, name: str = "evade", priority: float = 100.0, **kwargs: float) -> None:
+        super().__init__(name, priority, **kwargs)
+        self.reset(0)
+
+    def reset(self, n_agents: int) -> None:
+        """No threats; every agent off."""
+        super().reset(n_agents)
+        self.enabled = np.zeros(n_agents, dtype=bool)
+        self._threats = Contacts.empty(n_agents, 2)
+        self._ctx: tuple[int, HelmContext] | None = None
+
+    def set_threats(self, owner: np.ndarray, position: np.ndarray, heading: np.ndarray,
+                    speed: np.ndarray) -> None:
+        """The enemies to avoid: rows (owner boat, enemy position m, heading deg, speed m/s).
+
+        ``owner`` must be sorted ascending (one run of rows per own boat).
+        """
+        owner = np.asarray(owner, dtype=np.int64)
+        e = owner.shape[0]
+        # Enemy reports are numbered past the team so that none looks like its owner.
+        self._threats = Contacts(
+            self.n_agents, owner, self.n_agents + np.arange(e, dtype=np.int64),
+            np.asarray(position, dtype=float).reshape(e, 2),
+            np.asarray(heading, dtype=float).reshape(e),
+            np.asarray(speed, dtype=float).reshape(e), np.zeros(e, dtype=np.int64),
+            np.zeros((e, 2)), np.zeros(e))
+        self._ctx = None
+
+    def _with_threats(self, ctx: HelmContext) -> HelmContext:
+        if self._threats.n_agents != ctx.n_agents:
+            self.reset(ctx.n_agents)
+        if self._ctx is None or self._ctx[0] != id(ctx):
+            self._ctx = (id(ctx), dataclasses.replace(ctx, contacts=self._threats))
+        return self._ctx[1]
+
+    def active(self, ctx: HelmContext, agents: np.ndarray) -> np.ndarray:
+        """Runs for enabled agents with a threat inside ``completed_dist``."""
+        self._require_reset(ctx)
+        m = self._mask(agents)
+        if not m.any() or len(self._threats) == 0:
+            return np.zeros(len(agents), dtype=bool)
+        return super().active(self._with_threats(ctx), agents) & m
+
+    def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
+        """Min over the agent's threats of the range-folded CPA utility."""
+        return super().objective(self._with_threats(ctx), agents)

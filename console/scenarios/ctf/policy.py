@@ -1,0 +1,205 @@
+"""The team-policy interface: what a team sees of the game and what it answers.
+
+Every team — the CBPA team, the shipped opponents and any outside policy — plugs into
+the game through :class:`TeamPolicy`. Each decision (4 Hz, like the MOOS helm) the game
+hands the policy a :class:`TeamObservation` and the policy returns a desired course
+(nautical degrees) and speed (m/s) for each of its own boats.
+
+Observations are in the team's **own frame**: the field is mirrored for red (x → L − x,
+course → 360 − course) so that every team sees its own flag on the left, the enemy's on
+the right, and x increasing toward the enemy. Courses a policy returns are in that same
+frame; the game mirrors them back. A policy is therefore written once and plays either
+side.
+
+Example — a team that sends everyone at the enemy flag and back::
+
+    class AllIn:
+        def reset(self, team, n_boats, rules, rng):
+            pass
+
+        def act(self, obs):
+            target = np.where(obs.own_has_flag[:, None], obs.own_flag, obs.enemy_flag)
+            d = target - obs.own_position
+            course = np.degrees(np.arctan2(d[:, 0], d[:, 1])) % 360
+            return course, np.full(obs.n_own, 2.0)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from console.scenarios.ctf.rules import BLUE, CTFRules, GameState
+
+
+@dataclass(frozen=True)
+class TeamObservation:
+    """The game as one team sees it, in its own frame (own flag on the left).
+
+    Arrays over the team's own boats have n rows, over the enemy's m rows.
+
+    Attributes:
+        team: 0 blue, 1 red.
+        t: game clock (s).
+        time_left: until the game ends (s).
+        rules: the game's rules (positions in them are in the world frame).
+        field: (length, width) of the field (m).
+        scrimmage_x: the scrimmage line in this frame; own side is x < this (m).
+        own_flag: own flag home (2,) m; enemy_flag: the enemy's (2,) m.
+        own_flag_taken: an enemy carries our flag.
+        enemy_flag_taken: one of ours carries theirs.
+        own_position, enemy_position: (n, 2) / (m, 2) m.
+        own_heading, enemy_heading: nautical degrees in this frame.
+        own_speed, enemy_speed: m/s.
+        own_tagged, enemy_tagged: tagged (heading home, harmless, immune).
+        own_has_flag, enemy_has_flag: carrying the other team's flag.
+        own_tag_ready, enemy_tag_ready: tag cooldown is full.
+        own_cooldown_left, enemy_cooldown_left: time until the tag cooldown is full (s).
+        own_score, enemy_score, own_grabs, enemy_grabs, own_captures, enemy_captures,
+        own_tags, enemy_tags: the game's counters.
+        own_max_speed: each own boat's top speed (m/s), (n,).
+    """
+
+    team: int
+    t: float
+    time_left: float
+    rules: CTFRules
+    field: tuple[float, float]
+    scrimmage_x: float
+    own_flag: np.ndarray
+    enemy_flag: np.ndarray
+    own_flag_taken: bool
+    enemy_flag_taken: bool
+    own_position: np.ndarray
+    own_heading: np.ndarray
+    own_speed: np.ndarray
+    own_tagged: np.ndarray
+    own_has_flag: np.ndarray
+    own_tag_ready: np.ndarray
+    own_cooldown_left: np.ndarray
+    own_max_speed: np.ndarray
+    enemy_position: np.ndarray
+    enemy_heading: np.ndarray
+    enemy_speed: np.ndarray
+    enemy_tagged: np.ndarray
+    enemy_has_flag: np.ndarray
+    enemy_tag_ready: np.ndarray
+    enemy_cooldown_left: np.ndarray
+    own_score: int
+    enemy_score: int
+    own_grabs: int
+    enemy_grabs: int
+    own_captures: int
+    enemy_captures: int
+    own_tags: int
+    enemy_tags: int
+
+    @property
+    def n_own(self) -> int:
+        """n."""
+        return int(self.own_position.shape[0])
+
+    @property
+    def n_enemy(self) -> int:
+        """m."""
+        return int(self.enemy_position.shape[0])
+
+    @property
+    def own_on_own_side(self) -> np.ndarray:
+        """Own boats in their own half, (n,) bool."""
+        return self.own_position[:, 0] < self.scrimmage_x
+
+    @property
+    def enemy_on_own_side(self) -> np.ndarray:
+        """Enemy boats in *their* half (where they can tag), (m,) bool."""
+        return self.enemy_position[:, 0] >= self.scrimmage_x
+
+
+@runtime_checkable
+class TeamPolicy(Protocol):
+    """A team's decision maker (the contract every team implements)."""
+
+    def reset(self, team: int, n_boats: int, rules: CTFRules,
+              rng: np.random.Generator) -> None:
+        """Start a new game as ``team`` (0 blue, 1 red) with ``n_boats`` boats.
+
+        ``rng`` is the policy's own seeded generator for the whole game.
+        """
+        ...
+
+    def act(self, obs: TeamObservation) -> tuple[np.ndarray, np.ndarray]:
+        """Desired course (deg, own frame) and speed (m/s) of each own boat, each (n,)."""
+        ...
+
+
+def mirror_x(team: int, x: np.ndarray, rules: CTFRules) -> np.ndarray:
+    """World x to the team's frame (and back: the map is its own inverse)."""
+    return x if team == BLUE else rules.field_length - x
+
+
+def mirror_course(team: int, course: np.ndarray) -> np.ndarray:
+    """World course to the team's frame (and back), degrees in [0, 360)."""
+    c = np.asarray(course, dtype=float)
+    return c if team == BLUE else np.mod(360.0 - c, 360.0)
+
+
+def observe(state: GameState, rules: CTFRules, team: int,
+            max_speed: np.ndarray) -> TeamObservation:
+    """What ``team`` sees of ``state``, in its own frame.
+
+    Args:
+        state: the true game state.
+        rules: the rules.
+        team: 0 blue, 1 red.
+        max_speed: top speed of every boat in the game (m/s), (2n,).
+    """
+    n = rules.team_size
+    own = slice(0, n) if team == BLUE else slice(n, 2 * n)
+    enemy = slice(n, 2 * n) if team == BLUE else slice(0, n)
+    f = state.fleet
+    px = mirror_x(team, f.x, rules)
+    pos = np.column_stack([px, f.y])
+    hdg = mirror_course(team, f.heading)
+    flags = rules.flags
+    own_flag = np.array([mirror_x(team, flags[team, 0], rules), flags[team, 1]])
+    enemy_flag = np.array([mirror_x(team, flags[1 - team, 0], rules), flags[1 - team, 1]])
+    ready = state.cooldown >= rules.tag_cooldown
+    left = rules.tag_cooldown - state.cooldown
+    o, e = team, 1 - team
+    return TeamObservation(
+        team=team, t=state.t, time_left=max(0.0, rules.duration - state.t), rules=rules,
+        field=(rules.field_length, rules.field_width),
+        scrimmage_x=float(mirror_x(team, rules.scrimmage_x, rules)),
+        own_flag=own_flag, enemy_flag=enemy_flag,
+        own_flag_taken=bool(state.flag_carrier[o] >= 0),
+        enemy_flag_taken=bool(state.flag_carrier[e] >= 0),
+        own_position=pos[own], own_heading=hdg[own], own_speed=f.speed[own],
+        own_tagged=state.tagged[own], own_has_flag=state.has_flag[own],
+        own_tag_ready=ready[own], own_cooldown_left=left[own], own_max_speed=max_speed[own],
+        enemy_position=pos[enemy], enemy_heading=hdg[enemy], enemy_speed=f.speed[enemy],
+        enemy_tagged=state.tagged[enemy], enemy_has_flag=state.has_flag[enemy],
+        enemy_tag_ready=ready[enemy], enemy_cooldown_left=left[enemy],
+        own_score=int(state.score[o]), enemy_score=int(state.score[e]),
+        own_grabs=int(state.grabs[o]), enemy_grabs=int(state.grabs[e]),
+        own_captures=int(state.captures[o]), enemy_captures=int(state.captures[e]),
+        own_tags=int(state.tags[o]), enemy_tags=int(state.tags[e]),
+    )
+
+
+def check_action(course: np.ndarray, speed: np.ndarray, n: int,
+                 max_speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A policy's answer as clean (n,) arrays: course wrapped to [0, 360), speed clipped.
+
+    Raises:
+        ValueError: wrong shapes or NaN/infinite values (naming which).
+    """
+    c = np.asarray(course, dtype=float).reshape(-1)
+    s = np.asarray(speed, dtype=float).reshape(-1)
+    if c.shape != (n,) or s.shape != (n,):
+        raise ValueError(f"a policy must return course and speed of shape ({n},), "
+                         f"got {c.shape} and {s.shape}")
+    if not (np.isfinite(c).all() and np.isfinite(s).all()):
+        raise ValueError("a policy returned a NaN or infinite course or speed")
+    return np.mod(c, 360.0), np.minimum(np.maximum(s, 0.0), max_speed)
