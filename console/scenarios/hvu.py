@@ -215,7 +215,8 @@ class HVUScenario(Scenario):
         self.b_search = VoronoiSearch(name="cell_search", priority=70.0, region=patrol,
                                       speed=c.patrol_speed, grid_resolution_m=20.0,
                                       revisit_time_s=300.0, grid_bounds=bounds,
-                                      allowed_options=(PATROL,))
+                                      allowed_options=(PATROL,),
+                                      share_cells_with=self.b_patrol)
         self.b_loiter = Voronoi(name="voronoi_loiter", priority=100.0, region=loiter,
                                 speed=c.loiter_speed, capture_radius=4.0,
                                 allowed_options=(LOITER,))

@@ -152,6 +152,7 @@ class Voronoi(Behavior):
         self.cells: list[Cell | None] = [None] * self.n_agents
         self.centroids = np.zeros((self.n_agents, 2))
         self.has_cell = np.zeros(self.n_agents, dtype=bool)
+        self.cells_time = np.full(self.n_agents, np.nan)
 
     def set_region(self, region: Polygon) -> None:
         """Partition this polygon from the next tick on (e.g. the patrol area moved)."""
@@ -170,7 +171,19 @@ class Voronoi(Behavior):
             self.cells[i] = cell
         self.centroids[agents] = targets
         self.has_cell[agents] = True
+        self.cells_time[agents] = float(ctx.t)
         return targets
+
+    def cells_for(self, ctx: HelmContext, agents: np.ndarray, region: Polygon,
+                  allowed_options: tuple[int, ...] | None) -> list | None:
+        """The cells computed this tick for ``agents``, if they answer the same question
+        (same region object and neighbour rule, no custom filter); else None."""
+        agents = np.asarray(agents, dtype=np.int64)
+        if (region is not self.region or allowed_options != self.allowed_options
+                or self.neighbor_filter is not None
+                or not np.all(self.cells_time[agents] == float(ctx.t))):
+            return None
+        return [self.cells[i] for i in agents]
 
     def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
         """Course and speed peaks toward each agent's cell centroid."""

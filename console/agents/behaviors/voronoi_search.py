@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import shapely
@@ -67,6 +68,9 @@ class VoronoiSearch(Behavior):
         allowed_options, neighbor_filter: which report rows count as Voronoi
             neighbours, as in :class:`~console.agents.behaviors.voronoi.Voronoi`.
             Every report still marks visits.
+        share_cells_with: a Voronoi behaviour over the same region and neighbours that
+            runs before this one in the helm; its cells of this tick are reused instead
+            of computed again (the patrol option runs both).
 
     Attributes:
         origin: the grid's lower-left corner (m), (2,).
@@ -95,8 +99,10 @@ class VoronoiSearch(Behavior):
         capture_radius: float | None = None,
         allowed_options: tuple[int, ...] | None = None,
         neighbor_filter: Callable[[Contacts], np.ndarray] | None = None,
+        share_cells_with: Any = None,
     ) -> None:
         super().__init__(name, priority)
+        self.share_cells_with = share_cells_with
         self.region = check_region(region)
         self.speed = _check_speed(speed)
         self.resolution = _positive("grid_resolution_m", grid_resolution_m)
@@ -236,9 +242,14 @@ class VoronoiSearch(Behavior):
         """Compute and store the cells and targets of ``agents``; returns targets (k, 2) m."""
         self._require_reset(ctx)
         agents = np.asarray(agents, dtype=np.int64)
-        keep = neighbor_rows(ctx.contacts, allowed_options=self.allowed_options,
-                             neighbor_filter=self.neighbor_filter)
-        cells = agent_cells(ctx.position, ctx.contacts, agents, self.region, keep)
+        cells = None
+        if self.share_cells_with is not None and self.neighbor_filter is None:
+            cells = self.share_cells_with.cells_for(ctx, agents, self.region,
+                                                    self.allowed_options)
+        if cells is None:
+            keep = neighbor_rows(ctx.contacts, allowed_options=self.allowed_options,
+                                 neighbor_filter=self.neighbor_filter)
+            cells = agent_cells(ctx.position, ctx.contacts, agents, self.region, keep)
         out = np.zeros((len(agents), 2))
         for k, (i, cell) in enumerate(zip(agents, cells, strict=True)):
             own = ctx.position[i]
