@@ -154,7 +154,8 @@ class _Transport:
     def recv(self, timeout: float) -> list[tuple[bytes, Peer]]:
         raise NotImplementedError
 
-    def send(self, data: bytes, peer: Peer | None) -> None:
+    def send(self, data: bytes, peer: Peer | None) -> bool:
+        """Write to ``peer`` (None: every known peer); False when nobody was there."""
         raise NotImplementedError
 
     def peers(self) -> list[Peer]:
@@ -176,8 +177,9 @@ _MAX_UDP_PEERS = 64  # senders a udpin link answers; random junk sources cannot 
 
 class _Udp(_Transport):
     def __init__(self, ep: Endpoint) -> None:
+        # No SO_REUSEADDR: on Linux it would let two boats share one UDP port silently,
+        # and UDP needs no TIME_WAIT reuse for a restarted process to bind again.
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.listen = ep.kind == "udpin"
         self.target = (ep.host, ep.port)
         if self.listen:
@@ -201,13 +203,14 @@ class _Udp(_Transport):
         self.sock.setblocking(True)
         return out
 
-    def send(self, data: bytes, peer: Peer | None) -> None:
+    def send(self, data: bytes, peer: Peer | None) -> bool:
         if not self.listen:
             self.sock.sendto(data, self.target)
-            return
+            return True
         targets = [peer] if peer is not None else list(self._peers)
         for addr in targets:
             self.sock.sendto(data, addr)
+        return bool(targets)
 
     def peers(self) -> list[Peer]:
         return list(self._peers) if self.listen else [self.target]
@@ -264,7 +267,7 @@ class _TcpClient(_Transport):
             self.sock.close()
         self.sock = None
 
-    def send(self, data: bytes, peer: Peer | None) -> None:
+    def send(self, data: bytes, peer: Peer | None) -> bool:
         sock = self._connect()
         if sock is None:
             raise OSError(f"not connected to {self.target}")
@@ -273,6 +276,7 @@ class _TcpClient(_Transport):
         except OSError:
             self._drop()
             raise
+        return True
 
     def peers(self) -> list[Peer]:
         return [None] if self.sock is not None else []
@@ -318,14 +322,17 @@ class _TcpServer(_Transport):
                 self.clients.remove(s)
         s.close()
 
-    def send(self, data: bytes, peer: Peer | None) -> None:
+    def send(self, data: bytes, peer: Peer | None) -> bool:
         with self._lock:
             targets = [peer] if peer is not None else list(self.clients)
+        sent = False
         for s in targets:
             try:
                 s.sendall(data)
+                sent = True
             except OSError:
                 self._drop(s)
+        return sent
 
     def peers(self) -> list[Peer]:
         with self._lock:
@@ -486,20 +493,22 @@ class MavlinkLink:
     def send(self, msg: Any, *, sysid: int | None = None) -> bool:
         """Pack and write one message; to the peer last heard as ``sysid`` when known.
 
-        Returns False (and counts a send error) when the transport could not write.
+        Returns False when nobody could be written to: a listening link that has heard
+        no one yet, or a write that failed (counted in ``send_errors``).
         """
         peer = self._sysid_peer.get(sysid) if sysid is not None else None
         with self._send_lock:
             buf = msg.pack(self.mav)
             self.mav.seq = (self.mav.seq + 1) % 256
             try:
-                self._transport.send(buf, peer)
+                written = self._transport.send(buf, peer)
             except OSError as exc:
                 self.stats.send_errors += 1
                 self.stats.last_error = f"send: {exc}"
                 return False
-        self.stats.sent += 1
-        return True
+        if written:
+            self.stats.sent += 1
+        return written
 
     def send_heartbeat(self) -> None:
         """One HEARTBEAT of a non-autopilot (type GCS by default, autopilot INVALID)."""

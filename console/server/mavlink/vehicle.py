@@ -169,13 +169,17 @@ class MavlinkVehicle:
         """True when never heard or no HEARTBEAT for ``timeout_s``; counts transitions."""
         hb = self._tel.last_heartbeat
         lost = hb is None or self.clock() - hb > self.timeout_s
+        with self._lock:  # the sender thread and the tick both ask
+            self._count_transition(lost)
+        return lost
+
+    def _count_transition(self, lost: bool) -> None:
         if lost != self._was_lost:
             if lost:
                 self.lost_count += 1
             elif self.lost_count:
                 self.rejoin_count += 1
             self._was_lost = lost
-        return lost
 
     @property
     def mode(self) -> int | None:
