@@ -320,7 +320,6 @@ def test_replay_console_timeline_controls(scripted_log: Path) -> None:
 
     import viser
 
-    pytest.importorskip("console.server.ui")  # the live console (its own module)
     from console.server.replay_ui import ReplayConsole
 
     with socket.socket() as s:
