@@ -225,3 +225,74 @@ def test_fleet_arguments(tmp_path):
     assert backend_factory_from_args(None, None) is None
     with pytest.raises(ValueError, match="not both"):
         backend_factory_from_args("udpout:127.0.0.1:1", str(f))
+
+
+def sent_kinds(link: MavlinkLink) -> list[tuple[str, int]]:
+    """Replace ``link.send`` by a recorder; returns the list it fills."""
+    out: list[tuple[str, int]] = []
+
+    def record(msg, *, sysid=None):
+        cmd = getattr(msg, "command", -1) if msg.get_type() == "COMMAND_LONG" else -1
+        out.append((msg.get_type(), cmd))
+        return True
+    link.send = record  # type: ignore[method-assign]
+    return out
+
+
+def test_engagement_and_operator_override(link):
+    clock = FakeClock()
+    v = MavlinkVehicle(link, 1, clock=clock, start=False)
+    sent = sent_kinds(link)
+    e = enc(1)
+    v.command(90.0, 1.0)
+    link.feed(heartbeat(e, mode=0, armed=False))  # MANUAL, disarmed: engage it
+    v.service()
+    assert ("COMMAND_LONG", mavlink.MAV_CMD_DO_SET_MODE) in sent
+    assert ("COMMAND_LONG", mavlink.MAV_CMD_COMPONENT_ARM_DISARM) in sent
+    sent.clear()
+    link.feed(heartbeat(e, mode=GUIDED, armed=True))
+    v.service()
+    assert sent == [("SET_POSITION_TARGET_GLOBAL_INT", -1)]
+    # A pilot switches to MANUAL: the console lets go instead of fighting back.
+    sent.clear()
+    clock.t += 1.0
+    link.feed(heartbeat(e, mode=0, armed=True))
+    for _ in range(5):
+        clock.t += 1.0
+        link.feed(heartbeat(e, mode=0, armed=True))
+        v.service()
+    assert v.override and sent == []
+    # Asked explicitly, it engages again.
+    v.engage_now()
+    v.service()
+    assert ("COMMAND_LONG", mavlink.MAV_CMD_DO_SET_MODE) in sent
+    # A loss and rejoin (a reboot into MANUAL, disarmed) is not an override either.
+    link.feed(heartbeat(e, mode=GUIDED, armed=True))
+    v.service()
+    clock.t += 4.0
+    assert v.lost
+    link.feed(heartbeat(e, mode=0, armed=False))
+    sent.clear()
+    v.service()
+    assert not v.override
+    assert ("COMMAND_LONG", mavlink.MAV_CMD_COMPONENT_ARM_DISARM) in sent
+
+
+def test_hold_and_release(link):
+    clock = FakeClock()
+    v = MavlinkVehicle(link, 1, clock=clock, start=False)
+    sent = sent_kinds(link)
+    e = enc(1)
+    v.command(0.0, 1.5)
+    link.feed(heartbeat(e, mode=GUIDED, armed=True))
+    v.hold()
+    assert sent[-1] == ("COMMAND_LONG", mavlink.MAV_CMD_DO_SET_MODE)
+    link.feed(heartbeat(e, mode=4, armed=True))
+    sent.clear()
+    clock.t += 1.0
+    v.service()
+    assert sent == []  # in HOLD: no targets, no mode requests, not an override
+    v.release()
+    v.service()
+    assert sent == [("COMMAND_LONG", mavlink.MAV_CMD_DO_SET_MODE)]
+    assert not v.override

@@ -9,6 +9,13 @@ thread resends the latest heading and speed target as SET_POSITION_TARGET_GLOBAL
 after 3 s, and keeps asking for the wanted mode (GUIDED, or HOLD while held) and arming
 until HEARTBEAT confirms them — a COMMAND_ACK alone is not proof (an early GUIDED
 request is ACKed and then fails before the EKF has a GPS fix).
+
+Operator override: once a boat has been GUIDED and armed, a change the console did not
+ask for (a pilot's RC switch, another ground station, an autopilot failsafe, a disarm)
+is respected — the console stops asking for GUIDED, stops arming and stops sending
+targets (``override`` in :meth:`MavlinkVehicle.status`). It engages again only when told
+(:meth:`MavlinkVehicle.engage_now`, or releasing a HOLD) or after the boat was lost and
+heard again (a reboot).
 """
 
 from __future__ import annotations
@@ -110,6 +117,8 @@ class MavlinkVehicle:
         self._tel = Telemetry()
         self._target: tuple[float, float] | None = None
         self._held = False
+        self._was_engaged = False  # seen GUIDED and armed since the last (re)engagement
+        self.override = False  # someone else took the boat: do not fight them
         self._was_lost = True
         self.lost_count = 0
         self.rejoin_count = 0
@@ -179,6 +188,10 @@ class MavlinkVehicle:
                 self.lost_count += 1
             elif self.lost_count:
                 self.rejoin_count += 1
+                # Heard again after a loss (often a reboot into MANUAL, disarmed): engage
+                # afresh instead of reading the new state as an operator override.
+                self.override = False
+                self._was_engaged = False
             self._was_lost = lost
 
     @property
@@ -214,6 +227,7 @@ class MavlinkVehicle:
         """Stop in place: switch to HOLD and stop sending targets until released."""
         if not self._held:
             self._held = True
+            self._was_engaged = False
             self._last_mode_req = -math.inf  # ask now, not at the next retry
             self.set_mode(HOLD)
 
@@ -221,7 +235,13 @@ class MavlinkVehicle:
         """Leave HOLD: back to GUIDED (when engaged) and resume the targets."""
         if self._held:
             self._held = False
-            self._last_mode_req = -math.inf
+            self.engage_now()
+
+    def engage_now(self) -> None:
+        """Clear an operator override: ask for GUIDED and arming again (when engaged)."""
+        self.override = False
+        self._was_engaged = False
+        self._last_mode_req = self._last_arm_req = -math.inf
 
     def set_mode(self, custom_mode: int) -> None:
         """Ask for an ArduRover mode (MAV_CMD_DO_SET_MODE); HEARTBEAT confirms it."""
@@ -255,13 +275,22 @@ class MavlinkVehicle:
         if self.lost:
             return
         now = self.clock()
+        mode, armed = self.mode, self.armed
+        if self.engage and not self._held and not self.override:
+            if mode == GUIDED and armed:
+                self._was_engaged = True
+            elif self._was_engaged:
+                self.override = True  # left GUIDED or disarmed without our asking
+                self._was_engaged = False
+        if self.override and not self._held:
+            return
         want = HOLD if self._held else (GUIDED if self.engage else None)
-        if want is not None and self.mode != want and now - self._last_mode_req >= 1.0:
+        if want is not None and mode != want and now - self._last_mode_req >= 1.0:
             self.set_mode(want)
-        if (self.engage and not self._held and not self.armed
+        if (self.engage and not self._held and not armed
                 and now - self._last_arm_req >= 1.0):
             self.arm(True)
-        if not self._held and self.mode == GUIDED:
+        if not self._held and mode == GUIDED:
             self.send_target()
 
     def _run(self) -> None:
@@ -290,6 +319,7 @@ class MavlinkVehicle:
         tel = self._tel
         return {"name": self.name, "sysid": self.sysid, "url": self.link.url,
                 "lost": self.lost, "mode": mode_name(tel.custom_mode), "armed": tel.armed,
-                "held": self._held, "lat": tel.lat, "lon": tel.lon, "heading": tel.heading,
+                "held": self._held, "override": self.override, "lat": tel.lat,
+                "lon": tel.lon, "heading": tel.heading,
                 "speed": tel.speed, "battery": tel.battery, "lost_count": self.lost_count,
                 "rejoin_count": self.rejoin_count, "targets_sent": self.targets_sent}
