@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from conftest import ActionDemo, make_action_sim
 
+from console.commands import Warp
 from console.server.app import ConsoleServer
 from console.server.runner import Runner
 
@@ -194,3 +195,57 @@ def test_pause_stops_sim_time(page: Any, console: ConsoleServer) -> None:
     shot(page, "05-paused")
     page.get_by_role("button", name="Resume", exact=True).click()
     runner.wait_for(lambda s: s["t"] > t0, timeout=30)
+
+
+def _pick(page: Any, label: str, option: str) -> None:
+    """Choose ``option`` in the dropdown labelled ``label``."""
+    field_id = page.locator("label", has_text=label).first.get_attribute("for")
+    page.locator(f'[id="{field_id}"]').click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
+@pytest.mark.skipif("hvu" not in __import__("console.scenarios").scenarios.available(),
+                    reason="the HVU scenario is not installed")
+def test_switch_to_hvu_and_an_intruder_raises_intercept_opinion(
+        page: Any, console: ConsoleServer) -> None:
+    runner = console.runner
+    page.get_by_text("Run", exact=True).first.click()
+    _pick(page, "Scenario", "hvu")
+    page.get_by_role("button", name="Reset run").click()
+    wait_until(lambda: runner.sim.scenario.name == "hvu", 30, "the switch to hvu")
+    wait_until(lambda: console.ui.map.extent[2] - console.ui.map.extent[0] > 500, 30,
+               "the HVU map")
+    runner.submit(Warp(factor=5.0)).result(10)
+    sim = runner.sim
+    intercept = sim.scenario.options.index("intercept")
+    box = canvas_box(page)
+
+    def click_until_dropped(px: float, py: float) -> tuple[float, float]:
+        """Click; return the intruder's world point (re-clicking nudged if a boat was hit)."""
+        for k in range(6):
+            n = len(runner.sim.events)
+            page.mouse.click(px + 9 * k, py)
+            done = wait_until(lambda n=n: len(runner.sim.events) > n or console.ui.selected
+                              is not None, 30, "the click to land")
+            if done is True and runner.sim.events[-1]["command"]["kind"] == "add_intruder":
+                cmd = runner.sim.events[-1]["command"]
+                return cmd["x"], cmd["y"]
+            console.ui._select(None)
+        pytest.fail("every click landed on a boat")
+
+    z_before = float(runner.sim.Z[:, intercept].max())  # no intruder yet
+    # Two clicks calibrate the top-down view (north up): world = a + s·px, b − s·py.
+    p1 = (box["x"] + 0.30 * box["width"], box["y"] + 0.25 * box["height"])
+    p2 = (box["x"] + 0.70 * box["width"], box["y"] + 0.80 * box["height"])
+    w1, w2 = click_until_dropped(*p1), click_until_dropped(*p2)
+    s = (w2[0] - w1[0]) / (p2[0] - p1[0])
+    assert s > 0 and abs((w1[1] - w2[1]) / (p2[1] - p1[1]) - s) < 0.05 * s
+    # Now drop one 40 m east of a protector: well inside the intercept input's range.
+    v = runner.latest_snapshot()["fleet"][0]
+    target = (v["x"] + 40.0, v["y"])
+    px = p1[0] + (target[0] - w1[0]) / s
+    py = p1[1] - (target[1] - w1[1]) / s
+    click_until_dropped(px, py)
+    wait_until(lambda: float(runner.sim.Z[:, intercept].max()) > max(z_before, 0.0) + 0.2,
+               40, "some protector's intercept opinion to rise")
+    shot(page, "06-hvu-intercept")

@@ -317,7 +317,7 @@ class ConsoleUI:
         self.history.clear()
         self.map.reset(snap)
         for client in self.server.get_clients().values():
-            self._frame(client)
+            self._on_connect(client)  # re-frame every browser on the new map
         self._params_version = -1
         self._sync_controls(force=True)
 
@@ -364,7 +364,7 @@ class ConsoleUI:
                 series = [{"label": "t (s)"}] + [
                     {"label": snap["fleet"][i]["name"],
                      "stroke": panels.AGENT_PALETTE[i % len(panels.AGENT_PALETTE)],
-                     "width": 1.5} for i in agents]
+                     "width": 1.5, "points": {"show": False}} for i in agents]
                 title = (f"opinion z_i,{options[j]} (z_i,{options[1]} = −z_i,{options[0]})"
                          if len(options) == 2 else f"opinion z_i,{options[j]}")
                 self._plots.append(gui.add_uplot(
@@ -373,8 +373,9 @@ class ConsoleUI:
             series = [{"label": "t (s)"}] + [
                 {"label": snap["fleet"][i]["name"],
                  "stroke": panels.AGENT_PALETTE[i % len(panels.AGENT_PALETTE)],
-                 "width": 1.5} for i in agents] + [
-                {"label": "u*", "stroke": "#d62728", "width": 1.0, "dash": [6, 4]}]
+                 "width": 1.5, "points": {"show": False}} for i in agents] + [
+                {"label": "u*", "stroke": "#d62728", "width": 1.0, "dash": [6, 4],
+                 "points": {"show": False}}]
             self._plots.append(gui.add_uplot(
                 tuple([x] + [np.zeros(1)] * (len(agents) + 1)), tuple(series),
                 title="attention u_i (1/s), u* dashed", scales={"x": {"time": False}},
@@ -597,6 +598,10 @@ class ConsoleUI:
         if self.history.add(snap):
             self._update_plots()
         self._sync_controls()
+        warp = float((snap.get("clock") or {}).get("warp", self.warp.value))
+        if abs(warp - float(self.warp.value)) > 1e-9 and (
+                time.monotonic() - getattr(self, "_last_edit", -math.inf) > 0.8):
+            self.warp.value = warp  # set elsewhere (API, another browser)
         self._update_bifurcation(snap)
         self._update_inspector(snap, options, colors)
 

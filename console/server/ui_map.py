@@ -164,6 +164,24 @@ def frame_camera(client: viser.ClientHandle, extent: list[float], *,
     cam.look_at = (cx, cy, 0.0)
 
 
+def _nice(raw: float) -> float:
+    """The 1-2-5 step at or above ``raw`` (grid cells of 10, 20, 50, 100 m …)."""
+    raw = max(raw, 1.0)
+    mag = 10.0 ** math.floor(math.log10(raw))
+    return next(m * mag for m in (1.0, 2.0, 5.0, 10.0) if m * mag >= raw - 1e-9)
+
+
+def _world_key(world: dict[str, Any]) -> tuple[Any, ...]:
+    """A cheap fingerprint of the static-looking world geometry (regions and lines)."""
+    parts: list[Any] = []
+    for item in (world.get("regions") or []) + (world.get("lines") or []):
+        pts = item.get("points") or []
+        parts.append((item.get("name"), len(pts),
+                      tuple(round(float(c), 1) for c in (pts[0] if pts else ())),
+                      tuple(round(float(c), 1) for c in (pts[-1] if pts else ()))))
+    return tuple(parts)
+
+
 class MapLayer:
     """The scene graph of the map; :meth:`update` redraws it from a snapshot.
 
@@ -180,7 +198,9 @@ class MapLayer:
         self._boat_v, self._boat_f = boat_mesh()
         self._diamond_v, self._diamond_f = diamond_mesh()
         self._world_key: Any = None
+        self._world_checked = -math.inf
         self._world_handles: list[Any] = []
+        self._world_drawn: list[Any] = []
         self._fleet: Any = None
         self._fleet_n = -1
         self._objects: Any = None
@@ -199,6 +219,10 @@ class MapLayer:
         # The default HDR environment washes flat colours out seen from above; the
         # option colours must read true on the map, so light with the default lights only.
         self.scene.configure_environment_map(None, environment_intensity=0.0)
+        self.scene.configure_default_lights(False, False)
+        self.scene.add_light_ambient("/lights/ambient", intensity=0.5)
+        self.scene.add_light_directional("/lights/sun", intensity=0.9, position=(0, -50, 200),
+                                         cast_shadow=False)
 
     # -- world ------------------------------------------------------------------------------
 
@@ -222,13 +246,35 @@ class MapLayer:
         # Real boats (1–5 m) vanish on a 400 m map: draw them at a readable size.
         self.boat_length = max(3.0, span / 32.0)
         self._draw_grid()
+        self._world_drawn: list[Any] = []
+        self._world_key = _world_key(world)
+        self._world_checked = -math.inf
+        self._draw_world(world)
+
+    def _refresh_world(self, world: dict[str, Any]) -> None:
+        """Redraw regions and lines if they moved (HVU regions follow the HVU), ≤ 2 Hz."""
+        import time
+
+        now = time.monotonic()
+        if now - self._world_checked < 0.5:
+            return
+        self._world_checked = now
+        key = _world_key(world)
+        if key == self._world_key:
+            return
+        self._world_key = key
+        for h in self._world_drawn:
+            h.remove()
+            if h in self._world_handles:
+                self._world_handles.remove(h)
+        self._world_drawn = []
         self._draw_world(world)
 
     def _draw_grid(self) -> None:
         xmin, ymin, xmax, ymax = self.extent
         w, h = xmax - xmin, ymax - ymin
         span = max(w, h)
-        cell = 10.0 ** math.floor(math.log10(max(span / 10, 1.0)))
+        cell = _nice(span / 20.0)
         handle = self.scene.add_grid(
             "/map/grid", width=w * 1.6, height=h * 1.6, plane="xy",
             cell_size=cell, section_size=cell * 5, cell_color=(215, 222, 230),
@@ -238,6 +284,11 @@ class MapLayer:
         self._world_handles.append(handle)
 
     def _draw_world(self, world: dict[str, Any]) -> None:
+        before = len(self._world_handles)
+        self._draw_world_items(world)
+        self._world_drawn = self._world_handles[before:]
+
+    def _draw_world_items(self, world: dict[str, Any]) -> None:
         for k, reg in enumerate(world.get("regions") or []):
             pts = [list(map(float, p)) for p in reg.get("points") or []]
             if len(pts) < 2:
@@ -309,6 +360,7 @@ class MapLayer:
                 self._fleet.batched_wxyzs = wxyz
                 self._fleet.batched_colors = rgb_u8
             self._update_labels(fleet, xy)
+            self._refresh_world(snap.get("world") or {})
             self._update_objects(snap.get("world") or {})
             self._update_edges(snap.get("edges") or [], xy)
             self._update_trails(snap["t"], xy, rgb_u8)

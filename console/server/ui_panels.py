@@ -142,6 +142,10 @@ def metrics_html(metrics: dict[str, Any]) -> str:
             blocks.append(f"<div><b>{title}</b> ({len(val)}){_table(cols, rows)}</div>")
         elif isinstance(val, list) and not val:
             scalars.append((title, "none"))
+        elif isinstance(val, list):
+            # A time series (e.g. HVU battery variance samples): its latest value only.
+            last = val[-1]
+            scalars.append((title, f"{fmt(last)}  (latest of {len(val)})"))
         else:
             scalars.append((title, fmt(val)))
     head = ""
