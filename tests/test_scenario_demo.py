@@ -107,3 +107,26 @@ def test_bad_config_is_refused_with_the_key() -> None:
         make_scenario("demo", overrides={"nope": "1"})
     with pytest.raises(ConfigError, match="input_gain"):
         make_scenario("demo", overrides={"input_gain": "nan"})
+
+
+def test_cli_metrics_are_byte_identical_for_a_seed(tmp_path) -> None:
+    from console.cli import main
+
+    paths = [tmp_path / f"m{k}.json" for k in range(3)]
+    for path, seed in zip(paths, (7, 7, 8), strict=True):
+        rc = main(["run", "demo", "--duration", "30", "--seed", str(seed), "--metrics",
+                   str(path), "--quiet", "--no-record"])
+        assert rc == 0
+    a, b, c = (p.read_bytes() for p in paths)
+    assert a == b
+    assert a != c
+
+
+def test_cli_run_refuses_bad_parameters(capsys) -> None:
+    from console.cli import main
+
+    for item, key in (("boats=2.5", "boats"), ("gamma=nan", "gamma"), ("speed=1", "speed"),
+                      ("transit_speed=9", "transit_speed")):
+        assert main(["run", "demo", "--duration", "1", "--set", item, "--no-record"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and key in err[0] and "Traceback" not in err[0]

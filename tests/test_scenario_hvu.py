@@ -164,3 +164,26 @@ def test_cli_run_writes_metrics_and_plots(tmp_path, capsys) -> None:
     rc = main(["run", "hvu", "--duration", "5", "--set", "protectors=abc", "--no-record"])
     assert rc == 2
     assert "protectors" in capsys.readouterr().err
+
+
+def test_dissensus_margin_against_common_mode_input() -> None:
+    """At u = 1.3 u*_max a 4/3 split on the complete graph survives a uniform push of 1.0
+    toward loiter and collapses at 1.6: the bound behind the choice of η1 (docs/hvu.md)."""
+    from console.agents import NODParams, OpinionNetwork
+    from console.agents.graphs import complete
+
+    sc = make_scenario("hvu")
+    p = sc.nod_params()
+    net = OpinionNetwork(complete(7), NODParams(d=p.d, u=sc.attention(), alpha=p.alpha,
+                                                beta=p.beta, gamma=p.gamma, delta=p.delta), 2)
+    Z0 = np.zeros((7, 2))
+    Z0[:, 0] = [1, 1, 1, 1, -1, -1, -1]
+    Z0[:, 1] = -Z0[:, 0]
+
+    def split_survives(push: float) -> bool:
+        b = np.tile([-push, push], (7, 1))
+        z = net.simulate(Z0, None, b, t_end=80.0, dt=0.1).Z[-1][:, 0]
+        return bool((z > 0).any() and (z < 0).any())
+
+    assert split_survives(1.0)
+    assert not split_survives(1.6)

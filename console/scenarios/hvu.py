@@ -209,10 +209,10 @@ class HVUScenario(Scenario):
         pad = c.patrol_radius + 20.0
         bounds = (float(path[:, 0].min() - pad), float(path[:, 1].min() - pad),
                   float(path[:, 0].max() + pad), float(path[:, 1].max() + pad))
-        self.b_patrol = Voronoi(name="voronoi_patrol", priority=100.0, region=patrol,
+        self.b_patrol = Voronoi(name="voronoi_patrol", priority=50.0, region=patrol,
                                 speed=c.patrol_speed, capture_radius=8.0,
                                 allowed_options=(PATROL,))
-        self.b_search = VoronoiSearch(name="cell_search", priority=70.0, region=patrol,
+        self.b_search = VoronoiSearch(name="cell_search", priority=100.0, region=patrol,
                                       speed=c.patrol_speed, grid_resolution_m=20.0,
                                       revisit_time_s=300.0, grid_bounds=bounds,
                                       allowed_options=(PATROL,),
