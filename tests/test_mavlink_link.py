@@ -296,3 +296,25 @@ def test_hold_and_release(link):
     v.service()
     assert sent == [("COMMAND_LONG", mavlink.MAV_CMD_DO_SET_MODE)]
     assert not v.override
+
+
+def test_quick_hold_release_is_not_an_override(link):
+    """A HOLD the console asked for must not look like a pilot's takeover once released,
+    even when the heartbeat confirming it arrives after the release."""
+    clock = FakeClock()
+    v = MavlinkVehicle(link, 1, clock=clock, start=False)
+    sent = sent_kinds(link)
+    e = enc(1)
+    link.feed(heartbeat(e, mode=GUIDED, armed=True))
+    v.service()
+    clock.t += 0.1
+    v.hold()
+    clock.t += 0.1
+    v.release()  # before any heartbeat showed HOLD
+    v.service()  # still sees the stale GUIDED heartbeat
+    clock.t += 0.5
+    link.feed(heartbeat(e, mode=4, armed=True))  # the HOLD we asked for, reported late
+    sent.clear()
+    v.service()
+    assert not v.override
+    assert ("COMMAND_LONG", mavlink.MAV_CMD_DO_SET_MODE) in sent

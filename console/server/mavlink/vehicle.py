@@ -118,6 +118,8 @@ class MavlinkVehicle:
         self._target: tuple[float, float] | None = None
         self._held = False
         self._was_engaged = False  # seen GUIDED and armed since the last (re)engagement
+        self._epoch = -math.inf  # heartbeats older than our last hold/engage are stale
+        self._cmd_lock = threading.RLock()  # the tick thread and the sender thread
         self.override = False  # someone else took the boat: do not fight them
         self._was_lost = True
         self.lost_count = 0
@@ -192,6 +194,7 @@ class MavlinkVehicle:
                 # afresh instead of reading the new state as an operator override.
                 self.override = False
                 self._was_engaged = False
+                self._epoch = self.clock()
             self._was_lost = lost
 
     @property
@@ -225,23 +228,27 @@ class MavlinkVehicle:
 
     def hold(self) -> None:
         """Stop in place: switch to HOLD and stop sending targets until released."""
-        if not self._held:
-            self._held = True
-            self._was_engaged = False
-            self._last_mode_req = -math.inf  # ask now, not at the next retry
-            self.set_mode(HOLD)
+        with self._cmd_lock:
+            if not self._held:
+                self._held = True
+                self._was_engaged = False
+                self._epoch = self.clock()
+                self.set_mode(HOLD)
 
     def release(self) -> None:
         """Leave HOLD: back to GUIDED (when engaged) and resume the targets."""
-        if self._held:
-            self._held = False
-            self.engage_now()
+        with self._cmd_lock:
+            if self._held:
+                self._held = False
+                self.engage_now()
 
     def engage_now(self) -> None:
         """Clear an operator override: ask for GUIDED and arming again (when engaged)."""
-        self.override = False
-        self._was_engaged = False
-        self._last_mode_req = self._last_arm_req = -math.inf
+        with self._cmd_lock:
+            self.override = False
+            self._was_engaged = False
+            self._epoch = self.clock()
+            self._last_mode_req = self._last_arm_req = -math.inf
 
     def set_mode(self, custom_mode: int) -> None:
         """Ask for an ArduRover mode (MAV_CMD_DO_SET_MODE); HEARTBEAT confirms it."""
@@ -272,11 +279,18 @@ class MavlinkVehicle:
 
     def service(self) -> None:
         """One round of the sender: mode and arming requests (1 Hz retry) and the target."""
+        with self._cmd_lock:
+            self._service()
+
+    def _service(self) -> None:
         if self.lost:
             return
         now = self.clock()
-        mode, armed = self.mode, self.armed
-        if self.engage and not self._held and not self.override:
+        tel = self._tel
+        mode, armed = tel.custom_mode, tel.armed
+        # Only a heartbeat newer than our last hold/engage tells what the boat does now.
+        fresh = tel.last_heartbeat is not None and tel.last_heartbeat > self._epoch
+        if self.engage and not self._held and not self.override and fresh:
             if mode == GUIDED and armed:
                 self._was_engaged = True
             elif self._was_engaged:
