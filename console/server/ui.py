@@ -185,7 +185,8 @@ class ConsoleUI:
         with self.tab_opinions:
             self.census = gui.add_html("", order=0)
         with self.tab_bif:
-            self.bif_image = gui.add_image(np.full((240, 360, 3), 250, np.uint8),
+            self.bif_image = gui.add_image(np.full((220, 360, 3), 250, np.uint8),
+                                           label="equilibria z vs attention u",
                                            format="png", order=0)
             self.bif_text = gui.add_html("", order=1)
         with self.tab_inspect:
@@ -632,9 +633,13 @@ class ConsoleUI:
         point = operating_point(res, snap)
         self.bif_image.image = panels.bifurcation_image(res, point)
         ustar = res.get("u_star")
-        text = (f"u* = <b>{ustar:.4g}</b> 1/s ({res.get('mode')}) · fleet mean u = "
-                f"<b>{point[0]:.3g}</b>" if ustar is not None and point is not None
-                else "")
+        u_lo, u_hi, a_lo, a_hi = panels.bifurcation_ranges(res, point)
+        text = (f"u* = <b>{ustar:.4g}</b> 1/s ({panels.esc(res.get('title', ''))}) · fleet "
+                f"mean u = <b>{point[0]:.3g}</b>, amplitude <b>{point[1]:.3g}</b>"
+                if ustar is not None and point is not None else "")
+        text += (f'<div style="opacity:0.8">x: attention u from {u_lo:g} to {u_hi:.3g} 1/s · '
+                 f"y: amplitude ⟨z, φ⟩ from {a_lo:.3g} to {a_hi:.3g} · red dotted: u* · "
+                 "orange: the fleet now</div>")
         if res.get("error"):
             text += f'<div style="opacity:0.8">{panels.esc(res["error"])}</div>'
         text += ('<div style="opacity:0.7">Equilibria of the static-attention model on the '

@@ -321,45 +321,83 @@ def utility_image(combined: np.ndarray, speeds: np.ndarray, *, decision: tuple[f
     return img
 
 
+def bifurcation_ranges(result: dict[str, Any], point: tuple[float, float] | None
+                       ) -> tuple[float, float, float, float]:
+    """(u_lo, u_hi, a_lo, a_hi): the axes of :func:`bifurcation_image`."""
+    us = [x for br in result.get("branches", []) for x in br["u"]]
+    amps = [abs(a) for br in result.get("branches", []) for a in br["amplitude"]]
+    u_hi = max([*us, (result.get("u_star") or 1.0) * 2.0, point[0] if point else 0.0])
+    a_hi = max([*amps, abs(point[1]) if point else 0.0, 1e-6]) * 1.1
+    return 0.0, float(u_hi) * 1.02, -float(a_hi), float(a_hi)
+
+
 def bifurcation_image(result: dict[str, Any], point: tuple[float, float] | None, *,
-                      width: int = 360, height: int = 240) -> np.ndarray:
-    """The z-vs-u diagram (stable solid, unstable dashed), u* and the operating point.
+                      width: int = 360, height: int = 220) -> np.ndarray:
+    """The z-vs-u diagram as an RGB image: stable solid, unstable dashed, u*, the fleet.
 
-    Args:
-        result: from :class:`console.server.ui_analysis.BifurcationWorker`.
-        point: the fleet's (mean u, amplitude ⟨Z, φ⟩), or None.
+    Drawn with numpy (a few ms; a matplotlib figure costs ~200 ms each time, too much
+    for a live panel); the axis ranges go in the caption
+    (:func:`bifurcation_ranges`). Axes: attention u (x, from 0) and the amplitude
+    ⟨z, φ⟩ along the critical direction (y, symmetric about 0).
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    img = np.full((height, width, 3), 255, dtype=np.uint8)
+    u_lo, u_hi, a_lo, a_hi = bifurcation_ranges(result, point)
+    pad = 6
 
-    dpi = 100
-    fig = Figure(figsize=(width / dpi, height / dpi), dpi=dpi)
-    ax = fig.add_axes((0.14, 0.18, 0.82, 0.72))
+    def to_px(u: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x = pad + (np.asarray(u) - u_lo) / (u_hi - u_lo) * (width - 2 * pad)
+        y = pad + (a_hi - np.asarray(a)) / (a_hi - a_lo) * (height - 2 * pad)
+        return x, y
+
+    def plot(x: np.ndarray, y: np.ndarray, color: tuple[int, int, int], *, dashed: bool,
+             thick: int) -> None:
+        ok = np.isfinite(x[:-1]) & np.isfinite(x[1:]) & np.isfinite(y[:-1]) & np.isfinite(y[1:])
+        if not ok.any():
+            return
+        x0, x1, y0, y1 = x[:-1][ok], x[1:][ok], y[:-1][ok], y[1:][ok]
+        n = int(np.max(np.maximum(np.abs(x1 - x0), np.abs(y1 - y0)))) + 2
+        t = np.linspace(0.0, 1.0, n)[None, :]
+        xs = (x0[:, None] + t * (x1 - x0)[:, None]).ravel()
+        ys = (y0[:, None] + t * (y1 - y0)[:, None]).ravel()
+        if dashed:  # a screen-space dash pattern, 5 px on, 5 px off
+            keep = (np.floor((xs + ys) / 5.0) % 2) == 0
+            xs, ys = xs[keep], ys[keep]
+        xi0, yi0 = np.round(xs).astype(int), np.round(ys).astype(int)
+        for dx in range(-(thick // 2), thick - thick // 2):
+            for dy in range(-(thick // 2), thick - thick // 2):
+                img[np.clip(yi0 + dy, 0, height - 1), np.clip(xi0 + dx, 0, width - 1)] = color
+
+    # Grid: the zero line and quarter lines, faint.
+    for f in (0.25, 0.5, 0.75):
+        img[pad + int(f * (height - 2 * pad)), pad:width - pad] = (225, 225, 225)
+        img[pad:height - pad, pad + int(f * (width - 2 * pad))] = (235, 235, 235)
+    img[pad:height - pad, pad] = (120, 120, 120)
+    img[height - pad, pad:width - pad] = (120, 120, 120)
+    us = result.get("u_star")
+    if us is not None:
+        x, _ = to_px(np.array([us]), np.array([0.0]))
+        xi = int(np.clip(round(float(x[0])), 0, width - 1))
+        img[pad:height - pad:3, xi] = (214, 39, 40)
     for br in result.get("branches", []):
         u = np.asarray(br["u"], dtype=float)
         a = np.asarray(br["amplitude"], dtype=float)
         st = np.asarray(br["stable"], dtype=bool)
-        if u.size == 0:
+        if u.size < 2:
             continue
-        color = "#555555" if br["label"] == "neutral" else "#1f5fa8"
-        ax.plot(np.where(st, u, np.nan), np.where(st, a, np.nan), "-", color=color, lw=1.8)
-        ax.plot(np.where(~st, u, np.nan), np.where(~st, a, np.nan), "--", color=color,
-                lw=1.0)
-    us = result.get("u_star")
-    if us is not None:
-        ax.axvline(us, color="#d62728", lw=1.0, ls=":")
-        ax.annotate(f"u* = {us:.3g}", (us, 0), xytext=(4, 4), textcoords="offset points",
-                    fontsize=8, color="#d62728")
+        color = (90, 90, 90) if br["label"] == "neutral" else (31, 95, 168)
+        x, y = to_px(u, a)
+        plot(np.where(st, x, np.nan), np.where(st, y, np.nan), color, dashed=False, thick=3)
+        plot(np.where(~st, x, np.nan), np.where(~st, y, np.nan), color, dashed=True, thick=1)
     if point is not None:
-        ax.plot([point[0]], [point[1]], "o", ms=8, mfc="#ff7f0e", mec="black", zorder=5)
-    ax.set_xlabel("attention u (1/s)", fontsize=8)
-    ax.set_ylabel("opinion amplitude ⟨z, φ⟩", fontsize=8)
-    ax.tick_params(labelsize=7)
-    ax.set_title(result.get("title", ""), fontsize=8)
-    ax.grid(alpha=0.3)
-    canvas = FigureCanvasAgg(fig)
-    canvas.draw()
-    return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+        x, y = to_px(np.array([point[0]]), np.array([point[1]]))
+        cx, cy = round(float(x[0])), round(float(y[0]))
+        yy, xx = np.mgrid[-7:8, -7:8]
+        d = np.hypot(xx, yy)
+        for r, color in ((6.5, (0, 0, 0)), (5.0, (255, 127, 14))):
+            m = (d <= r) & (cy + yy >= 0) & (cy + yy < height) & (cx + xx >= 0) & (
+                cx + xx < width)
+            img[(cy + yy)[m], (cx + xx)[m]] = color
+    return img
 
 
 def option_rgb(colors: list[str]) -> np.ndarray:

@@ -1,0 +1,206 @@
+"""Console server costs on loopback: CPU at 10 Hz, bytes per second per client, latency.
+
+For each fleet (HVU with 7 protectors, the demo with 7 and with 100 boats) at 1× real
+time (dt = 0.1 s, so 10 ticks and up to 10 map frames per second):
+
+* **floor** — the runner alone (simulation ticking, snapshots published): process CPU
+  as % of one core. Measured in the same run on the same fleet.
+* **console** — runner + viser UI + REST API with one websocket client attached (a
+  subprocess, so its own CPU is not counted): process CPU, and the bytes per second
+  that client receives.
+* **latency** — a REST ``POST /api/intruders`` round trip, and (when Playwright and
+  ``/usr/bin/chromium`` are present) a real browser click on the map until the intruder
+  exists server-side.
+
+Run ``python benchmarks/bench_server.py [--seconds 5] [--no-browser]``; bounded in time
+(about a minute with the browser).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Any
+
+import numpy as np
+
+from console.commands import AddIntruder
+from console.runtime import Simulation
+from console.scenarios.demo import DemoConfig, DemoScenario
+from console.server.app import ConsoleServer
+from console.server.runner import Runner, make_simulation
+
+WS_CLIENT = r"""
+import asyncio, json, sys, time
+import viser, websockets.asyncio.client as wsc
+async def main(url, seconds):
+    async with wsc.connect(url, subprotocols=[f"viser-v{viser.__version__}"],
+                           max_size=None, compression=None) as ws:
+        t_end = time.monotonic() + 2.0           # let the initial scene arrive first
+        while time.monotonic() < t_end:
+            try: await asyncio.wait_for(ws.recv(), 0.5)
+            except asyncio.TimeoutError: pass
+        total, msgs, t0 = 0, 0, time.monotonic()
+        while time.monotonic() - t0 < seconds:
+            try:
+                m = await asyncio.wait_for(ws.recv(), 0.5)
+                total += len(m); msgs += 1
+            except asyncio.TimeoutError: pass
+        print(json.dumps({"bytes": total, "messages": msgs, "seconds": time.monotonic() - t0}))
+asyncio.run(main(sys.argv[1], float(sys.argv[2])))
+"""
+
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+
+
+def fleets() -> dict[str, Any]:
+    """Name → factory of a fresh simulation."""
+    return {
+        "hvu-7": lambda: make_simulation("hvu", 0),
+        "demo-7": lambda: Simulation(DemoScenario(DemoConfig(boats=7)), 0),
+        "demo-100": lambda: Simulation(
+            DemoScenario(DemoConfig(boats=100, start_spread=150.0, comm_range=120.0)), 0),
+    }
+
+
+def cpu_percent(seconds: float) -> float:
+    """Process CPU over the next ``seconds`` of wall time, % of one core."""
+    c0, w0 = time.process_time(), time.monotonic()
+    time.sleep(seconds)
+    return 100.0 * (time.process_time() - c0) / (time.monotonic() - w0)
+
+
+def measure_floor(make: Any, seconds: float) -> dict[str, float]:
+    runner = Runner(make()).start()
+    try:
+        time.sleep(1.0)
+        t0 = runner.sim.t
+        cpu = cpu_percent(seconds)
+        rate = (runner.sim.t - t0) / (seconds * runner.sim.dt)
+        return {"cpu_pct": cpu, "ticks_per_s": rate, **runner.stats()}
+    finally:
+        runner.stop()
+
+
+def measure_console(make: Any, seconds: float) -> dict[str, float]:
+    runner = Runner(make())
+    server = ConsoleServer(runner, port=0, api_port=0).start()
+    try:
+        client = subprocess.Popen(
+            [sys.executable, "-c", WS_CLIENT, f"ws://127.0.0.1:{server.port}", str(seconds)],
+            stdout=subprocess.PIPE, text=True)
+        time.sleep(2.5)  # the client's warm-up window
+        cpu = cpu_percent(seconds)
+        out, _ = client.communicate(timeout=seconds + 30)
+        got = json.loads(out)
+        frames0 = server.ui.frames if server.ui else 0
+        return {"cpu_pct": cpu, "client_bytes_per_s": got["bytes"] / got["seconds"],
+                "client_msgs_per_s": got["messages"] / got["seconds"],
+                "frames": float(frames0)}
+    finally:
+        server.stop()
+
+
+def measure_api_latency(n: int = 20) -> dict[str, float]:
+    import httpx
+
+    runner = Runner(make_simulation("hvu", 0))
+    server = ConsoleServer(runner, port=0, api_port=0).start()
+    try:
+        lat = []
+        with httpx.Client(base_url=f"http://127.0.0.1:{server.api_port}") as c:
+            for k in range(n):
+                t0 = time.perf_counter()
+                r = c.post("/api/intruders", json={"x": 300.0 + k, "y": 300.0})
+                r.raise_for_status()
+                lat.append(time.perf_counter() - t0)
+        return {"api_ms_median": 1e3 * float(np.median(lat)),
+                "api_ms_max": 1e3 * float(np.max(lat))}
+    finally:
+        server.stop()
+
+
+def measure_click_latency(n: int = 5) -> dict[str, float] | None:
+    if not os.path.exists("/usr/bin/chromium"):
+        return None
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        return None
+    runner = Runner(make_simulation("hvu", 0))
+    server = ConsoleServer(runner, port=0, api_port=0).start()
+    lat: list[float] = []
+    try:
+        with tempfile.TemporaryDirectory() as profile, sync_playwright() as p:
+            ctx = p.chromium.launch_persistent_context(
+                profile, executable_path="/usr/bin/chromium", args=FLAGS, headless=True,
+                viewport={"width": 1600, "height": 900})
+            page = ctx.new_page()
+            page.goto(server.urls.ui)
+            page.locator("[data-testid=status]").wait_for(timeout=60_000)
+            time.sleep(3.0)  # camera framing settles
+            box = page.locator("canvas").first.bounding_box()
+            for k in range(n):
+                before = _drops(runner)
+                x = box["x"] + box["width"] * (0.2 + 0.12 * k)
+                y = box["y"] + box["height"] * 0.12
+                t0 = time.perf_counter()
+                page.mouse.click(x, y)
+                deadline = t0 + 20.0
+                while _drops(runner) == before and time.perf_counter() < deadline:
+                    time.sleep(0.002)
+                if _drops(runner) > before:
+                    lat.append(time.perf_counter() - t0)
+            ctx.close()
+    finally:
+        server.stop()
+    if not lat:
+        return None
+    return {"click_ms_median": 1e3 * float(np.median(lat)),
+            "click_ms_max": 1e3 * float(np.max(lat)), "clicks": float(len(lat))}
+
+
+def _drops(runner: Runner) -> int:
+    return sum(e["command"]["kind"] == AddIntruder.kind for e in runner.sim.events)
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=5.0, help="measurement window (s)")
+    ap.add_argument("--no-browser", action="store_true", help="skip the browser click")
+    args = ap.parse_args(argv)
+    seconds = min(max(args.seconds, 1.0), 30.0)
+    out: dict[str, Any] = {"fleets": {}}
+    print(f"{'fleet':10} {'floor CPU%':>10} {'console CPU%':>13} {'UI extra':>9} "
+          f"{'KB/s/client':>12} {'msgs/s':>7} {'tick ms':>8}")
+    for name, make in fleets().items():
+        floor = measure_floor(make, seconds)
+        cons = measure_console(make, seconds)
+        row = {"floor": floor, "console": cons,
+               "ui_extra_cpu_pct": cons["cpu_pct"] - floor["cpu_pct"]}
+        out["fleets"][name] = row
+        print(f"{name:10} {floor['cpu_pct']:10.1f} {cons['cpu_pct']:13.1f} "
+              f"{row['ui_extra_cpu_pct']:9.1f} {cons['client_bytes_per_s'] / 1e3:12.1f} "
+              f"{cons['client_msgs_per_s']:7.0f} {1e3 * floor['tick_wall_mean_s']:8.2f}")
+    out["api"] = measure_api_latency()
+    print(f"REST POST /api/intruders round trip: median {out['api']['api_ms_median']:.1f} ms, "
+          f"max {out['api']['api_ms_max']:.1f} ms")
+    out["click"] = None if args.no_browser else measure_click_latency()
+    if out["click"]:
+        print(f"browser click → intruder on the server: median "
+              f"{out['click']['click_ms_median']:.0f} ms, max {out['click']['click_ms_max']:.0f}"
+              f" ms over {int(out['click']['clicks'])} clicks (headless SwiftShader Chromium)")
+    elif not args.no_browser:
+        print("browser click latency: skipped (no chromium/playwright, or no click landed)")
+    return out
+
+
+if __name__ == "__main__":
+    main()
