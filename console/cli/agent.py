@@ -25,7 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--peers", required=True, metavar="URL[,URL…]",
                    help="links to the peers: a radio, or on one machine a UDP mesh "
                         "(udpin: on the own port, udpout: to every other agent's port)")
-    p.add_argument("--scenario", default="demo", help="scenario name (default: demo)")
+    p.add_argument("--scenario", default="hvu", help="scenario name (default: hvu)")
     p.add_argument("--config", default=None, help="scenario TOML file")
     p.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="KEY=VALUE", help="override one scenario parameter (repeatable)")

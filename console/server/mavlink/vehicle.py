@@ -309,7 +309,10 @@ class MavlinkVehicle:
 
     def _run(self) -> None:
         period = 1.0 / self.rate_hz
-        while not self._stop.wait(period):
+        next_t = time.monotonic() + period
+        # Sleep to a deadline, not for a period, so the rate does not sag under load.
+        while not self._stop.wait(max(0.0, next_t - time.monotonic())):
+            next_t = max(next_t + period, time.monotonic())
             try:
                 self.service()
             except Exception as exc:  # keep commanding whatever one round did
