@@ -318,3 +318,11 @@ def test_quick_hold_release_is_not_an_override(link):
     v.service()
     assert not v.override
     assert ("COMMAND_LONG", mavlink.MAV_CMD_DO_SET_MODE) in sent
+
+
+def test_unknown_message_id_counted(link):
+    b = bytearray(heartbeat(enc(1)))
+    b[7:10] = (0x123456).to_bytes(3, "little")  # a message id outside the dialect
+    assert link.feed(bytes(b)) == []
+    assert link.stats.unknown_msgid == 1
+    assert link.feed(heartbeat(enc(1)))
