@@ -384,3 +384,17 @@ def test_runner_recordings_verify_across_a_reset(tmp_path: Path) -> None:
         assert result.ok, result
     assert verify_log(first).commands_applied == 1
     assert verify_log(second).commands_applied == 1
+
+
+def test_reading_in_small_blocks_gives_the_same_arrays(scripted_log: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    import console.server.replay as replay
+
+    whole = open_log(scripted_log)
+    monkeypatch.setattr(replay, "_ROWS_BLOCK", 7)  # 46 ticks → 7 blocks
+    blocks = open_log(scripted_log)
+    for name in ("ticks", "t", "x", "heading", "battery", "z", "u", "b", "option",
+                 "undecided", "held", "radio_cut", "desired_speed", "degree", "connected"):
+        np.testing.assert_array_equal(getattr(blocks, name), getattr(whole, name), name)
+    assert [e.tolist() for e in blocks.edges] == [e.tolist() for e in whole.edges]
+    assert blocks.active == whole.active and blocks.snapshot_at(3.3) == whole.snapshot_at(3.3)

@@ -22,7 +22,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from mcap.reader import make_reader
@@ -81,49 +81,57 @@ class LogMessage:
     data: dict[str, Any]
 
 
-def _stream_messages(path: Path) -> tuple[list[tuple[str, int, bytes]], bool]:
-    """Every message in file order by a linear scan that stops at a truncated record.
+class _Scan:
+    """The raw messages of a log in file order, read lazily; ``complete`` once exhausted.
 
-    Returns the messages and whether the file ended cleanly (footer reached).
+    Uses the indexed reader when the summary is intact, else a linear scan of the records
+    that stops at the first one cut short (a run killed before the writer finished).
     """
-    out: list[tuple[str, int, bytes]] = []
-    channels: dict[int, str] = {}
-    complete = False
-    with open(path, "rb") as f:
+
+    def __init__(self, path: Path, topics: set[str] | None = None) -> None:
+        self.path = path
+        self.topics = topics
+        self.complete = False
+
+    def __iter__(self) -> Iterator[tuple[str, int, bytes]]:
+        with open(self.path, "rb") as f:
+            try:
+                reader = make_reader(f)
+                summary = reader.get_summary()
+                indexed = summary is not None and bool(summary.chunk_indexes)
+            except Exception:  # a missing or damaged summary: scan instead
+                indexed = False
+            if indexed:
+                try:
+                    for _, ch, m in reader.iter_messages(
+                            topics=sorted(self.topics) if self.topics else None,
+                            log_time_order=False):
+                        yield ch.topic, m.log_time, m.data
+                    self.complete = True
+                except Exception:  # a damaged chunk ends the readable data
+                    pass
+                return
+            f.seek(0)
+            yield from self._scan(f)
+
+    def _scan(self, f: Any) -> Iterator[tuple[str, int, bytes]]:
+        channels: dict[int, str] = {}
+        want = self.topics
         reader = StreamReader(f, emit_chunks=True, record_size_limit=1 << 30)
         try:
             for rec in reader.records:
-                if isinstance(rec, Chunk):
-                    # a chunk cut short fails to decompress: everything before it is kept
-                    for inner in breakup_chunk(rec, validate_crc=True):
-                        if isinstance(inner, Message):
-                            out.append((channels.get(inner.channel_id, ""), inner.log_time,
-                                        inner.data))
-                        elif hasattr(inner, "topic"):
-                            channels[inner.id] = inner.topic
-                elif isinstance(rec, Message):
-                    out.append((channels.get(rec.channel_id, ""), rec.log_time, rec.data))
-                elif hasattr(rec, "topic") and hasattr(rec, "message_encoding"):
-                    channels[rec.id] = rec.topic
-            complete = True
+                inner = (breakup_chunk(rec, validate_crc=True) if isinstance(rec, Chunk)
+                         else (rec,))  # a chunk cut short fails its CRC or decompression
+                for r in inner:
+                    if isinstance(r, Message):
+                        topic = channels.get(r.channel_id, "")
+                        if want is None or topic in want:
+                            yield topic, r.log_time, r.data
+                    elif hasattr(r, "topic") and hasattr(r, "message_encoding"):
+                        channels[r.id] = r.topic
+            self.complete = True
         except Exception:  # any damage past this point ends the readable data
             pass
-    return out, complete
-
-
-def _raw_messages(path: Path) -> tuple[list[tuple[str, int, bytes]], bool]:
-    """Messages in file order: the indexed reader if the summary is intact, else a scan."""
-    try:
-        with open(path, "rb") as f:
-            reader = make_reader(f)
-            summary = reader.get_summary()
-            if summary is not None and summary.chunk_indexes:
-                msgs = [(ch.topic, m.log_time, m.data) for _, ch, m in
-                        reader.iter_messages(log_time_order=False)]
-                return msgs, True
-    except Exception:  # a missing or damaged summary: fall back to scanning
-        pass
-    return _stream_messages(path)
 
 
 def iter_messages(path: str | Path, topics: Iterable[str] | str | None = None,
@@ -133,14 +141,12 @@ def iter_messages(path: str | Path, topics: Iterable[str] | str | None = None,
     if not p.is_file():
         raise LogError(f"no such log file: {p}")
     want = {topics} if isinstance(topics, str) else (set(topics) if topics else None)
-    raw, _ = _raw_messages(p)
-    for topic, t, data in raw:
-        if want is None or topic in want:
-            try:
-                doc = _decode(data)
-            except _DECODE_ERRORS:
-                continue
-            yield LogMessage(topic, t, doc)
+    for topic, t, data in _Scan(p, want):
+        try:
+            doc = _decode(data)
+        except _DECODE_ERRORS:
+            continue
+        yield LogMessage(topic, t, doc)
 
 
 # -- the run log -----------------------------------------------------------------------------
@@ -193,6 +199,16 @@ class RunLog:
     world: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
     metrics: list[dict[str, Any]] = field(default_factory=list)
     commands: list[dict[str, Any]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        # lookup keys for snapshot_at, which the viewer calls at its frame rate
+        self._world_t = [w[0] for w in self.world]
+        self._metrics_t = [m.get("t", 0.0) for m in self.metrics]
+        self._commands_t = [c.get("t", 0.0) for c in self.commands]
+
+    def commands_until(self, t: float) -> list[dict[str, Any]]:
+        """The recorded commands applied at or before sim time t (s), in order."""
+        return self.commands[: bisect.bisect_right(self._commands_t, t + 1e-9)]
 
     @property
     def names(self) -> list[str]:
@@ -255,7 +271,8 @@ class RunLog:
                   for j, name in enumerate(opts)}
         census["undecided"] = int(self.undecided[k].sum())
         world = self._world_at(tk)
-        metric = _latest(self.metrics, tk, key=lambda m: m.get("t", 0.0))
+        km = bisect.bisect_right(self._metrics_t, tk + 1e-9) - 1
+        metric = self.metrics[km] if km >= 0 else None
         return {
             "scenario": meta["scenario"], "seed": meta["seed"], "t": tk,
             "tick": int(self.ticks[k]), "dt": meta["dt"], "options": list(opts),
@@ -276,8 +293,7 @@ class RunLog:
         """
         if not self.world:
             return {}
-        times = [w[0] for w in self.world]
-        k = bisect.bisect_right(times, t + 1e-9) - 1
+        k = bisect.bisect_right(self._world_t, t + 1e-9) - 1
         if k < 0:
             return dict(self.world[0][1])
         t0, w0 = self.world[k]
@@ -305,20 +321,16 @@ class RunLog:
         return out
 
 
-def _latest(items: list[Any], t: float, key: Callable[[Any], float]) -> Any:
-    """The last item whose key is ≤ t (items sorted by key), or None."""
-    if not items:
-        return None
-    keys = [key(it) for it in items]
-    k = bisect.bisect_right(keys, t + 1e-9) - 1
-    return items[k] if k >= 0 else None
-
-
 _WORLD_SKIP = ("tick", "t")
 
 
 def open_log(path: str | Path) -> RunLog:
     """Read a recorded run (complete or cut short by a crash) into a :class:`RunLog`.
+
+    Streams the file once, turning each tick into array rows as soon as all its per-tick
+    topics have arrived, so memory stays near the size of the arrays (a 30-minute,
+    7-vehicle run is a few tens of MB). Ticks missing a topic (cut off by a crash) are
+    dropped.
 
     Raises:
         LogError: the file does not exist, is not MCAP, or has no ``/run/meta``.
@@ -330,19 +342,25 @@ def open_log(path: str | Path) -> RunLog:
         magic = f.read(8)
     if magic != b"\x89MCAP0\r\n":
         raise LogError(f"{p} is not an MCAP file")
-    raw, complete = _raw_messages(p)
+    scan = _Scan(p, {TOPIC_META, TOPIC_WORLD, TOPIC_METRICS, TOPIC_COMMANDS, *TICK_TOPICS})
     meta: dict[str, Any] | None = None
-    per_tick: dict[str, dict[int, dict[str, Any]]] = {tp: {} for tp in TICK_TOPICS}
+    rows = _Rows(_ROWS_BLOCK)
+    pending: dict[int, dict[str, dict[str, Any]]] = {}
     world: list[tuple[float, dict[str, Any]]] = []
     metrics: list[dict[str, Any]] = []
     commands: list[dict[str, Any]] = []
-    for topic, _t, data in raw:
+    n_tick_topics = len(TICK_TOPICS)
+    for topic, _t, data in scan:
         try:
             doc = _decode(data)
         except _DECODE_ERRORS:
             continue
-        if topic in per_tick:
-            per_tick[topic][int(doc["tick"])] = doc
+        if topic in TICK_TOPICS:
+            tick = int(doc["tick"])
+            got = pending.setdefault(tick, {})
+            got[topic] = doc
+            if len(got) == n_tick_topics:
+                rows.add(tick, pending.pop(tick))
         elif topic == TOPIC_META and meta is None:
             meta = doc
         elif topic == TOPIC_WORLD:
@@ -354,63 +372,108 @@ def open_log(path: str | Path) -> RunLog:
             commands.append(doc)
     if meta is None:
         raise LogError(f"{p} has no {TOPIC_META} message: not a cbpa run log")
-    ticks = sorted(set.intersection(*(set(d) for d in per_tick.values())))
-    return _build(p, meta, complete, ticks, per_tick, world, metrics, commands)
-
-
-def _build(p: Path, meta: dict[str, Any], complete: bool, ticks: list[int],
-           per_tick: dict[str, dict[int, dict[str, Any]]],
-           world: list[tuple[float, dict[str, Any]]], metrics: list[dict[str, Any]],
-           commands: list[dict[str, Any]]) -> RunLog:
-    n, no, T = len(meta["vehicles"]), len(meta["options"]), len(ticks)
-    poses = np.zeros((T, n, 5))
-    z = np.zeros((T, n, no))
-    b = np.zeros((T, n, no))
-    u = np.zeros((T, n))
-    option = np.zeros((T, n), dtype=np.int64)
-    flags = np.zeros((T, n, 4), dtype=bool)  # undecided, held, link_up, radio_cut
-    helm = np.zeros((T, n, 2))
-    degree = np.zeros((T, n), dtype=np.int64)
-    connected = np.zeros(T, dtype=bool)
-    t = np.zeros(T)
-    active: list[list[tuple[str, ...]]] = []
-    edges: list[np.ndarray] = []
-    shared: dict[tuple[str, ...], tuple[str, ...]] = {}  # one tuple per behaviour set
-    nan = math.nan
-
-    def num(v: Any) -> float:
-        return nan if v is None else float(v)
-
-    for k, tick in enumerate(ticks):
-        pz, op = per_tick[TOPIC_POSES][tick], per_tick[TOPIC_OPINIONS][tick]
-        hm, cm = per_tick[TOPIC_HELM][tick], per_tick[TOPIC_COMMS][tick]
-        t[k] = pz["t"]
-        poses[k] = [[num(v["x"]), num(v["y"]), num(v["heading"]), num(v["speed"]),
-                     num(v["battery"])] for v in pz["vehicles"]]
-        z[k] = [v["z"] for v in op["vehicles"]]
-        b[k] = [v["b"] for v in op["vehicles"]]
-        u[k] = [v["u"] for v in op["vehicles"]]
-        option[k] = [v["option_index"] for v in op["vehicles"]]
-        hv = hm["vehicles"]
-        flags[k] = [[o["undecided"], h["held"], h["link_up"], h["radio_cut"]]
-                    for o, h in zip(op["vehicles"], hv, strict=True)]
-        helm[k] = [[num(h["desired_heading"]), num(h["desired_speed"])] for h in hv]
-        active.append([shared.setdefault(b, b) for b in
-                       (tuple(h["active_behaviors"]) for h in hv)])
-        degree[k] = cm["degree"]
-        connected[k] = cm["connected"]
-        edges.append(np.asarray(cm["edges"], dtype=np.int32).reshape(-1, 2))
     world.sort(key=lambda w: w[0])
     metrics.sort(key=lambda m: m.get("t", 0.0))
-    return RunLog(
-        path=p, meta=meta, complete=complete, ticks=np.asarray(ticks, dtype=np.int64), t=t,
-        x=poses[:, :, 0], y=poses[:, :, 1], heading=poses[:, :, 2], speed=poses[:, :, 3],
-        battery=poses[:, :, 4], z=z, u=u, b=b, option=option, undecided=flags[:, :, 0],
-        desired_heading=helm[:, :, 0], desired_speed=helm[:, :, 1], held=flags[:, :, 1],
-        link_up=flags[:, :, 2], radio_cut=flags[:, :, 3], degree=degree,
-        connected=connected, active=active, edges=edges, world=world, metrics=metrics,
-        commands=commands,
-    )
+    return rows.build(p, meta, scan.complete, world, metrics, commands)
+
+
+#: Ticks per packed block while reading (bounds the Python-object peak of open_log).
+_ROWS_BLOCK = 1024
+
+
+class _Rows:
+    """Per-tick rows accumulated while a log streams past, packed into arrays in blocks.
+
+    Python lists of floats cost ~4× the memory of arrays, so every ``block`` ticks the
+    rows become arrays; edges go to one flat list and become per-tick views at the end.
+    """
+
+    _FIELDS = ("t", "poses", "z", "b", "u", "option", "flags", "helm", "degree",
+               "connected")
+    _DTYPES: ClassVar[dict[str, Any]] = {"option": np.int64, "flags": bool,
+                                         "degree": np.int64, "connected": bool}
+
+    def __init__(self, block: int = 1024) -> None:
+        self.block = block
+        self.ticks: list[int] = []
+        self.rows: dict[str, list[Any]] = {f: [] for f in self._FIELDS}
+        self.blocks: dict[str, list[np.ndarray]] = {f: [] for f in self._FIELDS}
+        self.active: list[list[tuple[str, ...]]] = []
+        self.edges_flat: list[int] = []
+        self.edge_counts: list[int] = []
+        self._shared: dict[tuple[str, ...], tuple[str, ...]] = {}  # one per behaviour set
+
+    def add(self, tick: int, docs: dict[str, dict[str, Any]]) -> None:
+        pz, op = docs[TOPIC_POSES], docs[TOPIC_OPINIONS]
+        hm, cm = docs[TOPIC_HELM], docs[TOPIC_COMMS]
+        num, rows = _num, self.rows
+        ov, hv = op["vehicles"], hm["vehicles"]
+        self.ticks.append(tick)
+        rows["t"].append(float(pz["t"]))
+        rows["poses"].append([[num(v["x"]), num(v["y"]), num(v["heading"]),
+                               num(v["speed"]), num(v["battery"])] for v in pz["vehicles"]])
+        rows["z"].append([v["z"] for v in ov])
+        rows["b"].append([v["b"] for v in ov])
+        rows["u"].append([v["u"] for v in ov])
+        rows["option"].append([v["option_index"] for v in ov])
+        rows["flags"].append([[o["undecided"], h["held"], h["link_up"], h["radio_cut"]]
+                              for o, h in zip(ov, hv, strict=True)])
+        rows["helm"].append([[num(h["desired_heading"]), num(h["desired_speed"])]
+                             for h in hv])
+        rows["degree"].append(cm["degree"])
+        rows["connected"].append(bool(cm["connected"]))
+        shared = self._shared
+        self.active.append([shared.setdefault(a, a) for a in
+                            (tuple(h["active_behaviors"]) for h in hv)])
+        edges = cm["edges"]
+        self.edge_counts.append(len(edges))
+        for e in edges:
+            self.edges_flat.extend(e)
+        if len(rows["t"]) >= self.block:
+            self._pack()
+
+    def _pack(self) -> None:
+        for f in self._FIELDS:
+            if self.rows[f]:
+                self.blocks[f].append(np.asarray(self.rows[f],
+                                                 dtype=self._DTYPES.get(f, float)))
+                self.rows[f] = []
+
+    def build(self, p: Path, meta: dict[str, Any], complete: bool,
+              world: list[tuple[float, dict[str, Any]]], metrics: list[dict[str, Any]],
+              commands: list[dict[str, Any]]) -> RunLog:
+        self._pack()
+        n, no, T = len(meta["vehicles"]), len(meta["options"]), len(self.ticks)
+        shapes = {"t": (), "poses": (n, 5), "z": (n, no), "b": (n, no), "u": (n,),
+                  "option": (n,), "flags": (n, 4), "helm": (n, 2), "degree": (n,),
+                  "connected": ()}
+        ticks = np.asarray(self.ticks, dtype=np.int64)
+        order = np.argsort(ticks, kind="stable")
+        a: dict[str, np.ndarray] = {}
+        for f, shape in shapes.items():
+            dtype = self._DTYPES.get(f, float)
+            parts = [b.reshape((len(b), *shape)) for b in self.blocks[f]]
+            a[f] = (np.concatenate(parts) if parts else np.zeros((0, *shape), dtype))[order]
+        flat = np.asarray(self.edges_flat, dtype=np.int32).reshape(-1, 2)
+        starts = np.concatenate([[0], np.cumsum(self.edge_counts, dtype=np.int64)])
+        edges = [flat[starts[k]:starts[k + 1]] for k in range(T)]
+        poses, flags, helm = a["poses"], a["flags"], a["helm"]
+        return RunLog(
+            path=p, meta=meta, complete=complete, ticks=ticks[order], t=a["t"],
+            x=poses[:, :, 0], y=poses[:, :, 1], heading=poses[:, :, 2],
+            speed=poses[:, :, 3], battery=poses[:, :, 4], z=a["z"], u=a["u"], b=a["b"],
+            option=a["option"], undecided=flags[:, :, 0],
+            desired_heading=helm[:, :, 0], desired_speed=helm[:, :, 1],
+            held=flags[:, :, 1], link_up=flags[:, :, 2], radio_cut=flags[:, :, 3],
+            degree=a["degree"], connected=a["connected"],
+            active=[self.active[k] for k in order], edges=[edges[k] for k in order],
+            world=world, metrics=metrics, commands=commands,
+        )
+
+
+def _num(v: Any) -> float:
+    """A recorded number (null for a non-finite value) as a float."""
+    return math.nan if v is None else float(v)
 
 
 # -- deterministic re-run --------------------------------------------------------------------
@@ -654,7 +717,7 @@ class ReplaySource:
             pos, playing, speed = self._pos, self._playing, self._speed
         snap = self.log.snapshot_at(pos)
         tk = snap["t"]
-        done = [c for c in self.log.commands if c.get("t", 0.0) <= tk + 1e-9]
+        done = self.log.commands_until(tk)
         snap["clock"] = {"paused": not playing, "warp": speed,
                          "finished": pos >= self.end and not playing}
         snap["events"] = [{"t": c["t"], "tick": c["tick"], "command": c["command"],
