@@ -106,8 +106,11 @@ def test_reset_with_seed(client: TestClient) -> None:
 
 
 def test_parameters_put_and_reset(client: TestClient) -> None:
+    from console.scenarios.demo import DemoConfig
+
     p = _params(client)
-    assert p["nod"]["fleet"]["u"] == 2.0 and p["comms"]["comm_range"] == 120.0
+    default_range = DemoConfig().comm_range
+    assert p["nod"]["fleet"]["u"] == 2.0 and p["comms"]["comm_range"] == default_range
     r = client.put("/api/parameters", json={"nod": {"u": 1.2, "dynamic_attention": True},
                                             "scenario": {"input_gain": 0.6},
                                             "comms": {"comm_range": 80.0}})
@@ -123,6 +126,7 @@ def test_parameters_put_and_reset(client: TestClient) -> None:
     assert client.post("/api/parameters/reset").status_code == 200
     p = _params(client)
     assert p["nod"]["fleet"]["u"] == 2.0 and p["scenario"]["input_gain"] == 0.3
+    assert p["comms"]["comm_range"] == default_range
     assert p["nod"]["heterogeneous"] == []
 
 
