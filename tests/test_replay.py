@@ -398,3 +398,16 @@ def test_reading_in_small_blocks_gives_the_same_arrays(scripted_log: Path,
         np.testing.assert_array_equal(getattr(blocks, name), getattr(whole, name), name)
     assert [e.tolist() for e in blocks.edges] == [e.tolist() for e in whole.edges]
     assert blocks.active == whole.active and blocks.snapshot_at(3.3) == whole.snapshot_at(3.3)
+
+
+def test_export_parquet_or_a_clear_error(scripted_log: Path, tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    code = cli_main(["export", str(scripted_log), "--parquet", str(tmp_path / "pq")])
+    try:
+        import pyarrow.parquet as pq
+    except ImportError:
+        assert code == 2 and "needs pyarrow" in capsys.readouterr().err
+        return
+    assert code == 0
+    table = pq.read_table(tmp_path / "pq" / "poses.parquet")
+    assert table.num_rows == len(open_log(scripted_log)) * 4
