@@ -88,6 +88,12 @@ COMMS_CONTROLS: tuple[tuple[str, str, float, float, float], ...] = (
     ("comm_range", "comm range (m)", 0.0, 1000.0, 1.0),
     ("drop_probability", "drop probability", 0.0, 1.0, 0.01),
 )
+# uPlot scales: x is sim seconds (not a date); soft y limits keep a flat series (an
+# unavailable option's zeros) from being drawn on uPlot's default 0..100 axis.
+_SCALES_Z = {"x": {"time": False},
+             "y": {"range": {"min": {"soft": -1.0, "mode": 1}, "max": {"soft": 1.0, "mode": 1}}}}
+_SCALES_U = {"x": {"time": False},
+             "y": {"range": {"min": {"soft": 0.0, "mode": 1}, "max": {"soft": 1.0, "mode": 1}}}}
 FLEET = "whole fleet"
 NONE = "(none)"
 
@@ -370,7 +376,7 @@ class ConsoleUI:
                          if len(options) == 2 else f"opinion z_i,{options[j]}")
                 self._plots.append(gui.add_uplot(
                     tuple([x] + [np.zeros(1)] * len(agents)), tuple(series),
-                    title=title, scales={"x": {"time": False}}, aspect=2.0, order=1 + k))
+                    title=title, scales=_SCALES_Z, aspect=2.6, order=1 + k))
             series = [{"label": "t (s)"}] + [
                 {"label": snap["fleet"][i]["name"],
                  "stroke": panels.AGENT_PALETTE[i % len(panels.AGENT_PALETTE)],
@@ -379,8 +385,8 @@ class ConsoleUI:
                  "points": {"show": False}}]
             self._plots.append(gui.add_uplot(
                 tuple([x] + [np.zeros(1)] * (len(agents) + 1)), tuple(series),
-                title="attention u_i (1/s), u* dashed", scales={"x": {"time": False}},
-                aspect=2.0, order=10))
+                title="attention u_i (1/s), u* dashed", scales=_SCALES_U,
+                aspect=2.6, order=10))
         self._plot_agents = agents
         self._plot_options = shown
 

@@ -127,6 +127,7 @@ def metrics_html(metrics: dict[str, Any]) -> str:
     if not metrics:
         return f'<div style="{_CSS};opacity:0.7">No metrics for this scenario yet.</div>'
     scalars, blocks = [], []
+    metrics = _merge_per_vehicle(metrics)
     for key, val in metrics.items():
         title = esc(key.replace("_", " "))
         if isinstance(val, dict) and val and all(isinstance(v, dict) for v in val.values()):
@@ -154,6 +155,25 @@ def metrics_html(metrics: dict[str, Any]) -> str:
                        for t, v in scalars)
     return (f'<div style="{_CSS};display:flex;flex-direction:column;gap:0.5em" '
             f'data-testid="metrics">{head}{"".join(blocks)}</div>')
+
+
+def _merge_per_vehicle(metrics: dict[str, Any]) -> dict[str, Any]:
+    """Dicts of scalars over the same keys (per-vehicle metrics) become one table."""
+    groups: dict[tuple[str, ...], list[str]] = {}
+    for key, val in metrics.items():
+        if (isinstance(val, dict) and len(val) > 1 and
+                all(isinstance(v, int | float | None) for v in val.values())):
+            groups.setdefault(tuple(val), []).append(key)
+    out: dict[str, Any] = {}
+    for key, val in metrics.items():
+        group = groups.get(tuple(val)) if isinstance(val, dict) else None
+        if group and len(group) > 1:
+            if key == group[0]:
+                out["per vehicle"] = {row: {g.replace("_", " "): metrics[g][row] for g in group}
+                                      for row in val}
+            continue
+        out[key] = val
+    return out
 
 
 def _cell(v: Any) -> Any:
