@@ -96,6 +96,10 @@ class CBPAParams:
     bait_support: float = param(45.0, unit="m", min=0.0, max=500.0,
                                 help="an attacker goes in as bait when a second one is this "
                                      "close to the enemy flag")
+    stage_depth: float = param(4.0, unit="m", min=0.0, max=50.0,
+                               help="outnumbered attackers wait this far on our side of the line")
+    stage_time: float = param(20.0, unit="s", min=0.0, max=600.0,
+                              help="longest such wait before trying anyway")
     dash_margin: float = param(2.0, unit="s", min=0.0, max=60.0,
                                help="an attacker stops evading when it wins the race to "
                                     "the flag by this much")
@@ -255,13 +259,19 @@ def wanted_attackers(obs: TeamObservation, p: CBPAParams) -> int:
     defenders = max(1, threats) + (1 if obs.own_flag_taken else 0)
     # A boat whose tag is cooling down cannot defend: it attacks instead.
     ready = int((obs.own_tag_ready & ~obs.own_tagged & ~obs.own_has_flag).sum())
-    defenders = min(defenders, max(1, ready), n - 1)
+    defenders = min(defenders, max(1, ready))
+    # Tagged boats are on their way home: they sit in the defend group (lowest
+    # suitability) but defend nothing yet, so they do not fill a defender's place.
+    defenders = min(defenders + int(obs.own_tagged.sum()), n)
+    if defenders == n and not obs.own_tagged.all() and not obs.own_flag_taken:
+        defenders = n - 1
     if obs.time_left < p.late_game:
         lead = obs.own_score - obs.enemy_score
         if lead >= obs.rules.capture_points and not obs.own_has_flag.any():
             defenders = n
         elif lead < 0:
-            defenders = 1
+            defenders = max(1 + int(obs.own_tagged.sum()), 1) if n > 1 else 0
+            defenders = min(defenders, n - 1)
     return n - defenders
 
 
@@ -337,9 +347,10 @@ class CBPATeamLogic:
             spread = 0.8 * self.rules.grab_radius
             target[by_y, 1] += np.linspace(-spread, spread, by_y.size)
         target = np.where(obs.own_has_flag[:, None], back, target)
+        self._set_threats(obs, attacking)
+        self._stage(obs, runners, target)
         self.attack.set_targets(target, vmax)
         self.attack.set_enabled(attacking)
-        self._set_threats(obs, attacking)
         self._assign_defenders(obs, defending)
 
     def _set_threats(self, obs: TeamObservation, attacking: np.ndarray) -> None:
@@ -352,39 +363,77 @@ class CBPATeamLogic:
             rel = obs.own_position[owners] - obs.enemy_position[rows]
             near = np.hypot(rel[:, 0], rel[:, 1]) < p.evade_range
             owners, rows = owners[near], rows[near]
-        # Tags score nothing and cost the tagger its cooldown: with a second attacker
-        # close enough to use the opening, the one nearest the flag goes straight in.
-        self.bait = np.zeros(obs.n_own, dtype=bool)
         runners = np.flatnonzero(attacking & ~obs.own_has_flag)
-        if runners.size >= 2 and owners.size:
+        self.dash, guards = self._race(obs, runners)
+        self.guards = guards
+        # Tags score nothing and cost the tagger its cooldown: when the runners
+        # outnumber the enemies able to guard the flag in time, the one nearest the
+        # flag goes straight in as bait and the others follow through the opening.
+        self.bait = np.zeros(obs.n_own, dtype=bool)
+        if 1 <= guards < runners.size:
             gap = np.hypot(*(obs.own_position[runners] - obs.enemy_flag).T)
-            order = runners[np.argsort(gap, kind="stable")]
             if np.sort(gap)[1] < p.bait_support:
-                self.bait[order[0]] = True
-        self.dash = self._race(obs, runners)
+                self.bait[runners[np.argmin(gap)]] = True
         self.evade.set_enabled(exposed & ~self.bait & ~self.dash)
         self.evade.set_threats(owners, obs.enemy_position[rows], obs.enemy_heading[rows],
                                obs.enemy_speed[rows])
 
-    def _race(self, obs: TeamObservation, runners: np.ndarray) -> np.ndarray:
-        """Attackers that reach the enemy flag before any enemy can be there to tag.
+    def _stage(self, obs: TeamObservation, runners: np.ndarray, target: np.ndarray) -> None:
+        """Hold outnumbered runners just on our side of the line, for a while.
 
-        An enemy is a tagger at the flag once it has got there (a tagged one untags
-        there) and its cooldown has run out; an attacker that wins that race by
-        ``dash_margin`` seconds stops evading and goes straight in.
+        While more enemies could guard the flag in time than we have runners, and none
+        of them is bait or wins the race, a runner waits ``stage_depth`` on our side
+        of the line (where it can still tag) for up to ``stage_time`` seconds, then
+        tries anyway; the wait restarts once it has gone back home or been tagged.
+        """
+        p = self.params
+        n = obs.n_own
+        if not hasattr(self, "_staged_at") or self._staged_at.shape != (n,):
+            self._staged_at = np.full(n, np.nan)
+        wait = np.zeros(n, dtype=bool)
+        if runners.size and self.guards > runners.size:
+            wait[runners] = ~self.dash[runners] & ~self.bait[runners]
+        at_line = obs.own_position[:, 0] > obs.scrimmage_x - p.stage_depth - 6.0
+        start = wait & at_line & np.isnan(self._staged_at)
+        self._staged_at[start] = obs.t
+        expired = obs.t - np.nan_to_num(self._staged_at, nan=obs.t) > p.stage_time
+        deep = obs.own_position[:, 0] < obs.scrimmage_x - 30.0
+        self._staged_at[obs.own_tagged | deep] = np.nan
+        hold = wait & ~expired
+        if hold.any():
+            # Spread out along the line: each one draws its own shadow away from the flag.
+            W = obs.field[1]
+            by_y = runners[np.argsort(obs.own_position[runners, 1], kind="stable")]
+            lanes = W * (np.arange(by_y.size) + 1) / (by_y.size + 1) if by_y.size > 1 else (
+                np.minimum(np.maximum(obs.own_position[by_y, 1], 0.15 * W), 0.85 * W))
+            lane = np.zeros(n)
+            lane[by_y] = lanes
+            target[hold, 0] = obs.scrimmage_x - p.stage_depth
+            target[hold, 1] = lane[hold]
+
+    def _race(self, obs: TeamObservation, runners: np.ndarray) -> tuple[np.ndarray, int]:
+        """Which runners win the race to the enemy flag, and how many enemies guard it.
+
+        An enemy is a tagger at its flag once it has got there (a tagged one untags
+        there) and its cooldown has run out. A runner that gets within grab range
+        ``dash_margin`` seconds before every such enemy stops evading and goes straight
+        in; the enemies that would be there in time for the nearest runner are its
+        guards.
         """
         dash = np.zeros(obs.n_own, dtype=bool)
         if runners.size == 0:
-            return dash
+            return dash, 0
         v = np.maximum(obs.own_max_speed[runners], 0.1)
         reach = np.maximum(np.hypot(*(obs.own_position[runners] - obs.enemy_flag).T)
                            - 0.8 * self.rules.grab_radius, 0.0) / v
         e_far = np.hypot(*(obs.enemy_position - obs.enemy_flag).T)
         e_ready = np.maximum(np.maximum(e_far - self.rules.tag_radius, 0.0) / 2.0,
                              obs.enemy_cooldown_left)
+        m = self.params.dash_margin
         first = float(e_ready.min()) if e_ready.size else np.inf
-        dash[runners] = reach + self.params.dash_margin < first
-        return dash
+        dash[runners] = reach + m < first
+        guards = int((e_ready <= reach.min() + m).sum())
+        return dash, guards
 
     def _assign_defenders(self, obs: TeamObservation, defending: np.ndarray) -> None:
         """Hungarian assignment of defenders to intruders with staggered lead points.

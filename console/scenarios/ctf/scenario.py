@@ -149,7 +149,9 @@ class CTFScenario(Scenario):
         self._sync(sim)
         ev = apply_rules(g, r, dt)
         if ev:
-            name = (lambda b: sim.names[b] if b < n else f"red-{b - n + 1}")
+            def name(b: int) -> str:
+                return sim.names[b] if b < n else f"red-{b - n + 1}"
+
             t = round(g.t, 3)
             for b in ev.oob:
                 self.events.append({"t": t, "kind": "oob", "boat": name(b)})

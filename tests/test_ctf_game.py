@@ -1,0 +1,266 @@
+"""The CTF game loop, the team-policy interface, the CBPA team, batches and the
+console adapter (conformance check and a short seeded rollout)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from console.agents.nod import NODParams
+from console.scenarios import check_scenario, make_scenario
+from console.scenarios.ctf import (
+    CBPAParams,
+    CTFRules,
+    CTFScenario,
+    Game,
+    TeamObservation,
+    TeamPolicy,
+    format_table,
+    make_policy,
+    play_game,
+    run_batch,
+    summarise,
+)
+from console.scenarios.ctf.batch import bootstrap_mean, wilson
+from console.scenarios.ctf.cbpa_team import (
+    ATTACK,
+    DEFEND,
+    CBPATeamLogic,
+    attack_count_table,
+    f_ave_for,
+    nod_step,
+    scalar_nod_step,
+    wanted_attackers,
+)
+from console.scenarios.ctf.policy import mirror_course, observe
+from console.scenarios.ctf.rules import GameState
+
+SHORT = CTFRules(duration=20.0)
+
+
+class AllIn:
+    """Everyone at the enemy flag and back (the docs' example policy)."""
+
+    def __init__(self) -> None:
+        self.seen: list[TeamObservation] = []
+
+    def reset(self, team, n_boats, rules, rng):
+        self.team = team
+
+    def act(self, obs):
+        self.seen.append(obs)
+        target = np.where(obs.own_has_flag[:, None], obs.own_flag, obs.enemy_flag)
+        d = target - obs.own_position
+        return np.degrees(np.arctan2(d[:, 0], d[:, 1])) % 360, np.full(obs.n_own, 2.0)
+
+
+def test_a_seeded_game_is_deterministic_and_seeds_differ():
+    a = play_game("cbpa", "rule-based", SHORT, seed=3)
+    b = play_game("cbpa", "rule-based", SHORT, seed=3)
+    c = play_game("cbpa", "rule-based", SHORT, seed=4)
+    assert a == b
+    assert a.duration == pytest.approx(20.0)
+    g1, g2 = Game("cbpa", "default", SHORT, seed=3), Game("cbpa", "default", SHORT, seed=4)
+    g1.play()
+    g2.play()
+    assert not np.array_equal(g1.state.fleet.x, g2.state.fleet.x)
+    assert c.seed == 4
+
+
+def test_outside_policy_plugs_in_and_sees_its_own_frame():
+    blue, red = AllIn(), AllIn()
+    assert isinstance(blue, TeamPolicy)
+    res = Game(blue, red, CTFRules(duration=5.0), seed=0).play()
+    assert res.blue == "AllIn" and res.red == "AllIn"
+    assert len(blue.seen) == len(red.seen) == 20  # 4 Hz over 5 s
+    for obs in (blue.seen[0], red.seen[0]):
+        # Each team sees its own flag on the left, the enemy's on the right.
+        assert obs.own_flag[0] < obs.scrimmage_x < obs.enemy_flag[0]
+        assert (obs.own_position[:, 0] < obs.scrimmage_x).all()
+        assert np.allclose(obs.own_heading, 90.0)  # facing the enemy in its own frame
+    # Mirrored red: boats heading for the enemy flag move toward lower world x.
+    g = Game(AllIn(), AllIn(), CTFRules(duration=10.0, starts="fixed"), seed=0)
+    x0 = g.state.fleet.x.copy()
+    g.play()
+    n = g.rules.team_size
+    assert (g.state.fleet.x[:n] > x0[:n]).all() and (g.state.fleet.x[n:] < x0[n:]).all()
+
+
+def test_mirror_is_its_own_inverse():
+    c = np.array([0.0, 45.0, 90.0, 271.5])
+    assert np.allclose(mirror_course(1, mirror_course(1, c)), c)
+    assert np.allclose(mirror_course(1, np.array([90.0])), [270.0])
+    assert np.allclose(mirror_course(0, c), c)
+
+
+class Broken(AllIn):
+    def act(self, obs):
+        return np.full(obs.n_own, np.nan), np.zeros(obs.n_own)
+
+
+def test_bad_policy_output_is_refused():
+    with pytest.raises(ValueError, match="NaN"):
+        Game(Broken(), "default", SHORT, seed=0).play()
+    with pytest.raises(ValueError, match="unknown team policy"):
+        make_policy("nobody")
+    with pytest.raises(ValueError, match="seed"):
+        Game("cbpa", "default", SHORT, seed=-1)
+
+
+def test_tagged_boats_are_driven_home_whatever_the_policy():
+    g = Game(AllIn(), AllIn(), CTFRules(duration=60.0), seed=0)
+    g.state.tagged[0] = True
+    g.state.fleet.x[0], g.state.fleet.y[0] = 70.0, 40.0
+    for _ in range(500):
+        g.step()
+        if not g.state.tagged[0]:
+            break
+    assert not g.state.tagged[0]
+    assert np.hypot(g.state.fleet.x[0] - 20.0, g.state.fleet.y[0] - 40.0) < 10.0
+
+
+def test_scalar_nod_equals_the_two_option_form():
+    rng = np.random.default_rng(1)
+    p = CBPAParams().nod()
+    A = np.ones((3, 3)) - np.eye(3)
+    z = rng.normal(0, 1, 3)
+    u = np.full(3, 0.7)
+    f = rng.normal(0, 0.5, 3)
+    Z2, u2 = nod_step(np.column_stack([z, -z]), u, np.column_stack([f, -f]), A, p, 0.25)
+    z1, u1 = scalar_nod_step(z, u, f, A, p, 0.25)
+    assert np.allclose(Z2[:, 0], z1) and np.allclose(Z2[:, 1], -z1) and np.allclose(u1, u2)
+    dyn = NODParams(d=0.5, u=0.7, alpha=0.25, beta=-0.3, gamma=-0.55, tau_u=10.0)
+    Z3, u3 = nod_step(np.column_stack([z, -z]), u, np.column_stack([f, -f]), A, dyn, 0.25)
+    z4, u4 = scalar_nod_step(z, u, f, A, dyn, 0.25)
+    assert np.allclose(Z3[:, 0], z4) and np.allclose(u3, u4) and not np.allclose(u4, u)
+
+
+def test_f_ave_sets_how_many_attack_for_three_boats():
+    table = attack_count_table(3, CBPAParams())
+    counts = {c for _, c in table}
+    assert counts == {0, 1, 2, 3}
+    # Small positive f_ave: one attacker; small negative: two (the dissensus plateaus).
+    assert f_ave_for(1, table) > 0 > f_ave_for(2, table)
+    assert f_ave_for(0, table) < f_ave_for(2, table) and f_ave_for(3, table) > f_ave_for(1,
+                                                                                          table)
+    # Without coupling every boat just follows the sign of its input.
+    plain = attack_count_table(3, CBPAParams(), influence=False)
+    assert {c for f, c in plain if abs(f) >= 0.2} == {0, 3}
+
+
+def _obs(blue, red, **state):
+    r = CTFRules(team_size=len(blue))
+    g = GameState.start(r, np.random.default_rng(0))
+    g.fleet.x[:] = [p[0] for p in blue + red]
+    g.fleet.y[:] = [p[1] for p in blue + red]
+    for k, v in state.items():
+        getattr(g, k)[:] = v
+    return observe(g, r, 0, np.full(2 * len(blue), 2.0)), r
+
+
+def test_defenders_share_intruders_with_staggered_leads():
+    obs, r = _obs([(30.0, 30.0), (32.0, 50.0), (60.0, 40.0)],
+                  [(50.0, 40.0), (150.0, 10.0), (150.0, 70.0)])
+    logic = CBPATeamLogic(CBPAParams(), r)
+    logic.behaviors((r.field_length, r.field_width))
+    option = np.array([DEFEND, DEFEND, ATTACK])
+    logic.configure(obs, option)
+    assert list(logic.intercept.enabled) == [True, True, False]
+    assert not logic.guard.enabled.any()
+    # Both chase the one intruder; the nearer aims lead_first ahead, the other further.
+    h = np.radians(obs.enemy_heading[0])
+    ahead = (logic.intercept.targets[:2] - obs.enemy_position[0]) @ np.array(
+        [np.sin(h), np.cos(h)])
+    d = np.hypot(*(obs.own_position[:2] - obs.enemy_position[0]).T)
+    near, far = np.argsort(d)
+    assert ahead[near] == pytest.approx(logic.params.lead_first)
+    assert ahead[far] == pytest.approx(logic.params.lead_first + logic.params.lead_step)
+    assert logic.attack.enabled[2] and not logic.home.enabled.any()
+
+
+def test_tagged_boat_runs_nothing_but_home():
+    obs, r = _obs([(60.0, 30.0), (32.0, 50.0), (60.0, 40.0)],
+                  [(150.0, 40.0), (150.0, 10.0), (150.0, 70.0)],
+                  tagged=[True, False, False, False, False, False])
+    logic = CBPATeamLogic(CBPAParams(), r)
+    logic.behaviors((r.field_length, r.field_width))
+    logic.configure(obs, np.array([ATTACK, DEFEND, ATTACK]))
+    assert list(logic.home.enabled) == [True, False, False]
+    for b in (logic.attack, logic.intercept, logic.guard, logic.evade):
+        assert not b.enabled[0]
+
+
+def test_wanted_attackers_follow_threats_and_the_score():
+    p = CBPAParams()
+    quiet, _ = _obs([(30.0, 30.0), (32.0, 50.0), (60.0, 40.0)],
+                    [(150.0, 40.0), (150.0, 10.0), (150.0, 70.0)])
+    assert wanted_attackers(quiet, p) == 2
+    busy, _ = _obs([(30.0, 30.0), (32.0, 50.0), (60.0, 40.0)],
+                   [(50.0, 40.0), (60.0, 10.0), (150.0, 70.0)])
+    assert wanted_attackers(busy, p) == 1
+
+
+def test_cbpa_team_decides_within_the_domain():
+    g = Game("cbpa", "rule-based", CTFRules(duration=10.0), seed=2)
+    g.play()
+    pol = g.policies[0]
+    assert np.isfinite(pol.z).all() and set(pol.option) <= {ATTACK, DEFEND}
+    assert ((g.course >= 0) & (g.course < 360)).all()
+    assert ((g.speed >= 0) & (g.speed <= 2.0)).all()
+
+
+def test_batch_is_seeded_and_summarised():
+    res = run_batch("default", "default", games=2, seed=5, workers=1, rules=SHORT)
+    assert [r.seed for r in res] == [5, 6]
+    s = summarise(res)
+    assert s.games == 2 and s.wins + s.ties + s.losses == 2
+    assert 0 <= s.win_rate_ci[0] <= s.win_rate <= s.win_rate_ci[1] <= 1
+    text = format_table([s])
+    assert "default" in text and "Win %" in text
+    json.dumps(s.to_dict())
+    lo, hi = wilson(89, 100)
+    assert lo < 0.89 < hi and hi - lo < 0.15
+    assert wilson(0, 10)[0] == 0.0
+    lo, hi = bootstrap_mean(np.array([1.0, 2.0, 3.0, 4.0]))
+    assert 1.0 <= lo < 2.5 < hi <= 4.0
+    with pytest.raises(ValueError, match="games"):
+        run_batch("cbpa", "default", games=0)
+
+
+def test_cli_batch_prints_the_table(tmp_path, capsys):
+    from console.cli import main
+
+    out = tmp_path / "r.json"
+    rc = main(["batch", "ctf", "--games", "2", "--blue", "default", "--red",
+               "default,rule-based", "--workers", "1", "--set", "duration=10",
+               "--out", str(out), "--quiet"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "rule-based" in text and "Capt. allowed" in text
+    doc = json.loads(out.read_text())
+    assert len(doc["results"]["default"]) == 2 and len(doc["rows"]) == 2
+    assert main(["batch", "ctf", "--red", "nobody", "--games", "1"]) == 2
+
+
+def test_scenario_conformance():
+    check_scenario(CTFScenario, ticks=40)
+
+
+def test_scenario_plays_the_game_and_renders_it():
+    from console.runtime import Simulation
+
+    sc = make_scenario("ctf", overrides={"duration": "30", "red": "default"})
+    sim = Simulation(sc, seed=1)
+    sim.run(1000.0)
+    assert sc.finished(sim) and sim.t == pytest.approx(30.0)
+    m = sc.metrics(sim)
+    assert m["done"] and set(m["score"]) == {"blue", "red"}
+    w = sim.snapshot()["world"]
+    hud = w["hud"]
+    assert hud["clock"] == "0:00" and hud["score"] == m["score"]
+    assert {o["name"] for o in w["objects"]} >= {"blue flag", "red flag", "red-1", "red-3"}
+    assert any(line["name"] == "scrimmage" for line in w["lines"])
+    assert set(hud["attack_defend"]) == set(sim.names)
+    json.dumps(sim.snapshot())
