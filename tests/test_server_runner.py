@@ -309,3 +309,18 @@ def test_bifurcation_analysis_on_a_graph() -> None:
     assert u == 2.0 and amp == pytest.approx(1.0)
     split = analyse(5, [[0, 1]], nod, 2)
     assert split["u_star"] is None and "split" in split["error"]
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["serve", "--scenario", "nope"], "unknown scenario"),
+    (["serve", "--scenario", "demo", "--warp", "99"], "--warp"),
+    (["serve", "--scenario", "demo", "--port", "8000", "--api-port", "8000"], "differ"),
+    (["serve", "--scenario", "demo", "--set", "boats=0"], "boats"),
+    (["serve", "--scenario", "demo", "--token", "short"], "token"),
+])
+def test_serve_cli_refuses_bad_flags(argv: list[str], message: str,
+                                     capsys: pytest.CaptureFixture[str]) -> None:
+    from console.cli import main
+
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err

@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import signal
 import socket
 import threading
 import time
@@ -232,6 +233,9 @@ def serve(runner: Runner, *, host: str = "127.0.0.1", port: int = 8080,
         announce(f"  recording {runner.recording}")
     announce("Ctrl-C to stop.")
     stop = stop_event or threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        # `kill` (SIGTERM) stops as cleanly as Ctrl-C: the recording is closed either way.
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
         while not stop.wait(0.5):
             pass
