@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -64,16 +64,22 @@ def evaluate(args: argparse.Namespace) -> int:
              for s in range(args.battery_seeds)]
     results: list[dict[str, Any]] = []
     tty = sys.stderr.isatty()
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        for k, r in enumerate(pool.map(_one, jobs), 1):
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    partial = out.with_suffix(".partial.jsonl")
+    with ProcessPoolExecutor(max_workers=args.workers) as pool, partial.open("w") as log:
+        futures = [pool.submit(_one, job) for job in jobs]
+        for k, fut in enumerate(as_completed(futures), 1):
+            r = fut.result()
             results.append(r)
+            log.write(json.dumps(r) + "\n")  # a run finished is never lost
+            log.flush()
             if tty:
                 sys.stderr.write(f"\r{k}/{len(jobs)} runs")
     if tty:
         sys.stderr.write("\n")
+    results.sort(key=lambda r: (r["study"], r["seed"]))
     summary = summarize(results)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
     print(format_summary(summary))
     print(f"wrote {out}")

@@ -85,7 +85,7 @@ class HVUConfig:
                                     help="u = margin × u*_max (u*_max: the complete graph)")
     nod: bool = param(True, help="false: no coupling between agents (γ = δ = 0), inputs only")
     battery_inputs: bool = param(True, help="false: η1 = 0 (no battery balancing)")
-    eta1: float = param(8.0, min=0.0, max=100.0, tunable=True,
+    eta1: float = param(3.0, min=0.0, max=100.0, tunable=True,
                         help="battery-balancing gain η1 (1/s)")
     eta2: float = param(1.0, min=0.01, max=100.0, tunable=True,
                         help="intercept cost scale η2 (J_i = η2 × distance)")
