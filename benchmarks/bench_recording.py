@@ -1,9 +1,11 @@
 """Recording overhead on tick time, and MCAP file size per simulated minute.
 
 Runs the same seeded scenario with and without a :class:`Recorder` (repeats
-interleaved, off/on order alternating), and reports the median tick time of each, the
-overhead (target ≤ 10 %), the recorder's own time per tick (measured around its
-``on_tick``), and the file size per simulated minute, extrapolated to 30 minutes. The
+interleaved, off/on order alternating), and reports the median wall tick time of each,
+the mean process CPU time per tick of each (less disturbed by other jobs on a shared
+machine), the overhead (target ≤ 10 %), the recorder's own time per tick (measured
+around its ``on_tick``), and the file size per simulated minute, extrapolated to 30
+minutes. The
 floor is the unrecorded tick time measured in the same run on the same fleet.
 ``--full`` also records a real 30-minute run and reports its size.
 
@@ -47,20 +49,23 @@ def _timed_run(name: str, vehicles: int, seed: int, ticks: int, path: Path | Non
     sim = Simulation(_scenario(name, vehicles), seed=seed)
     rec = None
     rec_time = [0.0]
+    rec_cpu = [0.0]
     if path is not None:
         rec = Recorder.for_simulation(sim, path, attach=False)
 
         def timed(s: Simulation) -> None:
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             rec.on_tick(s)
             rec_time[0] += time.perf_counter() - t0
+            rec_cpu[0] += time.process_time() - c0
 
         sim.observers.append(timed)
-    walls = []
+    walls, cpus = [], []
     for _ in range(ticks):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         sim.tick()
         walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
     size = 0
     if rec is not None:
         t0 = time.perf_counter()
@@ -68,7 +73,9 @@ def _timed_run(name: str, vehicles: int, seed: int, ticks: int, path: Path | Non
         rec_time[0] += time.perf_counter() - t0
         size = path.stat().st_size
     return {"tick_median": statistics.median(walls), "tick_mean": statistics.fmean(walls),
-            "recorder_per_tick": rec_time[0] / ticks, "size": size,
+            "cpu_mean": statistics.fmean(cpus),
+            "recorder_per_tick": rec_time[0] / ticks, "recorder_cpu_per_tick": rec_cpu[0] / ticks,
+            "size": size,
             "n_vehicles": sim.n_agents, "sim_seconds": sim.t}
 
 
@@ -103,6 +110,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     t_off = statistics.median(x["tick_median"] for x in off)
     t_on = statistics.median(x["tick_median"] for x in on)
     rec_tick = statistics.median(x["recorder_per_tick"] for x in on)
+    rec_cpu = statistics.median(x["recorder_cpu_per_tick"] for x in on)
+    cpu_off = statistics.median(x["cpu_mean"] for x in off)
+    cpu_on = statistics.median(x["cpu_mean"] for x in on)
     sim_s = on[0]["sim_seconds"]
     per_min = statistics.median(x["size"] for x in on) / (sim_s / 60.0)
     out: dict[str, Any] = {
@@ -110,8 +120,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "repeats": args.repeats,
         "tick_ms_floor_unrecorded": t_off * 1e3, "tick_ms_recorded": t_on * 1e3,
         "overhead_pct_median_tick": (t_on / t_off - 1.0) * 100.0,
+        "cpu_ms_per_tick_unrecorded": cpu_off * 1e3, "cpu_ms_per_tick_recorded": cpu_on * 1e3,
+        "overhead_pct_cpu": (cpu_on / cpu_off - 1.0) * 100.0,
         "recorder_ms_per_tick": rec_tick * 1e3,
         "overhead_pct_recorder_time": rec_tick / t_off * 100.0,
+        "recorder_cpu_ms_per_tick": rec_cpu * 1e3,
+        "overhead_pct_recorder_cpu": rec_cpu / cpu_off * 100.0,
         "bytes_per_sim_minute": per_min,
         "mb_per_30_min_extrapolated": per_min * 30 / 1e6,
     }
@@ -122,9 +136,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         ("ticks per run × repeats", f"{args.ticks} × {args.repeats} (interleaved)"),
         ("tick, unrecorded (floor)", f"{out['tick_ms_floor_unrecorded']:.3f} ms"),
         ("tick, recorded", f"{out['tick_ms_recorded']:.3f} ms"),
-        ("overhead (median tick)", f"{out['overhead_pct_median_tick']:+.1f} %"),
-        ("recorder's own time", f"{out['recorder_ms_per_tick']:.3f} ms/tick = "
-                                f"{out['overhead_pct_recorder_time']:.1f} % of the floor"),
+        ("overhead (median wall tick)", f"{out['overhead_pct_median_tick']:+.1f} %"),
+        ("CPU per tick, off → on", f"{out['cpu_ms_per_tick_unrecorded']:.3f} → "
+                                   f"{out['cpu_ms_per_tick_recorded']:.3f} ms = "
+                                   f"{out['overhead_pct_cpu']:+.1f} %"),
+        ("recorder's own wall time", f"{out['recorder_ms_per_tick']:.3f} ms/tick = "
+                                     f"{out['overhead_pct_recorder_time']:.1f} % of the floor"),
+        ("recorder's own CPU time", f"{out['recorder_cpu_ms_per_tick']:.3f} ms/tick = "
+                                    f"{out['overhead_pct_recorder_cpu']:.1f} % of the CPU "
+                                    "floor"),
         ("file size", f"{per_min / 1e3:.0f} kB per sim minute → "
                       f"{out['mb_per_30_min_extrapolated']:.1f} MB per 30 min"),
     ]
@@ -134,8 +154,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     width = max(len(a) for a, _ in rows)
     for a, b in rows:
         print(f"{a:<{width}}  {b}")
-    target = "within" if out["overhead_pct_recorder_time"] <= 10.0 else "ABOVE"
-    print(f"target ≤ 10 % overhead: {target}")
+    target = "within" if out["overhead_pct_recorder_cpu"] <= 10.0 else "ABOVE"
+    print(f"target ≤ 10 % overhead (recorder CPU / unrecorded tick CPU): {target}")
     return out
 
 

@@ -24,6 +24,7 @@ from console.scenarios import make_scenario
 from console.server.recording import (
     SCHEMAS,
     TICK_TOPICS,
+    TOPIC_COMMS,
     TOPIC_META,
     TOPIC_METRICS,
     TOPIC_RESET,
@@ -112,6 +113,8 @@ def test_channels_have_json_schemas_and_sim_time_stamps(tmp_path: Path) -> None:
                 assert msg.log_time == msg.publish_time == round(doc["t"] * 1e9)
             counts[ch.topic] = counts.get(ch.topic, 0) + 1
     assert all(counts[t] == 21 for t in TICK_TOPICS)  # t = 0 and 20 ticks
+    # the comm graph is written when it changes, and at least once a second
+    assert 3 <= counts[TOPIC_COMMS] < 21
     assert counts[TOPIC_META] == 1
     assert counts[TOPIC_METRICS] == 3  # t = 0, 1, 2 s
     assert counts[TOPIC_WORLD] == 1  # the demo's stations never change

@@ -34,7 +34,7 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from console import __version__
-from console.commands import Command, command_to_dict
+from console.commands import COMMANDS, Command, command_to_dict
 from console.scenarios.config import to_dict
 
 #: Bumped when a topic's fields change incompatibly.
@@ -52,8 +52,8 @@ TOPIC_COMMANDS = "/operator/commands"
 TOPIC_RESET = "/run/reset"
 TOPIC_SCENE = "/foxglove/scene"
 
-#: Topics written once per tick (every one of them, for every recorded tick).
-TICK_TOPICS = (TOPIC_POSES, TOPIC_OPINIONS, TOPIC_HELM, TOPIC_COMMS)
+#: Topics written at every tick, for every recorded tick.
+TICK_TOPICS = (TOPIC_POSES, TOPIC_OPINIONS, TOPIC_HELM)
 
 
 # -- JSON schemas ----------------------------------------------------------------------------
@@ -130,7 +130,8 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "radio_cut": {"type": "boolean"},
         }),
     TOPIC_COMMS: _tick_schema(
-        "cbpa.CommsGraph", "Fresh-contact graph after the tick (undirected pairs).", {
+        "cbpa.CommsGraph", "Fresh-contact graph after the tick (undirected pairs); written "
+        "when it changed and at least once a second: it holds until the next message.", {
             "edges": {"type": "array", "items": {"type": "array", "items": {
                 "type": "integer"}}, "description": "[i, j] vehicle index pairs, i < j"},
             "degree": {"type": "array", "items": {"type": "integer"},
@@ -401,6 +402,8 @@ class Recorder:
         world_period: how often the scenario's render data is checked (sim s).
         metrics_period: how often metrics are written (sim s).
         scene_period: how often the Foxglove 3D scene is written (sim s).
+        comms_period: the longest gap between ``/comms/graph`` messages (sim s); the
+            graph is also written at every tick where it changed.
         clock: the wall clock used for flushing (s), injectable for tests.
     """
 
@@ -414,6 +417,7 @@ class Recorder:
         world_period: float = 1.0,
         metrics_period: float = 1.0,
         scene_period: float = 0.5,
+        comms_period: float = 1.0,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if not (math.isfinite(chunk_seconds) and 0 < chunk_seconds <= 60):
@@ -421,7 +425,7 @@ class Recorder:
         if int(chunk_bytes) != chunk_bytes or chunk_bytes < 1024:
             raise ValueError(f"chunk_bytes must be an integer ≥ 1024, got {chunk_bytes}")
         for name, v in (("world_period", world_period), ("metrics_period", metrics_period),
-                        ("scene_period", scene_period)):
+                        ("scene_period", scene_period), ("comms_period", comms_period)):
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number of seconds, got {v}")
         self.path = path
@@ -431,6 +435,7 @@ class Recorder:
         self.world_period = float(world_period)
         self.metrics_period = float(metrics_period)
         self.scene_period = float(scene_period)
+        self.comms_period = float(comms_period)
         self._clock = clock
         self._stream = stream
         self.closed = False
@@ -491,6 +496,8 @@ class Recorder:
         self._next_world_t = 0.0
         self._next_metrics_t = 0.0
         self._next_scene_t = 0.0
+        self._next_comms_t = 0.0
+        self._comms_key: tuple[Any, ...] | None = None
         self._world_doc: dict[str, Any] = {}
         self._world_dirty = True
         self.bytes_written = 0
@@ -586,9 +593,9 @@ class Recorder:
             "command": cmd, "error": error, "clock": bool(clock)})
 
     def _drain_events(self, sim: Any) -> None:
-        from console.commands import COMMANDS
-
         events = sim.events
+        if len(events) == self._events_seen:
+            return
         # a refused batch may have removed events already seen (the runner rolls back)
         self._events_seen = min(self._events_seen, len(events))
         for ev in events[self._events_seen:]:
@@ -619,10 +626,36 @@ class Recorder:
         self._open_writer(open(nxt, "wb"))  # noqa: SIM115
         self.start(sim)
 
+    def _write_comms(self, sim: Any, tick: int, t: float, ns: int) -> None:
+        """``/comms/graph`` when the graph changed, else at ``comms_period`` (keep-alive).
+
+        Written before the tick's other topics, so a reader that carries the last graph
+        forward has it when the tick's poses, opinions and helm arrive.
+        """
+        cs, contacts = sim.comms_state, sim.contacts
+        connected = bool(cs.connected) if cs is not None else False
+        if cs is not None:
+            A = cs.adjacency()
+            key: tuple[Any, ...] = (A.indptr.tobytes(), A.indices.tobytes(), connected,
+                                    contacts.owner.tobytes() if contacts is not None
+                                    else b"")
+        else:
+            key = (None, connected)
+        if key == self._comms_key and t < self._next_comms_t - 1e-9:
+            return
+        self._comms_key = key
+        self._next_comms_t = t + self.comms_period
+        deg = (contacts.degree() if contacts is not None
+               else np.zeros(len(sim.names), dtype=int))
+        self._write(TOPIC_COMMS, ns, {
+            "tick": tick, "t": t, "edges": edges_of(sim),
+            "degree": np.asarray(deg, dtype=int).tolist(), "connected": connected})
+
     def _write_tick(self, sim: Any) -> None:
         tick, t = int(sim.tick_count), float(sim.t)
         ns = sim_time_ns(sim)
         names = sim.names
+        self._write_comms(sim, tick, t, ns)
         st = sim.state
         x, y = st.x.tolist(), st.y.tolist()
         hd, sp, bat = st.heading.tolist(), st.speed.tolist(), st.battery.tolist()
@@ -651,13 +684,6 @@ class Recorder:
              "active_behaviors": active[i], "held": held[i], "link_up": up[i],
              "radio_cut": cut[i]} for i, n in enumerate(names)]})
 
-        deg = (sim.contacts.degree() if sim.contacts is not None
-               else np.zeros(len(names), dtype=int))
-        cs = sim.comms_state
-        self._write(TOPIC_COMMS, ns, {
-            "tick": tick, "t": t, "edges": edges_of(sim),
-            "degree": np.asarray(deg, dtype=int).tolist(),
-            "connected": bool(cs.connected) if cs is not None else False})
 
         if t >= self._next_world_t - 1e-9:
             self._next_world_t = t + self.world_period

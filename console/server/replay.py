@@ -342,7 +342,9 @@ def open_log(path: str | Path) -> RunLog:
         magic = f.read(8)
     if magic != b"\x89MCAP0\r\n":
         raise LogError(f"{p} is not an MCAP file")
-    scan = _Scan(p, {TOPIC_META, TOPIC_WORLD, TOPIC_METRICS, TOPIC_COMMANDS, *TICK_TOPICS})
+    scan = _Scan(p, {TOPIC_META, TOPIC_WORLD, TOPIC_METRICS, TOPIC_COMMANDS, TOPIC_COMMS,
+                     *TICK_TOPICS})
+    comms: dict[str, Any] | None = None  # the graph holds until the next message
     meta: dict[str, Any] | None = None
     rows = _Rows(_ROWS_BLOCK)
     pending: dict[int, dict[str, dict[str, Any]]] = {}
@@ -360,7 +362,9 @@ def open_log(path: str | Path) -> RunLog:
             got = pending.setdefault(tick, {})
             got[topic] = doc
             if len(got) == n_tick_topics:
-                rows.add(tick, pending.pop(tick))
+                rows.add(tick, pending.pop(tick), comms)
+        elif topic == TOPIC_COMMS:
+            comms = doc
         elif topic == TOPIC_META and meta is None:
             meta = doc
         elif topic == TOPIC_WORLD:
@@ -403,9 +407,11 @@ class _Rows:
         self.edge_counts: list[int] = []
         self._shared: dict[tuple[str, ...], tuple[str, ...]] = {}  # one per behaviour set
 
-    def add(self, tick: int, docs: dict[str, dict[str, Any]]) -> None:
-        pz, op = docs[TOPIC_POSES], docs[TOPIC_OPINIONS]
-        hm, cm = docs[TOPIC_HELM], docs[TOPIC_COMMS]
+    def add(self, tick: int, docs: dict[str, dict[str, Any]],
+            comms: dict[str, Any] | None) -> None:
+        pz, op, hm = docs[TOPIC_POSES], docs[TOPIC_OPINIONS], docs[TOPIC_HELM]
+        cm = comms if comms is not None else {
+            "edges": [], "degree": [0] * len(pz["vehicles"]), "connected": False}
         num, rows = _num, self.rows
         ov, hv = op["vehicles"], hm["vehicles"]
         self.ticks.append(tick)
