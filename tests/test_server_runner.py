@@ -324,3 +324,41 @@ def test_serve_cli_refuses_bad_flags(argv: list[str], message: str,
 
     assert main(argv) == 2
     assert message in capsys.readouterr().err
+
+
+def test_token_relay_guards_the_ui_and_the_api() -> None:
+    import asyncio
+
+    import httpx
+    import viser
+    import websockets.asyncio.client as wsc
+
+    from console.server.app import ConsoleServer
+
+    token = "relay-token-1234"
+    server = ConsoleServer(Runner(make_action_sim(), paused=True), port=0, api_port=0,
+                           token=token).start()
+    try:
+        ui = f"http://127.0.0.1:{server.port}"
+        assert server.urls.ui.endswith(f"?token={token}")
+        assert httpx.get(ui + "/").status_code == 401
+        assert httpx.get(ui + "/?token=wrong").status_code == 401
+        ok = httpx.get(f"{ui}/?token={token}")
+        assert ok.status_code == 200 and "<html" in ok.text.lower()
+        assert ok.cookies.get("cbpa_token") == token
+        api = f"http://127.0.0.1:{server.api_port}/api/health"
+        assert httpx.get(api).status_code == 401
+        assert httpx.get(api, headers={"Authorization": f"Bearer {token}"}).status_code == 200
+
+        async def first_message(cookie: str | None) -> int:
+            headers = {"Cookie": f"cbpa_token={cookie}"} if cookie else {}
+            async with wsc.connect(f"ws://127.0.0.1:{server.port}/",
+                                   subprotocols=[f"viser-v{viser.__version__}"],
+                                   additional_headers=headers, max_size=None) as ws:
+                return len(await asyncio.wait_for(ws.recv(), 10))
+
+        assert asyncio.run(first_message(token)) > 0  # the relay forwards viser's stream
+        with pytest.raises(Exception):  # noqa: B017 - closed or refused, either is a refusal
+            asyncio.run(first_message("wrong"))
+    finally:
+        server.stop()

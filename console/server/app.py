@@ -99,12 +99,13 @@ def relay_app(upstream_port: int, token: str) -> Starlette:
         if not allowed(request):
             return JSONResponse({"detail": "missing or wrong token: open the URL printed "
                                            "by cbpa serve (it ends in ?token=…)"}, 401)
-        async with httpx.AsyncClient() as client:
-            up = await client.get(base + request.url.path,
-                                  headers={"accept-encoding": "gzip"})
+        async with httpx.AsyncClient() as client, client.stream(
+                "GET", base + request.url.path, headers={"accept-encoding": "gzip"}) as up:
+            # Raw bytes: forwarded with viser's own Content-Encoding, not decoded here.
+            body = b"".join([chunk async for chunk in up.aiter_raw()])
         headers = {k: v for k, v in up.headers.items()
                    if k.lower() in ("content-type", "content-encoding", "cache-control")}
-        resp = Response(up.content, status_code=up.status_code, headers=headers)
+        resp = Response(body, status_code=up.status_code, headers=headers)
         if request.query_params.get(TOKEN_QUERY):
             resp.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="strict")
         return resp
