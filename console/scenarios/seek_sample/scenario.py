@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.sparse.csgraph import minimum_spanning_tree
 
 from console.agents.behaviors import AvoidCollision, MoveToRegion, Waypoint
 from console.agents.comms import CommsConfig
@@ -139,8 +140,6 @@ class SeekSampleConfig:
                              help="τ of the reward E[(φ − τ)⁺]")
     link_keep: float = param(0.8, min=0.1, max=10.0,
                              help="search targets stay within this × comm range of neighbours")
-    link_neighbours: int = param(2, min=0, max=30,
-                                 help="search keeps links to this many nearest neighbours")
     value_distance_scale: float = param(80.0, unit="m", min=1.0, max=10_000.0,
                                         help="cell value / (1 + distance / scale)")
     # speeds
@@ -163,27 +162,43 @@ class SeekSampleConfig:
                                  help="J1 of a sample nobody is assigned to")
     f_migrate: float = param(3.0, unit="1/s", min=0.0, max=100.0, tunable=True,
                              help="migration input while a signal is perceived")
+    commit_opinion: float = param(1.0, min=0.0, max=100.0,
+                                  help="a migrate opinion this strong keeps the migrate input on")
     migrate_cooldown: float = param(120.0, unit="s", min=0.0, max=1e5,
                                     help="after arriving, migrate is unavailable this long")
     # opinion dynamics
     d: float = param(1.0, unit="1/s", min=1e-3, max=100.0, help="resistance d")
-    alpha: float = param(0.5, min=0.0, max=10.0, help="self-reinforcement α")
+    alpha: float = param(0.6, min=0.0, max=10.0, help="self-reinforcement α")
     gamma: float = param(-0.3, min=-10.0, max=10.0,
                          help="neighbour same-option coupling γ (< 0: dissensus)")
-    gamma_migrate: float = param(1.0, min=0.0, max=10.0,
-                                 help="extra cooperative coupling on migrate (A^mm = γ + γ_m)")
+    gamma_migrate: float = param(0.15, min=0.0, max=10.0,
+                                 help="cooperative neighbour coupling on migrate (A^mm)")
+    allocation_input_max: float = param(0.4, unit="1/s", min=0.0, max=100.0, tunable=True,
+                                        help="cap on |search − sample| input (keeps u low)")
     dynamic_attention: bool = param(True, help="false: static attention u = u_min")
     tau_u: float = param(5.0, unit="s", min=0.01, max=1000.0, help="attention time constant")
-    u_min: float = param(0.6, unit="1/s", min=0.0, max=100.0, help="attention at rest")
-    u_max: float = param(3.0, unit="1/s", min=0.0, max=100.0, help="attention when aroused")
-    u_th: float = param(1.5, min=1e-6, max=100.0, help="Hill threshold of S_u")
-    n_hill: float = param(4.0, min=1.0, max=20.0, help="Hill exponent of S_u")
+    u_min: float = param(0.5, unit="1/s", min=0.0, max=100.0, help="attention at rest")
+    u_max: float = param(2.5, unit="1/s", min=0.0, max=100.0, help="attention when aroused")
+    u_th: float = param(3.0, min=1e-6, max=100.0, help="Hill threshold of S_u")
+    n_hill: float = param(6.0, min=1.0, max=20.0, help="Hill exponent of S_u")
 
     def __post_init__(self) -> None:
         if self.u_max < self.u_min:
             raise ValueError("u_max must be ≥ u_min")
         if self.max_blooms * self.n_samples > 5000:
             raise ValueError("max_blooms × n_samples must be ≤ 5000")
+
+
+def local_mst_neighbours(own: np.ndarray, nbrs: np.ndarray) -> np.ndarray:
+    """Positions of own neighbours in the Euclidean MST of {own} ∪ nbrs, (k, 2) m."""
+    nb = np.asarray(nbrs, dtype=float).reshape(-1, 2)
+    if len(nb) <= 1:
+        return nb
+    P = np.vstack([np.asarray(own, dtype=float).reshape(1, 2), nb])
+    D = np.hypot(P[:, None, 0] - P[None, :, 0], P[:, None, 1] - P[None, :, 1])
+    T = minimum_spanning_tree(D + 1e-9).toarray()  # +ε: coincident boats stay an edge
+    linked = (T[0, 1:] > 0) | (T[1:, 0] > 0)
+    return nb[linked]
 
 
 class _Gate(Behavior):
@@ -337,6 +352,7 @@ class SeekSampleScenario(Scenario):
         self.done = np.zeros((n, S), dtype=bool)
         self.own = np.zeros((n, S), dtype=bool)
         self.signal = np.zeros(n, dtype=bool)
+        self.committed = np.zeros(n, dtype=bool)
         self.arrived_t = np.full(n, -np.inf)
         self.detect_msg = np.zeros((n, 3))  # x, y, 1 if detecting now
         self.belief = BeliefGrid(n, 2, self.grid_shape, BeliefParams(
@@ -429,11 +445,15 @@ class SeekSampleScenario(Scenario):
             for i in np.flatnonzero(hit & ~self.signal & (self.zone == storm.zone)):
                 if t - self.arrived_t[i] >= c.migrate_cooldown:
                     self._raise_signal(sim, int(i), "storm")
+        # An agent whose migrate opinion has become decisive treats its own decision as
+        # the signal it perceives: it keeps the migrate input until it arrives.
+        self.committed |= (sim.option == MIGRATE) & (sim.Z[:, MIGRATE] >= c.commit_opinion)
         for i in range(n):
             dest = 1 - self.zone[i]
             if sim.option[i] == MIGRATE and self.zones[dest].contains(pos[i])[0]:
                 self.zone[i] = dest
                 self.signal[i] = False
+                self.committed[i] = False
                 self.arrived_t[i] = t
         self._track(sim, dt)
 
@@ -518,14 +538,49 @@ class SeekSampleScenario(Scenario):
         self._gossip(contacts)
         if sim.t - self._last_value_t >= 1.0 / c.value_hz - 1e-9:
             self._update_values(sim, contacts)
-        m = (contacts.neighbor_sum(contacts.z[:, MIGRATE]) if len(contacts)
-             else np.zeros(sim.n_agents))
-        f_mig = c.f_migrate * self.signal + sim.u * np.tanh(c.gamma_migrate * m)
+        f_mig = c.f_migrate * (self.signal | self.committed)
+        coupling = self.coupling_correction(sim, contacts)
         if c.allocation == "kemna":
-            return np.column_stack([np.zeros(sim.n_agents), np.zeros(sim.n_agents), f_mig])
+            zero = np.zeros(sim.n_agents)
+            return np.column_stack([zero, zero, f_mig]) + coupling
         kappa = np.clip(1.0 - sim.state.battery, 0.0, 1.0)
         f_bat = c.eta_battery * self.dkappa_dz * kappa
-        return np.column_stack([self.f_search + c.eta12 - f_bat, self.f_sample + f_bat, f_mig])
+        # The allocation input acts on the search − sample difference only, so migrate
+        # stays neutral (z_m ≈ 0) in normal operations and a cascade starts from there.
+        x = np.clip(0.5 * (self.f_search + c.eta12 - self.f_sample) - f_bat,
+                    -c.allocation_input_max, c.allocation_input_max)
+        return np.column_stack([x, -x, f_mig]) + coupling
+
+    def coupling_correction(self, sim: Simulation, contacts: Contacts) -> np.ndarray:
+        """The heterogeneous-tensor social term minus the homogeneous one the runtime adds.
+
+        Wanted (β = δ = 0): search and sample compete only on their *difference*,
+        F_s = u tanh(α z_s + γ D), F_sample = u tanh(α z_sample − γ D) with
+        D = Σ_k (z_ks − z_k,sample)/2 over the neighbours that are allocating, so a
+        neighbour's strong migrate opinion (which lowers its search and sample opinions)
+        does not push one away from migrate;
+        and migrate is cooperative, F_m = u tanh(α z_m + γ_m Σ_k z_km), γ_m > 0. The runtime
+        integrates u tanh(α z_j + γ Σ_k z_kj) for every j; this returns the difference,
+        evaluated at the tick's start from agent i's own row and inbox (N, 3) (1/s).
+        """
+        c = self.config
+        n = sim.n_agents
+        if not len(contacts):
+            return np.zeros((n, 3))
+        M = contacts.neighbor_sum(contacts.z)
+        p = sim.params
+        al, ga, u = p.alpha[:, None], p.gamma[:, None], sim.u[:, None]
+        Z = sim.Z
+        # A neighbour's search − sample preference counts only while it is choosing
+        # between them: not when it migrates, nor when its sample option is unavailable
+        # (z_sample held at exactly 0), where "search < 0" only means "migrate > 0".
+        zk = contacts.z
+        allocating = (contacts.option != MIGRATE) & (zk[:, SAMPLE] != 0.0)
+        D = contacts.neighbor_sum(np.where(allocating, 0.5 * (zk[:, SEARCH] - zk[:, SAMPLE]),
+                                           0.0))
+        wanted = np.column_stack([ga[:, 0] * D, -ga[:, 0] * D, c.gamma_migrate * M[:, MIGRATE]])
+        corr = u * (np.tanh(al * Z + wanted) - np.tanh(al * Z + ga * M))
+        return np.where(sim.available, corr, 0.0)
 
     def _gossip(self, contacts: Contacts) -> None:
         """Merge the known and done sample sets heard from neighbours."""
@@ -616,9 +671,11 @@ class SeekSampleScenario(Scenario):
         """Agent i's Voronoi centroid and best MDP cell inside its own region.
 
         The best cell is the highest V / (1 + distance / scale) among the region's cells
-        that stay within ``link_keep`` × comm range of its ``link_neighbours`` nearest
-        neighbours heard now, so searching does not tear the comm graph apart (fallback:
-        the whole region).
+        that stay within ``link_keep`` × comm range of its neighbours in the local
+        minimum spanning tree of itself and the boats it hears (LMST, Li et al. 2003: if
+        the comm graph is connected, the LMST links alone keep it connected), so
+        searching does not tear the graph apart (fallback: the whole region). The
+        dispersal target is moved into the same set.
         """
         c = self.config
         X, Y = np.meshgrid(xs, ys)
@@ -629,12 +686,15 @@ class SeekSampleScenario(Scenario):
         self.centroid_target[i] = (X[mask].mean(), Y[mask].mean())
         ok = mask.copy()
         keep = c.link_keep * c.comm_range
-        if len(nbrs):
-            near = np.argsort(np.hypot(*(nbrs - own).T), kind="stable")[:c.link_neighbours]
-            for p in nbrs[near]:
-                ok &= np.hypot(X - p[0], Y - p[1]) <= keep
+        for p in local_mst_neighbours(own, nbrs):
+            ok &= np.hypot(X - p[0], Y - p[1]) <= keep
         if not ok.any():
             ok = mask
+        cx, cy = self.centroid_target[i]
+        if not ok[min(int((cy - ys[0]) // c.grid_resolution + 0.5), len(ys) - 1),
+                  min(int((cx - xs[0]) // c.grid_resolution + 0.5), len(xs) - 1)]:
+            k = int(np.argmin(np.where(ok, np.hypot(X - cx, Y - cy), np.inf)))
+            self.centroid_target[i] = (X.flat[k], Y.flat[k])
         score = np.where(ok, V / (1.0 + np.hypot(X - own[0], Y - own[1])
                                   / c.value_distance_scale), -np.inf)
         k = int(np.argmax(score))
