@@ -302,3 +302,18 @@ def test_foxglove_scene_shows_boats_links_and_world(tmp_path: Path) -> None:
     assert heading_quaternion(90.0) == {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
     assert rgba("#ff8000") == {"r": 1.0, "g": 128 / 255, "b": 0.0, "a": 1.0}
     assert rgba("teal")["r"] == 0.6
+
+
+def test_a_command_is_on_disk_at_once_even_with_the_clock_paused(tmp_path: Path) -> None:
+    clock = FakeClock()  # wall time stands still: only the command can cause the flush
+    sim = demo_sim()
+    path = tmp_path / "paused.mcap"
+    rec = Recorder.for_simulation(sim, path, clock=clock)
+    sim.tick()
+    sim.apply(Pause())
+    rec.on_command(sim, Pause())
+    rec.on_command(sim, CutComms(9), "unknown vehicle 9")
+    live = open_log(path)
+    assert [c["kind"] for c in live.commands] == ["pause", "cut_comms"]
+    assert live.ticks.tolist() == [0, 1]
+    rec.close()

@@ -539,7 +539,9 @@ class Recorder:
         """Record an operator command just applied to ``sim`` (or refused, with ``error``).
 
         Call it right after ``sim.apply(command)`` returned or raised. Accepted commands
-        are also picked up from ``sim.events`` if this is never called.
+        are also picked up from ``sim.events`` if this is never called. The file is
+        flushed at once: commands are rare, and a paused clock means no tick would
+        flush them soon.
         """
         if self.closed:
             return
@@ -547,9 +549,10 @@ class Recorder:
             return  # a reset is pending; the new run's events are read at its first tick
         if error is None:
             self._drain_events(sim)  # the accepted command is the last event
-            return
-        self._write_command(sim.tick_count, sim.t, command_to_dict(command), command.clock,
-                            str(error))
+        else:
+            self._write_command(sim.tick_count, sim.t, command_to_dict(command),
+                                command.clock, str(error))
+        self.flush()
 
     def flush(self) -> None:
         """Close the chunk in progress and flush the file to the operating system."""
