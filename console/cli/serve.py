@@ -90,5 +90,10 @@ def run(args: argparse.Namespace) -> int:
     recorder = None if args.no_record else mcap_recorder_factory(Path(args.out))
     runner = Runner(sim, factory=factory, warp=args.warp, paused=args.paused,
                     recorder_factory=recorder)
-    serve(runner, host=args.host, port=args.port, api_port=args.api_port, token=token)
+    try:
+        serve(runner, host=args.host, port=args.port, api_port=args.api_port, token=token)
+    finally:
+        close = getattr(backend, "close", None)
+        if callable(close):
+            close()  # MAVLink links and their threads
     return 0
