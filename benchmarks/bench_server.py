@@ -97,13 +97,13 @@ def measure_console(make: Any, seconds: float) -> dict[str, float]:
             [sys.executable, "-c", WS_CLIENT, f"ws://127.0.0.1:{server.port}", str(seconds)],
             stdout=subprocess.PIPE, text=True)
         time.sleep(2.5)  # the client's warm-up window
+        f0, w0 = (server.ui.frames if server.ui else 0), time.monotonic()
         cpu = cpu_percent(seconds)
+        map_hz = ((server.ui.frames if server.ui else 0) - f0) / (time.monotonic() - w0)
         out, _ = client.communicate(timeout=seconds + 30)
         got = json.loads(out)
-        frames0 = server.ui.frames if server.ui else 0
         return {"cpu_pct": cpu, "client_bytes_per_s": got["bytes"] / got["seconds"],
-                "client_msgs_per_s": got["messages"] / got["seconds"],
-                "frames": float(frames0)}
+                "client_msgs_per_s": got["messages"] / got["seconds"], "map_hz": map_hz}
     finally:
         server.stop()
 
@@ -179,7 +179,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     seconds = min(max(args.seconds, 1.0), 30.0)
     out: dict[str, Any] = {"fleets": {}}
     print(f"{'fleet':10} {'floor CPU%':>10} {'console CPU%':>13} {'UI extra':>9} "
-          f"{'KB/s/client':>12} {'msgs/s':>7} {'tick ms':>8}")
+          f"{'KB/s/client':>12} {'map Hz':>7} {'tick ms':>8}")
     for name, make in fleets().items():
         floor = measure_floor(make, seconds)
         cons = measure_console(make, seconds)
@@ -188,7 +188,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         out["fleets"][name] = row
         print(f"{name:10} {floor['cpu_pct']:10.1f} {cons['cpu_pct']:13.1f} "
               f"{row['ui_extra_cpu_pct']:9.1f} {cons['client_bytes_per_s'] / 1e3:12.1f} "
-              f"{cons['client_msgs_per_s']:7.0f} {1e3 * floor['tick_wall_mean_s']:8.2f}")
+              f"{cons['map_hz']:7.1f} {1e3 * floor['tick_wall_mean_s']:8.2f}")
     out["api"] = measure_api_latency()
     print(f"REST POST /api/intruders round trip: median {out['api']['api_ms_median']:.1f} ms, "
           f"max {out['api']['api_ms_max']:.1f} ms")
