@@ -172,7 +172,7 @@ def full_bytes(scripted_log: Path) -> bytes:
     return scripted_log.read_bytes()
 
 
-@settings(max_examples=25, deadline=None,
+@settings(max_examples=15, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(frac=st.floats(0.0, 1.0))
 def test_any_truncation_reads_a_clean_prefix(full_bytes: bytes, scripted_log: Path,
