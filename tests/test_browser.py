@@ -197,6 +197,26 @@ def test_pause_stops_sim_time(page: Any, console: ConsoleServer) -> None:
     runner.wait_for(lambda s: s["t"] > t0, timeout=30)
 
 
+def test_two_browsers_share_one_console(page: Any, console: ConsoleServer) -> None:
+    runner = console.runner
+    other = page.context.new_page()
+    try:
+        other.goto(console.urls.ui)
+        other.locator("[data-testid=status]").wait_for()
+        wait_until(lambda: len(console.viser.get_clients()) >= 2, 30, "the second browser")
+        other.get_by_role("button", name="Pause", exact=True).click()
+        wait_until(lambda: runner.paused, 30, "the second browser's pause")
+        # The first browser shows what the second one did.
+        page.locator("[data-testid=status]").get_by_text("paused").wait_for()
+        page.get_by_text("Events", exact=True).first.click()
+        page.locator("[data-testid=events]").get_by_text("pause").first.wait_for()
+        page.get_by_role("button", name="Resume", exact=True).click()
+        wait_until(lambda: not runner.paused, 30, "the first browser's resume")
+        other.locator("[data-testid=status]").get_by_text("running").wait_for()
+    finally:
+        other.close()
+
+
 def _pick(page: Any, label: str, option: str) -> None:
     """Choose ``option`` in the dropdown labelled ``label``."""
     field_id = page.locator("label", has_text=label).first.get_attribute("for")
