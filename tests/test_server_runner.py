@@ -87,7 +87,11 @@ def test_clock_runs_pauses_and_warps(runner: Runner) -> None:
     runner.submit(Resume()).result(10)
     assert not runner.paused
     snap = runner.wait_for(lambda s: s["t"] >= 2.0, timeout=30)
-    assert snap["clock"] == {"paused": False, "warp": 50.0, "finished": False}
+    clock = snap["clock"]
+    assert (clock["paused"], clock["warp"], clock["finished"]) == (False, 50.0, False)
+    rtf = runner.wait_for(lambda s: s["clock"]["real_time_factor"] is not None,
+                          timeout=30)["clock"]["real_time_factor"]
+    assert 0.0 < rtf <= 60.0  # sim time advances, never faster than asked (+ jitter)
     runner.submit(Pause()).result(10)
     t = runner.latest_snapshot()["t"]
     with pytest.raises(TimeoutError):

@@ -13,6 +13,7 @@ releases the GIL starves it (viser issue 524).
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures
 import dataclasses
 import logging
@@ -190,6 +191,8 @@ class Runner:
         self._thread: threading.Thread | None = None
         self._stopping = False
         self._tick_walls: list[float] = []
+        self._clock_samples: collections.deque[tuple[float, float]] = collections.deque(
+            maxlen=64)
         self._open_recorder()
         self._publish(force=True, metrics=True)
 
@@ -319,6 +322,20 @@ class Runner:
             cache = self._params_cache = _parameters(self.sim)
         return cache
 
+    def real_time_factor(self) -> float | None:
+        """Sim seconds per wall second over the last second of running (None if idle).
+
+        Below ``warp`` when the machine cannot tick as fast as asked.
+        """
+        if self._paused or len(self._clock_samples) < 2:
+            return None
+        now = time.monotonic()
+        recent = [s for s in self._clock_samples if now - s[0] <= 1.5]
+        if len(recent) < 2 or recent[-1][0] - recent[0][0] < 0.2:
+            return None
+        (w0, t0), (w1, t1) = recent[0], recent[-1]
+        return round((t1 - t0) / (w1 - w0), 2)
+
     def stats(self) -> dict[str, float]:
         """Wall time per tick over the last ticks (s): mean and max."""
         w = self._tick_walls[-200:]
@@ -373,6 +390,7 @@ class Runner:
             log.error("tick failed, clock paused:\n%s", traceback.format_exc())
             return
         self._tick_walls.append(time.perf_counter() - t0)
+        self._clock_samples.append((time.monotonic(), sim.t))
         if len(self._tick_walls) > 1000:
             del self._tick_walls[:500]
         for hook in self._tick_hooks():
@@ -518,7 +536,8 @@ class Runner:
         snap = sim.snapshot(metrics=False)
         snap["metrics"] = self._metrics
         snap["clock"] = {"paused": self._paused, "warp": self._warp,
-                         "finished": bool(sim.scenario.finished(sim))}
+                         "finished": bool(sim.scenario.finished(sim)),
+                         "real_time_factor": self.real_time_factor()}
         snap["events"] = list(sim.events[-EVENTS_IN_SNAPSHOT:])
         snap["run"] = self.run_id
         snap["params_version"] = self.params_version

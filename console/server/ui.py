@@ -376,7 +376,8 @@ class ConsoleUI:
                          if len(options) == 2 else f"opinion z_i,{options[j]}")
                 self._plots.append(gui.add_uplot(
                     tuple([x] + [np.zeros(1)] * len(agents)), tuple(series),
-                    title=title, scales=_SCALES_Z, aspect=2.6, order=1 + k))
+                    title=title, scales=_SCALES_Z, aspect=2.6, padding=(14, 16, 0, 0),
+                    order=1 + k))
             series = [{"label": "t (s)"}] + [
                 {"label": snap["fleet"][i]["name"],
                  "stroke": panels.AGENT_PALETTE[i % len(panels.AGENT_PALETTE)],
@@ -386,7 +387,7 @@ class ConsoleUI:
             self._plots.append(gui.add_uplot(
                 tuple([x] + [np.zeros(1)] * (len(agents) + 1)), tuple(series),
                 title="attention u_i (1/s), u* dashed", scales=_SCALES_U,
-                aspect=2.6, order=10))
+                aspect=2.6, padding=(14, 16, 0, 0), order=10))
         self._plot_agents = agents
         self._plot_options = shown
 

@@ -78,6 +78,9 @@ def status_html(snap: dict[str, Any]) -> str:
     clock = snap.get("clock") or {}
     state = ("finished" if clock.get("finished") else
              "paused" if clock.get("paused") else f"running {fmt(clock.get('warp', 1.0))}×")
+    rtf = clock.get("real_time_factor")
+    if state.startswith("running") and rtf is not None and rtf < 0.9 * clock.get("warp", 1.0):
+        state += f" (achieving {fmt(rtf)}×)"
     err = snap.get("error")
     t = float(snap.get("t", 0.0))
     mins, secs = divmod(t, 60.0)
