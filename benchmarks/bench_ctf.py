@@ -1,0 +1,85 @@
+"""Capture the flag: wall time of a whole 600 s game, and how it grows with team size.
+
+    python benchmarks/bench_ctf.py [--duration 600] [--sizes 3 6 10] [--red rule-based]
+
+For each team size it plays one seeded game (blue CBPA against ``--red``, both teams'
+decision making at 4 Hz, physics and rules at 10 Hz) in this process on one core, and
+measures in the same run the floor the game cannot go below: the Heron dynamics of
+the same fleet stepped alone for the same number of ticks with the same arrays.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from console.agents.dynamics import FleetDynamics, FleetState, get_model
+from console.scenarios.ctf.game import Game
+from console.scenarios.ctf.rules import CTFRules
+
+
+def _floor(n_boats: int, ticks: int, dt: float) -> float:
+    """Seconds to step the fleet's dynamics alone ``ticks`` times."""
+    dyn = FleetDynamics([get_model("heron")] * n_boats)
+    state = FleetState.at(np.zeros((n_boats, 2)), np.zeros(n_boats))
+    course = np.linspace(0.0, 350.0, n_boats)
+    speed = np.full(n_boats, 2.0)
+    t0 = time.perf_counter()
+    for _ in range(ticks):
+        dyn.step(state, course, speed, dt)
+    return time.perf_counter() - t0
+
+
+def bench(team_size: int, duration: float, red: str, seed: int = 0) -> dict[str, float]:
+    """One game's wall time and its physics floor."""
+    rules = CTFRules(team_size=team_size, duration=duration)
+    game = Game("cbpa", red, rules, seed=seed)
+    decide = [0.0]
+    inner = game.decide
+
+    def timed() -> None:
+        t = time.perf_counter()
+        inner()
+        decide[0] += time.perf_counter() - t
+
+    game.decide = timed  # type: ignore[method-assign]
+    t0 = time.perf_counter()
+    res = game.play()
+    wall = time.perf_counter() - t0
+    ticks = round(duration / game.dt)
+    floor = _floor(rules.n_boats, ticks, game.dt)
+    return {"team_size": team_size, "wall_s": wall, "decide_s": decide[0],
+            "physics_floor_s": floor, "ratio_to_floor": wall / floor,
+            "realtime_factor": duration / wall, "ticks": ticks,
+            "boat_steps_per_s": ticks * rules.n_boats / wall,
+            "score_blue": res.score[0], "score_red": res.score[1]}
+
+
+def main(argv: list[str] | None = None) -> dict[str, object]:
+    """Run the benchmark, print a table and return the figures."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--duration", type=float, default=600.0, help="game length (s)")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[3, 6, 10], help="team sizes")
+    ap.add_argument("--red", default="rule-based", help="red team policy")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    rows = [bench(n, args.duration, args.red, args.seed) for n in args.sizes]
+    print(f"CTF: one {args.duration:.0f} s game, blue cbpa vs red {args.red}, one core")
+    print(f"{'team':>5} {'wall s':>8} {'decide s':>9} {'floor s':>8} {'×floor':>7} "
+          f"{'×real':>7} {'boat-steps/s':>13}")
+    for r in rows:
+        print(f"{r['team_size']:>3}v{r['team_size']:<2}{r['wall_s']:>8.2f} "
+              f"{r['decide_s']:>9.2f} {r['physics_floor_s']:>8.2f} "
+              f"{r['ratio_to_floor']:>7.2f} {r['realtime_factor']:>7.0f} "
+              f"{r['boat_steps_per_s']:>13.0f}")
+    base = rows[0]["wall_s"]
+    for r in rows[1:]:
+        print(f"{r['team_size']}v{r['team_size']} takes {r['wall_s'] / base:.2f}× the "
+              f"{rows[0]['team_size']}v{rows[0]['team_size']} game")
+    return {"duration_s": args.duration, "red": args.red, "rows": rows}
+
+
+if __name__ == "__main__":
+    main()
