@@ -86,7 +86,7 @@ class CBPAParams:
     heading_cost: float = param(15.0, unit="m", min=0.0, max=200.0,
                                 help="assignment cost of a 180° heading difference")
     guard_radius: float = param(8.0, unit="m", min=1.0, max=50.0,
-                                help="radius of the loiter around one's own flag")
+                                help="distance of the guard station from one's own flag")
     guard_speed: float = param(1.2, unit="m/s", min=0.0, max=5.0, help="loiter speed")
     evade_range: float = param(35.0, unit="m", min=5.0, max=200.0,
                                help="enemy defenders inside this range are avoided")
