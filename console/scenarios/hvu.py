@@ -477,8 +477,10 @@ class HVUScenario(Scenario):
         hx, hy = (float(v) for v in self.hvu_xy)
 
         def ring(r: float) -> list[list[float]]:
-            poly = _circle(hx, hy, r)
-            return [[round(x, 2), round(y, 2)] for x, y in poly.exterior.coords[:-1]]
+            # The same 32-gon as the behaviours' shapely regions, without building one.
+            th = np.arange(32) * (2 * np.pi / 32)
+            return np.round(np.column_stack([hx + r * np.cos(th), hy + r * np.sin(th)]),
+                            2).tolist()
 
         objects = [{"name": "hvu", "kind": "hvu", "x": hx, "y": hy,
                     "heading": float(self.hvu.heading[0]), "color": "#222222"}]
