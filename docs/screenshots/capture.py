@@ -9,7 +9,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from console.commands import AddIntruder, Warp
+from console.commands import AddIntruder, CutComms, Warp
 from console.server.app import ConsoleServer
 from console.server.runner import Runner, make_simulation
 
@@ -56,9 +56,10 @@ def main() -> None:
             page.get_by_text("Tune", exact=True).first.click()
             time.sleep(2.0)
             page.screenshot(path=str(HERE / "console-hvu-tune-metrics.png"))
+            runner.submit(CutComms(agent=3)).result(10)  # show that the rest carry on
             page.get_by_text("Events", exact=True).first.click()
             page.get_by_text("Vehicle", exact=True).first.click()
-            time.sleep(2.0)
+            time.sleep(6.0)
             page.screenshot(path=str(HERE / "console-hvu-vehicle-events.png"))
             ctx.close()
     finally:
