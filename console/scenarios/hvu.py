@@ -111,7 +111,11 @@ class HVUConfig:
     interrogate_time: float = param(5.0, unit="s", min=0.0, max=600.0,
                                     help="time within the radius to complete an interrogation")
     decision_window: float = param(10.0, unit="s", min=0.0, max=600.0,
-                                   help="who intercepts is read this long after notification")
+                                   help="who intercepts is read this long after the first "
+                                        "vehicle chose intercept for an intrusion")
+    decision_timeout: float = param(120.0, unit="s", min=1.0, max=3600.0,
+                                    help="an intrusion nobody chose to intercept within "
+                                         "this time after notification is a miss")
 
     def __post_init__(self) -> None:
         if self.loiter_radius >= self.patrol_radius:
@@ -352,22 +356,33 @@ class HVUScenario(Scenario):
         self._pending.append({"time": round(sim.t, 3), "target": target.name,
                               "costs": {n: round(float(j), 2) for n, j in
                                         zip(sim.names, J, strict=True)},
-                              "due": sim.t + self.config.decision_window})
+                              "formed": None,
+                              "deadline": sim.t + self.config.decision_timeout})
 
     def _resolve_pending(self, sim: Simulation) -> None:
+        """Read who intercepts once the team has formed (decision_window after the first
+        vehicle chose intercept), or score a miss at the timeout."""
+        c = self.config
+        intercepting = sim.option == INTERCEPT
         for ev in list(self._pending):
-            if sim.t + 1e-9 < ev["due"]:
+            if ev["formed"] is None and intercepting.any():
+                ev["formed"] = sim.t
+            due = (ev["formed"] is not None and sim.t + 1e-9 >= ev["formed"] + c.decision_window)
+            if not due and sim.t + 1e-9 < ev["deadline"]:
                 continue
             self._pending.remove(ev)
-            chosen = [n for n, o in zip(sim.names, sim.option, strict=True) if o == INTERCEPT]
+            chosen = [n for n, o in zip(sim.names, intercepting, strict=True) if o] if due else []
             costs = np.array([ev["costs"][n] for n in sim.names])
             k = len(chosen)
             optimal: list[str] = []
             if k:
                 rows, _ = linear_sum_assignment(np.repeat(costs[:, None], k, axis=1))
                 optimal = sorted(sim.names[r] for r in rows)
-            ev.pop("due")
+            formed = ev.pop("formed")
+            ev.pop("deadline")
             ev.update(chosen=sorted(chosen), optimal=optimal,
+                      decided_after_s=(round(formed - ev["time"], 3) if formed is not None
+                                       else None),
                       match=bool(k > 0 and sorted(chosen) == optimal))
             self.events.append(ev)
 
