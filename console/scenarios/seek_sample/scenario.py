@@ -40,6 +40,7 @@ no search/sample teams; a vehicle samples what it detected itself.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -104,7 +105,9 @@ class SeekSampleConfig:
     comm_range: float = param(160.0, unit="m", min=1.0, max=10_000.0, help="comm range")
     drop_probability: float = param(0.0, min=0.0, max=1.0, help="message drop probability")
     # world
-    n_samples: int = param(5, min=1, max=50, help="sample locations per bloom")
+    n_samples: int = param(8, min=1, max=50, help="sample locations per bloom")
+    bloom_zones: str = param("both", choices=("both", *ZONE_KEYS),
+                             help="where blooms appear (the field run: both zones)")
     max_blooms: int = param(30, min=1, max=500, help="blooms drawn for the run")
     first_bloom: float = param(60.0, unit="s", min=0.0, max=1e6, help="first bloom appears")
     bloom_interval: float = param(150.0, unit="s", min=1.0, max=1e6,
@@ -118,7 +121,7 @@ class SeekSampleConfig:
                                  help="φ outside a bloom: 0.8 exp(−distance/falloff)")
     sample_radius: float = param(8.0, unit="m", min=0.5, max=100.0,
                                  help="a vehicle this close samples a location")
-    sample_time: float = param(20.0, unit="s", min=0.0, max=3600.0,
+    sample_time: float = param(45.0, unit="s", min=0.0, max=3600.0,
                                help="dwell needed to take a sample")
     storms: bool = param(True, help="false: no storms (migration by operator only)")
     storm_first: float = param(1200.0, unit="s", min=0.0, max=1e6,
@@ -175,6 +178,8 @@ class SeekSampleConfig:
                                  help="cooperative neighbour coupling on migrate (A^mm)")
     allocation_input_max: float = param(0.4, unit="1/s", min=0.0, max=100.0, tunable=True,
                                         help="cap on |search − sample| input (keeps u low)")
+    decision_threshold: float = param(0.2, min=0.0, max=10.0,
+                                      help="strongest opinion needed to change option")
     dynamic_attention: bool = param(True, help="false: static attention u = u_min")
     tau_u: float = param(5.0, unit="s", min=0.01, max=1000.0, help="attention time constant")
     u_min: float = param(0.5, unit="1/s", min=0.0, max=100.0, help="attention at rest")
@@ -276,6 +281,10 @@ class SeekSampleScenario(Scenario):
                          tau_u=c.tau_u, u_min=c.u_min, u_max=c.u_max, u_th=c.u_th,
                          n_hill=c.n_hill)
 
+    def decision_threshold(self) -> float:
+        """Hysteresis: a boat keeps its option until another opinion is this strong."""
+        return self.config.decision_threshold
+
     def comms_config(self) -> CommsConfig:
         """Range-limited comms (the field run's 160 m)."""
         return CommsConfig(comm_range=self.config.comm_range,
@@ -326,8 +335,10 @@ class SeekSampleScenario(Scenario):
         s_bloom, s_storm, s_sensor = (np.random.default_rng(s) for s in
                                       rng.integers(0, 2**63 - 1, size=3))
         self.sensor_rng = s_sensor
+        where = (self.zones if c.bloom_zones == "both"
+                 else (self.zones[ZONE_KEYS.index(c.bloom_zones)],))
         self.blooms, self.sample_xy = draw_blooms(
-            s_bloom, self.zones, count=c.max_blooms, first_s=c.first_bloom,
+            s_bloom, where, count=c.max_blooms, first_s=c.first_bloom,
             interval_s=c.bloom_interval, growth_s=c.bloom_growth, lifetime_s=c.bloom_lifetime,
             radius=c.bloom_radius, n_samples=c.n_samples)
         start = ZONE_KEYS.index(c.start_zone)
@@ -335,6 +346,9 @@ class SeekSampleScenario(Scenario):
             s_storm, self.zones, first_zone=start, first_s=c.storm_first,
             interval_s=c.storm_interval, speed=c.storm_speed, radius=c.storm_radius,
             horizon_s=max(c.duration, c.storm_first) * 4) if c.storms else [])
+        if c.bloom_zones != "both":  # draw_blooms numbered the zones it was given
+            zi = ZONE_KEYS.index(c.bloom_zones)
+            self.blooms = [dataclasses.replace(b, zone=zi) for b in self.blooms]
         S = len(self.sample_xy)
         self.slot_bloom = np.repeat(np.arange(len(self.blooms)), c.n_samples)
         self.slot_zone = np.array([self.blooms[b].zone for b in self.slot_bloom], dtype=np.int64)
@@ -656,7 +670,15 @@ class SeekSampleScenario(Scenario):
             self.f_search[i] = c.eta10 * (j2_with - j2_without)
             slots = np.flatnonzero(pend[i])
             if slots.size:
-                samplers = nb_pos[(nb_opt == SAMPLE) & (nb_zone == z)]
+                # Second-order guess of the team: the neighbours already sampling, and
+                # those closer to the work than i (they will find joining worth more).
+                sp = self.sample_xy[slots]
+                d_nb = np.hypot(nb_pos[:, None, 0] - sp[None, :, 0],
+                                nb_pos[:, None, 1] - sp[None, :, 1]).min(axis=1, initial=np.inf)
+                d_i = float(np.hypot(*(sp - pos[i]).T).min())
+                team = (nb_zone == z) & ((nb_opt == SAMPLE)
+                                         | ((nb_opt == SEARCH) & (d_nb < d_i)))
+                samplers = nb_pos[team]
                 marg, first = marginal_sample(pos[i], samplers, self.sample_xy[slots],
                                               dwell_m=c.sample_time * c.sample_speed,
                                               unserved_cost_m=c.unserved_cost)
