@@ -197,6 +197,27 @@ def test_pause_stops_sim_time(page: Any, console: ConsoleServer) -> None:
     runner.wait_for(lambda s: s["t"] > t0, timeout=30)
 
 
+def test_vehicle_tab_cuts_comms_and_holds_the_fleet(page: Any,
+                                                     console: ConsoleServer) -> None:
+    sim = console.runner.sim
+    page.get_by_text("Vehicle", exact=True).first.click()
+    _pick(page, "Vehicle", "cal")
+    wait_until(lambda: console.ui.selected == 2, 30, "the selection")
+    page.get_by_role("button", name="Cut comms").click()
+    wait_until(lambda: bool(sim.radio_cut[2]), 30, "the radio cut")
+    page.get_by_text("Inspector", exact=True).first.click()
+    page.locator("[data-testid=inspector]").get_by_text("radio cut").wait_for()
+    page.get_by_role("button", name="Restore comms").click()
+    wait_until(lambda: not sim.radio_cut.any(), 30, "the radio restored")
+    page.get_by_role("button", name="HOLD whole fleet…").click()
+    page.get_by_role("button", name="HOLD all vehicles").click()
+    wait_until(lambda: bool(sim.held.all()), 30, "the fleet hold")
+    page.get_by_role("button", name="Release whole fleet").click()
+    wait_until(lambda: not sim.held.any(), 30, "the release")
+    shot(page, "06-vehicle-tab")
+    page.get_by_text("Run", exact=True).first.click()
+
+
 def test_two_browsers_share_one_console(page: Any, console: ConsoleServer) -> None:
     runner = console.runner
     other = page.context.new_page()
@@ -210,6 +231,7 @@ def test_two_browsers_share_one_console(page: Any, console: ConsoleServer) -> No
         page.locator("[data-testid=status]").get_by_text("paused").wait_for()
         page.get_by_text("Events", exact=True).first.click()
         page.locator("[data-testid=events]").get_by_text("pause").first.wait_for()
+        page.get_by_text("Run", exact=True).first.click()
         page.get_by_role("button", name="Resume", exact=True).click()
         wait_until(lambda: not runner.paused, 30, "the first browser's resume")
         other.locator("[data-testid=status]").get_by_text("running").wait_for()
@@ -268,4 +290,4 @@ def test_switch_to_hvu_and_an_intruder_raises_intercept_opinion(
     click_until_dropped(px, py)
     wait_until(lambda: float(runner.sim.Z[:, intercept].max()) > max(z_before, 0.0) + 0.2,
                40, "some protector's intercept opinion to rise")
-    shot(page, "06-hvu-intercept")
+    shot(page, "07-hvu-intercept")
