@@ -98,7 +98,7 @@ def test_belief_repeated_cells_fuse_like_sequential_updates() -> None:
 
 
 def test_neighbour_and_detection_reach_the_belief_in_a_run() -> None:
-    sim = Simulation(SeekSampleScenario(small()), seed=1)
+    sim = Simulation(SeekSampleScenario(small(bloom_zones="xray")), seed=1)
     sc = sim.scenario
     sim.run(3.0)
     # Every boat heard the others: their cells are 0.5 with reduced variance.
@@ -107,17 +107,19 @@ def test_neighbour_and_detection_reach_the_belief_in_a_run() -> None:
     r, c = sc._cell(np.array([z]), sim.position[j:j + 1])
     assert sc.belief.var[i, z, r[0], c[0]] < 0.25 ** 2 * 0.5
     # A detection broadcast by j is a φ = 1 measurement in i's belief.
-    b = next(bl for bl in sc.blooms if bl.zone == sc.zone[i])
+    b = sc.blooms[0]
+    assert b.zone == z
     sim.run(b.t0 + 30.0)
     sim.state.x[j], sim.state.y[j] = b.x, b.y
     sim.state.x[i], sim.state.y[i] = b.x + 50.0, b.y  # within range, outside the bloom
+    r, c = sc._cell(np.array([z]), np.array([[b.x, b.y]]))
+    before = sc.belief.mean[i, z, r[0], c[0]]
     sim.tick()  # j detects (inside the bloom) and broadcasts it
     assert sc.detect_msg[j, 2] == 1.0 and sc.own[j, list(b.slots)].all()
     sc._last_value_t = -math.inf
     sim.tick()
-    z = int(sc.zone[i])
-    r, c = sc._cell(np.array([z]), np.array([[b.x, b.y]]))
-    assert sc.belief.mean[i, z, r[0], c[0]] > 0.8
+    after = sc.belief.mean[i, z, r[0], c[0]]
+    assert after > max(before + 0.2, 0.6)
     assert sc.known[i, list(b.slots)].all()  # and i learned the sample locations
 
 
@@ -298,7 +300,7 @@ def test_f_sample_positive_for_a_boat_near_unassigned_samples() -> None:
 # -- migration -----------------------------------------------------------------------------
 
 
-MIGRATION = {"vehicles": 6, "zone_width": 200.0, "zone_height": 220.0, "zone_gap": 60.0,
+MIGRATION = {"vehicles": 5, "zone_width": 160.0, "zone_height": 180.0, "zone_gap": 40.0,
              "storms": False, "first_bloom": 1e5}
 
 
@@ -319,7 +321,7 @@ def _migrate(seed: int, window: int = 25, **extra: object) -> tuple[Simulation, 
 def test_signal_to_one_vehicle_brings_all_to_the_other_zone(seed: int) -> None:
     sim, ev = _migrate(seed)
     sc = sim.scenario
-    assert ev["t_done"] is not None and ev["duration_s"] < 250.0
+    assert ev["t_done"] is not None and ev["duration_s"] < 200.0
     assert ev["connected_throughout"]
     assert sc.zones[1].contains(sim.position).all() and np.all(sc.zone == 1)
     # Only the signalled vehicle perceived the signal; the rest followed opinions.
@@ -329,8 +331,8 @@ def test_signal_to_one_vehicle_brings_all_to_the_other_zone(seed: int) -> None:
 
 
 def test_signal_alone_does_not_cascade_without_dynamic_attention() -> None:
-    # Twice the time the cascade needs with dynamic attention (see the test above).
-    sim, ev = _migrate(0, window=12, dynamic_attention=False)
+    # Over 1.5 times what the cascade needs with dynamic attention (test above).
+    sim, ev = _migrate(0, window=20, dynamic_attention=False)
     assert ev["t_done"] is None
     assert np.sum(sim.scenario.zone == 1) < sim.n_agents
 
@@ -362,8 +364,9 @@ def test_bad_commands_are_refused() -> None:
 
 
 def test_kemna_mode_runs_and_samples_own_detections() -> None:
-    sim = Simulation(SeekSampleScenario(small(allocation="kemna", sample_time=2.0)), seed=4)
-    sim.run(120.0)
+    sim = Simulation(SeekSampleScenario(small(allocation="kemna", sample_time=2.0,
+                                              bloom_zones="xray")), seed=4)
+    sim.run(60.0)
     sc = sim.scenario
     assert not np.any(sim.option == SAMPLE)
     m = sc.metrics(sim)

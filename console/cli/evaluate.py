@@ -1,7 +1,8 @@
 """``cbpa evaluate hvu|seek_sample``: the long evaluations behind the acceptance figures.
 
 ``seek_sample`` (paper §IX): ``--seeds`` storm-free missions with each allocation
-(``cbpa`` and the ``kemna`` baseline) on the same bloom schedules, the fraction of
+(``cbpa`` and the ``kemna`` baseline) on the same bloom schedules (all blooms in the
+start zone, so every one can be found), the fraction of
 sample locations never sampled (mean ± std); and ``--migration-seeds`` missions where
 the operator's migration signal reaches one vehicle at ``--signal-at`` s, with dynamic
 attention on and off: does every vehicle reach the other zone, how fast, and did the
@@ -79,9 +80,12 @@ def evaluate(args: argparse.Namespace) -> int:
     if args.seeds < 1 or args.battery_seeds < 0 or args.workers < 1 or args.duration <= 0:
         raise CLIError("seeds, workers and duration must be positive")
     jobs: list[tuple[str, int, float, dict[str, str]]] = []
-    jobs += [("allocation", s, args.duration, {}) for s in range(args.seeds)]
-    jobs += [("battery_off", s, args.duration, {"battery_inputs": "false"})
-             for s in range(args.battery_seeds)]
+    # Paired on/off seeds first, so a run cut short still holds whole battery pairs.
+    for s in range(max(args.seeds, args.battery_seeds)):
+        if s < args.seeds:
+            jobs.append(("allocation", s, args.duration, {}))
+        if s < args.battery_seeds:
+            jobs.append(("battery_off", s, args.duration, {"battery_inputs": "false"}))
     jobs += [("rotation", s, args.duration, {"scripted_intruders": "false"})
              for s in range(args.rotation_seeds)]
     results: list[dict[str, Any]] = []
@@ -202,15 +206,16 @@ def evaluate_seek_sample(args: argparse.Namespace) -> int:
     jobs: list[tuple[str, int, float, dict[str, str], float | None]] = []
     for alloc in ("cbpa", "kemna"):
         jobs += [(f"allocation_{alloc}", s, args.duration,
-                  {"allocation": alloc, "storms": "false"}, None) for s in range(args.seeds)]
+                  {"allocation": alloc, "storms": "false", "bloom_zones": "xray"}, None)
+                 for s in range(args.seeds)]
     for dyn in ("true", "false"):
         jobs += [(f"migration_dynamic_{dyn}", s, args.migration_window,
                   {"storms": "false", "dynamic_attention": dyn}, args.signal_at)
                  for s in range(args.migration_seeds)]
-    results = _run_pool(jobs, args.workers)
-    summary = summarize_seek_sample(results)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    results = _run_pool(jobs, args.workers, out.with_suffix(".partial.jsonl"))
+    summary = summarize_seek_sample(results)
     out.write_text(json.dumps({"summary": summary, "runs": results,
                                "args": {"seeds": args.seeds, "duration": args.duration,
                                         "migration_seeds": args.migration_seeds,
@@ -222,12 +227,16 @@ def evaluate_seek_sample(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_pool(jobs: list[Any], workers: int) -> list[dict[str, Any]]:
+def _run_pool(jobs: list[Any], workers: int, partial: Path) -> list[dict[str, Any]]:
+    """Run the jobs; each finished run is also appended to ``partial`` (JSON lines)."""
     results: list[dict[str, Any]] = []
     tty = sys.stderr.isatty()
+    partial.write_text("")
     with ProcessPoolExecutor(max_workers=workers) as pool:
         for k, r in enumerate(pool.map(_seek_one, jobs), 1):
             results.append(r)
+            with partial.open("a") as fh:
+                fh.write(json.dumps(r) + "\n")
             if tty:
                 sys.stderr.write(f"\r{k}/{len(jobs)} runs")
     if tty:
