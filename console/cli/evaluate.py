@@ -203,15 +203,17 @@ def evaluate_seek_sample(args: argparse.Namespace) -> int:
     """Allocation study (cbpa vs kemna) and migration study (dynamic attention on/off)."""
     if args.seeds < 1 or args.migration_seeds < 0 or args.workers < 1 or args.duration <= 0:
         raise CLIError("seeds, workers and duration must be positive")
+    # Migration first, then the allocation pairs seed by seed, so that the partial
+    # results of an interrupted evaluation are still paired.
     jobs: list[tuple[str, int, float, dict[str, str], float | None]] = []
-    for alloc in ("cbpa", "kemna"):
-        jobs += [(f"allocation_{alloc}", s, args.duration,
-                  {"allocation": alloc, "storms": "false", "bloom_zones": "xray"}, None)
-                 for s in range(args.seeds)]
-    for dyn in ("true", "false"):
+    for s in range(args.migration_seeds):
         jobs += [(f"migration_dynamic_{dyn}", s, args.migration_window,
                   {"storms": "false", "dynamic_attention": dyn}, args.signal_at)
-                 for s in range(args.migration_seeds)]
+                 for dyn in ("true", "false")]
+    for s in range(args.seeds):
+        jobs += [(f"allocation_{alloc}", s, args.duration,
+                  {"allocation": alloc, "storms": "false", "bloom_zones": "xray"}, None)
+                 for alloc in ("cbpa", "kemna")]
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     results = _run_pool(jobs, args.workers, out.with_suffix(".partial.jsonl"))
