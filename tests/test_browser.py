@@ -262,24 +262,31 @@ def test_switch_to_hvu_and_an_intruder_raises_intercept_opinion(
     intercept = sim.scenario.options.index("intercept")
     box = canvas_box(page)
 
-    def click_until_dropped(px: float, py: float) -> tuple[float, float]:
-        """Click; return the intruder's world point (re-clicking nudged if a boat was hit)."""
+    def drops() -> list[dict[str, Any]]:
+        return [e["command"] for e in runner.sim.events
+                if e["command"]["kind"] == "add_intruder"]
+
+    def click_until_dropped(px: float, py: float
+                            ) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Click (nudging right when a boat is hit); (pixel clicked, intruder's point)."""
         for k in range(6):
-            n = len(runner.sim.events)
-            page.mouse.click(px + 9 * k, py)
-            done = wait_until(lambda n=n: len(runner.sim.events) > n or console.ui.selected
-                              is not None, 30, "the click to land")
-            if done is True and runner.sim.events[-1]["command"]["kind"] == "add_intruder":
-                cmd = runner.sim.events[-1]["command"]
-                return cmd["x"], cmd["y"]
-            console.ui._select(None)
+            console.ui._select(None)  # a stale selection must not count as this click's
+            n = len(drops())
+            at = (px + 9 * k, py)
+            page.mouse.click(*at)
+            wait_until(lambda n=n: len(drops()) > n or console.ui.selected is not None, 30,
+                       "the click to land")
+            if len(drops()) > n:
+                cmd = drops()[n]
+                return at, (cmd["x"], cmd["y"])
         pytest.fail("every click landed on a boat")
 
     z_before = float(runner.sim.Z[:, intercept].max())  # no intruder yet
     # Two clicks calibrate the top-down view (north up): world = a + s·px, b − s·py.
     p1 = (box["x"] + 0.30 * box["width"], box["y"] + 0.25 * box["height"])
     p2 = (box["x"] + 0.70 * box["width"], box["y"] + 0.80 * box["height"])
-    w1, w2 = click_until_dropped(*p1), click_until_dropped(*p2)
+    p1, w1 = click_until_dropped(*p1)
+    p2, w2 = click_until_dropped(*p2)
     s = (w2[0] - w1[0]) / (p2[0] - p1[0])
     assert s > 0 and abs((w1[1] - w2[1]) / (p2[1] - p1[1]) - s) < 0.05 * s
     # Now drop one 40 m east of a protector: well inside the intercept input's range.

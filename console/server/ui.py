@@ -42,6 +42,7 @@ from console.commands import (
     Step,
     Warp,
 )
+from console.server import ui_controls as controls
 from console.server import ui_panels as panels
 from console.server.ui_analysis import BifurcationWorker, operating_point
 from console.server.ui_map import MapLayer, frame_camera, ray_to_ground
@@ -69,33 +70,6 @@ class SnapshotSource(Protocol):
     def scenario_info(self) -> dict[str, Any]:
         """Options, colours, actions, signals, vehicles and Config fields."""
         ...
-
-
-# Fleet-wide NOD controls: key, label, min, max, step.
-NOD_CONTROLS: tuple[tuple[str, str, float, float, float], ...] = (
-    ("d", "d (resistance)", 0.01, 5.0, 0.01),
-    ("u", "u (static attention)", 0.0, 5.0, 0.01),
-    ("u_min", "u_min", 0.0, 3.0, 0.01),
-    ("u_max", "u_max", 0.0, 5.0, 0.01),
-    ("u_th", "u_th", 0.01, 2.0, 0.01),
-    ("tau_u", "τ_u (s)", 0.1, 60.0, 0.1),
-    ("alpha", "α (self, same)", 0.0, 3.0, 0.01),
-    ("beta", "β (self, cross)", -3.0, 3.0, 0.01),
-    ("gamma", "γ (neighbour, same)", -3.0, 3.0, 0.01),
-    ("delta", "δ (neighbour, cross)", -3.0, 3.0, 0.01),
-)
-COMMS_CONTROLS: tuple[tuple[str, str, float, float, float], ...] = (
-    ("comm_range", "comm range (m)", 0.0, 1000.0, 1.0),
-    ("drop_probability", "drop probability", 0.0, 1.0, 0.01),
-)
-# uPlot scales: x is sim seconds (not a date); soft y limits keep a flat series (an
-# unavailable option's zeros) from being drawn on uPlot's default 0..100 axis.
-_SCALES_Z = {"x": {"time": False},
-             "y": {"range": {"min": {"soft": -1.0, "mode": 1}, "max": {"soft": 1.0, "mode": 1}}}}
-_SCALES_U = {"x": {"time": False},
-             "y": {"range": {"min": {"soft": 0.0, "mode": 1}, "max": {"soft": 1.0, "mode": 1}}}}
-FLEET = "whole fleet"
-NONE = "(none)"
 
 
 class ConsoleUI:
@@ -248,20 +222,20 @@ class ConsoleUI:
 
     def _build_tune_tab(self) -> None:
         gui = self.server.gui
-        self.target = gui.add_dropdown("Apply to", (FLEET,), order=0)
+        self.target = gui.add_dropdown("Apply to", (controls.FLEET,), order=0)
         self.target.on_update(lambda _: self._sync_controls(force=True))
         with gui.add_folder("Opinion dynamics (NOD)", order=1):
             self.dynamic = gui.add_checkbox("Dynamic attention", False)
             self.dynamic.on_update(self._guarded(
                 lambda h: self._submit(SetNOD(values={"dynamic_attention": h.value},
                                               agents=self._agents()))))
-            for key, label, lo, hi, step in NOD_CONTROLS:
+            for key, label, lo, hi, step in controls.NOD_CONTROLS:
                 s = gui.add_slider(label, lo, hi, step, lo)
                 s.on_update(self._guarded(self._nod_setter(key)))
                 self._nod_sliders[key] = s
         self.scenario_folder = gui.add_folder("Scenario inputs", order=2)
         with gui.add_folder("Comms", order=3):
-            for key, label, lo, hi, step in COMMS_CONTROLS:
+            for key, label, lo, hi, step in controls.COMMS_CONTROLS:
                 s = gui.add_slider(label, lo, hi, step, lo)
                 s.on_update(self._guarded(self._comms_setter(key)))
                 self._comms_sliders[key] = s
@@ -270,7 +244,7 @@ class ConsoleUI:
 
     def _build_vehicle_tab(self) -> None:
         gui = self.server.gui
-        self.vehicle_dd = gui.add_dropdown("Vehicle", (NONE,))
+        self.vehicle_dd = gui.add_dropdown("Vehicle", (controls.NONE,))
 
         @self.vehicle_dd.on_update
         def _(_: Any) -> None:
@@ -296,8 +270,8 @@ class ConsoleUI:
         self.scenario_dd.options = tuple(info.get("available") or [info["name"]])
         self.scenario_dd.value = info["name"]
         self.seed.value = int(snap.get("seed", 0))
-        self.target.options = (FLEET, *names)
-        self.vehicle_dd.options = (NONE, *names)
+        self.target.options = (controls.FLEET, *names)
+        self.vehicle_dd.options = (controls.NONE, *names)
         if self.selected is not None and self.selected >= len(names):
             self._select(None)
         self.legend.content = panels.legend_html(
@@ -329,28 +303,11 @@ class ConsoleUI:
         self._sync_controls(force=True)
 
     def _scenario_control(self, f: dict[str, Any]) -> Any:
-        """A control generated from one tunable Config field (``describe(Config)``)."""
-        if not f.get("tunable"):
+        """A control for one tunable Config field, submitting SetScenario on change."""
+        h = controls.scenario_control(self.server.gui, f)
+        if h is None:
             return None
-        gui = self.server.gui
-        name, typ, default = f["name"], f["type"], f["default"]
-        label = f"{name} ({f['unit']})" if f.get("unit") else name
-        hint = f.get("help") or None
-        if f.get("choices"):
-            h = gui.add_dropdown(label, tuple(str(c) for c in f["choices"]),
-                                 initial_value=str(default), hint=hint)
-        elif typ == "bool":
-            h = gui.add_checkbox(label, bool(default), hint=hint)
-        elif typ in ("float", "int") and f.get("min") is not None and f.get("max") is not None:
-            lo, hi = float(f["min"]), float(f["max"])
-            step = 1.0 if typ == "int" else _nice_step((hi - lo) / 200)
-            h = gui.add_slider(label, lo, hi, step, float(default), hint=hint)
-        elif typ in ("float", "int"):
-            h = gui.add_number(label, default, hint=hint)
-        else:
-            return None  # tuples and other structured values: TOML or the API only
-        cast: Callable[[Any], Any] = int if typ == "int" else (float if typ == "float"
-                                                                 else (lambda v: v))
+        name, cast = f["name"], controls.caster(f["type"])
         h.on_update(self._guarded(
             lambda hh, k=name: self._submit(SetScenario(values={k: cast(hh.value)}))))
         self._scenario_keys[name] = h  # to show the live value when it changes elsewhere
@@ -359,37 +316,9 @@ class ConsoleUI:
     def _build_plots(self, snap: dict[str, Any]) -> None:
         for p in self._plots:
             p.remove()
-        self._plots = []
-        gui = self.server.gui
-        options = list(snap.get("options") or [])
-        n = len(snap["fleet"])
-        agents = panels.plotted_agents(n, self.selected)
-        shown = [0] if len(options) == 2 else list(range(min(len(options), 4)))
-        x = np.zeros(1)
         with self.tab_opinions:
-            for k, j in enumerate(shown):
-                series = [{"label": "t (s)"}] + [
-                    {"label": snap["fleet"][i]["name"],
-                     "stroke": panels.AGENT_PALETTE[i % len(panels.AGENT_PALETTE)],
-                     "width": 1.5, "points": {"show": False}} for i in agents]
-                title = (f"opinion z_i,{options[j]} (z_i,{options[1]} = −z_i,{options[0]})"
-                         if len(options) == 2 else f"opinion z_i,{options[j]}")
-                self._plots.append(gui.add_uplot(
-                    tuple([x] + [np.zeros(1)] * len(agents)), tuple(series),
-                    title=title, scales=_SCALES_Z, aspect=2.6, padding=(14, 16, 0, 0),
-                    order=1 + k))
-            series = [{"label": "t (s)"}] + [
-                {"label": snap["fleet"][i]["name"],
-                 "stroke": panels.AGENT_PALETTE[i % len(panels.AGENT_PALETTE)],
-                 "width": 1.5, "points": {"show": False}} for i in agents] + [
-                {"label": "u*", "stroke": "#d62728", "width": 1.0, "dash": [6, 4],
-                 "points": {"show": False}}]
-            self._plots.append(gui.add_uplot(
-                tuple([x] + [np.zeros(1)] * (len(agents) + 1)), tuple(series),
-                title="attention u_i (1/s), u* dashed", scales=_SCALES_U,
-                aspect=2.6, padding=(14, 16, 0, 0), order=10))
-        self._plot_agents = agents
-        self._plot_options = shown
+            self._plots, self._plot_agents, self._plot_options = controls.opinion_plots(
+                self.server.gui, snap, self.selected)
 
     # -- callbacks (each one only builds and submits a command) -------------------------
 
@@ -429,7 +358,7 @@ class ConsoleUI:
     def _agents(self) -> tuple[int, ...] | None:
         names = self._info.get("vehicles", [])
         v = self.target.value
-        return None if v == FLEET or v not in names else (names.index(v),)
+        return None if v == controls.FLEET or v not in names else (names.index(v),)
 
     def _nod_setter(self, key: str) -> Callable[[Any], None]:
         def set_value(h: Any) -> None:
@@ -516,7 +445,7 @@ class ConsoleUI:
         self.map.selected = index
         names = self._info.get("vehicles", [])
         if not from_dropdown:
-            self.vehicle_dd.value = names[index] if index is not None else NONE
+            self.vehicle_dd.value = names[index] if index is not None else controls.NONE
         self.inspect_image.visible = index is not None
         self._last_inspect = -math.inf
         if index is not None and index not in getattr(self, "_plot_agents", []):
@@ -668,7 +597,7 @@ class ConsoleUI:
         if callable(call) and now - self._last_inspect >= 0.5:
             self._last_inspect = now
             try:
-                ins = call(lambda sim, k=i: _inspect(sim, k)).result(timeout=1.0)
+                ins = call(lambda sim, k=i: controls.inspect_agent(sim, k)).result(timeout=1.0)
             except Exception:
                 ins = None
             if ins is not None:
@@ -699,11 +628,11 @@ class ConsoleUI:
                else params["nod"]["fleet"])
         for key, s in self._nod_sliders.items():
             if key in nod:
-                _set_slider(s, float(nod[key]))
+                controls.set_slider(s, float(nod[key]))
         self.dynamic.value = bool(nod.get("dynamic_attention", False))
         for key, s in self._comms_sliders.items():
             if key in params.get("comms", {}):
-                _set_slider(s, float(params["comms"][key]))
+                controls.set_slider(s, float(params["comms"][key]))
         values = params.get("scenario", {})
         for key, h in self._scenario_keys.items():
             if key in values:
@@ -712,30 +641,3 @@ class ConsoleUI:
                                else values[key])
                 except (TypeError, ValueError, AssertionError):
                     log.debug("cannot show %s = %r", key, values[key])
-
-
-def _set_slider(s: Any, value: float) -> None:
-    if not math.isfinite(value):
-        return
-    if value > s.max:
-        s.max = value
-    if value < s.min:
-        s.min = value
-    s.value = value
-
-
-def _nice_step(raw: float) -> float:
-    if raw <= 0:
-        return 0.01
-    mag = 10 ** math.floor(math.log10(raw))
-    return float(min((m * mag for m in (1, 2, 5, 10) if m * mag >= raw), default=mag))
-
-
-def _inspect(sim: Any, i: int) -> dict[str, Any] | None:
-    """Helm inspection of agent i, on the clock thread (reads the live helm context)."""
-    if sim.helm_ctx is None or not 0 <= i < sim.n_agents:
-        return None
-    ins = sim.helm.inspect(sim.helm_ctx, i)
-    speeds = sim.domain.speed_grid(sim.speed_max[i : i + 1])[0]
-    return {"combined": np.asarray(ins.combined), "weights": dict(ins.weights),
-            "decision": ins.decision, "speeds": speeds}

@@ -1,0 +1,143 @@
+"""Controls of the console: NOD, comms and scenario tuning, opinion plots, helm inspection.
+
+Builders and helpers for :class:`console.server.ui.ConsoleUI`; they create viser GUI
+elements but hold no state and submit nothing themselves.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import viser
+
+from console.server import ui_panels as panels
+
+# Fleet-wide NOD controls: key, label, min, max, step.
+NOD_CONTROLS: tuple[tuple[str, str, float, float, float], ...] = (
+    ("d", "d (resistance)", 0.01, 5.0, 0.01),
+    ("u", "u (static attention)", 0.0, 5.0, 0.01),
+    ("u_min", "u_min", 0.0, 3.0, 0.01),
+    ("u_max", "u_max", 0.0, 5.0, 0.01),
+    ("u_th", "u_th", 0.01, 2.0, 0.01),
+    ("tau_u", "τ_u (s)", 0.1, 60.0, 0.1),
+    ("alpha", "α (self, same)", 0.0, 3.0, 0.01),
+    ("beta", "β (self, cross)", -3.0, 3.0, 0.01),
+    ("gamma", "γ (neighbour, same)", -3.0, 3.0, 0.01),
+    ("delta", "δ (neighbour, cross)", -3.0, 3.0, 0.01),
+)
+COMMS_CONTROLS: tuple[tuple[str, str, float, float, float], ...] = (
+    ("comm_range", "comm range (m)", 0.0, 1000.0, 1.0),
+    ("drop_probability", "drop probability", 0.0, 1.0, 0.01),
+)
+# uPlot scales: x is sim seconds (not a date); soft y limits keep a flat series (an
+# unavailable option's zeros) from being drawn on uPlot's default 0..100 axis.
+SCALES_Z = {"x": {"time": False},
+             "y": {"range": {"min": {"soft": -1.0, "mode": 1}, "max": {"soft": 1.0, "mode": 1}}}}
+SCALES_U = {"x": {"time": False},
+             "y": {"range": {"min": {"soft": 0.0, "mode": 1}, "max": {"soft": 1.0, "mode": 1}}}}
+FLEET = "whole fleet"
+NONE = "(none)"
+
+
+
+
+def caster(type_name: str) -> Callable[[Any], Any]:
+    """How to turn a control's value into a Config field's type."""
+    if type_name == "int":
+        return int
+    if type_name == "float":
+        return float
+    return lambda v: v
+
+
+def scenario_control(gui: viser.GuiApi, f: dict[str, Any]) -> Any:
+    """A control generated from one Config field (a ``describe(Config)`` entry).
+
+    Slider for a bounded number, number box otherwise, checkbox for a bool, dropdown for
+    choices; None for fields that are not tunable or are structured (tuples: TOML or the
+    API only).
+    """
+    if not f.get("tunable"):
+        return None
+    typ, default = f["type"], f["default"]
+    label = f"{f['name']} ({f['unit']})" if f.get("unit") else f["name"]
+    hint = f.get("help") or None
+    if f.get("choices"):
+        return gui.add_dropdown(label, tuple(str(c) for c in f["choices"]),
+                                initial_value=str(default), hint=hint)
+    if typ == "bool":
+        return gui.add_checkbox(label, bool(default), hint=hint)
+    if typ in ("float", "int") and f.get("min") is not None and f.get("max") is not None:
+        lo, hi = float(f["min"]), float(f["max"])
+        step = 1.0 if typ == "int" else nice_step((hi - lo) / 200)
+        return gui.add_slider(label, lo, hi, step, float(default), hint=hint)
+    if typ in ("float", "int"):
+        return gui.add_number(label, default, hint=hint)
+    return None
+
+
+def opinion_plots(gui: viser.GuiApi, snap: dict[str, Any], selected: int | None
+                  ) -> tuple[list[Any], list[int], list[int]]:
+    """The z_ij(t) plots (one per option; one for two options) and the u_i(t) plot.
+
+    Returns:
+        (plot handles, the agents plotted, the options plotted); the u plot is last.
+    """
+    options = list(snap.get("options") or [])
+    agents = panels.plotted_agents(len(snap["fleet"]), selected)
+    shown = [0] if len(options) == 2 else list(range(min(len(options), 4)))
+    x = np.zeros(1)
+
+    def agent_series() -> list[dict[str, Any]]:
+        return [{"label": snap["fleet"][i]["name"],
+                 "stroke": panels.AGENT_PALETTE[i % len(panels.AGENT_PALETTE)],
+                 "width": 1.5, "points": {"show": False}} for i in agents]
+
+    plots = []
+    for k, j in enumerate(shown):
+        title = (f"opinion z_i,{options[j]} (z_i,{options[1]} = −z_i,{options[0]})"
+                 if len(options) == 2 else f"opinion z_i,{options[j]}")
+        plots.append(gui.add_uplot(
+            tuple([x] + [np.zeros(1)] * len(agents)),
+            tuple([{"label": "t (s)"}, *agent_series()]), title=title, scales=SCALES_Z,
+            aspect=2.6, padding=(14, 16, 0, 0), order=1 + k))
+    ustar = {"label": "u*", "stroke": "#d62728", "width": 1.0, "dash": [6, 4],
+             "points": {"show": False}}
+    plots.append(gui.add_uplot(
+        tuple([x] + [np.zeros(1)] * (len(agents) + 1)),
+        tuple([{"label": "t (s)"}, *agent_series(), ustar]),
+        title="attention u_i (1/s), u* dashed", scales=SCALES_U, aspect=2.6,
+        padding=(14, 16, 0, 0), order=10))
+    return plots, agents, shown
+
+
+def set_slider(s: Any, value: float) -> None:
+    """Show ``value`` on a slider, widening its range if the value lies outside."""
+    if not math.isfinite(value):
+        return
+    if value > s.max:
+        s.max = value
+    if value < s.min:
+        s.min = value
+    s.value = value
+
+
+def nice_step(raw: float) -> float:
+    """The 1-2-5 step at or above ``raw``."""
+    if raw <= 0:
+        return 0.01
+    mag = 10 ** math.floor(math.log10(raw))
+    return float(min((m * mag for m in (1, 2, 5, 10) if m * mag >= raw), default=mag))
+
+
+def inspect_agent(sim: Any, i: int) -> dict[str, Any] | None:
+    """Helm inspection of agent i, on the clock thread (reads the live helm context)."""
+    if sim.helm_ctx is None or not 0 <= i < sim.n_agents:
+        return None
+    ins = sim.helm.inspect(sim.helm_ctx, i)
+    speeds = sim.domain.speed_grid(sim.speed_max[i : i + 1])[0]
+    return {"combined": np.asarray(ins.combined), "weights": dict(ins.weights),
+            "decision": ins.decision, "speeds": speeds}
