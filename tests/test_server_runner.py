@@ -198,8 +198,8 @@ def test_recording_path_names_the_run() -> None:
     from datetime import UTC, datetime
 
     sim = make_action_sim(seed=9)
-    p = recording_path("runs", sim, now=datetime(2026, 1, 2, 3, 4, 5, tzinfo=UTC))
-    assert p == Path("runs/demo-20260102T030405Z-seed9.mcap")
+    p = recording_path("runs", sim, now=datetime(2026, 1, 2, 3, 4, 5, 678000, tzinfo=UTC))
+    assert p == Path("runs/demo-seed9-20260102T030405-678Z.mcap")
 
 
 # -- security ---------------------------------------------------------------------------

@@ -166,6 +166,11 @@ class CommsModel:
                          sum(v[0].nbytes for v in self._buffers.values()))
         self._pending = config
 
+    @property
+    def next_config(self) -> CommsConfig:
+        """The parameters the next :meth:`exchange` will use (a staged edit, or the current)."""
+        return self._pending if self._pending is not None else self._config
+
     def staleness_ticks(self, config: CommsConfig | None = None) -> int:
         """The staleness window in whole ticks."""
         c = config or self._config

@@ -96,9 +96,11 @@ def make_simulation(
 
 def recording_path(out_dir: str | Path, sim: Simulation, *, now: datetime | None = None
                    ) -> Path:
-    """``<out_dir>/<scenario>-<UTC time>-seed<seed>.mcap`` for a new run."""
-    stamp = (now or datetime.now(UTC)).strftime("%Y%m%dT%H%M%SZ")
-    return Path(out_dir) / f"{sim.scenario.name}-{stamp}-seed{sim.seed}.mcap"
+    """``<out_dir>/<scenario>-seed<seed>-<UTC time to the ms>.mcap`` for a new run (the
+    same pattern as ``cbpa run``; a reset within the same second gets its own file)."""
+    stamp = (now or datetime.now(UTC)).strftime("%Y%m%dT%H%M%S-%fZ")
+    stamp = stamp[:-4] + "Z"  # microseconds -> milliseconds
+    return Path(out_dir) / f"{sim.scenario.name}-seed{sim.seed}-{stamp}.mcap"
 
 
 def mcap_recorder_factory(out_dir: str | Path) -> RecorderFactory | None:
@@ -580,7 +582,7 @@ def comms_config(sim: Simulation) -> Any:
     """The comms parameters that rule the next exchange (a live edit waits for it)."""
     # CommsModel.set_config stages the change until the next exchange; the operator
     # should see what they set, so report the staged config when there is one.
-    return getattr(sim.comms, "_pending", None) or sim.comms.config
+    return sim.comms.next_config
 
 
 def _field_dict(f: Any) -> dict[str, Any]:
