@@ -39,6 +39,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="drive real or SITL boats over MAVLink instead of simulating them")
     p.add_argument("--fleet", default=None, metavar="FILE",
                    help="fleet file mapping vehicles to MAVLink endpoints")
+    p.add_argument("--signing-passphrase", default=None, metavar="PHRASE",
+                   help="sign MAVLink 2 traffic with sha256(PHRASE) (as MAVProxy derives it)")
     p.set_defaults(func=run)
 
 
@@ -49,7 +51,8 @@ def _backend_factory(args: argparse.Namespace, origin: Any) -> Any:
         from console.server.mavlink.fleet import backend_factory_from_args
     except ImportError:
         raise CLIError("MAVLink support not installed") from None
-    return backend_factory_from_args(args.mavlink, args.fleet, origin)
+    return backend_factory_from_args(args.mavlink, args.fleet, origin,
+                                     passphrase=args.signing_passphrase)
 
 
 def run(args: argparse.Namespace) -> int:
