@@ -783,6 +783,9 @@ class SeekSampleScenario(Scenario):
         occ = appeared & self.bloom_occupied[self.slot_bloom]
         occ_total = int(occ.sum())
         occ_sampled = int((occ & ~np.isnan(self.sampled_at)).sum())
+        ended = self.slot_t1 <= t
+        n_ended = int(ended.sum())
+        ended_sampled = int((ended & ~np.isnan(self.sampled_at)).sum())
         blooms = []
         for k, b in enumerate(self.blooms):
             if b.t0 > t:
@@ -808,6 +811,9 @@ class SeekSampleScenario(Scenario):
             "samples_appeared_occupied": occ_total,
             "unsampled_fraction_occupied": (round(1.0 - occ_sampled / occ_total, 6)
                                             if occ_total else None),
+            "samples_ended": n_ended,
+            "unsampled_fraction_ended": (round(1.0 - ended_sampled / n_ended, 6) if n_ended
+                                         else None),
             "blooms": blooms,
             "first_sample_after_s_mean": (round(float(np.mean(firsts)), 3) if firsts
                                           else None),
