@@ -264,3 +264,12 @@ def test_scenario_plays_the_game_and_renders_it():
     assert any(line["name"] == "scrimmage" for line in w["lines"])
     assert set(hud["attack_defend"]) == set(sim.names)
     json.dumps(sim.snapshot())
+
+
+def test_process_mapper_matches_sequential_order() -> None:
+    from console.batch import process_mapper
+
+    seq = run_batch("default", "default", games=2, seed=5, workers=1, rules=SHORT)
+    par = run_batch("default", "default", games=2, seed=5, workers=2, rules=SHORT,
+                    mapper=process_mapper(2))
+    assert [g.to_dict() for g in seq] == [g.to_dict() for g in par]

@@ -84,8 +84,11 @@ def run(args: argparse.Namespace) -> int:
         raise CLIError(str(exc)) from None
     bar = _Bar(sys.stderr.isatty() and not args.quiet)
     t0 = time.perf_counter()
+    from console.batch import process_mapper
+
     results = evaluate(reds, blue=args.blue, games=args.games, seed=args.seed,
-                       workers=workers, rules=rules, progress=bar)
+                       workers=workers, rules=rules, progress=bar,
+                       mapper=process_mapper(workers))
     wall = time.perf_counter() - t0
     rows = [s for s, _ in results.values()]
     print(format_table(rows))

@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -122,16 +121,20 @@ def _play(args: tuple[str, str, CTFRules, int]) -> GameResult:
 
 def run_batch(blue: str, red: str, *, games: int = 200, seed: int = 0, workers: int = 1,
               rules: CTFRules | None = None,
-              progress: Callable[[int, int], None] | None = None) -> list[GameResult]:
+              progress: Callable[[int, int], None] | None = None,
+              mapper: Callable[..., list[Any]] | None = None) -> list[GameResult]:
     """Play ``games`` seeded games (seeds seed … seed + games − 1), in parallel.
 
     Args:
         blue, red: policy names (see :data:`~console.scenarios.ctf.game.POLICIES`).
         games: how many games.
         seed: the first seed.
-        workers: processes (1 plays in this process).
+        workers: processes, used with ``mapper`` (the model itself starts none).
         rules: the rules (defaults if None).
         progress: called with (done, total) after each game.
+        mapper: ``mapper(fn, jobs, progress) -> results in job order``; the default plays
+            the games one after another here. ``console.batch.process_mapper(workers)``
+            gives the parallel one (what ``cbpa batch`` uses).
 
     Returns:
         The results in seed order (independent of ``workers``).
@@ -147,26 +150,26 @@ def run_batch(blue: str, red: str, *, games: int = 200, seed: int = 0, workers: 
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     rules = rules or CTFRules()
     jobs = [(blue, red, rules, seed + k) for k in range(int(games))]
-    out: dict[int, GameResult] = {}
-    if workers == 1:
-        for k, job in enumerate(jobs):
-            out[k] = _play(job)
-            if progress:
-                progress(k + 1, len(jobs))
-    else:
-        with ProcessPoolExecutor(max_workers=int(workers)) as pool:
-            futures = {pool.submit(_play, job): k for k, job in enumerate(jobs)}
-            for done, fut in enumerate(as_completed(futures), start=1):
-                out[futures[fut]] = fut.result()
-                if progress:
-                    progress(done, len(jobs))
-    return [out[k] for k in range(len(jobs))]
+    if mapper is None:
+        mapper = _sequential
+    return list(mapper(_play, jobs, progress))
+
+
+def _sequential(fn: Callable[[Any], GameResult], jobs: Sequence[Any],
+                progress: Callable[[int, int], None] | None) -> list[GameResult]:
+    out = []
+    for k, job in enumerate(jobs, start=1):
+        out.append(fn(job))
+        if progress:
+            progress(k, len(jobs))
+    return out
 
 
 def evaluate(opponents: Sequence[str] = ("default", "rule-based", "no-nod"), *,
              blue: str = "cbpa", games: int = 200, seed: int = 0, workers: int | None = None,
              rules: CTFRules | None = None,
-             progress: Callable[[str, int, int], None] | None = None
+             progress: Callable[[str, int, int], None] | None = None,
+             mapper: Callable[..., list[Any]] | None = None,
              ) -> dict[str, tuple[Summary, list[GameResult]]]:
     """The paper's evaluation: ``blue`` against each opponent over ``games`` games.
 
@@ -178,7 +181,7 @@ def evaluate(opponents: Sequence[str] = ("default", "rule-based", "no-nod"), *,
     for red in opponents:
         cb = None if progress is None else (lambda d, t, r=red: progress(r, d, t))
         res = run_batch(blue, red, games=games, seed=seed, workers=workers, rules=rules,
-                        progress=cb)
+                        progress=cb, mapper=mapper)
         out[red] = (summarise(res), res)
     return out
 
