@@ -144,6 +144,7 @@ class ConsoleUI:
         gui.main_panel.dock_left()
         gui.main_panel.set_width(370)
         self.status = gui.add_html(panels.status_html({}), order=0)
+        self.hud = gui.add_html("", order=0.5)
         self.legend = gui.add_html("", order=1)
         tabs = gui.add_tab_group(order=2)
         self.tab_run = tabs.add_tab("Run", viser.Icon.PLAYER_PLAY)
@@ -528,6 +529,7 @@ class ConsoleUI:
         options = list(snap.get("options") or [])
         colors = list(snap.get("option_colors") or [])
         self._set_html(self.status, "status", panels.status_html(snap))
+        self._set_html(self.hud, "hud", panels.hud_html((snap.get("world") or {}).get("hud")))
         self._set_html(self.census, "census", panels.census_html(snap["census"], options,
                                                                  colors))
         self._set_html(self.metrics, "metrics", panels.metrics_html(snap.get("metrics") or {}))

@@ -92,6 +92,32 @@ def status_html(snap: dict[str, Any]) -> str:
     return f'<div style="{_CSS}" data-testid="status">{line}</div>'
 
 
+def hud_html(hud: dict[str, Any] | None) -> str:
+    """The scenario's heads-up values (score, game clock, zone…) as one compact block.
+
+    Scalars show as they are; a dict of scalars (``{"blue": 2, "red": 1}``) shows as
+    ``blue 2 · red 1``; lists are joined; nested dicts of opinions are left to the plots.
+    """
+    if not hud:
+        return ""
+    items = []
+    for key, value in hud.items():
+        if isinstance(value, dict):
+            if not all(isinstance(v, int | float | str | bool) for v in value.values()):
+                continue
+            if any(isinstance(v, float) for v in value.values()) and len(value) > 3:
+                continue  # per-vehicle numbers are in the plots and the inspector
+            text = " · ".join(f"{esc(k)} <b>{esc(fmt(v))}</b>" for k, v in value.items())
+        elif isinstance(value, list | tuple):
+            text = esc(", ".join(str(v) for v in value)) if value else "–"
+        else:
+            text = f"<b>{esc(fmt(value))}</b>"
+        items.append(f'<span style="white-space:nowrap">{esc(key.replace("_", " "))}: '
+                     f"{text}</span>")
+    return (f'<div style="{_CSS};margin-top:0.2em" data-testid="hud">'
+            + " &nbsp; ".join(items) + "</div>")
+
+
 def census_html(census: dict[str, int], options: list[str], colors: list[str]) -> str:
     """Counts per option (and undecided) as a stacked bar with numbers."""
     total = max(1, sum(int(v) for v in census.values()))

@@ -222,10 +222,14 @@ class CTFScenario(Scenario):
                             "radius": r.grab_radius})
         for j in range(n):
             b = n + j
-            objects.append({"name": f"red-{j + 1}", "kind": "boat", "team": "red",
+            # Tagged boats are drawn pale, carriers carry the flag in their name.
+            label = f"red-{j + 1}" + (" ⚑" if g.has_flag[b] else "") + (
+                " (tagged)" if g.tagged[b] else "")
+            objects.append({"name": label, "kind": "boat", "team": "red",
                             "x": float(g.fleet.x[b]), "y": float(g.fleet.y[b]),
                             "heading": float(g.fleet.heading[b]),
-                            "speed": float(g.fleet.speed[b]), "color": RED_COLOR,
+                            "speed": float(g.fleet.speed[b]),
+                            "color": "#f4a6b0" if g.tagged[b] else RED_COLOR,
                             "tagged": bool(g.tagged[b]), "has_flag": bool(g.has_flag[b]),
                             "tag_ready": bool(g.cooldown[b] >= r.tag_cooldown)})
         lines = [{"name": "scrimmage", "color": "#ffffff", "points": [[s, 0.0], [s, W]]},
