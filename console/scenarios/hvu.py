@@ -506,7 +506,7 @@ class HVUScenario(Scenario):
                             "interrogated": t.interrogated,
                             "color": "#b30000" if t.known else "#fc8d59"})
         path = np.asarray(c.hvu_path, dtype=float)
-        pad = c.patrol_radius + 80.0
+        pad = c.patrol_radius + 15.0  # the patrol region's sweep along the path, snugly
         return {
             "regions": [
                 {"name": "patrol region", "points": ring(c.patrol_radius),
