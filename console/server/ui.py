@@ -214,6 +214,20 @@ class ConsoleUI:
             def _(_: Any) -> None:
                 self.map.show_trails = trails.value
 
+            belief = gui.add_checkbox("Show belief grid", False,
+                                      hint="the selected vehicle's belief E[φ] (the first "
+                                           "vehicle's when none is selected), for "
+                                           "scenarios that keep one (seek_sample)")
+
+            @belief.on_update
+            def _(_: Any) -> None:
+                on = bool(belief.value)
+                self.map.show_belief = on
+                call = getattr(self.source, "call", None)
+                if call is not None:  # ask the scenario to put its grids in render()
+                    call(lambda sim, on=on: setattr(sim.scenario, "render_belief", on)
+                         if hasattr(sim.scenario, "render_belief") else None)
+
             recentre = gui.add_button("Re-centre map", icon=viser.Icon.FOCUS_CENTERED)
 
             @recentre.on_click

@@ -11,6 +11,7 @@ nautical (0 = north, clockwise), so a boat's yaw about +z is 90° − heading.
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from typing import Any
 
@@ -194,7 +195,11 @@ class MapLayer:
         self.scene = server.scene
         self.show_edges = True
         self.show_trails = True
+        self.show_belief = False
         self.selected: int | None = None
+        self._belief: Any = None
+        self._belief_key: Any = None
+        self._belief_at = -math.inf
         self._boat_v, self._boat_f = boat_mesh()
         self._diamond_v, self._diamond_f = diamond_mesh()
         self._world_key: Any = None
@@ -325,12 +330,49 @@ class MapLayer:
 
     # -- per frame ----------------------------------------------------------------------
 
+    def _update_belief(self, snap: dict[str, Any]) -> None:
+        """The belief grid E[φ] of the selected (or first) vehicle as an image, ≤ 1 Hz."""
+        bel = (snap.get("world") or {}).get("belief") if self.show_belief else None
+        if not bel or not bel.get("mean"):
+            if self._belief is not None:
+                self._belief.remove()
+                self._belief, self._belief_key = None, None
+            return
+        now = time.monotonic()
+        names = [v["name"] for v in snap["fleet"]]
+        name = names[self.selected] if self.selected is not None and self.selected < len(
+            names) else next(iter(bel["mean"]))
+        key = (name, bel.get("zone"))
+        if key == self._belief_key and now - self._belief_at < 1.0:
+            return
+        ny, nx = (int(v) for v in bel["shape"])
+        grid = np.asarray(bel["mean"].get(name, []), dtype=float)
+        if grid.size != ny * nx:
+            return
+        grid = np.clip(grid.reshape(ny, nx), 0.0, 1.0)
+        # Blue (nothing here) through white (0.5, unknown) to red (region of interest).
+        lo, mid, hi = np.array([49, 99, 206.0]), np.array([245, 245, 245.0]), np.array(
+            [214, 39, 40.0])
+        g = grid[..., None]
+        rgb = np.where(g < 0.5, lo + (mid - lo) * (g / 0.5), mid + (hi - mid) * ((g - 0.5) / 0.5))
+        img = np.flipud(rgb).astype(np.uint8)  # image row 0 is the north edge
+        res = float(bel["resolution"])
+        x0, y0 = (float(v) for v in bel["origin"])
+        w, h = nx * res, ny * res
+        if self._belief is not None:
+            self._belief.remove()
+        self._belief = self.scene.add_image(
+            "/map/belief", img, render_width=w, render_height=h, format="png",
+            position=(x0 + w / 2, y0 + h / 2, -0.1))
+        self._belief_key, self._belief_at = key, now
+
     def update(self, snap: dict[str, Any], *, comm_range: float | None = None) -> None:
         """Redraw the moving parts (fleet, objects, edges, trails, marks)."""
         fleet = snap["fleet"]
         n = len(fleet)
         if n == 0:
             return
+        self._update_belief(snap)
         if len(self._trail) != n:
             self._trail = [deque(maxlen=TRAIL_POINTS) for _ in fleet]
         colors = np.array([hex_rgb(c) for c in snap.get("option_colors") or []] or [GREY])
