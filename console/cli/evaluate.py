@@ -42,6 +42,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seeds", type=int, default=20, help="allocation study: seeds")
     p.add_argument("--battery-seeds", type=int, default=10, help="battery study: seeds")
     p.add_argument("--rotation-seeds", type=int, default=5, help="rotation study: seeds")
+    p.add_argument("--rotation-duration", type=float, default=3600.0,
+                   help="rotation study: mission length (s)")
+    p.add_argument("--min-dwell", type=float, default=30.0,
+                   help="rotation study: seconds in an option that count as having held it")
     p.add_argument("--duration", type=float, default=1800.0, help="mission length (s)")
     p.add_argument("--workers", type=int, default=2, help="processes")
     p.add_argument("--migration-seeds", type=int, default=10,
@@ -63,12 +67,15 @@ def _one(job: tuple[str, int, float, dict[str, str]]) -> dict[str, Any]:
     sim = Simulation(make_scenario("hvu", overrides=overrides), seed=seed)
     sim.run(duration)
     m = sim.scenario.metrics(sim)
-    loitered = {n: bool(v) for n, v in zip(sim.names, sim.scenario.loiter_time > 0,
-                                           strict=True)}
+    loiter_s = {n: round(float(v), 1) for n, v in zip(sim.names, sim.scenario.loiter_time,
+                                                      strict=True)}
+    patrol_s = {n: round(float(v), 1) for n, v in zip(sim.names, sim.scenario.patrol_time,
+                                                      strict=True)}
     return {"study": study, "seed": seed, "overrides": overrides,
             "intrusions": m["intrusions"], "match_rate": m["intercept_match_rate"],
             "battery_variance_final": m["battery_variance_final"],
-            "patrol_share": m["patrol_share"], "loitered": loitered}
+            "patrol_share": m["patrol_share"], "loiter_s": loiter_s, "patrol_s": patrol_s,
+            "duration": duration}
 
 
 def evaluate(args: argparse.Namespace) -> int:
@@ -77,7 +84,7 @@ def evaluate(args: argparse.Namespace) -> int:
         args.out = f"runs/evaluate-{args.scenario}.json"
     if args.scenario == "seek_sample":
         return evaluate_seek_sample(args)
-    if args.seeds < 1 or args.battery_seeds < 0 or args.workers < 1 or args.duration <= 0:
+    if args.seeds < 0 or args.battery_seeds < 0 or args.workers < 1 or args.duration <= 0:
         raise CLIError("seeds, workers and duration must be positive")
     jobs: list[tuple[str, int, float, dict[str, str]]] = []
     # Paired on/off seeds first, so a run cut short still holds whole battery pairs.
@@ -86,7 +93,7 @@ def evaluate(args: argparse.Namespace) -> int:
             jobs.append(("allocation", s, args.duration, {}))
         if s < args.battery_seeds:
             jobs.append(("battery_off", s, args.duration, {"battery_inputs": "false"}))
-    jobs += [("rotation", s, args.duration, {"scripted_intruders": "false"})
+    jobs += [("rotation", s, args.rotation_duration, {"scripted_intruders": "false"})
              for s in range(args.rotation_seeds)]
     results: list[dict[str, Any]] = []
     tty = sys.stderr.isatty()
@@ -105,14 +112,14 @@ def evaluate(args: argparse.Namespace) -> int:
     if tty:
         sys.stderr.write("\n")
     results.sort(key=lambda r: (r["study"], r["seed"]))
-    summary = summarize(results)
+    summary = summarize(results, min_dwell=args.min_dwell)
     out.write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
     print(format_summary(summary))
     print(f"wrote {out}")
     return 0
 
 
-def summarize(results: list[dict[str, Any]]) -> dict[str, Any]:
+def summarize(results: list[dict[str, Any]], min_dwell: float = 30.0) -> dict[str, Any]:
     """Aggregate figures of the three studies."""
     alloc = [r for r in results if r["study"] == "allocation"]
     events = [e for r in alloc for e in r["intrusions"]]
@@ -124,8 +131,10 @@ def summarize(results: list[dict[str, Any]]) -> dict[str, Any]:
     pairs = [(s, on[s], off[s]) for s in sorted(off) if s in on]
     rot = [r for r in results if r["study"] == "rotation"]
     rotation = [{"seed": r["seed"],
-                 "all_patrolled": all(v > 0 for v in r["patrol_share"].values()),
-                 "all_loitered": all(r["loitered"].values())} for r in rot]
+                 "duration_s": r["duration"],
+                 "all_patrolled": all(v >= min_dwell for v in r["patrol_s"].values()),
+                 "all_loitered": all(v >= min_dwell for v in r["loiter_s"].values()),
+                 "patrol_s": r["patrol_s"], "loiter_s": r["loiter_s"]} for r in rot]
     return {
         "allocation": {"events": len(events), "matched": matched,
                        "match_rate": (matched / len(events)) if events else None,
@@ -154,8 +163,12 @@ def format_summary(s: dict[str, Any]) -> str:
         lines.append(f"  seed {p['seed']}: on {p['on']:.5f}  off {p['off']:.5f}")
     rot = s["rotation"]
     ok = sum(r["all_patrolled"] and r["all_loitered"] for r in rot)
-    lines.append(f"rotation (no intruders): every vehicle patrolled and loitered in {ok}/"
-                 f"{len(rot)} seeds")
+    dur = rot[0]["duration_s"] / 60 if rot else 0
+    lines.append(f"rotation (no intruders, {dur:.0f} min): every vehicle patrolled and "
+                 f"loitered for at least the minimum dwell in {ok}/{len(rot)} seeds")
+    for r in rot:
+        least = min(min(r["patrol_s"].values()), min(r["loiter_s"].values()))
+        lines.append(f"  seed {r['seed']}: shortest dwell in an option {least:.0f} s")
     return "\n".join(lines)
 
 
