@@ -193,8 +193,10 @@ class Runner:
         self._thread: threading.Thread | None = None
         self._stopping = False
         self._tick_walls: list[float] = []
+        # Enough samples to span the 1.5 s window even at 50× (500 ticks/s at dt 0.1 s):
+        # with fewer, a fast machine never sees 0.2 s of history and the factor stays None.
         self._clock_samples: collections.deque[tuple[float, float]] = collections.deque(
-            maxlen=64)
+            maxlen=2048)
         self._open_recorder()
         self._publish(force=True, metrics=True)
 
