@@ -12,10 +12,10 @@ Run: ``python benchmarks/bench_helm.py [--agents 1 100 1000] [--repeats 7]``
 from __future__ import annotations
 
 import argparse
-import time
 from collections.abc import Callable
 
 import numpy as np
+from _timing import batch_times
 
 from console.agents.contacts import Contacts
 from console.agents.ivp import (
@@ -59,23 +59,8 @@ def _objectives(rng: np.random.Generator, domain: IvPDomain, n: int) -> list[Obj
 
 
 def _best_time(fn: Callable[[], object], repeats: int, min_time: float = 0.02) -> float:
-    """Best per-call time (s) over ``repeats`` batches of enough calls to last min_time."""
-    fn()  # warm up
-    calls = 1
-    while True:
-        t0 = time.perf_counter()
-        for _ in range(calls):
-            fn()
-        if time.perf_counter() - t0 >= min_time or calls >= 1 << 16:
-            break
-        calls *= 2
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(calls):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / calls)
-    return best
+    """Best per-call time (s) over ``repeats`` batches."""
+    return float(batch_times(fn, repeats, min_time).min())
 
 
 def _floor_fn(grids: list[np.ndarray], w: np.ndarray) -> Callable[[], np.ndarray]:

@@ -17,10 +17,10 @@ Run: ``python benchmarks/bench_nod.py [--agents 16 1000 100000] [--repeats 9]``
 from __future__ import annotations
 
 import argparse
-import time
 from collections.abc import Callable
 
 import numpy as np
+from _timing import batch_times
 
 from console.agents.graphs import random_geometric
 from console.agents.nod import HomogeneousStepper, NODParams, OpinionNetwork, project
@@ -31,23 +31,8 @@ DT = 0.05
 
 
 def _median_time(fn: Callable[[], object], repeats: int, min_time: float = 0.02) -> float:
-    """Median per-call time (s) over ``repeats`` batches of enough calls to last min_time."""
-    fn()  # warm up
-    calls = 1
-    while True:
-        t0 = time.perf_counter()
-        for _ in range(calls):
-            fn()
-        if time.perf_counter() - t0 >= min_time or calls >= 1 << 16:
-            break
-        calls *= 2
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(calls):
-            fn()
-        times.append((time.perf_counter() - t0) / calls)
-    return float(np.median(times))
+    """Median per-call time (s) over ``repeats`` batches."""
+    return float(np.median(batch_times(fn, repeats, min_time)))
 
 
 def bench_one(n: int, repeats: int, rng: np.random.Generator) -> dict[str, float]:
