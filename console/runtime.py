@@ -31,7 +31,7 @@ from console.agents.contacts import Contacts
 from console.agents.dynamics import FleetDynamics, FleetState, get_model
 from console.agents.ivp import HelmContext, IvPDomain
 from console.agents.ivp.helm import Helm, HelmResult
-from console.agents.nod import HillSaturation, NODParams, homogeneous_rate, strongest_option
+from console.agents.nod import NODParams, hill, homogeneous_rate, strongest_option
 from console.commands import (
     Command,
     CommandError,
@@ -42,12 +42,10 @@ from console.commands import (
     SetComms,
     SetNOD,
     SetScenario,
+    command_to_dict,
 )
 from console.scenarios import config as cfg
 from console.scenarios.base import Scenario
-
-NOD_KEYS = ("d", "u", "alpha", "beta", "gamma", "delta", "tau_u", "u_min", "u_max", "u_th",
-            "n_hill")
 
 
 @dataclass
@@ -360,7 +358,6 @@ class Simulation:
                   if len(contacts) else np.zeros(n))
         d, al, be, ga, de = (a[:, None] for a in (p.d, p.alpha, p.beta, p.gamma, p.delta))
         dyn = p.dynamic
-        sat = _VectorHill(p.u_min, p.u_max, p.u_th, p.n_hill)
         full = bool(avail.all())
         a = avail.astype(float)
         n_avail = avail.sum(axis=1, keepdims=True)
@@ -371,7 +368,7 @@ class Simulation:
             else:
                 dZ = _masked_rate(Z, M, u, b, d, al, be, ga, de, a, n_avail)
             y = ((Z * Z).sum(axis=1) + nbr_sq) / no
-            du = np.where(dyn, (sat(y) - u) / p.tau_u, 0.0)
+            du = np.where(dyn, (hill(y, p.u_min, p.u_max, p.u_th, p.n_hill) - u) / p.tau_u, 0.0)
             return dZ, du
 
         h = self.dt / self.nod_substeps
@@ -429,8 +426,6 @@ class Simulation:
         self._log(command)
 
     def _log(self, command: Command) -> None:
-        from console.commands import command_to_dict
-
         self.events.append({"t": round(self.t, 6), "tick": self.tick_count,
                             "command": command_to_dict(command)})
 
@@ -510,17 +505,6 @@ class Simulation:
         if metrics:
             out["metrics"] = self.scenario.metrics(self)
         return out
-
-
-class _VectorHill:
-    """S_u with per-agent parameters (N,), reusing :class:`HillSaturation`'s formula."""
-
-    def __init__(self, u_min: np.ndarray, u_max: np.ndarray, u_th: np.ndarray,
-                 n: np.ndarray) -> None:
-        self.u_min, self.u_max, self.u_th, self.n = u_min, u_max, u_th, n
-
-    def __call__(self, y: np.ndarray) -> np.ndarray:
-        return HillSaturation.__call__(self, y)  # type: ignore[arg-type]
 
 
 def _masked_rate(Z: np.ndarray, M: np.ndarray, u: np.ndarray, b: np.ndarray, d: np.ndarray,

@@ -47,6 +47,17 @@ def project(Z: np.ndarray) -> np.ndarray:
     return Z - Z.mean(axis=-1, keepdims=True)
 
 
+def hill(y: np.ndarray, u_min: float | np.ndarray, u_max: float | np.ndarray,
+         u_th: float | np.ndarray, n: float | np.ndarray) -> np.ndarray:
+    """S_u(y) = u_min + (u_max − u_min) yⁿ / (u_thⁿ + yⁿ) for y ≥ 0 (negative y as 0).
+
+    The parameters may be scalars or per-agent arrays broadcasting against ``y``.
+    """
+    y = np.maximum(y, 0.0)
+    yn = y**n
+    return u_min + (u_max - u_min) * yn / (u_th**n + yn)
+
+
 @dataclass(frozen=True)
 class HillSaturation:
     """Attention saturation S_u(y) = u_min + (u_max − u_min) yⁿ / (u_thⁿ + yⁿ).
@@ -78,9 +89,7 @@ class HillSaturation:
             raise ValueError(f"attention Hill exponent n must be ≥ 1, got {self.n}")
 
     def __call__(self, y: np.ndarray) -> np.ndarray:
-        y = np.maximum(y, 0.0)
-        yn = y**self.n
-        return self.u_min + (self.u_max - self.u_min) * yn / (self.u_th**self.n + yn)
+        return hill(y, self.u_min, self.u_max, self.u_th, self.n)
 
 
 _ATTENTION_KEYS = ("tau_u", "u_min", "u_max", "u_th", "n_hill")

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from console.agents.geodesy import GeoOrigin
-from console.server.mavlink.backend import scenario_origin
+from console.server.mavlink.backend import read_own_telemetry, scenario_origin
 from console.server.mavlink.link import MavlinkLink, mavlink
 from console.server.mavlink.vehicle import MavlinkVehicle
 
@@ -95,20 +95,6 @@ class _OnboardBackend:
             v.command(float(sim.desired_heading[i]),
                       float(max(0.0, min(sim.desired_speed[i], sim.speed_max[i]))))
         read_own_telemetry(sim, i, v, self.origin)
-
-
-def read_own_telemetry(sim: Simulation, i: int, v: MavlinkVehicle, origin: GeoOrigin) -> None:
-    """Copy the autopilot's latest pose, speed and battery into row i."""
-    tel, st = v.telemetry, sim.state
-    if tel.lat is not None and tel.lon is not None:
-        x, y = origin.to_local(tel.lat, tel.lon)
-        st.x[i], st.y[i] = float(x), float(y)
-    if tel.heading is not None:
-        st.heading[i] = tel.heading % 360.0
-    if tel.speed is not None:
-        st.speed[i] = tel.speed
-    if tel.battery is not None:
-        st.battery[i] = min(1.0, max(0.0, tel.battery))
 
 
 class OnboardAgent:

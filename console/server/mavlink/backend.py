@@ -88,16 +88,7 @@ class MavlinkBackend:
                 v.release()
                 v.command(float(sim.desired_heading[i]),
                           float(max(0.0, min(sim.desired_speed[i], sim.speed_max[i]))))
-            tel = v.telemetry
-            if tel.lat is not None and tel.lon is not None:
-                x, y = self.origin.to_local(tel.lat, tel.lon)
-                st.x[i], st.y[i] = float(x), float(y)
-            if tel.heading is not None:
-                st.heading[i] = tel.heading % 360.0
-            if tel.speed is not None:
-                st.speed[i] = tel.speed
-            if tel.battery is not None:
-                st.battery[i] = min(1.0, max(0.0, tel.battery))
+            read_own_telemetry(sim, i, v, self.origin)
             sim.link_up[i] = not v.lost
         if self.dynamics is not None:
             rows = self.sim_rows
@@ -110,3 +101,17 @@ class MavlinkBackend:
     def status(self) -> list[dict[str, Any] | None]:
         """Per row: the MAVLink vehicle's status, or None for a simulated boat."""
         return [v.status() if v is not None else None for v in self.vehicles]
+
+
+def read_own_telemetry(sim: Simulation, i: int, v: MavlinkVehicle, origin: GeoOrigin) -> None:
+    """Copy the autopilot's latest pose, speed and battery into row i."""
+    tel, st = v.telemetry, sim.state
+    if tel.lat is not None and tel.lon is not None:
+        x, y = origin.to_local(tel.lat, tel.lon)
+        st.x[i], st.y[i] = float(x), float(y)
+    if tel.heading is not None:
+        st.heading[i] = tel.heading % 360.0
+    if tel.speed is not None:
+        st.speed[i] = tel.speed
+    if tel.battery is not None:
+        st.battery[i] = min(1.0, max(0.0, tel.battery))
