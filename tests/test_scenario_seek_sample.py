@@ -28,7 +28,7 @@ from console.scenarios.seek_sample import (
     sampling_cost,
     voronoi_labels,
 )
-from console.scenarios.seek_sample.scenario import local_mst_neighbours
+from console.scenarios.seek_sample.targets import local_mst_neighbours
 from console.scenarios.seek_sample.world import Bloom, make_zones
 
 SMALL = {"vehicles": 4, "zone_width": 160.0, "zone_height": 160.0, "zone_gap": 40.0,

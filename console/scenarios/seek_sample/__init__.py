@@ -1,8 +1,11 @@
 """``seek_sample``: adaptive seek and sample with migration (paper §IX).
 
-The scenario class lives in :mod:`.scenario`; the world (zones, blooms, storms) in
-:mod:`.world`, the belief grid, MVI reward and MDP in :mod:`.belief`, and the Hungarian
-sampling cost in :mod:`.assignment`.
+Modules: :mod:`.scenario` (the scenario class, wiring and per-run state), :mod:`.config`
+(parameters, option indices), :mod:`.world` (zones, blooms, storms), :mod:`.rules` (the
+per-tick world rules), :mod:`.belief` (belief grid, MVI reward, MDP), :mod:`.targets`
+(Voronoi/MDP search targets, J2), :mod:`.assignment` (Hungarian sampling cost J1),
+:mod:`.inputs` (f_search, f_sample, the coupling correction), :mod:`.behaviours` (A_c),
+:mod:`.metrics` (metrics JSON, figure) and :mod:`.render` (the console picture).
 """
 
 from console.scenarios.seek_sample.assignment import marginal_sample, sampling_cost
@@ -14,13 +17,8 @@ from console.scenarios.seek_sample.belief import (
     mvi_reward,
     voronoi_labels,
 )
-from console.scenarios.seek_sample.scenario import (
-    MIGRATE,
-    SAMPLE,
-    SEARCH,
-    SeekSampleConfig,
-    SeekSampleScenario,
-)
+from console.scenarios.seek_sample.config import MIGRATE, SAMPLE, SEARCH, SeekSampleConfig
+from console.scenarios.seek_sample.scenario import SeekSampleScenario
 from console.scenarios.seek_sample.world import Bloom, Storm, Zone, make_zones
 
 __all__ = [

@@ -1,0 +1,164 @@
+"""Option inputs f_opt from local information only (own rows, own belief, own inbox).
+
+- f_search = η10 (J̄2|i searches − J̄2|i samples), J2 the summed best discounted MDP
+  value of the searchers' Voronoi regions as agent i sees them (:mod:`.targets`);
+- f_sample = η11 (J̄1|i searches − J̄1|i samples), J1 the iterated Hungarian
+  completion cost of the known samples (:mod:`.assignment`);
+- the social-term correction that turns the runtime's homogeneous coupling into the
+  scenario's tensor (:func:`coupling_correction`).
+
+:func:`update_values` refreshes beliefs, value grids, f_search, f_sample and the
+targets at ``value_hz``; it writes into the scenario's per-agent arrays.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from console.agents.contacts import Contacts
+from console.scenarios.seek_sample.assignment import marginal_sample
+from console.scenarios.seek_sample.belief import mvi_reward
+from console.scenarios.seek_sample.config import MIGRATE, SAMPLE, SEARCH, SeekSampleConfig
+from console.scenarios.seek_sample.targets import search_targets, team_search_value
+
+if TYPE_CHECKING:
+    from console.runtime import Simulation
+    from console.scenarios.seek_sample.scenario import SeekSampleScenario
+
+
+def merge_heard(known: np.ndarray, done: np.ndarray, contacts: Contacts) -> None:
+    """OR the known and done sample sets (N, S) heard from neighbours into one's own."""
+    if not len(contacts) or "known" not in contacts.extras:
+        return
+    n = known.shape[0]
+    for key, arr in (("known", known), ("done", done)):
+        cnt = np.zeros(arr.shape, dtype=np.int64)
+        np.add.at(cnt, contacts.owner, contacts.extras[key].astype(np.int64))
+        arr |= cnt[:n] > 0
+
+
+def coupling_correction(c: SeekSampleConfig, sim: Simulation,
+                        contacts: Contacts) -> np.ndarray:
+    """The heterogeneous-tensor social term minus the homogeneous one the runtime adds.
+
+    Wanted (β = δ = 0): search and sample compete only on their *difference*,
+    F_s = u tanh(α z_s + γ D), F_sample = u tanh(α z_sample − γ D) with
+    D = Σ_k (z_ks − z_k,sample)/2 over the neighbours that are allocating, so a
+    neighbour's strong migrate opinion (which lowers its search and sample opinions)
+    does not push one away from migrate;
+    and migrate is cooperative, F_m = u tanh(α z_m + γ_m Σ_k z_km), γ_m > 0. The runtime
+    integrates u tanh(α z_j + γ Σ_k z_kj) for every j; this returns the difference,
+    evaluated at the tick's start from agent i's own row and inbox (N, 3) (1/s).
+    """
+    n = sim.n_agents
+    if not len(contacts):
+        return np.zeros((n, 3))
+    M = contacts.neighbor_sum(contacts.z)
+    p = sim.params
+    al, ga, u = p.alpha[:, None], p.gamma[:, None], sim.u[:, None]
+    Z = sim.Z
+    # A neighbour's search − sample preference counts only while it is choosing
+    # between them: not when it migrates, nor when its sample option is unavailable
+    # (z_sample held at exactly 0), where "search < 0" only means "migrate > 0".
+    zk = contacts.z
+    allocating = (contacts.option != MIGRATE) & (zk[:, SAMPLE] != 0.0)
+    D = contacts.neighbor_sum(np.where(allocating, 0.5 * (zk[:, SEARCH] - zk[:, SAMPLE]),
+                                       0.0))
+    wanted = np.column_stack([ga[:, 0] * D, -ga[:, 0] * D, c.gamma_migrate * M[:, MIGRATE]])
+    corr = u * (np.tanh(al * Z + wanted) - np.tanh(al * Z + ga * M))
+    return np.where(sim.available, corr, 0.0)
+
+
+def sample_input(c: SeekSampleConfig, own: np.ndarray, nb_pos: np.ndarray,
+                 nb_opt: np.ndarray, same_zone: np.ndarray,
+                 sample_xy: np.ndarray) -> tuple[float, int]:
+    """f_sample of one agent at ``own`` (m) and the index (into ``sample_xy``) of its
+    first assigned location, given the pending locations it knows, (S', 2) m (S' ≥ 1).
+
+    Second-order guess of the team: the neighbours (``nb_pos``, ``nb_opt``, in one's
+    zone where ``same_zone``) already sampling, and those searching closer to the work
+    than the ego (they will find joining worth more).
+    """
+    d_nb = np.hypot(nb_pos[:, None, 0] - sample_xy[None, :, 0],
+                    nb_pos[:, None, 1] - sample_xy[None, :, 1]).min(axis=1, initial=np.inf)
+    d_i = float(np.hypot(*(sample_xy - own).T).min())
+    team = same_zone & ((nb_opt == SAMPLE) | ((nb_opt == SEARCH) & (d_nb < d_i)))
+    marg, first = marginal_sample(own, nb_pos[team], sample_xy,
+                                  dwell_m=c.sample_time * c.sample_speed,
+                                  unserved_cost_m=c.unserved_cost)
+    return c.eta11 * marg, first
+
+
+def update_values(sc: SeekSampleScenario, sim: Simulation, contacts: Contacts) -> None:
+    """Belief update, MDP values, f_search and f_sample, sample targets (all local)."""
+    c = sc.config
+    t = sim.t
+    n = sim.n_agents
+    dt = 0.0 if not math.isfinite(sc._last_value_t) else t - sc._last_value_t
+    sc._last_value_t = t
+    bel = sc.belief
+    bel.relax(dt)
+    pos = sim.position
+    # own sensor
+    phi = sc.phi_true(pos, t)
+    meas = np.clip(phi + sc.sensor_rng.normal(0.0, c.sensor_sigma, n), 0.0, 1.0)
+    det = sc.detect_msg[:, 2] > 0
+    meas = np.where(det, 1.0, meas)
+    var = np.where(det, bel.params.detection_var, bel.params.sensor_var)
+    r, col = sc._cell(sc.zone, pos)
+    bel.observe(np.arange(n), sc.zone, r, col, meas, var)
+    # neighbours: in a cell without detection → 0.5 ± 0.1; detections → 1
+    if len(contacts) and "detect" in contacts.extras:
+        own_zone = sc.zone[contacts.owner]
+        dmsg = contacts.extras["detect"]
+        flag = dmsg[:, 2] > 0
+        xy = np.where(flag[:, None], dmsg[:, :2], contacts.position)
+        r, col = sc._cell(own_zone, xy)
+        val = np.where(flag, 1.0, bel.params.neighbour_mean)
+        v = np.where(flag, bel.params.detection_var, bel.params.neighbour_var)
+        bel.observe(contacts.owner, own_zone, r, col, val, v)
+    reward = mvi_reward(bel.mean[np.arange(n), sc.zone], bel.var[np.arange(n), sc.zone],
+                        c.mvi_level)
+    pend = sc._my_pending(t)
+    kemna = c.allocation == "kemna"
+    starts = contacts.starts
+    mdp = {"depth": c.mdp_depth, "discount": c.mdp_discount,
+           "distance_scale": c.value_distance_scale}
+    for i in range(n):
+        z = int(sc.zone[i])
+        xs, ys = sc.xs[z], sc.ys[z]
+        rows = slice(int(starts[i]), int(starts[i + 1]))
+        nb_opt = contacts.option[rows]
+        nb_zone = (contacts.extras["zone"][rows].astype(np.int64)
+                   if "zone" in contacts.extras else np.full(len(nb_opt), z))
+        nb_pos = contacts.position[rows]
+        searchers = nb_pos[(nb_opt == SEARCH) & (nb_zone == z)]
+        P = np.vstack([pos[i:i + 1], searchers])
+        j2_with, V0, mask0 = team_search_value(reward[i], P, xs, ys, **mdp)
+        sc.value[i] = V0
+        sc.centroid_target[i], sc.search_target[i] = search_targets(
+            V0, mask0, pos[i], nb_pos, xs, ys, resolution=c.grid_resolution,
+            keep=c.link_keep * c.comm_range, distance_scale=c.value_distance_scale)
+        if kemna:
+            sc.f_search[i] = 0.0
+            mine = np.flatnonzero(pend[i] & sc.own[i])
+            sc.target[i] = (mine[np.argmin(np.hypot(*(sc.sample_xy[mine] - pos[i]).T))]
+                            if mine.size else -1)
+            continue
+        j2_without = team_search_value(reward[i], P[1:], xs, ys, **mdp)[0] if len(P) > 1 \
+            else 0.0
+        sc.f_search[i] = c.eta10 * (j2_with - j2_without)
+        slots = np.flatnonzero(pend[i])
+        if slots.size:
+            sc.f_sample[i], first = sample_input(c, pos[i], nb_pos, nb_opt, nb_zone == z,
+                                                 sc.sample_xy[slots])
+            sc.target[i] = slots[first] if first >= 0 else -1
+        else:
+            sc.f_sample[i] = 0.0
+            sc.target[i] = -1
+
+
+__all__ = ["coupling_correction", "merge_heard", "sample_input", "update_values"]
