@@ -1,12 +1,18 @@
 """``cbpa evaluate hvu|seek_sample``: the long evaluations behind the acceptance figures.
 
-``seek_sample`` (paper §IX): ``--seeds`` storm-free missions with each allocation
-(``cbpa`` and the ``kemna`` baseline) on the same bloom schedules (all blooms in the
-start zone, so every one can be found), the fraction of
-sample locations never sampled (mean ± std); and ``--migration-seeds`` missions where
-the operator's migration signal reaches one vehicle at ``--signal-at`` s, with dynamic
-attention on and off: does every vehicle reach the other zone, how fast, and did the
-comm graph stay connected.
+``seek_sample`` (paper §IX), two studies:
+
+1. allocation — ``--seeds`` missions of ``--duration`` s with each allocation (``cbpa``
+   and the ``kemna`` baseline) on the same seeded bloom and storm schedule: the
+   fraction of sample locations never sampled (mean ± std, min–max, paired by seed),
+   time to first sample per bloom, option switches per vehicle, network degree, and
+   the storm-triggered migrations. By default this is the shipped mission (storms on,
+   blooms in both zones); ``--storms off --bloom-zones start`` gives the calm variant
+   in which every bloom is in the zone the fleet searches;
+2. migration — ``--migration-seeds`` storm-free missions per attention mode (dynamic
+   on / off) where the operator's migration signal reaches one vehicle (seed mod N) at
+   ``--signal-at`` s: does every vehicle reach the other zone within
+   ``--migration-window`` s, how fast, and did the comm graph stay connected.
 
 ``hvu``:
 
@@ -48,12 +54,17 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="rotation study: seconds in an option that count as having held it")
     p.add_argument("--duration", type=float, default=1800.0, help="mission length (s)")
     p.add_argument("--workers", type=int, default=2, help="processes")
-    p.add_argument("--migration-seeds", type=int, default=10,
+    p.add_argument("--migration-seeds", type=int, default=20,
                    help="seek_sample migration study: seeds (per attention mode)")
     p.add_argument("--signal-at", type=float, default=300.0,
                    help="seek_sample migration study: time of the signal (s)")
     p.add_argument("--migration-window", type=float, default=600.0,
                    help="seek_sample migration study: time allowed after the signal (s)")
+    p.add_argument("--storms", choices=("on", "off"), default="on",
+                   help="seek_sample allocation study: storms as shipped (on) or none (off)")
+    p.add_argument("--bloom-zones", choices=("both", "start"), default="both",
+                   help="seek_sample allocation study: blooms in both zones (shipped) or only "
+                        "in the start zone")
     p.add_argument("--out", default=None,
                    help="results JSON (default runs/evaluate-<scenario>.json)")
     p.set_defaults(func=evaluate)
@@ -174,28 +185,48 @@ def format_summary(s: dict[str, Any]) -> str:
 
 # -- seek_sample ---------------------------------------------------------------------------
 
+SeekJob = tuple[str, int, float, dict[str, str], float | None]
+"""(study, seed, duration s, scenario overrides, signal time s or None)."""
 
-def _seek_one(job: tuple[str, int, float, dict[str, str], float | None]) -> dict[str, Any]:
+
+def _seek_one(job: SeekJob) -> dict[str, Any]:
     """One seek_sample run: allocation study (no signal) or migration study (signal)."""
+    import time
+
     from console.commands import Signal
     from console.runtime import Simulation
     from console.scenarios import make_scenario
 
     study, seed, duration, overrides, signal_at = job
+    wall0 = time.perf_counter()
     sim = Simulation(make_scenario("seek_sample", overrides=overrides), seed=seed)
     if signal_at is None:
         sim.run(duration)
         m = sim.scenario.metrics(sim)
-        return {"study": study, "seed": seed, "overrides": overrides,
-                "unsampled_fraction": m["unsampled_fraction"],
-                "unsampled_fraction_occupied": m["unsampled_fraction_occupied"],
-                "samples_appeared": m["samples_appeared"], "samples_taken": m["samples_taken"],
-                "first_sample_after_s_mean": m["first_sample_after_s_mean"],
-                "mean_degree": m["mean_degree"],
-                "switches": sum(m["option_switches"].values())}
+        zones: dict[str, int] = {}
+        for z in m["zone"].values():
+            zones[z] = zones.get(z, 0) + 1
+        times = np.array([[v[o] for o in sim.scenario.options]
+                          for v in m["option_time_s"].values()])
+        return {"study": study, "seed": seed, "overrides": overrides, "duration": duration,
+                "wall_s": round(time.perf_counter() - wall0, 1),
+                **{k: m[k] for k in ("unsampled_fraction", "unsampled_fraction_ended",
+                                     "unsampled_fraction_occupied", "samples_appeared",
+                                     "samples_taken", "samples_ended",
+                                     "first_sample_after_s_mean", "mean_degree",
+                                     "migrations")},
+                "blooms": m["blooms"],
+                "switches": m["option_switches"],
+                "switches_per_vehicle": float(np.mean(list(m["option_switches"].values()))),
+                "option_share": {o: round(float(times[:, j].sum() / times.sum()), 4)
+                                 for j, o in enumerate(sim.scenario.options)},
+                # [t, mean, min, max] every 60 s (the metrics keep every 10 s)
+                "degree_history": [d for d in m["degree_history"] if round(d[0]) % 60 == 0],
+                "zone_end": zones}
     sim.run(signal_at)
     connected_at_signal = bool(sim.comms_state.connected) if sim.comms_state else False
-    sim.apply(Signal(name="migrate", agent=0))
+    agent = seed % sim.n_agents
+    sim.apply(Signal(name="migrate", agent=agent))
     end = signal_at + duration
     ev: dict[str, Any] = {}
     while sim.t < end - 1e-9:
@@ -203,40 +234,55 @@ def _seek_one(job: tuple[str, int, float, dict[str, str], float | None]) -> dict
         ev = sim.scenario.metrics(sim)["migrations"][-1]
         if ev["t_done"] is not None:
             break
-    zones = sim.scenario.metrics(sim)["zone"]
-    return {"study": study, "seed": seed, "overrides": overrides,
+    zone_of = sim.scenario.metrics(sim)["zone"]
+    return {"study": study, "seed": seed, "overrides": overrides, "signal_at": signal_at,
+            "window_s": duration, "agent": sim.names[agent],
+            "wall_s": round(time.perf_counter() - wall0, 1),
             "connected_at_signal": connected_at_signal, "arrived": ev.get("t_done") is not None,
             "duration_s": ev.get("duration_s"),
             "connected_throughout": ev.get("connected_throughout"),
-            "in_new_zone": sum(z == ev.get("to") for z in zones.values()),
-            "vehicles": len(zones)}
+            "ticks_disconnected": ev.get("ticks_disconnected"),
+            "in_new_zone": sum(z == ev.get("to") for z in zone_of.values()),
+            "left_behind": sorted(n for n, z in zone_of.items() if z != ev.get("to")),
+            "vehicles": len(zone_of)}
 
 
-def evaluate_seek_sample(args: argparse.Namespace) -> int:
-    """Allocation study (cbpa vs kemna) and migration study (dynamic attention on/off)."""
-    if args.seeds < 1 or args.migration_seeds < 0 or args.workers < 1 or args.duration <= 0:
-        raise CLIError("seeds, workers and duration must be positive")
-    # Migration first, then the allocation pairs seed by seed, so that the partial
-    # results of an interrupted evaluation are still paired.
-    jobs: list[tuple[str, int, float, dict[str, str], float | None]] = []
+def seek_sample_jobs(args: argparse.Namespace) -> list[SeekJob]:
+    """The runs of both studies: allocation pairs seed by seed (so that an interrupted
+    evaluation still holds whole pairs), then the migration pairs."""
+    world = {}
+    if args.storms == "off":
+        world["storms"] = "false"
+    if args.bloom_zones == "start":
+        world["bloom_zones"] = "xray"  # the shipped start zone
+    jobs: list[SeekJob] = []
+    for s in range(args.seeds):
+        jobs += [(f"allocation_{alloc}", s, args.duration, {"allocation": alloc, **world}, None)
+                 for alloc in ("cbpa", "kemna")]
     for s in range(args.migration_seeds):
         jobs += [(f"migration_dynamic_{dyn}", s, args.migration_window,
                   {"storms": "false", "dynamic_attention": dyn}, args.signal_at)
                  for dyn in ("true", "false")]
-    for s in range(args.seeds):
-        jobs += [(f"allocation_{alloc}", s, args.duration,
-                  {"allocation": alloc, "storms": "false", "bloom_zones": "xray"}, None)
-                 for alloc in ("cbpa", "kemna")]
+    return jobs
+
+
+def evaluate_seek_sample(args: argparse.Namespace) -> int:
+    """Allocation study (cbpa vs kemna) and migration study (dynamic attention on/off)."""
+    if (args.seeds < 0 or args.migration_seeds < 0 or args.seeds + args.migration_seeds < 1
+            or args.workers < 1 or args.duration <= 0 or args.migration_window <= 0):
+        raise CLIError("seeds ≥ 0 (one study at least), workers ≥ 1, durations > 0")
+    jobs = seek_sample_jobs(args)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     results = _run_pool(jobs, args.workers, out.with_suffix(".partial.jsonl"))
     summary = summarize_seek_sample(results)
-    out.write_text(json.dumps({"summary": summary, "runs": results,
-                               "args": {"seeds": args.seeds, "duration": args.duration,
-                                        "migration_seeds": args.migration_seeds,
-                                        "signal_at": args.signal_at,
-                                        "migration_window": args.migration_window}},
-                              indent=1))
+    out.write_text(json.dumps({
+        "summary": summary,
+        "args": {"seeds": args.seeds, "duration": args.duration, "storms": args.storms,
+                 "bloom_zones": args.bloom_zones, "migration_seeds": args.migration_seeds,
+                 "signal_at": args.signal_at, "migration_window": args.migration_window,
+                 "workers": args.workers},
+        "runs": results}, indent=1))
     print(format_seek_sample(summary))
     print(f"wrote {out}")
     return 0
@@ -259,7 +305,8 @@ def _run_pool(jobs: list[Any], workers: int, partial: Path) -> list[dict[str, An
     return results
 
 
-def _stats(values: list[float]) -> dict[str, Any]:
+def _stats(values: list[float | None]) -> dict[str, Any]:
+    """n, mean, sample std (ddof 1), min, max of the values that are not None."""
     v = np.array([x for x in values if x is not None], dtype=float)
     if not v.size:
         return {"n": 0, "mean": None, "std": None, "min": None, "max": None}
@@ -267,51 +314,113 @@ def _stats(values: list[float]) -> dict[str, Any]:
             else 0.0, "min": float(v.min()), "max": float(v.max())}
 
 
+def _paired(pairs: list[tuple[int, float, float]]) -> dict[str, Any]:
+    """cbpa − kemna per seed: stats of the difference, its standard error, how often
+    cbpa is lower, and the two-sided Wilcoxon signed-rank p (ties dropped)."""
+    from scipy.stats import wilcoxon
+
+    diff = [c - k for _, c, k in pairs]
+    st = _stats(diff)
+    nz = [d for d in diff if d != 0.0]
+    p = float(wilcoxon(nz).pvalue) if len(nz) >= 2 else None
+    return {"seeds": len(pairs), "diff": st,
+            "diff_se": (st["std"] / np.sqrt(st["n"])) if st["n"] > 1 else None,
+            "cbpa_lower": sum(c < k for _, c, k in pairs),
+            "ties": sum(c == k for _, c, k in pairs),
+            "cbpa_higher": sum(c > k for _, c, k in pairs),
+            "wilcoxon_p": p,
+            "per_seed": [{"seed": s, "cbpa": c, "kemna": k} for s, c, k in pairs]}
+
+
+def _storm_migrations(rs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The first storm-triggered migration of each run: did all vehicles arrive."""
+    firsts = [(r["seed"], next((m for m in r["migrations"] if m["trigger"] == "storm"), None))
+              for r in rs]
+    had = [(s, m) for s, m in firsts if m is not None]
+    return {"runs": len(rs), "with_storm_signal": len(had),
+            "all_arrived": sum(m["t_done"] is not None for _, m in had),
+            "failed_seeds": [s for s, m in had if m["t_done"] is None],
+            "connected_throughout": sum(bool(m["connected_throughout"]) for _, m in had),
+            "duration_s": _stats([m["duration_s"] for _, m in had]),
+            "t_signal_s": _stats([m["t_signal"] for _, m in had])}
+
+
+ALLOCATION_KEYS = ("unsampled_fraction", "unsampled_fraction_ended",
+                   "unsampled_fraction_occupied", "first_sample_after_s_mean", "mean_degree",
+                   "switches_per_vehicle", "samples_taken", "samples_appeared")
+
+
 def summarize_seek_sample(results: list[dict[str, Any]]) -> dict[str, Any]:
-    """Unsampled fraction per allocation (paired by seed) and migration outcomes."""
+    """Figures per allocation (paired by seed), storm migrations and the migration study."""
     by = {a: {r["seed"]: r for r in results if r["study"] == f"allocation_{a}"}
           for a in ("cbpa", "kemna")}
     seeds = sorted(set(by["cbpa"]) & set(by["kemna"]))
-    alloc = {a: {key: _stats([by[a][s][key] for s in seeds]) for key in
-                 ("unsampled_fraction", "unsampled_fraction_occupied",
-                  "first_sample_after_s_mean", "mean_degree")} for a in by}
-    pairs = [(s, by["cbpa"][s]["unsampled_fraction"], by["kemna"][s]["unsampled_fraction"])
-             for s in seeds]
+    alloc: dict[str, Any] = {}
+    for a, runs in by.items():
+        rs = [runs[s] for s in seeds]
+        blooms = [b for r in rs for b in r.get("blooms", [])]
+        ended = [b for r in rs for b in r.get("blooms", []) if b["t1"] <= r["duration"]]
+        alloc[a] = {key: _stats([r.get(key) for r in rs]) for key in ALLOCATION_KEYS}
+        alloc[a]["first_sample_after_s_per_bloom"] = _stats(
+            [b["first_sample_after_s"] for b in blooms])
+        alloc[a]["blooms"] = len(blooms)
+        alloc[a]["blooms_ended_never_sampled"] = sum(b["sampled"] == 0 for b in ended)
+        alloc[a]["blooms_ended"] = len(ended)
+        alloc[a]["storm_migration"] = _storm_migrations(rs) if rs and "migrations" in rs[0] \
+            else None
+    paired = {key: _paired([(s, by["cbpa"][s][key], by["kemna"][s][key]) for s in seeds
+                            if by["cbpa"][s].get(key) is not None
+                            and by["kemna"][s].get(key) is not None])
+              for key in ("unsampled_fraction", "unsampled_fraction_ended")}
     mig = {}
     for dyn in ("true", "false"):
         rs = [r for r in results if r["study"] == f"migration_dynamic_{dyn}"]
         mig[f"dynamic_attention_{dyn}"] = {
             "runs": len(rs), "all_arrived": sum(r["arrived"] for r in rs),
+            "failed_seeds": [r["seed"] for r in rs if not r["arrived"]],
             "connected_throughout": sum(bool(r["connected_throughout"]) for r in rs),
+            "disconnected_seeds": [r["seed"] for r in rs if not r["connected_throughout"]],
             "connected_at_signal": sum(r["connected_at_signal"] for r in rs),
             "duration_s": _stats([r["duration_s"] for r in rs]),
             "in_new_zone": [r["in_new_zone"] for r in rs]}
-    return {"allocation": alloc,
-            "paired": {"seeds": len(pairs),
-                       "cbpa_lower": sum(c < k for _, c, k in pairs),
-                       "ties": sum(c == k for _, c, k in pairs)},
-            "migration": mig}
+    return {"allocation": alloc, "paired": paired, "migration": mig}
+
+
+def _pm(st: dict[str, Any], fmt: str = ".3f") -> str:
+    if not st["n"]:
+        return "n/a"
+    return (f"{st['mean']:{fmt}} ± {st['std']:{fmt}} ({st['min']:{fmt}}–{st['max']:{fmt}}, "
+            f"n={st['n']})")
 
 
 def format_seek_sample(s: dict[str, Any]) -> str:
     """Human-readable figures."""
     lines = []
     for a, st in s["allocation"].items():
-        u, o = st["unsampled_fraction"], st["unsampled_fraction_occupied"]
-        f = st["first_sample_after_s_mean"]
         lines.append(
-            f"{a:6s}: unsampled fraction {u['mean']:.3f} ± {u['std']:.3f} "
-            f"(min {u['min']:.3f}, max {u['max']:.3f}, n={u['n']}); in occupied zone "
-            f"{o['mean']:.3f} ± {o['std']:.3f}; first sample after "
-            f"{(f['mean'] or 0):.0f} s (bloom appearance)")
-    p = s["paired"]
-    lines.append(f"cbpa left fewer samples unsampled than kemna in {p['cbpa_lower']}/"
-                 f"{p['seeds']} seeds (ties {p['ties']})")
+            f"{a:6s}: unsampled fraction {_pm(st['unsampled_fraction'])}; of ended blooms "
+            f"{_pm(st['unsampled_fraction_ended'])}; first sample after "
+            f"{_pm(st['first_sample_after_s_per_bloom'], '.0f')} s per bloom; switches per "
+            f"vehicle {_pm(st['switches_per_vehicle'], '.1f')}; mean degree "
+            f"{_pm(st['mean_degree'], '.2f')}; ended blooms never sampled "
+            f"{st['blooms_ended_never_sampled']}/{st['blooms_ended']}")
+        sm = st.get("storm_migration")
+        if sm and sm["with_storm_signal"]:
+            lines.append(f"        storm migration: all vehicles arrived in {sm['all_arrived']}/"
+                         f"{sm['with_storm_signal']} runs with a storm signal (failed seeds "
+                         f"{sm['failed_seeds']}); time {_pm(sm['duration_s'], '.0f')} s")
+    for key, p in s["paired"].items():
+        if not p["seeds"]:
+            continue
+        lines.append(f"paired {key} (cbpa − kemna): {_pm(p['diff'])}; cbpa lower in "
+                     f"{p['cbpa_lower']}/{p['seeds']} seeds, ties {p['ties']}, higher "
+                     f"{p['cbpa_higher']}; Wilcoxon p = {p['wilcoxon_p']}")
     for k, m in s["migration"].items():
-        d = m["duration_s"]
-        took = (f"{d['mean']:.0f} ± {d['std']:.0f} s" if d["n"] else "n/a")
+        if not m["runs"]:
+            continue
         lines.append(f"migration, {k}: all vehicles arrived in {m['all_arrived']}/{m['runs']}"
-                     f" runs (time {took}); connected throughout in "
+                     f" runs (failed seeds {m['failed_seeds']}; time "
+                     f"{_pm(m['duration_s'], '.0f')} s); connected throughout in "
                      f"{m['connected_throughout']}/{m['runs']}; vehicles in the new zone per "
                      f"run {m['in_new_zone']}")
     return "\n".join(lines)

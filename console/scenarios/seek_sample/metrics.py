@@ -66,6 +66,7 @@ def mission_metrics(sc: SeekSampleScenario, sim: Simulation) -> dict[str, Any]:
         first = np.nanmin(got) if np.isfinite(got).any() else None
         blooms.append({
             "name": b.name, "zone": ZONE_NAMES[b.zone], "t0": round(b.t0, 3),
+            "t1": round(b.t1, 3),
             "occupied": bool(sc.bloom_occupied[k]),
             "detected_after_s": (None if np.isnan(sc.bloom_detected[k])
                                  else round(float(sc.bloom_detected[k] - b.t0), 3)),
