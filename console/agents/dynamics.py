@@ -354,8 +354,15 @@ class FleetState:
 class FleetDynamics:
     """Steps the controllers and the plant of a fleet of (possibly mixed) USV models.
 
-    Per-vehicle parameters are gathered into arrays once; thrust-map lookups run once per
-    distinct model. ``models[i]`` is vehicle i's model.
+    Per-vehicle parameters are gathered into (N,) arrays once (an array operand is
+    cheaper for numpy than a Python float); thrust-map lookups run once per distinct
+    model with knots prepared up front. Constants that depend on the step length (the
+    speed lag's exp(−dt/τ), the acceleration limits times dt) are kept for the last dt,
+    so a fixed-step loop computes them once. ``models[i]`` is vehicle i's model.
+
+    :meth:`step` validates its inputs; :meth:`step_unchecked` is the same update for
+    callers that already hold clean arrays (the game loop), at a fraction of the cost
+    for a small fleet.
     """
 
     def __init__(self, models: Sequence[USVModel]) -> None:
@@ -365,6 +372,13 @@ class FleetDynamics:
                 raise ValueError(f"models[{i}] must be a USVModel, got {type(m).__name__}")
         self.models: tuple[USVModel, ...] = tuple(models)
         self.n_agents = len(models)
+
+        # One (model, index) group per distinct model; a homogeneous fleet uses a slice
+        # so the lookups need no fancy indexing.
+        groups: dict[USVModel, list[int]] = {}
+        for i, m in enumerate(models):
+            groups.setdefault(m, []).append(i)
+        self._uniform = len(groups) == 1
 
         def arr(get: Callable[[USVModel], float]) -> np.ndarray:
             return np.array([get(m) for m in models], dtype=float)
@@ -390,27 +404,48 @@ class FleetDynamics:
         self._hotel = arr(lambda m: m.hotel_power_w)
         self._drag = arr(lambda m: m.drag_power_coeff)
         self._lagged = bool(np.any(self._tau > 0))
-
-        # One (model, index) group per distinct model; a homogeneous fleet uses a slice
-        # so the lookups need no fancy indexing.
-        groups: dict[USVModel, list[int]] = {}
-        for i, m in enumerate(models):
-            groups.setdefault(m, []).append(i)
-        self._groups: list[tuple[USVModel, slice | np.ndarray]] = [
-            (m, slice(None) if len(groups) == 1 else np.array(ix)) for m, ix in groups.items()
-        ]
+        self._acc_limited = any(m.max_acceleration is not None for m in models)
+        self._dec_limited = any(m.max_deceleration is not None for m in models)
+        # (model's thrust knots, speed knots, inverse speed knots, inverse thrust knots)
+        self._groups: list[tuple[slice | np.ndarray, np.ndarray, np.ndarray,
+                                 np.ndarray, np.ndarray]] = []
+        for m, ix in groups.items():
+            t, v, vi, ti = (np.ascontiguousarray(a) for a in (*m._map_points(),
+                                                               *m._inverse_points()))
+            self._groups.append((slice(None) if self._uniform else np.array(ix), t, v, vi, ti))
+        self._zeros = np.zeros(self.n_agents)
+        self._dt_consts: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def _speed_for_thrust(self, thrust: np.ndarray) -> np.ndarray:
+        """Steady speed (m/s) of each vehicle at ``thrust`` (%, already within 0..100)."""
+        if self._uniform:
+            _, t, v, _, _ = self._groups[0]
+            return np.interp(thrust, t, v)
         out = np.empty_like(thrust)
-        for m, ix in self._groups:
-            out[ix] = m.speed_for_thrust(thrust[ix])
+        for ix, t, v, _, _ in self._groups:
+            out[ix] = np.interp(thrust[ix], t, v)
         return out
 
     def _thrust_for_speed(self, speed: np.ndarray) -> np.ndarray:
+        """Least thrust (%) of each vehicle for the steady ``speed`` (m/s)."""
+        if self._uniform:
+            _, _, _, vi, ti = self._groups[0]
+            return np.interp(speed, vi, ti)
         out = np.empty_like(speed)
-        for m, ix in self._groups:
-            out[ix] = m.thrust_for_speed(speed[ix])
+        for ix, _, _, vi, ti in self._groups:
+            out[ix] = np.interp(speed[ix], vi, ti)
         return out
+
+    def _consts_for(self, dt: float) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """(dt, exp(−dt/τ), max_deceleration·dt, max_acceleration·dt) for this dt."""
+        c = self._dt_consts
+        if c is not None and c[0] == dt:
+            return c
+        with np.errstate(divide="ignore"):
+            keep = np.exp(-dt / self._tau)  # τ = 0 gives exp(−inf) = 0: instant
+        c = (dt, keep, self._max_dec * dt, self._max_acc * dt)
+        self._dt_consts = c
+        return c
 
     def step(
         self,
@@ -440,59 +475,89 @@ class FleetDynamics:
             raise ValueError(f"state has {state.n} vehicles, the dynamics {n}")
         if not (math.isfinite(dt) and 0.0 < dt <= _MAX_DT):
             raise ValueError(f"dt must be in (0, {_MAX_DT}] s, got {dt!r}")
-        want_h = np.mod(_finite_vector("desired_heading", desired_heading, n), 360.0)
-        want_v = np.clip(_finite_vector("desired_speed", desired_speed, n), 0.0, self._max_speed)
-        on = state.battery > 0.0
+        want_h = _finite_vector("desired_heading", desired_heading, n)
+        want_v = _finite_vector("desired_speed", desired_speed, n)
+        en = None
         if enabled is not None:
             en = np.asarray(enabled)
             if en.shape != (n,):
                 raise ValueError(f"enabled must have shape ({n},), got {en.shape}")
-            on &= en.astype(bool)
+            en = en.astype(bool)
+        self.step_unchecked(state, want_h, want_v, float(dt), enabled=en)
 
+    def step_unchecked(
+        self,
+        state: FleetState,
+        desired_heading: np.ndarray,
+        desired_speed: np.ndarray,
+        dt: float,
+        *,
+        enabled: np.ndarray | None = None,
+    ) -> None:
+        """:meth:`step` without checking its inputs, for callers that hold clean arrays.
+
+        The caller guarantees what :meth:`step` checks: ``state`` has N vehicles,
+        ``desired_heading`` (deg) and ``desired_speed`` (m/s) are finite float (N,)
+        arrays, ``enabled`` is None or a bool (N,) array, and 0 < ``dt`` ≤ 60 s. The
+        update is exactly :meth:`step`'s.
+        """
         h, v = state.heading, state.speed
+        zero = self._zeros  # np.where picks from an array faster than from a float
+        _, keep, dec_dt, acc_dt = self._consts_for(dt)
+        want_h = np.mod(desired_heading, 360.0)
+        want_v = np.minimum(np.maximum(desired_speed, 0.0), self._max_speed)
+        on = state.battery > 0.0
+        if enabled is not None:
+            on &= enabled
+        all_on = bool(on.all())
 
         # Heading PID (pMarinePID): error the short way round, in [−180, 180).
         err = np.mod(want_h - h + 180.0, 360.0) - 180.0
-        h_int = np.clip(state.heading_integral + self._hki * err * dt, -self._hlim, self._hlim)
-        rudder = np.clip(self._hkp * err + h_int - self._hkd * state.yaw_rate,
-                         -self._max_rudder, self._max_rudder)
+        hlim = self._hlim
+        h_int = np.minimum(np.maximum(state.heading_integral + self._hki * err * dt, -hlim),
+                           hlim)
+        max_r = self._max_rudder
+        rudder = np.minimum(np.maximum(self._hkp * err + h_int - self._hkd * state.yaw_rate,
+                                       -max_r), max_r)
 
         # Speed: feed-forward through the inverse thrust map plus a small PI correction.
         v_err = want_v - v
+        s_old = state.speed_integral
+        slim = self._slim
         s_int = np.where(np.abs(v_err) < self._swin,
-                         np.clip(state.speed_integral + self._ski * v_err * dt,
-                                 -self._slim, self._slim),
-                         state.speed_integral)
+                         np.minimum(np.maximum(s_old + self._ski * v_err * dt, -slim), slim),
+                         s_old)
         moving = want_v > 0.0
         thrust = np.where(moving,
-                          np.clip(self._thrust_for_speed(want_v) + self._skp * v_err + s_int,
-                                  0.0, 100.0),
-                          0.0)
+                          np.minimum(np.maximum(self._thrust_for_speed(want_v)
+                                                + self._skp * v_err + s_int, 0.0), 100.0),
+                          zero)
 
         # A held or flat boat gets no commands and its controllers restart from zero.
-        off = ~on
-        rudder[off] = 0.0
-        thrust[off] = 0.0
-        h_int[off] = 0.0
-        s_int[off | ~moving] = 0.0
+        if all_on:
+            s_int = np.where(moving, s_int, zero)
+        else:
+            rudder = np.where(on, rudder, zero)
+            thrust = np.where(on, thrust, zero)
+            h_int = np.where(on, h_int, zero)
+            s_int = np.where(on & moving, s_int, zero)
 
         # Speed response (SimEngine::propagateSpeed): thrust map, turn loss, limits.
-        target = self._speed_for_thrust(thrust) * (1.0 - np.abs(rudder) / 100.0 * self._turn_loss)
-        if self._lagged:
-            with np.errstate(divide="ignore"):
-                keep = np.exp(-dt / self._tau)  # τ = 0 gives exp(−inf) = 0: instant
-            new_v = target + (v - target) * keep
-        else:
-            new_v = target
-        new_v = np.clip(new_v, v - self._max_dec * dt, v + self._max_acc * dt)
-        new_v[(new_v < _STOPPED) & (target <= 0.0)] = 0.0
+        target = self._speed_for_thrust(thrust) * (1.0 - np.abs(rudder) / 100.0
+                                                   * self._turn_loss)
+        new_v = target + (v - target) * keep if self._lagged else target
+        if self._dec_limited:
+            new_v = np.maximum(new_v, v - dec_dt)
+        if self._acc_limited:
+            new_v = np.minimum(new_v, v + acc_dt)
+        new_v = np.where((new_v < _STOPPED) & (target <= 0.0), zero, new_v)
         np.maximum(new_v, 0.0, out=new_v)
 
         # Heading (SimEngine::propagateHeading): thrust-scaled turn, none without way on.
-        yaw_rate = np.where(new_v > 0.0, rudder / 100.0 * self._turn_rate * thrust / 50.0, 0.0)
+        yaw_rate = np.where(new_v > 0.0, rudder / 100.0 * self._turn_rate * thrust / 50.0, zero)
         turn = yaw_rate * dt
         new_h = np.mod(h + turn, 360.0)
-        new_h[new_h >= 360.0] = 0.0  # mod of a tiny negative number rounds up to 360
+        new_h = np.where(new_h >= 360.0, zero, new_h)  # mod of a tiny negative rounds to 360
 
         # Position: mid-point of speed and heading over the step.
         mid = np.radians(h + 0.5 * turn)
@@ -501,12 +566,17 @@ class FleetDynamics:
         state.y += v_avg * np.cos(mid) * dt
 
         # Battery: P(v) = hotel + k·v³ while there is charge left to draw.
-        power = self._hotel + self._drag * v_avg**3
-        need = power * dt / 3600.0
-        left = state.battery * self._cap
-        empty = need >= left
-        state.energy_wh += np.where(empty, left, need)
-        state.battery = np.where(empty, 0.0, np.clip(state.battery - need / self._cap, 0.0, 1.0))
+        need = (self._hotel + self._drag * v_avg**3) * dt / 3600.0
+        cap = self._cap
+        battery = state.battery
+        empty = need >= battery * cap
+        if empty.any():
+            state.energy_wh += np.where(empty, battery * cap, need)
+            state.battery = np.where(empty, zero,
+                                     np.minimum(np.maximum(battery - need / cap, 0.0), 1.0))
+        else:
+            state.energy_wh += need
+            state.battery = np.minimum(np.maximum(battery - need / cap, 0.0), 1.0)
 
         state.heading = new_h
         state.speed = new_v
