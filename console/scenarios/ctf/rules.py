@@ -25,6 +25,7 @@ teams, blue boats first.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -246,89 +247,180 @@ def _drop(state: GameState, boats: np.ndarray) -> None:
     state.has_flag[carrying] = False
 
 
+_BAND = 1e-9
+"""Relative margin on squared distances inside which :class:`_Radius` asks numpy."""
+
+
+class _Radius:
+    """The test ``np.hypot(dx, dy) < r`` on Python floats, decided as numpy decides it.
+
+    The squared distance settles it unless it lies within a relative ``_BAND`` of r²
+    (its rounding error is ~1e-16, np.hypot's one ulp), and only then is np.hypot
+    called, so a rule fires at exactly the same distance as with numpy arrays.
+    """
+
+    __slots__ = ("hi", "lo", "r")
+
+    def __init__(self, r: float) -> None:
+        self.r = float(r)
+        r2 = self.r * self.r
+        # hypot ≥ 0 is never below r ≤ 0: both bounds −1 send everything to "no".
+        self.lo = r2 * (1.0 - _BAND) if self.r > 0 else -1.0
+        self.hi = r2 * (1.0 + _BAND) if self.r > 0 else -1.0
+
+    def within(self, dx: float, dy: float) -> bool:
+        """np.hypot(dx, dy) < r (dx, dy in m)."""
+        d2 = dx * dx + dy * dy
+        if d2 < self.lo:
+            return True
+        if d2 > self.hi:
+            return False
+        return bool(np.hypot(dx, dy) < self.r)  # on the edge, or NaN
+
+
+@dataclass(frozen=True)
+class _Consts:
+    """The rules' numbers as Python floats, for the per-boat loops of :func:`apply_rules`."""
+
+    flags: np.ndarray
+    flag_x: tuple[float, float]
+    flag_y: tuple[float, float]
+    x_lo: float
+    x_hi: float
+    y_lo: float
+    y_hi: float
+    untag: _Radius
+    tag: _Radius
+    grab: _Radius
+
+    @classmethod
+    def of(cls, rules: CTFRules) -> _Consts:
+        flags = rules.flags
+        flags.flags.writeable = False
+        m = rules.oob_margin
+        return cls(flags, (float(flags[0, 0]), float(flags[1, 0])),
+                   (float(flags[0, 1]), float(flags[1, 1])),
+                   m, rules.field_length - m, m, rules.field_width - m,
+                   _Radius(rules.untag_radius), _Radius(rules.tag_radius),
+                   _Radius(rules.grab_radius))
+
+
+_CONSTS: dict[int, tuple[CTFRules, _Consts]] = {}
+
+
+def _consts(rules: CTFRules) -> _Consts:
+    """:class:`_Consts` of ``rules``, made once per rules object."""
+    hit = _CONSTS.get(id(rules))
+    if hit is not None and hit[0] is rules:
+        return hit[1]
+    if len(_CONSTS) > 64:
+        _CONSTS.clear()
+    c = _Consts.of(rules)
+    _CONSTS[id(rules)] = (rules, c)
+    return c
+
+
 def apply_rules(state: GameState, rules: CTFRules, dt: float) -> StepEvents:
     """Advance the game clock by ``dt`` seconds and apply every rule once, in place.
 
     Call it after the boats have moved. Returns what happened (``NO_EVENTS`` usually).
 
+    The rules run as plain loops over the boats (a game has a few): for a dozen boats
+    that is several times cheaper than numpy's per-call overhead. Distances are
+    compared as ``np.hypot(dx, dy) < radius`` would compare them (see
+    :class:`_Radius`), and pairs are ordered by np.hypot distances, so the outcome is
+    the vectorised rules' to the last bit.
+
     Raises:
         ValueError: a non-positive or non-finite ``dt``.
     """
-    if not (np.isfinite(dt) and dt > 0):
+    if not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
     if state.done:
         return NO_EVENTS
     state.t += dt
     np.minimum(state.cooldown + dt, rules.tag_cooldown, out=state.cooldown)
-    x, y, team = state.fleet.x, state.fleet.y, state.team
-    tagged, has_flag = state.tagged, state.has_flag
-    flags = rules.flags
-    own = on_own_side(x, team, rules)
+    c = _consts(rules)
+    xs, ys = state.fleet.x.tolist(), state.fleet.y.tolist()
+    team = state.team.tolist()
+    tagged = state.tagged.tolist()
+    has = state.has_flag.tolist()
+    n = len(team)
+    boats = range(n)
+    sx = rules.scrimmage_x
+    own = [(x < sx) == (k == BLUE) for x, k in zip(xs, team, strict=True)]
+    x_lo, x_hi, y_lo, y_hi = c.x_lo, c.x_hi, c.y_lo, c.y_hi
+    out = [x < x_lo or x > x_hi or y < y_lo or y > y_hi for x, y in zip(xs, ys, strict=True)]
+    fx, fy = c.flag_x, c.flag_y
+
+    def drop(b: int) -> None:
+        if has[b]:
+            state.flag_carrier[1 - team[b]] = -1
+            state.has_flag[b] = has[b] = False
+
+    def tag(b: int) -> None:
+        state.tagged[b] = tagged[b] = True
 
     # 2. out of bounds
-    out = out_of_bounds(x, y, rules)
-    new_out = out & ~tagged
-    oob: tuple[int, ...] = ()
-    if new_out.any():
-        boats = np.flatnonzero(new_out)
-        _drop(state, boats)
-        tagged[boats] = True
-        np.add.at(state.oob, team[boats], 1)
-        oob = tuple(int(b) for b in boats)
+    oob = tuple(b for b in boats if out[b] and not tagged[b])
+    for b in oob:
+        drop(b)
+        tag(b)
+        state.oob[team[b]] += 1
 
     # 3. untag at one's own flag
     untags: tuple[int, ...] = ()
-    if tagged.any():
-        home = flags[team]
-        near_home = np.hypot(x - home[:, 0], y - home[:, 1]) < rules.untag_radius
-        back = tagged & near_home & ~out
-        if back.any():
-            tagged[back] = False
-            untags = tuple(int(b) for b in np.flatnonzero(back))
+    if True in tagged:
+        untags = tuple(b for b in boats if tagged[b] and not out[b]
+                       and c.untag.within(xs[b] - fx[team[b]], ys[b] - fy[team[b]]))
+        for b in untags:
+            state.tagged[b] = tagged[b] = False
 
     # 4. tags: tagger on its own side, cooldown full, untagged; target in tagger's half
     tags: tuple[tuple[int, int], ...] = ()
-    ready = ~tagged & own & ~out & (state.cooldown >= rules.tag_cooldown)
-    exposed = ~tagged & ~own
-    if ready.any() and exposed.any():
-        a = np.flatnonzero(ready)
-        b = np.flatnonzero(exposed)
-        dist = np.hypot(x[a, None] - x[None, b], y[a, None] - y[None, b])
-        ok = (dist < rules.tag_radius) & (team[a, None] != team[None, b])
-        if ok.any():
-            ia, ib = np.nonzero(ok)
-            order = np.argsort(dist[ia, ib], kind="stable")
+    exposed = [b for b in boats if not tagged[b] and not own[b]]
+    if exposed:
+        cd = state.cooldown.tolist()
+        tc = rules.tag_cooldown
+        ready = [a for a in boats if not tagged[a] and own[a] and not out[a] and cd[a] >= tc]
+        # (tagger, target) in row-major order, as np.nonzero lists them
+        near = [(a, b) for a in ready for b in exposed
+                if team[a] != team[b] and c.tag.within(xs[a] - xs[b], ys[a] - ys[b])]
+        if near:
+            dist = np.hypot([xs[a] - xs[b] for a, b in near],
+                            [ys[a] - ys[b] for a, b in near]).tolist()
             used_a: set[int] = set()
             used_b: set[int] = set()
             pairs = []
-            for k in order:  # nearest pairs first; a handful at most
-                tagger, target = int(a[ia[k]]), int(b[ib[k]])
+            for k in sorted(range(len(near)), key=dist.__getitem__):  # nearest first
+                tagger, target = near[k]
                 if tagger in used_a or target in used_b:
                     continue
                 used_a.add(tagger)
                 used_b.add(target)
                 pairs.append((tagger, target))
-            targets = np.array([p[1] for p in pairs], dtype=np.int64)
-            taggers = np.array([p[0] for p in pairs], dtype=np.int64)
-            _drop(state, targets)
-            tagged[targets] = True
-            state.cooldown[taggers] = 0.0
-            np.add.at(state.tags, team[taggers], 1)
+            for tagger, target in pairs:
+                drop(target)
+                tag(target)
+                state.cooldown[tagger] = 0.0
+                state.tags[team[tagger]] += 1
             tags = tuple(pairs)
 
     # 5. grabs: untagged, on the enemy side, near the enemy flag, which is at home
     grabs: tuple[int, ...] = ()
-    enemy_flag = flags[1 - team]
-    d_flag = np.hypot(x - enemy_flag[:, 0], y - enemy_flag[:, 1])
-    can_grab = (~tagged & ~own & ~out & ~has_flag & (d_flag < rules.grab_radius)
-                & (state.flag_carrier[1 - team] < 0))
-    if can_grab.any():
+    carrier = state.flag_carrier.tolist()
+    cand = [b for b in boats if not tagged[b] and not own[b] and not out[b] and not has[b]
+            and carrier[1 - team[b]] < 0
+            and c.grab.within(xs[b] - fx[1 - team[b]], ys[b] - fy[1 - team[b]])]
+    if cand:
         got = []
         for k in (BLUE, RED):
-            cand = np.flatnonzero(can_grab & (team == k))
-            if cand.size:
-                b = int(cand[np.argmin(d_flag[cand])])
-                has_flag[b] = True
+            mine = [b for b in cand if team[b] == k]
+            if mine:
+                d = np.hypot([xs[b] - fx[1 - k] for b in mine],
+                             [ys[b] - fy[1 - k] for b in mine]).tolist()
+                b = mine[d.index(min(d))]  # the nearest, the first one on ties
+                state.has_flag[b] = has[b] = True
                 state.flag_carrier[1 - k] = b
                 state.grabs[k] += 1
                 state.score[k] += rules.grab_points
@@ -336,16 +428,13 @@ def apply_rules(state: GameState, rules: CTFRules, dt: float) -> StepEvents:
         grabs = tuple(got)
 
     # 6. captures: a carrier back on its own side
-    captures: tuple[int, ...] = ()
-    home_run = has_flag & own & ~tagged
-    if home_run.any():
-        boats = np.flatnonzero(home_run)
-        for b in boats:
-            k = int(team[b])
-            state.captures[k] += 1
-            state.score[k] += rules.capture_points
-        _drop(state, boats)
-        captures = tuple(int(b) for b in boats)
+    captures = tuple(b for b in boats if has[b] and own[b] and not tagged[b])
+    for b in captures:
+        k = team[b]
+        state.captures[k] += 1
+        state.score[k] += rules.capture_points
+    for b in captures:
+        drop(b)
 
     # 7. time-out
     if state.t >= rules.duration - 1e-9:
@@ -366,10 +455,10 @@ def steer_tagged_home(state: GameState, rules: CTFRules, course: np.ndarray,
         speed: desired speed of every boat (m/s), (2n,), changed in place.
         max_speed: each boat's top speed (m/s), (2n,).
     """
-    t = state.tagged
-    if not t.any():
+    if True not in state.tagged.tolist():
         return
-    home = rules.flags[state.team[t]]
+    t = state.tagged
+    home = _consts(rules).flags[state.team[t]]
     dx = home[:, 0] - state.fleet.x[t]
     dy = home[:, 1] - state.fleet.y[t]
     course[t] = np.mod(np.degrees(np.arctan2(dx, dy)), 360.0)
