@@ -3,7 +3,7 @@
 Physics and rules run every ``dt`` (0.1 s); the policies decide at ``decision_hz``
 (4 Hz, like the MOOS helm) and their last commands hold in between. Tagged boats are
 steered home by the game whatever their policy asks. Nothing here draws or sleeps: a
-600 s 3 v 3 game runs in a couple of seconds of one core.
+600 s 3 v 3 game runs in about a second of one core (``benchmarks/bench_ctf.py``).
 """
 
 from __future__ import annotations
@@ -131,6 +131,8 @@ class Game:
         model = get_model(r.model)
         self.dynamics = FleetDynamics([model] * r.n_boats)
         self.max_speed = np.full(r.n_boats, model.max_speed)
+        n = r.team_size
+        self._team_slices = (slice(0, n), slice(n, 2 * n))
         for team, pol, rng in ((BLUE, self.policies[0], rng_blue),
                                (RED, self.policies[1], rng_red)):
             pol.reset(team, r.team_size, r, rng)
@@ -145,7 +147,7 @@ class Game:
         for team, pol in ((BLUE, self.policies[0]), (RED, self.policies[1])):
             obs = observe(self.state, self.rules, team, self.max_speed)
             c, s = pol.act(obs)
-            sl = slice(team * n, (team + 1) * n)
+            sl = self._team_slices[team]
             c, s = check_action(c, s, n, self.max_speed[sl])
             self.course[sl] = mirror_course(team, c)
             self.speed[sl] = s
@@ -158,9 +160,12 @@ class Game:
         if st.t >= self.next_decision - 1e-9:
             self.decide()
             self.next_decision += self.decision_period
-        course, speed = self.course.copy(), self.speed.copy()
-        steer_tagged_home(st, self.rules, course, speed, self.max_speed)
-        self.dynamics.step(st.fleet, course, speed, self.dt)
+        course, speed = self.course, self.speed
+        if True in st.tagged.tolist():
+            course, speed = course.copy(), speed.copy()
+            steer_tagged_home(st, self.rules, course, speed, self.max_speed)
+        # The commands are clean: check_action made them, or steer_tagged_home.
+        self.dynamics.step_unchecked(st.fleet, course, speed, self.dt)
         ev = apply_rules(st, self.rules, self.dt)
         if ev:
             t = round(st.t, 6)

@@ -145,6 +145,24 @@ def mirror_course(team: int, course: np.ndarray) -> np.ndarray:
     return c if team == BLUE else np.mod(360.0 - c, 360.0)
 
 
+_FRAME: dict[tuple[int, int], tuple[CTFRules, np.ndarray, np.ndarray, float]] = {}
+
+
+def _frame(rules: CTFRules, team: int) -> tuple[CTFRules, np.ndarray, np.ndarray, float]:
+    """(rules, own flag, enemy flag, scrimmage x) in ``team``'s frame, made once per rules."""
+    hit = _FRAME.get((id(rules), team))
+    if hit is not None and hit[0] is rules:
+        return hit
+    if len(_FRAME) > 64:
+        _FRAME.clear()
+    flags = rules.flags
+    own_flag = np.array([mirror_x(team, flags[team, 0], rules), flags[team, 1]])
+    enemy_flag = np.array([mirror_x(team, flags[1 - team, 0], rules), flags[1 - team, 1]])
+    hit = (rules, own_flag, enemy_flag, float(mirror_x(team, rules.scrimmage_x, rules)))
+    _FRAME[(id(rules), team)] = hit
+    return hit
+
+
 def observe(state: GameState, rules: CTFRules, team: int,
             max_speed: np.ndarray) -> TeamObservation:
     """What ``team`` sees of ``state``, in its own frame.
@@ -159,33 +177,40 @@ def observe(state: GameState, rules: CTFRules, team: int,
     own = slice(0, n) if team == BLUE else slice(n, 2 * n)
     enemy = slice(n, 2 * n) if team == BLUE else slice(0, n)
     f = state.fleet
-    px = mirror_x(team, f.x, rules)
-    pos = np.column_stack([px, f.y])
+    pos = np.empty((f.x.shape[0], 2))
+    pos[:, 0] = mirror_x(team, f.x, rules)
+    pos[:, 1] = f.y
     hdg = mirror_course(team, f.heading)
-    flags = rules.flags
-    own_flag = np.array([mirror_x(team, flags[team, 0], rules), flags[team, 1]])
-    enemy_flag = np.array([mirror_x(team, flags[1 - team, 0], rules), flags[1 - team, 1]])
+    _, own_flag, enemy_flag, scrimmage_x = _frame(rules, team)
     ready = state.cooldown >= rules.tag_cooldown
     left = rules.tag_cooldown - state.cooldown
     o, e = team, 1 - team
-    return TeamObservation(
+    score, grabs = state.score.tolist(), state.grabs.tolist()
+    captures, tags = state.captures.tolist(), state.tags.tolist()
+    carrier = state.flag_carrier.tolist()
+    speed, tagged, has_flag = f.speed, state.tagged, state.has_flag
+    # TeamObservation(...) without the frozen dataclass's __init__, which sets the 35
+    # fields one object.__setattr__ at a time (4 µs; this is 0.5): every field is given.
+    obs = object.__new__(TeamObservation)
+    obs.__dict__.update(
         team=team, t=state.t, time_left=max(0.0, rules.duration - state.t), rules=rules,
         field=(rules.field_length, rules.field_width),
-        scrimmage_x=float(mirror_x(team, rules.scrimmage_x, rules)),
-        own_flag=own_flag, enemy_flag=enemy_flag,
-        own_flag_taken=bool(state.flag_carrier[o] >= 0),
-        enemy_flag_taken=bool(state.flag_carrier[e] >= 0),
-        own_position=pos[own], own_heading=hdg[own], own_speed=f.speed[own],
-        own_tagged=state.tagged[own], own_has_flag=state.has_flag[own],
+        scrimmage_x=scrimmage_x,
+        own_flag=own_flag.copy(), enemy_flag=enemy_flag.copy(),
+        own_flag_taken=carrier[o] >= 0,
+        enemy_flag_taken=carrier[e] >= 0,
+        own_position=pos[own], own_heading=hdg[own], own_speed=speed[own],
+        own_tagged=tagged[own], own_has_flag=has_flag[own],
         own_tag_ready=ready[own], own_cooldown_left=left[own], own_max_speed=max_speed[own],
-        enemy_position=pos[enemy], enemy_heading=hdg[enemy], enemy_speed=f.speed[enemy],
-        enemy_tagged=state.tagged[enemy], enemy_has_flag=state.has_flag[enemy],
+        enemy_position=pos[enemy], enemy_heading=hdg[enemy], enemy_speed=speed[enemy],
+        enemy_tagged=tagged[enemy], enemy_has_flag=has_flag[enemy],
         enemy_tag_ready=ready[enemy], enemy_cooldown_left=left[enemy],
-        own_score=int(state.score[o]), enemy_score=int(state.score[e]),
-        own_grabs=int(state.grabs[o]), enemy_grabs=int(state.grabs[e]),
-        own_captures=int(state.captures[o]), enemy_captures=int(state.captures[e]),
-        own_tags=int(state.tags[o]), enemy_tags=int(state.tags[e]),
+        own_score=score[o], enemy_score=score[e],
+        own_grabs=grabs[o], enemy_grabs=grabs[e],
+        own_captures=captures[o], enemy_captures=captures[e],
+        own_tags=tags[o], enemy_tags=tags[e],
     )
+    return obs
 
 
 def check_action(course: np.ndarray, speed: np.ndarray, n: int,
