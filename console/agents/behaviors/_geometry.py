@@ -104,6 +104,7 @@ def cpa_distance_grid(
     horizon: float,
     *,
     dtype: type[np.floating] = np.float64,
+    course_units: np.ndarray | None = None,
 ) -> np.ndarray:
     """CPA distance for every own (course, speed) against E contacts at once.
 
@@ -121,6 +122,8 @@ def cpa_distance_grid(
         horizon: look-ahead (s), ≥ 0.
         dtype: working and result precision. float32 is ~1.5× faster; its error is
             a few cm at ranges of a few hundred metres (|p|² − (p·w)²/|w|² cancels).
+        course_units: ``heading_unit(courses_deg)``, (C, 2), if the caller keeps it
+            (it depends on the domain only); computed here otherwise.
 
     Returns:
         (E, C, S) CPA distances (m) in ``dtype``.
@@ -134,12 +137,14 @@ def cpa_distance_grid(
             f"rel_pos (E, 2), contact_vel (E, 2) and speeds (E, S) must agree, got "
             f"{p.shape}, {v.shape}, {s.shape}"
         )
-    u = heading_unit(np.asarray(courses_deg, dtype=float)).reshape(-1, 2)  # (C, 2)
+    u = (heading_unit(np.asarray(courses_deg, dtype=float)).reshape(-1, 2)
+         if course_units is None else course_units)  # (C, 2)
     E, C, S = p.shape[0], u.shape[0], s.shape[1]
     pu, vu = (p @ u.T).astype(dtype), (v @ u.T).astype(dtype)  # (E, C)
-    pv = np.einsum("ei,ei->e", p, v).astype(dtype)
-    vv = np.einsum("ei,ei->e", v, v).astype(dtype)
-    pp = np.einsum("ei,ei->e", p, p).astype(dtype)
+    p0, p1, v0, v1 = p[:, 0], p[:, 1], v[:, 0], v[:, 1]
+    pv = (p0 * v0 + p1 * v1).astype(dtype)  # row dot products, as einsum sums them
+    vv = (v0 * v0 + v1 * v1).astype(dtype)
+    pp = (p0 * p0 + p1 * p1).astype(dtype)
     s = s.astype(dtype)
     out = np.empty((E, C, S), dtype=dtype)
     blk = min(_CPA_BLOCK, max(E, 1))
@@ -157,7 +162,8 @@ def cpa_distance_grid(
         np.maximum(ww, 1e-12, out=ww)  # equal velocities: t* = 0 below, no division by 0
         np.divide(pw, ww, out=t)
         np.negative(t, out=t)
-        np.clip(t, 0.0, h, out=t)
+        np.maximum(t, 0.0, out=t)  # clip to [0, horizon]
+        np.minimum(t, h, out=t)
         ww *= t  # d² = |p|² + t (2 p·w + t |w|²)
         ww += pw
         ww += pw

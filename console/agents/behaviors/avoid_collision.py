@@ -25,9 +25,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from console.agents.behaviors._geometry import cpa_distance_grid, velocity
+from console.agents.behaviors._geometry import cpa_distance_grid, heading_unit, velocity
 from console.agents.contacts import Contacts
-from console.agents.ivp import Behavior, HelmContext, Objective
+from console.agents.ivp import Behavior, HelmContext, IvPDomain, Objective
 
 ContactFilter = Callable[[Contacts], np.ndarray]
 """filter(contacts) -> (E,) bool: which report rows to avoid (e.g. only teammates)."""
@@ -37,6 +37,19 @@ _EDGE_CHUNK = 32
 
 FLAT = 100.0
 """The utility of every (course, speed) when nothing is near (MOOS maximum)."""
+
+
+_UNITS: dict[IvPDomain, np.ndarray] = {}
+
+
+def _course_units(domain: IvPDomain) -> np.ndarray:
+    """Unit vectors of the domain's courses, (C, 2), made once per domain."""
+    u = _UNITS.get(domain)
+    if u is None:
+        u = heading_unit(domain.courses).reshape(-1, 2)
+        u.flags.writeable = False
+        _UNITS[domain] = u
+    return u
 
 
 def _finite_nonneg(name: str, v: float) -> float:
@@ -165,7 +178,9 @@ class AvoidCollision(Behavior):
         slot = np.full(ctx.n_agents, -1, dtype=np.int64)
         slot[agents] = np.arange(len(agents))
         grid = np.full((len(agents), C, S), FLAT, dtype=np.float32)
-        courses = ctx.domain.courses
+        courses = ctx.domain.course_values
+        fractions = ctx.domain.speed_fractions
+        single = rows.size <= _EDGE_CHUNK
         for start in range(0, rows.size, _EDGE_CHUNK):
             r = rows[start:start + _EDGE_CHUNK]
             owner = c.owner[r]
@@ -173,23 +188,37 @@ class AvoidCollision(Behavior):
                 ctx.position[owner] - c.position[r],
                 velocity(c.heading[r], c.speed[r]),
                 courses,
-                ctx.domain.speed_grid(ctx.speed_max[owner]),
+                # the owners' speed grids (IvPDomain.speed_grid; speed_max is checked)
+                ctx.speed_max[owner][:, None] * fractions[None, :],
                 self.cpa_horizon_s,
                 dtype=np.float32,  # cm-level error, far below the 10 m utility floor
+                course_units=_course_units(ctx.domain),
             )
             ramp = self.range_ramp(rng[start:start + _EDGE_CHUNK])[:, None, None].astype(np.float32)
             # In place: u = 100 · (1 − ramp · (1 − x)), x = clip((cpa − lo) / (hi − lo), 0, 1).
             util = cpa
             util -= self.min_util_cpa_dist
             util *= 1.0 / (self.max_util_cpa_dist - self.min_util_cpa_dist)
-            np.clip(util, 0.0, 1.0, out=util)
+            np.maximum(util, 0.0, out=util)  # clip to [0, 1]
+            np.minimum(util, 1.0, out=util)
             util -= 1.0
             util *= ramp
             util += 1.0
             util *= FLAT
             # Rows are sorted by owner, so each owner's contacts are one contiguous run.
-            first = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
-            worst = np.minimum.reduceat(util, first, axis=0)
+            own = owner.tolist()
+            first = [i for i in range(len(own)) if i == 0 or own[i] != own[i - 1]]
+            worst = util if len(first) == len(own) else np.minimum.reduceat(util, first,
+                                                                            axis=0)
             dest = slot[owner[first]]
-            grid[dest] = np.minimum(grid[dest], worst)
-        return Objective.of_grid(grid)
+            if single:
+                # One block: every owner's run is whole, and u ≤ 100 = FLAT everywhere,
+                # so min(FLAT, worst) is worst.
+                grid[dest] = worst
+            else:
+                grid[dest] = np.minimum(grid[dest], worst)
+        # The utilities lie in [0, 100] unless a NaN came in: a finite sum proves them
+        # finite for far less than the constructor's scan, which then names the fault.
+        if not np.isfinite(np.add.reduce(grid, axis=None)):
+            return Objective.of_grid(grid)
+        return Objective.unchecked(grid=grid)

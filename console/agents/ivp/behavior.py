@@ -47,20 +47,34 @@ class HelmContext:
         if pos.ndim != 2 or pos.shape[1] != 2:
             raise ValueError(f"position must be (N, 2), got shape {pos.shape}")
         n = pos.shape[0]
-        object.__setattr__(self, "position", pos)
+        d = self.__dict__  # frozen: fields are set through the instance dict
+        d["position"] = pos
         for name, dtype in (("heading", float), ("speed", float), ("speed_max", float),
                             ("option", np.int64)):
-            a = np.asarray(getattr(self, name), dtype=dtype)
+            a = np.asarray(d[name], dtype=dtype)
             if a.shape != (n,):
                 raise ValueError(f"{name} must be ({n},), got shape {a.shape}")
-            object.__setattr__(self, name, a)
-        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(self.heading))
-                and np.all(np.isfinite(self.speed)) and np.all(np.isfinite(self.speed_max))):
+            d[name] = a
+        if not (np.isfinite(pos).all() and np.isfinite(d["heading"]).all()
+                and np.isfinite(d["speed"]).all() and np.isfinite(d["speed_max"]).all()):
             raise ValueError("position, heading, speed and speed_max must be finite")
-        if np.any(self.speed_max < 0):
+        if (d["speed_max"] < 0).any():
             raise ValueError("speed_max must be ≥ 0")
         if self.contacts.n_agents != n:
             raise ValueError(f"contacts are for {self.contacts.n_agents} agents, context has {n}")
+
+    def with_contacts(self, contacts: Contacts) -> HelmContext:
+        """The same context with other ``contacts`` (for the same N agents).
+
+        Cheaper than ``dataclasses.replace``: the other fields were checked already.
+        """
+        if contacts.n_agents != self.n_agents:
+            raise ValueError(f"contacts are for {contacts.n_agents} agents, "
+                             f"context has {self.n_agents}")
+        ctx = object.__new__(HelmContext)
+        ctx.__dict__.update(self.__dict__)
+        ctx.__dict__["contacts"] = contacts
+        return ctx
 
     @property
     def n_agents(self) -> int:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -43,6 +44,20 @@ class IvPDomain:
         """Course values (deg, nautical), (C,) float64: ``arange(C) * 360 / C``."""
         return np.arange(self.course_points) * (360.0 / self.course_points)
 
+    @cached_property
+    def course_values(self) -> np.ndarray:
+        """:attr:`courses` made once and read-only, for code that only reads it (deg)."""
+        c = self.courses
+        c.flags.writeable = False
+        return c
+
+    @cached_property
+    def speed_fractions(self) -> np.ndarray:
+        """``arange(S) / (S − 1)``, read-only: the speed grid of a vehicle of top speed 1."""
+        f = np.arange(self.speed_points) / (self.speed_points - 1)
+        f.flags.writeable = False
+        return f
+
     def speed_grid(self, speed_max: np.ndarray) -> np.ndarray:
         """Speed values of each agent (m/s), (n, S): ``linspace(0, speed_max_i, S)``.
 
@@ -54,8 +69,7 @@ class IvPDomain:
             raise ValueError(f"speed_max must be (n,) or a scalar, got shape {v.shape}")
         if not np.all(np.isfinite(v)) or np.any(v < 0):
             raise ValueError("speed_max must be finite and ≥ 0")
-        frac = np.arange(self.speed_points) / (self.speed_points - 1)
-        return v[:, None] * frac[None, :]
+        return v[:, None] * self.speed_fractions[None, :]
 
     def course_index(self, course_deg: np.ndarray) -> np.ndarray:
         """Index of the grid course nearest to ``course_deg`` (deg), wrapping at 360."""

@@ -97,7 +97,7 @@ class Helm:
             b.reset(n_agents)
 
     def _check(self, ctx: HelmContext) -> None:
-        if ctx.domain != self.domain:
+        if ctx.domain is not self.domain and ctx.domain != self.domain:
             raise ValueError("context domain differs from the helm's domain")
         if ctx.n_agents and (ctx.option.min() < 0 or ctx.option.max() >= self.n_options):
             raise ValueError(f"option indices must be in [0, {self.n_options})")
@@ -105,22 +105,24 @@ class Helm:
     def _run(self, ctx: HelmContext, agents: np.ndarray) -> tuple[np.ndarray, list[_Term]]:
         """Active mask (len(agents), N_b) and weighted terms for a subset of agents."""
         k = len(agents)
-        active = self.option_behaviors[ctx.option[agents]].copy()
+        active = self.option_behaviors[ctx.option[agents]]  # a new array: ours to change
+        every = np.arange(k)
         terms: list[_Term] = []
-        for q, b in enumerate(self.behaviors):
-            local = np.flatnonzero(active[:, q])
-            if local.size == 0:
+        for q, (b, col) in enumerate(zip(self.behaviors, active.T.tolist(), strict=True)):
+            if True not in col:
                 continue
+            local = every if False not in col else np.flatnonzero(active[:, q])
             run = np.asarray(b.active(ctx, agents[local]), dtype=bool)
             if run.shape != (local.size,):
                 raise ValueError(
                     f"behaviour {b.name!r}: active() returned shape {run.shape}, "
                     f"expected ({local.size},)"
                 )
-            active[local[~run], q] = False
-            local = local[run]
-            if local.size == 0:
-                continue
+            if False in run.tolist():
+                active[local[~run], q] = False
+                local = local[run]
+                if local.size == 0:
+                    continue
             obj = b.objective(ctx, agents[local])
             if obj.n_agents != local.size:
                 raise ValueError(
@@ -128,8 +130,7 @@ class Helm:
                     f"expected {local.size}"
                 )
             obj.check_domain(self.domain)
-            rows = None if local.size == k else local
-            terms.append(_Term(obj, rows, np.full(local.size, b.priority, dtype=np.float32)))
+            terms.append(_Term(obj, None if local.size == k else local, np.float32(b.priority)))
         return active, terms
 
     def decide(self, ctx: HelmContext) -> HelmResult:
@@ -139,10 +140,16 @@ class Helm:
         active, terms = self._run(ctx, np.arange(n))
         dec = solve_terms(self.domain, n, terms, ctx.speed_max)
         idle = ~active.any(axis=1)
+        if True in idle.tolist():
+            course = np.where(idle, ctx.heading, dec.course)
+            speed = np.where(idle, 0.0, dec.speed)
+            utility = np.where(idle, 0.0, dec.utility)
+        else:
+            course, speed, utility = dec.course, dec.speed, dec.utility
         return HelmResult(
-            course=np.where(idle, ctx.heading, dec.course),
-            speed=np.where(idle, 0.0, dec.speed),
-            utility=np.where(idle, 0.0, dec.utility),
+            course=course,
+            speed=speed,
+            utility=utility,
             active=active,
             weights=self.priorities[None, :] * active,
         )

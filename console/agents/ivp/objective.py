@@ -95,14 +95,29 @@ class Objective:
         """A full utility grid, (n, C, S)."""
         return cls(grid=grid)
 
+    @classmethod
+    def unchecked(cls, course: np.ndarray | None = None, speed: np.ndarray | None = None,
+                grid: np.ndarray | None = None, coupling: Coupling = "sum") -> Objective:
+        """An objective from parts its maker vouches for, without the checks.
+
+        For behaviours that compute utilities from checked, finite inputs: the parts
+        must be float32 arrays of the shapes the constructor requires, finite, and
+        combined as the constructor allows. Saves the constructor's conversions and
+        finiteness scans, which cost more than the utilities of a few agents.
+        """
+        obj = object.__new__(cls)
+        obj.__dict__.update(course=course, speed=speed, grid=grid, coupling=coupling)
+        return obj
+
     # -- queries ------------------------------------------------------------------
     @property
     def n_agents(self) -> int:
         """Number of agents (rows)."""
-        for a in (self.grid, self.course, self.speed):
-            if a is not None:
-                return int(a.shape[0])
-        raise AssertionError("unreachable: validated in __post_init__")
+        a = self.grid if self.grid is not None else (
+            self.course if self.course is not None else self.speed)
+        if a is None:
+            raise AssertionError("unreachable: validated in __post_init__")
+        return a.shape[0]
 
     @property
     def separable(self) -> bool:

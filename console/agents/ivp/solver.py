@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -44,13 +45,16 @@ class HelmDecision:
     utility: np.ndarray
 
 
-@dataclass(frozen=True)
-class _Term:
-    """One weighted objective applied to a subset of agents (rows None = all n)."""
+class _Term(NamedTuple):
+    """One weighted objective applied to a subset of agents (rows None = all n).
+
+    ``weight`` is a (k,) float32 array, one per row of the objective, or a float32
+    scalar when every row has the same weight (the helm's priorities).
+    """
 
     objective: Objective
     rows: np.ndarray | None
-    weight: np.ndarray  # (k,) float32, one per row of the objective
+    weight: np.ndarray | np.float32
 
 
 def solve(
@@ -94,6 +98,13 @@ def _add_rows(acc: np.ndarray, rows: np.ndarray | None, values: np.ndarray) -> N
         acc[rows] += values
 
 
+def _column(weight: np.ndarray | np.float32, ndim: int) -> np.ndarray | np.float32:
+    """A term's weight shaped to multiply a (k, ...) part with ``ndim`` dimensions."""
+    if weight.ndim == 0:
+        return weight
+    return weight.reshape((-1,) + (1,) * (ndim - 1))
+
+
 def solve_terms(
     domain: IvPDomain, n: int, terms: Sequence[_Term], speed_max: np.ndarray
 ) -> HelmDecision:
@@ -104,8 +115,8 @@ def solve_terms(
     heavy: list[_Term] = []
     for term in terms:
         obj = term.objective
-        if obj.separable and obj.coupling == "sum":
-            w = term.weight[:, None]
+        if obj.grid is None and obj.coupling == "sum":
+            w = _column(term.weight, 2)
             if obj.course is not None:
                 _add_rows(course_acc, term.rows, obj.course * w)
             if obj.speed is not None:
@@ -126,14 +137,15 @@ def solve_terms(
     for term in heavy:
         obj = term.objective
         k = obj.n_agents
+        w = _column(term.weight, 3)
         if tmp is None or tmp.shape[0] < k:
             tmp = np.empty((k, C, S), dtype=np.float32)
         buf = tmp[:k]
         if obj.grid is not None:
-            np.multiply(obj.grid, term.weight[:, None, None], out=buf)
+            np.multiply(obj.grid, w, out=buf)
         else:  # separable, max-coupled
             np.maximum(obj.course[:, :, None], obj.speed[:, None, :], out=buf)
-            buf *= term.weight[:, None, None]
+            buf *= w
         _add_rows(grid, term.rows, buf)
 
     flat_grid = grid.reshape(n, C * S)
@@ -147,7 +159,7 @@ def _decision(
     domain: IvPDomain, ci: np.ndarray, si: np.ndarray, utility: np.ndarray,
     speed_max: np.ndarray,
 ) -> HelmDecision:
-    ci = ci.astype(np.int64)
-    si = si.astype(np.int64)
+    ci = ci.astype(np.int64, copy=False)
+    si = si.astype(np.int64, copy=False)
     speed = np.asarray(speed_max, dtype=float) * si / (domain.speed_points - 1)
-    return HelmDecision(domain.courses[ci], speed, ci, si, utility)
+    return HelmDecision(domain.course_values[ci], speed, ci, si, utility)

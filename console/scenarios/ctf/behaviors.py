@@ -19,8 +19,6 @@ deciding at 4 Hz: few numpy calls per decision.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
 from console.agents.behaviors import AvoidCollision
@@ -67,13 +65,26 @@ def steer_objective(domain: IvPDomain, own: np.ndarray, targets: np.ndarray,
     """
     d = targets - own
     bearing = np.degrees(np.arctan2(d[:, 0], d[:, 1]))
-    off = np.abs(np.mod(domain.courses[None, :] - bearing[:, None] + 180.0, 360.0) - 180.0)
-    course = (HALF / 180.0) * (180.0 - off)
+    k = bearing.shape[0]
+    # off = |((course − bearing + 180) mod 360) − 180|, course = (50/180)·(180 − off),
+    # in place in one (k, C) buffer; the last product is rounded straight to float32.
+    off = np.subtract(domain.course_values, bearing[:, None])
+    off += 180.0
+    np.mod(off, 360.0, out=off)
+    off -= 180.0
+    np.abs(off, out=off)
+    np.subtract(180.0, off, out=off)
+    course = np.multiply(HALF / 180.0, off, out=np.empty((k, domain.course_points),
+                                                         dtype=np.float32))
     vmax = np.maximum(speed_max, 1e-6)
-    frac = np.arange(domain.speed_points) / (domain.speed_points - 1)
     want = np.minimum(np.maximum(speed, 0.0), speed_max) / vmax
-    spd = HALF * np.maximum(0.0, 1.0 - np.abs(frac[None, :] - want[:, None]))
-    return Objective(course=course.astype(np.float32), speed=spd.astype(np.float32))
+    gap = np.subtract(domain.speed_fractions, want[:, None])
+    np.abs(gap, out=gap)
+    np.subtract(1.0, gap, out=gap)
+    np.maximum(0.0, gap, out=gap)
+    spd = np.multiply(HALF, gap, out=np.empty((k, domain.speed_points), dtype=np.float32))
+    # Finite by construction: positions, targets and speeds are checked where set.
+    return Objective.unchecked(course=course, speed=spd)
 
 
 class GoTo(Behavior, _Masked):
@@ -100,9 +111,10 @@ class GoTo(Behavior, _Masked):
         t = np.array(targets, dtype=float)
         if t.ndim != 2 or t.shape[1] != 2 or not np.isfinite(t).all():
             raise ValueError(f"targets must be finite (N, 2) m, got shape {t.shape}")
-        s = np.full(t.shape[0], speed, dtype=float) if np.ndim(speed) == 0 else np.array(
-            speed, dtype=float)
-        if s.shape != (t.shape[0],) or not np.isfinite(s).all() or (s < 0).any():
+        s = np.array(speed, dtype=float)
+        if s.ndim == 0:
+            s = np.full(t.shape[0], s)
+        if s.shape != (t.shape[0],) or not (np.isfinite(s).all() and (s >= 0).all()):
             raise ValueError(f"speed must be finite, ≥ 0 m/s and ({t.shape[0]},)")
         if t.shape[0] != self.n_agents:
             self.reset(t.shape[0])
@@ -147,22 +159,41 @@ class KeepIn(Behavior):
     def _urgency(self, pos: np.ndarray) -> np.ndarray:
         """(k, 4) closeness to the west, east, south, north edges, 0 (far) … 1 (on/out)."""
         m = self.margin
-        gaps = np.column_stack([pos[:, 0], self.length - pos[:, 0],
-                                pos[:, 1], self.width - pos[:, 1]])
+        gaps = np.empty((pos.shape[0], 4))
+        gaps[:, 0] = pos[:, 0]
+        np.subtract(self.length, pos[:, 0], out=gaps[:, 1])
+        gaps[:, 2] = pos[:, 1]
+        np.subtract(self.width, pos[:, 1], out=gaps[:, 3])
         return np.minimum(np.maximum(1.0 - gaps / m, 0.0), 1.0)
 
     def active(self, ctx: HelmContext, agents: np.ndarray) -> np.ndarray:
         """Runs for agents inside the margin band (or outside the field)."""
-        return self._urgency(ctx.position[agents]).max(axis=1) > 0.0
+        # max over the edges of clip(1 − gap/m, 0, 1) > 0, i.e. some 1 − gap/m > 0;
+        # a loop over the few agents is cheaper than the (k, 4) arrays.
+        m, L, W = self.margin, self.length, self.width
+        return np.array([1.0 - x / m > 0.0 or 1.0 - (L - x) / m > 0.0
+                         or 1.0 - y / m > 0.0 or 1.0 - (W - y) / m > 0.0
+                         for x, y in ctx.position[agents].tolist()], dtype=bool)
 
     def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
         """100 less, per near edge, urgency × 100 × the course's outward component."""
         urg = self._urgency(ctx.position[agents])  # (k, 4)
-        c = np.radians(ctx.domain.courses)
-        # Outward components of each course toward W, E, S, N: (4, C).
+        penalty = np.minimum(1.0, urg @ _outward(ctx.domain))  # (k, C)
+        return Objective.unchecked(course=(100.0 * (1.0 - penalty)).astype(np.float32))
+
+
+_OUTWARD: dict[IvPDomain, np.ndarray] = {}
+
+
+def _outward(domain: IvPDomain) -> np.ndarray:
+    """Outward components of each course toward W, E, S, N: (4, C), made once per domain."""
+    out = _OUTWARD.get(domain)
+    if out is None:
+        c = np.radians(domain.courses)
         out = np.maximum(0.0, np.stack([-np.sin(c), np.sin(c), -np.cos(c), np.cos(c)]))
-        penalty = np.minimum(1.0, urg @ out)  # (k, C)
-        return Objective.of_course((100.0 * (1.0 - penalty)).astype(np.float32))
+        out.flags.writeable = False
+        _OUTWARD[domain] = out
+    return out
 
 
 class EnemyAvoid(AvoidCollision, _Masked):
@@ -205,7 +236,7 @@ class EnemyAvoid(AvoidCollision, _Masked):
         if self._threats.n_agents != ctx.n_agents:
             self.reset(ctx.n_agents)
         if self._ctx is None or self._ctx[0] != id(ctx):
-            self._ctx = (id(ctx), dataclasses.replace(ctx, contacts=self._threats))
+            self._ctx = (id(ctx), ctx.with_contacts(self._threats))
         return self._ctx[1]
 
     def active(self, ctx: HelmContext, agents: np.ndarray) -> np.ndarray:
