@@ -105,6 +105,13 @@ class CBPAParams:
                                     "the flag by this much")
     late_game: float = param(90.0, unit="s", min=0.0, max=600.0,
                              help="in the last this many seconds the score shapes the roles")
+    own_side_margin: float = param(8.0, unit="m", min=0.5, max=50.0,
+                                   help="defenders turn away from the line within this")
+    wave: bool = param(True, help="send a wave at the enemy flag whenever our boats can "
+                                  "outnumber the enemies able to guard it in time")
+    wave_margin: float = param(4.0, unit="s", min=0.0, max=60.0,
+                               help="a wave needs its last runner at the flag this much "
+                                    "before an extra guard can be there")
 
     def nod(self, *, influence: bool = True) -> NODParams:
         """The NOD parameters (all couplings 0 for the no-NOD ablation)."""
@@ -275,6 +282,59 @@ def wanted_attackers(obs: TeamObservation, p: CBPAParams) -> int:
     return n - defenders
 
 
+def guard_times(obs: TeamObservation, rules: CTFRules) -> np.ndarray:
+    """Seconds until each enemy could tag at its own flag, (m,).
+
+    An enemy guards once it is within tag range of its flag (a tagged one untags
+    there) and its tag cooldown is full; it is assumed to move at our top speed.
+    """
+    v = max(float(obs.own_max_speed.max()), 0.1) if obs.n_own else 2.0
+    far = np.hypot(*(obs.enemy_position - obs.enemy_flag).T)
+    return np.maximum(np.maximum(far - rules.tag_radius, 0.0) / v, obs.enemy_cooldown_left)
+
+
+def arrival_times(obs: TeamObservation, rules: CTFRules, idx: np.ndarray) -> np.ndarray:
+    """Seconds for own boats ``idx`` to get within grab range of the enemy flag, (k,)."""
+    v = np.maximum(obs.own_max_speed[idx], 0.1)
+    gap = np.hypot(*(obs.own_position[idx] - obs.enemy_flag).T)
+    return np.maximum(gap - 0.8 * rules.grab_radius, 0.0) / v
+
+
+def plan_wave(obs: TeamObservation, rules: CTFRules, p: CBPAParams) -> np.ndarray:
+    """The fewest own boats that, sent now, outnumber the enemy's guards in time, (n,) bool.
+
+    A tagger's cooldown restarts when it tags, so k runners beat k − 1 guards: each
+    guard stops one runner at most, and the last one grabs. The wave is the k boats
+    nearest (in time) to the enemy flag, for the smallest k such that fewer than k
+    enemies can guard (:func:`guard_times`) by the time the k-th arrives plus
+    ``wave_margin``. Every boat may go only while no enemy threatens our flag;
+    otherwise one stays home. Empty when no wave can win the race, or one of ours
+    already carries the flag.
+    """
+    n = obs.n_own
+    wave = np.zeros(n, dtype=bool)
+    if not p.wave or obs.enemy_flag_taken:
+        return wave
+    free = np.flatnonzero(~obs.own_tagged & ~obs.own_has_flag)
+    if free.size == 0:
+        return wave
+    a = arrival_times(obs, rules, free)
+    order = np.argsort(a, kind="stable")
+    guards = np.sort(guard_times(obs, rules))
+    if obs.time_left < p.late_game and obs.own_score < obs.enemy_score:
+        # Behind at the end: nothing left to lose, so everyone free goes, the first
+        # ones as bait.
+        wave[free] = True
+        return wave
+    limit = free.size - (1 if intruders(obs, p.threat_margin).any() and n > 1 else 0)
+    for k in range(1, limit + 1):
+        t = a[order[k - 1]] + p.wave_margin
+        if int(np.searchsorted(guards, t, side="right")) < k:
+            wave[free[order[:k]]] = True
+            break
+    return wave
+
+
 def attack_suitability(obs: TeamObservation) -> np.ndarray:
     """Per boat, how well placed it is to attack (higher = attack), (n,) in ~[0, 1]."""
     L = obs.field[0]
@@ -313,17 +373,26 @@ class CBPATeamLogic:
         self.guard = GoTo("guard", priority=100.0)
         self.home = GoTo("return_home", priority=100.0)
         self.keep_in = KeepIn(field[0], field[1], "keep_in", priority=100.0, margin_m=8.0)
+        # A defender over the line is a target and tags nobody: it stays on our side.
+        self.own_side = KeepIn(self.rules.scrimmage_x - 1.0, field[1], "own_side",
+                               priority=100.0, margin_m=p.own_side_margin)
         bs: list[Behavior] = [self.attack, self.evade, self.intercept, self.guard,
-                              self.home, self.keep_in]
-        A_c = np.array([[1, 1, 0, 0, 1, 1],
-                        [0, 0, 1, 1, 1, 1]])
+                              self.home, self.keep_in, self.own_side]
+        A_c = np.array([[1, 1, 0, 0, 1, 1, 0],
+                        [0, 0, 1, 1, 1, 1, 1]])
         return bs, A_c
 
     def inputs(self, obs: TeamObservation) -> np.ndarray:
-        """The attack input f_i of each boat (1/s), (n,); b_i = (f_i, −f_i)."""
+        """The attack input f_i of each boat (1/s), (n,); b_i = (f_i, −f_i).
+
+        A wave (:func:`plan_wave`) raises the wanted count to its size and ranks its
+        boats first, so the NOD sends exactly them.
+        """
         p = self.params
-        f_ave = self.f_ave[wanted_attackers(obs, p)]
-        s = attack_suitability(obs)
+        self.wave = plan_wave(obs, self.rules, p)
+        wanted = max(wanted_attackers(obs, p), int(self.wave.sum()))
+        f_ave = self.f_ave[wanted]
+        s = np.where(self.wave, 2.0, attack_suitability(obs))
         return f_ave + p.select_gain * (s - s.mean()) + p.carrier_input * obs.own_has_flag
 
     def configure(self, obs: TeamObservation, option: np.ndarray) -> None:
@@ -374,6 +443,8 @@ class CBPATeamLogic:
             gap = np.hypot(*(obs.own_position[runners] - obs.enemy_flag).T)
             if np.sort(gap)[1] < p.bait_support:
                 self.bait[runners[np.argmin(gap)]] = True
+        wave = getattr(self, "wave", np.zeros(obs.n_own, dtype=bool)) & attacking
+        self.dash = self.dash | wave
         self.evade.set_enabled(exposed & ~self.bait & ~self.dash)
         self.evade.set_threats(owners, obs.enemy_position[rows], obs.enemy_heading[rows],
                                obs.enemy_speed[rows])
@@ -423,12 +494,8 @@ class CBPATeamLogic:
         dash = np.zeros(obs.n_own, dtype=bool)
         if runners.size == 0:
             return dash, 0
-        v = np.maximum(obs.own_max_speed[runners], 0.1)
-        reach = np.maximum(np.hypot(*(obs.own_position[runners] - obs.enemy_flag).T)
-                           - 0.8 * self.rules.grab_radius, 0.0) / v
-        e_far = np.hypot(*(obs.enemy_position - obs.enemy_flag).T)
-        e_ready = np.maximum(np.maximum(e_far - self.rules.tag_radius, 0.0) / 2.0,
-                             obs.enemy_cooldown_left)
+        reach = arrival_times(obs, self.rules, runners)
+        e_ready = guard_times(obs, self.rules)
         m = self.params.dash_margin
         first = float(e_ready.min()) if e_ready.size else np.inf
         dash[runners] = reach + m < first
