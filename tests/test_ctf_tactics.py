@@ -12,6 +12,7 @@ from console.scenarios.ctf.cbpa_team import (
     DEFEND,
     CBPAParams,
     CBPATeamLogic,
+    enemy_reach_time,
     guard_times,
     plan_wave,
 )
@@ -109,3 +110,17 @@ def test_without_the_own_side_row_the_same_defender_would_cross():
                       speed=np.full(3, 2.0), speed_max=obs.own_max_speed, option=option,
                       contacts=Contacts.empty(3, 2), domain=helm.domain)
     assert np.sin(np.radians(helm.decide(ctx).course[0])) > 0.3
+
+
+def test_everyone_attacks_once_no_enemy_can_reach_our_flag_before_the_end():
+    blue = [(76.0, 30.0), (76.0, 50.0), (20.0, 40.0)]
+    red = [(135.0, 40.0), (130.0, 30.0), (120.0, 60.0)]
+    obs, r = _obs(blue, red)
+    assert not plan_wave(obs, r, CBPAParams()).any()
+    assert enemy_reach_time(obs, r) > 40.0
+    end = obs.__class__(**{**obs.__dict__, "time_left": 40.0})
+    assert plan_wave(end, r, CBPAParams()).all()
+    # A tagged enemy must go home first: it is further away in time.
+    tagged, r = _obs(blue, [(60.0, 40.0), (130.0, 30.0), (120.0, 60.0)],
+                     tagged=[False] * 3 + [True, False, False])
+    assert enemy_reach_time(tagged, r) > (120.0 - 10.0) / 2.0

@@ -300,6 +300,22 @@ def arrival_times(obs: TeamObservation, rules: CTFRules, idx: np.ndarray) -> np.
     return np.maximum(gap - 0.8 * rules.grab_radius, 0.0) / v
 
 
+def enemy_reach_time(obs: TeamObservation, rules: CTFRules) -> float:
+    """Seconds before any enemy could be within grab range of our flag (s).
+
+    A tagged enemy must first untag at its own flag. Enemies are assumed to move at
+    our top speed.
+    """
+    if obs.n_enemy == 0:
+        return np.inf
+    v = max(float(obs.own_max_speed.max()), 0.1) if obs.n_own else 2.0
+    direct = np.hypot(*(obs.enemy_position - obs.own_flag).T)
+    via_home = (np.hypot(*(obs.enemy_position - obs.enemy_flag).T)
+                + float(np.hypot(*(obs.enemy_flag - obs.own_flag))))
+    gap = np.where(obs.enemy_tagged, via_home - rules.untag_radius, direct)
+    return float(np.maximum(gap - rules.grab_radius, 0.0).min() / v)
+
+
 def plan_wave(obs: TeamObservation, rules: CTFRules, p: CBPAParams) -> np.ndarray:
     """The fewest own boats that, sent now, outnumber the enemy's guards in time, (n,) bool.
 
@@ -321,9 +337,10 @@ def plan_wave(obs: TeamObservation, rules: CTFRules, p: CBPAParams) -> np.ndarra
     a = arrival_times(obs, rules, free)
     order = np.argsort(a, kind="stable")
     guards = np.sort(guard_times(obs, rules))
-    if obs.time_left < p.late_game and obs.own_score < obs.enemy_score:
-        # Behind at the end: nothing left to lose, so everyone free goes, the first
-        # ones as bait.
+    if (obs.time_left < p.late_game and obs.own_score < obs.enemy_score) or (
+            obs.time_left < enemy_reach_time(obs, rules)):
+        # Behind at the end, or no enemy can reach our flag before the end: defending
+        # gains nothing, so everyone free goes, the first ones as bait.
         wave[free] = True
         return wave
     limit = free.size - (1 if intruders(obs, p.threat_margin).any() and n > 1 else 0)
