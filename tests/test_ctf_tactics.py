@@ -121,6 +121,8 @@ def test_everyone_attacks_once_no_enemy_can_reach_our_flag_before_the_end():
     end = obs.__class__(**{**obs.__dict__, "time_left": 40.0})
     assert plan_wave(end, r, CBPAParams()).all()
     # A tagged enemy must go home first: it is further away in time.
-    tagged, r = _obs(blue, [(60.0, 40.0), (130.0, 30.0), (120.0, 60.0)],
-                     tagged=[False] * 3 + [True, False, False])
-    assert enemy_reach_time(tagged, r) > (120.0 - 10.0) / 2.0
+    near = [(60.0, 40.0), (130.0, 30.0), (120.0, 60.0)]
+    untagged, r = _obs(blue, near)
+    assert enemy_reach_time(untagged, r) == (40.0 - 10.0) / 2.0
+    tagged, r = _obs(blue, near, tagged=[False] * 3 + [True, False, False])
+    assert enemy_reach_time(tagged, r) > 40.0
