@@ -40,12 +40,26 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 def _velocity(heading: np.ndarray, speed: np.ndarray) -> np.ndarray:
     h = np.radians(heading)
-    return np.column_stack([np.sin(h), np.cos(h)]) * speed[:, None]
+    v = np.empty((h.shape[0], 2))
+    v[:, 0] = np.sin(h)
+    v[:, 1] = np.cos(h)
+    v *= speed[:, None]
+    return v
+
+
+# The push round a defender turns by ±70°: cos and sin of ±radians(70), taken once from
+# numpy itself (so that the values are those np.cos/np.sin give on an array of them).
+_TURN = np.radians(70.0) * np.array([1.0, -1.0])
+_TURN_COS, _TURN_SIN = np.cos(_TURN).tolist(), np.sin(_TURN).tolist()
+_TURN_EVEN = _TURN_COS[0] == _TURN_COS[1] and _TURN_SIN[0] == -_TURN_SIN[1]
 
 
 def _home_point(obs: TeamObservation, y: np.ndarray) -> np.ndarray:
     """Just back over the line, straight across from ``y``: the capture run's target."""
-    return np.column_stack([np.full(y.shape, obs.scrimmage_x - 12.0), y])
+    p = np.empty((y.shape[0], 2))
+    p[:, 0] = obs.scrimmage_x - 12.0
+    p[:, 1] = y
+    return p
 
 
 class DefaultTeam:
@@ -73,23 +87,26 @@ class DefaultTeam:
         att = np.arange(n) < self.n_attack
         target[att] = np.where(obs.own_has_flag[att, None], _home_point(obs, pos[att, 1]),
                                obs.enemy_flag)
-        d_idx = np.flatnonzero(~att)
+        d_idx = (~att).nonzero()[0]
         if d_idx.size:
-            live = np.flatnonzero(~obs.enemy_tagged)
+            live = (~obs.enemy_tagged).nonzero()[0]
             if live.size == 0:
                 live = np.arange(obs.n_enemy)
-            to_flag = np.hypot(*(obs.enemy_position[live] - obs.own_flag).T)
-            order = live[np.argsort(to_flag, kind="stable")]
-            carrier = np.flatnonzero(obs.enemy_has_flag)
-            for k, i in enumerate(d_idx):
-                e = carrier[0] if carrier.size else order[k % order.size]
+            rel = obs.enemy_position[live] - obs.own_flag
+            order = live[np.argsort(np.hypot(rel[:, 0], rel[:, 1]), kind="stable")].tolist()
+            carrier = obs.enemy_has_flag.nonzero()[0].tolist()
+            stations: dict[int, np.ndarray] = {}  # perimeter point facing each enemy
+            for k, i in enumerate(d_idx.tolist()):
+                e = carrier[0] if carrier else order[k % len(order)]
                 ep = obs.enemy_position[e]
                 if ep[0] < obs.scrimmage_x:
                     target[i] = ep  # on our side: chase it
                 else:
-                    out = _unit(ep - obs.own_flag)
-                    target[i] = obs.own_flag + self.perimeter * out
-            near = np.hypot(*(target[d_idx] - pos[d_idx]).T) < 3.0
+                    if e not in stations:
+                        stations[e] = obs.own_flag + self.perimeter * _unit(ep - obs.own_flag)
+                    target[i] = stations[e]
+            rel = target[d_idx] - pos[d_idx]
+            near = np.hypot(rel[:, 0], rel[:, 1]) < 3.0
             speed[d_idx[near]] = 0.3
         return course_to(pos, target), speed
 
@@ -121,10 +138,11 @@ class RuleBasedTeam:
         role = np.zeros(n, dtype=np.int64)
         role[obs.own_has_flag] = 3
         role[obs.own_tagged] = 4
-        free = np.flatnonzero(role == 0)
+        free = (role == 0).nonzero()[0]
         if free.size == 0:
             return role
-        d_flag = np.hypot(*(obs.own_position[free] - obs.own_flag).T)
+        rel = obs.own_position[free] - obs.own_flag
+        d_flag = np.hypot(rel[:, 0], rel[:, 1])
         # A boat whose tag is not ready is a poor defender: count it as farther away.
         d_flag = d_flag + 40.0 * ~obs.own_tag_ready[free]
         order = free[np.argsort(d_flag, kind="stable")]
@@ -132,13 +150,17 @@ class RuleBasedTeam:
             k = max(1, n - 1) if n > 1 else 1
             role[order[:k]] = 2
             return role
-        threats = (~obs.enemy_tagged
-                   & (obs.enemy_position[:, 0] < obs.scrimmage_x + self.threat_margin))
-        n_def = min(max(int(threats.sum()), 1), max(1, n - 1)) if n > 1 else 0
+        n_def = min(max(int(np.count_nonzero(self._threats(obs))), 1),
+                    max(1, n - 1)) if n > 1 else 0
         if obs.enemy_flag_taken:  # a teammate is running home with it: hold the fort
             n_def = order.size
         role[order[:n_def]] = 1
         return role
+
+    def _threats(self, obs: TeamObservation) -> np.ndarray:
+        """Live enemies on our side or within ``threat_margin`` of the line, (m,) bool."""
+        return ~obs.enemy_tagged & (obs.enemy_position[:, 0]
+                                    < obs.scrimmage_x + self.threat_margin)
 
     def act(self, obs: TeamObservation) -> tuple[np.ndarray, np.ndarray]:
         """Roles, then one steering rule per role."""
@@ -148,73 +170,45 @@ class RuleBasedTeam:
         role = self._roles(obs)
         direction = np.zeros((n, 2))
         speed = vmax.copy()
+        epos = obs.enemy_position
         evel = _velocity(obs.enemy_heading, obs.enemy_speed)
+        roles = role.tolist()
 
         # chase the carrier: aim ahead of it by the time it takes to get there
-        carrier = np.flatnonzero(obs.enemy_has_flag)
-        chase = np.flatnonzero(role == 2)
-        if chase.size and carrier.size:
-            c = carrier[0]
-            dist = np.hypot(*(obs.enemy_position[c] - pos[chase]).T)
-            lead_t = np.minimum(dist / (2.0 * np.maximum(vmax[chase], 0.1)), 8.0)
-            aim = obs.enemy_position[c] + evel[c] * lead_t[:, None]
-            aim[:, 0] = np.minimum(aim[:, 0], obs.scrimmage_x - 2.0)
-            direction[chase] = aim - pos[chase]
-        elif chase.size:
-            role[chase] = 1
+        chase = [i for i, r in enumerate(roles) if r == 2]
+        if chase:
+            carrier = obs.enemy_has_flag.nonzero()[0]
+            if carrier.size:
+                c = carrier[0]
+                rel = epos[c] - pos[chase]
+                dist = np.hypot(rel[:, 0], rel[:, 1])
+                lead_t = np.minimum(dist / (2.0 * np.maximum(vmax[chase], 0.1)), 8.0)
+                aim = epos[c] + evel[c] * lead_t[:, None]
+                aim[:, 0] = np.minimum(aim[:, 0], obs.scrimmage_x - 2.0)
+                direction[chase] = aim - pos[chase]
+            else:
+                role[chase] = 1
+                roles = role.tolist()
 
         # defend: nearest-first greedy pairing with intruders, else guard the flag
-        defend = np.flatnonzero(role == 1)
-        if defend.size:
-            threats = np.flatnonzero(
-                ~obs.enemy_tagged
-                & (obs.enemy_position[:, 0] < obs.scrimmage_x + self.threat_margin))
-            taken: set[int] = set()
-            for i in defend:
-                free = [e for e in threats if e not in taken]
-                if free:
-                    dist = np.hypot(*(obs.enemy_position[free] - pos[i]).T)
-                    e = free[int(np.argmin(dist))]
-                    taken.add(e)
-                    lead_t = min(float(dist.min()) / (2.0 * max(vmax[i], 0.1)), 6.0)
-                    aim = obs.enemy_position[e] + evel[e] * lead_t
-                    aim[0] = min(aim[0], obs.scrimmage_x - 2.0)
-                    direction[i] = aim - pos[i]
-                else:
-                    live = np.flatnonzero(~obs.enemy_tagged)
-                    if live.size:
-                        dist = np.hypot(*(obs.enemy_position[live] - obs.own_flag).T)
-                        toward = obs.enemy_position[live[int(np.argmin(dist))]]
-                    else:
-                        toward = obs.enemy_flag
-                    aim = obs.own_flag + self.guard_radius * _unit(toward - obs.own_flag)
-                    direction[i] = aim - pos[i]
-                    if np.hypot(*direction[i]) < 3.0:
-                        speed[i] = 0.3
+        defend = [i for i, r in enumerate(roles) if r == 1]
+        if defend:
+            self._defend(obs, defend, evel, direction, speed)
 
         # attack and carry home: potential field round dangerous defenders
-        run = np.flatnonzero((role == 0) | (role == 3))
-        if run.size:
-            goal = np.where((role[run] == 3)[:, None], _home_point(obs, pos[run, 1]),
+        run = (role == 0) | (role == 3)
+        if run.any():
+            run = run.nonzero()[0]
+            prun = pos[run]
+            goal = np.where((role[run] == 3)[:, None], _home_point(obs, prun[:, 1]),
                             obs.enemy_flag)
-            pull = _unit(goal - pos[run])
-            danger = np.flatnonzero(~obs.enemy_tagged & obs.enemy_tag_ready
-                                    & obs.enemy_on_own_side)
-            push = np.zeros_like(pull)
+            pull = _unit(goal - prun)
+            danger = (~obs.enemy_tagged & obs.enemy_tag_ready
+                      & obs.enemy_on_own_side).nonzero()[0]
             if danger.size:
-                rel = pos[run][:, None, :] - obs.enemy_position[danger][None, :, :]
-                d = np.hypot(rel[..., 0], rel[..., 1])
-                w = np.maximum((self.avoid_range - d) / self.avoid_range, 0.0) ** 2 * 3.0
-                away = _unit(rel)
-                # Turn the push 70° toward the goal so the boat goes round, not back.
-                side = np.sign(pull[:, None, 0] * away[..., 1] - pull[:, None, 1] * away[..., 0])
-                side = np.where(side == 0, 1.0, side)
-                ang = np.radians(70.0) * side
-                ca, sa = np.cos(ang), np.sin(ang)
-                rot = np.stack([ca * away[..., 0] - sa * away[..., 1],
-                                sa * away[..., 0] + ca * away[..., 1]], axis=-1)
-                push = (w[..., None] * rot).sum(axis=1)
-            direction[run] = pull + push
+                direction[run] = pull + self._push(prun, pull, epos[danger])
+            else:
+                direction[run] = pull + 0.0  # as pull + a zero push: −0.0 becomes 0.0
         # keep off the walls
         L, W = obs.field
         margin = 8.0
@@ -226,3 +220,71 @@ class RuleBasedTeam:
         course = np.where(np.hypot(direction[:, 0], direction[:, 1]) > 1e-9,
                           course_of(direction), obs.own_heading)
         return course, speed
+
+    def _defend(self, obs: TeamObservation, defend: list[int], evel: np.ndarray,
+                direction: np.ndarray, speed: np.ndarray) -> None:
+        """Nearest-first greedy pairing of defenders with intruders, in place.
+
+        A defender takes the nearest intruder nobody took yet and aims a short lead
+        ahead of it (never across the line); one left without an intruder waits
+        ``guard_radius`` from the flag toward the nearest live enemy.
+        """
+        pos, epos = obs.own_position, obs.enemy_position
+        sx = obs.scrimmage_x
+        threats = self._threats(obs).nonzero()[0].tolist()
+        if threats:
+            # distances from every own boat to every enemy, as np.hypot gives them
+            rel = epos[None, :, :] - pos[:, None, :]
+            dist = np.hypot(rel[..., 0], rel[..., 1]).tolist()
+        vmax = obs.own_max_speed.tolist()
+        ex, ey = epos[:, 0].tolist(), epos[:, 1].tolist()
+        vx, vy = evel[:, 0].tolist(), evel[:, 1].tolist()
+        px, py = pos[:, 0].tolist(), pos[:, 1].tolist()
+        guard: np.ndarray | None = None
+        taken: set[int] = set()
+        for i in defend:
+            free = [e for e in threats if e not in taken]
+            if free:
+                d = [dist[i][e] for e in free]
+                dmin = min(d)
+                e = free[d.index(dmin)]  # the nearest, the first one on ties
+                taken.add(e)
+                lead_t = min(dmin / (2.0 * max(vmax[i], 0.1)), 6.0)
+                aim_x = min(ex[e] + vx[e] * lead_t, sx - 2.0)
+                direction[i] = (aim_x - px[i], ey[e] + vy[e] * lead_t - py[i])
+            else:
+                if guard is None:
+                    live = (~obs.enemy_tagged).nonzero()[0]
+                    if live.size:
+                        rel = epos[live] - obs.own_flag
+                        toward = epos[live[int(np.argmin(np.hypot(rel[:, 0], rel[:, 1])))]]
+                    else:
+                        toward = obs.enemy_flag
+                    guard = obs.own_flag + self.guard_radius * _unit(toward - obs.own_flag)
+                direction[i] = guard - pos[i]
+                if np.hypot(direction[i, 0], direction[i, 1]) < 3.0:
+                    speed[i] = 0.3
+
+    def _push(self, prun: np.ndarray, pull: np.ndarray, danger: np.ndarray) -> np.ndarray:
+        """Sum over the dangerous defenders of their push on each runner, (k, 2).
+
+        Each pushes away with weight 3 (1 − d / avoid_range)², turned 70° toward the
+        runner's goal (``pull``) so that the runner goes round, not back.
+        """
+        rel = prun[:, None, :] - danger[None, :, :]
+        d = np.hypot(rel[..., 0], rel[..., 1])
+        w = np.maximum((self.avoid_range - d) / self.avoid_range, 0.0) ** 2 * 3.0
+        # _unit(rel), whose norm is d
+        away = np.where(d[..., None] > 1e-9, rel / np.maximum(d, 1e-9)[..., None], 0.0)
+        ax, ay = away[..., 0], away[..., 1]
+        side = np.sign(pull[:, None, 0] * ay - pull[:, None, 1] * ax)
+        side = np.where(side == 0, 1.0, side)
+        if _TURN_EVEN:  # cos(±70°) is one number, sin(±70°) = ±sin(70°)
+            ca, sa = _TURN_COS[0], side * _TURN_SIN[0]
+        else:
+            ang = np.radians(70.0) * side
+            ca, sa = np.cos(ang), np.sin(ang)
+        rot = np.empty(rel.shape)
+        rot[..., 0] = ca * ax - sa * ay
+        rot[..., 1] = sa * ax + ca * ay
+        return (w[..., None] * rot).sum(axis=1)
