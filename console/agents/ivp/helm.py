@@ -105,32 +105,42 @@ class Helm:
     def _run(self, ctx: HelmContext, agents: np.ndarray) -> tuple[np.ndarray, list[_Term]]:
         """Active mask (len(agents), N_b) and weighted terms for a subset of agents."""
         k = len(agents)
-        active = self.option_behaviors[ctx.option[agents]]  # a new array: ours to change
+        # One list of k flags per behaviour; plain lists are cheaper than numpy masks here.
+        cols = self.option_behaviors[ctx.option[agents]].T.tolist()
         every = np.arange(k)
         terms: list[_Term] = []
-        for q, (b, col) in enumerate(zip(self.behaviors, active.T.tolist(), strict=True)):
+        for b, col in zip(self.behaviors, cols, strict=True):
             if True not in col:
                 continue
-            local = every if False not in col else np.flatnonzero(active[:, q])
-            run = np.asarray(b.active(ctx, agents[local]), dtype=bool)
-            if run.shape != (local.size,):
+            if False in col:
+                local = [i for i, a in enumerate(col) if a]
+                idx = np.array(local, dtype=np.intp)
+            else:
+                local, idx = list(range(k)), every
+            run = np.asarray(b.active(ctx, agents[idx]), dtype=bool)
+            if run.shape != (idx.size,):
                 raise ValueError(
                     f"behaviour {b.name!r}: active() returned shape {run.shape}, "
-                    f"expected ({local.size},)"
+                    f"expected ({idx.size},)"
                 )
-            if False in run.tolist():
-                active[local[~run], q] = False
-                local = local[run]
-                if local.size == 0:
+            ran = run.tolist()
+            if False in ran:
+                for i, r in zip(local, ran, strict=True):
+                    if not r:
+                        col[i] = False
+                local = [i for i, r in zip(local, ran, strict=True) if r]
+                if not local:
                     continue
-            obj = b.objective(ctx, agents[local])
-            if obj.n_agents != local.size:
+                idx = np.array(local, dtype=np.intp)
+            obj = b.objective(ctx, agents[idx])
+            if obj.n_agents != idx.size:
                 raise ValueError(
                     f"behaviour {b.name!r}: objective has {obj.n_agents} rows, "
-                    f"expected {local.size}"
+                    f"expected {idx.size}"
                 )
             obj.check_domain(self.domain)
-            terms.append(_Term(obj, None if local.size == k else local, np.float32(b.priority)))
+            terms.append(_Term(obj, None if idx.size == k else idx, np.float32(b.priority)))
+        active = np.array(cols, dtype=bool).reshape(len(cols), k).T.copy()
         return active, terms
 
     def decide(self, ctx: HelmContext) -> HelmResult:

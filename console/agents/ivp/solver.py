@@ -131,7 +131,45 @@ def solve_terms(
         utility = course_acc[ar, ci].astype(float) + speed_acc[ar, si].astype(float)
         return _decision(domain, ci, si, utility, speed_max)
 
-    grid = np.empty((n, C, S), dtype=np.float32)
+    # Only agents with a heavy term need the grid. For the others the grid would be
+    # g[c, s] = fl(a_c + b_s) (a = course_acc, b = speed_acc), and its first maximum in
+    # flat order is found without it: rounding is monotonic, so row c peaks at
+    # fl(a_c + max b), the first row reaching the overall peak holds the first maximum,
+    # and within that row it is the first s reaching it. Same point, same value.
+    heavy_rows = np.zeros(n, dtype=bool)
+    for term in heavy:
+        heavy_rows[slice(None) if term.rows is None else term.rows] = True
+    if heavy_rows.all():
+        ci, si, utility = _grid_argmax(course_acc, speed_acc, heavy, None)
+        return _decision(domain, ci, si, utility, speed_max)
+    hv = heavy_rows.nonzero()[0]
+    lt = (~heavy_rows).nonzero()[0]
+    ci = np.empty(n, dtype=np.int64)
+    si = np.empty(n, dtype=np.int64)
+    utility = np.empty(n)
+    slot = np.full(n, -1, dtype=np.int64)
+    slot[hv] = np.arange(hv.size)
+    ci[hv], si[hv], utility[hv] = _grid_argmax(course_acc[hv], speed_acc[hv], heavy, slot)
+    a, b = course_acc[lt], speed_acc[lt]
+    peak = a + b.max(axis=1)[:, None]  # (L, C): each row's best sum
+    c0 = np.argmax(peak, axis=1)
+    ar = np.arange(lt.size)
+    ci[lt] = c0
+    si[lt] = np.argmax(a[ar, c0][:, None] + b, axis=1)
+    utility[lt] = peak[ar, c0]
+    return _decision(domain, ci, si, utility, speed_max)
+
+
+def _grid_argmax(course_acc: np.ndarray, speed_acc: np.ndarray, heavy: Sequence[_Term],
+                 slot: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Course index, speed index and utility of the best point of each agent's full grid.
+
+    The grid is course_acc ⊕ speed_acc plus every heavy term; ``slot`` maps the terms'
+    rows to rows of these arrays (None: they are the same).
+    """
+    h, C = course_acc.shape
+    S = speed_acc.shape[1]
+    grid = np.empty((h, C, S), dtype=np.float32)
     np.add(course_acc[:, :, None], speed_acc[:, None, :], out=grid)
     tmp: np.ndarray | None = None
     for term in heavy:
@@ -146,13 +184,13 @@ def solve_terms(
         else:  # separable, max-coupled
             np.maximum(obj.course[:, :, None], obj.speed[:, None, :], out=buf)
             buf *= w
-        _add_rows(grid, term.rows, buf)
-
-    flat_grid = grid.reshape(n, C * S)
+        rows = term.rows if slot is None or term.rows is None else slot[term.rows]
+        _add_rows(grid, rows, buf)
+    flat_grid = grid.reshape(h, C * S)
     flat = np.argmax(flat_grid, axis=1)
-    utility = flat_grid[np.arange(n), flat].astype(float)
+    utility = flat_grid[np.arange(h), flat].astype(float)
     ci, si = np.divmod(flat, S)
-    return _decision(domain, ci, si, utility, speed_max)
+    return ci, si, utility
 
 
 def _decision(

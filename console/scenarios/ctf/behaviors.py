@@ -78,13 +78,33 @@ def steer_objective(domain: IvPDomain, own: np.ndarray, targets: np.ndarray,
                                                          dtype=np.float32))
     vmax = np.maximum(speed_max, 1e-6)
     want = np.minimum(np.maximum(speed, 0.0), speed_max) / vmax
-    gap = np.subtract(domain.speed_fractions, want[:, None])
-    np.abs(gap, out=gap)
-    np.subtract(1.0, gap, out=gap)
-    np.maximum(0.0, gap, out=gap)
-    spd = np.multiply(HALF, gap, out=np.empty((k, domain.speed_points), dtype=np.float32))
     # Finite by construction: positions, targets and speeds are checked where set.
-    return Objective.unchecked(course=course, speed=spd)
+    return Objective.unchecked(course=course, speed=_speed_rows(domain, want))
+
+
+_SPEED_ROWS: dict[tuple[IvPDomain, float], np.ndarray] = {}
+
+
+def _speed_rows(domain: IvPDomain, want: np.ndarray) -> np.ndarray:
+    """Speed utilities 50 · max(0, 1 − |fraction − want|), (k, S) float32.
+
+    ``want`` is the wanted fraction of top speed, (k,). A team asks for a handful of
+    distinct fractions (full speed, a loiter speed), so each row is made once.
+    """
+    rows = []
+    for w in want.tolist():
+        row = _SPEED_ROWS.get((domain, w))
+        if row is None:
+            gap = np.abs(domain.speed_fractions - w)
+            row = (HALF * np.maximum(0.0, 1.0 - gap)).astype(np.float32)
+            row.flags.writeable = False
+            if len(_SPEED_ROWS) > 1024:
+                _SPEED_ROWS.clear()
+            _SPEED_ROWS[(domain, w)] = row
+        rows.append(row)
+    if not rows:
+        return np.zeros((0, domain.speed_points), dtype=np.float32)
+    return np.stack(rows)
 
 
 class GoTo(Behavior, _Masked):
