@@ -242,9 +242,11 @@ def test_keep_in_runs_exactly_where_its_urgency_is_positive() -> None:
 def test_steer_objective_equals_its_formula() -> None:
     rng = np.random.default_rng(5)
     domain = IvPDomain()
-    for _ in range(20):
+    for _ in range(60):
         k = int(rng.integers(1, 5))
         own, tgt = rng.uniform(0, 100, (k, 2)), rng.uniform(0, 100, (k, 2))
+        if rng.random() < 0.5:  # due south (bearing ±180), due north, on the spot
+            tgt[0] = own[0] + rng.choice([(0.0, -5.0), (-0.0, -5.0), (0.0, 5.0), (0.0, 0.0)])
         vmax = rng.choice([2.0, 1.5], k)
         speed = rng.choice([0.3, 1.2, 2.0, 5.0, rng.uniform(0, 2)], k)
         obj = steer_objective(domain, own, tgt, speed, vmax)

@@ -70,7 +70,9 @@ def steer_objective(domain: IvPDomain, own: np.ndarray, targets: np.ndarray,
     # in place in one (k, C) buffer; the last product is rounded straight to float32.
     off = np.subtract(domain.course_values, bearing[:, None])
     off += 180.0
-    np.mod(off, 360.0, out=off)
+    # The mod: courses lie in [0, 360) and bearings from arctan2 in [−180, 180], so
+    # off lies in [0, 720), where x mod 360 is x − 360 from 360 up, exactly (Sterbenz).
+    np.subtract(off, 360.0, out=off, where=off >= 360.0)
     off -= 180.0
     np.abs(off, out=off)
     np.subtract(180.0, off, out=off)
