@@ -6,6 +6,11 @@ For each team size it plays one seeded game (blue CBPA against ``--red``, both t
 decision making at 4 Hz, physics and rules at 10 Hz) in this process on one core, and
 measures in the same run the floor the game cannot go below: the Heron dynamics of
 the same fleet stepped alone for the same number of ticks with the same arrays.
+
+The floor steps the dynamics the way the game does: ``FleetDynamics.step_unchecked``,
+the update without input checks (the game's commands are already clean). Before the
+game loop used it, the floor was the checked ``step``; the two compute the same
+update, the unchecked one a little faster, so the floor is now a little lower.
 """
 
 from __future__ import annotations
@@ -21,14 +26,14 @@ from console.scenarios.ctf.rules import CTFRules
 
 
 def _floor(n_boats: int, ticks: int, dt: float) -> float:
-    """Seconds to step the fleet's dynamics alone ``ticks`` times."""
+    """Seconds to step the fleet's dynamics alone ``ticks`` times, as the game does."""
     dyn = FleetDynamics([get_model("heron")] * n_boats)
     state = FleetState.at(np.zeros((n_boats, 2)), np.zeros(n_boats))
     course = np.linspace(0.0, 350.0, n_boats)
     speed = np.full(n_boats, 2.0)
     t0 = time.perf_counter()
     for _ in range(ticks):
-        dyn.step(state, course, speed, dt)
+        dyn.step_unchecked(state, course, speed, dt)
     return time.perf_counter() - t0
 
 

@@ -146,6 +146,7 @@ def cpa_distance_grid(
     vv = (v0 * v0 + v1 * v1).astype(dtype)
     pp = (p0 * p0 + p1 * p1).astype(dtype)
     s = s.astype(dtype)
+    m2vu = vu * -2.0  # (E, C): the −2 u·v of |w|², rounded as on the whole grid
     out = np.empty((E, C, S), dtype=dtype)
     blk = min(_CPA_BLOCK, max(E, 1))
     pw_buf, ww_buf, t_buf = (np.empty((blk, C, S), dtype=dtype) for _ in range(3))
@@ -153,20 +154,20 @@ def cpa_distance_grid(
         b = min(a + blk, E)
         pw, ww, t = pw_buf[: b - a], ww_buf[: b - a], t_buf[: b - a]
         sg = s[a:b, None, :]
-        np.multiply(sg, pu[a:b, :, None], out=pw)  # p·w
-        pw -= pv[a:b, None, None]
-        np.multiply(vu[a:b, :, None], -2.0, out=ww)  # |w|² = s (s − 2 u·v) + |v|²
-        ww += sg
+        # npw = −(p·w) = p·v − s (p·u): negating a rounded difference is exact, so
+        # −pw/|w|² and x − npw below round as −(pw/|w|²) and x + pw would.
+        np.multiply(sg, pu[a:b, :, None], out=pw)
+        np.subtract(pv[a:b, None, None], pw, out=pw)
+        np.add(m2vu[a:b, :, None], sg, out=ww)  # |w|² = s (s − 2 u·v) + |v|²
         ww *= sg
         ww += vv[a:b, None, None]
         np.maximum(ww, 1e-12, out=ww)  # equal velocities: t* = 0 below, no division by 0
-        np.divide(pw, ww, out=t)
-        np.negative(t, out=t)
+        np.divide(pw, ww, out=t)  # t* = −p·w / |w|²
         np.maximum(t, 0.0, out=t)  # clip to [0, horizon]
         np.minimum(t, h, out=t)
         ww *= t  # d² = |p|² + t (2 p·w + t |w|²)
-        ww += pw
-        ww += pw
+        ww -= pw
+        ww -= pw
         ww *= t
         ww += pp[a:b, None, None]
         np.maximum(ww, 0.0, out=ww)

@@ -144,7 +144,7 @@ class AvoidCollision(Behavior):
         span = self.pwt_outer_dist - self.pwt_inner_dist
         if span <= 0:
             return (rng <= self.pwt_inner_dist).astype(float)
-        return np.clip((self.pwt_outer_dist - rng) / span, 0.0, 1.0)
+        return np.minimum(np.maximum((self.pwt_outer_dist - rng) / span, 0.0), 1.0)
 
     def cpa_utility(self, cpa: np.ndarray) -> np.ndarray:
         """Utility (0..100) of a CPA distance (m)."""

@@ -94,6 +94,10 @@ def _add_rows(acc: np.ndarray, rows: np.ndarray | None, values: np.ndarray) -> N
     """acc[rows] += values (rows unique), in place."""
     if rows is None:
         acc += values
+    elif rows.size <= 4:  # row by row in place: cheaper than a fancy gather and scatter
+        for j, r in enumerate(rows.tolist()):
+            row = acc[r]
+            row += values[j]
     else:
         acc[rows] += values
 
