@@ -261,6 +261,16 @@ def get_model(name: str) -> USVModel:
         ) from None
 
 
+def _all(mask: np.ndarray) -> bool:
+    """``mask.all()``; for a few boats a Python list answers sooner than numpy."""
+    return False not in mask.tolist() if mask.shape[0] <= 32 else bool(mask.all())
+
+
+def _any(mask: np.ndarray) -> bool:
+    """``mask.any()``, as :func:`_all`."""
+    return True in mask.tolist() if mask.shape[0] <= 32 else bool(mask.any())
+
+
 def _finite_vector(name: str, value: np.ndarray | float, n: int) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0:
@@ -404,6 +414,8 @@ class FleetDynamics:
         self._hotel = arr(lambda m: m.hotel_power_w)
         self._drag = arr(lambda m: m.drag_power_coeff)
         self._lagged = bool(np.any(self._tau > 0))
+        self._neg_hlim, self._neg_max_rudder, self._neg_slim = (
+            -self._hlim, -self._max_rudder, -self._slim)
         self._acc_limited = any(m.max_acceleration is not None for m in models)
         self._dec_limited = any(m.max_deceleration is not None for m in models)
         # (model's thrust knots, speed knots, inverse speed knots, inverse thrust knots)
@@ -509,23 +521,21 @@ class FleetDynamics:
         on = state.battery > 0.0
         if enabled is not None:
             on &= enabled
-        all_on = bool(on.all())
+        all_on = _all(on)
 
         # Heading PID (pMarinePID): error the short way round, in [−180, 180).
         err = np.mod(want_h - h + 180.0, 360.0) - 180.0
-        hlim = self._hlim
-        h_int = np.minimum(np.maximum(state.heading_integral + self._hki * err * dt, -hlim),
-                           hlim)
-        max_r = self._max_rudder
+        h_int = np.minimum(np.maximum(state.heading_integral + self._hki * err * dt,
+                                      self._neg_hlim), self._hlim)
         rudder = np.minimum(np.maximum(self._hkp * err + h_int - self._hkd * state.yaw_rate,
-                                       -max_r), max_r)
+                                       self._neg_max_rudder), self._max_rudder)
 
         # Speed: feed-forward through the inverse thrust map plus a small PI correction.
         v_err = want_v - v
         s_old = state.speed_integral
-        slim = self._slim
         s_int = np.where(np.abs(v_err) < self._swin,
-                         np.minimum(np.maximum(s_old + self._ski * v_err * dt, -slim), slim),
+                         np.minimum(np.maximum(s_old + self._ski * v_err * dt, self._neg_slim),
+                                    self._slim),
                          s_old)
         moving = want_v > 0.0
         thrust = np.where(moving,
@@ -570,7 +580,7 @@ class FleetDynamics:
         cap = self._cap
         battery = state.battery
         empty = need >= battery * cap
-        if empty.any():
+        if _any(empty):
             state.energy_wh += np.where(empty, battery * cap, need)
             state.battery = np.where(empty, zero,
                                      np.minimum(np.maximum(battery - need / cap, 0.0), 1.0))
