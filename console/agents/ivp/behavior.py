@@ -9,6 +9,7 @@ fleet-wide (vectorised) helm equal to N independent onboard helms.
 from __future__ import annotations
 
 import abc
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,6 +17,13 @@ import numpy as np
 from console.agents.contacts import Contacts
 from console.agents.ivp.domain import IvPDomain
 from console.agents.ivp.objective import Objective
+
+
+def _finite(a: np.ndarray) -> bool:
+    """Every value of ``a`` is finite (for a few values, a Python loop beats numpy)."""
+    if a.size <= 64:
+        return all(map(math.isfinite, a.ravel().tolist()))
+    return bool(np.isfinite(a).all())
 
 
 @dataclass(frozen=True)
@@ -55,10 +63,10 @@ class HelmContext:
             if a.shape != (n,):
                 raise ValueError(f"{name} must be ({n},), got shape {a.shape}")
             d[name] = a
-        if not (np.isfinite(pos).all() and np.isfinite(d["heading"]).all()
-                and np.isfinite(d["speed"]).all() and np.isfinite(d["speed_max"]).all()):
+        if not (_finite(pos) and _finite(d["heading"]) and _finite(d["speed"])
+                and _finite(d["speed_max"])):
             raise ValueError("position, heading, speed and speed_max must be finite")
-        if (d["speed_max"] < 0).any():
+        if n and min(d["speed_max"].tolist() if n <= 32 else [d["speed_max"].min()]) < 0:
             raise ValueError("speed_max must be ≥ 0")
         if self.contacts.n_agents != n:
             raise ValueError(f"contacts are for {self.contacts.n_agents} agents, context has {n}")

@@ -99,8 +99,11 @@ class Helm:
     def _check(self, ctx: HelmContext) -> None:
         if ctx.domain is not self.domain and ctx.domain != self.domain:
             raise ValueError("context domain differs from the helm's domain")
-        if ctx.n_agents and (ctx.option.min() < 0 or ctx.option.max() >= self.n_options):
-            raise ValueError(f"option indices must be in [0, {self.n_options})")
+        n = ctx.n_agents
+        if n:
+            opt = ctx.option.tolist() if n <= 32 else [ctx.option.min(), ctx.option.max()]
+            if min(opt) < 0 or max(opt) >= self.n_options:
+                raise ValueError(f"option indices must be in [0, {self.n_options})")
 
     def _run(self, ctx: HelmContext, agents: np.ndarray) -> tuple[np.ndarray, list[_Term]]:
         """Active mask (len(agents), N_b) and weighted terms for a subset of agents."""

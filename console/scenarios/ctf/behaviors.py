@@ -24,6 +24,7 @@ import numpy as np
 from console.agents.behaviors import AvoidCollision
 from console.agents.contacts import Contacts
 from console.agents.ivp import Behavior, HelmContext, IvPDomain, Objective
+from console.agents.ivp.behavior import _finite
 
 HALF = 50.0
 """Course and speed parts of a steering objective each peak at 50 (sum up to 100)."""
@@ -131,12 +132,12 @@ class GoTo(Behavior, _Masked):
     def set_targets(self, targets: np.ndarray, speed: np.ndarray | float) -> None:
         """Each agent's point (m), (N, 2), and speed (m/s), (N,) or scalar."""
         t = np.array(targets, dtype=float)
-        if t.ndim != 2 or t.shape[1] != 2 or not np.isfinite(t).all():
+        if t.ndim != 2 or t.shape[1] != 2 or not _finite(t):
             raise ValueError(f"targets must be finite (N, 2) m, got shape {t.shape}")
         s = np.array(speed, dtype=float)
         if s.ndim == 0:
             s = np.full(t.shape[0], s)
-        if s.shape != (t.shape[0],) or not (np.isfinite(s).all() and (s >= 0).all()):
+        if s.shape != (t.shape[0],) or not _finite(s) or (s.size and float(s.min()) < 0):
             raise ValueError(f"speed must be finite, ≥ 0 m/s and ({t.shape[0]},)")
         if t.shape[0] != self.n_agents:
             self.reset(t.shape[0])
