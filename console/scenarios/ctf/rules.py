@@ -282,7 +282,6 @@ class _Radius:
 class _Consts:
     """The rules' numbers as Python floats, for the per-boat loops of :func:`apply_rules`."""
 
-    flags: np.ndarray
     flag_x: tuple[float, float]
     flag_y: tuple[float, float]
     x_lo: float
@@ -296,9 +295,8 @@ class _Consts:
     @classmethod
     def of(cls, rules: CTFRules) -> _Consts:
         flags = rules.flags
-        flags.flags.writeable = False
         m = rules.oob_margin
-        return cls(flags, (float(flags[0, 0]), float(flags[1, 0])),
+        return cls((float(flags[0, 0]), float(flags[1, 0])),
                    (float(flags[0, 1]), float(flags[1, 1])),
                    m, rules.field_length - m, m, rules.field_width - m,
                    _Radius(rules.untag_radius), _Radius(rules.tag_radius),
@@ -455,14 +453,16 @@ def steer_tagged_home(state: GameState, rules: CTFRules, course: np.ndarray,
         speed: desired speed of every boat (m/s), (2n,), changed in place.
         max_speed: each boat's top speed (m/s), (2n,).
     """
-    if True not in state.tagged.tolist():
+    tagged = state.tagged.tolist()
+    if True not in tagged:
         return
-    t = state.tagged
-    home = _consts(rules).flags[state.team[t]]
-    dx = home[:, 0] - state.fleet.x[t]
-    dy = home[:, 1] - state.fleet.y[t]
-    course[t] = np.mod(np.degrees(np.arctan2(dx, dy)), 360.0)
-    speed[t] = max_speed[t]
+    boats = [b for b, tg in enumerate(tagged) if tg]
+    c = _consts(rules)
+    team, x, y = state.team.tolist(), state.fleet.x.tolist(), state.fleet.y.tolist()
+    dx = np.array([c.flag_x[team[b]] - x[b] for b in boats])
+    dy = np.array([c.flag_y[team[b]] - y[b] for b in boats])
+    course[boats] = np.mod(np.degrees(np.arctan2(dx, dy)), 360.0)
+    speed[boats] = max_speed[boats]
 
 
 def winner(state: GameState) -> str:
