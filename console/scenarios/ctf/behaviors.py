@@ -246,6 +246,9 @@ class EnemyAvoid(AvoidCollision, _Masked):
         """
         owner = np.asarray(owner, dtype=np.int64)
         e = owner.shape[0]
+        self._ctx = None
+        if e == 0 and self._threats.n_agents == self.n_agents and len(self._threats) == 0:
+            return  # no threats, as before: keep the empty list
         # Enemy reports are numbered past the team so that none looks like its owner.
         self._threats = Contacts(
             self.n_agents, owner, self.n_agents + np.arange(e, dtype=np.int64),
@@ -253,7 +256,6 @@ class EnemyAvoid(AvoidCollision, _Masked):
             np.asarray(heading, dtype=float).reshape(e),
             np.asarray(speed, dtype=float).reshape(e), np.zeros(e, dtype=np.int64),
             np.zeros((e, 2)), np.zeros(e))
-        self._ctx = None
 
     def _with_threats(self, ctx: HelmContext) -> HelmContext:
         if self._threats.n_agents != ctx.n_agents:
