@@ -147,9 +147,10 @@ def cpa_distance_grid(
     pp = (p0 * p0 + p1 * p1).astype(dtype)
     s = s.astype(dtype)
     m2vu = vu * -2.0  # (E, C): the −2 u·v of |w|², rounded as on the whole grid
-    out = np.empty((E, C, S), dtype=dtype)
     blk = min(_CPA_BLOCK, max(E, 1))
     pw_buf, ww_buf, t_buf = (np.empty((blk, C, S), dtype=dtype) for _ in range(3))
+    # One block: the result is the |w|² buffer itself, square-rooted in place.
+    out = ww_buf[:E] if blk >= E else np.empty((E, C, S), dtype=dtype)
     for a in range(0, E, blk):
         b = min(a + blk, E)
         pw, ww, t = pw_buf[: b - a], ww_buf[: b - a], t_buf[: b - a]

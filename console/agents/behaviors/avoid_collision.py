@@ -177,10 +177,11 @@ class AvoidCollision(Behavior):
         c = ctx.contacts
         slot = np.full(ctx.n_agents, -1, dtype=np.int64)
         slot[agents] = np.arange(len(agents))
-        grid = np.full((len(agents), C, S), FLAT, dtype=np.float32)
+        k = len(agents)
+        single = rows.size <= _EDGE_CHUNK
+        grid = None if single else np.full((k, C, S), FLAT, dtype=np.float32)
         courses = ctx.domain.course_values
         fractions = ctx.domain.speed_fractions
-        single = rows.size <= _EDGE_CHUNK
         for start in range(0, rows.size, _EDGE_CHUNK):
             r = rows[start:start + _EDGE_CHUNK]
             owner = c.owner[r]
@@ -213,9 +214,14 @@ class AvoidCollision(Behavior):
             dest = slot[owner[first]]
             if single:
                 # One block: every owner's run is whole, and u ≤ 100 = FLAT everywhere,
-                # so min(FLAT, worst) is worst.
-                grid[dest] = worst
+                # so min(FLAT, worst) is worst; with every agent in order, worst is all.
+                if dest.size == k and dest.tolist() == list(range(k)):
+                    grid = worst
+                else:
+                    grid = np.full((k, C, S), FLAT, dtype=np.float32)
+                    grid[dest] = worst
             else:
+                assert grid is not None
                 grid[dest] = np.minimum(grid[dest], worst)
         # The utilities lie in [0, 100] unless a NaN came in: a finite sum proves them
         # finite for far less than the constructor's scan, which then names the fault.
