@@ -73,8 +73,10 @@ class CBPAParams:
     u_max: float = param(1.5, unit="1/s", min=0.0, max=100.0, help="attention ceiling")
     comm_range: float = param(160.0, unit="m", min=1.0, max=10_000.0,
                               help="team comm range (paper field runs: 160 m)")
-    select_gain: float = param(0.3, unit="1/s", min=0.0, max=10.0,
-                               help="size of the input part that chooses who attacks")
+    select_gain: float = param(2.0, unit="1/s", min=0.0, max=10.0,
+                               help="gain of the suitability ranking in the inputs (the "
+                                    "f_net direction); at 2 it outweighs f_ave's plateaus, "
+                                    "so roles follow the ranking within seconds")
     carrier_input: float = param(2.0, unit="1/s", min=0.0, max=10.0,
                                  help="extra attack input of a boat carrying the flag")
     threat_margin: float = param(5.0, unit="m", min=0.0, max=100.0,
