@@ -26,6 +26,7 @@ Example — a team that sends everyone at the enemy flag and back::
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -213,6 +214,11 @@ def observe(state: GameState, rules: CTFRules, team: int,
     return obs
 
 
+def _finite(a: np.ndarray) -> bool:
+    """Every value is finite; a team's few values are checked fastest as a list."""
+    return all(map(math.isfinite, a.tolist())) if a.size <= 64 else bool(np.isfinite(a).all())
+
+
 def check_action(course: np.ndarray, speed: np.ndarray, n: int,
                  max_speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A policy's answer as clean (n,) arrays: course wrapped to [0, 360), speed clipped.
@@ -220,11 +226,13 @@ def check_action(course: np.ndarray, speed: np.ndarray, n: int,
     Raises:
         ValueError: wrong shapes or NaN/infinite values (naming which).
     """
-    c = np.asarray(course, dtype=float).reshape(-1)
-    s = np.asarray(speed, dtype=float).reshape(-1)
+    c = np.asarray(course, dtype=float)
+    s = np.asarray(speed, dtype=float)
+    c = c if c.ndim == 1 else c.reshape(-1)
+    s = s if s.ndim == 1 else s.reshape(-1)
     if c.shape != (n,) or s.shape != (n,):
         raise ValueError(f"a policy must return course and speed of shape ({n},), "
                          f"got {c.shape} and {s.shape}")
-    if not (np.isfinite(c).all() and np.isfinite(s).all()):
+    if not (_finite(c) and _finite(s)):
         raise ValueError("a policy returned a NaN or infinite course or speed")
     return np.mod(c, 360.0), np.minimum(np.maximum(s, 0.0), max_speed)
