@@ -170,16 +170,23 @@ def scalar_nod_step(z: np.ndarray, u: np.ndarray, f: np.ndarray, A: np.ndarray,
     m = A z, and the attention drive y_i = z_i² + Σ_k a_ik z_k² (paper eq. 2optionNOD);
     it equals :func:`nod_step` on (z, −z) to rounding, at a fraction of the cost.
     """
-    sat = p.attention_saturation
     al, be, ga, de, d, tau = p.alpha, p.beta, p.gamma, p.delta, p.d, p.tau
-    dynamic = p.dynamic_attention
-    still = np.zeros_like(u)
+    if not p.dynamic_attention:
+        # Static attention: the same RK4 on z alone (u's increments are all zero).
+        def zrate(z: np.ndarray) -> np.ndarray:
+            m = A @ z
+            return -d * z + u * (np.tanh(al * z + ga * m) - np.tanh(be * z + de * m)) + f
+
+        k1 = zrate(z)
+        k2 = zrate(z + h / 2 * k1)
+        k3 = zrate(z + h / 2 * k2)
+        k4 = zrate(z + h * k3)
+        return z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), np.maximum(u, 0.0)
+    sat = p.attention_saturation
 
     def rate(z: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         m = A @ z
         dz = -d * z + u * (np.tanh(al * z + ga * m) - np.tanh(be * z + de * m)) + f
-        if not dynamic:
-            return dz, still
         sq = z * z
         return dz, (sat(sq + A @ sq) - u) / tau
 
@@ -318,7 +325,9 @@ def enemy_reach_time(obs: TeamObservation, rules: CTFRules) -> float:
     return float(np.maximum(gap - rules.grab_radius, 0.0).min() / v)
 
 
-def plan_wave(obs: TeamObservation, rules: CTFRules, p: CBPAParams) -> np.ndarray:
+def plan_wave(obs: TeamObservation, rules: CTFRules, p: CBPAParams, *,
+              arrive: np.ndarray | None = None, guards: np.ndarray | None = None
+              ) -> np.ndarray:
     """The fewest own boats that, sent now, outnumber the enemy's guards in time, (n,) bool.
 
     A tagger's cooldown restarts when it tags, so k runners beat k − 1 guards: each
@@ -327,7 +336,8 @@ def plan_wave(obs: TeamObservation, rules: CTFRules, p: CBPAParams) -> np.ndarra
     enemies can guard (:func:`guard_times`) by the time the k-th arrives plus
     ``wave_margin``. Every boat may go only while no enemy threatens our flag;
     otherwise one stays home. Empty when no wave can win the race, or one of ours
-    already carries the flag.
+    already carries the flag. ``arrive`` (all own boats) and ``guards`` may be passed
+    in when already computed for this observation.
     """
     n = obs.n_own
     wave = np.zeros(n, dtype=bool)
@@ -336,15 +346,19 @@ def plan_wave(obs: TeamObservation, rules: CTFRules, p: CBPAParams) -> np.ndarra
     free = np.flatnonzero(~obs.own_tagged & ~obs.own_has_flag)
     if free.size == 0:
         return wave
-    a = arrival_times(obs, rules, free)
-    order = np.argsort(a, kind="stable")
-    guards = np.sort(guard_times(obs, rules))
+    # No enemy is further than two field diagonals from our flag (a tagged one via its
+    # own flag), so enemy_reach_time need not be computed while more time is left.
+    v = max(float(obs.own_max_speed.max()), 0.1)
+    horizon = 2.0 * float(np.hypot(*obs.field)) / v
     if (obs.time_left < p.late_game and obs.own_score < obs.enemy_score) or (
-            obs.time_left < enemy_reach_time(obs, rules)):
+            obs.time_left < horizon and obs.time_left < enemy_reach_time(obs, rules)):
         # Behind at the end, or no enemy can reach our flag before the end: defending
         # gains nothing, so everyone free goes, the first ones as bait.
         wave[free] = True
         return wave
+    a = (arrival_times(obs, rules, free) if arrive is None else arrive[free])
+    order = np.argsort(a, kind="stable")
+    guards = np.sort(guard_times(obs, rules) if guards is None else guards)
     limit = free.size - (1 if intruders(obs, p.threat_margin).any() and n > 1 else 0)
     for k in range(1, limit + 1):
         t = a[order[k - 1]] + p.wave_margin
@@ -408,7 +422,10 @@ class CBPATeamLogic:
         boats first, so the NOD sends exactly them.
         """
         p = self.params
-        self.wave = plan_wave(obs, self.rules, p)
+        # Race times, shared with configure() for the same observation.
+        self._geo = (obs, arrival_times(obs, self.rules, np.arange(obs.n_own)),
+                     guard_times(obs, self.rules))
+        self.wave = plan_wave(obs, self.rules, p, arrive=self._geo[1], guards=self._geo[2])
         wanted = max(wanted_attackers(obs, p), int(self.wave.sum()))
         f_ave = self.f_ave[wanted]
         s = np.where(self.wave, 2.0, attack_suitability(obs))
@@ -513,8 +530,11 @@ class CBPATeamLogic:
         dash = np.zeros(obs.n_own, dtype=bool)
         if runners.size == 0:
             return dash, 0
-        reach = arrival_times(obs, self.rules, runners)
-        e_ready = guard_times(obs, self.rules)
+        geo = getattr(self, "_geo", None)
+        if geo is not None and geo[0] is obs:
+            reach, e_ready = geo[1][runners], geo[2]
+        else:
+            reach, e_ready = arrival_times(obs, self.rules, runners), guard_times(obs, self.rules)
         m = self.params.dash_margin
         first = float(e_ready.min()) if e_ready.size else np.inf
         dash[runners] = reach + m < first
