@@ -60,6 +60,33 @@ def test_step_unchecked_is_step() -> None:
                 np.testing.assert_array_equal(getattr(a, f.name), getattr(b, f.name))
 
 
+def test_loop_step_equals_array_step() -> None:
+    # A small fleet of one model steps in a per-boat loop; it must be the array update
+    # to the bit, signs of zeros included, for every preset and every branch.
+    rng = np.random.default_rng(11)
+    for name in sorted(MODELS):
+        for trial in range(6):
+            n = int(rng.integers(1, 7))
+            loop, arrays = FleetDynamics([MODELS[name]] * n), FleetDynamics([MODELS[name]] * n)
+            assert loop._loop is not None
+            arrays._loop = None
+            pos, hdg = rng.uniform(-50, 50, (n, 2)), rng.uniform(0, 360, n)
+            bat = rng.choice([1.0, 0.3, 1e-5, 0.0], size=n)
+            a, b = FleetState.at(pos, hdg, battery=bat), FleetState.at(pos, hdg, battery=bat)
+            for k in range(80):
+                if k % 5 == 0:
+                    want_h = rng.choice([0.0, -0.0, 359.9, rng.uniform(-720, 720)], n)
+                    want_v = rng.choice([0.0, -0.0, 0.1, 2.0, 9.0, rng.uniform(-1, 6)], n)
+                    en = rng.random(n) < 0.8 if trial % 2 else None
+                dt = float(rng.choice([0.1, 0.1, 0.03, 1.7]))
+                loop.step_unchecked(a, want_h, want_v, dt, enabled=en)
+                arrays.step_unchecked(b, want_h, want_v, dt, enabled=en)
+                for f in dataclasses.fields(FleetState):
+                    x, y = getattr(a, f.name), getattr(b, f.name)
+                    np.testing.assert_array_equal(x, y)
+                    np.testing.assert_array_equal(np.signbit(x), np.signbit(y))
+
+
 # -- rules ------------------------------------------------------------------------------
 def _reference_rules(state: GameState, rules: CTFRules, dt: float) -> StepEvents:
     """apply_rules as whole-fleet numpy expressions (the definition the loops follow)."""
