@@ -8,9 +8,11 @@ measures in the same run the floor the game cannot go below: the Heron dynamics 
 the same fleet stepped alone for the same number of ticks with the same arrays.
 
 The floor steps the dynamics the way the game does: ``FleetDynamics.step_unchecked``,
-the update without input checks (the game's commands are already clean). Before the
-game loop used it, the floor was the checked ``step``; the two compute the same
-update, the unchecked one a little faster, so the floor is now a little lower.
+the update without input checks (the game's commands are already clean), which for up
+to 12 boats of one model is a per-boat loop. Before the game loop used it, the floor
+was the checked array ``step``; both compute the same update to the bit, the unchecked
+one faster (about 2× at 6 boats), so the floor is lower than it used to be and a
+``×floor`` figure is not comparable with one measured before.
 """
 
 from __future__ import annotations
