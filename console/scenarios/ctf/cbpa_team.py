@@ -439,13 +439,16 @@ class CBPATeamLogic:
         attacking = (option == ATTACK) & ~tagged
         defending = (option == DEFEND) & ~tagged
         # return home when tagged
-        self.home.set_targets(np.tile(obs.own_flag, (n, 1)), vmax)
+        self.home.set_targets(np.broadcast_to(obs.own_flag, (n, 2)), vmax)
         self.home.set_enabled(tagged)
         # attack: the enemy flag, or straight back over the line with it
-        back = np.column_stack([np.full(n, obs.scrimmage_x - 12.0), pos[:, 1]])
+        back = np.empty((n, 2))
+        back[:, 0] = obs.scrimmage_x - 12.0
+        back[:, 1] = pos[:, 1]
         # Attackers converge on the flag from different sides (south to north by y),
         # so that one guard cannot face them all.
-        target = np.tile(obs.enemy_flag, (n, 1))
+        target = np.empty((n, 2))
+        target[:] = obs.enemy_flag
         runners = np.flatnonzero(attacking & ~obs.own_has_flag)
         if runners.size > 1:
             by_y = runners[np.argsort(pos[runners, 1], kind="stable")]
@@ -503,7 +506,8 @@ class CBPATeamLogic:
         at_line = obs.own_position[:, 0] > obs.scrimmage_x - p.stage_depth - 6.0
         start = wait & at_line & np.isnan(self._staged_at)
         self._staged_at[start] = obs.t
-        expired = obs.t - np.nan_to_num(self._staged_at, nan=obs.t) > p.stage_time
+        staged = self._staged_at
+        expired = obs.t - np.where(np.isnan(staged), obs.t, staged) > p.stage_time
         deep = obs.own_position[:, 0] < obs.scrimmage_x - 30.0
         self._staged_at[obs.own_tagged | deep] = np.nan
         hold = wait & ~expired
@@ -568,7 +572,7 @@ class CBPATeamLogic:
             which = cols % i_idx.size
             h = np.radians(obs.enemy_heading)
             unit = np.column_stack([np.sin(h), np.cos(h)])
-            for j in np.unique(which):
+            for j in sorted(set(which.tolist())):
                 mine = rows[which == j]
                 mine = mine[np.argsort(dist[mine, j], kind="stable")]
                 e = i_idx[j]
@@ -592,7 +596,7 @@ class CBPATeamLogic:
             toward = obs.enemy_flag - obs.own_flag
         station = obs.own_flag + p.guard_radius * toward / max(float(np.hypot(*toward)), 1e-9)
         near = np.hypot(*(obs.own_position - station).T) < 4.0
-        self.guard.set_targets(np.tile(station, (n, 1)),
+        self.guard.set_targets(np.broadcast_to(station, (n, 2)),
                                np.where(near, 0.3, p.guard_speed))
         self.guard.set_enabled(defending & ~chasing)
 
