@@ -394,3 +394,16 @@ def test_render_and_belief_toggle_are_json_and_small_by_default() -> None:
     json.dumps(sim.snapshot())
     m = sim.scenario.metrics(sim)
     assert set(m["option_switches"]) == set(sim.names) and m["degree_history"]
+
+
+@pytest.mark.parametrize("allocation", ["cbpa", "kemna"])
+def test_no_vehicle_migrates_without_a_signal(allocation: str) -> None:
+    # No storm, no operator signal: migrate must never be chosen, nobody leaves the zone
+    # (initial opinion noise and leftover opinions once used to send boats off alone).
+    sim = Simulation(SeekSampleScenario(small(storms=False, allocation=allocation)), seed=4)
+    start = sim.scenario.zone.copy()
+    for _ in range(int(240.0 / sim.dt)):
+        sim.tick()
+        assert not (sim.option == MIGRATE).any()
+        assert not sim.available[:, MIGRATE].any()
+    assert (sim.scenario.zone == start).all()

@@ -275,14 +275,24 @@ class SeekSampleScenario(Scenario):
         return self.known & ~self.done & live & (self.slot_zone[None, :] == self.zone[:, None])
 
     def available_options(self, sim: Simulation) -> np.ndarray:
-        """Sample exists while one knows a pending location (cbpa only); migrate not right
-        after arriving."""
-        avail = np.ones((sim.n_agents, 3), dtype=bool)
+        """Sample exists while one knows a pending location (cbpa only). Migrate exists
+        only for a boat that perceives a migration signal, is committed to migrating, or
+        hears a neighbour decisively migrating (z_m ≥ ``commit_opinion``: the cascade),
+        and not right after arriving: without any signal no boat can drift into it."""
+        n = sim.n_agents
+        avail = np.ones((n, 3), dtype=bool)
         if self.config.allocation == "kemna":
             avail[:, SAMPLE] = False
         else:
             avail[:, SAMPLE] = self._my_pending(sim.t).any(axis=1)
-        avail[:, MIGRATE] = sim.t - self.arrived_t >= self.config.migrate_cooldown
+        hears = np.zeros(n, dtype=bool)
+        contacts = getattr(sim, "contacts", None)
+        if contacts is not None and contacts.owner.size:
+            going = (contacts.option == MIGRATE) & (
+                contacts.z[:, MIGRATE] >= self.config.commit_opinion)
+            hears[contacts.owner[going]] = True
+        reason = self.signal | self.committed | hears
+        avail[:, MIGRATE] = reason & (sim.t - self.arrived_t >= self.config.migrate_cooldown)
         return avail
 
     def inputs(self, sim: Simulation, contacts: Contacts) -> np.ndarray:
