@@ -1,0 +1,71 @@
+"""The seek-and-sample console in a real browser: the migrate button and the belief grid.
+
+Same set-up as ``test_browser.py`` (Playwright, Debian's headless Chromium); checks
+happen on the server side, with bounded polls.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+from test_browser import CHROMIUM, FLAGS, VIEWPORT, wait_until
+
+from console.server.app import ConsoleServer
+from console.server.runner import Runner, make_simulation
+
+pytestmark = pytest.mark.browser
+
+
+@pytest.fixture(scope="module")
+def console() -> Iterator[ConsoleServer]:
+    runner = Runner(make_simulation("seek_sample", 0), warp=1.0)
+    server = ConsoleServer(runner, port=0, api_port=0).start()
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+@pytest.fixture(scope="module")
+def page(console: ConsoleServer) -> Iterator[Any]:
+    if not os.path.exists(CHROMIUM):
+        pytest.skip(f"{CHROMIUM} is not installed (apt-get install chromium)")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.skip("playwright is not installed (pip install playwright)")
+    with tempfile.TemporaryDirectory() as profile, sync_playwright() as p:
+        ctx = p.chromium.launch_persistent_context(
+            profile, executable_path=CHROMIUM, args=FLAGS, headless=True, viewport=VIEWPORT)
+        try:
+            pg = ctx.new_page()
+            pg.set_default_timeout(30_000)
+            pg.goto(console.urls.ui)
+            wait_until(lambda: console.viser.get_clients(), 30, "the browser to connect")
+            pg.locator("[data-testid=status]").wait_for(timeout=30_000)
+            yield pg
+        finally:
+            ctx.close()
+
+
+def test_migrate_button_signals_one_vehicle(page: Any, console: ConsoleServer) -> None:
+    scenario = console.runner.sim.scenario
+    assert not scenario.signal.any()
+    page.get_by_text("Run", exact=True).first.click()
+    page.get_by_role("button", name="Send “migrate” signal").click()
+    wait_until(lambda: scenario.signal.any(), 30, "a vehicle to perceive the signal")
+    # The operator's signal reaches one vehicle; the rest must hear of it by cascade.
+    assert int(np.count_nonzero(scenario.signal)) == 1
+    assert scenario.migrations and scenario.migrations[-1]["trigger"] == "operator"
+
+
+def test_belief_toggle_reaches_the_scenario(page: Any, console: ConsoleServer) -> None:
+    scenario = console.runner.sim.scenario
+    assert not scenario.render_belief
+    page.get_by_text("Show belief grid").click()
+    wait_until(lambda: scenario.render_belief, 30, "render_belief on the server")
