@@ -7,6 +7,7 @@ bounded polls, never fixed sleeps. Set ``CBPA_SCREENSHOTS=DIR`` to keep the scre
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import tempfile
@@ -73,8 +74,9 @@ def console() -> Iterator[ConsoleServer]:
         server.stop()
 
 
-@pytest.fixture(scope="module")
-def page(console: ConsoleServer) -> Iterator[Any]:
+@contextlib.contextmanager
+def open_console_page(console: ConsoleServer) -> Iterator[Any]:
+    """Headless Chromium on ``console``'s UI, connected and showing its status line."""
     if not os.path.exists(CHROMIUM):
         pytest.skip(f"{CHROMIUM} is not installed (apt-get install chromium)")
     try:
@@ -93,6 +95,12 @@ def page(console: ConsoleServer) -> Iterator[Any]:
             yield pg
         finally:
             ctx.close()
+
+
+@pytest.fixture(scope="module")
+def page(console: ConsoleServer) -> Iterator[Any]:
+    with open_console_page(console) as pg:
+        yield pg
 
 
 def shot(page: Any, name: str) -> np.ndarray:

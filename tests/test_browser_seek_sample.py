@@ -6,14 +6,12 @@ happen on the server side, with bounded polls.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import pytest
-from test_browser import CHROMIUM, FLAGS, VIEWPORT, wait_until
+from test_browser import open_console_page, wait_until
 
 from console.server.app import ConsoleServer
 from console.server.runner import Runner, make_simulation
@@ -33,24 +31,8 @@ def console() -> Iterator[ConsoleServer]:
 
 @pytest.fixture(scope="module")
 def page(console: ConsoleServer) -> Iterator[Any]:
-    if not os.path.exists(CHROMIUM):
-        pytest.skip(f"{CHROMIUM} is not installed (apt-get install chromium)")
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        pytest.skip("playwright is not installed (pip install playwright)")
-    with tempfile.TemporaryDirectory() as profile, sync_playwright() as p:
-        ctx = p.chromium.launch_persistent_context(
-            profile, executable_path=CHROMIUM, args=FLAGS, headless=True, viewport=VIEWPORT)
-        try:
-            pg = ctx.new_page()
-            pg.set_default_timeout(30_000)
-            pg.goto(console.urls.ui)
-            wait_until(lambda: console.viser.get_clients(), 30, "the browser to connect")
-            pg.locator("[data-testid=status]").wait_for(timeout=30_000)
-            yield pg
-        finally:
-            ctx.close()
+    with open_console_page(console) as pg:
+        yield pg
 
 
 def test_migrate_button_signals_one_vehicle(page: Any, console: ConsoleServer) -> None:

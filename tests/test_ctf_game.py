@@ -150,11 +150,13 @@ def test_f_ave_sets_how_many_attack_for_three_boats():
     assert {c for f, c in plain if abs(f) >= 0.2} == {0, 3}
 
 
-def _obs(blue, red, **state):
+def _obs(blue, red, heading=None, **state):
     r = CTFRules(team_size=len(blue))
     g = GameState.start(r, np.random.default_rng(0))
     g.fleet.x[:] = [p[0] for p in blue + red]
     g.fleet.y[:] = [p[1] for p in blue + red]
+    if heading is not None:
+        g.fleet.heading[:] = heading
     for k, v in state.items():
         getattr(g, k)[:] = v
     return observe(g, r, 0, np.full(2 * len(blue), 2.0)), r

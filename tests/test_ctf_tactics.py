@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+from test_ctf_game import _obs
 
 from console.agents.contacts import Contacts
 from console.agents.ivp import Helm, HelmContext, IvPDomain
-from console.scenarios.ctf import CTFRules
 from console.scenarios.ctf.cbpa_team import (
     ATTACK,
     DEFEND,
@@ -16,22 +16,8 @@ from console.scenarios.ctf.cbpa_team import (
     guard_times,
     plan_wave,
 )
-from console.scenarios.ctf.policy import observe
-from console.scenarios.ctf.rules import GameState
 
 EAST = [90.0] * 6
-
-
-def _obs(blue, red, heading=None, **state):
-    r = CTFRules(team_size=len(blue))
-    g = GameState.start(r, np.random.default_rng(0))
-    g.fleet.x[:] = [p[0] for p in blue + red]
-    g.fleet.y[:] = [p[1] for p in blue + red]
-    if heading is not None:
-        g.fleet.heading[:] = heading
-    for k, v in state.items():
-        getattr(g, k)[:] = v
-    return observe(g, r, 0, np.full(2 * len(blue), 2.0)), r
 
 
 def test_two_runners_beat_one_guard_but_not_two():
@@ -78,12 +64,15 @@ def test_wave_members_are_ranked_first_and_go_straight_in():
     assert logic.dash[:2].all() and not logic.evade.enabled.any()
 
 
-def test_a_defender_chasing_along_the_line_does_not_cross_it():
-    # Our defender 1 m short of the line, its intruder just across, heading home.
+def _chasing_defender_course(*, own_side: bool) -> float:
+    """Course of our defender 1 m short of the line, its intruder just across heading home."""
     obs, r = _obs([(79.0, 40.0), (20.0, 40.0), (20.0, 60.0)],
                   [(82.0, 45.0), (150.0, 10.0), (150.0, 70.0)], heading=EAST)
     logic = CBPATeamLogic(CBPAParams(), r)
     behaviors, A_c = logic.behaviors((r.field_length, r.field_width))
+    if not own_side:
+        A_c = A_c.copy()
+        A_c[:, behaviors.index(logic.own_side)] = 0
     helm = Helm(IvPDomain(), behaviors, A_c)
     helm.reset(3)
     option = np.array([DEFEND, DEFEND, DEFEND])
@@ -91,25 +80,16 @@ def test_a_defender_chasing_along_the_line_does_not_cross_it():
     ctx = HelmContext(t=0.0, position=obs.own_position, heading=np.full(3, 90.0),
                       speed=np.full(3, 2.0), speed_max=obs.own_max_speed, option=option,
                       contacts=Contacts.empty(3, 2), domain=helm.domain)
-    course = helm.decide(ctx).course[0]
+    return float(helm.decide(ctx).course[0])
+
+
+def test_a_defender_chasing_along_the_line_does_not_cross_it():
+    course = _chasing_defender_course(own_side=True)
     assert np.sin(np.radians(course)) < 0.3  # (almost) no eastward component
 
 
 def test_without_the_own_side_row_the_same_defender_would_cross():
-    obs, r = _obs([(79.0, 40.0), (20.0, 40.0), (20.0, 60.0)],
-                  [(82.0, 45.0), (150.0, 10.0), (150.0, 70.0)], heading=EAST)
-    logic = CBPATeamLogic(CBPAParams(), r)
-    behaviors, A_c = logic.behaviors((r.field_length, r.field_width))
-    A_c = A_c.copy()
-    A_c[:, behaviors.index(logic.own_side)] = 0
-    helm = Helm(IvPDomain(), behaviors, A_c)
-    helm.reset(3)
-    option = np.array([DEFEND, DEFEND, DEFEND])
-    logic.configure(obs, option)
-    ctx = HelmContext(t=0.0, position=obs.own_position, heading=np.full(3, 90.0),
-                      speed=np.full(3, 2.0), speed_max=obs.own_max_speed, option=option,
-                      contacts=Contacts.empty(3, 2), domain=helm.domain)
-    assert np.sin(np.radians(helm.decide(ctx).course[0])) > 0.3
+    assert np.sin(np.radians(_chasing_defender_course(own_side=False))) > 0.3
 
 
 def test_everyone_attacks_once_no_enemy_can_reach_our_flag_before_the_end():
