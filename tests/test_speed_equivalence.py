@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from console.agents.behaviors._geometry import cpa_distance_grid, heading_unit
 from console.agents.contacts import Contacts
 from console.agents.dynamics import MODELS, FleetDynamics, FleetState
-from console.agents.ivp import HelmContext, IvPDomain, Objective
+from console.agents.ivp import HelmContext, IvPDomain, Objective, solver
 from console.agents.ivp.solver import _Term, solve_terms
 from console.scenarios.ctf.behaviors import KeepIn, steer_objective
 from console.scenarios.ctf.policy import TeamObservation, observe
@@ -286,6 +286,84 @@ def test_steer_objective_equals_its_formula() -> None:
         np.testing.assert_array_equal(obj.course, ((50.0 / 180.0) * (180.0 - off)).astype(
             np.float32))
         np.testing.assert_array_equal(obj.speed, spd.astype(np.float32))
+
+
+def _steer_case(rng: np.random.Generator, domain: IvPDomain, k: int
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Own positions, targets, speeds and top speeds of k agents, near-ties included."""
+    own, tgt = rng.uniform(0, 100, (k, 2)), rng.uniform(0, 100, (k, 2))
+    step = 360.0 / domain.course_points
+    for i in range(k):
+        kind = rng.integers(5)
+        if kind == 0:  # bearing on a grid course, or half-way between two, give or take
+            b = np.radians(step * (int(rng.integers(-400, 400)) + rng.choice([0.0, 0.5]))
+                           + rng.choice([0.0, 1e-13, -1e-13, 1e-7]))
+            tgt[i] = own[i] + 30.0 * np.array([np.sin(b), np.cos(b)])
+        elif kind == 1:  # due south (±180), due north, on the spot
+            tgt[i] = own[i] + rng.choice([(0.0, -5.0), (-0.0, -5.0), (0.0, 5.0), (0.0, 0.0)])
+    vmax = rng.choice([2.0, 1.5, 0.0], k, p=[0.6, 0.3, 0.1])
+    speed = rng.choice([0.3, 1.2, 2.0, 5.0, 0.0, rng.uniform(0, 2)], k)
+    return own, tgt, speed, vmax
+
+
+def test_steer_best_points_are_the_solvers() -> None:
+    # An agent steering by a steer objective alone takes its best point from a few
+    # course values; it must be the array solve's point and utility, in both of the
+    # solver's rules (no grid term anywhere, or a grid term on another agent).
+    rng = np.random.default_rng(17)
+    for domain in (IvPDomain(), IvPDomain(24, 5), IvPDomain(7, 2), IvPDomain(1, 3)):
+        for _ in range(150):
+            k = int(rng.integers(1, 5))
+            own, tgt, speed, vmax = _steer_case(rng, domain, k)
+            obj = steer_objective(domain, own, tgt, speed, vmax)
+            w = np.float32(rng.choice([100.0, 150.0, 33.3, 1e-3]))
+            plain = Objective.unchecked(course=obj.course, speed=obj.speed)
+            for grid in (False, True):
+                terms = [_Term(plain, np.arange(k) if grid else None, w)]
+                if grid:  # a grid term on one extra agent k
+                    g = rng.uniform(0, 100, (1, *domain.shape)).astype(np.float32)
+                    terms.append(_Term(Objective.of_grid(g), np.array([k]), np.float32(150.0)))
+                n = k + grid
+                want = solver._solve_arrays(domain, n, terms, np.append(vmax, 2.0)[:n])
+                fresh = steer_objective(domain, own, tgt, speed, vmax)
+                got = fresh.best_points(list(range(k)), w, grid=grid)
+                assert got is not None and fresh.__dict__["_course"] is None
+                assert [g[0] for g in got] == want.course_index[:k].tolist()
+                assert [g[1] for g in got] == want.speed_index[:k].tolist()
+                assert [g[2] for g in got] == want.utility[:k].tolist()
+
+
+@SETTINGS
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 6))
+def test_split_solve_equals_the_array_solve(seed: int, n: int) -> None:
+    # solve_terms answers agents with a lone steer objective without arrays and solves
+    # the others on a subset of the terms: every agent's answer must be the whole
+    # array solve's, with and without grid terms, idle agents included.
+    rng = np.random.default_rng(seed)
+    domain = IvPDomain(36, 6)
+    C, S = domain.shape
+    terms = []
+    for _ in range(int(rng.integers(1, 5))):
+        rows = np.flatnonzero(rng.random(n) < 0.6)
+        if rows.size == 0:
+            continue
+        k = rows.size
+        kind = rng.integers(4)
+        if kind <= 1:
+            own, tgt, speed, vmax = _steer_case(rng, domain, k)
+            obj: Objective = steer_objective(domain, own, tgt, speed, vmax)
+        elif kind == 2:
+            obj = Objective.of_course(rng.uniform(0, 100, (k, C)).astype(np.float32))
+        else:
+            obj = Objective.of_grid(rng.uniform(0, 100, (k, C, S)).astype(np.float32))
+        w = (np.float32(rng.choice([100.0, 150.0])) if rng.random() < 0.8
+             else rng.uniform(0, 100, k).astype(np.float32))
+        terms.append(_Term(obj, None if k == n and rng.random() < 0.5 else rows, w))
+    vmax = rng.choice([2.0, 1.5], n)
+    got = solve_terms(domain, n, terms, vmax)
+    want = solver._solve_arrays(domain, n, terms, vmax)
+    for f in dataclasses.fields(want):
+        np.testing.assert_array_equal(getattr(got, f.name), getattr(want, f.name))
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])

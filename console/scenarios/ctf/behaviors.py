@@ -19,6 +19,8 @@ deciding at 4 Hz: few numpy calls per decision.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from console.agents.behaviors import AvoidCollision
@@ -55,7 +57,9 @@ def steer_objective(domain: IvPDomain, own: np.ndarray, targets: np.ndarray,
 
     The same shape as MOOS's waypoint (and :func:`console.agents.behaviors.waypoint.
     steer_toward`): course utility 50 at the bearing, 0 at the reciprocal; speed
-    utility 50 at the wanted speed, 0 a full ``speed_max`` away.
+    utility 50 at the wanted speed, 0 a full ``speed_max`` away. The parts are made
+    when first read (:class:`SteerObjective`): an agent that steers by this objective
+    alone has its best point found without them.
 
     Args:
         domain: the decision domain.
@@ -66,9 +70,18 @@ def steer_objective(domain: IvPDomain, own: np.ndarray, targets: np.ndarray,
     """
     d = targets - own
     bearing = np.degrees(np.arctan2(d[:, 0], d[:, 1]))
-    k = bearing.shape[0]
-    # off = |((course − bearing + 180) mod 360) − 180|, course = (50/180)·(180 − off),
-    # in place in one (k, C) buffer; the last product is rounded straight to float32.
+    vmax = np.maximum(speed_max, 1e-6)
+    want = np.minimum(np.maximum(speed, 0.0), speed_max) / vmax
+    # Finite by construction: positions, targets and speeds are checked where set.
+    return SteerObjective.of(domain, bearing, want)
+
+
+def _course_rows(domain: IvPDomain, bearing: np.ndarray) -> np.ndarray:
+    """Course utilities (50/180)·(180 − off) of the course peaks at ``bearing`` (deg), (k, C).
+
+    off = |((course − bearing + 180) mod 360) − 180|, in place in one (k, C) buffer;
+    the last product is rounded straight to float32.
+    """
     off = np.subtract(domain.course_values, bearing[:, None])
     off += 180.0
     # The mod: courses lie in [0, 360) and bearings from arctan2 in [−180, 180], so
@@ -77,37 +90,163 @@ def steer_objective(domain: IvPDomain, own: np.ndarray, targets: np.ndarray,
     off -= 180.0
     np.abs(off, out=off)
     np.subtract(180.0, off, out=off)
-    course = np.multiply(HALF / 180.0, off, out=np.empty((k, domain.course_points),
-                                                         dtype=np.float32))
-    vmax = np.maximum(speed_max, 1e-6)
-    want = np.minimum(np.maximum(speed, 0.0), speed_max) / vmax
-    # Finite by construction: positions, targets and speeds are checked where set.
-    return Objective.unchecked(course=course, speed=_speed_rows(domain, want))
+    return np.multiply(HALF / 180.0, off, out=np.empty((bearing.shape[0], domain.course_points),
+                                                       dtype=np.float32))
+
+
+class SteerObjective(Objective):
+    """The objective of :func:`steer_objective`, its parts made when first read.
+
+    Holds each row's bearing (deg) and wanted fraction of top speed. The course part
+    is :func:`_course_rows`, the speed part :func:`_speed_rows`; :meth:`best_points`
+    finds a row's best point from a few course values computed one by one the way
+    the course part computes them, and the speed row's best point, cached.
+    """
+
+    @classmethod
+    def of(cls, domain: IvPDomain, bearing: np.ndarray, want: np.ndarray) -> SteerObjective:
+        """The objective of rows with these bearings (deg) and speed fractions, (k,) each."""
+        obj = object.__new__(cls)
+        obj.__dict__.update(grid=None, coupling="sum", _domain=domain, _bearing=bearing,
+                            _want=want, _course=None, _speed=None)
+        return obj
+
+    @property
+    def course(self) -> np.ndarray:  # type: ignore[override]
+        """Course utilities, (k, C) float32."""
+        c = self.__dict__["_course"]
+        if c is None:
+            c = self.__dict__["_course"] = _course_rows(self._domain, self._bearing)
+        return c
+
+    @property
+    def speed(self) -> np.ndarray:  # type: ignore[override]
+        """Speed utilities, (k, S) float32."""
+        v = self.__dict__["_speed"]
+        if v is None:
+            v = self.__dict__["_speed"] = _speed_rows(self._domain, self._want)
+        return v
+
+    @property
+    def n_agents(self) -> int:
+        """Number of rows."""
+        return int(self._bearing.shape[0])
+
+    def check_domain(self, domain: IvPDomain) -> None:
+        """Raise ValueError unless made for a domain of ``domain``'s shape."""
+        if domain.shape != self._domain.shape:
+            raise ValueError(f"objective made for a {self._domain.shape} domain, "
+                             f"not {domain.shape}")
+
+    def select(self, rows: np.ndarray) -> SteerObjective:
+        """The objective of the rows ``rows``."""
+        return SteerObjective.of(self._domain, self._bearing[rows], self._want[rows])
+
+    def best_points(self, rows: list[int], weight: np.float32, *, grid: bool
+                    ) -> list[tuple[int, int, float]] | None:
+        """Each row's best point of weight · (course part ⊕ speed part), as the solver's.
+
+        The course part of a row falls off linearly with the circular distance from the
+        bearing, so its maximum lies at one of the two grid courses either side of the
+        bearing; any other course is more than a grid step (over 40 after weighting)
+        worse, far beyond float32 rounding even of the sum with a speed part, and can
+        neither win nor tie. The four courses round the bearing are evaluated as
+        :func:`_course_rows` computes them (the same float64 steps, then the same
+        float32 products), and the solver's rule applied to them (see
+        :meth:`Objective.best_points`).
+        """
+        domain = self._domain
+        C = domain.course_points
+        if C > 3600:
+            return None  # grid steps under 0.1°: leave it to the arrays
+        step = 360.0 / C
+        bearing = self._bearing.tolist()
+        offs = []
+        cands = []
+        for r in rows:
+            b = bearing[r]
+            c0 = math.floor(b / step)
+            for c in (c0 - 1, c0, c0 + 1, c0 + 2):
+                c %= C
+                off = c * step - b  # course_values[c] − bearing
+                off += 180.0
+                if off >= 360.0:
+                    off -= 360.0
+                off -= 180.0
+                offs.append(180.0 - abs(off))
+                cands.append(c)
+        # a_c = fl32(course · weight), as the solver's course accumulator holds it
+        a = np.multiply(HALF / 180.0, np.array(offs),
+                        out=np.empty(len(offs), dtype=np.float32)) * weight
+        want = self._want.tolist()
+        speeds = [_weighted_speed(domain, want[r], weight) for r in rows]
+        if grid:
+            # the first best of fl32(a_c + max_s b_s), then of fl32(a_c0 + b_s)
+            peak = (a + np.array([sp[2] for sp in speeds for _ in range(4)],
+                                 dtype=np.float32)).tolist()
+        else:
+            peak = a.tolist()
+        out = []
+        for j in range(len(rows)):
+            best_c, best_u, best_k = -1, -np.inf, -1
+            for k in range(4 * j, 4 * j + 4):
+                c, u = cands[k], peak[k]
+                if u > best_u or (u == best_u and c < best_c):
+                    best_c, best_u, best_k = c, u, k
+            prod, s_first, b_max = speeds[j]
+            if grid:
+                s = int(np.argmax(a[best_k] + prod))
+                out.append((best_c, s, best_u))
+            else:
+                out.append((best_c, s_first, (0.0 + best_u) + (0.0 + float(b_max))))
+        return out
 
 
 _SPEED_ROWS: dict[tuple[IvPDomain, float], np.ndarray] = {}
 
 
-def _speed_rows(domain: IvPDomain, want: np.ndarray) -> np.ndarray:
-    """Speed utilities 50 · max(0, 1 − |fraction − want|), (k, S) float32.
+def _speed_row(domain: IvPDomain, want: float) -> np.ndarray:
+    """Speed utilities 50 · max(0, 1 − |fraction − want|), (S,) float32, read-only.
 
-    ``want`` is the wanted fraction of top speed, (k,). A team asks for a handful of
-    distinct fractions (full speed, a loiter speed), so each row is made once.
+    A team asks for a handful of distinct fractions of top speed ``want`` (full speed,
+    a loiter speed), so each row is made once.
     """
-    rows = []
-    for w in want.tolist():
-        row = _SPEED_ROWS.get((domain, w))
-        if row is None:
-            gap = np.abs(domain.speed_fractions - w)
-            row = (HALF * np.maximum(0.0, 1.0 - gap)).astype(np.float32)
-            row.flags.writeable = False
-            if len(_SPEED_ROWS) > 1024:
-                _SPEED_ROWS.clear()
-            _SPEED_ROWS[(domain, w)] = row
-        rows.append(row)
+    row = _SPEED_ROWS.get((domain, want))
+    if row is None:
+        gap = np.abs(domain.speed_fractions - want)
+        row = (HALF * np.maximum(0.0, 1.0 - gap)).astype(np.float32)
+        row.flags.writeable = False
+        if len(_SPEED_ROWS) > 1024:
+            _SPEED_ROWS.clear()
+        _SPEED_ROWS[(domain, want)] = row
+    return row
+
+
+def _speed_rows(domain: IvPDomain, want: np.ndarray) -> np.ndarray:
+    """:func:`_speed_row` of each wanted fraction ``want`` (k,), (k, S) float32."""
+    rows = [_speed_row(domain, w) for w in want.tolist()]
     if not rows:
         return np.zeros((0, domain.speed_points), dtype=np.float32)
     return np.array(rows)  # a new (k, S) float32 array (np.stack costs 6× more)
+
+
+_WEIGHTED: dict[tuple[IvPDomain, float, float], tuple[np.ndarray, int, np.float32]] = {}
+
+
+def _weighted_speed(domain: IvPDomain, want: float, weight: np.float32
+                    ) -> tuple[np.ndarray, int, np.float32]:
+    """_speed_row(want) · weight (float32, read-only), its first best index and its max."""
+    key = (domain, want, float(weight))
+    hit = _WEIGHTED.get(key)
+    if hit is None:
+        prod = _speed_row(domain, want) * weight
+        prod.flags.writeable = False
+        s = int(np.argmax(prod))
+        hit = (prod, s, prod[s])
+        if len(_WEIGHTED) > 1024:
+            _WEIGHTED.clear()
+        _WEIGHTED[key] = hit
+    return hit
 
 
 class GoTo(Behavior, _Masked):
