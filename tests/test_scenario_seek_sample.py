@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from shapely.geometry import Point
 
 from console.commands import AddIntruder, CommandError, Signal
 from console.runtime import Simulation
@@ -26,6 +27,7 @@ from console.scenarios.seek_sample import (
     mdp_value,
     mvi_reward,
     sampling_cost,
+    search_reward,
     voronoi_labels,
 )
 from console.scenarios.seek_sample.targets import local_mst_neighbours
@@ -143,6 +145,26 @@ def test_mvi_reward_increases_with_mean_and_uncertainty(m1: float, m2: float, s1
     lo_s, hi_s = sorted((s1, s2))
     r = mvi_reward(np.array([lo_m, hi_m, lo_m]), np.array([lo_s, lo_s, hi_s]) ** 2, 0.75)
     assert r[1] >= r[0] - 1e-12 and r[2] >= r[0] - 1e-12 and np.all(r >= 0)
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(st.floats(0.0, 1.0), st.floats(0.01, 0.3), st.floats(0.01, 0.3))
+def test_search_reward_grows_with_uncertainty_and_is_the_unshown_part(m: float, s1: float,
+                                                                      s2: float) -> None:
+    lo_s, hi_s = sorted((s1, s2))
+    mean, var = np.array([m, m]), np.array([lo_s, hi_s]) ** 2
+    r = search_reward(mean, var, 0.75)
+    assert np.all(r >= -1e-12) and r[1] >= r[0] - 1e-12
+    assert np.allclose(r, mvi_reward(mean, var, 0.75) - max(m - 0.75, 0.0))
+
+
+def test_search_reward_prefers_the_unknown_to_a_found_bloom() -> None:
+    mean = np.array([0.5, 1.0, 0.7])  # prior cell, detected bloom, rising evidence
+    var = np.array([0.25, 0.05, 0.15]) ** 2
+    r = search_reward(mean, var, 0.75)
+    assert r[1] < 0.1 * r[0] < r[0] < r[2]
+    # The plain exceedance would send searchers back to the bloom they already know.
+    assert np.argmax(mvi_reward(mean, var, 0.75)) == 1
 
 
 def test_mdp_value_picks_the_high_mean_high_uncertainty_cell() -> None:
@@ -335,6 +357,45 @@ def test_signal_alone_does_not_cascade_without_dynamic_attention() -> None:
     sim, ev = _migrate(0, window=20, dynamic_attention=False)
     assert ev["t_done"] is None
     assert np.sum(sim.scenario.zone == 1) < sim.n_agents
+
+
+def test_a_cascade_that_dies_out_ends_its_event_and_a_new_signal_opens_one() -> None:
+    # Static attention: the signalled boat goes alone; once it has arrived nobody is
+    # migrating any more, so the event ends incomplete instead of staying open forever.
+    sim, ev = _migrate(0, window=20, dynamic_attention=False)
+    sc = sim.scenario
+    assert ev["outcome"] == "incomplete" and ev["t_done"] is None
+    assert ev["arrived"] == int(np.sum(sc.zone == 1)) == 1
+    sim.run(sim.t + sc.config.migrate_cooldown + 1.0)
+    sim.apply(Signal(name="migrate", agent=0))
+    assert len(sc.migrations) == 2 and sc.migrations[-1]["outcome"] is None
+    assert sc.migrations[-1]["from"] == "X-ray"
+    assert "under way" in sc.render(sim)["hud"]["migration"]
+
+
+def test_a_boat_already_in_the_destination_zone_is_not_sent_back() -> None:
+    cfg = build(SeekSampleConfig, MIGRATION)
+    sim = Simulation(SeekSampleScenario(cfg), seed=0)
+    sc = sim.scenario
+    sim.run(20.0)
+    # Boat 4 waits in Yankee at the edge facing the fleet, within comm range of it.
+    fleet = sim.position[:4].mean(axis=0)
+    edge = np.array(sc.zones[1].polygon.exterior.interpolate(
+        sc.zones[1].polygon.exterior.project(Point(*fleet))).coords[0])
+    inward = (np.array(sc.zones[1].centre) - edge) / np.hypot(*(sc.zones[1].centre - edge))
+    sim.state.x[4], sim.state.y[4] = edge + 15.0 * inward
+    sc.zone[4] = 1
+    sim.apply(Signal(name="migrate", agent=2))
+    heard = False
+    for _ in range(int(200.0 / sim.dt)):
+        sim.tick()
+        assert sim.option[4] != MIGRATE and not sim.available[4, MIGRATE]
+        rows = sim.contacts.owner == 4
+        heard |= bool(np.any(sim.contacts.option[rows] == MIGRATE))
+        if sc.migrations[-1]["outcome"] is not None:
+            break
+    assert heard  # it did hear the others migrating toward it
+    assert sc.migrations[-1]["outcome"] == "arrived" and np.all(sc.zone == 1)
 
 
 def test_only_the_signalled_vehicle_gets_the_input() -> None:

@@ -2,7 +2,7 @@
 
 Modules: :mod:`.scenario` (the scenario class, wiring and per-run state), :mod:`.config`
 (parameters, option indices), :mod:`.world` (zones, blooms, storms), :mod:`.rules` (the
-per-tick world rules), :mod:`.belief` (belief grid, MVI reward, MDP), :mod:`.targets`
+per-tick world rules), :mod:`.belief` (belief grid, MVI and search rewards, MDP), :mod:`.targets`
 (Voronoi/MDP search targets, J2), :mod:`.assignment` (Hungarian sampling cost J1),
 :mod:`.inputs` (f_search, f_sample, the coupling correction), :mod:`.behaviours` (A_c),
 :mod:`.metrics` (metrics JSON, figure) and :mod:`.render` (the console picture).
@@ -15,6 +15,7 @@ from console.scenarios.seek_sample.belief import (
     best_discounted,
     mdp_value,
     mvi_reward,
+    search_reward,
     voronoi_labels,
 )
 from console.scenarios.seek_sample.config import MIGRATE, SAMPLE, SEARCH, SeekSampleConfig
@@ -38,5 +39,6 @@ __all__ = [
     "mdp_value",
     "mvi_reward",
     "sampling_cost",
+    "search_reward",
     "voronoi_labels",
 ]

@@ -7,9 +7,11 @@ cell without a detection counts as a measurement φ = 0.5 with variance 0.1²; a
 broadcast detection counts as φ = 1. Measurements are fused as independent Gaussians
 (information form), so several in one cell in one update combine exactly.
 
-The search value of a cell is a maximum-value-information style reward (after
+The search value of a cell builds on a maximum-value-information style reward (after
 Flaspohler et al. 2019): the expected exceedance E[(φ − τ)⁺] of a level τ under
-N(E[φ], Var[φ]), which grows with both the mean and the uncertainty. An MDP over the
+N(E[φ], Var[φ]), which grows with both the mean and the uncertainty. Searching uses the
+part of it the mean does not already show (:func:`search_reward`), so that searchers
+look for blooms nobody has found rather than circle the known ones. An MDP over the
 grid cells of one's own (discrete) Voronoi region with 8-connected moves and a fixed
 tree depth turns the reward into the value of the best short path from each cell.
 """
@@ -124,6 +126,18 @@ def mvi_reward(mean: np.ndarray, var: np.ndarray, level: float) -> np.ndarray:
     return sd * (z * ndtr(z) + np.exp(-0.5 * z * z) / _SQRT_2PI)
 
 
+def search_reward(mean: np.ndarray, var: np.ndarray, level: float) -> np.ndarray:
+    """What searching a cell can still reveal: E[(φ − level)⁺] − (E[φ] − level)⁺ ≥ 0.
+
+    The MVI-style exceedance minus the part the mean already shows. It grows with the
+    uncertainty and with the mean up to ``level``, and vanishes for a cell known to be
+    in a bloom (E[φ] ≈ 1, small variance): a found bloom is the samplers' work, and
+    a searcher drawn back to it finds nothing new.
+    """
+    return mvi_reward(mean, var, level) - np.maximum(np.asarray(mean, dtype=float) - level,
+                                                     0.0)
+
+
 def mdp_value(reward: np.ndarray, mask: np.ndarray, depth: int,
               discount: float = 0.9) -> np.ndarray:
     """Value of the best path of ``depth`` 8-connected moves from each cell, inside ``mask``.
@@ -178,4 +192,4 @@ def best_discounted(V: np.ndarray, mask: np.ndarray, points: np.ndarray, xs: np.
 
 
 __all__ = ["BeliefGrid", "BeliefParams", "best_discounted", "mdp_value", "mvi_reward",
-           "voronoi_labels"]
+           "search_reward", "voronoi_labels"]

@@ -20,7 +20,7 @@ import numpy as np
 
 from console.agents.contacts import Contacts
 from console.scenarios.seek_sample.assignment import marginal_sample
-from console.scenarios.seek_sample.belief import mvi_reward
+from console.scenarios.seek_sample.belief import search_reward
 from console.scenarios.seek_sample.config import MIGRATE, SAMPLE, SEARCH, SeekSampleConfig
 from console.scenarios.seek_sample.targets import search_targets, team_search_value
 
@@ -120,8 +120,8 @@ def update_values(sc: SeekSampleScenario, sim: Simulation, contacts: Contacts) -
         val = np.where(flag, 1.0, bel.params.neighbour_mean)
         v = np.where(flag, bel.params.detection_var, bel.params.neighbour_var)
         bel.observe(contacts.owner, own_zone, r, col, val, v)
-    reward = mvi_reward(bel.mean[np.arange(n), sc.zone], bel.var[np.arange(n), sc.zone],
-                        c.mvi_level)
+    reward = search_reward(bel.mean[np.arange(n), sc.zone], bel.var[np.arange(n), sc.zone],
+                           c.mvi_level)
     pend = sc._my_pending(t)
     kemna = c.allocation == "kemna"
     starts = contacts.starts

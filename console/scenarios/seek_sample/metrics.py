@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from console.scenarios.seek_sample.config import MIGRATE
 from console.scenarios.seek_sample.world import ZONE_NAMES
 
 if TYPE_CHECKING:
@@ -21,17 +22,30 @@ if TYPE_CHECKING:
 
 
 def track(sc: SeekSampleScenario, sim: Simulation, dt: float) -> None:
-    """Option time per vehicle (s), the open migration event's end and connectivity,
-    the degree every 10 s and the options every 5 s."""
+    """Option time per vehicle (s), the open migration event's connectivity and end,
+    the degree every 10 s and the options every 5 s.
+
+    A migration event ends ``"arrived"`` when every vehicle is in the destination zone,
+    or ``"incomplete"`` when nobody perceives a signal, is committed or migrates any
+    more while some are still elsewhere (the cascade died out); either way a later
+    signal opens a new event. ``arrived`` counts the vehicles in the destination then.
+    """
     sc.option_time[np.arange(sim.n_agents), sim.option] += dt
-    if sc.migrations and sc.migrations[-1]["t_done"] is None:
+    if sc.migrations and sc.migrations[-1]["outcome"] is None:
         ev = sc.migrations[-1]
         if sim.comms_state is not None and not sim.comms_state.connected:
             ev["connected_throughout"] = False
             ev["ticks_disconnected"] += 1
-        if sc.zones[ev["_to"]].contains(sim.position).all():
-            ev["t_done"] = round(sim.t, 3)
-            ev["duration_s"] = round(sim.t - ev["t_signal"], 3)
+        inside = sc.zones[ev["_to"]].contains(sim.position)
+        under_way = sc.signal.any() or sc.committed.any() or bool(
+            (sim.option == MIGRATE).any())
+        if inside.all() or not under_way:
+            ev["outcome"] = "arrived" if inside.all() else "incomplete"
+            ev["t_end"] = round(sim.t, 3)
+            ev["arrived"] = int(inside.sum())
+            if inside.all():
+                ev["t_done"] = round(sim.t, 3)
+                ev["duration_s"] = round(sim.t - ev["t_signal"], 3)
     every = max(1, round(10.0 / sim.dt))
     if sim.tick_count % every == 0:
         deg = sim.contacts.degree()

@@ -58,9 +58,16 @@ def render_scene(sc: SeekSampleScenario, sim: Simulation) -> dict[str, Any]:
                           "points": [[float(sim.state.x[i]), float(sim.state.y[i])],
                                      sc.sample_xy[k].round(2).tolist()]})
     mig = sc.migrations[-1] if sc.migrations else None
-    state = ("none" if mig is None else
-             f"{mig['from']}→{mig['to']} done in {mig['duration_s']:.0f} s"
-             if mig["t_done"] is not None else f"{mig['from']}→{mig['to']} under way")
+    if mig is None:
+        state = "none"
+    else:
+        route = f"{mig['from']}→{mig['to']}"
+        if mig["outcome"] == "arrived":
+            state = f"{route} done in {mig['duration_s']:.0f} s"
+        elif mig["outcome"] == "incomplete":
+            state = f"{route} incomplete ({mig['arrived']}/{sim.n_agents} arrived)"
+        else:
+            state = f"{route} under way"
     counts = {zn.name: int((sc.zone == z).sum()) for z, zn in enumerate(sc.zones)}
     xmin = min(z.xmin for z in sc.zones) - 30
     xmax = max(z.xmax for z in sc.zones) + 30

@@ -114,14 +114,15 @@ def take_samples(sc: SeekSampleScenario, pos: np.ndarray, t: float, dt: float) -
 
 def raise_signal(sc: SeekSampleScenario, sim: Simulation, i: int, trigger: str) -> None:
     """Agent i perceives a migration signal (``trigger``: storm or operator); a new
-    migration event is opened unless one is under way."""
+    migration event is opened unless one is under way (see :func:`.metrics.track` for
+    how an event ends)."""
     sc.signal[i] = True
-    if not sc.migrations or sc.migrations[-1]["t_done"] is not None or \
-            sc.migrations[-1].get("failed"):
+    if not sc.migrations or sc.migrations[-1]["outcome"] is not None:
         sc.migrations.append({
             "t_signal": round(sim.t, 3), "trigger": trigger, "agent": sim.names[i],
             "from": ZONE_NAMES[int(sc.zone[i])], "to": ZONE_NAMES[int(1 - sc.zone[i])],
             "_to": int(1 - sc.zone[i]), "t_done": None, "duration_s": None,
+            "outcome": None, "t_end": None, "arrived": None,
             "connected_throughout": True, "ticks_disconnected": 0})
 
 

@@ -264,8 +264,10 @@ class SeekSampleScenario(Scenario):
     # -- agents --------------------------------------------------------------------------
 
     def message_extras(self, sim: Simulation) -> dict[str, np.ndarray]:
-        """Zone, detections (x, y, flag), and the sample locations known and done."""
-        return {"zone": self.zone.astype(float), "detect": self.detect_msg.copy(),
+        """Zone, committed to migrating, detections (x, y, flag), and the sample locations
+        known and done."""
+        return {"zone": self.zone.astype(float), "committed": self.committed.astype(float),
+                "detect": self.detect_msg.copy(),
                 "known": self.known.copy(), "done": self.done.copy()}
 
     def _my_pending(self, t: float) -> np.ndarray:
@@ -277,8 +279,10 @@ class SeekSampleScenario(Scenario):
     def available_options(self, sim: Simulation) -> np.ndarray:
         """Sample exists while one knows a pending location (cbpa only). Migrate exists
         only for a boat that perceives a migration signal, is committed to migrating, or
-        hears a neighbour decisively migrating (z_m ≥ ``commit_opinion``: the cascade),
-        and not right after arriving: without any signal no boat can drift into it."""
+        hears a neighbour in its own zone committed to migrating (its z_m reached
+        ``commit_opinion`` while migrating: the cascade), and not right after arriving:
+        without any signal no boat can drift into it, and a boat already in the
+        destination zone is not sent back."""
         n = sim.n_agents
         avail = np.ones((n, 3), dtype=bool)
         if self.config.allocation == "kemna":
@@ -287,9 +291,13 @@ class SeekSampleScenario(Scenario):
             avail[:, SAMPLE] = self._my_pending(sim.t).any(axis=1)
         hears = np.zeros(n, dtype=bool)
         contacts = getattr(sim, "contacts", None)
-        if contacts is not None and contacts.owner.size:
-            going = (contacts.option == MIGRATE) & (
-                contacts.z[:, MIGRATE] >= self.config.commit_opinion)
+        if contacts is not None and contacts.owner.size and "committed" in contacts.extras:
+            # Only a neighbour committed to leaving one's own zone counts: a boat already
+            # in the zone the others are heading for has nowhere to go. (Committed, not
+            # "option is migrate": a boat that has just arrived still shows migrate for
+            # a tick, but it is no longer committed and its zone is the new one.)
+            going = (contacts.extras["committed"] > 0) & (
+                contacts.extras["zone"].astype(np.int64) == self.zone[contacts.owner])
             hears[contacts.owner[going]] = True
         reason = self.signal | self.committed | hears
         avail[:, MIGRATE] = reason & (sim.t - self.arrived_t >= self.config.migrate_cooldown)
@@ -367,7 +375,6 @@ class SeekSampleScenario(Scenario):
         self.arrived_t[i] = -np.inf  # the operator overrides the cooldown
         raise_signal(self, sim, i, "operator")
 
-    # -- outputs -------------------------------------------------------------------------
     # -- outputs -------------------------------------------------------------------------
 
     def metrics(self, sim: Simulation) -> dict[str, Any]:
