@@ -9,18 +9,31 @@ inputs.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.optimize import linear_sum_assignment
 
+from console.agents.behaviors import AvoidCollision
 from console.agents.behaviors._geometry import cpa_distance_grid, heading_unit
 from console.agents.contacts import Contacts
 from console.agents.dynamics import MODELS, FleetDynamics, FleetState
 from console.agents.ivp import HelmContext, IvPDomain, Objective, solver
 from console.agents.ivp.solver import _Term, solve_terms
-from console.scenarios.ctf.behaviors import KeepIn, steer_objective
+from console.scenarios.ctf import cbpa_team as team_logic
+from console.scenarios.ctf.behaviors import EnemyAvoid, KeepIn, steer_objective
+from console.scenarios.ctf.cbpa_team import (
+    ATTACK,
+    DEFEND,
+    CBPAParams,
+    CBPATeam,
+    CBPATeamLogic,
+    scalar_nod_step,
+)
+from console.scenarios.ctf.game import Game
 from console.scenarios.ctf.policy import TeamObservation, observe
 from console.scenarios.ctf.rules import (
     BLUE,
@@ -307,48 +320,44 @@ def _steer_case(rng: np.random.Generator, domain: IvPDomain, k: int
 
 
 def test_steer_best_points_are_the_solvers() -> None:
-    # An agent steering by a steer objective alone takes its best point from a few
-    # course values; it must be the array solve's point and utility, in both of the
-    # solver's rules (no grid term anywhere, or a grid term on another agent).
+    # Agents steering by a steer objective alone take their best points from a few
+    # course values; they must be the array solve's points and utilities.
     rng = np.random.default_rng(17)
     for domain in (IvPDomain(), IvPDomain(24, 5), IvPDomain(7, 2), IvPDomain(1, 3)):
-        for _ in range(150):
+        for _ in range(200):
             k = int(rng.integers(1, 5))
             own, tgt, speed, vmax = _steer_case(rng, domain, k)
             obj = steer_objective(domain, own, tgt, speed, vmax)
             w = np.float32(rng.choice([100.0, 150.0, 33.3, 1e-3]))
             plain = Objective.unchecked(course=obj.course, speed=obj.speed)
-            for grid in (False, True):
-                terms = [_Term(plain, np.arange(k) if grid else None, w)]
-                if grid:  # a grid term on one extra agent k
-                    g = rng.uniform(0, 100, (1, *domain.shape)).astype(np.float32)
-                    terms.append(_Term(Objective.of_grid(g), np.array([k]), np.float32(150.0)))
-                n = k + grid
-                want = solver._solve_arrays(domain, n, terms, np.append(vmax, 2.0)[:n])
-                fresh = steer_objective(domain, own, tgt, speed, vmax)
-                got = fresh.best_points(list(range(k)), w, grid=grid)
-                assert got is not None and fresh.__dict__["_course"] is None
-                assert [g[0] for g in got] == want.course_index[:k].tolist()
-                assert [g[1] for g in got] == want.speed_index[:k].tolist()
-                assert [g[2] for g in got] == want.utility[:k].tolist()
+            want = solver._solve_arrays(domain, k, [_Term(plain, None, w)], vmax)
+            fresh = steer_objective(domain, own, tgt, speed, vmax)
+            got = fresh.best_points(list(range(k)), w)
+            assert got is not None and fresh.__dict__["_course"] is None
+            assert [g[0] for g in got] == want.course_index.tolist()
+            assert [g[1] for g in got] == want.speed_index.tolist()
+            assert [g[2] for g in got] == want.utility.tolist()
 
 
 @SETTINGS
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 6))
-def test_split_solve_equals_the_array_solve(seed: int, n: int) -> None:
-    # solve_terms answers agents with a lone steer objective without arrays and solves
-    # the others on a subset of the terms: every agent's answer must be the whole
-    # array solve's, with and without grid terms, idle agents included.
+def test_solve_without_arrays_equals_the_array_solve(seed: int, n: int) -> None:
+    # solve_terms answers without arrays when every agent has one steer objective at
+    # most: every answer must be the array solve's, with and without other terms,
+    # idle agents included.
     rng = np.random.default_rng(seed)
     domain = IvPDomain(36, 6)
     C, S = domain.shape
     terms = []
-    for _ in range(int(rng.integers(1, 5))):
-        rows = np.flatnonzero(rng.random(n) < 0.6)
+    # Half the time disjoint groups of agents (some idle), the arrays-free case.
+    group = rng.integers(-1, 3, n) if rng.random() < 0.5 else None
+    for q in range(int(rng.integers(1, 5))):
+        rows = (np.flatnonzero(rng.random(n) < 0.6) if group is None
+                else np.flatnonzero(group == q))
         if rows.size == 0:
             continue
         k = rows.size
-        kind = rng.integers(4)
+        kind = 0 if group is not None and rng.random() < 0.8 else rng.integers(4)
         if kind <= 1:
             own, tgt, speed, vmax = _steer_case(rng, domain, k)
             obj: Objective = steer_objective(domain, own, tgt, speed, vmax)
@@ -376,3 +385,426 @@ def test_cpa_grid_with_given_course_units_is_the_same(dtype: type) -> None:
     b = cpa_distance_grid(p, v, courses, s, 20.0, dtype=dtype,
                           course_units=heading_unit(courses))
     np.testing.assert_array_equal(a, b)
+
+
+# -- CBPA team logic --------------------------------------------------------------------
+# The team logic reads its few boats as Python lists; below are its whole-array
+# definitions (the code before the lists), and the tests pinning one to the other.
+def _ref_intruders(obs: TeamObservation, margin: float) -> np.ndarray:
+    near = obs.enemy_position[:, 0] < obs.scrimmage_x + margin
+    return ~obs.enemy_tagged & (near | obs.enemy_has_flag)
+
+
+def _ref_wanted_attackers(obs: TeamObservation, p: CBPAParams) -> int:
+    n = obs.n_own
+    if n == 1:
+        return 0 if obs.own_flag_taken and not obs.own_has_flag.any() else 1
+    threats = int(_ref_intruders(obs, p.threat_margin).sum())
+    defenders = max(1, threats) + (1 if obs.own_flag_taken else 0)
+    # A boat whose tag is cooling down cannot defend: it attacks instead.
+    ready = int((obs.own_tag_ready & ~obs.own_tagged & ~obs.own_has_flag).sum())
+    defenders = min(defenders, max(1, ready))
+    # Tagged boats are on their way home: they sit in the defend group (lowest
+    # suitability) but defend nothing yet, so they do not fill a defender's place.
+    defenders = min(defenders + int(obs.own_tagged.sum()), n)
+    if defenders == n and not obs.own_tagged.all() and not obs.own_flag_taken:
+        defenders = n - 1
+    if obs.time_left < p.late_game:
+        lead = obs.own_score - obs.enemy_score
+        if lead >= obs.rules.capture_points and not obs.own_has_flag.any():
+            defenders = n
+        elif lead < 0:
+            defenders = max(1 + int(obs.own_tagged.sum()), 1) if n > 1 else 0
+            defenders = min(defenders, n - 1)
+    return n - defenders
+
+
+def _ref_guard_times(obs: TeamObservation, rules: CTFRules) -> np.ndarray:
+    v = max(float(obs.own_max_speed.max()), 0.1) if obs.n_own else 2.0
+    far = np.hypot(*(obs.enemy_position - obs.enemy_flag).T)
+    return np.maximum(np.maximum(far - rules.tag_radius, 0.0) / v, obs.enemy_cooldown_left)
+
+
+def _ref_arrival_times(obs: TeamObservation, rules: CTFRules, idx: np.ndarray) -> np.ndarray:
+    v = np.maximum(obs.own_max_speed[idx], 0.1)
+    gap = np.hypot(*(obs.own_position[idx] - obs.enemy_flag).T)
+    return np.maximum(gap - 0.8 * rules.grab_radius, 0.0) / v
+
+
+def _ref_enemy_reach_time(obs: TeamObservation, rules: CTFRules) -> float:
+    if obs.n_enemy == 0:
+        return np.inf
+    v = max(float(obs.own_max_speed.max()), 0.1) if obs.n_own else 2.0
+    direct = np.hypot(*(obs.enemy_position - obs.own_flag).T)
+    via_home = (np.hypot(*(obs.enemy_position - obs.enemy_flag).T)
+                + float(np.hypot(*(obs.enemy_flag - obs.own_flag))))
+    gap = np.where(obs.enemy_tagged, via_home - rules.untag_radius, direct)
+    return float(np.maximum(gap - rules.grab_radius, 0.0).min() / v)
+
+
+def _ref_plan_wave(obs: TeamObservation, rules: CTFRules, p: CBPAParams, *,
+              arrive: np.ndarray | None = None, guards: np.ndarray | None = None
+              ) -> np.ndarray:
+    n = obs.n_own
+    wave = np.zeros(n, dtype=bool)
+    if not p.wave or obs.enemy_flag_taken:
+        return wave
+    free = np.flatnonzero(~obs.own_tagged & ~obs.own_has_flag)
+    if free.size == 0:
+        return wave
+    # No enemy is further than two field diagonals from our flag (a tagged one via its
+    # own flag), so enemy_reach_time need not be computed while more time is left.
+    v = max(float(obs.own_max_speed.max()), 0.1)
+    horizon = 2.0 * float(np.hypot(*obs.field)) / v
+    if (obs.time_left < p.late_game and obs.own_score < obs.enemy_score) or (
+            obs.time_left < horizon and obs.time_left < _ref_enemy_reach_time(obs, rules)):
+        # Behind at the end, or no enemy can reach our flag before the end: defending
+        # gains nothing, so everyone free goes, the first ones as bait.
+        wave[free] = True
+        return wave
+    a = (_ref_arrival_times(obs, rules, free) if arrive is None else arrive[free])
+    order = np.argsort(a, kind="stable")
+    guards = np.sort(_ref_guard_times(obs, rules) if guards is None else guards)
+    limit = free.size - (1 if _ref_intruders(obs, p.threat_margin).any() and n > 1 else 0)
+    for k in range(1, limit + 1):
+        t = a[order[k - 1]] + p.wave_margin
+        if int(np.searchsorted(guards, t, side="right")) < k:
+            wave[free[order[:k]]] = True
+            break
+    return wave
+
+
+def _ref_attack_suitability(obs: TeamObservation) -> np.ndarray:
+    L = obs.field[0]
+    ahead = np.minimum(np.maximum(obs.own_position[:, 0] / L, 0.0), 1.0)
+    # A boat whose tag cooldown is running cannot defend; a tagged one is on its way home.
+    s = 0.6 * ahead + 0.4 * ~obs.own_tag_ready
+    return np.where(obs.own_tagged, 0.0, s)
+
+
+
+
+class _RefLogic(CBPATeamLogic):
+    """CBPATeamLogic's decisions as whole-array expressions."""
+
+    def inputs(self, obs: TeamObservation) -> np.ndarray:
+        p = self.params
+        # Race times, shared with configure() for the same observation.
+        self._geo = (obs, _ref_arrival_times(obs, self.rules, np.arange(obs.n_own)),
+                     _ref_guard_times(obs, self.rules))
+        self.wave = _ref_plan_wave(obs, self.rules, p, arrive=self._geo[1], guards=self._geo[2])
+        wanted = max(_ref_wanted_attackers(obs, p), int(self.wave.sum()))
+        f_ave = self.f_ave[wanted]
+        s = np.where(self.wave, 2.0, _ref_attack_suitability(obs))
+        return f_ave + p.select_gain * (s - s.mean()) + p.carrier_input * obs.own_has_flag
+
+    def configure(self, obs: TeamObservation, option: np.ndarray) -> None:
+        n = obs.n_own
+        pos, tagged = obs.own_position, obs.own_tagged
+        vmax = obs.own_max_speed
+        attacking = (option == ATTACK) & ~tagged
+        defending = (option == DEFEND) & ~tagged
+        # return home when tagged
+        self.home.set_targets(np.broadcast_to(obs.own_flag, (n, 2)), vmax)
+        self.home.set_enabled(tagged)
+        # attack: the enemy flag, or straight back over the line with it
+        back = np.empty((n, 2))
+        back[:, 0] = obs.scrimmage_x - 12.0
+        back[:, 1] = pos[:, 1]
+        # Attackers converge on the flag from different sides (south to north by y),
+        # so that one guard cannot face them all.
+        target = np.empty((n, 2))
+        target[:] = obs.enemy_flag
+        runners = np.flatnonzero(attacking & ~obs.own_has_flag)
+        if runners.size > 1:
+            by_y = runners[np.argsort(pos[runners, 1], kind="stable")]
+            spread = 0.8 * self.rules.grab_radius
+            target[by_y, 1] += np.linspace(-spread, spread, by_y.size)
+        target = np.where(obs.own_has_flag[:, None], back, target)
+        self._set_threats(obs, attacking)
+        self._stage(obs, runners, target)
+        self.attack.set_targets(target, vmax)
+        self.attack.set_enabled(attacking)
+        self._assign_defenders(obs, defending)
+
+    def _set_threats(self, obs: TeamObservation, attacking: np.ndarray) -> None:
+        p = self.params
+        danger = ~obs.enemy_tagged & obs.enemy_tag_ready & obs.enemy_on_own_side
+        exposed = attacking & (obs.own_position[:, 0] > obs.scrimmage_x - 10.0)
+        owners, rows = np.nonzero(exposed[:, None] & danger[None, :])
+        if owners.size:
+            rel = obs.own_position[owners] - obs.enemy_position[rows]
+            near = np.hypot(rel[:, 0], rel[:, 1]) < p.evade_range
+            owners, rows = owners[near], rows[near]
+        runners = np.flatnonzero(attacking & ~obs.own_has_flag)
+        self.dash, guards = self._race(obs, runners)
+        self.guards = guards
+        # Tags score nothing and cost the tagger its cooldown: when the runners
+        # outnumber the enemies able to guard the flag in time, the one nearest the
+        # flag goes straight in as bait and the others follow through the opening.
+        self.bait = np.zeros(obs.n_own, dtype=bool)
+        if 1 <= guards < runners.size:
+            gap = np.hypot(*(obs.own_position[runners] - obs.enemy_flag).T)
+            if np.sort(gap)[1] < p.bait_support:
+                self.bait[runners[np.argmin(gap)]] = True
+        wave = getattr(self, "wave", np.zeros(obs.n_own, dtype=bool)) & attacking
+        self.dash = self.dash | wave
+        self.evade.set_enabled(exposed & ~self.bait & ~self.dash)
+        self.evade.set_threats(owners, obs.enemy_position[rows], obs.enemy_heading[rows],
+                               obs.enemy_speed[rows])
+
+    def _stage(self, obs: TeamObservation, runners: np.ndarray, target: np.ndarray) -> None:
+        p = self.params
+        n = obs.n_own
+        if not hasattr(self, "_staged_at") or self._staged_at.shape != (n,):
+            self._staged_at = np.full(n, np.nan)
+        wait = np.zeros(n, dtype=bool)
+        if runners.size and self.guards > runners.size:
+            wait[runners] = ~self.dash[runners] & ~self.bait[runners]
+        at_line = obs.own_position[:, 0] > obs.scrimmage_x - p.stage_depth - 6.0
+        start = wait & at_line & np.isnan(self._staged_at)
+        self._staged_at[start] = obs.t
+        staged = self._staged_at
+        expired = obs.t - np.where(np.isnan(staged), obs.t, staged) > p.stage_time
+        deep = obs.own_position[:, 0] < obs.scrimmage_x - 30.0
+        self._staged_at[obs.own_tagged | deep] = np.nan
+        hold = wait & ~expired
+        if hold.any():
+            # Spread out along the line: each one draws its own shadow away from the flag.
+            W = obs.field[1]
+            by_y = runners[np.argsort(obs.own_position[runners, 1], kind="stable")]
+            lanes = W * (np.arange(by_y.size) + 1) / (by_y.size + 1) if by_y.size > 1 else (
+                np.minimum(np.maximum(obs.own_position[by_y, 1], 0.15 * W), 0.85 * W))
+            lane = np.zeros(n)
+            lane[by_y] = lanes
+            target[hold, 0] = obs.scrimmage_x - p.stage_depth
+            target[hold, 1] = lane[hold]
+
+    def _race(self, obs: TeamObservation, runners: np.ndarray) -> tuple[np.ndarray, int]:
+        dash = np.zeros(obs.n_own, dtype=bool)
+        if runners.size == 0:
+            return dash, 0
+        geo = getattr(self, "_geo", None)
+        if geo is not None and geo[0] is obs:
+            reach, e_ready = geo[1][runners], geo[2]
+        else:
+            reach = _ref_arrival_times(obs, self.rules, runners)
+            e_ready = _ref_guard_times(obs, self.rules)
+        m = self.params.dash_margin
+        first = float(e_ready.min()) if e_ready.size else np.inf
+        dash[runners] = reach + m < first
+        guards = int((e_ready <= reach.min() + m).sum())
+        return dash, guards
+
+    def _assign_defenders(self, obs: TeamObservation, defending: np.ndarray) -> None:
+        p = self.params
+        n = obs.n_own
+        d_idx = np.flatnonzero(defending)
+        i_idx = np.flatnonzero(_ref_intruders(obs, p.threat_margin))
+        chasing = np.zeros(n, dtype=bool)
+        aim = np.zeros((n, 2))
+        if d_idx.size and i_idx.size:
+            dpos = obs.own_position[d_idx]
+            rel = obs.enemy_position[i_idx][None, :, :] - dpos[:, None, :]
+            dist = np.hypot(rel[..., 0], rel[..., 1])
+            bearing = np.degrees(np.arctan2(rel[..., 0], rel[..., 1]))
+            dh = np.abs(np.mod(bearing - obs.own_heading[d_idx, None] + 180.0, 360.0) - 180.0)
+            cost = dist + p.heading_cost * dh / 180.0
+            # The flag carrier first; then every intruder may take several defenders.
+            cost = cost - 40.0 * obs.enemy_has_flag[i_idx][None, :]
+            reps = -(-d_idx.size // i_idx.size)
+            big = np.concatenate([cost + 25.0 * r for r in range(reps)], axis=1)
+            rows, cols = linear_sum_assignment(big)
+            which = cols % i_idx.size
+            h = np.radians(obs.enemy_heading)
+            unit = np.column_stack([np.sin(h), np.cos(h)])
+            for j in sorted(set(which.tolist())):
+                mine = rows[which == j]
+                mine = mine[np.argsort(dist[mine, j], kind="stable")]
+                e = i_idx[j]
+                for rank, r in enumerate(mine):
+                    lead = p.lead_first + rank * p.lead_step
+                    # Never lead across the line: a defender over there is a target.
+                    if unit[e, 0] > 1e-3:
+                        room = (obs.scrimmage_x - 3.0 - obs.enemy_position[e, 0]) / unit[e, 0]
+                        lead = max(0.0, min(lead, room))
+                    a = d_idx[r]
+                    chasing[a] = True
+                    aim[a] = obs.enemy_position[e] + lead * unit[e]
+        self.intercept.set_targets(aim, obs.own_max_speed)
+        self.intercept.set_enabled(defending & chasing)
+        # guard station between the flag and the nearest live enemy
+        live = np.flatnonzero(~obs.enemy_tagged)
+        if live.size:
+            gap = obs.enemy_position[live] - obs.own_flag
+            toward = gap[np.argmin(np.hypot(gap[:, 0], gap[:, 1]))]
+        else:
+            toward = obs.enemy_flag - obs.own_flag
+        station = obs.own_flag + p.guard_radius * toward / max(float(np.hypot(*toward)), 1e-9)
+        near = np.hypot(*(obs.own_position - station).T) < 4.0
+        self.guard.set_targets(np.broadcast_to(station, (n, 2)),
+                               np.where(near, 0.3, p.guard_speed))
+        self.guard.set_enabled(defending & ~chasing)
+
+
+def _random_observations(rng: np.random.Generator, n: int, count: int
+                         ) -> list[tuple[TeamObservation, CTFRules]]:
+    """Observations of random game states: boats anywhere, tags, flags, clock, score."""
+    out = []
+    for _ in range(count):
+        r = CTFRules(team_size=n, tag_cooldown=float(rng.choice([0.0, 60.0])))
+        s = GameState.start(r, rng)
+        pos = rng.uniform([-5.0, -5.0], [165.0, 85.0], (2 * n, 2))
+        for b in range(2 * n):
+            kind = rng.integers(5)
+            if kind == 0:  # at a flag
+                pos[b] = r.flags[rng.integers(2)] + rng.normal(0, 6, 2)
+            elif kind == 1:  # on the line
+                pos[b, 0] = r.scrimmage_x + rng.choice([0.0, -10.0, 5.0, -4.0, rng.normal(0, 3)])
+        s.fleet = FleetState.at(pos, rng.uniform(0, 360, 2 * n))
+        s.fleet.speed[:] = rng.choice([0.0, 2.0, rng.uniform(0, 2)], 2 * n)
+        s.tagged[:] = rng.random(2 * n) < 0.25
+        s.cooldown[:] = rng.choice([0.0, 30.0, r.tag_cooldown], 2 * n)
+        for k in (0, 1):  # at most one carrier of each flag, untagged
+            cand = [b for b in range(2 * n) if s.team[b] != k and not s.tagged[b]]
+            if cand and rng.random() < 0.3:
+                b = int(rng.choice(cand))
+                s.has_flag[b] = True
+                s.flag_carrier[k] = b
+        s.score[:] = rng.integers(0, 4, 2)
+        s.t = float(rng.choice([0.0, 100.0, 560.0, 599.0, rng.uniform(0, 600)]))
+        vmax = rng.choice([2.0, 1.5, 0.05], 2 * n, p=[0.7, 0.2, 0.1])
+        out.append((observe(s, r, int(rng.integers(2)), vmax), r))
+    return out
+
+
+def test_team_functions_equal_their_array_definitions() -> None:
+    rng = np.random.default_rng(23)
+    p = CBPAParams()
+    for n in (1, 2, 3, 4, 6):
+        for obs, r in _random_observations(rng, n, 120):
+            for margin in (0.0, p.threat_margin):
+                np.testing.assert_array_equal(team_logic.intruders(obs, margin),
+                                              _ref_intruders(obs, margin))
+            assert team_logic.wanted_attackers(obs, p) == _ref_wanted_attackers(obs, p)
+            np.testing.assert_array_equal(team_logic.guard_times(obs, r), _ref_guard_times(obs, r))
+            idx = np.flatnonzero(rng.random(n) < 0.7)
+            np.testing.assert_array_equal(team_logic.arrival_times(obs, r, idx),
+                                          _ref_arrival_times(obs, r, idx))
+            assert team_logic.enemy_reach_time(obs, r) == _ref_enemy_reach_time(obs, r)
+            np.testing.assert_array_equal(team_logic.attack_suitability(obs),
+                                          _ref_attack_suitability(obs))
+            for q in (p, dataclasses.replace(p, wave_margin=0.0, late_game=600.0)):
+                np.testing.assert_array_equal(team_logic.plan_wave(obs, r, q),
+                                              _ref_plan_wave(obs, r, q))
+                arrive = _ref_arrival_times(obs, r, np.arange(n))
+                guards = _ref_guard_times(obs, r)
+                np.testing.assert_array_equal(
+                    team_logic.plan_wave(obs, r, q, arrive=arrive, guards=guards),
+                    _ref_plan_wave(obs, r, q, arrive=arrive, guards=guards))
+
+
+def _logic_state(logic: CBPATeamLogic) -> list[np.ndarray]:
+    """Every target, speed and mask the logic set, and its race and staging state."""
+    out = []
+    for b in (logic.attack, logic.intercept, logic.guard, logic.home):
+        out += [b.targets, b.speed, b.enabled]
+    ev = logic.evade._threats
+    out += [logic.evade.enabled, ev.owner, ev.position, ev.heading, ev.speed,
+            logic.dash, logic.bait, np.array(logic.guards),
+            np.array(getattr(logic, "_staged_at", []), dtype=float)]
+    return out
+
+
+def _assert_same_logic(fast: CBPATeamLogic, ref: CBPATeamLogic) -> None:
+    for a, b in zip(_logic_state(fast), _logic_state(ref), strict=True):
+        np.testing.assert_array_equal(a, b)
+        assert a.dtype == b.dtype
+
+
+@pytest.mark.parametrize(("red", "n"), [("rule-based", 3), ("no-nod", 3), ("default", 2),
+                                         ("rule-based", 6)])
+def test_team_logic_and_nod_equal_their_array_definitions(red: str, n: int) -> None:
+    # Every decision of real games: inputs, behaviour targets and masks, and the NOD
+    # step (its comm graph as neighbour lists) equal the whole-array code's.
+    for seed in (0, 1):
+        game = Game("cbpa", red, CTFRules(team_size=n, duration=240.0), seed=seed)
+        pol = game.policies[0]
+        assert isinstance(pol, CBPATeam)
+        ref = _RefLogic(pol.params, game.rules)
+        ref.behaviors((game.rules.field_length, game.rules.field_width))
+        for b in (ref.attack, ref.intercept, ref.guard, ref.home, ref.evade):
+            b.reset(n)
+        inner = pol.act
+
+        def act(obs: TeamObservation, pol: CBPATeam = pol, ref: _RefLogic = ref,
+                inner: Callable = inner) -> tuple[np.ndarray, np.ndarray]:
+            z, u, t_last = pol.z.copy(), pol.u.copy(), pol.t_last
+            out = inner(obs)
+            np.testing.assert_array_equal(pol.f, ref.inputs(obs))
+            if t_last is not None and obs.t > t_last:
+                rel = obs.own_position[:, None, :] - obs.own_position[None, :, :]
+                A = (np.hypot(rel[..., 0], rel[..., 1]) <= pol.params.comm_range).astype(float)
+                np.fill_diagonal(A, 0.0)
+                z, u = scalar_nod_step(z, u, pol.f, A, pol.nod, obs.t - t_last)
+            np.testing.assert_array_equal(pol.z, z)
+            np.testing.assert_array_equal(pol.u, u)
+            ref.configure(obs, pol.option)
+            _assert_same_logic(pol.logic, ref)
+            return out
+
+        pol.act = act  # type: ignore[method-assign]
+        game.play()
+
+
+def test_static_nod_lists_equal_scalar_nod_step() -> None:
+    rng = np.random.default_rng(31)
+    for _ in range(400):
+        n = int(rng.integers(1, 4))
+        p = CBPAParams(u=float(rng.choice([0.7, 0.3, 1.5]))).nod(influence=rng.random() < 0.8)
+        z = rng.normal(0, rng.choice([0.01, 1.0, 5.0]), n)
+        u = np.full(n, p.u) * rng.choice([1.0, 0.0, -1.0])
+        f = rng.normal(0, 2, n)
+        A = (rng.random((n, n)) < 0.6).astype(float)
+        np.fill_diagonal(A, 0.0)
+        h = float(rng.choice([0.25, 0.1, 1e-3, 3.0]))
+        nb = [np.flatnonzero(row).tolist() for row in A]
+        zs, us = team_logic._static_step_lists(z.tolist(), u.tolist(), f.tolist(), nb, p, h)
+        want_z, want_u = scalar_nod_step(z, u, f, A, p, h)
+        np.testing.assert_array_equal(np.array(zs), want_z)
+        np.testing.assert_array_equal(np.array(us), want_u)
+
+
+def test_enemy_avoid_is_avoid_collision_on_the_threats() -> None:
+    # EnemyAvoid's list set-up and run-wise minimum must give AvoidCollision's run
+    # condition and objective on a context whose contacts are the threats.
+    rng = np.random.default_rng(41)
+    for _ in range(300):
+        n = int(rng.integers(1, 5))
+        kw = {"pwt_outer_dist": 35.0, "pwt_inner_dist": float(rng.choice([15.0, 35.0])),
+              "min_util_cpa_dist": 13.0, "max_util_cpa_dist": 28.0, "cpa_horizon_s": 10.0}
+        fast = EnemyAvoid("evade", 150.0, **kw)
+        ref = AvoidCollision("evade", 150.0, **kw)
+        fast.reset(n)
+        ref.reset(n)
+        pos = rng.uniform(0, 80, (n, 2))
+        ctx = dataclasses.replace(_ctx(pos), speed_max=rng.choice([2.0, 1.5], n))
+        e = int(rng.integers(0, 3 * n + 1))
+        owner = np.sort(rng.integers(0, n, e))
+        near = pos[owner] + rng.normal(0, 20, (e, 2)) * rng.choice([1.0, 0.3], (e, 1))
+        hdg, spd = rng.uniform(0, 360, e), rng.choice([0.0, 2.0, rng.uniform(0, 2)], e)
+        fast.set_enabled(rng.random(n) < 0.8)
+        fast.set_threats(owner, near, hdg, spd)
+        agents = np.flatnonzero(rng.random(n) < 0.7)
+        if agents.size == 0:
+            continue
+        want_active = (ref.active(ctx.with_contacts(fast._threats), agents)
+                       & fast.enabled[agents]) if e else np.zeros(agents.size, dtype=bool)
+        np.testing.assert_array_equal(fast.active(ctx, agents), want_active)
+        got = fast.objective(ctx, agents)
+        want = ref.objective(ctx.with_contacts(fast._threats), agents)
+        for part in ("course", "speed", "grid"):
+            a, b = getattr(got, part), getattr(want, part)
+            assert (a is None) == (b is None)
+            if a is not None:
+                np.testing.assert_array_equal(a, b)

@@ -151,29 +151,19 @@ class Objective:
             out += self.speed[:, None, :]
         return out
 
-    def best_points(self, rows: list[int], weight: np.float32, *, grid: bool
+    def best_points(self, rows: list[int], weight: np.float32
                     ) -> list[tuple[int, int, float]] | None:
         """The solver's answer for rows that have this objective alone, when cheap to tell.
 
         For each row r of ``rows``: (course index, speed index, utility) of weight · f_r
-        as :func:`~console.agents.ivp.solver.solve_terms` finds it, with the products
-        rounded to float32 as it rounds them: when no term of the solve needs the grid
-        (``grid`` False), the first best course and the first best speed, the utility
-        their float64 sum; otherwise the first maximum of the float32 grid course ⊕
-        speed in flat order, the utility that float32 value. None, the default, when
-        the objective cannot say without its arrays: the solver then builds them. Only
-        sum-coupled separable objectives with both parts may answer, for a finite
-        weight > 0.
+        as :func:`~console.agents.ivp.solver.solve_terms` finds it when no term needs
+        the grid, the products rounded to float32 as it rounds them: the first best
+        course and the first best speed, the utility their float64 sum. None, the
+        default, when the objective cannot say without its arrays: the solver then
+        builds them. Only sum-coupled separable objectives with both parts may
+        answer, for a finite weight > 0.
         """
         return None
-
-    def select(self, rows: np.ndarray) -> Objective:
-        """The objective of the agents ``rows`` (k,) int, unchecked (its parts are)."""
-        def pick(a: np.ndarray | None) -> np.ndarray | None:
-            return None if a is None else a[rows]
-
-        return Objective.unchecked(pick(self.course), pick(self.speed), pick(self.grid),
-                                   self.coupling)
 
     def take(self, rows: np.ndarray) -> Objective:
         """The objective of a subset of agents, ``rows`` an index or boolean array."""

@@ -114,77 +114,35 @@ def solve_terms(
 ) -> HelmDecision:
     """Solve for n agents given weighted objectives on row subsets (used by the helm).
 
-    An agent with a single term whose objective knows its best point
-    (:meth:`Objective.best_points`) takes that point without any array, and an agent
-    with no term takes (0, 0) at utility 0 as the grid of zeros would give; the others
-    are solved on the arrays. Each agent's answer depends on its own rows and on
-    whether any term needs the grid (which decides how agents without one are
-    solved, see :func:`_solve_arrays`), so the split changes nothing.
+    When every agent has one term at most and each term's objective knows its best
+    point (:meth:`Objective.best_points`), the answer is taken from them without any
+    array (an agent with no term takes (0, 0) at utility 0, as its grid of zeros
+    would give); otherwise the arrays are built (:func:`_solve_arrays`).
     """
-    if n == 0 or not terms:
+    if n == 0 or not terms or len(terms) > n:
         return _solve_arrays(domain, n, terms, speed_max)
-    count = [0] * n
-    last = [0] * n
-    for q, term in enumerate(terms):
+    seen = [False] * n
+    for term in terms:
+        w = term.weight
+        if w.ndim != 0 or not 0.0 < float(w) < np.inf or term.objective.grid is not None:
+            return _solve_arrays(domain, n, terms, speed_max)
         for r in range(n) if term.rows is None else term.rows.tolist():
-            count[r] += 1
-            last[r] = q
+            if seen[r]:
+                return _solve_arrays(domain, n, terms, speed_max)
+            seen[r] = True
     ci = [0] * n
     si = [0] * n
     utility = [0.0] * n
-    rest: list[int] = []
-    asks: dict[int, list[int]] = {}  # term -> agents that have it alone
-    grid = any(t.objective.grid is not None or t.objective.coupling != "sum" for t in terms)
-    for i in range(n):
-        if count[i] == 1:
-            asks.setdefault(last[i], []).append(i)
-        elif count[i] > 1:
-            rest.append(i)
-    for q, agents in asks.items():
-        term = terms[q]
-        w = term.weight
-        local = agents if term.rows is None else [term.rows.tolist().index(i) for i in agents]
-        best = (term.objective.best_points(local, w, grid=grid)
-                if w.ndim == 0 and 0.0 < float(w) < np.inf else None)
+    for term in terms:
+        k = term.objective.n_agents
+        best = term.objective.best_points(list(range(k)), term.weight)
         if best is None:
-            rest.extend(agents)
-            continue
-        for i, (c, s, u) in zip(agents, best, strict=True):
-            ci[i], si[i], utility[i] = c, s, u
-    if len(rest) == n:
-        return _solve_arrays(domain, n, terms, speed_max)
-    if rest:
-        rest.sort()
-        sub = _restrict(terms, rest, n)
-        dec = _solve_arrays(domain, len(rest), sub, speed_max[rest])
-        for i, c, s, u in zip(rest, dec.course_index.tolist(), dec.speed_index.tolist(),
-                              dec.utility.tolist(), strict=True):
+            return _solve_arrays(domain, n, terms, speed_max)
+        rows = range(n) if term.rows is None else term.rows.tolist()
+        for i, (c, s, u) in zip(rows, best, strict=True):
             ci[i], si[i], utility[i] = c, s, u
     return _decision(domain, np.array(ci, dtype=np.int64), np.array(si, dtype=np.int64),
                      np.array(utility), speed_max)
-
-
-def _restrict(terms: Sequence[_Term], agents: list[int], n: int) -> list[_Term]:
-    """The terms of the agents ``agents`` (sorted) of n, renumbered 0 … len(agents) − 1."""
-    slot = [-1] * n
-    for k, i in enumerate(agents):
-        slot[i] = k
-    out = []
-    for term in terms:
-        rows = range(n) if term.rows is None else term.rows.tolist()
-        local = [j for j, r in enumerate(rows) if slot[r] >= 0]
-        if not local:
-            continue
-        new_rows = [slot[rows[j]] for j in local]
-        whole = new_rows == list(range(len(agents)))
-        sub_rows = None if whole else np.array(new_rows, dtype=np.intp)
-        if len(local) == len(rows):  # every row of the term stays
-            out.append(_Term(term.objective, sub_rows, term.weight))
-            continue
-        idx = np.array(local, dtype=np.intp)
-        w = term.weight if term.weight.ndim == 0 else term.weight[idx]
-        out.append(_Term(term.objective.select(idx), sub_rows, w))
-    return out
 
 
 def _solve_arrays(

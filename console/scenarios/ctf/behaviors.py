@@ -24,6 +24,8 @@ import math
 import numpy as np
 
 from console.agents.behaviors import AvoidCollision
+from console.agents.behaviors._geometry import cpa_distance_grid
+from console.agents.behaviors.avoid_collision import _EDGE_CHUNK, FLAT, _course_units
 from console.agents.contacts import Contacts
 from console.agents.ivp import Behavior, HelmContext, IvPDomain, Objective
 from console.agents.ivp.behavior import _finite
@@ -138,22 +140,17 @@ class SteerObjective(Objective):
             raise ValueError(f"objective made for a {self._domain.shape} domain, "
                              f"not {domain.shape}")
 
-    def select(self, rows: np.ndarray) -> SteerObjective:
-        """The objective of the rows ``rows``."""
-        return SteerObjective.of(self._domain, self._bearing[rows], self._want[rows])
-
-    def best_points(self, rows: list[int], weight: np.float32, *, grid: bool
+    def best_points(self, rows: list[int], weight: np.float32
                     ) -> list[tuple[int, int, float]] | None:
         """Each row's best point of weight · (course part ⊕ speed part), as the solver's.
 
         The course part of a row falls off linearly with the circular distance from the
         bearing, so its maximum lies at one of the two grid courses either side of the
         bearing; any other course is more than a grid step (over 40 after weighting)
-        worse, far beyond float32 rounding even of the sum with a speed part, and can
-        neither win nor tie. The four courses round the bearing are evaluated as
-        :func:`_course_rows` computes them (the same float64 steps, then the same
-        float32 products), and the solver's rule applied to them (see
-        :meth:`Objective.best_points`).
+        worse, far beyond float32 rounding, and can neither win nor tie. The four
+        courses round the bearing are evaluated as :func:`_course_rows` computes them
+        (the same float64 steps, then the same float32 products), and the first best
+        taken; the speed part's first best is cached per wanted speed.
         """
         domain = self._domain
         C = domain.course_points
@@ -175,34 +172,24 @@ class SteerObjective(Objective):
                 off -= 180.0
                 offs.append(180.0 - abs(off))
                 cands.append(c)
-        # a_c = fl32(course · weight), as the solver's course accumulator holds it
-        a = np.multiply(HALF / 180.0, np.array(offs),
-                        out=np.empty(len(offs), dtype=np.float32)) * weight
+        # fl32(course · weight), as the solver's course accumulator holds it
+        a = (np.multiply(HALF / 180.0, np.array(offs),
+                         out=np.empty(len(offs), dtype=np.float32)) * weight).tolist()
         want = self._want.tolist()
-        speeds = [_weighted_speed(domain, want[r], weight) for r in rows]
-        if grid:
-            # the first best of fl32(a_c + max_s b_s), then of fl32(a_c0 + b_s)
-            peak = (a + np.array([sp[2] for sp in speeds for _ in range(4)],
-                                 dtype=np.float32)).tolist()
-        else:
-            peak = a.tolist()
         out = []
-        for j in range(len(rows)):
-            best_c, best_u, best_k = -1, -np.inf, -1
+        for j, r in enumerate(rows):
+            best_c, best_u = -1, -np.inf
             for k in range(4 * j, 4 * j + 4):
-                c, u = cands[k], peak[k]
+                c, u = cands[k], a[k]
                 if u > best_u or (u == best_u and c < best_c):
-                    best_c, best_u, best_k = c, u, k
-            prod, s_first, b_max = speeds[j]
-            if grid:
-                s = int(np.argmax(a[best_k] + prod))
-                out.append((best_c, s, best_u))
-            else:
-                out.append((best_c, s_first, (0.0 + best_u) + (0.0 + float(b_max))))
+                    best_c, best_u = c, u
+            s, su = _best_speed(domain, want[r], weight)
+            # as the solver's utility: float64 sum of the accumulators (which start at 0)
+            out.append((best_c, s, (0.0 + best_u) + (0.0 + su)))
         return out
 
 
-_SPEED_ROWS: dict[tuple[IvPDomain, float], np.ndarray] = {}
+_SPEED_ROWS: dict[tuple[int, float], np.ndarray] = {}
 
 
 def _speed_row(domain: IvPDomain, want: float) -> np.ndarray:
@@ -211,14 +198,15 @@ def _speed_row(domain: IvPDomain, want: float) -> np.ndarray:
     A team asks for a handful of distinct fractions of top speed ``want`` (full speed,
     a loiter speed), so each row is made once.
     """
-    row = _SPEED_ROWS.get((domain, want))
+    key = (domain.speed_points, want)
+    row = _SPEED_ROWS.get(key)
     if row is None:
         gap = np.abs(domain.speed_fractions - want)
         row = (HALF * np.maximum(0.0, 1.0 - gap)).astype(np.float32)
         row.flags.writeable = False
         if len(_SPEED_ROWS) > 1024:
             _SPEED_ROWS.clear()
-        _SPEED_ROWS[(domain, want)] = row
+        _SPEED_ROWS[key] = row
     return row
 
 
@@ -230,22 +218,20 @@ def _speed_rows(domain: IvPDomain, want: np.ndarray) -> np.ndarray:
     return np.array(rows)  # a new (k, S) float32 array (np.stack costs 6× more)
 
 
-_WEIGHTED: dict[tuple[IvPDomain, float, float], tuple[np.ndarray, int, np.float32]] = {}
+_BEST_SPEED: dict[tuple[int, float, float], tuple[int, float]] = {}
 
 
-def _weighted_speed(domain: IvPDomain, want: float, weight: np.float32
-                    ) -> tuple[np.ndarray, int, np.float32]:
-    """_speed_row(want) · weight (float32, read-only), its first best index and its max."""
-    key = (domain, want, float(weight))
-    hit = _WEIGHTED.get(key)
+def _best_speed(domain: IvPDomain, want: float, weight: np.float32) -> tuple[int, float]:
+    """First maximum of _speed_row(want) · weight (float32): (index, value), cached."""
+    key = (domain.speed_points, want, float(weight))
+    hit = _BEST_SPEED.get(key)
     if hit is None:
         prod = _speed_row(domain, want) * weight
-        prod.flags.writeable = False
         s = int(np.argmax(prod))
-        hit = (prod, s, prod[s])
-        if len(_WEIGHTED) > 1024:
-            _WEIGHTED.clear()
-        _WEIGHTED[key] = hit
+        hit = (s, float(prod[s]))
+        if len(_BEST_SPEED) > 1024:
+            _BEST_SPEED.clear()
+        _BEST_SPEED[key] = hit
     return hit
 
 
@@ -364,6 +350,11 @@ class EnemyAvoid(AvoidCollision, _Masked):
     The team logic hands over, each decision, one report per (own boat, threatening
     enemy) pair with :meth:`set_threats`; the helm context's own comm contacts are not
     used. Extra keyword arguments are :class:`AvoidCollision`'s.
+
+    It is :class:`AvoidCollision` on a context whose contacts are the threats, written
+    for the few threats of a game: the ranges are taken once per context and the
+    per-threat set-up is plain float arithmetic, with the CPA grid and the utility
+    folding on the same arrays as :meth:`AvoidCollision.objective`'s.
     """
 
     def __init__(self, name: str = "evade", priority: float = 100.0, **kwargs: float) -> None:
@@ -376,6 +367,9 @@ class EnemyAvoid(AvoidCollision, _Masked):
         self.enabled = np.zeros(n_agents, dtype=bool)
         self._threats = Contacts.empty(n_agents, 2)
         self._ctx: tuple[int, HelmContext] | None = None
+        self._threat_rows: tuple[list[int], list[float], list[float], list[float], list[float]] = (
+            [], [], [], [], [])
+        self._ranges: tuple[HelmContext, list[float]] | None = None
 
     def set_threats(self, owner: np.ndarray, position: np.ndarray, heading: np.ndarray,
                     speed: np.ndarray) -> None:
@@ -386,15 +380,18 @@ class EnemyAvoid(AvoidCollision, _Masked):
         owner = np.asarray(owner, dtype=np.int64)
         e = owner.shape[0]
         self._ctx = None
+        self._ranges = None
         if e == 0 and self._threats.n_agents == self.n_agents and len(self._threats) == 0:
             return  # no threats, as before: keep the empty list
         # Enemy reports are numbered past the team so that none looks like its owner.
+        pos = np.asarray(position, dtype=float).reshape(e, 2)
+        hdg = np.asarray(heading, dtype=float).reshape(e)
+        spd = np.asarray(speed, dtype=float).reshape(e)
         self._threats = Contacts(
-            self.n_agents, owner, self.n_agents + np.arange(e, dtype=np.int64),
-            np.asarray(position, dtype=float).reshape(e, 2),
-            np.asarray(heading, dtype=float).reshape(e),
-            np.asarray(speed, dtype=float).reshape(e), np.zeros(e, dtype=np.int64),
-            np.zeros((e, 2)), np.zeros(e))
+            self.n_agents, owner, self.n_agents + np.arange(e, dtype=np.int64), pos, hdg, spd,
+            np.zeros(e, dtype=np.int64), np.zeros((e, 2)), np.zeros(e))
+        self._threat_rows = (owner.tolist(), pos[:, 0].tolist(), pos[:, 1].tolist(), hdg.tolist(),
+                      spd.tolist())
 
     def _with_threats(self, ctx: HelmContext) -> HelmContext:
         if self._threats.n_agents != ctx.n_agents:
@@ -403,14 +400,95 @@ class EnemyAvoid(AvoidCollision, _Masked):
             self._ctx = (id(ctx), ctx.with_contacts(self._threats))
         return self._ctx[1]
 
+    def _range_of_rows(self, ctx: HelmContext) -> list[float]:
+        """Each threat's range from its owner (m), as np.hypot gives it, once per context."""
+        hit = self._ranges
+        if hit is not None and hit[0] is ctx:
+            return hit[1]
+        owner, tx, ty = self._threat_rows[:3]
+        px, py = ctx.position[:, 0].tolist(), ctx.position[:, 1].tolist()
+        rng = np.hypot([px[o] - x for o, x in zip(owner, tx, strict=True)],
+                       [py[o] - y for o, y in zip(owner, ty, strict=True)]).tolist()
+        self._ranges = (ctx, rng)
+        return rng
+
     def active(self, ctx: HelmContext, agents: np.ndarray) -> np.ndarray:
         """Runs for enabled agents with a threat inside ``completed_dist``."""
         self._require_reset(ctx)
-        m = self._mask(agents)
-        if True not in m.tolist() or len(self._threats) == 0:
+        m = self._mask(agents).tolist()
+        if True not in m or len(self._threats) == 0:
             return np.zeros(len(agents), dtype=bool)
-        return super().active(self._with_threats(ctx), agents) & m
+        if self._threats.n_agents != ctx.n_agents:
+            self.reset(ctx.n_agents)
+            return np.zeros(len(agents), dtype=bool)
+        if self.contact_filter is not None:
+            return super().active(self._with_threats(ctx), agents) & np.array(m)
+        lim = self.completed_dist
+        near = {o for o, r in zip(self._threat_rows[0], self._range_of_rows(ctx), strict=True)
+                if r < lim}
+        return np.array([on and a in near for on, a in zip(m, agents.tolist(), strict=True)],
+                        dtype=bool)
 
     def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
         """Min over the agent's threats of the range-folded CPA utility."""
-        return super().objective(self._with_threats(ctx), agents)
+        if self._threats.n_agents != ctx.n_agents or self.contact_filter is not None:
+            return super().objective(self._with_threats(ctx), agents)
+        self._require_reset(ctx)
+        domain = ctx.domain
+        C, S = domain.shape
+        al = np.asarray(agents, dtype=np.int64).tolist()
+        k = len(al)
+        slot = {a: j for j, a in enumerate(al)}
+        owner, tx, ty, th, ts = self._threat_rows
+        rng = self._range_of_rows(ctx) if owner else []
+        outer = self.pwt_outer_dist
+        sel = [j for j, o in enumerate(owner) if o in slot and rng[j] < outer]
+        if not sel:
+            return Objective.of_course(np.full((k, C), FLAT, dtype=np.float32))
+        if len(sel) > _EDGE_CHUNK:
+            return super().objective(self._with_threats(ctx), agents)
+        own = [owner[j] for j in sel]
+        pos = ctx.position.tolist()
+        vmax = ctx.speed_max.tolist()
+        rel = np.array([(pos[o][0] - tx[j], pos[o][1] - ty[j]) for o, j in zip(own, sel,
+                                                                              strict=True)])
+        vel = []
+        for j in sel:  # velocity(): heading_unit (math's sin and cos are numpy's) × speed
+            h = math.radians(th[j])
+            vel.append((math.sin(h) * ts[j], math.cos(h) * ts[j]))
+        cpa = cpa_distance_grid(
+            rel, np.array(vel), domain.course_values,
+            np.array([vmax[o] for o in own])[:, None] * domain.speed_fractions[None, :],
+            self.cpa_horizon_s, dtype=np.float32, course_units=_course_units(domain))
+        inner = self.pwt_inner_dist
+        span = outer - inner
+        # range_ramp(): the range is under outer, so (outer − r) / span > 0
+        ramp = np.array([min((outer - rng[j]) / span, 1.0) if span > 0 else
+                         float(rng[j] <= inner) for j in sel], dtype=np.float32)[:, None, None]
+        # As AvoidCollision.objective: u = 100 · (1 − ramp · (1 − x)), x = clip(…, 0, 1).
+        util = cpa
+        util -= self.min_util_cpa_dist
+        util *= 1.0 / (self.max_util_cpa_dist - self.min_util_cpa_dist)
+        np.maximum(util, 0.0, out=util)
+        np.minimum(util, 1.0, out=util)
+        util -= 1.0
+        util *= ramp
+        util += 1.0
+        util *= FLAT
+        first = [i for i in range(len(own)) if i == 0 or own[i] != own[i - 1]]
+        if len(first) == len(own):
+            worst = util
+        else:  # np.minimum.reduceat(util, first, axis=0), run by run (min is exact)
+            for a, b in zip(first, [*first[1:], len(own)], strict=True):
+                for j in range(a + 1, b):
+                    np.minimum(util[a], util[j], out=util[a])
+            worst = util[first]
+        dest = [slot[own[i]] for i in first]
+        if dest == list(range(k)):
+            grid = worst
+        else:
+            grid = np.full((k, C, S), FLAT, dtype=np.float32)
+            grid[dest] = worst
+        if not np.isfinite(np.add.reduce(grid, axis=None)):
+            return Objective.of_grid(grid)
+        return Objective.unchecked(grid=grid)

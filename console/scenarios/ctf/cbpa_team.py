@@ -29,7 +29,9 @@ Individual choice. The option picks a row of A_c:
 
 from __future__ import annotations
 
+import bisect
 import functools
+import math
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -198,6 +200,39 @@ def scalar_nod_step(z: np.ndarray, u: np.ndarray, f: np.ndarray, A: np.ndarray,
             np.maximum(u + h / 6 * (k1u + 2 * k2u + 2 * k3u + k4u), 0.0))
 
 
+_SMALL_TEAM = 3
+"""Teams up to this size step static-attention opinions as lists (:func:`_static_step_lists`)."""
+
+
+def _static_step_lists(z: list[float], u: list[float], f: list[float], nb: list[list[int]],
+                       p: NODParams, h: float) -> tuple[list[float], list[float]]:
+    """:func:`scalar_nod_step` with static attention on Python floats, for ≤ 3 boats.
+
+    ``nb[i]`` lists agent i's neighbours (the 1s of row i of A, no self loop). With
+    three boats or fewer a row of A z sums two opinions at most, which rounds the
+    same in any order, so m_i is A z to the bit; the arithmetic is the array
+    expression's, term by term, and the two tanh of all agents are one np.tanh call.
+    """
+    al, be, ga, de, d = p.alpha, p.beta, p.gamma, p.delta, p.d
+    n = len(z)
+    md = -d
+
+    def zrate(zz: list[float]) -> list[float]:
+        m = [0.0 if not js else zz[js[0]] if len(js) == 1 else zz[js[0]] + zz[js[1]]
+             for js in nb]
+        t = np.tanh([al * a + ga * b for a, b in zip(zz, m, strict=True)]
+                    + [be * a + de * b for a, b in zip(zz, m, strict=True)]).tolist()
+        return [md * zz[i] + u[i] * (t[i] - t[n + i]) + f[i] for i in range(n)]
+
+    h2, h6 = h / 2, h / 6
+    k1 = zrate(z)
+    k2 = zrate([a + h2 * b for a, b in zip(z, k1, strict=True)])
+    k3 = zrate([a + h2 * b for a, b in zip(z, k2, strict=True)])
+    k4 = zrate([a + h * b for a, b in zip(z, k3, strict=True)])
+    z_new = [z[i] + h6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in range(n)]
+    return z_new, [x if x > 0.0 else 0.0 for x in u]
+
+
 _FAVE_GRID = np.round(np.arange(-3.0, 3.0001, 0.1), 3)
 
 
@@ -254,11 +289,66 @@ def f_ave_for(count: int, table: tuple[tuple[float, int], ...]) -> float:
 
 
 # -- inputs ----------------------------------------------------------------------------
+#
+# A decision reads a team's few boats many times over. The functions below read them
+# as Python lists (:func:`_lists`, made once per observation) and compute with plain
+# floats, which for a handful of boats is several times cheaper than numpy's per-call
+# cost; distances still come from np.hypot (whose values differ from math.hypot's) in
+# one call per batch. They compute what the whole-array expressions in
+# tests/test_speed_equivalence.py compute, to the bit: np.maximum(a, b) is written
+# ``a if a > b else b`` (the second operand on ties, as numpy picks it), and sorts are
+# stable where numpy's were.
+
+class _Lists:
+    """A :class:`TeamObservation`'s per-boat arrays as Python lists."""
+
+    __slots__ = ("ecool", "eflag", "efx", "efy", "eh", "er", "es", "etag", "ex", "ey",
+                 "oflag", "ofx", "ofy", "oh", "oready", "otag", "ovmax", "ox", "oy")
+
+    def __init__(self, obs: TeamObservation) -> None:
+        p, q = obs.own_position, obs.enemy_position
+        self.ox, self.oy = p[:, 0].tolist(), p[:, 1].tolist()
+        self.oh = obs.own_heading.tolist()
+        self.otag, self.oflag = obs.own_tagged.tolist(), obs.own_has_flag.tolist()
+        self.oready, self.ovmax = obs.own_tag_ready.tolist(), obs.own_max_speed.tolist()
+        self.ex, self.ey = q[:, 0].tolist(), q[:, 1].tolist()
+        self.eh, self.es = obs.enemy_heading.tolist(), obs.enemy_speed.tolist()
+        self.etag, self.eflag = obs.enemy_tagged.tolist(), obs.enemy_has_flag.tolist()
+        self.er, self.ecool = obs.enemy_tag_ready.tolist(), obs.enemy_cooldown_left.tolist()
+        self.ofx, self.ofy = obs.own_flag.tolist()
+        self.efx, self.efy = obs.enemy_flag.tolist()
+
+
+_LAST_LISTS: tuple[TeamObservation | None, _Lists | None] = (None, None)
+
+
+def _lists(obs: TeamObservation) -> _Lists:
+    """The observation's :class:`_Lists`, kept for the last observation read.
+
+    Observations are read-only: one decision reads the same one many times over.
+    """
+    global _LAST_LISTS
+    last, v = _LAST_LISTS
+    if last is not obs or v is None:
+        v = _Lists(obs)
+        _LAST_LISTS = (obs, v)
+    return v
+
+
+def _top_speed(v: _Lists) -> float:
+    """max(own top speed, 0.1) (m/s), 2 without boats: the speed races are run at."""
+    return max(max(v.ovmax), 0.1) if v.ovmax else 2.0
+
+
+def _intruders(obs: TeamObservation, margin: float) -> list[bool]:
+    v = _lists(obs)
+    lim = obs.scrimmage_x + margin
+    return [not t and (x < lim or f) for x, t, f in zip(v.ex, v.etag, v.eflag, strict=True)]
+
 
 def intruders(obs: TeamObservation, margin: float) -> np.ndarray:
     """Untagged enemies on our side or within ``margin`` of the line, (m,) bool."""
-    near = obs.enemy_position[:, 0] < obs.scrimmage_x + margin
-    return ~obs.enemy_tagged & (near | obs.enemy_has_flag)
+    return np.array(_intruders(obs, margin), dtype=bool)
 
 
 def wanted_attackers(obs: TeamObservation, p: CBPAParams) -> int:
@@ -269,26 +359,42 @@ def wanted_attackers(obs: TeamObservation, p: CBPAParams) -> int:
     capture's worth or more pulls everyone home, and trailing sends all but one out.
     """
     n = obs.n_own
+    v = _lists(obs)
     if n == 1:
-        return 0 if obs.own_flag_taken and not obs.own_has_flag.any() else 1
-    threats = int(intruders(obs, p.threat_margin).sum())
+        return 0 if obs.own_flag_taken and True not in v.oflag else 1
+    threats = sum(_intruders(obs, p.threat_margin))
     defenders = max(1, threats) + (1 if obs.own_flag_taken else 0)
     # A boat whose tag is cooling down cannot defend: it attacks instead.
-    ready = int((obs.own_tag_ready & ~obs.own_tagged & ~obs.own_has_flag).sum())
+    ready = sum(r and not t and not f for r, t, f in zip(v.oready, v.otag, v.oflag,
+                                                       strict=True))
     defenders = min(defenders, max(1, ready))
     # Tagged boats are on their way home: they sit in the defend group (lowest
     # suitability) but defend nothing yet, so they do not fill a defender's place.
-    defenders = min(defenders + int(obs.own_tagged.sum()), n)
-    if defenders == n and not obs.own_tagged.all() and not obs.own_flag_taken:
+    tagged = sum(v.otag)
+    defenders = min(defenders + tagged, n)
+    if defenders == n and not all(v.otag) and not obs.own_flag_taken:
         defenders = n - 1
     if obs.time_left < p.late_game:
         lead = obs.own_score - obs.enemy_score
-        if lead >= obs.rules.capture_points and not obs.own_has_flag.any():
+        if lead >= obs.rules.capture_points and True not in v.oflag:
             defenders = n
         elif lead < 0:
-            defenders = max(1 + int(obs.own_tagged.sum()), 1) if n > 1 else 0
+            defenders = max(1 + tagged, 1) if n > 1 else 0
             defenders = min(defenders, n - 1)
     return n - defenders
+
+
+def _guard_times(obs: TeamObservation, rules: CTFRules) -> list[float]:
+    v = _lists(obs)
+    top = _top_speed(v)
+    far = np.hypot([x - v.efx for x in v.ex], [y - v.efy for y in v.ey]).tolist()
+    r = rules.tag_radius
+    out = []
+    for f, c in zip(far, v.ecool, strict=True):
+        a = f - r
+        a = (a if a > 0.0 else 0.0) / top
+        out.append(a if a > c else c)
+    return out
 
 
 def guard_times(obs: TeamObservation, rules: CTFRules) -> np.ndarray:
@@ -297,16 +403,24 @@ def guard_times(obs: TeamObservation, rules: CTFRules) -> np.ndarray:
     An enemy guards once it is within tag range of its flag (a tagged one untags
     there) and its tag cooldown is full; it is assumed to move at our top speed.
     """
-    v = max(float(obs.own_max_speed.max()), 0.1) if obs.n_own else 2.0
-    far = np.hypot(*(obs.enemy_position - obs.enemy_flag).T)
-    return np.maximum(np.maximum(far - rules.tag_radius, 0.0) / v, obs.enemy_cooldown_left)
+    return np.array(_guard_times(obs, rules), dtype=float)
+
+
+def _arrival_times(obs: TeamObservation, rules: CTFRules, idx: list[int]) -> list[float]:
+    v = _lists(obs)
+    gap = np.hypot([v.ox[i] - v.efx for i in idx], [v.oy[i] - v.efy for i in idx]).tolist()
+    c = 0.8 * rules.grab_radius
+    out = []
+    for i, g in zip(idx, gap, strict=True):
+        m = v.ovmax[i]
+        a = g - c
+        out.append((a if a > 0.0 else 0.0) / (m if m > 0.1 else 0.1))
+    return out
 
 
 def arrival_times(obs: TeamObservation, rules: CTFRules, idx: np.ndarray) -> np.ndarray:
     """Seconds for own boats ``idx`` to get within grab range of the enemy flag, (k,)."""
-    v = np.maximum(obs.own_max_speed[idx], 0.1)
-    gap = np.hypot(*(obs.own_position[idx] - obs.enemy_flag).T)
-    return np.maximum(gap - 0.8 * rules.grab_radius, 0.0) / v
+    return np.array(_arrival_times(obs, rules, np.asarray(idx).tolist()), dtype=float)
 
 
 def enemy_reach_time(obs: TeamObservation, rules: CTFRules) -> float:
@@ -317,12 +431,65 @@ def enemy_reach_time(obs: TeamObservation, rules: CTFRules) -> float:
     """
     if obs.n_enemy == 0:
         return np.inf
-    v = max(float(obs.own_max_speed.max()), 0.1) if obs.n_own else 2.0
-    direct = np.hypot(*(obs.enemy_position - obs.own_flag).T)
-    via_home = (np.hypot(*(obs.enemy_position - obs.enemy_flag).T)
-                + float(np.hypot(*(obs.enemy_flag - obs.own_flag))))
-    gap = np.where(obs.enemy_tagged, via_home - rules.untag_radius, direct)
-    return float(np.maximum(gap - rules.grab_radius, 0.0).min() / v)
+    v = _lists(obs)
+    m = obs.n_enemy
+    # one np.hypot: to our flag, to their flag, and their flag to ours
+    d = np.hypot([x - v.ofx for x in v.ex] + [x - v.efx for x in v.ex] + [v.efx - v.ofx],
+                 [y - v.ofy for y in v.ey] + [y - v.efy for y in v.ey] + [v.efy - v.ofy]
+                 ).tolist()
+    between = d[-1]
+    grab, untag = rules.grab_radius, rules.untag_radius
+    best = np.inf
+    for k in range(m):
+        g = (d[m + k] + between) - untag if v.etag[k] else d[k]
+        g -= grab
+        g = g if g > 0.0 else 0.0
+        best = g if g < best else best
+    return float(best / _top_speed(v))
+
+
+_DIAGONAL: dict[tuple[float, float], float] = {}
+
+
+def _diagonal(field: tuple[float, float]) -> float:
+    """float(np.hypot(*field)) (m), once per field."""
+    d = _DIAGONAL.get(field)
+    if d is None:
+        d = _DIAGONAL[field] = float(np.hypot(*field))
+    return d
+
+
+def _plan_wave(obs: TeamObservation, rules: CTFRules, p: CBPAParams,
+               arrive: list[float] | None, guards: list[float] | None) -> list[bool]:
+    n = obs.n_own
+    wave = [False] * n
+    if not p.wave or obs.enemy_flag_taken:
+        return wave
+    v = _lists(obs)
+    free = [i for i in range(n) if not v.otag[i] and not v.oflag[i]]
+    if not free:
+        return wave
+    # No enemy is further than two field diagonals from our flag (a tagged one via its
+    # own flag), so enemy_reach_time need not be computed while more time is left.
+    horizon = 2.0 * _diagonal(obs.field) / max(max(v.ovmax), 0.1)
+    if (obs.time_left < p.late_game and obs.own_score < obs.enemy_score) or (
+            obs.time_left < horizon and obs.time_left < enemy_reach_time(obs, rules)):
+        # Behind at the end, or no enemy can reach our flag before the end: defending
+        # gains nothing, so everyone free goes, the first ones as bait.
+        for i in free:
+            wave[i] = True
+        return wave
+    a = _arrival_times(obs, rules, free) if arrive is None else [arrive[i] for i in free]
+    order = sorted(range(len(free)), key=a.__getitem__)  # np.argsort(kind="stable")
+    ready = sorted(_guard_times(obs, rules) if guards is None else guards)
+    limit = len(free) - (1 if True in _intruders(obs, p.threat_margin) and n > 1 else 0)
+    for k in range(1, limit + 1):
+        t = a[order[k - 1]] + p.wave_margin
+        if bisect.bisect_right(ready, t) < k:  # np.searchsorted(side="right")
+            for j in order[:k]:
+                wave[free[j]] = True
+            break
+    return wave
 
 
 def plan_wave(obs: TeamObservation, rules: CTFRules, p: CBPAParams, *,
@@ -339,42 +506,27 @@ def plan_wave(obs: TeamObservation, rules: CTFRules, p: CBPAParams, *,
     already carries the flag. ``arrive`` (all own boats) and ``guards`` may be passed
     in when already computed for this observation.
     """
-    n = obs.n_own
-    wave = np.zeros(n, dtype=bool)
-    if not p.wave or obs.enemy_flag_taken:
-        return wave
-    free = np.flatnonzero(~obs.own_tagged & ~obs.own_has_flag)
-    if free.size == 0:
-        return wave
-    # No enemy is further than two field diagonals from our flag (a tagged one via its
-    # own flag), so enemy_reach_time need not be computed while more time is left.
-    v = max(float(obs.own_max_speed.max()), 0.1)
-    horizon = 2.0 * float(np.hypot(*obs.field)) / v
-    if (obs.time_left < p.late_game and obs.own_score < obs.enemy_score) or (
-            obs.time_left < horizon and obs.time_left < enemy_reach_time(obs, rules)):
-        # Behind at the end, or no enemy can reach our flag before the end: defending
-        # gains nothing, so everyone free goes, the first ones as bait.
-        wave[free] = True
-        return wave
-    a = (arrival_times(obs, rules, free) if arrive is None else arrive[free])
-    order = np.argsort(a, kind="stable")
-    guards = np.sort(guard_times(obs, rules) if guards is None else guards)
-    limit = free.size - (1 if intruders(obs, p.threat_margin).any() and n > 1 else 0)
-    for k in range(1, limit + 1):
-        t = a[order[k - 1]] + p.wave_margin
-        if int(np.searchsorted(guards, t, side="right")) < k:
-            wave[free[order[:k]]] = True
-            break
-    return wave
+    return np.array(_plan_wave(obs, rules, p, None if arrive is None else arrive.tolist(),
+                               None if guards is None else guards.tolist()), dtype=bool)
+
+
+def _suitability(obs: TeamObservation) -> list[float]:
+    v = _lists(obs)
+    L = obs.field[0]
+    out = []
+    for x, r, t in zip(v.ox, v.oready, v.otag, strict=True):
+        a = x / L
+        a = a if a > 0.0 else 0.0
+        a = a if a < 1.0 else 1.0
+        # A boat whose tag cooldown is running cannot defend; a tagged one is on its
+        # way home.
+        out.append(0.0 if t else 0.6 * a + 0.4 * (not r))
+    return out
 
 
 def attack_suitability(obs: TeamObservation) -> np.ndarray:
     """Per boat, how well placed it is to attack (higher = attack), (n,) in ~[0, 1]."""
-    L = obs.field[0]
-    ahead = np.minimum(np.maximum(obs.own_position[:, 0] / L, 0.0), 1.0)
-    # A boat whose tag cooldown is running cannot defend; a tagged one is on its way home.
-    s = 0.6 * ahead + 0.4 * ~obs.own_tag_ready
-    return np.where(obs.own_tagged, 0.0, s)
+    return np.array(_suitability(obs), dtype=float)
 
 
 # -- behaviours ------------------------------------------------------------------------
@@ -422,105 +574,158 @@ class CBPATeamLogic:
         boats first, so the NOD sends exactly them.
         """
         p = self.params
+        n = obs.n_own
         # Race times, shared with configure() for the same observation.
-        self._geo = (obs, arrival_times(obs, self.rules, np.arange(obs.n_own)),
-                     guard_times(obs, self.rules))
-        self.wave = plan_wave(obs, self.rules, p, arrive=self._geo[1], guards=self._geo[2])
-        wanted = max(wanted_attackers(obs, p), int(self.wave.sum()))
+        arrive = _arrival_times(obs, self.rules, list(range(n)))
+        guards = _guard_times(obs, self.rules)
+        self._geo = (obs, arrive, guards)
+        wave = _plan_wave(obs, self.rules, p, arrive, guards)
+        self.wave = np.array(wave, dtype=bool)
+        wanted = max(wanted_attackers(obs, p), sum(wave))
         f_ave = self.f_ave[wanted]
-        s = np.where(self.wave, 2.0, attack_suitability(obs))
-        return f_ave + p.select_gain * (s - s.mean()) + p.carrier_input * obs.own_has_flag
+        s = [2.0 if w else x for w, x in zip(wave, _suitability(obs), strict=True)]
+        mean = float(np.add.reduce(np.array(s))) / n  # s.mean(), numpy's sum
+        g, c = p.select_gain, p.carrier_input
+        return np.array([f_ave + g * (x - mean) + c * f
+                         for x, f in zip(s, _lists(obs).oflag, strict=True)], dtype=float)
 
     def configure(self, obs: TeamObservation, option: np.ndarray) -> None:
         """Set every behaviour's targets and masks for this decision (own frame)."""
         n = obs.n_own
-        pos, tagged = obs.own_position, obs.own_tagged
+        v = _lists(obs)
         vmax = obs.own_max_speed
-        attacking = (option == ATTACK) & ~tagged
-        defending = (option == DEFEND) & ~tagged
+        opt = np.asarray(option).tolist()
+        attacking = [o == ATTACK and not t for o, t in zip(opt, v.otag, strict=True)]
+        defending = [o == DEFEND and not t for o, t in zip(opt, v.otag, strict=True)]
         # return home when tagged
         self.home.set_targets(np.broadcast_to(obs.own_flag, (n, 2)), vmax)
-        self.home.set_enabled(tagged)
+        self.home.set_enabled(obs.own_tagged)
         # attack: the enemy flag, or straight back over the line with it
-        back = np.empty((n, 2))
-        back[:, 0] = obs.scrimmage_x - 12.0
-        back[:, 1] = pos[:, 1]
-        # Attackers converge on the flag from different sides (south to north by y),
-        # so that one guard cannot face them all.
-        target = np.empty((n, 2))
-        target[:] = obs.enemy_flag
-        runners = np.flatnonzero(attacking & ~obs.own_has_flag)
-        if runners.size > 1:
-            by_y = runners[np.argsort(pos[runners, 1], kind="stable")]
+        tx, ty = [v.efx] * n, [v.efy] * n
+        runners = [i for i in range(n) if attacking[i] and not v.oflag[i]]
+        if len(runners) > 1:
+            # Attackers converge on the flag from different sides (south to north by
+            # y), so that one guard cannot face them all.
+            by_y = sorted(runners, key=v.oy.__getitem__)  # np.argsort(kind="stable")
             spread = 0.8 * self.rules.grab_radius
-            target[by_y, 1] += np.linspace(-spread, spread, by_y.size)
-        target = np.where(obs.own_has_flag[:, None], back, target)
-        self._set_threats(obs, attacking)
-        self._stage(obs, runners, target)
-        self.attack.set_targets(target, vmax)
-        self.attack.set_enabled(attacking)
+            for i, d in zip(by_y, np.linspace(-spread, spread, len(by_y)).tolist(),
+                            strict=True):
+                ty[i] = v.efy + d
+        for i in range(n):
+            if v.oflag[i]:
+                tx[i], ty[i] = obs.scrimmage_x - 12.0, v.oy[i]
+        self._set_threats(obs, attacking, runners)
+        self._stage(obs, runners, tx, ty)
+        self.attack.set_targets(np.array([tx, ty]).T, vmax)
+        self.attack.set_enabled(np.array(attacking, dtype=bool))
         self._assign_defenders(obs, defending)
 
-    def _set_threats(self, obs: TeamObservation, attacking: np.ndarray) -> None:
-        """Enemy defenders that could tag an attacker: untagged, ready, on their side."""
+    def _set_threats(self, obs: TeamObservation, attacking: list[bool],
+                     runners: list[int]) -> None:
+        """Enemy defenders that could tag an attacker: untagged, ready, on their side.
+
+        ``runners`` are the attackers without the flag.
+        """
         p = self.params
-        danger = ~obs.enemy_tagged & obs.enemy_tag_ready & obs.enemy_on_own_side
-        exposed = attacking & (obs.own_position[:, 0] > obs.scrimmage_x - 10.0)
-        owners, rows = np.nonzero(exposed[:, None] & danger[None, :])
-        if owners.size:
-            rel = obs.own_position[owners] - obs.enemy_position[rows]
-            near = np.hypot(rel[:, 0], rel[:, 1]) < p.evade_range
-            owners, rows = owners[near], rows[near]
-        runners = np.flatnonzero(attacking & ~obs.own_has_flag)
-        self.dash, guards = self._race(obs, runners)
+        v = _lists(obs)
+        n, sx = obs.n_own, obs.scrimmage_x
+        danger = [j for j, (t, r, x) in enumerate(zip(v.etag, v.er, v.ex, strict=True))
+                  if not t and r and x >= sx]
+        exposed = [a and x > sx - 10.0 for a, x in zip(attacking, v.ox, strict=True)]
+        # (own boat, enemy) pairs in row-major order, as np.nonzero lists them
+        pairs = [(i, j) for i in range(n) if exposed[i] for j in danger]
+        if pairs:
+            rng = np.hypot([v.ox[i] - v.ex[j] for i, j in pairs],
+                           [v.oy[i] - v.ey[j] for i, j in pairs]).tolist()
+            pairs = [ij for ij, r in zip(pairs, rng, strict=True) if r < p.evade_range]
+        dash, guards = self._race_lists(obs, runners)
         self.guards = guards
         # Tags score nothing and cost the tagger its cooldown: when the runners
         # outnumber the enemies able to guard the flag in time, the one nearest the
         # flag goes straight in as bait and the others follow through the opening.
-        self.bait = np.zeros(obs.n_own, dtype=bool)
-        if 1 <= guards < runners.size:
-            gap = np.hypot(*(obs.own_position[runners] - obs.enemy_flag).T)
-            if np.sort(gap)[1] < p.bait_support:
-                self.bait[runners[np.argmin(gap)]] = True
-        wave = getattr(self, "wave", np.zeros(obs.n_own, dtype=bool)) & attacking
-        self.dash = self.dash | wave
-        self.evade.set_enabled(exposed & ~self.bait & ~self.dash)
-        self.evade.set_threats(owners, obs.enemy_position[rows], obs.enemy_heading[rows],
+        bait = [False] * n
+        if 1 <= guards < len(runners):
+            gap = np.hypot([v.ox[i] - v.efx for i in runners],
+                           [v.oy[i] - v.efy for i in runners]).tolist()
+            if sorted(gap)[1] < p.bait_support:
+                bait[runners[gap.index(min(gap))]] = True  # np.argmin: the first one
+        wave = getattr(self, "wave", None)
+        if wave is not None and wave.shape == (n,):
+            dash = [d or (w and a) for d, w, a in zip(dash, wave.tolist(), attacking,
+                                                      strict=True)]
+        self.dash = np.array(dash, dtype=bool)
+        self.bait = np.array(bait, dtype=bool)
+        self.evade.set_enabled(np.array([e and not b and not d for e, b, d in
+                                         zip(exposed, bait, dash, strict=True)], dtype=bool))
+        rows = [j for _, j in pairs]
+        self.evade.set_threats(np.array([i for i, _ in pairs], dtype=np.int64),
+                               obs.enemy_position[rows], obs.enemy_heading[rows],
                                obs.enemy_speed[rows])
 
-    def _stage(self, obs: TeamObservation, runners: np.ndarray, target: np.ndarray) -> None:
+    def _stage(self, obs: TeamObservation, runners: list[int], tx: list[float],
+               ty: list[float]) -> None:
         """Hold outnumbered runners just on our side of the line, for a while.
 
         While more enemies could guard the flag in time than we have runners, and none
         of them is bait or wins the race, a runner waits ``stage_depth`` on our side
         of the line (where it can still tag) for up to ``stage_time`` seconds, then
         tries anyway; the wait restarts once it has gone back home or been tagged.
+        Changes the attack targets ``tx``, ``ty`` (m) in place.
         """
         p = self.params
-        n = obs.n_own
-        if not hasattr(self, "_staged_at") or self._staged_at.shape != (n,):
-            self._staged_at = np.full(n, np.nan)
-        wait = np.zeros(n, dtype=bool)
-        if runners.size and self.guards > runners.size:
-            wait[runners] = ~self.dash[runners] & ~self.bait[runners]
-        at_line = obs.own_position[:, 0] > obs.scrimmage_x - p.stage_depth - 6.0
-        start = wait & at_line & np.isnan(self._staged_at)
-        self._staged_at[start] = obs.t
+        v = _lists(obs)
+        n, t, sx = obs.n_own, obs.t, obs.scrimmage_x
+        if not hasattr(self, "_staged_at") or len(self._staged_at) != n:
+            self._staged_at = [math.nan] * n
         staged = self._staged_at
-        expired = obs.t - np.where(np.isnan(staged), obs.t, staged) > p.stage_time
-        deep = obs.own_position[:, 0] < obs.scrimmage_x - 30.0
-        self._staged_at[obs.own_tagged | deep] = np.nan
-        hold = wait & ~expired
-        if hold.any():
+        wait = [False] * n
+        if runners and self.guards > len(runners):
+            dash, bait = self.dash.tolist(), self.bait.tolist()
+            for i in runners:
+                wait[i] = not dash[i] and not bait[i]
+        line = sx - p.stage_depth - 6.0
+        hold = [False] * n
+        for i in range(n):
+            if wait[i] and v.ox[i] > line and math.isnan(staged[i]):
+                staged[i] = t
+            expired = t - (t if math.isnan(staged[i]) else staged[i]) > p.stage_time
+            if v.otag[i] or v.ox[i] < sx - 30.0:
+                staged[i] = math.nan
+            hold[i] = wait[i] and not expired
+        if True in hold:
             # Spread out along the line: each one draws its own shadow away from the flag.
             W = obs.field[1]
-            by_y = runners[np.argsort(obs.own_position[runners, 1], kind="stable")]
-            lanes = W * (np.arange(by_y.size) + 1) / (by_y.size + 1) if by_y.size > 1 else (
-                np.minimum(np.maximum(obs.own_position[by_y, 1], 0.15 * W), 0.85 * W))
-            lane = np.zeros(n)
-            lane[by_y] = lanes
-            target[hold, 0] = obs.scrimmage_x - p.stage_depth
-            target[hold, 1] = lane[hold]
+            by_y = sorted(runners, key=v.oy.__getitem__)  # np.argsort(kind="stable")
+            k = len(by_y)
+            lane = [0.0] * n
+            for j, i in enumerate(by_y):
+                if k > 1:
+                    lane[i] = W * (j + 1) / (k + 1)
+                else:
+                    y = v.oy[i]
+                    y = y if y > 0.15 * W else 0.15 * W
+                    lane[i] = y if y < 0.85 * W else 0.85 * W
+            for i in range(n):
+                if hold[i]:
+                    tx[i], ty[i] = sx - p.stage_depth, lane[i]
+
+    def _race_lists(self, obs: TeamObservation, runners: list[int]) -> tuple[list[bool], int]:
+        """:meth:`_race` on lists."""
+        dash = [False] * obs.n_own
+        if not runners:
+            return dash, 0
+        geo = getattr(self, "_geo", None)
+        if geo is not None and geo[0] is obs:
+            reach, e_ready = [geo[1][i] for i in runners], geo[2]
+        else:
+            reach = _arrival_times(obs, self.rules, runners)
+            e_ready = _guard_times(obs, self.rules)
+        m = self.params.dash_margin
+        first = min(e_ready) if e_ready else np.inf
+        for i, r in zip(runners, reach, strict=True):
+            dash[i] = r + m < first
+        soon = min(reach) + m
+        return dash, sum(e <= soon for e in e_ready)
 
     def _race(self, obs: TeamObservation, runners: np.ndarray) -> tuple[np.ndarray, int]:
         """Which runners win the race to the enemy flag, and how many enemies guard it.
@@ -531,74 +736,78 @@ class CBPATeamLogic:
         in; the enemies that would be there in time for the nearest runner are its
         guards.
         """
-        dash = np.zeros(obs.n_own, dtype=bool)
-        if runners.size == 0:
-            return dash, 0
-        geo = getattr(self, "_geo", None)
-        if geo is not None and geo[0] is obs:
-            reach, e_ready = geo[1][runners], geo[2]
-        else:
-            reach, e_ready = arrival_times(obs, self.rules, runners), guard_times(obs, self.rules)
-        m = self.params.dash_margin
-        first = float(e_ready.min()) if e_ready.size else np.inf
-        dash[runners] = reach + m < first
-        guards = int((e_ready <= reach.min() + m).sum())
-        return dash, guards
+        dash, guards = self._race_lists(obs, np.asarray(runners).tolist())
+        return np.array(dash, dtype=bool), guards
 
-    def _assign_defenders(self, obs: TeamObservation, defending: np.ndarray) -> None:
+    def _assign_defenders(self, obs: TeamObservation, defending: list[bool]) -> None:
         """Hungarian assignment of defenders to intruders with staggered lead points.
 
         A defender with no intruder guards: it holds a station ``guard_radius`` from
         the flag toward the nearest live enemy, circling slowly there.
         """
         p = self.params
+        v = _lists(obs)
         n = obs.n_own
-        d_idx = np.flatnonzero(defending)
-        i_idx = np.flatnonzero(intruders(obs, p.threat_margin))
-        chasing = np.zeros(n, dtype=bool)
-        aim = np.zeros((n, 2))
-        if d_idx.size and i_idx.size:
-            dpos = obs.own_position[d_idx]
-            rel = obs.enemy_position[i_idx][None, :, :] - dpos[:, None, :]
-            dist = np.hypot(rel[..., 0], rel[..., 1])
-            bearing = np.degrees(np.arctan2(rel[..., 0], rel[..., 1]))
-            dh = np.abs(np.mod(bearing - obs.own_heading[d_idx, None] + 180.0, 360.0) - 180.0)
-            cost = dist + p.heading_cost * dh / 180.0
-            # The flag carrier first; then every intruder may take several defenders.
-            cost = cost - 40.0 * obs.enemy_has_flag[i_idx][None, :]
-            reps = -(-d_idx.size // i_idx.size)
-            big = np.concatenate([cost + 25.0 * r for r in range(reps)], axis=1)
+        d_idx = [i for i in range(n) if defending[i]]
+        i_idx = [j for j, b in enumerate(_intruders(obs, p.threat_margin)) if b]
+        chasing = [False] * n
+        aim = [(0.0, 0.0)] * n
+        if d_idx and i_idx:
+            m = len(i_idx)
+            rx = [v.ex[j] - v.ox[a] for a in d_idx for j in i_idx]
+            ry = [v.ey[j] - v.oy[a] for a in d_idx for j in i_idx]
+            dist = np.hypot(rx, ry).tolist()
+            bearing = np.degrees(np.arctan2(rx, ry)).tolist()
+            hc = p.heading_cost
+            cost = []
+            for k, (d, b) in enumerate(zip(dist, bearing, strict=True)):
+                dh = abs((b - v.oh[d_idx[k // m]] + 180.0) % 360.0 - 180.0)
+                # The flag carrier first; then every intruder may take several defenders.
+                cost.append(d + hc * dh / 180.0 - 40.0 * v.eflag[i_idx[k % m]])
+            reps = -(-len(d_idx) // m)
+            big = np.array([[cost[r * m + j] + 25.0 * q for q in range(reps) for j in range(m)]
+                            for r in range(len(d_idx))])
             rows, cols = linear_sum_assignment(big)
-            which = cols % i_idx.size
-            h = np.radians(obs.enemy_heading)
-            unit = np.column_stack([np.sin(h), np.cos(h)])
-            for j in sorted(set(which.tolist())):
-                mine = rows[which == j]
-                mine = mine[np.argsort(dist[mine, j], kind="stable")]
+            which = [c % m for c in cols.tolist()]
+            rows = rows.tolist()
+            sx = obs.scrimmage_x
+            for j in sorted(set(which)):
+                mine = [r for r, w in zip(rows, which, strict=True) if w == j]
+                mine.sort(key=lambda r, j=j: dist[r * m + j])  # np.argsort(kind="stable")
                 e = i_idx[j]
+                h = math.radians(v.eh[e])  # math's sin and cos are numpy's
+                ux, uy = math.sin(h), math.cos(h)
                 for rank, r in enumerate(mine):
                     lead = p.lead_first + rank * p.lead_step
                     # Never lead across the line: a defender over there is a target.
-                    if unit[e, 0] > 1e-3:
-                        room = (obs.scrimmage_x - 3.0 - obs.enemy_position[e, 0]) / unit[e, 0]
+                    if ux > 1e-3:
+                        room = (sx - 3.0 - v.ex[e]) / ux
                         lead = max(0.0, min(lead, room))
                     a = d_idx[r]
                     chasing[a] = True
-                    aim[a] = obs.enemy_position[e] + lead * unit[e]
-        self.intercept.set_targets(aim, obs.own_max_speed)
-        self.intercept.set_enabled(defending & chasing)
+                    aim[a] = (v.ex[e] + lead * ux, v.ey[e] + lead * uy)
+        self.intercept.set_targets(np.array(aim), obs.own_max_speed)
+        self.intercept.set_enabled(np.array([d and c for d, c in
+                                             zip(defending, chasing, strict=True)], dtype=bool))
         # guard station between the flag and the nearest live enemy
-        live = np.flatnonzero(~obs.enemy_tagged)
-        if live.size:
-            gap = obs.enemy_position[live] - obs.own_flag
-            toward = gap[np.argmin(np.hypot(gap[:, 0], gap[:, 1]))]
+        live = [j for j, t in enumerate(v.etag) if not t]
+        if live:
+            gx = [v.ex[j] - v.ofx for j in live]
+            gy = [v.ey[j] - v.ofy for j in live]
+            gap = np.hypot(gx, gy).tolist()
+            k = gap.index(min(gap))  # np.argmin: the first one
+            toward = (gx[k], gy[k])
         else:
-            toward = obs.enemy_flag - obs.own_flag
-        station = obs.own_flag + p.guard_radius * toward / max(float(np.hypot(*toward)), 1e-9)
-        near = np.hypot(*(obs.own_position - station).T) < 4.0
-        self.guard.set_targets(np.broadcast_to(station, (n, 2)),
-                               np.where(near, 0.3, p.guard_speed))
-        self.guard.set_enabled(defending & ~chasing)
+            toward = (v.efx - v.ofx, v.efy - v.ofy)
+        size = float(np.hypot(*toward))
+        size = size if size > 1e-9 else 1e-9  # max(size, 1e-9): the same value
+        r = p.guard_radius
+        sx_, sy_ = v.ofx + r * toward[0] / size, v.ofy + r * toward[1] / size
+        near = np.hypot([x - sx_ for x in v.ox], [y - sy_ for y in v.oy]).tolist()
+        self.guard.set_targets(np.broadcast_to(np.array([sx_, sy_]), (n, 2)),
+                               np.array([0.3 if d < 4.0 else p.guard_speed for d in near]))
+        self.guard.set_enabled(np.array([d and not c for d, c in
+                                         zip(defending, chasing, strict=True)], dtype=bool))
 
 
 # -- the fast-loop policy -----------------------------------------------------------------
@@ -643,7 +852,21 @@ class CBPATeam:
         self.f = self.logic.inputs(obs)
         h = 0.0 if self.t_last is None else obs.t - self.t_last
         self.t_last = obs.t
-        if h > 0:
+        n = obs.n_own
+        if h > 0 and n <= _SMALL_TEAM and not self.nod.dynamic_attention:
+            # The comm graph as neighbour lists: boats within comm_range of each other.
+            v = _lists(obs)
+            pairs = [(i, j) for i in range(n) for j in range(n) if i != j]
+            gap = np.hypot([v.ox[i] - v.ox[j] for i, j in pairs],
+                           [v.oy[i] - v.oy[j] for i, j in pairs]).tolist()
+            nb: list[list[int]] = [[] for _ in range(n)]
+            for (i, j), g in zip(pairs, gap, strict=True):
+                if g <= self.params.comm_range:
+                    nb[i].append(j)
+            z, u = _static_step_lists(self.z.tolist(), self.u.tolist(), self.f.tolist(), nb,
+                                      self.nod, h)
+            self.z, self.u = np.array(z), np.array(u)
+        elif h > 0:
             rel = obs.own_position[:, None, :] - obs.own_position[None, :, :]
             A = (np.hypot(rel[..., 0], rel[..., 1]) <= self.params.comm_range).astype(float)
             np.fill_diagonal(A, 0.0)
