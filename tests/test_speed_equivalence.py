@@ -9,6 +9,7 @@ inputs.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -34,6 +35,14 @@ from console.scenarios.ctf.cbpa_team import (
     scalar_nod_step,
 )
 from console.scenarios.ctf.game import Game
+from console.scenarios.ctf.opponents import (
+    _TURN_COS,
+    _TURN_EVEN,
+    _TURN_SIN,
+    RuleBasedTeam,
+    _home_point,
+    _unit,
+)
 from console.scenarios.ctf.policy import TeamObservation, observe
 from console.scenarios.ctf.rules import (
     BLUE,
@@ -808,3 +817,205 @@ def test_enemy_avoid_is_avoid_collision_on_the_threats() -> None:
             assert (a is None) == (b is None)
             if a is not None:
                 np.testing.assert_array_equal(a, b)
+
+
+# -- rule-based opponent ------------------------------------------------------------------
+# RuleBasedTeam reads the observation's lists; its whole-array definition:
+def _ref_course_of(vec: np.ndarray) -> np.ndarray:
+    return np.mod(np.degrees(np.arctan2(vec[:, 0], vec[:, 1])), 360.0)
+
+
+def _ref_velocity(heading: np.ndarray, speed: np.ndarray) -> np.ndarray:
+    h = np.radians(heading)
+    v = np.empty((h.shape[0], 2))
+    v[:, 0] = np.sin(h)
+    v[:, 1] = np.cos(h)
+    v *= speed[:, None]
+    return v
+
+
+class _RefRuleBased(RuleBasedTeam):
+
+    def _roles(self, obs: TeamObservation) -> np.ndarray:
+        n = obs.n_own
+        role = np.zeros(n, dtype=np.int64)
+        role[obs.own_has_flag] = 3
+        role[obs.own_tagged] = 4
+        free = (role == 0).nonzero()[0]
+        if free.size == 0:
+            return role
+        rel = obs.own_position[free] - obs.own_flag
+        d_flag = np.hypot(rel[:, 0], rel[:, 1])
+        # A boat whose tag is not ready is a poor defender: count it as farther away.
+        d_flag = d_flag + 40.0 * ~obs.own_tag_ready[free]
+        order = free[np.argsort(d_flag, kind="stable")]
+        if obs.own_flag_taken:
+            k = max(1, n - 1) if n > 1 else 1
+            role[order[:k]] = 2
+            return role
+        n_def = min(max(int(np.count_nonzero(self._threats(obs))), 1),
+                    max(1, n - 1)) if n > 1 else 0
+        if obs.enemy_flag_taken:  # a teammate is running home with it: hold the fort
+            n_def = order.size
+        role[order[:n_def]] = 1
+        return role
+
+    def _threats(self, obs: TeamObservation) -> np.ndarray:
+        return ~obs.enemy_tagged & (obs.enemy_position[:, 0]
+                                    < obs.scrimmage_x + self.threat_margin)
+
+    def act(self, obs: TeamObservation) -> tuple[np.ndarray, np.ndarray]:
+        n = obs.n_own
+        pos = obs.own_position
+        vmax = obs.own_max_speed
+        role = self._roles(obs)
+        direction = np.zeros((n, 2))
+        speed = vmax.copy()
+        epos = obs.enemy_position
+        evel = _ref_velocity(obs.enemy_heading, obs.enemy_speed)
+        roles = role.tolist()
+
+        # chase the carrier: aim ahead of it by the time it takes to get there
+        chase = [i for i, r in enumerate(roles) if r == 2]
+        if chase:
+            carrier = obs.enemy_has_flag.nonzero()[0]
+            if carrier.size:
+                c = carrier[0]
+                rel = epos[c] - pos[chase]
+                dist = np.hypot(rel[:, 0], rel[:, 1])
+                lead_t = np.minimum(dist / (2.0 * np.maximum(vmax[chase], 0.1)), 8.0)
+                aim = epos[c] + evel[c] * lead_t[:, None]
+                aim[:, 0] = np.minimum(aim[:, 0], obs.scrimmage_x - 2.0)
+                direction[chase] = aim - pos[chase]
+            else:
+                role[chase] = 1
+                roles = role.tolist()
+
+        # defend: nearest-first greedy pairing with intruders, else guard the flag
+        defend = [i for i, r in enumerate(roles) if r == 1]
+        if defend:
+            self._defend(obs, defend, evel, direction, speed)
+
+        # attack and carry home: potential field round dangerous defenders
+        run = (role == 0) | (role == 3)
+        if run.any():
+            run = run.nonzero()[0]
+            prun = pos[run]
+            goal = np.where((role[run] == 3)[:, None], _home_point(obs, prun[:, 1]),
+                            obs.enemy_flag)
+            pull = _unit(goal - prun)
+            danger = (~obs.enemy_tagged & obs.enemy_tag_ready
+                      & obs.enemy_on_own_side).nonzero()[0]
+            if danger.size:
+                direction[run] = pull + self._push(prun, pull, epos[danger])
+            else:
+                direction[run] = pull + 0.0  # as pull + a zero push: −0.0 becomes 0.0
+        # keep off the walls
+        L, W = obs.field
+        margin = 8.0
+        lo = np.minimum(np.maximum((margin - pos) / margin, 0.0), 1.0)
+        hi = np.minimum(np.maximum((pos - np.array([L - margin, W - margin])) / margin, 0.0),
+                        1.0)
+        wall = lo - hi
+        direction = _unit(direction) + 1.5 * wall
+        course = np.where(np.hypot(direction[:, 0], direction[:, 1]) > 1e-9,
+                          _ref_course_of(direction), obs.own_heading)
+        return course, speed
+
+    def _defend(self, obs: TeamObservation, defend: list[int], evel: np.ndarray,
+                direction: np.ndarray, speed: np.ndarray) -> None:
+        pos, epos = obs.own_position, obs.enemy_position
+        sx = obs.scrimmage_x
+        threats = self._threats(obs).nonzero()[0].tolist()
+        if threats:
+            # distances from every own boat to every enemy, as np.hypot gives them
+            rel = epos[None, :, :] - pos[:, None, :]
+            dist = np.hypot(rel[..., 0], rel[..., 1]).tolist()
+        vmax = obs.own_max_speed.tolist()
+        ex, ey = epos[:, 0].tolist(), epos[:, 1].tolist()
+        vx, vy = evel[:, 0].tolist(), evel[:, 1].tolist()
+        px, py = pos[:, 0].tolist(), pos[:, 1].tolist()
+        guard: np.ndarray | None = None
+        taken: set[int] = set()
+        for i in defend:
+            free = [e for e in threats if e not in taken]
+            if free:
+                d = [dist[i][e] for e in free]
+                dmin = min(d)
+                e = free[d.index(dmin)]  # the nearest, the first one on ties
+                taken.add(e)
+                lead_t = min(dmin / (2.0 * max(vmax[i], 0.1)), 6.0)
+                aim_x = min(ex[e] + vx[e] * lead_t, sx - 2.0)
+                direction[i] = (aim_x - px[i], ey[e] + vy[e] * lead_t - py[i])
+            else:
+                if guard is None:
+                    live = (~obs.enemy_tagged).nonzero()[0]
+                    if live.size:
+                        rel = epos[live] - obs.own_flag
+                        toward = epos[live[int(np.argmin(np.hypot(rel[:, 0], rel[:, 1])))]]
+                    else:
+                        toward = obs.enemy_flag
+                    guard = obs.own_flag + self.guard_radius * _unit(toward - obs.own_flag)
+                direction[i] = guard - pos[i]
+                if np.hypot(direction[i, 0], direction[i, 1]) < 3.0:
+                    speed[i] = 0.3
+
+    def _push(self, prun: np.ndarray, pull: np.ndarray, danger: np.ndarray) -> np.ndarray:
+        rel = prun[:, None, :] - danger[None, :, :]
+        d = np.hypot(rel[..., 0], rel[..., 1])
+        w = np.maximum((self.avoid_range - d) / self.avoid_range, 0.0) ** 2 * 3.0
+        # _unit(rel), whose norm is d
+        away = np.where(d[..., None] > 1e-9, rel / np.maximum(d, 1e-9)[..., None], 0.0)
+        ax, ay = away[..., 0], away[..., 1]
+        side = np.sign(pull[:, None, 0] * ay - pull[:, None, 1] * ax)
+        side = np.where(side == 0, 1.0, side)
+        if _TURN_EVEN:  # cos(±70°) is one number, sin(±70°) = ±sin(70°)
+            ca, sa = _TURN_COS[0], side * _TURN_SIN[0]
+        else:
+            ang = np.radians(70.0) * side
+            ca, sa = np.cos(ang), np.sin(ang)
+        rot = np.empty(rel.shape)
+        rot[..., 0] = ca * ax - sa * ay
+        rot[..., 1] = sa * ax + ca * ay
+        return (w[..., None] * rot).sum(axis=1)
+
+
+def test_rule_based_team_equals_its_array_definition() -> None:
+    rng = np.random.default_rng(43)
+    for n in (1, 2, 3, 4, 6):
+        for obs, r in _random_observations(rng, n, 150):
+            for kw in ({}, {"avoid_range": 60.0, "threat_margin": 0.0}):
+                fast, ref = RuleBasedTeam(**kw), _RefRuleBased(**kw)
+                for t in (fast, ref):
+                    t.reset(obs.team, n, r, rng)
+                got, want = fast.act(obs), ref.act(obs)
+                for a, b in zip(got, want, strict=True):
+                    np.testing.assert_array_equal(a, b)
+    for red_seed in range(3):  # every decision of real games
+        game = Game("cbpa", "rule-based", CTFRules(duration=300.0), seed=red_seed)
+        pol = game.policies[1]
+        ref = _RefRuleBased()
+        ref.reset(1, 3, game.rules, rng)
+        inner = pol.act
+
+        def act(obs: TeamObservation, inner: Callable = inner, ref: _RefRuleBased = ref
+                ) -> tuple[np.ndarray, np.ndarray]:
+            out = inner(obs)
+            for a, b in zip(out, ref.act(obs), strict=True):
+                np.testing.assert_array_equal(a, b)
+            return out
+
+        pol.act = act  # type: ignore[method-assign]
+        game.play()
+
+
+def test_course_of_in_python_is_numpys() -> None:
+    # math.degrees(a) % 360 for the rule-based courses, np.mod(np.degrees(a), 360) before
+    rng = np.random.default_rng(47)
+    x = np.concatenate([rng.normal(0, 10, 20000), [0.0, -0.0, 1e-300, -1e-300]])
+    y = np.concatenate([rng.normal(0, 10, 20000), [-1.0, -1.0, -1.0, -1.0]])
+    a = np.arctan2(x, y)
+    want = np.mod(np.degrees(a), 360.0)
+    got = np.array([math.degrees(v) % 360.0 for v in a.tolist()])
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(np.signbit(got), np.signbit(want))

@@ -614,7 +614,8 @@ class FleetDynamics:
         is the array update to the bit: the same operations in the same order, max/min
         written to pick the second operand on ties as np.maximum/np.minimum do (that
         only decides the sign of a zero), np.interp as numpy computes it, sin and cos
-        from the math module (equal to numpy's), and the battery on arrays.
+        from the math module (equal to numpy's), and the battery the same way but for v³,
+        which numpy's power computes.
         """
         m = self._loop
         assert m is not None
@@ -627,31 +628,39 @@ class FleetDynamics:
         DH, DS = desired_heading.tolist(), desired_speed.tolist()
         EN = None if enabled is None else enabled.tolist()
         sin, cos, radians = math.sin, math.cos, math.radians
+        # the model's parameters as locals: read once per step, not once per boat
+        max_speed, hki, hkp, hkd = m.max_speed, m.hki, m.hkp, m.hkd
+        hlim, neg_hlim, max_rudder, neg_max_rudder = m.hlim, m.neg_hlim, m.max_rudder, (
+            m.neg_max_rudder)
+        swin, ski, skp, slim, neg_slim = m.swin, m.ski, m.skp, m.slim, m.neg_slim
+        inv_speed, inv_thrust, inv_slope = m.inv_speed, m.inv_thrust, m.inv_slope
+        map_thrust, map_speed, map_slope = m.thrust, m.speed, m.slope
+        turn_loss, turn_rate = m.turn_loss, m.turn_rate
         nh, nv, th, ru, yr, hi, si, va, dx, dy = ([] for _ in range(10))
         for i in range(len(H)):
             h, v = H[i], V[i]
             wh = DH[i] % 360.0
             wv = DS[i] if DS[i] > 0.0 else 0.0
-            wv = wv if wv < m.max_speed else m.max_speed
+            wv = wv if wv < max_speed else max_speed
             on = B[i] > 0.0 and (EN is None or EN[i])
             # heading PID
             err = (wh - h + 180.0) % 360.0 - 180.0
-            x = HI[i] + m.hki * err * dt
-            x = x if x > m.neg_hlim else m.neg_hlim
-            h_int = x if x < m.hlim else m.hlim
-            x = m.hkp * err + h_int - m.hkd * YR[i]
-            x = x if x > m.neg_max_rudder else m.neg_max_rudder
-            rudder = x if x < m.max_rudder else m.max_rudder
+            x = HI[i] + hki * err * dt
+            x = x if x > neg_hlim else neg_hlim
+            h_int = x if x < hlim else hlim
+            x = hkp * err + h_int - hkd * YR[i]
+            x = x if x > neg_max_rudder else neg_max_rudder
+            rudder = x if x < max_rudder else max_rudder
             # speed feed-forward and PI
             v_err = wv - v
             s_int = SI[i]
-            if abs(v_err) < m.swin:
-                x = s_int + m.ski * v_err * dt
-                x = x if x > m.neg_slim else m.neg_slim
-                s_int = x if x < m.slim else m.slim
+            if abs(v_err) < swin:
+                x = s_int + ski * v_err * dt
+                x = x if x > neg_slim else neg_slim
+                s_int = x if x < slim else slim
             moving = wv > 0.0
             if moving:
-                x = _interp(wv, m.inv_speed, m.inv_thrust, m.inv_slope) + m.skp * v_err + s_int
+                x = _interp(wv, inv_speed, inv_thrust, inv_slope) + skp * v_err + s_int
                 x = x if x > 0.0 else 0.0
                 thrust = x if x < 100.0 else 100.0
             else:
@@ -661,8 +670,8 @@ class FleetDynamics:
             if not (on and moving):
                 s_int = 0.0
             # speed response
-            target = _interp(thrust, m.thrust, m.speed, m.slope) * (
-                1.0 - abs(rudder) / 100.0 * m.turn_loss)
+            target = _interp(thrust, map_thrust, map_speed, map_slope) * (
+                1.0 - abs(rudder) / 100.0 * turn_loss)
             w = target + (v - target) * keep if lagged else target
             if dec_limited:
                 x = v - dec_dt
@@ -674,7 +683,7 @@ class FleetDynamics:
                 w = 0.0
             w = w if w > 0.0 else 0.0
             # heading and position
-            yaw = rudder / 100.0 * m.turn_rate * thrust / 50.0 if w > 0.0 else 0.0
+            yaw = rudder / 100.0 * turn_rate * thrust / 50.0 if w > 0.0 else 0.0
             turn = yaw * dt
             new_h = (h + turn) % 360.0
             if new_h >= 360.0:
@@ -693,7 +702,22 @@ class FleetDynamics:
             va.append(v_avg)
         state.x += np.array(dx)
         state.y += np.array(dy)
-        self._drain(state, np.array(va), dt)
+        # _drain() on lists: v³ from numpy's power (whose values differ from math's)
+        cube = (np.array(va) ** 3).tolist()
+        hotel, drag, cap = m.hotel, m.drag, m.cap
+        energy, battery = [], []
+        for b, e, c in zip(B, state.energy_wh.tolist(), cube, strict=True):
+            need = (hotel + drag * c) * dt / 3600.0
+            if need >= b * cap:
+                energy.append(e + b * cap)
+                battery.append(0.0)
+            else:
+                energy.append(e + need)
+                x = b - need / cap
+                x = x if x > 0.0 else 0.0
+                battery.append(x if x < 1.0 else 1.0)
+        state.energy_wh[:] = energy
+        state.battery = np.array(battery)
         state.heading = np.array(nh)
         state.speed = np.array(nv)
         state.thrust = np.array(th)
@@ -758,6 +782,9 @@ class _LoopModel:
     inv_speed: list[float]
     inv_thrust: list[float]
     inv_slope: list[float]
+    hotel: float
+    drag: float
+    cap: float
 
     @classmethod
     def of(cls, m: USVModel) -> _LoopModel:
@@ -773,4 +800,6 @@ class _LoopModel:
                    float(m.heading_ki), float(m.heading_kd), float(m.heading_integral_limit),
                    -float(m.heading_integral_limit), float(m.speed_kp), float(m.speed_ki),
                    float(m.speed_integral_limit), -float(m.speed_integral_limit),
-                   float(m.speed_integral_window), t, v, slopes(t, v), vi, ti, slopes(vi, ti))
+                   float(m.speed_integral_window), t, v, slopes(t, v), vi, ti, slopes(vi, ti),
+                   float(m.hotel_power_w), float(m.drag_power_coeff),
+                   float(m.battery_capacity_wh))

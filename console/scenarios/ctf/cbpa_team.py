@@ -42,7 +42,7 @@ from console.agents.ivp import Behavior, Helm, HelmContext, IvPDomain
 from console.agents.nod import NODParams, homogeneous_rate
 from console.scenarios.config import param
 from console.scenarios.ctf.behaviors import EnemyAvoid, GoTo, KeepIn
-from console.scenarios.ctf.policy import TeamObservation
+from console.scenarios.ctf.policy import ObservationLists, TeamObservation, obs_lists
 from console.scenarios.ctf.rules import CTFRules
 
 OPTIONS = ("attack", "defend")
@@ -299,49 +299,13 @@ def f_ave_for(count: int, table: tuple[tuple[float, int], ...]) -> float:
 # ``a if a > b else b`` (the second operand on ties, as numpy picks it), and sorts are
 # stable where numpy's were.
 
-class _Lists:
-    """A :class:`TeamObservation`'s per-boat arrays as Python lists."""
-
-    __slots__ = ("ecool", "eflag", "efx", "efy", "eh", "er", "es", "etag", "ex", "ey",
-                 "oflag", "ofx", "ofy", "oh", "oready", "otag", "ovmax", "ox", "oy")
-
-    def __init__(self, obs: TeamObservation) -> None:
-        p, q = obs.own_position, obs.enemy_position
-        self.ox, self.oy = p[:, 0].tolist(), p[:, 1].tolist()
-        self.oh = obs.own_heading.tolist()
-        self.otag, self.oflag = obs.own_tagged.tolist(), obs.own_has_flag.tolist()
-        self.oready, self.ovmax = obs.own_tag_ready.tolist(), obs.own_max_speed.tolist()
-        self.ex, self.ey = q[:, 0].tolist(), q[:, 1].tolist()
-        self.eh, self.es = obs.enemy_heading.tolist(), obs.enemy_speed.tolist()
-        self.etag, self.eflag = obs.enemy_tagged.tolist(), obs.enemy_has_flag.tolist()
-        self.er, self.ecool = obs.enemy_tag_ready.tolist(), obs.enemy_cooldown_left.tolist()
-        self.ofx, self.ofy = obs.own_flag.tolist()
-        self.efx, self.efy = obs.enemy_flag.tolist()
-
-
-_LAST_LISTS: tuple[TeamObservation | None, _Lists | None] = (None, None)
-
-
-def _lists(obs: TeamObservation) -> _Lists:
-    """The observation's :class:`_Lists`, kept for the last observation read.
-
-    Observations are read-only: one decision reads the same one many times over.
-    """
-    global _LAST_LISTS
-    last, v = _LAST_LISTS
-    if last is not obs or v is None:
-        v = _Lists(obs)
-        _LAST_LISTS = (obs, v)
-    return v
-
-
-def _top_speed(v: _Lists) -> float:
+def _top_speed(v: ObservationLists) -> float:
     """max(own top speed, 0.1) (m/s), 2 without boats: the speed races are run at."""
     return max(max(v.ovmax), 0.1) if v.ovmax else 2.0
 
 
 def _intruders(obs: TeamObservation, margin: float) -> list[bool]:
-    v = _lists(obs)
+    v = obs_lists(obs)
     lim = obs.scrimmage_x + margin
     return [not t and (x < lim or f) for x, t, f in zip(v.ex, v.etag, v.eflag, strict=True)]
 
@@ -359,7 +323,7 @@ def wanted_attackers(obs: TeamObservation, p: CBPAParams) -> int:
     capture's worth or more pulls everyone home, and trailing sends all but one out.
     """
     n = obs.n_own
-    v = _lists(obs)
+    v = obs_lists(obs)
     if n == 1:
         return 0 if obs.own_flag_taken and True not in v.oflag else 1
     threats = sum(_intruders(obs, p.threat_margin))
@@ -385,7 +349,7 @@ def wanted_attackers(obs: TeamObservation, p: CBPAParams) -> int:
 
 
 def _guard_times(obs: TeamObservation, rules: CTFRules) -> list[float]:
-    v = _lists(obs)
+    v = obs_lists(obs)
     top = _top_speed(v)
     far = np.hypot([x - v.efx for x in v.ex], [y - v.efy for y in v.ey]).tolist()
     r = rules.tag_radius
@@ -407,7 +371,7 @@ def guard_times(obs: TeamObservation, rules: CTFRules) -> np.ndarray:
 
 
 def _arrival_times(obs: TeamObservation, rules: CTFRules, idx: list[int]) -> list[float]:
-    v = _lists(obs)
+    v = obs_lists(obs)
     gap = np.hypot([v.ox[i] - v.efx for i in idx], [v.oy[i] - v.efy for i in idx]).tolist()
     c = 0.8 * rules.grab_radius
     out = []
@@ -431,7 +395,7 @@ def enemy_reach_time(obs: TeamObservation, rules: CTFRules) -> float:
     """
     if obs.n_enemy == 0:
         return np.inf
-    v = _lists(obs)
+    v = obs_lists(obs)
     m = obs.n_enemy
     # one np.hypot: to our flag, to their flag, and their flag to ours
     d = np.hypot([x - v.ofx for x in v.ex] + [x - v.efx for x in v.ex] + [v.efx - v.ofx],
@@ -465,7 +429,7 @@ def _plan_wave(obs: TeamObservation, rules: CTFRules, p: CBPAParams,
     wave = [False] * n
     if not p.wave or obs.enemy_flag_taken:
         return wave
-    v = _lists(obs)
+    v = obs_lists(obs)
     free = [i for i in range(n) if not v.otag[i] and not v.oflag[i]]
     if not free:
         return wave
@@ -511,7 +475,7 @@ def plan_wave(obs: TeamObservation, rules: CTFRules, p: CBPAParams, *,
 
 
 def _suitability(obs: TeamObservation) -> list[float]:
-    v = _lists(obs)
+    v = obs_lists(obs)
     L = obs.field[0]
     out = []
     for x, r, t in zip(v.ox, v.oready, v.otag, strict=True):
@@ -587,12 +551,12 @@ class CBPATeamLogic:
         mean = float(np.add.reduce(np.array(s))) / n  # s.mean(), numpy's sum
         g, c = p.select_gain, p.carrier_input
         return np.array([f_ave + g * (x - mean) + c * f
-                         for x, f in zip(s, _lists(obs).oflag, strict=True)], dtype=float)
+                         for x, f in zip(s, obs_lists(obs).oflag, strict=True)], dtype=float)
 
     def configure(self, obs: TeamObservation, option: np.ndarray) -> None:
         """Set every behaviour's targets and masks for this decision (own frame)."""
         n = obs.n_own
-        v = _lists(obs)
+        v = obs_lists(obs)
         vmax = obs.own_max_speed
         opt = np.asarray(option).tolist()
         attacking = [o == ATTACK and not t for o, t in zip(opt, v.otag, strict=True)]
@@ -627,7 +591,7 @@ class CBPATeamLogic:
         ``runners`` are the attackers without the flag.
         """
         p = self.params
-        v = _lists(obs)
+        v = obs_lists(obs)
         n, sx = obs.n_own, obs.scrimmage_x
         danger = [j for j, (t, r, x) in enumerate(zip(v.etag, v.er, v.ex, strict=True))
                   if not t and r and x >= sx]
@@ -673,7 +637,7 @@ class CBPATeamLogic:
         Changes the attack targets ``tx``, ``ty`` (m) in place.
         """
         p = self.params
-        v = _lists(obs)
+        v = obs_lists(obs)
         n, t, sx = obs.n_own, obs.t, obs.scrimmage_x
         if not hasattr(self, "_staged_at") or len(self._staged_at) != n:
             self._staged_at = [math.nan] * n
@@ -746,7 +710,7 @@ class CBPATeamLogic:
         the flag toward the nearest live enemy, circling slowly there.
         """
         p = self.params
-        v = _lists(obs)
+        v = obs_lists(obs)
         n = obs.n_own
         d_idx = [i for i in range(n) if defending[i]]
         i_idx = [j for j, b in enumerate(_intruders(obs, p.threat_margin)) if b]
@@ -855,7 +819,7 @@ class CBPATeam:
         n = obs.n_own
         if h > 0 and n <= _SMALL_TEAM and not self.nod.dynamic_attention:
             # The comm graph as neighbour lists: boats within comm_range of each other.
-            v = _lists(obs)
+            v = obs_lists(obs)
             pairs = [(i, j) for i in range(n) for j in range(n) if i != j]
             gap = np.hypot([v.ox[i] - v.ox[j] for i, j in pairs],
                            [v.oy[i] - v.oy[j] for i, j in pairs]).tolist()

@@ -16,9 +16,11 @@ geometry (no helm), in the team's own frame (own flag on the left).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from console.scenarios.ctf.policy import TeamObservation
+from console.scenarios.ctf.policy import TeamObservation, obs_lists
 from console.scenarios.ctf.rules import CTFRules
 
 
@@ -28,23 +30,9 @@ def course_to(own: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.mod(np.degrees(np.arctan2(d[:, 0], d[:, 1])), 360.0)
 
 
-def course_of(vec: np.ndarray) -> np.ndarray:
-    """Nautical course (deg) of vectors (n, 2) (x east, y north)."""
-    return np.mod(np.degrees(np.arctan2(vec[:, 0], vec[:, 1])), 360.0)
-
-
 def _unit(v: np.ndarray) -> np.ndarray:
     n = np.hypot(v[..., 0], v[..., 1])[..., None]
     return np.where(n > 1e-9, v / np.maximum(n, 1e-9), 0.0)
-
-
-def _velocity(heading: np.ndarray, speed: np.ndarray) -> np.ndarray:
-    h = np.radians(heading)
-    v = np.empty((h.shape[0], 2))
-    v[:, 0] = np.sin(h)
-    v[:, 1] = np.cos(h)
-    v *= speed[:, None]
-    return v
 
 
 # The push round a defender turns by ±70°: cos and sin of ±radians(70), taken once from
@@ -132,159 +120,224 @@ class RuleBasedTeam:
         """Nothing to remember between games."""
         self.rules = rules
 
-    def _roles(self, obs: TeamObservation) -> np.ndarray:
+    def _roles(self, obs: TeamObservation) -> list[int]:
         """0 attack, 1 defend, 2 chase the carrier, 3 carry home, 4 tagged."""
         n = obs.n_own
-        role = np.zeros(n, dtype=np.int64)
-        role[obs.own_has_flag] = 3
-        role[obs.own_tagged] = 4
-        free = (role == 0).nonzero()[0]
-        if free.size == 0:
+        v = obs_lists(obs)
+        role = [4 if t else 3 if f else 0 for t, f in zip(v.otag, v.oflag, strict=True)]
+        free = [i for i in range(n) if role[i] == 0]
+        if not free:
             return role
-        rel = obs.own_position[free] - obs.own_flag
-        d_flag = np.hypot(rel[:, 0], rel[:, 1])
+        d_flag = np.hypot([v.ox[i] - v.ofx for i in free], [v.oy[i] - v.ofy for i in free]
+                          ).tolist()
         # A boat whose tag is not ready is a poor defender: count it as farther away.
-        d_flag = d_flag + 40.0 * ~obs.own_tag_ready[free]
-        order = free[np.argsort(d_flag, kind="stable")]
+        d_flag = [d + 40.0 * (not v.oready[i]) for d, i in zip(d_flag, free, strict=True)]
+        order = [free[k] for k in sorted(range(len(free)), key=d_flag.__getitem__)]
         if obs.own_flag_taken:
-            k = max(1, n - 1) if n > 1 else 1
-            role[order[:k]] = 2
+            for i in order[:max(1, n - 1) if n > 1 else 1]:
+                role[i] = 2
             return role
-        n_def = min(max(int(np.count_nonzero(self._threats(obs))), 1),
-                    max(1, n - 1)) if n > 1 else 0
+        n_def = min(max(sum(self._threats(obs)), 1), max(1, n - 1)) if n > 1 else 0
         if obs.enemy_flag_taken:  # a teammate is running home with it: hold the fort
-            n_def = order.size
-        role[order[:n_def]] = 1
+            n_def = len(order)
+        for i in order[:n_def]:
+            role[i] = 1
         return role
 
-    def _threats(self, obs: TeamObservation) -> np.ndarray:
-        """Live enemies on our side or within ``threat_margin`` of the line, (m,) bool."""
-        return ~obs.enemy_tagged & (obs.enemy_position[:, 0]
-                                    < obs.scrimmage_x + self.threat_margin)
+    def _threats(self, obs: TeamObservation) -> list[bool]:
+        """Live enemies on our side or within ``threat_margin`` of the line, (m,)."""
+        v = obs_lists(obs)
+        lim = obs.scrimmage_x + self.threat_margin
+        return [not t and x < lim for t, x in zip(v.etag, v.ex, strict=True)]
 
     def act(self, obs: TeamObservation) -> tuple[np.ndarray, np.ndarray]:
-        """Roles, then one steering rule per role."""
+        """Roles, then one steering rule per role.
+
+        Written on the observation's lists for a handful of boats (see
+        :class:`~console.scenarios.ctf.policy.ObservationLists`): directions, pushes
+        and walls are the whole-array expressions computed term by term, distances
+        and courses from np.hypot and np.arctan2 in one call per batch.
+        """
         n = obs.n_own
-        pos = obs.own_position
-        vmax = obs.own_max_speed
+        v = obs_lists(obs)
+        vmax = v.ovmax
         role = self._roles(obs)
-        direction = np.zeros((n, 2))
-        speed = vmax.copy()
-        epos = obs.enemy_position
-        evel = _velocity(obs.enemy_heading, obs.enemy_speed)
-        roles = role.tolist()
+        dx, dy = [0.0] * n, [0.0] * n
+        speed = list(vmax)
+        # enemy velocities: heading unit vector (math's sin and cos are numpy's) × speed
+        evx, evy = [], []
+        for h, s in zip(v.eh, v.es, strict=True):
+            h = math.radians(h)
+            evx.append(math.sin(h) * s)
+            evy.append(math.cos(h) * s)
 
         # chase the carrier: aim ahead of it by the time it takes to get there
-        chase = [i for i, r in enumerate(roles) if r == 2]
+        chase = [i for i, r in enumerate(role) if r == 2]
         if chase:
-            carrier = obs.enemy_has_flag.nonzero()[0]
-            if carrier.size:
-                c = carrier[0]
-                rel = epos[c] - pos[chase]
-                dist = np.hypot(rel[:, 0], rel[:, 1])
-                lead_t = np.minimum(dist / (2.0 * np.maximum(vmax[chase], 0.1)), 8.0)
-                aim = epos[c] + evel[c] * lead_t[:, None]
-                aim[:, 0] = np.minimum(aim[:, 0], obs.scrimmage_x - 2.0)
-                direction[chase] = aim - pos[chase]
+            if True in v.eflag:
+                c = v.eflag.index(True)
+                rx = [v.ex[c] - v.ox[i] for i in chase]
+                ry = [v.ey[c] - v.oy[i] for i in chase]
+                cap = obs.scrimmage_x - 2.0
+                for i, d in zip(chase, np.hypot(rx, ry).tolist(), strict=True):
+                    m = vmax[i] if vmax[i] > 0.1 else 0.1
+                    lead = d / (2.0 * m)
+                    lead = lead if lead < 8.0 else 8.0
+                    ax = v.ex[c] + evx[c] * lead
+                    ax = ax if ax < cap else cap
+                    dx[i], dy[i] = ax - v.ox[i], (v.ey[c] + evy[c] * lead) - v.oy[i]
             else:
-                role[chase] = 1
-                roles = role.tolist()
+                for i in chase:
+                    role[i] = 1
 
         # defend: nearest-first greedy pairing with intruders, else guard the flag
-        defend = [i for i, r in enumerate(roles) if r == 1]
+        defend = [i for i, r in enumerate(role) if r == 1]
         if defend:
-            self._defend(obs, defend, evel, direction, speed)
+            self._defend(obs, defend, evx, evy, dx, dy, speed)
 
         # attack and carry home: potential field round dangerous defenders
-        run = (role == 0) | (role == 3)
-        if run.any():
-            run = run.nonzero()[0]
-            prun = pos[run]
-            goal = np.where((role[run] == 3)[:, None], _home_point(obs, prun[:, 1]),
-                            obs.enemy_flag)
-            pull = _unit(goal - prun)
-            danger = (~obs.enemy_tagged & obs.enemy_tag_ready
-                      & obs.enemy_on_own_side).nonzero()[0]
-            if danger.size:
-                direction[run] = pull + self._push(prun, pull, epos[danger])
+        run = [i for i, r in enumerate(role) if r in (0, 3)]
+        if run:
+            home_x = obs.scrimmage_x - 12.0  # _home_point()
+            gx = [(home_x if role[i] == 3 else v.efx) - v.ox[i] for i in run]
+            gy = [(v.oy[i] if role[i] == 3 else v.efy) - v.oy[i] for i in run]
+            px, py = _unit_lists(gx, gy)  # the pull
+            sx = obs.scrimmage_x
+            danger = [j for j in range(obs.n_enemy)
+                      if not v.etag[j] and v.er[j] and v.ex[j] >= sx]
+            if danger:
+                qx, qy = self._push(obs, run, px, py, danger)
+                for k, i in enumerate(run):
+                    dx[i], dy[i] = px[k] + qx[k], py[k] + qy[k]
             else:
-                direction[run] = pull + 0.0  # as pull + a zero push: −0.0 becomes 0.0
+                for k, i in enumerate(run):  # as pull + a zero push: −0.0 becomes 0.0
+                    dx[i], dy[i] = px[k] + 0.0, py[k] + 0.0
         # keep off the walls
         L, W = obs.field
         margin = 8.0
-        lo = np.minimum(np.maximum((margin - pos) / margin, 0.0), 1.0)
-        hi = np.minimum(np.maximum((pos - np.array([L - margin, W - margin])) / margin, 0.0),
-                        1.0)
-        wall = lo - hi
-        direction = _unit(direction) + 1.5 * wall
-        course = np.where(np.hypot(direction[:, 0], direction[:, 1]) > 1e-9,
-                          course_of(direction), obs.own_heading)
-        return course, speed
+        ux, uy = _unit_lists(dx, dy)
+        for i in range(n):
+            wall = []
+            for p, far in ((v.ox[i], L - margin), (v.oy[i], W - margin)):
+                lo = (margin - p) / margin
+                lo = lo if lo > 0.0 else 0.0
+                lo = lo if lo < 1.0 else 1.0
+                hi = (p - far) / margin
+                hi = hi if hi > 0.0 else 0.0
+                hi = hi if hi < 1.0 else 1.0
+                wall.append(lo - hi)
+            dx[i] = ux[i] + 1.5 * wall[0]
+            dy[i] = uy[i] + 1.5 * wall[1]
+        size = np.hypot(dx, dy).tolist()
+        # np.mod(np.degrees(np.arctan2(x, y)), 360): np.degrees and np.mod are
+        # math.degrees and Python's %
+        ang = np.arctan2(dx, dy).tolist()
+        course = [math.degrees(a) % 360.0 if d > 1e-9 else h
+                  for a, d, h in zip(ang, size, v.oh, strict=True)]
+        return np.array(course), np.array(speed)
 
-    def _defend(self, obs: TeamObservation, defend: list[int], evel: np.ndarray,
-                direction: np.ndarray, speed: np.ndarray) -> None:
+    def _defend(self, obs: TeamObservation, defend: list[int], evx: list[float],
+                evy: list[float], dx: list[float], dy: list[float], speed: list[float]
+                ) -> None:
         """Nearest-first greedy pairing of defenders with intruders, in place.
 
         A defender takes the nearest intruder nobody took yet and aims a short lead
         ahead of it (never across the line); one left without an intruder waits
         ``guard_radius`` from the flag toward the nearest live enemy.
         """
-        pos, epos = obs.own_position, obs.enemy_position
+        v = obs_lists(obs)
         sx = obs.scrimmage_x
-        threats = self._threats(obs).nonzero()[0].tolist()
+        threats = [j for j, t in enumerate(self._threats(obs)) if t]
+        m = obs.n_enemy
         if threats:
             # distances from every own boat to every enemy, as np.hypot gives them
-            rel = epos[None, :, :] - pos[:, None, :]
-            dist = np.hypot(rel[..., 0], rel[..., 1]).tolist()
-        vmax = obs.own_max_speed.tolist()
-        ex, ey = epos[:, 0].tolist(), epos[:, 1].tolist()
-        vx, vy = evel[:, 0].tolist(), evel[:, 1].tolist()
-        px, py = pos[:, 0].tolist(), pos[:, 1].tolist()
-        guard: np.ndarray | None = None
+            dist = np.hypot([ex - ox for ox in v.ox for ex in v.ex],
+                            [ey - oy for oy in v.oy for ey in v.ey]).tolist()
+        vmax = v.ovmax
+        guard: tuple[float, float] | None = None
         taken: set[int] = set()
         for i in defend:
             free = [e for e in threats if e not in taken]
             if free:
-                d = [dist[i][e] for e in free]
+                d = [dist[i * m + e] for e in free]
                 dmin = min(d)
                 e = free[d.index(dmin)]  # the nearest, the first one on ties
                 taken.add(e)
                 lead_t = min(dmin / (2.0 * max(vmax[i], 0.1)), 6.0)
-                aim_x = min(ex[e] + vx[e] * lead_t, sx - 2.0)
-                direction[i] = (aim_x - px[i], ey[e] + vy[e] * lead_t - py[i])
+                aim_x = min(v.ex[e] + evx[e] * lead_t, sx - 2.0)
+                dx[i], dy[i] = aim_x - v.ox[i], v.ey[e] + evy[e] * lead_t - v.oy[i]
             else:
                 if guard is None:
-                    live = (~obs.enemy_tagged).nonzero()[0]
-                    if live.size:
-                        rel = epos[live] - obs.own_flag
-                        toward = epos[live[int(np.argmin(np.hypot(rel[:, 0], rel[:, 1])))]]
+                    live = [j for j, t in enumerate(v.etag) if not t]
+                    if live:
+                        gap = np.hypot([v.ex[j] - v.ofx for j in live],
+                                       [v.ey[j] - v.ofy for j in live]).tolist()
+                        j = live[gap.index(min(gap))]  # np.argmin: the first one
+                        tx, ty = v.ex[j], v.ey[j]
                     else:
-                        toward = obs.enemy_flag
-                    guard = obs.own_flag + self.guard_radius * _unit(toward - obs.own_flag)
-                direction[i] = guard - pos[i]
-                if np.hypot(direction[i, 0], direction[i, 1]) < 3.0:
+                        tx, ty = v.efx, v.efy
+                    ux, uy = _unit_lists([tx - v.ofx], [ty - v.ofy])
+                    r = self.guard_radius
+                    guard = (v.ofx + r * ux[0], v.ofy + r * uy[0])
+                dx[i], dy[i] = guard[0] - v.ox[i], guard[1] - v.oy[i]
+                if float(np.hypot(dx[i], dy[i])) < 3.0:
                     speed[i] = 0.3
 
-    def _push(self, prun: np.ndarray, pull: np.ndarray, danger: np.ndarray) -> np.ndarray:
-        """Sum over the dangerous defenders of their push on each runner, (k, 2).
+    def _push(self, obs: TeamObservation, run: list[int], px: list[float], py: list[float],
+              danger: list[int]) -> tuple[list[float], list[float]]:
+        """Sum over the dangerous defenders of their push on each runner (x, y lists).
 
         Each pushes away with weight 3 (1 − d / avoid_range)², turned 70° toward the
-        runner's goal (``pull``) so that the runner goes round, not back.
+        runner's goal (the pull ``px``, ``py``) so that the runner goes round, not back.
+        The sum runs over the defenders in order, as numpy's sum over that axis does.
         """
-        rel = prun[:, None, :] - danger[None, :, :]
-        d = np.hypot(rel[..., 0], rel[..., 1])
-        w = np.maximum((self.avoid_range - d) / self.avoid_range, 0.0) ** 2 * 3.0
-        # _unit(rel), whose norm is d
-        away = np.where(d[..., None] > 1e-9, rel / np.maximum(d, 1e-9)[..., None], 0.0)
-        ax, ay = away[..., 0], away[..., 1]
-        side = np.sign(pull[:, None, 0] * ay - pull[:, None, 1] * ax)
-        side = np.where(side == 0, 1.0, side)
-        if _TURN_EVEN:  # cos(±70°) is one number, sin(±70°) = ±sin(70°)
-            ca, sa = _TURN_COS[0], side * _TURN_SIN[0]
+        v = obs_lists(obs)
+        ar = self.avoid_range
+        rx = [v.ox[i] - v.ex[j] for i in run for j in danger]
+        ry = [v.oy[i] - v.ey[j] for i in run for j in danger]
+        dist = np.hypot(rx, ry).tolist()
+        nd = len(danger)
+        qx, qy = [], []
+        for k in range(len(run)):
+            sum_x = sum_y = 0.0
+            for q in range(k * nd, k * nd + nd):
+                d = dist[q]
+                w = (ar - d) / ar
+                w = w if w > 0.0 else 0.0
+                w = w * w * 3.0
+                # _unit(rel), whose norm is d
+                if d > 1e-9:
+                    dd = d if d > 1e-9 else 1e-9
+                    ax, ay = rx[q] / dd, ry[q] / dd
+                else:
+                    ax = ay = 0.0
+                side = px[k] * ay - py[k] * ax
+                side = 1.0 if side > 0 else -1.0 if side < 0 else 1.0  # np.sign, 0 -> 1
+                if _TURN_EVEN:  # cos(±70°) is one number, sin(±70°) = ±sin(70°)
+                    ca, sa = _TURN_COS[0], side * _TURN_SIN[0]
+                else:
+                    ca, sa = _TURN_COS[side < 0], _TURN_SIN[side < 0]
+                rot_x = ca * ax - sa * ay
+                rot_y = sa * ax + ca * ay
+                if q == k * nd:
+                    sum_x, sum_y = w * rot_x, w * rot_y
+                else:
+                    sum_x += w * rot_x
+                    sum_y += w * rot_y
+            qx.append(sum_x)
+            qy.append(sum_y)
+        return qx, qy
+
+
+def _unit_lists(x: list[float], y: list[float]) -> tuple[list[float], list[float]]:
+    """:func:`_unit` of the vectors (x[k], y[k]), as lists."""
+    size = np.hypot(x, y).tolist()
+    ux, uy = [], []
+    for a, b, n in zip(x, y, size, strict=True):
+        if n > 1e-9:
+            ux.append(a / n)  # n = max(n, 1e-9)
+            uy.append(b / n)
         else:
-            ang = np.radians(70.0) * side
-            ca, sa = np.cos(ang), np.sin(ang)
-        rot = np.empty(rel.shape)
-        rot[..., 0] = ca * ax - sa * ay
-        rot[..., 1] = sa * ax + ca * ay
-        return (w[..., None] * rot).sum(axis=1)
+            ux.append(0.0)
+            uy.append(0.0)
+    return ux, uy

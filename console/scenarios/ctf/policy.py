@@ -214,6 +214,46 @@ def observe(state: GameState, rules: CTFRules, team: int,
     return obs
 
 
+class ObservationLists:
+    """A :class:`TeamObservation`'s per-boat arrays as Python lists.
+
+    The team policies read their few boats many times over in one decision; plain
+    floats are several times cheaper there than numpy's per-call cost.
+    """
+
+    __slots__ = ("ecool", "eflag", "efx", "efy", "eh", "er", "es", "etag", "ex", "ey",
+                 "oflag", "ofx", "ofy", "oh", "oready", "otag", "ovmax", "ox", "oy")
+
+    def __init__(self, obs: TeamObservation) -> None:
+        p, q = obs.own_position, obs.enemy_position
+        self.ox, self.oy = p[:, 0].tolist(), p[:, 1].tolist()
+        self.oh = obs.own_heading.tolist()
+        self.otag, self.oflag = obs.own_tagged.tolist(), obs.own_has_flag.tolist()
+        self.oready, self.ovmax = obs.own_tag_ready.tolist(), obs.own_max_speed.tolist()
+        self.ex, self.ey = q[:, 0].tolist(), q[:, 1].tolist()
+        self.eh, self.es = obs.enemy_heading.tolist(), obs.enemy_speed.tolist()
+        self.etag, self.eflag = obs.enemy_tagged.tolist(), obs.enemy_has_flag.tolist()
+        self.er, self.ecool = obs.enemy_tag_ready.tolist(), obs.enemy_cooldown_left.tolist()
+        self.ofx, self.ofy = obs.own_flag.tolist()
+        self.efx, self.efy = obs.enemy_flag.tolist()
+
+
+_LAST_LISTS: tuple[TeamObservation | None, ObservationLists | None] = (None, None)
+
+
+def obs_lists(obs: TeamObservation) -> ObservationLists:
+    """The observation's :class:`ObservationLists`, kept for the last observation read.
+
+    Observations are read-only: one decision reads the same one many times over.
+    """
+    global _LAST_LISTS
+    last, v = _LAST_LISTS
+    if last is not obs or v is None:
+        v = ObservationLists(obs)
+        _LAST_LISTS = (obs, v)
+    return v
+
+
 def _finite(a: np.ndarray) -> bool:
     """Every value is finite; a team's few values are checked fastest as a list."""
     return all(map(math.isfinite, a.tolist())) if a.size <= 64 else bool(np.isfinite(a).all())
