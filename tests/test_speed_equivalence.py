@@ -53,6 +53,7 @@ from console.scenarios.ctf.rules import (
     apply_rules,
     on_own_side,
     out_of_bounds,
+    steer_tagged_home,
 )
 
 SETTINGS = settings(max_examples=40, deadline=None, derandomize=True)
@@ -718,7 +719,7 @@ def _logic_state(logic: CBPATeamLogic) -> list[np.ndarray]:
     out = []
     for b in (logic.attack, logic.intercept, logic.guard, logic.home):
         out += [b.targets, b.speed, b.enabled]
-    ev = logic.evade._threats
+    ev = logic.evade.threats
     out += [logic.evade.enabled, ev.owner, ev.position, ev.heading, ev.speed,
             logic.dash, logic.bait, np.array(logic.guards),
             np.array(getattr(logic, "_staged_at", []), dtype=float)]
@@ -807,11 +808,11 @@ def test_enemy_avoid_is_avoid_collision_on_the_threats() -> None:
         agents = np.flatnonzero(rng.random(n) < 0.7)
         if agents.size == 0:
             continue
-        want_active = (ref.active(ctx.with_contacts(fast._threats), agents)
+        want_active = (ref.active(ctx.with_contacts(fast.threats), agents)
                        & fast.enabled[agents]) if e else np.zeros(agents.size, dtype=bool)
         np.testing.assert_array_equal(fast.active(ctx, agents), want_active)
         got = fast.objective(ctx, agents)
-        want = ref.objective(ctx.with_contacts(fast._threats), agents)
+        want = ref.objective(ctx.with_contacts(fast.threats), agents)
         for part in ("course", "speed", "grid"):
             a, b = getattr(got, part), getattr(want, part)
             assert (a is None) == (b is None)
@@ -1019,3 +1020,30 @@ def test_course_of_in_python_is_numpys() -> None:
     got = np.array([math.degrees(v) % 360.0 for v in a.tolist()])
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(np.signbit(got), np.signbit(want))
+
+
+def test_steer_tagged_home_equals_its_array_definition() -> None:
+    rng = np.random.default_rng(53)
+    for _ in range(300):
+        n = int(rng.integers(1, 5))
+        r = CTFRules(team_size=n)
+        s = GameState.start(r, rng)
+        pos = rng.uniform([-5.0, -5.0], [165.0, 85.0], (2 * n, 2))
+        home = r.flags[s.team]
+        on_flag = rng.random(2 * n) < 0.2  # due north/south of, or on, the flag
+        pos[on_flag] = home[on_flag] + rng.choice([0.0, -0.0, 3.0, -3.0], (on_flag.sum(), 2))
+        s.fleet = FleetState.at(pos, np.zeros(2 * n))
+        s.tagged[:] = rng.random(2 * n) < 0.5
+        vmax = rng.choice([2.0, 1.5], 2 * n)
+        c0, v0 = rng.uniform(0, 360, 2 * n), rng.uniform(0, 2, 2 * n)
+        course, speed = c0.copy(), v0.copy()
+        steer_tagged_home(s, r, course, speed, vmax)
+        boats = np.flatnonzero(s.tagged)
+        want_c, want_v = c0.copy(), v0.copy()
+        if boats.size:
+            d = r.flags[s.team[boats]] - pos[boats]
+            want_c[boats] = np.mod(np.degrees(np.arctan2(d[:, 0], d[:, 1])), 360.0)
+            want_v[boats] = vmax[boats]
+        np.testing.assert_array_equal(course, want_c)
+        np.testing.assert_array_equal(np.signbit(course), np.signbit(want_c))
+        np.testing.assert_array_equal(speed, want_v)

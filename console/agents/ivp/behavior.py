@@ -71,6 +71,23 @@ class HelmContext:
         if self.contacts.n_agents != n:
             raise ValueError(f"contacts are for {self.contacts.n_agents} agents, context has {n}")
 
+    @classmethod
+    def unchecked(cls, t: float, position: np.ndarray, heading: np.ndarray,
+                  speed: np.ndarray, speed_max: np.ndarray, option: np.ndarray,
+                  contacts: Contacts, domain: IvPDomain) -> HelmContext:
+        """A context from arrays its maker vouches for, without the checks.
+
+        For callers holding clean arrays: position float (N, 2), heading, speed and
+        speed_max float (N,), all finite, speed_max ≥ 0, option int64 (N,), contacts
+        for N agents. Saves the conversions and scans, which cost more than a few
+        agents' helm decision.
+        """
+        ctx = object.__new__(cls)
+        ctx.__dict__.update(t=t, position=position, heading=heading, speed=speed,
+                            speed_max=speed_max, option=option, contacts=contacts,
+                            domain=domain)
+        return ctx
+
     def with_contacts(self, contacts: Contacts) -> HelmContext:
         """The same context with other ``contacts`` (for the same N agents).
 

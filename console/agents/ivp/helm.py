@@ -105,12 +105,16 @@ class Helm:
             if min(opt) < 0 or max(opt) >= self.n_options:
                 raise ValueError(f"option indices must be in [0, {self.n_options})")
 
-    def _run(self, ctx: HelmContext, agents: np.ndarray) -> tuple[np.ndarray, list[_Term]]:
-        """Active mask (len(agents), N_b) and weighted terms for a subset of agents."""
+    def _run(self, ctx: HelmContext, agents: np.ndarray, *, every: bool = False
+             ) -> tuple[np.ndarray, list[_Term]]:
+        """Active mask (len(agents), N_b) and weighted terms for a subset of agents.
+
+        ``every``: ``agents`` is arange(N), so that agents[idx] is idx.
+        """
         k = len(agents)
         # One list of k flags per behaviour; plain lists are cheaper than numpy masks here.
         cols = self.option_behaviors[ctx.option[agents]].T.tolist()
-        every = np.arange(k)
+        whole = agents if every else np.arange(k)
         terms: list[_Term] = []
         for b, col in zip(self.behaviors, cols, strict=True):
             if True not in col:
@@ -119,8 +123,8 @@ class Helm:
                 local = [i for i, a in enumerate(col) if a]
                 idx = np.array(local, dtype=np.intp)
             else:
-                local, idx = list(range(k)), every
-            run = np.asarray(b.active(ctx, agents[idx]), dtype=bool)
+                local, idx = list(range(k)), whole
+            run = np.asarray(b.active(ctx, idx if every else agents[idx]), dtype=bool)
             if run.shape != (idx.size,):
                 raise ValueError(
                     f"behaviour {b.name!r}: active() returned shape {run.shape}, "
@@ -135,7 +139,7 @@ class Helm:
                 if not local:
                     continue
                 idx = np.array(local, dtype=np.intp)
-            obj = b.objective(ctx, agents[idx])
+            obj = b.objective(ctx, idx if every else agents[idx])
             if obj.n_agents != idx.size:
                 raise ValueError(
                     f"behaviour {b.name!r}: objective has {obj.n_agents} rows, "
@@ -150,7 +154,7 @@ class Helm:
         """Desired course and speed of every agent this tick."""
         self._check(ctx)
         n = ctx.n_agents
-        active, terms = self._run(ctx, np.arange(n))
+        active, terms = self._run(ctx, np.arange(n), every=True)
         dec = solve_terms(self.domain, n, terms, ctx.speed_max)
         idle = ~active.any(axis=1)
         if True in idle.tolist():

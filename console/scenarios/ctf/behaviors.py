@@ -262,7 +262,8 @@ class GoTo(Behavior, _Masked):
         s = np.array(speed, dtype=float)
         if s.ndim == 0:
             s = np.full(t.shape[0], s)
-        if s.shape != (t.shape[0],) or not _finite(s) or (s.size and float(s.min()) < 0):
+        if s.shape != (t.shape[0],) or not _finite(s) or (
+                s.size and (min(s.tolist()) if s.size <= 64 else float(s.min())) < 0):
             raise ValueError(f"speed must be finite, ≥ 0 m/s and ({t.shape[0]},)")
         if t.shape[0] != self.n_agents:
             self.reset(t.shape[0])
@@ -365,11 +366,9 @@ class EnemyAvoid(AvoidCollision, _Masked):
         """No threats; every agent off."""
         super().reset(n_agents)
         self.enabled = np.zeros(n_agents, dtype=bool)
-        self._threats = Contacts.empty(n_agents, 2)
         self._ctx: tuple[int, HelmContext] | None = None
-        self._threat_rows: tuple[list[int], list[float], list[float], list[float], list[float]] = (
-            [], [], [], [], [])
         self._ranges: tuple[HelmContext, list[float]] | None = None
+        self.set_threat_lists([], [], [], [], [])
 
     def set_threats(self, owner: np.ndarray, position: np.ndarray, heading: np.ndarray,
                     speed: np.ndarray) -> None:
@@ -379,25 +378,43 @@ class EnemyAvoid(AvoidCollision, _Masked):
         """
         owner = np.asarray(owner, dtype=np.int64)
         e = owner.shape[0]
+        pos = np.asarray(position, dtype=float).reshape(e, 2)
+        self.set_threat_lists(owner.tolist(), pos[:, 0].tolist(), pos[:, 1].tolist(),
+                              np.asarray(heading, dtype=float).reshape(e).tolist(),
+                              np.asarray(speed, dtype=float).reshape(e).tolist())
+
+    def set_threat_lists(self, owner: list[int], x: list[float], y: list[float],
+                         heading: list[float], speed: list[float]) -> None:
+        """:meth:`set_threats` from Python lists (owner sorted ascending; m, deg, m/s)."""
+        self._threat_rows = (owner, x, y, heading, speed)
+        self._threat_n = self.n_agents
+        self._threats: Contacts | None = None
         self._ctx = None
         self._ranges = None
-        if e == 0 and self._threats.n_agents == self.n_agents and len(self._threats) == 0:
-            return  # no threats, as before: keep the empty list
-        # Enemy reports are numbered past the team so that none looks like its owner.
-        pos = np.asarray(position, dtype=float).reshape(e, 2)
-        hdg = np.asarray(heading, dtype=float).reshape(e)
-        spd = np.asarray(speed, dtype=float).reshape(e)
-        self._threats = Contacts(
-            self.n_agents, owner, self.n_agents + np.arange(e, dtype=np.int64), pos, hdg, spd,
-            np.zeros(e, dtype=np.int64), np.zeros((e, 2)), np.zeros(e))
-        self._threat_rows = (owner.tolist(), pos[:, 0].tolist(), pos[:, 1].tolist(), hdg.tolist(),
-                      spd.tolist())
+
+    @property
+    def threats(self) -> Contacts:
+        """The threats as contact reports for the fleet, made when first read.
+
+        Enemy reports are numbered past the team so that none looks like its owner.
+        """
+        c = self._threats
+        if c is None:
+            owner, x, y, h, s = self._threat_rows
+            e, n = len(owner), self._threat_n
+            c = self._threats = Contacts(
+                n, np.array(owner, dtype=np.int64), n + np.arange(e, dtype=np.int64),
+                np.array(list(zip(x, y, strict=True)), dtype=float).reshape(e, 2),
+                np.array(h, dtype=float),
+                np.array(s, dtype=float), np.zeros(e, dtype=np.int64), np.zeros((e, 2)),
+                np.zeros(e))
+        return c
 
     def _with_threats(self, ctx: HelmContext) -> HelmContext:
-        if self._threats.n_agents != ctx.n_agents:
+        if self._threat_n != ctx.n_agents:
             self.reset(ctx.n_agents)
         if self._ctx is None or self._ctx[0] != id(ctx):
-            self._ctx = (id(ctx), ctx.with_contacts(self._threats))
+            self._ctx = (id(ctx), ctx.with_contacts(self.threats))
         return self._ctx[1]
 
     def _range_of_rows(self, ctx: HelmContext) -> list[float]:
@@ -416,9 +433,9 @@ class EnemyAvoid(AvoidCollision, _Masked):
         """Runs for enabled agents with a threat inside ``completed_dist``."""
         self._require_reset(ctx)
         m = self._mask(agents).tolist()
-        if True not in m or len(self._threats) == 0:
+        if True not in m or not self._threat_rows[0]:
             return np.zeros(len(agents), dtype=bool)
-        if self._threats.n_agents != ctx.n_agents:
+        if self._threat_n != ctx.n_agents:
             self.reset(ctx.n_agents)
             return np.zeros(len(agents), dtype=bool)
         if self.contact_filter is not None:
@@ -431,7 +448,7 @@ class EnemyAvoid(AvoidCollision, _Masked):
 
     def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
         """Min over the agent's threats of the range-folded CPA utility."""
-        if self._threats.n_agents != ctx.n_agents or self.contact_filter is not None:
+        if self._threat_n != ctx.n_agents or self.contact_filter is not None:
             return super().objective(self._with_threats(ctx), agents)
         self._require_reset(ctx)
         domain = ctx.domain

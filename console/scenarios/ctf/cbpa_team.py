@@ -562,7 +562,7 @@ class CBPATeamLogic:
         attacking = [o == ATTACK and not t for o, t in zip(opt, v.otag, strict=True)]
         defending = [o == DEFEND and not t for o, t in zip(opt, v.otag, strict=True)]
         # return home when tagged
-        self.home.set_targets(np.broadcast_to(obs.own_flag, (n, 2)), vmax)
+        self.home.set_targets(np.array([(v.ofx, v.ofy)] * n).reshape(n, 2), vmax)
         self.home.set_enabled(obs.own_tagged)
         # attack: the enemy flag, or straight back over the line with it
         tx, ty = [v.efx] * n, [v.efy] * n
@@ -621,10 +621,9 @@ class CBPATeamLogic:
         self.bait = np.array(bait, dtype=bool)
         self.evade.set_enabled(np.array([e and not b and not d for e, b, d in
                                          zip(exposed, bait, dash, strict=True)], dtype=bool))
-        rows = [j for _, j in pairs]
-        self.evade.set_threats(np.array([i for i, _ in pairs], dtype=np.int64),
-                               obs.enemy_position[rows], obs.enemy_heading[rows],
-                               obs.enemy_speed[rows])
+        self.evade.set_threat_lists([i for i, _ in pairs], [v.ex[j] for _, j in pairs],
+                                    [v.ey[j] for _, j in pairs], [v.eh[j] for _, j in pairs],
+                                    [v.es[j] for _, j in pairs])
 
     def _stage(self, obs: TeamObservation, runners: list[int], tx: list[float],
                ty: list[float]) -> None:
@@ -768,7 +767,7 @@ class CBPATeamLogic:
         r = p.guard_radius
         sx_, sy_ = v.ofx + r * toward[0] / size, v.ofy + r * toward[1] / size
         near = np.hypot([x - sx_ for x in v.ox], [y - sy_ for y in v.oy]).tolist()
-        self.guard.set_targets(np.broadcast_to(np.array([sx_, sy_]), (n, 2)),
+        self.guard.set_targets(np.array([(sx_, sy_)] * n).reshape(n, 2),
                                np.array([0.3 if d < 4.0 else p.guard_speed for d in near]))
         self.guard.set_enabled(np.array([d and not c for d, c in
                                          zip(defending, chasing, strict=True)], dtype=bool))
@@ -838,9 +837,10 @@ class CBPATeam:
         # The strongest option, first index on ties; exactly 0 keeps the last choice.
         self.option = np.where(self.z > 0, ATTACK, np.where(self.z < 0, DEFEND, self.option))
         self.logic.configure(obs, self.option)
-        ctx = HelmContext(t=obs.t, position=obs.own_position, heading=obs.own_heading,
-                          speed=obs.own_speed, speed_max=obs.own_max_speed,
-                          option=self.option, contacts=self.contacts, domain=self.domain)
+        # The observation's arrays are the game's: float, finite, one row per boat.
+        ctx = HelmContext.unchecked(obs.t, obs.own_position, obs.own_heading, obs.own_speed,
+                                    obs.own_max_speed, self.option, self.contacts,
+                                    self.domain)
         res = self.helm.decide(ctx)
         return res.course, res.speed
 

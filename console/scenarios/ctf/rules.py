@@ -459,10 +459,12 @@ def steer_tagged_home(state: GameState, rules: CTFRules, course: np.ndarray,
     boats = [b for b, tg in enumerate(tagged) if tg]
     c = _consts(rules)
     team, x, y = state.team.tolist(), state.fleet.x.tolist(), state.fleet.y.tolist()
-    dx = np.array([c.flag_x[team[b]] - x[b] for b in boats])
-    dy = np.array([c.flag_y[team[b]] - y[b] for b in boats])
-    course[boats] = np.mod(np.degrees(np.arctan2(dx, dy)), 360.0)
-    speed[boats] = max_speed[boats]
+    ang = np.arctan2([c.flag_x[team[b]] - x[b] for b in boats],
+                     [c.flag_y[team[b]] - y[b] for b in boats]).tolist()
+    for b, a in zip(boats, ang, strict=True):
+        # np.mod(np.degrees(a), 360): np.degrees and np.mod are math.degrees and %
+        course[b] = math.degrees(a) % 360.0
+        speed[b] = max_speed[b]
 
 
 def winner(state: GameState) -> str:
