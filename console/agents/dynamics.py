@@ -636,7 +636,7 @@ class FleetDynamics:
         inv_speed, inv_thrust, inv_slope = m.inv_speed, m.inv_thrust, m.inv_slope
         map_thrust, map_speed, map_slope = m.thrust, m.speed, m.slope
         turn_loss, turn_rate = m.turn_loss, m.turn_rate
-        nh, nv, th, ru, yr, hi, si, va, dx, dy = ([] for _ in range(10))
+        rows = []  # per boat: (dx, dy, heading, speed, thrust, rudder, yaw, h_int, s_int, v_avg)
         for i in range(len(H)):
             h, v = H[i], V[i]
             wh = DH[i] % 360.0
@@ -690,16 +690,9 @@ class FleetDynamics:
                 new_h = 0.0
             mid = radians(h + 0.5 * turn)
             v_avg = 0.5 * (v + w)
-            dx.append(v_avg * sin(mid) * dt)
-            dy.append(v_avg * cos(mid) * dt)
-            nh.append(new_h)
-            nv.append(w)
-            th.append(thrust)
-            ru.append(rudder)
-            yr.append(yaw)
-            hi.append(h_int)
-            si.append(s_int)
-            va.append(v_avg)
+            rows.append((v_avg * sin(mid) * dt, v_avg * cos(mid) * dt, new_h, w, thrust, rudder,
+                         yaw, h_int, s_int, v_avg))
+        dx, dy, nh, nv, th, ru, yr, hi, si, va = zip(*rows, strict=True)
         state.x += np.array(dx)
         state.y += np.array(dy)
         # _drain() on lists: v³ from numpy's power (whose values differ from math's)

@@ -70,12 +70,19 @@ def steer_objective(domain: IvPDomain, own: np.ndarray, targets: np.ndarray,
         speed: wanted speeds (m/s), (k,), clipped to [0, speed_max].
         speed_max: each agent's top speed (m/s), (k,).
     """
-    d = targets - own
-    bearing = np.degrees(np.arctan2(d[:, 0], d[:, 1]))
-    vmax = np.maximum(speed_max, 1e-6)
-    want = np.minimum(np.maximum(speed, 0.0), speed_max) / vmax
+    # np.degrees(np.arctan2(d[:, 0], d[:, 1])) for d = targets − own, with math's degrees
+    # (numpy's), and min(max(speed, 0), speed_max) / max(speed_max, 1e-6) as numpy's
+    # maximum and minimum take it (the second operand on ties)
+    o, t = own.tolist(), targets.tolist()
+    ang = np.arctan2([b[0] - a[0] for a, b in zip(o, t, strict=True)],
+                     [b[1] - a[1] for a, b in zip(o, t, strict=True)]).tolist()
+    want = []
+    for s, m in zip(speed.tolist(), speed_max.tolist(), strict=True):
+        x = s if s > 0.0 else 0.0
+        x = x if x < m else m
+        want.append(x / (m if m > 1e-6 else 1e-6))
     # Finite by construction: positions, targets and speeds are checked where set.
-    return SteerObjective.of(domain, bearing, want)
+    return SteerObjective.of(domain, [math.degrees(a) for a in ang], want)
 
 
 def _course_rows(domain: IvPDomain, bearing: np.ndarray) -> np.ndarray:
@@ -106,8 +113,9 @@ class SteerObjective(Objective):
     """
 
     @classmethod
-    def of(cls, domain: IvPDomain, bearing: np.ndarray, want: np.ndarray) -> SteerObjective:
-        """The objective of rows with these bearings (deg) and speed fractions, (k,) each."""
+    def of(cls, domain: IvPDomain, bearing: list[float], want: list[float]
+           ) -> SteerObjective:
+        """The objective of rows with these bearings (deg) and speed fractions."""
         obj = object.__new__(cls)
         obj.__dict__.update(grid=None, coupling="sum", _domain=domain, _bearing=bearing,
                             _want=want, _course=None, _speed=None)
@@ -118,7 +126,7 @@ class SteerObjective(Objective):
         """Course utilities, (k, C) float32."""
         c = self.__dict__["_course"]
         if c is None:
-            c = self.__dict__["_course"] = _course_rows(self._domain, self._bearing)
+            c = self.__dict__["_course"] = _course_rows(self._domain, np.array(self._bearing))
         return c
 
     @property
@@ -132,7 +140,7 @@ class SteerObjective(Objective):
     @property
     def n_agents(self) -> int:
         """Number of rows."""
-        return int(self._bearing.shape[0])
+        return len(self._bearing)
 
     def check_domain(self, domain: IvPDomain) -> None:
         """Raise ValueError unless made for a domain of ``domain``'s shape."""
@@ -157,7 +165,7 @@ class SteerObjective(Objective):
         if C > 3600:
             return None  # grid steps under 0.1°: leave it to the arrays
         step = 360.0 / C
-        bearing = self._bearing.tolist()
+        bearing = self._bearing
         offs = []
         cands = []
         for r in rows:
@@ -175,7 +183,7 @@ class SteerObjective(Objective):
         # fl32(course · weight), as the solver's course accumulator holds it
         a = (np.multiply(HALF / 180.0, np.array(offs),
                          out=np.empty(len(offs), dtype=np.float32)) * weight).tolist()
-        want = self._want.tolist()
+        want = self._want
         out = []
         for j, r in enumerate(rows):
             best_c, best_u = -1, -np.inf
@@ -210,9 +218,9 @@ def _speed_row(domain: IvPDomain, want: float) -> np.ndarray:
     return row
 
 
-def _speed_rows(domain: IvPDomain, want: np.ndarray) -> np.ndarray:
-    """:func:`_speed_row` of each wanted fraction ``want`` (k,), (k, S) float32."""
-    rows = [_speed_row(domain, w) for w in want.tolist()]
+def _speed_rows(domain: IvPDomain, want: list[float]) -> np.ndarray:
+    """:func:`_speed_row` of each wanted fraction ``want`` (k), (k, S) float32."""
+    rows = [_speed_row(domain, w) for w in want]
     if not rows:
         return np.zeros((0, domain.speed_points), dtype=np.float32)
     return np.array(rows)  # a new (k, S) float32 array (np.stack costs 6× more)
