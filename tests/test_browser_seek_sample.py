@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_browser import open_console_page, wait_until
+from test_browser import open_console_page, shot, wait_until
 
 from console.server.app import ConsoleServer
 from console.server.runner import Runner, make_simulation
@@ -44,6 +44,7 @@ def test_migrate_button_signals_one_vehicle(page: Any, console: ConsoleServer) -
     # The operator's signal reaches one vehicle; the rest must hear of it by cascade.
     assert int(np.count_nonzero(scenario.signal)) == 1
     assert scenario.migrations and scenario.migrations[-1]["trigger"] == "operator"
+    shot(page, "seek_sample_migrate_signal")
 
 
 def test_belief_toggle_reaches_the_scenario(page: Any, console: ConsoleServer) -> None:
@@ -51,3 +52,4 @@ def test_belief_toggle_reaches_the_scenario(page: Any, console: ConsoleServer) -
     assert not scenario.render_belief
     page.get_by_text("Show belief grid").click()
     wait_until(lambda: scenario.render_belief, 30, "render_belief on the server")
+    shot(page, "seek_sample_belief")
