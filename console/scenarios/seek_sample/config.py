@@ -88,7 +88,7 @@ class SeekSampleConfig:
     # inputs
     eta10: float = param(10.0, min=0.0, max=1000.0, tunable=True,
                          help="η10: gain of f_search (per unit of search value)")
-    eta11: float = param(0.004, min=0.0, max=10.0, tunable=True,
+    eta11: float = param(0.008, min=0.0, max=10.0, tunable=True,
                          help="η11: gain of f_sample (per m of J1)")
     eta12: float = param(0.0, min=-10.0, max=10.0, tunable=True,
                          help="η12: bias toward search (1/s)")
