@@ -21,6 +21,7 @@ import pytest
 from conftest import ActionDemo, make_action_sim
 
 from console.commands import Warp
+from console.runtime import Simulation
 from console.server.app import ConsoleServer
 from console.server.runner import Runner
 
@@ -64,14 +65,20 @@ def hue_mask(img: np.ndarray, color: str, *, tol: float = 0.035) -> np.ndarray:
     return (dh < tol) & (hsv[..., 1] > 0.35) & (hsv[..., 2] > 0.2)
 
 
-@pytest.fixture(scope="module")
-def console() -> Iterator[ConsoleServer]:
-    runner = Runner(make_action_sim(), warp=1.0)
-    server = ConsoleServer(runner, port=0, api_port=0).start()
+@contextlib.contextmanager
+def serve_console(sim: Simulation) -> Iterator[ConsoleServer]:
+    """The console on ``sim`` at real time, on free loopback ports, stopped afterwards."""
+    server = ConsoleServer(Runner(sim, warp=1.0), port=0, api_port=0).start()
     try:
         yield server
     finally:
         server.stop()
+
+
+@pytest.fixture(scope="module")
+def console() -> Iterator[ConsoleServer]:
+    with serve_console(make_action_sim()) as server:
+        yield server
 
 
 @contextlib.contextmanager

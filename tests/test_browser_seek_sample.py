@@ -11,22 +11,18 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_browser import open_console_page, shot, wait_until
+from test_browser import open_console_page, serve_console, shot, wait_until
 
 from console.server.app import ConsoleServer
-from console.server.runner import Runner, make_simulation
+from console.server.runner import make_simulation
 
 pytestmark = pytest.mark.browser
 
 
 @pytest.fixture(scope="module")
 def console() -> Iterator[ConsoleServer]:
-    runner = Runner(make_simulation("seek_sample", 0), warp=1.0)
-    server = ConsoleServer(runner, port=0, api_port=0).start()
-    try:
+    with serve_console(make_simulation("seek_sample", 0)) as server:
         yield server
-    finally:
-        server.stop()
 
 
 @pytest.fixture(scope="module")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 from test_ctf_game import _obs
 
@@ -49,7 +51,7 @@ def test_no_wave_leaves_our_flag_open_to_an_intruder_but_trailing_late_sends_all
     wave = plan_wave(obs, r, CBPAParams())
     assert wave.sum() <= 2
     late, r = _obs(blue, red, score=[0, 1])
-    late = late.__class__(**{**late.__dict__, "time_left": 30.0})
+    late = dataclasses.replace(late, time_left=30.0)
     assert plan_wave(late, r, CBPAParams()).all()
 
 
@@ -98,7 +100,7 @@ def test_everyone_attacks_once_no_enemy_can_reach_our_flag_before_the_end():
     obs, r = _obs(blue, red)
     assert not plan_wave(obs, r, CBPAParams()).any()
     assert enemy_reach_time(obs, r) > 40.0
-    end = obs.__class__(**{**obs.__dict__, "time_left": 40.0})
+    end = dataclasses.replace(obs, time_left=40.0)
     assert plan_wave(end, r, CBPAParams()).all()
     # A tagged enemy must go home first: it is further away in time.
     near = [(60.0, 40.0), (130.0, 30.0), (120.0, 60.0)]

@@ -42,7 +42,7 @@ from console.agents.ivp import Behavior, Helm, HelmContext, IvPDomain
 from console.agents.nod import NODParams, homogeneous_rate
 from console.scenarios.config import param
 from console.scenarios.ctf.behaviors import EnemyAvoid, GoTo, KeepIn
-from console.scenarios.ctf.policy import ObservationLists, TeamObservation, obs_lists
+from console.scenarios.ctf.policy import ObservationLists, TeamObservation
 from console.scenarios.ctf.rules import CTFRules
 
 OPTIONS = ("attack", "defend")
@@ -291,7 +291,7 @@ def f_ave_for(count: int, table: tuple[tuple[float, int], ...]) -> float:
 # -- inputs ----------------------------------------------------------------------------
 #
 # A decision reads a team's few boats many times over. The functions below read them
-# as Python lists (:func:`_lists`, made once per observation) and compute with plain
+# as Python lists (:attr:`TeamObservation.lists`, made once per observation) and compute with plain
 # floats, which for a handful of boats is several times cheaper than numpy's per-call
 # cost; distances still come from np.hypot (whose values differ from math.hypot's) in
 # one call per batch. They compute what the whole-array expressions in
@@ -305,7 +305,7 @@ def _top_speed(v: ObservationLists) -> float:
 
 
 def _intruders(obs: TeamObservation, margin: float) -> list[bool]:
-    v = obs_lists(obs)
+    v = obs.lists
     lim = obs.scrimmage_x + margin
     return [not t and (x < lim or f) for x, t, f in zip(v.ex, v.etag, v.eflag, strict=True)]
 
@@ -323,7 +323,7 @@ def wanted_attackers(obs: TeamObservation, p: CBPAParams) -> int:
     capture's worth or more pulls everyone home, and trailing sends all but one out.
     """
     n = obs.n_own
-    v = obs_lists(obs)
+    v = obs.lists
     if n == 1:
         return 0 if obs.own_flag_taken and True not in v.oflag else 1
     threats = sum(_intruders(obs, p.threat_margin))
@@ -349,7 +349,7 @@ def wanted_attackers(obs: TeamObservation, p: CBPAParams) -> int:
 
 
 def _guard_times(obs: TeamObservation, rules: CTFRules) -> list[float]:
-    v = obs_lists(obs)
+    v = obs.lists
     top = _top_speed(v)
     far = np.hypot([x - v.efx for x in v.ex], [y - v.efy for y in v.ey]).tolist()
     r = rules.tag_radius
@@ -371,7 +371,7 @@ def guard_times(obs: TeamObservation, rules: CTFRules) -> np.ndarray:
 
 
 def _arrival_times(obs: TeamObservation, rules: CTFRules, idx: list[int]) -> list[float]:
-    v = obs_lists(obs)
+    v = obs.lists
     gap = np.hypot([v.ox[i] - v.efx for i in idx], [v.oy[i] - v.efy for i in idx]).tolist()
     c = 0.8 * rules.grab_radius
     out = []
@@ -395,7 +395,7 @@ def enemy_reach_time(obs: TeamObservation, rules: CTFRules) -> float:
     """
     if obs.n_enemy == 0:
         return np.inf
-    v = obs_lists(obs)
+    v = obs.lists
     m = obs.n_enemy
     # one np.hypot: to our flag, to their flag, and their flag to ours
     d = np.hypot([x - v.ofx for x in v.ex] + [x - v.efx for x in v.ex] + [v.efx - v.ofx],
@@ -429,7 +429,7 @@ def _plan_wave(obs: TeamObservation, rules: CTFRules, p: CBPAParams,
     wave = [False] * n
     if not p.wave or obs.enemy_flag_taken:
         return wave
-    v = obs_lists(obs)
+    v = obs.lists
     free = [i for i in range(n) if not v.otag[i] and not v.oflag[i]]
     if not free:
         return wave
@@ -475,7 +475,7 @@ def plan_wave(obs: TeamObservation, rules: CTFRules, p: CBPAParams, *,
 
 
 def _suitability(obs: TeamObservation) -> list[float]:
-    v = obs_lists(obs)
+    v = obs.lists
     L = obs.field[0]
     out = []
     for x, r, t in zip(v.ox, v.oready, v.otag, strict=True):
@@ -551,12 +551,12 @@ class CBPATeamLogic:
         mean = float(np.add.reduce(np.array(s))) / n  # s.mean(), numpy's sum
         g, c = p.select_gain, p.carrier_input
         return np.array([f_ave + g * (x - mean) + c * f
-                         for x, f in zip(s, obs_lists(obs).oflag, strict=True)], dtype=float)
+                         for x, f in zip(s, obs.lists.oflag, strict=True)], dtype=float)
 
     def configure(self, obs: TeamObservation, option: np.ndarray) -> None:
         """Set every behaviour's targets and masks for this decision (own frame)."""
         n = obs.n_own
-        v = obs_lists(obs)
+        v = obs.lists
         vmax = obs.own_max_speed
         opt = np.asarray(option).tolist()
         attacking = [o == ATTACK and not t for o, t in zip(opt, v.otag, strict=True)]
@@ -591,7 +591,7 @@ class CBPATeamLogic:
         ``runners`` are the attackers without the flag.
         """
         p = self.params
-        v = obs_lists(obs)
+        v = obs.lists
         n, sx = obs.n_own, obs.scrimmage_x
         danger = [j for j, (t, r, x) in enumerate(zip(v.etag, v.er, v.ex, strict=True))
                   if not t and r and x >= sx]
@@ -602,7 +602,7 @@ class CBPATeamLogic:
             rng = np.hypot([v.ox[i] - v.ex[j] for i, j in pairs],
                            [v.oy[i] - v.ey[j] for i, j in pairs]).tolist()
             pairs = [ij for ij, r in zip(pairs, rng, strict=True) if r < p.evade_range]
-        dash, guards = self._race_lists(obs, runners)
+        dash, guards = self._race(obs, runners)
         self.guards = guards
         # Tags score nothing and cost the tagger its cooldown: when the runners
         # outnumber the enemies able to guard the flag in time, the one nearest the
@@ -636,7 +636,7 @@ class CBPATeamLogic:
         Changes the attack targets ``tx``, ``ty`` (m) in place.
         """
         p = self.params
-        v = obs_lists(obs)
+        v = obs.lists
         n, t, sx = obs.n_own, obs.t, obs.scrimmage_x
         if not hasattr(self, "_staged_at") or len(self._staged_at) != n:
             self._staged_at = [math.nan] * n
@@ -672,8 +672,16 @@ class CBPATeamLogic:
                 if hold[i]:
                     tx[i], ty[i] = sx - p.stage_depth, lane[i]
 
-    def _race_lists(self, obs: TeamObservation, runners: list[int]) -> tuple[list[bool], int]:
-        """:meth:`_race` on lists."""
+    def _race(self, obs: TeamObservation, runners: list[int]) -> tuple[list[bool], int]:
+        """Which runners (own indices) win the race to the enemy flag, and how many
+        enemies guard it.
+
+        An enemy is a tagger at its flag once it has got there (a tagged one untags
+        there) and its cooldown has run out. A runner that gets within grab range
+        ``dash_margin`` seconds before every such enemy stops evading and goes straight
+        in; the enemies that would be there in time for the nearest runner are its
+        guards. Returns a dash flag per own boat and the guard count.
+        """
         dash = [False] * obs.n_own
         if not runners:
             return dash, 0
@@ -690,18 +698,6 @@ class CBPATeamLogic:
         soon = min(reach) + m
         return dash, sum(e <= soon for e in e_ready)
 
-    def _race(self, obs: TeamObservation, runners: np.ndarray) -> tuple[np.ndarray, int]:
-        """Which runners win the race to the enemy flag, and how many enemies guard it.
-
-        An enemy is a tagger at its flag once it has got there (a tagged one untags
-        there) and its cooldown has run out. A runner that gets within grab range
-        ``dash_margin`` seconds before every such enemy stops evading and goes straight
-        in; the enemies that would be there in time for the nearest runner are its
-        guards.
-        """
-        dash, guards = self._race_lists(obs, np.asarray(runners).tolist())
-        return np.array(dash, dtype=bool), guards
-
     def _assign_defenders(self, obs: TeamObservation, defending: list[bool]) -> None:
         """Hungarian assignment of defenders to intruders with staggered lead points.
 
@@ -709,7 +705,7 @@ class CBPATeamLogic:
         the flag toward the nearest live enemy, circling slowly there.
         """
         p = self.params
-        v = obs_lists(obs)
+        v = obs.lists
         n = obs.n_own
         d_idx = [i for i in range(n) if defending[i]]
         i_idx = [j for j, b in enumerate(_intruders(obs, p.threat_margin)) if b]
@@ -818,7 +814,7 @@ class CBPATeam:
         n = obs.n_own
         if h > 0 and n <= _SMALL_TEAM and not self.nod.dynamic_attention:
             # The comm graph as neighbour lists: boats within comm_range of each other.
-            v = obs_lists(obs)
+            v = obs.lists
             pairs = [(i, j) for i in range(n) for j in range(n) if i != j]
             gap = np.hypot([v.ox[i] - v.ox[j] for i, j in pairs],
                            [v.oy[i] - v.oy[j] for i, j in pairs]).tolist()

@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from console.scenarios.ctf.policy import TeamObservation, obs_lists
+from console.scenarios.ctf.policy import TeamObservation
 from console.scenarios.ctf.rules import CTFRules
 
 
@@ -123,7 +123,7 @@ class RuleBasedTeam:
     def _roles(self, obs: TeamObservation) -> list[int]:
         """0 attack, 1 defend, 2 chase the carrier, 3 carry home, 4 tagged."""
         n = obs.n_own
-        v = obs_lists(obs)
+        v = obs.lists
         role = [4 if t else 3 if f else 0 for t, f in zip(v.otag, v.oflag, strict=True)]
         free = [i for i in range(n) if role[i] == 0]
         if not free:
@@ -146,7 +146,7 @@ class RuleBasedTeam:
 
     def _threats(self, obs: TeamObservation) -> list[bool]:
         """Live enemies on our side or within ``threat_margin`` of the line, (m,)."""
-        v = obs_lists(obs)
+        v = obs.lists
         lim = obs.scrimmage_x + self.threat_margin
         return [not t and x < lim for t, x in zip(v.etag, v.ex, strict=True)]
 
@@ -159,7 +159,7 @@ class RuleBasedTeam:
         and courses from np.hypot and np.arctan2 in one call per batch.
         """
         n = obs.n_own
-        v = obs_lists(obs)
+        v = obs.lists
         vmax = v.ovmax
         role = self._roles(obs)
         dx, dy = [0.0] * n, [0.0] * n
@@ -245,7 +245,7 @@ class RuleBasedTeam:
         ahead of it (never across the line); one left without an intruder waits
         ``guard_radius`` from the flag toward the nearest live enemy.
         """
-        v = obs_lists(obs)
+        v = obs.lists
         sx = obs.scrimmage_x
         threats = [j for j, t in enumerate(self._threats(obs)) if t]
         m = obs.n_enemy
@@ -291,7 +291,7 @@ class RuleBasedTeam:
         runner's goal (the pull ``px``, ``py``) so that the runner goes round, not back.
         The sum runs over the defenders in order, as numpy's sum over that axis does.
         """
-        v = obs_lists(obs)
+        v = obs.lists
         ar = self.avoid_range
         rx = [v.ox[i] - v.ex[j] for i in run for j in danger]
         ry = [v.oy[i] - v.ey[j] for i in run for j in danger]

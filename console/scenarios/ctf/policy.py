@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -116,6 +117,12 @@ class TeamObservation:
     def enemy_on_own_side(self) -> np.ndarray:
         """Enemy boats in *their* half (where they can tag), (m,) bool."""
         return self.enemy_position[:, 0] >= self.scrimmage_x
+
+    @cached_property
+    def lists(self) -> ObservationLists:
+        """The per-boat arrays as Python lists, made once per observation (which is
+        read-only: a decision reads the same one many times over)."""
+        return ObservationLists(self)
 
 
 @runtime_checkable
@@ -236,22 +243,6 @@ class ObservationLists:
         self.er, self.ecool = obs.enemy_tag_ready.tolist(), obs.enemy_cooldown_left.tolist()
         self.ofx, self.ofy = obs.own_flag.tolist()
         self.efx, self.efy = obs.enemy_flag.tolist()
-
-
-_LAST_LISTS: tuple[TeamObservation | None, ObservationLists | None] = (None, None)
-
-
-def obs_lists(obs: TeamObservation) -> ObservationLists:
-    """The observation's :class:`ObservationLists`, kept for the last observation read.
-
-    Observations are read-only: one decision reads the same one many times over.
-    """
-    global _LAST_LISTS
-    last, v = _LAST_LISTS
-    if last is not obs or v is None:
-        v = ObservationLists(obs)
-        _LAST_LISTS = (obs, v)
-    return v
 
 
 def _finite(a: np.ndarray) -> bool:
