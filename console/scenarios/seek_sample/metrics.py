@@ -37,14 +37,15 @@ def track(sc: SeekSampleScenario, sim: Simulation, dt: float) -> None:
             ev["connected_throughout"] = False
             ev["ticks_disconnected"] += 1
         inside = sc.zones[ev["_to"]].contains(sim.position)
+        everyone = bool(inside.all())
         under_way = sc.signal.any() or sc.committed.any() or bool(
             (sim.option == MIGRATE).any())
-        if inside.all() or not under_way:
-            ev["outcome"] = "arrived" if inside.all() else "incomplete"
+        if everyone or not under_way:
+            ev["outcome"] = "arrived" if everyone else "incomplete"
             ev["t_end"] = round(sim.t, 3)
             ev["arrived"] = int(inside.sum())
-            if inside.all():
-                ev["t_done"] = round(sim.t, 3)
+            if everyone:
+                ev["t_done"] = ev["t_end"]
                 ev["duration_s"] = round(sim.t - ev["t_signal"], 3)
     every = max(1, round(10.0 / sim.dt))
     if sim.tick_count % every == 0:
