@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -80,6 +81,21 @@ def test_batches_are_all_or_nothing(runner: Runner) -> None:
     p = runner.parameters()
     assert p["nod"]["fleet"]["u"] == 0.7 and p["comms"]["comm_range"] == 50.0
     assert [e["command"]["kind"] for e in runner.sim.events] == ["set_nod", "set_comms"]
+
+
+def test_achieved_rate_never_spans_a_reset(runner: Runner) -> None:
+    # Sim time restarts at a reset; a rate measured across it came out negative.
+    runner.submit(Warp(factor=50.0)).result(10)
+    runner.submit(Resume()).result(10)
+    runner.wait_for(lambda s: s["t"] >= 2.0, timeout=30)
+    # Run on until the whole 1.5 s rate window lies after t = 2 s, then reset.
+    w0 = time.monotonic()
+    runner.wait_for(lambda s: time.monotonic() - w0 > 1.6, timeout=30)
+    runner.submit_all([Reset(seed=0), Warp(factor=2.0)]).result(10)
+    runner.wait_for(lambda s: 0.3 <= s["t"] < 1.5, timeout=30)  # after the reset
+    rtf = runner.real_time_factor()
+    assert rtf is None or rtf > 0.0
+    runner.submit(Pause()).result(10)
 
 
 def test_clock_runs_pauses_and_warps(runner: Runner) -> None:

@@ -485,6 +485,7 @@ class Runner:
             except (ConfigError, ValueError) as exc:
                 raise CommandError(f"cannot start {name}: {exc}") from None
         self._close_recorder()
+        self._clock_samples.clear()  # sim time restarts: no rate across the reset
         if new is None:
             self.sim.reset(cmd.seed)
         else:
