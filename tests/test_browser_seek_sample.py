@@ -40,6 +40,8 @@ def test_migrate_button_signals_one_vehicle(page: Any, console: ConsoleServer) -
     # The operator's signal reaches one vehicle; the rest must hear of it by cascade.
     assert int(np.count_nonzero(scenario.signal)) == 1
     assert scenario.migrations and scenario.migrations[-1]["trigger"] == "operator"
+    # ... and the operator sees it: the HUD reports the migration under way.
+    page.get_by_text("X-ray→Yankee under way").first.wait_for(timeout=30_000)
     shot(page, "seek_sample_migrate_signal")
 
 
