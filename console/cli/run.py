@@ -112,6 +112,9 @@ def run(args: argparse.Namespace) -> int:
     else:
         census = ", ".join(f"{k} {v}" for k, v in doc["census_final"].items())
         print(f"{args.scenario}: seed {args.seed}, {sim.t:.1f} s simulated; census: {census}")
+        headline = scenario.summary(doc)
+        if headline:
+            print(f"{args.scenario}: {headline}")
     if args.plots:
         plot = getattr(scenario, "plots", None)
         if plot is None:

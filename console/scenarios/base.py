@@ -173,6 +173,11 @@ class Scenario(ABC):
         """The mission's metrics so far, as JSON-able values."""
         return {}
 
+    def summary(self, metrics: dict[str, Any]) -> str:
+        """The run's headline results in one line for a terminal, from :meth:`metrics`'s
+        document ('' when there is nothing beyond the census to say)."""
+        return ""
+
     def render(self, sim: Simulation) -> dict[str, Any]:
         """What to draw besides the fleet, as plain JSON-able data.
 

@@ -486,6 +486,14 @@ class HVUScenario(Scenario):
             "intruders_active": len(self.intruders),
         }
 
+    def summary(self, metrics: dict[str, Any]) -> str:
+        """Intrusions decided and how many matched the optimal team; battery balance."""
+        events = metrics["intrusions"]
+        matched = sum(e["match"] for e in events)
+        return (f"intrusions decided {len(events)}, by the optimal team {matched}; "
+                f"intruders still out {metrics['intruders_active']}; battery variance "
+                f"{metrics['battery_variance_final']:.4f}")
+
     def render(self, sim: Simulation) -> dict[str, Any]:
         """Patrol and loiter regions, the HVU, intruders, the HVU's path."""
         c = self.config

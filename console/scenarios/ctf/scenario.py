@@ -201,6 +201,22 @@ class CTFScenario(Scenario):
                 "winner": winner(g), "done": bool(g.done), "red_policy": self.config.red,
                 "events": list(self.events)}
 
+    def summary(self, metrics: dict[str, Any]) -> str:
+        """Score and winner (or the clock, mid-game), then grabs, captures, tags and
+        out-of-bounds as blue/red."""
+        def pair(key: str) -> str:
+            return f"{metrics[key]['blue']}/{metrics[key]['red']}"
+
+        sc = metrics["score"]
+        if metrics["done"]:
+            verdict = "tie" if metrics["winner"] == "tie" else f"{metrics['winner']} wins"
+        else:
+            verdict = f"game clock {metrics['game_time_s']:.0f} s, {metrics['winner']} ahead" \
+                if metrics["winner"] != "tie" else f"game clock {metrics['game_time_s']:.0f} s"
+        return (f"blue {sc['blue']} – {sc['red']} red ({verdict}) against "
+                f"{metrics['red_policy']}; blue/red grabs {pair('grabs')}, captures "
+                f"{pair('captures')}, tags {pair('tags')}, out of bounds {pair('oob')}")
+
     def render(self, sim: Simulation) -> dict[str, Any]:
         """Field, halves, flags (home or carried), scrimmage line, red boats, HUD."""
         g, r, n = self.game, self.rules, self.rules.team_size

@@ -382,6 +382,17 @@ class SeekSampleScenario(Scenario):
         (:func:`.metrics.mission_metrics`)."""
         return mission_metrics(self, sim)
 
+    def summary(self, metrics: dict[str, Any]) -> str:
+        """Samples taken of those that appeared, the unsampled fraction, migrations."""
+        frac = metrics["unsampled_fraction"]
+        migs = metrics["migrations"]
+        arrived = sum(m["outcome"] == "arrived" for m in migs)
+        return (f"{metrics['samples_taken']} samples taken of {metrics['samples_appeared']} "
+                f"that appeared (unsampled fraction "
+                f"{'n/a' if frac is None else f'{frac:.3f}'}, {metrics['allocation']}); "
+                + (f"migrations {len(migs)}, every vehicle arrived in {arrived}" if migs
+                   else "no migration"))
+
     def render(self, sim: Simulation) -> dict[str, Any]:
         """Zones, blooms, sample points, the storm, sampler lines, HUD (+ beliefs)
         (:func:`.render.render_scene`)."""
