@@ -35,6 +35,8 @@ from console.scenarios.ctf.cbpa_team import (
     wanted_attackers,
 )
 from console.scenarios.ctf.policy import mirror_course, observe
+from console.scenarios.ctf.rules import BLUE as BLUE_TEAM
+from console.scenarios.ctf.rules import RED as RED_TEAM
 from console.scenarios.ctf.rules import GameState
 
 SHORT = CTFRules(duration=20.0)
@@ -261,11 +263,44 @@ def test_scenario_plays_the_game_and_renders_it():
     assert m["done"] and set(m["score"]) == {"blue", "red"}
     w = sim.snapshot()["world"]
     hud = w["hud"]
-    assert hud["clock"] == "0:00" and hud["score"] == m["score"]
+    assert hud["game_clock"] == "0:30 (final)" and hud["score"] == m["score"]
     assert {o["name"] for o in w["objects"]} >= {"blue flag", "red flag", "red-1", "red-3"}
     assert any(line["name"] == "scrimmage" for line in w["lines"])
     assert set(hud["attack_defend"]) == set(sim.names)
     json.dumps(sim.snapshot())
+
+
+def test_render_marks_tagged_boats_and_carriers_of_both_teams():
+    """The HUD lists who is tagged and who carries a flag; our boats' map labels say it
+    too (the red boats' names already do), and the carried flag rides on its carrier."""
+    from console.runtime import Simulation
+
+    sc = make_scenario("ctf", overrides={"red": "default"})
+    sim = Simulation(sc, seed=2)
+    sim.run(1.0)
+    g, n = sc.game, sc.rules.team_size
+    g.has_flag[0] = True
+    g.flag_carrier[RED_TEAM] = 0  # abe carries the red flag
+    g.tagged[1] = True  # ben is tagged
+    g.has_flag[n + 2] = True
+    g.flag_carrier[BLUE_TEAM] = n + 2  # red-3 carries ours
+    g.tagged[n] = True
+    w = sc.render(sim)
+    hud = w["hud"]
+    assert hud["blue_has_flag"] == [sim.names[0]] and hud["blue_tagged"] == [sim.names[1]]
+    assert hud["red_has_flag"] == ["red-3"] and hud["red_tagged"] == ["red-1"]
+    assert w["vehicle_notes"] == {sim.names[0]: "⚑", sim.names[1]: "(tagged)"}
+    names = {o["name"] for o in w["objects"]}
+    assert {"red-1 (tagged)", "red-3 ⚑"} <= names
+    flags = {o["name"]: o for o in w["objects"] if o["kind"] == "flag"}
+    assert flags["red flag"]["carried_by"] == sim.names[0]
+    assert (flags["red flag"]["x"], flags["red flag"]["y"]) == (g.fleet.x[0], g.fleet.y[0])
+    assert flags["blue flag"]["carried_by"] == "red-3"
+    # A carried flag has no label of its own: it would sit on its carrier's.
+    assert flags["red flag"]["label"] == "" and flags["blue flag"]["label"] == ""
+    g.has_flag[0], g.flag_carrier[RED_TEAM] = False, -1
+    assert {o["name"]: o for o in sc.render(sim)["objects"]}["red flag"]["label"] is None
+    assert hud["game_clock"] == "0:01 (9:59 left)"
 
 
 def test_process_mapper_matches_sequential_order() -> None:

@@ -182,8 +182,11 @@ class Scenario(ABC):
         """What to draw besides the fleet, as plain JSON-able data.
 
         Keys used by the console: ``regions`` (list of {name, points [[x, y], …],
-        color, fill}), ``objects`` (list of {name, kind, x, y, heading, color}),
-        ``lines`` (list of {name, points, color}), ``bounds`` ([xmin, ymin, xmax, ymax]).
+        color, fill}), ``objects`` (list of {name, kind, x, y, heading, color}, and an optional
+        ``label``: the map text when it is not the name, '' for none),
+        ``lines`` (list of {name, points, color}), ``bounds`` ([xmin, ymin, xmax, ymax]),
+        ``vehicle_notes`` ({vehicle name: short text shown after its map label}), ``hud``
+        (heads-up values: scalars, lists, or dicts of scalars).
         """
         return {}
 

@@ -183,6 +183,13 @@ def _world_key(world: dict[str, Any]) -> tuple[Any, ...]:
     return tuple(parts)
 
 
+def _object_label(obj: dict[str, Any]) -> str:
+    """The map text of a world object: its ``label`` if it has one ('' for none), else
+    its name or kind."""
+    label = obj.get("label")
+    return str(label) if label is not None else str(obj.get("name", obj.get("kind", "")))
+
+
 class MapLayer:
     """The scene graph of the map; :meth:`update` redraws it from a snapshot.
 
@@ -228,6 +235,16 @@ class MapLayer:
         self.scene.add_light_ambient("/lights/ambient", intensity=0.5)
         self.scene.add_light_directional("/lights/sun", intensity=0.9, position=(0, -50, 200),
                                          cast_shadow=False)
+
+    @property
+    def label_texts(self) -> list[str]:
+        """The text on each vehicle's map label now, fleet order ([] when unlabelled)."""
+        return [h.text for h in self._labels]
+
+    @property
+    def object_label_texts(self) -> list[str]:
+        """The text on each world object's map label now (flags, red boats, intruders)."""
+        return [h.text for h in self._object_labels]
 
     # -- world ------------------------------------------------------------------------------
 
@@ -401,7 +418,7 @@ class MapLayer:
                 self._fleet.batched_positions = pos
                 self._fleet.batched_wxyzs = wxyz
                 self._fleet.batched_colors = rgb_u8
-            self._update_labels(fleet, xy)
+            self._update_labels(fleet, xy, (snap.get("world") or {}).get("vehicle_notes"))
             self._refresh_world(snap.get("world") or {})
             self._update_objects(snap.get("world") or {})
             self._update_edges(snap.get("edges") or [], xy)
@@ -419,17 +436,21 @@ class MapLayer:
                 f"/map/labels/{i}", v["name"], position=(v["x"], v["y"], 0.5),
                 font_screen_scale=0.7, anchor="bottom-center"))
 
-    def _update_labels(self, fleet: list[dict[str, Any]], xy: np.ndarray) -> None:
+    def _update_labels(self, fleet: list[dict[str, Any]], xy: np.ndarray,
+                       notes: dict[str, str] | None = None) -> None:
+        """Each label: the name, the scenario's note on the vehicle, then its link state."""
         off = 0.6 * self.boat_length
+        notes = notes or {}
         for i, h in enumerate(self._labels):
             v = fleet[i]
-            flag = ""
+            note = notes.get(v["name"])
+            flag = f" {note}" if note else ""
             if v.get("radio_cut") or not v.get("link_up", True):
-                flag = " ✕ no link"
+                flag += " ✕ no link"
             elif v.get("held"):
-                flag = " ■ hold"
+                flag += " ■ hold"
             elif v.get("degree", 1) == 0:
-                flag = " ◌ isolated"
+                flag += " ◌ isolated"
             text = v["name"] + flag
             if h.text != text:
                 h.text = text
@@ -448,7 +469,7 @@ class MapLayer:
             self._objects_key = key
             for k, o in enumerate(objs):
                 self._object_labels.append(self.scene.add_label(
-                    f"/map/objects/labels/{k}", str(o.get("name", o.get("kind", ""))),
+                    f"/map/objects/labels/{k}", _object_label(o),
                     position=(float(o["x"]), float(o["y"]), 0.5), font_screen_scale=0.7,
                     anchor="top-center"))
         if not objs:
@@ -467,8 +488,11 @@ class MapLayer:
             self._objects.batched_positions = pos
             self._objects.batched_wxyzs = wxyz
             self._objects.batched_colors = rgb
-        for h, p in zip(self._object_labels, pos, strict=False):
+        for h, p, o in zip(self._object_labels, pos, objs, strict=False):
             h.position = (float(p[0]), float(p[1] - 0.6 * self.boat_length), 0.5)
+            text = _object_label(o)
+            if h.text != text:
+                h.text = text
 
     def _update_edges(self, edges: list[list[int]], xy: np.ndarray) -> None:
         if not self.show_edges or not edges:

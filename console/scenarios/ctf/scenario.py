@@ -71,7 +71,8 @@ class CTFScenario(Scenario):
     title = "Capture the flag (Aquaticus)"
     Config = CTFConfig
     options = OPTIONS
-    option_colors = ("#d62728", "#1f77b4")
+    # Neither red nor blue: those are the teams' colours (red boats, halves, flags).
+    option_colors = ("#f59e0b", "#16a34a")
 
     config: CTFConfig
 
@@ -235,6 +236,8 @@ class CTFScenario(Scenario):
                             "heading": 0.0, "color": color, "home": carrier < 0,
                             "carried_by": None if carrier < 0 else (
                                 sim.names[carrier] if carrier < n else f"red-{carrier - n + 1}"),
+                            # a carried flag rides on its carrier, whose label has the ⚑
+                            "label": None if carrier < 0 else "",
                             "radius": r.grab_radius})
         for j in range(n):
             b = n + j
@@ -252,18 +255,29 @@ class CTFScenario(Scenario):
                  {"name": "boundary", "color": "#888888",
                   "points": [[0.0, 0.0], [L, 0.0], [L, W], [0.0, W], [0.0, 0.0]]}]
         left = max(0.0, r.duration - g.t)
+
+        def mmss(seconds: float) -> str:
+            whole = round(seconds)
+            return f"{whole // 60:d}:{whole % 60:02d}"
+
         hud = {
             "score": {"blue": int(g.score[BLUE]), "red": int(g.score[RED])},
-            "clock_s": round(g.t, 1), "time_left_s": round(left, 1),
-            "clock": f"{round(left) // 60:d}:{round(left) % 60:02d}",
+            "game_clock": (f"{mmss(g.t)} (final)" if g.done
+                           else f"{mmss(g.t)} ({mmss(left)} left)"),
             "grabs": {"blue": int(g.grabs[BLUE]), "red": int(g.grabs[RED])},
             "captures": {"blue": int(g.captures[BLUE]), "red": int(g.captures[RED])},
             "tags": {"blue": int(g.tags[BLUE]), "red": int(g.tags[RED])},
             "blue_tagged": [sim.names[i] for i in range(n) if g.tagged[i]],
             "blue_has_flag": [sim.names[i] for i in range(n) if g.has_flag[i]],
             "red_tagged": [f"red-{j + 1}" for j in range(n) if g.tagged[n + j]],
+            "red_has_flag": [f"red-{j + 1}" for j in range(n) if g.has_flag[n + j]],
             "attack_defend": {sim.names[i]: float(sim.Z[i, 0]) for i in range(n)},
-            "red_policy": self.config.red, "done": bool(g.done),
+            "red_policy": self.config.red,
         }
+        # Our boats' map labels say what the red boats' names say: carrying, tagged.
+        notes = {sim.names[i]: " ".join((["⚑"] if g.has_flag[i] else [])
+                                        + (["(tagged)"] if g.tagged[i] else []))
+                 for i in range(n) if g.has_flag[i] or g.tagged[i]}
         return {"regions": regions, "objects": objects, "lines": lines,
-                "bounds": [-10.0, -10.0, L + 10.0, W + 10.0], "hud": hud}
+                "bounds": [-10.0, -10.0, L + 10.0, W + 10.0], "hud": hud,
+                "vehicle_notes": notes}
