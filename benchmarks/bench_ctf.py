@@ -7,7 +7,12 @@ decision making at 4 Hz, physics and rules at 10 Hz) in this process on one core
 measures in the same run the floor the game cannot go below: the Heron dynamics of
 the same fleet stepped alone for the same number of ticks with the same arrays.
 
-The floor steps the dynamics the way the game does: ``FleetDynamics.step_unchecked``,
+A second floor, the **loop floor**, is the same game with both teams holding still
+(every boat's command is course 0, speed 0 at every decision): the observation, the
+action checks, the dynamics and the rules of every tick, with no decision making. What
+the game takes above it is what the two teams' decisions cost.
+
+The physics floor steps the dynamics the way the game does: ``FleetDynamics.step_unchecked``,
 the update without input checks (the game's commands are already clean), which for up
 to 12 boats of one model is a per-boat loop. Before the game loop used it, the floor
 was the checked array ``step``; both compute the same update to the bit, the unchecked
@@ -39,6 +44,26 @@ def _floor(n_boats: int, ticks: int, dt: float) -> float:
     return time.perf_counter() - t0
 
 
+class _HoldStill:
+    """A team policy that asks every boat for course 0, speed 0 (the loop floor)."""
+
+    def reset(self, team: int, n_boats: int, rules: CTFRules,
+              rng: np.random.Generator) -> None:
+        self.n = n_boats
+
+    def act(self, obs: object) -> tuple[np.ndarray, np.ndarray]:
+        return np.zeros(self.n), np.zeros(self.n)
+
+
+def _loop_floor(team_size: int, duration: float, seed: int) -> float:
+    """Seconds to play the game with both teams holding still."""
+    game = Game(_HoldStill(), _HoldStill(), CTFRules(team_size=team_size, duration=duration),
+                seed=seed)
+    t0 = time.perf_counter()
+    game.play()
+    return time.perf_counter() - t0
+
+
 def bench(team_size: int, duration: float, red: str, seed: int = 0) -> dict[str, float]:
     """One game's wall time and its physics floor."""
     rules = CTFRules(team_size=team_size, duration=duration)
@@ -57,8 +82,9 @@ def bench(team_size: int, duration: float, red: str, seed: int = 0) -> dict[str,
     wall = time.perf_counter() - t0
     ticks = round(duration / game.dt)
     floor = _floor(rules.n_boats, ticks, game.dt)
+    loop = _loop_floor(team_size, duration, seed)
     return {"team_size": team_size, "wall_s": wall, "decide_s": decide[0],
-            "physics_floor_s": floor, "ratio_to_floor": wall / floor,
+            "physics_floor_s": floor, "loop_floor_s": loop, "ratio_to_floor": wall / floor,
             "realtime_factor": duration / wall, "ticks": ticks,
             "boat_steps_per_s": ticks * rules.n_boats / wall,
             "score_blue": res.score[0], "score_red": res.score[1]}
@@ -74,11 +100,11 @@ def main(argv: list[str] | None = None) -> dict[str, object]:
     args = ap.parse_args(argv)
     rows = [bench(n, args.duration, args.red, args.seed) for n in args.sizes]
     print(f"CTF: one {args.duration:.0f} s game, blue cbpa vs red {args.red}, one core")
-    print(f"{'team':>5} {'wall s':>8} {'decide s':>9} {'floor s':>8} {'×floor':>7} "
-          f"{'×real':>7} {'boat-steps/s':>13}")
+    print(f"{'team':>5} {'wall s':>8} {'decide s':>9} {'loop s':>7} {'floor s':>8} "
+          f"{'×floor':>7} {'×real':>7} {'boat-steps/s':>13}")
     for r in rows:
         print(f"{r['team_size']:>3}v{r['team_size']:<2}{r['wall_s']:>8.2f} "
-              f"{r['decide_s']:>9.2f} {r['physics_floor_s']:>8.2f} "
+              f"{r['decide_s']:>9.2f} {r['loop_floor_s']:>7.2f} {r['physics_floor_s']:>8.2f} "
               f"{r['ratio_to_floor']:>7.2f} {r['realtime_factor']:>7.0f} "
               f"{r['boat_steps_per_s']:>13.0f}")
     base = rows[0]["wall_s"]
