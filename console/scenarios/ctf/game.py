@@ -3,8 +3,8 @@
 Physics and rules run every ``dt`` (0.1 s); the policies decide at ``decision_hz``
 (4 Hz, like the MOOS helm) and their last commands hold in between. Tagged boats are
 steered home by the game whatever their policy asks. Nothing here draws or sleeps: a
-600 s 3 v 3 game runs in about 1.4 s of one core (``benchmarks/bench_ctf.py``
-measures it).
+600 s 3 v 3 game runs 80–430 × faster than real time on one core, by the machine
+(``benchmarks/bench_ctf.py`` measures it; ``docs/ctf.md`` has the figures).
 """
 
 from __future__ import annotations
