@@ -248,6 +248,31 @@ def test_cli_batch_prints_the_table(tmp_path, capsys):
     assert main(["batch", "ctf", "--red", "nobody", "--games", "1"]) == 2
 
 
+def test_team_gains_tune_live_and_rules_do_not():
+    """The inputs' gains reach the running team logic (and move the inputs); the rules
+    and the behaviours' fixed parameters are refused while a game runs."""
+    from console.commands import CommandError, SetScenario
+    from console.runtime import Simulation
+
+    sim = Simulation(make_scenario("ctf", overrides={"red": "default"}), seed=4)
+    sim.run(20.0)
+    sc = sim.scenario
+    obs = sc._observation(sim)
+    before = sc.logic.inputs(obs)
+    sim.apply(SetScenario(values={"select_gain": 0.5, "carrier_input": 1.0}))
+    assert sc.logic.params.select_gain == 0.5 and sc.logic.params.carrier_input == 1.0
+    after = sc.logic.inputs(obs)
+    # f_i = f_ave + g (s_i − mean s) + c·carrier: a smaller g pulls the inputs together.
+    assert np.ptp(after) < np.ptp(before)
+    for bad in ({"tag_radius": 5.0}, {"evade_range": 50.0}, {"select_gain": 11.0},
+                {"select_gain": float("nan")}):
+        with pytest.raises(CommandError):
+            sim.apply(SetScenario(values=bad))
+    assert sc.config.tag_radius == 10.0 and sc.logic.params.select_gain == 0.5
+    sim.run(25.0)  # and the game goes on with the new gains
+    assert np.all(np.isfinite(sim.Z))
+
+
 def test_scenario_conformance():
     check_scenario(CTFScenario, ticks=40)
 

@@ -59,6 +59,10 @@ class CBPAParams:
     the opinions grow so strong (|z| ≈ 6) that a change of the wanted number of
     attackers no longer moves them within a game; at 0.7 a 1 ↔ 2 attacker switch
     takes about 10 s and a switch to all or none 3–4 s.
+
+    The inputs' gains and the tactics' distances and times are tunable while a game
+    runs (the console's Tune tab, ``PUT /api/parameters``); the NOD's are tuned as every
+    scenario's are; the behaviours' own (evade, own-side margin) are fixed per game.
     """
 
     d: float = param(0.5, unit="1/s", min=1e-3, max=100.0, help="NOD resistance")
@@ -75,45 +79,46 @@ class CBPAParams:
     u_max: float = param(1.5, unit="1/s", min=0.0, max=100.0, help="attention ceiling")
     comm_range: float = param(160.0, unit="m", min=1.0, max=10_000.0,
                               help="team comm range (paper field runs: 160 m)")
-    select_gain: float = param(2.0, unit="1/s", min=0.0, max=10.0,
+    select_gain: float = param(2.0, tunable=True, unit="1/s", min=0.0, max=10.0,
                                help="gain of the suitability ranking in the inputs (the "
                                     "f_net direction); at 2 it outweighs f_ave's plateaus, "
                                     "so roles follow the ranking within seconds")
-    carrier_input: float = param(2.0, unit="1/s", min=0.0, max=10.0,
+    carrier_input: float = param(2.0, tunable=True, unit="1/s", min=0.0, max=10.0,
                                  help="extra attack input of a boat carrying the flag")
-    threat_margin: float = param(5.0, unit="m", min=0.0, max=100.0,
+    threat_margin: float = param(5.0, tunable=True, unit="m", min=0.0, max=100.0,
                                  help="enemies this far past the line already count as intruders")
-    lead_first: float = param(4.0, unit="m", min=0.0, max=50.0,
+    lead_first: float = param(4.0, tunable=True, unit="m", min=0.0, max=50.0,
                               help="lead of the nearest defender ahead of its intruder")
-    lead_step: float = param(8.0, unit="m", min=0.0, max=50.0,
+    lead_step: float = param(8.0, tunable=True, unit="m", min=0.0, max=50.0,
                              help="extra lead of each further defender")
-    heading_cost: float = param(15.0, unit="m", min=0.0, max=200.0,
+    heading_cost: float = param(15.0, tunable=True, unit="m", min=0.0, max=200.0,
                                 help="assignment cost of a 180° heading difference")
-    guard_radius: float = param(8.0, unit="m", min=1.0, max=50.0,
+    guard_radius: float = param(8.0, tunable=True, unit="m", min=1.0, max=50.0,
                                 help="distance of the guard station from one's own flag")
-    guard_speed: float = param(1.2, unit="m/s", min=0.0, max=5.0, help="loiter speed")
+    guard_speed: float = param(1.2, tunable=True, unit="m/s", min=0.0, max=5.0, help="loiter speed")
     evade_range: float = param(35.0, unit="m", min=5.0, max=200.0,
                                help="enemy defenders inside this range are avoided")
     evade_cpa: float = param(13.0, unit="m", min=0.0, max=100.0,
                              help="CPA at or below which a course is worthless")
     evade_priority: float = param(150.0, min=0.0, max=1000.0, help="evade weight")
-    bait_support: float = param(45.0, unit="m", min=0.0, max=500.0,
+    bait_support: float = param(45.0, tunable=True, unit="m", min=0.0, max=500.0,
                                 help="an attacker goes in as bait when a second one is this "
                                      "close to the enemy flag")
-    stage_depth: float = param(4.0, unit="m", min=0.0, max=50.0,
+    stage_depth: float = param(4.0, tunable=True, unit="m", min=0.0, max=50.0,
                                help="outnumbered attackers wait this far on our side of the line")
-    stage_time: float = param(20.0, unit="s", min=0.0, max=600.0,
+    stage_time: float = param(20.0, tunable=True, unit="s", min=0.0, max=600.0,
                               help="longest such wait before trying anyway")
-    dash_margin: float = param(2.0, unit="s", min=0.0, max=60.0,
+    dash_margin: float = param(2.0, tunable=True, unit="s", min=0.0, max=60.0,
                                help="an attacker stops evading when it wins the race to "
                                     "the flag by this much")
-    late_game: float = param(90.0, unit="s", min=0.0, max=600.0,
+    late_game: float = param(90.0, tunable=True, unit="s", min=0.0, max=600.0,
                              help="in the last this many seconds the score shapes the roles")
     own_side_margin: float = param(8.0, unit="m", min=0.5, max=50.0,
                                    help="defenders turn away from the line within this")
-    wave: bool = param(True, help="send a wave at the enemy flag whenever our boats can "
-                                  "outnumber the enemies able to guard it in time")
-    wave_margin: float = param(4.0, unit="s", min=0.0, max=60.0,
+    wave: bool = param(True, tunable=True,
+                       help="send a wave at the enemy flag whenever our boats can "
+                            "outnumber the enemies able to guard it in time")
+    wave_margin: float = param(4.0, tunable=True, unit="s", min=0.0, max=60.0,
                                help="a wave needs its last runner at the flag this much "
                                     "before an extra guard can be there")
 
