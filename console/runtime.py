@@ -312,7 +312,9 @@ class Simulation:
         prev_ok = avail[np.arange(n), self.option]
         option = np.where(decision.undecided & ~prev_ok, np.argmax(masked, axis=1),
                           decision.option)
-        undecided = decision.undecided
+        # An agent left with one available option holds it: its opinion is 0 by the
+        # projection (there is nothing to choose between), not for want of a choice.
+        undecided = decision.undecided & (avail.sum(axis=1) > 1)
         self.option_switches += option != self.option
         self.option = option
         self.undecided = undecided

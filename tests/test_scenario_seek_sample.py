@@ -19,6 +19,7 @@ from console.scenarios.config import build
 from console.scenarios.seek_sample import (
     MIGRATE,
     SAMPLE,
+    SEARCH,
     BeliefGrid,
     BeliefParams,
     SeekSampleConfig,
@@ -303,6 +304,22 @@ def test_sample_option_exists_only_with_known_samples_and_never_in_kemna() -> No
     km.scenario.known[:] = True
     km.run(1.0)
     assert not km.available[:, SAMPLE].any()
+
+
+def test_a_boat_with_search_alone_available_is_searching_not_undecided() -> None:
+    """With sample and migrate unavailable, the projection holds z at 0: the boat has
+    nothing to choose between, and the census and the map say it searches."""
+    sim = Simulation(SeekSampleScenario(small()), seed=0)
+    sim.run(5.0)
+    only = sim.available.sum(axis=1) == 1
+    assert only.all() and np.all(sim.Z == 0.0)
+    assert not sim.undecided.any() and np.all(sim.option == SEARCH)
+    assert sim.census()["search"] == sim.n_agents and sim.census()["undecided"] == 0
+    # With a second option open and no opinion yet above the threshold, it is undecided.
+    sim.scenario.known[1, sim.scenario.blooms[0].slots[0]] = True
+    sim.scenario.slot_zone[:] = sim.scenario.zone[1]
+    sim.tick()
+    assert sim.available[1, SAMPLE] and sim.undecided[1]
 
 
 def test_f_sample_positive_for_a_boat_near_unassigned_samples() -> None:
