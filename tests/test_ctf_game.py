@@ -326,6 +326,14 @@ def test_render_marks_tagged_boats_and_carriers_of_both_teams():
     g.has_flag[0], g.flag_carrier[RED_TEAM] = False, -1
     assert {o["name"]: o for o in sc.render(sim)["objects"]}["red flag"]["label"] is None
     assert hud["game_clock"] == "0:01 (9:59 left)"
+    # Each flag's grab zone is drawn at home, unlabelled (the flag's label names it).
+    zones = {z["name"]: z for z in w["regions"] if z["name"].endswith("grab zone")}
+    assert set(zones) == {"blue grab zone", "red grab zone"}
+    for name, (fx, fy) in (("blue grab zone", sc.rules.flags[BLUE_TEAM]),
+                           ("red grab zone", sc.rules.flags[RED_TEAM])):
+        assert zones[name]["label"] == ""
+        r = np.hypot(*(np.array(zones[name]["points"]) - (fx, fy)).T)
+        assert np.allclose(r, sc.rules.grab_radius, atol=0.01)
 
 
 def test_process_mapper_matches_sequential_order() -> None:

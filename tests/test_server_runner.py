@@ -382,3 +382,33 @@ def test_token_relay_guards_the_ui_and_the_api() -> None:
             asyncio.run(first_message("wrong"))
     finally:
         server.stop()
+
+
+def test_map_draws_vessels_as_hulls_and_the_rest_as_markers() -> None:
+    """A CTF frame on the map layer of a real viser server (no browser): boats one
+    batch of hulls, flags another of markers; labels follow ``label`` and the notes."""
+    import viser
+
+    from console.runtime import Simulation
+    from console.scenarios import make_scenario
+    from console.server.ui_map import MapLayer
+
+    sim = Simulation(make_scenario("ctf", overrides={"red": "default"}), seed=0)
+    sim.run(1.0)
+    sc = sim.scenario
+    sc.game.has_flag[0], sc.game.flag_carrier[1] = True, 0  # abe carries the red flag
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        layer = MapLayer(server)
+        snap = sim.snapshot()
+        layer.reset(snap)
+        layer.update(snap)
+        meshes = layer._object_meshes
+        assert set(meshes) == {"hull", "marker"}
+        assert len(meshes["hull"].batched_positions) == sc.rules.team_size  # red boats
+        assert len(meshes["marker"].batched_positions) == 2  # the flags
+        assert "red flag" not in layer.object_label_texts  # carried: abe's label says it
+        assert "blue flag" in layer.object_label_texts
+        assert layer.label_texts[0] == f"{sim.names[0]} ⚑"
+    finally:
+        server.stop()

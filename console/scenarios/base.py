@@ -18,6 +18,7 @@ agent i's own rows of the fleet arrays, what agent i can sense of the world, and
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -60,6 +61,12 @@ VEHICLE_NAMES = (
     "max", "ned", "oak", "pip", "quy", "rex", "sam", "tom", "ula", "val", "wes", "xia",
     "yin", "zed",
 )
+
+
+def disc(x: float, y: float, r: float, n: int = 24) -> list[list[float]]:
+    """A polygon approximating a disc for :meth:`Scenario.render` (m), ``n`` vertices."""
+    th = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return [[round(x + r * math.sin(a), 2), round(y + r * math.cos(a), 2)] for a in th]
 
 
 def vehicle_name(i: int) -> str:
@@ -181,12 +188,18 @@ class Scenario(ABC):
     def render(self, sim: Simulation) -> dict[str, Any]:
         """What to draw besides the fleet, as plain JSON-able data.
 
-        Keys used by the console: ``regions`` (list of {name, points [[x, y], …],
-        color, fill}), ``objects`` (list of {name, kind, x, y, heading, color}, and an optional
-        ``label``: the map text when it is not the name, '' for none),
-        ``lines`` (list of {name, points, color}), ``bounds`` ([xmin, ymin, xmax, ymax]),
-        ``vehicle_notes`` ({vehicle name: short text shown after its map label}), ``hud``
-        (heads-up values: scalars, lists, or dicts of scalars).
+        Keys used by the console:
+
+        * ``regions``: list of {name, points [[x, y], …], color, fill, optional label};
+        * ``objects``: list of {name, kind, x, y, heading, color, optional label}; kinds
+          ``boat``, ``intruder``, ``hvu`` and ``vessel`` are drawn as hulls, others as
+          markers;
+        * ``lines``: list of {name, points, color};
+        * ``bounds``: [xmin, ymin, xmax, ymax];
+        * ``vehicle_notes``: {vehicle name: short text shown after its map label};
+        * ``hud``: heads-up values (scalars, lists, or dicts of scalars).
+
+        A ``label`` is the map text when it is not the name ('' for none).
         """
         return {}
 

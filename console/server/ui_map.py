@@ -183,6 +183,10 @@ def _world_key(world: dict[str, Any]) -> tuple[Any, ...]:
     return tuple(parts)
 
 
+HULL_KINDS = frozenset({"boat", "intruder", "hvu", "vessel"})
+"""World object kinds drawn as a hull along their heading; others are flat markers."""
+
+
 def _object_label(obj: dict[str, Any]) -> str:
     """The map text of a world object: its ``label`` if it has one ('' for none), else
     its name or kind."""
@@ -215,7 +219,7 @@ class MapLayer:
         self._world_drawn: list[Any] = []
         self._fleet: Any = None
         self._fleet_n = -1
-        self._objects: Any = None
+        self._object_meshes: dict[str, Any] = {}  # "hull" / "marker" → batched mesh
         self._objects_key: Any = None
         self._object_labels: list[Any] = []
         self._labels: list[Any] = []
@@ -252,12 +256,13 @@ class MapLayer:
         """Rebuild everything for a new run or scenario."""
         for h in self._world_handles + self._labels + self._object_labels:
             h.remove()
-        for h in (self._fleet, self._objects, self._edges, self._trails, self._marks,
-                  self._ring):
+        for h in (self._fleet, *self._object_meshes.values(), self._edges, self._trails,
+                  self._marks, self._ring):
             if h is not None:
                 h.remove()
         self._world_handles, self._labels, self._object_labels = [], [], []
-        self._fleet = self._objects = self._edges = self._trails = None
+        self._object_meshes = {}
+        self._fleet = self._edges = self._trails = None
         self._marks = self._ring = None
         self._fleet_n, self._objects_key, self._world_key = -1, None, None
         self._trail = [deque(maxlen=TRAIL_POINTS) for _ in snap["fleet"]]
@@ -329,7 +334,7 @@ class MapLayer:
                         f"/map/regions/{k}/fill", tri[0], tri[1], color=rgb, opacity=0.18,
                         side="double", cast_shadow=False, receive_shadow=False,
                         position=(0.0, 0.0, -0.1)))
-            name = reg.get("name")
+            name = reg.get("label", reg.get("name"))
             if name:
                 top = max(pts, key=lambda p: (p[1], -p[0]))
                 self._world_handles.append(self.scene.add_label(
@@ -457,12 +462,14 @@ class MapLayer:
             h.position = (float(xy[i, 0]), float(xy[i, 1] + off), 0.5)
 
     def _update_objects(self, world: dict[str, Any]) -> None:
+        """World objects: vessels (:data:`HULL_KINDS`) as hulls along their heading, the
+        rest (flags, sample points, markers) as flat diamonds; each labelled below."""
         objs = world.get("objects") or []
         key = tuple(str(o.get("name", k)) for k, o in enumerate(objs))
         if key != self._objects_key:
-            if self._objects is not None:
-                self._objects.remove()
-                self._objects = None
+            for h in self._object_meshes.values():
+                h.remove()
+            self._object_meshes = {}
             for h in self._object_labels:
                 h.remove()
             self._object_labels = []
@@ -477,17 +484,25 @@ class MapLayer:
         pos = np.array([[float(o["x"]), float(o["y"]), 0.15] for o in objs])
         wxyz = yaw_wxyz(np.array([float(o.get("heading", 0.0) or 0.0) for o in objs]))
         rgb = np.array([hex_rgb(o.get("color", "#d62728")) for o in objs], dtype=np.uint8)
-        if self._objects is None:
-            self._objects = self.scene.add_batched_meshes_simple(
-                "/map/objects/meshes", self._boat_v, self._boat_f, batched_wxyzs=wxyz,
-                batched_positions=pos,
-                batched_scales=np.full(len(objs), self.boat_length, dtype=np.float32),
-                batched_colors=rgb, lod="off", flat_shading=True, side="double",
-                cast_shadow=False, receive_shadow=False)
-        else:
-            self._objects.batched_positions = pos
-            self._objects.batched_wxyzs = wxyz
-            self._objects.batched_colors = rgb
+        hull = np.array([o.get("kind") in HULL_KINDS for o in objs])
+        shapes = {"hull": (hull, self._boat_v, self._boat_f, 1.0),
+                  "marker": (~hull, self._diamond_v, self._diamond_f, 0.7)}
+        for shape, (rows, verts, faces, size) in shapes.items():
+            if not rows.any():
+                continue
+            h = self._object_meshes.get(shape)
+            if h is None:
+                self._object_meshes[shape] = self.scene.add_batched_meshes_simple(
+                    f"/map/objects/{shape}", verts, faces, batched_wxyzs=wxyz[rows],
+                    batched_positions=pos[rows],
+                    batched_scales=np.full(int(rows.sum()), size * self.boat_length,
+                                           dtype=np.float32),
+                    batched_colors=rgb[rows], lod="off", flat_shading=True, side="double",
+                    cast_shadow=False, receive_shadow=False)
+            else:
+                h.batched_positions = pos[rows]
+                h.batched_wxyzs = wxyz[rows]
+                h.batched_colors = rgb[rows]
         for h, p, o in zip(self._object_labels, pos, objs, strict=False):
             h.position = (float(p[0]), float(p[1] - 0.6 * self.boat_length), 0.5)
             text = _object_label(o)

@@ -23,7 +23,7 @@ from console.agents.contacts import Contacts
 from console.agents.dynamics import FleetDynamics, FleetState, get_model
 from console.agents.ivp import Behavior, HelmContext
 from console.agents.nod import NODParams
-from console.scenarios.base import Scenario, VehicleSpec, vehicle_name
+from console.scenarios.base import Scenario, VehicleSpec, disc, vehicle_name
 from console.scenarios.config import param
 from console.scenarios.ctf.cbpa_team import OPTIONS, CBPAParams, CBPATeamLogic, cbpa_params_of
 from console.scenarios.ctf.game import POLICIES, make_policy
@@ -228,6 +228,11 @@ class CTFScenario(Scenario):
             {"name": "red half", "color": RED_COLOR, "fill": True,
              "points": [[s, 0.0], [L, 0.0], [L, W], [s, W]]},
         ]
+        for k, color, label in ((BLUE, BLUE_COLOR, "blue"), (RED, RED_COLOR, "red")):
+            fx, fy = r.flags[k]
+            regions.append({"name": f"{label} grab zone", "label": "", "color": color,
+                            "fill": False, "points": disc(float(fx), float(fy), r.grab_radius,
+                                                          32)})
         objects: list[dict[str, Any]] = []
         for k, color, label in ((BLUE, BLUE_COLOR, "blue flag"), (RED, RED_COLOR, "red flag")):
             carrier = int(g.flag_carrier[k])

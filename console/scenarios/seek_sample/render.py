@@ -8,8 +8,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from console.scenarios.base import disc
 from console.scenarios.seek_sample.config import SAMPLE, SEARCH
-from console.scenarios.seek_sample.world import disc
 
 if TYPE_CHECKING:
     from console.runtime import Simulation
@@ -39,7 +39,8 @@ def render_scene(sc: SeekSampleScenario, sim: Simulation) -> dict[str, Any]:
                             "x": round(float(sc.sample_xy[k, 0]), 2),
                             "y": round(float(sc.sample_xy[k, 1]), 2), "heading": 0.0,
                             "sampled": taken, "known": bool(sc.known[:, k].any()),
-                            "color": "#31a354" if taken else "#e31a1c"})
+                            "color": "#31a354" if taken else "#e31a1c",
+                            "label": ""})  # the bloom's own label names them all
     storm = sc.active_storm(t)
     if storm is not None:
         cx, cy = storm.centre_at(t)

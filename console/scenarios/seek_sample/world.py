@@ -175,11 +175,4 @@ def draw_storms(rng: np.random.Generator, zones: tuple[Zone, ...], *, first_zone
     return storms
 
 
-def disc(x: float, y: float, r: float, n: int = 24) -> list[list[float]]:
-    """A polygon approximating a disc (m), ``n`` vertices."""
-    th = np.linspace(0, 2 * np.pi, n, endpoint=False)
-    return [[round(x + r * math.sin(a), 2), round(y + r * math.cos(a), 2)] for a in th]
-
-
-__all__ = ["ZONE_NAMES", "Bloom", "Storm", "Zone", "disc", "draw_blooms", "draw_storms",
-           "make_zones"]
+__all__ = ["ZONE_NAMES", "Bloom", "Storm", "Zone", "draw_blooms", "draw_storms", "make_zones"]
