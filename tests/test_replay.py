@@ -329,6 +329,11 @@ def test_replay_console_timeline_controls(scripted_log: Path) -> None:
     try:
         src = ReplaySource(open_log(scripted_log))
         console = ReplayConsole(server, src)
+        # Read-only: no control that sends a model command is shown.
+        ui = console.ui
+        assert not ui.seed.visible and not ui.scenario_dd.visible and ui._model_controls
+        assert not any(h.visible for h in ui._model_controls)
+        assert not ui.target.visible and not ui.scenario_folder.visible
         console.on_scrub(3.0)
         assert src.position() == pytest.approx(3.0) and console.scrub.value == 3.0
         assert "0:03.0" in console.position_html.content

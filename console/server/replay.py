@@ -619,6 +619,9 @@ class ReplaySource:
         clock: the wall clock (s), injectable for tests.
     """
 
+    read_only = True
+    """The console greys out its model controls (seed, scenario, tuning, vehicle actions)."""
+
     def __init__(self, log: RunLog, *, speed: float = 1.0, playing: bool = False,
                  clock: Callable[[], float] = time.monotonic) -> None:
         if not len(log):

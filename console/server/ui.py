@@ -108,8 +108,12 @@ class ConsoleUI:
         self._plots: list[Any] = []
         self._nod_sliders: dict[str, Any] = {}
         self._comms_sliders: dict[str, Any] = {}
+        self._model_controls: list[Any] = []  # Run/Vehicle tab model commands (hidden in a replay)
         self._frames = 0
         self._build_layout()
+        if getattr(source, "read_only", False):
+            for h in self._model_controls:
+                h.visible = False
         server.on_client_connect(self._on_connect)
         server.scene.on_click()(self._on_map_click)
 
@@ -194,6 +198,7 @@ class ConsoleUI:
             self.warp.on_update(self._guarded(lambda h: self._submit(Warp(factor=h.value))))
             self.seed = gui.add_number("Seed", 0, min=0, step=1)
             self.scenario_dd = gui.add_dropdown("Scenario", ("…",))
+            self._model_controls += [self.seed, self.scenario_dd]
             reset = gui.add_button("Reset run", icon=viser.Icon.REFRESH)
             reset.on_click(self._on_reset)
         self.actions_folder = gui.add_folder("Operator actions", order=1)
@@ -239,7 +244,13 @@ class ConsoleUI:
         gui = self.server.gui
         self.target = gui.add_dropdown("Apply to", (controls.FLEET,), order=0)
         self.target.on_update(lambda _: self._sync_controls(force=True))
-        with gui.add_folder("Opinion dynamics (NOD)", order=1):
+        read_only = getattr(self.source, "read_only", False)
+        if read_only:
+            gui.add_html('<div style="font-size:0.85rem;opacity:0.8" data-testid="read-only">'
+                         "A replay is read-only: nothing here can be tuned. The parameter "
+                         "changes the run recorded are in the Events tab.</div>", order=0.5)
+        nod_folder = gui.add_folder("Opinion dynamics (NOD)", order=1)
+        with nod_folder:
             self.dynamic = gui.add_checkbox("Dynamic attention", False)
             self.dynamic.on_update(self._guarded(
                 lambda h: self._submit(SetNOD(values={"dynamic_attention": h.value},
@@ -249,13 +260,17 @@ class ConsoleUI:
                 s.on_update(self._guarded(self._nod_setter(key)))
                 self._nod_sliders[key] = s
         self.scenario_folder = gui.add_folder("Scenario inputs", order=2)
-        with gui.add_folder("Comms", order=3):
+        comms_folder = gui.add_folder("Comms", order=3)
+        with comms_folder:
             for key, label, lo, hi, step in controls.COMMS_CONTROLS:
                 s = gui.add_slider(label, lo, hi, step, lo)
                 s.on_update(self._guarded(self._comms_setter(key)))
                 self._comms_sliders[key] = s
         defaults = gui.add_button("Reset to defaults", icon=viser.Icon.RESTORE, order=4)
         defaults.on_click(self._guarded(lambda _: self._submit(ResetDefaults())))
+        if read_only:  # a replay has no live parameters to show, so show none
+            for h in (self.target, nod_folder, self.scenario_folder, comms_folder, defaults):
+                h.visible = False
 
     def _build_vehicle_tab(self) -> None:
         gui = self.server.gui
@@ -275,6 +290,7 @@ class ConsoleUI:
         fleet_hold.on_click(self._on_fleet_hold)
         release = gui.add_button("Release whole fleet", icon=viser.Icon.HAND_OFF)
         release.on_click(self._guarded(lambda _: self._submit(Hold(agent=None, on=False))))
+        self._model_controls += [comms, hold, fleet_hold, release]
 
     def _rebuild_for_scenario(self, snap: dict[str, Any]) -> None:
         """Controls, plots and map for a (new) scenario or run."""
