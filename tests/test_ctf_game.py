@@ -343,3 +343,21 @@ def test_process_mapper_matches_sequential_order() -> None:
     par = run_batch("default", "default", games=2, seed=5, workers=2, rules=SHORT,
                     mapper=process_mapper(2))
     assert [g.to_dict() for g in seq] == [g.to_dict() for g in par]
+
+
+def test_cli_batch_checks_its_output_and_workers_first(tmp_path, capsys):
+    """A bad --out or --workers is refused before any game is played."""
+    from console.cli import main
+
+    folder = tmp_path / "a_folder"
+    folder.mkdir()
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    for argv, message in (
+            (["--out", str(folder)], "is a folder"),
+            (["--out", str(blocker / "r.json")], "cannot make its folder"),
+            (["--workers", "0"], "--workers must be ≥ 1"),
+    ):
+        assert main(["batch", "ctf", "--games", "1", "--quiet", *argv]) == 2
+        err = capsys.readouterr()
+        assert message in err.err and "games in" not in err.out

@@ -10,15 +10,35 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from console import __version__
 
 
 class CLIError(Exception):
     """A user-facing error: printed as one line, exit status 2."""
+
+
+def output_path(path: str | Path, flag: str = "--out") -> Path:
+    """The file a command will write at the end, checked before the work starts.
+
+    Makes its folder; raises :class:`CLIError` when it is a folder or cannot be
+    written, so that a long run does not fail only once it is done.
+    """
+    p = Path(path)
+    if p.is_dir():
+        raise CLIError(f"{flag} {p} is a folder; give a file name")
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CLIError(f"{flag} {p}: cannot make its folder ({exc.strerror or exc})") from None
+    if not os.access(p.parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise CLIError(f"{flag} {p}: not writable")
+    return p
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -12,9 +12,8 @@ import json
 import os
 import sys
 import time
-from pathlib import Path
 
-from console.cli import CLIError
+from console.cli import CLIError, output_path
 from console.scenarios.config import ConfigError, parse_overrides
 
 
@@ -75,9 +74,10 @@ def run(args: argparse.Namespace) -> int:
         raise CLIError(f"--games must be ≥ 1, got {args.games}")
     if args.seed < 0:
         raise CLIError(f"--seed must be ≥ 0, got {args.seed}")
-    workers = args.workers or (os.cpu_count() or 1)
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     if workers < 1:
         raise CLIError(f"--workers must be ≥ 1, got {workers}")
+    out = output_path(args.out) if args.out else None
     try:
         rules = build(CTFRules, parse_overrides(args.overrides))
     except ConfigError as exc:
@@ -97,13 +97,12 @@ def run(args: argparse.Namespace) -> int:
     if notes:
         print("paper's CBPA win rates — " + "; ".join(notes))
     print(f"{sum(s.games for s in rows)} games in {wall:.1f} s on {workers} worker(s)")
-    if args.out:
+    if out is not None:
         doc = {"blue": args.blue, "seed": args.seed, "games": args.games,
                "workers": workers, "wall_s": round(wall, 3),
                "rows": [s.to_dict() for s in rows],
                "results": {red: [g.to_dict() for g in games]
                            for red, (_, games) in results.items()}}
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
-        print(f"wrote {args.out}")
+        out.write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
+        print(f"wrote {out}")
     return 0

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from console.cli import CLIError
+from console.cli import CLIError, output_path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -108,8 +108,7 @@ def evaluate(args: argparse.Namespace) -> int:
              for s in range(args.rotation_seeds)]
     results: list[dict[str, Any]] = []
     tty = sys.stderr.isatty()
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    out = output_path(args.out)
     partial = out.with_suffix(".partial.jsonl")
     with ProcessPoolExecutor(max_workers=args.workers) as pool, partial.open("w") as log:
         futures = [pool.submit(_one, job) for job in jobs]
@@ -272,8 +271,7 @@ def evaluate_seek_sample(args: argparse.Namespace) -> int:
             or args.workers < 1 or args.duration <= 0 or args.migration_window <= 0):
         raise CLIError("seeds ≥ 0 (one study at least), workers ≥ 1, durations > 0")
     jobs = seek_sample_jobs(args)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    out = output_path(args.out)
     results = _run_pool(jobs, args.workers, out.with_suffix(".partial.jsonl"))
     summary = summarize_seek_sample(results)
     out.write_text(json.dumps({
