@@ -208,12 +208,12 @@ class CTFScenario(Scenario):
         def pair(key: str) -> str:
             return f"{metrics[key]['blue']}/{metrics[key]['red']}"
 
-        sc = metrics["score"]
+        sc, lead = metrics["score"], metrics["winner"]
+        clock = f"game clock {metrics['game_time_s']:.0f} s"
         if metrics["done"]:
-            verdict = "tie" if metrics["winner"] == "tie" else f"{metrics['winner']} wins"
+            verdict = "tie" if lead == "tie" else f"{lead} wins"
         else:
-            verdict = f"game clock {metrics['game_time_s']:.0f} s, {metrics['winner']} ahead" \
-                if metrics["winner"] != "tie" else f"game clock {metrics['game_time_s']:.0f} s"
+            verdict = clock if lead == "tie" else f"{clock}, {lead} ahead"
         return (f"blue {sc['blue']} – {sc['red']} red ({verdict}) against "
                 f"{metrics['red_policy']}; blue/red grabs {pair('grabs')}, captures "
                 f"{pair('captures')}, tags {pair('tags')}, out of bounds {pair('oob')}")
