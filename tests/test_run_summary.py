@@ -37,6 +37,9 @@ def test_ctf_summary_of_a_finished_game() -> None:
                                "1/1, captures 1/0, tags 4/2, out of bounds 0/0")
     doc |= {"score": {"blue": 1, "red": 1}, "winner": "tie"}
     assert "(tie)" in sc.summary(doc)
+    doc |= {"score": {"blue": 0, "red": 2}, "winner": "red", "done": False,
+            "game_time_s": 120.4}
+    assert sc.summary(doc).startswith("blue 0 – 2 red (game clock 120 s, red ahead) ")
 
 
 def test_hvu_summary_counts_matched_intrusions() -> None:
