@@ -315,6 +315,28 @@ def test_hvu_dropped_intruder_replays_and_moves_smoothly(tmp_path: Path) -> None
     assert log.snapshot_at(1.0)["world"] == w0
 
 
+def test_replay_parameters_follow_the_recorded_tuning(scripted_log: Path) -> None:
+    """The Tune tab of a replay shows the parameters in force at the timeline position:
+    the recorded config with the accepted tuning commands up to there applied."""
+    src = ReplaySource(open_log(scripted_log))
+    dt = src.log.meta["dt"]
+    start = src.parameters()
+    assert start is not None
+    assert start["nod"]["agents"]["abe"]["u"] != 3.0 and start["comms"]["comm_range"] != 60.0
+    src.seek(10 * dt)  # after tick 8's SetNOD on agents 0 and 2
+    mid = src.parameters()
+    assert [mid["nod"]["agents"][n]["u"] for n in src.log.names] == [
+        3.0, start["nod"]["fleet"]["u"], 3.0, start["nod"]["fleet"]["u"]]
+    assert mid["nod"]["heterogeneous"] == ["gamma", "u"]
+    assert src.latest_snapshot()["params_version"] == 1
+    src.seek(src.end)  # SetScenario at 15 and SetComms at 22 too
+    end = src.parameters()
+    assert end["scenario"]["input_gain"] == 0.6 and end["comms"]["comm_range"] == 60.0
+    assert src.latest_snapshot()["params_version"] == 3
+    src.seek(0.0)  # and back: rebuilt from the config
+    assert src.parameters() == start and src.latest_snapshot()["params_version"] == 0
+
+
 def test_replay_console_timeline_controls(scripted_log: Path) -> None:
     import socket
 
@@ -329,11 +351,13 @@ def test_replay_console_timeline_controls(scripted_log: Path) -> None:
     try:
         src = ReplaySource(open_log(scripted_log))
         console = ReplayConsole(server, src)
-        # Read-only: no control that sends a model command is shown.
+        # Read-only: no control that sends a model command is shown, and the Tune tab
+        # shows the recorded values greyed out.
         ui = console.ui
         assert not ui.seed.visible and not ui.scenario_dd.visible and ui._model_controls
         assert not any(h.visible for h in ui._model_controls)
-        assert not ui.target.visible and not ui.scenario_folder.visible
+        assert ui.target.visible and not ui.scenario_folder.visible
+        assert all(s.disabled for s in ui._nod_sliders.values()) and ui.dynamic.disabled
         console.on_scrub(3.0)
         assert src.position() == pytest.approx(3.0) and console.scrub.value == 3.0
         assert "0:03.0" in console.position_html.content

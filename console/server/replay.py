@@ -604,6 +604,10 @@ def verify_log(log: RunLog, *, tolerance: float = 1e-9,
 
 # -- the viewer's data source ----------------------------------------------------------------
 
+TUNING_KINDS = frozenset({"set_nod", "set_scenario", "set_comms", "reset_defaults"})
+"""Recorded commands that change the tunable parameters (what the Tune tab shows)."""
+
+
 class ReplaySource:
     """A ``SnapshotSource`` that plays a :class:`RunLog` on a timeline.
 
@@ -620,7 +624,8 @@ class ReplaySource:
     """
 
     read_only = True
-    """The console greys out its model controls (seed, scenario, tuning, vehicle actions)."""
+    """The console offers no model controls (seed, scenario, vehicle actions) and shows
+    the tuning read-only."""
 
     def __init__(self, log: RunLog, *, speed: float = 1.0, playing: bool = False,
                  clock: Callable[[], float] = time.monotonic) -> None:
@@ -634,6 +639,10 @@ class ReplaySource:
         self._playing = bool(playing)
         self._speed = 1.0
         self.set_speed(speed)
+        self._tuning = [c for c in log.commands
+                        if c["command"].get("kind") in TUNING_KINDS and not c.get("error")]
+        self._tuning_t = [float(c["t"]) for c in self._tuning]
+        self._params: tuple[int, Any, dict[str, Any]] | None = None  # (applied, sim, doc)
 
     # -- timeline ------------------------------------------------------------------------------
 
@@ -733,13 +742,42 @@ class ReplaySource:
                            **({"error": c["error"]} if c.get("error") else {})}
                           for c in done[-EVENTS_IN_SNAPSHOT:]]
         snap["run"] = 0
-        snap["params_version"] = 0
+        snap["params_version"] = self._tuning_applied(pos)
         snap["error"] = None
         snap["recording"] = None
         snap["replay"] = {"position": pos, "start": self.start, "end": self.end,
                           "playing": playing, "speed": speed,
                           "file": str(self.log.path), "complete": self.log.complete}
         return snap
+
+    def _tuning_applied(self, t: float) -> int:
+        """How many recorded (accepted) tuning commands came at or before sim time t."""
+        return bisect.bisect_right(self._tuning_t, t + 1e-9)
+
+    def parameters(self) -> dict[str, Any] | None:
+        """The tunable parameters in force at the timeline position, as the live
+        runner's ``parameters()`` gives them: the recorded run's config rebuilt, with
+        every accepted tuning command up to the position applied. None when the run
+        cannot be rebuilt (a scenario this install does not have, say).
+        """
+        k = self._tuning_applied(self.position())
+        cached = self._params
+        if cached is not None and cached[0] == k:
+            return cached[2]
+        from console.server.runner import parameters_of
+
+        try:
+            if cached is None or cached[0] > k:  # backwards: start again from the config
+                sim, applied = rebuild_simulation(self.log.meta), 0
+            else:
+                sim, applied = cached[1], cached[0]
+            for c in self._tuning[applied:k]:
+                sim.apply(command_from_dict(c["command"]))
+        except (KeyError, TypeError, ValueError):
+            return None
+        doc = parameters_of(sim)
+        self._params = (k, sim, doc)
+        return doc
 
     def submit(self, cmd: Command) -> concurrent.futures.Future:
         """Clock commands drive the timeline; anything else is refused (read-only).

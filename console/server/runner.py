@@ -323,7 +323,7 @@ class Runner:
         """The live tunable parameters: NOD (fleet and per agent), scenario, comms."""
         cache = self._params_cache
         if cache is None:
-            cache = self._params_cache = _parameters(self.sim)
+            cache = self._params_cache = parameters_of(self.sim)
         return cache
 
     def real_time_factor(self) -> float | None:
@@ -607,7 +607,9 @@ def _plain(v: Any) -> Any:
     return v
 
 
-def _parameters(sim: Simulation) -> dict[str, Any]:
+def parameters_of(sim: Simulation) -> dict[str, Any]:
+    """The tunable parameters of ``sim``: NOD (fleet, heterogeneous keys, per agent),
+    the scenario's config and the comms config, as plain JSON-able values."""
     rows = {name: sim.params.row(i) for i, name in enumerate(sim.names)}
     first = rows[sim.names[0]]
     mixed = sorted(k for k in first if any(r[k] != first[k] for r in rows.values()))

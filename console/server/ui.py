@@ -245,10 +245,14 @@ class ConsoleUI:
         self.target = gui.add_dropdown("Apply to", (controls.FLEET,), order=0)
         self.target.on_update(lambda _: self._sync_controls(force=True))
         read_only = getattr(self.source, "read_only", False)
+        shown = read_only and self._parameters() is not None
         if read_only:
+            text = ("A replay is read-only: these are the values in force at the timeline "
+                    "position (the recorded run's, with its tuning commands applied)."
+                    if shown else "A replay is read-only, and this run's parameters cannot "
+                    "be rebuilt here.")
             gui.add_html('<div style="font-size:0.85rem;opacity:0.8" data-testid="read-only">'
-                         "A replay is read-only: nothing here can be tuned. The parameter "
-                         "changes the run recorded are in the Events tab.</div>", order=0.5)
+                         f"{text} The tuning commands are in the Events tab.</div>", order=0.5)
         nod_folder = gui.add_folder("Opinion dynamics (NOD)", order=1)
         with nod_folder:
             self.dynamic = gui.add_checkbox("Dynamic attention", False)
@@ -268,9 +272,16 @@ class ConsoleUI:
                 self._comms_sliders[key] = s
         defaults = gui.add_button("Reset to defaults", icon=viser.Icon.RESTORE, order=4)
         defaults.on_click(self._guarded(lambda _: self._submit(ResetDefaults())))
-        if read_only:  # a replay has no live parameters to show, so show none
-            for h in (self.target, nod_folder, self.scenario_folder, comms_folder, defaults):
-                h.visible = False
+        if read_only:
+            defaults.visible = False
+            self.scenario_folder.visible = False  # a replay lists no scenario fields
+            if shown:  # the values at the timeline position, greyed out
+                for h in (self.dynamic, *self._nod_sliders.values(),
+                          *self._comms_sliders.values()):
+                    h.disabled = True
+            else:
+                for h in (self.target, nod_folder, comms_folder):
+                    h.visible = False
 
     def _build_vehicle_tab(self) -> None:
         gui = self.server.gui
