@@ -71,11 +71,15 @@ def test_three_sim_vehicles_lost_and_rejoined():
         def moving(s: dict) -> bool:
             return all(np.hypot(rows(s, k)["x"] - start[k, 0], rows(s, k)["y"] - start[k, 1])
                        > 2.0 for k in range(3))
-        snap = runner.wait_for(moving, timeout=25.0)
-        for k in range(3):  # they go where the helm points them
-            r = rows(snap, k)
-            err = (r["heading"] - r["desired_heading"] + 180.0) % 360.0 - 180.0
-            assert abs(err) < 30.0, (k, r["heading"], r["desired_heading"])
+        runner.wait_for(moving, timeout=25.0)
+
+        def on_course(s: dict) -> bool:
+            return all(abs((rows(s, k)["heading"] - rows(s, k)["desired_heading"] + 180.0)
+                           % 360.0 - 180.0) < 30.0 for k in range(3))
+        # They go where the helm points them: every boat within 30° of its desired
+        # heading at once (a fresh turn of the helm takes a few seconds to follow, more
+        # on a loaded machine, so this is awaited rather than read at one instant).
+        snap = runner.wait_for(on_course, timeout=30.0)
 
         # Kill the boat that holds an option alone: the other two must re-balance.
         opts = [rows(snap, k)["option_index"] for k in range(3)]
