@@ -66,3 +66,17 @@ def test_seek_sample_summary_counts_arrived_migrations() -> None:
 def test_demo_has_no_headline(capsys) -> None:
     assert main(["run", "demo", "--duration", "2", "--quiet", "--no-record"]) == 0
     assert len(capsys.readouterr().out.splitlines()) == 1
+
+
+def test_replay_info_ends_with_the_recorded_headline(tmp_path, capsys) -> None:
+    log = tmp_path / "ctf.mcap"
+    assert main(["run", "ctf", "--duration", "20", "--seed", "2", "--quiet",
+                 "--out", str(log)]) == 0
+    ran = capsys.readouterr().out.splitlines()[1].removeprefix("ctf: ")
+    assert main(["replay", str(log), "--info"]) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == f"  at t = 20.0 s: {ran}"
+    demo = tmp_path / "demo.mcap"
+    assert main(["run", "demo", "--duration", "2", "--quiet", "--out", str(demo)]) == 0
+    capsys.readouterr()
+    assert main(["replay", str(demo), "--info"]) == 0
+    assert "at t =" not in capsys.readouterr().out

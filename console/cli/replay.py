@@ -45,7 +45,7 @@ def describe_log(log: Any) -> str:
     for c in log.commands:
         kinds[c.get("kind", "?")] = kinds.get(c.get("kind", "?"), 0) + 1
     cmds = ", ".join(f"{k} ×{v}" for k, v in kinds.items()) or "none"
-    return "\n".join([
+    lines = [
         f"{log.path}: scenario {m['scenario']}, seed {m['seed']}, dt {m['dt']} s, "
         f"recorded {m.get('start_utc', '?')} by cbpa {m.get('version', '?')}",
         f"  {len(log.names)} vehicles ({', '.join(log.names)}); options "
@@ -53,7 +53,28 @@ def describe_log(log: Any) -> str:
         f"  {len(log)} ticks, t = {log.start:.1f} … {log.duration:.1f} s"
         + ("" if log.complete else "  [cut short: no summary, read up to the last chunk]"),
         f"  operator commands: {cmds}",
-    ])
+    ]
+    headline = _last_headline(log)
+    if headline:
+        lines.append(f"  at t = {headline[0]:.1f} s: {headline[1]}")
+    return "\n".join(lines)
+
+
+def _last_headline(log: Any) -> tuple[float, str] | None:
+    """The scenario's one-line summary of the last recorded metrics, if it can say one
+    (None for a scenario this install lacks or metrics it cannot read)."""
+    if not log.metrics:
+        return None
+    from console.scenarios import scenario_class
+    from console.scenarios.config import build
+
+    last = log.metrics[-1]
+    try:
+        cls = scenario_class(log.meta["scenario"])
+        text = cls(build(cls.Config, log.meta["config"])).summary(last.get("metrics") or {})
+    except (KeyError, TypeError, ValueError):
+        return None
+    return (float(last.get("t", 0.0)), text) if text else None
 
 
 def run(args: argparse.Namespace) -> int:
