@@ -65,13 +65,11 @@ def _last_headline(log: Any) -> tuple[float, str] | None:
     (None for a scenario this install lacks or metrics it cannot read)."""
     if not log.metrics:
         return None
-    from console.scenarios import scenario_class
-    from console.scenarios.config import build
+    from console.server.replay import rebuild_scenario
 
     last = log.metrics[-1]
     try:
-        cls = scenario_class(log.meta["scenario"])
-        text = cls(build(cls.Config, log.meta["config"])).summary(last.get("metrics") or {})
+        text = rebuild_scenario(log.meta).summary(last.get("metrics") or {})
     except (KeyError, TypeError, ValueError):
         return None
     return (float(last.get("t", 0.0)), text) if text else None

@@ -192,8 +192,7 @@ class Scenario(ABC):
 
         * ``regions``: list of {name, points [[x, y], …], color, fill, optional label};
         * ``objects``: list of {name, kind, x, y, heading, color, optional label}; kinds
-          ``boat``, ``intruder``, ``hvu`` and ``vessel`` are drawn as hulls, others as
-          markers;
+          ``boat``, ``intruder`` and ``hvu`` are drawn as hulls, others as markers;
         * ``lines``: list of {name, points, color};
         * ``bounds``: [xmin, ymin, xmax, ymax];
         * ``vehicle_notes``: {vehicle name: short text shown after its map label};

@@ -513,15 +513,20 @@ class VerifyResult:
     reason: str = ""
 
 
-def rebuild_simulation(meta: dict[str, Any]) -> Any:
-    """A fresh simulation of the recorded scenario, config, seed, dt and substeps."""
-    from console.runtime import Simulation
+def rebuild_scenario(meta: dict[str, Any]) -> Any:
+    """A fresh scenario of the recorded name and config."""
     from console.scenarios import scenario_class
     from console.scenarios.config import build
 
     cls = scenario_class(meta["scenario"])
-    scenario = cls(build(cls.Config, meta["config"]))
-    return Simulation(scenario, seed=int(meta["seed"]), dt=float(meta["dt"]),
+    return cls(build(cls.Config, meta["config"]))
+
+
+def rebuild_simulation(meta: dict[str, Any]) -> Any:
+    """A fresh simulation of the recorded scenario, config, seed, dt and substeps."""
+    from console.runtime import Simulation
+
+    return Simulation(rebuild_scenario(meta), seed=int(meta["seed"]), dt=float(meta["dt"]),
                       nod_substeps=int(meta.get("nod_substeps", 1)))
 
 

@@ -109,9 +109,10 @@ class ConsoleUI:
         self._nod_sliders: dict[str, Any] = {}
         self._comms_sliders: dict[str, Any] = {}
         self._model_controls: list[Any] = []  # Run/Vehicle tab model commands (hidden in a replay)
+        self.read_only = bool(getattr(source, "read_only", False))  # a replay
         self._frames = 0
         self._build_layout()
-        if getattr(source, "read_only", False):
+        if self.read_only:
             for h in self._model_controls:
                 h.visible = False
         server.on_client_connect(self._on_connect)
@@ -244,7 +245,7 @@ class ConsoleUI:
         gui = self.server.gui
         self.target = gui.add_dropdown("Apply to", (controls.FLEET,), order=0)
         self.target.on_update(lambda _: self._sync_controls(force=True))
-        read_only = getattr(self.source, "read_only", False)
+        read_only = self.read_only
         shown = read_only and self._parameters() is not None
         if read_only:
             text = ("A replay is read-only: these are the values in force at the timeline "

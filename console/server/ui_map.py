@@ -183,15 +183,15 @@ def _world_key(world: dict[str, Any]) -> tuple[Any, ...]:
     return tuple(parts)
 
 
-HULL_KINDS = frozenset({"boat", "intruder", "hvu", "vessel"})
+HULL_KINDS = frozenset({"boat", "intruder", "hvu"})
 """World object kinds drawn as a hull along their heading; others are flat markers."""
 
 
-def _object_label(obj: dict[str, Any]) -> str:
-    """The map text of a world object: its ``label`` if it has one ('' for none), else
-    its name or kind."""
-    label = obj.get("label")
-    return str(label) if label is not None else str(obj.get("name", obj.get("kind", "")))
+def _map_label(item: dict[str, Any]) -> str:
+    """The map text of a region or object: its ``label`` if it has one ('' for none),
+    else its name (an object's kind when it has no name)."""
+    label = item.get("label")
+    return str(label) if label is not None else str(item.get("name", item.get("kind", "")))
 
 
 class MapLayer:
@@ -334,7 +334,7 @@ class MapLayer:
                         f"/map/regions/{k}/fill", tri[0], tri[1], color=rgb, opacity=0.18,
                         side="double", cast_shadow=False, receive_shadow=False,
                         position=(0.0, 0.0, -0.1)))
-            name = reg.get("label", reg.get("name"))
+            name = _map_label(reg)
             if name:
                 top = max(pts, key=lambda p: (p[1], -p[0]))
                 self._world_handles.append(self.scene.add_label(
@@ -476,7 +476,7 @@ class MapLayer:
             self._objects_key = key
             for k, o in enumerate(objs):
                 self._object_labels.append(self.scene.add_label(
-                    f"/map/objects/labels/{k}", _object_label(o),
+                    f"/map/objects/labels/{k}", _map_label(o),
                     position=(float(o["x"]), float(o["y"]), 0.5), font_screen_scale=0.7,
                     anchor="top-center"))
         if not objs:
@@ -505,7 +505,7 @@ class MapLayer:
                 h.batched_colors = rgb[rows]
         for h, p, o in zip(self._object_labels, pos, objs, strict=False):
             h.position = (float(p[0]), float(p[1] - 0.6 * self.boat_length), 0.5)
-            text = _object_label(o)
+            text = _map_label(o)
             if h.text != text:
                 h.text = text
 

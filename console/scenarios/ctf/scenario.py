@@ -64,6 +64,11 @@ def rules_of(config: Any) -> CTFRules:
     return CTFRules(**{f.name: getattr(config, f.name) for f in fields(CTFRules)})
 
 
+def _status_note(g: GameState, b: int) -> str:
+    """What boat b's map label adds to its name: "⚑" carrying a flag, "(tagged)"."""
+    return " ".join((["⚑"] if g.has_flag[b] else []) + (["(tagged)"] if g.tagged[b] else []))
+
+
 class CTFScenario(Scenario):
     """Aquaticus capture the flag: blue CBPA boats against a red team policy."""
 
@@ -247,8 +252,8 @@ class CTFScenario(Scenario):
         for j in range(n):
             b = n + j
             # Tagged boats are drawn pale, carriers carry the flag in their name.
-            label = f"red-{j + 1}" + (" ⚑" if g.has_flag[b] else "") + (
-                " (tagged)" if g.tagged[b] else "")
+            note = _status_note(g, b)
+            label = f"red-{j + 1}" + (f" {note}" if note else "")
             objects.append({"name": label, "kind": "boat", "team": "red",
                             "x": float(g.fleet.x[b]), "y": float(g.fleet.y[b]),
                             "heading": float(g.fleet.heading[b]),
@@ -280,9 +285,8 @@ class CTFScenario(Scenario):
             "red_policy": self.config.red,
         }
         # Our boats' map labels say what the red boats' names say: carrying, tagged.
-        notes = {sim.names[i]: " ".join((["⚑"] if g.has_flag[i] else [])
-                                        + (["(tagged)"] if g.tagged[i] else []))
-                 for i in range(n) if g.has_flag[i] or g.tagged[i]}
+        notes = {sim.names[i]: _status_note(g, i) for i in range(n)
+                 if g.has_flag[i] or g.tagged[i]}
         return {"regions": regions, "objects": objects, "lines": lines,
                 "bounds": [-10.0, -10.0, L + 10.0, W + 10.0], "hud": hud,
                 "vehicle_notes": notes}
