@@ -18,10 +18,8 @@ own loop, and operator commands are applied with :meth:`Simulation.apply` betwee
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
@@ -31,7 +29,7 @@ from console.agents.contacts import Contacts
 from console.agents.dynamics import FleetDynamics, FleetState, get_model
 from console.agents.ivp import HelmContext, IvPDomain
 from console.agents.ivp.helm import Helm, HelmResult
-from console.agents.nod import NODParams, hill, homogeneous_rate, strongest_option
+from console.agents.nod import AgentParams, HeldCoupling, nod_step, strongest_option
 from console.commands import (
     Command,
     CommandError,
@@ -46,65 +44,6 @@ from console.commands import (
 )
 from console.scenarios import config as cfg
 from console.scenarios.base import Scenario
-
-
-@dataclass
-class AgentParams:
-    """Per-agent NOD parameters, each an (N,) array, editable live.
-
-    Attributes:
-        d: resistance (1/s). u_static: attention when static (1/s).
-        alpha, beta, gamma, delta: couplings (1/s per unit opinion).
-        dynamic: True where attention follows τ_u u̇ = −u + S_u(y).
-        tau_u: attention time constant (s). u_min, u_max, u_th, n_hill: S_u.
-        threshold: undecided threshold on the strongest opinion.
-    """
-
-    d: np.ndarray
-    u_static: np.ndarray
-    alpha: np.ndarray
-    beta: np.ndarray
-    gamma: np.ndarray
-    delta: np.ndarray
-    dynamic: np.ndarray
-    tau_u: np.ndarray
-    u_min: np.ndarray
-    u_max: np.ndarray
-    u_th: np.ndarray
-    n_hill: np.ndarray
-    threshold: np.ndarray
-
-    @classmethod
-    def from_nod(cls, p: NODParams, n: int, threshold: float = 0.0) -> AgentParams:
-        """Broadcast fleet-wide :class:`NODParams` to per-agent arrays."""
-        s = p.attention_saturation
-
-        def full(v: float | np.ndarray) -> np.ndarray:
-            return np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy()
-
-        return cls(
-            d=full(p.d), u_static=full(p.u), alpha=full(p.alpha), beta=full(p.beta),
-            gamma=full(p.gamma), delta=full(p.delta),
-            dynamic=np.full(n, p.dynamic_attention, dtype=bool), tau_u=full(p.tau),
-            u_min=full(s.u_min), u_max=full(s.u_max), u_th=full(s.u_th), n_hill=full(s.n),
-            threshold=full(threshold),
-        )
-
-    def copy(self) -> AgentParams:
-        """A deep copy."""
-        return AgentParams(**{f.name: getattr(self, f.name).copy()
-                              for f in dataclasses.fields(self)})
-
-    def row(self, i: int) -> dict[str, Any]:
-        """Agent i's parameters as plain values."""
-        out: dict[str, Any] = {}
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)[i]
-            out["u" if f.name == "u_static" else f.name] = (
-                bool(v) if f.name == "dynamic" else float(v))
-        out["dynamic_attention"] = out.pop("dynamic")
-        return out
-
 
 _NOD_LIMITS: dict[str, tuple[float, float]] = {
     "d": (1e-6, 100.0), "u": (0.0, 100.0), "alpha": (0.0, 100.0), "beta": (-100.0, 100.0),
@@ -355,39 +294,19 @@ class Simulation:
         available ones only.
         """
         p, n, no = self.params, self.n_agents, self.n_options
-        M = contacts.neighbor_sum(contacts.z) if len(contacts) else np.zeros((n, no))
-        nbr_sq = (contacts.neighbor_sum((contacts.z ** 2).sum(axis=1))
-                  if len(contacts) else np.zeros(n))
-        d, al, be, ga, de = (a[:, None] for a in (p.d, p.alpha, p.beta, p.gamma, p.delta))
-        dyn = p.dynamic
-        full = bool(avail.all())
-        a = avail.astype(float)
-        n_avail = avail.sum(axis=1, keepdims=True)
-
-        def rate(Z: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            if full:
-                dZ = homogeneous_rate(Z, M, u, b, d, al, be, ga, de)
-            else:
-                dZ = _masked_rate(Z, M, u, b, d, al, be, ga, de, a, n_avail)
-            y = ((Z * Z).sum(axis=1) + nbr_sq) / no
-            du = np.where(dyn, (hill(y, p.u_min, p.u_max, p.u_th, p.n_hill) - u) / p.tau_u, 0.0)
-            return dZ, du
-
-        h = self.dt / self.nod_substeps
-        Z = np.where(avail, self.Z, 0.0)
-        u = np.where(dyn, self.u, p.u_static)
-        for _ in range(self.nod_substeps):
-            k1z, k1u = rate(Z, u)
-            k2z, k2u = rate(Z + h / 2 * k1z, u + h / 2 * k1u)
-            k3z, k3u = rate(Z + h / 2 * k2z, u + h / 2 * k2u)
-            k4z, k4u = rate(Z + h * k3z, u + h * k3u)
-            Z = Z + h / 6 * (k1z + 2 * k2z + 2 * k3z + k4z)
-            u = u + h / 6 * (k1u + 2 * k2u + 2 * k3u + k4u)
-        Z = np.where(avail, Z, 0.0)
-        Z -= a * (Z.sum(axis=1, keepdims=True) / n_avail)
+        if len(contacts):
+            y = (contacts.neighbor_sum((contacts.z ** 2).sum(axis=1)) if p.dynamic.any()
+                 else None)
+            held = HeldCoupling.of(contacts.neighbor_sum(contacts.z), y)
+        else:
+            held = HeldCoupling.of(np.zeros((n, no)))
+        u = np.where(p.dynamic, self.u, p.u_static)
+        Z, u = nod_step(self.Z, u, b, p, held, self.dt / self.nod_substeps,
+                        available=None if avail.all() else avail,
+                        substeps=self.nod_substeps)
         if not (np.all(np.isfinite(Z)) and np.all(np.isfinite(u))):
             raise FloatingPointError("opinion state became non-finite")
-        self.Z, self.u = Z, np.maximum(u, 0.0)
+        self.Z, self.u = Z, u
 
     # -- operator commands --------------------------------------------------------------------
 
@@ -507,18 +426,6 @@ class Simulation:
         if metrics:
             out["metrics"] = self.scenario.metrics(self)
         return out
-
-
-def _masked_rate(Z: np.ndarray, M: np.ndarray, u: np.ndarray, b: np.ndarray, d: np.ndarray,
-                 al: np.ndarray, be: np.ndarray, ga: np.ndarray, de: np.ndarray,
-                 a: np.ndarray, n_avail: np.ndarray) -> np.ndarray:
-    """The homogeneous rate restricted to each agent's available options (a = 0/1 mask)."""
-    same = np.tanh(al * Z + ga * M) * a
-    cross = np.tanh(be * Z + de * M) * a
-    social = same + cross.sum(axis=1, keepdims=True) - cross
-    F = (u[:, None] * social - d * Z + b) * a
-    F -= a * (F.sum(axis=1, keepdims=True) / n_avail)
-    return F
 
 
 def _config_or_error(cls: type, values: Any, base: Any, *, tunable_only: bool = False) -> Any:

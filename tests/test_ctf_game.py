@@ -8,7 +8,6 @@ import json
 import numpy as np
 import pytest
 
-from console.agents.nod import NODParams
 from console.scenarios import check_scenario, make_scenario
 from console.scenarios.ctf import (
     CBPAParams,
@@ -30,8 +29,7 @@ from console.scenarios.ctf.cbpa_team import (
     CBPATeamLogic,
     attack_count_table,
     f_ave_for,
-    nod_step,
-    scalar_nod_step,
+    team_nod_step,
     wanted_attackers,
 )
 from console.scenarios.ctf.policy import mirror_course, observe
@@ -123,20 +121,22 @@ def test_tagged_boats_are_driven_home_whatever_the_policy():
     assert np.hypot(g.state.fleet.x[0] - 20.0, g.state.fleet.y[0] - 40.0) < 10.0
 
 
-def test_scalar_nod_equals_the_two_option_form():
-    rng = np.random.default_rng(1)
-    p = CBPAParams().nod()
+def test_team_nod_spreads_roles_and_follows_the_input():
+    """Competitive coupling splits three boats with no common input (dissensus); a strong
+    common input sends all of them one way."""
+    from console.agents.nod import AgentParams
+
+    p = AgentParams.from_nod(CBPAParams().nod(), 3)
     A = np.ones((3, 3)) - np.eye(3)
-    z = rng.normal(0, 1, 3)
-    u = np.full(3, 0.7)
-    f = rng.normal(0, 0.5, 3)
-    Z2, u2 = nod_step(np.column_stack([z, -z]), u, np.column_stack([f, -f]), A, p, 0.25)
-    z1, u1 = scalar_nod_step(z, u, f, A, p, 0.25)
-    assert np.allclose(Z2[:, 0], z1) and np.allclose(Z2[:, 1], -z1) and np.allclose(u1, u2)
-    dyn = NODParams(d=0.5, u=0.7, alpha=0.25, beta=-0.3, gamma=-0.55, tau_u=10.0)
-    Z3, u3 = nod_step(np.column_stack([z, -z]), u, np.column_stack([f, -f]), A, dyn, 0.25)
-    z4, u4 = scalar_nod_step(z, u, f, A, dyn, 0.25)
-    assert np.allclose(Z3[:, 0], z4) and np.allclose(u3, u4) and not np.allclose(u4, u)
+    z, u = np.zeros(3), np.full(3, CBPAParams().u)
+    rank = np.array([0.05, 0.0, -0.05])
+    for _ in range(160):
+        z, u = team_nod_step(z, u, rank, A, p, 0.25)
+    assert (z > 0).any() and (z < 0).any()
+    z = np.zeros(3)
+    for _ in range(160):
+        z, u = team_nod_step(z, u, rank + 3.0, A, p, 0.25)
+    assert (z > 0).all()
 
 
 def test_f_ave_sets_how_many_attack_for_three_boats():

@@ -9,11 +9,13 @@ from hypothesis import strategies as st
 
 from console.agents.graphs import erdos_renyi
 from console.agents.nod import (
+    AgentParams,
+    GraphCoupling,
+    HeldCoupling,
     HillSaturation,
-    HomogeneousStepper,
     NODParams,
     OpinionNetwork,
-    scalar_two_option_rate,
+    nod_step,
     strongest_option,
 )
 
@@ -97,10 +99,14 @@ def test_scalar_two_option_form_equals_general_model(case: tuple) -> None:
     z = rng.normal(0, 1.5, net.n_agents)
     Z = np.column_stack([z, -z])
     b = rng.normal(0, 1.0, Z.shape)
-    general = net.opinion_rate(Z, net.initial_attention(), b)
-    scalar = scalar_two_option_rate(z, net.adjacency, net.initial_attention(),
-                                    (b[:, 0] - b[:, 1]) / 2, d=p.d, alpha=p.alpha,
-                                    gamma=p.gamma, beta=p.beta, delta=p.delta)
+    u = net.initial_attention()
+    general = net.opinion_rate(Z, u, b)
+    # The paper's eq. (2optionNOD), with β, δ: ż_i = −d z_i + u [S(α z_i + γ m_i)
+    # − S(β z_i + δ m_i)] + (b_i1 − b_i2)/2, m = A z.
+    m = net.adjacency @ z
+    scalar = (-np.asarray(p.d) * z + u * (np.tanh(p.alpha * z + p.gamma * m)
+                                          - np.tanh(p.beta * z + p.delta * m))
+              + (b[:, 0] - b[:, 1]) / 2)
     np.testing.assert_allclose(general[:, 0], scalar, atol=1e-12)
     np.testing.assert_allclose(general[:, 1], -scalar, atol=1e-12)
 
@@ -160,27 +166,47 @@ def test_bad_parameters_are_rejected() -> None:
         net.rate(np.zeros((3, 3)))
     with pytest.raises(ValueError, match="record_every"):
         net.simulate(np.zeros((3, 2)), None, 0.0, t_end=1.0, record_every=0)
-    with pytest.raises(ValueError, match="homogeneous"):
-        HomogeneousStepper(OpinionNetwork.from_tensor(net.tensor(), net.params), 0.1)
 
 
 @SETTINGS
 @given(networks())
-def test_homogeneous_stepper_equals_euler_step(case: tuple) -> None:
-    """The in-place kernel computes OpinionNetwork.step(method="euler"), also over a run."""
+def test_held_sums_equal_graph_sums_for_one_euler_step(case: tuple) -> None:
+    """An Euler step reads the neighbour sums once: held (inbox) and graph coupling agree.
+
+    Over RK4 they differ (held sums do not move within the step), which is the onboard
+    semantics of the runtime; both keep the sum-zero invariant.
+    """
     net, rng = case
-    stepper = HomogeneousStepper(net, 0.05)
     Z = rng.normal(0, 1.0, (net.n_agents, net.n_options))
     Z -= Z.mean(axis=1, keepdims=True)
     b = rng.normal(0, 1.0, Z.shape)
     u = net.initial_attention()
-    Zr, ur = Z.copy(), u.copy()
-    Zk, uk = Z.copy(), u.copy()
-    for _ in range(200):
-        Zr, ur = net.step(Zr, ur, b, 0.05, method="euler")
-        stepper.advance(Zk, uk if net.params.dynamic_attention else None, b)
-    np.testing.assert_allclose(Zk, Zr, atol=1e-10)
-    if net.params.dynamic_attention:
-        np.testing.assert_allclose(uk, ur, atol=1e-10)
-    assert np.max(np.abs(Zk.sum(axis=1))) < 1e-9
-    assert np.max(np.abs(Zk - Z)) > 1e-3  # it moved
+    graph = GraphCoupling(net.adjacency)
+    held = HeldCoupling.of(net.adjacency @ Z, net.adjacency @ (Z * Z).sum(axis=1))
+    p = net.agent_params
+    Zg, ug = nod_step(Z, u, b, p, graph, 0.05, method="euler")
+    Zh, uh = nod_step(Z, u, b, p, held, 0.05, method="euler")
+    np.testing.assert_allclose(Zh, Zg, atol=1e-12)
+    np.testing.assert_allclose(uh, ug, atol=1e-12)
+    Zg4, _ = nod_step(Z, u, b, p, graph, 0.5)
+    Zh4, _ = nod_step(Z, u, b, p, held, 0.5)
+    assert np.max(np.abs(Zg4.sum(axis=1))) < 1e-12
+    assert np.max(np.abs(Zh4.sum(axis=1))) < 1e-12
+
+
+def test_unavailable_options_stay_at_zero() -> None:
+    """An unavailable option's opinion is held at 0; the others still sum to zero."""
+    rng = np.random.default_rng(3)
+    n, no = 6, 3
+    A = np.ones((n, n)) - np.eye(n)
+    p = AgentParams.from_nod(NODParams(d=1.0, u=1.5, alpha=0.3, beta=-0.2, gamma=0.8,
+                                       delta=-0.1), n)
+    avail = np.ones((n, no), dtype=bool)
+    avail[:3, 2] = False
+    Z = rng.normal(0, 0.5, (n, no))
+    b = rng.normal(0, 1.0, (n, no))
+    for _ in range(100):
+        Z, _ = nod_step(Z, p.u_static, b, p, GraphCoupling(A), 0.1, available=avail)
+    assert np.all(Z[:3, 2] == 0.0)
+    assert np.max(np.abs(Z.sum(axis=1))) < 1e-12
+    assert np.max(np.abs(Z[:3, :2])) > 1e-2  # the two left still formed opinions

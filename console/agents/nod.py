@@ -3,12 +3,12 @@
 The model of Bizyaeva et al. (TAC 2023) as used in the CBPA paper (§IV-A):
 
     ż_i = P0 F_i(z),   P0 = I − 11ᵀ/N_o
-    F_ij = −d_i z_ij + u_i Σ_l S_jl( Σ_k A_ik^jl z_kl ) + b_ij
+    F_ij = −d_i z_ij + u_i Σ_l S( Σ_k A_ik^jl z_kl ) + b_ij
 
-with S_jl = S1 on the same option (l = j) and S2 across options (l ≠ j). The common
-homogeneous case has A_ii^jj = α, A_ik^jj = γ a_ik, A_ii^jl = β, A_ik^jl = δ a_ik, so
+with S = tanh. The common homogeneous case has A_ii^jj = α, A_ik^jj = γ a_ik,
+A_ii^jl = β, A_ik^jl = δ a_ik, so
 
-    F_ij = −d_i z_ij + u_i [ S1(α z_ij + γ (A z)_ij) + Σ_{l≠j} S2(β z_il + δ (A z)_il) ] + b_ij.
+    F_ij = −d_i z_ij + u_i [ S(α z_ij + γ (A z)_ij) + Σ_{l≠j} S(β z_il + δ (A z)_il) ] + b_ij.
 
 Attention is static, or dynamic (paper eq. atten_dynam):
 
@@ -19,25 +19,38 @@ Opinions are kept on the sum-zero subspace: the flow preserves it exactly and ev
 step re-projects to remove floating-point drift, so Σ_j z_ij = 0 to machine precision
 however long a run lasts.
 
-Everything here is a pure function of arrays; the tick loop in the runtime uses
-:func:`homogeneous_rate` directly with each agent's *received* neighbour sums, so that
-an agent's update reads only its own row and the messages in its inbox.
+**One integrator.** :func:`nod_step` is the only place opinions are integrated: the
+runtime's tick, :class:`OpinionNetwork` (analysis, the CLI lab), the CTF team and the
+benchmarks all call it. What differs between them is only where an agent's neighbour
+sums come from, a :class:`Coupling`:
+
+* :class:`HeldCoupling` — the sums Σ_k a_ik z_k as received in the agent's inbox, held
+  over the step: each agent integrates its own (z_i, u_i) from its own row and its
+  messages, as onboard (the runtime);
+* :class:`GraphCoupling` — the sums recomputed from the whole network's opinions at every
+  stage of the step: the network's ODE (analysis, trajectories, the CTF team's table).
+
+The right-hand side is one compiled kernel (numba, cached on disk), a plain loop over
+agents and options that reads as the equation above. It also applies each agent's
+*available options*: an unavailable option's opinion is held at 0 and the projection
+acts on the available ones only.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
-from typing import Literal
+from dataclasses import dataclass, replace
+from typing import Any, Literal, Protocol
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 
-Saturation = Callable[[np.ndarray], np.ndarray]
-"""An odd, increasing, bounded function applied elementwise (tanh by default)."""
-
 InputFn = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
-"""b(t, Z, u) -> (N_a, N_o) input array, for time-varying or state-dependent inputs."""
+"""b(t, Z, u) -> (N_a, N_o) input array, for time-varying or state-dependent inputs
+(sampled once per step by :meth:`OpinionNetwork.step`; at every evaluation by
+:meth:`OpinionNetwork.solve_ivp`)."""
 
 Method = Literal["euler", "rk4"]
 
@@ -113,8 +126,8 @@ class NODParams:
         delta: neighbour, cross-option coupling (A_ik^jl / a_ik).
         tau_u: attention time constant (s), > 0.
         u_min, u_max, u_th, n_hill: the Hill saturation S_u (see :class:`HillSaturation`).
-        s1: same-option saturation (odd, bounded; tanh by default).
-        s2: cross-option saturation (odd, bounded; tanh by default).
+
+    The saturation S of the opinion coupling is tanh, as in the authors' implementation.
     """
 
     d: float | np.ndarray = 1.0
@@ -128,8 +141,6 @@ class NODParams:
     u_max: float | None = None
     u_th: float | None = None
     n_hill: float | None = None
-    s1: Saturation = field(default=np.tanh, repr=False, compare=False)
-    s2: Saturation = field(default=np.tanh, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("alpha", "beta", "gamma", "delta"):
@@ -193,47 +204,390 @@ def as_sparse(adjacency: np.ndarray | sp.spmatrix | sp.sparray) -> sp.csr_matrix
     return A
 
 
-def homogeneous_rate(
-    Z: np.ndarray,
-    M: np.ndarray,
-    u: np.ndarray | float,
-    b: np.ndarray | float,
-    d: np.ndarray | float,
-    alpha: float,
-    beta: float,
-    gamma: float,
-    delta: float,
-    s1: Saturation = np.tanh,
-    s2: Saturation = np.tanh,
-) -> np.ndarray:
-    """ż = P0 F(z) for the homogeneous model, given the neighbour sums M = A z.
+@dataclass
+class AgentParams:
+    """Per-agent NOD parameters, each an (N,) array: what the kernel reads, editable live.
+
+    Attributes:
+        d: resistance (1/s), > 0. u_static: attention when static (1/s), ≥ 0.
+        alpha, beta, gamma, delta: couplings (1/s per unit opinion).
+        dynamic: True where attention follows τ_u u̇ = −u + S_u(y).
+        tau_u: attention time constant (s). u_min, u_max, u_th, n_hill: S_u.
+        threshold: undecided threshold on the strongest opinion (dimensionless).
+    """
+
+    d: np.ndarray
+    u_static: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    gamma: np.ndarray
+    delta: np.ndarray
+    dynamic: np.ndarray
+    tau_u: np.ndarray
+    u_min: np.ndarray
+    u_max: np.ndarray
+    u_th: np.ndarray
+    n_hill: np.ndarray
+    threshold: np.ndarray
+
+    @classmethod
+    def from_nod(cls, p: NODParams, n: int, threshold: float = 0.0) -> AgentParams:
+        """Broadcast fleet-wide :class:`NODParams` to per-agent arrays for n agents."""
+        s = p.attention_saturation
+
+        def full(v: float | np.ndarray) -> np.ndarray:
+            return np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy()
+
+        return cls(
+            d=full(p.d), u_static=full(p.u), alpha=full(p.alpha), beta=full(p.beta),
+            gamma=full(p.gamma), delta=full(p.delta),
+            dynamic=np.full(n, p.dynamic_attention, dtype=bool), tau_u=full(p.tau),
+            u_min=full(s.u_min), u_max=full(s.u_max), u_th=full(s.u_th), n_hill=full(s.n),
+            threshold=full(threshold),
+        )
+
+    @property
+    def n_agents(self) -> int:
+        """How many agents the arrays describe."""
+        return int(self.d.shape[0])
+
+    def copy(self) -> AgentParams:
+        """A deep copy."""
+        return AgentParams(**{f.name: getattr(self, f.name).copy()
+                              for f in dataclasses.fields(self)})
+
+    def row(self, i: int) -> dict[str, Any]:
+        """Agent i's parameters as plain values."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)[i]
+            out["u" if f.name == "u_static" else f.name] = (
+                bool(v) if f.name == "dynamic" else float(v))
+        out["dynamic_attention"] = out.pop("dynamic")
+        return out
+
+
+class Coupling(Protocol):
+    """Where the neighbour terms of a step come from, as the compiled step reads them.
+
+    ``kernel_args()`` returns the tuple the kernel unpacks: (held, M, y, a_ptr, a_idx,
+    a_val, s_ptr, s_idx, s_val, self_weight, tensor, t_ptr, t_idx, t_val):
+
+    * held: True to use the fixed sums M_ij = Σ_{k≠i} a_ik z_kj (N, N_o) and
+      y_i = Σ_{k≠i} ā_ik² |z_k|² (N,) over the whole step; False to recompute them
+      from the network at every stage, with the adjacency a (CSR: ptr, idx, val, no
+      diagonal) and the squared attention adjacency s = ā∘ā (CSR, no diagonal);
+    * self_weight: ā_ii², (N,): how much an agent's own opinion strength drives its
+      attention;
+    * tensor: True for the general model X_ijl = Σ_k A_ik^jl z_kl, the tensor as CSR
+      rows (i, j, l) over columns (k, l); then α…δ are not used.
+    """
+
+    def kernel_args(self) -> tuple[Any, ...]:
+        """The coupling as the kernel's tuple (see the class docstring)."""
+        ...
+
+
+_NO_INT = np.zeros(1, dtype=np.int64)
+_NO_FLOAT = np.zeros(1)
+_NO_SUMS = np.zeros((1, 1))
+
+
+@dataclass(frozen=True)
+class HeldCoupling:
+    """Neighbour sums as an agent received them, held fixed over the step (onboard).
+
+    Attributes:
+        M: Σ_k a_ik z_k over agent i's fresh reports, (N, N_o).
+        y: Σ_k |z_k|² over the same reports, (N,).
+        self_weight: ā_ii², (N,); 1 (an agent attends to its own opinion strength).
+    """
+
+    M: np.ndarray
+    y: np.ndarray
+    self_weight: np.ndarray
+
+    @classmethod
+    def of(cls, M: np.ndarray, y: np.ndarray | None = None) -> HeldCoupling:
+        """Held sums with unit self weight; y = 0 when attention is static anyway."""
+        M = np.ascontiguousarray(M, dtype=float)
+        y = np.zeros(M.shape[0]) if y is None else np.ascontiguousarray(y, dtype=float)
+        return cls(M, y, np.ones(M.shape[0]))
+
+    def kernel_args(self) -> tuple[Any, ...]:
+        """The held sums; no graph."""
+        return (True, self.M, self.y, _NO_INT, _NO_INT, _NO_FLOAT, _NO_INT, _NO_INT,
+                _NO_FLOAT, self.self_weight, False, _NO_INT, _NO_INT, _NO_FLOAT)
+
+
+def _csr_parts(A: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(indptr, indices, data) as int64 / float64 arrays for the kernel."""
+    return (A.indptr.astype(np.int64), A.indices.astype(np.int64),
+            A.data.astype(np.float64))
+
+
+class GraphCoupling:
+    """Neighbour sums from the whole network's current opinions (the network ODE).
 
     Args:
-        Z: opinions, (N_a, N_o).
-        M: Σ_k a_ik z_k for each agent as that agent knows it, (N_a, N_o).
-        u: attention per agent (1/s), scalar or (N_a,).
-        b: inputs (1/s), scalar or (N_a, N_o).
-        d: resistance per agent (1/s), scalar or (N_a,).
+        adjacency: a_ik, (N, N), dense or sparse; the diagonal is ignored (α and β are
+            the self couplings).
+        attention_adjacency: ā_ik, (N, N); defaults to the adjacency with unit self
+            loops, so an agent attends to its own and its neighbours' opinion strength.
+        tensor: a general adjacency tensor as CSR rows (i, j, l) over columns (k, l), for
+            :meth:`OpinionNetwork.from_tensor`; None for the homogeneous model.
+    """
+
+    def __init__(self, adjacency: np.ndarray | sp.spmatrix | sp.sparray,
+                 attention_adjacency: np.ndarray | sp.spmatrix | sp.sparray | None = None,
+                 tensor: sp.csr_matrix | None = None) -> None:
+        A = as_sparse(adjacency)
+        A.setdiag(0.0)
+        A.eliminate_zeros()
+        n = A.shape[0]
+        att = (A + sp.identity(n, format="csr")) if attention_adjacency is None else (
+            as_sparse(attention_adjacency))
+        if att.shape != A.shape:
+            raise ValueError("attention_adjacency must have the same shape as adjacency")
+        self.adjacency: sp.csr_matrix = A
+        self.attention_adjacency: sp.csr_matrix = sp.csr_matrix(att)
+        sq = self.attention_adjacency.multiply(self.attention_adjacency).tocsr()
+        self_weight = np.ascontiguousarray(sq.diagonal(), dtype=float)
+        sq.setdiag(0.0)
+        sq.eliminate_zeros()
+        t = (_NO_INT, _NO_INT, _NO_FLOAT) if tensor is None else _csr_parts(tensor)
+        self._args = (False, _NO_SUMS, _NO_FLOAT, *_csr_parts(A), *_csr_parts(sq),
+                      self_weight, tensor is not None, *t)
+
+    def kernel_args(self) -> tuple[Any, ...]:
+        """The network's CSR arrays."""
+        return self._args
+
+
+@numba.njit(cache=True)
+def _neighbor_sums(Z: np.ndarray, cpl: tuple, M: np.ndarray, y: np.ndarray) -> None:
+    """M = A Z and y = (ā∘ā) |Z|² over the neighbours (k ≠ i), from the CSR arrays."""
+    _, _, _, a_ptr, a_idx, a_val, s_ptr, s_idx, s_val = cpl[:9]
+    n, no = Z.shape
+    for i in range(n):
+        for j in range(no):
+            M[i, j] = 0.0
+        for p in range(a_ptr[i], a_ptr[i + 1]):
+            k, w = a_idx[p], a_val[p]
+            for j in range(no):
+                M[i, j] += w * Z[k, j]
+        acc = 0.0
+        for p in range(s_ptr[i], s_ptr[i + 1]):
+            k = s_idx[p]
+            sq = 0.0
+            for j in range(no):
+                sq += Z[k, j] * Z[k, j]
+            acc += s_val[p] * sq
+        y[i] = acc
+
+
+@numba.njit(cache=True)
+def _rates(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray, cpl: tuple,
+           prm: tuple, M: np.ndarray, y: np.ndarray, S: np.ndarray, dZ: np.ndarray,
+           du: np.ndarray) -> None:
+    """(ż, u̇) into dZ (N, N_o) and du (N,), agent by agent.
+
+    Homogeneous model, over agent i's available options j:
+        F_ij = −d z_ij + u [tanh(α z_ij + γ M_ij) + Σ_{l≠j} tanh(β z_il + δ M_il)] + b_ij;
+    general model (``tensor``): F_ij = −d z_ij + u Σ_l tanh(X_ijl) + b_ij. Then
+    ż_i = F_i minus its mean over the available options (0 on the others), and
+        u̇_i = (S_u(y_i) − u_i) / τ_u,  y_i = (ā_ii² |z_i|² + Σ_{k≠i} ā_ik² |z_k|²) / N_o,
+    0 where attention is static. M, y and S (N_o,) are scratch space.
+    """
+    held, M0, y0 = cpl[0], cpl[1], cpl[2]
+    self_w, tensor, t_ptr, t_idx, t_val = cpl[9], cpl[10], cpl[11], cpl[12], cpl[13]
+    d, alpha, beta, gamma, delta, dynamic, tau, u_min, u_max, u_th, n_hill = prm
+    if held:
+        Ms, ys = M0, y0
+    else:
+        _neighbor_sums(Z, cpl, M, y)
+        Ms, ys = M, y
+    n, no = Z.shape
+    for i in range(n):
+        n_av = 0
+        total = 0.0
+        if tensor:
+            for j in range(no):
+                if avail[i, j]:
+                    social = 0.0
+                    for l in range(no):
+                        r = (i * no + j) * no + l
+                        x = 0.0
+                        for p in range(t_ptr[r], t_ptr[r + 1]):
+                            c = t_idx[p]
+                            x += t_val[p] * Z[c // no, c % no]
+                        social += np.tanh(x)
+                    f = u[i] * social - d[i] * Z[i, j] + b[i, j]
+                    dZ[i, j] = f
+                    total += f
+                    n_av += 1
+                else:
+                    dZ[i, j] = 0.0
+        else:
+            cross_sum = 0.0
+            for j in range(no):
+                if avail[i, j]:
+                    S[j] = np.tanh(beta[i] * Z[i, j] + delta[i] * Ms[i, j])
+                    cross_sum += S[j]
+            for j in range(no):
+                if avail[i, j]:
+                    same = np.tanh(alpha[i] * Z[i, j] + gamma[i] * Ms[i, j])
+                    f = u[i] * (same + cross_sum - S[j]) - d[i] * Z[i, j] + b[i, j]
+                    dZ[i, j] = f
+                    total += f
+                    n_av += 1
+                else:
+                    dZ[i, j] = 0.0
+        mean = total / n_av if n_av > 0 else 0.0
+        sq = 0.0
+        for j in range(no):
+            if avail[i, j]:
+                dZ[i, j] -= mean
+            sq += Z[i, j] * Z[i, j]
+        if dynamic[i]:
+            yy = max((self_w[i] * sq + ys[i]) / no, 0.0)
+            yn = yy ** n_hill[i]
+            s_u = u_min[i] + (u_max[i] - u_min[i]) * yn / (u_th[i] ** n_hill[i] + yn)
+            du[i] = (s_u - u[i]) / tau[i]
+        else:
+            du[i] = 0.0
+
+
+@numba.njit(cache=True)
+def _step(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray, cpl: tuple,
+          prm: tuple, h: float, substeps: int, euler: bool) -> None:
+    """Advance Z (N, N_o) and u (N,) in place by ``substeps`` Euler or RK4 steps of h s,
+    then project Z onto each agent's available options' sum-zero subspace and clip u ≥ 0.
+    """
+    n, no = Z.shape
+    M, y, S = np.empty((n, no)), np.empty(n), np.empty(no)
+    k1, k2, k3, k4 = np.empty((n, no)), np.empty((n, no)), np.empty((n, no)), np.empty((n, no))
+    q1, q2, q3, q4 = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    Zs, us = np.empty((n, no)), np.empty(n)
+    for _ in range(substeps):
+        _rates(Z, u, b, avail, cpl, prm, M, y, S, k1, q1)
+        if euler:
+            Z += h * k1
+            u += h * q1
+            continue
+        Zs[:] = Z + 0.5 * h * k1
+        us[:] = u + 0.5 * h * q1
+        _rates(Zs, us, b, avail, cpl, prm, M, y, S, k2, q2)
+        Zs[:] = Z + 0.5 * h * k2
+        us[:] = u + 0.5 * h * q2
+        _rates(Zs, us, b, avail, cpl, prm, M, y, S, k3, q3)
+        Zs[:] = Z + h * k3
+        us[:] = u + h * q3
+        _rates(Zs, us, b, avail, cpl, prm, M, y, S, k4, q4)
+        Z += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        u += h / 6.0 * (q1 + 2.0 * q2 + 2.0 * q3 + q4)
+    # Remove floating-point drift off the sum-zero subspace; unavailable opinions are 0.
+    for i in range(n):
+        total, n_av = 0.0, 0
+        for j in range(no):
+            if avail[i, j]:
+                total += Z[i, j]
+                n_av += 1
+        for j in range(no):
+            Z[i, j] = Z[i, j] - total / n_av if avail[i, j] else 0.0
+        u[i] = max(u[i], 0.0)
+
+
+def _kernel_params(p: AgentParams) -> tuple[np.ndarray, ...]:
+    """The parameter tuple the kernels unpack."""
+    return (p.d, p.alpha, p.beta, p.gamma, p.delta, p.dynamic, p.tau_u, p.u_min, p.u_max,
+            p.u_th, p.n_hill)
+
+
+def _prepare(Z: np.ndarray, u: np.ndarray | float, b: np.ndarray | float,
+             available: np.ndarray | None) -> tuple[np.ndarray, ...]:
+    """Fresh C-contiguous float64 Z (N, N_o) and u (N,) (the kernel updates them in
+    place), b (N, N_o) and the bool mask of available options."""
+    Z = np.array(Z, dtype=np.float64, order="C")
+    if Z.ndim != 2:
+        raise ValueError(f"opinions must be (N, N_o), got shape {Z.shape}")
+    n, no = Z.shape
+    u = np.full(n, float(u)) if np.ndim(u) == 0 else np.array(u, dtype=np.float64)
+    if u.shape != (n,):
+        raise ValueError(f"attention must be a scalar or ({n},), got shape {u.shape}")
+    if not (isinstance(b, np.ndarray) and b.shape == (n, no) and b.dtype == np.float64
+            and b.flags.c_contiguous):
+        b = np.ascontiguousarray(np.broadcast_to(np.asarray(b, dtype=np.float64), (n, no)))
+    if available is None:
+        avail = np.ones((n, no), dtype=np.bool_)
+    else:
+        avail = np.ascontiguousarray(available, dtype=np.bool_)
+        if avail.shape != (n, no) or not avail.any(axis=1).all():
+            raise ValueError("available must be (N, N_o) with at least one option per agent")
+    return Z, u, b, avail
+
+
+def nod_rates(Z: np.ndarray, u: np.ndarray | float, b: np.ndarray | float,
+              params: AgentParams, coupling: Coupling, available: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """The right-hand side (ż, u̇) at (Z, u), the same kernel :func:`nod_step` integrates.
+
+    Args:
+        Z: opinions (N, N_o). u: attention (N,) 1/s. b: inputs (N, N_o) 1/s.
+        params: per-agent parameters. coupling: the neighbour sums.
+        available: (N, N_o) bool, None for all options available.
 
     Returns:
-        The opinion rate, (N_a, N_o), summing to zero along each row.
+        ż (N, N_o), summing to zero over each agent's available options, and u̇ (N,).
     """
-    u_col = np.reshape(u, (-1, 1)) if np.ndim(u) else u
-    d_col = np.reshape(d, (-1, 1)) if np.ndim(d) else d
-    same = s1(alpha * Z + gamma * M)
-    cross = s2(beta * Z + delta * M)
-    social = same + cross.sum(axis=1, keepdims=True) - cross
-    F = u_col * social - d_col * Z + b
-    F -= F.mean(axis=1, keepdims=True)
-    return F
+    Z, u, b, avail = _prepare(Z, u, b, available)
+    n, no = Z.shape
+    dZ, du = np.empty((n, no)), np.empty(n)
+    _rates(Z, u, b, avail, coupling.kernel_args(), _kernel_params(params),
+           np.empty((n, no)), np.empty(n), np.empty(no), dZ, du)
+    return dZ, du
 
 
-def attention_drive(
-    Z: np.ndarray, attention_adjacency: sp.csr_matrix
-) -> np.ndarray:
-    """y_i = (1/N_o) Σ_k Σ_l (ā_ik z_kl)², the argument of S_u, (N_a,)."""
-    sq = attention_adjacency.multiply(attention_adjacency).tocsr()
-    return np.asarray(sq @ (Z * Z).sum(axis=1)).ravel() / Z.shape[1]
+def nod_step(
+    Z: np.ndarray,
+    u: np.ndarray | float,
+    b: np.ndarray | float,
+    params: AgentParams,
+    coupling: Coupling,
+    h: float,
+    *,
+    available: np.ndarray | None = None,
+    method: Method = "rk4",
+    substeps: int = 1,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Advance opinions and attention by ``substeps`` steps of h seconds: the one integrator.
+
+    Inputs are held over the step (sampled once, as onboard). The whole step is one call
+    of a compiled kernel, so it costs a few microseconds for a handful of boats and runs
+    near the cost of its saturations for a large fleet.
+
+    Args:
+        Z: opinions (N, N_o). u: attention (N,) 1/s; static agents keep theirs.
+        b: inputs (1/s), a scalar or (N, N_o).
+        params: per-agent parameters. coupling: held or graph neighbour sums.
+        h: step (s), > 0.
+        available: (N, N_o) bool, None for all; unavailable opinions are held at 0.
+        method: ``rk4`` (classic fourth order) or ``euler``.
+        substeps: how many steps of h to take (≥ 1).
+
+    Returns:
+        New (Z, u): Z on the sum-zero subspace of each agent's available options, u ≥ 0.
+    """
+    if not np.isfinite(h) or h <= 0:
+        raise ValueError(f"dt must be finite and > 0 s, got {h}")
+    if method not in ("rk4", "euler"):
+        raise ValueError(f"unknown integration method {method!r}; use 'euler' or 'rk4'")
+    if int(substeps) != substeps or substeps < 1:
+        raise ValueError(f"substeps must be a positive integer, got {substeps}")
+    Z, u, b, avail = _prepare(Z, u, b, available)
+    _step(Z, u, b, avail, coupling.kernel_args(), _kernel_params(params), float(h),
+          int(substeps), method == "euler")
+    return Z, u
 
 
 @dataclass(frozen=True)
@@ -256,7 +610,8 @@ class OpinionNetwork:
 
     Built from an adjacency matrix (dense or scipy sparse, weights allowed, no self loops
     needed: the diagonal is ignored in favour of α and β) and :class:`NODParams`, or from
-    a general adjacency tensor with :meth:`from_tensor`.
+    a general adjacency tensor with :meth:`from_tensor`. Every step goes through
+    :func:`nod_step` with a :class:`GraphCoupling`, the integrator the runtime uses.
 
     Args:
         adjacency: a_ik, (N_a, N_a).
@@ -276,12 +631,11 @@ class OpinionNetwork:
     ) -> None:
         if int(n_options) != n_options or n_options < 2:
             raise ValueError(f"n_options must be an integer ≥ 2, got {n_options}")
-        A = as_sparse(adjacency)
-        A.setdiag(0.0)
-        A.eliminate_zeros()
-        self.adjacency: sp.csr_matrix = A
+        self.coupling = GraphCoupling(adjacency, attention_adjacency)
+        self.adjacency: sp.csr_matrix = self.coupling.adjacency
+        self.attention_adjacency: sp.csr_matrix = self.coupling.attention_adjacency
         self.params = params
-        self.n_agents: int = A.shape[0]
+        self.n_agents: int = self.adjacency.shape[0]
         self.n_options: int = int(n_options)
         for name in ("d", "u"):
             v = np.asarray(getattr(params, name))
@@ -289,16 +643,8 @@ class OpinionNetwork:
                 raise ValueError(
                     f"{name} has shape {v.shape}; expected a scalar or ({self.n_agents},)"
                 )
-        if attention_adjacency is None:
-            attention_adjacency = A + sp.identity(self.n_agents, format="csr")
-        self.attention_adjacency: sp.csr_matrix = as_sparse(attention_adjacency)
-        if self.attention_adjacency.shape != A.shape:
-            raise ValueError("attention_adjacency must have the same shape as adjacency")
-        self._sq_attention = self.attention_adjacency.multiply(
-            self.attention_adjacency
-        ).tocsr()
+        self.agent_params = AgentParams.from_nod(params, self.n_agents)
         self._tensor: sp.csr_matrix | None = None
-        self._d = np.broadcast_to(np.asarray(params.d, float), (self.n_agents,)).copy()
 
     # -- construction -------------------------------------------------------------------
 
@@ -311,9 +657,9 @@ class OpinionNetwork:
     ) -> OpinionNetwork:
         """A network with a general adjacency tensor A_ik^jl, shape (N_a, N_a, N_o, N_o).
 
-        The tensor's entries replace α…δ of ``params`` (only d, u, attention and the
-        saturations are used). The graph used for attention and analysis is the pattern
-        of inter-agent entries.
+        The tensor's entries replace α…δ of ``params`` (only d, u and attention are
+        used). The graph used for attention and analysis is the pattern of inter-agent
+        entries.
         """
         T = np.asarray(tensor, dtype=float)
         if T.ndim != 4 or T.shape[0] != T.shape[1] or T.shape[2] != T.shape[3]:
@@ -331,6 +677,7 @@ class OpinionNetwork:
         net._tensor = sp.csr_matrix(
             (T[i, k, j, l], (rows, cols)), shape=(n * no * no, n * no)
         )
+        net.coupling = GraphCoupling(net.adjacency, net.attention_adjacency, net._tensor)
         return net
 
     def tensor(self) -> np.ndarray:
@@ -361,80 +708,46 @@ class OpinionNetwork:
             )
         return Z
 
-    def _inputs(self, b: np.ndarray | float | InputFn, t: float, Z: np.ndarray,
-                u: np.ndarray) -> np.ndarray | float:
-        if callable(b):
-            return np.asarray(b(t, Z, u), dtype=float)
-        return b
+    def _attention(self, u: np.ndarray | float | None) -> np.ndarray:
+        if u is None:
+            return self.initial_attention()
+        return np.array(np.broadcast_to(np.asarray(u, float), (self.n_agents,)))
+
+    def rates(self, Z: np.ndarray, u: np.ndarray | float | None = None,
+              b: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """The right-hand side (ż, u̇) at opinions Z (N_a, N_o) and attention u (N_a,)."""
+        return nod_rates(self._check(Z), self._attention(u), b, self.agent_params,
+                         self.coupling)
+
+    def rate(self, Z: np.ndarray, u: np.ndarray | float | None = None,
+             b: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Alias of :meth:`rates` (ż, u̇)."""
+        return self.rates(Z, u, b)
 
     def opinion_rate(self, Z: np.ndarray, u: np.ndarray | float,
                      b: np.ndarray | float = 0.0) -> np.ndarray:
         """ż = P0 F(z) for the whole network, (N_a, N_o)."""
-        p = self.params
-        if self._tensor is None:
-            M = np.asarray(self.adjacency @ Z)
-            return homogeneous_rate(Z, M, u, b, self._d, p.alpha, p.beta, p.gamma,
-                                    p.delta, p.s1, p.s2)
-        n, no = self.n_agents, self.n_options
-        X = np.asarray(self._tensor @ Z.ravel()).reshape(n, no, no)
-        same = np.eye(no, dtype=bool)
-        S = np.where(same, p.s1(X), p.s2(X)).sum(axis=2)
-        u_col = np.reshape(u, (-1, 1)) if np.ndim(u) else u
-        F = -self._d[:, None] * Z + u_col * S + b
-        return project(F)
+        return self.rates(Z, u, b)[0]
 
     def attention_rate(self, Z: np.ndarray, u: np.ndarray) -> np.ndarray:
         """u̇ = (−u + S_u(y)) / τ_u, (N_a,); zeros when attention is static."""
-        if not self.params.dynamic_attention:
-            return np.zeros_like(u)
-        y = np.asarray(self._sq_attention @ (Z * Z).sum(axis=1)).ravel() / self.n_options
-        return (self.params.attention_saturation(y) - u) / self.params.tau
-
-    def rate(self, Z: np.ndarray, u: np.ndarray | float | None = None,
-             b: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-        """The right-hand side (ż, u̇) at opinions Z (N_a, N_o) and attention u (N_a,)."""
-        Z = self._check(Z)
-        u_arr = self.initial_attention() if u is None else np.broadcast_to(
-            np.asarray(u, float), (self.n_agents,)
-        )
-        return self.opinion_rate(Z, u_arr, b), self.attention_rate(Z, u_arr)
+        return self.rates(Z, u)[1]
 
     def initial_attention(self) -> np.ndarray:
         """The attention vector given by ``params.u``, (N_a,)."""
         return np.broadcast_to(np.asarray(self.params.u, float), (self.n_agents,)).copy()
 
-    def step(self, Z: np.ndarray, u: np.ndarray | float | None, b: np.ndarray | float,
-             dt: float, method: Method = "rk4", t: float = 0.0
-             ) -> tuple[np.ndarray, np.ndarray]:
+    def step(self, Z: np.ndarray, u: np.ndarray | float | None,
+             b: np.ndarray | float | InputFn, dt: float, method: Method = "rk4",
+             t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Advance (Z, u) by dt seconds with fixed-step Euler or RK4; returns new arrays.
 
-        ``b`` may be an array or a callable b(t, Z, u). The result is re-projected onto
-        the sum-zero subspace.
+        ``b`` may be an array or a callable b(t, Z, u), sampled at the start of the step
+        and held over it (as onboard). The result is on the sum-zero subspace.
         """
-        if not np.isfinite(dt) or dt <= 0:
-            raise ValueError(f"dt must be finite and > 0 s, got {dt}")
-        Z = self._check(Z)
-        u0 = self.initial_attention() if u is None else np.broadcast_to(
-            np.asarray(u, float), (self.n_agents,)
-        ).copy()
-
-        def f(tt: float, ZZ: np.ndarray, uu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            bb = self._inputs(b, tt, ZZ, uu)
-            return self.opinion_rate(ZZ, uu, bb), self.attention_rate(ZZ, uu)
-
-        if method == "euler":
-            dZ, du = f(t, Z, u0)
-            Zn, un = Z + dt * dZ, u0 + dt * du
-        elif method == "rk4":
-            k1z, k1u = f(t, Z, u0)
-            k2z, k2u = f(t + dt / 2, Z + dt / 2 * k1z, u0 + dt / 2 * k1u)
-            k3z, k3u = f(t + dt / 2, Z + dt / 2 * k2z, u0 + dt / 2 * k2u)
-            k4z, k4u = f(t + dt, Z + dt * k3z, u0 + dt * k3u)
-            Zn = Z + dt / 6 * (k1z + 2 * k2z + 2 * k3z + k4z)
-            un = u0 + dt / 6 * (k1u + 2 * k2u + 2 * k3u + k4u)
-        else:
-            raise ValueError(f"unknown integration method {method!r}; use 'euler' or 'rk4'")
-        return project(Zn), un
+        Z, uu = self._check(Z), self._attention(u)
+        bb = b(t, Z, uu) if callable(b) else b
+        return nod_step(Z, uu, bb, self.agent_params, self.coupling, dt, method=method)
 
     def simulate(self, Z0: np.ndarray, u0: np.ndarray | float | None,
                  b: np.ndarray | float | InputFn, t_end: float, dt: float = 0.05,
@@ -451,9 +764,7 @@ class OpinionNetwork:
             raise ValueError(f"record_every must be an integer ≥ 1, got {record_every}")
         n_steps = max(1, round(t_end / dt))
         Z = project(self._check(Z0))
-        u = self.initial_attention() if u0 is None else np.broadcast_to(
-            np.asarray(u0, float), (self.n_agents,)
-        ).copy()
+        u = self._attention(u0)
         ts, Zs, us = [0.0], [Z.copy()], [u.copy()]
         for s in range(1, n_steps + 1):
             Z, u = self.step(Z, u, b, dt, method=method, t=(s - 1) * dt)
@@ -467,22 +778,18 @@ class OpinionNetwork:
                   b: np.ndarray | float | InputFn, t_end: float,
                   t_eval: np.ndarray | None = None, rtol: float = 1e-8,
                   atol: float = 1e-10) -> Trajectory:
-        """Integrate with scipy's adaptive ``solve_ivp`` (LSODA), for analysis."""
+        """Integrate the same right-hand side with scipy's adaptive LSODA, for analysis."""
         from scipy.integrate import solve_ivp
 
         n, no = self.n_agents, self.n_options
         Z0 = project(self._check(Z0))
-        u_init = self.initial_attention() if u0 is None else np.broadcast_to(
-            np.asarray(u0, float), (n,)
-        ).copy()
+        u_init = self._attention(u0)
 
         def f(t: float, y: np.ndarray) -> np.ndarray:
             Z = y[: n * no].reshape(n, no)
             u = y[n * no:]
-            bb = self._inputs(b, t, Z, u)
-            return np.concatenate(
-                [self.opinion_rate(Z, u, bb).ravel(), self.attention_rate(Z, u)]
-            )
+            dZ, du = self.rates(Z, u, b(t, Z, u) if callable(b) else b)
+            return np.concatenate([dZ.ravel(), du])
 
         sol = solve_ivp(f, (0.0, t_end), np.concatenate([Z0.ravel(), u_init]),
                         method="LSODA", t_eval=t_eval, rtol=rtol, atol=atol)
@@ -510,136 +817,6 @@ class OpinionNetwork:
             fm = self.opinion_rate((flat - e).reshape(Z.shape), u, b).ravel()
             J[:, c] = (fp - fm) / (2 * eps)
         return J
-
-
-def _saturate(S: Saturation, x: np.ndarray) -> None:
-    """x ← S(x) in place (no temporary for numpy ufuncs such as tanh)."""
-    if isinstance(S, np.ufunc):
-        S(x, out=x)
-    else:
-        np.copyto(x, S(x))
-
-
-class HomogeneousStepper:
-    """A preallocated fixed-step Euler kernel for the homogeneous model (fleet-scale runs).
-
-    Computes the same update as ``network.step(Z, u, b, dt, method="euler")`` but in
-    place, with scratch arrays allocated once: per step one sparse product A Z, one or
-    two saturations (the cross-option one is skipped when β = δ = 0, since S2 is odd and
-    S2(0) = 0) and a few in-place passes. Row-wise sums and means over the N_o options are
-    small (N_o × N_o) matrix products, much faster in numpy than reductions or
-    broadcasts along a short last axis. One projection at the end, on Z + dt F, applies
-    P0 to the rate and removes floating-point drift (Z is on the sum-zero subspace).
-
-    Args:
-        network: a homogeneous :class:`OpinionNetwork` (not built ``from_tensor``).
-        dt: the step (s).
-    """
-
-    def __init__(self, network: OpinionNetwork, dt: float) -> None:
-        if network._tensor is not None:
-            raise ValueError("HomogeneousStepper needs a homogeneous network (no tensor)")
-        if not np.isfinite(dt) or dt <= 0:
-            raise ValueError(f"dt must be finite and > 0 s, got {dt}")
-        self.network = network
-        self.dt = float(dt)
-        n, no = network.n_agents, network.n_options
-        p = network.params
-        self._A = network.adjacency
-        d = network._d
-        # Scalars where the agents agree: a scalar multiply beats a column broadcast.
-        self._d: float | np.ndarray = float(d[0]) if np.all(d == d[0]) else d[:, None].copy()
-        u0 = network.initial_attention()
-        self._u0: float | np.ndarray = float(u0[0]) if np.all(u0 == u0[0]) else u0[:, None]
-        self._cross = not (p.beta == 0.0 and p.delta == 0.0)
-        self._dynamic = p.dynamic_attention
-        self._same = np.empty((n, no))
-        self._tmp = np.empty((n, no))
-        self._P0 = np.eye(no) - 1.0 / no
-        self._C = np.ones((no, no)) - np.eye(no)  # x ↦ Σ_{l≠j} x_l
-
-    def advance(self, Z: np.ndarray, u: np.ndarray | float | None = None,
-                b: np.ndarray | float = 0.0) -> None:
-        """Advance opinions Z (N_a, N_o) by one step, in place.
-
-        Args:
-            Z: opinions, C-contiguous float array, updated in place.
-            u: attention (1/s): None for the network's static ``params.u``; with dynamic
-                attention an (N_a,) float array, updated in place.
-            b: inputs (1/s), scalar or (N_a, N_o).
-        """
-        p = self.network.params
-        same, tmp = self._same, self._tmp
-        M = self._A @ Z
-        if self._dynamic:
-            if u is None or np.ndim(u) != 1:
-                raise ValueError("dynamic attention needs u as an (N_a,) array to update")
-            du = self.network.attention_rate(Z, u)
-            u_col: float | np.ndarray = np.reshape(u, (-1, 1))
-        elif u is None:
-            u_col = self._u0
-        else:
-            u_col = np.reshape(u, (-1, 1)) if np.ndim(u) else float(u)
-        # same = S1(α Z + γ M)
-        np.multiply(Z, p.alpha, out=same)
-        np.multiply(M, p.gamma, out=tmp)
-        same += tmp
-        _saturate(p.s1, same)
-        if self._cross:
-            # social = same + Σ_{l≠j} S2(β z_il + δ M_il)
-            np.multiply(Z, p.beta, out=tmp)
-            M *= p.delta
-            tmp += M
-            _saturate(p.s2, tmp)
-            np.matmul(tmp, self._C, out=M)
-            same += M
-        # F = u social − d Z + b (unprojected), then Z ← P0 (Z + dt F)
-        same *= u_col
-        np.multiply(Z, self._d, out=tmp)
-        same -= tmp
-        if np.ndim(b) or b != 0:
-            same += b
-        same *= self.dt
-        same += Z
-        np.matmul(same, self._P0, out=Z)
-        if self._dynamic:
-            u += self.dt * du  # type: ignore[operator]
-
-    def step(self, Z: np.ndarray, u: np.ndarray | float | None = None,
-             b: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-        """One Euler step on copies: (Z_next, u_next), like :meth:`OpinionNetwork.step`."""
-        Zn = np.array(self.network._check(Z), dtype=float, order="C", copy=True)
-        un = (self.network.initial_attention() if u is None
-              else np.broadcast_to(np.asarray(u, float), (self.network.n_agents,)).copy())
-        self.advance(Zn, un if self._dynamic else (None if u is None else un), b)
-        return Zn, un
-
-
-def scalar_two_option_rate(
-    z: np.ndarray,
-    adjacency: np.ndarray | sp.spmatrix,
-    u: np.ndarray | float,
-    b: np.ndarray | float,
-    d: np.ndarray | float = 1.0,
-    alpha: float = 0.0,
-    gamma: float = 1.0,
-    beta: float = 0.0,
-    delta: float = 0.0,
-    s1: Saturation = np.tanh,
-    s2: Saturation = np.tanh,
-) -> np.ndarray:
-    """The two-option scalar form (paper eq. 2optionNOD), z_i := z_i1 = −z_i2.
-
-        ż_i = −d_i z_i + u_i [ S1(α z_i + γ Σ_k a_ik z_k) − S2(β z_i + δ Σ_k a_ik z_k) ] + b_i
-
-    With β = δ = 0 this is the paper's form ż_i = −d_i z_i + u_i Ŝ(α z_i + Σ_k γ_ik z_k) + b_i.
-    It equals the general model with N_o = 2 for odd S2, where b_i = (b_i1 − b_i2)/2.
-    """
-    A = as_sparse(adjacency)
-    m = np.asarray(A @ z).ravel()
-    return -np.asarray(d) * z + np.asarray(u) * (
-        s1(alpha * z + gamma * m) - s2(beta * z + delta * m)
-    ) + b
 
 
 @dataclass(frozen=True)

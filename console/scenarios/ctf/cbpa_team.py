@@ -39,7 +39,7 @@ from scipy.optimize import linear_sum_assignment
 
 from console.agents.contacts import Contacts
 from console.agents.ivp import Behavior, Helm, HelmContext, IvPDomain
-from console.agents.nod import NODParams, homogeneous_rate
+from console.agents.nod import AgentParams, GraphCoupling, NODParams, nod_step
 from console.scenarios.config import param
 from console.scenarios.ctf.behaviors import EnemyAvoid, GoTo, KeepIn
 from console.scenarios.ctf.policy import ObservationLists, TeamObservation
@@ -138,104 +138,20 @@ def cbpa_params_of(config: object) -> CBPAParams:
 
 # -- the NOD ----------------------------------------------------------------------------
 
-def nod_rate(Z: np.ndarray, u: np.ndarray, b: np.ndarray, A: np.ndarray,
-             p: NODParams) -> tuple[np.ndarray, np.ndarray]:
-    """(Ż, u̇) of the team, the runtime's tick in closed form (dynamic attention).
+def team_nod_step(z: np.ndarray, u: np.ndarray, f: np.ndarray, A: np.ndarray,
+                  params: AgentParams, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """One RK4 step of h seconds of the team's attack/defend NOD in scalar form.
 
-    Args:
-        Z: opinions (n, 2). u: attention (n,) 1/s. b: inputs (n, 2) 1/s.
-        A: adjacency (n, n) 0/1 without self loops.
-        p: NOD parameters.
+    z_i = z_i,attack = −z_i,defend and the input b_i = (f_i, −f_i) (paper eq.
+    2optionNOD); the team's comm graph A (n, n, 0/1) couples the boats. Goes through the
+    one integrator, :func:`console.agents.nod.nod_step`.
+
+    Returns:
+        (z, u) after the step.
     """
-    M = A @ Z
-    dZ = homogeneous_rate(Z, M, u, b, p.d, p.alpha, p.beta, p.gamma, p.delta)
-    if not p.dynamic_attention:
-        return dZ, np.zeros_like(u)
-    sq = (Z * Z).sum(axis=1)
-    y = (sq + A @ sq) / Z.shape[1]
-    du = (p.attention_saturation(y) - u) / p.tau
-    return dZ, du
-
-
-def nod_step(Z: np.ndarray, u: np.ndarray, b: np.ndarray, A: np.ndarray, p: NODParams,
-             h: float) -> tuple[np.ndarray, np.ndarray]:
-    """One RK4 step of length h (s), re-projected onto the sum-zero subspace."""
-    k1z, k1u = nod_rate(Z, u, b, A, p)
-    k2z, k2u = nod_rate(Z + h / 2 * k1z, u + h / 2 * k1u, b, A, p)
-    k3z, k3u = nod_rate(Z + h / 2 * k2z, u + h / 2 * k2u, b, A, p)
-    k4z, k4u = nod_rate(Z + h * k3z, u + h * k3u, b, A, p)
-    Z = Z + h / 6 * (k1z + 2 * k2z + 2 * k3z + k4z)
-    u = u + h / 6 * (k1u + 2 * k2u + 2 * k3u + k4u)
-    return Z - Z.mean(axis=1, keepdims=True), np.maximum(u, 0.0)
-
-
-def scalar_nod_step(z: np.ndarray, u: np.ndarray, f: np.ndarray, A: np.ndarray,
-                    p: NODParams, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`nod_step` for two options in scalar form, z_i = z_i1 = −z_i2 (RK4, h s).
-
-    With b_i = (f_i, −f_i): ż_i = −d z_i + u_i [S1(α z_i + γ m_i) − S2(β z_i + δ m_i)] + f_i,
-    m = A z, and the attention drive y_i = z_i² + Σ_k a_ik z_k² (paper eq. 2optionNOD);
-    it equals :func:`nod_step` on (z, −z) to rounding, at a fraction of the cost.
-    """
-    al, be, ga, de, d, tau = p.alpha, p.beta, p.gamma, p.delta, p.d, p.tau
-    if not p.dynamic_attention:
-        # Static attention: the same RK4 on z alone (u's increments are all zero).
-        def zrate(z: np.ndarray) -> np.ndarray:
-            m = A @ z
-            return -d * z + u * (np.tanh(al * z + ga * m) - np.tanh(be * z + de * m)) + f
-
-        k1 = zrate(z)
-        k2 = zrate(z + h / 2 * k1)
-        k3 = zrate(z + h / 2 * k2)
-        k4 = zrate(z + h * k3)
-        return z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), np.maximum(u, 0.0)
-    sat = p.attention_saturation
-
-    def rate(z: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        m = A @ z
-        dz = -d * z + u * (np.tanh(al * z + ga * m) - np.tanh(be * z + de * m)) + f
-        sq = z * z
-        return dz, (sat(sq + A @ sq) - u) / tau
-
-    k1z, k1u = rate(z, u)
-    k2z, k2u = rate(z + h / 2 * k1z, u + h / 2 * k1u)
-    k3z, k3u = rate(z + h / 2 * k2z, u + h / 2 * k2u)
-    k4z, k4u = rate(z + h * k3z, u + h * k3u)
-    return (z + h / 6 * (k1z + 2 * k2z + 2 * k3z + k4z),
-            np.maximum(u + h / 6 * (k1u + 2 * k2u + 2 * k3u + k4u), 0.0))
-
-
-_SMALL_TEAM = 3
-"""Teams up to this size step static-attention opinions as lists (:func:`_static_step_lists`)."""
-
-
-def _static_step_lists(z: list[float], u: list[float], f: list[float], nb: list[list[int]],
-                       p: NODParams, h: float) -> tuple[list[float], list[float]]:
-    """:func:`scalar_nod_step` with static attention on Python floats, for ≤ 3 boats.
-
-    ``nb[i]`` lists agent i's neighbours (the 1s of row i of A, no self loop). With
-    three boats or fewer a row of A z sums two opinions at most, which rounds the
-    same in any order, so m_i is A z to the bit; the arithmetic is the array
-    expression's, term by term, and the two tanh of all agents are one np.tanh call.
-    """
-    al, be, ga, de, d = p.alpha, p.beta, p.gamma, p.delta, p.d
-    n = len(z)
-    md = -d
-
-    def zrate(zz: list[float]) -> list[float]:
-        m = [0.0 if not js else zz[js[0]] if len(js) == 1 else zz[js[0]] + zz[js[1]]
-             for js in nb]
-        t = np.tanh([al * a + ga * b for a, b in zip(zz, m, strict=True)]
-                    + [be * a + de * b for a, b in zip(zz, m, strict=True)]).tolist()
-        return [md * zz[i] + u[i] * (t[i] - t[n + i]) + f[i] for i in range(n)]
-
-    h2, h6 = h / 2, h / 6
-    k1 = zrate(z)
-    k2 = zrate([a + h2 * b for a, b in zip(z, k1, strict=True)])
-    k3 = zrate([a + h2 * b for a, b in zip(z, k2, strict=True)])
-    k4 = zrate([a + h * b for a, b in zip(z, k3, strict=True)])
-    z_new = [z[i] + h6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in range(n)]
-    return z_new, [x if x > 0.0 else 0.0 for x in u]
+    Z, u = nod_step(np.column_stack([z, -z]), u, np.column_stack([f, -f]), params,
+                    GraphCoupling(A), h)
+    return Z[:, 0], u
 
 
 _FAVE_GRID = np.round(np.arange(-3.0, 3.0001, 0.1), 3)
@@ -252,18 +168,17 @@ def attack_count_table(n: int, p: CBPAParams, *, influence: bool = True
     Returns:
         ((f_ave, attackers), …) over f_ave from −3 to 3 in steps of 0.1 (1/s).
     """
-    nod = p.nod(influence=influence)
     G = _FAVE_GRID.size
     # All f_ave values at once: G disconnected copies of the team (block-diagonal graph).
     A = np.kron(np.eye(G), np.ones((n, n)) - np.eye(n))
     rank = np.linspace(0.05, -0.05, n) if n > 1 else np.zeros(1)
     f = (_FAVE_GRID[:, None] + rank[None, :]).ravel()
-    b = np.column_stack([f, -f])
-    Z = np.zeros((G * n, 2))
+    z = np.zeros(G * n)
     u = np.full(G * n, p.u)
+    params = AgentParams.from_nod(p.nod(influence=influence), G * n)
     for _ in range(160):
-        Z, u = nod_step(Z, u, b, A, nod, 0.25)
-    counts = (Z[:, 0] > 0).reshape(G, n).sum(axis=1)
+        z, u = team_nod_step(z, u, f, A, params, 0.25)
+    counts = (z > 0).reshape(G, n).sum(axis=1)
     out = [(float(v), int(c)) for v, c in zip(_FAVE_GRID, counts, strict=True)]
     return tuple(out)
 
@@ -799,7 +714,7 @@ class CBPATeam:
         """New game: opinions at small seeded noise, attention at u."""
         self.team = team
         self.logic = CBPATeamLogic(self.params, rules)
-        self.nod = self.params.nod(influence=self.influence)
+        self.nod = AgentParams.from_nod(self.params.nod(influence=self.influence), n_boats)
         behaviors, A_c = self.logic.behaviors((rules.field_length, rules.field_width))
         self.helm = Helm(self.domain, behaviors, A_c)
         self.helm.reset(n_boats)
@@ -816,25 +731,11 @@ class CBPATeam:
         self.f = self.logic.inputs(obs)
         h = 0.0 if self.t_last is None else obs.t - self.t_last
         self.t_last = obs.t
-        n = obs.n_own
-        if h > 0 and n <= _SMALL_TEAM and not self.nod.dynamic_attention:
-            # The comm graph as neighbour lists: boats within comm_range of each other.
-            v = obs.lists
-            pairs = [(i, j) for i in range(n) for j in range(n) if i != j]
-            gap = np.hypot([v.ox[i] - v.ox[j] for i, j in pairs],
-                           [v.oy[i] - v.oy[j] for i, j in pairs]).tolist()
-            nb: list[list[int]] = [[] for _ in range(n)]
-            for (i, j), g in zip(pairs, gap, strict=True):
-                if g <= self.params.comm_range:
-                    nb[i].append(j)
-            z, u = _static_step_lists(self.z.tolist(), self.u.tolist(), self.f.tolist(), nb,
-                                      self.nod, h)
-            self.z, self.u = np.array(z), np.array(u)
-        elif h > 0:
+        if h > 0:
+            # The comm graph: boats within comm_range of each other.
             rel = obs.own_position[:, None, :] - obs.own_position[None, :, :]
             A = (np.hypot(rel[..., 0], rel[..., 1]) <= self.params.comm_range).astype(float)
-            np.fill_diagonal(A, 0.0)
-            self.z, self.u = scalar_nod_step(self.z, self.u, self.f, A, self.nod, h)
+            self.z, self.u = team_nod_step(self.z, self.u, self.f, A, self.nod, h)
         # The strongest option, first index on ties; exactly 0 keeps the last choice.
         self.option = np.where(self.z > 0, ATTACK, np.where(self.z < 0, DEFEND, self.option))
         self.logic.configure(obs, self.option)
@@ -856,7 +757,6 @@ __all__ = [
     "attack_count_table",
     "cbpa_params_of",
     "f_ave_for",
-    "nod_step",
-    "scalar_nod_step",
+    "team_nod_step",
     "wanted_attackers",
 ]
