@@ -12,12 +12,10 @@ A second floor, the **loop floor**, is the same game with both teams holding sti
 action checks, the dynamics and the rules of every tick, with no decision making. What
 the game takes above it is what the two teams' decisions cost.
 
-The physics floor steps the dynamics the way the game does: ``FleetDynamics.step_unchecked``,
-the update without input checks (the game's commands are already clean), which for up
-to 12 boats of one model is a per-boat loop. Before the game loop used it, the floor
-was the checked array ``step``; both compute the same update to the bit, the unchecked
-one faster (about 2× at 6 boats), so the floor is lower than it used to be and a
-``×floor`` figure is not comparable with one measured before.
+The physics floor steps the dynamics the way the game does: ``FleetDynamics.step``, one
+call of the compiled fleet kernel per tick for every boat of the game. It is far lower
+than the per-boat Python loop it replaced (one session's ``×floor`` figures are not
+comparable with those measured before it).
 """
 
 from __future__ import annotations
@@ -40,7 +38,7 @@ def _floor(n_boats: int, ticks: int, dt: float) -> float:
     speed = np.full(n_boats, 2.0)
     t0 = time.perf_counter()
     for _ in range(ticks):
-        dyn.step_unchecked(state, course, speed, dt)
+        dyn.step(state, course, speed, dt)
     return time.perf_counter() - t0
 
 

@@ -30,6 +30,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 __all__ = [
@@ -261,16 +262,6 @@ def get_model(name: str) -> USVModel:
         ) from None
 
 
-def _all(mask: np.ndarray) -> bool:
-    """``mask.all()``; for a few boats a Python list answers sooner than numpy."""
-    return False not in mask.tolist() if mask.shape[0] <= 32 else bool(mask.all())
-
-
-def _any(mask: np.ndarray) -> bool:
-    """``mask.any()``, as :func:`_all`."""
-    return True in mask.tolist() if mask.shape[0] <= 32 else bool(mask.any())
-
-
 def _finite_vector(name: str, value: np.ndarray | float, n: int) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0:
@@ -364,17 +355,11 @@ class FleetState:
 class FleetDynamics:
     """Steps the controllers and the plant of a fleet of (possibly mixed) USV models.
 
-    Per-vehicle parameters are gathered into (N,) arrays once (an array operand is
-    cheaper for numpy than a Python float); thrust-map lookups run once per distinct
-    model with knots prepared up front. Constants that depend on the step length (the
-    speed lag's exp(−dt/τ), the acceleration limits times dt) are kept for the last dt,
-    so a fixed-step loop computes them once. ``models[i]`` is vehicle i's model.
-
-    :meth:`step` validates its inputs; :meth:`step_unchecked` is the same update for
-    callers that already hold clean arrays (the game loop), at a fraction of the cost
-    for a small fleet. A fleet of one model of up to ``_LOOP_MAX_BOATS`` vehicles is
-    stepped by a plain loop over the boats, which computes the array update to the bit
-    (numpy's per-call cost dominates arrays of a few elements).
+    Per-vehicle parameters are gathered into (N,) arrays once, and each vehicle's thrust
+    map and its inverse into rows of (N, K) knot arrays; one compiled kernel then steps
+    every boat (``models[i]`` is vehicle i's model). The kernel is the update of the
+    module docstring written boat by boat: for a handful of boats it costs a few
+    microseconds, for thousands it runs at the speed of the arithmetic.
     """
 
     def __init__(self, models: Sequence[USVModel]) -> None:
@@ -385,98 +370,41 @@ class FleetDynamics:
         self.models: tuple[USVModel, ...] = tuple(models)
         self.n_agents = len(models)
 
-        # One (model, index) group per distinct model; a homogeneous fleet uses a slice
-        # so the lookups need no fancy indexing.
-        groups: dict[USVModel, list[int]] = {}
-        for i, m in enumerate(models):
-            groups.setdefault(m, []).append(i)
-        self._uniform = len(groups) == 1
-
         def arr(get: Callable[[USVModel], float]) -> np.ndarray:
             return np.array([get(m) for m in models], dtype=float)
 
-        self._max_speed = arr(lambda m: m.max_speed)
-        self._turn_rate = arr(lambda m: m.turn_rate)
-        self._turn_loss = arr(lambda m: m.turn_speed_loss)
-        self._max_acc = arr(lambda m: math.inf if m.max_acceleration is None
-                            else m.max_acceleration)
-        self._max_dec = arr(lambda m: math.inf if m.max_deceleration is None
-                            else m.max_deceleration)
-        self._tau = arr(lambda m: m.speed_time_constant if m.max_acceleration is None else 0.0)
-        self._max_rudder = arr(lambda m: m.max_rudder)
-        self._hkp = arr(lambda m: m.heading_kp)
-        self._hki = arr(lambda m: m.heading_ki)
-        self._hkd = arr(lambda m: m.heading_kd)
-        self._hlim = arr(lambda m: m.heading_integral_limit)
-        self._skp = arr(lambda m: m.speed_kp)
-        self._ski = arr(lambda m: m.speed_ki)
-        self._slim = arr(lambda m: m.speed_integral_limit)
-        self._swin = arr(lambda m: m.speed_integral_window)
-        self._cap = arr(lambda m: m.battery_capacity_wh)
-        self._hotel = arr(lambda m: m.hotel_power_w)
-        self._drag = arr(lambda m: m.drag_power_coeff)
-        self._lagged = bool(np.any(self._tau > 0))
-        self._neg_hlim, self._neg_max_rudder, self._neg_slim = (
-            -self._hlim, -self._max_rudder, -self._slim)
-        self._acc_limited = any(m.max_acceleration is not None for m in models)
-        self._dec_limited = any(m.max_deceleration is not None for m in models)
-        # (model's thrust knots, speed knots, inverse speed knots, inverse thrust knots)
-        self._groups: list[tuple[slice | np.ndarray, np.ndarray, np.ndarray,
-                                 np.ndarray, np.ndarray]] = []
-        for m, ix in groups.items():
-            t, v, vi, ti = (np.ascontiguousarray(a) for a in (*m._map_points(),
-                                                               *m._inverse_points()))
-            self._groups.append((slice(None) if self._uniform else np.array(ix), t, v, vi, ti))
-        self._zeros = np.zeros(self.n_agents)
-        self._loop = _LoopModel.of(models[0]) if (
-            self._uniform and 0 < self.n_agents <= _LOOP_MAX_BOATS) else None
-        self._dt_consts: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._loop_consts: tuple[float, float, float, float] | None = None
-
-    def _speed_for_thrust(self, thrust: np.ndarray) -> np.ndarray:
-        """Steady speed (m/s) of each vehicle at ``thrust`` (%, already within 0..100)."""
-        if self._uniform:
-            _, t, v, _, _ = self._groups[0]
-            return np.interp(thrust, t, v)
-        out = np.empty_like(thrust)
-        for ix, t, v, _, _ in self._groups:
-            out[ix] = np.interp(thrust[ix], t, v)
-        return out
-
-    def _thrust_for_speed(self, speed: np.ndarray) -> np.ndarray:
-        """Least thrust (%) of each vehicle for the steady ``speed`` (m/s)."""
-        if self._uniform:
-            _, _, _, vi, ti = self._groups[0]
-            return np.interp(speed, vi, ti)
-        out = np.empty_like(speed)
-        for ix, _, _, vi, ti in self._groups:
-            out[ix] = np.interp(speed[ix], vi, ti)
-        return out
-
-    def _consts_for(self, dt: float) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-        """(dt, exp(−dt/τ), max_deceleration·dt, max_acceleration·dt) for this dt."""
-        c = self._dt_consts
-        if c is not None and c[0] == dt:
-            return c
-        with np.errstate(divide="ignore"):
-            keep = np.exp(-dt / self._tau)  # τ = 0 gives exp(−inf) = 0: instant
-        c = (dt, keep, self._max_dec * dt, self._max_acc * dt)
-        self._dt_consts = c
-        return c
-
-    def _drain(self, state: FleetState, v_avg: np.ndarray, dt: float) -> None:
-        """Battery: P(v) = hotel + k·v³ at the step's mean speed while charge is left."""
-        need = (self._hotel + self._drag * v_avg**3) * dt / 3600.0
-        cap = self._cap
-        battery = state.battery
-        empty = need >= battery * cap
-        if _any(empty):
-            state.energy_wh += np.where(empty, battery * cap, need)
-            state.battery = np.where(empty, self._zeros,
-                                     np.minimum(np.maximum(battery - need / cap, 0.0), 1.0))
-        else:
-            state.energy_wh += need
-            state.battery = np.minimum(np.maximum(battery - need / cap, 0.0), 1.0)
+        self._params = (
+            arr(lambda m: m.max_speed),
+            arr(lambda m: m.turn_rate),
+            arr(lambda m: m.turn_speed_loss),
+            arr(lambda m: math.inf if m.max_acceleration is None else m.max_acceleration),
+            arr(lambda m: math.inf if m.max_deceleration is None else m.max_deceleration),
+            # The speed lag applies only without an acceleration limit (uSimMarine).
+            arr(lambda m: m.speed_time_constant if m.max_acceleration is None else 0.0),
+            arr(lambda m: m.max_rudder),
+            arr(lambda m: m.heading_kp),
+            arr(lambda m: m.heading_ki),
+            arr(lambda m: m.heading_kd),
+            arr(lambda m: m.heading_integral_limit),
+            arr(lambda m: m.speed_kp),
+            arr(lambda m: m.speed_ki),
+            arr(lambda m: m.speed_integral_limit),
+            arr(lambda m: m.speed_integral_window),
+            arr(lambda m: m.battery_capacity_wh),
+            arr(lambda m: m.hotel_power_w),
+            arr(lambda m: m.drag_power_coeff),
+        )
+        k = max((len(m.thrust_map) for m in models), default=2)
+        n = self.n_agents
+        self._maps = (np.zeros((n, k)), np.zeros((n, k)), np.zeros((n, k)), np.zeros((n, k)),
+                      np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64))
+        thrust, speed, inv_speed, inv_thrust, n_map, n_inv = self._maps
+        for i, m in enumerate(models):
+            t, v = m._map_points()
+            vi, ti = m._inverse_points()
+            thrust[i, : t.size], speed[i, : v.size] = t, v
+            inv_speed[i, : vi.size], inv_thrust[i, : ti.size] = vi, ti
+            n_map[i], n_inv[i] = t.size, vi.size
 
     def step(
         self,
@@ -508,291 +436,114 @@ class FleetDynamics:
             raise ValueError(f"dt must be in (0, {_MAX_DT}] s, got {dt!r}")
         want_h = _finite_vector("desired_heading", desired_heading, n)
         want_v = _finite_vector("desired_speed", desired_speed, n)
-        en = None
-        if enabled is not None:
-            en = np.asarray(enabled)
-            if en.shape != (n,):
-                raise ValueError(f"enabled must have shape ({n},), got {en.shape}")
-            en = en.astype(bool)
-        self.step_unchecked(state, want_h, want_v, float(dt), enabled=en)
+        if enabled is None:
+            on = np.ones(n, dtype=np.bool_)
+        else:
+            on = np.asarray(enabled)
+            if on.shape != (n,):
+                raise ValueError(f"enabled must have shape ({n},), got {on.shape}")
+            on = np.ascontiguousarray(on, dtype=np.bool_)
+        # New arrays, not an update in place: callers may hold the state's arrays (an
+        # observation made earlier in the tick) and expect them unchanged.
+        old = tuple(np.ascontiguousarray(getattr(state, f), dtype=float) for f in _STATE_FIELDS)
+        new = tuple(np.empty(n) for _ in _STATE_FIELDS)
+        _step_boats(old, new, np.ascontiguousarray(want_h), np.ascontiguousarray(want_v), on,
+                    float(dt), self._params, self._maps)
+        for f, a in zip(_STATE_FIELDS, new, strict=True):
+            setattr(state, f, a)
 
-    def step_unchecked(
-        self,
-        state: FleetState,
-        desired_heading: np.ndarray,
-        desired_speed: np.ndarray,
-        dt: float,
-        *,
-        enabled: np.ndarray | None = None,
-    ) -> None:
-        """:meth:`step` without checking its inputs, for callers that hold clean arrays.
 
-        The caller guarantees what :meth:`step` checks: ``state`` has N vehicles,
-        ``desired_heading`` (deg) and ``desired_speed`` (m/s) are finite float (N,)
-        arrays, ``enabled`` is None or a bool (N,) array, and 0 < ``dt`` ≤ 60 s. The
-        update is exactly :meth:`step`'s.
-        """
-        if self._loop is not None:
-            self._step_loop(state, desired_heading, desired_speed, dt, enabled)
-            return
-        h, v = state.heading, state.speed
-        zero = self._zeros  # np.where picks from an array faster than from a float
-        _, keep, dec_dt, acc_dt = self._consts_for(dt)
-        want_h = np.mod(desired_heading, 360.0)
-        want_v = np.minimum(np.maximum(desired_speed, 0.0), self._max_speed)
-        on = state.battery > 0.0
-        if enabled is not None:
-            on &= enabled
-        all_on = _all(on)
+_STATE_FIELDS = ("x", "y", "heading", "speed", "thrust", "rudder", "battery", "energy_wh",
+                 "yaw_rate", "heading_integral", "speed_integral")
+"""The :class:`FleetState` arrays the kernel reads and writes, in its order."""
 
-        # Heading PID (pMarinePID): error the short way round, in [−180, 180).
-        err = np.mod(want_h - h + 180.0, 360.0) - 180.0
-        h_int = np.minimum(np.maximum(state.heading_integral + self._hki * err * dt,
-                                      self._neg_hlim), self._hlim)
-        rudder = np.minimum(np.maximum(self._hkp * err + h_int - self._hkd * state.yaw_rate,
-                                       self._neg_max_rudder), self._max_rudder)
+
+@numba.njit(cache=True)
+def _interp(x: float, xp: np.ndarray, fp: np.ndarray, k: int) -> float:
+    """np.interp(x, xp[:k], fp[:k]): piecewise linear, flat beyond the ends."""
+    if x <= xp[0]:
+        return fp[0]
+    if x >= xp[k - 1]:
+        return fp[k - 1]
+    j = 0
+    while xp[j + 1] < x:
+        j += 1
+    return fp[j] + (fp[j + 1] - fp[j]) * (x - xp[j]) / (xp[j + 1] - xp[j])
+
+
+@numba.njit(cache=True)
+def _step_boats(old: tuple, new: tuple, want_heading: np.ndarray, want_speed: np.ndarray,
+                enabled: np.ndarray, dt: float, params: tuple, maps: tuple) -> None:
+    """One step of dt seconds of every boat from the ``old`` state arrays into ``new``
+    (both in :data:`_STATE_FIELDS` order; see the module docstring for the update)."""
+    x, y, heading, speed, _, _, battery, energy, yaw_rate, h_int, s_int = old
+    (x_n, y_n, heading_n, speed_n, thrust_n, rudder_n, battery_n, energy_n, yaw_n, h_int_n,
+     s_int_n) = new
+    (max_speed, turn_rate, turn_loss, max_acc, max_dec, tau, max_rudder, hkp, hki, hkd,
+     h_lim, skp, ski, s_lim, s_window, capacity, hotel, drag) = params
+    map_thrust, map_speed, inv_speed, inv_thrust, n_map, n_inv = maps
+    for i in range(x.shape[0]):
+        h, v = heading[i], speed[i]
+        want_h = want_heading[i] % 360.0
+        want_v = min(max(want_speed[i], 0.0), max_speed[i])
+        on = enabled[i] and battery[i] > 0.0
+
+        # Heading PID (pMarinePID): the error the short way round, in [−180, 180).
+        err = (want_h - h + 180.0) % 360.0 - 180.0
+        hi = min(max(h_int[i] + hki[i] * err * dt, -h_lim[i]), h_lim[i])
+        rud = min(max(hkp[i] * err + hi - hkd[i] * yaw_rate[i], -max_rudder[i]),
+                  max_rudder[i])
 
         # Speed: feed-forward through the inverse thrust map plus a small PI correction.
         v_err = want_v - v
-        s_old = state.speed_integral
-        s_int = np.where(np.abs(v_err) < self._swin,
-                         np.minimum(np.maximum(s_old + self._ski * v_err * dt, self._neg_slim),
-                                    self._slim),
-                         s_old)
+        si = s_int[i]
+        if abs(v_err) < s_window[i]:
+            si = min(max(si + ski[i] * v_err * dt, -s_lim[i]), s_lim[i])
         moving = want_v > 0.0
-        thrust = np.where(moving,
-                          np.minimum(np.maximum(self._thrust_for_speed(want_v)
-                                                + self._skp * v_err + s_int, 0.0), 100.0),
-                          zero)
+        thr = 0.0
+        if moving:
+            ff = _interp(want_v, inv_speed[i], inv_thrust[i], n_inv[i])
+            thr = min(max(ff + skp[i] * v_err + si, 0.0), 100.0)
 
         # A held or flat boat gets no commands and its controllers restart from zero.
-        if all_on:
-            s_int = np.where(moving, s_int, zero)
-        else:
-            rudder = np.where(on, rudder, zero)
-            thrust = np.where(on, thrust, zero)
-            h_int = np.where(on, h_int, zero)
-            s_int = np.where(on & moving, s_int, zero)
+        if not on:
+            rud, thr, hi = 0.0, 0.0, 0.0
+        if not (on and moving):
+            si = 0.0
 
         # Speed response (SimEngine::propagateSpeed): thrust map, turn loss, limits.
-        target = self._speed_for_thrust(thrust) * (1.0 - np.abs(rudder) / 100.0
-                                                   * self._turn_loss)
-        new_v = target + (v - target) * keep if self._lagged else target
-        if self._dec_limited:
-            new_v = np.maximum(new_v, v - dec_dt)
-        if self._acc_limited:
-            new_v = np.minimum(new_v, v + acc_dt)
-        new_v = np.where((new_v < _STOPPED) & (target <= 0.0), zero, new_v)
-        np.maximum(new_v, 0.0, out=new_v)
+        target = _interp(thr, map_thrust[i], map_speed[i], n_map[i]) * (
+            1.0 - abs(rud) / 100.0 * turn_loss[i])
+        new_v = target
+        if tau[i] > 0.0:
+            new_v = target + (v - target) * math.exp(-dt / tau[i])
+        new_v = min(max(new_v, v - max_dec[i] * dt), v + max_acc[i] * dt)
+        if new_v < _STOPPED and target <= 0.0:
+            new_v = 0.0
+        new_v = max(new_v, 0.0)
 
         # Heading (SimEngine::propagateHeading): thrust-scaled turn, none without way on.
-        yaw_rate = np.where(new_v > 0.0, rudder / 100.0 * self._turn_rate * thrust / 50.0, zero)
-        turn = yaw_rate * dt
-        new_h = np.mod(h + turn, 360.0)
-        new_h = np.where(new_h >= 360.0, zero, new_h)  # mod of a tiny negative rounds to 360
+        yaw = rud / 100.0 * turn_rate[i] * thr / 50.0 if new_v > 0.0 else 0.0
+        turn = yaw * dt
+        new_h = (h + turn) % 360.0
+        if new_h >= 360.0:  # the mod of a tiny negative rounds to 360
+            new_h = 0.0
 
         # Position: mid-point of speed and heading over the step.
-        mid = np.radians(h + 0.5 * turn)
+        mid = math.radians(h + 0.5 * turn)
         v_avg = 0.5 * (v + new_v)
-        state.x += v_avg * np.sin(mid) * dt
-        state.y += v_avg * np.cos(mid) * dt
+        x_n[i] = x[i] + v_avg * math.sin(mid) * dt
+        y_n[i] = y[i] + v_avg * math.cos(mid) * dt
 
-        self._drain(state, v_avg, dt)
-        state.heading = new_h
-        state.speed = new_v
-        state.thrust = thrust
-        state.rudder = rudder
-        state.yaw_rate = yaw_rate
-        state.heading_integral = h_int
-        state.speed_integral = s_int
+        # Battery: P(v) = hotel + k·v³ at the step's mean speed while charge is left.
+        need = (hotel[i] + drag[i] * v_avg ** 3) * dt / 3600.0
+        left = battery[i] * capacity[i]
+        if need >= left:
+            energy_n[i] = energy[i] + left
+            battery_n[i] = 0.0
+        else:
+            energy_n[i] = energy[i] + need
+            battery_n[i] = min(max(battery[i] - need / capacity[i], 0.0), 1.0)
 
-    def _step_loop(self, state: FleetState, desired_heading: np.ndarray,
-                   desired_speed: np.ndarray, dt: float, enabled: np.ndarray | None) -> None:
-        """The update of :meth:`step_unchecked` as a loop over the boats (one model).
-
-        For a handful of boats plain float arithmetic beats numpy's per-call cost. It
-        is the array update to the bit: the same operations in the same order, max/min
-        written to pick the second operand on ties as np.maximum/np.minimum do (that
-        only decides the sign of a zero), np.interp as numpy computes it, sin and cos
-        from the math module (equal to numpy's), and the battery the same way but for v³,
-        which numpy's power computes.
-        """
-        m = self._loop
-        assert m is not None
-        _, keep, dec_dt, acc_dt = self._loop_consts_for(dt)
-        lagged, dec_limited, acc_limited = self._lagged, self._dec_limited, self._acc_limited
-        H, V = state.heading.tolist(), state.speed.tolist()
-        HI, SI, YR = (state.heading_integral.tolist(), state.speed_integral.tolist(),
-                      state.yaw_rate.tolist())
-        B = state.battery.tolist()
-        DH, DS = desired_heading.tolist(), desired_speed.tolist()
-        EN = None if enabled is None else enabled.tolist()
-        sin, cos, radians = math.sin, math.cos, math.radians
-        # the model's parameters as locals: read once per step, not once per boat
-        max_speed, hki, hkp, hkd = m.max_speed, m.hki, m.hkp, m.hkd
-        hlim, neg_hlim, max_rudder, neg_max_rudder = m.hlim, m.neg_hlim, m.max_rudder, (
-            m.neg_max_rudder)
-        swin, ski, skp, slim, neg_slim = m.swin, m.ski, m.skp, m.slim, m.neg_slim
-        inv_speed, inv_thrust, inv_slope = m.inv_speed, m.inv_thrust, m.inv_slope
-        map_thrust, map_speed, map_slope = m.thrust, m.speed, m.slope
-        turn_loss, turn_rate = m.turn_loss, m.turn_rate
-        rows = []  # per boat: (dx, dy, heading, speed, thrust, rudder, yaw, h_int, s_int, v_avg)
-        for i in range(len(H)):
-            h, v = H[i], V[i]
-            wh = DH[i] % 360.0
-            wv = DS[i] if DS[i] > 0.0 else 0.0
-            wv = wv if wv < max_speed else max_speed
-            on = B[i] > 0.0 and (EN is None or EN[i])
-            # heading PID
-            err = (wh - h + 180.0) % 360.0 - 180.0
-            x = HI[i] + hki * err * dt
-            x = x if x > neg_hlim else neg_hlim
-            h_int = x if x < hlim else hlim
-            x = hkp * err + h_int - hkd * YR[i]
-            x = x if x > neg_max_rudder else neg_max_rudder
-            rudder = x if x < max_rudder else max_rudder
-            # speed feed-forward and PI
-            v_err = wv - v
-            s_int = SI[i]
-            if abs(v_err) < swin:
-                x = s_int + ski * v_err * dt
-                x = x if x > neg_slim else neg_slim
-                s_int = x if x < slim else slim
-            moving = wv > 0.0
-            if moving:
-                x = _interp(wv, inv_speed, inv_thrust, inv_slope) + skp * v_err + s_int
-                x = x if x > 0.0 else 0.0
-                thrust = x if x < 100.0 else 100.0
-            else:
-                thrust = 0.0
-            if not on:
-                rudder = thrust = h_int = 0.0
-            if not (on and moving):
-                s_int = 0.0
-            # speed response
-            target = _interp(thrust, map_thrust, map_speed, map_slope) * (
-                1.0 - abs(rudder) / 100.0 * turn_loss)
-            w = target + (v - target) * keep if lagged else target
-            if dec_limited:
-                x = v - dec_dt
-                w = w if w > x else x
-            if acc_limited:
-                x = v + acc_dt
-                w = w if w < x else x
-            if w < _STOPPED and target <= 0.0:
-                w = 0.0
-            w = w if w > 0.0 else 0.0
-            # heading and position
-            yaw = rudder / 100.0 * turn_rate * thrust / 50.0 if w > 0.0 else 0.0
-            turn = yaw * dt
-            new_h = (h + turn) % 360.0
-            if new_h >= 360.0:
-                new_h = 0.0
-            mid = radians(h + 0.5 * turn)
-            v_avg = 0.5 * (v + w)
-            rows.append((v_avg * sin(mid) * dt, v_avg * cos(mid) * dt, new_h, w, thrust, rudder,
-                         yaw, h_int, s_int, v_avg))
-        dx, dy, nh, nv, th, ru, yr, hi, si, va = zip(*rows, strict=True)
-        state.x += np.array(dx)
-        state.y += np.array(dy)
-        # _drain() on lists: v³ from numpy's power (whose values differ from math's)
-        cube = (np.array(va) ** 3).tolist()
-        hotel, drag, cap = m.hotel, m.drag, m.cap
-        energy, battery = [], []
-        for b, e, c in zip(B, state.energy_wh.tolist(), cube, strict=True):
-            need = (hotel + drag * c) * dt / 3600.0
-            if need >= b * cap:
-                energy.append(e + b * cap)
-                battery.append(0.0)
-            else:
-                energy.append(e + need)
-                x = b - need / cap
-                x = x if x > 0.0 else 0.0
-                battery.append(x if x < 1.0 else 1.0)
-        state.energy_wh[:] = energy
-        state.battery = np.array(battery)
-        state.heading = np.array(nh)
-        state.speed = np.array(nv)
-        state.thrust = np.array(th)
-        state.rudder = np.array(ru)
-        state.yaw_rate = np.array(yr)
-        state.heading_integral = np.array(hi)
-        state.speed_integral = np.array(si)
-
-    def _loop_consts_for(self, dt: float) -> tuple[float, float, float, float]:
-        """:meth:`_consts_for` as Python floats (one model: every entry is the same)."""
-        c = self._loop_consts
-        if c is not None and c[0] == dt:
-            return c
-        _, keep, dec, acc = self._consts_for(dt)
-        c = (dt, float(keep[0]), float(dec[0]), float(acc[0]))
-        self._loop_consts = c
-        return c
-
-
-_LOOP_MAX_BOATS = 12
-"""Fleets of one model up to this size step in the per-boat loop: measured 3× faster
-than the array update for 2 boats, 2× for 6, 1.4× for 12, even at about 18."""
-
-
-def _interp(x: float, xp: list[float], fp: list[float], slope: list[float]) -> float:
-    """np.interp(x, xp, fp) for one finite x, computed as numpy computes it."""
-    if x > xp[-1]:
-        return fp[-1]
-    if x < xp[0]:
-        return fp[0]
-    j = 0
-    last = len(xp) - 1
-    while j < last and xp[j + 1] <= x:
-        j += 1
-    if j == last or xp[j] == x:
-        return fp[j]
-    return slope[j] * (x - xp[j]) + fp[j]
-
-
-@dataclass(frozen=True)
-class _LoopModel:
-    """One model's parameters as Python floats and its thrust map as lists."""
-
-    max_speed: float
-    turn_rate: float
-    turn_loss: float
-    max_rudder: float
-    neg_max_rudder: float
-    hkp: float
-    hki: float
-    hkd: float
-    hlim: float
-    neg_hlim: float
-    skp: float
-    ski: float
-    slim: float
-    neg_slim: float
-    swin: float
-    thrust: list[float]
-    speed: list[float]
-    slope: list[float]
-    inv_speed: list[float]
-    inv_thrust: list[float]
-    inv_slope: list[float]
-    hotel: float
-    drag: float
-    cap: float
-
-    @classmethod
-    def of(cls, m: USVModel) -> _LoopModel:
-        t, v = (a.tolist() for a in m._map_points())
-        vi, ti = (a.tolist() for a in m._inverse_points())
-
-        def slopes(xp: list[float], fp: list[float]) -> list[float]:
-            # np.interp's: (fp[j+1] − fp[j]) / (xp[j+1] − xp[j])
-            return [(fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j]) for j in range(len(xp) - 1)]
-
-        return cls(float(m.max_speed), float(m.turn_rate), float(m.turn_speed_loss),
-                   float(m.max_rudder), -float(m.max_rudder), float(m.heading_kp),
-                   float(m.heading_ki), float(m.heading_kd), float(m.heading_integral_limit),
-                   -float(m.heading_integral_limit), float(m.speed_kp), float(m.speed_ki),
-                   float(m.speed_integral_limit), -float(m.speed_integral_limit),
-                   float(m.speed_integral_window), t, v, slopes(t, v), vi, ti, slopes(vi, ti),
-                   float(m.hotel_power_w), float(m.drag_power_coeff),
-                   float(m.battery_capacity_wh))
+        heading_n[i], speed_n[i], thrust_n[i], rudder_n[i] = new_h, new_v, thr, rud
+        yaw_n[i], h_int_n[i], s_int_n[i] = yaw, hi, si

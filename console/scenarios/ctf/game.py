@@ -165,8 +165,7 @@ class Game:
         if True in st.tagged.tolist():
             course, speed = course.copy(), speed.copy()
             steer_tagged_home(st, self.rules, course, speed, self.max_speed)
-        # The commands are clean: check_action made them, or steer_tagged_home.
-        self.dynamics.step_unchecked(st.fleet, course, speed, self.dt)
+        self.dynamics.step(st.fleet, course, speed, self.dt)
         ev = apply_rules(st, self.rules, self.dt)
         if ev:
             t = round(st.t, 6)
