@@ -1,9 +1,15 @@
 """The ``cbpa`` command line.
 
-Every module in this package that defines ``register(subparsers)`` adds one subcommand;
-``register`` adds a parser and sets ``func`` on it to a callable taking the parsed
+Every subcommand is one module of this package, listed in :data:`COMMANDS` with its
+one-line help. The module defines ``register(subparsers)``, which adds its parser (with
+``help=command_help(name)``) and sets ``func`` on it to a callable taking the parsed
 namespace and returning an exit code. Errors a user can fix raise :class:`CLIError` (or
 ``ValueError``) and are printed as one line, without a traceback.
+
+Subcommands are imported lazily: ``cbpa --help`` lists them from :data:`COMMANDS` and
+imports none, and ``cbpa COMMAND …`` imports only that command's module, so that the
+model's imports (numpy, scipy, shapely, viser, FastAPI) are paid only by the commands
+that use them.
 """
 
 from __future__ import annotations
@@ -11,7 +17,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
-import pkgutil
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -41,8 +46,26 @@ def output_path(path: str | Path, flag: str = "--out") -> Path:
     return p
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The top-level parser with every discovered subcommand."""
+#: Every subcommand: name → (module in this package, one-line help for ``cbpa --help``).
+COMMANDS: dict[str, tuple[str, str]] = {
+    "agent": ("agent", "run one CBPA agent onboard, beside its autopilot"),
+    "batch": ("batch", "play many seeded games in parallel and print the results table"),
+    "evaluate": ("evaluate", "long evaluations behind the acceptance figures"),
+    "export": ("export", "export a recorded run (MCAP) as CSV or Parquet tables"),
+    "nod": ("nod", "nonlinear opinion dynamics lab"),
+    "replay": ("replay", "replay a recorded run (MCAP) in the console, or verify it"),
+    "run": ("run", "run a scenario headless and write its metrics"),
+    "serve": ("serve", "open the operator console (browser UI + REST API)"),
+    "sim-vehicle": ("sim_vehicle", "run a simulated ArduRover boat that speaks MAVLink"),
+}
+
+
+def command_help(name: str) -> str:
+    """The one-line help of subcommand ``name`` (what ``cbpa --help`` lists)."""
+    return COMMANDS[name][1]
+
+
+def _top_parser() -> tuple[argparse.ArgumentParser, argparse._SubParsersAction]:
     parser = argparse.ArgumentParser(
         prog="cbpa",
         description=(
@@ -52,23 +75,53 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"cbpa {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for info in sorted(pkgutil.iter_modules(__path__), key=lambda m: m.name):
-        if info.name.startswith("_"):
-            continue
-        try:
-            module = importlib.import_module(f"{__name__}.{info.name}")
-        except ImportError as exc:  # one broken subcommand must not take down the rest
-            print(f"cbpa: subcommand {info.name!r} unavailable: {exc}", file=sys.stderr)
-            continue
-        register = getattr(module, "register", None)
-        if register is not None:
-            register(sub)
+    return parser, sub
+
+
+def _register(sub: argparse._SubParsersAction, name: str) -> None:
+    """Import subcommand ``name``'s module and add its full parser.
+
+    Raises:
+        CLIError: the module cannot be imported (a dependency is missing, say).
+    """
+    module_name = f"{__name__}.{COMMANDS[name][0]}"
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise CLIError(f"subcommand {name!r} unavailable: {exc}") from None
+    module.register(sub)
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The top-level parser, with the subcommands ``argv`` needs registered in full.
+
+    With ``argv`` None every subcommand is imported and registered. Otherwise only the
+    one ``argv`` names (its first word that is not an option) is; every other appears
+    by name and help only, which is all ``cbpa --help`` shows.
+
+    Raises:
+        CLIError: the named subcommand cannot be imported.
+    """
+    parser, sub = _top_parser()
+    wanted: str | None = None
+    if argv is not None:
+        wanted = next((a for a in argv if not a.startswith("-")), None)
+    for name, (_module, text) in COMMANDS.items():
+        if argv is None or name == wanted:
+            _register(sub, name)
+        else:
+            sub.add_parser(name, help=text, add_help=False)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``cbpa`` console script."""
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        parser = build_parser(argv)
+    except CLIError as exc:
+        print(f"cbpa: error: {exc}", file=sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     func = getattr(args, "func", None)
     if func is None:

@@ -8,13 +8,13 @@ import signal
 import sys
 import threading
 
-from console.cli import CLIError
+from console.cli import CLIError, command_help
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``agent`` subcommand."""
     p = sub.add_parser(
-        "agent", help="run one CBPA agent onboard, beside its autopilot",
+        "agent", help=command_help("agent"),
         description="Onboard mode: one agent (fleet row SYSID-1) reads its autopilot's "
                     "telemetry, exchanges its opinion vector with its peers over MAVLink "
                     "(DEBUG_FLOAT_ARRAY 'cbpa_z') and drives the autopilot in GUIDED. Every "

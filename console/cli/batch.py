@@ -13,14 +13,14 @@ import os
 import sys
 import time
 
-from console.cli import CLIError, output_path
+from console.cli import CLIError, command_help, output_path
 from console.scenarios.config import ConfigError, parse_overrides
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``batch`` subcommand."""
     p = sub.add_parser(
-        "batch", help="play many seeded games in parallel and print the results table",
+        "batch", help=command_help("batch"),
         description="Play seeded games on a local process pool and print the paper's "
                     "table (games, win %, tie %, grabs, grabs allowed, captures, captures "
                     "allowed, with 95 %% confidence intervals).")

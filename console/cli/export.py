@@ -22,13 +22,13 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from console.cli import CLIError
+from console.cli import CLIError, command_help
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``export`` subcommand."""
     p = sub.add_parser(
-        "export", help="export a recorded run (MCAP) as CSV or Parquet tables",
+        "export", help=command_help("export"),
         description="Export a recorded run as one table per channel, one row per tick and "
                     "vehicle, for analysis in pandas.")
     p.add_argument("log", help="the .mcap file written by cbpa run / cbpa serve")

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from console.cli import CLIError
+from console.cli import CLIError, command_help
 
 
 def _finite(name: str, value: float | None) -> float | None:
@@ -289,7 +289,7 @@ def _nod_help(args: argparse.Namespace) -> int:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``cbpa nod`` and its sub-subcommands."""
-    p = subparsers.add_parser("nod", help="nonlinear opinion dynamics lab",
+    p = subparsers.add_parser("nod", help=command_help("nod"),
                               description=__doc__,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.set_defaults(func=_nod_help, _parser=p)

@@ -15,13 +15,13 @@ import argparse
 import sys
 from typing import Any
 
-from console.cli import CLIError
+from console.cli import CLIError, command_help
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``replay`` subcommand."""
     p = sub.add_parser(
-        "replay", help="replay a recorded run (MCAP) in the console, or verify it",
+        "replay", help=command_help("replay"),
         description="Replay a recorded run in the console with a timeline, or re-run it "
                     "from its seed and commands and check the result matches the log.")
     p.add_argument("log", help="the .mcap file written by cbpa run / cbpa serve")

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from console.cli import CLIError
+from console.cli import CLIError, command_help
 from console.scenarios import available, make_scenario
 from console.scenarios.config import ConfigError, parse_overrides, to_dict
 
@@ -18,7 +18,7 @@ from console.scenarios.config import ConfigError, parse_overrides, to_dict
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``run`` subcommand."""
     p = sub.add_parser(
-        "run", help="run a scenario headless and write its metrics",
+        "run", help=command_help("run"),
         description="Run a scenario headless, as fast as the machine allows, and write "
                     "its metrics as JSON.")
     p.add_argument("scenario", help=f"scenario name ({', '.join(available())})")

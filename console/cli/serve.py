@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from console.cli import CLIError
+from console.cli import CLIError, command_help
 from console.scenarios.config import ConfigError, parse_overrides
 
 DEFAULT_SCENARIO = "hvu"
@@ -15,7 +15,7 @@ DEFAULT_SCENARIO = "hvu"
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``serve`` subcommand."""
     p = sub.add_parser(
-        "serve", help="open the operator console (browser UI + REST API)",
+        "serve", help=command_help("serve"),
         description="Run a fleet live and open the operator console: a viser map and "
                     "controls in the browser, and a REST API (OpenAPI at /docs).")
     p.add_argument("--scenario", default=DEFAULT_SCENARIO,

@@ -8,7 +8,7 @@ import signal
 import sys
 import threading
 
-from console.cli import CLIError
+from console.cli import CLIError, command_help
 
 
 def parse_latlon(text: str) -> tuple[float, float]:
@@ -26,7 +26,7 @@ def parse_latlon(text: str) -> tuple[float, float]:
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``sim-vehicle`` subcommand."""
     p = sub.add_parser(
-        "sim-vehicle", help="run a simulated ArduRover boat that speaks MAVLink",
+        "sim-vehicle", help=command_help("sim-vehicle"),
         description="A simulated boat driven by the project's USV dynamics, answering "
                     "MAVLink the way ArduRover does (GUIDED heading+speed targets, "
                     "HOLD, arming, 3 s target expiry).")
