@@ -510,7 +510,10 @@ class Recorder:
         self._last_tick = sim.tick_count
         meta = run_meta(sim, run_index=self.run_index)
         self.meta = meta
-        self._writer.add_metadata("cbpa.run", {"meta": encode(meta).decode()})
+        # the channel map as well: a reader can still place the messages when both the
+        # first chunk (which holds the channel records) and the summary are damaged
+        self._writer.add_metadata("cbpa.run", {"meta": encode(meta).decode(),
+                                               "channels": encode(self._channels).decode()})
         self._write(TOPIC_META, 0 if sim.tick_count == 0 else sim_time_ns(sim), meta)
         self._drain_events(sim)
         self._write_tick(sim)
