@@ -168,7 +168,10 @@ def run(args: argparse.Namespace) -> int:
         written += export_csv(log, args.csv_dir)
     if args.parquet_dir:
         written += export_parquet(log, args.parquet_dir)
-    note = "" if log.complete else " (the log was cut short; exported what was readable)"
+    if log.damaged:
+        note = f" (the log is {log.report.note()}; exported what was recovered)"
+    else:
+        note = "" if log.complete else " (the log was cut short; exported what was readable)"
     print(f"{args.log}: {len(log)} ticks, {log.duration:.1f} s of sim time{note}")
     for p in written:
         print(f"wrote {p}")

@@ -50,14 +50,25 @@ def describe_log(log: Any) -> str:
         f"recorded {m.get('start_utc', '?')} by cbpa {m.get('version', '?')}",
         f"  {len(log.names)} vehicles ({', '.join(log.names)}); options "
         f"{', '.join(log.options)}",
-        f"  {len(log)} ticks, t = {log.start:.1f} … {log.duration:.1f} s"
-        + ("" if log.complete else "  [cut short: no summary, read up to the last chunk]"),
+        f"  {len(log)} ticks, t = {log.start:.1f} … {log.duration:.1f} s",
         f"  operator commands: {cmds}",
     ]
+    note = _read_note(log)
+    if note:
+        lines.insert(3, f"  [{note}]")
     headline = _last_headline(log)
     if headline:
         lines.append(f"  at t = {headline[0]:.1f} s: {headline[1]}")
     return "\n".join(lines)
+
+
+def _read_note(log: Any) -> str:
+    """What reading the file lost ("" if it was whole): cut short, or damaged with the
+    number of messages recovered (``RunLog.report``)."""
+    report = getattr(log, "report", None)
+    if report is not None:
+        return report.note()
+    return "" if log.complete else "cut short: no summary, read up to the last whole chunk"
 
 
 def _last_headline(log: Any) -> tuple[float, str] | None:
@@ -107,7 +118,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"  max |Δz| {result.max_dz:.3g}, max |Δu| {result.max_du:.3g} "
               f"(tolerance {result.tolerance:g}); max |Δposition| {result.max_dpos:.3g} m; "
               f"option mismatches {result.option_mismatches}")
-        if not log.complete:
+        if log.damaged:
+            print(f"  note: the log is {_read_note(log)}; verified the ticks it holds "
+                  "(commands in the lost parts could not be re-applied)")
+        elif not log.complete:
             print("  note: the log was cut short; verified the ticks it holds")
         if result.reason:
             print(f"  {result.reason}")
@@ -119,6 +133,9 @@ def _view(log: Any, args: argparse.Namespace) -> int:
     """Play the log in the console UI."""
     from console.server.replay import ReplaySource
 
+    note = _read_note(log)
+    if note:
+        print(f"{args.log}: {note}; replaying the {len(log)} ticks it holds", file=sys.stderr)
     try:
         source = ReplaySource(log, speed=args.speed)
     except ValueError as exc:
