@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import errno
+import io
 import json
 import math
 import os
@@ -317,3 +319,85 @@ def test_a_command_is_on_disk_at_once_even_with_the_clock_paused(tmp_path: Path)
     assert [c["kind"] for c in live.commands] == ["pause", "cut_comms"]
     assert live.ticks.tolist() == [0, 1]
     rec.close()
+
+
+class FullDisk(io.RawIOBase):
+    """A file that takes ``room`` bytes and then fails as a full disk would (ENOSPC)."""
+
+    def __init__(self, path: Path, room: int) -> None:
+        self.file = open(path, "wb")  # noqa: SIM115 - closed in close()
+        self.room = room
+
+    def writable(self) -> bool:
+        return True
+
+    def tell(self) -> int:
+        return self.file.tell()
+
+    def write(self, b: Any) -> int:
+        data = bytes(b)
+        if len(data) > self.room:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        self.room -= len(data)
+        return self.file.write(data)
+
+    def flush(self) -> None:
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()
+        super().close()
+
+
+def test_a_failed_write_is_an_error_state_not_an_exception(tmp_path: Path) -> None:
+    sim = demo_sim()
+    path = tmp_path / "full.mcap"
+    alerts: list[str] = []
+    clock = FakeClock()
+    rec = Recorder(FullDisk(path, 40_000), path=path, clock=clock,
+                   on_error=lambda r, msg: alerts.append(msg))
+    rec.start(sim)
+    sim.observers.append(rec.on_tick)
+    assert rec.status()["recording"] and rec.error is None
+    for _ in range(400):  # before: OSError raised out of sim.tick()
+        sim.tick()
+        clock.now += 0.05  # a flush every 20 ticks
+    assert rec.failed and rec.closed
+    assert rec.error is not None and "No space left on device" in rec.error
+    assert rec.error.startswith(f"recording to {path}: failed at t = ")
+    assert alerts == [rec.error]  # told once
+    st = rec.status()
+    assert st["recording"] is False and st["error"] == rec.error and st["files"] == [str(path)]
+    assert 0.0 < st["error_t"] < sim.t
+    assert rec.on_tick not in sim.observers  # detached: the run goes on unrecorded
+    rec.on_command(sim, Pause())
+    rec.close()  # neither raises
+    log = open_log(path)  # what was flushed before the failure reads back
+    assert 0 < log.duration < st["error_t"] + 1e-9
+    assert log.ticks.tolist() == list(range(len(log)))
+
+
+def test_exclusive_recordings_never_overwrite_each_other(tmp_path: Path) -> None:
+    path = tmp_path / "same-name.mcap"
+    recs = []
+    for seed in range(3):
+        sim = demo_sim(seed=seed, boats=2)
+        rec = Recorder.for_simulation(sim, path, exclusive=True)
+        sim.tick()
+        recs.append(rec)
+    for rec in recs:
+        rec.close()
+    assert [r.path.name for r in recs] == ["same-name.mcap", "same-name-2.mcap",
+                                           "same-name-3.mcap"]
+    assert [open_log(r.path).meta["seed"] for r in recs] == [0, 1, 2]
+    # a reset rotates to -r1; taken already, it becomes -r1-2
+    (tmp_path / "solo-r1.mcap").write_bytes(b"keep me")
+    sim = demo_sim(seed=6, boats=2)
+    rec = Recorder.for_simulation(sim, tmp_path / "solo.mcap", exclusive=True)
+    sim.tick()
+    sim.reset(7)
+    sim.tick()
+    rec.close()
+    assert [f.name for f in rec.files] == ["solo.mcap", "solo-r1-2.mcap"]
+    assert (tmp_path / "solo-r1.mcap").read_bytes() == b"keep me"
+    assert open_log(rec.files[-1]).meta["seed"] == 7

@@ -22,6 +22,7 @@ Typical use::
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import time
@@ -298,6 +299,21 @@ def default_run_path(scenario: str, seed: int, folder: str | Path = "runs") -> P
     return Path(folder) / f"{scenario}-seed{seed}-{stamp}.mcap"
 
 
+def _open_new(path: Path, limit: int = 10_000) -> tuple[Path, BinaryIO]:
+    """Create ``path`` for writing, or ``<stem>-2<suffix>``, ``-3``, … if it exists.
+
+    The file is created exclusively (``O_EXCL``), so two runs never share one, even when
+    their names are made within the same millisecond.
+    """
+    for k in range(1, limit + 1):
+        p = path if k == 1 else path.with_name(f"{path.stem}-{k}{path.suffix}")
+        try:
+            return p, open(p, "xb")  # the recorder owns and closes it
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"{path} and {limit - 1} numbered variants all exist")
+
+
 # -- Foxglove 3D scene -----------------------------------------------------------------------
 
 _IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
@@ -405,6 +421,15 @@ class Recorder:
         comms_period: the longest gap between ``/comms/graph`` messages (sim s); the
             graph is also written at every tick where it changed.
         clock: the wall clock used for flushing (s), injectable for tests.
+        on_error: called once, as ``on_error(recorder, message)``, when recording fails.
+        exclusive: never overwrite a file: a run (or a rotation after a reset) whose
+            file name is taken gets ``<stem>-2.mcap``, ``-3``, … instead.
+
+    Failure: a recording that cannot be written (disk full, file too large, the folder
+    gone, …) never raises into the simulation. The recorder stops writing, closes the
+    file (which keeps everything flushed before) and keeps the reason in :attr:`error`;
+    :meth:`status` gives it with the file names for an operator alert, and ``on_error``
+    is called once.
     """
 
     def __init__(
@@ -419,6 +444,8 @@ class Recorder:
         scene_period: float = 0.5,
         comms_period: float = 1.0,
         clock: Callable[[], float] = time.monotonic,
+        on_error: Callable[[Recorder, str], None] | None = None,
+        exclusive: bool = False,
     ) -> None:
         if not (math.isfinite(chunk_seconds) and 0 < chunk_seconds <= 60):
             raise ValueError(f"chunk_seconds must be within (0, 60] s, got {chunk_seconds}")
@@ -439,6 +466,12 @@ class Recorder:
         self._clock = clock
         self._stream = stream
         self.closed = False
+        self.on_error = on_error
+        self.exclusive = bool(exclusive)
+        self.error: str | None = None
+        """Why recording stopped (one line), or None while it works."""
+        self.error_t: float | None = None
+        """Sim time (s) at which recording failed, or None."""
         self.run_index = 0
         self.files: list[Path] = [path] if path is not None else []
         self._sim: Any = None
@@ -472,8 +505,14 @@ class Recorder:
         if p.exists() and p.is_dir():
             raise ValueError(f"path: {p} is a folder, expected a .mcap file name")
         p.parent.mkdir(parents=True, exist_ok=True)
-        rec = cls(open(p, "wb"), path=p, chunk_seconds=chunk_seconds, **options)  # noqa: SIM115
-        rec.start(sim)
+        exclusive = bool(options.get("exclusive", False))
+        p, stream = _open_new(p) if exclusive else (p, open(p, "wb"))  # noqa: SIM115
+        try:
+            rec = cls(stream, path=p, chunk_seconds=chunk_seconds, **options)
+            rec._start(sim)
+        except BaseException:
+            stream.close()
+            raise
         if attach:
             sim.observers.append(rec.on_tick)
         return rec
@@ -503,7 +542,18 @@ class Recorder:
         self.bytes_written = 0
 
     def start(self, sim: Any) -> None:
-        """Write the header of a run of ``sim`` (and its t = 0 state if it has not started)."""
+        """Write the header of a run of ``sim`` (and its t = 0 state if it has not started).
+
+        Raises:
+            OSError: the header could not be written (the recorder is then failed).
+        """
+        try:
+            self._start(sim)
+        except Exception as exc:
+            self._fail(exc, sim)
+            raise
+
+    def _start(self, sim: Any) -> None:
         self._sim = sim
         self._events = sim.events
         self._events_seen = 0
@@ -528,14 +578,18 @@ class Recorder:
         same_run = sim is self._sim and sim.events is self._events
         if same_run and sim.tick_count == self._last_tick:
             return  # already recorded (called both as observer and as a runner hook)
-        if not same_run or sim.tick_count < self._last_tick:
-            self._rotate(sim)  # writes the new run's header and this tick
-            return
-        self._drain_events(sim)
-        self._write_tick(sim)
-        self._last_tick = sim.tick_count
-        if self._clock() - self._last_flush >= self.chunk_seconds:
-            self.flush()
+        try:
+            if not same_run or sim.tick_count < self._last_tick:
+                self._rotate(sim)  # writes the new run's header and this tick
+                return
+            self._drain_events(sim)
+            self._write_tick(sim)
+            self._last_tick = sim.tick_count
+            if self._clock() - self._last_flush >= self.chunk_seconds:
+                self._writer.flush()
+                self._last_flush = self._clock()
+        except Exception as exc:
+            self._fail(exc, sim)
 
     def on_command(self, sim: Any, command: Command, error: str | BaseException | None = None,
                    ) -> None:
@@ -550,31 +604,85 @@ class Recorder:
             return
         if sim.events is not self._events:
             return  # a reset is pending; the new run's events are read at its first tick
-        if error is None:
-            self._drain_events(sim)  # the accepted command is the last event
-        else:
-            self._write_command(sim.tick_count, sim.t, command_to_dict(command),
-                                command.clock, str(error))
-        self.flush()
+        try:
+            if error is None:
+                self._drain_events(sim)  # the accepted command is the last event
+            else:
+                self._write_command(sim.tick_count, sim.t, command_to_dict(command),
+                                    command.clock, str(error))
+            self._writer.flush()
+            self._last_flush = self._clock()
+        except Exception as exc:
+            self._fail(exc, sim)
 
     def flush(self) -> None:
         """Close the chunk in progress and flush the file to the operating system."""
         if self.closed:
             return
-        self._writer.flush()
-        self._last_flush = self._clock()
+        try:
+            self._writer.flush()
+            self._last_flush = self._clock()
+        except Exception as exc:
+            self._fail(exc, self._sim)
 
     def close(self) -> None:
-        """Record pending commands, write the summary and close the file (idempotent)."""
+        """Record pending commands, write the summary and close the file (idempotent).
+
+        Never raises for a failed write: :attr:`error` says what went wrong.
+        """
         if self.closed:
             return
-        if self._sim is not None and self._sim.events is self._events:
-            self._drain_events(self._sim)
-        self._writer.finish()
-        self._stream.close()
+        try:
+            if self._sim is not None and self._sim.events is self._events:
+                self._drain_events(self._sim)
+            self._writer.finish()
+            self._stream.close()
+        except Exception as exc:
+            self._fail(exc, self._sim)
+            return
         self.closed = True
+        self._detach()
+
+    @property
+    def failed(self) -> bool:
+        """True once recording has failed (see :attr:`error`)."""
+        return self.error is not None
+
+    def status(self) -> dict[str, Any]:
+        """The recording's state for the console and the API.
+
+        Returns:
+            ``{"recording": bool, "path": str | None, "files": [str], "error": str |
+            None, "error_t": float | None (sim s), "bytes": int}``; ``recording`` is
+            True while messages are being written.
+        """
+        return {"recording": not self.closed and self.error is None,
+                "path": str(self.path) if self.path is not None else None,
+                "files": [str(f) for f in self.files], "error": self.error,
+                "error_t": self.error_t, "bytes": self.bytes_written}
+
+    def _detach(self) -> None:
         if self._sim is not None and self.on_tick in self._sim.observers:
             self._sim.observers.remove(self.on_tick)
+
+    def _fail(self, exc: BaseException, sim: Any) -> None:
+        """Stop recording after ``exc``: keep the reason, close the file, tell on_error."""
+        first = self.error is None
+        if first:
+            where = f"{self.path}: " if self.path is not None else ""
+            what = (f"{exc.strerror} (errno {exc.errno})"
+                    if isinstance(exc, OSError) and exc.strerror else
+                    f"{type(exc).__name__}: {exc}")
+            t = getattr(sim, "t", None)
+            self.error_t = float(t) if isinstance(t, int | float) else None
+            at = f" at t = {self.error_t:.1f} s" if self.error_t is not None else ""
+            self.error = f"recording to {where}failed{at}: {what}"
+        self.closed = True
+        with contextlib.suppress(Exception):  # the stream is already broken
+            self._stream.close()  # whatever was flushed before stays readable
+        self._detach()
+        if first and self.on_error is not None:
+            self.on_error(self, self.error or "")
 
     def __enter__(self) -> Recorder:
         return self
@@ -627,10 +735,11 @@ class Recorder:
             self.closed = True
             return
         self.run_index += 1
+        nxt, stream = _open_new(nxt) if self.exclusive else (nxt, open(nxt, "wb"))  # noqa: SIM115
         self.path = nxt
         self.files.append(nxt)
-        self._open_writer(open(nxt, "wb"))  # noqa: SIM115
-        self.start(sim)
+        self._open_writer(stream)
+        self._start(sim)
 
     def _write_comms(self, sim: Any, tick: int, t: float, ns: int) -> None:
         """``/comms/graph`` when the graph changed, else at ``comms_period`` (keep-alive).
