@@ -364,14 +364,16 @@ def test_a_failed_write_is_an_error_state_not_an_exception(tmp_path: Path) -> No
         clock.now += 0.05  # a flush every 20 ticks
     assert rec.failed and rec.closed
     assert rec.error is not None and "No space left on device" in rec.error
-    assert rec.error.startswith(f"recording to {path}: failed at t = ")
+    assert rec.error.startswith(f"recording to {path} failed at t = ")
     assert alerts == [rec.error]  # told once
     st = rec.status()
     assert st["recording"] is False and st["error"] == rec.error and st["files"] == [str(path)]
     assert 0.0 < st["error_t"] < sim.t
-    assert rec.on_tick not in sim.observers  # detached: the run goes on unrecorded
+    written = rec.bytes_written
+    sim.tick()  # the run goes on, unrecorded
     rec.on_command(sim, Pause())
     rec.close()  # neither raises
+    assert rec.bytes_written == written and rec.on_tick not in sim.observers
     log = open_log(path)  # what was flushed before the failure reads back
     assert 0 < log.duration < st["error_t"] + 1e-9
     assert log.ticks.tolist() == list(range(len(log)))
@@ -401,3 +403,26 @@ def test_exclusive_recordings_never_overwrite_each_other(tmp_path: Path) -> None
     assert [f.name for f in rec.files] == ["solo.mcap", "solo-r1-2.mcap"]
     assert (tmp_path / "solo-r1.mcap").read_bytes() == b"keep me"
     assert open_log(rec.files[-1]).meta["seed"] == 7
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs RLIMIT_FSIZE (POSIX)")
+def test_cli_run_stops_with_an_error_when_recording_fails(tmp_path: Path) -> None:
+    import resource
+
+    def small_files() -> None:  # writes past 12 kB fail with EFBIG (Python ignores SIGXFSZ)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (12_000, 12_000))
+
+    out = tmp_path / "big.mcap"
+    proc = subprocess.run(
+        [sys.executable, "-m", "console", "run", "demo", "--duration", "600", "--set",
+         "boats=2", "--out", str(out), "--quiet"],
+        preexec_fn=small_files, capture_output=True, text=True, timeout=120)
+    # before: exit 0 and "recorded big.mcap", for a file that stopped at 12 kB
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stderr and proc.stderr.count("\n") == 1
+    assert proc.stderr.startswith(f"cbpa run: error: recording to {out} failed at t = ")
+    assert "File too large" in proc.stderr and "the run was stopped" in proc.stderr
+    assert "recorded" not in proc.stdout
+    t_failed = float(proc.stderr.split("failed at t = ")[1].split(" s")[0])
+    assert t_failed < 600.0  # stopped at once, not run to the end unrecorded
+    assert open_log(out).duration <= t_failed  # what was flushed before is readable

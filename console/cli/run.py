@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from console.cli import CLIError, command_help
+from console.cli import CLIError, command_help, output_path
 from console.scenarios import available, make_scenario
 from console.scenarios.config import ConfigError, parse_overrides, to_dict
 
@@ -95,13 +95,20 @@ def run(args: argparse.Namespace) -> int:
         raise CLIError(f"--duration must be a positive number of seconds, got {duration}")
     sim = Simulation(scenario, seed=args.seed, dt=args.dt)
     recorder = _start_recording(sim, args)
+    if recorder is not None:
+        sim.observers.append(_StopIfRecordingFailed(recorder))
     progress = Progress(duration, enabled=sys.stderr.isatty() and not args.quiet)
     try:
         sim.run(duration, progress=progress)
+    except _RecordingFailedError:
+        pass  # reported below, after the file is closed
     finally:
         progress.close()
         if recorder is not None:
             recorder.close()
+    if recorder is not None and recorder.error is not None:
+        raise CLIError(f"{recorder.error}; the run was stopped (the file keeps what was "
+                       "written before; --no-record runs without a file)")
     doc = run_metrics(sim)
     text = json.dumps(doc, indent=2, sort_keys=True, allow_nan=False)
     if args.metrics == "-":
@@ -126,15 +133,30 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+class _RecordingFailedError(Exception):
+    """Raised out of the tick loop to stop a headless run whose recording failed."""
+
+
+class _StopIfRecordingFailed:
+    """A simulation observer that stops the run once its recorder has failed: a
+    headless run asked to record is not worth finishing unrecorded."""
+
+    def __init__(self, recorder: Any) -> None:
+        self.recorder = recorder
+
+    def __call__(self, sim: Any) -> None:
+        if self.recorder.error is not None:
+            raise _RecordingFailedError(self.recorder.error)
+
+
 def _start_recording(sim: Any, args: argparse.Namespace) -> Any:
     """The MCAP recorder of this run, attached to ``sim``, or None with --no-record."""
     if not getattr(args, "record", True):
         return None
     from console.server.recording import Recorder, default_run_path
 
-    path = Path(args.out) if args.out else default_run_path(sim.scenario.name, sim.seed)
-    if path.is_dir():
-        raise CLIError(f"--out {path} is a folder; give a .mcap file name")
+    path = (output_path(args.out, "--out") if args.out
+            else default_run_path(sim.scenario.name, sim.seed))
     try:
         return Recorder.for_simulation(sim, path)
     except OSError as exc:

@@ -631,6 +631,7 @@ class Recorder:
         Never raises for a failed write: :attr:`error` says what went wrong.
         """
         if self.closed:
+            self._detach()
             return
         try:
             if self._sim is not None and self._sim.events is self._events:
@@ -669,7 +670,7 @@ class Recorder:
         """Stop recording after ``exc``: keep the reason, close the file, tell on_error."""
         first = self.error is None
         if first:
-            where = f"{self.path}: " if self.path is not None else ""
+            where = f"{self.path} " if self.path is not None else ""
             what = (f"{exc.strerror} (errno {exc.errno})"
                     if isinstance(exc, OSError) and exc.strerror else
                     f"{type(exc).__name__}: {exc}")
@@ -680,7 +681,8 @@ class Recorder:
         self.closed = True
         with contextlib.suppress(Exception):  # the stream is already broken
             self._stream.close()  # whatever was flushed before stays readable
-        self._detach()
+        # not detached here: this may run inside the simulation's observer loop, and
+        # on_tick returns at once now that the recorder is closed (close() detaches)
         if first and self.on_error is not None:
             self.on_error(self, self.error or "")
 
