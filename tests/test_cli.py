@@ -7,6 +7,7 @@ import pkgutil
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 
@@ -82,3 +83,32 @@ def test_a_subcommand_that_cannot_be_imported_is_one_line(
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "subcommand 'ghost' unavailable" in err
     assert main(["nod"]) == 0  # the others still work
+
+
+@pytest.mark.parametrize("argv", [["run", "demo", "--duration", "1", "--no-record"],
+                                  ["serve", "--scenario", "demo", "--no-record"],
+                                  ["agent", "--scenario", "demo", "--sysid", "1",
+                                   "--vehicle", "udpout:127.0.0.1:9", "--peers",
+                                   "udpout:127.0.0.1:9"]])
+def test_config_that_is_a_folder_or_missing_is_one_line(
+        argv: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # before: IsADirectoryError with a traceback
+    assert main([*argv, "--config", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert f"--config {tmp_path} is a folder" in err
+    assert main([*argv, "--config", str(tmp_path / "nope.toml")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no such file" in err
+
+
+def test_other_file_errors_are_one_line(capsys: pytest.CaptureFixture[str],
+                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    import console.cli.run as run_cmd
+
+    def fail(args: object) -> int:
+        raise PermissionError(13, "Permission denied", "/some/file")
+
+    monkeypatch.setattr(run_cmd, "run", fail)
+    assert main(["run", "demo"]) == 2  # the parser was built with the patched func
+    assert capsys.readouterr().err == "cbpa run: error: /some/file: Permission denied\n"

@@ -46,6 +46,24 @@ def output_path(path: str | Path, flag: str = "--out") -> Path:
     return p
 
 
+def config_file(path: str | None, flag: str = "--config") -> str | None:
+    """A scenario file given on the command line, checked before it is read.
+
+    Raises:
+        CLIError: it does not exist, is a folder, or cannot be read.
+    """
+    if path is None:
+        return None
+    p = Path(path)
+    if p.is_dir():
+        raise CLIError(f"{flag} {p} is a folder; give a scenario TOML file")
+    if not p.is_file():
+        raise CLIError(f"{flag} {p}: no such file")
+    if not os.access(p, os.R_OK):
+        raise CLIError(f"{flag} {p}: not readable")
+    return str(p)
+
+
 #: Every subcommand: name → (module in this package, one-line help for ``cbpa --help``).
 COMMANDS: dict[str, tuple[str, str]] = {
     "agent": ("agent", "run one CBPA agent onboard, beside its autopilot"),
@@ -131,6 +149,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(func(args) or 0)
     except (CLIError, ValueError) as exc:
         print(f"cbpa {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a file or folder the command was pointed at: one line too
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"cbpa {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"cbpa {args.command}: interrupted", file=sys.stderr)

@@ -8,7 +8,7 @@ import signal
 import sys
 import threading
 
-from console.cli import CLIError, command_help
+from console.cli import CLIError, command_help, config_file
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -53,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
     if not 0 < args.duration < 1e7:
         raise CLIError(f"--duration must be a positive number of seconds, got {args.duration}")
     try:
-        scenario = make_scenario(args.scenario, args.config, parse_overrides(args.overrides))
+        scenario = make_scenario(args.scenario, config_file(args.config),
+                                 parse_overrides(args.overrides))
     except ConfigError as exc:
         raise CLIError(str(exc)) from None
     peers = [u.strip() for u in args.peers.split(",") if u.strip()]

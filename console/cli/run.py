@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from console.cli import CLIError, command_help, output_path
+from console.cli import CLIError, command_help, config_file, output_path
 from console.scenarios import available, make_scenario
 from console.scenarios.config import ConfigError, parse_overrides, to_dict
 
@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         overrides = parse_overrides(args.overrides)
-        scenario = make_scenario(args.scenario, args.config, overrides)
+        scenario = make_scenario(args.scenario, config_file(args.config), overrides)
     except ConfigError as exc:
         raise CLIError(str(exc)) from None
     duration = args.duration

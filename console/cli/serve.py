@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from console.cli import CLIError, command_help
+from console.cli import CLIError, command_help, config_file
 from console.scenarios.config import ConfigError, parse_overrides
 
 DEFAULT_SCENARIO = "hvu"
@@ -75,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         token = resolve_token(args.host, args.token)
         overrides = parse_overrides(args.overrides)
+        args.config = config_file(args.config)
         probe = make_simulation(args.scenario, args.seed, args.config, overrides)
     except ConfigError as exc:
         raise CLIError(str(exc)) from None
