@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import sys
+import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -55,11 +58,68 @@ def _backend_factory(args: argparse.Namespace, origin: Any) -> Any:
                                      passphrase=args.signing_passphrase)
 
 
+def recordings_folder(value: str) -> Path:
+    """The folder ``cbpa serve --out`` records each run into, checked (and made) before
+    the console starts, so that a bad ``--out`` is an error and not a silent run
+    without recording.
+
+    Raises:
+        CLIError: it is a file (or looks like a file name), or cannot be written.
+    """
+    p = Path(value)
+    if p.exists() and not p.is_dir():
+        raise CLIError(f"--out {p} is a file; cbpa serve records each run to a file of "
+                       "its own, so give a folder")
+    if not p.exists() and p.suffix.lower() == ".mcap":
+        raise CLIError(f"--out {p} looks like a file name; cbpa serve records each run "
+                       "to a file of its own, so give a folder")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=p):
+            pass
+    except OSError as exc:
+        raise CLIError(f"--out {p}: cannot write there ({exc.strerror or exc})") from None
+    return p
+
+
+def recorder_factory(folder: Path, report: Callable[[str], None] | None = None,
+                     ) -> Callable[[Any], Any]:
+    """Open a recorder for each run the console starts, in ``folder``.
+
+    Every run gets a file of its own, never overwriting another (exclusive names, so
+    two resets within one millisecond still make two files). A recording that cannot
+    start, or fails later, is reported with ``report`` (default: one line on stderr)
+    and left as the runner's ``recorder`` in its failed state (``recorder.error``,
+    ``recorder.status()``), for the console to show.
+    """
+    from console.server.recording import FailedRecording, Recorder
+    from console.server.runner import recording_path
+
+    tell = report or _print_error
+
+    def factory(sim: Any) -> Any:
+        path = recording_path(folder, sim)
+        try:
+            return Recorder.for_simulation(sim, path, exclusive=True,
+                                           on_error=lambda _rec, msg: tell(msg))
+        except (OSError, ValueError) as exc:
+            why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+            failed = FailedRecording(path, f"recording to {path} could not start: {why}")
+            tell(failed.error or "")
+            return failed
+
+    return factory
+
+
+def _print_error(message: str) -> None:
+    print(f"cbpa serve: error: {message}", file=sys.stderr, flush=True)
+
+
 def run(args: argparse.Namespace) -> int:
     """Carry out ``cbpa serve``."""
     from console.scenarios import available
     from console.server.app import serve
-    from console.server.runner import Runner, make_simulation, mcap_recorder_factory
+    from console.server.runner import Runner, make_simulation
     from console.server.security import resolve_token
 
     if args.scenario not in available():
@@ -79,6 +139,7 @@ def run(args: argparse.Namespace) -> int:
         probe = make_simulation(args.scenario, args.seed, args.config, overrides)
     except ConfigError as exc:
         raise CLIError(str(exc)) from None
+    folder = None if args.no_record else recordings_folder(args.out)
     backend = _backend_factory(args, getattr(probe.scenario, "origin", None))
     sim = probe if backend is None else make_simulation(
         args.scenario, args.seed, args.config, overrides, backend_factory=backend)
@@ -91,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
                                overrides if same else None, dt=sim.dt,
                                backend_factory=backend)
 
-    recorder = None if args.no_record else mcap_recorder_factory(Path(args.out))
+    recorder = None if folder is None else recorder_factory(folder)
     runner = Runner(sim, factory=factory, warp=args.warp, paused=args.paused,
                     recorder_factory=recorder)
     try:

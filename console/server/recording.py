@@ -824,6 +824,53 @@ class Recorder:
                 "metrics": sim.scenario.metrics(sim)})
 
 
+class FailedRecording:
+    """Stands in for a :class:`Recorder` that could not be opened for a run.
+
+    It records nothing, and exposes the same failure state as a recorder that failed
+    mid-run (:attr:`error`, :attr:`failed`, :meth:`status`), so that the console can
+    alert the operator instead of running unrecorded in silence.
+
+    Args:
+        intended: the file the run should have been recorded to.
+        error: why it could not be (one line).
+    """
+
+    closed = True
+    path: Path | None = None
+    """None: nothing is being written (``intended`` is the file that was not made)."""
+
+    def __init__(self, intended: Path, error: str) -> None:
+        self.intended = intended
+        self.files: list[Path] = []
+        self.error: str | None = error
+        self.error_t: float | None = 0.0
+        self.bytes_written = 0
+
+    @property
+    def failed(self) -> bool:
+        """Always True."""
+        return True
+
+    def on_tick(self, sim: Any) -> None:
+        """Nothing is recorded."""
+
+    def on_command(self, sim: Any, command: Command, error: str | BaseException | None = None,
+                   ) -> None:
+        """Nothing is recorded."""
+
+    def flush(self) -> None:
+        """Nothing to flush."""
+
+    def close(self) -> None:
+        """Nothing to close."""
+
+    def status(self) -> dict[str, Any]:
+        """As :meth:`Recorder.status`: not recording, with the error."""
+        return {"recording": False, "path": None, "files": [], "error": self.error,
+                "error_t": self.error_t, "bytes": 0}
+
+
 __all__ = [
     "FORMAT_VERSION",
     "SCHEMAS",
@@ -838,6 +885,7 @@ __all__ = [
     "TOPIC_RESET",
     "TOPIC_SCENE",
     "TOPIC_WORLD",
+    "FailedRecording",
     "Recorder",
     "default_run_path",
     "edges_of",
