@@ -190,3 +190,20 @@ def test_cli_replay_and_export_work_on_the_recovered_part(
     assert cli_main(["replay", str(bad)]) == 0
     assert len(served) == 1 and served[0].log.damaged
     assert recovered in capsys.readouterr().err
+
+
+def test_the_viewer_says_the_log_is_damaged(whole: Path, tmp_path: Path) -> None:
+    from console.server.replay import ReplaySource
+    from console.server.replay_ui import _log_note
+
+    size = whole.stat().st_size
+    flips = random.Random(7).sample(range(8, size - 8), 64)
+    log = open_log(damaged_copy(whole, tmp_path / "flipped.mcap", flips))
+    snap = ReplaySource(log).latest_snapshot()
+    assert snap["replay"]["damaged"] is True and snap["replay"]["note"] == log.report.note()
+    rep = log.report
+    assert _log_note(log) == (f" · log damaged: recovered {rep.messages:,} of "
+                              f"{rep.messages_expected:,} messages")
+    intact = ReplaySource(open_log(whole)).latest_snapshot()["replay"]
+    assert intact["damaged"] is False and intact["note"] == ""
+    assert _log_note(open_log(whole)) == ""

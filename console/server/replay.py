@@ -1008,7 +1008,8 @@ class ReplaySource:
         snap["recording"] = None
         snap["replay"] = {"position": pos, "start": self.start, "end": self.end,
                           "playing": playing, "speed": speed,
-                          "file": str(self.log.path), "complete": self.log.complete}
+                          "file": str(self.log.path), "complete": self.log.complete,
+                          "damaged": self.log.damaged, "note": self.log.report.note()}
         return snap
 
     def _tuning_applied(self, t: float) -> int:

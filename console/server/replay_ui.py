@@ -115,7 +115,7 @@ class ReplayConsole:
         src = self.source
         pos = src.position() if pos is None else pos
         state = "playing" if src.playing else "paused"
-        note = "" if src.log.complete else " · log cut short"
+        note = _log_note(src.log)
         return (f'<div style="font-size:0.85rem;font-variant-numeric:tabular-nums" '
                 f'data-testid="timeline">replay <b>{_clock(pos)}</b> / {_clock(src.end)} · '
                 f"{state} {src.speed:g}×{note}</div>")
@@ -148,6 +148,15 @@ class ReplayConsole:
 
 def _speed_label(speed: float) -> str:
     return f"{speed:g}"
+
+
+def _log_note(log: Any) -> str:
+    """The timeline's remark on a log that did not read back whole ("" if it did)."""
+    if log.damaged:
+        r = log.report
+        of = f" of {r.messages_expected:,}" if r.messages_expected is not None else ""
+        return f" · log damaged: recovered {r.messages:,}{of} messages"
+    return "" if log.complete else " · log cut short"
 
 
 def _clock(t: float) -> str:
