@@ -426,3 +426,23 @@ def test_cli_run_stops_with_an_error_when_recording_fails(tmp_path: Path) -> Non
     t_failed = float(proc.stderr.split("failed at t = ")[1].split(" s")[0])
     assert t_failed < 600.0  # stopped at once, not run to the end unrecorded
     assert open_log(out).duration <= t_failed  # what was flushed before is readable
+
+
+def test_a_reset_whose_next_file_cannot_be_made_names_that_file(tmp_path: Path) -> None:
+    folder = tmp_path / "gone"
+    sim = demo_sim(boats=2)
+
+    def bad_callback(rec: Recorder, msg: str) -> None:
+        raise RuntimeError("the alert hook itself is broken")
+
+    rec = Recorder.for_simulation(sim, folder / "run.mcap", on_error=bad_callback)
+    sim.tick()
+    (folder / "run.mcap").unlink()  # the open file lives on; its folder goes
+    folder.rmdir()
+    sim.reset(3)
+    sim.tick()  # before: FileNotFoundError out of sim.tick()
+    sim.tick()
+    assert rec.error is not None
+    assert rec.error.startswith(f"recording to {folder / 'run-r1.mcap'} failed at t = ")
+    assert "No such file or directory" in rec.error
+    rec.close()

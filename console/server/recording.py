@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import math
 import time
 from collections.abc import Callable
@@ -37,6 +38,8 @@ from mcap.writer import CompressionType, Writer
 from console import __version__
 from console.commands import COMMANDS, Command, command_to_dict
 from console.scenarios.config import to_dict
+
+log = logging.getLogger(__name__)
 
 #: Bumped when a topic's fields change incompatibly.
 FORMAT_VERSION = 1
@@ -670,7 +673,8 @@ class Recorder:
         """Stop recording after ``exc``: keep the reason, close the file, tell on_error."""
         first = self.error is None
         if first:
-            where = f"{self.path} " if self.path is not None else ""
+            target = getattr(exc, "filename", None) or self.path  # a rotation's next file
+            where = f"{target} " if target is not None else ""
             what = (f"{exc.strerror} (errno {exc.errno})"
                     if isinstance(exc, OSError) and exc.strerror else
                     f"{type(exc).__name__}: {exc}")
@@ -683,8 +687,13 @@ class Recorder:
             self._stream.close()  # whatever was flushed before stays readable
         # not detached here: this may run inside the simulation's observer loop, and
         # on_tick returns at once now that the recorder is closed (close() detaches)
+        if first and not isinstance(exc, OSError):  # not the disk: a bug, keep its trace
+            log.warning("recording failed", exc_info=exc)
         if first and self.on_error is not None:
-            self.on_error(self, self.error or "")
+            try:
+                self.on_error(self, self.error or "")
+            except Exception:
+                log.exception("the recorder's on_error callback failed")
 
     def __enter__(self) -> Recorder:
         return self
