@@ -173,6 +173,10 @@ def test_cli_replay_and_export_work_on_the_recovered_part(
     assert cli_main(["replay", str(bad), "--info"]) == 0
     out = capsys.readouterr().out
     assert "damaged" in out and recovered in out
+    log = open_log(bad)
+    missing = int(log.ticks[-1] - log.ticks[0] + 1) - len(log)
+    assert missing > 0 and f"{len(log)} ticks" in out
+    assert f"({missing} ticks missing in between)" in out
 
     assert cli_main(["export", str(bad), "--csv", str(tmp_path / "csv")]) == 0
     out = capsys.readouterr().out

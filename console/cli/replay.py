@@ -50,7 +50,8 @@ def describe_log(log: Any) -> str:
         f"recorded {m.get('start_utc', '?')} by cbpa {m.get('version', '?')}",
         f"  {len(log.names)} vehicles ({', '.join(log.names)}); options "
         f"{', '.join(log.options)}",
-        f"  {len(log)} ticks, t = {log.start:.1f} … {log.duration:.1f} s",
+        f"  {len(log)} ticks, t = {log.start:.1f} … {log.duration:.1f} s"
+        + _gaps(log),
         f"  operator commands: {cmds}",
     ]
     note = _read_note(log)
@@ -60,6 +61,14 @@ def describe_log(log: Any) -> str:
     if headline:
         lines.append(f"  at t = {headline[0]:.1f} s: {headline[1]}")
     return "\n".join(lines)
+
+
+def _gaps(log: Any) -> str:
+    """", N ticks missing" when recorded ticks are missing between the first and last."""
+    if not len(log):
+        return ""
+    missing = int(log.ticks[-1] - log.ticks[0] + 1) - len(log)
+    return f" ({missing} ticks missing in between)" if missing > 0 else ""
 
 
 def _read_note(log: Any) -> str:
