@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
 from mcap.records import Chunk, Message
@@ -211,3 +213,35 @@ def test_the_viewer_says_the_log_is_damaged(whole: Path, tmp_path: Path) -> None
     intact = ReplaySource(open_log(whole)).latest_snapshot()["replay"]
     assert intact["damaged"] is False and intact["note"] == ""
     assert _log_note(open_log(whole)) == ""
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[Any], list[Any]]:
+    """A 10 s recording (one chunk per second), its chunks and its messages."""
+    from console.server.recording import Recorder
+
+    path = tmp_path_factory.mktemp("small") / "small.mcap"
+    sim = Simulation(make_scenario("demo", overrides={"boats": 2}), seed=4)
+    with Recorder.for_simulation(sim, path, clock=lambda: sim.t):
+        sim.run(10.0)
+    return path, chunks_of(path), all_messages(path)
+
+
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(where=st.floats(0.0, 1.0, exclude_max=True), xor=st.integers(1, 255))
+def test_any_damaged_byte_costs_at_most_its_chunk(
+        small: tuple[Path, list[Any], list[Any]], tmp_path: Path, where: float,
+        xor: int) -> None:
+    path, chunks, want = small
+    data = bytearray(path.read_bytes())
+    i = 8 + int(where * (len(data) - 16))
+    data[i] ^= xor
+    bad = tmp_path / "one-byte.mcap"
+    bad.write_bytes(bytes(data))
+    at_least = sum(len(m) for lo, hi, m in chunks if not lo <= i < hi)
+    got = all_messages(bad)
+    log = open_log(bad)  # the run header is in two places: one byte cannot lose both
+    assert len(got) >= at_least  # before: everything after the damaged chunk was lost
+    assert is_subsequence(got, want)
+    assert log.meta["scenario"] == "demo"
