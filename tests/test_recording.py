@@ -446,3 +446,21 @@ def test_a_reset_whose_next_file_cannot_be_made_names_that_file(tmp_path: Path) 
     assert rec.error.startswith(f"recording to {folder / 'run-r1.mcap'} failed at t = ")
     assert "No such file or directory" in rec.error
     rec.close()
+
+
+def test_cli_run_reports_a_recording_that_fails_at_the_last_write(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from mcap.writer import Writer
+
+    def no_room(self: Any) -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(Writer, "finish", no_room)  # the summary cannot be written
+    out = tmp_path / "end.mcap"
+    assert cli_main(["run", "demo", "--duration", "0.5", "--set", "boats=2", "--quiet",
+                     "--out", str(out)]) == 2  # before: OSError traceback out of close()
+    err = capsys.readouterr().err
+    assert err.startswith(f"cbpa run: error: recording to {out} failed at t = 0.5 s: "
+                          "No space left on device")
+    assert "the run finished, unrecorded at the end" in err and err.count("\n") == 1

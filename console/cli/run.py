@@ -98,17 +98,19 @@ def run(args: argparse.Namespace) -> int:
     if recorder is not None:
         sim.observers.append(_StopIfRecordingFailed(recorder))
     progress = Progress(duration, enabled=sys.stderr.isatty() and not args.quiet)
+    stopped = False
     try:
         sim.run(duration, progress=progress)
     except _RecordingFailedError:
-        pass  # reported below, after the file is closed
+        stopped = True  # reported below, after the file is closed
     finally:
         progress.close()
         if recorder is not None:
             recorder.close()
     if recorder is not None and recorder.error is not None:
-        raise CLIError(f"{recorder.error}; the run was stopped (the file keeps what was "
-                       "written before; --no-record runs without a file)")
+        what = "the run was stopped" if stopped else "the run finished, unrecorded at the end"
+        raise CLIError(f"{recorder.error}; {what} (the file keeps what was written before; "
+                       "--no-record runs without a file)")
     doc = run_metrics(sim)
     text = json.dumps(doc, indent=2, sort_keys=True, allow_nan=False)
     if args.metrics == "-":
