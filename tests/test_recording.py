@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import errno
+import io
 import json
 import math
 import os
@@ -317,3 +319,148 @@ def test_a_command_is_on_disk_at_once_even_with_the_clock_paused(tmp_path: Path)
     assert [c["kind"] for c in live.commands] == ["pause", "cut_comms"]
     assert live.ticks.tolist() == [0, 1]
     rec.close()
+
+
+class FullDisk(io.RawIOBase):
+    """A file that takes ``room`` bytes and then fails as a full disk would (ENOSPC)."""
+
+    def __init__(self, path: Path, room: int) -> None:
+        self.file = open(path, "wb")  # noqa: SIM115 - closed in close()
+        self.room = room
+
+    def writable(self) -> bool:
+        return True
+
+    def tell(self) -> int:
+        return self.file.tell()
+
+    def write(self, b: Any) -> int:
+        data = bytes(b)
+        if len(data) > self.room:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        self.room -= len(data)
+        return self.file.write(data)
+
+    def flush(self) -> None:
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()
+        super().close()
+
+
+def test_a_failed_write_is_an_error_state_not_an_exception(tmp_path: Path) -> None:
+    sim = demo_sim()
+    path = tmp_path / "full.mcap"
+    alerts: list[str] = []
+    clock = FakeClock()
+    rec = Recorder(FullDisk(path, 40_000), path=path, clock=clock,
+                   on_error=lambda r, msg: alerts.append(msg))
+    rec.start(sim)
+    sim.observers.append(rec.on_tick)
+    assert rec.status()["recording"] and rec.error is None
+    for _ in range(400):  # before: OSError raised out of sim.tick()
+        sim.tick()
+        clock.now += 0.05  # a flush every 20 ticks
+    assert rec.failed and rec.closed
+    assert rec.error is not None and "No space left on device" in rec.error
+    assert rec.error.startswith(f"recording to {path} failed at t = ")
+    assert alerts == [rec.error]  # told once
+    st = rec.status()
+    assert st["recording"] is False and st["error"] == rec.error and st["files"] == [str(path)]
+    assert 0.0 < st["error_t"] < sim.t
+    written = rec.bytes_written
+    sim.tick()  # the run goes on, unrecorded
+    rec.on_command(sim, Pause())
+    rec.close()  # neither raises
+    assert rec.bytes_written == written and rec.on_tick not in sim.observers
+    log = open_log(path)  # what was flushed before the failure reads back
+    assert 0 < log.duration < st["error_t"] + 1e-9
+    assert log.ticks.tolist() == list(range(len(log)))
+
+
+def test_exclusive_recordings_never_overwrite_each_other(tmp_path: Path) -> None:
+    path = tmp_path / "same-name.mcap"
+    recs = []
+    for seed in range(3):
+        sim = demo_sim(seed=seed, boats=2)
+        rec = Recorder.for_simulation(sim, path, exclusive=True)
+        sim.tick()
+        recs.append(rec)
+    for rec in recs:
+        rec.close()
+    assert [r.path.name for r in recs] == ["same-name.mcap", "same-name-2.mcap",
+                                           "same-name-3.mcap"]
+    assert [open_log(r.path).meta["seed"] for r in recs] == [0, 1, 2]
+    # a reset rotates to -r1; taken already, it becomes -r1-2
+    (tmp_path / "solo-r1.mcap").write_bytes(b"keep me")
+    sim = demo_sim(seed=6, boats=2)
+    rec = Recorder.for_simulation(sim, tmp_path / "solo.mcap", exclusive=True)
+    sim.tick()
+    sim.reset(7)
+    sim.tick()
+    rec.close()
+    assert [f.name for f in rec.files] == ["solo.mcap", "solo-r1-2.mcap"]
+    assert (tmp_path / "solo-r1.mcap").read_bytes() == b"keep me"
+    assert open_log(rec.files[-1]).meta["seed"] == 7
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs RLIMIT_FSIZE (POSIX)")
+def test_cli_run_stops_with_an_error_when_recording_fails(tmp_path: Path) -> None:
+    import resource
+
+    def small_files() -> None:  # writes past 12 kB fail with EFBIG (Python ignores SIGXFSZ)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (12_000, 12_000))
+
+    out = tmp_path / "big.mcap"
+    proc = subprocess.run(
+        [sys.executable, "-m", "console", "run", "demo", "--duration", "600", "--set",
+         "boats=2", "--out", str(out), "--quiet"],
+        preexec_fn=small_files, capture_output=True, text=True, timeout=120)
+    # before: exit 0 and "recorded big.mcap", for a file that stopped at 12 kB
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stderr and proc.stderr.count("\n") == 1
+    assert proc.stderr.startswith(f"cbpa run: error: recording to {out} failed at t = ")
+    assert "File too large" in proc.stderr and "the run was stopped" in proc.stderr
+    assert "recorded" not in proc.stdout
+    t_failed = float(proc.stderr.split("failed at t = ")[1].split(" s")[0])
+    assert t_failed < 600.0  # stopped at once, not run to the end unrecorded
+    assert open_log(out).duration <= t_failed  # what was flushed before is readable
+
+
+def test_a_reset_whose_next_file_cannot_be_made_names_that_file(tmp_path: Path) -> None:
+    folder = tmp_path / "gone"
+    sim = demo_sim(boats=2)
+
+    def bad_callback(rec: Recorder, msg: str) -> None:
+        raise RuntimeError("the alert hook itself is broken")
+
+    rec = Recorder.for_simulation(sim, folder / "run.mcap", on_error=bad_callback)
+    sim.tick()
+    (folder / "run.mcap").unlink()  # the open file lives on; its folder goes
+    folder.rmdir()
+    sim.reset(3)
+    sim.tick()  # before: FileNotFoundError out of sim.tick()
+    sim.tick()
+    assert rec.error is not None
+    assert rec.error.startswith(f"recording to {folder / 'run-r1.mcap'} failed at t = ")
+    assert "No such file or directory" in rec.error
+    rec.close()
+
+
+def test_cli_run_reports_a_recording_that_fails_at_the_last_write(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from mcap.writer import Writer
+
+    def no_room(self: Any) -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(Writer, "finish", no_room)  # the summary cannot be written
+    out = tmp_path / "end.mcap"
+    assert cli_main(["run", "demo", "--duration", "0.5", "--set", "boats=2", "--quiet",
+                     "--out", str(out)]) == 2  # before: OSError traceback out of close()
+    err = capsys.readouterr().err
+    assert err.startswith(f"cbpa run: error: recording to {out} failed at t = 0.5 s: "
+                          "No space left on device")
+    assert "the run finished, unrecorded at the end" in err and err.count("\n") == 1

@@ -8,13 +8,13 @@ import signal
 import sys
 import threading
 
-from console.cli import CLIError
+from console.cli import CLIError, command_help, config_file
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``agent`` subcommand."""
     p = sub.add_parser(
-        "agent", help="run one CBPA agent onboard, beside its autopilot",
+        "agent", help=command_help("agent"),
         description="Onboard mode: one agent (fleet row SYSID-1) reads its autopilot's "
                     "telemetry, exchanges its opinion vector with its peers over MAVLink "
                     "(DEBUG_FLOAT_ARRAY 'cbpa_z') and drives the autopilot in GUIDED. Every "
@@ -53,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
     if not 0 < args.duration < 1e7:
         raise CLIError(f"--duration must be a positive number of seconds, got {args.duration}")
     try:
-        scenario = make_scenario(args.scenario, args.config, parse_overrides(args.overrides))
+        scenario = make_scenario(args.scenario, config_file(args.config),
+                                 parse_overrides(args.overrides))
     except ConfigError as exc:
         raise CLIError(str(exc)) from None
     peers = [u.strip() for u in args.peers.split(",") if u.strip()]

@@ -15,13 +15,13 @@ import argparse
 import sys
 from typing import Any
 
-from console.cli import CLIError
+from console.cli import CLIError, command_help
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``replay`` subcommand."""
     p = sub.add_parser(
-        "replay", help="replay a recorded run (MCAP) in the console, or verify it",
+        "replay", help=command_help("replay"),
         description="Replay a recorded run in the console with a timeline, or re-run it "
                     "from its seed and commands and check the result matches the log.")
     p.add_argument("log", help="the .mcap file written by cbpa run / cbpa serve")
@@ -51,13 +51,33 @@ def describe_log(log: Any) -> str:
         f"  {len(log.names)} vehicles ({', '.join(log.names)}); options "
         f"{', '.join(log.options)}",
         f"  {len(log)} ticks, t = {log.start:.1f} … {log.duration:.1f} s"
-        + ("" if log.complete else "  [cut short: no summary, read up to the last chunk]"),
+        + _gaps(log),
         f"  operator commands: {cmds}",
     ]
+    note = _read_note(log)
+    if note:
+        lines.insert(3, f"  [{note}]")
     headline = _last_headline(log)
     if headline:
         lines.append(f"  at t = {headline[0]:.1f} s: {headline[1]}")
     return "\n".join(lines)
+
+
+def _gaps(log: Any) -> str:
+    """", N ticks missing" when recorded ticks are missing between the first and last."""
+    if not len(log):
+        return ""
+    missing = int(log.ticks[-1] - log.ticks[0] + 1) - len(log)
+    return f" ({missing} ticks missing in between)" if missing > 0 else ""
+
+
+def _read_note(log: Any) -> str:
+    """What reading the file lost ("" if it was whole): cut short, or damaged with the
+    number of messages recovered (``RunLog.report``)."""
+    report = getattr(log, "report", None)
+    if report is not None:
+        return report.note()
+    return "" if log.complete else "cut short: no summary, read up to the last whole chunk"
 
 
 def _last_headline(log: Any) -> tuple[float, str] | None:
@@ -107,7 +127,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"  max |Δz| {result.max_dz:.3g}, max |Δu| {result.max_du:.3g} "
               f"(tolerance {result.tolerance:g}); max |Δposition| {result.max_dpos:.3g} m; "
               f"option mismatches {result.option_mismatches}")
-        if not log.complete:
+        if log.damaged:
+            print(f"  note: the log is {_read_note(log)}; verified the ticks it holds "
+                  "(commands in the lost parts could not be re-applied)")
+        elif not log.complete:
             print("  note: the log was cut short; verified the ticks it holds")
         if result.reason:
             print(f"  {result.reason}")
@@ -119,6 +142,9 @@ def _view(log: Any, args: argparse.Namespace) -> int:
     """Play the log in the console UI."""
     from console.server.replay import ReplaySource
 
+    note = _read_note(log)
+    if note:
+        print(f"{args.log}: {note}; replaying the {len(log)} ticks it holds", file=sys.stderr)
     try:
         source = ReplaySource(log, speed=args.speed)
     except ValueError as exc:
