@@ -45,6 +45,12 @@ from console.commands import (
 from console.scenarios import config as cfg
 from console.scenarios.base import Scenario
 
+MODEL_VERSION = 2
+"""The version of the tick's numerics. A recording re-runs to the bit (``cbpa replay
+--verify``) only on the model version that made it. 1: numpy NOD and dynamics (cbpa
+0.1.0 before the compiled kernels); 2: the compiled NOD step and fleet dynamics."""
+
+
 _NOD_LIMITS: dict[str, tuple[float, float]] = {
     "d": (1e-6, 100.0), "u": (0.0, 100.0), "alpha": (0.0, 100.0), "beta": (-100.0, 100.0),
     "gamma": (-100.0, 100.0), "delta": (-100.0, 100.0), "tau_u": (1e-3, 1e4),

@@ -157,6 +157,16 @@ def test_verify_refuses_logs_it_cannot_rerun(tmp_path: Path) -> None:
 
     r = verify_log(open_log(rewrite(path, tmp_path / "real.mcap", mavlink)))
     assert not r.ok and "simulated" in r.reason
+
+    def before_kernels(topic: str, doc: dict[str, Any]) -> dict[str, Any]:
+        if topic != "/run/meta":
+            return doc
+        return {k: v for k, v in doc.items() if k != "model_version"}
+
+    old = open_log(rewrite(path, tmp_path / "old.mcap", before_kernels))
+    r = verify_log(old)
+    assert not r.ok and "model version 1" in r.reason and "replays" in r.reason
+    assert len(old) == 6  # still readable: the ticks are all there
     with pytest.raises(ValueError, match="tolerance"):
         verify_log(open_log(path), tolerance=-1.0)
     (tmp_path / "junk.mcap").write_bytes(b"not an mcap file at all")

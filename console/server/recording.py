@@ -37,6 +37,7 @@ from mcap.writer import CompressionType, Writer
 
 from console import __version__
 from console.commands import COMMANDS, Command, command_to_dict
+from console.runtime import MODEL_VERSION
 from console.scenarios.config import to_dict
 
 log = logging.getLogger(__name__)
@@ -94,6 +95,8 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "description": "How the run was made: enough to re-run it (cbpa replay --verify).",
         "properties": {
             "format_version": {"type": "integer"},
+            "model_version": {"type": "integer",
+                              "description": "the tick's numerics (console.runtime)"},
             "scenario": {"type": "string"}, "title": {"type": "string"},
             "config": {**_ANY_OBJ, "description": "scenario config (to_dict)"},
             "seed": {"type": "integer"}, "dt": _num("tick length (s)"),
@@ -278,6 +281,7 @@ def run_meta(sim: Any, *, run_index: int = 0) -> dict[str, Any]:
     sc = sim.scenario
     return {
         "format_version": FORMAT_VERSION,
+        "model_version": MODEL_VERSION,
         "scenario": sc.name, "title": getattr(sc, "title", ""),
         "config": to_dict(sc.config), "seed": int(sim.seed), "dt": float(sim.dt),
         "nod_substeps": int(getattr(sim, "nod_substeps", 1)),

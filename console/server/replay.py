@@ -46,6 +46,7 @@ from console.commands import (
     Warp,
     command_from_dict,
 )
+from console.runtime import MODEL_VERSION
 from console.server.recording import (
     TICK_TOPICS,
     TOPIC_COMMANDS,
@@ -804,6 +805,12 @@ def verify_log(log: RunLog, *, tolerance: float = 1e-9,
         base.update(kw)
         return VerifyResult(**base)
 
+    recorded_model = int(meta.get("model_version", 1))
+    if recorded_model != MODEL_VERSION:
+        return fail(f"recorded with model version {recorded_model} (cbpa "
+                    f"{meta.get('version', '?')}); this build runs model version "
+                    f"{MODEL_VERSION}, whose numerics differ: the log still replays and "
+                    "exports, but cannot be re-run to the bit")
     if meta.get("backend", "SimulatedBackend") != "SimulatedBackend":
         return fail(f"the run used the {meta['backend']} backend; only simulated "
                     "fleets re-run deterministically")
