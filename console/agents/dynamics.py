@@ -373,7 +373,9 @@ class FleetDynamics:
         def arr(get: Callable[[USVModel], float]) -> np.ndarray:
             return np.array([get(m) for m in models], dtype=float)
 
-        self._params = (
+        # One row per parameter (see _P_ROWS), one column per vehicle: the kernel's
+        # single parameter array.
+        self._params = np.array([
             arr(lambda m: m.max_speed),
             arr(lambda m: m.turn_rate),
             arr(lambda m: m.turn_speed_loss),
@@ -393,18 +395,19 @@ class FleetDynamics:
             arr(lambda m: m.battery_capacity_wh),
             arr(lambda m: m.hotel_power_w),
             arr(lambda m: m.drag_power_coeff),
-        )
+        ]).reshape(len(_P_ROWS), self.n_agents)
+        # Each vehicle's thrust map and its inverse as knot rows, padded to K knots:
+        # maps[0] thrust → maps[1] speed, maps[2] speed → maps[3] thrust; knots[0] and
+        # knots[1] count the knots of the map and of the inverse.
         k = max((len(m.thrust_map) for m in models), default=2)
-        n = self.n_agents
-        self._maps = (np.zeros((n, k)), np.zeros((n, k)), np.zeros((n, k)), np.zeros((n, k)),
-                      np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64))
-        thrust, speed, inv_speed, inv_thrust, n_map, n_inv = self._maps
+        self._maps = np.zeros((4, self.n_agents, k))
+        self._knots = np.zeros((2, self.n_agents), dtype=np.int64)
         for i, m in enumerate(models):
             t, v = m._map_points()
             vi, ti = m._inverse_points()
-            thrust[i, : t.size], speed[i, : v.size] = t, v
-            inv_speed[i, : vi.size], inv_thrust[i, : ti.size] = vi, ti
-            n_map[i], n_inv[i] = t.size, vi.size
+            self._maps[0, i, : t.size], self._maps[1, i, : v.size] = t, v
+            self._maps[2, i, : vi.size], self._maps[3, i, : ti.size] = vi, ti
+            self._knots[:, i] = t.size, vi.size
 
     def step(
         self,
@@ -445,17 +448,22 @@ class FleetDynamics:
             on = np.ascontiguousarray(on, dtype=np.bool_)
         # New arrays, not an update in place: callers may hold the state's arrays (an
         # observation made earlier in the tick) and expect them unchanged.
-        old = tuple(np.ascontiguousarray(getattr(state, f), dtype=float) for f in _STATE_FIELDS)
-        new = tuple(np.empty(n) for _ in _STATE_FIELDS)
+        old = np.array([getattr(state, f) for f in _STATE_FIELDS], dtype=float)
+        new = np.empty_like(old)
         _step_boats(old, new, np.ascontiguousarray(want_h), np.ascontiguousarray(want_v), on,
-                    float(dt), self._params, self._maps)
-        for f, a in zip(_STATE_FIELDS, new, strict=True):
-            setattr(state, f, a)
+                    float(dt), self._params, self._maps, self._knots)
+        for f, row in zip(_STATE_FIELDS, new, strict=True):
+            setattr(state, f, row)
 
 
 _STATE_FIELDS = ("x", "y", "heading", "speed", "thrust", "rudder", "battery", "energy_wh",
                  "yaw_rate", "heading_integral", "speed_integral")
-"""The :class:`FleetState` arrays the kernel reads and writes, in its order."""
+"""The :class:`FleetState` arrays the kernel reads and writes: the rows of its state."""
+
+_P_ROWS = ("max_speed", "turn_rate", "turn_loss", "max_acc", "max_dec", "tau", "max_rudder",
+           "hkp", "hki", "hkd", "h_lim", "skp", "ski", "s_lim", "s_window", "capacity",
+           "hotel", "drag")
+"""The rows of :class:`FleetDynamics`' parameter array, in the kernel's order."""
 
 
 @numba.njit(cache=True)
@@ -472,16 +480,22 @@ def _interp(x: float, xp: np.ndarray, fp: np.ndarray, k: int) -> float:
 
 
 @numba.njit(cache=True)
-def _step_boats(old: tuple, new: tuple, want_heading: np.ndarray, want_speed: np.ndarray,
-                enabled: np.ndarray, dt: float, params: tuple, maps: tuple) -> None:
-    """One step of dt seconds of every boat from the ``old`` state arrays into ``new``
-    (both in :data:`_STATE_FIELDS` order; see the module docstring for the update)."""
+def _step_boats(old: np.ndarray, new: np.ndarray, want_heading: np.ndarray,
+                want_speed: np.ndarray, enabled: np.ndarray, dt: float, params: np.ndarray,
+                maps: np.ndarray, knots: np.ndarray) -> None:
+    """One step of dt seconds of every boat from the ``old`` state into ``new``.
+
+    Both are (11, N) with the rows of :data:`_STATE_FIELDS`; ``params`` is (18, N) with
+    the rows of :data:`_P_ROWS`; ``maps`` and ``knots`` the thrust maps (see
+    :class:`FleetDynamics`). The update is the module docstring's.
+    """
     x, y, heading, speed, _, _, battery, energy, yaw_rate, h_int, s_int = old
     (x_n, y_n, heading_n, speed_n, thrust_n, rudder_n, battery_n, energy_n, yaw_n, h_int_n,
      s_int_n) = new
     (max_speed, turn_rate, turn_loss, max_acc, max_dec, tau, max_rudder, hkp, hki, hkd,
      h_lim, skp, ski, s_lim, s_window, capacity, hotel, drag) = params
-    map_thrust, map_speed, inv_speed, inv_thrust, n_map, n_inv = maps
+    map_thrust, map_speed, inv_speed, inv_thrust = maps
+    n_map, n_inv = knots
     for i in range(x.shape[0]):
         h, v = heading[i], speed[i]
         want_h = want_heading[i] % 360.0
