@@ -7,11 +7,16 @@ URLs follow pymavlink/MAVProxy:
 * ``tcp:HOST:PORT`` — connect as a client (reconnects when the peer goes away).
 * ``tcpin:HOST:PORT`` — listen for TCP clients (any number).
 
-Everything read is parsed by pymavlink's MAVLink 2 parser (one parser per peer so that
-interleaved byte streams cannot corrupt each other) with robust parsing on, and then
-checked: garbage bytes, bad CRCs, bad signatures, unknown message ids, unknown system ids
-and out-of-range values are dropped and counted in :class:`LinkStats`; nothing a peer
-sends can stop the reader thread.
+Everything read is parsed by pymavlink's MAVLink 2 parser (one parser per TCP peer so
+that interleaved byte streams cannot corrupt each other; UDP datagrams are each parsed on
+their own) with robust parsing on, and then checked: garbage bytes, bad CRCs, bad
+signatures, unknown message ids, unknown system ids and out-of-range values are dropped and
+counted in :class:`LinkStats`; nothing a peer sends can stop the reader thread.
+
+Signing is checked here, not by pymavlink: pymavlink's ``check_signature`` records a
+stream's timestamp *before* it compares the signature, so one forged frame with a far-future
+timestamp made every later genuine frame of that stream look replayed. :class:`SignatureCheck`
+verifies the signature first and only then touches the per-stream replay window.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import os
 os.environ.setdefault("MAVLINK20", "1")  # signing and DEBUG_FLOAT_ARRAY need MAVLink 2
 
 import hashlib
+import hmac
 import math
 import select
 import socket
@@ -39,6 +45,13 @@ GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER
 SIGNING_EPOCH = 1_420_070_400
 """MAVLink 2 signing timestamps count 10 µs units from 2015-01-01 (Unix s)."""
 
+SIGNING_FUTURE_S = 60.0
+"""A signed frame stamped more than this (s) ahead of the local clock is refused."""
+SIGNING_PAST_S = 60.0
+"""A new signed stream may start at most this (s) behind the local clock (MAVLink's rule)."""
+MAX_SIGNING_STREAMS = 1024
+"""Replay windows kept per link; only verified frames create one."""
+
 MAX_SPEED_M_S = 50.0
 """Any speed above this (m/s) on the link is treated as corrupt."""
 
@@ -51,6 +64,68 @@ def signing_key(passphrase: str) -> bytes:
     if not isinstance(passphrase, str) or not passphrase:
         raise ValueError("signing passphrase must be a non-empty string")
     return hashlib.sha256(passphrase.encode("utf-8")).digest()
+
+
+def signing_timestamp(unix_s: float) -> int:
+    """A MAVLink 2 signing timestamp (10 µs units since 2015-01-01) of a Unix time (s)."""
+    return int((max(unix_s, SIGNING_EPOCH) - SIGNING_EPOCH) * 1e5)
+
+
+_SIGNED_V2 = 0x01  # MAVLINK_IFLAG_SIGNED
+_SIGNATURE_LEN = 13  # link id (1), timestamp (6), signature (6)
+
+
+class SignatureCheck:
+    """Verify MAVLink 2 signatures with a secret key, then apply per-stream replay windows.
+
+    A stream is (system id, component id, link id) of the frame. A frame is accepted
+    only when its signature is right (checked first, in constant time) and its timestamp
+    is newer than the last one accepted on its stream and not more than
+    :data:`SIGNING_FUTURE_S` ahead of the local clock; a stream's first frame may be at
+    most :data:`SIGNING_PAST_S` behind it. Nothing changes for a refused frame.
+
+    Args:
+        key: the 32-byte secret key.
+        clock: Unix time source (s), replaceable in tests.
+    """
+
+    def __init__(self, key: bytes, clock: Callable[[], float] = time.time) -> None:
+        if len(key) != 32:
+            raise ValueError("a MAVLink 2 signing key has 32 bytes")
+        self.key = bytes(key)
+        self.clock = clock
+        self.streams: dict[tuple[int, int, int], int] = {}
+        self._lock = threading.Lock()
+
+    def verify(self, frame: bytes | bytearray) -> str | None:
+        """None when ``frame`` (one whole MAVLink frame) is accepted, else why not.
+
+        Only an accepted frame advances its stream's timestamp.
+        """
+        frame = bytes(frame)
+        if len(frame) < 12 + _SIGNATURE_LEN or frame[0] != mavlink.PROTOCOL_MARKER_V2 or not (
+                frame[2] & _SIGNED_V2):
+            return "unsigned"
+        expected = hashlib.sha256(self.key + frame[:-6]).digest()[:6]
+        if not hmac.compare_digest(expected, frame[-6:]):
+            return "bad signature"
+        link_id = frame[-13]
+        stamp = int.from_bytes(frame[-12:-6], "little")
+        now = signing_timestamp(self.clock())
+        if stamp > now + int(SIGNING_FUTURE_S * 1e5):
+            return "timestamp too far ahead"
+        stream = (frame[5], frame[6], link_id)
+        with self._lock:
+            last = self.streams.get(stream)
+            if last is None:
+                if stamp < now - int(SIGNING_PAST_S * 1e5):
+                    return "stale new stream"
+                if len(self.streams) >= MAX_SIGNING_STREAMS:  # forget the quietest stream
+                    del self.streams[min(self.streams, key=self.streams.__getitem__)]
+            elif stamp <= last:
+                return "replayed or old timestamp"
+            self.streams[stream] = stamp
+        return None
 
 
 @dataclass
@@ -442,10 +517,12 @@ class MavlinkLink:
         self.accept_sysids: set[int] | None = (
             None if accept_sysids is None else {int(s) for s in accept_sysids})
         self._key = signing_key(passphrase) if passphrase else None
+        self.signature_check = SignatureCheck(self._key) if self._key is not None else None
         # The encoder: its own MAVLink object gives seq numbers and signing timestamps.
         self.mav = mavlink.MAVLink(None, srcSystem=int(source_system),
                                    srcComponent=int(source_component))
-        self._setup_signing(self.mav, sign_outgoing=True)
+        self._setup_signing(self.mav)
+        # Parsers never hold the key: signatures are checked by self.signature_check.
         self._parsers: dict[Any, mavlink.MAVLink] = {}
         self._sysid_peer: dict[int, Peer] = {}
         self._handlers: dict[int | None, list[Handler]] = {}
@@ -469,13 +546,14 @@ class MavlinkLink:
 
     # -- setup ---------------------------------------------------------------------------
 
-    def _setup_signing(self, mav: mavlink.MAVLink, *, sign_outgoing: bool) -> None:
+    def _setup_signing(self, mav: mavlink.MAVLink) -> None:
+        """Sign everything ``mav`` packs (outgoing only: incoming is checked by us)."""
         if self._key is None:
             return
         mav.signing.secret_key = self._key
-        mav.signing.sign_outgoing = sign_outgoing
+        mav.signing.sign_outgoing = True
         mav.signing.link_id = 0
-        mav.signing.timestamp = int((max(time.time(), SIGNING_EPOCH) - SIGNING_EPOCH) * 1e5)
+        mav.signing.timestamp = signing_timestamp(time.time())
         mav.signing.allow_unsigned_callback = None
 
     def subscribe(self, handler: Handler, sysid: int | None = None) -> None:
@@ -498,6 +576,9 @@ class MavlinkLink:
         """
         peer = self._sysid_peer.get(sysid) if sysid is not None else None
         with self._send_lock:
+            if self._key is not None:  # stamp with the clock, never behind it (s → 10 µs)
+                self.mav.signing.timestamp = max(self.mav.signing.timestamp,
+                                                 signing_timestamp(time.time()))
             buf = msg.pack(self.mav)
             self.mav.seq = (self.mav.seq + 1) % 256
             try:
@@ -534,8 +615,6 @@ class MavlinkLink:
         if parser is None:
             parser = mavlink.MAVLink(None, srcSystem=self.mav.srcSystem)
             parser.robust_parsing = True
-            if self._key is not None:
-                parser.signing = self.mav.signing  # one key and stream-timestamp table per link
             self._parsers[peer] = parser
         try:
             msgs = parser.parse_buffer(data) or []
@@ -567,6 +646,17 @@ class MavlinkLink:
         if t.startswith("UNKNOWN"):
             self.stats.unknown_msgid += 1
             return False
+        if self.signature_check is not None:
+            frame = m.get_msgbuf()
+            why = self.signature_check.verify(frame)
+            if why is not None:
+                self.stats.bad_signature += 1
+                self.stats.last_error = f"{t} from {m.get_srcSystem()}: {why}"
+                return False
+            m._signed, m._link_id = True, frame[-13]
+            with self._send_lock:  # never sign behind a verified peer (MAVLink's rule)
+                self.mav.signing.timestamp = max(self.mav.signing.timestamp,
+                                                 int.from_bytes(frame[-12:-6], "little"))
         src = m.get_srcSystem()
         if self.accept_sysids is not None and src not in self.accept_sysids:
             self.stats.unknown_sysid += 1
