@@ -25,6 +25,7 @@ import os
 
 os.environ.setdefault("MAVLINK20", "1")  # signing and DEBUG_FLOAT_ARRAY need MAVLink 2
 
+import contextlib
 import hashlib
 import hmac
 import math
@@ -141,6 +142,8 @@ class LinkStats:
         unknown_msgid: frames of a message id outside the dialect.
         unknown_sysid: good messages from a system id nobody listens for.
         out_of_range: good messages with values outside their range (NaN, lat/lon, speed).
+        shed: datagrams from senders not yet heard valid, dropped unparsed because the
+            reader was behind (a flood).
         sent: messages written.
         send_errors: writes that failed (peer gone, buffer full).
     """
@@ -153,6 +156,7 @@ class LinkStats:
     unknown_msgid: int = 0
     unknown_sysid: int = 0
     out_of_range: int = 0
+    shed: int = 0
     sent: int = 0
     send_errors: int = 0
     last_error: str = field(default="", compare=False)
@@ -161,13 +165,13 @@ class LinkStats:
     def dropped(self) -> int:
         """Everything read and not delivered."""
         return (self.garbage + self.bad_crc + self.bad_signature + self.unknown_msgid
-                + self.unknown_sysid + self.out_of_range)
+                + self.unknown_sysid + self.out_of_range + self.shed)
 
     def as_dict(self) -> dict[str, int | str]:
         """Plain counters for the API and logs."""
         d: dict[str, int | str] = {k: getattr(self, k) for k in (
             "bytes_in", "accepted", "garbage", "bad_crc", "bad_signature", "unknown_msgid",
-            "unknown_sysid", "out_of_range", "sent", "send_errors")}
+            "unknown_sysid", "out_of_range", "shed", "sent", "send_errors")}
         d["dropped"] = self.dropped
         d["last_error"] = self.last_error
         return d
@@ -243,11 +247,30 @@ class _Transport:
     def note_peer(self, peer: Peer) -> None:
         """A valid message came from ``peer``: broadcasts should reach it."""
 
+    def known(self, peer: Peer) -> bool:
+        """True when ``peer`` has sent valid MAVLink (or is the one peer of a connection)."""
+        return True
+
     def close(self) -> None:
         raise NotImplementedError
 
 
-_MAX_UDP_PEERS = 64  # senders a udpin link answers; random junk sources cannot grow it
+MAX_UDP_PEERS = 64
+"""Senders a ``udpin`` link answers (and prefers when busy); junk sources never count."""
+MAX_BATCH = 512
+"""Datagrams read per wake-up of the reader (bounded work between other threads' turns)."""
+BUSY_BATCH = 64
+"""A batch larger than this (datagrams) means the reader is behind: junk load is shed."""
+MAX_UNKNOWN_PER_BATCH = 16
+"""Datagrams from senders not yet heard valid that one batch parses; the rest are shed."""
+MAX_UNKNOWN_PER_SOURCE = 2
+"""… and at most this many of them from any one source address."""
+MAX_STREAM_PARSERS = 64
+"""Byte-stream (TCP) parsers a link keeps; the oldest is dropped beyond this."""
+MAX_TCP_CLIENTS = 16
+"""Clients a ``tcpin`` link serves at once; more are refused."""
+RCVBUF_BYTES = 1 << 20
+"""Receive buffer asked of the kernel (bytes; Linux caps it at net.core.rmem_max)."""
 
 
 class _Udp(_Transport):
@@ -255,10 +278,17 @@ class _Udp(_Transport):
         # No SO_REUSEADDR: on Linux it would let two boats share one UDP port silently,
         # and UDP needs no TIME_WAIT reuse for a restarted process to bind again.
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        with contextlib.suppress(OSError):
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
         self.listen = ep.kind == "udpin"
         self.target = (ep.host, ep.port)
         if self.listen:
             self.sock.bind(self.target)
+        else:
+            # A connected socket: the kernel delivers only the target's datagrams, so no
+            # other local or remote sender can flood or spoof this link's input.
+            self.sock.connect(self.target)
+        self.sock.setblocking(False)
         self._peers: dict[Peer, float] = {}
 
     def recv(self, timeout: float) -> list[tuple[bytes, Peer]]:
@@ -266,7 +296,7 @@ class _Udp(_Transport):
         if not r:
             return []
         out = []
-        while True:
+        while len(out) < MAX_BATCH:
             try:
                 data, addr = self.sock.recvfrom(65535)
             except BlockingIOError:
@@ -274,13 +304,11 @@ class _Udp(_Transport):
             except OSError:  # ICMP port unreachable surfaces here on Linux: peer not up yet
                 break
             out.append((data, addr))
-            self.sock.setblocking(False)
-        self.sock.setblocking(True)
         return out
 
     def send(self, data: bytes, peer: Peer | None) -> bool:
         if not self.listen:
-            self.sock.sendto(data, self.target)
+            self.sock.send(data)
             return True
         targets = [peer] if peer is not None else list(self._peers)
         for addr in targets:
@@ -290,11 +318,15 @@ class _Udp(_Transport):
     def peers(self) -> list[Peer]:
         return list(self._peers) if self.listen else [self.target]
 
+    def known(self, peer: Peer) -> bool:
+        """True for a sender that has sent valid MAVLink (always, for ``udpout``)."""
+        return not self.listen or peer in self._peers
+
     def note_peer(self, peer: Peer) -> None:
         # Only senders of valid MAVLink are answered, and only so many of them.
         if self.listen and peer is not None:
             self._peers[peer] = time.monotonic()
-            if len(self._peers) > _MAX_UDP_PEERS:  # forget the longest-silent sender
+            if len(self._peers) > MAX_UDP_PEERS:  # forget the longest-silent sender
                 del self._peers[min(self._peers, key=self._peers.__getitem__)]
 
     def port(self) -> int:
@@ -367,6 +399,7 @@ class _TcpServer(_Transport):
         self.server.bind((ep.host, ep.port))
         self.server.listen(8)
         self.clients: list[socket.socket] = []
+        self.refused = 0  # connections closed at once: MAX_TCP_CLIENTS reached
         self._lock = threading.Lock()
 
     def recv(self, timeout: float) -> list[tuple[bytes, Peer]]:
@@ -376,10 +409,19 @@ class _TcpServer(_Transport):
         out = []
         for s in r:
             if s is self.server:
-                conn, _ = self.server.accept()
-                conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                try:
+                    conn, _ = self.server.accept()
+                except OSError:
+                    continue
                 with self._lock:
-                    self.clients.append(conn)
+                    full = len(self.clients) >= MAX_TCP_CLIENTS
+                    if not full:
+                        self.clients.append(conn)
+                if full:
+                    self.refused += 1
+                    conn.close()
+                else:
+                    conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
                 continue
             try:
                 data = s.recv(65536)
@@ -475,6 +517,16 @@ def check_values(msg: Any) -> str | None:
     return None
 
 
+def _starts_with_frame(data: bytes) -> bool:
+    """True when ``data`` begins with a MAVLink 1 or 2 header whose frame fits in it."""
+    if len(data) >= 12 and data[0] == mavlink.PROTOCOL_MARKER_V2:
+        signed = _SIGNATURE_LEN if data[2] & _SIGNED_V2 else 0
+        return 12 + data[1] + signed <= len(data)
+    if len(data) >= 8 and data[0] == mavlink.PROTOCOL_MARKER_V1:
+        return 8 + data[1] <= len(data)
+    return False
+
+
 # -- the link ------------------------------------------------------------------------------
 
 Handler = Callable[[Any], None]
@@ -523,7 +575,8 @@ class MavlinkLink:
                                    srcComponent=int(source_component))
         self._setup_signing(self.mav)
         # Parsers never hold the key: signatures are checked by self.signature_check.
-        self._parsers: dict[Any, mavlink.MAVLink] = {}
+        self._parsers: dict[Any, mavlink.MAVLink] = {}  # byte streams, by peer
+        self._datagram_parser = self._new_parser()  # every UDP datagram, reset after each
         self._sysid_peer: dict[int, Peer] = {}
         self._handlers: dict[int | None, list[Handler]] = {}
         self._send_lock = threading.Lock()
@@ -607,29 +660,50 @@ class MavlinkLink:
         """Parse raw bytes as if read from ``peer``; deliver and return the good messages.
 
         The reader thread calls this; tests call it directly with crafted bytes. A
-        ``datagram`` is self-contained (UDP): a frame cut short at its end is garbage,
-        not the start of the next datagram.
+        ``datagram`` is self-contained (UDP): it must begin with a whole frame (else it is
+        garbage, dropped before any parsing), a frame cut short at its end is garbage, and
+        no parser state outlives it — so UDP keeps one parser for every sender instead of
+        one per source address. Byte streams (TCP) keep one parser per peer, at most
+        :data:`MAX_STREAM_PARSERS`.
         """
         self.stats.bytes_in += len(data)
-        parser = self._parsers.get(peer)
-        if parser is None:
-            parser = mavlink.MAVLink(None, srcSystem=self.mav.srcSystem)
-            parser.robust_parsing = True
-            self._parsers[peer] = parser
+        if datagram:
+            if not _starts_with_frame(data):
+                self.stats.garbage += 1
+                self.stats.last_error = "datagram does not begin with a MAVLink frame"
+                return []
+            parser = self._datagram_parser
+        else:
+            parser = self._parsers.get(peer)
+            if parser is None:
+                parser = self._new_parser()
+                self._parsers[peer] = parser
+                while len(self._parsers) > MAX_STREAM_PARSERS:  # the oldest peer's goes
+                    del self._parsers[next(iter(self._parsers))]
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception as exc:  # a parser bug must not stop the link
             self.stats.garbage += 1
             self.stats.last_error = f"parse: {exc}"
-            self._parsers.pop(peer, None)
+            if datagram:
+                self._datagram_parser = self._new_parser()
+            else:
+                self._parsers.pop(peer, None)
             return []
         good = [m for m in msgs if self._accept(m, peer)]
-        if datagram and parser.buf_len() > 0:
-            self.stats.garbage += 1
-            self.stats.last_error = "truncated frame at the end of a datagram"
+        if datagram:
+            if parser.buf_len() > 0:
+                self.stats.garbage += 1
+                self.stats.last_error = "truncated frame at the end of a datagram"
             parser.buf, parser.buf_index = bytearray(), 0
             parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+            parser.have_prefix_error = False
         return good
+
+    def _new_parser(self) -> mavlink.MAVLink:
+        parser = mavlink.MAVLink(None, srcSystem=self.mav.srcSystem)
+        parser.robust_parsing = True
+        return parser
 
     def _accept(self, m: Any, peer: Peer) -> bool:
         t = m.get_type()
@@ -686,8 +760,39 @@ class MavlinkLink:
                 self.stats.last_error = f"recv: {exc}"
                 time.sleep(0.1)
                 continue
+            if self._datagrams:
+                chunks = self._prioritise(chunks)
             for data, peer in chunks:
                 self.feed(data, peer, datagram=self._datagrams)
+
+    def _prioritise(self, batch: list[tuple[bytes, Peer]]) -> list[tuple[bytes, Peer]]:
+        """A batch of datagrams in the order to parse them, junk load shed.
+
+        A batch of up to :data:`BUSY_BATCH` is parsed as it came. A bigger one means the
+        reader is behind: senders already heard valid come first, all of them; from the
+        others at most :data:`MAX_UNKNOWN_PER_BATCH` datagrams
+        (:data:`MAX_UNKNOWN_PER_SOURCE` a source) are parsed and the rest counted as
+        ``shed``. A flood of junk then costs one read per datagram and never delays the
+        boats' heartbeats behind it.
+        """
+        if len(batch) <= BUSY_BATCH:
+            return batch
+        known: list[tuple[bytes, Peer]] = []
+        unknown: list[tuple[bytes, Peer]] = []
+        per_source: dict[Peer, int] = {}
+        for item in batch:
+            peer = item[1]
+            if self._transport.known(peer):
+                known.append(item)
+                continue
+            n = per_source.get(peer, 0)
+            if n < MAX_UNKNOWN_PER_SOURCE and len(unknown) < MAX_UNKNOWN_PER_BATCH:
+                per_source[peer] = n + 1
+                unknown.append(item)
+            else:
+                self.stats.shed += 1
+                self.stats.bytes_in += len(item[0])
+        return known + unknown
 
     # -- lifetime ------------------------------------------------------------------------
 
