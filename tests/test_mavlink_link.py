@@ -241,7 +241,7 @@ def sent_kinds(link: MavlinkLink) -> list[tuple[str, int]]:
 
 def test_engagement_and_operator_override(link):
     clock = FakeClock()
-    v = MavlinkVehicle(link, 1, clock=clock, start=False)
+    v = MavlinkVehicle(link, 1, clock=clock, start=False, gcs_failsafe=None)
     sent = sent_kinds(link)
     e = enc(1)
     v.command(90.0, 1.0)
@@ -280,7 +280,7 @@ def test_engagement_and_operator_override(link):
 
 def test_hold_and_release(link):
     clock = FakeClock()
-    v = MavlinkVehicle(link, 1, clock=clock, start=False)
+    v = MavlinkVehicle(link, 1, clock=clock, start=False, gcs_failsafe=None)
     sent = sent_kinds(link)
     e = enc(1)
     v.command(0.0, 1.5)
@@ -302,7 +302,7 @@ def test_quick_hold_release_is_not_an_override(link):
     """A HOLD the console asked for must not look like a pilot's takeover once released,
     even when the heartbeat confirming it arrives after the release."""
     clock = FakeClock()
-    v = MavlinkVehicle(link, 1, clock=clock, start=False)
+    v = MavlinkVehicle(link, 1, clock=clock, start=False, gcs_failsafe=None)
     sent = sent_kinds(link)
     e = enc(1)
     link.feed(heartbeat(e, mode=GUIDED, armed=True))

@@ -144,8 +144,10 @@ class OnboardAgent:
             heartbeat_type=mavlink.MAV_TYPE_ONBOARD_CONTROLLER)
         self.peer_links: list[MavlinkLink] = []
         try:
+            # A companion computer is not the ground station the GCS failsafe watches
+            # (SYSID_MYGCS): leave the autopilot's failsafe parameters to the console.
             self.vehicle = MavlinkVehicle(self.vehicle_link, self.sysid, name=f"agent{sysid}",
-                                          engage=engage)
+                                          engage=engage, gcs_failsafe=None)
             for url in peer_urls:
                 link = MavlinkLink(url, source_system=self.sysid,
                                    source_component=mavlink.MAV_COMP_ID_ONBOARD_COMPUTER,

@@ -9,6 +9,8 @@ simulated.
 A fleet file (TOML) lists the vehicles in fleet order::
 
     signing_passphrase = "optional"      # MAVLink 2 signing on every link
+    gcs_failsafe = "hold"                # on console loss: "hold" (default), "rtl" or "off"
+    gcs_failsafe_timeout = 5             # FS_GCS_TIMEOUT, s (2..120)
     [[vehicle]]
     name = "abe"
     kind = "mavlink"                     # or "sim"
@@ -31,7 +33,7 @@ from typing import TYPE_CHECKING, Any
 from console.agents.geodesy import GeoOrigin
 from console.server.mavlink.backend import MavlinkBackend
 from console.server.mavlink.link import MavlinkLink, parse_url
-from console.server.mavlink.vehicle import MavlinkVehicle
+from console.server.mavlink.vehicle import DEFAULT_GCS_FAILSAFE, GcsFailsafe, MavlinkVehicle
 
 if TYPE_CHECKING:
     from console.runtime import Simulation, VehicleBackend
@@ -89,15 +91,37 @@ def parse_mavlink_arg(text: str) -> list[VehicleEntry]:
 _ENTRY_KEYS = {"name", "kind", "url", "sysid", "engage"}
 
 
+@dataclass(frozen=True)
+class FleetFile:
+    """A fleet file's contents.
+
+    Attributes:
+        entries: fleet rows in order.
+        passphrase: MAVLink 2 signing passphrase or None.
+        gcs_failsafe: the GCS-loss behaviour set on every engaged boat (None: off).
+    """
+
+    entries: list[VehicleEntry]
+    passphrase: str | None = None
+    gcs_failsafe: GcsFailsafe | None = DEFAULT_GCS_FAILSAFE
+
+
 def load_fleet_file(path: str | Path) -> tuple[list[VehicleEntry], str | None]:
     """Read a fleet TOML file → (entries, signing passphrase or None)."""
+    f = load_fleet(path)
+    return f.entries, f.passphrase
+
+
+def load_fleet(path: str | Path) -> FleetFile:
+    """Read a fleet TOML file (see the module notes); a ``ValueError`` names the bad key."""
     try:
         doc = tomllib.loads(Path(path).read_text())
     except OSError as exc:
         raise ValueError(f"fleet file {path}: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"fleet file {path}: {exc}") from None
-    unknown = set(doc) - {"vehicle", "signing_passphrase"}
+    unknown = set(doc) - {"vehicle", "signing_passphrase", "gcs_failsafe",
+                          "gcs_failsafe_timeout"}
     if unknown:
         raise ValueError(f"fleet file {path}: unknown keys {', '.join(sorted(unknown))}")
     rows = doc.get("vehicle", [])
@@ -116,7 +140,18 @@ def load_fleet_file(path: str | Path) -> tuple[list[VehicleEntry], str | None]:
     passphrase = doc.get("signing_passphrase")
     if passphrase is not None and (not isinstance(passphrase, str) or not passphrase):
         raise ValueError(f"fleet file {path}: signing_passphrase must be a non-empty string")
-    return entries, passphrase
+    action = doc.get("gcs_failsafe", "hold")
+    timeout = doc.get("gcs_failsafe_timeout", 5.0)
+    if isinstance(timeout, bool) or not isinstance(timeout, int | float):
+        raise ValueError(f"fleet file {path}: gcs_failsafe_timeout must be a number of seconds")
+    if action == "off":
+        failsafe = None
+    else:
+        try:
+            failsafe = GcsFailsafe(float(timeout), action)
+        except ValueError as exc:
+            raise ValueError(f"fleet file {path}: {exc}") from None
+    return FleetFile(entries, passphrase, failsafe)
 
 
 class MavlinkFleet:
@@ -131,12 +166,16 @@ class MavlinkFleet:
         passphrase: MAVLink 2 signing passphrase for every link.
         timeout_s: heartbeat watchdog (s).
         rate_hz: target resend rate (Hz).
+        gcs_failsafe: the GCS-loss behaviour set on every engaged boat (None: leave the
+            boats' parameters alone).
     """
 
     def __init__(self, entries: list[VehicleEntry], *, origin: GeoOrigin | None = None,
                  passphrase: str | None = None, timeout_s: float = 3.0,
-                 rate_hz: float = 5.0) -> None:
+                 rate_hz: float = 5.0,
+                 gcs_failsafe: GcsFailsafe | None = DEFAULT_GCS_FAILSAFE) -> None:
         self.entries = entries
+        self.gcs_failsafe = gcs_failsafe
         self.origin = origin
         self.passphrase = passphrase
         self.timeout_s, self.rate_hz = timeout_s, rate_hz
@@ -166,7 +205,8 @@ class MavlinkFleet:
                 name = e.name or (sim.names[k] if k < sim.n_agents else f"sysid{e.sysid}")
                 vehicles.append(MavlinkVehicle(link, e.sysid, name=name,
                                                timeout_s=self.timeout_s, rate_hz=self.rate_hz,
-                                               engage=e.engage))
+                                               engage=e.engage,
+                                               gcs_failsafe=self.gcs_failsafe))
         except Exception:
             self.close()
             raise
@@ -224,8 +264,6 @@ def backend_factory_from_args(
         return None
     if isinstance(origin, tuple):
         origin = GeoOrigin(float(origin[0]), float(origin[1]))
-    if mavlink:
-        entries, file_pass = parse_mavlink_arg(mavlink), None
-    else:
-        entries, file_pass = load_fleet_file(str(fleet_file))
-    return MavlinkFleet(entries, origin=origin, passphrase=passphrase or file_pass)
+    f = FleetFile(parse_mavlink_arg(mavlink)) if mavlink else load_fleet(str(fleet_file))
+    return MavlinkFleet(f.entries, origin=origin, passphrase=passphrase or f.passphrase,
+                        gcs_failsafe=f.gcs_failsafe)

@@ -484,7 +484,8 @@ def check_values(msg: Any) -> str | None:
 
     Checks what the console and the simulated boat consume: positions (lat/lon within
     ±90/±180°, not exactly 0/0 which is "no fix"), speeds (≤ 50 m/s), angles and floats
-    (finite), battery percentages (−1..100), the opinion array (finite, |v| ≤ 1e6).
+    (finite), battery percentages (−1..100), parameter values (finite), the opinion array
+    (finite, |v| ≤ 1e6).
     """
     t = msg.get_type()
     if t == "GLOBAL_POSITION_INT":
@@ -511,6 +512,9 @@ def check_values(msg: Any) -> str | None:
     elif t == "COMMAND_LONG":
         if not _finite(msg.param1, msg.param2, msg.param3, msg.param4):
             return "non-finite command parameter"
+    elif t in ("PARAM_SET", "PARAM_VALUE"):
+        if not _finite(msg.param_value):
+            return "non-finite parameter value"
     elif t == "DEBUG_FLOAT_ARRAY" and not all(math.isfinite(v) and abs(v) <= 1e6
                                               for v in msg.data):
         return "non-finite or huge array value"

@@ -14,6 +14,17 @@ QGroundControl or MAVProxy) sends the way ArduRover (motorboat frame) does:
   Targets are never ACKed and expire after 3 s, after which the boat stops.
   MAV_CMD_DO_CHANGE_SPEED is refused in GUIDED (MAV_RESULT_FAILED), as ArduRover does.
 * Disarmed, in MANUAL without a radio, or in HOLD, the boat gets no thrust and coasts.
+* RTL (11) steers home at the cruise speed and stops within :data:`RTL_RADIUS_M`.
+* Parameters by PARAM_SET / PARAM_REQUEST_READ / PARAM_REQUEST_LIST (answered with
+  PARAM_VALUE): the GCS failsafe's FS_GCS_ENABLE, FS_GCS_TIMEOUT, FS_TIMEOUT, FS_ACTION
+  and SYSID_MYGCS, with ArduRover's defaults (failsafe off). A value out of range is not
+  taken (the PARAM_VALUE answer shows the value kept).
+* The GCS failsafe as ArduRover's ``gcs_failsafe_check`` / ``failsafe_trigger``: once a
+  HEARTBEAT from SYSID_MYGCS has been heard, no such heartbeat for FS_GCS_TIMEOUT s
+  starts a failsafe; when it has lasted FS_TIMEOUT s more and the boat is not already in
+  RTL or HOLD, FS_ACTION is carried out (0 nothing, 1 and 3 RTL, 2, 4 and 6 HOLD,
+  5 disarm) and a STATUSTEXT "GCS Failsafe" is sent. The mode stays after the ground
+  station is heard again.
 
 The boat moves with :class:`console.agents.dynamics.FleetDynamics` for one vehicle in a
 local frame centred on ``home``.
@@ -24,6 +35,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -31,11 +43,50 @@ import numpy as np
 from console.agents.dynamics import FleetDynamics, FleetState, get_model
 from console.agents.geodesy import GeoOrigin
 from console.server.mavlink.link import MavlinkLink, mavlink
-from console.server.mavlink.vehicle import GUIDED, HOLD, MANUAL
+from console.server.mavlink.vehicle import GUIDED, HOLD, MANUAL, RTL
 
 TARGET_TIMEOUT_S = 3.0
 """A GUIDED heading/speed target older than this (s) is dropped and the boat stops."""
-SUPPORTED_MODES = {MANUAL: "MANUAL", HOLD: "HOLD", GUIDED: "GUIDED"}
+SUPPORTED_MODES = {MANUAL: "MANUAL", HOLD: "HOLD", RTL: "RTL", GUIDED: "GUIDED"}
+RTL_RADIUS_M = 2.0
+"""RTL stops within this distance (m) of home."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """One autopilot parameter of the simulated boat.
+
+    Attributes:
+        default: ArduRover's default value.
+        low, high: accepted range (inclusive).
+        integer: only whole values.
+        mav_type: MAV_PARAM_TYPE reported in PARAM_VALUE.
+    """
+
+    default: float
+    low: float
+    high: float
+    integer: bool = True
+    mav_type: int = mavlink.MAV_PARAM_TYPE_INT8
+
+    def accepts(self, value: float) -> bool:
+        """True when ``value`` is finite, within range and (if integer) whole."""
+        return (math.isfinite(value) and self.low <= value <= self.high
+                and (not self.integer or float(value).is_integer()))
+
+
+PARAMS: dict[str, Param] = {
+    "FS_GCS_ENABLE": Param(0, 0, 2),  # 0 off, 1 on, 2 on but continue a mission in AUTO
+    "FS_GCS_TIMEOUT": Param(5.0, 2.0, 120.0, integer=False,
+                            mav_type=mavlink.MAV_PARAM_TYPE_REAL32),  # s
+    "FS_TIMEOUT": Param(1.5, 1.0, 100.0, integer=False,
+                        mav_type=mavlink.MAV_PARAM_TYPE_REAL32),  # s
+    "FS_ACTION": Param(2, 0, 6),  # 0 nothing, 1 RTL, 2 HOLD, 3 SmartRTL/RTL, 4 SmartRTL/HOLD,
+                                  # 5 terminate (disarm), 6 loiter/HOLD
+    "SYSID_MYGCS": Param(255, 1, 255, mav_type=mavlink.MAV_PARAM_TYPE_INT16),
+}
+"""The parameters the simulated boat knows (names and meanings as ArduRover's)."""
+_PARAM_NAMES = list(PARAMS)
 _POS_IGNORE = 0b111
 _VEL_IGNORE = 0b111000
 _YAW_IGNORE = 1 << 10
@@ -91,7 +142,12 @@ class SimVehicle:
         self.target: tuple[float, float, float] | None = None  # heading deg, speed, time
         self.cruise_speed = 1.0
         self.refused: dict[str, int] = {"change_speed": 0, "target_not_guided": 0,
-                                        "target_unsupported_mask": 0}
+                                        "target_unsupported_mask": 0, "param": 0}
+        self.params: dict[str, float] = {k: float(v.default) for k, v in PARAMS.items()}
+        self.gcs_heard: float | None = None  # monotonic time of the last GCS HEARTBEAT
+        self._fs_since: float | None = None  # a GCS failsafe condition started (monotonic)
+        self.failsafe = False  # the GCS failsafe's action has been taken for this loss
+        self.failsafe_count = 0
         self._lock = threading.Lock()
         self._boot = time.monotonic()
         self.link = MavlinkLink(url, source_system=self.sysid,
@@ -121,7 +177,27 @@ class SimVehicle:
 
     def _on_message(self, m: Any) -> None:
         t = m.get_type()
-        if t == "SET_MODE":
+        if t == "HEARTBEAT":
+            if m.get_srcSystem() == int(self.params["SYSID_MYGCS"]):
+                self.gcs_heard = time.monotonic()
+        elif t == "PARAM_SET":
+            if m.target_system != self.sysid:
+                return
+            self._param_set(str(m.param_id), float(m.param_value), m)
+        elif t == "PARAM_REQUEST_READ":
+            if m.target_system != self.sysid:
+                return
+            name = str(m.param_id)
+            if m.param_index >= 0:
+                name = _PARAM_NAMES[m.param_index] if m.param_index < len(PARAMS) else ""
+            if name in PARAMS:
+                self._param_value(name, m)
+        elif t == "PARAM_REQUEST_LIST":
+            if m.target_system != self.sysid:
+                return
+            for name in PARAMS:
+                self._param_value(name, m)
+        elif t == "SET_MODE":
             if m.target_system != self.sysid:
                 return
             ok = bool(m.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) and (
@@ -136,6 +212,51 @@ class SimVehicle:
             if m.target_system != self.sysid:
                 return
             self._position_target(m)
+
+    def _param_set(self, name: str, value: float, m: Any) -> None:
+        spec = PARAMS.get(name)
+        if spec is None:  # ArduPilot ignores unknown names: no answer
+            self.refused["param"] += 1
+            return
+        if spec.accepts(value):
+            with self._lock:
+                self.params[name] = float(value)
+        else:
+            self.refused["param"] += 1
+        self._param_value(name, m)  # the value now in force
+
+    def _param_value(self, name: str, to: Any) -> None:
+        self.link.send(self.link.mav.param_value_encode(
+            name.encode("ascii"), self.params[name], PARAMS[name].mav_type, len(PARAMS),
+            _PARAM_NAMES.index(name)), sysid=to.get_srcSystem())
+
+    def check_gcs_failsafe(self, now: float) -> None:
+        """ArduRover's GCS failsafe at monotonic time ``now`` (s): see the module notes."""
+        p = self.params
+        heard = self.gcs_heard
+        lost = (p["FS_GCS_ENABLE"] != 0 and heard is not None
+                and now - heard >= p["FS_GCS_TIMEOUT"])
+        if not lost:
+            self._fs_since = None
+            self.failsafe = False
+            return
+        if self._fs_since is None:
+            self._fs_since = now
+        if self.failsafe or now - self._fs_since <= p["FS_TIMEOUT"] or self.mode in (RTL, HOLD):
+            return
+        self.failsafe = True
+        self.failsafe_count += 1
+        action = int(p["FS_ACTION"])
+        if action in (1, 3):
+            self._set_mode(RTL)
+        elif action in (2, 4, 6):
+            self._set_mode(HOLD)
+        elif action == 5:
+            with self._lock:
+                self.armed = False
+                self.target = None
+        self.link.send(self.link.mav.statustext_encode(
+            mavlink.MAV_SEVERITY_WARNING, b"GCS Failsafe", 0, 0))
 
     def _command(self, m: Any) -> int:
         c = m.command
@@ -182,6 +303,11 @@ class SimVehicle:
         """(heading deg, speed m/s, thrust enabled) the autopilot steers to right now."""
         with self._lock:
             h = float(self.state.heading[0])
+            if self.armed and self.mode == RTL:
+                x, y = float(self.state.x[0]), float(self.state.y[0])
+                if math.hypot(x, y) <= RTL_RADIUS_M:
+                    return h, 0.0, True
+                return math.degrees(math.atan2(-x, -y)) % 360.0, self.cruise_speed, True
             if not self.armed or self.mode != GUIDED:
                 return h, 0.0, self.armed and self.mode == HOLD
             tgt = self.target
@@ -259,6 +385,7 @@ class SimVehicle:
             last = now
             try:
                 self.step(dt)
+                self.check_gcs_failsafe(now)
                 if now >= next_hb:
                     next_hb = now + 1.0
                     self.send_heartbeat()
@@ -301,4 +428,6 @@ class SimVehicle:
                 "x": float(self.state.x[0]), "y": float(self.state.y[0]),
                 "heading": float(self.state.heading[0]), "speed": float(self.state.speed[0]),
                 "battery": float(self.state.battery[0]), "refused": dict(self.refused),
+                "failsafe": self.failsafe, "failsafe_count": self.failsafe_count,
+                "params": dict(self.params),
                 "link": self.link.stats.as_dict()}

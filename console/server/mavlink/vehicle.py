@@ -32,6 +32,7 @@ from console.server.mavlink.link import MavlinkLink, mavlink
 # ArduRover custom_mode numbers (Rover/mode.h).
 MANUAL = 0
 HOLD = 4
+RTL = 11
 GUIDED = 15
 MODE_NAMES = {0: "MANUAL", 1: "ACRO", 3: "STEERING", 4: "HOLD", 5: "LOITER", 6: "FOLLOW",
               7: "SIMPLE", 10: "AUTO", 11: "RTL", 12: "SMART_RTL", 15: "GUIDED",
@@ -39,6 +40,46 @@ MODE_NAMES = {0: "MANUAL", 1: "ACRO", 3: "STEERING", 4: "HOLD", 5: "LOITER", 6: 
 
 TYPE_MASK_VELOCITY_YAW = 2503
 """SET_POSITION_TARGET type_mask: ignore position, acceleration and yaw rate; use vx, yaw."""
+
+
+FAILSAFE_ACTIONS = {"hold": 2, "rtl": 1}
+"""ArduRover FS_ACTION values the console can ask for on GCS loss."""
+FAILSAFE_WAIT_S = 3.0
+"""Engage a boat that has not confirmed the failsafe parameters after this long (s)."""
+
+
+@dataclass(frozen=True)
+class GcsFailsafe:
+    """The GCS-loss behaviour the console sets on every boat it engages.
+
+    The console writes ArduRover's FS_GCS_ENABLE = 1, FS_GCS_TIMEOUT = ``timeout_s`` and
+    FS_ACTION (2 HOLD or 1 RTL) by PARAM_SET and reads each PARAM_VALUE answer back: when
+    the console dies or its link does, the boat stops (HOLD) or goes home (RTL) about
+    ``timeout_s`` + FS_TIMEOUT (1.5 s by default) after the last console heartbeat.
+
+    Attributes:
+        timeout_s: FS_GCS_TIMEOUT, s (ArduRover's range 2..120).
+        action: ``hold`` or ``rtl``.
+    """
+
+    timeout_s: float = 5.0
+    action: str = "hold"
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.timeout_s) and 2.0 <= self.timeout_s <= 120.0):
+            raise ValueError(f"GCS failsafe timeout must be within 2..120 s, got {self.timeout_s}")
+        if self.action not in FAILSAFE_ACTIONS:
+            raise ValueError(f"GCS failsafe action must be one of {', '.join(FAILSAFE_ACTIONS)},"
+                             f" got {self.action!r}")
+
+    def params(self) -> dict[str, float]:
+        """Parameter name → value, as written by PARAM_SET."""
+        return {"FS_GCS_ENABLE": 1.0, "FS_GCS_TIMEOUT": float(self.timeout_s),
+                "FS_ACTION": float(FAILSAFE_ACTIONS[self.action])}
+
+
+DEFAULT_GCS_FAILSAFE = GcsFailsafe()
+"""HOLD 5 s (+ FS_TIMEOUT) after the console's last heartbeat."""
 
 
 def mode_name(custom_mode: int | None) -> str:
@@ -87,6 +128,8 @@ class MavlinkVehicle:
         rate_hz: resend rate of the heading/speed target (Hz, ≥ 4: ArduRover drops a
             target after 3 s, and 4 Hz matches the MOOS helm).
         engage: ask for GUIDED and arm the boat when heard; False only watches.
+        gcs_failsafe: the GCS-loss behaviour written to an engaged boat before it is
+            switched to GUIDED and armed (None: leave the boat's parameters alone).
         clock: monotonic time source (s), replaceable in tests.
         start: start the sender thread now.
     """
@@ -100,6 +143,7 @@ class MavlinkVehicle:
         timeout_s: float = 3.0,
         rate_hz: float = 5.0,
         engage: bool = True,
+        gcs_failsafe: GcsFailsafe | None = DEFAULT_GCS_FAILSAFE,
         clock: Callable[[], float] = time.monotonic,
         start: bool = True,
     ) -> None:
@@ -129,6 +173,11 @@ class MavlinkVehicle:
         self._last_mode_req = -math.inf
         self._last_arm_req = -math.inf
         self.targets_sent = 0
+        self.gcs_failsafe = gcs_failsafe
+        self._fs_wanted = gcs_failsafe.params() if gcs_failsafe is not None else {}
+        self.failsafe_confirmed: dict[str, float] = {}  # PARAM_VALUE answers that match
+        self._fs_first_req: float | None = None
+        self._last_param_req = -math.inf
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         link.subscribe(self._on_message, self.sysid)
@@ -166,6 +215,11 @@ class MavlinkVehicle:
                     tel = replace(tel, battery=m.battery_remaining / 100.0)
             elif t == "COMMAND_ACK":
                 self.acks[int(m.command)] = int(m.result)
+            elif t == "PARAM_VALUE":
+                name = str(m.param_id)
+                want = self._fs_wanted.get(name)
+                if want is not None and abs(float(m.param_value) - want) < 1e-3:
+                    self.failsafe_confirmed[name] = float(m.param_value)
             elif t == "DEBUG_FLOAT_ARRAY" and m.name == "cbpa_z":
                 self.opinion = [float(v) for v in m.data]
             self._tel = tel
@@ -195,6 +249,8 @@ class MavlinkVehicle:
                 self.override = False
                 self._was_engaged = False
                 self._epoch = self.clock()
+                self.failsafe_confirmed = {}  # maybe another autopilot: write them again
+                self._fs_first_req = None
             self._was_lost = lost
 
     @property
@@ -265,6 +321,34 @@ class MavlinkVehicle:
             self.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
             0, 1.0 if on else 0.0, 0, 0, 0, 0, 0, 0), sysid=self.sysid)
 
+    @property
+    def failsafe_state(self) -> str:
+        """``off`` (not asked for), ``set`` (every parameter confirmed), ``pending``
+        (asked, waiting for the answers) or ``unconfirmed`` (engaged without them)."""
+        if not self._fs_wanted:
+            return "off"
+        if len(self.failsafe_confirmed) == len(self._fs_wanted):
+            return "set"
+        first = self._fs_first_req
+        if first is not None and self.clock() - first >= FAILSAFE_WAIT_S:
+            return "unconfirmed"
+        return "pending"
+
+    def request_failsafe(self) -> None:
+        """PARAM_SET every GCS-failsafe parameter the boat has not confirmed yet."""
+        now = self.clock()
+        self._last_param_req = now
+        if self._fs_first_req is None:
+            self._fs_first_req = now
+        for name, value in self._fs_wanted.items():
+            if name in self.failsafe_confirmed:
+                continue
+            kind = (mavlink.MAV_PARAM_TYPE_REAL32 if name == "FS_GCS_TIMEOUT"
+                    else mavlink.MAV_PARAM_TYPE_INT8)
+            self.link.send(self.link.mav.param_set_encode(
+                self.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1, name.encode("ascii"), value, kind),
+                sysid=self.sysid)
+
     def send_target(self) -> None:
         """Send the current heading/speed target once (velocity + yaw, frame GLOBAL_INT)."""
         target = self._target
@@ -298,6 +382,14 @@ class MavlinkVehicle:
                 self._was_engaged = False
         if self.override and not self._held:
             return
+        if self.engage and not self._held:
+            # The failsafe first: a boat must not be GUIDED and armed with nothing to stop
+            # it when the console goes away (unless it never answers, see failsafe_state).
+            fs = self.failsafe_state
+            if fs in ("pending", "unconfirmed") and now - self._last_param_req >= 1.0:
+                self.request_failsafe()
+            if fs == "pending":
+                return
         want = HOLD if self._held else (GUIDED if self.engage else None)
         if want is not None and mode != want and now - self._last_mode_req >= 1.0:
             self.set_mode(want)
@@ -339,4 +431,5 @@ class MavlinkVehicle:
                 "held": self._held, "override": self.override, "lat": tel.lat,
                 "lon": tel.lon, "heading": tel.heading,
                 "speed": tel.speed, "battery": tel.battery, "lost_count": self.lost_count,
-                "rejoin_count": self.rejoin_count, "targets_sent": self.targets_sent}
+                "rejoin_count": self.rejoin_count, "targets_sent": self.targets_sent,
+                "gcs_failsafe": self.failsafe_state}
