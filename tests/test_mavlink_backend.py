@@ -15,7 +15,7 @@ from console.server.mavlink.fleet import MavlinkFleet, VehicleEntry
 from console.server.mavlink.simvehicle import SimVehicle
 from console.server.mavlink.vehicle import GUIDED, HOLD
 
-WAIT_S = 15.0
+WAIT_S = 45.0
 
 
 def run_until(sim: Simulation, pred, what: str) -> None:

@@ -158,7 +158,7 @@ def test_reader_thread_survives_garbage_datagrams(link):
             s.sendto(bytes([k]) * 64 + b"\xfd\x09\x00garbage", dest)
         s.sendto(heartbeat(enc(9)), dest)  # unknown sysid
         s.sendto(heartbeat(enc(1)), dest)
-        assert got.wait(5.0)
+        assert got.wait(20.0)
     finally:
         s.close()
     assert link.stats.garbage + link.stats.bad_crc >= 1

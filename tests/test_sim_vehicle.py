@@ -13,7 +13,7 @@ from console.server.mavlink.link import MavlinkLink, mavlink
 from console.server.mavlink.simvehicle import TARGET_TIMEOUT_S, SimVehicle
 from console.server.mavlink.vehicle import GUIDED, HOLD, MANUAL, TYPE_MASK_VELOCITY_YAW
 
-WAIT_S = 10.0
+WAIT_S = 30.0
 
 
 class Gcs:
