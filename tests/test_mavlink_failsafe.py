@@ -18,6 +18,7 @@ from console.server.mavlink.fleet import load_fleet
 from console.server.mavlink.link import MavlinkLink, mavlink
 from console.server.mavlink.simvehicle import PARAMS, SimVehicle
 from console.server.mavlink.vehicle import (
+    FAILSAFE_MAX_REQUESTS,
     FAILSAFE_WAIT_S,
     GUIDED,
     HOLD,
@@ -225,6 +226,12 @@ def test_console_engages_a_boat_that_never_confirms_and_says_so():
         v.service()
         assert v.status()["gcs_failsafe"] == "unconfirmed"
         assert any(m.get_type() == "COMMAND_LONG" for m in sent)
+        for _ in range(2 * FAILSAFE_MAX_REQUESTS):  # it keeps asking, a bounded number of times
+            clock.t += 1.0
+            link.feed(boat_heartbeat(e, mode=GUIDED, armed=True))
+            v.service()
+        rounds = sum(m.get_type() == "PARAM_SET" for m in sent) // 3
+        assert rounds == FAILSAFE_MAX_REQUESTS == v.failsafe_requests
     finally:
         link.close()
 

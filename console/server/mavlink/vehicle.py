@@ -46,6 +46,8 @@ FAILSAFE_ACTIONS = {"hold": 2, "rtl": 1}
 """ArduRover FS_ACTION values the console can ask for on GCS loss."""
 FAILSAFE_WAIT_S = 3.0
 """Engage a boat that has not confirmed the failsafe parameters after this long (s)."""
+FAILSAFE_MAX_REQUESTS = 10
+"""Rounds of PARAM_SET (1 s apart) before the console stops asking an unanswering boat."""
 
 
 @dataclass(frozen=True)
@@ -178,6 +180,7 @@ class MavlinkVehicle:
         self.failsafe_confirmed: dict[str, float] = {}  # PARAM_VALUE answers that match
         self._fs_first_req: float | None = None
         self._last_param_req = -math.inf
+        self.failsafe_requests = 0  # rounds of PARAM_SET since the last (re)engagement
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         link.subscribe(self._on_message, self.sysid)
@@ -251,6 +254,7 @@ class MavlinkVehicle:
                 self._epoch = self.clock()
                 self.failsafe_confirmed = {}  # maybe another autopilot: write them again
                 self._fs_first_req = None
+                self.failsafe_requests = 0
             self._was_lost = lost
 
     @property
@@ -338,6 +342,7 @@ class MavlinkVehicle:
         """PARAM_SET every GCS-failsafe parameter the boat has not confirmed yet."""
         now = self.clock()
         self._last_param_req = now
+        self.failsafe_requests += 1
         if self._fs_first_req is None:
             self._fs_first_req = now
         for name, value in self._fs_wanted.items():
@@ -386,7 +391,8 @@ class MavlinkVehicle:
             # The failsafe first: a boat must not be GUIDED and armed with nothing to stop
             # it when the console goes away (unless it never answers, see failsafe_state).
             fs = self.failsafe_state
-            if fs in ("pending", "unconfirmed") and now - self._last_param_req >= 1.0:
+            if (fs in ("pending", "unconfirmed") and now - self._last_param_req >= 1.0
+                    and self.failsafe_requests < FAILSAFE_MAX_REQUESTS):
                 self.request_failsafe()
             if fs == "pending":
                 return
