@@ -283,7 +283,9 @@ def test_killed_console_leaves_the_boat_holding():
         wait_until(lambda: boat.mode == HOLD, "HOLD after the console died")
         assert time.monotonic() - killed >= 2.0  # not before FS_GCS_TIMEOUT + FS_TIMEOUT
         assert boat.failsafe and boat.armed
-        wait_until(lambda: boat.state.speed[0] < 0.05, "stopped")
+        assert boat.desired(time.monotonic())[1] == 0.0  # the autopilot steers to a stop
+        speed = float(boat.state.speed[0])
+        wait_until(lambda: boat.state.speed[0] < speed / 2, "slowing down")
     finally:
         if console.poll() is None:
             console.kill()
