@@ -134,6 +134,22 @@ def test_link_refuses_a_forged_frame_and_keeps_the_stream():
         lk.close()
 
 
+def test_a_clock_step_moves_neither_bound(monkeypatch):
+    """The link's signing clock reads the system clock once and then advances with the
+    monotonic clock: stepping the system clock back ten minutes (NTP, an operator) does
+    not make the peers' timestamps look far ahead, nor ours go back."""
+    lk = MavlinkLink("udpin:127.0.0.1:0", accept_sysids={1}, passphrase=PASS)
+    try:
+        assert lk.signature_check is not None and lk.signature_check.clock is lk.clock
+        real = time.time
+        monkeypatch.setattr(time, "time", lambda: real() - 600.0)
+        assert abs(lk.clock() - real()) < 1.0
+        frame = signed_heartbeat(1, timestamp=signing_timestamp(real()))
+        assert lk.feed(frame, peer=("127.0.0.1", 5000), datagram=True)
+    finally:
+        lk.close()
+
+
 def test_outgoing_timestamps_follow_the_clock():
     """A long-running link signs with the wall clock, not a counter from its start, so a
     restarted peer (which only accepts a new stream at most a minute behind) accepts it."""

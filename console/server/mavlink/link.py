@@ -72,6 +72,20 @@ def signing_timestamp(unix_s: float) -> int:
     return int((max(unix_s, SIGNING_EPOCH) - SIGNING_EPOCH) * 1e5)
 
 
+class SteadyWallClock:
+    """Unix time (s) read once, then advanced by the monotonic clock.
+
+    A step of the system clock (NTP, an operator) after the link opened then moves
+    neither the signing timestamps we send nor the bound on those we accept.
+    """
+
+    def __init__(self) -> None:
+        self._wall, self._mono = time.time(), time.monotonic()
+
+    def __call__(self) -> float:
+        return self._wall + (time.monotonic() - self._mono)
+
+
 _SIGNED_V2 = 0x01  # MAVLINK_IFLAG_SIGNED
 _SIGNATURE_LEN = 13  # link id (1), timestamp (6), signature (6)
 
@@ -87,14 +101,14 @@ class SignatureCheck:
 
     Args:
         key: the 32-byte secret key.
-        clock: Unix time source (s), replaceable in tests.
+        clock: Unix time source (s); default a :class:`SteadyWallClock`.
     """
 
-    def __init__(self, key: bytes, clock: Callable[[], float] = time.time) -> None:
+    def __init__(self, key: bytes, clock: Callable[[], float] | None = None) -> None:
         if len(key) != 32:
             raise ValueError("a MAVLink 2 signing key has 32 bytes")
         self.key = bytes(key)
-        self.clock = clock
+        self.clock = clock if clock is not None else SteadyWallClock()
         self.streams: dict[tuple[int, int, int], int] = {}
         self._lock = threading.Lock()
 
@@ -573,7 +587,9 @@ class MavlinkLink:
         self.accept_sysids: set[int] | None = (
             None if accept_sysids is None else {int(s) for s in accept_sysids})
         self._key = signing_key(passphrase) if passphrase else None
-        self.signature_check = SignatureCheck(self._key) if self._key is not None else None
+        self.clock = SteadyWallClock()  # signing time, Unix s
+        self.signature_check = (SignatureCheck(self._key, self.clock) if self._key is not None
+                                else None)
         # The encoder: its own MAVLink object gives seq numbers and signing timestamps.
         self.mav = mavlink.MAVLink(None, srcSystem=int(source_system),
                                    srcComponent=int(source_component))
@@ -610,7 +626,7 @@ class MavlinkLink:
         mav.signing.secret_key = self._key
         mav.signing.sign_outgoing = True
         mav.signing.link_id = 0
-        mav.signing.timestamp = signing_timestamp(time.time())
+        mav.signing.timestamp = signing_timestamp(self.clock())
         mav.signing.allow_unsigned_callback = None
 
     def subscribe(self, handler: Handler, sysid: int | None = None) -> None:
@@ -635,7 +651,7 @@ class MavlinkLink:
         with self._send_lock:
             if self._key is not None:  # stamp with the clock, never behind it (s → 10 µs)
                 self.mav.signing.timestamp = max(self.mav.signing.timestamp,
-                                                 signing_timestamp(time.time()))
+                                                 signing_timestamp(self.clock()))
             buf = msg.pack(self.mav)
             self.mav.seq = (self.mav.seq + 1) % 256
             try:
