@@ -154,3 +154,33 @@ def test_junk_flood_does_not_mark_the_boat_lost(console_listens):
         v.stop()
         link.close()
         boat.stop()
+
+
+def test_udpout_hears_only_its_target():
+    target = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    target.bind(("127.0.0.1", 0))
+    other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    link = MavlinkLink(f"udpout:127.0.0.1:{target.getsockname()[1]}", accept_sysids={1})
+    try:
+        here = ("127.0.0.1", link._transport.sock.getsockname()[1])
+        for _ in range(5):  # a valid heartbeat, from a stranger: the kernel drops it
+            other.sendto(heartbeat(1), here)
+        target.sendto(heartbeat(1), here)
+        wait_until(lambda: link.stats.accepted >= 1, "the target heard")
+        time.sleep(0.2)
+        assert link.stats.accepted == 1 and link.stats.bytes_in == len(heartbeat(1))
+    finally:
+        link.close()
+        target.close()
+        other.close()
+
+
+def test_udpout_to_an_unreachable_target_opens_and_counts_send_errors():
+    # Broadcast without SO_BROADCAST: connect and send fail at once, nothing leaves.
+    link = MavlinkLink("udpout:255.255.255.255:14550")
+    try:
+        assert not link._transport.connected
+        assert link.send(link.mav.heartbeat_encode(6, 8, 0, 0, 0)) is False
+        assert link.stats.send_errors == 1 and "cannot reach" in link.stats.last_error
+    finally:
+        link.close()

@@ -296,14 +296,25 @@ class _Udp(_Transport):
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
         self.listen = ep.kind == "udpin"
         self.target = (ep.host, ep.port)
+        self.connected = False
         if self.listen:
             self.sock.bind(self.target)
         else:
-            # A connected socket: the kernel delivers only the target's datagrams, so no
-            # other local or remote sender can flood or spoof this link's input.
-            self.sock.connect(self.target)
+            self._connect()
         self.sock.setblocking(False)
         self._peers: dict[Peer, float] = {}
+
+    def _connect(self) -> None:
+        """Connect a ``udpout`` socket to its target: the kernel then delivers only the
+        target's datagrams, so no other sender can flood or spoof this link's input. A
+        target not reachable yet (no route, name not resolving) is tried again on send."""
+        if self.connected:
+            return
+        try:
+            self.sock.connect(self.target)
+        except OSError:
+            return
+        self.connected = True
 
     def recv(self, timeout: float) -> list[tuple[bytes, Peer]]:
         r, _, _ = select.select([self.sock], [], [], timeout)
@@ -322,6 +333,9 @@ class _Udp(_Transport):
 
     def send(self, data: bytes, peer: Peer | None) -> bool:
         if not self.listen:
+            self._connect()
+            if not self.connected:
+                raise OSError(f"cannot reach {self.target[0]}:{self.target[1]} yet")
             self.sock.send(data)
             return True
         targets = [peer] if peer is not None else list(self._peers)
