@@ -236,6 +236,18 @@ def test_console_engages_a_boat_that_never_confirms_and_says_so():
         link.close()
 
 
+def test_a_watched_boat_is_left_alone():
+    link = MavlinkLink("udpin:127.0.0.1:0", accept_sysids={1})
+    try:
+        v = MavlinkVehicle(link, 1, clock=FakeClock(), start=False, engage=False)
+        sent = sent_messages(link)
+        link.feed(boat_heartbeat(mavlink.MAVLink(None, srcSystem=1, srcComponent=1)))
+        v.service()
+        assert sent == [] and v.status()["gcs_failsafe"] == "off"
+    finally:
+        link.close()
+
+
 def test_fleet_file_failsafe_keys(tmp_path):
     f = tmp_path / "fleet.toml"
     row = '[[vehicle]]\nurl = "udpout:127.0.0.1:14551"\n'

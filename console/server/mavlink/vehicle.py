@@ -176,7 +176,9 @@ class MavlinkVehicle:
         self._last_arm_req = -math.inf
         self.targets_sent = 0
         self.gcs_failsafe = gcs_failsafe
-        self._fs_wanted = gcs_failsafe.params() if gcs_failsafe is not None else {}
+        # Only boats the console engages get the failsafe; a watched boat is left alone.
+        self._fs_wanted = (gcs_failsafe.params() if gcs_failsafe is not None and engage
+                           else {})
         self.failsafe_confirmed: dict[str, float] = {}  # PARAM_VALUE answers that match
         self._fs_first_req: float | None = None
         self._last_param_req = -math.inf
