@@ -206,3 +206,41 @@ def test_forged_timestamp_frame_leaves_the_link_working_both_ways(signed_pair):
     v.release()
     wait_until(lambda: boat.mode == GUIDED, "GUIDED again")
     assert not v.lost
+
+
+def test_cbpa_sim_vehicle_process_is_not_poisoned():
+    """The same attack on a ``cbpa sim-vehicle`` process: it still obeys the console."""
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "console", "sim-vehicle", "--sysid", "1", "--listen",
+         "udpin:127.0.0.1:0", "--signing-passphrase", PASS],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    link = v = None
+    attacker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        banner = proc.stdout.readline()  # "sim-vehicle sysid 1 on udpin:127.0.0.1:PORT, …"
+        port = int(banner.split(" on ")[1].split(",")[0].rsplit(":", 1)[1])
+        link = MavlinkLink(f"udpout:127.0.0.1:{port}", accept_sysids=(), passphrase=PASS,
+                           heartbeat=True)
+        v = MavlinkVehicle(link, 1)
+        wait_until(lambda: not v.lost and v.mode == GUIDED and v.armed, "engaged")
+        attacker.sendto(forged(GCS_SYSID, GCS_COMPID, key=random_key(7), timestamp=POISON_TS),
+                        ("127.0.0.1", port))
+        v.hold()
+        wait_until(lambda: v.mode == HOLD, "HOLD carried out by the boat")
+        v.release()
+        wait_until(lambda: v.mode == GUIDED, "GUIDED again")
+        assert v.lost_count == 0
+    finally:
+        attacker.close()
+        if v is not None:
+            v.stop()
+        if link is not None:
+            link.close()
+        proc.terminate()
+        try:
+            proc.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            proc.kill()
