@@ -206,7 +206,8 @@ def test_reader_thread_survives_a_fuzz_burst():
 
 
 def test_fuzzed_commands_move_the_boat_only_as_the_ground_station_says():
-    """The simulated boat: forged and replayed commands never change its mode or arming."""
+    """The simulated boat: forged and replayed commands never change its mode, arming or
+    failsafe parameters."""
     rng = np.random.default_rng(SEED + 3)
     boat = SimVehicle("udpin:127.0.0.1:0", 1, (42.0, -71.0), passphrase=PASS, start=False)
     gcs = Encoder(255, 190, key=signing_key(PASS))
@@ -223,17 +224,25 @@ def test_fuzzed_commands_move_the_boat_only_as_the_ground_station_says():
     def arm(e: Encoder, on: bool) -> bytes:
         return command(e, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if on else 0.0)
 
+    def param_set(e: Encoder, value: float) -> bytes:
+        return e.pack(e.mav.param_set_encode(1, 1, b"FS_GCS_ENABLE", value,
+                                             mavlink.MAV_PARAM_TYPE_INT8))
+
     sent: list[bytes] = []
-    want_mode, want_armed = MANUAL, False
+    want_mode, want_armed, want_fs = MANUAL, False, 0.0
     try:
         for _ in range(ROUNDS // 3):
             if rng.random() < 0.3:  # the ground station's own command
-                if rng.random() < 0.5:
+                k = int(rng.integers(3))
+                if k == 0:
                     want_mode = int(rng.choice([MANUAL, HOLD, GUIDED]))
                     frame = set_mode(gcs, want_mode)
-                else:
+                elif k == 1:
                     want_armed = bool(rng.random() < 0.5)
                     frame = arm(gcs, want_armed)
+                else:  # the failsafe switch: a forgery must not turn it off (or on)
+                    want_fs = float(rng.integers(2))
+                    frame = param_set(gcs, want_fs)
                 sent.append(frame)
                 boat.link.feed(frame, peer=GCS, datagram=True)
             else:
@@ -243,8 +252,9 @@ def test_fuzzed_commands_move_the_boat_only_as_the_ground_station_says():
                 elif k == 1:  # forged as the ground station, maybe far in the future
                     if rng.random() < 0.5:
                         forger.mav.signing.timestamp = 2**48 - 2
-                    bad = (set_mode(forger, int(rng.choice([MANUAL, HOLD, GUIDED])))
-                           if rng.random() < 0.5 else arm(forger, bool(rng.random() < 0.5)))
+                    bad = [set_mode(forger, int(rng.choice([MANUAL, HOLD, GUIDED]))),
+                           arm(forger, bool(rng.random() < 0.5)),
+                           param_set(forger, float(rng.integers(2)))][int(rng.integers(3))]
                 elif k == 2 and sent:
                     bad = mutate(sent[int(rng.integers(len(sent)))], rng)
                 else:
@@ -252,6 +262,7 @@ def test_fuzzed_commands_move_the_boat_only_as_the_ground_station_says():
                 boat.link.feed(bad, peer=("127.0.0.1", 7000 + int(rng.integers(50))),
                                datagram=True)
             assert (boat.mode, boat.armed) == (want_mode, want_armed)
+            assert boat.params["FS_GCS_ENABLE"] == want_fs
         assert boat.link.stats.accepted == len(sent)
     finally:
         boat.stop()
