@@ -25,7 +25,8 @@ from console.server.mavlink.simvehicle import SimVehicle
 from console.server.mavlink.vehicle import GUIDED, MavlinkVehicle
 
 WAIT_S = 20.0
-FLOOD_S = 3.0
+FLOOD_S = 5.0
+AFTER_S = 1.0  # keep watching after the flood: a loss shows 3 s after the last heartbeat
 FLOOD_MAX = 400_000  # datagrams, whatever the machine's speed
 
 FLOODER = r"""
@@ -138,15 +139,23 @@ def test_junk_flood_does_not_mark_the_boat_lost(console_listens):
             [sys.executable, "-c", FLOODER, f"{boat_port},{console_port}", str(FLOOD_S), "16",
              str(FLOOD_MAX)], stdout=subprocess.PIPE, text=True)
         samples = lost = 0
-        while flood.poll() is None:
+        gcs_age = 0.0  # longest the boat went without the console's heartbeat (s)
+        end = None
+        while end is None or time.monotonic() < end:
+            if end is None and flood.poll() is not None:
+                end = time.monotonic() + AFTER_S
             samples += 1
             lost += v.lost
+            if boat.gcs_heard is not None:
+                gcs_age = max(gcs_age, time.monotonic() - boat.gcs_heard)
             time.sleep(0.05)
         sent = int(flood.stdout.read().strip() or 0)
         assert sent > 10_000, "the flood did not run"
         assert lost == 0 and v.lost_count == 0, (lost, samples, link.stats.as_dict())
-        assert boat.link.stats.accepted - heard_by_boat >= 2  # the ground station got through
-        assert not v.lost
+        # The boat kept hearing the console: its GCS failsafe (≥ 2 s + FS_TIMEOUT ≥ 1 s)
+        # would not have fired either.
+        assert gcs_age < 2.5, (gcs_age, boat.link.stats.as_dict())
+        assert boat.link.stats.accepted - heard_by_boat >= 3
     finally:
         if flood is not None and flood.poll() is None:
             flood.kill()
