@@ -7,11 +7,16 @@ URLs follow pymavlink/MAVProxy:
 * ``tcp:HOST:PORT`` — connect as a client (reconnects when the peer goes away).
 * ``tcpin:HOST:PORT`` — listen for TCP clients (any number).
 
-Everything read is parsed by pymavlink's MAVLink 2 parser (one parser per peer so that
-interleaved byte streams cannot corrupt each other) with robust parsing on, and then
-checked: garbage bytes, bad CRCs, bad signatures, unknown message ids, unknown system ids
-and out-of-range values are dropped and counted in :class:`LinkStats`; nothing a peer
-sends can stop the reader thread.
+Everything read is parsed by pymavlink's MAVLink 2 parser (one parser per TCP peer so
+that interleaved byte streams cannot corrupt each other; UDP datagrams are each parsed on
+their own) with robust parsing on, and then checked: garbage bytes, bad CRCs, bad
+signatures, unknown message ids, unknown system ids and out-of-range values are dropped and
+counted in :class:`LinkStats`; nothing a peer sends can stop the reader thread.
+
+Signing is checked here, not by pymavlink: pymavlink's ``check_signature`` records a
+stream's timestamp *before* it compares the signature, so one forged frame with a far-future
+timestamp made every later genuine frame of that stream look replayed. :class:`SignatureCheck`
+verifies the signature first and only then touches the per-stream replay window.
 """
 
 from __future__ import annotations
@@ -20,7 +25,9 @@ import os
 
 os.environ.setdefault("MAVLINK20", "1")  # signing and DEBUG_FLOAT_ARRAY need MAVLink 2
 
+import contextlib
 import hashlib
+import hmac
 import math
 import select
 import socket
@@ -39,6 +46,13 @@ GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER
 SIGNING_EPOCH = 1_420_070_400
 """MAVLink 2 signing timestamps count 10 µs units from 2015-01-01 (Unix s)."""
 
+SIGNING_FUTURE_S = 60.0
+"""A signed frame stamped more than this (s) ahead of the local clock is refused."""
+SIGNING_PAST_S = 60.0
+"""A new signed stream may start at most this (s) behind the local clock (MAVLink's rule)."""
+MAX_SIGNING_STREAMS = 1024
+"""Replay windows kept per link; only verified frames create one."""
+
 MAX_SPEED_M_S = 50.0
 """Any speed above this (m/s) on the link is treated as corrupt."""
 
@@ -51,6 +65,82 @@ def signing_key(passphrase: str) -> bytes:
     if not isinstance(passphrase, str) or not passphrase:
         raise ValueError("signing passphrase must be a non-empty string")
     return hashlib.sha256(passphrase.encode("utf-8")).digest()
+
+
+def signing_timestamp(unix_s: float) -> int:
+    """A MAVLink 2 signing timestamp (10 µs units since 2015-01-01) of a Unix time (s)."""
+    return int((max(unix_s, SIGNING_EPOCH) - SIGNING_EPOCH) * 1e5)
+
+
+class SteadyWallClock:
+    """Unix time (s) read once, then advanced by the monotonic clock.
+
+    A step of the system clock (NTP, an operator) after the link opened then moves
+    neither the signing timestamps we send nor the bound on those we accept.
+    """
+
+    def __init__(self) -> None:
+        self._wall, self._mono = time.time(), time.monotonic()
+
+    def __call__(self) -> float:
+        return self._wall + (time.monotonic() - self._mono)
+
+
+_SIGNED_V2 = 0x01  # MAVLINK_IFLAG_SIGNED
+_SIGNATURE_LEN = 13  # link id (1), timestamp (6), signature (6)
+
+
+class SignatureCheck:
+    """Verify MAVLink 2 signatures with a secret key, then apply per-stream replay windows.
+
+    A stream is (system id, component id, link id) of the frame. A frame is accepted
+    only when its signature is right (checked first, in constant time) and its timestamp
+    is newer than the last one accepted on its stream and not more than
+    :data:`SIGNING_FUTURE_S` ahead of the local clock; a stream's first frame may be at
+    most :data:`SIGNING_PAST_S` behind it. Nothing changes for a refused frame.
+
+    Args:
+        key: the 32-byte secret key.
+        clock: Unix time source (s); default a :class:`SteadyWallClock`.
+    """
+
+    def __init__(self, key: bytes, clock: Callable[[], float] | None = None) -> None:
+        if len(key) != 32:
+            raise ValueError("a MAVLink 2 signing key has 32 bytes")
+        self.key = bytes(key)
+        self.clock = clock if clock is not None else SteadyWallClock()
+        self.streams: dict[tuple[int, int, int], int] = {}
+        self._lock = threading.Lock()
+
+    def verify(self, frame: bytes | bytearray) -> str | None:
+        """None when ``frame`` (one whole MAVLink frame) is accepted, else why not.
+
+        Only an accepted frame advances its stream's timestamp.
+        """
+        frame = bytes(frame)
+        if len(frame) < 12 + _SIGNATURE_LEN or frame[0] != mavlink.PROTOCOL_MARKER_V2 or not (
+                frame[2] & _SIGNED_V2):
+            return "unsigned"
+        expected = hashlib.sha256(self.key + frame[:-6]).digest()[:6]
+        if not hmac.compare_digest(expected, frame[-6:]):
+            return "bad signature"
+        link_id = frame[-13]
+        stamp = int.from_bytes(frame[-12:-6], "little")
+        now = signing_timestamp(self.clock())
+        if stamp > now + int(SIGNING_FUTURE_S * 1e5):
+            return "timestamp too far ahead"
+        stream = (frame[5], frame[6], link_id)
+        with self._lock:
+            last = self.streams.get(stream)
+            if last is None:
+                if stamp < now - int(SIGNING_PAST_S * 1e5):
+                    return "stale new stream"
+                if len(self.streams) >= MAX_SIGNING_STREAMS:  # forget the quietest stream
+                    del self.streams[min(self.streams, key=self.streams.__getitem__)]
+            elif stamp <= last:
+                return "replayed or old timestamp"
+            self.streams[stream] = stamp
+        return None
 
 
 @dataclass
@@ -66,6 +156,8 @@ class LinkStats:
         unknown_msgid: frames of a message id outside the dialect.
         unknown_sysid: good messages from a system id nobody listens for.
         out_of_range: good messages with values outside their range (NaN, lat/lon, speed).
+        shed: datagrams from senders not yet heard valid, dropped unparsed because the
+            reader was behind (a flood).
         sent: messages written.
         send_errors: writes that failed (peer gone, buffer full).
     """
@@ -78,6 +170,7 @@ class LinkStats:
     unknown_msgid: int = 0
     unknown_sysid: int = 0
     out_of_range: int = 0
+    shed: int = 0
     sent: int = 0
     send_errors: int = 0
     last_error: str = field(default="", compare=False)
@@ -86,13 +179,13 @@ class LinkStats:
     def dropped(self) -> int:
         """Everything read and not delivered."""
         return (self.garbage + self.bad_crc + self.bad_signature + self.unknown_msgid
-                + self.unknown_sysid + self.out_of_range)
+                + self.unknown_sysid + self.out_of_range + self.shed)
 
     def as_dict(self) -> dict[str, int | str]:
         """Plain counters for the API and logs."""
         d: dict[str, int | str] = {k: getattr(self, k) for k in (
             "bytes_in", "accepted", "garbage", "bad_crc", "bad_signature", "unknown_msgid",
-            "unknown_sysid", "out_of_range", "sent", "send_errors")}
+            "unknown_sysid", "out_of_range", "shed", "sent", "send_errors")}
         d["dropped"] = self.dropped
         d["last_error"] = self.last_error
         return d
@@ -168,11 +261,30 @@ class _Transport:
     def note_peer(self, peer: Peer) -> None:
         """A valid message came from ``peer``: broadcasts should reach it."""
 
+    def known(self, peer: Peer) -> bool:
+        """True when ``peer`` has sent valid MAVLink (or is the one peer of a connection)."""
+        return True
+
     def close(self) -> None:
         raise NotImplementedError
 
 
-_MAX_UDP_PEERS = 64  # senders a udpin link answers; random junk sources cannot grow it
+MAX_UDP_PEERS = 64
+"""Senders a ``udpin`` link answers (and prefers when busy); junk sources never count."""
+MAX_BATCH = 512
+"""Datagrams read per wake-up of the reader (bounded work between other threads' turns)."""
+BUSY_BATCH = 64
+"""A batch larger than this (datagrams) means the reader is behind: junk load is shed."""
+MAX_UNKNOWN_PER_BATCH = 16
+"""Datagrams from senders not yet heard valid that one batch parses; the rest are shed."""
+MAX_UNKNOWN_PER_SOURCE = 2
+"""… and at most this many of them from any one source address."""
+MAX_STREAM_PARSERS = 64
+"""Byte-stream (TCP) parsers a link keeps; the oldest is dropped beyond this."""
+MAX_TCP_CLIENTS = 16
+"""Clients a ``tcpin`` link serves at once; more are refused."""
+RCVBUF_BYTES = 1 << 20
+"""Receive buffer asked of the kernel (bytes; Linux caps it at net.core.rmem_max)."""
 
 
 class _Udp(_Transport):
@@ -180,18 +292,36 @@ class _Udp(_Transport):
         # No SO_REUSEADDR: on Linux it would let two boats share one UDP port silently,
         # and UDP needs no TIME_WAIT reuse for a restarted process to bind again.
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        with contextlib.suppress(OSError):
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
         self.listen = ep.kind == "udpin"
         self.target = (ep.host, ep.port)
+        self.connected = False
         if self.listen:
             self.sock.bind(self.target)
+        else:
+            self._connect()
+        self.sock.setblocking(False)
         self._peers: dict[Peer, float] = {}
+
+    def _connect(self) -> None:
+        """Connect a ``udpout`` socket to its target: the kernel then delivers only the
+        target's datagrams, so no other sender can flood or spoof this link's input. A
+        target not reachable yet (no route, name not resolving) is tried again on send."""
+        if self.connected:
+            return
+        try:
+            self.sock.connect(self.target)
+        except OSError:
+            return
+        self.connected = True
 
     def recv(self, timeout: float) -> list[tuple[bytes, Peer]]:
         r, _, _ = select.select([self.sock], [], [], timeout)
         if not r:
             return []
         out = []
-        while True:
+        while len(out) < MAX_BATCH:
             try:
                 data, addr = self.sock.recvfrom(65535)
             except BlockingIOError:
@@ -199,13 +329,14 @@ class _Udp(_Transport):
             except OSError:  # ICMP port unreachable surfaces here on Linux: peer not up yet
                 break
             out.append((data, addr))
-            self.sock.setblocking(False)
-        self.sock.setblocking(True)
         return out
 
     def send(self, data: bytes, peer: Peer | None) -> bool:
         if not self.listen:
-            self.sock.sendto(data, self.target)
+            self._connect()
+            if not self.connected:
+                raise OSError(f"cannot reach {self.target[0]}:{self.target[1]} yet")
+            self.sock.send(data)
             return True
         targets = [peer] if peer is not None else list(self._peers)
         for addr in targets:
@@ -215,11 +346,15 @@ class _Udp(_Transport):
     def peers(self) -> list[Peer]:
         return list(self._peers) if self.listen else [self.target]
 
+    def known(self, peer: Peer) -> bool:
+        """True for a sender that has sent valid MAVLink (always, for ``udpout``)."""
+        return not self.listen or peer in self._peers
+
     def note_peer(self, peer: Peer) -> None:
         # Only senders of valid MAVLink are answered, and only so many of them.
         if self.listen and peer is not None:
             self._peers[peer] = time.monotonic()
-            if len(self._peers) > _MAX_UDP_PEERS:  # forget the longest-silent sender
+            if len(self._peers) > MAX_UDP_PEERS:  # forget the longest-silent sender
                 del self._peers[min(self._peers, key=self._peers.__getitem__)]
 
     def port(self) -> int:
@@ -292,6 +427,7 @@ class _TcpServer(_Transport):
         self.server.bind((ep.host, ep.port))
         self.server.listen(8)
         self.clients: list[socket.socket] = []
+        self.refused = 0  # connections closed at once: MAX_TCP_CLIENTS reached
         self._lock = threading.Lock()
 
     def recv(self, timeout: float) -> list[tuple[bytes, Peer]]:
@@ -301,10 +437,19 @@ class _TcpServer(_Transport):
         out = []
         for s in r:
             if s is self.server:
-                conn, _ = self.server.accept()
-                conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                try:
+                    conn, _ = self.server.accept()
+                except OSError:
+                    continue
                 with self._lock:
-                    self.clients.append(conn)
+                    full = len(self.clients) >= MAX_TCP_CLIENTS
+                    if not full:
+                        self.clients.append(conn)
+                if full:
+                    self.refused += 1
+                    conn.close()
+                else:
+                    conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
                 continue
             try:
                 data = s.recv(65536)
@@ -367,7 +512,8 @@ def check_values(msg: Any) -> str | None:
 
     Checks what the console and the simulated boat consume: positions (lat/lon within
     ±90/±180°, not exactly 0/0 which is "no fix"), speeds (≤ 50 m/s), angles and floats
-    (finite), battery percentages (−1..100), the opinion array (finite, |v| ≤ 1e6).
+    (finite), battery percentages (−1..100), parameter values (finite), the opinion array
+    (finite, |v| ≤ 1e6).
     """
     t = msg.get_type()
     if t == "GLOBAL_POSITION_INT":
@@ -394,10 +540,23 @@ def check_values(msg: Any) -> str | None:
     elif t == "COMMAND_LONG":
         if not _finite(msg.param1, msg.param2, msg.param3, msg.param4):
             return "non-finite command parameter"
+    elif t in ("PARAM_SET", "PARAM_VALUE"):
+        if not _finite(msg.param_value):
+            return "non-finite parameter value"
     elif t == "DEBUG_FLOAT_ARRAY" and not all(math.isfinite(v) and abs(v) <= 1e6
                                               for v in msg.data):
         return "non-finite or huge array value"
     return None
+
+
+def _starts_with_frame(data: bytes) -> bool:
+    """True when ``data`` begins with a MAVLink 1 or 2 header whose frame fits in it."""
+    if len(data) >= 12 and data[0] == mavlink.PROTOCOL_MARKER_V2:
+        signed = _SIGNATURE_LEN if data[2] & _SIGNED_V2 else 0
+        return 12 + data[1] + signed <= len(data)
+    if len(data) >= 8 and data[0] == mavlink.PROTOCOL_MARKER_V1:
+        return 8 + data[1] <= len(data)
+    return False
 
 
 # -- the link ------------------------------------------------------------------------------
@@ -442,11 +601,16 @@ class MavlinkLink:
         self.accept_sysids: set[int] | None = (
             None if accept_sysids is None else {int(s) for s in accept_sysids})
         self._key = signing_key(passphrase) if passphrase else None
+        self.clock = SteadyWallClock()  # signing time, Unix s
+        self.signature_check = (SignatureCheck(self._key, self.clock) if self._key is not None
+                                else None)
         # The encoder: its own MAVLink object gives seq numbers and signing timestamps.
         self.mav = mavlink.MAVLink(None, srcSystem=int(source_system),
                                    srcComponent=int(source_component))
-        self._setup_signing(self.mav, sign_outgoing=True)
-        self._parsers: dict[Any, mavlink.MAVLink] = {}
+        self._setup_signing(self.mav)
+        # Parsers never hold the key: signatures are checked by self.signature_check.
+        self._parsers: dict[Any, mavlink.MAVLink] = {}  # byte streams, by peer
+        self._datagram_parser = self._new_parser()  # every UDP datagram, reset after each
         self._sysid_peer: dict[int, Peer] = {}
         self._handlers: dict[int | None, list[Handler]] = {}
         self._send_lock = threading.Lock()
@@ -469,13 +633,14 @@ class MavlinkLink:
 
     # -- setup ---------------------------------------------------------------------------
 
-    def _setup_signing(self, mav: mavlink.MAVLink, *, sign_outgoing: bool) -> None:
+    def _setup_signing(self, mav: mavlink.MAVLink) -> None:
+        """Sign everything ``mav`` packs (outgoing only: incoming is checked by us)."""
         if self._key is None:
             return
         mav.signing.secret_key = self._key
-        mav.signing.sign_outgoing = sign_outgoing
+        mav.signing.sign_outgoing = True
         mav.signing.link_id = 0
-        mav.signing.timestamp = int((max(time.time(), SIGNING_EPOCH) - SIGNING_EPOCH) * 1e5)
+        mav.signing.timestamp = signing_timestamp(self.clock())
         mav.signing.allow_unsigned_callback = None
 
     def subscribe(self, handler: Handler, sysid: int | None = None) -> None:
@@ -498,6 +663,9 @@ class MavlinkLink:
         """
         peer = self._sysid_peer.get(sysid) if sysid is not None else None
         with self._send_lock:
+            if self._key is not None:  # stamp with the clock, never behind it (s → 10 µs)
+                self.mav.signing.timestamp = max(self.mav.signing.timestamp,
+                                                 signing_timestamp(self.clock()))
             buf = msg.pack(self.mav)
             self.mav.seq = (self.mav.seq + 1) % 256
             try:
@@ -526,31 +694,50 @@ class MavlinkLink:
         """Parse raw bytes as if read from ``peer``; deliver and return the good messages.
 
         The reader thread calls this; tests call it directly with crafted bytes. A
-        ``datagram`` is self-contained (UDP): a frame cut short at its end is garbage,
-        not the start of the next datagram.
+        ``datagram`` is self-contained (UDP): it must begin with a whole frame (else it is
+        garbage, dropped before any parsing), a frame cut short at its end is garbage, and
+        no parser state outlives it — so UDP keeps one parser for every sender instead of
+        one per source address. Byte streams (TCP) keep one parser per peer, at most
+        :data:`MAX_STREAM_PARSERS`.
         """
         self.stats.bytes_in += len(data)
-        parser = self._parsers.get(peer)
-        if parser is None:
-            parser = mavlink.MAVLink(None, srcSystem=self.mav.srcSystem)
-            parser.robust_parsing = True
-            if self._key is not None:
-                parser.signing = self.mav.signing  # one key and stream-timestamp table per link
-            self._parsers[peer] = parser
+        if datagram:
+            if not _starts_with_frame(data):
+                self.stats.garbage += 1
+                self.stats.last_error = "datagram does not begin with a MAVLink frame"
+                return []
+            parser = self._datagram_parser
+        else:
+            parser = self._parsers.get(peer)
+            if parser is None:
+                parser = self._new_parser()
+                self._parsers[peer] = parser
+                while len(self._parsers) > MAX_STREAM_PARSERS:  # the oldest peer's goes
+                    del self._parsers[next(iter(self._parsers))]
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception as exc:  # a parser bug must not stop the link
             self.stats.garbage += 1
             self.stats.last_error = f"parse: {exc}"
-            self._parsers.pop(peer, None)
+            if datagram:
+                self._datagram_parser = self._new_parser()
+            else:
+                self._parsers.pop(peer, None)
             return []
         good = [m for m in msgs if self._accept(m, peer)]
-        if datagram and parser.buf_len() > 0:
-            self.stats.garbage += 1
-            self.stats.last_error = "truncated frame at the end of a datagram"
+        if datagram:
+            if parser.buf_len() > 0:
+                self.stats.garbage += 1
+                self.stats.last_error = "truncated frame at the end of a datagram"
             parser.buf, parser.buf_index = bytearray(), 0
             parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+            parser.have_prefix_error = False
         return good
+
+    def _new_parser(self) -> mavlink.MAVLink:
+        parser = mavlink.MAVLink(None, srcSystem=self.mav.srcSystem)
+        parser.robust_parsing = True
+        return parser
 
     def _accept(self, m: Any, peer: Peer) -> bool:
         t = m.get_type()
@@ -567,6 +754,17 @@ class MavlinkLink:
         if t.startswith("UNKNOWN"):
             self.stats.unknown_msgid += 1
             return False
+        if self.signature_check is not None:
+            frame = m.get_msgbuf()
+            why = self.signature_check.verify(frame)
+            if why is not None:
+                self.stats.bad_signature += 1
+                self.stats.last_error = f"{t} from {m.get_srcSystem()}: {why}"
+                return False
+            m._signed, m._link_id = True, frame[-13]
+            with self._send_lock:  # never sign behind a verified peer (MAVLink's rule)
+                self.mav.signing.timestamp = max(self.mav.signing.timestamp,
+                                                 int.from_bytes(frame[-12:-6], "little"))
         src = m.get_srcSystem()
         if self.accept_sysids is not None and src not in self.accept_sysids:
             self.stats.unknown_sysid += 1
@@ -596,8 +794,39 @@ class MavlinkLink:
                 self.stats.last_error = f"recv: {exc}"
                 time.sleep(0.1)
                 continue
+            if self._datagrams:
+                chunks = self._prioritise(chunks)
             for data, peer in chunks:
                 self.feed(data, peer, datagram=self._datagrams)
+
+    def _prioritise(self, batch: list[tuple[bytes, Peer]]) -> list[tuple[bytes, Peer]]:
+        """A batch of datagrams in the order to parse them, junk load shed.
+
+        A batch of up to :data:`BUSY_BATCH` is parsed as it came. A bigger one means the
+        reader is behind: senders already heard valid come first, all of them; from the
+        others at most :data:`MAX_UNKNOWN_PER_BATCH` datagrams
+        (:data:`MAX_UNKNOWN_PER_SOURCE` a source) are parsed and the rest counted as
+        ``shed``. A flood of junk then costs one read per datagram and never delays the
+        boats' heartbeats behind it.
+        """
+        if len(batch) <= BUSY_BATCH:
+            return batch
+        known: list[tuple[bytes, Peer]] = []
+        unknown: list[tuple[bytes, Peer]] = []
+        per_source: dict[Peer, int] = {}
+        for item in batch:
+            peer = item[1]
+            if self._transport.known(peer):
+                known.append(item)
+                continue
+            n = per_source.get(peer, 0)
+            if n < MAX_UNKNOWN_PER_SOURCE and len(unknown) < MAX_UNKNOWN_PER_BATCH:
+                per_source[peer] = n + 1
+                unknown.append(item)
+            else:
+                self.stats.shed += 1
+                self.stats.bytes_in += len(item[0])
+        return known + unknown
 
     # -- lifetime ------------------------------------------------------------------------
 
