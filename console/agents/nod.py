@@ -365,9 +365,10 @@ class GraphCoupling:
 
 
 @numba.njit(cache=True)
-def _neighbor_sums(Z: np.ndarray, cpl: tuple, M: np.ndarray, y: np.ndarray) -> None:
+def _neighbor_sums(Z: np.ndarray, a_ptr: np.ndarray, a_idx: np.ndarray, a_val: np.ndarray,
+                   s_ptr: np.ndarray, s_idx: np.ndarray, s_val: np.ndarray, M: np.ndarray,
+                   y: np.ndarray) -> None:
     """M = A Z and y = (ā∘ā) |Z|² over the neighbours (k ≠ i), from the CSR arrays."""
-    _, _, _, a_ptr, a_idx, a_val, s_ptr, s_idx, s_val = cpl[:9]
     n, no = Z.shape
     for i in range(n):
         for j in range(no):
@@ -387,9 +388,12 @@ def _neighbor_sums(Z: np.ndarray, cpl: tuple, M: np.ndarray, y: np.ndarray) -> N
 
 
 @numba.njit(cache=True)
-def _rates(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray, cpl: tuple,
-           prm: tuple, M: np.ndarray, y: np.ndarray, S: np.ndarray, dZ: np.ndarray,
-           du: np.ndarray) -> None:
+def _rates(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray, held: bool,
+           M0: np.ndarray, y0: np.ndarray, a_ptr: np.ndarray, a_idx: np.ndarray,
+           a_val: np.ndarray, s_ptr: np.ndarray, s_idx: np.ndarray, s_val: np.ndarray,
+           self_w: np.ndarray, tensor: bool, t_ptr: np.ndarray, t_idx: np.ndarray,
+           t_val: np.ndarray, P: np.ndarray, M: np.ndarray, y: np.ndarray, S: np.ndarray,
+           dZ: np.ndarray, du: np.ndarray) -> None:
     """(ż, u̇) into dZ (N, N_o) and du (N,), agent by agent.
 
     Homogeneous model, over agent i's available options j:
@@ -397,15 +401,14 @@ def _rates(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray, cpl: 
     general model (``tensor``): F_ij = −d z_ij + u Σ_l tanh(X_ijl) + b_ij. Then
     ż_i = F_i minus its mean over the available options (0 on the others), and
         u̇_i = (S_u(y_i) − u_i) / τ_u,  y_i = (ā_ii² |z_i|² + Σ_{k≠i} ā_ik² |z_k|²) / N_o,
-    0 where attention is static. M, y and S (N_o,) are scratch space.
+    0 where attention is static. The coupling arrays are :class:`Coupling`'s, P the
+    (11, N) parameters (rows of :data:`_P_ROWS`); M, y and S (N_o,) are scratch space.
     """
-    held, M0, y0 = cpl[0], cpl[1], cpl[2]
-    self_w, tensor, t_ptr, t_idx, t_val = cpl[9], cpl[10], cpl[11], cpl[12], cpl[13]
-    d, alpha, beta, gamma, delta, dynamic, tau, u_min, u_max, u_th, n_hill = prm
+    d, alpha, beta, gamma, delta, dynamic, tau, u_min, u_max, u_th, n_hill = P
     if held:
         Ms, ys = M0, y0
     else:
-        _neighbor_sums(Z, cpl, M, y)
+        _neighbor_sums(Z, a_ptr, a_idx, a_val, s_ptr, s_idx, s_val, M, y)
         Ms, ys = M, y
     n, no = Z.shape
     for i in range(n):
@@ -449,7 +452,7 @@ def _rates(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray, cpl: 
             if avail[i, j]:
                 dZ[i, j] -= mean
             sq += Z[i, j] * Z[i, j]
-        if dynamic[i]:
+        if dynamic[i] != 0.0:
             yy = max((self_w[i] * sq + ys[i]) / no, 0.0)
             yn = yy ** n_hill[i]
             s_u = u_min[i] + (u_max[i] - u_min[i]) * yn / (u_th[i] ** n_hill[i] + yn)
@@ -459,31 +462,37 @@ def _rates(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray, cpl: 
 
 
 @numba.njit(cache=True)
-def _step(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray, cpl: tuple,
-          prm: tuple, h: float, substeps: int, euler: bool) -> None:
+def _step(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray, held: bool,
+          M0: np.ndarray, y0: np.ndarray, a_ptr: np.ndarray, a_idx: np.ndarray,
+          a_val: np.ndarray, s_ptr: np.ndarray, s_idx: np.ndarray, s_val: np.ndarray,
+          self_w: np.ndarray, tensor: bool, t_ptr: np.ndarray, t_idx: np.ndarray,
+          t_val: np.ndarray, P: np.ndarray, h: float, substeps: int, euler: bool) -> None:
     """Advance Z (N, N_o) and u (N,) in place by ``substeps`` Euler or RK4 steps of h s,
     then project Z onto each agent's available options' sum-zero subspace and clip u ≥ 0.
+    The other arguments are :func:`_rates`'.
     """
+    cpl = (held, M0, y0, a_ptr, a_idx, a_val, s_ptr, s_idx, s_val, self_w, tensor, t_ptr,
+           t_idx, t_val, P)
     n, no = Z.shape
     M, y, S = np.empty((n, no)), np.empty(n), np.empty(no)
     k1, k2, k3, k4 = np.empty((n, no)), np.empty((n, no)), np.empty((n, no)), np.empty((n, no))
     q1, q2, q3, q4 = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     Zs, us = np.empty((n, no)), np.empty(n)
     for _ in range(substeps):
-        _rates(Z, u, b, avail, cpl, prm, M, y, S, k1, q1)
+        _rates(Z, u, b, avail, *cpl, M, y, S, k1, q1)
         if euler:
             Z += h * k1
             u += h * q1
             continue
         Zs[:] = Z + 0.5 * h * k1
         us[:] = u + 0.5 * h * q1
-        _rates(Zs, us, b, avail, cpl, prm, M, y, S, k2, q2)
+        _rates(Zs, us, b, avail, *cpl, M, y, S, k2, q2)
         Zs[:] = Z + 0.5 * h * k2
         us[:] = u + 0.5 * h * q2
-        _rates(Zs, us, b, avail, cpl, prm, M, y, S, k3, q3)
+        _rates(Zs, us, b, avail, *cpl, M, y, S, k3, q3)
         Zs[:] = Z + h * k3
         us[:] = u + h * q3
-        _rates(Zs, us, b, avail, cpl, prm, M, y, S, k4, q4)
+        _rates(Zs, us, b, avail, *cpl, M, y, S, k4, q4)
         Z += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         u += h / 6.0 * (q1 + 2.0 * q2 + 2.0 * q3 + q4)
     # Remove floating-point drift off the sum-zero subspace; unavailable opinions are 0.
@@ -498,10 +507,14 @@ def _step(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray, cpl: t
         u[i] = max(u[i], 0.0)
 
 
-def _kernel_params(p: AgentParams) -> tuple[np.ndarray, ...]:
-    """The parameter tuple the kernels unpack."""
-    return (p.d, p.alpha, p.beta, p.gamma, p.delta, p.dynamic, p.tau_u, p.u_min, p.u_max,
-            p.u_th, p.n_hill)
+_P_ROWS = ("d", "alpha", "beta", "gamma", "delta", "dynamic", "tau_u", "u_min", "u_max",
+           "u_th", "n_hill")
+"""The rows of the kernels' parameter array (``dynamic`` as 1.0 / 0.0)."""
+
+
+def _kernel_params(p: AgentParams) -> np.ndarray:
+    """The (11, N) parameter array the kernels read (rows of :data:`_P_ROWS`)."""
+    return np.array([getattr(p, name) for name in _P_ROWS], dtype=np.float64)
 
 
 def _prepare(Z: np.ndarray, u: np.ndarray | float, b: np.ndarray | float,
@@ -543,7 +556,7 @@ def nod_rates(Z: np.ndarray, u: np.ndarray | float, b: np.ndarray | float,
     Z, u, b, avail = _prepare(Z, u, b, available)
     n, no = Z.shape
     dZ, du = np.empty((n, no)), np.empty(n)
-    _rates(Z, u, b, avail, coupling.kernel_args(), _kernel_params(params),
+    _rates(Z, u, b, avail, *coupling.kernel_args(), _kernel_params(params),
            np.empty((n, no)), np.empty(n), np.empty(no), dZ, du)
     return dZ, du
 
@@ -585,7 +598,7 @@ def nod_step(
     if int(substeps) != substeps or substeps < 1:
         raise ValueError(f"substeps must be a positive integer, got {substeps}")
     Z, u, b, avail = _prepare(Z, u, b, available)
-    _step(Z, u, b, avail, coupling.kernel_args(), _kernel_params(params), float(h),
+    _step(Z, u, b, avail, *coupling.kernel_args(), _kernel_params(params), float(h),
           int(substeps), method == "euler")
     return Z, u
 
