@@ -382,7 +382,7 @@ class Simulation:
         if np.any(staged.u_max < staged.u_min):
             raise CommandError("u_max must be ≥ u_min")
         self.params = staged
-        static = ~staged.dynamic
+        static = staged.dynamic == 0.0
         self.u = np.where(static, staged.u_static, self.u)
 
     # -- views --------------------------------------------------------------------------------

@@ -38,7 +38,6 @@ acts on the available ones only.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any, Literal, Protocol
@@ -204,20 +203,28 @@ def as_sparse(adjacency: np.ndarray | sp.spmatrix | sp.sparray) -> sp.csr_matrix
     return A
 
 
-@dataclass
+_P_ROWS = ("d", "alpha", "beta", "gamma", "delta", "dynamic", "tau_u", "u_min", "u_max",
+           "u_th", "n_hill", "u_static", "threshold")
+"""The rows of :class:`AgentParams`' array, as the kernels read them."""
+
+
 class AgentParams:
-    """Per-agent NOD parameters, each an (N,) array: what the kernel reads, editable live.
+    """Per-agent NOD parameters: one (13, N) float array, a row per parameter.
+
+    Each parameter is a view of its row, so the runtime edits them in place
+    (``params.alpha[agents] = v``) and the compiled step reads :attr:`rows` as it is,
+    without packing.
 
     Attributes:
         d: resistance (1/s), > 0. u_static: attention when static (1/s), ≥ 0.
         alpha, beta, gamma, delta: couplings (1/s per unit opinion).
-        dynamic: True where attention follows τ_u u̇ = −u + S_u(y).
+        dynamic: 1.0 where attention follows τ_u u̇ = −u + S_u(y), 0.0 where static.
         tau_u: attention time constant (s). u_min, u_max, u_th, n_hill: S_u.
         threshold: undecided threshold on the strongest opinion (dimensionless).
     """
 
+    # Views of the rows (properties made below from _P_ROWS).
     d: np.ndarray
-    u_static: np.ndarray
     alpha: np.ndarray
     beta: np.ndarray
     gamma: np.ndarray
@@ -228,43 +235,58 @@ class AgentParams:
     u_max: np.ndarray
     u_th: np.ndarray
     n_hill: np.ndarray
+    u_static: np.ndarray
     threshold: np.ndarray
+
+    def __init__(self, rows: np.ndarray) -> None:
+        rows = np.array(rows, dtype=np.float64, order="C")
+        if rows.ndim != 2 or rows.shape[0] != len(_P_ROWS):
+            raise ValueError(f"AgentParams needs ({len(_P_ROWS)}, N) rows, got {rows.shape}")
+        self.rows = rows
 
     @classmethod
     def from_nod(cls, p: NODParams, n: int, threshold: float = 0.0) -> AgentParams:
-        """Broadcast fleet-wide :class:`NODParams` to per-agent arrays for n agents."""
+        """Broadcast fleet-wide :class:`NODParams` to per-agent rows for n agents."""
         s = p.attention_saturation
-
-        def full(v: float | np.ndarray) -> np.ndarray:
-            return np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy()
-
-        return cls(
-            d=full(p.d), u_static=full(p.u), alpha=full(p.alpha), beta=full(p.beta),
-            gamma=full(p.gamma), delta=full(p.delta),
-            dynamic=np.full(n, p.dynamic_attention, dtype=bool), tau_u=full(p.tau),
-            u_min=full(s.u_min), u_max=full(s.u_max), u_th=full(s.u_th), n_hill=full(s.n),
-            threshold=full(threshold),
-        )
+        values = {"d": p.d, "alpha": p.alpha, "beta": p.beta, "gamma": p.gamma,
+                  "delta": p.delta, "dynamic": float(p.dynamic_attention), "tau_u": p.tau,
+                  "u_min": s.u_min, "u_max": s.u_max, "u_th": s.u_th, "n_hill": s.n,
+                  "u_static": p.u, "threshold": threshold}
+        return cls(np.array([np.broadcast_to(np.asarray(values[k], dtype=float), (n,))
+                             for k in _P_ROWS]))
 
     @property
     def n_agents(self) -> int:
-        """How many agents the arrays describe."""
-        return int(self.d.shape[0])
+        """How many agents the rows describe."""
+        return int(self.rows.shape[1])
 
     def copy(self) -> AgentParams:
         """A deep copy."""
-        return AgentParams(**{f.name: getattr(self, f.name).copy()
-                              for f in dataclasses.fields(self)})
+        return AgentParams(self.rows)
 
     def row(self, i: int) -> dict[str, Any]:
         """Agent i's parameters as plain values."""
-        out: dict[str, Any] = {}
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)[i]
-            out["u" if f.name == "u_static" else f.name] = (
-                bool(v) if f.name == "dynamic" else float(v))
-        out["dynamic_attention"] = out.pop("dynamic")
+        out: dict[str, Any] = {("u" if k == "u_static" else k): float(self.rows[r, i])
+                               for r, k in enumerate(_P_ROWS)}
+        out["dynamic_attention"] = bool(out.pop("dynamic"))
         return out
+
+
+def _row_view(name: str) -> property:
+    """A property giving row ``name`` of :attr:`AgentParams.rows` (assignment copies in)."""
+    r = _P_ROWS.index(name)
+
+    def get(self: AgentParams) -> np.ndarray:
+        return self.rows[r]
+
+    def put(self: AgentParams, value: np.ndarray | float) -> None:
+        self.rows[r] = value
+
+    return property(get, put, doc=f"Row {r} of the parameters: ``{name}``, (N,).")
+
+
+for _name in _P_ROWS:
+    setattr(AgentParams, _name, _row_view(_name))
 
 
 class Coupling(Protocol):
@@ -330,8 +352,9 @@ class GraphCoupling:
     """Neighbour sums from the whole network's current opinions (the network ODE).
 
     Args:
-        adjacency: a_ik, (N, N), dense or sparse; the diagonal is ignored (α and β are
-            the self couplings).
+        adjacency: a_ik, (N, N): a scipy sparse matrix, or a dense array (a team of a
+            few boats: made into the kernel's arrays without scipy); the diagonal is
+            ignored (α and β are the self couplings).
         attention_adjacency: ā_ik, (N, N); defaults to the adjacency with unit self
             loops, so an agent attends to its own and its neighbours' opinion strength.
         tensor: a general adjacency tensor as CSR rows (i, j, l) over columns (k, l), for
@@ -341,6 +364,12 @@ class GraphCoupling:
     def __init__(self, adjacency: np.ndarray | sp.spmatrix | sp.sparray,
                  attention_adjacency: np.ndarray | sp.spmatrix | sp.sparray | None = None,
                  tensor: sp.csr_matrix | None = None) -> None:
+        t = (_NO_INT, _NO_INT, _NO_FLOAT) if tensor is None else _csr_parts(tensor)
+        if isinstance(adjacency, np.ndarray) and attention_adjacency is None:
+            A = _dense_square(adjacency)
+            self._args = (False, _NO_SUMS, _NO_FLOAT, *_dense_csr(A), *_dense_csr(A * A),
+                          np.ones(A.shape[0]), tensor is not None, *t)
+            return
         A = as_sparse(adjacency)
         A.setdiag(0.0)
         A.eliminate_zeros()
@@ -355,13 +384,31 @@ class GraphCoupling:
         self_weight = np.ascontiguousarray(sq.diagonal(), dtype=float)
         sq.setdiag(0.0)
         sq.eliminate_zeros()
-        t = (_NO_INT, _NO_INT, _NO_FLOAT) if tensor is None else _csr_parts(tensor)
         self._args = (False, _NO_SUMS, _NO_FLOAT, *_csr_parts(A), *_csr_parts(sq),
                       self_weight, tensor is not None, *t)
 
     def kernel_args(self) -> tuple[Any, ...]:
         """The network's CSR arrays."""
         return self._args
+
+
+def _dense_square(adjacency: np.ndarray) -> np.ndarray:
+    """A validated dense square adjacency without its diagonal (a new array)."""
+    A = np.array(adjacency, dtype=float)
+    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+        raise ValueError(f"adjacency must be square, got shape {A.shape}")
+    if not np.all(np.isfinite(A)):
+        raise ValueError("adjacency has NaN or infinite entries")
+    np.fill_diagonal(A, 0.0)
+    return A
+
+
+def _dense_csr(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(indptr, indices, data) of a dense matrix's non-zero entries, row by row."""
+    rows, cols = np.nonzero(A)
+    ptr = np.zeros(A.shape[0] + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=A.shape[0]), out=ptr[1:])
+    return ptr, cols.astype(np.int64), A[rows, cols]
 
 
 @numba.njit(cache=True)
@@ -402,9 +449,9 @@ def _rates(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray, held:
     ż_i = F_i minus its mean over the available options (0 on the others), and
         u̇_i = (S_u(y_i) − u_i) / τ_u,  y_i = (ā_ii² |z_i|² + Σ_{k≠i} ā_ik² |z_k|²) / N_o,
     0 where attention is static. The coupling arrays are :class:`Coupling`'s, P the
-    (11, N) parameters (rows of :data:`_P_ROWS`); M, y and S (N_o,) are scratch space.
+    :attr:`AgentParams.rows` (rows of :data:`_P_ROWS`); M, y and S (N_o,) are scratch.
     """
-    d, alpha, beta, gamma, delta, dynamic, tau, u_min, u_max, u_th, n_hill = P
+    d, alpha, beta, gamma, delta, dynamic, tau, u_min, u_max, u_th, n_hill = P[:11]
     if held:
         Ms, ys = M0, y0
     else:
@@ -507,16 +554,6 @@ def _step(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray, held: 
         u[i] = max(u[i], 0.0)
 
 
-_P_ROWS = ("d", "alpha", "beta", "gamma", "delta", "dynamic", "tau_u", "u_min", "u_max",
-           "u_th", "n_hill")
-"""The rows of the kernels' parameter array (``dynamic`` as 1.0 / 0.0)."""
-
-
-def _kernel_params(p: AgentParams) -> np.ndarray:
-    """The (11, N) parameter array the kernels read (rows of :data:`_P_ROWS`)."""
-    return np.array([getattr(p, name) for name in _P_ROWS], dtype=np.float64)
-
-
 def _prepare(Z: np.ndarray, u: np.ndarray | float, b: np.ndarray | float,
              available: np.ndarray | None) -> tuple[np.ndarray, ...]:
     """Fresh C-contiguous float64 Z (N, N_o) and u (N,) (the kernel updates them in
@@ -556,7 +593,7 @@ def nod_rates(Z: np.ndarray, u: np.ndarray | float, b: np.ndarray | float,
     Z, u, b, avail = _prepare(Z, u, b, available)
     n, no = Z.shape
     dZ, du = np.empty((n, no)), np.empty(n)
-    _rates(Z, u, b, avail, *coupling.kernel_args(), _kernel_params(params),
+    _rates(Z, u, b, avail, *coupling.kernel_args(), params.rows,
            np.empty((n, no)), np.empty(n), np.empty(no), dZ, du)
     return dZ, du
 
@@ -598,7 +635,7 @@ def nod_step(
     if int(substeps) != substeps or substeps < 1:
         raise ValueError(f"substeps must be a positive integer, got {substeps}")
     Z, u, b, avail = _prepare(Z, u, b, available)
-    _step(Z, u, b, avail, *coupling.kernel_args(), _kernel_params(params), float(h),
+    _step(Z, u, b, avail, *coupling.kernel_args(), params.rows, float(h),
           int(substeps), method == "euler")
     return Z, u
 
@@ -644,7 +681,7 @@ class OpinionNetwork:
     ) -> None:
         if int(n_options) != n_options or n_options < 2:
             raise ValueError(f"n_options must be an integer ≥ 2, got {n_options}")
-        self.coupling = GraphCoupling(adjacency, attention_adjacency)
+        self.coupling = GraphCoupling(as_sparse(adjacency), attention_adjacency)
         self.adjacency: sp.csr_matrix = self.coupling.adjacency
         self.attention_adjacency: sp.csr_matrix = self.coupling.attention_adjacency
         self.params = params
