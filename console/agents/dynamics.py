@@ -28,15 +28,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numba
 import numpy as np
+
+from console.agents._rows import row_views
 
 __all__ = [
     "HERON",
     "MODELS",
     "SR_SURVEYOR",
+    "STATE_FIELDS",
     "USIM_MARINE",
     "WAMV",
     "FleetDynamics",
@@ -262,6 +265,19 @@ def get_model(name: str) -> USVModel:
         ) from None
 
 
+def _vector(name: str, value: np.ndarray | float, n: int) -> np.ndarray:
+    """``value`` as a C-contiguous float (n,) array (a scalar is broadcast)."""
+    if (isinstance(value, np.ndarray) and value.shape == (n,) and value.dtype == np.float64
+            and value.flags.c_contiguous):
+        return value
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        return np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {arr.shape}")
+    return np.ascontiguousarray(arr)
+
+
 def _finite_vector(name: str, value: np.ndarray | float, n: int) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0:
@@ -273,9 +289,17 @@ def _finite_vector(name: str, value: np.ndarray | float, n: int) -> np.ndarray:
     return arr
 
 
-@dataclass
+STATE_FIELDS = ("x", "y", "heading", "speed", "thrust", "rudder", "battery", "energy_wh",
+                "yaw_rate", "heading_integral", "speed_integral")
+"""The rows of :attr:`FleetState.rows`, in order."""
+
+
 class FleetState:
-    """The physical state of N simulated USVs, as fleet arrays (each (N,)).
+    """The physical state of N simulated USVs: one (11, N) array, a row per quantity.
+
+    Each quantity is a view of its row (:data:`STATE_FIELDS`); assigning one copies into
+    the row. A dynamics step replaces :attr:`rows` with a new array, so arrays read from
+    the state before the step keep their values.
 
     Attributes:
         x: east position (m).
@@ -299,18 +323,23 @@ class FleetState:
     rudder: np.ndarray
     battery: np.ndarray
     energy_wh: np.ndarray
-    yaw_rate: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    heading_integral: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    speed_integral: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    yaw_rate: np.ndarray
+    heading_integral: np.ndarray
+    speed_integral: np.ndarray
 
-    def __post_init__(self) -> None:
-        n = np.asarray(self.x).shape[0]
-        for name in ("yaw_rate", "heading_integral", "speed_integral"):
-            if np.asarray(getattr(self, name)).shape[0] == 0 and n:
-                setattr(self, name, np.zeros(n))
-        for name in ("x", "y", "heading", "speed", "thrust", "rudder", "battery", "energy_wh",
-                     "yaw_rate", "heading_integral", "speed_integral"):
-            setattr(self, name, _finite_vector(name, getattr(self, name), n).copy())
+    def __init__(self, x: np.ndarray, y: np.ndarray, heading: np.ndarray, speed: np.ndarray,
+                 thrust: np.ndarray, rudder: np.ndarray, battery: np.ndarray,
+                 energy_wh: np.ndarray, yaw_rate: np.ndarray | None = None,
+                 heading_integral: np.ndarray | None = None,
+                 speed_integral: np.ndarray | None = None) -> None:
+        n = np.asarray(x).shape[0]
+        given = dict(x=x, y=y, heading=heading, speed=speed, thrust=thrust, rudder=rudder,
+                     battery=battery, energy_wh=energy_wh, yaw_rate=yaw_rate,
+                     heading_integral=heading_integral, speed_integral=speed_integral)
+        self.rows = np.array([_finite_vector(name, 0.0 if given[name] is None
+                                             else given[name], n)
+                              for name in STATE_FIELDS], dtype=float).reshape(
+                                  len(STATE_FIELDS), n)
         if np.any(self.speed < 0):
             raise ValueError("speed must be ≥ 0 m/s")
         if np.any((self.battery < 0) | (self.battery > 1)):
@@ -340,16 +369,23 @@ class FleetState:
     @property
     def n(self) -> int:
         """Number of vehicles."""
-        return int(self.x.shape[0])
+        return int(self.rows.shape[1])
 
     @property
     def positions(self) -> np.ndarray:
         """(N, 2) x east, y north (m), a new array."""
         return np.column_stack([self.x, self.y])
 
+    def subset(self, index: np.ndarray | slice) -> FleetState:
+        """An independent state of the vehicles at ``index``."""
+        return FleetState(*self.rows[:, index])
+
     def copy(self) -> FleetState:
         """An independent copy."""
-        return FleetState(**{k: np.copy(v) for k, v in self.__dict__.items()})
+        return FleetState(*self.rows)
+
+
+row_views(FleetState, STATE_FIELDS)
 
 
 class FleetDynamics:
@@ -437,8 +473,8 @@ class FleetDynamics:
             raise ValueError(f"state has {state.n} vehicles, the dynamics {n}")
         if not (math.isfinite(dt) and 0.0 < dt <= _MAX_DT):
             raise ValueError(f"dt must be in (0, {_MAX_DT}] s, got {dt!r}")
-        want_h = _finite_vector("desired_heading", desired_heading, n)
-        want_v = _finite_vector("desired_speed", desired_speed, n)
+        want_h = _vector("desired_heading", desired_heading, n)
+        want_v = _vector("desired_speed", desired_speed, n)
         if enabled is None:
             on = np.ones(n, dtype=np.bool_)
         else:
@@ -446,19 +482,15 @@ class FleetDynamics:
             if on.shape != (n,):
                 raise ValueError(f"enabled must have shape ({n},), got {on.shape}")
             on = np.ascontiguousarray(on, dtype=np.bool_)
-        # New arrays, not an update in place: callers may hold the state's arrays (an
+        # A new array, not an update in place: callers may hold the state's arrays (an
         # observation made earlier in the tick) and expect them unchanged.
-        old = np.array([getattr(state, f) for f in _STATE_FIELDS], dtype=float)
-        new = np.empty_like(old)
-        _step_boats(old, new, np.ascontiguousarray(want_h), np.ascontiguousarray(want_v), on,
-                    float(dt), self._params, self._maps, self._knots)
-        for f, row in zip(_STATE_FIELDS, new, strict=True):
-            setattr(state, f, row)
-
-
-_STATE_FIELDS = ("x", "y", "heading", "speed", "thrust", "rudder", "battery", "energy_wh",
-                 "yaw_rate", "heading_integral", "speed_integral")
-"""The :class:`FleetState` arrays the kernel reads and writes: the rows of its state."""
+        new = np.empty_like(state.rows)
+        bad = _step_boats(state.rows, new, want_h, want_v, on, float(dt), self._params,
+                          self._maps, self._knots)
+        if bad >= 0:
+            name = "desired_heading" if not math.isfinite(want_h[bad]) else "desired_speed"
+            raise ValueError(f"{name} must be finite (got NaN or infinity)")
+        state.rows = new
 
 _P_ROWS = ("max_speed", "turn_rate", "turn_loss", "max_acc", "max_dec", "tau", "max_rudder",
            "hkp", "hki", "hkd", "h_lim", "skp", "ski", "s_lim", "s_window", "capacity",
@@ -482,13 +514,20 @@ def _interp(x: float, xp: np.ndarray, fp: np.ndarray, k: int) -> float:
 @numba.njit(cache=True)
 def _step_boats(old: np.ndarray, new: np.ndarray, want_heading: np.ndarray,
                 want_speed: np.ndarray, enabled: np.ndarray, dt: float, params: np.ndarray,
-                maps: np.ndarray, knots: np.ndarray) -> None:
+                maps: np.ndarray, knots: np.ndarray) -> int:
     """One step of dt seconds of every boat from the ``old`` state into ``new``.
 
-    Both are (11, N) with the rows of :data:`_STATE_FIELDS`; ``params`` is (18, N) with
+    Both are (11, N) with the rows of :data:`STATE_FIELDS`; ``params`` is (18, N) with
     the rows of :data:`_P_ROWS`; ``maps`` and ``knots`` the thrust maps (see
     :class:`FleetDynamics`). The update is the module docstring's.
+
+    Returns:
+        −1, or the first boat whose desired heading or speed is not finite (then
+        nothing was computed: ``new`` is to be discarded).
     """
+    for i in range(want_heading.shape[0]):
+        if not (math.isfinite(want_heading[i]) and math.isfinite(want_speed[i])):
+            return i
     x, y, heading, speed, _, _, battery, energy, yaw_rate, h_int, s_int = old
     (x_n, y_n, heading_n, speed_n, thrust_n, rudder_n, battery_n, energy_n, yaw_n, h_int_n,
      s_int_n) = new
@@ -561,3 +600,4 @@ def _step_boats(old: np.ndarray, new: np.ndarray, want_heading: np.ndarray,
 
         heading_n[i], speed_n[i], thrust_n[i], rudder_n[i] = new_h, new_v, thr, rud
         yaw_n[i], h_int_n[i], s_int_n[i] = yaw, hi, si
+    return -1

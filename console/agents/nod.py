@@ -46,6 +46,8 @@ import numba
 import numpy as np
 import scipy.sparse as sp
 
+from console.agents._rows import row_views
+
 InputFn = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
 """b(t, Z, u) -> (N_a, N_o) input array, for time-varying or state-dependent inputs
 (sampled once per step by :meth:`OpinionNetwork.step`; at every evaluation by
@@ -272,21 +274,7 @@ class AgentParams:
         return out
 
 
-def _row_view(name: str) -> property:
-    """A property giving row ``name`` of :attr:`AgentParams.rows` (assignment copies in)."""
-    r = _P_ROWS.index(name)
-
-    def get(self: AgentParams) -> np.ndarray:
-        return self.rows[r]
-
-    def put(self: AgentParams, value: np.ndarray | float) -> None:
-        self.rows[r] = value
-
-    return property(get, put, doc=f"Row {r} of the parameters: ``{name}``, (N,).")
-
-
-for _name in _P_ROWS:
-    setattr(AgentParams, _name, _row_view(_name))
+row_views(AgentParams, _P_ROWS)
 
 
 class Coupling(Protocol):

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from console.agents.dynamics import FleetDynamics, FleetState
+from console.agents.dynamics import FleetDynamics
 from console.agents.geodesy import GeoOrigin
 from console.server.mavlink.vehicle import MavlinkVehicle
 
@@ -28,10 +28,6 @@ if TYPE_CHECKING:
 DEFAULT_ORIGIN = GeoOrigin(42.3580, -71.0870)
 """Origin used when a scenario declares none: MIT Sailing Pavilion on the Charles River,
 where MOOS-IvP and Aquaticus boats are run (degrees)."""
-
-_STATE_FIELDS = ("x", "y", "heading", "speed", "thrust", "rudder", "battery", "energy_wh",
-                 "yaw_rate", "heading_integral", "speed_integral")
-
 
 def scenario_origin(scenario: Any) -> GeoOrigin:
     """The scenario's ``origin`` (a :class:`GeoOrigin` or (lat, lon) degrees) or the default."""
@@ -92,11 +88,10 @@ class MavlinkBackend:
             sim.link_up[i] = not v.lost
         if self.dynamics is not None:
             rows = self.sim_rows
-            sub = FleetState(**{f: getattr(st, f)[rows] for f in _STATE_FIELDS})
+            sub = st.subset(rows)
             self.dynamics.step(sub, sim.desired_heading[rows], sim.desired_speed[rows], dt,
                                enabled=sim.enabled[rows])
-            for f in _STATE_FIELDS:
-                getattr(st, f)[rows] = getattr(sub, f)
+            st.rows[:, rows] = sub.rows
 
     def status(self) -> list[dict[str, Any] | None]:
         """Per row: the MAVLink vehicle's status, or None for a simulated boat."""
