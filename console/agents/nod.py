@@ -497,6 +497,17 @@ def _rates(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray, held:
 
 
 @numba.njit(cache=True)
+def _axpy(Z: np.ndarray, u: np.ndarray, c: float, kz: np.ndarray, ku: np.ndarray,
+          Z_out: np.ndarray, u_out: np.ndarray) -> None:
+    """(Z_out, u_out) = (Z + c kz, u + c ku), element by element (the outputs may be Z, u)."""
+    n, no = Z.shape
+    for i in range(n):
+        for j in range(no):
+            Z_out[i, j] = Z[i, j] + c * kz[i, j]
+        u_out[i] = u[i] + c * ku[i]
+
+
+@numba.njit(cache=True)
 def _step(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray, held: bool,
           M0: np.ndarray, y0: np.ndarray, a_ptr: np.ndarray, a_idx: np.ndarray,
           a_val: np.ndarray, s_ptr: np.ndarray, s_idx: np.ndarray, s_val: np.ndarray,
@@ -516,20 +527,19 @@ def _step(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray, held: 
     for _ in range(substeps):
         _rates(Z, u, b, avail, *cpl, M, y, S, k1, q1)
         if euler:
-            Z += h * k1
-            u += h * q1
+            _axpy(Z, u, h, k1, q1, Z, u)
             continue
-        Zs[:] = Z + 0.5 * h * k1
-        us[:] = u + 0.5 * h * q1
+        _axpy(Z, u, 0.5 * h, k1, q1, Zs, us)
         _rates(Zs, us, b, avail, *cpl, M, y, S, k2, q2)
-        Zs[:] = Z + 0.5 * h * k2
-        us[:] = u + 0.5 * h * q2
+        _axpy(Z, u, 0.5 * h, k2, q2, Zs, us)
         _rates(Zs, us, b, avail, *cpl, M, y, S, k3, q3)
-        Zs[:] = Z + h * k3
-        us[:] = u + h * q3
+        _axpy(Z, u, h, k3, q3, Zs, us)
         _rates(Zs, us, b, avail, *cpl, M, y, S, k4, q4)
-        Z += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        u += h / 6.0 * (q1 + 2.0 * q2 + 2.0 * q3 + q4)
+        # Z += h/6 (k1 + 2 k2 + 2 k3 + k4), and u likewise.
+        for i in range(n):
+            for j in range(no):
+                Z[i, j] += h / 6.0 * (k1[i, j] + 2.0 * k2[i, j] + 2.0 * k3[i, j] + k4[i, j])
+            u[i] += h / 6.0 * (q1[i] + 2.0 * q2[i] + 2.0 * q3[i] + q4[i])
     # Remove floating-point drift off the sum-zero subspace; unavailable opinions are 0.
     for i in range(n):
         total, n_av = 0.0, 0
