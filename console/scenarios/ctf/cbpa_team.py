@@ -626,9 +626,10 @@ class CBPATeamLogic:
         self.bait = np.array(bait, dtype=bool)
         self.evade.set_enabled(np.array([e and not b and not d for e, b, d in
                                          zip(exposed, bait, dash, strict=True)], dtype=bool))
-        self.evade.set_threat_lists([i for i, _ in pairs], [v.ex[j] for _, j in pairs],
-                                    [v.ey[j] for _, j in pairs], [v.eh[j] for _, j in pairs],
-                                    [v.es[j] for _, j in pairs])
+        self.evade.set_threats(np.array([i for i, _ in pairs], dtype=np.int64),
+                               np.array([(v.ex[j], v.ey[j]) for _, j in pairs]),
+                               np.array([v.eh[j] for _, j in pairs]),
+                               np.array([v.es[j] for _, j in pairs]))
 
     def _stage(self, obs: TeamObservation, runners: list[int], tx: list[float],
                ty: list[float]) -> None:
