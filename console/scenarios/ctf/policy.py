@@ -182,8 +182,9 @@ def observe(state: GameState, rules: CTFRules, team: int,
         max_speed: top speed of every boat in the game (m/s), (2n,).
     """
     n = rules.team_size
-    own = slice(0, n) if team == BLUE else slice(n, 2 * n)
-    enemy = slice(n, 2 * n) if team == BLUE else slice(0, n)
+    # Index arrays, not slices: the observation holds copies, not views of the live state.
+    own = np.arange(n) if team == BLUE else np.arange(n, 2 * n)
+    enemy = np.arange(n, 2 * n) if team == BLUE else np.arange(n)
     f = state.fleet
     pos = np.empty((f.x.shape[0], 2))
     pos[:, 0] = mirror_x(team, f.x, rules)
