@@ -2,15 +2,18 @@
 
     python benchmarks/bench_ctf.py [--duration 600] [--sizes 3 6 10] [--red rule-based]
 
-For each team size it plays one seeded game (blue CBPA against ``--red``, both teams'
-decision making at 4 Hz, physics and rules at 10 Hz) in this process on one core, and
-measures in the same run the floor the game cannot go below: the Heron dynamics of
-the same fleet stepped alone for the same number of ticks with the same arrays.
+For each team size it plays one seeded game (blue CBPA against ``--red``) on the one
+engine the console runs — ``Simulation(CTFScenario)`` ticked to the end at 10 Hz: red's
+policy at 4 Hz, our helm at the runtime's rate, comms, NOD, dynamics and rules every
+tick — in this process on one core, and measures in the same run the floor the game
+cannot go below: the Heron dynamics of the same fleet stepped alone for the same number
+of ticks with the same arrays. ``decide s`` is the time in both teams' decisions (our
+inputs, behaviour set-up and helm; red's policy).
 
 A second floor, the **loop floor**, is the same game with both teams holding still
-(every boat's command is course 0, speed 0 at every decision): the observation, the
-action checks, the dynamics and the rules of every tick, with no decision making. What
-the game takes above it is what the two teams' decisions cost.
+(every boat's command is course 0, speed 0 at every decision): the runtime's tick —
+world and rules, comms, NOD, the helm on one steering behaviour, the dynamics — with
+no team logic. What the game takes above it is what the two teams' decisions cost.
 
 The physics floor steps the dynamics the way the game does: ``FleetDynamics.step_unchecked``,
 the update without input checks (the game's commands are already clean), which for up
@@ -24,6 +27,8 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -64,24 +69,36 @@ def _loop_floor(team_size: int, duration: float, seed: int) -> float:
     return time.perf_counter() - t0
 
 
+def _time_decisions(game: Game) -> list[float]:
+    """Accumulate, in the returned one-element list, the seconds the teams spend deciding."""
+    spent = [0.0]
+
+    def timed(fn: Callable[..., Any]) -> Callable[..., Any]:
+        def run(*args: Any) -> Any:
+            t = time.perf_counter()
+            out = fn(*args)
+            spent[0] += time.perf_counter() - t
+            return out
+        return run
+
+    sc, sim = game.scenario, game.sim
+    sc.inputs = timed(sc.inputs)  # type: ignore[method-assign]
+    sc.configure_helm = timed(sc.configure_helm)  # type: ignore[method-assign]
+    sim.helm.decide = timed(sim.helm.decide)  # type: ignore[method-assign]
+    sc.red_policy.act = timed(sc.red_policy.act)  # type: ignore[method-assign]
+    return spent
+
+
 def bench(team_size: int, duration: float, red: str, seed: int = 0) -> dict[str, float]:
     """One game's wall time and its physics floor."""
     rules = CTFRules(team_size=team_size, duration=duration)
     game = Game("cbpa", red, rules, seed=seed)
-    decide = [0.0]
-    inner = game.decide
-
-    def timed() -> None:
-        t = time.perf_counter()
-        inner()
-        decide[0] += time.perf_counter() - t
-
-    game.decide = timed  # type: ignore[method-assign]
+    decide = _time_decisions(game)
     t0 = time.perf_counter()
     res = game.play()
     wall = time.perf_counter() - t0
-    ticks = round(duration / game.dt)
-    floor = _floor(rules.n_boats, ticks, game.dt)
+    ticks = round(duration / game.sim.dt)
+    floor = _floor(rules.n_boats, ticks, game.sim.dt)
     loop = _loop_floor(team_size, duration, seed)
     return {"team_size": team_size, "wall_s": wall, "decide_s": decide[0],
             "physics_floor_s": floor, "loop_floor_s": loop, "ratio_to_floor": wall / floor,

@@ -76,7 +76,8 @@ def test_outside_policy_plugs_in_and_sees_its_own_frame():
     assert isinstance(blue, TeamPolicy)
     res = Game(blue, red, CTFRules(duration=5.0), seed=0).play()
     assert res.blue == "AllIn" and res.red == "AllIn"
-    assert len(blue.seen) == len(red.seen) == 20  # 4 Hz over 5 s
+    # Red decides at 4 Hz; our helm every round(2.5) = 2 ticks of 0.1 s (the runtime's).
+    assert len(red.seen) == 20 and len(blue.seen) == 25
     for obs in (blue.seen[0], red.seen[0]):
         # Each team sees its own flag on the left, the enemy's on the right.
         assert obs.own_flag[0] < obs.scrimmage_x < obs.enemy_flag[0]
@@ -88,6 +89,27 @@ def test_outside_policy_plugs_in_and_sees_its_own_frame():
     g.play()
     n = g.rules.team_size
     assert (g.state.fleet.x[:n] > x0[:n]).all() and (g.state.fleet.x[n:] < x0[n:]).all()
+
+
+@pytest.mark.parametrize(("blue", "red", "seed"), [("cbpa", "rule-based", 0),
+                                                   ("rule-based", "default", 1)])
+def test_a_batch_game_is_the_console_scenario_run_through_the_runtime(blue, red, seed):
+    """One engine: the game ``cbpa batch ctf`` plays is the console's ``ctf`` scenario
+    ticked by the runtime — same events, same score."""
+    from console.runtime import Simulation
+
+    rules = CTFRules(duration=60.0)
+    (batch,) = run_batch(blue, red, games=1, seed=seed, rules=rules)
+    sc = make_scenario("ctf", overrides={"duration": "60", "blue": blue, "red": red})
+    sim = Simulation(sc, seed=seed)
+    sim.run(600.0)
+    assert sc.finished(sim) and sim.t == pytest.approx(60.0, abs=0.11)
+    assert sc.result(sim) == batch
+    assert batch.events, "the game should have something to compare"
+    m = sc.metrics(sim)
+    assert (m["score"]["blue"], m["score"]["red"]) == batch.score
+    kinds = [(e["t"], e["kind"]) for e in m["events"]]
+    assert kinds == [(t, kind) for t, kind, _, _ in batch.events]
 
 
 def test_mirror_is_its_own_inverse():
@@ -114,7 +136,7 @@ def test_bad_policy_output_is_refused():
 def test_tagged_boats_are_driven_home_whatever_the_policy():
     g = Game(AllIn(), AllIn(), CTFRules(duration=60.0), seed=0)
     g.state.tagged[0] = True
-    g.state.fleet.x[0], g.state.fleet.y[0] = 70.0, 40.0
+    g.sim.state.x[0], g.sim.state.y[0] = 70.0, 40.0
     for _ in range(500):
         g.step()
         if not g.state.tagged[0]:
@@ -209,10 +231,10 @@ def test_wanted_attackers_follow_threats_and_the_score():
 def test_cbpa_team_decides_within_the_domain():
     g = Game("cbpa", "rule-based", CTFRules(duration=10.0), seed=2)
     g.play()
-    pol = g.policies[0]
-    assert np.isfinite(pol.z).all() and set(pol.option) <= {ATTACK, DEFEND}
-    assert ((g.course >= 0) & (g.course < 360)).all()
-    assert ((g.speed >= 0) & (g.speed <= 2.0)).all()
+    sim = g.sim
+    assert np.isfinite(sim.Z).all() and set(sim.option) <= {ATTACK, DEFEND}
+    assert ((sim.desired_heading >= 0) & (sim.desired_heading < 360)).all()
+    assert ((sim.desired_speed >= 0) & (sim.desired_speed <= 2.0)).all()
 
 
 def test_batch_is_seeded_and_summarised():

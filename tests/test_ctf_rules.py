@@ -132,11 +132,12 @@ def test_tagged_boats_are_steered_home_and_cannot_tag():
     st_, r = game([(60.0, 40.0)], [(65.0, 40.0)])
     st_.tagged[0] = True
     assert apply_rules(st_, r, DT).tags == ()
-    course = np.array([90.0, 90.0])
-    speed = np.array([0.5, 0.5])
-    steer_tagged_home(st_, r, course, speed, np.array([2.0, 2.0]))
+    course = np.array([90.0])
+    speed = np.array([0.5])
+    steer_tagged_home(st_, r, RED, course, speed, np.array([2.0]))
+    assert course[0] == 90.0 and speed[0] == 0.5  # red is not tagged
+    steer_tagged_home(st_, r, BLUE, course, speed, np.array([2.0]))
     assert course[0] == pytest.approx(270.0) and speed[0] == 2.0  # due west to (20, 40)
-    assert course[1] == 90.0 and speed[1] == 0.5
 
 
 def test_out_of_bounds_is_a_tag():

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from console.scenarios.ctf.game import POLICIES, GameResult, play_game
-from console.scenarios.ctf.rules import CTFRules
+from console.scenarios.ctf.game import POLICIES, play_game
+from console.scenarios.ctf.rules import CTFRules, GameResult
 
 PAPER_WIN_RATES = {"default": 0.890, "rule-based": 0.650, "no-nod": 0.506}
 """The paper's CBPA win rates over 200 simulated games (Table II)."""

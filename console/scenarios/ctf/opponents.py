@@ -17,10 +17,12 @@ geometry (no helm), in the team's own frame (own flag on the left).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
-from console.scenarios.ctf.policy import TeamObservation
+from console.scenarios.ctf.cbpa_team import CBPAParams, CBPATeam
+from console.scenarios.ctf.policy import TeamObservation, TeamPolicy
 from console.scenarios.ctf.rules import CTFRules
 
 
@@ -341,3 +343,29 @@ def _unit_lists(x: list[float], y: list[float]) -> tuple[list[float], list[float
             ux.append(0.0)
             uy.append(0.0)
     return ux, uy
+
+
+POLICIES: dict[str, Callable[[], TeamPolicy]] = {
+    "cbpa": lambda: CBPATeam(),
+    "no-nod": lambda: CBPATeam(influence=False),
+    "default": DefaultTeam,
+    "rule-based": RuleBasedTeam,
+}
+"""Team policies by name: the CBPA team, its no-NOD ablation and the two opponents."""
+
+
+def make_policy(name: str, params: CBPAParams | None = None) -> TeamPolicy:
+    """A fresh policy by name (``cbpa``, ``no-nod``, ``default``, ``rule-based``).
+
+    Args:
+        name: the policy's name.
+        params: CBPA parameters for ``cbpa`` / ``no-nod`` (defaults otherwise).
+
+    Raises:
+        ValueError: an unknown name.
+    """
+    if name not in POLICIES:
+        raise ValueError(f"unknown team policy {name!r}; known: {', '.join(POLICIES)}")
+    if params is not None and name in ("cbpa", "no-nod"):
+        return CBPATeam(params, influence=name == "cbpa")
+    return POLICIES[name]()

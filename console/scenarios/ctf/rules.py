@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -442,29 +443,72 @@ def apply_rules(state: GameState, rules: CTFRules, dt: float) -> StepEvents:
     return NO_EVENTS
 
 
-def steer_tagged_home(state: GameState, rules: CTFRules, course: np.ndarray,
+def team_boats(rules: CTFRules, team: int) -> slice:
+    """The rows of ``team``'s boats in the game's fleet arrays (blue first)."""
+    n = rules.team_size
+    return slice(0, n) if team == BLUE else slice(n, 2 * n)
+
+
+def steer_tagged_home(state: GameState, rules: CTFRules, team: int, course: np.ndarray,
                       speed: np.ndarray, max_speed: np.ndarray) -> None:
-    """Replace the commands of tagged boats, in place: full speed toward their own flag.
+    """Replace the commands of ``team``'s tagged boats, in place: full speed home.
 
     Args:
         state: the game.
         rules: the rules (flag homes).
-        course: desired course of every boat (deg), (2n,), changed in place.
-        speed: desired speed of every boat (m/s), (2n,), changed in place.
-        max_speed: each boat's top speed (m/s), (2n,).
+        team: 0 blue, 1 red.
+        course: the team's desired courses, world frame (deg), (n,), changed in place.
+        speed: the team's desired speeds (m/s), (n,), changed in place.
+        max_speed: the team's top speeds (m/s), (n,).
     """
-    tagged = state.tagged.tolist()
-    if True not in tagged:
+    boats = team_boats(rules, team)
+    tagged = state.tagged[boats]
+    if not tagged.any():
         return
-    boats = [b for b, tg in enumerate(tagged) if tg]
-    c = _consts(rules)
-    team, x, y = state.team.tolist(), state.fleet.x.tolist(), state.fleet.y.tolist()
-    ang = np.arctan2([c.flag_x[team[b]] - x[b] for b in boats],
-                     [c.flag_y[team[b]] - y[b] for b in boats]).tolist()
-    for b, a in zip(boats, ang, strict=True):
-        # np.mod(np.degrees(a), 360): np.degrees and np.mod are math.degrees and %
-        course[b] = math.degrees(a) % 360.0
-        speed[b] = max_speed[b]
+    home = rules.flags[team]
+    dx = home[0] - state.fleet.x[boats][tagged]
+    dy = home[1] - state.fleet.y[boats][tagged]
+    course[tagged] = np.mod(np.degrees(np.arctan2(dx, dy)), 360.0)
+    speed[tagged] = max_speed[tagged]
+
+
+@dataclass(frozen=True)
+class GameResult:
+    """The outcome of one game (per-team pairs are (blue, red)).
+
+    Attributes:
+        seed: the game's seed.
+        blue, red: the teams' policy names.
+        score, grabs, captures, tags, oob: per team.
+        winner: ``blue``, ``red`` or ``tie``.
+        duration: game time played (s).
+        events: (t, kind, team, boat) for every grab, capture, tag and oob, in order:
+            t game time (s), kind ``grab``/``capture``/``tag``/``oob``, team the
+            acting team's name (the tagger's for a tag), boat the index of the boat it
+            happened to (the target of a tag) in the game's arrays (blue first).
+    """
+
+    seed: int
+    blue: str
+    red: str
+    score: tuple[int, int]
+    grabs: tuple[int, int]
+    captures: tuple[int, int]
+    tags: tuple[int, int]
+    oob: tuple[int, int]
+    winner: str
+    duration: float
+    events: tuple[tuple[float, str, str, int], ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able values."""
+        return {
+            "seed": self.seed, "blue": self.blue, "red": self.red,
+            "score": list(self.score), "grabs": list(self.grabs),
+            "captures": list(self.captures), "tags": list(self.tags), "oob": list(self.oob),
+            "winner": self.winner, "duration": self.duration,
+            "events": [list(e) for e in self.events],
+        }
 
 
 def winner(state: GameState) -> str:

@@ -1,14 +1,19 @@
-"""``ctf``: the console adapter of capture the flag.
+"""``ctf``: capture the flag, the one engine of the console and of headless games.
 
-The blue CBPA boats are the :class:`~console.runtime.Simulation`'s agents: the runtime
-runs their NOD (options attack / defend) on the inputs of the paper's heuristic and
-their IvP helm with the attack/defend behaviours (A_c), all from
-:class:`~console.scenarios.ctf.cbpa_team.CBPATeamLogic` — the same code the fast
-headless game uses. The red team lives in the world: :meth:`CTFScenario.world_update`
-lets its policy decide at 4 Hz, moves it with the Heron dynamics and applies the
-Aquaticus rules to both teams. ``render()`` draws the field, the flags (home or
-carried), the scrimmage line and the red boats, with the score and the game clock in
-``render()["hud"]``.
+The blue boats are the :class:`~console.runtime.Simulation`'s agents. With ``blue =
+"cbpa"`` (or its ablation ``no-nod``) the runtime runs their NOD (options attack /
+defend) on the inputs of the paper's heuristic and their IvP helm with the
+attack/defend behaviours (A_c), all from
+:class:`~console.scenarios.ctf.cbpa_team.CBPATeamLogic`. Any other team policy (a
+:class:`~console.scenarios.ctf.policy.TeamPolicy`: ``default``, ``rule-based``, or one
+given to the constructor) drives the same boats through the same helm with one
+behaviour, :class:`~console.scenarios.ctf.behaviors.Steer`, peaking at the policy's
+course and speed. The red team lives in the world: :meth:`CTFScenario.world_update`
+lets its policy decide at ``red_decision_hz``, moves it with the Heron dynamics and
+applies the Aquaticus rules to both teams. ``render()`` draws the field, the flags (home
+or carried), the scrimmage line and the red boats, with the score and the game clock
+in ``render()["hud"]``; :meth:`CTFScenario.result` is the game's outcome, which
+``cbpa batch ctf`` (:func:`~console.scenarios.ctf.game.play_game`) collects.
 """
 
 from __future__ import annotations
@@ -25,17 +30,27 @@ from console.agents.ivp import Behavior, HelmContext
 from console.agents.nod import NODParams
 from console.scenarios.base import Scenario, VehicleSpec, disc, vehicle_name
 from console.scenarios.config import param
+from console.scenarios.ctf.behaviors import Steer
 from console.scenarios.ctf.cbpa_team import OPTIONS, CBPAParams, CBPATeamLogic, cbpa_params_of
-from console.scenarios.ctf.game import POLICIES, make_policy
-from console.scenarios.ctf.policy import TeamObservation, check_action, mirror_course, observe
+from console.scenarios.ctf.opponents import POLICIES, make_policy
+from console.scenarios.ctf.policy import (
+    TeamObservation,
+    TeamPolicy,
+    check_action,
+    mirror_course,
+    observe,
+)
 from console.scenarios.ctf.rules import (
     BLUE,
     RED,
+    TEAM_NAMES,
     CTFRules,
+    GameResult,
     GameState,
     apply_rules,
     start_poses,
     steer_tagged_home,
+    team_boats,
     winner,
 )
 
@@ -44,16 +59,23 @@ if TYPE_CHECKING:
 
 BLUE_COLOR, RED_COLOR = "#1f5fbf", "#c8102e"
 
+CBPA_TEAMS = ("cbpa", "no-nod")
+"""Blue policies that are the runtime's own NOD and helm (the others steer the helm)."""
+
 
 @dataclass(frozen=True)
 class CTFConfig(CBPAParams, CTFRules):
-    """The ``ctf`` scenario: every rule parameter, the CBPA team's, and the opponent.
+    """The ``ctf`` scenario: every rule parameter, the CBPA team's, and both teams.
 
     Attributes:
+        blue: our team's policy: ``cbpa`` (the runtime's NOD and helm), ``no-nod``
+            (the same with the couplings at 0), or ``default`` / ``rule-based``, which
+            steer our boats' helm to their courses and speeds.
         red: the red team's policy (``rule-based``, ``default``, ``no-nod``, ``cbpa``).
         red_decision_hz: how often the red policy decides (Hz).
     """
 
+    blue: str = param("cbpa", choices=tuple(POLICIES), help="our team's policy")
     red: str = param("rule-based", choices=tuple(POLICIES), help="the red team's policy")
     red_decision_hz: float = param(4.0, unit="Hz", min=0.1, max=10.0,
                                    help="how often the red policy decides")
@@ -70,7 +92,13 @@ def _status_note(g: GameState, b: int) -> str:
 
 
 class CTFScenario(Scenario):
-    """Aquaticus capture the flag: blue CBPA boats against a red team policy."""
+    """Aquaticus capture the flag: our boats (CBPA or a team policy) against a red policy.
+
+    Args:
+        config: the scenario's parameters (defaults if None).
+        blue_policy: a team policy that drives our boats instead of ``config.blue``.
+        red_policy: a team policy for red instead of ``config.red``.
+    """
 
     name = "ctf"
     title = "Capture the flag (Aquaticus)"
@@ -81,9 +109,25 @@ class CTFScenario(Scenario):
 
     config: CTFConfig
 
-    def __init__(self, config: CTFConfig | None = None) -> None:
+    def __init__(self, config: CTFConfig | None = None, *,
+                 blue_policy: TeamPolicy | None = None,
+                 red_policy: TeamPolicy | None = None) -> None:
         super().__init__(config)
         self.rules = rules_of(self.config)
+        self._given = (blue_policy, red_policy)
+        self.logic: CBPATeamLogic | None = None
+
+    @property
+    def steered(self) -> bool:
+        """Our boats follow a team policy's commands (not the runtime's CBPA team)."""
+        return self._given[BLUE] is not None or self.config.blue not in CBPA_TEAMS
+
+    @property
+    def team_names(self) -> tuple[str, str]:
+        """The two teams' policy names (a given policy's class name)."""
+        names = (self.config.blue, self.config.red)
+        return tuple(names[k] if p is None else type(p).__name__  # type: ignore[return-value]
+                     for k, p in enumerate(self._given))
 
     # -- structure -----------------------------------------------------------------------
     def vehicles(self, rng: np.random.Generator) -> list[VehicleSpec]:
@@ -96,21 +140,26 @@ class CTFScenario(Scenario):
                             float(pos[i, 1]), float(heading[i])) for i in range(n)]
 
     def nod_params(self) -> NODParams:
-        """The authors' attack/defend dissensus (see :class:`CBPAParams`)."""
-        return self.config.nod()
+        """The authors' attack/defend dissensus (see :class:`CBPAParams`); all couplings
+        0 for ``no-nod``."""
+        return self.config.nod(influence=self.config.blue != "no-nod")
 
     def comms_config(self) -> CommsConfig:
         """Team comms at ``comm_range``."""
         return CommsConfig(comm_range=self.config.comm_range)
 
     def behaviors(self) -> tuple[list[Behavior], np.ndarray]:
-        """The CBPA team's behaviours and A_c."""
+        """The CBPA team's behaviours and A_c, or one :class:`Steer` for a team policy."""
+        if self.steered:
+            self.logic = None
+            self.steer = Steer("steer", priority=100.0)
+            return [self.steer], np.ones((len(OPTIONS), 1), dtype=int)
         self.logic = CBPATeamLogic(cbpa_params_of(self.config), self.rules)
         return self.logic.behaviors((self.rules.field_length, self.rules.field_width))
 
     # -- per run -----------------------------------------------------------------------
     def reset(self, sim: Simulation, rng: np.random.Generator) -> None:
-        """The game state for both teams and a fresh red policy."""
+        """The game state for both teams and fresh team policies."""
         super().reset(sim, rng)
         r, n = self.rules, self.rules.team_size
         self.game = GameState.start(r, rng)
@@ -119,12 +168,19 @@ class CTFScenario(Scenario):
         model = get_model(r.model)
         self.red_dynamics = FleetDynamics([model] * n)
         self.max_speed = np.full(2 * n, model.max_speed)
-        self.red_policy = make_policy(self.config.red, cbpa_params_of(self.config))
+        params = cbpa_params_of(self.config)
+        blue, red = self._given
+        self.red_policy: TeamPolicy = make_policy(self.config.red, params) if red is None else red
         self.red_policy.reset(RED, n, r, np.random.default_rng(rng.integers(2**63)))
+        # None: our boats are the runtime's CBPA team.
+        self.blue_policy: TeamPolicy | None = None
+        if self.steered:
+            self.blue_policy = make_policy(self.config.blue, params) if blue is None else blue
+            self.blue_policy.reset(BLUE, n, r, np.random.default_rng(rng.integers(2**63)))
         self.red_course = red_heading.copy()
         self.red_speed = np.zeros(n)
         self.next_red_decision = 0.0
-        self.events: list[dict[str, Any]] = []
+        self.log: list[tuple[float, str, int, int]] = []
         self._obs: tuple[int, TeamObservation] | None = None
         self._sync(sim)
 
@@ -135,6 +191,13 @@ class CTFScenario(Scenario):
         f.x[:n], f.y[:n], f.heading[:n], f.speed[:n] = st.x, st.y, st.heading, st.speed
         f.x[n:], f.y[n:], f.heading[n:], f.speed[n:] = red.x, red.y, red.heading, red.speed
 
+    def _commands(self, team: int, policy: TeamPolicy, obs: TeamObservation
+                  ) -> tuple[np.ndarray, np.ndarray]:
+        """A team policy's answer to ``obs`` as world-frame commands (deg, m/s), each (n,)."""
+        vmax = self.max_speed[team_boats(self.rules, team)]
+        c, s = check_action(*policy.act(obs), self.rules.team_size, vmax)
+        return mirror_course(team, c).copy(), s
+
     def world_update(self, sim: Simulation, dt: float) -> None:
         """Red decides (when due) and moves; then the rules for everyone."""
         g, r, n = self.game, self.rules, self.rules.team_size
@@ -143,30 +206,20 @@ class CTFScenario(Scenario):
         self._sync(sim)
         if g.t >= self.next_red_decision - 1e-9:
             obs = observe(g, r, RED, self.max_speed)
-            c, s = self.red_policy.act(obs)
-            c, s = check_action(c, s, n, self.max_speed[n:])
-            self.red_course, self.red_speed = mirror_course(RED, c), s
+            self.red_course, self.red_speed = self._commands(RED, self.red_policy, obs)
             self.next_red_decision += 1.0 / self.config.red_decision_hz
         course, speed = self.red_course.copy(), self.red_speed.copy()
-        sub = GameState(self.red_fleet, g.team[n:], g.tagged[n:], g.has_flag[n:],
-                        g.cooldown[n:])
-        steer_tagged_home(sub, r, course, speed, self.max_speed[n:])
+        # Tagged boats run home whatever their last command was.
+        steer_tagged_home(g, r, RED, course, speed, self.max_speed[n:])
         self.red_dynamics.step(self.red_fleet, course, speed, dt)
         self._sync(sim)
         ev = apply_rules(g, r, dt)
         if ev:
-            def name(b: int) -> str:
-                return sim.names[b] if b < n else f"red-{b - n + 1}"
-
-            t = round(g.t, 3)
-            for b in ev.oob:
-                self.events.append({"t": t, "kind": "oob", "boat": name(b)})
-            for a, b in ev.tags:
-                self.events.append({"t": t, "kind": "tag", "by": name(a), "boat": name(b)})
-            for b in ev.grabs:
-                self.events.append({"t": t, "kind": "grab", "boat": name(b)})
-            for b in ev.captures:
-                self.events.append({"t": t, "kind": "capture", "boat": name(b)})
+            t = round(g.t, 6)
+            self.log += [(t, "oob", b, -1) for b in ev.oob]
+            self.log += [(t, "tag", b, a) for a, b in ev.tags]
+            self.log += [(t, "grab", b, -1) for b in ev.grabs]
+            self.log += [(t, "capture", b, -1) for b in ev.captures]
 
     def _observation(self, sim: Simulation) -> TeamObservation:
         """Blue's view this tick (cached per tick)."""
@@ -176,18 +229,31 @@ class CTFScenario(Scenario):
         return self._obs[1]
 
     def inputs(self, sim: Simulation, contacts: Contacts) -> np.ndarray:
-        """b_i = (f_i, −f_i): the paper's f_ave / f_net heuristic from the game state."""
+        """b_i = (f_i, −f_i): the paper's f_ave / f_net heuristic from the game state
+        (0 when a team policy steers our boats: their opinions steer nothing)."""
+        if self.logic is None:
+            return np.zeros((sim.n_agents, len(OPTIONS)))
         f = self.logic.inputs(self._observation(sim))
         return np.column_stack([f, -f])
 
     def configure_helm(self, sim: Simulation, ctx: HelmContext) -> None:
-        """Targets and masks of the attack/defend behaviours for this tick."""
-        self.logic.configure(self._observation(sim), np.asarray(ctx.option))
+        """Targets and masks of the attack/defend behaviours for this tick, or the team
+        policy's courses and speeds."""
+        obs = self._observation(sim)
+        if self.blue_policy is not None:
+            course, speed = self._commands(BLUE, self.blue_policy, obs)
+            # Tagged boats run home whatever the policy asks.
+            steer_tagged_home(self.game, self.rules, BLUE, course, speed,
+                              self.max_speed[: self.rules.team_size])
+            self.steer.set_command(course, speed)
+            self.steer.set_enabled(np.ones(sim.n_agents, dtype=bool))
+            return
+        self.logic.configure(obs, np.asarray(ctx.option))
 
     def set_config(self, config: Any) -> None:
         """Tunable CBPA parameters change the team logic at the next tick."""
         super().set_config(config)
-        if hasattr(self, "logic"):
+        if self.logic is not None:
             self.logic.params = cbpa_params_of(config)
 
     def finished(self, sim: Simulation) -> bool:
@@ -204,8 +270,39 @@ class CTFScenario(Scenario):
 
         return {"game_time_s": round(g.t, 3), "score": team(g.score), "grabs": team(g.grabs),
                 "captures": team(g.captures), "tags": team(g.tags), "oob": team(g.oob),
-                "winner": winner(g), "done": bool(g.done), "red_policy": self.config.red,
-                "events": list(self.events)}
+                "winner": winner(g), "done": bool(g.done), "blue_policy": self.team_names[0],
+                "red_policy": self.team_names[1], "events": self.events(sim)}
+
+    def _boat_name(self, sim: Simulation, b: int) -> str:
+        """Boat b's name: ours by the runtime's names, theirs ``red-1`` …"""
+        n = self.rules.team_size
+        return sim.names[b] if b < n else f"red-{b - n + 1}"
+
+    def events(self, sim: Simulation) -> list[dict[str, Any]]:
+        """Every grab, capture, tag and out-of-bounds so far, in order, as
+        {t (s), kind, boat (name), by (the tagger's name, tags only)}."""
+        out: list[dict[str, Any]] = []
+        for t, kind, b, by in self.log:
+            e: dict[str, Any] = {"t": t, "kind": kind}
+            if by >= 0:
+                e["by"] = self._boat_name(sim, by)
+            e["boat"] = self._boat_name(sim, b)
+            out.append(e)
+        return out
+
+    def result(self, sim: Simulation) -> GameResult:
+        """The game's outcome so far (the run's seed, both policies' names)."""
+        g = self.game
+
+        def pair(a: np.ndarray) -> tuple[int, int]:
+            return int(a[BLUE]), int(a[RED])
+
+        team = g.team
+        events = tuple((t, kind, TEAM_NAMES[team[b if by < 0 else by]], b)
+                       for t, kind, b, by in self.log)
+        return GameResult(sim.seed, *self.team_names, pair(g.score), pair(g.grabs),
+                          pair(g.captures), pair(g.tags), pair(g.oob), winner(g),
+                          round(g.t, 6), events)
 
     def summary(self, metrics: dict[str, Any]) -> str:
         """Score and winner (or the clock, mid-game), then grabs, captures, tags and
@@ -244,8 +341,8 @@ class CTFScenario(Scenario):
             x, y = (r.flags[k] if carrier < 0 else (g.fleet.x[carrier], g.fleet.y[carrier]))
             objects.append({"name": label, "kind": "flag", "x": float(x), "y": float(y),
                             "heading": 0.0, "color": color, "home": carrier < 0,
-                            "carried_by": None if carrier < 0 else (
-                                sim.names[carrier] if carrier < n else f"red-{carrier - n + 1}"),
+                            "carried_by": (None if carrier < 0
+                                           else self._boat_name(sim, carrier)),
                             # a carried flag rides on its carrier, whose label has the ⚑
                             "label": None if carrier < 0 else "",
                             "radius": r.grab_radius})
@@ -282,7 +379,7 @@ class CTFScenario(Scenario):
             "red_tagged": [f"red-{j + 1}" for j in range(n) if g.tagged[n + j]],
             "red_has_flag": [f"red-{j + 1}" for j in range(n) if g.has_flag[n + j]],
             "attack_defend": {sim.names[i]: float(sim.Z[i, 0]) for i in range(n)},
-            "red_policy": self.config.red,
+            "blue_policy": self.team_names[0], "red_policy": self.team_names[1],
         }
         # Our boats' map labels say what the red boats' names say: carrying, tagged.
         notes = {sim.names[i]: _status_note(g, i) for i in range(n)
