@@ -23,15 +23,14 @@ Individual choice. The option picks a row of A_c:
 * always — ``return_home`` for a tagged boat (nothing else runs for it) and
   ``keep_in`` (the field as an op region).
 
-:class:`CBPATeamLogic` is the one place this lives: the fast game loop
-(:class:`CBPATeam`) and the console adapter (:class:`CTFScenario`) both call it.
+:class:`CBPATeamLogic` is the one place this lives: the ``ctf`` scenario runs it for
+our boats on the runtime (:class:`~console.scenarios.ctf.scenario.CTFScenario`), and
+:class:`CBPATeam` wraps it as a team policy for the red side (``--red cbpa`` / ``no-nod``).
 """
 
 from __future__ import annotations
 
-import bisect
 import functools
-import math
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -42,7 +41,7 @@ from console.agents.ivp import Behavior, Helm, HelmContext, IvPDomain
 from console.agents.nod import NODParams, homogeneous_rate
 from console.scenarios.config import param
 from console.scenarios.ctf.behaviors import EnemyAvoid, GoTo, KeepIn
-from console.scenarios.ctf.policy import ObservationLists, TeamObservation
+from console.scenarios.ctf.policy import TeamObservation
 from console.scenarios.ctf.rules import CTFRules
 
 OPTIONS = ("attack", "defend")
@@ -205,10 +204,6 @@ def scalar_nod_step(z: np.ndarray, u: np.ndarray, f: np.ndarray, A: np.ndarray,
             np.maximum(u + h / 6 * (k1u + 2 * k2u + 2 * k3u + k4u), 0.0))
 
 
-_SMALL_TEAM = 3
-"""Teams up to this size step static-attention opinions as lists (:func:`_static_step_lists`)."""
-
-
 def _static_step_lists(z: list[float], u: list[float], f: list[float], nb: list[list[int]],
                        p: NODParams, h: float) -> tuple[list[float], list[float]]:
     """:func:`scalar_nod_step` with static attention on Python floats, for ≤ 3 boats.
@@ -294,30 +289,23 @@ def f_ave_for(count: int, table: tuple[tuple[float, int], ...]) -> float:
 
 
 # -- inputs ----------------------------------------------------------------------------
-#
-# A decision reads a team's few boats many times over. The functions below read them
-# as Python lists (:attr:`TeamObservation.lists`, made once per observation) and compute with plain
-# floats, which for a handful of boats is several times cheaper than numpy's per-call
-# cost; distances still come from np.hypot (whose values differ from math.hypot's) in
-# one call per batch. They compute what the whole-array expressions in
-# tests/test_speed_equivalence.py compute, to the bit: np.maximum(a, b) is written
-# ``a if a > b else b`` (the second operand on ties, as numpy picks it), and sorts are
-# stable where numpy's were.
 
-def _top_speed(v: ObservationLists) -> float:
-    """max(own top speed, 0.1) (m/s), 2 without boats: the speed races are run at."""
-    return max(max(v.ovmax), 0.1) if v.ovmax else 2.0
+def _distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distances between points a and b (m), broadcast over their leading axes."""
+    d = np.asarray(a) - np.asarray(b)
+    return np.hypot(d[..., 0], d[..., 1])
 
 
-def _intruders(obs: TeamObservation, margin: float) -> list[bool]:
-    v = obs.lists
-    lim = obs.scrimmage_x + margin
-    return [not t and (x < lim or f) for x, t, f in zip(v.ex, v.etag, v.eflag, strict=True)]
+def _top_speed(obs: TeamObservation) -> float:
+    """The speed races are run at: our fastest boat's (at least 0.1 m/s), 2 without boats."""
+    return max(float(obs.own_max_speed.max()), 0.1) if obs.n_own else 2.0
 
 
 def intruders(obs: TeamObservation, margin: float) -> np.ndarray:
-    """Untagged enemies on our side or within ``margin`` of the line, (m,) bool."""
-    return np.array(_intruders(obs, margin), dtype=bool)
+    """Untagged enemies on our side or within ``margin`` (m) of the line, or carrying our
+    flag, (m,) bool."""
+    near = obs.enemy_position[:, 0] < obs.scrimmage_x + margin
+    return ~obs.enemy_tagged & (near | obs.enemy_has_flag)
 
 
 def wanted_attackers(obs: TeamObservation, p: CBPAParams) -> int:
@@ -328,42 +316,27 @@ def wanted_attackers(obs: TeamObservation, p: CBPAParams) -> int:
     capture's worth or more pulls everyone home, and trailing sends all but one out.
     """
     n = obs.n_own
-    v = obs.lists
+    carrying = bool(obs.own_has_flag.any())
     if n == 1:
-        return 0 if obs.own_flag_taken and True not in v.oflag else 1
-    threats = sum(_intruders(obs, p.threat_margin))
+        return 0 if obs.own_flag_taken and not carrying else 1
+    threats = int(intruders(obs, p.threat_margin).sum())
     defenders = max(1, threats) + (1 if obs.own_flag_taken else 0)
     # A boat whose tag is cooling down cannot defend: it attacks instead.
-    ready = sum(r and not t and not f for r, t, f in zip(v.oready, v.otag, v.oflag,
-                                                       strict=True))
+    ready = int((obs.own_tag_ready & ~obs.own_tagged & ~obs.own_has_flag).sum())
     defenders = min(defenders, max(1, ready))
     # Tagged boats are on their way home: they sit in the defend group (lowest
     # suitability) but defend nothing yet, so they do not fill a defender's place.
-    tagged = sum(v.otag)
+    tagged = int(obs.own_tagged.sum())
     defenders = min(defenders + tagged, n)
-    if defenders == n and not all(v.otag) and not obs.own_flag_taken:
+    if defenders == n and tagged < n and not obs.own_flag_taken:
         defenders = n - 1
     if obs.time_left < p.late_game:
         lead = obs.own_score - obs.enemy_score
-        if lead >= obs.rules.capture_points and True not in v.oflag:
+        if lead >= obs.rules.capture_points and not carrying:
             defenders = n
         elif lead < 0:
-            defenders = max(1 + tagged, 1) if n > 1 else 0
-            defenders = min(defenders, n - 1)
+            defenders = min(1 + tagged, n - 1)
     return n - defenders
-
-
-def _guard_times(obs: TeamObservation, rules: CTFRules) -> list[float]:
-    v = obs.lists
-    top = _top_speed(v)
-    far = np.hypot([x - v.efx for x in v.ex], [y - v.efy for y in v.ey]).tolist()
-    r = rules.tag_radius
-    out = []
-    for f, c in zip(far, v.ecool, strict=True):
-        a = f - r
-        a = (a if a > 0.0 else 0.0) / top
-        out.append(a if a > c else c)
-    return out
 
 
 def guard_times(obs: TeamObservation, rules: CTFRules) -> np.ndarray:
@@ -372,24 +345,14 @@ def guard_times(obs: TeamObservation, rules: CTFRules) -> np.ndarray:
     An enemy guards once it is within tag range of its flag (a tagged one untags
     there) and its tag cooldown is full; it is assumed to move at our top speed.
     """
-    return np.array(_guard_times(obs, rules), dtype=float)
+    travel = np.maximum(_distance(obs.enemy_position, obs.enemy_flag) - rules.tag_radius, 0.0)
+    return np.maximum(travel / _top_speed(obs), obs.enemy_cooldown_left)
 
 
-def _arrival_times(obs: TeamObservation, rules: CTFRules, idx: list[int]) -> list[float]:
-    v = obs.lists
-    gap = np.hypot([v.ox[i] - v.efx for i in idx], [v.oy[i] - v.efy for i in idx]).tolist()
-    c = 0.8 * rules.grab_radius
-    out = []
-    for i, g in zip(idx, gap, strict=True):
-        m = v.ovmax[i]
-        a = g - c
-        out.append((a if a > 0.0 else 0.0) / (m if m > 0.1 else 0.1))
-    return out
-
-
-def arrival_times(obs: TeamObservation, rules: CTFRules, idx: np.ndarray) -> np.ndarray:
-    """Seconds for own boats ``idx`` to get within grab range of the enemy flag, (k,)."""
-    return np.array(_arrival_times(obs, rules, np.asarray(idx).tolist()), dtype=float)
+def arrival_times(obs: TeamObservation, rules: CTFRules) -> np.ndarray:
+    """Seconds for each own boat to get within grab range of the enemy flag, (n,)."""
+    gap = _distance(obs.own_position, obs.enemy_flag) - 0.8 * rules.grab_radius
+    return np.maximum(gap, 0.0) / np.maximum(obs.own_max_speed, 0.1)
 
 
 def enemy_reach_time(obs: TeamObservation, rules: CTFRules) -> float:
@@ -400,65 +363,11 @@ def enemy_reach_time(obs: TeamObservation, rules: CTFRules) -> float:
     """
     if obs.n_enemy == 0:
         return np.inf
-    v = obs.lists
-    m = obs.n_enemy
-    # one np.hypot: to our flag, to their flag, and their flag to ours
-    d = np.hypot([x - v.ofx for x in v.ex] + [x - v.efx for x in v.ex] + [v.efx - v.ofx],
-                 [y - v.ofy for y in v.ey] + [y - v.efy for y in v.ey] + [v.efy - v.ofy]
-                 ).tolist()
-    between = d[-1]
-    grab, untag = rules.grab_radius, rules.untag_radius
-    best = np.inf
-    for k in range(m):
-        g = (d[m + k] + between) - untag if v.etag[k] else d[k]
-        g -= grab
-        g = g if g > 0.0 else 0.0
-        best = g if g < best else best
-    return float(best / _top_speed(v))
-
-
-_DIAGONAL: dict[tuple[float, float], float] = {}
-
-
-def _diagonal(field: tuple[float, float]) -> float:
-    """float(np.hypot(*field)) (m), once per field."""
-    d = _DIAGONAL.get(field)
-    if d is None:
-        d = _DIAGONAL[field] = float(np.hypot(*field))
-    return d
-
-
-def _plan_wave(obs: TeamObservation, rules: CTFRules, p: CBPAParams,
-               arrive: list[float] | None, guards: list[float] | None) -> list[bool]:
-    n = obs.n_own
-    wave = [False] * n
-    if not p.wave or obs.enemy_flag_taken:
-        return wave
-    v = obs.lists
-    free = [i for i in range(n) if not v.otag[i] and not v.oflag[i]]
-    if not free:
-        return wave
-    # No enemy is further than two field diagonals from our flag (a tagged one via its
-    # own flag), so enemy_reach_time need not be computed while more time is left.
-    horizon = 2.0 * _diagonal(obs.field) / max(max(v.ovmax), 0.1)
-    if (obs.time_left < p.late_game and obs.own_score < obs.enemy_score) or (
-            obs.time_left < horizon and obs.time_left < enemy_reach_time(obs, rules)):
-        # Behind at the end, or no enemy can reach our flag before the end: defending
-        # gains nothing, so everyone free goes, the first ones as bait.
-        for i in free:
-            wave[i] = True
-        return wave
-    a = _arrival_times(obs, rules, free) if arrive is None else [arrive[i] for i in free]
-    order = sorted(range(len(free)), key=a.__getitem__)  # np.argsort(kind="stable")
-    ready = sorted(_guard_times(obs, rules) if guards is None else guards)
-    limit = len(free) - (1 if True in _intruders(obs, p.threat_margin) and n > 1 else 0)
-    for k in range(1, limit + 1):
-        t = a[order[k - 1]] + p.wave_margin
-        if bisect.bisect_right(ready, t) < k:  # np.searchsorted(side="right")
-            for j in order[:k]:
-                wave[free[j]] = True
-            break
-    return wave
+    direct = _distance(obs.enemy_position, obs.own_flag)
+    via_home = (_distance(obs.enemy_position, obs.enemy_flag)
+                + _distance(obs.enemy_flag, obs.own_flag) - rules.untag_radius)
+    gap = np.where(obs.enemy_tagged, via_home, direct) - rules.grab_radius
+    return float(np.maximum(gap, 0.0).min() / _top_speed(obs))
 
 
 def plan_wave(obs: TeamObservation, rules: CTFRules, p: CBPAParams, *,
@@ -472,30 +381,43 @@ def plan_wave(obs: TeamObservation, rules: CTFRules, p: CBPAParams, *,
     enemies can guard (:func:`guard_times`) by the time the k-th arrives plus
     ``wave_margin``. Every boat may go only while no enemy threatens our flag;
     otherwise one stays home. Empty when no wave can win the race, or one of ours
-    already carries the flag. ``arrive`` (all own boats) and ``guards`` may be passed
-    in when already computed for this observation.
+    already carries the flag. Everyone free goes when we are behind in the last
+    ``late_game`` seconds or no enemy can reach our flag before the end. ``arrive``
+    (:func:`arrival_times`) and ``guards`` may be passed in when already computed for
+    this observation.
     """
-    return np.array(_plan_wave(obs, rules, p, None if arrive is None else arrive.tolist(),
-                               None if guards is None else guards.tolist()), dtype=bool)
-
-
-def _suitability(obs: TeamObservation) -> list[float]:
-    v = obs.lists
-    L = obs.field[0]
-    out = []
-    for x, r, t in zip(v.ox, v.oready, v.otag, strict=True):
-        a = x / L
-        a = a if a > 0.0 else 0.0
-        a = a if a < 1.0 else 1.0
-        # A boat whose tag cooldown is running cannot defend; a tagged one is on its
-        # way home.
-        out.append(0.0 if t else 0.6 * a + 0.4 * (not r))
-    return out
+    n = obs.n_own
+    wave = np.zeros(n, dtype=bool)
+    if not p.wave or obs.enemy_flag_taken:
+        return wave
+    free = np.flatnonzero(~obs.own_tagged & ~obs.own_has_flag)
+    if free.size == 0:
+        return wave
+    behind_late = obs.time_left < p.late_game and obs.own_score < obs.enemy_score
+    if behind_late or obs.time_left < enemy_reach_time(obs, rules):
+        # Defending gains nothing: everyone free goes, the first ones as bait.
+        wave[free] = True
+        return wave
+    a = (arrival_times(obs, rules) if arrive is None else arrive)[free]
+    order = np.argsort(a, kind="stable")
+    ready = np.sort(guard_times(obs, rules) if guards is None else guards)
+    stay = 1 if n > 1 and intruders(obs, p.threat_margin).any() else 0
+    k = np.arange(1, free.size - stay + 1)
+    # k runners win when fewer than k guards are ready by the k-th one's arrival.
+    wins = np.searchsorted(ready, a[order[k - 1]] + p.wave_margin, side="right") < k
+    if wins.any():
+        wave[free[order[: k[np.argmax(wins)]]]] = True
+    return wave
 
 
 def attack_suitability(obs: TeamObservation) -> np.ndarray:
-    """Per boat, how well placed it is to attack (higher = attack), (n,) in ~[0, 1]."""
-    return np.array(_suitability(obs), dtype=float)
+    """Per boat, how well placed it is to attack (higher = attack), (n,) in [0, 1].
+
+    0.6 · how far forward (x / L) + 0.4 if its tag cooldown is running (it cannot
+    defend); 0 for a tagged boat (on its way home).
+    """
+    forward = np.clip(obs.own_position[:, 0] / obs.field[0], 0.0, 1.0)
+    return np.where(obs.own_tagged, 0.0, 0.6 * forward + 0.4 * ~obs.own_tag_ready)
 
 
 # -- behaviours ------------------------------------------------------------------------
@@ -514,6 +436,9 @@ class CBPATeamLogic:
         table = attack_count_table(rules.team_size, params)
         # f_ave for each wanted number of attackers (the NOD's plateaus, see module doc).
         self.f_ave = np.array([f_ave_for(k, table) for k in range(rules.team_size + 1)])
+        self.wave = np.zeros(0, dtype=bool)
+        self._race_times: tuple[TeamObservation, np.ndarray, np.ndarray] | None = None
+        self._staged_at = np.zeros(0)
 
     def behaviors(self, field: tuple[float, float]) -> tuple[list[Behavior], np.ndarray]:
         """Fresh behaviours and A_c (options attack, defend) for a field (length, width)."""
@@ -539,146 +464,113 @@ class CBPATeamLogic:
     def inputs(self, obs: TeamObservation) -> np.ndarray:
         """The attack input f_i of each boat (1/s), (n,); b_i = (f_i, −f_i).
 
-        A wave (:func:`plan_wave`) raises the wanted count to its size and ranks its
-        boats first, so the NOD sends exactly them.
+        f_i = f_ave + select_gain · (s_i − mean s) + carrier_input · (carries the flag),
+        s = :func:`attack_suitability`. A wave (:func:`plan_wave`) raises the wanted
+        count to its size and ranks its boats first, so the NOD sends exactly them.
         """
         p = self.params
-        n = obs.n_own
         # Race times, shared with configure() for the same observation.
-        arrive = _arrival_times(obs, self.rules, list(range(n)))
-        guards = _guard_times(obs, self.rules)
-        self._geo = (obs, arrive, guards)
-        wave = _plan_wave(obs, self.rules, p, arrive, guards)
-        self.wave = np.array(wave, dtype=bool)
-        wanted = max(wanted_attackers(obs, p), sum(wave))
-        f_ave = self.f_ave[wanted]
-        s = [2.0 if w else x for w, x in zip(wave, _suitability(obs), strict=True)]
-        mean = float(np.add.reduce(np.array(s))) / n  # s.mean(), numpy's sum
-        g, c = p.select_gain, p.carrier_input
-        return np.array([f_ave + g * (x - mean) + c * f
-                         for x, f in zip(s, obs.lists.oflag, strict=True)], dtype=float)
+        arrive, guards = arrival_times(obs, self.rules), guard_times(obs, self.rules)
+        self._race_times = (obs, arrive, guards)
+        self.wave = plan_wave(obs, self.rules, p, arrive=arrive, guards=guards)
+        wanted = max(wanted_attackers(obs, p), int(self.wave.sum()))
+        s = np.where(self.wave, 2.0, attack_suitability(obs))
+        return (self.f_ave[wanted] + p.select_gain * (s - s.mean())
+                + p.carrier_input * obs.own_has_flag)
 
     def configure(self, obs: TeamObservation, option: np.ndarray) -> None:
         """Set every behaviour's targets and masks for this decision (own frame)."""
         n = obs.n_own
-        v = obs.lists
         vmax = obs.own_max_speed
-        opt = np.asarray(option).tolist()
-        attacking = [o == ATTACK and not t for o, t in zip(opt, v.otag, strict=True)]
-        defending = [o == DEFEND and not t for o, t in zip(opt, v.otag, strict=True)]
+        option = np.asarray(option)
+        attacking = (option == ATTACK) & ~obs.own_tagged
+        defending = (option == DEFEND) & ~obs.own_tagged
         # return home when tagged
-        self.home.set_targets(np.array([(v.ofx, v.ofy)] * n).reshape(n, 2), vmax)
+        self.home.set_targets(np.broadcast_to(obs.own_flag, (n, 2)), vmax)
         self.home.set_enabled(obs.own_tagged)
         # attack: the enemy flag, or straight back over the line with it
-        tx, ty = [v.efx] * n, [v.efy] * n
-        runners = [i for i in range(n) if attacking[i] and not v.oflag[i]]
-        if len(runners) > 1:
+        target = np.broadcast_to(obs.enemy_flag, (n, 2)).copy()
+        runners = np.flatnonzero(attacking & ~obs.own_has_flag)
+        if runners.size > 1:
             # Attackers converge on the flag from different sides (south to north by
             # y), so that one guard cannot face them all.
-            by_y = sorted(runners, key=v.oy.__getitem__)  # np.argsort(kind="stable")
+            by_y = runners[np.argsort(obs.own_position[runners, 1], kind="stable")]
             spread = 0.8 * self.rules.grab_radius
-            for i, d in zip(by_y, np.linspace(-spread, spread, len(by_y)).tolist(),
-                            strict=True):
-                ty[i] = v.efy + d
-        for i in range(n):
-            if v.oflag[i]:
-                tx[i], ty[i] = obs.scrimmage_x - 12.0, v.oy[i]
+            target[by_y, 1] += np.linspace(-spread, spread, by_y.size)
+        carrying = obs.own_has_flag
+        target[carrying, 0] = obs.scrimmage_x - 12.0
+        target[carrying, 1] = obs.own_position[carrying, 1]
         self._set_threats(obs, attacking, runners)
-        self._stage(obs, runners, tx, ty)
-        self.attack.set_targets(np.array([tx, ty]).T, vmax)
-        self.attack.set_enabled(np.array(attacking, dtype=bool))
+        self._stage(obs, runners, target)
+        self.attack.set_targets(target, vmax)
+        self.attack.set_enabled(attacking)
         self._assign_defenders(obs, defending)
 
-    def _set_threats(self, obs: TeamObservation, attacking: list[bool],
-                     runners: list[int]) -> None:
+    def _set_threats(self, obs: TeamObservation, attacking: np.ndarray,
+                     runners: np.ndarray) -> None:
         """Enemy defenders that could tag an attacker: untagged, ready, on their side.
 
-        ``runners`` are the attackers without the flag.
+        ``runners`` are the attackers without the flag (own indices).
         """
         p = self.params
-        v = obs.lists
         n, sx = obs.n_own, obs.scrimmage_x
-        danger = [j for j, (t, r, x) in enumerate(zip(v.etag, v.er, v.ex, strict=True))
-                  if not t and r and x >= sx]
-        exposed = [a and x > sx - 10.0 for a, x in zip(attacking, v.ox, strict=True)]
-        # (own boat, enemy) pairs in row-major order, as np.nonzero lists them
-        pairs = [(i, j) for i in range(n) if exposed[i] for j in danger]
-        if pairs:
-            rng = np.hypot([v.ox[i] - v.ex[j] for i, j in pairs],
-                           [v.oy[i] - v.ey[j] for i, j in pairs]).tolist()
-            pairs = [ij for ij, r in zip(pairs, rng, strict=True) if r < p.evade_range]
+        danger = ~obs.enemy_tagged & obs.enemy_tag_ready & (obs.enemy_position[:, 0] >= sx)
+        exposed = attacking & (obs.own_position[:, 0] > sx - 10.0)
+        near = _distance(obs.own_position[:, None, :], obs.enemy_position[None, :, :])
+        # (own boat, enemy) pairs, owners ascending as np.nonzero lists them
+        owner, enemy = np.nonzero(exposed[:, None] & danger[None, :] & (near < p.evade_range))
         dash, guards = self._race(obs, runners)
         self.guards = guards
         # Tags score nothing and cost the tagger its cooldown: when the runners
         # outnumber the enemies able to guard the flag in time, the one nearest the
         # flag goes straight in as bait and the others follow through the opening.
-        bait = [False] * n
-        if 1 <= guards < len(runners):
-            gap = np.hypot([v.ox[i] - v.efx for i in runners],
-                           [v.oy[i] - v.efy for i in runners]).tolist()
-            if sorted(gap)[1] < p.bait_support:
-                bait[runners[gap.index(min(gap))]] = True  # np.argmin: the first one
-        wave = getattr(self, "wave", None)
-        if wave is not None and wave.shape == (n,):
-            dash = [d or (w and a) for d, w, a in zip(dash, wave.tolist(), attacking,
-                                                      strict=True)]
-        self.dash = np.array(dash, dtype=bool)
-        self.bait = np.array(bait, dtype=bool)
-        self.evade.set_enabled(np.array([e and not b and not d for e, b, d in
-                                         zip(exposed, bait, dash, strict=True)], dtype=bool))
-        self.evade.set_threats(np.array([i for i, _ in pairs], dtype=np.int64),
-                               np.array([(v.ex[j], v.ey[j]) for _, j in pairs]),
-                               np.array([v.eh[j] for _, j in pairs]),
-                               np.array([v.es[j] for _, j in pairs]))
+        bait = np.zeros(n, dtype=bool)
+        if 1 <= guards < runners.size:
+            gap = _distance(obs.own_position[runners], obs.enemy_flag)
+            if np.sort(gap)[1] < p.bait_support:
+                bait[runners[np.argmin(gap)]] = True
+        if self.wave.shape == (n,):
+            dash |= self.wave & attacking
+        self.dash, self.bait = dash, bait
+        self.evade.set_enabled(exposed & ~bait & ~dash)
+        self.evade.set_threats(owner, obs.enemy_position[enemy], obs.enemy_heading[enemy],
+                               obs.enemy_speed[enemy])
 
-    def _stage(self, obs: TeamObservation, runners: list[int], tx: list[float],
-               ty: list[float]) -> None:
+    def _stage(self, obs: TeamObservation, runners: np.ndarray, target: np.ndarray) -> None:
         """Hold outnumbered runners just on our side of the line, for a while.
 
         While more enemies could guard the flag in time than we have runners, and none
         of them is bait or wins the race, a runner waits ``stage_depth`` on our side
         of the line (where it can still tag) for up to ``stage_time`` seconds, then
         tries anyway; the wait restarts once it has gone back home or been tagged.
-        Changes the attack targets ``tx``, ``ty`` (m) in place.
+        Changes the attack targets ``target`` (m), (n, 2), in place.
         """
         p = self.params
-        v = obs.lists
         n, t, sx = obs.n_own, obs.t, obs.scrimmage_x
-        if not hasattr(self, "_staged_at") or len(self._staged_at) != n:
-            self._staged_at = [math.nan] * n
+        if self._staged_at.shape != (n,):
+            self._staged_at = np.full(n, np.nan)  # when each one started waiting (s)
         staged = self._staged_at
-        wait = [False] * n
-        if runners and self.guards > len(runners):
-            dash, bait = self.dash.tolist(), self.bait.tolist()
-            for i in runners:
-                wait[i] = not dash[i] and not bait[i]
-        line = sx - p.stage_depth - 6.0
-        hold = [False] * n
-        for i in range(n):
-            if wait[i] and v.ox[i] > line and math.isnan(staged[i]):
-                staged[i] = t
-            expired = t - (t if math.isnan(staged[i]) else staged[i]) > p.stage_time
-            if v.otag[i] or v.ox[i] < sx - 30.0:
-                staged[i] = math.nan
-            hold[i] = wait[i] and not expired
-        if True in hold:
+        wait = np.zeros(n, dtype=bool)
+        if runners.size and self.guards > runners.size:
+            wait[runners] = ~self.dash[runners] & ~self.bait[runners]
+        x = obs.own_position[:, 0]
+        staged[wait & (x > sx - p.stage_depth - 6.0) & np.isnan(staged)] = t
+        expired = t - np.where(np.isnan(staged), t, staged) > p.stage_time
+        staged[obs.own_tagged | (x < sx - 30.0)] = np.nan
+        hold = wait & ~expired
+        if hold.any():
             # Spread out along the line: each one draws its own shadow away from the flag.
             W = obs.field[1]
-            by_y = sorted(runners, key=v.oy.__getitem__)  # np.argsort(kind="stable")
-            k = len(by_y)
-            lane = [0.0] * n
-            for j, i in enumerate(by_y):
-                if k > 1:
-                    lane[i] = W * (j + 1) / (k + 1)
-                else:
-                    y = v.oy[i]
-                    y = y if y > 0.15 * W else 0.15 * W
-                    lane[i] = y if y < 0.85 * W else 0.85 * W
-            for i in range(n):
-                if hold[i]:
-                    tx[i], ty[i] = sx - p.stage_depth, lane[i]
+            by_y = runners[np.argsort(obs.own_position[runners, 1], kind="stable")]
+            lane = np.zeros(n)
+            if by_y.size > 1:
+                lane[by_y] = W * np.arange(1, by_y.size + 1) / (by_y.size + 1)
+            else:
+                lane[by_y] = np.clip(obs.own_position[by_y, 1], 0.15 * W, 0.85 * W)
+            target[hold, 0] = sx - p.stage_depth
+            target[hold, 1] = lane[hold]
 
-    def _race(self, obs: TeamObservation, runners: list[int]) -> tuple[list[bool], int]:
+    def _race(self, obs: TeamObservation, runners: np.ndarray) -> tuple[np.ndarray, int]:
         """Which runners (own indices) win the race to the enemy flag, and how many
         enemies guard it.
 
@@ -688,100 +580,82 @@ class CBPATeamLogic:
         in; the enemies that would be there in time for the nearest runner are its
         guards. Returns a dash flag per own boat and the guard count.
         """
-        dash = [False] * obs.n_own
-        if not runners:
+        dash = np.zeros(obs.n_own, dtype=bool)
+        if runners.size == 0:
             return dash, 0
-        geo = getattr(self, "_geo", None)
-        if geo is not None and geo[0] is obs:
-            reach, e_ready = [geo[1][i] for i in runners], geo[2]
+        cached = self._race_times
+        if cached is not None and cached[0] is obs:
+            arrive, ready = cached[1], cached[2]
         else:
-            reach = _arrival_times(obs, self.rules, runners)
-            e_ready = _guard_times(obs, self.rules)
+            arrive, ready = arrival_times(obs, self.rules), guard_times(obs, self.rules)
+        reach = arrive[runners]
         m = self.params.dash_margin
-        first = min(e_ready) if e_ready else np.inf
-        for i, r in zip(runners, reach, strict=True):
-            dash[i] = r + m < first
-        soon = min(reach) + m
-        return dash, sum(e <= soon for e in e_ready)
+        first = ready.min() if ready.size else np.inf
+        dash[runners] = reach + m < first
+        return dash, int((ready <= reach.min() + m).sum())
 
-    def _assign_defenders(self, obs: TeamObservation, defending: list[bool]) -> None:
+    def _assign_defenders(self, obs: TeamObservation, defending: np.ndarray) -> None:
         """Hungarian assignment of defenders to intruders with staggered lead points.
 
         A defender with no intruder guards: it holds a station ``guard_radius`` from
         the flag toward the nearest live enemy, circling slowly there.
         """
         p = self.params
-        v = obs.lists
-        n = obs.n_own
-        d_idx = [i for i in range(n) if defending[i]]
-        i_idx = [j for j, b in enumerate(_intruders(obs, p.threat_margin)) if b]
-        chasing = [False] * n
-        aim = [(0.0, 0.0)] * n
-        if d_idx and i_idx:
-            m = len(i_idx)
-            rx = [v.ex[j] - v.ox[a] for a in d_idx for j in i_idx]
-            ry = [v.ey[j] - v.oy[a] for a in d_idx for j in i_idx]
-            dist = np.hypot(rx, ry).tolist()
-            bearing = np.degrees(np.arctan2(rx, ry)).tolist()
-            hc = p.heading_cost
-            cost = []
-            for k, (d, b) in enumerate(zip(dist, bearing, strict=True)):
-                dh = abs((b - v.oh[d_idx[k // m]] + 180.0) % 360.0 - 180.0)
-                # The flag carrier first; then every intruder may take several defenders.
-                cost.append(d + hc * dh / 180.0 - 40.0 * v.eflag[i_idx[k % m]])
-            reps = -(-len(d_idx) // m)
-            big = np.array([[cost[r * m + j] + 25.0 * q for q in range(reps) for j in range(m)]
-                            for r in range(len(d_idx))])
-            rows, cols = linear_sum_assignment(big)
-            which = [c % m for c in cols.tolist()]
-            rows = rows.tolist()
-            sx = obs.scrimmage_x
-            for j in sorted(set(which)):
-                mine = [r for r, w in zip(rows, which, strict=True) if w == j]
-                mine.sort(key=lambda r, j=j: dist[r * m + j])  # np.argsort(kind="stable")
+        n, sx = obs.n_own, obs.scrimmage_x
+        d_idx = np.flatnonzero(defending)
+        i_idx = np.flatnonzero(intruders(obs, p.threat_margin))
+        chasing = np.zeros(n, dtype=bool)
+        aim = np.zeros((n, 2))
+        if d_idx.size and i_idx.size:
+            m = i_idx.size
+            rel = obs.enemy_position[i_idx][None, :, :] - obs.own_position[d_idx][:, None, :]
+            dist = np.hypot(rel[..., 0], rel[..., 1])  # (defenders, intruders)
+            bearing = np.degrees(np.arctan2(rel[..., 0], rel[..., 1]))
+            turn = np.abs(np.mod(bearing - obs.own_heading[d_idx][:, None] + 180.0, 360.0)
+                          - 180.0)
+            # The flag carrier first; then every intruder may take several defenders.
+            cost = dist + p.heading_cost * turn / 180.0 - 40.0 * obs.enemy_has_flag[i_idx]
+            copies = -(-d_idx.size // m)
+            rows, cols = linear_sum_assignment(
+                np.concatenate([cost + 25.0 * q for q in range(copies)], axis=1))
+            which = cols % m
+            for j in np.unique(which):
+                mine = rows[which == j]
+                mine = mine[np.argsort(dist[mine, j], kind="stable")]
                 e = i_idx[j]
-                h = math.radians(v.eh[e])  # math's sin and cos are numpy's
-                ux, uy = math.sin(h), math.cos(h)
-                for rank, r in enumerate(mine):
-                    lead = p.lead_first + rank * p.lead_step
+                h = np.radians(obs.enemy_heading[e])
+                ahead = np.array([np.sin(h), np.cos(h)])
+                lead = p.lead_first + np.arange(mine.size) * p.lead_step
+                if ahead[0] > 1e-3:
                     # Never lead across the line: a defender over there is a target.
-                    if ux > 1e-3:
-                        room = (sx - 3.0 - v.ex[e]) / ux
-                        lead = max(0.0, min(lead, room))
-                    a = d_idx[r]
-                    chasing[a] = True
-                    aim[a] = (v.ex[e] + lead * ux, v.ey[e] + lead * uy)
-        self.intercept.set_targets(np.array(aim), obs.own_max_speed)
-        self.intercept.set_enabled(np.array([d and c for d, c in
-                                             zip(defending, chasing, strict=True)], dtype=bool))
+                    room = (sx - 3.0 - obs.enemy_position[e, 0]) / ahead[0]
+                    lead = np.maximum(np.minimum(lead, room), 0.0)
+                chasing[d_idx[mine]] = True
+                aim[d_idx[mine]] = obs.enemy_position[e] + lead[:, None] * ahead
+        self.intercept.set_targets(aim, obs.own_max_speed)
+        self.intercept.set_enabled(defending & chasing)
         # guard station between the flag and the nearest live enemy
-        live = [j for j, t in enumerate(v.etag) if not t]
-        if live:
-            gx = [v.ex[j] - v.ofx for j in live]
-            gy = [v.ey[j] - v.ofy for j in live]
-            gap = np.hypot(gx, gy).tolist()
-            k = gap.index(min(gap))  # np.argmin: the first one
-            toward = (gx[k], gy[k])
+        live = np.flatnonzero(~obs.enemy_tagged)
+        if live.size:
+            gaps = obs.enemy_position[live] - obs.own_flag
+            toward = gaps[np.argmin(np.hypot(gaps[:, 0], gaps[:, 1]))]
         else:
-            toward = (v.efx - v.ofx, v.efy - v.ofy)
-        size = float(np.hypot(*toward))
-        size = size if size > 1e-9 else 1e-9  # max(size, 1e-9): the same value
-        r = p.guard_radius
-        sx_, sy_ = v.ofx + r * toward[0] / size, v.ofy + r * toward[1] / size
-        near = np.hypot([x - sx_ for x in v.ox], [y - sy_ for y in v.oy]).tolist()
-        self.guard.set_targets(np.array([(sx_, sy_)] * n).reshape(n, 2),
-                               np.array([0.3 if d < 4.0 else p.guard_speed for d in near]))
-        self.guard.set_enabled(np.array([d and not c for d, c in
-                                         zip(defending, chasing, strict=True)], dtype=bool))
+            toward = obs.enemy_flag - obs.own_flag
+        station = obs.own_flag + p.guard_radius * toward / max(float(np.hypot(*toward)), 1e-9)
+        slow = _distance(obs.own_position, station) < 4.0
+        self.guard.set_targets(np.broadcast_to(station, (n, 2)),
+                               np.where(slow, 0.3, p.guard_speed))
+        self.guard.set_enabled(defending & ~chasing)
 
 
-# -- the fast-loop policy -----------------------------------------------------------------
+# -- the team as a policy -------------------------------------------------------------
 
 class CBPATeam:
     """The CBPA team as a :class:`~console.scenarios.ctf.policy.TeamPolicy`.
 
-    Integrates the team's NOD itself (the runtime does it in the console) between
-    decisions, over the comm graph of boats within ``comm_range``.
+    For a team that is not the runtime's agents (the red side of a game): it
+    integrates the team's NOD itself between decisions, over the comm graph of boats
+    within ``comm_range``, and runs its own helm on the same :class:`CBPATeamLogic`.
 
     Args:
         params: team parameters.
@@ -817,23 +691,10 @@ class CBPATeam:
         self.f = self.logic.inputs(obs)
         h = 0.0 if self.t_last is None else obs.t - self.t_last
         self.t_last = obs.t
-        n = obs.n_own
-        if h > 0 and n <= _SMALL_TEAM and not self.nod.dynamic_attention:
-            # The comm graph as neighbour lists: boats within comm_range of each other.
-            v = obs.lists
-            pairs = [(i, j) for i in range(n) for j in range(n) if i != j]
-            gap = np.hypot([v.ox[i] - v.ox[j] for i, j in pairs],
-                           [v.oy[i] - v.oy[j] for i, j in pairs]).tolist()
-            nb: list[list[int]] = [[] for _ in range(n)]
-            for (i, j), g in zip(pairs, gap, strict=True):
-                if g <= self.params.comm_range:
-                    nb[i].append(j)
-            z, u = _static_step_lists(self.z.tolist(), self.u.tolist(), self.f.tolist(), nb,
-                                      self.nod, h)
-            self.z, self.u = np.array(z), np.array(u)
-        elif h > 0:
-            rel = obs.own_position[:, None, :] - obs.own_position[None, :, :]
-            A = (np.hypot(rel[..., 0], rel[..., 1]) <= self.params.comm_range).astype(float)
+        if h > 0:
+            # The comm graph: boats within comm_range of each other.
+            A = (_distance(obs.own_position[:, None, :], obs.own_position[None, :, :])
+                 <= self.params.comm_range).astype(float)
             np.fill_diagonal(A, 0.0)
             self.z, self.u = scalar_nod_step(self.z, self.u, self.f, A, self.nod, h)
         # The strongest option, first index on ties; exactly 0 keeps the last choice.
