@@ -41,7 +41,7 @@ from console.agents.ivp import Behavior, Helm, HelmContext, IvPDomain
 from console.agents.nod import NODParams, homogeneous_rate
 from console.scenarios.config import param
 from console.scenarios.ctf.behaviors import EnemyAvoid, GoTo, KeepIn
-from console.scenarios.ctf.policy import TeamObservation
+from console.scenarios.ctf.policy import TeamObservation, distance
 from console.scenarios.ctf.rules import CTFRules
 
 OPTIONS = ("attack", "defend")
@@ -290,12 +290,6 @@ def f_ave_for(count: int, table: tuple[tuple[float, int], ...]) -> float:
 
 # -- inputs ----------------------------------------------------------------------------
 
-def _distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distances between points a and b (m), broadcast over their leading axes."""
-    d = np.asarray(a) - np.asarray(b)
-    return np.hypot(d[..., 0], d[..., 1])
-
-
 def _top_speed(obs: TeamObservation) -> float:
     """The speed races are run at: our fastest boat's (at least 0.1 m/s), 2 without boats."""
     return max(float(obs.own_max_speed.max()), 0.1) if obs.n_own else 2.0
@@ -345,13 +339,13 @@ def guard_times(obs: TeamObservation, rules: CTFRules) -> np.ndarray:
     An enemy guards once it is within tag range of its flag (a tagged one untags
     there) and its tag cooldown is full; it is assumed to move at our top speed.
     """
-    travel = np.maximum(_distance(obs.enemy_position, obs.enemy_flag) - rules.tag_radius, 0.0)
+    travel = np.maximum(distance(obs.enemy_position, obs.enemy_flag) - rules.tag_radius, 0.0)
     return np.maximum(travel / _top_speed(obs), obs.enemy_cooldown_left)
 
 
 def arrival_times(obs: TeamObservation, rules: CTFRules) -> np.ndarray:
     """Seconds for each own boat to get within grab range of the enemy flag, (n,)."""
-    gap = _distance(obs.own_position, obs.enemy_flag) - 0.8 * rules.grab_radius
+    gap = distance(obs.own_position, obs.enemy_flag) - 0.8 * rules.grab_radius
     return np.maximum(gap, 0.0) / np.maximum(obs.own_max_speed, 0.1)
 
 
@@ -363,9 +357,9 @@ def enemy_reach_time(obs: TeamObservation, rules: CTFRules) -> float:
     """
     if obs.n_enemy == 0:
         return np.inf
-    direct = _distance(obs.enemy_position, obs.own_flag)
-    via_home = (_distance(obs.enemy_position, obs.enemy_flag)
-                + _distance(obs.enemy_flag, obs.own_flag) - rules.untag_radius)
+    direct = distance(obs.enemy_position, obs.own_flag)
+    via_home = (distance(obs.enemy_position, obs.enemy_flag)
+                + distance(obs.enemy_flag, obs.own_flag) - rules.untag_radius)
     gap = np.where(obs.enemy_tagged, via_home, direct) - rules.grab_radius
     return float(np.maximum(gap, 0.0).min() / _top_speed(obs))
 
@@ -516,7 +510,7 @@ class CBPATeamLogic:
         n, sx = obs.n_own, obs.scrimmage_x
         danger = ~obs.enemy_tagged & obs.enemy_tag_ready & (obs.enemy_position[:, 0] >= sx)
         exposed = attacking & (obs.own_position[:, 0] > sx - 10.0)
-        near = _distance(obs.own_position[:, None, :], obs.enemy_position[None, :, :])
+        near = distance(obs.own_position[:, None, :], obs.enemy_position[None, :, :])
         # (own boat, enemy) pairs, owners ascending as np.nonzero lists them
         owner, enemy = np.nonzero(exposed[:, None] & danger[None, :] & (near < p.evade_range))
         dash, guards = self._race(obs, runners)
@@ -526,7 +520,7 @@ class CBPATeamLogic:
         # flag goes straight in as bait and the others follow through the opening.
         bait = np.zeros(n, dtype=bool)
         if 1 <= guards < runners.size:
-            gap = _distance(obs.own_position[runners], obs.enemy_flag)
+            gap = distance(obs.own_position[runners], obs.enemy_flag)
             if np.sort(gap)[1] < p.bait_support:
                 bait[runners[np.argmin(gap)]] = True
         if self.wave.shape == (n,):
@@ -642,7 +636,7 @@ class CBPATeamLogic:
         else:
             toward = obs.enemy_flag - obs.own_flag
         station = obs.own_flag + p.guard_radius * toward / max(float(np.hypot(*toward)), 1e-9)
-        slow = _distance(obs.own_position, station) < 4.0
+        slow = distance(obs.own_position, station) < 4.0
         self.guard.set_targets(np.broadcast_to(station, (n, 2)),
                                np.where(slow, 0.3, p.guard_speed))
         self.guard.set_enabled(defending & ~chasing)
@@ -693,7 +687,7 @@ class CBPATeam:
         self.t_last = obs.t
         if h > 0:
             # The comm graph: boats within comm_range of each other.
-            A = (_distance(obs.own_position[:, None, :], obs.own_position[None, :, :])
+            A = (distance(obs.own_position[:, None, :], obs.own_position[None, :, :])
                  <= self.params.comm_range).astype(float)
             np.fill_diagonal(A, 0.0)
             self.z, self.u = scalar_nod_step(self.z, self.u, self.f, A, self.nod, h)
