@@ -41,8 +41,8 @@ from console.agents.ivp import Behavior, Helm, HelmContext, IvPDomain
 from console.agents.nod import NODParams, homogeneous_rate
 from console.scenarios.config import param
 from console.scenarios.ctf.behaviors import EnemyAvoid, GoTo, KeepIn
-from console.scenarios.ctf.policy import TeamObservation, distance
-from console.scenarios.ctf.rules import CTFRules
+from console.scenarios.ctf.policy import TeamObservation
+from console.scenarios.ctf.rules import CTFRules, distance
 
 OPTIONS = ("attack", "defend")
 ATTACK, DEFEND = 0, 1

@@ -22,8 +22,8 @@ import numpy as np
 
 from console.agents.behaviors._geometry import velocity
 from console.scenarios.ctf.cbpa_team import CBPAParams, CBPATeam
-from console.scenarios.ctf.policy import TeamObservation, TeamPolicy, distance
-from console.scenarios.ctf.rules import CTFRules
+from console.scenarios.ctf.policy import TeamObservation, TeamPolicy
+from console.scenarios.ctf.rules import CTFRules, distance
 
 
 def course_to(own: np.ndarray, target: np.ndarray) -> np.ndarray:

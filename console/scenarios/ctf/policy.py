@@ -142,12 +142,6 @@ class TeamPolicy(Protocol):
         ...
 
 
-def distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distances between points ``a`` and ``b`` (m), (…, 2) each, broadcast together."""
-    d = np.asarray(a) - np.asarray(b)
-    return np.hypot(d[..., 0], d[..., 1])
-
-
 def mirror_x(team: int, x: np.ndarray, rules: CTFRules) -> np.ndarray:
     """World x to the team's frame (and back: the map is its own inverse)."""
     return x if team == BLUE else rules.field_length - x

@@ -240,6 +240,12 @@ def out_of_bounds(x: np.ndarray, y: np.ndarray, rules: CTFRules) -> np.ndarray:
     return (x < m) | (x > rules.field_length - m) | (y < m) | (y > rules.field_width - m)
 
 
+def distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distances between points ``a`` and ``b`` (m), (…, 2) each, broadcast together."""
+    d = np.asarray(a) - np.asarray(b)
+    return np.hypot(d[..., 0], d[..., 1])
+
+
 def _drop(state: GameState, boats: np.ndarray) -> None:
     """The listed boats drop the flags they carry: those flags go home."""
     carrying = boats[state.has_flag[boats]]
@@ -248,87 +254,10 @@ def _drop(state: GameState, boats: np.ndarray) -> None:
     state.has_flag[carrying] = False
 
 
-_BAND = 1e-9
-"""Relative margin on squared distances inside which :class:`_Radius` asks numpy."""
-
-
-class _Radius:
-    """The test ``np.hypot(dx, dy) < r`` on Python floats, decided as numpy decides it.
-
-    The squared distance settles it unless it lies within a relative ``_BAND`` of r²
-    (its rounding error is ~1e-16, np.hypot's one ulp), and only then is np.hypot
-    called, so a rule fires at exactly the same distance as with numpy arrays.
-    """
-
-    __slots__ = ("hi", "lo", "r")
-
-    def __init__(self, r: float) -> None:
-        self.r = float(r)
-        r2 = self.r * self.r
-        # hypot ≥ 0 is never below r ≤ 0: both bounds −1 send everything to "no".
-        self.lo = r2 * (1.0 - _BAND) if self.r > 0 else -1.0
-        self.hi = r2 * (1.0 + _BAND) if self.r > 0 else -1.0
-
-    def within(self, dx: float, dy: float) -> bool:
-        """np.hypot(dx, dy) < r (dx, dy in m)."""
-        d2 = dx * dx + dy * dy
-        if d2 < self.lo:
-            return True
-        if d2 > self.hi:
-            return False
-        return bool(np.hypot(dx, dy) < self.r)  # on the edge, or NaN
-
-
-@dataclass(frozen=True)
-class _Consts:
-    """The rules' numbers as Python floats, for the per-boat loops of :func:`apply_rules`."""
-
-    flag_x: tuple[float, float]
-    flag_y: tuple[float, float]
-    x_lo: float
-    x_hi: float
-    y_lo: float
-    y_hi: float
-    untag: _Radius
-    tag: _Radius
-    grab: _Radius
-
-    @classmethod
-    def of(cls, rules: CTFRules) -> _Consts:
-        flags = rules.flags
-        m = rules.oob_margin
-        return cls((float(flags[0, 0]), float(flags[1, 0])),
-                   (float(flags[0, 1]), float(flags[1, 1])),
-                   m, rules.field_length - m, m, rules.field_width - m,
-                   _Radius(rules.untag_radius), _Radius(rules.tag_radius),
-                   _Radius(rules.grab_radius))
-
-
-_CONSTS: dict[int, tuple[CTFRules, _Consts]] = {}
-
-
-def _consts(rules: CTFRules) -> _Consts:
-    """:class:`_Consts` of ``rules``, made once per rules object."""
-    hit = _CONSTS.get(id(rules))
-    if hit is not None and hit[0] is rules:
-        return hit[1]
-    if len(_CONSTS) > 64:
-        _CONSTS.clear()
-    c = _Consts.of(rules)
-    _CONSTS[id(rules)] = (rules, c)
-    return c
-
-
 def apply_rules(state: GameState, rules: CTFRules, dt: float) -> StepEvents:
     """Advance the game clock by ``dt`` seconds and apply every rule once, in place.
 
     Call it after the boats have moved. Returns what happened (``NO_EVENTS`` usually).
-
-    The rules run as plain loops over the boats (a game has a few): for a dozen boats
-    that is several times cheaper than numpy's per-call overhead. Distances are
-    compared as ``np.hypot(dx, dy) < radius`` would compare them (see
-    :class:`_Radius`), and pairs are ordered by np.hypot distances, so the outcome is
-    the vectorised rules' to the last bit.
 
     Raises:
         ValueError: a non-positive or non-finite ``dt``.
@@ -339,108 +268,68 @@ def apply_rules(state: GameState, rules: CTFRules, dt: float) -> StepEvents:
         return NO_EVENTS
     state.t += dt
     np.minimum(state.cooldown + dt, rules.tag_cooldown, out=state.cooldown)
-    c = _consts(rules)
-    xs, ys = state.fleet.x.tolist(), state.fleet.y.tolist()
-    team = state.team.tolist()
-    tagged = state.tagged.tolist()
-    has = state.has_flag.tolist()
-    n = len(team)
-    boats = range(n)
-    sx = rules.scrimmage_x
-    own = [(x < sx) == (k == BLUE) for x, k in zip(xs, team, strict=True)]
-    x_lo, x_hi, y_lo, y_hi = c.x_lo, c.x_hi, c.y_lo, c.y_hi
-    out = [x < x_lo or x > x_hi or y < y_lo or y > y_hi for x, y in zip(xs, ys, strict=True)]
-    fx, fy = c.flag_x, c.flag_y
-
-    def drop(b: int) -> None:
-        if has[b]:
-            state.flag_carrier[1 - team[b]] = -1
-            state.has_flag[b] = has[b] = False
-
-    def tag(b: int) -> None:
-        state.tagged[b] = tagged[b] = True
+    team, tagged, has_flag = state.team, state.tagged, state.has_flag
+    pos = state.position
+    own = on_own_side(pos[:, 0], team, rules)
+    out = out_of_bounds(pos[:, 0], pos[:, 1], rules)
+    flags = rules.flags
 
     # 2. out of bounds
-    oob = tuple(b for b in boats if out[b] and not tagged[b])
-    for b in oob:
-        drop(b)
-        tag(b)
-        state.oob[team[b]] += 1
+    oob = np.flatnonzero(out & ~tagged)
+    _drop(state, oob)
+    tagged[oob] = True
+    np.add.at(state.oob, team[oob], 1)
 
     # 3. untag at one's own flag
-    untags: tuple[int, ...] = ()
-    if True in tagged:
-        untags = tuple(b for b in boats if tagged[b] and not out[b]
-                       and c.untag.within(xs[b] - fx[team[b]], ys[b] - fy[team[b]]))
-        for b in untags:
-            state.tagged[b] = tagged[b] = False
+    home = distance(pos, flags[team]) < rules.untag_radius
+    untags = np.flatnonzero(tagged & ~out & home)
+    tagged[untags] = False
 
     # 4. tags: tagger on its own side, cooldown full, untagged; target in tagger's half
-    tags: tuple[tuple[int, int], ...] = ()
-    exposed = [b for b in boats if not tagged[b] and not own[b]]
-    if exposed:
-        cd = state.cooldown.tolist()
-        tc = rules.tag_cooldown
-        ready = [a for a in boats if not tagged[a] and own[a] and not out[a] and cd[a] >= tc]
-        # (tagger, target) in row-major order, as np.nonzero lists them
-        near = [(a, b) for a in ready for b in exposed
-                if team[a] != team[b] and c.tag.within(xs[a] - xs[b], ys[a] - ys[b])]
-        if near:
-            dist = np.hypot([xs[a] - xs[b] for a, b in near],
-                            [ys[a] - ys[b] for a, b in near]).tolist()
-            used_a: set[int] = set()
-            used_b: set[int] = set()
-            pairs = []
-            for k in sorted(range(len(near)), key=dist.__getitem__):  # nearest first
-                tagger, target = near[k]
-                if tagger in used_a or target in used_b:
-                    continue
-                used_a.add(tagger)
-                used_b.add(target)
-                pairs.append((tagger, target))
-            for tagger, target in pairs:
-                drop(target)
-                tag(target)
-                state.cooldown[tagger] = 0.0
-                state.tags[team[tagger]] += 1
-            tags = tuple(pairs)
+    ready = ~tagged & own & ~out & (state.cooldown >= rules.tag_cooldown)
+    exposed = ~tagged & ~own
+    gap = distance(pos[:, None, :], pos[None, :, :])  # (tagger, target)
+    near = (ready[:, None] & exposed[None, :] & (team[:, None] != team[None, :])
+            & (gap < rules.tag_radius))
+    taggers, targets = np.nonzero(near)
+    pairs: list[tuple[int, int]] = []
+    for k in np.argsort(gap[taggers, targets], kind="stable"):  # nearest pairs first
+        a, b = int(taggers[k]), int(targets[k])
+        if all(a != p and b != q for p, q in pairs):  # one tag per tagger and per target
+            pairs.append((a, b))
+    for a, b in pairs:
+        _drop(state, np.array([b]))
+        tagged[b] = True
+        state.cooldown[a] = 0.0
+        state.tags[team[a]] += 1
 
     # 5. grabs: untagged, on the enemy side, near the enemy flag, which is at home
-    grabs: tuple[int, ...] = ()
-    carrier = state.flag_carrier.tolist()
-    cand = [b for b in boats if not tagged[b] and not own[b] and not out[b] and not has[b]
-            and carrier[1 - team[b]] < 0
-            and c.grab.within(xs[b] - fx[1 - team[b]], ys[b] - fy[1 - team[b]])]
-    if cand:
-        got = []
-        for k in (BLUE, RED):
-            mine = [b for b in cand if team[b] == k]
-            if mine:
-                d = np.hypot([xs[b] - fx[1 - k] for b in mine],
-                             [ys[b] - fy[1 - k] for b in mine]).tolist()
-                b = mine[d.index(min(d))]  # the nearest, the first one on ties
-                state.has_flag[b] = has[b] = True
-                state.flag_carrier[1 - k] = b
-                state.grabs[k] += 1
-                state.score[k] += rules.grab_points
-                got.append(b)
-        grabs = tuple(got)
+    to_flag = distance(pos, flags[1 - team])
+    can = (~tagged & ~own & ~out & ~has_flag & (state.flag_carrier[1 - team] < 0)
+           & (to_flag < rules.grab_radius))
+    grabs = []
+    for k in (BLUE, RED):
+        mine = np.flatnonzero(can & (team == k))
+        if mine.size:
+            b = int(mine[np.argmin(to_flag[mine])])  # the nearest, the first one on ties
+            has_flag[b] = True
+            state.flag_carrier[1 - k] = b
+            state.grabs[k] += 1
+            state.score[k] += rules.grab_points
+            grabs.append(b)
 
     # 6. captures: a carrier back on its own side
-    captures = tuple(b for b in boats if has[b] and own[b] and not tagged[b])
-    for b in captures:
-        k = team[b]
-        state.captures[k] += 1
-        state.score[k] += rules.capture_points
-    for b in captures:
-        drop(b)
+    captures = np.flatnonzero(has_flag & own & ~tagged)
+    np.add.at(state.captures, team[captures], 1)
+    np.add.at(state.score, team[captures], rules.capture_points)
+    _drop(state, captures)
 
     # 7. time-out
     if state.t >= rules.duration - 1e-9:
         state.done = True
-    if oob or untags or tags or grabs or captures:
-        return StepEvents(oob, untags, tags, grabs, captures)
-    return NO_EVENTS
+    events = StepEvents(tuple(oob.tolist()), tuple(untags.tolist()), tuple(pairs),
+                        tuple(grabs), tuple(captures.tolist()))
+    return events if events else NO_EVENTS
 
 
 def team_boats(rules: CTFRules, team: int) -> slice:
