@@ -26,9 +26,7 @@ Example — a team that sends everyone at the enemy flag and back::
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from functools import cached_property
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -118,12 +116,6 @@ class TeamObservation:
         """Enemy boats in *their* half (where they can tag), (m,) bool."""
         return self.enemy_position[:, 0] >= self.scrimmage_x
 
-    @cached_property
-    def lists(self) -> ObservationLists:
-        """The per-boat arrays as Python lists, made once per observation (which is
-        read-only: a decision reads the same one many times over)."""
-        return ObservationLists(self)
-
 
 @runtime_checkable
 class TeamPolicy(Protocol):
@@ -153,24 +145,6 @@ def mirror_course(team: int, course: np.ndarray) -> np.ndarray:
     return c if team == BLUE else np.mod(360.0 - c, 360.0)
 
 
-_FRAME: dict[tuple[int, int], tuple[CTFRules, np.ndarray, np.ndarray, float]] = {}
-
-
-def _frame(rules: CTFRules, team: int) -> tuple[CTFRules, np.ndarray, np.ndarray, float]:
-    """(rules, own flag, enemy flag, scrimmage x) in ``team``'s frame, made once per rules."""
-    hit = _FRAME.get((id(rules), team))
-    if hit is not None and hit[0] is rules:
-        return hit
-    if len(_FRAME) > 64:
-        _FRAME.clear()
-    flags = rules.flags
-    own_flag = np.array([mirror_x(team, flags[team, 0], rules), flags[team, 1]])
-    enemy_flag = np.array([mirror_x(team, flags[1 - team, 0], rules), flags[1 - team, 1]])
-    hit = (rules, own_flag, enemy_flag, float(mirror_x(team, rules.scrimmage_x, rules)))
-    _FRAME[(id(rules), team)] = hit
-    return hit
-
-
 def observe(state: GameState, rules: CTFRules, team: int,
             max_speed: np.ndarray) -> TeamObservation:
     """What ``team`` sees of ``state``, in its own frame.
@@ -190,7 +164,9 @@ def observe(state: GameState, rules: CTFRules, team: int,
     pos[:, 0] = mirror_x(team, f.x, rules)
     pos[:, 1] = f.y
     hdg = mirror_course(team, f.heading)
-    _, own_flag, enemy_flag, scrimmage_x = _frame(rules, team)
+    flags = rules.flags
+    own_flag = np.array([mirror_x(team, flags[team, 0], rules), flags[team, 1]])
+    enemy_flag = np.array([mirror_x(team, flags[1 - team, 0], rules), flags[1 - team, 1]])
     ready = state.cooldown >= rules.tag_cooldown
     left = rules.tag_cooldown - state.cooldown
     o, e = team, 1 - team
@@ -198,14 +174,11 @@ def observe(state: GameState, rules: CTFRules, team: int,
     captures, tags = state.captures.tolist(), state.tags.tolist()
     carrier = state.flag_carrier.tolist()
     speed, tagged, has_flag = f.speed, state.tagged, state.has_flag
-    # TeamObservation(...) without the frozen dataclass's __init__, which sets the 35
-    # fields one object.__setattr__ at a time (4 µs; this is 0.5): every field is given.
-    obs = object.__new__(TeamObservation)
-    obs.__dict__.update(
+    return TeamObservation(
         team=team, t=state.t, time_left=max(0.0, rules.duration - state.t), rules=rules,
         field=(rules.field_length, rules.field_width),
-        scrimmage_x=scrimmage_x,
-        own_flag=own_flag.copy(), enemy_flag=enemy_flag.copy(),
+        scrimmage_x=float(mirror_x(team, rules.scrimmage_x, rules)),
+        own_flag=own_flag, enemy_flag=enemy_flag,
         own_flag_taken=carrier[o] >= 0,
         enemy_flag_taken=carrier[e] >= 0,
         own_position=pos[own], own_heading=hdg[own], own_speed=speed[own],
@@ -219,36 +192,6 @@ def observe(state: GameState, rules: CTFRules, team: int,
         own_captures=captures[o], enemy_captures=captures[e],
         own_tags=tags[o], enemy_tags=tags[e],
     )
-    return obs
-
-
-class ObservationLists:
-    """A :class:`TeamObservation`'s per-boat arrays as Python lists.
-
-    The team policies read their few boats many times over in one decision; plain
-    floats are several times cheaper there than numpy's per-call cost.
-    """
-
-    __slots__ = ("ecool", "eflag", "efx", "efy", "eh", "er", "es", "etag", "ex", "ey",
-                 "oflag", "ofx", "ofy", "oh", "oready", "otag", "ovmax", "ox", "oy")
-
-    def __init__(self, obs: TeamObservation) -> None:
-        p, q = obs.own_position, obs.enemy_position
-        self.ox, self.oy = p[:, 0].tolist(), p[:, 1].tolist()
-        self.oh = obs.own_heading.tolist()
-        self.otag, self.oflag = obs.own_tagged.tolist(), obs.own_has_flag.tolist()
-        self.oready, self.ovmax = obs.own_tag_ready.tolist(), obs.own_max_speed.tolist()
-        self.ex, self.ey = q[:, 0].tolist(), q[:, 1].tolist()
-        self.eh, self.es = obs.enemy_heading.tolist(), obs.enemy_speed.tolist()
-        self.etag, self.eflag = obs.enemy_tagged.tolist(), obs.enemy_has_flag.tolist()
-        self.er, self.ecool = obs.enemy_tag_ready.tolist(), obs.enemy_cooldown_left.tolist()
-        self.ofx, self.ofy = obs.own_flag.tolist()
-        self.efx, self.efy = obs.enemy_flag.tolist()
-
-
-def _finite(a: np.ndarray) -> bool:
-    """Every value is finite; a team's few values are checked fastest as a list."""
-    return all(map(math.isfinite, a.tolist())) if a.size <= 64 else bool(np.isfinite(a).all())
 
 
 def check_action(course: np.ndarray, speed: np.ndarray, n: int,
@@ -265,6 +208,6 @@ def check_action(course: np.ndarray, speed: np.ndarray, n: int,
     if c.shape != (n,) or s.shape != (n,):
         raise ValueError(f"a policy must return course and speed of shape ({n},), "
                          f"got {c.shape} and {s.shape}")
-    if not (_finite(c) and _finite(s)):
+    if not (np.isfinite(c).all() and np.isfinite(s).all()):
         raise ValueError("a policy returned a NaN or infinite course or speed")
     return np.mod(c, 360.0), np.minimum(np.maximum(s, 0.0), max_speed)
