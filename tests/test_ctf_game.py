@@ -242,7 +242,10 @@ def test_batch_is_seeded_and_summarised():
     assert [r.seed for r in res] == [5, 6]
     s = summarise(res)
     assert s.games == 2 and s.wins + s.ties + s.losses == 2
-    assert 0 <= s.win_rate_ci[0] <= s.win_rate <= s.win_rate_ci[1] <= 1
+    assert 0 <= s.win_rate.ci[0] <= s.win_rate.value <= s.win_rate.ci[1] <= 1
+    row = s.to_dict()
+    assert row["win_rate"] == s.win_rate.value and row["grabs_allowed_ci"] == list(
+        s.grabs_allowed.ci)
     text = format_table([s])
     assert "default" in text and "Win %" in text
     json.dumps(s.to_dict())

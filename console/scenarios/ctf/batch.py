@@ -13,7 +13,8 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, fields
+from itertools import product
 from typing import Any
 
 import numpy as np
@@ -49,6 +50,14 @@ def bootstrap_mean(x: np.ndarray, *, resamples: int = 2000, seed: int = 0
 
 
 @dataclass(frozen=True)
+class Estimate:
+    """A rate or a mean per game with its 95 % confidence interval (lo, hi)."""
+
+    value: float
+    ci: tuple[float, float]
+
+
+@dataclass(frozen=True)
 class Summary:
     """One row of the results table, from the blue team's side.
 
@@ -56,9 +65,9 @@ class Summary:
         blue, red: policy names.
         games: games played.
         wins, ties, losses: counts.
-        win_rate, tie_rate: fractions, with ``*_ci`` Wilson 95 % intervals.
+        win_rate, tie_rate: fractions with Wilson 95 % intervals.
         grabs, grabs_allowed, captures, captures_allowed, tags, tags_allowed: means
-            per game, with ``*_ci`` bootstrap 95 % intervals.
+            per game with bootstrap 95 % intervals.
     """
 
     blue: str
@@ -67,27 +76,25 @@ class Summary:
     wins: int
     ties: int
     losses: int
-    win_rate: float
-    win_rate_ci: tuple[float, float]
-    tie_rate: float
-    tie_rate_ci: tuple[float, float]
-    grabs: float
-    grabs_ci: tuple[float, float]
-    grabs_allowed: float
-    grabs_allowed_ci: tuple[float, float]
-    captures: float
-    captures_ci: tuple[float, float]
-    captures_allowed: float
-    captures_allowed_ci: tuple[float, float]
-    tags: float
-    tags_ci: tuple[float, float]
-    tags_allowed: float
-    tags_allowed_ci: tuple[float, float]
+    win_rate: Estimate
+    tie_rate: Estimate
+    grabs: Estimate
+    grabs_allowed: Estimate
+    captures: Estimate
+    captures_allowed: Estimate
+    tags: Estimate
+    tags_allowed: Estimate
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-able values."""
-        d = asdict(self)
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+        """Plain JSON-able values: each estimate as ``name`` and ``name_ci`` [lo, hi]."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, Estimate):
+                out[f.name], out[f"{f.name}_ci"] = v.value, list(v.ci)
+            else:
+                out[f.name] = v
+        return out
 
 
 def summarise(results: Sequence[GameResult]) -> Summary:
@@ -97,21 +104,15 @@ def summarise(results: Sequence[GameResult]) -> Summary:
     n = len(results)
     wins = sum(r.winner == "blue" for r in results)
     ties = sum(r.winner == "tie" for r in results)
-    col = {k: np.array([getattr(r, k) for r in results], dtype=float)
-           for k in ("grabs", "captures", "tags")}
-
-    def mean_ci(a: np.ndarray, salt: int) -> tuple[float, tuple[float, float]]:
-        return float(a.mean()), bootstrap_mean(a, seed=salt)
-
-    g, gci = mean_ci(col["grabs"][:, 0], 1)
-    ga, gaci = mean_ci(col["grabs"][:, 1], 2)
-    c, cci = mean_ci(col["captures"][:, 0], 3)
-    ca, caci = mean_ci(col["captures"][:, 1], 4)
-    t, tci = mean_ci(col["tags"][:, 0], 5)
-    ta, taci = mean_ci(col["tags"][:, 1], 6)
+    means = {}
+    # per counter, ours (side 0) and allowed (side 1); each bootstrap has its own seed
+    for salt, (key, side) in enumerate(product(("grabs", "captures", "tags"), (0, 1)), 1):
+        a = np.array([getattr(r, key)[side] for r in results], dtype=float)
+        means[f"{key}_allowed" if side else key] = Estimate(float(a.mean()),
+                                                            bootstrap_mean(a, seed=salt))
     return Summary(results[0].blue, results[0].red, n, wins, ties, n - wins - ties,
-                   wins / n, wilson(wins, n), ties / n, wilson(ties, n),
-                   g, gci, ga, gaci, c, cci, ca, caci, t, tci, ta, taci)
+                   Estimate(wins / n, wilson(wins, n)), Estimate(ties / n, wilson(ties, n)),
+                   **means)
 
 
 def _play(args: tuple[str, str, CTFRules, int]) -> GameResult:
@@ -192,24 +193,23 @@ def format_table(rows: Sequence[Summary]) -> str:
             f"{'Grabs allowed':>16} {'Captures':>16} {'Capt. allowed':>16}")
     lines = [head, "-" * len(head)]
 
-    def pct(v: float, ci: tuple[float, float]) -> str:
-        return f"{100 * v:5.1f} [{100 * ci[0]:4.1f},{100 * ci[1]:5.1f}]"
+    def pct(e: Estimate) -> str:
+        return f"{100 * e.value:5.1f} [{100 * e.ci[0]:4.1f},{100 * e.ci[1]:5.1f}]"
 
-    def mean(v: float, ci: tuple[float, float]) -> str:
-        return f"{v:4.2f} [{ci[0]:4.2f},{ci[1]:4.2f}]"
+    def mean(e: Estimate) -> str:
+        return f"{e.value:4.2f} [{e.ci[0]:4.2f},{e.ci[1]:4.2f}]"
 
     for r in rows:
         lines.append(
-            f"{r.red:<12} {r.games:>5} {pct(r.win_rate, r.win_rate_ci):>17} "
-            f"{pct(r.tie_rate, r.tie_rate_ci):>17} {mean(r.grabs, r.grabs_ci):>16} "
-            f"{mean(r.grabs_allowed, r.grabs_allowed_ci):>16} "
-            f"{mean(r.captures, r.captures_ci):>16} "
-            f"{mean(r.captures_allowed, r.captures_allowed_ci):>16}")
+            f"{r.red:<12} {r.games:>5} {pct(r.win_rate):>17} {pct(r.tie_rate):>17} "
+            f"{mean(r.grabs):>16} {mean(r.grabs_allowed):>16} {mean(r.captures):>16} "
+            f"{mean(r.captures_allowed):>16}")
     return "\n".join(lines)
 
 
 __all__ = [
     "PAPER_WIN_RATES",
+    "Estimate",
     "Summary",
     "bootstrap_mean",
     "evaluate",
