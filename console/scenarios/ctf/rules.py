@@ -281,22 +281,25 @@ def apply_rules(state: GameState, rules: CTFRules, dt: float) -> StepEvents:
     np.add.at(state.oob, team[oob], 1)
 
     # 3. untag at one's own flag
-    home = distance(pos, flags[team]) < rules.untag_radius
-    untags = np.flatnonzero(tagged & ~out & home)
+    back = tagged & ~out
+    if back.any():
+        back &= distance(pos, flags[team]) < rules.untag_radius
+    untags = np.flatnonzero(back)
     tagged[untags] = False
 
     # 4. tags: tagger on its own side, cooldown full, untagged; target in tagger's half
     ready = ~tagged & own & ~out & (state.cooldown >= rules.tag_cooldown)
     exposed = ~tagged & ~own
-    gap = distance(pos[:, None, :], pos[None, :, :])  # (tagger, target)
-    near = (ready[:, None] & exposed[None, :] & (team[:, None] != team[None, :])
-            & (gap < rules.tag_radius))
-    taggers, targets = np.nonzero(near)
     pairs: list[tuple[int, int]] = []
-    for k in np.argsort(gap[taggers, targets], kind="stable"):  # nearest pairs first
-        a, b = int(taggers[k]), int(targets[k])
-        if all(a != p and b != q for p, q in pairs):  # one tag per tagger and per target
-            pairs.append((a, b))
+    if ready.any() and exposed.any():
+        gap = distance(pos[:, None, :], pos[None, :, :])  # (tagger, target)
+        near = (ready[:, None] & exposed[None, :] & (team[:, None] != team[None, :])
+                & (gap < rules.tag_radius))
+        taggers, targets = np.nonzero(near)
+        for k in np.argsort(gap[taggers, targets], kind="stable"):  # nearest pairs first
+            a, b = int(taggers[k]), int(targets[k])
+            if all(a != p and b != q for p, q in pairs):  # one tag per tagger and target
+                pairs.append((a, b))
     for a, b in pairs:
         _drop(state, np.array([b]))
         tagged[b] = True
@@ -304,10 +307,10 @@ def apply_rules(state: GameState, rules: CTFRules, dt: float) -> StepEvents:
         state.tags[team[a]] += 1
 
     # 5. grabs: untagged, on the enemy side, near the enemy flag, which is at home
-    to_flag = distance(pos, flags[1 - team])
-    can = (~tagged & ~own & ~out & ~has_flag & (state.flag_carrier[1 - team] < 0)
-           & (to_flag < rules.grab_radius))
+    can = ~tagged & ~own & ~out & ~has_flag & (state.flag_carrier[1 - team] < 0)
     grabs = []
+    to_flag = distance(pos, flags[1 - team]) if can.any() else np.zeros(team.shape)
+    can &= to_flag < rules.grab_radius
     for k in (BLUE, RED):
         mine = np.flatnonzero(can & (team == k))
         if mine.size:

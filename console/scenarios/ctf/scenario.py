@@ -184,12 +184,14 @@ class CTFScenario(Scenario):
         self._obs: tuple[int, TeamObservation] | None = None
         self._sync(sim)
 
-    def _sync(self, sim: Simulation) -> None:
-        """Copy both fleets' poses into the game state."""
-        n, f = self.rules.team_size, self.game.fleet
-        st, red = sim.state, self.red_fleet
-        f.x[:n], f.y[:n], f.heading[:n], f.speed[:n] = st.x, st.y, st.heading, st.speed
-        f.x[n:], f.y[n:], f.heading[n:], f.speed[n:] = red.x, red.y, red.heading, red.speed
+    def _sync(self, sim: Simulation, teams: tuple[int, ...] = (BLUE, RED)) -> None:
+        """Copy the teams' poses (ours: the runtime's fleet) into the game state."""
+        f = self.game.fleet
+        for team in teams:
+            src = sim.state if team == BLUE else self.red_fleet
+            rows = team_boats(self.rules, team)
+            f.x[rows], f.y[rows], f.heading[rows], f.speed[rows] = (
+                src.x, src.y, src.heading, src.speed)
 
     def _commands(self, team: int, policy: TeamPolicy, obs: TeamObservation
                   ) -> tuple[np.ndarray, np.ndarray]:
@@ -212,7 +214,7 @@ class CTFScenario(Scenario):
         # Tagged boats run home whatever their last command was.
         steer_tagged_home(g, r, RED, course, speed, self.max_speed[n:])
         self.red_dynamics.step(self.red_fleet, course, speed, dt)
-        self._sync(sim)
+        self._sync(sim, (RED,))
         ev = apply_rules(g, r, dt)
         if ev:
             t = round(g.t, 6)
