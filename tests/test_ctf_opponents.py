@@ -1,0 +1,108 @@
+"""The shipped opponents' rules, on hand-placed boats, and the helm behaviour through
+which a team policy steers the runtime's boats."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_ctf_game import _obs
+
+from console.agents.contacts import Contacts
+from console.agents.ivp import Helm, HelmContext, IvPDomain
+from console.scenarios.ctf.behaviors import Steer
+from console.scenarios.ctf.opponents import DefaultTeam, RuleBasedTeam
+
+
+def _bearing(frm, to) -> float:
+    d = np.asarray(to, dtype=float) - np.asarray(frm, dtype=float)
+    return float(np.degrees(np.arctan2(d[0], d[1])) % 360.0)
+
+
+def _rule_based(obs, r) -> tuple[np.ndarray, np.ndarray]:
+    team = RuleBasedTeam()
+    team.reset(0, obs.n_own, r, np.random.default_rng(0))
+    return team.act(obs)
+
+
+def _off(a: float, b: float) -> float:
+    return abs((a - b + 180.0) % 360.0 - 180.0)
+
+
+def test_rule_based_chases_our_flag_carrier_with_all_but_one():
+    # Red boat 3 carries our flag home, heading east; we are spread over our half.
+    blue = [(40.0, 20.0), (30.0, 60.0), (70.0, 40.0)]
+    red = [(50.0, 40.0), (150.0, 10.0), (150.0, 70.0)]
+    obs, r = _obs(blue, red, heading=[90.0] * 6, has_flag=[False] * 3 + [True, False, False],
+                  flag_carrier=[3, -1])
+    course, speed = _rule_based(obs, r)
+    # The two nearest our flag (boats 0 and 1) chase; the third attacks.
+    for i in (0, 1):
+        assert _off(course[i], _bearing(blue[i], red[0])) < 45.0
+    assert _off(course[2], _bearing(blue[2], obs.enemy_flag)) < 30.0
+    assert (speed == 2.0).all()
+
+
+def test_rule_based_defenders_take_different_intruders_nearest_first():
+    # Two intruders deep on our side; our two boats nearest the flag defend.
+    blue = [(25.0, 30.0), (25.0, 50.0), (60.0, 40.0)]
+    red = [(40.0, 20.0), (40.0, 60.0), (150.0, 40.0)]
+    obs, r = _obs(blue, red)
+    course, _ = _rule_based(obs, r)
+    assert _off(course[0], _bearing(blue[0], red[0])) < 20.0
+    assert _off(course[1], _bearing(blue[1], red[1])) < 20.0
+
+
+def test_rule_based_guard_loiters_at_its_station():
+    # No intruder: one defender, which sits at its station 12 m toward the nearest enemy.
+    station = (20.0 + 12.0, 40.0)
+    blue = [(station[0] + 1.0, station[1]), (70.0, 20.0), (70.0, 60.0)]
+    red = [(100.0, 40.0), (150.0, 10.0), (150.0, 70.0)]
+    obs, r = _obs(blue, red)
+    course, speed = _rule_based(obs, r)
+    assert speed[0] == pytest.approx(0.3)
+    assert _off(course[0], 270.0) < 1.0  # back onto the station, due west
+
+
+def test_rule_based_attacker_goes_round_a_ready_defender():
+    # Our attacker heads east for the flag; a ready red defender sits 12 m in front.
+    blue = [(100.0, 40.0), (20.0, 30.0), (20.0, 50.0)]
+    red = [(112.0, 41.0), (150.0, 10.0), (150.0, 70.0)]
+    obs, r = _obs(blue, red)
+    course, _ = _rule_based(obs, r)
+    direct = _bearing(blue[0], obs.enemy_flag)
+    assert _off(course[0], direct) > 30.0  # swings wide …
+    assert _off(course[0], direct) < 120.0  # … but not back home
+    # Without the defender it goes straight.
+    calm, r = _obs(blue, [(150.0, 41.0), (150.0, 10.0), (150.0, 70.0)])
+    course, _ = _rule_based(calm, r)
+    assert _off(course[0], direct) < 1.0
+
+
+def test_default_team_keeps_its_roles():
+    blue = [(30.0, 40.0), (20.0, 30.0), (20.0, 50.0)]
+    red = [(140.0, 40.0), (150.0, 10.0), (60.0, 70.0)]
+    obs, r = _obs(blue, red)
+    team = DefaultTeam()
+    team.reset(0, 3, r, np.random.default_rng(0))
+    course, _ = team.act(obs)
+    assert _off(course[0], _bearing(blue[0], obs.enemy_flag)) < 1.0  # the attacker
+    # One defender chases the intruder on our side (red boat 3, nearest our flag) …
+    assert _off(course[1], _bearing(blue[1], red[2])) < 1.0
+
+
+@pytest.mark.parametrize(("course", "speed"), [(123.0, 1.2), (359.6, 0.0), (0.2, 2.0),
+                                               (271.0, 0.75)])
+def test_steer_makes_the_helm_answer_the_commanded_course_and_speed(course, speed):
+    helm = Helm(IvPDomain(), [Steer()], np.ones((2, 1), dtype=int))
+    helm.reset(2)
+    helm.behaviors[0].set_command(np.array([course, 10.0]), np.array([speed, 1.0]))
+    helm.behaviors[0].set_enabled(np.array([True, True]))
+    ctx = HelmContext(t=0.0, position=np.zeros((2, 2)), heading=np.zeros(2),
+                      speed=np.zeros(2), speed_max=np.full(2, 2.0),
+                      option=np.zeros(2, dtype=np.int64), contacts=Contacts.empty(2, 2),
+                      domain=helm.domain)
+    res = helm.decide(ctx)
+    # the nearest grid point: 1° courses, 0.1 m/s speeds on 0 … 2 m/s
+    assert _off(res.course[0], course) <= 0.5
+    assert abs(res.speed[0] - speed) <= 0.05 + 1e-9
+    assert res.course[1] == pytest.approx(10.0) and res.speed[1] == pytest.approx(1.0)
