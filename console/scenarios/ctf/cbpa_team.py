@@ -41,7 +41,7 @@ from console.agents.ivp import Behavior, Helm, HelmContext, IvPDomain
 from console.agents.nod import NODParams, homogeneous_rate
 from console.scenarios.config import param
 from console.scenarios.ctf.behaviors import EnemyAvoid, GoTo, KeepIn
-from console.scenarios.ctf.policy import TeamObservation
+from console.scenarios.ctf.policy import TeamObservation, guard_station
 from console.scenarios.ctf.rules import CTFRules, distance
 
 OPTIONS = ("attack", "defend")
@@ -628,14 +628,7 @@ class CBPATeamLogic:
                 aim[d_idx[mine]] = obs.enemy_position[e] + lead[:, None] * ahead
         self.intercept.set_targets(aim, obs.own_max_speed)
         self.intercept.set_enabled(defending & chasing)
-        # guard station between the flag and the nearest live enemy
-        live = np.flatnonzero(~obs.enemy_tagged)
-        if live.size:
-            gaps = obs.enemy_position[live] - obs.own_flag
-            toward = gaps[np.argmin(np.hypot(gaps[:, 0], gaps[:, 1]))]
-        else:
-            toward = obs.enemy_flag - obs.own_flag
-        station = obs.own_flag + p.guard_radius * toward / max(float(np.hypot(*toward)), 1e-9)
+        station = guard_station(obs, p.guard_radius)
         slow = distance(obs.own_position, station) < 4.0
         self.guard.set_targets(np.broadcast_to(station, (n, 2)),
                                np.where(slow, 0.3, p.guard_speed))

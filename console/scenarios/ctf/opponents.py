@@ -22,7 +22,7 @@ import numpy as np
 
 from console.agents.behaviors._geometry import velocity
 from console.scenarios.ctf.cbpa_team import CBPAParams, CBPATeam
-from console.scenarios.ctf.policy import TeamObservation, TeamPolicy
+from console.scenarios.ctf.policy import TeamObservation, TeamPolicy, guard_station
 from console.scenarios.ctf.rules import CTFRules, distance
 
 
@@ -201,13 +201,7 @@ class RuleBasedTeam:
         (never across the line); one left without an intruder waits ``guard_radius``
         from the flag toward the nearest live enemy.
         """
-        live = np.flatnonzero(~obs.enemy_tagged)
-        if live.size:
-            nearest = live[np.argmin(distance(obs.enemy_position[live], obs.own_flag))]
-            toward = obs.enemy_position[nearest]
-        else:
-            toward = obs.enemy_flag
-        guard = obs.own_flag + self.guard_radius * _unit(toward - obs.own_flag)
+        guard = guard_station(obs, self.guard_radius)
         free = self._threats(obs)
         aim = np.empty((defend.size, 2))
         guarding = np.zeros(defend.size, dtype=bool)

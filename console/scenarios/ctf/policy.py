@@ -194,6 +194,16 @@ def observe(state: GameState, rules: CTFRules, team: int,
     )
 
 
+def guard_station(obs: TeamObservation, radius: float) -> np.ndarray:
+    """The point ``radius`` (m) from our flag toward the nearest live enemy (toward the
+    enemy flag when every enemy is tagged), (2,) m: where a defender with nobody to
+    chase waits."""
+    live = obs.enemy_position[~obs.enemy_tagged]
+    gaps = (live if live.size else obs.enemy_flag[None, :]) - obs.own_flag
+    toward = gaps[np.argmin(np.hypot(gaps[:, 0], gaps[:, 1]))]
+    return obs.own_flag + radius * toward / max(float(np.hypot(*toward)), 1e-9)
+
+
 def check_action(course: np.ndarray, speed: np.ndarray, n: int,
                  max_speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A policy's answer as clean (n,) arrays: course wrapped to [0, 360), speed clipped.
