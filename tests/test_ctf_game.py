@@ -112,6 +112,18 @@ def test_a_batch_game_is_the_console_scenario_run_through_the_runtime(blue, red,
     assert kinds == [(t, kind) for t, kind, _, _ in batch.events]
 
 
+def test_who_drives_our_boats():
+    """cbpa: the runtime's NOD with the authors' couplings and the attack/defend
+    behaviours; no-nod: the same without couplings; a named policy: one Steer."""
+    cbpa, ablation = Game("cbpa", "default", SHORT), Game("no-nod", "default", SHORT)
+    assert (cbpa.sim.params.gamma == -0.55).all() and (ablation.sim.params.gamma == 0).all()
+    assert (ablation.sim.params.alpha == 0).all() and (ablation.sim.params.beta == 0).all()
+    assert "attack_waypoint" in [b.name for b in ablation.sim.behaviors]
+    steered = Game("rule-based", "default", SHORT)
+    assert [b.name for b in steered.sim.behaviors] == ["steer"]
+    assert steered.scenario.logic is None and steered.result().blue == "rule-based"
+
+
 def test_mirror_is_its_own_inverse():
     c = np.array([0.0, 45.0, 90.0, 271.5])
     assert np.allclose(mirror_course(1, mirror_course(1, c)), c)
