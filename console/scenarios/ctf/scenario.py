@@ -125,9 +125,9 @@ class CTFScenario(Scenario):
     @property
     def team_names(self) -> tuple[str, str]:
         """The two teams' policy names (a given policy's class name)."""
-        names = (self.config.blue, self.config.red)
-        return tuple(names[k] if p is None else type(p).__name__  # type: ignore[return-value]
-                     for k, p in enumerate(self._given))
+        blue, red = self._given
+        return (self.config.blue if blue is None else type(blue).__name__,
+                self.config.red if red is None else type(red).__name__)
 
     # -- structure -----------------------------------------------------------------------
     def vehicles(self, rng: np.random.Generator) -> list[VehicleSpec]:
@@ -250,6 +250,7 @@ class CTFScenario(Scenario):
             self.steer.set_command(course, speed)
             self.steer.set_enabled(np.ones(sim.n_agents, dtype=bool))
             return
+        assert self.logic is not None  # not steered: the CBPA team's logic
         self.logic.configure(obs, np.asarray(ctx.option))
 
     def set_config(self, config: Any) -> None:
