@@ -310,8 +310,11 @@ def test_team_gains_tune_live_and_rules_do_not():
     assert np.all(np.isfinite(sim.Z))
 
 
-def test_scenario_conformance():
-    check_scenario(CTFScenario, ticks=40)
+@pytest.mark.parametrize("blue", ["cbpa", "rule-based"])
+def test_scenario_conformance(blue):
+    from console.scenarios.ctf import CTFConfig
+
+    check_scenario(CTFScenario, config=CTFConfig(blue=blue), ticks=40)
 
 
 def test_scenario_plays_the_game_and_renders_it():
