@@ -12,6 +12,7 @@ from console.agents.nod import NODParams
 from console.scenarios import check_scenario, make_scenario
 from console.scenarios.ctf import (
     CBPAParams,
+    CTFConfig,
     CTFRules,
     CTFScenario,
     Game,
@@ -312,8 +313,6 @@ def test_team_gains_tune_live_and_rules_do_not():
 
 @pytest.mark.parametrize("blue", ["cbpa", "rule-based"])
 def test_scenario_conformance(blue):
-    from console.scenarios.ctf import CTFConfig
-
     check_scenario(CTFScenario, config=CTFConfig(blue=blue), ticks=40)
 
 
