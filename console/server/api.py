@@ -12,16 +12,38 @@ No endpoint reads or writes files.
 from __future__ import annotations
 
 import concurrent.futures
-import math
 from typing import Annotated, Any, Literal
 
 from fastapi import Body, FastAPI, HTTPException, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
-from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictFloat, StrictInt, StrictStr
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictBool,
+    StrictFloat,
+    StrictInt,
+    StrictStr,
+)
 
 from console import __version__
 from console.commands import (
+    AGENTS_MAX,
+    COMMS_LIMITS,
+    COORD_MAX_M,
+    HEADING_MAX_DEG,
+    HEADING_MIN_DEG,
+    KEY_MAX,
+    NAME_MAX,
+    SEED_MAX,
+    SPEED_MAX_MPS,
+    STEP_TICKS_MAX,
+    VALUES_MAX,
+    VEHICLE_INDEX_MAX,
+    WARP_MAX,
+    WARP_MIN,
     AddIntruder,
     Command,
     CommandError,
@@ -38,22 +60,74 @@ from console.commands import (
     Signal,
     Step,
     Warp,
+    check_value,
     command_from_dict,
+    show,
+    text_problem,
 )
 from console.server.runner import Runner
 from console.server.security import TOKEN_COOKIE, TOKEN_QUERY, presented_token, token_matches
 
 COMMAND_TIMEOUT_S = 15.0
-"""How long a request waits for the clock thread to apply its command."""
+"""How long a request waits for the clock thread to apply its command (s)."""
 
-VehicleRef = StrictStr | StrictInt
+
+def _valid_text(max_len: int) -> AfterValidator:
+    def check(v: str) -> str:
+        problem = text_problem(v, max_len)
+        if problem is not None:
+            raise ValueError(problem)
+        return v
+    return AfterValidator(check)
+
+
+Name = Annotated[StrictStr, Field(max_length=NAME_MAX), _valid_text(NAME_MAX)]
+"""A name: valid text (no lone surrogates, no control characters), ≤ NAME_MAX chars."""
+Key = Annotated[StrictStr, Field(max_length=KEY_MAX), _valid_text(KEY_MAX)]
+"""A parameter key."""
+VehicleIndex = Annotated[StrictInt, Field(ge=0, le=VEHICLE_INDEX_MAX)]
+VehicleRef = VehicleIndex | Name
 """A vehicle by name (``"abe"``) or by index (``0``)."""
-
 Number = StrictFloat | StrictInt
+Seed = Annotated[StrictInt, Field(ge=0, le=SEED_MAX, description="0..2^63 − 1")]
+
+
+def _bounded_json(v: Any) -> Any:
+    try:
+        check_value("value", v, depth=1)
+    except CommandError as exc:
+        raise ValueError(str(exc)) from None
+    return v
+
+
+JsonValue = Annotated[Any, AfterValidator(_bounded_json)]
+"""Bounded JSON data: finite numbers, valid text, short lists (see check_value)."""
+NODValues = Annotated[dict[Key, StrictBool | Number], Field(min_length=1, max_length=VALUES_MAX)]
+ScenarioValues = Annotated[dict[Key, JsonValue], Field(min_length=1, max_length=VALUES_MAX)]
 
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
+
+
+class CommsValues(_Strict):
+    """Live comms parameters (each optional; bounds as ``console.commands.COMMS_LIMITS``)."""
+
+    comm_range: Number | None = Field(None, ge=COMMS_LIMITS["comm_range"][0],
+                                      le=COMMS_LIMITS["comm_range"][1], description="m")
+    critical_range: Number | None = Field(None, ge=COMMS_LIMITS["critical_range"][0],
+                                          le=COMMS_LIMITS["critical_range"][1],
+                                          description="m")
+    drop_probability: Number | None = Field(None, ge=COMMS_LIMITS["drop_probability"][0],
+                                            le=COMMS_LIMITS["drop_probability"][1])
+    staleness_s: Number | None = Field(None, ge=COMMS_LIMITS["staleness_s"][0],
+                                       le=COMMS_LIMITS["staleness_s"][1], description="s")
+    latency_ticks: StrictInt | None = Field(None, ge=int(COMMS_LIMITS["latency_ticks"][0]),
+                                            le=int(COMMS_LIMITS["latency_ticks"][1]))
+
+    def values(self) -> dict[str, Any]:
+        """The parameters given, as SetComms values."""
+        return self.model_dump(exclude_none=True)
 
 
 # -- requests -----------------------------------------------------------------------------
@@ -62,38 +136,38 @@ class _Strict(BaseModel):
 class IntruderRequest(_Strict):
     """Drop an intruder at (x, y) m in the local frame (x east, y north)."""
 
-    x: float = Field(description="east (m)", ge=-1e6, le=1e6)
-    y: float = Field(description="north (m)", ge=-1e6, le=1e6)
-    heading: float = Field(0.0, description="nautical degrees (0 = north, clockwise)",
-                           ge=-360.0, le=720.0)
-    speed: float = Field(1.0, description="m/s", ge=0.0, le=10.0)
-    name: StrictStr | None = Field(None, max_length=40, description="optional label")
+    x: Number = Field(description="east (m)", ge=-COORD_MAX_M, le=COORD_MAX_M)
+    y: Number = Field(description="north (m)", ge=-COORD_MAX_M, le=COORD_MAX_M)
+    heading: Number = Field(0.0, description="nautical degrees (0 = north, clockwise)",
+                            ge=HEADING_MIN_DEG, le=HEADING_MAX_DEG)
+    speed: Number = Field(1.0, description="m/s", ge=0.0, le=SPEED_MAX_MPS)
+    name: Name | None = Field(None, description="optional label")
 
 
 class SignalRequest(_Strict):
     """A scenario signal such as ``migrate``."""
 
-    name: StrictStr = Field("migrate", max_length=40)
+    name: Name = "migrate"
     agent: VehicleRef | None = Field(None, description="the vehicle that receives it")
 
 
 class StepRequest(_Strict):
     """Advance a paused clock."""
 
-    ticks: StrictInt = Field(1, ge=1, le=10_000)
+    ticks: StrictInt = Field(1, ge=1, le=STEP_TICKS_MAX)
 
 
 class WarpRequest(_Strict):
     """Time warp, × real time."""
 
-    factor: float = Field(ge=1.0, le=50.0)
+    factor: Number = Field(ge=WARP_MIN, le=WARP_MAX)
 
 
 class ResetRequest(_Strict):
     """Restart the run with a seed, optionally on another scenario."""
 
-    seed: StrictInt = Field(0, ge=0, le=2**63 - 1)
-    scenario: StrictStr | None = Field(None, max_length=40)
+    seed: Seed = 0
+    scenario: Name | None = None
 
 
 class HoldRequest(_Strict):
@@ -109,14 +183,139 @@ class ParametersUpdate(_Strict):
 
     ``nod`` keys: d, u, alpha, beta, gamma, delta, tau_u, u_min, u_max, u_th, n_hill,
     threshold (numbers) and dynamic_attention (bool); ``agents`` limits them to some
-    vehicles. ``scenario`` keys: the scenario's tunable Config fields. ``comms`` keys:
-    comm_range, critical_range, drop_probability, staleness_s.
+    vehicles. ``scenario`` keys: the scenario's tunable Config fields. ``comms``:
+    comm_range, critical_range (m), drop_probability, staleness_s (s), latency_ticks.
     """
 
-    nod: dict[StrictStr, StrictBool | Number] | None = None
-    agents: list[VehicleRef] | None = Field(None, min_length=1)
-    scenario: dict[StrictStr, Any] | None = None
-    comms: dict[StrictStr, Number] | None = None
+    nod: NODValues | None = None
+    agents: list[VehicleRef] | None = Field(None, min_length=1, max_length=AGENTS_MAX)
+    scenario: ScenarioValues | None = None
+    comms: CommsValues | None = None
+
+
+# -- /api/commands: one model per command kind, the same bounds ---------------------------
+
+
+class _CommandModel(_Strict):
+    def to_command(self) -> Command:
+        """The :mod:`console.commands` command (which validates once more)."""
+        return command_from_dict(self.model_dump())
+
+
+class AddIntruderCommand(_CommandModel):
+    """``add_intruder``: as ``POST /api/intruders``."""
+
+    kind: Literal["add_intruder"]
+    x: Number = Field(0.0, ge=-COORD_MAX_M, le=COORD_MAX_M, description="east (m)")
+    y: Number = Field(0.0, ge=-COORD_MAX_M, le=COORD_MAX_M, description="north (m)")
+    heading: Number = Field(0.0, ge=HEADING_MIN_DEG, le=HEADING_MAX_DEG,
+                            description="nautical degrees")
+    speed: Number = Field(1.0, ge=0.0, le=SPEED_MAX_MPS, description="m/s")
+    name: Name | None = None
+
+
+class SignalCommand(_CommandModel):
+    """``signal``: as ``POST /api/signal``."""
+
+    kind: Literal["signal"]
+    name: Name = "migrate"
+    agent: VehicleRef | None = None
+
+
+class SetNODCommand(_CommandModel):
+    """``set_nod``: NOD parameters for some vehicles (all when ``agents`` is omitted)."""
+
+    kind: Literal["set_nod"]
+    values: NODValues
+    agents: list[VehicleRef] | None = Field(None, min_length=1, max_length=AGENTS_MAX)
+
+
+class SetScenarioCommand(_CommandModel):
+    """``set_scenario``: tunable scenario parameters."""
+
+    kind: Literal["set_scenario"]
+    values: ScenarioValues
+
+
+class SetCommsCommand(_CommandModel):
+    """``set_comms``: live comms parameters."""
+
+    kind: Literal["set_comms"]
+    values: CommsValues
+
+    def to_command(self) -> Command:
+        return SetComms(values=self.values.values())
+
+
+class ResetDefaultsCommand(_CommandModel):
+    """``reset_defaults``: every tunable parameter back to its default."""
+
+    kind: Literal["reset_defaults"]
+
+
+class CutCommsCommand(_CommandModel):
+    """``cut_comms``: cut one vehicle's radio."""
+
+    kind: Literal["cut_comms"]
+    agent: VehicleRef = 0
+
+
+class RestoreCommsCommand(_CommandModel):
+    """``restore_comms``: restore one vehicle's radio."""
+
+    kind: Literal["restore_comms"]
+    agent: VehicleRef = 0
+
+
+class HoldCommand(_CommandModel):
+    """``hold``: one vehicle (a fleet-wide hold goes through ``POST /api/hold``)."""
+
+    kind: Literal["hold"]
+    agent: VehicleRef | None = None
+    on: StrictBool = True
+
+
+class PauseCommand(_CommandModel):
+    """``pause``: stop the clock."""
+
+    kind: Literal["pause"]
+
+
+class ResumeCommand(_CommandModel):
+    """``resume``: start the clock again."""
+
+    kind: Literal["resume"]
+
+
+class StepCommand(_CommandModel):
+    """``step``: advance a paused clock by ``ticks`` ticks."""
+
+    kind: Literal["step"]
+    ticks: StrictInt = Field(1, ge=1, le=STEP_TICKS_MAX)
+
+
+class WarpCommand(_CommandModel):
+    """``warp``: time warp (× real time)."""
+
+    kind: Literal["warp"]
+    factor: Number = Field(1.0, ge=WARP_MIN, le=WARP_MAX)
+
+
+class ResetCommand(_CommandModel):
+    """``reset``: restart with a seed, optionally on another scenario."""
+
+    kind: Literal["reset"]
+    seed: Seed = 0
+    scenario: Name | None = None
+
+
+AnyCommand = Annotated[
+    AddIntruderCommand | SignalCommand | SetNODCommand | SetScenarioCommand
+    | SetCommsCommand | ResetDefaultsCommand | CutCommsCommand | RestoreCommsCommand
+    | HoldCommand | PauseCommand | ResumeCommand | StepCommand | WarpCommand | ResetCommand,
+    Field(discriminator="kind"),
+]
+"""Any command of :mod:`console.commands`, by its ``kind``."""
 
 
 # -- responses ----------------------------------------------------------------------------
@@ -129,6 +328,34 @@ class CommandResult(BaseModel):
     kind: str | list[str]
     t: float = Field(description="sim time (s) when applied")
     tick: int
+
+
+class FieldError(BaseModel):
+    """One refused field of a request."""
+
+    loc: list[str] = Field(description="where: body, then the path to the field")
+    msg: str
+    type: str
+
+
+class ErrorBody(BaseModel):
+    """Every 4xx/5xx answer: a one-line reason, and per-field errors for a 422."""
+
+    detail: str
+    errors: list[FieldError] | None = None
+
+
+ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    code: {"model": ErrorBody, "description": text} for code, text in (
+        (401, "missing or wrong token"),
+        (403, "the request's Origin or Host is not this console's"),
+        (413, "the request body is too large"),
+        (415, "a state-changing request must send application/json"),
+        (422, "invalid input: nothing was changed"),
+        (503, "the clock thread is busy: the command was NOT applied (it was cancelled)"),
+    )
+}
+"""The error answers every endpoint may give, all with an :class:`ErrorBody`."""
 
 
 class Health(BaseModel):
@@ -185,41 +412,53 @@ class StateSnapshot(BaseModel):
     events: list[dict[str, Any]]
 
 
-def _check_finite(name: str, v: Any) -> None:
-    """Refuse NaN/inf anywhere inside a free-form JSON value."""
-    if isinstance(v, float) and not math.isfinite(v):
-        raise CommandError(f"{name}: must be finite, got {v!r}")
-    if isinstance(v, dict):
-        for k, x in v.items():
-            _check_finite(f"{name}.{k}", x)
-    elif isinstance(v, list):
-        for i, x in enumerate(v):
-            _check_finite(f"{name}[{i}]", x)
+def _safe(text: str, limit: int = 300) -> str:
+    """``text`` as valid UTF-8, cut to ``limit`` characters (it may quote the input)."""
+    if text_problem(text, limit) is not None:
+        text = text.encode("utf-8", "backslashreplace").decode("utf-8")
+        text = "".join(ch if ch.isprintable() else ascii(ch)[1:-1] for ch in text)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
-def create_app(runner: Runner, token: str | None = None) -> FastAPI:
+def _is_index(ref: str) -> bool:
+    """True for a vehicle index in a path: 1–6 ASCII digits (``"٣"`` is not one)."""
+    return ref.isascii() and ref.isdigit() and len(ref) <= 6
+
+
+def create_app(runner: Runner, token: str | None = None, *,
+               command_timeout_s: float = COMMAND_TIMEOUT_S) -> FastAPI:
     """The FastAPI application over ``runner``.
 
     Args:
         runner: the clock owner every endpoint submits to.
         token: when set, every request must present it (see
             :mod:`console.server.security`); None on loopback by default.
+        command_timeout_s: how long a request waits for its command (s); a command not
+            applied by then is cancelled and the answer is 503.
     """
     app = FastAPI(
         title="cbpa-console API",
         version=__version__,
         description="Commands and state of a live CBPA fleet: the same commands the "
                     "operator console sends, applied at the next tick boundary.",
+        responses=ERROR_RESPONSES,
     )
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
-        # FastAPI's default echoes the input, which cannot be JSON when it is NaN or inf;
-        # a short message naming each field is clearer anyway.
-        errors = [{"loc": [str(x) for x in e.get("loc", ())], "msg": e.get("msg", ""),
-                   "type": e.get("type", "")} for e in exc.errors()]
+        # FastAPI's default echoes the input, which cannot be JSON when it is NaN, inf or
+        # a lone surrogate; a short message naming each field is clearer anyway.
+        errors = [{"loc": [_safe(str(x), 80) for x in e.get("loc", ())],
+                   "msg": _safe(str(e.get("msg", ""))), "type": _safe(str(e.get("type", "")))}
+                  for e in exc.errors()[:20]]
         text = "; ".join(f"{'.'.join(e['loc'][1:]) or 'body'}: {e['msg']}" for e in errors)
-        return JSONResponse({"detail": text, "errors": errors}, status_code=422)
+        return JSONResponse({"detail": text or "invalid request", "errors": errors},
+                            status_code=422)
+
+    @app.exception_handler(HTTPException)
+    async def http_error(request: Request, exc: HTTPException) -> JSONResponse:
+        return JSONResponse({"detail": _safe(str(exc.detail))}, status_code=exc.status_code,
+                            headers=exc.headers)
 
     if token is not None:
         @app.middleware("http")
@@ -237,17 +476,29 @@ def create_app(runner: Runner, token: str | None = None) -> FastAPI:
     def run(*commands: Command) -> CommandResult:
         try:
             fut = runner.submit_all(list(commands))
-            res = fut.result(timeout=COMMAND_TIMEOUT_S)
+            res = fut.result(timeout=command_timeout_s)
         except CommandError as exc:
             raise HTTPException(status_code=422, detail=str(exc)) from None
         except concurrent.futures.TimeoutError:
-            raise HTTPException(status_code=503, detail="the clock thread is busy") from None
+            if fut.cancel():
+                raise HTTPException(
+                    status_code=503, detail="the clock thread is busy: the command was not "
+                    "applied and has been cancelled; try again") from None
+            # Already being applied: it finishes shortly, and the answer must say so.
+            try:
+                res = fut.result(timeout=command_timeout_s)
+            except CommandError as exc:
+                raise HTTPException(status_code=422, detail=str(exc)) from None
         return CommandResult(kind=res["kind"], t=res["t"], tick=res["tick"])
 
     def vehicle(ref: str | int) -> str | int:
-        """A path segment as a name, or as an index when it is a number and not a name."""
-        if isinstance(ref, str) and ref not in runner.sim.names and ref.isdigit():
-            return int(ref)
+        """A path segment as a name, or as an index when it is ASCII digits and not a name."""
+        if isinstance(ref, str):
+            problem = text_problem(ref, NAME_MAX)
+            if problem is not None:
+                raise HTTPException(status_code=422, detail=f"vehicle: {problem}")
+            if ref not in runner.sim.names and _is_index(ref):
+                return int(ref)
         return ref
 
     def make(cls: type[Command], **kw: Any) -> Command:
@@ -292,7 +543,7 @@ def create_app(runner: Runner, token: str | None = None) -> FastAPI:
                 i = entry["index"]
                 nbrs = [b if a == i else a for a, b in snap["edges"] if i in (a, b)]
                 return {**entry, "neighbors": [snap["fleet"][k]["name"] for k in nbrs]}
-        raise HTTPException(status_code=422, detail=f"unknown vehicle {ref!r}; vehicles: "
+        raise HTTPException(status_code=422, detail=f"unknown vehicle {show(ref)}; vehicles: "
                             f"{', '.join(runner.sim.names)}")
 
     @app.get("/api/parameters", tags=["parameters"])
@@ -314,10 +565,10 @@ def create_app(runner: Runner, token: str | None = None) -> FastAPI:
             elif update.agents is not None:
                 raise CommandError("agents: only applies together with nod values")
             if update.scenario:
-                _check_finite("scenario", update.scenario)
                 cmds.append(SetScenario(values=dict(update.scenario)))
-            if update.comms:
-                cmds.append(SetComms(values=dict(update.comms)))
+            comms = update.comms.values() if update.comms is not None else {}
+            if comms:
+                cmds.append(SetComms(values=comms))
         except CommandError as exc:
             raise HTTPException(status_code=422, detail=str(exc)) from None
         if not cmds:
@@ -333,7 +584,7 @@ def create_app(runner: Runner, token: str | None = None) -> FastAPI:
     @app.post("/api/intruders", response_model=CommandResult, tags=["actions"])
     def add_intruder(req: IntruderRequest) -> CommandResult:
         """Drop an intruder (scenarios with the ``add_intruder`` action)."""
-        return run(make(AddIntruder, x=req.x, y=req.y, heading=req.heading % 360.0,
+        return run(make(AddIntruder, x=req.x, y=req.y, heading=req.heading,
                         speed=req.speed, name=req.name))
 
     @app.post("/api/signal", response_model=CommandResult, tags=["actions"])
@@ -377,13 +628,13 @@ def create_app(runner: Runner, token: str | None = None) -> FastAPI:
               tags=["actions"])
     def cut_comms(ref: str) -> CommandResult:
         """Cut one vehicle's radio: it neither sends nor receives."""
-        return run(CutComms(agent=vehicle(ref)))  # type: ignore[arg-type]
+        return run(make(CutComms, agent=vehicle(ref)))
 
     @app.post("/api/vehicles/{ref}/comms/restore", response_model=CommandResult,
               tags=["actions"])
     def restore_comms(ref: str) -> CommandResult:
         """Restore one vehicle's radio."""
-        return run(RestoreComms(agent=vehicle(ref)))  # type: ignore[arg-type]
+        return run(make(RestoreComms, agent=vehicle(ref)))
 
     @app.post("/api/hold", response_model=CommandResult, tags=["actions"])
     def hold(req: HoldRequest) -> CommandResult:
@@ -392,15 +643,15 @@ def create_app(runner: Runner, token: str | None = None) -> FastAPI:
             raise HTTPException(status_code=422,
                                 detail="confirm: a fleet-wide hold needs \"confirm\": true")
         agent = None if req.agent is None else vehicle(req.agent)
-        return run(Hold(agent=agent, on=req.on))  # type: ignore[arg-type]
+        return run(make(Hold, agent=agent, on=req.on))
 
     @app.post("/api/commands", response_model=CommandResult, tags=["actions"])
-    def command(body: Annotated[dict[str, Any], Body(examples=[{"kind": "pause"}])]
+    def command(body: Annotated[AnyCommand, Body(examples=[{"kind": "pause"}])]
                 ) -> CommandResult:
-        """Any command of :mod:`console.commands` as ``{"kind": ..., fields...}``."""
+        """Any command of :mod:`console.commands` as ``{"kind": ..., fields...}``, with
+        the same bounds as the typed endpoints."""
         try:
-            _check_finite("command", body)
-            cmd = command_from_dict(body)
+            cmd = body.to_command()
         except CommandError as exc:
             raise HTTPException(status_code=422, detail=str(exc)) from None
         if isinstance(cmd, Hold) and cmd.agent is None:

@@ -26,8 +26,10 @@ import numpy as np
 import viser
 
 from console.commands import (
+    SEED_MAX,
     AddIntruder,
     Command,
+    CommandError,
     CutComms,
     Hold,
     Pause,
@@ -197,7 +199,8 @@ class ConsoleUI:
             clock.on_click(self._on_clock)
             self.warp = gui.add_slider("Time warp ×", 1.0, 50.0, 1.0, 1.0)
             self.warp.on_update(self._guarded(lambda h: self._submit(Warp(factor=h.value))))
-            self.seed = gui.add_number("Seed", 0, min=0, step=1)
+            self.seed = gui.add_number("Seed", 0, min=0, max=SEED_MAX, step=1,
+                                       hint="an integer, 0 to 2^63 − 1")
             self.scenario_dd = gui.add_dropdown("Scenario", ("…",))
             self._model_controls += [self.seed, self.scenario_dd]
             reset = gui.add_button("Reset run", icon=viser.Icon.REFRESH)
@@ -426,8 +429,13 @@ class ConsoleUI:
         self._event_client = event.client
         name = self.scenario_dd.value
         current = self._info.get("name")
-        self._submit(Reset(seed=max(0, int(self.seed.value)),
-                           scenario=None if name == current else name))
+        try:
+            cmd = Reset(seed=controls.seed_value(self.seed.value),
+                        scenario=None if name == current else name)
+        except CommandError as exc:
+            self._notify(event.client, "reset refused", str(exc))
+            return
+        self._submit(cmd)
 
     def _on_radio(self, event: Any) -> None:
         if event.client is None:

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import viser
 
+from console.commands import SEED_MAX, CommandError
 from console.server import ui_panels as panels
 
 # Fleet-wide NOD controls: key, label, min, max, step.
@@ -42,6 +43,15 @@ FLEET = "whole fleet"
 NONE = "(none)"
 
 
+def seed_value(v: Any) -> int:
+    """The seed typed in the Seed box as an int in 0..SEED_MAX; CommandError otherwise
+    (a float is accepted only when it is a whole number, e.g. 7.0)."""
+    if isinstance(v, float) and math.isfinite(v) and v.is_integer():
+        v = int(v)
+    if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= SEED_MAX:
+        raise CommandError(f"seed: must be an integer in 0..{SEED_MAX} (2^63 − 1), "
+                           f"got {v!r:.40}")
+    return v
 
 
 def caster(type_name: str) -> Callable[[Any], Any]:
