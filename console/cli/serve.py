@@ -25,11 +25,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                    metavar="KEY=VALUE", help="override one scenario parameter (repeatable)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw")
     p.add_argument("--host", default="127.0.0.1",
-                   help="address to bind (default loopback; others require a token)")
+                   help="address to bind (default 127.0.0.1; any host but 127.0.0.1 and "
+                        "::1 requires a token, generated and printed if not given)")
     p.add_argument("--port", type=int, default=8080, help="UI port (default 8080)")
     p.add_argument("--api-port", type=int, default=8000, help="REST API port (default 8000)")
     p.add_argument("--token", default=None,
                    help="access token (generated and printed when binding off loopback)")
+    p.add_argument("--allow-origin", dest="allow_origins", action="append", default=[],
+                   metavar="ORIGIN", help="a browser origin (http://host:port) allowed to "
+                   "use the console besides its own (repeatable)")
     p.add_argument("--warp", type=float, default=1.0, help="start time warp, 1 to 50")
     p.add_argument("--paused", action="store_true", help="start with the clock stopped")
     p.add_argument("--out", default="runs", metavar="PATH",
@@ -72,6 +76,13 @@ def run(args: argparse.Namespace) -> int:
             raise CLIError(f"{flag} must be a TCP port (0..65535), got {port}")
     if args.port == args.api_port and args.port != 0:
         raise CLIError("--port and --api-port must differ")
+    from console.server.security import normalise_origin
+
+    for origin in args.allow_origins:
+        try:
+            normalise_origin(origin)
+        except ValueError as exc:
+            raise CLIError(f"--allow-origin: {exc}") from None
     try:
         token = resolve_token(args.host, args.token)
         overrides = parse_overrides(args.overrides)
@@ -94,7 +105,8 @@ def run(args: argparse.Namespace) -> int:
     runner = Runner(sim, factory=factory, warp=args.warp, paused=args.paused,
                     recorder_factory=recorder)
     try:
-        serve(runner, host=args.host, port=args.port, api_port=args.api_port, token=token)
+        serve(runner, host=args.host, port=args.port, api_port=args.api_port, token=token,
+              allow_origins=tuple(args.allow_origins))
     finally:
         close = getattr(backend, "close", None)
         if callable(close):

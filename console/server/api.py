@@ -66,10 +66,19 @@ from console.commands import (
     text_problem,
 )
 from console.server.runner import Runner
-from console.server.security import TOKEN_COOKIE, TOKEN_QUERY, presented_token, token_matches
+from console.server.security import (
+    TOKEN_COOKIE,
+    TOKEN_QUERY,
+    OriginPolicy,
+    presented_token,
+    token_matches,
+)
 
 COMMAND_TIMEOUT_S = 15.0
 """How long a request waits for the clock thread to apply its command (s)."""
+MAX_BODY_BYTES = 1 << 20
+"""Largest request body (bytes, 1 MiB): a larger one is answered 413 unread."""
+STATE_CHANGING = frozenset({"POST", "PUT", "PATCH", "DELETE"})
 
 
 def _valid_text(max_len: int) -> AfterValidator:
@@ -412,6 +421,96 @@ class StateSnapshot(BaseModel):
     events: list[dict[str, Any]]
 
 
+class RequestGuard:
+    """ASGI middleware in front of the whole API, before any body is read.
+
+    - ``Host`` and ``Origin`` must pass the :class:`OriginPolicy` (403): a page from
+      another origin, or one reached through DNS rebinding, can do nothing.
+    - A state-changing request (POST, PUT, PATCH, DELETE) with a body must send it as
+      ``application/json`` (415): no HTML form or ``no-cors`` simple request gets in.
+    - A body over ``max_body`` bytes is refused with 413: at once when Content-Length
+      says so, otherwise as soon as that many bytes have arrived (the rest is not read).
+
+    Args:
+        app: the ASGI app behind the guard.
+        policy: accepted Host and Origin headers.
+        max_body: largest body (bytes).
+    """
+
+    def __init__(self, app: Any, policy: OriginPolicy, max_body: int = MAX_BODY_BYTES) -> None:
+        self.app, self.policy, self.max_body = app, policy, int(max_body)
+
+    async def __call__(self, scope: dict[str, Any], receive: Any, send: Any) -> None:
+        if scope["type"] not in ("http", "websocket"):
+            await self.app(scope, receive, send)
+            return
+        headers = {k.decode("latin-1").lower(): v.decode("latin-1")
+                   for k, v in scope.get("headers", ())}
+        reason = self.policy.refusal(headers)
+        if reason is not None:
+            if scope["type"] == "websocket":
+                await send({"type": "websocket.close", "code": 1008})
+            else:
+                await _answer(send, 403, reason)
+            return
+        if scope["type"] == "websocket":
+            await self.app(scope, receive, send)
+            return
+        length = headers.get("content-length")
+        chunked = "chunked" in headers.get("transfer-encoding", "").lower()
+        if length is not None:
+            if not (length.isascii() and length.isdigit()):
+                await _answer(send, 400, "bad Content-Length")
+                return
+            if int(length) > self.max_body:
+                await _answer(send, 413, f"the request body is over {self.max_body} bytes")
+                return
+        has_body = chunked or (length is not None and int(length) > 0)
+        if scope["method"] in STATE_CHANGING and has_body:
+            media = headers.get("content-type", "").split(";")[0].strip().lower()
+            if media != "application/json":
+                await _answer(send, 415, "a state-changing request must send its body as "
+                                         "application/json")
+                return
+        if not has_body:
+            await self.app(scope, receive, send)
+            return
+        # Read the body here, at most max_body bytes, then hand it on in one piece.
+        body = bytearray()
+        while True:
+            message = await receive()
+            if message["type"] == "http.disconnect":
+                return
+            body += message.get("body", b"")
+            if len(body) > self.max_body:
+                await _answer(send, 413, f"the request body is over {self.max_body} bytes")
+                return
+            if not message.get("more_body", False):
+                break
+        sent = False
+
+        async def replay() -> dict[str, Any]:
+            nonlocal sent
+            if not sent:
+                sent = True
+                return {"type": "http.request", "body": bytes(body), "more_body": False}
+            return await receive()
+
+        await self.app(scope, replay, send)
+
+
+async def _answer(send: Any, status: int, detail: str) -> None:
+    """A JSON ErrorBody answer sent straight from the ASGI layer."""
+    import json
+
+    payload = json.dumps({"detail": detail}).encode("utf-8")
+    await send({"type": "http.response.start", "status": status,
+                "headers": [(b"content-type", b"application/json"),
+                            (b"content-length", str(len(payload)).encode()),
+                            (b"connection", b"close")]})
+    await send({"type": "http.response.body", "body": payload})
+
+
 def _safe(text: str, limit: int = 300) -> str:
     """``text`` as valid UTF-8, cut to ``limit`` characters (it may quote the input)."""
     if text_problem(text, limit) is not None:
@@ -426,6 +525,7 @@ def _is_index(ref: str) -> bool:
 
 
 def create_app(runner: Runner, token: str | None = None, *,
+               policy: OriginPolicy | None = None, max_body: int = MAX_BODY_BYTES,
                command_timeout_s: float = COMMAND_TIMEOUT_S) -> FastAPI:
     """The FastAPI application over ``runner``.
 
@@ -433,6 +533,10 @@ def create_app(runner: Runner, token: str | None = None, *,
         runner: the clock owner every endpoint submits to.
         token: when set, every request must present it (see
             :mod:`console.server.security`); None on loopback by default.
+        policy: accepted Host and Origin headers (:class:`RequestGuard`); by default any
+            Host, and a browser Origin only when it is the page's own (``http://`` +
+            Host). The console server passes its own addresses.
+        max_body: largest request body (bytes).
         command_timeout_s: how long a request waits for its command (s); a command not
             applied by then is cancelled and the answer is 503.
     """
@@ -472,6 +576,9 @@ def create_app(runner: Runner, token: str | None = None, *,
                 # Lets the /docs page fetch /openapi.json after one ?token= visit.
                 response.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="strict")
             return response
+
+    # Added last, so it is the outermost layer: nothing runs before it.
+    app.add_middleware(RequestGuard, policy=policy or OriginPolicy(), max_body=max_body)
 
     def run(*commands: Command) -> CommandResult:
         try:

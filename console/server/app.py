@@ -2,10 +2,17 @@
 
 Threads: the runner's clock thread; viser's own websocket server (page and socket on
 one port, its own event loop); uvicorn serving the FastAPI app on the API port; the
-console's render thread. On loopback the browser talks to viser directly. Bound to any
-other address a token is required: viser itself then listens on 127.0.0.1 only and the
-public UI port is a small relay that checks the token (``?token=`` once, then a cookie)
-and forwards the page and the websocket to it.
+console's render thread. On 127.0.0.1 or ::1 the browser talks to viser directly. Bound
+to any other address a token is required: viser itself then listens on 127.0.0.1 only
+and the public UI port is a small relay that checks the token (``?token=`` once, then a
+cookie) and forwards the page and the websocket to it.
+
+Every HTTP request and websocket handshake, on every port, passes the console's
+:class:`~console.server.security.OriginPolicy` (its own Host, its own or an allowed
+Origin). viser has no hook for that, so :func:`guard_viser_port` wraps the opening
+handshake of the websockets server viser runs on: a refused request gets a 403 before
+any viser state exists for it. In token mode viser's own (loopback) port also requires
+the token, which only the relay presents.
 """
 
 from __future__ import annotations
@@ -33,10 +40,13 @@ from console.server.api import create_app
 from console.server.runner import Runner
 from console.server.security import (
     TOKEN_COOKIE,
+    TOKEN_HEADER,
     TOKEN_QUERY,
-    is_loopback,
+    OriginPolicy,
+    needs_token,
     presented_token,
     token_matches,
+    url_host,
 )
 from console.server.ui import ConsoleUI
 
@@ -44,10 +54,100 @@ log = logging.getLogger(__name__)
 
 
 def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port that is free right now on ``host``."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
+    """A TCP port that is free right now on ``host`` when it is a loopback address, else
+    on the loopback address of its family (nothing else is ever probed)."""
+    h = host.strip("[]")
+    probe = h if is_loopback_address(h) else ("::1" if ":" in h else "127.0.0.1")
+    family = socket.AF_INET6 if ":" in probe else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.bind((probe, 0))
         return int(s.getsockname()[1])
+
+
+def is_loopback_address(host: str) -> bool:
+    """True for an IP address in 127.0.0.0/8 or ::1 (not a name)."""
+    import ipaddress
+
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+ViserGuard = Callable[[Any], "str | None"]
+"""Given a websockets ``Request`` (path and headers), why it is refused, or None."""
+
+_viser_guards: dict[int, ViserGuard] = {}
+_guard_lock = threading.Lock()
+_handshake_wrapped = False
+
+
+def guard_viser_port(port: int, guard: ViserGuard | None) -> None:
+    """Check every request to the websockets server on local ``port`` with ``guard``
+    (None removes the check).
+
+    viser serves its page and its websocket through one ``websockets`` server whose
+    handshake it gives no hook for; this wraps :meth:`ServerConnection.handshake` once
+    per process so that, for connections to a guarded port, ``guard`` runs first and a
+    refusal is a plain 403 response: no websocket is opened, viser never sees it.
+    """
+    global _handshake_wrapped
+    from http import HTTPStatus
+
+    from websockets.asyncio.server import ServerConnection
+
+    with _guard_lock:
+        if guard is None:
+            _viser_guards.pop(port, None)
+            return
+        _viser_guards[port] = guard
+        if _handshake_wrapped:
+            return
+        original = ServerConnection.handshake
+
+        async def handshake(self: ServerConnection, process_request: Any = None,
+                            *args: Any, **kwargs: Any) -> None:
+            sock = self.transport.get_extra_info("sockname") if self.transport else None
+            check = _viser_guards.get(sock[1]) if sock else None
+            if check is not None:
+                inner = process_request
+
+                def guarded(conn: ServerConnection, request: Any) -> Any:
+                    reason = check(request)
+                    if reason is not None:
+                        return conn.respond(HTTPStatus.FORBIDDEN, reason + "\n")
+                    return inner(conn, request) if inner is not None else None
+
+                process_request = guarded
+            await original(self, process_request, *args, **kwargs)
+
+        ServerConnection.handshake = handshake  # type: ignore[method-assign]
+        _handshake_wrapped = True
+
+
+def _headers_of(request: Any) -> dict[str, str]:
+    return {k.lower(): v for k, v in request.headers.raw_items()}
+
+
+def viser_guard(policy: OriginPolicy, token: str | None) -> ViserGuard:
+    """The check for viser's port: the policy, and the token when one is set."""
+    from urllib.parse import parse_qsl, urlsplit
+
+    def check(request: Any) -> str | None:
+        headers = _headers_of(request)
+        reason = policy.refusal(headers)
+        if reason is not None or token is None:
+            return reason
+        query = dict(parse_qsl(urlsplit(request.path).query))
+        cookies: dict[str, str] = {}
+        for part in headers.get("cookie", "").split(";"):
+            k, _, v = part.strip().partition("=")
+            cookies[k] = v
+        if not token_matches(token, presented_token(headers, query, cookies)):
+            return "missing or wrong token"
+        return None
+
+    return check
 
 
 @dataclass(frozen=True)
@@ -84,23 +184,39 @@ class _UvicornThread:
         self.thread.join(timeout=5.0)
 
 
-def relay_app(upstream_port: int, token: str) -> Starlette:
-    """The token-checking relay in front of viser (page over HTTP, state over websocket)."""
+def relay_app(upstream_port: int, token: str, policy: OriginPolicy | None = None
+              ) -> Starlette:
+    """The token-checking relay in front of viser (page over HTTP, state over websocket).
+
+    Args:
+        upstream_port: viser's loopback port.
+        token: required of every browser request, and presented to viser.
+        policy: accepted Host and Origin headers on the relay's (public) port.
+    """
     import httpx
     import websockets.asyncio.client
 
     base = f"http://127.0.0.1:{upstream_port}"
+    policy = policy or OriginPolicy()
+    upstream_headers = {TOKEN_HEADER: token}
 
-    def allowed(conn: Request | WebSocket) -> bool:
+    def refusal(conn: Request | WebSocket) -> tuple[int, str] | None:
+        reason = policy.refusal({k.lower(): v for k, v in conn.headers.items()})
+        if reason is not None:
+            return 403, reason
         given = presented_token(conn.headers, conn.query_params, conn.cookies)
-        return token_matches(token, given)
+        if not token_matches(token, given):
+            return 401, ("missing or wrong token: open the URL printed by cbpa serve "
+                         "(it ends in ?token=…)")
+        return None
 
     async def page(request: Request) -> Response:
-        if not allowed(request):
-            return JSONResponse({"detail": "missing or wrong token: open the URL printed "
-                                           "by cbpa serve (it ends in ?token=…)"}, 401)
+        refused = refusal(request)
+        if refused is not None:
+            return JSONResponse({"detail": refused[1]}, refused[0])
         async with httpx.AsyncClient() as client, client.stream(
-                "GET", base + request.url.path, headers={"accept-encoding": "gzip"}) as up:
+                "GET", base + request.url.path,
+                headers={"accept-encoding": "gzip", **upstream_headers}) as up:
             # Raw bytes: forwarded with viser's own Content-Encoding, not decoded here.
             body = b"".join([chunk async for chunk in up.aiter_raw()])
         headers = {k: v for k, v in up.headers.items()
@@ -111,14 +227,16 @@ def relay_app(upstream_port: int, token: str) -> Starlette:
         return resp
 
     async def socket_(ws: WebSocket) -> None:
-        if not allowed(ws):
-            await ws.close(code=4401)
+        refused = refusal(ws)
+        if refused is not None:
+            await ws.close(code=4403 if refused[0] == 403 else 4401)
             return
         protocols = [p.strip() for p in ws.headers.get("sec-websocket-protocol", "").split(",")
                      if p.strip()]
         async with websockets.asyncio.client.connect(
                 f"ws://127.0.0.1:{upstream_port}/", subprotocols=protocols or None,
-                max_size=50 * 1024 * 1024, compression=None) as up:
+                additional_headers=upstream_headers, max_size=50 * 1024 * 1024,
+                compression=None) as up:
             await ws.accept(subprotocol=up.subprotocol)
 
             async def down() -> None:
@@ -151,22 +269,26 @@ class ConsoleServer:
 
     Args:
         runner: the clock owner (started by :meth:`start` if it is not running).
-        host: address to bind; anything but loopback requires ``token``.
+        host: address to bind; anything but 127.0.0.1 and ::1 requires ``token``.
         port: UI port (viser, or the relay when a token is set); 0 picks a free one.
         api_port: REST API port; 0 picks a free one.
         token: required on every UI and API request when set.
         map_hz: map redraws per second.
+        allow_origins: browser origins allowed besides the console's own (e.g. a
+            dashboard at ``http://127.0.0.1:3000``).
     """
 
     def __init__(self, runner: Runner, *, host: str = "127.0.0.1", port: int = 8080,
                  api_port: int = 8000, token: str | None = None,
-                 map_hz: float = 10.0) -> None:
-        if token is None and not is_loopback(host):
-            raise ValueError("host: a token is required to bind a non-loopback address")
+                 map_hz: float = 10.0, allow_origins: tuple[str, ...] = ()) -> None:
+        if token is None and needs_token(host):
+            raise ValueError(f"host: a token is required to bind {host!r} (only 127.0.0.1 "
+                             "and ::1 are served without one)")
         self.runner = runner
         self.host, self.token, self.map_hz = host, token, map_hz
-        self.port = port or free_port()
-        self.api_port = api_port or free_port()
+        self.allow_origins = tuple(allow_origins)
+        self.port = port or free_port(host)
+        self.api_port = api_port or free_port(host)
         self.viser: viser.ViserServer | None = None
         self.ui: ConsoleUI | None = None
         self._http: list[_UvicornThread] = []
@@ -175,26 +297,47 @@ class ConsoleServer:
         """Start everything; returns once the UI and API accept connections."""
         if not self.runner.running:
             self.runner.start()
+        ports = (self.port, self.api_port)
+        policy = OriginPolicy.for_server(self.host, ports, self.allow_origins)
         if self.token is None:
+            # The guard is in place before viser binds: no request ever goes unchecked.
+            guard_viser_port(self.port, viser_guard(policy, None))
             self.viser = viser.ViserServer(host=self.host, port=self.port, verbose=False)
-            self.port = self.viser.get_port()  # viser moves on if the port is taken
+            if self.viser.get_port() != self.port:  # viser moves on if the port is taken
+                guard_viser_port(self.viser.get_port(), viser_guard(
+                    OriginPolicy.for_server(self.host, (self.viser.get_port(), self.api_port),
+                                            self.allow_origins), None))
+                guard_viser_port(self.port, None)
+                self.port = self.viser.get_port()
+                policy = OriginPolicy.for_server(self.host, (self.port, self.api_port),
+                                                 self.allow_origins)
         else:
-            self.viser = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
-            relay = _UvicornThread(relay_app(self.viser.get_port(), self.token), self.host,
-                                   self.port)
+            upstream = free_port()
+            inner = OriginPolicy.for_server("127.0.0.1", (upstream,))
+            guard_viser_port(upstream, viser_guard(inner, self.token))
+            self.viser = viser.ViserServer(host="127.0.0.1", port=upstream, verbose=False)
+            if self.viser.get_port() != upstream:
+                guard_viser_port(self.viser.get_port(), viser_guard(
+                    OriginPolicy.for_server("127.0.0.1", (self.viser.get_port(),)),
+                    self.token))
+                guard_viser_port(upstream, None)
+            relay = _UvicornThread(relay_app(self.viser.get_port(), self.token, policy),
+                                   self.host, self.port)
             relay.start()
             self._http.append(relay)
+        self._guarded_port = self.viser.get_port()
         self.ui = ConsoleUI(self.viser, self.runner, map_hz=self.map_hz).start()
-        api = _UvicornThread(create_app(self.runner, token=self.token), self.host,
-                             self.api_port)
+        api = _UvicornThread(create_app(self.runner, token=self.token, policy=policy),
+                             self.host, self.api_port)
         api.start()
         self._http.append(api)
         return self
 
     @property
     def urls(self) -> URLs:
-        """The URLs to print (with the token when one is required)."""
-        shown = "localhost" if is_loopback(self.host) else self.host
+        """The URLs to print: the address bound (a wildcard as this machine's loopback),
+        with the token when one is required."""
+        shown = url_host(self.host)
         q = f"?token={self.token}" if self.token else ""
         api = f"http://{shown}:{self.api_port}"
         return URLs(ui=f"http://{shown}:{self.port}/{q}", api=f"{api}/api",
@@ -209,6 +352,7 @@ class ConsoleServer:
         self._http = []
         if self.viser is not None:
             self.viser.stop()
+            guard_viser_port(getattr(self, "_guarded_port", -1), None)
         self.runner.stop()
 
     def __enter__(self) -> ConsoleServer:
@@ -221,9 +365,11 @@ class ConsoleServer:
 def serve(runner: Runner, *, host: str = "127.0.0.1", port: int = 8080,
           api_port: int = 8000, token: str | None = None,
           announce: Callable[[str], None] = print,
-          stop_event: threading.Event | None = None) -> None:
+          stop_event: threading.Event | None = None,
+          allow_origins: tuple[str, ...] = ()) -> None:
     """Run the console until Ctrl-C (or ``stop_event``), then stop everything cleanly."""
-    server = ConsoleServer(runner, host=host, port=port, api_port=api_port, token=token)
+    server = ConsoleServer(runner, host=host, port=port, api_port=api_port, token=token,
+                           allow_origins=allow_origins)
     server.start()
     urls = server.urls
     sim = runner.sim
