@@ -71,6 +71,15 @@ class CommandError(ValueError):
     """A command was refused; nothing was changed."""
 
 
+class RateLimitError(CommandError):
+    """A command was refused because too many of its kind came too fast; nothing was
+    changed. ``retry_after_s``: seconds until one more would be accepted."""
+
+    def __init__(self, message: str, retry_after_s: float) -> None:
+        super().__init__(message)
+        self.retry_after_s = float(retry_after_s)
+
+
 def show(v: Any, limit: int = 60) -> str:
     """``repr(v)`` cut to ``limit`` characters: safe to put in an error message (the
     repr escapes lone surrogates and control characters)."""

@@ -12,6 +12,7 @@ No endpoint reads or writes files.
 from __future__ import annotations
 
 import concurrent.futures
+import math
 from typing import Annotated, Any, Literal
 
 from fastapi import Body, FastAPI, HTTPException, Request
@@ -50,6 +51,7 @@ from console.commands import (
     CutComms,
     Hold,
     Pause,
+    RateLimitError,
     Reset,
     ResetDefaults,
     RestoreComms,
@@ -331,12 +333,15 @@ AnyCommand = Annotated[
 
 
 class CommandResult(BaseModel):
-    """A command was applied at this sim time."""
+    """A command was applied at this sim time (200), or is still being carried out (202:
+    a long step under way; pause to stop it)."""
 
     ok: bool = True
     kind: str | list[str]
-    t: float = Field(description="sim time (s) when applied")
+    t: float = Field(description="sim time (s) when applied (202: now)")
     tick: int
+    done: bool = Field(True, description="false while a step is still under way (202)")
+    detail: str | None = None
 
 
 class FieldError(BaseModel):
@@ -361,16 +366,24 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
         (413, "the request body is too large"),
         (415, "a state-changing request must send application/json"),
         (422, "invalid input: nothing was changed"),
+        (429, "too many of this command (e.g. resets) in the last minute: not applied"),
         (503, "the clock thread is busy: the command was NOT applied (it was cancelled)"),
     )
 }
 """The error answers every endpoint may give, all with an :class:`ErrorBody`."""
+RESPONSES: dict[int | str, dict[str, Any]] = {
+    202: {"model": CommandResult,
+          "description": "accepted and still being carried out (a long step)"},
+    **ERROR_RESPONSES,
+}
 
 
 class Health(BaseModel):
     """Liveness and a one-line state summary."""
 
-    status: Literal["ok", "error"]
+    status: Literal["ok", "stalled", "error"] = Field(
+        description="stalled: the clock thread has not come round, or (running) has not "
+                    "ticked, for a few seconds")
     version: str
     scenario: str
     t: float
@@ -379,6 +392,7 @@ class Health(BaseModel):
     warp: float
     vehicles: int
     error: str | None = None
+    stalled_s: float | None = Field(None, description="how long the clock has stalled (s)")
 
 
 class VehicleState(BaseModel):
@@ -526,7 +540,7 @@ def _is_index(ref: str) -> bool:
 
 def create_app(runner: Runner, token: str | None = None, *,
                policy: OriginPolicy | None = None, max_body: int = MAX_BODY_BYTES,
-               command_timeout_s: float = COMMAND_TIMEOUT_S) -> FastAPI:
+               command_timeout_s: float | None = None) -> FastAPI:
     """The FastAPI application over ``runner``.
 
     Args:
@@ -537,15 +551,17 @@ def create_app(runner: Runner, token: str | None = None, *,
             Host, and a browser Origin only when it is the page's own (``http://`` +
             Host). The console server passes its own addresses.
         max_body: largest request body (bytes).
-        command_timeout_s: how long a request waits for its command (s); a command not
-            applied by then is cancelled and the answer is 503.
+        command_timeout_s: how long a request waits for its command (s; default
+            COMMAND_TIMEOUT_S); a command not applied by then is cancelled and the answer
+            is 503; one being applied (a long step) is answered 202.
     """
+    timeout_s = COMMAND_TIMEOUT_S if command_timeout_s is None else float(command_timeout_s)
     app = FastAPI(
         title="cbpa-console API",
         version=__version__,
         description="Commands and state of a live CBPA fleet: the same commands the "
                     "operator console sends, applied at the next tick boundary.",
-        responses=ERROR_RESPONSES,
+        responses=RESPONSES,
     )
 
     @app.exception_handler(RequestValidationError)
@@ -580,22 +596,36 @@ def create_app(runner: Runner, token: str | None = None, *,
     # Added last, so it is the outermost layer: nothing runs before it.
     app.add_middleware(RequestGuard, policy=policy or OriginPolicy(), max_body=max_body)
 
-    def run(*commands: Command) -> CommandResult:
+    def refused(exc: CommandError) -> HTTPException:
+        if isinstance(exc, RateLimitError):
+            return HTTPException(status_code=429, detail=str(exc), headers={
+                "Retry-After": str(max(1, math.ceil(exc.retry_after_s)))})
+        return HTTPException(status_code=422, detail=str(exc))
+
+    def run(*commands: Command) -> Any:
+        fut = runner.submit_all(list(commands))
         try:
-            fut = runner.submit_all(list(commands))
-            res = fut.result(timeout=command_timeout_s)
+            res = fut.result(timeout=timeout_s)
         except CommandError as exc:
-            raise HTTPException(status_code=422, detail=str(exc)) from None
+            raise refused(exc) from None
         except concurrent.futures.TimeoutError:
-            if fut.cancel():
+            if fut.cancel():  # never started: it never will be, so 503 means not done
                 raise HTTPException(
                     status_code=503, detail="the clock thread is busy: the command was not "
                     "applied and has been cancelled; try again") from None
-            # Already being applied: it finishes shortly, and the answer must say so.
-            try:
-                res = fut.result(timeout=command_timeout_s)
+            try:  # started: a step under way is answered now, anything else shortly
+                res = fut.result(timeout=0.0 if runner.step_progress() else timeout_s)
             except CommandError as exc:
-                raise HTTPException(status_code=422, detail=str(exc)) from None
+                raise refused(exc) from None
+            except concurrent.futures.TimeoutError:
+                snap = runner.latest_snapshot()
+                left = runner.step_progress()
+                detail = (f"stepping: {left[0]} of {left[1]} ticks still to go; pause to "
+                          "stop" if left else "still being applied")
+                body = CommandResult(kind=[c.kind for c in commands] if len(commands) > 1
+                                     else commands[0].kind, t=snap["t"], tick=snap["tick"],
+                                     done=False, detail=detail)
+                return JSONResponse(body.model_dump(), status_code=202)
         return CommandResult(kind=res["kind"], t=res["t"], tick=res["tick"])
 
     def vehicle(ref: str | int) -> str | int:
@@ -618,12 +648,15 @@ def create_app(runner: Runner, token: str | None = None, *,
 
     @app.get("/api/health", response_model=Health, tags=["state"])
     def health() -> Health:
-        """Is the server alive, and where is the clock."""
+        """Is the server alive, and is the clock coming round (``stalled`` if not)."""
         s = runner.latest_snapshot()
-        return Health(status="error" if s.get("error") else "ok", version=__version__,
+        clock = runner.clock_health()
+        status = "error" if s.get("error") else clock["status"]
+        return Health(status=status, version=__version__,
                       scenario=s["scenario"], t=s["t"], tick=s["tick"],
                       paused=s["clock"]["paused"], warp=s["clock"]["warp"],
-                      vehicles=len(s["fleet"]), error=s.get("error"))
+                      vehicles=len(s["fleet"]), error=s.get("error") or clock["detail"],
+                      stalled_s=clock["stalled_s"])
 
     @app.get("/api/state", response_model=StateSnapshot, tags=["state"])
     def state() -> dict[str, Any]:

@@ -30,9 +30,11 @@ from typing import Any, Protocol
 import numpy as np
 
 from console.commands import (
+    AddIntruder,
     Command,
     CommandError,
     Pause,
+    RateLimitError,
     Reset,
     Resume,
     Step,
@@ -52,6 +54,15 @@ CommandHook = Callable[[Simulation, Command, "Exception | None"], None]
 
 EVENTS_IN_SNAPSHOT = 40
 """How many of the latest operator events each snapshot carries (the UI's event feed)."""
+MAX_INTRUDERS = 50
+"""Most intruders out at a time (dropped or scripted): one more is refused."""
+MAX_RESETS_PER_MINUTE = 10
+"""Most resets accepted in any 60 s of wall time (each one starts a recording)."""
+STEP_SLICE_S = 0.05
+"""Wall time (s) of ticks a step runs before the loop takes other commands again."""
+STALL_AFTER_S = 3.0
+"""The clock counts as stalled when the loop has not come round (or, running, has not
+ticked) for this long (s)."""
 
 
 class RecorderLike(Protocol):
@@ -148,6 +159,10 @@ class Runner:
         max_publish_hz: cap on snapshots published per wall second while running (at
             high warp not every tick is published; every tick reaches ``on_tick``).
         recorder_factory: opens a recorder for each run (None: no recording).
+        max_intruders: most intruders out at a time; one more is refused.
+        max_resets_per_minute: most resets in any 60 s (wall); more are refused.
+        stall_after_s: seconds without the loop coming round (or, while running, without
+            a tick) after which :meth:`clock_health` reports a stall.
     """
 
     def __init__(
@@ -160,8 +175,24 @@ class Runner:
         metrics_period_s: float = 1.0,
         max_publish_hz: float = 30.0,
         recorder_factory: RecorderFactory | None = None,
+        max_intruders: int = MAX_INTRUDERS,
+        max_resets_per_minute: int = MAX_RESETS_PER_MINUTE,
+        stall_after_s: float = STALL_AFTER_S,
     ) -> None:
         Warp(factor=warp)  # validates the range with the command's own message
+        if max_intruders < 0 or max_resets_per_minute < 1:
+            raise ValueError("max_intruders must be ≥ 0 and max_resets_per_minute ≥ 1")
+        if not (math.isfinite(stall_after_s) and stall_after_s > 0):
+            raise ValueError(f"stall_after_s must be > 0 s, got {stall_after_s}")
+        self.max_intruders = int(max_intruders)
+        self.max_resets_per_minute = int(max_resets_per_minute)
+        self.stall_after_s = float(stall_after_s)
+        self._reset_times: collections.deque[float] = collections.deque()
+        self._step_left = self._step_total = 0
+        self._step_kind: Any = "step"
+        self._step_job: concurrent.futures.Future | None = None
+        self._beat = self._last_tick_at = time.monotonic()
+        self._started = False
         if not (math.isfinite(metrics_period_s) and metrics_period_s > 0):
             raise ValueError(f"metrics_period_s must be > 0 s, got {metrics_period_s}")
         if not (math.isfinite(max_publish_hz) and max_publish_hz > 0):
@@ -207,6 +238,8 @@ class Runner:
         if self._thread is None:
             self._thread = threading.Thread(target=self._loop, name="cbpa-runner",
                                             daemon=True)
+            self._beat = self._last_tick_at = time.monotonic()
+            self._started = True
             self._thread.start()
         return self
 
@@ -216,6 +249,8 @@ class Runner:
             self._queue.put(_STOP)
             self._thread.join(timeout)
         self._thread = None
+        self._started = False
+        self._end_step()
         while True:
             try:
                 job = self._queue.get_nowait()
@@ -340,6 +375,47 @@ class Runner:
         (w0, t0), (w1, t1) = recent[0], recent[-1]
         return round((t1 - t0) / (w1 - w0), 2)
 
+    def clock_health(self) -> dict[str, Any]:
+        """Is the clock thread coming round and, while running, ticking?
+
+        Returns:
+            ``{"status": "ok" | "stalled" | "error", "stalled_s": seconds or None,
+            "detail": text or None}``: "stalled" when the loop has not come round for
+            ``stall_after_s`` (a command or query holding it) or, with the clock
+            running, no tick has happened for that long; "error" when the clock thread
+            was started and is gone, or the last tick failed.
+        """
+        now = time.monotonic()
+        if self._started and not self.running:
+            return {"status": "error", "stalled_s": None,
+                    "detail": "the clock thread is not running"}
+        if self.last_error:
+            return {"status": "error", "stalled_s": None, "detail": self.last_error}
+        if not self._started:
+            return {"status": "ok", "stalled_s": None, "detail": None}
+        busy = now - self._beat
+        if busy > self.stall_after_s:
+            return {"status": "stalled", "stalled_s": round(busy, 3),
+                    "detail": f"the clock thread has been busy for {busy:.1f} s"}
+        if not self._paused and not self._finished():
+            quiet = now - self._last_tick_at
+            if quiet > max(self.stall_after_s, 20 * self.sim.dt / self._warp):
+                return {"status": "stalled", "stalled_s": round(quiet, 3),
+                        "detail": f"running, but no tick for {quiet:.1f} s"}
+        return {"status": "ok", "stalled_s": None, "detail": None}
+
+    def step_progress(self) -> tuple[int, int] | None:
+        """(ticks left, ticks asked) of the step under way, or None."""
+        if self._step_left <= 0 or self._step_job is None:
+            return None
+        return self._step_left, self._step_total
+
+    def _finished(self) -> bool:
+        try:
+            return bool(self.sim.scenario.finished(self.sim))
+        except Exception:
+            return False
+
     def stats(self) -> dict[str, float]:
         """Wall time per tick over the last ticks (s): mean and max."""
         w = self._tick_walls[-200:]
@@ -351,9 +427,11 @@ class Runner:
     def _loop(self) -> None:
         next_tick = time.monotonic()
         while True:
-            now = time.monotonic()
-            if self._paused:
-                timeout: float | None = 0.5
+            now = self._beat = time.monotonic()
+            if self._step_left > 0:
+                timeout: float | None = 0.0005  # between slices of a step: let others in
+            elif self._paused:
+                timeout = 0.5
             else:
                 # Always wait a little, even when behind, so other threads get the GIL.
                 timeout = max(next_tick - now, 0.0005)
@@ -368,6 +446,9 @@ class Runner:
                 self._handle(item)
                 if was_paused and not self._paused:
                     next_tick = time.monotonic()
+                continue
+            if self._step_left > 0:
+                self._step_slice()
                 continue
             if self._paused:
                 self._publish(force=False)
@@ -394,7 +475,8 @@ class Runner:
             log.error("tick failed, clock paused:\n%s", traceback.format_exc())
             return
         self._tick_walls.append(time.perf_counter() - t0)
-        self._clock_samples.append((time.monotonic(), sim.t))
+        self._last_tick_at = time.monotonic()
+        self._clock_samples.append((self._last_tick_at, sim.t))
         if len(self._tick_walls) > 1000:
             del self._tick_walls[:500]
         for hook in self._tick_hooks():
@@ -419,6 +501,9 @@ class Runner:
             except Exception as exc:
                 fut.set_exception(exc)
             return
+        if self._step_left > 0 and any(c.clock for c in job.commands):
+            self._publish(force=True)
+            self._end_step()  # a clock command ends a step under way, where it got to
         saved = _TunableState.save(self.sim)
         n_events = len(self.sim.events)
         done: list[Command] = []
@@ -443,8 +528,37 @@ class Runner:
         self._params_cache = None
         self.params_version += 1
         self._publish(force=True, metrics=True)
-        fut.set_result({"t": self.sim.t, "tick": self.sim.tick_count,
-                        "kind": [c.kind for c in done] if len(done) > 1 else done[0].kind})
+        result = {"t": self.sim.t, "tick": self.sim.tick_count,
+                  "kind": [c.kind for c in done] if len(done) > 1 else done[0].kind}
+        if self._step_left > 0 and any(isinstance(c, Step) for c in done):
+            # This job began a step: its answer waits for the last tick (or interruption).
+            self._step_job, self._step_kind = fut, result["kind"]
+            return
+        fut.set_result(result)
+
+    def _step_slice(self) -> None:
+        """Run ticks of the step under way for about STEP_SLICE_S of wall time."""
+        deadline = time.perf_counter() + STEP_SLICE_S
+        while self._step_left > 0:
+            self._tick()
+            self._step_left -= 1
+            if self.last_error is not None:
+                self._step_left = 0
+            if time.perf_counter() >= deadline:
+                break
+        if self._step_left > 0:
+            self._publish(force=False)
+        else:
+            self._publish(force=True, metrics=True)  # published before it is answered
+            self._end_step()
+
+    def _end_step(self) -> None:
+        """Stop the step under way (if any) and answer it with where the clock is."""
+        self._step_left = 0
+        fut, self._step_job = self._step_job, None
+        if fut is not None and not fut.done():
+            fut.set_result({"t": self.sim.t, "tick": self.sim.tick_count,
+                            "kind": self._step_kind})
 
     def _apply(self, cmd: Command) -> None:
         sim = self.sim
@@ -456,6 +570,7 @@ class Runner:
                 raise CommandError("the mission is over; reset to run again")
             self._paused = False
             self.last_error = None
+            self._last_tick_at = time.monotonic()
             sim.apply(cmd)
         elif isinstance(cmd, Warp):
             self._warp = float(cmd.factor)
@@ -463,14 +578,37 @@ class Runner:
         elif isinstance(cmd, Step):
             self._paused = True
             sim.apply(cmd)
-            for _ in range(cmd.ticks):
-                self._tick()
-                if self.last_error is not None:
-                    break
+            if threading.current_thread() is self._thread:
+                # Sliced by the loop, so other commands (a HOLD…) interleave.
+                self._step_left, self._step_total = cmd.ticks, cmd.ticks
+            else:  # not started (tests, scripts): all of it now, on the caller's thread
+                for _ in range(cmd.ticks):
+                    self._tick()
+                    if self.last_error is not None:
+                        break
         elif isinstance(cmd, Reset):
+            self._check_reset_rate()
             self._reset(cmd)
+            self._reset_times.append(time.monotonic())
         else:
+            if isinstance(cmd, AddIntruder):
+                self._check_intruder_cap()
             sim.apply(cmd)
+
+    def _check_reset_rate(self) -> None:
+        now = time.monotonic()
+        while self._reset_times and now - self._reset_times[0] >= 60.0:
+            self._reset_times.popleft()
+        if len(self._reset_times) >= self.max_resets_per_minute:
+            wait = 60.0 - (now - self._reset_times[0])
+            raise RateLimitError(f"too many resets: at most {self.max_resets_per_minute} a "
+                              f"minute; try again in {wait:.0f} s", wait)
+
+    def _check_intruder_cap(self) -> None:
+        out = live_intruders(self.sim)
+        if out >= self.max_intruders:
+            raise CommandError(f"at most {self.max_intruders} intruders at a time: {out} "
+                               "are out; wait for some to leave, or reset")
 
     def _reset(self, cmd: Reset) -> None:
         name = cmd.scenario or self.sim.scenario.name
@@ -492,6 +630,7 @@ class Runner:
             self.sim = new
         self.last_error = None
         self.run_id += 1
+        self._last_tick_at = time.monotonic()
         self._metrics_at = -math.inf
         self.sim.apply(cmd)
         self._open_recorder()
@@ -579,6 +718,15 @@ class _TunableState:
             sim.comms.set_config(self.comms_config)
         sim.held[:] = self.held
         sim.radio_cut[:] = self.radio_cut
+
+
+def live_intruders(sim: Simulation) -> int:
+    """Intruders out now: the scenario's ``intruders`` list when it keeps one, else the
+    intruders dropped in this run (every add_intruder in the event log)."""
+    kept = getattr(sim.scenario, "intruders", None)
+    if isinstance(kept, list | tuple | dict | set):
+        return len(kept)
+    return sum(1 for e in sim.events if e.get("command", {}).get("kind") == "add_intruder")
 
 
 def comms_config(sim: Simulation) -> Any:
