@@ -18,6 +18,7 @@ from typing import Annotated, Any, Literal
 from fastapi import Body, FastAPI, HTTPException, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
+from fastapi.routing import APIRoute
 from pydantic import (
     AfterValidator,
     BaseModel,
@@ -28,6 +29,7 @@ from pydantic import (
     StrictInt,
     StrictStr,
 )
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from console import __version__
 from console.commands import (
@@ -361,6 +363,7 @@ class ErrorBody(BaseModel):
 
 ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     code: {"model": ErrorBody, "description": text} for code, text in (
+        (400, "the body is not JSON"),
         (401, "missing or wrong token"),
         (403, "the request's Origin or Host is not this console's"),
         (413, "the request body is too large"),
@@ -575,10 +578,16 @@ def create_app(runner: Runner, token: str | None = None, *,
         return JSONResponse({"detail": text or "invalid request", "errors": errors},
                             status_code=422)
 
-    @app.exception_handler(HTTPException)
-    async def http_error(request: Request, exc: HTTPException) -> JSONResponse:
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        headers = dict(exc.headers or {})
+        if exc.status_code == 405:  # name every method of the path, not the first route's
+            path = request.url.path
+            methods = sorted({m for r in app.routes if isinstance(r, APIRoute)
+                              and r.path_regex.match(path) for m in r.methods or ()})
+            headers["Allow"] = ", ".join(methods)
         return JSONResponse({"detail": _safe(str(exc.detail))}, status_code=exc.status_code,
-                            headers=exc.headers)
+                            headers=headers)
 
     if token is not None:
         @app.middleware("http")
