@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from conftest import ActionDemo, make_action_sim
 
-from console.commands import Warp
+from console.commands import Resume, Warp
 from console.runtime import Simulation
 from console.server.app import ConsoleServer
 from console.server.runner import Runner
@@ -32,6 +32,10 @@ FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
          "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 VIEWPORT = {"width": 1600, "height": 900}
+LOADED_S = float(os.environ.get("CBPA_BROWSER_TIMEOUT_S", "120"))
+"""Generous bound (s) on each wait of the multi-browser tests: on a loaded machine (load
+8–16 on 2 cores) a page takes tens of seconds to become usable and a click seconds to
+reach the server. Waits are conditions; this only bounds a failure."""
 
 
 def wait_until(pred: Callable[[], Any], timeout: float = 30.0, what: str = "condition") -> Any:
@@ -233,23 +237,49 @@ def test_vehicle_tab_cuts_comms_and_holds_the_fleet(page: Any,
     page.get_by_text("Run", exact=True).first.click()
 
 
+def click_until(button: Any, done: Callable[[], bool], what: str,
+                timeout: float = LOADED_S, every: float = 10.0) -> None:
+    """Click ``button`` until ``done()`` holds (the server saw it); fail after ``timeout``.
+
+    A click the browser made before its websocket had caught up can be lost on a loaded
+    machine; clicking again is safe for the idempotent clock buttons this is used with.
+    """
+    deadline = time.monotonic() + timeout
+    while True:
+        button.click(timeout=max(1.0, deadline - time.monotonic()) * 1000)
+        next_try = min(deadline, time.monotonic() + every)
+        while time.monotonic() < next_try:
+            if done():
+                return
+            time.sleep(0.05)
+        if time.monotonic() >= deadline:
+            pytest.fail(f"timed out after {timeout} s waiting for {what}")
+
+
 def test_two_browsers_share_one_console(page: Any, console: ConsoleServer) -> None:
     runner = console.runner
+    ms = LOADED_S * 1000
+    # The second browser shares the first one's context: its own page, its own socket.
     other = page.context.new_page()
+    other.set_default_timeout(ms)
+    other.set_default_navigation_timeout(ms)
     try:
+        if runner.paused:  # whatever an earlier test left: start from a running clock
+            runner.submit(Resume()).result(30)
         other.goto(console.urls.ui)
-        other.locator("[data-testid=status]").wait_for()
-        wait_until(lambda: len(console.viser.get_clients()) >= 2, 30, "the second browser")
-        other.get_by_role("button", name="Pause", exact=True).click()
-        wait_until(lambda: runner.paused, 30, "the second browser's pause")
+        other.locator("[data-testid=status]").get_by_text("running").wait_for(timeout=ms)
+        wait_until(lambda: len(console.viser.get_clients()) >= 2, LOADED_S,
+                   "the second browser")
+        click_until(other.get_by_role("button", name="Pause", exact=True),
+                    lambda: runner.paused, "the second browser's pause")
         # The first browser shows what the second one did.
-        page.locator("[data-testid=status]").get_by_text("paused").wait_for()
-        page.get_by_text("Events", exact=True).first.click()
-        page.locator("[data-testid=events]").get_by_text("pause").first.wait_for()
-        page.get_by_text("Run", exact=True).first.click()
-        page.get_by_role("button", name="Resume", exact=True).click()
-        wait_until(lambda: not runner.paused, 30, "the first browser's resume")
-        other.locator("[data-testid=status]").get_by_text("running").wait_for()
+        page.locator("[data-testid=status]").get_by_text("paused").wait_for(timeout=ms)
+        page.get_by_text("Events", exact=True).first.click(timeout=ms)
+        page.locator("[data-testid=events]").get_by_text("pause").first.wait_for(timeout=ms)
+        page.get_by_text("Run", exact=True).first.click(timeout=ms)
+        click_until(page.get_by_role("button", name="Resume", exact=True),
+                    lambda: not runner.paused, "the first browser's resume")
+        other.locator("[data-testid=status]").get_by_text("running").wait_for(timeout=ms)
     finally:
         other.close()
 
