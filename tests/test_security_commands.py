@@ -251,3 +251,37 @@ def test_any_command_body_is_answered_200_or_422_and_state_stays_readable(
         assert r.status_code == 422, (body, r.text)  # what the model refuses, so does the API
     r.json()
     _state_is_served(client)
+
+
+def test_a_map_click_with_a_bad_ray_drops_nothing(runner: Runner) -> None:
+    """A client's click ray is its own input: NaN or a point beyond the bounds is
+    refused with a notification, not an exception in viser's thread."""
+    import viser
+
+    from console.server.ui import ConsoleUI
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    ui = ConsoleUI(server, runner)
+    ui._render_once()
+    try:
+        class Client:
+            def __init__(self) -> None:
+                self.notes: list[str] = []
+
+            def add_notification(self, title: str, body: str, **_: Any) -> None:
+                self.notes.append(body)
+
+        class Click:
+            def __init__(self, origin: tuple[float, ...], direction: tuple[float, ...]
+                         ) -> None:
+                self.ray_origin, self.ray_direction = origin, direction
+                self.client = Client()
+
+        far = Click((5e7, 0.0, 100.0), (0.0, 0.0, -1.0))  # 50 000 km east
+        ui._on_map_click(far)
+        ui._on_map_click(Click((0.0, 0.0, 100.0), (float("nan"), 0.0, -1.0)))
+        runner.call(lambda sim: None).result(10)
+        assert runner.sim.scenario.intruders == []
+        assert far.client.notes and "x" in far.client.notes[0]
+    finally:
+        server.stop()

@@ -68,6 +68,8 @@ def test_a_foreign_origin_cannot_command_over_rest(guarded: TestClient,
         assert guarded.post("/api/clock/step", headers=h).status_code == 403
         assert guarded.post("/api/commands", json={"kind": "step"}, headers=h
                             ).status_code == 403
+    h = {"sec-fetch-site": "cross-site", "sec-fetch-mode": "no-cors"}  # Origin withheld
+    assert guarded.post("/api/clock/step", headers=h).status_code == 403
     assert not runner.sim.radio_cut.any() and runner.sim.tick_count == 0
     # The console's own pages (the /docs page, the UI) and scripts (no Origin) may.
     assert guarded.post("/api/clock/step", headers={"origin": API}).status_code == 200

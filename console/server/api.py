@@ -442,7 +442,8 @@ class RequestGuard:
     """ASGI middleware in front of the whole API, before any body is read.
 
     - ``Host`` and ``Origin`` must pass the :class:`OriginPolicy` (403): a page from
-      another origin, or one reached through DNS rebinding, can do nothing.
+      another origin, or one reached through DNS rebinding, can do nothing; nor can a
+      state-changing request without Origin whose ``Sec-Fetch-Site`` says another site.
     - A state-changing request (POST, PUT, PATCH, DELETE) with a body must send it as
       ``application/json`` (415): no HTML form or ``no-cors`` simple request gets in.
     - A body over ``max_body`` bytes is refused with 413: at once when Content-Length
@@ -472,6 +473,11 @@ class RequestGuard:
             return
         if scope["type"] == "websocket":
             await self.app(scope, receive, send)
+            return
+        if (scope["method"] in STATE_CHANGING and "origin" not in headers
+                and headers.get("sec-fetch-site") in ("cross-site", "same-site")):
+            # A browser that withheld Origin still says where the request came from.
+            await _answer(send, 403, "a state-changing request from another site")
             return
         length = headers.get("content-length")
         chunked = "chunked" in headers.get("transfer-encoding", "").lower()

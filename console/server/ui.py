@@ -486,8 +486,14 @@ class ConsoleUI:
             self._select(near)
             return
         if self.drop_mode.value and "add_intruder" in self._info.get("actions", []):
-            self._submit(AddIntruder(x=x, y=y, heading=float(self.intr_heading.value),
-                                     speed=float(self.intr_speed.value)), event.client)
+            try:  # a client's ray or slider values are its own: checked like any input
+                cmd = AddIntruder(x=x, y=y, heading=float(self.intr_heading.value),
+                                  speed=float(self.intr_speed.value))
+            except (CommandError, TypeError, ValueError) as exc:
+                if event.client is not None:
+                    self._notify(event.client, "add_intruder refused", str(exc))
+                return
+            self._submit(cmd, event.client)
         else:
             self._select(None)
 
