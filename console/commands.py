@@ -170,9 +170,12 @@ def check_value(name: str, v: Any, depth: int = 0) -> None:
         raise CommandError(f"{name}: not a JSON value: {show(v)}")
 
 
-def _check_values_object(name: str, values: Any, depth: int = 0) -> None:
+def _check_values_object(name: str, values: Any, depth: int = 0, *,
+                         non_empty: bool = False) -> None:
     if not isinstance(values, dict):
         raise CommandError(f"{name}: expected an object, got {show(values)}")
+    if non_empty and not values:
+        raise CommandError(f"{name}: give at least one parameter")
     if len(values) > VALUES_MAX:
         raise CommandError(f"{name}: at most {VALUES_MAX} keys, got {len(values)}")
     for k, x in values.items():
@@ -241,7 +244,7 @@ class SetNOD(Command):
     agents: tuple[int | str, ...] | None = None
 
     def __post_init__(self) -> None:
-        _check_values_object("values", self.values)
+        _check_values_object("values", self.values, non_empty=True)
         for k, v in self.values.items():
             if not isinstance(v, bool):
                 _finite(f"values.{k}", v, -NUMBER_MAX, NUMBER_MAX)
@@ -264,7 +267,7 @@ class SetScenario(Command):
     values: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        _check_values_object("values", self.values)
+        _check_values_object("values", self.values, non_empty=True)
 
 
 @dataclass(frozen=True)
@@ -276,7 +279,7 @@ class SetComms(Command):
     values: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        _check_values_object("values", self.values)
+        _check_values_object("values", self.values, non_empty=True)
         for k, v in self.values.items():
             if k not in COMMS_LIMITS:
                 raise CommandError(f"unknown comms parameter {show(k)}; known: "

@@ -245,11 +245,16 @@ def test_any_command_body_is_answered_200_or_422_and_state_stays_readable(
         client: TestClient, body: dict[str, Any]) -> None:
     r = _post_raw(client, "/api/commands", json.dumps(body))
     assert r.status_code in (200, 422, 429), (body, r.status_code, r.text)
+    at_the_edge = r.status_code == 422 and "errors" in r.json()  # refused by the schema
     try:
         command_from_dict(body)
+        model_accepts = True
     except CommandError:
-        assert r.status_code == 422, (body, r.text)  # what the model refuses, so does the API
-    r.json()
+        model_accepts = False
+    # The same bounds at both edges: what the model refuses, the API refuses, and what
+    # the API's typed models refuse, the model refuses too.
+    assert model_accepts or r.status_code == 422, (body, r.text)
+    assert not (at_the_edge and model_accepts), (body, r.text)
     _state_is_served(client)
 
 

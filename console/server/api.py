@@ -28,6 +28,7 @@ from pydantic import (
     StrictFloat,
     StrictInt,
     StrictStr,
+    model_validator,
 )
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
@@ -40,6 +41,7 @@ from console.commands import (
     HEADING_MIN_DEG,
     KEY_MAX,
     NAME_MAX,
+    NUMBER_MAX,
     SEED_MAX,
     SPEED_MAX_MPS,
     STEP_TICKS_MAX,
@@ -115,7 +117,9 @@ def _bounded_json(v: Any) -> Any:
 
 JsonValue = Annotated[Any, AfterValidator(_bounded_json)]
 """Bounded JSON data: finite numbers, valid text, short lists (see check_value)."""
-NODValues = Annotated[dict[Key, StrictBool | Number], Field(min_length=1, max_length=VALUES_MAX)]
+NODNumber = Annotated[Number, Field(ge=-NUMBER_MAX, le=NUMBER_MAX)]
+NODValues = Annotated[dict[Key, StrictBool | NODNumber],
+                      Field(min_length=1, max_length=VALUES_MAX)]
 ScenarioValues = Annotated[dict[Key, JsonValue], Field(min_length=1, max_length=VALUES_MAX)]
 
 
@@ -124,7 +128,11 @@ class _Strict(BaseModel):
 
 
 class CommsValues(_Strict):
-    """Live comms parameters (each optional; bounds as ``console.commands.COMMS_LIMITS``)."""
+    """Live comms parameters (each optional, at least one; bounds as
+    ``console.commands.COMMS_LIMITS``)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True,
+                              json_schema_extra={"minProperties": 1})
 
     comm_range: Number | None = Field(None, ge=COMMS_LIMITS["comm_range"][0],
                                       le=COMMS_LIMITS["comm_range"][1], description="m")
@@ -141,6 +149,12 @@ class CommsValues(_Strict):
     def values(self) -> dict[str, Any]:
         """The parameters given, as SetComms values."""
         return self.model_dump(exclude_none=True)
+
+    @model_validator(mode="after")
+    def _at_least_one(self) -> CommsValues:
+        if not self.values():
+            raise ValueError("give at least one comms parameter")
+        return self
 
 
 # -- requests -----------------------------------------------------------------------------
