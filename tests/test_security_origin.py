@@ -192,6 +192,34 @@ def test_viser_websocket_and_page_check_origin_and_host(live: ConsoleServer) -> 
     assert page.startswith(b"HTTP/1.1 200"), page[:100]
 
 
+def test_a_client_cannot_open_a_public_share_tunnel(live: ConsoleServer,
+                                                    caplog: pytest.LogCaptureFixture) -> None:
+    """viser opens a tunnel through an outside server when a client sends
+    ShareUrlRequest; the console refuses it (and nothing leaves the machine)."""
+    import msgspec
+    import viser
+    import websockets.asyncio.client as wsc
+
+    # Checked before anything is sent: viser's own method would reach for the internet.
+    share = live.viser.request_share_url
+    assert getattr(share, "__func__", None) is not viser.ViserServer.request_share_url
+    assert share() is None
+
+    async def ask() -> None:
+        async with wsc.connect(f"ws://127.0.0.1:{live.port}/",
+                               subprotocols=[f"viser-v{viser.__version__}"],
+                               origin=f"http://127.0.0.1:{live.port}", max_size=None) as ws:
+            await ws.send(msgspec.msgpack.encode({"type": "ShareUrlRequest"}))
+            deadline = time.monotonic() + 20
+            while not any("share URL" in r.getMessage() for r in caplog.records):
+                assert time.monotonic() < deadline, "the request never reached the server"
+                await asyncio.sleep(0.05)
+
+    caplog.clear()
+    asyncio.run(ask())
+    assert live.viser._share_tunnel is None
+
+
 def test_token_mode_guards_visers_own_port_and_the_relay() -> None:
     import httpx
 

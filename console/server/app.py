@@ -150,6 +150,13 @@ def viser_guard(policy: OriginPolicy, token: str | None) -> ViserGuard:
     return check
 
 
+def _no_share_url(verbose: bool = True) -> None:
+    """Stands in for ``ViserServer.request_share_url``: the console is never shared
+    through viser's outside tunnel server (nothing leaves this machine)."""
+    log.warning("a UI client asked for a public share URL: refused (the console is only "
+                "served where cbpa serve binds it)")
+
+
 @dataclass(frozen=True)
 class URLs:
     """Where the console is reachable."""
@@ -326,6 +333,9 @@ class ConsoleServer:
             relay.start()
             self._http.append(relay)
         self._guarded_port = self.viser.get_port()
+        # viser answers a client's "share URL" message by opening a public tunnel through
+        # an outside server: any client could expose the console that way. Never.
+        self.viser.request_share_url = _no_share_url  # type: ignore[method-assign]
         self.ui = ConsoleUI(self.viser, self.runner, map_hz=self.map_hz).start()
         api = _UvicornThread(create_app(self.runner, token=self.token, policy=policy),
                              self.host, self.api_port)
