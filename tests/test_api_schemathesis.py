@@ -22,13 +22,18 @@ from console.server.runner import Runner  # noqa: E402
 
 
 @pytest.fixture
-def api_schema(monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
+def api_app(monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
     monkeypatch.setattr(api, "COMMAND_TIMEOUT_S", 0.5)  # a long step is answered 202
     runner = Runner(make_action_sim(), paused=True, max_resets_per_minute=1000).start()
     try:
-        yield schemathesis.openapi.from_asgi("/openapi.json", create_app(runner))
+        yield create_app(runner)
     finally:
         runner.stop()
+
+
+@pytest.fixture
+def api_schema(api_app: Any) -> Any:
+    return schemathesis.openapi.from_asgi("/openapi.json", api_app)
 
 
 schema = schemathesis.pytest.from_fixture("api_schema")
@@ -44,3 +49,24 @@ def test_every_answer_matches_the_spec(case: Any) -> None:
     from schemathesis.checks import positive_data_acceptance
 
     case.call_and_validate(excluded_checks=[positive_data_acceptance])
+
+
+def test_stateful_sequences_match_the_spec(api_app: Any, api_schema: Any) -> None:
+    """Sequences along the spec's links (the state names a vehicle; read it, cut or
+    restore its radio), every answer checked, and the state still readable after each."""
+    from fastapi.testclient import TestClient
+    from schemathesis.checks import positive_data_acceptance
+
+    base = api_schema.as_state_machine()
+    reader = TestClient(api_app)
+
+    class Workflow(base):  # type: ignore[misc, valid-type]
+        def validate_response(self, response: Any, case: Any,
+                              additional_checks: Any = None, **kwargs: Any) -> None:
+            case.validate_response(response, excluded_checks=[positive_data_acceptance],
+                                   transport_kwargs=kwargs or None)
+            assert reader.get("/api/state").status_code == 200
+
+    Workflow.run(settings=settings(max_examples=10, stateful_step_count=5,
+                                   derandomize=True, deadline=None, database=None,
+                                   suppress_health_check=list(HealthCheck)))

@@ -687,7 +687,13 @@ def create_app(runner: Runner, token: str | None = None, *,
                       vehicles=len(s["fleet"]), error=s.get("error") or clock["detail"],
                       stalled_s=clock["stalled_s"])
 
-    @app.get("/api/state", response_model=StateSnapshot, tags=["state"])
+    vehicle_links = {  # for clients (and stateful tests): a vehicle named in the state
+        op: {"operationId": op, "parameters": {"ref": "$response.body#/fleet/1/name"},
+             "description": "a vehicle of the fleet, by the name the state gives it"}
+        for op in ("vehicle_state", "cut_comms", "restore_comms")}
+
+    @app.get("/api/state", response_model=StateSnapshot, tags=["state"],
+             operation_id="state", responses={200: {"links": vehicle_links}})
     def state() -> dict[str, Any]:
         """The latest state snapshot: fleet, opinions, graph, census, world, metrics."""
         return runner.latest_snapshot()
@@ -702,7 +708,7 @@ def create_app(runner: Runner, token: str | None = None, *,
         """The operator event log of this run (every command with its sim time)."""
         return list(runner.sim.events)
 
-    @app.get("/api/vehicles/{ref}", tags=["state"])
+    @app.get("/api/vehicles/{ref}", tags=["state"], operation_id="vehicle_state")
     def vehicle_state(ref: str) -> dict[str, Any]:
         """One vehicle from the latest snapshot, with its neighbours."""
         snap = runner.latest_snapshot()
@@ -794,13 +800,13 @@ def create_app(runner: Runner, token: str | None = None, *,
         return run(make(Reset, seed=req.seed, scenario=req.scenario))
 
     @app.post("/api/vehicles/{ref}/comms/cut", response_model=CommandResult,
-              tags=["actions"])
+              tags=["actions"], operation_id="cut_comms")
     def cut_comms(ref: str) -> CommandResult:
         """Cut one vehicle's radio: it neither sends nor receives."""
         return run(make(CutComms, agent=vehicle(ref)))
 
     @app.post("/api/vehicles/{ref}/comms/restore", response_model=CommandResult,
-              tags=["actions"])
+              tags=["actions"], operation_id="restore_comms")
     def restore_comms(ref: str) -> CommandResult:
         """Restore one vehicle's radio."""
         return run(make(RestoreComms, agent=vehicle(ref)))
