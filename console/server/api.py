@@ -3,8 +3,11 @@
 Every endpoint turns its (pydantic-validated) request into commands from
 :mod:`console.commands` and hands them to :meth:`Runner.submit`, exactly as the viser
 UI does; reads come from :meth:`Runner.latest_snapshot`. Invalid input — unknown
-vehicle, NaN or inf, out-of-range values, wrong types, unknown keys — gets a 422 with a
-message naming the parameter, and changes nothing. OpenAPI docs are at ``/docs``.
+vehicle, NaN or inf, out-of-range values, invalid text, wrong types, unknown keys — gets
+a 422 with a message naming the parameter, and changes nothing; the request models use
+the bounds of :mod:`console.commands`, which checks them again. Every error answer is an
+:class:`ErrorBody`, as the OpenAPI spec (``/docs``) declares. :class:`RequestGuard` runs
+before anything else: Host/Origin (403), JSON-only bodies (415), the body cap (413).
 
 No endpoint reads or writes files.
 """
