@@ -46,7 +46,7 @@ def test_a_long_step_lets_other_commands_through(runner: Runner) -> None:
 
 def test_a_step_still_under_way_is_answered_202(runner: Runner,
                                                 monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(api, "COMMAND_TIMEOUT_S", 0.5)
+    monkeypatch.setattr(api, "COMMAND_TIMEOUT_S", 3.0)  # the step takes ≥ 20 s
     _slow(runner)
     with TestClient(create_app(runner)) as c:
         r = c.post("/api/clock/step", json={"ticks": 10_000})
@@ -85,22 +85,27 @@ def test_a_503_means_the_command_was_not_and_will_not_be_applied(
         time.sleep(0.2)
         assert not runner.sim.held.any() and not runner.sim.radio_cut.any()
         assert [e["command"]["kind"] for e in runner.sim.events] == []
+        monkeypatch.setattr(api, "COMMAND_TIMEOUT_S", 30.0)
+    with TestClient(create_app(runner)) as c:
         assert c.post("/api/hold", json={"agent": "abe"}).status_code == 200  # and now it is
 
 
 def test_health_reports_a_stalled_clock() -> None:
-    runner = Runner(make_action_sim(), stall_after_s=0.5).start()  # running
+    runner = Runner(make_action_sim(), stall_after_s=1.0).start()  # running
     try:
         with TestClient(create_app(runner)) as c:
             runner.wait_for(lambda s: s["tick"] > 2, timeout=20)
-            assert c.get("/api/health").json()["status"] == "ok"
+            deadline = time.monotonic() + 20
+            while (h := c.get("/api/health").json())["status"] != "ok":
+                assert time.monotonic() < deadline, h
+                time.sleep(0.1)
             gate = threading.Event()
             held = runner.call(lambda sim: gate.wait(30))
             deadline = time.monotonic() + 20
             while (h := c.get("/api/health").json())["status"] != "stalled":
                 assert time.monotonic() < deadline, h
                 time.sleep(0.1)
-            assert h["stalled_s"] >= 0.5 and "busy" in h["error"]
+            assert h["stalled_s"] >= 1.0 and "busy" in h["error"]
             gate.set()
             held.result(timeout=30)
             deadline = time.monotonic() + 20

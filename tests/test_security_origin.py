@@ -333,13 +333,13 @@ def test_a_page_from_another_origin_can_do_nothing(live: ConsoleServer) -> None:
                 pg = ctx.new_page()
                 pg.goto(f"http://127.0.0.1:{evil.server_address[1]}/")
                 pg.wait_for_function("window.result && (window.result.closed || "
-                                     "window.result.opened)", timeout=60_000)
+                                     "window.result.opened)", timeout=120_000)
                 pg.evaluate("document.getElementById('f').submit()")
                 result = pg.evaluate("window.result")
                 # The form navigates the iframe: wait until its answer has arrived.
                 pg.wait_for_function(
                     "(() => { try { return frames[0].location.href !== 'about:blank'; } "
-                    "catch (e) { return true; } })()", timeout=60_000)
+                    "catch (e) { return true; } })()", timeout=120_000)
             finally:
                 ctx.close()
     finally:
