@@ -15,10 +15,16 @@ import pytest
 from conftest import make_action_sim
 from fastapi.testclient import TestClient
 
-from console.commands import AddIntruder, Hold, Pause, Reset, Step
+from console.commands import AddIntruder, CommandError, Hold, Pause, Reset, SetNOD, Step
 from console.server import api
 from console.server.api import create_app
-from console.server.runner import MAX_INTRUDERS, MAX_RESETS_PER_MINUTE, Runner
+from console.server.runner import (
+    MAX_INTRUDERS,
+    MAX_QUEUED,
+    MAX_RESETS_PER_MINUTE,
+    BusyError,
+    Runner,
+)
 
 
 def _slow(runner: Runner, s: float = 0.002) -> Runner:
@@ -160,3 +166,41 @@ def test_resets_per_minute_are_limited(runner: Runner) -> None:
         r = c.post("/api/commands", json={"kind": "reset", "seed": 99})
         assert r.status_code == 429
         assert runner.run_id == run and runner.sim.seed == MAX_RESETS_PER_MINUTE - 1
+
+
+def test_a_stream_of_commands_neither_starves_the_clock_nor_grows_the_queue() -> None:
+    """A script sending commands as fast as it can: the clock keeps ticking at its pace,
+    the queue stays bounded, and what could not be queued is refused (not dropped)."""
+    runner = Runner(make_action_sim(), warp=5.0).start()  # running, 50 ticks/s
+    stop = threading.Event()
+    refused: list[Exception] = []
+    longest = 0
+
+    def flood() -> None:
+        nonlocal longest
+        k = 0
+        while not stop.is_set():
+            k += 1
+            fut = runner.submit(SetNOD(values={"u": 1.0 + (k % 100) / 100}))
+            if fut.done() and isinstance(fut.exception(), BusyError):
+                refused.append(fut.exception())
+            longest = max(longest, runner._queue.qsize())
+
+    try:
+        runner.wait_for(lambda s: s["tick"] > 0, timeout=20)
+        t0, tick0 = time.monotonic(), runner.sim.tick_count
+        threads = [threading.Thread(target=flood, daemon=True) for _ in range(2)]
+        for th in threads:
+            th.start()
+        time.sleep(3.0)
+        stop.set()
+        for th in threads:
+            th.join(10)
+        ticks = runner.sim.tick_count - tick0
+        expected = (time.monotonic() - t0) * 5.0 / runner.sim.dt
+        assert ticks > 0.3 * expected, (ticks, expected)
+        assert longest <= MAX_QUEUED
+        assert all(isinstance(e, CommandError) for e in refused)
+    finally:
+        stop.set()
+        runner.stop()

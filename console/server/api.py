@@ -74,7 +74,7 @@ from console.commands import (
     show,
     text_problem,
 )
-from console.server.runner import Runner
+from console.server.runner import BusyError, Runner
 from console.server.security import (
     TOKEN_COOKIE,
     TOKEN_QUERY,
@@ -629,6 +629,8 @@ def create_app(runner: Runner, token: str | None = None, *,
     app.add_middleware(RequestGuard, policy=policy or OriginPolicy(), max_body=max_body)
 
     def refused(exc: CommandError) -> HTTPException:
+        if isinstance(exc, BusyError):
+            return HTTPException(status_code=503, detail=str(exc))
         if isinstance(exc, RateLimitError):
             return HTTPException(status_code=429, detail=str(exc), headers={
                 "Retry-After": str(max(1, math.ceil(exc.retry_after_s)))})

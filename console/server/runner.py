@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures
+import contextlib
 import dataclasses
 import logging
 import math
@@ -58,6 +59,8 @@ MAX_INTRUDERS = 50
 """Most intruders out at a time (dropped or scripted): one more is refused."""
 MAX_RESETS_PER_MINUTE = 10
 """Most resets accepted in any 60 s of wall time (each one starts a recording)."""
+MAX_QUEUED = 1000
+"""Most commands and queries waiting for the clock thread; one more is refused."""
 STEP_SLICE_S = 0.05
 """Wall time (s) of ticks a step runs before the loop takes other commands again."""
 STALL_AFTER_S = 3.0
@@ -132,6 +135,10 @@ def mcap_recorder_factory(out_dir: str | Path) -> RecorderFactory | None:
         return Recorder.for_simulation(sim, path)
 
     return factory
+
+
+class BusyError(CommandError):
+    """The command was not queued: too many are already waiting (nothing changed)."""
 
 
 @dataclasses.dataclass
@@ -211,7 +218,7 @@ class Runner:
         self.on_tick: list[TickHook] = []
         self.on_command: list[CommandHook] = []
         self.on_reset: list[TickHook] = []
-        self._queue: queue.Queue[Any] = queue.Queue()
+        self._queue: queue.Queue[Any] = queue.Queue(maxsize=MAX_QUEUED)
         self._cond = threading.Condition()
         self._snapshot: dict[str, Any] = {}
         self._metrics: dict[str, Any] = {}
@@ -246,7 +253,8 @@ class Runner:
     def stop(self, timeout: float = 5.0) -> None:
         """Stop the thread, fail pending commands, close the recorder."""
         if self._thread is not None and self._thread.is_alive():
-            self._queue.put(_STOP)
+            with contextlib.suppress(queue.Full):
+                self._queue.put(_STOP, timeout=timeout)  # the loop drains a full queue
             self._thread.join(timeout)
         self._thread = None
         self._started = False
@@ -319,8 +327,13 @@ class Runner:
         if self._thread is None:
             # Not started (tests, scripts): carry it out now on the caller's thread.
             self._handle(job)
-        else:
-            self._queue.put(job)
+            return
+        try:
+            self._queue.put_nowait(job)
+        except queue.Full:
+            job.future.set_exception(BusyError(
+                f"the clock thread has {self._queue.maxsize} commands waiting: this one "
+                "was not queued; try again"))
 
     # -- views ----------------------------------------------------------------------------
 
@@ -446,12 +459,14 @@ class Runner:
                 self._handle(item)
                 if was_paused and not self._paused:
                     next_tick = time.monotonic()
-                continue
+                # No `continue`: one command per round, then a due tick or step slice, so
+                # a stream of commands cannot starve the clock.
             if self._step_left > 0:
                 self._step_slice()
                 continue
             if self._paused:
-                self._publish(force=False)
+                if item is None:
+                    self._publish(force=False)
                 continue
             now = time.monotonic()
             if now >= next_tick:
