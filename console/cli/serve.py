@@ -69,8 +69,6 @@ def run(args: argparse.Namespace) -> int:
     if args.scenario not in available():
         raise CLIError(f"unknown scenario {args.scenario!r}; available: "
                        f"{', '.join(available())}")
-    if args.config is not None and not Path(args.config).is_file():
-        raise CLIError(f"--config {args.config}: not a file (give a scenario TOML file)")
     if not 1.0 <= args.warp <= 50.0:
         raise CLIError(f"--warp must be within 1..50, got {args.warp}")
     for flag, port in (("--port", args.port), ("--api-port", args.api_port)):
