@@ -337,6 +337,7 @@ def test_bifurcation_analysis_on_a_graph() -> None:
     (["serve", "--scenario", "demo", "--port", "8000", "--api-port", "8000"], "differ"),
     (["serve", "--scenario", "demo", "--set", "boats=0"], "boats"),
     (["serve", "--scenario", "demo", "--token", "short"], "token"),
+    (["serve", "--scenario", "demo", "--allow-origin", "evil.example"], "--allow-origin"),
 ])
 def test_serve_cli_refuses_bad_flags(argv: list[str], message: str,
                                      capsys: pytest.CaptureFixture[str]) -> None:
