@@ -167,7 +167,8 @@ class Runner:
             high warp not every tick is published; every tick reaches ``on_tick``).
         recorder_factory: opens a recorder for each run (None: no recording).
         max_intruders: most intruders out at a time; one more is refused.
-        max_resets_per_minute: most resets in any 60 s (wall); more are refused.
+        max_resets_per_minute: most resets in any 60 s (wall) while the clock thread
+            runs; more are refused.
         stall_after_s: seconds without the loop coming round (or, while running, without
             a tick) after which :meth:`clock_health` reports a stall.
     """
@@ -611,6 +612,10 @@ class Runner:
             sim.apply(cmd)
 
     def _check_reset_rate(self) -> None:
+        """Refuse a reset beyond max_resets_per_minute while the clock thread serves
+        clients (a runner driven inline by a script, never started, is not limited)."""
+        if not self._started:
+            return
         now = time.monotonic()
         while self._reset_times and now - self._reset_times[0] >= 60.0:
             self._reset_times.popleft()
