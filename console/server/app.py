@@ -43,6 +43,7 @@ from console.server.security import (
     TOKEN_HEADER,
     TOKEN_QUERY,
     OriginPolicy,
+    is_loopback,
     needs_token,
     presented_token,
     token_matches,
@@ -57,21 +58,13 @@ def free_port(host: str = "127.0.0.1") -> int:
     """A TCP port that is free right now on ``host`` when it is a loopback address, else
     on the loopback address of its family (nothing else is ever probed)."""
     h = host.strip("[]")
-    probe = h if is_loopback_address(h) else ("::1" if ":" in h else "127.0.0.1")
+    literal = is_loopback(h) and h.lower() != "localhost"  # an address, not a name
+    probe = h if literal else ("::1" if ":" in h else "127.0.0.1")
     family = socket.AF_INET6 if ":" in probe else socket.AF_INET
     with socket.socket(family, socket.SOCK_STREAM) as s:
         s.bind((probe, 0))
         return int(s.getsockname()[1])
 
-
-def is_loopback_address(host: str) -> bool:
-    """True for an IP address in 127.0.0.0/8 or ::1 (not a name)."""
-    import ipaddress
-
-    try:
-        return ipaddress.ip_address(host.strip("[]")).is_loopback
-    except ValueError:
-        return False
 
 
 ViserGuard = Callable[[Any], "str | None"]
