@@ -97,7 +97,9 @@ class Simulation:
         dt: tick length (s).
         nod_substeps: NOD integration steps per tick (RK4 each).
         helm_hz: how often the IvP helm decides (Hz); MOOS-IvP helms run at 4 Hz. The
-            helm runs every round(1 / (helm_hz · dt)) ticks (at least every tick) and the
+            helm runs at the first tick at or after each multiple of 1 / helm_hz seconds
+            (every tick if that is shorter than dt; 4 Hz at dt = 0.1 s is the ticks at
+            0, 0.3, 0.5, 0.8, 1.0 … s, four a second) and the
             vehicles track its last desired heading and speed in between.
         backend_factory: builds the vehicle backend for this fleet; simulated by
             default. Called at every reset with the simulation.
@@ -122,7 +124,7 @@ class Simulation:
         self.nod_substeps = int(nod_substeps)
         if not (math.isfinite(helm_hz) and helm_hz > 0):
             raise ValueError(f"helm_hz must be > 0, got {helm_hz}")
-        self.helm_every = max(1, round(1.0 / (helm_hz * self.dt)))
+        self.helm_period = 1.0 / helm_hz
         self.backend_factory = backend_factory
         self.observers: list[Observer] = []
         self.default_scenario_config = scenario.config
@@ -190,6 +192,7 @@ class Simulation:
         self.comms_state: CommsState | None = None
         self.contacts: Contacts = Contacts.empty(n, self.n_options)
         self.helm_result: HelmResult | None = None
+        self.next_helm_t = 0.0
         self.helm_ctx: HelmContext | None = None
         sc.reset(self, self.rng_world)
         self.backend: VehicleBackend = (
@@ -264,7 +267,10 @@ class Simulation:
         self.option = option
         self.undecided = undecided
 
-        if self.tick_count % self.helm_every == 0 or self.helm_result is None:
+        if self.t >= self.next_helm_t - 1e-9 or self.helm_result is None:
+            # Next decision at the next multiple of the period (never two in one tick).
+            self.next_helm_t = (math.floor(self.t / self.helm_period + 1e-9) + 1) * (
+                self.helm_period)
             ctx = HelmContext(
                 t=self.t, position=self.position, heading=self.state.heading,
                 speed=self.state.speed, speed_max=self.speed_max, option=self.option,

@@ -130,3 +130,17 @@ def test_cli_run_refuses_bad_parameters(capsys) -> None:
         assert main(["run", "demo", "--duration", "1", "--set", item, "--no-record"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and key in err[0] and "Traceback" not in err[0]
+
+
+@pytest.mark.parametrize(("dt", "hz"), [(0.1, 4.0), (0.1, 3.0), (0.2, 4.0), (0.05, 10.0)])
+def test_helm_decides_at_its_rate_whatever_the_tick(dt: float, hz: float) -> None:
+    """The helm decides helm_hz times a second on average, not every round(1/(hz·dt))
+    ticks (which made 4 Hz at dt = 0.1 s a 5 Hz helm)."""
+    sim = Simulation(make_scenario("demo"), seed=0, dt=dt, helm_hz=hz)
+    decisions, last = 0, None
+    for _ in range(round(10.0 / dt)):
+        sim.tick()
+        if sim.helm_result is not last:
+            decisions += 1
+            last = sim.helm_result
+    assert decisions == round(10.0 * min(hz, 1.0 / dt))
