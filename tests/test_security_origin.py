@@ -14,6 +14,7 @@ import os
 import socket
 import time
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -21,7 +22,7 @@ from conftest import make_action_sim
 from fastapi.testclient import TestClient
 
 from console.server.api import MAX_BODY_BYTES, create_app
-from console.server.app import ConsoleServer
+from console.server.app import ConsoleServer, free_port
 from console.server.runner import Runner
 from console.server.security import OriginPolicy, needs_token, resolve_token
 
@@ -353,3 +354,29 @@ def test_a_page_from_another_origin_can_do_nothing(live: ConsoleServer) -> None:
     health = __import__("httpx").get(f"http://127.0.0.1:{live.api_port}/api/health").json()
     assert health["tick"] == before[0] and health["paused"] is True
     assert live.viser.get_clients() == {}
+
+
+def test_the_replay_viewer_checks_origin_and_host(tmp_path: Path) -> None:
+    """``cbpa replay``'s own viser server has the console's guards too."""
+    from console.runtime import Simulation
+    from console.scenarios import make_scenario
+    from console.server.recording import Recorder
+    from console.server.replay import ReplaySource, open_log
+    from console.server.replay_ui import start_replay_viewer
+
+    sim = Simulation(make_scenario("demo"), seed=0)
+    path = tmp_path / "run.mcap"
+    rec = Recorder.for_simulation(sim, path)
+    for _ in range(5):
+        sim.tick()
+    rec.close()
+    server, console = start_replay_viewer(ReplaySource(open_log(path)), port=free_port())
+    try:
+        port = server.get_port()
+        own = f"127.0.0.1:{port}"
+        assert b"101" in _ws_upgrade(port, own, f"http://{own}")
+        assert b"403" in _ws_upgrade(port, own, "http://evil.example")
+        assert b"403" in _ws_upgrade(port, f"rebind.example:{port}", f"http://rebind.example:{port}")
+    finally:
+        console.stop()
+        server.stop()

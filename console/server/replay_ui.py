@@ -164,10 +164,28 @@ def _clock(t: float) -> str:
     return f"{int(m):d}:{s:04.1f}"
 
 
+def start_replay_viewer(source: ReplaySource, *, host: str = "127.0.0.1", port: int = 8080
+                        ) -> tuple[viser.ViserServer, ReplayConsole]:
+    """The replay viewer's viser server and console, started, with the console's guards:
+    Host and Origin checked on the page and the websocket, no public share tunnel."""
+    from console.server.app import _no_share_url, guard_viser_port, viser_guard
+    from console.server.security import OriginPolicy
+
+    # The guard is in place before viser binds; if viser moves to another port (the one
+    # asked for was taken), the guard moves with it.
+    guard_viser_port(port, viser_guard(OriginPolicy.for_server(host, (port,)), None))
+    server = viser.ViserServer(host=host, port=port, verbose=False)
+    actual = server.get_port()
+    if actual != port:
+        guard_viser_port(actual, viser_guard(OriginPolicy.for_server(host, (actual,)), None))
+        guard_viser_port(port, None)
+    server.request_share_url = _no_share_url  # type: ignore[method-assign]
+    return server, ReplayConsole(server, source).start()
+
+
 def serve_replay(source: ReplaySource, *, host: str = "127.0.0.1", port: int = 8080) -> int:
     """Serve the replay viewer until interrupted (Ctrl-C); returns the exit status."""
-    server = viser.ViserServer(host=host, port=port, verbose=False)
-    console = ReplayConsole(server, source).start()
+    server, console = start_replay_viewer(source, host=host, port=port)
     print(f"replaying {source.log.path} at http://{host}:{server.get_port()} "
           f"({source.start:.1f}–{source.end:.1f} s); Ctrl-C to stop", flush=True)
     try:
@@ -181,4 +199,4 @@ def serve_replay(source: ReplaySource, *, host: str = "127.0.0.1", port: int = 8
     return 0
 
 
-__all__ = ["SPEEDS", "ReplayConsole", "serve_replay"]
+__all__ = ["SPEEDS", "ReplayConsole", "serve_replay", "start_replay_viewer"]
