@@ -167,6 +167,10 @@ def test_hooks_and_recorder_see_ticks_and_commands() -> None:
         def close(self) -> None:
             seen["closed"][-1] = True
 
+        def status(self) -> dict[str, Any]:
+            return {"recording": True, "path": str(self.path), "files": [str(self.path)],
+                    "error": None, "error_t": None, "bytes": 0}
+
     r = Runner(make_action_sim(), paused=True, recorder_factory=FakeRecorder)
     r.submit(Step(ticks=2)).result(10)
     with pytest.raises(CommandError):
@@ -178,6 +182,58 @@ def test_hooks_and_recorder_see_ticks_and_commands() -> None:
     assert r.latest_snapshot()["recording"] == "runs/fake.mcap"
     r.stop()
     assert seen["closed"] == [True, True]
+
+
+def test_a_recording_failure_reaches_the_operator_and_outlives_a_reset() -> None:
+    """A recorder that fails mid-run: the snapshot, the status line and /api/health say
+    so, and still do after a reset whose new recording works."""
+    from fastapi.testclient import TestClient
+
+    from console.server.api import create_app
+    from console.server.ui_panels import status_html
+
+    class FlakyRecorder:
+        made = 0
+
+        def __init__(self, sim: Simulation) -> None:
+            FlakyRecorder.made += 1
+            self.path = Path(f"runs/run{FlakyRecorder.made}.mcap")
+            self.error: str | None = None
+            self.ticks = 0
+
+        def on_tick(self, sim: Simulation) -> None:
+            self.ticks += 1
+            if FlakyRecorder.made == 1 and self.ticks == 2:
+                self.error = "OSError: [Errno 28] No space left on device"
+
+        def on_command(self, sim: Simulation, command: Any, error: Any = None) -> None:
+            pass
+
+        def close(self) -> None:
+            pass
+
+        def status(self) -> dict[str, Any]:
+            return {"recording": self.error is None, "path": str(self.path),
+                    "files": [str(self.path)], "error": self.error, "error_t": None,
+                    "bytes": 0}
+
+    r = Runner(make_action_sim(), paused=True, recorder_factory=FlakyRecorder)
+    try:
+        r.submit(Step(ticks=1)).result(10)
+        assert r.latest_snapshot()["recording_error"] is None
+        r.submit(Step(ticks=2)).result(10)
+        snap = r.latest_snapshot()
+        assert snap["recording_status"]["error"].startswith("OSError")
+        assert "run1.mcap" in snap["recording_error"] and "No space" in snap["recording_error"]
+        assert "recording failed" in status_html(snap)
+        r.submit(Reset(seed=1)).result(10)
+        snap = r.latest_snapshot()
+        assert snap["recording"].endswith("run2.mcap") and snap["recording_status"]["error"] is None
+        assert "run1.mcap" in snap["recording_error"]  # not forgotten by the reset
+        health = TestClient(create_app(r)).get("/api/health").json()
+        assert "No space" in health["recording_error"]
+    finally:
+        r.stop()
 
 
 def test_tick_error_pauses_and_reports(runner: Runner) -> None:

@@ -413,6 +413,8 @@ class Health(BaseModel):
     vehicles: int
     error: str | None = None
     stalled_s: float | None = Field(None, description="how long the clock has stalled (s)")
+    recording_error: str | None = Field(
+        None, description="the last recording failure of this server (any run), if any")
 
 
 class VehicleState(BaseModel):
@@ -690,7 +692,7 @@ def create_app(runner: Runner, token: str | None = None, *,
                       scenario=s["scenario"], t=s["t"], tick=s["tick"],
                       paused=s["clock"]["paused"], warp=s["clock"]["warp"],
                       vehicles=len(s["fleet"]), error=s.get("error") or clock["detail"],
-                      stalled_s=clock["stalled_s"])
+                      stalled_s=clock["stalled_s"], recording_error=s.get("recording_error"))
 
     vehicle_links = {  # for clients (and stateful tests): a vehicle named in the state
         op: {"operationId": op, "parameters": {"ref": "$response.body#/fleet/1/name"},

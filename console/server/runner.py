@@ -78,6 +78,8 @@ class RecorderLike(Protocol):
 
     def close(self) -> None: ...
 
+    def status(self) -> dict[str, Any]: ...
+
 
 RecorderFactory = Callable[[Simulation], RecorderLike]
 
@@ -216,6 +218,9 @@ class Runner:
         self.recorder_factory = recorder_factory
         self.recorder: RecorderLike | None = None
         self.recording: Path | None = None
+        self.recording_error: str | None = None
+        """The last recording failure of this server (any run), with its file: kept
+        across resets so that the operator sees it even once a new run records."""
         self.on_tick: list[TickHook] = []
         self.on_command: list[CommandHook] = []
         self.on_reset: list[TickHook] = []
@@ -673,17 +678,34 @@ class Runner:
         try:
             self.recorder = self.recorder_factory(self.sim)
             self.recording = getattr(self.recorder, "path", None)
-        except Exception:
+        except Exception as exc:
             log.exception("could not open the recorder: this run is not recorded")
             self.recorder = None
             self.recording = None
+            self.recording_error = f"run {self.run_id} is not recorded: {exc}"
+
+    def recording_status(self) -> dict[str, Any] | None:
+        """The current run's recording state (``Recorder.status``), None unrecorded by
+        choice; a failure is also kept in :attr:`recording_error`."""
+        if self.recorder is None:
+            if self.recorder_factory is None:
+                return None
+            return {"recording": False, "path": None, "files": [],
+                    "error": self.recording_error, "error_t": None, "bytes": 0}
+        status = self.recorder.status()
+        if status.get("error"):
+            where = status.get("path") or self.recording or "?"
+            self.recording_error = f"run {self.run_id} ({where}): {status['error']}"
+        return status
 
     def _close_recorder(self) -> None:
         if self.recorder is not None:
+            self.recording_status()  # keep a failure that happened during the run
             try:
                 self.recorder.close()
-            except Exception:
+            except Exception as exc:
                 log.exception("closing the recorder failed")
+                self.recording_error = f"run {self.run_id}: closing the recording failed: {exc}"
         self.recorder = None
 
     def _publish(self, *, force: bool, metrics: bool = False) -> None:
@@ -707,6 +729,8 @@ class Runner:
         snap["params_version"] = self.params_version
         snap["error"] = self.last_error
         snap["recording"] = str(self.recording) if self.recording else None
+        snap["recording_status"] = self.recording_status()
+        snap["recording_error"] = self.recording_error
         with self._cond:
             self._snapshot = snap
             self._published_at = now

@@ -89,6 +89,10 @@ def status_html(snap: dict[str, Any]) -> str:
             f"<b>{esc(state)}</b> · {'connected' if snap.get('connected') else 'graph split'}")
     if err:
         line += f'<div style="color:#b00020">⚠ {esc(err)}</div>'
+    rec_err = snap.get("recording_error")
+    if rec_err:
+        line += (f'<div style="color:#b00020" data-testid="recording-error">⚠ recording '
+                 f'failed — {esc(rec_err)}</div>')
     return f'<div style="{_CSS}" data-testid="status">{line}</div>'
 
 
