@@ -8,15 +8,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Point, Polygon, box
 
+from console.agents.behaviors._cells import bounded_voronoi, lloyd_centroid, voronoi_cell
 from console.agents.behaviors._geometry import (
     bearing_deg,
-    bounded_voronoi,
     cpa_distance,
     cpa_distance_grid,
     heading_unit,
-    lloyd_centroid,
     velocity,
-    voronoi_cell,
 )
 from console.agents.behaviors.avoid_collision import AvoidCollision
 from console.agents.behaviors.voronoi import Voronoi
@@ -312,6 +310,55 @@ def test_lloyd_centroid_stays_inside_a_nonconvex_cell() -> None:
     assert ring.buffer(1e-6).contains(Point(c))
     with pytest.raises(ValueError, match="empty"):
         lloyd_centroid(Polygon())
+
+
+U_REGION = Polygon([(0, 0), (100, 0), (100, 100), (70, 100), (70, 30), (30, 30), (30, 100),
+                    (0, 100)])  # not convex: cells can come out in two parts
+
+
+def _cell_by_definition(p: np.ndarray, others: np.ndarray, region: Polygon) -> Polygon:
+    """region ∩ every half-plane {x : |x − p| ≤ |x − q|}, each a big box built by shapely."""
+    cell = region
+    for q in others:
+        n = (q - p) / np.hypot(*(q - p))
+        t = np.array([-n[1], n[0]])
+        m = 0.5 * (p + q)
+        half = Polygon([m + 1e4 * t, m + 1e4 * t - 2e4 * n, m - 1e4 * t - 2e4 * n, m - 1e4 * t])
+        cell = cell.intersection(half)
+    return cell
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 10_000), n=st.integers(0, 12),
+       region=st.sampled_from([SQUARE, Point(50, 50).buffer(60, quad_segs=8), U_REGION]))
+def test_cells_equal_the_half_plane_definition(seed: int, n: int, region: Polygon) -> None:
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(-20.0, 120.0, 2)
+    others = rng.uniform(-20.0, 120.0, (n, 2))
+    cell = voronoi_cell(p, others, region)
+    ref = _cell_by_definition(p, others, region)
+    assert cell.is_empty == (ref.area < 1e-9)
+    if not ref.is_empty:
+        assert cell.symmetric_difference(ref).area < 1e-9
+        assert cell.hausdorff_distance(ref) < 1e-9
+
+
+def test_agent_cells_in_a_nonconvex_region_target_their_own_part() -> None:
+    # Agents in the two arms of the U: each cell is its arm, the target inside it.
+    beh = Voronoi(region=U_REGION, speed=1.0)
+    ctx = make_ctx([[15.0, 80.0], [85.0, 80.0]])
+    targets = beh.compute_cells(ctx, np.arange(2))
+    for i in range(2):
+        ref = _cell_by_definition(ctx.position[i], ctx.position[[1 - i]], U_REGION)
+        assert beh.cells[i].symmetric_difference(ref).area < 1e-9
+        assert ref.buffer(1e-6).contains(Point(targets[i]))
+        if ref.covers(ref.centroid):
+            np.testing.assert_allclose(targets[i], [ref.centroid.x, ref.centroid.y], atol=1e-9)
+    # One agent alone: the U's centroid lies in the gap, so it heads for the nearest point.
+    alone = Voronoi(region=U_REGION, speed=1.0)
+    target = alone.compute_cells(make_ctx([[50.0, 10.0]], pairs=[]), np.array([0]))[0]
+    np.testing.assert_allclose(target, lloyd_centroid(U_REGION), atol=1e-9)
+    assert U_REGION.buffer(1e-6).contains(Point(target))
 
 
 # -- Voronoi behaviour ----------------------------------------------------------------

@@ -22,14 +22,15 @@ from collections.abc import Callable
 import numpy as np
 from shapely.geometry import Polygon
 
-from console.agents.behaviors._geometry import (
+from console.agents.behaviors._cells import (
     Cell,
+    Cells,
     agent_cells,
-    bearing_deg,
-    cell_target,
     check_region,
+    convex_pieces,
     neighbor_rows,
 )
+from console.agents.behaviors._geometry import bearing_deg
 from console.agents.contacts import Contacts
 from console.agents.ivp import Behavior, HelmContext, Objective, course_peak, speed_peak
 
@@ -79,13 +80,6 @@ def steer_objective(
     return Objective.couple(course, spd)
 
 
-def _check_speed(speed: float) -> float:
-    v = float(speed)
-    if not (np.isfinite(v) and v >= 0):
-        raise ValueError(f"speed must be finite and ≥ 0 m/s, got {speed}")
-    return v
-
-
 def _check_options(allowed_options: tuple[int, ...] | None) -> tuple[int, ...] | None:
     if allowed_options is None:
         return None
@@ -95,7 +89,103 @@ def _check_options(allowed_options: tuple[int, ...] | None) -> tuple[int, ...] |
     return opts
 
 
-class Voronoi(Behavior):
+def _nonneg(name: str, v: float, unit: str) -> float:
+    f = float(v)
+    if not (np.isfinite(f) and f >= 0):
+        raise ValueError(f"{name} must be finite and ≥ 0 {unit}, got {v}")
+    return f
+
+
+class CellBehavior(Behavior):
+    """What the Voronoi behaviours share: a region, the neighbour rule, each agent's cell.
+
+    Args:
+        name: behaviour name.
+        priority: weight w_q.
+        region: the polygon to partition (m); change it with :meth:`set_region`.
+        speed: transit speed toward the target (m/s).
+        capture_radius: within this distance of the target (m) the agent stops.
+        allowed_options: only reports from agents whose chosen option is in this
+            set take part (e.g. ``(PATROL,)``); None: every reported agent.
+        neighbor_filter: optional ``filter(contacts) -> (E,) bool`` on the report
+            rows, ANDed with ``allowed_options``.
+
+    Attributes:
+        cells_time: when each agent's cell was last computed (s), (N,), NaN for never.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        priority: float,
+        *,
+        region: Polygon,
+        speed: float,
+        capture_radius: float,
+        allowed_options: tuple[int, ...] | None,
+        neighbor_filter: Callable[[Contacts], np.ndarray] | None,
+    ) -> None:
+        super().__init__(name, priority)
+        self.set_region(region)
+        self.speed = _nonneg("speed", speed, "m/s")
+        self.capture_radius = _nonneg("capture_radius", capture_radius, "m")
+        self.allowed_options = _check_options(allowed_options)
+        if neighbor_filter is not None and not callable(neighbor_filter):
+            raise ValueError("neighbor_filter must be callable: filter(contacts) -> (E,) bool")
+        self.neighbor_filter = neighbor_filter
+
+    def reset(self, n_agents: int) -> None:
+        """Forget every cell; arrays sized for ``n_agents``."""
+        super().reset(n_agents)
+        self._cell_set = np.full(self.n_agents, None, dtype=object)  # the Cells holding it
+        self._cell_row = np.zeros(self.n_agents, dtype=np.int64)  # its row there
+        self.cells_time = np.full(self.n_agents, np.nan)
+
+    def set_region(self, region: Polygon) -> None:
+        """Partition this polygon from the next tick on (e.g. the patrol area moved)."""
+        self.region = check_region(region)
+        self._pieces = convex_pieces(self.region)
+
+    @property
+    def cells(self) -> list[Cell | None]:
+        """The last cell computed for each agent (None until computed), length N."""
+        return [None if s is None else s.polygon(r)
+                for s, r in zip(self._cell_set.tolist(), self._cell_row.tolist(), strict=True)]
+
+    def _agent_cells(self, ctx: HelmContext, agents: np.ndarray) -> Cells:
+        """Compute (or reuse, see :meth:`cells_for`) and store the cells of ``agents``."""
+        cells = self._shared_cells(ctx, agents)
+        if cells is None:
+            keep = neighbor_rows(ctx.contacts, allowed_options=self.allowed_options,
+                                 neighbor_filter=self.neighbor_filter)
+            cells = agent_cells(ctx.position, ctx.contacts, agents, self._pieces, keep)
+        self._cell_set[agents] = cells
+        self._cell_row[agents] = np.arange(len(agents))
+        self.cells_time[agents] = float(ctx.t)
+        return cells
+
+    def _shared_cells(self, ctx: HelmContext, agents: np.ndarray) -> Cells | None:
+        """Cells another behaviour computed this tick for the same question; default none."""
+        return None
+
+    def cells_for(self, ctx: HelmContext, agents: np.ndarray, region: Polygon,
+                  allowed_options: tuple[int, ...] | None) -> Cells | None:
+        """The cells computed this tick for ``agents``, if they answer the same question
+        (same region object and neighbour rule, no custom filter); else None."""
+        agents = np.asarray(agents, dtype=np.int64)
+        if (region is not self.region or allowed_options != self.allowed_options
+                or self.neighbor_filter is not None or agents.size == 0
+                or not np.all(self.cells_time[agents] == float(ctx.t))):
+            return None
+        sets = self._cell_set[agents]
+        first = sets[0]
+        if not all(s is first for s in sets.tolist()):
+            return None
+        rows = self._cell_row[agents]
+        return first if np.array_equal(first.agents, agents) else first.take(rows)
+
+
+class Voronoi(CellBehavior):
     """Lloyd dispersal: steer to the centroid of one's own Voronoi cell in ``region``.
 
     Args:
@@ -129,17 +219,9 @@ class Voronoi(Behavior):
         neighbor_filter: Callable[[Contacts], np.ndarray] | None = None,
         course_basewidth_deg: float = 180.0,
     ) -> None:
-        super().__init__(name, priority)
-        self.region = check_region(region)
-        self.speed = _check_speed(speed)
-        cr = float(capture_radius)
-        if not (np.isfinite(cr) and cr >= 0):
-            raise ValueError(f"capture_radius must be finite and ≥ 0 m, got {capture_radius}")
-        self.capture_radius = cr
-        self.allowed_options = _check_options(allowed_options)
-        if neighbor_filter is not None and not callable(neighbor_filter):
-            raise ValueError("neighbor_filter must be callable: filter(contacts) -> (E,) bool")
-        self.neighbor_filter = neighbor_filter
+        super().__init__(name, priority, region=region, speed=speed,
+                         capture_radius=capture_radius, allowed_options=allowed_options,
+                         neighbor_filter=neighbor_filter)
         bw = float(course_basewidth_deg)
         if not (np.isfinite(bw) and 0 <= bw <= 180):
             raise ValueError(f"course_basewidth_deg must be in [0, 180], got {bw}")
@@ -149,41 +231,17 @@ class Voronoi(Behavior):
     def reset(self, n_agents: int) -> None:
         """Forget every cell; arrays sized for ``n_agents``."""
         super().reset(n_agents)
-        self.cells: list[Cell | None] = [None] * self.n_agents
         self.centroids = np.zeros((self.n_agents, 2))
         self.has_cell = np.zeros(self.n_agents, dtype=bool)
-        self.cells_time = np.full(self.n_agents, np.nan)
-
-    def set_region(self, region: Polygon) -> None:
-        """Partition this polygon from the next tick on (e.g. the patrol area moved)."""
-        self.region = check_region(region)
 
     def compute_cells(self, ctx: HelmContext, agents: np.ndarray) -> np.ndarray:
         """Compute and store the cells and targets of ``agents``; returns targets (k, 2) m."""
         self._require_reset(ctx)
         agents = np.asarray(agents, dtype=np.int64)
-        keep = neighbor_rows(ctx.contacts, allowed_options=self.allowed_options,
-                             neighbor_filter=self.neighbor_filter)
-        cells = agent_cells(ctx.position, ctx.contacts, agents, self.region, keep)
-        targets = np.zeros((len(agents), 2))
-        for k, (i, cell) in enumerate(zip(agents, cells, strict=True)):
-            targets[k] = cell_target(ctx.position[i], cell, self.region)
-            self.cells[i] = cell
+        targets = self._agent_cells(ctx, agents).targets
         self.centroids[agents] = targets
         self.has_cell[agents] = True
-        self.cells_time[agents] = float(ctx.t)
         return targets
-
-    def cells_for(self, ctx: HelmContext, agents: np.ndarray, region: Polygon,
-                  allowed_options: tuple[int, ...] | None) -> list | None:
-        """The cells computed this tick for ``agents``, if they answer the same question
-        (same region object and neighbour rule, no custom filter); else None."""
-        agents = np.asarray(agents, dtype=np.int64)
-        if (region is not self.region or allowed_options != self.allowed_options
-                or self.neighbor_filter is not None
-                or not np.all(self.cells_time[agents] == float(ctx.t))):
-            return None
-        return [self.cells[i] for i in agents]
 
     def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
         """Course and speed peaks toward each agent's cell centroid."""

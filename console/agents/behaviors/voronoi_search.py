@@ -21,20 +21,14 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+import numba
 import numpy as np
-import shapely
 from shapely.geometry import Polygon
 
-from console.agents.behaviors._geometry import (
-    Cell,
-    agent_cells,
-    cell_target,
-    check_region,
-    neighbor_rows,
-)
-from console.agents.behaviors.voronoi import _check_options, _check_speed, steer_objective
+from console.agents.behaviors._cells import Cells, best_grid_cells
+from console.agents.behaviors.voronoi import CellBehavior, steer_objective
 from console.agents.contacts import Contacts
-from console.agents.ivp import Behavior, HelmContext, Objective
+from console.agents.ivp import HelmContext, Objective
 
 _TIE = 1e-9
 """Values closer than this count as equal when choosing a target."""
@@ -47,7 +41,26 @@ def _positive(name: str, v: float) -> float:
     return f
 
 
-class VoronoiSearch(Behavior):
+@numba.njit(cache=True)
+def _mark_visits(last_visit: np.ndarray, owner: np.ndarray, pts: np.ndarray, when: np.ndarray,
+                 origin: np.ndarray, resolution: float, radius: float, reach: int) -> None:
+    """last_visit[owner[p]] of every grid cell within ``radius`` (m) of pts[p] (and the one
+    holding it) raised to when[p] (s); cells up to ``reach`` rows/columns away are tried."""
+    ny, nx = last_visit.shape[1], last_visit.shape[2]
+    for p in range(owner.shape[0]):
+        x, y = pts[p, 0], pts[p, 1]
+        r0 = math.floor((y - origin[1]) / resolution)
+        c0 = math.floor((x - origin[0]) / resolution)
+        for r in range(max(r0 - reach, 0), min(r0 + reach + 1, ny)):
+            cy = origin[1] + (r + 0.5) * resolution
+            for c in range(max(c0 - reach, 0), min(c0 + reach + 1, nx)):
+                cx = origin[0] + (c + 0.5) * resolution
+                near = (r == r0 and c == c0) or math.hypot(cx - x, cy - y) <= radius
+                if near and when[p] > last_visit[owner[p], r, c]:
+                    last_visit[owner[p], r, c] = when[p]
+
+
+class VoronoiSearch(CellBehavior):
     """Steer to the highest-value grid cell inside one's own Voronoi cell.
 
     Args:
@@ -101,11 +114,13 @@ class VoronoiSearch(Behavior):
         neighbor_filter: Callable[[Contacts], np.ndarray] | None = None,
         share_cells_with: Any = None,
     ) -> None:
-        super().__init__(name, priority)
+        resolution = _positive("grid_resolution_m", grid_resolution_m)
+        super().__init__(name, priority, region=region, speed=speed,
+                         capture_radius=0.5 * resolution if capture_radius is None
+                         else capture_radius,
+                         allowed_options=allowed_options, neighbor_filter=neighbor_filter)
         self.share_cells_with = share_cells_with
-        self.region = check_region(region)
-        self.speed = _check_speed(speed)
-        self.resolution = _positive("grid_resolution_m", grid_resolution_m)
+        self.resolution = resolution
         self.revisit_time_s = _positive("revisit_time_s", revisit_time_s)
         self.visit_radius_m = (
             self.resolution if visit_radius_m is None
@@ -114,16 +129,6 @@ class VoronoiSearch(Behavior):
         self.distance_scale_m = (
             None if distance_scale_m is None else _positive("distance_scale_m", distance_scale_m)
         )
-        self.capture_radius = (
-            0.5 * self.resolution if capture_radius is None
-            else float(capture_radius)
-        )
-        if not (np.isfinite(self.capture_radius) and self.capture_radius >= 0):
-            raise ValueError(f"capture_radius must be finite and ≥ 0 m, got {capture_radius}")
-        self.allowed_options = _check_options(allowed_options)
-        if neighbor_filter is not None and not callable(neighbor_filter):
-            raise ValueError("neighbor_filter must be callable: filter(contacts) -> (E,) bool")
-        self.neighbor_filter = neighbor_filter
         b = np.asarray(self.region.bounds if grid_bounds is None else grid_bounds, dtype=float)
         if b.shape != (4,) or not np.all(np.isfinite(b)) or b[2] <= b[0] or b[3] <= b[1]:
             raise ValueError(f"grid_bounds must be finite (min_x, min_y, max_x, max_y), got {b}")
@@ -144,16 +149,11 @@ class VoronoiSearch(Behavior):
         """Every cell never visited, for a fleet of ``n_agents``."""
         super().reset(n_agents)
         self.last_visit = np.full((self.n_agents, *self.shape), -np.inf)
-        self.cells: list[Cell | None] = [None] * self.n_agents
         self.targets = np.zeros((self.n_agents, 2))
         self.target_index = np.full((self.n_agents, 2), -1, dtype=np.int64)
         self._updated_at: float | None = None
         if self._external is not None and self._external.shape[0] != self.n_agents:
             self._external = None
-
-    def set_region(self, region: Polygon) -> None:
-        """Partition this polygon from the next tick on; the grid stays where it is."""
-        self.region = check_region(region)
 
     def set_value_grid(self, values: np.ndarray | None) -> None:
         """Use ``values`` (N, ny, nx), finite, instead of the age; None goes back to age."""
@@ -199,68 +199,33 @@ class VoronoiSearch(Behavior):
         owner = np.concatenate([np.arange(n), c.owner])
         pts = np.concatenate([ctx.position, c.position])
         when = np.concatenate([np.full(n, float(ctx.t)), float(ctx.t) - c.age])
-        rc = self.cell_of(pts)
-        k = math.ceil(self.visit_radius_m / self.resolution) + 1
-        ny, nx = self.shape
-        for dr in range(-k, k + 1):
-            for dc in range(-k, k + 1):
-                r, col = rc[:, 0] + dr, rc[:, 1] + dc
-                inside = (r >= 0) & (r < ny) & (col >= 0) & (col < nx)
-                cx = self.origin[0] + (col + 0.5) * self.resolution
-                cy = self.origin[1] + (r + 0.5) * self.resolution
-                near = np.hypot(cx - pts[:, 0], cy - pts[:, 1]) <= self.visit_radius_m
-                hit = inside & (near | ((dr == 0) and (dc == 0)))
-                np.maximum.at(self.last_visit, (owner[hit], r[hit], col[hit]), when[hit])
+        reach = math.ceil(self.visit_radius_m / self.resolution) + 1
+        _mark_visits(self.last_visit, owner, np.ascontiguousarray(pts, dtype=float), when,
+                     self.origin, self.resolution, self.visit_radius_m, reach)
         self._updated_at = float(ctx.t)
 
     # -- targets ------------------------------------------------------------------
-    def _best_in(self, i: int, own: np.ndarray, cell: Cell, t: float) -> tuple[int, int] | None:
-        """Grid (row, col) of the best cell centre inside ``cell``, or None if none is."""
-        minx, miny, maxx, maxy = cell.bounds
-        c0, c1 = np.searchsorted(self.xs, minx), np.searchsorted(self.xs, maxx, side="right")
-        r0, r1 = np.searchsorted(self.ys, miny), np.searchsorted(self.ys, maxy, side="right")
-        if c0 >= c1 or r0 >= r1:
+    def _shared_cells(self, ctx: HelmContext, agents: np.ndarray) -> Cells | None:
+        if self.share_cells_with is None or self.neighbor_filter is not None:
             return None
-        X, Y = np.meshgrid(self.xs[c0:c1], self.ys[r0:r1])
-        inside = shapely.intersects_xy(cell, X, Y)
-        if not inside.any():
-            return None
-        if self._external is not None:
-            value = self._external[i, r0:r1, c0:c1]
-        else:
-            value = self._age(self.last_visit[i, r0:r1, c0:c1], t)
-        dist = np.hypot(X - own[0], Y - own[1])
-        if self.distance_scale_m is not None:
-            value = value / (1.0 + dist / self.distance_scale_m)
-        value = np.where(inside, value, -np.inf)
-        best = value >= value.max() - _TIE
-        flat = int(np.argmin(np.where(best, dist, np.inf)))  # nearest, then lowest index
-        r, col = np.unravel_index(flat, value.shape)
-        return int(r0 + r), int(c0 + col)
+        return self.share_cells_with.cells_for(ctx, agents, self.region, self.allowed_options)
 
     def compute_targets(self, ctx: HelmContext, agents: np.ndarray) -> np.ndarray:
         """Compute and store the cells and targets of ``agents``; returns targets (k, 2) m."""
         self._require_reset(ctx)
         agents = np.asarray(agents, dtype=np.int64)
-        cells = None
-        if self.share_cells_with is not None and self.neighbor_filter is None:
-            cells = self.share_cells_with.cells_for(ctx, agents, self.region,
-                                                    self.allowed_options)
-        if cells is None:
-            keep = neighbor_rows(ctx.contacts, allowed_options=self.allowed_options,
-                                 neighbor_filter=self.neighbor_filter)
-            cells = agent_cells(ctx.position, ctx.contacts, agents, self.region, keep)
-        out = np.zeros((len(agents), 2))
-        for k, (i, cell) in enumerate(zip(agents, cells, strict=True)):
-            own = ctx.position[i]
-            self.cells[i] = cell
-            rc = None if cell.is_empty else self._best_in(int(i), own, cell, float(ctx.t))
-            if rc is None:
-                out[k] = cell_target(own, cell, self.region)
-                self.target_index[i] = -1
-            else:
-                out[k] = (self.xs[rc[1]], self.ys[rc[0]])
-                self.target_index[i] = rc
+        cells = self._agent_cells(ctx, agents)
+        external = self._external is not None
+        rc = best_grid_cells(cells, ctx.position[agents], self.xs, self.ys,
+                             self._external if external else self.last_visit,
+                             is_age=not external, t=float(ctx.t),
+                             revisit=self.revisit_time_s, scale=self.distance_scale_m,
+                             tie=_TIE)
+        found = rc[:, 0] >= 0
+        out = cells.targets.copy()
+        out[found, 0] = self.xs[rc[found, 1]]
+        out[found, 1] = self.ys[rc[found, 0]]
+        self.target_index[agents] = rc
         self.targets[agents] = out
         return out
 
