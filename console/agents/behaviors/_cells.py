@@ -73,13 +73,6 @@ def check_region(region: BaseGeometry) -> Polygon | MultiPolygon:
     return region
 
 
-def _counter_clockwise(rings: np.ndarray) -> np.ndarray:
-    """(T, K, 2) rings reversed where they wind clockwise."""
-    x, y = rings[..., 0], rings[..., 1]
-    area2 = np.sum(x * np.roll(y, -1, axis=-1) - np.roll(x, -1, axis=-1) * y, axis=-1)
-    return np.where((area2 < 0)[:, None, None], rings[:, ::-1], rings)
-
-
 def convex_pieces(region: Polygon | MultiPolygon) -> Pieces:
     """The region as convex pieces: itself if it is one convex ring, else triangles.
 
@@ -89,13 +82,27 @@ def convex_pieces(region: Polygon | MultiPolygon) -> Pieces:
     if isinstance(region, Polygon) and not region.interiors:
         ring = shapely.get_coordinates(region.exterior)[:-1]
         if _is_convex(ring):
-            v = _counter_clockwise(ring[None])[0]
-            return Pieces(np.ascontiguousarray(v), np.array([0]), np.array([len(v)]))
+            lo, hi = np.array([0]), np.array([len(ring)])
+            _orient(ring, lo, hi)
+            return Pieces(ring, lo, hi)
     tris = shapely.get_parts(shapely.constrained_delaunay_triangles(region))
     rings = shapely.get_coordinates(shapely.get_exterior_ring(tris)).reshape(-1, 4, 2)[:, :3]
-    v = np.ascontiguousarray(_counter_clockwise(rings).reshape(-1, 2))
+    v = np.ascontiguousarray(rings.reshape(-1, 2))
     lo = np.arange(0, len(v), 3)
+    _orient(v, lo, lo + 3)
     return Pieces(v, lo, lo + 3)
+
+
+@numba.njit(cache=True)
+def _orient(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Reverse, in place, every ring v[lo[j]:hi[j]] that winds clockwise."""
+    for j in range(lo.shape[0]):
+        a2 = 0.0
+        for i in range(lo[j], hi[j]):
+            k = i + 1 if i + 1 < hi[j] else lo[j]
+            a2 += v[i, 0] * v[k, 1] - v[k, 0] * v[i, 1]
+        if a2 < 0.0:
+            v[lo[j]:hi[j]] = v[lo[j]:hi[j]][::-1].copy()
 
 
 @numba.njit(cache=True)
