@@ -30,12 +30,14 @@ Ablations: ``nod=false`` zeroes the inter-agent couplings (γ = δ = 0: inputs o
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import shapely
 from scipy.optimize import linear_sum_assignment
 from shapely.geometry import Point, Polygon
 
@@ -144,7 +146,17 @@ class Intruder:
 
 
 def _circle(x: float, y: float, r: float) -> Polygon:
-    return Point(x, y).buffer(r, quad_segs=8)
+    """A 32-gon of radius r (m) around (x, y): ``Point(x, y).buffer(r, quad_segs=8)``, made
+    by translating the one around the origin (the same coordinates, bit for bit, as GEOS
+    adds the centre last; buffering anew each helm tick cost more than the Voronoi cells)."""
+    return shapely.polygons(_circle_at_origin(r) + np.array([x, y]))
+
+
+@functools.cache
+def _circle_at_origin(r: float) -> np.ndarray:
+    ring = shapely.get_coordinates(Point(0.0, 0.0).buffer(r, quad_segs=8))
+    ring.flags.writeable = False
+    return ring
 
 
 def _bearing(dx: float, dy: float) -> float:
