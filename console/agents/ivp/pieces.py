@@ -9,8 +9,10 @@ function they are special cases of (used to check them and for custom shapes).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
+import numba
 import numpy as np
 
 from console.agents.ivp.domain import IvPDomain
@@ -79,55 +81,104 @@ def _nonneg(a: np.ndarray, name: str) -> None:
         raise ValueError(f"{name} must be ≥ 0")
 
 
-def _peak_of_distance(
-    d: np.ndarray,
-    peakwidth: np.ndarray,
-    basewidth: np.ndarray,
-    summitdelta: np.ndarray,
-    minutil: np.ndarray,
-    maxutil: np.ndarray,
-) -> np.ndarray:
-    """ZAIC_PEAK as a function of the distance d ≥ 0 from the summit."""
-    # Inside the peak: maxutil at the summit, falling by summitdelta at ±peakwidth.
-    # With peakwidth 0 there is no plateau to drop across, so summitdelta is moot.
-    edge = np.where(peakwidth > 0, maxutil - summitdelta, maxutil)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        in_peak = maxutil - summitdelta * np.where(peakwidth > 0, d / peakwidth, 0.0)
-        ramp = edge - (edge - minutil) * np.where(
-            basewidth > 0, (d - peakwidth) / basewidth, 1.0
-        )
-    u = np.where(d <= peakwidth, in_peak, np.where(d <= peakwidth + basewidth, ramp, minutil))
-    return u
+@numba.njit(cache=True)
+def _zaic_peak(d: float, pw: float, bw: float, sd: float, lo: float, hi: float) -> float:
+    """ZAIC_PEAK at the distance d ≥ 0 from the summit (see :func:`course_peak`)."""
+    if d <= pw:
+        # Inside the peak: hi at the summit, falling by sd at ±pw; with pw 0 there is
+        # no plateau to drop across, so sd is moot.
+        return hi - sd * (d / pw if pw > 0 else 0.0)
+    if d <= pw + bw:
+        edge = hi - sd if pw > 0 else hi
+        return edge - (edge - lo) * ((d - pw) / bw if bw > 0 else 1.0)
+    return lo
 
 
-def _peak_params(
-    peakwidth: ArrayLike, basewidth: ArrayLike, summitdelta: ArrayLike,
-    minutil: ArrayLike, maxutil: ArrayLike,
-) -> tuple[np.ndarray, ...]:
-    """Validated ZAIC_PEAK parameters as broadcastable columns."""
-    pw, bw = _col(peakwidth, "peakwidth"), _col(basewidth, "basewidth")
-    sd, lo = _col(summitdelta, "summitdelta"), _col(minutil, "minutil")
-    hi = _col(maxutil, "maxutil")
-    _nonneg(pw, "peakwidth")
-    _nonneg(bw, "basewidth")
-    _nonneg(sd, "summitdelta")
-    if np.any(lo > hi):
-        raise ValueError("minutil must be ≤ maxutil")
-    if np.any(sd > hi - lo):
-        raise ValueError("summitdelta must be ≤ maxutil − minutil")
-    return pw, bw, sd, lo, hi
+@numba.njit(cache=True)
+def _peak_rows(values: np.ndarray, summit: np.ndarray, wrap: bool, pw: np.ndarray,
+               bw: np.ndarray, sd: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+               out: np.ndarray) -> int:
+    """out[i, k] = ZAIC_PEAK of values[i, k] around summit[i], wrapping at 360 if ``wrap``.
+
+    Every input has n rows or one row shared by all (values (·, K), the others (·,)).
+    Returns 0, or the position + 1 in ``_PEAK_ERRORS`` of the first fault found, before
+    anything is written.
+    """
+    for a in (summit, pw, bw, sd, lo, hi):
+        for x in a:
+            if not math.isfinite(x):
+                return 1 if a is summit else 2
+    for a in (pw, bw, sd):
+        for x in a:
+            if x < 0:
+                return 3
+    m = max(lo.shape[0], hi.shape[0], sd.shape[0])
+    for i in range(m):
+        top, bottom = hi[min(i, hi.shape[0] - 1)], lo[min(i, lo.shape[0] - 1)]
+        if bottom > top:
+            return 4
+        if sd[min(i, sd.shape[0] - 1)] > top - bottom:
+            return 5
+    n, k_points = out.shape
+    for i in range(n):
+        row = values[min(i, values.shape[0] - 1)]
+        s = summit[min(i, summit.shape[0] - 1)]
+        p, b = pw[min(i, pw.shape[0] - 1)], bw[min(i, bw.shape[0] - 1)]
+        delta = sd[min(i, sd.shape[0] - 1)]
+        bottom, top = lo[min(i, lo.shape[0] - 1)], hi[min(i, hi.shape[0] - 1)]
+        for k in range(k_points):
+            d = abs(_wrap_360(row[k] - s + 180.0) - 180.0) if wrap else abs(row[k] - s)
+            out[i, k] = _zaic_peak(d, p, b, delta, bottom, top)
+    return 0
 
 
-def course_peak(
-    domain: IvPDomain,
-    summit_deg: ArrayLike,
-    *,
-    peakwidth: ArrayLike,
-    basewidth: ArrayLike,
-    summitdelta: ArrayLike = 0.0,
-    minutil: ArrayLike = 0.0,
-    maxutil: ArrayLike = 100.0,
-) -> np.ndarray:
+@numba.njit(cache=True)
+def _wrap_360(x: float) -> float:
+    """x mod 360 as Python's % gives it, without the division for x in [−360, 720)."""
+    if 0.0 <= x < 360.0:
+        return x
+    if 360.0 <= x < 720.0:
+        return x - 360.0  # exact, as fmod is
+    if -360.0 <= x < 0.0:
+        return x + 360.0  # fmod(x, 360) is x itself; % then adds 360 once
+    return x % 360.0
+
+
+_PEAK_ERRORS = ("{summit} must be finite", "peakwidth, basewidth, summitdelta, minutil and "
+                "maxutil must be finite", "peakwidth, basewidth and summitdelta must be ≥ 0",
+                "minutil must be ≤ maxutil", "summitdelta must be ≤ maxutil − minutil")
+
+
+def _peak(values: np.ndarray, summit: ArrayLike, summit_name: str, wrap: bool,
+          params: tuple[ArrayLike, ...]) -> np.ndarray:
+    """ZAIC_PEAK of (n or 1, K) ``values`` around the summits, (n, K) float32 (n: broadcast)."""
+    cols = [_row(a, name) for a, name in zip((summit, *params), (summit_name, *_PEAK_NAMES),
+                                             strict=True)]
+    n = max(values.shape[0], *(c.shape[0] for c in cols))
+    if any(r not in (1, n) for r in (values.shape[0], *(c.shape[0] for c in cols))):
+        raise ValueError(f"{summit_name} and the peak parameters must be scalars or agree on "
+                         f"the number of agents ({n})")
+    out = np.empty((n, values.shape[1]), dtype=np.float32)
+    fault = _peak_rows(values, cols[0], wrap, *cols[1:], out)
+    if fault:
+        raise ValueError(_PEAK_ERRORS[fault - 1].format(summit=summit_name))
+    return out
+
+
+_PEAK_NAMES = ("peakwidth", "basewidth", "summitdelta", "minutil", "maxutil")
+
+
+def _row(a: ArrayLike, name: str) -> np.ndarray:
+    """A parameter as a (n,) or (1,) float array."""
+    arr = np.asarray(a, dtype=float)
+    if arr.ndim > 1:
+        raise ValueError(f"{name} must be a scalar or (n,), got shape {arr.shape}")
+    return arr.reshape(-1)
+
+
+def course_peak(domain: IvPDomain, summit_deg: ArrayLike, *, peakwidth: ArrayLike,
+                basewidth: ArrayLike, summitdelta: ArrayLike = 0.0, minutil: ArrayLike = 0.0,
+                maxutil: ArrayLike = 100.0) -> np.ndarray:
     """ZAIC_PEAK over course, wrapping at 360°, for n agents.
 
     Utility is ``maxutil`` at the summit, falls linearly to ``maxutil − summitdelta`` at
@@ -146,22 +197,13 @@ def course_peak(
     Returns:
         (n, C) float32 (n = 1 when every argument is a scalar).
     """
-    summit = _col(summit_deg, "summit_deg")
-    pw, bw, sd, lo, hi = _peak_params(peakwidth, basewidth, summitdelta, minutil, maxutil)
-    d = np.abs(np.mod(domain.courses[None, :] - summit + 180.0, 360.0) - 180.0)
-    return _peak_of_distance(d, pw, bw, sd, lo, hi).astype(np.float32)
+    return _peak(domain.course_values[None, :], summit_deg, "summit_deg", True,
+                 (peakwidth, basewidth, summitdelta, minutil, maxutil))
 
 
-def speed_peak(
-    speed_grid: np.ndarray,
-    summit: ArrayLike,
-    *,
-    peakwidth: ArrayLike,
-    basewidth: ArrayLike,
-    summitdelta: ArrayLike = 0.0,
-    minutil: ArrayLike = 0.0,
-    maxutil: ArrayLike = 100.0,
-) -> np.ndarray:
+def speed_peak(speed_grid: np.ndarray, summit: ArrayLike, *, peakwidth: ArrayLike,
+               basewidth: ArrayLike, summitdelta: ArrayLike = 0.0, minutil: ArrayLike = 0.0,
+               maxutil: ArrayLike = 100.0) -> np.ndarray:
     """ZAIC_PEAK over speed (no wrap), for n agents.
 
     Args:
@@ -177,10 +219,8 @@ def speed_peak(
     v = np.asarray(speed_grid, dtype=float)
     if v.ndim != 2:
         raise ValueError(f"speed_grid must be (n, S), got shape {v.shape}")
-    summit_c = _col(summit, "summit")
-    pw, bw, sd, lo, hi = _peak_params(peakwidth, basewidth, summitdelta, minutil, maxutil)
-    d = np.abs(v - summit_c)
-    return _peak_of_distance(d, pw, bw, sd, lo, hi).astype(np.float32)
+    return _peak(v, summit, "summit", False, (peakwidth, basewidth, summitdelta, minutil,
+                                               maxutil))
 
 
 def _ramp(
