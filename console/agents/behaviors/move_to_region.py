@@ -11,7 +11,7 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-from console.agents.behaviors.waypoint import check_points, check_positive, steer_toward
+from console.agents.behaviors._common import check_points, check_positive, steer_toward
 from console.agents.ivp import Behavior, HelmContext, Objective
 
 

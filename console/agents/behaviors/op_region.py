@@ -13,9 +13,9 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
+from console.agents.behaviors._common import check_positive
 from console.agents.behaviors._geometry import bearing_deg
 from console.agents.behaviors.move_to_region import aim_point, as_polygon
-from console.agents.behaviors.waypoint import check_positive
 from console.agents.ivp import Behavior, HelmContext, Objective, course_peak
 
 _ON_BOUNDARY_M = 1e-6

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from console.agents.behaviors._common import check_points, check_positive, steer_toward
 from console.agents.behaviors._geometry import heading_unit
-from console.agents.behaviors.waypoint import check_points, check_positive, steer_toward
 from console.agents.ivp import Behavior, HelmContext, Objective
 
 

@@ -30,54 +30,9 @@ from console.agents.behaviors._cells import (
     convex_pieces,
     neighbor_rows,
 )
-from console.agents.behaviors._geometry import bearing_deg
+from console.agents.behaviors._common import check_positive, steer_toward
 from console.agents.contacts import Contacts
-from console.agents.ivp import Behavior, HelmContext, Objective, course_peak, speed_peak
-
-HALF = 50.0
-"""Each of the course and speed parts peaks at 50 so their sum spans 0..100."""
-
-
-def steer_objective(
-    ctx: HelmContext,
-    agents: np.ndarray,
-    targets: np.ndarray,
-    speed: np.ndarray,
-    *,
-    capture_radius: float,
-    course_basewidth_deg: float = 180.0,
-) -> Objective:
-    """Course and speed peaks that take each agent to its target point.
-
-    Args:
-        ctx: the helm context (reads rows ``agents`` of position and speed_max).
-        agents: agent indices, (k,).
-        targets: target point of each listed agent (m), (k, 2).
-        speed: desired transit speed of each listed agent (m/s), (k,); clipped to the
-            agent's maximum.
-        capture_radius: within this distance (m) of the target the agent stops and
-            has no course preference.
-        course_basewidth_deg: course utility falls from 50 at the bearing to 0 this
-            many degrees away.
-    """
-    agents = np.asarray(agents, dtype=np.int64)
-    own = ctx.position[agents]
-    d = targets - own
-    dist = np.hypot(d[:, 0], d[:, 1])
-    arrived = dist <= capture_radius
-    vmax = ctx.speed_max[agents]
-    course = course_peak(
-        ctx.domain, bearing_deg(own, targets), peakwidth=0.0,
-        basewidth=course_basewidth_deg, maxutil=HALF,
-    )
-    course = np.broadcast_to(course, (len(agents), ctx.domain.course_points)).copy()
-    course[arrived] = HALF
-    summit = np.where(arrived, 0.0, np.minimum(speed, vmax))
-    spd = speed_peak(
-        ctx.domain.speed_grid(vmax), summit, peakwidth=0.0,
-        basewidth=np.maximum(vmax, 1e-6), maxutil=HALF,
-    )
-    return Objective.couple(course, spd)
+from console.agents.ivp import Behavior, HelmContext, Objective
 
 
 def _check_options(allowed_options: tuple[int, ...] | None) -> tuple[int, ...] | None:
@@ -87,13 +42,6 @@ def _check_options(allowed_options: tuple[int, ...] | None) -> tuple[int, ...] |
     if not opts:
         raise ValueError("allowed_options must name at least one option (or be None)")
     return opts
-
-
-def _nonneg(name: str, v: float, unit: str) -> float:
-    f = float(v)
-    if not (np.isfinite(f) and f >= 0):
-        raise ValueError(f"{name} must be finite and ≥ 0 {unit}, got {v}")
-    return f
 
 
 class CellBehavior(Behavior):
@@ -127,8 +75,8 @@ class CellBehavior(Behavior):
     ) -> None:
         super().__init__(name, priority)
         self.set_region(region)
-        self.speed = _nonneg("speed", speed, "m/s")
-        self.capture_radius = _nonneg("capture_radius", capture_radius, "m")
+        self.speed = check_positive("speed", speed, allow_zero=True)
+        self.capture_radius = check_positive("capture_radius", capture_radius, allow_zero=True)
         self.allowed_options = _check_options(allowed_options)
         if neighbor_filter is not None and not callable(neighbor_filter):
             raise ValueError("neighbor_filter must be callable: filter(contacts) -> (E,) bool")
@@ -246,6 +194,5 @@ class Voronoi(CellBehavior):
     def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
         """Course and speed peaks toward each agent's cell centroid."""
         targets = self.compute_cells(ctx, agents)
-        speed = np.full(len(agents), self.speed)
-        return steer_objective(ctx, agents, targets, speed, capture_radius=self.capture_radius,
-                               course_basewidth_deg=self.course_basewidth_deg)
+        return steer_toward(ctx, agents, targets, self.speed, capture_radius=self.capture_radius,
+                            course_basewidth_deg=self.course_basewidth_deg)

@@ -26,19 +26,13 @@ import numpy as np
 from shapely.geometry import Polygon
 
 from console.agents.behaviors._cells import Cells, best_grid_cells
-from console.agents.behaviors.voronoi import CellBehavior, steer_objective
+from console.agents.behaviors._common import check_positive, steer_toward
+from console.agents.behaviors.voronoi import CellBehavior
 from console.agents.contacts import Contacts
 from console.agents.ivp import HelmContext, Objective
 
 _TIE = 1e-9
 """Values closer than this count as equal when choosing a target."""
-
-
-def _positive(name: str, v: float) -> float:
-    f = float(v)
-    if not (np.isfinite(f) and f > 0):
-        raise ValueError(f"{name} must be finite and > 0, got {v}")
-    return f
 
 
 @numba.njit(cache=True)
@@ -114,21 +108,20 @@ class VoronoiSearch(CellBehavior):
         neighbor_filter: Callable[[Contacts], np.ndarray] | None = None,
         share_cells_with: Any = None,
     ) -> None:
-        resolution = _positive("grid_resolution_m", grid_resolution_m)
+        resolution = check_positive("grid_resolution_m", grid_resolution_m)
         super().__init__(name, priority, region=region, speed=speed,
                          capture_radius=0.5 * resolution if capture_radius is None
                          else capture_radius,
                          allowed_options=allowed_options, neighbor_filter=neighbor_filter)
         self.share_cells_with = share_cells_with
         self.resolution = resolution
-        self.revisit_time_s = _positive("revisit_time_s", revisit_time_s)
+        self.revisit_time_s = check_positive("revisit_time_s", revisit_time_s)
         self.visit_radius_m = (
             self.resolution if visit_radius_m is None
-            else _positive("visit_radius_m", visit_radius_m)
+            else check_positive("visit_radius_m", visit_radius_m)
         )
-        self.distance_scale_m = (
-            None if distance_scale_m is None else _positive("distance_scale_m", distance_scale_m)
-        )
+        self.distance_scale_m = (None if distance_scale_m is None
+                                 else check_positive("distance_scale_m", distance_scale_m))
         b = np.asarray(self.region.bounds if grid_bounds is None else grid_bounds, dtype=float)
         if b.shape != (4,) or not np.all(np.isfinite(b)) or b[2] <= b[0] or b[3] <= b[1]:
             raise ValueError(f"grid_bounds must be finite (min_x, min_y, max_x, max_y), got {b}")
@@ -235,5 +228,4 @@ class VoronoiSearch(CellBehavior):
         if self._updated_at != float(ctx.t):
             self.update(ctx)
         targets = self.compute_targets(ctx, agents)
-        speed = np.full(len(agents), self.speed)
-        return steer_objective(ctx, agents, targets, speed, capture_radius=self.capture_radius)
+        return steer_toward(ctx, agents, targets, self.speed, capture_radius=self.capture_radius)

@@ -1,4 +1,4 @@
-"""Waypoint following (MOOS BHV_Waypoint), and the steering objective it shares.
+"""Waypoint following (MOOS BHV_Waypoint).
 
 Each agent has its own list of points. It heads for the current one — or, with
 ``lead``, for a point that far ahead on the trackline from the previous point, which
@@ -11,78 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from console.agents.behaviors._geometry import bearing_deg
-from console.agents.ivp import Behavior, HelmContext, Objective, course_peak, speed_peak
-
-HALF = 50.0
-"""Course and speed parts each peak at 50 so the coupled sum spans 0..100."""
+from console.agents.behaviors._common import check_points, check_positive, steer_toward
+from console.agents.ivp import Behavior, HelmContext, Objective
 
 _OPENING_M = 0.05
 """Range growth (m) beyond the closest approach that counts as passing a point."""
-
-
-def steer_toward(
-    ctx: HelmContext,
-    agents: np.ndarray,
-    targets: np.ndarray,
-    speed: np.ndarray | float,
-    *,
-    course_basewidth_deg: float = 180.0,
-) -> Objective:
-    """Course peak at the bearing to each target, speed peak at ``speed``, coupled by sum.
-
-    The course part falls linearly from 50 at the bearing to 0 at the opposite course
-    (basewidth 180°, every course keeps some utility so the objective trades well
-    against others); the speed part falls linearly from 50 at the desired speed to 0
-    a full ``speed_max`` away.
-
-    Args:
-        ctx: the helm context (reads rows ``agents`` of position and speed_max).
-        agents: agent indices, (k,).
-        targets: point to head for (m), (k, 2).
-        speed: desired speed (m/s), (k,) or scalar; clipped to [0, speed_max].
-        course_basewidth_deg: course utility reaches 0 this far from the bearing (deg).
-    """
-    own = ctx.position[agents]
-    vmax = ctx.speed_max[agents]
-    course = course_peak(ctx.domain, bearing_deg(own, targets), peakwidth=0.0,
-                         basewidth=course_basewidth_deg, maxutil=HALF)
-    course = np.broadcast_to(course, (len(agents), ctx.domain.course_points))
-    summit = np.clip(np.broadcast_to(np.asarray(speed, dtype=float), vmax.shape), 0.0, vmax)
-    spd = speed_peak(ctx.domain.speed_grid(vmax), summit, peakwidth=0.0,
-                     basewidth=np.maximum(vmax, 1e-6), maxutil=HALF)
-    return Objective.couple(course, spd)
-
-
-def steer_course(ctx: HelmContext, agents: np.ndarray, course_deg: np.ndarray,
-                 speed: np.ndarray | float) -> Objective:
-    """Like :func:`steer_toward` but for a given course (deg) instead of a target point."""
-    vmax = ctx.speed_max[agents]
-    course = course_peak(ctx.domain, course_deg, peakwidth=0.0, basewidth=180.0, maxutil=HALF)
-    course = np.broadcast_to(course, (len(agents), ctx.domain.course_points))
-    summit = np.clip(np.broadcast_to(np.asarray(speed, dtype=float), vmax.shape), 0.0, vmax)
-    spd = speed_peak(ctx.domain.speed_grid(vmax), summit, peakwidth=0.0,
-                     basewidth=np.maximum(vmax, 1e-6), maxutil=HALF)
-    return Objective.couple(course, spd)
-
-
-def check_positive(name: str, value: float, *, allow_zero: bool = False) -> float:
-    """``value`` as float if finite and > 0 (≥ 0 with allow_zero), else ValueError."""
-    v = float(value)
-    if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        bound = "≥ 0" if allow_zero else "> 0"
-        raise ValueError(f"{name} must be finite and {bound}, got {value}")
-    return v
-
-
-def check_points(points: np.ndarray, name: str) -> np.ndarray:
-    """Positions (m) as a finite (K, 2) float array, else ValueError."""
-    p = np.asarray(points, dtype=float)
-    if p.ndim == 1 and p.shape == (2,):
-        p = p[None, :]
-    if p.ndim != 2 or p.shape[1] != 2 or not np.all(np.isfinite(p)):
-        raise ValueError(f"{name} must be finite (K, 2) positions in m, got shape {p.shape}")
-    return p
 
 
 class Waypoint(Behavior):
