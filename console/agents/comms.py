@@ -21,7 +21,8 @@ sender sent them.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import cached_property
 from numbers import Real
 
 import numpy as np
@@ -76,9 +77,11 @@ class CommsConfig:
             raise ValueError(f"CommsConfig.latency_ticks must be an int ≥ 0, got {lat!r}")
 
 
-@dataclass(frozen=True)
 class CommsState:
     """The comm graph after one exchange.
+
+    The sparse matrices, the degrees and the component count are made when first read
+    (and then kept): a headless run that reads only the contacts never builds them.
 
     Attributes:
         tick: the tick of the exchange.
@@ -92,13 +95,42 @@ class CommsState:
         connected: True when the fresh-contact graph has at most one component.
     """
 
-    tick: int
-    delivered: sp.csr_matrix
-    contacts: Contacts
-    degree: np.ndarray
-    n_components: int
-    connected: bool
-    fresh_links: sp.csr_matrix = field(repr=False)
+    def __init__(self, tick: int, delivered_keys: np.ndarray, contacts: Contacts) -> None:
+        """``delivered_keys``: receiver·N + sender of this tick's deliveries, sorted."""
+        self.tick = tick
+        self.contacts = contacts
+        self._delivered_keys = delivered_keys
+
+    def __repr__(self) -> str:
+        return f"CommsState(tick={self.tick}, reports={len(self.contacts)})"
+
+    @cached_property
+    def delivered(self) -> sp.csr_matrix:
+        """(N, N) bool CSR: i received k's message this tick."""
+        n, keys = self.contacts.n_agents, self._delivered_keys
+        return _csr(keys // n, keys % n, n, np.ones(keys.size, dtype=bool))
+
+    @cached_property
+    def fresh_links(self) -> sp.csr_matrix:
+        """(N, N) float CSR of the fresh reports (see :meth:`adjacency`)."""
+        c = self.contacts
+        return _csr(c.owner, c.index, c.n_agents, np.ones(len(c)))
+
+    @cached_property
+    def degree(self) -> np.ndarray:
+        """Number of fresh contacts each agent holds, (N,) int."""
+        return self.contacts.degree()
+
+    @cached_property
+    def n_components(self) -> int:
+        """Strongly connected components of the fresh-contact graph."""
+        return int(connected_components(self.fresh_links, directed=True,
+                                        connection="strong")[0])
+
+    @property
+    def connected(self) -> bool:
+        """The fresh-contact graph has at most one component."""
+        return self.n_components <= 1
 
     def adjacency(self) -> sp.csr_matrix:
         """(N, N) float CSR, a_ik = 1 where i holds a fresh report from k (what NOD uses)."""
@@ -299,15 +331,7 @@ class CommsModel:
         recv, send = self._deliver(sent_at, up, rng)
         new = np.sort(recv * n + send)
         self._update_inbox(new, sent_at, tick - self.staleness_ticks())
-        delivered = _csr(new // n, new % n, n, np.ones(new.size, dtype=bool))
-
-        contacts = self._contacts(tick)
-        adj = _csr(contacts.owner, contacts.index, n, np.ones(len(contacts)))
-        n_comp = int(connected_components(adj, directed=True, connection="strong")[0])
-        return CommsState(
-            tick=tick, delivered=delivered, contacts=contacts, degree=contacts.degree(),
-            n_components=n_comp, connected=n_comp <= 1, fresh_links=adj,
-        )
+        return CommsState(tick, new, self._contacts(tick))
 
     def _deliver(
         self, sent: int, up_now: np.ndarray, rng: np.random.Generator
