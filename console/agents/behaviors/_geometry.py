@@ -7,10 +7,10 @@ Voronoi cells are in :mod:`console.agents.behaviors._cells`.
 
 from __future__ import annotations
 
-import numpy as np
+from typing import NamedTuple
 
-_CPA_BLOCK = 8
-"""Contacts per block in :func:`cpa_distance_grid` (keeps its temporaries in L2 cache)."""
+import numba
+import numpy as np
 
 
 # -- headings ---------------------------------------------------------------------
@@ -74,6 +74,72 @@ def cpa_distance(
     return np.hypot(closest[..., 0], closest[..., 1])
 
 
+class CPATerms(NamedTuple):
+    """The per-contact and per-course parts of the expanded CPA form, in one dtype.
+
+    With p = own − contact position, v the contact's velocity, u_c the unit vector of
+    course c and s an own speed: ``pu`` = p·u_c and ``m2vu`` = −2 u_c·v, (E, C); ``pv`` =
+    p·v, ``vv`` = |v|², ``pp`` = |p|², (E,); ``speeds`` (E, S).
+    """
+
+    pu: np.ndarray
+    m2vu: np.ndarray
+    pv: np.ndarray
+    vv: np.ndarray
+    pp: np.ndarray
+    speeds: np.ndarray
+
+
+def cpa_terms(rel_pos: np.ndarray, contact_vel: np.ndarray, courses_deg: np.ndarray,
+              speeds: np.ndarray, *, dtype: type[np.floating] = np.float64,
+              course_units: np.ndarray | None = None) -> CPATerms:
+    """The expanded terms of :func:`cpa_distance_grid` (its arguments, same meaning)."""
+    p = np.asarray(rel_pos, dtype=float).reshape(-1, 2)
+    v = np.asarray(contact_vel, dtype=float).reshape(-1, 2)
+    s = np.asarray(speeds, dtype=float)
+    if s.ndim != 2 or s.shape[0] != p.shape[0] or v.shape[0] != p.shape[0]:
+        raise ValueError(
+            f"rel_pos (E, 2), contact_vel (E, 2) and speeds (E, S) must agree, got "
+            f"{p.shape}, {v.shape}, {s.shape}"
+        )
+    u = (heading_unit(np.asarray(courses_deg, dtype=float)).reshape(-1, 2)
+         if course_units is None else course_units)  # (C, 2)
+    pu, vu = (p @ u.T).astype(dtype), (v @ u.T).astype(dtype)  # (E, C)
+    p0, p1, v0, v1 = p[:, 0], p[:, 1], v[:, 0], v[:, 1]
+    # Row dot products as einsum sums them; −2 u·v rounded as on the whole grid.
+    return CPATerms(pu, vu * -2.0, (p0 * v0 + p1 * v1).astype(dtype),
+                    (v0 * v0 + v1 * v1).astype(dtype), (p0 * p0 + p1 * p1).astype(dtype),
+                    s.astype(dtype))
+
+
+@numba.njit(cache=True)
+def cpa_one(pu: float, m2vu: float, pv: float, vv: float, pp: float, s: float, h: float,
+            eps: float, zero: float) -> float:
+    """CPA distance (m) of one (contact, course, speed) from its expanded terms.
+
+    All arguments share one float type (h the horizon, eps 1e-12, zero 0 in it), so the
+    arithmetic is that type's: −(p·w) = p·v − s (p·u) (negating a rounded difference is
+    exact), |w|² = s (s − 2 u·v) + |v|² (at least eps: equal velocities give t* = 0),
+    t* = clip(−p·w / |w|², 0, h), d² = |p|² + t (2 p·w + t |w|²).
+    """
+    npw = pv - s * pu
+    ww = np.maximum((m2vu + s) * s + vv, eps)
+    t = np.minimum(np.maximum(npw / ww, zero), h)
+    return np.sqrt(np.maximum((ww * t - npw - npw) * t + pp, zero))
+
+
+@numba.njit(cache=True)
+def _cpa_rows(pu: np.ndarray, m2vu: np.ndarray, pv: np.ndarray, vv: np.ndarray,
+              pp: np.ndarray, speeds: np.ndarray, h: float, eps: float, zero: float,
+              out: np.ndarray) -> None:
+    """out[e, c, k] = :func:`cpa_one` of contact e, course c, speed k."""
+    for e in range(out.shape[0]):
+        for c in range(out.shape[1]):
+            for k in range(out.shape[2]):
+                out[e, c, k] = cpa_one(pu[e, c], m2vu[e, c], pv[e], vv[e], pp[e],
+                                       speeds[e, k], h, eps, zero)
+
+
 def cpa_distance_grid(
     rel_pos: np.ndarray,
     contact_vel: np.ndarray,
@@ -88,9 +154,8 @@ def cpa_distance_grid(
 
     The same closed form as :func:`cpa_distance`, expanded so that no (E, C, S, 2)
     velocity array is built: with u_c the unit vector of course c and s the own speed,
-    p·w = s (p·u_c) − p·v and |w|² = s² − 2 s (u_c·v) + |v|². The work runs in small
-    blocks of contacts with in-place operations, which keeps the temporaries in cache
-    (about 15× faster than whole-array expressions at a few hundred contacts).
+    p·w = s (p·u_c) − p·v and |w|² = s² − 2 s (u_c·v) + |v|² (:func:`cpa_terms`), then
+    one compiled pass over the grid (:func:`cpa_one`).
 
     Args:
         rel_pos: own position minus contact position (m), (E, 2).
@@ -98,8 +163,8 @@ def cpa_distance_grid(
         courses_deg: own candidate courses (deg), (C,).
         speeds: own candidate speeds (m/s) for each contact's owner, (E, S).
         horizon: look-ahead (s), ≥ 0.
-        dtype: working and result precision. float32 is ~1.5× faster; its error is
-            a few cm at ranges of a few hundred metres (|p|² − (p·w)²/|w|² cancels).
+        dtype: working and result precision. float32 is faster; its error is a few cm
+            at ranges of a few hundred metres (|p|² − (p·w)²/|w|² cancels).
         course_units: ``heading_unit(courses_deg)``, (C, 2), if the caller keeps it
             (it depends on the domain only); computed here otherwise.
 
@@ -107,48 +172,10 @@ def cpa_distance_grid(
         (E, C, S) CPA distances (m) in ``dtype``.
     """
     h = _check_horizon(horizon)
-    p = np.asarray(rel_pos, dtype=float).reshape(-1, 2)
-    v = np.asarray(contact_vel, dtype=float).reshape(-1, 2)
-    s = np.asarray(speeds, dtype=float)
-    if s.ndim != 2 or s.shape[0] != p.shape[0] or v.shape[0] != p.shape[0]:
-        raise ValueError(
-            f"rel_pos (E, 2), contact_vel (E, 2) and speeds (E, S) must agree, got "
-            f"{p.shape}, {v.shape}, {s.shape}"
-        )
-    u = (heading_unit(np.asarray(courses_deg, dtype=float)).reshape(-1, 2)
-         if course_units is None else course_units)  # (C, 2)
-    E, C, S = p.shape[0], u.shape[0], s.shape[1]
-    pu, vu = (p @ u.T).astype(dtype), (v @ u.T).astype(dtype)  # (E, C)
-    p0, p1, v0, v1 = p[:, 0], p[:, 1], v[:, 0], v[:, 1]
-    pv = (p0 * v0 + p1 * v1).astype(dtype)  # row dot products, as einsum sums them
-    vv = (v0 * v0 + v1 * v1).astype(dtype)
-    pp = (p0 * p0 + p1 * p1).astype(dtype)
-    s = s.astype(dtype)
-    m2vu = vu * -2.0  # (E, C): the −2 u·v of |w|², rounded as on the whole grid
-    blk = min(_CPA_BLOCK, max(E, 1))
-    pw_buf, ww_buf, t_buf = (np.empty((blk, C, S), dtype=dtype) for _ in range(3))
-    # One block: the result is the |w|² buffer itself, square-rooted in place.
-    out = ww_buf[:E] if blk >= E else np.empty((E, C, S), dtype=dtype)
-    for a in range(0, E, blk):
-        b = min(a + blk, E)
-        pw, ww, t = pw_buf[: b - a], ww_buf[: b - a], t_buf[: b - a]
-        sg = s[a:b, None, :]
-        # npw = −(p·w) = p·v − s (p·u): negating a rounded difference is exact, so
-        # −pw/|w|² and x − npw below round as −(pw/|w|²) and x + pw would.
-        np.multiply(sg, pu[a:b, :, None], out=pw)
-        np.subtract(pv[a:b, None, None], pw, out=pw)
-        np.add(m2vu[a:b, :, None], sg, out=ww)  # |w|² = s (s − 2 u·v) + |v|²
-        ww *= sg
-        ww += vv[a:b, None, None]
-        np.maximum(ww, 1e-12, out=ww)  # equal velocities: t* = 0 below, no division by 0
-        np.divide(pw, ww, out=t)  # t* = −p·w / |w|²
-        np.maximum(t, 0.0, out=t)  # clip to [0, horizon]
-        np.minimum(t, h, out=t)
-        ww *= t  # d² = |p|² + t (2 p·w + t |w|²)
-        ww -= pw
-        ww -= pw
-        ww *= t
-        ww += pp[a:b, None, None]
-        np.maximum(ww, 0.0, out=ww)
-        np.sqrt(ww, out=out[a:b])
+    terms = cpa_terms(rel_pos, contact_vel, courses_deg, speeds, dtype=dtype,
+                      course_units=course_units)
+    E, C = terms.pu.shape
+    out = np.empty((E, C, terms.speeds.shape[1]), dtype=dtype)
+    f = np.dtype(dtype).type
+    _cpa_rows(*terms, f(h), f(1e-12), f(0.0), out)
     return out
