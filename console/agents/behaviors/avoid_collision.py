@@ -23,9 +23,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import numba
 import numpy as np
 
-from console.agents.behaviors._geometry import cpa_distance_grid, heading_unit, velocity
+from console.agents.behaviors._geometry import cpa_one, cpa_terms, heading_unit, velocity
 from console.agents.contacts import Contacts
 from console.agents.ivp import Behavior, HelmContext, IvPDomain, Objective
 
@@ -33,7 +34,7 @@ ContactFilter = Callable[[Contacts], np.ndarray]
 """filter(contacts) -> (E,) bool: which report rows to avoid (e.g. only teammates)."""
 
 _EDGE_CHUNK = 32
-"""Contacts evaluated per block, bounding the (E, C, S) work array to ~2 MB."""
+"""Contacts whose CPA terms are made per block (bounds the (E, C) term arrays)."""
 
 FLAT = 100.0
 """The utility of every (course, speed) when nothing is near (MOOS maximum)."""
@@ -57,6 +58,23 @@ def _finite_nonneg(name: str, v: float) -> float:
     if not (np.isfinite(f) and f >= 0):
         raise ValueError(f"{name} must be finite and ≥ 0, got {v}")
     return f
+
+
+@numba.njit(cache=True)
+def _fold_worst(pu: np.ndarray, m2vu: np.ndarray, pv: np.ndarray, vv: np.ndarray,
+                pp: np.ndarray, speeds: np.ndarray, h: float, eps: float, zero: float,
+                ramp: np.ndarray, lo: float, inv_span: float, one: float, flat: float,
+                dest: np.ndarray, grid: np.ndarray) -> None:
+    """grid[dest[e]] = min(grid[dest[e]], u_e) over the contacts e, with the range-folded
+    CPA utility u = flat · (1 − ramp · (1 − x)), x = clip((cpa − lo) · inv_span, 0, 1)."""
+    for e in range(pu.shape[0]):
+        g, r = dest[e], ramp[e]
+        for c in range(pu.shape[1]):
+            for k in range(speeds.shape[1]):
+                cpa = cpa_one(pu[e, c], m2vu[e, c], pv[e], vv[e], pp[e], speeds[e, k], h,
+                              eps, zero)
+                x = np.minimum(np.maximum((cpa - lo) * inv_span, zero), one)
+                grid[g, c, k] = np.minimum(grid[g, c, k], ((x - one) * r + one) * flat)
 
 
 class AvoidCollision(Behavior):
@@ -177,52 +195,23 @@ class AvoidCollision(Behavior):
         c = ctx.contacts
         slot = np.full(ctx.n_agents, -1, dtype=np.int64)
         slot[agents] = np.arange(len(agents))
-        k = len(agents)
-        single = rows.size <= _EDGE_CHUNK
-        grid = None if single else np.full((k, C, S), FLAT, dtype=np.float32)
-        courses = ctx.domain.course_values
-        fractions = ctx.domain.speed_fractions
+        grid = np.full((len(agents), C, S), FLAT, dtype=np.float32)
+        f = np.float32  # the arithmetic of the fold, as numpy's in-place float32 ops round it
+        lo, span = self.min_util_cpa_dist, self.max_util_cpa_dist - self.min_util_cpa_dist
         for start in range(0, rows.size, _EDGE_CHUNK):
             r = rows[start:start + _EDGE_CHUNK]
             owner = c.owner[r]
-            cpa = cpa_distance_grid(
-                ctx.position[owner] - c.position[r],
-                velocity(c.heading[r], c.speed[r]),
-                courses,
+            terms = cpa_terms(
+                ctx.position[owner] - c.position[r], velocity(c.heading[r], c.speed[r]),
+                ctx.domain.course_values,
                 # the owners' speed grids (IvPDomain.speed_grid; speed_max is checked)
-                ctx.speed_max[owner][:, None] * fractions[None, :],
-                self.cpa_horizon_s,
+                ctx.speed_max[owner][:, None] * ctx.domain.speed_fractions[None, :],
                 dtype=np.float32,  # cm-level error, far below the 10 m utility floor
                 course_units=_course_units(ctx.domain),
             )
-            ramp = self.range_ramp(rng[start:start + _EDGE_CHUNK])[:, None, None].astype(np.float32)
-            # In place: u = 100 · (1 − ramp · (1 − x)), x = clip((cpa − lo) / (hi − lo), 0, 1).
-            util = cpa
-            util -= self.min_util_cpa_dist
-            util *= 1.0 / (self.max_util_cpa_dist - self.min_util_cpa_dist)
-            np.maximum(util, 0.0, out=util)  # clip to [0, 1]
-            np.minimum(util, 1.0, out=util)
-            util -= 1.0
-            util *= ramp
-            util += 1.0
-            util *= FLAT
-            # Rows are sorted by owner, so each owner's contacts are one contiguous run.
-            own = owner.tolist()
-            first = [i for i in range(len(own)) if i == 0 or own[i] != own[i - 1]]
-            worst = util if len(first) == len(own) else np.minimum.reduceat(util, first,
-                                                                            axis=0)
-            dest = slot[owner[first]]
-            if single:
-                # One block: every owner's run is whole, and u ≤ 100 = FLAT everywhere,
-                # so min(FLAT, worst) is worst; with every agent in order, worst is all.
-                if dest.size == k and dest.tolist() == list(range(k)):
-                    grid = worst
-                else:
-                    grid = np.full((k, C, S), FLAT, dtype=np.float32)
-                    grid[dest] = worst
-            else:
-                assert grid is not None
-                grid[dest] = np.minimum(grid[dest], worst)
+            ramp = self.range_ramp(rng[start:start + _EDGE_CHUNK]).astype(np.float32)
+            _fold_worst(*terms, f(self.cpa_horizon_s), f(1e-12), f(0.0), ramp, f(lo),
+                        f(1.0 / span), f(1.0), f(FLAT), slot[owner], grid)
         # The utilities lie in [0, 100] unless a NaN came in: a finite sum proves them
         # finite for far less than the constructor's scan, which then names the fault.
         if not np.isfinite(np.add.reduce(grid, axis=None)):
