@@ -217,6 +217,14 @@ def test_several_contacts_combine_by_minimum_and_filter_applies() -> None:
     np.testing.assert_array_equal(filtered.objective(both, np.array([0])).render(DOMAIN)[0], g1)
 
 
+def test_avoid_refuses_a_non_finite_report() -> None:
+    # A NaN heading in an inbox must not vanish into a plausible utility.
+    ctx = make_ctx([[0.0, 0.0], [0.0, 20.0]])
+    bad = contacts_from(ctx.position, np.array([0.0, np.nan]), np.zeros(2), all_pairs(2))
+    with pytest.raises(ValueError, match="NaN"):
+        AvoidCollision().objective(ctx.with_contacts(bad), np.arange(2))
+
+
 def test_avoid_rows_follow_agents_order_and_locality() -> None:
     pos = np.array([[0.0, 0.0], [0.0, 80.0], [60.0, 20.0], [500.0, 500.0]])
     heading, speed = np.array([0.0, 180.0, 270.0, 0.0]), np.full(4, 2.0)

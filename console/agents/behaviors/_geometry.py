@@ -113,6 +113,18 @@ def cpa_terms(rel_pos: np.ndarray, contact_vel: np.ndarray, courses_deg: np.ndar
 
 
 @numba.njit(cache=True)
+def at_least(x: float, lo: float) -> float:
+    """np.maximum(x, lo) for a number lo (NaN in x stays NaN), as a plain compare."""
+    return lo if x < lo else x
+
+
+@numba.njit(cache=True)
+def at_most(x: float, hi: float) -> float:
+    """np.minimum(x, hi) for a number hi (NaN in x stays NaN), as a plain compare."""
+    return hi if x > hi else x
+
+
+@numba.njit(cache=True)
 def cpa_one(pu: float, m2vu: float, pv: float, vv: float, pp: float, s: float, h: float,
             eps: float, zero: float) -> float:
     """CPA distance (m) of one (contact, course, speed) from its expanded terms.
@@ -123,9 +135,9 @@ def cpa_one(pu: float, m2vu: float, pv: float, vv: float, pp: float, s: float, h
     t* = clip(−p·w / |w|², 0, h), d² = |p|² + t (2 p·w + t |w|²).
     """
     npw = pv - s * pu
-    ww = np.maximum((m2vu + s) * s + vv, eps)
-    t = np.minimum(np.maximum(npw / ww, zero), h)
-    return np.sqrt(np.maximum((ww * t - npw - npw) * t + pp, zero))
+    ww = at_least((m2vu + s) * s + vv, eps)
+    t = at_most(at_least(npw / ww, zero), h)
+    return np.sqrt(at_least((ww * t - npw - npw) * t + pp, zero))
 
 
 @numba.njit(cache=True)

@@ -26,7 +26,14 @@ from collections.abc import Callable
 import numba
 import numpy as np
 
-from console.agents.behaviors._geometry import cpa_one, cpa_terms, heading_unit, velocity
+from console.agents.behaviors._geometry import (
+    at_least,
+    at_most,
+    cpa_one,
+    cpa_terms,
+    heading_unit,
+    velocity,
+)
 from console.agents.contacts import Contacts
 from console.agents.ivp import Behavior, HelmContext, IvPDomain, Objective
 
@@ -73,8 +80,10 @@ def _fold_worst(pu: np.ndarray, m2vu: np.ndarray, pv: np.ndarray, vv: np.ndarray
             for k in range(speeds.shape[1]):
                 cpa = cpa_one(pu[e, c], m2vu[e, c], pv[e], vv[e], pp[e], speeds[e, k], h,
                               eps, zero)
-                x = np.minimum(np.maximum((cpa - lo) * inv_span, zero), one)
-                grid[g, c, k] = np.minimum(grid[g, c, k], ((x - one) * r + one) * flat)
+                x = at_most(at_least((cpa - lo) * inv_span, zero), one)
+                u = ((x - one) * r + one) * flat
+                if u < grid[g, c, k] or u != u:  # np.minimum: a NaN on either side stays
+                    grid[g, c, k] = u
 
 
 class AvoidCollision(Behavior):
