@@ -169,14 +169,14 @@ def _moments(v: np.ndarray, lo: int, hi: int) -> tuple[float, float, float]:
 @numba.njit(cache=True)
 def _clip_cells(piece_v: np.ndarray, piece_lo: np.ndarray, piece_hi: np.ndarray,
                 own: np.ndarray, own_id: np.ndarray, nb: np.ndarray, nb_id: np.ndarray,
-                nb_start: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                               np.ndarray, np.ndarray]:
+                order: np.ndarray, nb_start: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Every agent's cell: each region piece clipped by the agent's bisector half-planes.
 
-    Agent a (position own[a], fleet index own_id[a]) knows the neighbours
-    nb[nb_start[a]:nb_start[a + 1]] (fleet indices nb_id). A neighbour at the agent's
-    very position is moved _SPLIT_M east if its index is higher, else west; one with
-    the agent's own index there does not cut.
+    Agent a (position own[a], fleet index own_id[a]) knows the neighbours nb[r] (fleet
+    indices nb_id[r]) of the rows r in order[nb_start[a]:nb_start[a + 1]]. A neighbour
+    at the agent's very position is moved _SPLIT_M east if its index is higher, else
+    west; one with the agent's own index there does not cut.
 
     Returns:
         vertices (V, 2), lo and hi (k, P) of each clipped piece (lo == hi: empty),
@@ -206,7 +206,8 @@ def _clip_cells(piece_v: np.ndarray, piece_lo: np.ndarray, piece_hi: np.ndarray,
             m = piece_hi[j] - piece_lo[j]
             for v in range(m):
                 cur[v, 0], cur[v, 1] = piece_v[piece_lo[j] + v, 0], piece_v[piece_lo[j] + v, 1]
-            for e in range(nb_start[a], nb_start[a + 1]):
+            for r in range(nb_start[a], nb_start[a + 1]):
+                e = order[r]
                 qx, qy = nb[e, 0], nb[e, 1]
                 if math.hypot(qx - px, qy - py) <= _COINCIDENT_M:
                     if nb_id[e] == own_id[a]:
@@ -396,7 +397,10 @@ def neighbor_rows(
     """
     keep = contacts.index != contacts.owner
     if allowed_options is not None:
-        keep &= np.isin(contacts.option, np.asarray(allowed_options, dtype=np.int64))
+        allowed = np.zeros(len(contacts), dtype=bool)
+        for o in allowed_options:  # a few options: cheaper than np.isin
+            allowed |= contacts.option == o
+        keep &= allowed
     if neighbor_filter is not None:
         mask = np.asarray(neighbor_filter(contacts))
         if mask.shape != (len(contacts),) or mask.dtype != bool:
@@ -408,10 +412,32 @@ def neighbor_rows(
     return keep
 
 
+@numba.njit(cache=True)
+def _group_rows(slot: np.ndarray, owner: np.ndarray, keep: np.ndarray, k: int
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The kept rows of each of k agents: rows order[start[a]:start[a + 1]] are those
+    whose owner has slot a (slot −1: not asked for), in row order."""
+    start = np.zeros(k + 1, dtype=np.int64)
+    for e in range(owner.shape[0]):
+        a = slot[owner[e]]
+        if keep[e] and a >= 0:
+            start[a + 1] += 1
+    for a in range(k):
+        start[a + 1] += start[a]
+    fill = start[:-1].copy()
+    order = np.empty(start[k], dtype=np.int64)
+    for e in range(owner.shape[0]):
+        a = slot[owner[e]]
+        if keep[e] and a >= 0:
+            order[fill[a]] = e
+            fill[a] += 1
+    return order, start
+
+
 def _clip_all(pieces: Pieces, own: np.ndarray, own_id: np.ndarray, nb: np.ndarray,
-              nb_id: np.ndarray, nb_start: np.ndarray) -> Cells:
+              nb_id: np.ndarray, order: np.ndarray, nb_start: np.ndarray) -> Cells:
     v, lo, hi, area, centroid = _clip_cells(pieces.vertices, pieces.lo, pieces.hi, own,
-                                            own_id, nb, nb_id, nb_start)
+                                            own_id, nb, nb_id, order, nb_start)
     targets = _lloyd_targets(v, lo, hi, area, centroid, own, pieces.vertices, pieces.lo,
                              pieces.hi)
     return Cells(own_id, v, lo, hi, area, centroid, targets)
@@ -437,15 +463,12 @@ def agent_cells(position: np.ndarray, contacts: Contacts, agents: np.ndarray,
     agents = np.asarray(agents, dtype=np.int64)
     slot = np.full(contacts.n_agents, -1, dtype=np.int64)
     slot[agents] = np.arange(agents.size)
-    mine = slot[contacts.owner]
-    wanted = mine >= 0 if keep is None else (mine >= 0) & keep
-    rows = np.flatnonzero(wanted)
-    rows = rows[np.argsort(mine[rows], kind="stable")]
-    nb_start = np.zeros(agents.size + 1, dtype=np.int64)
-    np.cumsum(np.bincount(mine[rows], minlength=agents.size), out=nb_start[1:])
+    order, start = _group_rows(slot, contacts.owner,
+                               np.ones(len(contacts), dtype=bool) if keep is None else keep,
+                               agents.size)
     return _clip_all(pieces, np.ascontiguousarray(position[agents], dtype=float), agents,
-                     np.ascontiguousarray(contacts.position[rows], dtype=float),
-                     contacts.index[rows].astype(np.int64), nb_start)
+                     np.ascontiguousarray(contacts.position, dtype=float),
+                     contacts.index.astype(np.int64, copy=False), order, start)
 
 
 def best_grid_cells(cells: Cells, own: np.ndarray, xs: np.ndarray, ys: np.ndarray,
@@ -491,7 +514,8 @@ def voronoi_cell(own: np.ndarray, others: np.ndarray, region: Polygon) -> Cell:
     pieces = convex_pieces(check_region(region))
     # Coincident neighbours do not cut here: give them the agent's own index.
     cells = _clip_all(pieces, p[None], np.zeros(1, dtype=np.int64), q,
-                      np.zeros(len(q), dtype=np.int64), np.array([0, len(q)]))
+                      np.zeros(len(q), dtype=np.int64), np.arange(len(q)),
+                      np.array([0, len(q)]))
     return cells.polygon(0)
 
 
@@ -506,7 +530,7 @@ def bounded_voronoi(points: np.ndarray, region: Polygon) -> list[Cell]:
     n = len(pts)
     nb = np.array([j for i in range(n) for j in range(n) if j != i], dtype=np.int64)
     cells = _clip_all(convex_pieces(check_region(region)), pts, np.arange(n), pts[nb], nb,
-                      np.arange(n + 1) * max(n - 1, 0))
+                      np.arange(len(nb)), np.arange(n + 1) * max(n - 1, 0))
     return [cells.polygon(i) for i in range(n)]
 
 
@@ -524,7 +548,7 @@ def lloyd_centroid(cell: Cell) -> np.ndarray:
     pieces = convex_pieces(check_region(cell))
     none = np.zeros(0, dtype=np.int64)
     cells = _clip_all(pieces, np.zeros((1, 2)), np.zeros(1, dtype=np.int64), np.zeros((0, 2)),
-                      none, np.zeros(2, dtype=np.int64))
+                      none, none, np.zeros(2, dtype=np.int64))
     return cells.targets[0]
 
 
