@@ -11,10 +11,13 @@ from __future__ import annotations
 import numpy as np
 
 from console.agents.behaviors._geometry import bearing_deg
-from console.agents.ivp import HelmContext, Objective, course_peak, speed_peak
+from console.agents.ivp import HelmContext, Objective
+from console.agents.ivp.pieces import peak_rows
 
 HALF = 50.0
 """Course and speed parts each peak at 50 so the coupled sum spans 0..100."""
+
+_ZERO, _HALF = np.zeros(1), np.full(1, HALF)  # the peaks' constant parameters, as rows
 
 
 def steer_course(
@@ -37,19 +40,21 @@ def steer_course(
         arrived: (k,) bool, agents content to stop: flat course utility, speed peak at 0.
     """
     vmax = ctx.speed_max[agents]
-    course = course_peak(ctx.domain, course_deg, peakwidth=0.0,
-                         basewidth=course_basewidth_deg, maxutil=HALF)
-    if course.shape[0] != vmax.shape[0]:
-        course = np.repeat(course, vmax.shape[0], axis=0)
+    k = vmax.shape[0]
+    course_deg = np.asarray(course_deg, dtype=float).reshape(-1)
+    course = peak_rows(ctx.domain.course_values[None, :],
+                       np.full(k, course_deg[0]) if course_deg.size == 1 else course_deg,
+                       _ZERO, np.full(1, float(course_basewidth_deg)), _ZERO, _ZERO, _HALF,
+                       wrap=True, summit_name="course_deg")
     summit = np.clip(np.broadcast_to(np.asarray(speed, dtype=float), vmax.shape), 0.0, vmax)
     if arrived is not None:
         course[arrived] = HALF
         summit = np.where(arrived, 0.0, summit)
     # ctx.speed_max is finite and ≥ 0 (HelmContext checks it): the speed grid as-is.
     grid = vmax[:, None] * ctx.domain.speed_fractions[None, :]
-    spd = speed_peak(grid, summit, peakwidth=0.0, basewidth=np.maximum(vmax, 1e-6),
-                     maxutil=HALF)
-    # The peak builders refuse non-finite inputs, so both parts are finite float32.
+    spd = peak_rows(grid, summit, _ZERO, np.maximum(vmax, 1e-6), _ZERO, _ZERO, _HALF,
+                    wrap=False, summit_name="speed")
+    # The peak kernel refuses non-finite inputs, so both parts are finite float32.
     return Objective.unchecked(course=course, speed=spd)
 
 

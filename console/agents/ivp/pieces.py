@@ -9,7 +9,6 @@ function they are special cases of (used to check them and for custom shapes).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 
 import numba
@@ -95,6 +94,16 @@ def _zaic_peak(d: float, pw: float, bw: float, sd: float, lo: float, hi: float) 
 
 
 @numba.njit(cache=True)
+def _finite(a: np.ndarray) -> bool:
+    return np.isfinite(a).all()
+
+
+@numba.njit(cache=True)
+def _negative(a: np.ndarray) -> bool:
+    return (a < 0).any()
+
+
+@numba.njit(cache=True)
 def _peak_rows(values: np.ndarray, summit: np.ndarray, wrap: bool, pw: np.ndarray,
                bw: np.ndarray, sd: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                out: np.ndarray) -> int:
@@ -104,14 +113,12 @@ def _peak_rows(values: np.ndarray, summit: np.ndarray, wrap: bool, pw: np.ndarra
     Returns 0, or the position + 1 in ``_PEAK_ERRORS`` of the first fault found, before
     anything is written.
     """
-    for a in (summit, pw, bw, sd, lo, hi):
-        for x in a:
-            if not math.isfinite(x):
-                return 1 if a is summit else 2
-    for a in (pw, bw, sd):
-        for x in a:
-            if x < 0:
-                return 3
+    if not _finite(summit):
+        return 1
+    if not (_finite(pw) and _finite(bw) and _finite(sd) and _finite(lo) and _finite(hi)):
+        return 2
+    if _negative(pw) or _negative(bw) or _negative(sd):
+        return 3
     m = max(lo.shape[0], hi.shape[0], sd.shape[0])
     for i in range(m):
         top, bottom = hi[min(i, hi.shape[0] - 1)], lo[min(i, lo.shape[0] - 1)]
@@ -154,12 +161,31 @@ def _peak(values: np.ndarray, summit: ArrayLike, summit_name: str, wrap: bool,
     """ZAIC_PEAK of (n or 1, K) ``values`` around the summits, (n, K) float32 (n: broadcast)."""
     cols = [_row(a, name) for a, name in zip((summit, *params), (summit_name, *_PEAK_NAMES),
                                              strict=True)]
+    return peak_rows(values, *cols, wrap=wrap, summit_name=summit_name)
+
+
+def peak_rows(values: np.ndarray, summit: np.ndarray, peakwidth: np.ndarray,
+              basewidth: np.ndarray, summitdelta: np.ndarray, minutil: np.ndarray,
+              maxutil: np.ndarray, *, wrap: bool, summit_name: str = "summit") -> np.ndarray:
+    """ZAIC_PEAK rows from parameters already shaped as float arrays (the builders' core).
+
+    Args:
+        values: the domain values, (n or 1, K) float64.
+        summit, peakwidth, basewidth, summitdelta, minutil, maxutil: (n,) or (1,) float64
+            each, as in :func:`course_peak`.
+        wrap: distances wrap at 360 (courses).
+        summit_name: what to call the summit in an error.
+
+    Returns:
+        (n, K) float32.
+    """
+    cols = (summit, peakwidth, basewidth, summitdelta, minutil, maxutil)
     n = max(values.shape[0], *(c.shape[0] for c in cols))
     if any(r not in (1, n) for r in (values.shape[0], *(c.shape[0] for c in cols))):
         raise ValueError(f"{summit_name} and the peak parameters must be scalars or agree on "
                          f"the number of agents ({n})")
     out = np.empty((n, values.shape[1]), dtype=np.float32)
-    fault = _peak_rows(values, cols[0], wrap, *cols[1:], out)
+    fault = _peak_rows(values, *cols[:1], wrap, *cols[1:], out)
     if fault:
         raise ValueError(_PEAK_ERRORS[fault - 1].format(summit=summit_name))
     return out
