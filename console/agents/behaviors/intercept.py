@@ -16,7 +16,7 @@ from console.agents.behaviors.trail import TargetTrack
 from console.agents.ivp import Behavior, HelmContext, Objective
 
 
-class Intercept(Behavior, TargetTrack):
+class Intercept(TargetTrack, Behavior):
     """Head for a lead point on each agent's contact.
 
     Exactly one of ``lead_time_s`` and ``lead_distance`` is given.
@@ -83,11 +83,6 @@ class Intercept(Behavior, TargetTrack):
         return self.target_position[agents] + ahead[:, None] * heading_unit(
             self.target_heading[agents]
         )
-
-    def active(self, ctx: HelmContext, agents: np.ndarray) -> np.ndarray:
-        """Runs for agents that have a valid contact."""
-        self._require_reset(ctx)
-        return self.target_valid[agents]
 
     def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
         """Course to the lead point at the intercept speed."""

@@ -20,10 +20,17 @@ from console.agents.ivp import Behavior, HelmContext, Objective
 class TargetTrack:
     """Per-agent contact to act on (position, heading, speed, valid), set by the scenario.
 
-    Mixed into the behaviours that chase a moving target.
+    Mixed into the behaviours that chase a moving target; they run for the agents that
+    have a valid contact.
     """
 
     n_agents: int
+    target_valid: np.ndarray
+
+    def active(self, ctx: HelmContext, agents: np.ndarray) -> np.ndarray:
+        """Runs for agents that have a valid contact."""
+        self._require_reset(ctx)  # type: ignore[attr-defined]
+        return self.target_valid[agents]
 
     def _reset_target(self, n_agents: int) -> None:
         self.target_position = np.zeros((n_agents, 2))
@@ -55,7 +62,7 @@ class TargetTrack:
         self.target_valid = ok.copy()
 
 
-class Trail(Behavior, TargetTrack):
+class Trail(TargetTrack, Behavior):
     """Hold a point at a range and relative bearing from each agent's contact.
 
     Args:
@@ -69,16 +76,9 @@ class Trail(Behavior, TargetTrack):
         nm_radius: within this range (m) of the trail point the agent is in position.
     """
 
-    def __init__(
-        self,
-        name: str = "trail",
-        priority: float = 100.0,
-        *,
-        range_m: float,
-        relative_angle_deg: float = 180.0,
-        speed_max_factor: float = 1.0,
-        nm_radius: float = 10.0,
-    ) -> None:
+    def __init__(self, name: str = "trail", priority: float = 100.0, *, range_m: float,
+                 relative_angle_deg: float = 180.0, speed_max_factor: float = 1.0,
+                 nm_radius: float = 10.0) -> None:
         super().__init__(name, priority)
         self.range_m = check_positive("range_m", range_m, allow_zero=True)
         if not np.isfinite(relative_angle_deg):
@@ -107,11 +107,6 @@ class Trail(Behavior, TargetTrack):
         """Trail point of each listed agent (m), (k, 2)."""
         ang = self.target_heading[agents] + self.relative_angle_deg
         return self.target_position[agents] + self.range_m * heading_unit(ang)
-
-    def active(self, ctx: HelmContext, agents: np.ndarray) -> np.ndarray:
-        """Runs for agents that have a valid contact."""
-        self._require_reset(ctx)
-        return self.target_valid[agents]
 
     def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
         """Chase the trail point, or keep station on it when in position."""
