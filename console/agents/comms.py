@@ -43,22 +43,19 @@ _MAX_RING_BYTES = 1 << 30  # a staleness window that needs more than 1 GiB is a 
 
 @dataclass(frozen=True)
 class CommsConfig:
-    """Parameters of the message layer (uFldNodeComms defaults).
-
-    Attributes:
-        comm_range: maximum sender–receiver distance at send time (m, ≥ 0).
-        critical_range: inside this distance (m, ≥ 0) a message is never dropped; such
-            pairs are connected even beyond ``comm_range``.
-        drop_probability: chance that one message on one directed link is lost (0..1).
-        staleness_s: a report older than this (s, > 0) is forgotten.
-        latency_ticks: ticks between sending and arrival (int, ≥ 0).
-    """
+    """Parameters of the message layer (uFldNodeComms defaults)."""
 
     comm_range: float = 100.0
+    """Maximum sender–receiver distance at send time (m, ≥ 0)."""
     critical_range: float = 30.0
+    """Inside this distance (m, ≥ 0) a message is never dropped; such pairs are
+    connected even beyond ``comm_range``."""
     drop_probability: float = 0.0
+    """Chance that one message on one directed link is lost (0..1)."""
     staleness_s: float = 5.0
+    """A report older than this (s, > 0) is forgotten."""
     latency_ticks: int = 0
+    """Ticks between sending and arrival (int, ≥ 0)."""
 
     def __post_init__(self) -> None:
         for name in ("comm_range", "critical_range"):

@@ -62,17 +62,9 @@ class CellBehavior(Behavior):
         cells_time: when each agent's cell was last computed (s), (N,), NaN for never.
     """
 
-    def __init__(
-        self,
-        name: str,
-        priority: float,
-        *,
-        region: Polygon,
-        speed: float,
-        capture_radius: float,
-        allowed_options: tuple[int, ...] | None,
-        neighbor_filter: Callable[[Contacts], np.ndarray] | None,
-    ) -> None:
+    def __init__(self, name: str, priority: float, *, region: Polygon, speed: float,
+                 capture_radius: float, allowed_options: tuple[int, ...] | None,
+                 neighbor_filter: Callable[[Contacts], np.ndarray] | None) -> None:
         super().__init__(name, priority)
         self.set_region(region)
         self.speed = check_positive("speed", speed, allow_zero=True)
@@ -137,15 +129,10 @@ class Voronoi(CellBehavior):
     """Lloyd dispersal: steer to the centroid of one's own Voronoi cell in ``region``.
 
     Args:
-        name: behaviour name.
-        priority: weight w_q.
-        region: the polygon to partition (m); change it with :meth:`set_region`.
+        name, priority, region, allowed_options, neighbor_filter: as
+            :class:`CellBehavior`.
         speed: transit speed toward the centroid (m/s).
         capture_radius: within this distance of the centroid (m) the agent stops.
-        allowed_options: only reports from agents whose chosen option is in this
-            set take part (e.g. ``(PATROL,)``); None: every reported agent.
-        neighbor_filter: optional ``filter(contacts) -> (E,) bool`` on the report
-            rows, ANDed with ``allowed_options``.
         course_basewidth_deg: width of the course peak's ramp (deg).
 
     Attributes:
@@ -155,18 +142,11 @@ class Voronoi(CellBehavior):
         has_cell: which agents have a computed cell, (N,) bool.
     """
 
-    def __init__(
-        self,
-        name: str = "voronoi",
-        priority: float = 100.0,
-        *,
-        region: Polygon,
-        speed: float,
-        capture_radius: float = 5.0,
-        allowed_options: tuple[int, ...] | None = None,
-        neighbor_filter: Callable[[Contacts], np.ndarray] | None = None,
-        course_basewidth_deg: float = 180.0,
-    ) -> None:
+    def __init__(self, name: str = "voronoi", priority: float = 100.0, *, region: Polygon,
+                 speed: float, capture_radius: float = 5.0,
+                 allowed_options: tuple[int, ...] | None = None,
+                 neighbor_filter: Callable[[Contacts], np.ndarray] | None = None,
+                 course_basewidth_deg: float = 180.0) -> None:
         super().__init__(name, priority, region=region, speed=speed,
                          capture_radius=capture_radius, allowed_options=allowed_options,
                          neighbor_filter=neighbor_filter)

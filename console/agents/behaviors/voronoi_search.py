@@ -91,23 +91,14 @@ class VoronoiSearch(CellBehavior):
             used because no grid centre lay inside the Voronoi cell.
     """
 
-    def __init__(
-        self,
-        name: str = "voronoi_search",
-        priority: float = 100.0,
-        *,
-        region: Polygon,
-        speed: float,
-        grid_resolution_m: float = 10.0,
-        revisit_time_s: float = 300.0,
-        visit_radius_m: float | None = None,
-        grid_bounds: tuple[float, float, float, float] | None = None,
-        distance_scale_m: float | None = None,
-        capture_radius: float | None = None,
-        allowed_options: tuple[int, ...] | None = None,
-        neighbor_filter: Callable[[Contacts], np.ndarray] | None = None,
-        share_cells_with: Any = None,
-    ) -> None:
+    def __init__(self, name: str = "voronoi_search", priority: float = 100.0, *,
+                 region: Polygon, speed: float, grid_resolution_m: float = 10.0,
+                 revisit_time_s: float = 300.0, visit_radius_m: float | None = None,
+                 grid_bounds: tuple[float, float, float, float] | None = None,
+                 distance_scale_m: float | None = None, capture_radius: float | None = None,
+                 allowed_options: tuple[int, ...] | None = None,
+                 neighbor_filter: Callable[[Contacts], np.ndarray] | None = None,
+                 share_cells_with: Any = None) -> None:
         resolution = check_positive("grid_resolution_m", grid_resolution_m)
         super().__init__(name, priority, region=region, speed=speed,
                          capture_radius=0.5 * resolution if capture_radius is None

@@ -37,17 +37,9 @@ class Waypoint(Behavior):
         index: per agent, index of the current point in its list, (N,) int.
     """
 
-    def __init__(
-        self,
-        name: str = "waypoint",
-        priority: float = 100.0,
-        *,
-        speed: float,
-        capture_radius: float = 3.0,
-        slip_radius: float = 15.0,
-        lead: float | None = None,
-        repeat: bool = False,
-    ) -> None:
+    def __init__(self, name: str = "waypoint", priority: float = 100.0, *, speed: float,
+                 capture_radius: float = 3.0, slip_radius: float = 15.0,
+                 lead: float | None = None, repeat: bool = False) -> None:
         super().__init__(name, priority)
         self.speed = check_positive("speed", speed, allow_zero=True)
         self.capture_radius = check_positive("capture_radius", capture_radius)

@@ -268,14 +268,8 @@ def _ramp(
     return (hi - (hi - lo) * np.minimum(frac, 1.0)).astype(np.float32)
 
 
-def heq(
-    values: np.ndarray,
-    summit: ArrayLike,
-    *,
-    basewidth: ArrayLike,
-    minutil: ArrayLike = 0.0,
-    maxutil: ArrayLike = 100.0,
-) -> np.ndarray:
+def heq(values: np.ndarray, summit: ArrayLike, *, basewidth: ArrayLike,
+        minutil: ArrayLike = 0.0, maxutil: ArrayLike = 100.0) -> np.ndarray:
     """ZAIC_HEQ: ``maxutil`` at or above the summit, down to ``minutil`` over basewidth below.
 
     Args:
@@ -290,14 +284,8 @@ def heq(
     return _ramp(values, summit, basewidth, minutil, maxutil, +1.0)
 
 
-def leq(
-    values: np.ndarray,
-    summit: ArrayLike,
-    *,
-    basewidth: ArrayLike,
-    minutil: ArrayLike = 0.0,
-    maxutil: ArrayLike = 100.0,
-) -> np.ndarray:
+def leq(values: np.ndarray, summit: ArrayLike, *, basewidth: ArrayLike,
+        minutil: ArrayLike = 0.0, maxutil: ArrayLike = 100.0) -> np.ndarray:
     """ZAIC_LEQ: ``maxutil`` at or below the summit, down to ``minutil`` over basewidth above.
 
     Arguments and result as in :func:`heq`.
