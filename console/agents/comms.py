@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from functools import cached_property
 from numbers import Real
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
@@ -139,6 +140,32 @@ def _csr(rows: np.ndarray, cols: np.ndarray, n: int, data: np.ndarray) -> sp.csr
     indptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
     return sp.csr_matrix((data, cols.astype(np.int64, copy=False), indptr), shape=(n, n))
+
+
+@numba.njit(cache=True)
+def _merge_inbox(keys: np.ndarray, sent: np.ndarray, new_keys: np.ndarray, sent_at: int,
+                 horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """The inbox after a delivery, in one pass over two sorted runs of unique keys.
+
+    A key in both takes the new send tick ``sent_at``; entries sent before ``horizon``
+    (stale) are dropped. Returns the merged (keys, send ticks), sorted by key.
+    """
+    out_keys = np.empty(keys.shape[0] + new_keys.shape[0], dtype=np.int64)
+    out_sent = np.empty_like(out_keys)
+    i, j, w = 0, 0, 0
+    while i < keys.shape[0] or j < new_keys.shape[0]:
+        if j == new_keys.shape[0] or (i < keys.shape[0] and keys[i] < new_keys[j]):
+            key, when = keys[i], sent[i]
+            i += 1
+        else:
+            key, when = new_keys[j], sent_at
+            if i < keys.shape[0] and keys[i] == key:
+                i += 1  # the new message replaces the old one
+            j += 1
+        if when >= horizon:
+            out_keys[w], out_sent[w] = key, when
+            w += 1
+    return out_keys[:w].copy(), out_sent[:w].copy()
 
 
 class CommsModel:
@@ -363,19 +390,8 @@ class CommsModel:
 
     def _update_inbox(self, new_keys: np.ndarray, sent_at: int, horizon: int) -> None:
         """Merge this tick's deliveries (sorted keys) into the inbox, forget stale reports."""
-        keys, sent = self._keys, self._sent
-        if new_keys.size:
-            keys = np.concatenate([keys, new_keys])
-            sent = np.concatenate([sent, np.full(new_keys.size, sent_at, dtype=np.int64)])
-            # Two sorted runs: a stable sort merges them in linear time and keeps a
-            # repeated key's new entry after its old one, so "last of each key" wins.
-            order = np.argsort(keys, kind="stable")
-            keys, sent = keys[order], sent[order]
-            last = np.ones(keys.size, dtype=bool)
-            last[:-1] = keys[1:] != keys[:-1]
-            keys, sent = keys[last], sent[last]
-        fresh = sent >= horizon
-        self._keys, self._sent = keys[fresh], sent[fresh]
+        self._keys, self._sent = _merge_inbox(self._keys, self._sent, new_keys, sent_at,
+                                              horizon)
 
     def _contacts(self, tick: int) -> Contacts:
         """Every (holder, sender) report still fresh at ``tick``, as the sender sent it."""
