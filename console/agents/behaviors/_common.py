@@ -46,7 +46,7 @@ def steer_course(
                        np.full(k, course_deg[0]) if course_deg.size == 1 else course_deg,
                        _ZERO, np.full(1, float(course_basewidth_deg)), _ZERO, _ZERO, _HALF,
                        wrap=True, summit_name="course_deg")
-    summit = np.clip(np.broadcast_to(np.asarray(speed, dtype=float), vmax.shape), 0.0, vmax)
+    summit = np.minimum(np.maximum(np.asarray(speed, dtype=float), 0.0), vmax)  # clip, (k,)
     if arrived is not None:
         course[arrived] = HALF
         summit = np.where(arrived, 0.0, summit)

@@ -105,28 +105,36 @@ def _negative(a: np.ndarray) -> bool:
 
 @numba.njit(cache=True)
 def _peak_rows(values: np.ndarray, summit: np.ndarray, wrap: bool, pw: np.ndarray,
-               bw: np.ndarray, sd: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-               out: np.ndarray) -> int:
+               bw: np.ndarray, sd: np.ndarray, lo: np.ndarray, hi: np.ndarray
+               ) -> tuple[int, np.ndarray]:
     """out[i, k] = ZAIC_PEAK of values[i, k] around summit[i], wrapping at 360 if ``wrap``.
 
     Every input has n rows or one row shared by all (values (·, K), the others (·,)).
-    Returns 0, or the position + 1 in ``_PEAK_ERRORS`` of the first fault found, before
-    anything is written.
+    Returns (0, out (n, K) float32), or the position + 1 in ``_PEAK_ERRORS`` of the
+    first fault found and an empty array.
     """
+    none = np.empty((0, values.shape[1]), dtype=np.float32)
+    n = max(values.shape[0], summit.shape[0], pw.shape[0], bw.shape[0], sd.shape[0],
+            lo.shape[0], hi.shape[0])
+    for rows in (values.shape[0], summit.shape[0], pw.shape[0], bw.shape[0], sd.shape[0],
+                 lo.shape[0], hi.shape[0]):
+        if rows != 1 and rows != n:
+            return 6, none
     if not _finite(summit):
-        return 1
+        return 1, none
     if not (_finite(pw) and _finite(bw) and _finite(sd) and _finite(lo) and _finite(hi)):
-        return 2
+        return 2, none
     if _negative(pw) or _negative(bw) or _negative(sd):
-        return 3
+        return 3, none
     m = max(lo.shape[0], hi.shape[0], sd.shape[0])
     for i in range(m):
         top, bottom = hi[min(i, hi.shape[0] - 1)], lo[min(i, lo.shape[0] - 1)]
         if bottom > top:
-            return 4
+            return 4, none
         if sd[min(i, sd.shape[0] - 1)] > top - bottom:
-            return 5
-    n, k_points = out.shape
+            return 5, none
+    k_points = values.shape[1]
+    out = np.empty((n, k_points), dtype=np.float32)
     for i in range(n):
         row = values[min(i, values.shape[0] - 1)]
         s = summit[min(i, summit.shape[0] - 1)]
@@ -136,7 +144,7 @@ def _peak_rows(values: np.ndarray, summit: np.ndarray, wrap: bool, pw: np.ndarra
         for k in range(k_points):
             d = abs(_wrap_360(row[k] - s + 180.0) - 180.0) if wrap else abs(row[k] - s)
             out[i, k] = _zaic_peak(d, p, b, delta, bottom, top)
-    return 0
+    return 0, out
 
 
 @numba.njit(cache=True)
@@ -153,7 +161,9 @@ def _wrap_360(x: float) -> float:
 
 _PEAK_ERRORS = ("{summit} must be finite", "peakwidth, basewidth, summitdelta, minutil and "
                 "maxutil must be finite", "peakwidth, basewidth and summitdelta must be ≥ 0",
-                "minutil must be ≤ maxutil", "summitdelta must be ≤ maxutil − minutil")
+                "minutil must be ≤ maxutil", "summitdelta must be ≤ maxutil − minutil",
+                "{summit} and the peak parameters must be scalars or agree on the number of "
+                "agents")
 
 
 def _peak(values: np.ndarray, summit: ArrayLike, summit_name: str, wrap: bool,
@@ -179,13 +189,8 @@ def peak_rows(values: np.ndarray, summit: np.ndarray, peakwidth: np.ndarray,
     Returns:
         (n, K) float32.
     """
-    cols = (summit, peakwidth, basewidth, summitdelta, minutil, maxutil)
-    n = max(values.shape[0], *(c.shape[0] for c in cols))
-    if any(r not in (1, n) for r in (values.shape[0], *(c.shape[0] for c in cols))):
-        raise ValueError(f"{summit_name} and the peak parameters must be scalars or agree on "
-                         f"the number of agents ({n})")
-    out = np.empty((n, values.shape[1]), dtype=np.float32)
-    fault = _peak_rows(values, *cols[:1], wrap, *cols[1:], out)
+    fault, out = _peak_rows(values, summit, wrap, peakwidth, basewidth, summitdelta, minutil,
+                            maxutil)
     if fault:
         raise ValueError(_PEAK_ERRORS[fault - 1].format(summit=summit_name))
     return out
