@@ -21,9 +21,11 @@ sender sent them.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import cached_property
 from numbers import Real
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
@@ -42,22 +44,19 @@ _MAX_RING_BYTES = 1 << 30  # a staleness window that needs more than 1 GiB is a 
 
 @dataclass(frozen=True)
 class CommsConfig:
-    """Parameters of the message layer (uFldNodeComms defaults).
-
-    Attributes:
-        comm_range: maximum sender–receiver distance at send time (m, ≥ 0).
-        critical_range: inside this distance (m, ≥ 0) a message is never dropped; such
-            pairs are connected even beyond ``comm_range``.
-        drop_probability: chance that one message on one directed link is lost (0..1).
-        staleness_s: a report older than this (s, > 0) is forgotten.
-        latency_ticks: ticks between sending and arrival (int, ≥ 0).
-    """
+    """Parameters of the message layer (uFldNodeComms defaults)."""
 
     comm_range: float = 100.0
+    """Maximum sender–receiver distance at send time (m, ≥ 0)."""
     critical_range: float = 30.0
+    """Inside this distance (m, ≥ 0) a message is never dropped; such pairs are
+    connected even beyond ``comm_range``."""
     drop_probability: float = 0.0
+    """Chance that one message on one directed link is lost (0..1)."""
     staleness_s: float = 5.0
+    """A report older than this (s, > 0) is forgotten."""
     latency_ticks: int = 0
+    """Ticks between sending and arrival (int, ≥ 0)."""
 
     def __post_init__(self) -> None:
         for name in ("comm_range", "critical_range"):
@@ -76,9 +75,11 @@ class CommsConfig:
             raise ValueError(f"CommsConfig.latency_ticks must be an int ≥ 0, got {lat!r}")
 
 
-@dataclass(frozen=True)
 class CommsState:
     """The comm graph after one exchange.
+
+    The sparse matrices, the degrees and the component count are made when first read
+    (and then kept): a headless run that reads only the contacts never builds them.
 
     Attributes:
         tick: the tick of the exchange.
@@ -92,13 +93,42 @@ class CommsState:
         connected: True when the fresh-contact graph has at most one component.
     """
 
-    tick: int
-    delivered: sp.csr_matrix
-    contacts: Contacts
-    degree: np.ndarray
-    n_components: int
-    connected: bool
-    fresh_links: sp.csr_matrix = field(repr=False)
+    def __init__(self, tick: int, delivered_keys: np.ndarray, contacts: Contacts) -> None:
+        """``delivered_keys``: receiver·N + sender of this tick's deliveries, sorted."""
+        self.tick = tick
+        self.contacts = contacts
+        self._delivered_keys = delivered_keys
+
+    def __repr__(self) -> str:
+        return f"CommsState(tick={self.tick}, reports={len(self.contacts)})"
+
+    @cached_property
+    def delivered(self) -> sp.csr_matrix:
+        """(N, N) bool CSR: i received k's message this tick."""
+        n, keys = self.contacts.n_agents, self._delivered_keys
+        return _csr(keys // n, keys % n, n, np.ones(keys.size, dtype=bool))
+
+    @cached_property
+    def fresh_links(self) -> sp.csr_matrix:
+        """(N, N) float CSR of the fresh reports (see :meth:`adjacency`)."""
+        c = self.contacts
+        return _csr(c.owner, c.index, c.n_agents, np.ones(len(c)))
+
+    @cached_property
+    def degree(self) -> np.ndarray:
+        """Number of fresh contacts each agent holds, (N,) int."""
+        return self.contacts.degree()
+
+    @cached_property
+    def n_components(self) -> int:
+        """Strongly connected components of the fresh-contact graph."""
+        return int(connected_components(self.fresh_links, directed=True,
+                                        connection="strong")[0])
+
+    @property
+    def connected(self) -> bool:
+        """The fresh-contact graph has at most one component."""
+        return self.n_components <= 1
 
     def adjacency(self) -> sp.csr_matrix:
         """(N, N) float CSR, a_ik = 1 where i holds a fresh report from k (what NOD uses)."""
@@ -110,6 +140,32 @@ def _csr(rows: np.ndarray, cols: np.ndarray, n: int, data: np.ndarray) -> sp.csr
     indptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
     return sp.csr_matrix((data, cols.astype(np.int64, copy=False), indptr), shape=(n, n))
+
+
+@numba.njit(cache=True)
+def _merge_inbox(keys: np.ndarray, sent: np.ndarray, new_keys: np.ndarray, sent_at: int,
+                 horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """The inbox after a delivery, in one pass over two sorted runs of unique keys.
+
+    A key in both takes the new send tick ``sent_at``; entries sent before ``horizon``
+    (stale) are dropped. Returns the merged (keys, send ticks), sorted by key.
+    """
+    out_keys = np.empty(keys.shape[0] + new_keys.shape[0], dtype=np.int64)
+    out_sent = np.empty_like(out_keys)
+    i, j, w = 0, 0, 0
+    while i < keys.shape[0] or j < new_keys.shape[0]:
+        if j == new_keys.shape[0] or (i < keys.shape[0] and keys[i] < new_keys[j]):
+            key, when = keys[i], sent[i]
+            i += 1
+        else:
+            key, when = new_keys[j], sent_at
+            if i < keys.shape[0] and keys[i] == key:
+                i += 1  # the new message replaces the old one
+            j += 1
+        if when >= horizon:
+            out_keys[w], out_sent[w] = key, when
+            w += 1
+    return out_keys[:w].copy(), out_sent[:w].copy()
 
 
 class CommsModel:
@@ -299,15 +355,7 @@ class CommsModel:
         recv, send = self._deliver(sent_at, up, rng)
         new = np.sort(recv * n + send)
         self._update_inbox(new, sent_at, tick - self.staleness_ticks())
-        delivered = _csr(new // n, new % n, n, np.ones(new.size, dtype=bool))
-
-        contacts = self._contacts(tick)
-        adj = _csr(contacts.owner, contacts.index, n, np.ones(len(contacts)))
-        n_comp = int(connected_components(adj, directed=True, connection="strong")[0])
-        return CommsState(
-            tick=tick, delivered=delivered, contacts=contacts, degree=contacts.degree(),
-            n_components=n_comp, connected=n_comp <= 1, fresh_links=adj,
-        )
+        return CommsState(tick, new, self._contacts(tick))
 
     def _deliver(
         self, sent: int, up_now: np.ndarray, rng: np.random.Generator
@@ -342,19 +390,8 @@ class CommsModel:
 
     def _update_inbox(self, new_keys: np.ndarray, sent_at: int, horizon: int) -> None:
         """Merge this tick's deliveries (sorted keys) into the inbox, forget stale reports."""
-        keys, sent = self._keys, self._sent
-        if new_keys.size:
-            keys = np.concatenate([keys, new_keys])
-            sent = np.concatenate([sent, np.full(new_keys.size, sent_at, dtype=np.int64)])
-            # Two sorted runs: a stable sort merges them in linear time and keeps a
-            # repeated key's new entry after its old one, so "last of each key" wins.
-            order = np.argsort(keys, kind="stable")
-            keys, sent = keys[order], sent[order]
-            last = np.ones(keys.size, dtype=bool)
-            last[:-1] = keys[1:] != keys[:-1]
-            keys, sent = keys[last], sent[last]
-        fresh = sent >= horizon
-        self._keys, self._sent = keys[fresh], sent[fresh]
+        self._keys, self._sent = _merge_inbox(self._keys, self._sent, new_keys, sent_at,
+                                              horizon)
 
     def _contacts(self, tick: int) -> Contacts:
         """Every (holder, sender) report still fresh at ``tick``, as the sender sent it."""

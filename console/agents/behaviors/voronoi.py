@@ -22,68 +22,17 @@ from collections.abc import Callable
 import numpy as np
 from shapely.geometry import Polygon
 
-from console.agents.behaviors._geometry import (
+from console.agents.behaviors._cells import (
     Cell,
+    Cells,
     agent_cells,
-    bearing_deg,
-    cell_target,
     check_region,
+    convex_pieces,
     neighbor_rows,
 )
+from console.agents.behaviors._common import check_positive, steer_toward
 from console.agents.contacts import Contacts
-from console.agents.ivp import Behavior, HelmContext, Objective, course_peak, speed_peak
-
-HALF = 50.0
-"""Each of the course and speed parts peaks at 50 so their sum spans 0..100."""
-
-
-def steer_objective(
-    ctx: HelmContext,
-    agents: np.ndarray,
-    targets: np.ndarray,
-    speed: np.ndarray,
-    *,
-    capture_radius: float,
-    course_basewidth_deg: float = 180.0,
-) -> Objective:
-    """Course and speed peaks that take each agent to its target point.
-
-    Args:
-        ctx: the helm context (reads rows ``agents`` of position and speed_max).
-        agents: agent indices, (k,).
-        targets: target point of each listed agent (m), (k, 2).
-        speed: desired transit speed of each listed agent (m/s), (k,); clipped to the
-            agent's maximum.
-        capture_radius: within this distance (m) of the target the agent stops and
-            has no course preference.
-        course_basewidth_deg: course utility falls from 50 at the bearing to 0 this
-            many degrees away.
-    """
-    agents = np.asarray(agents, dtype=np.int64)
-    own = ctx.position[agents]
-    d = targets - own
-    dist = np.hypot(d[:, 0], d[:, 1])
-    arrived = dist <= capture_radius
-    vmax = ctx.speed_max[agents]
-    course = course_peak(
-        ctx.domain, bearing_deg(own, targets), peakwidth=0.0,
-        basewidth=course_basewidth_deg, maxutil=HALF,
-    )
-    course = np.broadcast_to(course, (len(agents), ctx.domain.course_points)).copy()
-    course[arrived] = HALF
-    summit = np.where(arrived, 0.0, np.minimum(speed, vmax))
-    spd = speed_peak(
-        ctx.domain.speed_grid(vmax), summit, peakwidth=0.0,
-        basewidth=np.maximum(vmax, 1e-6), maxutil=HALF,
-    )
-    return Objective.couple(course, spd)
-
-
-def _check_speed(speed: float) -> float:
-    v = float(speed)
-    if not (np.isfinite(v) and v >= 0):
-        raise ValueError(f"speed must be finite and ≥ 0 m/s, got {speed}")
-    return v
+from console.agents.ivp import Behavior, HelmContext, Objective
 
 
 def _check_options(allowed_options: tuple[int, ...] | None) -> tuple[int, ...] | None:
@@ -95,19 +44,95 @@ def _check_options(allowed_options: tuple[int, ...] | None) -> tuple[int, ...] |
     return opts
 
 
-class Voronoi(Behavior):
-    """Lloyd dispersal: steer to the centroid of one's own Voronoi cell in ``region``.
+class CellBehavior(Behavior):
+    """What the Voronoi behaviours share: a region, the neighbour rule, each agent's cell.
 
     Args:
         name: behaviour name.
         priority: weight w_q.
         region: the polygon to partition (m); change it with :meth:`set_region`.
-        speed: transit speed toward the centroid (m/s).
-        capture_radius: within this distance of the centroid (m) the agent stops.
+        speed: transit speed toward the target (m/s).
+        capture_radius: within this distance of the target (m) the agent stops.
         allowed_options: only reports from agents whose chosen option is in this
             set take part (e.g. ``(PATROL,)``); None: every reported agent.
         neighbor_filter: optional ``filter(contacts) -> (E,) bool`` on the report
             rows, ANDed with ``allowed_options``.
+
+    Attributes:
+        cells_time: when each agent's cell was last computed (s), (N,), NaN for never.
+    """
+
+    def __init__(self, name: str, priority: float, *, region: Polygon, speed: float,
+                 capture_radius: float, allowed_options: tuple[int, ...] | None,
+                 neighbor_filter: Callable[[Contacts], np.ndarray] | None) -> None:
+        super().__init__(name, priority)
+        self.set_region(region)
+        self.speed = check_positive("speed", speed, allow_zero=True)
+        self.capture_radius = check_positive("capture_radius", capture_radius, allow_zero=True)
+        self.allowed_options = _check_options(allowed_options)
+        if neighbor_filter is not None and not callable(neighbor_filter):
+            raise ValueError("neighbor_filter must be callable: filter(contacts) -> (E,) bool")
+        self.neighbor_filter = neighbor_filter
+
+    def reset(self, n_agents: int) -> None:
+        """Forget every cell; arrays sized for ``n_agents``."""
+        super().reset(n_agents)
+        self._cell_set = np.full(self.n_agents, None, dtype=object)  # the Cells holding it
+        self._cell_row = np.zeros(self.n_agents, dtype=np.int64)  # its row there
+        self.cells_time = np.full(self.n_agents, np.nan)
+
+    def set_region(self, region: Polygon) -> None:
+        """Partition this polygon from the next tick on (e.g. the patrol area moved)."""
+        self.region = check_region(region)
+        self._pieces = convex_pieces(self.region)
+
+    @property
+    def cells(self) -> list[Cell | None]:
+        """The last cell computed for each agent (None until computed), length N."""
+        return [None if s is None else s.polygon(r)
+                for s, r in zip(self._cell_set.tolist(), self._cell_row.tolist(), strict=True)]
+
+    def _agent_cells(self, ctx: HelmContext, agents: np.ndarray) -> Cells:
+        """Compute (or reuse, see :meth:`cells_for`) and store the cells of ``agents``."""
+        cells = self._shared_cells(ctx, agents)
+        if cells is None:
+            keep = neighbor_rows(ctx.contacts, allowed_options=self.allowed_options,
+                                 neighbor_filter=self.neighbor_filter)
+            cells = agent_cells(ctx.position, ctx.contacts, agents, self._pieces, keep)
+        self._cell_set[agents] = cells
+        self._cell_row[agents] = np.arange(len(agents))
+        self.cells_time[agents] = float(ctx.t)
+        return cells
+
+    def _shared_cells(self, ctx: HelmContext, agents: np.ndarray) -> Cells | None:
+        """Cells another behaviour computed this tick for the same question; default none."""
+        return None
+
+    def cells_for(self, ctx: HelmContext, agents: np.ndarray, region: Polygon,
+                  allowed_options: tuple[int, ...] | None) -> Cells | None:
+        """The cells computed this tick for ``agents``, if they answer the same question
+        (same region object and neighbour rule, no custom filter); else None."""
+        agents = np.asarray(agents, dtype=np.int64)
+        if (region is not self.region or allowed_options != self.allowed_options
+                or self.neighbor_filter is not None or agents.size == 0
+                or not np.all(self.cells_time[agents] == float(ctx.t))):
+            return None
+        sets = self._cell_set[agents]
+        first = sets[0]
+        if not all(s is first for s in sets.tolist()):
+            return None
+        rows = self._cell_row[agents]
+        return first if np.array_equal(first.agents, agents) else first.take(rows)
+
+
+class Voronoi(CellBehavior):
+    """Lloyd dispersal: steer to the centroid of one's own Voronoi cell in ``region``.
+
+    Args:
+        name, priority, region, allowed_options, neighbor_filter: as
+            :class:`CellBehavior`.
+        speed: transit speed toward the centroid (m/s).
+        capture_radius: within this distance of the centroid (m) the agent stops.
         course_basewidth_deg: width of the course peak's ramp (deg).
 
     Attributes:
@@ -117,29 +142,14 @@ class Voronoi(Behavior):
         has_cell: which agents have a computed cell, (N,) bool.
     """
 
-    def __init__(
-        self,
-        name: str = "voronoi",
-        priority: float = 100.0,
-        *,
-        region: Polygon,
-        speed: float,
-        capture_radius: float = 5.0,
-        allowed_options: tuple[int, ...] | None = None,
-        neighbor_filter: Callable[[Contacts], np.ndarray] | None = None,
-        course_basewidth_deg: float = 180.0,
-    ) -> None:
-        super().__init__(name, priority)
-        self.region = check_region(region)
-        self.speed = _check_speed(speed)
-        cr = float(capture_radius)
-        if not (np.isfinite(cr) and cr >= 0):
-            raise ValueError(f"capture_radius must be finite and ≥ 0 m, got {capture_radius}")
-        self.capture_radius = cr
-        self.allowed_options = _check_options(allowed_options)
-        if neighbor_filter is not None and not callable(neighbor_filter):
-            raise ValueError("neighbor_filter must be callable: filter(contacts) -> (E,) bool")
-        self.neighbor_filter = neighbor_filter
+    def __init__(self, name: str = "voronoi", priority: float = 100.0, *, region: Polygon,
+                 speed: float, capture_radius: float = 5.0,
+                 allowed_options: tuple[int, ...] | None = None,
+                 neighbor_filter: Callable[[Contacts], np.ndarray] | None = None,
+                 course_basewidth_deg: float = 180.0) -> None:
+        super().__init__(name, priority, region=region, speed=speed,
+                         capture_radius=capture_radius, allowed_options=allowed_options,
+                         neighbor_filter=neighbor_filter)
         bw = float(course_basewidth_deg)
         if not (np.isfinite(bw) and 0 <= bw <= 180):
             raise ValueError(f"course_basewidth_deg must be in [0, 180], got {bw}")
@@ -149,45 +159,20 @@ class Voronoi(Behavior):
     def reset(self, n_agents: int) -> None:
         """Forget every cell; arrays sized for ``n_agents``."""
         super().reset(n_agents)
-        self.cells: list[Cell | None] = [None] * self.n_agents
         self.centroids = np.zeros((self.n_agents, 2))
         self.has_cell = np.zeros(self.n_agents, dtype=bool)
-        self.cells_time = np.full(self.n_agents, np.nan)
-
-    def set_region(self, region: Polygon) -> None:
-        """Partition this polygon from the next tick on (e.g. the patrol area moved)."""
-        self.region = check_region(region)
 
     def compute_cells(self, ctx: HelmContext, agents: np.ndarray) -> np.ndarray:
         """Compute and store the cells and targets of ``agents``; returns targets (k, 2) m."""
         self._require_reset(ctx)
         agents = np.asarray(agents, dtype=np.int64)
-        keep = neighbor_rows(ctx.contacts, allowed_options=self.allowed_options,
-                             neighbor_filter=self.neighbor_filter)
-        cells = agent_cells(ctx.position, ctx.contacts, agents, self.region, keep)
-        targets = np.zeros((len(agents), 2))
-        for k, (i, cell) in enumerate(zip(agents, cells, strict=True)):
-            targets[k] = cell_target(ctx.position[i], cell, self.region)
-            self.cells[i] = cell
+        targets = self._agent_cells(ctx, agents).targets
         self.centroids[agents] = targets
         self.has_cell[agents] = True
-        self.cells_time[agents] = float(ctx.t)
         return targets
-
-    def cells_for(self, ctx: HelmContext, agents: np.ndarray, region: Polygon,
-                  allowed_options: tuple[int, ...] | None) -> list | None:
-        """The cells computed this tick for ``agents``, if they answer the same question
-        (same region object and neighbour rule, no custom filter); else None."""
-        agents = np.asarray(agents, dtype=np.int64)
-        if (region is not self.region or allowed_options != self.allowed_options
-                or self.neighbor_filter is not None
-                or not np.all(self.cells_time[agents] == float(ctx.t))):
-            return None
-        return [self.cells[i] for i in agents]
 
     def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
         """Course and speed peaks toward each agent's cell centroid."""
         targets = self.compute_cells(ctx, agents)
-        speed = np.full(len(agents), self.speed)
-        return steer_objective(ctx, agents, targets, speed, capture_radius=self.capture_radius,
-                               course_basewidth_deg=self.course_basewidth_deg)
+        return steer_toward(ctx, agents, targets, self.speed, capture_radius=self.capture_radius,
+                            course_basewidth_deg=self.course_basewidth_deg)
