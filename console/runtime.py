@@ -440,6 +440,20 @@ class Simulation:
         return out
 
 
+def warm_up(seconds: float = 1.0) -> None:
+    """Run every registered scenario and the NOD lab for a moment, so that the compiled
+    kernels are built now (and cached on disk for every later process) rather than in
+    the middle of a first run. Takes a few seconds once the cache exists."""
+    from console.agents.nod import NODParams, OpinionNetwork
+    from console.scenarios import available, make_scenario
+
+    for name in available():
+        Simulation(make_scenario(name), seed=0).run(seconds)
+    net = OpinionNetwork(np.ones((3, 3)), NODParams(tau_u=5.0), n_options=3)
+    net.simulate(np.zeros((3, 3)), None, 0.1, t_end=0.2, dt=0.1, method="euler")
+    net.solve_ivp(np.zeros((3, 3)), None, 0.1, t_end=0.2)
+
+
 def _config_or_error(cls: type, values: Any, base: Any, *, tunable_only: bool = False) -> Any:
     if not isinstance(values, dict) or not values:
         raise CommandError("expected a non-empty object of parameter values")

@@ -23,3 +23,5 @@ if [ "$want_test" = 1 ]; then
 else
   "$PY" -m pip install --quiet --disable-pip-version-check -e .
 fi
+# Build the compiled kernels now (cached beside the modules), not during a first run.
+"$PY" -c "from console.runtime import warm_up; warm_up()"

@@ -13,6 +13,14 @@ from console.scenarios.demo import DemoScenario
 from console.server.runner import Runner
 
 
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Build the compiled kernels before any test, so that no test (nor a process it
+    spawns) compiles them while timing something (a few seconds once cached)."""
+    from console.runtime import warm_up
+
+    warm_up()
+
+
 class ActionDemo(DemoScenario):
     """The demo scenario plus the two operator actions the console offers.
 

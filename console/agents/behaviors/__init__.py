@@ -1,6 +1,7 @@
 """Helm behaviours, one module each; every behaviour implements
 :class:`console.agents.ivp.Behavior`."""
 
+from console.agents.behaviors._common import steer_course, steer_toward
 from console.agents.behaviors.avoid_collision import AvoidCollision
 from console.agents.behaviors.intercept import Intercept
 from console.agents.behaviors.loiter import Loiter
@@ -21,4 +22,6 @@ __all__ = [
     "Voronoi",
     "VoronoiSearch",
     "Waypoint",
+    "steer_course",
+    "steer_toward",
 ]

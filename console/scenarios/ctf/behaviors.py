@@ -4,11 +4,11 @@ Small CTF-specific behaviours on the IvP helm of :mod:`console.agents.ivp`:
 
 * :class:`GoTo` — head for a per-agent point at a per-agent speed (the attack
   waypoint, the defenders' lead points, the guard station, the tagged boat's run home),
-  with the MOOS waypoint's objective (:func:`~console.agents.behaviors.waypoint.
+  with the MOOS waypoint's objective (:func:`~console.agents.behaviors.
   steer_toward`): a course peak at the bearing falling linearly to 0 at the
   reciprocal, plus a speed peak, each worth up to 50.
 * :class:`Steer` — hold a per-agent course and speed (the same objective peaking at a
-  commanded course, :func:`~console.agents.behaviors.waypoint.steer_course`): how a
+  commanded course, :func:`~console.agents.behaviors.steer_course`): how a
   team policy that answers in courses and speeds drives the runtime's boats.
 * :class:`EnemyAvoid` — :class:`~console.agents.behaviors.AvoidCollision` (CPA) against
   the enemy boats that could tag us; the enemy are not comm neighbours, so their
@@ -24,8 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from console.agents.behaviors import AvoidCollision
-from console.agents.behaviors.waypoint import steer_course, steer_toward
+from console.agents.behaviors import AvoidCollision, steer_course, steer_toward
 from console.agents.contacts import Contacts
 from console.agents.ivp import Behavior, HelmContext, IvPDomain, Objective
 
