@@ -75,8 +75,9 @@ def test_outside_policy_plugs_in_and_sees_its_own_frame():
     assert isinstance(blue, TeamPolicy)
     res = Game(blue, red, CTFRules(duration=5.0), seed=0).play()
     assert res.blue == "AllIn" and res.red == "AllIn"
-    # Red decides at 4 Hz; our helm every round(2.5) = 2 ticks of 0.1 s (the runtime's).
-    assert len(red.seen) == 20 and len(blue.seen) == 25
+    # Both teams decide at 4 Hz: red in the world update, our helm on the runtime's
+    # schedule (the first tick at or after each quarter second).
+    assert len(red.seen) == 20 and len(blue.seen) == 20
     for obs in (blue.seen[0], red.seen[0]):
         # Each team sees its own flag on the left, the enemy's on the right.
         assert obs.own_flag[0] < obs.scrimmage_x < obs.enemy_flag[0]
