@@ -246,7 +246,9 @@ def _covers(v: np.ndarray, lo: int, hi: int, x: float, y: float) -> bool:
     for i in range(lo, hi):
         j = i + 1 if i + 1 < hi else lo
         ex, ey = v[j, 0] - v[i, 0], v[j, 1] - v[i, 1]
-        if ex * (y - v[i, 1]) - ey * (x - v[i, 0]) < -_ON_EDGE_M * math.hypot(ex, ey):
+        cross = ex * (y - v[i, 1]) - ey * (x - v[i, 0])  # > 0: left of the edge, inside
+        # outside when cross < −_ON_EDGE_M · |e|, tested squared (no square root)
+        if cross < 0.0 and cross * cross > _ON_EDGE_M * _ON_EDGE_M * (ex * ex + ey * ey):
             return False
     return True
 
@@ -313,30 +315,37 @@ def _best_grid_cells(v: np.ndarray, lo: np.ndarray, hi: np.ndarray, rows: np.nda
         c1 = np.searchsorted(xs, maxx + _ON_EDGE_M, side="right")
         r0 = np.searchsorted(ys, miny - _ON_EDGE_M)
         r1 = np.searchsorted(ys, maxy + _ON_EDGE_M, side="right")
+        # Every covered centre's value (−inf where not covered), then the nearest of the
+        # best: in row-major order, so the first of equally near ones wins.
+        width = c1 - c0
+        values = np.full((r1 - r0) * width, -math.inf)
         best = -math.inf
-        for phase in range(2):  # the best value, then the nearest of those near it
-            near = math.inf
-            for r in range(r0, r1):
-                for c in range(c0, c1):
-                    inside = False
-                    for j in range(lo.shape[1]):
-                        if _covers(v, lo[a, j], hi[a, j], xs[c], ys[r]):
-                            inside = True
-                            break
-                    if not inside:
-                        continue
-                    g = grid[rows[a], r, c]
-                    value = min(max(t - g, 0.0), revisit) if is_age else g
-                    dist = math.hypot(xs[c] - own[a, 0], ys[r] - own[a, 1])
-                    if scale > 0.0:
-                        value = value / (1.0 + dist / scale)
-                    if phase == 0:
-                        best = max(best, value)
-                    elif value >= best - tie and dist < near:
-                        near = dist
-                        out[a, 0], out[a, 1] = r, c
-            if best == -math.inf:
-                break
+        for r in range(r0, r1):
+            for c in range(c0, c1):
+                inside = False
+                for j in range(lo.shape[1]):
+                    if _covers(v, lo[a, j], hi[a, j], xs[c], ys[r]):
+                        inside = True
+                        break
+                if not inside:
+                    continue
+                g = grid[rows[a], r, c]
+                value = min(max(t - g, 0.0), revisit) if is_age else g
+                if scale > 0.0:
+                    value = value / (1.0 + math.hypot(xs[c] - own[a, 0], ys[r] - own[a, 1])
+                                     / scale)
+                values[(r - r0) * width + (c - c0)] = value
+                best = max(best, value)
+        if best == -math.inf:
+            continue
+        near = math.inf
+        for f in range(values.shape[0]):
+            if values[f] >= best - tie:
+                r, c = r0 + f // width, c0 + f % width
+                dist = math.hypot(xs[c] - own[a, 0], ys[r] - own[a, 1])
+                if dist < near:
+                    near = dist
+                    out[a, 0], out[a, 1] = r, c
     return out
 
 
