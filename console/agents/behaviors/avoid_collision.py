@@ -82,8 +82,9 @@ def _fold_worst(pu: np.ndarray, m2vu: np.ndarray, pv: np.ndarray, vv: np.ndarray
                               eps, zero)
                 x = at_most(at_least((cpa - lo) * inv_span, zero), one)
                 u = ((x - one) * r + one) * flat
-                if u < grid[g, c, k] or u != u:  # np.minimum: a NaN on either side stays
-                    grid[g, c, k] = u
+                was = grid[g, c, k]
+                # np.minimum, a NaN on either side staying; a select, so the loop vectorises
+                grid[g, c, k] = u if (u < was or u != u) else was
 
 
 class AvoidCollision(Behavior):
