@@ -4,8 +4,22 @@ Fleets of 10, 100 and 1,000 boats on the demo scenario (two options, waypoint be
 range-limited comms scaled for a mean degree of about 8), and the HVU mission with 7 and
 50 protectors (five behaviours: Voronoi, Voronoi-cell search, loiter Voronoi, intercept,
 collision avoidance). Each figure is sim seconds per wall second (> 1: faster than real
-time), with the time per tick split by stage. The floor, measured in the same run, is the
-cost of the tick's fixed numpy plumbing alone: the same fleet's dynamics step.
+time), with the time per tick split by stage: ``world`` (scenario rules), ``comms`` (the
+exchange), ``inputs`` (available options and f_opt), ``nod`` (the NOD step), ``helm``
+(configure_helm + Helm.decide, run every ``helm_every`` ticks, shown per tick), ``dyn``
+(the vehicles), ``rest`` (the runtime's own bookkeeping).
+
+The floors, measured in the same run on the same fleet state, are what each kernel must
+at least do, per tick:
+
+* ``dyn``: the fleet's dynamics step (one compiled kernel);
+* ``comms``: the range query that finds who hears whom (``cKDTree.query_pairs``);
+* ``nod``: the neighbour sums as a sparse mat-vec ``A @ Z`` and the 8 ``tanh`` of an RK4
+  step on the N × N_o opinions;
+* ``helm``: one float32 multiply-add per active behaviour over the (N, C, S) grid plus
+  the argmax, divided by ``helm_every``.
+
+``× floors`` is the tick over the sum of the four floors.
 
     python benchmarks/bench_tick.py [--quick]
 """
@@ -15,13 +29,18 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from collections import defaultdict
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from console.runtime import Simulation
 from console.scenarios.demo import DemoConfig, DemoScenario
 from console.scenarios.hvu import HVUConfig, HVUScenario
+
+STAGES = ("world", "comms", "inputs", "nod", "helm", "dyn", "rest")
 
 
 def _demo(n: int) -> Simulation:
@@ -38,20 +57,86 @@ def _hvu(n: int) -> Simulation:
     return Simulation(HVUScenario(HVUConfig(protectors=n)), seed=0)
 
 
-def _time_ticks(sim: Simulation, ticks: int) -> float:
-    t0 = time.perf_counter()
-    for _ in range(ticks):
-        sim.tick()
-    return (time.perf_counter() - t0) / ticks
+def _timed(acc: dict[str, float], stage: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+    """``fn`` with its wall time added to ``acc[stage]``."""
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            acc[stage] += time.perf_counter() - t0
+    return wrapper
 
 
-def _floor(sim: Simulation, ticks: int) -> float:
+def _stage_times(sim: Simulation, ticks: int) -> tuple[float, dict[str, float]]:
+    """Seconds per tick over ``ticks`` ticks, and per stage (s per tick)."""
+    acc: dict[str, float] = defaultdict(float)
+    sc = sim.scenario
+    wrapped = [(sc, "world_update", "world"), (sim.comms, "exchange", "comms"),
+               (sc, "available_options", "inputs"), (sc, "inputs", "inputs"),
+               (sim, "_nod_update", "nod"), (sc, "configure_helm", "helm"),
+               (sim.helm, "decide", "helm"), (sim.backend, "step", "dyn")]
+    for obj, name, stage in wrapped:
+        setattr(obj, name, _timed(acc, stage, getattr(obj, name)))
+    try:
+        t0 = time.perf_counter()
+        for _ in range(ticks):
+            sim.tick()
+        total = (time.perf_counter() - t0) / ticks
+    finally:
+        for obj, name, _ in wrapped:
+            delattr(obj, name)  # back to the class's method
+    stages = {s: acc[s] / ticks for s in STAGES if s != "rest"}
+    stages["rest"] = total - sum(stages.values())
+    return total, stages
+
+
+def _best(fn: Callable[[], object], calls: int) -> float:
+    """Best of three batches of ``calls`` calls, s per call."""
+    fn()
+    times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        times.append((time.perf_counter() - t0) / calls)
+    return min(times)
+
+
+def _floors(sim: Simulation, calls: int) -> dict[str, float]:
+    """Each kernel's floor on this fleet, s per tick (see the module docstring)."""
     heading, speed = sim.desired_heading.copy(), sim.desired_speed.copy()
     state = sim.state.copy()
-    t0 = time.perf_counter()
-    for _ in range(ticks):
-        sim.dynamics.step(state, heading, speed, sim.dt)
-    return (time.perf_counter() - t0) / ticks
+    pos = np.array(sim.position)
+    reach = max(sim.comms.config.comm_range, sim.comms.config.critical_range)
+    A = sim.comms_state.adjacency()
+    Z = np.array(sim.Z)
+    zbuf = np.empty_like(Z)
+
+    def nod() -> None:
+        m = A @ Z
+        for _ in range(8):
+            np.tanh(m, out=zbuf)
+
+    n = sim.n_agents
+    C, S = sim.domain.shape
+    q = max(1, int(sim.helm_result.active.sum(axis=1).max()))  # behaviours per agent
+    grids = [np.random.default_rng(k).random((n, C, S), dtype=np.float32) for k in range(q)]
+    total, tmp = np.empty_like(grids[0]), np.empty_like(grids[0])
+
+    def helm() -> None:
+        np.multiply(grids[0], np.float32(2.0), out=total)
+        for g in grids[1:]:
+            np.multiply(g, np.float32(2.0), out=tmp)
+            np.add(total, tmp, out=total)
+        total.reshape(n, -1).argmax(axis=1)
+
+    return {
+        "dyn": _best(lambda: sim.dynamics.step(state, heading, speed, sim.dt), calls),
+        "comms": _best(lambda: cKDTree(pos).query_pairs(reach, output_type="ndarray"), calls),
+        "nod": _best(nod, calls),
+        "helm": _best(helm, max(1, calls // sim.helm_every)) / sim.helm_every,
+    }
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -62,21 +147,27 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     cases = [("demo", 10, _demo), ("demo", 100, _demo), ("demo", 1000, _demo),
              ("hvu", 7, _hvu), ("hvu", 50, _hvu)]
     out: dict[str, Any] = {}
-    print(f"{'case':<12}{'agents':>7}{'ms/tick':>10}{'RTF':>9}{'floor ms':>10}{'× floor':>9}")
+    print(f"{'case':<6}{'agents':>7}{'ms/tick':>9}{'RTF':>8}{'floors':>8}{'×':>6}   "
+          + " ".join(f"{s:>6}" for s in STAGES) + "   (ms per tick)")
     for name, n, make in cases:
         sim = make(n)
-        warm = 20
-        ticks = max(10, (60 if args.quick else 300) // max(1, n // 50))
-        for _ in range(warm):
+        for _ in range(20):
             sim.tick()
-        per_tick = float(np.median([_time_ticks(sim, max(1, ticks // 3)) for _ in range(3)]))
-        floor = _floor(sim, ticks)
+        ticks = max(10, (60 if args.quick else 300) // max(1, n // 50))
+        runs = [_stage_times(sim, max(1, ticks // 3)) for _ in range(3)]
+        per_tick, stages = min(runs, key=lambda r: r[0])
+        floors = _floors(sim, max(3, ticks // 3))
+        floor = sum(floors.values())
         rtf = sim.dt / per_tick
-        key = f"{name}-{n}"
-        out[key] = {"agents": n, "ms_per_tick": per_tick * 1e3, "real_time_factor": rtf,
-                    "floor_ms": floor * 1e3, "ratio_to_floor": per_tick / floor}
-        print(f"{name:<12}{n:>7}{per_tick * 1e3:>10.2f}{rtf:>9.1f}{floor * 1e3:>10.3f}"
-              f"{per_tick / floor:>9.1f}")
+        out[f"{name}-{n}"] = {"agents": n, "ms_per_tick": per_tick * 1e3, "real_time_factor": rtf,
+                              "stages_ms": {s: v * 1e3 for s, v in stages.items()},
+                              "floors_ms": {s: v * 1e3 for s, v in floors.items()},
+                              "floor_ms": floor * 1e3, "ratio_to_floor": per_tick / floor}
+        print(f"{name:<6}{n:>7}{per_tick * 1e3:>9.3f}{rtf:>8.1f}{floor * 1e3:>8.3f}"
+              f"{per_tick / floor:>6.1f}   "
+              + " ".join(f"{stages[s] * 1e3:>6.3f}" for s in STAGES))
+        print(f"{'':<6}{'':>7}{'floors:':>9} " + ", ".join(
+            f"{s} {v * 1e3:.3f}" for s, v in floors.items()))
     return out
 
 
