@@ -6,9 +6,11 @@ Fleets of N agents spread uniformly over a square sized for ~8 comm neighbours e
 (100 m comm range), every agent holding reports of all agents in range. Measured, per
 tick for the whole fleet:
 
-* ``voronoi``: Voronoi.compute_cells (every agent's own cell from its own inbox);
-  floor: the same half-plane clips done as one vectorised shapely call per edge
-  (``shapely.intersection(region, halfplanes)``, no per-agent Python loop).
+* ``voronoi``: Voronoi.compute_cells (every agent's own cell from its own inbox, the
+  compiled half-plane clipping of ``behaviors/_cells.py``); reference: the same
+  half-plane clips done as one vectorised shapely call (``shapely.intersection(region,
+  halfplanes)``, one GEOS intersection per report row, no per-agent Python loop) — the
+  fastest shapely formulation, so a ratio below 1 is the kernel beating it.
 * ``search``: VoronoiSearch.update + compute_targets (10 m grid);
   floor: the ``voronoi`` figure, since the search must compute the same cells.
 * ``avoid``: AvoidCollision.objective (CPA grid for every contact in 200 m);
@@ -63,7 +65,7 @@ def best_of(fn: Callable[[], object], repeats: int) -> float:
 
 
 def halfplane_floor(ctx: HelmContext, region: shapely.Polygon) -> Callable[[], object]:
-    """One GEOS intersection per report row, vectorised: the clipping's intrinsic cost."""
+    """One GEOS intersection per report row, vectorised: shapely's best at the clipping."""
     c = ctx.contacts
     p, q = ctx.position[c.owner], c.position
     d = q - p
@@ -86,7 +88,9 @@ def main(argv: list[str] | None = None) -> dict[str, dict[int, dict[str, float]]
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     results: dict[str, dict[int, dict[str, float]]] = {"voronoi": {}, "search": {}, "avoid": {}}
-    print(f"{'case':8} {'N':>5} {'edges':>6} {'tick ms':>9} {'floor ms':>9} {'ratio':>6}")
+    print(f"{'case':8} {'N':>5} {'edges':>6} {'tick ms':>9} {'ref ms':>9} {'ratio':>6}"
+          "   (ref: voronoi — shapely vectorised; search — the voronoi figure; "
+          "avoid — one numpy pass over (E, C, S))")
     for n in args.sizes:
         ctx, side = fleet(n, rng)
         region = box(0.0, 0.0, side, side)
