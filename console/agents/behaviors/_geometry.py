@@ -112,19 +112,19 @@ def cpa_terms(rel_pos: np.ndarray, contact_vel: np.ndarray, courses_deg: np.ndar
                     s.astype(dtype))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def at_least(x: float, lo: float) -> float:
     """np.maximum(x, lo) for a number lo (NaN in x stays NaN), as a plain compare."""
     return lo if x < lo else x
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def at_most(x: float, hi: float) -> float:
     """np.minimum(x, hi) for a number hi (NaN in x stays NaN), as a plain compare."""
     return hi if x > hi else x
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def cpa_one(pu: float, m2vu: float, pv: float, vv: float, pp: float, s: float, h: float,
             eps: float, zero: float) -> float:
     """CPA distance (m) of one (contact, course, speed) from its expanded terms.
@@ -140,16 +140,18 @@ def cpa_one(pu: float, m2vu: float, pv: float, vv: float, pp: float, s: float, h
     return np.sqrt(at_least((ww * t - npw - npw) * t + pp, zero))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _cpa_rows(pu: np.ndarray, m2vu: np.ndarray, pv: np.ndarray, vv: np.ndarray,
               pp: np.ndarray, speeds: np.ndarray, h: float, eps: float, zero: float,
               out: np.ndarray) -> None:
-    """out[e, c, k] = :func:`cpa_one` of contact e, course c, speed k."""
+    """out[e, c, k] = :func:`cpa_one` of contact e, course c, speed k (the speed loop
+    innermost with the rest hoisted, so it vectorises; |w|² ≥ eps, so no division by 0)."""
     for e in range(out.shape[0]):
+        speed, pv_e, vv_e, pp_e = speeds[e], pv[e], vv[e], pp[e]
         for c in range(out.shape[1]):
-            for k in range(out.shape[2]):
-                out[e, c, k] = cpa_one(pu[e, c], m2vu[e, c], pv[e], vv[e], pp[e],
-                                       speeds[e, k], h, eps, zero)
+            row, pu_ec, m2vu_ec = out[e, c], pu[e, c], m2vu[e, c]
+            for k in range(row.shape[0]):
+                row[k] = cpa_one(pu_ec, m2vu_ec, pv_e, vv_e, pp_e, speed[k], h, eps, zero)
 
 
 def cpa_distance_grid(

@@ -67,24 +67,30 @@ def _finite_nonneg(name: str, v: float) -> float:
     return f
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _fold_worst(pu: np.ndarray, m2vu: np.ndarray, pv: np.ndarray, vv: np.ndarray,
                 pp: np.ndarray, speeds: np.ndarray, h: float, eps: float, zero: float,
                 ramp: np.ndarray, lo: float, inv_span: float, one: float, flat: float,
                 dest: np.ndarray, grid: np.ndarray) -> None:
     """grid[dest[e]] = min(grid[dest[e]], u_e) over the contacts e, with the range-folded
-    CPA utility u = flat · (1 − ramp · (1 − x)), x = clip((cpa − lo) · inv_span, 0, 1)."""
+    CPA utility u = flat · (1 − ramp · (1 − x)), x = clip((cpa − lo) · inv_span, 0, 1).
+
+    The inner loop runs over one (course) row of speeds with everything else hoisted,
+    which lets it vectorise; it divides only by |w|² ≥ eps, so numpy's error model
+    (no zero-division check) changes nothing.
+    """
     for e in range(pu.shape[0]):
-        g, r = dest[e], ramp[e]
+        r, speed = ramp[e], speeds[e]
+        pv_e, vv_e, pp_e = pv[e], vv[e], pp[e]
         for c in range(pu.shape[1]):
-            for k in range(speeds.shape[1]):
-                cpa = cpa_one(pu[e, c], m2vu[e, c], pv[e], vv[e], pp[e], speeds[e, k], h,
-                              eps, zero)
+            row, pu_ec, m2vu_ec = grid[dest[e], c], pu[e, c], m2vu[e, c]
+            for k in range(speed.shape[0]):
+                cpa = cpa_one(pu_ec, m2vu_ec, pv_e, vv_e, pp_e, speed[k], h, eps, zero)
                 x = at_most(at_least((cpa - lo) * inv_span, zero), one)
                 u = ((x - one) * r + one) * flat
-                was = grid[g, c, k]
+                was = row[k]
                 # np.minimum, a NaN on either side staying; a select, so the loop vectorises
-                grid[g, c, k] = u if (u < was or u != u) else was
+                row[k] = u if (u < was or u != u) else was
 
 
 class AvoidCollision(Behavior):
