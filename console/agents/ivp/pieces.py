@@ -80,7 +80,7 @@ def _nonneg(a: np.ndarray, name: str) -> None:
         raise ValueError(f"{name} must be ≥ 0")
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")  # divisions are guarded
 def _zaic_peak(d: float, pw: float, bw: float, sd: float, lo: float, hi: float) -> float:
     """ZAIC_PEAK at the distance d ≥ 0 from the summit (see :func:`course_peak`)."""
     if d <= pw:
@@ -103,7 +103,7 @@ def _negative(a: np.ndarray) -> bool:
     return (a < 0).any()
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")  # divisions are guarded
 def _peak_rows(values: np.ndarray, summit: np.ndarray, wrap: bool, pw: np.ndarray,
                bw: np.ndarray, sd: np.ndarray, lo: np.ndarray, hi: np.ndarray
                ) -> tuple[int, np.ndarray]:
@@ -147,7 +147,7 @@ def _peak_rows(values: np.ndarray, summit: np.ndarray, wrap: bool, pw: np.ndarra
     return 0, out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")  # divisions are guarded
 def _wrap_360(x: float) -> float:
     """x mod 360 as Python's % gives it, without the division for x in [−360, 720)."""
     if 0.0 <= x < 360.0:
