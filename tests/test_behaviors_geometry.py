@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Point, Polygon, box
@@ -488,6 +489,32 @@ def test_search_target_is_oldest_cell_inside_own_cell() -> None:
         r, c = s.target_index[i]
         assert age[r, c] == pytest.approx(age[mine].max())
     assert targets[0][0] < 50.0 < targets[1][0]
+
+
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 10_000), n=st.integers(1, 6), scaled=st.booleans())
+def test_search_target_is_the_best_covered_centre(seed: int, n: int, scaled: bool) -> None:
+    # Against the definition on shapely's cells: the highest value among the grid centres
+    # the cell covers (ties within 1e-9 to the nearest, then to the lowest flat index).
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(0.0, 100.0, (n, 2))
+    s = _search(distance_scale_m=30.0 if scaled else None)
+    s.reset(n)
+    s.last_visit[:] = np.round(rng.uniform(0.0, 150.0, (n, *s.shape)), 0)  # many ties
+    ctx = make_ctx(pos, t=200.0)
+    s.compute_targets(ctx, np.arange(n))
+    X, Y = np.meshgrid(s.xs, s.ys)
+    for i in range(n):
+        cell = _cell_by_definition(pos[i], np.delete(pos, i, axis=0), SQUARE)
+        inside = cell.buffer(1e-9).covers(shapely.points(X, Y))
+        dist = np.hypot(X - pos[i, 0], Y - pos[i, 1])
+        value = np.clip(200.0 - s.last_visit[i], 0.0, 100.0)
+        if scaled:
+            value = value / (1.0 + dist / 30.0)
+        value = np.where(inside, value, -np.inf)
+        best = value >= value.max() - 1e-9
+        r, c = np.unravel_index(int(np.argmin(np.where(best, dist, np.inf))), value.shape)
+        assert s.target_index[i].tolist() == [r, c]
 
 
 def test_visiting_marks_cells_for_the_right_agent() -> None:
