@@ -192,64 +192,33 @@ class USVModel:
 # load and 40 W/(m/s)³ it lasts 1.2 h flat out at 2 m/s, 6.7 h at 1 m/s, 19 h loitering
 # at 0.3 m/s, so a 30-minute HVU mission patrolling at 1.6–2.0 m/s uses 23–43 % of it.
 HERON = USVModel(
-    name="heron",
-    max_speed=2.0,
-    thrust_map=((0.0, 0.0), (40.0, 1.0), (100.0, 2.0)),
-    turn_rate=60.0,
-    turn_speed_loss=0.85,
-    max_acceleration=None,
-    max_deceleration=0.5,
+    "heron", max_speed=2.0, thrust_map=((0.0, 0.0), (40.0, 1.0), (100.0, 2.0)),
+    turn_rate=60.0, turn_speed_loss=0.85, max_acceleration=None, max_deceleration=0.5,
     speed_time_constant=12.0 / math.log(10.0),
-    battery_capacity_wh=400.0,
-    hotel_power_w=20.0,
-    drag_power_coeff=40.0,
-)
+    battery_capacity_wh=400.0, hotel_power_w=20.0, drag_power_coeff=40.0)
 
 # SeaRobotics SR-Surveyor M1.8: 3.0 m/s, turn_rate 10, 0.15 m/s² up, 0.25 m/s² down.
 # The linear thrust map, the milder turn loss, the stiffer heading gain (its turns are
 # slow) and the 1.8 kWh battery are our own plausible choices, not published figures.
 SR_SURVEYOR = USVModel(
-    name="sr_surveyor",
-    max_speed=3.0,
-    thrust_map=((0.0, 0.0), (100.0, 3.0)),
-    turn_rate=10.0,
-    turn_speed_loss=0.5,
-    max_acceleration=0.15,
-    max_deceleration=0.25,
-    heading_kp=2.0,
-    battery_capacity_wh=1800.0,
-    hotel_power_w=60.0,
-    drag_power_coeff=35.0,
-)
+    "sr_surveyor", max_speed=3.0, thrust_map=((0.0, 0.0), (100.0, 3.0)),
+    turn_rate=10.0, turn_speed_loss=0.5, max_acceleration=0.15, max_deceleration=0.25,
+    heading_kp=2.0, battery_capacity_wh=1800.0, hotel_power_w=60.0, drag_power_coeff=35.0)
 
 # WAM-V 16 (the high-value unit): a 5 m catamaran. Our estimates, not published figures:
 # ~2.5 m/s top speed, slow turns (at most 30 °/s), gentle acceleration and braking, and a
 # 4 kWh battery with 100 W hotel load.
 WAMV = USVModel(
-    name="wamv",
-    max_speed=2.5,
-    thrust_map=((0.0, 0.0), (100.0, 2.5)),
-    turn_rate=15.0,
-    turn_speed_loss=0.5,
-    max_acceleration=0.25,
-    max_deceleration=0.35,
-    heading_kp=2.0,
-    battery_capacity_wh=4000.0,
-    hotel_power_w=100.0,
-    drag_power_coeff=80.0,
-)
+    "wamv", max_speed=2.5, thrust_map=((0.0, 0.0), (100.0, 2.5)),
+    turn_rate=15.0, turn_speed_loss=0.5, max_acceleration=0.25, max_deceleration=0.35,
+    heading_kp=2.0, battery_capacity_wh=4000.0, hotel_power_w=100.0, drag_power_coeff=80.0)
 
 # uSimMarine's own defaults (turn_rate 70, thrust map 0:0 … 100:5, 0.5 m/s² braking, no
 # acceleration limit, instant speed response); the battery is the Heron's.
 USIM_MARINE = USVModel(
-    name="usim_marine",
-    max_speed=5.0,
+    "usim_marine", max_speed=5.0,
     thrust_map=((0.0, 0.0), (20.0, 1.0), (40.0, 2.0), (60.0, 3.0), (80.0, 5.0), (100.0, 5.0)),
-    turn_rate=70.0,
-    max_acceleration=None,
-    max_deceleration=0.5,
-    speed_time_constant=0.0,
-)
+    turn_rate=70.0, max_acceleration=None, max_deceleration=0.5, speed_time_constant=0.0)
 
 MODELS: dict[str, USVModel] = {m.name: m for m in (HERON, SR_SURVEYOR, WAMV, USIM_MARINE)}
 """The preset models by name."""
