@@ -6,7 +6,7 @@ range-limited comms scaled for a mean degree of about 8), and the HVU mission wi
 collision avoidance). Each figure is sim seconds per wall second (> 1: faster than real
 time), with the time per tick split by stage: ``world`` (scenario rules), ``comms`` (the
 exchange), ``inputs`` (available options and f_opt), ``nod`` (the NOD step), ``helm``
-(configure_helm + Helm.decide, run every ``helm_every`` ticks, shown per tick), ``dyn``
+(configure_helm + Helm.decide, on its 4 Hz schedule, shown per tick), ``dyn``
 (the vehicles), ``rest`` (the runtime's own bookkeeping).
 
 The floors, measured in the same run on the same fleet state, are what each kernel must
@@ -17,7 +17,7 @@ at least do, per tick:
 * ``nod``: the neighbour sums as a sparse mat-vec ``A @ Z`` and the 8 ``tanh`` of an RK4
   step on the N × N_o opinions;
 * ``helm``: one float32 multiply-add per active behaviour over the (N, C, S) grid plus
-  the argmax, divided by ``helm_every``.
+  the argmax, divided by the ticks per decision (helm period / dt).
 
 ``× floors`` is the tick over the sum of the four floors.
 
@@ -131,11 +131,12 @@ def _floors(sim: Simulation, calls: int) -> dict[str, float]:
             np.add(total, tmp, out=total)
         total.reshape(n, -1).argmax(axis=1)
 
+    every = max(1.0, sim.helm_period / sim.dt)  # ticks per helm decision, on average
     return {
         "dyn": _best(lambda: sim.dynamics.step(state, heading, speed, sim.dt), calls),
         "comms": _best(lambda: cKDTree(pos).query_pairs(reach, output_type="ndarray"), calls),
         "nod": _best(nod, calls),
-        "helm": _best(helm, max(1, calls // sim.helm_every)) / sim.helm_every,
+        "helm": _best(helm, max(1, int(calls / every))) / every,
     }
 
 
