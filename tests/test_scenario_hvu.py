@@ -53,6 +53,25 @@ def test_seeded_rollout_allocates_the_cheapest_interceptor(intrusion_run: Simula
     json.dumps(m)
 
 
+def test_an_uninterrogated_intruder_that_gets_far_away_leaves_the_world() -> None:
+    """A dropped intruder nobody reaches, heading away, is removed as escaped once far
+    off (it used to stay for ever, filling the console's live-intruder cap)."""
+    sim = Simulation(make_scenario("hvu", overrides={"scripted_intruders": "false"}), seed=2)
+    sim.tick()
+    hx, hy = sim.scenario.hvu_xy
+    sim.apply(AddIntruder(x=float(hx + 500.0), y=float(hy), heading=90.0, speed=5.0))
+    c = sim.scenario.config
+    limit = 2.0 * (c.intruder_start_range + c.patrol_radius)
+    ticks = 0
+    while sim.scenario.intruders and ticks < 2000:
+        sim.tick()
+        ticks += 1
+    assert not sim.scenario.intruders
+    assert sim.scenario.metrics(sim)["intruders_escaped"] == 1
+    # Not before it could have reached the limit (the HVU moves too, so only a bound).
+    assert 500.0 + ticks * sim.dt * 5.0 >= limit
+
+
 def test_metrics_keys(intrusion_run: Simulation) -> None:
     m = intrusion_run.scenario.metrics(intrusion_run)
     for key in ("intrusions", "battery_variance", "battery_variance_final", "patrol_share"):

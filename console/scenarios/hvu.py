@@ -145,6 +145,12 @@ class Intruder:
     near_time: float = 0.0
 
 
+def _moving_away(t: Intruder, hx: float, hy: float) -> bool:
+    """True when intruder t's heading takes it further from the point (hx, hy) m."""
+    rad = math.radians(t.heading)
+    return math.sin(rad) * (t.x - hx) + math.cos(rad) * (t.y - hy) > 0.0
+
+
 def _circle(x: float, y: float, r: float) -> Polygon:
     """A 32-gon of radius r (m) around (x, y): ``Point(x, y).buffer(r, quad_segs=8)``, made
     by translating the one around the origin (the same coordinates, bit for bit, as GEOS
@@ -262,6 +268,8 @@ class HVUScenario(Scenario):
         self.hvu = FleetState.at(p0[None, :], np.array([_bearing(*(p1 - p0))]))
         self.hvu_wp = 1
         self.intruders: list[Intruder] = []
+        self.escaped = 0
+        """Intruders that left, far off, without being interrogated."""
         self._n_spawned = 0
         self.next_intrusion = c.first_intrusion if c.scripted_intruders else math.inf
         self.events: list[dict[str, Any]] = []
@@ -328,6 +336,12 @@ class HVUScenario(Scenario):
                 c.intruder_start_range + c.patrol_radius)
             if t.outbound and rng_hvu > limit:
                 self.intruders.remove(t)
+            elif rng_hvu > limit and _moving_away(t, hx, hy):
+                # Never interrogated and now far off, still going: it got away. Without
+                # this, a dropped intruder that nobody reached stayed in the world for
+                # ever and the live-intruder cap filled with boats kilometres away.
+                self.intruders.remove(t)
+                self.escaped += 1
         self._resolve_pending(sim)
         self._track(sim, dt)
 
@@ -496,6 +510,7 @@ class HVUScenario(Scenario):
             "u_star_max": (round(self.u_star_max(), 6) if math.isfinite(self.u_star_max())
                            else None),
             "intruders_active": len(self.intruders),
+            "intruders_escaped": self.escaped,
         }
 
     def summary(self, metrics: dict[str, Any]) -> str:
