@@ -182,6 +182,7 @@ class CTFScenario(Scenario):
         self.next_red_decision = 0.0
         self.log: list[tuple[float, str, int, int]] = []
         self._obs: tuple[int, TeamObservation] | None = None
+        self._b: np.ndarray | None = None
         self._sync(sim)
 
     def _sync(self, sim: Simulation, teams: tuple[int, ...] = (BLUE, RED)) -> None:
@@ -232,11 +233,17 @@ class CTFScenario(Scenario):
 
     def inputs(self, sim: Simulation, contacts: Contacts) -> np.ndarray:
         """b_i = (f_i, −f_i): the paper's f_ave / f_net heuristic from the game state
-        (0 when a team policy steers our boats: their opinions steer nothing)."""
+        (0 when a team policy steers our boats: their opinions steer nothing).
+
+        The team reads the game at its decision rate, as red does: the inputs are
+        computed at the ticks where the helm decides (4 Hz) and held in between.
+        """
         if self.logic is None:
             return np.zeros((sim.n_agents, len(OPTIONS)))
-        f = self.logic.inputs(self._observation(sim))
-        return np.column_stack([f, -f])
+        if self._b is None or sim.t >= sim.next_helm_t - 1e-9:
+            f = self.logic.inputs(self._observation(sim))
+            self._b = np.column_stack([f, -f])
+        return self._b
 
     def configure_helm(self, sim: Simulation, ctx: HelmContext) -> None:
         """Targets and masks of the attack/defend behaviours for this tick, or the team
