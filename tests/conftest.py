@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
@@ -11,6 +12,18 @@ from console.commands import AddIntruder, Command, CommandError, Signal
 from console.runtime import Simulation
 from console.scenarios.demo import DemoScenario
 from console.server.runner import Runner
+
+
+def poll_until(pred: Callable[[], Any], what: str, timeout: float = 30.0,
+               poll: float = 0.02) -> None:
+    """Wait until ``pred()`` is true, polling every ``poll`` s; fail naming ``what`` after
+    ``timeout`` s (tests wait on conditions, never a fixed sleep)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return
+        time.sleep(poll)
+    raise AssertionError(f"not {what} within {timeout} s")
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:

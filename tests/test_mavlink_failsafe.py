@@ -5,6 +5,7 @@ stayed GUIDED and armed and coasted).
 
 from __future__ import annotations
 
+import functools
 import math
 import signal
 import subprocess
@@ -13,6 +14,7 @@ import textwrap
 import time
 
 import pytest
+from conftest import poll_until
 
 from console.server.mavlink.fleet import load_fleet
 from console.server.mavlink.link import MavlinkLink, mavlink
@@ -32,13 +34,7 @@ WAIT_S = 30.0
 GCS = ("127.0.0.1", 9)
 
 
-def wait_until(pred, what: str, timeout: float = WAIT_S) -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"not {what} within {timeout} s")
+wait_until = functools.partial(poll_until, timeout=WAIT_S)
 
 
 def gcs_mav() -> mavlink.MAVLink:

@@ -6,12 +6,14 @@ datagram/s junk flood on loopback marked the real boat lost 89 % of the time.
 
 from __future__ import annotations
 
+import functools
 import socket
 import subprocess
 import sys
 import time
 
 import pytest
+from conftest import poll_until
 
 from console.server.mavlink.link import (
     BUSY_BATCH,
@@ -62,13 +64,7 @@ def heartbeat(sysid: int = 1) -> bytes:
                               0, 0, 0).pack(e)
 
 
-def wait_until(pred, what: str, timeout: float = WAIT_S) -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"not {what} within {timeout} s")
+wait_until = functools.partial(poll_until, timeout=WAIT_S)
 
 
 def test_udp_sources_do_not_grow_parsers():

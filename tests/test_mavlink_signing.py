@@ -8,12 +8,14 @@ signature, so every later genuine frame of that stream looked "old" and was refu
 
 from __future__ import annotations
 
+import functools
 import queue
 import socket
 import time
 
 import numpy as np
 import pytest
+from conftest import poll_until
 
 from console.server.mavlink.link import (
     GCS_COMPID,
@@ -55,13 +57,7 @@ def signed_heartbeat(sysid: int, compid: int = 1, *, passphrase: str = PASS,
     return forged(sysid, compid, key=signing_key(passphrase), timestamp=ts, link_id=link_id)
 
 
-def wait_until(pred, what: str, timeout: float = WAIT_S) -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"not {what} within {timeout} s")
+wait_until = functools.partial(poll_until, timeout=WAIT_S)
 
 
 # -- the check on its own ------------------------------------------------------------------

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import queue
 import time
 
 import pytest
+from conftest import poll_until
 
 from console.server.mavlink.link import MavlinkLink, mavlink
 from console.server.mavlink.simvehicle import TARGET_TIMEOUT_S, SimVehicle
@@ -101,13 +103,7 @@ def test_change_speed_refused_in_guided_only(pair):
     assert boat.refused["change_speed"] == 1
 
 
-def wait_until(pred, what: str):
-    end = time.monotonic() + WAIT_S
-    while time.monotonic() < end:
-        if pred():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"not {what} within {WAIT_S} s")
+wait_until = functools.partial(poll_until, timeout=WAIT_S)
 
 
 def test_targets_drive_the_boat_and_expire(pair):

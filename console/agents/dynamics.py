@@ -27,7 +27,7 @@ in percent, energy in Wh.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numba
@@ -375,32 +375,10 @@ class FleetDynamics:
         self.models: tuple[USVModel, ...] = tuple(models)
         self.n_agents = len(models)
 
-        def arr(get: Callable[[USVModel], float]) -> np.ndarray:
-            return np.array([get(m) for m in models], dtype=float)
-
         # One row per parameter (see _P_ROWS), one column per vehicle: the kernel's
         # single parameter array.
-        self._params = np.array([
-            arr(lambda m: m.max_speed),
-            arr(lambda m: m.turn_rate),
-            arr(lambda m: m.turn_speed_loss),
-            arr(lambda m: math.inf if m.max_acceleration is None else m.max_acceleration),
-            arr(lambda m: math.inf if m.max_deceleration is None else m.max_deceleration),
-            # The speed lag applies only without an acceleration limit (uSimMarine).
-            arr(lambda m: m.speed_time_constant if m.max_acceleration is None else 0.0),
-            arr(lambda m: m.max_rudder),
-            arr(lambda m: m.heading_kp),
-            arr(lambda m: m.heading_ki),
-            arr(lambda m: m.heading_kd),
-            arr(lambda m: m.heading_integral_limit),
-            arr(lambda m: m.speed_kp),
-            arr(lambda m: m.speed_ki),
-            arr(lambda m: m.speed_integral_limit),
-            arr(lambda m: m.speed_integral_window),
-            arr(lambda m: m.battery_capacity_wh),
-            arr(lambda m: m.hotel_power_w),
-            arr(lambda m: m.drag_power_coeff),
-        ]).reshape(len(_P_ROWS), self.n_agents)
+        self._params = np.array([[_kernel_param(m, name) for m in models]
+                                 for name in _P_ROWS]).reshape(len(_P_ROWS), self.n_agents)
         # Each vehicle's thrust map and its inverse as knot rows, padded to K knots:
         # maps[0] thrust → maps[1] speed, maps[2] speed → maps[3] thrust; knots[0] and
         # knots[1] count the knots of the map and of the inverse.
@@ -461,10 +439,23 @@ class FleetDynamics:
             raise ValueError(f"{name} must be finite (got NaN or infinity)")
         state.rows = new
 
-_P_ROWS = ("max_speed", "turn_rate", "turn_loss", "max_acc", "max_dec", "tau", "max_rudder",
-           "hkp", "hki", "hkd", "h_lim", "skp", "ski", "s_lim", "s_window", "capacity",
-           "hotel", "drag")
-"""The rows of :class:`FleetDynamics`' parameter array, in the kernel's order."""
+_P_ROWS = ("max_speed", "turn_rate", "turn_speed_loss", "max_acceleration", "max_deceleration",
+           "speed_lag", "max_rudder", "heading_kp", "heading_ki", "heading_kd",
+           "heading_integral_limit", "speed_kp", "speed_ki", "speed_integral_limit",
+           "speed_integral_window", "battery_capacity_wh", "hotel_power_w",
+           "drag_power_coeff")
+"""The rows of :class:`FleetDynamics`' parameter array, in the kernel's order: the
+:class:`USVModel` fields of those names, and ``speed_lag`` (see :func:`_kernel_param`)."""
+
+
+def _kernel_param(m: USVModel, name: str) -> float:
+    """Model ``m``'s value of parameter ``name`` as the kernel reads it: no limit is
+    infinity, and ``speed_lag`` is the speed time constant, which (as in uSimMarine)
+    applies only without an acceleration limit."""
+    if name == "speed_lag":
+        return m.speed_time_constant if m.max_acceleration is None else 0.0
+    value = getattr(m, name)
+    return math.inf if value is None else float(value)
 
 
 @numba.njit(cache=True)
