@@ -29,6 +29,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba
 import numpy as np
 
 from console.agents.dynamics import FleetState
@@ -246,18 +247,11 @@ def distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.hypot(d[..., 0], d[..., 1])
 
 
-def _drop(state: GameState, boats: np.ndarray) -> None:
-    """The listed boats drop the flags they carry: those flags go home."""
-    carrying = boats[state.has_flag[boats]]
-    for b in carrying:
-        state.flag_carrier[1 - state.team[b]] = -1
-    state.has_flag[carrying] = False
-
-
 def apply_rules(state: GameState, rules: CTFRules, dt: float) -> StepEvents:
     """Advance the game clock by ``dt`` seconds and apply every rule once, in place.
 
     Call it after the boats have moved. Returns what happened (``NO_EVENTS`` usually).
+    The rules themselves are one compiled pass over the boats, :func:`_rules_step`.
 
     Raises:
         ValueError: a non-positive or non-finite ``dt``.
@@ -267,72 +261,143 @@ def apply_rules(state: GameState, rules: CTFRules, dt: float) -> StepEvents:
     if state.done:
         return NO_EVENTS
     state.t += dt
-    np.minimum(state.cooldown + dt, rules.tag_cooldown, out=state.cooldown)
-    team, tagged, has_flag = state.team, state.tagged, state.has_flag
-    pos = state.position
-    own = on_own_side(pos[:, 0], team, rules)
-    out = out_of_bounds(pos[:, 0], pos[:, 1], rules)
-    flags = rules.flags
-
-    # 2. out of bounds
-    oob = np.flatnonzero(out & ~tagged)
-    _drop(state, oob)
-    tagged[oob] = True
-    np.add.at(state.oob, team[oob], 1)
-
-    # 3. untag at one's own flag
-    back = tagged & ~out
-    if back.any():
-        back &= distance(pos, flags[team]) < rules.untag_radius
-    untags = np.flatnonzero(back)
-    tagged[untags] = False
-
-    # 4. tags: tagger on its own side, cooldown full, untagged; target in tagger's half
-    ready = ~tagged & own & ~out & (state.cooldown >= rules.tag_cooldown)
-    exposed = ~tagged & ~own
-    pairs: list[tuple[int, int]] = []
-    if ready.any() and exposed.any():
-        gap = distance(pos[:, None, :], pos[None, :, :])  # (tagger, target)
-        near = (ready[:, None] & exposed[None, :] & (team[:, None] != team[None, :])
-                & (gap < rules.tag_radius))
-        taggers, targets = np.nonzero(near)
-        for k in np.argsort(gap[taggers, targets], kind="stable"):  # nearest pairs first
-            a, b = int(taggers[k]), int(targets[k])
-            if all(a != p and b != q for p, q in pairs):  # one tag per tagger and target
-                pairs.append((a, b))
-    for a, b in pairs:
-        _drop(state, np.array([b]))
-        tagged[b] = True
-        state.cooldown[a] = 0.0
-        state.tags[team[a]] += 1
-
-    # 5. grabs: untagged, on the enemy side, near the enemy flag, which is at home
-    can = ~tagged & ~own & ~out & ~has_flag & (state.flag_carrier[1 - team] < 0)
-    grabs = []
-    to_flag = distance(pos, flags[1 - team]) if can.any() else np.zeros(team.shape)
-    can &= to_flag < rules.grab_radius
-    for k in (BLUE, RED):
-        mine = np.flatnonzero(can & (team == k))
-        if mine.size:
-            b = int(mine[np.argmin(to_flag[mine])])  # the nearest, the first one on ties
-            has_flag[b] = True
-            state.flag_carrier[1 - k] = b
-            state.grabs[k] += 1
-            state.score[k] += rules.grab_points
-            grabs.append(b)
-
-    # 6. captures: a carrier back on its own side
-    captures = np.flatnonzero(has_flag & own & ~tagged)
-    np.add.at(state.captures, team[captures], 1)
-    np.add.at(state.score, team[captures], rules.capture_points)
-    _drop(state, captures)
-
-    # 7. time-out
+    n = state.n_boats
+    ev = np.empty((5, n), dtype=np.int64)  # rows: oob, untags, taggers, targets, grabs
+    captured = np.empty(n, dtype=np.int64)
+    r = rules
+    counts = _rules_step(
+        state.fleet.x, state.fleet.y, state.team, state.tagged, state.has_flag,
+        state.cooldown, state.flag_carrier, state.score, state.grabs, state.captures,
+        state.tags, state.oob, float(dt), r.flags, float(r.scrimmage_x),
+        float(r.field_length), float(r.field_width), float(r.oob_margin),
+        float(r.untag_radius), float(r.tag_radius), float(r.grab_radius),
+        float(r.tag_cooldown), int(r.grab_points), int(r.capture_points), ev, captured)
     if state.t >= rules.duration - 1e-9:
         state.done = True
-    events = StepEvents(tuple(oob.tolist()), tuple(untags.tolist()), tuple(pairs),
-                        tuple(grabs), tuple(captures.tolist()))
-    return events if events else NO_EVENTS
+    if not counts.any():
+        return NO_EVENTS
+    n_oob, n_untag, n_tag, n_grab, n_cap = (int(c) for c in counts)
+    return StepEvents(tuple(ev[0, :n_oob].tolist()), tuple(ev[1, :n_untag].tolist()),
+                      tuple(zip(ev[2, :n_tag].tolist(), ev[3, :n_tag].tolist(), strict=True)),
+                      tuple(ev[4, :n_grab].tolist()), tuple(captured[:n_cap].tolist()))
+
+
+@numba.njit(cache=True)
+def _drop_flag(b: int, team: np.ndarray, has_flag: np.ndarray,
+               flag_carrier: np.ndarray) -> None:
+    """Boat b drops the flag it carries (if any): that flag goes home."""
+    if has_flag[b]:
+        flag_carrier[1 - team[b]] = -1
+        has_flag[b] = False
+
+
+@numba.njit(cache=True)
+def _rules_step(x: np.ndarray, y: np.ndarray, team: np.ndarray, tagged: np.ndarray,
+                has_flag: np.ndarray, cooldown: np.ndarray, flag_carrier: np.ndarray,
+                score: np.ndarray, grabs: np.ndarray, captures: np.ndarray,
+                tags: np.ndarray, oob: np.ndarray, dt: float, flags: np.ndarray,
+                scrimmage_x: float, length: float, width: float, margin: float,
+                untag_radius: float, tag_radius: float, grab_radius: float,
+                tag_cooldown: float, grab_points: int, capture_points: int,
+                ev: np.ndarray, captured: np.ndarray) -> np.ndarray:
+    """The Aquaticus rules of one step, in pyquaticus' order, on the game's arrays.
+
+    1. cooldowns run; 2. a boat outside the field (less ``margin``) is tagged and drops
+    its flag; 3. a tagged boat within ``untag_radius`` of its own flag is untagged;
+    4. tags: a tagger untagged, in its own half, its cooldown full, tags an untagged
+    enemy in that half within ``tag_radius`` — nearest pairs first, one tag per tagger
+    and per target — and the target drops its flag; 5. grabs: an untagged boat in the
+    enemy half within ``grab_radius`` of the enemy flag, which is at home, takes it
+    (per team the nearest, the first on ties); 6. captures: a carrier back in its own
+    half scores and the flag goes home.
+
+    Fills ``ev`` rows (oob, untags, taggers, targets, grabs) and ``captured`` and
+    returns how many of each (5,): oob, untags, tags, grabs, captures.
+    """
+    n = x.shape[0]
+    counts = np.zeros(5, dtype=np.int64)
+    own = np.empty(n, dtype=np.bool_)
+    out = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        cooldown[i] = min(cooldown[i] + dt, tag_cooldown)
+        left = x[i] < scrimmage_x  # the line belongs to red
+        own[i] = left if team[i] == 0 else not left
+        out[i] = x[i] < margin or x[i] > length - margin or y[i] < margin or (
+            y[i] > width - margin)
+    # 2. out of bounds
+    for i in range(n):
+        if out[i] and not tagged[i]:
+            _drop_flag(i, team, has_flag, flag_carrier)
+            tagged[i] = True
+            oob[team[i]] += 1
+            ev[0, counts[0]] = i
+            counts[0] += 1
+    # 3. untag at one's own flag
+    for i in range(n):
+        if tagged[i] and not out[i] and math.hypot(x[i] - flags[team[i], 0],
+                                                   y[i] - flags[team[i], 1]) < untag_radius:
+            tagged[i] = False
+            ev[1, counts[1]] = i
+            counts[1] += 1
+    # 4. tags: candidate pairs in (tagger, target) order, then nearest first
+    cand_a = np.empty(n * n, dtype=np.int64)
+    cand_b = np.empty(n * n, dtype=np.int64)
+    gap = np.empty(n * n)
+    m = 0
+    for a in range(n):
+        if tagged[a] or not own[a] or out[a] or cooldown[a] < tag_cooldown:
+            continue
+        for b in range(n):
+            if tagged[b] or own[b] or team[a] == team[b]:
+                continue
+            g = math.hypot(x[a] - x[b], y[a] - y[b])
+            if g < tag_radius:
+                cand_a[m], cand_b[m], gap[m] = a, b, g
+                m += 1
+    order = np.argsort(gap[:m], kind="mergesort")  # stable: ties keep (tagger, target) order
+    for k in order:
+        a, b = cand_a[k], cand_b[k]
+        free = True
+        for p in range(counts[2]):
+            if ev[2, p] == a or ev[3, p] == b:
+                free = False
+        if free:
+            ev[2, counts[2]], ev[3, counts[2]] = a, b
+            counts[2] += 1
+    for p in range(counts[2]):
+        a, b = ev[2, p], ev[3, p]
+        _drop_flag(b, team, has_flag, flag_carrier)
+        tagged[b] = True
+        cooldown[a] = 0.0
+        tags[team[a]] += 1
+    # 5. grabs: decided for both teams on the state after the tags
+    best = np.full(2, -1, dtype=np.int64)
+    best_d = np.full(2, np.inf)
+    for i in range(n):
+        k = team[i]
+        if tagged[i] or own[i] or out[i] or has_flag[i] or flag_carrier[1 - k] >= 0:
+            continue
+        d = math.hypot(x[i] - flags[1 - k, 0], y[i] - flags[1 - k, 1])
+        if d < grab_radius and d < best_d[k]:
+            best[k], best_d[k] = i, d
+    for k in range(2):
+        b = best[k]
+        if b >= 0:
+            has_flag[b] = True
+            flag_carrier[1 - k] = b
+            grabs[k] += 1
+            score[k] += grab_points
+            ev[4, counts[3]] = b
+            counts[3] += 1
+    # 6. captures: a carrier back on its own side
+    for i in range(n):
+        if has_flag[i] and own[i] and not tagged[i]:
+            captures[team[i]] += 1
+            score[team[i]] += capture_points
+            _drop_flag(i, team, has_flag, flag_carrier)
+            captured[counts[4]] = i
+            counts[4] += 1
+    return counts
 
 
 def team_boats(rules: CTFRules, team: int) -> slice:
