@@ -1,0 +1,330 @@
+"""Where tasks run: an embedded local Ray (default), an existing Ray cluster, or a local
+process pool — and :func:`run_tasks`, which skips what a store already holds and
+appends every finished task to it.
+
+Ray is started, or reached, only on 127.0.0.1 unless ``address`` names another host:
+the embedded instance runs with ``_node_ip_address="127.0.0.1"``, no dashboard, no usage
+reporting and a small object store, and Ray is told not to swap the loopback address
+for the machine's network address (``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``, which on
+Linux keeps every Ray socket on 127.0.0.1). Workers import ``console`` from the
+environment their node was started in; before the first task the driver compares a
+fingerprint of the code the workers import with its own and refuses a mismatch, since
+other code would give other numbers.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+from collections.abc import Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from typing import Any
+
+from console.experiments.progress import ProgressBar
+from console.experiments.store import ResultStore
+from console.experiments.tasks import TaskSpec, code_fingerprint, run_task
+
+ENGINES = ("ray", "local")
+
+
+class EngineError(RuntimeError):
+    """The engine cannot start or reach its cluster, or a task failed."""
+
+
+def _is_loopback(address: str | None) -> bool:
+    """True for the embedded instance, ``auto`` and addresses on 127.x / localhost."""
+    if address is None or address == "auto":
+        return True
+    host = address.removeprefix("ray://").rsplit(":", 1)[0].strip("[]")
+    return host in ("localhost", "::1") or host.startswith("127.")
+
+
+@dataclass(frozen=True)
+class EngineConfig:
+    """How to run tasks.
+
+    Attributes:
+        engine: ``ray`` (embedded local Ray, or ``address``) or ``local`` (a process
+            pool on this machine; in this process when ``workers`` is 1).
+        workers: CPUs of the embedded Ray / processes of the pool (default: every
+            core); ignored with ``address`` (the cluster has its own).
+        address: an existing Ray cluster: ``ray://host:10001`` (Ray Client),
+            ``host:6379`` (its GCS) or ``auto`` (the one ``ray start`` left on this
+            machine).
+    """
+
+    engine: str = "ray"
+    workers: int | None = None
+    address: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.engine not in ENGINES:
+            raise ValueError(f"--engine must be one of {', '.join(ENGINES)}, got "
+                             f"{self.engine!r}")
+        if self.workers is not None and (isinstance(self.workers, bool)
+                                         or int(self.workers) != self.workers
+                                         or self.workers < 1):
+            raise ValueError(f"--workers must be ≥ 1, got {self.workers}")
+        if self.address is not None and self.engine != "ray":
+            raise ValueError("--address needs --engine ray")
+        if self.address is not None and not self.address.strip():
+            raise ValueError("--address is empty")
+
+    @property
+    def n_workers(self) -> int:
+        """The worker count asked for (every core if not given)."""
+        return int(self.workers or os.cpu_count() or 1)
+
+    def describe(self) -> str:
+        """One line for the output: where the tasks ran."""
+        if self.engine == "local":
+            return f"local pool, {self.n_workers} process(es)"
+        if self.address:
+            return f"Ray cluster at {self.address}"
+        return f"embedded Ray, {self.n_workers} CPU(s)"
+
+
+class Engine:
+    """A started engine (a context manager): :meth:`imap` runs specs and yields the rows
+    of the tasks as they finish, in batches (the tasks finished at the same moment).
+
+    Args:
+        config: the engine to start.
+    """
+
+    def __init__(self, config: EngineConfig | None = None) -> None:
+        self.config = config or EngineConfig()
+        self._ray: Any = None
+        self._owns_ray = False
+        self._remote: Any = None
+        self._pool: ProcessPoolExecutor | None = None
+        self.cpus = self.config.n_workers
+
+    def describe(self) -> str:
+        """One line for the output: where the tasks ran (with the cluster's CPUs)."""
+        if self.config.address:
+            return f"Ray cluster at {self.config.address} ({self.cpus} CPU{'s' * (self.cpus != 1)})"
+        return self.config.describe()
+
+    # -- life cycle --------------------------------------------------------------------
+    def __enter__(self) -> Engine:
+        if self.config.engine == "ray":
+            self._start_ray()
+        elif self.cpus > 1:
+            self._pool = ProcessPoolExecutor(max_workers=self.cpus)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop what this engine started (the embedded Ray, the pool)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = None
+        if self._ray is not None and self._owns_ray:
+            self._ray.shutdown()
+        self._ray = None
+
+    def _start_ray(self) -> None:
+        cfg = self.config
+        if cfg.address not in (None, "auto"):
+            _check_reachable(cfg.address)
+        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+        loopback = _is_loopback(cfg.address)
+        if loopback:
+            os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+        try:
+            import ray
+        except ImportError as exc:
+            raise EngineError(f"Ray is not installed ({exc}); pip install ray, or use "
+                              "--engine local") from None
+        self._ray = ray
+        if ray.is_initialized():  # someone in this process started it: use, do not stop
+            self._owns_ray = False
+        else:
+            kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
+                                      "logging_level": logging.WARNING}
+            if cfg.address is None:
+                kwargs.update(num_cpus=self.cpus, _node_ip_address="127.0.0.1",
+                              object_store_memory=256 * 1024 * 1024)
+            elif cfg.address.startswith("ray://"):
+                kwargs = {"logging_level": logging.WARNING}
+            elif loopback:
+                kwargs["_node_ip_address"] = "127.0.0.1"
+            try:
+                ray.init(address=cfg.address, **kwargs)
+            except Exception as exc:
+                where = cfg.address or "an embedded instance"
+                raise EngineError(f"cannot start or reach Ray ({where}): "
+                                  f"{str(exc).splitlines()[0] if str(exc) else exc}") from None
+            self._owns_ray = True
+        if cfg.address is not None:
+            self.cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+        self._remote = ray.remote(num_cpus=1, max_retries=2)(run_task)
+        self._check_workers()
+
+    def _check_workers(self) -> None:
+        """Refuse workers that import other code than this driver."""
+        ray = self._ray
+        mine = code_fingerprint()
+        try:
+            theirs = ray.get(ray.remote(num_cpus=1)(code_fingerprint).remote())
+        except Exception as exc:
+            raise EngineError(f"Ray workers cannot run cbpa-console's code: "
+                              f"{str(exc).splitlines()[0]}") from None
+        self.worker_code = theirs
+        if (theirs["code"], theirs["model_version"]) != (mine["code"], mine["model_version"]):
+            raise EngineError(
+                f"Ray workers import other code (console at {theirs['path']}, code "
+                f"{theirs['code']}) than this driver ({mine['path']}, code {mine['code']}); "
+                "start the cluster's nodes in an environment with the same cbpa-console")
+
+    # -- running -----------------------------------------------------------------------
+    def imap(self, specs: Sequence[TaskSpec]) -> Iterator[list[dict[str, Any]]]:
+        """Run ``specs``; yield the rows of finished tasks as they come (any order).
+
+        At most about twice as many tasks as CPUs are queued at a time, so that an
+        interrupted run leaves little work submitted; on interruption (or if the
+        consumer stops early) what is queued is cancelled.
+        """
+        if not specs:
+            return
+        if self.config.engine == "ray":
+            if self._ray is None:
+                raise EngineError("the engine is not started (use it as a context manager)")
+            yield from self._imap_ray(specs)
+        elif self._pool is None:
+            for spec in specs:
+                yield [run_task(spec)]
+        else:
+            yield from self._imap_pool(specs)
+
+    def _imap_ray(self, specs: Sequence[TaskSpec]) -> Iterator[list[dict[str, Any]]]:
+        ray = self._ray
+        window = max(2, 2 * self.cpus)
+        todo = iter(specs)
+        pending: dict[Any, TaskSpec] = {}
+
+        def fill() -> None:
+            for spec in todo:
+                pending[self._remote.remote(spec)] = spec
+                if len(pending) >= window:
+                    break
+
+        try:
+            fill()
+            while pending:
+                ready, rest = ray.wait(list(pending), num_returns=1)
+                if rest:
+                    more, _ = ray.wait(rest, num_returns=len(rest), timeout=0)
+                    ready += more
+                rows = []
+                for ref in ready:
+                    spec = pending.pop(ref)
+                    try:
+                        rows.append(ray.get(ref))
+                    except Exception as exc:
+                        raise EngineError(_task_failed(spec, exc)) from None
+                fill()
+                yield rows
+        finally:
+            for ref in pending:
+                with contextlib.suppress(Exception):  # finished or gone: nothing to stop
+                    ray.cancel(ref, force=True)
+
+    def _imap_pool(self, specs: Sequence[TaskSpec]) -> Iterator[list[dict[str, Any]]]:
+        assert self._pool is not None
+        window = max(2, 2 * self.cpus)
+        todo = iter(specs)
+        pending: dict[Future[dict[str, Any]], TaskSpec] = {}
+
+        def fill() -> None:
+            assert self._pool is not None
+            for spec in todo:
+                pending[self._pool.submit(run_task, spec)] = spec
+                if len(pending) >= window:
+                    break
+
+        try:
+            fill()
+            while pending:
+                done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
+                rows = []
+                for fut in done:
+                    spec = pending.pop(fut)
+                    try:
+                        rows.append(fut.result())
+                    except Exception as exc:
+                        raise EngineError(_task_failed(spec, exc)) from None
+                fill()
+                yield rows
+        finally:
+            for fut in pending:
+                fut.cancel()
+
+
+def _check_reachable(address: str, timeout_s: float = 3.0) -> None:
+    """Fail fast (Ray itself retries for minutes) when nothing listens at ``address``
+    (``[ray://]host:port``)."""
+    import socket
+
+    hostport = address.removeprefix("ray://")
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit():
+        raise EngineError(f"--address {address}: expected [ray://]HOST:PORT or auto")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise EngineError(f"cannot start or reach Ray ({address}): nothing answers there "
+                          f"({exc.strerror or exc})") from None
+
+
+def _task_failed(spec: TaskSpec, exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    last = text[-1] if text else type(exc).__name__
+    return (f"a task failed ({spec.runner} {spec.scenario} seed {spec.seed}, labels "
+            f"{spec.labels}, params {spec.params}): {last}")
+
+
+def run_tasks(specs: Sequence[TaskSpec], store: ResultStore, engine: Engine, *,
+              label: str = "", unit: str = "tasks", progress: bool | None = None
+              ) -> list[dict[str, Any]]:
+    """Run the specs the store does not hold yet, appending each batch of finished
+    tasks to it as it comes, and return the rows of every spec in spec order.
+
+    A repeated spec (same task id) runs once. Interrupted (Ctrl-C), the store keeps every
+    batch written before; running the same specs again runs only the rest.
+
+    Args:
+        specs: the tasks.
+        store: where results are kept and looked up.
+        engine: a started :class:`Engine`.
+        label: the progress bar's label.
+        unit: what a task is called in the bar (``games``).
+        progress: draw the bar (default: when stderr is a terminal).
+    """
+    unique: dict[str, TaskSpec] = {}
+    for s in specs:
+        unique.setdefault(s.task_id, s)
+    done = store.done_ids()
+    todo = [s for tid, s in unique.items() if tid not in done]
+    bar = ProgressBar(len(unique), label, done=len(unique) - len(todo), enabled=progress,
+                      unit=unit)
+    try:
+        for rows in engine.imap(todo):
+            store.append(rows)
+            bar.update(len(rows))
+    finally:
+        bar.close()
+    by_id = {r["task_id"]: r for r in store.rows() if r["task_id"] in unique}
+    missing = [tid for tid in unique if tid not in by_id]
+    if missing:  # pragma: no cover - the loop above writes every task or raises
+        raise EngineError(f"{len(missing)} task(s) finished without a row in {store.path}")
+    return [by_id[s.task_id] for s in specs]
+
+
+__all__ = ["ENGINES", "Engine", "EngineConfig", "EngineError", "run_tasks"]

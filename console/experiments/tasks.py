@@ -1,0 +1,351 @@
+"""One experiment task: a spec that names one game or run, and :func:`run_task`.
+
+This module is the only place where the experiment layer calls the model. A
+:class:`TaskSpec` holds everything a task needs — the runner, the scenario, the seed, the
+scenario's *resolved* configuration (every key, as plain values) and the runner's own
+arguments — so that a worker anywhere (a local process, a Ray worker on another machine)
+computes the same result from the spec alone: nothing is read from the worker's files or
+environment, and nothing but the spec seeds it.
+
+Runners (the model's public entry points today):
+
+* ``ctf_game`` — one headless capture-the-flag game,
+  :func:`console.scenarios.ctf.game.play_game`, blue from ``extra["blue"]`` with the
+  config's CBPA parameters, red the config's ``red`` policy (a fixed opponent: its own
+  defaults), the rules from the config;
+* ``simulation`` — ``Simulation(scenario, seed).run(duration)`` and
+  ``scenario.metrics(sim)``, for any scenario;
+* ``hvu_study`` / ``seek_sample_study`` — one run of ``cbpa evaluate``'s studies (the
+  same Simulation, plus the study's own measurements).
+
+:func:`run_task` returns the task's *row*: identifiers, the metrics that are numbers (as
+floats; nested dicts of numbers flattened with dots) and the whole record as JSON.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+RUNNERS = ("ctf_game", "simulation", "hvu_study", "seek_sample_study")
+"""The runner names a :class:`TaskSpec` may carry."""
+
+ROW_KEYS = ("task_id", "config_hash", "scenario", "runner", "seed", "labels", "params",
+            "record", "wall_s", "model_version")
+"""The identifier and bookkeeping columns of every row; metrics are ``m.<name>``."""
+
+
+def _canonical(obj: Any) -> str:
+    """Stable JSON text of plain values (sorted keys, no spaces)."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False,
+                      default=_plain)
+
+
+def _plain(v: Any) -> Any:
+    """JSON fallback for numpy scalars and arrays and tuples."""
+    if hasattr(v, "item") and callable(v.item) and getattr(v, "ndim", 1) == 0:
+        return v.item()
+    if hasattr(v, "tolist"):
+        return v.tolist()
+    if isinstance(v, set | frozenset):
+        return sorted(v)
+    raise TypeError(f"not JSON-able: {type(v).__name__}")
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One game or run, complete: what a worker needs and nothing else.
+
+    Attributes:
+        runner: one of :data:`RUNNERS`.
+        scenario: the scenario name (``ctf``, ``hvu``, ``seek_sample``, ``demo``).
+        seed: the task's only source of randomness (non-negative integer).
+        config: the scenario's resolved configuration, ``to_dict`` of its dataclass,
+            as canonical JSON text (every key, so the worker reads no file).
+        extra: the runner's arguments as canonical JSON text (``blue``, ``duration`` s,
+            ``signal_at`` s, ``study``).
+        labels: descriptive tags for tables (``red``, ``study``, ``chain``,
+            ``iteration``), canonical JSON; not part of the identity.
+        params: the swept or tuned keys and their values (canonical JSON), for tables
+            and plots; the values are already in ``config``.
+    """
+
+    runner: str
+    scenario: str
+    seed: int
+    config: str
+    extra: str = "{}"
+    labels: str = "{}"
+    params: str = "{}"
+
+    @classmethod
+    def make(cls, runner: str, scenario: str, seed: int, config: dict[str, Any], *,
+             extra: dict[str, Any] | None = None, labels: dict[str, Any] | None = None,
+             params: dict[str, Any] | None = None) -> TaskSpec:
+        """A spec from plain dicts (checked: a known runner, a seed ≥ 0)."""
+        if runner not in RUNNERS:
+            raise ValueError(f"unknown runner {runner!r}; known: {', '.join(RUNNERS)}")
+        if isinstance(seed, bool) or int(seed) != seed or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        return cls(runner, scenario, int(seed), _canonical(config), _canonical(extra or {}),
+                   _canonical(labels or {}), _canonical(params or {}))
+
+    @property
+    def config_hash(self) -> str:
+        """Hash of what determines the result besides the seed: runner, scenario, the
+        resolved config, the runner's arguments and the model version (16 hex digits)."""
+        from console.runtime import MODEL_VERSION
+
+        text = _canonical({"runner": self.runner, "scenario": self.scenario,
+                           "config": json.loads(self.config), "extra": json.loads(self.extra),
+                           "model_version": MODEL_VERSION})
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    @property
+    def task_id(self) -> str:
+        """The task's identity in a results store: config hash and seed (20 hex digits)."""
+        return hashlib.sha256(f"{self.config_hash}:{self.seed}".encode()).hexdigest()[:20]
+
+
+def resolve_config(scenario: str, config_file: str | None = None,
+                   overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """A scenario's validated configuration as plain values: the shipped TOML, then
+    ``config_file``, then ``overrides`` (raises ``ConfigError`` naming a bad key)."""
+    from console.scenarios import make_config
+    from console.scenarios.config import to_dict
+
+    return to_dict(make_config(scenario, config_file, overrides))
+
+
+def _config_object(spec: TaskSpec) -> Any:
+    from console.scenarios import scenario_class
+    from console.scenarios.config import build
+
+    return build(scenario_class(spec.scenario).Config, json.loads(spec.config))
+
+
+# -- runners -------------------------------------------------------------------------------
+
+def _ctf_game(spec: TaskSpec, extra: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    from console.scenarios.ctf.cbpa_team import cbpa_params_of
+    from console.scenarios.ctf.game import make_policy, play_game
+    from console.scenarios.ctf.scenario import rules_of
+
+    config = _config_object(spec)
+    blue = str(extra.get("blue", "cbpa"))
+    result = play_game(make_policy(blue, cbpa_params_of(config)), config.red,
+                       rules_of(config), seed=spec.seed)
+    record = {**result.to_dict(), "blue": blue, "red": config.red}
+    s, g, c, t, o = result.score, result.grabs, result.captures, result.tags, result.oob
+    metrics = {"win": result.winner == "blue", "tie": result.winner == "tie",
+               "loss": result.winner == "red", "score": s[0], "score_allowed": s[1],
+               "grabs": g[0], "grabs_allowed": g[1], "captures": c[0],
+               "captures_allowed": c[1], "tags": t[0], "tags_allowed": t[1], "oob": o[0],
+               "oob_allowed": o[1], "duration_s": result.duration}
+    return metrics, record
+
+
+def _duration(config: Any, extra: dict[str, Any]) -> float:
+    d = extra.get("duration")
+    return float(d if d is not None else getattr(config, "duration", 600.0))
+
+
+def _simulation(spec: TaskSpec, extra: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    from console.runtime import Simulation
+    from console.scenarios import scenario_class
+
+    config = _config_object(spec)
+    sim = Simulation(scenario_class(spec.scenario)(config), seed=spec.seed)
+    sim.run(_duration(config, extra))
+    m = json.loads(_canonical(sim.scenario.metrics(sim)))
+    return m, {"duration_s": round(sim.t, 6), **m}
+
+
+def _hvu_study(spec: TaskSpec, extra: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    from console.runtime import Simulation
+    from console.scenarios import scenario_class
+
+    config = _config_object(spec)
+    duration = _duration(config, extra)
+    sim = Simulation(scenario_class(spec.scenario)(config), seed=spec.seed)
+    sim.run(duration)
+    m = sim.scenario.metrics(sim)
+    loiter_s = {n: round(float(v), 1) for n, v in zip(sim.names, sim.scenario.loiter_time,
+                                                      strict=True)}
+    patrol_s = {n: round(float(v), 1) for n, v in zip(sim.names, sim.scenario.patrol_time,
+                                                      strict=True)}
+    record = {"study": extra.get("study"), "seed": spec.seed,
+              "overrides": extra.get("overrides", {}),
+              "intrusions": m["intrusions"], "match_rate": m["intercept_match_rate"],
+              "battery_variance_final": m["battery_variance_final"],
+              "patrol_share": m["patrol_share"], "loiter_s": loiter_s, "patrol_s": patrol_s,
+              "duration": duration}
+    record = json.loads(_canonical(record))
+    metrics = {"intercept_match_rate": m["intercept_match_rate"],
+               "battery_variance_final": m["battery_variance_final"],
+               "intrusions": len(m["intrusions"]),
+               "intrusions_matched": sum(bool(e["match"]) for e in m["intrusions"])}
+    return metrics, record
+
+
+def _seek_sample_study(spec: TaskSpec, extra: dict[str, Any]
+                       ) -> tuple[dict[str, Any], dict[str, Any]]:
+    import numpy as np
+
+    from console.commands import Signal
+    from console.runtime import Simulation
+    from console.scenarios import scenario_class
+
+    config = _config_object(spec)
+    study, duration = extra.get("study"), _duration(config, extra)
+    signal_at = extra.get("signal_at")
+    overrides = extra.get("overrides", {})
+    sim = Simulation(scenario_class(spec.scenario)(config), seed=spec.seed)
+    if signal_at is None:
+        sim.run(duration)
+        m = sim.scenario.metrics(sim)
+        zones: dict[str, int] = {}
+        for z in m["zone"].values():
+            zones[z] = zones.get(z, 0) + 1
+        times = np.array([[v[o] for o in sim.scenario.options]
+                          for v in m["option_time_s"].values()])
+        record = {"study": study, "seed": spec.seed, "overrides": overrides,
+                  "duration": duration,
+                  **{k: m[k] for k in ("unsampled_fraction", "unsampled_fraction_ended",
+                                       "unsampled_fraction_occupied", "samples_appeared",
+                                       "samples_taken", "samples_ended",
+                                       "first_sample_after_s_mean", "mean_degree",
+                                       "migrations")},
+                  "blooms": m["blooms"],
+                  "switches": m["option_switches"],
+                  "switches_per_vehicle": float(np.mean(list(m["option_switches"].values()))),
+                  "option_share": {o: round(float(times[:, j].sum() / times.sum()), 4)
+                                   for j, o in enumerate(sim.scenario.options)},
+                  # [t, mean, min, max] every 60 s (the metrics keep every 10 s)
+                  "degree_history": [d for d in m["degree_history"]
+                                     if round(d[0]) % 60 == 0],
+                  "zone_end": zones}
+        record = json.loads(_canonical(record))
+        metrics = {k: record[k] for k in ("unsampled_fraction", "unsampled_fraction_ended",
+                                          "unsampled_fraction_occupied", "samples_appeared",
+                                          "samples_taken", "first_sample_after_s_mean",
+                                          "mean_degree", "switches_per_vehicle")}
+        return metrics, record
+    signal_at = float(signal_at)
+    sim.run(signal_at)
+    connected_at_signal = bool(sim.comms_state.connected) if sim.comms_state else False
+    agent = spec.seed % sim.n_agents
+    sim.apply(Signal(name="migrate", agent=agent))
+    end = signal_at + duration
+    ev: dict[str, Any] = {}
+    while sim.t < end - 1e-9:
+        sim.run(min(end, sim.t + 10.0))
+        ev = sim.scenario.metrics(sim)["migrations"][-1]
+        if ev["t_done"] is not None:
+            break
+    zone_of = sim.scenario.metrics(sim)["zone"]
+    record = {"study": study, "seed": spec.seed, "overrides": overrides,
+              "signal_at": signal_at, "window_s": duration, "agent": sim.names[agent],
+              "connected_at_signal": connected_at_signal,
+              "arrived": ev.get("t_done") is not None,
+              "duration_s": ev.get("duration_s"),
+              "connected_throughout": ev.get("connected_throughout"),
+              "ticks_disconnected": ev.get("ticks_disconnected"),
+              "in_new_zone": sum(z == ev.get("to") for z in zone_of.values()),
+              "left_behind": sorted(n for n, z in zone_of.items() if z != ev.get("to")),
+              "vehicles": len(zone_of)}
+    record = json.loads(_canonical(record))
+    metrics = {k: record[k] for k in ("arrived", "duration_s", "connected_throughout",
+                                      "connected_at_signal", "in_new_zone")}
+    return metrics, record
+
+
+_RUNNERS: dict[str, Callable[[TaskSpec, dict[str, Any]],
+                             tuple[dict[str, Any], dict[str, Any]]]] = {
+    "ctf_game": _ctf_game,
+    "simulation": _simulation,
+    "hvu_study": _hvu_study,
+    "seek_sample_study": _seek_sample_study,
+}
+
+
+def flatten_metrics(metrics: dict[str, Any], prefix: str = "m.") -> dict[str, float]:
+    """The metrics that are numbers, as floats (bools 0/1, None NaN); a dict of numbers
+    is flattened one level with dots (``grabs.blue``); lists and strings are left out
+    (they stay in the record)."""
+    out: dict[str, float] = {}
+    for k, v in metrics.items():
+        if v is None or isinstance(v, bool | int | float):
+            out[f"{prefix}{k}"] = math.nan if v is None else float(v)
+        elif isinstance(v, dict) and v and all(
+                x is None or isinstance(x, bool | int | float) for x in v.values()):
+            for kk, x in v.items():
+                out[f"{prefix}{k}.{kk}"] = math.nan if x is None else float(x)
+    return out
+
+
+def run_task(spec: TaskSpec) -> dict[str, Any]:
+    """Run one task and return its row: ``task_id``, ``config_hash``, ``scenario``,
+    ``runner``, ``seed``, ``labels``/``params`` (JSON), ``record`` (the whole result as
+    JSON), ``wall_s`` (s of this worker's wall clock, the only value that is not
+    deterministic), ``model_version`` and one ``m.<metric>`` float per numeric metric."""
+    from console.runtime import MODEL_VERSION
+
+    if spec.runner not in _RUNNERS:
+        raise ValueError(f"unknown runner {spec.runner!r}; known: {', '.join(RUNNERS)}")
+    t0 = time.perf_counter()
+    metrics, record = _RUNNERS[spec.runner](spec, json.loads(spec.extra))
+    return {"task_id": spec.task_id, "config_hash": spec.config_hash,
+            "scenario": spec.scenario, "runner": spec.runner, "seed": spec.seed,
+            "labels": spec.labels, "params": spec.params,
+            "record": _canonical(record), "wall_s": round(time.perf_counter() - t0, 4),
+            "model_version": MODEL_VERSION, **flatten_metrics(metrics)}
+
+
+def code_fingerprint() -> dict[str, Any]:
+    """What a worker runs: the package's version, the model version, the folder it is
+    imported from and a hash of every ``.py`` file of the package (so that a driver can
+    refuse workers that would compute other numbers)."""
+    from pathlib import Path
+
+    import console
+    from console.runtime import MODEL_VERSION
+
+    root = Path(console.__file__).parent
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*.py")):
+        h.update(str(p.relative_to(root)).encode())
+        h.update(p.read_bytes())
+    return {"version": console.__version__, "model_version": MODEL_VERSION,
+            "path": str(root), "code": h.hexdigest()[:16]}
+
+
+@dataclass
+class TaskList:
+    """Specs in order, without duplicates (a repeated task id is kept once).
+
+    Attributes:
+        specs: the unique specs, in the order first given.
+    """
+
+    specs: list[TaskSpec] = field(default_factory=list)
+
+    def add(self, spec: TaskSpec) -> None:
+        """Append ``spec`` unless a spec with its task id is already in the list."""
+        if spec.task_id not in self._ids:
+            self._ids.add(spec.task_id)
+            self.specs.append(spec)
+
+    def __post_init__(self) -> None:
+        self._ids: set[str] = set()
+        specs, self.specs = self.specs, []
+        for s in specs:
+            self.add(s)
+
+    def __len__(self) -> int:
+        return len(self.specs)
