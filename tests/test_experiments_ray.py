@@ -104,7 +104,7 @@ def test_interrupted_sweep_resumes_complete_and_matches_one_worker(tmp_path: Pat
     # the rows written before the interruption are kept as they were
     assert _numbers(partial).items() <= _numbers(full).items()
 
-    one = tmp_path / "one-worker"
+    one = tmp_path / "one-worker"  # one worker: every game in turn, in one process
     single = _cbpa(*SWEEP, "--workers", "1", "--out", str(one))
     assert single.returncode == 0, single.stderr[-2000:]
     assert _numbers(_raw_rows(one)) == _numbers(full)

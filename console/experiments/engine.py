@@ -47,7 +47,8 @@ class EngineConfig:
 
     Attributes:
         engine: ``ray`` (embedded local Ray, or ``address``) or ``local`` (a process
-            pool on this machine; in this process when ``workers`` is 1).
+            pool on this machine). With one worker and no address the tasks run in this
+            process, one after another, whichever the engine.
         workers: CPUs of the embedded Ray / processes of the pool (default: every
             core); ignored with ``address`` (the cluster has its own).
         address: an existing Ray cluster: ``ray://host:10001`` (Ray Client),
@@ -77,8 +78,16 @@ class EngineConfig:
         """The worker count asked for (every core if not given)."""
         return int(self.workers or os.cpu_count() or 1)
 
+    @property
+    def inline(self) -> bool:
+        """One worker and no cluster: the tasks run one after another in this process
+        (whatever ``engine``: neither Ray nor a pool would add anything)."""
+        return self.address is None and self.n_workers == 1
+
     def describe(self) -> str:
         """One line for the output: where the tasks ran."""
+        if self.inline:
+            return "this process (1 worker)"
         if self.engine == "local":
             return f"local pool, {self.n_workers} process(es)"
         if self.address:
@@ -87,8 +96,9 @@ class EngineConfig:
 
 
 class Engine:
-    """A started engine (a context manager): :meth:`imap` runs specs and yields the rows
-    of the tasks as they finish, in batches (the tasks finished at the same moment).
+    """An engine (a context manager that stops what it started): :meth:`imap` runs specs
+    and yields the rows of the tasks as they finish, in batches (the tasks finished at
+    the same moment); it starts the engine on first use.
 
     Args:
         config: the engine to start.
@@ -101,20 +111,32 @@ class Engine:
         self._remote: Any = None
         self._pool: ProcessPoolExecutor | None = None
         self.cpus = self.config.n_workers
+        self._started = False
 
     def describe(self) -> str:
         """One line for the output: where the tasks ran (with the cluster's CPUs)."""
         if self.config.address:
-            return f"Ray cluster at {self.config.address} ({self.cpus} CPU{'s' * (self.cpus != 1)})"
+            plural = "s" if self.cpus != 1 else ""
+            return f"Ray cluster at {self.config.address} ({self.cpus} CPU{plural})"
         return self.config.describe()
 
     # -- life cycle --------------------------------------------------------------------
     def __enter__(self) -> Engine:
-        if self.config.engine == "ray":
-            self._start_ray()
-        elif self.cpus > 1:
-            self._pool = ProcessPoolExecutor(max_workers=self.cpus)
         return self
+
+    def start(self) -> None:
+        """Start Ray (or reach the cluster) or the pool, unless started already. Called
+        by the first :meth:`imap` with work to do, so a run that finds everything in its
+        store starts nothing."""
+        if self._started:
+            return
+        if self.config.inline:
+            pass
+        elif self.config.engine == "ray":
+            self._start_ray()
+        else:
+            self._pool = ProcessPoolExecutor(max_workers=self.cpus)
+        self._started = True
 
     def __exit__(self, *exc: object) -> None:
         self.close()
@@ -127,6 +149,7 @@ class Engine:
         if self._ray is not None and self._owns_ray:
             self._ray.shutdown()
         self._ray = None
+        self._started = False
 
     def _start_ray(self) -> None:
         cfg = self.config
@@ -192,9 +215,8 @@ class Engine:
         """
         if not specs:
             return
-        if self.config.engine == "ray":
-            if self._ray is None:
-                raise EngineError("the engine is not started (use it as a context manager)")
+        self.start()
+        if self._ray is not None:
             yield from self._imap_ray(specs)
         elif self._pool is None:
             for spec in specs:

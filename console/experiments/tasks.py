@@ -274,6 +274,18 @@ _RUNNERS: dict[str, Callable[[TaskSpec, dict[str, Any]],
 }
 
 
+def ctf_game_result(record: dict[str, Any] | str) -> Any:
+    """The :class:`~console.scenarios.ctf.game.GameResult` of a ``ctf_game`` row's
+    record (JSON text or parsed), for the CTF batch's table."""
+    from console.scenarios.ctf.game import GameResult
+
+    r = json.loads(record) if isinstance(record, str) else record
+    return GameResult(int(r["seed"]), r["blue"], r["red"], tuple(r["score"]),
+                      tuple(r["grabs"]), tuple(r["captures"]), tuple(r["tags"]),
+                      tuple(r["oob"]), r["winner"], float(r["duration"]),
+                      tuple(tuple(e) for e in r.get("events", ())))
+
+
 def flatten_metrics(metrics: dict[str, Any], prefix: str = "m.") -> dict[str, float]:
     """The metrics that are numbers, as floats (bools 0/1, None NaN); a dict of numbers
     is flattened one level with dots (``grabs.blue``); lists and strings are left out

@@ -1,0 +1,208 @@
+"""The experiment layer without Ray: task identity, the adapter, the store's atomic parts
+and de-duplication, resumption, grids, summaries with intervals, plots and the CLI's
+checks of bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("pyarrow")
+
+from console.experiments import Engine, EngineConfig, ResultStore, TaskSpec, run_tasks
+from console.experiments.analysis import format_tables, groups, stat, wilson, write_plots
+from console.experiments.store import StoreError
+from console.experiments.sweep import parse_grid, sweep_specs
+from console.experiments.tasks import ctf_game_result, resolve_config, run_task
+from console.scenarios.config import ConfigError
+
+SHORT = {"duration": "15"}
+
+
+def _specs(seeds: int = 2, **kw: object) -> list[TaskSpec]:
+    return sweep_specs("ctf", parse_grid(["select_gain=1,3"]), seeds=seeds,
+                       overrides=SHORT, reds=["default"], **kw)
+
+
+def test_task_identity_is_the_resolved_config_and_seed_not_the_labels() -> None:
+    a = TaskSpec.make("ctf_game", "ctf", 3, resolve_config("ctf", None, {"u": "0.7"}),
+                      extra={"blue": "cbpa"})
+    b = TaskSpec.make("ctf_game", "ctf", 3, resolve_config("ctf", None, {"u": "0.70"}),
+                      extra={"blue": "cbpa"}, labels={"note": "x"})
+    assert a.task_id == b.task_id and a.config_hash == b.config_hash
+    c = TaskSpec.make("ctf_game", "ctf", 4, json.loads(a.config), extra={"blue": "cbpa"})
+    d = TaskSpec.make("ctf_game", "ctf", 3, resolve_config("ctf", None, {"u": "0.8"}),
+                      extra={"blue": "cbpa"})
+    assert len({a.task_id, c.task_id, d.task_id}) == 3 and c.config_hash == a.config_hash
+    with pytest.raises(ValueError, match="seed"):
+        TaskSpec.make("ctf_game", "ctf", -1, {})
+    with pytest.raises(ValueError, match="runner"):
+        TaskSpec.make("nope", "ctf", 0, {})
+
+
+def test_the_ctf_adapter_plays_the_games_cbpa_batch_always_played() -> None:
+    from console.scenarios.ctf.batch import run_batch
+    from console.scenarios.ctf.rules import CTFRules
+
+    old = run_batch("cbpa", "rule-based", games=2, seed=7, rules=CTFRules(duration=15.0))
+    specs = sweep_specs("ctf", {}, seeds=2, seed=7, overrides=SHORT, reds=["rule-based"])
+    new = [ctf_game_result(run_task(s)["record"]) for s in specs]
+    assert [g.to_dict() for g in new] == [g.to_dict() for g in old]
+    row = run_task(specs[0])
+    assert row["m.win"] + row["m.tie"] + row["m.loss"] == 1.0
+    assert row["m.grabs"] == old[0].grabs[0] and row["m.tags_allowed"] == old[0].tags[1]
+
+
+def test_store_parts_are_atomic_deduplicated_and_tmp_leftovers_ignored(tmp_path: Path) -> None:
+    store = ResultStore(tmp_path / "s")
+    row = {"task_id": "a", "config_hash": "h", "scenario": "ctf", "runner": "ctf_game",
+           "seed": 0, "labels": "{}", "params": "{}", "record": "{}", "wall_s": 0.1,
+           "model_version": 2, "m.win": 1.0}
+    store.append([row])
+    store.append([{**row, "m.win": 0.0}, {**row, "task_id": "b", "m.x": math.nan}])
+    (store.path / ".tmp-part-half.parquet").write_bytes(b"PAR1 half a file")
+    rows = store.rows()
+    assert [r["task_id"] for r in rows] == ["a", "b"] and rows[0]["m.win"] == 1.0
+    assert "m.x" not in rows[1]  # a missing value is no value, not NaN
+    assert ResultStore(store.path).done_ids() == {"a", "b"}  # reopened: leftover removed
+    assert not list(store.path.glob(".tmp-*"))
+    store.compact()
+    assert len(store.parts()) == 1 and [r["task_id"] for r in store.rows()] == ["a", "b"]
+    (store.path / "part-zz-broken.parquet").write_bytes(b"not parquet")
+    with pytest.raises(StoreError, match="part-zz-broken"):
+        store.rows()
+    f = tmp_path / "file"
+    f.write_text("x")
+    with pytest.raises(StoreError, match="is a file"):
+        ResultStore(f)
+
+
+def test_a_sigint_during_a_write_waits_for_the_rename(tmp_path: Path) -> None:
+    """The Ctrl-C is raised after the part is in place, never between write and rename."""
+    import os
+
+    store = ResultStore(tmp_path)
+    rows = [{"task_id": f"t{k}", "config_hash": "h", "scenario": "ctf", "runner": "ctf_game",
+             "seed": k, "labels": "{}", "params": "{}", "record": "{}", "wall_s": 0.0,
+             "model_version": 2, "m.win": 0.0} for k in range(3)]
+    real_replace = os.replace
+
+    def replace_after_a_sigint(a: str, b: str) -> None:
+        signal.raise_signal(signal.SIGINT)
+        real_replace(a, b)
+
+    os.replace = replace_after_a_sigint  # type: ignore[assignment]
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            store.append(rows)
+    finally:
+        os.replace = real_replace  # type: ignore[assignment]
+    assert len(store.parts()) == 1 and len(store.rows()) == 3
+    assert not list(tmp_path.glob(".tmp-*"))
+
+
+def test_run_tasks_resumes_and_the_pool_gives_the_same_rows(tmp_path: Path) -> None:
+    specs = _specs(seeds=2)
+    store = ResultStore(tmp_path / "s")
+    with Engine(EngineConfig(workers=1)) as eng:
+        first = run_tasks(specs[:3], store, eng, progress=False)
+        assert len(store) == 3
+        full = run_tasks(specs + specs[:1], store, eng, progress=False)  # repeats once
+    assert len(full) == 5 and len(store) == 4 and len(store.rows()) == 4
+    assert [r["task_id"] for r in full[:3]] == [r["task_id"] for r in first]
+    other = ResultStore(tmp_path / "pool")
+    with Engine(EngineConfig(engine="local", workers=2)) as eng:
+        pooled = run_tasks(specs, other, eng, progress=False)
+
+    def numbers(rows: list[dict]) -> list[dict]:
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+
+    assert numbers(pooled) == numbers(full[:4])
+
+
+def test_grids_and_sweeps_refuse_bad_input_with_the_key_named() -> None:
+    assert parse_grid(["u=0.5,0.7", "d=1"]) == {"u": ["0.5", "0.7"], "d": ["1"]}
+    for items, msg in ((["u"], "key=v1"), (["u=1,,2"], "key=v1"), (["u=1", "u=2"], "twice"),
+                       (["u=1,1"], "repeated")):
+        with pytest.raises(ConfigError, match=msg):
+            parse_grid(items)
+    with pytest.raises(ConfigError, match="nonsense"):
+        sweep_specs("ctf", {"nonsense": ["1"]}, seeds=1)
+    with pytest.raises(ConfigError, match="select_gain"):
+        sweep_specs("ctf", {"select_gain": ["99"]}, seeds=1)
+    with pytest.raises(ConfigError, match="both swept"):
+        sweep_specs("ctf", {"u": ["1"]}, seeds=1, overrides={"u": "2"})
+    with pytest.raises(ConfigError, match="ctf scenario only"):
+        sweep_specs("hvu", {"eta1": ["1"]}, seeds=1, reds=["default"])
+    with pytest.raises(ConfigError, match="--seeds"):
+        sweep_specs("ctf", {"u": ["1"]}, seeds=0)
+    specs = sweep_specs("ctf", {"u": ["0.5", "0.7"]}, seeds=3, seed=5,
+                        reds=["default", "no-nod"])
+    assert len(specs) == 12 and sorted({s.seed for s in specs}) == [5, 6, 7]
+    assert {json.loads(s.labels)["red"] for s in specs} == {"default", "no-nod"}
+
+
+def test_summaries_use_wilson_for_rates_and_a_seeded_bootstrap_for_means(tmp_path: Path
+                                                                          ) -> None:
+    s = stat([1, 1, 0, 1], "win")
+    assert s.rate and s.mean == 0.75 and (s.lo, s.hi) == wilson(3, 4)
+    m = stat([1.0, 2.0, 3.0, 4.0], "grabs")
+    assert not m.rate and m.lo < 2.5 < m.hi and m == stat([1.0, 2.0, 3.0, 4.0], "grabs")
+    assert stat([math.nan], "grabs").n == 0
+    store = ResultStore(tmp_path / "s")
+    with Engine(EngineConfig(workers=1)) as eng:
+        rows = run_tasks(_specs(seeds=2), store, eng, progress=False)
+    gs = groups(rows)
+    assert [len(g.rows) for g in gs] == [2, 2]
+    assert [g.params for g in gs] == [{"select_gain": 1.0}, {"select_gain": 3.0}]
+    text = format_tables(rows)
+    assert "select_gain" in text and "win %" in text and text.count("\n") == 4
+    paths = write_plots(rows, tmp_path / "plots")
+    assert [p.name for p in paths] == ["ctf_win_rate.png"]
+    assert paths[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cli_refuses_bad_input_in_one_line_and_writes_nothing(tmp_path: Path, capsys) -> None:
+    from console.cli import main
+
+    out = tmp_path / "never"
+    for argv, msg in (
+            (["sweep", "ctf", "--grid", "nope=1", "--out", str(out)], "unknown key 'nope'"),
+            (["sweep", "ctf", "--out", str(out)], "--grid"),
+            (["sweep", "nowhere", "--grid", "u=1", "--out", str(out)], "unknown scenario"),
+            (["sweep", "ctf", "--grid", "u=1", "--red", "nobody", "--out", str(out)],
+             "unknown team policy"),
+            (["sweep", "ctf", "--grid", "u=1", "--workers", "0", "--out", str(out)],
+             "--workers must be ≥ 1"),
+            (["sweep", "ctf", "--grid", "u=1", "--engine", "local", "--address", "auto",
+              "--out", str(out)], "--address needs --engine ray"),
+            (["results", str(out)], "no such results folder"),
+            (["batch", "ctf", "--games", "1", "--set", "red=default"], "--red, not --set"),
+    ):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert msg in err and len(err.splitlines()) == 1, err
+    assert not out.exists()
+
+
+def test_cli_sweep_then_results_with_plots(tmp_path: Path, capsys) -> None:
+    from console.cli import main
+
+    store = tmp_path / "s"
+    argv = ["sweep", "ctf", "--grid", "select_gain=1,3", "--red", "default", "--seeds", "2",
+            "--set", "duration=15", "--workers", "1", "--quiet", "--out", str(store)]
+    assert main(argv) == 0
+    first = capsys.readouterr().out
+    assert "4 run now, 0 already" in first and "this process (1 worker)" in first
+    assert main(argv) == 0
+    assert "0 run now, 4 already" in capsys.readouterr().out
+    assert main(["results", str(store), "--plots", str(tmp_path / "p"), "--metric", "tags",
+                 "--metric", "win"]) == 0
+    text = capsys.readouterr().out
+    assert "tags" in text and "4 rows" in text and "ctf_tags.png" in text
+    assert main(["results", str(store), "--metric", "nothing"]) == 2
+    assert "not in this store" in capsys.readouterr().err
