@@ -206,3 +206,76 @@ def test_cli_sweep_then_results_with_plots(tmp_path: Path, capsys) -> None:
     assert "tags" in text and "4 rows" in text and "ctf_tags.png" in text
     assert main(["results", str(store), "--metric", "nothing"]) == 2
     assert "not in this store" in capsys.readouterr().err
+
+
+def test_vpg_descends_a_noisy_quadratic_and_retraces_its_path() -> None:
+    from console.experiments.tune import TuneParam, vpg
+
+    space = [TuneParam("a", False, 0.0, 10.0, 8.0), TuneParam("b", False, -1.0, 1.0, 0.5)]
+    calls: list[int] = []
+
+    def objective(cands, labels, label=""):
+        calls.append(len(cands))
+        out = []
+        for c in cands:  # minimum at a = 3, b = −0.2; a deterministic "noise" by value
+            loss = ((c["a"] - 3.0) / 10) ** 2 + ((c["b"] + 0.2) / 2) ** 2
+            out.append((loss + 1e-4 * math.sin(1e3 * c["a"]), [loss]))
+        return out
+
+    chains = vpg(objective, space, iterations=25, samples=6, sigma=0.05, lr=1.0, seed=1,
+                 inits=[{"a": 8.0, "b": 0.5}, {"a": 1.0, "b": -1.0}])
+    assert calls == [2 * 7] * 25  # μ and 6 perturbations per chain, chains together
+    for ch in chains:
+        losses = [h["loss"] for h in ch.history]
+        assert losses[-1] < 0.3 * losses[0], losses
+        assert ch.best()["loss"] == min(losses)
+    again = vpg(objective, space, iterations=25, samples=6, sigma=0.05, lr=1.0, seed=1,
+                inits=[{"a": 8.0, "b": 0.5}, {"a": 1.0, "b": -1.0}])
+    assert [c.history for c in again] == [c.history for c in chains]
+    with pytest.raises(ConfigError, match="even"):
+        vpg(objective, space, iterations=1, samples=3, sigma=0.05, lr=1.0, seed=0)
+
+
+def test_cli_tune_writes_a_toml_that_config_reads_and_resumes(tmp_path: Path, capsys
+                                                               ) -> None:
+    from console.cli import main
+    from console.scenarios import make_config
+
+    out = tmp_path / "t"
+    argv = ["tune", "ctf", "--params", "select_gain,lead_first", "--objective", "tags",
+            "--maximize", "--iterations", "2", "--samples", "2", "--seeds", "2",
+            "--set", "duration=15", "--red", "rule-based", "--workers", "1", "--quiet",
+            "--out", str(out), "--baseline", "influence_gain=0"]
+    assert main(argv) == 2  # a key the scenario does not have: refused before any run
+    assert "influence_gain" in capsys.readouterr().err and not out.exists()
+    argv[-1] = "u=0.5"
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "baseline (u=0.5)" in text and "best tags" in text
+    cfg = make_config("ctf", str(out / "best.toml"))
+    doc = json.loads((out / "tune.json").read_text())
+    best = min((h for c in doc["chains"] for h in c["history"]), key=lambda h: h["loss"])
+    assert (cfg.select_gain, cfg.lead_first) == (best["mean"]["select_gain"],
+                                                 best["mean"]["lead_first"])
+    assert cfg.duration == 15.0 and (out / "tune-loss.png").exists()
+    parts = sorted(p.name for p in out.glob("part-*.parquet"))
+    assert main(argv) == 0  # the same command again: every run is in the store
+    capsys.readouterr()
+    assert sorted(p.name for p in out.glob("part-*.parquet")) == parts
+    assert json.loads((out / "tune.json").read_text())["chains"] == doc["chains"]
+    opt = ["tune", "ctf", "--params", "select_gain", "--objective", "tags", "--maximize",
+           "--method", "optuna", "--trials", "3", "--seeds", "1", "--set", "duration=15",
+           "--workers", "1", "--quiet", "--out", str(tmp_path / "o"), "--best",
+           str(tmp_path / "best-optuna.toml")]
+    assert main(opt) == 0
+    assert "optuna: 3 trials" in capsys.readouterr().out
+    trials = json.loads((tmp_path / "o" / "tune.json").read_text())["trials"]
+    assert trials[0]["params"] == {"select_gain": 2.0}  # the start is the first trial
+    assert make_config("ctf", str(tmp_path / "best-optuna.toml")).select_gain == min(
+        trials, key=lambda t: t["loss"])["params"]["select_gain"]
+    for bad, msg in ((["--params", "red"], "only numbers"),
+                     (["--params", "u", "--range", "u=2:1"], "LO < HI"),
+                     (["--params", "u", "--init", "u=999"], "outside")):
+        assert main(["tune", "ctf", "--objective", "win", "--out", str(tmp_path / "x"),
+                     *bad]) == 2
+        assert msg in capsys.readouterr().err
