@@ -279,3 +279,27 @@ def test_cli_tune_writes_a_toml_that_config_reads_and_resumes(tmp_path: Path, ca
         assert main(["tune", "ctf", "--objective", "win", "--out", str(tmp_path / "x"),
                      *bad]) == 2
         assert msg in capsys.readouterr().err
+
+
+def test_evaluate_runs_through_the_store_and_its_runs_are_the_models(tmp_path: Path,
+                                                                     capsys) -> None:
+    from console.cli import main
+    from console.runtime import Simulation
+    from console.scenarios import make_scenario
+
+    out = tmp_path / "hvu.json"
+    argv = ["evaluate", "hvu", "--seeds", "1", "--battery-seeds", "1", "--rotation-seeds",
+            "0", "--duration", "20", "--workers", "1", "--quiet", "--out", str(out)]
+    assert main(argv) == 0
+    assert "2 runs on this process" in capsys.readouterr().out
+    runs = json.loads(out.read_text())["runs"]
+    assert [(r["study"], r["seed"]) for r in runs] == [("allocation", 0), ("battery_off", 0)]
+    sim = Simulation(make_scenario("hvu", overrides={"battery_inputs": "false"}), seed=0)
+    sim.run(20.0)
+    assert runs[1]["battery_variance_final"] == sim.scenario.metrics(sim)[
+        "battery_variance_final"]
+    store = tmp_path / "hvu.store"
+    parts = sorted(p.name for p in store.glob("part-*.parquet"))
+    assert len(parts) == 2 and main(argv) == 0  # resumed: nothing to run again
+    assert sorted(p.name for p in store.glob("part-*.parquet")) == parts
+    assert json.loads(out.read_text())["runs"] == runs

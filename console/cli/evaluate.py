@@ -16,7 +16,7 @@
 
 ``hvu``:
 
-Three studies, each over seeded 30-minute missions run on a local process pool:
+Three studies, each over seeded 30-minute missions:
 
 1. allocation — ``--seeds`` runs with scripted intrusions: how often the vehicles that
    chose intercept equal the centralized optimum (linear_sum_assignment on the same costs);
@@ -24,14 +24,17 @@ Three studies, each over seeded 30-minute missions run on a local process pool:
    final battery-exhaustion variance (paper eq. var_batts) of each;
 3. rotation — ``--rotation-seeds`` runs with no intruders: does every vehicle both patrol
    and loiter.
+
+Every run goes to the results store (``--store``, default ``<out>.store/`` beside the
+JSON) as it finishes, on an embedded local Ray (``--engine local``: a process pool;
+``--address``: a Ray cluster); the same command after an interruption runs only the
+runs the store does not hold, and ``cbpa results STORE`` tables them.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -53,7 +56,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--min-dwell", type=float, default=30.0,
                    help="rotation study: seconds in an option that count as having held it")
     p.add_argument("--duration", type=float, default=1800.0, help="mission length (s)")
-    p.add_argument("--workers", type=int, default=2, help="processes")
     p.add_argument("--migration-seeds", type=int, default=20,
                    help="seek_sample migration study: seeds (per attention mode)")
     p.add_argument("--signal-at", type=float, default=300.0,
@@ -67,26 +69,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "in the start zone")
     p.add_argument("--out", default=None,
                    help="results JSON (default runs/evaluate-<scenario>.json)")
+    p.add_argument("--store", default=None,
+                   help="the results store that makes the evaluation resumable (default: "
+                        "the --out path without .json, plus .store)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    from console.experiments.options import add_engine_options
+
+    add_engine_options(p, workers_default=2)
     p.set_defaults(func=evaluate)
-
-
-def _one(job: tuple[str, int, float, dict[str, str]]) -> dict[str, Any]:
-    from console.runtime import Simulation
-    from console.scenarios import make_scenario
-
-    study, seed, duration, overrides = job
-    sim = Simulation(make_scenario("hvu", overrides=overrides), seed=seed)
-    sim.run(duration)
-    m = sim.scenario.metrics(sim)
-    loiter_s = {n: round(float(v), 1) for n, v in zip(sim.names, sim.scenario.loiter_time,
-                                                      strict=True)}
-    patrol_s = {n: round(float(v), 1) for n, v in zip(sim.names, sim.scenario.patrol_time,
-                                                      strict=True)}
-    return {"study": study, "seed": seed, "overrides": overrides,
-            "intrusions": m["intrusions"], "match_rate": m["intercept_match_rate"],
-            "battery_variance_final": m["battery_variance_final"],
-            "patrol_share": m["patrol_share"], "loiter_s": loiter_s, "patrol_s": patrol_s,
-            "duration": duration}
 
 
 def evaluate(args: argparse.Namespace) -> int:
@@ -95,7 +85,9 @@ def evaluate(args: argparse.Namespace) -> int:
         args.out = f"runs/evaluate-{args.scenario}.json"
     if args.scenario == "seek_sample":
         return evaluate_seek_sample(args)
-    if args.seeds < 0 or args.battery_seeds < 0 or args.workers < 1 or args.duration <= 0:
+    if (args.seeds < 0 or args.battery_seeds < 0 or (args.workers is not None
+                                                      and args.workers < 1)
+            or args.duration <= 0):
         raise CLIError("seeds, workers and duration must be positive")
     jobs: list[tuple[str, int, float, dict[str, str]]] = []
     # Paired on/off seeds first, so a run cut short still holds whole battery pairs.
@@ -106,21 +98,10 @@ def evaluate(args: argparse.Namespace) -> int:
             jobs.append(("battery_off", s, args.duration, {"battery_inputs": "false"}))
     jobs += [("rotation", s, args.rotation_duration, {"scripted_intruders": "false"})
              for s in range(args.rotation_seeds)]
-    results: list[dict[str, Any]] = []
-    tty = sys.stderr.isatty()
     out = output_path(args.out)
-    partial = out.with_suffix(".partial.jsonl")
-    with ProcessPoolExecutor(max_workers=args.workers) as pool, partial.open("w") as log:
-        futures = [pool.submit(_one, job) for job in jobs]
-        for k, fut in enumerate(as_completed(futures), 1):
-            r = fut.result()
-            results.append(r)
-            log.write(json.dumps(r) + "\n")  # a run finished is never lost
-            log.flush()
-            if tty:
-                sys.stderr.write(f"\r{k}/{len(jobs)} runs")
-    if tty:
-        sys.stderr.write("\n")
+    specs = [_spec("hvu", "hvu_study", study, seed, duration, overrides)
+             for study, seed, duration, overrides in jobs]
+    results = _run_specs(specs, args, out)
     results.sort(key=lambda r: (r["study"], r["seed"]))
     summary = summarize(results, min_dwell=args.min_dwell)
     out.write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
@@ -188,64 +169,6 @@ SeekJob = tuple[str, int, float, dict[str, str], float | None]
 """(study, seed, duration s, scenario overrides, signal time s or None)."""
 
 
-def _seek_one(job: SeekJob) -> dict[str, Any]:
-    """One seek_sample run: allocation study (no signal) or migration study (signal)."""
-    import time
-
-    from console.commands import Signal
-    from console.runtime import Simulation
-    from console.scenarios import make_scenario
-
-    study, seed, duration, overrides, signal_at = job
-    wall0 = time.perf_counter()
-    sim = Simulation(make_scenario("seek_sample", overrides=overrides), seed=seed)
-    if signal_at is None:
-        sim.run(duration)
-        m = sim.scenario.metrics(sim)
-        zones: dict[str, int] = {}
-        for z in m["zone"].values():
-            zones[z] = zones.get(z, 0) + 1
-        times = np.array([[v[o] for o in sim.scenario.options]
-                          for v in m["option_time_s"].values()])
-        return {"study": study, "seed": seed, "overrides": overrides, "duration": duration,
-                "wall_s": round(time.perf_counter() - wall0, 1),
-                **{k: m[k] for k in ("unsampled_fraction", "unsampled_fraction_ended",
-                                     "unsampled_fraction_occupied", "samples_appeared",
-                                     "samples_taken", "samples_ended",
-                                     "first_sample_after_s_mean", "mean_degree",
-                                     "migrations")},
-                "blooms": m["blooms"],
-                "switches": m["option_switches"],
-                "switches_per_vehicle": float(np.mean(list(m["option_switches"].values()))),
-                "option_share": {o: round(float(times[:, j].sum() / times.sum()), 4)
-                                 for j, o in enumerate(sim.scenario.options)},
-                # [t, mean, min, max] every 60 s (the metrics keep every 10 s)
-                "degree_history": [d for d in m["degree_history"] if round(d[0]) % 60 == 0],
-                "zone_end": zones}
-    sim.run(signal_at)
-    connected_at_signal = bool(sim.comms_state.connected) if sim.comms_state else False
-    agent = seed % sim.n_agents
-    sim.apply(Signal(name="migrate", agent=agent))
-    end = signal_at + duration
-    ev: dict[str, Any] = {}
-    while sim.t < end - 1e-9:
-        sim.run(min(end, sim.t + 10.0))
-        ev = sim.scenario.metrics(sim)["migrations"][-1]
-        if ev["t_done"] is not None:
-            break
-    zone_of = sim.scenario.metrics(sim)["zone"]
-    return {"study": study, "seed": seed, "overrides": overrides, "signal_at": signal_at,
-            "window_s": duration, "agent": sim.names[agent],
-            "wall_s": round(time.perf_counter() - wall0, 1),
-            "connected_at_signal": connected_at_signal, "arrived": ev.get("t_done") is not None,
-            "duration_s": ev.get("duration_s"),
-            "connected_throughout": ev.get("connected_throughout"),
-            "ticks_disconnected": ev.get("ticks_disconnected"),
-            "in_new_zone": sum(z == ev.get("to") for z in zone_of.values()),
-            "left_behind": sorted(n for n, z in zone_of.items() if z != ev.get("to")),
-            "vehicles": len(zone_of)}
-
-
 def seek_sample_jobs(args: argparse.Namespace) -> list[SeekJob]:
     """The runs of both studies: allocation pairs seed by seed (so that an interrupted
     evaluation still holds whole pairs), then the migration pairs."""
@@ -268,39 +191,53 @@ def seek_sample_jobs(args: argparse.Namespace) -> list[SeekJob]:
 def evaluate_seek_sample(args: argparse.Namespace) -> int:
     """Allocation study (cbpa vs kemna) and migration study (dynamic attention on/off)."""
     if (args.seeds < 0 or args.migration_seeds < 0 or args.seeds + args.migration_seeds < 1
-            or args.workers < 1 or args.duration <= 0 or args.migration_window <= 0):
+            or (args.workers is not None and args.workers < 1) or args.duration <= 0
+            or args.migration_window <= 0):
         raise CLIError("seeds ≥ 0 (one study at least), workers ≥ 1, durations > 0")
     jobs = seek_sample_jobs(args)
     out = output_path(args.out)
-    results = _run_pool(jobs, args.workers, out.with_suffix(".partial.jsonl"))
+    specs = [_spec("seek_sample", "seek_sample_study", study, seed, duration, overrides,
+                   signal_at=signal_at)
+             for study, seed, duration, overrides, signal_at in jobs]
+    results = _run_specs(specs, args, out)
     summary = summarize_seek_sample(results)
     out.write_text(json.dumps({
         "summary": summary,
         "args": {"seeds": args.seeds, "duration": args.duration, "storms": args.storms,
                  "bloom_zones": args.bloom_zones, "migration_seeds": args.migration_seeds,
                  "signal_at": args.signal_at, "migration_window": args.migration_window,
-                 "workers": args.workers},
+                 "workers": args.workers, "engine": args.engine, "address": args.address},
         "runs": results}, indent=1))
     print(format_seek_sample(summary))
     print(f"wrote {out}")
     return 0
 
 
-def _run_pool(jobs: list[Any], workers: int, partial: Path) -> list[dict[str, Any]]:
-    """Run the jobs; each finished run is also appended to ``partial`` (JSON lines)."""
-    results: list[dict[str, Any]] = []
-    tty = sys.stderr.isatty()
-    partial.write_text("")
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        for k, r in enumerate(pool.map(_seek_one, jobs), 1):
-            results.append(r)
-            with partial.open("a") as fh:
-                fh.write(json.dumps(r) + "\n")
-            if tty:
-                sys.stderr.write(f"\r{k}/{len(jobs)} runs")
-    if tty:
-        sys.stderr.write("\n")
-    return results
+def _spec(scenario: str, runner: str, study: str, seed: int, duration: float,
+          overrides: dict[str, str], **extra: Any) -> Any:
+    """One run of a study as a task (the scenario's shipped config plus ``overrides``)."""
+    from console.experiments.tasks import TaskSpec, resolve_config
+
+    return TaskSpec.make(runner, scenario, seed, resolve_config(scenario, None, overrides),
+                         extra={"study": study, "duration": duration,
+                                "overrides": overrides, **extra},
+                         labels={"study": study})
+
+
+def _run_specs(specs: list[Any], args: argparse.Namespace, out: Path) -> list[dict[str, Any]]:
+    """Run the study's tasks on the engine through the store; the runs' records (with
+    each run's ``wall_s``), in the order of the specs."""
+    from console.experiments import Engine, ResultStore, run_tasks
+    from console.experiments.options import engine_config, one_line_errors
+
+    engine = engine_config(args)
+    store = ResultStore(args.store or out.with_name(out.name.removesuffix(".json") + ".store"))
+    with one_line_errors(), Engine(engine) as eng:
+        rows = run_tasks(specs, store, eng, label=f"evaluate {args.scenario}", unit="runs",
+                         progress=False if args.quiet else None)
+        where = eng.describe()
+    print(f"{len(rows)} runs on {where}; store {store.path}")
+    return [{**json.loads(r["record"]), "wall_s": r["wall_s"]} for r in rows]
 
 
 def _stats(values: list[float | None]) -> dict[str, Any]:
