@@ -72,7 +72,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "export": ("export", "export a recorded run (MCAP) as CSV or Parquet tables"),
     "nod": ("nod", "nonlinear opinion dynamics lab"),
     "replay": ("replay", "replay a recorded run (MCAP) in the console, or verify it"),
-    "results": ("results", "tables with 95 % intervals and plots of an experiment store"),
+    "results": ("results", "tables with confidence intervals and plots of an experiment store"),
     "run": ("run", "run a scenario headless and write its metrics"),
     "serve": ("serve", "open the operator console (browser UI + REST API)"),
     "sim-vehicle": ("sim_vehicle", "run a simulated ArduRover boat that speaks MAVLink"),
