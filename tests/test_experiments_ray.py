@@ -55,6 +55,21 @@ def _wait_for(cond: Callable[[], bool], timeout: float, what: str,
     pytest.fail(f"timed out after {timeout} s waiting for {what}")
 
 
+def _children(pid: int) -> list[int]:
+    """The process ids whose parent is ``pid``."""
+    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True,
+                         text=True, check=False).stdout
+    return [int(x) for x in out.split()]
+
+
+def _alive(pid: int) -> bool:
+    """The process exists and is not a zombie."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
 def _raw_rows(store: Path) -> list[dict]:
     """Every row of every part, duplicates included (what is really on disk)."""
     rows = []
@@ -77,6 +92,7 @@ def test_interrupted_sweep_resumes_complete_and_matches_one_worker(tmp_path: Pat
     try:
         _wait_for(lambda: len(list(store.glob("part-*.parquet"))) >= 2, 120,
                   "two finished parts", proc)
+        ray_pids = _children(proc.pid)  # the embedded Ray's GCS and raylet, at least
         proc.send_signal(signal.SIGINT)
         _out, err = proc.communicate(timeout=60)
     finally:
@@ -85,6 +101,8 @@ def test_interrupted_sweep_resumes_complete_and_matches_one_worker(tmp_path: Pat
             proc.communicate()
     assert proc.returncode == 130, err[-2000:]
     assert "interrupted" in err
+    assert len(ray_pids) >= 2
+    _wait_for(lambda: not any(_alive(p) for p in ray_pids), 30, "the embedded Ray to stop")
     # consistent: no temporary file is left, every part reads, no task twice
     assert not list(store.glob(".tmp-*"))
     partial = _raw_rows(store)
