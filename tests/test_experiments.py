@@ -303,3 +303,42 @@ def test_evaluate_runs_through_the_store_and_its_runs_are_the_models(tmp_path: P
     assert len(parts) == 2 and main(argv) == 0  # resumed: nothing to run again
     assert sorted(p.name for p in store.glob("part-*.parquet")) == parts
     assert json.loads(out.read_text())["runs"] == runs
+
+
+def test_progress_bar_counts_resumed_work_apart_and_gives_an_eta() -> None:
+    import io
+
+    from console.experiments.progress import ProgressBar
+
+    stream = io.StringIO()
+    bar = ProgressBar(10, "sweep", done=4, enabled=True, stream=stream, unit="games")
+    assert bar.eta_s() is None and "ETA …" in bar.text()
+    bar.start -= 2.0  # two seconds in, two games done: 1 game/s, 4 left
+    bar.update(2)
+    assert "6/10" in bar.text() and "(4 already done)" in bar.text()
+    assert bar.eta_s() == pytest.approx(4.0, rel=0.05) and "ETA 0:04" in bar.text()
+    bar.update(4)
+    bar.close()
+    assert stream.getvalue().endswith("\n") and "10/10" in stream.getvalue()
+    quiet = io.StringIO()
+    ProgressBar(3, "x", enabled=False, stream=quiet).close()
+    assert quiet.getvalue() == ""
+
+
+def test_cli_batch_with_a_store_resumes_and_prints_the_same_table(tmp_path: Path,
+                                                                  capsys) -> None:
+    from console.cli import main
+
+    argv = ["batch", "ctf", "--games", "3", "--blue", "cbpa", "--red", "default",
+            "--set", "duration=15", "--workers", "1", "--quiet", "--store",
+            str(tmp_path / "s")]
+    assert main([*argv[:3], "2", *argv[4:]]) == 0  # 2 of the 3 games first
+    capsys.readouterr()
+    assert main(argv) == 0
+    first = capsys.readouterr().out
+    assert "3 games in" in first and len(ResultStore(tmp_path / "s")) == 3
+    parts = len(ResultStore(tmp_path / "s").parts())
+    assert main(argv) == 0
+    again = capsys.readouterr().out
+    assert again.split("\n")[:3] == first.split("\n")[:3]  # the table, unchanged
+    assert len(ResultStore(tmp_path / "s").parts()) == parts
