@@ -342,3 +342,15 @@ def test_cli_batch_with_a_store_resumes_and_prints_the_same_table(tmp_path: Path
     again = capsys.readouterr().out
     assert again.split("\n")[:3] == first.split("\n")[:3]  # the table, unchanged
     assert len(ResultStore(tmp_path / "s").parts()) == parts
+
+
+def test_tables_tell_apart_configurations_that_differ_only_unswept(tmp_path: Path) -> None:
+    store = ResultStore(tmp_path / "s")
+    with Engine(EngineConfig(workers=1)) as eng:
+        for duration in ("10", "15"):
+            run_tasks(sweep_specs("ctf", {"u": ["0.7"]}, seeds=1, reds=["default"],
+                                  overrides={"duration": duration}), store, eng,
+                      progress=False)
+    text = format_tables(store.rows())
+    assert text.splitlines()[1].startswith("config") and text.count("\n") == 4
+    assert "config" not in format_tables(store.rows()[:1])

@@ -190,11 +190,17 @@ def format_tables(rows: Sequence[dict[str, Any]], metrics: Sequence[str] | None 
         if not names:
             names = metric_names([r for g in sub for r in g.rows])[:6]
         label_keys, param_keys = _columns(sub)
-        head = [*label_keys, *param_keys, "runs",
+        # configurations that differ only in keys neither labelled nor swept (another
+        # --set or --config into the same store) are told apart by their hash
+        seen = [(json.dumps(g.labels, sort_keys=True), json.dumps(g.params, sort_keys=True))
+                for g in sub]
+        show_hash = len(set(seen)) < len(seen)
+        head = [*(["config"] if show_hash else []), *label_keys, *param_keys, "runs",
                 *[f"{m} %" if m in RATE_METRICS else m for m in names]]
         body = []
         for g in sub:
-            body.append([*(str(g.labels.get(k, "")) for k in label_keys),
+            body.append([*([g.rows[0]["config_hash"][:8]] if show_hash else []),
+                         *(str(g.labels.get(k, "")) for k in label_keys),
                          *(_value_text(g.params.get(k, "")) for k in param_keys),
                          str(len(g.rows)), *(g.stat(m).text() for m in names)])
         widths = [max(len(h), *(len(b[i]) for b in body)) for i, h in enumerate(head)]
