@@ -37,9 +37,9 @@ HEADLINE: dict[tuple[str, str], tuple[str, ...]] = {
 
 PLOTS: dict[str, tuple[tuple[str, str, str], ...]] = {
     "ctf": (("win", "win_rate", "win rate"),),
-    "hvu": (("intercept_match_rate", "hvu_allocation",
+    "hvu": (("intercept_match_rate", "allocation",
              "HVU allocation: interceptors = optimum (fraction)"),
-            ("battery_variance_final", "hvu_battery_variance",
+            ("battery_variance_final", "battery_variance",
              "final battery-exhaustion variance")),
     "seek_sample": (("unsampled_fraction", "unsampled_fraction", "unsampled fraction"),),
 }
