@@ -301,8 +301,7 @@ def plot_metric(gs: Sequence[Group], metric: str, path: Path, *, ylabel: str,
     else:
         ax.set_xlabel(x)
     runs = sum(len(g.rows) for g in gs)
-    ax.set_title(f"{gs[0].scenario}: {metric} (mean, 95 % interval; {runs} runs)",
-                 fontsize=10)
+    ax.set_title(f"{gs[0].scenario}: {ylabel} (95 % interval; {runs} runs)", fontsize=10)
     if len(series) > 1 or series_keys:
         ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
