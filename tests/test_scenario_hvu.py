@@ -206,3 +206,21 @@ def test_dissensus_margin_against_common_mode_input() -> None:
 
     assert split_survives(1.0)
     assert not split_survives(1.6)
+
+
+def test_the_mission_records_stay_bounded_and_cover_the_whole_run() -> None:
+    """The battery records keep at most ``cap`` evenly spaced samples of the whole run
+    (they grew without bound: 2 MB per sim hour in the hour-long soak)."""
+    from console.scenarios.hvu import Decimated
+
+    rec = Decimated(10.0, cap=8)
+    t = 0.0
+    while t <= 1000.0 + 1e-9:
+        if rec.due(t):
+            rec.add(t, t)
+        t = round(t + 0.1, 6)
+    times = np.array(rec.items)
+    assert 4 <= len(times) <= 8
+    assert times[0] == 0.0 and times[-1] > 1000.0 - rec.period - 1e-6  # the whole run
+    assert np.allclose(np.diff(times), rec.period)  # evenly spaced
+    assert rec.period == 160.0  # 10 s doubled four times for 1,000 s in 8 samples

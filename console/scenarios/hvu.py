@@ -145,6 +145,43 @@ class Intruder:
     near_time: float = 0.0
 
 
+class Decimated:
+    """Samples every ``period`` sim seconds, at most ``cap`` of them kept.
+
+    When full, every other sample is dropped and the period doubles: a run of any length
+    keeps an evenly spaced record of its whole course in bounded memory (an hour-long
+    soak at warp 50 grew the unbounded lists by 2 MB per sim hour).
+
+    Args:
+        period: seconds between samples (sim time), to start with.
+        cap: most samples kept (≥ 2).
+    """
+
+    def __init__(self, period: float, cap: int = 720) -> None:
+        self.period = float(period)
+        self.cap = int(cap)
+        self.items: list[Any] = []
+        self._next_t = 0.0
+
+    def due(self, t: float) -> bool:
+        """True when a sample is due at sim time t (s)."""
+        return t >= self._next_t - 1e-9
+
+    def add(self, t: float, item: Any) -> None:
+        """Keep ``item``, sampled at t (s); thin the record if it is full."""
+        self.items.append(item)
+        self._next_t = t + self.period
+        if len(self.items) > self.cap:
+            self.items = self.items[::2]
+            self.period *= 2.0
+            # The next sample continues the thinned grid from the first one kept.
+            self._next_t = self._grid_t(t)
+
+    def _grid_t(self, t: float) -> float:
+        """The first point of the (new) grid after t: multiples of the period."""
+        return (math.floor(t / self.period + 1e-9) + 1) * self.period
+
+
 def _moving_away(t: Intruder, hx: float, hy: float) -> bool:
     """True when intruder t's heading takes it further from the point (hx, hy) m."""
     rad = math.radians(t.heading)
@@ -274,8 +311,8 @@ class HVUScenario(Scenario):
         self.next_intrusion = c.first_intrusion if c.scripted_intruders else math.inf
         self.events: list[dict[str, Any]] = []
         self._pending: list[dict[str, Any]] = []
-        self.battery_variance: list[list[float]] = []
-        self.history: list[tuple[float, np.ndarray, np.ndarray, bool]] = []
+        self._variance = Decimated(10.0)
+        self._history = Decimated(5.0)
         n = sim.n_agents
         self.patrol_time = np.zeros(n)
         self.loiter_time = np.zeros(n)
@@ -418,13 +455,23 @@ class HVUScenario(Scenario):
         if quiet:
             self.quiet_time += dt
             self.patrol_time += dt * (sim.option == PATROL)
-        if sim.tick_count % round(10.0 / sim.dt) == 0:
+        if self._variance.due(sim.t):
             kappa = 1.0 - sim.state.battery
-            self.battery_variance.append(
-                [round(sim.t, 3), float(np.sum((kappa - kappa.mean()) ** 2))])
-        if sim.tick_count % round(5.0 / sim.dt) == 0:
-            self.history.append((sim.t, 1.0 - sim.state.battery.copy(), sim.option.copy(),
-                                 quiet))
+            self._variance.add(sim.t, [round(sim.t, 3), float(np.sum((kappa - kappa.mean()) ** 2))])
+        if self._history.due(sim.t):
+            self._history.add(sim.t, (sim.t, 1.0 - sim.state.battery.copy(), sim.option.copy(),
+                                      quiet))
+
+    @property
+    def battery_variance(self) -> list[list[float]]:
+        """[t (s), Σ (κ_i − κ̄)²] every 10 sim s (every 20, 40 … s in a long run)."""
+        return self._variance.items
+
+    @property
+    def history(self) -> list[tuple[float, np.ndarray, np.ndarray, bool]]:
+        """(t s, κ per boat, option per boat, no target known) every 5 sim s (decimated
+        likewise), for the battery figure."""
+        return self._history.items
 
     # -- agents --------------------------------------------------------------------------
 
