@@ -36,7 +36,7 @@ def _env() -> dict[str, str]:
     return env
 
 
-def _cbpa(*argv: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
+def _cbpa(*argv: str, timeout: float = 600.0) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "console", *argv], cwd=ROOT, env=_env(),
                           capture_output=True, text=True, timeout=timeout)
 
@@ -84,17 +84,18 @@ def _numbers(rows: list[dict]) -> dict[str, dict]:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)  # generous bounds for a loaded machine; each wait is on a condition
 def test_interrupted_sweep_resumes_complete_and_matches_one_worker(tmp_path: Path) -> None:
     store = tmp_path / "store"
     proc = subprocess.Popen([sys.executable, "-m", "console", *SWEEP, "--workers", "2",
                              "--out", str(store)], cwd=ROOT, env=_env(), text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
-        _wait_for(lambda: len(list(store.glob("part-*.parquet"))) >= 2, 120,
+        _wait_for(lambda: len(list(store.glob("part-*.parquet"))) >= 2, 600,
                   "two finished parts", proc)
         ray_pids = _children(proc.pid)  # the embedded Ray's GCS and raylet, at least
         proc.send_signal(signal.SIGINT)
-        _out, err = proc.communicate(timeout=60)
+        _out, err = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -102,7 +103,7 @@ def test_interrupted_sweep_resumes_complete_and_matches_one_worker(tmp_path: Pat
     assert proc.returncode == 130, err[-2000:]
     assert "interrupted" in err
     assert len(ray_pids) >= 2
-    _wait_for(lambda: not any(_alive(p) for p in ray_pids), 30, "the embedded Ray to stop")
+    _wait_for(lambda: not any(_alive(p) for p in ray_pids), 120, "the embedded Ray to stop")
     # consistent: no temporary file is left, every part reads, no task twice
     assert not list(store.glob(".tmp-*"))
     partial = _raw_rows(store)
@@ -155,7 +156,7 @@ def ray_head() -> Iterator[tuple[str, Path]]:
                             start_new_session=True, cwd=ROOT)
     address = f"127.0.0.1:{port}"
     try:
-        _wait_for(lambda: "block forever" in (temp / "start.log").read_text(), 90,
+        _wait_for(lambda: "block forever" in (temp / "start.log").read_text(), 300,
                   "ray start --head", head)
         yield address, temp
     finally:
@@ -173,6 +174,7 @@ def ray_head() -> Iterator[tuple[str, Path]]:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)  # generous bounds for a loaded machine; each wait is on a condition
 def test_address_reaches_a_ray_head_on_localhost(tmp_path: Path,
                                                  ray_head: tuple[str, Path]) -> None:
     address, temp = ray_head
@@ -188,6 +190,6 @@ def test_address_reaches_a_ray_head_on_localhost(tmp_path: Path,
     assert local.returncode == 0, local.stderr[-2000:]
     assert _numbers(_raw_rows(store)) == _numbers(_raw_rows(tmp_path / "local"))
     bad = _cbpa(*argv[:-1], str(tmp_path / "nowhere"), "--address",
-                f"127.0.0.1:{_free_port()}", timeout=180)
+                f"127.0.0.1:{_free_port()}", timeout=600)
     assert bad.returncode == 2 and "cannot start or reach Ray" in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1
