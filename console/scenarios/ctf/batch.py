@@ -10,7 +10,6 @@ opponents; ``cbpa batch ctf`` is the command line.
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
@@ -21,32 +20,10 @@ import numpy as np
 
 from console.scenarios.ctf.game import POLICIES, play_game
 from console.scenarios.ctf.rules import CTFRules, GameResult
+from console.stats import bootstrap_mean, wilson
 
 PAPER_WIN_RATES = {"default": 0.890, "rule-based": 0.650, "no-nod": 0.506}
 """The paper's CBPA win rates over 200 simulated games (Table II)."""
-
-
-def wilson(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """Wilson score 95 % interval of a proportion (fractions in [0, 1])."""
-    if n <= 0:
-        return (0.0, 1.0)
-    p = successes / n
-    den = 1.0 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, mid - half), min(1.0, mid + half))
-
-
-def bootstrap_mean(x: np.ndarray, *, resamples: int = 2000, seed: int = 0
-                   ) -> tuple[float, float]:
-    """Percentile-bootstrap 95 % interval of the mean of ``x`` (seeded)."""
-    x = np.asarray(x, dtype=float)
-    if x.size == 0:
-        return (0.0, 0.0)
-    rng = np.random.default_rng(seed)
-    means = x[rng.integers(0, x.size, size=(resamples, x.size))].mean(axis=1)
-    lo, hi = np.percentile(means, [2.5, 97.5])
-    return (float(lo), float(hi))
 
 
 @dataclass(frozen=True)
