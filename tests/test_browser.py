@@ -182,10 +182,18 @@ def test_attention_slider_changes_u_on_the_server(page: Any, console: ConsoleSer
     label = page.locator("label", has_text="u (static attention)").first
     slider_id = label.get_attribute("for")
     track = page.locator(f'[id="{slider_id}"] .mantine-Slider-track').first
-    b = track.bounding_box()
-    page.mouse.click(b["x"] + 0.8 * b["width"], b["y"] + b["height"] / 2)
-    wait_until(lambda: abs(float(sim.params.u_static[0]) - 2.0) > 0.5, 30,
-               "the new attention on the server")
+    def moved() -> bool:
+        # Click (again) until the server has it: the same point sets the same value, and a
+        # click before the tab has laid out its slider is otherwise lost.
+        if abs(float(sim.params.u_static[0]) - 2.0) > 0.5:
+            return True
+        b = track.bounding_box()
+        if b is not None:
+            page.mouse.click(b["x"] + 0.8 * b["width"], b["y"] + b["height"] / 2)
+        time.sleep(1.0)
+        return abs(float(sim.params.u_static[0]) - 2.0) > 0.5
+
+    wait_until(moved, LOADED_S, "the new attention on the server")
     assert np.allclose(sim.params.u_static, sim.params.u_static[0])  # fleet-wide
     assert 3.5 < float(sim.params.u_static[0]) <= 5.0
     wait_until(lambda: all(abs(v["u"] - sim.params.u_static[0]) < 1e-9
