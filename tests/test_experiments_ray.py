@@ -100,7 +100,8 @@ def test_interrupted_sweep_resumes_complete_and_matches_one_worker(tmp_path: Pat
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert proc.returncode == 130, err[-2000:]
+    # the first lines name a Python error, the last ones a crash in Ray's own code
+    assert proc.returncode == 130, err[:1500] + "\n…\n" + err[-1500:]
     assert "interrupted" in err
     assert len(ray_pids) >= 2
     _wait_for(lambda: not any(_alive(p) for p in ray_pids), 120, "the embedded Ray to stop")

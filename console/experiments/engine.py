@@ -253,9 +253,15 @@ class Engine:
                 fill()
                 yield rows
         finally:
-            for ref in pending:
-                with contextlib.suppress(Exception):  # finished or gone: nothing to stop
-                    ray.cancel(ref, force=True)
+            # An embedded Ray is shut down by close(), which stops its workers; cancelling
+            # here as well races the replies of the running tasks, which crashes the
+            # driver in Ray's task submitter (a RAY_CHECK; seen once in CI as exit 1
+            # with a C++ stack instead of the 130 of an interrupted run). On a cluster
+            # that outlives this driver, cancel what is queued so it frees its CPUs.
+            if not self._owns_ray:
+                for ref in pending:
+                    with contextlib.suppress(Exception):  # finished or gone: nothing to stop
+                        ray.cancel(ref, force=False)
 
     def _imap_pool(self, specs: Sequence[TaskSpec]) -> Iterator[list[dict[str, Any]]]:
         assert self._pool is not None
