@@ -17,7 +17,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Any
@@ -226,72 +226,77 @@ class Engine:
 
     def _imap_ray(self, specs: Sequence[TaskSpec]) -> Iterator[list[dict[str, Any]]]:
         ray = self._ray
-        window = max(2, 2 * self.cpus)
-        todo = iter(specs)
-        pending: dict[Any, TaskSpec] = {}
 
-        def fill() -> None:
-            for spec in todo:
-                pending[self._remote.remote(spec)] = spec
-                if len(pending) >= window:
-                    break
+        def finished(refs: list[Any]) -> list[Any]:
+            ready, rest = ray.wait(refs, num_returns=1)
+            if rest:  # and whatever else is done by now
+                ready += ray.wait(rest, num_returns=len(rest), timeout=0)[0]
+            return ready
 
-        try:
-            fill()
-            while pending:
-                ready, rest = ray.wait(list(pending), num_returns=1)
-                if rest:
-                    more, _ = ray.wait(rest, num_returns=len(rest), timeout=0)
-                    ready += more
-                rows = []
-                for ref in ready:
-                    spec = pending.pop(ref)
-                    try:
-                        rows.append(ray.get(ref))
-                    except Exception as exc:
-                        raise EngineError(_task_failed(spec, exc)) from None
-                fill()
-                yield rows
-        finally:
-            # An embedded Ray is shut down by close(), which stops its workers; cancelling
-            # here as well races the replies of the running tasks, which crashes the
-            # driver in Ray's task submitter (a RAY_CHECK; seen once in CI as exit 1
-            # with a C++ stack instead of the 130 of an interrupted run). On a cluster
-            # that outlives this driver, cancel what is queued so it frees its CPUs.
+        def cancel(refs: list[Any]) -> None:
+            # An embedded Ray is shut down by close(), which stops its workers;
+            # cancelling here as well races the replies of the running tasks, which
+            # crashes the driver in Ray's task submitter (a RAY_CHECK; seen once in CI
+            # as exit 1 with a C++ stack instead of the 130 of an interrupted run). On a
+            # cluster that outlives this driver, cancel what is queued to free its CPUs.
             if not self._owns_ray:
-                for ref in pending:
-                    with contextlib.suppress(Exception):  # finished or gone: nothing to stop
+                for ref in refs:
+                    with contextlib.suppress(Exception):  # finished or gone already
                         ray.cancel(ref, force=False)
 
+        yield from _windowed(specs, self.cpus, self._remote.remote, finished, ray.get,
+                             cancel)
+
     def _imap_pool(self, specs: Sequence[TaskSpec]) -> Iterator[list[dict[str, Any]]]:
-        assert self._pool is not None
-        window = max(2, 2 * self.cpus)
-        todo = iter(specs)
-        pending: dict[Future[dict[str, Any]], TaskSpec] = {}
+        pool = self._pool
+        assert pool is not None
 
-        def fill() -> None:
-            assert self._pool is not None
-            for spec in todo:
-                pending[self._pool.submit(run_task, spec)] = spec
-                if len(pending) >= window:
-                    break
+        def finished(futures: list[Future[dict[str, Any]]]) -> list[Future[dict[str, Any]]]:
+            return list(wait(futures, return_when=FIRST_COMPLETED)[0])
 
-        try:
-            fill()
-            while pending:
-                done, _ = wait(list(pending), return_when=FIRST_COMPLETED)
-                rows = []
-                for fut in done:
-                    spec = pending.pop(fut)
-                    try:
-                        rows.append(fut.result())
-                    except Exception as exc:
-                        raise EngineError(_task_failed(spec, exc)) from None
-                fill()
-                yield rows
-        finally:
-            for fut in pending:
+        def cancel(futures: list[Future[dict[str, Any]]]) -> None:
+            for fut in futures:
                 fut.cancel()
+
+        yield from _windowed(specs, self.cpus, lambda spec: pool.submit(run_task, spec),
+                             finished, lambda fut: fut.result(), cancel)
+
+
+def _windowed(specs: Sequence[TaskSpec], cpus: int, submit: Callable[[TaskSpec], Any],
+              finished: Callable[[list[Any]], list[Any]],
+              result: Callable[[Any], dict[str, Any]],
+              cancel: Callable[[list[Any]], None]) -> Iterator[list[dict[str, Any]]]:
+    """Keep about twice as many tasks as CPUs submitted; yield the rows of each batch of
+    finished ones; cancel what is still pending if interrupted or closed early.
+
+    ``submit`` returns a handle (a Ray object ref, a future); ``finished`` blocks until
+    at least one of the handles given is done and returns the done ones; ``result``
+    returns a done handle's row or raises the task's error.
+    """
+    window = max(2, 2 * cpus)
+    todo = iter(specs)
+    pending: dict[Any, TaskSpec] = {}
+
+    def fill() -> None:
+        for spec in todo:
+            pending[submit(spec)] = spec
+            if len(pending) >= window:
+                break
+
+    try:
+        fill()
+        while pending:
+            rows = []
+            for handle in finished(list(pending)):
+                spec = pending.pop(handle)
+                try:
+                    rows.append(result(handle))
+                except Exception as exc:
+                    raise EngineError(_task_failed(spec, exc)) from None
+            fill()
+            yield rows
+    finally:
+        cancel(list(pending))
 
 
 def _check_reachable(address: str, timeout_s: float = 3.0) -> None:
