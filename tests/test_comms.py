@@ -320,3 +320,17 @@ def test_a_staleness_window_too_long_to_store_is_refused() -> None:
         m2.set_config(CommsConfig(staleness_s=2000.0))
     m2.exchange(1, _messages(pos), np.random.default_rng(0))  # still running, as before
     assert m2.config == CommsConfig()
+
+
+@pytest.mark.parametrize(("spread", "reach"), [(300.0, 40.0), (1e7, 1.0), (50.0, 0.0),
+                                               (10.0, 500.0)])
+def test_links_are_every_pair_within_reach(spread: float, reach: float) -> None:
+    # Clustered and scattered boats, some on the same spot, some a hair beyond the reach.
+    rng = np.random.default_rng(11)
+    pos = np.vstack([rng.uniform(-spread, spread, (40, 2)), np.zeros((3, 2)),
+                     [[reach, 0.0], [2 * reach + 1e-6, 0.0]]])
+    n = pos.shape[0]
+    m = CommsModel(n, CommsConfig(comm_range=reach, critical_range=0.0), DT)
+    got = m.exchange(0, _messages(pos), rng).delivered.toarray()
+    dist = np.hypot(*(pos[:, None, :] - pos[None, :, :]).transpose(2, 0, 1))
+    np.testing.assert_array_equal(got, (dist <= reach) & ~np.eye(n, dtype=bool))

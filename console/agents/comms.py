@@ -29,7 +29,6 @@ import numba
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 from console.agents.contacts import Contacts
 
@@ -168,13 +167,130 @@ def _merge_inbox(keys: np.ndarray, sent: np.ndarray, new_keys: np.ndarray, sent_
     return out_keys[:w].copy(), out_sent[:w].copy()
 
 
+@numba.njit(cache=True)
+def _links(ring: np.ndarray, slot: int, sender_up: np.ndarray, up_now: np.ndarray,
+           reach: float, critical_range: float) -> tuple[np.ndarray, np.ndarray]:
+    """Every directed link of the messages in ring slot ``slot`` that can arrive now.
+
+    A link runs from sender k to receiver i ≠ k when they were at most ``reach`` (m)
+    apart at send time (positions ring[slot, :, 0:2]), k's radio was up when it sent
+    (``sender_up[k]``) and i's is up now (``up_now[i]``). The pairs are found on a
+    uniform grid of cells at least ``reach`` wide (each boat's own and the eight
+    neighbouring cells), so the cost is O(N + links), not O(N²).
+
+    Returns the links' keys i·N + k sorted ascending, and for each whether the pair is
+    within ``critical_range`` (where a message is never dropped).
+    """
+    n = ring.shape[1]
+    xs = ring[slot, :, 0]
+    ys = ring[slot, :, 1]
+    x0, x1, y0, y1 = xs.min(), xs.max(), ys.min(), ys.max()
+    # Cells at least the reach wide, and at most a million a side (so keys stay exact).
+    cell = max(reach * (1.0 + 1e-9), max(x1 - x0, y1 - y0) * 1e-6)
+    if not cell > 0.0:
+        cell = 1.0
+    ny = int((y1 - y0) / cell) + 1
+    cx = np.empty(n, dtype=np.int64)
+    cy = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        cx[i] = int((xs[i] - x0) / cell)
+        cy[i] = int((ys[i] - y0) / cell)
+    order = np.argsort(cx * ny + cy, kind="mergesort")
+    sorted_keys = (cx * ny + cy)[order]
+    r2, c2 = reach * reach, critical_range * critical_range
+    keys = np.empty(max(16, 8 * n), dtype=np.int64)
+    critical = np.empty(keys.shape[0], dtype=np.bool_)
+    senders = np.empty(n, dtype=np.int64)
+    w = 0
+    for i in range(n):
+        if not up_now[i]:
+            continue
+        m = 0
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                gy = cy[i] + dy
+                if gy < 0 or gy >= ny:
+                    continue
+                key = (cx[i] + dx) * ny + gy
+                at = np.searchsorted(sorted_keys, key)
+                while at < n and sorted_keys[at] == key:
+                    k = order[at]
+                    at += 1
+                    if k != i and sender_up[k]:
+                        ddx, ddy = xs[k] - xs[i], ys[k] - ys[i]
+                        if ddx * ddx + ddy * ddy <= r2:
+                            senders[m] = k
+                            m += 1
+        if w + m > keys.shape[0]:
+            grown = max(2 * keys.shape[0], w + m)
+            keys = np.concatenate((keys, np.empty(grown - keys.shape[0], dtype=np.int64)))
+            critical = np.concatenate(
+                (critical, np.empty(grown - critical.shape[0], dtype=np.bool_)))
+        for k in np.sort(senders[:m]):
+            ddx, ddy = xs[k] - xs[i], ys[k] - ys[i]
+            keys[w] = i * n + k
+            critical[w] = ddx * ddx + ddy * ddy <= c2
+            w += 1
+    return keys[:w].copy(), critical[:w].copy()
+
+
+@numba.njit(cache=True)
+def _gather(keys: np.ndarray, sent: np.ndarray, ring: np.ndarray, n_z: int, tick: int,
+            dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every inbox report as the sender sent it, field by field (see :class:`Contacts`).
+
+    ``keys`` are holder·N + sender, ``sent`` their send ticks; a report's message is
+    ring[sent % depth, sender], laid out as x, y, heading, speed, option, z (``n_z``
+    values), then the scenario extras. Returns owner, index, age (s), position (E, 2),
+    heading, speed, option, z (E, n_z) and the extras' columns (E, ·).
+    """
+    depth, n, width = ring.shape
+    e = keys.shape[0]
+    owner = keys // n
+    index = keys % n
+    age = np.empty(e)
+    position = np.empty((e, 2))
+    heading = np.empty(e)
+    speed = np.empty(e)
+    option = np.empty(e, dtype=np.int64)
+    z = np.empty((e, n_z))
+    extra = np.empty((e, width - 5 - n_z))
+    for r in range(e):
+        row = ring[sent[r] % depth, index[r]]
+        age[r] = (tick - sent[r]) * dt
+        position[r, 0], position[r, 1] = row[0], row[1]
+        heading[r], speed[r], option[r] = row[2], row[3], np.int64(row[4])
+        z[r] = row[5:5 + n_z]
+        extra[r] = row[5 + n_z:]
+    return owner, index, age, position, heading, speed, option, z, extra
+
+
+_FIELD_COLUMNS = {"position": 2, "heading": 1, "speed": 1, "option": 1}
+"""Columns of the required fields at the start of a message row (z follows)."""
+
+
+@dataclass(frozen=True)
+class _Field:
+    """Where one message field lives in a row of the ring: columns [start, stop)."""
+
+    name: str
+    start: int
+    stop: int
+    shape: tuple[int, ...]
+    dtype: np.dtype
+
+
 class CommsModel:
     """Delivers the fleet's messages tick by tick and remembers each agent's inbox.
 
-    Memory: a ring buffer of every field for the last ``staleness/dt + latency`` ticks
-    (e.g. 51 × N × 9 floats at dt = 0.1 s: 3.7 MB at 1,000 agents), plus the inbox as
-    sorted (holder·N + sender, send tick) pairs, one per fresh report — O(N × degree),
-    not N × N, so a dense fleet of thousands costs what its links cost.
+    Memory: a ring of the last ``staleness/dt + latency`` ticks' messages, one float64
+    row per agent and tick holding every field (e.g. 51 × N × 9 floats at dt = 0.1 s:
+    3.7 MB at 1,000 agents), plus the inbox as sorted (holder·N + sender, send tick)
+    pairs, one per fresh report — O(N × degree), not N × N, so a dense fleet of
+    thousands costs what its links cost. Two compiled kernels do a tick's work: one
+    finds the links of the messages due (:func:`_links`), one reads every fresh report
+    out of the ring (:func:`_gather`).
 
     Args:
         n_agents: fleet size N (≥ 1).
@@ -202,7 +318,10 @@ class CommsModel:
         # the tick k sent the last message i got from it.
         self._keys = np.zeros(0, dtype=np.int64)
         self._sent = np.zeros(0, dtype=np.int64)
-        self._buffers: dict[str, np.ndarray] = {}
+        # The messages: ring[tick % depth, k] is k's message of that tick, its fields at
+        # the columns of _fields (made by the first exchange).
+        self._fields: tuple[_Field, ...] = ()
+        self._ring = np.zeros((self._depth, self.n_agents, 0))
         self._slot_tick = np.full(self._depth, _NEVER, dtype=np.int64)
         self._sender_up = np.ones((self._depth, self.n_agents), dtype=bool)
         self._tick: int | None = None
@@ -218,8 +337,7 @@ class CommsModel:
         if not isinstance(config, CommsConfig):
             raise ValueError(f"config must be a CommsConfig, got {type(config).__name__}")
         # Refuse now, not at the next tick, a window too long to store.
-        self._check_ring(self._depth_for(config),
-                         sum(v[0].nbytes for v in self._buffers.values()))
+        self._check_ring(self._depth_for(config), self._ring[0].nbytes)
         self._pending = config
 
     @property
@@ -241,7 +359,7 @@ class CommsModel:
         new, self._pending = self._pending, None
         depth = self._depth_for(new)
         if depth != self._depth:
-            self._check_ring(depth, sum(v[0].nbytes for v in self._buffers.values()))
+            self._check_ring(depth, self._ring[0].nbytes)
             self._resize(depth)
         self._config = new
 
@@ -259,54 +377,76 @@ class CommsModel:
         old_depth, old_slot_tick = self._depth, self._slot_tick
         slot_tick = np.full(depth, _NEVER, dtype=np.int64)
         sender_up = np.ones((depth, self.n_agents), dtype=bool)
-        buffers = {k: np.zeros((depth, *v.shape[1:]), dtype=v.dtype)
-                   for k, v in self._buffers.items()}
+        ring = np.zeros((depth, *self._ring.shape[1:]))
         kept = sorted(t for t in old_slot_tick if t != _NEVER)[-depth:]
         for t in kept:
             o, n = int(t) % old_depth, int(t) % depth
             slot_tick[n] = t
             sender_up[n] = self._sender_up[o]
-            for k in buffers:
-                buffers[k][n] = self._buffers[k][o]
+            ring[n] = self._ring[o]
         # Reports whose message left the ring can no longer be read: forget them.
         oldest = kept[0] if kept else _NEVER
         readable = self._sent >= oldest
         self._keys, self._sent = self._keys[readable], self._sent[readable]
-        self._depth, self._slot_tick, self._sender_up, self._buffers = (
-            depth, slot_tick, sender_up, buffers)
+        self._depth, self._slot_tick, self._sender_up, self._ring = (
+            depth, slot_tick, sender_up, ring)
 
     # -- one tick -----------------------------------------------------------------------
+    def _layout(self, arrays: dict[str, np.ndarray]) -> tuple[_Field, ...]:
+        """The columns of each field in a message row: the required fields, then extras."""
+        n_z = arrays["z"].shape[1]
+        widths = {**_FIELD_COLUMNS, "z": n_z}
+        names = [*REQUIRED_FIELDS, *(k for k in arrays if k not in REQUIRED_FIELDS)]
+        fields, at = [], 0
+        for k in names:
+            v = arrays[k]
+            if v.dtype.kind not in "biuf":
+                raise ValueError(f"messages[{k!r}] must be numeric or bool, got {v.dtype}")
+            width = widths.get(k, math.prod(v.shape[1:]))
+            fields.append(_Field(k, at, at + width, v.shape[1:], v.dtype))
+            at += width
+        return tuple(fields)
+
     def _store(self, slot: int, messages: dict[str, np.ndarray]) -> None:
         n = self.n_agents
         for name in REQUIRED_FIELDS:
             if name not in messages:
                 raise ValueError(f"messages lacks the required field {name!r}")
         arrays = {k: np.asarray(v) for k, v in messages.items()}
-        for k in ("position", "heading", "speed", "z"):
-            arrays[k] = arrays[k].astype(float, copy=False)
-        arrays["option"] = arrays["option"].astype(np.int64, copy=False)
         for k, v in arrays.items():
             if v.ndim == 0 or v.shape[0] != n:
                 raise ValueError(f"messages[{k!r}] must have {n} rows, got shape {v.shape}")
-        if arrays["position"].shape != (n, 2):
+        pos = arrays["position"]
+        if pos.shape != (n, 2):
             raise ValueError(f"messages['position'] must have shape ({n}, 2)")
         if arrays["z"].ndim != 2:
             raise ValueError("messages['z'] must have shape (N, N_o)")
-        if not np.all(np.isfinite(arrays["position"])):
+        for k in ("heading", "speed", "option"):
+            if arrays[k].ndim != 1:
+                raise ValueError(f"messages[{k!r}] must have shape ({n},)")
+        if not np.isfinite(pos).all():
             raise ValueError("messages['position'] must be finite")
-        if not self._buffers:
-            self._check_ring(self._depth, sum(v.nbytes for v in arrays.values()))
-            self._buffers = {k: np.zeros((self._depth, *v.shape), dtype=v.dtype)
-                             for k, v in arrays.items()}
-        if set(arrays) != set(self._buffers):
+        if not self._fields:
+            fields = self._layout(arrays)
+            width = fields[-1].stop
+            self._check_ring(self._depth, n * width * 8)
+            self._fields, self._ring = fields, np.zeros((self._depth, n, width))
+        if len(arrays) != len(self._fields) or any(f.name not in arrays for f in self._fields):
             raise ValueError(
-                f"messages fields changed: expected {sorted(self._buffers)}, got {sorted(arrays)}"
+                f"messages fields changed: expected {sorted(f.name for f in self._fields)}, "
+                f"got {sorted(arrays)}"
             )
-        for k, v in arrays.items():  # check everything before overwriting the slot
-            if v.shape != self._buffers[k].shape[1:]:
-                raise ValueError(f"messages[{k!r}] changed shape to {v.shape}")
-        for k, v in arrays.items():
-            self._buffers[k][slot] = v
+        for f in self._fields:  # check everything before overwriting the slot
+            v = arrays[f.name]
+            if v.shape[1:] != f.shape:
+                raise ValueError(f"messages[{f.name!r}] changed shape to {v.shape}")
+        row = self._ring[slot]
+        for f in self._fields:
+            v = arrays[f.name]
+            if v.ndim == 1:
+                row[:, f.start] = v
+            else:
+                row[:, f.start:f.stop] = v.reshape(n, -1)
 
     def exchange(
         self,
@@ -322,8 +462,10 @@ class CommsModel:
             tick: the tick number, strictly increasing across calls (sim time = tick·dt).
             messages: what every agent broadcasts now: ``position`` (N, 2) m, ``heading``
                 (N,) deg, ``speed`` (N,) m/s, ``option`` (N,) int, ``z`` (N, N_o), and any
-                extra (N, ...) fields; the set of fields is fixed by the first call.
-            rng: the run's generator; drawn from only when ``drop_probability`` > 0.
+                extra (N, ...) numeric or bool fields; the set of fields is fixed by the
+                first call. The values are copied.
+            rng: the run's generator; drawn from only when ``drop_probability`` > 0, one
+                draw per link in range, in the order of (receiver, sender).
             link_up: (N,) bool, False for vehicles whose radio is off; default all up.
 
         Returns:
@@ -343,77 +485,43 @@ class CommsModel:
                 raise ValueError(f"link_up must have shape ({n},), got {up.shape}")
         self._apply_pending()
         cfg = self._config
-        depth = self._depth
 
-        slot = tick % depth
+        slot = tick % self._depth
         self._store(slot, messages)
         self._slot_tick[slot] = tick
         self._sender_up[slot] = up
         self._tick = tick
 
         sent_at = tick - cfg.latency_ticks
-        recv, send = self._deliver(sent_at, up, rng)
-        new = np.sort(recv * n + send)
-        self._update_inbox(new, sent_at, tick - self.staleness_ticks())
+        new = self._deliver(sent_at, up, rng)
+        self._keys, self._sent = _merge_inbox(self._keys, self._sent, new, sent_at,
+                                              tick - self.staleness_ticks())
         return CommsState(tick, new, self._contacts(tick))
 
-    def _deliver(
-        self, sent: int, up_now: np.ndarray, rng: np.random.Generator
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """(receiver, sender) index arrays of the messages sent at tick ``sent`` that arrive."""
-        none = np.zeros(0, dtype=np.int64)
+    def _deliver(self, sent: int, up_now: np.ndarray, rng: np.random.Generator
+                 ) -> np.ndarray:
+        """Sorted keys receiver·N + sender of the messages sent at tick ``sent`` that arrive."""
         if sent < 0 or self._slot_tick[sent % self._depth] != sent:
-            return none, none  # nothing was sent then (before the start, or a skipped tick)
+            # Nothing was sent then (before the start, or a skipped tick).
+            return np.zeros(0, dtype=np.int64)
         cfg = self._config
         s = sent % self._depth
-        pos = self._buffers["position"][s]
-        reach = max(cfg.comm_range, cfg.critical_range)
-        pairs = cKDTree(pos).query_pairs(reach, output_type="ndarray")
-        if pairs.shape[0] == 0:
-            return none, none
-        a, b = pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64)
-        recv = np.concatenate([a, b])
-        send = np.concatenate([b, a])
-        ok = self._sender_up[s][send] & up_now[recv]
-        # Every pair found is within reach; distances matter only for drops or when the
-        # critical range reaches past the comm range.
-        need_dist = cfg.drop_probability > 0.0 or cfg.critical_range > cfg.comm_range
-        if need_dist:
-            d = pos[a] - pos[b]
-            dist = np.tile(np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2), 2)
-            critical = dist <= cfg.critical_range
-            ok &= critical | (dist <= cfg.comm_range)
-            if cfg.drop_probability > 0.0:
-                kept = rng.random(recv.size) >= cfg.drop_probability
-                ok &= kept | critical
-        return recv[ok], send[ok]
-
-    def _update_inbox(self, new_keys: np.ndarray, sent_at: int, horizon: int) -> None:
-        """Merge this tick's deliveries (sorted keys) into the inbox, forget stale reports."""
-        self._keys, self._sent = _merge_inbox(self._keys, self._sent, new_keys, sent_at,
-                                              horizon)
+        keys, critical = _links(self._ring, s, self._sender_up[s], up_now,
+                                max(cfg.comm_range, cfg.critical_range), cfg.critical_range)
+        # Every link found is within reach: inside the comm range or the critical range.
+        if cfg.drop_probability > 0.0 and keys.size:
+            kept = rng.random(keys.size) >= cfg.drop_probability
+            keys = keys[kept | critical]
+        return keys
 
     def _contacts(self, tick: int) -> Contacts:
         """Every (holder, sender) report still fresh at ``tick``, as the sender sent it."""
-        n = self.n_agents
-        owner, index = self._keys // n, self._keys % n  # keys sorted: owner, then index
-        sent = self._sent
-        flat = (sent % self._depth) * n + index  # row of (slot, sender) in a flat buffer
-
-        def gather(buf: np.ndarray) -> np.ndarray:
-            return np.take(buf.reshape(-1, *buf.shape[2:]), flat, axis=0)
-
-        b = {k: gather(v) for k, v in self._buffers.items()}
-        extras = {k: v for k, v in b.items() if k not in REQUIRED_FIELDS}
-        return Contacts(
-            n_agents=self.n_agents,
-            owner=owner,
-            index=index,
-            position=b["position"],
-            heading=b["heading"],
-            speed=b["speed"],
-            option=b["option"],
-            z=b["z"],
-            age=(tick - sent) * self.dt,
-            extras=extras,
-        )
+        z_field = self._fields[len(_FIELD_COLUMNS)]
+        owner, index, age, position, heading, speed, option, z, extra = _gather(
+            self._keys, self._sent, self._ring, z_field.stop - z_field.start, tick, self.dt)
+        e, at = owner.shape[0], z_field.stop
+        extras = {f.name: extra[:, f.start - at:f.stop - at].reshape(e, *f.shape).astype(
+            f.dtype, copy=False) for f in self._fields[len(REQUIRED_FIELDS):]}
+        return Contacts(n_agents=self.n_agents, owner=owner, index=index, position=position,
+                        heading=heading, speed=speed, option=option, z=z, age=age,
+                        extras=extras)
