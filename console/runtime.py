@@ -45,10 +45,11 @@ from console.commands import (
 from console.scenarios import config as cfg
 from console.scenarios.base import Scenario
 
-MODEL_VERSION = 2
+MODEL_VERSION = 3
 """The version of the tick's numerics. A recording re-runs to the bit (``cbpa replay
 --verify``) only on the model version that made it. 1: numpy NOD and dynamics (cbpa
-0.1.0 before the compiled kernels); 2: the compiled NOD step and fleet dynamics."""
+0.1.0 before the compiled kernels); 2: the compiled NOD step and fleet dynamics; 3: the
+compiled comms exchange (message drops are drawn in (receiver, sender) order)."""
 
 
 _NOD_LIMITS: dict[str, tuple[float, float]] = {
@@ -204,7 +205,7 @@ class Simulation:
     @property
     def position(self) -> np.ndarray:
         """True positions (N, 2) m."""
-        return np.column_stack([self.state.x, self.state.y])
+        return self.state.rows[:2].T.copy()
 
     @property
     def enabled(self) -> np.ndarray:
@@ -230,10 +231,11 @@ class Simulation:
         sc, n, dt = self.scenario, self.n_agents, self.dt
         sc.world_update(self, dt)
 
+        # The comms model copies what it is sent: views of the state will do.
+        rows = self.state.rows
         messages: dict[str, np.ndarray] = {
-            "position": self.position, "heading": self.state.heading.copy(),
-            "speed": self.state.speed.copy(), "option": self.option.copy(),
-            "z": self.Z.copy(),
+            "position": rows[:2].T, "heading": rows[2], "speed": rows[3],
+            "option": self.option, "z": self.Z,
         }
         messages.update(sc.message_extras(self))
         self.comms_state = self.comms.exchange(
