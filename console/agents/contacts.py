@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 
@@ -71,10 +72,13 @@ class Contacts:
         return np.diff(self.starts)
 
     def neighbor_sum(self, values: np.ndarray) -> np.ndarray:
-        """Σ over agent i's reports of ``values`` (E, ...) -> (N, ...)."""
-        out = np.zeros((self.n_agents, *values.shape[1:]), dtype=float)
-        np.add.at(out, self.owner, values)
-        return out
+        """Σ over agent i's reports of ``values`` (E, ...) -> (N, ...), float64."""
+        v = np.asarray(values, dtype=float)
+        if v.ndim == 0 or v.shape[0] != len(self):
+            raise ValueError(f"values must have {len(self)} rows, got shape {v.shape}")
+        sums = _owner_sums(self.owner, np.ascontiguousarray(v.reshape(v.shape[0], -1)),
+                           self.n_agents)
+        return sums.reshape(self.n_agents, *v.shape[1:])
 
     def subset(self, mask: np.ndarray) -> Contacts:
         """Only the rows where ``mask`` (E,) is True."""
@@ -83,3 +87,12 @@ class Contacts:
             self.heading[mask], self.speed[mask], self.option[mask], self.z[mask],
             self.age[mask], {k: v[mask] for k, v in self.extras.items()},
         )
+
+
+@numba.njit(cache=True)
+def _owner_sums(owner: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """out[i] = Σ_{r: owner[r] = i} values[r], for values (E, K): (n, K)."""
+    out = np.zeros((n, values.shape[1]))
+    for r in range(owner.shape[0]):
+        out[owner[r]] += values[r]
+    return out
