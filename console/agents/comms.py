@@ -174,9 +174,10 @@ def _links(ring: np.ndarray, slot: int, sender_up: np.ndarray, up_now: np.ndarra
 
     A link runs from sender k to receiver i ≠ k when they were at most ``reach`` (m)
     apart at send time (positions ring[slot, :, 0:2]), k's radio was up when it sent
-    (``sender_up[k]``) and i's is up now (``up_now[i]``). The pairs are found on a
-    uniform grid of cells at least ``reach`` wide (each boat's own and the eight
-    neighbouring cells), so the cost is O(N + links), not O(N²).
+    (``sender_up[k]``) and i's is up now (``up_now[i]``). Candidates come from a grid
+    of square cells at least ``reach`` wide and at most about 4N in all (each boat's own
+    cell and the eight around it), so a spread-out fleet costs O(N + links); a tight
+    cluster far from the rest shares few cells and costs up to O(N²) distance checks.
 
     Returns the links' keys i·N + k sorted ascending, and for each whether the pair is
     within ``critical_range`` (where a message is never dropped).
@@ -184,19 +185,29 @@ def _links(ring: np.ndarray, slot: int, sender_up: np.ndarray, up_now: np.ndarra
     n = ring.shape[1]
     xs = ring[slot, :, 0]
     ys = ring[slot, :, 1]
-    x0, x1, y0, y1 = xs.min(), xs.max(), ys.min(), ys.max()
-    # Cells at least the reach wide, and at most a million a side (so keys stay exact).
-    cell = max(reach * (1.0 + 1e-9), max(x1 - x0, y1 - y0) * 1e-6)
+    x0, y0 = xs.min(), ys.min()
+    width, height = xs.max() - x0, ys.max() - y0
+    side = math.sqrt(4.0 * n)
+    cell = max(reach * (1.0 + 1e-9), width / side, height / side)
     if not cell > 0.0:
         cell = 1.0
-    ny = int((y1 - y0) / cell) + 1
+    nx, ny = int(width / cell) + 1, int(height / cell) + 1
+    # The boats of each cell, by counting sort: members[start[c]:start[c + 1]] ascending.
     cx = np.empty(n, dtype=np.int64)
     cy = np.empty(n, dtype=np.int64)
+    start = np.zeros(nx * ny + 1, dtype=np.int64)
     for i in range(n):
-        cx[i] = int((xs[i] - x0) / cell)
-        cy[i] = int((ys[i] - y0) / cell)
-    order = np.argsort(cx * ny + cy, kind="mergesort")
-    sorted_keys = (cx * ny + cy)[order]
+        cx[i] = min(int((xs[i] - x0) / cell), nx - 1)
+        cy[i] = min(int((ys[i] - y0) / cell), ny - 1)
+        start[cx[i] * ny + cy[i] + 1] += 1
+    for c in range(nx * ny):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    members = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        c = cx[i] * ny + cy[i]
+        members[fill[c]] = i
+        fill[c] += 1
     r2, c2 = reach * reach, critical_range * critical_range
     keys = np.empty(max(16, 8 * n), dtype=np.int64)
     critical = np.empty(keys.shape[0], dtype=np.bool_)
@@ -205,29 +216,34 @@ def _links(ring: np.ndarray, slot: int, sender_up: np.ndarray, up_now: np.ndarra
     for i in range(n):
         if not up_now[i]:
             continue
-        m = 0
-        for dx in range(-1, 2):
-            for dy in range(-1, 2):
-                gy = cy[i] + dy
-                if gy < 0 or gy >= ny:
-                    continue
-                key = (cx[i] + dx) * ny + gy
-                at = np.searchsorted(sorted_keys, key)
-                while at < n and sorted_keys[at] == key:
-                    k = order[at]
-                    at += 1
-                    if k != i and sender_up[k]:
-                        ddx, ddy = xs[k] - xs[i], ys[k] - ys[i]
-                        if ddx * ddx + ddy * ddy <= r2:
-                            senders[m] = k
-                            m += 1
+        xi, yi, m = xs[i], ys[i], 0
+        for gx in range(max(cx[i] - 1, 0), min(cx[i] + 2, nx)):
+            for gy in range(max(cy[i] - 1, 0), min(cy[i] + 2, ny)):
+                c = gx * ny + gy
+                for at in range(start[c], start[c + 1]):
+                    k = members[at]
+                    ddx, ddy = xs[k] - xi, ys[k] - yi
+                    if k != i and sender_up[k] and ddx * ddx + ddy * ddy <= r2:
+                        senders[m] = k
+                        m += 1
+        # Nine ascending runs into one: insertion sort for the usual few neighbours.
+        if m > 32:
+            senders[:m] = np.sort(senders[:m])
+        else:
+            for a in range(1, m):
+                k, b = senders[a], a - 1
+                while b >= 0 and senders[b] > k:
+                    senders[b + 1] = senders[b]
+                    b -= 1
+                senders[b + 1] = k
         if w + m > keys.shape[0]:
             grown = max(2 * keys.shape[0], w + m)
             keys = np.concatenate((keys, np.empty(grown - keys.shape[0], dtype=np.int64)))
             critical = np.concatenate(
                 (critical, np.empty(grown - critical.shape[0], dtype=np.bool_)))
-        for k in np.sort(senders[:m]):
-            ddx, ddy = xs[k] - xs[i], ys[k] - ys[i]
+        for a in range(m):
+            k = senders[a]
+            ddx, ddy = xs[k] - xi, ys[k] - yi
             keys[w] = i * n + k
             critical[w] = ddx * ddx + ddy * ddy <= c2
             w += 1
