@@ -323,7 +323,7 @@ def test_a_staleness_window_too_long_to_store_is_refused() -> None:
 
 
 @pytest.mark.parametrize(("spread", "reach"), [(300.0, 40.0), (1e7, 1.0), (50.0, 0.0),
-                                               (10.0, 500.0), (5.0, 3.0)])
+                                               (10.0, 500.0), (3.0, 5.0)])
 def test_links_are_every_pair_within_reach(spread: float, reach: float) -> None:
     # Clustered and scattered boats, some on the same spot, some a hair beyond the reach.
     rng = np.random.default_rng(11)
