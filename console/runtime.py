@@ -49,7 +49,8 @@ MODEL_VERSION = 3
 """The version of the tick's numerics. A recording re-runs to the bit (``cbpa replay
 --verify``) only on the model version that made it. 1: numpy NOD and dynamics (cbpa
 0.1.0 before the compiled kernels); 2: the compiled NOD step and fleet dynamics; 3: the
-compiled comms exchange (message drops are drawn in (receiver, sender) order)."""
+compiled comms exchange (message drops are drawn in (receiver, sender) order) and helm
+argmax (an agent without a grid term takes its best course and best speed exactly)."""
 
 
 _NOD_LIMITS: dict[str, tuple[float, float]] = {

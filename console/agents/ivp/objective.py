@@ -151,20 +151,6 @@ class Objective:
             out += self.speed[:, None, :]
         return out
 
-    def best_points(self, rows: list[int], weight: np.float32
-                    ) -> list[tuple[int, int, float]] | None:
-        """The solver's answer for rows that have this objective alone, when cheap to tell.
-
-        For each row r of ``rows``: (course index, speed index, utility) of weight · f_r
-        as :func:`~console.agents.ivp.solver.solve_terms` finds it when no term needs
-        the grid, the products rounded to float32 as it rounds them: the first best
-        course and the first best speed, the utility their float64 sum. None, the
-        default, when the objective cannot say without its arrays: the solver then
-        builds them. Only sum-coupled separable objectives with both parts may
-        answer, for a finite weight > 0.
-        """
-        return None
-
     def take(self, rows: np.ndarray) -> Objective:
         """The objective of a subset of agents, ``rows`` an index or boolean array."""
         rows = np.asarray(rows)

@@ -1,17 +1,18 @@
 """The IvP solve: argmax over the domain of Σ_q w_q f_q, vectorised over the fleet.
 
 MOOS-IvP searches a tree of interval pieces; on the fixed course × speed grid the exact
-answer is simply the best grid point, which numpy finds fastest by brute force over
-an accumulated grid. Two shortcuts keep that cheap:
+answer is simply the best grid point. Two shortcuts keep that cheap:
 
 * every sum-coupled separable objective is folded into one course vector (n, C) and one
   speed vector (n, S) first, so they cost O(C + S) per agent, not O(C·S);
-* when *all* objectives are sum-coupled separable, max_{c,s} [a_c + b_s] = max a + max b,
-  and the grid is never built.
+* for an agent whose objectives are *all* sum-coupled separable,
+  max_{c,s} [a_c + b_s] = max a + max b, and its grid is never built.
 
-Ties are broken deterministically by the lowest flat index (course-major,
-index = c·S + s), which is what ``argmax`` over the flattened grid returns; the
-decomposed path returns the same point (lowest c among best courses, then lowest s).
+One compiled pass (:func:`_best_points`) then finds every agent's best point: from the
+two vectors alone, or on its grid with the other objectives (grids, max-coupled pairs)
+added in the order of the terms. Ties are broken deterministically by the lowest flat
+index (course-major, index = c·S + s) on a grid, and by the lowest course, then the
+lowest speed, without one.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import numba
 import numpy as np
 
 from console.agents.ivp.domain import IvPDomain
@@ -114,45 +116,15 @@ def solve_terms(
 ) -> HelmDecision:
     """Solve for n agents given weighted objectives on row subsets (used by the helm).
 
-    When every agent has one term at most and each term's objective knows its best
-    point (:meth:`Objective.best_points`), the answer is taken from them without any
-    array (an agent with no term takes (0, 0) at utility 0, as its grid of zeros
-    would give); otherwise the arrays are built (:func:`_solve_arrays`).
+    The sum-coupled separable parts are accumulated per agent (float32, in term order);
+    the other terms are handed, row by row, to :func:`_best_points` with the sums.
     """
-    if n == 0 or not terms or len(terms) > n:
-        return _solve_arrays(domain, n, terms, speed_max)
-    seen = [False] * n
-    for term in terms:
-        w = term.weight
-        if w.ndim != 0 or not 0.0 < float(w) < np.inf or term.objective.grid is not None:
-            return _solve_arrays(domain, n, terms, speed_max)
-        for r in range(n) if term.rows is None else term.rows.tolist():
-            if seen[r]:
-                return _solve_arrays(domain, n, terms, speed_max)
-            seen[r] = True
-    ci = [0] * n
-    si = [0] * n
-    utility = [0.0] * n
-    for term in terms:
-        k = term.objective.n_agents
-        best = term.objective.best_points(list(range(k)), term.weight)
-        if best is None:
-            return _solve_arrays(domain, n, terms, speed_max)
-        rows = range(n) if term.rows is None else term.rows.tolist()
-        for i, (c, s, u) in zip(rows, best, strict=True):
-            ci[i], si[i], utility[i] = c, s, u
-    return _decision(domain, np.array(ci, dtype=np.int64), np.array(si, dtype=np.int64),
-                     np.array(utility), speed_max)
-
-
-def _solve_arrays(
-    domain: IvPDomain, n: int, terms: Sequence[_Term], speed_max: np.ndarray
-) -> HelmDecision:
-    """:func:`solve_terms` on the accumulated arrays, for every agent."""
     C, S = domain.shape
     course_acc = np.zeros((n, C), dtype=np.float32)
     speed_acc = np.zeros((n, S), dtype=np.float32)
-    heavy: list[_Term] = []
+    grids: list[np.ndarray] = []
+    pairs: list[tuple[np.ndarray, np.ndarray]] = []
+    heavy: list[tuple[np.ndarray, np.ndarray, int]] = []  # (agents, weights, kind)
     for term in terms:
         obj = term.objective
         if obj.grid is None and obj.coupling == "sum":
@@ -161,75 +133,108 @@ def _solve_arrays(
                 _add_rows(course_acc, term.rows, obj.course * w)
             if obj.speed is not None:
                 _add_rows(speed_acc, term.rows, obj.speed * w)
-        else:
-            heavy.append(term)
-
-    if not heavy:
-        ci = np.argmax(course_acc, axis=1) if n else np.zeros(0, dtype=np.int64)
-        si = np.argmax(speed_acc, axis=1) if n else np.zeros(0, dtype=np.int64)
-        ar = np.arange(n)
-        utility = course_acc[ar, ci].astype(float) + speed_acc[ar, si].astype(float)
-        return _decision(domain, ci, si, utility, speed_max)
-
-    # Only agents with a heavy term need the grid. For the others the grid would be
-    # g[c, s] = fl(a_c + b_s) (a = course_acc, b = speed_acc), and its first maximum in
-    # flat order is found without it: rounding is monotonic, so row c peaks at
-    # fl(a_c + max b), the first row reaching the overall peak holds the first maximum,
-    # and within that row it is the first s reaching it. Same point, same value.
-    heavy_rows = np.zeros(n, dtype=bool)
-    for term in heavy:
-        heavy_rows[slice(None) if term.rows is None else term.rows] = True
-    if heavy_rows.all():
-        ci, si, utility = _grid_argmax(course_acc, speed_acc, heavy, None)
-        return _decision(domain, ci, si, utility, speed_max)
-    hv = heavy_rows.nonzero()[0]
-    lt = (~heavy_rows).nonzero()[0]
-    ci = np.empty(n, dtype=np.int64)
-    si = np.empty(n, dtype=np.int64)
-    utility = np.empty(n)
-    slot = np.full(n, -1, dtype=np.int64)
-    slot[hv] = np.arange(hv.size)
-    ci[hv], si[hv], utility[hv] = _grid_argmax(course_acc[hv], speed_acc[hv], heavy, slot)
-    a, b = course_acc[lt], speed_acc[lt]
-    peak = a + b.max(axis=1)[:, None]  # (L, C): each row's best sum
-    c0 = np.argmax(peak, axis=1)
-    ar = np.arange(lt.size)
-    ci[lt] = c0
-    si[lt] = np.argmax(a[ar, c0][:, None] + b, axis=1)
-    utility[lt] = peak[ar, c0]
+            continue
+        k = obj.n_agents
+        agents = np.arange(n) if term.rows is None else term.rows
+        weights = (np.full(k, term.weight, dtype=np.float32) if term.weight.ndim == 0
+                   else term.weight)
+        if obj.grid is not None:
+            grids.append(obj.grid)
+            heavy.append((agents, weights, _GRID))
+        else:  # separable, max-coupled
+            pairs.append((obj.course, obj.speed))
+            heavy.append((agents, weights, _MAX))
+    if heavy:
+        h_agent = np.concatenate([a for a, _, _ in heavy]).astype(np.int64, copy=False)
+        h_weight = np.concatenate([w for _, w, _ in heavy]).astype(np.float32, copy=False)
+        h_kind = np.concatenate([np.full(a.size, kind, dtype=np.int64)
+                                 for a, _, kind in heavy])
+    else:
+        h_agent, h_weight, h_kind = _NO_ROWS, _NO_WEIGHTS, _NO_ROWS
+    ci, si, utility = _best_points(
+        course_acc, speed_acc, h_agent, h_weight, h_kind,
+        _stack(grids, (0, C, S)), _stack([c for c, _ in pairs], (0, C)),
+        _stack([v for _, v in pairs], (0, S)))
     return _decision(domain, ci, si, utility, speed_max)
 
 
-def _grid_argmax(course_acc: np.ndarray, speed_acc: np.ndarray, heavy: Sequence[_Term],
-                 slot: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Course index, speed index and utility of the best point of each agent's full grid.
+_GRID, _MAX = 0, 1
+"""Kinds of the terms :func:`_best_points` adds on a grid: a grid, a max-coupled pair."""
+_NO_ROWS = np.zeros(0, dtype=np.int64)
+_NO_WEIGHTS = np.zeros(0, dtype=np.float32)
 
-    The grid is course_acc ⊕ speed_acc plus every heavy term; ``slot`` maps the terms'
-    rows to rows of these arrays (None: they are the same).
+
+def _stack(parts: list[np.ndarray], empty: tuple[int, ...]) -> np.ndarray:
+    """The parts one after the other along their first axis (float32)."""
+    if not parts:
+        return np.zeros(empty, dtype=np.float32)
+    if len(parts) == 1:
+        return np.ascontiguousarray(parts[0], dtype=np.float32)
+    return np.concatenate(parts).astype(np.float32, copy=False)
+
+
+@numba.njit(cache=True)
+def _best_points(course_acc: np.ndarray, speed_acc: np.ndarray, h_agent: np.ndarray,
+                 h_weight: np.ndarray, h_kind: np.ndarray, grids: np.ndarray,
+                 max_course: np.ndarray, max_speed: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Course index, speed index and utility of every agent's best point.
+
+    Agent i's utility at (c, s) is a_c + b_s (a = course_acc[i], b = speed_acc[i]) plus,
+    for each heavy row h with h_agent[h] = i in order, h_weight[h] times the term's
+    value: grids[g][c, s] for a grid (h_kind 0) or max(max_course[m][c],
+    max_speed[m][s]) for a max-coupled pair (h_kind 1), g and m counting that kind's
+    rows in order; all in float32, as numpy's float32 ops round them. Without heavy
+    rows the best point is the first best course with the first best speed, its
+    utility their float64 sum; with them, the first maximum of the grid in flat order.
     """
-    h, C = course_acc.shape
+    n, C = course_acc.shape
     S = speed_acc.shape[1]
-    grid = np.empty((h, C, S), dtype=np.float32)
-    np.add(course_acc[:, :, None], speed_acc[:, None, :], out=grid)
-    tmp: np.ndarray | None = None
-    for term in heavy:
-        obj = term.objective
-        k = obj.n_agents
-        w = _column(term.weight, 3)
-        if tmp is None or tmp.shape[0] < k:
-            tmp = np.empty((k, C, S), dtype=np.float32)
-        buf = tmp[:k]
-        if obj.grid is not None:
-            np.multiply(obj.grid, w, out=buf)
-        else:  # separable, max-coupled
-            np.maximum(obj.course[:, :, None], obj.speed[:, None, :], out=buf)
-            buf *= w
-        rows = term.rows if slot is None or term.rows is None else slot[term.rows]
-        _add_rows(grid, rows, buf)
-    flat_grid = grid.reshape(h, C * S)
-    flat = np.argmax(flat_grid, axis=1)
-    utility = flat_grid[np.arange(h), flat].astype(float)
-    ci, si = np.divmod(flat, S)
+    ci = np.zeros(n, dtype=np.int64)
+    si = np.zeros(n, dtype=np.int64)
+    utility = np.zeros(n)
+    # Each agent's heavy rows in order (a stable counting sort), and each row's part.
+    h = h_agent.shape[0]
+    part = np.empty(h, dtype=np.int64)
+    seen = np.zeros(2, dtype=np.int64)
+    start = np.zeros(n + 1, dtype=np.int64)
+    for r in range(h):
+        part[r] = seen[h_kind[r]]
+        seen[h_kind[r]] += 1
+        start[h_agent[r] + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    fill = start[:-1].copy()
+    rows = np.empty(h, dtype=np.int64)
+    for r in range(h):
+        rows[fill[h_agent[r]]] = r
+        fill[h_agent[r]] += 1
+    grid = np.empty((C, S), dtype=np.float32)
+    for i in range(n):
+        a, b = course_acc[i], speed_acc[i]
+        if start[i] == start[i + 1]:
+            c0, s0 = np.argmax(a), np.argmax(b)
+            ci[i], si[i] = c0, s0
+            utility[i] = np.float64(a[c0]) + np.float64(b[s0])
+            continue
+        for c in range(C):
+            for s in range(S):
+                grid[c, s] = a[c] + b[s]
+        for j in range(start[i], start[i + 1]):
+            r = rows[j]
+            w, p = h_weight[r], part[r]
+            if h_kind[r] == 0:
+                for c in range(C):
+                    for s in range(S):
+                        grid[c, s] += grids[p, c, s] * w
+            else:
+                for c in range(C):
+                    mc = max_course[p, c]
+                    for s in range(S):
+                        grid[c, s] += max(mc, max_speed[p, s]) * w
+        flat = np.argmax(grid)
+        ci[i], si[i] = flat // S, flat % S
+        utility[i] = np.float64(grid.ravel()[flat])
     return ci, si, utility
 
 
