@@ -334,3 +334,15 @@ def test_links_are_every_pair_within_reach(spread: float, reach: float) -> None:
     got = m.exchange(0, _messages(pos), rng).delivered.toarray()
     dist = np.hypot(*(pos[:, None, :] - pos[None, :, :]).transpose(2, 0, 1))
     np.testing.assert_array_equal(got, (dist <= reach) & ~np.eye(n, dtype=bool))
+
+
+def test_neighbour_sums_are_over_each_holders_reports() -> None:
+    m = CommsModel(3, CommsConfig(comm_range=15.0, critical_range=0.0), DT)
+    c = m.exchange(0, _messages(_line(0.0, 10.0, 20.0)), np.random.default_rng(0)).contacts
+    z = np.column_stack([np.arange(3), -np.arange(3)]).astype(float)  # as _messages sends
+    expected = np.array([z[1], z[0] + z[2], z[1]])
+    M, y = c.opinion_sums()
+    np.testing.assert_array_equal(M, expected)
+    np.testing.assert_array_equal(c.neighbor_sum(c.z), expected)
+    np.testing.assert_array_equal(y, [2.0, 8.0, 2.0])
+    np.testing.assert_array_equal(c.neighbor_sum(c.speed), [1.0, 2.0, 1.0])

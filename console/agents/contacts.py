@@ -80,6 +80,12 @@ class Contacts:
                            self.n_agents)
         return sums.reshape(self.n_agents, *v.shape[1:])
 
+    def opinion_sums(self) -> tuple[np.ndarray, np.ndarray]:
+        """Σ_k z_k (N, N_o) and Σ_k |z_k|² (N,) over each agent's reports, in one pass
+        (the neighbour sums NOD holds over a step)."""
+        return _opinion_sums(self.owner, np.ascontiguousarray(self.z, dtype=float),
+                             self.n_agents)
+
     def subset(self, mask: np.ndarray) -> Contacts:
         """Only the rows where ``mask`` (E,) is True."""
         return Contacts(
@@ -96,3 +102,17 @@ def _owner_sums(owner: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
     for r in range(owner.shape[0]):
         out[owner[r]] += values[r]
     return out
+
+
+@numba.njit(cache=True)
+def _opinion_sums(owner: np.ndarray, z: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """M[i] = Σ_{r: owner[r] = i} z[r] and y[i] = Σ |z[r]|² for z (E, N_o)."""
+    M = np.zeros((n, z.shape[1]))
+    y = np.zeros(n)
+    for r in range(owner.shape[0]):
+        i, norm2 = owner[r], 0.0
+        for j in range(z.shape[1]):
+            M[i, j] += z[r, j]
+            norm2 += z[r, j] * z[r, j]
+        y[i] += norm2
+    return M, y
