@@ -245,27 +245,31 @@ class Simulation:
         self.contacts = contacts
 
         avail = np.asarray(sc.available_options(self), dtype=bool)
-        if avail.shape != (n, self.n_options) or not np.all(avail.any(axis=1)):
+        if avail.shape != (n, self.n_options) or not avail.any(axis=1).all():
             raise ValueError("available_options must be (N, N_o) with one option per agent")
         self.available = avail
         b = np.array(sc.inputs(self, contacts), dtype=float)
         if b.shape != (n, self.n_options):
             raise ValueError(f"inputs must be ({n}, {self.n_options}), got {b.shape}")
-        bad = ~np.isfinite(b)
-        if bad.any():
+        if not np.isfinite(b).all():
+            bad = ~np.isfinite(b)
             self.faults["nonfinite_inputs"] += int(bad.sum())
             b[bad] = 0.0
         self.b = b
         self._nod_update(contacts, avail, b)
 
-        masked = np.where(avail, self.Z, -np.inf)
+        every = avail.all()
+        masked = self.Z if every else np.where(avail, self.Z, -np.inf)
         decision = strongest_option(masked, self.params.threshold, previous=self.option)
-        prev_ok = avail[np.arange(n), self.option]
-        option = np.where(decision.undecided & ~prev_ok, np.argmax(masked, axis=1),
-                          decision.option)
         # An agent left with one available option holds it: its opinion is 0 by the
         # projection (there is nothing to choose between), not for want of a choice.
-        undecided = decision.undecided & (avail.sum(axis=1) > 1)
+        if every:  # the previous option is still available: undecided agents keep it
+            option, undecided = decision.option, decision.undecided & (self.n_options > 1)
+        else:
+            prev_ok = avail[np.arange(n), self.option]
+            option = np.where(decision.undecided & ~prev_ok, np.argmax(masked, axis=1),
+                              decision.option)
+            undecided = decision.undecided & (avail.sum(axis=1) > 1)
         self.option_switches += option != self.option
         self.option = option
         self.undecided = undecided
@@ -308,18 +312,13 @@ class Simulation:
         that are unavailable to an agent have z_ij held at 0; the projection acts on the
         available ones only.
         """
-        p, n, no = self.params, self.n_agents, self.n_options
-        if len(contacts):
-            y = (contacts.neighbor_sum((contacts.z ** 2).sum(axis=1)) if p.dynamic.any()
-                 else None)
-            held = HeldCoupling.of(contacts.neighbor_sum(contacts.z), y)
-        else:
-            held = HeldCoupling.of(np.zeros((n, no)))
+        p = self.params
+        held = HeldCoupling.of(*contacts.opinion_sums())
         u = np.where(p.dynamic, self.u, p.u_static)
         Z, u = nod_step(self.Z, u, b, p, held, self.dt / self.nod_substeps,
                         available=None if avail.all() else avail,
                         substeps=self.nod_substeps)
-        if not (np.all(np.isfinite(Z)) and np.all(np.isfinite(u))):
+        if not (np.isfinite(Z).all() and np.isfinite(u).all()):
             raise FloatingPointError("opinion state became non-finite")
         self.Z, self.u = Z, u
 
