@@ -25,7 +25,7 @@ import numpy as np
 
 from console.agents.comms import CommsConfig
 from console.agents.contacts import Contacts
-from console.agents.dynamics import FleetDynamics, FleetState, get_model
+from console.agents.dynamics import STATE_FIELDS, FleetDynamics, FleetState, get_model
 from console.agents.ivp import Behavior, HelmContext
 from console.agents.nod import NODParams
 from console.scenarios.base import Scenario, VehicleSpec, disc, vehicle_name
@@ -89,6 +89,12 @@ def rules_of(config: Any) -> CTFRules:
 def _status_note(g: GameState, b: int) -> str:
     """What boat b's map label adds to its name: "⚑" carrying a flag, "(tagged)"."""
     return " ".join((["⚑"] if g.has_flag[b] else []) + (["(tagged)"] if g.tagged[b] else []))
+
+
+_POSE = slice(0, 4)
+"""The state rows the game reads of each team's fleet: x, y, heading, speed."""
+if STATE_FIELDS[_POSE] != ("x", "y", "heading", "speed"):
+    raise RuntimeError(f"FleetState rows changed order: {STATE_FIELDS}")
 
 
 class CTFScenario(Scenario):
@@ -187,12 +193,10 @@ class CTFScenario(Scenario):
 
     def _sync(self, sim: Simulation, teams: tuple[int, ...] = (BLUE, RED)) -> None:
         """Copy the teams' poses (ours: the runtime's fleet) into the game state."""
-        f = self.game.fleet
+        rows = self.game.fleet.rows
         for team in teams:
             src = sim.state if team == BLUE else self.red_fleet
-            rows = team_boats(self.rules, team)
-            f.x[rows], f.y[rows], f.heading[rows], f.speed[rows] = (
-                src.x, src.y, src.heading, src.speed)
+            rows[_POSE, team_boats(self.rules, team)] = src.rows[_POSE]
 
     def _commands(self, team: int, policy: TeamPolicy, obs: TeamObservation
                   ) -> tuple[np.ndarray, np.ndarray]:
