@@ -7,8 +7,17 @@ import numpy as np
 import pytest
 
 from console.agents.behaviors import Intercept, Loiter, MoveToRegion, OpRegion, Trail, Waypoint
+from console.agents.behaviors._common import HALF, steer_course
 from console.agents.contacts import Contacts
-from console.agents.ivp import Behavior, Helm, HelmContext, IvPDomain, solve
+from console.agents.ivp import (
+    Behavior,
+    Helm,
+    HelmContext,
+    IvPDomain,
+    course_peak,
+    solve,
+    speed_peak,
+)
 
 DOMAIN = IvPDomain()  # 360 courses × 21 speeds
 VMAX = 2.0  # m/s, so the speed grid step is 0.1 m/s
@@ -257,3 +266,24 @@ def test_behaviours_are_local():
         oa = a.objective(ctx_for(pos), np.arange(4))
         ob = b.objective(ctx_for(moved), np.arange(4))
         np.testing.assert_array_equal(oa.take([0]).render(DOMAIN), ob.take([0]).render(DOMAIN))
+
+
+def test_steering_is_the_waypoint_pair_of_zaic_peaks() -> None:
+    ctx = ctx_for(np.zeros((4, 2)))
+    agents = np.array([0, 1, 3])
+    course, speed = np.array([10.0, 359.5, 181.0]), np.array([1.0, -2.0, 9.0])
+    arrived = np.array([False, False, True])
+    obj = steer_course(ctx, agents, course, speed, course_basewidth_deg=120.0,
+                       arrived=arrived)
+    vmax = ctx.speed_max[agents]
+    want_course = course_peak(ctx.domain, course, peakwidth=0, basewidth=120.0, maxutil=HALF)
+    want_course[2] = HALF  # arrived: no course preference, and content to stop
+    summit = np.where(arrived, 0.0, np.clip(speed, 0.0, vmax))
+    want_speed = speed_peak(ctx.domain.speed_grid(vmax), summit, peakwidth=0,
+                            basewidth=vmax, maxutil=HALF)
+    np.testing.assert_array_equal(obj.course, want_course)
+    np.testing.assert_array_equal(obj.speed, want_speed)
+    with pytest.raises(ValueError, match="course_deg"):
+        steer_course(ctx, agents, np.array([0.0, np.nan, 0.0]), 1.0)
+    with pytest.raises(ValueError, match="speed"):
+        steer_course(ctx, agents, 0.0, np.ones(2))
