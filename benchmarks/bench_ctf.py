@@ -1,6 +1,6 @@
 """Capture the flag: wall time of a whole 600 s game, and how it grows with team size.
 
-    python benchmarks/bench_ctf.py [--duration 600] [--sizes 3 6 10] [--red rule-based]
+    python benchmarks/bench_ctf.py [--duration 600] [--sizes 3 6 10] [--red rule-based] [--cpu]
 
 For each team size it plays one seeded game (blue CBPA against ``--red``) on the one
 engine the console runs — ``Simulation(CTFScenario)`` ticked to the end at 10 Hz: red's
@@ -34,6 +34,10 @@ from console.agents.dynamics import FleetDynamics, FleetState, get_model
 from console.scenarios.ctf.game import Game
 from console.scenarios.ctf.rules import CTFRules
 
+clock: Callable[[], float] = time.perf_counter
+"""The clock every figure is read from (``--cpu``: the process's CPU time, which on a
+shared machine leaves out the time spent waiting for a core; the game is one thread)."""
+
 
 def _floor(n_boats: int, ticks: int, dt: float) -> float:
     """Seconds to step the fleet's dynamics alone ``ticks`` times, as the game does."""
@@ -41,10 +45,10 @@ def _floor(n_boats: int, ticks: int, dt: float) -> float:
     state = FleetState.at(np.zeros((n_boats, 2)), np.zeros(n_boats))
     course = np.linspace(0.0, 350.0, n_boats)
     speed = np.full(n_boats, 2.0)
-    t0 = time.perf_counter()
+    t0 = clock()
     for _ in range(ticks):
         dyn.step(state, course, speed, dt)
-    return time.perf_counter() - t0
+    return clock() - t0
 
 
 class _HoldStill:
@@ -62,9 +66,9 @@ def _loop_floor(team_size: int, duration: float, seed: int) -> float:
     """Seconds to play the game with both teams holding still."""
     game = Game(_HoldStill(), _HoldStill(), CTFRules(team_size=team_size, duration=duration),
                 seed=seed)
-    t0 = time.perf_counter()
+    t0 = clock()
     game.play()
-    return time.perf_counter() - t0
+    return clock() - t0
 
 
 def _time_decisions(game: Game) -> list[float]:
@@ -73,9 +77,9 @@ def _time_decisions(game: Game) -> list[float]:
 
     def timed(fn: Callable[..., Any]) -> Callable[..., Any]:
         def run(*args: Any) -> Any:
-            t = time.perf_counter()
+            t = clock()
             out = fn(*args)
-            spent[0] += time.perf_counter() - t
+            spent[0] += clock() - t
             return out
         return run
 
@@ -92,9 +96,9 @@ def bench(team_size: int, duration: float, red: str, seed: int = 0) -> dict[str,
     rules = CTFRules(team_size=team_size, duration=duration)
     game = Game("cbpa", red, rules, seed=seed)
     decide = _time_decisions(game)
-    t0 = time.perf_counter()
+    t0 = clock()
     res = game.play()
-    wall = time.perf_counter() - t0
+    wall = clock() - t0
     ticks = round(duration / game.sim.dt)
     floor = _floor(rules.n_boats, ticks, game.sim.dt)
     loop = _loop_floor(team_size, duration, seed)
@@ -112,7 +116,11 @@ def main(argv: list[str] | None = None) -> dict[str, object]:
     ap.add_argument("--sizes", type=int, nargs="+", default=[3, 6, 10], help="team sizes")
     ap.add_argument("--red", default="rule-based", help="red team policy")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--cpu", action="store_true",
+                    help="time with the process's CPU clock instead of the wall clock")
     args = ap.parse_args(argv)
+    global clock
+    clock = time.process_time if args.cpu else time.perf_counter
     rows = [bench(n, args.duration, args.red, args.seed) for n in args.sizes]
     print(f"CTF: one {args.duration:.0f} s game, blue cbpa vs red {args.red}, one core")
     print(f"{'team':>5} {'wall s':>8} {'decide s':>9} {'loop s':>7} {'floor s':>8} "

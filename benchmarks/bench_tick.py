@@ -21,7 +21,11 @@ at least do, per tick:
 
 ``× floors`` is the tick over the sum of the four floors.
 
-    python benchmarks/bench_tick.py [--quick]
+    python benchmarks/bench_tick.py [--quick] [--cpu]
+
+``--cpu`` measures the process's CPU time instead of wall time: on a machine shared with
+other work the wall clock counts the time this process waits for a core, the CPU clock
+only the time it runs (everything here runs on one thread).
 """
 
 from __future__ import annotations
@@ -57,14 +61,18 @@ def _hvu(n: int) -> Simulation:
     return Simulation(HVUScenario(HVUConfig(protectors=n)), seed=0)
 
 
+clock: Callable[[], float] = time.perf_counter
+"""The clock every figure is read from (``--cpu``: ``time.process_time``)."""
+
+
 def _timed(acc: dict[str, float], stage: str, fn: Callable[..., Any]) -> Callable[..., Any]:
-    """``fn`` with its wall time added to ``acc[stage]``."""
+    """``fn`` with its time added to ``acc[stage]``."""
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        t0 = time.perf_counter()
+        t0 = clock()
         try:
             return fn(*args, **kwargs)
         finally:
-            acc[stage] += time.perf_counter() - t0
+            acc[stage] += clock() - t0
     return wrapper
 
 
@@ -79,10 +87,10 @@ def _stage_times(sim: Simulation, ticks: int) -> tuple[float, dict[str, float]]:
     for obj, name, stage in wrapped:
         setattr(obj, name, _timed(acc, stage, getattr(obj, name)))
     try:
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(ticks):
             sim.tick()
-        total = (time.perf_counter() - t0) / ticks
+        total = (clock() - t0) / ticks
     finally:
         for obj, name, _ in wrapped:
             delattr(obj, name)  # back to the class's method
@@ -96,10 +104,10 @@ def _best(fn: Callable[[], object], calls: int) -> float:
     fn()
     times = []
     for _ in range(3):
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(calls):
             fn()
-        times.append((time.perf_counter() - t0) / calls)
+        times.append((clock() - t0) / calls)
     return min(times)
 
 
@@ -144,7 +152,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Run the cases and print a table; returns the figures."""
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="fewer ticks")
+    ap.add_argument("--cpu", action="store_true",
+                    help="time with the process's CPU clock instead of the wall clock")
     args = ap.parse_args(argv)
+    global clock
+    clock = time.process_time if args.cpu else time.perf_counter
     cases = [("demo", 10, _demo), ("demo", 100, _demo), ("demo", 1000, _demo),
              ("hvu", 7, _hvu), ("hvu", 50, _hvu)]
     out: dict[str, Any] = {}
