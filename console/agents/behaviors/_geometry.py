@@ -104,12 +104,28 @@ def cpa_terms(rel_pos: np.ndarray, contact_vel: np.ndarray, courses_deg: np.ndar
         )
     u = (heading_unit(np.asarray(courses_deg, dtype=float)).reshape(-1, 2)
          if course_units is None else course_units)  # (C, 2)
-    pu, vu = (p @ u.T).astype(dtype), (v @ u.T).astype(dtype)  # (E, C)
-    p0, p1, v0, v1 = p[:, 0], p[:, 1], v[:, 0], v[:, 1]
-    # Row dot products as einsum sums them; −2 u·v rounded as on the whole grid.
-    return CPATerms(pu, vu * -2.0, (p0 * v0 + p1 * v1).astype(dtype),
-                    (v0 * v0 + v1 * v1).astype(dtype), (p0 * p0 + p1 * p1).astype(dtype),
-                    s.astype(dtype))
+    e, c = p.shape[0], u.shape[0]
+    out = CPATerms(np.empty((e, c), dtype), np.empty((e, c), dtype), np.empty(e, dtype),
+                   np.empty(e, dtype), np.empty(e, dtype), s.astype(dtype))
+    _fill_cpa_terms(np.ascontiguousarray(p), np.ascontiguousarray(v),
+                    np.ascontiguousarray(u, dtype=float), *out[:5])
+    return out
+
+
+@numba.njit(cache=True)
+def _fill_cpa_terms(p: np.ndarray, v: np.ndarray, u: np.ndarray, pu: np.ndarray,
+                    m2vu: np.ndarray, pv: np.ndarray, vv: np.ndarray, pp: np.ndarray
+                    ) -> None:
+    """The terms of :class:`CPATerms` from p, v (E, 2) and the course units u (C, 2):
+    each dot product in float64, rounded once to the outputs' type (−2 u·v is exact)."""
+    for e in range(p.shape[0]):
+        p0, p1, v0, v1 = p[e, 0], p[e, 1], v[e, 0], v[e, 1]
+        for c in range(u.shape[0]):
+            pu[e, c] = p0 * u[c, 0] + p1 * u[c, 1]
+            m2vu[e, c] = -2.0 * (v0 * u[c, 0] + v1 * u[c, 1])
+        pv[e] = p0 * v0 + p1 * v1
+        vv[e] = v0 * v0 + v1 * v1
+        pp[e] = p0 * p0 + p1 * p1
 
 
 @numba.njit(cache=True, error_model="numpy")
