@@ -122,8 +122,10 @@ def main(argv: list[str] | None = None) -> dict[str, object]:
     global clock
     clock = time.process_time if args.cpu else time.perf_counter
     rows = [bench(n, args.duration, args.red, args.seed) for n in args.sizes]
-    print(f"CTF: one {args.duration:.0f} s game, blue cbpa vs red {args.red}, one core")
-    print(f"{'team':>5} {'wall s':>8} {'decide s':>9} {'loop s':>7} {'floor s':>8} "
+    print(f"CTF: one {args.duration:.0f} s game, blue cbpa vs red {args.red}, one core, "
+          f"{'CPU' if args.cpu else 'wall'} seconds")
+    game = "cpu s" if args.cpu else "wall s"
+    print(f"{'team':>5} {game:>8} {'decide s':>9} {'loop s':>7} {'floor s':>8} "
           f"{'×floor':>7} {'×real':>7} {'boat-steps/s':>13}")
     for r in rows:
         print(f"{r['team_size']:>3}v{r['team_size']:<2}{r['wall_s']:>8.2f} "
