@@ -288,7 +288,8 @@ _FIELD_COLUMNS = {"position": 2, "heading": 1, "speed": 1, "option": 1}
 
 @dataclass(frozen=True)
 class _Field:
-    """Where one message field lives in a row of the ring: columns [start, stop)."""
+    """Where one message field lives in a row of the ring: columns [start, stop); its
+    shape (N, ...) and type, as first sent."""
 
     name: str
     start: int
@@ -408,22 +409,9 @@ class CommsModel:
             depth, slot_tick, sender_up, ring)
 
     # -- one tick -----------------------------------------------------------------------
-    def _layout(self, arrays: dict[str, np.ndarray]) -> tuple[_Field, ...]:
-        """The columns of each field in a message row: the required fields, then extras."""
-        n_z = arrays["z"].shape[1]
-        widths = {**_FIELD_COLUMNS, "z": n_z}
-        names = [*REQUIRED_FIELDS, *(k for k in arrays if k not in REQUIRED_FIELDS)]
-        fields, at = [], 0
-        for k in names:
-            v = arrays[k]
-            if v.dtype.kind not in "biuf":
-                raise ValueError(f"messages[{k!r}] must be numeric or bool, got {v.dtype}")
-            width = widths.get(k, math.prod(v.shape[1:]))
-            fields.append(_Field(k, at, at + width, v.shape[1:], v.dtype))
-            at += width
-        return tuple(fields)
-
-    def _store(self, slot: int, messages: dict[str, np.ndarray]) -> None:
+    def _make_ring(self, messages: dict[str, np.ndarray]) -> None:
+        """Lay out the first message's fields in a ring row (the required fields, then
+        the extras) and allocate the ring, after checking the fields."""
         n = self.n_agents
         for name in REQUIRED_FIELDS:
             if name not in messages:
@@ -432,37 +420,50 @@ class CommsModel:
         for k, v in arrays.items():
             if v.ndim == 0 or v.shape[0] != n:
                 raise ValueError(f"messages[{k!r}] must have {n} rows, got shape {v.shape}")
-        pos = arrays["position"]
-        if pos.shape != (n, 2):
+            if v.dtype.kind not in "biuf":
+                raise ValueError(f"messages[{k!r}] must be numeric or bool, got {v.dtype}")
+        if arrays["position"].shape != (n, 2):
             raise ValueError(f"messages['position'] must have shape ({n}, 2)")
         if arrays["z"].ndim != 2:
             raise ValueError("messages['z'] must have shape (N, N_o)")
         for k in ("heading", "speed", "option"):
             if arrays[k].ndim != 1:
                 raise ValueError(f"messages[{k!r}] must have shape ({n},)")
-        if not np.isfinite(pos).all():
+        if not np.isfinite(arrays["position"]).all():
             raise ValueError("messages['position'] must be finite")
+        widths = {**_FIELD_COLUMNS, "z": arrays["z"].shape[1]}
+        names = [*REQUIRED_FIELDS, *(k for k in arrays if k not in REQUIRED_FIELDS)]
+        fields, at = [], 0
+        for k in names:
+            v = arrays[k]
+            width = widths.get(k, math.prod(v.shape[1:]))
+            fields.append(_Field(k, at, at + width, v.shape, v.dtype))
+            at += width
+        self._check_ring(self._depth, n * at * 8)
+        self._fields, self._ring = tuple(fields), np.zeros((self._depth, n, at))
+
+    def _store(self, slot: int, messages: dict[str, np.ndarray]) -> None:
+        """Check this tick's messages against the layout and write them to ring ``slot``."""
         if not self._fields:
-            fields = self._layout(arrays)
-            width = fields[-1].stop
-            self._check_ring(self._depth, n * width * 8)
-            self._fields, self._ring = fields, np.zeros((self._depth, n, width))
-        if len(arrays) != len(self._fields) or any(f.name not in arrays for f in self._fields):
+            self._make_ring(messages)
+        fields = self._fields
+        if len(messages) != len(fields) or any(f.name not in messages for f in fields):
             raise ValueError(
-                f"messages fields changed: expected {sorted(f.name for f in self._fields)}, "
-                f"got {sorted(arrays)}"
+                f"messages fields changed: expected {sorted(f.name for f in fields)}, "
+                f"got {sorted(messages)}"
             )
-        for f in self._fields:  # check everything before overwriting the slot
-            v = arrays[f.name]
-            if v.shape[1:] != f.shape:
+        arrays = [np.asarray(messages[f.name]) for f in fields]
+        for f, v in zip(fields, arrays, strict=True):  # everything before writing the slot
+            if v.shape != f.shape:
                 raise ValueError(f"messages[{f.name!r}] changed shape to {v.shape}")
+        if not np.isfinite(arrays[0]).all():
+            raise ValueError("messages['position'] must be finite")
         row = self._ring[slot]
-        for f in self._fields:
-            v = arrays[f.name]
+        for f, v in zip(fields, arrays, strict=True):
             if v.ndim == 1:
                 row[:, f.start] = v
             else:
-                row[:, f.start:f.stop] = v.reshape(n, -1)
+                row[:, f.start:f.stop] = v.reshape(v.shape[0], -1)
 
     def exchange(
         self,
@@ -536,7 +537,7 @@ class CommsModel:
         owner, index, age, position, heading, speed, option, z, extra = _gather(
             self._keys, self._sent, self._ring, z_field.stop - z_field.start, tick, self.dt)
         e, at = owner.shape[0], z_field.stop
-        extras = {f.name: extra[:, f.start - at:f.stop - at].reshape(e, *f.shape).astype(
+        extras = {f.name: extra[:, f.start - at:f.stop - at].reshape(e, *f.shape[1:]).astype(
             f.dtype, copy=False) for f in self._fields[len(REQUIRED_FIELDS):]}
         return Contacts(n_agents=self.n_agents, owner=owner, index=index, position=position,
                         heading=heading, speed=speed, option=option, z=z, age=age,
