@@ -21,7 +21,11 @@ at least do, per tick:
 
 ``× floors`` is the tick over the sum of the four floors.
 
-    python benchmarks/bench_tick.py [--quick] [--cpu]
+    python benchmarks/bench_tick.py [--quick] [--cpu] [--split]
+
+``--split`` adds a line per case with the helm's parts per tick: the scenario's
+``configure_helm``, each behaviour (``active`` + ``objective``) and the solve (their
+own timers: they also count inside the ``helm`` stage).
 
 ``--cpu`` measures the process's CPU time instead of wall time: on a machine shared with
 other work the wall clock counts the time this process waits for a core, the CPU clock
@@ -40,6 +44,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+import console.agents.ivp.helm as helm_module
 from console.runtime import Simulation
 from console.scenarios.demo import DemoConfig, DemoScenario
 from console.scenarios.hvu import HVUConfig, HVUScenario
@@ -76,26 +81,49 @@ def _timed(acc: dict[str, float], stage: str, fn: Callable[..., Any]) -> Callabl
     return wrapper
 
 
-def _stage_times(sim: Simulation, ticks: int) -> tuple[float, dict[str, float]]:
-    """Seconds per tick over ``ticks`` ticks, and per stage (s per tick)."""
+def _stage_times(sim: Simulation, ticks: int, split: dict[str, float] | None = None
+                 ) -> tuple[float, dict[str, float]]:
+    """Seconds per tick over ``ticks`` ticks, and per stage (s per tick).
+
+    ``split``: also add to it the helm's parts, s per tick: the scenario's
+    ``configure_helm``, each behaviour (``active`` + ``objective``) and the solve.
+    """
     acc: dict[str, float] = defaultdict(float)
     sc = sim.scenario
     wrapped = [(sc, "world_update", "world"), (sim.comms, "exchange", "comms"),
                (sc, "available_options", "inputs"), (sc, "inputs", "inputs"),
                (sim, "_nod_update", "nod"), (sc, "configure_helm", "helm"),
                (sim.helm, "decide", "helm"), (sim.backend, "step", "dyn")]
+    parts: dict[str, float] = defaultdict(float)
+    inner = [(b, name, b.name) for b in sim.helm.behaviors for name in ("active", "objective")]
+    inner += [(sc, "configure_helm", "configure"), (helm_module, "solve_terms", "solve")]
+    undo: list[tuple[object, str, dict[str, Any]]] = []
+
+    def wrap(obj: object, name: str, into: dict[str, float], key: str) -> None:
+        mine = vars(obj)  # instance (or module) attributes, to put back as they were
+        undo.append((obj, name, {name: mine[name]} if name in mine else {}))
+        setattr(obj, name, _timed(into, key, getattr(obj, name)))
+
+    if split is not None:  # innermost first: the stage wrappers then time these too
+        for obj, name, part in inner:
+            wrap(obj, name, parts, part)
     for obj, name, stage in wrapped:
-        setattr(obj, name, _timed(acc, stage, getattr(obj, name)))
+        wrap(obj, name, acc, stage)
     try:
         t0 = clock()
         for _ in range(ticks):
             sim.tick()
         total = (clock() - t0) / ticks
     finally:
-        for obj, name, _ in wrapped:
-            delattr(obj, name)  # back to the class's method
+        for obj, name, was in reversed(undo):
+            if was:
+                setattr(obj, name, was[name])
+            else:
+                delattr(obj, name)  # back to the class's method
     stages = {s: acc[s] / ticks for s in STAGES if s != "rest"}
     stages["rest"] = total - sum(stages.values())
+    if split is not None:
+        split.update({k: v / ticks for k, v in parts.items()})
     return total, stages
 
 
@@ -154,6 +182,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--quick", action="store_true", help="fewer ticks")
     ap.add_argument("--cpu", action="store_true",
                     help="time with the process's CPU clock instead of the wall clock")
+    ap.add_argument("--split", action="store_true",
+                    help="also time the helm's parts (configure, each behaviour, the solve)")
     args = ap.parse_args(argv)
     global clock
     clock = time.process_time if args.cpu else time.perf_counter
@@ -169,6 +199,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         ticks = max(10, (60 if args.quick else 300) // max(1, n // 50))
         runs = [_stage_times(sim, max(1, ticks // 3)) for _ in range(3)]
         per_tick, stages = min(runs, key=lambda r: r[0])
+        split: dict[str, float] = {}
+        if args.split:
+            _stage_times(sim, ticks, split)
         floors = _floors(sim, max(3, ticks // 3))
         floor = sum(floors.values())
         rtf = sim.dt / per_tick
@@ -181,6 +214,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
               + " ".join(f"{stages[s] * 1e3:>6.3f}" for s in STAGES))
         print(f"{'':<6}{'':>7}{'floors:':>9} " + ", ".join(
             f"{s} {v * 1e3:.3f}" for s, v in floors.items()))
+        if split:
+            out[f"{name}-{n}"]["helm_split_ms"] = {k: v * 1e3 for k, v in split.items()}
+            print(f"{'':<6}{'':>7}{'helm:':>9} " + ", ".join(
+                f"{k} {v * 1e3:.3f}" for k, v in sorted(split.items(), key=lambda kv: -kv[1])))
     return out
 
 
