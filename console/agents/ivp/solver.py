@@ -135,13 +135,14 @@ def solve_terms(
                 _add_rows(speed_acc, term.rows, obj.speed * w)
             continue
         k = obj.n_agents
-        agents = np.arange(n) if term.rows is None else term.rows
-        weights = (np.full(k, term.weight, dtype=np.float32) if term.weight.ndim == 0
-                   else term.weight)
+        agents: np.ndarray = np.arange(n) if term.rows is None else term.rows
+        weights: np.ndarray = (np.full(k, term.weight, dtype=np.float32)
+                               if term.weight.ndim == 0 else np.asarray(term.weight))
         if obj.grid is not None:
             grids.append(obj.grid)
             heavy.append((agents, weights, _GRID))
-        else:  # separable, max-coupled
+        else:  # separable, max-coupled: both parts (the Objective checks it)
+            assert obj.course is not None and obj.speed is not None
             pairs.append((obj.course, obj.speed))
             heavy.append((agents, weights, _MAX))
     if heavy:
