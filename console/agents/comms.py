@@ -29,7 +29,6 @@ import numba
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 from console.agents.contacts import Contacts
 
@@ -168,13 +167,147 @@ def _merge_inbox(keys: np.ndarray, sent: np.ndarray, new_keys: np.ndarray, sent_
     return out_keys[:w].copy(), out_sent[:w].copy()
 
 
+@numba.njit(cache=True)
+def _links(ring: np.ndarray, slot: int, sender_up: np.ndarray, up_now: np.ndarray,
+           reach: float, critical_range: float) -> tuple[np.ndarray, np.ndarray]:
+    """Every directed link of the messages in ring slot ``slot`` that can arrive now.
+
+    A link runs from sender k to receiver i ≠ k when they were at most ``reach`` (m)
+    apart at send time (positions ring[slot, :, 0:2]), k's radio was up when it sent
+    (``sender_up[k]``) and i's is up now (``up_now[i]``). Candidates come from a grid
+    of square cells at least ``reach`` wide and at most about 4N in all (each boat's own
+    cell and the eight around it), so a spread-out fleet costs O(N + links); a tight
+    cluster far from the rest shares few cells and costs up to O(N²) distance checks.
+
+    Returns the links' keys i·N + k sorted ascending, and for each whether the pair is
+    within ``critical_range`` (where a message is never dropped).
+    """
+    n = ring.shape[1]
+    xs = ring[slot, :, 0]
+    ys = ring[slot, :, 1]
+    x0, y0 = xs.min(), ys.min()
+    width, height = xs.max() - x0, ys.max() - y0
+    side = math.sqrt(4.0 * n)
+    cell = max(reach * (1.0 + 1e-9), width / side, height / side)
+    if not cell > 0.0:
+        cell = 1.0
+    nx, ny = int(width / cell) + 1, int(height / cell) + 1
+    # The boats of each cell, by counting sort: members[start[c]:start[c + 1]] ascending.
+    cx = np.empty(n, dtype=np.int64)
+    cy = np.empty(n, dtype=np.int64)
+    start = np.zeros(nx * ny + 1, dtype=np.int64)
+    for i in range(n):
+        cx[i] = min(int((xs[i] - x0) / cell), nx - 1)
+        cy[i] = min(int((ys[i] - y0) / cell), ny - 1)
+        start[cx[i] * ny + cy[i] + 1] += 1
+    for c in range(nx * ny):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    members = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        c = cx[i] * ny + cy[i]
+        members[fill[c]] = i
+        fill[c] += 1
+    r2, c2 = reach * reach, critical_range * critical_range
+    keys = np.empty(max(16, 8 * n), dtype=np.int64)
+    critical = np.empty(keys.shape[0], dtype=np.bool_)
+    senders = np.empty(n, dtype=np.int64)
+    w = 0
+    for i in range(n):
+        if not up_now[i]:
+            continue
+        xi, yi, m = xs[i], ys[i], 0
+        for gx in range(max(cx[i] - 1, 0), min(cx[i] + 2, nx)):
+            for gy in range(max(cy[i] - 1, 0), min(cy[i] + 2, ny)):
+                c = gx * ny + gy
+                for at in range(start[c], start[c + 1]):
+                    k = members[at]
+                    ddx, ddy = xs[k] - xi, ys[k] - yi
+                    if k != i and sender_up[k] and ddx * ddx + ddy * ddy <= r2:
+                        senders[m] = k
+                        m += 1
+        # Nine ascending runs into one: insertion sort for the usual few neighbours.
+        if m > 32:
+            senders[:m] = np.sort(senders[:m])
+        else:
+            for a in range(1, m):
+                k, b = senders[a], a - 1
+                while b >= 0 and senders[b] > k:
+                    senders[b + 1] = senders[b]
+                    b -= 1
+                senders[b + 1] = k
+        if w + m > keys.shape[0]:
+            grown = max(2 * keys.shape[0], w + m)
+            keys = np.concatenate((keys, np.empty(grown - keys.shape[0], dtype=np.int64)))
+            critical = np.concatenate(
+                (critical, np.empty(grown - critical.shape[0], dtype=np.bool_)))
+        for a in range(m):
+            k = senders[a]
+            ddx, ddy = xs[k] - xi, ys[k] - yi
+            keys[w] = i * n + k
+            critical[w] = ddx * ddx + ddy * ddy <= c2
+            w += 1
+    return keys[:w].copy(), critical[:w].copy()
+
+
+@numba.njit(cache=True)
+def _gather(keys: np.ndarray, sent: np.ndarray, ring: np.ndarray, n_z: int, tick: int,
+            dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every inbox report as the sender sent it, field by field (see :class:`Contacts`).
+
+    ``keys`` are holder·N + sender, ``sent`` their send ticks; a report's message is
+    ring[sent % depth, sender], laid out as x, y, heading, speed, option, z (``n_z``
+    values), then the scenario extras. Returns owner, index, age (s), position (E, 2),
+    heading, speed, option, z (E, n_z) and the extras' columns (E, ·).
+    """
+    depth, n, width = ring.shape
+    e = keys.shape[0]
+    owner = keys // n
+    index = keys % n
+    age = np.empty(e)
+    position = np.empty((e, 2))
+    heading = np.empty(e)
+    speed = np.empty(e)
+    option = np.empty(e, dtype=np.int64)
+    z = np.empty((e, n_z))
+    extra = np.empty((e, width - 5 - n_z))
+    for r in range(e):
+        row = ring[sent[r] % depth, index[r]]
+        age[r] = (tick - sent[r]) * dt
+        position[r, 0], position[r, 1] = row[0], row[1]
+        heading[r], speed[r], option[r] = row[2], row[3], np.int64(row[4])
+        z[r] = row[5:5 + n_z]
+        extra[r] = row[5 + n_z:]
+    return owner, index, age, position, heading, speed, option, z, extra
+
+
+_FIELD_COLUMNS = {"position": 2, "heading": 1, "speed": 1, "option": 1}
+"""Columns of the required fields at the start of a message row (z follows)."""
+
+
+@dataclass(frozen=True)
+class _Field:
+    """Where one message field lives in a row of the ring: columns [start, stop); its
+    shape (N, ...) and type, as first sent."""
+
+    name: str
+    start: int
+    stop: int
+    shape: tuple[int, ...]
+    dtype: np.dtype
+
+
 class CommsModel:
     """Delivers the fleet's messages tick by tick and remembers each agent's inbox.
 
-    Memory: a ring buffer of every field for the last ``staleness/dt + latency`` ticks
-    (e.g. 51 × N × 9 floats at dt = 0.1 s: 3.7 MB at 1,000 agents), plus the inbox as
-    sorted (holder·N + sender, send tick) pairs, one per fresh report — O(N × degree),
-    not N × N, so a dense fleet of thousands costs what its links cost.
+    Memory: a ring of the last ``staleness/dt + latency`` ticks' messages, one float64
+    row per agent and tick holding every field (e.g. 51 × N × 9 floats at dt = 0.1 s:
+    3.7 MB at 1,000 agents), plus the inbox as sorted (holder·N + sender, send tick)
+    pairs, one per fresh report — O(N × degree), not N × N, so a dense fleet of
+    thousands costs what its links cost. Two compiled kernels do a tick's work: one
+    finds the links of the messages due (:func:`_links`), one reads every fresh report
+    out of the ring (:func:`_gather`).
 
     Args:
         n_agents: fleet size N (≥ 1).
@@ -202,7 +335,10 @@ class CommsModel:
         # the tick k sent the last message i got from it.
         self._keys = np.zeros(0, dtype=np.int64)
         self._sent = np.zeros(0, dtype=np.int64)
-        self._buffers: dict[str, np.ndarray] = {}
+        # The messages: ring[tick % depth, k] is k's message of that tick, its fields at
+        # the columns of _fields (made by the first exchange).
+        self._fields: tuple[_Field, ...] = ()
+        self._ring = np.zeros((self._depth, self.n_agents, 0))
         self._slot_tick = np.full(self._depth, _NEVER, dtype=np.int64)
         self._sender_up = np.ones((self._depth, self.n_agents), dtype=bool)
         self._tick: int | None = None
@@ -218,8 +354,7 @@ class CommsModel:
         if not isinstance(config, CommsConfig):
             raise ValueError(f"config must be a CommsConfig, got {type(config).__name__}")
         # Refuse now, not at the next tick, a window too long to store.
-        self._check_ring(self._depth_for(config),
-                         sum(v[0].nbytes for v in self._buffers.values()))
+        self._check_ring(self._depth_for(config), self._ring[0].nbytes)
         self._pending = config
 
     @property
@@ -241,7 +376,7 @@ class CommsModel:
         new, self._pending = self._pending, None
         depth = self._depth_for(new)
         if depth != self._depth:
-            self._check_ring(depth, sum(v[0].nbytes for v in self._buffers.values()))
+            self._check_ring(depth, self._ring[0].nbytes)
             self._resize(depth)
         self._config = new
 
@@ -259,54 +394,76 @@ class CommsModel:
         old_depth, old_slot_tick = self._depth, self._slot_tick
         slot_tick = np.full(depth, _NEVER, dtype=np.int64)
         sender_up = np.ones((depth, self.n_agents), dtype=bool)
-        buffers = {k: np.zeros((depth, *v.shape[1:]), dtype=v.dtype)
-                   for k, v in self._buffers.items()}
+        ring = np.zeros((depth, *self._ring.shape[1:]))
         kept = sorted(t for t in old_slot_tick if t != _NEVER)[-depth:]
         for t in kept:
             o, n = int(t) % old_depth, int(t) % depth
             slot_tick[n] = t
             sender_up[n] = self._sender_up[o]
-            for k in buffers:
-                buffers[k][n] = self._buffers[k][o]
+            ring[n] = self._ring[o]
         # Reports whose message left the ring can no longer be read: forget them.
         oldest = kept[0] if kept else _NEVER
         readable = self._sent >= oldest
         self._keys, self._sent = self._keys[readable], self._sent[readable]
-        self._depth, self._slot_tick, self._sender_up, self._buffers = (
-            depth, slot_tick, sender_up, buffers)
+        self._depth, self._slot_tick, self._sender_up, self._ring = (
+            depth, slot_tick, sender_up, ring)
 
     # -- one tick -----------------------------------------------------------------------
-    def _store(self, slot: int, messages: dict[str, np.ndarray]) -> None:
+    def _make_ring(self, messages: dict[str, np.ndarray]) -> None:
+        """Lay out the first message's fields in a ring row (the required fields, then
+        the extras) and allocate the ring, after checking the fields."""
         n = self.n_agents
         for name in REQUIRED_FIELDS:
             if name not in messages:
                 raise ValueError(f"messages lacks the required field {name!r}")
         arrays = {k: np.asarray(v) for k, v in messages.items()}
-        for k in ("position", "heading", "speed", "z"):
-            arrays[k] = arrays[k].astype(float, copy=False)
-        arrays["option"] = arrays["option"].astype(np.int64, copy=False)
         for k, v in arrays.items():
             if v.ndim == 0 or v.shape[0] != n:
                 raise ValueError(f"messages[{k!r}] must have {n} rows, got shape {v.shape}")
+            if v.dtype.kind not in "biuf":
+                raise ValueError(f"messages[{k!r}] must be numeric or bool, got {v.dtype}")
         if arrays["position"].shape != (n, 2):
             raise ValueError(f"messages['position'] must have shape ({n}, 2)")
         if arrays["z"].ndim != 2:
             raise ValueError("messages['z'] must have shape (N, N_o)")
-        if not np.all(np.isfinite(arrays["position"])):
+        for k in ("heading", "speed", "option"):
+            if arrays[k].ndim != 1:
+                raise ValueError(f"messages[{k!r}] must have shape ({n},)")
+        if not np.isfinite(arrays["position"]).all():
             raise ValueError("messages['position'] must be finite")
-        if not self._buffers:
-            self._check_ring(self._depth, sum(v.nbytes for v in arrays.values()))
-            self._buffers = {k: np.zeros((self._depth, *v.shape), dtype=v.dtype)
-                             for k, v in arrays.items()}
-        if set(arrays) != set(self._buffers):
+        widths = {**_FIELD_COLUMNS, "z": arrays["z"].shape[1]}
+        names = [*REQUIRED_FIELDS, *(k for k in arrays if k not in REQUIRED_FIELDS)]
+        fields, at = [], 0
+        for k in names:
+            v = arrays[k]
+            width = widths.get(k, math.prod(v.shape[1:]))
+            fields.append(_Field(k, at, at + width, v.shape, v.dtype))
+            at += width
+        self._check_ring(self._depth, n * at * 8)
+        self._fields, self._ring = tuple(fields), np.zeros((self._depth, n, at))
+
+    def _store(self, slot: int, messages: dict[str, np.ndarray]) -> None:
+        """Check this tick's messages against the layout and write them to ring ``slot``."""
+        if not self._fields:
+            self._make_ring(messages)
+        fields = self._fields
+        if len(messages) != len(fields) or any(f.name not in messages for f in fields):
             raise ValueError(
-                f"messages fields changed: expected {sorted(self._buffers)}, got {sorted(arrays)}"
+                f"messages fields changed: expected {sorted(f.name for f in fields)}, "
+                f"got {sorted(messages)}"
             )
-        for k, v in arrays.items():  # check everything before overwriting the slot
-            if v.shape != self._buffers[k].shape[1:]:
-                raise ValueError(f"messages[{k!r}] changed shape to {v.shape}")
-        for k, v in arrays.items():
-            self._buffers[k][slot] = v
+        arrays = [np.asarray(messages[f.name]) for f in fields]
+        for f, v in zip(fields, arrays, strict=True):  # everything before writing the slot
+            if v.shape != f.shape:
+                raise ValueError(f"messages[{f.name!r}] changed shape to {v.shape}")
+        if not np.isfinite(arrays[0]).all():
+            raise ValueError("messages['position'] must be finite")
+        row = self._ring[slot]
+        for f, v in zip(fields, arrays, strict=True):
+            if v.ndim == 1:
+                row[:, f.start] = v
+            else:
+                row[:, f.start:f.stop] = v.reshape(v.shape[0], -1)
 
     def exchange(
         self,
@@ -322,8 +479,10 @@ class CommsModel:
             tick: the tick number, strictly increasing across calls (sim time = tick·dt).
             messages: what every agent broadcasts now: ``position`` (N, 2) m, ``heading``
                 (N,) deg, ``speed`` (N,) m/s, ``option`` (N,) int, ``z`` (N, N_o), and any
-                extra (N, ...) fields; the set of fields is fixed by the first call.
-            rng: the run's generator; drawn from only when ``drop_probability`` > 0.
+                extra (N, ...) numeric or bool fields; the set of fields is fixed by the
+                first call. The values are copied.
+            rng: the run's generator; drawn from only when ``drop_probability`` > 0, one
+                draw per link in range, in the order of (receiver, sender).
             link_up: (N,) bool, False for vehicles whose radio is off; default all up.
 
         Returns:
@@ -343,77 +502,43 @@ class CommsModel:
                 raise ValueError(f"link_up must have shape ({n},), got {up.shape}")
         self._apply_pending()
         cfg = self._config
-        depth = self._depth
 
-        slot = tick % depth
+        slot = tick % self._depth
         self._store(slot, messages)
         self._slot_tick[slot] = tick
         self._sender_up[slot] = up
         self._tick = tick
 
         sent_at = tick - cfg.latency_ticks
-        recv, send = self._deliver(sent_at, up, rng)
-        new = np.sort(recv * n + send)
-        self._update_inbox(new, sent_at, tick - self.staleness_ticks())
+        new = self._deliver(sent_at, up, rng)
+        self._keys, self._sent = _merge_inbox(self._keys, self._sent, new, sent_at,
+                                              tick - self.staleness_ticks())
         return CommsState(tick, new, self._contacts(tick))
 
-    def _deliver(
-        self, sent: int, up_now: np.ndarray, rng: np.random.Generator
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """(receiver, sender) index arrays of the messages sent at tick ``sent`` that arrive."""
-        none = np.zeros(0, dtype=np.int64)
+    def _deliver(self, sent: int, up_now: np.ndarray, rng: np.random.Generator
+                 ) -> np.ndarray:
+        """Sorted keys receiver·N + sender of the messages sent at tick ``sent`` that arrive."""
         if sent < 0 or self._slot_tick[sent % self._depth] != sent:
-            return none, none  # nothing was sent then (before the start, or a skipped tick)
+            # Nothing was sent then (before the start, or a skipped tick).
+            return np.zeros(0, dtype=np.int64)
         cfg = self._config
         s = sent % self._depth
-        pos = self._buffers["position"][s]
-        reach = max(cfg.comm_range, cfg.critical_range)
-        pairs = cKDTree(pos).query_pairs(reach, output_type="ndarray")
-        if pairs.shape[0] == 0:
-            return none, none
-        a, b = pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64)
-        recv = np.concatenate([a, b])
-        send = np.concatenate([b, a])
-        ok = self._sender_up[s][send] & up_now[recv]
-        # Every pair found is within reach; distances matter only for drops or when the
-        # critical range reaches past the comm range.
-        need_dist = cfg.drop_probability > 0.0 or cfg.critical_range > cfg.comm_range
-        if need_dist:
-            d = pos[a] - pos[b]
-            dist = np.tile(np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2), 2)
-            critical = dist <= cfg.critical_range
-            ok &= critical | (dist <= cfg.comm_range)
-            if cfg.drop_probability > 0.0:
-                kept = rng.random(recv.size) >= cfg.drop_probability
-                ok &= kept | critical
-        return recv[ok], send[ok]
-
-    def _update_inbox(self, new_keys: np.ndarray, sent_at: int, horizon: int) -> None:
-        """Merge this tick's deliveries (sorted keys) into the inbox, forget stale reports."""
-        self._keys, self._sent = _merge_inbox(self._keys, self._sent, new_keys, sent_at,
-                                              horizon)
+        keys, critical = _links(self._ring, s, self._sender_up[s], up_now,
+                                max(cfg.comm_range, cfg.critical_range), cfg.critical_range)
+        # Every link found is within reach: inside the comm range or the critical range.
+        if cfg.drop_probability > 0.0 and keys.size:
+            kept = rng.random(keys.size) >= cfg.drop_probability
+            keys = keys[kept | critical]
+        return keys
 
     def _contacts(self, tick: int) -> Contacts:
         """Every (holder, sender) report still fresh at ``tick``, as the sender sent it."""
-        n = self.n_agents
-        owner, index = self._keys // n, self._keys % n  # keys sorted: owner, then index
-        sent = self._sent
-        flat = (sent % self._depth) * n + index  # row of (slot, sender) in a flat buffer
-
-        def gather(buf: np.ndarray) -> np.ndarray:
-            return np.take(buf.reshape(-1, *buf.shape[2:]), flat, axis=0)
-
-        b = {k: gather(v) for k, v in self._buffers.items()}
-        extras = {k: v for k, v in b.items() if k not in REQUIRED_FIELDS}
-        return Contacts(
-            n_agents=self.n_agents,
-            owner=owner,
-            index=index,
-            position=b["position"],
-            heading=b["heading"],
-            speed=b["speed"],
-            option=b["option"],
-            z=b["z"],
-            age=(tick - sent) * self.dt,
-            extras=extras,
-        )
+        z_field = self._fields[len(_FIELD_COLUMNS)]
+        owner, index, age, position, heading, speed, option, z, extra = _gather(
+            self._keys, self._sent, self._ring, z_field.stop - z_field.start, tick, self.dt)
+        e, at = owner.shape[0], z_field.stop
+        extras = {f.name: extra[:, f.start - at:f.stop - at].reshape(e, *f.shape[1:]).astype(
+            f.dtype, copy=False) for f in self._fields[len(REQUIRED_FIELDS):]}
+        return Contacts(n_agents=self.n_agents, owner=owner, index=index, position=position,
+                        heading=heading, speed=speed, option=option, z=z, age=age,
+                        extras=extras)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 
@@ -71,10 +72,19 @@ class Contacts:
         return np.diff(self.starts)
 
     def neighbor_sum(self, values: np.ndarray) -> np.ndarray:
-        """Σ over agent i's reports of ``values`` (E, ...) -> (N, ...)."""
-        out = np.zeros((self.n_agents, *values.shape[1:]), dtype=float)
-        np.add.at(out, self.owner, values)
-        return out
+        """Σ over agent i's reports of ``values`` (E, ...) -> (N, ...), float64."""
+        v = np.asarray(values, dtype=float)
+        if v.ndim == 0 or v.shape[0] != len(self):
+            raise ValueError(f"values must have {len(self)} rows, got shape {v.shape}")
+        sums = _owner_sums(self.owner, np.ascontiguousarray(v.reshape(v.shape[0], -1)),
+                           self.n_agents)
+        return sums.reshape(self.n_agents, *v.shape[1:])
+
+    def opinion_sums(self) -> tuple[np.ndarray, np.ndarray]:
+        """Σ_k z_k (N, N_o) and Σ_k |z_k|² (N,) over each agent's reports, in one pass
+        (the neighbour sums NOD holds over a step)."""
+        return _opinion_sums(self.owner, np.ascontiguousarray(self.z, dtype=float),
+                             self.n_agents)
 
     def subset(self, mask: np.ndarray) -> Contacts:
         """Only the rows where ``mask`` (E,) is True."""
@@ -83,3 +93,26 @@ class Contacts:
             self.heading[mask], self.speed[mask], self.option[mask], self.z[mask],
             self.age[mask], {k: v[mask] for k, v in self.extras.items()},
         )
+
+
+@numba.njit(cache=True)
+def _owner_sums(owner: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """out[i] = Σ_{r: owner[r] = i} values[r], for values (E, K): (n, K)."""
+    out = np.zeros((n, values.shape[1]))
+    for r in range(owner.shape[0]):
+        out[owner[r]] += values[r]
+    return out
+
+
+@numba.njit(cache=True)
+def _opinion_sums(owner: np.ndarray, z: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """M[i] = Σ_{r: owner[r] = i} z[r] and y[i] = Σ |z[r]|² for z (E, N_o)."""
+    M = np.zeros((n, z.shape[1]))
+    y = np.zeros(n)
+    for r in range(owner.shape[0]):
+        i, norm2 = owner[r], 0.0
+        for j in range(z.shape[1]):
+            M[i, j] += z[r, j]
+            norm2 += z[r, j] * z[r, j]
+        y[i] += norm2
+    return M, y
