@@ -19,7 +19,7 @@ own loop, and operator commands are applied with :meth:`Simulation.apply` betwee
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -42,6 +42,7 @@ from console.commands import (
     SetScenario,
     command_to_dict,
 )
+from console.messages import Snapshot, VehicleRow, to_wire
 from console.scenarios import config as cfg
 from console.scenarios.base import Scenario
 
@@ -395,49 +396,68 @@ class Simulation:
 
     def census(self) -> dict[str, int]:
         """How many agents hold each option, and how many are undecided."""
-        counts = {name: int(np.sum((self.option == j) & ~self.undecided))
-                  for j, name in enumerate(self.scenario.options)}
-        counts["undecided"] = int(self.undecided.sum())
-        return counts
+        return census_of(self.option, self.undecided, self.scenario.options)
 
-    def snapshot(self, *, metrics: bool = True) -> dict[str, Any]:
-        """The state a console or API client shows, as plain JSON-able data."""
+    def snapshot_message(self, *, metrics: bool = True) -> Snapshot:
+        """The state a console or API client shows, as a typed message."""
         st, opts = self.state, self.scenario.options
         deg = self.contacts.degree() if self.contacts is not None else np.zeros(self.n_agents)
-        fleet = []
         active = self.helm_result.active if self.helm_result is not None else None
-        for i, name in enumerate(self.names):
-            fleet.append({
-                "name": name, "index": i, "model": self.models[i].name,
-                "x": float(st.x[i]), "y": float(st.y[i]), "heading": float(st.heading[i]),
-                "speed": float(st.speed[i]), "battery": float(st.battery[i]),
-                "option": opts[int(self.option[i])], "option_index": int(self.option[i]),
-                "undecided": bool(self.undecided[i]),
-                "z": [float(v) for v in self.Z[i]], "u": float(self.u[i]),
-                "b": [float(v) for v in self.b[i]],
-                "desired_heading": float(self.desired_heading[i]),
-                "desired_speed": float(self.desired_speed[i]),
-                "link_up": bool(self.link_up[i]), "radio_cut": bool(self.radio_cut[i]),
-                "held": bool(self.held[i]), "degree": int(deg[i]),
-                "active_behaviors": ([bh.name for q, bh in enumerate(self.behaviors)
-                                      if active[i, q]] if active is not None else []),
-            })
-        edges = []
-        if self.comms_state is not None:
-            A = self.comms_state.adjacency().tocoo()
-            edges = sorted({(int(min(r, c)), int(max(r, c))) for r, c in
-                            zip(A.row, A.col, strict=True) if r != c})
-        out: dict[str, Any] = {
-            "scenario": self.scenario.name, "seed": self.seed, "t": self.t,
-            "tick": self.tick_count, "dt": self.dt, "options": list(opts),
-            "option_colors": list(self.scenario.option_colors[: len(opts)]),
-            "fleet": fleet, "edges": [list(e) for e in edges], "census": self.census(),
-            "connected": bool(self.comms_state.connected) if self.comms_state else False,
-            "world": self.scenario.render(self), "faults": dict(self.faults),
-        }
-        if metrics:
-            out["metrics"] = self.scenario.metrics(self)
-        return out
+        fleet = [VehicleRow(
+            name=name, index=i, model=self.models[i].name,
+            x=float(st.x[i]), y=float(st.y[i]), heading=float(st.heading[i]),
+            speed=float(st.speed[i]), battery=float(st.battery[i]),
+            option=opts[int(self.option[i])], option_index=int(self.option[i]),
+            undecided=bool(self.undecided[i]),
+            z=[float(v) for v in self.Z[i]], u=float(self.u[i]),
+            b=[float(v) for v in self.b[i]],
+            desired_heading=float(self.desired_heading[i]),
+            desired_speed=float(self.desired_speed[i]),
+            link_up=bool(self.link_up[i]), radio_cut=bool(self.radio_cut[i]),
+            held=bool(self.held[i]), degree=int(deg[i]),
+            active_behaviors=([bh.name for q, bh in enumerate(self.behaviors)
+                               if active[i, q]] if active is not None else []),
+        ) for i, name in enumerate(self.names)]
+        return Snapshot(
+            scenario=self.scenario.name, seed=self.seed, t=self.t, tick=self.tick_count,
+            dt=self.dt, options=list(opts),
+            option_colors=list(self.scenario.option_colors[: len(opts)]),
+            fleet=fleet, edges=comm_edges(self.comms_state), census=self.census(),
+            connected=bool(self.comms_state.connected) if self.comms_state else False,
+            world=self.scenario.render(self), faults=dict(self.faults),
+            metrics=self.scenario.metrics(self) if metrics else {},
+        )
+
+    def snapshot(self, *, metrics: bool = True) -> dict[str, Any]:
+        """:meth:`snapshot_message` as plain JSON-able data (:func:`to_wire`)."""
+        wire: dict[str, Any] = to_wire(self.snapshot_message(metrics=metrics))
+        return wire
+
+
+def census_of(option: np.ndarray, undecided: np.ndarray,
+              options: Sequence[str]) -> dict[str, int]:
+    """Agents holding each option (decided ones), and how many are undecided."""
+    counts = {name: int(np.sum((option == j) & ~undecided)) for j, name in enumerate(options)}
+    counts["undecided"] = int(undecided.sum())
+    return counts
+
+
+def comm_edges(comms_state: CommsState | None) -> list[list[int]]:
+    """The comm graph's undirected edges [i, j], i < j, sorted (none before a tick)."""
+    if comms_state is None:
+        return []
+    A = comms_state.adjacency()
+    n = A.shape[0]
+    # straight from the CSR arrays: tocoo() and 2-D unique cost more than the rest
+    rows = np.repeat(np.arange(n), np.diff(A.indptr))
+    cols = np.asarray(A.indices)
+    keep = rows != cols
+    lo, hi = np.minimum(rows[keep], cols[keep]), np.maximum(rows[keep], cols[keep])
+    if lo.size == 0:
+        return []
+    keys = np.unique(lo.astype(np.int64) * n + hi)
+    edges: list[list[int]] = np.column_stack(np.divmod(keys, n)).tolist()
+    return edges
 
 
 def warm_up(seconds: float = 1.0) -> None:

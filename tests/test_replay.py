@@ -254,10 +254,10 @@ def test_replay_source_takes_clock_commands_only(scripted_log: Path) -> None:
     src.submit(Reset(seed=0))
     assert src.position() == 0.0 and src.latest_snapshot()["events"] == []
     info = src.scenario_info()
-    assert info["name"] == "demo" and info["replay"] and info["vehicles"] == \
+    assert info.name == "demo" and info.replay and info.vehicles == \
         ["abe", "ben", "cal", "deb"]
-    assert info["options"] == ["station_a", "station_b"]
-    assert info["actions"] == [] and info["fields"] == []
+    assert info.options == ["station_a", "station_b"]
+    assert info.actions == [] and info.fields == []
 
 
 def test_snapshot_shows_the_commands_effects(scripted_log: Path) -> None:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import math
+from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
 from fastapi import Body, FastAPI, HTTPException, Request
@@ -74,6 +75,8 @@ from console.commands import (
     show,
     text_problem,
 )
+from console.messages import PublishedSnapshot, ScenarioInfo
+from console.runtime import Simulation
 from console.server.runner import BusyError, Runner
 from console.server.security import (
     TOKEN_COOKIE,
@@ -417,44 +420,8 @@ class Health(BaseModel):
         None, description="the last recording failure of this server (any run), if any")
 
 
-class VehicleState(BaseModel):
-    """One vehicle as the snapshot reports it."""
-
-    model_config = ConfigDict(extra="allow")
-    name: str
-    index: int
-    x: float
-    y: float
-    heading: float
-    speed: float
-    battery: float
-    option: str
-    undecided: bool
-    z: list[float]
-    u: float
-    b: list[float]
-    link_up: bool
-    radio_cut: bool
-    held: bool
-    degree: int
-
-
-class StateSnapshot(BaseModel):
-    """Fleet, opinions, comm graph, census, world, metrics and clock."""
-
-    model_config = ConfigDict(extra="allow")
-    scenario: str
-    seed: int
-    t: float
-    tick: int
-    options: list[str]
-    fleet: list[VehicleState]
-    edges: list[list[int]]
-    census: dict[str, int]
-    connected: bool
-    clock: dict[str, Any]
-    metrics: dict[str, Any]
-    events: list[dict[str, Any]]
+StateSnapshot = PublishedSnapshot
+"""``GET /api/state``: the :class:`console.messages.PublishedSnapshot` the UI is sent."""
 
 
 class RequestGuard:
@@ -664,13 +631,23 @@ def create_app(runner: Runner, token: str | None = None, *,
                 return JSONResponse(body.model_dump(), status_code=202)
         return CommandResult(kind=res["kind"], t=res["t"], tick=res["tick"])
 
+    def query(fn: Callable[[Simulation], Any]) -> Any:
+        """``fn(sim)`` on the clock thread, between ticks (503 if it is too busy)."""
+        fut = runner.call(fn)
+        try:
+            return fut.result(timeout=timeout_s)
+        except concurrent.futures.TimeoutError:
+            fut.cancel()
+            raise HTTPException(status_code=503,
+                                detail="the clock thread is busy; try again") from None
+
     def vehicle(ref: str | int) -> str | int:
         """A path segment as a name, or as an index when it is ASCII digits and not a name."""
         if isinstance(ref, str):
             problem = text_problem(ref, NAME_MAX)
             if problem is not None:
                 raise HTTPException(status_code=422, detail=f"vehicle: {problem}")
-            if ref not in runner.sim.names and _is_index(ref):
+            if ref not in runner.scenario_info().vehicles and _is_index(ref):
                 return int(ref)
         return ref
 
@@ -705,15 +682,16 @@ def create_app(runner: Runner, token: str | None = None, *,
         """The latest state snapshot: fleet, opinions, graph, census, world, metrics."""
         return runner.latest_snapshot()
 
-    @app.get("/api/scenario", tags=["state"])
-    def scenario() -> dict[str, Any]:
+    @app.get("/api/scenario", response_model=ScenarioInfo, tags=["state"])
+    def scenario() -> ScenarioInfo:
         """The current scenario: options, colours, actions, signals, parameter fields."""
         return runner.scenario_info()
 
     @app.get("/api/events", tags=["state"])
     def events() -> list[dict[str, Any]]:
         """The operator event log of this run (every command with its sim time)."""
-        return list(runner.sim.events)
+        events: list[dict[str, Any]] = query(lambda sim: list(sim.events))
+        return events
 
     @app.get("/api/vehicles/{ref}", tags=["state"], operation_id="vehicle_state")
     def vehicle_state(ref: str) -> dict[str, Any]:
@@ -726,7 +704,7 @@ def create_app(runner: Runner, token: str | None = None, *,
                 nbrs = [b if a == i else a for a, b in snap["edges"] if i in (a, b)]
                 return {**entry, "neighbors": [snap["fleet"][k]["name"] for k in nbrs]}
         raise HTTPException(status_code=422, detail=f"unknown vehicle {show(ref)}; vehicles: "
-                            f"{', '.join(runner.sim.names)}")
+                            f"{', '.join(runner.scenario_info().vehicles)}")
 
     @app.get("/api/parameters", tags=["parameters"])
     def get_parameters() -> dict[str, Any]:
@@ -773,11 +751,13 @@ def create_app(runner: Runner, token: str | None = None, *,
     def signal(req: SignalRequest) -> CommandResult:
         """Send a scenario signal (e.g. the migration signal)."""
         agent = None if req.agent is None else vehicle(req.agent)
-        if agent is not None:
-            try:
-                agent = runner.sim.index_of(agent)
-            except CommandError as exc:
-                raise HTTPException(status_code=422, detail=str(exc)) from None
+        if agent is not None:  # by index, as the recording has it
+            names = runner.scenario_info().vehicles
+            if isinstance(agent, str) and agent in names:
+                agent = names.index(agent)
+            elif not (isinstance(agent, int) and 0 <= agent < len(names)):
+                raise HTTPException(status_code=422, detail=f"unknown vehicle {agent!r}; "
+                                    f"vehicles: {', '.join(names)}")
         return run(make(Signal, name=req.name, agent=agent))
 
     @app.post("/api/clock/pause", response_model=CommandResult, tags=["clock"])

@@ -34,11 +34,20 @@ from typing import Any, BinaryIO
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
+from pydantic import TypeAdapter
 
 from console import __version__
 from console.commands import COMMANDS, Command, command_to_dict
-from console.runtime import MODEL_VERSION
-from console.scenarios.config import to_dict
+from console.messages import (
+    RenderData,
+    ScenarioInfo,
+    Snapshot,
+    VehicleRow,
+    json_safe,
+)
+from console.runtime import MODEL_VERSION, comm_edges
+from console.scenarios import available, scenario_class
+from console.scenarios.config import describe, to_dict
 
 log = logging.getLogger(__name__)
 
@@ -67,19 +76,44 @@ def _num(desc: str) -> dict[str, Any]:
     return {"type": "number", "description": desc}
 
 
+def _inline(schema: Any, defs: dict[str, Any]) -> Any:
+    """``schema`` with every ``$ref`` to ``defs`` replaced by its target and the titles
+    pydantic adds dropped: one self-contained schema per channel."""
+    if isinstance(schema, list):
+        return [_inline(x, defs) for x in schema]
+    if not isinstance(schema, dict):
+        return schema
+    ref = schema.get("$ref")
+    if isinstance(ref, str):
+        return _inline(defs[ref.rsplit("/", 1)[-1]], defs)
+    return {k: _inline(v, defs) for k, v in schema.items() if k not in ("title", "$defs")}
+
+
+def _message_schema(message: Any) -> dict[str, Any]:
+    """The JSON schema of a :mod:`console.messages` type, self-contained."""
+    schema = TypeAdapter(message).json_schema()
+    inlined: dict[str, Any] = _inline(schema, schema.get("$defs", {}))
+    return inlined
+
+
+_ROW = _message_schema(VehicleRow)["properties"]
+"""The JSON schema of each field of a snapshot's vehicle row."""
+
+
 def _tick_schema(title: str, desc: str, props: dict[str, Any],
-                 vehicle_props: dict[str, Any] | None = None) -> dict[str, Any]:
-    """A per-tick message: ``tick``, ``t`` and (optionally) one object per vehicle."""
+                 vehicle_fields: tuple[str, ...] | None = None) -> dict[str, Any]:
+    """A per-tick message: ``tick``, ``t`` and (optionally) one object per vehicle with
+    the named fields of :class:`console.messages.VehicleRow`."""
     p: dict[str, Any] = {
         "tick": {"type": "integer", "description": "tick number (sim time = tick·dt)"},
         "t": _num("sim time (s)"),
         **props,
     }
-    if vehicle_props is not None:
+    if vehicle_fields is not None:
         p["vehicles"] = {
             "type": "array", "description": "one entry per vehicle, in fleet order",
-            "items": {"type": "object",
-                      "properties": {"name": {"type": "string"}, **vehicle_props}},
+            "items": {"type": "object", "properties": {
+                "name": _ROW["name"], **{k: _ROW[k] for k in vehicle_fields}}},
         }
     return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title,
             "description": desc, "type": "object", "properties": p}
@@ -87,6 +121,7 @@ def _tick_schema(title: str, desc: str, props: dict[str, Any],
 
 _ANY_OBJ = {"type": "object"}
 _NUM_LIST = {"type": "array", "items": {"type": "number"}}
+_SNAPSHOT = _message_schema(Snapshot)["properties"]
 
 SCHEMAS: dict[str, dict[str, Any]] = {
     TOPIC_META: {
@@ -114,45 +149,26 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         },
     },
     TOPIC_POSES: _tick_schema(
-        "cbpa.FleetPoses", "True vehicle state after the tick.", {}, {
-            "x": _num("east (m)"), "y": _num("north (m)"),
-            "heading": _num("nautical degrees, 0 = north, clockwise"),
-            "speed": _num("m/s"), "battery": _num("fraction remaining 0..1"),
-        }),
+        "cbpa.FleetPoses", "True vehicle state after the tick.", {},
+        ("x", "y", "heading", "speed", "battery")),
     TOPIC_OPINIONS: _tick_schema(
-        "cbpa.FleetOpinions", "NOD state after the tick.", {}, {
-            "z": {**_NUM_LIST, "description": "opinion per option (sums to 0)"},
-            "u": _num("attention (1/s)"),
-            "b": {**_NUM_LIST, "description": "input per option (1/s)"},
-            "option": {"type": "string", "description": "strongest option"},
-            "option_index": {"type": "integer"},
-            "undecided": {"type": "boolean"},
-        }),
+        "cbpa.FleetOpinions", "NOD state after the tick.", {},
+        ("z", "u", "b", "option", "option_index", "undecided")),
     TOPIC_HELM: _tick_schema(
-        "cbpa.FleetHelm", "Helm decision and operator state after the tick.", {}, {
-            "desired_heading": _num("nautical degrees"),
-            "desired_speed": _num("m/s"),
-            "active_behaviors": {"type": "array", "items": {"type": "string"}},
-            "held": {"type": "boolean"}, "link_up": {"type": "boolean"},
-            "radio_cut": {"type": "boolean"},
-        }),
+        "cbpa.FleetHelm", "Helm decision and operator state after the tick.", {},
+        ("desired_heading", "desired_speed", "active_behaviors", "held", "link_up",
+         "radio_cut")),
     TOPIC_COMMS: _tick_schema(
         "cbpa.CommsGraph", "Fresh-contact graph after the tick (undirected pairs); written "
         "when it changed and at least once a second: it holds until the next message.", {
-            "edges": {"type": "array", "items": {"type": "array", "items": {
-                "type": "integer"}}, "description": "[i, j] vehicle index pairs, i < j"},
+            "edges": _SNAPSHOT["edges"],
             "degree": {"type": "array", "items": {"type": "integer"},
                        "description": "fresh reports held, per vehicle"},
-            "connected": {"type": "boolean"},
+            "connected": _SNAPSHOT["connected"],
         }),
     TOPIC_WORLD: _tick_schema(
-        "cbpa.World", "Scenario render data (written when it changed).", {
-            "regions": {"type": "array", "items": _ANY_OBJ},
-            "objects": {"type": "array", "items": _ANY_OBJ,
-                        "description": "{name, kind, x (m), y (m), heading (deg), color}"},
-            "lines": {"type": "array", "items": _ANY_OBJ},
-            "bounds": {**_NUM_LIST, "description": "[xmin, ymin, xmax, ymax] (m)"},
-        }),
+        "cbpa.World", "Scenario render data (written when it changed).",
+        _message_schema(RenderData)["properties"]),
     TOPIC_METRICS: _tick_schema(
         "cbpa.Metrics", "Census, faults and the scenario's metrics (1 Hz sim time).", {
             "census": {**_ANY_OBJ, "description": "agents per option, and undecided"},
@@ -216,21 +232,6 @@ SCHEMAS[TOPIC_SCENE] = {
 
 # -- helpers ---------------------------------------------------------------------------------
 
-def _finite_or_none(obj: Any) -> Any:
-    """``obj`` with NaN/inf replaced by None (JSON has no NaN)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite_or_none(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite_or_none(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return _finite_or_none(obj.item())
-    if isinstance(obj, np.ndarray):
-        return _finite_or_none(obj.tolist())
-    return obj
-
-
 def _encode_std(obj: Any) -> bytes:
     return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
 
@@ -251,7 +252,7 @@ def encode(obj: Any) -> bytes:
     try:
         return _fast(obj)
     except _ENCODE_ERRORS:
-        return _encode_std(_finite_or_none(obj))
+        return _encode_std(json_safe(obj))
 
 
 def sim_time_ns(sim: Any) -> int:
@@ -261,19 +262,7 @@ def sim_time_ns(sim: Any) -> int:
 
 def edges_of(sim: Any) -> list[list[int]]:
     """Undirected comm-graph edges [i, j], i < j, sorted (as ``Simulation.snapshot``)."""
-    if sim.comms_state is None:
-        return []
-    A = sim.comms_state.adjacency()
-    n = A.shape[0]
-    # straight from the CSR arrays: tocoo() and 2-D unique cost more than the rest
-    rows = np.repeat(np.arange(n), np.diff(A.indptr))
-    cols = np.asarray(A.indices)
-    keep = rows != cols
-    lo, hi = np.minimum(rows[keep], cols[keep]), np.maximum(rows[keep], cols[keep])
-    if lo.size == 0:
-        return []
-    keys = np.unique(lo.astype(np.int64) * n + hi)
-    return np.column_stack(np.divmod(keys, n)).tolist()
+    return comm_edges(sim.comms_state)
 
 
 def run_meta(sim: Any, *, run_index: int = 0) -> dict[str, Any]:
@@ -299,9 +288,40 @@ def run_meta(sim: Any, *, run_index: int = 0) -> dict[str, Any]:
     }
 
 
-def default_run_path(scenario: str, seed: int, folder: str | Path = "runs") -> Path:
-    """``runs/<scenario>-seed<seed>-<UTC>.mcap`` (UTC to the millisecond, no colons)."""
-    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S.%fZ").replace(".", "-")
+def scenario_info(meta: dict[str, Any], *, bounds: list[float] | None, run: int,
+                  timeline: tuple[float, float] | None = None) -> ScenarioInfo:
+    """What a client needs to lay out its controls, from a run's ``/run/meta`` document
+    (:func:`run_meta` of a live simulation, or a recording's header).
+
+    Args:
+        meta: the run's meta document.
+        bounds: the area of interest from the latest render data (m), if any.
+        run: which run of the server this is.
+        timeline: (start, end) sim times (s) of a replay; None for a live run. A replay
+            accepts no model commands: no actions, signals or tunable fields, and no
+            other scenario to switch to.
+    """
+    name = meta["scenario"]
+    live = timeline is None
+    fields = describe(scenario_class(name).Config) if live else []
+    return ScenarioInfo(
+        name=name, title=meta.get("title") or name, options=list(meta["options"]),
+        option_colors=list(meta.get("option_colors", [])),
+        actions=list(meta.get("actions", ())) if live else [],
+        signals=list(meta.get("signals", ())) if live else [],
+        vehicles=[v["name"] for v in meta["vehicles"]],
+        available=available() if live else [name], dt=float(meta["dt"]), bounds=bounds,
+        run=run, fields=fields, config=dict(meta.get("config", {})), seed=int(meta["seed"]),
+        replay=not live, start=None if live else timeline[0],
+        end=None if live else timeline[1])
+
+
+def default_run_path(scenario: str, seed: int, folder: str | Path = "runs", *,
+                     now: datetime | None = None) -> Path:
+    """``<folder>/<scenario>-seed<seed>-<UTC time to the ms>.mcap`` (no colons), for
+    ``cbpa run`` and every run a server records (a reset within the same second gets its
+    own file). ``now``: the wall time to stamp (default: now)."""
+    stamp = (now or datetime.now(UTC)).strftime("%Y%m%dT%H%M%S-%fZ")
     stamp = stamp[:-4] + "Z"  # microseconds -> milliseconds
     return Path(folder) / f"{scenario}-seed{seed}-{stamp}.mcap"
 
@@ -906,5 +926,6 @@ __all__ = [
     "heading_quaternion",
     "rgba",
     "run_meta",
+    "scenario_info",
     "sim_time_ns",
 ]

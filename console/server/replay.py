@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import bisect
 import concurrent.futures
+import dataclasses
 import io
 import json
 import math
@@ -46,7 +47,18 @@ from console.commands import (
     Warp,
     command_from_dict,
 )
-from console.runtime import MODEL_VERSION
+from console.messages import (
+    EVENTS_IN_SNAPSHOT,
+    ClockState,
+    Event,
+    PublishedSnapshot,
+    ReplayState,
+    ScenarioInfo,
+    Snapshot,
+    VehicleRow,
+    to_wire,
+)
+from console.runtime import MODEL_VERSION, census_of
 from console.server.recording import (
     TICK_TOPICS,
     TOPIC_COMMANDS,
@@ -57,6 +69,7 @@ from console.server.recording import (
     TOPIC_OPINIONS,
     TOPIC_POSES,
     TOPIC_WORLD,
+    scenario_info,
 )
 
 try:  # msgspec (a viser dependency) decodes several times faster than json
@@ -70,8 +83,6 @@ except ImportError:  # pragma: no cover - viser always brings msgspec
 
 #: Replay speeds the viewer accepts (× sim time per wall time).
 SPEED_MIN, SPEED_MAX = 0.25, 20.0
-#: Operator events carried in each snapshot (as the live runner does).
-EVENTS_IN_SNAPSHOT = 40
 
 
 class LogError(ValueError):
@@ -483,46 +494,42 @@ class RunLog:
         k = int(np.searchsorted(self.t, t + 1e-9, side="right")) - 1
         return min(max(k, 0), len(self.t) - 1)
 
-    def snapshot_at(self, t: float) -> dict[str, Any]:
-        """The console snapshot (as ``Simulation.snapshot``) at sim time t (s)."""
+    def snapshot_message(self, t: float) -> Snapshot:
+        """The console snapshot (as ``Simulation.snapshot_message``) at sim time t (s)."""
         k = self.index_at(t)
         tk = float(self.t[k])
         opts, meta = self.options, self.meta
-        fleet = []
-        for i, name in enumerate(self.names):
-            oi = int(self.option[k, i])
-            fleet.append({
-                "name": name, "index": i, "model": meta["vehicles"][i].get("model", ""),
-                "x": float(self.x[k, i]), "y": float(self.y[k, i]),
-                "heading": float(self.heading[k, i]), "speed": float(self.speed[k, i]),
-                "battery": float(self.battery[k, i]),
-                "option": opts[oi], "option_index": oi,
-                "undecided": bool(self.undecided[k, i]),
-                "z": self.z[k, i].tolist(), "u": float(self.u[k, i]),
-                "b": self.b[k, i].tolist(),
-                "desired_heading": float(self.desired_heading[k, i]),
-                "desired_speed": float(self.desired_speed[k, i]),
-                "link_up": bool(self.link_up[k, i]), "radio_cut": bool(self.radio_cut[k, i]),
-                "held": bool(self.held[k, i]), "degree": int(self.degree[k, i]),
-                "active_behaviors": list(self.active[k][i]),
-            })
-        census = {name: int(np.sum((self.option[k] == j) & ~self.undecided[k]))
-                  for j, name in enumerate(opts)}
-        census["undecided"] = int(self.undecided[k].sum())
-        world = self._world_at(tk)
+        fleet = [VehicleRow(
+            name=name, index=i, model=meta["vehicles"][i].get("model", ""),
+            x=float(self.x[k, i]), y=float(self.y[k, i]),
+            heading=float(self.heading[k, i]), speed=float(self.speed[k, i]),
+            battery=float(self.battery[k, i]),
+            option=opts[int(self.option[k, i])], option_index=int(self.option[k, i]),
+            undecided=bool(self.undecided[k, i]),
+            z=self.z[k, i].tolist(), u=float(self.u[k, i]), b=self.b[k, i].tolist(),
+            desired_heading=float(self.desired_heading[k, i]),
+            desired_speed=float(self.desired_speed[k, i]),
+            link_up=bool(self.link_up[k, i]), radio_cut=bool(self.radio_cut[k, i]),
+            held=bool(self.held[k, i]), degree=int(self.degree[k, i]),
+            active_behaviors=list(self.active[k][i]),
+        ) for i, name in enumerate(self.names)]
         km = bisect.bisect_right(self._metrics_t, tk + 1e-9) - 1
         metric = self.metrics[km] if km >= 0 else None
-        return {
-            "scenario": meta["scenario"], "seed": meta["seed"], "t": tk,
-            "tick": int(self.ticks[k]), "dt": meta["dt"], "options": list(opts),
-            "option_colors": list(meta.get("option_colors", [])),
-            "fleet": fleet, "edges": self.edges[k].tolist(), "census": census,
-            "connected": bool(self.connected[k]),
-            "world": world,
-            "faults": dict(metric.get("faults", {})) if metric else {},
-            "metrics": dict(metric.get("metrics", {})) if metric else {},
-        }
+        return Snapshot(
+            scenario=meta["scenario"], seed=meta["seed"], t=tk, tick=int(self.ticks[k]),
+            dt=meta["dt"], options=list(opts),
+            option_colors=list(meta.get("option_colors", [])), fleet=fleet,
+            edges=self.edges[k].tolist(),
+            census=census_of(self.option[k], self.undecided[k], opts),
+            connected=bool(self.connected[k]), world=self._world_at(tk),
+            faults=dict(metric.get("faults", {})) if metric else {},
+            metrics=dict(metric.get("metrics", {})) if metric else {},
+        )
 
+    def snapshot_at(self, t: float) -> dict[str, Any]:
+        """:meth:`snapshot_message` at sim time t (s) as plain JSON-able data."""
+        wire: dict[str, Any] = to_wire(self.snapshot_message(t))
+        return wire
 
     def _world_at(self, t: float) -> dict[str, Any]:
         """Render data at t: the last record, objects moved linearly toward the next one.
@@ -1001,22 +1008,21 @@ class ReplaySource:
         with self._lock:
             self._advance()
             pos, playing, speed = self._pos, self._playing, self._speed
-        snap = self.log.snapshot_at(pos)
-        tk = snap["t"]
-        done = self.log.commands_until(tk)
-        snap["clock"] = {"paused": not playing, "warp": speed,
-                         "finished": pos >= self.end and not playing}
-        snap["events"] = [{"t": c["t"], "tick": c["tick"], "command": c["command"],
-                           **({"error": c["error"]} if c.get("error") else {})}
-                          for c in done[-EVENTS_IN_SNAPSHOT:]]
-        snap["run"] = 0
-        snap["params_version"] = self._tuning_applied(pos)
-        snap["error"] = None
-        snap["recording"] = None
-        snap["replay"] = {"position": pos, "start": self.start, "end": self.end,
-                          "playing": playing, "speed": speed,
-                          "file": str(self.log.path), "complete": self.log.complete,
-                          "damaged": self.log.damaged, "note": self.log.report.note()}
+        model = self.log.snapshot_message(pos)
+        done = self.log.commands_until(model.t)
+        published = PublishedSnapshot(
+            **{f.name: getattr(model, f.name) for f in dataclasses.fields(model)},
+            clock=ClockState(paused=not playing, warp=speed,
+                             finished=pos >= self.end and not playing),
+            events=[Event(t=c["t"], tick=c["tick"], command=c["command"],
+                          **({"error": c["error"]} if c.get("error") else {}))
+                    for c in done[-EVENTS_IN_SNAPSHOT:]],
+            run=0, params_version=self._tuning_applied(pos),
+            replay=ReplayState(position=pos, start=self.start, end=self.end,
+                               playing=playing, speed=speed, file=str(self.log.path),
+                               complete=self.log.complete, damaged=self.log.damaged,
+                               note=self.log.report.note()))
+        snap: dict[str, Any] = to_wire(published)
         return snap
 
     def _tuning_applied(self, t: float) -> int:
@@ -1074,21 +1080,13 @@ class ReplaySource:
         fut.set_result({"t": self.position(), "kind": cmd.kind})
         return fut
 
-    def scenario_info(self) -> dict[str, Any]:
-        """What the UI needs to lay out its panels, from the log's header.
-
-        No actions, signals or tunable fields: a replay accepts no model commands.
-        """
-        m = self.log.meta
+    def scenario_info(self) -> ScenarioInfo:
+        """What the UI needs to lay out its panels, from the log's header
+        (:func:`~console.server.recording.scenario_info` of a replay: no actions,
+        signals or tunable fields, as a replay accepts no model commands)."""
         world = self.log.world[0][1] if self.log.world else {}
-        return {
-            "name": m["scenario"], "title": m.get("title") or m["scenario"],
-            "options": list(m["options"]), "option_colors": list(m.get("option_colors", [])),
-            "actions": [], "signals": [], "vehicles": self.log.names,
-            "available": [m["scenario"]], "dt": m["dt"], "bounds": world.get("bounds"),
-            "run": 0, "fields": [], "config": dict(m.get("config", {})), "seed": m["seed"],
-            "replay": True, "start": self.start, "end": self.end,
-        }
+        return scenario_info(self.log.meta, bounds=world.get("bounds"), run=0,
+                             timeline=(self.start, self.end))
 
 
 __all__ = [

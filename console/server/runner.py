@@ -24,7 +24,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable, Sequence
-from datetime import UTC, datetime
+from datetime import datetime
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -41,9 +41,19 @@ from console.commands import (
     Step,
     Warp,
 )
+from console.messages import (
+    EVENTS_IN_SNAPSHOT,
+    ClockState,
+    PublishedSnapshot,
+    ScenarioInfo,
+    Snapshot,
+    json_safe,
+    to_wire,
+)
 from console.runtime import Simulation, VehicleBackend
 from console.scenarios import available, make_scenario
-from console.scenarios.config import ConfigError, describe, to_dict
+from console.scenarios.config import ConfigError, to_dict
+from console.server.recording import Recorder, default_run_path, run_meta, scenario_info
 
 log = logging.getLogger(__name__)
 
@@ -53,8 +63,6 @@ SimulationFactory = Callable[[str, int], Simulation]
 TickHook = Callable[[Simulation], None]
 CommandHook = Callable[[Simulation, Command, "Exception | None"], None]
 
-EVENTS_IN_SNAPSHOT = 40
-"""How many of the latest operator events each snapshot carries (the UI's event feed)."""
 MAX_INTRUDERS = 50
 """Most intruders out at a time (dropped or scripted): one more is refused."""
 MAX_RESETS_PER_MINUTE = 10
@@ -112,24 +120,13 @@ def make_simulation(
 
 def recording_path(out_dir: str | Path, sim: Simulation, *, now: datetime | None = None
                    ) -> Path:
-    """``<out_dir>/<scenario>-seed<seed>-<UTC time to the ms>.mcap`` for a new run (the
-    same pattern as ``cbpa run``; a reset within the same second gets its own file)."""
-    stamp = (now or datetime.now(UTC)).strftime("%Y%m%dT%H%M%S-%fZ")
-    stamp = stamp[:-4] + "Z"  # microseconds -> milliseconds
-    return Path(out_dir) / f"{sim.scenario.name}-seed{sim.seed}-{stamp}.mcap"
+    """Where a new run of ``sim`` is recorded in ``out_dir``
+    (:func:`~console.server.recording.default_run_path`)."""
+    return default_run_path(sim.scenario.name, sim.seed, out_dir, now=now)
 
 
-def mcap_recorder_factory(out_dir: str | Path) -> RecorderFactory | None:
-    """A factory writing each run to ``out_dir`` as MCAP, or None without the recorder.
-
-    The recorder module (``console.server.recording``) is imported lazily so the runner
-    works (unrecorded) in an installation that lacks it.
-    """
-    try:
-        from console.server.recording import Recorder
-    except ImportError:
-        log.warning("console.server.recording is not available: this run is not recorded")
-        return None
+def mcap_recorder_factory(out_dir: str | Path) -> RecorderFactory:
+    """A factory writing each run to ``out_dir`` as MCAP (:func:`recording_path`)."""
 
     def factory(sim: Simulation) -> RecorderLike:
         path = recording_path(out_dir, sim)
@@ -137,6 +134,9 @@ def mcap_recorder_factory(out_dir: str | Path) -> RecorderFactory | None:
         return Recorder.for_simulation(sim, path)
 
     return factory
+
+
+_SNAPSHOT_FIELDS = tuple(f.name for f in dataclasses.fields(Snapshot) if f.name != "metrics")
 
 
 class BusyError(CommandError):
@@ -241,6 +241,7 @@ class Runner:
         # with fewer, a fast machine never sees 0.2 s of history and the factor stays None.
         self._clock_samples: collections.deque[tuple[float, float]] = collections.deque(
             maxlen=2048)
+        self._scenario_info = scenario_info(run_meta(sim), bounds=None, run=self.run_id)
         self._open_recorder()
         self._publish(force=True, metrics=True)
 
@@ -359,19 +360,10 @@ class Runner:
                 self._cond.wait(left)
             return self._snapshot
 
-    def scenario_info(self) -> dict[str, Any]:
-        """What a client needs to build its controls for the current scenario."""
-        sim = self.sim
-        sc = sim.scenario
-        world = self._snapshot.get("world", {})
-        return {
-            "name": sc.name, "title": sc.title or sc.name, "options": list(sc.options),
-            "option_colors": list(sc.option_colors[: len(sc.options)]),
-            "actions": list(sc.actions), "signals": list(sc.signals),
-            "vehicles": list(sim.names), "available": available(), "dt": sim.dt,
-            "bounds": world.get("bounds"), "run": self.run_id,
-            "fields": [_field_dict(f) for f in describe(type(sc.config))],
-        }
+    def scenario_info(self) -> ScenarioInfo:
+        """What a client needs to build its controls for the current scenario (from the
+        run's header, kept when the run starts: no request reads the simulation)."""
+        return self._scenario_info
 
     def parameters(self) -> dict[str, Any]:
         """The live tunable parameters: NOD (fleet and per agent), scenario, comms."""
@@ -658,6 +650,7 @@ class Runner:
         self._last_tick_at = time.monotonic()
         self._metrics_at = -math.inf
         self.sim.apply(cmd)
+        self._scenario_info = scenario_info(run_meta(self.sim), bounds=None, run=self.run_id)
         self._open_recorder()
         for hook in self.on_reset:
             hook(self.sim)
@@ -715,22 +708,26 @@ class Runner:
         sim = self.sim
         if metrics or now - self._metrics_at >= self.metrics_period_s:
             try:
-                self._metrics = _plain(sim.scenario.metrics(sim))
+                self._metrics = json_safe(sim.scenario.metrics(sim))
             except Exception as exc:
                 self._metrics = {"error": f"{type(exc).__name__}: {exc}"}
             self._metrics_at = now
-        snap = sim.snapshot(metrics=False)
-        snap["metrics"] = self._metrics
-        snap["clock"] = {"paused": self._paused, "warp": self._warp,
-                         "finished": bool(sim.scenario.finished(sim)),
-                         "real_time_factor": self.real_time_factor()}
-        snap["events"] = list(sim.events[-EVENTS_IN_SNAPSHOT:])
-        snap["run"] = self.run_id
-        snap["params_version"] = self.params_version
-        snap["error"] = self.last_error
-        snap["recording"] = str(self.recording) if self.recording else None
-        snap["recording_status"] = self.recording_status()
-        snap["recording_error"] = self.recording_error
+        model: Snapshot = sim.snapshot_message(metrics=False)
+        published = PublishedSnapshot(
+            **{name: getattr(model, name) for name in _SNAPSHOT_FIELDS},
+            metrics=self._metrics,
+            clock=ClockState(paused=self._paused, warp=self._warp,
+                             finished=bool(sim.scenario.finished(sim)),
+                             real_time_factor=self.real_time_factor()),
+            events=list(sim.events[-EVENTS_IN_SNAPSHOT:]), run=self.run_id,
+            params_version=self.params_version, error=self.last_error,
+            recording=str(self.recording) if self.recording else None,
+            recording_status=self.recording_status(),
+            recording_error=self.recording_error)
+        snap: dict[str, Any] = to_wire(published)
+        bounds = snap["world"].get("bounds")
+        if bounds != self._scenario_info.bounds:
+            self._scenario_info = dataclasses.replace(self._scenario_info, bounds=bounds)
         with self._cond:
             self._snapshot = snap
             self._published_at = now
@@ -780,25 +777,6 @@ def comms_config(sim: Simulation) -> Any:
     return sim.comms.next_config
 
 
-def _field_dict(f: Any) -> dict[str, Any]:
-    return _plain(dataclasses.asdict(f))
-
-
-def _plain(v: Any) -> Any:
-    """JSON-able copy: tuples → lists, numpy scalars → Python, non-finite floats → None."""
-    if isinstance(v, dict):
-        return {str(k): _plain(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_plain(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _plain(v.tolist())
-    if isinstance(v, np.generic):
-        v = v.item()
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
-
-
 def parameters_of(sim: Simulation) -> dict[str, Any]:
     """The tunable parameters of ``sim``: NOD (fleet, heterogeneous keys, per agent),
     the scenario's config and the comms config, as plain JSON-able values."""
@@ -807,6 +785,6 @@ def parameters_of(sim: Simulation) -> dict[str, Any]:
     mixed = sorted(k for k in first if any(r[k] != first[k] for r in rows.values()))
     return {
         "nod": {"fleet": dict(first), "heterogeneous": mixed, "agents": rows},
-        "scenario": _plain(to_dict(sim.scenario.config)),
-        "comms": _plain(dataclasses.asdict(comms_config(sim))),
+        "scenario": json_safe(to_dict(sim.scenario.config)),
+        "comms": json_safe(dataclasses.asdict(comms_config(sim))),
     }

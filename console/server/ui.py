@@ -44,6 +44,8 @@ from console.commands import (
     Step,
     Warp,
 )
+from console.messages import ScenarioInfo
+from console.scenarios.config import FieldInfo
 from console.server import ui_controls as controls
 from console.server import ui_panels as panels
 from console.server.ui_analysis import BifurcationWorker, operating_point
@@ -69,7 +71,7 @@ class SnapshotSource(Protocol):
         """Queue an operator command; the future holds the result or the refusal."""
         ...
 
-    def scenario_info(self) -> dict[str, Any]:
+    def scenario_info(self) -> ScenarioInfo:
         """Options, colours, actions, signals, vehicles and Config fields."""
         ...
 
@@ -95,7 +97,7 @@ class ConsoleUI:
         self.history = panels.History()
         self.bifurcation = BifurcationWorker()
         self.selected: int | None = None
-        self._info: dict[str, Any] = {}
+        self._info: ScenarioInfo | None = None
         self._run_key: Any = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -294,7 +296,7 @@ class ConsoleUI:
         @self.vehicle_dd.on_update
         def _(_: Any) -> None:
             v = self.vehicle_dd.value
-            names = self._info.get("vehicles", [])
+            names = self._info.vehicles if self._info is not None else []
             self._select(names.index(v) if v in names else None, from_dropdown=True)
 
         comms = gui.add_button_group("Radio", ("Cut comms", "Restore comms"))
@@ -312,34 +314,34 @@ class ConsoleUI:
         info = self.source.scenario_info()
         self._info = info
         gui = self.server.gui
-        names = list(info.get("vehicles") or [v["name"] for v in snap["fleet"]])
-        self.scenario_dd.options = tuple(info.get("available") or [info["name"]])
-        self.scenario_dd.value = info["name"]
+        names = list(info.vehicles)
+        self.scenario_dd.options = tuple(info.available or [info.name])
+        self.scenario_dd.value = info.name
         self.seed.value = int(snap.get("seed", 0))
         self.target.options = (controls.FLEET, *names)
         self.vehicle_dd.options = (controls.NONE, *names)
         if self.selected is not None and self.selected >= len(names):
             self._select(None)
         self.legend.content = panels.legend_html(
-            list(info["options"]), list(info["option_colors"]),
-            intruders="add_intruder" in info.get("actions", []))
-        self.actions_folder.visible = "add_intruder" in info.get("actions", [])
+            list(info.options), list(info.option_colors),
+            intruders="add_intruder" in info.actions)
+        self.actions_folder.visible = "add_intruder" in info.actions
         for h in self._scenario_controls:
             h.remove()
         self._scenario_controls = []
         self._scenario_keys = {}
         with self.signals_folder:
-            for sig in info.get("signals") or []:
+            for sig in info.signals:
                 b = gui.add_button(f"Send “{sig}” signal", icon=viser.Icon.BROADCAST)
                 b.on_click(self._guarded(lambda _, s=sig: self._submit(Signal(name=s))))
                 self._scenario_controls.append(b)
-        self.signals_folder.visible = bool(info.get("signals"))
+        self.signals_folder.visible = bool(info.signals)
         with self.scenario_folder:
-            for f in info.get("fields") or []:
+            for f in info.fields:
                 h = self._scenario_control(f)
                 if h is not None:
                     self._scenario_controls.append(h)
-        self.scenario_folder.visible = any(f.get("tunable") for f in info.get("fields") or [])
+        self.scenario_folder.visible = any(f.tunable for f in info.fields)
         self._build_plots(snap)
         self.history.clear()
         self.map.reset(snap)
@@ -348,12 +350,12 @@ class ConsoleUI:
         self._params_version = -1
         self._sync_controls(force=True)
 
-    def _scenario_control(self, f: dict[str, Any]) -> Any:
+    def _scenario_control(self, f: FieldInfo) -> Any:
         """A control for one tunable Config field, submitting SetScenario on change."""
         h = controls.scenario_control(self.server.gui, f)
         if h is None:
             return None
-        name, cast = f["name"], controls.caster(f["type"])
+        name, cast = f.name, controls.caster(f.type)
         h.on_update(self._guarded(
             lambda hh, k=name: self._submit(SetScenario(values={k: cast(hh.value)}))))
         self._scenario_keys[name] = h  # to show the live value when it changes elsewhere
@@ -402,7 +404,7 @@ class ConsoleUI:
             log.warning("%s: %s", title, body)
 
     def _agents(self) -> tuple[int, ...] | None:
-        names = self._info.get("vehicles", [])
+        names = self._info.vehicles if self._info is not None else []
         v = self.target.value
         return None if v == controls.FLEET or v not in names else (names.index(v),)
 
@@ -428,7 +430,7 @@ class ConsoleUI:
             return
         self._event_client = event.client
         name = self.scenario_dd.value
-        current = self._info.get("name")
+        current = self._info.name if self._info is not None else None
         try:
             cmd = Reset(seed=controls.seed_value(self.seed.value),
                         scenario=None if name == current else name)
@@ -485,7 +487,7 @@ class ConsoleUI:
         if near is not None:
             self._select(near)
             return
-        if self.drop_mode.value and "add_intruder" in self._info.get("actions", []):
+        if self.drop_mode.value and self._info is not None and "add_intruder" in self._info.actions:
             try:  # a client's ray or slider values are its own: checked like any input
                 cmd = AddIntruder(x=x, y=y, heading=float(self.intr_heading.value),
                                   speed=float(self.intr_speed.value))
@@ -500,7 +502,7 @@ class ConsoleUI:
     def _select(self, index: int | None, *, from_dropdown: bool = False) -> None:
         self.selected = index
         self.map.selected = index
-        names = self._info.get("vehicles", [])
+        names = self._info.vehicles if self._info is not None else []
         if not from_dropdown:
             self.vehicle_dd.value = names[index] if index is not None else controls.NONE
         self.inspect_image.visible = index is not None
@@ -680,7 +682,7 @@ class ConsoleUI:
         if not force and time.monotonic() - getattr(self, "_last_edit", -math.inf) < 0.8:
             return
         self._params_version = version
-        names = self._info.get("vehicles", [])
+        names = self._info.vehicles if self._info is not None else []
         target = self.target.value
         nod = (params["nod"]["agents"].get(target) if target in names
                else params["nod"]["fleet"])

@@ -14,6 +14,7 @@ import numpy as np
 import viser
 
 from console.commands import SEED_MAX, CommandError
+from console.scenarios.config import FieldInfo
 from console.server import ui_panels as panels
 
 # Fleet-wide NOD controls: key, label, min, max, step.
@@ -63,29 +64,28 @@ def caster(type_name: str) -> Callable[[Any], Any]:
     return lambda v: v
 
 
-def scenario_control(gui: viser.GuiApi, f: dict[str, Any]) -> Any:
+def scenario_control(gui: viser.GuiApi, f: FieldInfo) -> Any:
     """A control generated from one Config field (a ``describe(Config)`` entry).
 
     Slider for a bounded number, number box otherwise, checkbox for a bool, dropdown for
     choices; None for fields that are not tunable or are structured (tuples: TOML or the
     API only).
     """
-    if not f.get("tunable"):
+    if not f.tunable:
         return None
-    typ, default = f["type"], f["default"]
-    label = f"{f['name']} ({f['unit']})" if f.get("unit") else f["name"]
-    hint = f.get("help") or None
-    if f.get("choices"):
-        return gui.add_dropdown(label, tuple(str(c) for c in f["choices"]),
-                                initial_value=str(default), hint=hint)
-    if typ == "bool":
-        return gui.add_checkbox(label, bool(default), hint=hint)
-    if typ in ("float", "int") and f.get("min") is not None and f.get("max") is not None:
-        lo, hi = float(f["min"]), float(f["max"])
-        step = 1.0 if typ == "int" else nice_step((hi - lo) / 200)
-        return gui.add_slider(label, lo, hi, step, float(default), hint=hint)
-    if typ in ("float", "int"):
-        return gui.add_number(label, default, hint=hint)
+    label = f"{f.name} ({f.unit})" if f.unit else f.name
+    hint = f.help or None
+    if f.choices:
+        return gui.add_dropdown(label, tuple(str(c) for c in f.choices),
+                                initial_value=str(f.default), hint=hint)
+    if f.type == "bool":
+        return gui.add_checkbox(label, bool(f.default), hint=hint)
+    if f.type in ("float", "int") and f.min is not None and f.max is not None:
+        lo, hi = float(f.min), float(f.max)
+        step = 1.0 if f.type == "int" else nice_step((hi - lo) / 200)
+        return gui.add_slider(label, lo, hi, step, float(f.default), hint=hint)
+    if f.type in ("float", "int"):
+        return gui.add_number(label, f.default, hint=hint)
     return None
 
 
