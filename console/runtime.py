@@ -53,11 +53,8 @@ MODEL_VERSION = 2
 
 
 _NOD_LIMITS: dict[str, tuple[float, float]] = {
-    "d": (1e-6, 100.0), "u": (0.0, 100.0), "alpha": (0.0, 100.0), "beta": (-100.0, 100.0),
-    "gamma": (-100.0, 100.0), "delta": (-100.0, 100.0), "tau_u": (1e-3, 1e4),
-    "u_min": (0.0, 100.0), "u_max": (0.0, 100.0), "u_th": (1e-9, 100.0),
-    "n_hill": (1.0, 20.0), "threshold": (0.0, 10.0),
-}
+    key: (r.min, r.max) for key, r in cfg.NOD_RANGES.items()}
+"""What ``SetNOD`` accepts for each key (``console.scenarios.config.NOD_RANGES``)."""
 
 
 class VehicleBackend(Protocol):

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from console.cli import CLIError, command_help, config_file
+from console.commands import WARP_MAX, WARP_MIN
 from console.scenarios.config import ConfigError, parse_overrides
 
 DEFAULT_SCENARIO = "hvu"
@@ -37,7 +38,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--allow-origin", dest="allow_origins", action="append", default=[],
                    metavar="ORIGIN", help="a browser origin (http://host:port) allowed to "
                    "use the console besides its own (repeatable)")
-    p.add_argument("--warp", type=float, default=1.0, help="start time warp, 1 to 50")
+    p.add_argument("--warp", type=float, default=1.0,
+                   help=f"start time warp, {WARP_MIN:g} to {WARP_MAX:g}")
     p.add_argument("--paused", action="store_true", help="start with the clock stopped")
     p.add_argument("--out", default="runs", metavar="PATH",
                    help="folder for the MCAP recording of each run (default runs/)")
@@ -129,8 +131,8 @@ def run(args: argparse.Namespace) -> int:
     if args.scenario not in available():
         raise CLIError(f"unknown scenario {args.scenario!r}; available: "
                        f"{', '.join(available())}")
-    if not 1.0 <= args.warp <= 50.0:
-        raise CLIError(f"--warp must be within 1..50, got {args.warp}")
+    if not WARP_MIN <= args.warp <= WARP_MAX:
+        raise CLIError(f"--warp must be within {WARP_MIN:g}..{WARP_MAX:g}, got {args.warp}")
     for flag, port in (("--port", args.port), ("--api-port", args.api_port)):
         if not 0 <= port <= 65535:
             raise CLIError(f"{flag} must be a TCP port (0..65535), got {port}")

@@ -54,6 +54,57 @@ def param(
 
 
 @dataclass(frozen=True)
+class LiveRange:
+    """Bounds of one NOD parameter: for scenario files, live commands and the sliders.
+
+    Attributes:
+        min: inclusive lower bound.
+        max: inclusive upper bound.
+        unit: the unit shown next to the value.
+        label: the console's slider label.
+        slider: (low, high, step) the console's slider spans, None for no slider; a
+            value set elsewhere that lies outside (up to min/max) widens the slider.
+    """
+
+    min: float
+    max: float
+    unit: str
+    label: str
+    slider: tuple[float, float, float] | None
+
+
+NOD_RANGES: dict[str, LiveRange] = {
+    "d": LiveRange(1e-6, 100.0, "1/s", "d (resistance)", (0.01, 5.0, 0.01)),
+    "u": LiveRange(0.0, 100.0, "1/s", "u (static attention)", (0.0, 5.0, 0.01)),
+    "alpha": LiveRange(0.0, 100.0, "", "α (self, same)", (0.0, 3.0, 0.01)),
+    "beta": LiveRange(-100.0, 100.0, "", "β (self, cross)", (-3.0, 3.0, 0.01)),
+    "gamma": LiveRange(-100.0, 100.0, "", "γ (neighbour, same)", (-3.0, 3.0, 0.01)),
+    "delta": LiveRange(-100.0, 100.0, "", "δ (neighbour, cross)", (-3.0, 3.0, 0.01)),
+    "tau_u": LiveRange(1e-3, 1e4, "s", "τ_u (s)", (0.1, 60.0, 0.1)),
+    "u_min": LiveRange(0.0, 100.0, "1/s", "u_min", (0.0, 3.0, 0.01)),
+    "u_max": LiveRange(0.0, 100.0, "1/s", "u_max", (0.0, 5.0, 0.01)),
+    "u_th": LiveRange(1e-9, 100.0, "", "u_th", (0.01, 2.0, 0.01)),
+    "n_hill": LiveRange(1.0, 20.0, "", "n (Hill exponent)", None),
+    "threshold": LiveRange(0.0, 10.0, "", "decision threshold", None),
+}
+"""The one statement of each NOD parameter's range: a scenario's NOD fields
+(:func:`nod_param`), ``SetNOD`` (console.runtime), ``PUT /api/parameters`` and the
+console's NOD sliders all read it."""
+
+
+def nod_param(key: str, default: float, *, help: str = "", tunable: bool = False) -> Any:
+    """A scenario Config field for NOD parameter ``key`` (a :data:`NOD_RANGES` key), with
+    that parameter's unit and range.
+
+    Example::
+
+        alpha: float = nod_param("alpha", 0.2, help="self same-option coupling α")
+    """
+    r = NOD_RANGES[key]
+    return param(default, unit=r.unit, min=r.min, max=r.max, help=help, tunable=tunable)
+
+
+@dataclass(frozen=True)
 class FieldInfo:
     """What a UI or a doc needs to know about one parameter."""
 

@@ -22,7 +22,7 @@ from console.agents.ivp import Behavior
 from console.agents.nod import NODParams
 from console.runtime import Simulation
 from console.scenarios.base import Scenario, VehicleSpec, vehicle_name
-from console.scenarios.config import param
+from console.scenarios.config import nod_param, param
 
 
 @dataclass(frozen=True)
@@ -40,10 +40,10 @@ class DemoConfig:
                               help="gain η of the nearer-station input")
     comm_range: float = param(150.0, unit="m", min=1.0, max=10_000.0,
                               help="comm range")
-    d: float = param(1.0, unit="1/s", min=1e-3, max=100.0, help="resistance")
-    u: float = param(2.0, unit="1/s", min=0.0, max=100.0, help="attention")
-    alpha: float = param(0.2, min=0.0, max=10.0, help="self-reinforcement")
-    gamma: float = param(-0.6, min=-10.0, max=10.0,
+    d: float = nod_param("d", 1.0, help="resistance")
+    u: float = nod_param("u", 2.0, help="attention")
+    alpha: float = nod_param("alpha", 0.2, help="self-reinforcement")
+    gamma: float = nod_param("gamma", -0.6,
                          help="neighbour same-option coupling (< 0: dissensus)")
 
 

@@ -50,7 +50,7 @@ from console.agents.nod import NODParams
 from console.commands import AddIntruder, Command, CommandError
 from console.runtime import Simulation
 from console.scenarios.base import Scenario, VehicleSpec, vehicle_name
-from console.scenarios.config import param
+from console.scenarios.config import nod_param, param
 
 PATROL, LOITER, INTERCEPT = 0, 1, 2
 
@@ -78,11 +78,11 @@ class HVUConfig:
                                    help="intercept speed")
     comm_range: float = param(300.0, unit="m", min=1.0, max=10_000.0, help="comm range")
     drop_probability: float = param(0.0, min=0.0, max=1.0, help="message drop probability")
-    d: float = param(1.0, unit="1/s", min=1e-3, max=100.0, help="resistance d")
-    alpha: float = param(0.2, min=0.0, max=10.0, help="self same-option coupling α")
-    beta: float = param(0.0, min=-10.0, max=10.0, help="self cross-option coupling β")
-    gamma: float = param(-0.4, min=-10.0, max=10.0, help="neighbour same-option coupling γ")
-    delta: float = param(0.0, min=-10.0, max=10.0, help="neighbour cross-option coupling δ")
+    d: float = nod_param("d", 1.0, help="resistance d")
+    alpha: float = nod_param("alpha", 0.2, help="self same-option coupling α")
+    beta: float = nod_param("beta", 0.0, help="self cross-option coupling β")
+    gamma: float = nod_param("gamma", -0.4, help="neighbour same-option coupling γ")
+    delta: float = nod_param("delta", 0.0, help="neighbour cross-option coupling δ")
     attention_margin: float = param(1.3, min=0.1, max=10.0,
                                     help="u = margin × u*_max (u*_max: the complete graph)")
     nod: bool = param(True, help="false: no coupling between agents (γ = δ = 0), inputs only")

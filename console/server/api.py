@@ -777,7 +777,7 @@ def create_app(runner: Runner, token: str | None = None, *,
 
     @app.post("/api/clock/warp", response_model=CommandResult, tags=["clock"])
     def warp(req: WarpRequest) -> CommandResult:
-        """Set the time warp (1 to 50 × real time)."""
+        """Set the time warp (``WarpRequest``: WARP_MIN to WARP_MAX × real time)."""
         return run(make(Warp, factor=req.factor))
 
     @app.post("/api/clock/reset", response_model=CommandResult, tags=["clock"])

@@ -162,7 +162,7 @@ class Runner:
         sim: the simulation to run.
         factory: builds a new simulation for ``Reset(seed, scenario=...)``; by default
             :func:`make_simulation` with the current backend factory.
-        warp: start time warp (1 to 50 × real time).
+        warp: start time warp (``console.commands.WARP_MIN`` to ``WARP_MAX`` × real time).
         paused: start with the clock stopped.
         metrics_period_s: wall seconds between metric refreshes in the snapshot.
         max_publish_hz: cap on snapshots published per wall second while running (at

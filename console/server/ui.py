@@ -27,6 +27,9 @@ import viser
 
 from console.commands import (
     SEED_MAX,
+    SPEED_MAX_MPS,
+    WARP_MAX,
+    WARP_MIN,
     AddIntruder,
     Command,
     CommandError,
@@ -199,7 +202,7 @@ class ConsoleUI:
         with gui.add_folder("Clock", order=0):
             clock = gui.add_button_group("Clock", ("Pause", "Resume", "Step"))
             clock.on_click(self._on_clock)
-            self.warp = gui.add_slider("Time warp ×", 1.0, 50.0, 1.0, 1.0)
+            self.warp = gui.add_slider("Time warp ×", WARP_MIN, WARP_MAX, 1.0, 1.0)
             self.warp.on_update(self._guarded(lambda h: self._submit(Warp(factor=h.value))))
             self.seed = gui.add_number("Seed", 0, min=0, max=SEED_MAX, step=1,
                                        hint="an integer, 0 to 2^63 − 1")
@@ -211,7 +214,8 @@ class ConsoleUI:
         with self.actions_folder:
             self.drop_mode = gui.add_checkbox("Click map drops an intruder", True)
             self.intr_heading = gui.add_slider("Intruder heading (°)", 0, 359, 1, 180)
-            self.intr_speed = gui.add_slider("Intruder speed (m/s)", 0.0, 5.0, 0.1, 1.0)
+            self.intr_speed = gui.add_slider("Intruder speed (m/s)", 0.0, SPEED_MAX_MPS, 0.1,
+                                            1.0)
         self.signals_folder = gui.add_folder("Signals", order=2)
         with gui.add_folder("Map", order=3):
             edges = gui.add_checkbox("Show comm links", True)

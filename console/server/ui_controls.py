@@ -14,22 +14,14 @@ import numpy as np
 import viser
 
 from console.commands import SEED_MAX, CommandError
-from console.scenarios.config import FieldInfo
+from console.scenarios.config import NOD_RANGES, FieldInfo
 from console.server import ui_panels as panels
 
-# Fleet-wide NOD controls: key, label, min, max, step.
-NOD_CONTROLS: tuple[tuple[str, str, float, float, float], ...] = (
-    ("d", "d (resistance)", 0.01, 5.0, 0.01),
-    ("u", "u (static attention)", 0.0, 5.0, 0.01),
-    ("u_min", "u_min", 0.0, 3.0, 0.01),
-    ("u_max", "u_max", 0.0, 5.0, 0.01),
-    ("u_th", "u_th", 0.01, 2.0, 0.01),
-    ("tau_u", "τ_u (s)", 0.1, 60.0, 0.1),
-    ("alpha", "α (self, same)", 0.0, 3.0, 0.01),
-    ("beta", "β (self, cross)", -3.0, 3.0, 0.01),
-    ("gamma", "γ (neighbour, same)", -3.0, 3.0, 0.01),
-    ("delta", "δ (neighbour, cross)", -3.0, 3.0, 0.01),
-)
+# Fleet-wide NOD controls, in the panel's order: key, label, min, max, step (label and
+# span from the one table of NOD ranges).
+NOD_CONTROLS: tuple[tuple[str, str, float, float, float], ...] = tuple(
+    (key, NOD_RANGES[key].label, *(NOD_RANGES[key].slider or ()))
+    for key in ("d", "u", "u_min", "u_max", "u_th", "tau_u", "alpha", "beta", "gamma", "delta"))
 COMMS_CONTROLS: tuple[tuple[str, str, float, float, float], ...] = (
     ("comm_range", "comm range (m)", 0.0, 1000.0, 1.0),
     ("drop_probability", "drop probability", 0.0, 1.0, 0.01),

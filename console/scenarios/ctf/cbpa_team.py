@@ -39,7 +39,7 @@ from scipy.optimize import linear_sum_assignment
 from console.agents.contacts import Contacts
 from console.agents.ivp import Behavior, Helm, HelmContext, IvPDomain
 from console.agents.nod import AgentParams, GraphCoupling, NODParams, nod_step
-from console.scenarios.config import param
+from console.scenarios.config import nod_param, param
 from console.scenarios.ctf.behaviors import EnemyAvoid, GoTo, KeepIn
 from console.scenarios.ctf.policy import TeamObservation, guard_station
 from console.scenarios.ctf.rules import CTFRules, distance
@@ -64,18 +64,18 @@ class CBPAParams:
     scenario's are; the behaviours' own (evade, own-side margin) are fixed per game.
     """
 
-    d: float = param(0.5, unit="1/s", min=1e-3, max=100.0, help="NOD resistance")
-    u: float = param(0.7, unit="1/s", min=0.0, max=100.0,
+    d: float = nod_param("d", 0.5, help="NOD resistance")
+    u: float = nod_param("u", 0.7,
                      help="attention (the initial value when dynamic); u* = 0.45 for 3 boats")
-    alpha: float = param(0.25, min=0.0, max=10.0, help="self-reinforcement α")
-    beta: float = param(-0.3, min=-10.0, max=10.0, help="self cross-option coupling β")
-    gamma: float = param(-0.55, min=-10.0, max=10.0,
+    alpha: float = nod_param("alpha", 0.25, help="self-reinforcement α")
+    beta: float = nod_param("beta", -0.3, help="self cross-option coupling β")
+    gamma: float = nod_param("gamma", -0.55,
                          help="neighbour same-option coupling γ (< 0: dissensus)")
-    delta: float = param(0.0, min=-10.0, max=10.0, help="neighbour cross-option coupling δ")
+    delta: float = nod_param("delta", 0.0, help="neighbour cross-option coupling δ")
     dynamic_attention: bool = param(False, help="attention follows the Hill dynamics")
-    tau_u: float = param(10.0, unit="s", min=0.01, max=1000.0, help="attention time constant")
-    u_min: float = param(0.5, unit="1/s", min=0.0, max=100.0, help="attention floor")
-    u_max: float = param(1.5, unit="1/s", min=0.0, max=100.0, help="attention ceiling")
+    tau_u: float = nod_param("tau_u", 10.0, help="attention time constant")
+    u_min: float = nod_param("u_min", 0.5, help="attention floor")
+    u_max: float = nod_param("u_max", 1.5, help="attention ceiling")
     comm_range: float = param(160.0, unit="m", min=1.0, max=10_000.0,
                               help="team comm range (paper field runs: 160 m)")
     select_gain: float = param(2.0, tunable=True, unit="1/s", min=0.0, max=10.0,

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from console.scenarios.config import param
+from console.scenarios.config import nod_param, param
 
 SEARCH, SAMPLE, MIGRATE = 0, 1, 2
 """Option indices: the columns of Z, the rows of A_c."""
@@ -103,9 +103,9 @@ class SeekSampleConfig:
     migrate_cooldown: float = param(120.0, unit="s", min=0.0, max=1e5,
                                     help="after arriving, migrate is unavailable this long")
     # opinion dynamics
-    d: float = param(1.0, unit="1/s", min=1e-3, max=100.0, help="resistance d")
-    alpha: float = param(0.6, min=0.0, max=10.0, help="self-reinforcement α")
-    gamma: float = param(-0.3, min=-10.0, max=10.0,
+    d: float = nod_param("d", 1.0, help="resistance d")
+    alpha: float = nod_param("alpha", 0.6, help="self-reinforcement α")
+    gamma: float = nod_param("gamma", -0.3,
                          help="neighbour same-option coupling γ (< 0: dissensus)")
     gamma_migrate: float = param(0.15, min=0.0, max=10.0,
                                  help="cooperative neighbour coupling on migrate (A^mm)")
@@ -114,11 +114,11 @@ class SeekSampleConfig:
     decision_threshold: float = param(0.2, min=0.0, max=10.0,
                                       help="strongest opinion needed to change option")
     dynamic_attention: bool = param(True, help="false: static attention u = u_min")
-    tau_u: float = param(5.0, unit="s", min=0.01, max=1000.0, help="attention time constant")
-    u_min: float = param(0.5, unit="1/s", min=0.0, max=100.0, help="attention at rest")
-    u_max: float = param(2.5, unit="1/s", min=0.0, max=100.0, help="attention when aroused")
-    u_th: float = param(3.0, min=1e-6, max=100.0, help="Hill threshold of S_u")
-    n_hill: float = param(6.0, min=1.0, max=20.0, help="Hill exponent of S_u")
+    tau_u: float = nod_param("tau_u", 5.0, help="attention time constant")
+    u_min: float = nod_param("u_min", 0.5, help="attention at rest")
+    u_max: float = nod_param("u_max", 2.5, help="attention when aroused")
+    u_th: float = nod_param("u_th", 3.0, help="Hill threshold of S_u")
+    n_hill: float = nod_param("n_hill", 6.0, help="Hill exponent of S_u")
 
     def __post_init__(self) -> None:
         if self.u_max < self.u_min:
