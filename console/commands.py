@@ -292,6 +292,22 @@ class SetComms(Command):
 
 
 @dataclass(frozen=True)
+class ShowLayer(Command):
+    """Switch one of the scenario's optional render layers (``Scenario.layers``, e.g.
+    seek and sample's ``belief`` grids) on or off: it changes what is drawn and
+    recorded as the world, never the model."""
+
+    kind: ClassVar[str] = "show_layer"
+    name: str = ""
+    on: bool = True
+
+    def __post_init__(self) -> None:
+        check_text("name", self.name)
+        if not isinstance(self.on, bool):
+            raise CommandError(f"on: expected true or false, got {show(self.on)}")
+
+
+@dataclass(frozen=True)
 class ResetDefaults(Command):
     """Put every tunable parameter (NOD, scenario, comms) back to its default."""
 
@@ -392,8 +408,8 @@ class Reset(Command):
 
 COMMANDS: dict[str, type[Command]] = {
     c.kind: c
-    for c in (AddIntruder, Signal, SetNOD, SetScenario, SetComms, ResetDefaults, CutComms,
-              RestoreComms, Hold, Pause, Resume, Step, Warp, Reset)
+    for c in (AddIntruder, Signal, SetNOD, SetScenario, SetComms, ShowLayer, ResetDefaults,
+              CutComms, RestoreComms, Hold, Pause, Resume, Step, Warp, Reset)
 }
 
 

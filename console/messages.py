@@ -328,6 +328,8 @@ class ScenarioInfo:
     """Operator actions accepted, by command kind (none in a replay)."""
     signals: list[str]
     """Signal names accepted (none in a replay)."""
+    layers: list[str]
+    """Render layers ``show_layer`` may switch on (none in a replay)."""
     vehicles: list[str]
     """Vehicle names, in fleet order."""
     available: list[str]

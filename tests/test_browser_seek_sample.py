@@ -47,7 +47,7 @@ def test_migrate_button_signals_one_vehicle(page: Any, console: ConsoleServer) -
 
 def test_belief_toggle_reaches_the_scenario(page: Any, console: ConsoleServer) -> None:
     scenario = console.runner.sim.scenario
-    assert not scenario.render_belief
+    assert "belief" not in scenario.layers_shown
     page.get_by_text("Show belief grid").click()
-    wait_until(lambda: scenario.render_belief, 30, "render_belief on the server")
+    wait_until(lambda: "belief" in scenario.layers_shown, 30, "the belief layer on the server")
     shot(page, "seek_sample_belief")

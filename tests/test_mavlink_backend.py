@@ -87,11 +87,13 @@ def test_too_many_vehicles_for_the_scenario():
     fleet.close()
 
 
-def test_scenario_origin_forms():
-    class S:
-        origin = (10.0, 20.0)
-    assert scenario_origin(S()).lat_deg == 10.0
-    assert scenario_origin(object()) == DEFAULT_ORIGIN
+def test_scenario_origin_hook():
+    class Placed(DemoScenario):
+        def origin(self) -> tuple[float, float] | None:
+            return (10.0, 20.0)
+
+    assert scenario_origin(Placed()).lat_deg == 10.0
+    assert scenario_origin(DemoScenario()) == DEFAULT_ORIGIN
 
 
 def test_one_shared_link_carries_two_system_ids():

@@ -463,7 +463,7 @@ def test_render_and_belief_toggle_are_json_and_small_by_default() -> None:
     assert "zone X-ray" in names and "zone Yankee" in names
     assert any(o["kind"] == "sample" for o in r["objects"])
     assert "belief" not in r and "migration" in r["hud"]
-    sim.scenario.render_belief = True
+    sim.scenario.show_layer("belief", True)
     r = sim.scenario.render(sim)
     bel = r["belief"]
     ny, nx = bel["shape"]

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from console.cli import CLIError, command_help, config_file, output_path
-from console.scenarios import available, make_scenario
+from console.scenarios import available, make_scenario, spec
 from console.scenarios.config import ConfigError, parse_overrides, to_dict
 
 
@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
         raise CLIError(str(exc)) from None
     duration = args.duration
     if duration is None:
-        duration = float(getattr(scenario.config, "duration", 600.0))
+        duration = scenario.mission_duration() or spec(args.scenario).default_duration
     if not (duration > 0 and duration < 1e7):
         raise CLIError(f"--duration must be a positive number of seconds, got {duration}")
     sim = Simulation(scenario, seed=args.seed, dt=args.dt)
@@ -125,10 +125,9 @@ def run(args: argparse.Namespace) -> int:
         if headline:
             print(f"{args.scenario}: {headline}")
     if args.plots:
-        plot = getattr(scenario, "plots", None)
-        if plot is None:
+        if "plots" not in spec(args.scenario).capabilities:
             raise CLIError(f"scenario {args.scenario} has no figures")
-        for path in plot(sim, Path(args.plots)):
+        for path in scenario.plots(sim, Path(args.plots)):
             print(f"wrote {path}")
     if recorder is not None and args.metrics != "-":
         print(f"recorded {recorder.path}")

@@ -8,37 +8,66 @@ scenario's tests call.
 from __future__ import annotations
 
 import importlib
+import importlib.util
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from console.scenarios.base import Scenario, VehicleSpec, vehicle_name
 from console.scenarios.config import ConfigError, build, describe, load_toml, param
 
-# name -> "module:Class"; imported on demand so one scenario's bug cannot break the rest.
-REGISTRY: dict[str, str] = {
-    "demo": "console.scenarios.demo:DemoScenario",
-    "hvu": "console.scenarios.hvu:HVUScenario",
-    "ctf": "console.scenarios.ctf:CTFScenario",
-    "seek_sample": "console.scenarios.seek_sample:SeekSampleScenario",
-}
+
+@dataclass(frozen=True)
+class ScenarioSpec:
+    """A registered scenario, known without importing it (as Gymnasium's ``EnvSpec``).
+
+    Attributes:
+        name: the name it is loaded by (``cbpa run NAME``); its TOML is ``NAME.toml``.
+        entry_point: ``"module:Class"``, imported on demand so that one scenario's bug
+            cannot break the rest.
+        default_duration: how long ``cbpa run`` runs it (s) when neither ``--duration``
+            nor the scenario's ``mission_duration()`` says.
+        capabilities: what it offers beyond the base contract: ``"plots"`` (figures for
+            ``cbpa run --plots``).
+    """
+
+    name: str
+    entry_point: str
+    default_duration: float = 600.0
+    capabilities: frozenset[str] = frozenset()
+
+
+REGISTRY: dict[str, ScenarioSpec] = {spec.name: spec for spec in (
+    ScenarioSpec("demo", "console.scenarios.demo:DemoScenario"),
+    ScenarioSpec("hvu", "console.scenarios.hvu:HVUScenario", capabilities=frozenset({"plots"})),
+    ScenarioSpec("ctf", "console.scenarios.ctf:CTFScenario"),
+    ScenarioSpec("seek_sample", "console.scenarios.seek_sample:SeekSampleScenario",
+                 capabilities=frozenset({"plots"})),
+)}
+"""Every scenario, by name. Adding one: its module, its TOML and one entry here."""
+
+CAPABILITIES = frozenset({"plots"})
+"""The capabilities a spec may list."""
 
 
 def available() -> list[str]:
     """Scenario names whose module is present in this installation."""
-    out = []
-    for name, target in REGISTRY.items():
-        module = target.split(":")[0]
-        if importlib.util.find_spec(module) is not None:
-            out.append(name)
-    return out
+    return [name for name, spec in REGISTRY.items()
+            if importlib.util.find_spec(spec.entry_point.split(":")[0]) is not None]
 
 
-def scenario_class(name: str) -> type[Scenario]:
-    """The scenario class registered under ``name``."""
+def spec(name: str) -> ScenarioSpec:
+    """The registry entry of ``name``; :class:`ConfigError` if there is none."""
     if name not in REGISTRY or name not in available():
         raise ConfigError(f"unknown scenario {name!r}; available: {', '.join(available())}")
-    module, cls = REGISTRY[name].split(":")
-    return getattr(importlib.import_module(module), cls)
+    return REGISTRY[name]
+
+
+def scenario_class(name: str) -> type[Scenario[Any]]:
+    """The scenario class registered under ``name``."""
+    module, cls = spec(name).entry_point.split(":")
+    found: type[Scenario[Any]] = getattr(importlib.import_module(module), cls)
+    return found
 
 
 def default_config_file(name: str) -> Path:
@@ -68,12 +97,12 @@ def make_config(name: str, config_file: str | Path | None = None,
 
 
 def make_scenario(name: str, config_file: str | Path | None = None,
-                  overrides: dict[str, Any] | None = None) -> Scenario:
+                  overrides: dict[str, Any] | None = None) -> Scenario[Any]:
     """A scenario by name with its configuration validated."""
     return scenario_class(name)(make_config(name, config_file, overrides))
 
 
-def check_scenario(cls: type[Scenario], **kwargs: Any) -> None:
+def check_scenario(cls: type[Scenario[Any]], **kwargs: Any) -> None:
     """The conformance check of a scenario class; see :mod:`console.scenarios.checks`."""
     from console.scenarios.checks import check_scenario as _check
 
@@ -81,9 +110,11 @@ def check_scenario(cls: type[Scenario], **kwargs: Any) -> None:
 
 
 __all__ = [
+    "CAPABILITIES",
     "REGISTRY",
     "ConfigError",
     "Scenario",
+    "ScenarioSpec",
     "VehicleSpec",
     "available",
     "build",
@@ -95,5 +126,6 @@ __all__ = [
     "make_scenario",
     "param",
     "scenario_class",
+    "spec",
     "vehicle_name",
 ]

@@ -21,7 +21,8 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, ClassVar, Generic, TypeVar
 
 import numpy as np
 
@@ -29,10 +30,14 @@ from console.agents.comms import CommsConfig
 from console.agents.contacts import Contacts
 from console.agents.ivp import Behavior, HelmContext
 from console.agents.nod import NODParams
-from console.commands import Command, CommandError
+from console.commands import Command, CommandError, ShowLayer
 
 if TYPE_CHECKING:
+    from console.messages import RenderData
     from console.runtime import Simulation
+
+C = TypeVar("C")
+"""A scenario's configuration dataclass."""
 
 
 @dataclass(frozen=True)
@@ -75,8 +80,13 @@ def vehicle_name(i: int) -> str:
     return base if i < len(VEHICLE_NAMES) else f"{base}{i // len(VEHICLE_NAMES)}"
 
 
-class Scenario(ABC):
-    """Base class of a mission. Subclasses set the class variables and hooks.
+class Scenario(ABC, Generic[C]):
+    """Base class of a mission, generic in its configuration dataclass ``C``.
+
+    Subclasses set the class variables and the hooks: the abstract ones, and any of the
+    optional ones whose default does not fit (:meth:`render`, :meth:`mission_duration`,
+    :meth:`plots`, :meth:`intruders_out`, :meth:`origin`, :meth:`handle`, …). Each
+    optional hook's docstring has an example.
 
     Class variables:
         name: the name it is loaded by (``cbpa run NAME``).
@@ -87,20 +97,27 @@ class Scenario(ABC):
         actions: operator actions accepted, by command kind (``add_intruder``,
             ``signal``), used by the console to show or hide controls.
         signals: signal names accepted by :meth:`handle` (``migrate``).
+        layers: optional render layers a client may switch on with the ``show_layer``
+            command (costly data such as belief grids); ``()`` for none.
     """
 
     name: ClassVar[str]
     title: ClassVar[str] = ""
-    Config: ClassVar[type]
+    Config: ClassVar[type[Any]]
     options: ClassVar[tuple[str, ...]]
     option_colors: ClassVar[tuple[str, ...]] = ("#1f77b4", "#ff7f0e", "#d62728", "#2ca02c")
     actions: ClassVar[tuple[str, ...]] = ()
     signals: ClassVar[tuple[str, ...]] = ()
+    layers: ClassVar[tuple[str, ...]] = ()
 
-    def __init__(self, config: Any | None = None) -> None:
+    config: C
+
+    def __init__(self, config: C | None = None) -> None:
         self.config = self.Config() if config is None else config
         if not isinstance(self.config, self.Config):
             raise TypeError(f"{self.name} needs a {self.Config.__name__}")
+        self.layers_shown: frozenset[str] = frozenset()
+        """The :attr:`layers` switched on (:meth:`show_layer`)."""
 
     @property
     def n_options(self) -> int:
@@ -165,10 +182,43 @@ class Scenario(ABC):
     def handle(self, sim: Simulation, command: Command) -> None:
         """Carry out a scenario action (AddIntruder, Signal, …) or refuse it.
 
+        The base carries out ``show_layer`` (:meth:`show_layer`) and refuses the rest; an
+        override hands the commands it does not know to ``super().handle``.
+
+        Example::
+
+            def handle(self, sim, command):
+                if not isinstance(command, Signal):
+                    return super().handle(sim, command)
+                ...
+
         Raises:
             CommandError: the action is not one this scenario accepts, or is invalid.
         """
+        if isinstance(command, ShowLayer):
+            self.show_layer(command.name, command.on)
+            return
         raise CommandError(f"scenario {self.name} does not accept {command.kind}")
+
+    def show_layer(self, name: str, on: bool) -> None:
+        """Switch one of :attr:`layers` on or off; :meth:`render` reads
+        :attr:`layers_shown`. Changes what is drawn, never the model.
+
+        Example (``layers = ("belief",)``)::
+
+            def render(self, sim):
+                out = {...}
+                if "belief" in self.layers_shown:
+                    out["belief"] = {...}
+                return out
+
+        Raises:
+            CommandError: ``name`` is not one of :attr:`layers`.
+        """
+        if name not in self.layers:
+            known = ", ".join(self.layers) or "none"
+            raise CommandError(f"scenario {self.name} has no layer {name!r}; layers: {known}")
+        self.layers_shown = (self.layers_shown | {name}) if on else (self.layers_shown - {name})
 
     def set_config(self, config: Any) -> None:
         """Apply a new (validated) config while running; tunable fields only change."""
@@ -185,22 +235,67 @@ class Scenario(ABC):
         document ('' when there is nothing beyond the census to say)."""
         return ""
 
-    def render(self, sim: Simulation) -> dict[str, Any]:
-        """What to draw besides the fleet, as plain JSON-able data.
+    def render(self, sim: Simulation) -> RenderData:
+        """What to draw besides the fleet, as plain JSON-able data: a
+        :class:`console.messages.RenderData` (regions, objects, lines, bounds,
+        vehicle_notes, hud; every key optional; see its field docstrings).
 
-        Keys used by the console:
+        Example::
 
-        * ``regions``: list of {name, points [[x, y], …], color, fill, optional label};
-        * ``objects``: list of {name, kind, x, y, heading, color, optional label}; kinds
-          ``boat``, ``intruder`` and ``hvu`` are drawn as hulls, others as markers;
-        * ``lines``: list of {name, points, color};
-        * ``bounds``: [xmin, ymin, xmax, ymax];
-        * ``vehicle_notes``: {vehicle name: short text shown after its map label};
-        * ``hud``: heads-up values (scalars, lists, or dicts of scalars).
-
-        A ``label`` is the map text when it is not the name ('' for none).
+            def render(self, sim):
+                return {"regions": [{"name": "station", "color": "#2b8cbe", "fill": True,
+                                     "points": [[0, 0], [10, 0], [10, 10], [0, 10]]}],
+                        "bounds": [-50.0, -50.0, 50.0, 50.0]}
         """
         return {}
+
+    def mission_duration(self) -> float | None:
+        """How long the mission runs (s) when no duration is asked for (``cbpa run``
+        without ``--duration``); None: the registry's ``ScenarioSpec.default_duration``.
+
+        Example (a config with a ``duration`` field)::
+
+            def mission_duration(self) -> float | None:
+                return self.config.duration
+        """
+        return None
+
+    def plots(self, sim: Simulation, outdir: Path) -> list[Path]:
+        """Write the mission's figures of a finished run into ``outdir`` (``cbpa run
+        --plots DIR``); the files written. A scenario with figures lists ``"plots"`` in
+        its registry spec's capabilities.
+
+        Example::
+
+            def plots(self, sim, outdir):
+                outdir.mkdir(parents=True, exist_ok=True)
+                path = outdir / "census.md"
+                path.write_text(str(sim.census()))
+                return [path]
+        """
+        return []
+
+    def intruders_out(self) -> int | None:
+        """How many intruders are out now (the server caps them); None: the server counts
+        the ``add_intruder`` commands of the run instead.
+
+        Example::
+
+            def intruders_out(self) -> int | None:
+                return len(self.intruders)
+        """
+        return None
+
+    def origin(self) -> tuple[float, float] | None:
+        """The geodetic origin (latitude, longitude in degrees) of the local frame, for
+        MAVLink vehicles; None: ``console.server.mavlink.backend.DEFAULT_ORIGIN``.
+
+        Example::
+
+            def origin(self) -> tuple[float, float] | None:
+                return (42.3580, -71.0870)
+        """
+        return None
 
     def finished(self, sim: Simulation) -> bool:
         """True when the mission is over (a game's clock ran out)."""

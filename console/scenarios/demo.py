@@ -47,7 +47,7 @@ class DemoConfig:
                          help="neighbour same-option coupling (< 0: dissensus)")
 
 
-class DemoScenario(Scenario):
+class DemoScenario(Scenario[DemoConfig]):
     """Two stations, a small fleet, a dissensus split."""
 
     name = "demo"

@@ -206,7 +206,7 @@ def _bearing(dx: float, dy: float) -> float:
     return math.degrees(math.atan2(dx, dy)) % 360.0
 
 
-class HVUScenario(Scenario):
+class HVUScenario(Scenario[HVUConfig]):
     """Protect a moving high-value unit: patrol, loiter, intercept."""
 
     name = "hvu"
@@ -567,6 +567,14 @@ class HVUScenario(Scenario):
         return (f"intrusions decided {len(events)}, by the optimal team {matched}; "
                 f"intruders still out {metrics['intruders_active']}; battery variance "
                 f"{metrics['battery_variance_final']:.4f}")
+
+    def mission_duration(self) -> float | None:
+        """The config's ``duration`` (s)."""
+        return float(self.config.duration)
+
+    def intruders_out(self) -> int | None:
+        """The intruders in the world now (scripted and dropped)."""
+        return len(self.intruders)
 
     def render(self, sim: Simulation) -> dict[str, Any]:
         """Patrol and loiter regions, the HVU, intruders, the HVU's path."""

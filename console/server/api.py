@@ -280,6 +280,15 @@ class SetCommsCommand(_CommandModel):
         return SetComms(values=self.values.values())
 
 
+class ShowLayerCommand(_CommandModel):
+    """``show_layer``: one of the scenario's render layers (``GET /api/scenario``'s
+    ``layers``) on or off."""
+
+    kind: Literal["show_layer"]
+    name: Name
+    on: StrictBool = True
+
+
 class ResetDefaultsCommand(_CommandModel):
     """``reset_defaults``: every tunable parameter back to its default."""
 
@@ -344,8 +353,9 @@ class ResetCommand(_CommandModel):
 
 AnyCommand = Annotated[
     AddIntruderCommand | SignalCommand | SetNODCommand | SetScenarioCommand
-    | SetCommsCommand | ResetDefaultsCommand | CutCommsCommand | RestoreCommsCommand
-    | HoldCommand | PauseCommand | ResumeCommand | StepCommand | WarpCommand | ResetCommand,
+    | SetCommsCommand | ShowLayerCommand | ResetDefaultsCommand | CutCommsCommand
+    | RestoreCommsCommand | HoldCommand | PauseCommand | ResumeCommand | StepCommand
+    | WarpCommand | ResetCommand,
     Field(discriminator="kind"),
 ]
 """Any command of :mod:`console.commands`, by its ``kind``."""

@@ -762,11 +762,11 @@ class _TunableState:
 
 
 def live_intruders(sim: Simulation) -> int:
-    """Intruders out now: the scenario's ``intruders`` list when it keeps one, else the
-    intruders dropped in this run (every add_intruder in the event log)."""
-    kept = getattr(sim.scenario, "intruders", None)
-    if isinstance(kept, list | tuple | dict | set):
-        return len(kept)
+    """Intruders out now: the scenario's count (``Scenario.intruders_out``) when it keeps
+    one, else the intruders dropped in this run (every add_intruder in the event log)."""
+    kept = sim.scenario.intruders_out()
+    if kept is not None:
+        return kept
     return sum(1 for e in sim.events if e.get("command", {}).get("kind") == "add_intruder")
 
 

@@ -43,6 +43,7 @@ from console.commands import (
     SetComms,
     SetNOD,
     SetScenario,
+    ShowLayer,
     Signal,
     Step,
     Warp,
@@ -238,10 +239,9 @@ class ConsoleUI:
             def _(_: Any) -> None:
                 on = bool(belief.value)
                 self.map.show_belief = on
-                call = getattr(self.source, "call", None)
-                if call is not None:  # ask the scenario to put its grids in render()
-                    call(lambda sim, on=on: setattr(sim.scenario, "render_belief", on)
-                         if hasattr(sim.scenario, "render_belief") else None)
+                if self._info is not None and "belief" in self._info.layers:
+                    # the scenario puts its grids in render(): a command, so it is logged
+                    self._submit(ShowLayer(name="belief", on=on))
 
             recentre = gui.add_button("Re-centre map", icon=viser.Icon.FOCUS_CENTERED)
 

@@ -91,7 +91,7 @@ def _status_note(g: GameState, b: int) -> str:
     return " ".join((["⚑"] if g.has_flag[b] else []) + (["(tagged)"] if g.tagged[b] else []))
 
 
-class CTFScenario(Scenario):
+class CTFScenario(Scenario[CTFConfig]):
     """Aquaticus capture the flag: our boats (CBPA or a team policy) against a red policy.
 
     Args:
@@ -329,6 +329,10 @@ class CTFScenario(Scenario):
         return (f"blue {sc['blue']} – {sc['red']} red ({verdict}) against "
                 f"{metrics['red_policy']}; blue/red grabs {pair('grabs')}, captures "
                 f"{pair('captures')}, tags {pair('tags')}, out of bounds {pair('oob')}")
+
+    def mission_duration(self) -> float | None:
+        """The config's ``duration`` (s)."""
+        return float(self.config.duration)
 
     def render(self, sim: Simulation) -> dict[str, Any]:
         """Field, halves, flags (home or carried), scrimmage line, red boats, HUD."""

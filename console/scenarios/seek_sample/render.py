@@ -19,8 +19,8 @@ if TYPE_CHECKING:
 def render_scene(sc: SeekSampleScenario, sim: Simulation) -> dict[str, Any]:
     """Zones, blooms, sample points, the storm, sampler lines, HUD (+ beliefs).
 
-    Coordinates in m (local frame), headings in degrees nautical; with
-    ``sc.render_belief`` set, ``belief`` holds every vehicle's E[φ] over the zone most
+    Coordinates in m (local frame), headings in degrees nautical; with the ``belief``
+    layer shown (``show_layer``), ``belief`` holds every vehicle's E[φ] over the zone most
     of the fleet is in (row-major, ``shape`` = rows × cols, ``resolution`` m).
     """
     t = sim.t
@@ -81,7 +81,7 @@ def render_scene(sc: SeekSampleScenario, sim: Simulation) -> dict[str, Any]:
                 "signals": [n for n, s in zip(sim.names, sc.signal, strict=True) if s],
                 "allocation": sc.config.allocation},
     }
-    if sc.render_belief:
+    if "belief" in sc.layers_shown:
         z = int(np.bincount(sc.zone, minlength=2).argmax())
         zn = sc.zones[z]
         out["belief"] = {

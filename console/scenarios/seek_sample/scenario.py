@@ -89,7 +89,7 @@ from console.scenarios.seek_sample.world import (
 )
 
 
-class SeekSampleScenario(Scenario):
+class SeekSampleScenario(Scenario[SeekSampleConfig]):
     """Search for blooms, sample them, migrate away from storms."""
 
     name = "seek_sample"
@@ -99,13 +99,10 @@ class SeekSampleScenario(Scenario):
     option_colors = ("#e377c2", "#d62728", "#7f7f7f")
     actions = ("signal",)
     signals = ("migrate",)
-
-    config: SeekSampleConfig
+    layers = ("belief",)
 
     def __init__(self, config: SeekSampleConfig | None = None) -> None:
         super().__init__(config)
-        self.render_belief = False
-        """Set True (e.g. by the console's toggle) to put belief grids in render()."""
         c = self.config
         self.zones: tuple[Zone, Zone] = make_zones(c.zone_width, c.zone_height, c.zone_gap)
         self.grid_shape = (max(1, math.ceil(c.zone_height / c.grid_resolution - 1e-9)),
@@ -360,7 +357,8 @@ class SeekSampleScenario(Scenario):
     def handle(self, sim: Simulation, command: Command) -> None:
         """The migration signal, to one vehicle (None: the one nearest the storm, or 0)."""
         if not isinstance(command, Signal):
-            raise CommandError(f"scenario seek_sample does not accept {command.kind}")
+            super().handle(sim, command)  # show_layer, or the refusal
+            return
         if command.name != "migrate":
             raise CommandError(f"unknown signal {command.name!r}; known: migrate")
         if command.agent is None:
@@ -392,6 +390,10 @@ class SeekSampleScenario(Scenario):
                 f"{'n/a' if frac is None else f'{frac:.3f}'}, {metrics['allocation']}); "
                 + (f"migrations {len(migs)}, every vehicle arrived in {arrived}" if migs
                    else "no migration"))
+
+    def mission_duration(self) -> float | None:
+        """The config's ``duration`` (s)."""
+        return float(self.config.duration)
 
     def render(self, sim: Simulation) -> dict[str, Any]:
         """Zones, blooms, sample points, the storm, sampler lines, HUD (+ beliefs)

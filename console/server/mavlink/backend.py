@@ -24,21 +24,17 @@ from console.server.mavlink.vehicle import MavlinkVehicle
 
 if TYPE_CHECKING:
     from console.runtime import Simulation
+    from console.scenarios.base import Scenario
 
 DEFAULT_ORIGIN = GeoOrigin(42.3580, -71.0870)
 """Origin used when a scenario declares none: MIT Sailing Pavilion on the Charles River,
 where MOOS-IvP and Aquaticus boats are run (degrees)."""
 
-def scenario_origin(scenario: Any) -> GeoOrigin:
-    """The scenario's ``origin`` (a :class:`GeoOrigin` or (lat, lon) degrees) or the default."""
-    o = getattr(scenario, "origin", None)
-    if o is None:
-        cfg = getattr(scenario, "config", None)
-        o = getattr(cfg, "origin", None)
+def scenario_origin(scenario: Scenario[Any]) -> GeoOrigin:
+    """The scenario's geodetic origin (its ``origin()`` hook), or :data:`DEFAULT_ORIGIN`."""
+    o = scenario.origin()
     if o is None:
         return DEFAULT_ORIGIN
-    if isinstance(o, GeoOrigin):
-        return o
     lat, lon = o
     return GeoOrigin(float(lat), float(lon))
 
