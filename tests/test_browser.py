@@ -148,6 +148,12 @@ def test_page_renders_the_fleet(page: Any, console: ConsoleServer) -> None:
     # The fleet is five boats, not a flood of colour: the counts stay small.
     assert sum(int(hue_mask(area, c).sum()) for c in colors) < 0.05 * area.shape[0] * area.shape[1]
     assert "demo" in page.locator("[data-testid=status]").inner_text()
+    # the console's stylesheet (static/console.css) reached the page and styles its panels
+    # (polled: the status panel's element is replaced at every refresh)
+    wait_until(lambda: page.evaluate(
+        "() => { const e = document.querySelector('[data-testid=status]');"
+        " return e !== null && getComputedStyle(e).fontFamily.includes('system-ui'); }"),
+        30, "the console's stylesheet on the status panel")
 
 
 def test_click_on_map_drops_an_intruder_where_clicked(page: Any,

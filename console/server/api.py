@@ -23,6 +23,8 @@ from fastapi import Body, FastAPI, HTTPException, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
 from fastapi.routing import APIRoute
+from fastapi.staticfiles import StaticFiles
+from fastapi_offline import FastAPIOffline
 from pydantic import (
     AfterValidator,
     BaseModel,
@@ -85,6 +87,7 @@ from console.server.security import (
     presented_token,
     token_matches,
 )
+from console.server.static import DOCS_ASSETS_URL, ICON_URL, STATIC_DIR, STATIC_URL
 
 COMMAND_TIMEOUT_S = 15.0
 """How long a request waits for the clock thread to apply its command (s)."""
@@ -561,13 +564,18 @@ def create_app(runner: Runner, token: str | None = None, *,
             is 503; one being applied (a long step) is answered 202.
     """
     timeout_s = COMMAND_TIMEOUT_S if command_timeout_s is None else float(command_timeout_s)
-    app = FastAPI(
+    # FastAPIOffline: /docs (Swagger UI) and /redoc load their scripts from this server
+    # (/static/docs), not from a CDN, so they work on a field laptop with no internet.
+    app = FastAPIOffline(
         title="cbpa-console API",
         version=__version__,
         description="Commands and state of a live CBPA fleet: the same commands the "
                     "operator console sends, applied at the next tick boundary.",
         responses=RESPONSES,
+        static_url=DOCS_ASSETS_URL,
+        favicon_url=ICON_URL,
     )
+    app.mount(STATIC_URL, StaticFiles(directory=STATIC_DIR), name="static")
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:

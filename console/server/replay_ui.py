@@ -116,7 +116,7 @@ class ReplayConsole:
         pos = src.position() if pos is None else pos
         state = "playing" if src.playing else "paused"
         note = _log_note(src.log)
-        return (f'<div style="font-size:0.85rem;font-variant-numeric:tabular-nums" '
+        return (f'<div class="cbpa-timeline" '
                 f'data-testid="timeline">replay <b>{_clock(pos)}</b> / {_clock(src.end)} · '
                 f"{state} {src.speed:g}×{note}</div>")
 

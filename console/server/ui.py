@@ -52,6 +52,7 @@ from console.messages import ScenarioInfo
 from console.scenarios.config import FieldInfo
 from console.server import ui_controls as controls
 from console.server import ui_panels as panels
+from console.server.static import stylesheet_html
 from console.server.ui_analysis import BifurcationWorker, operating_point
 from console.server.ui_map import MapLayer, frame_camera, ray_to_ground
 
@@ -156,6 +157,8 @@ class ConsoleUI:
                             brand_color=(31, 95, 168))
         gui.main_panel.dock_left()
         gui.main_panel.set_width(370)
+        # the console's stylesheet (static/console.css): its panels carry its classes
+        gui.add_html(stylesheet_html(), order=-1)
         self.status = gui.add_html(panels.status_html({}), order=0)
         self.hud = gui.add_html("", order=0.5)
         self.legend = gui.add_html("", order=1)
@@ -185,7 +188,7 @@ class ConsoleUI:
             self.bif_text = gui.add_html("", order=1)
         with self.tab_inspect:
             self.inspect_text = gui.add_html(
-                '<div style="font-size:0.8rem;opacity:0.7">Click a vehicle on the map '
+                '<div class="cbpa-note">Click a vehicle on the map '
                 "(or pick one in the Vehicle tab) to inspect it.</div>", order=0)
             self.inspect_image = gui.add_image(np.full((220, 220, 3), 245, np.uint8),
                                                label="combined IvP utility: course (angle, "
@@ -261,7 +264,7 @@ class ConsoleUI:
                     "position (the recorded run's, with its tuning commands applied)."
                     if shown else "A replay is read-only, and this run's parameters cannot "
                     "be rebuilt here.")
-            gui.add_html('<div style="font-size:0.85rem;opacity:0.8" data-testid="read-only">'
+            gui.add_html('<div class="cbpa-banner" data-testid="read-only">'
                          f"{text} The tuning commands are in the Events tab.</div>", order=0.5)
         nod_folder = gui.add_folder("Opinion dynamics (NOD)", order=1)
         with nod_folder:
@@ -637,15 +640,15 @@ class ConsoleUI:
         text = (f"u* = <b>{ustar:.4g}</b> 1/s ({panels.esc(res.get('title', ''))}) · fleet "
                 f"mean u = <b>{point[0]:.3g}</b>, amplitude <b>{point[1]:.3g}</b>"
                 if ustar is not None and point is not None else "")
-        text += (f'<div style="opacity:0.8">x: attention u from {u_lo:g} to {u_hi:.3g} 1/s · '
+        text += (f'<div class="cbpa-dim">x: attention u from {u_lo:g} to {u_hi:.3g} 1/s · '
                  f"y: amplitude ⟨z, φ⟩ from {a_lo:.3g} to {a_hi:.3g} · red dotted: u* · "
                  "orange: the fleet now</div>")
         if res.get("error"):
-            text += f'<div style="opacity:0.8">{panels.esc(res["error"])}</div>'
-        text += ('<div style="opacity:0.7">Equilibria of the static-attention model on the '
+            text += f'<div class="cbpa-dim">{panels.esc(res["error"])}</div>'
+        text += ('<div class="cbpa-dim">Equilibria of the static-attention model on the '
                  "current comm graph (solid: stable, dashed: unstable); the dot is the "
                  "fleet now. Recomputed when the graph or NOD parameters change.</div>")
-        self._set_html(self.bif_text, "bif", f'<div style="font-size:0.8rem">{text}</div>')
+        self._set_html(self.bif_text, "bif", f'<div class="cbpa-small">{text}</div>')
 
     def _update_inspector(self, snap: dict[str, Any], options: list[str],
                           colors: list[str]) -> None:

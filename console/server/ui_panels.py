@@ -21,7 +21,6 @@ AGENT_PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b
 """Line colours of the per-agent plot series (agents are not option-coloured there: their
 option changes, their identity does not)."""
 
-_CSS = ("font-family: system-ui, sans-serif; font-size: 0.8rem; line-height: 1.35;")
 
 
 def esc(v: Any) -> str:
@@ -53,10 +52,8 @@ def fmt(v: Any) -> str:
 
 def swatch(color: str, *, shape: str = "square") -> str:
     """A small inline colour chip."""
-    radius = "50%" if shape == "round" else "2px"
-    return (f'<span style="display:inline-block;width:0.8em;height:0.8em;'
-            f'background:{esc(color)};border-radius:{radius};margin-right:0.35em;'
-            f'vertical-align:-0.1em;border:1px solid rgba(0,0,0,0.25)"></span>')
+    shape_class = " round" if shape == "round" else ""
+    return f'<span class="cbpa-swatch{shape_class}" style="background:{esc(color)}"></span>'
 
 
 def legend_html(options: list[str], colors: list[str], *, intruders: bool) -> str:
@@ -69,8 +66,8 @@ def legend_html(options: list[str], colors: list[str], *, intruders: bool) -> st
              f"{swatch('#2870c8', shape='round')}comm range"]
     if intruders:
         marks.insert(0, f"{swatch('#d62728')}intruder")
-    return (f'<div style="{_CSS}"><div>' + " &nbsp; ".join(items) + "</div>"
-            '<div style="opacity:0.85">' + " &nbsp; ".join(marks) + "</div></div>")
+    return ('<div class="cbpa"><div>' + " &nbsp; ".join(items) + "</div>"
+            '<div class="cbpa-soft">' + " &nbsp; ".join(marks) + "</div></div>")
 
 
 def status_html(snap: dict[str, Any]) -> str:
@@ -88,12 +85,12 @@ def status_html(snap: dict[str, Any]) -> str:
             f"t = {int(mins):d}:{secs:04.1f} · tick {esc(snap.get('tick', 0))} · "
             f"<b>{esc(state)}</b> · {'connected' if snap.get('connected') else 'graph split'}")
     if err:
-        line += f'<div style="color:#b00020">⚠ {esc(err)}</div>'
+        line += f'<div class="cbpa-alert">⚠ {esc(err)}</div>'
     rec_err = snap.get("recording_error")
     if rec_err:
-        line += (f'<div style="color:#b00020" data-testid="recording-error">⚠ recording '
+        line += (f'<div class="cbpa-alert" data-testid="recording-error">⚠ recording '
                  f'failed — {esc(rec_err)}</div>')
-    return f'<div style="{_CSS}" data-testid="status">{line}</div>'
+    return f'<div class="cbpa" data-testid="status">{line}</div>'
 
 
 def hud_html(hud: dict[str, Any] | None) -> str:
@@ -116,9 +113,9 @@ def hud_html(hud: dict[str, Any] | None) -> str:
             text = esc(", ".join(str(v) for v in value)) if value else "–"
         else:
             text = f"<b>{esc(fmt(value))}</b>"
-        items.append(f'<span style="white-space:nowrap">{esc(key.replace("_", " "))}: '
+        items.append(f'<span class="cbpa-nowrap">{esc(key.replace("_", " "))}: '
                      f"{text}</span>")
-    return (f'<div style="{_CSS};margin-top:0.2em" data-testid="hud">'
+    return ('<div class="cbpa cbpa-hud" data-testid="hud">'
             + " &nbsp; ".join(items) + "</div>")
 
 
@@ -131,22 +128,21 @@ def census_html(census: dict[str, int], options: list[str], colors: list[str]) -
         if k:
             parts.append(f'<div style="flex:{k};background:{esc(c)}"></div>')
         labels.append(f"{swatch(c)}{esc(o)} <b>{k}</b>")
-    bar = ('<div style="display:flex;height:0.7em;border-radius:3px;overflow:hidden;'
-           'margin:0.2em 0 0.3em 0;background:#eee">' + "".join(parts) + "</div>")
-    return (f'<div style="{_CSS}" data-testid="census"><b>Census</b> ({total} agents)'
+    bar = '<div class="cbpa-bar">' + "".join(parts) + "</div>"
+    return (f'<div class="cbpa" data-testid="census"><b>Census</b> ({total} agents)'
             + bar + " &nbsp; ".join(labels) + "</div>")
 
 
 def _table(headers: list[str], rows: list[list[Any]], *, max_rows: int = 30) -> str:
-    th = "".join(f'<th style="text-align:left;padding:1px 6px">{esc(h)}</th>'
+    th = "".join(f'<th>{esc(h)}</th>'
                  for h in headers)
     body = []
     for r in rows[-max_rows:]:
-        tds = "".join(f'<td style="padding:1px 6px">{esc(fmt(v))}</td>' for v in r)
+        tds = "".join(f'<td>{esc(fmt(v))}</td>' for v in r)
         body.append(f"<tr>{tds}</tr>")
-    more = (f'<div style="opacity:0.7">… {len(rows) - max_rows} earlier rows</div>'
+    more = (f'<div class="cbpa-dim">… {len(rows) - max_rows} earlier rows</div>'
             if len(rows) > max_rows else "")
-    return ('<table style="border-collapse:collapse;font-variant-numeric:tabular-nums">'
+    return ('<table class="cbpa-table">'
             f"<thead><tr>{th}</tr></thead><tbody>{''.join(body)}</tbody></table>{more}")
 
 
@@ -158,7 +154,7 @@ def metrics_html(metrics: dict[str, Any]) -> str:
     with one row per entry, nested dicts flattened as ``key: value`` text.
     """
     if not metrics:
-        return f'<div style="{_CSS};opacity:0.7">No metrics for this scenario yet.</div>'
+        return '<div class="cbpa cbpa-dim">No metrics for this scenario yet.</div>'
     scalars, blocks = [], []
     metrics = _merge_per_vehicle(metrics)
     for key, val in metrics.items():
@@ -184,9 +180,9 @@ def metrics_html(metrics: dict[str, Any]) -> str:
             scalars.append((title, fmt(val)))
     head = ""
     if scalars:
-        head = "".join(f'<div><span style="opacity:0.75">{t}</span> <b>{esc(v)}</b></div>'
+        head = "".join(f'<div><span class="cbpa-dim">{t}</span> <b>{esc(v)}</b></div>'
                        for t, v in scalars)
-    return (f'<div style="{_CSS};display:flex;flex-direction:column;gap:0.5em" '
+    return ('<div class="cbpa cbpa-stack" '
             f'data-testid="metrics">{head}{"".join(blocks)}</div>')
 
 
@@ -218,16 +214,16 @@ def _cell(v: Any) -> Any:
 def events_html(events: list[dict[str, Any]], *, limit: int = 18) -> str:
     """The operator event feed, newest first."""
     if not events:
-        return f'<div style="{_CSS};opacity:0.7">No operator actions yet.</div>'
+        return '<div class="cbpa cbpa-dim">No operator actions yet.</div>'
     rows = []
     for e in reversed(events[-limit:]):
         cmd = dict(e.get("command") or {})
         kind = cmd.pop("kind", "?")
         args = ", ".join(f"{k}={fmt(v)}" for k, v in cmd.items() if v is not None)
-        rows.append(f'<div><span style="opacity:0.65;font-variant-numeric:tabular-nums">'
+        rows.append(f'<div><span class="cbpa-dim cbpa-num">'
                     f't={float(e.get("t", 0.0)):7.1f} s</span> <b>{esc(kind)}</b> '
-                    f'<span style="opacity:0.85">{esc(args)}</span></div>')
-    return f'<div style="{_CSS}" data-testid="events">' + "".join(rows) + "</div>"
+                    f'<span class="cbpa-soft">{esc(args)}</span></div>')
+    return '<div class="cbpa" data-testid="events">' + "".join(rows) + "</div>"
 
 
 def vehicle_html(v: dict[str, Any], options: list[str], colors: list[str],
@@ -238,9 +234,9 @@ def vehicle_html(v: dict[str, Any], options: list[str], colors: list[str],
     zs = v.get("z") or []
     bs = v.get("b") or []
     rows = "".join(
-        f'<tr><td style="padding:0 6px">{swatch(colors[j % len(colors)])}{esc(o)}</td>'
-        f'<td style="padding:0 6px">{fmt(zs[j] if j < len(zs) else None)}</td>'
-        f'<td style="padding:0 6px">{fmt(bs[j] if j < len(bs) else None)}</td></tr>'
+        f'<tr><td>{swatch(colors[j % len(colors)])}{esc(o)}</td>'
+        f'<td>{fmt(zs[j] if j < len(zs) else None)}</td>'
+        f'<td>{fmt(bs[j] if j < len(bs) else None)}</td></tr>'
         for j, o in enumerate(options))
     beh = weights if weights is not None else {b: None for b in v.get("active_behaviors", [])}
     beh_txt = ", ".join(f"{esc(k)} (w {fmt(w)})" if w is not None else esc(k)
@@ -248,11 +244,11 @@ def vehicle_html(v: dict[str, Any], options: list[str], colors: list[str],
     link = ("radio cut" if v.get("radio_cut") else "link up" if v.get("link_up", True)
             else "link lost")
     return (
-        f'<div style="{_CSS}" data-testid="inspector">'
-        f'<div style="font-size:0.95rem">{swatch(color)}<b>{esc(v["name"])}</b> · '
+        '<div class="cbpa" data-testid="inspector">'
+        f'<div class="cbpa-title">{swatch(color)}<b>{esc(v["name"])}</b> · '
         f'{esc(v.get("option", ""))}{" (undecided)" if v.get("undecided") else ""}</div>'
-        f'<table style="margin:0.2em 0"><thead><tr><th style="text-align:left;padding:0 6px">'
-        f'option</th><th style="padding:0 6px">z</th><th style="padding:0 6px">b</th></tr>'
+        '<table class="cbpa-options"><thead><tr><th>'
+        'option</th><th>z</th><th>b</th></tr>'
         f"</thead><tbody>{rows}</tbody></table>"
         f'<div>attention u = <b>{fmt(v.get("u"))}</b></div>'
         f"<div>behaviours: {beh_txt}</div>"
