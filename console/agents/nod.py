@@ -882,7 +882,7 @@ class Decision:
 
 
 def strongest_option(
-    Z: np.ndarray, threshold: float = 0.0, previous: np.ndarray | None = None
+    Z: np.ndarray, threshold: float | np.ndarray = 0.0, previous: np.ndarray | None = None
 ) -> Decision:
     """The strongest option per agent, first index on ties (paper eq. 1).
 

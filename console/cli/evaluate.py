@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -240,7 +241,7 @@ def _run_specs(specs: list[Any], args: argparse.Namespace, out: Path) -> list[di
     return [{**json.loads(r["record"]), "wall_s": r["wall_s"]} for r in rows]
 
 
-def _stats(values: list[float | None]) -> dict[str, Any]:
+def _stats(values: Sequence[float | None]) -> dict[str, Any]:
     """n, mean, sample std (ddof 1), min, max of the values that are not None."""
     v = np.array([x for x in values if x is not None], dtype=float)
     if not v.size:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import itertools
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 from console.experiments.tasks import TaskSpec, resolve_config
@@ -35,14 +35,14 @@ def runner_of(scenario: str) -> str:
     return "ctf_game" if scenario == "ctf" else "simulation"
 
 
-def grid_points(grid: dict[str, Sequence[str]]) -> list[dict[str, str]]:
+def grid_points(grid: Mapping[str, Sequence[str]]) -> list[dict[str, str]]:
     """Every combination of the grid's values, the first key varying slowest."""
     keys = list(grid)
     return [dict(zip(keys, combo, strict=True))
             for combo in itertools.product(*(grid[k] for k in keys))] or [{}]
 
 
-def sweep_specs(scenario: str, grid: dict[str, Sequence[str]], *, seeds: int, seed: int = 0,
+def sweep_specs(scenario: str, grid: Mapping[str, Sequence[str]], *, seeds: int, seed: int = 0,
                 overrides: dict[str, Any] | None = None, config_file: str | None = None,
                 reds: Sequence[str] | None = None, blue: str = "cbpa",
                 runner: str | None = None) -> list[TaskSpec]:

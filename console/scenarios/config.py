@@ -191,19 +191,19 @@ def _coerce(name: str, tp: Any, value: Any) -> Any:
             raise ConfigError(f"{name}: expected a string, got {value!r}")
         return value
     if origin is tuple:
-        args = typing.get_args(tp)
+        parts = typing.get_args(tp)
         if isinstance(value, str):
             raise ConfigError(f"{name}: expected a list, got {value!r}")
         try:
             items = list(value)
         except TypeError:
             raise ConfigError(f"{name}: expected a list, got {value!r}") from None
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(f"{name}[{i}]", args[0], v) for i, v in enumerate(items))
-        if len(items) != len(args):
-            raise ConfigError(f"{name}: expected {len(args)} values, got {len(items)}")
+        if len(parts) == 2 and parts[1] is Ellipsis:
+            return tuple(_coerce(f"{name}[{i}]", parts[0], v) for i, v in enumerate(items))
+        if len(items) != len(parts):
+            raise ConfigError(f"{name}: expected {len(parts)} values, got {len(items)}")
         return tuple(_coerce(f"{name}[{i}]", a, v) for i, (a, v) in
-                     enumerate(zip(args, items, strict=True)))
+                     enumerate(zip(parts, items, strict=True)))
     return value
 
 
@@ -238,7 +238,7 @@ def build(cls: type[T], values: Mapping[str, Any] | None = None,
         )
     hints = typing.get_type_hints(cls)
     current = {f.name: getattr(base, f.name) if base is not None else f.default
-               for f in fields(cls)}
+               for f in fields(cls)}  # type: ignore[arg-type]  # cls is a dataclass
     for key, raw in values.items():
         v = _coerce(key, hints[key], raw)
         _check_range(infos[key], v)

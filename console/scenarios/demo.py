@@ -20,6 +20,7 @@ from console.agents.comms import CommsConfig
 from console.agents.contacts import Contacts
 from console.agents.ivp import Behavior
 from console.agents.nod import NODParams
+from console.messages import Region, RenderData
 from console.runtime import Simulation
 from console.scenarios.base import Scenario, VehicleSpec, vehicle_name
 from console.scenarios.config import nod_param, param
@@ -44,7 +45,7 @@ class DemoConfig:
     u: float = nod_param("u", 2.0, help="attention")
     alpha: float = nod_param("alpha", 0.2, help="self-reinforcement")
     gamma: float = nod_param("gamma", -0.6,
-                         help="neighbour same-option coupling (< 0: dissensus)")
+                             help="neighbour same-option coupling (< 0: dissensus)")
 
 
 class DemoScenario(Scenario[DemoConfig]):
@@ -128,9 +129,9 @@ class DemoScenario(Scenario[DemoConfig]):
             "mean_degree": float(np.mean(sim.contacts.degree())),
         }
 
-    def render(self, sim: Simulation) -> dict[str, Any]:
+    def render(self, sim: Simulation) -> RenderData:
         """The two stations as small squares."""
-        regions = []
+        regions: list[Region] = []
         for name, (x, y), color in (("station A", self.config.station_a, "#2b8cbe"),
                                     ("station B", self.config.station_b, "#e6550d")):
             r = 10.0

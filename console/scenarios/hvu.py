@@ -48,6 +48,7 @@ from console.agents.dynamics import FleetDynamics, FleetState, get_model
 from console.agents.ivp import Behavior, HelmContext
 from console.agents.nod import NODParams
 from console.commands import AddIntruder, Command, CommandError
+from console.messages import MapObject, RenderData
 from console.runtime import Simulation
 from console.scenarios.base import Scenario, VehicleSpec, vehicle_name
 from console.scenarios.config import nod_param, param
@@ -576,7 +577,7 @@ class HVUScenario(Scenario[HVUConfig]):
         """The intruders in the world now (scripted and dropped)."""
         return len(self.intruders)
 
-    def render(self, sim: Simulation) -> dict[str, Any]:
+    def render(self, sim: Simulation) -> RenderData:
         """Patrol and loiter regions, the HVU, intruders, the HVU's path."""
         c = self.config
         hx, hy = (float(v) for v in self.hvu_xy)
@@ -587,7 +588,7 @@ class HVUScenario(Scenario[HVUConfig]):
             return np.round(np.column_stack([hx + r * np.cos(th), hy + r * np.sin(th)]),
                             2).tolist()
 
-        objects = [{"name": "hvu", "kind": "hvu", "x": hx, "y": hy,
+        objects: list[MapObject] = [{"name": "hvu", "kind": "hvu", "x": hx, "y": hy,
                     "heading": float(self.hvu.heading[0]), "color": "#222222"}]
         for t in self.intruders:
             objects.append({"name": t.name, "kind": "intruder", "x": round(t.x, 3),

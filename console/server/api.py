@@ -682,7 +682,8 @@ def create_app(runner: Runner, token: str | None = None, *,
         """Is the server alive, and is the clock coming round (``stalled`` if not)."""
         s = runner.latest_snapshot()
         clock = runner.clock_health()
-        status = "error" if s.get("error") else clock["status"]
+        status: Literal["ok", "stalled", "error"] = (
+            "error" if s.get("error") else clock["status"])
         return Health(status=status, version=__version__,
                       scenario=s["scenario"], t=s["t"], tick=s["tick"],
                       paused=s["clock"]["paused"], warp=s["clock"]["warp"],

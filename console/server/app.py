@@ -195,6 +195,7 @@ def relay_app(upstream_port: int, token: str, policy: OriginPolicy | None = None
     """
     import httpx
     import websockets.asyncio.client
+    from websockets.typing import Subprotocol
 
     base = f"http://127.0.0.1:{upstream_port}"
     policy = policy or OriginPolicy()
@@ -231,7 +232,8 @@ def relay_app(upstream_port: int, token: str, policy: OriginPolicy | None = None
         if refused is not None:
             await ws.close(code=4403 if refused[0] == 403 else 4401)
             return
-        protocols = [p.strip() for p in ws.headers.get("sec-websocket-protocol", "").split(",")
+        protocols = [Subprotocol(p.strip())
+                     for p in ws.headers.get("sec-websocket-protocol", "").split(",")
                      if p.strip()]
         async with websockets.asyncio.client.connect(
                 f"ws://127.0.0.1:{upstream_port}/", subprotocols=protocols or None,

@@ -39,6 +39,7 @@ from pydantic import TypeAdapter
 from console import __version__
 from console.commands import COMMANDS, Command, command_to_dict
 from console.messages import (
+    RecordingStatus,
     RenderData,
     ScenarioInfo,
     Snapshot,
@@ -313,8 +314,8 @@ def scenario_info(meta: dict[str, Any], *, bounds: list[float] | None, run: int,
         vehicles=[v["name"] for v in meta["vehicles"]],
         available=available() if live else [name], dt=float(meta["dt"]), bounds=bounds,
         run=run, fields=fields, config=dict(meta.get("config", {})), seed=int(meta["seed"]),
-        replay=not live, start=None if live else timeline[0],
-        end=None if live else timeline[1])
+        replay=not live, start=timeline[0] if timeline else None,
+        end=timeline[1] if timeline else None)
 
 
 def default_run_path(scenario: str, seed: int, folder: str | Path = "runs", *,
@@ -677,7 +678,7 @@ class Recorder:
         """True once recording has failed (see :attr:`error`)."""
         return self.error is not None
 
-    def status(self) -> dict[str, Any]:
+    def status(self) -> RecordingStatus:
         """The recording's state for the console and the API.
 
         Returns:
@@ -899,7 +900,7 @@ class FailedRecording:
     def close(self) -> None:
         """Nothing to close."""
 
-    def status(self) -> dict[str, Any]:
+    def status(self) -> RecordingStatus:
         """As :meth:`Recorder.status`: not recording, with the error."""
         return {"recording": False, "path": None, "files": [], "error": self.error,
                 "error_t": self.error_t, "bytes": 0}

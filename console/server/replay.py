@@ -29,7 +29,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 import numpy as np
 from mcap.data_stream import ReadDataStream
@@ -52,6 +52,7 @@ from console.messages import (
     ClockState,
     Event,
     PublishedSnapshot,
+    RenderData,
     ReplayState,
     ScenarioInfo,
     Snapshot,
@@ -531,12 +532,17 @@ class RunLog:
         wire: dict[str, Any] = to_wire(self.snapshot_message(t))
         return wire
 
-    def _world_at(self, t: float) -> dict[str, Any]:
+    def _world_at(self, t: float) -> RenderData:
         """Render data at t: the last record, objects moved linearly toward the next one.
 
         The world is recorded about once a second (rendering costs more than a tick), so
         moving objects (intruders, the HVU) are interpolated by name for a smooth replay.
+        The recorded JSON is taken to be what ``Scenario.render`` wrote (the recorder's
+        /world schema).
         """
+        return cast(RenderData, self._world_dict_at(t))
+
+    def _world_dict_at(self, t: float) -> dict[str, Any]:
         if not self.world:
             return {}
         k = bisect.bisect_right(self._world_t, t + 1e-9) - 1
@@ -674,7 +680,7 @@ class _Rows:
     def add(self, tick: int, docs: dict[str, dict[str, Any]],
             comms: dict[str, Any] | None) -> None:
         pz, op, hm = docs[TOPIC_POSES], docs[TOPIC_OPINIONS], docs[TOPIC_HELM]
-        cm = comms if comms is not None else {
+        cm: dict[str, Any] = comms if comms is not None else {
             "edges": [], "degree": [0] * len(pz["vehicles"]), "connected": False}
         num, rows = _num, self.rows
         ov, hv = op["vehicles"], hm["vehicles"]
@@ -806,9 +812,10 @@ def verify_log(log: RunLog, *, tolerance: float = 1e-9,
     meta = log.meta
 
     def fail(reason: str, **kw: Any) -> VerifyResult:
-        base = dict(ok=False, ticks_compared=0, max_dz=math.nan, max_du=math.nan,
-                    max_dpos=math.nan, option_mismatches=0, first_bad_tick=None,
-                    commands_applied=0, tolerance=tolerance, reason=reason)
+        base: dict[str, Any] = dict(
+            ok=False, ticks_compared=0, max_dz=math.nan, max_du=math.nan, max_dpos=math.nan,
+            option_mismatches=0, first_bad_tick=None, commands_applied=0,
+            tolerance=tolerance, reason=reason)
         base.update(kw)
         return VerifyResult(**base)
 
@@ -1014,9 +1021,7 @@ class ReplaySource:
             **{f.name: getattr(model, f.name) for f in dataclasses.fields(model)},
             clock=ClockState(paused=not playing, warp=speed,
                              finished=pos >= self.end and not playing),
-            events=[Event(t=c["t"], tick=c["tick"], command=c["command"],
-                          **({"error": c["error"]} if c.get("error") else {}))
-                    for c in done[-EVENTS_IN_SNAPSHOT:]],
+            events=[_event(c) for c in done[-EVENTS_IN_SNAPSHOT:]],
             run=0, params_version=self._tuning_applied(pos),
             replay=ReplayState(position=pos, start=self.start, end=self.end,
                                playing=playing, speed=speed, file=str(self.log.path),
@@ -1088,6 +1093,14 @@ class ReplaySource:
         return scenario_info(self.log.meta, bounds=world.get("bounds"), run=0,
                              timeline=(self.start, self.end))
 
+
+
+def _event(recorded: dict[str, Any]) -> Event:
+    """A recorded operator command as a snapshot's event (with its refusal, if any)."""
+    event = Event(t=recorded["t"], tick=recorded["tick"], command=recorded["command"])
+    if recorded.get("error"):
+        event["error"] = recorded["error"]
+    return event
 
 __all__ = [
     "SPEED_MAX",

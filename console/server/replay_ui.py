@@ -105,11 +105,11 @@ class ReplayConsole:
     def sync(self) -> None:
         """Move the slider and the position text to the source's position."""
         pos = self.source.position()
-        self.scrub.value = round(pos, 6)
+        self.scrub.value = round(pos, 6)  # type: ignore[misc]  # viser: setter apart from getter
         self.position_html.content = self._position_text(pos)
         label = _speed_label(self.source.speed)
         if self.speed.value != label and label in self.speed.options:
-            self.speed.value = label
+            self.speed.value = label  # type: ignore[misc]  # viser: setter apart from getter
 
     def _position_text(self, pos: float | None = None) -> str:
         src = self.source

@@ -26,7 +26,7 @@ import traceback
 from collections.abc import Callable, Sequence
 from datetime import datetime
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 import numpy as np
 
@@ -44,7 +44,9 @@ from console.commands import (
 from console.messages import (
     EVENTS_IN_SNAPSHOT,
     ClockState,
+    Event,
     PublishedSnapshot,
+    RecordingStatus,
     ScenarioInfo,
     Snapshot,
     json_safe,
@@ -86,7 +88,7 @@ class RecorderLike(Protocol):
 
     def close(self) -> None: ...
 
-    def status(self) -> dict[str, Any]: ...
+    def status(self) -> RecordingStatus: ...
 
 
 RecorderFactory = Callable[[Simulation], RecorderLike]
@@ -677,7 +679,7 @@ class Runner:
             self.recording = None
             self.recording_error = f"run {self.run_id} is not recorded: {exc}"
 
-    def recording_status(self) -> dict[str, Any] | None:
+    def recording_status(self) -> RecordingStatus | None:
         """The current run's recording state (``Recorder.status``), None unrecorded by
         choice; a failure is also kept in :attr:`recording_error`."""
         if self.recorder is None:
@@ -719,7 +721,8 @@ class Runner:
             clock=ClockState(paused=self._paused, warp=self._warp,
                              finished=bool(sim.scenario.finished(sim)),
                              real_time_factor=self.real_time_factor()),
-            events=list(sim.events[-EVENTS_IN_SNAPSHOT:]), run=self.run_id,
+            # the simulation's log entries are Events ({t, tick, command})
+            events=cast(list[Event], sim.events[-EVENTS_IN_SNAPSHOT:]), run=self.run_id,
             params_version=self.params_version, error=self.last_error,
             recording=str(self.recording) if self.recording else None,
             recording_status=self.recording_status(),

@@ -323,8 +323,8 @@ class ConsoleUI:
         gui = self.server.gui
         names = list(info.vehicles)
         self.scenario_dd.options = tuple(info.available or [info.name])
-        self.scenario_dd.value = info.name
-        self.seed.value = int(snap.get("seed", 0))
+        self.scenario_dd.value = info.name  # type: ignore[misc]  # viser: setter apart from getter
+        self.seed.value = int(snap.get("seed", 0))  # type: ignore[misc]  # viser: setter apart from getter
         self.target.options = (controls.FLEET, *names)
         self.vehicle_dd.options = (controls.NONE, *names)
         if self.selected is not None and self.selected >= len(names):
@@ -340,7 +340,7 @@ class ConsoleUI:
         with self.signals_folder:
             for sig in info.signals:
                 b = gui.add_button(f"Send “{sig}” signal", icon=viser.Icon.BROADCAST)
-                b.on_click(self._guarded(lambda _, s=sig: self._submit(Signal(name=s))))
+                b.on_click(self._guarded(self._signal_sender(sig)))
                 self._scenario_controls.append(b)
         self.signals_folder.visible = bool(info.signals)
         with self.scenario_folder:
@@ -363,8 +363,10 @@ class ConsoleUI:
         if h is None:
             return None
         name, cast = f.name, controls.caster(f.type)
-        h.on_update(self._guarded(
-            lambda hh, k=name: self._submit(SetScenario(values={k: cast(hh.value)}))))
+        def send(handle: Any) -> None:
+            self._submit(SetScenario(values={name: cast(handle.value)}))
+
+        h.on_update(self._guarded(send))
         self._scenario_keys[name] = h  # to show the live value when it changes elsewhere
         return h
 
@@ -377,7 +379,13 @@ class ConsoleUI:
 
     # -- callbacks (each one only builds and submits a command) -------------------------
 
-    def _guarded(self, fn: Callable[[Any], None]) -> Callable[[Any], None]:
+    def _signal_sender(self, signal: str) -> Callable[[Any], None]:
+        """A button callback sending scenario signal ``signal``."""
+        def send(_: Any) -> None:
+            self._submit(Signal(name=signal))
+        return send
+
+    def _guarded(self, fn: Callable[[Any], object]) -> Callable[[Any], None]:
         """Run ``fn(handle)`` for browser events only: programmatic syncs also fire
         ``on_update`` (with no client), and must not echo back as commands."""
         def cb(event: Any) -> None:
@@ -511,7 +519,7 @@ class ConsoleUI:
         self.map.selected = index
         names = self._info.vehicles if self._info is not None else []
         if not from_dropdown:
-            self.vehicle_dd.value = names[index] if index is not None else controls.NONE
+            self.vehicle_dd.value = names[index] if index is not None else controls.NONE  # type: ignore[misc]  # viser: setter apart from getter
         self.inspect_image.visible = index is not None
         self._last_inspect = -math.inf
         if index is not None and index not in getattr(self, "_plot_agents", []):
@@ -605,7 +613,8 @@ class ConsoleUI:
         warp = float((snap.get("clock") or {}).get("warp", self.warp.value))
         if abs(warp - float(self.warp.value)) > 1e-9 and (
                 time.monotonic() - getattr(self, "_last_edit", -math.inf) > 0.8):
-            self.warp.value = warp  # set elsewhere (API, another browser)
+            # set elsewhere (API, another browser)
+            self.warp.value = warp  # type: ignore[misc]  # viser: setter apart from getter
         self._update_bifurcation(snap)
         self._update_inspector(snap, options, colors)
 
@@ -696,7 +705,7 @@ class ConsoleUI:
         for key, s in self._nod_sliders.items():
             if key in nod:
                 controls.set_slider(s, float(nod[key]))
-        self.dynamic.value = bool(nod.get("dynamic_attention", False))
+        self.dynamic.value = bool(nod.get("dynamic_attention", False))  # type: ignore[misc]  # viser: setter apart from getter
         for key, s in self._comms_sliders.items():
             if key in params.get("comms", {}):
                 controls.set_slider(s, float(params["comms"][key]))

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 import viser
+from viser import uplot
 
 from console.commands import SEED_MAX, CommandError
 from console.scenarios.config import NOD_RANGES, FieldInfo
@@ -28,9 +29,9 @@ COMMS_CONTROLS: tuple[tuple[str, str, float, float, float], ...] = (
 )
 # uPlot scales: x is sim seconds (not a date); soft y limits keep a flat series (an
 # unavailable option's zeros) from being drawn on uPlot's default 0..100 axis.
-SCALES_Z = {"x": {"time": False},
+SCALES_Z: dict[str, uplot.Scale] = {"x": {"time": False},
              "y": {"range": {"min": {"soft": -1.0, "mode": 1}, "max": {"soft": 1.0, "mode": 1}}}}
-SCALES_U = {"x": {"time": False},
+SCALES_U: dict[str, uplot.Scale] = {"x": {"time": False},
              "y": {"range": {"min": {"soft": 0.0, "mode": 1}, "max": {"soft": 1.0, "mode": 1}}}}
 FLEET = "whole fleet"
 NONE = "(none)"
@@ -93,7 +94,7 @@ def opinion_plots(gui: viser.GuiApi, snap: dict[str, Any], selected: int | None
     shown = [0] if len(options) == 2 else list(range(min(len(options), 4)))
     x = np.zeros(1)
 
-    def agent_series() -> list[dict[str, Any]]:
+    def agent_series() -> list[uplot.Series]:
         return [{"label": snap["fleet"][i]["name"],
                  "stroke": panels.AGENT_PALETTE[i % len(panels.AGENT_PALETTE)],
                  "width": 1.5, "points": {"show": False}} for i in agents]
@@ -106,7 +107,7 @@ def opinion_plots(gui: viser.GuiApi, snap: dict[str, Any], selected: int | None
             tuple([x] + [np.zeros(1)] * len(agents)),
             tuple([{"label": "t (s)"}, *agent_series()]), title=title, scales=SCALES_Z,
             aspect=2.6, padding=(14, 16, 0, 0), order=1 + k))
-    ustar = {"label": "u*", "stroke": "#d62728", "width": 1.0, "dash": [6, 4],
+    ustar: uplot.Series = {"label": "u*", "stroke": "#d62728", "width": 1.0, "dash": (6, 4),
              "points": {"show": False}}
     plots.append(gui.add_uplot(
         tuple([x] + [np.zeros(1)] * (len(agents) + 1)),

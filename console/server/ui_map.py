@@ -273,7 +273,7 @@ class MapLayer:
         # Real boats (1–5 m) vanish on a 400 m map: draw them at a readable size.
         self.boat_length = max(3.0, span / 32.0)
         self._draw_grid()
-        self._world_drawn: list[Any] = []
+        self._world_drawn = []
         self._world_key = _world_key(world)
         self._world_checked = -math.inf
         self._draw_world(world)
@@ -341,10 +341,10 @@ class MapLayer:
                     f"/map/regions/{k}/label", str(name), position=(top[0], top[1], 0.3),
                     font_screen_scale=0.75, anchor="bottom-left"))
         for k, line in enumerate(world.get("lines") or []):
-            pts = np.array(line.get("points") or [], dtype=float)
-            if len(pts) < 2:
+            xy = np.array(line.get("points") or [], dtype=float)
+            if len(xy) < 2:
                 continue
-            seg = np.stack([pts[:-1], pts[1:]], axis=1)
+            seg = np.stack([xy[:-1], xy[1:]], axis=1)
             seg = np.concatenate([seg, np.full((len(seg), 2, 1), 0.03)], axis=2)
             self._world_handles.append(self.scene.add_line_segments(
                 f"/map/lines/{k}", seg, hex_rgb(line.get("color", "#555555")), thickness=2.0,

@@ -66,11 +66,11 @@ class CBPAParams:
 
     d: float = nod_param("d", 0.5, help="NOD resistance")
     u: float = nod_param("u", 0.7,
-                     help="attention (the initial value when dynamic); u* = 0.45 for 3 boats")
+                         help="attention (the initial value when dynamic); u* = 0.45 for 3 boats")
     alpha: float = nod_param("alpha", 0.25, help="self-reinforcement α")
     beta: float = nod_param("beta", -0.3, help="self cross-option coupling β")
     gamma: float = nod_param("gamma", -0.55,
-                         help="neighbour same-option coupling γ (< 0: dissensus)")
+                             help="neighbour same-option coupling γ (< 0: dissensus)")
     delta: float = nod_param("delta", 0.0, help="neighbour cross-option coupling δ")
     dynamic_attention: bool = param(False, help="attention follows the Hill dynamics")
     tau_u: float = nod_param("tau_u", 10.0, help="attention time constant")

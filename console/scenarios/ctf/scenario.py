@@ -55,6 +55,7 @@ from console.scenarios.ctf.rules import (
 )
 
 if TYPE_CHECKING:
+    from console.messages import Line, MapObject, Region, RenderData
     from console.runtime import Simulation
 
 BLUE_COLOR, RED_COLOR = "#1f5fbf", "#c8102e"
@@ -334,11 +335,11 @@ class CTFScenario(Scenario[CTFConfig]):
         """The config's ``duration`` (s)."""
         return float(self.config.duration)
 
-    def render(self, sim: Simulation) -> dict[str, Any]:
+    def render(self, sim: Simulation) -> RenderData:
         """Field, halves, flags (home or carried), scrimmage line, red boats, HUD."""
         g, r, n = self.game, self.rules, self.rules.team_size
         L, W, s = r.field_length, r.field_width, r.scrimmage_x
-        regions = [
+        regions: list[Region] = [
             {"name": "blue half", "color": BLUE_COLOR, "fill": True,
              "points": [[0.0, 0.0], [s, 0.0], [s, W], [0.0, W]]},
             {"name": "red half", "color": RED_COLOR, "fill": True,
@@ -349,7 +350,7 @@ class CTFScenario(Scenario[CTFConfig]):
             regions.append({"name": f"{label} grab zone", "label": "", "color": color,
                             "fill": False, "points": disc(float(fx), float(fy), r.grab_radius,
                                                           32)})
-        objects: list[dict[str, Any]] = []
+        objects: list[MapObject] = []
         for k, color, label in ((BLUE, BLUE_COLOR, "blue flag"), (RED, RED_COLOR, "red flag")):
             carrier = int(g.flag_carrier[k])
             x, y = (r.flags[k] if carrier < 0 else (g.fleet.x[carrier], g.fleet.y[carrier]))
@@ -372,9 +373,10 @@ class CTFScenario(Scenario[CTFConfig]):
                             "color": "#f4a6b0" if g.tagged[b] else RED_COLOR,
                             "tagged": bool(g.tagged[b]), "has_flag": bool(g.has_flag[b]),
                             "tag_ready": bool(g.cooldown[b] >= r.tag_cooldown)})
-        lines = [{"name": "scrimmage", "color": "#ffffff", "points": [[s, 0.0], [s, W]]},
-                 {"name": "boundary", "color": "#888888",
-                  "points": [[0.0, 0.0], [L, 0.0], [L, W], [0.0, W], [0.0, 0.0]]}]
+        lines: list[Line] = [
+            {"name": "scrimmage", "color": "#ffffff", "points": [[s, 0.0], [s, W]]},
+            {"name": "boundary", "color": "#888888",
+             "points": [[0.0, 0.0], [L, 0.0], [L, W], [0.0, W], [0.0, 0.0]]}]
         left = max(0.0, r.duration - g.t)
 
         def mmss(seconds: float) -> str:

@@ -106,7 +106,7 @@ class SeekSampleConfig:
     d: float = nod_param("d", 1.0, help="resistance d")
     alpha: float = nod_param("alpha", 0.6, help="self-reinforcement α")
     gamma: float = nod_param("gamma", -0.3,
-                         help="neighbour same-option coupling γ (< 0: dissensus)")
+                             help="neighbour same-option coupling γ (< 0: dissensus)")
     gamma_migrate: float = param(0.15, min=0.0, max=10.0,
                                  help="cooperative neighbour coupling on migrate (A^mm)")
     allocation_input_max: float = param(0.4, unit="1/s", min=0.0, max=100.0, tunable=True,

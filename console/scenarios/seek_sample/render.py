@@ -4,7 +4,7 @@ each sampler's line to its location, the HUD and, on the toggle, belief grids.""
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -12,11 +12,12 @@ from console.scenarios.base import disc
 from console.scenarios.seek_sample.config import SAMPLE, SEARCH
 
 if TYPE_CHECKING:
+    from console.messages import Line, MapObject, Region, RenderData
     from console.runtime import Simulation
     from console.scenarios.seek_sample.scenario import SeekSampleScenario
 
 
-def render_scene(sc: SeekSampleScenario, sim: Simulation) -> dict[str, Any]:
+def render_scene(sc: SeekSampleScenario, sim: Simulation) -> RenderData:
     """Zones, blooms, sample points, the storm, sampler lines, HUD (+ beliefs).
 
     Coordinates in m (local frame), headings in degrees nautical; with the ``belief``
@@ -24,10 +25,10 @@ def render_scene(sc: SeekSampleScenario, sim: Simulation) -> dict[str, Any]:
     of the fleet is in (row-major, ``shape`` = rows × cols, ``resolution`` m).
     """
     t = sim.t
-    regions: list[dict[str, Any]] = [
+    regions: list[Region] = [
         {"name": f"zone {zn.name}", "points": zn.corners(), "color": "#4d4d4d",
          "fill": False} for zn in sc.zones]
-    objects: list[dict[str, Any]] = []
+    objects: list[MapObject] = []
     for b in sc.blooms:
         if not b.alive(t):
             continue
@@ -50,7 +51,7 @@ def render_scene(sc: SeekSampleScenario, sim: Simulation) -> dict[str, Any]:
                         "y": round(float(cy), 2), "radius": storm.radius,
                         "heading": round(math.degrees(math.atan2(*storm.velocity)) % 360, 2),
                         "color": "#3f007d"})
-    lines = []
+    lines: list[Line] = []
     for i, name in enumerate(sim.names):
         k = int(sc.target[i])
         wanted = SEARCH if sc.config.allocation == "kemna" else SAMPLE
@@ -74,7 +75,7 @@ def render_scene(sc: SeekSampleScenario, sim: Simulation) -> dict[str, Any]:
     xmax = max(z.xmax for z in sc.zones) + 30
     ymin = min(z.ymin for z in sc.zones) - 30
     ymax = max(z.ymax for z in sc.zones) + 30
-    out: dict[str, Any] = {
+    out: RenderData = {
         "regions": regions, "objects": objects, "lines": lines,
         "bounds": [xmin, ymin, xmax, ymax],
         "hud": {"zone": counts, "migration": state, "storm": storm is not None,

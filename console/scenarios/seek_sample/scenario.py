@@ -60,6 +60,7 @@ from console.agents.dynamics import get_model
 from console.agents.ivp import Behavior, HelmContext
 from console.agents.nod import NODParams
 from console.commands import Command, CommandError, Signal
+from console.messages import RenderData
 from console.runtime import Simulation
 from console.scenarios.base import Scenario, VehicleSpec, vehicle_name
 from console.scenarios.seek_sample.behaviours import OPTION_BEHAVIOURS, make_behaviours
@@ -395,7 +396,7 @@ class SeekSampleScenario(Scenario[SeekSampleConfig]):
         """The config's ``duration`` (s)."""
         return float(self.config.duration)
 
-    def render(self, sim: Simulation) -> dict[str, Any]:
+    def render(self, sim: Simulation) -> RenderData:
         """Zones, blooms, sample points, the storm, sampler lines, HUD (+ beliefs)
         (:func:`.render.render_scene`)."""
         return render_scene(self, sim)

@@ -320,7 +320,7 @@ class _Udp(_Transport):
         r, _, _ = select.select([self.sock], [], [], timeout)
         if not r:
             return []
-        out = []
+        out: list[Any] = []
         while len(out) < MAX_BATCH:
             try:
                 data, addr = self.sock.recvfrom(65535)
