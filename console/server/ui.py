@@ -103,6 +103,8 @@ class ConsoleUI:
         self.bifurcation = BifurcationWorker()
         self.selected: int | None = None
         self._info: ScenarioInfo | None = None
+        self._caller = threading.local()
+        """``.client``: the browser whose callback this thread is running."""
         self._run_key: Any = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -391,7 +393,7 @@ class ConsoleUI:
         def cb(event: Any) -> None:
             if getattr(event, "client", None) is None:
                 return
-            self._event_client = event.client
+            self._caller.client = event.client
             try:
                 fn(event.target)
             except Exception as exc:
@@ -400,7 +402,9 @@ class ConsoleUI:
         return cb
 
     def _submit(self, command: Command, client: Any = None) -> concurrent.futures.Future:
-        client = client or getattr(self, "_event_client", None)
+        # the browser whose event this is: viser runs callbacks in a thread pool, so the
+        # client is kept per thread (two operators never get each other's notices)
+        client = client if client is not None else getattr(self._caller, "client", None)
         fut = self.source.submit(command)
         self._last_edit = time.monotonic()
 
@@ -436,14 +440,14 @@ class ConsoleUI:
     def _on_clock(self, event: Any) -> None:
         if event.client is None:
             return
-        self._event_client = event.client
+        self._caller.client = event.client
         cmd = {"Pause": Pause(), "Resume": Resume(), "Step": Step(ticks=1)}[event.target.value]
         self._submit(cmd)
 
     def _on_reset(self, event: Any) -> None:
         if event.client is None:
             return
-        self._event_client = event.client
+        self._caller.client = event.client
         name = self.scenario_dd.value
         current = self._info.name if self._info is not None else None
         try:
@@ -457,7 +461,7 @@ class ConsoleUI:
     def _on_radio(self, event: Any) -> None:
         if event.client is None:
             return
-        self._event_client = event.client
+        self._caller.client = event.client
         if self.selected is None:
             self._notify(event.client, "No vehicle", "Pick a vehicle first.")
             return
@@ -467,7 +471,7 @@ class ConsoleUI:
     def _on_hold(self, event: Any) -> None:
         if event.client is None:
             return
-        self._event_client = event.client
+        self._caller.client = event.client
         if self.selected is None:
             self._notify(event.client, "No vehicle", "Pick a vehicle first.")
             return
@@ -498,7 +502,7 @@ class ConsoleUI:
         snap = self.source.latest_snapshot()
         x, y = hit
         near = self.map.nearest_vehicle(snap, x, y)
-        self._event_client = event.client
+        self._caller.client = event.client
         if near is not None:
             self._select(near)
             return
