@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -50,10 +51,33 @@ CAPABILITIES = frozenset({"plots"})
 """The capabilities a spec may list."""
 
 
+def register(spec: ScenarioSpec) -> None:
+    """Add a scenario to :data:`REGISTRY` (a plug-in's, or an example's), by its spec.
+
+    Raises:
+        ConfigError: the name is taken, or the entry point is not ``"module:Class"``.
+    """
+    if spec.name in REGISTRY:
+        raise ConfigError(f"scenario {spec.name!r} is already registered")
+    module, _, cls = spec.entry_point.partition(":")
+    if not module or not cls:
+        raise ConfigError(f"entry point must be 'module:Class', got {spec.entry_point!r}")
+    unknown = spec.capabilities - CAPABILITIES
+    if unknown:
+        raise ConfigError(f"unknown capabilities {sorted(unknown)}; known: "
+                          f"{', '.join(sorted(CAPABILITIES))}")
+    REGISTRY[spec.name] = spec
+
+
 def available() -> list[str]:
     """Scenario names whose module is present in this installation."""
-    return [name for name, spec in REGISTRY.items()
-            if importlib.util.find_spec(spec.entry_point.split(":")[0]) is not None]
+    return [name for name, spec in REGISTRY.items() if _importable(spec.entry_point)]
+
+
+def _importable(entry_point: str) -> bool:
+    module = entry_point.split(":")[0]
+    # a module already imported (a running script's __main__) has no spec to find
+    return module in sys.modules or importlib.util.find_spec(module) is not None
 
 
 def spec(name: str) -> ScenarioSpec:
@@ -125,6 +149,7 @@ __all__ = [
     "make_config",
     "make_scenario",
     "param",
+    "register",
     "scenario_class",
     "spec",
     "vehicle_name",

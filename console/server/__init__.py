@@ -1,0 +1,39 @@
+"""The console's server side: the only package that touches the network and the UI.
+
+Its public face, by concern (each name is imported on first use, so that importing one
+part, e.g. the recorder in ``cbpa run``, does not start viser or FastAPI):
+
+* running: :class:`Runner` (the clock owner and its one command queue),
+  :func:`make_simulation`;
+* serving: :class:`ConsoleServer` (viser UI + REST API in one process), :func:`serve`,
+  :func:`create_app` (the FastAPI app over a runner);
+* recording: :class:`Recorder` (MCAP), :func:`open_log` and :class:`ReplaySource` (a
+  recorded run as the console's source), :func:`verify_log`;
+* MAVLink vehicles: ``console.server.mavlink``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_PUBLIC = {
+    "Runner": "console.server.runner",
+    "make_simulation": "console.server.runner",
+    "ConsoleServer": "console.server.app",
+    "serve": "console.server.app",
+    "create_app": "console.server.api",
+    "Recorder": "console.server.recording",
+    "open_log": "console.server.replay",
+    "ReplaySource": "console.server.replay",
+    "verify_log": "console.server.replay",
+}
+
+__all__ = sorted(_PUBLIC)
+
+
+def __getattr__(name: str) -> Any:
+    module = _PUBLIC.get(name)
+    if module is None:
+        raise AttributeError(f"module 'console.server' has no attribute {name!r}")
+    return getattr(importlib.import_module(module), name)
