@@ -59,7 +59,7 @@ from console.messages import (
     VehicleRow,
     to_wire,
 )
-from console.runtime import MODEL_VERSION, census_of
+from console.runtime import MODEL_VERSION, SimulatedBackend, census_of
 from console.server.recording import (
     TICK_TOPICS,
     TOPIC_COMMANDS,
@@ -825,7 +825,8 @@ def verify_log(log: RunLog, *, tolerance: float = 1e-9,
                     f"{meta.get('version', '?')}); this build runs model version "
                     f"{MODEL_VERSION}, whose numerics differ: the log still replays and "
                     "exports, but cannot be re-run to the bit")
-    if meta.get("backend", "SimulatedBackend") != "SimulatedBackend":
+    simulated = SimulatedBackend.__name__  # run_meta records type(sim.backend).__name__
+    if meta.get("backend", simulated) != simulated:
         return fail(f"the run used the {meta['backend']} backend; only simulated "
                     "fleets re-run deterministically")
     if int(meta.get("start_tick", 0)) != 0:

@@ -14,8 +14,6 @@ from typing import Any
 
 import numpy as np
 
-from console.server.ui_map import hex_rgb
-
 AGENT_PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b",
                  "#e377c2", "#7f7f7f", "#bcbd22", "#17becf", "#393b79", "#637939")
 """Line colours of the per-agent plot series (agents are not option-coloured there: their
@@ -448,7 +446,3 @@ def bifurcation_image(result: dict[str, Any], point: tuple[float, float] | None,
             img[(cy + yy)[m], (cx + xx)[m]] = color
     return img
 
-
-def option_rgb(colors: list[str]) -> np.ndarray:
-    """Option colours as (N_o, 3) uint8."""
-    return np.array([hex_rgb(c) for c in colors], dtype=np.uint8)

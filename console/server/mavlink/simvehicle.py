@@ -404,15 +404,6 @@ class SimVehicle:
                                             name=f"sim-vehicle {self.sysid}")
             self._thread.start()
 
-    def run_forever(self) -> None:
-        """Block until :meth:`stop` (or Ctrl-C) — the CLI's main loop."""
-        self.start()
-        try:
-            while not self._stop.wait(0.5):
-                pass
-        finally:
-            self.stop()
-
     def stop(self) -> None:
         """Stop the thread and close the link."""
         self._stop.set()
