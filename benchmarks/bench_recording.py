@@ -24,7 +24,7 @@ from typing import Any
 
 from console.runtime import Simulation
 from console.scenarios import available, make_scenario
-from console.server.recording import Recorder
+from console.server.recording.recorder import Recorder
 
 
 def _scenario(name: str, vehicles: int) -> Any:

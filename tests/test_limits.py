@@ -9,7 +9,7 @@ from console.commands import SPEED_MAX_MPS, WARP_MAX, WARP_MIN, CommandError, Se
 from console.runtime import Simulation
 from console.scenarios import REGISTRY, make_scenario, scenario_class
 from console.scenarios.config import NOD_RANGES, ConfigError, build, describe
-from console.server import ui_controls
+from console.server.ui import controls as ui_controls
 
 
 @pytest.mark.parametrize("name", sorted(REGISTRY))

@@ -23,7 +23,7 @@ from console.cli import main as cli_main
 from console.commands import CutComms, Hold, Pause, SetNOD
 from console.runtime import Simulation
 from console.scenarios import make_scenario
-from console.server.recording import (
+from console.server.recording.recorder import (
     SCHEMAS,
     TICK_TOPICS,
     TOPIC_COMMS,
@@ -38,7 +38,7 @@ from console.server.recording import (
     heading_quaternion,
     rgba,
 )
-from console.server.replay import iter_messages, open_log
+from console.server.recording.replay import iter_messages, open_log
 
 
 def demo_sim(seed: int = 3, boats: int = 4) -> Simulation:
@@ -160,7 +160,7 @@ def test_sigkill_loses_only_the_last_seconds(tmp_path: Path) -> None:
         import time
         from console.runtime import Simulation
         from console.scenarios import make_scenario
-        from console.server.recording import Recorder
+        from console.server.recording.recorder import Recorder
         sim = Simulation(make_scenario("demo", overrides={{"boats": 3}}), seed=1)
         Recorder.for_simulation(sim, {str(path)!r}, chunk_seconds=0.5)
         start = time.monotonic()

@@ -25,7 +25,7 @@ from console.cli import main as cli_main
 from console.commands import SetNOD
 from console.runtime import Simulation
 from console.scenarios import make_scenario
-from console.server.replay import LogError, iter_messages, open_log
+from console.server.recording.replay import LogError, iter_messages, open_log
 
 SIM_SECONDS = 40.0
 
@@ -33,7 +33,7 @@ SIM_SECONDS = 40.0
 @pytest.fixture(scope="module")
 def whole(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A complete recording of 40 s of the demo, one chunk per (sim = wall) second."""
-    from console.server.recording import Recorder
+    from console.server.recording.recorder import Recorder
 
     path = tmp_path_factory.mktemp("damage") / "whole.mcap"
     sim = Simulation(make_scenario("demo", overrides={"boats": 4}), seed=2)
@@ -188,7 +188,7 @@ def test_cli_replay_and_export_work_on_the_recovered_part(
     assert cli_main(["replay", str(bad), "--verify", "--quiet"]) in (0, 1)
     assert recovered in capsys.readouterr().out
 
-    import console.server.replay_ui as replay_ui
+    import console.server.ui.replay as replay_ui
 
     served: list[Any] = []
     monkeypatch.setattr(replay_ui, "serve_replay",
@@ -199,8 +199,8 @@ def test_cli_replay_and_export_work_on_the_recovered_part(
 
 
 def test_the_viewer_says_the_log_is_damaged(whole: Path, tmp_path: Path) -> None:
-    from console.server.replay import ReplaySource
-    from console.server.replay_ui import _log_note
+    from console.server.recording.replay import ReplaySource
+    from console.server.ui.replay import _log_note
 
     size = whole.stat().st_size
     flips = random.Random(7).sample(range(8, size - 8), 64)
@@ -218,7 +218,7 @@ def test_the_viewer_says_the_log_is_damaged(whole: Path, tmp_path: Path) -> None
 @pytest.fixture(scope="module")
 def small(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[Any], list[Any]]:
     """A 10 s recording (one chunk per second), its chunks and its messages."""
-    from console.server.recording import Recorder
+    from console.server.recording.recorder import Recorder
 
     path = tmp_path_factory.mktemp("small") / "small.mcap"
     sim = Simulation(make_scenario("demo", overrides={"boats": 2}), seed=4)

@@ -34,8 +34,8 @@ from console.commands import (
 )
 from console.runtime import Simulation
 from console.scenarios import make_scenario
-from console.server.recording import TOPIC_COMMANDS, TOPIC_OPINIONS, Recorder
-from console.server.replay import (
+from console.server.recording.recorder import TOPIC_COMMANDS, TOPIC_OPINIONS, Recorder
+from console.server.recording.replay import (
     LogError,
     ReplaySource,
     open_log,
@@ -352,7 +352,7 @@ def test_replay_console_timeline_controls(scripted_log: Path) -> None:
 
     import viser
 
-    from console.server.replay_ui import ReplayConsole
+    from console.server.ui.replay import ReplayConsole
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -427,7 +427,7 @@ def test_runner_recordings_verify_across_a_reset(tmp_path: Path) -> None:
 
 def test_reading_in_small_blocks_gives_the_same_arrays(scripted_log: Path,
                                                        monkeypatch: pytest.MonkeyPatch) -> None:
-    import console.server.replay as replay
+    import console.server.recording.replay as replay
 
     whole = open_log(scripted_log)
     monkeypatch.setattr(replay, "_ROWS_BLOCK", 7)  # 46 ticks → 7 blocks

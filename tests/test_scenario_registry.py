@@ -39,3 +39,18 @@ def test_spec_matches_the_class(name: str) -> None:
     assert ("plots" in spec.capabilities) == (cls.plots is not Scenario.plots)
     duration = cls().mission_duration()
     assert duration is None or duration > 0
+
+
+def test_register_refuses_a_taken_name_a_bad_entry_point_or_capability() -> None:
+    from console.scenarios import ScenarioSpec, register
+    from console.scenarios.config import ConfigError
+
+    before = dict(REGISTRY)
+    with pytest.raises(ConfigError, match="already registered"):
+        register(ScenarioSpec("demo", "console.scenarios.demo:DemoScenario"))
+    with pytest.raises(ConfigError, match="module:Class"):
+        register(ScenarioSpec("nowhere", "console.scenarios.demo"))
+    with pytest.raises(ConfigError, match="capabilities"):
+        register(ScenarioSpec("flying", "console.scenarios.demo:DemoScenario",
+                              capabilities=frozenset({"wings"})))
+    assert before == REGISTRY

@@ -184,7 +184,7 @@ def test_the_ui_seed_field_refuses_what_a_seed_cannot_be(runner: Runner) -> None
     the operator why."""
     import viser
 
-    from console.server.ui import ConsoleUI
+    from console.server.ui.console import ConsoleUI
 
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     ui = ConsoleUI(server, runner)
@@ -263,7 +263,7 @@ def test_a_map_click_with_a_bad_ray_drops_nothing(runner: Runner) -> None:
     refused with a notification, not an exception in viser's thread."""
     import viser
 
-    from console.server.ui import ConsoleUI
+    from console.server.ui.console import ConsoleUI
 
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
     ui = ConsoleUI(server, runner)

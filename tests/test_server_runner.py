@@ -32,9 +32,9 @@ from console.commands import (
 from console.runtime import Simulation
 from console.server import security
 from console.server.runner import Runner, make_simulation, recording_path
-from console.server.ui_analysis import adjacency_from_edges, analyse, operating_point
-from console.server.ui_map import fleet_extent, hex_rgb, ray_to_ground, yaw_wxyz
-from console.server.ui_panels import History, metrics_html, plotted_agents, utility_image
+from console.server.ui.analysis import adjacency_from_edges, analyse, operating_point
+from console.server.ui.map import fleet_extent, hex_rgb, ray_to_ground, yaw_wxyz
+from console.server.ui.panels import History, metrics_html, plotted_agents, utility_image
 
 
 def test_make_simulation_validates() -> None:
@@ -190,7 +190,7 @@ def test_a_recording_failure_reaches_the_operator_and_outlives_a_reset() -> None
     from fastapi.testclient import TestClient
 
     from console.server.api import create_app
-    from console.server.ui_panels import status_html
+    from console.server.ui.panels import status_html
 
     class FlakyRecorder:
         made = 0
@@ -448,7 +448,7 @@ def test_map_draws_vessels_as_hulls_and_the_rest_as_markers() -> None:
 
     from console.runtime import Simulation
     from console.scenarios import make_scenario
-    from console.server.ui_map import MapLayer
+    from console.server.ui.map import MapLayer
 
     sim = Simulation(make_scenario("ctf", overrides={"red": "default"}), seed=0)
     sim.run(1.0)

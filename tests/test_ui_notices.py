@@ -28,7 +28,7 @@ class Event:
 def test_each_operator_gets_their_own_refusal() -> None:
     import viser
 
-    from console.server.ui import ConsoleUI
+    from console.server.ui.console import ConsoleUI
 
     runner = Runner(make_simulation("demo", seed=0), paused=True)
     server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)

@@ -85,7 +85,7 @@ def _last_headline(log: Any) -> tuple[float, str] | None:
     (None for a scenario this install lacks or metrics it cannot read)."""
     if not log.metrics:
         return None
-    from console.server.replay import rebuild_scenario
+    from console.server.recording.replay import rebuild_scenario
 
     last = log.metrics[-1]
     try:
@@ -97,7 +97,7 @@ def _last_headline(log: Any) -> tuple[float, str] | None:
 
 def run(args: argparse.Namespace) -> int:
     """Carry out ``cbpa replay``."""
-    from console.server.replay import LogError, open_log, verify_log
+    from console.server.recording.replay import LogError, open_log, verify_log
 
     try:
         log = open_log(args.log)
@@ -140,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _view(log: Any, args: argparse.Namespace) -> int:
     """Play the log in the console UI."""
-    from console.server.replay import ReplaySource
+    from console.server.recording.replay import ReplaySource
 
     note = _read_note(log)
     if note:
@@ -150,7 +150,7 @@ def _view(log: Any, args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise CLIError(str(exc)) from None
     try:
-        from console.server.replay_ui import serve_replay
+        from console.server.ui.replay import serve_replay
     except ImportError:
         raise CLIError("the console UI is not available in this installation; "
                        "use --verify, --info or cbpa export") from None

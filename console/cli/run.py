@@ -154,7 +154,7 @@ def _start_recording(sim: Any, args: argparse.Namespace) -> Any:
     """The MCAP recorder of this run, attached to ``sim``, or None with --no-record."""
     if not getattr(args, "record", True):
         return None
-    from console.server.recording import Recorder, default_run_path
+    from console.server.recording.recorder import Recorder, default_run_path
 
     path = (output_path(args.out, "--out") if args.out
             else default_run_path(sim.scenario.name, sim.seed))

@@ -98,7 +98,7 @@ def recorder_factory(folder: Path, report: Callable[[str], None] | None = None,
     and left as the runner's ``recorder`` in its failed state (``recorder.error``,
     ``recorder.status()``), for the console to show.
     """
-    from console.server.recording import FailedRecording, Recorder
+    from console.server.recording.recorder import FailedRecording, Recorder
     from console.server.runner import recording_path
 
     tell = report or _print_error

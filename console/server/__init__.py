@@ -9,7 +9,9 @@ part, e.g. the recorder in ``cbpa run``, does not start viser or FastAPI):
   :func:`create_app` (the FastAPI app over a runner);
 * recording: :class:`Recorder` (MCAP), :func:`open_log` and :class:`ReplaySource` (a
   recorded run as the console's source), :func:`verify_log`;
-* MAVLink vehicles: ``console.server.mavlink``.
+* subpackages by concern: ``console.server.ui`` (the viser console),
+  ``console.server.recording`` (MCAP recording and replay), ``console.server.mavlink``
+  (real and SITL boats); the API is ``console.server.api``.
 """
 
 from __future__ import annotations
@@ -24,9 +26,9 @@ _PUBLIC = {
     "serve": "console.server.app",
     "create_app": "console.server.api",
     "Recorder": "console.server.recording",
-    "open_log": "console.server.replay",
-    "ReplaySource": "console.server.replay",
-    "verify_log": "console.server.replay",
+    "open_log": "console.server.recording",
+    "ReplaySource": "console.server.recording",
+    "verify_log": "console.server.recording",
 }
 
 __all__ = sorted(_PUBLIC)

@@ -49,7 +49,7 @@ from console.server.security import (
     token_matches,
     url_host,
 )
-from console.server.ui import ConsoleUI
+from console.server.ui.console import ConsoleUI
 
 log = logging.getLogger(__name__)
 

@@ -55,7 +55,7 @@ from console.messages import (
 from console.runtime import Simulation, VehicleBackend
 from console.scenarios import available, make_scenario
 from console.scenarios.config import ConfigError, to_dict
-from console.server.recording import Recorder, default_run_path, run_meta, scenario_info
+from console.server.recording.recorder import Recorder, default_run_path, run_meta, scenario_info
 
 log = logging.getLogger(__name__)
 

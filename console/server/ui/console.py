@@ -9,7 +9,7 @@ next snapshot. Every GUI element lives on the server, so every connected browser
 
 Threads: viser runs callbacks in its thread pool; :class:`ConsoleUI` runs one render
 thread (map at ``map_hz``, panels at ``panel_hz``); the bifurcation analysis runs in its
-own worker (:mod:`console.server.ui_analysis`).
+own worker (:mod:`console.server.ui.analysis`).
 """
 
 from __future__ import annotations
@@ -50,11 +50,10 @@ from console.commands import (
 )
 from console.messages import ScenarioInfo
 from console.scenarios.config import FieldInfo
-from console.server import ui_controls as controls
-from console.server import ui_panels as panels
 from console.server.static import stylesheet_html
-from console.server.ui_analysis import BifurcationWorker, operating_point
-from console.server.ui_map import MapLayer, frame_camera, ray_to_ground
+from console.server.ui import controls, panels
+from console.server.ui.analysis import BifurcationWorker, operating_point
+from console.server.ui.map import MapLayer, frame_camera, ray_to_ground
 
 log = logging.getLogger(__name__)
 

@@ -16,7 +16,7 @@ from viser import uplot
 
 from console.commands import SEED_MAX, CommandError
 from console.scenarios.config import NOD_RANGES, FieldInfo
-from console.server import ui_panels as panels
+from console.server.ui import panels
 
 # Fleet-wide NOD controls, in the panel's order: key, label, min, max, step (label and
 # span from the one table of NOD ranges).

@@ -60,7 +60,7 @@ from console.messages import (
     to_wire,
 )
 from console.runtime import MODEL_VERSION, SimulatedBackend, census_of
-from console.server.recording import (
+from console.server.recording.recorder import (
     TICK_TOPICS,
     TOPIC_COMMANDS,
     TOPIC_COMMS,

@@ -17,8 +17,8 @@ from typing import Any
 
 import viser
 
-from console.server.replay import ReplaySource
-from console.server.ui import ConsoleUI
+from console.server.recording.replay import ReplaySource
+from console.server.ui.console import ConsoleUI
 
 log = logging.getLogger(__name__)
 

@@ -1,0 +1,30 @@
+"""The operator console (viser): the only part of the server that draws.
+
+* :mod:`~console.server.ui.console` — :class:`ConsoleUI`, the panels and controls over a
+  snapshot source (the live runner or a replay);
+* :mod:`~console.server.ui.replay` — :class:`ReplayConsole`, the console on a recorded
+  run with a timeline;
+* :mod:`~console.server.ui.map` (the top-down map), :mod:`~console.server.ui.panels`
+  (HTML panels), :mod:`~console.server.ui.controls` (control builders),
+  :mod:`~console.server.ui.analysis` (the bifurcation worker).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_PUBLIC = {
+    "ConsoleUI": "console.server.ui.console",
+    "SnapshotSource": "console.server.ui.console",
+    "ReplayConsole": "console.server.ui.replay",
+}
+
+__all__ = sorted(_PUBLIC)
+
+
+def __getattr__(name: str) -> Any:
+    module = _PUBLIC.get(name)
+    if module is None:
+        raise AttributeError(f"module 'console.server.ui' has no attribute {name!r}")
+    return getattr(importlib.import_module(module), name)
