@@ -16,14 +16,14 @@ from hypothesis import HealthCheck, settings
 
 schemathesis = pytest.importorskip("schemathesis")
 
-from console.server import api  # noqa: E402
 from console.server.api import create_app  # noqa: E402
+from console.server.api import routes as api_routes  # noqa: E402
 from console.server.runner import Runner  # noqa: E402
 
 
 @pytest.fixture
 def api_app(monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
-    monkeypatch.setattr(api, "COMMAND_TIMEOUT_S", 0.5)  # a long step is answered 202
+    monkeypatch.setattr(api_routes, "COMMAND_TIMEOUT_S", 0.5)  # a long step is answered 202
     runner = Runner(make_action_sim(), paused=True, max_resets_per_minute=1000).start()
     try:
         yield create_app(runner)

@@ -16,8 +16,8 @@ from conftest import make_action_sim
 from fastapi.testclient import TestClient
 
 from console.commands import AddIntruder, CommandError, Hold, Pause, Reset, SetNOD, Step
-from console.server import api
 from console.server.api import create_app
+from console.server.api import routes as api_routes
 from console.server.runner import (
     MAX_INTRUDERS,
     MAX_QUEUED,
@@ -52,7 +52,7 @@ def test_a_long_step_lets_other_commands_through(runner: Runner) -> None:
 
 def test_a_step_still_under_way_is_answered_202(runner: Runner,
                                                 monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(api, "COMMAND_TIMEOUT_S", 3.0)  # the step takes ≥ 20 s
+    monkeypatch.setattr(api_routes, "COMMAND_TIMEOUT_S", 3.0)  # the step takes ≥ 20 s
     _slow(runner)
     with TestClient(create_app(runner)) as c:
         r = c.post("/api/clock/step", json={"ticks": 10_000})
@@ -79,7 +79,7 @@ def blocked(runner: Runner) -> Iterator[threading.Event]:
 
 def test_a_503_means_the_command_was_not_and_will_not_be_applied(
         runner: Runner, blocked: threading.Event, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(api, "COMMAND_TIMEOUT_S", 0.3)
+    monkeypatch.setattr(api_routes, "COMMAND_TIMEOUT_S", 0.3)
     with TestClient(create_app(runner)) as c:
         r = c.post("/api/hold", json={"agent": "abe"})
         assert r.status_code == 503, r.text
@@ -91,7 +91,7 @@ def test_a_503_means_the_command_was_not_and_will_not_be_applied(
         time.sleep(0.2)
         assert not runner.sim.held.any() and not runner.sim.radio_cut.any()
         assert [e["command"]["kind"] for e in runner.sim.events] == []
-        monkeypatch.setattr(api, "COMMAND_TIMEOUT_S", 30.0)
+        monkeypatch.setattr(api_routes, "COMMAND_TIMEOUT_S", 30.0)
     with TestClient(create_app(runner)) as c:
         assert c.post("/api/hold", json={"agent": "abe"}).status_code == 200  # and now it is
 

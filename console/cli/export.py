@@ -123,6 +123,12 @@ def export_csv(log: Any, folder: str | Path) -> list[Path]:
             # repr of a float round-trips, so the CSV holds the recorded values exactly
             w.writerows(rows)
         written.append(p)
+    return written + _write_documents(log, out)
+
+
+def _write_documents(log: Any, out: Path) -> list[Path]:
+    """The log's JSON documents (meta, summary…) into ``out``; the files written."""
+    written = []
     for name, doc in _documents(log).items():
         p = out / f"{name}.json"
         p.write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
@@ -146,11 +152,7 @@ def export_parquet(log: Any, folder: str | Path) -> list[Path]:
         p = out / f"{name}.parquet"
         pq.write_table(table, p)
         written.append(p)
-    for name, doc in _documents(log).items():
-        p = out / f"{name}.json"
-        p.write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
-        written.append(p)
-    return written
+    return written + _write_documents(log, out)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from console.agents.geodesy import GeoOrigin
-from console.server.mavlink.backend import read_own_telemetry, scenario_origin
+from console.server.mavlink.backend import command_and_read, read_own_telemetry, scenario_origin
 from console.server.mavlink.link import MavlinkLink, mavlink
 from console.server.mavlink.vehicle import MavlinkVehicle
 
@@ -87,14 +87,7 @@ class _OnboardBackend:
         self.index, self.vehicle, self.origin = index, vehicle, origin
 
     def step(self, sim: Simulation, dt: float) -> None:
-        i, v = self.index, self.vehicle
-        if sim.held[i]:
-            v.hold()
-        else:
-            v.release()
-            v.command(float(sim.desired_heading[i]),
-                      float(max(0.0, min(sim.desired_speed[i], sim.speed_max[i]))))
-        read_own_telemetry(sim, i, v, self.origin)
+        command_and_read(sim, self.index, self.vehicle, self.origin)
 
 
 class OnboardAgent:

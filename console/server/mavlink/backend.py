@@ -74,13 +74,7 @@ class MavlinkBackend:
         for i, v in enumerate(self.vehicles):
             if v is None:
                 continue
-            if sim.held[i]:
-                v.hold()
-            else:
-                v.release()
-                v.command(float(sim.desired_heading[i]),
-                          float(max(0.0, min(sim.desired_speed[i], sim.speed_max[i]))))
-            read_own_telemetry(sim, i, v, self.origin)
+            command_and_read(sim, i, v, self.origin)
             sim.link_up[i] = not v.lost
         if self.dynamics is not None:
             rows = self.sim_rows
@@ -92,6 +86,18 @@ class MavlinkBackend:
     def status(self) -> list[dict[str, Any] | None]:
         """Per row: the MAVLink vehicle's status, or None for a simulated boat."""
         return [v.status() if v is not None else None for v in self.vehicles]
+
+
+def command_and_read(sim: Simulation, i: int, v: MavlinkVehicle, origin: GeoOrigin) -> None:
+    """Step 4 of the tick for MAVLink row i: HOLD, or send the helm's heading and speed
+    (capped at the vehicle's maximum); then copy in its latest telemetry."""
+    if sim.held[i]:
+        v.hold()
+    else:
+        v.release()
+        v.command(float(sim.desired_heading[i]),
+                  float(max(0.0, min(sim.desired_speed[i], sim.speed_max[i]))))
+    read_own_telemetry(sim, i, v, origin)
 
 
 def read_own_telemetry(sim: Simulation, i: int, v: MavlinkVehicle, origin: GeoOrigin) -> None:

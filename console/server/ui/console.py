@@ -457,24 +457,26 @@ class ConsoleUI:
             return
         self._submit(cmd)
 
-    def _on_radio(self, event: Any) -> None:
+    def _selected_for(self, event: Any) -> int | None:
+        """The selected vehicle for a browser's vehicle action, or None (with a notice to
+        that browser when none is selected; nothing for a programmatic event)."""
         if event.client is None:
-            return
+            return None
         self._caller.client = event.client
         if self.selected is None:
             self._notify(event.client, "No vehicle", "Pick a vehicle first.")
-            return
-        cls = CutComms if event.target.value == "Cut comms" else RestoreComms
-        self._submit(cls(agent=self.selected))
+        return self.selected
+
+    def _on_radio(self, event: Any) -> None:
+        agent = self._selected_for(event)
+        if agent is not None:
+            cls = CutComms if event.target.value == "Cut comms" else RestoreComms
+            self._submit(cls(agent=agent))
 
     def _on_hold(self, event: Any) -> None:
-        if event.client is None:
-            return
-        self._caller.client = event.client
-        if self.selected is None:
-            self._notify(event.client, "No vehicle", "Pick a vehicle first.")
-            return
-        self._submit(Hold(agent=self.selected, on=event.target.value == "Hold"))
+        agent = self._selected_for(event)
+        if agent is not None:
+            self._submit(Hold(agent=agent, on=event.target.value == "Hold"))
 
     def _on_fleet_hold(self, event: Any) -> None:
         client = event.client
