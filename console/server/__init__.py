@@ -16,8 +16,7 @@ part, e.g. the recorder in ``cbpa run``, does not start viser or FastAPI):
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from console.server._lazy import lazy_attributes
 
 _PUBLIC = {
     "Runner": "console.server.runner",
@@ -33,9 +32,4 @@ _PUBLIC = {
 
 __all__ = sorted(_PUBLIC)
 
-
-def __getattr__(name: str) -> Any:
-    module = _PUBLIC.get(name)
-    if module is None:
-        raise AttributeError(f"module 'console.server' has no attribute {name!r}")
-    return getattr(importlib.import_module(module), name)
+__getattr__ = lazy_attributes(__name__, _PUBLIC)
