@@ -1,7 +1,7 @@
 """The scenario contract: one class per mission on this small base.
 
 A scenario declares its options, the option structure (NOD parameters and comms), the
-option inputs f_opt, the behaviours per option (A_c), the world rules, the operator
+option inputs f_opt, the behaviors per option (A_c), the world rules, the operator
 actions it accepts and its metrics. The runtime (:class:`console.runtime.Simulation`)
 owns the fleet arrays and calls the hooks once per tick, in this order:
 
@@ -144,7 +144,7 @@ class Scenario(ABC, Generic[C]):
 
     @abstractmethod
     def behaviors(self) -> tuple[list[Behavior], np.ndarray]:
-        """Fresh behaviour objects and A_c (N_o × N_b, 0/1) mapping options to them."""
+        """Fresh behavior objects and A_c (N_o × N_b, 0/1) mapping options to them."""
 
     def initial_opinions(self, n_agents: int, rng: np.random.Generator) -> np.ndarray:
         """Opinions at t = 0 (N, N_o): small seeded noise that breaks symmetry."""
@@ -177,7 +177,7 @@ class Scenario(ABC, Generic[C]):
         """Step 3: option inputs b = f_opt (N, N_o) in 1/s, from local information."""
 
     def configure_helm(self, sim: Simulation, ctx: HelmContext) -> None:
-        """Step 3: set behaviour targets for this tick from ``ctx`` (own rows + contacts)."""
+        """Step 3: set behavior targets for this tick from ``ctx`` (own rows + contacts)."""
 
     def handle(self, sim: Simulation, command: Command) -> None:
         """Carry out a scenario action (AddIntruder, Signal, …) or refuse it.

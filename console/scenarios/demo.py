@@ -5,7 +5,7 @@ the dock and choose between two options, *station A* and *station B*, by a two-o
 dissensus (γ − δ < 0) over a range-limited comm graph. Each boat's input favours the
 nearer station (b ∝ the normalised distance difference), so the split follows the
 geometry; the coupling makes the fleet divide its effort instead of all going to one
-station. The behaviour for each option is one waypoint to its station.
+station. The behavior for each option is one waypoint to its station.
 """
 
 from __future__ import annotations
@@ -76,7 +76,7 @@ class DemoScenario(Scenario[DemoConfig]):
         return CommsConfig(comm_range=self.config.comm_range)
 
     def behaviors(self) -> tuple[list[Behavior], np.ndarray]:
-        """One waypoint behaviour per station."""
+        """One waypoint behavior per station."""
         c = self.config
         self._wp_a = Waypoint(name="to_station_a", priority=100.0, speed=c.transit_speed,
                               capture_radius=8.0)

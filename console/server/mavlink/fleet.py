@@ -98,7 +98,7 @@ class FleetFile:
     Attributes:
         entries: fleet rows in order.
         passphrase: MAVLink 2 signing passphrase or None.
-        gcs_failsafe: the GCS-loss behaviour set on every engaged boat (None: off).
+        gcs_failsafe: the GCS-loss behavior set on every engaged boat (None: off).
     """
 
     entries: list[VehicleEntry]
@@ -166,7 +166,7 @@ class MavlinkFleet:
         passphrase: MAVLink 2 signing passphrase for every link.
         timeout_s: heartbeat watchdog (s).
         rate_hz: target resend rate (Hz).
-        gcs_failsafe: the GCS-loss behaviour set on every engaged boat (None: leave the
+        gcs_failsafe: the GCS-loss behavior set on every engaged boat (None: leave the
             boats' parameters alone).
     """
 

@@ -52,7 +52,7 @@ FAILSAFE_MAX_REQUESTS = 10
 
 @dataclass(frozen=True)
 class GcsFailsafe:
-    """The GCS-loss behaviour the console sets on every boat it engages.
+    """The GCS-loss behavior the console sets on every boat it engages.
 
     The console writes ArduRover's FS_GCS_ENABLE = 1, FS_GCS_TIMEOUT = ``timeout_s`` and
     FS_ACTION (2 HOLD or 1 RTL) by PARAM_SET and reads each PARAM_VALUE answer back: when
@@ -130,7 +130,7 @@ class MavlinkVehicle:
         rate_hz: resend rate of the heading/speed target (Hz, ≥ 4: ArduRover drops a
             target after 3 s, and 4 Hz matches the MOOS helm).
         engage: ask for GUIDED and arm the boat when heard; False only watches.
-        gcs_failsafe: the GCS-loss behaviour written to an engaged boat before it is
+        gcs_failsafe: the GCS-loss behavior written to an engaged boat before it is
             switched to GUIDED and armed (None: leave the boat's parameters alone).
         clock: monotonic time source (s), replaceable in tests.
         start: start the sender thread now.

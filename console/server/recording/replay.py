@@ -408,7 +408,7 @@ class RunLog:
         option: (T, N) option index; undecided: (T, N) bool.
         desired_heading, desired_speed: (T, N) helm output (deg, m/s).
         held, link_up, radio_cut: (T, N) bool; degree: (T, N) int; connected: (T,) bool.
-        active: per tick, per vehicle, the active behaviour names.
+        active: per tick, per vehicle, the active behavior names.
         edges: per tick, the undirected comm-graph edges as an (E, 2) int array, i < j.
         world: (t, render document) pairs in time order.
         metrics: ``/metrics`` documents in time order.
@@ -675,7 +675,7 @@ class _Rows:
         self.active: list[list[tuple[str, ...]]] = []
         self.edges_flat: list[int] = []
         self.edge_counts: list[int] = []
-        self._shared: dict[tuple[str, ...], tuple[str, ...]] = {}  # one per behaviour set
+        self._shared: dict[tuple[str, ...], tuple[str, ...]] = {}  # one per behavior set
 
     def add(self, tick: int, docs: dict[str, dict[str, Any]],
             comms: dict[str, Any] | None) -> None:

@@ -226,7 +226,7 @@ def events_html(events: list[dict[str, Any]], *, limit: int = 18) -> str:
 
 def vehicle_html(v: dict[str, Any], options: list[str], colors: list[str],
                  neighbors: list[str], weights: dict[str, float] | None) -> str:
-    """The inspector's text: opinions, attention, inputs, behaviours, helm, battery."""
+    """The inspector's text: opinions, attention, inputs, behaviors, helm, battery."""
     opt = int(v.get("option_index", 0))
     color = colors[opt % len(colors)] if colors else "#888"
     zs = v.get("z") or []
@@ -249,7 +249,7 @@ def vehicle_html(v: dict[str, Any], options: list[str], colors: list[str],
         'option</th><th>z</th><th>b</th></tr>'
         f"</thead><tbody>{rows}</tbody></table>"
         f'<div>attention u = <b>{fmt(v.get("u"))}</b></div>'
-        f"<div>behaviours: {beh_txt}</div>"
+        f"<div>behaviors: {beh_txt}</div>"
         f'<div>heading {fmt(v.get("heading"))}° → desired {fmt(v.get("desired_heading"))}°; '
         f'speed {fmt(v.get("speed"))} → {fmt(v.get("desired_speed"))} m/s</div>'
         f'<div>battery {fmt(100 * float(v.get("battery", 0.0)))} % · {esc(link)}'
