@@ -294,6 +294,7 @@ class ConsoleServer:
         self.viser: viser.ViserServer | None = None
         self.ui: ConsoleUI | None = None
         self._http: list[_UvicornThread] = []
+        self._guarded_port = -1  # viser's port once its handshakes are guarded
 
     def start(self) -> ConsoleServer:
         """Start everything; returns once the UI and API accept connections."""
@@ -357,7 +358,7 @@ class ConsoleServer:
         self._http = []
         if self.viser is not None:
             self.viser.stop()
-            guard_viser_port(getattr(self, "_guarded_port", -1), None)
+            guard_viser_port(self._guarded_port, None)
         self.runner.stop()
 
     def __enter__(self) -> ConsoleServer:

@@ -102,6 +102,9 @@ class ConsoleUI:
         self.bifurcation = BifurcationWorker()
         self.selected: int | None = None
         self._info: ScenarioInfo | None = None
+        self._last_edit = -math.inf  # wall time (monotonic s) of this console's last edit
+        self._plot_agents: list[int] = []
+        self._weights: Any = None  # the inspector's last helm weights
         self._caller = threading.local()
         """``.client``: the browser whose callback this thread is running."""
         self._run_key: Any = None
@@ -527,7 +530,7 @@ class ConsoleUI:
             self.vehicle_dd.value = names[index] if index is not None else controls.NONE  # type: ignore[misc]  # viser: setter apart from getter
         self.inspect_image.visible = index is not None
         self._last_inspect = -math.inf
-        if index is not None and index not in getattr(self, "_plot_agents", []):
+        if index is not None and index not in self._plot_agents:
             self._build_plots(self.source.latest_snapshot())
             self.history.clear()
 
@@ -617,7 +620,7 @@ class ConsoleUI:
         self._sync_controls()
         warp = float((snap.get("clock") or {}).get("warp", self.warp.value))
         if abs(warp - float(self.warp.value)) > 1e-9 and (
-                time.monotonic() - getattr(self, "_last_edit", -math.inf) > 0.8):
+                time.monotonic() - self._last_edit > 0.8):
             # set elsewhere (API, another browser)
             self.warp.value = warp  # type: ignore[misc]  # viser: setter apart from getter
         self._update_bifurcation(snap)
@@ -687,7 +690,7 @@ class ConsoleUI:
                 self.inspect_image.image = panels.utility_image(
                     ins["combined"], ins["speeds"], decision=ins["decision"],
                     actual=(v["heading"], v["speed"]))
-        weights = weights if weights is not None else getattr(self, "_weights", None)
+        weights = weights if weights is not None else self._weights
         self._set_html(self.inspect_text, "inspect",
                        panels.vehicle_html(v, options, colors, nbrs, weights))
 
@@ -700,7 +703,7 @@ class ConsoleUI:
         version = self.source.latest_snapshot().get("params_version", 0)
         if not force and version == self._params_version:
             return
-        if not force and time.monotonic() - getattr(self, "_last_edit", -math.inf) < 0.8:
+        if not force and time.monotonic() - self._last_edit < 0.8:
             return
         self._params_version = version
         names = self._info.vehicles if self._info is not None else []
