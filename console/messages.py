@@ -3,7 +3,7 @@
 As viser's ``_messages.py`` does, each message is a dataclass (or, for the scenario's
 render data, a ``TypedDict``) with its units in the field docstrings. The simulation
 (:meth:`console.runtime.Simulation.snapshot_message`) and a replay
-(:meth:`console.server.recording.replay.RunLog.snapshot_message`) build the same
+(:meth:`console.server.recording.log.RunLog.snapshot_message`) build the same
 :class:`Snapshot`; the server's run loop wraps it in a :class:`PublishedSnapshot`. The
 JSON a client receives is :func:`to_wire` of a message; the REST API's response models
 (``GET /api/state``, ``GET /api/scenario``) and the MCAP channel schemas are derived from

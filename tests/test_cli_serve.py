@@ -15,7 +15,7 @@ import console.server.app as app
 import console.server.runner as runner_mod
 from console.cli import main
 from console.commands import Reset
-from console.server.recording.replay import open_log
+from console.server.recording.log import open_log
 
 
 def fake_serve(monkeypatch: pytest.MonkeyPatch,

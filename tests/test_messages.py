@@ -16,8 +16,9 @@ from console.commands import AddIntruder, CutComms, SetNOD, Step
 from console.runtime import Simulation
 from console.scenarios import REGISTRY, make_scenario
 from console.scenarios.config import FieldInfo
+from console.server.recording.log import open_log
 from console.server.recording.recorder import Recorder
-from console.server.recording.replay import ReplaySource, open_log
+from console.server.recording.replay import ReplaySource
 from console.server.runner import Runner, make_simulation
 
 

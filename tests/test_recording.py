@@ -23,6 +23,7 @@ from console.cli import main as cli_main
 from console.commands import CutComms, Hold, Pause, SetNOD
 from console.runtime import Simulation
 from console.scenarios import make_scenario
+from console.server.recording.log import open_log
 from console.server.recording.recorder import (
     SCHEMAS,
     TICK_TOPICS,
@@ -38,7 +39,7 @@ from console.server.recording.recorder import (
     heading_quaternion,
     rgba,
 )
-from console.server.recording.replay import iter_messages, open_log
+from console.server.recording.scan import iter_messages
 
 
 def demo_sim(seed: int = 3, boats: int = 4) -> Simulation:

@@ -25,7 +25,8 @@ from console.cli import main as cli_main
 from console.commands import SetNOD
 from console.runtime import Simulation
 from console.scenarios import make_scenario
-from console.server.recording.replay import LogError, iter_messages, open_log
+from console.server.recording.log import open_log
+from console.server.recording.scan import LogError, iter_messages
 
 SIM_SECONDS = 40.0
 

@@ -34,13 +34,11 @@ from console.commands import (
 )
 from console.runtime import Simulation
 from console.scenarios import make_scenario
+from console.server.recording.log import open_log
 from console.server.recording.recorder import TOPIC_COMMANDS, TOPIC_OPINIONS, Recorder
-from console.server.recording.replay import (
-    LogError,
-    ReplaySource,
-    open_log,
-    verify_log,
-)
+from console.server.recording.replay import ReplaySource
+from console.server.recording.scan import LogError
+from console.server.recording.verify import verify_log
 
 SCRIPT: dict[int, list[Command]] = {
     8: [SetNOD({"u": 3.0, "gamma": -0.9}, agents=(0, 2))],
@@ -427,7 +425,7 @@ def test_runner_recordings_verify_across_a_reset(tmp_path: Path) -> None:
 
 def test_reading_in_small_blocks_gives_the_same_arrays(scripted_log: Path,
                                                        monkeypatch: pytest.MonkeyPatch) -> None:
-    import console.server.recording.replay as replay
+    import console.server.recording.log as replay
 
     whole = open_log(scripted_log)
     monkeypatch.setattr(replay, "_ROWS_BLOCK", 7)  # 46 ticks → 7 blocks

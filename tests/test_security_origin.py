@@ -360,8 +360,9 @@ def test_the_replay_viewer_checks_origin_and_host(tmp_path: Path) -> None:
     """``cbpa replay``'s own viser server has the console's guards too."""
     from console.runtime import Simulation
     from console.scenarios import make_scenario
+    from console.server.recording.log import open_log
     from console.server.recording.recorder import Recorder
-    from console.server.recording.replay import ReplaySource, open_log
+    from console.server.recording.replay import ReplaySource
     from console.server.ui.replay import start_replay_viewer
 
     sim = Simulation(make_scenario("demo"), seed=0)

@@ -157,7 +157,8 @@ def export_parquet(log: Any, folder: str | Path) -> list[Path]:
 
 def run(args: argparse.Namespace) -> int:
     """Carry out ``cbpa export``."""
-    from console.server.recording.replay import LogError, open_log
+    from console.server.recording.log import open_log
+    from console.server.recording.scan import LogError
 
     if not args.csv_dir and not args.parquet_dir:
         raise CLIError("say where to write: --csv DIR and/or --parquet DIR")

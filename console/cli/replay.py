@@ -85,7 +85,7 @@ def _last_headline(log: Any) -> tuple[float, str] | None:
     (None for a scenario this install lacks or metrics it cannot read)."""
     if not log.metrics:
         return None
-    from console.server.recording.replay import rebuild_scenario
+    from console.server.recording.verify import rebuild_scenario
 
     last = log.metrics[-1]
     try:
@@ -97,7 +97,9 @@ def _last_headline(log: Any) -> tuple[float, str] | None:
 
 def run(args: argparse.Namespace) -> int:
     """Carry out ``cbpa replay``."""
-    from console.server.recording.replay import LogError, open_log, verify_log
+    from console.server.recording.log import open_log
+    from console.server.recording.scan import LogError
+    from console.server.recording.verify import verify_log
 
     try:
         log = open_log(args.log)

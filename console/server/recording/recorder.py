@@ -8,7 +8,7 @@ time. The topics, fields and units are documented in ``docs/recording.md``.
 Crash safety: the MCAP writer only writes whole chunks, so :class:`Recorder` closes the
 chunk in progress and flushes the file at least every ``chunk_seconds`` of wall time
 (and a chunk never grows past ``chunk_bytes``). A run killed with SIGKILL therefore loses
-at most the last ``chunk_seconds`` of wall time; :func:`console.server.recording.replay.open_log`
+at most the last ``chunk_seconds`` of wall time; :func:`console.server.recording.log.open_log`
 reads such a file without its summary section.
 
 Typical use::
