@@ -34,13 +34,11 @@ from console.commands import (
 )
 from console.runtime import Simulation
 from console.scenarios import make_scenario
-from console.server.recording import TOPIC_COMMANDS, TOPIC_OPINIONS, Recorder
-from console.server.replay import (
-    LogError,
-    ReplaySource,
-    open_log,
-    verify_log,
-)
+from console.server.recording.log import open_log
+from console.server.recording.recorder import TOPIC_COMMANDS, TOPIC_OPINIONS, Recorder
+from console.server.recording.replay import ReplaySource
+from console.server.recording.scan import LogError
+from console.server.recording.verify import verify_log
 
 SCRIPT: dict[int, list[Command]] = {
     8: [SetNOD({"u": 3.0, "gamma": -0.9}, agents=(0, 2))],
@@ -254,10 +252,10 @@ def test_replay_source_takes_clock_commands_only(scripted_log: Path) -> None:
     src.submit(Reset(seed=0))
     assert src.position() == 0.0 and src.latest_snapshot()["events"] == []
     info = src.scenario_info()
-    assert info["name"] == "demo" and info["replay"] and info["vehicles"] == \
+    assert info.name == "demo" and info.replay and info.vehicles == \
         ["abe", "ben", "cal", "deb"]
-    assert info["options"] == ["station_a", "station_b"]
-    assert info["actions"] == [] and info["fields"] == []
+    assert info.options == ["station_a", "station_b"]
+    assert info.actions == [] and info.fields == []
 
 
 def test_snapshot_shows_the_commands_effects(scripted_log: Path) -> None:
@@ -352,7 +350,7 @@ def test_replay_console_timeline_controls(scripted_log: Path) -> None:
 
     import viser
 
-    from console.server.replay_ui import ReplayConsole
+    from console.server.ui.replay import ReplayConsole
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -427,7 +425,7 @@ def test_runner_recordings_verify_across_a_reset(tmp_path: Path) -> None:
 
 def test_reading_in_small_blocks_gives_the_same_arrays(scripted_log: Path,
                                                        monkeypatch: pytest.MonkeyPatch) -> None:
-    import console.server.replay as replay
+    import console.server.recording.log as replay
 
     whole = open_log(scripted_log)
     monkeypatch.setattr(replay, "_ROWS_BLOCK", 7)  # 46 ticks → 7 blocks

@@ -8,37 +8,90 @@ scenario's tests call.
 from __future__ import annotations
 
 import importlib
+import importlib.util
+import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from console.scenarios.base import Scenario, VehicleSpec, vehicle_name
 from console.scenarios.config import ConfigError, build, describe, load_toml, param
 
-# name -> "module:Class"; imported on demand so one scenario's bug cannot break the rest.
-REGISTRY: dict[str, str] = {
-    "demo": "console.scenarios.demo:DemoScenario",
-    "hvu": "console.scenarios.hvu:HVUScenario",
-    "ctf": "console.scenarios.ctf:CTFScenario",
-    "seek_sample": "console.scenarios.seek_sample:SeekSampleScenario",
-}
+
+@dataclass(frozen=True)
+class ScenarioSpec:
+    """A registered scenario, known without importing it (as Gymnasium's ``EnvSpec``).
+
+    Attributes:
+        name: the name it is loaded by (``cbpa run NAME``); its TOML is ``NAME.toml``.
+        entry_point: ``"module:Class"``, imported on demand so that one scenario's bug
+            cannot break the rest.
+        default_duration: how long ``cbpa run`` runs it (s) when neither ``--duration``
+            nor the scenario's ``mission_duration()`` says.
+        capabilities: what it offers beyond the base contract: ``"plots"`` (figures for
+            ``cbpa run --plots``).
+    """
+
+    name: str
+    entry_point: str
+    default_duration: float = 600.0
+    capabilities: frozenset[str] = frozenset()
+
+
+REGISTRY: dict[str, ScenarioSpec] = {spec.name: spec for spec in (
+    ScenarioSpec("demo", "console.scenarios.demo:DemoScenario"),
+    ScenarioSpec("hvu", "console.scenarios.hvu:HVUScenario", capabilities=frozenset({"plots"})),
+    ScenarioSpec("ctf", "console.scenarios.ctf:CTFScenario"),
+    ScenarioSpec("seek_sample", "console.scenarios.seek_sample:SeekSampleScenario",
+                 capabilities=frozenset({"plots"})),
+)}
+"""Every scenario, by name. Adding one: its module, its TOML and one entry here."""
+
+CAPABILITIES = frozenset({"plots"})
+"""The capabilities a spec may list."""
+
+
+def register(spec: ScenarioSpec) -> None:
+    """Add a scenario to :data:`REGISTRY` (a plug-in's, or an example's), by its spec.
+
+    Raises:
+        ConfigError: the name is taken, or the entry point is not ``"module:Class"``.
+    """
+    if spec.name in REGISTRY:
+        raise ConfigError(f"scenario {spec.name!r} is already registered")
+    module, _, cls = spec.entry_point.partition(":")
+    if not module or not cls:
+        raise ConfigError(f"entry point must be 'module:Class', got {spec.entry_point!r}")
+    unknown = spec.capabilities - CAPABILITIES
+    if unknown:
+        raise ConfigError(f"unknown capabilities {sorted(unknown)}; known: "
+                          f"{', '.join(sorted(CAPABILITIES))}")
+    REGISTRY[spec.name] = spec
 
 
 def available() -> list[str]:
     """Scenario names whose module is present in this installation."""
-    out = []
-    for name, target in REGISTRY.items():
-        module = target.split(":")[0]
-        if importlib.util.find_spec(module) is not None:
-            out.append(name)
-    return out
+    return [name for name, spec in REGISTRY.items() if _importable(spec.entry_point)]
 
 
-def scenario_class(name: str) -> type[Scenario]:
-    """The scenario class registered under ``name``."""
+def _importable(entry_point: str) -> bool:
+    module = entry_point.split(":")[0]
+    # a module already imported (a running script's __main__) has no spec to find
+    return module in sys.modules or importlib.util.find_spec(module) is not None
+
+
+def spec(name: str) -> ScenarioSpec:
+    """The registry entry of ``name``; :class:`ConfigError` if there is none."""
     if name not in REGISTRY or name not in available():
         raise ConfigError(f"unknown scenario {name!r}; available: {', '.join(available())}")
-    module, cls = REGISTRY[name].split(":")
-    return getattr(importlib.import_module(module), cls)
+    return REGISTRY[name]
+
+
+def scenario_class(name: str) -> type[Scenario[Any]]:
+    """The scenario class registered under ``name``."""
+    module, cls = spec(name).entry_point.split(":")
+    found: type[Scenario[Any]] = getattr(importlib.import_module(module), cls)
+    return found
 
 
 def default_config_file(name: str) -> Path:
@@ -68,12 +121,12 @@ def make_config(name: str, config_file: str | Path | None = None,
 
 
 def make_scenario(name: str, config_file: str | Path | None = None,
-                  overrides: dict[str, Any] | None = None) -> Scenario:
+                  overrides: dict[str, Any] | None = None) -> Scenario[Any]:
     """A scenario by name with its configuration validated."""
     return scenario_class(name)(make_config(name, config_file, overrides))
 
 
-def check_scenario(cls: type[Scenario], **kwargs: Any) -> None:
+def check_scenario(cls: type[Scenario[Any]], **kwargs: Any) -> None:
     """The conformance check of a scenario class; see :mod:`console.scenarios.checks`."""
     from console.scenarios.checks import check_scenario as _check
 
@@ -81,9 +134,11 @@ def check_scenario(cls: type[Scenario], **kwargs: Any) -> None:
 
 
 __all__ = [
+    "CAPABILITIES",
     "REGISTRY",
     "ConfigError",
     "Scenario",
+    "ScenarioSpec",
     "VehicleSpec",
     "available",
     "build",
@@ -94,6 +149,8 @@ __all__ = [
     "make_config",
     "make_scenario",
     "param",
+    "register",
     "scenario_class",
+    "spec",
     "vehicle_name",
 ]

@@ -54,6 +54,57 @@ def param(
 
 
 @dataclass(frozen=True)
+class LiveRange:
+    """Bounds of one NOD parameter: for scenario files, live commands and the sliders.
+
+    Attributes:
+        min: inclusive lower bound.
+        max: inclusive upper bound.
+        unit: the unit shown next to the value.
+        label: the console's slider label.
+        slider: (low, high, step) the console's slider spans, None for no slider; a
+            value set elsewhere that lies outside (up to min/max) widens the slider.
+    """
+
+    min: float
+    max: float
+    unit: str
+    label: str
+    slider: tuple[float, float, float] | None
+
+
+NOD_RANGES: dict[str, LiveRange] = {
+    "d": LiveRange(1e-6, 100.0, "1/s", "d (resistance)", (0.01, 5.0, 0.01)),
+    "u": LiveRange(0.0, 100.0, "1/s", "u (static attention)", (0.0, 5.0, 0.01)),
+    "alpha": LiveRange(0.0, 100.0, "", "α (self, same)", (0.0, 3.0, 0.01)),
+    "beta": LiveRange(-100.0, 100.0, "", "β (self, cross)", (-3.0, 3.0, 0.01)),
+    "gamma": LiveRange(-100.0, 100.0, "", "γ (neighbour, same)", (-3.0, 3.0, 0.01)),
+    "delta": LiveRange(-100.0, 100.0, "", "δ (neighbour, cross)", (-3.0, 3.0, 0.01)),
+    "tau_u": LiveRange(1e-3, 1e4, "s", "τ_u (s)", (0.1, 60.0, 0.1)),
+    "u_min": LiveRange(0.0, 100.0, "1/s", "u_min", (0.0, 3.0, 0.01)),
+    "u_max": LiveRange(0.0, 100.0, "1/s", "u_max", (0.0, 5.0, 0.01)),
+    "u_th": LiveRange(1e-9, 100.0, "", "u_th", (0.01, 2.0, 0.01)),
+    "n_hill": LiveRange(1.0, 20.0, "", "n (Hill exponent)", None),
+    "threshold": LiveRange(0.0, 10.0, "", "decision threshold", None),
+}
+"""The one statement of each NOD parameter's range: a scenario's NOD fields
+(:func:`nod_param`), ``SetNOD`` (console.runtime), ``PUT /api/parameters`` and the
+console's NOD sliders all read it."""
+
+
+def nod_param(key: str, default: float, *, help: str = "", tunable: bool = False) -> Any:
+    """A scenario Config field for NOD parameter ``key`` (a :data:`NOD_RANGES` key), with
+    that parameter's unit and range.
+
+    Example::
+
+        alpha: float = nod_param("alpha", 0.2, help="self same-option coupling α")
+    """
+    r = NOD_RANGES[key]
+    return param(default, unit=r.unit, min=r.min, max=r.max, help=help, tunable=tunable)
+
+
+@dataclass(frozen=True)
 class FieldInfo:
     """What a UI or a doc needs to know about one parameter."""
 
@@ -140,19 +191,19 @@ def _coerce(name: str, tp: Any, value: Any) -> Any:
             raise ConfigError(f"{name}: expected a string, got {value!r}")
         return value
     if origin is tuple:
-        args = typing.get_args(tp)
+        parts = typing.get_args(tp)
         if isinstance(value, str):
             raise ConfigError(f"{name}: expected a list, got {value!r}")
         try:
             items = list(value)
         except TypeError:
             raise ConfigError(f"{name}: expected a list, got {value!r}") from None
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(f"{name}[{i}]", args[0], v) for i, v in enumerate(items))
-        if len(items) != len(args):
-            raise ConfigError(f"{name}: expected {len(args)} values, got {len(items)}")
+        if len(parts) == 2 and parts[1] is Ellipsis:
+            return tuple(_coerce(f"{name}[{i}]", parts[0], v) for i, v in enumerate(items))
+        if len(items) != len(parts):
+            raise ConfigError(f"{name}: expected {len(parts)} values, got {len(items)}")
         return tuple(_coerce(f"{name}[{i}]", a, v) for i, (a, v) in
-                     enumerate(zip(args, items, strict=True)))
+                     enumerate(zip(parts, items, strict=True)))
     return value
 
 
@@ -187,7 +238,7 @@ def build(cls: type[T], values: Mapping[str, Any] | None = None,
         )
     hints = typing.get_type_hints(cls)
     current = {f.name: getattr(base, f.name) if base is not None else f.default
-               for f in fields(cls)}
+               for f in fields(cls)}  # type: ignore[arg-type]  # cls is a dataclass
     for key, raw in values.items():
         v = _coerce(key, hints[key], raw)
         _check_range(infos[key], v)

@@ -5,7 +5,7 @@ the dock and choose between two options, *station A* and *station B*, by a two-o
 dissensus (γ − δ < 0) over a range-limited comm graph. Each boat's input favours the
 nearer station (b ∝ the normalised distance difference), so the split follows the
 geometry; the coupling makes the fleet divide its effort instead of all going to one
-station. The behaviour for each option is one waypoint to its station.
+station. The behavior for each option is one waypoint to its station.
 """
 
 from __future__ import annotations
@@ -20,9 +20,10 @@ from console.agents.comms import CommsConfig
 from console.agents.contacts import Contacts
 from console.agents.ivp import Behavior
 from console.agents.nod import NODParams
+from console.messages import Region, RenderData
 from console.runtime import Simulation
 from console.scenarios.base import Scenario, VehicleSpec, vehicle_name
-from console.scenarios.config import param
+from console.scenarios.config import nod_param, param
 
 
 @dataclass(frozen=True)
@@ -40,14 +41,14 @@ class DemoConfig:
                               help="gain η of the nearer-station input")
     comm_range: float = param(150.0, unit="m", min=1.0, max=10_000.0,
                               help="comm range")
-    d: float = param(1.0, unit="1/s", min=1e-3, max=100.0, help="resistance")
-    u: float = param(2.0, unit="1/s", min=0.0, max=100.0, help="attention")
-    alpha: float = param(0.2, min=0.0, max=10.0, help="self-reinforcement")
-    gamma: float = param(-0.6, min=-10.0, max=10.0,
-                         help="neighbour same-option coupling (< 0: dissensus)")
+    d: float = nod_param("d", 1.0, help="resistance")
+    u: float = nod_param("u", 2.0, help="attention")
+    alpha: float = nod_param("alpha", 0.2, help="self-reinforcement")
+    gamma: float = nod_param("gamma", -0.6,
+                             help="neighbour same-option coupling (< 0: dissensus)")
 
 
-class DemoScenario(Scenario):
+class DemoScenario(Scenario[DemoConfig]):
     """Two stations, a small fleet, a dissensus split."""
 
     name = "demo"
@@ -75,7 +76,7 @@ class DemoScenario(Scenario):
         return CommsConfig(comm_range=self.config.comm_range)
 
     def behaviors(self) -> tuple[list[Behavior], np.ndarray]:
-        """One waypoint behaviour per station."""
+        """One waypoint behavior per station."""
         c = self.config
         self._wp_a = Waypoint(name="to_station_a", priority=100.0, speed=c.transit_speed,
                               capture_radius=8.0)
@@ -128,9 +129,9 @@ class DemoScenario(Scenario):
             "mean_degree": float(np.mean(sim.contacts.degree())),
         }
 
-    def render(self, sim: Simulation) -> dict[str, Any]:
+    def render(self, sim: Simulation) -> RenderData:
         """The two stations as small squares."""
-        regions = []
+        regions: list[Region] = []
         for name, (x, y), color in (("station A", self.config.station_a, "#2b8cbe"),
                                     ("station B", self.config.station_b, "#e6550d")):
             r = 10.0

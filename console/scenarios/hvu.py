@@ -48,9 +48,10 @@ from console.agents.dynamics import FleetDynamics, FleetState, get_model
 from console.agents.ivp import Behavior, HelmContext
 from console.agents.nod import NODParams
 from console.commands import AddIntruder, Command, CommandError
+from console.messages import MapObject, RenderData
 from console.runtime import Simulation
 from console.scenarios.base import Scenario, VehicleSpec, vehicle_name
-from console.scenarios.config import param
+from console.scenarios.config import nod_param, param
 
 PATROL, LOITER, INTERCEPT = 0, 1, 2
 
@@ -78,11 +79,11 @@ class HVUConfig:
                                    help="intercept speed")
     comm_range: float = param(300.0, unit="m", min=1.0, max=10_000.0, help="comm range")
     drop_probability: float = param(0.0, min=0.0, max=1.0, help="message drop probability")
-    d: float = param(1.0, unit="1/s", min=1e-3, max=100.0, help="resistance d")
-    alpha: float = param(0.2, min=0.0, max=10.0, help="self same-option coupling α")
-    beta: float = param(0.0, min=-10.0, max=10.0, help="self cross-option coupling β")
-    gamma: float = param(-0.4, min=-10.0, max=10.0, help="neighbour same-option coupling γ")
-    delta: float = param(0.0, min=-10.0, max=10.0, help="neighbour cross-option coupling δ")
+    d: float = nod_param("d", 1.0, help="resistance d")
+    alpha: float = nod_param("alpha", 0.2, help="self same-option coupling α")
+    beta: float = nod_param("beta", 0.0, help="self cross-option coupling β")
+    gamma: float = nod_param("gamma", -0.4, help="neighbour same-option coupling γ")
+    delta: float = nod_param("delta", 0.0, help="neighbour cross-option coupling δ")
     attention_margin: float = param(1.3, min=0.1, max=10.0,
                                     help="u = margin × u*_max (u*_max: the complete graph)")
     nod: bool = param(True, help="false: no coupling between agents (γ = δ = 0), inputs only")
@@ -206,7 +207,7 @@ def _bearing(dx: float, dy: float) -> float:
     return math.degrees(math.atan2(dx, dy)) % 360.0
 
 
-class HVUScenario(Scenario):
+class HVUScenario(Scenario[HVUConfig]):
     """Protect a moving high-value unit: patrol, loiter, intercept."""
 
     name = "hvu"
@@ -568,7 +569,15 @@ class HVUScenario(Scenario):
                 f"intruders still out {metrics['intruders_active']}; battery variance "
                 f"{metrics['battery_variance_final']:.4f}")
 
-    def render(self, sim: Simulation) -> dict[str, Any]:
+    def mission_duration(self) -> float | None:
+        """The config's ``duration`` (s)."""
+        return float(self.config.duration)
+
+    def intruders_out(self) -> int | None:
+        """The intruders in the world now (scripted and dropped)."""
+        return len(self.intruders)
+
+    def render(self, sim: Simulation) -> RenderData:
         """Patrol and loiter regions, the HVU, intruders, the HVU's path."""
         c = self.config
         hx, hy = (float(v) for v in self.hvu_xy)
@@ -579,7 +588,7 @@ class HVUScenario(Scenario):
             return np.round(np.column_stack([hx + r * np.cos(th), hy + r * np.sin(th)]),
                             2).tolist()
 
-        objects = [{"name": "hvu", "kind": "hvu", "x": hx, "y": hy,
+        objects: list[MapObject] = [{"name": "hvu", "kind": "hvu", "x": hx, "y": hy,
                     "heading": float(self.hvu.heading[0]), "color": "#222222"}]
         for t in self.intruders:
             objects.append({"name": t.name, "kind": "intruder", "x": round(t.x, 3),

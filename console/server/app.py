@@ -49,7 +49,7 @@ from console.server.security import (
     token_matches,
     url_host,
 )
-from console.server.ui import ConsoleUI
+from console.server.ui.console import ConsoleUI
 
 log = logging.getLogger(__name__)
 
@@ -195,6 +195,7 @@ def relay_app(upstream_port: int, token: str, policy: OriginPolicy | None = None
     """
     import httpx
     import websockets.asyncio.client
+    from websockets.typing import Subprotocol
 
     base = f"http://127.0.0.1:{upstream_port}"
     policy = policy or OriginPolicy()
@@ -231,7 +232,8 @@ def relay_app(upstream_port: int, token: str, policy: OriginPolicy | None = None
         if refused is not None:
             await ws.close(code=4403 if refused[0] == 403 else 4401)
             return
-        protocols = [p.strip() for p in ws.headers.get("sec-websocket-protocol", "").split(",")
+        protocols = [Subprotocol(p.strip())
+                     for p in ws.headers.get("sec-websocket-protocol", "").split(",")
                      if p.strip()]
         async with websockets.asyncio.client.connect(
                 f"ws://127.0.0.1:{upstream_port}/", subprotocols=protocols or None,
@@ -292,6 +294,7 @@ class ConsoleServer:
         self.viser: viser.ViserServer | None = None
         self.ui: ConsoleUI | None = None
         self._http: list[_UvicornThread] = []
+        self._guarded_port = -1  # viser's port once its handshakes are guarded
 
     def start(self) -> ConsoleServer:
         """Start everything; returns once the UI and API accept connections."""
@@ -355,7 +358,7 @@ class ConsoleServer:
         self._http = []
         if self.viser is not None:
             self.viser.stop()
-            guard_viser_port(getattr(self, "_guarded_port", -1), None)
+            guard_viser_port(self._guarded_port, None)
         self.runner.stop()
 
     def __enter__(self) -> ConsoleServer:

@@ -24,21 +24,17 @@ from console.server.mavlink.vehicle import MavlinkVehicle
 
 if TYPE_CHECKING:
     from console.runtime import Simulation
+    from console.scenarios.base import Scenario
 
 DEFAULT_ORIGIN = GeoOrigin(42.3580, -71.0870)
 """Origin used when a scenario declares none: MIT Sailing Pavilion on the Charles River,
 where MOOS-IvP and Aquaticus boats are run (degrees)."""
 
-def scenario_origin(scenario: Any) -> GeoOrigin:
-    """The scenario's ``origin`` (a :class:`GeoOrigin` or (lat, lon) degrees) or the default."""
-    o = getattr(scenario, "origin", None)
-    if o is None:
-        cfg = getattr(scenario, "config", None)
-        o = getattr(cfg, "origin", None)
+def scenario_origin(scenario: Scenario[Any]) -> GeoOrigin:
+    """The scenario's geodetic origin (its ``origin()`` hook), or :data:`DEFAULT_ORIGIN`."""
+    o = scenario.origin()
     if o is None:
         return DEFAULT_ORIGIN
-    if isinstance(o, GeoOrigin):
-        return o
     lat, lon = o
     return GeoOrigin(float(lat), float(lon))
 
@@ -78,13 +74,7 @@ class MavlinkBackend:
         for i, v in enumerate(self.vehicles):
             if v is None:
                 continue
-            if sim.held[i]:
-                v.hold()
-            else:
-                v.release()
-                v.command(float(sim.desired_heading[i]),
-                          float(max(0.0, min(sim.desired_speed[i], sim.speed_max[i]))))
-            read_own_telemetry(sim, i, v, self.origin)
+            command_and_read(sim, i, v, self.origin)
             sim.link_up[i] = not v.lost
         if self.dynamics is not None:
             rows = self.sim_rows
@@ -96,6 +86,18 @@ class MavlinkBackend:
     def status(self) -> list[dict[str, Any] | None]:
         """Per row: the MAVLink vehicle's status, or None for a simulated boat."""
         return [v.status() if v is not None else None for v in self.vehicles]
+
+
+def command_and_read(sim: Simulation, i: int, v: MavlinkVehicle, origin: GeoOrigin) -> None:
+    """Step 4 of the tick for MAVLink row i: HOLD, or send the helm's heading and speed
+    (capped at the vehicle's maximum); then copy in its latest telemetry."""
+    if sim.held[i]:
+        v.hold()
+    else:
+        v.release()
+        v.command(float(sim.desired_heading[i]),
+                  float(max(0.0, min(sim.desired_speed[i], sim.speed_max[i]))))
+    read_own_telemetry(sim, i, v, origin)
 
 
 def read_own_telemetry(sim: Simulation, i: int, v: MavlinkVehicle, origin: GeoOrigin) -> None:

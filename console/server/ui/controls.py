@@ -12,32 +12,26 @@ from typing import Any
 
 import numpy as np
 import viser
+from viser import uplot
 
 from console.commands import SEED_MAX, CommandError
-from console.server import ui_panels as panels
+from console.scenarios.config import NOD_RANGES, FieldInfo
+from console.server.ui import panels
 
-# Fleet-wide NOD controls: key, label, min, max, step.
-NOD_CONTROLS: tuple[tuple[str, str, float, float, float], ...] = (
-    ("d", "d (resistance)", 0.01, 5.0, 0.01),
-    ("u", "u (static attention)", 0.0, 5.0, 0.01),
-    ("u_min", "u_min", 0.0, 3.0, 0.01),
-    ("u_max", "u_max", 0.0, 5.0, 0.01),
-    ("u_th", "u_th", 0.01, 2.0, 0.01),
-    ("tau_u", "τ_u (s)", 0.1, 60.0, 0.1),
-    ("alpha", "α (self, same)", 0.0, 3.0, 0.01),
-    ("beta", "β (self, cross)", -3.0, 3.0, 0.01),
-    ("gamma", "γ (neighbour, same)", -3.0, 3.0, 0.01),
-    ("delta", "δ (neighbour, cross)", -3.0, 3.0, 0.01),
-)
+# Fleet-wide NOD controls, in the panel's order: key, label, min, max, step (label and
+# span from the one table of NOD ranges).
+NOD_CONTROLS: tuple[tuple[str, str, float, float, float], ...] = tuple(
+    (key, NOD_RANGES[key].label, *(NOD_RANGES[key].slider or ()))
+    for key in ("d", "u", "u_min", "u_max", "u_th", "tau_u", "alpha", "beta", "gamma", "delta"))
 COMMS_CONTROLS: tuple[tuple[str, str, float, float, float], ...] = (
     ("comm_range", "comm range (m)", 0.0, 1000.0, 1.0),
     ("drop_probability", "drop probability", 0.0, 1.0, 0.01),
 )
 # uPlot scales: x is sim seconds (not a date); soft y limits keep a flat series (an
 # unavailable option's zeros) from being drawn on uPlot's default 0..100 axis.
-SCALES_Z = {"x": {"time": False},
+SCALES_Z: dict[str, uplot.Scale] = {"x": {"time": False},
              "y": {"range": {"min": {"soft": -1.0, "mode": 1}, "max": {"soft": 1.0, "mode": 1}}}}
-SCALES_U = {"x": {"time": False},
+SCALES_U: dict[str, uplot.Scale] = {"x": {"time": False},
              "y": {"range": {"min": {"soft": 0.0, "mode": 1}, "max": {"soft": 1.0, "mode": 1}}}}
 FLEET = "whole fleet"
 NONE = "(none)"
@@ -63,29 +57,28 @@ def caster(type_name: str) -> Callable[[Any], Any]:
     return lambda v: v
 
 
-def scenario_control(gui: viser.GuiApi, f: dict[str, Any]) -> Any:
+def scenario_control(gui: viser.GuiApi, f: FieldInfo) -> Any:
     """A control generated from one Config field (a ``describe(Config)`` entry).
 
     Slider for a bounded number, number box otherwise, checkbox for a bool, dropdown for
     choices; None for fields that are not tunable or are structured (tuples: TOML or the
     API only).
     """
-    if not f.get("tunable"):
+    if not f.tunable:
         return None
-    typ, default = f["type"], f["default"]
-    label = f"{f['name']} ({f['unit']})" if f.get("unit") else f["name"]
-    hint = f.get("help") or None
-    if f.get("choices"):
-        return gui.add_dropdown(label, tuple(str(c) for c in f["choices"]),
-                                initial_value=str(default), hint=hint)
-    if typ == "bool":
-        return gui.add_checkbox(label, bool(default), hint=hint)
-    if typ in ("float", "int") and f.get("min") is not None and f.get("max") is not None:
-        lo, hi = float(f["min"]), float(f["max"])
-        step = 1.0 if typ == "int" else nice_step((hi - lo) / 200)
-        return gui.add_slider(label, lo, hi, step, float(default), hint=hint)
-    if typ in ("float", "int"):
-        return gui.add_number(label, default, hint=hint)
+    label = f"{f.name} ({f.unit})" if f.unit else f.name
+    hint = f.help or None
+    if f.choices:
+        return gui.add_dropdown(label, tuple(str(c) for c in f.choices),
+                                initial_value=str(f.default), hint=hint)
+    if f.type == "bool":
+        return gui.add_checkbox(label, bool(f.default), hint=hint)
+    if f.type in ("float", "int") and f.min is not None and f.max is not None:
+        lo, hi = float(f.min), float(f.max)
+        step = 1.0 if f.type == "int" else nice_step((hi - lo) / 200)
+        return gui.add_slider(label, lo, hi, step, float(f.default), hint=hint)
+    if f.type in ("float", "int"):
+        return gui.add_number(label, f.default, hint=hint)
     return None
 
 
@@ -101,7 +94,7 @@ def opinion_plots(gui: viser.GuiApi, snap: dict[str, Any], selected: int | None
     shown = [0] if len(options) == 2 else list(range(min(len(options), 4)))
     x = np.zeros(1)
 
-    def agent_series() -> list[dict[str, Any]]:
+    def agent_series() -> list[uplot.Series]:
         return [{"label": snap["fleet"][i]["name"],
                  "stroke": panels.AGENT_PALETTE[i % len(panels.AGENT_PALETTE)],
                  "width": 1.5, "points": {"show": False}} for i in agents]
@@ -114,7 +107,7 @@ def opinion_plots(gui: viser.GuiApi, snap: dict[str, Any], selected: int | None
             tuple([x] + [np.zeros(1)] * len(agents)),
             tuple([{"label": "t (s)"}, *agent_series()]), title=title, scales=SCALES_Z,
             aspect=2.6, padding=(14, 16, 0, 0), order=1 + k))
-    ustar = {"label": "u*", "stroke": "#d62728", "width": 1.0, "dash": [6, 4],
+    ustar: uplot.Series = {"label": "u*", "stroke": "#d62728", "width": 1.0, "dash": (6, 4),
              "points": {"show": False}}
     plots.append(gui.add_uplot(
         tuple([x] + [np.zeros(1)] * (len(agents) + 1)),

@@ -9,7 +9,7 @@ next snapshot. Every GUI element lives on the server, so every connected browser
 
 Threads: viser runs callbacks in its thread pool; :class:`ConsoleUI` runs one render
 thread (map at ``map_hz``, panels at ``panel_hz``); the bifurcation analysis runs in its
-own worker (:mod:`console.server.ui_analysis`).
+own worker (:mod:`console.server.ui.analysis`).
 """
 
 from __future__ import annotations
@@ -27,6 +27,9 @@ import viser
 
 from console.commands import (
     SEED_MAX,
+    SPEED_MAX_MPS,
+    WARP_MAX,
+    WARP_MIN,
     AddIntruder,
     Command,
     CommandError,
@@ -40,14 +43,17 @@ from console.commands import (
     SetComms,
     SetNOD,
     SetScenario,
+    ShowLayer,
     Signal,
     Step,
     Warp,
 )
-from console.server import ui_controls as controls
-from console.server import ui_panels as panels
-from console.server.ui_analysis import BifurcationWorker, operating_point
-from console.server.ui_map import MapLayer, frame_camera, ray_to_ground
+from console.messages import ScenarioInfo
+from console.scenarios.config import FieldInfo
+from console.server.static import stylesheet_html
+from console.server.ui import controls, panels
+from console.server.ui.analysis import BifurcationWorker, operating_point
+from console.server.ui.map import MapLayer, frame_camera, ray_to_ground
 
 log = logging.getLogger(__name__)
 
@@ -69,7 +75,7 @@ class SnapshotSource(Protocol):
         """Queue an operator command; the future holds the result or the refusal."""
         ...
 
-    def scenario_info(self) -> dict[str, Any]:
+    def scenario_info(self) -> ScenarioInfo:
         """Options, colours, actions, signals, vehicles and Config fields."""
         ...
 
@@ -95,7 +101,12 @@ class ConsoleUI:
         self.history = panels.History()
         self.bifurcation = BifurcationWorker()
         self.selected: int | None = None
-        self._info: dict[str, Any] = {}
+        self._info: ScenarioInfo | None = None
+        self._last_edit = -math.inf  # wall time (monotonic s) of this console's last edit
+        self._plot_agents: list[int] = []
+        self._weights: Any = None  # the inspector's last helm weights
+        self._caller = threading.local()
+        """``.client``: the browser whose callback this thread is running."""
         self._run_key: Any = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -150,6 +161,8 @@ class ConsoleUI:
                             brand_color=(31, 95, 168))
         gui.main_panel.dock_left()
         gui.main_panel.set_width(370)
+        # the console's stylesheet (static/console.css): its panels carry its classes
+        gui.add_html(stylesheet_html(), order=-1)
         self.status = gui.add_html(panels.status_html({}), order=0)
         self.hud = gui.add_html("", order=0.5)
         self.legend = gui.add_html("", order=1)
@@ -179,7 +192,7 @@ class ConsoleUI:
             self.bif_text = gui.add_html("", order=1)
         with self.tab_inspect:
             self.inspect_text = gui.add_html(
-                '<div style="font-size:0.8rem;opacity:0.7">Click a vehicle on the map '
+                '<div class="cbpa-note">Click a vehicle on the map '
                 "(or pick one in the Vehicle tab) to inspect it.</div>", order=0)
             self.inspect_image = gui.add_image(np.full((220, 220, 3), 245, np.uint8),
                                                label="combined IvP utility: course (angle, "
@@ -197,7 +210,7 @@ class ConsoleUI:
         with gui.add_folder("Clock", order=0):
             clock = gui.add_button_group("Clock", ("Pause", "Resume", "Step"))
             clock.on_click(self._on_clock)
-            self.warp = gui.add_slider("Time warp ×", 1.0, 50.0, 1.0, 1.0)
+            self.warp = gui.add_slider("Time warp ×", WARP_MIN, WARP_MAX, 1.0, 1.0)
             self.warp.on_update(self._guarded(lambda h: self._submit(Warp(factor=h.value))))
             self.seed = gui.add_number("Seed", 0, min=0, max=SEED_MAX, step=1,
                                        hint="an integer, 0 to 2^63 − 1")
@@ -209,7 +222,8 @@ class ConsoleUI:
         with self.actions_folder:
             self.drop_mode = gui.add_checkbox("Click map drops an intruder", True)
             self.intr_heading = gui.add_slider("Intruder heading (°)", 0, 359, 1, 180)
-            self.intr_speed = gui.add_slider("Intruder speed (m/s)", 0.0, 5.0, 0.1, 1.0)
+            self.intr_speed = gui.add_slider("Intruder speed (m/s)", 0.0, SPEED_MAX_MPS, 0.1,
+                                            1.0)
         self.signals_folder = gui.add_folder("Signals", order=2)
         with gui.add_folder("Map", order=3):
             edges = gui.add_checkbox("Show comm links", True)
@@ -232,10 +246,9 @@ class ConsoleUI:
             def _(_: Any) -> None:
                 on = bool(belief.value)
                 self.map.show_belief = on
-                call = getattr(self.source, "call", None)
-                if call is not None:  # ask the scenario to put its grids in render()
-                    call(lambda sim, on=on: setattr(sim.scenario, "render_belief", on)
-                         if hasattr(sim.scenario, "render_belief") else None)
+                if self._info is not None and "belief" in self._info.layers:
+                    # the scenario puts its grids in render(): a command, so it is logged
+                    self._submit(ShowLayer(name="belief", on=on))
 
             recentre = gui.add_button("Re-centre map", icon=viser.Icon.FOCUS_CENTERED)
 
@@ -255,7 +268,7 @@ class ConsoleUI:
                     "position (the recorded run's, with its tuning commands applied)."
                     if shown else "A replay is read-only, and this run's parameters cannot "
                     "be rebuilt here.")
-            gui.add_html('<div style="font-size:0.85rem;opacity:0.8" data-testid="read-only">'
+            gui.add_html('<div class="cbpa-banner" data-testid="read-only">'
                          f"{text} The tuning commands are in the Events tab.</div>", order=0.5)
         nod_folder = gui.add_folder("Opinion dynamics (NOD)", order=1)
         with nod_folder:
@@ -294,7 +307,7 @@ class ConsoleUI:
         @self.vehicle_dd.on_update
         def _(_: Any) -> None:
             v = self.vehicle_dd.value
-            names = self._info.get("vehicles", [])
+            names = self._info.vehicles if self._info is not None else []
             self._select(names.index(v) if v in names else None, from_dropdown=True)
 
         comms = gui.add_button_group("Radio", ("Cut comms", "Restore comms"))
@@ -312,34 +325,34 @@ class ConsoleUI:
         info = self.source.scenario_info()
         self._info = info
         gui = self.server.gui
-        names = list(info.get("vehicles") or [v["name"] for v in snap["fleet"]])
-        self.scenario_dd.options = tuple(info.get("available") or [info["name"]])
-        self.scenario_dd.value = info["name"]
-        self.seed.value = int(snap.get("seed", 0))
+        names = list(info.vehicles)
+        self.scenario_dd.options = tuple(info.available or [info.name])
+        self.scenario_dd.value = info.name  # type: ignore[misc]  # viser: setter apart from getter
+        self.seed.value = int(snap.get("seed", 0))  # type: ignore[misc]  # viser: setter apart from getter
         self.target.options = (controls.FLEET, *names)
         self.vehicle_dd.options = (controls.NONE, *names)
         if self.selected is not None and self.selected >= len(names):
             self._select(None)
         self.legend.content = panels.legend_html(
-            list(info["options"]), list(info["option_colors"]),
-            intruders="add_intruder" in info.get("actions", []))
-        self.actions_folder.visible = "add_intruder" in info.get("actions", [])
+            list(info.options), list(info.option_colors),
+            intruders="add_intruder" in info.actions)
+        self.actions_folder.visible = "add_intruder" in info.actions
         for h in self._scenario_controls:
             h.remove()
         self._scenario_controls = []
         self._scenario_keys = {}
         with self.signals_folder:
-            for sig in info.get("signals") or []:
+            for sig in info.signals:
                 b = gui.add_button(f"Send “{sig}” signal", icon=viser.Icon.BROADCAST)
-                b.on_click(self._guarded(lambda _, s=sig: self._submit(Signal(name=s))))
+                b.on_click(self._guarded(self._signal_sender(sig)))
                 self._scenario_controls.append(b)
-        self.signals_folder.visible = bool(info.get("signals"))
+        self.signals_folder.visible = bool(info.signals)
         with self.scenario_folder:
-            for f in info.get("fields") or []:
+            for f in info.fields:
                 h = self._scenario_control(f)
                 if h is not None:
                     self._scenario_controls.append(h)
-        self.scenario_folder.visible = any(f.get("tunable") for f in info.get("fields") or [])
+        self.scenario_folder.visible = any(f.tunable for f in info.fields)
         self._build_plots(snap)
         self.history.clear()
         self.map.reset(snap)
@@ -348,14 +361,16 @@ class ConsoleUI:
         self._params_version = -1
         self._sync_controls(force=True)
 
-    def _scenario_control(self, f: dict[str, Any]) -> Any:
+    def _scenario_control(self, f: FieldInfo) -> Any:
         """A control for one tunable Config field, submitting SetScenario on change."""
         h = controls.scenario_control(self.server.gui, f)
         if h is None:
             return None
-        name, cast = f["name"], controls.caster(f["type"])
-        h.on_update(self._guarded(
-            lambda hh, k=name: self._submit(SetScenario(values={k: cast(hh.value)}))))
+        name, cast = f.name, controls.caster(f.type)
+        def send(handle: Any) -> None:
+            self._submit(SetScenario(values={name: cast(handle.value)}))
+
+        h.on_update(self._guarded(send))
         self._scenario_keys[name] = h  # to show the live value when it changes elsewhere
         return h
 
@@ -368,13 +383,19 @@ class ConsoleUI:
 
     # -- callbacks (each one only builds and submits a command) -------------------------
 
-    def _guarded(self, fn: Callable[[Any], None]) -> Callable[[Any], None]:
+    def _signal_sender(self, signal: str) -> Callable[[Any], None]:
+        """A button callback sending scenario signal ``signal``."""
+        def send(_: Any) -> None:
+            self._submit(Signal(name=signal))
+        return send
+
+    def _guarded(self, fn: Callable[[Any], object]) -> Callable[[Any], None]:
         """Run ``fn(handle)`` for browser events only: programmatic syncs also fire
         ``on_update`` (with no client), and must not echo back as commands."""
         def cb(event: Any) -> None:
             if getattr(event, "client", None) is None:
                 return
-            self._event_client = event.client
+            self._caller.client = event.client
             try:
                 fn(event.target)
             except Exception as exc:
@@ -383,7 +404,9 @@ class ConsoleUI:
         return cb
 
     def _submit(self, command: Command, client: Any = None) -> concurrent.futures.Future:
-        client = client or getattr(self, "_event_client", None)
+        # the browser whose event this is: viser runs callbacks in a thread pool, so the
+        # client is kept per thread (two operators never get each other's notices)
+        client = client if client is not None else getattr(self._caller, "client", None)
         fut = self.source.submit(command)
         self._last_edit = time.monotonic()
 
@@ -402,7 +425,7 @@ class ConsoleUI:
             log.warning("%s: %s", title, body)
 
     def _agents(self) -> tuple[int, ...] | None:
-        names = self._info.get("vehicles", [])
+        names = self._info.vehicles if self._info is not None else []
         v = self.target.value
         return None if v == controls.FLEET or v not in names else (names.index(v),)
 
@@ -419,16 +442,16 @@ class ConsoleUI:
     def _on_clock(self, event: Any) -> None:
         if event.client is None:
             return
-        self._event_client = event.client
+        self._caller.client = event.client
         cmd = {"Pause": Pause(), "Resume": Resume(), "Step": Step(ticks=1)}[event.target.value]
         self._submit(cmd)
 
     def _on_reset(self, event: Any) -> None:
         if event.client is None:
             return
-        self._event_client = event.client
+        self._caller.client = event.client
         name = self.scenario_dd.value
-        current = self._info.get("name")
+        current = self._info.name if self._info is not None else None
         try:
             cmd = Reset(seed=controls.seed_value(self.seed.value),
                         scenario=None if name == current else name)
@@ -437,24 +460,26 @@ class ConsoleUI:
             return
         self._submit(cmd)
 
-    def _on_radio(self, event: Any) -> None:
+    def _selected_for(self, event: Any) -> int | None:
+        """The selected vehicle for a browser's vehicle action, or None (with a notice to
+        that browser when none is selected; nothing for a programmatic event)."""
         if event.client is None:
-            return
-        self._event_client = event.client
+            return None
+        self._caller.client = event.client
         if self.selected is None:
             self._notify(event.client, "No vehicle", "Pick a vehicle first.")
-            return
-        cls = CutComms if event.target.value == "Cut comms" else RestoreComms
-        self._submit(cls(agent=self.selected))
+        return self.selected
+
+    def _on_radio(self, event: Any) -> None:
+        agent = self._selected_for(event)
+        if agent is not None:
+            cls = CutComms if event.target.value == "Cut comms" else RestoreComms
+            self._submit(cls(agent=agent))
 
     def _on_hold(self, event: Any) -> None:
-        if event.client is None:
-            return
-        self._event_client = event.client
-        if self.selected is None:
-            self._notify(event.client, "No vehicle", "Pick a vehicle first.")
-            return
-        self._submit(Hold(agent=self.selected, on=event.target.value == "Hold"))
+        agent = self._selected_for(event)
+        if agent is not None:
+            self._submit(Hold(agent=agent, on=event.target.value == "Hold"))
 
     def _on_fleet_hold(self, event: Any) -> None:
         client = event.client
@@ -481,11 +506,11 @@ class ConsoleUI:
         snap = self.source.latest_snapshot()
         x, y = hit
         near = self.map.nearest_vehicle(snap, x, y)
-        self._event_client = event.client
+        self._caller.client = event.client
         if near is not None:
             self._select(near)
             return
-        if self.drop_mode.value and "add_intruder" in self._info.get("actions", []):
+        if self.drop_mode.value and self._info is not None and "add_intruder" in self._info.actions:
             try:  # a client's ray or slider values are its own: checked like any input
                 cmd = AddIntruder(x=x, y=y, heading=float(self.intr_heading.value),
                                   speed=float(self.intr_speed.value))
@@ -500,12 +525,12 @@ class ConsoleUI:
     def _select(self, index: int | None, *, from_dropdown: bool = False) -> None:
         self.selected = index
         self.map.selected = index
-        names = self._info.get("vehicles", [])
+        names = self._info.vehicles if self._info is not None else []
         if not from_dropdown:
-            self.vehicle_dd.value = names[index] if index is not None else controls.NONE
+            self.vehicle_dd.value = names[index] if index is not None else controls.NONE  # type: ignore[misc]  # viser: setter apart from getter
         self.inspect_image.visible = index is not None
         self._last_inspect = -math.inf
-        if index is not None and index not in getattr(self, "_plot_agents", []):
+        if index is not None and index not in self._plot_agents:
             self._build_plots(self.source.latest_snapshot())
             self.history.clear()
 
@@ -595,8 +620,9 @@ class ConsoleUI:
         self._sync_controls()
         warp = float((snap.get("clock") or {}).get("warp", self.warp.value))
         if abs(warp - float(self.warp.value)) > 1e-9 and (
-                time.monotonic() - getattr(self, "_last_edit", -math.inf) > 0.8):
-            self.warp.value = warp  # set elsewhere (API, another browser)
+                time.monotonic() - self._last_edit > 0.8):
+            # set elsewhere (API, another browser)
+            self.warp.value = warp  # type: ignore[misc]  # viser: setter apart from getter
         self._update_bifurcation(snap)
         self._update_inspector(snap, options, colors)
 
@@ -631,15 +657,15 @@ class ConsoleUI:
         text = (f"u* = <b>{ustar:.4g}</b> 1/s ({panels.esc(res.get('title', ''))}) · fleet "
                 f"mean u = <b>{point[0]:.3g}</b>, amplitude <b>{point[1]:.3g}</b>"
                 if ustar is not None and point is not None else "")
-        text += (f'<div style="opacity:0.8">x: attention u from {u_lo:g} to {u_hi:.3g} 1/s · '
+        text += (f'<div class="cbpa-dim">x: attention u from {u_lo:g} to {u_hi:.3g} 1/s · '
                  f"y: amplitude ⟨z, φ⟩ from {a_lo:.3g} to {a_hi:.3g} · red dotted: u* · "
                  "orange: the fleet now</div>")
         if res.get("error"):
-            text += f'<div style="opacity:0.8">{panels.esc(res["error"])}</div>'
-        text += ('<div style="opacity:0.7">Equilibria of the static-attention model on the '
+            text += f'<div class="cbpa-dim">{panels.esc(res["error"])}</div>'
+        text += ('<div class="cbpa-dim">Equilibria of the static-attention model on the '
                  "current comm graph (solid: stable, dashed: unstable); the dot is the "
                  "fleet now. Recomputed when the graph or NOD parameters change.</div>")
-        self._set_html(self.bif_text, "bif", f'<div style="font-size:0.8rem">{text}</div>')
+        self._set_html(self.bif_text, "bif", f'<div class="cbpa-small">{text}</div>')
 
     def _update_inspector(self, snap: dict[str, Any], options: list[str],
                           colors: list[str]) -> None:
@@ -664,7 +690,7 @@ class ConsoleUI:
                 self.inspect_image.image = panels.utility_image(
                     ins["combined"], ins["speeds"], decision=ins["decision"],
                     actual=(v["heading"], v["speed"]))
-        weights = weights if weights is not None else getattr(self, "_weights", None)
+        weights = weights if weights is not None else self._weights
         self._set_html(self.inspect_text, "inspect",
                        panels.vehicle_html(v, options, colors, nbrs, weights))
 
@@ -677,17 +703,17 @@ class ConsoleUI:
         version = self.source.latest_snapshot().get("params_version", 0)
         if not force and version == self._params_version:
             return
-        if not force and time.monotonic() - getattr(self, "_last_edit", -math.inf) < 0.8:
+        if not force and time.monotonic() - self._last_edit < 0.8:
             return
         self._params_version = version
-        names = self._info.get("vehicles", [])
+        names = self._info.vehicles if self._info is not None else []
         target = self.target.value
         nod = (params["nod"]["agents"].get(target) if target in names
                else params["nod"]["fleet"])
         for key, s in self._nod_sliders.items():
             if key in nod:
                 controls.set_slider(s, float(nod[key]))
-        self.dynamic.value = bool(nod.get("dynamic_attention", False))
+        self.dynamic.value = bool(nod.get("dynamic_attention", False))  # type: ignore[misc]  # viser: setter apart from getter
         for key, s in self._comms_sliders.items():
             if key in params.get("comms", {}):
                 controls.set_slider(s, float(params["comms"][key]))

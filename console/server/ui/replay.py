@@ -17,8 +17,8 @@ from typing import Any
 
 import viser
 
-from console.server.replay import ReplaySource
-from console.server.ui import ConsoleUI
+from console.server.recording.replay import ReplaySource
+from console.server.ui.console import ConsoleUI
 
 log = logging.getLogger(__name__)
 
@@ -105,18 +105,18 @@ class ReplayConsole:
     def sync(self) -> None:
         """Move the slider and the position text to the source's position."""
         pos = self.source.position()
-        self.scrub.value = round(pos, 6)
+        self.scrub.value = round(pos, 6)  # type: ignore[misc]  # viser: setter apart from getter
         self.position_html.content = self._position_text(pos)
         label = _speed_label(self.source.speed)
         if self.speed.value != label and label in self.speed.options:
-            self.speed.value = label
+            self.speed.value = label  # type: ignore[misc]  # viser: setter apart from getter
 
     def _position_text(self, pos: float | None = None) -> str:
         src = self.source
         pos = src.position() if pos is None else pos
         state = "playing" if src.playing else "paused"
         note = _log_note(src.log)
-        return (f'<div style="font-size:0.85rem;font-variant-numeric:tabular-nums" '
+        return (f'<div class="cbpa-timeline" '
                 f'data-testid="timeline">replay <b>{_clock(pos)}</b> / {_clock(src.end)} · '
                 f"{state} {src.speed:g}×{note}</div>")
 
