@@ -1,0 +1,88 @@
+"""The paper's per-agent census: what one agent counts of its neighbours' opinions.
+
+In census-based population autonomy an agent needs no global picture: its *census* is
+the weighted count of its neighbours' opinions, read from its own inbox,
+
+    c_ij = Σ_k a_ik z_kj        (the sum the NOD coupling of eq. op_dynam1 sees),
+
+together with how many of those neighbours hold each option, Σ_k a_ik [option_k = j].
+Every term comes from the reports agent i holds (:class:`~console.agents.contacts.Contacts`,
+a_ik = 1 for each fresh report), so two agents with different inboxes have different
+censuses. This is not the operator's fleet count (``Simulation.census()``), which counts
+the true options of the whole fleet.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from console.agents.contacts import Contacts
+
+
+@dataclass(frozen=True)
+class AgentCensus:
+    """Every agent's census, from its own inbox.
+
+    Attributes:
+        opinion_sum: Σ_k a_ik z_kj, the weighted count of the neighbours' opinions
+            (dimensionless, as z), (N, N_o).
+        option_count: Σ_k a_ik [option_k = j], the weighted number of neighbours that
+            report holding option j, (N, N_o).
+        neighbors: Σ_k a_ik, the weighted number of fresh reports each agent holds, (N,).
+    """
+
+    opinion_sum: np.ndarray
+    option_count: np.ndarray
+    neighbors: np.ndarray
+
+    def of(self, agent: int, options: tuple[str, ...] | list[str]) -> dict[str, Any]:
+        """Agent ``agent``'s census as plain JSON-ready data, keyed by option name."""
+        n, no = self.opinion_sum.shape
+        if not 0 <= agent < n:
+            raise ValueError(f"agent index {agent} out of range 0..{n - 1}")
+        if len(options) != no:
+            raise ValueError(f"{len(options)} option names for {no} options")
+        return {"neighbors": float(self.neighbors[agent]),
+                "opinion_sum": {o: float(v) for o, v in
+                                zip(options, self.opinion_sum[agent], strict=True)},
+                "option_count": {o: float(v) for o, v in
+                                 zip(options, self.option_count[agent], strict=True)}}
+
+
+def agent_census(contacts: Contacts, n_options: int,
+                 weights: np.ndarray | None = None) -> AgentCensus:
+    """Each agent's census from the reports it holds.
+
+    Args:
+        contacts: the fleet's inboxes (one row per held report).
+        n_options: N_o ≥ 2.
+        weights: a_ik of each report row, (E,) ≥ 0; None for 1 (the runtime's graph).
+
+    Raises:
+        ValueError: bad ``n_options``, reports with another number of options, or
+            weights of the wrong shape, negative or not finite.
+    """
+    if int(n_options) != n_options or n_options < 2:
+        raise ValueError(f"n_options must be an integer ≥ 2, got {n_options}")
+    no = int(n_options)
+    e = len(contacts)
+    z = np.asarray(contacts.z, dtype=float).reshape(e, -1)
+    if e and z.shape[1] != no:
+        raise ValueError(f"reports carry {z.shape[1]} options, expected {no}")
+    w = np.ones(e) if weights is None else np.asarray(weights, dtype=float)
+    if w.shape != (e,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+        raise ValueError(f"weights must be finite, ≥ 0 and ({e},)")
+    opt = np.asarray(contacts.option, dtype=np.int64)
+    if e and (opt.min() < 0 or opt.max() >= no):
+        raise ValueError(f"reported options must be in 0..{no - 1}")
+    onehot = np.zeros((e, no))
+    onehot[np.arange(e), opt] = 1.0
+    return AgentCensus(opinion_sum=contacts.neighbor_sum(w[:, None] * z.reshape(e, no)),
+                       option_count=contacts.neighbor_sum(w[:, None] * onehot),
+                       neighbors=contacts.neighbor_sum(w))
+
+
+__all__ = ["AgentCensus", "agent_census"]
