@@ -13,6 +13,11 @@ eigenvalue of the option space (the N_o − 1 directions of 1⊥) is repeated N_
 
 The analysis assumes the paper's Assumption 1 (undirected, connected graph): functions
 that need it raise ``ValueError`` on a disconnected or asymmetric graph.
+
+Paper §VI turns a mission's cost into the model: the Hessian of the unobserved part of
+the cost gives the influence parameters (:func:`equal_cost_burden_coupling`,
+:func:`hessian_nod_params`), restricted to the graph's edges by the mean-field
+approximation H̃.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from scipy.optimize import brentq, root
 from scipy.sparse.linalg import eigsh
 
 from console.agents.graphs import is_connected
+from console.agents.input_design import hessian_f_unobs, mean_field_restriction
 from console.agents.nod import NODParams, OpinionNetwork, as_sparse, project, strongest_option
 
 Mode = Literal["consensus", "dissensus"]
@@ -586,3 +592,130 @@ def cascade_threshold(network: OpinionNetwork, agent: int = 0, option: int = 0, 
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if hit(mid) else (mid, hi)
     return hi
+
+
+# -- influence parameters from the Hessian of a cost (paper §VI) ---------------------------
+
+
+@dataclass(frozen=True)
+class HessianCoupling:
+    """The linear neighbour influence of the second-order flow dż = −η H̃ dz − η ∇f_obs.
+
+    Linearised at z = 0, the two-option model's scalar opinion z_i = z_i1 has the
+    neighbour term u (γ − δ) Σ_k a_ik z_k; matching it to −η H̃ dz makes
+    ``influence`` = −η H̃ the matrix of u (γ − δ) a_ik (the paper's "entries of H are
+    the parameters of influence").
+
+    Attributes:
+        hessian: H of f_unobs on the complete graph, (N, N), zero diagonal (cost units
+            per opinion unit squared).
+        mean_field: H̃ = H on the graph's edges, zero elsewhere, (N, N).
+        eta: the gain η of the flow (1/s per cost unit).
+        influence: −η H̃, (N, N) (1/s).
+        mode: "consensus" (the paper's Example "Equal Cost Burden") or "dissensus" (its
+            mirror, the dissensus example of the paper's source).
+    """
+
+    hessian: np.ndarray = field(repr=False)
+    mean_field: np.ndarray = field(repr=False)
+    eta: float
+    influence: np.ndarray = field(repr=False)
+    mode: Mode
+
+    def spectrum(self) -> np.ndarray:
+        """Eigenvalues of ``influence``, ascending (1/s)."""
+        return np.linalg.eigvalsh(self.influence)
+
+    def edge_influence(self) -> float:
+        """The influence u (γ − δ) on every edge when it is the same on all of them (1/s);
+        0 when the Hessian vanishes on every edge.
+
+        Raises:
+            ValueError: the edges carry different influences (heterogeneous marginal
+                costs): the homogeneous (α, β, γ, δ) form cannot hold them.
+        """
+        mask = self.mean_field != 0
+        np.fill_diagonal(mask, False)
+        vals = self.influence[mask]
+        if vals.size == 0:
+            return 0.0
+        if not np.allclose(vals, vals[0], rtol=1e-12, atol=0.0):
+            raise ValueError("edge influences differ; the homogeneous γ − δ cannot hold them")
+        return float(vals[0])
+
+
+def equal_cost_burden_eta(input_gain: float, n_agents: int) -> float:
+    """The flow's gain η that makes −η ∇f_obs equal the input −η1 κ_i ∂κ_i/∂z_i (1/s).
+
+    ∇f_obs = 2 (1 − 1/N)² κ ∂κ/∂z (paper §VI), so η = η1 / (2 (1 − 1/N)²).
+
+    Args:
+        input_gain: η1, the gain of the battery inputs f = ∓η1 (∂κ/∂z) κ_i (1/s).
+        n_agents: N ≥ 2.
+    """
+    if not np.isfinite(input_gain) or input_gain < 0:
+        raise ValueError(f"input_gain (η1, 1/s) must be finite and ≥ 0, got {input_gain}")
+    if int(n_agents) != n_agents or n_agents < 2:
+        raise ValueError(f"n_agents must be an integer ≥ 2, got {n_agents}")
+    return float(input_gain) / (2.0 * (1.0 - 1.0 / n_agents) ** 2)
+
+
+def equal_cost_burden_coupling(dkappa_dz: np.ndarray, eta: float, adjacency: Any = None, *,
+                               mode: Mode = "consensus") -> HessianCoupling:
+    """The influence parameters of the equal-cost-burden cost Σ_i (κ_i − κ̄)² (paper §VI).
+
+    H_ij = −(2/N)(1 − 1/N) κ_i' κ_j' (i ≠ j) is the paper's Hessian of f_unobs
+    (:func:`~console.agents.input_design.hessian_f_unobs`); the dissensus mirror flips
+    its sign. With homogeneous κ' the influence −η H on the complete graph is
+    η (2/N)(1 − 1/N) κ'² (11ᵀ − I) for consensus — eigenvalue N − 1 once (along 1) and
+    −1 N − 1 times, in units of the edge influence — and its negative for dissensus
+    (1 − N once, 1 N − 1 times). On another graph the mean-field H̃ keeps the entries
+    on edges only.
+
+    Args:
+        dkappa_dz: each agent's marginal cost ∂κ_i/∂z_i (cost units per opinion unit), (N,).
+        eta: the flow's gain η (1/s per cost unit), ≥ 0.
+        adjacency: the graph, (N, N); None for the complete graph.
+        mode: "consensus" or "dissensus".
+    """
+    dk = np.asarray(dkappa_dz, dtype=float).ravel()
+    if mode not in ("consensus", "dissensus"):
+        raise ValueError(f"mode must be 'consensus' or 'dissensus', got {mode!r}")
+    if not np.isfinite(eta) or eta < 0:
+        raise ValueError(f"eta (1/s) must be finite and ≥ 0, got {eta}")
+    H = hessian_f_unobs(dk)
+    if mode == "dissensus":
+        H = -H
+    n = dk.size
+    A = np.ones((n, n)) - np.eye(n) if adjacency is None else adjacency
+    Ht = mean_field_restriction(H, A)
+    return HessianCoupling(H, Ht, float(eta), -float(eta) * Ht, mode)
+
+
+def hessian_nod_params(coupling: HessianCoupling, *, d: float, u: float,
+                       beta: float = 0.0) -> NODParams:
+    """Homogeneous NOD parameters whose linearisation at z = 0 is the second-order flow.
+
+    The two-option model linearised at the neutral state is
+    (−d + u (α − β)) I + u (γ − δ) A. The flow dż = −η H̃ dz − η ∇f_obs has no self
+    term (H_ii = 0) and the neighbour term −η H̃, so: α = β + d / u (the self terms
+    cancel), γ = g / u with g the Hessian's edge influence, δ = 0. The resistance d and
+    the attention u set the saturation's scale (|z| ≲ N_o u / d); they are not in H.
+    The neutral state is then unstable on every connected graph with g ≠ 0:
+    u* = d / (α − β + |γ| |λ|) < u for λ = λ_min(A) ≤ −1 (dissensus) or λ_max(A) ≥ 1
+    (consensus), i.e. the attention margin over that bound is 1 + |g| / d.
+
+    Args:
+        coupling: the Hessian's influence (:func:`equal_cost_burden_coupling`).
+        d: resistance (1/s), > 0.
+        u: attention (1/s), > 0.
+        beta: self cross-option coupling β.
+
+    Raises:
+        ValueError: d or u not finite and > 0, or edges with different influences.
+    """
+    for name, v in (("d", d), ("u", u)):
+        if not np.isfinite(v) or v <= 0:
+            raise ValueError(f"{name} (1/s) must be finite and > 0, got {v}")
+    g = coupling.edge_influence()
+    return NODParams(d=d, u=u, alpha=beta + d / u, beta=beta, gamma=g / u, delta=0.0)
