@@ -74,11 +74,13 @@ class Trail(TargetTrack, Behavior):
         speed_max_factor: catch-up speed as a fraction of the agent's maximum, (0, 1];
             never slower than the contact.
         nm_radius: within this range (m) of the trail point the agent is in position.
+        speed: catch-up speed (m/s), or None for ``speed_max_factor`` × each agent's
+            maximum; never above the agent's maximum nor below the contact's speed.
     """
 
     def __init__(self, name: str = "trail", priority: float = 100.0, *, range_m: float,
                  relative_angle_deg: float = 180.0, speed_max_factor: float = 1.0,
-                 nm_radius: float = 10.0) -> None:
+                 nm_radius: float = 10.0, speed: float | None = None) -> None:
         super().__init__(name, priority)
         self.range_m = check_positive("range_m", range_m, allow_zero=True)
         if not np.isfinite(relative_angle_deg):
@@ -89,6 +91,7 @@ class Trail(TargetTrack, Behavior):
             raise ValueError(f"speed_max_factor must be in (0, 1], got {speed_max_factor}")
         self.speed_max_factor = f
         self.nm_radius = check_positive("nm_radius", nm_radius)
+        self.speed = None if speed is None else check_positive("speed", speed)
         self.reset(0)
 
     def reset(self, n_agents: int) -> None:
@@ -120,7 +123,8 @@ class Trail(TargetTrack, Behavior):
         gap = point - own
         dist = np.hypot(gap[:, 0], gap[:, 1])
         in_position = dist <= self.nm_radius
-        chase = np.minimum(vmax, np.maximum(self.speed_max_factor * vmax, tspeed))
+        wanted = self.speed_max_factor * vmax if self.speed is None else self.speed
+        chase = np.minimum(vmax, np.maximum(wanted, tspeed))
         # Along-track lag behind the point (m): > 0 behind it, < 0 ahead of it.
         lag = np.einsum("ij,ij->i", gap, along_t)
         frac = np.clip(lag / self.nm_radius, -1.0, 1.0)
