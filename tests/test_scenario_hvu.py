@@ -20,20 +20,47 @@ def test_hvu_conforms() -> None:
     check_scenario(HVUScenario, ticks=25)
 
 
-def test_attention_is_above_u_star_for_the_live_graph() -> None:
-    sim = Simulation(make_scenario("hvu"), seed=0)
+@pytest.mark.parametrize("couplings", ["hessian", "tuned"])
+def test_attention_is_above_u_star_for_the_live_graph(couplings: str) -> None:
+    sim = Simulation(make_scenario("hvu", overrides={"couplings": couplings}), seed=0)
     for _ in range(5):
         sim.tick()
     A = sim.comms_state.adjacency()
     u_star = critical_attention(A, sim.scenario.nod_params()).u_star
     assert sim.u.min() > u_star
-    assert sim.scenario.attention() == pytest.approx(1.3 * sim.scenario.u_star_max())
+    if couplings == "tuned":
+        assert sim.scenario.attention() == pytest.approx(1.3 * sim.scenario.u_star_max())
+    else:
+        assert sim.scenario.attention() == sim.scenario.config.hessian_attention
+
+
+def test_hessian_couplings_are_the_battery_costs_second_order_flow() -> None:
+    """The shipped couplings: the model linearised at 0 on the fleet's complete graph is
+    −η H of the battery-variance cost (dissensus mirror), whose spectrum is the paper's
+    equal-cost-burden one, 1 − N once and 1 N − 1 times (× the edge influence)."""
+    from console.agents.analysis import linearization
+    from console.agents.graphs import complete
+    from console.agents.nod import OpinionNetwork
+
+    sc = make_scenario("hvu")
+    c = sc.config
+    hc = sc.hessian_coupling()
+    n = c.protectors
+    g = hc.edge_influence()
+    assert g == pytest.approx(-c.eta1 * sc.dkappa_dz ** 2 / (n - 1))
+    p = sc.nod_params()
+    assert p.u * (p.gamma - p.delta) == pytest.approx(g)
+    J = linearization(OpinionNetwork(complete(n), p, n_options=2), p.u)
+    np.testing.assert_allclose(np.linalg.eigvalsh(J) / abs(g), [1.0 - n] + [1.0] * (n - 1),
+                               atol=1e-6)
+    tuned = make_scenario("hvu", overrides={"couplings": "tuned"}).nod_params()
+    assert (tuned.gamma, tuned.alpha) == (c.gamma, c.alpha)
 
 
 @pytest.fixture(scope="module")
 def intrusion_run() -> Simulation:
     sc = make_scenario("hvu", overrides={"first_intrusion": "15", "intrusion_interval": "900",
-                                      "intruder_start_range": "150"})
+                                      "intruder_start_range": "100"})
     sim = Simulation(sc, seed=4)
     sim.run(90.0)
     return sim
@@ -45,8 +72,11 @@ def test_seeded_rollout_allocates_the_cheapest_interceptor(intrusion_run: Simula
     ev = m["intrusions"][0]
     assert ev["chosen"], "nobody chose to intercept"
     assert ev["chosen"] == ev["optimal"] and ev["match"]
-    # The optimum is the k cheapest vehicles by J_i.
+    # A team, as in the paper's table, out of the vehicles within J_max.
     k = len(ev["chosen"])
+    assert ev["team_size"] == k and 2 <= k <= 3 and ev["within_j_max"] >= k
+    assert m["intercept_team_size_mean"] == k
+    # The optimum is the k cheapest vehicles by J_i.
     cheapest = sorted(sorted(ev["costs"], key=ev["costs"].get)[:k])
     assert ev["optimal"] == cheapest
     assert set(ev["costs"]) == set(intrusion_run.names)
@@ -186,12 +216,13 @@ def test_cli_run_writes_metrics_and_plots(tmp_path, capsys) -> None:
 
 
 def test_dissensus_margin_against_common_mode_input() -> None:
-    """At u = 1.3 u*_max a 4/3 split on the complete graph survives a uniform push of 1.0
-    toward loiter and collapses at 1.6: the bound behind the choice of η1 (docs/hvu.md)."""
+    """Tuned couplings: at u = 1.3 u*_max a 4/3 split on the complete graph survives a
+    uniform push of 1.0 toward loiter and collapses at 1.6: the bound behind the choice
+    of η1 (docs/hvu.md)."""
     from console.agents import NODParams, OpinionNetwork
     from console.agents.graphs import complete
 
-    sc = make_scenario("hvu")
+    sc = make_scenario("hvu", overrides={"couplings": "tuned"})
     p = sc.nod_params()
     net = OpinionNetwork(complete(7), NODParams(d=p.d, u=sc.attention(), alpha=p.alpha,
                                                 beta=p.beta, gamma=p.gamma, delta=p.delta), 2)
@@ -224,3 +255,44 @@ def test_the_mission_records_stay_bounded_and_cover_the_whole_run() -> None:
     assert times[0] == 0.0 and times[-1] > 1000.0 - rec.period - 1e-6  # the whole run
     assert np.allclose(np.diff(times), rec.period)  # evenly spaced
     assert rec.period == 160.0  # 10 s doubled four times for 1,000 s in 8 samples
+
+
+def test_intercept_is_the_papers_trail_with_the_lead_point_as_an_option() -> None:
+    from console.agents.behaviors import Intercept, Trail
+
+    sc = make_scenario("hvu")
+    sc.behaviors()
+    assert isinstance(sc.b_intercept, Trail)
+    assert sc.b_intercept.range_m == sc.config.trail_range
+    lead = make_scenario("hvu", overrides={"intercept_behavior": "lead_point"})
+    lead.behaviors()
+    assert isinstance(lead.b_intercept, Intercept)
+    with pytest.raises(ConfigError, match="intercept_behavior"):
+        make_config("hvu", overrides={"intercept_behavior": "ram"})
+
+
+def test_centralized_team_is_the_cheapest_team_of_its_size() -> None:
+    """linear_sum_assignment against an exhaustive search over all teams of each size."""
+    from itertools import combinations
+
+    from console.scenarios.hvu import centralized_team
+
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        J = rng.uniform(10.0, 150.0, size=7)
+        for k in range(0, 5):
+            best = min(combinations(range(7), k), key=lambda t: (J[list(t)].sum(), t))
+            assert centralized_team(J, k) == sorted(best)
+    with pytest.raises(ValueError, match="team size"):
+        centralized_team(np.ones(3), 4)
+
+
+def test_mean_by_option_is_the_battery_figures_bottom_panel() -> None:
+    from console.scenarios.hvu import mean_by_option
+
+    level = np.array([[90.0, 80.0, 70.0], [60.0, 50.0, 40.0]])
+    opt = np.array([[PATROL, PATROL, LOITER], [LOITER, LOITER, LOITER]])
+    np.testing.assert_allclose(mean_by_option(level, opt, PATROL), [85.0, np.nan])
+    np.testing.assert_allclose(mean_by_option(level, opt, LOITER), [70.0, 50.0])
+    with pytest.raises(ValueError, match="shape"):
+        mean_by_option(level, opt[:1], PATROL)

@@ -41,7 +41,13 @@ import shapely
 from scipy.optimize import linear_sum_assignment
 from shapely.geometry import Point, Polygon
 
-from console.agents.behaviors import AvoidCollision, Intercept, Voronoi, VoronoiSearch
+from console.agents.analysis import (
+    HessianCoupling,
+    equal_cost_burden_coupling,
+    equal_cost_burden_eta,
+    hessian_nod_params,
+)
+from console.agents.behaviors import AvoidCollision, Intercept, Trail, Voronoi, VoronoiSearch
 from console.agents.comms import CommsConfig
 from console.agents.contacts import Contacts
 from console.agents.dynamics import FleetDynamics, FleetState, get_model
@@ -66,9 +72,9 @@ class HVUConfig:
         ((0.0, 0.0), (400.0, 0.0), (400.0, 250.0), (0.0, 250.0)), unit="m",
         help="HVU waypoints (x, y), looped")
     hvu_speed: float = param(0.5, unit="m/s", min=0.0, max=2.5, help="HVU transit speed")
-    patrol_radius: float = param(120.0, unit="m", min=20.0, max=2000.0,
+    patrol_radius: float = param(70.0, unit="m", min=20.0, max=2000.0,
                                  help="radius of the patrol region around the HVU")
-    loiter_radius: float = param(40.0, unit="m", min=5.0, max=1000.0,
+    loiter_radius: float = param(30.0, unit="m", min=5.0, max=1000.0,
                                  help="radius of the loiter region around the HVU")
     patrol_speed: float = param(1.8, unit="m/s", min=0.1, max=2.0, tunable=True,
                                 help="patrol transit speed")
@@ -76,15 +82,30 @@ class HVUConfig:
                                 help="loiter transit speed")
     intercept_speed: float = param(2.0, unit="m/s", min=0.1, max=2.0, tunable=True,
                                    help="intercept speed")
+    intercept_behavior: str = param("trail", choices=("trail", "lead_point"),
+                                    help="trail: hold a point astern of the target (the "
+                                         "paper's Trail); lead_point: head 8 s ahead of it")
+    trail_range: float = param(8.0, unit="m", min=0.0, max=100.0,
+                               help="Trail: distance of the trail point astern of the target")
     comm_range: float = param(300.0, unit="m", min=1.0, max=10_000.0, help="comm range")
     drop_probability: float = param(0.0, min=0.0, max=1.0, help="message drop probability")
+    couplings: str = param("hessian", choices=("hessian", "tuned"),
+                           help="hessian: γ from the Hessian of the battery-variance cost "
+                                "(paper §VI, the dissensus mirror); tuned: the gamma below")
     d: float = param(1.0, unit="1/s", min=1e-3, max=100.0, help="resistance d")
-    alpha: float = param(0.2, min=0.0, max=10.0, help="self same-option coupling α")
+    hessian_attention: float = param(2.0, unit="1/s", min=0.1, max=20.0,
+                                     help="couplings = hessian: the attention u "
+                                          "(α = d / u, γ = −η H_ik / u)")
+    alpha: float = param(0.2, min=0.0, max=10.0,
+                         help="self same-option coupling α (couplings = tuned)")
     beta: float = param(0.0, min=-10.0, max=10.0, help="self cross-option coupling β")
-    gamma: float = param(-0.4, min=-10.0, max=10.0, help="neighbour same-option coupling γ")
-    delta: float = param(0.0, min=-10.0, max=10.0, help="neighbour cross-option coupling δ")
+    gamma: float = param(-0.4, min=-10.0, max=10.0,
+                         help="neighbour same-option coupling γ (couplings = tuned)")
+    delta: float = param(0.0, min=-10.0, max=10.0,
+                         help="neighbour cross-option coupling δ (couplings = tuned)")
     attention_margin: float = param(1.3, min=0.1, max=10.0,
-                                    help="u = margin × u*_max (u*_max: the complete graph)")
+                                    help="couplings = tuned: u = margin × u*_max "
+                                         "(u*_max: the complete graph)")
     nod: bool = param(True, help="false: no coupling between agents (γ = δ = 0), inputs only")
     battery_inputs: bool = param(True, help="false: η1 = 0 (no battery balancing)")
     eta1: float = param(3.0, min=0.0, max=100.0, tunable=True,
@@ -220,19 +241,38 @@ class HVUScenario(Scenario):
 
     # -- structure -----------------------------------------------------------------------
 
+    @property
+    def dkappa_dz(self) -> float:
+        """∂κ/∂z: the normalised marginal exhaustion of patrolling over loitering,
+        (P(v_patrol) − P(v_loiter)) / P(v_patrol) from the Heron's power curve."""
+        c = self.config
+        heron = get_model("heron")
+        p_pat, p_loi = heron.power_w(c.patrol_speed), heron.power_w(c.loiter_speed)
+        return float((p_pat - p_loi) / p_pat)
+
+    def hessian_coupling(self) -> HessianCoupling:
+        """The battery-variance cost's Hessian as influence (paper §VI).
+
+        The equal-cost-burden cost Σ (κ_i − κ̄)² over the fleet, every protector with the
+        same ∂κ/∂z, in the paper's dissensus mirror (patrol/loiter is a dissensus); the
+        flow's gain η is the one whose −η ∇f_obs is the battery input, η = η1 / (2 (1 −
+        1/N)²). On the complete graph; the runtime sums over each agent's comm
+        neighbours only, which is the mean-field H̃ of the live graph.
+        """
+        c = self.config
+        eta = equal_cost_burden_eta(c.eta1, c.protectors)
+        return equal_cost_burden_coupling(np.full(c.protectors, self.dkappa_dz), eta,
+                                          mode="dissensus")
+
     def u_star_max(self) -> float:
         """The largest critical attention over connected graphs (the complete graph)."""
-        c = self.config
-        gd = (c.gamma - c.delta) if c.nod else 0.0
-        denom = c.alpha - c.beta + abs(gd)
-        return math.inf if denom <= 0 else c.d / denom
+        p = self.nod_params()
+        denom = p.alpha - p.beta + abs(p.gamma - p.delta)
+        return math.inf if denom <= 0 else float(p.d) / denom
 
     def attention(self) -> float:
         """The static attention u used by every protector (1/s)."""
-        us = self.u_star_max()
-        if not math.isfinite(us):
-            return self.config.attention_margin * self.config.d
-        return self.config.attention_margin * us
+        return float(self.nod_params().u)
 
     def vehicles(self, rng: np.random.Generator) -> list[VehicleSpec]:
         """Protectors scattered inside the patrol region around the HVU's start."""
@@ -247,11 +287,21 @@ class HVUScenario(Scenario):
                 for i in range(c.protectors)]
 
     def nod_params(self) -> NODParams:
-        """Three-way dissensus with attention above u* for every connected graph."""
+        """Three-way dissensus with attention above u* for every connected graph.
+
+        ``couplings = hessian``: the model linearised at 0 is the second-order flow
+        −η H̃ (:meth:`hessian_coupling`, :func:`~console.agents.analysis.hessian_nod_params`):
+        u = ``hessian_attention``, α = d / u, γ = −η H_ik / u, δ = 0. ``tuned``: the
+        configured α, γ, δ and u = margin × d / (α − β + |γ − δ|).
+        """
         c = self.config
+        if c.nod and c.couplings == "hessian":
+            return hessian_nod_params(self.hessian_coupling(), d=c.d, u=c.hessian_attention,
+                                      beta=c.beta)
         gamma, delta = (c.gamma, c.delta) if c.nod else (0.0, 0.0)
-        return NODParams(d=c.d, u=self.attention(), alpha=c.alpha, beta=c.beta,
-                         gamma=gamma, delta=delta)
+        denom = c.alpha - c.beta + abs(gamma - delta)
+        u = c.attention_margin * (c.d / denom if denom > 0 else c.d)
+        return NODParams(d=c.d, u=u, alpha=c.alpha, beta=c.beta, gamma=gamma, delta=delta)
 
     def comms_config(self) -> CommsConfig:
         """uFldNodeComms-style comms with the scenario's range."""
@@ -279,8 +329,13 @@ class HVUScenario(Scenario):
         self.b_loiter = Voronoi(name="voronoi_loiter", priority=100.0, region=loiter,
                                 speed=c.loiter_speed, capture_radius=4.0,
                                 allowed_options=(LOITER,))
-        self.b_intercept = Intercept(name="intercept", priority=150.0, lead_time_s=8.0,
-                                     speed=c.intercept_speed)
+        self.b_intercept: Trail | Intercept
+        if c.intercept_behavior == "trail":
+            self.b_intercept = Trail(name="trail", priority=150.0, range_m=c.trail_range,
+                                     nm_radius=5.0, speed=c.intercept_speed)
+        else:
+            self.b_intercept = Intercept(name="intercept", priority=150.0, lead_time_s=8.0,
+                                         speed=c.intercept_speed)
         self.b_avoid = AvoidCollision(name="avoid_protectors", priority=60.0,
                                       pwt_outer_dist=40.0, pwt_inner_dist=12.0,
                                       min_util_cpa_dist=4.0, max_util_cpa_dist=20.0,
@@ -317,9 +372,6 @@ class HVUScenario(Scenario):
         self.patrol_time = np.zeros(n)
         self.loiter_time = np.zeros(n)
         self.quiet_time = 0.0
-        heron = get_model("heron")
-        p_pat, p_loi = heron.power_w(c.patrol_speed), heron.power_w(c.loiter_speed)
-        self.dkappa_dz = float((p_pat - p_loi) / p_pat)
 
     def set_config(self, config: Any) -> None:
         """Tunable fields: speeds and input gains."""
@@ -419,34 +471,38 @@ class HVUScenario(Scenario):
         self._pending.append({"time": round(sim.t, 3), "target": target.name,
                               "costs": {n: round(float(j), 2) for n, j in
                                         zip(sim.names, J, strict=True)},
-                              "formed": None,
+                              "formed": None, "team": [],
                               "deadline": sim.t + self.config.decision_timeout})
 
     def _resolve_pending(self, sim: Simulation) -> None:
         """Read who intercepts once the team has formed (decision_window after the first
-        vehicle chose intercept), or score a miss at the timeout."""
+        vehicle chose intercept), or score a miss at the timeout. The team is the set
+        holding intercept at the last tick of the window at which the event's target was
+        still known (an intruder turned away at once can leave the region, and so take
+        the intercept option away, before the window ends)."""
         c = self.config
         intercepting = sim.option == INTERCEPT
+        known = {t.name for t in self.known_targets()}
         for ev in list(self._pending):
             if ev["formed"] is None and intercepting.any():
                 ev["formed"] = sim.t
+            if ev["formed"] is not None and ev["target"] in known:
+                ev["team"] = [n for n, o in zip(sim.names, intercepting, strict=True) if o]
             due = (ev["formed"] is not None and sim.t + 1e-9 >= ev["formed"] + c.decision_window)
             if not due and sim.t + 1e-9 < ev["deadline"]:
                 continue
             self._pending.remove(ev)
-            chosen = [n for n, o in zip(sim.names, intercepting, strict=True) if o] if due else []
+            chosen = ev.pop("team") if due else []
+            ev.pop("team", None)
             costs = np.array([ev["costs"][n] for n in sim.names])
-            k = len(chosen)
-            optimal: list[str] = []
-            if k:
-                rows, _ = linear_sum_assignment(np.repeat(costs[:, None], k, axis=1))
-                optimal = sorted(sim.names[r] for r in rows)
+            optimal = [sim.names[r] for r in centralized_team(costs, len(chosen))]
             formed = ev.pop("formed")
             ev.pop("deadline")
-            ev.update(chosen=sorted(chosen), optimal=optimal,
+            ev.update(chosen=sorted(chosen), optimal=sorted(optimal), team_size=len(chosen),
+                      within_j_max=int(np.sum(costs <= c.j_max)),
                       decided_after_s=(round(formed - ev["time"], 3) if formed is not None
                                        else None),
-                      match=bool(k > 0 and sorted(chosen) == optimal))
+                      match=bool(chosen and sorted(chosen) == sorted(optimal)))
             self.events.append(ev)
 
     def _track(self, sim: Simulation, dt: float) -> None:
@@ -539,12 +595,14 @@ class HVUScenario(Scenario):
         """Intrusion allocation, battery variance, patrol share (paper §VII metrics)."""
         kappa = 1.0 - sim.state.battery
         matched = [e["match"] for e in self.events]
+        sizes = [e["team_size"] for e in self.events if e["team_size"]]
         share = (self.patrol_time / self.quiet_time if self.quiet_time > 0
                  else np.zeros(sim.n_agents))
         return {
             "intrusions": [dict(e) for e in self.events],
             "intercept_match_rate": (round(sum(matched) / len(matched), 4)
                                      if matched else None),
+            "intercept_team_size_mean": (round(float(np.mean(sizes)), 4) if sizes else None),
             "battery_variance": [list(v) for v in self.battery_variance],
             "battery_variance_final": float(np.sum((kappa - kappa.mean()) ** 2)),
             "battery_exhausted": {n: round(float(k), 5) for n, k in
@@ -564,9 +622,11 @@ class HVUScenario(Scenario):
         """Intrusions decided and how many matched the optimal team; battery balance."""
         events = metrics["intrusions"]
         matched = sum(e["match"] for e in events)
+        team = metrics.get("intercept_team_size_mean")
+        teams = f", mean intercept team {team:.2f}" if team is not None else ""
         return (f"intrusions decided {len(events)}, by the optimal team {matched}; "
                 f"intruders still out {metrics['intruders_active']}; battery variance "
-                f"{metrics['battery_variance_final']:.4f}")
+                f"{metrics['battery_variance_final']:.4f}{teams}")
 
     def render(self, sim: Simulation) -> dict[str, Any]:
         """Patrol and loiter regions, the HVU, intruders, the HVU's path."""
@@ -611,25 +671,33 @@ class HVUScenario(Scenario):
         import matplotlib.pyplot as plt
 
         outdir.mkdir(parents=True, exist_ok=True)
-        fig, ax = plt.subplots(figsize=(9, 4.5), dpi=120)
+        fig, (ax, avg) = plt.subplots(2, 1, figsize=(9, 7), dpi=120, sharex=True,
+                                      height_ratios=(3, 2))
         if self.history:
             ts = np.array([h[0] for h in self.history]) / 60.0
-            kap = np.array([h[1] for h in self.history])
+            level = 100.0 * (1.0 - np.array([h[1] for h in self.history]))
             opt = np.array([h[2] for h in self.history])
             quiet = np.array([h[3] for h in self.history])
-            for lo, hi in _runs(quiet, ts):
-                ax.axvspan(lo, hi, color="#fff7bc", lw=0)
+            for a in (ax, avg):
+                for lo, hi in _runs(quiet, ts):
+                    a.axvspan(lo, hi, color="#fff7bc", lw=0)
             for i in range(sim.n_agents):
-                level = 100.0 * (1.0 - kap[:, i])
                 for j, color in enumerate(self.option_colors):
-                    ax.plot(ts, np.where(opt[:, i] == j, level, np.nan), color=color, lw=1.6)
-            for name, color in zip(self.options, self.option_colors, strict=True):
+                    ax.plot(ts, np.where(opt[:, i] == j, level[:, i], np.nan), color=color,
+                            lw=1.6)
+            for j, (name, color) in enumerate(zip(self.options, self.option_colors,
+                                                  strict=True)):
                 ax.plot([], [], color=color, lw=2, label=name)
+                avg.plot(ts, mean_by_option(level, opt, j), color=color, lw=1.8, label=name)
             ax.legend(loc="lower left", frameon=False, ncol=3)
-        ax.set_xlabel("mission time (min)")
+            avg.legend(loc="lower left", frameon=False, ncol=3)
         ax.set_ylabel("battery remaining (%)")
         ax.set_title("Protector batteries, coloured by chosen option (yellow: no intruder)")
-        ax.grid(alpha=0.3)
+        avg.set_xlabel("mission time (min)")
+        avg.set_ylabel("mean battery (%)")
+        avg.set_title("Average battery of the vehicles in each option")
+        for a in (ax, avg):
+            a.grid(alpha=0.3)
         fig.tight_layout()
         png = outdir / "hvu_battery.png"
         fig.savefig(png)
@@ -637,6 +705,43 @@ class HVUScenario(Scenario):
         md = outdir / "hvu_intercept_costs.md"
         md.write_text(intercept_table(self.events, sim.names))
         return [png, md]
+
+
+def centralized_team(costs: np.ndarray, k: int) -> list[int]:
+    """The centralized optimum of the paper's intercept cost J = Σ_{i ∈ T} J_i over teams
+    T of k vehicles: k rows of ``linear_sum_assignment`` on the costs repeated k times
+    (J_i already holds each vehicle's nearest target, so these are the k cheapest), in
+    vehicle order. Empty for k = 0.
+
+    Args:
+        costs: J_i of each vehicle (m), (N,).
+        k: the team size, 0 ≤ k ≤ N.
+    """
+    J = np.asarray(costs, dtype=float).ravel()
+    if int(k) != k or not 0 <= k <= J.size:
+        raise ValueError(f"team size must be an integer in 0..{J.size}, got {k}")
+    if k == 0:
+        return []
+    rows, _ = linear_sum_assignment(np.repeat(J[:, None], int(k), axis=1))
+    return sorted(int(r) for r in rows)
+
+
+def mean_by_option(values: np.ndarray, option: np.ndarray, j: int) -> np.ndarray:
+    """Mean over the vehicles holding option j of ``values`` at each sample, NaN where
+    none holds it: the bottom panel of the paper's battery figure.
+
+    Args:
+        values: per-vehicle values (e.g. battery %), (T, N).
+        option: per-vehicle option index, (T, N).
+        j: the option.
+    """
+    v, o = np.asarray(values, dtype=float), np.asarray(option)
+    if v.shape != o.shape:
+        raise ValueError(f"values {v.shape} and option {o.shape} must have the same shape")
+    held = o == j
+    n = held.sum(axis=1)
+    total = np.where(held, v, 0.0).sum(axis=1)
+    return np.divide(total, n, out=np.full(n.shape, np.nan), where=n > 0)
 
 
 def _runs(mask: np.ndarray, ts: np.ndarray) -> list[tuple[float, float]]:
@@ -670,10 +775,12 @@ def intercept_table(events: list[dict[str, Any]], names: list[str]) -> str:
                 v += " †"
             cells.append(v)
         rows.append(f"| {n} | " + " | ".join(cells) + " |")
+    rows.append("| team size | " + " | ".join(str(len(e["chosen"])) for e in events) + " |")
     rows.append("| match | " + " | ".join("yes" if e["match"] else "no" for e in events)
                 + " |")
     return ("Intercept cost J_i (m) at notification. **bold**: chose intercept; "
             "†: centralized optimum (linear_sum_assignment).\n\n" + "\n".join(rows) + "\n")
 
 
-__all__ = ["HVUConfig", "HVUScenario", "Intruder", "intercept_table"]
+__all__ = ["HVUConfig", "HVUScenario", "Intruder", "centralized_team", "intercept_table",
+           "mean_by_option"]
