@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from console.cli.evaluate import format_summary, summarize
+from console.cli.evaluate import format_summary, summarize, team_figures
 
 
 def _run(study: str, seed: int, var: float, events: list[bool], **extra: object) -> dict:
@@ -30,3 +30,18 @@ def test_summary_counts_matches_pairs_and_dwell() -> None:
     assert [r["all_loitered"] for r in s["rotation"]] == [True, False]
     text = format_summary(s)
     assert "3/4" in text and "1/2 seeds" in text and "in 1/2 seeds" in text
+
+
+def test_team_figures_read_sizes_one_boat_teams_and_matches() -> None:
+    events = [
+        {"chosen": ["a", "b"], "match": True, "within_j_max": 4},
+        {"chosen": ["a", "b", "c"], "match": False, "within_j_max": 5},
+        {"chosen": ["c"], "match": True, "within_j_max": 1},
+        {"chosen": ["d"], "match": True, "within_j_max": 3},
+        {"chosen": [], "match": False, "within_j_max": 0},
+    ]
+    t = team_figures(events)
+    assert t["events_with_team"] == 4 and t["team_size_mean"] == 7 / 4
+    assert t["team_size_counts"] == {"1": 2, "2": 1, "3": 1}
+    assert t["one_boat_teams"] == 2 and t["one_boat_teams_with_more_within_j_max"] == 1
+    assert t["matched_with_team"] == 3 and t["match_rate_with_team"] == 3 / 4

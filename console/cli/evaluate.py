@@ -18,12 +18,17 @@
 
 Three studies, each over seeded 30-minute missions:
 
-1. allocation — ``--seeds`` runs with scripted intrusions: how often the vehicles that
-   chose intercept equal the centralized optimum (linear_sum_assignment on the same costs);
+1. allocation — ``--seeds`` runs with scripted intrusions: the size of each intercept
+   team (how many vehicles chose intercept), how many vehicles were within J_max at
+   notification, and how often the team is the centralized optimum of the paper's cost
+   for its size (linear_sum_assignment on the same costs);
 2. battery balancing — ``--battery-seeds`` paired runs with battery inputs on and off:
    final battery-exhaustion variance (paper eq. var_batts) of each;
 3. rotation — ``--rotation-seeds`` runs with no intruders: does every vehicle both patrol
    and loiter.
+
+``--set KEY=VALUE`` (hvu, repeatable) changes the mission for every run, e.g.
+``--set couplings=tuned`` for the hand-tuned couplings instead of the Hessian's.
 
 Every run goes to the results store (``--store``, default ``<out>.store/`` beside the
 JSON) as it finishes, on an embedded local Ray (``--engine local``: a process pool;
@@ -67,6 +72,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bloom-zones", choices=("both", "start"), default="both",
                    help="seek_sample allocation study: blooms in both zones (shipped) or only "
                         "in the start zone")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="KEY=VALUE", help="hvu: override a mission parameter in every run")
     p.add_argument("--out", default=None,
                    help="results JSON (default runs/evaluate-<scenario>.json)")
     p.add_argument("--store", default=None,
@@ -89,14 +96,16 @@ def evaluate(args: argparse.Namespace) -> int:
                                                       and args.workers < 1)
             or args.duration <= 0):
         raise CLIError("seeds, workers and duration must be positive")
+    common = _overrides(args.overrides)
     jobs: list[tuple[str, int, float, dict[str, str]]] = []
     # Paired on/off seeds first, so a run cut short still holds whole battery pairs.
     for s in range(max(args.seeds, args.battery_seeds)):
         if s < args.seeds:
-            jobs.append(("allocation", s, args.duration, {}))
+            jobs.append(("allocation", s, args.duration, dict(common)))
         if s < args.battery_seeds:
-            jobs.append(("battery_off", s, args.duration, {"battery_inputs": "false"}))
-    jobs += [("rotation", s, args.rotation_duration, {"scripted_intruders": "false"})
+            jobs.append(("battery_off", s, args.duration,
+                         {**common, "battery_inputs": "false"}))
+    jobs += [("rotation", s, args.rotation_duration, {**common, "scripted_intruders": "false"})
              for s in range(args.rotation_seeds)]
     out = output_path(args.out)
     specs = [_spec("hvu", "hvu_study", study, seed, duration, overrides)
@@ -104,10 +113,44 @@ def evaluate(args: argparse.Namespace) -> int:
     results = _run_specs(specs, args, out)
     results.sort(key=lambda r: (r["study"], r["seed"]))
     summary = summarize(results, min_dwell=args.min_dwell)
-    out.write_text(json.dumps({"summary": summary, "runs": results}, indent=1))
+    out.write_text(json.dumps({
+        "summary": summary,
+        "args": {"seeds": args.seeds, "battery_seeds": args.battery_seeds,
+                 "rotation_seeds": args.rotation_seeds, "duration": args.duration,
+                 "overrides": common, "workers": args.workers},
+        "runs": results}, indent=1))
     print(format_summary(summary))
     print(f"wrote {out}")
     return 0
+
+
+def _overrides(pairs: list[str]) -> dict[str, str]:
+    """``KEY=VALUE`` strings as a dict (the config checks the keys and values)."""
+    out = {}
+    for item in pairs:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise CLIError(f"--set expects KEY=VALUE, got {item!r}")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def team_figures(events: list[dict[str, Any]]) -> dict[str, Any]:
+    """Intercept-team figures over intrusion events: sizes, one-boat teams (and whether
+    only one boat was within J_max), and the match with the centralized optimum for the
+    size that formed, over the events with an interceptor."""
+    teams = [e for e in events if e["chosen"]]
+    sizes = [len(e["chosen"]) for e in teams]
+    one = [e for e in teams if len(e["chosen"]) == 1]
+    matched = sum(bool(e["match"]) for e in teams)
+    return {"events_with_team": len(teams),
+            "team_size_mean": float(np.mean(sizes)) if sizes else None,
+            "team_size_counts": {str(k): sizes.count(k) for k in sorted(set(sizes))},
+            "one_boat_teams": len(one),
+            "one_boat_teams_with_more_within_j_max": sum((e.get("within_j_max") or 0) > 1
+                                                         for e in one),
+            "matched_with_team": matched,
+            "match_rate_with_team": matched / len(teams) if teams else None}
 
 
 def summarize(results: list[dict[str, Any]], min_dwell: float = 30.0) -> dict[str, Any]:
@@ -130,7 +173,8 @@ def summarize(results: list[dict[str, Any]], min_dwell: float = 30.0) -> dict[st
         "allocation": {"events": len(events), "matched": matched,
                        "match_rate": (matched / len(events)) if events else None,
                        "intrusions_per_seed_min": min(per_seed) if per_seed else 0,
-                       "no_interceptor_events": sum(1 for e in events if not e["chosen"])},
+                       "no_interceptor_events": sum(1 for e in events if not e["chosen"]),
+                       **team_figures(events)},
         "battery": {"pairs": [{"seed": s, "on": a, "off": b, "on_lower": a < b}
                               for s, a, b in pairs],
                     "on_lower_count": sum(a < b for _, a, b in pairs),
@@ -147,6 +191,11 @@ def format_summary(s: dict[str, Any]) -> str:
         f"allocation: {a['matched']}/{a['events']} intrusion events chose the centralized "
         f"optimum ({(a['match_rate'] or 0):.1%}); min intrusions per seed "
         f"{a['intrusions_per_seed_min']}; events with no interceptor {a['no_interceptor_events']}",
+        f"intercept teams: mean size {a['team_size_mean']} over {a['events_with_team']} events "
+        f"(sizes {a['team_size_counts']}); one-boat teams {a['one_boat_teams']}, of which "
+        f"{a['one_boat_teams_with_more_within_j_max']} had more than one boat within J_max; "
+        f"the optimum for the size formed in {a['matched_with_team']}/{a['events_with_team']}"
+        f" ({(a['match_rate_with_team'] or 0):.1%})",
         f"battery: variance lower with inputs on in {b['on_lower_count']}/{len(b['pairs'])} "
         f"seeds (median on {b['median_on']}, off {b['median_off']})",
     ]
