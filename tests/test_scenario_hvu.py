@@ -215,17 +215,18 @@ def test_cli_run_writes_metrics_and_plots(tmp_path, capsys) -> None:
     assert "protectors" in capsys.readouterr().err
 
 
-def test_dissensus_margin_against_common_mode_input() -> None:
-    """Tuned couplings: at u = 1.3 u*_max a 4/3 split on the complete graph survives a
-    uniform push of 1.0 toward loiter and collapses at 1.6: the bound behind the choice
-    of η1 (docs/hvu.md)."""
-    from console.agents import NODParams, OpinionNetwork
+@pytest.mark.parametrize(("couplings", "holds", "breaks"),
+                         [("tuned", 1.0, 1.6), ("hessian", 1.6, 1.8)])
+def test_dissensus_margin_against_common_mode_input(couplings: str, holds: float,
+                                                    breaks: float) -> None:
+    """A 4/3 split on the complete graph survives a uniform push toward loiter up to a
+    bound (tuned: ≈ 1.31, Hessian: ≈ 1.69): the bound behind the choice of η1
+    (docs/hvu.md)."""
+    from console.agents import OpinionNetwork
     from console.agents.graphs import complete
 
-    sc = make_scenario("hvu", overrides={"couplings": "tuned"})
-    p = sc.nod_params()
-    net = OpinionNetwork(complete(7), NODParams(d=p.d, u=sc.attention(), alpha=p.alpha,
-                                                beta=p.beta, gamma=p.gamma, delta=p.delta), 2)
+    sc = make_scenario("hvu", overrides={"couplings": couplings})
+    net = OpinionNetwork(complete(7), sc.nod_params(), 2)
     Z0 = np.zeros((7, 2))
     Z0[:, 0] = [1, 1, 1, 1, -1, -1, -1]
     Z0[:, 1] = -Z0[:, 0]
@@ -235,8 +236,8 @@ def test_dissensus_margin_against_common_mode_input() -> None:
         z = net.simulate(Z0, None, b, t_end=80.0, dt=0.1).Z[-1][:, 0]
         return bool((z > 0).any() and (z < 0).any())
 
-    assert split_survives(1.0)
-    assert not split_survives(1.6)
+    assert split_survives(holds)
+    assert not split_survives(breaks)
 
 
 def test_the_mission_records_stay_bounded_and_cover_the_whole_run() -> None:
