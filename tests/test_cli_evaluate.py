@@ -37,11 +37,12 @@ def test_team_figures_read_sizes_one_boat_teams_and_matches() -> None:
         {"chosen": ["a", "b"], "match": True, "within_j_max": 4},
         {"chosen": ["a", "b", "c"], "match": False, "within_j_max": 5},
         {"chosen": ["c"], "match": True, "within_j_max": 1},
-        {"chosen": ["d"], "match": True, "within_j_max": 3},
+        {"chosen": ["d"], "match": True, "within_j_max": 3, "known_s": 2.5},
         {"chosen": [], "match": False, "within_j_max": 0},
     ]
     t = team_figures(events)
     assert t["events_with_team"] == 4 and t["team_size_mean"] == 7 / 4
     assert t["team_size_counts"] == {"1": 2, "2": 1, "3": 1}
     assert t["one_boat_teams"] == 2 and t["one_boat_teams_with_more_within_j_max"] == 1
+    assert t["one_boat_teams_known_s"] == [2.5]
     assert t["matched_with_team"] == 3 and t["match_rate_with_team"] == 3 / 4

@@ -76,6 +76,8 @@ def test_seeded_rollout_allocates_the_cheapest_interceptor(intrusion_run: Simula
     k = len(ev["chosen"])
     assert ev["team_size"] == k and 2 <= k <= 3 and ev["within_j_max"] >= k
     assert m["intercept_team_size_mean"] == k
+    window = intrusion_run.scenario.config.decision_window
+    assert 0 < ev["known_s"] <= ev["decided_after_s"] + window + 1e-6
     # The optimum is the k cheapest vehicles by J_i.
     cheapest = sorted(sorted(ev["costs"], key=ev["costs"].get)[:k])
     assert ev["optimal"] == cheapest

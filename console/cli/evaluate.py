@@ -142,6 +142,7 @@ def team_figures(events: list[dict[str, Any]]) -> dict[str, Any]:
     teams = [e for e in events if e["chosen"]]
     sizes = [len(e["chosen"]) for e in teams]
     one = [e for e in teams if len(e["chosen"]) == 1]
+    window = [e for e in one if e.get("known_s") is not None]
     matched = sum(bool(e["match"]) for e in teams)
     return {"events_with_team": len(teams),
             "team_size_mean": float(np.mean(sizes)) if sizes else None,
@@ -149,6 +150,7 @@ def team_figures(events: list[dict[str, Any]]) -> dict[str, Any]:
             "one_boat_teams": len(one),
             "one_boat_teams_with_more_within_j_max": sum((e.get("within_j_max") or 0) > 1
                                                          for e in one),
+            "one_boat_teams_known_s": sorted(e["known_s"] for e in window),
             "matched_with_team": matched,
             "match_rate_with_team": matched / len(teams) if teams else None}
 
@@ -193,7 +195,8 @@ def format_summary(s: dict[str, Any]) -> str:
         f"{a['intrusions_per_seed_min']}; events with no interceptor {a['no_interceptor_events']}",
         f"intercept teams: mean size {a['team_size_mean']} over {a['events_with_team']} events "
         f"(sizes {a['team_size_counts']}); one-boat teams {a['one_boat_teams']}, of which "
-        f"{a['one_boat_teams_with_more_within_j_max']} had more than one boat within J_max; "
+        f"{a['one_boat_teams_with_more_within_j_max']} had more than one boat within J_max "
+        f"(target known for {a['one_boat_teams_known_s']} s after notification); "
         f"the optimum for the size formed in {a['matched_with_team']}/{a['events_with_team']}"
         f" ({(a['match_rate_with_team'] or 0):.1%})",
         f"battery: variance lower with inputs on in {b['on_lower_count']}/{len(b['pairs'])} "

@@ -7,16 +7,20 @@ moves with it, and a smaller loiter region lies closer to it. Seven Heron protec
 - **patrol** — Voronoi (Lloyd) dispersal over the patrol region among the patrolling
   boats, plus Voronoi-cell search (the oldest grid cell inside one's own cell);
 - **loiter** — Voronoi dispersal inside the loiter region among the loitering boats;
-- **intercept** — intercept the nearest known intruder (a lead point ahead of it),
-  available only while the HVU broadcasts at least one target.
+- **intercept** — trail the nearest known intruder (the paper's Trail: a point astern of
+  it; a lead point ahead of it with ``intercept_behavior=lead_point``), available only
+  while the HVU broadcasts at least one target.
 
 Option structure: patrol/loiter is a two-option dissensus; intercept joins as a third
-option whenever intruders are known (a three-way dissensus). Attention is chosen from
-the critical value u*: for a dissensus (γ − δ < 0) on any connected graph,
+option whenever intruders are known (a three-way dissensus). The couplings come from the
+Hessian of the battery-variance cost (paper §VI, ``couplings=hessian``): the model
+linearised at z = 0 is the second-order flow −η H̃, above the bifurcation on every
+connected graph. With ``couplings=tuned`` the hand-tuned γ, δ are used and attention is
+chosen from the critical value u*: for a dissensus (γ − δ < 0) on any connected graph,
 λ_min(A) ≤ −1 with equality only for the complete graph, so
 u* = d / (α − β + (γ − δ) λ_min) ≤ d / (α − β + |γ − δ|) =: u*_max; the fleet runs
-at u = ``attention_margin`` × u*_max, above the bifurcation for every connected comm
-graph, so deadlock (the neutral state staying stable) cannot occur.
+at u = ``attention_margin`` × u*_max. Either way deadlock (the neutral state staying
+stable) cannot occur.
 
 Inputs (paper §VII): κ_i is the fraction of battery exhausted,
 f_patrol = −η1 (∂κ/∂z) κ_i and f_loiter = +η1 (∂κ/∂z) κ_i, with ∂κ/∂z the normalised
@@ -471,7 +475,7 @@ class HVUScenario(Scenario):
         self._pending.append({"time": round(sim.t, 3), "target": target.name,
                               "costs": {n: round(float(j), 2) for n, j in
                                         zip(sim.names, J, strict=True)},
-                              "formed": None, "team": [],
+                              "formed": None, "team": [], "last_known": sim.t,
                               "deadline": sim.t + self.config.decision_timeout})
 
     def _resolve_pending(self, sim: Simulation) -> None:
@@ -484,6 +488,8 @@ class HVUScenario(Scenario):
         intercepting = sim.option == INTERCEPT
         known = {t.name for t in self.known_targets()}
         for ev in list(self._pending):
+            if ev["target"] in known:
+                ev["last_known"] = sim.t
             if ev["formed"] is None and intercepting.any():
                 ev["formed"] = sim.t
             if ev["formed"] is not None and ev["target"] in known:
@@ -494,12 +500,13 @@ class HVUScenario(Scenario):
             self._pending.remove(ev)
             chosen = ev.pop("team") if due else []
             ev.pop("team", None)
+            known_s = round(ev.pop("last_known") - ev["time"], 3)
             costs = np.array([ev["costs"][n] for n in sim.names])
             optimal = [sim.names[r] for r in centralized_team(costs, len(chosen))]
             formed = ev.pop("formed")
             ev.pop("deadline")
             ev.update(chosen=sorted(chosen), optimal=sorted(optimal), team_size=len(chosen),
-                      within_j_max=int(np.sum(costs <= c.j_max)),
+                      within_j_max=int(np.sum(costs <= c.j_max)), known_s=known_s,
                       decided_after_s=(round(formed - ev["time"], 3) if formed is not None
                                        else None),
                       match=bool(chosen and sorted(chosen) == sorted(optimal)))
