@@ -5,7 +5,11 @@ The model of Bizyaeva et al. (TAC 2023) as used in the CBPA paper (§IV-A):
     ż_i = P0 F_i(z),   P0 = I − 11ᵀ/N_o
     F_ij = −d_i z_ij + u_i Σ_l S( Σ_k A_ik^jl z_kl ) + b_ij
 
-with S = tanh. The common homogeneous case has A_ii^jj = α, A_ik^jj = γ a_ik,
+with S = tanh. Between the homogeneous case below and the general tensor, agents may
+carry option-pair matrices (:attr:`NODParams.self_coupling`, ``neighbour_coupling``):
+A_ii^jl = C_self^jl, A_ik^jl = a_ik C_nb^jl, one saturation per acting option l, held or
+recomputed neighbour sums alike (seek-and-sample's search/sample/migrate couplings).
+The common homogeneous case has A_ii^jj = α, A_ik^jj = γ a_ik,
 A_ii^jl = β, A_ik^jl = δ a_ik, so
 
     F_ij = −d_i z_ij + u_i [ S(α z_ij + γ (A z)_ij) + Σ_{l≠j} S(β z_il + δ (A z)_il) ] + b_ij.
@@ -127,6 +131,14 @@ class NODParams:
         delta: neighbour, cross-option coupling (A_ik^jl / a_ik).
         tau_u: attention time constant (s), > 0.
         u_min, u_max, u_th, n_hill: the Hill saturation S_u (see :class:`HillSaturation`).
+        self_coupling: A_ii^jl as an (N_o, N_o) matrix (row j: the option whose opinion
+            changes, column l: the option whose opinion acts), or None for α on the
+            diagonal and β off it.
+        neighbour_coupling: A_ik^jl / a_ik as an (N_o, N_o) matrix, or None for γ on the
+            diagonal and δ off it. With either matrix the model is eq. (op_dynam1) with
+            the tensor A_ik^jl = C_self^jl [i = k] + a_ik C_nb^jl: one saturation per
+            acting option l, F_ij = −d z_ij + u Σ_l S(C_self^jl z_il + C_nb^jl (A z)_il)
+            + b_ij, and α…δ are not used.
 
     The saturation S of the opinion coupling is tanh, as in the authors' implementation.
     """
@@ -142,12 +154,31 @@ class NODParams:
     u_max: float | None = None
     u_th: float | None = None
     n_hill: float | None = None
+    self_coupling: tuple[tuple[float, ...], ...] | None = None
+    neighbour_coupling: tuple[tuple[float, ...], ...] | None = None
 
     def __post_init__(self) -> None:
         for name in ("alpha", "beta", "gamma", "delta"):
             v = getattr(self, name)
             if not np.isfinite(v):
                 raise ValueError(f"{name} must be finite, got {v}")
+        sizes = set()
+        for name in ("self_coupling", "neighbour_coupling"):
+            m = getattr(self, name)
+            if m is None:
+                continue
+            a = np.asarray(m, dtype=float)
+            if a.ndim != 2 or a.shape[0] != a.shape[1] or a.shape[0] < 2:
+                raise ValueError(f"{name} must be an (N_o, N_o) matrix, N_o ≥ 2, got "
+                                 f"shape {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"{name} has NaN or infinite entries")
+            sizes.add(a.shape[0])
+            object.__setattr__(self, name, tuple(tuple(float(x) for x in r) for r in a))
+        if len(sizes) > 1:
+            raise ValueError("self_coupling and neighbour_coupling must have the same size")
+        if self.self_coupling is not None and np.any(np.diag(self.self_coupling) < 0):
+            raise ValueError("self_coupling's diagonal (self-reinforcement) must be ≥ 0")
         if self.alpha < 0:
             raise ValueError(f"alpha (self-reinforcement) must be ≥ 0, got {self.alpha}")
         d = np.asarray(self.d, dtype=float)
@@ -182,6 +213,27 @@ class NODParams:
             n=dflt.n if self.n_hill is None else float(self.n_hill),
         )
 
+    @property
+    def has_pair_couplings(self) -> bool:
+        """True when an option-pair coupling matrix replaces α…δ."""
+        return self.self_coupling is not None or self.neighbour_coupling is not None
+
+    def pair_couplings(self, n_options: int) -> tuple[np.ndarray, np.ndarray]:
+        """(C_self, C_nb), each (N_o, N_o): the given matrices, or α/β and γ/δ as matrices."""
+        same = np.eye(n_options)
+        out = []
+        for m, on, off in ((self.self_coupling, self.alpha, self.beta),
+                           (self.neighbour_coupling, self.gamma, self.delta)):
+            if m is None:
+                out.append(on * same + off * (1.0 - same))
+            else:
+                a = np.array(m, dtype=float)
+                if a.shape != (n_options, n_options):
+                    raise ValueError(f"coupling matrix is {a.shape}; the model has "
+                                     f"{n_options} options")
+                out.append(a)
+        return out[0], out[1]
+
     def with_static_attention(self, u: float | np.ndarray | None = None) -> NODParams:
         """A copy with attention dynamics switched off (and optionally a new u)."""
         return replace(
@@ -205,6 +257,8 @@ def as_sparse(adjacency: np.ndarray | sp.spmatrix | sp.sparray) -> sp.csr_matrix
     return A
 
 
+_NO_PAIRS = np.zeros((1, 2, 1, 1))
+
 _P_ROWS = ("d", "alpha", "beta", "gamma", "delta", "dynamic", "tau_u", "u_min", "u_max",
            "u_th", "n_hill", "u_static", "threshold")
 """The rows of :class:`AgentParams`' array, as the kernels read them."""
@@ -223,6 +277,9 @@ class AgentParams:
         dynamic: 1.0 where attention follows τ_u u̇ = −u + S_u(y), 0.0 where static.
         tau_u: attention time constant (s). u_min, u_max, u_th, n_hill: S_u.
         threshold: undecided threshold on the strongest opinion (dimensionless).
+        pairs: None for the homogeneous model (α…δ), or the option-pair couplings of
+            eq. (op_dynam1), (N, 2, N_o, N_o): ``pairs[i, 0]`` = C_self (A_ii^jl),
+            ``pairs[i, 1]`` = C_nb (A_ik^jl / a_ik) of agent i; then α…δ are not read.
     """
 
     # Views of the rows (properties made below from _P_ROWS).
@@ -240,22 +297,38 @@ class AgentParams:
     u_static: np.ndarray
     threshold: np.ndarray
 
-    def __init__(self, rows: np.ndarray) -> None:
+    def __init__(self, rows: np.ndarray, pairs: np.ndarray | None = None) -> None:
         rows = np.array(rows, dtype=np.float64, order="C")
         if rows.ndim != 2 or rows.shape[0] != len(_P_ROWS):
             raise ValueError(f"AgentParams needs ({len(_P_ROWS)}, N) rows, got {rows.shape}")
         self.rows = rows
+        self.pairs: np.ndarray | None = None
+        if pairs is not None:
+            pairs = np.array(pairs, dtype=np.float64, order="C")
+            n = rows.shape[1]
+            if (pairs.ndim != 4 or pairs.shape[:2] != (n, 2)
+                    or pairs.shape[2] != pairs.shape[3]):
+                raise ValueError(f"pairs must be ({n}, 2, N_o, N_o), got {pairs.shape}")
+            if not np.all(np.isfinite(pairs)):
+                raise ValueError("pairs has NaN or infinite entries")
+            self.pairs = pairs
 
     @classmethod
     def from_nod(cls, p: NODParams, n: int, threshold: float = 0.0) -> AgentParams:
-        """Broadcast fleet-wide :class:`NODParams` to per-agent rows for n agents."""
+        """Broadcast fleet-wide :class:`NODParams` to per-agent rows for n agents (and
+        to per-agent option-pair matrices when ``p`` has them)."""
         s = p.attention_saturation
         values = {"d": p.d, "alpha": p.alpha, "beta": p.beta, "gamma": p.gamma,
                   "delta": p.delta, "dynamic": float(p.dynamic_attention), "tau_u": p.tau,
                   "u_min": s.u_min, "u_max": s.u_max, "u_th": s.u_th, "n_hill": s.n,
                   "u_static": p.u, "threshold": threshold}
-        return cls(np.array([np.broadcast_to(np.asarray(values[k], dtype=float), (n,))
-                             for k in _P_ROWS]))
+        rows = np.array([np.broadcast_to(np.asarray(values[k], dtype=float), (n,))
+                         for k in _P_ROWS])
+        if not p.has_pair_couplings:
+            return cls(rows)
+        m = p.self_coupling if p.self_coupling is not None else p.neighbour_coupling
+        pair = np.stack(p.pair_couplings(len(m)))
+        return cls(rows, np.broadcast_to(pair, (n, *pair.shape)))
 
     @property
     def n_agents(self) -> int:
@@ -264,14 +337,21 @@ class AgentParams:
 
     def copy(self) -> AgentParams:
         """A deep copy."""
-        return AgentParams(self.rows)
+        return AgentParams(self.rows, self.pairs)
 
     def row(self, i: int) -> dict[str, Any]:
-        """Agent i's parameters as plain values."""
+        """Agent i's parameters as plain values (with its coupling matrices if any)."""
         out: dict[str, Any] = {("u" if k == "u_static" else k): float(self.rows[r, i])
                                for r, k in enumerate(_P_ROWS)}
         out["dynamic_attention"] = bool(out.pop("dynamic"))
+        if self.pairs is not None:
+            out["self_coupling"] = self.pairs[i, 0].tolist()
+            out["neighbour_coupling"] = self.pairs[i, 1].tolist()
         return out
+
+    def kernel_pairs(self) -> tuple[bool, np.ndarray]:
+        """(use the option-pair matrices?, the (N, 2, N_o, N_o) array or a dummy)."""
+        return (False, _NO_PAIRS) if self.pairs is None else (True, self.pairs)
 
 
 row_views(AgentParams, _P_ROWS)
@@ -427,12 +507,16 @@ def _rates(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray, held:
            M0: np.ndarray, y0: np.ndarray, a_ptr: np.ndarray, a_idx: np.ndarray,
            a_val: np.ndarray, s_ptr: np.ndarray, s_idx: np.ndarray, s_val: np.ndarray,
            self_w: np.ndarray, tensor: bool, t_ptr: np.ndarray, t_idx: np.ndarray,
-           t_val: np.ndarray, P: np.ndarray, M: np.ndarray, y: np.ndarray, S: np.ndarray,
-           dZ: np.ndarray, du: np.ndarray) -> None:
+           t_val: np.ndarray, P: np.ndarray, use_pairs: bool, pairs: np.ndarray,
+           M: np.ndarray, y: np.ndarray, S: np.ndarray, dZ: np.ndarray, du: np.ndarray
+           ) -> None:
     """(ż, u̇) into dZ (N, N_o) and du (N,), agent by agent.
 
     Homogeneous model, over agent i's available options j:
         F_ij = −d z_ij + u [tanh(α z_ij + γ M_ij) + Σ_{l≠j} tanh(β z_il + δ M_il)] + b_ij;
+    option-pair matrices (``use_pairs``, C_self = pairs[i, 0], C_nb = pairs[i, 1]):
+        F_ij = −d z_ij + u Σ_l tanh(C_self^jl z_il + C_nb^jl M_il) + b_ij
+    (l over the available options, as the homogeneous form's cross terms);
     general model (``tensor``): F_ij = −d z_ij + u Σ_l tanh(X_ijl) + b_ij. Then
     ż_i = F_i minus its mean over the available options (0 on the others), and
         u̇_i = (S_u(y_i) − u_i) / τ_u,  y_i = (ā_ii² |z_i|² + Σ_{k≠i} ā_ik² |z_k|²) / N_o,
@@ -460,6 +544,20 @@ def _rates(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray, held:
                             c = t_idx[p]
                             x += t_val[p] * Z[c // no, c % no]
                         social += np.tanh(x)
+                    f = u[i] * social - d[i] * Z[i, j] + b[i, j]
+                    dZ[i, j] = f
+                    total += f
+                    n_av += 1
+                else:
+                    dZ[i, j] = 0.0
+        elif use_pairs:
+            for j in range(no):
+                if avail[i, j]:
+                    social = 0.0
+                    for l in range(no):
+                        if avail[i, l]:
+                            social += np.tanh(pairs[i, 0, j, l] * Z[i, l]
+                                              + pairs[i, 1, j, l] * Ms[i, l])
                     f = u[i] * social - d[i] * Z[i, j] + b[i, j]
                     dZ[i, j] = f
                     total += f
@@ -512,13 +610,14 @@ def _step(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray, held: 
           M0: np.ndarray, y0: np.ndarray, a_ptr: np.ndarray, a_idx: np.ndarray,
           a_val: np.ndarray, s_ptr: np.ndarray, s_idx: np.ndarray, s_val: np.ndarray,
           self_w: np.ndarray, tensor: bool, t_ptr: np.ndarray, t_idx: np.ndarray,
-          t_val: np.ndarray, P: np.ndarray, h: float, substeps: int, euler: bool) -> None:
+          t_val: np.ndarray, P: np.ndarray, use_pairs: bool, pairs: np.ndarray, h: float,
+          substeps: int, euler: bool) -> None:
     """Advance Z (N, N_o) and u (N,) in place by ``substeps`` Euler or RK4 steps of h s,
     then project Z onto each agent's available options' sum-zero subspace and clip u ≥ 0.
     The other arguments are :func:`_rates`'.
     """
     cpl = (held, M0, y0, a_ptr, a_idx, a_val, s_ptr, s_idx, s_val, self_w, tensor, t_ptr,
-           t_idx, t_val, P)
+           t_idx, t_val, P, use_pairs, pairs)
     n, no = Z.shape
     M, y, S = np.empty((n, no)), np.empty(n), np.empty(no)
     k1, k2, k3, k4 = np.empty((n, no)), np.empty((n, no)), np.empty((n, no)), np.empty((n, no))
@@ -575,6 +674,15 @@ def _prepare(Z: np.ndarray, u: np.ndarray | float, b: np.ndarray | float,
     return Z, u, b, avail
 
 
+def _checked_pairs(params: AgentParams, n_options: int) -> tuple[bool, np.ndarray]:
+    """The params' option-pair matrices for the kernel, checked against N_o."""
+    use, pairs = params.kernel_pairs()
+    if use and pairs.shape[2] != n_options:
+        raise ValueError(f"the coupling matrices are {pairs.shape[2]}×{pairs.shape[3]}; "
+                         f"the opinions have {n_options} options")
+    return use, pairs
+
+
 def nod_rates(Z: np.ndarray, u: np.ndarray | float, b: np.ndarray | float,
               params: AgentParams, coupling: Coupling, available: np.ndarray | None = None
               ) -> tuple[np.ndarray, np.ndarray]:
@@ -592,7 +700,7 @@ def nod_rates(Z: np.ndarray, u: np.ndarray | float, b: np.ndarray | float,
     n, no = Z.shape
     dZ, du = np.empty((n, no)), np.empty(n)
     _rates(Z, u, b, avail, *coupling.kernel_args(), params.rows,
-           np.empty((n, no)), np.empty(n), np.empty(no), dZ, du)
+           *_checked_pairs(params, no), np.empty((n, no)), np.empty(n), np.empty(no), dZ, du)
     return dZ, du
 
 
@@ -633,8 +741,8 @@ def nod_step(
     if int(substeps) != substeps or substeps < 1:
         raise ValueError(f"substeps must be a positive integer, got {substeps}")
     Z, u, b, avail = _prepare(Z, u, b, available)
-    _step(Z, u, b, avail, *coupling.kernel_args(), params.rows, float(h),
-          int(substeps), method == "euler")
+    _step(Z, u, b, avail, *coupling.kernel_args(), params.rows,
+          *_checked_pairs(params, Z.shape[1]), float(h), int(substeps), method == "euler")
     return Z, u
 
 
@@ -737,14 +845,9 @@ class OpinionNetwork:
             for l in range(no):
                 out[:, :, :, l] = dense[:, :, l, :, l].transpose(0, 2, 1)
             return out
-        p = self.params
+        c_self, c_nb = self.params.pair_couplings(no)
         A = self.adjacency.toarray()
-        same = np.eye(no)
-        out = (
-            A[:, :, None, None] * (p.gamma * same + p.delta * (1 - same))
-            + np.eye(n)[:, :, None, None] * (p.alpha * same + p.beta * (1 - same))
-        )
-        return out
+        return A[:, :, None, None] * c_nb + np.eye(n)[:, :, None, None] * c_self
 
     # -- dynamics -----------------------------------------------------------------------
 
