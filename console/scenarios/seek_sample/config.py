@@ -88,7 +88,7 @@ class SeekSampleConfig:
     # inputs
     eta10: float = param(10.0, min=0.0, max=1000.0, tunable=True,
                          help="η10: gain of f_search (per unit of search value)")
-    eta11: float = param(0.008, min=0.0, max=10.0, tunable=True,
+    eta11: float = param(0.004, min=0.0, max=10.0, tunable=True,
                          help="η11: gain of f_sample (per m of J1)")
     eta12: float = param(0.0, min=-10.0, max=10.0, tunable=True,
                          help="η12: bias toward search (1/s)")
@@ -96,7 +96,7 @@ class SeekSampleConfig:
                                help="battery-balancing gain (as η1 in HVU)")
     unserved_cost: float = param(300.0, unit="m", min=0.0, max=1e5, tunable=True,
                                  help="J1 of a sample nobody is assigned to")
-    f_migrate: float = param(3.0, unit="1/s", min=0.0, max=100.0, tunable=True,
+    f_migrate: float = param(20.0, unit="1/s", min=0.0, max=100.0, tunable=True,
                              help="migration input while a signal is perceived")
     commit_opinion: float = param(1.0, min=0.0, max=100.0,
                                   help="a migrate opinion this strong keeps the migrate input on")
@@ -104,20 +104,38 @@ class SeekSampleConfig:
                                     help="after arriving, migrate is unavailable this long")
     # opinion dynamics
     d: float = param(1.0, unit="1/s", min=1e-3, max=100.0, help="resistance d")
-    alpha: float = param(0.6, min=0.0, max=10.0, help="self-reinforcement α")
-    gamma: float = param(-0.3, min=-10.0, max=10.0,
-                         help="neighbour same-option coupling γ (< 0: dissensus)")
-    gamma_migrate: float = param(0.15, min=0.0, max=10.0,
-                                 help="cooperative neighbour coupling on migrate (A^mm)")
-    allocation_input_max: float = param(0.4, unit="1/s", min=0.0, max=100.0, tunable=True,
-                                        help="cap on |search − sample| input (keeps u low)")
+    alpha: float = param(0.6, min=0.0, max=10.0,
+                         help="self-reinforcement α of the search/sample split")
+    alpha_migrate: float = param(0.0, min=0.0, max=10.0,
+                                 help="self-reinforcement of the migrate direction")
+    couplings: str = param("tuned", choices=("hessian", "tuned"),
+                           help="neighbour couplings: hessian (derived from the mission "
+                                "cost, paper §VI) or tuned (gamma, gamma_migrate)")
+    gamma: float = param(-0.2, min=-10.0, max=10.0,
+                         help="tuned: neighbour coupling on the search/sample split (< 0: "
+                              "dissensus)")
+    gamma_migrate: float = param(0.1, min=0.0, max=10.0,
+                                 help="tuned: neighbour coupling on the migrate direction")
+    migrate_weight: float = param(0.5, min=0.0, max=100.0,
+                                  help="hessian: weight of 'everybody makes the same migrate "
+                                       "choice' in the cost")
+    allocation_input_max: float = param(100.0, unit="1/s", min=0.0, max=100.0, tunable=True,
+                                        help="cap on |f_search|, |f_sample| (100: none, as "
+                                             "the paper)")
+    gossip_samples: bool = param(False, help="extension: relay the known and done sample "
+                                             "sets (the paper: a detector notifies its own)")
+    option_gating: bool = param(False, help="extension: sample available only with a known "
+                                            "pending location, migrate only with a signal "
+                                            "or a committed neighbour, and a committed "
+                                            "boat keeps its migrate input")
     decision_threshold: float = param(0.2, min=0.0, max=10.0,
                                       help="strongest opinion needed to change option")
     dynamic_attention: bool = param(True, help="false: static attention u = u_min")
     tau_u: float = param(5.0, unit="s", min=0.01, max=1000.0, help="attention time constant")
-    u_min: float = param(0.5, unit="1/s", min=0.0, max=100.0, help="attention at rest")
+    u_min: float = param(0.95, unit="1/s", min=0.0, max=100.0,
+                         help="attention at rest (above u*_split, below u*_migrate)")
     u_max: float = param(2.5, unit="1/s", min=0.0, max=100.0, help="attention when aroused")
-    u_th: float = param(3.0, min=1e-6, max=100.0, help="Hill threshold of S_u")
+    u_th: float = param(40.0, min=1e-6, max=100.0, help="Hill threshold of S_u")
     n_hill: float = param(6.0, min=1.0, max=20.0, help="Hill exponent of S_u")
 
     def __post_init__(self) -> None:

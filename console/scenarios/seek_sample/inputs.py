@@ -4,8 +4,6 @@
   value of the searchers' Voronoi regions as agent i sees them (:mod:`.targets`);
 - f_sample = η11 (J̄1|i searches − J̄1|i samples), J1 the iterated Hungarian
   completion cost of the known samples (:mod:`.assignment`);
-- the social-term correction that turns the runtime's homogeneous coupling into the
-  scenario's tensor (:func:`coupling_correction`).
 
 :func:`update_values` refreshes beliefs, value grids, f_search, f_sample and the
 targets at ``value_hz``; it writes into the scenario's per-agent arrays.
@@ -21,7 +19,7 @@ import numpy as np
 from console.agents.contacts import Contacts
 from console.scenarios.seek_sample.assignment import marginal_sample
 from console.scenarios.seek_sample.belief import search_reward
-from console.scenarios.seek_sample.config import MIGRATE, SAMPLE, SEARCH, SeekSampleConfig
+from console.scenarios.seek_sample.config import SAMPLE, SEARCH, SeekSampleConfig
 from console.scenarios.seek_sample.targets import search_targets, team_search_value
 
 if TYPE_CHECKING:
@@ -30,46 +28,18 @@ if TYPE_CHECKING:
 
 
 def merge_heard(known: np.ndarray, done: np.ndarray, contacts: Contacts) -> None:
-    """OR the known and done sample sets (N, S) heard from neighbours into one's own."""
+    """OR the sample sets (N, S) heard from neighbours into one's own: ``known`` (a
+    detector's own locations, or with ``gossip_samples`` all it knows) and ``done``
+    (``gossip_samples`` only)."""
     if not len(contacts) or "known" not in contacts.extras:
         return
     n = known.shape[0]
     for key, arr in (("known", known), ("done", done)):
+        if key not in contacts.extras:
+            continue
         cnt = np.zeros(arr.shape, dtype=np.int64)
         np.add.at(cnt, contacts.owner, contacts.extras[key].astype(np.int64))
         arr |= cnt[:n] > 0
-
-
-def coupling_correction(c: SeekSampleConfig, sim: Simulation,
-                        contacts: Contacts) -> np.ndarray:
-    """The heterogeneous-tensor social term minus the homogeneous one the runtime adds.
-
-    Wanted (β = δ = 0): search and sample compete only on their *difference*,
-    F_s = u tanh(α z_s + γ D), F_sample = u tanh(α z_sample − γ D) with
-    D = Σ_k (z_ks − z_k,sample)/2 over the neighbours that are allocating, so a
-    neighbour's strong migrate opinion (which lowers its search and sample opinions)
-    does not push one away from migrate;
-    and migrate is cooperative, F_m = u tanh(α z_m + γ_m Σ_k z_km), γ_m > 0. The runtime
-    integrates u tanh(α z_j + γ Σ_k z_kj) for every j; this returns the difference,
-    evaluated at the tick's start from agent i's own row and inbox (N, 3) (1/s).
-    """
-    n = sim.n_agents
-    if not len(contacts):
-        return np.zeros((n, 3))
-    M = contacts.neighbor_sum(contacts.z)
-    p = sim.params
-    al, ga, u = p.alpha[:, None], p.gamma[:, None], sim.u[:, None]
-    Z = sim.Z
-    # A neighbour's search − sample preference counts only while it is choosing
-    # between them: not when it migrates, nor when its sample option is unavailable
-    # (z_sample held at exactly 0), where "search < 0" only means "migrate > 0".
-    zk = contacts.z
-    allocating = (contacts.option != MIGRATE) & (zk[:, SAMPLE] != 0.0)
-    D = contacts.neighbor_sum(np.where(allocating, 0.5 * (zk[:, SEARCH] - zk[:, SAMPLE]),
-                                       0.0))
-    wanted = np.column_stack([ga[:, 0] * D, -ga[:, 0] * D, c.gamma_migrate * M[:, MIGRATE]])
-    corr = u * (np.tanh(al * Z + wanted) - np.tanh(al * Z + ga * M))
-    return np.where(sim.available, corr, 0.0)
 
 
 def sample_input(c: SeekSampleConfig, own: np.ndarray, nb_pos: np.ndarray,
@@ -161,4 +131,4 @@ def update_values(sc: SeekSampleScenario, sim: Simulation, contacts: Contacts) -
             sc.target[i] = -1
 
 
-__all__ = ["coupling_correction", "merge_heard", "sample_input", "update_values"]
+__all__ = ["merge_heard", "sample_input", "update_values"]

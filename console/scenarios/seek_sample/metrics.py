@@ -52,6 +52,14 @@ def track(sc: SeekSampleScenario, sim: Simulation, dt: float) -> None:
         deg = sim.contacts.degree()
         sc.degree_history.append([round(sim.t, 3), round(float(deg.mean()), 3),
                                   int(deg.min()), int(deg.max())])
+        sc.undecided_history.append([round(sim.t, 3), int(sim.undecided.sum())])
+    if (sc.migrations and sc.migrations[-1]["outcome"] is None
+            and sim.tick_count % max(1, round(2.0 / sim.dt)) == 0):
+        ev = sc.migrations[-1]
+        ev.setdefault("attention", []).append(
+            [round(sim.t, 3), *np.round(sim.u, 4).tolist()])
+        ev.setdefault("z_migrate", []).append(
+            [round(sim.t, 3), *np.round(sim.Z[:, MIGRATE], 4).tolist()])
     if sim.tick_count % max(1, round(5.0 / sim.dt)) == 0:
         sc.history.append((sim.t, sim.option.copy(), float(sim.contacts.degree().mean())))
 
@@ -60,6 +68,8 @@ def mission_metrics(sc: SeekSampleScenario, sim: Simulation) -> dict[str, Any]:
     """Unsampled fraction, per-bloom times, switches, degree, migration times.
 
     Times are s of mission time; ``*_after_s`` are measured from the bloom's appearance.
+    ``undecided_history`` is [t, vehicles undecided] every 10 s; each migration event
+    keeps every vehicle's attention u (1/s) and migrate opinion every 2 s while open.
     "Unsampled" counts every location that has appeared, including those of blooms
     still alive (``unsampled_fraction_ended`` counts only blooms that have ended).
     """
@@ -111,12 +121,25 @@ def mission_metrics(sc: SeekSampleScenario, sim: Simulation) -> dict[str, Any]:
                                zip(sc.options, row, strict=True)}
                           for nm, row in zip(sim.names, sc.option_time, strict=True)},
         "degree_history": [list(d) for d in sc.degree_history],
+        "undecided_history": [list(d) for d in sc.undecided_history],
+        "first_detection_t": (round(float(np.nanmin(sc.bloom_detected)), 3)
+                              if np.isfinite(sc.bloom_detected).any() else None),
+        "undecided_after_detection_mean": _undecided_after(sc),
         "mean_degree": round(float(deg.mean()), 4) if deg is not None else None,
         "migrations": [{k: v for k, v in m.items() if not k.startswith("_")}
                        for m in sc.migrations],
         "migration_time_s": done[0]["duration_s"] if done else None,
         "zone": {nm: ZONE_NAMES[int(z)] for nm, z in zip(sim.names, sc.zone, strict=True)},
     }
+
+
+def _undecided_after(sc: SeekSampleScenario) -> float | None:
+    """Mean number of undecided vehicles, sampled every 10 s after the first detection."""
+    if not np.isfinite(sc.bloom_detected).any() or not sc.undecided_history:
+        return None
+    t0 = float(np.nanmin(sc.bloom_detected))
+    vals = [u for t, u in sc.undecided_history if t >= t0]
+    return round(float(np.mean(vals)), 4) if vals else None
 
 
 def option_plots(sc: SeekSampleScenario, sim: Simulation, outdir: Path) -> list[Path]:

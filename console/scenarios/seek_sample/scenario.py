@@ -71,11 +71,8 @@ from console.scenarios.seek_sample.config import (
     ZONE_KEYS,
     SeekSampleConfig,
 )
-from console.scenarios.seek_sample.inputs import (
-    coupling_correction,
-    merge_heard,
-    update_values,
-)
+from console.scenarios.seek_sample.couplings import couplings, neighbour_matrix, self_matrix
+from console.scenarios.seek_sample.inputs import merge_heard, update_values
 from console.scenarios.seek_sample.metrics import mission_metrics, option_plots
 from console.scenarios.seek_sample.render import render_scene
 from console.scenarios.seek_sample.rules import apply_world_rules, bloom_field, raise_signal
@@ -128,14 +125,17 @@ class SeekSampleScenario(Scenario):
                 for i, ((x, y), h, b) in enumerate(zip(xy, head, batt, strict=True))]
 
     def nod_params(self) -> NODParams:
-        """Search/sample dissensus; attention starts at u_min (dynamic unless switched off)."""
+        """Eq. (op_dynam1) with the option-pair matrices of :mod:`.couplings`: the
+        search/sample split a dissensus, migration cooperative; attention starts at
+        u_min (dynamic unless switched off)."""
         c = self.config
-        base = NODParams(d=c.d, u=c.u_min, alpha=c.alpha, beta=0.0, gamma=c.gamma, delta=0.0)
+        split, migrate = couplings(c)
+        mats = {"self_coupling": self_matrix(c.alpha, c.alpha_migrate),
+                "neighbour_coupling": neighbour_matrix(split, migrate)}
         if not c.dynamic_attention:
-            return base
-        return NODParams(d=c.d, u=c.u_min, alpha=c.alpha, beta=0.0, gamma=c.gamma, delta=0.0,
-                         tau_u=c.tau_u, u_min=c.u_min, u_max=c.u_max, u_th=c.u_th,
-                         n_hill=c.n_hill)
+            return NODParams(d=c.d, u=c.u_min, **mats)
+        return NODParams(d=c.d, u=c.u_min, tau_u=c.tau_u, u_min=c.u_min, u_max=c.u_max,
+                         u_th=c.u_th, n_hill=c.n_hill, **mats)
 
     def decision_threshold(self) -> float:
         """Hysteresis: a boat keeps its option until another opinion is this strong."""
@@ -223,6 +223,7 @@ class SeekSampleScenario(Scenario):
         # metrics
         self.migrations: list[dict[str, Any]] = []
         self.degree_history: list[list[float]] = []
+        self.undecided_history: list[list[float]] = []
         self.history: list[tuple[float, np.ndarray, float]] = []
         self.option_time = np.zeros((n, 3))
 
@@ -264,11 +265,17 @@ class SeekSampleScenario(Scenario):
     # -- agents --------------------------------------------------------------------------
 
     def message_extras(self, sim: Simulation) -> dict[str, np.ndarray]:
-        """Zone, committed to migrating, detections (x, y, flag), and the sample locations
-        known and done."""
-        return {"zone": self.zone.astype(float), "committed": self.committed.astype(float),
-                "detect": self.detect_msg.copy(),
-                "known": self.known.copy(), "done": self.done.copy()}
+        """Zone, detections (x, y, flag) and the sample locations one detected itself (the
+        paper's notification); with ``gossip_samples`` the whole known and done sets
+        instead, and with ``option_gating`` whether one is committed to migrating."""
+        c = self.config
+        out = {"zone": self.zone.astype(float), "detect": self.detect_msg.copy(),
+               "known": (self.known if c.gossip_samples else self.own).copy()}
+        if c.gossip_samples:
+            out["done"] = self.done.copy()
+        if c.option_gating or c.allocation == "kemna":
+            out["committed"] = self.committed.astype(float)
+        return out
 
     def _my_pending(self, t: float) -> np.ndarray:
         """Per agent: locations it knows of, not known done, not past their deadline, in
@@ -277,55 +284,56 @@ class SeekSampleScenario(Scenario):
         return self.known & ~self.done & live & (self.slot_zone[None, :] == self.zone[:, None])
 
     def available_options(self, sim: Simulation) -> np.ndarray:
-        """Sample exists while one knows a pending location (cbpa only). Migrate exists
-        only for a boat that perceives a migration signal, is committed to migrating, or
-        hears a neighbour in its own zone committed to migrating (its z_m reached
-        ``commit_opinion`` while migrating: the cascade), and not right after arriving:
-        without any signal no boat can drift into it, and a boat already in the
-        destination zone is not sent back."""
+        """The paper's three options, always (sample in cbpa only; with nothing known to
+        sample, f_sample is 0), except migrate for ``migrate_cooldown`` s after
+        arriving (there is nowhere to go for a while). With the ``option_gating``
+        extension sample exists only while one knows a pending location, and migrate
+        only for a boat that perceives a migration signal, is committed to migrating,
+        or hears a neighbour in its own zone that is committed (its z_m reached
+        ``commit_opinion`` while migrating)."""
         n = sim.n_agents
+        c = self.config
         avail = np.ones((n, 3), dtype=bool)
-        if self.config.allocation == "kemna":
+        if c.allocation == "kemna":
             avail[:, SAMPLE] = False
-        else:
+        elif c.option_gating:
             avail[:, SAMPLE] = self._my_pending(sim.t).any(axis=1)
+        rested = sim.t - self.arrived_t >= c.migrate_cooldown
+        # kemna's opinions carry no allocation input (only the migration one): with
+        # migrate open, its boats would sit at z ≈ 0 between search and migrate and
+        # drift off; the baseline keeps the gated migrate option it was measured with.
+        if not (c.option_gating or c.allocation == "kemna"):
+            avail[:, MIGRATE] = rested | self.signal
+            return avail
         hears = np.zeros(n, dtype=bool)
         contacts = getattr(sim, "contacts", None)
         if contacts is not None and contacts.owner.size and "committed" in contacts.extras:
-            # Only a neighbour committed to leaving one's own zone counts: a boat already
-            # in the zone the others are heading for has nowhere to go. (Committed, not
-            # "option is migrate": a boat that has just arrived still shows migrate for
-            # a tick, but it is no longer committed and its zone is the new one.)
+            # Only a neighbour committed to leaving one's own zone counts.
             going = (contacts.extras["committed"] > 0) & (
                 contacts.extras["zone"].astype(np.int64) == self.zone[contacts.owner])
             hears[contacts.owner[going]] = True
-        reason = self.signal | self.committed | hears
-        avail[:, MIGRATE] = reason & (sim.t - self.arrived_t >= self.config.migrate_cooldown)
+        avail[:, MIGRATE] = (self.signal | self.committed | hears) & rested
         return avail
 
     def inputs(self, sim: Simulation, contacts: Contacts) -> np.ndarray:
-        """f_search, f_sample (recomputed at value_hz), f_migrate with its coupling."""
+        """b = (f_search + η12 − battery, f_sample + battery, f_migrate), the paper's
+        inputs on their own options (f recomputed at value_hz); f_migrate while one
+        perceives a signal (and, with ``option_gating``, while committed)."""
         c = self.config
         merge_heard(self.known, self.done, contacts)
         if sim.t - self._last_value_t >= 1.0 / c.value_hz - 1e-9:
             update_values(self, sim, contacts)
-        f_mig = c.f_migrate * (self.signal | self.committed)
-        coupling = self.coupling_correction(sim, contacts)
+        gated = c.option_gating or c.allocation == "kemna"
+        keep = self.signal | self.committed if gated else self.signal
+        f_mig = c.f_migrate * keep
         if c.allocation == "kemna":
             zero = np.zeros(sim.n_agents)
-            return np.column_stack([zero, zero, f_mig]) + coupling
+            return np.column_stack([zero, zero, f_mig])
         kappa = np.clip(1.0 - sim.state.battery, 0.0, 1.0)
         f_bat = c.eta_battery * self.dkappa_dz * kappa
-        # The allocation input acts on the search − sample difference only, so migrate
-        # stays neutral (z_m ≈ 0) in normal operations and a cascade starts from there.
-        x = np.clip(0.5 * (self.f_search + c.eta12 - self.f_sample) - f_bat,
-                    -c.allocation_input_max, c.allocation_input_max)
-        return np.column_stack([x, -x, f_mig]) + coupling
-
-    def coupling_correction(self, sim: Simulation, contacts: Contacts) -> np.ndarray:
-        """The scenario's social term minus the runtime's, (N, 3) 1/s
-        (:func:`.inputs.coupling_correction`)."""
-        return coupling_correction(self.config, sim, contacts)
+        cap = c.allocation_input_max
+        return np.column_stack([np.clip(self.f_search + c.eta12 - f_bat, -cap, cap),
+                                np.clip(self.f_sample + f_bat, -cap, cap), f_mig])
 
     def _cell(self, zone: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Belief-grid (row, col) of points xy (M, 2) m in the zones ``zone`` (M,)."""
