@@ -126,13 +126,24 @@ def test_neighbour_and_detection_reach_the_belief_in_a_run() -> None:
     assert sc.known[i, list(b.slots)].all()  # and i learned the sample locations
 
 
-def test_known_samples_spread_by_gossip() -> None:
-    sim = Simulation(SeekSampleScenario(small()), seed=2)
+def test_known_samples_spread_by_gossip_only_with_the_extension() -> None:
+    sim = Simulation(SeekSampleScenario(small(gossip_samples=True)), seed=2)
     sc = sim.scenario
     sim.run(1.0)
     sc.known[0, :3] = True
     sim.run(sim.t + 0.3)
     assert sc.known[:, :3].all()  # the start box is within comm range
+    # The paper's exchange: a boat notifies the locations it detected itself, not the
+    # ones it heard of, and nobody is told which are done.
+    sim = Simulation(SeekSampleScenario(small()), seed=2)
+    sc = sim.scenario
+    sim.run(1.0)
+    sc.known[0, :3] = True
+    sc.own[1, 3:5] = True
+    sc.known[1, 3:5] = True
+    sim.run(sim.t + 0.3)
+    assert not sc.known[2:, :3].any() and sc.known[:, 3:5].all()
+    assert "done" not in sim.contacts.extras and "committed" not in sim.contacts.extras
 
 
 # -- reward, MDP, Voronoi ----------------------------------------------------------------
@@ -292,8 +303,15 @@ def test_a_vehicle_in_a_bloom_detects_and_samples_it() -> None:
 # -- inputs and options ------------------------------------------------------------------
 
 
-def test_sample_option_exists_only_with_known_samples_and_never_in_kemna() -> None:
+def test_sample_option_is_always_open_in_cbpa_and_never_in_kemna() -> None:
     sim = Simulation(SeekSampleScenario(small()), seed=0)
+    sim.run(1.0)
+    assert sim.available[:, SAMPLE].all() and sim.available[:, MIGRATE].all()
+    assert np.all(sim.scenario.f_sample == 0.0)  # nothing known: no sampling input
+
+
+def test_sample_option_exists_only_with_known_samples_with_option_gating() -> None:
+    sim = Simulation(SeekSampleScenario(small(option_gating=True)), seed=0)
     sim.run(1.0)
     assert not sim.available[:, SAMPLE].any()
     sim.scenario.known[1, sim.scenario.blooms[0].slots[0]] = True
@@ -309,7 +327,7 @@ def test_sample_option_exists_only_with_known_samples_and_never_in_kemna() -> No
 def test_a_boat_with_search_alone_available_is_searching_not_undecided() -> None:
     """With sample and migrate unavailable, the projection holds z at 0: the boat has
     nothing to choose between, and the census and the map say it searches."""
-    sim = Simulation(SeekSampleScenario(small()), seed=0)
+    sim = Simulation(SeekSampleScenario(small(option_gating=True)), seed=0)
     sim.run(5.0)
     only = sim.available.sum(axis=1) == 1
     assert only.all() and np.all(sim.Z == 0.0)
@@ -362,7 +380,7 @@ def test_signal_to_one_vehicle_brings_all_to_the_other_zone(seed: int) -> None:
     sc = sim.scenario
     assert ev["t_done"] is not None and ev["duration_s"] < 200.0
     assert ev["connected_throughout"]
-    assert sc.zones[1].contains(sim.position).all() and np.all(sc.zone == 1)
+    assert np.all(sc.zone == 1) and ev["arrived"] == sim.n_agents
     # Only the signalled vehicle perceived the signal; the rest followed opinions.
     assert ev["agent"] == sim.names[2]
     m = sc.metrics(sim)
@@ -382,7 +400,7 @@ def test_a_cascade_that_dies_out_ends_its_event_and_a_new_signal_opens_one() -> 
     sim, ev = _migrate(0, window=20, dynamic_attention=False)
     sc = sim.scenario
     assert ev["outcome"] == "incomplete" and ev["t_done"] is None
-    assert ev["arrived"] == int(np.sum(sc.zone == 1)) == 1
+    assert ev["arrived"] == int(np.sum(sc.zone == 1)) < sim.n_agents
     sim.run(sim.t + sc.config.migrate_cooldown + 1.0)
     sim.apply(Signal(name="migrate", agent=0))
     assert len(sc.migrations) == 2 and sc.migrations[-1]["outcome"] is None
@@ -390,8 +408,8 @@ def test_a_cascade_that_dies_out_ends_its_event_and_a_new_signal_opens_one() -> 
     assert "under way" in sc.render(sim)["hud"]["migration"]
 
 
-def test_a_boat_already_in_the_destination_zone_is_not_sent_back() -> None:
-    cfg = build(SeekSampleConfig, MIGRATION)
+def test_a_boat_already_in_the_destination_zone_is_not_sent_back_with_gating() -> None:
+    cfg = build(SeekSampleConfig, {**MIGRATION, "option_gating": True, "commit_opinion": 0.5})
     sim = Simulation(SeekSampleScenario(cfg), seed=0)
     sc = sim.scenario
     sim.run(20.0)
@@ -483,5 +501,6 @@ def test_no_vehicle_migrates_without_a_signal(allocation: str) -> None:
     for _ in range(int(240.0 / sim.dt)):
         sim.tick()
         assert not (sim.option == MIGRATE).any()
-        assert not sim.available[:, MIGRATE].any()
+        # cbpa: the option is open (the paper's three options), only nobody wants it
+        assert sim.available[:, MIGRATE].all() == (allocation == "cbpa")
     assert (sim.scenario.zone == start).all()

@@ -98,8 +98,9 @@ class SeekSampleConfig:
                                  help="J1 of a sample nobody is assigned to")
     f_migrate: float = param(20.0, unit="1/s", min=0.0, max=100.0, tunable=True,
                              help="migration input while a signal is perceived")
-    commit_opinion: float = param(1.0, min=0.0, max=100.0,
-                                  help="a migrate opinion this strong keeps the migrate input on")
+    commit_opinion: float = param(2.5, min=0.0, max=100.0,
+                                  help="a migrate opinion this strong (latched) keeps the migrate "
+                                       "input on until arrival")
     migrate_cooldown: float = param(120.0, unit="s", min=0.0, max=1e5,
                                     help="after arriving, migrate is unavailable this long")
     # opinion dynamics
@@ -132,10 +133,10 @@ class SeekSampleConfig:
                                       help="strongest opinion needed to change option")
     dynamic_attention: bool = param(True, help="false: static attention u = u_min")
     tau_u: float = param(5.0, unit="s", min=0.01, max=1000.0, help="attention time constant")
-    u_min: float = param(0.95, unit="1/s", min=0.0, max=100.0,
+    u_min: float = param(1.05, unit="1/s", min=0.0, max=100.0,
                          help="attention at rest (above u*_split, below u*_migrate)")
     u_max: float = param(2.5, unit="1/s", min=0.0, max=100.0, help="attention when aroused")
-    u_th: float = param(40.0, min=1e-6, max=100.0, help="Hill threshold of S_u")
+    u_th: float = param(60.0, min=1e-6, max=100.0, help="Hill threshold of S_u")
     n_hill: float = param(6.0, min=1.0, max=20.0, help="Hill exponent of S_u")
 
     def __post_init__(self) -> None:

@@ -36,7 +36,7 @@ def track(sc: SeekSampleScenario, sim: Simulation, dt: float) -> None:
         if sim.comms_state is not None and not sim.comms_state.connected:
             ev["connected_throughout"] = False
             ev["ticks_disconnected"] += 1
-        inside = sc.zones[ev["_to"]].contains(sim.position)
+        inside = sc.zone == ev["_to"]  # entered the destination zone (rules: arrival)
         everyone = bool(inside.all())
         under_way = sc.signal.any() or sc.committed.any() or bool(
             (sim.option == MIGRATE).any())

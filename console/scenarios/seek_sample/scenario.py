@@ -137,6 +137,15 @@ class SeekSampleScenario(Scenario):
         return NODParams(d=c.d, u=c.u_min, tau_u=c.tau_u, u_min=c.u_min, u_max=c.u_max,
                          u_th=c.u_th, n_hill=c.n_hill, **mats)
 
+    def initial_opinions(self, n_agents: int, rng: np.random.Generator) -> np.ndarray:
+        """Small seeded noise on the search/sample split only: nobody starts leaning to
+        migrate (an undecided boat keeps its first option, the argmax of these)."""
+        Z = rng.normal(0.0, 0.01, size=(n_agents, 3))
+        x = 0.5 * (Z[:, SEARCH] - Z[:, SAMPLE])
+        out = np.zeros((n_agents, 3))
+        out[:, SEARCH], out[:, SAMPLE] = x, -x
+        return out
+
     def decision_threshold(self) -> float:
         """Hysteresis: a boat keeps its option until another opinion is this strong."""
         return self.config.decision_threshold
@@ -318,14 +327,13 @@ class SeekSampleScenario(Scenario):
     def inputs(self, sim: Simulation, contacts: Contacts) -> np.ndarray:
         """b = (f_search + η12 − battery, f_sample + battery, f_migrate), the paper's
         inputs on their own options (f recomputed at value_hz); f_migrate while one
-        perceives a signal (and, with ``option_gating``, while committed)."""
+        perceives a signal or is committed (its own migrate opinion latched: z_m ≥
+        ``commit_opinion`` while migrating, until it arrives)."""
         c = self.config
         merge_heard(self.known, self.done, contacts)
         if sim.t - self._last_value_t >= 1.0 / c.value_hz - 1e-9:
             update_values(self, sim, contacts)
-        gated = c.option_gating or c.allocation == "kemna"
-        keep = self.signal | self.committed if gated else self.signal
-        f_mig = c.f_migrate * keep
+        f_mig = c.f_migrate * (self.signal | self.committed)
         if c.allocation == "kemna":
             zero = np.zeros(sim.n_agents)
             return np.column_stack([zero, zero, f_mig])

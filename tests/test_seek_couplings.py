@@ -1,0 +1,87 @@
+"""Seek-and-sample option structure (paper §IV, §VI, §IX): the coupling matrices, the
+critical attentions they give, the Hessian derivation, the attention-driven cascade."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from console.agents.input_design import hessian_f_unobs
+from console.agents.nod import AgentParams
+from console.commands import Signal
+from console.runtime import Simulation
+from console.scenarios.config import build
+from console.scenarios.seek_sample import MIGRATE, SeekSampleConfig, SeekSampleScenario
+from console.scenarios.seek_sample.couplings import (
+    V_MIGRATE,
+    V_SPLIT,
+    comm_graph,
+    critical_attentions,
+    hessian_couplings,
+    neighbour_matrix,
+    nominal_layout,
+)
+
+
+def test_neighbour_matrix_has_the_two_modes_and_keeps_them_apart() -> None:
+    C = neighbour_matrix(-0.2, 0.1)
+    np.testing.assert_allclose(C @ V_SPLIT, -0.2 * V_SPLIT, atol=1e-15)
+    np.testing.assert_allclose(C @ V_MIGRATE, 0.1 * V_MIGRATE, atol=1e-15)
+    np.testing.assert_allclose(C @ np.ones(3), 0.0, atol=1e-15)
+    np.testing.assert_allclose(C, C.T)
+
+
+def test_the_scenario_integrates_the_pair_matrices() -> None:
+    sc = SeekSampleScenario(SeekSampleConfig())
+    p = AgentParams.from_nod(sc.nod_params(), 8)
+    assert p.pairs is not None
+    c = sc.config
+    np.testing.assert_allclose(p.pairs[0, 1], neighbour_matrix(c.gamma, c.gamma_migrate))
+
+
+def test_resting_attention_splits_search_and_sample_but_not_migrate() -> None:
+    """u*_split < u_min < u*_migrate < u_max on the nominal layout; migrate stays below
+    its critical attention at rest even in the start box (every boat hears every other:
+    the largest λ_max the fleet has), and the start box does not split at rest."""
+    c = SeekSampleConfig()
+    u_split, u_mig = critical_attentions(c)
+    assert u_split < c.u_min < u_mig < c.u_max
+    complete = np.ones((c.vehicles, c.vehicles)) - np.eye(c.vehicles)
+    u_split, u_mig = critical_attentions(c, complete)
+    assert c.u_min < u_mig < c.u_max and c.u_min < u_split
+
+
+def test_hessian_migrate_coupling_is_the_equal_burden_spectrum() -> None:
+    """The migrate cost is the paper's equal cost burden with ∂κ/∂x = 1: on a complete
+    graph H has one eigenvalue −c (N − 1) on 1 (consensus) and c, N − 1 times."""
+    c = SeekSampleConfig()
+    n = c.vehicles
+    H = hessian_f_unobs(np.ones(n))
+    w = np.sort(np.linalg.eigvalsh(H))
+    coef = 2.0 / n * (1 - 1.0 / n)
+    np.testing.assert_allclose(w, [-coef * (n - 1)] + [coef] * (n - 1), atol=1e-12)
+    d = hessian_couplings(build(SeekSampleConfig, {"couplings": "hessian"}))
+    A = comm_graph(nominal_layout(c), c.comm_range)
+    np.testing.assert_array_equal(d.adjacency, A)
+    assert np.all(d.mean_field[A == 0] == 0.0)
+    assert np.isclose(d.migrate, c.migrate_weight * coef / c.u_min)
+    np.testing.assert_allclose(d.hessian, d.hessian.T)
+
+
+def test_storm_free_cascade_is_driven_by_attention() -> None:
+    cfg = build(SeekSampleConfig, {"vehicles": 5, "zone_width": 160.0, "zone_height": 180.0,
+                                   "zone_gap": 40.0, "storms": False, "first_bloom": 1e5})
+    sim = Simulation(SeekSampleScenario(cfg), seed=0)
+    sim.run(40.0)
+    assert np.allclose(sim.u, cfg.u_min, atol=0.05)
+    sim.apply(Signal(name="migrate", agent=2))
+    first_u: dict[int, float] = {}
+    for _ in range(int(60.0 / sim.dt)):
+        sim.tick()
+        assert np.all(sim.option[sim.scenario.committed] == MIGRATE)
+        for i in np.flatnonzero(sim.scenario.committed):
+            first_u.setdefault(int(i), float(sim.u[i]))
+    others = [i for i in range(5) if i != 2]
+    assert set(others) <= set(first_u)  # everyone latched, with no signal of its own
+    assert not sim.scenario.signal[others].any()
+    # Each follower's attention had risen well above rest when its opinion latched.
+    assert min(first_u[i] for i in others) > cfg.u_min + 0.5
