@@ -229,7 +229,10 @@ def _seek_sample_study(spec: TaskSpec, extra: dict[str, Any]
                   # [t, mean, min, max] every 60 s (the metrics keep every 10 s)
                   "degree_history": [d for d in m["degree_history"]
                                      if round(d[0]) % 60 == 0],
-                  "zone_end": zones}
+                  "zone_end": zones,
+                  # [t, vehicles undecided] every 10 s, and the first detection (s)
+                  **{k: m.get(k) for k in ("undecided_history", "first_detection_t",
+                                           "undecided_after_detection_mean")}}
         record = json.loads(_canonical(record))
         metrics = {k: record[k] for k in ("unsampled_fraction", "unsampled_fraction_ended",
                                           "unsampled_fraction_occupied", "samples_appeared",
