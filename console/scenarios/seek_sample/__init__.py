@@ -4,8 +4,10 @@ Modules: :mod:`.scenario` (the scenario class, wiring and per-run state), :mod:`
 (parameters, option indices), :mod:`.world` (zones, blooms, storms), :mod:`.rules` (the
 per-tick world rules), :mod:`.belief` (belief grid, MVI and search rewards, MDP), :mod:`.targets`
 (Voronoi/MDP search targets, J2), :mod:`.assignment` (Hungarian sampling cost J1),
-:mod:`.inputs` (f_search, f_sample, the coupling correction), :mod:`.behaviours` (A_c),
-:mod:`.metrics` (metrics JSON, figure) and :mod:`.render` (the console picture).
+:mod:`.inputs` (f_search, f_sample), :mod:`.couplings` (the option-pair coupling matrices,
+critical attentions, the §VI Hessian derivation), :mod:`.behaviours` (A_c),
+:mod:`.metrics` (metrics JSON, figure), :mod:`.figures` (acceptance figures) and
+:mod:`.render` (the console picture).
 """
 
 from console.scenarios.seek_sample.assignment import marginal_sample, sampling_cost

@@ -8,7 +8,7 @@
 * :func:`cascade_figure` — the attention u_i and migrate opinion z_i,migrate of every
   vehicle through one storm migration (the attention cascade).
 
-Run: ``python -m console.scenarios.seek_sample.figures RESULTS.json [--png OUT.png]
+Run: ``python -m console.scenarios.seek_sample.figures RESULTS.json|STORE [--png OUT.png]
 [--seed S]``.
 """
 
@@ -115,14 +115,25 @@ def cascade_figure(results: dict[str, Any], path: Path, seed: int | None = None)
     return int(s)
 
 
+def load_results(path: Path) -> dict[str, Any]:
+    """An evaluation's ``{"runs": [...]}``: its JSON, or its results store (a folder;
+    the runs finished so far, e.g. of an evaluation still running)."""
+    if path.is_dir():
+        from console.experiments.store import ResultStore
+
+        rows = ResultStore(path, create=False).rows()
+        return {"runs": [json.loads(r["record"]) for r in rows]}
+    return json.loads(path.read_text())
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Print the acceptance figures of a results JSON (and draw the cascade)."""
+    """Print the acceptance figures of a results JSON or store (and draw the cascade)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("results", type=Path)
+    ap.add_argument("results", type=Path, help="cbpa evaluate's JSON or its store folder")
     ap.add_argument("--png", type=Path, help="write the cascade figure here")
     ap.add_argument("--seed", type=int, help="the cbpa run of the cascade figure")
     args = ap.parse_args(argv)
-    res = json.loads(args.results.read_text())
+    res = load_results(args.results)
     print("paired unsampled_fraction:", json.dumps(paired_tests(res)))
     ts, mean = undecided_profile(res)
     if ts.size:
@@ -144,4 +155,5 @@ if __name__ == "__main__":
     raise SystemExit(main())
 
 
-__all__ = ["cascade_figure", "main", "paired_tests", "storm_cascades", "undecided_profile"]
+__all__ = ["cascade_figure", "load_results", "main", "paired_tests", "storm_cascades",
+           "undecided_profile"]

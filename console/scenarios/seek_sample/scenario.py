@@ -15,24 +15,23 @@ Options and behaviours (A_c):
 - **sample** — a waypoint to the location the Hungarian assignment gives the ego agent;
 - **migrate** — MoveToRegion to the other zone.
 
-Inputs, from local information only (own rows, own belief, own inbox):
+Inputs, from local information only (own rows, own belief, own inbox), on their own
+options as the paper has them:
 
 - f_search = η10 (J̄2|i searches − J̄2|i samples) + η12 − battery term, J2 the summed best
-  discounted MDP value of the searchers' Voronoi regions as agent i sees them;
+  discounted MDP value of the searchers' Voronoi regions as agent i sees them (the
+  paper's equation has the opposite sign; see docs/seek_sample.md);
 - f_sample = η11 (J̄1|i searches − J̄1|i samples) + battery term, J1 the iterated
   Hungarian completion cost of the known samples (see :mod:`.assignment`);
-- f_migrate = ``f_migrate`` while the agent itself perceives a migration signal (the
-  storm over it, or the operator), plus the cooperative migrate coupling below.
+- f_migrate = ``f_migrate`` while the agent perceives a migration signal (the storm
+  over it, or the operator) or its own migrate opinion has latched.
 
-Option structure: search/sample is a two-option dissensus (γ < 0 in the homogeneous
-tensor the runtime integrates). Migration must spread by *agreement*, so the tensor
-gets one more, cooperative entry on the migrate option, A_ik^mm = γ + ``gamma_migrate``
-> 0; the runtime only integrates the homogeneous form, so the extra term
-u_i tanh(γ_m Σ_k z_k,migrate) is added through the input channel (it uses only agent
-i's attention and the opinions in its inbox, as the runtime's own coupling does). With
-dynamic attention, u_i sits near u_min (self-reinforcement α u_min < d: no latching)
-until a neighbour's opinion grows strong; then it rises toward u_max (α u_max > d), the
-migrate opinion latches and the cascade crosses the fleet.
+Option structure (:mod:`.couplings`): eq. (op_dynam1) with option-pair matrices, the
+search/sample split a dissensus (γ < 0 on v1 = (1, −1, 0)/√2), migration cooperative
+(γ_m > 0 on v2 = (−1, −1, 2)/√6). Resting attention u_min lies above the split's
+critical attention and below migration's; dynamic attention lifts a neighbour of a
+strongly migrating boat above u*_migrate, its migrate opinion latches, and the cascade
+crosses the fleet.
 
 ``allocation=kemna`` is the baseline after Kemna et al. (2017): the same Voronoi search,
 no search/sample teams; a vehicle samples what it detected itself.
