@@ -533,29 +533,19 @@ def _rates(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray, held:
     for i in range(n):
         n_av = 0
         total = 0.0
-        if tensor:
+        if tensor or use_pairs:
             for j in range(no):
                 if avail[i, j]:
                     social = 0.0
                     for l in range(no):
-                        r = (i * no + j) * no + l
-                        x = 0.0
-                        for p in range(t_ptr[r], t_ptr[r + 1]):
-                            c = t_idx[p]
-                            x += t_val[p] * Z[c // no, c % no]
-                        social += np.tanh(x)
-                    f = u[i] * social - d[i] * Z[i, j] + b[i, j]
-                    dZ[i, j] = f
-                    total += f
-                    n_av += 1
-                else:
-                    dZ[i, j] = 0.0
-        elif use_pairs:
-            for j in range(no):
-                if avail[i, j]:
-                    social = 0.0
-                    for l in range(no):
-                        if avail[i, l]:
+                        if tensor:
+                            r = (i * no + j) * no + l
+                            x = 0.0
+                            for p in range(t_ptr[r], t_ptr[r + 1]):
+                                c = t_idx[p]
+                                x += t_val[p] * Z[c // no, c % no]
+                            social += np.tanh(x)
+                        elif avail[i, l]:
                             social += np.tanh(pairs[i, 0, j, l] * Z[i, l]
                                               + pairs[i, 1, j, l] * Ms[i, l])
                     f = u[i] * social - d[i] * Z[i, j] + b[i, j]
