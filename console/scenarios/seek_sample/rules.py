@@ -9,7 +9,8 @@ One step of :func:`apply_world_rules` (after the vehicles have moved), in this o
    nearest such vehicle); a vehicle at an already sampled location learns it is ``done``;
 3. **storm** — a vehicle in its zone inside the storm's footprint, not just arrived
    (``migrate_cooldown``), perceives a migration signal;
-4. **commit** — an agent whose migrate opinion is decisive keeps the migrate input on;
+4. **commit** — an agent whose migrate opinion has latched (≥ ``commit_opinion``
+   while migrating) keeps the migrate input on until it arrives;
 5. **arrive** — a migrating vehicle inside the other zone now belongs to it;
 6. **track** — metrics (:func:`.metrics.track`).
 """

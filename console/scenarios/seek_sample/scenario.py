@@ -15,24 +15,23 @@ Options and behaviours (A_c):
 - **sample** — a waypoint to the location the Hungarian assignment gives the ego agent;
 - **migrate** — MoveToRegion to the other zone.
 
-Inputs, from local information only (own rows, own belief, own inbox):
+Inputs, from local information only (own rows, own belief, own inbox), on their own
+options as the paper has them:
 
 - f_search = η10 (J̄2|i searches − J̄2|i samples) + η12 − battery term, J2 the summed best
-  discounted MDP value of the searchers' Voronoi regions as agent i sees them;
+  discounted MDP value of the searchers' Voronoi regions as agent i sees them (the
+  paper's equation has the opposite sign; see docs/seek_sample.md);
 - f_sample = η11 (J̄1|i searches − J̄1|i samples) + battery term, J1 the iterated
   Hungarian completion cost of the known samples (see :mod:`.assignment`);
-- f_migrate = ``f_migrate`` while the agent itself perceives a migration signal (the
-  storm over it, or the operator), plus the cooperative migrate coupling below.
+- f_migrate = ``f_migrate`` while the agent perceives a migration signal (the storm
+  over it, or the operator) or its own migrate opinion has latched.
 
-Option structure: search/sample is a two-option dissensus (γ < 0 in the homogeneous
-tensor the runtime integrates). Migration must spread by *agreement*, so the tensor
-gets one more, cooperative entry on the migrate option, A_ik^mm = γ + ``gamma_migrate``
-> 0; the runtime only integrates the homogeneous form, so the extra term
-u_i tanh(γ_m Σ_k z_k,migrate) is added through the input channel (it uses only agent
-i's attention and the opinions in its inbox, as the runtime's own coupling does). With
-dynamic attention, u_i sits near u_min (self-reinforcement α u_min < d: no latching)
-until a neighbour's opinion grows strong; then it rises toward u_max (α u_max > d), the
-migrate opinion latches and the cascade crosses the fleet.
+Option structure (:mod:`.couplings`): eq. (op_dynam1) with option-pair matrices, the
+search/sample split a dissensus (γ < 0 on v1 = (1, −1, 0)/√2), migration cooperative
+(γ_m > 0 on v2 = (−1, −1, 2)/√6). Resting attention u_min lies above the split's
+critical attention and below migration's; dynamic attention lifts a neighbour of a
+strongly migrating boat above u*_migrate, its migrate opinion latches, and the cascade
+crosses the fleet.
 
 ``allocation=kemna`` is the baseline after Kemna et al. (2017): the same Voronoi search,
 no search/sample teams; a vehicle samples what it detected itself.
@@ -72,11 +71,8 @@ from console.scenarios.seek_sample.config import (
     ZONE_KEYS,
     SeekSampleConfig,
 )
-from console.scenarios.seek_sample.inputs import (
-    coupling_correction,
-    merge_heard,
-    update_values,
-)
+from console.scenarios.seek_sample.couplings import couplings, neighbour_matrix, self_matrix
+from console.scenarios.seek_sample.inputs import merge_heard, update_values
 from console.scenarios.seek_sample.metrics import mission_metrics, option_plots
 from console.scenarios.seek_sample.render import render_scene
 from console.scenarios.seek_sample.rules import apply_world_rules, bloom_field, raise_signal
@@ -126,14 +122,26 @@ class SeekSampleScenario(Scenario[SeekSampleConfig]):
                 for i, ((x, y), h, b) in enumerate(zip(xy, head, batt, strict=True))]
 
     def nod_params(self) -> NODParams:
-        """Search/sample dissensus; attention starts at u_min (dynamic unless switched off)."""
+        """Eq. (op_dynam1) with the option-pair matrices of :mod:`.couplings`: the
+        search/sample split a dissensus, migration cooperative; attention starts at
+        u_min (dynamic unless switched off)."""
         c = self.config
-        base = NODParams(d=c.d, u=c.u_min, alpha=c.alpha, beta=0.0, gamma=c.gamma, delta=0.0)
+        split, migrate = couplings(c)
+        mats = {"self_coupling": self_matrix(c.alpha, c.alpha_migrate),
+                "neighbour_coupling": neighbour_matrix(split, migrate)}
         if not c.dynamic_attention:
-            return base
-        return NODParams(d=c.d, u=c.u_min, alpha=c.alpha, beta=0.0, gamma=c.gamma, delta=0.0,
-                         tau_u=c.tau_u, u_min=c.u_min, u_max=c.u_max, u_th=c.u_th,
-                         n_hill=c.n_hill)
+            return NODParams(d=c.d, u=c.u_min, **mats)
+        return NODParams(d=c.d, u=c.u_min, tau_u=c.tau_u, u_min=c.u_min, u_max=c.u_max,
+                         u_th=c.u_th, n_hill=c.n_hill, **mats)
+
+    def initial_opinions(self, n_agents: int, rng: np.random.Generator) -> np.ndarray:
+        """Small seeded noise on the search/sample split only: nobody starts leaning to
+        migrate (an undecided boat keeps its first option, the argmax of these)."""
+        Z = rng.normal(0.0, 0.01, size=(n_agents, 3))
+        x = 0.5 * (Z[:, SEARCH] - Z[:, SAMPLE])
+        out = np.zeros((n_agents, 3))
+        out[:, SEARCH], out[:, SAMPLE] = x, -x
+        return out
 
     def decision_threshold(self) -> float:
         """Hysteresis: a boat keeps its option until another opinion is this strong."""
@@ -221,6 +229,7 @@ class SeekSampleScenario(Scenario[SeekSampleConfig]):
         # metrics
         self.migrations: list[dict[str, Any]] = []
         self.degree_history: list[list[float]] = []
+        self.undecided_history: list[list[float]] = []
         self.history: list[tuple[float, np.ndarray, float]] = []
         self.option_time = np.zeros((n, 3))
 
@@ -262,11 +271,17 @@ class SeekSampleScenario(Scenario[SeekSampleConfig]):
     # -- agents --------------------------------------------------------------------------
 
     def message_extras(self, sim: Simulation) -> dict[str, np.ndarray]:
-        """Zone, committed to migrating, detections (x, y, flag), and the sample locations
-        known and done."""
-        return {"zone": self.zone.astype(float), "committed": self.committed.astype(float),
-                "detect": self.detect_msg.copy(),
-                "known": self.known.copy(), "done": self.done.copy()}
+        """Zone, detections (x, y, flag) and the sample locations one detected itself (the
+        paper's notification); with ``gossip_samples`` the whole known and done sets
+        instead, and with ``option_gating`` whether one is committed to migrating."""
+        c = self.config
+        out = {"zone": self.zone.astype(float), "detect": self.detect_msg.copy(),
+               "known": (self.known if c.gossip_samples else self.own).copy()}
+        if c.gossip_samples:
+            out["done"] = self.done.copy()
+        if c.option_gating or c.allocation == "kemna":
+            out["committed"] = self.committed.astype(float)
+        return out
 
     def _my_pending(self, t: float) -> np.ndarray:
         """Per agent: locations it knows of, not known done, not past their deadline, in
@@ -275,55 +290,55 @@ class SeekSampleScenario(Scenario[SeekSampleConfig]):
         return self.known & ~self.done & live & (self.slot_zone[None, :] == self.zone[:, None])
 
     def available_options(self, sim: Simulation) -> np.ndarray:
-        """Sample exists while one knows a pending location (cbpa only). Migrate exists
-        only for a boat that perceives a migration signal, is committed to migrating, or
-        hears a neighbour in its own zone committed to migrating (its z_m reached
-        ``commit_opinion`` while migrating: the cascade), and not right after arriving:
-        without any signal no boat can drift into it, and a boat already in the
-        destination zone is not sent back."""
+        """The paper's three options, always (sample in cbpa only; with nothing known to
+        sample, f_sample is 0), except migrate for ``migrate_cooldown`` s after
+        arriving (there is nowhere to go for a while). With the ``option_gating``
+        extension sample exists only while one knows a pending location, and migrate
+        only for a boat that perceives a migration signal, is committed to migrating,
+        or hears a neighbour in its own zone that is committed (its z_m reached
+        ``commit_opinion`` while migrating)."""
         n = sim.n_agents
+        c = self.config
         avail = np.ones((n, 3), dtype=bool)
-        if self.config.allocation == "kemna":
+        if c.allocation == "kemna":
             avail[:, SAMPLE] = False
-        else:
+        elif c.option_gating:
             avail[:, SAMPLE] = self._my_pending(sim.t).any(axis=1)
+        rested = sim.t - self.arrived_t >= c.migrate_cooldown
+        # kemna's opinions carry no allocation input (only the migration one): with
+        # migrate open, its boats would sit at z ≈ 0 between search and migrate and
+        # drift off; the baseline keeps the gated migrate option it was measured with.
+        if not (c.option_gating or c.allocation == "kemna"):
+            avail[:, MIGRATE] = rested | self.signal
+            return avail
         hears = np.zeros(n, dtype=bool)
         contacts = getattr(sim, "contacts", None)
         if contacts is not None and contacts.owner.size and "committed" in contacts.extras:
-            # Only a neighbour committed to leaving one's own zone counts: a boat already
-            # in the zone the others are heading for has nowhere to go. (Committed, not
-            # "option is migrate": a boat that has just arrived still shows migrate for
-            # a tick, but it is no longer committed and its zone is the new one.)
+            # Only a neighbour committed to leaving one's own zone counts.
             going = (contacts.extras["committed"] > 0) & (
                 contacts.extras["zone"].astype(np.int64) == self.zone[contacts.owner])
             hears[contacts.owner[going]] = True
-        reason = self.signal | self.committed | hears
-        avail[:, MIGRATE] = reason & (sim.t - self.arrived_t >= self.config.migrate_cooldown)
+        avail[:, MIGRATE] = (self.signal | self.committed | hears) & rested
         return avail
 
     def inputs(self, sim: Simulation, contacts: Contacts) -> np.ndarray:
-        """f_search, f_sample (recomputed at value_hz), f_migrate with its coupling."""
+        """b = (f_search + η12 − battery, f_sample + battery, f_migrate), the paper's
+        inputs on their own options (f recomputed at value_hz); f_migrate while one
+        perceives a signal or is committed (its own migrate opinion latched: z_m ≥
+        ``commit_opinion`` while migrating, until it arrives)."""
         c = self.config
         merge_heard(self.known, self.done, contacts)
         if sim.t - self._last_value_t >= 1.0 / c.value_hz - 1e-9:
             update_values(self, sim, contacts)
         f_mig = c.f_migrate * (self.signal | self.committed)
-        coupling = self.coupling_correction(sim, contacts)
         if c.allocation == "kemna":
             zero = np.zeros(sim.n_agents)
-            return np.column_stack([zero, zero, f_mig]) + coupling
+            return np.column_stack([zero, zero, f_mig])
         kappa = np.clip(1.0 - sim.state.battery, 0.0, 1.0)
         f_bat = c.eta_battery * self.dkappa_dz * kappa
-        # The allocation input acts on the search − sample difference only, so migrate
-        # stays neutral (z_m ≈ 0) in normal operations and a cascade starts from there.
-        x = np.clip(0.5 * (self.f_search + c.eta12 - self.f_sample) - f_bat,
-                    -c.allocation_input_max, c.allocation_input_max)
-        return np.column_stack([x, -x, f_mig]) + coupling
-
-    def coupling_correction(self, sim: Simulation, contacts: Contacts) -> np.ndarray:
-        """The scenario's social term minus the runtime's, (N, 3) 1/s
-        (:func:`.inputs.coupling_correction`)."""
-        return coupling_correction(self.config, sim, contacts)
+        cap = c.allocation_input_max
+        return np.column_stack([np.clip(self.f_search + c.eta12 - f_bat, -cap, cap),
+                                np.clip(self.f_sample + f_bat, -cap, cap), f_mig])
 
     def _cell(self, zone: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Belief-grid (row, col) of points xy (M, 2) m in the zones ``zone`` (M,)."""
