@@ -127,8 +127,8 @@ class SeekSampleScenario(Scenario[SeekSampleConfig]):
         u_min (dynamic unless switched off)."""
         c = self.config
         split, migrate = couplings(c)
-        mats = {"self_coupling": self_matrix(c.alpha, c.alpha_migrate),
-                "neighbour_coupling": neighbour_matrix(split, migrate)}
+        mats: dict[str, Any] = {"self_coupling": _rows(self_matrix(c.alpha, c.alpha_migrate)),
+                "neighbour_coupling": _rows(neighbour_matrix(split, migrate))}
         if not c.dynamic_attention:
             return NODParams(d=c.d, u=c.u_min, **mats)
         return NODParams(d=c.d, u=c.u_min, tau_u=c.tau_u, u_min=c.u_min, u_max=c.u_max,
@@ -423,3 +423,8 @@ class SeekSampleScenario(Scenario[SeekSampleConfig]):
 
 __all__ = ["MIGRATE", "SAMPLE", "SEARCH", "Bloom", "SeekSampleConfig", "SeekSampleScenario",
            "Storm", "Zone"]
+
+
+def _rows(m: np.ndarray) -> tuple[tuple[float, ...], ...]:
+    """A coupling matrix as the nested tuples :class:`NODParams` holds (hashable)."""
+    return tuple(tuple(float(x) for x in row) for row in m)
