@@ -5,6 +5,7 @@
     cbpa batch ctf --games 200 --red default,rule-based,no-nod   # the paper's evaluation
     cbpa batch ctf --games 200 --red default --store runs/b      # resumable; Ctrl-C is safe
     cbpa batch ctf --games 200 --address 127.0.0.1:6379          # on a Ray cluster
+    cbpa batch ctf --games 20 --red my_lab.team:make_team        # an outside team
 
 The games run on an embedded local Ray by default (``--engine local``: a process pool;
 ``--workers 1``: one after another in this process); each game is seeded by its own seed
@@ -35,9 +36,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "kept as it finishes and the same command resumes an interrupted batch.")
     p.add_argument("scenario", choices=["ctf"], help="the scenario (ctf)")
     p.add_argument("--games", type=int, default=200, help="games per opponent")
-    p.add_argument("--blue", default="cbpa", help="blue team policy")
+    p.add_argument("--blue", default="cbpa",
+                   help="blue team policy: cbpa, no-nod, default, rule-based, or "
+                        "module:factory (an outside TeamPolicy factory, importable here "
+                        "and in the workers)")
     p.add_argument("--red", default="rule-based",
-                   help="red team policy, or a comma-separated list (one row each)")
+                   help="red team policy (as --blue), or a comma-separated list (one row "
+                        "each)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first game")
     p.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="KEY=VALUE",
@@ -61,12 +66,14 @@ def run(args: argparse.Namespace) -> int:
     from console.experiments.sweep import sweep_specs
     from console.experiments.tasks import ctf_game_result
     from console.scenarios.ctf.batch import PAPER_WIN_RATES, format_table, summarise
-    from console.scenarios.ctf.game import POLICIES
+    from console.scenarios.ctf.opponents import check_policy
 
     reds = [r.strip() for r in args.red.split(",") if r.strip()]
     for name in [args.blue, *reds]:
-        if name not in POLICIES:
-            raise CLIError(f"unknown team policy {name!r}; known: {', '.join(POLICIES)}")
+        try:
+            check_policy(name)
+        except ValueError as exc:
+            raise CLIError(str(exc)) from None
     if not reds:
         raise CLIError("--red names no policy")
     if args.games < 1:

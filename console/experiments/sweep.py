@@ -76,20 +76,29 @@ def sweep_specs(scenario: str, grid: dict[str, Sequence[str]], *, seeds: int, se
         raise ConfigError("--red is for the ctf scenario only")
     if reds and ("red" in grid or "red" in overrides):
         raise ConfigError("give the opponents with --red or with red=…, not both")
-    extra = {"blue": blue} if runner == "ctf_game" else {}
+    shipped: tuple[str, ...] = ()
     if runner == "ctf_game":
-        from console.scenarios.ctf.game import POLICIES
+        from console.scenarios.ctf.opponents import POLICIES, check_policy
 
+        shipped = tuple(POLICIES)
         for name in [blue, *(reds or [])]:
-            if name not in POLICIES:
-                raise ConfigError(f"unknown team policy {name!r}; known: {', '.join(POLICIES)}")
+            try:
+                check_policy(name)
+            except ValueError as exc:
+                raise ConfigError(str(exc)) from None
     opponents: list[str | None] = list(reds) if reds else [None]
     specs: list[TaskSpec] = []
     for point in grid_points(grid):
         for red in opponents:
-            values = {**overrides, **point, **({"red": red} if red else {})}
+            # An outside red team (module:factory) travels with the runner's arguments;
+            # the config names only shipped policies.
+            outside = red is not None and red not in shipped
+            values = {**overrides, **point, **({"red": red} if red and not outside else {})}
             config = resolve_config(scenario, config_file, values)
-            labels = {"red": config["red"], "blue": blue} if runner == "ctf_game" else {}
+            extra = ({"blue": blue, **({"red": red} if outside else {})}
+                     if runner == "ctf_game" else {})
+            labels = ({"red": red if outside else config["red"], "blue": blue}
+                      if runner == "ctf_game" else {})
             for s in range(seed, seed + int(seeds)):
                 specs.append(TaskSpec.make(runner, scenario, s, config, extra=extra,
                                            labels=labels,

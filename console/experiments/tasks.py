@@ -12,7 +12,8 @@ Runners (the model's public entry points today):
 * ``ctf_game`` — one headless capture-the-flag game,
   :func:`console.scenarios.ctf.game.play_game`, blue from ``extra["blue"]`` with the
   config's CBPA parameters, red the config's ``red`` policy (a fixed opponent: its own
-  defaults), the rules from the config;
+  defaults) or an outside team ``extra["red"]`` (``module:factory``), the rules from
+  the config;
 * ``simulation`` — ``Simulation(scenario, seed).run(duration)`` and
   ``scenario.metrics(sim)``, for any scenario;
 * ``hvu_study`` / ``seek_sample_study`` — one run of ``cbpa evaluate``'s studies (the
@@ -138,9 +139,10 @@ def _ctf_game(spec: TaskSpec, extra: dict[str, Any]) -> tuple[dict[str, Any], di
 
     config = _config_object(spec)
     blue = str(extra.get("blue", "cbpa"))
-    result = play_game(make_policy(blue, cbpa_params_of(config)), config.red,
+    red = str(extra.get("red", config.red))  # an outside red team is in extra
+    result = play_game(make_policy(blue, cbpa_params_of(config)), red,
                        rules_of(config), seed=spec.seed)
-    record = {**result.to_dict(), "blue": blue, "red": config.red}
+    record = {**result.to_dict(), "blue": blue, "red": red}
     s, g, c, t, o = result.score, result.grabs, result.captures, result.tags, result.oob
     metrics = {"win": result.winner == "blue", "tie": result.winner == "tie",
                "loss": result.winner == "red", "score": s[0], "score_allowed": s[1],

@@ -48,7 +48,8 @@ class Game:
     """One game between two policies on the runtime: :meth:`step` a tick, :meth:`play` all.
 
     Args:
-        blue, red: the team policies (names from :data:`POLICIES`, or policy objects).
+        blue, red: the team policies (names from :data:`POLICIES`, ``module:factory``
+            for an outside team, or policy objects).
         rules: the rules.
         seed: the run's seed (starts, comms, opinions, the policies' generators).
         dt: physics and rules step (s).
@@ -64,6 +65,10 @@ class Game:
             raise ValueError(f"dt must be within (0, 1] s, got {dt}")
         if not (math.isfinite(decision_hz) and 0 < decision_hz <= 1.0 / dt + 1e-9):
             raise ValueError(f"decision_hz must be within (0, 1/dt] Hz, got {decision_hz}")
+        # An outside team ("module:factory") plays as a policy object: the scenario's
+        # config (which the console's API also takes) names only the shipped policies.
+        blue, red = (make_policy(p) if isinstance(p, str) and p not in POLICIES else p
+                     for p in (blue, red))
         config = game_config(blue if isinstance(blue, str) else "cbpa",
                              red if isinstance(red, str) else "rule-based", rules, params,
                              decision_hz=decision_hz)

@@ -16,6 +16,7 @@ geometry (no helm), in the team's own frame (own flag on the left).
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 
 import numpy as np
@@ -245,18 +246,65 @@ POLICIES: dict[str, Callable[[], TeamPolicy]] = {
 """Team policies by name: the CBPA team, its no-NOD ablation and the two opponents."""
 
 
+def load_factory(spec: str) -> Callable[[], TeamPolicy]:
+    """The team factory named by ``spec``, ``module:attribute`` (an outside team).
+
+    ``module`` is imported as Python imports it (it must be on ``sys.path``);
+    ``attribute`` may be dotted (``module:Class.make``). The factory is called with no
+    arguments and must return a :class:`TeamPolicy`.
+
+    Raises:
+        ValueError: a malformed spec, a module that does not import, a missing or
+            non-callable attribute (each named).
+    """
+    module_name, sep, attr = spec.partition(":")
+    if not sep or not module_name or not attr:
+        raise ValueError(f"an outside team is given as module:factory, got {spec!r}")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ValueError(f"team {spec!r}: cannot import module {module_name!r} ({exc})"
+                         ) from None
+    factory: object = module
+    for part in attr.split("."):
+        if not hasattr(factory, part):
+            raise ValueError(f"team {spec!r}: module {module_name!r} has no attribute "
+                             f"{attr!r}")
+        factory = getattr(factory, part)
+    if not callable(factory):
+        raise ValueError(f"team {spec!r}: {attr!r} is a {type(factory).__name__}, not a "
+                         "factory (a callable returning a TeamPolicy)")
+    return factory  # type: ignore[return-value]
+
+
 def make_policy(name: str, params: CBPAParams | None = None) -> TeamPolicy:
-    """A fresh policy by name (``cbpa``, ``no-nod``, ``default``, ``rule-based``).
+    """A fresh policy by name (``cbpa``, ``no-nod``, ``default``, ``rule-based``) or from
+    an outside factory ``module:factory`` (:func:`load_factory`).
 
     Args:
-        name: the policy's name.
+        name: the policy's name or ``module:factory``.
         params: CBPA parameters for ``cbpa`` / ``no-nod`` (defaults otherwise).
 
     Raises:
-        ValueError: an unknown name.
+        ValueError: an unknown name, a factory that cannot be loaded, or one whose
+            product is not a :class:`TeamPolicy` (with ``reset`` and ``act``).
     """
-    if name not in POLICIES:
-        raise ValueError(f"unknown team policy {name!r}; known: {', '.join(POLICIES)}")
-    if params is not None and name in ("cbpa", "no-nod"):
-        return CBPATeam(params, influence=name == "cbpa")
-    return POLICIES[name]()
+    if name in POLICIES:
+        if params is not None and name in ("cbpa", "no-nod"):
+            return CBPATeam(params, influence=name == "cbpa")
+        return POLICIES[name]()
+    if ":" not in name:
+        raise ValueError(f"unknown team policy {name!r}; known: {', '.join(POLICIES)}, "
+                         "or module:factory for an outside team")
+    policy = load_factory(name)()
+    if not isinstance(policy, TeamPolicy):
+        raise ValueError(f"team {name!r}: the factory returned a {type(policy).__name__}, "
+                         "not a TeamPolicy (an object with reset(team, n_boats, rules, rng) "
+                         "and act(obs))")
+    return policy
+
+
+def check_policy(name: str) -> None:
+    """Refuse (``ValueError``, see :func:`make_policy`) a policy name or outside factory
+    that would not give a team; builds one and drops it."""
+    make_policy(name)
