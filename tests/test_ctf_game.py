@@ -31,7 +31,6 @@ from console.scenarios.ctf.cbpa_team import (
     attack_count_table,
     f_ave_for,
     team_nod_step,
-    wanted_attackers,
 )
 from console.scenarios.ctf.policy import mirror_course, observe
 from console.scenarios.ctf.rules import BLUE as BLUE_TEAM
@@ -232,16 +231,6 @@ def test_tagged_boat_runs_nothing_but_home():
         assert not b.enabled[0]
 
 
-def test_wanted_attackers_follow_threats_and_the_score():
-    p = CBPAParams()
-    quiet, _ = _obs([(30.0, 30.0), (32.0, 50.0), (60.0, 40.0)],
-                    [(150.0, 40.0), (150.0, 10.0), (150.0, 70.0)])
-    assert wanted_attackers(quiet, p) == 2
-    busy, _ = _obs([(30.0, 30.0), (32.0, 50.0), (60.0, 40.0)],
-                   [(50.0, 40.0), (60.0, 10.0), (150.0, 70.0)])
-    assert wanted_attackers(busy, p) == 1
-
-
 def test_cbpa_team_decides_within_the_domain():
     g = Game("cbpa", "rule-based", CTFRules(duration=10.0), seed=2)
     g.play()
@@ -298,16 +287,17 @@ def test_team_gains_tune_live_and_rules_do_not():
     sc = sim.scenario
     obs = sc._observation(sim)
     before = sc.logic.inputs(obs)
-    sim.apply(SetScenario(values={"select_gain": 0.5, "carrier_input": 1.0}))
-    assert sc.logic.params.select_gain == 0.5 and sc.logic.params.carrier_input == 1.0
+    sim.apply(SetScenario(values={"select_gain": 0.1, "carrier_input": 1.0}))
+    assert sc.logic.params.select_gain == 0.1 and sc.logic.params.carrier_input == 1.0
     after = sc.logic.inputs(obs)
-    # f_i = f_ave + g (s_i − mean s) + c·carrier: a smaller g pulls the inputs together.
+    # f = f_ave + f_net (length select_gain) + c·carrier: a shorter f_net pulls the
+    # inputs together.
     assert np.ptp(after) < np.ptp(before)
     for bad in ({"tag_radius": 5.0}, {"evade_range": 50.0}, {"select_gain": 11.0},
                 {"select_gain": float("nan")}):
         with pytest.raises(CommandError):
             sim.apply(SetScenario(values=bad))
-    assert sc.config.tag_radius == 10.0 and sc.logic.params.select_gain == 0.5
+    assert sc.config.tag_radius == 10.0 and sc.logic.params.select_gain == 0.1
     sim.run(25.0)  # and the game goes on with the new gains
     assert np.all(np.isfinite(sim.Z))
 

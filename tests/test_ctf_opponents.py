@@ -3,6 +3,8 @@ which a team policy steers the runtime's boats."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from test_ctf_game import _obs
@@ -11,6 +13,7 @@ from console.agents.contacts import Contacts
 from console.agents.ivp import Helm, HelmContext, IvPDomain
 from console.scenarios.ctf.behaviors import Steer
 from console.scenarios.ctf.opponents import DefaultTeam, RuleBasedTeam
+from console.scenarios.ctf.rules import CTFRules
 
 
 def _bearing(frm, to) -> float:
@@ -85,9 +88,34 @@ def test_default_team_keeps_its_roles():
     team = DefaultTeam()
     team.reset(0, 3, r, np.random.default_rng(0))
     course, _ = team.act(obs)
-    assert _off(course[0], _bearing(blue[0], obs.enemy_flag)) < 1.0  # the attacker
-    # One defender chases the intruder on our side (red boat 3, nearest our flag) …
-    assert _off(course[1], _bearing(blue[1], red[2])) < 1.0
+    # Two of three attack: straight for the flag with no defender near …
+    assert _off(course[0], _bearing(blue[0], obs.enemy_flag)) < 1.0
+    assert _off(course[1], _bearing(blue[1], obs.enemy_flag)) < 1.0
+    # … and the defender chases the intruder on our side (red boat 3).
+    assert _off(course[2], _bearing(blue[2], red[2])) < 1.0
+    one = DefaultTeam(n_attack=1)
+    one.reset(0, 3, r, np.random.default_rng(0))
+    assert _off(one.act(obs)[0][1], _bearing(blue[1], red[2])) < 1.0
+
+
+def test_default_attacker_goes_round_a_ready_defender_and_home_with_the_flag():
+    blue = [(100.0, 40.0), (20.0, 30.0), (20.0, 50.0)]
+    red = [(115.0, 40.0), (150.0, 10.0), (150.0, 70.0)]  # a ready defender dead ahead
+    team = DefaultTeam()
+    team.reset(0, 3, CTFRules(), np.random.default_rng(0))
+    obs, _ = _obs(blue, red)
+    course = team.act(obs)[0][0]
+    assert 20.0 < _off(course, 90.0) < 90.0  # round it, not back
+    cooling, _ = _obs(blue, red, cooldown=[60.0] * 3 + [1.0, 60.0, 60.0])
+    assert _off(team.act(cooling)[0][0], 90.0) < 1.0  # a cooling one is harmless
+    carrying, _ = _obs([(130.0, 40.0), (20.0, 30.0), (20.0, 50.0)],
+                       [(150.0, 20.0), (150.0, 10.0), (150.0, 70.0)],
+                       has_flag=[True] + [False] * 5)
+    carrying = dataclasses.replace(carrying, enemy_flag_taken=True)
+    courses = team.act(carrying)[0]
+    # the carrier back over the line, the other attacker to our flag
+    assert _off(courses[0], 270.0) < 1.0
+    assert _off(courses[1], _bearing((20.0, 30.0), obs.own_flag)) < 1.0
 
 
 @pytest.mark.parametrize(("course", "speed"), [(123.0, 1.2), (359.6, 0.0), (0.2, 2.0),

@@ -8,14 +8,17 @@ number of boats that end up attacking is a step function of f_ave (for three boa
 small f_ave > 0 gives one attacker, small f_ave < 0 two, large |f_ave| all or none);
 :func:`attack_count_table` measures that function for the team's size and parameters
 by integrating the NOD from rest, and :meth:`CBPATeamLogic.inputs` picks the f_ave whose plateau
-gives the wanted count. The wanted count comes from the game state: threats on our
-side, our flag taken, the score and the clock.
+gives the wanted count; the zero-mean rest of the inputs, f_net (its direction from each
+boat's position and tag readiness), says which boats. The wanted count comes from the
+game state: intruders on our side, our flag taken, our boats tagged, enemies tagged.
+The NOD makes the choice: nothing after it overrides an opinion.
 
 Individual choice. The option picks a row of A_c:
 
-* attack — ``attack_waypoint`` to the enemy flag, and straight back across the line
-  once carrying it, plus ``evade``: CPA collision avoidance against enemy defenders
-  that can tag;
+* attack — ``attack_waypoint`` to the enemy flag, and with it back over the line at the
+  point of the line the defenders reach last (:func:`home_point`), plus ``evade``: CPA
+  collision avoidance against enemy defenders that can tag (a runner close to the
+  flag commits to the grab);
 * defend — ``intercept``: defenders are assigned to intruders by the Hungarian
   algorithm on distance and heading difference (scipy ``linear_sum_assignment``); the
   nearest defender of an intruder aims a short lead ahead of it and each later one
@@ -59,7 +62,7 @@ class CBPAParams:
     attackers no longer moves them within a game; at 0.7 a 1 ↔ 2 attacker switch
     takes about 10 s and a switch to all or none 3–4 s.
 
-    The inputs' gains and the tactics' distances and times are tunable while a game
+    The inputs' gains and the behaviours' distances and speeds are tunable while a game
     runs (the console's Tune tab, ``PUT /api/parameters``); the NOD's are tuned as every
     scenario's are; the behaviours' own (evade, own-side margin) are fixed per game.
     """
@@ -78,10 +81,10 @@ class CBPAParams:
     u_max: float = param(1.5, unit="1/s", min=0.0, max=100.0, help="attention ceiling")
     comm_range: float = param(160.0, unit="m", min=1.0, max=10_000.0,
                               help="team comm range (paper field runs: 160 m)")
-    select_gain: float = param(2.0, tunable=True, unit="1/s", min=0.0, max=10.0,
-                               help="gain of the suitability ranking in the inputs (the "
-                                    "f_net direction); at 2 it outweighs f_ave's plateaus, "
-                                    "so roles follow the ranking within seconds")
+    select_gain: float = param(0.25, tunable=True, unit="1/s", min=0.0, max=10.0,
+                               help="length of f_net, the zero-mean part of the inputs "
+                                    "whose direction picks which boats attack; below the "
+                                    "half-width of f_ave's plateaus (0.3) f_ave sets how many")
     carrier_input: float = param(2.0, tunable=True, unit="1/s", min=0.0, max=10.0,
                                  help="extra attack input of a boat carrying the flag")
     threat_margin: float = param(5.0, tunable=True, unit="m", min=0.0, max=100.0,
@@ -100,26 +103,17 @@ class CBPAParams:
     evade_cpa: float = param(13.0, unit="m", min=0.0, max=100.0,
                              help="CPA at or below which a course is worthless")
     evade_priority: float = param(150.0, min=0.0, max=1000.0, help="evade weight")
-    bait_support: float = param(45.0, tunable=True, unit="m", min=0.0, max=500.0,
-                                help="an attacker goes in as bait when a second one is this "
-                                     "close to the enemy flag")
-    stage_depth: float = param(4.0, tunable=True, unit="m", min=0.0, max=50.0,
-                               help="outnumbered attackers wait this far on our side of the line")
-    stage_time: float = param(20.0, tunable=True, unit="s", min=0.0, max=600.0,
-                              help="longest such wait before trying anyway")
-    dash_margin: float = param(2.0, tunable=True, unit="s", min=0.0, max=60.0,
-                               help="an attacker stops evading when it wins the race to "
-                                    "the flag by this much")
-    late_game: float = param(90.0, tunable=True, unit="s", min=0.0, max=600.0,
-                             help="in the last this many seconds the score shapes the roles")
+    commit_range: float = param(14.0, tunable=True, unit="m", min=0.0, max=100.0,
+                                help="a runner this close to the enemy flag stops evading "
+                                     "and goes for the grab")
+    home_lanes: int = param(9, min=1, max=50,
+                            help="points along the scrimmage line a carrier's run home "
+                                 "chooses from")
+    home_margin: float = param(8.0, tunable=True, unit="s", min=0.0, max=600.0,
+                               help="a carrier heads for the nearest point of the line it "
+                                    "reaches this long before any defender")
     own_side_margin: float = param(8.0, unit="m", min=0.5, max=50.0,
                                    help="defenders turn away from the line within this")
-    wave: bool = param(True, tunable=True,
-                       help="send a wave at the enemy flag whenever our boats can "
-                            "outnumber the enemies able to guard it in time")
-    wave_margin: float = param(4.0, tunable=True, unit="s", min=0.0, max=60.0,
-                               help="a wave needs its last runner at the flag this much "
-                                    "before an extra guard can be there")
 
     def nod(self, *, influence: bool = True) -> NODParams:
         """The NOD parameters (all couplings 0 for the no-NOD ablation)."""
@@ -156,13 +150,22 @@ def team_nod_step(z: np.ndarray, u: np.ndarray, f: np.ndarray, A: np.ndarray,
 _FAVE_GRID = np.round(np.arange(-3.0, 3.0001, 0.1), 3)
 
 
+def f_net_direction(s: np.ndarray) -> np.ndarray:
+    """The unit direction of f_net from the boats' suitabilities ``s`` (n,): zero mean,
+    length 1 (0 when all are equal); boats above the mean lean to attack."""
+    v = s - s.mean()
+    norm = float(np.sqrt(v @ v))
+    return v / norm if norm > 1e-9 else np.zeros_like(v)
+
+
 @functools.lru_cache(maxsize=64)
 def attack_count_table(n: int, p: CBPAParams, *, influence: bool = True
                        ) -> tuple[tuple[float, int], ...]:
     """How many of n fully connected boats end up attacking for each common input f_ave.
 
-    Integrates the team's NOD from rest for 40 s with input f_ave + a small ranking
-    (the f_net direction) and counts positive opinions. Cached per (n, parameters).
+    Integrates the team's NOD from rest for 40 s with input f_ave · 1 + f_net, f_net of
+    length ``select_gain`` along an evenly spread ranking (as the game hands it over),
+    and counts positive opinions. Cached per (n, parameters).
 
     Returns:
         ((f_ave, attackers), …) over f_ave from −3 to 3 in steps of 0.1 (1/s).
@@ -170,8 +173,9 @@ def attack_count_table(n: int, p: CBPAParams, *, influence: bool = True
     G = _FAVE_GRID.size
     # All f_ave values at once: G disconnected copies of the team (block-diagonal graph).
     A = np.kron(np.eye(G), np.ones((n, n)) - np.eye(n))
-    rank = np.linspace(0.05, -0.05, n) if n > 1 else np.zeros(1)
-    f = (_FAVE_GRID[:, None] + rank[None, :]).ravel()
+    # A tiny floor keeps the ranking (and so a split) when select_gain is 0.
+    f_net = max(p.select_gain, 0.02) * f_net_direction(np.linspace(1.0, 0.0, n))
+    f = (_FAVE_GRID[:, None] + f_net[None, :]).ravel()
     z = np.zeros(G * n)
     u = np.full(G * n, p.u)
     params = AgentParams.from_nod(p.nod(influence=influence), G * n)
@@ -209,11 +213,6 @@ def f_ave_for(count: int, table: tuple[tuple[float, int], ...]) -> float:
 
 # -- inputs ----------------------------------------------------------------------------
 
-def _top_speed(obs: TeamObservation) -> float:
-    """The speed races are run at: our fastest boat's (at least 0.1 m/s), 2 without boats."""
-    return max(float(obs.own_max_speed.max()), 0.1) if obs.n_own else 2.0
-
-
 def intruders(obs: TeamObservation, margin: float) -> np.ndarray:
     """Untagged enemies on our side or within ``margin`` (m) of the line, or carrying our
     flag, (m,) bool."""
@@ -222,115 +221,59 @@ def intruders(obs: TeamObservation, margin: float) -> np.ndarray:
 
 
 def wanted_attackers(obs: TeamObservation, p: CBPAParams) -> int:
-    """How many boats should attack now, from the game state.
+    """How many boats should attack now, from the game state (what f_ave encodes).
 
-    Defenders: one per intruder (at least one, never all but with one boat), one more
-    while an enemy carries our flag. In the last ``late_game`` seconds a lead of a
-    capture's worth or more pulls everyone home, and trailing sends all but one out.
+    Of the boats not tagged (a tagged one runs home and counts as neither), one defends
+    per intruder, at least one while any enemy is untagged, all but our carrier while
+    an enemy carries our flag; the rest attack, but never all of them while an enemy
+    could come for our flag.
     """
-    n = obs.n_own
-    carrying = bool(obs.own_has_flag.any())
-    if n == 1:
-        return 0 if obs.own_flag_taken and not carrying else 1
-    threats = int(intruders(obs, p.threat_margin).sum())
-    defenders = max(1, threats) + (1 if obs.own_flag_taken else 0)
-    # A boat whose tag is cooling down cannot defend: it attacks instead.
-    ready = int((obs.own_tag_ready & ~obs.own_tagged & ~obs.own_has_flag).sum())
-    defenders = min(defenders, max(1, ready))
-    # Tagged boats are on their way home: they sit in the defend group (lowest
-    # suitability) but defend nothing yet, so they do not fill a defender's place.
-    tagged = int(obs.own_tagged.sum())
-    defenders = min(defenders + tagged, n)
-    if defenders == n and tagged < n and not obs.own_flag_taken:
-        defenders = n - 1
-    if obs.time_left < p.late_game:
-        lead = obs.own_score - obs.enemy_score
-        if lead >= obs.rules.capture_points and not carrying:
-            defenders = n
-        elif lead < 0:
-            defenders = min(1 + tagged, n - 1)
-    return n - defenders
-
-
-def guard_times(obs: TeamObservation, rules: CTFRules) -> np.ndarray:
-    """Seconds until each enemy could tag at its own flag, (m,).
-
-    An enemy guards once it is within tag range of its flag (a tagged one untags
-    there) and its tag cooldown is full; it is assumed to move at our top speed.
-    """
-    travel = np.maximum(distance(obs.enemy_position, obs.enemy_flag) - rules.tag_radius, 0.0)
-    return np.maximum(travel / _top_speed(obs), obs.enemy_cooldown_left)
-
-
-def arrival_times(obs: TeamObservation, rules: CTFRules) -> np.ndarray:
-    """Seconds for each own boat to get within grab range of the enemy flag, (n,)."""
-    gap = distance(obs.own_position, obs.enemy_flag) - 0.8 * rules.grab_radius
-    return np.maximum(gap, 0.0) / np.maximum(obs.own_max_speed, 0.1)
-
-
-def enemy_reach_time(obs: TeamObservation, rules: CTFRules) -> float:
-    """Seconds before any enemy could be within grab range of our flag (s).
-
-    A tagged enemy must first untag at its own flag. Enemies are assumed to move at
-    our top speed.
-    """
-    if obs.n_enemy == 0:
-        return np.inf
-    direct = distance(obs.enemy_position, obs.own_flag)
-    via_home = (distance(obs.enemy_position, obs.enemy_flag)
-                + distance(obs.enemy_flag, obs.own_flag) - rules.untag_radius)
-    gap = np.where(obs.enemy_tagged, via_home, direct) - rules.grab_radius
-    return float(np.maximum(gap, 0.0).min() / _top_speed(obs))
-
-
-def plan_wave(obs: TeamObservation, rules: CTFRules, p: CBPAParams, *,
-              arrive: np.ndarray | None = None, guards: np.ndarray | None = None
-              ) -> np.ndarray:
-    """The fewest own boats that, sent now, outnumber the enemy's guards in time, (n,) bool.
-
-    A tagger's cooldown restarts when it tags, so k runners beat k − 1 guards: each
-    guard stops one runner at most, and the last one grabs. The wave is the k boats
-    nearest (in time) to the enemy flag, for the smallest k such that fewer than k
-    enemies can guard (:func:`guard_times`) by the time the k-th arrives plus
-    ``wave_margin``. Every boat may go only while no enemy threatens our flag;
-    otherwise one stays home. Empty when no wave can win the race, or one of ours
-    already carries the flag. Everyone free goes when we are behind in the last
-    ``late_game`` seconds or no enemy can reach our flag before the end. ``arrive``
-    (:func:`arrival_times`) and ``guards`` may be passed in when already computed for
-    this observation.
-    """
-    n = obs.n_own
-    wave = np.zeros(n, dtype=bool)
-    if not p.wave or obs.enemy_flag_taken:
-        return wave
-    free = np.flatnonzero(~obs.own_tagged & ~obs.own_has_flag)
-    if free.size == 0:
-        return wave
-    behind_late = obs.time_left < p.late_game and obs.own_score < obs.enemy_score
-    if behind_late or obs.time_left < enemy_reach_time(obs, rules):
-        # Defending gains nothing: everyone free goes, the first ones as bait.
-        wave[free] = True
-        return wave
-    a = (arrival_times(obs, rules) if arrive is None else arrive)[free]
-    order = np.argsort(a, kind="stable")
-    ready = np.sort(guard_times(obs, rules) if guards is None else guards)
-    stay = 1 if n > 1 and intruders(obs, p.threat_margin).any() else 0
-    k = np.arange(1, free.size - stay + 1)
-    # k runners win when fewer than k guards are ready by the k-th one's arrival.
-    wins = np.searchsorted(ready, a[order[k - 1]] + p.wave_margin, side="right") < k
-    if wins.any():
-        wave[free[order[: k[np.argmax(wins)]]]] = True
-    return wave
+    active = obs.n_own - int(obs.own_tagged.sum())
+    carrying = int(obs.own_has_flag.sum())
+    if obs.own_flag_taken:
+        return carrying
+    if obs.enemy_tagged.all():
+        return active
+    defenders = max(1, int(intruders(obs, p.threat_margin).sum()))
+    return max(active - defenders, carrying, 1 if active > 1 else 0)
 
 
 def attack_suitability(obs: TeamObservation) -> np.ndarray:
-    """Per boat, how well placed it is to attack (higher = attack), (n,) in [0, 1].
+    """Per boat, how well placed it is to attack (higher = attack), (n,) in [0, 1]:
+    the direction of f_net.
 
     0.6 · how far forward (x / L) + 0.4 if its tag cooldown is running (it cannot
     defend); 0 for a tagged boat (on its way home).
     """
     forward = np.clip(obs.own_position[:, 0] / obs.field[0], 0.0, 1.0)
     return np.where(obs.own_tagged, 0.0, 0.6 * forward + 0.4 * ~obs.own_tag_ready)
+
+
+def home_point(obs: TeamObservation, p: CBPAParams, carriers: np.ndarray,
+               tag_radius: float) -> np.ndarray:
+    """Where each carrier (own indices, (k,)) crosses back over the line, (k, 2) m.
+
+    Of ``home_lanes`` points spread along the line (2 m on our side of it) each carrier
+    takes the one it reaches with the most time to spare before a tag-ready enemy in
+    its half can get within ``tag_radius`` of it (enemies moving at our top speed), the
+    nearest of those with ``home_margin`` seconds or more to spare: the run home goes
+    round the defenders, not through them.
+    """
+    W = obs.field[1]
+    lanes = np.empty((p.home_lanes, 2))
+    lanes[:, 0] = obs.scrimmage_x - 2.0
+    lanes[:, 1] = (np.linspace(0.1 * W, 0.9 * W, p.home_lanes) if p.home_lanes > 1
+                   else 0.5 * W)
+    v = max(float(obs.own_max_speed.max()), 0.1)
+    mine = distance(obs.own_position[carriers][:, None, :], lanes[None, :, :]) / v
+    danger = ~obs.enemy_tagged & obs.enemy_tag_ready & obs.enemy_on_own_side
+    if danger.any():
+        theirs = (distance(obs.enemy_position[danger][:, None, :], lanes[None, :, :])
+                  - tag_radius).min(axis=0) / v
+    else:
+        theirs = np.full(p.home_lanes, np.inf)
+    spare = np.minimum(theirs[None, :] - mine, p.home_margin) - 1e-3 * mine
+    return lanes[np.argmax(spare, axis=1)]
 
 
 # -- behaviours ------------------------------------------------------------------------
@@ -344,14 +287,20 @@ class CBPATeamLogic:
     """
 
     def __init__(self, params: CBPAParams, rules: CTFRules) -> None:
-        self.params = params
         self.rules = rules
-        table = attack_count_table(rules.team_size, params)
+        self.params = params
+
+    @property
+    def params(self) -> CBPAParams:
+        """The team's parameters (setting them re-reads f_ave's plateaus)."""
+        return self._params
+
+    @params.setter
+    def params(self, params: CBPAParams) -> None:
+        self._params = params
+        table = attack_count_table(self.rules.team_size, params)
         # f_ave for each wanted number of attackers (the NOD's plateaus, see module doc).
-        self.f_ave = np.array([f_ave_for(k, table) for k in range(rules.team_size + 1)])
-        self.wave = np.zeros(0, dtype=bool)
-        self._race_times: tuple[TeamObservation, np.ndarray, np.ndarray] | None = None
-        self._staged_at = np.zeros(0)
+        self.f_ave = np.array([f_ave_for(k, table) for k in range(self.rules.team_size + 1)])
 
     def behaviors(self, field: tuple[float, float]) -> tuple[list[Behavior], np.ndarray]:
         """Fresh behaviours and A_c (options attack, defend) for a field (length, width)."""
@@ -377,19 +326,15 @@ class CBPATeamLogic:
     def inputs(self, obs: TeamObservation) -> np.ndarray:
         """The attack input f_i of each boat (1/s), (n,); b_i = (f_i, −f_i).
 
-        f_i = f_ave + select_gain · (s_i − mean s) + carrier_input · (carries the flag),
-        s = :func:`attack_suitability`. A wave (:func:`plan_wave`) raises the wanted
-        count to its size and ranks its boats first, so the NOD sends exactly them.
+        f = f_ave · 1 + f_net + carrier_input · (carries the flag): f_ave, the middle of
+        the NOD's plateau for :func:`wanted_attackers`, sets how many attack; f_net, of
+        length ``select_gain`` along :func:`attack_suitability`, which ones. The NOD
+        makes the choice.
         """
         p = self.params
-        # Race times, shared with configure() for the same observation.
-        arrive, guards = arrival_times(obs, self.rules), guard_times(obs, self.rules)
-        self._race_times = (obs, arrive, guards)
-        self.wave = plan_wave(obs, self.rules, p, arrive=arrive, guards=guards)
-        wanted = max(wanted_attackers(obs, p), int(self.wave.sum()))
-        s = np.where(self.wave, 2.0, attack_suitability(obs))
-        return (self.f_ave[wanted] + p.select_gain * (s - s.mean())
-                + p.carrier_input * obs.own_has_flag)
+        wanted = wanted_attackers(obs, p)
+        f_net = p.select_gain * f_net_direction(attack_suitability(obs))
+        return self.f_ave[wanted] + f_net + p.carrier_input * obs.own_has_flag
 
     def configure(self, obs: TeamObservation, option: np.ndarray) -> None:
         """Set every behaviour's targets and masks for this decision (own frame)."""
@@ -401,7 +346,7 @@ class CBPATeamLogic:
         # return home when tagged
         self.home.set_targets(np.broadcast_to(obs.own_flag, (n, 2)), vmax)
         self.home.set_enabled(obs.own_tagged)
-        # attack: the enemy flag, or straight back over the line with it
+        # attack: the enemy flag, or home over the line round the defenders with it
         target = np.broadcast_to(obs.enemy_flag, (n, 2)).copy()
         runners = np.flatnonzero(attacking & ~obs.own_has_flag)
         if runners.size > 1:
@@ -410,102 +355,30 @@ class CBPATeamLogic:
             by_y = runners[np.argsort(obs.own_position[runners, 1], kind="stable")]
             spread = 0.8 * self.rules.grab_radius
             target[by_y, 1] += np.linspace(-spread, spread, by_y.size)
-        carrying = obs.own_has_flag
-        target[carrying, 0] = obs.scrimmage_x - 12.0
-        target[carrying, 1] = obs.own_position[carrying, 1]
-        self._set_threats(obs, attacking, runners)
-        self._stage(obs, runners, target)
+        carriers = np.flatnonzero(attacking & obs.own_has_flag)
+        if carriers.size:
+            target[carriers] = home_point(obs, self.params, carriers, self.rules.tag_radius)
+        self._set_threats(obs, attacking)
         self.attack.set_targets(target, vmax)
         self.attack.set_enabled(attacking)
         self._assign_defenders(obs, defending)
 
-    def _set_threats(self, obs: TeamObservation, attacking: np.ndarray,
-                     runners: np.ndarray) -> None:
-        """Enemy defenders that could tag an attacker: untagged, ready, on their side.
-
-        ``runners`` are the attackers without the flag (own indices).
-        """
+    def _set_threats(self, obs: TeamObservation, attacking: np.ndarray) -> None:
+        """Evasion of the enemy defenders that could tag an attacker: untagged, tag
+        ready, in their half, within ``evade_range``. A runner within ``commit_range`` of
+        the enemy flag stops evading and goes for the grab; a carrier always evades."""
         p = self.params
-        n, sx = obs.n_own, obs.scrimmage_x
+        sx = obs.scrimmage_x
         danger = ~obs.enemy_tagged & obs.enemy_tag_ready & (obs.enemy_position[:, 0] >= sx)
-        exposed = attacking & (obs.own_position[:, 0] > sx - 10.0)
+        committed = ~obs.own_has_flag & (
+            distance(obs.own_position, obs.enemy_flag) < p.commit_range)
+        exposed = attacking & (obs.own_position[:, 0] > sx - 10.0) & ~committed
         near = distance(obs.own_position[:, None, :], obs.enemy_position[None, :, :])
         # (own boat, enemy) pairs, owners ascending as np.nonzero lists them
         owner, enemy = np.nonzero(exposed[:, None] & danger[None, :] & (near < p.evade_range))
-        dash, guards = self._race(obs, runners)
-        self.guards = guards
-        # Tags score nothing and cost the tagger its cooldown: when the runners
-        # outnumber the enemies able to guard the flag in time, the one nearest the
-        # flag goes straight in as bait and the others follow through the opening.
-        bait = np.zeros(n, dtype=bool)
-        if 1 <= guards < runners.size:
-            gap = distance(obs.own_position[runners], obs.enemy_flag)
-            if np.sort(gap)[1] < p.bait_support:
-                bait[runners[np.argmin(gap)]] = True
-        if self.wave.shape == (n,):
-            dash |= self.wave & attacking
-        self.dash, self.bait = dash, bait
-        self.evade.set_enabled(exposed & ~bait & ~dash)
+        self.evade.set_enabled(exposed)
         self.evade.set_threats(owner, obs.enemy_position[enemy], obs.enemy_heading[enemy],
                                obs.enemy_speed[enemy])
-
-    def _stage(self, obs: TeamObservation, runners: np.ndarray, target: np.ndarray) -> None:
-        """Hold outnumbered runners just on our side of the line, for a while.
-
-        While more enemies could guard the flag in time than we have runners, and none
-        of them is bait or wins the race, a runner waits ``stage_depth`` on our side
-        of the line (where it can still tag) for up to ``stage_time`` seconds, then
-        tries anyway; the wait restarts once it has gone back home or been tagged.
-        Changes the attack targets ``target`` (m), (n, 2), in place.
-        """
-        p = self.params
-        n, t, sx = obs.n_own, obs.t, obs.scrimmage_x
-        if self._staged_at.shape != (n,):
-            self._staged_at = np.full(n, np.nan)  # when each one started waiting (s)
-        staged = self._staged_at
-        wait = np.zeros(n, dtype=bool)
-        if runners.size and self.guards > runners.size:
-            wait[runners] = ~self.dash[runners] & ~self.bait[runners]
-        x = obs.own_position[:, 0]
-        staged[wait & (x > sx - p.stage_depth - 6.0) & np.isnan(staged)] = t
-        expired = t - np.where(np.isnan(staged), t, staged) > p.stage_time
-        staged[obs.own_tagged | (x < sx - 30.0)] = np.nan
-        hold = wait & ~expired
-        if hold.any():
-            # Spread out along the line: each one draws its own shadow away from the flag.
-            W = obs.field[1]
-            by_y = runners[np.argsort(obs.own_position[runners, 1], kind="stable")]
-            lane = np.zeros(n)
-            if by_y.size > 1:
-                lane[by_y] = W * np.arange(1, by_y.size + 1) / (by_y.size + 1)
-            else:
-                lane[by_y] = np.clip(obs.own_position[by_y, 1], 0.15 * W, 0.85 * W)
-            target[hold, 0] = sx - p.stage_depth
-            target[hold, 1] = lane[hold]
-
-    def _race(self, obs: TeamObservation, runners: np.ndarray) -> tuple[np.ndarray, int]:
-        """Which runners (own indices) win the race to the enemy flag, and how many
-        enemies guard it.
-
-        An enemy is a tagger at its flag once it has got there (a tagged one untags
-        there) and its cooldown has run out. A runner that gets within grab range
-        ``dash_margin`` seconds before every such enemy stops evading and goes straight
-        in; the enemies that would be there in time for the nearest runner are its
-        guards. Returns a dash flag per own boat and the guard count.
-        """
-        dash = np.zeros(obs.n_own, dtype=bool)
-        if runners.size == 0:
-            return dash, 0
-        cached = self._race_times
-        if cached is not None and cached[0] is obs:
-            arrive, ready = cached[1], cached[2]
-        else:
-            arrive, ready = arrival_times(obs, self.rules), guard_times(obs, self.rules)
-        reach = arrive[runners]
-        m = self.params.dash_margin
-        first = ready.min() if ready.size else np.inf
-        dash[runners] = reach + m < first
-        return dash, int((ready <= reach.min() + m).sum())
 
     def _assign_defenders(self, obs: TeamObservation, defending: np.ndarray) -> None:
         """Hungarian assignment of defenders to intruders with staggered lead points.
@@ -623,6 +496,8 @@ __all__ = [
     "attack_count_table",
     "cbpa_params_of",
     "f_ave_for",
+    "f_net_direction",
+    "home_point",
     "team_nod_step",
     "wanted_attackers",
 ]

@@ -3,10 +3,12 @@
 Both are plain :class:`~console.scenarios.ctf.policy.TeamPolicy` objects that steer by
 geometry (no helm), in the team's own frame (own flag on the left).
 
-* :class:`DefaultTeam` — fixed roles in the spirit of the default strategy of Beason
-  et al.: a third of the team (at least one boat) attacks straight for the flag and
-  straight back; the rest defend, each standing between the flag and one enemy at a
-  fixed perimeter and chasing that enemy once it crosses onto our side.
+* :class:`DefaultTeam` — fixed roles, the 3-boat extension of the default strategy of
+  Beason et al. (one attacker, one defender for two boats): ⌈n / 2⌉ boats attack, to
+  the flag and home with it, going round enemy defenders able to tag within 30 m and
+  off the walls (pyquaticus' ``hard`` BaseAttacker); the rest defend, each standing
+  between the flag and one enemy at a fixed perimeter and chasing that enemy once it
+  crosses onto our side.
 * :class:`RuleBasedTeam` — role switches on the flag state and the threats: everyone
   free chases an enemy carrier; otherwise one defender per intruder (at least one,
   preferring boats whose tag is ready), the rest attack; attackers steer by a potential
@@ -48,30 +50,45 @@ def _home_point(obs: TeamObservation, y: np.ndarray) -> np.ndarray:
 
 
 class DefaultTeam:
-    """Fixed roles: the first third attack, the rest defend (see the module docstring).
+    """Fixed roles: the first ``n_attack`` boats attack, the rest defend (see the module
+    docstring).
 
     Args:
+        n_attack: attackers (at least one, at most all but one with two boats or more);
+            None: ⌈n / 2⌉ (two of three).
         perimeter: distance from the flag at which defenders stand (m).
+        avoid_range: attackers steer round enemy defenders able to tag inside this
+            range (m), as pyquaticus' ``hard`` BaseAttacker does within 30 m.
     """
 
-    def __init__(self, *, perimeter: float = 20.0) -> None:
+    def __init__(self, *, n_attack: int | None = None, perimeter: float = 20.0,
+                 avoid_range: float = 30.0) -> None:
+        self.n_attack_given = n_attack
         self.perimeter = perimeter
+        self.avoid_range = avoid_range
 
     def reset(self, team: int, n_boats: int, rules: CTFRules,
               rng: np.random.Generator) -> None:
         """Roles are fixed by boat index."""
-        self.n_attack = max(1, n_boats // 3) if n_boats > 1 else 1
+        k = -(-n_boats // 2) if self.n_attack_given is None else self.n_attack_given
+        self.n_attack = int(np.clip(k, 1, max(1, n_boats - 1)))
         self.n = n_boats
 
     def act(self, obs: TeamObservation) -> tuple[np.ndarray, np.ndarray]:
-        """Attackers to the flag and back; defenders hold their perimeter points."""
+        """Attackers to the flag and back round the defenders; defenders hold their
+        perimeter points and chase."""
         n = obs.n_own
         pos = obs.own_position
         target = np.empty((n, 2))
         speed = obs.own_max_speed.copy()
         att = np.arange(n) < self.n_attack
-        target[att] = np.where(obs.own_has_flag[att, None], _home_point(obs, pos[att, 1]),
-                               obs.enemy_flag)
+        # The carrier runs back over the line; the other attackers go home to our flag
+        # while it does (pyquaticus' BaseAttacker).
+        goal = np.where(obs.own_has_flag[att, None], _home_point(obs, pos[att, 1]),
+                        obs.own_flag if obs.enemy_flag_taken else obs.enemy_flag)
+        pull = _unit(goal - pos[att])
+        steer = _unit(pull + _repel(obs, pos[att], pull, self.avoid_range))
+        target[att] = pos[att] + 10.0 * (steer + _walls(obs, pos[att]))
         d_idx = (~att).nonzero()[0]
         if d_idx.size:
             live = (~obs.enemy_tagged).nonzero()[0]
@@ -94,6 +111,42 @@ class DefaultTeam:
             near = np.hypot(rel[:, 0], rel[:, 1]) < 3.0
             speed[d_idx[near]] = 0.3
         return course_to(pos, target), speed
+
+
+def _repel(obs: TeamObservation, own: np.ndarray, pull: np.ndarray,
+           avoid_range: float) -> np.ndarray:
+    """The push on runners at ``own`` (k, 2) heading along ``pull`` (k, 2) from the enemy
+    defenders able to tag (untagged, tag ready, in their half), (k, 2).
+
+    Each defender inside ``avoid_range`` pushes away with weight 3 (1 − d / range)²,
+    turned 70° toward the runner's goal so that the runner goes round, not back.
+    """
+    danger = obs.enemy_position[~obs.enemy_tagged & obs.enemy_tag_ready
+                                & (obs.enemy_position[:, 0] >= obs.scrimmage_x)]
+    rel = own[:, None, :] - danger[None, :, :]  # (k, d, 2)
+    weight = 3.0 * np.maximum((avoid_range - np.hypot(rel[..., 0], rel[..., 1]))
+                              / avoid_range, 0.0) ** 2
+    away = _unit(rel)
+    side = np.sign(pull[:, None, 0] * away[..., 1] - pull[:, None, 1] * away[..., 0])
+    turn = np.radians(70.0) * np.where(side == 0, 1.0, side)
+    cos, sin = np.cos(turn), np.sin(turn)
+    rot = np.stack([cos * away[..., 0] - sin * away[..., 1],
+                    sin * away[..., 0] + cos * away[..., 1]], axis=-1)
+    return (weight[..., None] * rot).sum(axis=1)
+
+
+def _walls(obs: TeamObservation, own: np.ndarray) -> np.ndarray:
+    """The walls' push on boats at ``own`` (k, 2): off each wall within 8 m, up to 1.5."""
+    margin = 8.0
+    far = np.array(obs.field) - margin
+    return 1.5 * (np.clip((margin - own) / margin, 0.0, 1.0)
+                  - np.clip((own - far) / margin, 0.0, 1.0))
+
+
+def _course_of(obs: TeamObservation, want: np.ndarray) -> np.ndarray:
+    """The course (deg) along each wanted direction (n, 2); the heading where it is 0."""
+    moving = np.hypot(want[:, 0], want[:, 1]) > 1e-9
+    return np.where(moving, course_to(np.zeros_like(want), want), obs.own_heading)
 
 
 ATTACK, DEFEND, CHASE, CARRY, TAGGED = range(5)
@@ -179,19 +232,10 @@ class RuleBasedTeam:
             goal = np.where((role[run] == CARRY)[:, None], _home_point(obs, pos[run, 1]),
                             obs.enemy_flag)
             pull = _unit(goal - pos[run])
-            danger = (~obs.enemy_tagged & obs.enemy_tag_ready
-                      & (obs.enemy_position[:, 0] >= obs.scrimmage_x))
-            want[run] = pull + self._push(pos[run], pull, obs.enemy_position[danger])
+            want[run] = pull + _repel(obs, pos[run], pull, self.avoid_range)
 
         # keep off the walls
-        margin = 8.0
-        far = np.array(obs.field) - margin
-        wall = np.clip((margin - pos) / margin, 0.0, 1.0) - np.clip((pos - far) / margin,
-                                                                     0.0, 1.0)
-        want = _unit(want) + 1.5 * wall
-        moving = np.hypot(want[:, 0], want[:, 1]) > 1e-9
-        course = np.where(moving, course_to(np.zeros_like(want), want), obs.own_heading)
-        return course, speed
+        return _course_of(obs, _unit(want) + _walls(obs, pos)), speed
 
     def _defend(self, obs: TeamObservation, defend: np.ndarray, enemy_velocity: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -219,23 +263,6 @@ class RuleBasedTeam:
             aim[k, 0] = min(aim[k, 0], obs.scrimmage_x - 2.0)
         return aim, guarding & (distance(aim, obs.own_position[defend]) < 3.0)
 
-    def _push(self, own: np.ndarray, pull: np.ndarray, danger: np.ndarray) -> np.ndarray:
-        """Sum over the dangerous defenders ``danger`` (d, 2) of their push on each runner
-        at ``own`` (k, 2) heading along ``pull`` (k, 2): (k, 2).
-
-        Each pushes away with weight 3 (1 − d / avoid_range)², turned 70° toward the
-        runner's goal so that the runner goes round, not back.
-        """
-        rel = own[:, None, :] - danger[None, :, :]  # (k, d, 2)
-        weight = 3.0 * np.maximum((self.avoid_range - np.hypot(rel[..., 0], rel[..., 1]))
-                                  / self.avoid_range, 0.0) ** 2
-        away = _unit(rel)
-        side = np.sign(pull[:, None, 0] * away[..., 1] - pull[:, None, 1] * away[..., 0])
-        turn = np.radians(70.0) * np.where(side == 0, 1.0, side)
-        cos, sin = np.cos(turn), np.sin(turn)
-        rot = np.stack([cos * away[..., 0] - sin * away[..., 1],
-                        sin * away[..., 0] + cos * away[..., 1]], axis=-1)
-        return (weight[..., None] * rot).sum(axis=1)
 
 POLICIES: dict[str, Callable[[], TeamPolicy]] = {
     "cbpa": lambda: CBPATeam(),

@@ -1,0 +1,131 @@
+"""The CBPA team: the paper's inputs (f_ave sets how many attack, f_net which), the
+attackers' run in and home, and defenders kept on our side."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from test_ctf_game import _obs
+
+from console.agents.contacts import Contacts
+from console.agents.ivp import Helm, HelmContext, IvPDomain
+from console.scenarios.ctf.cbpa_team import (
+    ATTACK,
+    DEFEND,
+    CBPAParams,
+    CBPATeamLogic,
+    attack_count_table,
+    f_ave_for,
+    home_point,
+    wanted_attackers,
+)
+
+EAST = [90.0] * 6
+
+
+def _logic(obs, r, **params):
+    logic = CBPATeamLogic(CBPAParams(**params), r)
+    logic.behaviors((r.field_length, r.field_width))
+    return logic
+
+
+def test_f_ave_sets_how_many_and_f_net_which():
+    """The inputs are f_ave (the plateau of the wanted count) plus a zero-mean f_net of
+    length select_gain pointing at the forward boats and those that cannot tag."""
+    obs, r = _obs([(70.0, 30.0), (40.0, 50.0), (20.0, 40.0)],
+                  [(135.0, 40.0), (130.0, 30.0), (150.0, 60.0)],
+                  cooldown=[60.0, 10.0, 60.0, 60.0, 60.0, 60.0])
+    p = CBPAParams()
+    logic = _logic(obs, r)
+    f = logic.inputs(obs)
+    wanted = wanted_attackers(obs, p)
+    assert wanted == 2  # no intruder: one defends, two attack
+    assert f.mean() == pytest.approx(f_ave_for(2, attack_count_table(3, p)))
+    assert np.linalg.norm(f - f.mean()) == pytest.approx(p.select_gain)
+    assert f[2] < f[0] and f[2] < f[1]  # the boat at home, ready to tag, defends
+    # f_ave's plateaus hold the count against an f_net of this length
+    assert np.linalg.norm(f - f.mean()) < 0.3 < p.select_gain + 0.1
+
+
+def test_wanted_attackers_follow_the_game_state():
+    p = CBPAParams()
+    blue = [(30.0, 30.0), (32.0, 50.0), (60.0, 40.0)]
+    quiet, _ = _obs(blue, [(150.0, 40.0), (150.0, 10.0), (150.0, 70.0)])
+    assert wanted_attackers(quiet, p) == 2
+    busy, _ = _obs(blue, [(50.0, 40.0), (60.0, 10.0), (150.0, 70.0)])
+    assert wanted_attackers(busy, p) == 1
+    # our flag carried: everyone defends (chases) but a carrier of ours
+    taken, _ = _obs(blue, [(50.0, 40.0), (150.0, 10.0), (150.0, 70.0)],
+                    has_flag=[False, False, True, True, False, False])
+    taken = dataclasses.replace(taken, own_flag_taken=True)
+    assert wanted_attackers(taken, p) == 1
+    # every enemy tagged: nobody can come for our flag, all go
+    out, _ = _obs(blue, [(50.0, 40.0), (150.0, 10.0), (150.0, 70.0)], tagged=[False] * 3
+                  + [True] * 3)
+    assert wanted_attackers(out, p) == 3
+    # a tagged boat of ours counts for neither side
+    one_down, _ = _obs(blue, [(150.0, 40.0), (150.0, 10.0), (150.0, 70.0)],
+                       tagged=[True] + [False] * 5)
+    assert wanted_attackers(one_down, p) == 1
+
+
+def test_the_carrier_runs_home_round_the_defenders():
+    """With a ready defender between it and the line to the south, the carrier crosses
+    north; with that defender's cooldown running, straight across."""
+    blue = [(120.0, 30.0), (20.0, 40.0), (20.0, 60.0)]
+    red = [(95.0, 25.0), (150.0, 40.0), (30.0, 60.0)]
+    obs, r = _obs(blue, red, has_flag=[True] + [False] * 5)
+    obs = dataclasses.replace(obs, enemy_flag_taken=True)
+    p = CBPAParams()
+    point = home_point(obs, p, np.array([0]), r.tag_radius)[0]
+    assert point[0] == pytest.approx(obs.scrimmage_x - 2.0) and point[1] > 55.0
+    cooling, _ = _obs(blue, red, has_flag=[True] + [False] * 5,
+                      cooldown=[60.0] * 3 + [5.0, 60.0, 60.0])
+    straight = home_point(cooling, p, np.array([0]), r.tag_radius)[0]
+    assert abs(straight[1] - 30.0) <= 5.0
+    logic = _logic(obs, r)
+    logic.configure(obs, np.array([ATTACK, DEFEND, DEFEND]))
+    assert np.allclose(logic.attack.targets[0], point)
+    assert logic.evade.enabled[0]  # and it evades on the way
+
+
+def test_a_runner_near_the_flag_commits_to_the_grab():
+    blue = [(128.0, 40.0), (100.0, 20.0), (20.0, 60.0)]
+    red = [(140.0, 45.0), (150.0, 10.0), (30.0, 60.0)]
+    obs, r = _obs(blue, red)
+    logic = _logic(obs, r)
+    logic.configure(obs, np.array([ATTACK, ATTACK, DEFEND]))
+    assert not logic.evade.enabled[0] and logic.evade.enabled[1]
+    far = _logic(obs, r, commit_range=5.0)
+    far.configure(obs, np.array([ATTACK, ATTACK, DEFEND]))
+    assert far.evade.enabled[0]
+
+
+def _chasing_defender_course(*, own_side: bool) -> float:
+    """Course of our defender 1 m short of the line, its intruder just across heading home."""
+    obs, r = _obs([(79.0, 40.0), (20.0, 40.0), (20.0, 60.0)],
+                  [(82.0, 45.0), (150.0, 10.0), (150.0, 70.0)], heading=EAST)
+    logic = CBPATeamLogic(CBPAParams(), r)
+    behaviors, A_c = logic.behaviors((r.field_length, r.field_width))
+    if not own_side:
+        A_c = A_c.copy()
+        A_c[:, behaviors.index(logic.own_side)] = 0
+    helm = Helm(IvPDomain(), behaviors, A_c)
+    helm.reset(3)
+    option = np.array([DEFEND, DEFEND, DEFEND])
+    logic.configure(obs, option)
+    ctx = HelmContext(t=0.0, position=obs.own_position, heading=np.full(3, 90.0),
+                      speed=np.full(3, 2.0), speed_max=obs.own_max_speed, option=option,
+                      contacts=Contacts.empty(3, 2), domain=helm.domain)
+    return float(helm.decide(ctx).course[0])
+
+
+def test_a_defender_chasing_along_the_line_does_not_cross_it():
+    course = _chasing_defender_course(own_side=True)
+    assert np.sin(np.radians(course)) < 0.3  # (almost) no eastward component
+
+
+def test_without_the_own_side_row_the_same_defender_would_cross():
+    assert np.sin(np.radians(_chasing_defender_course(own_side=False))) > 0.3
