@@ -391,3 +391,25 @@ def test_cli_batch_checks_its_output_and_workers_first(tmp_path, capsys):
         assert main(["batch", "ctf", "--games", "1", "--quiet", *argv]) == 2
         err = capsys.readouterr()
         assert message in err.err and "games in" not in err.out
+
+
+def test_split_trace_follows_the_game_state():
+    """The trace logs the split whenever the wanted count or the census changes, and
+    every event; the opinions follow the wanted count within the game."""
+    from console.scenarios.ctf.batch import split_trace
+
+    rows = split_trace("default", seed=3, until=90.0)
+    assert rows[0]["t"] <= 0.3 and rows[-1]["t"] <= 90.0
+    assert all(0 <= r["wanted"] <= 3 and len(r["attack"]) <= 3 for r in rows)
+    assert len({r["wanted"] for r in rows}) >= 2  # the game state moved f_ave
+    # the census reaches the wanted count (the NOD settles on f_ave's plateau)
+    assert any(len(r["attack"]) == r["wanted"] for r in rows[1:])
+    assert json.dumps(rows)
+
+
+def test_summary_nets_wins_against_losses():
+    res = run_batch("default", "default", games=2, seed=5, workers=1, rules=SHORT)
+    s = summarise(res)
+    assert s.net.value == (s.wins - s.losses) / s.games
+    assert s.net.ci[0] <= s.net.value <= s.net.ci[1]
+    assert "(W − L) / games" in format_table([s])

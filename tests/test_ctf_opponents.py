@@ -101,9 +101,12 @@ def test_default_team_keeps_its_roles():
 def test_default_attacker_goes_round_a_ready_defender_and_home_with_the_flag():
     blue = [(100.0, 40.0), (20.0, 30.0), (20.0, 50.0)]
     red = [(115.0, 40.0), (150.0, 10.0), (150.0, 70.0)]  # a ready defender dead ahead
-    team = DefaultTeam()
+    team = DefaultTeam(avoid_range=30.0)
     team.reset(0, 3, CTFRules(), np.random.default_rng(0))
     obs, _ = _obs(blue, red)
+    plain = DefaultTeam()
+    plain.reset(0, 3, CTFRules(), np.random.default_rng(0))
+    assert _off(plain.act(obs)[0][0], 90.0) < 1.0  # the shipped one goes straight
     course = team.act(obs)[0][0]
     assert 20.0 < _off(course, 90.0) < 90.0  # round it, not back
     cooling, _ = _obs(blue, red, cooldown=[60.0] * 3 + [1.0, 60.0, 60.0])

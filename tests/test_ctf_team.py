@@ -129,3 +129,18 @@ def test_a_defender_chasing_along_the_line_does_not_cross_it():
 
 def test_without_the_own_side_row_the_same_defender_would_cross():
     assert np.sin(np.radians(_chasing_defender_course(own_side=False))) > 0.3
+
+
+def test_runners_that_outnumber_the_ready_guards_go_straight_in():
+    """Two runners deep in the enemy half against one ready guard (the other enemy
+    defender's cooldown runs): each guard tags one at most, so neither evades."""
+    blue = [(110.0, 20.0), (110.0, 60.0), (20.0, 40.0)]
+    red = [(135.0, 40.0), (130.0, 30.0), (30.0, 60.0)]
+    obs, r = _obs(blue, red)
+    two_guards = _logic(obs, r)
+    two_guards.configure(obs, np.array([ATTACK, ATTACK, DEFEND]))
+    assert two_guards.evade.enabled[:2].all()
+    cooling, _ = _obs(blue, red, cooldown=[60.0] * 4 + [10.0, 60.0])
+    one_guard = _logic(cooling, r)
+    one_guard.configure(cooling, np.array([ATTACK, ATTACK, DEFEND]))
+    assert not one_guard.evade.enabled[:2].any()

@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from console.scenarios.ctf.game import POLICIES, play_game
+from console.scenarios.ctf.cbpa_team import CBPAParams
+from console.scenarios.ctf.game import POLICIES, Game, play_game
 from console.scenarios.ctf.rules import CTFRules, GameResult
 from console.stats import bootstrap_mean, wilson
 
@@ -45,6 +46,8 @@ class Summary:
         win_rate, tie_rate: fractions with Wilson 95 % intervals.
         grabs, grabs_allowed, captures, captures_allowed, tags, tags_allowed: means
             per game with bootstrap 95 % intervals.
+        net: (wins − losses) / games, the mean of +1 a win, 0 a tie, −1 a loss, with
+            a bootstrap 95 % interval (above 0: blue is the better team).
     """
 
     blue: str
@@ -61,6 +64,7 @@ class Summary:
     captures_allowed: Estimate
     tags: Estimate
     tags_allowed: Estimate
+    net: Estimate
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able values: each estimate as ``name`` and ``name_ci`` [lo, hi]."""
@@ -87,9 +91,11 @@ def summarise(results: Sequence[GameResult]) -> Summary:
         a = np.array([getattr(r, key)[side] for r in results], dtype=float)
         means[f"{key}_allowed" if side else key] = Estimate(float(a.mean()),
                                                             bootstrap_mean(a, seed=salt))
+    outcome = np.array([{"blue": 1.0, "red": -1.0}.get(r.winner, 0.0) for r in results])
+    net = Estimate(float(outcome.mean()), bootstrap_mean(outcome, seed=7))
     return Summary(results[0].blue, results[0].red, n, wins, ties, n - wins - ties,
                    Estimate(wins / n, wilson(wins, n)), Estimate(ties / n, wilson(ties, n)),
-                   **means)
+                   **means, net=net)
 
 
 def _play(args: tuple[str, str, CTFRules, int]) -> GameResult:
@@ -164,10 +170,53 @@ def evaluate(opponents: Sequence[str] = ("default", "rule-based", "no-nod"), *,
     return out
 
 
+def split_trace(red: str, seed: int, *, rules: CTFRules | None = None,
+                params: CBPAParams | None = None, until: float | None = None
+                ) -> list[dict[str, Any]]:
+    """How the CBPA team's split follows the game: one row at the start and at every
+    helm decision where the wanted number of attackers or the census (z_i > 0: attack)
+    changes, and one per grab, capture and tag, for one seeded game against ``red``.
+
+    Each row: ``t`` (s), ``wanted`` (what f_ave asks for), ``attack`` (the boats whose
+    opinion is attack), ``intruders`` (enemies the team counts as threats),
+    ``own_flag_taken``, ``tagged`` (ours), ``score`` (blue, red) and ``event`` (the
+    game's events since the last row).
+    """
+    from console.scenarios.ctf.cbpa_team import intruders, wanted_attackers
+
+    game = Game("cbpa", red, rules, seed=seed, params=params)
+    sim, sc = game.sim, game.scenario
+    rows: list[dict[str, Any]] = []
+    last: tuple[int, tuple[str, ...]] | None = None
+    seen = 0
+    end = game.rules.duration if until is None else until
+    while not game.state.done and game.state.t < end - 1e-9:
+        decide = sim.t >= sim.next_helm_t - 1e-9
+        game.step()
+        events = sc.log[seen:]
+        seen = len(sc.log)
+        if not (decide or events):
+            continue
+        obs = sc._observation(sim)
+        wanted = wanted_attackers(obs, sc.logic.params)
+        attack = tuple(sim.names[i] for i in np.flatnonzero(sim.Z[:, 0] > 0))
+        if events or (wanted, attack) != last:
+            rows.append({
+                "t": round(sim.t, 2), "wanted": wanted, "attack": list(attack),
+                "intruders": int(intruders(obs, sc.logic.params.threat_margin).sum()),
+                "own_flag_taken": bool(obs.own_flag_taken),
+                "tagged": [sim.names[i] for i in np.flatnonzero(obs.own_tagged)],
+                "score": [int(v) for v in game.state.score],
+                "event": [f"{kind} {sc._boat_name(sim, b)}" for _, kind, b, _ in events]})
+            last = (wanted, attack)
+    return rows
+
+
 def format_table(rows: Sequence[Summary]) -> str:
     """The results table as text, one row per opponent (paper's columns, 95 % CIs)."""
     head = (f"{'Ours vs.':<12} {'Games':>5} {'Win %':>17} {'Tie %':>17} {'Grabs':>16} "
-            f"{'Grabs allowed':>16} {'Captures':>16} {'Capt. allowed':>16}")
+            f"{'Grabs allowed':>16} {'Captures':>16} {'Capt. allowed':>16} "
+            f"{'(W − L) / games':>20}")
     lines = [head, "-" * len(head)]
 
     def pct(e: Estimate) -> str:
@@ -180,7 +229,8 @@ def format_table(rows: Sequence[Summary]) -> str:
         lines.append(
             f"{r.red:<12} {r.games:>5} {pct(r.win_rate):>17} {pct(r.tie_rate):>17} "
             f"{mean(r.grabs):>16} {mean(r.grabs_allowed):>16} {mean(r.captures):>16} "
-            f"{mean(r.captures_allowed):>16}")
+            f"{mean(r.captures_allowed):>16} "
+            f"{r.net.value:+5.2f} [{r.net.ci[0]:+5.2f},{r.net.ci[1]:+5.2f}]")
     return "\n".join(lines)
 
 
@@ -192,6 +242,7 @@ __all__ = [
     "evaluate",
     "format_table",
     "run_batch",
+    "split_trace",
     "summarise",
     "wilson",
 ]

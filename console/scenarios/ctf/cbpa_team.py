@@ -87,7 +87,7 @@ class CBPAParams:
                                     "half-width of f_ave's plateaus (0.3) f_ave sets how many")
     carrier_input: float = param(2.0, tunable=True, unit="1/s", min=0.0, max=10.0,
                                  help="extra attack input of a boat carrying the flag")
-    threat_margin: float = param(5.0, tunable=True, unit="m", min=0.0, max=100.0,
+    threat_margin: float = param(20.0, tunable=True, unit="m", min=0.0, max=100.0,
                                  help="enemies this far past the line already count as intruders")
     lead_first: float = param(4.0, tunable=True, unit="m", min=0.0, max=50.0,
                               help="lead of the nearest defender ahead of its intruder")
@@ -106,6 +106,9 @@ class CBPAParams:
     commit_range: float = param(14.0, tunable=True, unit="m", min=0.0, max=100.0,
                                 help="a runner this close to the enemy flag stops evading "
                                      "and goes for the grab")
+    guard_zone: float = param(40.0, tunable=True, unit="m", min=0.0, max=500.0,
+                              help="ready enemies this close to their flag guard it; "
+                                   "runners that outnumber them go straight in")
     home_lanes: int = param(9, min=1, max=50,
                             help="points along the scrimmage line a carrier's run home "
                                  "chooses from")
@@ -366,12 +369,20 @@ class CBPATeamLogic:
     def _set_threats(self, obs: TeamObservation, attacking: np.ndarray) -> None:
         """Evasion of the enemy defenders that could tag an attacker: untagged, tag
         ready, in their half, within ``evade_range``. A runner within ``commit_range`` of
-        the enemy flag stops evading and goes for the grab; a carrier always evades."""
+        the enemy flag stops evading and goes for the grab, and so do all runners in
+        the enemy half while they outnumber the ready enemies within ``guard_zone`` of
+        their flag (a tag costs the tagger its cooldown); a carrier always evades."""
         p = self.params
         sx = obs.scrimmage_x
         danger = ~obs.enemy_tagged & obs.enemy_tag_ready & (obs.enemy_position[:, 0] >= sx)
-        committed = ~obs.own_has_flag & (
-            distance(obs.own_position, obs.enemy_flag) < p.commit_range)
+        runner = attacking & ~obs.own_has_flag
+        committed = runner & (distance(obs.own_position, obs.enemy_flag) < p.commit_range)
+        # Each ready guard can tag one runner and then cools down: runners in the enemy
+        # half that outnumber the ready guards near the flag all go straight in.
+        deep = runner & (obs.own_position[:, 0] > sx)
+        guards = danger & (distance(obs.enemy_position, obs.enemy_flag) < p.guard_zone)
+        if deep.sum() > guards.sum():
+            committed |= deep
         exposed = attacking & (obs.own_position[:, 0] > sx - 10.0) & ~committed
         near = distance(obs.own_position[:, None, :], obs.enemy_position[None, :, :])
         # (own boat, enemy) pairs, owners ascending as np.nonzero lists them

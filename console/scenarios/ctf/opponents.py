@@ -4,13 +4,14 @@ Both are plain :class:`~console.scenarios.ctf.policy.TeamPolicy` objects that st
 geometry (no helm), in the team's own frame (own flag on the left).
 
 * :class:`DefaultTeam` — fixed roles, the 3-boat extension of the default strategy of
-  Beason et al. (one attacker, one defender for two boats): ⌈n / 2⌉ boats attack, to
-  the flag and home with it, going round enemy defenders able to tag within 30 m and
-  off the walls (pyquaticus' ``hard`` BaseAttacker); the rest defend, each standing
-  between the flag and one enemy at a fixed perimeter and chasing that enemy once it
-  crosses onto our side.
+  Beason et al. (one attacker, one defender for two boats): ⌈n / 2⌉ boats attack,
+  straight to the flag and home with it (``avoid_range`` > 0 makes them go round enemy
+  defenders able to tag and keep off the walls, as pyquaticus' ``hard`` BaseAttacker
+  does); the rest defend, each standing between the flag and one enemy at a fixed
+  perimeter and chasing that enemy once it crosses onto our side.
 * :class:`RuleBasedTeam` — role switches on the flag state and the threats: everyone
-  free chases an enemy carrier; otherwise one defender per intruder (at least one,
+  free chases an enemy carrier; otherwise one defender per intruder (an enemy on our
+  side; at least one,
   preferring boats whose tag is ready), the rest attack; attackers steer by a potential
   field that goes round enemy defenders able to tag and keeps off the walls; a boat
   whose own flag is safe and whose teammate carries the enemy flag falls back to defend.
@@ -58,11 +59,13 @@ class DefaultTeam:
             None: ⌈n / 2⌉ (two of three).
         perimeter: distance from the flag at which defenders stand (m).
         avoid_range: attackers steer round enemy defenders able to tag inside this
-            range (m), as pyquaticus' ``hard`` BaseAttacker does within 30 m.
+            range (m), as pyquaticus' ``hard`` BaseAttacker does within 30 m; 0 (the
+            default): straight to the flag and back, as the MOOS-IvP default's
+            waypoints.
     """
 
     def __init__(self, *, n_attack: int | None = None, perimeter: float = 20.0,
-                 avoid_range: float = 30.0) -> None:
+                 avoid_range: float = 0.0) -> None:
         self.n_attack_given = n_attack
         self.perimeter = perimeter
         self.avoid_range = avoid_range
@@ -119,8 +122,11 @@ def _repel(obs: TeamObservation, own: np.ndarray, pull: np.ndarray,
     defenders able to tag (untagged, tag ready, in their half), (k, 2).
 
     Each defender inside ``avoid_range`` pushes away with weight 3 (1 − d / range)²,
-    turned 70° toward the runner's goal so that the runner goes round, not back.
+    turned 70° toward the runner's goal so that the runner goes round, not back; no
+    push at all for a range of 0.
     """
+    if avoid_range <= 0.0:
+        return np.zeros_like(own)
     danger = obs.enemy_position[~obs.enemy_tagged & obs.enemy_tag_ready
                                 & (obs.enemy_position[:, 0] >= obs.scrimmage_x)]
     rel = own[:, None, :] - danger[None, :, :]  # (k, d, 2)
@@ -163,7 +169,7 @@ class RuleBasedTeam:
             toward the nearest enemy (m).
     """
 
-    def __init__(self, *, threat_margin: float = 15.0, avoid_range: float = 30.0,
+    def __init__(self, *, threat_margin: float = 0.0, avoid_range: float = 30.0,
                  guard_radius: float = 12.0) -> None:
         self.threat_margin = threat_margin
         self.avoid_range = avoid_range
