@@ -46,11 +46,16 @@ def test_rule_based_chases_our_flag_carrier_with_all_but_one():
 
 
 def test_rule_based_defenders_take_different_intruders_nearest_first():
-    # Two intruders deep on our side; our two boats nearest the flag defend.
+    # Two intruders deep on our side; the boats nearest the flag defend.
     blue = [(25.0, 30.0), (25.0, 50.0), (60.0, 40.0)]
     red = [(40.0, 20.0), (40.0, 60.0), (150.0, 40.0)]
     obs, r = _obs(blue, red)
+    # Half the team defends (one of three) … unless it leads on score: then two.
     course, _ = _rule_based(obs, r)
+    assert _off(course[0], _bearing(blue[0], red[0])) < 20.0
+    assert _off(course[1], _bearing(blue[1], obs.enemy_flag)) < 30.0
+    ahead, r = _obs(blue, red, score=[1, 0])
+    course, _ = _rule_based(ahead, r)
     assert _off(course[0], _bearing(blue[0], red[0])) < 20.0
     assert _off(course[1], _bearing(blue[1], red[1])) < 20.0
 

@@ -11,7 +11,7 @@ geometry (no helm), in the team's own frame (own flag on the left).
   perimeter and chasing that enemy once it crosses onto our side.
 * :class:`RuleBasedTeam` — role switches on the flag state and the threats: everyone
   free chases an enemy carrier; otherwise one defender per intruder (an enemy on our
-  side; at least one,
+  side; at least one, at most ⌊n / 2⌋, one more while ahead on score,
   preferring boats whose tag is ready), the rest attack; attackers steer by a potential
   field that goes round enemy defenders able to tag and keeps off the walls; a boat
   whose own flag is safe and whose teammate carries the enemy flag falls back to defend.
@@ -167,13 +167,16 @@ class RuleBasedTeam:
         avoid_range: attackers steer round enemy defenders inside this range (m).
         guard_radius: a defender with nobody to chase waits this far from the flag
             toward the nearest enemy (m).
+        max_defenders: most defenders while our flag is home and no teammate carries
+            the enemy's (one more while we lead); None: ⌊n / 2⌋.
     """
 
     def __init__(self, *, threat_margin: float = 0.0, avoid_range: float = 30.0,
-                 guard_radius: float = 12.0) -> None:
+                 guard_radius: float = 12.0, max_defenders: int | None = None) -> None:
         self.threat_margin = threat_margin
         self.avoid_range = avoid_range
         self.guard_radius = guard_radius
+        self.max_defenders = max_defenders
 
     def reset(self, team: int, n_boats: int, rules: CTFRules,
               rng: np.random.Generator) -> None:
@@ -199,7 +202,11 @@ class RuleBasedTeam:
         if obs.own_flag_taken:
             role[order[:max(1, n - 1)]] = CHASE
             return role
-        n_def = min(max(int(self._threats(obs).sum()), 1), n - 1)
+        # One defender per intruder, at least one, at most half the team (⌊n / 2⌋, as
+        # many as attack in the 2-boat entry) — one more while we lead.
+        cap = n // 2 if self.max_defenders is None else self.max_defenders
+        cap += int(obs.own_score > obs.enemy_score)
+        n_def = max(1, min(int(self._threats(obs).sum()), cap, n - 1))
         if obs.enemy_flag_taken:  # a teammate is running home with it: hold the fort
             n_def = order.size
         role[order[:n_def]] = DEFEND
