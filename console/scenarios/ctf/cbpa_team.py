@@ -87,7 +87,7 @@ class CBPAParams:
                                     "half-width of f_ave's plateaus (0.3) f_ave sets how many")
     carrier_input: float = param(2.0, tunable=True, unit="1/s", min=0.0, max=10.0,
                                  help="extra attack input of a boat carrying the flag")
-    threat_margin: float = param(20.0, tunable=True, unit="m", min=0.0, max=100.0,
+    threat_margin: float = param(5.0, tunable=True, unit="m", min=0.0, max=100.0,
                                  help="enemies this far past the line already count as intruders")
     lead_first: float = param(4.0, tunable=True, unit="m", min=0.0, max=50.0,
                               help="lead of the nearest defender ahead of its intruder")

@@ -5,10 +5,10 @@ geometry (no helm), in the team's own frame (own flag on the left).
 
 * :class:`DefaultTeam` — fixed roles, the 3-boat extension of the default strategy of
   Beason et al. (one attacker, one defender for two boats): ⌈n / 2⌉ boats attack,
-  straight to the flag and home with it (``avoid_range`` > 0 makes them go round enemy
-  defenders able to tag and keep off the walls, as pyquaticus' ``hard`` BaseAttacker
-  does); the rest defend, each standing between the flag and one enemy at a fixed
-  perimeter and chasing that enemy once it crosses onto our side.
+  straight to the flag and home with it (``avoid_range`` > 0: round enemy defenders
+  able to tag and off the walls, as pyquaticus' ``hard`` BaseAttacker); the rest
+  defend, each standing between the flag and one enemy at a fixed perimeter and
+  chasing that enemy once it crosses onto our side.
 * :class:`RuleBasedTeam` — role switches on the flag state and the threats: everyone
   free chases an enemy carrier; otherwise one defender per intruder (an enemy on our
   side; at least one, at most ⌊n / 2⌋, one more while ahead on score,
@@ -60,8 +60,7 @@ class DefaultTeam:
         perimeter: distance from the flag at which defenders stand (m).
         avoid_range: attackers steer round enemy defenders able to tag inside this
             range (m), as pyquaticus' ``hard`` BaseAttacker does within 30 m; 0 (the
-            default): straight to the flag and back, as the MOOS-IvP default's
-            waypoints.
+            default): straight to the flag and back, as waypoints.
     """
 
     def __init__(self, *, n_attack: int | None = None, perimeter: float = 20.0,
