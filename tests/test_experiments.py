@@ -270,7 +270,8 @@ def test_cli_tune_writes_a_toml_that_config_reads_and_resumes(tmp_path: Path, ca
     assert main(opt) == 0
     assert "optuna: 3 trials" in capsys.readouterr().out
     trials = json.loads((tmp_path / "o" / "tune.json").read_text())["trials"]
-    assert trials[0]["params"] == {"select_gain": 2.0}  # the start is the first trial
+    # the start (the shipped default) is the first trial
+    assert trials[0]["params"] == {"select_gain": make_config("ctf").select_gain}
     assert make_config("ctf", str(tmp_path / "best-optuna.toml")).select_gain == min(
         trials, key=lambda t: t["loss"])["params"]["select_gain"]
     for bad, msg in ((["--params", "red"], "only numbers"),
