@@ -3,12 +3,15 @@
 Both are plain :class:`~console.scenarios.ctf.policy.TeamPolicy` objects that steer by
 geometry (no helm), in the team's own frame (own flag on the left).
 
-* :class:`DefaultTeam` — fixed roles in the spirit of the default strategy of Beason
-  et al.: a third of the team (at least one boat) attacks straight for the flag and
-  straight back; the rest defend, each standing between the flag and one enemy at a
-  fixed perimeter and chasing that enemy once it crosses onto our side.
+* :class:`DefaultTeam` — fixed roles, the 3-boat extension of the default strategy of
+  Beason et al. (one attacker, one defender for two boats): ⌈n / 2⌉ boats attack,
+  straight to the flag and home with it (``avoid_range`` > 0: round enemy defenders
+  able to tag and off the walls, as pyquaticus' ``hard`` BaseAttacker); the rest
+  defend, each standing between the flag and one enemy at a fixed perimeter and
+  chasing that enemy once it crosses onto our side.
 * :class:`RuleBasedTeam` — role switches on the flag state and the threats: everyone
-  free chases an enemy carrier; otherwise one defender per intruder (at least one,
+  free chases an enemy carrier; otherwise one defender per intruder (an enemy on our
+  side; at least one, at most ⌊n / 2⌋, one more while ahead on score,
   preferring boats whose tag is ready), the rest attack; attackers steer by a potential
   field that goes round enemy defenders able to tag and keeps off the walls; a boat
   whose own flag is safe and whose teammate carries the enemy flag falls back to defend.
@@ -16,6 +19,7 @@ geometry (no helm), in the team's own frame (own flag on the left).
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 
 import numpy as np
@@ -47,30 +51,46 @@ def _home_point(obs: TeamObservation, y: np.ndarray) -> np.ndarray:
 
 
 class DefaultTeam:
-    """Fixed roles: the first third attack, the rest defend (see the module docstring).
+    """Fixed roles: the first ``n_attack`` boats attack, the rest defend (see the module
+    docstring).
 
     Args:
+        n_attack: attackers (at least one, at most all but one with two boats or more);
+            None: ⌈n / 2⌉ (two of three).
         perimeter: distance from the flag at which defenders stand (m).
+        avoid_range: attackers steer round enemy defenders able to tag inside this
+            range (m), as pyquaticus' ``hard`` BaseAttacker does within 30 m; 0 (the
+            default): straight to the flag and back, as waypoints.
     """
 
-    def __init__(self, *, perimeter: float = 20.0) -> None:
+    def __init__(self, *, n_attack: int | None = None, perimeter: float = 20.0,
+                 avoid_range: float = 0.0) -> None:
+        self.n_attack_given = n_attack
         self.perimeter = perimeter
+        self.avoid_range = avoid_range
 
     def reset(self, team: int, n_boats: int, rules: CTFRules,
               rng: np.random.Generator) -> None:
         """Roles are fixed by boat index."""
-        self.n_attack = max(1, n_boats // 3) if n_boats > 1 else 1
+        k = -(-n_boats // 2) if self.n_attack_given is None else self.n_attack_given
+        self.n_attack = int(np.clip(k, 1, max(1, n_boats - 1)))
         self.n = n_boats
 
     def act(self, obs: TeamObservation) -> tuple[np.ndarray, np.ndarray]:
-        """Attackers to the flag and back; defenders hold their perimeter points."""
+        """Attackers to the flag and back round the defenders; defenders hold their
+        perimeter points and chase."""
         n = obs.n_own
         pos = obs.own_position
         target = np.empty((n, 2))
         speed = obs.own_max_speed.copy()
         att = np.arange(n) < self.n_attack
-        target[att] = np.where(obs.own_has_flag[att, None], _home_point(obs, pos[att, 1]),
-                               obs.enemy_flag)
+        # The carrier runs back over the line; the other attackers go home to our flag
+        # while it does (pyquaticus' BaseAttacker).
+        goal = np.where(obs.own_has_flag[att, None], _home_point(obs, pos[att, 1]),
+                        obs.own_flag if obs.enemy_flag_taken else obs.enemy_flag)
+        pull = _unit(goal - pos[att])
+        steer = _unit(pull + _repel(obs, pos[att], pull, self.avoid_range))
+        target[att] = pos[att] + 10.0 * (steer + _walls(obs, pos[att]))
         d_idx = (~att).nonzero()[0]
         if d_idx.size:
             live = (~obs.enemy_tagged).nonzero()[0]
@@ -95,6 +115,45 @@ class DefaultTeam:
         return course_to(pos, target), speed
 
 
+def _repel(obs: TeamObservation, own: np.ndarray, pull: np.ndarray,
+           avoid_range: float) -> np.ndarray:
+    """The push on runners at ``own`` (k, 2) heading along ``pull`` (k, 2) from the enemy
+    defenders able to tag (untagged, tag ready, in their half), (k, 2).
+
+    Each defender inside ``avoid_range`` pushes away with weight 3 (1 − d / range)²,
+    turned 70° toward the runner's goal so that the runner goes round, not back; no
+    push at all for a range of 0.
+    """
+    if avoid_range <= 0.0:
+        return np.zeros_like(own)
+    danger = obs.enemy_position[~obs.enemy_tagged & obs.enemy_tag_ready
+                                & (obs.enemy_position[:, 0] >= obs.scrimmage_x)]
+    rel = own[:, None, :] - danger[None, :, :]  # (k, d, 2)
+    weight = 3.0 * np.maximum((avoid_range - np.hypot(rel[..., 0], rel[..., 1]))
+                              / avoid_range, 0.0) ** 2
+    away = _unit(rel)
+    side = np.sign(pull[:, None, 0] * away[..., 1] - pull[:, None, 1] * away[..., 0])
+    turn = np.radians(70.0) * np.where(side == 0, 1.0, side)
+    cos, sin = np.cos(turn), np.sin(turn)
+    rot = np.stack([cos * away[..., 0] - sin * away[..., 1],
+                    sin * away[..., 0] + cos * away[..., 1]], axis=-1)
+    return (weight[..., None] * rot).sum(axis=1)
+
+
+def _walls(obs: TeamObservation, own: np.ndarray) -> np.ndarray:
+    """The walls' push on boats at ``own`` (k, 2): off each wall within 8 m, up to 1.5."""
+    margin = 8.0
+    far = np.array(obs.field) - margin
+    return 1.5 * (np.clip((margin - own) / margin, 0.0, 1.0)
+                  - np.clip((own - far) / margin, 0.0, 1.0))
+
+
+def _course_of(obs: TeamObservation, want: np.ndarray) -> np.ndarray:
+    """The course (deg) along each wanted direction (n, 2); the heading where it is 0."""
+    moving = np.hypot(want[:, 0], want[:, 1]) > 1e-9
+    return np.where(moving, course_to(np.zeros_like(want), want), obs.own_heading)
+
+
 ATTACK, DEFEND, CHASE, CARRY, TAGGED = range(5)
 """The rule-based team's roles: attack, defend, chase the carrier, carry home, tagged."""
 
@@ -107,13 +166,16 @@ class RuleBasedTeam:
         avoid_range: attackers steer round enemy defenders inside this range (m).
         guard_radius: a defender with nobody to chase waits this far from the flag
             toward the nearest enemy (m).
+        max_defenders: most defenders while our flag is home and no teammate carries
+            the enemy's (one more while we lead); None: ⌊n / 2⌋.
     """
 
-    def __init__(self, *, threat_margin: float = 15.0, avoid_range: float = 30.0,
-                 guard_radius: float = 12.0) -> None:
+    def __init__(self, *, threat_margin: float = 0.0, avoid_range: float = 30.0,
+                 guard_radius: float = 12.0, max_defenders: int | None = None) -> None:
         self.threat_margin = threat_margin
         self.avoid_range = avoid_range
         self.guard_radius = guard_radius
+        self.max_defenders = max_defenders
 
     def reset(self, team: int, n_boats: int, rules: CTFRules,
               rng: np.random.Generator) -> None:
@@ -139,7 +201,11 @@ class RuleBasedTeam:
         if obs.own_flag_taken:
             role[order[:max(1, n - 1)]] = CHASE
             return role
-        n_def = min(max(int(self._threats(obs).sum()), 1), n - 1)
+        # One defender per intruder, at least one, at most half the team (⌊n / 2⌋, as
+        # many as attack in the 2-boat entry) — one more while we lead.
+        cap = n // 2 if self.max_defenders is None else self.max_defenders
+        cap += int(obs.own_score > obs.enemy_score)
+        n_def = max(1, min(int(self._threats(obs).sum()), cap, n - 1))
         if obs.enemy_flag_taken:  # a teammate is running home with it: hold the fort
             n_def = order.size
         role[order[:n_def]] = DEFEND
@@ -178,19 +244,10 @@ class RuleBasedTeam:
             goal = np.where((role[run] == CARRY)[:, None], _home_point(obs, pos[run, 1]),
                             obs.enemy_flag)
             pull = _unit(goal - pos[run])
-            danger = (~obs.enemy_tagged & obs.enemy_tag_ready
-                      & (obs.enemy_position[:, 0] >= obs.scrimmage_x))
-            want[run] = pull + self._push(pos[run], pull, obs.enemy_position[danger])
+            want[run] = pull + _repel(obs, pos[run], pull, self.avoid_range)
 
         # keep off the walls
-        margin = 8.0
-        far = np.array(obs.field) - margin
-        wall = np.clip((margin - pos) / margin, 0.0, 1.0) - np.clip((pos - far) / margin,
-                                                                     0.0, 1.0)
-        want = _unit(want) + 1.5 * wall
-        moving = np.hypot(want[:, 0], want[:, 1]) > 1e-9
-        course = np.where(moving, course_to(np.zeros_like(want), want), obs.own_heading)
-        return course, speed
+        return _course_of(obs, _unit(want) + _walls(obs, pos)), speed
 
     def _defend(self, obs: TeamObservation, defend: np.ndarray, enemy_velocity: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -218,23 +275,6 @@ class RuleBasedTeam:
             aim[k, 0] = min(aim[k, 0], obs.scrimmage_x - 2.0)
         return aim, guarding & (distance(aim, obs.own_position[defend]) < 3.0)
 
-    def _push(self, own: np.ndarray, pull: np.ndarray, danger: np.ndarray) -> np.ndarray:
-        """Sum over the dangerous defenders ``danger`` (d, 2) of their push on each runner
-        at ``own`` (k, 2) heading along ``pull`` (k, 2): (k, 2).
-
-        Each pushes away with weight 3 (1 − d / avoid_range)², turned 70° toward the
-        runner's goal so that the runner goes round, not back.
-        """
-        rel = own[:, None, :] - danger[None, :, :]  # (k, d, 2)
-        weight = 3.0 * np.maximum((self.avoid_range - np.hypot(rel[..., 0], rel[..., 1]))
-                                  / self.avoid_range, 0.0) ** 2
-        away = _unit(rel)
-        side = np.sign(pull[:, None, 0] * away[..., 1] - pull[:, None, 1] * away[..., 0])
-        turn = np.radians(70.0) * np.where(side == 0, 1.0, side)
-        cos, sin = np.cos(turn), np.sin(turn)
-        rot = np.stack([cos * away[..., 0] - sin * away[..., 1],
-                        sin * away[..., 0] + cos * away[..., 1]], axis=-1)
-        return (weight[..., None] * rot).sum(axis=1)
 
 POLICIES: dict[str, Callable[[], TeamPolicy]] = {
     "cbpa": lambda: CBPATeam(),
@@ -245,18 +285,65 @@ POLICIES: dict[str, Callable[[], TeamPolicy]] = {
 """Team policies by name: the CBPA team, its no-NOD ablation and the two opponents."""
 
 
+def load_factory(spec: str) -> Callable[[], TeamPolicy]:
+    """The team factory named by ``spec``, ``module:attribute`` (an outside team).
+
+    ``module`` is imported as Python imports it (it must be on ``sys.path``);
+    ``attribute`` may be dotted (``module:Class.make``). The factory is called with no
+    arguments and must return a :class:`TeamPolicy`.
+
+    Raises:
+        ValueError: a malformed spec, a module that does not import, a missing or
+            non-callable attribute (each named).
+    """
+    module_name, sep, attr = spec.partition(":")
+    if not sep or not module_name or not attr:
+        raise ValueError(f"an outside team is given as module:factory, got {spec!r}")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ValueError(f"team {spec!r}: cannot import module {module_name!r} ({exc})"
+                         ) from None
+    factory: object = module
+    for part in attr.split("."):
+        if not hasattr(factory, part):
+            raise ValueError(f"team {spec!r}: module {module_name!r} has no attribute "
+                             f"{attr!r}")
+        factory = getattr(factory, part)
+    if not callable(factory):
+        raise ValueError(f"team {spec!r}: {attr!r} is a {type(factory).__name__}, not a "
+                         "factory (a callable returning a TeamPolicy)")
+    return factory  # type: ignore[return-value]
+
+
 def make_policy(name: str, params: CBPAParams | None = None) -> TeamPolicy:
-    """A fresh policy by name (``cbpa``, ``no-nod``, ``default``, ``rule-based``).
+    """A fresh policy by name (``cbpa``, ``no-nod``, ``default``, ``rule-based``) or from
+    an outside factory ``module:factory`` (:func:`load_factory`).
 
     Args:
-        name: the policy's name.
+        name: the policy's name or ``module:factory``.
         params: CBPA parameters for ``cbpa`` / ``no-nod`` (defaults otherwise).
 
     Raises:
-        ValueError: an unknown name.
+        ValueError: an unknown name, a factory that cannot be loaded, or one whose
+            product is not a :class:`TeamPolicy` (with ``reset`` and ``act``).
     """
-    if name not in POLICIES:
-        raise ValueError(f"unknown team policy {name!r}; known: {', '.join(POLICIES)}")
-    if params is not None and name in ("cbpa", "no-nod"):
-        return CBPATeam(params, influence=name == "cbpa")
-    return POLICIES[name]()
+    if name in POLICIES:
+        if params is not None and name in ("cbpa", "no-nod"):
+            return CBPATeam(params, influence=name == "cbpa")
+        return POLICIES[name]()
+    if ":" not in name:
+        raise ValueError(f"unknown team policy {name!r}; known: {', '.join(POLICIES)}, "
+                         "or module:factory for an outside team")
+    policy = load_factory(name)()
+    if not isinstance(policy, TeamPolicy):
+        raise ValueError(f"team {name!r}: the factory returned a {type(policy).__name__}, "
+                         "not a TeamPolicy (an object with reset(team, n_boats, rules, rng) "
+                         "and act(obs))")
+    return policy
+
+
+def check_policy(name: str) -> None:
+    """Refuse (``ValueError``, see :func:`make_policy`) a policy name or outside factory
+    that would not give a team; builds one and drops it."""
+    make_policy(name)
