@@ -34,7 +34,7 @@ our boats on the runtime (:class:`~console.scenarios.ctf.scenario.CTFScenario`),
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -121,10 +121,11 @@ class CBPAParams:
     def nod(self, *, influence: bool = True) -> NODParams:
         """The NOD parameters (all couplings 0 for the no-NOD ablation)."""
         k = 1.0 if influence else 0.0
-        dyn = {"tau_u": self.tau_u, "u_min": self.u_min, "u_max": self.u_max} if (
-            self.dynamic_attention) else {}
-        return NODParams(d=self.d, u=self.u, alpha=k * self.alpha, beta=k * self.beta,
-                         gamma=k * self.gamma, delta=k * self.delta, **dyn)
+        p = NODParams(d=self.d, u=self.u, alpha=k * self.alpha, beta=k * self.beta,
+                      gamma=k * self.gamma, delta=k * self.delta)
+        if not self.dynamic_attention:
+            return p
+        return replace(p, tau_u=self.tau_u, u_min=self.u_min, u_max=self.u_max)
 
 
 def cbpa_params_of(config: object) -> CBPAParams:

@@ -313,7 +313,7 @@ def load_factory(spec: str) -> Callable[[], TeamPolicy]:
     if not callable(factory):
         raise ValueError(f"team {spec!r}: {attr!r} is a {type(factory).__name__}, not a "
                          "factory (a callable returning a TeamPolicy)")
-    return factory  # type: ignore[return-value]
+    return factory
 
 
 def make_policy(name: str, params: CBPAParams | None = None) -> TeamPolicy:
