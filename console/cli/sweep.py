@@ -20,7 +20,7 @@ from console.cli import CLIError, command_help, config_file
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``sweep`` subcommand."""
-    from console.experiments.options import add_engine_options
+    from console.experiments.options import add_engine_options, add_scenario_options
 
     p = sub.add_parser("sweep", help=command_help("sweep"), description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -29,12 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="a scenario key and its values (repeatable: the grid is the product)")
     p.add_argument("--seeds", type=int, default=10, help="seeds per grid point")
     p.add_argument("--seed", type=int, default=0, help="the first seed")
-    p.add_argument("--red", default=None,
-                   help="ctf: the opponents, comma-separated (a grid dimension)")
-    p.add_argument("--blue", default="cbpa", help="ctf: the blue team policy")
-    p.add_argument("--config", default=None, help="scenario TOML file under the overrides")
-    p.add_argument("--set", dest="overrides", action="append", default=[],
-                   metavar="KEY=VALUE", help="override one key at every grid point")
+    add_scenario_options(p, red_help="ctf: the opponents, comma-separated (a grid dimension)",
+                         set_help="override one key at every grid point",
+                         config_help="scenario TOML file under the overrides")
     p.add_argument("--out", required=True, help="the results store (a folder)")
     p.add_argument("--plots", default=None, help="also write the plots to this folder")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

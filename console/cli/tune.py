@@ -24,7 +24,7 @@ from console.cli import CLIError, command_help, config_file, output_path
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``tune`` subcommand."""
-    from console.experiments.options import add_engine_options
+    from console.experiments.options import add_engine_options, add_scenario_options
 
     p = sub.add_parser("tune", help=command_help("tune"), description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -53,11 +53,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--baseline", action="append", default=[], metavar="KEY=VALUE",
                    help="also evaluate the start with these overrides on the same seeds "
                         "(e.g. allocation=kemna) and draw it on the loss plot")
-    p.add_argument("--red", default=None, help="ctf: opponents to average over")
-    p.add_argument("--blue", default="cbpa", help="ctf: the blue team policy")
-    p.add_argument("--config", default=None, help="scenario TOML file under --set")
-    p.add_argument("--set", dest="overrides", action="append", default=[],
-                   metavar="KEY=VALUE", help="override one key for every run")
+    add_scenario_options(p, red_help="ctf: opponents to average over",
+                         set_help="override one key for every run",
+                         config_help="scenario TOML file under --set")
     p.add_argument("--out", required=True, help="the results store (a folder)")
     p.add_argument("--best", default=None, help="the TOML to write (default OUT/best.toml)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")

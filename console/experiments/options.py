@@ -23,6 +23,17 @@ def add_engine_options(p: argparse.ArgumentParser, *, workers_default: int | Non
                         "auto (the one `ray start` left on this machine)")
 
 
+def add_scenario_options(p: argparse.ArgumentParser, *, red_help: str, set_help: str,
+                         config_help: str) -> None:
+    """``--red``, ``--blue`` (ctf's teams), ``--config`` and ``--set``, which every
+    experiment command over a scenario takes."""
+    p.add_argument("--red", default=None, help=red_help)
+    p.add_argument("--blue", default="cbpa", help="ctf: the blue team policy")
+    p.add_argument("--config", default=None, help=config_help)
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="KEY=VALUE", help=set_help)
+
+
 def engine_config(args: argparse.Namespace) -> EngineConfig:
     """The engine the options ask for (raises ``ValueError`` with a one-line message)."""
     return EngineConfig(engine=args.engine, workers=args.workers, address=args.address)
