@@ -465,3 +465,41 @@ def test_cli_run_reports_a_recording_that_fails_at_the_last_write(
     assert err.startswith(f"cbpa run: error: recording to {out} failed at t = 0.5 s: "
                           "No space left on device")
     assert "the run finished, unrecorded at the end" in err and err.count("\n") == 1
+
+
+def test_unchanged_metric_lists_are_named_not_rewritten_and_read_back_whole(
+        tmp_path: Path) -> None:
+    """HVU's growing lists (decided intrusions, battery variance) are written when they
+    change only; the reader carries them forward so every second's metrics are whole."""
+    hvu = make_scenario("hvu", overrides={"first_intrusion": 20.0, "intrusion_interval": 60.0})
+    sim = Simulation(hvu, seed=2)
+    want: dict[float, dict[str, Any]] = {}
+    rec = Recorder.for_simulation(sim, tmp_path / "run.mcap")
+    per_s = round(1.0 / sim.dt)
+    for k in range(1, 200 * per_s + 1):
+        sim.tick()
+        if k % per_s == 0:
+            want[round(sim.t, 6)] = json.loads(json.dumps(sim.scenario.metrics(sim)))
+    rec.close()
+    assert want[max(want)]["intrusions"], "the run must decide an intrusion to test this"
+
+    raw = [json.loads(m.data) for _, ch, m in make_reader(
+        (tmp_path / "run.mcap").open("rb")).iter_messages() if ch.topic == TOPIC_METRICS]
+    carried = [d for d in raw if "intrusions" in d["unchanged"]]
+    assert len(carried) > len(raw) // 2  # most seconds decide nothing new
+    assert all("intrusions" not in d["metrics"] for d in carried)
+
+    log = open_log(tmp_path / "run.mcap")
+    for t in (60.0, 150.0, 199.0, 200.0):
+        assert log.snapshot_at(t)["metrics"] == want[t], t
+
+
+def test_a_metric_changed_in_place_is_written_again() -> None:
+    from console.server.recording.recorder import split_unchanged
+    shared = [1, 2]
+    first, _ = split_unchanged({"a": shared, "b": [3], "n": 1}, {})
+    assert first == {"a": [1, 2], "b": [3], "n": 1}
+    shared.append(5)  # the same list object, grown: equal to itself, so must be written
+    changed, unchanged = split_unchanged({"a": shared, "b": [3], "n": 1},
+                                         {"a": shared, "b": [3], "n": 1})
+    assert changed == {"a": [1, 2, 5], "n": 1} and unchanged == ["b"]

@@ -288,9 +288,32 @@ def open_log(path: str | Path) -> RunLog:
         raise LogError(f"{p} has no {TOPIC_META} message: not a cbpa run log")
     world.sort(key=lambda w: w[0])
     metrics.sort(key=lambda m: m.get("t", 0.0))
+    carry_forward(metrics)
     log = rows.build(p, meta, scan.complete, world, metrics, commands)
     log.report = scan.report
     return log
+
+
+def carry_forward(metrics: list[dict[str, Any]]) -> None:
+    """Put back, in time order, the metric values a /metrics message names as unchanged.
+
+    The recorder leaves out list- and dict-valued metrics equal to their last recorded
+    value (see :func:`console.server.recording.recorder.split_unchanged`); each such key
+    takes the value of the latest earlier message that carried it (shared, not copied).
+    In a damaged log whose earlier message was lost the key stays absent. Logs written
+    before this carry no ``unchanged`` list and pass through as they are.
+    """
+    last: dict[str, Any] = {}
+    for doc in metrics:
+        values = doc.get("metrics")
+        if not isinstance(values, dict):
+            continue
+        keys = doc.pop("unchanged", None)
+        if isinstance(keys, list):
+            for key in keys:
+                if isinstance(key, str) and key in last and key not in values:
+                    values[key] = last[key]
+        last.update(values)
 
 
 def _meta_ok(meta: dict[str, Any]) -> bool:

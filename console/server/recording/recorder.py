@@ -173,7 +173,13 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     TOPIC_METRICS: _tick_schema(
         "cbpa.Metrics", "Census, faults and the scenario's metrics (1 Hz sim time).", {
             "census": {**_ANY_OBJ, "description": "agents per option, and undecided"},
-            "faults": _ANY_OBJ, "metrics": _ANY_OBJ,
+            "faults": _ANY_OBJ,
+            "metrics": {**_ANY_OBJ, "description": (
+                "the scenario's metrics, less the list- and dict-valued ones that are "
+                "equal to their last recorded value (named in `unchanged`)")},
+            "unchanged": {"type": "array", "items": {"type": "string"}, "description": (
+                "metric keys left out of `metrics` because they equal the value in the "
+                "last /metrics message that carried them: a reader carries them forward")},
         }),
     TOPIC_COMMANDS: _tick_schema(
         "cbpa.OperatorCommand",
@@ -563,6 +569,7 @@ class Recorder:
         self._last_world: bytes | None = None
         self._next_world_t = 0.0
         self._next_metrics_t = 0.0
+        self._last_metrics: dict[str, Any] = {}
         self._next_scene_t = 0.0
         self._next_comms_t = 0.0
         self._comms_key: tuple[Any, ...] | None = None
@@ -854,9 +861,40 @@ class Recorder:
             self._write(TOPIC_SCENE, ns, {"deletions": [], "entities": entities})
         if t >= self._next_metrics_t - 1e-9:
             self._next_metrics_t = t + self.metrics_period
+            metrics = sim.scenario.metrics(sim)
+            changed, unchanged = split_unchanged(metrics, self._last_metrics)
+            self._last_metrics = metrics
             self._write(TOPIC_METRICS, ns, {
                 "tick": tick, "t": t, "census": sim.census(), "faults": dict(sim.faults),
-                "metrics": sim.scenario.metrics(sim)})
+                "metrics": changed, "unchanged": unchanged})
+
+
+def split_unchanged(metrics: dict[str, Any], last: dict[str, Any]
+                    ) -> tuple[dict[str, Any], list[str]]:
+    """Split a scenario's metrics into what a /metrics message must carry and what it
+    can name as unchanged.
+
+    A scenario's lists and tables (HVU's decided intrusions, its battery-variance record)
+    grow over a run and are mostly the same from one second to the next; writing them
+    whole every second made the metrics channel grow with the square of the run's length.
+    A list- or dict-valued metric equal to (an earlier copy of) its value in ``last``
+    (the metrics last written) is left out and its key listed instead; scalars are
+    always written.
+
+    Returns:
+        (the metrics to write, the keys left out, sorted).
+    """
+    changed: dict[str, Any] = {}
+    unchanged: list[str] = []
+    for key, value in metrics.items():
+        previous = last.get(key)
+        # The same object again may have been changed in place: only an equal copy counts.
+        if (isinstance(value, (list, dict)) and previous is not value
+                and previous == value):
+            unchanged.append(key)
+        else:
+            changed[key] = value
+    return changed, sorted(unchanged)
 
 
 class FailedRecording:
@@ -930,4 +968,5 @@ __all__ = [
     "run_meta",
     "scenario_info",
     "sim_time_ns",
+    "split_unchanged",
 ]
