@@ -114,3 +114,44 @@ def test_a_recording_that_cannot_start_is_an_error_state(
     assert st["error"].startswith("recording to ") and "could not start" in st["error"]
     err = capsys.readouterr().err
     assert f"cbpa serve: error: {st['error']}" in err
+
+
+@pytest.mark.slow
+def test_serve_stops_on_sigint_even_when_started_with_sigint_ignored(tmp_path: Path) -> None:
+    """A shell's background job inherits SIGINT ignored; ``cbpa serve`` must still stop
+    on it, close its recording and exit 0 (a soak's server ran on and was killed)."""
+    import os
+    import signal
+    import socket
+    import subprocess
+    import sys
+    import time
+
+    def free_port() -> int:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            return int(s.getsockname()[1])
+
+    out = tmp_path / "runs"
+    banner = tmp_path / "serve.log"
+    with banner.open("w") as fh:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "console", "serve", "--scenario", "demo", "--port",
+             str(free_port()), "--api-port", str(free_port()), "--out", str(out)],
+            stdout=fh, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    try:
+        deadline = time.monotonic() + 120.0
+        while "Ctrl-C to stop." not in banner.read_text():
+            assert proc.poll() is None, banner.read_text()
+            assert time.monotonic() < deadline, "cbpa serve did not start in 120 s"
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=60.0) == 0, banner.read_text()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert "stopping…" in banner.read_text()
+    (log_file,) = out.glob("*.mcap")
+    assert open_log(log_file).complete

@@ -387,12 +387,19 @@ def serve(runner: Runner, *, host: str = "127.0.0.1", port: int = 8080,
     announce("Ctrl-C to stop.")
     stop = stop_event or threading.Event()
     if threading.current_thread() is threading.main_thread():
-        # `kill` (SIGTERM) stops as cleanly as Ctrl-C: the recording is closed either way.
-        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        # Ctrl-C (SIGINT) and `kill` (SIGTERM) both stop cleanly, closing the recording.
+        # SIGINT gets its handler explicitly: a process started in the background by a
+        # shell inherits SIGINT ignored, and Python then never raises KeyboardInterrupt
+        # (a soak's server, started so, ran on through SIGINT until it was killed).
+        previous = {signum: signal.signal(signum, lambda *_: stop.set())
+                    for signum in (signal.SIGINT, signal.SIGTERM)}
+    else:
+        previous = {}
     try:
         while not stop.wait(0.5):
             pass
-    except KeyboardInterrupt:
         announce("stopping…")
     finally:
         server.stop()
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
