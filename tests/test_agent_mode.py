@@ -28,6 +28,12 @@ from console.server.mavlink.link import mavlink
 SEED = 3
 BOATS = 3
 DURATION_S = 10.0
+WAIT_PEERS_S = 90.0
+"""How long each agent waits for its autopilot and both peers before its clock starts
+(s). On a quiet machine all six processes are up in a few seconds; at load 16 on 2 cores
+one agent's imports alone took 5.4 s, and six start at once. An agent that stops waiting
+starts its clock without a peer; the test once failed under load. The wait ends as soon
+as all are heard, so a long bound costs nothing when things go well."""
 
 
 def free_udp_ports(n: int) -> list[int]:
@@ -77,12 +83,12 @@ def test_three_agents_reach_the_in_process_split():
                 [*cmd, "agent", "--sysid", str(k + 1), "--vehicle",
                  f"udpout:127.0.0.1:{boat_ports[k]}", "--peers", ",".join(peers),
                  "--scenario", "demo", "--set", f"boats={BOATS}", "--seed", str(SEED),
-                 "--duration", str(DURATION_S), "--wait-peers", "20"],
+                 "--duration", str(DURATION_S), "--wait-peers", str(WAIT_PEERS_S)],
                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
         procs += agents
         finals = []
         for a in agents:
-            out, err = a.communicate(timeout=DURATION_S + 45.0)
+            out, err = a.communicate(timeout=WAIT_PEERS_S + DURATION_S + 45.0)
             assert a.returncode == 0, err
             lines = [json.loads(x) for x in out.splitlines() if x.startswith("{")]
             finals.append(lines[-1])
