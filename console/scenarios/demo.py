@@ -22,6 +22,7 @@ from console.agents.ivp import Behavior
 from console.agents.nod import NODParams
 from console.messages import Region, RenderData
 from console.runtime import Simulation
+from console.scenarios import fields
 from console.scenarios.base import Scenario, VehicleSpec, vehicle_name
 from console.scenarios.config import nod_param, param
 
@@ -35,12 +36,10 @@ class DemoConfig:
     station_b: tuple[float, float] = param((60.0, 140.0), unit="m", help="station B (x, y)")
     start_spread: float = param(40.0, unit="m", min=0.0, max=500.0,
                                 help="half-width of the start box around the dock")
-    transit_speed: float = param(1.8, unit="m/s", min=0.1, max=2.0, tunable=True,
-                                 help="waypoint speed")
+    transit_speed: float = fields.speed(1.8, help="waypoint speed")
     input_gain: float = param(0.3, unit="1/s", min=0.0, max=10.0, tunable=True,
                               help="gain η of the nearer-station input")
-    comm_range: float = param(150.0, unit="m", min=1.0, max=10_000.0,
-                              help="comm range")
+    comm_range: float = fields.comm_range(150.0)
     d: float = nod_param("d", 1.0, help="resistance")
     u: float = nod_param("u", 2.0, help="attention")
     alpha: float = nod_param("alpha", 0.2, help="self-reinforcement")

@@ -60,6 +60,7 @@ from console.agents.nod import NODParams
 from console.commands import AddIntruder, Command, CommandError
 from console.messages import MapObject, RenderData
 from console.runtime import Simulation
+from console.scenarios import fields
 from console.scenarios.base import Scenario, VehicleSpec, vehicle_name
 from console.scenarios.config import nod_param, param
 
@@ -71,8 +72,7 @@ class HVUConfig:
     """Parameters of the HVU protection mission (defaults: ``hvu.toml``)."""
 
     protectors: int = param(7, min=2, max=50, help="number of Heron protectors")
-    duration: float = param(1800.0, unit="s", min=1.0, max=86_400.0,
-                            help="default run length for cbpa run")
+    duration: float = fields.duration(1800.0)
     hvu_path: tuple[tuple[float, float], ...] = param(
         ((0.0, 0.0), (400.0, 0.0), (400.0, 250.0), (0.0, 250.0)), unit="m",
         help="HVU waypoints (x, y), looped")
@@ -81,22 +81,19 @@ class HVUConfig:
                                  help="radius of the patrol region around the HVU")
     loiter_radius: float = param(30.0, unit="m", min=5.0, max=1000.0,
                                  help="radius of the loiter region around the HVU")
-    patrol_speed: float = param(1.8, unit="m/s", min=0.1, max=2.0, tunable=True,
-                                help="patrol transit speed")
-    loiter_speed: float = param(0.8, unit="m/s", min=0.1, max=2.0, tunable=True,
-                                help="loiter transit speed")
-    intercept_speed: float = param(2.0, unit="m/s", min=0.1, max=2.0, tunable=True,
-                                   help="intercept speed")
+    patrol_speed: float = fields.speed(1.8, help="patrol transit speed")
+    loiter_speed: float = fields.speed(0.8, help="loiter transit speed")
+    intercept_speed: float = fields.speed(2.0, help="intercept speed")
     intercept_behavior: str = param("trail", choices=("trail", "lead_point"),
                                     help="trail: hold a point astern of the target (the "
                                          "paper's Trail); lead_point: head 8 s ahead of it")
     trail_range: float = param(8.0, unit="m", min=0.0, max=100.0,
                                help="Trail: distance of the trail point astern of the target")
-    comm_range: float = param(300.0, unit="m", min=1.0, max=10_000.0, help="comm range")
-    drop_probability: float = param(0.0, min=0.0, max=1.0, help="message drop probability")
-    couplings: str = param("hessian", choices=("hessian", "tuned"),
-                           help="hessian: γ from the Hessian of the battery-variance cost "
-                                "(paper §VI, the dissensus mirror); tuned: the gamma below")
+    comm_range: float = fields.comm_range(300.0)
+    drop_probability: float = fields.drop_probability()
+    couplings: str = fields.couplings(
+        "hessian", help="hessian: γ from the Hessian of the battery-variance cost "
+                        "(paper §VI, the dissensus mirror); tuned: the gamma below")
     d: float = nod_param("d", 1.0, help="resistance d")
     hessian_attention: float = param(2.0, unit="1/s", min=0.1, max=20.0,
                                      help="couplings = hessian: the attention u "
@@ -121,10 +118,9 @@ class HVUConfig:
                          help="J_min: full intercept input below this cost")
     j_max: float = param(100.0, unit="m", min=1.0, max=10_000.0, tunable=True,
                          help="J_max: no intercept input above this cost")
-    f_max: float = param(1.0, unit="1/s", min=0.0, max=100.0, tunable=True,
-                         help="f_intercept max")
-    start_battery_min: float = param(0.85, min=0.05, max=1.0,
-                                     help="protector start battery, lower bound (fraction)")
+    f_max: float = fields.option_input(1.0, help="f_intercept max")
+    start_battery_min: float = fields.start_battery(
+        help="protector start battery, lower bound (fraction)")
     first_intrusion: float = param(120.0, unit="s", min=0.0, max=1e6,
                                    help="time of the first scripted intrusion")
     intrusion_interval: float = param(300.0, unit="s", min=10.0, max=1e6,

@@ -39,6 +39,12 @@ BLUE, RED = 0, 1
 TEAM_NAMES = ("blue", "red")
 
 
+def _game_range(*, help: str) -> Any:
+    """A :class:`CTFRules` field for one of the game's action ranges (grab, tag, untag):
+    10 m as MIT plays it, 0.1 to 100 m."""
+    return param(10.0, unit="m", min=0.1, max=100.0, help=help)
+
+
 @dataclass(frozen=True)
 class CTFRules:
     """Every rule parameter of an Aquaticus game (the defaults are MIT's).
@@ -72,11 +78,9 @@ class CTFRules:
     red_flag: tuple[float, float] = param((140.0, 40.0), unit="m", help="red flag home (x, y)")
     scrimmage_x: float = param(80.0, unit="m", min=0.0, max=2000.0,
                                help="scrimmage line x; blue owns the half below it")
-    grab_radius: float = param(10.0, unit="m", min=0.1, max=100.0,
-                               help="flag grab range")
-    tag_radius: float = param(10.0, unit="m", min=0.1, max=100.0, help="tag range")
-    untag_radius: float = param(10.0, unit="m", min=0.1, max=100.0,
-                                help="a tagged boat is untagged this close to its own flag")
+    grab_radius: float = _game_range(help="flag grab range")
+    tag_radius: float = _game_range(help="tag range")
+    untag_radius: float = _game_range(help="a tagged boat is untagged this close to its own flag")
     tag_cooldown: float = param(60.0, unit="s", min=0.0, max=600.0,
                                 help="time before a tagger can tag again")
     oob_margin: float = param(0.0, unit="m", min=0.0, max=20.0,

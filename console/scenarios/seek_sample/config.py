@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from console.scenarios import fields
 from console.scenarios.config import nod_param, param
 
 SEARCH, SAMPLE, MIGRATE = 0, 1, 2
@@ -21,8 +22,7 @@ class SeekSampleConfig:
     """Parameters of the seek-and-sample mission (defaults: ``seek_sample.toml``)."""
 
     vehicles: int = param(8, min=2, max=30, help="number of Herons")
-    duration: float = param(1800.0, unit="s", min=1.0, max=86_400.0,
-                            help="default run length for cbpa run")
+    duration: float = fields.duration(1800.0)
     allocation: str = param("cbpa", choices=("cbpa", "kemna"),
                             help="cbpa: search/sample teams by NOD; kemna: everyone searches "
                                  "and samples what it found (Kemna et al. 2017)")
@@ -33,10 +33,9 @@ class SeekSampleConfig:
     start_zone: str = param("xray", choices=ZONE_KEYS, help="zone the fleet starts in")
     start_spread: float = param(40.0, unit="m", min=0.0, max=500.0,
                                 help="half-width of the start box at the zone centre")
-    start_battery_min: float = param(0.85, min=0.05, max=1.0,
-                                     help="start battery, lower bound (fraction)")
-    comm_range: float = param(160.0, unit="m", min=1.0, max=10_000.0, help="comm range")
-    drop_probability: float = param(0.0, min=0.0, max=1.0, help="message drop probability")
+    start_battery_min: float = fields.start_battery(help="start battery, lower bound (fraction)")
+    comm_range: float = fields.comm_range(160.0)
+    drop_probability: float = fields.drop_probability()
     # world
     n_samples: int = param(8, min=1, max=50, help="sample locations per bloom")
     bloom_zones: str = param("both", choices=("both", *ZONE_KEYS),
@@ -79,12 +78,9 @@ class SeekSampleConfig:
     value_distance_scale: float = param(80.0, unit="m", min=1.0, max=10_000.0,
                                         help="cell value / (1 + distance / scale)")
     # speeds
-    search_speed: float = param(1.8, unit="m/s", min=0.1, max=2.0, tunable=True,
-                                help="search transit speed")
-    sample_speed: float = param(1.5, unit="m/s", min=0.1, max=2.0, tunable=True,
-                                help="sampling transit speed")
-    migrate_speed: float = param(2.0, unit="m/s", min=0.1, max=2.0, tunable=True,
-                                 help="migration speed")
+    search_speed: float = fields.speed(1.8, help="search transit speed")
+    sample_speed: float = fields.speed(1.5, help="sampling transit speed")
+    migrate_speed: float = fields.speed(2.0, help="migration speed")
     # inputs
     eta10: float = param(10.0, min=0.0, max=1000.0, tunable=True,
                          help="η10: gain of f_search (per unit of search value)")
@@ -96,8 +92,7 @@ class SeekSampleConfig:
                                help="battery-balancing gain (as η1 in HVU)")
     unserved_cost: float = param(300.0, unit="m", min=0.0, max=1e5, tunable=True,
                                  help="J1 of a sample nobody is assigned to")
-    f_migrate: float = param(20.0, unit="1/s", min=0.0, max=100.0, tunable=True,
-                             help="migration input while a signal is perceived")
+    f_migrate: float = fields.option_input(20.0, help="migration input while a signal is perceived")
     commit_opinion: float = param(2.5, min=0.0, max=100.0,
                                   help="a migrate opinion this strong (latched) keeps the migrate "
                                        "input on until arrival")
@@ -108,9 +103,9 @@ class SeekSampleConfig:
     alpha: float = nod_param("alpha", 0.6, help="self-reinforcement α of the search/sample split")
     alpha_migrate: float = param(0.0, min=0.0, max=10.0,
                                  help="self-reinforcement of the migrate direction")
-    couplings: str = param("tuned", choices=("hessian", "tuned"),
-                           help="neighbour couplings: hessian (derived from the mission "
-                                "cost, paper §VI) or tuned (gamma, gamma_migrate)")
+    couplings: str = fields.couplings("tuned", help="neighbour couplings: hessian (derived from "
+                                                   "the mission cost, paper §VI) or tuned "
+                                                   "(gamma, gamma_migrate)")
     gamma: float = nod_param("gamma", -0.2,
                              help="tuned: neighbour coupling on the search/sample split (< 0: "
                                   "dissensus)")
@@ -119,9 +114,8 @@ class SeekSampleConfig:
     migrate_weight: float = param(0.5, min=0.0, max=100.0,
                                   help="hessian: weight of 'everybody makes the same migrate "
                                        "choice' in the cost")
-    allocation_input_max: float = param(100.0, unit="1/s", min=0.0, max=100.0, tunable=True,
-                                        help="cap on |f_search|, |f_sample| (100: none, as "
-                                             "the paper)")
+    allocation_input_max: float = fields.option_input(
+        100.0, help="cap on |f_search|, |f_sample| (100: none, as the paper)")
     gossip_samples: bool = param(False, help="extension: relay the known and done sample "
                                              "sets (the paper: a detector notifies its own)")
     option_gating: bool = param(False, help="extension: sample available only with a known "
