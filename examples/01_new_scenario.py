@@ -58,7 +58,6 @@ class BuoysScenario(Scenario[BuoysConfig]):
 
     name = "buoys"
     title = "Example: two buoys"
-    Config = BuoysConfig
     options = ("west", "east")
 
     def buoys(self) -> np.ndarray:

@@ -19,6 +19,7 @@ agent i's own rows of the fleet arrays, what agent i can sense of the world, and
 from __future__ import annotations
 
 import math
+import typing
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
@@ -91,7 +92,8 @@ class Scenario(ABC, Generic[C]):
     Class variables:
         name: the name it is loaded by (``cbpa run NAME``).
         title: a human title for the console.
-        Config: the frozen configuration dataclass (fields made with ``param``).
+        Config: the frozen configuration dataclass (fields made with ``param``); taken
+            from the generic argument, so ``class S(Scenario[SConfig])`` sets it.
         options: option names, in the order of the opinion vector.
         option_colors: one CSS hex colour per option, for the console and plots.
         actions: operator actions accepted, by command kind (``add_intruder``,
@@ -111,6 +113,15 @@ class Scenario(ABC, Generic[C]):
     layers: ClassVar[tuple[str, ...]] = ()
 
     config: C
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        """Set :attr:`Config` from the class's ``Scenario[SConfig]`` base."""
+        super().__init_subclass__(**kwargs)
+        for base in cls.__dict__.get("__orig_bases__", ()):
+            if typing.get_origin(base) is Scenario:
+                (config_class,) = typing.get_args(base)
+                if isinstance(config_class, type):
+                    cls.Config = config_class
 
     def __init__(self, config: C | None = None) -> None:
         self.config = self.Config() if config is None else config

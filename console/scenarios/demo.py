@@ -52,11 +52,8 @@ class DemoScenario(Scenario[DemoConfig]):
 
     name = "demo"
     title = "Demo: split between two stations"
-    Config = DemoConfig
     options = ("station_a", "station_b")
     option_colors = ("#2b8cbe", "#e6550d")
-
-    config: DemoConfig
 
     def vehicles(self, rng: np.random.Generator) -> list[VehicleSpec]:
         """Boats in a box around the dock at the origin, heading north."""

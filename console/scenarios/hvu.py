@@ -233,12 +233,9 @@ class HVUScenario(Scenario[HVUConfig]):
 
     name = "hvu"
     title = "High-value-unit protection"
-    Config = HVUConfig
     options = ("patrol", "loiter", "intercept")
     option_colors = ("#2c7fb8", "#41ab5d", "#e31a1c")
     actions = ("add_intruder",)
-
-    config: HVUConfig
 
     # -- structure -----------------------------------------------------------------------
 

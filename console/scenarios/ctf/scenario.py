@@ -109,12 +109,9 @@ class CTFScenario(Scenario[CTFConfig]):
 
     name = "ctf"
     title = "Capture the flag (Aquaticus)"
-    Config = CTFConfig
     options = OPTIONS
     # Neither red nor blue: those are the teams' colours (red boats, halves, flags).
     option_colors = ("#f59e0b", "#16a34a")
-
-    config: CTFConfig
 
     def __init__(self, config: CTFConfig | None = None, *,
                  blue_policy: TeamPolicy | None = None,

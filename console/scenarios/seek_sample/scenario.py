@@ -91,7 +91,6 @@ class SeekSampleScenario(Scenario[SeekSampleConfig]):
 
     name = "seek_sample"
     title = "Adaptive seek and sample with migration"
-    Config = SeekSampleConfig
     options = ("search", "sample", "migrate")
     option_colors = ("#e377c2", "#d62728", "#7f7f7f")
     actions = ("signal",)
