@@ -7,21 +7,13 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from console.agents.ivp import (
-    IvPDomain,
-    PiecewiseLinear,
-    course_peak,
-    heq,
-    leq,
-    reflect,
-    speed_peak,
-)
+from console.agents.ivp import IvPDomain, pieces
 
 SETTINGS = settings(max_examples=30, deadline=None, derandomize=True)
 DOMAIN = IvPDomain()
 
 
-def _peak_function(summit, pw, bw, sd, lo, hi, period=None) -> PiecewiseLinear:
+def _peak_function(summit, pw, bw, sd, lo, hi, period=None) -> pieces.PiecewiseLinear:
     xs = [summit - pw - bw, summit - pw, summit, summit + pw, summit + pw + bw]
     ys = [lo, hi - sd, hi, hi - sd, lo]
     if pw == 0:
@@ -29,7 +21,7 @@ def _peak_function(summit, pw, bw, sd, lo, hi, period=None) -> PiecewiseLinear:
     if bw == 0:  # a vertical drop: shift the foot by a hair (beyond the grid resolution)
         xs[0] -= 1e-9
         xs[-1] += 1e-9
-    return PiecewiseLinear(np.array(xs), np.array(ys), period=period)
+    return pieces.PiecewiseLinear(np.array(xs), np.array(ys), period=period)
 
 
 @SETTINGS
@@ -42,7 +34,7 @@ def _peak_function(summit, pw, bw, sd, lo, hi, period=None) -> PiecewiseLinear:
 )
 def test_course_peak_matches_piecewise_linear(summit, pw, bw, sd, lo):
     assume(pw + bw > 0)  # a zero-width spike is only defined on exact grid points
-    got = course_peak(DOMAIN, summit, peakwidth=pw, basewidth=bw, summitdelta=sd, minutil=lo)
+    got = pieces.course_peak(DOMAIN, summit, peakwidth=pw, basewidth=bw, summitdelta=sd, minutil=lo)
     fn = _peak_function(summit, pw, bw, sd if pw > 0 else 0.0, lo, 100.0, period=360.0)
     assert got.shape == (1, 360) and got.dtype == np.float32
     np.testing.assert_allclose(got[0], fn(DOMAIN.courses), atol=1e-3)
@@ -54,13 +46,15 @@ def test_course_peak_matches_piecewise_linear(summit, pw, bw, sd, lo):
 def test_speed_peak_matches_piecewise_linear(summit, pw, bw, vmax):
     assume(pw + bw > 0)
     grid = DOMAIN.speed_grid(np.array([vmax]))
-    got = speed_peak(grid, summit, peakwidth=pw, basewidth=bw, summitdelta=10.0 if pw else 0.0)
-    fn = _peak_function(summit, pw, bw, 10.0 if pw else 0.0, 0.0, 100.0)
+    sd = 10.0 if pw else 0.0
+    got = pieces.speed_peak(grid, summit, peakwidth=pw, basewidth=bw, summitdelta=sd)
+    fn = _peak_function(summit, pw, bw, sd, 0.0, 100.0)
     np.testing.assert_allclose(got[0], fn(grid[0]), atol=1e-3)
 
 
 def test_course_peak_wraps_at_360():
-    u = course_peak(DOMAIN, np.array([359.0, 1.0]), peakwidth=10, basewidth=40, summitdelta=5)
+    u = pieces.course_peak(DOMAIN, np.array([359.0, 1.0]), peakwidth=10, basewidth=40,
+                           summitdelta=5)
     assert u[0].argmax() == 359 and u[1].argmax() == 1
     # 359° and 1° are mirror images across north: u_359(c) == u_1(−c).
     np.testing.assert_array_equal(u[0], u[1][(-np.arange(360)) % 360])
@@ -71,46 +65,46 @@ def test_course_peak_wraps_at_360():
 
 def test_builders_vectorise_over_agents():
     summits = np.array([0.0, 90.0, 270.5])
-    u = course_peak(DOMAIN, summits, peakwidth=0, basewidth=180)
+    u = pieces.course_peak(DOMAIN, summits, peakwidth=0, basewidth=180)
     assert u.shape == (3, 360)
     assert u.argmax(axis=1).tolist() == [0, 90, 270]
     # basewidth 180: only an antipode on the grid (180°, 270°; not 90.5°) reaches 0.
     assert np.argwhere(u == 0).tolist() == [[0, 180], [1, 270]]
-    v = speed_peak(DOMAIN.speed_grid(np.array([2.0, 4.0])), np.array([1.0, 3.0]),
+    v = pieces.speed_peak(DOMAIN.speed_grid(np.array([2.0, 4.0])), np.array([1.0, 3.0]),
                    peakwidth=0, basewidth=1)
     assert v.argmax(axis=1).tolist() == [10, 15]
 
 
 def test_heq_leq():
     vals = np.array([0.0, 0.5, 1.0, 1.5, 2.0])
-    np.testing.assert_allclose(heq(vals, 1.0, basewidth=1.0)[0], [0, 50, 100, 100, 100])
-    np.testing.assert_allclose(leq(vals, 1.0, basewidth=1.0)[0], [100, 100, 100, 50, 0])
-    step = heq(vals, 1.0, basewidth=0.0, minutil=10)[0]
+    np.testing.assert_allclose(pieces.heq(vals, 1.0, basewidth=1.0)[0], [0, 50, 100, 100, 100])
+    np.testing.assert_allclose(pieces.leq(vals, 1.0, basewidth=1.0)[0], [100, 100, 100, 50, 0])
+    step = pieces.heq(vals, 1.0, basewidth=0.0, minutil=10)[0]
     np.testing.assert_allclose(step, [10, 10, 100, 100, 100])
-    fn = PiecewiseLinear(np.array([0.5, 1.0]), np.array([0.0, 100.0]))
-    np.testing.assert_allclose(heq(vals, 1.0, basewidth=0.5)[0], fn(vals))
+    fn = pieces.PiecewiseLinear(np.array([0.5, 1.0]), np.array([0.0, 100.0]))
+    np.testing.assert_allclose(pieces.heq(vals, 1.0, basewidth=0.5)[0], fn(vals))
 
 
 def test_piecewise_linear_periodic_and_clamped():
-    f = PiecewiseLinear(np.array([350.0, 370.0]), np.array([0.0, 100.0]), period=360.0)
+    f = pieces.PiecewiseLinear(np.array([350.0, 370.0]), np.array([0.0, 100.0]), period=360.0)
     assert f(0.0) == pytest.approx(50.0) and f(360.0) == pytest.approx(50.0)
-    g = PiecewiseLinear(np.array([0.0, 1.0]), np.array([2.0, 4.0]))
+    g = pieces.PiecewiseLinear(np.array([0.0, 1.0]), np.array([2.0, 4.0]))
     np.testing.assert_allclose(g(np.array([-5.0, 0.5, 9.0])), [2.0, 3.0, 4.0])
     with pytest.raises(ValueError, match="increasing"):
-        PiecewiseLinear(np.array([1.0, 0.0]), np.array([0.0, 1.0]))
+        pieces.PiecewiseLinear(np.array([1.0, 0.0]), np.array([0.0, 1.0]))
     with pytest.raises(ValueError, match="period"):
-        PiecewiseLinear(np.array([0.0, 400.0]), np.array([0.0, 1.0]), period=360.0)
+        pieces.PiecewiseLinear(np.array([0.0, 400.0]), np.array([0.0, 1.0]), period=360.0)
 
 
 def test_reflect_and_bad_parameters():
-    obj = reflect(lambda c, v: c[None, :, None] / 360.0 * 100 + 0 * v[:, None, :], DOMAIN,
+    obj = pieces.reflect(lambda c, v: c[None, :, None] / 360.0 * 100 + 0 * v[:, None, :], DOMAIN,
                   np.array([2.0, 3.0]))
     assert obj.grid.shape == (2, 360, 21) and obj.grid[1, 359, 3] == pytest.approx(99.72, abs=0.01)
     with pytest.raises(ValueError, match="shape"):
-        reflect(lambda c, v: np.zeros((1, 2)), DOMAIN, np.array([2.0]))
+        pieces.reflect(lambda c, v: np.zeros((1, 2)), DOMAIN, np.array([2.0]))
     with pytest.raises(ValueError, match="peakwidth"):
-        course_peak(DOMAIN, 0.0, peakwidth=-1, basewidth=10)
+        pieces.course_peak(DOMAIN, 0.0, peakwidth=-1, basewidth=10)
     with pytest.raises(ValueError, match="summit_deg"):
-        course_peak(DOMAIN, np.nan, peakwidth=0, basewidth=10)
+        pieces.course_peak(DOMAIN, np.nan, peakwidth=0, basewidth=10)
     with pytest.raises(ValueError, match="minutil"):
-        course_peak(DOMAIN, 0.0, peakwidth=0, basewidth=10, minutil=200)
+        pieces.course_peak(DOMAIN, 0.0, peakwidth=0, basewidth=10, minutil=200)

@@ -10,19 +10,7 @@ import scipy.sparse as sp
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from console.agents.analysis import (
-    bifurcation_diagram,
-    cascade_reached,
-    cascade_threshold,
-    critical_attention,
-    graph_eigenvectors,
-    linearization,
-    max_real_eigenvalue,
-    numerical_critical_attention,
-    selected_branch,
-    simulated_branch,
-    sum_zero_basis,
-)
+from console.agents import analysis
 from console.agents.graphs import (
     complete,
     degrees,
@@ -144,7 +132,7 @@ def models(draw: st.DrawFn, *, heterogeneous_d: bool = True, bounded_gain: bool 
 def test_u_star_is_where_the_jacobian_crosses_zero(case: tuple) -> None:
     """u* from the eigenvalue formula = root in u of max Re λ(J(0)) on the sum-zero subspace."""
     A, params, no, _ = case
-    crit = critical_attention(A, params)
+    crit = analysis.critical_attention(A, params)
     g = params.gamma - params.delta
     assert crit.mode == ("consensus" if g > 0 else "dissensus")
     if np.ndim(params.d) == 0:
@@ -152,7 +140,7 @@ def test_u_star_is_where_the_jacobian_crosses_zero(case: tuple) -> None:
         assert crit.u_star == pytest.approx(
             params.d / (params.alpha - params.beta + g * lam), rel=1e-12)
     net = OpinionNetwork(A, params, n_options=no)
-    u_num = numerical_critical_attention(net, 2.0 * crit.u_star)
+    u_num = analysis.numerical_critical_attention(net, 2.0 * crit.u_star)
     assert u_num == pytest.approx(crit.u_star, rel=1e-6)
     # The critical eigenvector spans the kernel direction of J(0) at u*: v* ⊗ w, w ∈ 1⊥.
     J = net.jacobian(np.zeros((A.shape[0], no)), crit.u_star)
@@ -185,7 +173,7 @@ def test_neutral_state_below_and_opinions_above_u_star(case: tuple) -> None:
     dissensus.
     """
     A, params, no, rng = case
-    crit = critical_attention(A, params)
+    crit = analysis.critical_attention(A, params)
     n = A.shape[0]
     Z0 = 0.01 * rng.standard_normal((n, no))
     Z0 -= Z0.mean(axis=1, keepdims=True)
@@ -215,22 +203,22 @@ def test_neutral_state_below_and_opinions_above_u_star(case: tuple) -> None:
 def test_critical_attention_errors() -> None:
     disconnected = sp.block_diag([ring(3), ring(3)]).tocsr()
     with pytest.raises(ValueError, match="disconnected"):
-        critical_attention(disconnected, NODParams())
+        analysis.critical_attention(disconnected, NODParams())
     with pytest.raises(ValueError, match="no bifurcation"):
-        critical_attention(ring(5), NODParams(alpha=0.0, gamma=0.0))
+        analysis.critical_attention(ring(5), NODParams(alpha=0.0, gamma=0.0))
     with pytest.raises(ValueError, match="symmetric"):
-        critical_attention(np.array([[0, 1, 1], [0, 0, 1], [1, 1, 0]]), NODParams())
+        analysis.critical_attention(np.array([[0, 1, 1], [0, 0, 1], [1, 1, 0]]), NODParams())
     with pytest.raises(ValueError, match="shape"):
-        critical_attention(ring(5), NODParams(d=np.ones(4)))
+        analysis.critical_attention(ring(5), NODParams(d=np.ones(4)))
 
 
 def test_graph_eigenvectors_of_known_graphs() -> None:
-    lmax, vp, lmin, vm = graph_eigenvectors(ring(6))
+    lmax, vp, lmin, vm = analysis.graph_eigenvectors(ring(6))
     assert lmax == pytest.approx(2.0) and lmin == pytest.approx(-2.0)
     np.testing.assert_allclose(vp, np.full(6, 1 / np.sqrt(6)))
     np.testing.assert_allclose(np.abs(vm), 1 / np.sqrt(6))
     assert np.all(vm[::2] * vm[1::2] < 0)  # alternating: the bipartite dissensus mode
-    lmax, vp, _, _ = graph_eigenvectors(star(5))
+    lmax, vp, _, _ = analysis.graph_eigenvectors(star(5))
     assert lmax == pytest.approx(2.0) and np.argmax(vp) == 0
 
 
@@ -239,23 +227,23 @@ def test_heterogeneous_d_large_graph_uses_sparse_solver() -> None:
     rng = np.random.default_rng(3)
     A = parse_graph_spec("random:420:0.02:1")
     d = rng.uniform(0.5, 1.5, 420)
-    crit = critical_attention(A, NODParams(d=d, alpha=0.1, gamma=1.0))
+    crit = analysis.critical_attention(A, NODParams(d=d, alpha=0.1, gamma=1.0))
     M = 0.1 * np.eye(420) + A.toarray()
     w = np.linalg.eigvalsh(np.diag(d**-0.5) @ M @ np.diag(d**-0.5))
     assert crit.u_star == pytest.approx(1 / w[-1], rel=1e-8)
 
 
 def test_linearization_is_on_the_sum_zero_subspace() -> None:
-    Q = sum_zero_basis(4)
+    Q = analysis.sum_zero_basis(4)
     np.testing.assert_allclose(Q.T @ Q, np.eye(3), atol=1e-12)
     np.testing.assert_allclose(Q.sum(axis=0), 0, atol=1e-12)
     net = OpinionNetwork(ring(4), NODParams(d=1.0, alpha=0.2, gamma=1.0), n_options=3)
-    J = linearization(net, 0.5)
+    J = analysis.linearization(net, 0.5)
     assert J.shape == (8, 8)
     # Analytic spectrum: −d + u (α − β + (γ − δ) λ_k), each twice (N_o − 1 = 2).
     expect = np.sort(np.repeat(-1 + 0.5 * (0.2 + np.array([2.0, 0.0, 0.0, -2.0])), 2))
     np.testing.assert_allclose(np.sort(np.linalg.eigvals(J).real), expect, atol=1e-8)
-    assert max_real_eigenvalue(net, 0.5) == pytest.approx(-1 + 0.5 * 2.2, abs=1e-8)
+    assert analysis.max_real_eigenvalue(net, 0.5) == pytest.approx(-1 + 0.5 * 2.2, abs=1e-8)
 
 
 # -- bifurcation diagram -------------------------------------------------------------------
@@ -268,7 +256,7 @@ def test_pitchfork(spec: str, gamma: float) -> None:
     A = parse_graph_spec(spec)
     params = NODParams(d=1.0, alpha=0.1, gamma=gamma)
     u_values = np.linspace(0.0, 3.0, 31)
-    diag = bifurcation_diagram(A, params, 2, u_values)
+    diag = analysis.bifurcation_diagram(A, params, 2, u_values)
     u_star = diag.critical.u_star
     neutral = diag.branch("neutral")
     np.testing.assert_array_equal(neutral.stable, neutral.u < u_star)
@@ -296,9 +284,9 @@ def test_pitchfork(spec: str, gamma: float) -> None:
 def test_bifurcation_points_are_equilibria(case: tuple) -> None:
     """Any model: neutral stability switches at u*, branch points are equilibria of the flow."""
     A, params, no, _ = case
-    crit = critical_attention(A, params)
+    crit = analysis.critical_attention(A, params)
     u_values = np.linspace(0.0, 2.5 * crit.u_star, 11)
-    diag = bifurcation_diagram(A, params, no, u_values)
+    diag = analysis.bifurcation_diagram(A, params, no, u_values)
     neutral = diag.branch("neutral")
     off = np.abs(u_values - crit.u_star) > 1e-9 * crit.u_star
     np.testing.assert_array_equal(neutral.stable[off], (u_values < crit.u_star)[off])
@@ -318,7 +306,7 @@ def test_bifurcation_three_options_with_cross_coupling() -> None:
     """N_o = 3 with β, δ ≠ 0: the (N_o − 1)-fold kernel needs the tied-options subspace."""
     A = parse_graph_spec("random:8:0.4:3")
     params = NODParams(d=1.0, beta=0.2, gamma=1.0, delta=0.5)
-    diag = bifurcation_diagram(A, params, 3, np.linspace(0, 4, 21))
+    diag = analysis.bifurcation_diagram(A, params, 3, np.linspace(0, 4, 21))
     plus = diag.branch("+")
     np.testing.assert_allclose(plus.u, diag.u_values[diag.u_values > diag.critical.u_star])
     assert np.all(plus.stable)
@@ -326,14 +314,14 @@ def test_bifurcation_three_options_with_cross_coupling() -> None:
 
 
 def test_bifurcation_three_options_and_bad_input() -> None:
-    diag = bifurcation_diagram(ring(5), NODParams(d=1.0, gamma=1.0), 3,
+    diag = analysis.bifurcation_diagram(ring(5), NODParams(d=1.0, gamma=1.0), 3,
                                np.linspace(0, 2, 11))
     plus = diag.branch("+")
     assert plus.u.min() > diag.critical.u_star and np.all(plus.stable)
     # Agreement on option 0: every agent's strongest option.
     assert np.all(np.argmax(plus.states[-1], axis=1) == 0)
     with pytest.raises(ValueError, match="u_values"):
-        bifurcation_diagram(ring(5), NODParams(), 2, np.array([-1.0, 1.0]))
+        analysis.bifurcation_diagram(ring(5), NODParams(), 2, np.array([-1.0, 1.0]))
 
 
 # -- branch selection -------------------------------------------------------------------
@@ -345,30 +333,30 @@ def test_bifurcation_three_options_and_bad_input() -> None:
 def test_selected_branch_matches_simulation(case: tuple) -> None:
     """Near u*, the input's projection on the critical eigenvector picks the branch."""
     A, params, no, rng = case
-    crit = critical_attention(A, params)
+    crit = analysis.critical_attention(A, params)
     n = A.shape[0]
     b = 0.01 * rng.standard_normal((n, no))
     h = crit.eigenvector @ (b - b.mean(axis=1, keepdims=True))
     top = np.sort(h)[::-1]
     assume(top[0] - top[1] > 0.3 * np.linalg.norm(b) / np.sqrt(n))  # a clear preference
-    choice = selected_branch(A, params, no, b)
+    choice = analysis.selected_branch(A, params, no, b)
     assert choice == int(np.argmax(h))
     t_end = 200.0 / float(params.d)
-    assert simulated_branch(A, params, no, b, t_end=t_end) == choice
+    assert analysis.simulated_branch(A, params, no, b, t_end=t_end) == choice
 
 
 def test_selected_branch_two_options_sign() -> None:
     A = ring(6)
     b = np.zeros((6, 2))
     b[2] = [0.0, 0.05]  # one agent leans to option 1: consensus on option 1
-    assert selected_branch(A, NODParams(gamma=1.0), 2, b) == 1
+    assert analysis.selected_branch(A, NODParams(gamma=1.0), 2, b) == 1
     # Dissensus on the ring: v− alternates; agent 2 has v−_2 > 0, so the "+" branch is the
     # one where agent 2 holds option 1: selected option (for v− > 0 agents) is 1.
     p = NODParams(gamma=-1.0)
-    assert selected_branch(A, p, 2, b) == 1
-    assert simulated_branch(A, p, 2, b) == 1
+    assert analysis.selected_branch(A, p, 2, b) == 1
+    assert analysis.simulated_branch(A, p, 2, b) == 1
     with pytest.raises(ValueError, match="shape"):
-        selected_branch(A, p, 2, np.zeros((6, 3)))
+        analysis.selected_branch(A, p, 2, np.zeros((6, 3)))
 
 
 # -- cascades ---------------------------------------------------------------------------
@@ -376,21 +364,21 @@ def test_selected_branch_two_options_sign() -> None:
 CASCADE_PARAMS = NODParams(d=1.0, u=0.3, alpha=0.0, gamma=1.0, tau_u=10.0, u_min=0.3,
                            u_max=1.0, u_th=0.1, n_hill=2.0)
 """Ring of 20, consensus: u* = d/(γ λ_max) = 0.5 and attention starts at u_min = 0.3.
-cascade_threshold(...) with t_end = 200 s finds b ≈ 0.2334 (1/s) on agent 0, option 0."""
+analysis.cascade_threshold(...) with t_end = 200 s finds b ≈ 0.2334 (1/s) on agent 0, option 0."""
 
 
 def test_cascade_above_threshold_not_below() -> None:
     net = OpinionNetwork(ring(20), CASCADE_PARAMS, n_options=2)
-    assert critical_attention(ring(20), CASCADE_PARAMS).u_star == pytest.approx(0.5)
-    assert cascade_reached(net, 0, 0, 0.30)
-    assert not cascade_reached(net, 0, 0, 0.18)
+    assert analysis.critical_attention(ring(20), CASCADE_PARAMS).u_star == pytest.approx(0.5)
+    assert analysis.cascade_reached(net, 0, 0, 0.30)
+    assert not analysis.cascade_reached(net, 0, 0, 0.18)
     # The same input on option 1 cascades to option 1.
-    assert cascade_reached(net, 5, 1, 0.30)
+    assert analysis.cascade_reached(net, 5, 1, 0.30)
 
 
 def test_cascade_threshold_bisection_brackets() -> None:
     net = OpinionNetwork(ring(20), CASCADE_PARAMS, n_options=2)
-    th = cascade_threshold(net, 0, 0, b_lo=0.15, b_hi=0.4, rtol=0.2)
+    th = analysis.cascade_threshold(net, 0, 0, b_lo=0.15, b_hi=0.4, rtol=0.2)
     assert 0.18 < th < 0.30
     with pytest.raises(ValueError, match="b_hi"):
-        cascade_threshold(net, 0, 0, b_lo=0.0, b_hi=0.1)
+        analysis.cascade_threshold(net, 0, 0, b_lo=0.0, b_hi=0.1)

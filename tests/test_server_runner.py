@@ -14,21 +14,7 @@ from conftest import make_action_sim
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from console.commands import (
-    AddIntruder,
-    CommandError,
-    CutComms,
-    Hold,
-    Pause,
-    Reset,
-    Resume,
-    SetComms,
-    SetNOD,
-    SetScenario,
-    Signal,
-    Step,
-    Warp,
-)
+from console import commands as cmd
 from console.runtime import Simulation
 from console.server import security
 from console.server.runner import Runner, make_simulation, recording_path
@@ -48,10 +34,10 @@ def test_make_simulation_validates() -> None:
 
 def test_commands_apply_while_paused(runner: Runner) -> None:
     assert runner.paused
-    res = runner.submit(Step(ticks=4)).result(10)
+    res = runner.submit(cmd.Step(ticks=4)).result(10)
     assert res == {"t": pytest.approx(0.4), "tick": 4, "kind": "step"}
     assert runner.latest_snapshot()["tick"] == 4
-    runner.submit(SetNOD(values={"u": 1.3}, agents=(1,))).result(10)
+    runner.submit(cmd.SetNOD(values={"u": 1.3}, agents=(1,))).result(10)
     assert runner.sim.params.u_static.tolist() == [2.0, 1.3, 2.0, 2.0, 2.0]
     assert runner.latest_snapshot()["fleet"][1]["u"] == 1.3
     assert runner.latest_snapshot()["tick"] == 4  # applied between ticks, clock still stopped
@@ -59,10 +45,10 @@ def test_commands_apply_while_paused(runner: Runner) -> None:
 
 def test_refused_command_changes_nothing(runner: Runner) -> None:
     before = runner.parameters()
-    with pytest.raises(CommandError, match="u_max"):
-        runner.submit(SetNOD(values={"u_max": 0.1, "u_min": 0.2})).result(10)
-    with pytest.raises(CommandError, match="unknown vehicle"):
-        runner.submit(CutComms(agent=42)).result(10)
+    with pytest.raises(cmd.CommandError, match="u_max"):
+        runner.submit(cmd.SetNOD(values={"u_max": 0.1, "u_min": 0.2})).result(10)
+    with pytest.raises(cmd.CommandError, match="unknown vehicle"):
+        runner.submit(cmd.CutComms(agent=42)).result(10)
     assert runner.parameters() == before
     assert not runner.sim.radio_cut.any()
     assert runner.sim.events == []
@@ -70,13 +56,15 @@ def test_refused_command_changes_nothing(runner: Runner) -> None:
 
 def test_batches_are_all_or_nothing(runner: Runner) -> None:
     before = runner.parameters()
-    fut = runner.submit_all([SetNOD(values={"u": 0.7}), SetComms(values={"comm_range": 50.0}),
-                             Hold(agent=0, on=True), SetScenario(values={"input_gain": 99.0})])
-    with pytest.raises(CommandError, match="input_gain"):
+    fut = runner.submit_all([cmd.SetNOD(values={"u": 0.7}),
+                             cmd.SetComms(values={"comm_range": 50.0}),
+                             cmd.Hold(agent=0, on=True),
+                             cmd.SetScenario(values={"input_gain": 99.0})])
+    with pytest.raises(cmd.CommandError, match="input_gain"):
         fut.result(10)
     assert runner.parameters() == before
     assert not runner.sim.held.any() and runner.sim.events == []
-    runner.submit_all([SetNOD(values={"u": 0.7}), SetComms(values={"comm_range": 50.0})]
+    runner.submit_all([cmd.SetNOD(values={"u": 0.7}), cmd.SetComms(values={"comm_range": 50.0})]
                       ).result(10)
     p = runner.parameters()
     assert p["nod"]["fleet"]["u"] == 0.7 and p["comms"]["comm_range"] == 50.0
@@ -85,22 +73,22 @@ def test_batches_are_all_or_nothing(runner: Runner) -> None:
 
 def test_achieved_rate_never_spans_a_reset(runner: Runner) -> None:
     # Sim time restarts at a reset; a rate measured across it came out negative.
-    runner.submit(Warp(factor=50.0)).result(10)
-    runner.submit(Resume()).result(10)
+    runner.submit(cmd.Warp(factor=50.0)).result(10)
+    runner.submit(cmd.Resume()).result(10)
     runner.wait_for(lambda s: s["t"] >= 2.0, timeout=30)
     # Run on until the whole 1.5 s rate window lies after t = 2 s, then reset.
     w0 = time.monotonic()
     runner.wait_for(lambda s: time.monotonic() - w0 > 1.6, timeout=30)
-    runner.submit_all([Reset(seed=0), Warp(factor=2.0)]).result(10)
+    runner.submit_all([cmd.Reset(seed=0), cmd.Warp(factor=2.0)]).result(10)
     runner.wait_for(lambda s: 0.3 <= s["t"] < 1.5, timeout=30)  # after the reset
     rtf = runner.real_time_factor()
     assert rtf is None or rtf > 0.0
-    runner.submit(Pause()).result(10)
+    runner.submit(cmd.Pause()).result(10)
 
 
 def test_clock_runs_pauses_and_warps(runner: Runner) -> None:
-    runner.submit(Warp(factor=50.0)).result(10)
-    runner.submit(Resume()).result(10)
+    runner.submit(cmd.Warp(factor=50.0)).result(10)
+    runner.submit(cmd.Resume()).result(10)
     assert not runner.paused
     snap = runner.wait_for(lambda s: s["t"] >= 2.0, timeout=30)
     clock = snap["clock"]
@@ -108,7 +96,7 @@ def test_clock_runs_pauses_and_warps(runner: Runner) -> None:
     rtf = runner.wait_for(lambda s: s["clock"]["real_time_factor"] is not None,
                           timeout=30)["clock"]["real_time_factor"]
     assert 0.0 < rtf <= 60.0  # sim time advances, never faster than asked (+ jitter)
-    runner.submit(Pause()).result(10)
+    runner.submit(cmd.Pause()).result(10)
     t = runner.latest_snapshot()["t"]
     with pytest.raises(TimeoutError):
         runner.wait_for(lambda s: s["t"] > t, timeout=0.5)
@@ -118,22 +106,22 @@ def test_clock_runs_pauses_and_warps(runner: Runner) -> None:
 
 
 def test_reset_with_seed_and_scenario_switch(runner: Runner) -> None:
-    runner.submit(Step(ticks=3)).result(10)
-    runner.submit(Reset(seed=5)).result(10)
+    runner.submit(cmd.Step(ticks=3)).result(10)
+    runner.submit(cmd.Reset(seed=5)).result(10)
     snap = runner.latest_snapshot()
     assert (snap["t"], snap["seed"], snap["run"]) == (0.0, 5, 1)
     assert runner.sim.scenario.name == "demo"
-    with pytest.raises(CommandError, match="unknown scenario"):
-        runner.submit(Reset(seed=1, scenario="nope")).result(10)
+    with pytest.raises(cmd.CommandError, match="unknown scenario"):
+        runner.submit(cmd.Reset(seed=1, scenario="nope")).result(10)
     assert runner.latest_snapshot()["seed"] == 5
-    runner.submit(Reset(seed=2, scenario="demo")).result(10)
+    runner.submit(cmd.Reset(seed=2, scenario="demo")).result(10)
     assert runner.latest_snapshot()["seed"] == 2
 
 
 def test_same_seed_same_run() -> None:
     def run(seed: int) -> list[float]:
         r = Runner(make_action_sim(seed), paused=True)
-        r.submit(Step(ticks=30)).result(10)
+        r.submit(cmd.Step(ticks=30)).result(10)
         return [v["x"] for v in r.latest_snapshot()["fleet"]]
 
     assert run(4) == run(4)
@@ -141,8 +129,8 @@ def test_same_seed_same_run() -> None:
 
 
 def test_scenario_actions_reach_the_model(runner: Runner) -> None:
-    runner.submit(AddIntruder(x=3.0, y=4.0, heading=90.0, speed=2.0)).result(10)
-    runner.submit(Signal(name="migrate")).result(10)
+    runner.submit(cmd.AddIntruder(x=3.0, y=4.0, heading=90.0, speed=2.0)).result(10)
+    runner.submit(cmd.Signal(name="migrate")).result(10)
     sc = runner.sim.scenario
     assert sc.intruders[0]["x"] == 3.0 and sc.signals_received == [("migrate", None)]
     objs = runner.latest_snapshot()["world"]["objects"]
@@ -172,10 +160,10 @@ def test_hooks_and_recorder_see_ticks_and_commands() -> None:
                     "error": None, "error_t": None, "bytes": 0}
 
     r = Runner(make_action_sim(), paused=True, recorder_factory=FakeRecorder)
-    r.submit(Step(ticks=2)).result(10)
-    with pytest.raises(CommandError):
-        r.submit(SetNOD(values={"d": -1.0})).result(10)
-    r.submit(Reset(seed=1)).result(10)
+    r.submit(cmd.Step(ticks=2)).result(10)
+    with pytest.raises(cmd.CommandError):
+        r.submit(cmd.SetNOD(values={"d": -1.0})).result(10)
+    r.submit(cmd.Reset(seed=1)).result(10)
     assert seen["tick"] == [1, 2]
     assert seen["cmd"] == [("step", True), ("set_nod", False), ("reset", True)]
     assert seen["closed"] == [True, False]  # one recorder per run
@@ -219,14 +207,14 @@ def test_a_recording_failure_reaches_the_operator_and_outlives_a_reset() -> None
 
     r = Runner(make_action_sim(), paused=True, recorder_factory=FlakyRecorder)
     try:
-        r.submit(Step(ticks=1)).result(10)
+        r.submit(cmd.Step(ticks=1)).result(10)
         assert r.latest_snapshot()["recording_error"] is None
-        r.submit(Step(ticks=2)).result(10)
+        r.submit(cmd.Step(ticks=2)).result(10)
         snap = r.latest_snapshot()
         assert snap["recording_status"]["error"].startswith("OSError")
         assert "run1.mcap" in snap["recording_error"] and "No space" in snap["recording_error"]
         assert "recording failed" in status_html(snap)
-        r.submit(Reset(seed=1)).result(10)
+        r.submit(cmd.Reset(seed=1)).result(10)
         snap = r.latest_snapshot()
         assert snap["recording"].endswith("run2.mcap") and snap["recording_status"]["error"] is None
         assert "run1.mcap" in snap["recording_error"]  # not forgotten by the reset
@@ -241,7 +229,7 @@ def test_tick_error_pauses_and_reports(runner: Runner) -> None:
         raise FloatingPointError("opinion state became non-finite")
 
     runner.sim.scenario.inputs = boom  # type: ignore[method-assign]
-    runner.submit(Step(ticks=3)).result(10)
+    runner.submit(cmd.Step(ticks=3)).result(10)
     snap = runner.latest_snapshot()
     assert runner.paused and "non-finite" in snap["error"] and snap["tick"] == 0
 
@@ -252,7 +240,7 @@ def test_submit_from_many_threads(runner: Runner) -> None:
     def worker(k: int) -> None:
         try:
             for _ in range(10):
-                runner.submit(SetNOD(values={"u": 1.0 + 0.01 * k}, agents=(k,))).result(10)
+                runner.submit(cmd.SetNOD(values={"u": 1.0 + 0.01 * k}, agents=(k,))).result(10)
         except BaseException as exc:
             errors.append(exc)
 
