@@ -27,6 +27,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
+from console.server.background import BackgroundLoop
 from console.server.mavlink.link import MavlinkLink, mavlink
 
 # ArduRover custom_mode numbers (Rover/mode.h).
@@ -183,8 +184,9 @@ class MavlinkVehicle:
         self._fs_first_req: float | None = None
         self._last_param_req = -math.inf
         self.failsafe_requests = 0  # rounds of PARAM_SET since the last (re)engagement
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._sender = BackgroundLoop(f"mavlink-vehicle {self.name}", 1.0 / self.rate_hz,
+                                      self.service, what="target sender",
+                                      on_error=self._sender_failed)
         link.subscribe(self._on_message, self.sysid)
         if start:
             self.start()
@@ -407,29 +409,17 @@ class MavlinkVehicle:
         if not self._held and mode == GUIDED:
             self.send_target()
 
-    def _run(self) -> None:
-        period = 1.0 / self.rate_hz
-        next_t = time.monotonic() + period
-        # Sleep to a deadline, not for a period, so the rate does not sag under load.
-        while not self._stop.wait(max(0.0, next_t - time.monotonic())):
-            next_t = max(next_t + period, time.monotonic())
-            try:
-                self.service()
-            except Exception as exc:  # keep commanding whatever one round did
-                self.link.stats.last_error = f"{self.name} sender: {exc}"
+    def _sender_failed(self, exc: Exception) -> None:
+        # keep commanding whatever one round did; the link's stats show the failure
+        self.link.stats.last_error = f"{self.name} sender: {exc}"
 
     def start(self) -> None:
-        """Start the sender thread (idempotent)."""
-        if self._thread is None:
-            self._thread = threading.Thread(target=self._run, daemon=True,
-                                            name=f"mavlink-vehicle {self.name}")
-            self._thread.start()
+        """Start the sender thread (idempotent): :meth:`service` at ``rate_hz``."""
+        self._sender.start()
 
     def stop(self) -> None:
         """Stop the sender thread."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=1.0)
+        self._sender.stop(timeout=1.0)
 
     def status(self) -> dict[str, Any]:
         """A JSON-able summary for the API and logs."""

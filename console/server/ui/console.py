@@ -50,6 +50,7 @@ from console.commands import (
 )
 from console.messages import ScenarioInfo
 from console.scenarios.config import FieldInfo
+from console.server.background import BackgroundLoop
 from console.server.static import stylesheet_html
 from console.server.ui import controls, panels
 from console.server.ui.analysis import BifurcationWorker, operating_point
@@ -108,8 +109,8 @@ class ConsoleUI:
         self._caller = threading.local()
         """``.client``: the browser whose callback this thread is running."""
         self._run_key: Any = None
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._render_loop = BackgroundLoop("cbpa-ui", 1.0 / self.map_hz, self._render_once,
+                                           what="console render")
         self._last_panels = -math.inf
         self._last_inspect = -math.inf
         self._last_bif = -math.inf
@@ -137,15 +138,12 @@ class ConsoleUI:
         """Start the render thread and the analysis worker."""
         self.bifurcation.start()
         self._render_once()
-        self._thread = threading.Thread(target=self._loop, name="cbpa-ui", daemon=True)
-        self._thread.start()
+        self._render_loop.start()
         return self
 
     def stop(self) -> None:
         """Stop the render thread and the analysis worker."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
+        self._render_loop.stop()
         self.bifurcation.stop()
 
     @property
@@ -560,20 +558,6 @@ class ConsoleUI:
             time.sleep(0.1)
 
     # -- rendering ----------------------------------------------------------------------
-
-    def _loop(self) -> None:
-        period = 1.0 / self.map_hz
-        next_frame = time.monotonic()
-        while not self._stop.is_set():
-            try:
-                self._render_once()
-            except Exception:
-                log.exception("console render failed")
-            next_frame += period
-            now = time.monotonic()
-            if next_frame < now:
-                next_frame = now
-            self._stop.wait(next_frame - now)
 
     def _render_once(self) -> None:
         snap = self.source.latest_snapshot()

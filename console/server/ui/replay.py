@@ -11,12 +11,12 @@ them into timeline moves and refuses every model command (a replay is read-only)
 from __future__ import annotations
 
 import logging
-import threading
 import time
 from typing import Any
 
 import viser
 
+from console.server.background import BackgroundLoop
 from console.server.recording.replay import ReplaySource
 from console.server.ui.console import ConsoleUI
 
@@ -40,8 +40,8 @@ class ReplayConsole:
         self.source = source
         self.timeline_hz = float(timeline_hz)
         self.ui = ConsoleUI(server, source)
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._timeline_loop = BackgroundLoop("cbpa-replay-timeline", 1.0 / self.timeline_hz,
+                                             self.sync, what="timeline update")
         self._build()
 
     def _build(self) -> None:
@@ -125,25 +125,13 @@ class ReplayConsole:
     def start(self) -> ReplayConsole:
         """Start the console's render thread and the timeline follower."""
         self.ui.start()
-        self._thread = threading.Thread(target=self._loop, name="cbpa-replay-timeline",
-                                        daemon=True)
-        self._thread.start()
+        self._timeline_loop.start()
         return self
 
     def stop(self) -> None:
         """Stop both threads."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
+        self._timeline_loop.stop()
         self.ui.stop()
-
-    def _loop(self) -> None:
-        period = 1.0 / self.timeline_hz
-        while not self._stop.wait(period):
-            try:
-                self.sync()
-            except Exception:
-                log.exception("timeline update failed")
 
 
 def _speed_label(speed: float) -> str:
