@@ -18,18 +18,9 @@ from __future__ import annotations
 
 from console.server._lazy import lazy_attributes
 
-_PUBLIC = {
-    "Runner": "console.server.runner",
-    "make_simulation": "console.server.runner",
-    "ConsoleServer": "console.server.app",
-    "serve": "console.server.app",
-    "create_app": "console.server.api",
-    "Recorder": "console.server.recording",
-    "open_log": "console.server.recording",
-    "ReplaySource": "console.server.recording",
-    "verify_log": "console.server.recording",
-}
-
-__all__ = sorted(_PUBLIC)
-
-__getattr__ = lazy_attributes(__name__, _PUBLIC)
+__getattr__, __all__ = lazy_attributes(__name__, {
+    "console.server.runner": ("Runner", "make_simulation"),
+    "console.server.app": ("ConsoleServer", "serve"),
+    "console.server.api": ("create_app",),
+    "console.server.recording": ("Recorder", "open_log", "ReplaySource", "verify_log"),
+})

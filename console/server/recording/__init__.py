@@ -16,20 +16,12 @@ from __future__ import annotations
 
 from console.server._lazy import lazy_attributes
 
-_PUBLIC = {
-    "Recorder": "console.server.recording.recorder",
-    "FailedRecording": "console.server.recording.recorder",
-    "default_run_path": "console.server.recording.recorder",
-    "run_meta": "console.server.recording.recorder",
-    "scenario_info": "console.server.recording.recorder",
-    "LogError": "console.server.recording.scan",
-    "iter_messages": "console.server.recording.scan",
-    "RunLog": "console.server.recording.log",
-    "open_log": "console.server.recording.log",
-    "verify_log": "console.server.recording.verify",
-    "ReplaySource": "console.server.recording.replay",
-}
-
-__all__ = sorted(_PUBLIC)
-
-__getattr__ = lazy_attributes(__name__, _PUBLIC)
+__getattr__, __all__ = lazy_attributes(__name__, {
+    "console.server.recording.recorder": (
+        "Recorder", "FailedRecording", "default_run_path", "run_meta", "scenario_info",
+    ),
+    "console.server.recording.scan": ("LogError", "iter_messages"),
+    "console.server.recording.log": ("RunLog", "open_log"),
+    "console.server.recording.verify": ("verify_log",),
+    "console.server.recording.replay": ("ReplaySource",),
+})

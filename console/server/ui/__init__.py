@@ -13,12 +13,7 @@ from __future__ import annotations
 
 from console.server._lazy import lazy_attributes
 
-_PUBLIC = {
-    "ConsoleUI": "console.server.ui.console",
-    "SnapshotSource": "console.server.ui.console",
-    "ReplayConsole": "console.server.ui.replay",
-}
-
-__all__ = sorted(_PUBLIC)
-
-__getattr__ = lazy_attributes(__name__, _PUBLIC)
+__getattr__, __all__ = lazy_attributes(__name__, {
+    "console.server.ui.console": ("ConsoleUI", "SnapshotSource"),
+    "console.server.ui.replay": ("ReplayConsole",),
+})
