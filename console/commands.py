@@ -192,6 +192,27 @@ class Command:
 
 
 @dataclass(frozen=True)
+class _ValuesCommand(Command):
+    """A command that sets parameters by key: ``values`` is a non-empty object of
+    bounded JSON data (see :func:`check_value`); subclasses check the keys further."""
+
+    values: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        _check_values_object("values", self.values, non_empty=True)
+
+
+@dataclass(frozen=True)
+class _VehicleCommand(Command):
+    """A command to one vehicle, by fleet index or name."""
+
+    agent: int | str = 0
+
+    def __post_init__(self) -> None:
+        check_vehicle_ref("agent", self.agent)
+
+
+@dataclass(frozen=True)
 class AddIntruder(Command):
     """Drop an intruder at (x, y) m, heading in nautical degrees, speed in m/s.
 
@@ -231,7 +252,7 @@ class Signal(Command):
 
 
 @dataclass(frozen=True)
-class SetNOD(Command):
+class SetNOD(_ValuesCommand):
     """Set opinion-dynamics parameters for some agents (None = the whole fleet).
 
     ``values`` keys: d, u, alpha, beta, gamma, delta, tau_u, u_min, u_max, u_th, n_hill,
@@ -240,11 +261,10 @@ class SetNOD(Command):
     """
 
     kind: ClassVar[str] = "set_nod"
-    values: dict[str, Any] = field(default_factory=dict)
     agents: tuple[int | str, ...] | None = None
 
     def __post_init__(self) -> None:
-        _check_values_object("values", self.values, non_empty=True)
+        super().__post_init__()
         for k, v in self.values.items():
             if not isinstance(v, bool):
                 _finite(f"values.{k}", v, -NUMBER_MAX, NUMBER_MAX)
@@ -256,7 +276,7 @@ class SetNOD(Command):
 
 
 @dataclass(frozen=True)
-class SetScenario(Command):
+class SetScenario(_ValuesCommand):
     """Set tunable scenario parameters (input gains η…, speeds…) by key.
 
     Values are bounded JSON data (see :func:`check_value`); the scenario's Config checks
@@ -264,22 +284,17 @@ class SetScenario(Command):
     """
 
     kind: ClassVar[str] = "set_scenario"
-    values: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        _check_values_object("values", self.values, non_empty=True)
 
 
 @dataclass(frozen=True)
-class SetComms(Command):
+class SetComms(_ValuesCommand):
     """Set comms parameters within COMMS_LIMITS: comm_range and critical_range (m),
     drop_probability (0..1), staleness_s (s), latency_ticks (an integer)."""
 
     kind: ClassVar[str] = "set_comms"
-    values: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        _check_values_object("values", self.values, non_empty=True)
+        super().__post_init__()
         for k, v in self.values.items():
             if k not in COMMS_LIMITS:
                 raise CommandError(f"unknown comms parameter {show(k)}; known: "
@@ -315,25 +330,17 @@ class ResetDefaults(Command):
 
 
 @dataclass(frozen=True)
-class CutComms(Command):
+class CutComms(_VehicleCommand):
     """Cut one vehicle's radio: it neither sends nor receives."""
 
     kind: ClassVar[str] = "cut_comms"
-    agent: int | str = 0
-
-    def __post_init__(self) -> None:
-        check_vehicle_ref("agent", self.agent)
 
 
 @dataclass(frozen=True)
-class RestoreComms(Command):
+class RestoreComms(_VehicleCommand):
     """Restore one vehicle's radio."""
 
     kind: ClassVar[str] = "restore_comms"
-    agent: int | str = 0
-
-    def __post_init__(self) -> None:
-        check_vehicle_ref("agent", self.agent)
 
 
 @dataclass(frozen=True)
