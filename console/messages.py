@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, NotRequired
+from typing import Any, NotRequired, TypeVar, dataclass_transform
 
 import numpy as np
 from typing_extensions import TypedDict  # pydantic needs it for TypedDicts before 3.12
@@ -29,6 +29,16 @@ EVENTS_IN_SNAPSHOT = 40
 
 _DOCSTRINGS = {"use_attribute_docstrings": True}
 """Pydantic reads each field's docstring as its JSON-schema description."""
+
+_T = TypeVar("_T")
+
+
+@dataclass_transform(frozen_default=True, kw_only_default=True)
+def message(cls: type[_T]) -> type[_T]:
+    """Declare a wire message: a frozen, keyword-only, slotted dataclass whose field
+    docstrings pydantic reads as its JSON-schema descriptions."""
+    cls.__pydantic_config__ = _DOCSTRINGS  # type: ignore[attr-defined]  # as pydantic.with_config
+    return dataclasses.dataclass(frozen=True, kw_only=True, slots=True)(cls)
 
 
 # -- render data (what a scenario draws besides the fleet) --------------------------------
@@ -124,11 +134,9 @@ class RenderData(TypedDict, total=False):
 # -- the state snapshot ---------------------------------------------------------------------
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
+@message
 class VehicleRow:
     """One vehicle in a snapshot."""
-
-    __pydantic_config__ = _DOCSTRINGS
 
     name: str
     """Display name (``abe``, ``ben``, …)."""
@@ -174,11 +182,9 @@ class VehicleRow:
     """The helm behaviors that ran this tick."""
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
+@message
 class Snapshot:
     """The state of a run at one tick, as the simulation or a replay reports it."""
-
-    __pydantic_config__ = _DOCSTRINGS
 
     scenario: str
     """Scenario registry name."""
@@ -240,11 +246,9 @@ class RecordingStatus(TypedDict):
     """Bytes written so far."""
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
+@message
 class ClockState:
     """The clock that drives the run (the live run loop, or a replay's timeline)."""
-
-    __pydantic_config__ = _DOCSTRINGS
 
     paused: bool
     """The clock is stopped."""
@@ -256,11 +260,9 @@ class ClockState:
     """Sim seconds per wall second over the last second (None when idle or a replay)."""
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
+@message
 class ReplayState:
     """A replay's timeline."""
-
-    __pydantic_config__ = _DOCSTRINGS
 
     position: float
     """Sim time shown (s)."""
@@ -282,7 +284,7 @@ class ReplayState:
     """What was read and what was not, in words."""
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
+@message
 class PublishedSnapshot(Snapshot):
     """A :class:`Snapshot` as the server publishes it to the UI and ``GET /api/state``:
     with the clock, the latest events and the run's status."""
@@ -310,11 +312,9 @@ class PublishedSnapshot(Snapshot):
 # -- the scenario as a client lays out its controls ------------------------------------------
 
 
-@dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
+@message
 class ScenarioInfo:
     """What a client needs to build its controls for the scenario being shown."""
-
-    __pydantic_config__ = _DOCSTRINGS
 
     name: str
     """Registry name."""
