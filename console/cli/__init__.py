@@ -64,6 +64,16 @@ def config_file(path: str | None, flag: str = "--config") -> str | None:
     return str(p)
 
 
+def add_mavlink_options(p: argparse.ArgumentParser, *, status_at_zero: str) -> None:
+    """``--signing-passphrase`` and ``--status-every``, which every command that runs a
+    MAVLink process (``agent``, ``sim-vehicle``) takes; ``status_at_zero`` says what
+    ``--status-every 0`` prints."""
+    p.add_argument("--signing-passphrase", default=None,
+                   help="MAVLink 2 signing passphrase (key = sha256 of it, as MAVProxy)")
+    p.add_argument("--status-every", type=float, default=0.0, metavar="S",
+                   help=f"print a JSON status line every S seconds (0: {status_at_zero})")
+
+
 #: Every subcommand: name → (module in this package, one-line help for ``cbpa --help``).
 COMMANDS: dict[str, tuple[str, str]] = {
     "agent": ("agent", "run one CBPA agent onboard, beside its autopilot"),

@@ -8,7 +8,7 @@ import signal
 import sys
 import threading
 
-from console.cli import CLIError, command_help, config_file
+from console.cli import CLIError, add_mavlink_options, command_help, config_file
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -37,10 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "starting (0: start at once)")
     p.add_argument("--no-engage", action="store_true",
                    help="do not switch the autopilot to GUIDED or arm it")
-    p.add_argument("--signing-passphrase", default=None,
-                   help="MAVLink 2 signing passphrase (key = sha256 of it, as MAVProxy)")
-    p.add_argument("--status-every", type=float, default=0.0, metavar="S",
-                   help="print a JSON status line every S seconds (0: only at the end)")
+    add_mavlink_options(p, status_at_zero="only at the end")
     p.set_defaults(func=run)
 
 

@@ -8,7 +8,7 @@ import signal
 import sys
 import threading
 
-from console.cli import CLIError, command_help
+from console.cli import CLIError, add_mavlink_options, command_help
 
 
 def parse_latlon(text: str) -> tuple[float, float]:
@@ -40,10 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", default="heron", help="USV dynamics model (heron, …)")
     p.add_argument("--battery", type=float, default=1.0,
                    help="start battery, fraction remaining (0..1]")
-    p.add_argument("--signing-passphrase", default=None,
-                   help="MAVLink 2 signing passphrase (key = sha256 of it, as MAVProxy)")
-    p.add_argument("--status-every", type=float, default=0.0, metavar="S",
-                   help="print a JSON status line every S seconds (0: never)")
+    add_mavlink_options(p, status_at_zero="never")
     p.set_defaults(func=run)
 
 
