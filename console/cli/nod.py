@@ -79,10 +79,16 @@ def _emit_json(data: dict[str, Any]) -> None:
 
 
 def _save(fig: Any, out: str) -> None:
+    """Lay out ``fig``, write it to ``out`` and close it."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
     try:
         fig.savefig(out, dpi=110)
     except OSError as exc:
         raise CLIError(f"cannot write figure {out!r}: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)
 
 
 def _pyplot() -> Any:
@@ -178,9 +184,7 @@ def _cmd_bifurcation(args: argparse.Namespace) -> int:
         ax.set_xlabel("attention u (1/s)")
         ax.set_ylabel("⟨z, φ⟩ along the critical mode")
         ax.set_title(f"{args.graph}: {diag.critical.mode}, N_o = {args.options}")
-        fig.tight_layout()
         _save(fig, args.out)
-        plt.close(fig)
     if args.json:
         _emit_json(diag.to_dict())
     elif not args.out:
@@ -260,9 +264,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         ax2.set_ylabel("attention u_i (1/s)")
         ax2.set_xlabel("time (s)")
         ax1.set_title(f"{args.graph}: {n} agents, {args.options} options")
-        fig.tight_layout()
         _save(fig, args.out)
-        plt.close(fig)
     if args.json:
         _emit_json({
             "t": traj.t.tolist(),
