@@ -56,3 +56,14 @@ def option_input(default: float, *, help: str) -> Any:
     """A live-tunable option input magnitude or cap (1/s), 0 to 100 (the bound of
     every NOD rate in :data:`~console.scenarios.config.NOD_RANGES`)."""
     return param(default, unit="1/s", min=0.0, max=100.0, tunable=True, help=help)
+
+
+def first_event(default: float, *, help: str) -> Any:
+    """When the first of a scripted series of events (intrusions, blooms, storms)
+    happens (s after the start), 0 to 10⁶ s."""
+    return param(default, unit="s", min=0.0, max=1e6, help=help)
+
+
+def event_interval(default: float, *, help: str, min: float = 1.0) -> Any:
+    """The mean time between two events of a scripted series (s), ``min`` to 10⁶ s."""
+    return param(default, unit="s", min=min, max=1e6, help=help)

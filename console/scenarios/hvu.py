@@ -121,10 +121,10 @@ class HVUConfig:
     f_max: float = fields.option_input(1.0, help="f_intercept max")
     start_battery_min: float = fields.start_battery(
         help="protector start battery, lower bound (fraction)")
-    first_intrusion: float = param(120.0, unit="s", min=0.0, max=1e6,
-                                   help="time of the first scripted intrusion")
-    intrusion_interval: float = param(300.0, unit="s", min=10.0, max=1e6,
-                                      help="mean time between scripted intrusions")
+    first_intrusion: float = fields.first_event(120.0,
+                                                help="time of the first scripted intrusion")
+    intrusion_interval: float = fields.event_interval(
+        300.0, min=10.0, help="mean time between scripted intrusions")
     scripted_intruders: bool = param(True, help="false: only operator-dropped intruders")
     intruder_speed: float = param(1.2, unit="m/s", min=0.1, max=5.0,
                                   help="scripted intruder speed")

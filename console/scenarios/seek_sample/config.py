@@ -41,9 +41,9 @@ class SeekSampleConfig:
     bloom_zones: str = param("both", choices=("both", *ZONE_KEYS),
                              help="where blooms appear (the field run: both zones)")
     max_blooms: int = param(30, min=1, max=500, help="blooms drawn for the run")
-    first_bloom: float = param(60.0, unit="s", min=0.0, max=1e6, help="first bloom appears")
-    bloom_interval: float = param(150.0, unit="s", min=1.0, max=1e6,
-                                  help="mean time between blooms (both zones)")
+    first_bloom: float = fields.first_event(60.0, help="first bloom appears")
+    bloom_interval: float = fields.event_interval(150.0,
+                                                  help="mean time between blooms (both zones)")
     bloom_growth: float = param(600.0, unit="s", min=1.0, max=1e5,
                                 help="time a bloom grows to full size")
     bloom_lifetime: float = param(900.0, unit="s", min=1.0, max=1e6,
@@ -56,10 +56,8 @@ class SeekSampleConfig:
     sample_time: float = param(45.0, unit="s", min=0.0, max=3600.0,
                                help="dwell needed to take a sample")
     storms: bool = param(True, help="false: no storms (migration by operator only)")
-    storm_first: float = param(1200.0, unit="s", min=0.0, max=1e6,
-                               help="first storm enters the start zone")
-    storm_interval: float = param(1800.0, unit="s", min=1.0, max=1e6,
-                                  help="mean quiet time between storms")
+    storm_first: float = fields.first_event(1200.0, help="first storm enters the start zone")
+    storm_interval: float = fields.event_interval(1800.0, help="mean quiet time between storms")
     storm_radius: float = param(60.0, unit="m", min=1.0, max=1000.0, help="storm footprint")
     storm_speed: float = param(1.0, unit="m/s", min=0.05, max=20.0, help="storm speed")
     # sensing and belief
