@@ -37,7 +37,7 @@ def test_top_level_help_imports_no_subcommand_and_nothing_heavy() -> None:
     assert "LOADED []" in out.stderr
     for name in COMMANDS:  # every subcommand is still listed, with its help
         assert name in out.stdout
-    assert COMMANDS["replay"][1] in out.stdout
+    assert COMMANDS["replay"] in out.stdout
 
 
 def test_every_module_with_register_is_a_listed_command() -> None:
@@ -48,7 +48,7 @@ def test_every_module_with_register_is_a_listed_command() -> None:
         mod = __import__(f"console.cli.{info.name}", fromlist=["register"])
         if hasattr(mod, "register"):
             modules.add(info.name)
-    assert modules == {m for m, _ in COMMANDS.values()}
+    assert modules == {console.cli.command_module(name) for name in COMMANDS}
 
 
 @pytest.mark.parametrize("name", sorted(COMMANDS))
@@ -60,13 +60,14 @@ def test_command_help_gives_its_options(name: str, capsys: pytest.CaptureFixture
     out = capsys.readouterr().out
     assert out.startswith(f"usage: cbpa {name}")
     assert "-h, --help" in out and "options:" in out
+    assert f"``cbpa {name}" in out  # the module's docstring is the description
 
 
 def test_full_parser_matches_the_table() -> None:
     parser = console.cli.build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
     listed = {a.dest: a.help for a in sub._choices_actions}
-    assert listed == {name: text for name, (_, text) in COMMANDS.items()}
+    assert listed == COMMANDS
 
 
 def test_unknown_command_is_refused_in_one_line(capsys: pytest.CaptureFixture[str]) -> None:
@@ -78,7 +79,7 @@ def test_unknown_command_is_refused_in_one_line(capsys: pytest.CaptureFixture[st
 
 def test_a_subcommand_that_cannot_be_imported_is_one_line(
         monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
-    monkeypatch.setitem(COMMANDS, "ghost", ("no_such_module", "a missing subcommand"))
+    monkeypatch.setitem(COMMANDS, "ghost", "a missing subcommand")
     assert main(["ghost"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "subcommand 'ghost' unavailable" in err

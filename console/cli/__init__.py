@@ -1,9 +1,10 @@
 """The ``cbpa`` command line.
 
-Every subcommand is one module of this package, listed in :data:`COMMANDS` with its
-one-line help. The module defines ``register(subparsers)``, which adds its parser (with
-``help=command_help(name)``) and sets ``func`` on it to a callable taking the parsed
-namespace and returning an exit code. Errors a user can fix raise :class:`CLIError` (or
+Every subcommand is one module of this package (``sim-vehicle``: ``sim_vehicle.py``),
+listed in :data:`COMMANDS` with its one-line help. The module's docstring is the
+command's ``--help`` description; its ``register(parser)`` adds the command's options to
+the parser made for it and sets ``func`` on it to a callable taking the parsed namespace
+and returning an exit code. Errors a user can fix raise :class:`CLIError` (or
 ``ValueError``) and are printed as one line, without a traceback.
 
 Subcommands are imported lazily: ``cbpa --help`` lists them from :data:`COMMANDS` and
@@ -74,26 +75,26 @@ def add_mavlink_options(p: argparse.ArgumentParser, *, status_at_zero: str) -> N
                    help=f"print a JSON status line every S seconds (0: {status_at_zero})")
 
 
-#: Every subcommand: name → (module in this package, one-line help for ``cbpa --help``).
-COMMANDS: dict[str, tuple[str, str]] = {
-    "agent": ("agent", "run one CBPA agent onboard, beside its autopilot"),
-    "batch": ("batch", "play many seeded games in parallel and print the results table"),
-    "evaluate": ("evaluate", "long evaluations behind the acceptance figures"),
-    "export": ("export", "export a recorded run (MCAP) as CSV or Parquet tables"),
-    "nod": ("nod", "nonlinear opinion dynamics lab"),
-    "replay": ("replay", "replay a recorded run (MCAP) in the console, or verify it"),
-    "results": ("results", "tables with confidence intervals and plots of an experiment store"),
-    "run": ("run", "run a scenario headless and write its metrics"),
-    "serve": ("serve", "open the operator console (browser UI + REST API)"),
-    "sim-vehicle": ("sim_vehicle", "run a simulated ArduRover boat that speaks MAVLink"),
-    "sweep": ("sweep", "sweep scenario parameters × seeds on Ray into a resumable store"),
-    "tune": ("tune", "tune gains (the paper's VPG, or Optuna) and write them as TOML"),
+#: Every subcommand: name → its one-line help for ``cbpa --help``.
+COMMANDS: dict[str, str] = {
+    "agent": "run one CBPA agent onboard, beside its autopilot",
+    "batch": "play many seeded games in parallel and print the results table",
+    "evaluate": "long evaluations behind the acceptance figures",
+    "export": "export a recorded run (MCAP) as CSV or Parquet tables",
+    "nod": "nonlinear opinion dynamics lab",
+    "replay": "replay a recorded run (MCAP) in the console, or verify it",
+    "results": "tables with confidence intervals and plots of an experiment store",
+    "run": "run a scenario headless and write its metrics",
+    "serve": "open the operator console (browser UI + REST API)",
+    "sim-vehicle": "run a simulated ArduRover boat that speaks MAVLink",
+    "sweep": "sweep scenario parameters × seeds on Ray into a resumable store",
+    "tune": "tune gains (the paper's VPG, or Optuna) and write them as TOML",
 }
 
 
-def command_help(name: str) -> str:
-    """The one-line help of subcommand ``name`` (what ``cbpa --help`` lists)."""
-    return COMMANDS[name][1]
+def command_module(name: str) -> str:
+    """The module of subcommand ``name`` in this package (``sim-vehicle`` → ``sim_vehicle``)."""
+    return name.replace("-", "_")
 
 
 def _top_parser() -> tuple[argparse.ArgumentParser, argparse._SubParsersAction]:
@@ -110,17 +111,20 @@ def _top_parser() -> tuple[argparse.ArgumentParser, argparse._SubParsersAction]:
 
 
 def _register(sub: argparse._SubParsersAction, name: str) -> None:
-    """Import subcommand ``name``'s module and add its full parser.
+    """Import subcommand ``name``'s module and add its full parser: the module's
+    docstring as its description, the options its ``register`` adds.
 
     Raises:
         CLIError: the module cannot be imported (a dependency is missing, say).
     """
-    module_name = f"{__name__}.{COMMANDS[name][0]}"
+    module_name = f"{__name__}.{command_module(name)}"
     try:
         module = importlib.import_module(module_name)
     except ImportError as exc:
         raise CLIError(f"subcommand {name!r} unavailable: {exc}") from None
-    module.register(sub)
+    parser = sub.add_parser(name, help=COMMANDS[name], description=module.__doc__,
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
+    module.register(parser)
 
 
 def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
@@ -137,7 +141,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     wanted: str | None = None
     if argv is not None:
         wanted = next((a for a in argv if not a.startswith("-")), None)
-    for name, (_module, text) in COMMANDS.items():
+    for name, text in COMMANDS.items():
         if argv is None or name == wanted:
             _register(sub, name)
         else:

@@ -1,4 +1,9 @@
-"""``cbpa agent``: one CBPA agent beside one autopilot, deciding with its peers (onboard mode)."""
+"""``cbpa agent``: one CBPA agent beside one autopilot, deciding with its peers (onboard mode).
+
+One agent (fleet row SYSID-1) reads its autopilot's telemetry, exchanges its opinion
+vector with its peers over MAVLink (DEBUG_FLOAT_ARRAY 'cbpa_z') and drives the autopilot
+in GUIDED. Every agent of a fleet must run the same scenario, configuration and seed.
+"""
 
 from __future__ import annotations
 
@@ -8,17 +13,11 @@ import signal
 import sys
 import threading
 
-from console.cli import CLIError, add_mavlink_options, command_help, config_file
+from console.cli import CLIError, add_mavlink_options, config_file
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``agent`` subcommand."""
-    p = sub.add_parser(
-        "agent", help=command_help("agent"),
-        description="Onboard mode: one agent (fleet row SYSID-1) reads its autopilot's "
-                    "telemetry, exchanges its opinion vector with its peers over MAVLink "
-                    "(DEBUG_FLOAT_ARRAY 'cbpa_z') and drives the autopilot in GUIDED. Every "
-                    "agent of a fleet must run the same scenario, configuration and seed.")
+def register(p: argparse.ArgumentParser) -> None:
+    """The ``cbpa agent`` options."""
     p.add_argument("--sysid", type=int, required=True, help="this boat's system id (1..N)")
     p.add_argument("--vehicle", required=True, metavar="URL",
                    help="link to the own autopilot (udpout:/tcp:/udpin:/tcpin:HOST:PORT)")

@@ -7,9 +7,12 @@
     cbpa batch ctf --games 200 --address 127.0.0.1:6379          # on a Ray cluster
     cbpa batch ctf --games 20 --red my_lab.team:make_team        # an outside team
 
-The games run on an embedded local Ray by default (``--engine local``: a process pool;
-``--workers 1``: one after another in this process); each game is seeded by its own seed
-only, so the table is the same whatever runs it.
+The table: games, win %, tie %, grabs, grabs allowed, captures, captures allowed, with
+95 % confidence intervals. The games run on an embedded local Ray by default (a cluster
+with ``--address``; ``--engine local``: a process pool; ``--workers 1``: one after
+another in this process); each game is seeded by its own seed only, so the table is the
+same whatever runs it. With ``--store`` every game is kept as it finishes and the same
+command resumes an interrupted batch.
 """
 
 from __future__ import annotations
@@ -19,21 +22,14 @@ import contextlib
 import json
 import time
 
-from console.cli import CLIError, command_help, config_file, output_path
+from console.cli import CLIError, config_file, output_path
 from console.scenarios.config import ConfigError, parse_overrides
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``batch`` subcommand."""
+def register(p: argparse.ArgumentParser) -> None:
+    """The ``cbpa batch`` options."""
     from console.experiments.options import add_engine_options
 
-    p = sub.add_parser(
-        "batch", help=command_help("batch"),
-        description="Play seeded games on Ray (an embedded local instance, or a cluster "
-                    "with --address) or a local process pool and print the paper's "
-                    "table (games, win %%, tie %%, grabs, grabs allowed, captures, captures "
-                    "allowed, with 95 %% confidence intervals). With --store every game is "
-                    "kept as it finishes and the same command resumes an interrupted batch.")
     p.add_argument("scenario", choices=["ctf"], help="the scenario (ctf)")
     p.add_argument("--games", type=int, default=200, help="games per opponent")
     p.add_argument("--blue", default="cbpa",

@@ -46,13 +46,11 @@ from typing import Any
 
 import numpy as np
 
-from console.cli import CLIError, command_help, output_path
+from console.cli import CLIError, output_path
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``evaluate`` subcommand."""
-    p = sub.add_parser("evaluate", help=command_help("evaluate"),
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def register(p: argparse.ArgumentParser) -> None:
+    """The ``cbpa evaluate`` options."""
     p.add_argument("scenario", choices=["hvu", "seek_sample"], help="what to evaluate")
     p.add_argument("--seeds", type=int, default=20, help="allocation study: seeds")
     p.add_argument("--battery-seeds", type=int, default=10, help="battery study: seeds")

@@ -22,15 +22,11 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from console.cli import CLIError, command_help
+from console.cli import CLIError
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``export`` subcommand."""
-    p = sub.add_parser(
-        "export", help=command_help("export"),
-        description="Export a recorded run as one table per channel, one row per tick and "
-                    "vehicle, for analysis in pandas.")
+def register(p: argparse.ArgumentParser) -> None:
+    """The ``cbpa export`` options."""
     p.add_argument("log", help="the .mcap file written by cbpa run / cbpa serve")
     p.add_argument("--csv", dest="csv_dir", default=None, metavar="DIR",
                    help="write CSV files into DIR")

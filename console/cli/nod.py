@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from console.cli import CLIError, command_help
+from console.cli import CLIError
 
 
 def _finite(name: str, value: float | None) -> float | None:
@@ -289,11 +289,8 @@ def _nod_help(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``cbpa nod`` and its sub-subcommands."""
-    p = subparsers.add_parser("nod", help=command_help("nod"),
-                              description=__doc__,
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+def register(p: argparse.ArgumentParser) -> None:
+    """The ``cbpa nod`` sub-subcommands."""
     p.set_defaults(func=_nod_help, _parser=p)
     sub = p.add_subparsers(dest="nod_command", metavar="SUBCOMMAND")
 

@@ -15,15 +15,11 @@ import argparse
 import sys
 from typing import Any
 
-from console.cli import CLIError, command_help
+from console.cli import CLIError
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``replay`` subcommand."""
-    p = sub.add_parser(
-        "replay", help=command_help("replay"),
-        description="Replay a recorded run in the console with a timeline, or re-run it "
-                    "from its seed and commands and check the result matches the log.")
+def register(p: argparse.ArgumentParser) -> None:
+    """The ``cbpa replay`` options."""
     p.add_argument("log", help="the .mcap file written by cbpa run / cbpa serve")
     p.add_argument("--verify", action="store_true",
                    help="re-run the scenario and compare opinions with the log")

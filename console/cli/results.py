@@ -15,13 +15,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from console.cli import CLIError, command_help
+from console.cli import CLIError
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``results`` subcommand."""
-    p = sub.add_parser("results", help=command_help("results"), description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+def register(p: argparse.ArgumentParser) -> None:
+    """The ``cbpa results`` options."""
     p.add_argument("store", help="the results folder (--out of sweep, batch --store, …)")
     p.add_argument("--plots", default=None, help="write the PNG plots to this folder")
     p.add_argument("--metric", action="append", default=[],

@@ -1,5 +1,8 @@
-"""``cbpa run SCENARIO``: a headless run as fast as the machine allows, metrics as JSON, recorded
-to an MCAP file (``--out``, or ``runs/`` by default; ``--no-record`` to skip)."""
+"""``cbpa run SCENARIO``: a headless run as fast as the machine allows, metrics as JSON.
+
+The run is recorded to an MCAP file (``--out``, or ``runs/`` by default; ``--no-record``
+to skip).
+"""
 
 from __future__ import annotations
 
@@ -10,17 +13,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-from console.cli import CLIError, command_help, config_file, output_path
+from console.cli import CLIError, config_file, output_path
 from console.scenarios import available, make_scenario, spec
 from console.scenarios.config import ConfigError, parse_overrides, to_dict
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``run`` subcommand."""
-    p = sub.add_parser(
-        "run", help=command_help("run"),
-        description="Run a scenario headless, as fast as the machine allows, and write "
-                    "its metrics as JSON.")
+def register(p: argparse.ArgumentParser) -> None:
+    """The ``cbpa run`` options."""
     p.add_argument("scenario", help=f"scenario name ({', '.join(available())})")
     p.add_argument("--duration", type=float, default=None,
                    help="sim time to run (s); default: the scenario's own duration")

@@ -1,4 +1,8 @@
-"""``cbpa serve``: the operator console on a live (simulated or MAVLink) fleet."""
+"""``cbpa serve``: the operator console on a live (simulated or MAVLink) fleet.
+
+Runs the fleet live and opens the operator console: a viser map and controls in the
+browser, and a REST API (OpenAPI at /docs).
+"""
 
 from __future__ import annotations
 
@@ -9,19 +13,15 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from console.cli import CLIError, command_help, config_file
+from console.cli import CLIError, config_file
 from console.commands import WARP_MAX, WARP_MIN
 from console.scenarios.config import ConfigError, parse_overrides
 
 DEFAULT_SCENARIO = "hvu"
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``serve`` subcommand."""
-    p = sub.add_parser(
-        "serve", help=command_help("serve"),
-        description="Run a fleet live and open the operator console: a viser map and "
-                    "controls in the browser, and a REST API (OpenAPI at /docs).")
+def register(p: argparse.ArgumentParser) -> None:
+    """The ``cbpa serve`` options."""
     p.add_argument("--scenario", default=DEFAULT_SCENARIO,
                    help=f"scenario name (default {DEFAULT_SCENARIO})")
     p.add_argument("--config", default=None, help="scenario TOML file")

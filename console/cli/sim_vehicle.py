@@ -1,4 +1,8 @@
-"""``cbpa sim-vehicle``: the project's own ArduRover-like MAVLink boat, for tests and demos."""
+"""``cbpa sim-vehicle``: the project's own ArduRover-like MAVLink boat, for tests and demos.
+
+A simulated boat driven by the project's USV dynamics, answering MAVLink the way ArduRover
+does (GUIDED heading+speed targets, HOLD, arming, 3 s target expiry).
+"""
 
 from __future__ import annotations
 
@@ -8,7 +12,7 @@ import signal
 import sys
 import threading
 
-from console.cli import CLIError, add_mavlink_options, command_help
+from console.cli import CLIError, add_mavlink_options
 
 
 def parse_latlon(text: str) -> tuple[float, float]:
@@ -23,13 +27,8 @@ def parse_latlon(text: str) -> tuple[float, float]:
     return lat, lon
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``sim-vehicle`` subcommand."""
-    p = sub.add_parser(
-        "sim-vehicle", help=command_help("sim-vehicle"),
-        description="A simulated boat driven by the project's USV dynamics, answering "
-                    "MAVLink the way ArduRover does (GUIDED heading+speed targets, "
-                    "HOLD, arming, 3 s target expiry).")
+def register(p: argparse.ArgumentParser) -> None:
+    """The ``cbpa sim-vehicle`` options."""
     p.add_argument("--sysid", type=int, required=True, help="MAVLink system id (1..254)")
     where = p.add_mutually_exclusive_group(required=True)
     where.add_argument("--listen", metavar="URL", help="udpin:HOST:PORT or tcpin:HOST:PORT")

@@ -15,15 +15,13 @@ import argparse
 import sys
 import time
 
-from console.cli import CLIError, command_help, config_file
+from console.cli import CLIError, config_file
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``sweep`` subcommand."""
+def register(p: argparse.ArgumentParser) -> None:
+    """The ``cbpa sweep`` options."""
     from console.experiments.options import add_engine_options, add_scenario_options
 
-    p = sub.add_parser("sweep", help=command_help("sweep"), description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", help="scenario name (ctf, hvu, seek_sample, demo)")
     p.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,…",
                    help="a scenario key and its values (repeatable: the grid is the product)")

@@ -19,15 +19,13 @@ import json
 import time
 from pathlib import Path
 
-from console.cli import CLIError, command_help, config_file, output_path
+from console.cli import CLIError, config_file, output_path
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``tune`` subcommand."""
+def register(p: argparse.ArgumentParser) -> None:
+    """The ``cbpa tune`` options."""
     from console.experiments.options import add_engine_options, add_scenario_options
 
-    p = sub.add_parser("tune", help=command_help("tune"), description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", help="scenario name (ctf, hvu, seek_sample, demo)")
     p.add_argument("--params", required=True, help="the keys to tune, comma-separated")
     p.add_argument("--objective", required=True, help="the metric (see cbpa results "
