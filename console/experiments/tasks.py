@@ -170,17 +170,16 @@ def _simulation(spec: TaskSpec, extra: dict[str, Any]) -> tuple[dict[str, Any], 
 
 def _hvu_study(spec: TaskSpec, extra: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
     from console.runtime import Simulation
-    from console.scenarios import scenario_class
+    from console.scenarios.hvu import HVUScenario
 
     config = _config_object(spec)
     duration = _duration(config, extra)
-    sim = Simulation(scenario_class(spec.scenario)(config), seed=spec.seed)
+    hvu = HVUScenario(config)
+    sim = Simulation(hvu, seed=spec.seed)
     sim.run(duration)
-    m = sim.scenario.metrics(sim)
-    loiter_s = {n: round(float(v), 1) for n, v in zip(sim.names, sim.scenario.loiter_time,
-                                                      strict=True)}
-    patrol_s = {n: round(float(v), 1) for n, v in zip(sim.names, sim.scenario.patrol_time,
-                                                      strict=True)}
+    m = hvu.metrics(sim)
+    loiter_s = {n: round(float(v), 1) for n, v in zip(sim.names, hvu.loiter_time, strict=True)}
+    patrol_s = {n: round(float(v), 1) for n, v in zip(sim.names, hvu.patrol_time, strict=True)}
     record = {"study": extra.get("study"), "seed": spec.seed,
               "overrides": extra.get("overrides", {}),
               "intrusions": m["intrusions"], "match_rate": m["intercept_match_rate"],

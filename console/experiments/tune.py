@@ -98,10 +98,11 @@ def param_space(scenario: str, names: Sequence[str], base: dict[str, Any],
             raise ConfigError(f"{n}: no finite range declared; give --range {n}=LO:HI")
         if not lo < hi:
             raise ConfigError(f"{n}: the range needs LO < HI, got {lo}:{hi}")
-        if (infos[n].min is not None and lo < infos[n].min) or \
-                (infos[n].max is not None and hi > infos[n].max):
+        allowed_lo, allowed_hi = infos[n].min, infos[n].max
+        if (allowed_lo is not None and lo < allowed_lo) or \
+                (allowed_hi is not None and hi > allowed_hi):
             raise ConfigError(f"{n}: --range {lo}:{hi} leaves the allowed "
-                              f"{infos[n].min}:{infos[n].max}")
+                              f"{allowed_lo}:{allowed_hi}")
         x0 = float(base[n])
         if not lo <= x0 <= hi:
             raise ConfigError(f"{n}: the start value {x0} is outside the range {lo}:{hi}")
@@ -158,7 +159,8 @@ class Objective:
         """The tasks of one candidate (seeds × opponents)."""
         runner = runner_of(self.scenario)
         out = []
-        for red in (self.reds or [None]):
+        reds: list[str | None] = [*self.reds] if self.reds else [None]
+        for red in reds:
             values = {**self.base, **candidate, **({"red": red} if red else {})}
             config = resolve_config(self.scenario, self.config_file, values)
             extra = {"blue": self.blue} if runner == "ctf_game" else {}
@@ -281,7 +283,7 @@ def optuna_search(objective: Objective, space: Sequence[TuneParam], *, trials: i
         asked = [study.ask() for _ in range(n)]
         cands = []
         for t in asked:
-            c = {}
+            c: dict[str, float] = {}
             for p in space:
                 if p.integer:
                     c[p.name] = t.suggest_int(p.name, int(p.lo), int(p.hi))

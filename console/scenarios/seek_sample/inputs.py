@@ -12,7 +12,7 @@ targets at ``value_hz``; it writes into the scenario's per-agent arrays.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -95,7 +95,7 @@ def update_values(sc: SeekSampleScenario, sim: Simulation, contacts: Contacts) -
     pend = sc._my_pending(t)
     kemna = c.allocation == "kemna"
     starts = contacts.starts
-    mdp = {"depth": c.mdp_depth, "discount": c.mdp_discount,
+    mdp: dict[str, Any] = {"depth": c.mdp_depth, "discount": c.mdp_discount,
            "distance_scale": c.value_distance_scale}
     for i in range(n):
         z = int(sc.zone[i])

@@ -83,7 +83,7 @@ def mission_metrics(sc: SeekSampleScenario, sim: Simulation) -> dict[str, Any]:
     ended = sc.slot_t1 <= t
     n_ended = int(ended.sum())
     ended_sampled = int((ended & ~np.isnan(sc.sampled_at)).sum())
-    blooms = []
+    blooms: list[dict[str, Any]] = []
     for k, b in enumerate(sc.blooms):
         if b.t0 > t:
             continue

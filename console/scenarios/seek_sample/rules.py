@@ -61,7 +61,7 @@ def apply_world_rules(sc: SeekSampleScenario, sim: Simulation, dt: float) -> Non
         inside = np.hypot(pos[:, 0] - b.x, pos[:, 1] - b.y) <= r
         if inside.any():
             slots = list(b.slots)
-            for i in np.flatnonzero(inside):
+            for i in np.flatnonzero(inside).tolist():
                 sc.known[i, slots] = True
                 sc.own[i, slots] = True
             sc.detect_msg[inside, :2] = pos[inside]
@@ -73,7 +73,7 @@ def apply_world_rules(sc: SeekSampleScenario, sim: Simulation, dt: float) -> Non
     if storm is not None:
         cx, cy = storm.centre_at(t)
         hit = np.hypot(pos[:, 0] - cx, pos[:, 1] - cy) <= storm.radius
-        for i in np.flatnonzero(hit & ~sc.signal & (sc.zone == storm.zone)):
+        for i in np.flatnonzero(hit & ~sc.signal & (sc.zone == storm.zone)).tolist():
             if t - sc.arrived_t[i] >= c.migrate_cooldown:
                 raise_signal(sc, sim, int(i), "storm")
     # An agent whose migrate opinion has become decisive treats its own decision as
