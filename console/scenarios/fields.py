@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from console.agents.dynamics import get_model
 from console.scenarios.config import param
 
 
@@ -25,9 +26,10 @@ def duration(default: float) -> Any:
 
 
 def speed(default: float, *, help: str) -> Any:
-    """A transit speed the console may tune live (m/s), from 0.1 m/s to 2.0 m/s (the
-    Heron's top speed)."""
-    return param(default, unit="m/s", min=0.1, max=2.0, tunable=True, help=help)
+    """A Heron transit speed the console may tune live (m/s), from 0.1 m/s to the
+    Heron's top speed (its dynamics model's ``max_speed``, 2.0 m/s)."""
+    return param(default, unit="m/s", min=0.1, max=get_model("heron").max_speed,
+                 tunable=True, help=help)
 
 
 def comm_range(default: float, *, help: str = "comm range") -> Any:

@@ -76,7 +76,8 @@ class HVUConfig:
     hvu_path: tuple[tuple[float, float], ...] = param(
         ((0.0, 0.0), (400.0, 0.0), (400.0, 250.0), (0.0, 250.0)), unit="m",
         help="HVU waypoints (x, y), looped")
-    hvu_speed: float = param(0.5, unit="m/s", min=0.0, max=2.5, help="HVU transit speed")
+    hvu_speed: float = param(0.5, unit="m/s", min=0.0, max=get_model("wamv").max_speed,
+                             help="HVU transit speed")
     patrol_radius: float = param(70.0, unit="m", min=20.0, max=2000.0,
                                  help="radius of the patrol region around the HVU")
     loiter_radius: float = param(30.0, unit="m", min=5.0, max=1000.0,
