@@ -4,8 +4,9 @@ Run it:  python examples/01_new_scenario.py
 
 Adding a mission to the console takes three things and touches nothing else:
 
-1. a module with a frozen config dataclass (fields made with ``param``/``nod_param``)
-   and one class on :class:`console.scenarios.Scenario` (here, below);
+1. a module with a frozen config dataclass (fields made with ``param``/``nod_param``,
+   or the shared ones of :mod:`console.scenarios.fields`) and one class on
+   ``Scenario[ThatConfig]`` (here, below; the generic argument is its ``Config``);
 2. its TOML of defaults (in the package: ``console/scenarios/NAME.toml``; here a
    file written next to the run, which ``make_scenario`` reads as a config file);
 3. one :class:`console.scenarios.ScenarioSpec` in the registry (in the package: the
