@@ -1,4 +1,9 @@
-"""``cbpa agent``: one CBPA agent beside one autopilot, deciding with its peers (onboard mode)."""
+"""``cbpa agent``: one CBPA agent beside one autopilot, deciding with its peers (onboard mode).
+
+One agent (fleet row SYSID-1) reads its autopilot's telemetry, exchanges its opinion
+vector with its peers over MAVLink (DEBUG_FLOAT_ARRAY 'cbpa_z') and drives the autopilot
+in GUIDED. Every agent of a fleet must run the same scenario, configuration and seed.
+"""
 
 from __future__ import annotations
 
@@ -8,17 +13,11 @@ import signal
 import sys
 import threading
 
-from console.cli import CLIError, command_help, config_file
+from console.cli import CLIError, add_mavlink_options, config_file
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``agent`` subcommand."""
-    p = sub.add_parser(
-        "agent", help=command_help("agent"),
-        description="Onboard mode: one agent (fleet row SYSID-1) reads its autopilot's "
-                    "telemetry, exchanges its opinion vector with its peers over MAVLink "
-                    "(DEBUG_FLOAT_ARRAY 'cbpa_z') and drives the autopilot in GUIDED. Every "
-                    "agent of a fleet must run the same scenario, configuration and seed.")
+def register(p: argparse.ArgumentParser) -> None:
+    """The ``cbpa agent`` options."""
     p.add_argument("--sysid", type=int, required=True, help="this boat's system id (1..N)")
     p.add_argument("--vehicle", required=True, metavar="URL",
                    help="link to the own autopilot (udpout:/tcp:/udpin:/tcpin:HOST:PORT)")
@@ -37,10 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "starting (0: start at once)")
     p.add_argument("--no-engage", action="store_true",
                    help="do not switch the autopilot to GUIDED or arm it")
-    p.add_argument("--signing-passphrase", default=None,
-                   help="MAVLink 2 signing passphrase (key = sha256 of it, as MAVProxy)")
-    p.add_argument("--status-every", type=float, default=0.0, metavar="S",
-                   help="print a JSON status line every S seconds (0: only at the end)")
+    add_mavlink_options(p, status_at_zero="only at the end")
     p.set_defaults(func=run)
 
 
