@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, NotRequired
+from typing import Any, Literal, NotRequired
 
 import numpy as np
 from typing_extensions import TypedDict  # pydantic needs it for TypedDicts before 3.12
@@ -172,6 +172,17 @@ class VehicleRow:
     """Fresh contact reports held."""
     active_behaviors: list[str]
     """The helm behaviors that ran this tick."""
+    source: str = "sim"
+    """``sim`` (simulated in the console) or ``mavlink`` (a real or SITL boat)."""
+    autopilot_mode: str | None = None
+    """The autopilot's mode in its last HEARTBEAT (``GUIDED``, ``HOLD``, ``RTL``, …);
+    None for a simulated boat or one never heard."""
+    override: bool = False
+    """Someone else took the boat (an autopilot failsafe, an RC switch, another ground
+    station): the console has stopped driving it."""
+    last_heard: float | None = None
+    """Wall seconds since the boat's last HEARTBEAT; None for a simulated boat (always
+    heard) or one never heard."""
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
@@ -354,6 +365,44 @@ class ScenarioInfo:
     """A replay's last sim time (s)."""
 
 
+AlertSeverity = Literal["info", "warning", "critical"]
+"""How much an alert asks of the operator: ``info`` (for the record), ``warning`` (look
+at it), ``critical`` (act now)."""
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True, slots=True)
+class Alert:
+    """One operator alert (``console.server.alerts.AlertBook``): raised when a condition
+    starts, cleared (a new version, same ``id``, ``active`` False) when it ends. Events
+    with no duration (a refused command, a run reset, a link regained) are born cleared."""
+
+    __pydantic_config__ = _DOCSTRINGS
+
+    id: int
+    """Increasing from 1 over the server's life (survives resets)."""
+    kind: str
+    """``link_lost``, ``link_regained``, ``battery_low``, ``hold``, ``failsafe``,
+    ``intrusion``, ``undecided``, ``recording_error``, ``command_refused``, ``run_reset``."""
+    severity: AlertSeverity
+    """``info``, ``warning`` or ``critical``."""
+    vehicle: str | None
+    """The vehicle it is about, if any."""
+    message: str
+    """What happened, in words, for the operator."""
+    t_sim: float
+    """Sim time it was raised (s, of run ``run``)."""
+    wall_time: float
+    """Unix time it was raised (s)."""
+    run: int
+    """Which run of the server it was raised in."""
+    active: bool
+    """The condition still holds."""
+    cleared_t_sim: float | None = None
+    """Sim time the condition ended (s), if it has."""
+    cleared_wall_time: float | None = None
+    """Unix time the condition ended (s), if it has."""
+
+
 for _typed_dict in (Region, MapObject, Line, RenderData, Event, RecordingStatus):
     # as pydantic.with_config does, without importing pydantic here
     setattr(_typed_dict, "__pydantic_config__", _DOCSTRINGS)  # noqa: B010
@@ -403,6 +452,8 @@ def json_safe(v: Any) -> Any:
 
 __all__ = [
     "EVENTS_IN_SNAPSHOT",
+    "Alert",
+    "AlertSeverity",
     "ClockState",
     "Event",
     "Line",

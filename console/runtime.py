@@ -18,6 +18,7 @@ own loop, and operator commands are applied with :meth:`Simulation.apply` betwee
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol
@@ -59,11 +60,27 @@ _NOD_LIMITS: dict[str, tuple[float, float]] = {
 """What ``SetNOD`` accepts for each key (``console.scenarios.config.NOD_RANGES``)."""
 
 
+@dataclasses.dataclass(frozen=True, slots=True)
+class VehicleLink:
+    """What a vehicle backend reports of a boat it reaches over a link (``sim.links``)."""
+
+    source: str
+    """The link's kind (``mavlink``)."""
+    mode: str | None
+    """The autopilot's mode in its last HEARTBEAT (``GUIDED``, ``HOLD``…); None until
+    heard."""
+    override: bool
+    """Someone else took the boat (failsafe, RC, another ground station)."""
+    last_heard: float | None
+    """Wall seconds since the last HEARTBEAT; None if never heard."""
+
+
 class VehicleBackend(Protocol):
     """Moves or commands the vehicles (step 4 of the tick).
 
     ``step`` reads ``sim.desired_heading`` / ``sim.desired_speed`` and ``sim.enabled``
-    and updates ``sim.state`` (pose, speed, battery) and ``sim.link_up`` in place.
+    and updates ``sim.state`` (pose, speed, battery) and ``sim.link_up`` in place, and,
+    for a boat reached over a link, ``sim.links[i]`` (a :class:`VehicleLink`).
     A simulated fleet integrates USV dynamics; a MAVLink fleet sends the targets and
     copies in its latest telemetry.
     """
@@ -183,6 +200,8 @@ class Simulation:
         self.desired_heading = self.state.heading.copy()
         self.desired_speed = np.zeros(n)
         self.link_up = np.ones(n, dtype=bool)
+        self.links: list[VehicleLink | None] = [None] * n
+        """Per vehicle: its link as the backend last reported it (None: simulated)."""
         self.radio_cut = np.zeros(n, dtype=bool)
         self.held = np.zeros(n, dtype=bool)
         self.tick_count = 0
@@ -395,7 +414,8 @@ class Simulation:
 
     def census(self) -> dict[str, int]:
         """How many agents hold each option, and how many are undecided."""
-        return census_of(self.option, self.undecided, self.scenario.options)
+        return census_of(self.option, self.undecided, self.scenario.options,
+                         counted=self.link_up)
 
     def snapshot_message(self, *, metrics: bool = True) -> Snapshot:
         """The state a console or API client shows, as a typed message."""
@@ -416,6 +436,7 @@ class Simulation:
             held=bool(self.held[i]), degree=int(deg[i]),
             active_behaviors=([bh.name for q, bh in enumerate(self.behaviors)
                                if active[i, q]] if active is not None else []),
+            **_link_fields(self.links[i]),
         ) for i, name in enumerate(self.names)]
         return Snapshot(
             scenario=self.scenario.name, seed=self.seed, t=self.t, tick=self.tick_count,
@@ -433,12 +454,31 @@ class Simulation:
         return wire
 
 
-def census_of(option: np.ndarray, undecided: np.ndarray,
-              options: Sequence[str]) -> dict[str, int]:
-    """Agents holding each option (decided ones), and how many are undecided."""
-    counts = {name: int(np.sum((option == j) & ~undecided)) for j, name in enumerate(options)}
-    counts["undecided"] = int(undecided.sum())
+def census_of(option: np.ndarray, undecided: np.ndarray, options: Sequence[str], *,
+              counted: np.ndarray | None = None) -> dict[str, int]:
+    """Agents holding each option (decided ones), and how many are undecided.
+
+    Args:
+        counted: which agents count (default all): a vehicle whose link is lost is
+            stale, its opinion unknown, so it is left out of the options and
+            ``undecided`` and counted under ``stale`` (present only when some are).
+    """
+    mask = np.ones(len(option), dtype=bool) if counted is None else np.asarray(counted, bool)
+    counts = {name: int(np.sum((option == j) & ~undecided & mask))
+              for j, name in enumerate(options)}
+    counts["undecided"] = int(np.sum(undecided & mask))
+    stale = int(np.sum(~mask))
+    if stale:
+        counts["stale"] = stale
     return counts
+
+
+def _link_fields(link: VehicleLink | None) -> dict[str, Any]:
+    """The :class:`VehicleRow` fields of a vehicle's link (the defaults when simulated)."""
+    if link is None:
+        return {}
+    return {"source": link.source, "autopilot_mode": link.mode, "override": link.override,
+            "last_heard": link.last_heard}
 
 
 def comm_edges(comms_state: CommsState | None) -> list[list[int]]:

@@ -20,7 +20,8 @@ import numpy as np
 
 from console.agents.dynamics import FleetDynamics
 from console.agents.geodesy import GeoOrigin
-from console.server.mavlink.vehicle import MavlinkVehicle
+from console.runtime import VehicleLink
+from console.server.mavlink.vehicle import MavlinkVehicle, mode_name
 
 if TYPE_CHECKING:
     from console.runtime import Simulation
@@ -67,6 +68,9 @@ class MavlinkBackend:
                          if len(self.sim_rows) else None)
         # Until a boat is heard it is not in the comm graph.
         sim.link_up[self.real] = False
+        for i, v in enumerate(self.vehicles):
+            if v is not None:
+                sim.links[i] = link_of(v)
 
     def step(self, sim: Simulation, dt: float) -> None:
         """Command the MAVLink boats, read their telemetry, integrate the simulated ones."""
@@ -76,6 +80,7 @@ class MavlinkBackend:
                 continue
             command_and_read(sim, i, v, self.origin)
             sim.link_up[i] = not v.lost
+            sim.links[i] = link_of(v)
         if self.dynamics is not None:
             rows = self.sim_rows
             sub = st.subset(rows)
@@ -86,6 +91,16 @@ class MavlinkBackend:
     def status(self) -> list[dict[str, Any] | None]:
         """Per row: the MAVLink vehicle's status, or None for a simulated boat."""
         return [v.status() if v is not None else None for v in self.vehicles]
+
+
+def link_of(v: MavlinkVehicle) -> VehicleLink:
+    """What the console knows of ``v``'s link now: mode, override, last-heard age (s)."""
+    tel = v.telemetry
+    heard = tel.last_heartbeat
+    return VehicleLink(
+        source="mavlink", mode=mode_name(tel.custom_mode) if heard is not None else None,
+        override=bool(v.override),
+        last_heard=None if heard is None else round(max(0.0, v.clock() - heard), 3))
 
 
 def command_and_read(sim: Simulation, i: int, v: MavlinkVehicle, origin: GeoOrigin) -> None:
