@@ -167,6 +167,9 @@ def test_hooks_and_recorder_see_ticks_and_commands() -> None:
         def close(self) -> None:
             seen["closed"][-1] = True
 
+        def on_alert(self, sim: Simulation, alert: Any) -> None:
+            pass
+
         def status(self) -> dict[str, Any]:
             return {"recording": True, "path": str(self.path), "files": [str(self.path)],
                     "error": None, "error_t": None, "bytes": 0}
@@ -207,6 +210,9 @@ def test_a_recording_failure_reaches_the_operator_and_outlives_a_reset() -> None
                 self.error = "OSError: [Errno 28] No space left on device"
 
         def on_command(self, sim: Simulation, command: Any, error: Any = None) -> None:
+            pass
+
+        def on_alert(self, sim: Simulation, alert: Any) -> None:
             pass
 
         def close(self) -> None:

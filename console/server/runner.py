@@ -40,9 +40,11 @@ from console.commands import (
     Resume,
     Step,
     Warp,
+    command_to_dict,
 )
 from console.messages import (
     EVENTS_IN_SNAPSHOT,
+    Alert,
     ClockState,
     Event,
     PublishedSnapshot,
@@ -55,6 +57,7 @@ from console.messages import (
 from console.runtime import Simulation, VehicleBackend
 from console.scenarios import available, make_scenario
 from console.scenarios.config import ConfigError, to_dict
+from console.server.alerts import AlertBook
 from console.server.recording.recorder import Recorder, default_run_path, run_meta, scenario_info
 
 log = logging.getLogger(__name__)
@@ -89,6 +92,8 @@ class RecorderLike(Protocol):
     def close(self) -> None: ...
 
     def status(self) -> RecordingStatus: ...
+
+    def on_alert(self, sim: Simulation, alert: Alert) -> None: ...
 
 
 RecorderFactory = Callable[[Simulation], RecorderLike]
@@ -175,6 +180,8 @@ class Runner:
             runs; more are refused.
         stall_after_s: seconds without the loop coming round (or, while running, without
             a tick) after which :meth:`clock_health` reports a stall.
+        alerts: the operator alerts, derived from every published snapshot and every
+            refused command, recorded with the run; kept across resets.
     """
 
     def __init__(
@@ -190,6 +197,7 @@ class Runner:
         max_intruders: int = MAX_INTRUDERS,
         max_resets_per_minute: int = MAX_RESETS_PER_MINUTE,
         stall_after_s: float = STALL_AFTER_S,
+        alerts: AlertBook | None = None,
     ) -> None:
         Warp(factor=warp)  # validates the range with the command's own message
         if max_intruders < 0 or max_resets_per_minute < 1:
@@ -244,6 +252,8 @@ class Runner:
         self._clock_samples: collections.deque[tuple[float, float]] = collections.deque(
             maxlen=2048)
         self._scenario_info = scenario_info(run_meta(sim), bounds=None, run=self.run_id)
+        self.alerts = alerts if alerts is not None else AlertBook()
+        self.alerts.listeners.append(self._record_alert)
         self._open_recorder()
         self._publish(force=True, metrics=True)
 
@@ -658,6 +668,9 @@ class Runner:
             hook(self.sim)
 
     def _notify_command(self, cmd: Command, error: Exception | None) -> None:
+        if error is not None:
+            self.alerts.command_refused(command_to_dict(cmd), str(error), t_sim=self.sim.t,
+                                        run=self.run_id)
         hooks = list(self.on_command)
         if self.recorder is not None:
             hooks.append(self.recorder.on_command)
@@ -666,6 +679,10 @@ class Runner:
                 hook(self.sim, cmd, error)
             except Exception:
                 log.exception("on_command hook failed")
+
+    def _record_alert(self, alert: Alert) -> None:
+        if self.recorder is not None:
+            self.recorder.on_alert(self.sim, alert)
 
     def _open_recorder(self) -> None:
         if self.recorder_factory is None:
@@ -735,6 +752,7 @@ class Runner:
             self._snapshot = snap
             self._published_at = now
             self._cond.notify_all()
+        self.alerts.observe(snap)
 
 
 @dataclasses.dataclass

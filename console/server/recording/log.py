@@ -22,6 +22,7 @@ from console.messages import (
 from console.runtime import census_of
 from console.server.recording.recorder import (
     TICK_TOPICS,
+    TOPIC_ALERTS,
     TOPIC_COMMANDS,
     TOPIC_COMMS,
     TOPIC_HELM,
@@ -62,6 +63,8 @@ class RunLog:
         world: (t, render document) pairs in time order.
         metrics: ``/metrics`` documents in time order.
         commands: ``/operator/commands`` documents in file order.
+        alerts: ``/operator/alerts`` documents (:class:`~console.messages.Alert`, each
+            raise and each clear) in file order.
         report: how much of the file read back (:class:`ReadReport`): whether it was
             cut short or damaged, and how many messages were recovered.
     """
@@ -93,6 +96,7 @@ class RunLog:
     world: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
     metrics: list[dict[str, Any]] = field(default_factory=list)
     commands: list[dict[str, Any]] = field(default_factory=list)
+    alerts: list[dict[str, Any]] = field(default_factory=list)
     report: ReadReport = field(default_factory=ReadReport)
 
     @property
@@ -105,6 +109,20 @@ class RunLog:
         self._world_t = [w[0] for w in self.world]
         self._metrics_t = [m.get("t", 0.0) for m in self.metrics]
         self._commands_t = [c.get("t", 0.0) for c in self.commands]
+
+    def alerts_until(self, t: float) -> list[dict[str, Any]]:
+        """The operator alerts as they stood at sim time t (s): each alert raised by
+        then, in its latest recorded state (cleared only if it was cleared by then),
+        oldest first."""
+        state: dict[int, dict[str, Any]] = {}
+        for a in self.alerts:
+            at = a.get("t_sim", 0.0) if a.get("active") else a.get("cleared_t_sim") or 0.0
+            if a.get("t_sim", 0.0) > t + 1e-9:
+                continue
+            if at > t + 1e-9:  # cleared later: as it was before the clear
+                a = {**a, "active": True, "cleared_t_sim": None, "cleared_wall_time": None}
+            state[int(a.get("id", 0))] = a
+        return [state[k] for k in sorted(state)]
 
     def commands_until(self, t: float) -> list[dict[str, Any]]:
         """The recorded commands applied at or before sim time t (s), in order."""
@@ -245,7 +263,7 @@ def open_log(path: str | Path) -> RunLog:
     if magic != b"\x89MCAP0\r\n":
         raise LogError(f"{p} is not an MCAP file")
     scan = _Scan(p, {TOPIC_META, TOPIC_WORLD, TOPIC_METRICS, TOPIC_COMMANDS, TOPIC_COMMS,
-                     *TICK_TOPICS})
+                     TOPIC_ALERTS, *TICK_TOPICS})
     comms: dict[str, Any] | None = None  # the graph holds until the next message
     meta: dict[str, Any] | None = None
     rows = _Rows(_ROWS_BLOCK)
@@ -253,6 +271,7 @@ def open_log(path: str | Path) -> RunLog:
     world: list[tuple[float, dict[str, Any]]] = []
     metrics: list[dict[str, Any]] = []
     commands: list[dict[str, Any]] = []
+    alerts: list[dict[str, Any]] = []
     n_tick_topics = len(TICK_TOPICS)
     for topic, _t, data in scan:
         try:
@@ -276,6 +295,8 @@ def open_log(path: str | Path) -> RunLog:
             metrics.append(doc)
         elif topic == TOPIC_COMMANDS:
             commands.append(doc)
+        elif topic == TOPIC_ALERTS:
+            alerts.append(doc)
     if meta is None and scan.meta_json is not None:  # the message was lost, the header not
         try:
             meta = _decode(scan.meta_json.encode())
@@ -290,6 +311,7 @@ def open_log(path: str | Path) -> RunLog:
     world.sort(key=lambda w: w[0])
     metrics.sort(key=lambda m: m.get("t", 0.0))
     log = rows.build(p, meta, scan.complete, world, metrics, commands)
+    log.alerts = alerts
     log.report = scan.report
     return log
 

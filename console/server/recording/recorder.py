@@ -39,12 +39,14 @@ from pydantic import TypeAdapter
 from console import __version__
 from console.commands import COMMANDS, Command, command_to_dict
 from console.messages import (
+    Alert,
     RecordingStatus,
     RenderData,
     ScenarioInfo,
     Snapshot,
     VehicleRow,
     json_safe,
+    to_wire,
 )
 from console.runtime import MODEL_VERSION, comm_edges
 from console.scenarios import available, scenario_class
@@ -65,6 +67,7 @@ TOPIC_WORLD = "/world"
 TOPIC_METRICS = "/metrics"
 TOPIC_COMMANDS = "/operator/commands"
 TOPIC_RESET = "/run/reset"
+TOPIC_ALERTS = "/operator/alerts"
 TOPIC_SCENE = "/foxglove/scene"
 
 #: Topics written at every tick, for every recorded tick.
@@ -187,6 +190,12 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "cbpa.RunReset", "The simulation was reset; the run continues in `next_file`.", {
             "next_file": {"type": "string"},
         }),
+    TOPIC_ALERTS: {
+        "$schema": "https://json-schema.org/draft/2020-12/schema", "title": "cbpa.Alert",
+        **_message_schema(Alert),
+        "description": "An operator alert raised or cleared (console.messages.Alert): each "
+                       "change is one message, the latest with an id is its state.",
+    },
 }
 
 _XYZ = {"type": "object", "properties": {q: {"type": "number"} for q in "xyz"}}
@@ -644,6 +653,16 @@ class Recorder:
         except Exception as exc:
             self._fail(exc, sim)
 
+    def on_alert(self, sim: Any, alert: Alert) -> None:
+        """Record an operator alert raised or cleared during this run (at its sim time)."""
+        if self.closed or sim is not self._sim:
+            return
+        try:
+            t = alert.t_sim if alert.active else (alert.cleared_t_sim or alert.t_sim)
+            self._write(TOPIC_ALERTS, max(0, round(t * 1e9)), to_wire(alert))
+        except Exception as exc:
+            self._fail(exc, sim)
+
     def flush(self) -> None:
         """Close the chunk in progress and flush the file to the operating system."""
         if self.closed:
@@ -894,6 +913,9 @@ class FailedRecording:
                    ) -> None:
         """Nothing is recorded."""
 
+    def on_alert(self, sim: Any, alert: Alert) -> None:
+        """Nothing is recorded."""
+
     def flush(self) -> None:
         """Nothing to flush."""
 
@@ -910,6 +932,7 @@ __all__ = [
     "FORMAT_VERSION",
     "SCHEMAS",
     "TICK_TOPICS",
+    "TOPIC_ALERTS",
     "TOPIC_COMMANDS",
     "TOPIC_COMMS",
     "TOPIC_HELM",
