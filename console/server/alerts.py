@@ -42,7 +42,7 @@ import threading
 import time
 from collections import OrderedDict, deque
 from collections.abc import Callable, Iterable
-from typing import Any
+from typing import Any, Literal
 
 from console.messages import Alert, AlertSeverity
 
@@ -84,7 +84,9 @@ class AlertConfig:
             raise ValueError("history must be ≥ 10 and subscriber_queue ≥ 1")
 
 
-SEVERITY_COLORS: dict[str, str] = {"info": "blue", "warning": "yellow", "critical": "red"}
+NotificationColor = Literal["blue", "yellow", "red", "gray"]
+SEVERITY_COLORS: dict[str, NotificationColor] = {"info": "blue", "warning": "yellow",
+                                                 "critical": "red"}
 """viser notification colour per severity."""
 
 
@@ -193,6 +195,12 @@ class AlertBook:
     def last_id(self) -> int:
         """The id of the newest alert (0 before any)."""
         return self._next_id - 1
+
+    @property
+    def subscribers(self) -> int:
+        """Stream subscribers being fed now."""
+        with self._lock:
+            return len(self._subs)
 
     def subscribe(self) -> Subscription:
         """A new stream subscriber (:meth:`unsubscribe` it when done)."""

@@ -35,6 +35,7 @@ from console.commands import (
     text_problem,
 )
 from console.messages import ScenarioInfo
+from console.server.api.alert_routes import add_alert_routes
 from console.server.api.gateway import Gateway
 from console.server.api.guard import MAX_BODY_BYTES, RequestGuard
 from console.server.api.models import (
@@ -111,6 +112,7 @@ def create_app(runner: Runner, token: str | None = None, *,
     app.add_middleware(RequestGuard, policy=policy or OriginPolicy(), max_body=max_body)
     gw = Gateway(runner, timeout_s)
     _read_routes(app, runner, gw)
+    add_alert_routes(app, runner.alerts)
     _write_routes(app, runner, gw)
     return app
 
