@@ -52,7 +52,9 @@ from console.messages import ScenarioInfo
 from console.scenarios.config import FieldInfo
 from console.server.static import stylesheet_html
 from console.server.ui import controls, panels
+from console.server.ui.alerts_panel import AlertsPanel, feed_of
 from console.server.ui.analysis import BifurcationWorker, operating_point
+from console.server.ui.fleet_table import FleetTable
 from console.server.ui.map import MapLayer, frame_camera, ray_to_ground
 
 log = logging.getLogger(__name__)
@@ -202,6 +204,10 @@ class ConsoleUI:
             self.metrics = gui.add_html("", order=0)
         with self.tab_events:
             self.events = gui.add_html("", order=0)
+        self.alerts = AlertsPanel(self.server, feed_of(self.source),
+                                  self.side.add_tab("Alerts", viser.Icon.ALERT_TRIANGLE))
+        with self.side.add_tab("Fleet", viser.Icon.LIST_DETAILS):
+            self.fleet_table = FleetTable(self.server, self._select, self._submit)
         self.side.dock_right()
         self.side.set_width(400)
 
@@ -585,6 +591,7 @@ class ConsoleUI:
             self._rebuild_for_scenario(snap)
         comm_range = self._comm_range()
         self.map.update(snap, comm_range=comm_range)
+        self.alerts.update()
         self._frames += 1
         now = time.monotonic()
         if now - self._last_panels >= 1.0 / self.panel_hz:
@@ -615,6 +622,7 @@ class ConsoleUI:
                                                                  colors))
         self._set_html(self.metrics, "metrics", panels.metrics_html(snap.get("metrics") or {}))
         self._set_html(self.events, "events", panels.events_html(snap.get("events") or []))
+        self.fleet_table.update(snap, self.selected)
         if self.history.add(snap):
             self._update_plots()
         self._sync_controls()

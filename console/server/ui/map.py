@@ -19,6 +19,9 @@ import numpy as np
 import shapely
 import viser
 
+from console.server.alerts import is_stale, link_text
+from console.server.ui.fleet_table import STALE_GREY
+
 GREY = (150, 150, 150)
 MARK_LOST = (220, 30, 30)
 MARK_ISOLATED = (240, 150, 0)
@@ -404,6 +407,7 @@ class MapLayer:
         rgb = colors[opt].astype(float)
         undecided = np.array([v.get("undecided", False) for v in fleet])
         rgb[undecided] = 0.45 * rgb[undecided] + 0.55 * 255  # pale while undecided
+        rgb[[is_stale(v) for v in fleet]] = hex_rgb(STALE_GREY)  # link lost: last known
         rgb_u8 = rgb.astype(np.uint8)
         pos = np.column_stack([xy, np.full(n, 0.1)])
         wxyz = yaw_wxyz(heading)
@@ -451,7 +455,7 @@ class MapLayer:
             note = notes.get(v["name"])
             flag = f" {note}" if note else ""
             if v.get("radio_cut") or not v.get("link_up", True):
-                flag += " ✕ no link"
+                flag += f" ✕ {link_text(v)}"  # "lost 12 s": the age of its last report
             elif v.get("held"):
                 flag += " ■ hold"
             elif v.get("degree", 1) == 0:

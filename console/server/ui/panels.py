@@ -126,9 +126,14 @@ def census_html(census: dict[str, int], options: list[str], colors: list[str]) -
         if k:
             parts.append(f'<div style="flex:{k};background:{esc(c)}"></div>')
         labels.append(f"{swatch(c)}{esc(o)} <b>{k}</b>")
+    stale = int(census.get("stale", 0))
+    if stale:  # link lost: their opinions are unknown, so they count for nothing
+        labels.append(f'{swatch("#9e9e9e")}<span data-testid="stale">stale (link lost) '
+                      f"<b>{stale}</b></span>")
     bar = '<div class="cbpa-bar">' + "".join(parts) + "</div>"
-    return (f'<div class="cbpa" data-testid="census"><b>Census</b> ({total} agents)'
-            + bar + " &nbsp; ".join(labels) + "</div>")
+    counted = f", {total - stale} counted" if stale else ""
+    return (f'<div class="cbpa" data-testid="census"><b>Census</b> ({total} agents'
+            f"{counted})" + bar + " &nbsp; ".join(labels) + "</div>")
 
 
 def _table(headers: list[str], rows: list[list[Any]], *, max_rows: int = 30) -> str:
