@@ -73,6 +73,9 @@ def test_a_boat_never_heard_is_a_warning_only_after_the_grace(book: AlertBook) -
     late = book.observe(snap(6.0, [unheard]))
     assert kinds(late) == [("link_lost", True)] and late[0].severity == "warning"
     assert "not heard" in late[0].message
+    heard = book.observe(snap(7.0, [row(source="mavlink", last_heard=0.1)]))
+    assert kinds(heard) == [("link_lost", False), ("link_regained", False)]
+    assert heard[1].message == "abe: heard for the first time"
 
 
 def test_battery_low_with_hysteresis(book: AlertBook) -> None:

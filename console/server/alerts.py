@@ -265,9 +265,10 @@ class AlertBook:
         if ("link_lost", name) in self._active:
             out += self._clear(("link_lost", name), t)
             since = self._lost_since.pop(name, None)
-            gap = f" after {self.clock() - since:.0f} s" if since is not None else ""
-            out.append(self._make("link_regained", "info", name,
-                                  f"{name}: link regained{gap}", t, run, active=False))
+            text = (f"{name}: link regained after {self.clock() - since:.0f} s"
+                    if since is not None else f"{name}: heard for the first time")
+            out.append(self._make("link_regained", "info", name, text, t, run,
+                                  active=False))
         c = self.config
         pct = 100.0 * float(row.get("battery", 1.0))
         key = ("battery_low", name)

@@ -84,8 +84,9 @@ def feed_of(source: Any) -> AlertFeed | None:
     if isinstance(book, AlertBook):
         return LiveFeed(book)
     log_ = getattr(source, "log", None)
-    if log_ is not None and hasattr(log_, "alerts_until") and hasattr(source, "position"):
-        return ReplayFeed(log_, lambda: float(source.position))
+    position = getattr(source, "position", None)
+    if log_ is not None and hasattr(log_, "alerts_until") and callable(position):
+        return ReplayFeed(log_, lambda: float(position()))
     return None
 
 
@@ -165,6 +166,7 @@ class AlertsPanel:
             self._notified = feed.book.last_id  # history from before this UI: no pop-ups
         self.notifications = 0
         """Notifications sent so far (every client counts one)."""
+        self._open: dict[int, list[Any]] = {}  # active alert id -> its notifications
 
     def update(self) -> None:
         """Redraw when the feed changed; notify every client of each new live alert."""
@@ -184,19 +186,36 @@ class AlertsPanel:
                 self._notify(a)
             if fresh:
                 self._notified = max(int(a["id"]) for a in fresh)
+            self._close_cleared(items)
 
     def _notify(self, alert: dict[str, Any]) -> None:
         severity = str(alert.get("severity", "info"))
         title = f"{severity.upper()} · {str(alert.get('kind', '')).replace('_', ' ')}"
+        handles = []
         for client in list(self.server.get_clients().values()):
             try:
-                client.add_notification(
+                handles.append(client.add_notification(
                     title, str(alert.get("message", "")), with_close_button=True,
                     auto_close_seconds=AUTO_CLOSE_S.get(severity, 10.0),
-                    color=SEVERITY_COLORS.get(severity, "gray"))
+                    color=SEVERITY_COLORS.get(severity, "gray")))
                 self.notifications += 1
             except Exception:
                 log.warning("could not notify a client of %s", title)
+        if alert.get("active") and handles:
+            self._open[int(alert["id"])] = handles
+
+    def _close_cleared(self, items: list[dict[str, Any]]) -> None:
+        """An alert whose condition ended takes its notifications off the screens (the
+        panel keeps it, marked cleared)."""
+        if not self._open:
+            return
+        active = {int(a["id"]) for a in items if a.get("active")}
+        for i in [i for i in self._open if i not in active]:
+            for h in self._open.pop(i):
+                try:
+                    h.remove()
+                except Exception:  # the client may have closed it or gone
+                    log.debug("notification of alert %d already gone", i)
 
 
 __all__ = ["AlertFeed", "AlertsPanel", "LiveFeed", "ReplayFeed", "alerts_html", "banner_html",

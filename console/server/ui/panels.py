@@ -58,7 +58,8 @@ def legend_html(options: list[str], colors: list[str], *, intruders: bool) -> st
     """The map legend: option colours and the vehicle marks."""
     items = [f"{swatch(c)}{esc(o)}" for o, c in zip(options, colors, strict=False)]
     items.append(f"{swatch('#dcdcdc')}undecided (pale)")
-    marks = [f"{swatch('#dc1e1e', shape='round')}no link",
+    marks = [f"{swatch('#9e9e9e')}stale (link lost)",
+             f"{swatch('#dc1e1e', shape='round')}no link",
              f"{swatch('#f0d200', shape='round')}hold",
              f"{swatch('#f09600', shape='round')}isolated",
              f"{swatch('#2870c8', shape='round')}comm range"]
