@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import pytest
 from test_browser import LOADED_S, open_console_page, shot, wait_until
-from test_mavlink_e2e import STARTUP_S, free_udp_port, spawn
+from test_mavlink_e2e import STARTUP_S, free_udp_port, spawn, stop_all
 
 from console.server.app import ConsoleServer
 from console.server.mavlink.backend import scenario_origin
@@ -60,14 +60,7 @@ def fleet_console() -> Iterator[tuple[ConsoleServer, list[subprocess.Popen], Any
     finally:
         server.stop()
         fleet.close()
-        for p in procs:
-            if p.poll() is None:
-                p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_all(procs)
 
 
 def _notification(page: Any, text: str) -> Any:
@@ -81,6 +74,9 @@ def test_a_killed_sim_vehicle_raises_an_alert_and_clears_on_rejoin(fleet_console
     runner.wait_for(lambda s: all(v["link_up"] for v in s["fleet"]), timeout=STARTUP_S)
     with open_console_page(server) as page:
         page.set_viewport_size({"width": 1366, "height": 768})
+        soft = _notification(page, "Software WebGL")  # viser's notice, not ours
+        if soft.count():
+            soft.first.locator("button").first.click()
         page.get_by_text("Alerts", exact=True).first.click()
         procs[VICTIM].send_signal(signal.SIGKILL)
         killed = time.monotonic()

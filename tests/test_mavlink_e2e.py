@@ -60,6 +60,18 @@ def spawn(sysid: int, port: int, home: tuple[float, float], heading: float,
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 
+def stop_all(procs: list[subprocess.Popen]) -> None:
+    """Terminate the sim-vehicle processes still running (killed if they linger)."""
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout=5.0)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
 def rows(snap: dict, k: int) -> dict:
     return snap["fleet"][k]
 
@@ -128,11 +140,4 @@ def test_three_sim_vehicles_lost_and_rejoined():
         if runner is not None:
             runner.stop()
         fleet.close()
-        for p in procs:
-            if p.poll() is None:
-                p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_all(procs)

@@ -4,9 +4,9 @@ viser 1.1 has no clickable HTML, so the panel is two parts: an HTML table (name,
 and strength, battery, speed, link state and age, mode) and, under it, one button group
 per table row on the page — the vehicle's name with **Select** and **HOLD** (or
 **Release** when held). Rows are sorted by :func:`attention` (link lost, autopilot
-override, battery low, HOLD, undecided, then by name), so for a fleet of 100 the first
-page is what needs the operator; a page slider appears when the fleet is larger than
-a page.
+override, battery low, HOLD or radio cut, undecided, then by name), so for a fleet of
+100 the first page is what needs the operator; a page slider appears when the fleet is
+larger than a page.
 
 :func:`fleet_rows` and :func:`fleet_html` are pure functions of a snapshot dict.
 """
@@ -34,14 +34,14 @@ Submit = Callable[[Command, Any], Any]
 
 def attention(row: dict[str, Any], battery_low: float = 0.2) -> tuple[int, str]:
     """Sort key: 0 link lost, 1 autopilot override, 2 battery below ``battery_low``
-    (fraction), 3 HOLD, 4 undecided, 5 the rest; then the name."""
+    (fraction), 3 HOLD or radio cut, 4 undecided, 5 the rest; then the name."""
     if is_stale(row):
         rank = 0
     elif row.get("override"):
         rank = 1
     elif float(row.get("battery", 1.0)) < battery_low:
         rank = 2
-    elif row.get("held") or row.get("autopilot_mode") == "HOLD":
+    elif row.get("held") or row.get("autopilot_mode") == "HOLD" or row.get("radio_cut"):
         rank = 3
     elif row.get("undecided"):
         rank = 4
