@@ -137,6 +137,27 @@ def test_fleet_table_pages_and_row_buttons_select_and_hold(server: viser.ViserSe
     assert [s.visible for s in slots] == [True] * 7 + [False] * 3
 
 
+def test_fleet_numbers_are_resent_at_most_every_refresh_but_a_lost_link_at_once(
+        server: viser.ViserServer) -> None:
+    now = [0.0]
+    table = FleetTable(server, lambda i: None, lambda c, k: None, refresh_s=2.0,
+                       clock=lambda: now[0])
+    snap = _fleet(7)
+    table.update(snap, None)
+    first = table.html.content
+    snap["fleet"][5]["speed"] = 1.7
+    now[0] = 1.0
+    table.update(snap, None)
+    assert table.html.content == first  # numbers only: wait for the refresh
+    now[0] = 2.5
+    table.update(snap, None)
+    assert "1.7" in table.html.content
+    snap["fleet"][6].update(link_up=False, source="mavlink", last_heard=3.0)
+    now[0] = 2.6
+    table.update(snap, None)
+    assert 'class="cbpa-stale" data-vehicle="b006"' in table.html.content
+
+
 def test_a_replay_shows_the_alerts_as_they_stood(tmp_path: Path) -> None:
     runner = Runner(make_action_sim(), paused=True,
                     recorder_factory=mcap_recorder_factory(tmp_path))

@@ -14,6 +14,7 @@ larger than a page.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -25,6 +26,9 @@ from console.server.ui.panels import esc, swatch
 
 PAGE_SIZE = 10
 """Vehicles per page of the table (7 boats fit on one; 100 make ten pages)."""
+REFRESH_S = 2.0
+"""The table's numbers (battery, speed, strength) are resent at most this often (s); a
+change of order, link, mode or HOLD goes out at once. Each resend is ~1.5 KB per client."""
 STALE_GREY = "#9e9e9e"
 """A stale vehicle's colour (as the map draws it)."""
 
@@ -106,10 +110,14 @@ class FleetTable:
         submit: sends a command for a browser (``(command, client)``).
         page_size: rows per page.
         battery_low: battery fraction below which a row is flagged.
+        refresh_s: least wall time between resends of unchanged rows' numbers (s).
+        clock: monotonic time source (s).
     """
 
     def __init__(self, server: viser.ViserServer, select: Select, submit: Submit, *,
-                 page_size: int = PAGE_SIZE, battery_low: float = 0.2) -> None:
+                 page_size: int = PAGE_SIZE, battery_low: float = 0.2,
+                 refresh_s: float = REFRESH_S,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         if page_size < 1:
             raise ValueError(f"page_size must be ≥ 1, got {page_size}")
         gui = server.gui
@@ -121,6 +129,9 @@ class FleetTable:
         self._slots: list[Any] = []
         self._shown: list[int] = []  # fleet index of each slot's vehicle
         self._html = ""
+        self._key: Any = None
+        self._sent_at = -math.inf
+        self.refresh_s, self.clock = float(refresh_s), clock
         with gui.add_folder("Vehicles on this page", order=2, expand_by_default=True):
             for k in range(self.page_size):
                 g = gui.add_button_group(f"row {k + 1}", ("Select", "HOLD"), visible=False)
@@ -157,12 +168,18 @@ class FleetTable:
         page = min(max(int(self.page.value), 1), pages)
         first = (page - 1) * self.page_size
         on_page = rows[first:first + self.page_size]
-        html = fleet_html(on_page, list(snap.get("options") or []),
-                          list(snap.get("option_colors") or []), first=first,
-                          total=len(rows), selected=selected, battery_low=self.battery_low)
-        if html != self._html:
-            self._html = html
-            self.html.content = html
+        key = (page, selected, tuple((r["index"], attention(r, self.battery_low)[0],
+                                      link_text(r), mode_text(r)) for r in on_page))
+        now = self.clock()
+        if key != self._key or now - self._sent_at >= self.refresh_s:
+            html = fleet_html(on_page, list(snap.get("options") or []),
+                              list(snap.get("option_colors") or []), first=first,
+                              total=len(rows), selected=selected,
+                              battery_low=self.battery_low)
+            self._key, self._sent_at = key, now
+            if html != self._html:
+                self._html = html
+                self.html.content = html
         self._shown = [int(r["index"]) for r in on_page]
         for k, g in enumerate(self._slots):
             if k >= len(on_page):
