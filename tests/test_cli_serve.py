@@ -114,3 +114,17 @@ def test_a_recording_that_cannot_start_is_an_error_state(
     assert st["error"].startswith("recording to ") and "could not start" in st["error"]
     err = capsys.readouterr().err
     assert f"cbpa serve: error: {st['error']}" in err
+
+
+def test_alert_thresholds_from_the_command_line(tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    served = fake_serve(monkeypatch)
+    assert main(["serve", "--scenario", "demo", "--no-record", "--alert-battery", "35",
+                 "--alert-undecided", "12"]) == 0
+    config = served[0].alerts.config
+    assert (config.battery_low_pct, config.battery_clear_pct, config.undecided_after_s) == (
+        35.0, 37.0, 12.0)
+    assert main(["serve", "--scenario", "demo", "--no-record", "--alert-battery",
+                 "150"]) == 2
+    assert "battery_low_pct must be within 0..100 %" in capsys.readouterr().err

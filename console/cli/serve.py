@@ -50,7 +50,27 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="fleet file mapping vehicles to MAVLink endpoints")
     p.add_argument("--signing-passphrase", default=None, metavar="PHRASE",
                    help="sign MAVLink 2 traffic with sha256(PHRASE) (as MAVProxy derives it)")
+    p.add_argument("--alert-battery", type=float, default=20.0, metavar="PCT",
+                   help="alert when a vehicle's battery falls below PCT %% (default 20)")
+    p.add_argument("--alert-undecided", type=float, default=60.0, metavar="S",
+                   help="alert when an agent stays undecided S sim seconds (default 60)")
     p.set_defaults(func=run)
+
+
+def alert_config(args: argparse.Namespace) -> Any:
+    """The alert thresholds of ``--alert-battery`` and ``--alert-undecided``.
+
+    Raises:
+        CLIError: a value out of range.
+    """
+    from console.server.alerts import AlertConfig
+
+    try:
+        return AlertConfig(battery_low_pct=args.alert_battery,
+                           battery_clear_pct=min(100.0, args.alert_battery + 2.0),
+                           undecided_after_s=args.alert_undecided)
+    except ValueError as exc:
+        raise CLIError(f"--alert-battery / --alert-undecided: {exc}") from None
 
 
 def _backend_factory(args: argparse.Namespace, origin: Any) -> Any:
@@ -124,6 +144,7 @@ def _print_error(message: str) -> None:
 def run(args: argparse.Namespace) -> int:
     """Carry out ``cbpa serve``."""
     from console.scenarios import available
+    from console.server.alerts import AlertBook
     from console.server.app import serve
     from console.server.runner import Runner, make_simulation
     from console.server.security import resolve_token
@@ -133,6 +154,7 @@ def run(args: argparse.Namespace) -> int:
                        f"{', '.join(available())}")
     if not WARP_MIN <= args.warp <= WARP_MAX:
         raise CLIError(f"--warp must be within {WARP_MIN:g}..{WARP_MAX:g}, got {args.warp}")
+    alerts = alert_config(args)
     for flag, port in (("--port", args.port), ("--api-port", args.api_port)):
         if not 0 <= port <= 65535:
             raise CLIError(f"{flag} must be a TCP port (0..65535), got {port}")
@@ -167,7 +189,7 @@ def run(args: argparse.Namespace) -> int:
 
     recorder = None if folder is None else recorder_factory(folder)
     runner = Runner(sim, factory=factory, warp=args.warp, paused=args.paused,
-                    recorder_factory=recorder)
+                    recorder_factory=recorder, alerts=AlertBook(alerts))
     try:
         serve(runner, host=args.host, port=args.port, api_port=args.api_port, token=token,
               allow_origins=tuple(args.allow_origins))
