@@ -223,3 +223,23 @@ def test_the_runner_alerts_on_refusals_and_resets_and_records_them(tmp_path: Pat
     t_hold = log.alerts[1]["t_sim"]
     assert [a["active"] for a in log.alerts_until(t_hold)] == [False, True]
     assert log.alerts_until(-1.0) == []
+
+
+def test_a_recording_that_fails_mid_run_is_a_critical_alert(tmp_path: Path) -> None:
+    runner = Runner(make_action_sim(), paused=True,
+                    recorder_factory=mcap_recorder_factory(tmp_path))
+    try:
+        runner.submit(Step(ticks=1)).result(10)
+        assert runner.alerts.alerts() == []
+        recorder = runner.recorder
+        assert recorder is not None
+        recorder._fail(OSError(28, "No space left on device"), runner.sim)  # type: ignore[attr-defined]
+        runner.submit(Step(ticks=1)).result(10)
+        [alert] = runner.alerts.alerts(active=True)
+        assert alert.kind == "recording_error" and alert.severity == "critical"
+        assert "No space left on device" in alert.message
+        runner.submit(Reset(seed=2)).result(10)  # the next run records again
+        assert runner.alerts.alerts(active=True) == []
+        assert [a.kind for a in runner.alerts.alerts()] == ["recording_error", "run_reset"]
+    finally:
+        runner.stop()
