@@ -185,3 +185,24 @@ def test_a_replay_shows_the_alerts_as_they_stood(tmp_path: Path) -> None:
     assert feed.version() != v
     assert [(a["kind"], a["active"]) for a in feed.items()] == [
         ("hold", False), ("command_refused", False)]
+
+
+def test_the_alerts_panel_survives_a_reset(server: viser.ViserServer, tmp_path: Path) -> None:
+    from console.commands import Reset
+    from console.server.ui.console import ConsoleUI
+
+    runner = Runner(make_action_sim(), paused=True,
+                    recorder_factory=mcap_recorder_factory(tmp_path))
+    ui = ConsoleUI(server, runner)
+    try:
+        runner.submit(Hold(agent=0, on=True)).result(10)
+        ui._render_once()
+        assert 'data-kind="hold" data-active="true"' in ui.alerts.html.content
+        runner.submit(Reset(seed=4)).result(10)
+        ui._render_once()
+        html = ui.alerts.html.content
+        assert 'data-kind="hold" data-active="false"' in html  # the history goes on
+        assert f"run 1 started: demo, seed 4, recording {runner.recording}" in html
+    finally:
+        ui.bifurcation.stop()
+        runner.stop()
