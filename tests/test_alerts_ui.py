@@ -72,6 +72,21 @@ def test_every_client_is_notified_once_per_alert_and_a_clear_closes_it(
     assert panel.banner.content == ""
 
 
+def test_a_burst_of_alerts_is_a_few_notifications_and_a_summary(
+        server: viser.ViserServer, monkeypatch: pytest.MonkeyPatch) -> None:
+    book = AlertBook()
+    a = Client()
+    monkeypatch.setattr(server, "get_clients", lambda: {1: a})
+    panel = AlertsPanel(server, LiveFeed(book), server.gui.add_folder("Alerts"))
+    rows = [{"name": f"b{i}", "battery": 0.9, "held": True} for i in range(100)]
+    rows[50].update(link_up=False, last_heard=4.0)
+    book.observe({"t": 1.0, "run": 0, "fleet": rows})  # a fleet-wide HOLD, one boat lost
+    panel.update()
+    assert [n.title for n in a.notes] == ["CRITICAL · link lost", "WARNING · hold",
+                                          "WARNING · hold", "WARNING · 97 more alerts"]
+    assert a.notes[-1].body == "97 warning: see the Alerts tab"
+
+
 def test_alert_html_lists_newest_first_and_escapes() -> None:
     alerts = [{"id": 1, "kind": "command_refused", "severity": "warning", "run": 0,
                "t_sim": 1.0, "active": False, "message": "<b>x</b>"},

@@ -28,6 +28,10 @@ SEVERITY_CSS = {"info": "#2870c8", "warning": "#d99a00", "critical": "#c62828"}
 """Chip colour per severity in the panel (the notification colours' shades)."""
 AUTO_CLOSE_S = {"info": 6.0, "warning": 12.0, "critical": 30.0}
 """How long a notification stays (s); the panel keeps every alert."""
+BURST = 3
+"""Most notifications one update sends; more new alerts at once (a fleet-wide HOLD of 100
+boats) make one summary notification for the rest."""
+_RANK = {"critical": 0, "warning": 1, "info": 2}
 
 
 class AlertFeed(Protocol):
@@ -182,10 +186,13 @@ class AlertsPanel:
         self.banner.content = banner_html(items)
         if feed.live:
             fresh = [a for a in items if int(a["id"]) > self._notified]
-            for a in fresh:
-                self._notify(a)
             if fresh:
                 self._notified = max(int(a["id"]) for a in fresh)
+            fresh.sort(key=lambda a: (_RANK.get(str(a.get("severity")), 3), int(a["id"])))
+            for a in fresh[:BURST]:
+                self._notify(a)
+            if len(fresh) > BURST:
+                self._summarise(fresh[BURST:])
             self._close_cleared(items)
 
     def _notify(self, alert: dict[str, Any]) -> None:
@@ -203,6 +210,17 @@ class AlertsPanel:
                 log.warning("could not notify a client of %s", title)
         if alert.get("active") and handles:
             self._open[int(alert["id"])] = handles
+
+    def _summarise(self, rest: list[dict[str, Any]]) -> None:
+        """One notification for alerts beyond the burst, in the colour of the worst."""
+        counts: dict[str, int] = {}
+        for a in rest:
+            counts[str(a.get("severity"))] = counts.get(str(a.get("severity")), 0) + 1
+        worst = min(counts, key=lambda k: _RANK.get(k, 3))
+        text = ", ".join(f"{n} {k}" for k, n in sorted(counts.items(),
+                                                     key=lambda kv: _RANK.get(kv[0], 3)))
+        self._notify({"severity": worst, "kind": f"{len(rest)} more alerts",
+                      "message": f"{text}: see the Alerts tab", "active": False})
 
     def _close_cleared(self, items: list[dict[str, Any]]) -> None:
         """An alert whose condition ended takes its notifications off the screens (the
