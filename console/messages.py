@@ -346,6 +346,12 @@ class ScenarioInfo:
     """The run's scenario configuration."""
     seed: int
     """Seed of the run."""
+    origin: list[float] | None = None
+    """Geodetic origin of the local frame, [latitude, longitude] (degrees); None in a
+    recording made before it was recorded (the map then assumes
+    ``console.agents.geodesy.DEFAULT_ORIGIN``)."""
+    legend: list[list[str]] = dataclasses.field(default_factory=list)
+    """[label, CSS hex colour] of each kind of map object the legend explains."""
     replay: bool = False
     """A recorded run, read-only."""
     start: float | None = None

@@ -133,3 +133,19 @@ class GeoOrigin:
         lat = np.degrees(np.arctan2(p[..., 2], np.hypot(p[..., 0], p[..., 1]) * (1.0 - _E2)))
         lon = np.degrees(np.arctan2(p[..., 1], p[..., 0]))
         return np.asarray(lat), np.asarray(lon)
+
+
+DEFAULT_ORIGIN = GeoOrigin(42.3580, -71.0870)
+"""Origin used when a scenario declares none: MIT Sailing Pavilion on the Charles River,
+where MOOS-IvP and Aquaticus boats are run (degrees)."""
+
+
+def scenario_origin(scenario: object) -> GeoOrigin:
+    """A scenario's geodetic origin (its ``origin()`` hook), or :data:`DEFAULT_ORIGIN`:
+    the frame MAVLink boats, the map's latitude/longitude and a background image share."""
+    hook = getattr(scenario, "origin", None)
+    o = hook() if callable(hook) else None
+    if o is None:
+        return DEFAULT_ORIGIN
+    lat, lon = o
+    return GeoOrigin(float(lat), float(lon))

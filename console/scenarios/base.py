@@ -99,6 +99,9 @@ class Scenario(ABC, Generic[C]):
         signals: signal names accepted by :meth:`handle` (``migrate``).
         layers: optional render layers a client may switch on with the ``show_layer``
             command (costly data such as belief grids); ``()`` for none.
+        legend_markers: (label, CSS hex colour) of each kind of map object the
+            console's legend explains, e.g. ``(("intruder (detected)", "#7a0177"),)``;
+            keep their hues off the option colours.
     """
 
     name: ClassVar[str]
@@ -109,6 +112,7 @@ class Scenario(ABC, Generic[C]):
     actions: ClassVar[tuple[str, ...]] = ()
     signals: ClassVar[tuple[str, ...]] = ()
     layers: ClassVar[tuple[str, ...]] = ()
+    legend_markers: ClassVar[tuple[tuple[str, str], ...]] = ()
 
     config: C
 
@@ -288,7 +292,8 @@ class Scenario(ABC, Generic[C]):
 
     def origin(self) -> tuple[float, float] | None:
         """The geodetic origin (latitude, longitude in degrees) of the local frame, for
-        MAVLink vehicles; None: ``console.server.mavlink.backend.DEFAULT_ORIGIN``.
+        MAVLink vehicles, the map's latitude/longitude and a background image; None:
+        ``console.agents.geodesy.DEFAULT_ORIGIN``.
 
         Example::
 

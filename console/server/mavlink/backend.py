@@ -19,25 +19,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from console.agents.dynamics import FleetDynamics
+from console.agents.geodesy import DEFAULT_ORIGIN as DEFAULT_ORIGIN  # re-exported
 from console.agents.geodesy import GeoOrigin
+from console.agents.geodesy import scenario_origin as scenario_origin  # re-exported
 from console.server.mavlink.vehicle import MavlinkVehicle
 
 if TYPE_CHECKING:
     from console.runtime import Simulation
-    from console.scenarios.base import Scenario
-
-DEFAULT_ORIGIN = GeoOrigin(42.3580, -71.0870)
-"""Origin used when a scenario declares none: MIT Sailing Pavilion on the Charles River,
-where MOOS-IvP and Aquaticus boats are run (degrees)."""
-
-def scenario_origin(scenario: Scenario[Any]) -> GeoOrigin:
-    """The scenario's geodetic origin (its ``origin()`` hook), or :data:`DEFAULT_ORIGIN`."""
-    o = scenario.origin()
-    if o is None:
-        return DEFAULT_ORIGIN
-    lat, lon = o
-    return GeoOrigin(float(lat), float(lon))
-
 
 class MavlinkBackend:
     """Drives the MAVLink rows of a fleet and simulates the others.

@@ -37,6 +37,7 @@ from mcap.writer import CompressionType, Writer
 from pydantic import TypeAdapter
 
 from console import __version__
+from console.agents.geodesy import scenario_origin
 from console.commands import COMMANDS, Command, command_to_dict
 from console.messages import (
     RecordingStatus,
@@ -138,6 +139,10 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "seed": {"type": "integer"}, "dt": _num("tick length (s)"),
             "nod_substeps": {"type": "integer"},
             "start_tick": {"type": "integer"}, "run_index": {"type": "integer"},
+            "origin": {**_NUM_LIST, "description": "geodetic origin of the local frame: "
+                       "[latitude, longitude] (degrees)"},
+            "legend": {"type": "array", "description": "[label, colour] of each kind of "
+                       "map object", "items": {"type": "array", "items": {"type": "string"}}},
             "vehicles": {"type": "array", "items": {"type": "object", "properties": {
                 "name": {"type": "string"}, "model": {"type": "string"}}}},
             "options": {"type": "array", "items": {"type": "string"}},
@@ -269,6 +274,7 @@ def edges_of(sim: Any) -> list[list[int]]:
 def run_meta(sim: Any, *, run_index: int = 0) -> dict[str, Any]:
     """The ``/run/meta`` document of ``sim`` as it is now."""
     sc = sim.scenario
+    o = scenario_origin(sc)
     return {
         "format_version": FORMAT_VERSION,
         "model_version": MODEL_VERSION,
@@ -276,6 +282,9 @@ def run_meta(sim: Any, *, run_index: int = 0) -> dict[str, Any]:
         "config": to_dict(sc.config), "seed": int(sim.seed), "dt": float(sim.dt),
         "nod_substeps": int(getattr(sim, "nod_substeps", 1)),
         "start_tick": int(sim.tick_count), "run_index": run_index,
+        "origin": [float(o.lat_deg), float(o.lon_deg)],
+        "legend": [[str(label), str(color)] for label, color in
+                   getattr(sc, "legend_markers", ())],
         "vehicles": [{"name": n, "model": m.name}
                      for n, m in zip(sim.names, sim.models, strict=True)],
         "options": list(sc.options),
@@ -314,6 +323,8 @@ def scenario_info(meta: dict[str, Any], *, bounds: list[float] | None, run: int,
         vehicles=[v["name"] for v in meta["vehicles"]],
         available=available() if live else [name], dt=float(meta["dt"]), bounds=bounds,
         run=run, fields=fields, config=dict(meta.get("config", {})), seed=int(meta["seed"]),
+        origin=list(meta["origin"]) if meta.get("origin") else None,
+        legend=[list(m) for m in meta.get("legend", ())],
         replay=not live, start=timeline[0] if timeline else None,
         end=timeline[1] if timeline else None)
 
