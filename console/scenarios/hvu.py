@@ -240,6 +240,13 @@ class HVUScenario(Scenario[HVUConfig]):
     Config = HVUConfig
     options = ("patrol", "loiter", "intercept")
     option_colors = ("#2c7fb8", "#41ab5d", "#e31a1c")
+    INTRUDER_KNOWN = "#7a0177"
+    """Map colour of a detected intruder: deep purple, a hue no option uses (intercept
+    is red)."""
+    INTRUDER_UNKNOWN = "#c8a070"
+    """Map colour of an intruder not yet detected: tan."""
+    legend_markers = (("hvu", "#222222"), ("intruder (detected)", INTRUDER_KNOWN),
+                      ("intruder (undetected)", INTRUDER_UNKNOWN))
     actions = ("add_intruder",)
 
     config: HVUConfig
@@ -656,13 +663,13 @@ class HVUScenario(Scenario[HVUConfig]):
                             2).tolist()
 
         objects: list[MapObject] = [{"name": "hvu", "kind": "hvu", "x": hx, "y": hy,
-                    "heading": float(self.hvu.heading[0]), "color": "#222222"}]
+                    "heading": float(self.hvu.heading[0]), "color": self.legend_markers[0][1]}]
         for t in self.intruders:
             objects.append({"name": t.name, "kind": "intruder", "x": round(t.x, 3),
                             "y": round(t.y, 3), "heading": round(t.heading, 3),
                             "speed": t.speed, "known": t.known,
                             "interrogated": t.interrogated,
-                            "color": "#b30000" if t.known else "#fc8d59"})
+                            "color": self.INTRUDER_KNOWN if t.known else self.INTRUDER_UNKNOWN})
         path = np.asarray(c.hvu_path, dtype=float)
         pad = c.patrol_radius + 15.0  # the patrol region's sweep along the path, snugly
         return {

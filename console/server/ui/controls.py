@@ -93,10 +93,10 @@ def opinion_plots(gui: viser.GuiApi, snap: dict[str, Any], selected: int | None
     agents = panels.plotted_agents(len(snap["fleet"]), selected)
     shown = [0] if len(options) == 2 else list(range(min(len(options), 4)))
     x = np.zeros(1)
+    palette = panels.agent_palette(list(snap.get("option_colors") or []))
 
     def agent_series() -> list[uplot.Series]:
-        return [{"label": snap["fleet"][i]["name"],
-                 "stroke": panels.AGENT_PALETTE[i % len(panels.AGENT_PALETTE)],
+        return [{"label": snap["fleet"][i]["name"], "stroke": palette[i % len(palette)],
                  "width": 1.5, "points": {"show": False}} for i in agents]
 
     plots = []
@@ -107,7 +107,7 @@ def opinion_plots(gui: viser.GuiApi, snap: dict[str, Any], selected: int | None
             tuple([x] + [np.zeros(1)] * len(agents)),
             tuple([{"label": "t (s)"}, *agent_series()]), title=title, scales=SCALES_Z,
             aspect=2.6, padding=(14, 16, 0, 0), order=1 + k))
-    ustar: uplot.Series = {"label": "u*", "stroke": "#d62728", "width": 1.0, "dash": (6, 4),
+    ustar: uplot.Series = {"label": "u*", "stroke": "#222222", "width": 1.0, "dash": (6, 4),
              "points": {"show": False}}
     plots.append(gui.add_uplot(
         tuple([x] + [np.zeros(1)] * (len(agents) + 1)),

@@ -19,13 +19,17 @@ import numpy as np
 import shapely
 import viser
 
+from console.server.ui.labels import label_size, place_labels
+
 GREY = (150, 150, 150)
-MARK_LOST = (220, 30, 30)
-MARK_ISOLATED = (240, 150, 0)
-MARK_HELD = (240, 210, 0)
+# Marks are rings around hulls; their hues are kept off every scenario's option hues
+# (tests/test_map_aids.py checks it), so a ring never reads as an option.
+MARK_LOST = (120, 40, 180)
+MARK_ISOLATED = (110, 110, 110)
+MARK_HELD = (235, 235, 0)
 MARK_SELECTED = (20, 20, 20)
 EDGE_COLOR = (120, 140, 160)
-RING_COLOR = (40, 110, 200)
+RING_COLOR = (70, 70, 70)
 
 TRAIL_PERIOD_S = 1.0
 """Sim seconds between trail points."""
@@ -33,6 +37,11 @@ TRAIL_POINTS = 40
 """Trail length in points (so about 40 s of track)."""
 MAX_LABELS = 50
 """Above this fleet size only the selected vehicle is labelled (labels cost bandwidth)."""
+LABEL_PERIOD_S = 0.5
+"""Wall seconds between label placements; in between, labels keep their side of the hull."""
+LABEL_HEIGHT = 0.5
+"""Label font height, as a fraction of the drawn boat length (labels are sized in metres,
+so a placement clear of overlaps stays clear at every zoom)."""
 
 
 def hex_rgb(color: str) -> tuple[int, int, int]:
@@ -165,6 +174,14 @@ def frame_camera(client: viser.ClientHandle, extent: list[float], *,
     cam.look_at = (cx, cy, 0.0)
 
 
+def boat_length_for(snap: dict[str, Any]) -> float:
+    """The length (m) hulls are drawn at for a snapshot's map: 1/32 of the area framed, at
+    least 3 m (real boats, 1–5 m, would vanish on a 400 m map)."""
+    xmin, ymin, xmax, ymax = fleet_extent((snap.get("world") or {}).get("bounds"),
+                                          snap.get("fleet") or [])
+    return max(3.0, max(xmax - xmin, ymax - ymin) / 32.0)
+
+
 def _nice(raw: float) -> float:
     """The 1-2-5 step at or above ``raw`` (grid cells of 10, 20, 50, 100 m …)."""
     raw = max(raw, 1.0)
@@ -229,7 +246,11 @@ class MapLayer:
         self._ring: Any = None
         self._trail: list[deque] = []
         self._trail_t = -math.inf
+        self._label_offsets: dict[str, tuple[float, float]] = {}
+        self._labels_placed = -math.inf
         self.boat_length = 8.0
+        self.cell_m = 10.0
+        """The grid's cell size (m)."""
         self.extent = [-100.0, -100.0, 100.0, 100.0]
         self.scene.set_up_direction("+z")
         # The default HDR environment washes flat colours out seen from above; the
@@ -267,11 +288,10 @@ class MapLayer:
         self._fleet_n, self._objects_key, self._world_key = -1, None, None
         self._trail = [deque(maxlen=TRAIL_POINTS) for _ in snap["fleet"]]
         self._trail_t = -math.inf
+        self._label_offsets, self._labels_placed = {}, -math.inf
         world = snap.get("world") or {}
         self.extent = fleet_extent(world.get("bounds"), snap["fleet"])
-        span = max(self.extent[2] - self.extent[0], self.extent[3] - self.extent[1])
-        # Real boats (1–5 m) vanish on a 400 m map: draw them at a readable size.
-        self.boat_length = max(3.0, span / 32.0)
+        self.boat_length = boat_length_for(snap)
         self._draw_grid()
         self._world_drawn = []
         self._world_key = _world_key(world)
@@ -302,8 +322,11 @@ class MapLayer:
         w, h = xmax - xmin, ymax - ymin
         span = max(w, h)
         cell = _nice(span / 20.0)
+        self.cell_m = cell
+        # Far wider than the area of interest, so zoomed out or on a wide screen the map
+        # never ends in a white band; the lines fade out with distance.
         handle = self.scene.add_grid(
-            "/map/grid", width=w * 1.6, height=h * 1.6, plane="xy",
+            "/map/grid", width=span * 60, height=span * 60, plane="xy",
             cell_size=cell, section_size=cell * 5, cell_color=(215, 222, 230),
             section_color=(175, 188, 200), plane_color=(236, 243, 248), plane_opacity=1.0,
             position=((xmin + xmax) / 2, (ymin + ymax) / 2, -0.2), shadow_opacity=0.0,
@@ -423,9 +446,10 @@ class MapLayer:
                 self._fleet.batched_positions = pos
                 self._fleet.batched_wxyzs = wxyz
                 self._fleet.batched_colors = rgb_u8
-            self._update_labels(fleet, xy, (snap.get("world") or {}).get("vehicle_notes"))
+            self._update_labels(fleet, (snap.get("world") or {}).get("vehicle_notes"))
             self._refresh_world(snap.get("world") or {})
             self._update_objects(snap.get("world") or {})
+            self._position_labels(xy, (snap.get("world") or {}).get("objects") or [])
             self._update_edges(snap.get("edges") or [], xy)
             self._update_trails(snap["t"], xy, rgb_u8)
             self._update_marks(fleet, xy, comm_range)
@@ -437,14 +461,40 @@ class MapLayer:
         if len(fleet) > MAX_LABELS:
             return
         for i, v in enumerate(fleet):
-            self._labels.append(self.scene.add_label(
-                f"/map/labels/{i}", v["name"], position=(v["x"], v["y"], 0.5),
-                font_screen_scale=0.7, anchor="bottom-center"))
+            self._labels.append(self._add_label(f"/map/labels/{i}", v["name"],
+                                                (v["x"], v["y"])))
 
-    def _update_labels(self, fleet: list[dict[str, Any]], xy: np.ndarray,
+    def _add_label(self, name: str, text: str, xy: tuple[float, float]) -> Any:
+        """A map label sized in metres (see :data:`LABEL_HEIGHT`), centred on its box."""
+        return self.scene.add_label(
+            name, text, position=(float(xy[0]), float(xy[1]), 0.5), font_size_mode="scene",
+            font_scene_height=LABEL_HEIGHT * self.boat_length, anchor="center-center")
+
+    def _position_labels(self, xy: np.ndarray, objs: list[dict[str, Any]]) -> None:
+        """Put every label beside its hull, clear of the others (:func:`place_labels`),
+        re-placed every :data:`LABEL_PERIOD_S`; in between each keeps its offset."""
+        handles = [*self._labels, *self._object_labels]
+        keys = [f"v{i}" for i in range(len(self._labels))] + [
+            f"o{o.get('name', k)!s}" for k, o in enumerate(objs[:len(self._object_labels)])]
+        anchors = np.vstack([xy[:len(self._labels)].reshape(-1, 2),
+                             np.array([[float(o["x"]), float(o["y"])] for o in objs]
+                                      ).reshape(-1, 2)[:len(self._object_labels)]])
+        now = time.monotonic()
+        if now - self._labels_placed >= LABEL_PERIOD_S or any(
+                k not in self._label_offsets for k in keys):
+            self._labels_placed = now
+            font = LABEL_HEIGHT * self.boat_length
+            boxes = place_labels(anchors, [label_size(h.text, font) for h in handles],
+                                 hull_radius=0.55 * self.boat_length)
+            self._label_offsets = {k: (b.centre[0] - a[0], b.centre[1] - a[1])
+                                   for k, b, a in zip(keys, boxes, anchors, strict=True)}
+        for h, k, a in zip(handles, keys, anchors, strict=True):
+            dx, dy = self._label_offsets[k]
+            h.position = (float(a[0] + dx), float(a[1] + dy), 0.5)
+
+    def _update_labels(self, fleet: list[dict[str, Any]],
                        notes: dict[str, str] | None = None) -> None:
         """Each label: the name, the scenario's note on the vehicle, then its link state."""
-        off = 0.6 * self.boat_length
         notes = notes or {}
         for i, h in enumerate(self._labels):
             v = fleet[i]
@@ -459,7 +509,6 @@ class MapLayer:
             text = v["name"] + flag
             if h.text != text:
                 h.text = text
-            h.position = (float(xy[i, 0]), float(xy[i, 1] + off), 0.5)
 
     def _update_objects(self, world: dict[str, Any]) -> None:
         """World objects: vessels (:data:`HULL_KINDS`) as hulls along their heading, the
@@ -475,10 +524,8 @@ class MapLayer:
             self._object_labels = []
             self._objects_key = key
             for k, o in enumerate(objs):
-                self._object_labels.append(self.scene.add_label(
-                    f"/map/objects/labels/{k}", _map_label(o),
-                    position=(float(o["x"]), float(o["y"]), 0.5), font_screen_scale=0.7,
-                    anchor="top-center"))
+                self._object_labels.append(self._add_label(
+                    f"/map/objects/labels/{k}", _map_label(o), (float(o["x"]), float(o["y"]))))
         if not objs:
             return
         pos = np.array([[float(o["x"]), float(o["y"]), 0.15] for o in objs])
@@ -503,8 +550,7 @@ class MapLayer:
                 h.batched_positions = pos[rows]
                 h.batched_wxyzs = wxyz[rows]
                 h.batched_colors = rgb[rows]
-        for h, p, o in zip(self._object_labels, pos, objs, strict=False):
-            h.position = (float(p[0]), float(p[1] - 0.6 * self.boat_length), 0.5)
+        for h, o in zip(self._object_labels, objs, strict=False):
             text = _map_label(o)
             if h.text != text:
                 h.text = text

@@ -15,10 +15,41 @@ from typing import Any
 import numpy as np
 
 AGENT_PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b",
-                 "#e377c2", "#7f7f7f", "#bcbd22", "#17becf", "#393b79", "#637939")
-"""Line colours of the per-agent plot series (agents are not option-coloured there: their
-option changes, their identity does not)."""
+                 "#e377c2", "#7f7f7f", "#bcbd22", "#17becf", "#393b79", "#637939",
+                 "#8c6d31", "#843c39", "#7b4173", "#3182bd", "#e6550d", "#31a354",
+                 "#756bb1", "#636363", "#9c9ede", "#cedb9c", "#e7cb94", "#ad494a")
+"""Candidate line colours of the per-agent plot series (agents are not option-coloured
+there: their option changes, their identity does not); :func:`agent_palette` keeps the
+ones whose hue is clear of the scenario's option colours."""
+HUE_GAP_DEG = 20.0
+"""Least hue difference (degrees) between an option colour and a plot line's colour."""
 
+
+def _hue_sat(color: str) -> tuple[float, float, int]:
+    """(hue in degrees, HLS saturation, max − min channel) of a CSS hex colour."""
+    import colorsys
+
+    c = color.lstrip("#")
+    rgb = tuple(int(c[k:k + 2], 16) for k in (0, 2, 4))
+    h, _, s = colorsys.rgb_to_hls(*(v / 255.0 for v in rgb))
+    return h * 360.0, s, max(rgb) - min(rgb)
+
+
+def agent_palette(option_colors: list[str]) -> list[str]:
+    """The plot-line colours for a scenario: :data:`AGENT_PALETTE` without any colour
+    whose hue is within :data:`HUE_GAP_DEG` of an option colour's (greys stay)."""
+    def chromatic(c: str) -> bool:
+        _, s, spread = _hue_sat(c)
+        return s > 0.25 and spread > 40
+
+    option_hues = [_hue_sat(c)[0] for c in option_colors if chromatic(c)]
+    out = []
+    for c in AGENT_PALETTE:
+        h = _hue_sat(c)[0]
+        if not chromatic(c) or all(min(abs(h - o) % 360, 360 - abs(h - o) % 360) >= HUE_GAP_DEG
+                                   for o in option_hues):
+            out.append(c)
+    return out
 
 
 def esc(v: Any) -> str:
@@ -54,18 +85,27 @@ def swatch(color: str, *, shape: str = "square") -> str:
     return f'<span class="cbpa-swatch{shape_class}" style="background:{esc(color)}"></span>'
 
 
-def legend_html(options: list[str], colors: list[str], *, intruders: bool) -> str:
-    """The map legend: option colours and the vehicle marks."""
+def legend_html(options: list[str], colors: list[str], *,
+                markers: list[list[str]] | tuple[tuple[str, str], ...] = ()) -> str:
+    """The map legend: option colours, the scenario's map objects (``markers``:
+    (label, colour) pairs, e.g. detected and undetected intruders) and the ring marks.
+    The ring colours are :mod:`console.server.ui.map`'s."""
+    from console.server.ui.map import MARK_HELD, MARK_ISOLATED, MARK_LOST, RING_COLOR
+
+    def css(rgb: tuple[int, int, int]) -> str:
+        return "#{:02x}{:02x}{:02x}".format(*rgb)
+
     items = [f"{swatch(c)}{esc(o)}" for o, c in zip(options, colors, strict=False)]
     items.append(f"{swatch('#dcdcdc')}undecided (pale)")
-    marks = [f"{swatch('#dc1e1e', shape='round')}no link",
-             f"{swatch('#f0d200', shape='round')}hold",
-             f"{swatch('#f09600', shape='round')}isolated",
-             f"{swatch('#2870c8', shape='round')}comm range"]
-    if intruders:
-        marks.insert(0, f"{swatch('#d62728')}intruder")
-    return ('<div class="cbpa"><div>' + " &nbsp; ".join(items) + "</div>"
-            '<div class="cbpa-soft">' + " &nbsp; ".join(marks) + "</div></div>")
+    objects = [f"{swatch(c)}{esc(label)}" for label, c in markers]
+    marks = [f"{swatch(css(MARK_LOST), shape='round')}no link",
+             f"{swatch(css(MARK_HELD), shape='round')}hold",
+             f"{swatch(css(MARK_ISOLATED), shape='round')}isolated",
+             f"{swatch(css(RING_COLOR), shape='round')}comm range"]
+    rows = [items, objects, marks] if objects else [items, marks]
+    return ('<div class="cbpa" data-testid="legend">' + "".join(
+        f'<div{" class=cbpa-soft" if k else ""}>' + " &nbsp; ".join(r) + "</div>"
+        for k, r in enumerate(rows)) + "</div>")
 
 
 def status_html(snap: dict[str, Any]) -> str:
