@@ -25,6 +25,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 import viser
 
+from console.agents.geodesy import DEFAULT_ORIGIN, GeoOrigin
 from console.commands import (
     SEED_MAX,
     SPEED_MAX_MPS,
@@ -54,6 +55,7 @@ from console.server.static import stylesheet_html
 from console.server.ui import controls, panels
 from console.server.ui.analysis import BifurcationWorker, operating_point
 from console.server.ui.map import MapLayer, frame_camera, ray_to_ground
+from console.server.ui.measure import MapReadouts
 
 log = logging.getLogger(__name__)
 
@@ -98,6 +100,7 @@ class ConsoleUI:
         self.map_hz = float(map_hz)
         self.panel_hz = float(panel_hz)
         self.map = MapLayer(server)
+        self.readouts = MapReadouts(server)  # each browser's scale bar, click, measure
         self.history = panels.History()
         self.bifurcation = BifurcationWorker()
         self.selected: int | None = None
@@ -202,8 +205,9 @@ class ConsoleUI:
             self.metrics = gui.add_html("", order=0)
         with self.tab_events:
             self.events = gui.add_html("", order=0)
-        self.side.dock_right()
-        self.side.set_width(400)
+        # One column at the left for both panels: the map gets the rest of the window,
+        # full height (at 1366 px wide ~1000 px of map, where two side columns left 588).
+        self.side.dock_below(gui.main_panel)
 
     def _build_run_tab(self) -> None:
         gui = self.server.gui
@@ -335,7 +339,7 @@ class ConsoleUI:
             self._select(None)
         self.legend.content = panels.legend_html(
             list(info.options), list(info.option_colors),
-            intruders="add_intruder" in info.actions)
+            markers=info.legend)
         self.actions_folder.visible = "add_intruder" in info.actions
         for h in self._scenario_controls:
             h.remove()
@@ -356,6 +360,8 @@ class ConsoleUI:
         self._build_plots(snap)
         self.history.clear()
         self.map.reset(snap)
+        self.readouts.set_map(GeoOrigin(*info.origin) if info.origin else DEFAULT_ORIGIN,
+                              self.map.cell_m)
         for client in self.server.get_clients().values():
             self._on_connect(client)  # re-frame every browser on the new map
         self._params_version = -1
@@ -505,6 +511,8 @@ class ConsoleUI:
             return
         snap = self.source.latest_snapshot()
         x, y = hit
+        if self.readouts.on_click(event.client, x, y):
+            return  # the operator is measuring
         near = self.map.nearest_vehicle(snap, x, y)
         self._caller.client = event.client
         if near is not None:
