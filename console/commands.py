@@ -39,6 +39,9 @@ HEADING_MIN_DEG, HEADING_MAX_DEG = -360.0, 720.0
 """Accepted intruder headings (nautical degrees), normalised to [0, 360)."""
 SPEED_MAX_MPS = 10.0
 """Fastest dropped intruder (m/s)."""
+INTRUDER_HEADING_DEG = 180.0
+"""Heading of a dropped intruder when none is given (nautical degrees: due south), in the
+command, the REST API and the console's slider alike."""
 STEP_TICKS_MAX = 10_000
 """Most ticks one step command may ask for."""
 WARP_MIN, WARP_MAX = 1.0, 50.0
@@ -202,7 +205,7 @@ class AddIntruder(Command):
     kind: ClassVar[str] = "add_intruder"
     x: float = 0.0
     y: float = 0.0
-    heading: float = 0.0
+    heading: float = INTRUDER_HEADING_DEG
     speed: float = 1.0
     name: str | None = None
 

@@ -24,6 +24,7 @@ from console.commands import (
     COORD_MAX_M,
     HEADING_MAX_DEG,
     HEADING_MIN_DEG,
+    INTRUDER_HEADING_DEG,
     KEY_MAX,
     NAME_MAX,
     NUMBER_MAX,
@@ -122,7 +123,8 @@ class IntruderRequest(_Strict):
 
     x: Number = Field(description="east (m)", ge=-COORD_MAX_M, le=COORD_MAX_M)
     y: Number = Field(description="north (m)", ge=-COORD_MAX_M, le=COORD_MAX_M)
-    heading: Number = Field(0.0, description="nautical degrees (0 = north, clockwise)",
+    heading: Number = Field(INTRUDER_HEADING_DEG,
+                            description="nautical degrees (0 = north, clockwise)",
                             ge=HEADING_MIN_DEG, le=HEADING_MAX_DEG)
     speed: Number = Field(1.0, description="m/s", ge=0.0, le=SPEED_MAX_MPS)
     name: Name | None = Field(None, description="optional label")
@@ -192,7 +194,7 @@ class AddIntruderCommand(_CommandModel):
     kind: Literal["add_intruder"]
     x: Number = Field(0.0, ge=-COORD_MAX_M, le=COORD_MAX_M, description="east (m)")
     y: Number = Field(0.0, ge=-COORD_MAX_M, le=COORD_MAX_M, description="north (m)")
-    heading: Number = Field(0.0, ge=HEADING_MIN_DEG, le=HEADING_MAX_DEG,
+    heading: Number = Field(INTRUDER_HEADING_DEG, ge=HEADING_MIN_DEG, le=HEADING_MAX_DEG,
                             description="nautical degrees")
     speed: Number = Field(1.0, ge=0.0, le=SPEED_MAX_MPS, description="m/s")
     name: Name | None = None

@@ -27,6 +27,7 @@ import viser
 
 from console.agents.geodesy import DEFAULT_ORIGIN, GeoOrigin
 from console.commands import (
+    INTRUDER_HEADING_DEG,
     SEED_MAX,
     SPEED_MAX_MPS,
     WARP_MAX,
@@ -225,7 +226,8 @@ class ConsoleUI:
         self.actions_folder = gui.add_folder("Operator actions", order=1)
         with self.actions_folder:
             self.drop_mode = gui.add_checkbox("Click map drops an intruder", True)
-            self.intr_heading = gui.add_slider("Intruder heading (°)", 0, 359, 1, 180)
+            self.intr_heading = gui.add_slider("Intruder heading (°)", 0, 359, 1,
+                                              INTRUDER_HEADING_DEG)
             self.intr_speed = gui.add_slider("Intruder speed (m/s)", 0.0, SPEED_MAX_MPS, 0.1,
                                             1.0)
         self.signals_folder = gui.add_folder("Signals", order=2)
