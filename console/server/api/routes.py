@@ -51,6 +51,7 @@ from console.server.api.models import (
     StepRequest,
     WarpRequest,
 )
+from console.server.api.rounding import RoundedJSONResponse
 from console.server.runner import Runner
 from console.server.security import (
     TOKEN_COOKIE,
@@ -101,6 +102,7 @@ def create_app(runner: Runner, token: str | None = None, *,
         responses=RESPONSES,
         static_url=DOCS_ASSETS_URL,
         favicon_url=ICON_URL,
+        default_response_class=RoundedJSONResponse,
     )
     app.mount(STATIC_URL, StaticFiles(directory=STATIC_DIR), name="static")
 
@@ -158,6 +160,14 @@ def _require_token(app: FastAPI, token: str) -> None:
 
 def _read_routes(app: FastAPI, runner: Runner, gw: Gateway) -> None:
     """GET: health, state, scenario, events, one vehicle, parameters."""
+
+    @app.get("/api", tags=["state"])
+    def index() -> dict[str, Any]:
+        """What this API offers: its documentation pages and every endpoint (the link
+        ``cbpa serve`` prints)."""
+        paths = sorted(p for p in app.openapi()["paths"] if p.startswith("/api/"))
+        return {"name": app.title, "version": __version__, "docs": "/docs",
+                "redoc": "/redoc", "openapi": "/openapi.json", "endpoints": paths}
 
     @app.get("/api/health", response_model=Health, tags=["state"])
     def health() -> Health:
