@@ -50,6 +50,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="fleet file mapping vehicles to MAVLink endpoints")
     p.add_argument("--signing-passphrase", default=None, metavar="PHRASE",
                    help="sign MAVLink 2 traffic with sha256(PHRASE) (as MAVProxy derives it)")
+    p.add_argument("--background", default=None, metavar="FILE",
+                   help="a georeferenced image under the map: PNG/JPEG with a world file "
+                        "beside it (.pgw/.jgw/.wld), or a GeoTIFF; read locally, no "
+                        "internet")
+    p.add_argument("--background-frame", default=None, choices=("lonlat", "local"),
+                   help="the world file's coordinates: lonlat (WGS-84 degrees, the "
+                        "default for world files) or local (the scenario's metres); a "
+                        "GeoTIFF's own tags decide when not given")
     p.set_defaults(func=run)
 
 
@@ -124,7 +132,7 @@ def _print_error(message: str) -> None:
 def run(args: argparse.Namespace) -> int:
     """Carry out ``cbpa serve``."""
     from console.scenarios import available
-    from console.server.app import serve
+    from console.server.app import PortInUseError, serve
     from console.server.runner import Runner, make_simulation
     from console.server.security import resolve_token
 
@@ -152,6 +160,16 @@ def run(args: argparse.Namespace) -> int:
         probe = make_simulation(args.scenario, args.seed, args.config, overrides)
     except ConfigError as exc:
         raise CLIError(str(exc)) from None
+    background = None
+    if args.background is not None:
+        from console.agents.geodesy import scenario_origin
+        from console.server.ui.background import BackgroundError, load_background
+
+        try:
+            background = load_background(args.background, scenario_origin(probe.scenario),
+                                         frame=args.background_frame)
+        except BackgroundError as exc:
+            raise CLIError(f"--background: {exc}") from None
     folder = None if args.no_record else recordings_folder(args.out)
     backend = _backend_factory(args, getattr(probe.scenario, "origin", None))
     sim = probe if backend is None else make_simulation(
@@ -170,7 +188,9 @@ def run(args: argparse.Namespace) -> int:
                     recorder_factory=recorder)
     try:
         serve(runner, host=args.host, port=args.port, api_port=args.api_port, token=token,
-              allow_origins=tuple(args.allow_origins))
+              allow_origins=tuple(args.allow_origins), background=background)
+    except PortInUseError as exc:
+        raise CLIError(str(exc)) from None
     finally:
         close = getattr(backend, "close", None)
         if callable(close):

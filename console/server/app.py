@@ -49,6 +49,7 @@ from console.server.security import (
     token_matches,
     url_host,
 )
+from console.server.ui.background import Background
 from console.server.ui.console import ConsoleUI
 
 log = logging.getLogger(__name__)
@@ -65,6 +66,33 @@ def free_port(host: str = "127.0.0.1") -> int:
         s.bind((probe, 0))
         return int(s.getsockname()[1])
 
+
+
+class PortInUseError(OSError):
+    """A port the console was told to use is taken (by another program or console)."""
+
+
+def check_port_free(host: str, port: int, what: str) -> None:
+    """Bind ``port`` on ``host`` for a moment, as the server is about to.
+
+    Raises:
+        PortInUseError: it cannot be bound (the message names the port and ``what`` it is for).
+    """
+    if port == 0:
+        return
+    h = host.strip("[]")
+    infos = socket.getaddrinfo(h or None, port, type=socket.SOCK_STREAM,
+                               flags=socket.AI_PASSIVE)
+    for family, kind, proto, _, addr in infos:
+        with socket.socket(family, kind, proto) as s:
+            # as asyncio's and uvicorn's servers do, so a port in TIME_WAIT counts as free
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                s.bind(addr)
+            except OSError as exc:
+                raise PortInUseError(exc.errno, f"{what} port {port} on {host} is taken "
+                                f"({exc.strerror}); stop what uses it or choose another "
+                                "port") from None
 
 
 ViserGuard = Callable[[Any], "str | None"]
@@ -278,17 +306,21 @@ class ConsoleServer:
         map_hz: map redraws per second.
         allow_origins: browser origins allowed besides the console's own (e.g. a
             dashboard at ``http://127.0.0.1:3000``).
+        background: a georeferenced image to lay under the map
+            (:func:`~console.server.ui.background.load_background`), or None.
     """
 
     def __init__(self, runner: Runner, *, host: str = "127.0.0.1", port: int = 8080,
                  api_port: int = 8000, token: str | None = None,
-                 map_hz: float = 10.0, allow_origins: tuple[str, ...] = ()) -> None:
+                 map_hz: float = 10.0, allow_origins: tuple[str, ...] = (),
+                 background: Background | None = None) -> None:
         if token is None and needs_token(host):
             raise ValueError(f"host: a token is required to bind {host!r} (only 127.0.0.1 "
                              "and ::1 are served without one)")
         self.runner = runner
         self.host, self.token, self.map_hz = host, token, map_hz
         self.allow_origins = tuple(allow_origins)
+        self.background = background
         self.port = port or free_port(host)
         self.api_port = api_port or free_port(host)
         self.viser: viser.ViserServer | None = None
@@ -297,7 +329,20 @@ class ConsoleServer:
         self._guarded_port = -1  # viser's port once its handshakes are guarded
 
     def start(self) -> ConsoleServer:
-        """Start everything; returns once the UI and API accept connections."""
+        """Start everything; returns once the UI and API accept connections.
+
+        Raises:
+            PortInUseError: the UI or API port is taken; nothing is left running.
+        """
+        check_port_free(self.host, self.port, "--port (UI)")
+        check_port_free(self.host, self.api_port, "--api-port (REST API)")
+        try:
+            return self._start()
+        except BaseException:
+            self.stop()
+            raise
+
+    def _start(self) -> ConsoleServer:
         if not self.runner.running:
             self.runner.start()
         ports = (self.port, self.api_port)
@@ -306,14 +351,11 @@ class ConsoleServer:
             # The guard is in place before viser binds: no request ever goes unchecked.
             guard_viser_port(self.port, viser_guard(policy, None))
             self.viser = viser.ViserServer(host=self.host, port=self.port, verbose=False)
-            if self.viser.get_port() != self.port:  # viser moves on if the port is taken
-                guard_viser_port(self.viser.get_port(), viser_guard(
-                    OriginPolicy.for_server(self.host, (self.viser.get_port(), self.api_port),
-                                            self.allow_origins), None))
-                guard_viser_port(self.port, None)
-                self.port = self.viser.get_port()
-                policy = OriginPolicy.for_server(self.host, (self.port, self.api_port),
-                                                 self.allow_origins)
+            if self.viser.get_port() != self.port:
+                # viser silently moves on when the port is taken (it was free a moment ago)
+                raise PortInUseError(98, f"--port (UI) port {self.port} on {self.host} is taken "
+                                f"(viser moved to {self.viser.get_port()}); stop what uses "
+                                "it or choose another port")
         else:
             upstream = free_port()
             inner = OriginPolicy.for_server("127.0.0.1", (upstream,))
@@ -333,6 +375,8 @@ class ConsoleServer:
         # an outside server: any client could expose the console that way. Never.
         self.viser.request_share_url = _no_share_url  # type: ignore[method-assign]
         self.ui = ConsoleUI(self.viser, self.runner, map_hz=self.map_hz).start()
+        if self.background is not None:
+            self.background.draw(self.viser.scene)  # stays for every run of this server
         api = _UvicornThread(create_app(self.runner, token=self.token, policy=policy),
                              self.host, self.api_port)
         api.start()
@@ -346,7 +390,7 @@ class ConsoleServer:
         shown = url_host(self.host)
         q = f"?token={self.token}" if self.token else ""
         api = f"http://{shown}:{self.api_port}"
-        return URLs(ui=f"http://{shown}:{self.port}/{q}", api=f"{api}/api",
+        return URLs(ui=f"http://{shown}:{self.port}/{q}", api=f"{api}/api{q}",
                     docs=f"{api}/docs{q}")
 
     def stop(self) -> None:
@@ -359,6 +403,8 @@ class ConsoleServer:
         if self.viser is not None:
             self.viser.stop()
             guard_viser_port(self._guarded_port, None)
+            guard_viser_port(self.port, None)
+            self.viser = None
         self.runner.stop()
 
     def __enter__(self) -> ConsoleServer:
@@ -372,10 +418,11 @@ def serve(runner: Runner, *, host: str = "127.0.0.1", port: int = 8080,
           api_port: int = 8000, token: str | None = None,
           announce: Callable[[str], None] = print,
           stop_event: threading.Event | None = None,
-          allow_origins: tuple[str, ...] = ()) -> None:
+          allow_origins: tuple[str, ...] = (), background: Background | None = None
+          ) -> None:
     """Run the console until Ctrl-C (or ``stop_event``), then stop everything cleanly."""
     server = ConsoleServer(runner, host=host, port=port, api_port=api_port, token=token,
-                           allow_origins=allow_origins)
+                           allow_origins=allow_origins, background=background)
     server.start()
     urls = server.urls
     sim = runner.sim
@@ -384,6 +431,18 @@ def serve(runner: Runner, *, host: str = "127.0.0.1", port: int = 8080,
     announce(f"  REST API  {urls.api}   (OpenAPI docs: {urls.docs})")
     if runner.recording:
         announce(f"  recording {runner.recording}")
+    if background is not None:
+        x0, y0, x1, y1 = background.extent
+        announce(f"  background {background.source}: {x1 - x0:.0f} × {y1 - y0:.0f} m at "
+                 f"x {x0:.0f}..{x1:.0f}, y {y0:.0f}..{y1:.0f} m")
+
+    def reset_announced(sim: Any) -> None:
+        # each reset starts a new recording: say where it goes (clock thread, so brief)
+        if runner.recording:
+            announce(f"  reset: {sim.scenario.name}, seed {sim.seed}; recording "
+                     f"{runner.recording}")
+
+    runner.on_reset.append(reset_announced)
     announce("Ctrl-C to stop.")
     stop = stop_event or threading.Event()
     if threading.current_thread() is threading.main_thread():
