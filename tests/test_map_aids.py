@@ -167,3 +167,19 @@ def test_legend_shows_each_kind_of_intruder_in_its_map_colour() -> None:
                               markers=hvu.legend_markers)
     for label, color in hvu.legend_markers:
         assert label in html and color in html
+
+
+def test_plot_axes_write_ticks_in_a_margin() -> None:
+    from console.server.ui import axes
+
+    assert axes.ticks(0.0, 2.04, 6) == pytest.approx([0.0, 0.4, 0.8, 1.2, 1.6, 2.0])
+    assert axes.tick_text(-0.4) == "−0.4" and axes.tick_text(1e-15) == "0"
+    plot = np.full((220, 360, 3), 255, np.uint8)
+    out = axes.cartesian(plot, (0.0, 2.0, -1.0, 1.0), pad=6, xlabel="u (1/s)", ylabel="z")
+    assert out.shape[0] > 220 and out.shape[1] > 360
+    left = out[:, :40]
+    below = out[-30:, :]
+    assert (left < 128).any() and (below < 128).any()  # tick labels were drawn
+    polar = axes.polar(np.full((220, 220, 3), 200, np.uint8), 2.0)
+    assert polar.shape == (280, 280, 3)
+    assert (polar[:30] < 128).any()  # "0°" above the rim

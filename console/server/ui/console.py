@@ -53,7 +53,7 @@ from console.commands import (
 from console.messages import ScenarioInfo
 from console.scenarios.config import FieldInfo
 from console.server.static import stylesheet_html
-from console.server.ui import controls, panels
+from console.server.ui import axes, controls, panels
 from console.server.ui.analysis import BifurcationWorker, operating_point
 from console.server.ui.map import MapLayer, frame_camera, ray_to_ground
 from console.server.ui.measure import MapReadouts
@@ -661,14 +661,16 @@ class ConsoleUI:
             return
         self._last_bif = now
         point = operating_point(res, snap)
-        self.bif_image.image = panels.bifurcation_image(res, point)
-        ustar = res.get("u_star")
         u_lo, u_hi, a_lo, a_hi = panels.bifurcation_ranges(res, point)
+        self.bif_image.image = axes.cartesian(
+            panels.bifurcation_image(res, point), (u_lo, u_hi, a_lo, a_hi),
+            pad=panels.BIFURCATION_PAD_PX, xlabel="attention u (1/s)", ylabel="⟨z, φ⟩")
+        ustar = res.get("u_star")
         text = (f"u* = <b>{ustar:.4g}</b> 1/s ({panels.esc(res.get('title', ''))}) · fleet "
                 f"mean u = <b>{point[0]:.3g}</b>, amplitude <b>{point[1]:.3g}</b>"
                 if ustar is not None and point is not None else "")
         text += (f'<div class="cbpa-dim">x: attention u from {u_lo:g} to {u_hi:.3g} 1/s · '
-                 f"y: amplitude ⟨z, φ⟩ from {a_lo:.3g} to {a_hi:.3g} · red dotted: u* · "
+                 f"y: amplitude ⟨z, φ⟩ from {a_lo:.3g} to {a_hi:.3g} · dotted: u* · "
                  "orange: the fleet now</div>")
         if res.get("error"):
             text += f'<div class="cbpa-dim">{panels.esc(res["error"])}</div>'
@@ -697,9 +699,9 @@ class ConsoleUI:
             if ins is not None:
                 weights = ins["weights"]
                 self._weights = weights
-                self.inspect_image.image = panels.utility_image(
+                self.inspect_image.image = axes.polar(panels.utility_image(
                     ins["combined"], ins["speeds"], decision=ins["decision"],
-                    actual=(v["heading"], v["speed"]))
+                    actual=(v["heading"], v["speed"])), float(ins["speeds"][-1]))
         weights = weights if weights is not None else self._weights
         self._set_html(self.inspect_text, "inspect",
                        panels.vehicle_html(v, options, colors, nbrs, weights))

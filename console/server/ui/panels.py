@@ -408,6 +408,10 @@ def utility_image(combined: np.ndarray, speeds: np.ndarray, *, decision: tuple[f
     return img
 
 
+BIFURCATION_PAD_PX = 6
+"""Inset (px) of the data area of :func:`bifurcation_image` on every side."""
+
+
 def bifurcation_ranges(result: dict[str, Any], point: tuple[float, float] | None
                        ) -> tuple[float, float, float, float]:
     """(u_lo, u_hi, a_lo, a_hi): the axes of :func:`bifurcation_image`."""
@@ -429,7 +433,7 @@ def bifurcation_image(result: dict[str, Any], point: tuple[float, float] | None,
     """
     img = np.full((height, width, 3), 255, dtype=np.uint8)
     u_lo, u_hi, a_lo, a_hi = bifurcation_ranges(result, point)
-    pad = 6
+    pad = BIFURCATION_PAD_PX
 
     def to_px(u: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         x = pad + (np.asarray(u) - u_lo) / (u_hi - u_lo) * (width - 2 * pad)
@@ -464,7 +468,7 @@ def bifurcation_image(result: dict[str, Any], point: tuple[float, float] | None,
     if us is not None:
         x, _ = to_px(np.array([us]), np.array([0.0]))
         xi = int(np.clip(round(float(x[0])), 0, width - 1))
-        img[pad:height - pad:3, xi] = (214, 39, 40)
+        img[pad:height - pad:3, xi] = (60, 60, 60)  # u*, dotted (no option's hue)
     for br in result.get("branches", []):
         u = np.asarray(br["u"], dtype=float)
         a = np.asarray(br["amplitude"], dtype=float)
