@@ -16,15 +16,11 @@ from typing import Any
 import numpy as np
 import pytest
 from conftest import make_action_sim
-from test_browser import (
-    LOADED_S,
-    canvas_box,
-    crop,
-    open_console_page,
-    serve_console,
-    shot,
-    wait_until,
-)
+from test_browser import LOADED_S, canvas_box, crop, shot, wait_until
+
+# test_browser's module fixtures: the action demo served at 1×, and Chromium on it
+from test_browser import console as console
+from test_browser import page as page
 
 from console.agents.geodesy import DEFAULT_ORIGIN
 from console.server.app import ConsoleServer
@@ -33,18 +29,6 @@ from console.server.ui.background import load_background, write_world_file
 from console.server.ui.measure import MapReadout
 
 pytestmark = pytest.mark.browser
-
-
-@pytest.fixture(scope="module")
-def console() -> Iterator[ConsoleServer]:
-    with serve_console(make_action_sim()) as server:
-        yield server
-
-
-@pytest.fixture(scope="module")
-def page(console: ConsoleServer) -> Iterator[Any]:
-    with open_console_page(console) as pg:
-        yield pg
 
 
 def _readout(console: ConsoleServer) -> MapReadout:
