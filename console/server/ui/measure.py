@@ -1,7 +1,7 @@
 """Each operator's map readout: scale bar, grid cell, clicked point, and a measuring tool.
 
 One :class:`MapReadout` per browser, in a small floating panel of that browser's own
-(``client.gui``) over the bottom-left of the map, drawing in that browser's own scene
+(``client.gui``) over the bottom-right of the map, drawing in that browser's own scene
 (``client.scene``), so one operator's measurement never shows on another's screen.
 
 * **Scale bar**: recomputed from the browser's camera each time it reports a move
@@ -134,7 +134,7 @@ class MapReadout:
             self.where = gui.add_html(self._where_html(), order=1)
             self.toggle = gui.add_checkbox("Measure (click two points)", False, order=2)
             self.readout = gui.add_html(self._measure_html(), order=3, visible=False)
-        self.panel.float(x=12, y=-12, width=340, height=132)  # the map's bottom-left
+        self.panel.float(x=-12, y=-12, width=340, height=132)  # the map's bottom-right
         self.toggle.on_update(self._on_toggle)
         client.camera.on_update(self._on_camera)
 
