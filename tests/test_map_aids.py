@@ -138,9 +138,8 @@ def test_marks_and_objects_never_take_an_options_hue(name: str) -> None:
     world = sim.snapshot()["world"]
     objects = [map_module.hex_rgb(o["color"]) for o in world.get("objects") or []
                if "color" in o]
-    if name == "hvu":  # an intruder of each kind, as the scenario draws them
-        objects += [map_module.hex_rgb(c) for c in (scenario_class("hvu").INTRUDER_KNOWN,
-                                                     scenario_class("hvu").INTRUDER_UNKNOWN)]
+    # every kind the legend names (HVU intruders, CTF's red team, seek-and-sample points)
+    objects += [map_module.hex_rgb(c) for _, c in scenario_class(name).legend_markers]
     for rgb in marks + objects:
         if not _chromatic(rgb):
             continue
@@ -163,6 +162,7 @@ def test_plot_lines_never_take_an_options_hue(name: str) -> None:
 
 def test_legend_shows_each_kind_of_intruder_in_its_map_colour() -> None:
     hvu = scenario_class("hvu")
+    assert {c for _, c in hvu.legend_markers} >= {hvu.INTRUDER_KNOWN, hvu.INTRUDER_UNKNOWN}
     html = panels.legend_html(list(hvu.options), list(hvu.option_colors),
                               markers=hvu.legend_markers)
     for label, color in hvu.legend_markers:

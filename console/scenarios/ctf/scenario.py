@@ -113,6 +113,8 @@ class CTFScenario(Scenario[CTFConfig]):
     options = OPTIONS
     # Neither red nor blue: those are the teams' colours (red boats, halves, flags).
     option_colors = ("#f59e0b", "#16a34a")
+    legend_markers = (("red team, flags", RED_COLOR), ("red, tagged", "#f4a6b0"),
+                      ("blue flag", BLUE_COLOR))
 
     config: CTFConfig
 
@@ -374,7 +376,7 @@ class CTFScenario(Scenario[CTFConfig]):
                             "x": float(g.fleet.x[b]), "y": float(g.fleet.y[b]),
                             "heading": float(g.fleet.heading[b]),
                             "speed": float(g.fleet.speed[b]),
-                            "color": "#f4a6b0" if g.tagged[b] else RED_COLOR,
+                            "color": self.legend_markers[1][1] if g.tagged[b] else RED_COLOR,
                             "tagged": bool(g.tagged[b]), "has_flag": bool(g.has_flag[b]),
                             "tag_ready": bool(g.cooldown[b] >= r.tag_cooldown)})
         lines: list[Line] = [

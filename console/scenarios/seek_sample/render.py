@@ -40,7 +40,7 @@ def render_scene(sc: SeekSampleScenario, sim: Simulation) -> RenderData:
                             "x": round(float(sc.sample_xy[k, 0]), 2),
                             "y": round(float(sc.sample_xy[k, 1]), 2), "heading": 0.0,
                             "sampled": taken, "known": bool(sc.known[:, k].any()),
-                            "color": "#31a354" if taken else "#e31a1c",
+                            "color": sc.SAMPLED_COLOR if taken else sc.SAMPLE_POINT_COLOR,
                             "label": ""})  # the bloom's own label names them all
     storm = sc.active_storm(t)
     if storm is not None:

@@ -94,6 +94,11 @@ class SeekSampleScenario(Scenario[SeekSampleConfig]):
     Config = SeekSampleConfig
     options = ("search", "sample", "migrate")
     option_colors = ("#e377c2", "#d62728", "#7f7f7f")
+    SAMPLE_POINT_COLOR = "#a6611a"
+    """A sample point not yet sampled: brown (the "sample" option is red)."""
+    SAMPLED_COLOR = "#31a354"
+    legend_markers = (("bloom", "#ffd92f"), ("sample point", SAMPLE_POINT_COLOR),
+                      ("sampled", SAMPLED_COLOR), ("storm", "#3f007d"))
     actions = ("signal",)
     signals = ("migrate",)
     layers = ("belief",)
