@@ -1,13 +1,17 @@
 """Regenerate the console screenshots in this folder (headless Chromium, HVU scenario).
 
-Run ``python docs/screenshots/capture.py``; needs Playwright and ``/usr/bin/chromium``.
+Run ``python docs/screenshots/capture.py`` (all) or ``python docs/screenshots/capture.py
+map`` (only the 1366 × 768 map ones); needs Playwright and ``/usr/bin/chromium``.
 """
 
 from __future__ import annotations
 
+import math
+import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from console.commands import AddIntruder, CutComms, Warp
 from console.server.app import ConsoleServer
@@ -66,5 +70,60 @@ def main() -> None:
         server.stop()
 
 
+def _screen(client: Any, box: dict[str, float], x: float, y: float) -> tuple[float, float]:
+    """Page pixel of ground point (x, y) m under a camera looking straight down."""
+    cam = client.camera
+    look = [float(v) for v in cam.look_at]
+    pos = [float(v) for v in cam.position]
+    height = math.dist(pos, look)
+    mpp = 2 * height * math.tan(float(cam.fov) / 2) / box["height"]
+    return (box["x"] + box["width"] / 2 + (x - look[0]) / mpp,
+            box["y"] + box["height"] / 2 - (y - look[1]) / mpp)
+
+
+def capture_map() -> None:
+    """The HVU map at a laptop's 1366 × 768, and the measuring tool on it."""
+    from playwright.sync_api import sync_playwright
+
+    runner = Runner(make_simulation("hvu", 0), warp=10.0)
+    server = ConsoleServer(runner, port=0, api_port=0).start()
+    try:
+        with tempfile.TemporaryDirectory() as profile, sync_playwright() as p:
+            ctx = p.chromium.launch_persistent_context(
+                profile, executable_path="/usr/bin/chromium", args=FLAGS, headless=True,
+                viewport={"width": 1366, "height": 768})
+            page = ctx.new_page()
+            page.goto(server.urls.ui)
+            page.locator("[data-testid=status]").wait_for(timeout=60_000)
+            runner.wait_for(lambda s: s["t"] > 30, timeout=60)
+            hx, hy = (float(v) for v in runner.sim.scenario.hvu_xy)
+            runner.submit(AddIntruder(x=hx + 60.0, y=hy + 75.0, heading=225.0, speed=1.0))
+            runner.submit(AddIntruder(x=hx - 150.0, y=hy + 40.0, heading=90.0, speed=1.0))
+            runner.wait_for(lambda s: s["t"] > 70, timeout=60)
+            runner.submit(Warp(factor=1.0)).result(10)
+            close = page.locator("button.mantine-Notification-closeButton")
+            if close.count():
+                close.first.click()
+            time.sleep(4.0)
+            page.screenshot(path=str(HERE / "console-hvu-map.png"))
+            page.get_by_text("Measure (click two points)").click()
+            client = next(iter(server.viser.get_clients().values()))
+            box = page.locator("canvas").first.bounding_box()
+            snap = runner.latest_snapshot()
+            hvu = next(o for o in snap["world"]["objects"] if o["kind"] == "hvu")
+            intr = next(o for o in snap["world"]["objects"] if o["kind"] == "intruder")
+            time.sleep(1.0)
+            page.mouse.click(*_screen(client, box, hvu["x"], hvu["y"]))
+            time.sleep(1.0)
+            page.mouse.click(*_screen(client, box, intr["x"], intr["y"]))
+            time.sleep(3.0)
+            page.screenshot(path=str(HERE / "console-hvu-measure.png"))
+            ctx.close()
+    finally:
+        server.stop()
+
+
 if __name__ == "__main__":
-    main()
+    if sys.argv[1:] != ["map"]:
+        main()
+    capture_map()
