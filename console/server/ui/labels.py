@@ -50,27 +50,22 @@ def label_size(text: str, font_height: float) -> tuple[float, float]:
     return CHAR_WIDTH * font_height * max(len(text), 1) + pad, font_height + pad
 
 
-def _candidates(x: float, y: float, w: float, h: float, gap: float) -> list[Box]:
-    """Boxes of size (w, h) beside (x, y), ``gap`` m clear of it, in order of preference."""
-    right = Box(x + gap, y - h / 2, x + gap + w, y + h / 2)
-    left = Box(x - gap - w, y - h / 2, x - gap, y + h / 2)
-    above = Box(x - w / 2, y + gap, x + w / 2, y + gap + h)
-    below = Box(x - w / 2, y - gap - h, x + w / 2, y - gap)
-    d = gap / np.sqrt(2.0)
-    ne = Box(x + d, y + d, x + d + w, y + d + h)
-    nw = Box(x - d - w, y + d, x - d, y + d + h)
-    se = Box(x + d, y - d - h, x + d + w, y - d)
-    sw = Box(x - d - w, y - d - h, x - d, y - d)
-    return [right, left, above, below, ne, nw, se, sw]
-
-
-def _overlaps(box: np.ndarray, others: np.ndarray) -> float:
-    """Total area (m²) ``box`` (4,) shares with the rows of ``others`` (K, 4)."""
-    if len(others) == 0:
-        return 0.0
-    w = np.minimum(box[2], others[:, 2]) - np.maximum(box[0], others[:, 0])
-    h = np.minimum(box[3], others[:, 3]) - np.maximum(box[1], others[:, 1])
-    return float(np.sum(np.clip(w, 0.0, None) * np.clip(h, 0.0, None)))
+def _candidates(x: float, y: float, w: float, h: float, gap: float) -> np.ndarray:
+    """(8 × len(RINGS), 4) boxes [x0, y0, x1, y1] of size (w, h) beside (x, y), in order
+    of preference: right, left, above, below, then the diagonals, ring by ring."""
+    out = []
+    for k in RINGS:
+        g = gap * k
+        d = g / np.sqrt(2.0)
+        out += [(x + g, y - h / 2, x + g + w, y + h / 2),
+                (x - g - w, y - h / 2, x - g, y + h / 2),
+                (x - w / 2, y + g, x + w / 2, y + g + h),
+                (x - w / 2, y - g - h, x + w / 2, y - g),
+                (x + d, y + d, x + d + w, y + d + h),
+                (x - d - w, y + d, x - d, y + d + h),
+                (x + d, y - d - h, x + d + w, y - d),
+                (x - d - w, y - d - h, x - d, y - d)]
+    return np.array(out, dtype=float)
 
 
 def place_labels(anchors: np.ndarray, sizes: list[tuple[float, float]], *,
@@ -80,8 +75,8 @@ def place_labels(anchors: np.ndarray, sizes: list[tuple[float, float]], *,
     Args:
         anchors: (N, 2) label anchors, the hulls' centres (m).
         sizes: N (width, height) label sizes (m), e.g. from :func:`label_size`.
-        hull_radius: radius (m) of the square each hull occupies (its own and every
-            other anchor's): no label is put over a hull when it can be helped.
+        hull_radius: half the side (m) of the square each hull occupies (its own and
+            every other anchor's): no label is put over a hull when it can be helped.
         gap: distance (m) from the anchor to the near edge of its label (default: the
             hull radius, so the label starts where the hull ends).
 
@@ -94,23 +89,25 @@ def place_labels(anchors: np.ndarray, sizes: list[tuple[float, float]], *,
     gap = hull_radius if gap is None else gap
     r = float(hull_radius)
     hulls = np.column_stack([pts - r, pts + r])
-    placed = np.zeros((0, 4))
-    out: list[Box] = []
-    for (x, y), (w, h) in zip(pts, sizes, strict=True):
-        best, best_cost = None, np.inf
-        rings = [c for k in RINGS for c in _candidates(float(x), float(y), float(w),
-                                                         float(h), gap * k)]
-        for cand in rings:
-            arr = np.array([cand.x0, cand.y0, cand.x1, cand.y1])
-            cost = _overlaps(arr, placed) + _overlaps(arr, hulls)
-            if cost < best_cost:
-                best, best_cost = cand, cost
-            if cost <= 0.0:
-                break
-        assert best is not None
-        out.append(best)
-        placed = np.vstack([placed, [best.x0, best.y0, best.x1, best.y1]])
-    return out
+    placed = np.zeros((len(pts), 4))
+    for n, ((x, y), (w, h)) in enumerate(zip(pts, sizes, strict=True)):
+        cands = _candidates(float(x), float(y), float(w), float(h), gap)
+        # only boxes within reach of this label's candidates can overlap them
+        lo, hi = cands[:, :2].min(axis=0), cands[:, 2:].max(axis=0)
+        others = np.vstack([placed[:n], hulls])
+        near = others[(others[:, 2] > lo[0]) & (others[:, 0] < hi[0]) &
+                      (others[:, 3] > lo[1]) & (others[:, 1] < hi[1])]
+        if len(near):
+            ow = (np.minimum(cands[:, None, 2], near[None, :, 2])
+                  - np.maximum(cands[:, None, 0], near[None, :, 0]))
+            oh = (np.minimum(cands[:, None, 3], near[None, :, 3])
+                  - np.maximum(cands[:, None, 1], near[None, :, 1]))
+            cost = (np.clip(ow, 0.0, None) * np.clip(oh, 0.0, None)).sum(axis=1)
+        else:
+            cost = np.zeros(len(cands))
+        clear = np.flatnonzero(cost <= 0.0)
+        placed[n] = cands[clear[0] if len(clear) else int(np.argmin(cost))]
+    return [Box(*map(float, b)) for b in placed]
 
 
 def any_overlap(boxes: list[Box]) -> bool:
