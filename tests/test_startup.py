@@ -217,3 +217,14 @@ def test_cli_refuses_a_bad_background_before_starting(
     assert main(["serve", "--scenario", "demo", "--no-record", "--background", str(png),
                  "--background-frame", "local"]) == 0
     assert served[0]["background"].extent == pytest.approx((-100.0, -50.0, 100.0, 50.0))
+
+
+def test_the_replay_viewer_on_a_taken_port_says_which(taken: int, tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]
+                                                      ) -> None:
+    from test_replay import record
+
+    log = record(tmp_path / "run.mcap", ticks=5)
+    assert main(["replay", str(log), "--port", str(taken)]) == 2
+    err = capsys.readouterr().err
+    assert f"--port (replay viewer) port {taken} on 127.0.0.1 is taken" in err

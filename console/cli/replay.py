@@ -156,4 +156,9 @@ def _view(log: Any, args: argparse.Namespace) -> int:
     except ImportError:
         raise CLIError("the console UI is not available in this installation; "
                        "use --verify, --info or cbpa export") from None
-    return serve_replay(source, host="127.0.0.1", port=args.port)
+    from console.server.app import PortInUseError
+
+    try:
+        return serve_replay(source, host="127.0.0.1", port=args.port)
+    except PortInUseError as exc:
+        raise CLIError(str(exc)) from None

@@ -167,18 +167,31 @@ def _clock(t: float) -> str:
 def start_replay_viewer(source: ReplaySource, *, host: str = "127.0.0.1", port: int = 8080
                         ) -> tuple[viser.ViserServer, ReplayConsole]:
     """The replay viewer's viser server and console, started, with the console's guards:
-    Host and Origin checked on the page and the websocket, no public share tunnel."""
-    from console.server.app import _no_share_url, guard_viser_port, viser_guard
+    Host and Origin checked on the page and the websocket, no public share tunnel.
+
+    Raises:
+        PortInUseError: ``port`` is taken (nothing is left running).
+    """
+    from console.server.app import (
+        PortInUseError,
+        _no_share_url,
+        check_port_free,
+        guard_viser_port,
+        viser_guard,
+    )
     from console.server.security import OriginPolicy
 
-    # The guard is in place before viser binds; if viser moves to another port (the one
-    # asked for was taken), the guard moves with it.
+    check_port_free(host, port, "--port (replay viewer)")
+    # The guard is in place before viser binds.
     guard_viser_port(port, viser_guard(OriginPolicy.for_server(host, (port,)), None))
     server = viser.ViserServer(host=host, port=port, verbose=False)
     actual = server.get_port()
-    if actual != port:
-        guard_viser_port(actual, viser_guard(OriginPolicy.for_server(host, (actual,)), None))
+    if port and actual != port:  # viser moves on silently when the port is taken
+        server.stop()
         guard_viser_port(port, None)
+        raise PortInUseError(98, f"--port (replay viewer) port {port} on {host} is taken "
+                             f"(viser moved to {actual}); stop what uses it or choose "
+                             "another port")
     server.request_share_url = _no_share_url  # type: ignore[method-assign]
     return server, ReplayConsole(server, source).start()
 
