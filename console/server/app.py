@@ -90,7 +90,7 @@ def check_port_free(host: str, port: int, what: str) -> None:
             try:
                 s.bind(addr)
             except OSError as exc:
-                raise PortInUseError(exc.errno, f"{what} port {port} on {host} is taken "
+                raise PortInUseError(f"{what} port {port} on {host} is taken "
                                 f"({exc.strerror}); stop what uses it or choose another "
                                 "port") from None
 
@@ -353,7 +353,7 @@ class ConsoleServer:
             self.viser = viser.ViserServer(host=self.host, port=self.port, verbose=False)
             if self.viser.get_port() != self.port:
                 # viser silently moves on when the port is taken (it was free a moment ago)
-                raise PortInUseError(98, f"--port (UI) port {self.port} on {self.host} is taken "
+                raise PortInUseError(f"--port (UI) port {self.port} on {self.host} is taken "
                                 f"(viser moved to {self.viser.get_port()}); stop what uses "
                                 "it or choose another port")
         else:

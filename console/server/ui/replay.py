@@ -189,7 +189,7 @@ def start_replay_viewer(source: ReplaySource, *, host: str = "127.0.0.1", port: 
     if port and actual != port:  # viser moves on silently when the port is taken
         server.stop()
         guard_viser_port(port, None)
-        raise PortInUseError(98, f"--port (replay viewer) port {port} on {host} is taken "
+        raise PortInUseError(f"--port (replay viewer) port {port} on {host} is taken "
                              f"(viser moved to {actual}); stop what uses it or choose "
                              "another port")
     server.request_share_url = _no_share_url  # type: ignore[method-assign]
