@@ -13,9 +13,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from console.commands import AddIntruder, CutComms, Warp
+from console.commands import AddIntruder, CutComms, Pause, Warp
 from console.server.app import ConsoleServer
 from console.server.runner import Runner, make_simulation
+from console.server.ui.map import frame_camera
 
 HERE = Path(__file__).parent
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -81,8 +82,17 @@ def _screen(client: Any, box: dict[str, float], x: float, y: float) -> tuple[flo
             box["y"] + box["height"] / 2 - (y - look[1]) / mpp)
 
 
+def _until(pred: Any, timeout: float = 60.0) -> None:
+    end = time.monotonic() + timeout
+    while not pred():
+        if time.monotonic() > end:
+            raise TimeoutError("the browser's click did not reach the server")
+        time.sleep(0.1)
+
+
 def capture_map() -> None:
-    """The HVU map at a laptop's 1366 × 768, and the measuring tool on it."""
+    """The HVU map at a laptop's 1366 × 768, and the measuring tool on it (from the HVU to
+    the farthest protector)."""
     from playwright.sync_api import sync_playwright
 
     runner = Runner(make_simulation("hvu", 0), warp=10.0)
@@ -108,15 +118,25 @@ def capture_map() -> None:
             page.screenshot(path=str(HERE / "console-hvu-map.png"))
             page.get_by_text("Measure (click two points)").click()
             client = next(iter(server.viser.get_clients().values()))
-            box = page.locator("canvas").first.bounding_box()
+            runner.submit(Pause()).result(10)  # so the points stay where they are clicked
             snap = runner.latest_snapshot()
             hvu = next(o for o in snap["world"]["objects"] if o["kind"] == "hvu")
-            intr = next(o for o in snap["world"]["objects"] if o["kind"] == "intruder")
-            time.sleep(1.0)
-            page.mouse.click(*_screen(client, box, hvu["x"], hvu["y"]))
-            time.sleep(1.0)
-            page.mouse.click(*_screen(client, box, intr["x"], intr["y"]))
+            boat = max(snap["fleet"], key=lambda v: math.hypot(v["x"] - hvu["x"],
+                                                                 v["y"] - hvu["y"]))
+            # zoom in on the HVU (the scale bar follows the camera)
+            frame_camera(client, [hvu["x"] - 110, hvu["y"] - 70, hvu["x"] + 110,
+                                  hvu["y"] + 70])
             time.sleep(3.0)
+            box = page.locator("canvas").first.bounding_box()
+            assert server.ui is not None
+            readout = server.ui.readouts.get(client)
+            assert readout is not None
+            _until(lambda: readout.measuring)
+            page.mouse.click(*_screen(client, box, hvu["x"], hvu["y"]))
+            _until(lambda: len(readout.tool.points) == 1)
+            page.mouse.click(*_screen(client, box, boat["x"], boat["y"]))
+            _until(lambda: readout.tool.result is not None)
+            time.sleep(2.0)
             page.screenshot(path=str(HERE / "console-hvu-measure.png"))
             ctx.close()
     finally:

@@ -39,7 +39,7 @@ MAX_LABELS = 50
 """Above this fleet size only the selected vehicle is labelled (labels cost bandwidth)."""
 LABEL_PERIOD_S = 0.5
 """Wall seconds between label placements; in between, labels keep their side of the hull."""
-LABEL_HEIGHT = 0.5
+LABEL_HEIGHT = 0.4
 """Label font height, as a fraction of the drawn boat length (labels are sized in metres,
 so a placement clear of overlaps stays clear at every zoom)."""
 

@@ -134,7 +134,7 @@ class MapReadout:
             self.where = gui.add_html(self._where_html(), order=1)
             self.toggle = gui.add_checkbox("Measure (click two points)", False, order=2)
             self.readout = gui.add_html(self._measure_html(), order=3, visible=False)
-        self.panel.float(x=-12, y=-12, width=340, height=132)  # the map's bottom-right
+        self.panel.float(x=-12, y=-12, width=340, height=178)  # the map's bottom-right
         self.toggle.on_update(self._on_toggle)
         client.camera.on_update(self._on_camera)
 
