@@ -6,10 +6,12 @@ map`` (only the 1366 × 768 map ones); needs Playwright and ``/usr/bin/chromium`
 
 from __future__ import annotations
 
+import contextlib
 import math
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -24,51 +26,58 @@ FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-
          "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 
 
-def main() -> None:
+@contextlib.contextmanager
+def console_page(warp: float, width: int, height: int) -> Iterator[tuple[Any, Any, Any]]:
+    """(runner, server, page): the HVU console served and open in headless Chromium."""
     from playwright.sync_api import sync_playwright
 
-    runner = Runner(make_simulation("hvu", 0), warp=5.0)
+    runner = Runner(make_simulation("hvu", 0), warp=warp)
     server = ConsoleServer(runner, port=0, api_port=0).start()
     try:
         with tempfile.TemporaryDirectory() as profile, sync_playwright() as p:
             ctx = p.chromium.launch_persistent_context(
                 profile, executable_path="/usr/bin/chromium", args=FLAGS, headless=True,
-                viewport={"width": 1600, "height": 900})
+                viewport={"width": width, "height": height})
             page = ctx.new_page()
             page.goto(server.urls.ui)
             page.locator("[data-testid=status]").wait_for(timeout=60_000)
-            time.sleep(4.0)
-            close = page.locator("button.mantine-Notification-closeButton")
-            if close.count():
-                close.first.click()
-            runner.wait_for(lambda s: s["t"] > 40, timeout=60)
-            hx, hy = (float(v) for v in runner.sim.scenario.hvu_xy)
-            runner.submit(AddIntruder(x=hx + 110.0, y=hy + 90.0, heading=225.0, speed=1.0))
-            runner.wait_for(lambda s: s["t"] > 60, timeout=60)
-            runner.submit(Warp(factor=1.0)).result(10)
-            server.ui._select(0)
-            time.sleep(3.0)
-            page.get_by_text("Inspector", exact=True).first.click()
-            time.sleep(2.0)
-            page.screenshot(path=str(HERE / "console-hvu-inspector.png"))
-            page.get_by_text("Opinions", exact=True).first.click()
-            time.sleep(2.0)
-            page.screenshot(path=str(HERE / "console-hvu-opinions.png"))
-            page.get_by_text("Bifurcation", exact=True).first.click()
-            time.sleep(4.0)
-            page.screenshot(path=str(HERE / "console-hvu-bifurcation.png"))
-            page.get_by_text("Metrics", exact=True).first.click()
-            page.get_by_text("Tune", exact=True).first.click()
-            time.sleep(2.0)
-            page.screenshot(path=str(HERE / "console-hvu-tune-metrics.png"))
-            runner.submit(CutComms(agent=3)).result(10)  # show that the rest carry on
-            page.get_by_text("Events", exact=True).first.click()
-            page.get_by_text("Vehicle", exact=True).first.click()
-            time.sleep(6.0)
-            page.screenshot(path=str(HERE / "console-hvu-vehicle-events.png"))
+            yield runner, server, page
             ctx.close()
     finally:
         server.stop()
+
+
+def main() -> None:
+    with console_page(5.0, 1600, 900) as (runner, server, page):
+        time.sleep(4.0)
+        close = page.locator("button.mantine-Notification-closeButton")
+        if close.count():
+            close.first.click()
+        runner.wait_for(lambda s: s["t"] > 40, timeout=60)
+        hx, hy = (float(v) for v in runner.sim.scenario.hvu_xy)
+        runner.submit(AddIntruder(x=hx + 110.0, y=hy + 90.0, heading=225.0, speed=1.0))
+        runner.wait_for(lambda s: s["t"] > 60, timeout=60)
+        runner.submit(Warp(factor=1.0)).result(10)
+        server.ui._select(0)
+        time.sleep(3.0)
+        page.get_by_text("Inspector", exact=True).first.click()
+        time.sleep(2.0)
+        page.screenshot(path=str(HERE / "console-hvu-inspector.png"))
+        page.get_by_text("Opinions", exact=True).first.click()
+        time.sleep(2.0)
+        page.screenshot(path=str(HERE / "console-hvu-opinions.png"))
+        page.get_by_text("Bifurcation", exact=True).first.click()
+        time.sleep(4.0)
+        page.screenshot(path=str(HERE / "console-hvu-bifurcation.png"))
+        page.get_by_text("Metrics", exact=True).first.click()
+        page.get_by_text("Tune", exact=True).first.click()
+        time.sleep(2.0)
+        page.screenshot(path=str(HERE / "console-hvu-tune-metrics.png"))
+        runner.submit(CutComms(agent=3)).result(10)  # show that the rest carry on
+        page.get_by_text("Events", exact=True).first.click()
+        page.get_by_text("Vehicle", exact=True).first.click()
+        time.sleep(6.0)
+        page.screenshot(path=str(HERE / "console-hvu-vehicle-events.png"))
 
 
 def _screen(client: Any, box: dict[str, float], x: float, y: float) -> tuple[float, float]:
@@ -93,54 +102,40 @@ def _until(pred: Any, timeout: float = 60.0) -> None:
 def capture_map() -> None:
     """The HVU map at a laptop's 1366 × 768, and the measuring tool on it (from the HVU to
     the farthest protector)."""
-    from playwright.sync_api import sync_playwright
-
-    runner = Runner(make_simulation("hvu", 0), warp=10.0)
-    server = ConsoleServer(runner, port=0, api_port=0).start()
-    try:
-        with tempfile.TemporaryDirectory() as profile, sync_playwright() as p:
-            ctx = p.chromium.launch_persistent_context(
-                profile, executable_path="/usr/bin/chromium", args=FLAGS, headless=True,
-                viewport={"width": 1366, "height": 768})
-            page = ctx.new_page()
-            page.goto(server.urls.ui)
-            page.locator("[data-testid=status]").wait_for(timeout=60_000)
-            runner.wait_for(lambda s: s["t"] > 30, timeout=60)
-            hx, hy = (float(v) for v in runner.sim.scenario.hvu_xy)
-            runner.submit(AddIntruder(x=hx + 60.0, y=hy + 75.0, heading=225.0, speed=1.0))
-            runner.submit(AddIntruder(x=hx - 150.0, y=hy + 40.0, heading=90.0, speed=1.0))
-            runner.wait_for(lambda s: s["t"] > 70, timeout=60)
-            runner.submit(Warp(factor=1.0)).result(10)
-            close = page.locator("button.mantine-Notification-closeButton")
-            if close.count():
-                close.first.click()
-            time.sleep(4.0)
-            page.screenshot(path=str(HERE / "console-hvu-map.png"))
-            page.get_by_text("Measure (click two points)").click()
-            client = next(iter(server.viser.get_clients().values()))
-            runner.submit(Pause()).result(10)  # so the points stay where they are clicked
-            snap = runner.latest_snapshot()
-            hvu = next(o for o in snap["world"]["objects"] if o["kind"] == "hvu")
-            boat = max(snap["fleet"], key=lambda v: math.hypot(v["x"] - hvu["x"],
-                                                                 v["y"] - hvu["y"]))
-            # zoom in on the HVU (the scale bar follows the camera)
-            frame_camera(client, [hvu["x"] - 110, hvu["y"] - 70, hvu["x"] + 110,
-                                  hvu["y"] + 70])
-            time.sleep(3.0)
-            box = page.locator("canvas").first.bounding_box()
-            assert server.ui is not None
-            readout = server.ui.readouts.get(client)
-            assert readout is not None
-            _until(lambda: readout.measuring)
-            page.mouse.click(*_screen(client, box, hvu["x"], hvu["y"]))
-            _until(lambda: len(readout.tool.points) == 1)
-            page.mouse.click(*_screen(client, box, boat["x"], boat["y"]))
-            _until(lambda: readout.tool.result is not None)
-            time.sleep(2.0)
-            page.screenshot(path=str(HERE / "console-hvu-measure.png"))
-            ctx.close()
-    finally:
-        server.stop()
+    with console_page(10.0, 1366, 768) as (runner, server, page):
+        runner.wait_for(lambda s: s["t"] > 30, timeout=60)
+        hx, hy = (float(v) for v in runner.sim.scenario.hvu_xy)
+        runner.submit(AddIntruder(x=hx + 60.0, y=hy + 75.0, heading=225.0, speed=1.0))
+        runner.submit(AddIntruder(x=hx - 150.0, y=hy + 40.0, heading=90.0, speed=1.0))
+        runner.wait_for(lambda s: s["t"] > 70, timeout=60)
+        runner.submit(Warp(factor=1.0)).result(10)
+        close = page.locator("button.mantine-Notification-closeButton")
+        if close.count():
+            close.first.click()
+        time.sleep(4.0)
+        page.screenshot(path=str(HERE / "console-hvu-map.png"))
+        page.get_by_text("Measure (click two points)").click()
+        client = next(iter(server.viser.get_clients().values()))
+        runner.submit(Pause()).result(10)  # so the points stay where they are clicked
+        snap = runner.latest_snapshot()
+        hvu = next(o for o in snap["world"]["objects"] if o["kind"] == "hvu")
+        boat = max(snap["fleet"], key=lambda v: math.hypot(v["x"] - hvu["x"],
+                                                             v["y"] - hvu["y"]))
+        # zoom in on the HVU (the scale bar follows the camera)
+        frame_camera(client, [hvu["x"] - 110, hvu["y"] - 70, hvu["x"] + 110,
+                              hvu["y"] + 70])
+        time.sleep(3.0)
+        box = page.locator("canvas").first.bounding_box()
+        assert server.ui is not None
+        readout = server.ui.readouts.get(client)
+        assert readout is not None
+        _until(lambda: readout.measuring)
+        page.mouse.click(*_screen(client, box, hvu["x"], hvu["y"]))
+        _until(lambda: len(readout.tool.points) == 1)
+        page.mouse.click(*_screen(client, box, boat["x"], boat["y"]))
+        _until(lambda: readout.tool.result is not None)
+        time.sleep(2.0)
+        page.screenshot(path=str(HERE / "console-hvu-measure.png"))
 
 
 if __name__ == "__main__":
