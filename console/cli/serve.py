@@ -54,6 +54,14 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="alert when a vehicle's battery falls below PCT %% (default 20)")
     p.add_argument("--alert-undecided", type=float, default=60.0, metavar="S",
                    help="alert when an agent stays undecided S sim seconds (default 60)")
+    p.add_argument("--background", default=None, metavar="FILE",
+                   help="a georeferenced image under the map: PNG/JPEG with a world file "
+                        "beside it (.pgw/.jgw/.wld), or a GeoTIFF; read locally, no "
+                        "internet")
+    p.add_argument("--background-frame", default=None, choices=("lonlat", "local"),
+                   help="the world file's coordinates: lonlat (WGS-84 degrees, the "
+                        "default for world files) or local (the scenario's metres); a "
+                        "GeoTIFF's own tags decide when not given")
     p.set_defaults(func=run)
 
 
@@ -145,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
     """Carry out ``cbpa serve``."""
     from console.scenarios import available
     from console.server.alerts import AlertBook
-    from console.server.app import serve
+    from console.server.app import PortInUseError, serve
     from console.server.runner import Runner, make_simulation
     from console.server.security import resolve_token
 
@@ -174,6 +182,16 @@ def run(args: argparse.Namespace) -> int:
         probe = make_simulation(args.scenario, args.seed, args.config, overrides)
     except ConfigError as exc:
         raise CLIError(str(exc)) from None
+    background = None
+    if args.background is not None:
+        from console.agents.geodesy import scenario_origin
+        from console.server.ui.background import BackgroundError, load_background
+
+        try:
+            background = load_background(args.background, scenario_origin(probe.scenario),
+                                         frame=args.background_frame)
+        except BackgroundError as exc:
+            raise CLIError(f"--background: {exc}") from None
     folder = None if args.no_record else recordings_folder(args.out)
     backend = _backend_factory(args, getattr(probe.scenario, "origin", None))
     sim = probe if backend is None else make_simulation(
@@ -192,7 +210,9 @@ def run(args: argparse.Namespace) -> int:
                     recorder_factory=recorder, alerts=AlertBook(alerts))
     try:
         serve(runner, host=args.host, port=args.port, api_port=args.api_port, token=token,
-              allow_origins=tuple(args.allow_origins))
+              allow_origins=tuple(args.allow_origins), background=background)
+    except PortInUseError as exc:
+        raise CLIError(str(exc)) from None
     finally:
         close = getattr(backend, "close", None)
         if callable(close):

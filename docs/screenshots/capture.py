@@ -1,21 +1,25 @@
 """Regenerate the console screenshots in this folder (headless Chromium, HVU scenario).
 
-Run ``python docs/screenshots/capture.py`` (``… capture.py alerts``: the Fleet and
-Alerts tabs only); needs Playwright and ``/usr/bin/chromium``.
+Run ``python docs/screenshots/capture.py`` (all), ``… capture.py alerts`` (the Fleet and
+Alerts tabs only) or ``… capture.py map`` (only the 1366 × 768 map ones); needs
+Playwright and ``/usr/bin/chromium``.
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
+import sys
 import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from console.commands import AddIntruder, CutComms, Hold, Warp
+from console.commands import AddIntruder, CutComms, Hold, Pause, Warp
 from console.server.app import ConsoleServer
 from console.server.runner import Runner, make_simulation
+from console.server.ui.map import frame_camera
 
 HERE = Path(__file__).parent
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -93,10 +97,68 @@ def alerts() -> None:
         tab_shot(page, "Alerts", "console-hvu-alerts.png")
 
 
-if __name__ == "__main__":
-    import sys
+def _screen(client: Any, box: dict[str, float], x: float, y: float) -> tuple[float, float]:
+    """Page pixel of ground point (x, y) m under a camera looking straight down."""
+    cam = client.camera
+    look = [float(v) for v in cam.look_at]
+    pos = [float(v) for v in cam.position]
+    height = math.dist(pos, look)
+    mpp = 2 * height * math.tan(float(cam.fov) / 2) / box["height"]
+    return (box["x"] + box["width"] / 2 + (x - look[0]) / mpp,
+            box["y"] + box["height"] / 2 - (y - look[1]) / mpp)
 
-    if sys.argv[1:] == ["alerts"]:
-        alerts()
+
+def _until(pred: Any, timeout: float = 60.0) -> None:
+    end = time.monotonic() + timeout
+    while not pred():
+        if time.monotonic() > end:
+            raise TimeoutError("the browser's click did not reach the server")
+        time.sleep(0.1)
+
+
+def capture_map() -> None:
+    """The HVU map at a laptop's 1366 × 768, and the measuring tool on it (from the HVU to
+    the farthest protector)."""
+    with hvu_page(warp=10.0, viewport={"width": 1366, "height": 768}) as (
+            runner, server, page):
+        runner.wait_for(lambda s: s["t"] > 30, timeout=60)
+        hx, hy = (float(v) for v in runner.sim.scenario.hvu_xy)
+        runner.submit(AddIntruder(x=hx + 60.0, y=hy + 75.0, heading=225.0, speed=1.0))
+        runner.submit(AddIntruder(x=hx - 150.0, y=hy + 40.0, heading=90.0, speed=1.0))
+        runner.wait_for(lambda s: s["t"] > 70, timeout=60)
+        runner.submit(Warp(factor=1.0)).result(10)
+        time.sleep(4.0)
+        page.screenshot(path=str(HERE / "console-hvu-map.png"))
+        page.get_by_text("Measure (click two points)").click()
+        client = next(iter(server.viser.get_clients().values()))
+        runner.submit(Pause()).result(10)  # so the points stay where they are clicked
+        snap = runner.latest_snapshot()
+        hvu = next(o for o in snap["world"]["objects"] if o["kind"] == "hvu")
+        boat = max(snap["fleet"], key=lambda v: math.hypot(v["x"] - hvu["x"],
+                                                             v["y"] - hvu["y"]))
+        # zoom in on the HVU (the scale bar follows the camera)
+        frame_camera(client, [hvu["x"] - 110, hvu["y"] - 70, hvu["x"] + 110,
+                              hvu["y"] + 70])
+        time.sleep(3.0)
+        box = page.locator("canvas").first.bounding_box()
+        assert server.ui is not None
+        readout = server.ui.readouts.get(client)
+        assert readout is not None
+        _until(lambda: readout.measuring)
+        page.mouse.click(*_screen(client, box, hvu["x"], hvu["y"]))
+        _until(lambda: len(readout.tool.points) == 1)
+        page.mouse.click(*_screen(client, box, boat["x"], boat["y"]))
+        _until(lambda: readout.tool.result is not None)
+        time.sleep(2.0)
+        page.screenshot(path=str(HERE / "console-hvu-measure.png"))
+
+
+
+if __name__ == "__main__":
+    shots = {"alerts": alerts, "map": capture_map}
+    if sys.argv[1:] and sys.argv[1] in shots:
+        shots[sys.argv[1]]()
     else:
         main()
+        alerts()
+        capture_map()

@@ -25,7 +25,9 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 import viser
 
+from console.agents.geodesy import DEFAULT_ORIGIN, GeoOrigin
 from console.commands import (
+    INTRUDER_HEADING_DEG,
     SEED_MAX,
     SPEED_MAX_MPS,
     WARP_MAX,
@@ -52,11 +54,12 @@ from console.messages import ScenarioInfo
 from console.scenarios.config import FieldInfo
 from console.server.background import BackgroundLoop
 from console.server.static import stylesheet_html
-from console.server.ui import controls, panels
+from console.server.ui import axes, controls, panels
 from console.server.ui.alerts_panel import AlertsPanel, feed_of
 from console.server.ui.analysis import BifurcationWorker, operating_point
 from console.server.ui.fleet_table import FleetTable
 from console.server.ui.map import MapLayer, frame_camera, ray_to_ground
+from console.server.ui.measure import MapReadouts
 
 log = logging.getLogger(__name__)
 
@@ -101,6 +104,7 @@ class ConsoleUI:
         self.map_hz = float(map_hz)
         self.panel_hz = float(panel_hz)
         self.map = MapLayer(server)
+        self.readouts = MapReadouts(server)  # each browser's scale bar, click, measure
         self.history = panels.History()
         self.bifurcation = BifurcationWorker()
         self.selected: int | None = None
@@ -206,8 +210,9 @@ class ConsoleUI:
                                   self.side.add_tab("Alerts", viser.Icon.ALERT_TRIANGLE))
         with self.side.add_tab("Fleet", viser.Icon.LIST_DETAILS):
             self.fleet_table = FleetTable(self.server, self._select, self._submit)
-        self.side.dock_right()
-        self.side.set_width(400)
+        # One column at the left for both panels: the map gets the rest of the window,
+        # full height (at 1366 px wide ~1000 px of map, where two side columns left 588).
+        self.side.dock_below(gui.main_panel)
 
     def _build_run_tab(self) -> None:
         gui = self.server.gui
@@ -225,7 +230,8 @@ class ConsoleUI:
         self.actions_folder = gui.add_folder("Operator actions", order=1)
         with self.actions_folder:
             self.drop_mode = gui.add_checkbox("Click map drops an intruder", True)
-            self.intr_heading = gui.add_slider("Intruder heading (°)", 0, 359, 1, 180)
+            self.intr_heading = gui.add_slider("Intruder heading (°)", 0, 359, 1,
+                                              INTRUDER_HEADING_DEG)
             self.intr_speed = gui.add_slider("Intruder speed (m/s)", 0.0, SPEED_MAX_MPS, 0.1,
                                             1.0)
         self.signals_folder = gui.add_folder("Signals", order=2)
@@ -339,7 +345,7 @@ class ConsoleUI:
             self._select(None)
         self.legend.content = panels.legend_html(
             list(info.options), list(info.option_colors),
-            intruders="add_intruder" in info.actions)
+            markers=info.legend)
         self.actions_folder.visible = "add_intruder" in info.actions
         for h in self._scenario_controls:
             h.remove()
@@ -360,6 +366,8 @@ class ConsoleUI:
         self._build_plots(snap)
         self.history.clear()
         self.map.reset(snap)
+        self.readouts.set_map(GeoOrigin(*info.origin) if info.origin else DEFAULT_ORIGIN,
+                              self.map.cell_m)
         for client in self.server.get_clients().values():
             self._on_connect(client)  # re-frame every browser on the new map
         self._params_version = -1
@@ -509,6 +517,8 @@ class ConsoleUI:
             return
         snap = self.source.latest_snapshot()
         x, y = hit
+        if self.readouts.on_click(event.client, x, y):
+            return  # the operator is measuring
         near = self.map.nearest_vehicle(snap, x, y)
         self._caller.client = event.client
         if near is not None:
@@ -643,14 +653,16 @@ class ConsoleUI:
             return
         self._last_bif = now
         point = operating_point(res, snap)
-        self.bif_image.image = panels.bifurcation_image(res, point)
-        ustar = res.get("u_star")
         u_lo, u_hi, a_lo, a_hi = panels.bifurcation_ranges(res, point)
+        self.bif_image.image = axes.cartesian(
+            panels.bifurcation_image(res, point), (u_lo, u_hi, a_lo, a_hi),
+            pad=panels.BIFURCATION_PAD_PX, xlabel="attention u (1/s)", ylabel="⟨z, φ⟩")
+        ustar = res.get("u_star")
         text = (f"u* = <b>{ustar:.4g}</b> 1/s ({panels.esc(res.get('title', ''))}) · fleet "
                 f"mean u = <b>{point[0]:.3g}</b>, amplitude <b>{point[1]:.3g}</b>"
                 if ustar is not None and point is not None else "")
         text += (f'<div class="cbpa-dim">x: attention u from {u_lo:g} to {u_hi:.3g} 1/s · '
-                 f"y: amplitude ⟨z, φ⟩ from {a_lo:.3g} to {a_hi:.3g} · red dotted: u* · "
+                 f"y: amplitude ⟨z, φ⟩ from {a_lo:.3g} to {a_hi:.3g} · dotted: u* · "
                  "orange: the fleet now</div>")
         if res.get("error"):
             text += f'<div class="cbpa-dim">{panels.esc(res["error"])}</div>'
@@ -679,9 +691,9 @@ class ConsoleUI:
             if ins is not None:
                 weights = ins["weights"]
                 self._weights = weights
-                self.inspect_image.image = panels.utility_image(
+                self.inspect_image.image = axes.polar(panels.utility_image(
                     ins["combined"], ins["speeds"], decision=ins["decision"],
-                    actual=(v["heading"], v["speed"]))
+                    actual=(v["heading"], v["speed"])), float(ins["speeds"][-1]))
         weights = weights if weights is not None else self._weights
         self._set_html(self.inspect_text, "inspect",
                        panels.vehicle_html(v, options, colors, nbrs, weights))
