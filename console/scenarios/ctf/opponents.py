@@ -20,14 +20,15 @@ geometry (no helm), in the team's own frame (own flag on the left).
 from __future__ import annotations
 
 import importlib
+import math
 from collections.abc import Callable
 
+import numba
 import numpy as np
 
-from console.agents.behaviors._geometry import velocity
 from console.scenarios.ctf.cbpa_team import CBPAParams, CBPATeam
-from console.scenarios.ctf.policy import TeamObservation, TeamPolicy, guard_station
-from console.scenarios.ctf.rules import CTFRules, distance
+from console.scenarios.ctf.policy import TeamObservation, TeamPolicy, guard_point
+from console.scenarios.ctf.rules import CTFRules
 
 
 def course_to(own: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -36,10 +37,15 @@ def course_to(own: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.mod(np.degrees(np.arctan2(d[:, 0], d[:, 1])), 360.0)
 
 
+@numba.njit(cache=True)
 def _unit(v: np.ndarray) -> np.ndarray:
-    """Unit vectors along the last axis of ``v`` (0 where ``v`` is 0)."""
-    n = np.hypot(v[..., 0], v[..., 1])[..., None]
-    return np.where(n > 1e-9, v / np.maximum(n, 1e-9), 0.0)
+    """Unit vectors of the rows of ``v`` (k, 2) (0 where a row is 0), (k, 2)."""
+    out = np.zeros_like(v)
+    for i in range(v.shape[0]):
+        n = math.hypot(v[i, 0], v[i, 1])
+        if n > 1e-9:
+            out[i, 0], out[i, 1] = v[i, 0] / n, v[i, 1] / n
+    return out
 
 
 def _home_point(obs: TeamObservation, y: np.ndarray) -> np.ndarray:
@@ -89,8 +95,8 @@ class DefaultTeam:
         goal = np.where(obs.own_has_flag[att, None], _home_point(obs, pos[att, 1]),
                         obs.own_flag if obs.enemy_flag_taken else obs.enemy_flag)
         pull = _unit(goal - pos[att])
-        steer = _unit(pull + _repel(obs, pos[att], pull, self.avoid_range))
-        target[att] = pos[att] + 10.0 * (steer + _walls(obs, pos[att]))
+        steer = _unit(pull + _repel(pos[att], pull, _dangerous(obs), self.avoid_range))
+        target[att] = pos[att] + 10.0 * (steer + _walls(pos[att], *obs.field))
         d_idx = (~att).nonzero()[0]
         if d_idx.size:
             live = (~obs.enemy_tagged).nonzero()[0]
@@ -107,7 +113,8 @@ class DefaultTeam:
                     target[i] = ep  # on our side: chase it
                 else:
                     if e not in stations:
-                        stations[e] = obs.own_flag + self.perimeter * _unit(ep - obs.own_flag)
+                        toward = _unit((ep - obs.own_flag)[None, :])[0]
+                        stations[e] = obs.own_flag + self.perimeter * toward
                     target[i] = stations[e]
             rel = target[d_idx] - pos[d_idx]
             near = np.hypot(rel[:, 0], rel[:, 1]) < 3.0
@@ -115,43 +122,67 @@ class DefaultTeam:
         return course_to(pos, target), speed
 
 
-def _repel(obs: TeamObservation, own: np.ndarray, pull: np.ndarray,
-           avoid_range: float) -> np.ndarray:
-    """The push on runners at ``own`` (k, 2) heading along ``pull`` (k, 2) from the enemy
-    defenders able to tag (untagged, tag ready, in their half), (k, 2).
+def _dangerous(obs: TeamObservation) -> np.ndarray:
+    """Where the enemy defenders able to tag are (untagged, tag ready, in their half),
+    (d, 2) m."""
+    return obs.enemy_position[~obs.enemy_tagged & obs.enemy_tag_ready
+                              & (obs.enemy_position[:, 0] >= obs.scrimmage_x)]
 
-    Each defender inside ``avoid_range`` pushes away with weight 3 (1 − d / range)²,
+
+@numba.njit(cache=True)
+def _repel(own: np.ndarray, pull: np.ndarray, danger: np.ndarray,
+           avoid_range: float) -> np.ndarray:
+    """The push on runners at ``own`` (k, 2) heading along the unit ``pull`` (k, 2) from
+    the enemy defenders at ``danger`` (d, 2), (k, 2).
+
+    Each defender inside ``avoid_range`` (m) pushes away with weight 3 (1 − d / range)²,
     turned 70° toward the runner's goal so that the runner goes round, not back; no
     push at all for a range of 0.
     """
+    out = np.zeros_like(own)
     if avoid_range <= 0.0:
-        return np.zeros_like(own)
-    danger = obs.enemy_position[~obs.enemy_tagged & obs.enemy_tag_ready
-                                & (obs.enemy_position[:, 0] >= obs.scrimmage_x)]
-    rel = own[:, None, :] - danger[None, :, :]  # (k, d, 2)
-    weight = 3.0 * np.maximum((avoid_range - np.hypot(rel[..., 0], rel[..., 1]))
-                              / avoid_range, 0.0) ** 2
-    away = _unit(rel)
-    side = np.sign(pull[:, None, 0] * away[..., 1] - pull[:, None, 1] * away[..., 0])
-    turn = np.radians(70.0) * np.where(side == 0, 1.0, side)
-    cos, sin = np.cos(turn), np.sin(turn)
-    rot = np.stack([cos * away[..., 0] - sin * away[..., 1],
-                    sin * away[..., 0] + cos * away[..., 1]], axis=-1)
-    return (weight[..., None] * rot).sum(axis=1)
+        return out
+    turn = math.radians(70.0)
+    for i in range(own.shape[0]):
+        for j in range(danger.shape[0]):
+            r0, r1 = own[i, 0] - danger[j, 0], own[i, 1] - danger[j, 1]
+            r = math.hypot(r0, r1)
+            weight = 3.0 * max((avoid_range - r) / avoid_range, 0.0) ** 2
+            a0, a1 = (r0 / r, r1 / r) if r > 1e-9 else (0.0, 0.0)
+            # the side of the runner's path the defender is on: turn away from it
+            side = np.sign(pull[i, 0] * a1 - pull[i, 1] * a0)
+            t = turn * (1.0 if side == 0 else side)
+            cos, sin = math.cos(t), math.sin(t)
+            out[i, 0] += weight * (cos * a0 - sin * a1)
+            out[i, 1] += weight * (sin * a0 + cos * a1)
+    return out
 
 
-def _walls(obs: TeamObservation, own: np.ndarray) -> np.ndarray:
-    """The walls' push on boats at ``own`` (k, 2): off each wall within 8 m, up to 1.5."""
+@numba.njit(cache=True)
+def _walls(own: np.ndarray, length: float, width: float) -> np.ndarray:
+    """The walls' push on boats at ``own`` (k, 2) in a length × width field (m): off each
+    wall within 8 m, up to 1.5, (k, 2)."""
     margin = 8.0
-    far = np.array(obs.field) - margin
-    return 1.5 * (np.clip((margin - own) / margin, 0.0, 1.0)
-                  - np.clip((own - far) / margin, 0.0, 1.0))
+    out = np.empty_like(own)
+    for i in range(own.shape[0]):
+        for a, far in ((0, length - margin), (1, width - margin)):
+            near_lo = min(max((margin - own[i, a]) / margin, 0.0), 1.0)
+            near_hi = min(max((own[i, a] - far) / margin, 0.0), 1.0)
+            out[i, a] = 1.5 * (near_lo - near_hi)
+    return out
 
 
-def _course_of(obs: TeamObservation, want: np.ndarray) -> np.ndarray:
-    """The course (deg) along each wanted direction (n, 2); the heading where it is 0."""
-    moving = np.hypot(want[:, 0], want[:, 1]) > 1e-9
-    return np.where(moving, course_to(np.zeros_like(want), want), obs.own_heading)
+@numba.njit(cache=True)
+def _courses(want: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """The course (nautical deg) along each wanted direction (k, 2); the boat's own
+    heading (deg) where the direction is 0, (k,)."""
+    out = np.empty(want.shape[0])
+    for i in range(want.shape[0]):
+        if math.hypot(want[i, 0], want[i, 1]) > 1e-9:
+            out[i] = np.mod(math.degrees(math.atan2(want[i, 0], want[i, 1])), 360.0)
+        else:
+            out[i] = heading[i]
+    return out
 
 
 ATTACK, DEFEND, CHASE, CARRY, TAGGED = range(5)
@@ -160,6 +191,9 @@ ATTACK, DEFEND, CHASE, CARRY, TAGGED = range(5)
 
 class RuleBasedTeam:
     """Role switches on the flag state and threats (see the module docstring).
+
+    The whole decision is one compiled pass over the boats, :func:`_rule_based_act`
+    (roles, then one steering rule per role, then the walls).
 
     Args:
         threat_margin: enemies this far past the line already count as intruders (m).
@@ -182,98 +216,149 @@ class RuleBasedTeam:
         """Nothing to remember between games."""
         self.rules = rules
 
-    def _threats(self, obs: TeamObservation) -> np.ndarray:
-        """Live enemies on our side or within ``threat_margin`` of the line, (m,) bool."""
-        return ~obs.enemy_tagged & (obs.enemy_position[:, 0] < obs.scrimmage_x
-                                    + self.threat_margin)
-
-    def _roles(self, obs: TeamObservation) -> np.ndarray:
-        """Each own boat's role (:data:`ATTACK` … :data:`TAGGED`), (n,) int."""
-        n = obs.n_own
-        role = np.where(obs.own_tagged, TAGGED, np.where(obs.own_has_flag, CARRY, ATTACK))
-        free = np.flatnonzero(role == ATTACK)
-        if free.size == 0:
-            return role
-        # A boat whose tag is not ready is a poor defender: count it as farther away.
-        d_flag = (distance(obs.own_position[free], obs.own_flag)
-                  + 40.0 * ~obs.own_tag_ready[free])
-        order = free[np.argsort(d_flag, kind="stable")]
-        if obs.own_flag_taken:
-            role[order[:max(1, n - 1)]] = CHASE
-            return role
-        # One defender per intruder, at least one, at most half the team (⌊n / 2⌋, as
-        # many as attack in the 2-boat entry) — one more while we lead.
-        cap = n // 2 if self.max_defenders is None else self.max_defenders
-        cap += int(obs.own_score > obs.enemy_score)
-        n_def = max(1, min(int(self._threats(obs).sum()), cap, n - 1))
-        if obs.enemy_flag_taken:  # a teammate is running home with it: hold the fort
-            n_def = order.size
-        role[order[:n_def]] = DEFEND
-        return role
-
     def act(self, obs: TeamObservation) -> tuple[np.ndarray, np.ndarray]:
         """Roles, then one steering rule per role, then the walls."""
-        pos = obs.own_position
-        role = self._roles(obs)
-        enemy_velocity = velocity(obs.enemy_heading, obs.enemy_speed)
-        want = np.zeros_like(pos)  # the direction each boat wants to go
-        speed = obs.own_max_speed.copy()
+        cap = obs.n_own // 2 if self.max_defenders is None else self.max_defenders
+        # One more defender while we lead.
+        cap += int(obs.own_score > obs.enemy_score)
+        return _rule_based_act(
+            obs.own_position, obs.own_heading, obs.own_max_speed, obs.own_tagged,
+            obs.own_has_flag, obs.own_tag_ready, obs.enemy_position, obs.enemy_heading,
+            obs.enemy_speed, obs.enemy_tagged, obs.enemy_has_flag, obs.enemy_tag_ready,
+            obs.own_flag, obs.enemy_flag, obs.field[0], obs.field[1], obs.scrimmage_x,
+            obs.own_flag_taken, obs.enemy_flag_taken, cap, float(self.threat_margin),
+            float(self.avoid_range), float(self.guard_radius))
 
-        # chase the carrier: aim ahead of it by the time it takes to get there
-        chase = role == CHASE
-        if chase.any() and obs.enemy_has_flag.any():
-            c = int(np.argmax(obs.enemy_has_flag))
-            lead = np.minimum(distance(pos[chase], obs.enemy_position[c])
-                              / (2.0 * np.maximum(obs.own_max_speed[chase], 0.1)), 8.0)
-            aim = obs.enemy_position[c] + lead[:, None] * enemy_velocity[c]
-            aim[:, 0] = np.minimum(aim[:, 0], obs.scrimmage_x - 2.0)
-            want[chase] = aim - pos[chase]
-        elif chase.any():
-            role[chase] = DEFEND
 
-        # defend: nearest-first greedy pairing with intruders, else guard the flag
-        defend = np.flatnonzero(role == DEFEND)
-        if defend.size:
-            aim, slow = self._defend(obs, defend, enemy_velocity)
-            want[defend] = aim - pos[defend]
-            speed[defend[slow]] = 0.3
+@numba.njit(cache=True)
+def _roles(pos: np.ndarray, tagged: np.ndarray, has_flag: np.ndarray,
+           tag_ready: np.ndarray, own_flag: np.ndarray, threats: int, cap: int,
+           own_flag_taken: bool, enemy_flag_taken: bool) -> np.ndarray:
+    """Each own boat's role (:data:`ATTACK` … :data:`TAGGED`), (n,) int.
 
-        # attack and carry home: a potential field round dangerous defenders
-        run = (role == ATTACK) | (role == CARRY)
-        if run.any():
-            goal = np.where((role[run] == CARRY)[:, None], _home_point(obs, pos[run, 1]),
-                            obs.enemy_flag)
-            pull = _unit(goal - pos[run])
-            want[run] = pull + _repel(obs, pos[run], pull, self.avoid_range)
+    Tagged boats are TAGGED, carriers CARRY; of the free boats, nearest our flag first
+    (a boat whose tag is not ready counts 40 m farther: a poor defender), all but one
+    CHASE while our flag is taken; otherwise one DEFENDs per intruder (``threats``),
+    at least one, at most ``cap`` and all but one, every free one while a teammate
+    runs home with the enemy flag (hold the fort); the rest ATTACK.
+    """
+    n = pos.shape[0]
+    role = np.full(n, ATTACK)
+    for i in range(n):
+        if tagged[i]:
+            role[i] = TAGGED
+        elif has_flag[i]:
+            role[i] = CARRY
+    free = np.flatnonzero(role == ATTACK)
+    if free.size == 0:
+        return role
+    d_flag = np.empty(free.size)
+    for k in range(free.size):
+        i = free[k]
+        d_flag[k] = (math.hypot(pos[i, 0] - own_flag[0], pos[i, 1] - own_flag[1])
+                     + (0.0 if tag_ready[i] else 40.0))
+    order = free[np.argsort(d_flag, kind="mergesort")]  # stable: ties in boat order
+    if own_flag_taken:
+        role[order[:max(1, n - 1)]] = CHASE
+        return role
+    n_def = max(1, min(threats, cap, n - 1))
+    if enemy_flag_taken:
+        n_def = order.size
+    role[order[:n_def]] = DEFEND
+    return role
 
-        # keep off the walls
-        return _course_of(obs, _unit(want) + _walls(obs, pos)), speed
 
-    def _defend(self, obs: TeamObservation, defend: np.ndarray, enemy_velocity: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
-        """The defenders' aim points (m), (k, 2), and which of them loiter there slowly.
+@numba.njit(cache=True)
+def _lead_point(e_pos: np.ndarray, e_vel: np.ndarray, gap: float, v_max: float,
+                most: float, line: float) -> tuple[float, float]:
+    """Where a chaser ``gap`` (m) from an enemy at ``e_pos`` moving at ``e_vel`` (m/s)
+    aims: ahead of it by the time it takes to get there at half of ``v_max`` (m/s), at
+    most ``most`` seconds, never past x = ``line`` (m)."""
+    lead = min(gap / (2.0 * max(v_max, 0.1)), most)
+    return min(e_pos[0] + lead * e_vel[0], line), e_pos[1] + lead * e_vel[1]
 
-        Defenders pair nearest-first with the intruders, in boat order: each takes the
-        nearest intruder no earlier defender took and aims a short lead ahead of it
-        (never across the line); one left without an intruder waits ``guard_radius``
-        from the flag toward the nearest live enemy.
-        """
-        guard = guard_station(obs, self.guard_radius)
-        free = self._threats(obs)
-        aim = np.empty((defend.size, 2))
-        guarding = np.zeros(defend.size, dtype=bool)
-        for k, i in enumerate(defend):
-            own = obs.own_position[i]
-            if not free.any():
-                aim[k], guarding[k] = guard, True
-                continue
-            d = np.where(free, distance(obs.enemy_position, own), np.inf)
-            e = int(np.argmin(d))
-            free[e] = False
-            lead = min(d[e] / (2.0 * max(obs.own_max_speed[i], 0.1)), 6.0)
-            aim[k] = obs.enemy_position[e] + lead * enemy_velocity[e]
-            aim[k, 0] = min(aim[k, 0], obs.scrimmage_x - 2.0)
-        return aim, guarding & (distance(aim, obs.own_position[defend]) < 3.0)
+
+@numba.njit(cache=True)
+def _rule_based_act(pos: np.ndarray, heading: np.ndarray, max_speed: np.ndarray,
+                    tagged: np.ndarray, has_flag: np.ndarray, tag_ready: np.ndarray,
+                    e_pos: np.ndarray, e_heading: np.ndarray, e_speed: np.ndarray,
+                    e_tagged: np.ndarray, e_has_flag: np.ndarray, e_tag_ready: np.ndarray,
+                    own_flag: np.ndarray, enemy_flag: np.ndarray, length: float,
+                    width: float, sx: float, own_flag_taken: bool, enemy_flag_taken: bool,
+                    cap: int, threat_margin: float, avoid_range: float,
+                    guard_radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """The rule-based team's course (deg) and speed (m/s) of each own boat, (n,) each,
+    from a :class:`TeamObservation`'s arrays (own frame, m, deg, m/s).
+
+    * roles (:func:`_roles`), intruders being the live enemies on our side or within
+      ``threat_margin`` of the line;
+    * chasers of our flag's carrier aim ahead of it (:func:`_lead_point`, up to 8 s);
+      with no carrier they defend;
+    * defenders, in boat order, each take the nearest intruder no earlier one took and
+      aim a short lead ahead of it (up to 6 s, never across the line); one left
+      without an intruder waits at the guard point ``guard_radius`` from our flag
+      toward the nearest live enemy, slowly (0.3 m/s) once within 3 m of it;
+    * attackers and carriers (to just back over the line, straight across) follow the
+      pull to their goal plus :func:`_repel` from the enemy defenders within
+      ``avoid_range``;
+    * everyone adds the walls' push (:func:`_walls`).
+    """
+    n, m = pos.shape[0], e_pos.shape[0]
+    threat = ~e_tagged & (e_pos[:, 0] < sx + threat_margin)
+    role = _roles(pos, tagged, has_flag, tag_ready, own_flag, int(threat.sum()), cap,
+                  own_flag_taken, enemy_flag_taken)
+    e_vel = np.empty((m, 2))
+    for e in range(m):
+        h = math.radians(e_heading[e])
+        e_vel[e, 0], e_vel[e, 1] = math.sin(h) * e_speed[e], math.cos(h) * e_speed[e]
+    want = np.zeros_like(pos)  # the direction each boat wants to go
+    speed = max_speed.copy()
+    carrier = np.flatnonzero(e_has_flag)
+    for i in range(n):
+        if role[i] != CHASE:
+            continue
+        if carrier.size == 0:
+            role[i] = DEFEND
+            continue
+        c = carrier[0]
+        gap = math.hypot(pos[i, 0] - e_pos[c, 0], pos[i, 1] - e_pos[c, 1])
+        ax, ay = _lead_point(e_pos[c], e_vel[c], gap, max_speed[i], 8.0, sx - 2.0)
+        want[i, 0], want[i, 1] = ax - pos[i, 0], ay - pos[i, 1]
+    guard = guard_point(e_pos, e_tagged, own_flag, enemy_flag, guard_radius)
+    free = threat.copy()
+    for i in range(n):
+        if role[i] != DEFEND:
+            continue
+        best, gap = -1, np.inf
+        for e in range(m):
+            if free[e]:
+                d = math.hypot(e_pos[e, 0] - pos[i, 0], e_pos[e, 1] - pos[i, 1])
+                if d < gap:
+                    best, gap = e, d
+        if best < 0:
+            ax, ay = guard[0], guard[1]
+            if math.hypot(ax - pos[i, 0], ay - pos[i, 1]) < 3.0:
+                speed[i] = 0.3
+        else:
+            free[best] = False
+            ax, ay = _lead_point(e_pos[best], e_vel[best], gap, max_speed[i], 6.0, sx - 2.0)
+        want[i, 0], want[i, 1] = ax - pos[i, 0], ay - pos[i, 1]
+    run = np.flatnonzero((role == ATTACK) | (role == CARRY))
+    if run.size:
+        to_goal = np.empty((run.size, 2))
+        for k in range(run.size):
+            i = run[k]
+            # a carrier runs to just back over the line, straight across
+            gx, gy = (sx - 12.0, pos[i, 1]) if role[i] == CARRY else (enemy_flag[0],
+                                                                       enemy_flag[1])
+            to_goal[k, 0], to_goal[k, 1] = gx - pos[i, 0], gy - pos[i, 1]
+        pull = _unit(to_goal)
+        danger = e_pos[~e_tagged & e_tag_ready & (e_pos[:, 0] >= sx)]
+        push = _repel(pos[run], pull, danger, avoid_range)
+        for k in range(run.size):
+            want[run[k], 0] = pull[k, 0] + push[k, 0]
+            want[run[k], 1] = pull[k, 1] + push[k, 1]
+    return _courses(_unit(want) + _walls(pos, length, width), heading), speed
 
 
 POLICIES: dict[str, Callable[[], TeamPolicy]] = {

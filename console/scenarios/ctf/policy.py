@@ -26,9 +26,11 @@ Example — a team that sends everyone at the enemy flag and back::
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+import numba
 import numpy as np
 
 from console.scenarios.ctf.rules import BLUE, CTFRules, GameState
@@ -197,11 +199,27 @@ def observe(state: GameState, rules: CTFRules, team: int,
 def guard_station(obs: TeamObservation, radius: float) -> np.ndarray:
     """The point ``radius`` (m) from our flag toward the nearest live enemy (toward the
     enemy flag when every enemy is tagged), (2,) m: where a defender with nobody to
-    chase waits."""
-    live = obs.enemy_position[~obs.enemy_tagged]
-    gaps = (live if live.size else obs.enemy_flag[None, :]) - obs.own_flag
-    toward = gaps[np.argmin(np.hypot(gaps[:, 0], gaps[:, 1]))]
-    return obs.own_flag + radius * toward / max(float(np.hypot(*toward)), 1e-9)
+    chase waits (:func:`guard_point` on the observation)."""
+    return guard_point(obs.enemy_position, obs.enemy_tagged, obs.own_flag, obs.enemy_flag,
+                       float(radius))
+
+
+@numba.njit(cache=True)
+def guard_point(enemy_position: np.ndarray, enemy_tagged: np.ndarray, own_flag: np.ndarray,
+                enemy_flag: np.ndarray, radius: float) -> np.ndarray:
+    """The point ``radius`` (m) from ``own_flag`` (2,) toward the nearest untagged enemy
+    of ``enemy_position`` (m, 2) (the first on ties; toward ``enemy_flag`` when every
+    enemy is tagged), (2,) m."""
+    toward = enemy_flag - own_flag
+    gap = np.inf
+    for e in range(enemy_position.shape[0]):
+        if enemy_tagged[e]:
+            continue
+        g0, g1 = enemy_position[e, 0] - own_flag[0], enemy_position[e, 1] - own_flag[1]
+        d = math.hypot(g0, g1)
+        if d < gap:
+            gap, toward = d, np.array([g0, g1])
+    return own_flag + radius * toward / max(math.hypot(toward[0], toward[1]), 1e-9)
 
 
 def check_action(course: np.ndarray, speed: np.ndarray, n: int,
