@@ -34,8 +34,10 @@ our boats on the runtime (:class:`~console.scenarios.ctf.scenario.CTFScenario`),
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass, fields, replace
 
+import numba
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
@@ -341,102 +343,200 @@ class CBPATeamLogic:
         return self.f_ave[wanted] + f_net + p.carrier_input * obs.own_has_flag
 
     def configure(self, obs: TeamObservation, option: np.ndarray) -> None:
-        """Set every behaviour's targets and masks for this decision (own frame)."""
-        n = obs.n_own
+        """Set every behaviour's targets and masks for this decision (own frame).
+
+        The geometry is compiled (:func:`_attack_targets`, :func:`_threat_pairs`,
+        :func:`_defence_costs`, :func:`_defence_aims`); the defenders' assignment is
+        scipy's ``linear_sum_assignment`` between them.
+        """
+        p, r = self.params, self.rules
         vmax = obs.own_max_speed
         option = np.asarray(option)
         attacking = (option == ATTACK) & ~obs.own_tagged
         defending = (option == DEFEND) & ~obs.own_tagged
         # return home when tagged
-        self.home.set_targets(np.broadcast_to(obs.own_flag, (n, 2)), vmax)
+        self.home.set_targets(np.broadcast_to(obs.own_flag, (obs.n_own, 2)), vmax)
         self.home.set_enabled(obs.own_tagged)
         # attack: the enemy flag, or home over the line round the defenders with it
-        target = np.broadcast_to(obs.enemy_flag, (n, 2)).copy()
-        runners = np.flatnonzero(attacking & ~obs.own_has_flag)
-        if runners.size > 1:
-            # Attackers converge on the flag from different sides (south to north by
-            # y), so that one guard cannot face them all.
-            by_y = runners[np.argsort(obs.own_position[runners, 1], kind="stable")]
-            spread = 0.8 * self.rules.grab_radius
-            target[by_y, 1] += np.linspace(-spread, spread, by_y.size)
+        target = _attack_targets(obs.own_position, obs.own_has_flag, attacking,
+                                 obs.enemy_flag, 0.8 * r.grab_radius)
         carriers = np.flatnonzero(attacking & obs.own_has_flag)
         if carriers.size:
-            target[carriers] = home_point(obs, self.params, carriers, self.rules.tag_radius)
-        self._set_threats(obs, attacking)
+            target[carriers] = home_point(obs, p, carriers, r.tag_radius)
+        # Evasion of the enemy defenders that could tag an attacker.
+        exposed, owner, enemy = _threat_pairs(
+            obs.own_position, obs.own_has_flag, attacking, obs.enemy_position,
+            obs.enemy_tagged, obs.enemy_tag_ready, obs.enemy_flag, obs.scrimmage_x,
+            p.commit_range, p.guard_zone, p.evade_range)
+        self.evade.set_enabled(exposed)
+        self.evade.set_threats(owner, obs.enemy_position[enemy], obs.enemy_heading[enemy],
+                               obs.enemy_speed[enemy])
         self.attack.set_targets(target, vmax)
         self.attack.set_enabled(attacking)
         self._assign_defenders(obs, defending)
 
-    def _set_threats(self, obs: TeamObservation, attacking: np.ndarray) -> None:
-        """Evasion of the enemy defenders that could tag an attacker: untagged, tag
-        ready, in their half, within ``evade_range``. A runner within ``commit_range`` of
-        the enemy flag stops evading and goes for the grab, and so do all runners in
-        the enemy half while they outnumber the ready enemies within ``guard_zone`` of
-        their flag (a tag costs the tagger its cooldown); a carrier always evades."""
-        p = self.params
-        sx = obs.scrimmage_x
-        danger = ~obs.enemy_tagged & obs.enemy_tag_ready & (obs.enemy_position[:, 0] >= sx)
-        runner = attacking & ~obs.own_has_flag
-        committed = runner & (distance(obs.own_position, obs.enemy_flag) < p.commit_range)
-        # Each ready guard can tag one runner and then cools down: runners in the enemy
-        # half that outnumber the ready guards near the flag all go straight in.
-        deep = runner & (obs.own_position[:, 0] > sx)
-        guards = danger & (distance(obs.enemy_position, obs.enemy_flag) < p.guard_zone)
-        if deep.sum() > guards.sum():
-            committed |= deep
-        exposed = attacking & (obs.own_position[:, 0] > sx - 10.0) & ~committed
-        near = distance(obs.own_position[:, None, :], obs.enemy_position[None, :, :])
-        # (own boat, enemy) pairs, owners ascending as np.nonzero lists them
-        owner, enemy = np.nonzero(exposed[:, None] & danger[None, :] & (near < p.evade_range))
-        self.evade.set_enabled(exposed)
-        self.evade.set_threats(owner, obs.enemy_position[enemy], obs.enemy_heading[enemy],
-                               obs.enemy_speed[enemy])
-
     def _assign_defenders(self, obs: TeamObservation, defending: np.ndarray) -> None:
         """Hungarian assignment of defenders to intruders with staggered lead points.
 
-        A defender with no intruder guards: it holds a station ``guard_radius`` from
-        the flag toward the nearest live enemy, circling slowly there.
+        Every intruder may take several defenders (the cost matrix repeated with 25 m
+        more cost per copy, :func:`_defence_costs`); each defender aims ahead of its
+        intruder (:func:`_defence_aims`). A defender with no intruder guards: it holds a
+        station ``guard_radius`` from the flag toward the nearest live enemy, circling
+        slowly there.
         """
         p = self.params
-        n, sx = obs.n_own, obs.scrimmage_x
         d_idx = np.flatnonzero(defending)
         i_idx = np.flatnonzero(intruders(obs, p.threat_margin))
-        chasing = np.zeros(n, dtype=bool)
-        aim = np.zeros((n, 2))
+        rows = cols = np.zeros(0, dtype=np.int64)
+        dist = np.zeros((d_idx.size, i_idx.size))
         if d_idx.size and i_idx.size:
-            m = i_idx.size
-            rel = obs.enemy_position[i_idx][None, :, :] - obs.own_position[d_idx][:, None, :]
-            dist = np.hypot(rel[..., 0], rel[..., 1])  # (defenders, intruders)
-            bearing = np.degrees(np.arctan2(rel[..., 0], rel[..., 1]))
-            turn = np.abs(np.mod(bearing - obs.own_heading[d_idx][:, None] + 180.0, 360.0)
-                          - 180.0)
-            # The flag carrier first; then every intruder may take several defenders.
-            cost = dist + p.heading_cost * turn / 180.0 - 40.0 * obs.enemy_has_flag[i_idx]
-            copies = -(-d_idx.size // m)
-            rows, cols = linear_sum_assignment(
-                np.concatenate([cost + 25.0 * q for q in range(copies)], axis=1))
-            which = cols % m
-            for j in np.unique(which):
-                mine = rows[which == j]
-                mine = mine[np.argsort(dist[mine, j], kind="stable")]
-                e = i_idx[j]
-                h = np.radians(obs.enemy_heading[e])
-                ahead = np.array([np.sin(h), np.cos(h)])
-                lead = p.lead_first + np.arange(mine.size) * p.lead_step
-                if ahead[0] > 1e-3:
-                    # Never lead across the line: a defender over there is a target.
-                    room = (sx - 3.0 - obs.enemy_position[e, 0]) / ahead[0]
-                    lead = np.maximum(np.minimum(lead, room), 0.0)
-                chasing[d_idx[mine]] = True
-                aim[d_idx[mine]] = obs.enemy_position[e] + lead[:, None] * ahead
+            dist, cost = _defence_costs(obs.own_position[d_idx], obs.own_heading[d_idx],
+                                        obs.enemy_position[i_idx],
+                                        obs.enemy_has_flag[i_idx], p.heading_cost)
+            rows, cols = linear_sum_assignment(cost)
+        chasing, aim = _defence_aims(
+            obs.n_own, d_idx, i_idx, rows, cols, dist, obs.enemy_position,
+            obs.enemy_heading, obs.scrimmage_x, p.lead_first, p.lead_step)
         self.intercept.set_targets(aim, obs.own_max_speed)
         self.intercept.set_enabled(defending & chasing)
         station = guard_station(obs, p.guard_radius)
         slow = distance(obs.own_position, station) < 4.0
-        self.guard.set_targets(np.broadcast_to(station, (n, 2)),
+        self.guard.set_targets(np.broadcast_to(station, (obs.n_own, 2)),
                                np.where(slow, 0.3, p.guard_speed))
         self.guard.set_enabled(defending & ~chasing)
+
+
+@numba.njit(cache=True)
+def _spread(lo: float, hi: float, k: int) -> np.ndarray:
+    """k ≥ 2 evenly spaced values from lo to hi, both included (as ``np.linspace``)."""
+    step = (hi - lo) / (k - 1)
+    out = np.empty(k)
+    for i in range(k):
+        out[i] = i * step + lo
+    out[k - 1] = hi
+    return out
+
+
+@numba.njit(cache=True)
+def _attack_targets(pos: np.ndarray, has_flag: np.ndarray, attacking: np.ndarray,
+                    enemy_flag: np.ndarray, spread: float) -> np.ndarray:
+    """Each boat's attack waypoint (m), (n, 2): the enemy flag (2,), the runners (the
+    attackers without a flag) converging on it from different sides — south to north
+    by their y, over ±``spread`` (m) of its y — so that one guard cannot face them all.
+    (A carrier's run home is :func:`home_point`'s.)"""
+    n = pos.shape[0]
+    target = np.empty((n, 2))
+    target[:, 0], target[:, 1] = enemy_flag[0], enemy_flag[1]
+    runners = np.flatnonzero(attacking & ~has_flag)
+    if runners.size > 1:
+        by_y = runners[np.argsort(pos[runners, 1], kind="mergesort")]
+        offset = _spread(-spread, spread, by_y.size)
+        for k in range(by_y.size):
+            target[by_y[k], 1] += offset[k]
+    return target
+
+
+@numba.njit(cache=True)
+def _threat_pairs(pos: np.ndarray, has_flag: np.ndarray, attacking: np.ndarray,
+                  e_pos: np.ndarray, e_tagged: np.ndarray, e_ready: np.ndarray,
+                  enemy_flag: np.ndarray, sx: float, commit_range: float,
+                  guard_zone: float, evade_range: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Which attackers evade (n,) bool, and the (own boat, enemy) pairs they evade, owners
+    ascending, each (e,) int.
+
+    The threats are the enemy defenders that could tag: untagged, tag ready, in their
+    half (x ≥ ``sx``), within ``evade_range`` (m). An attacker exposed (past
+    ``sx`` − 10 m) evades unless it commits: a runner within ``commit_range`` (m) of
+    the enemy flag goes for the grab, and so do all runners in the enemy half while
+    they outnumber the ready enemies within ``guard_zone`` (m) of their flag (each
+    ready guard can tag one runner and then cools down); a carrier always evades.
+    """
+    n, m = pos.shape[0], e_pos.shape[0]
+    danger = ~e_tagged & e_ready & (e_pos[:, 0] >= sx)
+    guards = 0
+    for e in range(m):
+        if danger[e] and math.hypot(e_pos[e, 0] - enemy_flag[0],
+                                    e_pos[e, 1] - enemy_flag[1]) < guard_zone:
+            guards += 1
+    runner = attacking & ~has_flag
+    deep = runner & (pos[:, 0] > sx)
+    committed = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        committed[i] = runner[i] and math.hypot(pos[i, 0] - enemy_flag[0],
+                                                pos[i, 1] - enemy_flag[1]) < commit_range
+    if deep.sum() > guards:
+        committed |= deep
+    exposed = attacking & (pos[:, 0] > sx - 10.0) & ~committed
+    owner, enemy = [], []
+    for i in range(n):
+        for e in range(m):
+            if exposed[i] and danger[e] and math.hypot(
+                    pos[i, 0] - e_pos[e, 0], pos[i, 1] - e_pos[e, 1]) < evade_range:
+                owner.append(i)
+                enemy.append(e)
+    return exposed, np.array(owner, dtype=np.int64), np.array(enemy, dtype=np.int64)
+
+
+@numba.njit(cache=True)
+def _defence_costs(pos: np.ndarray, heading: np.ndarray, i_pos: np.ndarray,
+                   i_has_flag: np.ndarray, heading_cost: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Distances (m) from k defenders at ``pos`` (k, 2), heading ``heading`` (deg), to m
+    intruders at ``i_pos`` (m, 2), (k, m), and the assignment's cost matrix, (k, c·m).
+
+    Cost: distance + ``heading_cost`` (m) per 180° of turn to face the intruder − 40 m
+    for the flag carrier (the flag carrier first), repeated in c = ⌈k / m⌉ copies with
+    25 m more per copy, so that every intruder may take several defenders.
+    """
+    k, m = pos.shape[0], i_pos.shape[0]
+    copies = -(-k // m)
+    dist = np.empty((k, m))
+    cost = np.empty((k, copies * m))
+    for d in range(k):
+        for j in range(m):
+            r0, r1 = i_pos[j, 0] - pos[d, 0], i_pos[j, 1] - pos[d, 1]
+            dist[d, j] = math.hypot(r0, r1)
+            bearing = math.degrees(math.atan2(r0, r1))
+            turn = abs(np.mod(bearing - heading[d] + 180.0, 360.0) - 180.0)
+            c = dist[d, j] + heading_cost * turn / 180.0 - (40.0 if i_has_flag[j] else 0.0)
+            for q in range(copies):
+                cost[d, q * m + j] = c + 25.0 * q
+    return dist, cost
+
+
+@numba.njit(cache=True)
+def _defence_aims(n: int, d_idx: np.ndarray, i_idx: np.ndarray, rows: np.ndarray,
+                  cols: np.ndarray, dist: np.ndarray, e_pos: np.ndarray,
+                  e_heading: np.ndarray, sx: float, lead_first: float, lead_step: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Which of the n boats chase an intruder (n,) bool, and where they aim (m), (n, 2).
+
+    Defender ``d_idx[rows[a]]`` chases intruder ``i_idx[cols[a] % m]`` (the assignment's
+    pairs); the defenders of one intruder, nearest first (``dist`` (k, m), ties in
+    assignment order), aim ``lead_first`` + q · ``lead_step`` (m) ahead of it along its
+    heading (deg), never past x = ``sx`` − 3 m (a defender over the line is a target).
+    """
+    m = i_idx.size
+    chasing = np.zeros(n, dtype=np.bool_)
+    aim = np.zeros((n, 2))
+    which = cols % m if m else cols
+    for j in range(m):
+        mine = rows[which == j]
+        if mine.size == 0:
+            continue
+        mine = mine[np.argsort(dist[mine, j], kind="mergesort")]
+        e = i_idx[j]
+        h = math.radians(e_heading[e])
+        a0, a1 = math.sin(h), math.cos(h)
+        for q in range(mine.size):
+            lead = lead_first + q * lead_step
+            if a0 > 1e-3:
+                lead = max(min(lead, (sx - 3.0 - e_pos[e, 0]) / a0), 0.0)
+            b = d_idx[mine[q]]
+            chasing[b] = True
+            aim[b, 0], aim[b, 1] = e_pos[e, 0] + lead * a0, e_pos[e, 1] + lead * a1
+    return chasing, aim
 
 
 # -- the team as a policy -------------------------------------------------------------
