@@ -119,13 +119,20 @@ def _fill_cpa_terms(p: np.ndarray, v: np.ndarray, u: np.ndarray, pu: np.ndarray,
     """The terms of :class:`CPATerms` from p, v (E, 2) and the course units u (C, 2):
     each dot product in float64, rounded once to the outputs' type (−2 u·v is exact)."""
     for e in range(p.shape[0]):
-        p0, p1, v0, v1 = p[e, 0], p[e, 1], v[e, 0], v[e, 1]
-        for c in range(u.shape[0]):
-            pu[e, c] = p0 * u[c, 0] + p1 * u[c, 1]
-            m2vu[e, c] = -2.0 * (v0 * u[c, 0] + v1 * u[c, 1])
-        pv[e] = p0 * v0 + p1 * v1
-        vv[e] = v0 * v0 + v1 * v1
-        pp[e] = p0 * p0 + p1 * p1
+        pv[e], vv[e], pp[e] = contact_terms(p[e, 0], p[e, 1], v[e, 0], v[e, 1], u,
+                                            pu[e], m2vu[e])
+
+
+@numba.njit(cache=True)
+def contact_terms(p0: float, p1: float, v0: float, v1: float, u: np.ndarray,
+                  pu: np.ndarray, m2vu: np.ndarray) -> tuple[float, float, float]:
+    """One contact's :class:`CPATerms` (p, v in m and m/s, the course units u (C, 2)):
+    fills the rows ``pu`` and ``m2vu`` (C,) and returns (p·v, |v|², |p|²), each dot
+    product in float64 (rounded once by the rows' type)."""
+    for c in range(u.shape[0]):
+        pu[c] = p0 * u[c, 0] + p1 * u[c, 1]
+        m2vu[c] = -2.0 * (v0 * u[c, 0] + v1 * u[c, 1])
+    return p0 * v0 + p1 * v1, v0 * v0 + v1 * v1, p0 * p0 + p1 * p1
 
 
 @numba.njit(cache=True, error_model="numpy")

@@ -29,19 +29,15 @@ import numpy as np
 from console.agents.behaviors._geometry import (
     at_least,
     at_most,
+    contact_terms,
     cpa_one,
-    cpa_terms,
     heading_unit,
-    velocity,
 )
 from console.agents.contacts import Contacts
 from console.agents.ivp import Behavior, HelmContext, IvPDomain, Objective
 
 ContactFilter = Callable[[Contacts], np.ndarray]
 """filter(contacts) -> (E,) bool: which report rows to avoid (e.g. only teammates)."""
-
-_EDGE_CHUNK = 32
-"""Contacts whose CPA terms are made per block (bounds the (E, C) term arrays)."""
 
 FLAT = 100.0
 """The utility of every (course, speed) when nothing is near (MOOS maximum)."""
@@ -68,26 +64,44 @@ def _finite_nonneg(name: str, v: float) -> float:
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _fold_worst(pu: np.ndarray, m2vu: np.ndarray, pv: np.ndarray, vv: np.ndarray,
-                pp: np.ndarray, speeds: np.ndarray, h: float, eps: float, zero: float,
-                ramp: np.ndarray, lo: float, inv_span: float, one: float, flat: float,
-                dest: np.ndarray, grid: np.ndarray) -> None:
-    """grid[dest[e]] = min(grid[dest[e]], u_e) over the contacts e, with the range-folded
-    CPA utility u = flat · (1 − ramp · (1 − x)), x = clip((cpa − lo) · inv_span, 0, 1).
+def _fold_worst(position: np.ndarray, owner: np.ndarray, c_pos: np.ndarray,
+                c_heading: np.ndarray, c_speed: np.ndarray, rows: np.ndarray,
+                speed_max: np.ndarray, units: np.ndarray, fractions: np.ndarray,
+                ramp: np.ndarray, dest: np.ndarray, h: float, eps: float, zero: float,
+                lo: float, inv_span: float, one: float, flat: float, grid: np.ndarray
+                ) -> None:
+    """grid[dest[e]] = min(grid[dest[e]], u_e) over the report rows e = ``rows``, with the
+    range-folded CPA utility u = flat · (1 − ramp · (1 − x)), x = clip((cpa − lo) ·
+    inv_span, 0, 1), over every course (unit vectors ``units`` (C, 2)) and speed
+    (``speed_max`` of the owner × ``fractions`` (S,), m/s) of the report's owner.
 
-    The inner loop runs over one (course) row of speeds with everything else hoisted,
-    which lets it vectorise; it divides only by |w|² ≥ eps, so numpy's error model
-    (no zero-division check) changes nothing.
+    A report is its owner's position less the contact's (m) and the contact's velocity
+    from its heading (deg) and speed (m/s), in float64; its CPA terms
+    (:func:`contact_terms`) are rounded once to the grid's float32, in which the fold
+    computes (h, eps, zero … flat are float32). The inner loop runs over one (course)
+    row of speeds with everything else hoisted, which lets it vectorise; it divides
+    only by |w|² ≥ eps, so numpy's error model (no zero-division check) changes nothing.
     """
-    for e in range(pu.shape[0]):
-        r, speed = ramp[e], speeds[e]
-        pv_e, vv_e, pp_e = pv[e], vv[e], pp[e]
-        for c in range(pu.shape[1]):
-            row, pu_ec, m2vu_ec = grid[dest[e], c], pu[e, c], m2vu[e, c]
-            for k in range(speed.shape[0]):
+    C, S = units.shape[0], fractions.shape[0]
+    pu = np.empty(C, dtype=np.float32)
+    m2vu = np.empty(C, dtype=np.float32)
+    speed = np.empty(S, dtype=np.float32)
+    for e in range(rows.shape[0]):
+        r, i = rows[e], owner[rows[e]]
+        hdg = np.radians(c_heading[r])
+        v0, v1 = np.sin(hdg) * c_speed[r], np.cos(hdg) * c_speed[r]
+        pv, vv, pp = contact_terms(position[i, 0] - c_pos[r, 0], position[i, 1] - c_pos[r, 1],
+                                   v0, v1, units, pu, m2vu)
+        pv_e, vv_e, pp_e = np.float32(pv), np.float32(vv), np.float32(pp)
+        for k in range(S):
+            speed[k] = speed_max[i] * fractions[k]
+        w = np.float32(ramp[e])
+        for c in range(C):
+            row, pu_ec, m2vu_ec = grid[dest[e], c], pu[c], m2vu[c]
+            for k in range(S):
                 cpa = cpa_one(pu_ec, m2vu_ec, pv_e, vv_e, pp_e, speed[k], h, eps, zero)
                 x = at_most(at_least((cpa - lo) * inv_span, zero), one)
-                u = ((x - one) * r + one) * flat
+                u = ((x - one) * w + one) * flat
                 was = row[k]
                 # np.minimum, a NaN on either side staying; a select, so the loop vectorises
                 row[k] = u if (u < was or u != u) else was
@@ -214,20 +228,10 @@ class AvoidCollision(Behavior):
         grid = np.full((len(agents), C, S), FLAT, dtype=np.float32)
         f = np.float32  # the arithmetic of the fold, as numpy's in-place float32 ops round it
         lo, span = self.min_util_cpa_dist, self.max_util_cpa_dist - self.min_util_cpa_dist
-        for start in range(0, rows.size, _EDGE_CHUNK):
-            r = rows[start:start + _EDGE_CHUNK]
-            owner = c.owner[r]
-            terms = cpa_terms(
-                ctx.position[owner] - c.position[r], velocity(c.heading[r], c.speed[r]),
-                ctx.domain.course_values,
-                # the owners' speed grids (IvPDomain.speed_grid; speed_max is checked)
-                ctx.speed_max[owner][:, None] * ctx.domain.speed_fractions[None, :],
-                dtype=np.float32,  # cm-level error, far below the 10 m utility floor
-                course_units=_course_units(ctx.domain),
-            )
-            ramp = self.range_ramp(rng[start:start + _EDGE_CHUNK]).astype(np.float32)
-            _fold_worst(*terms, f(self.cpa_horizon_s), f(1e-12), f(0.0), ramp, f(lo),
-                        f(1.0 / span), f(1.0), f(FLAT), slot[owner], grid)
+        _fold_worst(ctx.position, c.owner, c.position, c.heading, c.speed, rows,
+                    ctx.speed_max, _course_units(ctx.domain), ctx.domain.speed_fractions,
+                    self.range_ramp(rng), slot[c.owner[rows]], f(self.cpa_horizon_s),
+                    f(1e-12), f(0.0), f(lo), f(1.0 / span), f(1.0), f(FLAT), grid)
         # The utilities lie in [0, 100] unless a NaN came in: a finite sum proves them
         # finite for far less than the constructor's scan, which then names the fault.
         if not np.isfinite(np.add.reduce(grid, axis=None)):
