@@ -22,6 +22,7 @@ for instance a tagged boat runs nothing but its way home.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from console.agents.behaviors import AvoidCollision, steer_course, steer_toward
@@ -159,13 +160,29 @@ class KeepIn(Behavior):
 
     def active(self, ctx: HelmContext, agents: np.ndarray) -> np.ndarray:
         """Runs for agents inside the margin band (or outside the field)."""
-        return self._urgency(ctx.position[agents]).max(axis=1) > 0.0
+        return _in_band(ctx.position, np.asarray(agents, dtype=np.int64), self.length,
+                        self.width, self.margin)
 
     def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
         """100 less, per near edge, urgency × 100 × the course's outward component."""
         urg = self._urgency(ctx.position[agents])  # (k, 4)
         penalty = np.minimum(1.0, urg @ _outward(ctx.domain))  # (k, C)
         return Objective.of_course(100.0 * (1.0 - penalty))
+
+
+@numba.njit(cache=True)
+def _in_band(position: np.ndarray, agents: np.ndarray, length: float, width: float,
+             margin: float) -> np.ndarray:
+    """Which of ``agents`` are within ``margin`` (m) of an edge of [0, length] × [0, width]
+    (m) or outside it: an urgency of :meth:`KeepIn._urgency` above 0, (k,) bool."""
+    out = np.empty(agents.shape[0], dtype=np.bool_)
+    for k in range(agents.shape[0]):
+        x, y = position[agents[k], 0], position[agents[k], 1]
+        out[k] = False
+        for gap in (x, length - x, y, width - y):
+            if 1.0 - gap / margin > 0.0:
+                out[k] = True
+    return out
 
 
 _OUTWARD: dict[IvPDomain, np.ndarray] = {}
