@@ -222,8 +222,15 @@ def f_ave_for(count: int, table: tuple[tuple[float, int], ...]) -> float:
 def intruders(obs: TeamObservation, margin: float) -> np.ndarray:
     """Untagged enemies on our side or within ``margin`` (m) of the line, or carrying our
     flag, (m,) bool."""
-    near = obs.enemy_position[:, 0] < obs.scrimmage_x + margin
-    return ~obs.enemy_tagged & (near | obs.enemy_has_flag)
+    return _intruders(obs.enemy_position, obs.enemy_tagged, obs.enemy_has_flag,
+                      obs.scrimmage_x, float(margin))
+
+
+@numba.njit(cache=True)
+def _intruders(e_pos: np.ndarray, e_tagged: np.ndarray, e_has_flag: np.ndarray, sx: float,
+               margin: float) -> np.ndarray:
+    """:func:`intruders` on the enemy's positions (m, 2) m, tagged and carrying flags."""
+    return ~e_tagged & ((e_pos[:, 0] < sx + margin) | e_has_flag)
 
 
 def wanted_attackers(obs: TeamObservation, p: CBPAParams) -> int:
@@ -234,13 +241,23 @@ def wanted_attackers(obs: TeamObservation, p: CBPAParams) -> int:
     an enemy carries our flag; the rest attack, but never all of them while an enemy
     could come for our flag.
     """
-    active = obs.n_own - int(obs.own_tagged.sum())
-    carrying = int(obs.own_has_flag.sum())
-    if obs.own_flag_taken:
+    return int(_wanted(obs.own_tagged, obs.own_has_flag, obs.enemy_position,
+                       obs.enemy_tagged, obs.enemy_has_flag, obs.scrimmage_x,
+                       float(p.threat_margin), obs.own_flag_taken))
+
+
+@numba.njit(cache=True)
+def _wanted(tagged: np.ndarray, has_flag: np.ndarray, e_pos: np.ndarray,
+            e_tagged: np.ndarray, e_has_flag: np.ndarray, sx: float, margin: float,
+            own_flag_taken: bool) -> int:
+    """:func:`wanted_attackers` on the observation's arrays (m, the margin in m)."""
+    active = tagged.shape[0] - tagged.sum()
+    carrying = has_flag.sum()
+    if own_flag_taken:
         return carrying
-    if obs.enemy_tagged.all():
+    if e_tagged.all():
         return active
-    defenders = max(1, int(intruders(obs, p.threat_margin).sum()))
+    defenders = max(1, _intruders(e_pos, e_tagged, e_has_flag, sx, margin).sum())
     return max(active - defenders, carrying, 1 if active > 1 else 0)
 
 
@@ -251,8 +268,19 @@ def attack_suitability(obs: TeamObservation) -> np.ndarray:
     0.6 · how far forward (x / L) + 0.4 if its tag cooldown is running (it cannot
     defend); 0 for a tagged boat (on its way home).
     """
-    forward = np.clip(obs.own_position[:, 0] / obs.field[0], 0.0, 1.0)
-    return np.where(obs.own_tagged, 0.0, 0.6 * forward + 0.4 * ~obs.own_tag_ready)
+    return _suitability(obs.own_position, obs.own_tagged, obs.own_tag_ready, obs.field[0])
+
+
+@numba.njit(cache=True)
+def _suitability(pos: np.ndarray, tagged: np.ndarray, tag_ready: np.ndarray,
+                 length: float) -> np.ndarray:
+    """:func:`attack_suitability` of boats at ``pos`` (n, 2) m in a field ``length`` m long."""
+    out = np.zeros(pos.shape[0])
+    for i in range(pos.shape[0]):
+        if not tagged[i]:
+            forward = min(max(pos[i, 0] / length, 0.0), 1.0)
+            out[i] = 0.6 * forward + (0.0 if tag_ready[i] else 0.4)
+    return out
 
 
 def home_point(obs: TeamObservation, p: CBPAParams, carriers: np.ndarray,
