@@ -18,7 +18,8 @@ no team logic. What the game takes above it is what the two teams' decisions cos
 The physics floor steps the dynamics the way the game does: ``FleetDynamics.step``, one
 call of the compiled fleet kernel per tick for every boat of the game. It is far lower
 than the per-boat Python loop it replaced (one session's ``×floor`` figures are not
-comparable with those measured before it).
+comparable with those measured before it). Before anything is timed, the first 60 s of
+the same game (and 5 s of the idle one) load the compiled kernels from numba's cache.
 """
 
 from __future__ import annotations
@@ -91,8 +92,18 @@ def _time_decisions(game: Game) -> list[float]:
     return spent
 
 
+def _warm_up(team_size: int, red: str, seed: int) -> None:
+    """Play the first 60 s of the same game (the teams meet) and 5 s of the idle one: the
+    compiled kernels they call are loaded from numba's cache (tens of ms each, once per
+    process) before anything is timed."""
+    Game("cbpa", red, CTFRules(team_size=team_size, duration=60.0), seed=seed).play()
+    Game(_HoldStill(), _HoldStill(), CTFRules(team_size=team_size, duration=5.0),
+         seed=seed).play()
+
+
 def bench(team_size: int, duration: float, red: str, seed: int = 0) -> dict[str, float]:
     """One game's wall time and its physics floor."""
+    _warm_up(team_size, red, seed)
     rules = CTFRules(team_size=team_size, duration=duration)
     game = Game("cbpa", red, rules, seed=seed)
     decide = _time_decisions(game)
