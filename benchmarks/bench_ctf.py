@@ -8,7 +8,7 @@ policy at 4 Hz, our helm at the runtime's rate, comms, NOD, dynamics and rules e
 tick — in this process on one core, and measures in the same run the floor the game
 cannot go below: the Heron dynamics of the same fleet stepped alone for the same number
 of ticks with the same arrays. ``decide s`` is the time in both teams' decisions (our
-inputs, behaviour set-up and helm; red's policy).
+inputs, behaviour set-up and helm; red's policy), also printed by part.
 
 A second floor, the **loop floor**, is the same game with both teams holding still
 (every boat's command is course 0, speed 0 at every decision): the runtime's tick —
@@ -72,24 +72,29 @@ def _loop_floor(team_size: int, duration: float, seed: int) -> float:
     return clock() - t0
 
 
-def _time_decisions(game: Game) -> list[float]:
-    """Accumulate, in the returned one-element list, the seconds the teams spend deciding."""
-    spent = [0.0]
+def _time_decisions(game: Game) -> dict[str, float]:
+    """Accumulate, in the returned dict, the seconds the teams spend deciding, by part:
+    our inputs, our behaviours' set-up (``configure_helm``), our helm, red's policy."""
+    spent = dict.fromkeys(DECISION_PARTS, 0.0)
 
-    def timed(fn: Callable[..., Any]) -> Callable[..., Any]:
+    def timed(part: str, fn: Callable[..., Any]) -> Callable[..., Any]:
         def run(*args: Any) -> Any:
             t = clock()
             out = fn(*args)
-            spent[0] += clock() - t
+            spent[part] += clock() - t
             return out
         return run
 
     sc, sim = game.scenario, game.sim
-    sc.inputs = timed(sc.inputs)  # type: ignore[method-assign]
-    sc.configure_helm = timed(sc.configure_helm)  # type: ignore[method-assign]
-    sim.helm.decide = timed(sim.helm.decide)  # type: ignore[method-assign]
-    sc.red_policy.act = timed(sc.red_policy.act)  # type: ignore[method-assign]
+    sc.inputs = timed("inputs", sc.inputs)  # type: ignore[method-assign]
+    sc.configure_helm = timed("configure", sc.configure_helm)  # type: ignore[method-assign]
+    sim.helm.decide = timed("helm", sim.helm.decide)  # type: ignore[method-assign]
+    sc.red_policy.act = timed("red", sc.red_policy.act)  # type: ignore[method-assign]
     return spent
+
+
+DECISION_PARTS = ("inputs", "configure", "helm", "red")
+"""The parts of ``decide s``: our inputs, our behaviours' set-up, our helm, red's policy."""
 
 
 def _warm_up(team_size: int, red: str, seed: int) -> None:
@@ -113,7 +118,8 @@ def bench(team_size: int, duration: float, red: str, seed: int = 0) -> dict[str,
     ticks = round(duration / game.sim.dt)
     floor = _floor(rules.n_boats, ticks, game.sim.dt)
     loop = _loop_floor(team_size, duration, seed)
-    return {"team_size": team_size, "wall_s": wall, "decide_s": decide[0],
+    return {"team_size": team_size, "wall_s": wall, "decide_s": sum(decide.values()),
+            **{f"{part}_s": decide[part] for part in DECISION_PARTS},
             "physics_floor_s": floor, "loop_floor_s": loop, "ratio_to_floor": wall / floor,
             "realtime_factor": duration / wall, "ticks": ticks,
             "boat_steps_per_s": ticks * rules.n_boats / wall,
@@ -143,6 +149,9 @@ def main(argv: list[str] | None = None) -> dict[str, object]:
               f"{r['decide_s']:>9.2f} {r['loop_floor_s']:>7.2f} {r['physics_floor_s']:>8.2f} "
               f"{r['ratio_to_floor']:>7.2f} {r['realtime_factor']:>7.0f} "
               f"{r['boat_steps_per_s']:>13.0f}")
+    print("decide s by part: " + ", ".join(
+        f"{r['team_size']}v{r['team_size']} "
+        + " ".join(f"{part} {r[f'{part}_s']:.2f}" for part in DECISION_PARTS) for r in rows))
     base = rows[0]["wall_s"]
     for r in rows[1:]:
         print(f"{r['team_size']}v{r['team_size']} takes {r['wall_s'] / base:.2f}× the "
