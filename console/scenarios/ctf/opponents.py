@@ -31,12 +31,6 @@ from console.scenarios.ctf.policy import TeamObservation, TeamPolicy, guard_poin
 from console.scenarios.ctf.rules import CTFRules
 
 
-def course_to(own: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Nautical bearing (deg) from each own position (n, 2) to its target (n, 2)."""
-    d = target - own
-    return np.mod(np.degrees(np.arctan2(d[:, 0], d[:, 1])), 360.0)
-
-
 @numba.njit(cache=True)
 def _unit(v: np.ndarray) -> np.ndarray:
     """Unit vectors of the rows of ``v`` (k, 2) (0 where a row is 0), (k, 2)."""
@@ -46,14 +40,6 @@ def _unit(v: np.ndarray) -> np.ndarray:
         if n > 1e-9:
             out[i, 0], out[i, 1] = v[i, 0] / n, v[i, 1] / n
     return out
-
-
-def _home_point(obs: TeamObservation, y: np.ndarray) -> np.ndarray:
-    """Just back over the line, straight across from ``y``: the capture run's target."""
-    p = np.empty((y.shape[0], 2))
-    p[:, 0] = obs.scrimmage_x - 12.0
-    p[:, 1] = y
-    return p
 
 
 class DefaultTeam:
@@ -84,49 +70,72 @@ class DefaultTeam:
 
     def act(self, obs: TeamObservation) -> tuple[np.ndarray, np.ndarray]:
         """Attackers to the flag and back round the defenders; defenders hold their
-        perimeter points and chase."""
-        n = obs.n_own
-        pos = obs.own_position
-        target = np.empty((n, 2))
-        speed = obs.own_max_speed.copy()
-        att = np.arange(n) < self.n_attack
-        # The carrier runs back over the line; the other attackers go home to our flag
-        # while it does (pyquaticus' BaseAttacker).
-        goal = np.where(obs.own_has_flag[att, None], _home_point(obs, pos[att, 1]),
-                        obs.own_flag if obs.enemy_flag_taken else obs.enemy_flag)
-        pull = _unit(goal - pos[att])
-        steer = _unit(pull + _repel(pos[att], pull, _dangerous(obs), self.avoid_range))
-        target[att] = pos[att] + 10.0 * (steer + _walls(pos[att], *obs.field))
-        d_idx = (~att).nonzero()[0]
-        if d_idx.size:
-            live = (~obs.enemy_tagged).nonzero()[0]
-            if live.size == 0:
-                live = np.arange(obs.n_enemy)
-            rel = obs.enemy_position[live] - obs.own_flag
-            order = live[np.argsort(np.hypot(rel[:, 0], rel[:, 1]), kind="stable")].tolist()
-            carrier = obs.enemy_has_flag.nonzero()[0].tolist()
-            stations: dict[int, np.ndarray] = {}  # perimeter point facing each enemy
-            for k, i in enumerate(d_idx.tolist()):
-                e = carrier[0] if carrier else order[k % len(order)]
-                ep = obs.enemy_position[e]
-                if ep[0] < obs.scrimmage_x:
-                    target[i] = ep  # on our side: chase it
-                else:
-                    if e not in stations:
-                        toward = _unit((ep - obs.own_flag)[None, :])[0]
-                        stations[e] = obs.own_flag + self.perimeter * toward
-                    target[i] = stations[e]
-            rel = target[d_idx] - pos[d_idx]
-            near = np.hypot(rel[:, 0], rel[:, 1]) < 3.0
-            speed[d_idx[near]] = 0.3
-        return course_to(pos, target), speed
+        perimeter points and chase (one compiled pass, :func:`_default_act`)."""
+        return _default_act(
+            obs.own_position, obs.own_max_speed, obs.own_has_flag, obs.enemy_position,
+            obs.enemy_tagged, obs.enemy_has_flag, obs.enemy_tag_ready, obs.own_flag,
+            obs.enemy_flag, obs.field[0], obs.field[1], obs.scrimmage_x,
+            obs.enemy_flag_taken, self.n_attack, float(self.perimeter),
+            float(self.avoid_range))
 
 
-def _dangerous(obs: TeamObservation) -> np.ndarray:
-    """Where the enemy defenders able to tag are (untagged, tag ready, in their half),
-    (d, 2) m."""
-    return obs.enemy_position[~obs.enemy_tagged & obs.enemy_tag_ready
-                              & (obs.enemy_position[:, 0] >= obs.scrimmage_x)]
+@numba.njit(cache=True)
+def _default_act(pos: np.ndarray, max_speed: np.ndarray, has_flag: np.ndarray,
+                 e_pos: np.ndarray, e_tagged: np.ndarray, e_has_flag: np.ndarray,
+                 e_tag_ready: np.ndarray, own_flag: np.ndarray, enemy_flag: np.ndarray,
+                 length: float, width: float, sx: float, enemy_flag_taken: bool,
+                 n_attack: int, perimeter: float, avoid_range: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The default team's course (deg) and speed (m/s) of each own boat, (n,) each, from
+    a :class:`TeamObservation`'s arrays (own frame, m, deg, m/s).
+
+    * The first ``n_attack`` boats attack: a carrier runs to just back over the line,
+      straight across; the others go for the enemy flag, or home to our flag while a
+      teammate carries it (pyquaticus' BaseAttacker); each steers 10 m along the pull
+      to its goal plus :func:`_repel` (``avoid_range``) and the walls (:func:`_walls`).
+    * Each other boat k-th defender takes our flag's carrier, or else the k-th live
+      enemy by distance from our flag (cycling): it chases an enemy on our side and
+      otherwise holds the point ``perimeter`` (m) from our flag toward it, slowly
+      (0.3 m/s) once within 3 m of its aim.
+    """
+    n, m = pos.shape[0], e_pos.shape[0]
+    k = min(n_attack, n)
+    target = np.empty((n, 2))
+    speed = max_speed.copy()
+    to_goal = np.empty((k, 2))
+    home = own_flag if enemy_flag_taken else enemy_flag
+    for i in range(k):
+        gx, gy = (sx - 12.0, pos[i, 1]) if has_flag[i] else (home[0], home[1])
+        to_goal[i, 0], to_goal[i, 1] = gx - pos[i, 0], gy - pos[i, 1]
+    pull = _unit(to_goal)
+    danger = e_pos[~e_tagged & e_tag_ready & (e_pos[:, 0] >= sx)]
+    steer = _unit(pull + _repel(pos[:k], pull, danger, avoid_range))
+    target[:k] = pos[:k] + 10.0 * (steer + _walls(pos[:k], length, width))
+    if k < n:
+        live = np.flatnonzero(~e_tagged)
+        if live.size == 0:
+            live = np.arange(m)
+        gap = np.empty(live.size)
+        for q in range(live.size):
+            gap[q] = math.hypot(e_pos[live[q], 0] - own_flag[0],
+                                e_pos[live[q], 1] - own_flag[1])
+        order = live[np.argsort(gap, kind="mergesort")]
+        carrier = np.flatnonzero(e_has_flag)
+        for q in range(n - k):
+            i = k + q
+            e = carrier[0] if carrier.size else order[q % order.size]
+            if e_pos[e, 0] < sx:
+                target[i] = e_pos[e]  # on our side: chase it
+            else:  # the perimeter point facing it
+                toward = _unit((e_pos[e] - own_flag).reshape(1, 2))[0]
+                target[i] = own_flag + perimeter * toward
+            if math.hypot(target[i, 0] - pos[i, 0], target[i, 1] - pos[i, 1]) < 3.0:
+                speed[i] = 0.3
+    course = np.empty(n)
+    for i in range(n):
+        course[i] = np.mod(math.degrees(math.atan2(target[i, 0] - pos[i, 0],
+                                                   target[i, 1] - pos[i, 1])), 360.0)
+    return course, speed
 
 
 @numba.njit(cache=True)
