@@ -1,7 +1,8 @@
 """Opponent teams shipped with the game: ``default`` and ``rule-based``.
 
 Both are plain :class:`~console.scenarios.ctf.policy.TeamPolicy` objects that steer by
-geometry (no helm), in the team's own frame (own flag on the left).
+geometry (no helm), in the team's own frame (own flag on the left); each decision is one
+compiled pass over the boats (:func:`_default_act`, :func:`_rule_based_act`).
 
 * :class:`DefaultTeam` — fixed roles, the 3-boat extension of the default strategy of
   Beason et al. (one attacker, one defender for two boats): ⌈n / 2⌉ boats attack,
