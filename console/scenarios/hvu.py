@@ -40,6 +40,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 import shapely
 from scipy.optimize import linear_sum_assignment
@@ -212,6 +213,21 @@ def _moving_away(t: Intruder, hx: float, hy: float) -> bool:
     """True when intruder t's heading takes it further from the point (hx, hy) m."""
     rad = math.radians(t.heading)
     return math.sin(rad) * (t.x - hx) + math.cos(rad) * (t.y - hy) > 0.0
+
+
+@numba.njit(cache=True)
+def _hvu_inputs(battery: np.ndarray, gain: float, J: np.ndarray, j_min: float,
+                j_max: float, f_max: float) -> np.ndarray:
+    """b_i = (−f_bat, f_bat, f_int) (1/s), (N, 3): f_bat = ``gain`` (η1 ∂κ/∂z) × κ_i, κ_i =
+    clip(1 − battery_i, 0, 1); f_int = f_max × clip((J_max − J_i) / (J_max − J_min), 0, 1)
+    for a finite intercept cost J_i (m), 0 without a target."""
+    b = np.empty((battery.shape[0], 3))
+    for i in range(battery.shape[0]):
+        f_bat = gain * min(max(1.0 - battery[i], 0.0), 1.0)
+        b[i, 0], b[i, 1] = -f_bat, f_bat
+        ramp = min(max((j_max - J[i]) / (j_max - j_min), 0.0), 1.0)
+        b[i, 2] = f_max * ramp if np.isfinite(J[i]) else 0.0
+    return b
 
 
 def _circle(x: float, y: float, r: float) -> Polygon:
@@ -547,15 +563,12 @@ class HVUScenario(Scenario[HVUConfig]):
         return avail
 
     def inputs(self, sim: Simulation, contacts: Contacts) -> np.ndarray:
-        """Battery balancing on patrol/loiter; distance-based intercept input."""
+        """Battery balancing on patrol/loiter; distance-based intercept input (one
+        compiled pass, :func:`_hvu_inputs`)."""
         c = self.config
-        kappa = np.clip(1.0 - sim.state.battery, 0.0, 1.0)
         eta1 = c.eta1 if c.battery_inputs else 0.0
-        f_bat = eta1 * self.dkappa_dz * kappa
-        J = self.intercept_costs(sim)
-        ramp = np.clip((c.j_max - J) / (c.j_max - c.j_min), 0.0, 1.0)
-        f_int = np.where(np.isfinite(J), c.f_max * ramp, 0.0)
-        return np.column_stack([-f_bat, f_bat, f_int])
+        return _hvu_inputs(sim.state.battery, eta1 * self.dkappa_dz,
+                           self.intercept_costs(sim), c.j_min, c.j_max, c.f_max)
 
     def configure_helm(self, sim: Simulation, ctx: HelmContext) -> None:
         """Regions follow the HVU; each interceptor chases its nearest known target."""
