@@ -11,7 +11,7 @@ from test_ctf_game import _obs
 
 from console.agents.contacts import Contacts
 from console.agents.ivp import Helm, HelmContext, IvPDomain
-from console.scenarios.ctf.behaviors import Steer
+from console.scenarios.ctf.behaviors import KeepIn, Steer
 from console.scenarios.ctf.opponents import DefaultTeam, RuleBasedTeam
 from console.scenarios.ctf.rules import CTFRules
 
@@ -142,3 +142,20 @@ def test_steer_makes_the_helm_answer_the_commanded_course_and_speed(course, spee
     assert _off(res.course[0], course) <= 0.5
     assert abs(res.speed[0] - speed) <= 0.05 + 1e-9
     assert res.course[1] == pytest.approx(10.0) and res.speed[1] == pytest.approx(1.0)
+
+
+def test_keep_in_runs_in_the_margin_band_and_turns_boats_back_in():
+    keep = KeepIn(160.0, 80.0, margin_m=8.0)
+    # mid-field, 5 m from the east edge, 2 m from the south edge, just outside the west
+    pos = np.array([[80.0, 40.0], [155.0, 40.0], [80.0, 2.0], [-1.0, 40.0]])
+    ctx = HelmContext(t=0.0, position=pos, heading=np.zeros(4), speed=np.zeros(4),
+                      speed_max=np.full(4, 2.0), option=np.zeros(4, dtype=np.int64),
+                      contacts=Contacts.empty(4, 2), domain=IvPDomain())
+    assert list(keep.active(ctx, np.arange(4))) == [False, True, True, True]
+    assert list(keep.active(ctx, np.array([3, 0]))) == [True, False]
+    course = keep.objective(ctx, np.array([1, 2, 3])).course
+    c = ctx.domain.course_values
+    east, west, north, south = (int(np.argmin(np.abs(c - a))) for a in (90, 270, 0, 180))
+    assert course[0, east] < course[0, west] == 100.0  # out of the east edge costs
+    assert course[1, south] < course[1, north] == 100.0
+    assert course[2, west] == 0.0 and course[2, east] == 100.0  # out: west is worthless

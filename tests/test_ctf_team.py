@@ -16,6 +16,7 @@ from console.scenarios.ctf.cbpa_team import (
     DEFEND,
     CBPAParams,
     CBPATeamLogic,
+    _spread,
     attack_count_table,
     f_ave_for,
     home_point,
@@ -144,3 +145,9 @@ def test_runners_that_outnumber_the_ready_guards_go_straight_in():
     one_guard = _logic(cooling, r)
     one_guard.configure(cooling, np.array([ATTACK, ATTACK, DEFEND]))
     assert not one_guard.evade.enabled[:2].any()
+
+
+@pytest.mark.parametrize("spread", [8.0, 0.8 * 10.0, 1.0 / 3.0])
+def test_the_runners_spread_is_numpys_linspace_to_the_bit(spread):
+    for k in range(2, 11):
+        assert np.array_equal(_spread(-spread, spread, k), np.linspace(-spread, spread, k))
