@@ -94,9 +94,9 @@ def _default_act(pos: np.ndarray, max_speed: np.ndarray, has_flag: np.ndarray,
       straight across; the others go for the enemy flag, or home to our flag while a
       teammate carries it (pyquaticus' BaseAttacker); each steers 10 m along the pull
       to its goal plus :func:`_repel` (``avoid_range``) and the walls (:func:`_walls`).
-    * Each other boat k-th defender takes our flag's carrier, or else the k-th live
-      enemy by distance from our flag (cycling): it chases an enemy on our side and
-      otherwise holds the point ``perimeter`` (m) from our flag toward it, slowly
+    * The others defend: the k-th defender takes our flag's carrier, or else the k-th
+      live enemy by distance from our flag (cycling); it chases that enemy on our side
+      and otherwise holds the point ``perimeter`` (m) from our flag toward it, slowly
       (0.3 m/s) once within 3 m of its aim.
     """
     n, m = pos.shape[0], e_pos.shape[0]
