@@ -8,7 +8,7 @@ policy at 4 Hz, our helm at the runtime's rate, comms, NOD, dynamics and rules e
 tick — in this process on one core, and measures in the same run the floor the game
 cannot go below: the Heron dynamics of the same fleet stepped alone for the same number
 of ticks with the same arrays. ``decide s`` is the time in both teams' decisions (our
-inputs, behaviour set-up and helm; red's policy).
+inputs, behaviour set-up and helm; red's policy), also printed by part.
 
 A second floor, the **loop floor**, is the same game with both teams holding still
 (every boat's command is course 0, speed 0 at every decision): the runtime's tick —
@@ -18,7 +18,8 @@ no team logic. What the game takes above it is what the two teams' decisions cos
 The physics floor steps the dynamics the way the game does: ``FleetDynamics.step``, one
 call of the compiled fleet kernel per tick for every boat of the game. It is far lower
 than the per-boat Python loop it replaced (one session's ``×floor`` figures are not
-comparable with those measured before it).
+comparable with those measured before it). Before anything is timed, the first 60 s of
+the same game (and 5 s of the idle one) load the compiled kernels from numba's cache.
 """
 
 from __future__ import annotations
@@ -71,28 +72,43 @@ def _loop_floor(team_size: int, duration: float, seed: int) -> float:
     return clock() - t0
 
 
-def _time_decisions(game: Game) -> list[float]:
-    """Accumulate, in the returned one-element list, the seconds the teams spend deciding."""
-    spent = [0.0]
+def _time_decisions(game: Game) -> dict[str, float]:
+    """Accumulate, in the returned dict, the seconds the teams spend deciding, by part:
+    our inputs, our behaviours' set-up (``configure_helm``), our helm, red's policy."""
+    spent = dict.fromkeys(DECISION_PARTS, 0.0)
 
-    def timed(fn: Callable[..., Any]) -> Callable[..., Any]:
+    def timed(part: str, fn: Callable[..., Any]) -> Callable[..., Any]:
         def run(*args: Any) -> Any:
             t = clock()
             out = fn(*args)
-            spent[0] += clock() - t
+            spent[part] += clock() - t
             return out
         return run
 
     sc, sim = game.scenario, game.sim
-    sc.inputs = timed(sc.inputs)  # type: ignore[method-assign]
-    sc.configure_helm = timed(sc.configure_helm)  # type: ignore[method-assign]
-    sim.helm.decide = timed(sim.helm.decide)  # type: ignore[method-assign]
-    sc.red_policy.act = timed(sc.red_policy.act)  # type: ignore[method-assign]
+    sc.inputs = timed("inputs", sc.inputs)  # type: ignore[method-assign]
+    sc.configure_helm = timed("configure", sc.configure_helm)  # type: ignore[method-assign]
+    sim.helm.decide = timed("helm", sim.helm.decide)  # type: ignore[method-assign]
+    sc.red_policy.act = timed("red", sc.red_policy.act)  # type: ignore[method-assign]
     return spent
+
+
+DECISION_PARTS = ("inputs", "configure", "helm", "red")
+"""The parts of ``decide s``: our inputs, our behaviours' set-up, our helm, red's policy."""
+
+
+def _warm_up(team_size: int, red: str, seed: int) -> None:
+    """Play the first 60 s of the same game (the teams meet) and 5 s of the idle one: the
+    compiled kernels they call are loaded from numba's cache (tens of ms each, once per
+    process) before anything is timed."""
+    Game("cbpa", red, CTFRules(team_size=team_size, duration=60.0), seed=seed).play()
+    Game(_HoldStill(), _HoldStill(), CTFRules(team_size=team_size, duration=5.0),
+         seed=seed).play()
 
 
 def bench(team_size: int, duration: float, red: str, seed: int = 0) -> dict[str, float]:
     """One game's wall time and its physics floor."""
+    _warm_up(team_size, red, seed)
     rules = CTFRules(team_size=team_size, duration=duration)
     game = Game("cbpa", red, rules, seed=seed)
     decide = _time_decisions(game)
@@ -102,7 +118,8 @@ def bench(team_size: int, duration: float, red: str, seed: int = 0) -> dict[str,
     ticks = round(duration / game.sim.dt)
     floor = _floor(rules.n_boats, ticks, game.sim.dt)
     loop = _loop_floor(team_size, duration, seed)
-    return {"team_size": team_size, "wall_s": wall, "decide_s": decide[0],
+    return {"team_size": team_size, "wall_s": wall, "decide_s": sum(decide.values()),
+            **{f"{part}_s": decide[part] for part in DECISION_PARTS},
             "physics_floor_s": floor, "loop_floor_s": loop, "ratio_to_floor": wall / floor,
             "realtime_factor": duration / wall, "ticks": ticks,
             "boat_steps_per_s": ticks * rules.n_boats / wall,
@@ -132,6 +149,9 @@ def main(argv: list[str] | None = None) -> dict[str, object]:
               f"{r['decide_s']:>9.2f} {r['loop_floor_s']:>7.2f} {r['physics_floor_s']:>8.2f} "
               f"{r['ratio_to_floor']:>7.2f} {r['realtime_factor']:>7.0f} "
               f"{r['boat_steps_per_s']:>13.0f}")
+    print("decide s by part: " + ", ".join(
+        f"{r['team_size']}v{r['team_size']} "
+        + " ".join(f"{part} {r[f'{part}_s']:.2f}" for part in DECISION_PARTS) for r in rows))
     base = rows[0]["wall_s"]
     for r in rows[1:]:
         print(f"{r['team_size']}v{r['team_size']} takes {r['wall_s'] / base:.2f}× the "
