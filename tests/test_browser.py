@@ -124,6 +124,12 @@ def shot(page: Any, name: str) -> np.ndarray:
     return pixels(png)
 
 
+def selected(console: ConsoleServer) -> list[int]:
+    """The vehicles the connected browsers have selected (their own view state)."""
+    assert console.ui is not None
+    return [v.state.selected for v in console.ui.views.values() if v.state.selected is not None]
+
+
 def canvas_box(page: Any) -> dict[str, float]:
     return page.locator("canvas").first.bounding_box()
 
@@ -235,7 +241,7 @@ def test_vehicle_tab_cuts_comms_and_holds_the_fleet(page: Any,
     sim = console.runner.sim
     page.get_by_text("Vehicle", exact=True).first.click()
     _pick(page, "Vehicle", "cal")
-    wait_until(lambda: console.ui.selected == 2, 30, "the selection")
+    wait_until(lambda: selected(console) == [2], 30, "the selection")
     page.get_by_role("button", name="Cut comms").click()
     wait_until(lambda: bool(sim.radio_cut[2]), 30, "the radio cut")
     page.get_by_text("Inspector", exact=True).first.click()
@@ -329,11 +335,12 @@ def test_switch_to_hvu_and_an_intruder_raises_intercept_opinion(
                             ) -> tuple[tuple[float, float], tuple[float, float]]:
         """Click (nudging right when a boat is hit); (pixel clicked, intruder's point)."""
         for k in range(6):
-            console.ui._select(None)  # a stale selection must not count as this click's
+            for view in console.ui.views.values():  # a stale selection must not count
+                view.select(None)
             n = len(drops())
             at = (px + 9 * k, py)
             page.mouse.click(*at)
-            wait_until(lambda n=n: len(drops()) > n or console.ui.selected is not None, 30,
+            wait_until(lambda n=n: len(drops()) > n or selected(console), 30,
                        "the click to land")
             if len(drops()) > n:
                 cmd = drops()[n]

@@ -41,7 +41,8 @@ def main() -> None:
             runner.submit(AddIntruder(x=hx + 110.0, y=hy + 90.0, heading=225.0, speed=1.0))
             runner.wait_for(lambda s: s["t"] > 60, timeout=60)
             runner.submit(Warp(factor=1.0)).result(10)
-            server.ui._select(0)
+            for view in server.ui.views.values():  # this browser's own selection
+                view.select(0)
             time.sleep(3.0)
             page.get_by_text("Inspector", exact=True).first.click()
             time.sleep(2.0)

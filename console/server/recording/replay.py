@@ -13,6 +13,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+
 from console.commands import (
     Command,
     CommandError,
@@ -188,6 +190,25 @@ class ReplaySource:
                                note=self.log.report.note()))
         snap: dict[str, Any] = to_wire(published)
         return snap
+
+    def window(self, t: float, period: float, points: int) -> dict[str, Any]:
+        """Recorded state sampled every ``period`` sim seconds up to t, oldest first:
+        what the console's plots and trails are rebuilt from after a scrub.
+
+        Returns arrays ``t`` (K,) s, ``xy`` (K, N, 2) m, ``z`` (K, N, N_o), ``u`` (K, N),
+        ``option`` (K, N) and ``undecided`` (K, N), K ≤ ``points``: the recorded ticks at
+        or before t, t − period, … (back to the log's start).
+        """
+        if not (math.isfinite(t) and math.isfinite(period) and period > 0 and points > 0):
+            raise ValueError(f"window: t, period > 0 and points > 0 must be finite, got "
+                             f"{t!r}, {period!r}, {points!r}")
+        log = self.log
+        want = float(t) - float(period) * np.arange(int(points))[::-1]
+        want = want[want >= log.start - 1e-9]
+        k = np.unique(np.clip(np.searchsorted(log.t, want + 1e-9, side="right") - 1, 0,
+                              len(log) - 1))
+        return {"t": log.t[k], "xy": np.stack([log.x[k], log.y[k]], axis=-1), "z": log.z[k],
+                "u": log.u[k], "option": log.option[k], "undecided": log.undecided[k]}
 
     def _tuning_applied(self, t: float) -> int:
         """How many recorded (accepted) tuning commands came at or before sim time t."""

@@ -4,12 +4,16 @@
 :class:`SnapshotSource` (the live :class:`~console.server.runner.Runner`, or later a
 replay). No model logic lives in a callback: each one builds a command from
 :mod:`console.commands` and submits it; what the operator sees comes back through the
-next snapshot. Every GUI element lives on the server, so every connected browser sees
-(and drives) the same console; only the camera is per client.
+next snapshot. The controls that command the shared run live on the server (every
+browser sees and drives them); what each operator looks at — the selected vehicle and
+its inspector, the plots, the map toggles, camera follow — is that browser's own
+:class:`~console.server.ui.view.ClientView`, created on connect and dropped on
+disconnect.
 
 Threads: viser runs callbacks in its thread pool; :class:`ConsoleUI` runs one render
-thread (map at ``map_hz``, panels at ``panel_hz``); the bifurcation analysis runs in its
-own worker (:mod:`console.server.ui.analysis`).
+thread (map at ``map_hz``, panels at ``panel_hz``), which also makes every per-browser
+GUI element and scene node; the bifurcation analysis runs in its own worker
+(:mod:`console.server.ui.analysis`).
 """
 
 from __future__ import annotations
@@ -53,7 +57,17 @@ from console.scenarios.config import FieldInfo
 from console.server.static import stylesheet_html
 from console.server.ui import controls, panels
 from console.server.ui.analysis import BifurcationWorker, operating_point
-from console.server.ui.map import MapLayer, frame_camera, ray_to_ground
+from console.server.ui.keys import KeyBindings
+from console.server.ui.map import (
+    TRAIL_JUMP_S,
+    TRAIL_PERIOD_S,
+    TRAIL_POINTS,
+    MapLayer,
+    fleet_rgb,
+    frame_camera,
+    ray_to_ground,
+)
+from console.server.ui.view import ClientView
 
 log = logging.getLogger(__name__)
 
@@ -80,6 +94,10 @@ class SnapshotSource(Protocol):
         ...
 
 
+WARP_STEPS = (1.0, 2.0, 5.0, 10.0, 20.0, 50.0)
+"""Time warps the + and − keys step through (× real time)."""
+
+
 class ConsoleUI:
     """The viser console over a snapshot source.
 
@@ -100,25 +118,28 @@ class ConsoleUI:
         self.map = MapLayer(server)
         self.history = panels.History()
         self.bifurcation = BifurcationWorker()
-        self.selected: int | None = None
+        self.views: dict[int, ClientView] = {}
+        """Each connected browser's view, by viser client id."""
+        self._arrivals: list[viser.ClientHandle] = []  # connected, view not built yet
+        self._views_lock = threading.Lock()
+        self._belief_on = False
+        self.speed_step: Callable[[int], None] = self._warp_step
+        """What the + and − keys do (one step faster / slower); a replay sets its own."""
+        self._last_t = -math.inf
         self._info: ScenarioInfo | None = None
         self._last_edit = -math.inf  # wall time (monotonic s) of this console's last edit
-        self._plot_agents: list[int] = []
-        self._weights: Any = None  # the inspector's last helm weights
         self._caller = threading.local()
         """``.client``: the browser whose callback this thread is running."""
         self._run_key: Any = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_panels = -math.inf
-        self._last_inspect = -math.inf
         self._last_bif = -math.inf
         self._bif_version = -1
         self._params_version = -1
         self._html_cache: dict[str, str] = {}
         self._scenario_controls: list[Any] = []
         self._scenario_keys: dict[str, Any] = {}
-        self._plots: list[Any] = []
         self._nod_sliders: dict[str, Any] = {}
         self._comms_sliders: dict[str, Any] = {}
         self._model_controls: list[Any] = []  # Run/Vehicle tab model commands (hidden in a replay)
@@ -128,7 +149,9 @@ class ConsoleUI:
         if self.read_only:
             for h in self._model_controls:
                 h.visible = False
+        self.keys = KeyBindings(self)
         server.on_client_connect(self._on_connect)
+        server.on_client_disconnect(self._on_disconnect)
         server.scene.on_click()(self._on_map_click)
 
     # -- life cycle ---------------------------------------------------------------------
@@ -183,6 +206,7 @@ class ConsoleUI:
         self.tab_inspect = self.side.add_tab("Inspector", viser.Icon.ZOOM_IN)
         self.tab_metrics = self.side.add_tab("Metrics", viser.Icon.TABLE)
         self.tab_events = self.side.add_tab("Events", viser.Icon.LIST)
+        self.tab_help = self.side.add_tab("Help", viser.Icon.KEYBOARD)
         with self.tab_opinions:
             self.census = gui.add_html("", order=0)
         with self.tab_bif:
@@ -190,14 +214,6 @@ class ConsoleUI:
                                            label="equilibria z vs attention u",
                                            format="png", order=0)
             self.bif_text = gui.add_html("", order=1)
-        with self.tab_inspect:
-            self.inspect_text = gui.add_html(
-                '<div class="cbpa-note">Click a vehicle on the map '
-                "(or pick one in the Vehicle tab) to inspect it.</div>", order=0)
-            self.inspect_image = gui.add_image(np.full((220, 220, 3), 245, np.uint8),
-                                               label="combined IvP utility: course (angle, "
-                                                     "north up) × speed (radius)",
-                                               format="png", order=1, visible=False)
         with self.tab_metrics:
             self.metrics = gui.add_html("", order=0)
         with self.tab_events:
@@ -207,7 +223,8 @@ class ConsoleUI:
 
     def _build_run_tab(self) -> None:
         gui = self.server.gui
-        with gui.add_folder("Clock", order=0):
+        self.clock_folder = gui.add_folder("Clock", order=0)
+        with self.clock_folder:
             clock = gui.add_button_group("Clock", ("Pause", "Resume", "Step"))
             clock.on_click(self._on_clock)
             self.warp = gui.add_slider("Time warp ×", WARP_MIN, WARP_MAX, 1.0, 1.0)
@@ -225,37 +242,8 @@ class ConsoleUI:
             self.intr_speed = gui.add_slider("Intruder speed (m/s)", 0.0, SPEED_MAX_MPS, 0.1,
                                             1.0)
         self.signals_folder = gui.add_folder("Signals", order=2)
-        with gui.add_folder("Map", order=3):
-            edges = gui.add_checkbox("Show comm links", True)
-            trails = gui.add_checkbox("Show trails", True)
-
-            @edges.on_update
-            def _(_: Any) -> None:
-                self.map.show_edges = edges.value
-
-            @trails.on_update
-            def _(_: Any) -> None:
-                self.map.show_trails = trails.value
-
-            belief = gui.add_checkbox("Show belief grid", False,
-                                      hint="the selected vehicle's belief E[φ] (the first "
-                                           "vehicle's when none is selected), for "
-                                           "scenarios that keep one (seek_sample)")
-
-            @belief.on_update
-            def _(_: Any) -> None:
-                on = bool(belief.value)
-                self.map.show_belief = on
-                if self._info is not None and "belief" in self._info.layers:
-                    # the scenario puts its grids in render(): a command, so it is logged
-                    self._submit(ShowLayer(name="belief", on=on))
-
-            recentre = gui.add_button("Re-centre map", icon=viser.Icon.FOCUS_CENTERED)
-
-            @recentre.on_click
-            def _(ev: Any) -> None:
-                if ev.client is not None:
-                    frame_camera(ev.client, self.map.extent)
+        # its toggles are each browser's own (ClientView)
+        self.map_folder = gui.add_folder("Map", order=3)
 
     def _build_tune_tab(self) -> None:
         gui = self.server.gui
@@ -301,15 +289,7 @@ class ConsoleUI:
                     h.visible = False
 
     def _build_vehicle_tab(self) -> None:
-        gui = self.server.gui
-        self.vehicle_dd = gui.add_dropdown("Vehicle", (controls.NONE,))
-
-        @self.vehicle_dd.on_update
-        def _(_: Any) -> None:
-            v = self.vehicle_dd.value
-            names = self._info.vehicles if self._info is not None else []
-            self._select(names.index(v) if v in names else None, from_dropdown=True)
-
+        gui = self.server.gui  # the vehicle picker is each browser's own (ClientView)
         comms = gui.add_button_group("Radio", ("Cut comms", "Restore comms"))
         comms.on_click(self._on_radio)
         hold = gui.add_button_group("Hold", ("Hold", "Release"))
@@ -330,9 +310,6 @@ class ConsoleUI:
         self.scenario_dd.value = info.name  # type: ignore[misc]  # viser: setter apart from getter
         self.seed.value = int(snap.get("seed", 0))  # type: ignore[misc]  # viser: setter apart from getter
         self.target.options = (controls.FLEET, *names)
-        self.vehicle_dd.options = (controls.NONE, *names)
-        if self.selected is not None and self.selected >= len(names):
-            self._select(None)
         self.legend.content = panels.legend_html(
             list(info.options), list(info.option_colors),
             intruders="add_intruder" in info.actions)
@@ -353,11 +330,12 @@ class ConsoleUI:
                 if h is not None:
                     self._scenario_controls.append(h)
         self.scenario_folder.visible = any(f.tunable for f in info.fields)
-        self._build_plots(snap)
         self.history.clear()
         self.map.reset(snap)
+        for view in self._views():
+            view.rebuild(snap, names, belief="belief" in info.layers)
         for client in self.server.get_clients().values():
-            self._on_connect(client)  # re-frame every browser on the new map
+            self._start_framing(client)  # re-frame every browser on the new map
         self._params_version = -1
         self._sync_controls(force=True)
 
@@ -373,13 +351,6 @@ class ConsoleUI:
         h.on_update(self._guarded(send))
         self._scenario_keys[name] = h  # to show the live value when it changes elsewhere
         return h
-
-    def _build_plots(self, snap: dict[str, Any]) -> None:
-        for p in self._plots:
-            p.remove()
-        with self.tab_opinions:
-            self._plots, self._plot_agents, self._plot_options = controls.opinion_plots(
-                self.server.gui, snap, self.selected)
 
     # -- callbacks (each one only builds and submits a command) -------------------------
 
@@ -439,6 +410,20 @@ class ConsoleUI:
             self._submit(SetComms(values={key: float(h.value)}))
         return set_value
 
+    def _warp_step(self, direction: int) -> None:
+        """One step of :data:`WARP_STEPS` faster (+1) or slower (−1) than now."""
+        warp = float((self.source.latest_snapshot().get("clock") or {}).get("warp", 1.0))
+        faster = [w for w in WARP_STEPS if w > warp + 1e-9]
+        slower = [w for w in WARP_STEPS if w < warp - 1e-9]
+        target = (faster[0] if faster else WARP_STEPS[-1]) if direction > 0 else (
+            slower[-1] if slower else WARP_STEPS[0])
+        self._submit(Warp(factor=target))
+
+    def toggle_pause(self) -> None:
+        """Pause a running clock, resume a paused one (the space key)."""
+        paused = bool((self.source.latest_snapshot().get("clock") or {}).get("paused"))
+        self._submit(Resume() if paused else Pause())
+
     def _on_clock(self, event: Any) -> None:
         if event.client is None:
             return
@@ -466,9 +451,11 @@ class ConsoleUI:
         if event.client is None:
             return None
         self._caller.client = event.client
-        if self.selected is None:
+        view = self.view_of(event.client)
+        selected = view.state.selected if view is not None else None
+        if selected is None:
             self._notify(event.client, "No vehicle", "Pick a vehicle first.")
-        return self.selected
+        return selected
 
     def _on_radio(self, event: Any) -> None:
         agent = self._selected_for(event)
@@ -507,8 +494,10 @@ class ConsoleUI:
         x, y = hit
         near = self.map.nearest_vehicle(snap, x, y)
         self._caller.client = event.client
+        view = self.view_of(event.client)
         if near is not None:
-            self._select(near)
+            if view is not None:
+                view.select(near)
             return
         if self.drop_mode.value and self._info is not None and "add_intruder" in self._info.actions:
             try:  # a client's ray or slider values are its own: checked like any input
@@ -519,22 +508,57 @@ class ConsoleUI:
                     self._notify(event.client, "add_intruder refused", str(exc))
                 return
             self._submit(cmd, event.client)
-        else:
-            self._select(None)
+        elif view is not None:
+            view.select(None)
 
-    def _select(self, index: int | None, *, from_dropdown: bool = False) -> None:
-        self.selected = index
-        self.map.selected = index
-        names = self._info.vehicles if self._info is not None else []
-        if not from_dropdown:
-            self.vehicle_dd.value = names[index] if index is not None else controls.NONE  # type: ignore[misc]  # viser: setter apart from getter
-        self.inspect_image.visible = index is not None
-        self._last_inspect = -math.inf
-        if index is not None and index not in self._plot_agents:
-            self._build_plots(self.source.latest_snapshot())
-            self.history.clear()
+    # -- browsers -------------------------------------------------------------------------
+
+    def view_of(self, client: Any) -> ClientView | None:
+        """The view of a browser (None for an unknown or not yet laid out client)."""
+        cid = getattr(client, "client_id", None)
+        with self._views_lock:
+            return self.views.get(cid) if cid is not None else None
+
+    def _views(self) -> list[ClientView]:
+        with self._views_lock:
+            return list(self.views.values())
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
+        # the view is built by the render thread (every per-browser element comes from it)
+        with self._views_lock:
+            self._arrivals.append(client)
+        self._start_framing(client)
+
+    def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        with self._views_lock:
+            self.views.pop(client.client_id, None)
+            self._arrivals = [c for c in self._arrivals if c.client_id != client.client_id]
+        self.layers_changed()
+
+    def _lay_out_arrivals(self, snap: dict[str, Any]) -> None:
+        with self._views_lock:
+            arrivals, self._arrivals = self._arrivals, []
+        info = self._info
+        names = list(info.vehicles) if info is not None else []
+        for client in arrivals:
+            if client.client_id not in self.server.get_clients():
+                continue  # gone before its view was built
+            view = ClientView(self, client)
+            view.rebuild(snap, names, belief=info is not None and "belief" in info.layers)
+            with self._views_lock:
+                if client.client_id in self.server.get_clients():
+                    self.views[client.client_id] = view
+
+    def layers_changed(self) -> None:
+        """Switch the scenario's belief layer on while some browser shows it, off when
+        none does (``show_layer`` only changes what the run renders, not the run)."""
+        want = any(v.state.belief for v in self._views())
+        if want == self._belief_on or self._info is None or "belief" not in self._info.layers:
+            return
+        self._belief_on = want
+        self._submit(ShowLayer(name="belief", on=want))
+
+    def _start_framing(self, client: viser.ClientHandle) -> None:
         threading.Thread(target=self._frame, args=(client,), daemon=True).start()
 
     def _frame(self, client: viser.ClientHandle) -> None:
@@ -583,13 +607,33 @@ class ConsoleUI:
         if key != self._run_key:
             self._run_key = key
             self._rebuild_for_scenario(snap)
+        self._lay_out_arrivals(snap)
+        t = float(snap["t"])
+        if t < self._last_t or t - self._last_t > TRAIL_JUMP_S:
+            self._rebuild_from_source(t, snap)
+        self._last_t = t
+        self.map.update(snap)
         comm_range = self._comm_range()
-        self.map.update(snap, comm_range=comm_range)
+        for view in self._views():
+            view.draw_map(snap, comm_range)
         self._frames += 1
         now = time.monotonic()
         if now - self._last_panels >= 1.0 / self.panel_hz:
             self._last_panels = now
             self._update_panels(snap)
+
+    def _rebuild_from_source(self, t: float, snap: dict[str, Any]) -> None:
+        """After a jump in time (a replay's scrub), refill the plots' history and the
+        trails from the source's record up to t, when it keeps one (``window``)."""
+        window = getattr(self.source, "window", None)
+        if not callable(window):
+            return
+        hist = window(t, self.history.period, self.history.points)
+        self.history.seed(hist["t"], hist["z"], hist["u"])
+        trail = window(t, TRAIL_PERIOD_S, TRAIL_POINTS)
+        self.map.seed_trails(trail["t"], trail["xy"],
+                             fleet_rgb(trail["option"], trail["undecided"],
+                                       list(snap.get("option_colors") or [])))
 
     def _comm_range(self) -> float | None:
         params = self._parameters()
@@ -615,8 +659,13 @@ class ConsoleUI:
                                                                  colors))
         self._set_html(self.metrics, "metrics", panels.metrics_html(snap.get("metrics") or {}))
         self._set_html(self.events, "events", panels.events_html(snap.get("events") or []))
-        if self.history.add(snap):
-            self._update_plots()
+        self.history.add(snap)
+        res = self.bifurcation.result
+        ustar = res.get("u_star") if res else None
+        call = getattr(self.source, "call", None)
+        for view in self._views():
+            view.draw_panels(snap, self.history, ustar if ustar is None else float(ustar),
+                             call if callable(call) else None)
         self._sync_controls()
         warp = float((snap.get("clock") or {}).get("warp", self.warp.value))
         if abs(warp - float(self.warp.value)) > 1e-9 and (
@@ -624,23 +673,6 @@ class ConsoleUI:
             # set elsewhere (API, another browser)
             self.warp.value = warp  # type: ignore[misc]  # viser: setter apart from getter
         self._update_bifurcation(snap)
-        self._update_inspector(snap, options, colors)
-
-    def _update_plots(self) -> None:
-        t, Z, U = self.history.arrays()
-        if t.size == 0 or Z.ndim != 3:
-            return
-        agents = self._plot_agents
-        if max(agents, default=-1) >= Z.shape[1]:
-            return
-        for k, j in enumerate(self._plot_options):
-            self._plots[k].data = tuple([t] + [Z[:, i, j] for i in agents])
-        res = self.bifurcation.result
-        ustar = res.get("u_star") if res else None
-        line = np.full(t.size, float(ustar) if ustar is not None else np.nan)
-        if ustar is None:
-            line = U[:, agents].mean(axis=1)  # keeps the series defined without u*
-        self._plots[-1].data = tuple([t] + [U[:, i] for i in agents] + [line])
 
     def _update_bifurcation(self, snap: dict[str, Any]) -> None:
         params = self._parameters()
@@ -666,33 +698,6 @@ class ConsoleUI:
                  "current comm graph (solid: stable, dashed: unstable); the dot is the "
                  "fleet now. Recomputed when the graph or NOD parameters change.</div>")
         self._set_html(self.bif_text, "bif", f'<div class="cbpa-small">{text}</div>')
-
-    def _update_inspector(self, snap: dict[str, Any], options: list[str],
-                          colors: list[str]) -> None:
-        i = self.selected
-        if i is None or i >= len(snap["fleet"]):
-            return
-        v = snap["fleet"][i]
-        nbrs = [snap["fleet"][b if a == i else a]["name"]
-                for a, b in snap.get("edges") or [] if i in (a, b)]
-        weights = None
-        call = getattr(self.source, "call", None)
-        now = time.monotonic()
-        if callable(call) and now - self._last_inspect >= 0.5:
-            self._last_inspect = now
-            try:
-                ins = call(lambda sim, k=i: controls.inspect_agent(sim, k)).result(timeout=1.0)
-            except Exception:
-                ins = None
-            if ins is not None:
-                weights = ins["weights"]
-                self._weights = weights
-                self.inspect_image.image = panels.utility_image(
-                    ins["combined"], ins["speeds"], decision=ins["decision"],
-                    actual=(v["heading"], v["speed"]))
-        weights = weights if weights is not None else self._weights
-        self._set_html(self.inspect_text, "inspect",
-                       panels.vehicle_html(v, options, colors, nbrs, weights))
 
     def _sync_controls(self, *, force: bool = False) -> None:
         """Show the live parameter values (they may change from the API or another

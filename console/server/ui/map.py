@@ -1,4 +1,9 @@
-"""The console's top-down map in viser's scene: world, fleet, trails, comm graph.
+"""The console's top-down map in viser's scene: world, fleet, labels, status rings.
+
+These are shared by every browser. What each browser chooses to see (comm links,
+trails, its selection ring, a belief grid) is drawn by its
+:class:`~console.server.ui.view.ClientView` from what this layer keeps
+(:attr:`MapLayer.xy`, :attr:`MapLayer.edge_segments`, :attr:`MapLayer.trail_steps`).
 
 Everything here is drawn from a snapshot dict (:meth:`Simulation.snapshot`), never from
 the simulation itself, so a replay can feed the same map. The fleet is one batched mesh
@@ -12,7 +17,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -26,13 +31,32 @@ MARK_HELD = (240, 210, 0)
 MARK_SELECTED = (20, 20, 20)
 EDGE_COLOR = (120, 140, 160)
 RING_COLOR = (40, 110, 200)
+MARKS = {"lost": (MARK_LOST, False), "held": (MARK_HELD, False),
+         "isolated": (MARK_ISOLATED, True)}
+"""Status ring of a vehicle: colour and dashed."""
 
 TRAIL_PERIOD_S = 1.0
 """Sim seconds between trail points."""
 TRAIL_POINTS = 40
 """Trail length in points (so about 40 s of track)."""
 MAX_LABELS = 50
-"""Above this fleet size only the selected vehicle is labelled (labels cost bandwidth)."""
+"""Above this fleet size the vehicles are not labelled (labels cost bandwidth)."""
+TRAIL_JUMP_S = 5.0
+"""A step of more sim seconds than this between two trail points (a scrub in a replay)
+is a jump: the trails start again rather than draw a straight line across it."""
+
+
+@dataclass(frozen=True)
+class TrailStep:
+    """One trail step of the whole fleet: each vehicle's segment from its previous
+    trail point to the next (sent to a browser once, removed when it ages out)."""
+
+    id: int
+    """Increasing over a console's life (a browser's node name)."""
+    segments: np.ndarray
+    """(N, 2, 3) float32 segment end points (m)."""
+    colors: np.ndarray
+    """(N, 2, 3) uint8 colours (the vehicle's option colour when it was drawn)."""
 
 
 def hex_rgb(color: str) -> tuple[int, int, int]:
@@ -165,6 +189,26 @@ def frame_camera(client: viser.ClientHandle, extent: list[float], *,
     cam.look_at = (cx, cy, 0.0)
 
 
+def fleet_rgb(option: np.ndarray, undecided: np.ndarray, option_colors: list[str]
+              ) -> np.ndarray:
+    """Vehicle colours (..., 3) uint8 from option indices: the option's colour, pale
+    while undecided (any leading shape, e.g. (N,) or (K, N))."""
+    colors = np.array([hex_rgb(c) for c in option_colors] or [GREY], dtype=float)
+    rgb = colors[np.asarray(option, dtype=int) % len(colors)]
+    pale = np.asarray(undecided, dtype=bool)
+    rgb[pale] = 0.45 * rgb[pale] + 0.55 * 255
+    return rgb.astype(np.uint8)
+
+
+def edge_segments(edges: list[list[int]], xy: np.ndarray) -> np.ndarray | None:
+    """Comm links as (E, 2, 3) float32 segments just above the water (None: no links)."""
+    if not edges:
+        return None
+    e = np.asarray(edges, dtype=int)
+    seg = np.stack([xy[e[:, 0]], xy[e[:, 1]]], axis=1)
+    return np.concatenate([seg, np.full((len(seg), 2, 1), 0.05)], axis=2).astype(np.float32)
+
+
 def _nice(raw: float) -> float:
     """The 1-2-5 step at or above ``raw`` (grid cells of 10, 20, 50, 100 m …)."""
     raw = max(raw, 1.0)
@@ -204,13 +248,14 @@ class MapLayer:
     def __init__(self, server: viser.ViserServer) -> None:
         self.server = server
         self.scene = server.scene
-        self.show_edges = True
-        self.show_trails = True
-        self.show_belief = False
-        self.selected: int | None = None
-        self._belief: Any = None
-        self._belief_key: Any = None
-        self._belief_at = -math.inf
+        self.xy: np.ndarray | None = None
+        """(N, 2) fleet positions (m) of the last frame drawn."""
+        self.edge_segments: np.ndarray | None = None
+        """(E, 2, 3) float32 comm-link segments of the last frame (each browser draws
+        them if it shows the links)."""
+        self.edge_color = EDGE_COLOR
+        self.trail_steps: list[TrailStep] = []
+        """The trail steps now on the map, oldest first (at most TRAIL_POINTS − 1)."""
         self._boat_v, self._boat_f = boat_mesh()
         self._diamond_v, self._diamond_f = diamond_mesh()
         self._world_key: Any = None
@@ -223,12 +268,11 @@ class MapLayer:
         self._objects_key: Any = None
         self._object_labels: list[Any] = []
         self._labels: list[Any] = []
-        self._edges: Any = None
-        self._trails: Any = None
-        self._marks: Any = None
-        self._ring: Any = None
-        self._trail: list[deque] = []
+        self._marks: dict[int, tuple[str, Any]] = {}  # vehicle → (kind, ring node)
+        self._colors: np.ndarray | None = None
+        self._trail_xy: np.ndarray | None = None
         self._trail_t = -math.inf
+        self._trail_id = 0
         self.boat_length = 8.0
         self.extent = [-100.0, -100.0, 100.0, 100.0]
         self.scene.set_up_direction("+z")
@@ -256,17 +300,15 @@ class MapLayer:
         """Rebuild everything for a new run or scenario."""
         for h in self._world_handles + self._labels + self._object_labels:
             h.remove()
-        for h in (self._fleet, *self._object_meshes.values(), self._edges, self._trails,
-                  self._marks, self._ring):
+        for h in (self._fleet, *self._object_meshes.values(),
+                  *(node for _, node in self._marks.values())):
             if h is not None:
                 h.remove()
         self._world_handles, self._labels, self._object_labels = [], [], []
-        self._object_meshes = {}
-        self._fleet = self._edges = self._trails = None
-        self._marks = self._ring = None
+        self._object_meshes, self._marks = {}, {}
+        self._fleet, self._colors = None, None
         self._fleet_n, self._objects_key, self._world_key = -1, None, None
-        self._trail = [deque(maxlen=TRAIL_POINTS) for _ in snap["fleet"]]
-        self._trail_t = -math.inf
+        self.clear_trails()
         world = snap.get("world") or {}
         self.extent = fleet_extent(world.get("bounds"), snap["fleet"])
         span = max(self.extent[2] - self.extent[0], self.extent[3] - self.extent[1])
@@ -280,8 +322,6 @@ class MapLayer:
 
     def _refresh_world(self, world: dict[str, Any]) -> None:
         """Redraw regions and lines if they moved (HVU regions follow the HVU), ≤ 2 Hz."""
-        import time
-
         now = time.monotonic()
         if now - self._world_checked < 0.5:
             return
@@ -352,59 +392,18 @@ class MapLayer:
 
     # -- per frame ----------------------------------------------------------------------
 
-    def _update_belief(self, snap: dict[str, Any]) -> None:
-        """The belief grid E[φ] of the selected (or first) vehicle as an image, ≤ 1 Hz."""
-        bel = (snap.get("world") or {}).get("belief") if self.show_belief else None
-        if not bel or not bel.get("mean"):
-            if self._belief is not None:
-                self._belief.remove()
-                self._belief, self._belief_key = None, None
-            return
-        now = time.monotonic()
-        names = [v["name"] for v in snap["fleet"]]
-        name = names[self.selected] if self.selected is not None and self.selected < len(
-            names) else next(iter(bel["mean"]))
-        key = (name, bel.get("zone"))
-        if key == self._belief_key and now - self._belief_at < 1.0:
-            return
-        ny, nx = (int(v) for v in bel["shape"])
-        grid = np.asarray(bel["mean"].get(name, []), dtype=float)
-        if grid.size != ny * nx:
-            return
-        grid = np.clip(grid.reshape(ny, nx), 0.0, 1.0)
-        # Blue (nothing here) through white (0.5, unknown) to red (region of interest).
-        lo, mid, hi = np.array([49, 99, 206.0]), np.array([245, 245, 245.0]), np.array(
-            [214, 39, 40.0])
-        g = grid[..., None]
-        rgb = np.where(g < 0.5, lo + (mid - lo) * (g / 0.5), mid + (hi - mid) * ((g - 0.5) / 0.5))
-        img = np.flipud(rgb).astype(np.uint8)  # image row 0 is the north edge
-        res = float(bel["resolution"])
-        x0, y0 = (float(v) for v in bel["origin"])
-        w, h = nx * res, ny * res
-        if self._belief is not None:
-            self._belief.remove()
-        self._belief = self.scene.add_image(
-            "/map/belief", img, render_width=w, render_height=h, format="png",
-            position=(x0 + w / 2, y0 + h / 2, -0.1))
-        self._belief_key, self._belief_at = key, now
-
-    def update(self, snap: dict[str, Any], *, comm_range: float | None = None) -> None:
-        """Redraw the moving parts (fleet, objects, edges, trails, marks)."""
+    def update(self, snap: dict[str, Any]) -> None:
+        """Redraw the shared moving parts (fleet, labels, objects, status rings) and keep
+        what each browser's own layers draw from (positions, comm links, trail steps)."""
         fleet = snap["fleet"]
         n = len(fleet)
         if n == 0:
             return
-        self._update_belief(snap)
-        if len(self._trail) != n:
-            self._trail = [deque(maxlen=TRAIL_POINTS) for _ in fleet]
-        colors = np.array([hex_rgb(c) for c in snap.get("option_colors") or []] or [GREY])
         xy = np.array([[v["x"], v["y"]] for v in fleet], dtype=float)
         heading = np.array([v["heading"] for v in fleet], dtype=float)
-        opt = np.array([v.get("option_index", 0) for v in fleet], dtype=int) % len(colors)
-        rgb = colors[opt].astype(float)
-        undecided = np.array([v.get("undecided", False) for v in fleet])
-        rgb[undecided] = 0.45 * rgb[undecided] + 0.55 * 255  # pale while undecided
-        rgb_u8 = rgb.astype(np.uint8)
+        rgb_u8 = fleet_rgb(np.array([v.get("option_index", 0) for v in fleet], dtype=int),
+                           np.array([v.get("undecided", False) for v in fleet], dtype=bool),
+                           snap.get("option_colors") or [])
         pos = np.column_stack([xy, np.full(n, 0.1)])
         wxyz = yaw_wxyz(heading)
         scales = np.full(n, self.boat_length, dtype=np.float32)
@@ -422,13 +421,16 @@ class MapLayer:
             else:
                 self._fleet.batched_positions = pos
                 self._fleet.batched_wxyzs = wxyz
-                self._fleet.batched_colors = rgb_u8
+                if self._colors is None or not np.array_equal(self._colors, rgb_u8):
+                    self._fleet.batched_colors = rgb_u8  # only when an option changed
+            self._colors = rgb_u8
             self._update_labels(fleet, xy, (snap.get("world") or {}).get("vehicle_notes"))
             self._refresh_world(snap.get("world") or {})
             self._update_objects(snap.get("world") or {})
-            self._update_edges(snap.get("edges") or [], xy)
-            self._update_trails(snap["t"], xy, rgb_u8)
-            self._update_marks(fleet, xy, comm_range)
+            self._update_marks(fleet, xy)
+        self.xy = xy
+        self.edge_segments = edge_segments(snap.get("edges") or [], xy)
+        self.add_trail_point(float(snap["t"]), xy, rgb_u8)
 
     def _make_labels(self, fleet: list[dict[str, Any]]) -> None:
         for h in self._labels:
@@ -509,89 +511,62 @@ class MapLayer:
             if h.text != text:
                 h.text = text
 
-    def _update_edges(self, edges: list[list[int]], xy: np.ndarray) -> None:
-        if not self.show_edges or not edges:
-            if self._edges is not None:
-                self._edges.remove()
-                self._edges = None
-            return
-        e = np.asarray(edges, dtype=int)
-        seg = np.stack([xy[e[:, 0]], xy[e[:, 1]]], axis=1)
-        seg = np.concatenate([seg, np.full((len(seg), 2, 1), 0.05)], axis=2)
-        if self._edges is not None:
-            self._edges.points = seg.astype(np.float32)  # one colour: only points change
-        else:
-            self._edges = self.scene.add_line_segments(
-                "/map/edges", seg, EDGE_COLOR, thickness=1.2, thickness_units="screen")
+    def clear_trails(self) -> None:
+        """No trails (a new run, or the clock went back)."""
+        self.trail_steps = []
+        self._trail_xy, self._trail_t = None, -math.inf
 
-    def _update_trails(self, t: float, xy: np.ndarray, rgb: np.ndarray) -> None:
-        if t < self._trail_t:
-            self._trail_t = -math.inf
-            for d in self._trail:
-                d.clear()
-        if not self.show_trails:
-            if self._trails is not None:
-                self._trails.remove()
-                self._trails = None
+    def add_trail_point(self, t: float, xy: np.ndarray, rgb: np.ndarray) -> None:
+        """Take a trail point every TRAIL_PERIOD_S sim seconds: one new step.
+
+        Time going back or jumping ahead by more than TRAIL_JUMP_S (a replay's scrub)
+        starts the trails again, so no straight line is drawn across the gap.
+        """
+        if t < self._trail_t or t - self._trail_t > TRAIL_JUMP_S or (
+                self._trail_xy is not None and self._trail_xy.shape != xy.shape):
+            self.clear_trails()
+        if self._trail_xy is not None and t - self._trail_t < TRAIL_PERIOD_S:
             return
-        if t - self._trail_t < TRAIL_PERIOD_S and self._trails is not None:
-            return  # trails are redrawn once per trail point, not every frame (bandwidth)
-        self._trail_t = t
-        for i, d in enumerate(self._trail):
-            d.append(xy[i].copy())
-        segs, cols = [], []
-        for i, d in enumerate(self._trail):
-            if len(d) < 1:
-                continue
-            pts = np.array(d)
-            if len(pts) < 2:
-                continue
-            segs.append(np.stack([pts[:-1], pts[1:]], axis=1))
-            cols.append(np.repeat(rgb[i][None], len(pts) - 1, axis=0))
-        if not segs:
+        prev, self._trail_xy, self._trail_t = self._trail_xy, xy.copy(), t
+        if prev is None:
             return
-        seg = np.concatenate(segs)
+        seg = np.stack([prev, xy], axis=1)
         seg = np.concatenate([seg, np.full((len(seg), 2, 1), 0.04)], axis=2)
-        col = np.concatenate(cols)
-        col = np.repeat(col[:, None, :], 2, axis=1)
-        if self._trails is not None:
-            self._trails.remove()
-        self._trails = self.scene.add_line_segments("/map/trails", seg, col, thickness=1.5,
-                                                    thickness_units="screen")
+        self._trail_id += 1
+        step = TrailStep(self._trail_id, seg.astype(np.float32),
+                         np.repeat(rgb[:, None, :], 2, axis=1).astype(np.uint8))
+        self.trail_steps = [*self.trail_steps, step][-(TRAIL_POINTS - 1):]
 
-    def _update_marks(self, fleet: list[dict[str, Any]], xy: np.ndarray,
-                      comm_range: float | None) -> None:
+    def seed_trails(self, t: np.ndarray, xy: np.ndarray, rgb: np.ndarray) -> None:
+        """Trails rebuilt from recorded positions: sim times (K,), positions (K, N, 2) and
+        colours (K, N, 3) at trail-point spacing (a replay after a scrub)."""
+        self.clear_trails()
+        for k in range(len(t)):
+            self.add_trail_point(float(t[k]), np.asarray(xy[k], dtype=float),
+                                 np.asarray(rgb[k], dtype=np.uint8))
+
+    def _update_marks(self, fleet: list[dict[str, Any]], xy: np.ndarray) -> None:
+        """Rings on vehicles without a link (red), held (yellow) or isolated (dashed
+        orange): one node each, drawn once and then moved by its position."""
         r = 0.75 * self.boat_length
-        segs, cols = [], []
+        want: dict[int, str] = {}
         for i, v in enumerate(fleet):
             if v.get("radio_cut") or not v.get("link_up", True):
-                color, dashed = MARK_LOST, False
+                want[i] = "lost"
             elif v.get("held"):
-                color, dashed = MARK_HELD, False
+                want[i] = "held"
             elif v.get("degree", 1) == 0 and len(fleet) > 1:
-                color, dashed = MARK_ISOLATED, True
-            else:
-                continue
-            s = circle_segments(xy[i, 0], xy[i, 1], r, 24, z=0.2, dashed=dashed)
-            segs.append(s)
-            cols.append(np.tile(np.array(color, dtype=np.uint8), (len(s), 2, 1)))
-        sel = self.selected
-        if sel is not None and 0 <= sel < len(fleet):
-            s = circle_segments(xy[sel, 0], xy[sel, 1], r * 1.25, 32, z=0.2)
-            segs.append(s)
-            cols.append(np.tile(np.array(MARK_SELECTED, dtype=np.uint8), (len(s), 2, 1)))
-            if comm_range is not None and comm_range > 0:
-                s = circle_segments(xy[sel, 0], xy[sel, 1], comm_range, 96, z=0.05,
-                                    dashed=True)
-                segs.append(s)
-                cols.append(np.tile(np.array(RING_COLOR, dtype=np.uint8), (len(s), 2, 1)))
-        if self._marks is not None:
-            self._marks.remove()
-            self._marks = None
-        if segs:
-            self._marks = self.scene.add_line_segments(
-                "/map/marks", np.concatenate(segs), np.concatenate(cols), thickness=2.5,
-                thickness_units="screen")
+                want[i] = "isolated"
+        for i in [i for i, (kind, _) in self._marks.items() if want.get(i) != kind]:
+            self._marks.pop(i)[1].remove()
+        for i, kind in want.items():
+            if i not in self._marks:
+                color, dashed = MARKS[kind]
+                seg = circle_segments(0.0, 0.0, r, 24, z=0.2, dashed=dashed)
+                self._marks[i] = (kind, self.scene.add_line_segments(
+                    f"/map/marks/{i}", seg.astype(np.float32), color, thickness=2.5,
+                    thickness_units="screen"))
+            self._marks[i][1].position = (float(xy[i, 0]), float(xy[i, 1]), 0.0)
 
     def nearest_vehicle(self, snap: dict[str, Any], x: float, y: float) -> int | None:
         """The vehicle under a click at (x, y) m, if any is within reach."""

@@ -263,14 +263,17 @@ class History:
 
     Samples are taken every ``period`` sim seconds, so ``points × period`` seconds of
     history are kept (120 s at the defaults) with at most ``points`` values per series,
-    which keeps each plot update small on the wire.
+    which keeps each plot update small on the wire. :attr:`version` changes whenever
+    the window does (a browser's plots are resent only then).
     """
 
-    def __init__(self, *, period: float = 0.8, points: int = 150) -> None:
+    def __init__(self, *, period: float = 1.0, points: int = 120) -> None:
         self.period = float(period)
+        self.points = int(points)
         self.t: deque[float] = deque(maxlen=points)
         self.z: deque[np.ndarray] = deque(maxlen=points)
         self.u: deque[np.ndarray] = deque(maxlen=points)
+        self.version = 0
         self._last = -math.inf
 
     def clear(self) -> None:
@@ -278,6 +281,7 @@ class History:
         self.z.clear()
         self.u.clear()
         self._last = -math.inf
+        self.version += 1
 
     def add(self, snap: dict[str, Any]) -> bool:
         """Sample the snapshot if ``period`` has passed; True if a sample was added."""
@@ -291,11 +295,22 @@ class History:
         u = np.array([v["u"] for v in fleet], dtype=float)
         if self.z and self.z[-1].shape != z.shape:
             self.clear()
+        self._append(t, z, u)
+        return True
+
+    def seed(self, t: np.ndarray, z: np.ndarray, u: np.ndarray) -> None:
+        """Replace the window with recorded samples: t (K,), z (K, N, N_o), u (K, N)."""
+        self.clear()
+        for k in range(len(t)):
+            self._append(float(t[k]), np.asarray(z[k], dtype=float),
+                         np.asarray(u[k], dtype=float))
+
+    def _append(self, t: float, z: np.ndarray, u: np.ndarray) -> None:
         self._last = t
         self.t.append(t)
         self.z.append(z)
         self.u.append(u)
-        return True
+        self.version += 1
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(t (K,), Z (K, N, N_o), u (K, N))."""

@@ -3,9 +3,11 @@
 :class:`ReplayConsole` puts the same :class:`~console.server.ui.ConsoleUI` (map, census,
 opinion plots, bifurcation, inspector, metrics, events) on a recorded run and adds a
 *Timeline* folder: play / pause / back to start, one tick back or forward, a speed choice
-(0.25× to 20×) and a scrub slider over the whole log. The console's own clock controls
-work too (Pause, Resume, Step, time warp, Reset = back to the start): the source turns
-them into timeline moves and refuses every model command (a replay is read-only).
+(0.25× to 20×) and a scrub slider over the whole log. It replaces the console's Clock
+folder (one set of controls for one job); the keyboard's space and +/− drive the
+timeline too. The source refuses every model command (a replay is read-only). After a
+scrub, the console rebuilds its plots and trails from the log at the new position
+(:meth:`ReplaySource.window`).
 """
 
 from __future__ import annotations
@@ -40,6 +42,8 @@ class ReplayConsole:
         self.source = source
         self.timeline_hz = float(timeline_hz)
         self.ui = ConsoleUI(server, source)
+        self.ui.clock_folder.visible = False  # the Timeline below is the replay's clock
+        self.ui.speed_step = self.step_speed
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._build()
@@ -95,6 +99,17 @@ class ReplayConsole:
     def on_speed(self, label: str) -> None:
         """Playback speed from the dropdown's label."""
         self.source.set_speed(float(label))
+        self.sync()
+
+    def step_speed(self, direction: int) -> None:
+        """The next speed of :data:`SPEEDS` up (+1) or down (−1) (the + and − keys)."""
+        speeds = [float(v) for v in SPEEDS]
+        now = self.source.speed
+        up = [v for v in speeds if v > now + 1e-9]
+        down = [v for v in speeds if v < now - 1e-9]
+        nxt = (up[0] if up else speeds[-1]) if direction > 0 else (down[-1] if down
+                                                                  else speeds[0])
+        self.source.set_speed(nxt)
         self.sync()
 
     def on_scrub(self, t: float) -> None:
