@@ -7,13 +7,19 @@ time (dt = 0.1 s, so 10 ticks and up to 10 map frames per second):
   as % of one core. Measured in the same run on the same fleet.
 * **console** — runner + viser UI + REST API with one websocket client attached (a
   subprocess, so its own CPU is not counted): process CPU, and the bytes per second
-  that client receives.
+  that client receives. Measured *after the plots fill*: the run first goes at
+  ``WARP_MAX`` to ``--fill-minutes`` of sim time (30 for the 7-boat fleets, at most 5
+  for 100 boats: the plots' window is 120 s and the trails' 40 s, so both are full long
+  before), then back to 1× with the client connected (it reports a camera, as a browser
+  does, so viser counts it as connected and it gets its own view) and vehicle 0
+  selected in that client's view; the window starts 3 s later.
 * **latency** — a REST ``POST /api/intruders`` round trip, and (when Playwright and
   ``/usr/bin/chromium`` are present) a real browser click on the map until the intruder
   exists server-side.
 
-Run ``python benchmarks/bench_server.py [--seconds 5] [--no-browser]``; bounded in time
-(about a minute with the browser).
+Run ``python benchmarks/bench_server.py [--seconds 10] [--fill-minutes 30] [--no-browser]``;
+a few minutes (the 30-minute fill at 50× takes ~40 s of wall time per fleet when the
+machine keeps up).
 """
 
 from __future__ import annotations
@@ -29,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from console.commands import AddIntruder
+from console.commands import WARP_MAX, AddIntruder, Warp
 from console.runtime import Simulation
 from console.scenarios.demo import DemoConfig, DemoScenario
 from console.server.app import ConsoleServer
@@ -38,10 +44,16 @@ from console.server.runner import Runner, make_simulation
 WS_CLIENT = r"""
 import asyncio, json, sys, time
 import viser, websockets.asyncio.client as wsc
+import msgspec
+CAMERA = {"type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0],
+          "position": [0.0, -1.0, 800.0], "fov": 0.87, "near": 0.5, "far": 20000.0,
+          "image_height": 768, "image_width": 1366, "look_at": [0.0, 0.0, 0.0],
+          "up_direction": [0.0, 0.0, 1.0]}
 async def main(url, seconds):
     async with wsc.connect(url, subprotocols=[f"viser-v{viser.__version__}"],
                            max_size=None, compression=None) as ws:
-        t_end = time.monotonic() + 2.0           # let the initial scene arrive first
+        await ws.send(msgspec.msgpack.encode(CAMERA))  # viser: connected from now
+        t_end = time.monotonic() + 3.0           # the initial scene; the selection
         while time.monotonic() < t_end:
             try: await asyncio.wait_for(ws.recv(), 0.5)
             except asyncio.TimeoutError: pass
@@ -89,21 +101,35 @@ def measure_floor(make: Any, seconds: float) -> dict[str, float]:
         runner.stop()
 
 
-def measure_console(make: Any, seconds: float) -> dict[str, float]:
-    runner = Runner(make())
+def measure_console(make: Any, seconds: float, fill_s: float) -> dict[str, float]:
+    """Fill ``fill_s`` sim seconds at WARP_MAX, then measure one client at 1×."""
+    runner = Runner(make(), warp=WARP_MAX)
     server = ConsoleServer(runner, port=0, api_port=0).start()
+    ui = server.ui
+    assert ui is not None
     try:
+        deadline = time.monotonic() + max(120.0, 0.2 * fill_s)
+        while runner.latest_snapshot().get("t", 0.0) < fill_s and time.monotonic() < deadline:
+            time.sleep(0.2)
+        runner.submit(Warp(factor=1.0)).result(10)
+        filled = float(runner.latest_snapshot().get("t", 0.0))
         client = subprocess.Popen(
             [sys.executable, "-c", WS_CLIENT, f"ws://127.0.0.1:{server.port}", str(seconds)],
             stdout=subprocess.PIPE, text=True)
-        time.sleep(2.5)  # the client's warm-up window
-        f0, w0 = (server.ui.frames if server.ui else 0), time.monotonic()
+        end = time.monotonic() + 30.0
+        while not ui.views and time.monotonic() < end:
+            time.sleep(0.05)
+        for view in list(ui.views.values()):
+            view.select(0)  # the budget is for a client with a vehicle selected
+        time.sleep(3.0)  # the client's warm-up window
+        f0, w0 = ui.frames, time.monotonic()
         cpu = cpu_percent(seconds)
-        map_hz = ((server.ui.frames if server.ui else 0) - f0) / (time.monotonic() - w0)
+        map_hz = (ui.frames - f0) / (time.monotonic() - w0)
         out, _ = client.communicate(timeout=seconds + 30)
         got = json.loads(out)
         return {"cpu_pct": cpu, "client_bytes_per_s": got["bytes"] / got["seconds"],
-                "client_msgs_per_s": got["messages"] / got["seconds"], "map_hz": map_hz}
+                "client_msgs_per_s": got["messages"] / got["seconds"], "map_hz": map_hz,
+                "filled_sim_s": filled, "selected": float(bool(ui.views))}
     finally:
         server.stop()
 
@@ -173,22 +199,32 @@ def _drops(runner: Runner) -> int:
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=5.0, help="measurement window (s)")
+    ap.add_argument("--seconds", type=float, default=10.0, help="measurement window (s)")
+    ap.add_argument("--fill-minutes", type=float, default=30.0,
+                    help="sim minutes run at the top warp before measuring (100 boats: "
+                         "at most 5)")
+    ap.add_argument("--fleets", default=",".join(fleets()),
+                    help="comma-separated fleets to run (default: all)")
     ap.add_argument("--no-browser", action="store_true", help="skip the browser click")
     args = ap.parse_args(argv)
     seconds = min(max(args.seconds, 1.0), 30.0)
     out: dict[str, Any] = {"fleets": {}}
     print(f"{'fleet':10} {'floor CPU%':>10} {'console CPU%':>13} {'UI extra':>9} "
-          f"{'KB/s/client':>12} {'map Hz':>7} {'tick ms':>8}")
+          f"{'KB/s/client':>12} {'map Hz':>7} {'tick ms':>8} {'after sim':>9}")
+    chosen = [f.strip() for f in args.fleets.split(",") if f.strip()]
     for name, make in fleets().items():
+        if name not in chosen:
+            continue
+        fill_min = min(args.fill_minutes, 5.0) if name.endswith("-100") else args.fill_minutes
         floor = measure_floor(make, seconds)
-        cons = measure_console(make, seconds)
+        cons = measure_console(make, seconds, 60.0 * fill_min)
         row = {"floor": floor, "console": cons,
                "ui_extra_cpu_pct": cons["cpu_pct"] - floor["cpu_pct"]}
         out["fleets"][name] = row
         print(f"{name:10} {floor['cpu_pct']:10.1f} {cons['cpu_pct']:13.1f} "
               f"{row['ui_extra_cpu_pct']:9.1f} {cons['client_bytes_per_s'] / 1e3:12.1f} "
-              f"{cons['map_hz']:7.1f} {1e3 * floor['tick_wall_mean_s']:8.2f}")
+              f"{cons['map_hz']:7.1f} {1e3 * floor['tick_wall_mean_s']:8.2f} "
+              f"{cons['filled_sim_s'] / 60:7.1f} m")
     out["api"] = measure_api_latency()
     print(f"REST POST /api/intruders round trip: median {out['api']['api_ms_median']:.1f} ms, "
           f"max {out['api']['api_ms_max']:.1f} ms")

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import re
 import tempfile
 import time
 from collections.abc import Callable, Iterator
@@ -306,7 +307,8 @@ def test_two_browsers_share_one_console(page: Any, console: ConsoleServer) -> No
 
 def _pick(page: Any, label: str, option: str) -> None:
     """Choose ``option`` in the dropdown labelled ``label``."""
-    field_id = page.locator("label", has_text=label).first.get_attribute("for")
+    field_id = page.locator("label").filter(
+        has_text=re.compile(rf"^{re.escape(label)}$")).first.get_attribute("for")
     page.locator(f'[id="{field_id}"]').click()
     page.get_by_role("option", name=option, exact=True).click()
 
