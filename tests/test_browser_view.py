@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import socket
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -135,14 +136,22 @@ def test_keys_pause_warp_follow_and_clear(page: Any, console: ConsoleServer) -> 
     press_until("f", lambda: view.state.follow, "f to follow")
 
     # Following: the camera this browser reports stays on the vehicle as it moves.
-    runner.submit(Warp(factor=10.0)).result(30)
+    runner.submit(Warp(factor=5.0)).result(30)
     start = np.array([runner.latest_snapshot()["fleet"][0][k] for k in ("x", "y")])
 
+    track: list[tuple[float, np.ndarray]] = []
+
     def on_target_after_moving() -> bool:
+        # The browser reports its camera with some delay on a loaded machine: the camera
+        # must be on the vehicle as it was within the last few seconds.
         v = runner.latest_snapshot()["fleet"][0]
         here = np.array([v["x"], v["y"]])
+        now = time.monotonic()
+        track.append((now, here))
+        recent = [p for w, p in track if now - w < 5.0]
         look = np.asarray(view.client.camera.look_at)[:2]
-        return bool(np.hypot(*(here - start)) > 15.0 and np.hypot(*(look - here)) < 3.0)
+        return bool(np.hypot(*(here - start)) > 15.0
+                    and min(np.hypot(*(look - p)) for p in recent) < 2.0)
 
     wait_until(on_target_after_moving, LOADED_S, "the camera on the moving vehicle")
     img = crop(shot(page, "view-follow"), canvas_box(page))
@@ -196,14 +205,16 @@ def replay_page(browser_page: Any, path: Path) -> Iterator[tuple[Any, Any, Any]]
 
 
 def plotted_matches_log(view: ClientView, log: RunLog, pos: float) -> bool:
-    """The browser's plots hold the log's z and u over the 120 s up to ``pos``."""
+    """The browser's plots hold the log's z and u over the window up to ``pos``."""
     series = view.plotted()
     if not series or len(series[0][0]) < 2:
         return False
+    hist = view.ui.history
     t = np.asarray(series[0][0], dtype=float)
-    if abs(t[-1] - pos) > 0.15 or abs(t[0] - max(log.start, pos - 119.0)) > 1.1:
+    first = max(log.start, pos - (hist.points - 1) * hist.period)
+    if abs(t[-1] - pos) > 0.15 or abs(t[0] - first) > hist.period + 0.1:
         return False  # not yet rebuilt at this position
-    assert np.all(np.diff(t) < 1.5 * 1.0 + 1e-3), "a gap: the plot would draw a ramp"
+    assert np.all(np.diff(t) < 1.5 * hist.period), "a gap: the plot would draw a ramp"
     k = np.array([log.index_at(x) for x in t])
     agents = range(len(series[0]) - 1)
     for i in agents:
@@ -237,8 +248,13 @@ def test_replay_scrub_rebuilds_plots_and_trails_from_the_log(page: Any, recorded
         page.get_by_role("button", name="Play").first.wait_for()
         assert not page.get_by_role("button", name="Resume", exact=True).is_visible()
         assert not ui.clock_folder.visible
-        for pos in (250.0, 140.0, 60.0, 200.0):  # forward, back, back, forward
-            rc.on_scrub(pos)
+        # forward, back, back, forward, then one tick back (the step button)
+        for target in (250.0, 140.0, 60.0, 200.0, None):
+            if target is None:
+                rc.on_step("◀ 1 tick")
+            else:
+                rc.on_scrub(target)
+            pos = rc.source.position()
             wait_until(lambda pos=pos: plotted_matches_log(view, log, pos), LOADED_S,
                        f"the plots rebuilt from the log at {pos} s")
             wait_until(lambda pos=pos: trails_match_log(rc, log, pos), LOADED_S,

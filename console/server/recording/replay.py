@@ -86,6 +86,9 @@ class ReplaySource:
                         if c["command"].get("kind") in TUNING_KINDS and not c.get("error")]
         self._tuning_t = [float(c["t"]) for c in self._tuning]
         self._params: tuple[int, Any, dict[str, Any]] | None = None  # (applied, sim, doc)
+        self.seeks = 0
+        """How many times the timeline jumped (seek, tick step, replay from the start):
+        the console rebuilds its plots and trails from the log at each one."""
 
     # -- timeline ------------------------------------------------------------------------------
 
@@ -131,6 +134,7 @@ class ReplaySource:
             self._advance()
             if self._pos >= self.end:
                 self._pos = self.start
+                self.seeks += 1
             self._playing = True
 
     def pause(self) -> None:
@@ -155,6 +159,7 @@ class ReplaySource:
         with self._lock:
             self._advance()
             self._pos = min(max(float(t), self.start), self.end)
+            self.seeks += 1
 
     def step(self, ticks: int = 1) -> None:
         """Pause and move by ``ticks`` recorded ticks (negative goes back)."""
@@ -163,6 +168,7 @@ class ReplaySource:
             self._playing = False
             k = min(max(self.log.index_at(self._pos) + int(ticks), 0), len(self.log) - 1)
             self._pos = float(self.log.t[k])
+            self.seeks += 1
 
     # -- SnapshotSource ------------------------------------------------------------------------
 

@@ -59,7 +59,6 @@ from console.server.ui import controls, panels
 from console.server.ui.analysis import BifurcationWorker, operating_point
 from console.server.ui.keys import KeyBindings
 from console.server.ui.map import (
-    TRAIL_JUMP_S,
     TRAIL_PERIOD_S,
     TRAIL_POINTS,
     MapLayer,
@@ -94,6 +93,8 @@ class SnapshotSource(Protocol):
         ...
 
 
+BIFURCATION_INTERVAL_S = 2.0
+"""Least wall time (s) between two redraws of the bifurcation diagram."""
 WARP_STEPS = (1.0, 2.0, 5.0, 10.0, 20.0, 50.0)
 """Time warps the + and − keys step through (× real time)."""
 
@@ -105,12 +106,12 @@ class ConsoleUI:
         server: a viser server (its scene and GUI are shared by every client).
         source: the live runner or a replay.
         map_hz: map redraws per second.
-        panel_hz: plot, census, metrics and inspector updates per second (2–5 keeps the
-            plots' bandwidth small: each update resends every series).
+        panel_hz: status, census, metrics, events and inspector updates per second (the
+            plots go out only when a history sample is due: :mod:`~console.server.ui.view`).
     """
 
     def __init__(self, server: viser.ViserServer, source: SnapshotSource, *,
-                 map_hz: float = 10.0, panel_hz: float = 3.0) -> None:
+                 map_hz: float = 10.0, panel_hz: float = 2.0) -> None:
         self.server = server
         self.source = source
         self.map_hz = float(map_hz)
@@ -126,6 +127,7 @@ class ConsoleUI:
         self.speed_step: Callable[[int], None] = self._warp_step
         """What the + and − keys do (one step faster / slower); a replay sets its own."""
         self._last_t = -math.inf
+        self._seeks: int | None = -1  # the source's jump count (a replay's scrubs)
         self._info: ScenarioInfo | None = None
         self._last_edit = -math.inf  # wall time (monotonic s) of this console's last edit
         self._caller = threading.local()
@@ -136,6 +138,7 @@ class ConsoleUI:
         self._last_panels = -math.inf
         self._last_bif = -math.inf
         self._bif_version = -1
+        self._bif_drawn: np.ndarray | None = None
         self._params_version = -1
         self._html_cache: dict[str, str] = {}
         self._scenario_controls: list[Any] = []
@@ -609,7 +612,9 @@ class ConsoleUI:
             self._rebuild_for_scenario(snap)
         self._lay_out_arrivals(snap)
         t = float(snap["t"])
-        if t < self._last_t or t - self._last_t > TRAIL_JUMP_S:
+        seeks = getattr(self.source, "seeks", None)
+        if seeks != self._seeks or t < self._last_t:
+            self._seeks = seeks
             self._rebuild_from_source(t, snap)
         self._last_t = t
         self.map.update(snap)
@@ -623,8 +628,9 @@ class ConsoleUI:
             self._update_panels(snap)
 
     def _rebuild_from_source(self, t: float, snap: dict[str, Any]) -> None:
-        """After a jump in time (a replay's scrub), refill the plots' history and the
-        trails from the source's record up to t, when it keeps one (``window``)."""
+        """After a jump of the source's timeline (a replay's scrub or tick step, counted
+        by its ``seeks``), refill the plots' history and the trails from its record up
+        to t, when it keeps one (``window``)."""
         window = getattr(self.source, "window", None)
         if not callable(window):
             return
@@ -679,11 +685,14 @@ class ConsoleUI:
         self.bifurcation.request(snap, params["nod"]["fleet"] if params else None)
         now = time.monotonic()
         res = self.bifurcation.result
-        if res is None or now - self._last_bif < 1.0:
+        if res is None or now - self._last_bif < BIFURCATION_INTERVAL_S:
             return
         self._last_bif = now
         point = operating_point(res, snap)
-        self.bif_image.image = panels.bifurcation_image(res, point)
+        image = panels.bifurcation_image(res, point)
+        if self._bif_drawn is None or not np.array_equal(image, self._bif_drawn):
+            self.bif_image.image = image  # a PNG resent only when a pixel changed
+            self._bif_drawn = image
         ustar = res.get("u_star")
         u_lo, u_hi, a_lo, a_hi = panels.bifurcation_ranges(res, point)
         text = (f"u* = <b>{ustar:.4g}</b> 1/s ({panels.esc(res.get('title', ''))}) · fleet "

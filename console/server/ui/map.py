@@ -41,9 +41,6 @@ TRAIL_POINTS = 40
 """Trail length in points (so about 40 s of track)."""
 MAX_LABELS = 50
 """Above this fleet size the vehicles are not labelled (labels cost bandwidth)."""
-TRAIL_JUMP_S = 5.0
-"""A step of more sim seconds than this between two trail points (a scrub in a replay)
-is a jump: the trails start again rather than draw a straight line across it."""
 
 
 @dataclass(frozen=True)
@@ -200,6 +197,20 @@ def fleet_rgb(option: np.ndarray, undecided: np.ndarray, option_colors: list[str
     return rgb.astype(np.uint8)
 
 
+MOVE_TOLERANCE = 0.03
+"""A label, ring or hull is re-sent when it moved more than this fraction of the drawn
+boat length (a quarter of a metre on the HVU map: under a pixel at the usual zoom), or
+turned more than :data:`TURN_TOLERANCE_DEG`."""
+TURN_TOLERANCE_DEG = 1.5
+
+
+def move_node(handle: Any, position: tuple[float, float, float], tol: float) -> None:
+    """Set a scene node's position if it moved more than ``tol`` (m): bandwidth."""
+    old = np.asarray(handle.position, dtype=float)
+    if old.shape != (3,) or float(np.max(np.abs(old - np.asarray(position)))) > tol:
+        handle.position = position
+
+
 def edge_segments(edges: list[list[int]], xy: np.ndarray) -> np.ndarray | None:
     """Comm links as (E, 2, 3) float32 segments just above the water (None: no links)."""
     if not edges:
@@ -225,6 +236,17 @@ def _world_key(world: dict[str, Any]) -> tuple[Any, ...]:
                       tuple(round(float(c), 1) for c in (pts[0] if pts else ())),
                       tuple(round(float(c), 1) for c in (pts[-1] if pts else ()))))
     return tuple(parts)
+
+
+def _world_points(world: dict[str, Any]) -> list[np.ndarray]:
+    """The points of each region and line the map draws (those with two or more), in
+    drawing order."""
+    out = []
+    for item in (world.get("regions") or []) + (world.get("lines") or []):
+        pts = np.array(item.get("points") or [], dtype=float)
+        if len(pts) >= 2:
+            out.append(pts)
+    return out
 
 
 HULL_KINDS = frozenset({"boat", "intruder", "hvu"})
@@ -262,6 +284,8 @@ class MapLayer:
         self._world_checked = -math.inf
         self._world_handles: list[Any] = []
         self._world_drawn: list[Any] = []
+        self._world_items: list[tuple[np.ndarray, list[Any]]] = []
+        """Each drawn region and line: its points (m) as drawn and its scene nodes."""
         self._fleet: Any = None
         self._fleet_n = -1
         self._object_meshes: dict[str, Any] = {}  # "hull" / "marker" → batched mesh
@@ -270,6 +294,8 @@ class MapLayer:
         self._labels: list[Any] = []
         self._marks: dict[int, tuple[str, Any]] = {}  # vehicle → (kind, ring node)
         self._colors: np.ndarray | None = None
+        self._sent_pose: tuple[np.ndarray, np.ndarray] | None = None
+        self._objects_sent: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._trail_xy: np.ndarray | None = None
         self._trail_t = -math.inf
         self._trail_id = 0
@@ -306,7 +332,7 @@ class MapLayer:
                 h.remove()
         self._world_handles, self._labels, self._object_labels = [], [], []
         self._object_meshes, self._marks = {}, {}
-        self._fleet, self._colors = None, None
+        self._fleet, self._colors, self._sent_pose, self._objects_sent = None, None, None, {}
         self._fleet_n, self._objects_key, self._world_key = -1, None, None
         self.clear_trails()
         world = snap.get("world") or {}
@@ -330,6 +356,8 @@ class MapLayer:
         if key == self._world_key:
             return
         self._world_key = key
+        if self._translate_world(world):
+            return
         for h in self._world_drawn:
             h.remove()
             if h in self._world_handles:
@@ -352,14 +380,37 @@ class MapLayer:
 
     def _draw_world(self, world: dict[str, Any]) -> None:
         before = len(self._world_handles)
+        self._world_items = []
         self._draw_world_items(world)
         self._world_drawn = self._world_handles[before:]
+
+    def _translate_world(self, world: dict[str, Any]) -> bool:
+        """Move the drawn regions and lines if each one only translated (the HVU's
+        regions follow the HVU): a position per node instead of redrawn geometry.
+        False, with nothing changed, when some shape changed otherwise."""
+        items = _world_points(world)
+        if len(items) != len(self._world_items) or any(
+                new.shape != old.shape for new, (old, _) in zip(items, self._world_items,
+                                                               strict=True)):
+            return False
+        deltas = [new[0] - old[0] for new, (old, _) in zip(items, self._world_items,
+                                                          strict=True)]
+        if not all(np.allclose(new - old, d, atol=1e-6)
+                   for new, (old, _), d in zip(items, self._world_items, deltas, strict=True)):
+            return False
+        for k, ((_, handles), d) in enumerate(zip(self._world_items, deltas, strict=True)):
+            for h in handles:
+                shift = np.array([d[0], d[1], 0.0])
+                h.position = tuple(np.asarray(h.position, dtype=float) + shift)
+            self._world_items[k] = (items[k], handles)
+        return True
 
     def _draw_world_items(self, world: dict[str, Any]) -> None:
         for k, reg in enumerate(world.get("regions") or []):
             pts = [list(map(float, p)) for p in reg.get("points") or []]
             if len(pts) < 2:
                 continue
+            first = len(self._world_handles)
             rgb = hex_rgb(reg.get("color", "#888888"))
             closed = np.array([*pts, pts[0]])
             seg = np.stack([closed[:-1], closed[1:]], axis=1)
@@ -380,15 +431,18 @@ class MapLayer:
                 self._world_handles.append(self.scene.add_label(
                     f"/map/regions/{k}/label", str(name), position=(top[0], top[1], 0.3),
                     font_screen_scale=0.75, anchor="bottom-left"))
+            self._world_items.append((np.array(pts), self._world_handles[first:]))
         for k, line in enumerate(world.get("lines") or []):
             xy = np.array(line.get("points") or [], dtype=float)
             if len(xy) < 2:
                 continue
+            first = len(self._world_handles)
             seg = np.stack([xy[:-1], xy[1:]], axis=1)
             seg = np.concatenate([seg, np.full((len(seg), 2, 1), 0.03)], axis=2)
             self._world_handles.append(self.scene.add_line_segments(
                 f"/map/lines/{k}", seg, hex_rgb(line.get("color", "#555555")), thickness=2.0,
                 thickness_units="screen"))
+            self._world_items.append((xy, self._world_handles[first:]))
 
     # -- per frame ----------------------------------------------------------------------
 
@@ -418,11 +472,13 @@ class MapLayer:
                     receive_shadow=False)
                 self._fleet_n = n
                 self._make_labels(fleet)
-            else:
+                self._sent_pose = (xy, heading)
+            elif self._moved(xy, heading):
                 self._fleet.batched_positions = pos
                 self._fleet.batched_wxyzs = wxyz
-                if self._colors is None or not np.array_equal(self._colors, rgb_u8):
-                    self._fleet.batched_colors = rgb_u8  # only when an option changed
+                self._sent_pose = (xy, heading)
+            if self._colors is not None and not np.array_equal(self._colors, rgb_u8):
+                self._fleet.batched_colors = rgb_u8  # only when an option changed
             self._colors = rgb_u8
             self._update_labels(fleet, xy, (snap.get("world") or {}).get("vehicle_notes"))
             self._refresh_world(snap.get("world") or {})
@@ -431,6 +487,20 @@ class MapLayer:
         self.xy = xy
         self.edge_segments = edge_segments(snap.get("edges") or [], xy)
         self.add_trail_point(float(snap["t"]), xy, rgb_u8)
+
+    @property
+    def tolerance(self) -> float:
+        """How far (m) a drawn thing may move before it is sent again."""
+        return MOVE_TOLERANCE * self.boat_length
+
+    def _moved(self, xy: np.ndarray, heading: np.ndarray) -> bool:
+        """Whether any hull moved or turned visibly since the fleet was last sent."""
+        if self._sent_pose is None or self._sent_pose[0].shape != xy.shape:
+            return True
+        sxy, sh = self._sent_pose
+        turn = np.abs((heading - sh + 180.0) % 360.0 - 180.0)
+        return bool(np.max(np.abs(xy - sxy)) > self.tolerance
+                    or np.max(turn) > TURN_TOLERANCE_DEG)
 
     def _make_labels(self, fleet: list[dict[str, Any]]) -> None:
         for h in self._labels:
@@ -461,7 +531,7 @@ class MapLayer:
             text = v["name"] + flag
             if h.text != text:
                 h.text = text
-            h.position = (float(xy[i, 0]), float(xy[i, 1] + off), 0.5)
+            move_node(h, (float(xy[i, 0]), float(xy[i, 1] + off), 0.5), self.tolerance)
 
     def _update_objects(self, world: dict[str, Any]) -> None:
         """World objects: vessels (:data:`HULL_KINDS`) as hulls along their heading, the
@@ -471,7 +541,7 @@ class MapLayer:
         if key != self._objects_key:
             for h in self._object_meshes.values():
                 h.remove()
-            self._object_meshes = {}
+            self._object_meshes, self._objects_sent = {}, {}
             for h in self._object_labels:
                 h.remove()
             self._object_labels = []
@@ -501,12 +571,22 @@ class MapLayer:
                                            dtype=np.float32),
                     batched_colors=rgb[rows], lod="off", flat_shading=True, side="double",
                     cast_shadow=False, receive_shadow=False)
+                self._objects_sent[shape] = (pos[rows], wxyz[rows], rgb[rows])
             else:
-                h.batched_positions = pos[rows]
-                h.batched_wxyzs = wxyz[rows]
-                h.batched_colors = rgb[rows]
+                sent = self._objects_sent.get(shape)
+                now = (pos[rows], wxyz[rows], rgb[rows])
+                if sent is None or sent[0].shape != now[0].shape or (
+                        np.max(np.abs(sent[0] - now[0])) > self.tolerance
+                        or not np.allclose(sent[1], now[1], atol=0.01)):
+                    h.batched_positions = now[0]
+                    h.batched_wxyzs = now[1]
+                if sent is None or sent[2].shape != now[2].shape or not np.array_equal(
+                        sent[2], now[2]):
+                    h.batched_colors = now[2]
+                self._objects_sent[shape] = now
         for h, p, o in zip(self._object_labels, pos, objs, strict=False):
-            h.position = (float(p[0]), float(p[1] - 0.6 * self.boat_length), 0.5)
+            move_node(h, (float(p[0]), float(p[1] - 0.6 * self.boat_length), 0.5),
+                      self.tolerance)
             text = _map_label(o)
             if h.text != text:
                 h.text = text
@@ -519,10 +599,10 @@ class MapLayer:
     def add_trail_point(self, t: float, xy: np.ndarray, rgb: np.ndarray) -> None:
         """Take a trail point every TRAIL_PERIOD_S sim seconds: one new step.
 
-        Time going back or jumping ahead by more than TRAIL_JUMP_S (a replay's scrub)
-        starts the trails again, so no straight line is drawn across the gap.
+        Time going back starts the trails again (a replay's scrub, forward or back, is
+        rebuilt from the log instead: :meth:`seed_trails`).
         """
-        if t < self._trail_t or t - self._trail_t > TRAIL_JUMP_S or (
+        if t < self._trail_t or (
                 self._trail_xy is not None and self._trail_xy.shape != xy.shape):
             self.clear_trails()
         if self._trail_xy is not None and t - self._trail_t < TRAIL_PERIOD_S:
@@ -566,7 +646,8 @@ class MapLayer:
                 self._marks[i] = (kind, self.scene.add_line_segments(
                     f"/map/marks/{i}", seg.astype(np.float32), color, thickness=2.5,
                     thickness_units="screen"))
-            self._marks[i][1].position = (float(xy[i, 0]), float(xy[i, 1]), 0.0)
+            move_node(self._marks[i][1], (float(xy[i, 0]), float(xy[i, 1]), 0.0),
+                      self.tolerance)
 
     def nearest_vehicle(self, snap: dict[str, Any], x: float, y: float) -> int | None:
         """The vehicle under a click at (x, y) m, if any is within reach."""

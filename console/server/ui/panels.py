@@ -262,12 +262,14 @@ class History:
     """A rolling window of opinions and attention for the live plots.
 
     Samples are taken every ``period`` sim seconds, so ``points × period`` seconds of
-    history are kept (120 s at the defaults) with at most ``points`` values per series,
-    which keeps each plot update small on the wire. :attr:`version` changes whenever
-    the window does (a browser's plots are resent only then).
+    history are kept (120 s at the defaults: 60 samples 2 s apart; the attention's time
+    constant is 10 s) with at most ``points`` values per series, which keeps each plot
+    update small on the wire (uPlot in viser takes whole series, never increments).
+    :attr:`version` changes whenever the window does (a browser's plots are resent only
+    then).
     """
 
-    def __init__(self, *, period: float = 1.0, points: int = 120) -> None:
+    def __init__(self, *, period: float = 2.0, points: int = 60) -> None:
         self.period = float(period)
         self.points = int(points)
         self.t: deque[float] = deque(maxlen=points)

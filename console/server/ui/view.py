@@ -38,6 +38,7 @@ from console.server.ui.map import (
     TrailStep,
     circle_segments,
     frame_camera,
+    move_node,
 )
 
 if TYPE_CHECKING:
@@ -50,7 +51,9 @@ EDGES_HZ = 2.0
 PLOT_INTERVAL_S = 2.0
 """Least wall time (s) between two plot updates to one browser."""
 INSPECT_INTERVAL_S = 0.5
-"""Least wall time (s) between two helm inspections for one browser."""
+"""Least wall time (s) between two helm inspections for one browser (its text)."""
+UTILITY_IMAGE_INTERVAL_S = 3.0
+"""Least wall time (s) between two utility images to one browser (a JPEG of ~6 KB)."""
 BELIEF_INTERVAL_S = 1.0
 """Least wall time (s) between two redraws of one browser's belief image."""
 FOLLOW_TOLERANCE_M = 0.05
@@ -95,6 +98,7 @@ class ClientView:
         self._plot_version = -1
         self._plot_at = -math.inf
         self._inspect_at = -math.inf
+        self._image_at = -math.inf
         self._weights: dict[str, float] | None = None
         self._inspect_html = ""
         self._ring: Any = None
@@ -140,7 +144,8 @@ class ClientView:
             self.inspect_image = gui.add_image(np.full((220, 220, 3), 245, np.uint8),
                                                label="combined IvP utility: course (angle, "
                                                      "north up) × speed (radius)",
-                                               format="png", order=1, visible=False)
+                                               format="jpeg", jpeg_quality=75, order=1,
+                                               visible=False)
         with ui.tab_opinions:
             self.plots_cb = gui.add_checkbox(
                 "Live plots", True, order=0.5,
@@ -199,7 +204,7 @@ class ClientView:
             self.vehicle_dd.value = (  # type: ignore[misc]  # viser: setter apart from getter
                 self._names[index] if index is not None else controls.NONE)
         self.inspect_image.visible = index is not None
-        self._inspect_at = -math.inf
+        self._inspect_at = self._image_at = -math.inf
         self._weights = None
 
     def set_follow(self, on: bool) -> bool:
@@ -265,7 +270,7 @@ class ClientView:
                 self._ring.remove()
             self._ring = ring_node(scene, "/view/selected", r, MARK_SELECTED, n=32)
             self._ring_r = r
-        self._ring.position = at
+        move_node(self._ring, at, shared.tolerance)
         rr = float(comm_range or 0.0)
         if self._range is not None and self._range_r != rr:
             self._range.remove()
@@ -275,7 +280,7 @@ class ClientView:
                                     dashed=True, z=0.05)
             self._range_r = rr
         if self._range is not None:
-            self._range.position = at
+            move_node(self._range, at, shared.tolerance)
 
     def _draw_edges(self, scene: Any, shared: MapLayer) -> None:
         seg = shared.edge_segments if self.state.edges else None
@@ -381,6 +386,8 @@ class ClientView:
                 ins = None
             if ins is not None:
                 self._weights = ins["weights"]
+            if ins is not None and now - self._image_at >= UTILITY_IMAGE_INTERVAL_S:
+                self._image_at = now
                 self.inspect_image.image = panels.utility_image(
                     ins["combined"], ins["speeds"], decision=ins["decision"],
                     actual=(v["heading"], v["speed"]))
