@@ -93,6 +93,8 @@ class SnapshotSource(Protocol):
         ...
 
 
+TABLES_INTERVAL_S = 2.0
+"""Least wall time (s) between two refreshes of the Metrics and Events tables."""
 BIFURCATION_INTERVAL_S = 2.0
 """Least wall time (s) between two redraws of the bifurcation diagram."""
 WARP_STEPS = (1.0, 2.0, 5.0, 10.0, 20.0, 50.0)
@@ -136,6 +138,7 @@ class ConsoleUI:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_panels = -math.inf
+        self._last_tables = -math.inf
         self._last_bif = -math.inf
         self._bif_version = -1
         self._bif_drawn: np.ndarray | None = None
@@ -663,8 +666,12 @@ class ConsoleUI:
         self._set_html(self.hud, "hud", panels.hud_html((snap.get("world") or {}).get("hud")))
         self._set_html(self.census, "census", panels.census_html(snap["census"], options,
                                                                  colors))
-        self._set_html(self.metrics, "metrics", panels.metrics_html(snap.get("metrics") or {}))
-        self._set_html(self.events, "events", panels.events_html(snap.get("events") or []))
+        now = time.monotonic()
+        if now - self._last_tables >= TABLES_INTERVAL_S:  # long tables: every 2 s
+            self._last_tables = now
+            self._set_html(self.metrics, "metrics",
+                           panels.metrics_html(snap.get("metrics") or {}))
+            self._set_html(self.events, "events", panels.events_html(snap.get("events") or []))
         self.history.add(snap)
         res = self.bifurcation.result
         ustar = res.get("u_star") if res else None

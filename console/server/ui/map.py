@@ -202,6 +202,9 @@ MOVE_TOLERANCE = 0.03
 boat length (a quarter of a metre on the HVU map: under a pixel at the usual zoom), or
 turned more than :data:`TURN_TOLERANCE_DEG`."""
 TURN_TOLERANCE_DEG = 1.5
+TRANSLATE_TOLERANCE_M = 0.05
+"""How far (m) a region's points may stray from one common shift and still count as a
+translation (scenarios round rendered points to the centimetre)."""
 
 
 def move_node(handle: Any, position: tuple[float, float, float], tol: float) -> None:
@@ -395,7 +398,7 @@ class MapLayer:
             return False
         deltas = [new[0] - old[0] for new, (old, _) in zip(items, self._world_items,
                                                           strict=True)]
-        if not all(np.allclose(new - old, d, atol=1e-6)
+        if not all(np.allclose(new - old, d, atol=TRANSLATE_TOLERANCE_M)
                    for new, (old, _), d in zip(items, self._world_items, deltas, strict=True)):
             return False
         for k, ((_, handles), d) in enumerate(zip(self._world_items, deltas, strict=True)):

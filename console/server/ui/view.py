@@ -48,11 +48,18 @@ log = logging.getLogger(__name__)
 
 EDGES_HZ = 2.0
 """Comm-link redraws per second per browser (the links lag a boat by < 0.5 s)."""
-PLOT_INTERVAL_S = 2.0
-"""Least wall time (s) between two plot updates to one browser."""
-INSPECT_INTERVAL_S = 0.5
+EDGES_BYTES_PER_S = 30_000
+"""A dense comm graph is redrawn less often, to stay under this many bytes per second
+per browser (100 boats in comm range of each other: ~4,000 links, ~96 KB a redraw)."""
+EDGES_DEFAULT_MAX_FLEET = 50
+"""Above this many vehicles a browser starts with the comm links hidden (a hairball on
+the map and most of the bandwidth); its operator can show them."""
+PLOT_INTERVAL_S = 4.0
+"""Least wall time (s) between two plot updates to one browser (each resends the whole
+120 s window: uPlot in viser takes no increments; about 8 KB for the 7-boat HVU)."""
+INSPECT_INTERVAL_S = 1.0
 """Least wall time (s) between two helm inspections for one browser (its text)."""
-UTILITY_IMAGE_INTERVAL_S = 3.0
+UTILITY_IMAGE_INTERVAL_S = 5.0
 """Least wall time (s) between two utility images to one browser (a JPEG of ~6 KB)."""
 BELIEF_INTERVAL_S = 1.0
 """Least wall time (s) between two redraws of one browser's belief image."""
@@ -178,6 +185,9 @@ class ClientView:
         self._names = list(names)
         self.vehicle_dd.options = (controls.NONE, *names)
         self.belief_cb.visible = belief
+        edges = len(names) <= EDGES_DEFAULT_MAX_FLEET
+        self.state.edges = edges
+        self.edges_cb.value = edges  # type: ignore[misc]  # viser: setter apart from getter
         if self.state.selected is not None and self.state.selected >= len(names):
             self.select(None)
         self._clear_scene()
@@ -290,7 +300,8 @@ class ClientView:
                 self._edges = None
             return
         now = time.monotonic()
-        if self._edges is not None and now - self._edges_at < 1.0 / EDGES_HZ:
+        every = max(1.0 / EDGES_HZ, seg.nbytes / EDGES_BYTES_PER_S)
+        if self._edges is not None and now - self._edges_at < every:
             return
         self._edges_at = now
         if self._edges is not None:
