@@ -16,14 +16,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import make_action_sim
-from test_browser import (
+from test_browser import (  # the action-demo console and one browser page on it
     LOADED_S,
     _pick,
     canvas_box,
+    console,
     crop,
-    open_console_page,
-    serve_console,
+    page,
     shot,
     wait_until,
 )
@@ -39,18 +38,7 @@ from console.server.ui.map import TRAIL_PERIOD_S
 from console.server.ui.view import ClientView
 
 pytestmark = pytest.mark.browser
-
-
-@pytest.fixture(scope="module")
-def console() -> Iterator[ConsoleServer]:
-    with serve_console(make_action_sim()) as server:
-        yield server
-
-
-@pytest.fixture(scope="module")
-def page(console: ConsoleServer) -> Iterator[Any]:
-    with open_console_page(console) as pg:
-        yield pg
+__all__ = ["console", "page"]  # fixtures, used by name
 
 
 def views(console: ConsoleServer) -> list[ClientView]:

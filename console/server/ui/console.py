@@ -606,6 +606,8 @@ class ConsoleUI:
             self._stop.wait(next_frame - now)
 
     def _render_once(self) -> None:
+        # the jump count first: a scrub between the two reads is caught next frame
+        seeks = getattr(self.source, "seeks", None)
         snap = self.source.latest_snapshot()
         if not snap or not snap.get("fleet"):
             return
@@ -615,7 +617,6 @@ class ConsoleUI:
             self._rebuild_for_scenario(snap)
         self._lay_out_arrivals(snap)
         t = float(snap["t"])
-        seeks = getattr(self.source, "seeks", None)
         if seeks != self._seeks or t < self._last_t:
             self._seeks = seeks
             self._rebuild_from_source(t, snap)
