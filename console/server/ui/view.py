@@ -175,6 +175,10 @@ class ClientView:
         setattr(self.state, key, bool(value))
         if key == "belief":
             self.ui.layers_changed()
+        elif key == "plots":
+            for p in self._plots:
+                p.visible = self.state.plots
+            self._plot_version, self._plot_at = -1, -math.inf  # resent when back on
 
     def _on_pick(self, handle: Any) -> None:
         v = handle.value
@@ -199,6 +203,8 @@ class ClientView:
         with self.ui.tab_opinions:
             self._plots, self._plot_agents, self._plot_options = controls.opinion_plots(
                 self.client.gui, snap, self.state.selected)
+        for p in self._plots:
+            p.visible = self.state.plots
         self._plot_version = -1
 
     # -- selection and camera ---------------------------------------------------------------
