@@ -338,8 +338,7 @@ class ConsoleUI:
         self.scenario_folder.visible = any(f.tunable for f in info.fields)
         self.history.clear()
         self.map.reset(snap)
-        for view in self._views():
-            view.rebuild(snap, names, belief="belief" in info.layers)
+        self._each_view(lambda v: v.rebuild(snap, names, belief="belief" in info.layers))
         for client in self.server.get_clients().values():
             self._start_framing(client)  # re-frame every browser on the new map
         self._params_version = -1
@@ -529,6 +528,16 @@ class ConsoleUI:
         with self._views_lock:
             return list(self.views.values())
 
+    def _each_view(self, fn: Callable[[ClientView], object]) -> None:
+        """``fn(view)`` for every browser's view; one that fails does not stop the rest,
+        and one whose browser left meanwhile (its handles are removed) is skipped."""
+        for view in self._views():
+            try:
+                fn(view)
+            except Exception:
+                if view.client.client_id in self.server.get_clients():
+                    log.exception("drawing a browser's view failed")
+
     def _on_connect(self, client: viser.ClientHandle) -> None:
         # the view is built by the render thread (every per-browser element comes from it)
         with self._views_lock:
@@ -623,8 +632,7 @@ class ConsoleUI:
         self._last_t = t
         self.map.update(snap)
         comm_range = self._comm_range()
-        for view in self._views():
-            view.draw_map(snap, comm_range)
+        self._each_view(lambda v: v.draw_map(snap, comm_range))
         self._frames += 1
         now = time.monotonic()
         if now - self._last_panels >= 1.0 / self.panel_hz:
@@ -677,9 +685,9 @@ class ConsoleUI:
         res = self.bifurcation.result
         ustar = res.get("u_star") if res else None
         call = getattr(self.source, "call", None)
-        for view in self._views():
-            view.draw_panels(snap, self.history, ustar if ustar is None else float(ustar),
-                             call if callable(call) else None)
+        u_star = ustar if ustar is None else float(ustar)
+        self._each_view(lambda v: v.draw_panels(snap, self.history, u_star,
+                                                call if callable(call) else None))
         self._sync_controls()
         warp = float((snap.get("clock") or {}).get("warp", self.warp.value))
         if abs(warp - float(self.warp.value)) > 1e-9 and (
