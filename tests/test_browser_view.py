@@ -123,25 +123,29 @@ def test_keys_pause_warp_follow_and_clear(page: Any, console: ConsoleServer) -> 
     press_until("Space", lambda: not runner.paused, "space to resume")
     press_until("f", lambda: view.state.follow, "f to follow")
 
-    # Following: the camera this browser reports stays on the vehicle as it moves.
+    # Following: the camera this browser reports comes back onto the vehicle after the
+    # operator pans away, and stays on it as it moves.
     runner.submit(Warp(factor=5.0)).result(30)
-    start = np.array([runner.latest_snapshot()["fleet"][0][k] for k in ("x", "y")])
-
     track: list[tuple[float, np.ndarray]] = []
 
-    def on_target_after_moving() -> bool:
+    def on_target() -> bool:
         # The browser reports its camera with some delay on a loaded machine: the camera
         # must be on the vehicle as it was within the last few seconds.
         v = runner.latest_snapshot()["fleet"][0]
-        here = np.array([v["x"], v["y"]])
         now = time.monotonic()
-        track.append((now, here))
+        track.append((now, np.array([v["x"], v["y"]])))
         recent = [p for w, p in track if now - w < 5.0]
         look = np.asarray(view.client.camera.look_at)[:2]
-        return bool(np.hypot(*(here - start)) > 15.0
-                    and min(np.hypot(*(look - p)) for p in recent) < 2.0)
+        return min(float(np.hypot(*(look - p))) for p in recent) < 2.0
 
-    wait_until(on_target_after_moving, LOADED_S, "the camera on the moving vehicle")
+    wait_until(on_target, LOADED_S, "the camera on the vehicle")
+    cam = view.client.camera
+    cam.position = np.asarray(cam.position) + np.array([80.0, 60.0, 0.0])  # a pan away
+    wait_until(lambda: not on_target(), LOADED_S, "the pan to reach the browser")
+    wait_until(on_target, LOADED_S, "the camera back on the vehicle")
+    t0 = runner.latest_snapshot()["t"]
+    wait_until(lambda: runner.latest_snapshot()["t"] > t0 + 10.0 and on_target(), LOADED_S,
+               "the camera still on the vehicle 10 sim-seconds later")
     img = crop(shot(page, "view-follow"), canvas_box(page))
     assert img.std() > 5, "the map canvas is blank"
     press_until("Escape", lambda: view.state.selected is None, "Esc to clear the selection")

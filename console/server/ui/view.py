@@ -63,8 +63,8 @@ UTILITY_IMAGE_INTERVAL_S = 5.0
 """Least wall time (s) between two utility images to one browser (a JPEG of ~6 KB)."""
 BELIEF_INTERVAL_S = 1.0
 """Least wall time (s) between two redraws of one browser's belief image."""
-FOLLOW_TOLERANCE_M = 0.05
-"""A followed vehicle that moved less than this (m) does not move the camera."""
+FOLLOW_TOLERANCE_M = 0.1
+"""The camera moves when the followed vehicle is more than this (m) off its centre."""
 
 
 @dataclasses.dataclass
@@ -118,7 +118,6 @@ class ClientView:
         self._belief: Any = None
         self._belief_key: Any = None
         self._belief_at = -math.inf
-        self._followed: np.ndarray | None = None
         self._build()
 
     # -- GUI ------------------------------------------------------------------------------
@@ -227,7 +226,6 @@ class ClientView:
         """Follow the selected vehicle (False, with no change, when none is selected)."""
         on = bool(on) and self.state.selected is not None
         self.state.follow = on
-        self._followed = None
         if bool(self.follow_cb.value) != on:
             self.follow_cb.value = on  # type: ignore[misc]  # viser: setter apart from getter
         return on
@@ -242,16 +240,15 @@ class ClientView:
         if not self.state.follow or sel is None or sel >= len(xy):
             return
         target = np.array([xy[sel, 0], xy[sel, 1], 0.0])
-        if self._followed is not None and np.hypot(*(target - self._followed)[:2]) < (
-                FOLLOW_TOLERANCE_M):
-            return
         try:
             cam = self.client.camera
+            look = np.asarray(cam.look_at, dtype=float)
+            if np.hypot(*(target - look)[:2]) < FOLLOW_TOLERANCE_M:
+                return  # on target (and a pan by the operator is undone next frame)
             # viser moves look_at with position: one shift keeps the height and tilt
-            cam.position = np.asarray(cam.position) + (target - np.asarray(cam.look_at))
+            cam.position = np.asarray(cam.position, dtype=float) + (target - look)
         except AssertionError:
             return  # the browser has not reported its camera yet
-        self._followed = target
 
     # -- per frame ------------------------------------------------------------------------------
 
