@@ -124,9 +124,10 @@ def test_the_fleet_is_sorted_by_attention() -> None:
 
 
 def test_fleet_table_pages_and_row_buttons_select_and_hold(server: viser.ViserServer) -> None:
-    picked: list[int | None] = []
+    picked: list[tuple[int | None, Any]] = []
     sent: list[Any] = []
-    table = FleetTable(server, picked.append, lambda cmd, client: sent.append((cmd, client)))
+    table = FleetTable(server, lambda i, client: picked.append((i, client)),
+                       lambda cmd, client: sent.append((cmd, client)))
     table.update(_fleet(100), None)
     assert table.page.visible and table.page.max == 10
     assert table.shown[:4] == [57, 80, 3, 9] and len(table.shown) == 10
@@ -142,7 +143,7 @@ def test_fleet_table_pages_and_row_buttons_select_and_hold(server: viser.ViserSe
     slots[0]._impl.update_cb[0](Ev("Select"))
     slots[1]._impl.update_cb[0](Ev("HOLD"))
     slots[2]._impl.update_cb[0](Ev("Release"))
-    assert picked == [57]
+    assert picked == [(57, Ev.client)]  # the clicking browser's selection
     assert [c for c, _ in sent] == [Hold(agent=80, on=True), Hold(agent=3, on=False)]
     table.page.value = 10
     table.update(_fleet(100), None)
@@ -155,7 +156,7 @@ def test_fleet_table_pages_and_row_buttons_select_and_hold(server: viser.ViserSe
 def test_fleet_numbers_are_resent_at_most_every_refresh_but_a_lost_link_at_once(
         server: viser.ViserServer) -> None:
     now = [0.0]
-    table = FleetTable(server, lambda i: None, lambda c, k: None, refresh_s=2.0,
+    table = FleetTable(server, lambda i, c: None, lambda c, k: None, refresh_s=2.0,
                        clock=lambda: now[0])
     snap = _fleet(7)
     table.update(snap, None)

@@ -1,20 +1,26 @@
 """Regenerate the console screenshots in this folder (headless Chromium, HVU scenario).
 
-Run ``python docs/screenshots/capture.py`` (all), ``… capture.py alerts`` (the Fleet and
-Alerts tabs only) or ``… capture.py map`` (only the 1366 × 768 map ones); needs
-Playwright and ``/usr/bin/chromium``.
+Run ``python docs/screenshots/capture.py`` (all) or name the sets to take: ``main`` (the
+1600 × 900 tabs), ``alerts`` (the Fleet and Alerts tabs, and a vehicle selected from the
+Fleet tab with an alert showing, 1366 × 768), ``map`` (the 1366 × 768 map and measuring
+tool) or ``view`` (1366 × 768: two operators with their own selections, follow, the Help
+tab, a replay after a scrub), e.g. ``… capture.py alerts view``; needs Playwright and
+``/usr/bin/chromium``.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
+import re
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from console.commands import AddIntruder, CutComms, Hold, Pause, Warp
 from console.server.app import ConsoleServer
@@ -25,33 +31,55 @@ HERE = Path(__file__).parent
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
          "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+LAPTOP = {"width": 1366, "height": 768}
+
+
+def open_page(p: Any, profile: str, url: str, viewport: dict[str, int], *,
+              ready: str = "[data-testid=status]") -> Any:
+    """A page of ``url`` in a new Chromium profile, once ``ready`` shows, viser's
+    software-rendering notice closed (``page.context.close()`` ends it)."""
+    from playwright.sync_api import Error
+
+    ctx = p.chromium.launch_persistent_context(
+        profile, executable_path="/usr/bin/chromium", args=FLAGS, headless=True,
+        viewport=viewport)
+    page = ctx.new_page()
+    page.goto(url)
+    page.locator(ready).wait_for(timeout=120_000)
+    soft = page.locator(".mantine-Notification-root", has_text="Software WebGL")
+    with contextlib.suppress(Error):  # viser's notice, when it shows
+        soft.first.wait_for(timeout=10_000)
+        soft.first.locator("button").first.click()
+    return page
+
+
+@contextlib.contextmanager
+def hvu_pages(*, warp: float, viewport: dict[str, int], browsers: int = 1
+              ) -> Iterator[tuple[Runner, ConsoleServer, list[Any]]]:
+    """The HVU console at ``warp`` in ``browsers`` headless Chromiums (each its own
+    profile: its own operator): (runner, server, pages); everything stopped afterwards."""
+    from playwright.sync_api import sync_playwright
+
+    runner = Runner(make_simulation("hvu", 0), warp=warp)
+    server = ConsoleServer(runner, port=0, api_port=0).start()
+    try:
+        with contextlib.ExitStack() as stack:
+            p = stack.enter_context(sync_playwright())
+            pages = [open_page(p, stack.enter_context(tempfile.TemporaryDirectory()),
+                               server.urls.ui, viewport) for _ in range(browsers)]
+            yield runner, server, pages
+            for page in pages:
+                page.context.close()
+    finally:
+        server.stop()
 
 
 @contextlib.contextmanager
 def hvu_page(*, warp: float, viewport: dict[str, int]
              ) -> Iterator[tuple[Runner, ConsoleServer, Any]]:
-    """The HVU console at ``warp`` in headless Chromium: (runner, server, page), viser's
-    software-rendering notice closed; everything stopped afterwards."""
-    from playwright.sync_api import Error, sync_playwright
-
-    runner = Runner(make_simulation("hvu", 0), warp=warp)
-    server = ConsoleServer(runner, port=0, api_port=0).start()
-    try:
-        with tempfile.TemporaryDirectory() as profile, sync_playwright() as p:
-            ctx = p.chromium.launch_persistent_context(
-                profile, executable_path="/usr/bin/chromium", args=FLAGS, headless=True,
-                viewport=viewport)
-            page = ctx.new_page()
-            page.goto(server.urls.ui)
-            page.locator("[data-testid=status]").wait_for(timeout=60_000)
-            soft = page.locator(".mantine-Notification-root", has_text="Software WebGL")
-            with contextlib.suppress(Error):  # viser's notice, when it shows
-                soft.first.wait_for(timeout=10_000)
-                soft.first.locator("button").first.click()
-            yield runner, server, page
-            ctx.close()
-    finally:
-        server.stop()
+    """:func:`hvu_pages` with one browser: (runner, server, page)."""
+    with hvu_pages(warp=warp, viewport=viewport) as (runner, server, pages):
+        yield runner, server, pages[0]
 
 
 def tab_shot(page: Any, tab: str, name: str, *, settle_s: float = 2.0) -> None:
@@ -69,7 +97,8 @@ def main() -> None:
         runner.wait_for(lambda s: s["t"] > 60, timeout=60)
         runner.submit(Warp(factor=1.0)).result(10)
         assert server.ui is not None
-        server.ui._select(0)
+        for view in server.ui.views.values():  # this browser's own selection
+            view.select(0)
         time.sleep(3.0)
         tab_shot(page, "Inspector", "console-hvu-inspector.png")
         tab_shot(page, "Opinions", "console-hvu-opinions.png")
@@ -83,8 +112,10 @@ def main() -> None:
 
 def alerts() -> None:
     """The Fleet and Alerts tabs of HVU at 1366×768: an intruder detected, a boat held,
-    one with its radio cut (``python docs/screenshots/capture.py alerts``)."""
-    with hvu_page(warp=5.0, viewport={"width": 1366, "height": 768}) as (runner, _, page):
+    one with its radio cut; then a vehicle selected with the Fleet tab's Select (this
+    browser's selection) and a new alert's notification over its inspector
+    (``python docs/screenshots/capture.py alerts``)."""
+    with hvu_page(warp=5.0, viewport=LAPTOP) as (runner, server, page):
         runner.wait_for(lambda s: s["t"] > 20, timeout=60)
         hx, hy = (float(v) for v in runner.sim.scenario.hvu_xy)
         runner.submit(AddIntruder(x=hx + 60.0, y=hy + 50.0, heading=225.0, speed=1.0))
@@ -95,6 +126,13 @@ def alerts() -> None:
         page.get_by_text("Re-centre map", exact=True).first.click()  # the HVU moves on
         tab_shot(page, "Fleet", "console-hvu-fleet.png", settle_s=3.0)
         tab_shot(page, "Alerts", "console-hvu-alerts.png")
+        ui = server.ui
+        assert ui is not None
+        page.get_by_text("Fleet", exact=True).first.click()
+        page.get_by_role("button", name="Select", exact=True).first.click()
+        _until(lambda: any(v.state.selected is not None for v in ui.views.values()))
+        runner.submit(CutComms(agent=5)).result(10)  # a new alert: its notification
+        tab_shot(page, "Inspector", "console-hvu-selected-alert.png", settle_s=4.0)
 
 
 def _screen(client: Any, box: dict[str, float], x: float, y: float) -> tuple[float, float]:
@@ -112,7 +150,7 @@ def _until(pred: Any, timeout: float = 60.0) -> None:
     end = time.monotonic() + timeout
     while not pred():
         if time.monotonic() > end:
-            raise TimeoutError("the browser's click did not reach the server")
+            raise TimeoutError("the browser did not reach the server in time")
         time.sleep(0.1)
 
 
@@ -153,12 +191,95 @@ def capture_map() -> None:
         page.screenshot(path=str(HERE / "console-hvu-measure.png"))
 
 
+def _dismiss(page: Any) -> None:
+    close = page.locator("button.mantine-Notification-closeButton")
+    for k in range(close.count()):
+        close.nth(k).click()
+
+
+def view_shots() -> None:
+    """Two operators, follow mode, the Help tab and a replay scrubbed back (1366×768)."""
+    with hvu_pages(warp=5.0, viewport=LAPTOP, browsers=2) as (runner, server, (a, b)):
+        ui = server.ui
+        assert ui is not None
+        runner.wait_for(lambda s: s["t"] > 90, timeout=120)
+        runner.submit(Warp(factor=1.0)).result(10)
+        _until(lambda: len(ui.views) >= 2)
+        for page, k in ((a, 1), (b, 5)):  # each operator selects in its own browser
+            _dismiss(page)
+            page.get_by_text("Vehicle", exact=True).first.click()
+            field = page.locator("label").filter(has_text=re.compile("^Vehicle$"))
+            page.locator(f'[id="{field.first.get_attribute("for")}"]').click()
+            page.get_by_role("option", name=runner.sim.names[k], exact=True).click()
+            page.get_by_text("Inspector", exact=True).first.click()
+        time.sleep(6.0)
+        a.screenshot(path=str(HERE / "console-view-operator-a.png"))
+        b.screenshot(path=str(HERE / "console-view-operator-b.png"))
+        # Operator A follows its vehicle from closer in, and opens the Help tab.
+        view = next(v for v in ui.views.values() if v.state.selected == 1)
+        cam = view.client.camera
+        look = np.asarray(cam.look_at, dtype=float)
+        cam.position = look + np.array([0.0, -0.2, 260.0])  # closer in (moves look_at)
+        cam.look_at = look
+        a.evaluate("() => document.activeElement && document.activeElement.blur()")
+        a.keyboard.press("f")
+        a.get_by_text("Help", exact=True).first.click()
+        time.sleep(12.0)
+        a.screenshot(path=str(HERE / "console-view-follow-help.png"))
+    _replay_shot()
+
+
+def _replay_shot() -> None:
+    """An HVU replay scrubbed back from 240 s to 150 s: plots and trails from the log."""
+    import socket
+
+    from playwright.sync_api import sync_playwright
+
+    from console.server.recording.log import open_log
+    from console.server.recording.recorder import Recorder
+    from console.server.recording.replay import ReplaySource
+    from console.server.ui.replay import start_replay_viewer
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "hvu.mcap"
+        sim = make_simulation("hvu", 0)
+        rec = Recorder.for_simulation(sim, path)
+        hx, hy = (float(v) for v in sim.scenario.hvu_xy)
+        while sim.t < 260.0:
+            if sim.tick_count == 400:
+                cmd = AddIntruder(x=hx + 110.0, y=hy + 90.0, heading=225.0, speed=1.0)
+                sim.apply(cmd)
+                rec.on_command(sim, cmd)
+            sim.tick()
+        rec.close()
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        server, rc = start_replay_viewer(ReplaySource(open_log(path)), port=port)
+        try:
+            with tempfile.TemporaryDirectory() as profile, sync_playwright() as p:
+                page = open_page(p, profile, f"http://127.0.0.1:{server.get_port()}",
+                                 LAPTOP, ready="[data-testid=timeline]")
+                _dismiss(page)
+                rc.on_scrub(240.0)
+                time.sleep(6.0)
+                rc.on_scrub(150.0)  # back: the plots and trails are rebuilt, not blank
+                time.sleep(8.0)
+                page.screenshot(path=str(HERE / "console-replay-scrubbed.png"))
+                page.context.close()
+        finally:
+            rc.stop()
+            server.stop()
+
+
+SHOTS: dict[str, Callable[[], None]] = {"main": main, "alerts": alerts, "map": capture_map,
+                                        "view": view_shots}
+
 
 if __name__ == "__main__":
-    shots = {"alerts": alerts, "map": capture_map}
-    if sys.argv[1:] and sys.argv[1] in shots:
-        shots[sys.argv[1]]()
-    else:
-        main()
-        alerts()
-        capture_map()
+    wanted = sys.argv[1:] or list(SHOTS)
+    unknown = [w for w in wanted if w not in SHOTS]
+    if unknown:
+        sys.exit(f"unknown screenshot set {unknown[0]!r}: pick from {', '.join(SHOTS)}")
+    for name in wanted:
+        SHOTS[name]()

@@ -32,7 +32,7 @@ change of order, link, mode or HOLD goes out at once. Each resend is ~1.5 KB per
 STALE_GREY = "#9e9e9e"
 """A stale vehicle's colour (as the map draws it)."""
 
-Select = Callable[[int | None], None]
+Select = Callable[[int | None, Any], None]
 Submit = Callable[[Command, Any], Any]
 
 
@@ -106,7 +106,8 @@ class FleetTable:
 
     Args:
         server: the viser server.
-        select: selects a vehicle by fleet index (as a map click does).
+        select: selects a vehicle by fleet index for the browser that clicked
+            (``(index, client)``, as a map click does: each browser has its own).
         submit: sends a command for a browser (``(command, client)``).
         page_size: rows per page.
         battery_low: battery fraction below which a row is flagged.
@@ -145,7 +146,7 @@ class FleetTable:
             i = self._shown[k]
             value = event.target.value
             if value == "Select":
-                self.select(i)
+                self.select(i, event.client)
             else:
                 self.submit(Hold(agent=i, on=value == "HOLD"), event.client)
         return cb
