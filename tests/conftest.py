@@ -7,6 +7,7 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
+import viser
 
 from console.commands import AddIntruder, Command, CommandError, Signal
 from console.runtime import Simulation
@@ -95,3 +96,13 @@ def runner() -> Iterator[Runner]:
         yield r
     finally:
         r.stop()
+
+
+@pytest.fixture
+def server() -> Iterator[viser.ViserServer]:
+    """A bare viser server (no console) on a free loopback port, stopped after the test."""
+    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        yield s
+    finally:
+        s.stop()

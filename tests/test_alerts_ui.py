@@ -3,7 +3,6 @@ browser (the browser test is test_browser_alerts.py)."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -35,15 +34,6 @@ class Client:
     def add_notification(self, title: str, body: str, **kw: Any) -> Note:
         self.notes.append(Note(title, body, kw))
         return self.notes[-1]
-
-
-@pytest.fixture
-def server() -> Iterator[viser.ViserServer]:
-    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        yield s
-    finally:
-        s.stop()
 
 
 def test_every_client_is_notified_once_per_alert_and_a_clear_closes_it(

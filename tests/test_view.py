@@ -4,7 +4,6 @@ warp ladder and the Help text."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -21,15 +20,6 @@ from console.server.ui import panels
 from console.server.ui.keys import SHORTCUTS, help_html
 from console.server.ui.map import TRAIL_PERIOD_S, TRAIL_POINTS, MapLayer, fleet_rgb
 from console.server.ui.view import plot_data
-
-
-@pytest.fixture(scope="module")
-def server() -> Iterator[viser.ViserServer]:
-    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        yield s
-    finally:
-        s.stop()
 
 
 def test_fleet_rgb_is_the_option_colour_pale_while_undecided() -> None:
