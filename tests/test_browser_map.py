@@ -76,14 +76,20 @@ def test_measuring_tool_gives_the_distance_between_two_clicks(
     wait_until(lambda: f"{distance:.1f} m" in panel.inner_text(), LOADED_S,
                "the distance in the Map panel")
     assert len(console.runner.sim.scenario.intruders) == intruders
-    assert console.ui.selected is None
+    view = console.ui.view_of(client)
+    assert view is not None and view.state.selected is None
     where = page.locator("[data-testid=map-click]").inner_text()
     assert "m E" in where and "° N" in where and "° W" in where  # the default origin
     shot(page, "map-measure")
     page.mouse.click(*_to_screen(console, page, *a))  # a third click starts again
     wait_until(lambda: len(readout.tool.points) == 1, LOADED_S, "a new point A")
-    readout.clear()  # what Esc calls
-    assert readout.tool.points == [] and readout.tool.result is None
+    page.evaluate("() => { if (document.activeElement) document.activeElement.blur(); }")
+
+    def escaped() -> bool:
+        page.keyboard.press("Escape")  # clears this browser's measurement (and selection)
+        return readout.tool.points == [] and readout.tool.result is None
+    wait_until(escaped, LOADED_S, "Esc to clear the measurement")
+    assert readout.measuring  # the tool stays on
     page.get_by_text("Measure (click two points)").click()
     wait_until(lambda: not readout.measuring, LOADED_S, "the measuring tool off")
 
