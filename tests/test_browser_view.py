@@ -27,7 +27,7 @@ from test_browser import (  # the action-demo console and one browser page on it
     wait_until,
 )
 
-from console.commands import Resume, Warp
+from console.commands import Pause, Resume, Warp
 from console.runtime import Simulation
 from console.scenarios import make_scenario
 from console.server.app import ConsoleServer
@@ -154,6 +154,27 @@ def test_keys_pause_warp_follow_and_clear(page: Any, console: ConsoleServer) -> 
     page.get_by_text("Help", exact=True).first.click()
     page.locator("[data-testid=help]").get_by_text("follow the selected vehicle").wait_for()
     shot(page, "view-help")
+
+
+def test_the_fleet_tabs_select_sets_the_clicking_browsers_selection(
+        page: Any, console: ConsoleServer) -> None:
+    [view] = views(console)
+    view.select(None)
+    assert console.ui is not None
+    table = console.ui.fleet_table
+    console.runner.submit(Pause()).result(30)  # the rows keep their order (attention first)
+    try:
+        page.get_by_text("Fleet", exact=True).first.click()
+        wait_until(lambda: len(table.shown) > 1, LOADED_S, "the Fleet table's rows")
+        row = page.get_by_role("button", name="Select", exact=True).nth(1)
+        row.wait_for(timeout=LOADED_S * 1000)
+        want = table.shown[1]
+        row.click()
+        wait_until(lambda: view.state.selected == want, LOADED_S,
+                   "the second row's vehicle selected in this browser's view")
+    finally:
+        console.runner.submit(Resume()).result(30)
+        view.select(None)
 
 
 # -- replay -------------------------------------------------------------------------------
