@@ -131,7 +131,7 @@ def alerts() -> None:
         page.get_by_text("Fleet", exact=True).first.click()
         page.get_by_role("button", name="Select", exact=True).first.click()
         _until(lambda: any(v.state.selected is not None for v in ui.views.values()))
-        runner.submit(CutComms(agent=5)).result(10)  # a new alert: its notification
+        runner.submit(Hold(agent=5, on=True)).result(10)  # a new alert: its notification
         tab_shot(page, "Inspector", "console-hvu-selected-alert.png", settle_s=4.0)
 
 
