@@ -3,7 +3,6 @@ browser (the browser test is test_browser_alerts.py)."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -35,15 +34,6 @@ class Client:
     def add_notification(self, title: str, body: str, **kw: Any) -> Note:
         self.notes.append(Note(title, body, kw))
         return self.notes[-1]
-
-
-@pytest.fixture
-def server() -> Iterator[viser.ViserServer]:
-    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
-    try:
-        yield s
-    finally:
-        s.stop()
 
 
 def test_every_client_is_notified_once_per_alert_and_a_clear_closes_it(
@@ -124,9 +114,10 @@ def test_the_fleet_is_sorted_by_attention() -> None:
 
 
 def test_fleet_table_pages_and_row_buttons_select_and_hold(server: viser.ViserServer) -> None:
-    picked: list[int | None] = []
+    picked: list[tuple[int | None, Any]] = []
     sent: list[Any] = []
-    table = FleetTable(server, picked.append, lambda cmd, client: sent.append((cmd, client)))
+    table = FleetTable(server, lambda i, client: picked.append((i, client)),
+                       lambda cmd, client: sent.append((cmd, client)))
     table.update(_fleet(100), None)
     assert table.page.visible and table.page.max == 10
     assert table.shown[:4] == [57, 80, 3, 9] and len(table.shown) == 10
@@ -142,7 +133,7 @@ def test_fleet_table_pages_and_row_buttons_select_and_hold(server: viser.ViserSe
     slots[0]._impl.update_cb[0](Ev("Select"))
     slots[1]._impl.update_cb[0](Ev("HOLD"))
     slots[2]._impl.update_cb[0](Ev("Release"))
-    assert picked == [57]
+    assert picked == [(57, Ev.client)]  # the clicking browser's selection
     assert [c for c, _ in sent] == [Hold(agent=80, on=True), Hold(agent=3, on=False)]
     table.page.value = 10
     table.update(_fleet(100), None)
@@ -155,7 +146,7 @@ def test_fleet_table_pages_and_row_buttons_select_and_hold(server: viser.ViserSe
 def test_fleet_numbers_are_resent_at_most_every_refresh_but_a_lost_link_at_once(
         server: viser.ViserServer) -> None:
     now = [0.0]
-    table = FleetTable(server, lambda i: None, lambda c, k: None, refresh_s=2.0,
+    table = FleetTable(server, lambda i, c: None, lambda c, k: None, refresh_s=2.0,
                        clock=lambda: now[0])
     snap = _fleet(7)
     table.update(snap, None)

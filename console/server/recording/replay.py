@@ -13,6 +13,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+
 from console.commands import (
     Command,
     CommandError,
@@ -84,6 +86,9 @@ class ReplaySource:
                         if c["command"].get("kind") in TUNING_KINDS and not c.get("error")]
         self._tuning_t = [float(c["t"]) for c in self._tuning]
         self._params: tuple[int, Any, dict[str, Any]] | None = None  # (applied, sim, doc)
+        self.seeks = 0
+        """How many times the timeline jumped (seek, tick step, replay from the start):
+        the console rebuilds its plots and trails from the log at each one."""
 
     # -- timeline ------------------------------------------------------------------------------
 
@@ -129,6 +134,7 @@ class ReplaySource:
             self._advance()
             if self._pos >= self.end:
                 self._pos = self.start
+                self.seeks += 1
             self._playing = True
 
     def pause(self) -> None:
@@ -153,6 +159,7 @@ class ReplaySource:
         with self._lock:
             self._advance()
             self._pos = min(max(float(t), self.start), self.end)
+            self.seeks += 1
 
     def step(self, ticks: int = 1) -> None:
         """Pause and move by ``ticks`` recorded ticks (negative goes back)."""
@@ -161,6 +168,7 @@ class ReplaySource:
             self._playing = False
             k = min(max(self.log.index_at(self._pos) + int(ticks), 0), len(self.log) - 1)
             self._pos = float(self.log.t[k])
+            self.seeks += 1
 
     # -- SnapshotSource ------------------------------------------------------------------------
 
@@ -188,6 +196,25 @@ class ReplaySource:
                                note=self.log.report.note()))
         snap: dict[str, Any] = to_wire(published)
         return snap
+
+    def window(self, t: float, period: float, points: int) -> dict[str, Any]:
+        """Recorded state sampled every ``period`` sim seconds up to t, oldest first:
+        what the console's plots and trails are rebuilt from after a scrub.
+
+        Returns arrays ``t`` (K,) s, ``xy`` (K, N, 2) m, ``z`` (K, N, N_o), ``u`` (K, N),
+        ``option`` (K, N) and ``undecided`` (K, N), K ≤ ``points``: the recorded ticks at
+        or before t, t − period, … (back to the log's start).
+        """
+        if not (math.isfinite(t) and math.isfinite(period) and period > 0 and points > 0):
+            raise ValueError(f"window: t, period > 0 and points > 0 must be finite, got "
+                             f"{t!r}, {period!r}, {points!r}")
+        log = self.log
+        want = float(t) - float(period) * np.arange(int(points))[::-1]
+        want = want[want >= log.start - 1e-9]
+        k = np.unique(np.clip(np.searchsorted(log.t, want + 1e-9, side="right") - 1, 0,
+                              len(log) - 1))
+        return {"t": log.t[k], "xy": np.stack([log.x[k], log.y[k]], axis=-1), "z": log.z[k],
+                "u": log.u[k], "option": log.option[k], "undecided": log.undecided[k]}
 
     def _tuning_applied(self, t: float) -> int:
         """How many recorded (accepted) tuning commands came at or before sim time t."""
