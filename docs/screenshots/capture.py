@@ -192,9 +192,15 @@ def capture_map() -> None:
 
 
 def _dismiss(page: Any) -> None:
+    """Close the notifications showing; one that closes itself meanwhile is skipped."""
+    from playwright.sync_api import Error
+
     close = page.locator("button.mantine-Notification-closeButton")
-    for k in range(close.count()):
-        close.nth(k).click()
+    for _ in range(20):  # bounded: new notifications may keep arriving
+        if not close.count():
+            return
+        with contextlib.suppress(Error):  # detached: it closed by itself
+            close.first.click(timeout=3_000)
 
 
 def view_shots() -> None:
