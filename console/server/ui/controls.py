@@ -17,6 +17,7 @@ from viser import uplot
 from console.commands import SEED_MAX, CommandError
 from console.scenarios.config import NOD_RANGES, FieldInfo
 from console.server.ui import panels
+from console.server.ui.geo import nice_at_least
 
 # Fleet-wide NOD controls, in the panel's order: key, label, min, max, step (label and
 # span from the one table of NOD ranges).
@@ -129,11 +130,8 @@ def set_slider(s: Any, value: float) -> None:
 
 
 def nice_step(raw: float) -> float:
-    """The 1-2-5 step at or above ``raw``."""
-    if raw <= 0:
-        return 0.01
-    mag = 10 ** math.floor(math.log10(raw))
-    return float(min((m * mag for m in (1, 2, 5, 10) if m * mag >= raw), default=mag))
+    """The 1-2-5 step at or above ``raw`` (0.01 for none)."""
+    return nice_at_least(raw) if raw > 0 else 0.01
 
 
 def inspect_agent(sim: Any, i: int) -> dict[str, Any] | None:

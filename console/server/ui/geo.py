@@ -16,6 +16,16 @@ NICE_STEPS = (1.0, 2.0, 5.0)
 """Mantissas of the lengths a scale bar may show: 1, 2, 5 × 10^k m."""
 
 
+def nice_at_least(raw: float) -> float:
+    """The smallest 1-2-5 × 10^k value at or above ``raw`` (> 0): grid cells, slider steps.
+
+    >>> nice_at_least(13.0)
+    20.0
+    """
+    mag = 10.0 ** math.floor(math.log10(raw))
+    return next(m * mag for m in (*NICE_STEPS, 10.0) if m * mag >= raw - 1e-9)
+
+
 def nice_length(at_most: float) -> float:
     """The largest 1-2-5 × 10^k length (m) not above ``at_most`` (m); 0 for none.
 

@@ -26,6 +26,7 @@ import viser
 
 from console.server.alerts import is_stale, link_text
 from console.server.ui.fleet_table import STALE_GREY
+from console.server.ui.geo import nice_at_least
 from console.server.ui.labels import label_size, place_labels
 
 GREY = (150, 150, 150)
@@ -243,13 +244,6 @@ def edge_segments(edges: list[list[int]], xy: np.ndarray) -> np.ndarray | None:
     return np.concatenate([seg, np.full((len(seg), 2, 1), 0.05)], axis=2).astype(np.float32)
 
 
-def _nice(raw: float) -> float:
-    """The 1-2-5 step at or above ``raw`` (grid cells of 10, 20, 50, 100 m …)."""
-    raw = max(raw, 1.0)
-    mag = 10.0 ** math.floor(math.log10(raw))
-    return next(m * mag for m in (1.0, 2.0, 5.0, 10.0) if m * mag >= raw - 1e-9)
-
-
 def _world_key(world: dict[str, Any]) -> tuple[Any, ...]:
     """A cheap fingerprint of the static-looking world geometry (regions and lines)."""
     parts: list[Any] = []
@@ -395,7 +389,7 @@ class MapLayer:
         xmin, ymin, xmax, ymax = self.extent
         w, h = xmax - xmin, ymax - ymin
         span = max(w, h)
-        cell = _nice(span / 20.0)
+        cell = nice_at_least(max(span / 20.0, 1.0))  # grid cells of 10, 20, 50, 100 m …
         self.cell_m = cell
         # Far wider than the area of interest, so zoomed out or on a wide screen the map
         # never ends in a white band; the lines fade out with distance.
