@@ -85,3 +85,23 @@ def test_storm_free_cascade_is_driven_by_attention() -> None:
     assert not sim.scenario.signal[others].any()
     # Each follower's attention had risen well above rest when its opinion latched.
     assert min(first_u[i] for i in others) > cfg.u_min + 0.5
+
+
+def test_kemna_latches_its_migrate_opinion_at_its_own_threshold() -> None:
+    """A migrating boat whose z_m is 1.5 has latched in the kemna baseline (threshold
+    ``kemna_commit_opinion`` 1.0) but not in cbpa (``commit_opinion`` 2.5)."""
+    from console.scenarios.seek_sample.rules import apply_world_rules
+
+    committed = {}
+    for allocation in ("kemna", "cbpa"):
+        cfg = build(SeekSampleConfig, {"allocation": allocation, "storms": False,
+                                       "first_bloom": 1e5})
+        sim = Simulation(SeekSampleScenario(cfg), seed=0)
+        sim.option[:] = MIGRATE
+        sim.Z[:, MIGRATE] = 1.5
+        sc = sim.scenario
+        sc.committed[:] = False
+        apply_world_rules(sc, sim, sim.dt)
+        committed[allocation] = sc.committed.copy()
+    assert committed["kemna"].all()
+    assert not committed["cbpa"].any()

@@ -94,6 +94,10 @@ class SeekSampleConfig:
     commit_opinion: float = param(2.5, min=0.0, max=100.0,
                                   help="a migrate opinion this strong (latched) keeps the migrate "
                                        "input on until arrival")
+    kemna_commit_opinion: float = param(
+        1.0, min=0.0, max=100.0,
+        help="commit_opinion of the kemna baseline (it has no allocation input, so its migrate "
+             "opinion latches lower; 1.0 is the threshold it was measured with)")
     migrate_cooldown: float = param(120.0, unit="s", min=0.0, max=1e5,
                                     help="after arriving, migrate is unavailable this long")
     # opinion dynamics

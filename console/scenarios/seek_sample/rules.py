@@ -9,8 +9,9 @@ One step of :func:`apply_world_rules` (after the vehicles have moved), in this o
    nearest such vehicle); a vehicle at an already sampled location learns it is ``done``;
 3. **storm** — a vehicle in its zone inside the storm's footprint, not just arrived
    (``migrate_cooldown``), perceives a migration signal;
-4. **commit** — an agent whose migrate opinion has latched (≥ ``commit_opinion``
-   while migrating) keeps the migrate input on until it arrives;
+4. **commit** — an agent whose migrate opinion has latched (≥ ``commit_opinion``, or
+   ``kemna_commit_opinion`` for the baseline, while migrating) keeps the migrate input
+   on until it arrives;
 5. **arrive** — a migrating vehicle inside the other zone now belongs to it;
 6. **track** — metrics (:func:`.metrics.track`).
 """
@@ -78,7 +79,8 @@ def apply_world_rules(sc: SeekSampleScenario, sim: Simulation, dt: float) -> Non
                 raise_signal(sc, sim, int(i), "storm")
     # An agent whose migrate opinion has become decisive treats its own decision as
     # the signal it perceives: it keeps the migrate input until it arrives.
-    sc.committed |= (sim.option == MIGRATE) & (sim.Z[:, MIGRATE] >= c.commit_opinion)
+    latch = c.kemna_commit_opinion if c.allocation == "kemna" else c.commit_opinion
+    sc.committed |= (sim.option == MIGRATE) & (sim.Z[:, MIGRATE] >= latch)
     for i in range(n):
         dest = 1 - sc.zone[i]
         if sim.option[i] == MIGRATE and sc.zones[dest].contains(pos[i])[0]:
