@@ -194,3 +194,18 @@ def test_address_reaches_a_ray_head_on_localhost(tmp_path: Path,
                 f"127.0.0.1:{_free_port()}", timeout=600)
     assert bad.returncode == 2 and "cannot start or reach Ray" in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_embedded_ray_workers_run_at_the_callers_niceness() -> None:
+    """Ray's raylet would start them at nice 15, starving them beside any other work
+    while the pool's processes (which inherit ours) are not."""
+    import ray
+
+    from console.experiments.engine import Engine, EngineConfig
+
+    def niceness() -> int:  # nested: shipped to the worker by value, not by module name
+        return os.nice(0)
+
+    with Engine(EngineConfig(engine="ray", workers=2)) as engine:
+        engine.start()
+        assert ray.get(ray.remote(niceness).remote(), timeout=120) == os.nice(0)

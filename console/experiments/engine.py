@@ -6,7 +6,8 @@ Ray is started, or reached, only on 127.0.0.1 unless ``address`` names another h
 the embedded instance runs with ``_node_ip_address="127.0.0.1"``, no dashboard, no usage
 reporting and a small object store, and Ray is told not to swap the loopback address
 for the machine's network address (``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``, which on
-Linux keeps every Ray socket on 127.0.0.1). Workers import ``console`` from the
+Linux keeps every Ray socket on 127.0.0.1). Its workers run at the caller's niceness,
+as the pool's do (Ray's own default is nice 15). Workers import ``console`` from the
 environment their node was started in; before the first task the driver compares a
 fingerprint of the code the workers import with its own and refuses a mismatch, since
 other code would give other numbers.
@@ -31,6 +32,10 @@ ENGINES = ("ray", "local")
 
 class EngineError(RuntimeError):
     """The engine cannot start or reach its cluster, or a task failed."""
+
+
+WORKER_NICENESS_ENV = "RAY_worker_niceness"
+"""The environment variable the raylet reads for its workers' niceness (default 15)."""
 
 
 def _is_loopback(address: str | None) -> bool:
@@ -173,6 +178,10 @@ class Engine:
             if cfg.address is None:
                 kwargs.update(num_cpus=self.cpus, _node_ip_address="127.0.0.1",
                               object_store_memory=256 * 1024 * 1024)
+                # Ray's raylet starts its workers at nice 15 unless told otherwise, so on
+                # a machine with anything else to do an embedded run would starve while
+                # the pool (whose processes inherit ours) would not: run them at ours.
+                os.environ.setdefault(WORKER_NICENESS_ENV, str(os.nice(0)))
             elif cfg.address.startswith("ray://"):
                 kwargs = {"logging_level": logging.WARNING}
             elif loopback:
