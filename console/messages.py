@@ -216,7 +216,10 @@ class Snapshot:
     edges: list[list[int]]
     """Undirected comm-graph edges [i, j], i < j, sorted."""
     census: dict[str, int]
-    """Agents per option, and ``undecided``."""
+    """The operator's fleet count (``Simulation.fleet_count``): agents per option, and
+    ``undecided`` (and ``stale``, vehicles whose link is lost, when some are). The key
+    keeps its old name for clients and recordings; it is not the paper's census, which
+    is each vehicle's own (:attr:`VehicleRow.census`)."""
     connected: bool
     """The comm graph is connected."""
     world: RenderData

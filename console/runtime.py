@@ -412,9 +412,15 @@ class Simulation:
 
     # -- views --------------------------------------------------------------------------------
 
-    def census(self) -> dict[str, int]:
-        """How many agents hold each option, and how many are undecided."""
-        return census_of(self.option, self.undecided, self.scenario.options,
+    def fleet_count(self) -> dict[str, int]:
+        """The operator's fleet count: how many agents hold each option (their true
+        options, the whole fleet), how many are undecided, and how many are stale.
+
+        Not the paper's census, which is each agent's own weighted count of the
+        opinions it heard (:func:`console.agents.census.agent_census`, on
+        :attr:`console.messages.VehicleRow.census`); no agent sees this count. Published
+        under the wire key ``census`` (``Snapshot.census``, ``/metrics.census``)."""
+        return fleet_count_of(self.option, self.undecided, self.scenario.options,
                          counted=self.link_up)
 
     def snapshot_message(self, *, metrics: bool = True) -> Snapshot:
@@ -442,7 +448,7 @@ class Simulation:
             scenario=self.scenario.name, seed=self.seed, t=self.t, tick=self.tick_count,
             dt=self.dt, options=list(opts),
             option_colors=list(self.scenario.option_colors[: len(opts)]),
-            fleet=fleet, edges=comm_edges(self.comms_state), census=self.census(),
+            fleet=fleet, edges=comm_edges(self.comms_state), census=self.fleet_count(),
             connected=bool(self.comms_state.connected) if self.comms_state else False,
             world=self.scenario.render(self), faults=dict(self.faults),
             metrics=self.scenario.metrics(self) if metrics else {},
@@ -454,9 +460,10 @@ class Simulation:
         return wire
 
 
-def census_of(option: np.ndarray, undecided: np.ndarray, options: Sequence[str], *,
+def fleet_count_of(option: np.ndarray, undecided: np.ndarray, options: Sequence[str], *,
               counted: np.ndarray | None = None) -> dict[str, int]:
-    """Agents holding each option (decided ones), and how many are undecided.
+    """The operator's fleet count: agents holding each option (decided ones), and how
+    many are undecided (see :meth:`Simulation.fleet_count`).
 
     Args:
         counted: which agents count (default all): a vehicle whose link is lost is

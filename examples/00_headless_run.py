@@ -26,7 +26,7 @@ def main() -> None:
     overrides = dict(item.split("=", 1) for item in args.set)
     sim = Simulation(make_scenario(args.scenario, overrides=overrides), seed=args.seed)
     sim.run(args.seconds)
-    print(f"{args.scenario}: {sim.t:.1f} s simulated, census {sim.census()}")
+    print(f"{args.scenario}: {sim.t:.1f} s simulated, census {sim.fleet_count()}")
     print(json.dumps(sim.scenario.metrics(sim), indent=1, default=str)[:2000])
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from console.commands import Hold, Reset, SetNOD, Step
-from console.runtime import VehicleLink, census_of
+from console.runtime import VehicleLink, fleet_count_of
 from console.server.alerts import AlertBook, AlertConfig, link_text, mode_text
 from console.server.recording.log import open_log
 from console.server.runner import Runner, mcap_recorder_factory
@@ -179,8 +179,8 @@ def test_census_leaves_stale_vehicles_out() -> None:
     option = np.array([0, 1, 1, 0])
     undecided = np.array([False, False, True, False])
     up = np.array([True, False, True, True])
-    assert census_of(option, undecided, ["a", "b"]) == {"a": 2, "b": 1, "undecided": 1}
-    assert census_of(option, undecided, ["a", "b"], counted=up) == {
+    assert fleet_count_of(option, undecided, ["a", "b"]) == {"a": 2, "b": 1, "undecided": 1}
+    assert fleet_count_of(option, undecided, ["a", "b"], counted=up) == {
         "a": 2, "b": 0, "undecided": 1, "stale": 1}
 
 

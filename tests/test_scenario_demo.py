@@ -20,7 +20,7 @@ def test_demo_conforms() -> None:
 def test_demo_rollout_splits_between_stations() -> None:
     sim = Simulation(make_scenario("demo"), seed=3)
     sim.run(240.0)
-    census = sim.census()
+    census = sim.fleet_count()
     assert census["station_a"] >= 1 and census["station_b"] >= 1
     m = sim.scenario.metrics(sim)
     # Every boat ended at the station of the option it holds.

@@ -332,7 +332,7 @@ def test_a_boat_with_search_alone_available_is_searching_not_undecided() -> None
     only = sim.available.sum(axis=1) == 1
     assert only.all() and np.all(sim.Z == 0.0)
     assert not sim.undecided.any() and np.all(sim.option == SEARCH)
-    assert sim.census()["search"] == sim.n_agents and sim.census()["undecided"] == 0
+    assert sim.fleet_count()["search"] == sim.n_agents and sim.fleet_count()["undecided"] == 0
     # With a second option open and no opinion yet above the threshold, it is undecided.
     sim.scenario.known[1, sim.scenario.blooms[0].slots[0]] = True
     sim.scenario.slot_zone[:] = sim.scenario.zone[1]

@@ -8,8 +8,8 @@ the weighted count of its neighbours' opinions, read from its own inbox,
 together with how many of those neighbours hold each option, Σ_k a_ik [option_k = j].
 Every term comes from the reports agent i holds (:class:`~console.agents.contacts.Contacts`,
 a_ik = 1 for each fresh report), so two agents with different inboxes have different
-censuses. This is not the operator's fleet count (``Simulation.census()``), which counts
-the true options of the whole fleet.
+censuses. This is not the operator's fleet count (``Simulation.fleet_count()``), which
+counts the true options of the whole fleet and which no agent sees.
 """
 
 from __future__ import annotations

@@ -72,7 +72,7 @@ def run_metrics(sim: Any) -> dict[str, Any]:
         "config": to_dict(sim.scenario.config),
         "vehicles": sim.names,
         "options": list(sim.scenario.options),
-        "census_final": sim.census(),
+        "census_final": sim.fleet_count(),
         "faults": dict(sim.faults),
         **sim.scenario.metrics(sim),
     }

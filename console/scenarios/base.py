@@ -285,7 +285,7 @@ class Scenario(ABC, Generic[C]):
             def plots(self, sim, outdir):
                 outdir.mkdir(parents=True, exist_ok=True)
                 path = outdir / "census.md"
-                path.write_text(str(sim.census()))
+                path.write_text(str(sim.fleet_count()))
                 return [path]
         """
         return []

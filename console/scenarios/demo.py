@@ -114,7 +114,7 @@ class DemoScenario(Scenario[DemoConfig]):
         dist = np.linalg.norm(sim.position - stations[sim.option], axis=1)
         return {
             "t": round(sim.t, 3),
-            "census": sim.census(),
+            "census": sim.fleet_count(),
             "first_decision_s": {name: (None if np.isnan(v) else round(float(v), 3))
                                  for name, v in zip(sim.names, self.first_decision,
                                                     strict=True)},

@@ -19,7 +19,7 @@ from console.messages import (
     VehicleRow,
     to_wire,
 )
-from console.runtime import census_of
+from console.runtime import fleet_count_of
 from console.server.recording.recorder import (
     TICK_TOPICS,
     TOPIC_ALERTS,
@@ -188,7 +188,7 @@ class RunLog:
             dt=meta["dt"], options=list(opts),
             option_colors=list(meta.get("option_colors", [])), fleet=fleet,
             edges=self.edges[k].tolist(),
-            census=census_of(self.option[k], self.undecided[k], opts,
+            census=fleet_count_of(self.option[k], self.undecided[k], opts,
                              counted=self.link_up[k]),
             connected=bool(self.connected[k]), world=self._world_at(tk),
             faults=dict(metric.get("faults", {})) if metric else {},

@@ -179,8 +179,11 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "cbpa.World", "Scenario render data (written when it changed).",
         _message_schema(RenderData)["properties"]),
     TOPIC_METRICS: _tick_schema(
-        "cbpa.Metrics", "Census, faults and the scenario's metrics (1 Hz sim time).", {
-            "census": {**_ANY_OBJ, "description": "agents per option, and undecided"},
+        "cbpa.Metrics", "Fleet count, faults and the scenario's metrics (1 Hz sim time).", {
+            "census": {**_ANY_OBJ, "description": (
+                "the operator's fleet count (Simulation.fleet_count): agents per "
+                "option, undecided and stale; not the paper's per-agent census, which "
+                "is /fleet/opinions' census")},
             "faults": _ANY_OBJ,
             "metrics": {**_ANY_OBJ, "description": (
                 "the scenario's metrics, less the list- and dict-valued ones that are "
@@ -895,7 +898,7 @@ class Recorder:
             changed, unchanged = split_unchanged(metrics, self._last_metrics)
             self._last_metrics = metrics
             self._write(TOPIC_METRICS, ns, {
-                "tick": tick, "t": t, "census": sim.census(), "faults": dict(sim.faults),
+                "tick": tick, "t": t, "census": sim.fleet_count(), "faults": dict(sim.faults),
                 "metrics": changed, "unchanged": unchanged})
 
 

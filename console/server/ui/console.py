@@ -218,7 +218,7 @@ class ConsoleUI:
         self.tab_events = self.side.add_tab("Events", viser.Icon.LIST)
         self.tab_help = self.side.add_tab("Help", viser.Icon.KEYBOARD)
         with self.tab_opinions:
-            self.census = gui.add_html("", order=0)
+            self.fleet_count = gui.add_html("", order=0)
         with self.tab_bif:
             self.bif_image = gui.add_image(np.full((220, 360, 3), 250, np.uint8),
                                            label="equilibria z vs attention u",
@@ -680,8 +680,8 @@ class ConsoleUI:
         colors = list(snap.get("option_colors") or [])
         self._set_html(self.status, "status", panels.status_html(snap))
         self._set_html(self.hud, "hud", panels.hud_html((snap.get("world") or {}).get("hud")))
-        self._set_html(self.census, "census", panels.census_html(snap["census"], options,
-                                                                 colors))
+        self._set_html(self.fleet_count, "census",
+                       panels.fleet_count_html(snap["census"], options, colors))
         now = time.monotonic()
         if now - self._last_tables >= TABLES_INTERVAL_S:  # long tables: every 2 s
             self._last_tables = now

@@ -111,7 +111,7 @@ def legend_html(options: list[str], colors: list[str], *,
 
 
 def status_html(snap: dict[str, Any]) -> str:
-    """One status line: scenario, sim time, clock state, census."""
+    """One status line: scenario, seed, sim time, clock state, connectivity."""
     clock = snap.get("clock") or {}
     state = ("finished" if clock.get("finished") else
              "paused" if clock.get("paused") else f"running {fmt(clock.get('warp', 1.0))}×")
@@ -159,8 +159,10 @@ def hud_html(hud: dict[str, Any] | None) -> str:
             + " &nbsp; ".join(items) + "</div>")
 
 
-def census_html(census: dict[str, int], options: list[str], colors: list[str]) -> str:
-    """Counts per option (and undecided) as a stacked bar with numbers."""
+def fleet_count_html(census: dict[str, int], options: list[str], colors: list[str]) -> str:
+    """The operator's fleet count (a snapshot's ``census``): agents per option (and
+    undecided, stale) as a stacked bar with numbers. Not the paper's per-agent census,
+    which the inspector shows for the selected boat."""
     total = max(1, sum(int(v) for v in census.values()))
     parts, labels = [], []
     for o, c in [*zip(options, colors, strict=False), ("undecided", "#c8c8c8")]:
@@ -174,7 +176,7 @@ def census_html(census: dict[str, int], options: list[str], colors: list[str]) -
                       f"<b>{stale}</b></span>")
     bar = '<div class="cbpa-bar">' + "".join(parts) + "</div>"
     counted = f", {total - stale} counted" if stale else ""
-    return (f'<div class="cbpa" data-testid="census"><b>Census</b> ({total} agents'
+    return (f'<div class="cbpa" data-testid="census"><b>Fleet count</b> ({total} agents'
             f"{counted})" + bar + " &nbsp; ".join(labels) + "</div>")
 
 
