@@ -180,6 +180,14 @@ class VehicleRow:
     """Fresh contact reports held."""
     active_behaviors: list[str]
     """The helm behaviors that ran this tick."""
+    census: list[float] | None
+    """The paper's census of this vehicle (§IV): its weighted count of the opinions it
+    heard, Σ_k a_ik z_kj per option over the fresh reports in its own inbox
+    (``console.agents.census``; dimensionless, as z). Not the operator's fleet count
+    (``Snapshot.census``). None in a recording made before it was recorded."""
+    census_count: list[float] | None
+    """Of the reports this vehicle holds, how many (weighted by a_ik) hold each option;
+    they sum to ``degree``. None in a recording made before it was recorded."""
     source: str = "sim"
     """``sim`` (simulated in the console) or ``mavlink`` (a real or SITL boat)."""
     autopilot_mode: str | None = None

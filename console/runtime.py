@@ -25,6 +25,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from console.agents.census import AgentCensus, agent_census
 from console.agents.comms import CommsConfig, CommsModel, CommsState
 from console.agents.contacts import Contacts
 from console.agents.dynamics import FleetDynamics, FleetState, get_model
@@ -423,11 +424,21 @@ class Simulation:
         return fleet_count_of(self.option, self.undecided, self.scenario.options,
                          counted=self.link_up)
 
+    def agent_census(self) -> AgentCensus:
+        """The paper's per-agent census (§IV): what each agent counts of the opinions in
+        its own inbox (:func:`console.agents.census.agent_census` of :attr:`contacts`;
+        all zero before the first tick)."""
+        contacts = (self.contacts if self.contacts is not None
+                    else Contacts.empty(self.n_agents, self.n_options))
+        return agent_census(contacts, self.n_options)
+
     def snapshot_message(self, *, metrics: bool = True) -> Snapshot:
         """The state a console or API client shows, as a typed message."""
         st, opts = self.state, self.scenario.options
         deg = self.contacts.degree() if self.contacts is not None else np.zeros(self.n_agents)
         active = self.helm_result.active if self.helm_result is not None else None
+        heard = self.agent_census()
+        c_sum, c_count = heard.opinion_sum.tolist(), heard.option_count.tolist()
         fleet = [VehicleRow(
             name=name, index=i, model=self.models[i].name,
             x=float(st.x[i]), y=float(st.y[i]), heading=float(st.heading[i]),
@@ -442,6 +453,7 @@ class Simulation:
             held=bool(self.held[i]), degree=int(deg[i]),
             active_behaviors=([bh.name for q, bh in enumerate(self.behaviors)
                                if active[i, q]] if active is not None else []),
+            census=c_sum[i], census_count=c_count[i],
             **_link_fields(self.links[i]),
         ) for i, name in enumerate(self.names)]
         return Snapshot(

@@ -69,14 +69,18 @@ def agent_census(contacts: Contacts, n_options: int,
         raise ValueError(f"n_options must be an integer ≥ 2, got {n_options}")
     no = int(n_options)
     e = len(contacts)
-    z = np.asarray(contacts.z, dtype=float).reshape(e, -1)
-    if e and z.shape[1] != no:
-        raise ValueError(f"reports carry {z.shape[1]} options, expected {no}")
     w = np.ones(e) if weights is None else np.asarray(weights, dtype=float)
     if w.shape != (e,) or not np.all(np.isfinite(w)) or np.any(w < 0):
         raise ValueError(f"weights must be finite, ≥ 0 and ({e},)")
+    n = contacts.n_agents
+    if e == 0:  # nobody heard anybody (before the first tick, or every radio cut)
+        return AgentCensus(opinion_sum=np.zeros((n, no)), option_count=np.zeros((n, no)),
+                           neighbors=np.zeros(n))
+    z = np.asarray(contacts.z, dtype=float).reshape(e, -1)
+    if z.shape[1] != no:
+        raise ValueError(f"reports carry {z.shape[1]} options, expected {no}")
     opt = np.asarray(contacts.option, dtype=np.int64)
-    if e and (opt.min() < 0 or opt.max() >= no):
+    if opt.min() < 0 or opt.max() >= no:
         raise ValueError(f"reported options must be in 0..{no - 1}")
     onehot = np.zeros((e, no))
     onehot[np.arange(e), opt] = 1.0

@@ -56,6 +56,9 @@ class RunLog:
         x, y, heading, speed, battery: (T, N) pose arrays (m, m, deg, m/s, fraction).
         z, b: (T, N, N_o) opinions and inputs (1/s); u: (T, N) attention (1/s).
         option: (T, N) option index; undecided: (T, N) bool.
+        census, census_count: (T, N, N_o) each vehicle's own census (the paper's: Σ_k
+            a_ik z_kj and the reports per option in its inbox); NaN at ticks recorded
+            without it (files made before it was recorded).
         desired_heading, desired_speed: (T, N) helm output (deg, m/s).
         held, link_up, radio_cut: (T, N) bool; degree: (T, N) int; connected: (T,) bool.
         active: per tick, per vehicle, the active behavior names.
@@ -84,6 +87,8 @@ class RunLog:
     b: np.ndarray
     option: np.ndarray
     undecided: np.ndarray
+    census: np.ndarray
+    census_count: np.ndarray
     desired_heading: np.ndarray
     desired_speed: np.ndarray
     held: np.ndarray
@@ -180,6 +185,8 @@ class RunLog:
             link_up=bool(self.link_up[k, i]), radio_cut=bool(self.radio_cut[k, i]),
             held=bool(self.held[k, i]), degree=int(self.degree[k, i]),
             active_behaviors=list(self.active[k][i]),
+            census=_recorded(self.census[k, i]),
+            census_count=_recorded(self.census_count[k, i]),
         ) for i, name in enumerate(self.names)]
         km = bisect.bisect_right(self._metrics_t, tk + 1e-9) - 1
         metric = self.metrics[km] if km >= 0 else None
@@ -358,7 +365,7 @@ class _Rows:
     """
 
     _FIELDS = ("t", "poses", "z", "b", "u", "option", "flags", "helm", "degree",
-               "connected")
+               "connected", "census")
     _DTYPES: ClassVar[dict[str, Any]] = {"option": np.int64, "flags": bool,
                                          "degree": np.int64, "connected": bool}
 
@@ -387,6 +394,7 @@ class _Rows:
         rows["b"].append([v["b"] for v in ov])
         rows["u"].append([v["u"] for v in ov])
         rows["option"].append([v["option_index"] for v in ov])
+        rows["census"].append([_census_row(v, len(v["z"])) for v in ov])
         rows["flags"].append([[o["undecided"], h["held"], h["link_up"], h["radio_cut"]]
                               for o, h in zip(ov, hv, strict=True)])
         rows["helm"].append([[num(h["desired_heading"]), num(h["desired_speed"])]
@@ -417,7 +425,7 @@ class _Rows:
         n, no, T = len(meta["vehicles"]), len(meta["options"]), len(self.ticks)
         shapes = {"t": (), "poses": (n, 5), "z": (n, no), "b": (n, no), "u": (n,),
                   "option": (n,), "flags": (n, 4), "helm": (n, 2), "degree": (n,),
-                  "connected": ()}
+                  "connected": (), "census": (n, 2, no)}
         ticks = np.asarray(self.ticks, dtype=np.int64)
         order = np.argsort(ticks, kind="stable")
         a: dict[str, np.ndarray] = {}
@@ -434,12 +442,28 @@ class _Rows:
             x=poses[:, :, 0], y=poses[:, :, 1], heading=poses[:, :, 2],
             speed=poses[:, :, 3], battery=poses[:, :, 4], z=a["z"], u=a["u"], b=a["b"],
             option=a["option"], undecided=flags[:, :, 0],
+            census=a["census"][:, :, 0], census_count=a["census"][:, :, 1],
             desired_heading=helm[:, :, 0], desired_speed=helm[:, :, 1],
             held=flags[:, :, 1], link_up=flags[:, :, 2], radio_cut=flags[:, :, 3],
             degree=a["degree"], connected=a["connected"],
             active=[self.active[k] for k in order], edges=[edges[k] for k in order],
             world=world, metrics=metrics, commands=commands,
         )
+
+
+def _census_row(v: dict[str, Any], n_options: int) -> list[list[float]]:
+    """A recorded vehicle's [census, census_count], NaN when the file has none (made
+    before the census was recorded) or it does not fit the options."""
+    c, k = v.get("census"), v.get("census_count")
+    if (isinstance(c, list) and isinstance(k, list) and len(c) == len(k) == n_options
+            and all(isinstance(x, int | float) for x in (*c, *k))):
+        return [c, k]
+    return [[math.nan] * n_options] * 2
+
+
+def _recorded(row: np.ndarray) -> list[float] | None:
+    """A census row as the snapshot carries it: None where it was not recorded."""
+    return None if np.isnan(row).any() else row.tolist()
 
 
 def _num(v: Any) -> float:

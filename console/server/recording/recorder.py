@@ -161,8 +161,10 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "cbpa.FleetPoses", "True vehicle state after the tick.", {},
         ("x", "y", "heading", "speed", "battery")),
     TOPIC_OPINIONS: _tick_schema(
-        "cbpa.FleetOpinions", "NOD state after the tick.", {},
-        ("z", "u", "b", "option", "option_index", "undecided")),
+        "cbpa.FleetOpinions", "NOD state after the tick, with each vehicle's own census "
+        "(the paper's: what it counts of the opinions in its inbox; absent in files "
+        "recorded before it was).", {},
+        ("z", "u", "b", "option", "option_index", "undecided", "census", "census_count")),
     TOPIC_HELM: _tick_schema(
         "cbpa.FleetHelm", "Helm decision and operator state after the tick.", {},
         ("desired_heading", "desired_speed", "active_behaviors", "held", "link_up",
@@ -858,9 +860,12 @@ class Recorder:
         opts = sim.scenario.options
         Z, u, b = sim.Z.tolist(), sim.u.tolist(), sim.b.tolist()
         opt, und = sim.option.tolist(), sim.undecided.tolist()
+        heard = sim.agent_census()
+        c_sum, c_count = heard.opinion_sum.tolist(), heard.option_count.tolist()
         self._write(TOPIC_OPINIONS, ns, {"tick": tick, "t": t, "vehicles": [
             {"name": n, "z": Z[i], "u": u[i], "b": b[i], "option": opts[opt[i]],
-             "option_index": opt[i], "undecided": und[i]} for i, n in enumerate(names)]})
+             "option_index": opt[i], "undecided": und[i], "census": c_sum[i],
+             "census_count": c_count[i]} for i, n in enumerate(names)]})
 
         res = sim.helm_result
         if res is not None:

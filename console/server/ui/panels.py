@@ -275,16 +275,34 @@ def events_html(events: list[dict[str, Any]], *, limit: int = 18) -> str:
 
 def vehicle_html(v: dict[str, Any], options: list[str], colors: list[str],
                  neighbors: list[str], weights: dict[str, float] | None) -> str:
-    """The inspector's text: opinions, attention, inputs, behaviors, helm, battery."""
+    """The inspector's text: opinions, inputs and the boat's own census per option,
+    attention, behaviors, helm, battery.
+
+    The census columns are the paper's (§IV), from this boat's inbox: Σz, the weighted
+    count Σ_k a_ik z_kj of the opinions it heard, and "heard", how many of its reports
+    hold each option. A recording made before they were recorded shows "not recorded".
+    """
     opt = int(v.get("option_index", 0))
     color = colors[opt % len(colors)] if colors else "#888"
     zs = v.get("z") or []
     bs = v.get("b") or []
+    cs, ks = v.get("census"), v.get("census_count")
+
+    def cell(xs: list[Any] | None, j: int, css: str = "") -> str:
+        cls = f' class="{css}"' if css else ""
+        return f'<td{cls}>{fmt(xs[j] if xs is not None and j < len(xs) else None)}</td>'
+
     rows = "".join(
-        f'<tr><td>{swatch(colors[j % len(colors)])}{esc(o)}</td>'
-        f'<td>{fmt(zs[j] if j < len(zs) else None)}</td>'
-        f'<td>{fmt(bs[j] if j < len(bs) else None)}</td></tr>'
+        f'<tr data-testid="inspector-option"><td>{swatch(colors[j % len(colors)])}'
+        f'{esc(o)}</td>{cell(zs, j)}{cell(bs, j)}'
+        f'{cell(cs, j, "cbpa-census")}{cell(ks, j)}</tr>'
         for j, o in enumerate(options))
+    census_note = (
+        '<div class="cbpa-dim" data-testid="inspector-census">census: what this boat '
+        f"counts of the {fmt(v.get('degree', 0))} reports it holds (Σz: their summed "
+        "opinions; heard: how many hold each option)</div>" if cs is not None else
+        '<div class="cbpa-dim" data-testid="inspector-census">census: not recorded in '
+        "this file</div>")
     beh = weights if weights is not None else {b: None for b in v.get("active_behaviors", [])}
     beh_txt = ", ".join(f"{esc(k)} (w {fmt(w)})" if w is not None else esc(k)
                         for k, w in beh.items() if w is None or w > 0) or "none"
@@ -295,8 +313,10 @@ def vehicle_html(v: dict[str, Any], options: list[str], colors: list[str],
         f'<div class="cbpa-title">{swatch(color)}<b>{esc(v["name"])}</b> · '
         f'{esc(v.get("option", ""))}{" (undecided)" if v.get("undecided") else ""}</div>'
         '<table class="cbpa-options"><thead><tr><th>'
-        'option</th><th>z</th><th>b</th></tr>'
-        f"</thead><tbody>{rows}</tbody></table>"
+        'option</th><th>z</th><th>b</th><th title="census: Σ_k a_ik z_kj over the '
+        'reports this boat holds">census Σz</th><th title="reports held that hold '
+        'this option">heard</th></tr>'
+        f"</thead><tbody>{rows}</tbody></table>{census_note}"
         f'<div>attention u = <b>{fmt(v.get("u"))}</b></div>'
         f"<div>behaviors: {beh_txt}</div>"
         f'<div>heading {fmt(v.get("heading"))}° → desired {fmt(v.get("desired_heading"))}°; '
