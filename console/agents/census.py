@@ -69,9 +69,11 @@ def agent_census(contacts: Contacts, n_options: int,
         raise ValueError(f"n_options must be an integer ≥ 2, got {n_options}")
     no = int(n_options)
     e = len(contacts)
-    w = np.ones(e) if weights is None else np.asarray(weights, dtype=float)
-    if w.shape != (e,) or not np.all(np.isfinite(w)) or np.any(w < 0):
-        raise ValueError(f"weights must be finite, ≥ 0 and ({e},)")
+    w: np.ndarray | None = None
+    if weights is not None:
+        w = np.asarray(weights, dtype=float)
+        if w.shape != (e,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise ValueError(f"weights must be finite, ≥ 0 and ({e},)")
     n = contacts.n_agents
     if e == 0:  # nobody heard anybody (before the first tick, or every radio cut)
         return AgentCensus(opinion_sum=np.zeros((n, no)), option_count=np.zeros((n, no)),
@@ -82,11 +84,17 @@ def agent_census(contacts: Contacts, n_options: int,
     opt = np.asarray(contacts.option, dtype=np.int64)
     if opt.min() < 0 or opt.max() >= no:
         raise ValueError(f"reported options must be in 0..{no - 1}")
-    onehot = np.zeros((e, no))
-    onehot[np.arange(e), opt] = 1.0
-    return AgentCensus(opinion_sum=contacts.neighbor_sum(w[:, None] * z.reshape(e, no)),
-                       option_count=contacts.neighbor_sum(w[:, None] * onehot),
-                       neighbors=contacts.neighbor_sum(w))
+    # per-owner sums as bincounts (one C loop over the reports each)
+    owner = np.asarray(contacts.owner, dtype=np.int64)
+    opinion_sum = np.empty((n, no))
+    for j in range(no):
+        opinion_sum[:, j] = np.bincount(owner, weights=z[:, j] if w is None else w * z[:, j],
+                                        minlength=n)
+    option_count = np.bincount(owner * no + opt, weights=w, minlength=n * no
+                               ).astype(float).reshape(n, no)
+    neighbors = np.bincount(owner, weights=w, minlength=n).astype(float)
+    return AgentCensus(opinion_sum=opinion_sum, option_count=option_count,
+                       neighbors=neighbors)
 
 
 __all__ = ["AgentCensus", "agent_census"]
