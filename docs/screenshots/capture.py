@@ -3,8 +3,9 @@
 Run ``python docs/screenshots/capture.py`` (all) or name the sets to take: ``main`` (the
 1600 × 900 tabs), ``alerts`` (the Fleet and Alerts tabs, and a vehicle selected from the
 Fleet tab with an alert showing, 1366 × 768), ``map`` (the 1366 × 768 map and measuring
-tool) or ``view`` (1366 × 768: two operators with their own selections, follow, the Help
-tab, a replay after a scrub), e.g. ``… capture.py alerts view``; needs Playwright and
+tool), ``view`` (1366 × 768: two operators with their own selections, follow, the Help
+tab, a replay after a scrub) or ``census`` (1366 × 768: a boat's own census in the
+inspector), e.g. ``… capture.py alerts view``; needs Playwright and
 ``/usr/bin/chromium``.
 """
 
@@ -191,6 +192,25 @@ def capture_map() -> None:
         page.screenshot(path=str(HERE / "console-hvu-measure.png"))
 
 
+def census() -> None:
+    """The inspector on HVU at 1366×768 with the clock paused: the best-connected
+    protector selected, its own census (the paper's: what it counts of the reports in its
+    inbox) beside its opinion (``python docs/screenshots/capture.py census``)."""
+    with hvu_page(warp=5.0, viewport=LAPTOP) as (runner, server, page):
+        snap = runner.wait_for(lambda s: s["t"] > 25 and any(v["degree"] >= 3
+                                                              for v in s["fleet"]),
+                               timeout=120)
+        runner.submit(Pause()).result(10)
+        snap = runner.wait_for(lambda s: s["clock"]["paused"], timeout=30)
+        boat = max(snap["fleet"], key=lambda v: (v["degree"], -v["index"]))
+        ui = server.ui
+        assert ui is not None
+        for view in ui.views.values():  # this browser's own selection
+            view.select(boat["index"])
+        _dismiss(page)
+        tab_shot(page, "Inspector", "console-hvu-census.png", settle_s=4.0)
+
+
 def _dismiss(page: Any) -> None:
     """Close the notifications showing; one that closes itself meanwhile is skipped."""
     from playwright.sync_api import Error
@@ -279,7 +299,7 @@ def _replay_shot() -> None:
 
 
 SHOTS: dict[str, Callable[[], None]] = {"main": main, "alerts": alerts, "map": capture_map,
-                                        "view": view_shots}
+                                        "view": view_shots, "census": census}
 
 
 if __name__ == "__main__":

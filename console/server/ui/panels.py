@@ -298,9 +298,10 @@ def vehicle_html(v: dict[str, Any], options: list[str], colors: list[str],
         f'{cell(cs, j, "cbpa-census")}{cell(ks, j)}</tr>'
         for j, o in enumerate(options))
     census_note = (
-        '<div class="cbpa-dim" data-testid="inspector-census">census: what this boat '
-        f"counts of the {fmt(v.get('degree', 0))} reports it holds (Σz: their summed "
-        "opinions; heard: how many hold each option)</div>" if cs is not None else
+        '<div class="cbpa-dim" data-testid="inspector-census">census: what '
+        f"{esc(v.get('name', ''))} counts of the {fmt(v.get('degree', 0))} reports in its "
+        "inbox — Σz, their opinions summed; boats, how many hold each option</div>"
+        if cs is not None else
         '<div class="cbpa-dim" data-testid="inspector-census">census: not recorded in '
         "this file</div>")
     beh = weights if weights is not None else {b: None for b in v.get("active_behaviors", [])}
@@ -312,10 +313,12 @@ def vehicle_html(v: dict[str, Any], options: list[str], colors: list[str],
         '<div class="cbpa" data-testid="inspector">'
         f'<div class="cbpa-title">{swatch(color)}<b>{esc(v["name"])}</b> · '
         f'{esc(v.get("option", ""))}{" (undecided)" if v.get("undecided") else ""}</div>'
-        '<table class="cbpa-options"><thead><tr><th>'
-        'option</th><th>z</th><th>b</th><th title="census: Σ_k a_ik z_kj over the '
-        'reports this boat holds">census Σz</th><th title="reports held that hold '
-        'this option">heard</th></tr>'
+        '<table class="cbpa-options cbpa-num"><thead>'
+        '<tr><th></th><th colspan="2">own</th><th colspan="2" class="cbpa-census">'
+        "census (heard)</th></tr>"
+        '<tr><th>option</th><th>z</th><th>b</th><th class="cbpa-census" title="Σ_k a_ik '
+        'z_kj over the reports this boat holds">Σz</th><th title="reports held that '
+        'hold this option">boats</th></tr>'
         f"</thead><tbody>{rows}</tbody></table>{census_note}"
         f'<div>attention u = <b>{fmt(v.get("u"))}</b></div>'
         f"<div>behaviors: {beh_txt}</div>"
