@@ -20,14 +20,10 @@ ticked 20 s so that the inboxes are full.
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _timing import batch_times  # noqa: E402
-from bench_tick import _demo  # noqa: E402
+from _timing import batch_times
+from bench_tick import _demo
 
 
 def main(argv: list[str] | None = None) -> int:
