@@ -59,6 +59,8 @@ argmax (an agent without a grid term takes its best course and best speed exactl
 _NOD_LIMITS: dict[str, tuple[float, float]] = {
     key: (r.min, r.max) for key, r in cfg.NOD_RANGES.items()}
 """What ``SetNOD`` accepts for each key (``console.scenarios.config.NOD_RANGES``)."""
+_HOMOGENEOUS_COUPLINGS = ("alpha", "beta", "gamma", "delta")
+"""The homogeneous couplings, which option-pair matrices replace (``AgentParams.pairs``)."""
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -356,7 +358,8 @@ class Simulation:
         elif isinstance(command, SetScenario):
             new = _config_or_error(type(self.scenario.config), command.values,
                                    self.scenario.config, tunable_only=True)
-            self.scenario.set_config(new)
+            self._set_scenario_config(new, retune=any(
+                k in self.scenario.coupling_fields for k in command.values))
         elif isinstance(command, SetComms):
             new = _config_or_error(CommsConfig, command.values, self.comms.config)
             self.comms.set_config(new)
@@ -382,6 +385,25 @@ class Simulation:
         self.events.append({"t": round(self.t, 6), "tick": self.tick_count,
                             "command": command_to_dict(command)})
 
+    def _set_scenario_config(self, new: Any, *, retune: bool) -> None:
+        """Apply a validated scenario config; with ``retune``, rebuild the option-pair
+        coupling matrices every agent integrates from it (``Scenario.nod_params``), or
+        change nothing and raise :class:`CommandError` if they cannot be built."""
+        old = self.scenario.config
+        self.scenario.set_config(new)
+        if not retune or self.params.pairs is None:
+            return
+        try:
+            p = self.scenario.nod_params()
+            pair = np.stack(p.pair_couplings(self.n_options))
+        except ValueError as exc:
+            self.scenario.set_config(old)
+            raise CommandError(f"couplings: {exc}") from None
+        staged = self.params.copy()
+        assert staged.pairs is not None
+        staged.pairs[:] = pair  # the fleet-wide matrices, for every agent
+        self.params = staged
+
     def _set_nod(self, cmd: SetNOD) -> None:
         agents = (np.arange(self.n_agents) if cmd.agents is None
                   else np.array([self.index_of(a) for a in cmd.agents], dtype=int))
@@ -398,6 +420,11 @@ class Simulation:
                 raise CommandError(
                     f"unknown NOD parameter {key!r}; known: "
                     f"{', '.join([*_NOD_LIMITS, 'dynamic_attention'])}")
+            if key in _HOMOGENEOUS_COUPLINGS and staged.pairs is not None:
+                fields = ", ".join(self.scenario.coupling_fields) or "its config"
+                raise CommandError(
+                    f"{key}: not read here: {self.scenario.name} integrates option-pair "
+                    f"coupling matrices; set them with set_scenario ({fields})")
             if isinstance(raw, bool) or not isinstance(raw, int | float):
                 raise CommandError(f"{key}: expected a number, got {raw!r}")
             v = float(raw)

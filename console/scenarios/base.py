@@ -104,6 +104,10 @@ class Scenario(ABC, Generic[C]):
         legend_markers: (label, CSS hex colour) of each kind of map object the
             console's legend explains, e.g. ``(("intruder (detected)", "#7a0177"),)``;
             keep their hues off the option colours.
+        coupling_fields: Config fields that shape the coupling matrices of
+            :meth:`nod_params` (``NODParams.self_coupling`` / ``neighbour_coupling``); a
+            live ``set_scenario`` of one rebuilds the matrices the model integrates.
+            ``()`` for a scenario on the homogeneous α…δ (tuned with ``set_nod``).
     """
 
     name: ClassVar[str]
@@ -115,6 +119,7 @@ class Scenario(ABC, Generic[C]):
     signals: ClassVar[tuple[str, ...]] = ()
     layers: ClassVar[tuple[str, ...]] = ()
     legend_markers: ClassVar[tuple[tuple[str, str], ...]] = ()
+    coupling_fields: ClassVar[tuple[str, ...]] = ()
 
     config: C
 

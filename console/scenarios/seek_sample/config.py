@@ -102,16 +102,17 @@ class SeekSampleConfig:
                                     help="after arriving, migrate is unavailable this long")
     # opinion dynamics
     d: float = nod_param("d", 1.0, help="resistance d")
-    alpha: float = nod_param("alpha", 0.6, help="self-reinforcement α of the search/sample split")
-    alpha_migrate: float = param(0.0, min=0.0, max=10.0,
+    alpha: float = nod_param("alpha", 0.6, tunable=True,
+                             help="self-reinforcement α of the search/sample split")
+    alpha_migrate: float = param(0.0, min=0.0, max=10.0, tunable=True,
                                  help="self-reinforcement of the migrate direction")
     couplings: str = fields.couplings("tuned", help="neighbour couplings: hessian (derived from "
                                                    "the mission cost, paper §VI) or tuned "
                                                    "(gamma, gamma_migrate)")
-    gamma: float = nod_param("gamma", -0.2,
+    gamma: float = nod_param("gamma", -0.2, tunable=True,
                              help="tuned: neighbour coupling on the search/sample split (< 0: "
                                   "dissensus)")
-    gamma_migrate: float = param(0.1, min=0.0, max=10.0,
+    gamma_migrate: float = param(0.1, min=0.0, max=10.0, tunable=True,
                                  help="tuned: neighbour coupling on the migrate direction")
     migrate_weight: float = param(0.5, min=0.0, max=100.0,
                                   help="hessian: weight of 'everybody makes the same migrate "

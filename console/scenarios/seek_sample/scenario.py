@@ -101,6 +101,7 @@ class SeekSampleScenario(Scenario[SeekSampleConfig]):
     actions = ("signal",)
     signals = ("migrate",)
     layers = ("belief",)
+    coupling_fields = ("alpha", "alpha_migrate", "gamma", "gamma_migrate")
 
     def __init__(self, config: SeekSampleConfig | None = None) -> None:
         super().__init__(config)
