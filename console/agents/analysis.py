@@ -199,6 +199,97 @@ def critical_attention(adjacency: Any, params: NODParams) -> CriticalAttention:
 # -- linearisation ---------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class PairCriticalAttention:
+    """Where z = 0 loses stability under option-pair coupling matrices.
+
+    Attributes:
+        u_star: the critical attention u* (1/s).
+        eigenvalue: the adjacency eigenvalue λ of the critical mode.
+        mode: "consensus" (λ = λ_max: the agents agree, along v+) or "dissensus"
+            (λ = λ_min: they split, along v−).
+        direction: the critical direction in option space, unit, summing to 0, (N_o,),
+            signed so that its largest entry is positive.
+        agents: the critical direction over agents (v+ or v−), unit, (N,).
+        lambda_max, lambda_min: the extreme eigenvalues of A.
+    """
+
+    u_star: float
+    eigenvalue: float
+    mode: Mode
+    direction: np.ndarray = field(repr=False)
+    agents: np.ndarray = field(repr=False)
+    lambda_max: float
+    lambda_min: float
+
+
+def pair_critical_attention(adjacency: Any, self_coupling: Any, neighbour_coupling: Any,
+                            d: float) -> PairCriticalAttention:
+    """u* of eq. (op_dynam1) with option-pair matrices on a connected undirected graph.
+
+    Linearised at z = 0 (S'(0) = 1) on the sum-zero subspace z_i = Q q_i, each graph
+    mode (λ_k, v_k) of A gives q̇ = (−d I + u K(λ_k)) q with K(λ) = Qᵀ C_self Q + λ Qᵀ
+    C_nb Q, so u* = d / max_k κ_max(K(λ_k)). For symmetric matrices κ_max(K(λ)) is convex
+    in λ and the maximum is at λ_min or λ_max; otherwise every λ_k is tried (dense) and
+    κ is the largest real part. The homogeneous model is the case C_self = α I + β(11ᵀ −
+    I), C_nb = γ I + δ(11ᵀ − I), where this is :func:`critical_attention`'s formula.
+
+    Args:
+        adjacency: connected undirected graph, (N, N).
+        self_coupling: C_self = A_ii^jl, (N_o, N_o) (1/s per unit opinion).
+        neighbour_coupling: C_nb = A_ik^jl / a_ik, (N_o, N_o).
+        d: resistance (1/s), > 0.
+
+    Raises:
+        ValueError: a disconnected or asymmetric graph, matrices of the wrong shape or not
+            finite, d ≤ 0, or no bifurcation (κ_max ≤ 0 on every mode: z = 0 is stable
+            for every attention u ≥ 0).
+    """
+    A = _check_graph(adjacency)
+    Cs = np.asarray(self_coupling, dtype=float)
+    Cn = np.asarray(neighbour_coupling, dtype=float)
+    no = Cs.shape[0] if Cs.ndim == 2 else 0
+    if no < 2 or Cs.shape != (no, no) or Cn.shape != (no, no):
+        raise ValueError(f"coupling matrices must be two (N_o, N_o), N_o ≥ 2; got "
+                         f"{Cs.shape} and {Cn.shape}")
+    if not (np.all(np.isfinite(Cs)) and np.all(np.isfinite(Cn))):
+        raise ValueError("coupling matrices have NaN or infinite entries")
+    if not (np.isfinite(d) and d > 0):
+        raise ValueError(f"d must be a finite number > 0, got {d}")
+    lmax, vp, lmin, vm = graph_eigenvectors(A)
+    Q = sum_zero_basis(no)
+    S, Nb = Q.T @ Cs @ Q, Q.T @ Cn @ Q
+    symmetric = np.allclose(S, S.T) and np.allclose(Nb, Nb.T)
+    if symmetric:
+        lams, vecs = np.array([lmax, lmin]), np.column_stack([vp, vm])
+    elif A.shape[0] <= _DENSE_LIMIT:
+        lams, vecs = np.linalg.eigh(A.toarray())
+    else:
+        raise ValueError(f"non-symmetric coupling matrices on more than {_DENSE_LIMIT} "
+                         "agents: not analysed")
+    best: tuple[float, int, np.ndarray] | None = None
+    for k, lam in enumerate(lams):
+        w, V = np.linalg.eig(S + lam * Nb)
+        j = int(np.argmax(w.real))
+        if best is None or w.real[j] > best[0] + 1e-12:
+            best = (float(w.real[j]), k, np.real(V[:, j]))
+    assert best is not None
+    kappa, k, q = best
+    if not kappa > 0:
+        raise ValueError(f"no bifurcation: the largest growth rate of the coupling on the "
+                         f"sum-zero subspace is {kappa:.6g} ≤ 0, so the neutral state is "
+                         "stable for every attention u ≥ 0")
+    direction = Q @ q
+    direction = direction / np.linalg.norm(direction)
+    if direction[np.argmax(np.abs(direction))] < 0:
+        direction = -direction
+    lam = float(lams[k])
+    mode: Mode = ("consensus" if np.isclose(lam, lmax, rtol=1e-9, atol=1e-12)
+                  else "dissensus")
+    return PairCriticalAttention(float(d) / kappa, lam, mode, direction,
+                                 np.asarray(vecs[:, k], dtype=float), lmax, lmin)
+
+
 def sum_zero_basis(n_options: int) -> np.ndarray:
     """An orthonormal basis Q of 1⊥ ⊂ R^{N_o}, shape (N_o, N_o − 1)."""
     if int(n_options) != n_options or n_options < 2:

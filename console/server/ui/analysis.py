@@ -16,7 +16,11 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from console.agents.analysis import bifurcation_diagram, critical_attention
+from console.agents.analysis import (
+    bifurcation_diagram,
+    critical_attention,
+    pair_critical_attention,
+)
 from console.agents.graphs import is_connected
 from console.agents.nod import NODParams
 
@@ -54,6 +58,8 @@ def analyse(n: int, edges: list[list[int]], nod: dict[str, Any], n_options: int,
                         "(paper Assumption 1)")
         out["title"] = "graph split — no diagram"
         return out
+    if "neighbour_coupling" in nod or "self_coupling" in nod:
+        return _analyse_pairs(A, edges, nod, n_options, out)
     params = NODParams(d=float(nod["d"]), u=float(nod.get("u", 1.0)),
                        alpha=float(nod["alpha"]), beta=float(nod["beta"]),
                        gamma=float(nod["gamma"]), delta=float(nod["delta"]))
@@ -80,6 +86,29 @@ def analyse(n: int, edges: list[list[int]], nod: dict[str, Any], n_options: int,
     out["axis"] = diag.axis
     out["branches"] = [{"label": b.label, "u": b.u.tolist(), "amplitude": b.amplitude.tolist(),
                         "stable": b.stable.tolist()} for b in diag.branches]
+    return out
+
+
+def _analyse_pairs(A: sp.csr_matrix, edges: list[list[int]], nod: dict[str, Any],
+                   n_options: int, out: dict[str, Any]) -> dict[str, Any]:
+    """u* and the critical mode from the option-pair matrices the model integrates
+    (``pair_critical_attention``); no branches (their continuation is the homogeneous
+    model's), and the option names of the critical direction in ``direction``."""
+    eye = np.eye(n_options).tolist()
+    try:
+        crit = pair_critical_attention(A, nod.get("self_coupling", eye),
+                                       nod.get("neighbour_coupling", eye), float(nod["d"]))
+    except ValueError as exc:
+        out["error"] = str(exc)
+        out["title"] = "no bifurcation"
+        return out
+    out["u_star"] = float(crit.u_star)
+    out["mode"] = crit.mode
+    out["direction"] = crit.direction.tolist()
+    out["title"] = (f"option-pair couplings: {crit.mode}, λ = {crit.eigenvalue:.3g}, "
+                    f"{len(edges)} links")
+    out["error"] = ("Branches are drawn for the homogeneous α…δ only; u* here is from the "
+                    "option-pair matrices this scenario integrates (Tune tab).")
     return out
 
 
@@ -141,7 +170,10 @@ class BifurcationWorker:
         edges = [tuple(e) for e in snap.get("edges") or []]
         n_options = len(snap.get("options") or [])
         keys = ("d", "alpha", "beta", "gamma", "delta", "u", "u_max")
-        key = (n, n_options, tuple(edges), tuple(float(nod.get(k, 0.0)) for k in keys))
+        pairs = tuple(tuple(map(tuple, nod.get(k) or ()))
+                      for k in ("self_coupling", "neighbour_coupling"))
+        key = (n, n_options, tuple(edges), tuple(float(nod.get(k, 0.0)) for k in keys),
+               pairs)
         if key == self._key:
             return
         with self._cv:
