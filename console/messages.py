@@ -374,6 +374,9 @@ class ScenarioInfo:
     ``console.agents.geodesy.DEFAULT_ORIGIN``)."""
     legend: list[list[str]] = dataclasses.field(default_factory=list)
     """[label, CSS hex colour] of each kind of map object the legend explains."""
+    coupling_fields: list[str] = dataclasses.field(default_factory=list)
+    """Scenario fields that set its option-pair coupling matrices (``set_scenario``), when
+    it integrates those instead of the homogeneous α…δ (none in a replay)."""
     replay: bool = False
     """A recorded run, read-only."""
     start: float | None = None

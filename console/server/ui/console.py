@@ -284,6 +284,9 @@ class ConsoleUI:
                 s = gui.add_slider(label, lo, hi, step, lo)
                 s.on_update(self._guarded(self._nod_setter(key)))
                 self._nod_sliders[key] = s
+            # shown instead of α…δ when the scenario integrates option-pair matrices
+            self.pair_note = gui.add_html("")
+            self.pair_note.visible = False
         self.scenario_folder = gui.add_folder("Scenario inputs", order=2)
         comms_folder = gui.add_folder("Comms", order=3)
         with comms_folder:
@@ -346,6 +349,7 @@ class ConsoleUI:
                 if h is not None:
                     self._scenario_controls.append(h)
         self.scenario_folder.visible = any(f.tunable for f in info.fields)
+        self._show_couplings(info.name)
         self.history.clear()
         self.map.reset(snap)
         self.readouts.set_map(GeoOrigin(*info.origin) if info.origin else DEFAULT_ORIGIN,
@@ -355,6 +359,20 @@ class ConsoleUI:
             self._start_framing(client)  # re-frame every browser on the new map
         self._params_version = -1
         self._sync_controls(force=True)
+
+    def _show_couplings(self, scenario: str) -> None:
+        """The NOD folder's α…δ sliders for the homogeneous model; for a scenario that
+        integrates option-pair matrices (seek and sample) a note naming the scenario
+        fields that set them instead (``controls.pair_couplings_html``)."""
+        params = self._parameters()
+        fleet = params["nod"]["fleet"] if params else {}
+        pairs = "neighbour_coupling" in fleet
+        for key in controls.HOMOGENEOUS_COUPLINGS:
+            self._nod_sliders[key].visible = not pairs
+        self.pair_note.visible = pairs
+        fields = list(self._info.coupling_fields) if self._info is not None else []
+        self._set_html(self.pair_note, "pairs",
+                       controls.pair_couplings_html(scenario, fleet, fields) if pairs else "")
 
     def _scenario_control(self, f: FieldInfo) -> Any:
         """A control for one tunable Config field, submitting SetScenario on change."""
@@ -727,6 +745,14 @@ class ConsoleUI:
         text += (f'<div class="cbpa-dim">x: attention u from {u_lo:g} to {u_hi:.3g} 1/s · '
                  f"y: amplitude ⟨z, φ⟩ from {a_lo:.3g} to {a_hi:.3g} · dotted: u* · "
                  "orange: the fleet now</div>")
+        direction = res.get("direction")
+        if direction is not None:  # option-pair couplings: which options the mode moves
+            opts = list(snap.get("options") or [])
+            parts = ", ".join(f"{panels.esc(o)} {x:+.2f}" for o, x in zip(opts, direction,
+                                                                          strict=False)
+                              if abs(x) > 5e-3)
+            text += (f'<div data-testid="bif-direction">critical direction in option '
+                     f"space: {parts}</div>")
         if res.get("error"):
             text += f'<div class="cbpa-dim">{panels.esc(res["error"])}</div>'
         text += ('<div class="cbpa-dim">Equilibria of the static-attention model on the '
@@ -753,6 +779,8 @@ class ConsoleUI:
         for key, s in self._nod_sliders.items():
             if key in nod:
                 controls.set_slider(s, float(nod[key]))
+        if self._info is not None:  # the matrices in use, when they replace α…δ
+            self._show_couplings(self._info.name)
         self.dynamic.value = bool(nod.get("dynamic_attention", False))  # type: ignore[misc]  # viser: setter apart from getter
         for key, s in self._comms_sliders.items():
             if key in params.get("comms", {}):

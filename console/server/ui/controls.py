@@ -19,11 +19,22 @@ from console.scenarios.config import NOD_RANGES, FieldInfo
 from console.server.ui import panels
 from console.server.ui.geo import nice_at_least
 
+
+def _nod_control(key: str) -> tuple[str, str, float, float, float]:
+    r = NOD_RANGES[key]
+    if r.slider is None:
+        raise ValueError(f"NOD parameter {key} has no slider span")
+    lo, hi, step = r.slider
+    return key, r.label, lo, hi, step
+
+
 # Fleet-wide NOD controls, in the panel's order: key, label, min, max, step (label and
 # span from the one table of NOD ranges).
 NOD_CONTROLS: tuple[tuple[str, str, float, float, float], ...] = tuple(
-    (key, NOD_RANGES[key].label, *(NOD_RANGES[key].slider or ()))
+    _nod_control(key)
     for key in ("d", "u", "u_min", "u_max", "u_th", "tau_u", "alpha", "beta", "gamma", "delta"))
+HOMOGENEOUS_COUPLINGS = ("alpha", "beta", "gamma", "delta")
+"""The NOD sliders that option-pair coupling matrices replace (not read by such a model)."""
 COMMS_CONTROLS: tuple[tuple[str, str, float, float, float], ...] = (
     ("comm_range", "comm range (m)", 0.0, 1000.0, 1.0),
     ("drop_probability", "drop probability", 0.0, 1.0, 0.01),
@@ -116,6 +127,24 @@ def opinion_plots(gui: viser.GuiApi, snap: dict[str, Any], selected: int | None
         title="attention u_i (1/s), u* dashed", scales=SCALES_U, aspect=2.6,
         padding=(14, 16, 0, 0), order=10))
     return plots, agents, shown
+
+
+def pair_couplings_html(scenario: str, nod: dict[str, Any], fields: list[str]) -> str:
+    """The NOD folder's note for a scenario on option-pair matrices: α…δ are not read;
+    the matrices in use (C_self, C_nb, rows and columns in option order) and the scenario
+    fields (``Scenario inputs``) that set them."""
+    def matrix(m: Any) -> str:
+        rows = "".join("<tr>" + "".join(f"<td>{panels.fmt(float(x))}</td>" for x in r)
+                       + "</tr>" for r in (m or []))
+        return f'<table class="cbpa-options cbpa-num">{rows}</table>'
+    where = (f"set them under <b>Scenario inputs</b>: {panels.esc(', '.join(fields))}"
+             if fields else "they are the recorded run's")
+    return ('<div class="cbpa cbpa-small" data-testid="pair-couplings">'
+            f"<b>{panels.esc(scenario)}</b> integrates option-pair coupling matrices, so "
+            f"α, β, γ, δ are not read; {where}."
+            '<div style="display:flex;gap:1em"><div>C_self (A_ii)'
+            f"{matrix(nod.get('self_coupling'))}</div><div>C_nb (A_ik / a_ik)"
+            f"{matrix(nod.get('neighbour_coupling'))}</div></div></div>")
 
 
 def set_slider(s: Any, value: float) -> None:

@@ -1,0 +1,155 @@
+"""Seek-and-sample's live couplings: its option-pair matrices (what the model integrates)
+are tuned through the command queue and recorded; α…δ, which they replace, are refused;
+the analysis tab's u* is the matrices' own."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import viser
+
+from console.agents.analysis import critical_attention, pair_critical_attention
+from console.agents.graphs import ring
+from console.agents.nod import NODParams
+from console.commands import CommandError, ResetDefaults, SetNOD, SetScenario
+from console.runtime import Simulation
+from console.scenarios import make_scenario
+from console.scenarios.seek_sample.couplings import (
+    comm_graph,
+    critical_attentions,
+    neighbour_matrix,
+    nominal_layout,
+    self_matrix,
+)
+from console.server.recording.log import open_log
+from console.server.recording.recorder import Recorder
+from console.server.recording.replay import ReplaySource
+from console.server.runner import Runner, make_simulation, parameters_of
+from console.server.ui import controls
+from console.server.ui.analysis import analyse
+
+
+def _seek(seed: int = 1) -> Simulation:
+    return Simulation(make_scenario("seek_sample", overrides={"vehicles": 6}), seed=seed)
+
+
+def test_set_scenario_gamma_changes_the_matrices_integrated() -> None:
+    sim, ref = _seek(), _seek()
+    c = sim.scenario.config
+    np.testing.assert_allclose(sim.params.pairs[:, 1],
+                               np.broadcast_to(neighbour_matrix(c.gamma, c.gamma_migrate),
+                                               sim.params.pairs[:, 1].shape))
+    sim.run(5.0)
+    ref.run(5.0)
+    sim.apply(SetScenario({"gamma": -0.6, "alpha_migrate": 0.2}))
+    for i in range(sim.n_agents):
+        np.testing.assert_allclose(sim.params.pairs[i, 1], neighbour_matrix(-0.6, 0.1))
+        np.testing.assert_allclose(sim.params.pairs[i, 0], self_matrix(0.6, 0.2))
+    row = parameters_of(sim)["nod"]["fleet"]
+    np.testing.assert_allclose(row["neighbour_coupling"], neighbour_matrix(-0.6, 0.1))
+    sim.run(30.0)
+    ref.run(30.0)
+    assert not np.allclose(sim.Z, ref.Z)  # the change reached the integration
+    sim.apply(ResetDefaults())
+    np.testing.assert_array_equal(sim.params.pairs, ref.params.pairs)
+
+
+@pytest.mark.parametrize("key", ["alpha", "beta", "gamma", "delta"])
+def test_the_homogeneous_couplings_are_refused_where_matrices_replace_them(key: str) -> None:
+    sim = _seek()
+    before = sim.params.copy()
+    with pytest.raises(CommandError, match=rf"{key}: not read here: seek_sample integrates "
+                                           r"option-pair .* set_scenario \(alpha, "):
+        sim.apply(SetNOD({key: 0.3}))
+    np.testing.assert_array_equal(sim.params.rows, before.rows)
+    np.testing.assert_array_equal(sim.params.pairs, before.pairs)
+    sim.apply(SetNOD({"d": 1.2}))  # the rest of the NOD keys are read, and accepted
+    assert float(sim.params.d[0]) == 1.2
+    demo = Simulation(make_scenario("demo"), seed=0)  # homogeneous: γ is the coupling
+    demo.apply(SetNOD({key: 0.3}))
+    assert float(getattr(demo.params, key)[0]) == 0.3
+
+
+def test_the_retune_is_recorded_and_replays(tmp_path: Path) -> None:
+    sim = _seek()
+    rec = Recorder.for_simulation(sim, tmp_path / "run.mcap")
+    sim.run(2.0)
+    cmd = SetScenario({"gamma": -0.45})
+    sim.apply(cmd)
+    rec.on_command(sim, cmd)
+    sim.run(2.0)
+    rec.close()
+    src = ReplaySource(open_log(tmp_path / "run.mcap"))
+    src.seek(3.5)
+    replayed = src.parameters()["nod"]["fleet"]["neighbour_coupling"]
+    np.testing.assert_allclose(replayed, neighbour_matrix(-0.45, 0.1))
+    src.seek(1.0)  # before the command: the run's own
+    np.testing.assert_allclose(src.parameters()["nod"]["fleet"]["neighbour_coupling"],
+                               neighbour_matrix(-0.2, 0.1))
+
+
+def test_pair_critical_attention_is_the_homogeneous_formula_on_homogeneous_matrices() -> None:
+    A = ring(9)
+    for gamma in (0.4, -0.4):
+        p = NODParams(d=1.3, u=1.0, alpha=0.3, beta=-0.1, gamma=gamma, delta=0.05)
+        pair = pair_critical_attention(A, *p.pair_couplings(3), d=1.3)
+        hom = critical_attention(A, p)
+        assert pair.u_star == pytest.approx(hom.u_star, rel=1e-12)
+        assert pair.mode == hom.mode and abs(pair.direction.sum()) < 1e-12
+    with pytest.raises(ValueError, match="no bifurcation"):
+        pair_critical_attention(A, -np.eye(3), np.zeros((3, 3)), 1.0)
+    with pytest.raises(ValueError, match="d must be"):
+        pair_critical_attention(A, np.eye(3), np.eye(3), 0.0)
+
+
+def test_analysis_tab_reads_the_matrices_in_use() -> None:
+    sim = _seek()
+    c = sim.scenario.config
+    A = comm_graph(nominal_layout(c), c.comm_range)
+    edges = [[int(i), int(j)] for i, j in zip(*np.nonzero(np.triu(A)), strict=True)]
+    split, _ = critical_attentions(c, A)
+    res = analyse(c.vehicles, edges, parameters_of(sim)["nod"]["fleet"], 3)
+    assert res["u_star"] == pytest.approx(split) and res["mode"] == "dissensus"
+    np.testing.assert_allclose(np.abs(res["direction"]), [2 ** -0.5, 2 ** -0.5, 0.0],
+                               atol=1e-9)  # search against sample
+    assert res["branches"] == [] and "option-pair" in res["error"]
+    sim.apply(SetScenario({"gamma": -0.6}))
+    res2 = analyse(c.vehicles, edges, parameters_of(sim)["nod"]["fleet"], 3)
+    want, _ = critical_attentions(sim.scenario.config, A)
+    assert res2["u_star"] == pytest.approx(want) and res2["u_star"] < res["u_star"]
+
+
+def test_tune_tab_shows_the_matrices_not_alpha_to_delta(server: viser.ViserServer) -> None:
+    from console.server.ui.console import ConsoleUI
+
+    runner = Runner(make_simulation("seek_sample", 0), paused=True).start()
+    try:
+        ui = ConsoleUI(server, runner)
+        ui._render_once()  # lays out the controls for the scenario
+        assert ui._info is not None and ui._info.coupling_fields == [
+            "alpha", "alpha_migrate", "gamma", "gamma_migrate"]
+        assert not any(ui._nod_sliders[k].visible for k in controls.HOMOGENEOUS_COUPLINGS)
+        assert ui._nod_sliders["d"].visible and ui.pair_note.visible
+        assert "gamma, gamma_migrate" in ui.pair_note.content
+        gamma = ui._scenario_keys["gamma"]  # the slider that sets the split coupling
+        assert isinstance(gamma, viser.GuiSliderHandle) and gamma.value == -0.2
+        runner.submit(SetScenario({"gamma": -0.5})).result(10)
+        runner.wait_for(lambda s: s["params_version"] > 0, timeout=10)
+        want = controls.pair_couplings_html("seek_sample", runner.parameters()["nod"]["fleet"],
+                                            ["alpha", "alpha_migrate", "gamma",
+                                             "gamma_migrate"])
+        assert "-0.233" in want  # C_nb[0, 0] = γ/2 + γ_m/6 at γ = −0.5, γ_m = 0.1
+        ui._sync_controls(force=True)
+        assert ui.pair_note.content == want and gamma.value == -0.5
+    finally:
+        runner.stop()
+    demo = Runner(make_simulation("demo", 0), paused=True).start()
+    try:  # the homogeneous model keeps its α…δ sliders
+        ui = ConsoleUI(server, demo)
+        ui._render_once()
+        assert all(ui._nod_sliders[k].visible for k in controls.HOMOGENEOUS_COUPLINGS)
+        assert not ui.pair_note.visible
+    finally:
+        demo.stop()
