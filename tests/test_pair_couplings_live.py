@@ -115,6 +115,9 @@ def test_analysis_tab_reads_the_matrices_in_use() -> None:
     np.testing.assert_allclose(np.abs(res["direction"]), [2 ** -0.5, 2 ** -0.5, 0.0],
                                atol=1e-9)  # search against sample
     assert res["branches"] == [] and "option-pair" in res["error"]
+    phi = np.asarray(res["axis"])  # the critical mode, over agents × options
+    assert phi.shape == (c.vehicles, 3) and np.linalg.norm(phi) == pytest.approx(1.0)
+    np.testing.assert_allclose(phi.sum(axis=1), 0.0, atol=1e-12)
     sim.apply(SetScenario({"gamma": -0.6}))
     res2 = analyse(c.vehicles, edges, parameters_of(sim)["nod"]["fleet"], 3)
     want, _ = critical_attentions(sim.scenario.config, A)

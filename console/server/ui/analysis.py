@@ -92,8 +92,9 @@ def analyse(n: int, edges: list[list[int]], nod: dict[str, Any], n_options: int,
 def _analyse_pairs(A: sp.csr_matrix, edges: list[list[int]], nod: dict[str, Any],
                    n_options: int, out: dict[str, Any]) -> dict[str, Any]:
     """u* and the critical mode from the option-pair matrices the model integrates
-    (``pair_critical_attention``); no branches (their continuation is the homogeneous
-    model's), and the option names of the critical direction in ``direction``."""
+    (``pair_critical_attention``): φ = v ⊗ w, the critical mode over agents and options,
+    as ``axis`` (so the fleet's amplitude ⟨Z, φ⟩ shows), w in ``direction``; no branches
+    (their continuation is the homogeneous model's)."""
     eye = np.eye(n_options).tolist()
     try:
         crit = pair_critical_attention(A, nod.get("self_coupling", eye),
@@ -105,6 +106,7 @@ def _analyse_pairs(A: sp.csr_matrix, edges: list[list[int]], nod: dict[str, Any]
     out["u_star"] = float(crit.u_star)
     out["mode"] = crit.mode
     out["direction"] = crit.direction.tolist()
+    out["axis"] = np.outer(crit.agents, crit.direction)  # φ: the critical mode, (N, N_o)
     out["title"] = (f"option-pair couplings: {crit.mode}, λ = {crit.eigenvalue:.3g}, "
                     f"{len(edges)} links")
     out["error"] = ("Branches are drawn for the homogeneous α…δ only; u* here is from the "
