@@ -2,7 +2,7 @@
 
 Run it:  python examples/00_headless_run.py --scenario hvu --seconds 60
 
-The same tick the console runs (``console.runtime.Simulation``); the census and the
+The same tick the console runs (``console.runtime.Simulation``); the fleet count and the
 scenario's metrics at the end, as ``cbpa run`` prints them.
 """
 
@@ -26,7 +26,7 @@ def main() -> None:
     overrides = dict(item.split("=", 1) for item in args.set)
     sim = Simulation(make_scenario(args.scenario, overrides=overrides), seed=args.seed)
     sim.run(args.seconds)
-    print(f"{args.scenario}: {sim.t:.1f} s simulated, census {sim.fleet_count()}")
+    print(f"{args.scenario}: {sim.t:.1f} s simulated, fleet count {sim.fleet_count()}")
     print(json.dumps(sim.scenario.metrics(sim), indent=1, default=str)[:2000])
 
 

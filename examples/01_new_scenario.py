@@ -111,7 +111,7 @@ def main() -> None:
         toml.write_text(to_toml(BuoysConfig(boats=6), "buoys"))
         sim = Simulation(make_scenario("buoys", config_file=toml), seed=1)
         sim.run(60.0)
-    print(f"buoys: {sim.n_agents} boats, census after {sim.t:.0f} s: {sim.fleet_count()}")
+    print(f"buoys: {sim.n_agents} boats, fleet count after {sim.t:.0f} s: {sim.fleet_count()}")
 
 
 if __name__ == "__main__":

@@ -40,7 +40,7 @@ def drive(base: str) -> None:
               f"vehicles {info['vehicles']}")
         api.post("/api/clock/step", json={"ticks": 50}).raise_for_status()
         state = api.get("/api/state").raise_for_status().json()
-        print(f"t = {state['t']:.1f} s, census {state['census']}")
+        print(f"t = {state['t']:.1f} s, fleet count {state['census']}")
         api.put("/api/parameters", json={"nod": {"alpha": 0.3}}).raise_for_status()
         refused = api.post("/api/clock/warp", json={"factor": 1000})
         print(f"warp 1000: {refused.status_code} {refused.json()['detail']}")

@@ -12,8 +12,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
 EXPECT = {
-    "00_headless_run.py": (["--seconds", "5"], "demo: 5.0 s simulated, census"),
-    "01_new_scenario.py": ([], "buoys: 6 boats, census after 60 s"),
+    "00_headless_run.py": (["--seconds", "5"], "demo: 5.0 s simulated, fleet count"),
+    "01_new_scenario.py": ([], "buoys: 6 boats, fleet count after 60 s"),
     "02_new_behavior.py": ([], "desired headings (deg): [90.0, 90.0, 90.0, 90.0, 90.0]"),
     "03_rest_client.py": ([], "warp 1000: 422"),
     "04_custom_vehicle_backend.py": ([], "the current moved the fleet's centre by ["),

@@ -1,4 +1,4 @@
-"""The one-line headline ``cbpa run`` prints after the census, per scenario."""
+"""The one-line headline ``cbpa run`` prints after the fleet count, per scenario."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ def test_ctf_run_prints_the_score_it_measured(tmp_path, capsys) -> None:
     assert main(["run", "ctf", "--duration", "60", "--seed", "3", "--quiet",
                  "--no-record"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0].startswith("ctf: seed 3, 60.0 s simulated; census: ")
+    assert lines[0].startswith("ctf: seed 3, 60.0 s simulated; fleet count: ")
     s, t = doc["score"], doc["tags"]
     assert lines[1] == (
         f"ctf: blue {s['blue']} – {s['red']} red (game clock 60 s"

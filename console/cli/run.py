@@ -119,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
         Path(args.metrics).write_text(text + "\n")
     else:
         census = ", ".join(f"{k} {v}" for k, v in doc["census_final"].items())
-        print(f"{args.scenario}: seed {args.seed}, {sim.t:.1f} s simulated; census: {census}")
+        print(f"{args.scenario}: seed {args.seed}, {sim.t:.1f} s simulated; fleet count: {census}")
         headline = scenario.summary(doc)
         if headline:
             print(f"{args.scenario}: {headline}")

@@ -91,7 +91,7 @@ SEVERITY_COLORS: dict[str, NotificationColor] = {"info": "blue", "warning": "yel
 
 
 def is_stale(row: dict[str, Any]) -> bool:
-    """A vehicle whose link is lost: drawn grey, left out of the census."""
+    """A vehicle whose link is lost: drawn grey, left out of the fleet count."""
     return not row.get("link_up", True)
 
 
