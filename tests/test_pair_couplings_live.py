@@ -156,3 +156,28 @@ def test_tune_tab_shows_the_matrices_not_alpha_to_delta(server: viser.ViserServe
         assert not ui.pair_note.visible
     finally:
         demo.stop()
+
+
+def test_rest_batch_with_a_refused_gamma_changes_nothing() -> None:
+    from fastapi.testclient import TestClient
+
+    from console.server.api import create_app
+
+    runner = Runner(make_simulation("seek_sample", 0), paused=True).start()
+    try:
+        with TestClient(create_app(runner)) as client:
+            def nb() -> list[list[float]]:
+                out: list[list[float]] = client.get("/api/parameters").json()[
+                    "nod"]["fleet"]["neighbour_coupling"]
+                return out
+            before = nb()
+            r = client.put("/api/parameters",
+                           json={"scenario": {"gamma": -0.4}, "nod": {"gamma": 0.1}})
+            assert r.status_code == 422 and "not read here" in r.text
+            assert nb() == before  # the scenario half of the batch was rolled back
+            assert client.get("/api/parameters").json()["scenario"]["gamma"] == -0.2
+            r = client.put("/api/parameters", json={"scenario": {"gamma": -0.4}})
+            assert r.status_code == 200
+            np.testing.assert_allclose(nb(), neighbour_matrix(-0.4, 0.1), atol=1e-11)
+    finally:
+        runner.stop()
