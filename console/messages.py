@@ -180,6 +180,14 @@ class VehicleRow:
     """Fresh contact reports held."""
     active_behaviors: list[str]
     """The helm behaviors that ran this tick."""
+    census: list[float] | None
+    """The paper's census of this vehicle (§IV): its weighted count of the opinions it
+    heard, Σ_k a_ik z_kj per option over the fresh reports in its own inbox
+    (``console.agents.census``; dimensionless, as z). Not the operator's fleet count
+    (``Snapshot.census``). None in a recording made before it was recorded."""
+    census_count: list[float] | None
+    """Of the reports this vehicle holds, how many (weighted by a_ik) hold each option;
+    they sum to ``degree``. None in a recording made before it was recorded."""
     source: str = "sim"
     """``sim`` (simulated in the console) or ``mavlink`` (a real or SITL boat)."""
     autopilot_mode: str | None = None
@@ -216,7 +224,10 @@ class Snapshot:
     edges: list[list[int]]
     """Undirected comm-graph edges [i, j], i < j, sorted."""
     census: dict[str, int]
-    """Agents per option, and ``undecided``."""
+    """The operator's fleet count (``Simulation.fleet_count``): agents per option, and
+    ``undecided`` (and ``stale``, vehicles whose link is lost, when some are). The key
+    keeps its old name for clients and recordings; it is not the paper's census, which
+    is each vehicle's own (:attr:`VehicleRow.census`)."""
     connected: bool
     """The comm graph is connected."""
     world: RenderData
@@ -363,6 +374,9 @@ class ScenarioInfo:
     ``console.agents.geodesy.DEFAULT_ORIGIN``)."""
     legend: list[list[str]] = dataclasses.field(default_factory=list)
     """[label, CSS hex colour] of each kind of map object the legend explains."""
+    coupling_fields: list[str] = dataclasses.field(default_factory=list)
+    """Scenario fields that set its option-pair coupling matrices (``set_scenario``), when
+    it integrates those instead of the homogeneous α…δ (none in a replay)."""
     replay: bool = False
     """A recorded run, read-only."""
     start: float | None = None

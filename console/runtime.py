@@ -25,6 +25,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from console.agents.census import AgentCensus, agent_census
 from console.agents.comms import CommsConfig, CommsModel, CommsState
 from console.agents.contacts import Contacts
 from console.agents.dynamics import FleetDynamics, FleetState, get_model
@@ -58,6 +59,8 @@ argmax (an agent without a grid term takes its best course and best speed exactl
 _NOD_LIMITS: dict[str, tuple[float, float]] = {
     key: (r.min, r.max) for key, r in cfg.NOD_RANGES.items()}
 """What ``SetNOD`` accepts for each key (``console.scenarios.config.NOD_RANGES``)."""
+_HOMOGENEOUS_COUPLINGS = ("alpha", "beta", "gamma", "delta")
+"""The homogeneous couplings, which option-pair matrices replace (``AgentParams.pairs``)."""
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -355,7 +358,8 @@ class Simulation:
         elif isinstance(command, SetScenario):
             new = _config_or_error(type(self.scenario.config), command.values,
                                    self.scenario.config, tunable_only=True)
-            self.scenario.set_config(new)
+            self._set_scenario_config(new, retune=any(
+                k in self.scenario.coupling_fields for k in command.values))
         elif isinstance(command, SetComms):
             new = _config_or_error(CommsConfig, command.values, self.comms.config)
             self.comms.set_config(new)
@@ -381,6 +385,25 @@ class Simulation:
         self.events.append({"t": round(self.t, 6), "tick": self.tick_count,
                             "command": command_to_dict(command)})
 
+    def _set_scenario_config(self, new: Any, *, retune: bool) -> None:
+        """Apply a validated scenario config; with ``retune``, rebuild the option-pair
+        coupling matrices every agent integrates from it (``Scenario.nod_params``), or
+        change nothing and raise :class:`CommandError` if they cannot be built."""
+        old = self.scenario.config
+        self.scenario.set_config(new)
+        if not retune or self.params.pairs is None:
+            return
+        try:
+            p = self.scenario.nod_params()
+            pair = np.stack(p.pair_couplings(self.n_options))
+        except ValueError as exc:
+            self.scenario.set_config(old)
+            raise CommandError(f"couplings: {exc}") from None
+        staged = self.params.copy()
+        assert staged.pairs is not None
+        staged.pairs[:] = pair  # the fleet-wide matrices, for every agent
+        self.params = staged
+
     def _set_nod(self, cmd: SetNOD) -> None:
         agents = (np.arange(self.n_agents) if cmd.agents is None
                   else np.array([self.index_of(a) for a in cmd.agents], dtype=int))
@@ -397,6 +420,11 @@ class Simulation:
                 raise CommandError(
                     f"unknown NOD parameter {key!r}; known: "
                     f"{', '.join([*_NOD_LIMITS, 'dynamic_attention'])}")
+            if key in _HOMOGENEOUS_COUPLINGS and staged.pairs is not None:
+                fields = ", ".join(self.scenario.coupling_fields) or "its config"
+                raise CommandError(
+                    f"{key}: not read here: {self.scenario.name} integrates option-pair "
+                    f"coupling matrices; set them with set_scenario ({fields})")
             if isinstance(raw, bool) or not isinstance(raw, int | float):
                 raise CommandError(f"{key}: expected a number, got {raw!r}")
             v = float(raw)
@@ -412,16 +440,32 @@ class Simulation:
 
     # -- views --------------------------------------------------------------------------------
 
-    def census(self) -> dict[str, int]:
-        """How many agents hold each option, and how many are undecided."""
-        return census_of(self.option, self.undecided, self.scenario.options,
+    def fleet_count(self) -> dict[str, int]:
+        """The operator's fleet count: how many agents hold each option (their true
+        options, the whole fleet), how many are undecided, and how many are stale.
+
+        Not the paper's census, which is each agent's own weighted count of the
+        opinions it heard (:func:`console.agents.census.agent_census`, on
+        :attr:`console.messages.VehicleRow.census`); no agent sees this count. Published
+        under the wire key ``census`` (``Snapshot.census``, ``/metrics.census``)."""
+        return fleet_count_of(self.option, self.undecided, self.scenario.options,
                          counted=self.link_up)
+
+    def agent_census(self) -> AgentCensus:
+        """The paper's per-agent census (§IV): what each agent counts of the opinions in
+        its own inbox (:func:`console.agents.census.agent_census` of :attr:`contacts`;
+        all zero before the first tick)."""
+        contacts = (self.contacts if self.contacts is not None
+                    else Contacts.empty(self.n_agents, self.n_options))
+        return agent_census(contacts, self.n_options)
 
     def snapshot_message(self, *, metrics: bool = True) -> Snapshot:
         """The state a console or API client shows, as a typed message."""
         st, opts = self.state, self.scenario.options
         deg = self.contacts.degree() if self.contacts is not None else np.zeros(self.n_agents)
         active = self.helm_result.active if self.helm_result is not None else None
+        heard = self.agent_census()
+        c_sum, c_count = heard.opinion_sum.tolist(), heard.option_count.tolist()
         fleet = [VehicleRow(
             name=name, index=i, model=self.models[i].name,
             x=float(st.x[i]), y=float(st.y[i]), heading=float(st.heading[i]),
@@ -436,13 +480,14 @@ class Simulation:
             held=bool(self.held[i]), degree=int(deg[i]),
             active_behaviors=([bh.name for q, bh in enumerate(self.behaviors)
                                if active[i, q]] if active is not None else []),
+            census=c_sum[i], census_count=c_count[i],
             **_link_fields(self.links[i]),
         ) for i, name in enumerate(self.names)]
         return Snapshot(
             scenario=self.scenario.name, seed=self.seed, t=self.t, tick=self.tick_count,
             dt=self.dt, options=list(opts),
             option_colors=list(self.scenario.option_colors[: len(opts)]),
-            fleet=fleet, edges=comm_edges(self.comms_state), census=self.census(),
+            fleet=fleet, edges=comm_edges(self.comms_state), census=self.fleet_count(),
             connected=bool(self.comms_state.connected) if self.comms_state else False,
             world=self.scenario.render(self), faults=dict(self.faults),
             metrics=self.scenario.metrics(self) if metrics else {},
@@ -454,9 +499,10 @@ class Simulation:
         return wire
 
 
-def census_of(option: np.ndarray, undecided: np.ndarray, options: Sequence[str], *,
+def fleet_count_of(option: np.ndarray, undecided: np.ndarray, options: Sequence[str], *,
               counted: np.ndarray | None = None) -> dict[str, int]:
-    """Agents holding each option (decided ones), and how many are undecided.
+    """The operator's fleet count: agents holding each option (decided ones), and how
+    many are undecided (see :meth:`Simulation.fleet_count`).
 
     Args:
         counted: which agents count (default all): a vehicle whose link is lost is

@@ -72,7 +72,7 @@ def run_metrics(sim: Any) -> dict[str, Any]:
         "config": to_dict(sim.scenario.config),
         "vehicles": sim.names,
         "options": list(sim.scenario.options),
-        "census_final": sim.census(),
+        "census_final": sim.fleet_count(),
         "faults": dict(sim.faults),
         **sim.scenario.metrics(sim),
     }
@@ -119,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
         Path(args.metrics).write_text(text + "\n")
     else:
         census = ", ".join(f"{k} {v}" for k, v in doc["census_final"].items())
-        print(f"{args.scenario}: seed {args.seed}, {sim.t:.1f} s simulated; census: {census}")
+        print(f"{args.scenario}: seed {args.seed}, {sim.t:.1f} s simulated; fleet count: {census}")
         headline = scenario.summary(doc)
         if headline:
             print(f"{args.scenario}: {headline}")

@@ -161,8 +161,10 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "cbpa.FleetPoses", "True vehicle state after the tick.", {},
         ("x", "y", "heading", "speed", "battery")),
     TOPIC_OPINIONS: _tick_schema(
-        "cbpa.FleetOpinions", "NOD state after the tick.", {},
-        ("z", "u", "b", "option", "option_index", "undecided")),
+        "cbpa.FleetOpinions", "NOD state after the tick, with each vehicle's own census "
+        "(the paper's: what it counts of the opinions in its inbox; absent in files "
+        "recorded before it was).", {},
+        ("z", "u", "b", "option", "option_index", "undecided", "census", "census_count")),
     TOPIC_HELM: _tick_schema(
         "cbpa.FleetHelm", "Helm decision and operator state after the tick.", {},
         ("desired_heading", "desired_speed", "active_behaviors", "held", "link_up",
@@ -179,8 +181,11 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "cbpa.World", "Scenario render data (written when it changed).",
         _message_schema(RenderData)["properties"]),
     TOPIC_METRICS: _tick_schema(
-        "cbpa.Metrics", "Census, faults and the scenario's metrics (1 Hz sim time).", {
-            "census": {**_ANY_OBJ, "description": "agents per option, and undecided"},
+        "cbpa.Metrics", "Fleet count, faults and the scenario's metrics (1 Hz sim time).", {
+            "census": {**_ANY_OBJ, "description": (
+                "the operator's fleet count (Simulation.fleet_count): agents per "
+                "option, undecided and stale; not the paper's per-agent census, which "
+                "is /fleet/opinions' census")},
             "faults": _ANY_OBJ,
             "metrics": {**_ANY_OBJ, "description": (
                 "the scenario's metrics, less the list- and dict-valued ones that are "
@@ -335,6 +340,7 @@ def scenario_info(meta: dict[str, Any], *, bounds: list[float] | None, run: int,
         actions=list(meta.get("actions", ())) if live else [],
         signals=list(meta.get("signals", ())) if live else [],
         layers=list(scenario_class(name).layers) if live else [],
+        coupling_fields=list(scenario_class(name).coupling_fields) if live else [],
         vehicles=[v["name"] for v in meta["vehicles"]],
         available=available() if live else [name], dt=float(meta["dt"]), bounds=bounds,
         run=run, fields=fields, config=dict(meta.get("config", {})), seed=int(meta["seed"]),
@@ -855,9 +861,12 @@ class Recorder:
         opts = sim.scenario.options
         Z, u, b = sim.Z.tolist(), sim.u.tolist(), sim.b.tolist()
         opt, und = sim.option.tolist(), sim.undecided.tolist()
+        heard = sim.agent_census()
+        c_sum, c_count = heard.opinion_sum.tolist(), heard.option_count.tolist()
         self._write(TOPIC_OPINIONS, ns, {"tick": tick, "t": t, "vehicles": [
             {"name": n, "z": Z[i], "u": u[i], "b": b[i], "option": opts[opt[i]],
-             "option_index": opt[i], "undecided": und[i]} for i, n in enumerate(names)]})
+             "option_index": opt[i], "undecided": und[i], "census": c_sum[i],
+             "census_count": c_count[i]} for i, n in enumerate(names)]})
 
         res = sim.helm_result
         if res is not None:
@@ -895,7 +904,7 @@ class Recorder:
             changed, unchanged = split_unchanged(metrics, self._last_metrics)
             self._last_metrics = metrics
             self._write(TOPIC_METRICS, ns, {
-                "tick": tick, "t": t, "census": sim.census(), "faults": dict(sim.faults),
+                "tick": tick, "t": t, "census": sim.fleet_count(), "faults": dict(sim.faults),
                 "metrics": changed, "unchanged": unchanged})
 
 
