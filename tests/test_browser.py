@@ -100,10 +100,13 @@ def open_console_page(console: ConsoleServer) -> Iterator[Any]:
             profile, executable_path=CHROMIUM, args=FLAGS, headless=True, viewport=VIEWPORT)
         try:
             pg = ctx.new_page()
-            pg.set_default_timeout(30_000)
+            pg.set_default_timeout(LOADED_S * 1000)
             pg.goto(console.urls.ui)
-            wait_until(lambda: console.viser.get_clients(), 30, "the browser to connect")
-            pg.locator("[data-testid=status]").wait_for(timeout=30_000)
+            # Bounded, and long enough for a first load on a busy machine (seek_sample's
+            # took over 30 s at load 13).
+            wait_until(lambda: console.viser.get_clients(), LOADED_S,
+                       "the browser to connect")
+            pg.locator("[data-testid=status]").wait_for(timeout=LOADED_S * 1000)
             yield pg
         finally:
             ctx.close()
