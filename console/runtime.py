@@ -23,14 +23,22 @@ import math
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
+import numba
 import numpy as np
 
 from console.agents.comms import CommsConfig, CommsModel, CommsState
-from console.agents.contacts import Contacts
+from console.agents.contacts import Contacts, _opinion_sums
 from console.agents.dynamics import FleetDynamics, FleetState, get_model
 from console.agents.ivp import HelmContext, IvPDomain
 from console.agents.ivp.helm import Helm, HelmResult
-from console.agents.nod import AgentParams, HeldCoupling, nod_step, strongest_option
+from console.agents.nod import (
+    _P_ROWS,
+    AgentParams,
+    _checked_pairs,
+    _step,
+    _strongest,
+    strongest_option,
+)
 from console.commands import (
     Command,
     CommandError,
@@ -192,6 +200,8 @@ class Simulation:
         if self.Z.shape != (n, self.n_options):
             raise ValueError(f"initial opinions must be ({n}, {self.n_options})")
         self.u = self.params.u_static.copy()
+        self._self_weight = np.ones(n)
+        """ā_ii² = 1 for every agent (an agent attends to its own opinion strength)."""
         self.b = np.zeros((n, self.n_options))
         self.available = np.ones((n, self.n_options), dtype=bool)
         self.option = strongest_option(self.Z).option
@@ -268,38 +278,20 @@ class Simulation:
         b = np.array(sc.inputs(self, contacts), dtype=float)
         if b.shape != (n, self.n_options):
             raise ValueError(f"inputs must be ({n}, {self.n_options}), got {b.shape}")
-        if not np.isfinite(b).all():
-            bad = ~np.isfinite(b)
-            self.faults["nonfinite_inputs"] += int(bad.sum())
-            b[bad] = 0.0
-        self.b = b
-        self._nod_update(contacts, avail, b)
-
-        every = avail.all()
-        masked = self.Z if every else np.where(avail, self.Z, -np.inf)
-        decision = strongest_option(masked, self.params.threshold, previous=self.option)
-        # An agent left with one available option holds it: its opinion is 0 by the
-        # projection (there is nothing to choose between), not for want of a choice.
-        if every:  # the previous option is still available: undecided agents keep it
-            option, undecided = decision.option, decision.undecided & (self.n_options > 1)
-        else:
-            prev_ok = avail[np.arange(n), self.option]
-            option = np.where(decision.undecided & ~prev_ok, np.argmax(masked, axis=1),
-                              decision.option)
-            undecided = decision.undecided & (avail.sum(axis=1) > 1)
-        self.option_switches += option != self.option
-        self.option = option
-        self.undecided = undecided
+        self._agents_update(contacts, avail, b)
 
         if self.t >= self.next_helm_t - 1e-9 or self.helm_result is None:
             # Next decision at the next multiple of the period (never two in one tick).
             self.next_helm_t = (math.floor(self.t / self.helm_period + 1e-9) + 1) * (
                 self.helm_period)
-            ctx = HelmContext(
-                t=self.t, position=self.position, heading=self.state.heading,
-                speed=self.state.speed, speed_max=self.speed_max, option=self.option,
-                contacts=contacts, domain=self.domain,
-            )
+            # The context's own checks, less what holds by construction: speed_max is
+            # the models' (USVModel checks it), option and contacts are this tick's.
+            st = self.state
+            if not np.isfinite(st.rows[:4]).all():  # x, y, heading, speed
+                raise ValueError("position, heading, speed and speed_max must be finite")
+            ctx = HelmContext.unchecked(
+                self.t, self.position, st.heading, st.speed, self.speed_max, self.option,
+                contacts, self.domain)
             sc.configure_helm(self, ctx)
             result = self.helm.decide(ctx)
             self.helm_ctx, self.helm_result = ctx, result
@@ -321,23 +313,29 @@ class Simulation:
             if progress is not None and self.tick_count % 50 == 0:
                 progress(self.t)
 
-    def _nod_update(self, contacts: Contacts, avail: np.ndarray, b: np.ndarray) -> None:
-        """Integrate each agent's (z_i, u_i) over one tick from its own row and inbox.
+    def _agents_update(self, contacts: Contacts, avail: np.ndarray, b: np.ndarray) -> None:
+        """Step 3 of the tick up to the helm, one compiled call (:func:`_agents_step`).
 
-        The neighbour sums Σ_k a_ik z_k use the opinions as received and are held fixed
-        over the tick (each agent integrates only its own state, as onboard). Options
-        that are unavailable to an agent have z_ij held at 0; the projection acts on the
-        available ones only.
+        Non-finite inputs ``b`` are counted in ``faults`` and taken as 0. Each agent
+        integrates its own (z_i, u_i) over the tick from its own row and inbox: the
+        neighbour sums Σ_k a_ik z_k use the opinions as received and are held fixed over
+        the tick (as onboard); options unavailable to an agent have z_ij held at 0 and
+        the projection acts on the available ones only. Then each agent takes its
+        strongest available option (:func:`console.agents.nod.strongest_option`).
         """
         p = self.params
-        held = HeldCoupling.of(*contacts.opinion_sums())
-        u = np.where(p.dynamic, self.u, p.u_static)
-        Z, u = nod_step(self.Z, u, b, p, held, self.dt / self.nod_substeps,
-                        available=None if avail.all() else avail,
-                        substeps=self.nod_substeps)
-        if not (np.isfinite(Z).all() and np.isfinite(u).all()):
+        use_pairs, pairs = _checked_pairs(p, self.n_options)
+        z_reports = np.ascontiguousarray(contacts.z, dtype=float)
+        bad, finite, Z, u, option, undecided = _agents_step(
+            self.Z, self.u, b, avail, contacts.owner, z_reports, p.rows, use_pairs, pairs,
+            self._self_weight, self.dt / self.nod_substeps, self.nod_substeps, self.option,
+            self.option_switches)
+        if bad:
+            self.faults["nonfinite_inputs"] += bad
+        self.b = b
+        if not finite:
             raise FloatingPointError("opinion state became non-finite")
-        self.Z, self.u = Z, u
+        self.Z, self.u, self.option, self.undecided = Z, u, option, undecided
 
     # -- operator commands --------------------------------------------------------------------
 
@@ -452,6 +450,66 @@ class Simulation:
         """:meth:`snapshot_message` as plain JSON-able data (:func:`to_wire`)."""
         wire: dict[str, Any] = to_wire(self.snapshot_message(metrics=metrics))
         return wire
+
+
+_DYNAMIC, _U_STATIC, _THRESHOLD = (_P_ROWS.index(k) for k in ("dynamic", "u_static", "threshold"))
+"""The rows of :attr:`AgentParams.rows` that :func:`_agents_step` reads itself."""
+
+
+@numba.njit(cache=True)
+def _agents_step(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray,
+                 owner: np.ndarray, z_reports: np.ndarray, P: np.ndarray, use_pairs: bool,
+                 pairs: np.ndarray, self_weight: np.ndarray, h: float, substeps: int,
+                 previous: np.ndarray, switches: np.ndarray
+                 ) -> tuple[int, bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The agents' part of a tick before the helm, for all N agents in one pass.
+
+    1. Non-finite inputs ``b`` (N, N_o) 1/s are set to 0 in place, and counted.
+    2. The NOD step (:func:`console.agents.nod._step`, the one integrator): ``substeps``
+       RK4 steps of h s from (Z, u), attention u (N,) 1/s replaced by ``u_static`` where
+       it is static, the neighbour sums held at those of each agent's reports (``owner``
+       (E,) and ``z_reports`` (E, N_o), as :meth:`Contacts.opinion_sums`).
+    3. Each agent's strongest available option (:func:`console.agents.nod._strongest`,
+       the previous option kept by an undecided agent if still available); an agent
+       left with one available option is not undecided. ``switches`` (N,) counts the
+       changes of option, in place.
+
+    Returns (bad inputs, finite, Z, u, option, undecided), the four new arrays; if the
+    opinion state became non-finite, ``finite`` is False, ``switches`` is untouched and
+    option and undecided are not computed.
+    """
+    n, no = Z.shape
+    bad = 0
+    for i in range(n):
+        for j in range(no):
+            if not np.isfinite(b[i, j]):
+                b[i, j] = 0.0
+                bad += 1
+    M, y = _opinion_sums(owner, z_reports, n)
+    Z_new, u_new = Z.copy(), np.empty(n)
+    for i in range(n):
+        u_new[i] = u[i] if P[_DYNAMIC, i] != 0.0 else P[_U_STATIC, i]
+    no_int, no_float = np.zeros(1, dtype=np.int64), np.zeros(1)
+    _step(Z_new, u_new, b, avail, True, M, y, no_int, no_int, no_float, no_int, no_int,
+          no_float, self_weight, False, no_int, no_int, no_float, P, use_pairs, pairs, h,
+          substeps, False)
+    option, undecided = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        if not np.isfinite(u_new[i]):
+            return bad, False, Z_new, u_new, option, undecided
+        for j in range(no):
+            if not np.isfinite(Z_new[i, j]):
+                return bad, False, Z_new, u_new, option, undecided
+    _strongest(Z_new, avail, P[_THRESHOLD], previous, True, option, undecided)
+    for i in range(n):
+        n_av = 0
+        for j in range(no):
+            n_av += avail[i, j]
+        # An agent left with one available option holds it: its opinion is 0 by the
+        # projection (there is nothing to choose between), not for want of a choice.
+        undecided[i] = undecided[i] and n_av > 1
+        switches[i] += option[i] != previous[i]
+    return bad, True, Z_new, u_new, option, undecided
 
 
 def census_of(option: np.ndarray, undecided: np.ndarray, options: Sequence[str], *,

@@ -23,9 +23,11 @@ Opinions are kept on the sum-zero subspace: the flow preserves it exactly and ev
 step re-projects to remove floating-point drift, so Σ_j z_ij = 0 to machine precision
 however long a run lasts.
 
-**One integrator.** :func:`nod_step` is the only place opinions are integrated: the
-runtime's tick, :class:`OpinionNetwork` (analysis, the CLI lab), the CTF team and the
-benchmarks all call it. What differs between them is only where an agent's neighbour
+**One integrator.** The compiled :func:`_step` is the only place opinions are
+integrated: :func:`nod_step` wraps it for :class:`OpinionNetwork` (analysis, the CLI
+lab), the CTF team and the benchmarks, and the runtime's tick calls it from its own
+compiled agents stage (``console.runtime._agents_step``: inputs, step and choice of
+option in one call). What differs between them is only where an agent's neighbour
 sums come from, a :class:`Coupling`:
 
 * :class:`HeldCoupling` — the sums Σ_k a_ik z_k as received in the agent's inbox, held
@@ -974,17 +976,57 @@ class Decision:
     undecided: np.ndarray
 
 
+@numba.njit(cache=True)
+def _strongest(Z: np.ndarray, avail: np.ndarray, threshold: np.ndarray,
+               previous: np.ndarray, has_previous: bool, option: np.ndarray,
+               undecided: np.ndarray) -> None:
+    """Per agent i: the first strongest available option (an unavailable option counts
+    as −∞; a NaN opinion wins, as in ``np.argmax``), undecided where its opinion is at
+    most ``threshold[i]``, and then the previous option, if it is available, in its
+    place. Writes ``option`` (N,) int64 and ``undecided`` (N,) bool."""
+    n, no = Z.shape
+    for i in range(n):
+        best = 0
+        top = Z[i, 0] if avail[i, 0] else -np.inf
+        if not np.isnan(top):
+            for j in range(1, no):
+                v = Z[i, j] if avail[i, j] else -np.inf
+                if np.isnan(v):
+                    best, top = j, v
+                    break
+                if v > top:
+                    best, top = j, v
+        und = top <= threshold[i]
+        if und and has_previous and avail[i, previous[i]]:
+            best = previous[i]
+        option[i] = best
+        undecided[i] = und
+
+
 def strongest_option(
-    Z: np.ndarray, threshold: float | np.ndarray = 0.0, previous: np.ndarray | None = None
+    Z: np.ndarray, threshold: float | np.ndarray = 0.0, previous: np.ndarray | None = None,
+    available: np.ndarray | None = None,
 ) -> Decision:
     """The strongest option per agent, first index on ties (paper eq. 1).
 
     An agent whose largest opinion is at most ``threshold`` is undecided: it keeps its
-    ``previous`` option (or the strongest one when there is no previous choice).
+    ``previous`` option (or the strongest one when there is no previous choice, or when
+    its previous option is not available). ``available`` (N, N_o) bool, None for all:
+    only available options are chosen from.
     """
-    Z = np.asarray(Z, dtype=float)
-    best = np.argmax(Z, axis=1)  # numpy returns the first maximum: the paper's tie rule
-    undecided = Z[np.arange(Z.shape[0]), best] <= threshold
-    if previous is not None:
-        best = np.where(undecided, np.asarray(previous), best)
-    return Decision(best.astype(np.int64), undecided)
+    Z = np.ascontiguousarray(Z, dtype=float)
+    if Z.ndim != 2 or Z.shape[1] == 0:
+        raise ValueError(f"opinions must be (N, N_o) with N_o ≥ 1, got shape {Z.shape}")
+    n, no = Z.shape
+    avail = (np.ones((n, no), dtype=np.bool_) if available is None
+             else np.ascontiguousarray(available, dtype=np.bool_))
+    if avail.shape != (n, no):
+        raise ValueError(f"available must be ({n}, {no}), got shape {avail.shape}")
+    thr = np.ascontiguousarray(np.broadcast_to(np.asarray(threshold, dtype=float), (n,)))
+    prev = (np.zeros(n, dtype=np.int64) if previous is None
+            else np.ascontiguousarray(previous, dtype=np.int64))
+    if prev.shape != (n,) or (n and (prev.min() < 0 or prev.max() >= no)):
+        raise ValueError(f"previous must be ({n},) option indices in [0, {no})")
+    option, undecided = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.bool_)
+    _strongest(Z, avail, thr, prev, previous is not None, option, undecided)
+    return Decision(option, undecided)

@@ -1,0 +1,87 @@
+"""The runtime tick's agents stage: inputs cleaned, one NOD step, the option each agent takes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from console.agents.nod import strongest_option
+from console.runtime import Simulation
+from console.scenarios import make_scenario
+
+
+def _demo(seed: int = 2) -> Simulation:
+    sim = Simulation(make_scenario("demo"), seed=seed)
+    for _ in range(5):
+        sim.tick()
+    return sim
+
+
+def test_nonfinite_inputs_are_counted_and_taken_as_zero(monkeypatch: pytest.MonkeyPatch
+                                                        ) -> None:
+    sim, ref = _demo(), _demo()
+    clean = type(sim.scenario).inputs
+
+    def inputs(sim_: Simulation, contacts: object) -> np.ndarray:
+        b = np.array(clean(sim_.scenario, sim_, contacts), dtype=float)
+        b[0, 0], b[1, 1] = np.nan, np.inf
+        return b
+
+    monkeypatch.setattr(sim.scenario, "inputs", inputs)
+    sim.tick()
+    ref.tick()
+    assert sim.faults["nonfinite_inputs"] == 2
+    assert sim.b[0, 0] == 0.0 and sim.b[1, 1] == 0.0
+    assert np.isfinite(sim.Z).all()
+    # The other agents' inputs, and so their opinions, are untouched.
+    assert np.array_equal(sim.b[2:], ref.b[2:]) and np.array_equal(sim.Z[2:], ref.Z[2:])
+
+
+def test_overflowing_opinions_raise_and_change_nothing(monkeypatch: pytest.MonkeyPatch
+                                                       ) -> None:
+    sim = _demo()
+    monkeypatch.setattr(sim.scenario, "inputs",
+                        lambda sim_, contacts: np.full((sim_.n_agents, 2), 1e308))
+    before = (sim.Z.copy(), sim.u.copy(), sim.option.copy(), sim.undecided.copy(),
+              sim.option_switches.copy())
+    with pytest.raises(FloatingPointError, match="non-finite"):
+        sim.tick()
+    after = (sim.Z, sim.u, sim.option, sim.undecided, sim.option_switches)
+    for a, b in zip(before, after, strict=True):
+        assert np.array_equal(a, b)
+
+
+def test_one_available_option_is_held_and_decided(monkeypatch: pytest.MonkeyPatch) -> None:
+    sim = _demo()
+    sim.option[0] = 0  # its option is about to become unavailable
+    switches = sim.option_switches.copy()
+
+    def available(sim_: Simulation) -> np.ndarray:
+        a = np.ones((sim_.n_agents, 2), dtype=bool)
+        a[0, 0] = False
+        return a
+
+    monkeypatch.setattr(sim.scenario, "available_options", available)
+    sim.tick()
+    assert sim.option[0] == 1 and not sim.undecided[0]
+    assert np.array_equal(sim.Z[0], [0.0, 0.0])
+    assert sim.option_switches[0] == switches[0] + 1
+
+
+def test_strongest_option_rules() -> None:
+    Z = np.array([[0.1, 0.3, 0.3],     # tie: the first
+                  [-1.0, -2.0, -3.0],  # undecided: keeps its previous option
+                  [0.5, 0.2, 0.01],    # the best is unavailable
+                  [0.0, 0.0, 0.0],     # undecided, previous unavailable: best available
+                  [1.0, np.nan, 2.0]])  # a NaN wins, as in np.argmax
+    avail = np.ones((5, 3), dtype=bool)
+    avail[2, 0] = avail[3, 2] = False
+    d = strongest_option(Z, 0.05, previous=np.array([0, 2, 0, 2, 0]), available=avail)
+    assert d.option.tolist() == [1, 2, 1, 0, 1]
+    assert d.undecided.tolist() == [False, True, False, True, False]
+    plain = strongest_option(Z)
+    assert plain.option.tolist() == np.argmax(Z, axis=1).tolist()
+    with pytest.raises(ValueError, match="previous"):
+        strongest_option(Z, previous=np.array([0, 0, 0, 0, 3]))
+    with pytest.raises(ValueError, match="available"):
+        strongest_option(Z, available=np.ones((5, 2), dtype=bool))
