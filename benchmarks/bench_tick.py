@@ -5,7 +5,8 @@ range-limited comms scaled for a mean degree of about 8), and the HVU mission wi
 50 protectors (five behaviours: Voronoi, Voronoi-cell search, loiter Voronoi, intercept,
 collision avoidance). Each figure is sim seconds per wall second (> 1: faster than real
 time), with the time per tick split by stage: ``world`` (scenario rules), ``comms`` (the
-exchange), ``inputs`` (available options and f_opt), ``nod`` (the NOD step), ``helm``
+exchange), ``inputs`` (available options and f_opt), ``nod`` (the agents stage: the NOD step
+and the choice of option), ``helm``
 (configure_helm + Helm.decide, on its 4 Hz schedule, shown per tick), ``dyn``
 (the vehicles), ``rest`` (the runtime's own bookkeeping).
 
@@ -92,7 +93,7 @@ def _stage_times(sim: Simulation, ticks: int, split: dict[str, float] | None = N
     sc = sim.scenario
     wrapped = [(sc, "world_update", "world"), (sim.comms, "exchange", "comms"),
                (sc, "available_options", "inputs"), (sc, "inputs", "inputs"),
-               (sim, "_nod_update", "nod"), (sc, "configure_helm", "helm"),
+               (sim, "_agents_update", "nod"), (sc, "configure_helm", "helm"),
                (sim.helm, "decide", "helm"), (sim.backend, "step", "dyn")]
     parts: dict[str, float] = defaultdict(float)
     inner = [(b, name, b.name) for b in sim.helm.behaviors for name in ("active", "objective")]
