@@ -282,6 +282,24 @@ def _gather(keys: np.ndarray, sent: np.ndarray, ring: np.ndarray, n_z: int, tick
     return owner, index, age, position, heading, speed, option, z, extra
 
 
+@numba.njit(cache=True)
+def _put_required(row: np.ndarray, position: np.ndarray, heading: np.ndarray,
+                  speed: np.ndarray, option: np.ndarray, z: np.ndarray) -> bool:
+    """Write the required fields of every agent's message into a ring row (N, width):
+    x, y (m), heading (deg), speed (m/s), option, then z (N_o values), as float64.
+    Writes nothing and returns False if a position is not finite."""
+    n, n_z = row.shape[0], z.shape[1]
+    for i in range(n):
+        if not (np.isfinite(position[i, 0]) and np.isfinite(position[i, 1])):
+            return False
+    for i in range(n):
+        row[i, 0], row[i, 1] = position[i, 0], position[i, 1]
+        row[i, 2], row[i, 3], row[i, 4] = heading[i], speed[i], option[i]
+        for j in range(n_z):
+            row[i, 5 + j] = z[i, j]
+    return True
+
+
 _FIELD_COLUMNS = {"position": 2, "heading": 1, "speed": 1, "option": 1}
 """Columns of the required fields at the start of a message row (z follows)."""
 
@@ -456,10 +474,10 @@ class CommsModel:
         for f, v in zip(fields, arrays, strict=True):  # everything before writing the slot
             if v.shape != f.shape:
                 raise ValueError(f"messages[{f.name!r}] changed shape to {v.shape}")
-        if not np.isfinite(arrays[0]).all():
-            raise ValueError("messages['position'] must be finite")
         row = self._ring[slot]
-        for f, v in zip(fields, arrays, strict=True):
+        if not _put_required(row, np.asarray(arrays[0], dtype=float), *arrays[1:5]):
+            raise ValueError("messages['position'] must be finite")
+        for f, v in zip(fields[5:], arrays[5:], strict=True):  # the scenario's extras
             if v.ndim == 1:
                 row[:, f.start] = v
             else:
