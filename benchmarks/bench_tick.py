@@ -22,11 +22,15 @@ at least do, per tick:
 
 ``× floors`` is the tick over the sum of the four floors.
 
-    python benchmarks/bench_tick.py [--quick] [--cpu] [--split]
+    python benchmarks/bench_tick.py [--quick] [--cpu] [--split] [--kernels]
 
 ``--split`` adds a line per case with the helm's parts per tick: the scenario's
 ``configure_helm``, each behaviour (``active`` + ``objective``) and the solve (their
 own timers: they also count inside the ``helm`` stage).
+
+``--kernels`` adds a line per case with the time per tick spent inside the compiled
+kernels (as called from Python, the largest first) and what is left: the Python
+around them (``_timing.KernelTimes``).
 
 ``--cpu`` measures the process's CPU time instead of wall time: on a machine shared with
 other work the wall clock counts the time this process waits for a core, the CPU clock
@@ -43,6 +47,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from _timing import KernelTimes
 from scipy.spatial import cKDTree
 
 import console.agents.ivp.helm as helm_module
@@ -183,6 +188,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--quick", action="store_true", help="fewer ticks")
     ap.add_argument("--cpu", action="store_true",
                     help="time with the process's CPU clock instead of the wall clock")
+    ap.add_argument("--kernels", action="store_true",
+                    help="also time the compiled kernels, and the Python around them")
     ap.add_argument("--split", action="store_true",
                     help="also time the helm's parts (configure, each behaviour, the solve)")
     args = ap.parse_args(argv)
@@ -203,18 +210,34 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         split: dict[str, float] = {}
         if args.split:
             _stage_times(sim, ticks, split)
+        if args.kernels:
+            with KernelTimes(clock) as kt:
+                t0 = clock()
+                for _ in range(ticks):
+                    sim.tick()
+                whole = (clock() - t0) / ticks
+            per = {k: v / ticks for k, v in kt.seconds.items() if v > 0}
+            out[f"{name}-{n}"] = {"kernels_ms": {k: v * 1e3 for k, v in per.items()},
+                                  "kernels_whole_ms": whole * 1e3}
         floors = _floors(sim, max(3, ticks // 3))
         floor = sum(floors.values())
         rtf = sim.dt / per_tick
-        out[f"{name}-{n}"] = {"agents": n, "ms_per_tick": per_tick * 1e3, "real_time_factor": rtf,
-                              "stages_ms": {s: v * 1e3 for s, v in stages.items()},
-                              "floors_ms": {s: v * 1e3 for s, v in floors.items()},
-                              "floor_ms": floor * 1e3, "ratio_to_floor": per_tick / floor}
+        out.setdefault(f"{name}-{n}", {}).update({
+            "agents": n, "ms_per_tick": per_tick * 1e3, "real_time_factor": rtf,
+            "stages_ms": {s: v * 1e3 for s, v in stages.items()},
+            "floors_ms": {s: v * 1e3 for s, v in floors.items()},
+            "floor_ms": floor * 1e3, "ratio_to_floor": per_tick / floor})
         print(f"{name:<6}{n:>7}{per_tick * 1e3:>9.3f}{rtf:>8.1f}{floor * 1e3:>8.3f}"
               f"{per_tick / floor:>6.1f}   "
               + " ".join(f"{stages[s] * 1e3:>6.3f}" for s in STAGES))
         print(f"{'':<6}{'':>7}{'floors:':>9} " + ", ".join(
             f"{s} {v * 1e3:.3f}" for s, v in floors.items()))
+        if args.kernels:
+            top = sorted(per.items(), key=lambda kv: -kv[1])
+            print(f"{'':<6}{'':>7}{'kernels:':>9} {kt.total() / ticks * 1e3:.3f} of "
+                  f"{whole * 1e3:.3f} ms (Python around them "
+                  f"{(whole - kt.total() / ticks) * 1e3:.3f}): " + ", ".join(
+                      f"{k.rsplit('.', 1)[-1]} {v * 1e3:.3f}" for k, v in top[:8]))
         if split:
             out[f"{name}-{n}"]["helm_split_ms"] = {k: v * 1e3 for k, v in split.items()}
             print(f"{'':<6}{'':>7}{'helm:':>9} " + ", ".join(
