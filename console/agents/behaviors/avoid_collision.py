@@ -69,7 +69,7 @@ def _fold_worst(position: np.ndarray, owner: np.ndarray, c_pos: np.ndarray,
                 speed_max: np.ndarray, units: np.ndarray, fractions: np.ndarray,
                 ramp: np.ndarray, dest: np.ndarray, h: float, eps: float, zero: float,
                 lo: float, inv_span: float, one: float, flat: float, grid: np.ndarray
-                ) -> None:
+                ) -> bool:
     """grid[dest[e]] = min(grid[dest[e]], u_e) over the report rows e = ``rows``, with the
     range-folded CPA utility u = flat · (1 − ramp · (1 − x)), x = clip((cpa − lo) ·
     inv_span, 0, 1), over every course (unit vectors ``units`` (C, 2)) and speed
@@ -81,11 +81,13 @@ def _fold_worst(position: np.ndarray, owner: np.ndarray, c_pos: np.ndarray,
     computes (h, eps, zero … flat are float32). The inner loop runs over one (course)
     row of speeds with everything else hoisted, which lets it vectorise; it divides
     only by |w|² ≥ eps, so numpy's error model (no zero-division check) changes nothing.
+    Returns True if a utility came out NaN (a non-finite report came in).
     """
     C, S = units.shape[0], fractions.shape[0]
     pu = np.empty(C, dtype=np.float32)
     m2vu = np.empty(C, dtype=np.float32)
     speed = np.empty(S, dtype=np.float32)
+    nan = False
     for e in range(rows.shape[0]):
         r, i = rows[e], owner[rows[e]]
         hdg = np.radians(c_heading[r])
@@ -105,6 +107,8 @@ def _fold_worst(position: np.ndarray, owner: np.ndarray, c_pos: np.ndarray,
                 was = row[k]
                 # np.minimum, a NaN on either side staying; a select, so the loop vectorises
                 row[k] = u if (u < was or u != u) else was
+                nan |= u != u
+    return nan
 
 
 class AvoidCollision(Behavior):
@@ -228,12 +232,13 @@ class AvoidCollision(Behavior):
         grid = np.full((len(agents), C, S), FLAT, dtype=np.float32)
         f = np.float32  # the arithmetic of the fold, as numpy's in-place float32 ops round it
         lo, span = self.min_util_cpa_dist, self.max_util_cpa_dist - self.min_util_cpa_dist
-        _fold_worst(ctx.position, c.owner, c.position, c.heading, c.speed, rows,
-                    ctx.speed_max, _course_units(ctx.domain), ctx.domain.speed_fractions,
-                    self.range_ramp(rng), slot[c.owner[rows]], f(self.cpa_horizon_s),
-                    f(1e-12), f(0.0), f(lo), f(1.0 / span), f(1.0), f(FLAT), grid)
-        # The utilities lie in [0, 100] unless a NaN came in: a finite sum proves them
-        # finite for far less than the constructor's scan, which then names the fault.
-        if not np.isfinite(np.add.reduce(grid, axis=None)):
+        nan = _fold_worst(ctx.position, c.owner, c.position, c.heading, c.speed, rows,
+                          ctx.speed_max, _course_units(ctx.domain),
+                          ctx.domain.speed_fractions, self.range_ramp(rng),
+                          slot[c.owner[rows]], f(self.cpa_horizon_s), f(1e-12), f(0.0),
+                          f(lo), f(1.0 / span), f(1.0), f(FLAT), grid)
+        # The utilities lie in [0, 100] unless a NaN came in; then the constructor's
+        # scan names the fault.
+        if nan:
             return Objective.of_grid(grid)
         return Objective.unchecked(grid=grid)
