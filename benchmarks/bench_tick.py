@@ -20,7 +20,9 @@ at least do, per tick:
 * ``helm``: one float32 multiply-add per active behaviour over the (N, C, S) grid plus
   the argmax, divided by the ticks per decision (helm period / dt).
 
-``× floors`` is the tick over the sum of the four floors.
+``× floors`` is the tick over the sum of the four floors. The tick (``ms/tick``) is
+timed without the stage timers (the best of three batches); ``rest`` is what the
+stages, timed in other batches, leave of it.
 
     python benchmarks/bench_tick.py [--quick] [--cpu] [--split] [--kernels]
 
@@ -206,7 +208,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             sim.tick()
         ticks = max(10, (60 if args.quick else 300) // max(1, n // 50))
         runs = [_stage_times(sim, max(1, ticks // 3)) for _ in range(3)]
-        per_tick, stages = min(runs, key=lambda r: r[0])
+        _, stages = min(runs, key=lambda r: r[0])
+        # The tick itself is timed without the stage timers, which cost two clock reads
+        # a stage (a CPU-clock read is a system call, a few µs on this machine); their
+        # cost stays inside the stages, so ``rest`` is what the stages leave of it.
+        per_tick = _best(sim.tick, max(1, ticks // 3))
+        stages["rest"] = per_tick - sum(v for k, v in stages.items() if k != "rest")
         split: dict[str, float] = {}
         if args.split:
             _stage_times(sim, ticks, split)
