@@ -346,3 +346,18 @@ def test_neighbour_sums_are_over_each_holders_reports() -> None:
     np.testing.assert_array_equal(c.neighbor_sum(c.z), expected)
     np.testing.assert_array_equal(y, [2.0, 8.0, 2.0])
     np.testing.assert_array_equal(c.neighbor_sum(c.speed), [1.0, 2.0, 1.0])
+
+
+def test_a_non_finite_position_is_refused_and_the_tick_can_be_sent_again() -> None:
+    model, rng = CommsModel(2, CommsConfig(comm_range=50.0), dt=0.1), np.random.default_rng(0)
+    msgs = {"position": np.array([[0.0, 0.0], [10.0, 0.0]]), "heading": np.array([0.0, 90.0]),
+            "speed": np.array([1.0, 2.0]), "option": np.array([0, 1]),
+            "z": np.array([[0.5, -0.5], [-0.25, 0.25]])}
+    model.exchange(0, msgs, rng)
+    bad = dict(msgs, position=np.array([[0.0, 0.0], [np.nan, 0.0]]), heading=np.array([7.0, 7.0]))
+    with pytest.raises(ValueError, match="position"):
+        model.exchange(1, bad, rng)
+    # The refusal did not advance the clock: the same tick goes through afterwards.
+    c = model.exchange(1, msgs, rng).contacts
+    assert c.heading.tolist() == [90.0, 0.0] and c.position.tolist() == [[10.0, 0.0], [0.0, 0.0]]
+    assert c.option.tolist() == [1, 0] and c.z.tolist() == [[-0.25, 0.25], [0.5, -0.5]]
