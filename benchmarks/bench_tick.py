@@ -5,7 +5,8 @@ range-limited comms scaled for a mean degree of about 8), and the HVU mission wi
 50 protectors (five behaviours: Voronoi, Voronoi-cell search, loiter Voronoi, intercept,
 collision avoidance). Each figure is sim seconds per wall second (> 1: faster than real
 time), with the time per tick split by stage: ``world`` (scenario rules), ``comms`` (the
-exchange), ``inputs`` (available options and f_opt), ``nod`` (the NOD step), ``helm``
+exchange), ``inputs`` (available options and f_opt), ``nod`` (the agents stage: the NOD step
+and the choice of option), ``helm``
 (configure_helm + Helm.decide, on its 4 Hz schedule, shown per tick), ``dyn``
 (the vehicles), ``rest`` (the runtime's own bookkeeping).
 
@@ -19,13 +20,19 @@ at least do, per tick:
 * ``helm``: one float32 multiply-add per active behaviour over the (N, C, S) grid plus
   the argmax, divided by the ticks per decision (helm period / dt).
 
-``× floors`` is the tick over the sum of the four floors.
+``× floors`` is the tick over the sum of the four floors. The tick (``ms/tick``) is
+timed without the stage timers (the best of three batches); ``rest`` is what the
+stages, timed in other batches, leave of it.
 
-    python benchmarks/bench_tick.py [--quick] [--cpu] [--split]
+    python benchmarks/bench_tick.py [--quick] [--cpu] [--split] [--kernels]
 
 ``--split`` adds a line per case with the helm's parts per tick: the scenario's
 ``configure_helm``, each behaviour (``active`` + ``objective``) and the solve (their
 own timers: they also count inside the ``helm`` stage).
+
+``--kernels`` adds a line per case with the time per tick spent inside the compiled
+kernels (as called from Python, the largest first) and what is left: the Python
+around them (``_timing.KernelTimes``).
 
 ``--cpu`` measures the process's CPU time instead of wall time: on a machine shared with
 other work the wall clock counts the time this process waits for a core, the CPU clock
@@ -42,6 +49,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from _timing import KernelTimes
 from scipy.spatial import cKDTree
 
 import console.agents.ivp.helm as helm_module
@@ -92,7 +100,7 @@ def _stage_times(sim: Simulation, ticks: int, split: dict[str, float] | None = N
     sc = sim.scenario
     wrapped = [(sc, "world_update", "world"), (sim.comms, "exchange", "comms"),
                (sc, "available_options", "inputs"), (sc, "inputs", "inputs"),
-               (sim, "_nod_update", "nod"), (sc, "configure_helm", "helm"),
+               (sim, "_agents_update", "nod"), (sc, "configure_helm", "helm"),
                (sim.helm, "decide", "helm"), (sim.backend, "step", "dyn")]
     parts: dict[str, float] = defaultdict(float)
     inner = [(b, name, b.name) for b in sim.helm.behaviors for name in ("active", "objective")]
@@ -182,6 +190,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--quick", action="store_true", help="fewer ticks")
     ap.add_argument("--cpu", action="store_true",
                     help="time with the process's CPU clock instead of the wall clock")
+    ap.add_argument("--kernels", action="store_true",
+                    help="also time the compiled kernels, and the Python around them")
     ap.add_argument("--split", action="store_true",
                     help="also time the helm's parts (configure, each behaviour, the solve)")
     args = ap.parse_args(argv)
@@ -198,22 +208,43 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             sim.tick()
         ticks = max(10, (60 if args.quick else 300) // max(1, n // 50))
         runs = [_stage_times(sim, max(1, ticks // 3)) for _ in range(3)]
-        per_tick, stages = min(runs, key=lambda r: r[0])
+        _, stages = min(runs, key=lambda r: r[0])
+        # The tick itself is timed without the stage timers, which cost two clock reads
+        # a stage (a CPU-clock read is a system call, a few µs on this machine); their
+        # cost stays inside the stages, so ``rest`` is what the stages leave of it.
+        per_tick = _best(sim.tick, max(1, ticks // 3))
+        stages["rest"] = per_tick - sum(v for k, v in stages.items() if k != "rest")
         split: dict[str, float] = {}
         if args.split:
             _stage_times(sim, ticks, split)
+        if args.kernels:
+            with KernelTimes(clock) as kt:
+                t0 = clock()
+                for _ in range(ticks):
+                    sim.tick()
+                whole = (clock() - t0) / ticks
+            per = {k: v / ticks for k, v in kt.seconds.items() if v > 0}
+            out[f"{name}-{n}"] = {"kernels_ms": {k: v * 1e3 for k, v in per.items()},
+                                  "kernels_whole_ms": whole * 1e3}
         floors = _floors(sim, max(3, ticks // 3))
         floor = sum(floors.values())
         rtf = sim.dt / per_tick
-        out[f"{name}-{n}"] = {"agents": n, "ms_per_tick": per_tick * 1e3, "real_time_factor": rtf,
-                              "stages_ms": {s: v * 1e3 for s, v in stages.items()},
-                              "floors_ms": {s: v * 1e3 for s, v in floors.items()},
-                              "floor_ms": floor * 1e3, "ratio_to_floor": per_tick / floor}
+        out.setdefault(f"{name}-{n}", {}).update({
+            "agents": n, "ms_per_tick": per_tick * 1e3, "real_time_factor": rtf,
+            "stages_ms": {s: v * 1e3 for s, v in stages.items()},
+            "floors_ms": {s: v * 1e3 for s, v in floors.items()},
+            "floor_ms": floor * 1e3, "ratio_to_floor": per_tick / floor})
         print(f"{name:<6}{n:>7}{per_tick * 1e3:>9.3f}{rtf:>8.1f}{floor * 1e3:>8.3f}"
               f"{per_tick / floor:>6.1f}   "
               + " ".join(f"{stages[s] * 1e3:>6.3f}" for s in STAGES))
         print(f"{'':<6}{'':>7}{'floors:':>9} " + ", ".join(
             f"{s} {v * 1e3:.3f}" for s, v in floors.items()))
+        if args.kernels:
+            top = sorted(per.items(), key=lambda kv: -kv[1])
+            print(f"{'':<6}{'':>7}{'kernels:':>9} {kt.total() / ticks * 1e3:.3f} of "
+                  f"{whole * 1e3:.3f} ms (Python around them "
+                  f"{(whole - kt.total() / ticks) * 1e3:.3f}): " + ", ".join(
+                      f"{k.rsplit('.', 1)[-1]} {v * 1e3:.3f}" for k, v in top[:8]))
         if split:
             out[f"{name}-{n}"]["helm_split_ms"] = {k: v * 1e3 for k, v in split.items()}
             print(f"{'':<6}{'':>7}{'helm:':>9} " + ", ".join(
