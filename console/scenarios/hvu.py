@@ -424,7 +424,10 @@ class HVUScenario(Scenario[HVUConfig]):
             jitter = self.rng.uniform(-0.25, 0.25) * c.intrusion_interval
             self.next_intrusion = sim.t + c.intrusion_interval + jitter
         hx, hy = self.hvu_xy
-        pos = sim.position
+        # Interrogating is the intercept task: only a protector holding intercept, and
+        # only of a target the HVU broadcasts, interrogates (a patrolling boat passing an
+        # intruder it has not been told of does not).
+        guards = sim.position[sim.option == INTERCEPT]
         for t in list(self.intruders):
             if t.scripted and not t.outbound:
                 t.heading = _bearing(hx + t.aim[0] - t.x, hy + t.aim[1] - t.y)
@@ -432,7 +435,8 @@ class HVUScenario(Scenario[HVUConfig]):
             t.x += t.speed * math.sin(rad) * dt
             t.y += t.speed * math.cos(rad) * dt
             rng_hvu = math.hypot(t.x - hx, t.y - hy)
-            near = np.min(np.hypot(pos[:, 0] - t.x, pos[:, 1] - t.y))
+            near = (np.min(np.hypot(guards[:, 0] - t.x, guards[:, 1] - t.y))
+                    if t.known and len(guards) else math.inf)
             t.near_time = t.near_time + dt if near <= c.interrogate_radius else 0.0
             if not t.interrogated and t.near_time >= c.interrogate_time:
                 t.interrogated = True
