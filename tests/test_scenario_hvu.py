@@ -299,3 +299,41 @@ def test_mean_by_option_is_the_battery_figures_bottom_panel() -> None:
     np.testing.assert_allclose(mean_by_option(level, opt, LOITER), [70.0, 50.0])
     with pytest.raises(ValueError, match="shape"):
         mean_by_option(level, opt[:1], PATROL)
+
+
+def test_only_an_interceptor_interrogates_and_only_a_known_target() -> None:
+    """Interrogating is the intercept task. An intruder parked beside a patrolling boat
+    but outside the patrol region (not broadcast) is never interrogated; once inside the
+    region it becomes known, a protector chooses intercept and interrogates it."""
+    sim = Simulation(make_scenario("hvu", overrides={"scripted_intruders": "false"}), seed=2)
+    for _ in range(30):
+        sim.tick()
+    sc = sim.scenario
+    c = sc.config
+    hx, hy = sc.hvu_xy
+    # Stationary, just outside the region, on the bearing of the boat farthest out.
+    far = int(np.argmax(np.hypot(*(sim.position - sc.hvu_xy).T)))
+    ux, uy = (sim.position[far] - sc.hvu_xy) / np.hypot(*(sim.position[far] - sc.hvu_xy))
+    r = c.patrol_radius + 5.0
+    sim.apply(AddIntruder(x=float(hx + r * ux), y=float(hy + r * uy), heading=0.0, speed=0.0))
+    t = sc.intruders[-1]
+    near_s = 0.0
+    for _ in range(int(60.0 / sim.dt)):
+        sim.tick()
+        t.x, t.y = sc.hvu_xy[0] + r * ux, sc.hvu_xy[1] + r * uy  # stays put beside the HVU
+        near = np.min(np.hypot(*(sim.position - [t.x, t.y]).T))
+        near_s += sim.dt * (near <= c.interrogate_radius)
+        assert not t.known and not t.interrogated
+        assert not np.any(sim.option == INTERCEPT)
+    assert near_s >= c.interrogate_time, "no boat came near: the test would not fail"
+    # Inside the region: known, intercepted and interrogated by an interceptor.
+    r = c.patrol_radius - 20.0
+    chosen = False
+    for _ in range(int(120.0 / sim.dt)):
+        sim.tick()
+        if not t.outbound:
+            t.x, t.y = sc.hvu_xy[0] + r * ux, sc.hvu_xy[1] + r * uy
+        chosen |= bool(np.any(sim.option == INTERCEPT))
+        if t.interrogated:
+            break
+    assert t.interrogated and chosen
