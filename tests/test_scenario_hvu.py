@@ -218,11 +218,11 @@ def test_cli_run_writes_metrics_and_plots(tmp_path, capsys) -> None:
 
 
 @pytest.mark.parametrize(("couplings", "holds", "breaks"),
-                         [("tuned", 1.0, 1.6), ("hessian", 1.6, 1.8)])
+                         [("tuned", 1.0, 1.6), ("hessian", 1.2, 1.35)])
 def test_dissensus_margin_against_common_mode_input(couplings: str, holds: float,
                                                     breaks: float) -> None:
     """A 4/3 split on the complete graph survives a uniform push toward loiter up to a
-    bound (tuned: ≈ 1.31, Hessian: ≈ 1.69): the bound behind the choice of η1
+    bound (tuned: ≈ 1.31, Hessian: ≈ 1.27): the bound behind the choice of η1
     (docs/hvu.md)."""
     from console.agents import OpinionNetwork
     from console.agents.graphs import complete

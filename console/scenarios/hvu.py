@@ -97,7 +97,7 @@ class HVUConfig:
         "hessian", help="hessian: γ from the Hessian of the battery-variance cost "
                         "(paper §VI, the dissensus mirror); tuned: the gamma below")
     d: float = nod_param("d", 1.0, help="resistance d")
-    hessian_attention: float = param(2.0, unit="1/s", min=0.1, max=20.0,
+    hessian_attention: float = param(1.5, unit="1/s", min=0.1, max=20.0,
                                      help="couplings = hessian: the attention u "
                                           "(α = d / u, γ = −η H_ik / u)")
     alpha: float = nod_param("alpha", 0.2,
