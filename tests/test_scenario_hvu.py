@@ -13,7 +13,14 @@ from console.commands import AddIntruder, CommandError, Signal
 from console.runtime import Simulation
 from console.scenarios import ConfigError, check_scenario, make_config, make_scenario
 from console.scenarios.config import to_toml
-from console.scenarios.hvu import INTERCEPT, LOITER, PATROL, HVUConfig, HVUScenario
+from console.scenarios.hvu import (
+    INTERCEPT,
+    LOITER,
+    PATROL,
+    HVUConfig,
+    HVUScenario,
+    centralized_team,
+)
 
 
 def test_hvu_conforms() -> None:
@@ -337,3 +344,35 @@ def test_only_an_interceptor_interrogates_and_only_a_known_target() -> None:
         if t.interrogated:
             break
     assert t.interrogated and chosen
+
+
+def test_a_second_boat_joins_the_intercept_within_the_decision_window() -> None:
+    """The one-boat teams of the 20-seed evaluation (seed 15 at 1,757 s: the closest boat
+    7 m from the target, the next, a loiterer, 56 m, five within J_max, κ ≈ 0.27): on the
+    fleet's complete graph, from a settled 4/3 patrol/loiter split, the two cheapest boats
+    hold intercept ``decision_window`` s after the target appears. With the former
+    attention (u = 2 /s) the loiterer's opinion had not yet overtaken its loiter opinion
+    and the team was one boat."""
+    from console.agents import OpinionNetwork
+    from console.agents.graphs import complete
+    from console.scenarios.hvu import _hvu_inputs
+
+    sc = make_scenario("hvu")
+    c = sc.config
+    n = c.protectors
+    p = sc.nod_params()
+    battery = 1.0 - 0.27 + np.linspace(-0.02, 0.02, n)
+    gain = c.eta1 * sc.dkappa_dz
+    no_target = _hvu_inputs(battery, gain, np.full(n, np.inf), c.j_min, c.j_max, c.f_max)
+    z0 = np.where(np.arange(n) % 2 == 0, 0.5, -0.5)
+    split = OpinionNetwork(complete(n), p, 2).simulate(
+        np.column_stack([z0, -z0]), None, no_target[:, :2], t_end=60.0, dt=0.05).Z[-1]
+    assert (split[0::2, PATROL] > 0).all() and (split[1::2, LOITER] > 0).all()
+    J = np.array([7.0, 56.0, 64.0, 64.0, 68.0, 80.0, 120.0])
+    b = _hvu_inputs(battery, gain, J, c.j_min, c.j_max, c.f_max)
+    Z = OpinionNetwork(complete(n), p, 3).simulate(
+        np.column_stack([split, np.zeros(n)]), None, b, t_end=c.decision_window,
+        dt=0.05).Z[-1]
+    team = np.flatnonzero(Z.argmax(axis=1) == INTERCEPT).tolist()
+    assert team == [0, 1]
+    assert sorted(centralized_team(J, len(team))) == team
