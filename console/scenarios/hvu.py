@@ -99,7 +99,8 @@ class HVUConfig:
     d: float = nod_param("d", 1.0, help="resistance d")
     hessian_attention: float = param(1.5, unit="1/s", min=0.1, max=20.0,
                                      help="couplings = hessian: the attention u "
-                                          "(α = d / u, γ = −η H_ik / u)")
+                                          "(α = d / u, γ = −η H_ik / u); sets the size of "
+                                          "the saturated opinions, not the linear flow")
     alpha: float = nod_param("alpha", 0.2,
                              help="self same-option coupling α (couplings = tuned)")
     beta: float = nod_param("beta", 0.0, help="self cross-option coupling β")
@@ -133,7 +134,8 @@ class HVUConfig:
     intruder_start_range: float = param(230.0, unit="m", min=10.0, max=5000.0,
                                         help="scripted intruders start this far from the HVU")
     interrogate_radius: float = param(15.0, unit="m", min=1.0, max=200.0,
-                                      help="a protector this close interrogates an intruder")
+                                      help="a protector holding intercept this close to a "
+                                           "known target interrogates it")
     interrogate_time: float = param(5.0, unit="s", min=0.0, max=600.0,
                                     help="time within the radius to complete an interrogation")
     decision_window: float = param(10.0, unit="s", min=0.0, max=600.0,
