@@ -13,7 +13,14 @@ from console.commands import AddIntruder, CommandError, Signal
 from console.runtime import Simulation
 from console.scenarios import ConfigError, check_scenario, make_config, make_scenario
 from console.scenarios.config import to_toml
-from console.scenarios.hvu import INTERCEPT, LOITER, PATROL, HVUConfig, HVUScenario
+from console.scenarios.hvu import (
+    INTERCEPT,
+    LOITER,
+    PATROL,
+    HVUConfig,
+    HVUScenario,
+    centralized_team,
+)
 
 
 def test_hvu_conforms() -> None:
@@ -218,11 +225,11 @@ def test_cli_run_writes_metrics_and_plots(tmp_path, capsys) -> None:
 
 
 @pytest.mark.parametrize(("couplings", "holds", "breaks"),
-                         [("tuned", 1.0, 1.6), ("hessian", 1.6, 1.8)])
+                         [("tuned", 1.0, 1.6), ("hessian", 1.2, 1.35)])
 def test_dissensus_margin_against_common_mode_input(couplings: str, holds: float,
                                                     breaks: float) -> None:
     """A 4/3 split on the complete graph survives a uniform push toward loiter up to a
-    bound (tuned: ≈ 1.31, Hessian: ≈ 1.69): the bound behind the choice of η1
+    bound (tuned: ≈ 1.31, Hessian: ≈ 1.27): the bound behind the choice of η1
     (docs/hvu.md)."""
     from console.agents import OpinionNetwork
     from console.agents.graphs import complete
@@ -299,3 +306,73 @@ def test_mean_by_option_is_the_battery_figures_bottom_panel() -> None:
     np.testing.assert_allclose(mean_by_option(level, opt, LOITER), [70.0, 50.0])
     with pytest.raises(ValueError, match="shape"):
         mean_by_option(level, opt[:1], PATROL)
+
+
+def test_only_an_interceptor_interrogates_and_only_a_known_target() -> None:
+    """Interrogating is the intercept task. An intruder parked beside a patrolling boat
+    but outside the patrol region (not broadcast) is never interrogated; once inside the
+    region it becomes known, a protector chooses intercept and interrogates it."""
+    sim = Simulation(make_scenario("hvu", overrides={"scripted_intruders": "false"}), seed=2)
+    for _ in range(30):
+        sim.tick()
+    sc = sim.scenario
+    c = sc.config
+    hx, hy = sc.hvu_xy
+    # Stationary, just outside the region, on the bearing of the boat farthest out.
+    far = int(np.argmax(np.hypot(*(sim.position - sc.hvu_xy).T)))
+    ux, uy = (sim.position[far] - sc.hvu_xy) / np.hypot(*(sim.position[far] - sc.hvu_xy))
+    r = c.patrol_radius + 5.0
+    sim.apply(AddIntruder(x=float(hx + r * ux), y=float(hy + r * uy), heading=0.0, speed=0.0))
+    t = sc.intruders[-1]
+    near_s = 0.0
+    for _ in range(int(60.0 / sim.dt)):
+        sim.tick()
+        t.x, t.y = sc.hvu_xy[0] + r * ux, sc.hvu_xy[1] + r * uy  # stays put beside the HVU
+        near = np.min(np.hypot(*(sim.position - [t.x, t.y]).T))
+        near_s += sim.dt * (near <= c.interrogate_radius)
+        assert not t.known and not t.interrogated
+        assert not np.any(sim.option == INTERCEPT)
+    assert near_s >= c.interrogate_time, "no boat came near: the test would not fail"
+    # Inside the region: known, intercepted and interrogated by an interceptor.
+    r = c.patrol_radius - 20.0
+    chosen = False
+    for _ in range(int(120.0 / sim.dt)):
+        sim.tick()
+        if not t.outbound:
+            t.x, t.y = sc.hvu_xy[0] + r * ux, sc.hvu_xy[1] + r * uy
+        chosen |= bool(np.any(sim.option == INTERCEPT))
+        if t.interrogated:
+            break
+    assert t.interrogated and chosen
+
+
+def test_a_second_boat_joins_the_intercept_within_the_decision_window() -> None:
+    """The one-boat teams of the 20-seed evaluation (seed 15 at 1,757 s: the closest boat
+    7 m from the target, the next, a loiterer, 56 m, five within J_max, κ ≈ 0.27): on the
+    fleet's complete graph, from a settled 4/3 patrol/loiter split, the two cheapest boats
+    hold intercept ``decision_window`` s after the target appears. With the former
+    attention (u = 2 /s) the loiterer's opinion had not yet overtaken its loiter opinion
+    and the team was one boat."""
+    from console.agents import OpinionNetwork
+    from console.agents.graphs import complete
+    from console.scenarios.hvu import _hvu_inputs
+
+    sc = make_scenario("hvu")
+    c = sc.config
+    n = c.protectors
+    p = sc.nod_params()
+    battery = 1.0 - 0.27 + np.linspace(-0.02, 0.02, n)
+    gain = c.eta1 * sc.dkappa_dz
+    no_target = _hvu_inputs(battery, gain, np.full(n, np.inf), c.j_min, c.j_max, c.f_max)
+    z0 = np.where(np.arange(n) % 2 == 0, 0.5, -0.5)
+    split = OpinionNetwork(complete(n), p, 2).simulate(
+        np.column_stack([z0, -z0]), None, no_target[:, :2], t_end=60.0, dt=0.05).Z[-1]
+    assert (split[0::2, PATROL] > 0).all() and (split[1::2, LOITER] > 0).all()
+    J = np.array([7.0, 56.0, 64.0, 64.0, 68.0, 80.0, 120.0])
+    b = _hvu_inputs(battery, gain, J, c.j_min, c.j_max, c.f_max)
+    Z = OpinionNetwork(complete(n), p, 3).simulate(
+        np.column_stack([split, np.zeros(n)]), None, b, t_end=c.decision_window,
+        dt=0.05).Z[-1]
+    team = np.flatnonzero(Z.argmax(axis=1) == INTERCEPT).tolist()
+    assert team == [0, 1]
+    assert sorted(centralized_team(J, len(team))) == team

@@ -97,9 +97,10 @@ class HVUConfig:
         "hessian", help="hessian: γ from the Hessian of the battery-variance cost "
                         "(paper §VI, the dissensus mirror); tuned: the gamma below")
     d: float = nod_param("d", 1.0, help="resistance d")
-    hessian_attention: float = param(2.0, unit="1/s", min=0.1, max=20.0,
+    hessian_attention: float = param(1.5, unit="1/s", min=0.1, max=20.0,
                                      help="couplings = hessian: the attention u "
-                                          "(α = d / u, γ = −η H_ik / u)")
+                                          "(α = d / u, γ = −η H_ik / u); sets the size of "
+                                          "the saturated opinions, not the linear flow")
     alpha: float = nod_param("alpha", 0.2,
                              help="self same-option coupling α (couplings = tuned)")
     beta: float = nod_param("beta", 0.0, help="self cross-option coupling β")
@@ -133,7 +134,8 @@ class HVUConfig:
     intruder_start_range: float = param(230.0, unit="m", min=10.0, max=5000.0,
                                         help="scripted intruders start this far from the HVU")
     interrogate_radius: float = param(15.0, unit="m", min=1.0, max=200.0,
-                                      help="a protector this close interrogates an intruder")
+                                      help="a protector holding intercept this close to a "
+                                           "known target interrogates it")
     interrogate_time: float = param(5.0, unit="s", min=0.0, max=600.0,
                                     help="time within the radius to complete an interrogation")
     decision_window: float = param(10.0, unit="s", min=0.0, max=600.0,
@@ -424,7 +426,10 @@ class HVUScenario(Scenario[HVUConfig]):
             jitter = self.rng.uniform(-0.25, 0.25) * c.intrusion_interval
             self.next_intrusion = sim.t + c.intrusion_interval + jitter
         hx, hy = self.hvu_xy
-        pos = sim.position
+        # Interrogating is the intercept task: only a protector holding intercept, and
+        # only of a target the HVU broadcasts, interrogates (a patrolling boat passing an
+        # intruder it has not been told of does not).
+        guards = sim.position[sim.option == INTERCEPT]
         for t in list(self.intruders):
             if t.scripted and not t.outbound:
                 t.heading = _bearing(hx + t.aim[0] - t.x, hy + t.aim[1] - t.y)
@@ -432,7 +437,8 @@ class HVUScenario(Scenario[HVUConfig]):
             t.x += t.speed * math.sin(rad) * dt
             t.y += t.speed * math.cos(rad) * dt
             rng_hvu = math.hypot(t.x - hx, t.y - hy)
-            near = np.min(np.hypot(pos[:, 0] - t.x, pos[:, 1] - t.y))
+            near = (np.min(np.hypot(guards[:, 0] - t.x, guards[:, 1] - t.y))
+                    if t.known and len(guards) else math.inf)
             t.near_time = t.near_time + dt if near <= c.interrogate_radius else 0.0
             if not t.interrogated and t.near_time >= c.interrogate_time:
                 t.interrogated = True
