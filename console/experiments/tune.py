@@ -307,6 +307,7 @@ def plot_loss(chains: Sequence[Chain], path: Any, *, metric: str, maximize: bool
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     sign = -1.0 if maximize else 1.0
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
@@ -322,6 +323,7 @@ def plot_loss(chains: Sequence[Chain], path: Any, *, metric: str, maximize: bool
         ax.fill_between(it, lo, hi, color=line.get_color(), alpha=0.15)
     if baseline is not None:
         ax.axhline(baseline[1], color="k", ls="--", label=baseline[0])
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # iterations are whole
     ax.set_xlabel("VPG iteration")
     ax.set_ylabel(metric)
     ax.set_title(f"VPG: {metric} at the policy mean (band: perturbations)", fontsize=10)
