@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -63,14 +64,9 @@ def analyse(n: int, edges: list[list[int]], nod: dict[str, Any], n_options: int,
     params = NODParams(d=float(nod["d"]), u=float(nod.get("u", 1.0)),
                        alpha=float(nod["alpha"]), beta=float(nod["beta"]),
                        gamma=float(nod["gamma"]), delta=float(nod["delta"]))
-    try:
-        crit = critical_attention(A, params)
-    except ValueError as exc:
-        out["error"] = str(exc)
-        out["title"] = "no bifurcation"
+    crit = _critical(out, lambda: critical_attention(A, params))
+    if crit is None:
         return out
-    out["u_star"] = float(crit.u_star)
-    out["mode"] = crit.mode
     out["title"] = f"{crit.mode}, λ = {crit.eigenvalue:.3g}, {len(edges)} links"
     if n > max_agents:
         out["title"] += f" (branches drawn up to {max_agents} agents)"
@@ -89,6 +85,21 @@ def analyse(n: int, edges: list[list[int]], nod: dict[str, Any], n_options: int,
     return out
 
 
+def _critical(out: dict[str, Any], compute: Callable[[], Any]) -> Any:
+    """Run ``compute`` (a critical-attention analysis); put its u* and mode in ``out``
+    and return it, or, if it refuses the model (ValueError), put the reason in ``out``
+    and return None."""
+    try:
+        crit = compute()
+    except ValueError as exc:
+        out["error"] = str(exc)
+        out["title"] = "no bifurcation"
+        return None
+    out["u_star"] = float(crit.u_star)
+    out["mode"] = crit.mode
+    return crit
+
+
 def _analyse_pairs(A: sp.csr_matrix, edges: list[list[int]], nod: dict[str, Any],
                    n_options: int, out: dict[str, Any]) -> dict[str, Any]:
     """u* and the critical mode from the option-pair matrices the model integrates
@@ -96,15 +107,10 @@ def _analyse_pairs(A: sp.csr_matrix, edges: list[list[int]], nod: dict[str, Any]
     as ``axis`` (so the fleet's amplitude ⟨Z, φ⟩ shows), w in ``direction``; no branches
     (their continuation is the homogeneous model's)."""
     eye = np.eye(n_options).tolist()
-    try:
-        crit = pair_critical_attention(A, nod.get("self_coupling", eye),
-                                       nod.get("neighbour_coupling", eye), float(nod["d"]))
-    except ValueError as exc:
-        out["error"] = str(exc)
-        out["title"] = "no bifurcation"
+    crit = _critical(out, lambda: pair_critical_attention(
+        A, nod.get("self_coupling", eye), nod.get("neighbour_coupling", eye), float(nod["d"])))
+    if crit is None:
         return out
-    out["u_star"] = float(crit.u_star)
-    out["mode"] = crit.mode
     out["direction"] = crit.direction.tolist()
     out["axis"] = np.outer(crit.agents, crit.direction)  # φ: the critical mode, (N, N_o)
     out["title"] = (f"option-pair couplings: {crit.mode}, λ = {crit.eigenvalue:.3g}, "
