@@ -367,5 +367,5 @@ def test_switch_to_hvu_and_an_intruder_raises_intercept_opinion(
     py = p1[1] - (target[1] - w1[1]) / s
     click_until_dropped(px, py)
     wait_until(lambda: float(runner.sim.Z[:, intercept].max()) > max(z_before, 0.0) + 0.2,
-               40, "some protector's intercept opinion to rise")
+               LOADED_S, "some protector's intercept opinion to rise")
     shot(page, "07-hvu-intercept")
