@@ -67,7 +67,7 @@ argmax (an agent without a grid term takes its best course and best speed exactl
 _NOD_LIMITS: dict[str, tuple[float, float]] = {
     key: (r.min, r.max) for key, r in cfg.NOD_RANGES.items()}
 """What ``SetNOD`` accepts for each key (``console.scenarios.config.NOD_RANGES``)."""
-_HOMOGENEOUS_COUPLINGS = ("alpha", "beta", "gamma", "delta")
+HOMOGENEOUS_COUPLINGS = ("alpha", "beta", "gamma", "delta")
 """The homogeneous couplings, which option-pair matrices replace (``AgentParams.pairs``)."""
 
 
@@ -418,7 +418,7 @@ class Simulation:
                 raise CommandError(
                     f"unknown NOD parameter {key!r}; known: "
                     f"{', '.join([*_NOD_LIMITS, 'dynamic_attention'])}")
-            if key in _HOMOGENEOUS_COUPLINGS and staged.pairs is not None:
+            if key in HOMOGENEOUS_COUPLINGS and staged.pairs is not None:
                 fields = ", ".join(self.scenario.coupling_fields) or "its config"
                 raise CommandError(
                     f"{key}: not read here: {self.scenario.name} integrates option-pair "

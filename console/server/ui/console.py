@@ -55,6 +55,7 @@ from console.commands import (
     Warp,
 )
 from console.messages import ScenarioInfo
+from console.runtime import HOMOGENEOUS_COUPLINGS
 from console.scenarios.config import FieldInfo
 from console.server.background import BackgroundLoop
 from console.server.static import stylesheet_html
@@ -367,7 +368,7 @@ class ConsoleUI:
         params = self._parameters()
         fleet = params["nod"]["fleet"] if params else {}
         pairs = "neighbour_coupling" in fleet
-        for key in controls.HOMOGENEOUS_COUPLINGS:
+        for key in HOMOGENEOUS_COUPLINGS:
             self._nod_sliders[key].visible = not pairs
         self.pair_note.visible = pairs
         fields = list(self._info.coupling_fields) if self._info is not None else []

@@ -33,8 +33,6 @@ def _nod_control(key: str) -> tuple[str, str, float, float, float]:
 NOD_CONTROLS: tuple[tuple[str, str, float, float, float], ...] = tuple(
     _nod_control(key)
     for key in ("d", "u", "u_min", "u_max", "u_th", "tau_u", "alpha", "beta", "gamma", "delta"))
-HOMOGENEOUS_COUPLINGS = ("alpha", "beta", "gamma", "delta")
-"""The NOD sliders that option-pair coupling matrices replace (not read by such a model)."""
 COMMS_CONTROLS: tuple[tuple[str, str, float, float, float], ...] = (
     ("comm_range", "comm range (m)", 0.0, 1000.0, 1.0),
     ("drop_probability", "drop probability", 0.0, 1.0, 0.01),
@@ -142,7 +140,7 @@ def pair_couplings_html(scenario: str, nod: dict[str, Any], fields: list[str]) -
     return ('<div class="cbpa cbpa-small" data-testid="pair-couplings">'
             f"<b>{panels.esc(scenario)}</b> integrates option-pair coupling matrices, so "
             f"α, β, γ, δ are not read; {where}."
-            '<div style="display:flex;gap:1em"><div>C_self (A_ii)'
+            '<div class="cbpa-pair-matrices"><div>C_self (A_ii)'
             f"{matrix(nod.get('self_coupling'))}</div><div>C_nb (A_ik / a_ik)"
             f"{matrix(nod.get('neighbour_coupling'))}</div></div></div>")
 
