@@ -14,7 +14,7 @@ from console.agents.analysis import critical_attention, pair_critical_attention
 from console.agents.graphs import ring
 from console.agents.nod import NODParams
 from console.commands import CommandError, ResetDefaults, SetNOD, SetScenario
-from console.runtime import Simulation
+from console.runtime import HOMOGENEOUS_COUPLINGS, Simulation
 from console.scenarios import make_scenario
 from console.scenarios.seek_sample.couplings import (
     comm_graph,
@@ -133,7 +133,7 @@ def test_tune_tab_shows_the_matrices_not_alpha_to_delta(server: viser.ViserServe
         ui._render_once()  # lays out the controls for the scenario
         assert ui._info is not None and ui._info.coupling_fields == [
             "alpha", "alpha_migrate", "gamma", "gamma_migrate"]
-        assert not any(ui._nod_sliders[k].visible for k in controls.HOMOGENEOUS_COUPLINGS)
+        assert not any(ui._nod_sliders[k].visible for k in HOMOGENEOUS_COUPLINGS)
         assert ui._nod_sliders["d"].visible and ui.pair_note.visible
         assert "gamma, gamma_migrate" in ui.pair_note.content
         gamma = ui._scenario_keys["gamma"]  # the slider that sets the split coupling
@@ -152,7 +152,7 @@ def test_tune_tab_shows_the_matrices_not_alpha_to_delta(server: viser.ViserServe
     try:  # the homogeneous model keeps its α…δ sliders
         ui = ConsoleUI(server, demo)
         ui._render_once()
-        assert all(ui._nod_sliders[k].visible for k in controls.HOMOGENEOUS_COUPLINGS)
+        assert all(ui._nod_sliders[k].visible for k in HOMOGENEOUS_COUPLINGS)
         assert not ui.pair_note.visible
     finally:
         demo.stop()
