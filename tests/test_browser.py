@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 import os
 import re
 import tempfile
@@ -360,9 +361,15 @@ def test_switch_to_hvu_and_an_intruder_raises_intercept_opinion(
     p2, w2 = click_until_dropped(*p2)
     s = (w2[0] - w1[0]) / (p2[0] - p1[0])
     assert s > 0 and abs((w1[1] - w2[1]) / (p2[1] - p1[1]) - s) < 0.05 * s
-    # Now drop one 40 m east of a protector: well inside the intercept input's range.
-    v = runner.latest_snapshot()["fleet"][0]
-    target = (v["x"] + 40.0, v["y"])
+    # Now drop one 40 m from a protector: well inside the intercept input's range, on the
+    # side farthest from every boat (the fleet sits within tens of metres of the HVU, so
+    # a fixed side can fall on another hull, and a click on a hull selects it).
+    fleet = runner.latest_snapshot()["fleet"]
+    v = fleet[0]
+    hulls = np.array([(b["x"], b["y"]) for b in fleet])
+    sides = [(v["x"] + 40.0 * math.sin(a), v["y"] + 40.0 * math.cos(a))
+             for a in np.linspace(0.0, 2.0 * math.pi, 16, endpoint=False)]
+    target = max(sides, key=lambda q: float(np.min(np.hypot(*(hulls - q).T))))
     px = p1[0] + (target[0] - w1[0]) / s
     py = p1[1] - (target[1] - w1[1]) / s
     click_until_dropped(px, py)
