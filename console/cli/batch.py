@@ -97,7 +97,8 @@ def run(args: argparse.Namespace) -> int:
         eng = stack.enter_context(Engine(engine))
         with one_line_errors():
             rows = run_tasks(specs, store, eng, label="batch ctf", unit="games",
-                             progress=False if args.quiet else None)
+                             progress=False if args.quiet else None,
+                             reuse_stale=args.reuse_stale)
         where = eng.describe()
     wall = time.perf_counter() - t0
     results = {red: [ctf_game_result(r["record"]) for r in rows

@@ -285,7 +285,8 @@ def _run_specs(specs: list[Any], args: argparse.Namespace, out: Path) -> list[di
     store = ResultStore(args.store or out.with_name(out.name.removesuffix(".json") + ".store"))
     with one_line_errors(), Engine(engine) as eng:
         rows = run_tasks(specs, store, eng, label=f"evaluate {args.scenario}", unit="runs",
-                         progress=False if args.quiet else None)
+                         progress=False if args.quiet else None,
+                         reuse_stale=args.reuse_stale)
         where = eng.describe()
     print(f"{len(rows)} runs on {where}; store {store.path}")
     return [{**json.loads(r["record"]), "wall_s": r["wall_s"]} for r in rows]

@@ -8,6 +8,10 @@ run count; rates (win, tie, loss, arrived) in % with Wilson intervals, other met
 means with seeded bootstrap intervals. Plots (PNG): CTF win rate, HVU allocation and
 battery variance, seek-and-sample unsampled fraction, each against the swept parameter
 with its interval as a band, one line per opponent or study.
+
+Where a task has rows from several model codes, the one this code made is shown; the
+last line counts the rows shown that other model code made (a store resumed across a
+model change with ``--reuse-stale``, or read by newer code).
 """
 
 from __future__ import annotations
@@ -48,7 +52,11 @@ def run(args: argparse.Namespace) -> int:
     if unknown:
         raise CLIError(f"--metric {unknown[0]}: not in this store; known: {', '.join(names)}")
     print(format_tables(rows, args.metric or None))
-    print(f"{len(rows)} rows in {args.store}")
+    from console.experiments.tasks import model_code
+
+    other = sum(r.get("model_code") != model_code() for r in rows)
+    note = f" ({other} made by other model code than this one)" if other else ""
+    print(f"{len(rows)} rows in {args.store}{note}")
     if args.plots:
         for path in write_plots(rows, Path(args.plots), x=args.x, metrics=args.metric):
             print(f"wrote {path}")

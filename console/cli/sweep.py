@@ -43,6 +43,7 @@ def run(args: argparse.Namespace) -> int:
     from console.experiments.analysis import format_tables, write_plots
     from console.experiments.options import engine_config, one_line_errors
     from console.experiments.sweep import parse_grid, sweep_specs
+    from console.experiments.tasks import model_code
     from console.scenarios import available
     from console.scenarios.config import parse_overrides
 
@@ -59,10 +60,12 @@ def run(args: argparse.Namespace) -> int:
     store = ResultStore(args.out)
     unit = "games" if args.scenario == "ctf" else "runs"
     t0 = time.perf_counter()
-    before = len(store.done_ids() & {s.task_id for s in specs})
+    before = len(store.done_ids(None if args.reuse_stale else model_code())
+                 & {s.task_id for s in specs})
     with one_line_errors(), Engine(engine) as eng:
         rows = run_tasks(specs, store, eng, label=f"sweep {args.scenario}", unit=unit,
-                         progress=None if not args.quiet else False)
+                         progress=None if not args.quiet else False,
+                         reuse_stale=args.reuse_stale)
         where = eng.describe()
     wall = time.perf_counter() - t0
     print(format_tables(rows))

@@ -135,7 +135,8 @@ def run(args: argparse.Namespace) -> int:
     with one_line_errors(), Engine(engine_config(args)) as eng:
         objective = Objective(args.scenario, args.objective, args.maximize, args.seeds,
                               args.seed, overrides, cfg_file, store, eng, reds=reds,
-                              blue=args.blue, progress=False if args.quiet else None)
+                              blue=args.blue, progress=False if args.quiet else None,
+                              reuse_stale=args.reuse_stale)
         base_line = None
         if baseline:
             saved = objective.base

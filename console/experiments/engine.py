@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import sys
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -25,7 +26,7 @@ from typing import Any
 
 from console.experiments.progress import ProgressBar
 from console.experiments.store import ResultStore
-from console.experiments.tasks import TaskSpec, code_fingerprint, run_task
+from console.experiments.tasks import TaskSpec, code_fingerprint, model_code, run_task
 
 ENGINES = ("ray", "local")
 
@@ -333,13 +334,19 @@ def _task_failed(spec: TaskSpec, exc: BaseException) -> str:
 
 
 def run_tasks(specs: Sequence[TaskSpec], store: ResultStore, engine: Engine, *,
-              label: str = "", unit: str = "tasks", progress: bool | None = None
-              ) -> list[dict[str, Any]]:
+              label: str = "", unit: str = "tasks", progress: bool | None = None,
+              reuse_stale: bool = False) -> list[dict[str, Any]]:
     """Run the specs the store does not hold yet, appending each batch of finished
     tasks to it as it comes, and return the rows of every spec in spec order.
 
     A repeated spec (same task id) runs once. Interrupted (Ctrl-C), the store keeps every
     batch written before; running the same specs again runs only the rest.
+
+    A task whose rows were all made by other model code (their ``model_code`` is not
+    this process's :func:`~console.experiments.tasks.model_code`, or is unknown: a row
+    from before the column) is *stale*: it runs again, and its new row is the one read
+    from then on; the old row stays in the store. The first call on a store that meets
+    stale rows says so on stderr (once per store object).
 
     Args:
         specs: the tasks.
@@ -348,12 +355,20 @@ def run_tasks(specs: Sequence[TaskSpec], store: ResultStore, engine: Engine, *,
         label: the progress bar's label.
         unit: what a task is called in the bar (``games``).
         progress: draw the bar (default: when stderr is a terminal).
+        reuse_stale: count stale rows as done instead (for a change known to leave the
+            numbers as they were, e.g. checked with ``scripts/same_runs.py``).
     """
     unique: dict[str, TaskSpec] = {}
     for s in specs:
         unique.setdefault(s.task_id, s)
-    done = store.done_ids()
-    todo = [s for tid, s in unique.items() if tid not in done]
+    code = model_code()
+    held = store.codes()
+    stale = [tid for tid in unique if tid in held and code not in held[tid]]
+    if stale:
+        _tell_stale(store, unit, len(stale), len(unique),
+                    sum(held[tid] == {None} for tid in stale), reuse_stale)
+    todo = [s for tid, s in unique.items()
+            if tid not in held or (code not in held[tid] and not reuse_stale)]
     bar = ProgressBar(len(unique), label, done=len(unique) - len(todo), enabled=progress,
                       unit=unit)
     try:
@@ -367,6 +382,22 @@ def run_tasks(specs: Sequence[TaskSpec], store: ResultStore, engine: Engine, *,
     if missing:  # pragma: no cover - the loop above writes every task or raises
         raise EngineError(f"{len(missing)} task(s) finished without a row in {store.path}")
     return [by_id[s.task_id] for s in specs]
+
+
+def _tell_stale(store: ResultStore, unit: str, n: int, of: int, unknown: int,
+                reuse: bool) -> None:
+    """Say once per store object that ``n`` of the ``of`` tasks asked for have rows from
+    other model code only (``unknown`` of them: code not recorded)."""
+    if store.told_stale:
+        return
+    store.told_stale = True
+    why = (f" ({unknown} from before the store recorded the code)" if unknown == n else
+           f" ({unknown} of them from before the store recorded the code)" if unknown
+           else "")
+    what = ("kept, as --reuse-stale asks" if reuse else
+            "they are run again; pass --reuse-stale to keep them instead")
+    print(f"{store.path}: {n} of the {of} {unit} asked for have rows made by other model "
+          f"code{why}: {what}", file=sys.stderr)
 
 
 __all__ = ["ENGINES", "Engine", "EngineConfig", "EngineError", "run_tasks"]

@@ -11,7 +11,7 @@ from console.experiments.engine import ENGINES, EngineConfig, EngineError
 
 def add_engine_options(p: argparse.ArgumentParser, *, workers_default: int | None = None
                        ) -> None:
-    """``--engine``, ``--workers``, ``--address``."""
+    """``--engine``, ``--workers``, ``--address`` and the store's ``--reuse-stale``."""
     p.add_argument("--engine", choices=ENGINES, default="ray",
                    help="ray (default: an embedded local Ray, or --address) or local (a "
                         "process pool on this machine)")
@@ -21,6 +21,10 @@ def add_engine_options(p: argparse.ArgumentParser, *, workers_default: int | Non
     p.add_argument("--address", default=None,
                    help="run on an existing Ray cluster: ray://HOST:10001, HOST:6379 or "
                         "auto (the one `ray start` left on this machine)")
+    p.add_argument("--reuse-stale", action="store_true",
+                   help="count the store's rows made by other model code as done instead "
+                        "of running those tasks again (for a change known to leave the "
+                        "numbers as they were)")
 
 
 def add_scenario_options(p: argparse.ArgumentParser, *, red_help: str, set_help: str,

@@ -5,8 +5,11 @@ Every flush writes the rows finished since the last one as a new small file
 folder, flushed to disk, then renamed (an atomic step on POSIX), so a reader never sees
 a half-written file, whatever interrupts the writer (Ctrl-C, a kill, a crash). Leftover
 temporary files of an interrupted writer are ignored and removed when the store is next
-opened for writing. Reading unions the parts and keeps the first row of each
-``task_id``, so a task is never counted twice even if two writers raced.
+opened for writing. Reading unions the parts and keeps one row of each ``task_id``, so a
+task is never counted twice even if two writers raced: a row made by the model code this
+process runs (its ``model_code`` column, :func:`console.experiments.tasks.model_code`)
+before one made by other code, and otherwise the first written. Parts written before
+the ``model_code`` column existed read as rows of unknown code.
 
 Columns: see :data:`console.experiments.tasks.ROW_KEYS` and the ``m.<metric>`` floats.
 """
@@ -58,10 +61,15 @@ class ResultStore:
         path: the folder.
         create: make it (and check it is writable); False opens it read-only and
             requires it to exist.
+
+    Attributes:
+        told_stale: :func:`~console.experiments.engine.run_tasks` has said that this
+            store holds rows made by other model code (it says it once).
     """
 
     def __init__(self, path: str | Path, *, create: bool = True) -> None:
         self.path = Path(path)
+        self.told_stale = False
         if self.path.exists() and not self.path.is_dir():
             raise StoreError(f"{self.path} is a file, not a results folder")
         if create:
@@ -83,35 +91,54 @@ class ResultStore:
         """The finished part files, oldest first (by name: the UTC time leads)."""
         return sorted(self.path.glob(PART_GLOB))
 
-    def rows(self) -> list[dict[str, Any]]:
-        """Every row, the first of each ``task_id``, in the order written."""
+    def _read(self, part: Path, columns: list[str] | None = None) -> Any:
         import pyarrow.parquet as pq
 
-        seen: set[str] = set()
-        out: list[dict[str, Any]] = []
+        try:
+            if columns is not None:  # an old part may lack some of them
+                names = set(pq.read_schema(part).names)
+                columns = [c for c in columns if c in names]
+            return pq.read_table(part, columns=columns)
+        except Exception as exc:  # a damaged file is named, not skipped silently
+            raise StoreError(f"{part}: cannot be read ({exc})") from None
+
+    def rows(self) -> list[dict[str, Any]]:
+        """Every task's row, one per ``task_id``, in the order first written: the first
+        row made by this process's model code if there is one, else the first row."""
+        from console.experiments.tasks import model_code
+
+        code = model_code()
+        out: dict[str, dict[str, Any]] = {}
         for part in self.parts():
-            try:
-                rows = pq.read_table(part).to_pylist()
-            except Exception as exc:  # a damaged file is named, not skipped silently
-                raise StoreError(f"{part}: cannot be read ({exc})") from None
-            for r in rows:
-                if r["task_id"] not in seen:
-                    seen.add(r["task_id"])
-                    out.append({k: v for k, v in r.items() if v is not None or
-                                not k.startswith("m.")})
+            for r in self._read(part).to_pylist():
+                held = out.get(r["task_id"])
+                if held is None or (held.get("model_code") != code
+                                    and r.get("model_code") == code):
+                    out[r["task_id"]] = {k: v for k, v in r.items()
+                                         if v is not None or not k.startswith("m.")}
+        return list(out.values())
+
+    def codes(self) -> dict[str, set[str | None]]:
+        """The model codes each task id has rows from (None: a row from before the
+        ``model_code`` column, code unknown)."""
+        out: dict[str, set[str | None]] = {}
+        for part in self.parts():
+            table = self._read(part, ["task_id", "model_code"])
+            ids = table.column("task_id").to_pylist()
+            codes = (table.column("model_code").to_pylist()
+                     if "model_code" in table.column_names else [None] * len(ids))
+            for tid, c in zip(ids, codes, strict=True):
+                out.setdefault(tid, set()).add(c)
         return out
 
-    def done_ids(self) -> set[str]:
-        """The task ids already in the store."""
-        import pyarrow.parquet as pq
-
-        ids: set[str] = set()
-        for part in self.parts():
-            try:
-                ids.update(pq.read_table(part, columns=["task_id"]).column(0).to_pylist())
-            except Exception as exc:
-                raise StoreError(f"{part}: cannot be read ({exc})") from None
-        return ids
+    def done_ids(self, code: str | None = None) -> set[str]:
+        """The task ids the store holds a row of (``code``: a row of that model code)."""
+        if code is None:
+            ids: set[str] = set()
+            for part in self.parts():
+                ids.update(self._read(part, ["task_id"]).column("task_id").to_pylist())
+            return ids
+        return {tid for tid, codes in self.codes().items() if code in codes}
 
     def __len__(self) -> int:
         return len(self.done_ids())

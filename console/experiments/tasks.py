@@ -25,6 +25,7 @@ floats; nested dicts of numbers flattened with dots) and the whole record as JSO
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -37,7 +38,7 @@ RUNNERS = ("ctf_game", "simulation", "hvu_study", "seek_sample_study")
 """The runner names a :class:`TaskSpec` may carry."""
 
 ROW_KEYS = ("task_id", "config_hash", "scenario", "runner", "seed", "labels", "params",
-            "record", "wall_s", "model_version")
+            "record", "wall_s", "model_version", "model_code")
 """The identifier and bookkeeping columns of every row; metrics are ``m.<name>``."""
 
 
@@ -309,7 +310,8 @@ def run_task(spec: TaskSpec) -> dict[str, Any]:
     """Run one task and return its row: ``task_id``, ``config_hash``, ``scenario``,
     ``runner``, ``seed``, ``labels``/``params`` (JSON), ``record`` (the whole result as
     JSON), ``wall_s`` (s of this worker's wall clock, the only value that is not
-    deterministic), ``model_version`` and one ``m.<metric>`` float per numeric metric."""
+    deterministic), ``model_version``, ``model_code`` (:func:`model_code` of the code
+    that ran it) and one ``m.<metric>`` float per numeric metric."""
     from console.runtime import MODEL_VERSION
 
     if spec.runner not in _RUNNERS:
@@ -320,7 +322,42 @@ def run_task(spec: TaskSpec) -> dict[str, Any]:
             "scenario": spec.scenario, "runner": spec.runner, "seed": spec.seed,
             "labels": spec.labels, "params": spec.params,
             "record": _canonical(record), "wall_s": round(time.perf_counter() - t0, 4),
-            "model_version": MODEL_VERSION, **flatten_metrics(metrics)}
+            "model_version": MODEL_VERSION, "model_code": model_code(),
+            **flatten_metrics(metrics)}
+
+
+MODEL_SOURCES = ("agents", "scenarios", "runtime.py", "messages.py", "commands.py",
+                 "experiments/tasks.py")
+"""What a task's numbers depend on besides its spec, relative to the ``console`` package:
+the model (``agents/``, ``scenarios/``, ``runtime.py`` and the ``messages`` and
+``commands`` modules it imports) and this adapter, which runs it and turns its results
+into rows. Every ``.py`` file under them is hashed by :func:`model_code`."""
+
+
+@functools.cache
+def model_code() -> str:
+    """The fingerprint of the model code this process runs: 16 hex digits of a SHA-256
+    over the path and bytes of every ``.py`` file of :data:`MODEL_SOURCES` (which hold
+    ``console.runtime.MODEL_VERSION``, so a new model version is new code too). Any edit
+    to those files changes it, a comment's too: parsing them to ignore comments costs
+    about 1 s, reading them about 10 ms, once per process, without importing the model.
+    A results store keeps it on every row, so that rows made by other code are not
+    taken for this code's."""
+    from pathlib import Path
+
+    import console
+
+    root = Path(console.__file__).parent
+    files: list[Path] = []
+    for name in MODEL_SOURCES:
+        path = root / name
+        files += sorted(path.rglob("*.py")) if path.is_dir() else [path]
+    h = hashlib.sha256()
+    for p in files:
+        h.update(p.relative_to(root).as_posix().encode() + b"\0")
+        h.update(p.read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()[:16]
 
 
 def code_fingerprint() -> dict[str, Any]:

@@ -138,6 +138,8 @@ class Objective:
         reds: CTF opponents (the objective averages over them); blue: CTF blue policy.
         store, engine: where tasks are kept and run.
         progress: draw the bars.
+        reuse_stale: count the store's rows made by other model code as done
+            (:func:`~console.experiments.engine.run_tasks`).
         evaluations: candidates evaluated so far (counted, for the output).
     """
 
@@ -153,6 +155,7 @@ class Objective:
     reds: Sequence[str] = ()
     blue: str = "cbpa"
     progress: bool | None = None
+    reuse_stale: bool = False
     evaluations: int = 0
 
     def specs(self, candidate: dict[str, Any], labels: dict[str, Any]) -> list[TaskSpec]:
@@ -176,7 +179,7 @@ class Objective:
         """(loss, the metric of each run) of every candidate, evaluated together."""
         per = [self.specs(c, lab) for c, lab in zip(candidates, labels, strict=True)]
         rows = run_tasks([s for p in per for s in p], self.store, self.engine, label=label,
-                         unit="runs", progress=self.progress)
+                         unit="runs", progress=self.progress, reuse_stale=self.reuse_stale)
         key = f"m.{self.metric}"
         if key not in rows[0]:
             names = sorted(k[2:] for k in rows[0] if k.startswith("m."))
