@@ -109,3 +109,55 @@ def test_a_recording_made_before_the_census_still_replays(tmp_path: Path) -> Non
     text = panels.vehicle_html(s_old["fleet"][0], s_old["options"], s_old["option_colors"],
                                [], None)
     assert "not recorded" in text
+
+
+def test_export_has_the_census_columns_and_empty_cells_for_old_recordings(
+        tmp_path: Path) -> None:
+    import csv
+
+    from console.cli import main
+
+    sim = _sim()
+    rec = Recorder.for_simulation(sim, tmp_path / "new.mcap")
+    sim.run(2.0)
+    rec.close()
+
+    def without_census(topic: str, doc: dict[str, Any]) -> dict[str, Any]:
+        if topic == TOPIC_OPINIONS:
+            doc["vehicles"] = [{k: v for k, v in row.items()
+                                if k not in ("census", "census_count")}
+                               for row in doc["vehicles"]]
+        return doc
+
+    rewrite(tmp_path / "new.mcap", tmp_path / "old.mcap", without_census)
+    log = open_log(tmp_path / "new.mcap")
+    opts = log.options
+    census = [f"census_{o}" for o in opts] + [f"census_count_{o}" for o in opts]
+    for name in ("new", "old"):
+        assert main(["export", str(tmp_path / f"{name}.mcap"), "--csv",
+                     str(tmp_path / name), "--parquet", str(tmp_path / f"{name}-pq")]) == 0
+    with open(tmp_path / "new" / "opinions.csv", newline="") as f:
+        new = list(csv.DictReader(f))
+    with open(tmp_path / "old" / "opinions.csv", newline="") as f:
+        old = list(csv.DictReader(f))
+    assert list(new[0])[-2 * len(opts):] == census and list(old[0]) == list(new[0])
+    assert len(new) == len(old) == len(log) * len(log.names)
+    n = len(log.names)
+    for k in (0, len(log) - 1):
+        for i in range(n):
+            row = new[k * n + i]
+            assert [float(row[c]) for c in census[:len(opts)]] == log.census[k, i].tolist()
+            assert [int(row[c]) for c in census[len(opts):]] == log.census_count[k, i].tolist()
+            assert sum(int(row[c]) for c in census[len(opts):]) == log.degree[k, i]
+    assert any(float(r[census[0]]) != 0.0 for r in new)  # a census that was heard
+    assert all(r[c] == "" for r in old for c in census)  # not recorded: empty, not 0/nan
+    strip = set(census)
+    assert ([{k: v for k, v in r.items() if k not in strip} for r in old]
+            == [{k: v for k, v in r.items() if k not in strip} for r in new])
+    pq = pytest.importorskip("pyarrow.parquet")
+    t_old = pq.read_table(tmp_path / "old-pq" / "opinions.parquet")
+    t_new = pq.read_table(tmp_path / "new-pq" / "opinions.parquet")
+    assert t_old.column_names == t_new.column_names
+    assert all(t_old.column(c).null_count == len(t_old) for c in census)
+    assert t_new.column(census[-1]).to_pylist() == [
+        int(x) for x in log.census_count[:, :, -1].ravel()]

@@ -3,7 +3,10 @@
 One table per channel, flattened to one row per (tick, vehicle):
 
 * ``poses.csv``: t, tick, vehicle, x, y, heading, speed, battery
-* ``opinions.csv``: t, tick, vehicle, z_<option>…, u, b_<option>…, option, undecided
+* ``opinions.csv``: t, tick, vehicle, z_<option>…, u, b_<option>…, option, undecided,
+  census_<option>… (the vehicle's own census, the paper's: Σ_k a_ik z_kj over the
+  reports in its inbox, unitless like z), census_count_<option>… (those reports per
+  option); the census cells are empty in a recording made before the census was
 * ``helm.csv``: t, tick, vehicle, desired_heading, desired_speed, active_behaviors
   (``;``-separated), held, link_up, radio_cut, degree
 * ``comms.csv``: t, tick, n_edges, connected; ``edges.csv``: t, tick, i, j
@@ -18,6 +21,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -51,7 +55,14 @@ def _rows_opinions(log: Any) -> Iterator[list[Any]]:
         for i, name in enumerate(names):
             yield [t, tick, name, *log.z[k, i].tolist(), float(log.u[k, i]),
                    *log.b[k, i].tolist(), opts[int(log.option[k, i])],
-                   int(log.undecided[k, i])]
+                   int(log.undecided[k, i]), *_census_cells(log.census[k, i], float),
+                   *_census_cells(log.census_count[k, i], int)]
+
+
+def _census_cells(row: Any, kind: type) -> list[Any]:
+    """A census row's cells: ``kind`` of each value, None (an empty cell) where the
+    recording holds none (NaN: recorded before the census was)."""
+    return [None if math.isnan(v) else kind(v) for v in row.tolist()]
 
 
 def _rows_helm(log: Any) -> Iterator[list[Any]]:
@@ -90,7 +101,9 @@ def tables(log: Any) -> dict[str, tuple[list[str], Iterator[list[Any]]]]:
         "poses": (["t", "tick", "vehicle", "x", "y", "heading", "speed", "battery"],
                   _rows_poses(log)),
         "opinions": (["t", "tick", "vehicle", *[f"z_{o}" for o in opts], "u",
-                      *[f"b_{o}" for o in opts], "option", "undecided"], _rows_opinions(log)),
+                      *[f"b_{o}" for o in opts], "option", "undecided",
+                      *[f"census_{o}" for o in opts], *[f"census_count_{o}" for o in opts]],
+                     _rows_opinions(log)),
         "helm": (["t", "tick", "vehicle", "desired_heading", "desired_speed",
                   "active_behaviors", "held", "link_up", "radio_cut", "degree"],
                  _rows_helm(log)),
