@@ -36,6 +36,7 @@ from starlette.responses import JSONResponse, Response
 from starlette.routing import Route, WebSocketRoute
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
+from console.server import viser_events
 from console.server.api import create_app
 from console.server.runner import Runner
 from console.server.security import (
@@ -347,6 +348,7 @@ class ConsoleServer:
             self.runner.start()
         ports = (self.port, self.api_port)
         policy = OriginPolicy.for_server(self.host, ports, self.allow_origins)
+        viser_events.install()  # before viser makes its message buffers
         if self.token is None:
             # The guard is in place before viser binds: no request ever goes unchecked.
             guard_viser_port(self.port, viser_guard(policy, None))

@@ -175,6 +175,7 @@ def start_replay_viewer(source: ReplaySource, *, host: str = "127.0.0.1", port: 
     Raises:
         PortInUseError: ``port`` is taken (nothing is left running).
     """
+    from console.server import viser_events
     from console.server.app import (
         PortInUseError,
         _no_share_url,
@@ -187,6 +188,7 @@ def start_replay_viewer(source: ReplaySource, *, host: str = "127.0.0.1", port: 
     check_port_free(host, port, "--port (replay viewer)")
     # The guard is in place before viser binds.
     guard_viser_port(port, viser_guard(OriginPolicy.for_server(host, (port,)), None))
+    viser_events.install()  # before viser makes its message buffers
     server = viser.ViserServer(host=host, port=port, verbose=False)
     actual = server.get_port()
     if port and actual != port:  # viser moves on silently when the port is taken
