@@ -33,6 +33,10 @@ FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
          "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
 LAPTOP = {"width": 1366, "height": 768}
+PAGE_TIMEOUT_MS = 120_000
+"""How long a click or a wait on the page may take (Playwright's default is 30 s; the
+script timed out on the Inspector tab once at load 8–13 on two cores, where the
+software-rendered page answers slowly)."""
 
 
 def open_page(p: Any, profile: str, url: str, viewport: dict[str, int], *,
@@ -44,9 +48,10 @@ def open_page(p: Any, profile: str, url: str, viewport: dict[str, int], *,
     ctx = p.chromium.launch_persistent_context(
         profile, executable_path="/usr/bin/chromium", args=FLAGS, headless=True,
         viewport=viewport)
+    ctx.set_default_timeout(PAGE_TIMEOUT_MS)
     page = ctx.new_page()
     page.goto(url)
-    page.locator(ready).wait_for(timeout=120_000)
+    page.locator(ready).wait_for()
     soft = page.locator(".mantine-Notification-root", has_text="Software WebGL")
     with contextlib.suppress(Error):  # viser's notice, when it shows
         soft.first.wait_for(timeout=10_000)
@@ -83,9 +88,13 @@ def hvu_page(*, warp: float, viewport: dict[str, int]
         yield runner, server, pages[0]
 
 
-def tab_shot(page: Any, tab: str, name: str, *, settle_s: float = 2.0) -> None:
-    """Open a tab (by its title), let it draw for ``settle_s`` s, screenshot it here."""
+def tab_shot(page: Any, tab: str, name: str, *, settle_s: float = 2.0,
+             shows: str | None = None) -> None:
+    """Open a tab (by its title), wait until the page ``shows`` that text (when given),
+    let it draw for ``settle_s`` s, screenshot it here."""
     page.get_by_text(tab, exact=True).first.click()
+    if shows is not None:
+        page.get_by_text(shows).first.wait_for(state="visible")
     time.sleep(settle_s)
     page.screenshot(path=str(HERE / name))
 
@@ -101,8 +110,8 @@ def main() -> None:
         for view in server.ui.views.values():  # this browser's own selection
             view.select(0)
         time.sleep(3.0)
-        tab_shot(page, "Inspector", "console-hvu-inspector.png")
-        tab_shot(page, "Opinions", "console-hvu-opinions.png")
+        tab_shot(page, "Inspector", "console-hvu-inspector.png", shows="census (heard)")
+        tab_shot(page, "Opinions", "console-hvu-opinions.png", shows="Fleet count")
         tab_shot(page, "Bifurcation", "console-hvu-bifurcation.png", settle_s=4.0)
         page.get_by_text("Metrics", exact=True).first.click()
         tab_shot(page, "Tune", "console-hvu-tune-metrics.png")
