@@ -157,7 +157,7 @@ def test_export_has_the_census_columns_and_empty_cells_for_old_recordings(
     pq = pytest.importorskip("pyarrow.parquet")
     t_old = pq.read_table(tmp_path / "old-pq" / "opinions.parquet")
     t_new = pq.read_table(tmp_path / "new-pq" / "opinions.parquet")
-    assert t_old.column_names == t_new.column_names
+    assert t_old.schema == t_new.schema  # typed alike, recorded or not
     assert all(t_old.column(c).null_count == len(t_old) for c in census)
     assert t_new.column(census[-1]).to_pylist() == [
         int(x) for x in log.census_count[:, :, -1].ravel()]

@@ -157,11 +157,20 @@ def export_parquet(log: Any, folder: str | Path) -> list[Path]:
     written = []
     for name, (header, rows) in tables(log).items():
         cols = list(zip(*rows, strict=True)) or [()] * len(header)
-        table = pa.table({h: list(c) for h, c in zip(header, cols, strict=True)})
+        table = pa.table({h: pa.array(list(c), type=_census_type(pa, h))
+                          for h, c in zip(header, cols, strict=True)})
         p = out / f"{name}.parquet"
         pq.write_table(table, p)
         written.append(p)
     return written + _write_documents(log, out)
+
+
+def _census_type(pa: Any, column: str) -> Any:
+    """A census column's Parquet type, the same whether it was recorded or not (all
+    nulls): int64 counts, float64 sums; None (inferred) for every other column."""
+    if column.startswith("census_count_"):
+        return pa.int64()
+    return pa.float64() if column.startswith("census_") else None
 
 
 def run(args: argparse.Namespace) -> int:
