@@ -126,3 +126,13 @@ def test_a_set_after_the_loop_closed_is_dropped_not_raised() -> None:
     lp.close()
     event.set()  # nobody can wait on a closed loop: nothing to wake, nothing raised
     assert not event.is_set()
+
+
+def test_a_viser_without_the_private_buffer_is_left_alone_with_a_warning(
+        monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture) -> None:
+    import viser.infra._async_message_buffer as amb
+
+    monkeypatch.delattr(amb, "AsyncMessageBuffer")
+    with caplog.at_level("WARNING", logger="console.server.viser_events"):
+        assert viser_events.install() is False
+    assert "left as viser ships it" in caplog.text

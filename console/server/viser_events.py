@@ -25,9 +25,11 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import functools
+import logging
 from typing import Any
 
 _INSTALLED = "_cbpa_loop_safe_events"
+_log = logging.getLogger(__name__)
 
 
 class LoopSafeEvent(asyncio.Event):
@@ -55,24 +57,47 @@ class LoopSafeEvent(asyncio.Event):
             self.home.call_soon_threadsafe(super().set)
 
 
-def install() -> None:
+def install() -> bool:
     """Give every viser message buffer made from now on a :class:`LoopSafeEvent` to wake
-    its senders (idempotent)."""
-    from viser.infra import _async_message_buffer as amb
+    its senders (idempotent).
 
-    cls: Any = amb.AsyncMessageBuffer
+    The buffer is viser's private class, so a viser that has moved or renamed it is left
+    as it is, with a warning in the log, rather than stopping the console.
+
+    Returns:
+        True when the buffers get the loop-safe event.
+    """
+    try:
+        from viser.infra import _async_message_buffer as amb
+
+        cls: Any = amb.AsyncMessageBuffer
+    except (ImportError, AttributeError):
+        _log.warning("viser %s has no infra._async_message_buffer.AsyncMessageBuffer: its "
+                     "cross-thread wake-up is left as viser ships it", _viser_version())
+        return False
     if getattr(cls, _INSTALLED, False):
-        return
+        return True
     original = cls.__init__
 
     @functools.wraps(original)
     def init(self: Any, *args: Any, **kwargs: Any) -> None:
         original(self, *args, **kwargs)
-        if type(self.message_event) is asyncio.Event:
-            self.message_event = LoopSafeEvent(self.event_loop)
+        event, loop = getattr(self, "message_event", None), getattr(self, "event_loop", None)
+        if type(event) is asyncio.Event and loop is not None:
+            self.message_event = LoopSafeEvent(loop)
 
     cls.__init__ = init
     setattr(cls, _INSTALLED, True)
+    return True
+
+
+def _viser_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("viser")
+    except PackageNotFoundError:
+        return "(unknown version)"
 
 
 __all__ = ["LoopSafeEvent", "install"]
