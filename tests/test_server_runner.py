@@ -463,3 +463,30 @@ def test_map_draws_vessels_as_hulls_and_the_rest_as_markers() -> None:
         assert layer.label_texts[0] == f"{sim.names[0]} ⚑"
     finally:
         server.stop()
+
+
+def test_stop_waits_for_a_slow_tick_before_it_closes_anything() -> None:
+    """A tick still running when ``stop``'s timeout ends is waited for: the runner's
+    thread has ended when ``stop`` returns (before, ``stop`` returned after its timeout
+    and closed the recorder under the running tick)."""
+    entered, gate = threading.Event(), threading.Event()
+
+    def slow(sim: Simulation) -> None:
+        entered.set()
+        gate.wait(60.0)
+
+    r = Runner(make_action_sim(), paused=False)
+    r.on_tick.append(slow)
+    r.start()
+    thread = r._thread
+    assert thread is not None and entered.wait(60.0)
+    release = threading.Timer(1.0, gate.set)  # well after stop's 0.05 s timeout
+    release.start()
+    try:
+        r.stop(timeout=0.05)
+        assert not thread.is_alive(), "stop returned while the tick was still running"
+        assert gate.is_set()
+    finally:
+        gate.set()
+        release.cancel()
+        thread.join(60.0)

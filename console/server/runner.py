@@ -270,11 +270,22 @@ class Runner:
         return self
 
     def stop(self, timeout: float = 5.0) -> None:
-        """Stop the thread, fail pending commands, close the recorder."""
-        if self._thread is not None and self._thread.is_alive():
+        """Stop the thread, fail pending commands, close the recorder.
+
+        The recorder is closed only once the clock thread has ended: a tick or command
+        still running after ``timeout`` seconds (a slow step on a loaded machine) is
+        waited for, with a warning every ``timeout``, since closing the file under it
+        would lose what it records.
+        """
+        thread = self._thread
+        if thread is not None and thread.is_alive():
             with contextlib.suppress(queue.Full):
                 self._queue.put(_STOP, timeout=timeout)  # the loop drains a full queue
-            self._thread.join(timeout)
+            thread.join(timeout)
+            while thread.is_alive():
+                log.warning("the simulation thread has not stopped %.1f s after it was "
+                            "asked to (a long tick or command); waiting for it", timeout)
+                thread.join(timeout)
         self._thread = None
         self._started = False
         self._end_step()
