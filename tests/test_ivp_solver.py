@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from console.agents.ivp import IvPDomain, Objective, solve
+from console.agents.ivp.solver import _Term, solve_terms
 
 KINDS = ("course", "speed", "sum", "max", "grid")
 SETTINGS = settings(max_examples=30, deadline=None, derandomize=True)
@@ -97,6 +98,31 @@ def test_separable_sum_fast_path_tie_break_is_lowest_flat_index():
     dec = solve(domain, [Objective.couple(course, speed)], np.ones((1, 1)), np.array([2.0]))
     assert (dec.course_index[0], dec.speed_index[0]) == (1, 1)
     assert dec.course[0] == 45.0 and dec.speed[0] == 1.0 and dec.utility[0] == 12.0
+
+
+@pytest.mark.parametrize("kind", ["course", "grid"])
+def test_terms_add_in_term_order_in_float32(kind):
+    # float32: (1e8 + 1) − 1e8 = 0, while 1e8 − 1e8 + 1 = 1. Agent 0 gets the three
+    # terms in that order (two of them on row subsets), agent 1 only the first and last,
+    # so the utility at course 0 pins the order the solve adds them in.
+    domain = IvPDomain(2, 2)
+
+    def term(v: float, rows: list[int] | None) -> _Term:
+        k = 2 if rows is None else len(rows)
+        if kind == "course":
+            obj = Objective.of_course(np.tile(np.float32([v, 0.0]), (k, 1)))
+        else:
+            obj = Objective.of_grid(np.tile(np.float32([[v, v], [0.0, 0.0]]), (k, 1, 1)))
+        return _Term(obj, None if rows is None else np.array(rows), np.float32(1.0))
+
+    terms = [term(1e8, None), term(1.0, [0]), term(-1e8, [1, 0])]
+    dec = solve_terms(domain, 2, terms, np.array([1.0, 2.0]))
+    np.testing.assert_array_equal(dec.utility, [0.0, 0.0])
+    np.testing.assert_array_equal(dec.course_index * 2 + dec.speed_index, [0, 0])
+    np.testing.assert_array_equal(dec.speed, [0.0, 0.0])
+    alone = solve_terms(domain, 2, [term(1e8, None), term(-1e8, [1, 0]), term(1.0, [0])],
+                        np.array([1.0, 2.0]))
+    assert alone.utility[0] == 1.0  # the other order gives the other sum
 
 
 def test_all_zero_weights_pick_first_point():

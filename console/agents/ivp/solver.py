@@ -8,11 +8,11 @@ answer is simply the best grid point. Two shortcuts keep that cheap:
 * for an agent whose objectives are *all* sum-coupled separable,
   max_{c,s} [a_c + b_s] = max a + max b, and its grid is never built.
 
-One compiled pass (:func:`_best_points`) then finds every agent's best point: from the
-two vectors alone, or on its grid with the other objectives (grids, max-coupled pairs)
-added in the order of the terms. Ties are broken deterministically by the lowest flat
-index (course-major, index = c·S + s) on a grid, and by the lowest course, then the
-lowest speed, without one.
+One compiled call (:func:`_solve_rows`) folds the sum-coupled parts into those vectors
+and then finds every agent's best point: from the two vectors alone, or on its grid
+with the other objectives (grids, max-coupled pairs) added in the order of the terms.
+Ties are broken deterministically by the lowest flat index (course-major, index =
+c·S + s) on a grid, and by the lowest course, then the lowest speed, without one.
 """
 
 from __future__ import annotations
@@ -92,77 +92,69 @@ def solve(
     return solve_terms(domain, n, terms, vmax)
 
 
-def _add_rows(acc: np.ndarray, rows: np.ndarray | None, values: np.ndarray) -> None:
-    """acc[rows] += values (rows unique), in place."""
-    if rows is None:
-        acc += values
-    elif rows.size <= 4:  # row by row in place: cheaper than a fancy gather and scatter
-        for j, r in enumerate(rows.tolist()):
-            row = acc[r]
-            row += values[j]
-    else:
-        acc[rows] += values
-
-
-def _column(weight: np.ndarray | np.float32, ndim: int) -> np.ndarray | np.float32:
-    """A term's weight shaped to multiply a (k, ...) part with ``ndim`` dimensions."""
-    if weight.ndim == 0:
-        return weight
-    return weight.reshape((-1,) + (1,) * (ndim - 1))
-
-
 def solve_terms(
     domain: IvPDomain, n: int, terms: Sequence[_Term], speed_max: np.ndarray
 ) -> HelmDecision:
     """Solve for n agents given weighted objectives on row subsets (used by the helm).
 
-    The sum-coupled separable parts are accumulated per agent (float32, in term order);
-    the other terms are handed, row by row, to :func:`_best_points` with the sums.
+    The terms go to one compiled call, :func:`_solve_rows`, as tables: per term its
+    kind and where its rows start; per row its agent and weight; and the terms' parts
+    stacked by kind (sum-coupled course and speed parts, grids, max-coupled pairs), each
+    in term order.
     """
     C, S = domain.shape
-    course_acc = np.zeros((n, C), dtype=np.float32)
-    speed_acc = np.zeros((n, S), dtype=np.float32)
+    kinds = np.empty(len(terms), dtype=np.int64)
+    start = np.zeros(len(terms) + 1, dtype=np.int64)
+    agents: list[np.ndarray] = []
+    weights: list[np.ndarray] = []
+    courses: list[np.ndarray] = []
+    speeds: list[np.ndarray] = []
     grids: list[np.ndarray] = []
-    pairs: list[tuple[np.ndarray, np.ndarray]] = []
-    heavy: list[tuple[np.ndarray, np.ndarray, int]] = []  # (agents, weights, kind)
-    for term in terms:
+    max_courses: list[np.ndarray] = []
+    max_speeds: list[np.ndarray] = []
+    every = np.arange(n, dtype=np.int64)
+    for t, term in enumerate(terms):
         obj = term.objective
-        if obj.grid is None and obj.coupling == "sum":
-            w = _column(term.weight, 2)
-            if obj.course is not None:
-                _add_rows(course_acc, term.rows, obj.course * w)
-            if obj.speed is not None:
-                _add_rows(speed_acc, term.rows, obj.speed * w)
-            continue
         k = obj.n_agents
-        agents: np.ndarray = np.arange(n) if term.rows is None else term.rows
-        weights: np.ndarray = (np.full(k, term.weight, dtype=np.float32)
-                               if term.weight.ndim == 0 else np.asarray(term.weight))
+        start[t + 1] = start[t] + k
+        agents.append(every if term.rows is None else term.rows)
+        weights.append(np.full(k, term.weight, dtype=np.float32) if term.weight.ndim == 0
+                       else term.weight)
         if obj.grid is not None:
+            kinds[t] = _GRID
             grids.append(obj.grid)
-            heavy.append((agents, weights, _GRID))
-        else:  # separable, max-coupled: both parts (the Objective checks it)
+        elif obj.coupling == "max":  # both parts (the Objective checks it)
             assert obj.course is not None and obj.speed is not None
-            pairs.append((obj.course, obj.speed))
-            heavy.append((agents, weights, _MAX))
-    if heavy:
-        h_agent = np.concatenate([a for a, _, _ in heavy]).astype(np.int64, copy=False)
-        h_weight = np.concatenate([w for _, w, _ in heavy]).astype(np.float32, copy=False)
-        h_kind = np.concatenate([np.full(a.size, kind, dtype=np.int64)
-                                 for a, _, kind in heavy])
-    else:
-        h_agent, h_weight, h_kind = _NO_ROWS, _NO_WEIGHTS, _NO_ROWS
-    ci, si, utility = _best_points(
-        course_acc, speed_acc, h_agent, h_weight, h_kind,
-        _stack(grids, (0, C, S)), _stack([c for c, _ in pairs], (0, C)),
-        _stack([v for _, v in pairs], (0, S)))
-    return _decision(domain, ci, si, utility, speed_max)
+            kinds[t] = _MAX
+            max_courses.append(obj.course)
+            max_speeds.append(obj.speed)
+        else:
+            kinds[t] = (_SUM_COURSE if obj.course is not None else 0) + (
+                _SUM_SPEED if obj.speed is not None else 0)
+            if obj.course is not None:
+                courses.append(obj.course)
+            if obj.speed is not None:
+                speeds.append(obj.speed)
+    course, speed, ci, si, utility = _solve_rows(
+        n, kinds, start, _join(agents, np.int64), _join(weights, np.float32),
+        _stack(courses, (0, C)), _stack(speeds, (0, S)), _stack(grids, (0, C, S)),
+        _stack(max_courses, (0, C)), _stack(max_speeds, (0, S)), domain.course_values,
+        np.ascontiguousarray(speed_max, dtype=float))
+    return HelmDecision(course, speed, ci, si, utility)
 
 
-_GRID, _MAX = 0, 1
-"""Kinds of the terms :func:`_best_points` adds on a grid: a grid, a max-coupled pair."""
-_NO_ROWS = np.zeros(0, dtype=np.int64)
-_NO_WEIGHTS = np.zeros(0, dtype=np.float32)
+_SUM_COURSE, _SUM_SPEED, _GRID, _MAX = 1, 2, 4, 8
+"""Kinds of term :func:`_solve_rows` takes: sum-coupled separable with a course part
+and/or a speed part (the two flags added), a grid, a max-coupled pair."""
+
+
+def _join(parts: list[np.ndarray], dtype: type) -> np.ndarray:
+    """The 1-D parts one after the other, as a contiguous array of ``dtype``."""
+    if len(parts) == 1:
+        return np.ascontiguousarray(parts[0], dtype=dtype)
+    if not parts:
+        return np.zeros(0, dtype=dtype)
+    return np.concatenate(parts).astype(dtype, copy=False)
 
 
 def _stack(parts: list[np.ndarray], empty: tuple[int, ...]) -> np.ndarray:
@@ -175,45 +167,77 @@ def _stack(parts: list[np.ndarray], empty: tuple[int, ...]) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _best_points(course_acc: np.ndarray, speed_acc: np.ndarray, h_agent: np.ndarray,
-                 h_weight: np.ndarray, h_kind: np.ndarray, grids: np.ndarray,
-                 max_course: np.ndarray, max_speed: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Course index, speed index and utility of every agent's best point.
+def _solve_rows(n: int, kinds: np.ndarray, start: np.ndarray, agent: np.ndarray,
+                weight: np.ndarray, courses: np.ndarray, speeds: np.ndarray,
+                grids: np.ndarray, max_courses: np.ndarray, max_speeds: np.ndarray,
+                course_values: np.ndarray, speed_max: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Course (deg), speed (m/s), course index, speed index and utility of every
+    agent's best point for the terms t, rows start[t] … start[t+1] − 1 of ``agent``
+    and ``weight``, of kind kinds[t].
 
-    Agent i's utility at (c, s) is a_c + b_s (a = course_acc[i], b = speed_acc[i]) plus,
-    for each heavy row h with h_agent[h] = i in order, h_weight[h] times the term's
-    value: grids[g][c, s] for a grid (h_kind 0) or max(max_course[m][c],
-    max_speed[m][s]) for a max-coupled pair (h_kind 1), g and m counting that kind's
-    rows in order; all in float32, as numpy's float32 ops round them. Without heavy
-    rows the best point is the first best course with the first best speed, its
-    utility their float64 sum; with them, the first maximum of the grid in flat order.
+    Each kind's parts are stacked in term order (``courses``/``speeds`` the sum-coupled
+    parts, ``grids``, ``max_courses``/``max_speeds`` the max-coupled pairs). First every
+    sum-coupled row is added, times its weight, to its agent's course vector a (C,) and
+    speed vector b (S,), in term order. Agent i's utility at (c, s) is then a_c + b_s
+    plus, for each of its grid or max-coupled rows in term order, the weight times
+    grid[c, s] or max(course[c], speed[s]); all in float32, as numpy's float32 ops round
+    them (one product, then one sum). Without such rows the best point is the first
+    best course with the first best speed, its utility their float64 sum; with them,
+    the first maximum of the grid in flat order (c·S + s). The speed is
+    speed_max[i] · speed index / (S − 1).
     """
-    n, C = course_acc.shape
-    S = speed_acc.shape[1]
+    C, S = course_values.shape[0], speeds.shape[1]
+    acc_c = np.zeros((n, C), dtype=np.float32)
+    acc_s = np.zeros((n, S), dtype=np.float32)
+    # The sum-coupled rows, and where each heavy row's part lies in its stack.
+    h = 0
+    for t in range(kinds.shape[0]):
+        if kinds[t] >= _GRID:
+            h += start[t + 1] - start[t]
+    heavy = np.empty(h, dtype=np.int64)  # row of each heavy row
+    part = np.empty(h, dtype=np.int64)  # its index in grids or max_*
+    is_grid = np.empty(h, dtype=np.bool_)  # a grid (else a max-coupled pair)
+    count = np.zeros(n + 1, dtype=np.int64)
+    pc = ps = pg = pm = h = 0
+    for t in range(kinds.shape[0]):
+        kind = kinds[t]
+        for r in range(start[t], start[t + 1]):
+            i, w = agent[r], weight[r]
+            if kind & _SUM_COURSE:
+                for c in range(C):
+                    acc_c[i, c] += courses[pc, c] * w
+                pc += 1
+            if kind & _SUM_SPEED:
+                for s in range(S):
+                    acc_s[i, s] += speeds[ps, s] * w
+                ps += 1
+            if kind >= _GRID:
+                heavy[h], is_grid[h] = r, kind == _GRID
+                if kind == _GRID:
+                    part[h] = pg
+                    pg += 1
+                else:
+                    part[h] = pm
+                    pm += 1
+                count[i + 1] += 1
+                h += 1
+    # Each agent's heavy rows in order (a stable counting sort).
+    for i in range(n):
+        count[i + 1] += count[i]
+    fill = count[:-1].copy()
+    mine = np.empty(h, dtype=np.int64)
+    for j in range(h):
+        i = agent[heavy[j]]
+        mine[fill[i]] = j
+        fill[i] += 1
     ci = np.zeros(n, dtype=np.int64)
     si = np.zeros(n, dtype=np.int64)
     utility = np.zeros(n)
-    # Each agent's heavy rows in order (a stable counting sort), and each row's part.
-    h = h_agent.shape[0]
-    part = np.empty(h, dtype=np.int64)
-    seen = np.zeros(2, dtype=np.int64)
-    start = np.zeros(n + 1, dtype=np.int64)
-    for r in range(h):
-        part[r] = seen[h_kind[r]]
-        seen[h_kind[r]] += 1
-        start[h_agent[r] + 1] += 1
-    for i in range(n):
-        start[i + 1] += start[i]
-    fill = start[:-1].copy()
-    rows = np.empty(h, dtype=np.int64)
-    for r in range(h):
-        rows[fill[h_agent[r]]] = r
-        fill[h_agent[r]] += 1
     grid = np.empty((C, S), dtype=np.float32)
     for i in range(n):
-        a, b = course_acc[i], speed_acc[i]
-        if start[i] == start[i + 1]:
+        a, b = acc_c[i], acc_s[i]
+        if count[i] == count[i + 1]:
             c0, s0 = np.argmax(a), np.argmax(b)
             ci[i], si[i] = c0, s0
             utility[i] = np.float64(a[c0]) + np.float64(b[s0])
@@ -221,29 +245,24 @@ def _best_points(course_acc: np.ndarray, speed_acc: np.ndarray, h_agent: np.ndar
         for c in range(C):
             for s in range(S):
                 grid[c, s] = a[c] + b[s]
-        for j in range(start[i], start[i + 1]):
-            r = rows[j]
-            w, p = h_weight[r], part[r]
-            if h_kind[r] == 0:
+        for jj in range(count[i], count[i + 1]):
+            j = mine[jj]
+            w, p = weight[heavy[j]], part[j]
+            if is_grid[j]:
                 for c in range(C):
                     for s in range(S):
                         grid[c, s] += grids[p, c, s] * w
             else:
                 for c in range(C):
-                    mc = max_course[p, c]
+                    mc = max_courses[p, c]
                     for s in range(S):
-                        grid[c, s] += max(mc, max_speed[p, s]) * w
+                        grid[c, s] += max(mc, max_speeds[p, s]) * w
         flat = np.argmax(grid)
         ci[i], si[i] = flat // S, flat % S
         utility[i] = np.float64(grid.ravel()[flat])
-    return ci, si, utility
-
-
-def _decision(
-    domain: IvPDomain, ci: np.ndarray, si: np.ndarray, utility: np.ndarray,
-    speed_max: np.ndarray,
-) -> HelmDecision:
-    ci = ci.astype(np.int64, copy=False)
-    si = si.astype(np.int64, copy=False)
-    speed = np.asarray(speed_max, dtype=float) * si / (domain.speed_points - 1)
-    return HelmDecision(domain.course_values[ci], speed, ci, si, utility)
+    course = np.empty(n)
+    speed = np.empty(n)
+    for i in range(n):
+        course[i] = course_values[ci[i]]
+        speed[i] = speed_max[i] * np.float64(si[i]) / np.float64(S - 1)
+    return course, speed, ci, si, utility
