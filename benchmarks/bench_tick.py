@@ -18,9 +18,20 @@ at least do, per tick:
 * ``nod``: the neighbour sums as a sparse mat-vec ``A @ Z`` and the 8 ``tanh`` of an RK4
   step on the N × N_o opinions;
 * ``helm``: one float32 multiply-add per active behaviour over the (N, C, S) grid plus
-  the argmax, divided by the ticks per decision (helm period / dt).
+  the argmax, divided by the ticks per decision (helm period / dt);
+* ``cpa``: the collision-avoidance behaviours' closest point of approach over the helm's
+  candidates, for as many contact reports as those behaviours folded a tick in the timed
+  ticks (0 when the fleet has no such behaviour): per report and (course, speed), in
+  float32 numpy over (reports, C, S), −p·w = p·v − s (p·u), |w|² = s (s − 2 u·v) + |v|²,
+  t* = clip(−p·w / |w|², 0, horizon), d² = |p|² + t* (t* |w|² − 2 (−p·w)), and the
+  minimum over the reports. Avoidance evaluates every candidate against every report,
+  so this is work the tick must do: without it the tick could not come within a few
+  times the other floors by construction (docs/architecture.md).
 
-``× floors`` is the tick over the sum of the four floors. The tick (``ms/tick``) is
+``× floors`` is the tick over the sum of the five floors. With ``--kernels``, a line
+per avoiding fleet also gives the compiled CPA fold against its floor and the tick
+against the floors with the ``cpa`` floor capped at the fold's own time (the fold beats
+its numpy floor here, so that is the stricter figure). The tick (``ms/tick``) is
 timed without the stage timers (the best of three batches); ``rest`` is what the
 stages, timed in other batches, leave of it.
 
@@ -52,7 +63,10 @@ import numpy as np
 from _timing import KernelTimes
 from scipy.spatial import cKDTree
 
+import console.agents.behaviors.avoid_collision as avoid_module
 import console.agents.ivp.helm as helm_module
+from console.agents.behaviors import AvoidCollision
+from console.agents.behaviors._geometry import heading_unit
 from console.runtime import Simulation
 from console.scenarios.demo import DemoConfig, DemoScenario
 from console.scenarios.hvu import HVUConfig, HVUScenario
@@ -147,8 +161,72 @@ def _best(fn: Callable[[], object], calls: int) -> float:
     return min(times)
 
 
-def _floors(sim: Simulation, calls: int) -> dict[str, float]:
-    """Each kernel's floor on this fleet, s per tick (see the module docstring)."""
+class _ReportCount:
+    """Counts the contact reports the avoidance behaviours fold (``_fold_worst``'s rows)
+    while in use: ``with _ReportCount() as r: …``, then ``r.rows``."""
+
+    def __init__(self) -> None:
+        self.rows = 0
+        self._fold = avoid_module._fold_worst
+
+    def __enter__(self) -> _ReportCount:
+        fold = self._fold
+
+        def counted(*args: Any) -> Any:
+            self.rows += args[5].shape[0]  # rows, the report rows folded
+            return fold(*args)
+
+        setattr(avoid_module, "_fold_worst", counted)  # noqa: B010 (a dispatcher's slot)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        setattr(avoid_module, "_fold_worst", self._fold)  # noqa: B010
+
+
+def _cpa_floor(sim: Simulation, reports: int, horizon: float, calls: int) -> float:
+    """The ``cpa`` floor of the module docstring for ``reports`` reports (horizon in s),
+    s per call."""
+    C, S = sim.domain.shape
+    rng = np.random.default_rng(0)
+    f = np.float32
+    units = heading_unit(sim.domain.courses).reshape(-1, 2)
+    p = rng.uniform(-40.0, 40.0, (reports, 2))  # own position less the contact's (m)
+    v = rng.uniform(-2.0, 2.0, (reports, 2))  # the contact's velocity (m/s)
+    pu = (p @ units.T).astype(f)[:, :, None]  # (E, C, 1)
+    m2vu = (-2.0 * (v @ units.T)).astype(f)[:, :, None]
+    pv = np.einsum("ij,ij->i", p, v).astype(f)[:, None, None]
+    vv = np.einsum("ij,ij->i", v, v).astype(f)[:, None, None]
+    pp = np.einsum("ij,ij->i", p, p).astype(f)[:, None, None]
+    s = (float(sim.speed_max.max()) * sim.domain.speed_fractions).astype(f)[None, None, :]
+    npw, ww, t = (np.empty((reports, C, S), dtype=f) for _ in range(3))
+    best = np.empty((C, S), dtype=f)
+    eps, zero, h = f(1e-12), f(0.0), f(horizon)
+
+    def cpa() -> None:
+        np.multiply(pu, s, out=npw)
+        np.subtract(pv, npw, out=npw)  # −p·w
+        np.add(m2vu, s, out=ww)
+        np.multiply(ww, s, out=ww)
+        np.add(ww, vv, out=ww)
+        np.maximum(ww, eps, out=ww)  # |w|²
+        np.divide(npw, ww, out=t)
+        np.clip(t, zero, h, out=t)  # t*
+        np.multiply(ww, t, out=ww)
+        np.subtract(ww, npw, out=ww)
+        np.subtract(ww, npw, out=ww)
+        np.multiply(ww, t, out=ww)
+        np.add(ww, pp, out=ww)  # d²
+        np.minimum.reduce(ww, axis=0, out=best)
+
+    return _best(cpa, calls)
+
+
+def _floors(sim: Simulation, calls: int, reports_per_tick: float = 0.0
+            ) -> dict[str, float]:
+    """Each kernel's floor on this fleet, s per tick (see the module docstring).
+
+    ``reports_per_tick``: contact reports the avoidance behaviours folded, per tick.
+    """
     heading, speed = sim.desired_heading.copy(), sim.desired_speed.copy()
     state = sim.state.copy()
     pos = np.array(sim.position)
@@ -176,12 +254,20 @@ def _floors(sim: Simulation, calls: int) -> dict[str, float]:
         total.reshape(n, -1).argmax(axis=1)
 
     every = max(1.0, sim.helm_period / sim.dt)  # ticks per helm decision, on average
-    return {
+    out = {
         "dyn": _best(lambda: sim.dynamics.step(state, heading, speed, sim.dt), calls),
         "comms": _best(lambda: cKDTree(pos).query_pairs(reach, output_type="ndarray"), calls),
         "nod": _best(nod, calls),
         "helm": _best(helm, max(1, int(calls / every))) / every,
+        "cpa": 0.0,
     }
+    if reports_per_tick > 0:  # the floor of one decision's reports, per tick
+        per_decision = max(1, round(reports_per_tick * every))
+        horizon = next(b.cpa_horizon_s for b in sim.helm.behaviors
+                       if isinstance(b, AvoidCollision))
+        out["cpa"] = (_cpa_floor(sim, per_decision, horizon, max(1, int(calls / every)))
+                      * reports_per_tick / per_decision)
+    return out
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -207,7 +293,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         for _ in range(20):
             sim.tick()
         ticks = max(10, (60 if args.quick else 300) // max(1, n // 50))
-        runs = [_stage_times(sim, max(1, ticks // 3)) for _ in range(3)]
+        avoids = any(isinstance(b, AvoidCollision) for b in sim.helm.behaviors)
+        with _ReportCount() as reports:
+            runs = [_stage_times(sim, max(1, ticks // 3)) for _ in range(3)]
+        reports_per_tick = reports.rows / (3 * max(1, ticks // 3)) if avoids else 0.0
         _, stages = min(runs, key=lambda r: r[0])
         # The tick itself is timed without the stage timers, which cost two clock reads
         # a stage (a CPU-clock read is a system call, a few µs on this machine); their
@@ -226,14 +315,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             per = {k: v / ticks for k, v in kt.seconds.items() if v > 0}
             out[f"{name}-{n}"] = {"kernels_ms": {k: v * 1e3 for k, v in per.items()},
                                   "kernels_whole_ms": whole * 1e3}
-        floors = _floors(sim, max(3, ticks // 3))
+        floors = _floors(sim, max(3, ticks // 3), reports_per_tick)
         floor = sum(floors.values())
         rtf = sim.dt / per_tick
         out.setdefault(f"{name}-{n}", {}).update({
             "agents": n, "ms_per_tick": per_tick * 1e3, "real_time_factor": rtf,
             "stages_ms": {s: v * 1e3 for s, v in stages.items()},
             "floors_ms": {s: v * 1e3 for s, v in floors.items()},
-            "floor_ms": floor * 1e3, "ratio_to_floor": per_tick / floor})
+            "floor_ms": floor * 1e3, "ratio_to_floor": per_tick / floor,
+            "avoid_reports_per_tick": reports_per_tick})
         print(f"{name:<6}{n:>7}{per_tick * 1e3:>9.3f}{rtf:>8.1f}{floor * 1e3:>8.3f}"
               f"{per_tick / floor:>6.1f}   "
               + " ".join(f"{stages[s] * 1e3:>6.3f}" for s in STAGES))
@@ -245,6 +335,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                   f"{whole * 1e3:.3f} ms (Python around them "
                   f"{(whole - kt.total() / ticks) * 1e3:.3f}): " + ", ".join(
                       f"{k.rsplit('.', 1)[-1]} {v * 1e3:.3f}" for k, v in top[:8]))
+            fold = per.get("agents.behaviors.avoid_collision._fold_worst", 0.0)
+            if floors["cpa"] > 0:
+                # The compiled fold can beat its numpy floor: then the fold's own time is
+                # the stricter bound, and the tick is also shown against that sum.
+                strict = floor - floors["cpa"] + min(floors["cpa"], fold)
+                out[f"{name}-{n}"]["ratio_to_strict_floor"] = per_tick / strict
+                print(f"{'':<6}{'':>7}{'cpa:':>9} the fold {fold * 1e3:.3f} ms = "
+                      f"{fold / floors['cpa']:.2f}× its floor; the tick is "
+                      f"{per_tick / strict:.1f}× the floors with the cpa floor capped at it")
         if split:
             out[f"{name}-{n}"]["helm_split_ms"] = {k: v * 1e3 for k, v in split.items()}
             print(f"{'':<6}{'':>7}{'helm:':>9} " + ", ".join(
