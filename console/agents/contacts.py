@@ -97,10 +97,18 @@ class Contacts:
 
 @numba.njit(cache=True)
 def _owner_sums(owner: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
-    """out[i] = Σ_{r: owner[r] = i} values[r], for values (E, K): (n, K)."""
-    out = np.zeros((n, values.shape[1]))
+    """out[i] = Σ_{r: owner[r] = i} values[r], for values (E, K): (n, K) float64.
+
+    Each column is summed in row order, as ``np.bincount(owner, weights=values[:, k])``
+    sums it (the same float64 result); a scalar inner loop, not row slices, which cost
+    an array view each.
+    """
+    K = values.shape[1]
+    out = np.zeros((n, K))
     for r in range(owner.shape[0]):
-        out[owner[r]] += values[r]
+        i = owner[r]
+        for k in range(K):
+            out[i, k] += values[r, k]
     return out
 
 
