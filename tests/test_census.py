@@ -68,3 +68,27 @@ def test_census_refuses_bad_input() -> None:
         agent_census(ct, 2, weights=np.array([1.0, -1.0, 1.0]))
     with pytest.raises(ValueError, match="out of range"):
         agent_census(ct, 2).of(5, ("a", "b"))
+
+
+def test_census_sums_each_column_in_report_order_as_a_bincount_does() -> None:
+    # The census is one per-owner sum (contacts._owner_sums): its float64 sums must be
+    # the sums in report order, bit for bit (np.bincount's), weighted or not.
+    rng = np.random.default_rng(7)
+    n, e, no = 40, 400, 3
+    owner = np.sort(rng.integers(0, n - 1, e))  # the last agent holds nothing
+    z = rng.normal(0.0, 1e3, (e, no)) * rng.choice([1e-9, 1.0, 1e9], (e, 1))
+    option = rng.integers(0, no, e)
+    c = Contacts(n, owner, rng.integers(0, n, e), np.zeros((e, 2)), np.zeros(e),
+                 np.zeros(e), option, z, np.zeros(e))
+    w = rng.uniform(0.0, 3.0, e)
+    for weights in (None, w):
+        census = agent_census(c, no, weights)
+        ones = np.ones(e) if weights is None else weights
+        for j in range(no):
+            np.testing.assert_array_equal(
+                census.opinion_sum[:, j], np.bincount(owner, weights=ones * z[:, j], minlength=n))
+            np.testing.assert_array_equal(
+                census.option_count[:, j],
+                np.bincount(owner, weights=ones * (option == j), minlength=n))
+        np.testing.assert_array_equal(census.neighbors, np.bincount(owner, ones, minlength=n))
+        assert census.neighbors[-1] == 0.0

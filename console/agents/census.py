@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from console.agents.contacts import Contacts
+from console.agents.contacts import Contacts, _owner_sums
 
 
 @dataclass(frozen=True)
@@ -78,18 +78,16 @@ def agent_census(contacts: Contacts, n_options: int,
     if e == 0:  # nobody heard anybody (before the first tick, or every radio cut)
         return AgentCensus(opinion_sum=np.zeros((n, no)), option_count=np.zeros((n, no)),
                            neighbors=np.zeros(n))
-    z = np.asarray(contacts.z, dtype=float).reshape(e, -1)
+    z = np.ascontiguousarray(contacts.z, dtype=float).reshape(e, -1)
     if z.shape[1] != no:
         raise ValueError(f"reports carry {z.shape[1]} options, expected {no}")
     opt = np.asarray(contacts.option, dtype=np.int64)
     if opt.min() < 0 or opt.max() >= no:
         raise ValueError(f"reported options must be in 0..{no - 1}")
-    # per-owner sums as bincounts (one C loop over the reports each)
+    # The opinion sums as one per-owner sum (a compiled pass over the reports); the
+    # counts as bincounts (integer counts when unweighted).
     owner = np.asarray(contacts.owner, dtype=np.int64)
-    opinion_sum = np.empty((n, no))
-    for j in range(no):
-        opinion_sum[:, j] = np.bincount(owner, weights=z[:, j] if w is None else w * z[:, j],
-                                        minlength=n)
+    opinion_sum = _owner_sums(owner, z if w is None else w[:, None] * z, n)
     option_count = np.bincount(owner * no + opt, weights=w, minlength=n * no
                                ).astype(float).reshape(n, no)
     neighbors = np.bincount(owner, weights=w, minlength=n).astype(float)
