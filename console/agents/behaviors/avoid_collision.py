@@ -78,15 +78,17 @@ def _fold_worst(position: np.ndarray, owner: np.ndarray, c_pos: np.ndarray,
     A report is its owner's position less the contact's (m) and the contact's velocity
     from its heading (deg) and speed (m/s), in float64; its CPA terms
     (:func:`contact_terms`) are rounded once to the grid's float32, in which the fold
-    computes (h, eps, zero … flat are float32). The inner loop runs over one (course)
-    row of speeds with everything else hoisted, which lets it vectorise; it divides
-    only by |w|² ≥ eps, so numpy's error model (no zero-division check) changes nothing.
+    computes (h, eps, zero … flat are float32). A report's utilities are computed one
+    speed at a time over all C courses (everything else hoisted, a long loop that
+    vectorises well; the grid's own rows are only S long) and then folded into its
+    owner's grid; the fold divides only by |w|² ≥ eps, so numpy's error model (no
+    zero-division check) changes nothing.
     Returns True if a utility came out NaN (a non-finite report came in).
     """
     C, S = units.shape[0], fractions.shape[0]
     pu = np.empty(C, dtype=np.float32)
     m2vu = np.empty(C, dtype=np.float32)
-    speed = np.empty(S, dtype=np.float32)
+    folded = np.empty((S, C), dtype=np.float32)  # one report's utilities, speed-major
     nan = False
     for e in range(rows.shape[0]):
         r, i = rows[e], owner[rows[e]]
@@ -95,17 +97,19 @@ def _fold_worst(position: np.ndarray, owner: np.ndarray, c_pos: np.ndarray,
         pv, vv, pp = contact_terms(position[i, 0] - c_pos[r, 0], position[i, 1] - c_pos[r, 1],
                                    v0, v1, units, pu, m2vu)
         pv_e, vv_e, pp_e = np.float32(pv), np.float32(vv), np.float32(pp)
-        for k in range(S):
-            speed[k] = speed_max[i] * fractions[k]
         w = np.float32(ramp[e])
-        for c in range(C):
-            row, pu_ec, m2vu_ec = grid[dest[e], c], pu[c], m2vu[c]
-            for k in range(S):
-                cpa = cpa_one(pu_ec, m2vu_ec, pv_e, vv_e, pp_e, speed[k], h, eps, zero)
+        for k in range(S):
+            speed, out = np.float32(speed_max[i] * fractions[k]), folded[k]
+            for c in range(C):
+                cpa = cpa_one(pu[c], m2vu[c], pv_e, vv_e, pp_e, speed, h, eps, zero)
                 x = at_most(at_least((cpa - lo) * inv_span, zero), one)
-                u = ((x - one) * w + one) * flat
-                was = row[k]
-                # np.minimum, a NaN on either side staying; a select, so the loop vectorises
+                out[c] = ((x - one) * w + one) * flat
+        to = grid[dest[e]]
+        for c in range(C):
+            row = to[c]
+            for k in range(S):
+                u, was = folded[k, c], row[k]
+                # np.minimum (a NaN on either side stays), as a select
                 row[k] = u if (u < was or u != u) else was
                 nan |= u != u
     return nan
