@@ -8,8 +8,10 @@ from collections.abc import Callable
 import numpy as np
 
 
-def batch_times(fn: Callable[[], object], repeats: int, min_time: float = 0.02) -> np.ndarray:
-    """Per-call wall time (s) of ``fn`` in each of ``repeats`` batches.
+def batch_times(fn: Callable[[], object], repeats: int, min_time: float = 0.02,
+                clock: Callable[[], float] = time.perf_counter) -> np.ndarray:
+    """Per-call time (s) of ``fn`` in each of ``repeats`` batches, read from ``clock``
+    (wall time by default; ``time.process_time`` for the process's CPU time).
 
     After one warm-up call, the batch size doubles until a batch lasts ``min_time`` seconds
     (or 65,536 calls), so that timer resolution and loop overhead stay negligible.
@@ -17,18 +19,18 @@ def batch_times(fn: Callable[[], object], repeats: int, min_time: float = 0.02) 
     fn()
     calls = 1
     while True:
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(calls):
             fn()
-        if time.perf_counter() - t0 >= min_time or calls >= 1 << 16:
+        if clock() - t0 >= min_time or calls >= 1 << 16:
             break
         calls *= 2
     out = np.empty(repeats)
     for k in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(calls):
             fn()
-        out[k] = (time.perf_counter() - t0) / calls
+        out[k] = (clock() - t0) / calls
     return out
 
 
