@@ -136,7 +136,7 @@ def solve_terms(
             if obj.speed is not None:
                 speeds.append(obj.speed)
     course, speed, ci, si, utility = _solve_rows(
-        n, kinds, start, _join(agents, np.int64), _join(weights, np.float32),
+        n, kinds, start, _stack(agents, (0,), np.int64), _stack(weights, (0,)),
         _stack(courses, (0, C)), _stack(speeds, (0, S)), _stack(grids, (0, C, S)),
         _stack(max_courses, (0, C)), _stack(max_speeds, (0, S)), domain.course_values,
         np.ascontiguousarray(speed_max, dtype=float))
@@ -148,22 +148,15 @@ _SUM_COURSE, _SUM_SPEED, _GRID, _MAX = 1, 2, 4, 8
 and/or a speed part (the two flags added), a grid, a max-coupled pair."""
 
 
-def _join(parts: list[np.ndarray], dtype: type) -> np.ndarray:
-    """The 1-D parts one after the other, as a contiguous array of ``dtype``."""
+def _stack(parts: list[np.ndarray], empty: tuple[int, ...], dtype: type = np.float32
+           ) -> np.ndarray:
+    """The parts one after the other along their first axis, as one contiguous array of
+    ``dtype`` (of shape ``empty`` when there are none)."""
+    if not parts:
+        return np.zeros(empty, dtype=dtype)
     if len(parts) == 1:
         return np.ascontiguousarray(parts[0], dtype=dtype)
-    if not parts:
-        return np.zeros(0, dtype=dtype)
     return np.concatenate(parts).astype(dtype, copy=False)
-
-
-def _stack(parts: list[np.ndarray], empty: tuple[int, ...]) -> np.ndarray:
-    """The parts one after the other along their first axis (float32)."""
-    if not parts:
-        return np.zeros(empty, dtype=np.float32)
-    if len(parts) == 1:
-        return np.ascontiguousarray(parts[0], dtype=np.float32)
-    return np.concatenate(parts).astype(np.float32, copy=False)
 
 
 @numba.njit(cache=True)
