@@ -84,20 +84,22 @@ def test_the_census_is_recorded_and_replayed(tmp_path: Path) -> None:
     assert any(any(x != 0.0 for x in v["census"]) for v in got)
 
 
+def _without_census(topic: str, doc: dict[str, Any]) -> dict[str, Any]:
+    """A recorded message as a recording made before the census has it."""
+    if topic == TOPIC_OPINIONS:
+        doc["vehicles"] = [{k: v for k, v in row.items()
+                            if k not in ("census", "census_count")}
+                           for row in doc["vehicles"]]
+    return doc
+
+
 def test_a_recording_made_before_the_census_still_replays(tmp_path: Path) -> None:
     sim = _sim()
     rec = Recorder.for_simulation(sim, tmp_path / "new.mcap")
     sim.run(3.0)
     rec.close()
 
-    def without_census(topic: str, doc: dict[str, Any]) -> dict[str, Any]:
-        if topic == TOPIC_OPINIONS:
-            doc["vehicles"] = [{k: v for k, v in row.items()
-                                if k not in ("census", "census_count")}
-                               for row in doc["vehicles"]]
-        return doc
-
-    old = open_log(rewrite(tmp_path / "new.mcap", tmp_path / "old.mcap", without_census))
+    old = open_log(rewrite(tmp_path / "new.mcap", tmp_path / "old.mcap", _without_census))
     new = open_log(tmp_path / "new.mcap")
     assert len(old) == len(new) > 0
     s_old, s_new = old.snapshot_at(2.0), new.snapshot_at(2.0)
@@ -122,14 +124,7 @@ def test_export_has_the_census_columns_and_empty_cells_for_old_recordings(
     sim.run(2.0)
     rec.close()
 
-    def without_census(topic: str, doc: dict[str, Any]) -> dict[str, Any]:
-        if topic == TOPIC_OPINIONS:
-            doc["vehicles"] = [{k: v for k, v in row.items()
-                                if k not in ("census", "census_count")}
-                               for row in doc["vehicles"]]
-        return doc
-
-    rewrite(tmp_path / "new.mcap", tmp_path / "old.mcap", without_census)
+    rewrite(tmp_path / "new.mcap", tmp_path / "old.mcap", _without_census)
     log = open_log(tmp_path / "new.mcap")
     opts = log.options
     census = [f"census_{o}" for o in opts] + [f"census_count_{o}" for o in opts]
