@@ -76,7 +76,7 @@ def test_the_carrier_runs_home_round_the_defenders():
     """With a ready defender between it and the line to the south, the carrier crosses
     north; with that defender's cooldown running, straight across."""
     blue = [(120.0, 30.0), (20.0, 40.0), (20.0, 60.0)]
-    red = [(95.0, 25.0), (150.0, 40.0), (30.0, 60.0)]
+    red = [(95.0, 25.0), (150.0, 40.0), (10.0, 75.0)]
     obs, r = _obs(blue, red, has_flag=[True] + [False] * 5)
     obs = dataclasses.replace(obs, enemy_flag_taken=True)
     p = CBPAParams()
@@ -130,6 +130,54 @@ def test_a_defender_chasing_along_the_line_does_not_cross_it():
 
 def test_without_the_own_side_row_the_same_defender_would_cross():
     assert np.sin(np.radians(_chasing_defender_course(own_side=False))) > 0.3
+
+
+def _go(obs, r, option):
+    """Which runners win the race (go straight in past the guards)."""
+    logic = _logic(obs, r)
+    logic.configure(obs, np.array(option))
+    return ~logic.evade.enabled & np.array([o == ATTACK for o in option])
+
+
+def test_a_lone_runner_does_not_race_a_ready_guard_but_does_a_cooling_one():
+    blue = [(100.0, 20.0), (20.0, 40.0), (20.0, 60.0)]
+    red = [(135.0, 40.0), (60.0, 30.0), (30.0, 60.0)]  # one guard, two attackers on our side
+    obs, r = _obs(blue, red)
+    assert not _go(obs, r, [ATTACK, DEFEND, DEFEND])[0]
+    # the guard has just tagged: 50 s of cooldown left, the runner needs about 18 s
+    cooling, _ = _obs(blue, red, cooldown=[60.0] * 3 + [10.0, 60.0, 60.0])
+    assert _go(cooling, r, [ATTACK, DEFEND, DEFEND])[0]
+    # ... but not once the guard's cooldown ends before the runner gets there
+    soon, _ = _obs(blue, red, cooldown=[60.0] * 3 + [50.0, 60.0, 60.0])
+    assert not _go(soon, r, [ATTACK, DEFEND, DEFEND])[0]
+
+
+def test_a_tagged_enemy_on_its_way_home_counts_as_a_guard_when_it_gets_there():
+    """The only guard tagged: far from home the runner goes, near home it does not (it
+    is untagged at its flag, ready)."""
+    blue = [(100.0, 20.0), (20.0, 40.0), (20.0, 60.0)]
+    far_home, r = _obs(blue, [(60.0, 40.0), (50.0, 30.0), (30.0, 60.0)],
+                       tagged=[False] * 3 + [True, False, False])
+    assert _go(far_home, r, [ATTACK, DEFEND, DEFEND])[0]
+    near_home, _ = _obs(blue, [(125.0, 40.0), (50.0, 30.0), (30.0, 60.0)],
+                        tagged=[False] * 3 + [True, False, False])
+    assert not _go(near_home, r, [ATTACK, DEFEND, DEFEND])[0]
+
+
+def test_the_carrier_counts_chasers_coming_back_from_our_side():
+    """An enemy on our side, ready, level with the carrier's straight run home: the
+    carrier crosses the line away from it."""
+    blue = [(120.0, 20.0), (20.0, 40.0), (20.0, 60.0)]
+    red = [(70.0, 20.0), (150.0, 75.0), (150.0, 5.0)]
+    obs, r = _obs(blue, red, has_flag=[True] + [False] * 5)
+    obs = dataclasses.replace(obs, enemy_flag_taken=True)
+    point = home_point(obs, CBPAParams(), np.array([0]), r.tag_radius)[0]
+    assert point[1] > 40.0
+    cooling, _ = _obs(blue, red, has_flag=[True] + [False] * 5,
+                      cooldown=[60.0] * 3 + [0.0, 60.0, 60.0])
+    cooling = dataclasses.replace(cooling, enemy_flag_taken=True)
+    straight = home_point(cooling, CBPAParams(), np.array([0]), r.tag_radius)[0]
+    assert abs(straight[1] - 20.0) <= 6.0
 
 
 def test_runners_that_outnumber_the_ready_guards_go_straight_in():

@@ -109,8 +109,11 @@ class CBPAParams:
                                 help="a runner this close to the enemy flag stops evading "
                                      "and goes for the grab")
     guard_zone: float = param(40.0, tunable=True, unit="m", min=0.0, max=500.0,
-                              help="ready enemies this close to their flag guard it; "
-                                   "runners that outnumber them go straight in")
+                              help="enemies this close to their flag (or tagged, on their "
+                                   "way there) guard it: the race counts them")
+    race_margin: float = param(2.0, tunable=True, unit="s", min=0.0, max=60.0,
+                               help="a runner goes in when it reaches grab range this long "
+                                    "before enough enemies can tag there (the race)")
     home_lanes: int = param(9, min=1, max=50,
                             help="points along the scrimmage line a carrier's run home "
                                  "chooses from")
@@ -288,8 +291,9 @@ def home_point(obs: TeamObservation, p: CBPAParams, carriers: np.ndarray,
     """Where each carrier (own indices, (k,)) crosses back over the line, (k, 2) m.
 
     Of ``home_lanes`` points spread along the line (2 m on our side of it) each carrier
-    takes the one it reaches with the most time to spare before a tag-ready enemy in
-    its half can get within ``tag_radius`` of it (enemies moving at our top speed), the
+    takes the one it reaches with the most time to spare before an untagged enemy (on
+    either side) can get within ``tag_radius`` of it with its tag cooldown full
+    (enemies moving at our top speed), the
     nearest of those with ``home_margin`` seconds or more to spare: the run home goes
     round the defenders, not through them.
     """
@@ -300,10 +304,13 @@ def home_point(obs: TeamObservation, p: CBPAParams, carriers: np.ndarray,
                    else 0.5 * W)
     v = max(float(obs.own_max_speed.max()), 0.1)
     mine = distance(obs.own_position[carriers][:, None, :], lanes[None, :, :]) / v
-    danger = ~obs.enemy_tagged & obs.enemy_tag_ready & obs.enemy_on_own_side
+    # Every untagged enemy, on either side (a chaser on ours crosses back to tag), from
+    # when its cooldown is full.
+    danger = ~obs.enemy_tagged
     if danger.any():
-        theirs = (distance(obs.enemy_position[danger][:, None, :], lanes[None, :, :])
-                  - tag_radius).min(axis=0) / v
+        reach = (distance(obs.enemy_position[danger][:, None, :], lanes[None, :, :])
+                 - tag_radius) / v
+        theirs = np.maximum(reach, obs.enemy_cooldown_left[danger][:, None]).min(axis=0)
     else:
         theirs = np.full(p.home_lanes, np.inf)
     spare = np.minimum(theirs[None, :] - mine, p.home_margin) - 1e-3 * mine
@@ -391,11 +398,20 @@ class CBPATeamLogic:
         carriers = np.flatnonzero(attacking & obs.own_has_flag)
         if carriers.size:
             target[carriers] = home_point(obs, p, carriers, r.tag_radius)
+        # The race: which runners go straight in past the guards.
+        v = max(float(vmax.max()), 0.1)
+        runner = attacking & ~obs.own_has_flag
+        ready_t = _enemy_ready_times(obs.enemy_position, obs.enemy_tagged,
+                                     obs.enemy_cooldown_left, obs.enemy_flag, v,
+                                     r.tag_radius, r.grab_radius, r.untag_radius,
+                                     p.guard_zone)
+        go = _runners_go(obs.own_position, runner, ready_t, obs.enemy_flag, v,
+                         r.grab_radius, p.race_margin)
         # Evasion of the enemy defenders that could tag an attacker.
         exposed, owner, enemy = _threat_pairs(
             obs.own_position, obs.own_has_flag, attacking, obs.enemy_position,
             obs.enemy_tagged, obs.enemy_tag_ready, obs.enemy_flag, obs.scrimmage_x,
-            p.commit_range, p.guard_zone, p.evade_range)
+            p.commit_range, go, p.guard_zone, p.evade_range)
         self.evade.set_enabled(exposed)
         self.evade.set_threats(owner, obs.enemy_position[enemy], obs.enemy_heading[enemy],
                                obs.enemy_speed[enemy])
@@ -465,45 +481,105 @@ def _attack_targets(pos: np.ndarray, has_flag: np.ndarray, attacking: np.ndarray
 
 
 @numba.njit(cache=True)
+def _enemy_ready_times(e_pos: np.ndarray, e_tagged: np.ndarray, e_cool_left: np.ndarray,
+                       enemy_flag: np.ndarray, v: float, tag_radius: float,
+                       grab_radius: float, untag_radius: float, guard_zone: float
+                       ) -> np.ndarray:
+    """When each enemy can first tag at its own flag's grab zone (s from now), (m,).
+
+    An untagged enemy farther than ``guard_zone`` (m) from its flag is not a guard
+    (never: inf); an untagged guard: when its cooldown is full and it is within
+    ``tag_radius`` of the grab zone (``grab_radius`` round the flag), at speed ``v``
+    (m/s); a tagged one: when it is home (untagged within ``untag_radius`` of the
+    flag, where it is a guard) and its cooldown is full.
+    """
+    m = e_pos.shape[0]
+    out = np.empty(m)
+    for e in range(m):
+        d = math.hypot(e_pos[e, 0] - enemy_flag[0], e_pos[e, 1] - enemy_flag[1])
+        if not e_tagged[e] and d > guard_zone:
+            out[e] = np.inf  # an attacker: the runners' evasion deals with it
+            continue
+        reach = untag_radius if e_tagged[e] else tag_radius + grab_radius
+        out[e] = max(e_cool_left[e], max(d - reach, 0.0) / v)
+    return out
+
+
+@numba.njit(cache=True)
+def _runners_go(pos: np.ndarray, runner: np.ndarray, e_ready_t: np.ndarray,
+                enemy_flag: np.ndarray, v: float, grab_radius: float,
+                margin: float) -> np.ndarray:
+    """Which runners go in (the race), (n,) bool.
+
+    Runners, in the order they reach grab range of the enemy flag (at ``v`` m/s), go in
+    up to the last one, the j-th, that fewer than j enemies can meet there (their
+    :func:`_enemy_ready_times` within its time + ``margin`` s): each enemy tags one
+    runner at most and then cools down, so one of them reaches the flag.
+    """
+    n = pos.shape[0]
+    go = np.zeros(n, dtype=np.bool_)
+    idx = np.flatnonzero(runner)
+    if idx.size == 0:
+        return go
+    t_run = np.empty(idx.size)
+    for k in range(idx.size):
+        i = idx[k]
+        d = math.hypot(pos[i, 0] - enemy_flag[0], pos[i, 1] - enemy_flag[1])
+        t_run[k] = max(d - 0.8 * grab_radius, 0.0) / v
+    order = np.argsort(t_run, kind="mergesort")
+    last = -1
+    for j in range(idx.size):
+        meet = 0
+        for e in range(e_ready_t.shape[0]):
+            if e_ready_t[e] <= t_run[order[j]] + margin:
+                meet += 1
+        if meet < j + 1:
+            last = j
+    for j in range(last + 1):
+        go[idx[order[j]]] = True
+    return go
+
+
+@numba.njit(cache=True)
 def _threat_pairs(pos: np.ndarray, has_flag: np.ndarray, attacking: np.ndarray,
                   e_pos: np.ndarray, e_tagged: np.ndarray, e_ready: np.ndarray,
                   enemy_flag: np.ndarray, sx: float, commit_range: float,
-                  guard_zone: float, evade_range: float
+                  go: np.ndarray, guard_zone: float, evade_range: float
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Which attackers evade (n,) bool, and the (own boat, enemy) pairs they evade, owners
     ascending, each (e,) int.
 
     The threats are the enemy defenders that could tag: untagged, tag ready, in their
     half (x ≥ ``sx``), within ``evade_range`` (m). An attacker exposed (past
-    ``sx`` − 10 m) evades unless it commits: a runner within ``commit_range`` (m) of
-    the enemy flag goes for the grab, and so do all runners in the enemy half while
-    they outnumber the ready enemies within ``guard_zone`` (m) of their flag (each
-    ready guard can tag one runner and then cools down); a carrier always evades.
+    ``sx`` − 10 m) evades the threats within ``evade_range`` of it, except that one
+    that commits ignores the guards (within ``guard_zone`` m of their flag): a runner
+    within ``commit_range`` (m) of the enemy flag goes for the grab, and so does every
+    runner that wins the race (``go``, :func:`_runners_go`); a carrier evades all.
     """
     n, m = pos.shape[0], e_pos.shape[0]
     danger = ~e_tagged & e_ready & (e_pos[:, 0] >= sx)
-    guards = 0
-    for e in range(m):
-        if danger[e] and math.hypot(e_pos[e, 0] - enemy_flag[0],
-                                    e_pos[e, 1] - enemy_flag[1]) < guard_zone:
-            guards += 1
     runner = attacking & ~has_flag
-    deep = runner & (pos[:, 0] > sx)
-    committed = np.empty(n, dtype=np.bool_)
+    committed = runner & go
     for i in range(n):
-        committed[i] = runner[i] and math.hypot(pos[i, 0] - enemy_flag[0],
-                                                pos[i, 1] - enemy_flag[1]) < commit_range
-    if deep.sum() > guards:
-        committed |= deep
-    exposed = attacking & (pos[:, 0] > sx - 10.0) & ~committed
+        if runner[i] and math.hypot(pos[i, 0] - enemy_flag[0],
+                                    pos[i, 1] - enemy_flag[1]) < commit_range:
+            committed[i] = True
+    guard = np.empty(m, dtype=np.bool_)
+    for e in range(m):
+        guard[e] = math.hypot(e_pos[e, 0] - enemy_flag[0],
+                              e_pos[e, 1] - enemy_flag[1]) <= guard_zone
+    exposed = attacking & (pos[:, 0] > sx - 10.0)
     owner, enemy = [], []
     for i in range(n):
         for e in range(m):
-            if exposed[i] and danger[e] and math.hypot(
+            if exposed[i] and danger[e] and not (committed[i] and guard[e]) and math.hypot(
                     pos[i, 0] - e_pos[e, 0], pos[i, 1] - e_pos[e, 1]) < evade_range:
                 owner.append(i)
                 enemy.append(e)
-    return exposed, np.array(owner, dtype=np.int64), np.array(enemy, dtype=np.int64)
+    evading = exposed & ~committed
+    for i in owner:
+        evading[i] = True
+    return evading, np.array(owner, dtype=np.int64), np.array(enemy, dtype=np.int64)
 
 
 @numba.njit(cache=True)
