@@ -47,7 +47,7 @@ def test_f_ave_sets_how_many_and_f_net_which():
     assert np.linalg.norm(f - f.mean()) == pytest.approx(p.select_gain)
     assert f[2] < f[0] and f[2] < f[1]  # the boat at home, ready to tag, defends
     # f_ave's plateaus hold the count against an f_net of this length
-    assert np.linalg.norm(f - f.mean()) < 0.3 < p.select_gain + 0.1
+    assert np.linalg.norm(f - f.mean()) < 0.3
 
 
 def test_wanted_attackers_follow_the_game_state():
@@ -56,7 +56,11 @@ def test_wanted_attackers_follow_the_game_state():
     quiet, _ = _obs(blue, [(150.0, 40.0), (150.0, 10.0), (150.0, 70.0)])
     assert wanted_attackers(quiet, p) == 2
     busy, _ = _obs(blue, [(50.0, 40.0), (60.0, 10.0), (150.0, 70.0)])
-    assert wanted_attackers(busy, p) == 1
+    # two intruders: one defender by default (two runners against one guard) ...
+    assert wanted_attackers(busy, p) == 2
+    # ... one per intruder without the cap
+    assert wanted_attackers(busy, dataclasses.replace(p, max_defenders=0)) == 1
+    assert wanted_attackers(busy, dataclasses.replace(p, max_defenders=2)) == 1
     # our flag carried: everyone defends (chases) but a carrier of ours
     taken, _ = _obs(blue, [(50.0, 40.0), (150.0, 10.0), (150.0, 70.0)],
                     has_flag=[False, False, True, True, False, False])

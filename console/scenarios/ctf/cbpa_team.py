@@ -120,6 +120,9 @@ class CBPAParams:
     home_margin: float = param(8.0, tunable=True, unit="s", min=0.0, max=600.0,
                                help="a carrier heads for the nearest point of the line it "
                                     "reaches this long before any defender")
+    max_defenders: int = param(1, min=0, max=10,
+                               help="most boats f_ave asks to defend against intruders "
+                                    "while our flag is home (0: one per intruder)")
     own_side_margin: float = param(8.0, unit="m", min=0.5, max=50.0,
                                    help="defenders turn away from the line within this")
 
@@ -240,19 +243,20 @@ def wanted_attackers(obs: TeamObservation, p: CBPAParams) -> int:
     """How many boats should attack now, from the game state (what f_ave encodes).
 
     Of the boats not tagged (a tagged one runs home and counts as neither), one defends
-    per intruder, at least one while any enemy is untagged, all but our carrier while
+    per intruder up to ``max_defenders`` (so that runners can outnumber the enemy's
+    guards), at least one while any enemy is untagged, all but our carrier while
     an enemy carries our flag; the rest attack, but never all of them while an enemy
     could come for our flag.
     """
     return int(_wanted(obs.own_tagged, obs.own_has_flag, obs.enemy_position,
                        obs.enemy_tagged, obs.enemy_has_flag, obs.scrimmage_x,
-                       float(p.threat_margin), obs.own_flag_taken))
+                       float(p.threat_margin), obs.own_flag_taken, int(p.max_defenders)))
 
 
 @numba.njit(cache=True)
 def _wanted(tagged: np.ndarray, has_flag: np.ndarray, e_pos: np.ndarray,
             e_tagged: np.ndarray, e_has_flag: np.ndarray, sx: float, margin: float,
-            own_flag_taken: bool) -> int:
+            own_flag_taken: bool, max_defenders: int) -> int:
     """:func:`wanted_attackers` on the observation's arrays (m, the margin in m)."""
     active = tagged.shape[0] - tagged.sum()
     carrying = has_flag.sum()
@@ -261,6 +265,8 @@ def _wanted(tagged: np.ndarray, has_flag: np.ndarray, e_pos: np.ndarray,
     if e_tagged.all():
         return active
     defenders = max(1, _intruders(e_pos, e_tagged, e_has_flag, sx, margin).sum())
+    if max_defenders > 0:
+        defenders = min(defenders, max_defenders)
     return max(active - defenders, carrying, 1 if active > 1 else 0)
 
 
