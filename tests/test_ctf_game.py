@@ -287,8 +287,8 @@ def test_team_gains_tune_live_and_rules_do_not():
     sc = sim.scenario
     obs = sc._observation(sim)
     before = sc.logic.inputs(obs)
-    sim.apply(SetScenario(values={"select_gain": 0.1, "carrier_input": 1.0}))
-    assert sc.logic.params.select_gain == 0.1 and sc.logic.params.carrier_input == 1.0
+    sim.apply(SetScenario(values={"select_gain": 0.05, "carrier_input": 1.0}))
+    assert sc.logic.params.select_gain == 0.05 and sc.logic.params.carrier_input == 1.0
     after = sc.logic.inputs(obs)
     # f = f_ave + f_net (length select_gain) + c·carrier: a shorter f_net pulls the
     # inputs together.
@@ -297,7 +297,7 @@ def test_team_gains_tune_live_and_rules_do_not():
                 {"select_gain": float("nan")}):
         with pytest.raises(CommandError):
             sim.apply(SetScenario(values=bad))
-    assert sc.config.tag_radius == 10.0 and sc.logic.params.select_gain == 0.1
+    assert sc.config.tag_radius == 10.0 and sc.logic.params.select_gain == 0.05
     sim.run(25.0)  # and the game goes on with the new gains
     assert np.all(np.isfinite(sim.Z))
 

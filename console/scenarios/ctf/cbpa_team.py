@@ -83,7 +83,7 @@ class CBPAParams:
     u_max: float = nod_param("u_max", 1.5, help="attention ceiling")
     comm_range: float = param(160.0, unit="m", min=1.0, max=10_000.0,
                               help="team comm range (paper field runs: 160 m)")
-    select_gain: float = param(0.25, tunable=True, unit="1/s", min=0.0, max=10.0,
+    select_gain: float = param(0.1, tunable=True, unit="1/s", min=0.0, max=10.0,
                                help="length of f_net, the zero-mean part of the inputs "
                                     "whose direction picks which boats attack; below the "
                                     "half-width of f_ave's plateaus (0.3) f_ave sets how many")
