@@ -11,6 +11,7 @@ from test_ctf_game import _obs
 
 from console.agents.contacts import Contacts
 from console.agents.ivp import Helm, HelmContext, IvPDomain
+from console.agents.nod import AgentParams
 from console.scenarios.ctf.cbpa_team import (
     ATTACK,
     DEFEND,
@@ -20,6 +21,7 @@ from console.scenarios.ctf.cbpa_team import (
     attack_count_table,
     f_ave_for,
     home_point,
+    team_nod_step,
     wanted_attackers,
 )
 
@@ -203,3 +205,24 @@ def test_runners_that_outnumber_the_ready_guards_go_straight_in():
 def test_the_runners_spread_is_numpys_linspace_to_the_bit(spread):
     for k in range(2, 11):
         assert np.array_equal(_spread(-spread, spread, k), np.linspace(-spread, spread, k))
+
+
+def test_the_uncoupled_ablation_defends_with_every_boat_under_the_cap():
+    """The no-nod stalemate (docs/ctf.md): two intruders; with ``max_defenders`` 1 the
+    wanted count stays 2, f_ave[2] < 0 and the uncoupled boats (z → f / d) all defend;
+    without the cap the count drops to 1, f_ave[1] > 0 and they all attack."""
+    home = [(30.0, 40.0), (25.0, 30.0), (25.0, 50.0)]
+    obs, r = _obs(home, [(50.0, 40.0), (60.0, 10.0), (150.0, 70.0)])
+
+    def opinions(**params: float) -> np.ndarray:
+        p = CBPAParams(**params)
+        f = _logic(obs, r, **params).inputs(obs)
+        nod = AgentParams.from_nod(p.nod(influence=False), obs.n_own)
+        z, u = np.zeros(obs.n_own), np.full(obs.n_own, p.u)
+        A = np.ones((obs.n_own, obs.n_own)) - np.eye(obs.n_own)
+        for _ in range(160):
+            z, u = team_nod_step(z, u, f, A, nod, 0.25)
+        return z
+
+    assert (opinions() < 0).all()
+    assert (opinions(max_defenders=0) > 0).all()
