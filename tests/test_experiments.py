@@ -57,6 +57,34 @@ def test_the_ctf_adapter_plays_the_games_cbpa_batch_always_played() -> None:
     assert row["m.grabs"] == old[0].grabs[0] and row["m.tags_allowed"] == old[0].tags[1]
 
 
+def test_set_overrides_reach_the_no_nod_ablation_not_the_fixed_opponents(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """``--set`` gains play on both CBPA sides: the no-NOD ablation is our team with zero
+    couplings, so it takes our gains; ``default`` keeps its own rules."""
+    from console.scenarios.ctf import scenario as ctf_scenario
+    from console.scenarios.ctf.cbpa_team import CBPAParams, CBPATeam
+    from console.scenarios.ctf.opponents import POLICIES
+
+    made: dict[str, object] = {}
+    real = ctf_scenario.make_policy
+
+    def spy(name: str, params: CBPAParams | None = None) -> object:
+        made[name] = policy = real(name, params)
+        return policy
+
+    monkeypatch.setattr(ctf_scenario, "make_policy", spy)
+    overrides = {**SHORT, "select_gain": "0.5", "max_defenders": "0"}
+    for red in ("no-nod", "default"):
+        run_task(sweep_specs("ctf", {}, seeds=1, overrides=overrides, reds=[red])[0])
+    ablation = made["no-nod"]
+    assert isinstance(ablation, CBPATeam) and not ablation.influence
+    assert ablation.params.select_gain == 0.5 and ablation.params.max_defenders == 0
+    assert ablation.logic.params == ablation.params
+    nod = ablation.nod
+    assert not (nod.alpha.any() or nod.beta.any() or nod.gamma.any() or nod.delta.any())
+    assert type(made["default"]) is type(POLICIES["default"]())
+
+
 def test_store_parts_are_atomic_deduplicated_and_tmp_leftovers_ignored(tmp_path: Path) -> None:
     store = ResultStore(tmp_path / "s")
     row = {"task_id": "a", "config_hash": "h", "scenario": "ctf", "runner": "ctf_game",

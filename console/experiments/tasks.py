@@ -11,9 +11,10 @@ Runners (the model's public entry points today):
 
 * ``ctf_game`` — one headless capture-the-flag game,
   :func:`console.scenarios.ctf.game.play_game`, blue from ``extra["blue"]`` with the
-  config's CBPA parameters, red the config's ``red`` policy (a fixed opponent: its own
-  defaults) or an outside team ``extra["red"]`` (``module:factory``), the rules from
-  the config;
+  config's CBPA parameters, red the config's ``red`` policy or an outside team
+  ``extra["red"]`` (``module:factory``), the rules from the config; a red ``cbpa`` or
+  ``no-nod`` takes the config's CBPA parameters too (the ablation is our team with zero
+  couplings), ``default``, ``rule-based`` and outside teams their own;
 * ``simulation`` — ``Simulation(scenario, seed).run(duration)`` and
   ``scenario.metrics(sim)``, for any scenario;
 * ``hvu_study`` / ``seek_sample_study`` — one run of ``cbpa evaluate``'s studies (the
@@ -138,10 +139,14 @@ def _ctf_game(spec: TaskSpec, extra: dict[str, Any]) -> tuple[dict[str, Any], di
     from console.scenarios.ctf.scenario import rules_of
 
     config = _config_object(spec)
+    params = cbpa_params_of(config)
     blue = str(extra.get("blue", "cbpa"))
     red = str(extra.get("red", config.red))  # an outside red team is in extra
-    result = play_game(make_policy(blue, cbpa_params_of(config)), red,
-                       rules_of(config), seed=spec.seed)
+    # The config's CBPA parameters (``--set``) reach both CBPA sides: a red ``cbpa`` or
+    # ``no-nod`` (the ablation differs from our team only by its zero couplings);
+    # ``default``, ``rule-based`` and outside teams keep their own.
+    result = play_game(make_policy(blue, params), red, rules_of(config), seed=spec.seed,
+                       params=params)
     record = {**result.to_dict(), "blue": blue, "red": red}
     s, g, c, t, o = result.score, result.grabs, result.captures, result.tags, result.oob
     metrics = {"win": result.winner == "blue", "tie": result.winner == "tie",
