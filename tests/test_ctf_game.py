@@ -182,9 +182,15 @@ def test_f_ave_sets_how_many_attack_for_three_boats():
     assert f_ave_for(1, table) > 0 > f_ave_for(2, table)
     assert f_ave_for(0, table) < f_ave_for(2, table) and f_ave_for(3, table) > f_ave_for(1,
                                                                                           table)
-    # Without coupling every boat just follows the sign of its input.
-    plain = attack_count_table(3, CBPAParams(), influence=False)
+    # Without coupling every boat just follows the sign of its input: beyond f_net's
+    # spread all attack or none, and inside it (resolved by the uncoupled table's finer
+    # grid) f_ave still sets how many, between two of f_net's components (±0.07).
+    p = CBPAParams()
+    plain = attack_count_table(3, p, influence=False)
     assert {c for f, c in plain if abs(f) >= 0.2} == {0, 3}
+    assert {c for _, c in plain} == {0, 1, 2, 3}
+    spread = p.select_gain / np.sqrt(2.0)
+    assert -spread < f_ave_for(1, plain) < 0.0 < f_ave_for(2, plain) < spread
 
 
 def _obs(blue, red, heading=None, **state):

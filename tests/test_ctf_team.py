@@ -207,16 +207,19 @@ def test_the_runners_spread_is_numpys_linspace_to_the_bit(spread):
         assert np.array_equal(_spread(-spread, spread, k), np.linspace(-spread, spread, k))
 
 
-def test_the_uncoupled_ablation_defends_with_every_boat_under_the_cap():
-    """The no-nod stalemate (docs/ctf.md): two intruders; with ``max_defenders`` 1 the
-    wanted count stays 2, f_ave[2] < 0 and the uncoupled boats (z → f / d) all defend;
-    without the cap the count drops to 1, f_ave[1] > 0 and they all attack."""
-    home = [(30.0, 40.0), (25.0, 30.0), (25.0, 50.0)]
+def test_the_uncoupled_ablation_splits_by_f_net_under_the_cap():
+    """The no-nod stalemate's fix (docs/ctf.md): the ablation reads f_ave off its own
+    (uncoupled) NOD's plateaus. With two intruders and ``max_defenders`` 1 the wanted
+    count is 2: with the coupled team's f_ave[2] (< 0) its boats, each following the sign
+    of its own input (z → f / d), would all defend; with its own f_ave[2] two attack and
+    the boat f_net ranks last (at home, ready to tag) defends. Without the cap the count
+    is 1 and only the best-placed boat attacks."""
+    home = [(30.0, 40.0), (25.0, 30.0), (20.0, 50.0)]
     obs, r = _obs(home, [(50.0, 40.0), (60.0, 10.0), (150.0, 70.0)])
 
-    def opinions(**params: float) -> np.ndarray:
-        p = CBPAParams(**params)
-        f = _logic(obs, r, **params).inputs(obs)
+    def opinions(logic: CBPATeamLogic) -> np.ndarray:
+        p = logic.params
+        f = logic.inputs(obs)
         nod = AgentParams.from_nod(p.nod(influence=False), obs.n_own)
         z, u = np.zeros(obs.n_own), np.full(obs.n_own, p.u)
         A = np.ones((obs.n_own, obs.n_own)) - np.eye(obs.n_own)
@@ -224,5 +227,12 @@ def test_the_uncoupled_ablation_defends_with_every_boat_under_the_cap():
             z, u = team_nod_step(z, u, f, A, nod, 0.25)
         return z
 
-    assert (opinions() < 0).all()
-    assert (opinions(max_defenders=0) > 0).all()
+    def ablation(**params: float) -> CBPATeamLogic:
+        logic = CBPATeamLogic(CBPAParams(**params), r, influence=False)
+        logic.behaviors((r.field_length, r.field_width))
+        return logic
+
+    assert wanted_attackers(obs, CBPAParams()) == 2
+    assert (opinions(_logic(obs, r)) < 0).all()  # the coupled team's f_ave: the stalemate
+    assert list(opinions(ablation()) > 0) == [True, True, False]
+    assert list(opinions(ablation(max_defenders=0)) > 0) == [True, False, False]

@@ -39,6 +39,7 @@ from dataclasses import dataclass, fields, replace
 
 import numba
 import numpy as np
+import scipy.sparse as sp
 from scipy.optimize import linear_sum_assignment
 
 from console.agents.contacts import Contacts
@@ -143,23 +144,29 @@ def cbpa_params_of(config: object) -> CBPAParams:
 
 # -- the NOD ----------------------------------------------------------------------------
 
-def team_nod_step(z: np.ndarray, u: np.ndarray, f: np.ndarray, A: np.ndarray,
-                  params: AgentParams, h: float) -> tuple[np.ndarray, np.ndarray]:
+def team_nod_step(z: np.ndarray, u: np.ndarray, f: np.ndarray,
+                  A: np.ndarray | GraphCoupling, params: AgentParams, h: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """One RK4 step of h seconds of the team's attack/defend NOD in scalar form.
 
     z_i = z_i,attack = −z_i,defend and the input b_i = (f_i, −f_i) (paper eq.
-    2optionNOD); the team's comm graph A (n, n, 0/1) couples the boats. Goes through the
-    one integrator, :func:`console.agents.nod.nod_step`.
+    2optionNOD); the team's comm graph A (n, n, 0/1, or its :class:`GraphCoupling`)
+    couples the boats. Goes through the one integrator,
+    :func:`console.agents.nod.nod_step`.
 
     Returns:
         (z, u) after the step.
     """
+    coupling = A if isinstance(A, GraphCoupling) else GraphCoupling(A)
     Z, u = nod_step(np.column_stack([z, -z]), u, np.column_stack([f, -f]), params,
-                    GraphCoupling(A), h)
+                    coupling, h)
     return Z[:, 0], u
 
 
-_FAVE_GRID = np.round(np.arange(-3.0, 3.0001, 0.1), 3)
+def _fave_grid(step: float) -> np.ndarray:
+    """f_ave from −3 to 3 (1/s) in steps of ``step``, both ends included."""
+    k = round(3.0 / step)
+    return np.round(np.linspace(-3.0, 3.0, 2 * k + 1), 6)
 
 
 def f_net_direction(s: np.ndarray) -> np.ndarray:
@@ -177,25 +184,32 @@ def attack_count_table(n: int, p: CBPAParams, *, influence: bool = True
 
     Integrates the team's NOD from rest for 40 s with input f_ave · 1 + f_net, f_net of
     length ``select_gain`` along an evenly spread ranking (as the game hands it over),
-    and counts positive opinions. Cached per (n, parameters).
+    and counts positive opinions. Cached per (n, parameters, influence).
+
+    The grid resolves the plateaus of the team it is for. Coupled (``influence``), they
+    are set by the couplings, about 0.6 1/s wide: steps of 0.1. Uncoupled (the no-NOD
+    ablation) each boat follows the sign of its own input, so a count of 1 … n − 1
+    attackers lies inside f_net's own spread (f_ave between two of −f_net's components,
+    about 0.7 · ``select_gain`` for three boats): steps of ``select_gain`` / 20 (at
+    most 0.1, floor 0.001), so that f_ave sets how many and f_net which there too.
 
     Returns:
-        ((f_ave, attackers), …) over f_ave from −3 to 3 in steps of 0.1 (1/s).
+        ((f_ave, attackers), …) over f_ave from −3 to 3 (1/s).
     """
-    G = _FAVE_GRID.size
+    gain = max(p.select_gain, 0.02)  # a tiny floor keeps the ranking (and a split) at 0
+    grid = _fave_grid(0.1 if influence else min(0.1, gain / 20.0))
+    f_net = gain * f_net_direction(np.linspace(1.0, 0.0, n))
+    G = grid.size
     # All f_ave values at once: G disconnected copies of the team (block-diagonal graph).
-    A = np.kron(np.eye(G), np.ones((n, n)) - np.eye(n))
-    # A tiny floor keeps the ranking (and so a split) when select_gain is 0.
-    f_net = max(p.select_gain, 0.02) * f_net_direction(np.linspace(1.0, 0.0, n))
-    f = (_FAVE_GRID[:, None] + f_net[None, :]).ravel()
+    A = GraphCoupling(sp.kron(sp.identity(G), np.ones((n, n)) - np.eye(n), format="csr"))
+    f = (grid[:, None] + f_net[None, :]).ravel()
     z = np.zeros(G * n)
     u = np.full(G * n, p.u)
-    params = AgentParams.from_nod(p.nod(influence=influence), G * n)
+    agents = AgentParams.from_nod(p.nod(influence=influence), G * n)
     for _ in range(160):
-        z, u = team_nod_step(z, u, f, A, params, 0.25)
+        z, u = team_nod_step(z, u, f, A, agents, 0.25)
     counts = (z > 0).reshape(G, n).sum(axis=1)
-    out = [(float(v), int(c)) for v, c in zip(_FAVE_GRID, counts, strict=True)]
-    return tuple(out)
+    return tuple((float(v), int(c)) for v, c in zip(grid, counts, strict=True))
 
 
 def f_ave_for(count: int, table: tuple[tuple[float, int], ...]) -> float:
@@ -331,10 +345,14 @@ class CBPATeamLogic:
     Args:
         params: the team's parameters.
         rules: the game's rules.
+        influence: False for the no-NOD ablation: f_ave's plateaus are then those of
+            the uncoupled NOD (:func:`attack_count_table`).
     """
 
-    def __init__(self, params: CBPAParams, rules: CTFRules) -> None:
+    def __init__(self, params: CBPAParams, rules: CTFRules, *,
+                 influence: bool = True) -> None:
         self.rules = rules
+        self.influence = influence
         self.params = params
 
     @property
@@ -345,7 +363,7 @@ class CBPATeamLogic:
     @params.setter
     def params(self, params: CBPAParams) -> None:
         self._params = params
-        table = attack_count_table(self.rules.team_size, params)
+        table = attack_count_table(self.rules.team_size, params, influence=self.influence)
         # f_ave for each wanted number of attackers (the NOD's plateaus, see module doc).
         self.f_ave = np.array([f_ave_for(k, table) for k in range(self.rules.team_size + 1)])
 
@@ -674,7 +692,7 @@ class CBPATeam:
               rng: np.random.Generator) -> None:
         """New game: opinions at small seeded noise, attention at u."""
         self.team = team
-        self.logic = CBPATeamLogic(self.params, rules)
+        self.logic = CBPATeamLogic(self.params, rules, influence=self.influence)
         self.nod = AgentParams.from_nod(self.params.nod(influence=self.influence), n_boats)
         behaviors, A_c = self.logic.behaviors((rules.field_length, rules.field_width))
         self.helm = Helm(self.domain, behaviors, A_c)

@@ -160,7 +160,8 @@ class CTFScenario(Scenario[CTFConfig]):
             self.logic = None
             self.steer = Steer("steer", priority=100.0)
             return [self.steer], np.ones((len(OPTIONS), 1), dtype=int)
-        self.logic = CBPATeamLogic(cbpa_params_of(self.config), self.rules)
+        self.logic = CBPATeamLogic(cbpa_params_of(self.config), self.rules,
+                                   influence=self.config.blue != "no-nod")
         return self.logic.behaviors((self.rules.field_length, self.rules.field_width))
 
     # -- per run -----------------------------------------------------------------------
