@@ -182,9 +182,15 @@ def test_f_ave_sets_how_many_attack_for_three_boats():
     assert f_ave_for(1, table) > 0 > f_ave_for(2, table)
     assert f_ave_for(0, table) < f_ave_for(2, table) and f_ave_for(3, table) > f_ave_for(1,
                                                                                           table)
-    # Without coupling every boat just follows the sign of its input.
-    plain = attack_count_table(3, CBPAParams(), influence=False)
+    # Without coupling every boat just follows the sign of its input: beyond f_net's
+    # spread all attack or none, and inside it (resolved by the uncoupled table's finer
+    # grid) f_ave still sets how many, between two of f_net's components (±0.07).
+    p = CBPAParams()
+    plain = attack_count_table(3, p, influence=False)
     assert {c for f, c in plain if abs(f) >= 0.2} == {0, 3}
+    assert {c for _, c in plain} == {0, 1, 2, 3}
+    spread = p.select_gain / np.sqrt(2.0)
+    assert -spread < f_ave_for(1, plain) < 0.0 < f_ave_for(2, plain) < spread
 
 
 def _obs(blue, red, heading=None, **state):
@@ -287,8 +293,8 @@ def test_team_gains_tune_live_and_rules_do_not():
     sc = sim.scenario
     obs = sc._observation(sim)
     before = sc.logic.inputs(obs)
-    sim.apply(SetScenario(values={"select_gain": 0.1, "carrier_input": 1.0}))
-    assert sc.logic.params.select_gain == 0.1 and sc.logic.params.carrier_input == 1.0
+    sim.apply(SetScenario(values={"select_gain": 0.05, "carrier_input": 1.0}))
+    assert sc.logic.params.select_gain == 0.05 and sc.logic.params.carrier_input == 1.0
     after = sc.logic.inputs(obs)
     # f = f_ave + f_net (length select_gain) + c·carrier: a shorter f_net pulls the
     # inputs together.
@@ -297,7 +303,7 @@ def test_team_gains_tune_live_and_rules_do_not():
                 {"select_gain": float("nan")}):
         with pytest.raises(CommandError):
             sim.apply(SetScenario(values=bad))
-    assert sc.config.tag_radius == 10.0 and sc.logic.params.select_gain == 0.1
+    assert sc.config.tag_radius == 10.0 and sc.logic.params.select_gain == 0.05
     sim.run(25.0)  # and the game goes on with the new gains
     assert np.all(np.isfinite(sim.Z))
 

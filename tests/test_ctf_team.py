@@ -11,6 +11,7 @@ from test_ctf_game import _obs
 
 from console.agents.contacts import Contacts
 from console.agents.ivp import Helm, HelmContext, IvPDomain
+from console.agents.nod import AgentParams
 from console.scenarios.ctf.cbpa_team import (
     ATTACK,
     DEFEND,
@@ -20,6 +21,7 @@ from console.scenarios.ctf.cbpa_team import (
     attack_count_table,
     f_ave_for,
     home_point,
+    team_nod_step,
     wanted_attackers,
 )
 
@@ -47,7 +49,7 @@ def test_f_ave_sets_how_many_and_f_net_which():
     assert np.linalg.norm(f - f.mean()) == pytest.approx(p.select_gain)
     assert f[2] < f[0] and f[2] < f[1]  # the boat at home, ready to tag, defends
     # f_ave's plateaus hold the count against an f_net of this length
-    assert np.linalg.norm(f - f.mean()) < 0.3 < p.select_gain + 0.1
+    assert np.linalg.norm(f - f.mean()) < 0.3
 
 
 def test_wanted_attackers_follow_the_game_state():
@@ -56,7 +58,11 @@ def test_wanted_attackers_follow_the_game_state():
     quiet, _ = _obs(blue, [(150.0, 40.0), (150.0, 10.0), (150.0, 70.0)])
     assert wanted_attackers(quiet, p) == 2
     busy, _ = _obs(blue, [(50.0, 40.0), (60.0, 10.0), (150.0, 70.0)])
-    assert wanted_attackers(busy, p) == 1
+    # two intruders: one defender by default (two runners against one guard) ...
+    assert wanted_attackers(busy, p) == 2
+    # ... one per intruder without the cap
+    assert wanted_attackers(busy, dataclasses.replace(p, max_defenders=0)) == 1
+    assert wanted_attackers(busy, dataclasses.replace(p, max_defenders=2)) == 1
     # our flag carried: everyone defends (chases) but a carrier of ours
     taken, _ = _obs(blue, [(50.0, 40.0), (150.0, 10.0), (150.0, 70.0)],
                     has_flag=[False, False, True, True, False, False])
@@ -76,7 +82,7 @@ def test_the_carrier_runs_home_round_the_defenders():
     """With a ready defender between it and the line to the south, the carrier crosses
     north; with that defender's cooldown running, straight across."""
     blue = [(120.0, 30.0), (20.0, 40.0), (20.0, 60.0)]
-    red = [(95.0, 25.0), (150.0, 40.0), (30.0, 60.0)]
+    red = [(95.0, 25.0), (150.0, 40.0), (10.0, 75.0)]
     obs, r = _obs(blue, red, has_flag=[True] + [False] * 5)
     obs = dataclasses.replace(obs, enemy_flag_taken=True)
     p = CBPAParams()
@@ -132,6 +138,54 @@ def test_without_the_own_side_row_the_same_defender_would_cross():
     assert np.sin(np.radians(_chasing_defender_course(own_side=False))) > 0.3
 
 
+def _go(obs, r, option):
+    """Which runners win the race (go straight in past the guards)."""
+    logic = _logic(obs, r)
+    logic.configure(obs, np.array(option))
+    return ~logic.evade.enabled & np.array([o == ATTACK for o in option])
+
+
+def test_a_lone_runner_does_not_race_a_ready_guard_but_does_a_cooling_one():
+    blue = [(100.0, 20.0), (20.0, 40.0), (20.0, 60.0)]
+    red = [(135.0, 40.0), (60.0, 30.0), (30.0, 60.0)]  # one guard, two attackers on our side
+    obs, r = _obs(blue, red)
+    assert not _go(obs, r, [ATTACK, DEFEND, DEFEND])[0]
+    # the guard has just tagged: 50 s of cooldown left, the runner needs about 18 s
+    cooling, _ = _obs(blue, red, cooldown=[60.0] * 3 + [10.0, 60.0, 60.0])
+    assert _go(cooling, r, [ATTACK, DEFEND, DEFEND])[0]
+    # ... but not once the guard's cooldown ends before the runner gets there
+    soon, _ = _obs(blue, red, cooldown=[60.0] * 3 + [50.0, 60.0, 60.0])
+    assert not _go(soon, r, [ATTACK, DEFEND, DEFEND])[0]
+
+
+def test_a_tagged_enemy_on_its_way_home_counts_as_a_guard_when_it_gets_there():
+    """The only guard tagged: far from home the runner goes, near home it does not (it
+    is untagged at its flag, ready)."""
+    blue = [(100.0, 20.0), (20.0, 40.0), (20.0, 60.0)]
+    far_home, r = _obs(blue, [(60.0, 40.0), (50.0, 30.0), (30.0, 60.0)],
+                       tagged=[False] * 3 + [True, False, False])
+    assert _go(far_home, r, [ATTACK, DEFEND, DEFEND])[0]
+    near_home, _ = _obs(blue, [(125.0, 40.0), (50.0, 30.0), (30.0, 60.0)],
+                        tagged=[False] * 3 + [True, False, False])
+    assert not _go(near_home, r, [ATTACK, DEFEND, DEFEND])[0]
+
+
+def test_the_carrier_counts_chasers_coming_back_from_our_side():
+    """An enemy on our side, ready, level with the carrier's straight run home: the
+    carrier crosses the line away from it."""
+    blue = [(120.0, 20.0), (20.0, 40.0), (20.0, 60.0)]
+    red = [(70.0, 20.0), (150.0, 75.0), (150.0, 5.0)]
+    obs, r = _obs(blue, red, has_flag=[True] + [False] * 5)
+    obs = dataclasses.replace(obs, enemy_flag_taken=True)
+    point = home_point(obs, CBPAParams(), np.array([0]), r.tag_radius)[0]
+    assert point[1] > 40.0
+    cooling, _ = _obs(blue, red, has_flag=[True] + [False] * 5,
+                      cooldown=[60.0] * 3 + [0.0, 60.0, 60.0])
+    cooling = dataclasses.replace(cooling, enemy_flag_taken=True)
+    straight = home_point(cooling, CBPAParams(), np.array([0]), r.tag_radius)[0]
+    assert abs(straight[1] - 20.0) <= 6.0
+
+
 def test_runners_that_outnumber_the_ready_guards_go_straight_in():
     """Two runners deep in the enemy half against one ready guard (the other enemy
     defender's cooldown runs): each guard tags one at most, so neither evades."""
@@ -151,3 +205,34 @@ def test_runners_that_outnumber_the_ready_guards_go_straight_in():
 def test_the_runners_spread_is_numpys_linspace_to_the_bit(spread):
     for k in range(2, 11):
         assert np.array_equal(_spread(-spread, spread, k), np.linspace(-spread, spread, k))
+
+
+def test_the_uncoupled_ablation_splits_by_f_net_under_the_cap():
+    """The no-nod stalemate's fix (docs/ctf.md): the ablation reads f_ave off its own
+    (uncoupled) NOD's plateaus. With two intruders and ``max_defenders`` 1 the wanted
+    count is 2: with the coupled team's f_ave[2] (< 0) its boats, each following the sign
+    of its own input (z → f / d), would all defend; with its own f_ave[2] two attack and
+    the boat f_net ranks last (at home, ready to tag) defends. Without the cap the count
+    is 1 and only the best-placed boat attacks."""
+    home = [(30.0, 40.0), (25.0, 30.0), (20.0, 50.0)]
+    obs, r = _obs(home, [(50.0, 40.0), (60.0, 10.0), (150.0, 70.0)])
+
+    def opinions(logic: CBPATeamLogic) -> np.ndarray:
+        p = logic.params
+        f = logic.inputs(obs)
+        nod = AgentParams.from_nod(p.nod(influence=False), obs.n_own)
+        z, u = np.zeros(obs.n_own), np.full(obs.n_own, p.u)
+        A = np.ones((obs.n_own, obs.n_own)) - np.eye(obs.n_own)
+        for _ in range(160):
+            z, u = team_nod_step(z, u, f, A, nod, 0.25)
+        return z
+
+    def ablation(**params: float) -> CBPATeamLogic:
+        logic = CBPATeamLogic(CBPAParams(**params), r, influence=False)
+        logic.behaviors((r.field_length, r.field_width))
+        return logic
+
+    assert wanted_attackers(obs, CBPAParams()) == 2
+    assert (opinions(_logic(obs, r)) < 0).all()  # the coupled team's f_ave: the stalemate
+    assert list(opinions(ablation()) > 0) == [True, True, False]
+    assert list(opinions(ablation(max_defenders=0)) > 0) == [True, False, False]

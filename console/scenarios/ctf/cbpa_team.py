@@ -39,6 +39,7 @@ from dataclasses import dataclass, fields, replace
 
 import numba
 import numpy as np
+import scipy.sparse as sp
 from scipy.optimize import linear_sum_assignment
 
 from console.agents.contacts import Contacts
@@ -83,7 +84,7 @@ class CBPAParams:
     u_max: float = nod_param("u_max", 1.5, help="attention ceiling")
     comm_range: float = param(160.0, unit="m", min=1.0, max=10_000.0,
                               help="team comm range (paper field runs: 160 m)")
-    select_gain: float = param(0.25, tunable=True, unit="1/s", min=0.0, max=10.0,
+    select_gain: float = param(0.1, tunable=True, unit="1/s", min=0.0, max=10.0,
                                help="length of f_net, the zero-mean part of the inputs "
                                     "whose direction picks which boats attack; below the "
                                     "half-width of f_ave's plateaus (0.3) f_ave sets how many")
@@ -109,14 +110,20 @@ class CBPAParams:
                                 help="a runner this close to the enemy flag stops evading "
                                      "and goes for the grab")
     guard_zone: float = param(40.0, tunable=True, unit="m", min=0.0, max=500.0,
-                              help="ready enemies this close to their flag guard it; "
-                                   "runners that outnumber them go straight in")
+                              help="enemies this close to their flag (or tagged, on their "
+                                   "way there) guard it: the race counts them")
+    race_margin: float = param(2.0, tunable=True, unit="s", min=0.0, max=60.0,
+                               help="a runner goes in when it reaches grab range this long "
+                                    "before enough enemies can tag there (the race)")
     home_lanes: int = param(9, min=1, max=50,
                             help="points along the scrimmage line a carrier's run home "
                                  "chooses from")
     home_margin: float = param(8.0, tunable=True, unit="s", min=0.0, max=600.0,
                                help="a carrier heads for the nearest point of the line it "
                                     "reaches this long before any defender")
+    max_defenders: int = param(1, min=0, max=10,
+                               help="most boats f_ave asks to defend against intruders "
+                                    "while our flag is home (0: one per intruder)")
     own_side_margin: float = param(8.0, unit="m", min=0.5, max=50.0,
                                    help="defenders turn away from the line within this")
 
@@ -137,23 +144,29 @@ def cbpa_params_of(config: object) -> CBPAParams:
 
 # -- the NOD ----------------------------------------------------------------------------
 
-def team_nod_step(z: np.ndarray, u: np.ndarray, f: np.ndarray, A: np.ndarray,
-                  params: AgentParams, h: float) -> tuple[np.ndarray, np.ndarray]:
+def team_nod_step(z: np.ndarray, u: np.ndarray, f: np.ndarray,
+                  A: np.ndarray | GraphCoupling, params: AgentParams, h: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """One RK4 step of h seconds of the team's attack/defend NOD in scalar form.
 
     z_i = z_i,attack = −z_i,defend and the input b_i = (f_i, −f_i) (paper eq.
-    2optionNOD); the team's comm graph A (n, n, 0/1) couples the boats. Goes through the
-    one integrator, :func:`console.agents.nod.nod_step`.
+    2optionNOD); the team's comm graph A (n, n, 0/1, or its :class:`GraphCoupling`)
+    couples the boats. Goes through the one integrator,
+    :func:`console.agents.nod.nod_step`.
 
     Returns:
         (z, u) after the step.
     """
+    coupling = A if isinstance(A, GraphCoupling) else GraphCoupling(A)
     Z, u = nod_step(np.column_stack([z, -z]), u, np.column_stack([f, -f]), params,
-                    GraphCoupling(A), h)
+                    coupling, h)
     return Z[:, 0], u
 
 
-_FAVE_GRID = np.round(np.arange(-3.0, 3.0001, 0.1), 3)
+def _fave_grid(step: float) -> np.ndarray:
+    """f_ave from −3 to 3 (1/s) in steps of ``step``, both ends included."""
+    k = round(3.0 / step)
+    return np.round(np.linspace(-3.0, 3.0, 2 * k + 1), 6)
 
 
 def f_net_direction(s: np.ndarray) -> np.ndarray:
@@ -171,25 +184,32 @@ def attack_count_table(n: int, p: CBPAParams, *, influence: bool = True
 
     Integrates the team's NOD from rest for 40 s with input f_ave · 1 + f_net, f_net of
     length ``select_gain`` along an evenly spread ranking (as the game hands it over),
-    and counts positive opinions. Cached per (n, parameters).
+    and counts positive opinions. Cached per (n, parameters, influence).
+
+    The grid resolves the plateaus of the team it is for. Coupled (``influence``), they
+    are set by the couplings, about 0.6 1/s wide: steps of 0.1. Uncoupled (the no-NOD
+    ablation) each boat follows the sign of its own input, so a count of 1 … n − 1
+    attackers lies inside f_net's own spread (f_ave between two of −f_net's components,
+    about 0.7 · ``select_gain`` for three boats): steps of ``select_gain`` / 20 (at
+    most 0.1, floor 0.001), so that f_ave sets how many and f_net which there too.
 
     Returns:
-        ((f_ave, attackers), …) over f_ave from −3 to 3 in steps of 0.1 (1/s).
+        ((f_ave, attackers), …) over f_ave from −3 to 3 (1/s).
     """
-    G = _FAVE_GRID.size
+    gain = max(p.select_gain, 0.02)  # a tiny floor keeps the ranking (and a split) at 0
+    grid = _fave_grid(0.1 if influence else min(0.1, gain / 20.0))
+    f_net = gain * f_net_direction(np.linspace(1.0, 0.0, n))
+    G = grid.size
     # All f_ave values at once: G disconnected copies of the team (block-diagonal graph).
-    A = np.kron(np.eye(G), np.ones((n, n)) - np.eye(n))
-    # A tiny floor keeps the ranking (and so a split) when select_gain is 0.
-    f_net = max(p.select_gain, 0.02) * f_net_direction(np.linspace(1.0, 0.0, n))
-    f = (_FAVE_GRID[:, None] + f_net[None, :]).ravel()
+    A = GraphCoupling(sp.kron(sp.identity(G), np.ones((n, n)) - np.eye(n), format="csr"))
+    f = (grid[:, None] + f_net[None, :]).ravel()
     z = np.zeros(G * n)
     u = np.full(G * n, p.u)
-    params = AgentParams.from_nod(p.nod(influence=influence), G * n)
+    agents = AgentParams.from_nod(p.nod(influence=influence), G * n)
     for _ in range(160):
-        z, u = team_nod_step(z, u, f, A, params, 0.25)
+        z, u = team_nod_step(z, u, f, A, agents, 0.25)
     counts = (z > 0).reshape(G, n).sum(axis=1)
-    out = [(float(v), int(c)) for v, c in zip(_FAVE_GRID, counts, strict=True)]
-    return tuple(out)
+    return tuple((float(v), int(c)) for v, c in zip(grid, counts, strict=True))
 
 
 def f_ave_for(count: int, table: tuple[tuple[float, int], ...]) -> float:
@@ -237,19 +257,20 @@ def wanted_attackers(obs: TeamObservation, p: CBPAParams) -> int:
     """How many boats should attack now, from the game state (what f_ave encodes).
 
     Of the boats not tagged (a tagged one runs home and counts as neither), one defends
-    per intruder, at least one while any enemy is untagged, all but our carrier while
+    per intruder up to ``max_defenders`` (so that runners can outnumber the enemy's
+    guards), at least one while any enemy is untagged, all but our carrier while
     an enemy carries our flag; the rest attack, but never all of them while an enemy
     could come for our flag.
     """
     return int(_wanted(obs.own_tagged, obs.own_has_flag, obs.enemy_position,
                        obs.enemy_tagged, obs.enemy_has_flag, obs.scrimmage_x,
-                       float(p.threat_margin), obs.own_flag_taken))
+                       float(p.threat_margin), obs.own_flag_taken, int(p.max_defenders)))
 
 
 @numba.njit(cache=True)
 def _wanted(tagged: np.ndarray, has_flag: np.ndarray, e_pos: np.ndarray,
             e_tagged: np.ndarray, e_has_flag: np.ndarray, sx: float, margin: float,
-            own_flag_taken: bool) -> int:
+            own_flag_taken: bool, max_defenders: int) -> int:
     """:func:`wanted_attackers` on the observation's arrays (m, the margin in m)."""
     active = tagged.shape[0] - tagged.sum()
     carrying = has_flag.sum()
@@ -258,6 +279,8 @@ def _wanted(tagged: np.ndarray, has_flag: np.ndarray, e_pos: np.ndarray,
     if e_tagged.all():
         return active
     defenders = max(1, _intruders(e_pos, e_tagged, e_has_flag, sx, margin).sum())
+    if max_defenders > 0:
+        defenders = min(defenders, max_defenders)
     return max(active - defenders, carrying, 1 if active > 1 else 0)
 
 
@@ -288,8 +311,9 @@ def home_point(obs: TeamObservation, p: CBPAParams, carriers: np.ndarray,
     """Where each carrier (own indices, (k,)) crosses back over the line, (k, 2) m.
 
     Of ``home_lanes`` points spread along the line (2 m on our side of it) each carrier
-    takes the one it reaches with the most time to spare before a tag-ready enemy in
-    its half can get within ``tag_radius`` of it (enemies moving at our top speed), the
+    takes the one it reaches with the most time to spare before an untagged enemy (on
+    either side) can get within ``tag_radius`` of it with its tag cooldown full
+    (enemies moving at our top speed), the
     nearest of those with ``home_margin`` seconds or more to spare: the run home goes
     round the defenders, not through them.
     """
@@ -300,10 +324,13 @@ def home_point(obs: TeamObservation, p: CBPAParams, carriers: np.ndarray,
                    else 0.5 * W)
     v = max(float(obs.own_max_speed.max()), 0.1)
     mine = distance(obs.own_position[carriers][:, None, :], lanes[None, :, :]) / v
-    danger = ~obs.enemy_tagged & obs.enemy_tag_ready & obs.enemy_on_own_side
+    # Every untagged enemy, on either side (a chaser on ours crosses back to tag), from
+    # when its cooldown is full.
+    danger = ~obs.enemy_tagged
     if danger.any():
-        theirs = (distance(obs.enemy_position[danger][:, None, :], lanes[None, :, :])
-                  - tag_radius).min(axis=0) / v
+        reach = (distance(obs.enemy_position[danger][:, None, :], lanes[None, :, :])
+                 - tag_radius) / v
+        theirs = np.maximum(reach, obs.enemy_cooldown_left[danger][:, None]).min(axis=0)
     else:
         theirs = np.full(p.home_lanes, np.inf)
     spare = np.minimum(theirs[None, :] - mine, p.home_margin) - 1e-3 * mine
@@ -318,10 +345,14 @@ class CBPATeamLogic:
     Args:
         params: the team's parameters.
         rules: the game's rules.
+        influence: False for the no-NOD ablation: f_ave's plateaus are then those of
+            the uncoupled NOD (:func:`attack_count_table`).
     """
 
-    def __init__(self, params: CBPAParams, rules: CTFRules) -> None:
+    def __init__(self, params: CBPAParams, rules: CTFRules, *,
+                 influence: bool = True) -> None:
         self.rules = rules
+        self.influence = influence
         self.params = params
 
     @property
@@ -332,7 +363,7 @@ class CBPATeamLogic:
     @params.setter
     def params(self, params: CBPAParams) -> None:
         self._params = params
-        table = attack_count_table(self.rules.team_size, params)
+        table = attack_count_table(self.rules.team_size, params, influence=self.influence)
         # f_ave for each wanted number of attackers (the NOD's plateaus, see module doc).
         self.f_ave = np.array([f_ave_for(k, table) for k in range(self.rules.team_size + 1)])
 
@@ -391,11 +422,20 @@ class CBPATeamLogic:
         carriers = np.flatnonzero(attacking & obs.own_has_flag)
         if carriers.size:
             target[carriers] = home_point(obs, p, carriers, r.tag_radius)
+        # The race: which runners go straight in past the guards.
+        v = max(float(vmax.max()), 0.1)
+        runner = attacking & ~obs.own_has_flag
+        ready_t = _enemy_ready_times(obs.enemy_position, obs.enemy_tagged,
+                                     obs.enemy_cooldown_left, obs.enemy_flag, v,
+                                     r.tag_radius, r.grab_radius, r.untag_radius,
+                                     p.guard_zone)
+        go = _runners_go(obs.own_position, runner, ready_t, obs.enemy_flag, v,
+                         r.grab_radius, p.race_margin)
         # Evasion of the enemy defenders that could tag an attacker.
         exposed, owner, enemy = _threat_pairs(
             obs.own_position, obs.own_has_flag, attacking, obs.enemy_position,
             obs.enemy_tagged, obs.enemy_tag_ready, obs.enemy_flag, obs.scrimmage_x,
-            p.commit_range, p.guard_zone, p.evade_range)
+            p.commit_range, go, p.guard_zone, p.evade_range)
         self.evade.set_enabled(exposed)
         self.evade.set_threats(owner, obs.enemy_position[enemy], obs.enemy_heading[enemy],
                                obs.enemy_speed[enemy])
@@ -465,45 +505,105 @@ def _attack_targets(pos: np.ndarray, has_flag: np.ndarray, attacking: np.ndarray
 
 
 @numba.njit(cache=True)
+def _enemy_ready_times(e_pos: np.ndarray, e_tagged: np.ndarray, e_cool_left: np.ndarray,
+                       enemy_flag: np.ndarray, v: float, tag_radius: float,
+                       grab_radius: float, untag_radius: float, guard_zone: float
+                       ) -> np.ndarray:
+    """When each enemy can first tag at its own flag's grab zone (s from now), (m,).
+
+    An untagged enemy farther than ``guard_zone`` (m) from its flag is not a guard
+    (never: inf); an untagged guard: when its cooldown is full and it is within
+    ``tag_radius`` of the grab zone (``grab_radius`` round the flag), at speed ``v``
+    (m/s); a tagged one: when it is home (untagged within ``untag_radius`` of the
+    flag, where it is a guard) and its cooldown is full.
+    """
+    m = e_pos.shape[0]
+    out = np.empty(m)
+    for e in range(m):
+        d = math.hypot(e_pos[e, 0] - enemy_flag[0], e_pos[e, 1] - enemy_flag[1])
+        if not e_tagged[e] and d > guard_zone:
+            out[e] = np.inf  # an attacker: the runners' evasion deals with it
+            continue
+        reach = untag_radius if e_tagged[e] else tag_radius + grab_radius
+        out[e] = max(e_cool_left[e], max(d - reach, 0.0) / v)
+    return out
+
+
+@numba.njit(cache=True)
+def _runners_go(pos: np.ndarray, runner: np.ndarray, e_ready_t: np.ndarray,
+                enemy_flag: np.ndarray, v: float, grab_radius: float,
+                margin: float) -> np.ndarray:
+    """Which runners go in (the race), (n,) bool.
+
+    Runners, in the order they reach grab range of the enemy flag (at ``v`` m/s), go in
+    up to the last one, the j-th, that fewer than j enemies can meet there (their
+    :func:`_enemy_ready_times` within its time + ``margin`` s): each enemy tags one
+    runner at most and then cools down, so one of them reaches the flag.
+    """
+    n = pos.shape[0]
+    go = np.zeros(n, dtype=np.bool_)
+    idx = np.flatnonzero(runner)
+    if idx.size == 0:
+        return go
+    t_run = np.empty(idx.size)
+    for k in range(idx.size):
+        i = idx[k]
+        d = math.hypot(pos[i, 0] - enemy_flag[0], pos[i, 1] - enemy_flag[1])
+        t_run[k] = max(d - 0.8 * grab_radius, 0.0) / v
+    order = np.argsort(t_run, kind="mergesort")
+    last = -1
+    for j in range(idx.size):
+        meet = 0
+        for e in range(e_ready_t.shape[0]):
+            if e_ready_t[e] <= t_run[order[j]] + margin:
+                meet += 1
+        if meet < j + 1:
+            last = j
+    for j in range(last + 1):
+        go[idx[order[j]]] = True
+    return go
+
+
+@numba.njit(cache=True)
 def _threat_pairs(pos: np.ndarray, has_flag: np.ndarray, attacking: np.ndarray,
                   e_pos: np.ndarray, e_tagged: np.ndarray, e_ready: np.ndarray,
                   enemy_flag: np.ndarray, sx: float, commit_range: float,
-                  guard_zone: float, evade_range: float
+                  go: np.ndarray, guard_zone: float, evade_range: float
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Which attackers evade (n,) bool, and the (own boat, enemy) pairs they evade, owners
     ascending, each (e,) int.
 
     The threats are the enemy defenders that could tag: untagged, tag ready, in their
     half (x ≥ ``sx``), within ``evade_range`` (m). An attacker exposed (past
-    ``sx`` − 10 m) evades unless it commits: a runner within ``commit_range`` (m) of
-    the enemy flag goes for the grab, and so do all runners in the enemy half while
-    they outnumber the ready enemies within ``guard_zone`` (m) of their flag (each
-    ready guard can tag one runner and then cools down); a carrier always evades.
+    ``sx`` − 10 m) evades the threats within ``evade_range`` of it, except that one
+    that commits ignores the guards (within ``guard_zone`` m of their flag): a runner
+    within ``commit_range`` (m) of the enemy flag goes for the grab, and so does every
+    runner that wins the race (``go``, :func:`_runners_go`); a carrier evades all.
     """
     n, m = pos.shape[0], e_pos.shape[0]
     danger = ~e_tagged & e_ready & (e_pos[:, 0] >= sx)
-    guards = 0
-    for e in range(m):
-        if danger[e] and math.hypot(e_pos[e, 0] - enemy_flag[0],
-                                    e_pos[e, 1] - enemy_flag[1]) < guard_zone:
-            guards += 1
     runner = attacking & ~has_flag
-    deep = runner & (pos[:, 0] > sx)
-    committed = np.empty(n, dtype=np.bool_)
+    committed = runner & go
     for i in range(n):
-        committed[i] = runner[i] and math.hypot(pos[i, 0] - enemy_flag[0],
-                                                pos[i, 1] - enemy_flag[1]) < commit_range
-    if deep.sum() > guards:
-        committed |= deep
-    exposed = attacking & (pos[:, 0] > sx - 10.0) & ~committed
+        if runner[i] and math.hypot(pos[i, 0] - enemy_flag[0],
+                                    pos[i, 1] - enemy_flag[1]) < commit_range:
+            committed[i] = True
+    guard = np.empty(m, dtype=np.bool_)
+    for e in range(m):
+        guard[e] = math.hypot(e_pos[e, 0] - enemy_flag[0],
+                              e_pos[e, 1] - enemy_flag[1]) <= guard_zone
+    exposed = attacking & (pos[:, 0] > sx - 10.0)
     owner, enemy = [], []
     for i in range(n):
         for e in range(m):
-            if exposed[i] and danger[e] and math.hypot(
+            if exposed[i] and danger[e] and not (committed[i] and guard[e]) and math.hypot(
                     pos[i, 0] - e_pos[e, 0], pos[i, 1] - e_pos[e, 1]) < evade_range:
                 owner.append(i)
                 enemy.append(e)
-    return exposed, np.array(owner, dtype=np.int64), np.array(enemy, dtype=np.int64)
+    evading = exposed & ~committed
+    for i in owner:
+        evading[i] = True
+    return evading, np.array(owner, dtype=np.int64), np.array(enemy, dtype=np.int64)
 
 
 @numba.njit(cache=True)
@@ -592,7 +692,7 @@ class CBPATeam:
               rng: np.random.Generator) -> None:
         """New game: opinions at small seeded noise, attention at u."""
         self.team = team
-        self.logic = CBPATeamLogic(self.params, rules)
+        self.logic = CBPATeamLogic(self.params, rules, influence=self.influence)
         self.nod = AgentParams.from_nod(self.params.nod(influence=self.influence), n_boats)
         behaviors, A_c = self.logic.behaviors((rules.field_length, rules.field_width))
         self.helm = Helm(self.domain, behaviors, A_c)
