@@ -172,15 +172,22 @@ class AvoidCollision(Behavior):
         if contact_filter is not None and not callable(contact_filter):
             raise ValueError("contact_filter must be callable: filter(contacts) -> (E,) bool")
         self.contact_filter = contact_filter
+        self._memo: tuple[HelmContext, np.ndarray, np.ndarray] | None = None
 
     # -- helpers ------------------------------------------------------------------
-    def _rows(self, ctx: HelmContext, agents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Report rows owned by ``agents`` that pass the filter, and their ranges (m)."""
+    def _fleet_rows(self, ctx: HelmContext) -> tuple[np.ndarray, np.ndarray]:
+        """Every report row that passes the filter, and its range (m), for ``ctx``.
+
+        Selected once per context: the helm asks :meth:`active` and then
+        :meth:`objective` on the same (frozen) context, and both take their agents'
+        rows from this one selection.
+        """
+        memo = self._memo
+        if memo is not None and memo[0] is ctx:
+            return memo[1], memo[2]
         c = ctx.contacts
-        agents = np.asarray(agents, dtype=np.int64)
-        wanted = np.zeros(ctx.n_agents, dtype=bool)
-        wanted[agents] = True
-        keep = wanted[c.owner]
+        # Reports of oneself (if a comms model ever echoes them) are not contacts.
+        keep = c.index != c.owner
         if self.contact_filter is not None:
             mask = np.asarray(self.contact_filter(c))
             if mask.shape != (len(c),) or mask.dtype != bool:
@@ -189,11 +196,19 @@ class AvoidCollision(Behavior):
                     f"{getattr(mask, 'dtype', type(mask))} of shape {np.shape(mask)}"
                 )
             keep &= mask
-        # Reports of oneself (if a comms model ever echoes them) are not contacts.
-        keep &= c.index != c.owner
         rows = np.flatnonzero(keep)
         rel = ctx.position[c.owner[rows]] - c.position[rows]
-        return rows, np.hypot(rel[:, 0], rel[:, 1])
+        rng = np.hypot(rel[:, 0], rel[:, 1])
+        self._memo = (ctx, rows, rng)
+        return rows, rng
+
+    def _rows(self, ctx: HelmContext, agents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Report rows owned by ``agents`` that pass the filter, and their ranges (m)."""
+        rows, rng = self._fleet_rows(ctx)
+        wanted = np.zeros(ctx.n_agents, dtype=bool)
+        wanted[np.asarray(agents, dtype=np.int64)] = True
+        mine = wanted[ctx.contacts.owner[rows]]
+        return rows[mine], rng[mine]
 
     def range_ramp(self, rng: np.ndarray) -> np.ndarray:
         """Influence of a contact at range ``rng`` (m): 1 within inner, 0 beyond outer."""
