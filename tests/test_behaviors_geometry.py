@@ -9,7 +9,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Point, Polygon, box
 
-from console.agents.behaviors._cells import bounded_voronoi, lloyd_centroid, voronoi_cell
+from console.agents.behaviors._cells import (
+    Region,
+    bounded_voronoi,
+    convex_pieces,
+    lloyd_centroid,
+    voronoi_cell,
+)
 from console.agents.behaviors._geometry import (
     bearing_deg,
     cpa_distance,
@@ -244,6 +250,29 @@ def test_avoid_rows_follow_agents_order_and_locality() -> None:
     assert not np.array_equal(beh.objective(ctx2, np.array([1])).render(DOMAIN)[0], all_rows[1])
 
 
+def test_avoid_selects_its_reports_once_per_context() -> None:
+    # The helm asks active() and then objective() on one context: the filter runs once
+    # for both; a new context (the next decision) selects afresh.
+    pos = [[0.0, 0.0], [0.0, 30.0], [30.0, 0.0]]
+    calls: list[int] = []
+
+    def no_agent_2(c: Contacts) -> np.ndarray:
+        calls.append(len(c))
+        return c.index != 2
+
+    beh = AvoidCollision(contact_filter=no_agent_2)
+    ctx = make_ctx(pos, [0.0, 180.0, 270.0], [2.0, 2.0, 2.0])
+    assert beh.active(ctx, np.arange(3)).tolist() == [True, True, True]
+    grid = beh.objective(ctx, np.array([0, 1])).render(DOMAIN)
+    assert calls == [6]
+    fresh = AvoidCollision(contact_filter=lambda c: c.index != 2)
+    np.testing.assert_array_equal(grid, fresh.objective(ctx, np.array([0, 1])).render(DOMAIN))
+    moved = make_ctx([[0.0, 0.0], [0.0, 300.0], [300.0, 0.0]], [0.0, 180.0, 270.0],
+                     [2.0, 2.0, 2.0])
+    assert beh.active(moved, np.arange(3)).tolist() == [False, False, False]
+    assert calls == [6, 6]
+
+
 @settings(max_examples=25, deadline=None, derandomize=True)
 @given(seed=st.integers(0, 10_000))
 def test_avoid_utility_equals_pointwise_formula(seed: int) -> None:
@@ -460,6 +489,43 @@ def test_capture_radius_stops_and_region_can_move() -> None:
 
 
 # -- Voronoi search -------------------------------------------------------------------
+def test_a_translated_region_is_the_moved_polygon_split_anew() -> None:
+    # A convex ring moved: the same pieces, float for float, as splitting the moved
+    # polygon; the polygon is built on demand; the original stays where it was.
+    disc = Region(Point(0.0, 0.0).buffer(60.0, quad_segs=8))
+    moved = disc.translated(123.25, -40.5)
+    ring = shapely.get_coordinates(disc.polygon) + np.array([123.25, -40.5])
+    want = convex_pieces(shapely.polygons(ring))
+    np.testing.assert_array_equal(moved.pieces.vertices, want.vertices)
+    np.testing.assert_array_equal(moved.pieces.lo, want.lo)
+    np.testing.assert_array_equal(moved.pieces.hi, want.hi)
+    np.testing.assert_array_equal(shapely.get_coordinates(moved.polygon), ring)
+    assert moved.offset == (123.25, -40.5) and disc.offset == (0.0, 0.0)
+    assert disc.pieces.vertices[:, 0].max() == pytest.approx(60.0)
+    assert moved.same_as(disc.translated(123.25, -40.5)) and not moved.same_as(disc)
+    with pytest.raises(ValueError, match="finite"):
+        disc.translated(np.nan, 0.0)
+    with pytest.raises(ValueError, match="region"):
+        Region(Polygon())
+
+
+def test_a_search_shares_the_cells_of_a_translated_region() -> None:
+    region = Region(SQUARE).translated(50.0, 0.0)
+    patrol = Voronoi(region=region, speed=1.0)
+    search = VoronoiSearch(region=region, speed=1.0, grid_resolution_m=10.0,
+                           revisit_time_s=100.0, grid_bounds=(0.0, 0.0, 200.0, 100.0),
+                           share_cells_with=patrol)
+    ctx = make_ctx([[60.0, 50.0], [130.0, 50.0]])
+    for b in (patrol, search):
+        b.reset(2)
+    patrol.compute_cells(ctx, np.arange(2))
+    shared = patrol.cells_for(ctx, np.arange(2), search._region, search.allowed_options)
+    assert shared is not None
+    assert shared.polygon(0).bounds == pytest.approx((50.0, 0.0, 95.0, 100.0))
+    elsewhere = Region(SQUARE).translated(60.0, 0.0)
+    assert patrol.cells_for(ctx, np.arange(2), elsewhere, None) is None
+
+
 def _search(**kw) -> VoronoiSearch:
     return VoronoiSearch(region=SQUARE, speed=1.0, grid_resolution_m=10.0,
                          revisit_time_s=100.0, **kw)

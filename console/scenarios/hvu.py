@@ -44,7 +44,7 @@ import numba
 import numpy as np
 import shapely
 from scipy.optimize import linear_sum_assignment
-from shapely.geometry import Point, Polygon
+from shapely.geometry import Point
 
 from console.agents.analysis import (
     HessianCoupling,
@@ -52,7 +52,14 @@ from console.agents.analysis import (
     equal_cost_burden_eta,
     hessian_nod_params,
 )
-from console.agents.behaviors import AvoidCollision, Intercept, Trail, Voronoi, VoronoiSearch
+from console.agents.behaviors import (
+    AvoidCollision,
+    Intercept,
+    Region,
+    Trail,
+    Voronoi,
+    VoronoiSearch,
+)
 from console.agents.comms import CommsConfig
 from console.agents.contacts import Contacts
 from console.agents.dynamics import FleetDynamics, FleetState, get_model
@@ -229,11 +236,14 @@ def _hvu_inputs(battery: np.ndarray, gain: float, J: np.ndarray, j_min: float,
     return b
 
 
-def _circle(x: float, y: float, r: float) -> Polygon:
-    """A 32-gon of radius r (m) around (x, y): ``Point(x, y).buffer(r, quad_segs=8)``, made
-    by translating the one around the origin (the same coordinates, bit for bit, as GEOS
-    adds the centre last; buffering anew each helm tick cost more than the Voronoi cells)."""
-    return shapely.polygons(_circle_at_origin(r) + np.array([x, y]))
+@functools.cache
+def _disc(r: float) -> Region:
+    """The 32-gon of radius r (m) around the origin, ``Point(0, 0).buffer(r, quad_segs=8)``,
+    as a :class:`Region` made once per radius; the regions that follow the HVU are it
+    translated (its vertices plus the HVU's position, the same coordinates, bit for bit,
+    as buffering around the HVU: GEOS adds the centre last). Building, validating and
+    splitting a polygon each helm tick cost more than the Voronoi cells."""
+    return Region(shapely.polygons(_circle_at_origin(r)))
 
 
 @functools.cache
@@ -336,8 +346,8 @@ class HVUScenario(Scenario[HVUConfig]):
         """Voronoi + search (patrol), Voronoi (loiter), intercept; avoidance throughout."""
         c = self.config
         x0, y0 = c.hvu_path[0]
-        patrol = _circle(x0, y0, c.patrol_radius)
-        loiter = _circle(x0, y0, c.loiter_radius)
+        patrol = _disc(c.patrol_radius).translated(x0, y0)
+        loiter = _disc(c.loiter_radius).translated(x0, y0)
         path = np.asarray(c.hvu_path, dtype=float)
         pad = c.patrol_radius + 20.0
         bounds = (float(path[:, 0].min() - pad), float(path[:, 1].min() - pad),
@@ -580,11 +590,11 @@ class HVUScenario(Scenario[HVUConfig]):
     def configure_helm(self, sim: Simulation, ctx: HelmContext) -> None:
         """Regions follow the HVU; each interceptor chases its nearest known target."""
         c = self.config
-        hx, hy = self.hvu_xy
-        patrol = _circle(hx, hy, c.patrol_radius)
+        hx, hy = self.hvu.x[0], self.hvu.y[0]
+        patrol = _disc(c.patrol_radius).translated(hx, hy)
         self.b_patrol.set_region(patrol)
         self.b_search.set_region(patrol)
-        self.b_loiter.set_region(_circle(hx, hy, c.loiter_radius))
+        self.b_loiter.set_region(_disc(c.loiter_radius).translated(hx, hy))
         known = self.known_targets()
         n = sim.n_agents
         if known:

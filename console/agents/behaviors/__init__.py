@@ -1,6 +1,7 @@
 """Helm behaviours, one module each; every behaviour implements
 :class:`console.agents.ivp.Behavior`."""
 
+from console.agents.behaviors._cells import Region
 from console.agents.behaviors._common import steer_course, steer_toward
 from console.agents.behaviors.avoid_collision import AvoidCollision
 from console.agents.behaviors.intercept import Intercept
@@ -18,6 +19,7 @@ __all__ = [
     "Loiter",
     "MoveToRegion",
     "OpRegion",
+    "Region",
     "Trail",
     "Voronoi",
     "VoronoiSearch",

@@ -93,6 +93,62 @@ def convex_pieces(region: Polygon | MultiPolygon) -> Pieces:
     return Pieces(v, lo, lo + 3)
 
 
+class Region:
+    """A region (m), checked and split into convex pieces once, that moves without GEOS.
+
+    ``Region(polygon)`` checks the polygon (:func:`check_region`) and splits it
+    (:func:`convex_pieces`) once. :meth:`translated` gives the region moved by (dx, dy)
+    m as its pieces' vertices plus the offset: a region that follows a vehicle costs one
+    array add a decision instead of a polygon's construction, validation and
+    decomposition. The shapely polygon of a moved region is built only when asked for
+    (:attr:`polygon`).
+
+    A moved region's pieces are the original pieces moved. For a convex ring that is
+    exactly what :func:`convex_pieces` gives for the moved polygon (the same vertex
+    coordinates, float for float); a non-convex region keeps its triangulation.
+
+    Attributes:
+        pieces: the region's convex pieces, where it is now.
+        offset: how far (m) it was moved from the polygon it was made from, (dx, dy).
+    """
+
+    __slots__ = ("_base", "_polygon", "offset", "pieces")
+
+    def __init__(self, polygon: BaseGeometry) -> None:
+        self._base = check_region(polygon)
+        self._polygon: Polygon | MultiPolygon | None = self._base
+        self.offset = (0.0, 0.0)
+        self.pieces = convex_pieces(self._base)
+
+    def translated(self, dx: float, dy: float) -> Region:
+        """This region moved by (dx, dy) m (offsets add up; the original is unchanged)."""
+        dx, dy = float(dx), float(dy)
+        if not (math.isfinite(dx) and math.isfinite(dy)):
+            raise ValueError(f"a region's offset must be finite, got ({dx}, {dy})")
+        moved = object.__new__(Region)
+        moved._base, moved._polygon = self._base, None
+        moved.offset = (self.offset[0] + dx, self.offset[1] + dy)
+        p = self.pieces
+        moved.pieces = Pieces(p.vertices + np.array([dx, dy]), p.lo, p.hi)
+        return moved
+
+    def same_as(self, other: Region) -> bool:
+        """The same polygon object moved by the same offset (the same region, as cells see it)."""
+        return self is other or (self._base is other._base and self.offset == other.offset)
+
+    @property
+    def polygon(self) -> Polygon | MultiPolygon:
+        """The region as a shapely polygon (m), built on first use."""
+        if self._polygon is None:
+            off = np.array(self.offset)
+            self._polygon = shapely.transform(self._base, lambda xy: xy + off)
+        return self._polygon
+
+
+RegionLike = Polygon | MultiPolygon | Region
+"""What a Voronoi behaviour partitions: a shapely polygon, or a :class:`Region`."""
+
+
 @numba.njit(cache=True)
 def _orient(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
     """Reverse, in place, every ring v[lo[j]:hi[j]] that winds clockwise."""

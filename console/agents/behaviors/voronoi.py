@@ -20,14 +20,14 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from shapely.geometry import Polygon
+from shapely.geometry import MultiPolygon, Polygon
 
 from console.agents.behaviors._cells import (
     Cell,
     Cells,
+    Region,
+    RegionLike,
     agent_cells,
-    check_region,
-    convex_pieces,
     neighbor_rows,
 )
 from console.agents.behaviors._common import check_positive, steer_toward
@@ -50,7 +50,8 @@ class CellBehavior(Behavior):
     Args:
         name: behaviour name.
         priority: weight w_q.
-        region: the polygon to partition (m); change it with :meth:`set_region`.
+        region: the polygon to partition (m), or a :class:`Region`; change it with
+            :meth:`set_region`.
         speed: transit speed toward the target (m/s).
         capture_radius: within this distance of the target (m) the agent stops.
         allowed_options: only reports from agents whose chosen option is in this
@@ -62,7 +63,7 @@ class CellBehavior(Behavior):
         cells_time: when each agent's cell was last computed (s), (N,), NaN for never.
     """
 
-    def __init__(self, name: str, priority: float, *, region: Polygon, speed: float,
+    def __init__(self, name: str, priority: float, *, region: RegionLike, speed: float,
                  capture_radius: float, allowed_options: tuple[int, ...] | None,
                  neighbor_filter: Callable[[Contacts], np.ndarray] | None) -> None:
         super().__init__(name, priority)
@@ -81,10 +82,19 @@ class CellBehavior(Behavior):
         self._cell_row = np.zeros(self.n_agents, dtype=np.int64)  # its row there
         self.cells_time = np.full(self.n_agents, np.nan)
 
-    def set_region(self, region: Polygon) -> None:
-        """Partition this polygon from the next tick on (e.g. the patrol area moved)."""
-        self.region = check_region(region)
-        self._pieces = convex_pieces(self.region)
+    def set_region(self, region: RegionLike) -> None:
+        """Partition this region from the next tick on (e.g. the patrol area moved).
+
+        A :class:`Region` is used as it is (checked and split when it was made; a
+        region that moves is best handed as ``Region.translated``); a polygon is
+        checked and split here.
+        """
+        self._region = region if isinstance(region, Region) else Region(region)
+
+    @property
+    def region(self) -> Polygon | MultiPolygon:
+        """The polygon partitioned (m)."""
+        return self._region.polygon
 
     @property
     def cells(self) -> list[Cell | None]:
@@ -98,7 +108,7 @@ class CellBehavior(Behavior):
         if cells is None:
             keep = neighbor_rows(ctx.contacts, allowed_options=self.allowed_options,
                                  neighbor_filter=self.neighbor_filter)
-            cells = agent_cells(ctx.position, ctx.contacts, agents, self._pieces, keep)
+            cells = agent_cells(ctx.position, ctx.contacts, agents, self._region.pieces, keep)
         self._cell_set[agents] = cells
         self._cell_row[agents] = np.arange(len(agents))
         self.cells_time[agents] = float(ctx.t)
@@ -108,12 +118,12 @@ class CellBehavior(Behavior):
         """Cells another behaviour computed this tick for the same question; default none."""
         return None
 
-    def cells_for(self, ctx: HelmContext, agents: np.ndarray, region: Polygon,
+    def cells_for(self, ctx: HelmContext, agents: np.ndarray, region: Region,
                   allowed_options: tuple[int, ...] | None) -> Cells | None:
         """The cells computed this tick for ``agents``, if they answer the same question
-        (same region object and neighbour rule, no custom filter); else None."""
+        (same :class:`Region` object and neighbour rule, no custom filter); else None."""
         agents = np.asarray(agents, dtype=np.int64)
-        if (region is not self.region or allowed_options != self.allowed_options
+        if (not region.same_as(self._region) or allowed_options != self.allowed_options
                 or self.neighbor_filter is not None or agents.size == 0
                 or not np.all(self.cells_time[agents] == float(ctx.t))):
             return None
@@ -142,7 +152,7 @@ class Voronoi(CellBehavior):
         has_cell: which agents have a computed cell, (N,) bool.
     """
 
-    def __init__(self, name: str = "voronoi", priority: float = 100.0, *, region: Polygon,
+    def __init__(self, name: str = "voronoi", priority: float = 100.0, *, region: RegionLike,
                  speed: float, capture_radius: float = 5.0,
                  allowed_options: tuple[int, ...] | None = None,
                  neighbor_filter: Callable[[Contacts], np.ndarray] | None = None,

@@ -23,9 +23,8 @@ from typing import Any
 
 import numba
 import numpy as np
-from shapely.geometry import Polygon
 
-from console.agents.behaviors._cells import Cells, best_grid_cells
+from console.agents.behaviors._cells import Cells, RegionLike, best_grid_cells
 from console.agents.behaviors._common import check_positive, steer_toward
 from console.agents.behaviors.voronoi import CellBehavior
 from console.agents.contacts import Contacts
@@ -92,7 +91,7 @@ class VoronoiSearch(CellBehavior):
     """
 
     def __init__(self, name: str = "voronoi_search", priority: float = 100.0, *,
-                 region: Polygon, speed: float, grid_resolution_m: float = 10.0,
+                 region: RegionLike, speed: float, grid_resolution_m: float = 10.0,
                  revisit_time_s: float = 300.0, visit_radius_m: float | None = None,
                  grid_bounds: tuple[float, float, float, float] | None = None,
                  distance_scale_m: float | None = None, capture_radius: float | None = None,
@@ -192,7 +191,7 @@ class VoronoiSearch(CellBehavior):
     def _shared_cells(self, ctx: HelmContext, agents: np.ndarray) -> Cells | None:
         if self.share_cells_with is None or self.neighbor_filter is not None:
             return None
-        return self.share_cells_with.cells_for(ctx, agents, self.region, self.allowed_options)
+        return self.share_cells_with.cells_for(ctx, agents, self._region, self.allowed_options)
 
     def compute_targets(self, ctx: HelmContext, agents: np.ndarray) -> np.ndarray:
         """Compute and store the cells and targets of ``agents``; returns targets (k, 2) m."""
