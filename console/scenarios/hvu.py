@@ -475,11 +475,12 @@ class HVUScenario(Scenario[HVUConfig]):
     def _move_hvu(self, dt: float) -> None:
         c = self.config
         path = c.hvu_path
-        tgt = np.asarray(path[self.hvu_wp])
-        if np.hypot(*(tgt - self.hvu_xy)) < 10.0:
+        x, y = self.hvu.x[0], self.hvu.y[0]  # float64 scalars: no (2,) arrays a tick
+        tx, ty = path[self.hvu_wp]
+        if np.hypot(tx - x, ty - y) < 10.0:
             self.hvu_wp = (self.hvu_wp + 1) % len(path)
-            tgt = np.asarray(path[self.hvu_wp])
-        heading = np.array([_bearing(*(tgt - self.hvu_xy))])
+            tx, ty = path[self.hvu_wp]
+        heading = np.array([_bearing(tx - x, ty - y)])
         self.hvu_dyn.step(self.hvu, heading, np.array([c.hvu_speed]), dt)
 
     def _spawn_scripted(self) -> None:
