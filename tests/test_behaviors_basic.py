@@ -201,6 +201,26 @@ def test_intercept_heads_for_lead_point():
         it.set_target(np.zeros((2, 2)), np.array([np.nan, 0.0]), np.zeros(2), np.ones(2))
 
 
+def test_clearing_a_target_is_setting_none_valid() -> None:
+    # clear_target leaves the state set_target leaves with zero targets, no valid row and
+    # no lead; a fleet of another size is resized.
+    for make in (lambda: Trail(range_m=20.0), lambda: Intercept(lead_time_s=10.0)):
+        cleared, set_ = make(), make()
+        for b in (cleared, set_):
+            b.set_target(*_contact(3, pos=(5.0, 7.0), speed=2.0))
+        if isinstance(cleared, Intercept):
+            cleared.set_target(*_contact(3), lead=np.array([1.0, 2.0, 3.0]))
+        cleared.clear_target(3)
+        set_.set_target(np.zeros((3, 2)), np.zeros(3), np.zeros(3), np.zeros(3, bool))
+        for name in ("target_position", "target_heading", "target_speed", "target_valid"):
+            np.testing.assert_array_equal(getattr(cleared, name), getattr(set_, name))
+        if isinstance(cleared, Intercept):
+            np.testing.assert_array_equal(cleared.lead, set_.lead)
+        assert not cleared.active(ctx_for(np.zeros((3, 2))), np.arange(3)).any()
+        cleared.clear_target(5)
+        assert cleared.n_agents == 5 and cleared.target_valid.shape == (5,)
+
+
 # -- MoveToRegion / OpRegion -------------------------------------------------------------------
 def test_move_to_region_until_inside():
     mv = MoveToRegion(np.array([[100, 100], [200, 100], [200, 200], [100, 200]]), speed=1.0)

@@ -597,20 +597,16 @@ class HVUScenario(Scenario[HVUConfig]):
         self.b_search.set_region(patrol)
         self.b_loiter.set_region(_disc(c.loiter_radius).translated(hx, hy))
         known = self.known_targets()
-        n = sim.n_agents
-        if known:
-            tp = np.array([[t.x, t.y] for t in known])
-            d = np.hypot(ctx.position[:, None, 0] - tp[None, :, 0],
-                         ctx.position[:, None, 1] - tp[None, :, 1])
-            k = d.argmin(axis=1)
-            pos = tp[k]
-            head = np.array([known[j].heading for j in k])
-            spd = np.array([known[j].speed for j in k])
-            valid = np.ones(n, dtype=bool)
-        else:
-            pos, head, spd = np.zeros((n, 2)), np.zeros(n), np.zeros(n)
-            valid = np.zeros(n, dtype=bool)
-        self.b_intercept.set_target(pos, head, spd, valid)
+        if not known:
+            self.b_intercept.clear_target(sim.n_agents)
+            return
+        tp = np.array([[t.x, t.y] for t in known])
+        d = np.hypot(ctx.position[:, None, 0] - tp[None, :, 0],
+                     ctx.position[:, None, 1] - tp[None, :, 1])
+        k = d.argmin(axis=1)
+        self.b_intercept.set_target(tp[k], np.array([known[j].heading for j in k]),
+                                    np.array([known[j].speed for j in k]),
+                                    np.ones(sim.n_agents, dtype=bool))
 
     # -- operator ------------------------------------------------------------------------
 

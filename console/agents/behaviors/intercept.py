@@ -55,6 +55,12 @@ class Intercept(TargetTrack, Behavior):
         self._reset_target(n_agents)
         self.lead = np.full(n_agents, self.default_lead)
 
+    def clear_target(self, n_agents: int) -> None:
+        """No agent has a contact; every lead back to the constructor's (as
+        :meth:`set_target` with no valid row and no ``lead``)."""
+        super().clear_target(n_agents)
+        self.lead = np.full(self.n_agents, self.default_lead)
+
     def set_target(
         self,
         pos: np.ndarray,

@@ -38,6 +38,14 @@ class TargetTrack:
         self.target_speed = np.zeros(n_agents)
         self.target_valid = np.zeros(n_agents, dtype=bool)
 
+    def clear_target(self, n_agents: int) -> None:
+        """No agent of a fleet of ``n_agents`` has a contact (zero targets, none valid):
+        :meth:`set_target` with zeros and no valid row, without building and checking them."""
+        if n_agents != self.n_agents:
+            self.reset(n_agents)  # type: ignore[attr-defined]
+        else:
+            self._reset_target(n_agents)
+
     def _store_target(
         self, position: np.ndarray, heading: np.ndarray, speed: np.ndarray, valid: np.ndarray
     ) -> None:
