@@ -90,7 +90,9 @@ class SeekSampleConfig:
                                help="battery-balancing gain (as η1 in HVU)")
     unserved_cost: float = param(300.0, unit="m", min=0.0, max=1e5, tunable=True,
                                  help="J1 of a sample nobody is assigned to")
-    f_migrate: float = fields.option_input(20.0, help="migration input while a signal is perceived")
+    f_migrate: float = fields.option_input(
+        60.0, help="migration input while a signal is perceived (large: a migrating boat's "
+                   "opinion must lift its neighbours' y far above u_th)")
     commit_opinion: float = param(2.5, min=0.0, max=100.0,
                                   help="a migrate opinion this strong (latched) keeps the migrate "
                                        "input on until arrival")
@@ -118,7 +120,8 @@ class SeekSampleConfig:
                                   help="hessian: weight of 'everybody makes the same migrate "
                                        "choice' in the cost")
     allocation_input_max: float = fields.option_input(
-        100.0, help="cap on |f_search|, |f_sample| (100: none, as the paper)")
+        2.0, help="cap on |f_search|, |f_sample| (keeps the allocation opinions below the "
+                  "attention threshold; 100: none)")
     gossip_samples: bool = param(False, help="extension: relay the known and done sample "
                                              "sets (the paper: a detector notifies its own)")
     option_gating: bool = param(False, help="extension: sample available only with a known "
@@ -132,7 +135,9 @@ class SeekSampleConfig:
     u_min: float = nod_param("u_min", 1.05,
                              help="attention at rest (above u*_split, below u*_migrate)")
     u_max: float = nod_param("u_max", 2.5, help="attention when aroused")
-    u_th: float = nod_param("u_th", 60.0, help="Hill threshold of S_u")
+    u_th: float = param(500.0, min=1e-9, max=1e4,
+                        help="Hill threshold of S_u (squared opinion units): above the "
+                             "aroused fleet's allocation y, below a migrating neighbour's")
     n_hill: float = nod_param("n_hill", 6.0, help="Hill exponent of S_u")
 
     def __post_init__(self) -> None:
