@@ -3,6 +3,8 @@ critical attentions they give, the Hessian derivation, the attention-driven casc
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from console.agents.input_design import hessian_f_unobs
@@ -15,6 +17,7 @@ from console.scenarios.seek_sample.couplings import (
     V_MIGRATE,
     V_SPLIT,
     comm_graph,
+    couplings,
     critical_attentions,
     hessian_couplings,
     neighbour_matrix,
@@ -34,20 +37,21 @@ def test_the_scenario_integrates_the_pair_matrices() -> None:
     sc = SeekSampleScenario(SeekSampleConfig())
     p = AgentParams.from_nod(sc.nod_params(), 8)
     assert p.pairs is not None
-    c = sc.config
-    np.testing.assert_allclose(p.pairs[0, 1], neighbour_matrix(c.gamma, c.gamma_migrate))
+    np.testing.assert_allclose(p.pairs[0, 1], neighbour_matrix(*couplings(sc.config)))
 
 
 def test_resting_attention_splits_search_and_sample_but_not_migrate() -> None:
-    """u*_split < u_min < u*_migrate < u_max on the nominal layout; migrate stays below
-    its critical attention at rest even in the start box (every boat hears every other:
-    the largest λ_max the fleet has), and the start box does not split at rest."""
+    """u*_split < u_min < u*_migrate < u_max on the nominal layout and in the start box
+    (every boat hears every other: the largest λ_max the fleet has): at rest every boat
+    is decisive on the split (u_min α > d with the weak §VI coupling), and migrate stays
+    below its critical attention."""
     c = SeekSampleConfig()
+    assert c.couplings == "hessian" and c.u_min * c.alpha > c.d
     u_split, u_mig = critical_attentions(c)
     assert u_split < c.u_min < u_mig < c.u_max
     complete = np.ones((c.vehicles, c.vehicles)) - np.eye(c.vehicles)
     u_split, u_mig = critical_attentions(c, complete)
-    assert c.u_min < u_mig < c.u_max and c.u_min < u_split
+    assert u_split < c.u_min < u_mig < c.u_max
 
 
 def test_hessian_migrate_coupling_is_the_equal_burden_spectrum() -> None:
@@ -83,8 +87,16 @@ def test_storm_free_cascade_is_driven_by_attention() -> None:
     others = [i for i in range(5) if i != 2]
     assert set(others) <= set(first_u)  # everyone latched, with no signal of its own
     assert not sim.scenario.signal[others].any()
-    # Each follower's attention had risen well above rest when its opinion latched.
-    assert min(first_u[i] for i in others) > cfg.u_min + 0.5
+    # Each follower's attention had risen above rest when its opinion latched (1.41 1/s
+    # at the least with f_migrate 60 and this 5-boat fleet's §VI couplings, 1.6 with
+    # f_migrate 20 and the tuned ones); without it, it does not latch (next test).
+    assert min(first_u[i] for i in others) > cfg.u_min + 0.3
+    static = Simulation(SeekSampleScenario(build(SeekSampleConfig, {
+        **dataclasses.asdict(cfg), "dynamic_attention": False})), seed=0)
+    static.run(40.0)
+    static.apply(Signal(name="migrate", agent=2))
+    static.run(static.t + 60.0)
+    assert not static.scenario.committed[others].any()
 
 
 def test_kemna_latches_its_migrate_opinion_at_its_own_threshold() -> None:

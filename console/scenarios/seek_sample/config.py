@@ -104,11 +104,12 @@ class SeekSampleConfig:
                                     help="after arriving, migrate is unavailable this long")
     # opinion dynamics
     d: float = nod_param("d", 1.0, help="resistance d")
-    alpha: float = nod_param("alpha", 0.6, tunable=True,
-                             help="self-reinforcement α of the search/sample split")
+    alpha: float = nod_param("alpha", 1.2, tunable=True,
+                             help="self-reinforcement α of the search/sample split (u_min α > "
+                                  "d: every boat is decisive at rest, its inputs choose)")
     alpha_migrate: float = param(0.0, min=0.0, max=10.0, tunable=True,
                                  help="self-reinforcement of the migrate direction")
-    couplings: str = fields.couplings("tuned", help="neighbour couplings: hessian (derived from "
+    couplings: str = fields.couplings("hessian", help="neighbour couplings: hessian (derived from "
                                                    "the mission cost, paper §VI) or tuned "
                                                    "(gamma, gamma_migrate)")
     gamma: float = nod_param("gamma", -0.2, tunable=True,
