@@ -100,8 +100,11 @@ class SeekSampleConfig:
         1.0, min=0.0, max=100.0,
         help="commit_opinion of the kemna baseline (it has no allocation input, so its migrate "
              "opinion latches lower; 1.0 is the threshold it was measured with)")
-    migrate_cooldown: float = param(120.0, unit="s", min=0.0, max=1e5,
-                                    help="after arriving, migrate is unavailable this long")
+    migrate_cooldown: float = param(
+        600.0, unit="s", min=0.0, max=1e5,
+        help="after arriving, migrate is unavailable this long (longer than the slowest "
+             "boat's migration, up to ≈ 400 s: else the first to arrive go back while the "
+             "fleet is still aroused)")
     # opinion dynamics
     d: float = nod_param("d", 1.0, help="resistance d")
     alpha: float = nod_param("alpha", 1.2, tunable=True,
