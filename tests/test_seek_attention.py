@@ -100,3 +100,32 @@ def test_allocation_inputs_are_capped() -> None:
     b = sc.inputs(sim, sim.contacts)
     assert np.all(np.abs(b[:, :2]) <= c.allocation_input_max + 1e-12)
     assert c.allocation_input_max < 10.0
+
+
+def test_the_first_to_arrive_do_not_go_back_while_a_straggler_keeps_them_aroused() -> None:
+    """A migration whose last boat is still under way (held here, latched, in range of
+    the others) keeps the fleet's attention up; the boats that have arrived must not take
+    migrate again meanwhile (with the old 120 s cooldown they went back to X-ray by
+    t ≈ 260 s, then off again)."""
+    from console.commands import Signal
+    from console.runtime import Simulation
+
+    cfg = build(SeekSampleConfig, {"vehicles": 5, "zone_width": 160.0, "zone_height": 180.0,
+                                   "zone_gap": 40.0, "storms": False, "first_bloom": 1e5})
+    sim = Simulation(SeekSampleScenario(cfg), seed=0)
+    sc = sim.scenario
+    assert isinstance(sc, SeekSampleScenario)
+    sim.run(40.0)
+    sim.apply(Signal(name="migrate", agent=2))
+    while not sc.committed[0]:
+        assert sim.t < 100.0
+        sim.tick()
+    sim.held[0] = True  # boat 0 keeps migrating and never arrives
+    arrived = np.zeros(cfg.vehicles, dtype=bool)
+    while sim.t < 300.0:
+        sim.tick()
+        arrived |= sc.zone == 1
+        assert not np.any(arrived & (sim.option == MIGRATE) & (sc.zone == 1)
+                          & (sim.t - sc.arrived_t > 1.0))
+        assert np.all(sc.zone[arrived] == 1)  # nobody went back
+    assert arrived[1:].all() and sim.u[0] > cfg.u_max - 0.2  # it was aroused throughout
