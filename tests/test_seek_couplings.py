@@ -117,3 +117,18 @@ def test_kemna_latches_its_migrate_opinion_at_its_own_threshold() -> None:
         committed[allocation] = sc.committed.copy()
     assert committed["kemna"].all()
     assert not committed["cbpa"].any()
+
+
+def test_with_nothing_known_to_sample_the_whole_fleet_searches() -> None:
+    """No bloom yet: f_sample is 0 for everyone, so every boat searches (and is decided)
+    once its opinion has formed. With the tuned dissensus (γ = −0.2, α = 0.6) one to
+    three of the eight boats took sample with nothing to sample, idle."""
+    from console.scenarios.seek_sample import SAMPLE
+
+    cfg = build(SeekSampleConfig, {"storms": False, "first_bloom": 1e5})
+    sim = Simulation(SeekSampleScenario(cfg), seed=3)
+    sim.run(20.0)
+    for _ in range(int(200.0 / sim.dt)):
+        sim.tick()
+        assert not np.any(sim.option == SAMPLE)
+        assert not sim.undecided.any()
