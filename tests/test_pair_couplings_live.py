@@ -30,9 +30,14 @@ from console.server.runner import Runner, make_simulation, parameters_of
 from console.server.ui import controls
 from console.server.ui.analysis import analyse
 
+TUNED = {"couplings": "tuned", "alpha": 0.6}
+"""The live γ sliders are read with the hand-tuned couplings only (the shipped default is
+the §VI Hessian's, which does not read gamma, gamma_migrate); α as they were tuned with."""
+
 
 def _seek(seed: int = 1) -> Simulation:
-    return Simulation(make_scenario("seek_sample", overrides={"vehicles": 6}), seed=seed)
+    return Simulation(make_scenario("seek_sample", overrides={"vehicles": 6, **TUNED}),
+                      seed=seed)
 
 
 def test_set_scenario_gamma_changes_the_matrices_integrated() -> None:
@@ -127,7 +132,7 @@ def test_analysis_tab_reads_the_matrices_in_use() -> None:
 def test_tune_tab_shows_the_matrices_not_alpha_to_delta(server: viser.ViserServer) -> None:
     from console.server.ui.console import ConsoleUI
 
-    runner = Runner(make_simulation("seek_sample", 0), paused=True).start()
+    runner = Runner(make_simulation("seek_sample", 0, overrides=TUNED), paused=True).start()
     try:
         ui = ConsoleUI(server, runner)
         ui._render_once()  # lays out the controls for the scenario
@@ -163,7 +168,7 @@ def test_rest_batch_with_a_refused_gamma_changes_nothing() -> None:
 
     from console.server.api import create_app
 
-    runner = Runner(make_simulation("seek_sample", 0), paused=True).start()
+    runner = Runner(make_simulation("seek_sample", 0, overrides=TUNED), paused=True).start()
     try:
         with TestClient(create_app(runner)) as client:
             def nb() -> list[list[float]]:
