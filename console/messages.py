@@ -377,6 +377,9 @@ class ScenarioInfo:
     coupling_fields: list[str] = dataclasses.field(default_factory=list)
     """Scenario fields that set its option-pair coupling matrices (``set_scenario``), when
     it integrates those instead of the homogeneous α…δ (none in a replay)."""
+    unread_fields: list[str] = dataclasses.field(default_factory=list)
+    """Tunable fields this run's config does not read (``Scenario.unread_fields``): a
+    ``set_scenario`` of one is refused, and the console shows no control for it."""
     replay: bool = False
     """A recorded run, read-only."""
     start: float | None = None

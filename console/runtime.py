@@ -356,6 +356,11 @@ class Simulation:
         elif isinstance(command, SetScenario):
             new = _config_or_error(type(self.scenario.config), command.values,
                                    self.scenario.config, tunable_only=True)
+            unread = self.scenario.unread_fields()
+            for key in command.values:
+                if key in unread:
+                    raise CommandError(f"{key}: not read by {self.scenario.name} now: "
+                                       f"{unread[key]}; nothing changed")
             self._set_scenario_config(new, retune=any(
                 k in self.scenario.coupling_fields for k in command.values))
         elif isinstance(command, SetComms):

@@ -186,3 +186,46 @@ def test_rest_batch_with_a_refused_gamma_changes_nothing() -> None:
             np.testing.assert_allclose(nb(), neighbour_matrix(-0.4, 0.1), atol=1e-11)
     finally:
         runner.stop()
+
+
+@pytest.mark.parametrize("key", ["gamma", "gamma_migrate"])
+def test_gamma_is_refused_where_the_hessian_derives_it(key: str) -> None:
+    """With the shipped ``couplings = hessian`` γ and γ_migrate are not read: a live change
+    is refused with the reason and changes nothing (before, it was accepted and did
+    nothing)."""
+    sim = Simulation(make_scenario("seek_sample", overrides={"vehicles": 6}), seed=1)
+    assert sim.scenario.config.couplings == "hessian"
+    before, config = sim.params.pairs.copy(), sim.scenario.config
+    with pytest.raises(CommandError, match=f"{key}: not read by seek_sample now: "
+                                           "couplings = hessian derives it"):
+        sim.apply(SetScenario({key: 0.3}))  # in range for both
+    assert sim.scenario.config == config
+    np.testing.assert_array_equal(sim.params.pairs, before)
+    sim.apply(SetScenario({"alpha": 1.0}))  # the fields it reads still tune live
+    assert sim.scenario.config.alpha == 1.0
+
+
+def test_tune_tab_has_no_gamma_slider_where_the_hessian_derives_it(
+        server: viser.ViserServer) -> None:
+    from fastapi.testclient import TestClient
+
+    from console.server.api import create_app
+    from console.server.ui.console import ConsoleUI
+
+    runner = Runner(make_simulation("seek_sample", 0), paused=True).start()
+    try:
+        ui = ConsoleUI(server, runner)
+        ui._render_once()
+        assert ui._info is not None
+        assert ui._info.unread_fields == ["gamma", "gamma_migrate"]
+        assert "gamma" not in ui._scenario_keys and "gamma_migrate" not in ui._scenario_keys
+        assert "alpha" in ui._scenario_keys  # a field it reads keeps its control
+        assert "alpha, alpha_migrate" in ui.pair_note.content
+        assert "gamma" not in ui.pair_note.content
+        with TestClient(create_app(runner)) as client:
+            info = client.get("/api/scenario").json()
+            assert info["unread_fields"] == ["gamma", "gamma_migrate"]
+            r = client.put("/api/parameters", json={"scenario": {"gamma": -0.4}})
+            assert r.status_code == 422 and "couplings = hessian derives it" in r.text
+    finally:
+        runner.stop()

@@ -244,6 +244,20 @@ class Scenario(ABC, Generic[C]):
         """Apply a new (validated) config while running; tunable fields only change."""
         self.config = config
 
+    def unread_fields(self) -> dict[str, str]:
+        """Tunable config fields the current config does not read, each with why, so that
+        a live change of one would do nothing: the runtime refuses it (naming the
+        reason) and the console shows no control for it. Empty by default.
+
+        Example::
+
+            def unread_fields(self) -> dict[str, str]:
+                if self.config.couplings == "hessian":
+                    return {"gamma": "the Hessian derives it (couplings = hessian)"}
+                return {}
+        """
+        return {}
+
     # -- outputs ---------------------------------------------------------------------------
 
     def metrics(self, sim: Simulation) -> dict[str, Any]:

@@ -103,6 +103,15 @@ class SeekSampleScenario(Scenario[SeekSampleConfig]):
     layers = ("belief",)
     coupling_fields = ("alpha", "alpha_migrate", "gamma", "gamma_migrate")
 
+    def unread_fields(self) -> dict[str, str]:
+        """γ and γ_migrate are read only with ``couplings = "tuned"``; with ``hessian`` the
+        §VI Hessian derives both (:func:`~console.scenarios.seek_sample.couplings.couplings`)."""
+        if self.config.couplings != "hessian":
+            return {}
+        why = ("couplings = hessian derives it from the mission cost (paper §VI); start the "
+               "run with couplings = tuned to set it by hand")
+        return {"gamma": why, "gamma_migrate": why}
+
     def __init__(self, config: SeekSampleConfig | None = None) -> None:
         super().__init__(config)
         c = self.config

@@ -346,6 +346,8 @@ class ConsoleUI:
         self.signals_folder.visible = bool(info.signals)
         with self.scenario_folder:
             for f in info.fields:
+                if f.name in info.unread_fields:
+                    continue  # this config does not read it: a control would do nothing
                 h = self._scenario_control(f)
                 if h is not None:
                     self._scenario_controls.append(h)
@@ -371,7 +373,9 @@ class ConsoleUI:
         for key in HOMOGENEOUS_COUPLINGS:
             self._nod_sliders[key].visible = not pairs
         self.pair_note.visible = pairs
-        fields = list(self._info.coupling_fields) if self._info is not None else []
+        info = self._info
+        fields = ([f for f in info.coupling_fields if f not in info.unread_fields]
+                  if info is not None else [])
         self._set_html(self.pair_note, "pairs",
                        controls.pair_couplings_html(scenario, fleet, fields) if pairs else "")
 
