@@ -229,3 +229,16 @@ def test_tune_tab_has_no_gamma_slider_where_the_hessian_derives_it(
             assert r.status_code == 422 and "couplings = hessian derives it" in r.text
     finally:
         runner.stop()
+
+
+def test_seek_samples_attention_threshold_tunes_live_around_its_default() -> None:
+    """Seek-and-sample's u_th (500) is inside the one NOD range, so the Tune tab's u_th
+    slider, widened to show it, can set values near it (the range stopped at 100, so
+    every live change there was refused)."""
+    sim = Simulation(make_scenario("seek_sample", overrides={"vehicles": 6}), seed=1)
+    assert parameters_of(sim)["nod"]["fleet"]["u_th"] == 500.0
+    sim.apply(SetNOD({"u_th": 800.0}))
+    assert parameters_of(sim)["nod"]["fleet"]["u_th"] == 800.0
+    with pytest.raises(CommandError, match="u_th"):
+        sim.apply(SetNOD({"u_th": 2e4}))
+    assert parameters_of(sim)["nod"]["fleet"]["u_th"] == 800.0

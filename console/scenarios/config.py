@@ -83,7 +83,9 @@ NOD_RANGES: dict[str, LiveRange] = {
     "tau_u": LiveRange(1e-3, 1e4, "s", "τ_u (s)", (0.1, 60.0, 0.1)),
     "u_min": LiveRange(0.0, 100.0, "1/s", "u_min", (0.0, 3.0, 0.01)),
     "u_max": LiveRange(0.0, 100.0, "1/s", "u_max", (0.0, 5.0, 0.01)),
-    "u_th": LiveRange(1e-9, 100.0, "", "u_th", (0.01, 2.0, 0.01)),
+    # u_th thresholds y = Σ z² over the heard opinions (squared opinion units): a fleet's
+    # y reaches the hundreds (seek-and-sample's u_th is 500), so its range is wider.
+    "u_th": LiveRange(1e-9, 1e4, "", "u_th", (0.01, 2.0, 0.01)),
     "n_hill": LiveRange(1.0, 20.0, "", "n (Hill exponent)", None),
     "threshold": LiveRange(0.0, 10.0, "", "decision threshold", None),
 }

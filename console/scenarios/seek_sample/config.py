@@ -139,9 +139,10 @@ class SeekSampleConfig:
     u_min: float = nod_param("u_min", 1.05,
                              help="attention at rest (above u*_split, below u*_migrate)")
     u_max: float = nod_param("u_max", 2.5, help="attention when aroused")
-    u_th: float = param(500.0, min=1e-9, max=1e4,
-                        help="Hill threshold of S_u (squared opinion units): above the "
-                             "aroused fleet's allocation y, below a migrating neighbour's")
+    u_th: float = nod_param("u_th", 500.0,
+                            help="Hill threshold of S_u (squared opinion units): above the "
+                                 "aroused fleet's allocation y, below a migrating "
+                                 "neighbour's")
     n_hill: float = nod_param("n_hill", 6.0, help="Hill exponent of S_u")
 
     def __post_init__(self) -> None:
