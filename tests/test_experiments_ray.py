@@ -209,3 +209,28 @@ def test_embedded_ray_workers_run_at_the_callers_niceness() -> None:
     with Engine(EngineConfig(engine="ray", workers=2)) as engine:
         engine.start()
         assert ray.get(ray.remote(niceness).remote(), timeout=120) == os.nice(0)
+
+
+_NICE_CALLER = """
+import os, ray
+from console.experiments.engine import Engine, EngineConfig
+def niceness() -> int:
+    return os.nice(0)
+with Engine(EngineConfig(engine="ray", workers=2)) as engine:
+    engine.start()
+    print(os.nice(0), ray.get(ray.remote(niceness).remote(), timeout=120))
+"""
+
+
+def test_embedded_ray_workers_of_a_niced_caller_keep_its_niceness() -> None:
+    """Ray's worker niceness is an increment on the raylet's, which is the caller's: a
+    caller at nice 5 got workers at 10 when the setting was the caller's niceness (and
+    a caller at nice 10 workers at 19, starved beside its own nice-10 work)."""
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "RAY_worker_niceness"}
+    out = subprocess.run(["nice", "-n", "5", sys.executable, "-c", _NICE_CALLER],
+                         capture_output=True, text=True, timeout=300, env=env, check=True)
+    caller, worker = (int(x) for x in out.stdout.split()[-2:])
+    assert caller == os.nice(0) + 5 and worker == caller

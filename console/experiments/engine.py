@@ -36,7 +36,8 @@ class EngineError(RuntimeError):
 
 
 WORKER_NICENESS_ENV = "RAY_worker_niceness"
-"""The environment variable the raylet reads for its workers' niceness (default 15)."""
+"""The environment variable the raylet reads for the increment it adds to its workers'
+niceness (default 15; the raylet itself runs at the caller's niceness)."""
 
 
 def _is_loopback(address: str | None) -> bool:
@@ -179,10 +180,11 @@ class Engine:
             if cfg.address is None:
                 kwargs.update(num_cpus=self.cpus, _node_ip_address="127.0.0.1",
                               object_store_memory=256 * 1024 * 1024)
-                # Ray's raylet starts its workers at nice 15 unless told otherwise, so on
-                # a machine with anything else to do an embedded run would starve while
-                # the pool (whose processes inherit ours) would not: run them at ours.
-                os.environ.setdefault(WORKER_NICENESS_ENV, str(os.nice(0)))
+                # Ray's raylet raises its workers' niceness by 15 unless told otherwise,
+                # so on a machine with anything else to do an embedded run would starve
+                # while the pool (whose processes inherit ours) would not. The setting is
+                # an increment on the raylet's own niceness, which is ours: 0 keeps ours.
+                os.environ.setdefault(WORKER_NICENESS_ENV, "0")
             elif cfg.address.startswith("ray://"):
                 kwargs = {"logging_level": logging.WARNING}
             elif loopback:
