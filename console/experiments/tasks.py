@@ -357,6 +357,12 @@ def model_code() -> str:
     for name in MODEL_SOURCES:
         path = root / name
         files += sorted(path.rglob("*.py")) if path.is_dir() else [path]
+    return _source_hash(root, files)
+
+
+def _source_hash(root: Any, files: list[Any]) -> str:
+    """16 hex digits of a SHA-256 over the path (relative to ``root``) and bytes of each
+    of ``files``, in the order given."""
     h = hashlib.sha256()
     for p in files:
         h.update(p.relative_to(root).as_posix().encode() + b"\0")
@@ -375,12 +381,8 @@ def code_fingerprint() -> dict[str, Any]:
     from console.runtime import MODEL_VERSION
 
     root = Path(console.__file__).parent
-    h = hashlib.sha256()
-    for p in sorted(root.rglob("*.py")):
-        h.update(str(p.relative_to(root)).encode())
-        h.update(p.read_bytes())
     return {"version": console.__version__, "model_version": MODEL_VERSION,
-            "path": str(root), "code": h.hexdigest()[:16]}
+            "path": str(root), "code": _source_hash(root, sorted(root.rglob("*.py")))}
 
 
 @dataclass
