@@ -8,13 +8,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from console.agents.dynamics import FleetState
+from console.agents.dynamics import FleetDynamics, FleetState, get_model
 from console.scenarios.config import ConfigError, build
 from console.scenarios.ctf.rules import (
     BLUE,
     RED,
     CTFRules,
     GameState,
+    TeamMotion,
     apply_rules,
     on_own_side,
     start_poses,
@@ -138,6 +139,47 @@ def test_tagged_boats_are_steered_home_and_cannot_tag():
     assert course[0] == 90.0 and speed[0] == 0.5  # red is not tagged
     steer_tagged_home(st_, r, BLUE, course, speed, np.array([2.0]))
     assert course[0] == pytest.approx(270.0) and speed[0] == 2.0  # due west to (20, 40)
+
+
+def _red_motion(st_: GameState, r: CTFRules, course: float, speed: float) -> TeamMotion:
+    """Red's boats (at the game's red poses) moving inside the world step."""
+    n = r.team_size
+    fleet = FleetState.at(st_.position[n:], st_.fleet.heading[n:])
+    return TeamMotion(RED, fleet, FleetDynamics([get_model(r.model)] * n),
+                      np.full(n, course), np.full(n, speed))
+
+
+def test_the_moving_team_steps_in_the_world_step_and_its_tagged_boats_run_home():
+    st_, r = game([(10.0, 10.0), (10.0, 70.0)], [(120.0, 20.0), (120.0, 60.0)])
+    st_.tagged[3] = True  # red's second boat, (120, 60): home is (140, 40), south-east
+    red = _red_motion(st_, r, course=0.0, speed=1.0)
+    rows_before = red.fleet.rows
+    for _ in range(50):
+        apply_rules(st_, r, DT, red)
+    assert red.fleet.rows is not rows_before  # a new array each step
+    # Both moved, and the game state holds the fleet's poses.
+    assert np.array_equal(st_.fleet.rows[:4, 2:], red.fleet.rows[:4])
+    assert red.fleet.y[0] > 20.5 and abs(red.fleet.x[0] - 120.0) < 0.5  # north, as told
+    assert red.fleet.x[1] > 121.0 and red.fleet.y[1] < 59.0  # toward its flag instead
+    assert red.course.tolist() == [0.0, 0.0]  # the held commands are not overwritten
+    assert st_.t == pytest.approx(50 * DT)
+
+
+def test_a_bad_command_or_fleet_for_the_moving_team_is_refused_and_changes_nothing():
+    st_, r = game([(10.0, 10.0)], [(120.0, 20.0)])
+    red = _red_motion(st_, r, course=0.0, speed=1.0)
+    red.course = np.array([np.nan])
+    before, rows = st_.copy(), red.fleet.rows
+    with pytest.raises(ValueError, match="finite"):
+        apply_rules(st_, r, DT, red)
+    red.course = np.array([0.0, 0.0])
+    with pytest.raises(ValueError, match="shape"):
+        apply_rules(st_, r, DT, red)
+    two = _red_motion(*game([(10.0, 10.0)] * 2, [(120.0, 20.0)] * 2), 0.0, 1.0)
+    with pytest.raises(ValueError, match="1 boats"):
+        apply_rules(st_, r, DT, two)
+    assert red.fleet.rows is rows and st_.t == before.t
+    assert np.array_equal(st_.fleet.rows, before.fleet.rows)
 
 
 def test_out_of_bounds_is_a_tag():

@@ -383,14 +383,18 @@ class FleetDynamics:
         # maps[0] thrust → maps[1] speed, maps[2] speed → maps[3] thrust; knots[0] and
         # knots[1] count the knots of the map and of the inverse.
         k = max((len(m.thrust_map) for m in models), default=2)
-        self._maps = np.zeros((4, self.n_agents, k))
-        self._knots = np.zeros((2, self.n_agents), dtype=np.int64)
+        maps = np.zeros((4, self.n_agents, k))
+        knots = np.zeros((2, self.n_agents), dtype=np.int64)
         for i, m in enumerate(models):
             t, v = m._map_points()
             vi, ti = m._inverse_points()
-            self._maps[0, i, : t.size], self._maps[1, i, : v.size] = t, v
-            self._maps[2, i, : vi.size], self._maps[3, i, : ti.size] = vi, ti
-            self._knots[:, i] = t.size, vi.size
+            maps[0, i, : t.size], maps[1, i, : v.size] = t, v
+            maps[2, i, : vi.size], maps[3, i, : ti.size] = vi, ti
+            knots[:, i] = t.size, vi.size
+        self.tables: tuple[np.ndarray, np.ndarray, np.ndarray] = (self._params, maps, knots)
+        """What the compiled step (:func:`_step_boats`) reads of the models: the
+        parameter rows, the thrust maps and their knot counts. A caller that steps the
+        fleet inside its own compiled pass (the CTF world step) hands it these."""
 
     def step(
         self,
@@ -432,8 +436,7 @@ class FleetDynamics:
         # A new array, not an update in place: callers may hold the state's arrays (an
         # observation made earlier in the tick) and expect them unchanged.
         new = np.empty_like(state.rows)
-        bad = _step_boats(state.rows, new, want_h, want_v, on, float(dt), self._params,
-                          self._maps, self._knots)
+        bad = _step_boats(state.rows, new, want_h, want_v, on, float(dt), *self.tables)
         if bad >= 0:
             name = "desired_heading" if not math.isfinite(want_h[bad]) else "desired_speed"
             raise ValueError(f"{name} must be finite (got NaN or infinity)")

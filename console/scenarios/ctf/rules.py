@@ -27,12 +27,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numba
 import numpy as np
 
-from console.agents.dynamics import FleetState
+from console.agents.dynamics import _MAX_DT, FleetDynamics, FleetState, _step_boats
 from console.scenarios.config import param
 
 BLUE, RED = 0, 1
@@ -119,6 +120,17 @@ class CTFRules:
     def n_boats(self) -> int:
         """Both teams together."""
         return 2 * self.team_size
+
+    @cached_property
+    def kernel_values(self) -> tuple[np.ndarray, np.ndarray]:
+        """What the compiled rules read (:func:`_rules_step`): the flag homes (2, 2) m,
+        and the values of :data:`_RULE_VALUES` in that order (m, s, points), made once."""
+        return self.flags, np.array([float(getattr(self, k)) for k in _RULE_VALUES])
+
+
+_RULE_VALUES = ("scrimmage_x", "field_length", "field_width", "oob_margin", "untag_radius",
+                "tag_radius", "grab_radius", "tag_cooldown", "grab_points", "capture_points")
+"""The :class:`CTFRules` fields of ``kernel_values[1]``, in the kernel's order."""
 
 
 @dataclass
@@ -251,31 +263,89 @@ def distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.hypot(d[..., 0], d[..., 1])
 
 
-def apply_rules(state: GameState, rules: CTFRules, dt: float) -> StepEvents:
+@dataclass
+class TeamMotion:
+    """A team whose boats move inside the world step (:func:`apply_rules` with
+    ``moving``): the console's red team, which lives in the world.
+
+    Attributes:
+        team: 0 blue, 1 red.
+        fleet: its boats' physical state (``team_size`` boats); each step replaces its
+            ``rows`` with a new array (arrays read from it before keep their values).
+        dynamics: its boats' dynamics (``team_size`` models).
+        course: the commanded courses, world frame (deg), (n,), held between decisions.
+        speed: the commanded speeds (m/s), (n,).
+        max_speed: its boats' top speeds, the models' (m/s), (n,): a tagged boat's speed.
+    """
+
+    team: int
+    fleet: FleetState
+    dynamics: FleetDynamics
+    course: np.ndarray
+    speed: np.ndarray
+    max_speed: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.max_speed = np.array([m.max_speed for m in self.dynamics.models], dtype=float)
+
+
+_NO_ROWS, _NO_VALUES = np.zeros((11, 0)), np.zeros(0)
+_NO_TABLES = (np.zeros((0, 0)), np.zeros((0, 0, 0)), np.zeros((0, 0), dtype=np.int64))
+"""No team moving: what :func:`apply_rules` without ``moving`` hands :func:`_world_step`
+for the team's rows, its commands and top speeds, and its dynamics' tables (all empty)."""
+
+
+def apply_rules(state: GameState, rules: CTFRules, dt: float,
+                moving: TeamMotion | None = None) -> StepEvents:
     """Advance the game clock by ``dt`` seconds and apply every rule once, in place.
 
-    Call it after the boats have moved. Returns what happened (``NO_EVENTS`` usually).
-    The rules themselves are one compiled pass over the boats, :func:`_rules_step`.
+    Without ``moving``, call it after the boats have moved. With it, that team's boats
+    move first, in the same compiled pass (:func:`_world_step`): its tagged boats are
+    steered home (:func:`steer_tagged_home`), the others follow ``moving.course`` and
+    ``moving.speed``; the fleet steps by dt (the dynamics' own kernel) and its poses
+    are copied into the game state; then the rules. Returns what happened
+    (``NO_EVENTS`` usually).
 
     Raises:
-        ValueError: a non-positive or non-finite ``dt``.
+        ValueError: a non-positive or non-finite ``dt`` (or one over the dynamics' 60 s
+            with ``moving``), a moving fleet of the wrong size, or a non-finite command;
+            the game and the fleet are then unchanged.
     """
     if not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
     if state.done:
         return NO_EVENTS
-    state.t += dt
     n = state.n_boats
+    first, rows, course, speed, max_speed = -1, _NO_ROWS, _NO_VALUES, _NO_VALUES, _NO_VALUES
+    tables = _NO_TABLES
+    if moving is not None:
+        m = rules.team_size
+        if moving.fleet.n != m or moving.dynamics.n_agents != m:
+            raise ValueError(f"the moving team must have {m} boats and models, got "
+                             f"{moving.fleet.n} and {moving.dynamics.n_agents}")
+        if dt > _MAX_DT:
+            raise ValueError(f"dt must be in (0, {_MAX_DT}] s with a moving team, got {dt!r}")
+        first = team_boats(rules, moving.team).start
+        rows, max_speed = moving.fleet.rows, moving.max_speed
+        course = np.ascontiguousarray(moving.course, dtype=float)
+        speed = np.ascontiguousarray(moving.speed, dtype=float)
+        if course.shape != (m,) or speed.shape != (m,):
+            raise ValueError(f"the moving team's course and speed must have shape ({m},)")
+        tables = moving.dynamics.tables
     ev = np.empty((5, n), dtype=np.int64)  # rows: oob, untags, taggers, targets, grabs
     captured = np.empty(n, dtype=np.int64)
-    r = rules
-    counts = _rules_step(
-        state.fleet.x, state.fleet.y, state.team, state.tagged, state.has_flag,
-        state.cooldown, state.flag_carrier, state.score, state.grabs, state.captures,
-        state.tags, state.oob, float(dt), r.flags, float(r.scrimmage_x),
-        float(r.field_length), float(r.field_width), float(r.oob_margin),
-        float(r.untag_radius), float(r.tag_radius), float(r.grab_radius),
-        float(r.tag_cooldown), int(r.grab_points), int(r.capture_points), ev, captured)
+    flags, values = rules.kernel_values
+    bad, moved, counts = _world_step(
+        state.fleet.rows, state.team, state.tagged, state.has_flag, state.cooldown,
+        state.flag_carrier, state.score, state.grabs, state.captures, state.tags,
+        state.oob, float(dt), flags, values, ev, captured, first, rows, course, speed,
+        max_speed, *tables)
+    if bad >= 0:
+        raise ValueError("the moving team's course and speed must be finite "
+                         "(got NaN or infinity)")
+    if moving is not None:
+        moving.fleet.rows = moved
+    state.t += dt
     if state.t >= rules.duration - 1e-9:
         state.done = True
     if not counts.any():
@@ -284,6 +354,57 @@ def apply_rules(state: GameState, rules: CTFRules, dt: float) -> StepEvents:
     return StepEvents(tuple(ev[0, :n_oob].tolist()), tuple(ev[1, :n_untag].tolist()),
                       tuple(zip(ev[2, :n_tag].tolist(), ev[3, :n_tag].tolist(), strict=True)),
                       tuple(ev[4, :n_grab].tolist()), tuple(captured[:n_cap].tolist()))
+
+
+@numba.njit(cache=True)
+def _world_step(game: np.ndarray, team: np.ndarray, tagged: np.ndarray,
+                has_flag: np.ndarray, cooldown: np.ndarray, flag_carrier: np.ndarray,
+                score: np.ndarray, grabs: np.ndarray, captures: np.ndarray, tags: np.ndarray,
+                oob: np.ndarray, dt: float, flags: np.ndarray, values: np.ndarray,
+                ev: np.ndarray, captured: np.ndarray, first: int, rows: np.ndarray,
+                course: np.ndarray, speed: np.ndarray, max_speed: np.ndarray,
+                params: np.ndarray, maps: np.ndarray, knots: np.ndarray
+                ) -> tuple[int, np.ndarray, np.ndarray]:
+    """One world step: a team's boats move (if ``first`` ≥ 0), then the rules.
+
+    ``game`` is the game's fleet rows (11, 2n); the team's boats are its columns
+    ``first`` … ``first`` + m − 1, ``rows`` (11, m) their own fleet state. Their
+    commands ``course`` (deg) and ``speed`` (m/s), (m,), copied, with every tagged boat's
+    replaced by full speed (``max_speed``) toward its flag (:func:`_steer_home`); the
+    fleet steps by ``dt`` s (:func:`console.agents.dynamics._step_boats`, with the
+    models' ``params``, ``maps`` and ``knots``) into a new array, whose x, y, heading and
+    speed are copied into ``game``; then :func:`_rules_step` on the game's arrays.
+
+    Returns (−1 or the first boat with a non-finite command, the team's new rows, the
+    rules' counts); with a non-finite command nothing is changed.
+    """
+    m = rows.shape[1]
+    moved = np.empty_like(rows)
+    if first >= 0:
+        c, s = course.copy(), speed.copy()
+        k = team[first]
+        _steer_home(game[0, first:first + m], game[1, first:first + m],
+                    tagged[first:first + m], flags[k, 0], flags[k, 1], c, s, max_speed)
+        bad = _step_boats(rows, moved, c, s, np.ones(m, dtype=np.bool_), dt, params, maps,
+                          knots)
+        if bad >= 0:
+            return bad, moved, np.zeros(5, dtype=np.int64)
+        game[0:4, first:first + m] = moved[0:4]
+    return -1, moved, _rules_step(game[0], game[1], team, tagged, has_flag, cooldown,
+                                  flag_carrier, score, grabs, captures, tags, oob, dt, flags,
+                                  values, ev, captured)
+
+
+@numba.njit(cache=True)
+def _steer_home(x: np.ndarray, y: np.ndarray, tagged: np.ndarray, home_x: float,
+                home_y: float, course: np.ndarray, speed: np.ndarray,
+                max_speed: np.ndarray) -> None:
+    """Each tagged boat's course (deg, in [0, 360)) toward (home_x, home_y) m and its
+    speed ``max_speed`` (m/s), in place; the others' commands are left alone."""
+    for i in range(x.shape[0]):
+        if tagged[i]:
+            course[i] = math.degrees(math.atan2(home_x - x[i], home_y - y[i])) % 360.0
+            speed[i] = max_speed[i]
 
 
 @numba.njit(cache=True)
@@ -300,10 +421,7 @@ def _rules_step(x: np.ndarray, y: np.ndarray, team: np.ndarray, tagged: np.ndarr
                 has_flag: np.ndarray, cooldown: np.ndarray, flag_carrier: np.ndarray,
                 score: np.ndarray, grabs: np.ndarray, captures: np.ndarray,
                 tags: np.ndarray, oob: np.ndarray, dt: float, flags: np.ndarray,
-                scrimmage_x: float, length: float, width: float, margin: float,
-                untag_radius: float, tag_radius: float, grab_radius: float,
-                tag_cooldown: float, grab_points: int, capture_points: int,
-                ev: np.ndarray, captured: np.ndarray) -> np.ndarray:
+                values: np.ndarray, ev: np.ndarray, captured: np.ndarray) -> np.ndarray:
     """The Aquaticus rules of one step, in pyquaticus' order, on the game's arrays.
 
     1. cooldowns run; 2. a boat outside the field (less ``margin``) is tagged and drops
@@ -315,9 +433,13 @@ def _rules_step(x: np.ndarray, y: np.ndarray, team: np.ndarray, tagged: np.ndarr
     (per team the nearest, the first on ties); 6. captures: a carrier back in its own
     half scores and the flag goes home.
 
-    Fills ``ev`` rows (oob, untags, taggers, targets, grabs) and ``captured`` and
-    returns how many of each (5,): oob, untags, tags, grabs, captures.
+    ``values`` are the rules' :data:`_RULE_VALUES` (``CTFRules.kernel_values``). Fills
+    ``ev`` rows (oob, untags, taggers, targets, grabs) and ``captured`` and returns how
+    many of each (5,): oob, untags, tags, grabs, captures.
     """
+    scrimmage_x, length, width, margin = values[0], values[1], values[2], values[3]
+    untag_radius, tag_radius, grab_radius = values[4], values[5], values[6]
+    tag_cooldown, grab_points, capture_points = values[7], int(values[8]), int(values[9])
     n = x.shape[0]
     counts = np.zeros(5, dtype=np.int64)
     own = np.empty(n, dtype=np.bool_)
@@ -412,25 +534,27 @@ def team_boats(rules: CTFRules, team: int) -> slice:
 
 def steer_tagged_home(state: GameState, rules: CTFRules, team: int, course: np.ndarray,
                       speed: np.ndarray, max_speed: np.ndarray) -> None:
-    """Replace the commands of ``team``'s tagged boats, in place: full speed home.
+    """Replace the commands of ``team``'s tagged boats, in place: full speed home
+    (the compiled :func:`_steer_home`, which the world step also runs).
 
     Args:
         state: the game.
         rules: the rules (flag homes).
         team: 0 blue, 1 red.
-        course: the team's desired courses, world frame (deg), (n,), changed in place.
-        speed: the team's desired speeds (m/s), (n,), changed in place.
+        course: the team's desired courses, world frame (deg), (n,) float, changed in
+            place.
+        speed: the team's desired speeds (m/s), (n,) float, changed in place.
         max_speed: the team's top speeds (m/s), (n,).
     """
     boats = team_boats(rules, team)
-    tagged = state.tagged[boats]
-    if not tagged.any():
-        return
-    home = rules.flags[team]
-    dx = home[0] - state.fleet.x[boats][tagged]
-    dy = home[1] - state.fleet.y[boats][tagged]
-    course[tagged] = np.mod(np.degrees(np.arctan2(dx, dy)), 360.0)
-    speed[tagged] = max_speed[tagged]
+    n = rules.team_size
+    for name, a in (("course", course), ("speed", speed)):
+        if not (isinstance(a, np.ndarray) and a.shape == (n,) and a.dtype == np.float64):
+            raise ValueError(f"{name} must be a float (n,) array, n = {n}")
+    home = rules.kernel_values[0][team]
+    _steer_home(state.fleet.x[boats], state.fleet.y[boats], state.tagged[boats],
+                float(home[0]), float(home[1]), course, speed,
+                np.asarray(max_speed, dtype=float))
 
 
 @dataclass(frozen=True)

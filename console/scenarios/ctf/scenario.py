@@ -47,6 +47,7 @@ from console.scenarios.ctf.rules import (
     CTFRules,
     GameResult,
     GameState,
+    TeamMotion,
     apply_rules,
     start_poses,
     steer_tagged_home,
@@ -175,6 +176,9 @@ class CTFScenario(Scenario[CTFConfig]):
         model = get_model(r.model)
         self.red_dynamics = FleetDynamics([model] * n)
         self.max_speed = np.full(2 * n, model.max_speed)
+        # Red moves inside the world step, at its last commands (held between decisions).
+        self.red = TeamMotion(RED, self.red_fleet, self.red_dynamics, red_heading.copy(),
+                              np.zeros(n))
         params = cbpa_params_of(self.config)
         blue, red = self._given
         self.red_policy: TeamPolicy = make_policy(self.config.red, params) if red is None else red
@@ -184,20 +188,17 @@ class CTFScenario(Scenario[CTFConfig]):
         if self.steered:
             self.blue_policy = make_policy(self.config.blue, params) if blue is None else blue
             self.blue_policy.reset(BLUE, n, r, np.random.default_rng(rng.integers(2**63)))
-        self.red_course = red_heading.copy()
-        self.red_speed = np.zeros(n)
         self.next_red_decision = 0.0
         self.log: list[tuple[float, str, int, int]] = []
         self._obs: tuple[int, TeamObservation] | None = None
         self._b: np.ndarray | None = None
         self._sync(sim)
 
-    def _sync(self, sim: Simulation, teams: tuple[int, ...] = (BLUE, RED)) -> None:
+    def _sync(self, sim: Simulation) -> None:
         """Copy the teams' poses (ours: the runtime's fleet) into the game state."""
-        rows = self.game.fleet.rows
-        for team in teams:
-            src = sim.state if team == BLUE else self.red_fleet
-            rows[_POSE, team_boats(self.rules, team)] = src.rows[_POSE]
+        rows, n = self.game.fleet.rows, self.rules.team_size
+        rows[_POSE, :n] = sim.state.rows[_POSE]
+        rows[_POSE, n:] = self.red_fleet.rows[_POSE]
 
     def _commands(self, team: int, policy: TeamPolicy, obs: TeamObservation
                   ) -> tuple[np.ndarray, np.ndarray]:
@@ -207,21 +208,18 @@ class CTFScenario(Scenario[CTFConfig]):
         return mirror_course(team, c).copy(), s
 
     def world_update(self, sim: Simulation, dt: float) -> None:
-        """Red decides (when due) and moves; then the rules for everyone."""
-        g, r, n = self.game, self.rules, self.rules.team_size
+        """Red decides (when due); then one compiled world step (:func:`apply_rules` with
+        red moving): red's tagged boats steered home, red's dynamics, and the rules for
+        everyone."""
+        g, r = self.game, self.rules
         if g.done:
             return
         self._sync(sim)
         if g.t >= self.next_red_decision - 1e-9:
             obs = observe(g, r, RED, self.max_speed)
-            self.red_course, self.red_speed = self._commands(RED, self.red_policy, obs)
+            self.red.course, self.red.speed = self._commands(RED, self.red_policy, obs)
             self.next_red_decision += 1.0 / self.config.red_decision_hz
-        course, speed = self.red_course.copy(), self.red_speed.copy()
-        # Tagged boats run home whatever their last command was.
-        steer_tagged_home(g, r, RED, course, speed, self.max_speed[n:])
-        self.red_dynamics.step(self.red_fleet, course, speed, dt)
-        self._sync(sim, (RED,))
-        ev = apply_rules(g, r, dt)
+        ev = apply_rules(g, r, dt, self.red)
         if ev:
             t = round(g.t, 6)
             self.log += [(t, "oob", b, -1) for b in ev.oob]
