@@ -143,14 +143,14 @@ def _csr(rows: np.ndarray, cols: np.ndarray, n: int, data: np.ndarray) -> sp.csr
 
 @numba.njit(cache=True)
 def _merge_inbox(keys: np.ndarray, sent: np.ndarray, new_keys: np.ndarray, sent_at: int,
-                 horizon: int) -> tuple[np.ndarray, np.ndarray]:
+                 horizon: int, out: np.ndarray) -> int:
     """The inbox after a delivery, in one pass over two sorted runs of unique keys.
 
     A key in both takes the new send tick ``sent_at``; entries sent before ``horizon``
-    (stale) are dropped. Returns the merged (keys, send ticks), sorted by key.
+    (stale) are dropped. Writes the merged keys and send ticks, sorted by key, into
+    out[0, :w] and out[1, :w] (``out`` (2, ≥ len(keys) + len(new_keys)) int64) and
+    returns w.
     """
-    out_keys = np.empty(keys.shape[0] + new_keys.shape[0], dtype=np.int64)
-    out_sent = np.empty_like(out_keys)
     i, j, w = 0, 0, 0
     while i < keys.shape[0] or j < new_keys.shape[0]:
         if j == new_keys.shape[0] or (i < keys.shape[0] and keys[i] < new_keys[j]):
@@ -162,9 +162,9 @@ def _merge_inbox(keys: np.ndarray, sent: np.ndarray, new_keys: np.ndarray, sent_
                 i += 1  # the new message replaces the old one
             j += 1
         if when >= horizon:
-            out_keys[w], out_sent[w] = key, when
+            out[0, w], out[1, w] = key, when
             w += 1
-    return out_keys[:w].copy(), out_sent[:w].copy()
+    return w
 
 
 @numba.njit(cache=True)
@@ -251,53 +251,80 @@ def _links(ring: np.ndarray, slot: int, sender_up: np.ndarray, up_now: np.ndarra
 
 
 @numba.njit(cache=True)
-def _gather(keys: np.ndarray, sent: np.ndarray, ring: np.ndarray, n_z: int, tick: int,
-            dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Every inbox report as the sender sent it, field by field (see :class:`Contacts`).
+def _gather(keys: np.ndarray, sent: np.ndarray, ring: np.ndarray, tick: int, dt: float,
+            ints: np.ndarray, floats: np.ndarray, position: np.ndarray, z: np.ndarray,
+            extra: np.ndarray) -> None:
+    """Every inbox report as the sender sent it, field by field (see :class:`Contacts`),
+    into the first E = len(keys) columns or rows of the given arrays.
 
     ``keys`` are holder·N + sender, ``sent`` their send ticks; a report's message is
-    ring[sent % depth, sender], laid out as x, y, heading, speed, option, z (``n_z``
-    values), then the scenario extras. Returns owner, index, age (s), position (E, 2),
-    heading, speed, option, z (E, n_z) and the extras' columns (E, ·).
+    ring[sent % depth, sender], laid out as x, y, heading, speed, option, z (N_o =
+    z.shape[1] values), then the scenario extras. Writes owner, index and option into
+    ``ints`` rows 0–2, age (s), heading and speed into ``floats`` rows 0–2, the position
+    (E, 2), z (E, N_o) and the extras' columns (E, ·).
     """
     depth, n, width = ring.shape
-    e = keys.shape[0]
-    owner = keys // n
-    index = keys % n
-    age = np.empty(e)
-    position = np.empty((e, 2))
-    heading = np.empty(e)
-    speed = np.empty(e)
-    option = np.empty(e, dtype=np.int64)
-    z = np.empty((e, n_z))
-    extra = np.empty((e, width - 5 - n_z))
-    for r in range(e):
-        row = ring[sent[r] % depth, index[r]]
-        age[r] = (tick - sent[r]) * dt
+    n_z = z.shape[1]
+    for r in range(keys.shape[0]):
+        k = keys[r] % n
+        row = ring[sent[r] % depth, k]
+        ints[0, r], ints[1, r], ints[2, r] = keys[r] // n, k, np.int64(row[4])
+        floats[0, r], floats[1, r], floats[2, r] = (tick - sent[r]) * dt, row[2], row[3]
         position[r, 0], position[r, 1] = row[0], row[1]
-        heading[r], speed[r], option[r] = row[2], row[3], np.int64(row[4])
-        z[r] = row[5:5 + n_z]
-        extra[r] = row[5 + n_z:]
-    return owner, index, age, position, heading, speed, option, z, extra
+        for j in range(n_z):
+            z[r, j] = row[5 + j]
+        for j in range(width - 5 - n_z):
+            extra[r, j] = row[5 + n_z + j]
 
 
 @numba.njit(cache=True)
-def _put_required(row: np.ndarray, position: np.ndarray, heading: np.ndarray,
-                  speed: np.ndarray, option: np.ndarray, z: np.ndarray) -> bool:
-    """Write the required fields of every agent's message into a ring row (N, width):
-    x, y (m), heading (deg), speed (m/s), option, then z (N_o values), as float64.
-    Writes nothing and returns False if a position is not finite."""
-    n, n_z = row.shape[0], z.shape[1]
+def _send(ring: np.ndarray, slot: int, position: np.ndarray, heading: np.ndarray,
+          speed: np.ndarray, option: np.ndarray, z: np.ndarray, extras: np.ndarray,
+          sender_up: np.ndarray, up: np.ndarray, due: int, reach: float,
+          critical_range: float) -> tuple[bool, np.ndarray, np.ndarray]:
+    """This tick's messages into ring ``slot``, then the links of the messages due.
+
+    Writes every agent's message into ring[slot] (N, width): x, y (m), heading (deg),
+    speed (m/s), option, z (N_o values), then the ``extras`` (N, ·) already as float64,
+    and its senders' radio flags ``up`` into sender_up[slot]. Then, if ``due`` ≥ 0, the
+    links of the messages in ring slot ``due`` (:func:`_links`; ``due`` may be ``slot``
+    itself, without latency).
+
+    Returns (False, …) and writes nothing if a position is not finite; else (True,
+    the links' keys receiver·N + sender sorted, whether each is within
+    ``critical_range``).
+    """
+    n, n_z = position.shape[0], z.shape[1]
     for i in range(n):
         if not (np.isfinite(position[i, 0]) and np.isfinite(position[i, 1])):
-            return False
+            return False, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.bool_)
+    row = ring[slot]
+    at = 5 + n_z
     for i in range(n):
         row[i, 0], row[i, 1] = position[i, 0], position[i, 1]
         row[i, 2], row[i, 3], row[i, 4] = heading[i], speed[i], option[i]
         for j in range(n_z):
             row[i, 5 + j] = z[i, j]
-    return True
+        for j in range(extras.shape[1]):
+            row[i, at + j] = extras[i, j]
+        sender_up[slot, i] = up[i]
+    if due < 0:
+        return True, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.bool_)
+    keys, critical = _links(ring, due, sender_up[due], up, reach, critical_range)
+    return True, keys, critical
+
+
+@numba.njit(cache=True)
+def _receive(keys: np.ndarray, sent: np.ndarray, new_keys: np.ndarray, sent_at: int,
+             horizon: int, ring: np.ndarray, tick: int, dt: float, inbox: np.ndarray,
+             ints: np.ndarray, floats: np.ndarray, position: np.ndarray, z: np.ndarray,
+             extra: np.ndarray) -> int:
+    """The inbox after this tick's deliveries (:func:`_merge_inbox` into ``inbox``) and
+    every report in it (:func:`_gather` into the other arrays); returns the number of
+    reports E. Each array has room for len(keys) + len(new_keys) reports."""
+    e = _merge_inbox(keys, sent, new_keys, sent_at, horizon, inbox)
+    _gather(inbox[0, :e], inbox[1, :e], ring, tick, dt, ints, floats, position, z, extra)
+    return e
 
 
 _FIELD_COLUMNS = {"position": 2, "heading": 1, "speed": 1, "option": 1}
@@ -360,6 +387,7 @@ class CommsModel:
         self._slot_tick = np.full(self._depth, _NEVER, dtype=np.int64)
         self._sender_up = np.ones((self._depth, self.n_agents), dtype=bool)
         self._tick: int | None = None
+        self._no_extras = np.zeros((self.n_agents, 0))
 
     # -- configuration ----------------------------------------------------------------
     @property
@@ -460,8 +488,10 @@ class CommsModel:
         self._check_ring(self._depth, n * at * 8)
         self._fields, self._ring = tuple(fields), np.zeros((self._depth, n, at))
 
-    def _store(self, slot: int, messages: dict[str, np.ndarray]) -> None:
-        """Check this tick's messages against the layout and write them to ring ``slot``."""
+    def _checked(self, messages: dict[str, np.ndarray]) -> list[np.ndarray]:
+        """This tick's messages as arrays in the layout's field order, checked against
+        it (the layout is made by the first call); the extras' columns packed last as
+        one float64 (N, ·) array."""
         if not self._fields:
             self._make_ring(messages)
         fields = self._fields
@@ -474,14 +504,16 @@ class CommsModel:
         for f, v in zip(fields, arrays, strict=True):  # everything before writing the slot
             if v.shape != f.shape:
                 raise ValueError(f"messages[{f.name!r}] changed shape to {v.shape}")
-        row = self._ring[slot]
-        if not _put_required(row, np.asarray(arrays[0], dtype=float), *arrays[1:5]):
-            raise ValueError("messages['position'] must be finite")
-        for f, v in zip(fields[5:], arrays[5:], strict=True):  # the scenario's extras
-            if v.ndim == 1:
-                row[:, f.start] = v
-            else:
-                row[:, f.start:f.stop] = v.reshape(v.shape[0], -1)
+        required = arrays[:len(REQUIRED_FIELDS)]
+        required[0] = np.asarray(required[0], dtype=float)
+        extra_fields = fields[len(REQUIRED_FIELDS):]
+        if not extra_fields:
+            return [*required, self._no_extras]
+        at = extra_fields[0].start
+        packed = np.empty((self.n_agents, extra_fields[-1].stop - at))
+        for f, v in zip(extra_fields, arrays[len(REQUIRED_FIELDS):], strict=True):
+            packed[:, f.start - at:f.stop - at] = v.reshape(v.shape[0], -1)
+        return [*required, packed]
 
     def exchange(
         self,
@@ -519,44 +551,45 @@ class CommsModel:
             if up.shape != (n,):
                 raise ValueError(f"link_up must have shape ({n},), got {up.shape}")
         self._apply_pending()
-        cfg = self._config
+        cfg, depth = self._config, self._depth
+        arrays = self._checked(messages)
 
-        slot = tick % self._depth
-        self._store(slot, messages)
+        # Two compiled calls: send (this tick's messages into the ring, and the links of
+        # those due now), then receive (the inbox merged, every fresh report read out);
+        # between them the drops, drawn from the run's generator.
+        slot, sent_at = tick % depth, tick - cfg.latency_ticks
+        # Due: the messages of tick sent_at, if any were sent then (not before the
+        # start, nor a skipped tick); without latency, this tick's own.
+        due = sent_at % depth if sent_at >= 0 and (
+            sent_at == tick or self._slot_tick[sent_at % depth] == sent_at) else -1
+        ok, new, critical = _send(self._ring, slot, *arrays, self._sender_up, up, due,
+                                  max(cfg.comm_range, cfg.critical_range),
+                                  cfg.critical_range)
+        if not ok:
+            raise ValueError("messages['position'] must be finite")
         self._slot_tick[slot] = tick
-        self._sender_up[slot] = up
         self._tick = tick
-
-        sent_at = tick - cfg.latency_ticks
-        new = self._deliver(sent_at, up, rng)
-        self._keys, self._sent = _merge_inbox(self._keys, self._sent, new, sent_at,
-                                              tick - self.staleness_ticks())
-        return CommsState(tick, new, self._contacts(tick))
-
-    def _deliver(self, sent: int, up_now: np.ndarray, rng: np.random.Generator
-                 ) -> np.ndarray:
-        """Sorted keys receiver·N + sender of the messages sent at tick ``sent`` that arrive."""
-        if sent < 0 or self._slot_tick[sent % self._depth] != sent:
-            # Nothing was sent then (before the start, or a skipped tick).
-            return np.zeros(0, dtype=np.int64)
-        cfg = self._config
-        s = sent % self._depth
-        keys, critical = _links(self._ring, s, self._sender_up[s], up_now,
-                                max(cfg.comm_range, cfg.critical_range), cfg.critical_range)
         # Every link found is within reach: inside the comm range or the critical range.
-        if cfg.drop_probability > 0.0 and keys.size:
-            kept = rng.random(keys.size) >= cfg.drop_probability
-            keys = keys[kept | critical]
-        return keys
+        if cfg.drop_probability > 0.0 and new.size:
+            kept = rng.random(new.size) >= cfg.drop_probability
+            new = new[kept | critical]
 
-    def _contacts(self, tick: int) -> Contacts:
-        """Every (holder, sender) report still fresh at ``tick``, as the sender sent it."""
+        # The reports' arrays are made here, room for every report there could be, and
+        # the kernel fills them (a compiled call's returned arrays cost more to hand
+        # back than to compute); each field is then a contiguous view of its first E.
         z_field = self._fields[len(_FIELD_COLUMNS)]
-        owner, index, age, position, heading, speed, option, z, extra = _gather(
-            self._keys, self._sent, self._ring, z_field.stop - z_field.start, tick, self.dt)
-        e, at = owner.shape[0], z_field.stop
-        extras = {f.name: extra[:, f.start - at:f.stop - at].reshape(e, *f.shape[1:]).astype(
-            f.dtype, copy=False) for f in self._fields[len(REQUIRED_FIELDS):]}
-        return Contacts(n_agents=self.n_agents, owner=owner, index=index, position=position,
-                        heading=heading, speed=speed, option=option, z=z, age=age,
-                        extras=extras)
+        room, at = self._keys.shape[0] + new.shape[0], z_field.stop
+        inbox, ints = np.empty((2, room), dtype=np.int64), np.empty((3, room), dtype=np.int64)
+        floats, position = np.empty((3, room)), np.empty((room, 2))
+        z = np.empty((room, z_field.stop - z_field.start))
+        extra = np.empty((room, self._ring.shape[2] - at))
+        e = _receive(self._keys, self._sent, new, sent_at, tick - self.staleness_ticks(),
+                     self._ring, tick, self.dt, inbox, ints, floats, position, z, extra)
+        self._keys, self._sent = inbox[0, :e], inbox[1, :e]
+        extras = {f.name: extra[:e, f.start - at:f.stop - at].reshape(
+            e, *f.shape[1:]).astype(f.dtype, copy=False)
+            for f in self._fields[len(REQUIRED_FIELDS):]}
+        return CommsState(tick, new, Contacts(
+            n_agents=self.n_agents, owner=ints[0, :e], index=ints[1, :e],
+            position=position[:e], heading=floats[1, :e], speed=floats[2, :e],
+            option=ints[2, :e], z=z[:e], age=floats[0, :e], extras=extras))
