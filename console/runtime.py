@@ -275,13 +275,13 @@ class Simulation:
         self.contacts = contacts
 
         avail = np.asarray(sc.available_options(self), dtype=bool)
-        if avail.shape != (n, self.n_options) or not avail.any(axis=1).all():
-            raise ValueError("available_options must be (N, N_o) with one option per agent")
-        self.available = avail
+        if avail.shape != (n, self.n_options):  # one option per agent: _agents_step's check
+            raise ValueError(_ONE_OPTION)
         b = np.array(sc.inputs(self, contacts), dtype=float)
         if b.shape != (n, self.n_options):
             raise ValueError(f"inputs must be ({n}, {self.n_options}), got {b.shape}")
         self._agents_update(contacts, avail, b)
+        self.available = avail
 
         if self.t >= self.next_helm_t - 1e-9 or self.helm_result is None:
             # Next decision at the next multiple of the period (never two in one tick).
@@ -329,14 +329,21 @@ class Simulation:
         p = self.params
         use_pairs, pairs = _checked_pairs(p, self.n_options)
         z_reports = np.ascontiguousarray(contacts.z, dtype=float)
-        bad, finite, Z, u, option, undecided = _agents_step(
+        # New arrays for the new state, made here and filled by the kernel (arrays a
+        # compiled call returns cost more to hand back than to make).
+        n = self.n_agents
+        Z, u = np.empty_like(self.Z), np.empty(n)
+        option, undecided = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.bool_)
+        bad, status = _agents_step(
             self.Z, self.u, b, avail, contacts.owner, z_reports, p.rows, use_pairs, pairs,
             self._self_weight, self.dt / self.nod_substeps, self.nod_substeps, self.option,
-            self.option_switches)
+            self.option_switches, Z, u, option, undecided)
+        if status == _NO_OPTION:
+            raise ValueError(_ONE_OPTION)
         if bad:
             self.faults["nonfinite_inputs"] += bad
         self.b = b
-        if not finite:
+        if status == _NOT_FINITE:
             raise FloatingPointError("opinion state became non-finite")
         self.Z, self.u, self.option, self.undecided = Z, u, option, undecided
 
@@ -506,14 +513,23 @@ _DYNAMIC, _U_STATIC, _THRESHOLD = (_P_ROWS.index(k) for k in ("dynamic", "u_stat
 """The rows of :attr:`AgentParams.rows` that :func:`_agents_step` reads itself."""
 
 
+_OK, _NOT_FINITE, _NO_OPTION = 0, 1, 2
+"""What :func:`_agents_step` reports: done; the opinion state became non-finite; an
+agent has no option available."""
+_ONE_OPTION = "available_options must be (N, N_o) with one option per agent"
+
+
 @numba.njit(cache=True)
 def _agents_step(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray,
                  owner: np.ndarray, z_reports: np.ndarray, P: np.ndarray, use_pairs: bool,
                  pairs: np.ndarray, self_weight: np.ndarray, h: float, substeps: int,
-                 previous: np.ndarray, switches: np.ndarray
-                 ) -> tuple[int, bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                 previous: np.ndarray, switches: np.ndarray, Z_new: np.ndarray,
+                 u_new: np.ndarray, option: np.ndarray, undecided: np.ndarray
+                 ) -> tuple[int, int]:
     """The agents' part of a tick before the helm, for all N agents in one pass.
 
+    0. Every agent must have an option available in ``avail`` (N, N_o); if one has
+       none, nothing is done and the status is ``_NO_OPTION``.
     1. Non-finite inputs ``b`` (N, N_o) 1/s are set to 0 in place, and counted.
     2. The NOD step (:func:`console.agents.nod._step`, the one integrator): ``substeps``
        RK4 steps of h s from (Z, u), attention u (N,) 1/s replaced by ``u_static`` where
@@ -524,11 +540,15 @@ def _agents_step(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray,
        left with one available option is not undecided. ``switches`` (N,) counts the
        changes of option, in place.
 
-    Returns (bad inputs, finite, Z, u, option, undecided), the four new arrays; if the
-    opinion state became non-finite, ``finite`` is False, ``switches`` is untouched and
-    option and undecided are not computed.
+    The new state goes into ``Z_new`` (N, N_o), ``u_new`` (N,), ``option`` (N,) int64 and
+    ``undecided`` (N,) bool, which the caller makes. Returns (bad inputs, status): ``_OK``,
+    or ``_NOT_FINITE`` if the opinion state became non-finite (``switches`` untouched,
+    option and undecided not computed).
     """
     n, no = Z.shape
+    for i in range(n):
+        if not avail[i].any():
+            return 0, _NO_OPTION
     bad = 0
     for i in range(n):
         for j in range(no):
@@ -536,20 +556,19 @@ def _agents_step(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray,
                 b[i, j] = 0.0
                 bad += 1
     M, y = _opinion_sums(owner, z_reports, n)
-    Z_new, u_new = Z.copy(), np.empty(n)
+    Z_new[:] = Z
     for i in range(n):
         u_new[i] = u[i] if P[_DYNAMIC, i] != 0.0 else P[_U_STATIC, i]
     no_int, no_float = np.zeros(1, dtype=np.int64), np.zeros(1)
     _step(Z_new, u_new, b, avail, True, M, y, no_int, no_int, no_float, no_int, no_int,
           no_float, self_weight, False, no_int, no_int, no_float, P, use_pairs, pairs, h,
           substeps, False)
-    option, undecided = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.bool_)
     for i in range(n):
         if not np.isfinite(u_new[i]):
-            return bad, False, Z_new, u_new, option, undecided
+            return bad, _NOT_FINITE
         for j in range(no):
             if not np.isfinite(Z_new[i, j]):
-                return bad, False, Z_new, u_new, option, undecided
+                return bad, _NOT_FINITE
     _strongest(Z_new, avail, P[_THRESHOLD], previous, True, option, undecided)
     for i in range(n):
         n_av = 0
@@ -559,7 +578,7 @@ def _agents_step(Z: np.ndarray, u: np.ndarray, b: np.ndarray, avail: np.ndarray,
         # projection (there is nothing to choose between), not for want of a choice.
         undecided[i] = undecided[i] and n_av > 1
         switches[i] += option[i] != previous[i]
-    return bad, True, Z_new, u_new, option, undecided
+    return bad, _OK
 
 
 def fleet_count_of(option: np.ndarray, undecided: np.ndarray, options: Sequence[str], *,

@@ -68,6 +68,26 @@ def test_one_available_option_is_held_and_decided(monkeypatch: pytest.MonkeyPatc
     assert sim.option_switches[0] == switches[0] + 1
 
 
+def test_an_agent_without_an_available_option_is_refused_and_changes_nothing(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    sim = _demo()
+
+    def available(sim_: Simulation) -> np.ndarray:
+        a = np.ones((sim_.n_agents, 2), dtype=bool)
+        a[3] = False
+        return a
+
+    monkeypatch.setattr(sim.scenario, "available_options", available)
+    before = (sim.Z.copy(), sim.u.copy(), sim.option.copy(), sim.undecided.copy(),
+              sim.option_switches.copy(), sim.available.copy(), sim.b.copy())
+    with pytest.raises(ValueError, match="one option per agent"):
+        sim.tick()
+    after = (sim.Z, sim.u, sim.option, sim.undecided, sim.option_switches, sim.available,
+             sim.b)
+    for a, b in zip(before, after, strict=True):
+        assert np.array_equal(a, b)
+
+
 def test_strongest_option_rules() -> None:
     Z = np.array([[0.1, 0.3, 0.3],     # tie: the first
                   [-1.0, -2.0, -3.0],  # undecided: keeps its previous option
