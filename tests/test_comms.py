@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from console.agents.comms import CommsConfig, CommsModel, CommsState
+from console.agents.contacts import Contacts
 
 DT = 0.1
 
@@ -361,3 +364,14 @@ def test_a_non_finite_position_is_refused_and_the_tick_can_be_sent_again() -> No
     c = model.exchange(1, msgs, rng).contacts
     assert c.heading.tolist() == [90.0, 0.0] and c.position.tolist() == [[10.0, 0.0], [0.0, 0.0]]
     assert c.option.tolist() == [1, 0] and c.z.tolist() == [[-0.25, 0.25], [0.5, -0.5]]
+
+
+def test_an_exchanges_contacts_carry_every_field_of_the_dataclass() -> None:
+    # The exchange builds its Contacts without the dataclass's __init__: a field added to
+    # Contacts must be filled there too.
+    m = CommsModel(3, CommsConfig(comm_range=15.0, critical_range=0.0), DT)
+    c = m.exchange(0, _messages(_line(0.0, 10.0, 20.0)), np.random.default_rng(0)).contacts
+    assert set(vars(c)) == {f.name for f in dataclasses.fields(Contacts)}
+    again = dataclasses.replace(c)
+    assert again.n_agents == 3 and np.array_equal(again.owner, [0, 1, 1, 2])
+    assert np.array_equal(c.index, [1, 0, 2, 1]) and c.z.flags.c_contiguous

@@ -169,7 +169,8 @@ def _merge_inbox(keys: np.ndarray, sent: np.ndarray, new_keys: np.ndarray, sent_
 
 @numba.njit(cache=True)
 def _links(ring: np.ndarray, slot: int, sender_up: np.ndarray, up_now: np.ndarray,
-           reach: float, critical_range: float) -> tuple[np.ndarray, np.ndarray]:
+           reach: float, critical_range: float, keys: np.ndarray,
+           critical: np.ndarray) -> int:
     """Every directed link of the messages in ring slot ``slot`` that can arrive now.
 
     A link runs from sender k to receiver i ≠ k when they were at most ``reach`` (m)
@@ -179,8 +180,10 @@ def _links(ring: np.ndarray, slot: int, sender_up: np.ndarray, up_now: np.ndarra
     cell and the eight around it), so a spread-out fleet costs O(N + links); a tight
     cluster far from the rest shares few cells and costs up to O(N²) distance checks.
 
-    Returns the links' keys i·N + k sorted ascending, and for each whether the pair is
-    within ``critical_range`` (where a message is never dropped).
+    Writes the links' keys i·N + k sorted ascending into ``keys`` and, for each, whether
+    the pair is within ``critical_range`` (where a message is never dropped) into
+    ``critical``, and returns how many; or −1 if there are more than the arrays hold
+    (at most N (N − 1)).
     """
     n = ring.shape[1]
     xs = ring[slot, :, 0]
@@ -209,8 +212,6 @@ def _links(ring: np.ndarray, slot: int, sender_up: np.ndarray, up_now: np.ndarra
         members[fill[c]] = i
         fill[c] += 1
     r2, c2 = reach * reach, critical_range * critical_range
-    keys = np.empty(max(16, 8 * n), dtype=np.int64)
-    critical = np.empty(keys.shape[0], dtype=np.bool_)
     senders = np.empty(n, dtype=np.int64)
     w = 0
     for i in range(n):
@@ -237,17 +238,14 @@ def _links(ring: np.ndarray, slot: int, sender_up: np.ndarray, up_now: np.ndarra
                     b -= 1
                 senders[b + 1] = k
         if w + m > keys.shape[0]:
-            grown = max(2 * keys.shape[0], w + m)
-            keys = np.concatenate((keys, np.empty(grown - keys.shape[0], dtype=np.int64)))
-            critical = np.concatenate(
-                (critical, np.empty(grown - critical.shape[0], dtype=np.bool_)))
+            return -1
         for a in range(m):
             k = senders[a]
             ddx, ddy = xs[k] - xi, ys[k] - yi
             keys[w] = i * n + k
             critical[w] = ddx * ddx + ddy * ddy <= c2
             w += 1
-    return keys[:w].copy(), critical[:w].copy()
+    return w
 
 
 @numba.njit(cache=True)
@@ -281,23 +279,22 @@ def _gather(keys: np.ndarray, sent: np.ndarray, ring: np.ndarray, tick: int, dt:
 def _send(ring: np.ndarray, slot: int, position: np.ndarray, heading: np.ndarray,
           speed: np.ndarray, option: np.ndarray, z: np.ndarray, extras: np.ndarray,
           sender_up: np.ndarray, up: np.ndarray, due: int, reach: float,
-          critical_range: float) -> tuple[bool, np.ndarray, np.ndarray]:
+          critical_range: float, keys: np.ndarray, critical: np.ndarray) -> int:
     """This tick's messages into ring ``slot``, then the links of the messages due.
 
     Writes every agent's message into ring[slot] (N, width): x, y (m), heading (deg),
     speed (m/s), option, z (N_o values), then the ``extras`` (N, ·) already as float64,
     and its senders' radio flags ``up`` into sender_up[slot]. Then, if ``due`` ≥ 0, the
-    links of the messages in ring slot ``due`` (:func:`_links`; ``due`` may be ``slot``
-    itself, without latency).
+    links of the messages in ring slot ``due`` into ``keys`` and ``critical``
+    (:func:`_links`; ``due`` may be ``slot`` itself, without latency).
 
-    Returns (False, …) and writes nothing if a position is not finite; else (True,
-    the links' keys receiver·N + sender sorted, whether each is within
-    ``critical_range``).
+    Returns −2 and writes nothing if a position is not finite; else the number of links
+    (0 if none are due), or −1 if they do not fit in ``keys``.
     """
     n, n_z = position.shape[0], z.shape[1]
     for i in range(n):
         if not (np.isfinite(position[i, 0]) and np.isfinite(position[i, 1])):
-            return False, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.bool_)
+            return -2
     row = ring[slot]
     at = 5 + n_z
     for i in range(n):
@@ -309,9 +306,8 @@ def _send(ring: np.ndarray, slot: int, position: np.ndarray, heading: np.ndarray
             row[i, at + j] = extras[i, j]
         sender_up[slot, i] = up[i]
     if due < 0:
-        return True, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.bool_)
-    keys, critical = _links(ring, due, sender_up[due], up, reach, critical_range)
-    return True, keys, critical
+        return 0
+    return _links(ring, due, sender_up[due], up, reach, critical_range, keys, critical)
 
 
 @numba.njit(cache=True)
@@ -383,6 +379,8 @@ class CommsModel:
         # The messages: ring[tick % depth, k] is k's message of that tick, its fields at
         # the columns of _fields (made by the first exchange).
         self._fields: tuple[_Field, ...] = ()
+        self._names: set[str] = set()  # the fields' names and shapes, for the checks
+        self._shapes: list[tuple[int, ...]] = []
         self._ring = np.zeros((self._depth, self.n_agents, 0))
         self._slot_tick = np.full(self._depth, _NEVER, dtype=np.int64)
         self._sender_up = np.ones((self._depth, self.n_agents), dtype=bool)
@@ -487,6 +485,8 @@ class CommsModel:
             at += width
         self._check_ring(self._depth, n * at * 8)
         self._fields, self._ring = tuple(fields), np.zeros((self._depth, n, at))
+        self._names = {f.name for f in fields}
+        self._shapes = [f.shape for f in fields]
 
     def _checked(self, messages: dict[str, np.ndarray]) -> list[np.ndarray]:
         """This tick's messages as arrays in the layout's field order, checked against
@@ -495,15 +495,16 @@ class CommsModel:
         if not self._fields:
             self._make_ring(messages)
         fields = self._fields
-        if len(messages) != len(fields) or any(f.name not in messages for f in fields):
+        if messages.keys() != self._names:
             raise ValueError(
                 f"messages fields changed: expected {sorted(f.name for f in fields)}, "
                 f"got {sorted(messages)}"
             )
         arrays = [np.asarray(messages[f.name]) for f in fields]
-        for f, v in zip(fields, arrays, strict=True):  # everything before writing the slot
-            if v.shape != f.shape:
-                raise ValueError(f"messages[{f.name!r}] changed shape to {v.shape}")
+        if [v.shape for v in arrays] != self._shapes:  # everything before writing the slot
+            for f, v in zip(fields, arrays, strict=True):
+                if v.shape != f.shape:
+                    raise ValueError(f"messages[{f.name!r}] changed shape to {v.shape}")
         required = arrays[:len(REQUIRED_FIELDS)]
         required[0] = np.asarray(required[0], dtype=float)
         extra_fields = fields[len(REQUIRED_FIELDS):]
@@ -562,11 +563,17 @@ class CommsModel:
         # start, nor a skipped tick); without latency, this tick's own.
         due = sent_at % depth if sent_at >= 0 and (
             sent_at == tick or self._slot_tick[sent_at % depth] == sent_at) else -1
-        ok, new, critical = _send(self._ring, slot, *arrays, self._sender_up, up, due,
-                                  max(cfg.comm_range, cfg.critical_range),
-                                  cfg.critical_range)
-        if not ok:
+        # Room for the usual links (8 a boat), for all N (N − 1) if they do not fit.
+        reach = max(cfg.comm_range, cfg.critical_range)
+        w, room = -1, min(max(16, 8 * n), n * (n - 1))
+        while w == -1:
+            new, critical = np.empty(room, dtype=np.int64), np.empty(room, dtype=np.bool_)
+            w = _send(self._ring, slot, *arrays, self._sender_up, up, due, reach,
+                      cfg.critical_range, new, critical)
+            room = n * (n - 1)
+        if w == -2:
             raise ValueError("messages['position'] must be finite")
+        new, critical = new[:w], critical[:w]
         self._slot_tick[slot] = tick
         self._tick = tick
         # Every link found is within reach: inside the comm range or the critical range.
@@ -579,7 +586,8 @@ class CommsModel:
         # back than to compute); each field is then a contiguous view of its first E.
         z_field = self._fields[len(_FIELD_COLUMNS)]
         room, at = self._keys.shape[0] + new.shape[0], z_field.stop
-        inbox, ints = np.empty((2, room), dtype=np.int64), np.empty((3, room), dtype=np.int64)
+        inbox_ints = np.empty((5, room), dtype=np.int64)  # the inbox's 2 rows, then 3
+        inbox, ints = inbox_ints[:2], inbox_ints[2:]
         floats, position = np.empty((3, room)), np.empty((room, 2))
         z = np.empty((room, z_field.stop - z_field.start))
         extra = np.empty((room, self._ring.shape[2] - at))
@@ -589,7 +597,12 @@ class CommsModel:
         extras = {f.name: extra[:e, f.start - at:f.stop - at].reshape(
             e, *f.shape[1:]).astype(f.dtype, copy=False)
             for f in self._fields[len(REQUIRED_FIELDS):]}
-        return CommsState(tick, new, Contacts(
+        # Built as a dataclass's fields, without its __init__, which costs more than the
+        # exchange's kernels (a frozen dataclass sets each field through
+        # object.__setattr__): every field is given, made here, and Contacts checks none.
+        contacts = object.__new__(Contacts)
+        contacts.__dict__.update(
             n_agents=self.n_agents, owner=ints[0, :e], index=ints[1, :e],
             position=position[:e], heading=floats[1, :e], speed=floats[2, :e],
-            option=ints[2, :e], z=z[:e], age=floats[0, :e], extras=extras))
+            option=ints[2, :e], z=z[:e], age=floats[0, :e], extras=extras)
+        return CommsState(tick, new, contacts)
