@@ -332,14 +332,17 @@ def apply_rules(state: GameState, rules: CTFRules, dt: float,
         if course.shape != (m,) or speed.shape != (m,):
             raise ValueError(f"the moving team's course and speed must have shape ({m},)")
         tables = moving.dynamics.tables
+    # The kernel's outputs are made here (arrays a compiled call returns cost more to
+    # hand back than to make).
     ev = np.empty((5, n), dtype=np.int64)  # rows: oob, untags, taggers, targets, grabs
-    captured = np.empty(n, dtype=np.int64)
+    captured, counts = np.empty(n, dtype=np.int64), np.zeros(5, dtype=np.int64)
+    moved = np.empty_like(rows)
     flags, values = rules.kernel_values
-    bad, moved, counts = _world_step(
+    bad, events = _world_step(
         state.fleet.rows, state.team, state.tagged, state.has_flag, state.cooldown,
         state.flag_carrier, state.score, state.grabs, state.captures, state.tags,
-        state.oob, float(dt), flags, values, ev, captured, first, rows, course, speed,
-        max_speed, *tables)
+        state.oob, float(dt), flags, values, ev, captured, counts, first, rows, course,
+        speed, max_speed, *tables, moved)
     if bad >= 0:
         raise ValueError("the moving team's course and speed must be finite "
                          "(got NaN or infinity)")
@@ -348,7 +351,7 @@ def apply_rules(state: GameState, rules: CTFRules, dt: float,
     state.t += dt
     if state.t >= rules.duration - 1e-9:
         state.done = True
-    if not counts.any():
+    if not events:
         return NO_EVENTS
     n_oob, n_untag, n_tag, n_grab, n_cap = (int(c) for c in counts)
     return StepEvents(tuple(ev[0, :n_oob].tolist()), tuple(ev[1, :n_untag].tolist()),
@@ -361,10 +364,10 @@ def _world_step(game: np.ndarray, team: np.ndarray, tagged: np.ndarray,
                 has_flag: np.ndarray, cooldown: np.ndarray, flag_carrier: np.ndarray,
                 score: np.ndarray, grabs: np.ndarray, captures: np.ndarray, tags: np.ndarray,
                 oob: np.ndarray, dt: float, flags: np.ndarray, values: np.ndarray,
-                ev: np.ndarray, captured: np.ndarray, first: int, rows: np.ndarray,
-                course: np.ndarray, speed: np.ndarray, max_speed: np.ndarray,
-                params: np.ndarray, maps: np.ndarray, knots: np.ndarray
-                ) -> tuple[int, np.ndarray, np.ndarray]:
+                ev: np.ndarray, captured: np.ndarray, counts: np.ndarray, first: int,
+                rows: np.ndarray, course: np.ndarray, speed: np.ndarray,
+                max_speed: np.ndarray, params: np.ndarray, maps: np.ndarray,
+                knots: np.ndarray, moved: np.ndarray) -> tuple[int, int]:
     """One world step: a team's boats move (if ``first`` ≥ 0), then the rules.
 
     ``game`` is the game's fleet rows (11, 2n); the team's boats are its columns
@@ -373,13 +376,13 @@ def _world_step(game: np.ndarray, team: np.ndarray, tagged: np.ndarray,
     replaced by full speed (``max_speed``) toward its flag (:func:`_steer_home`); the
     fleet steps by ``dt`` s (:func:`console.agents.dynamics._step_boats`, with the
     models' ``params``, ``maps`` and ``knots``) into a new array, whose x, y, heading and
-    speed are copied into ``game``; then :func:`_rules_step` on the game's arrays.
+    speed are copied into ``game``; then :func:`_rules_step` on the game's arrays, its
+    counts (5,) into ``counts``.
 
-    Returns (−1 or the first boat with a non-finite command, the team's new rows, the
-    rules' counts); with a non-finite command nothing is changed.
+    Returns (−1 or the first boat with a non-finite command — then nothing is changed —,
+    the number of events). The team's new rows go into ``moved`` (11, m).
     """
     m = rows.shape[1]
-    moved = np.empty_like(rows)
     if first >= 0:
         c, s = course.copy(), speed.copy()
         k = team[first]
@@ -388,11 +391,11 @@ def _world_step(game: np.ndarray, team: np.ndarray, tagged: np.ndarray,
         bad = _step_boats(rows, moved, c, s, np.ones(m, dtype=np.bool_), dt, params, maps,
                           knots)
         if bad >= 0:
-            return bad, moved, np.zeros(5, dtype=np.int64)
+            return bad, 0
         game[0:4, first:first + m] = moved[0:4]
-    return -1, moved, _rules_step(game[0], game[1], team, tagged, has_flag, cooldown,
-                                  flag_carrier, score, grabs, captures, tags, oob, dt, flags,
-                                  values, ev, captured)
+    counts[:] = _rules_step(game[0], game[1], team, tagged, has_flag, cooldown, flag_carrier,
+                            score, grabs, captures, tags, oob, dt, flags, values, ev, captured)
+    return -1, counts.sum()
 
 
 @numba.njit(cache=True)

@@ -192,6 +192,9 @@ class CTFScenario(Scenario[CTFConfig]):
         self.log: list[tuple[float, str, int, int]] = []
         self._obs: tuple[int, TeamObservation] | None = None
         self._b: np.ndarray | None = None
+        # Made once: every option is open to our boats, and a steered team has no inputs.
+        self._every_option = np.ones((n, len(OPTIONS)), dtype=bool)
+        self._no_inputs = np.zeros((n, len(OPTIONS)))
         self._sync(sim)
 
     def _sync(self, sim: Simulation) -> None:
@@ -242,11 +245,16 @@ class CTFScenario(Scenario[CTFConfig]):
         computed at the ticks where the helm decides (4 Hz) and held in between.
         """
         if self.logic is None:
-            return np.zeros((sim.n_agents, len(OPTIONS)))
+            return self._no_inputs
         if self._b is None or sim.t >= sim.next_helm_t - 1e-9:
             f = self.logic.inputs(self._observation(sim))
             self._b = np.column_stack([f, -f])
         return self._b
+
+    def available_options(self, sim: Simulation) -> np.ndarray:
+        """Attack and defend are always open to each of our boats, (N, 2) bool (one array,
+        made at reset; the runtime reads it and changes nothing in it)."""
+        return self._every_option
 
     def configure_helm(self, sim: Simulation, ctx: HelmContext) -> None:
         """Targets and masks of the attack/defend behaviours for this tick, or the team
