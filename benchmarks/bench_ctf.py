@@ -72,24 +72,54 @@ def _loop_floor(team_size: int, duration: float, seed: int) -> float:
     return clock() - t0
 
 
+LOOP_STAGES = ("world", "comms", "agents", "helm", "vehicles")
+"""The stages of the loop floor's tick that ``--stages`` times (the rest is the runtime's
+own bookkeeping): the scenario's world update (red's decision, the compiled world step),
+the comms exchange, the agents' NOD step, the helm (its set-up and decision), the
+vehicles' dynamics."""
+
+
+def _loop_stages(team_size: int, duration: float, seed: int) -> dict[str, float]:
+    """µs a tick of each stage of the loop floor's game (:data:`LOOP_STAGES`, and
+    ``rest``, ``tick``), timed by wrappers around each stage's call (a few tenths of a
+    µs each of their own)."""
+    game = Game(_HoldStill(), _HoldStill(), CTFRules(team_size=team_size, duration=duration),
+                seed=seed)
+    sc, sim = game.scenario, game.sim
+    spent = dict.fromkeys(LOOP_STAGES, 0.0)
+    for stage, obj, name in (("world", sc, "world_update"), ("comms", sim.comms, "exchange"),
+                             ("agents", sim, "_agents_update"),
+                             ("helm", sc, "configure_helm"), ("helm", sim.helm, "decide"),
+                             ("vehicles", sim.backend, "step")):
+        setattr(obj, name, _timed(spent, stage, getattr(obj, name)))
+    t0 = clock()
+    game.play()
+    total = clock() - t0
+    per_tick = 1e6 / sim.tick_count
+    out = {k: v * per_tick for k, v in spent.items()}
+    out["rest"] = (total - sum(spent.values())) * per_tick
+    out["tick"] = total * per_tick
+    return out
+
+
+def _timed(spent: dict[str, float], part: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+    """``fn``, adding the seconds each call takes to ``spent[part]``."""
+    def run(*args: Any, **kwargs: Any) -> Any:
+        t = clock()
+        out = fn(*args, **kwargs)
+        spent[part] += clock() - t
+        return out
+    return run
+
+
 def _time_decisions(game: Game) -> dict[str, float]:
     """Accumulate, in the returned dict, the seconds the teams spend deciding, by part:
     our inputs, our behaviours' set-up (``configure_helm``), our helm, red's policy."""
     spent = dict.fromkeys(DECISION_PARTS, 0.0)
-
-    def timed(part: str, fn: Callable[..., Any]) -> Callable[..., Any]:
-        def run(*args: Any) -> Any:
-            t = clock()
-            out = fn(*args)
-            spent[part] += clock() - t
-            return out
-        return run
-
     sc, sim = game.scenario, game.sim
-    sc.inputs = timed("inputs", sc.inputs)  # type: ignore[method-assign]
-    sc.configure_helm = timed("configure", sc.configure_helm)  # type: ignore[method-assign]
-    sim.helm.decide = timed("helm", sim.helm.decide)  # type: ignore[method-assign]
-    sc.red_policy.act = timed("red", sc.red_policy.act)  # type: ignore[method-assign]
+    for part, obj, name in (("inputs", sc, "inputs"), ("configure", sc, "configure_helm"),
+                            ("helm", sim.helm, "decide"), ("red", sc.red_policy, "act")):
+        setattr(obj, name, _timed(spent, part, getattr(obj, name)))
     return spent
 
 
@@ -106,8 +136,10 @@ def _warm_up(team_size: int, red: str, seed: int) -> None:
          seed=seed).play()
 
 
-def bench(team_size: int, duration: float, red: str, seed: int = 0) -> dict[str, float]:
-    """One game's wall time and its physics floor."""
+def bench(team_size: int, duration: float, red: str, seed: int = 0, *,
+          stages: bool = False) -> dict[str, float]:
+    """One game's wall time and its physics floor (and with ``stages``, the loop floor's
+    tick by stage, µs: ``loop_<stage>_us``)."""
     _warm_up(team_size, red, seed)
     rules = CTFRules(team_size=team_size, duration=duration)
     game = Game("cbpa", red, rules, seed=seed)
@@ -118,7 +150,9 @@ def bench(team_size: int, duration: float, red: str, seed: int = 0) -> dict[str,
     ticks = round(duration / game.sim.dt)
     floor = _floor(rules.n_boats, ticks, game.sim.dt)
     loop = _loop_floor(team_size, duration, seed)
-    return {"team_size": team_size, "wall_s": wall, "decide_s": sum(decide.values()),
+    split = ({f"loop_{k}_us": v for k, v in _loop_stages(team_size, duration, seed).items()}
+             if stages else {})
+    return {**split, "team_size": team_size, "wall_s": wall, "decide_s": sum(decide.values()),
             **{f"{part}_s": decide[part] for part in DECISION_PARTS},
             "physics_floor_s": floor, "loop_floor_s": loop, "ratio_to_floor": wall / floor,
             "realtime_factor": duration / wall, "ticks": ticks,
@@ -135,10 +169,13 @@ def main(argv: list[str] | None = None) -> dict[str, object]:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--cpu", action="store_true",
                     help="time with the process's CPU clock instead of the wall clock")
+    ap.add_argument("--stages", action="store_true",
+                    help="also time the loop floor's tick by stage (µs a tick)")
     args = ap.parse_args(argv)
     global clock
     clock = time.process_time if args.cpu else time.perf_counter
-    rows = [bench(n, args.duration, args.red, args.seed) for n in args.sizes]
+    rows = [bench(n, args.duration, args.red, args.seed, stages=args.stages)
+            for n in args.sizes]
     print(f"CTF: one {args.duration:.0f} s game, blue cbpa vs red {args.red}, one core, "
           f"{'CPU' if args.cpu else 'wall'} seconds")
     game = "cpu s" if args.cpu else "wall s"
@@ -152,6 +189,11 @@ def main(argv: list[str] | None = None) -> dict[str, object]:
     print("decide s by part: " + ", ".join(
         f"{r['team_size']}v{r['team_size']} "
         + " ".join(f"{part} {r[f'{part}_s']:.2f}" for part in DECISION_PARTS) for r in rows))
+    if args.stages:
+        print("loop floor, µs a tick by stage: " + "; ".join(
+            f"{r['team_size']}v{r['team_size']} " + " ".join(
+                f"{k} {r[f'loop_{k}_us']:.1f}" for k in (*LOOP_STAGES, "rest", "tick"))
+            for r in rows))
     base = rows[0]["wall_s"]
     for r in rows[1:]:
         print(f"{r['team_size']}v{r['team_size']} takes {r['wall_s'] / base:.2f}× the "
