@@ -316,7 +316,9 @@ def apply_rules(state: GameState, rules: CTFRules, dt: float,
     if state.done:
         return NO_EVENTS
     n = state.n_boats
-    first, rows, course, speed, max_speed = -1, _NO_ROWS, _NO_VALUES, _NO_VALUES, _NO_VALUES
+    first = -1
+    rows: np.ndarray = _NO_ROWS
+    course, speed, max_speed = _NO_VALUES, _NO_VALUES, _NO_VALUES
     tables = _NO_TABLES
     if moving is not None:
         m = rules.team_size
