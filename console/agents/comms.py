@@ -346,9 +346,10 @@ class CommsModel:
     row per agent and tick holding every field (e.g. 51 × N × 9 floats at dt = 0.1 s:
     3.7 MB at 1,000 agents), plus the inbox as sorted (holder·N + sender, send tick)
     pairs, one per fresh report — O(N × degree), not N × N, so a dense fleet of
-    thousands costs what its links cost. Two compiled kernels do a tick's work: one
-    finds the links of the messages due (:func:`_links`), one reads every fresh report
-    out of the ring (:func:`_gather`).
+    thousands costs what its links cost. Two compiled calls do a tick's work: one writes
+    the messages and finds the links of those due (:func:`_send`), one merges the inbox
+    and reads every fresh report out of the ring (:func:`_receive`), into arrays the
+    exchange makes.
 
     Args:
         n_agents: fleet size N (≥ 1).
