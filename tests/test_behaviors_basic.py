@@ -7,13 +7,14 @@ import numpy as np
 import pytest
 
 from console.agents.behaviors import Intercept, Loiter, MoveToRegion, OpRegion, Trail, Waypoint
-from console.agents.behaviors._common import HALF, steer_course
+from console.agents.behaviors._common import HALF, steer_course, steer_toward
 from console.agents.contacts import Contacts
 from console.agents.ivp import (
     Behavior,
     Helm,
     HelmContext,
     IvPDomain,
+    Objective,
     course_peak,
     solve,
     speed_peak,
@@ -307,3 +308,51 @@ def test_steering_is_the_waypoint_pair_of_zaic_peaks() -> None:
         steer_course(ctx, agents, np.array([0.0, np.nan, 0.0]), 1.0)
     with pytest.raises(ValueError, match="speed"):
         steer_course(ctx, agents, 0.0, np.ones(2))
+
+
+def test_the_solve_evaluates_steering_rows_as_their_rendered_parts() -> None:
+    # The solver adds a steering objective from its five numbers an agent; the same
+    # objective handed as its rendered course and speed parts must give the same
+    # decisions and utilities, bit for bit (float32 weights that round, a grid term
+    # after it, an arrived agent, a target behind and one within the capture radius).
+    rng = np.random.default_rng(3)
+    pos = rng.uniform(-50.0, 50.0, (6, 2))
+    ctx = ctx_for(pos, vmax=1.7)
+    agents = np.arange(6)
+    targets = pos + rng.uniform(-30.0, 30.0, (6, 2))
+    targets[4] = pos[4] + 0.5  # inside the capture radius: content to stop
+    steer = steer_toward(ctx, agents, targets, rng.uniform(0.0, 2.5, 6),
+                         course_basewidth_deg=97.0, capture_radius=1.0)
+    assert steer.steer is not None and steer.steer.shape == (6, 5)
+    parts = Objective.couple(np.array(steer.course), np.array(steer.speed))
+    assert parts.steer is None
+    grid = Objective.of_grid(rng.uniform(0.0, 100.0, (6, 360, 21)).astype(np.float32))
+    weights = np.column_stack([rng.uniform(0.1, 3.0, 6), rng.uniform(0.1, 3.0, 6)])
+    for with_grid in (False, True):
+        objs = [steer, grid] if with_grid else [steer]
+        same = [parts, grid] if with_grid else [parts]
+        w = weights[:, :len(objs)]
+        a, b = solve(DOMAIN, objs, w, ctx.speed_max), solve(DOMAIN, same, w, ctx.speed_max)
+        np.testing.assert_array_equal(a.course_index, b.course_index)
+        np.testing.assert_array_equal(a.speed_index, b.speed_index)
+        np.testing.assert_array_equal(a.utility, b.utility)
+    assert a.speed[4] == 0.0  # arrived: the speed peak is at 0
+    np.testing.assert_array_equal(steer.take([1, 4]).render(DOMAIN),
+                                  parts.take([1, 4]).render(DOMAIN))
+
+
+def test_a_steering_objective_is_immutable_and_checks_its_targets() -> None:
+    ctx = ctx_for(np.zeros((2, 2)))
+    obj = steer_course(ctx, np.arange(2), 30.0, 1.0)
+    with pytest.raises(AttributeError, match="immutable"):
+        obj.course = np.zeros((2, 360))  # type: ignore[misc]
+    with pytest.raises(ValueError, match="read-only"):
+        obj.course[0, 0] = 1.0  # the rendered parts are not the solver's input
+    with pytest.raises(ValueError, match="targets"):
+        steer_toward(ctx, np.arange(2), np.zeros((3, 2)), 1.0)
+    with pytest.raises(ValueError, match="course_deg"):
+        steer_toward(ctx, np.arange(2), np.array([[1.0, 1.0], [np.nan, 0.0]]), 1.0)
+    with pytest.raises(ValueError, match="speed"):
+        steer_toward(ctx, np.arange(2), np.ones((2, 2)), np.array([1.0, np.inf]))
+    with pytest.raises(ValueError, match="steering objective is over"):
+        obj.check_domain(IvPDomain(36, 21))

@@ -13,12 +13,16 @@ import math
 import numba
 import numpy as np
 
-from console.agents.behaviors._geometry import bearing_deg
 from console.agents.ivp import HelmContext, Objective
-from console.agents.ivp.pieces import _wrap_360, _zaic_peak
-
-HALF = 50.0
-"""Course and speed parts each peak at 50 so the coupled sum spans 0..100."""
+from console.agents.ivp.steer import HALF as HALF  # re-exported: the peaks' height
+from console.agents.ivp.steer import (
+    STEER_ARRIVED,
+    STEER_BASEWIDTH,
+    STEER_COLUMNS,
+    STEER_COURSE,
+    STEER_SUMMIT,
+    STEER_VMAX,
+)
 
 
 def steer_course(
@@ -32,6 +36,9 @@ def steer_course(
 ) -> Objective:
     """Course peak at ``course_deg``, speed peak at ``speed``, coupled by sum.
 
+    A steering objective (:meth:`Objective.steering`): five numbers an agent, evaluated
+    by the solver where it adds them (:mod:`console.agents.ivp.steer`).
+
     Args:
         ctx: the helm context (reads rows ``agents`` of speed_max).
         agents: agent indices, (k,).
@@ -42,66 +49,74 @@ def steer_course(
     """
     vmax = ctx.speed_max[agents]
     k = vmax.shape[0]
-    bw = float(course_basewidth_deg)
-    if not (math.isfinite(bw) and bw >= 0):
-        raise ValueError(f"course_basewidth_deg must be finite and ≥ 0, got {bw}")
-    stop = (np.zeros(k, dtype=np.bool_) if arrived is None
+    stop = (_NONE_BOOL if arrived is None
             else np.ascontiguousarray(arrived, dtype=np.bool_))
-    if stop.shape != (k,):
+    if arrived is not None and stop.shape != (k,):
         raise ValueError(f"arrived must be ({k},) bool, got shape {stop.shape}")
-    fault, course, spd = _steer_parts(
-        ctx.domain.course_values, ctx.domain.speed_fractions, vmax,
-        _rows(course_deg, k, "course_deg"), _rows(speed, k, "speed"), bw, stop)
-    if fault:
-        raise ValueError("course_deg must be finite" if fault == 1 else "speed must be finite")
-    # The parts are finite float32 of the domain's shape: no need for the checks.
-    return Objective.unchecked(course=course, speed=spd)
+    return _steering(ctx, vmax, _NONE_2D, _NONE_2D, _rows(course_deg, k, "course_deg"),
+                     _rows(speed, k, "speed"), course_basewidth_deg, -1.0, stop)
 
 
 def _rows(a: np.ndarray | float, k: int, name: str) -> np.ndarray:
-    """A scalar or (k,) parameter as (k,) float64."""
+    """A scalar or (k,) parameter as (1,) or (k,) float64."""
     v = np.asarray(a, dtype=float).reshape(-1)
-    if v.size == 1:
-        return np.full(k, v[0])
-    if v.size != k:
+    if v.size != 1 and v.size != k:
         raise ValueError(f"{name} must be a scalar or ({k},), got {v.size} values")
     return v
 
 
-@numba.njit(cache=True, error_model="numpy")  # _zaic_peak guards its divisions
-def _steer_parts(courses: np.ndarray, fractions: np.ndarray, vmax: np.ndarray,
-                 course_deg: np.ndarray, speed: np.ndarray, course_bw: float,
-                 arrived: np.ndarray) -> tuple[int, np.ndarray, np.ndarray]:
-    """The two ZAIC peaks of :func:`steer_course` for k agents.
+_NONE_2D = np.zeros((0, 2))
+_NONE_BOOL = np.zeros(0, dtype=np.bool_)
 
-    Course row i: ZAIC_PEAK over ``courses`` (deg, wrapping at 360) at course_deg[i],
-    no plateau, falling from HALF to 0 over ``course_bw``; HALF everywhere if
-    arrived[i]. Speed row i: ZAIC_PEAK over vmax[i]·fractions at speed[i] clipped to
-    [0, vmax[i]] (0 if arrived[i]), falling from HALF to 0 over max(vmax[i], 1e-6).
-    Returns (0, course (k, C), speed (k, S)) float32, or 1 (a course) or 2 (a speed)
-    not finite, and empty parts.
+
+def _steering(ctx: HelmContext, vmax: np.ndarray, own: np.ndarray, targets: np.ndarray,
+              course_deg: np.ndarray, speed: np.ndarray, course_basewidth_deg: float,
+              capture: float, arrived: np.ndarray) -> Objective:
+    """The steering objective of :func:`steer_course` / :func:`steer_toward` (their
+    arguments as :func:`_steer_rows` takes them), or ValueError naming the bad input."""
+    bw = float(course_basewidth_deg)
+    if not (math.isfinite(bw) and bw >= 0):
+        raise ValueError(f"course_basewidth_deg must be finite and ≥ 0, got {bw}")
+    fault, rows = _steer_rows(vmax, own, targets, course_deg, speed, bw, capture, arrived)
+    if fault:
+        raise ValueError("course_deg must be finite" if fault == 1 else "speed must be finite")
+    return Objective.steering(rows, ctx.domain)
+
+
+@numba.njit(cache=True)
+def _steer_rows(vmax: np.ndarray, own: np.ndarray, targets: np.ndarray,
+                course_deg: np.ndarray, speed: np.ndarray, course_bw: float,
+                capture: float, arrived: np.ndarray) -> tuple[int, np.ndarray]:
+    """The steering rows (k, 5) of k agents of top speeds ``vmax`` (m/s), (k,).
+
+    The wanted course is the nautical bearing (deg, [0, 360)) from own[i] to
+    targets[i] (m) when those are given ((k, 2); else (0, 2)), else course_deg (one or
+    k values, deg). An agent has arrived if arrived[i] (when given, (k,) bool), or
+    within ``capture`` (m, when ≥ 0) of its target. The summit is speed (one or k
+    values, m/s) clipped to [0, vmax[i]], 0 if arrived. Returns (0, rows), or 1 (a
+    course) or 2 (a speed) not finite and empty rows.
     """
-    k, n_c, n_s = vmax.shape[0], courses.shape[0], fractions.shape[0]
-    course = np.empty((k, n_c), dtype=np.float32)
-    spd = np.empty((k, n_s), dtype=np.float32)
+    k = vmax.shape[0]
+    rows = np.empty((k, STEER_COLUMNS))
     for i in range(k):
-        if not np.isfinite(course_deg[i]):
-            return 1, course[:0], spd[:0]
-        if not np.isfinite(speed[i]):
-            return 2, course[:0], spd[:0]
-        if arrived[i]:
-            course[i, :] = HALF
-            summit = 0.0
+        if targets.shape[0]:
+            dx, dy = targets[i, 0] - own[i, 0], targets[i, 1] - own[i, 1]
+            want = np.mod(np.degrees(np.arctan2(dx, dy)), 360.0)
+            stop = capture >= 0.0 and np.hypot(dx, dy) <= capture
         else:
-            for j in range(n_c):
-                d = abs(_wrap_360(courses[j] - course_deg[i] + 180.0) - 180.0)
-                course[i, j] = _zaic_peak(d, 0.0, course_bw, 0.0, 0.0, HALF)
-            summit = min(max(speed[i], 0.0), vmax[i])
-        bw = max(vmax[i], 1e-6)
-        for j in range(n_s):
-            spd[i, j] = _zaic_peak(abs(vmax[i] * fractions[j] - summit), 0.0, bw, 0.0, 0.0,
-                                   HALF)
-    return 0, course, spd
+            want = course_deg[0] if course_deg.shape[0] == 1 else course_deg[i]
+            stop = arrived.shape[0] > 0 and arrived[i]
+        v = speed[0] if speed.shape[0] == 1 else speed[i]
+        if not np.isfinite(want):
+            return 1, rows[:0]
+        if not np.isfinite(v):
+            return 2, rows[:0]
+        rows[i, STEER_COURSE] = want
+        rows[i, STEER_SUMMIT] = 0.0 if stop else min(max(v, 0.0), vmax[i])
+        rows[i, STEER_VMAX] = vmax[i]
+        rows[i, STEER_BASEWIDTH] = course_bw
+        rows[i, STEER_ARRIVED] = 1.0 if stop else 0.0
+    return 0, rows
 
 
 def steer_toward(
@@ -124,13 +139,17 @@ def steer_toward(
         capture_radius: within this distance (m) of its target an agent stops and has
             no course preference; None: never.
     """
-    own = ctx.position[agents]
-    arrived = None
-    if capture_radius is not None:
-        gap = targets - own
-        arrived = np.hypot(gap[:, 0], gap[:, 1]) <= capture_radius
-    return steer_course(ctx, agents, bearing_deg(own, targets), speed,
-                        course_basewidth_deg=course_basewidth_deg, arrived=arrived)
+    vmax = ctx.speed_max[agents]
+    k = vmax.shape[0]
+    aim = np.asarray(targets, dtype=float)
+    if aim.shape != (k, 2):
+        raise ValueError(f"targets must be ({k}, 2) positions in m, got shape {aim.shape}")
+    capture = -1.0 if capture_radius is None else float(capture_radius)
+    return _steering(ctx, vmax, ctx.position[agents], aim, _NONE_1D,
+                     _rows(speed, k, "speed"), course_basewidth_deg, capture, _NONE_BOOL)
+
+
+_NONE_1D = np.zeros(0)
 
 
 def check_positive(name: str, value: float, *, allow_zero: bool = False) -> float:

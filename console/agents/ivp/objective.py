@@ -9,7 +9,6 @@ the grid: the solver can then decompose the argmax and never build it at all.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -30,7 +29,6 @@ def _as_rows(name: str, a: np.ndarray | None, ndim: int) -> np.ndarray | None:
     return arr
 
 
-@dataclass(frozen=True)
 class Objective:
     """Utilities of n agents over the domain.
 
@@ -38,27 +36,35 @@ class Objective:
     f_i(c, s) = max(course[i, c], speed[i, s])  (coupling "max"; needs both parts),
     f_i(c, s) = grid[i, c, s]  (a grid objective; course and speed are None).
 
+    A *steering* objective (:meth:`steering`) is the sum-coupled pair of ZAIC peaks of
+    :mod:`console.agents.ivp.steer`, held as its five numbers an agent (``steer``,
+    (n, 5)); the solver evaluates them where it adds them, and ``course`` / ``speed``
+    render them (once) only when read.
+
+    Immutable: the attributes cannot be set after construction.
+
     Attributes:
         course: course utilities, (n, C) float32, or None.
         speed: speed utilities, (n, S) float32, or None.
         grid: full utilities, (n, C, S) float32, or None.
         coupling: how course and speed parts combine ("sum" or "max").
+        steer: the steering rows, (n, 5) float64, or None (any other objective).
     """
 
-    course: np.ndarray | None = None
-    speed: np.ndarray | None = None
-    grid: np.ndarray | None = None
-    coupling: Coupling = "sum"
+    __slots__ = ("_course", "_domain", "_speed", "coupling", "grid", "steer")
 
-    def __post_init__(self) -> None:
-        course = _as_rows("course", self.course, 2)
-        speed = _as_rows("speed", self.speed, 2)
-        grid = _as_rows("grid", self.grid, 3)
-        object.__setattr__(self, "course", course)
-        object.__setattr__(self, "speed", speed)
-        object.__setattr__(self, "grid", grid)
-        if self.coupling not in ("sum", "max"):
-            raise ValueError(f"coupling must be 'sum' or 'max', got {self.coupling!r}")
+    grid: np.ndarray | None
+    coupling: Coupling
+    steer: np.ndarray | None
+
+    def __init__(self, course: np.ndarray | None = None, speed: np.ndarray | None = None,
+                 grid: np.ndarray | None = None, coupling: Coupling = "sum") -> None:
+        course = _as_rows("course", course, 2)
+        speed = _as_rows("speed", speed, 2)
+        grid = _as_rows("grid", grid, 3)
+        _init(self, course, speed, grid, coupling, None, None)
+        if coupling not in ("sum", "max"):
+            raise ValueError(f"coupling must be 'sum' or 'max', got {coupling!r}")
         if grid is not None:
             if course is not None or speed is not None:
                 raise ValueError("an objective is either a grid or course/speed parts, not both")
@@ -69,8 +75,41 @@ class Objective:
             raise ValueError(
                 f"course and speed parts disagree on agents: {course.shape[0]} vs {speed.shape[0]}"
             )
-        if self.coupling == "max" and (course is None or speed is None):
+        if coupling == "max" and (course is None or speed is None):
             raise ValueError("coupling 'max' needs both a course and a speed part")
+
+    def __setattr__(self, name: str, value: object) -> None:
+        raise AttributeError(f"Objective is immutable: cannot set {name!r}")
+
+    def __repr__(self) -> str:
+        kind = ("steering" if self.steer is not None else "grid" if self.grid is not None
+                else f"separable, {self.coupling}")
+        return f"Objective({kind}, n_agents={self.n_agents})"
+
+    @property
+    def course(self) -> np.ndarray | None:
+        """Course utilities, (n, C) float32, or None."""
+        if self._course is None and self.steer is not None:
+            self._render_steer()
+        return self._course
+
+    @property
+    def speed(self) -> np.ndarray | None:
+        """Speed utilities, (n, S) float32, or None."""
+        if self._speed is None and self.steer is not None:
+            self._render_steer()
+        return self._speed
+
+    def _render_steer(self) -> None:
+        from console.agents.ivp.steer import _steer_parts  # steer imports pieces, pieces us
+
+        assert self.steer is not None and self._domain is not None
+        course, speed = _steer_parts(self._domain.course_values,
+                                     self._domain.speed_fractions, self.steer)
+        course.flags.writeable = False
+        speed.flags.writeable = False
+        object.__setattr__(self, "_course", course)
+        object.__setattr__(self, "_speed", speed)
 
     # -- constructors -------------------------------------------------------------
     @classmethod
@@ -106,7 +145,21 @@ class Objective:
         finiteness scans, which cost more than the utilities of a few agents.
         """
         obj = object.__new__(cls)
-        obj.__dict__.update(course=course, speed=speed, grid=grid, coupling=coupling)
+        _init(obj, course, speed, grid, coupling, None, None)
+        return obj
+
+    @classmethod
+    def steering(cls, rows: np.ndarray, domain: IvPDomain) -> Objective:
+        """The steering objective of :mod:`console.agents.ivp.steer` from its rows.
+
+        Args:
+            rows: one steering row an agent, (n, 5) float64, finite, with the summit in
+                [0, vmax], vmax ≥ 0, basewidth ≥ 0 and arrived 0 or 1 (its maker
+                vouches for them: ``console.agents.behaviors.steer_course`` checks).
+            domain: the domain the parts render over.
+        """
+        obj = object.__new__(cls)
+        _init(obj, None, None, None, "sum", rows, domain)
         return obj
 
     # -- queries ------------------------------------------------------------------
@@ -114,9 +167,10 @@ class Objective:
     def n_agents(self) -> int:
         """Number of agents (rows)."""
         a = self.grid if self.grid is not None else (
-            self.course if self.course is not None else self.speed)
+            self.steer if self.steer is not None else
+            self._course if self._course is not None else self._speed)
         if a is None:
-            raise AssertionError("unreachable: validated in __post_init__")
+            raise AssertionError("unreachable: validated in __init__")
         return a.shape[0]
 
     @property
@@ -127,6 +181,10 @@ class Objective:
     def check_domain(self, domain: IvPDomain) -> None:
         """Raise ValueError unless the objective's shapes fit ``domain``."""
         C, S = domain.shape
+        if self.steer is not None:
+            if self._domain is not domain and self._domain != domain:
+                raise ValueError(f"steering objective is over {self._domain}, not {domain}")
+            return
         if self.grid is not None and self.grid.shape[1:] != (C, S):
             raise ValueError(f"grid objective has shape {self.grid.shape[1:]}, domain is {(C, S)}")
         if self.course is not None and self.course.shape[1] != C:
@@ -154,8 +212,24 @@ class Objective:
     def take(self, rows: np.ndarray) -> Objective:
         """The objective of a subset of agents, ``rows`` an index or boolean array."""
         rows = np.asarray(rows)
+        if self.steer is not None:
+            assert self._domain is not None
+            return Objective.steering(self.steer[rows], self._domain)
 
         def pick(a: np.ndarray | None) -> np.ndarray | None:
             return None if a is None else a[rows]
 
         return Objective(pick(self.course), pick(self.speed), pick(self.grid), self.coupling)
+
+
+def _init(obj: Objective, course: np.ndarray | None, speed: np.ndarray | None,
+          grid: np.ndarray | None, coupling: Coupling, steer: np.ndarray | None,
+          domain: IvPDomain | None) -> None:
+    """Set every slot of a new (immutable) objective."""
+    setattr_ = object.__setattr__
+    setattr_(obj, "_course", course)
+    setattr_(obj, "_speed", speed)
+    setattr_(obj, "grid", grid)
+    setattr_(obj, "coupling", coupling)
+    setattr_(obj, "steer", steer)
+    setattr_(obj, "_domain", domain)

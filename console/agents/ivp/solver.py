@@ -26,6 +26,7 @@ import numpy as np
 
 from console.agents.ivp.domain import IvPDomain
 from console.agents.ivp.objective import Objective
+from console.agents.ivp.steer import STEER_COLUMNS, _steer_course_value, _steer_speed_value
 
 
 @dataclass(frozen=True)
@@ -99,14 +100,15 @@ def solve_terms(
 
     The terms go to one compiled call, :func:`_solve_rows`, as tables: per term its
     kind and where its rows start; per row its agent and weight; and the terms' parts
-    stacked by kind (sum-coupled course and speed parts, grids, max-coupled pairs), each
-    in term order.
+    stacked by kind (steering rows, sum-coupled course and speed parts, grids,
+    max-coupled pairs), each in term order.
     """
     C, S = domain.shape
     kinds = np.empty(len(terms), dtype=np.int64)
     start = np.zeros(len(terms) + 1, dtype=np.int64)
     agents: list[np.ndarray] = []
     weights: list[np.ndarray] = []
+    steers: list[np.ndarray] = []
     courses: list[np.ndarray] = []
     speeds: list[np.ndarray] = []
     grids: list[np.ndarray] = []
@@ -120,7 +122,10 @@ def solve_terms(
         agents.append(every if term.rows is None else term.rows)
         weights.append(np.full(k, term.weight, dtype=np.float32) if term.weight.ndim == 0
                        else term.weight)
-        if obj.grid is not None:
+        if obj.steer is not None:
+            kinds[t] = _STEER
+            steers.append(obj.steer)
+        elif obj.grid is not None:
             kinds[t] = _GRID
             grids.append(obj.grid)
         elif obj.coupling == "max":  # both parts (the Objective checks it)
@@ -137,15 +142,17 @@ def solve_terms(
                 speeds.append(obj.speed)
     course, speed, ci, si, utility = _solve_rows(
         n, kinds, start, _stack(agents, (0,), np.int64), _stack(weights, (0,)),
-        _stack(courses, (0, C)), _stack(speeds, (0, S)), _stack(grids, (0, C, S)),
-        _stack(max_courses, (0, C)), _stack(max_speeds, (0, S)), domain.course_values,
+        _stack(steers, (0, STEER_COLUMNS), float), _stack(courses, (0, C)),
+        _stack(speeds, (0, S)), _stack(grids, (0, C, S)), _stack(max_courses, (0, C)),
+        _stack(max_speeds, (0, S)), domain.course_values, domain.speed_fractions,
         np.ascontiguousarray(speed_max, dtype=float))
     return HelmDecision(course, speed, ci, si, utility)
 
 
-_SUM_COURSE, _SUM_SPEED, _GRID, _MAX = 1, 2, 4, 8
+_SUM_COURSE, _SUM_SPEED, _STEER, _GRID, _MAX = 1, 2, 4, 8, 16
 """Kinds of term :func:`_solve_rows` takes: sum-coupled separable with a course part
-and/or a speed part (the two flags added), a grid, a max-coupled pair."""
+and/or a speed part (the two flags added), steering rows (:mod:`~console.agents.ivp.
+steer`, sum-coupled too), a grid, a max-coupled pair."""
 
 
 def _stack(parts: list[np.ndarray], empty: tuple[int, ...], dtype: type = np.float32
@@ -161,18 +168,22 @@ def _stack(parts: list[np.ndarray], empty: tuple[int, ...], dtype: type = np.flo
 
 @numba.njit(cache=True)
 def _solve_rows(n: int, kinds: np.ndarray, start: np.ndarray, agent: np.ndarray,
-                weight: np.ndarray, courses: np.ndarray, speeds: np.ndarray,
-                grids: np.ndarray, max_courses: np.ndarray, max_speeds: np.ndarray,
-                course_values: np.ndarray, speed_max: np.ndarray
+                weight: np.ndarray, steers: np.ndarray, courses: np.ndarray,
+                speeds: np.ndarray, grids: np.ndarray, max_courses: np.ndarray,
+                max_speeds: np.ndarray, course_values: np.ndarray,
+                speed_fractions: np.ndarray, speed_max: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Course (deg), speed (m/s), course index, speed index and utility of every
     agent's best point for the terms t, rows start[t] … start[t+1] − 1 of ``agent``
     and ``weight``, of kind kinds[t].
 
-    Each kind's parts are stacked in term order (``courses``/``speeds`` the sum-coupled
-    parts, ``grids``, ``max_courses``/``max_speeds`` the max-coupled pairs). First every
-    sum-coupled row is added, times its weight, to its agent's course vector a (C,) and
-    speed vector b (S,), in term order. Agent i's utility at (c, s) is then a_c + b_s
+    Each kind's parts are stacked in term order (``steers`` the steering rows,
+    ``courses``/``speeds`` the sum-coupled parts, ``grids``, ``max_courses``/
+    ``max_speeds`` the max-coupled pairs). First every sum-coupled row is added, times
+    its weight, to its agent's course vector a (C,) and speed vector b (S,), in term
+    order; a steering row's parts are evaluated there, over ``course_values`` and
+    ``speed_fractions``, by the functions :func:`~console.agents.ivp.steer._steer_parts`
+    renders them with. Agent i's utility at (c, s) is then a_c + b_s
     plus, for each of its grid or max-coupled rows in term order, the weight times
     grid[c, s] or max(course[c], speed[s]); all in float32, as numpy's float32 ops round
     them (one product, then one sum). Without such rows the best point is the first
@@ -180,7 +191,7 @@ def _solve_rows(n: int, kinds: np.ndarray, start: np.ndarray, agent: np.ndarray,
     the first maximum of the grid in flat order (c·S + s). The speed is
     speed_max[i] · speed index / (S − 1).
     """
-    C, S = course_values.shape[0], speeds.shape[1]
+    C, S = course_values.shape[0], speed_fractions.shape[0]
     acc_c = np.zeros((n, C), dtype=np.float32)
     acc_s = np.zeros((n, S), dtype=np.float32)
     # The sum-coupled rows, and where each heavy row's part lies in its stack.
@@ -192,7 +203,7 @@ def _solve_rows(n: int, kinds: np.ndarray, start: np.ndarray, agent: np.ndarray,
     part = np.empty(h, dtype=np.int64)  # its index in grids or max_*
     is_grid = np.empty(h, dtype=np.bool_)  # a grid (else a max-coupled pair)
     count = np.zeros(n + 1, dtype=np.int64)
-    pc = ps = pg = pm = h = 0
+    pc = ps = pt = pg = pm = h = 0
     for t in range(kinds.shape[0]):
         kind = kinds[t]
         for r in range(start[t], start[t + 1]):
@@ -205,6 +216,13 @@ def _solve_rows(n: int, kinds: np.ndarray, start: np.ndarray, agent: np.ndarray,
                 for s in range(S):
                     acc_s[i, s] += speeds[ps, s] * w
                 ps += 1
+            if kind == _STEER:
+                row = steers[pt]
+                for c in range(C):
+                    acc_c[i, c] += _steer_course_value(course_values[c], row) * w
+                for s in range(S):
+                    acc_s[i, s] += _steer_speed_value(speed_fractions[s], row) * w
+                pt += 1
             if kind >= _GRID:
                 heavy[h], is_grid[h] = r, kind == _GRID
                 if kind == _GRID:
