@@ -115,6 +115,87 @@ def _fold_worst(position: np.ndarray, owner: np.ndarray, c_pos: np.ndarray,
     return nan
 
 
+@numba.njit(cache=True)
+def _range_ramp(rng: float, outer: float, inner: float) -> float:
+    """Influence of a contact at range ``rng`` (m): 1 within ``inner``, 0 beyond ``outer``
+    (m), linear between; a step at ``inner`` when outer ≤ inner."""
+    span = outer - inner
+    if span <= 0:
+        return 1.0 if rng <= inner else 0.0
+    return np.minimum(np.maximum((outer - rng) / span, 0.0), 1.0)
+
+
+@numba.njit(cache=True)
+def _range_ramps(rng: np.ndarray, outer: float, inner: float) -> np.ndarray:
+    """:func:`_range_ramp` of every range, (E,)."""
+    out = np.empty(rng.shape[0])
+    for e in range(rng.shape[0]):
+        out[e] = _range_ramp(rng[e], outer, inner)
+    return out
+
+
+@numba.njit(cache=True)
+def _slots(agents: np.ndarray, n: int) -> np.ndarray:
+    """slot[i] = the position of fleet agent i in ``agents``, −1 if absent, (n,)."""
+    slot = np.full(n, -1, dtype=np.int64)
+    for a in range(agents.shape[0]):
+        slot[agents[a]] = a
+    return slot
+
+
+@numba.njit(cache=True)
+def _near(owner: np.ndarray, rows: np.ndarray, rng: np.ndarray, agents: np.ndarray,
+          n: int, limit: float) -> np.ndarray:
+    """Which of ``agents`` (k,) of a fleet of n own one of the report ``rows`` (with
+    ranges ``rng``, m) closer than ``limit`` (m), (k,) bool."""
+    near = np.zeros(n, dtype=np.bool_)
+    for e in range(rows.shape[0]):
+        if rng[e] < limit:
+            near[owner[rows[e]]] = True
+    out = np.empty(agents.shape[0], dtype=np.bool_)
+    for a in range(agents.shape[0]):
+        out[a] = near[agents[a]]
+    return out
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _avoid_grid(position: np.ndarray, owner: np.ndarray, c_pos: np.ndarray,
+                c_heading: np.ndarray, c_speed: np.ndarray, rows: np.ndarray,
+                rng: np.ndarray, agents: np.ndarray, n: int, speed_max: np.ndarray,
+                units: np.ndarray, fractions: np.ndarray, outer: float, inner: float,
+                h: float, eps: float, zero: float, lo: float, inv_span: float, one: float,
+                flat: float) -> tuple[int, bool, np.ndarray]:
+    """The avoidance grids (k, C, S) of ``agents`` (k,) of a fleet of n.
+
+    Of the report ``rows`` (with ranges ``rng``, m), those owned by one of ``agents``
+    and closer than ``outer`` (m) are folded (:func:`_fold_worst`, in row order, with
+    the :func:`_range_ramp` of their range) into grids that start at ``flat``
+    everywhere. Returns (the number of rows folded, whether a utility came out NaN,
+    the grids); with no row to fold, (0, False, an empty (0, C, S) array).
+    """
+    slot = _slots(agents, n)
+    m = 0
+    for e in range(rows.shape[0]):
+        if slot[owner[rows[e]]] >= 0 and rng[e] < outer:
+            m += 1
+    C, S = units.shape[0], fractions.shape[0]
+    if m == 0:
+        return 0, False, np.empty((0, C, S), dtype=np.float32)
+    fold = np.empty(m, dtype=np.int64)
+    ramp = np.empty(m)
+    dest = np.empty(m, dtype=np.int64)
+    j = 0
+    for e in range(rows.shape[0]):
+        r = rows[e]
+        if slot[owner[r]] >= 0 and rng[e] < outer:
+            fold[j], ramp[j], dest[j] = r, _range_ramp(rng[e], outer, inner), slot[owner[r]]
+            j += 1
+    grid = np.full((agents.shape[0], C, S), flat, dtype=np.float32)
+    nan = _fold_worst(position, owner, c_pos, c_heading, c_speed, fold, speed_max, units,
+                      fractions, ramp, dest, h, eps, zero, lo, inv_span, one, flat, grid)
+    return m, nan, grid
+
+
 class AvoidCollision(Behavior):
     """Avoid the contacts in each agent's inbox by their predicted CPA.
 
@@ -202,20 +283,11 @@ class AvoidCollision(Behavior):
         self._memo = (ctx, rows, rng)
         return rows, rng
 
-    def _rows(self, ctx: HelmContext, agents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Report rows owned by ``agents`` that pass the filter, and their ranges (m)."""
-        rows, rng = self._fleet_rows(ctx)
-        wanted = np.zeros(ctx.n_agents, dtype=bool)
-        wanted[np.asarray(agents, dtype=np.int64)] = True
-        mine = wanted[ctx.contacts.owner[rows]]
-        return rows[mine], rng[mine]
-
     def range_ramp(self, rng: np.ndarray) -> np.ndarray:
         """Influence of a contact at range ``rng`` (m): 1 within inner, 0 beyond outer."""
-        span = self.pwt_outer_dist - self.pwt_inner_dist
-        if span <= 0:
-            return (rng <= self.pwt_inner_dist).astype(float)
-        return np.minimum(np.maximum((self.pwt_outer_dist - rng) / span, 0.0), 1.0)
+        r = np.asarray(rng, dtype=float)
+        return _range_ramps(r.reshape(-1), self.pwt_outer_dist,
+                            self.pwt_inner_dist).reshape(r.shape)
 
     def cpa_utility(self, cpa: np.ndarray) -> np.ndarray:
         """Utility (0..100) of a CPA distance (m)."""
@@ -225,11 +297,9 @@ class AvoidCollision(Behavior):
     # -- Behavior -----------------------------------------------------------------
     def active(self, ctx: HelmContext, agents: np.ndarray) -> np.ndarray:
         """True for agents holding a (filtered) contact report inside ``completed_dist``."""
-        agents = np.asarray(agents, dtype=np.int64)
-        rows, rng = self._rows(ctx, agents)
-        near = np.zeros(ctx.n_agents, dtype=bool)
-        near[ctx.contacts.owner[rows[rng < self.completed_dist]]] = True
-        return near[agents]
+        rows, rng = self._fleet_rows(ctx)
+        return _near(ctx.contacts.owner, rows, rng, np.asarray(agents, dtype=np.int64),
+                     ctx.n_agents, self.completed_dist)
 
     def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
         """Min over each agent's contacts of the range-folded CPA utility.
@@ -239,23 +309,18 @@ class AvoidCollision(Behavior):
         """
         self._require_reset(ctx)
         agents = np.asarray(agents, dtype=np.int64)
-        C, S = ctx.domain.shape
-        rows, rng = self._rows(ctx, agents)
-        near = rng < self.pwt_outer_dist
-        rows, rng = rows[near], rng[near]
-        if rows.size == 0:
-            return Objective.of_course(np.full((len(agents), C), FLAT, dtype=np.float32))
+        rows, rng = self._fleet_rows(ctx)
         c = ctx.contacts
-        slot = np.full(ctx.n_agents, -1, dtype=np.int64)
-        slot[agents] = np.arange(len(agents))
-        grid = np.full((len(agents), C, S), FLAT, dtype=np.float32)
         f = np.float32  # the arithmetic of the fold, as numpy's in-place float32 ops round it
         lo, span = self.min_util_cpa_dist, self.max_util_cpa_dist - self.min_util_cpa_dist
-        nan = _fold_worst(ctx.position, c.owner, c.position, c.heading, c.speed, rows,
-                          ctx.speed_max, _course_units(ctx.domain),
-                          ctx.domain.speed_fractions, self.range_ramp(rng),
-                          slot[c.owner[rows]], f(self.cpa_horizon_s), f(1e-12), f(0.0),
-                          f(lo), f(1.0 / span), f(1.0), f(FLAT), grid)
+        folded, nan, grid = _avoid_grid(
+            ctx.position, c.owner, c.position, c.heading, c.speed, rows, rng, agents,
+            ctx.n_agents, ctx.speed_max, _course_units(ctx.domain), ctx.domain.speed_fractions,
+            self.pwt_outer_dist, self.pwt_inner_dist, f(self.cpa_horizon_s), f(1e-12), f(0.0),
+            f(lo), f(1.0 / span), f(1.0), f(FLAT))
+        if not folded:
+            return Objective.of_course(np.full((len(agents), ctx.domain.shape[0]), FLAT,
+                                               dtype=np.float32))
         # The utilities lie in [0, 100] unless a NaN came in; then the constructor's
         # scan names the fault.
         if nan:
