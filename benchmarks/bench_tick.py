@@ -162,25 +162,31 @@ def _best(fn: Callable[[], object], calls: int) -> float:
 
 
 class _ReportCount:
-    """Counts the contact reports the avoidance behaviours fold (``_fold_worst``'s rows)
-    while in use: ``with _ReportCount() as r: …``, then ``r.rows``."""
+    """Counts the contact reports the avoidance behaviours fold while in use:
+    ``with _ReportCount() as r: …``, then ``r.rows``.
+
+    They are ``_avoid_grid``'s first result (the rows it folded), or, in a tree from
+    before it (to measure main's with this file), ``_fold_worst``'s rows argument.
+    """
 
     def __init__(self) -> None:
         self.rows = 0
-        self._fold = avoid_module._fold_worst
+        self._name = "_avoid_grid" if hasattr(avoid_module, "_avoid_grid") else "_fold_worst"
+        self._kernel = getattr(avoid_module, self._name)
 
     def __enter__(self) -> _ReportCount:
-        fold = self._fold
+        kernel = self._kernel
 
         def counted(*args: Any) -> Any:
-            self.rows += args[5].shape[0]  # rows, the report rows folded
-            return fold(*args)
+            out = kernel(*args)
+            self.rows += out[0] if self._name == "_avoid_grid" else args[5].shape[0]
+            return out
 
-        setattr(avoid_module, "_fold_worst", counted)  # noqa: B010 (a dispatcher's slot)
+        setattr(avoid_module, self._name, counted)
         return self
 
     def __exit__(self, *exc: object) -> None:
-        setattr(avoid_module, "_fold_worst", self._fold)  # noqa: B010
+        setattr(avoid_module, self._name, self._kernel)
 
 
 def _cpa_floor(sim: Simulation, reports: int, horizon: float, calls: int) -> float:
@@ -335,7 +341,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                   f"{whole * 1e3:.3f} ms (Python around them "
                   f"{(whole - kt.total() / ticks) * 1e3:.3f}): " + ", ".join(
                       f"{k.rsplit('.', 1)[-1]} {v * 1e3:.3f}" for k, v in top[:8]))
-            fold = per.get("agents.behaviors.avoid_collision._fold_worst", 0.0)
+            # The fold: _avoid_grid (its row selection and grid fill included), or
+            # _fold_worst in a tree from before it.
+            fold = per.get("agents.behaviors.avoid_collision._avoid_grid",
+                           per.get("agents.behaviors.avoid_collision._fold_worst", 0.0))
             if floors["cpa"] > 0:
                 # The compiled fold can beat its numpy floor: then the fold's own time is
                 # the stricter bound, and the tick is also shown against that sum.
