@@ -11,9 +11,11 @@ from shapely.geometry import Point, Polygon, box
 
 from console.agents.behaviors._cells import (
     Region,
+    agent_cells,
     bounded_voronoi,
     convex_pieces,
     lloyd_centroid,
+    neighbor_rows,
     voronoi_cell,
 )
 from console.agents.behaviors._geometry import (
@@ -458,6 +460,35 @@ def test_allowed_options_drop_other_roles_from_the_partition() -> None:
     with pytest.raises(ValueError, match="neighbor_filter"):
         Voronoi(region=SQUARE, speed=1.0, neighbor_filter=lambda option: option == 0
                 ).compute_cells(ctx, np.array([0]))
+
+
+def test_the_neighbour_rule_inside_the_cells_call_is_neighbor_rows() -> None:
+    # agent_cells applies the neighbour rule (no self-reports, allowed options, the
+    # filter) in its own compiled call: the same cells as handing it neighbor_rows'
+    # mask. Agent 0 also holds a report of itself and of a loiterer (option 1).
+    rng = np.random.default_rng(5)
+    pos = rng.uniform(0.0, 100.0, (6, 2))
+    option = np.array([0, 0, 1, 0, 0, 1])
+    pairs = [*all_pairs(6), (0, 0), (3, 3)]
+    ctx = make_ctx(pos, option=option, pairs=pairs)
+    pieces = Region(SQUARE).pieces
+    agents = np.array([4, 0, 3])
+    for allowed, filt in ((None, None), ((0,), None), ((0,), lambda c: c.index != 1)):
+        keep = neighbor_rows(ctx.contacts, allowed_options=allowed, neighbor_filter=filt)
+        a = agent_cells(ctx.position, ctx.contacts, agents, pieces, keep)
+        b = agent_cells(ctx.position, ctx.contacts, agents, pieces, allowed_options=allowed,
+                        neighbor_filter=filt)
+        for x, y in zip(a.__dict__.values(), b.__dict__.values(), strict=True):
+            np.testing.assert_array_equal(x, y)
+    assert not keep[(ctx.contacts.owner == 0) & (ctx.contacts.index == 0)].any()
+    assert not keep[ctx.contacts.option == 1].any() and not keep[ctx.contacts.index == 1].any()
+    every = agent_cells(ctx.position, ctx.contacts, agents, pieces,
+                        np.ones(len(ctx.contacts), dtype=bool))  # a self-report does not cut
+    assert every.area.sum() < a.area.sum()  # the loiterers and agent 1 now cut
+    with pytest.raises(ValueError, match="either keep or the neighbour rule"):
+        agent_cells(ctx.position, ctx.contacts, agents, pieces, keep, allowed_options=(0,))
+    with pytest.raises(ValueError, match="keep must be"):
+        agent_cells(ctx.position, ctx.contacts, agents, pieces, keep[:-1])
 
 
 def test_agent_outside_region_heads_into_it() -> None:

@@ -460,20 +460,53 @@ def neighbor_rows(
             (e.g. only agents that also patrol); None keeps all.
         neighbor_filter: ``filter(contacts) -> (E,) bool``, ANDed with the above.
     """
-    keep = contacts.index != contacts.owner
-    if allowed_options is not None:
-        allowed = np.zeros(len(contacts), dtype=bool)
-        for o in allowed_options:  # a few options: cheaper than np.isin
-            allowed |= contacts.option == o
-        keep &= allowed
-    if neighbor_filter is not None:
-        mask = np.asarray(neighbor_filter(contacts))
-        if mask.shape != (len(contacts),) or mask.dtype != bool:
-            raise ValueError(
-                f"neighbor_filter must return a ({len(contacts)},) bool array given the "
-                f"Contacts, got {getattr(mask, 'dtype', type(mask))} of shape {np.shape(mask)}"
-            )
-        keep &= mask
+    allowed, mask = _rule(contacts, allowed_options, neighbor_filter)
+    return _keep_rows(contacts.owner, contacts.index, contacts.option, True,
+                      allowed_options is not None, allowed, mask)
+
+
+_NO_ROWS = np.zeros(0, dtype=np.bool_)
+_NO_OPTIONS = np.zeros(0, dtype=np.int64)
+
+
+def _rule(contacts: Contacts, allowed_options: tuple[int, ...] | None,
+          neighbor_filter: Callable[[Contacts], np.ndarray] | None
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """The neighbour rule as :func:`_keep_rows` takes it: the allowed options (int64)
+    and the filter's mask ((0,) without a filter), checked."""
+    allowed = (_NO_OPTIONS if allowed_options is None
+               else np.array(allowed_options, dtype=np.int64))
+    if neighbor_filter is None:
+        return allowed, _NO_ROWS
+    mask = np.asarray(neighbor_filter(contacts))
+    if mask.shape != (len(contacts),) or mask.dtype != bool:
+        raise ValueError(
+            f"neighbor_filter must return a ({len(contacts)},) bool array given the "
+            f"Contacts, got {getattr(mask, 'dtype', type(mask))} of shape {np.shape(mask)}"
+        )
+    return allowed, mask
+
+
+@numba.njit(cache=True)
+def _keep_rows(owner: np.ndarray, index: np.ndarray, option: np.ndarray, rule: bool,
+               restrict: bool, allowed: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Which report rows count, (E,) bool: with ``rule``, reports of another agent
+    (index ≠ owner) whose option is one of ``allowed`` (if ``restrict``); every row
+    without; and, when ``mask`` is given ((E,); (0,) for none), only where it is True."""
+    keep = np.empty(owner.shape[0], dtype=np.bool_)
+    for e in range(owner.shape[0]):
+        ok = True
+        if rule:
+            ok = index[e] != owner[e]
+            if ok and restrict:
+                ok = False
+                for o in allowed:
+                    if option[e] == o:
+                        ok = True
+                        break
+        if mask.shape[0] and not mask[e]:
+            ok = False
+        keep[e] = ok
     return keep
 
 
@@ -508,8 +541,34 @@ def _clip_all(pieces: Pieces, own: np.ndarray, own_id: np.ndarray, nb: np.ndarra
     return Cells(own_id, v, lo, hi, area, centroid, targets)
 
 
+@numba.njit(cache=True)
+def _agent_cells(piece_v: np.ndarray, piece_lo: np.ndarray, piece_hi: np.ndarray,
+                 position: np.ndarray, agents: np.ndarray, n: int, owner: np.ndarray,
+                 index: np.ndarray, c_pos: np.ndarray, option: np.ndarray, rule: bool,
+                 restrict: bool, allowed: np.ndarray, mask: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                            np.ndarray]:
+    """:func:`agent_cells` in one compiled call: the kept rows (:func:`_keep_rows`)
+    grouped by the ``agents`` (of a fleet of n) owning them, the cells clipped and their
+    Lloyd targets. Returns vertices, lo, hi, area, centroid and targets, as in :class:`Cells`."""
+    slot = np.full(n, -1, dtype=np.int64)
+    for a in range(agents.shape[0]):
+        slot[agents[a]] = a
+    keep = _keep_rows(owner, index, option, rule, restrict, allowed, mask)
+    order, start = _group_rows(slot, owner, keep, agents.shape[0])
+    own = np.empty((agents.shape[0], 2))
+    for a in range(agents.shape[0]):
+        own[a, 0], own[a, 1] = position[agents[a], 0], position[agents[a], 1]
+    v, lo, hi, area, centroid = _clip_cells(piece_v, piece_lo, piece_hi, own, agents,
+                                            c_pos, index, order, start)
+    targets = _lloyd_targets(v, lo, hi, area, centroid, own, piece_v, piece_lo, piece_hi)
+    return v, lo, hi, area, centroid, targets
+
+
 def agent_cells(position: np.ndarray, contacts: Contacts, agents: np.ndarray,
-                pieces: Pieces, keep: np.ndarray | None = None) -> Cells:
+                pieces: Pieces, keep: np.ndarray | None = None, *,
+                allowed_options: tuple[int, ...] | None = None,
+                neighbor_filter: Callable[[Contacts], np.ndarray] | None = None) -> Cells:
     """Each listed agent's Voronoi cell from its own position and its own report rows only.
 
     A neighbour reported at the agent's own position splits the cell east/west by
@@ -523,17 +582,30 @@ def agent_cells(position: np.ndarray, contacts: Contacts, agents: np.ndarray,
         contacts: the fleet's report rows; agent i reads only the rows it owns.
         agents: the agents to compute, (k,).
         pieces: the region to partition, as :func:`convex_pieces`.
-        keep: (E,) bool, which rows count as neighbours (see :func:`neighbor_rows`).
+        keep: (E,) bool, which rows count as neighbours (see :func:`neighbor_rows`);
+            None: the rows :func:`neighbor_rows` keeps with ``allowed_options`` and
+            ``neighbor_filter`` (computed inside the same compiled call).
+        allowed_options, neighbor_filter: the neighbour rule, as :func:`neighbor_rows`
+            (only without ``keep``).
     """
     agents = np.asarray(agents, dtype=np.int64)
-    slot = np.full(contacts.n_agents, -1, dtype=np.int64)
-    slot[agents] = np.arange(agents.size)
-    order, start = _group_rows(slot, contacts.owner,
-                               np.ones(len(contacts), dtype=bool) if keep is None else keep,
-                               agents.size)
-    return _clip_all(pieces, np.ascontiguousarray(position[agents], dtype=float), agents,
-                     np.ascontiguousarray(contacts.position, dtype=float),
-                     contacts.index.astype(np.int64, copy=False), order, start)
+    if keep is None:
+        allowed, mask = _rule(contacts, allowed_options, neighbor_filter)
+        rule, restrict = True, allowed_options is not None
+    else:
+        if allowed_options is not None or neighbor_filter is not None:
+            raise ValueError("give either keep or the neighbour rule, not both")
+        allowed, mask, rule, restrict = _NO_OPTIONS, np.asarray(keep, dtype=np.bool_), False, False
+        if mask.shape != (len(contacts),):
+            raise ValueError(f"keep must be ({len(contacts)},) bool, got shape {mask.shape}")
+        if not mask.shape[0]:
+            mask = _NO_ROWS
+    v, lo, hi, area, centroid, targets = _agent_cells(
+        pieces.vertices, pieces.lo, pieces.hi, np.ascontiguousarray(position, dtype=float),
+        agents, contacts.n_agents, contacts.owner, contacts.index.astype(np.int64, copy=False),
+        np.ascontiguousarray(contacts.position, dtype=float), contacts.option, rule,
+        restrict, allowed, mask)
+    return Cells(agents, v, lo, hi, area, centroid, targets)
 
 
 def best_grid_cells(cells: Cells, own: np.ndarray, xs: np.ndarray, ys: np.ndarray,

@@ -28,7 +28,6 @@ from console.agents.behaviors._cells import (
     Region,
     RegionLike,
     agent_cells,
-    neighbor_rows,
 )
 from console.agents.behaviors._common import check_positive, steer_toward
 from console.agents.contacts import Contacts
@@ -106,9 +105,9 @@ class CellBehavior(Behavior):
         """Compute (or reuse, see :meth:`cells_for`) and store the cells of ``agents``."""
         cells = self._shared_cells(ctx, agents)
         if cells is None:
-            keep = neighbor_rows(ctx.contacts, allowed_options=self.allowed_options,
-                                 neighbor_filter=self.neighbor_filter)
-            cells = agent_cells(ctx.position, ctx.contacts, agents, self._region.pieces, keep)
+            cells = agent_cells(ctx.position, ctx.contacts, agents, self._region.pieces,
+                                allowed_options=self.allowed_options,
+                                neighbor_filter=self.neighbor_filter)
         self._cell_set[agents] = cells
         self._cell_row[agents] = np.arange(len(agents))
         self.cells_time[agents] = float(ctx.t)

@@ -35,13 +35,22 @@ _TIE = 1e-9
 
 
 @numba.njit(cache=True)
-def _mark_visits(last_visit: np.ndarray, owner: np.ndarray, pts: np.ndarray, when: np.ndarray,
-                 origin: np.ndarray, resolution: float, radius: float, reach: int) -> None:
-    """last_visit[owner[p]] of every grid cell within ``radius`` (m) of pts[p] (and the one
-    holding it) raised to when[p] (s); cells up to ``reach`` rows/columns away are tried."""
+def _mark_visits(last_visit: np.ndarray, position: np.ndarray, t: float, owner: np.ndarray,
+                 pts: np.ndarray, age: np.ndarray, origin: np.ndarray, resolution: float,
+                 radius: float, reach: int) -> None:
+    """Every agent i's own position (``position[i]``, m) marks its grid at time t (s),
+    and every report e (at ``pts[e]``, m) marks its owner's grid at t − age[e]: the
+    last_visit of every grid cell within ``radius`` (m) of the point (and the one
+    holding it) is raised to that time; cells up to ``reach`` rows/columns away are
+    tried."""
     ny, nx = last_visit.shape[1], last_visit.shape[2]
-    for p in range(owner.shape[0]):
-        x, y = pts[p, 0], pts[p, 1]
+    n = position.shape[0]
+    for p in range(n + owner.shape[0]):
+        if p < n:
+            i, x, y, when = p, position[p, 0], position[p, 1], t
+        else:
+            e = p - n
+            i, x, y, when = owner[e], pts[e, 0], pts[e, 1], t - age[e]
         r0 = math.floor((y - origin[1]) / resolution)
         c0 = math.floor((x - origin[0]) / resolution)
         for r in range(max(r0 - reach, 0), min(r0 + reach + 1, ny)):
@@ -49,8 +58,8 @@ def _mark_visits(last_visit: np.ndarray, owner: np.ndarray, pts: np.ndarray, whe
             for c in range(max(c0 - reach, 0), min(c0 + reach + 1, nx)):
                 cx = origin[0] + (c + 0.5) * resolution
                 near = (r == r0 and c == c0) or math.hypot(cx - x, cy - y) <= radius
-                if near and when[p] > last_visit[owner[p], r, c]:
-                    last_visit[owner[p], r, c] = when[p]
+                if near and when > last_visit[i, r, c]:
+                    last_visit[i, r, c] = when
 
 
 class VoronoiSearch(CellBehavior):
@@ -178,13 +187,11 @@ class VoronoiSearch(CellBehavior):
         """
         self._require_reset(ctx)
         c = ctx.contacts
-        n = ctx.n_agents
-        owner = np.concatenate([np.arange(n), c.owner])
-        pts = np.concatenate([ctx.position, c.position])
-        when = np.concatenate([np.full(n, float(ctx.t)), float(ctx.t) - c.age])
         reach = math.ceil(self.visit_radius_m / self.resolution) + 1
-        _mark_visits(self.last_visit, owner, np.ascontiguousarray(pts, dtype=float), when,
-                     self.origin, self.resolution, self.visit_radius_m, reach)
+        _mark_visits(self.last_visit, ctx.position, float(ctx.t), c.owner,
+                     np.ascontiguousarray(c.position, dtype=float),
+                     np.asarray(c.age, dtype=float), self.origin, self.resolution,
+                     self.visit_radius_m, reach)
         self._updated_at = float(ctx.t)
 
     # -- targets ------------------------------------------------------------------
