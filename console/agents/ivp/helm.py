@@ -15,6 +15,7 @@ import numpy as np
 
 from console.agents.ivp.behavior import Behavior, HelmContext
 from console.agents.ivp.domain import IvPDomain
+from console.agents.ivp.objective import Objective
 from console.agents.ivp.solver import _Term, solve_terms
 
 
@@ -124,6 +125,11 @@ class Helm:
                 idx = np.array(local, dtype=np.intp)
             else:
                 local, idx = list(range(k)), whole
+            if type(b).active is Behavior.active and "active" not in vars(b):
+                # No run condition of its own (the default's are all True): nothing to ask.
+                obj = b.objective(ctx, idx if every else agents[idx])
+                terms.append(self._term(b, obj, idx, k))
+                continue
             run = np.asarray(b.active(ctx, idx if every else agents[idx]), dtype=bool)
             if run.shape != (idx.size,):
                 raise ValueError(
@@ -140,15 +146,18 @@ class Helm:
                     continue
                 idx = np.array(local, dtype=np.intp)
             obj = b.objective(ctx, idx if every else agents[idx])
-            if obj.n_agents != idx.size:
-                raise ValueError(
-                    f"behaviour {b.name!r}: objective has {obj.n_agents} rows, "
-                    f"expected {idx.size}"
-                )
-            obj.check_domain(self.domain)
-            terms.append(_Term(obj, None if idx.size == k else idx, np.float32(b.priority)))
+            terms.append(self._term(b, obj, idx, k))
         active = np.array(cols, dtype=bool).reshape(len(cols), k).T.copy()
         return active, terms
+
+    def _term(self, b: Behavior, obj: Objective, idx: np.ndarray, k: int) -> _Term:
+        """Behaviour ``b``'s objective for rows ``idx`` of k agents, checked, as a term."""
+        if obj.n_agents != idx.size:
+            raise ValueError(
+                f"behaviour {b.name!r}: objective has {obj.n_agents} rows, expected {idx.size}"
+            )
+        obj.check_domain(self.domain)
+        return _Term(obj, None if idx.size == k else idx, np.float32(b.priority))
 
     def decide(self, ctx: HelmContext) -> HelmResult:
         """Desired course and speed of every agent this tick."""
