@@ -26,6 +26,7 @@ from collections.abc import Callable
 import numba
 import numpy as np
 
+from console.agents.behaviors._cells import _NO_OPTIONS, _NO_ROWS, _keep_rows
 from console.agents.behaviors._geometry import (
     at_least,
     at_most,
@@ -113,6 +114,21 @@ def _fold_worst(position: np.ndarray, owner: np.ndarray, c_pos: np.ndarray,
                 row[k] = u if (u < was or u != u) else was
                 nan |= u != u
     return nan
+
+
+@numba.njit(cache=True)
+def _report_ranges(position: np.ndarray, owner: np.ndarray, index: np.ndarray,
+                   c_pos: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The report rows of another agent (reports of oneself, if a comms model ever
+    echoed them, are not contacts) where ``mask`` holds ((E,); (0,): every row), and
+    each one's range from its owner (m)."""
+    keep = _keep_rows(owner, index, index, True, False, _NO_OPTIONS, mask)
+    rows = np.flatnonzero(keep)
+    rng = np.empty(rows.shape[0])
+    for j in range(rows.shape[0]):
+        r = rows[j]
+        rng[j] = np.hypot(position[owner[r], 0] - c_pos[r, 0], position[owner[r], 1] - c_pos[r, 1])
+    return rows, rng
 
 
 @numba.njit(cache=True)
@@ -267,8 +283,7 @@ class AvoidCollision(Behavior):
         if memo is not None and memo[0] is ctx:
             return memo[1], memo[2]
         c = ctx.contacts
-        # Reports of oneself (if a comms model ever echoes them) are not contacts.
-        keep = c.index != c.owner
+        mask = _NO_ROWS
         if self.contact_filter is not None:
             mask = np.asarray(self.contact_filter(c))
             if mask.shape != (len(c),) or mask.dtype != bool:
@@ -276,10 +291,7 @@ class AvoidCollision(Behavior):
                     f"contact_filter must return a ({len(c)},) bool array, got "
                     f"{getattr(mask, 'dtype', type(mask))} of shape {np.shape(mask)}"
                 )
-            keep &= mask
-        rows = np.flatnonzero(keep)
-        rel = ctx.position[c.owner[rows]] - c.position[rows]
-        rng = np.hypot(rel[:, 0], rel[:, 1])
+        rows, rng = _report_ranges(ctx.position, c.owner, c.index, c.position, mask)
         self._memo = (ctx, rows, rng)
         return rows, rng
 
