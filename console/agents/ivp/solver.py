@@ -26,7 +26,16 @@ import numpy as np
 
 from console.agents.ivp.domain import IvPDomain
 from console.agents.ivp.objective import Objective
-from console.agents.ivp.steer import STEER_COLUMNS, _steer_course_value, _steer_speed_value
+from console.agents.ivp.steer import (
+    STEER_ARRIVED,
+    STEER_BASEWIDTH,
+    STEER_COLUMNS,
+    STEER_COURSE,
+    STEER_SUMMIT,
+    STEER_VMAX,
+    _steer_course_value,
+    _steer_speed_value,
+)
 
 
 @dataclass(frozen=True)
@@ -217,11 +226,13 @@ def _solve_rows(n: int, kinds: np.ndarray, start: np.ndarray, agent: np.ndarray,
                     acc_s[i, s] += speeds[ps, s] * w
                 ps += 1
             if kind == _STEER:
-                row = steers[pt]
+                want, bw = steers[pt, STEER_COURSE], steers[pt, STEER_BASEWIDTH]
+                arrived = steers[pt, STEER_ARRIVED] != 0.0
+                vmax, summit = steers[pt, STEER_VMAX], steers[pt, STEER_SUMMIT]
                 for c in range(C):
-                    acc_c[i, c] += _steer_course_value(course_values[c], row) * w
+                    acc_c[i, c] += _steer_course_value(course_values[c], want, bw, arrived) * w
                 for s in range(S):
-                    acc_s[i, s] += _steer_speed_value(speed_fractions[s], row) * w
+                    acc_s[i, s] += _steer_speed_value(speed_fractions[s], vmax, summit) * w
                 pt += 1
             if kind >= _GRID:
                 heavy[h], is_grid[h] = r, kind == _GRID

@@ -42,20 +42,22 @@ STEER_COLUMNS = 5
 
 
 @numba.njit(cache=True, error_model="numpy")  # _zaic_peak guards its divisions
-def _steer_course_value(course: float, row: np.ndarray) -> np.float32:
-    """Course utility of one steering ``row`` at ``course`` (deg), float32."""
-    if row[STEER_ARRIVED] != 0.0:
+def _steer_course_value(course: float, want: float, basewidth: float, arrived: bool
+                        ) -> np.float32:
+    """Course utility at ``course`` (deg) of a row wanting ``want`` (deg) with this
+    ``basewidth`` (deg), flat if ``arrived``, float32."""
+    if arrived:
         return np.float32(HALF)
-    d = abs(_wrap_360(course - row[STEER_COURSE] + 180.0) - 180.0)
-    return np.float32(_zaic_peak(d, 0.0, row[STEER_BASEWIDTH], 0.0, 0.0, HALF))
+    d = abs(_wrap_360(course - want + 180.0) - 180.0)
+    return np.float32(_zaic_peak(d, 0.0, basewidth, 0.0, 0.0, HALF))
 
 
 @numba.njit(cache=True, error_model="numpy")  # _zaic_peak guards its divisions
-def _steer_speed_value(fraction: float, row: np.ndarray) -> np.float32:
-    """Speed utility of one steering ``row`` at ``fraction`` of its top speed, float32."""
-    vmax = row[STEER_VMAX]
-    return np.float32(_zaic_peak(abs(vmax * fraction - row[STEER_SUMMIT]), 0.0,
-                                 max(vmax, 1e-6), 0.0, 0.0, HALF))
+def _steer_speed_value(fraction: float, vmax: float, summit: float) -> np.float32:
+    """Speed utility at ``fraction`` of the top speed ``vmax`` (m/s) of a row peaking at
+    ``summit`` (m/s), float32."""
+    return np.float32(_zaic_peak(abs(vmax * fraction - summit), 0.0, max(vmax, 1e-6), 0.0,
+                                 0.0, HALF))
 
 
 @numba.njit(cache=True)
@@ -67,8 +69,11 @@ def _steer_parts(courses: np.ndarray, fractions: np.ndarray, rows: np.ndarray
     course = np.empty((k, n_c), dtype=np.float32)
     speed = np.empty((k, n_s), dtype=np.float32)
     for i in range(k):
+        want, bw = rows[i, STEER_COURSE], rows[i, STEER_BASEWIDTH]
+        arrived = rows[i, STEER_ARRIVED] != 0.0
+        vmax, summit = rows[i, STEER_VMAX], rows[i, STEER_SUMMIT]
         for j in range(n_c):
-            course[i, j] = _steer_course_value(courses[j], rows[i])
+            course[i, j] = _steer_course_value(courses[j], want, bw, arrived)
         for j in range(n_s):
-            speed[i, j] = _steer_speed_value(fractions[j], rows[i])
+            speed[i, j] = _steer_speed_value(fractions[j], vmax, summit)
     return course, speed
