@@ -298,7 +298,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         sim = make(n)
         for _ in range(20):
             sim.tick()
-        ticks = max(10, (60 if args.quick else 300) // max(1, n // 50))
+        # At least 30 ticks (10 a batch, 4 helm decisions): fewer left the 1,000-boat
+        # demo at batches of 3 ticks, one or two decisions, too few to compare trees.
+        ticks = max(30, (60 if args.quick else 300) // max(1, n // 50))
         avoids = any(isinstance(b, AvoidCollision) for b in sim.helm.behaviors)
         with _ReportCount() as reports:
             runs = [_stage_times(sim, max(1, ticks // 3)) for _ in range(3)]
