@@ -356,3 +356,20 @@ def test_a_steering_objective_is_immutable_and_checks_its_targets() -> None:
         steer_toward(ctx, np.arange(2), np.ones((2, 2)), np.array([1.0, np.inf]))
     with pytest.raises(ValueError, match="steering objective is over"):
         obj.check_domain(IvPDomain(36, 21))
+
+
+def test_objectives_pickle_and_copy() -> None:
+    # A simulation is deep-copied (check_scenario) and results cross processes: an
+    # immutable objective must still rebuild, steering rows and parts alike.
+    import copy
+    import pickle
+
+    ctx = ctx_for(np.array([[0.0, 0.0], [5.0, 5.0]]))
+    steer = steer_toward(ctx, np.arange(2), np.array([[10.0, 0.0], [5.0, 5.2]]), 1.5,
+                         capture_radius=1.0)
+    grid = Objective.of_grid(np.arange(2 * 360 * 21, dtype=np.float32).reshape(2, 360, 21))
+    for obj in (steer, grid, Objective.couple(np.ones((2, 360)), np.ones((2, 21)), "max")):
+        for twin in (pickle.loads(pickle.dumps(obj)), copy.deepcopy(obj), copy.copy(obj)):
+            assert type(twin) is Objective and twin.coupling == obj.coupling
+            np.testing.assert_array_equal(twin.render(DOMAIN), obj.render(DOMAIN))
+            assert (twin.steer is None) == (obj.steer is None)

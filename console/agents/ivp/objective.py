@@ -81,6 +81,11 @@ class Objective:
     def __setattr__(self, name: str, value: object) -> None:
         raise AttributeError(f"Objective is immutable: cannot set {name!r}")
 
+    def __reduce__(self) -> tuple[object, tuple[object, ...]]:
+        # pickle and copy rebuild through _init (the slots cannot be set afterwards).
+        return (_rebuilt, (self._course, self._speed, self.grid, self.coupling, self.steer,
+                           self._domain))
+
     def __repr__(self) -> str:
         kind = ("steering" if self.steer is not None else "grid" if self.grid is not None
                 else f"separable, {self.coupling}")
@@ -220,6 +225,15 @@ class Objective:
             return None if a is None else a[rows]
 
         return Objective(pick(self.course), pick(self.speed), pick(self.grid), self.coupling)
+
+
+def _rebuilt(course: np.ndarray | None, speed: np.ndarray | None, grid: np.ndarray | None,
+             coupling: Coupling, steer: np.ndarray | None, domain: IvPDomain | None
+             ) -> Objective:
+    """An objective with these slots (for pickle and copy)."""
+    obj = object.__new__(Objective)
+    _init(obj, course, speed, grid, coupling, steer, domain)
+    return obj
 
 
 def _init(obj: Objective, course: np.ndarray | None, speed: np.ndarray | None,
