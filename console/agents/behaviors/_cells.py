@@ -608,14 +608,20 @@ def agent_cells(position: np.ndarray, contacts: Contacts, agents: np.ndarray,
     return Cells(agents, v, lo, hi, area, centroid, targets)
 
 
-def best_grid_cells(cells: Cells, own: np.ndarray, xs: np.ndarray, ys: np.ndarray,
-                    grid: np.ndarray, *, is_age: bool, t: float, revisit: float,
-                    scale: float | None, tie: float) -> np.ndarray:
-    """Each cell's best grid cell (row, col) whose centre it covers, (k, 2), −1 where none.
+def search_targets(cells: Cells, position: np.ndarray, xs: np.ndarray, ys: np.ndarray,
+                   grid: np.ndarray, *, is_age: bool, t: float, revisit: float,
+                   scale: float | None, tie: float, target_index: np.ndarray,
+                   targets: np.ndarray) -> np.ndarray:
+    """Each cell's best grid cell whose centre it covers, and the point to steer to.
+
+    Rows ``cells.agents`` of ``target_index`` ((N, 2) int) get each agent's best grid
+    (row, col), −1 where its cell covers no grid centre, and the same rows of
+    ``targets`` ((N, 2), m) that grid cell's centre, or the cell's Lloyd target where
+    none; returns those targets, (k, 2) m. One compiled call (:func:`_search_targets`).
 
     Args:
         cells: the agents' cells.
-        own: the agents' positions (m), (k, 2).
+        position: the fleet's positions (m), (N, 2); rows ``cells.agents`` are read.
         xs, ys: the grid's cell-centre x of each column and y of each row (m).
         grid: per fleet agent, (N, ny, nx): last visit times (s) when ``is_age``, else values.
         is_age: value = clip(t − grid, 0, revisit) (s), else the grid itself.
@@ -624,10 +630,35 @@ def best_grid_cells(cells: Cells, own: np.ndarray, xs: np.ndarray, ys: np.ndarra
         scale: if set, value / (1 + distance / scale) (m).
         tie: values this close to the best are equal; the nearest, then the lowest flat
             index, wins among them.
+        target_index, targets: written as above.
     """
-    return _best_grid_cells(cells.vertices, cells.lo, cells.hi, cells.agents,
-                            np.ascontiguousarray(own, dtype=float), xs, ys, grid, is_age,
-                            t, revisit, 0.0 if scale is None else float(scale), tie)
+    return _search_targets(cells.vertices, cells.lo, cells.hi, cells.agents, cells.targets,
+                           position, xs, ys, grid, is_age, t, revisit,
+                           0.0 if scale is None else float(scale), tie, target_index, targets)
+
+
+@numba.njit(cache=True)
+def _search_targets(v: np.ndarray, lo: np.ndarray, hi: np.ndarray, agents: np.ndarray,
+                    lloyd: np.ndarray, position: np.ndarray, xs: np.ndarray, ys: np.ndarray,
+                    grid: np.ndarray, is_age: bool, t: float, revisit: float, scale: float,
+                    tie: float, target_index: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """:func:`search_targets` (``lloyd``: the cells' Lloyd targets, (k, 2) m)."""
+    k = agents.shape[0]
+    own = np.empty((k, 2))
+    for a in range(k):
+        own[a, 0], own[a, 1] = position[agents[a], 0], position[agents[a], 1]
+    rc = _best_grid_cells(v, lo, hi, agents, own, xs, ys, grid, is_age, t, revisit, scale,
+                          tie)
+    out = np.empty((k, 2))
+    for a in range(k):
+        i = agents[a]
+        if rc[a, 0] >= 0:
+            out[a, 0], out[a, 1] = xs[rc[a, 1]], ys[rc[a, 0]]
+        else:
+            out[a, 0], out[a, 1] = lloyd[a, 0], lloyd[a, 1]
+        target_index[i, 0], target_index[i, 1] = rc[a, 0], rc[a, 1]
+        targets[i, 0], targets[i, 1] = out[a, 0], out[a, 1]
+    return out
 
 
 def voronoi_cell(own: np.ndarray, others: np.ndarray, region: Polygon) -> Cell:

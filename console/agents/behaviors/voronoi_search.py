@@ -24,7 +24,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from console.agents.behaviors._cells import Cells, RegionLike, best_grid_cells
+from console.agents.behaviors._cells import Cells, RegionLike, search_targets
 from console.agents.behaviors._common import check_positive, steer_toward
 from console.agents.behaviors.voronoi import CellBehavior
 from console.agents.contacts import Contacts
@@ -206,18 +206,11 @@ class VoronoiSearch(CellBehavior):
         agents = np.asarray(agents, dtype=np.int64)
         cells = self._agent_cells(ctx, agents)
         external = self._external is not None
-        rc = best_grid_cells(cells, ctx.position[agents], self.xs, self.ys,
-                             self._external if external else self.last_visit,
-                             is_age=not external, t=float(ctx.t),
-                             revisit=self.revisit_time_s, scale=self.distance_scale_m,
-                             tie=_TIE)
-        found = rc[:, 0] >= 0
-        out = cells.targets.copy()
-        out[found, 0] = self.xs[rc[found, 1]]
-        out[found, 1] = self.ys[rc[found, 0]]
-        self.target_index[agents] = rc
-        self.targets[agents] = out
-        return out
+        return search_targets(cells, ctx.position, self.xs, self.ys,
+                              self._external if external else self.last_visit,
+                              is_age=not external, t=float(ctx.t),
+                              revisit=self.revisit_time_s, scale=self.distance_scale_m,
+                              tie=_TIE, target_index=self.target_index, targets=self.targets)
 
     def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
         """Course and speed peaks toward each agent's best grid cell."""
