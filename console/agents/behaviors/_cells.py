@@ -460,20 +460,53 @@ def neighbor_rows(
             (e.g. only agents that also patrol); None keeps all.
         neighbor_filter: ``filter(contacts) -> (E,) bool``, ANDed with the above.
     """
-    keep = contacts.index != contacts.owner
-    if allowed_options is not None:
-        allowed = np.zeros(len(contacts), dtype=bool)
-        for o in allowed_options:  # a few options: cheaper than np.isin
-            allowed |= contacts.option == o
-        keep &= allowed
-    if neighbor_filter is not None:
-        mask = np.asarray(neighbor_filter(contacts))
-        if mask.shape != (len(contacts),) or mask.dtype != bool:
-            raise ValueError(
-                f"neighbor_filter must return a ({len(contacts)},) bool array given the "
-                f"Contacts, got {getattr(mask, 'dtype', type(mask))} of shape {np.shape(mask)}"
-            )
-        keep &= mask
+    allowed, mask = _rule(contacts, allowed_options, neighbor_filter)
+    return _keep_rows(contacts.owner, contacts.index, contacts.option, True,
+                      allowed_options is not None, allowed, mask)
+
+
+_NO_ROWS = np.zeros(0, dtype=np.bool_)
+_NO_OPTIONS = np.zeros(0, dtype=np.int64)
+
+
+def _rule(contacts: Contacts, allowed_options: tuple[int, ...] | None,
+          neighbor_filter: Callable[[Contacts], np.ndarray] | None
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """The neighbour rule as :func:`_keep_rows` takes it: the allowed options (int64)
+    and the filter's mask ((0,) without a filter), checked."""
+    allowed = (_NO_OPTIONS if allowed_options is None
+               else np.array(allowed_options, dtype=np.int64))
+    if neighbor_filter is None:
+        return allowed, _NO_ROWS
+    mask = np.asarray(neighbor_filter(contacts))
+    if mask.shape != (len(contacts),) or mask.dtype != bool:
+        raise ValueError(
+            f"neighbor_filter must return a ({len(contacts)},) bool array given the "
+            f"Contacts, got {getattr(mask, 'dtype', type(mask))} of shape {np.shape(mask)}"
+        )
+    return allowed, mask
+
+
+@numba.njit(cache=True)
+def _keep_rows(owner: np.ndarray, index: np.ndarray, option: np.ndarray, rule: bool,
+               restrict: bool, allowed: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Which report rows count, (E,) bool: with ``rule``, reports of another agent
+    (index ≠ owner) whose option is one of ``allowed`` (if ``restrict``); every row
+    without; and, when ``mask`` is given ((E,); (0,) for none), only where it is True."""
+    keep = np.empty(owner.shape[0], dtype=np.bool_)
+    for e in range(owner.shape[0]):
+        ok = True
+        if rule:
+            ok = index[e] != owner[e]
+            if ok and restrict:
+                ok = False
+                for o in allowed:
+                    if option[e] == o:
+                        ok = True
+                        break
+        if mask.shape[0] and not mask[e]:
+            ok = False
+        keep[e] = ok
     return keep
 
 
@@ -508,8 +541,34 @@ def _clip_all(pieces: Pieces, own: np.ndarray, own_id: np.ndarray, nb: np.ndarra
     return Cells(own_id, v, lo, hi, area, centroid, targets)
 
 
+@numba.njit(cache=True)
+def _agent_cells(piece_v: np.ndarray, piece_lo: np.ndarray, piece_hi: np.ndarray,
+                 position: np.ndarray, agents: np.ndarray, n: int, owner: np.ndarray,
+                 index: np.ndarray, c_pos: np.ndarray, option: np.ndarray, rule: bool,
+                 restrict: bool, allowed: np.ndarray, mask: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                            np.ndarray]:
+    """:func:`agent_cells` in one compiled call: the kept rows (:func:`_keep_rows`)
+    grouped by the ``agents`` (of a fleet of n) owning them, the cells clipped and their
+    Lloyd targets. Returns vertices, lo, hi, area, centroid and targets, as in :class:`Cells`."""
+    slot = np.full(n, -1, dtype=np.int64)
+    for a in range(agents.shape[0]):
+        slot[agents[a]] = a
+    keep = _keep_rows(owner, index, option, rule, restrict, allowed, mask)
+    order, start = _group_rows(slot, owner, keep, agents.shape[0])
+    own = np.empty((agents.shape[0], 2))
+    for a in range(agents.shape[0]):
+        own[a, 0], own[a, 1] = position[agents[a], 0], position[agents[a], 1]
+    v, lo, hi, area, centroid = _clip_cells(piece_v, piece_lo, piece_hi, own, agents,
+                                            c_pos, index, order, start)
+    targets = _lloyd_targets(v, lo, hi, area, centroid, own, piece_v, piece_lo, piece_hi)
+    return v, lo, hi, area, centroid, targets
+
+
 def agent_cells(position: np.ndarray, contacts: Contacts, agents: np.ndarray,
-                pieces: Pieces, keep: np.ndarray | None = None) -> Cells:
+                pieces: Pieces, keep: np.ndarray | None = None, *,
+                allowed_options: tuple[int, ...] | None = None,
+                neighbor_filter: Callable[[Contacts], np.ndarray] | None = None) -> Cells:
     """Each listed agent's Voronoi cell from its own position and its own report rows only.
 
     A neighbour reported at the agent's own position splits the cell east/west by
@@ -523,27 +582,46 @@ def agent_cells(position: np.ndarray, contacts: Contacts, agents: np.ndarray,
         contacts: the fleet's report rows; agent i reads only the rows it owns.
         agents: the agents to compute, (k,).
         pieces: the region to partition, as :func:`convex_pieces`.
-        keep: (E,) bool, which rows count as neighbours (see :func:`neighbor_rows`).
+        keep: (E,) bool, which rows count as neighbours (see :func:`neighbor_rows`);
+            None: the rows :func:`neighbor_rows` keeps with ``allowed_options`` and
+            ``neighbor_filter`` (computed inside the same compiled call).
+        allowed_options, neighbor_filter: the neighbour rule, as :func:`neighbor_rows`
+            (only without ``keep``).
     """
     agents = np.asarray(agents, dtype=np.int64)
-    slot = np.full(contacts.n_agents, -1, dtype=np.int64)
-    slot[agents] = np.arange(agents.size)
-    order, start = _group_rows(slot, contacts.owner,
-                               np.ones(len(contacts), dtype=bool) if keep is None else keep,
-                               agents.size)
-    return _clip_all(pieces, np.ascontiguousarray(position[agents], dtype=float), agents,
-                     np.ascontiguousarray(contacts.position, dtype=float),
-                     contacts.index.astype(np.int64, copy=False), order, start)
+    if keep is None:
+        allowed, mask = _rule(contacts, allowed_options, neighbor_filter)
+        rule, restrict = True, allowed_options is not None
+    else:
+        if allowed_options is not None or neighbor_filter is not None:
+            raise ValueError("give either keep or the neighbour rule, not both")
+        allowed, mask, rule, restrict = _NO_OPTIONS, np.asarray(keep, dtype=np.bool_), False, False
+        if mask.shape != (len(contacts),):
+            raise ValueError(f"keep must be ({len(contacts)},) bool, got shape {mask.shape}")
+        if not mask.shape[0]:
+            mask = _NO_ROWS
+    v, lo, hi, area, centroid, targets = _agent_cells(
+        pieces.vertices, pieces.lo, pieces.hi, np.ascontiguousarray(position, dtype=float),
+        agents, contacts.n_agents, contacts.owner, contacts.index.astype(np.int64, copy=False),
+        np.ascontiguousarray(contacts.position, dtype=float), contacts.option, rule,
+        restrict, allowed, mask)
+    return Cells(agents, v, lo, hi, area, centroid, targets)
 
 
-def best_grid_cells(cells: Cells, own: np.ndarray, xs: np.ndarray, ys: np.ndarray,
-                    grid: np.ndarray, *, is_age: bool, t: float, revisit: float,
-                    scale: float | None, tie: float) -> np.ndarray:
-    """Each cell's best grid cell (row, col) whose centre it covers, (k, 2), −1 where none.
+def search_targets(cells: Cells, position: np.ndarray, xs: np.ndarray, ys: np.ndarray,
+                   grid: np.ndarray, *, is_age: bool, t: float, revisit: float,
+                   scale: float | None, tie: float, target_index: np.ndarray,
+                   targets: np.ndarray) -> np.ndarray:
+    """Each cell's best grid cell whose centre it covers, and the point to steer to.
+
+    Rows ``cells.agents`` of ``target_index`` ((N, 2) int) get each agent's best grid
+    (row, col), −1 where its cell covers no grid centre, and the same rows of
+    ``targets`` ((N, 2), m) that grid cell's centre, or the cell's Lloyd target where
+    none; returns those targets, (k, 2) m. One compiled call (:func:`_search_targets`).
 
     Args:
         cells: the agents' cells.
-        own: the agents' positions (m), (k, 2).
+        position: the fleet's positions (m), (N, 2); rows ``cells.agents`` are read.
         xs, ys: the grid's cell-centre x of each column and y of each row (m).
         grid: per fleet agent, (N, ny, nx): last visit times (s) when ``is_age``, else values.
         is_age: value = clip(t − grid, 0, revisit) (s), else the grid itself.
@@ -552,10 +630,35 @@ def best_grid_cells(cells: Cells, own: np.ndarray, xs: np.ndarray, ys: np.ndarra
         scale: if set, value / (1 + distance / scale) (m).
         tie: values this close to the best are equal; the nearest, then the lowest flat
             index, wins among them.
+        target_index, targets: written as above.
     """
-    return _best_grid_cells(cells.vertices, cells.lo, cells.hi, cells.agents,
-                            np.ascontiguousarray(own, dtype=float), xs, ys, grid, is_age,
-                            t, revisit, 0.0 if scale is None else float(scale), tie)
+    return _search_targets(cells.vertices, cells.lo, cells.hi, cells.agents, cells.targets,
+                           position, xs, ys, grid, is_age, t, revisit,
+                           0.0 if scale is None else float(scale), tie, target_index, targets)
+
+
+@numba.njit(cache=True)
+def _search_targets(v: np.ndarray, lo: np.ndarray, hi: np.ndarray, agents: np.ndarray,
+                    lloyd: np.ndarray, position: np.ndarray, xs: np.ndarray, ys: np.ndarray,
+                    grid: np.ndarray, is_age: bool, t: float, revisit: float, scale: float,
+                    tie: float, target_index: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """:func:`search_targets` (``lloyd``: the cells' Lloyd targets, (k, 2) m)."""
+    k = agents.shape[0]
+    own = np.empty((k, 2))
+    for a in range(k):
+        own[a, 0], own[a, 1] = position[agents[a], 0], position[agents[a], 1]
+    rc = _best_grid_cells(v, lo, hi, agents, own, xs, ys, grid, is_age, t, revisit, scale,
+                          tie)
+    out = np.empty((k, 2))
+    for a in range(k):
+        i = agents[a]
+        if rc[a, 0] >= 0:
+            out[a, 0], out[a, 1] = xs[rc[a, 1]], ys[rc[a, 0]]
+        else:
+            out[a, 0], out[a, 1] = lloyd[a, 0], lloyd[a, 1]
+        target_index[i, 0], target_index[i, 1] = rc[a, 0], rc[a, 1]
+        targets[i, 0], targets[i, 1] = out[a, 0], out[a, 1]
+    return out
 
 
 def voronoi_cell(own: np.ndarray, others: np.ndarray, region: Polygon) -> Cell:
