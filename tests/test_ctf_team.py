@@ -199,6 +199,10 @@ def test_runners_that_outnumber_the_ready_guards_go_straight_in():
     one_guard = _logic(cooling, r)
     one_guard.configure(cooling, np.array([ATTACK, ATTACK, DEFEND]))
     assert not one_guard.evade.enabled[:2].any()
+    # without the race (``race`` off) the same runners keep evading the guard
+    no_race = _logic(cooling, r, race=False)
+    no_race.configure(cooling, np.array([ATTACK, ATTACK, DEFEND]))
+    assert no_race.evade.enabled[:2].all()
 
 
 @pytest.mark.parametrize("spread", [8.0, 0.8 * 10.0, 1.0 / 3.0])

@@ -112,6 +112,9 @@ class CBPAParams:
     guard_zone: float = param(40.0, tunable=True, unit="m", min=0.0, max=500.0,
                               help="enemies this close to their flag (or tagged, on their "
                                    "way there) guard it: the race counts them")
+    race: bool = param(True,
+                       help="runners race the guards (False: only the commit range "
+                            "stops a runner's evasion of the guards)")
     race_margin: float = param(2.0, tunable=True, unit="s", min=0.0, max=60.0,
                                help="a runner goes in when it reaches grab range this long "
                                     "before enough enemies can tag there (the race)")
@@ -429,7 +432,7 @@ class CBPATeamLogic:
                                      obs.enemy_cooldown_left, obs.enemy_flag, v,
                                      r.tag_radius, r.grab_radius, r.untag_radius,
                                      p.guard_zone)
-        go = _runners_go(obs.own_position, runner, ready_t, obs.enemy_flag, v,
+        go = _runners_go(obs.own_position, runner & p.race, ready_t, obs.enemy_flag, v,
                          r.grab_radius, p.race_margin)
         # Evasion of the enemy defenders that could tag an attacker.
         exposed, owner, enemy = _threat_pairs(
