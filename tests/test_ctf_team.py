@@ -20,6 +20,7 @@ from console.scenarios.ctf.cbpa_team import (
     _spread,
     attack_count_table,
     f_ave_for,
+    home_lanes,
     home_point,
     team_nod_step,
     wanted_attackers,
@@ -240,3 +241,68 @@ def test_the_uncoupled_ablation_splits_by_f_net_under_the_cap():
     assert (opinions(_logic(obs, r)) < 0).all()  # the coupled team's f_ave: the stalemate
     assert list(opinions(ablation()) > 0) == [True, True, False]
     assert list(opinions(ablation(max_defenders=0)) > 0) == [True, False, False]
+
+
+def test_while_a_teammate_carries_every_boat_attacks_and_the_others_screen():
+    """Our carrier on its way home, no intruder: f_ave asks for every boat (the top
+    plateau, which the carrier's own extra input cannot pull the others out of), and the
+    NOD gives it; the free attacker aims just ahead of the chaser, on its way to the
+    carrier, and evades no one (its tag is the carrier's escape)."""
+    blue = [(120.0, 40.0), (90.0, 35.0), (20.0, 40.0)]
+    red = [(105.0, 50.0), (150.0, 10.0), (60.0, 75.0)]
+    obs, r = _obs(blue, red, has_flag=[True] + [False] * 5,
+                  tagged=[False] * 5 + [True])
+    obs = dataclasses.replace(obs, enemy_flag_taken=True)
+    p = CBPAParams(screen=True)
+    assert wanted_attackers(obs, p) == 3
+    assert wanted_attackers(obs, CBPAParams()) == 2  # off by default
+    # an intruder brings a defender back
+    busy, _ = _obs(blue, [(105.0, 50.0), (150.0, 10.0), (60.0, 75.0)],
+                   has_flag=[True] + [False] * 5)
+    busy = dataclasses.replace(busy, enemy_flag_taken=True)
+    assert wanted_attackers(busy, p) == 2
+    # the NOD on these inputs: all three attack
+    logic = _logic(obs, r, screen=True)
+    f = logic.inputs(obs)
+    nod = AgentParams.from_nod(p.nod(), obs.n_own)
+    z, u = np.zeros(obs.n_own), np.full(obs.n_own, p.u)
+    A = np.ones((obs.n_own, obs.n_own)) - np.eye(obs.n_own)
+    for _ in range(160):
+        z, u = team_nod_step(z, u, f, A, nod, 0.25)
+    assert (z > 0).all()
+    # the screen: R0 is the chaser (ready, nearest the carrier), B1 the free attacker
+    logic.configure(obs, np.array([ATTACK, ATTACK, ATTACK]))
+    chaser, carrier = obs.enemy_position[0], obs.own_position[0]
+    way = (carrier - chaser) / np.linalg.norm(carrier - chaser)
+    assert np.allclose(logic.attack.targets[1], chaser + p.screen_lead * way)
+    assert not logic.evade.enabled[1]
+    assert logic.attack.enabled[1]
+    # without the screen the same boat goes for the (carried) flag's home and evades
+    plain = _logic(obs, r, screen=False)
+    plain.configure(obs, np.array([ATTACK, ATTACK, ATTACK]))
+    assert plain.attack.targets[1][0] == pytest.approx(obs.enemy_flag[0])
+    assert plain.evade.enabled[1]
+
+
+def test_a_carrier_with_no_lane_of_its_own_runs_to_its_screen():
+    """A ready chaser between the carrier and the whole line: no lane has time to spare,
+    so the carrier heads for the teammate screening it; with a lane of its own (the
+    chaser cooling) it takes the lane."""
+    blue = [(130.0, 40.0), (60.0, 30.0), (20.0, 40.0)]
+    red = [(100.0, 40.0), (150.0, 75.0), (60.0, 75.0)]
+    tagged = [False] * 5 + [True]
+    obs, r = _obs(blue, red, has_flag=[True] + [False] * 5, tagged=tagged)
+    obs = dataclasses.replace(obs, enemy_flag_taken=True)
+    p = CBPAParams(screen=True)
+    _, spare = home_lanes(obs, p, np.array([0]), r.tag_radius)
+    assert spare[0] < 0.0
+    logic = _logic(obs, r, screen=True)
+    logic.configure(obs, np.array([ATTACK, ATTACK, ATTACK]))
+    assert np.allclose(logic.attack.targets[0], obs.own_position[1])
+    cooling, _ = _obs(blue, red, has_flag=[True] + [False] * 5, tagged=tagged,
+                      cooldown=[60.0] * 3 + [0.0, 0.0, 60.0])
+    cooling = dataclasses.replace(cooling, enemy_flag_taken=True)
+    lane, spare = home_lanes(cooling, p, np.array([0]), r.tag_radius)
+    assert spare[0] > 0.0
+    logic.configure(cooling, np.array([ATTACK, ATTACK, ATTACK]))
+    assert np.allclose(logic.attack.targets[0], lane[0])

@@ -18,7 +18,9 @@ Individual choice. The option picks a row of A_c:
 * attack — ``attack_waypoint`` to the enemy flag, and with it back over the line at the
   point of the line the defenders reach last (:func:`home_point`), plus ``evade``: CPA
   collision avoidance against enemy defenders that can tag (a runner close to the
-  flag commits to the grab);
+  flag commits to the grab); while a teammate carries the flag, the other attackers
+  screen it (:func:`_screen_aims`: each aims just ahead of a chaser, on its way to the
+  carrier, to take its tag), and a carrier with no lane of its own runs to its screen;
 * defend — ``intercept``: defenders are assigned to intruders by the Hungarian
   algorithm on distance and heading difference (scipy ``linear_sum_assignment``); the
   nearest defender of an intruder aims a short lead ahead of it and each later one
@@ -124,6 +126,12 @@ class CBPAParams:
     home_margin: float = param(8.0, tunable=True, unit="s", min=0.0, max=600.0,
                                help="a carrier heads for the nearest point of the line it "
                                     "reaches this long before any defender")
+    screen: bool = param(False,
+                         help="while a teammate carries the flag, the other attackers "
+                              "screen it: each gets in front of a chaser to take its tag")
+    screen_lead: float = param(6.0, tunable=True, unit="m", min=0.0, max=50.0,
+                               help="how far ahead of its chaser, toward the carrier, a "
+                                    "screen aims")
     max_defenders: int = param(1, min=0, max=10,
                                help="most boats f_ave asks to defend against intruders "
                                     "while our flag is home (0: one per intruder)")
@@ -263,25 +271,34 @@ def wanted_attackers(obs: TeamObservation, p: CBPAParams) -> int:
     per intruder up to ``max_defenders`` (so that runners can outnumber the enemy's
     guards), at least one while any enemy is untagged, all but our carrier while
     an enemy carries our flag; the rest attack, but never all of them while an enemy
-    could come for our flag.
+    could come for our flag — except that while a boat of ours carries the enemy flag
+    and no enemy is on our side (``screen``), every boat attacks (the team size: f_ave's
+    top plateau, which the carrier's own ``carrier_input`` cannot pull the others out
+    of), so that the others can screen the carrier.
     """
     return int(_wanted(obs.own_tagged, obs.own_has_flag, obs.enemy_position,
                        obs.enemy_tagged, obs.enemy_has_flag, obs.scrimmage_x,
-                       float(p.threat_margin), obs.own_flag_taken, int(p.max_defenders)))
+                       float(p.threat_margin), obs.own_flag_taken, int(p.max_defenders),
+                       bool(p.screen)))
 
 
 @numba.njit(cache=True)
 def _wanted(tagged: np.ndarray, has_flag: np.ndarray, e_pos: np.ndarray,
             e_tagged: np.ndarray, e_has_flag: np.ndarray, sx: float, margin: float,
-            own_flag_taken: bool, max_defenders: int) -> int:
+            own_flag_taken: bool, max_defenders: int, screen: bool) -> int:
     """:func:`wanted_attackers` on the observation's arrays (m, the margin in m)."""
     active = tagged.shape[0] - tagged.sum()
     carrying = has_flag.sum()
     if own_flag_taken:
         return carrying
+    threats = _intruders(e_pos, e_tagged, e_has_flag, sx, margin).sum()
+    if screen and carrying > 0 and threats == 0:
+        # Everyone (a tagged boat runs home whatever its opinion): f_ave's top plateau,
+        # which the carrier's own extra input cannot pull the others out of.
+        return tagged.shape[0]
     if e_tagged.all():
         return active
-    defenders = max(1, _intruders(e_pos, e_tagged, e_has_flag, sx, margin).sum())
+    defenders = max(1, threats)
     if max_defenders > 0:
         defenders = min(defenders, max_defenders)
     return max(active - defenders, carrying, 1 if active > 1 else 0)
@@ -320,6 +337,14 @@ def home_point(obs: TeamObservation, p: CBPAParams, carriers: np.ndarray,
     nearest of those with ``home_margin`` seconds or more to spare: the run home goes
     round the defenders, not through them.
     """
+    return home_lanes(obs, p, carriers, tag_radius)[0]
+
+
+def home_lanes(obs: TeamObservation, p: CBPAParams, carriers: np.ndarray,
+               tag_radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`home_point`'s points, (k, 2) m, and each one's time to spare (s), (k,):
+    how much sooner the carrier reaches it than any enemy can tag there (at most
+    ``home_margin``; below 0 every lane is reached first by an enemy)."""
     W = obs.field[1]
     lanes = np.empty((p.home_lanes, 2))
     lanes[:, 0] = obs.scrimmage_x - 2.0
@@ -336,8 +361,9 @@ def home_point(obs: TeamObservation, p: CBPAParams, carriers: np.ndarray,
         theirs = np.maximum(reach, obs.enemy_cooldown_left[danger][:, None]).min(axis=0)
     else:
         theirs = np.full(p.home_lanes, np.inf)
-    spare = np.minimum(theirs[None, :] - mine, p.home_margin) - 1e-3 * mine
-    return lanes[np.argmax(spare, axis=1)]
+    spare = np.minimum(theirs[None, :] - mine, p.home_margin)
+    best = np.argmax(spare - 1e-3 * mine, axis=1)  # ties: the nearer lane
+    return lanes[best], spare[np.arange(best.size), best]
 
 
 # -- behaviours ------------------------------------------------------------------------
@@ -423,8 +449,23 @@ class CBPATeamLogic:
         target = _attack_targets(obs.own_position, obs.own_has_flag, attacking,
                                  obs.enemy_flag, 0.8 * r.grab_radius)
         carriers = np.flatnonzero(attacking & obs.own_has_flag)
+        screening = np.zeros(obs.n_own, dtype=bool)
         if carriers.size:
-            target[carriers] = home_point(obs, p, carriers, r.tag_radius)
+            target[carriers], spare = home_lanes(obs, p, carriers, r.tag_radius)
+            if p.screen:
+                # The other attackers screen the carrier: each gets in front of a chaser.
+                screening, aim = _screen_aims(
+                    obs.own_position, attacking & ~obs.own_has_flag, int(carriers[0]),
+                    obs.enemy_position, obs.enemy_tagged, obs.enemy_cooldown_left,
+                    max(float(vmax.max()), 0.1), r.tag_radius, p.screen_lead)
+                target[screening] = aim[screening]
+                if screening.any() and spare[0] < 0.0:
+                    # No lane is ours: run to the screen, which meets the chasers first.
+                    mates = np.flatnonzero(screening)
+                    c = int(carriers[0])
+                    near = mates[np.argmin(distance(obs.own_position[mates],
+                                                    obs.own_position[c]))]
+                    target[c] = obs.own_position[near]
         # The race: which runners go straight in past the guards.
         v = max(float(vmax.max()), 0.1)
         runner = attacking & ~obs.own_has_flag
@@ -435,8 +476,10 @@ class CBPATeamLogic:
         go = _runners_go(obs.own_position, runner & p.race, ready_t, obs.enemy_flag, v,
                          r.grab_radius, p.race_margin)
         # Evasion of the enemy defenders that could tag an attacker.
+        # A screen wants the chaser's tag (it would rather be tagged than the carrier):
+        # it evades no one.
         exposed, owner, enemy = _threat_pairs(
-            obs.own_position, obs.own_has_flag, attacking, obs.enemy_position,
+            obs.own_position, obs.own_has_flag, attacking & ~screening, obs.enemy_position,
             obs.enemy_tagged, obs.enemy_tag_ready, obs.enemy_flag, obs.scrimmage_x,
             p.commit_range, go, p.guard_zone, p.evade_range)
         self.evade.set_enabled(exposed)
@@ -505,6 +548,49 @@ def _attack_targets(pos: np.ndarray, has_flag: np.ndarray, attacking: np.ndarray
         for k in range(by_y.size):
             target[by_y[k], 1] += offset[k]
     return target
+
+
+@numba.njit(cache=True)
+def _screen_aims(pos: np.ndarray, free: np.ndarray, carrier: int, e_pos: np.ndarray,
+                 e_tagged: np.ndarray, e_cool_left: np.ndarray, v: float,
+                 tag_radius: float, lead: float) -> tuple[np.ndarray, np.ndarray]:
+    """Which of the ``free`` attackers (n,) bool screen the carrier (own index
+    ``carrier``), (n,) bool, and where each aims (m), (n, 2).
+
+    The chasers are the untagged enemies, most urgent first: the soonest able to tag
+    the carrier (at ``v`` m/s to within ``tag_radius`` m of it, and their cooldown
+    full). Each in turn takes the nearest free attacker left, which aims ``lead`` (m)
+    (at most half the gap) ahead of its chaser on the chaser's way to the carrier: in
+    the chaser's path and nearer to it than the carrier is, so that the chaser's tag,
+    nearest pairs first, falls on the screen and its cooldown restarts.
+    """
+    n, m = pos.shape[0], e_pos.shape[0]
+    screening = np.zeros(n, dtype=np.bool_)
+    aim = np.zeros((n, 2))
+    urgency = np.full(m, np.inf)
+    for e in range(m):
+        if not e_tagged[e]:
+            gap = math.hypot(pos[carrier, 0] - e_pos[e, 0], pos[carrier, 1] - e_pos[e, 1])
+            urgency[e] = max(e_cool_left[e], max(gap - tag_radius, 0.0) / v)
+    left = free.copy()
+    for e in np.argsort(urgency, kind="mergesort"):
+        if not np.isfinite(urgency[e]):
+            break
+        best, near = -1, np.inf
+        for i in range(n):
+            if left[i]:
+                d = math.hypot(pos[i, 0] - e_pos[e, 0], pos[i, 1] - e_pos[e, 1])
+                if d < near:
+                    best, near = i, d
+        if best < 0:
+            break
+        left[best] = False
+        screening[best] = True
+        t0, t1 = pos[carrier, 0] - e_pos[e, 0], pos[carrier, 1] - e_pos[e, 1]
+        gap = math.hypot(t0, t1)
+        ahead = min(lead, 0.5 * gap) / max(gap, 1e-9)
+        aim[best, 0], aim[best, 1] = e_pos[e, 0] + ahead * t0, e_pos[e, 1] + ahead * t1
+    return screening, aim
 
 
 @numba.njit(cache=True)
