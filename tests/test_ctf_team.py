@@ -154,6 +154,10 @@ def test_a_lone_runner_does_not_race_a_ready_guard_but_does_a_cooling_one():
     # the guard has just tagged: 50 s of cooldown left, the runner needs about 18 s
     cooling, _ = _obs(blue, red, cooldown=[60.0] * 3 + [10.0, 60.0, 60.0])
     assert _go(cooling, r, [ATTACK, DEFEND, DEFEND])[0]
+    # (a race of one, which ``race_outnumber`` off keeps)
+    r_single = _logic(cooling, r, race_outnumber=False)
+    r_single.configure(cooling, np.array([ATTACK, DEFEND, DEFEND]))
+    assert not r_single.evade.enabled[0]
     # ... but not once the guard's cooldown ends before the runner gets there
     soon, _ = _obs(blue, red, cooldown=[60.0] * 3 + [50.0, 60.0, 60.0])
     assert not _go(soon, r, [ATTACK, DEFEND, DEFEND])[0]
@@ -189,17 +193,33 @@ def test_the_carrier_counts_chasers_coming_back_from_our_side():
 
 def test_runners_that_outnumber_the_ready_guards_go_straight_in():
     """Two runners deep in the enemy half against one ready guard (the other enemy
-    defender's cooldown runs): each guard tags one at most, so neither evades."""
+    defender's cooldown runs): each guard tags one at most, so neither evades. With
+    ``race_escape`` only when the one that grabs can then get home: the third enemy, on
+    its way home tagged, cannot cut it off; ready on our side, level with the line, it
+    can."""
     blue = [(110.0, 20.0), (110.0, 60.0), (20.0, 40.0)]
     red = [(135.0, 40.0), (130.0, 30.0), (30.0, 60.0)]
-    obs, r = _obs(blue, red)
+    tagged = [False] * 5 + [True]
+    obs, r = _obs(blue, red, tagged=tagged)
     two_guards = _logic(obs, r)
     two_guards.configure(obs, np.array([ATTACK, ATTACK, DEFEND]))
     assert two_guards.evade.enabled[:2].all()
-    cooling, _ = _obs(blue, red, cooldown=[60.0] * 4 + [10.0, 60.0])
+    cooling, _ = _obs(blue, red, cooldown=[60.0] * 4 + [10.0, 60.0], tagged=tagged)
     one_guard = _logic(cooling, r)
     one_guard.configure(cooling, np.array([ATTACK, ATTACK, DEFEND]))
     assert not one_guard.evade.enabled[:2].any()
+    chaser, _ = _obs(blue, [(135.0, 40.0), (130.0, 30.0), (75.0, 60.0)],
+                     cooldown=[60.0] * 4 + [10.0, 60.0])
+    cut_off = _logic(chaser, r, race_escape=True)
+    cut_off.configure(chaser, np.array([ATTACK, ATTACK, DEFEND]))
+    assert cut_off.evade.enabled[:2].all()
+    blind = _logic(chaser, r)  # race_escape off by default
+    blind.configure(chaser, np.array([ATTACK, ATTACK, DEFEND]))
+    assert not blind.evade.enabled[:2].any()
+    # without the outnumbering race (``race_outnumber`` off) they keep evading it too
+    single = _logic(cooling, r, race_outnumber=False)
+    single.configure(cooling, np.array([ATTACK, ATTACK, DEFEND]))
+    assert single.evade.enabled[:2].all()
     # without the race (``race`` off) the same runners keep evading the guard
     no_race = _logic(cooling, r, race=False)
     no_race.configure(cooling, np.array([ATTACK, ATTACK, DEFEND]))

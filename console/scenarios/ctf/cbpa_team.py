@@ -117,6 +117,16 @@ class CBPAParams:
     race: bool = param(True,
                        help="runners race the guards (False: only the commit range "
                             "stops a runner's evasion of the guards)")
+    race_outnumber: bool = param(True,
+                                 help="the race also sends runners that outnumber the "
+                                      "ready guards straight in together (the first draws "
+                                      "a tag); False: only a runner that no guard can "
+                                      "meet in time goes")
+    race_escape: bool = param(False,
+                              help="runners that outnumber the guards go in together "
+                                   "only when the one that grabs can then reach a point "
+                                   "of the line before any enemy out of the guard zone "
+                                   "(the chasers) can tag there")
     race_margin: float = param(2.0, tunable=True, unit="s", min=0.0, max=60.0,
                                help="a runner goes in when it reaches grab range this long "
                                     "before enough enemies can tag there (the race)")
@@ -340,16 +350,22 @@ def home_point(obs: TeamObservation, p: CBPAParams, carriers: np.ndarray,
     return home_lanes(obs, p, carriers, tag_radius)[0]
 
 
-def home_lanes(obs: TeamObservation, p: CBPAParams, carriers: np.ndarray,
-               tag_radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`home_point`'s points, (k, 2) m, and each one's time to spare (s), (k,):
-    how much sooner the carrier reaches it than any enemy can tag there (at most
-    ``home_margin``; below 0 every lane is reached first by an enemy)."""
+def _escape_lanes(obs: TeamObservation, p: CBPAParams) -> np.ndarray:
+    """The ``home_lanes`` points along the line (2 m on our side of it), (k, 2) m."""
     W = obs.field[1]
     lanes = np.empty((p.home_lanes, 2))
     lanes[:, 0] = obs.scrimmage_x - 2.0
     lanes[:, 1] = (np.linspace(0.1 * W, 0.9 * W, p.home_lanes) if p.home_lanes > 1
                    else 0.5 * W)
+    return lanes
+
+
+def home_lanes(obs: TeamObservation, p: CBPAParams, carriers: np.ndarray,
+               tag_radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`home_point`'s points, (k, 2) m, and each one's time to spare (s), (k,):
+    how much sooner the carrier reaches it than any enemy can tag there (at most
+    ``home_margin``; below 0 every lane is reached first by an enemy)."""
+    lanes = _escape_lanes(obs, p)
     v = max(float(obs.own_max_speed.max()), 0.1)
     mine = distance(obs.own_position[carriers][:, None, :], lanes[None, :, :]) / v
     # Every untagged enemy, on either side (a chaser on ours crosses back to tag), from
@@ -474,7 +490,10 @@ class CBPATeamLogic:
                                      r.tag_radius, r.grab_radius, r.untag_radius,
                                      p.guard_zone)
         go = _runners_go(obs.own_position, runner & p.race, ready_t, obs.enemy_flag, v,
-                         r.grab_radius, p.race_margin)
+                         r.grab_radius, p.race_margin, p.race_outnumber,
+                         _escape_lanes(obs, p) if p.race_escape else np.zeros((0, 2)),
+                         obs.enemy_position, obs.enemy_tagged, obs.enemy_cooldown_left,
+                         r.tag_radius, p.guard_zone)
         # Evasion of the enemy defenders that could tag an attacker.
         # A screen wants the chaser's tag (it would rather be tagged than the carrier):
         # it evades no one.
@@ -621,13 +640,21 @@ def _enemy_ready_times(e_pos: np.ndarray, e_tagged: np.ndarray, e_cool_left: np.
 @numba.njit(cache=True)
 def _runners_go(pos: np.ndarray, runner: np.ndarray, e_ready_t: np.ndarray,
                 enemy_flag: np.ndarray, v: float, grab_radius: float,
-                margin: float) -> np.ndarray:
+                margin: float, outnumber: bool, lanes: np.ndarray, e_pos: np.ndarray,
+                e_tagged: np.ndarray, e_cool_left: np.ndarray, tag_radius: float,
+                guard_zone: float) -> np.ndarray:
     """Which runners go in (the race), (n,) bool.
 
     Runners, in the order they reach grab range of the enemy flag (at ``v`` m/s), go in
     up to the last one, the j-th, that fewer than j enemies can meet there (their
     :func:`_enemy_ready_times` within its time + ``margin`` s): each enemy tags one
-    runner at most and then cools down, so one of them reaches the flag.
+    runner at most and then cools down, so one of them reaches the flag. Without
+    ``outnumber`` only the first runner races, and only when no enemy can meet it.
+    With ``lanes`` (k, 2) m, points of the line (none: no check), runners that
+    outnumber the guards (j ≥ 1) go only if the j-th, grabbing at its time, can then
+    reach one of them before every untagged enemy farther than ``guard_zone`` (m) from
+    its flag (the chasers; its cooldown ``e_cool_left`` s counted) gets within
+    ``tag_radius`` (m) of it: a grab whose carrier is cut off costs two runners.
     """
     n = pos.shape[0]
     go = np.zeros(n, dtype=np.bool_)
@@ -646,11 +673,38 @@ def _runners_go(pos: np.ndarray, runner: np.ndarray, e_ready_t: np.ndarray,
         for e in range(e_ready_t.shape[0]):
             if e_ready_t[e] <= t_run[order[j]] + margin:
                 meet += 1
-        if meet < j + 1:
+        if meet < j + 1 and (outnumber or j == 0):
+            if j > 0 and lanes.shape[0] > 0 and not _escapes(
+                    t_run[order[j]], enemy_flag, lanes, e_pos, e_tagged, e_cool_left, v,
+                    tag_radius, guard_zone):
+                continue
             last = j
     for j in range(last + 1):
         go[idx[order[j]]] = True
     return go
+
+
+@numba.njit(cache=True)
+def _escapes(t0: float, enemy_flag: np.ndarray, lanes: np.ndarray, e_pos: np.ndarray,
+             e_tagged: np.ndarray, e_cool_left: np.ndarray, v: float, tag_radius: float,
+             guard_zone: float) -> bool:
+    """Whether a carrier leaving the enemy flag (2,) m at ``t0`` s from now reaches one of
+    the ``lanes`` (k, 2) m (at ``v`` m/s) before every chaser — an untagged enemy
+    farther than ``guard_zone`` (m) from its flag — can get within ``tag_radius`` (m)
+    of it with its cooldown full (:func:`_runners_go`)."""
+    for k in range(lanes.shape[0]):
+        mine = t0 + math.hypot(lanes[k, 0] - enemy_flag[0], lanes[k, 1] - enemy_flag[1]) / v
+        theirs = np.inf
+        for e in range(e_pos.shape[0]):
+            if e_tagged[e] or math.hypot(e_pos[e, 0] - enemy_flag[0],
+                                         e_pos[e, 1] - enemy_flag[1]) <= guard_zone:
+                continue
+            reach = max(math.hypot(lanes[k, 0] - e_pos[e, 0],
+                                   lanes[k, 1] - e_pos[e, 1]) - tag_radius, 0.0) / v
+            theirs = min(theirs, max(e_cool_left[e], reach))
+        if theirs > mine:
+            return True
+    return False
 
 
 @numba.njit(cache=True)
