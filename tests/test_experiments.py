@@ -57,6 +57,22 @@ def test_the_ctf_adapter_plays_the_games_cbpa_batch_always_played() -> None:
     assert row["m.grabs"] == old[0].grabs[0] and row["m.tags_allowed"] == old[0].tags[1]
 
 
+def test_the_ctf_adapter_plays_our_team_as_the_runtimes_agents() -> None:
+    """A batch game is the console's game: blue is the runtime's CBPA agents, not the
+    ``CBPATeam`` policy wrapper (whose NOD steps at its decisions: other event times)."""
+    from console.scenarios.ctf.game import make_policy, play_game
+    from console.scenarios.ctf.rules import CTFRules
+
+    rules = CTFRules(duration=60.0)
+    spec = sweep_specs("ctf", {}, seeds=1, seed=0, overrides={"duration": "60"},
+                       reds=["rule-based"])[0]
+    batch = ctf_game_result(run_task(spec)["record"])
+    console = play_game("cbpa", "rule-based", rules, seed=0)
+    wrapper = play_game(make_policy("cbpa"), "rule-based", rules, seed=0)
+    assert console.events != wrapper.events  # the two differ on this seed
+    assert batch.events == console.events and batch.score == console.score
+
+
 def test_set_overrides_reach_the_no_nod_ablation_not_the_fixed_opponents(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """``--set`` gains play on both CBPA sides: the no-NOD ablation is our team with zero

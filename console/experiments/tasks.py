@@ -136,7 +136,7 @@ def _config_object(spec: TaskSpec) -> Any:
 
 def _ctf_game(spec: TaskSpec, extra: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
     from console.scenarios.ctf.cbpa_team import cbpa_params_of
-    from console.scenarios.ctf.game import make_policy, play_game
+    from console.scenarios.ctf.game import play_game
     from console.scenarios.ctf.scenario import rules_of
 
     config = _config_object(spec)
@@ -146,8 +146,11 @@ def _ctf_game(spec: TaskSpec, extra: dict[str, Any]) -> tuple[dict[str, Any], di
     # The config's CBPA parameters (``--set``) reach both CBPA sides: a red ``cbpa`` or
     # ``no-nod`` (the ablation differs from our team only by its zero couplings);
     # ``default``, ``rule-based`` and outside teams keep their own.
-    result = play_game(make_policy(blue, params), red, rules_of(config), seed=spec.seed,
-                       params=params)
+    # Blue goes by name, so our team is the runtime's agents (comms, NOD every tick,
+    # the helm), the one our boats run in the console; ``make_policy(blue)`` would play
+    # the ``CBPATeam`` policy wrapper, which integrates its own NOD at its decisions
+    # and gives other games. An outside ``module:factory`` blue is loaded by ``Game``.
+    result = play_game(blue, red, rules_of(config), seed=spec.seed, params=params)
     record = {**result.to_dict(), "blue": blue, "red": red}
     s, g, c, t, o = result.score, result.grabs, result.captures, result.tags, result.oob
     metrics = {"win": result.winner == "blue", "tie": result.winner == "tie",
