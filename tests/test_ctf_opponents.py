@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from test_ctf_game import _obs
 
+from console.agents.behaviors import avoid_collision
 from console.agents.contacts import Contacts
 from console.agents.ivp import Helm, HelmContext, IvPDomain
-from console.scenarios.ctf.behaviors import KeepIn, Steer
+from console.scenarios.ctf.behaviors import EnemyAvoid, KeepIn, Steer
 from console.scenarios.ctf.opponents import DefaultTeam, RuleBasedTeam
 from console.scenarios.ctf.rules import CTFRules
 
@@ -159,3 +160,39 @@ def test_keep_in_runs_in_the_margin_band_and_turns_boats_back_in():
     assert course[0, east] < course[0, west] == 100.0  # out of the east edge costs
     assert course[1, south] < course[1, north] == 100.0
     assert course[2, west] == 0.0 and course[2, east] == 100.0  # out: west is worthless
+
+
+def test_enemy_avoid_selects_the_threats_once_a_decision_and_anew_when_they_change(monkeypatch):
+    calls = []
+    select = avoid_collision._report_ranges
+
+    def counted(*args):
+        calls.append(1)
+        return select(*args)
+
+    monkeypatch.setattr(avoid_collision, "_report_ranges", counted)
+    evade = EnemyAvoid(pwt_outer_dist=30.0, pwt_inner_dist=10.0, min_util_cpa_dist=5.0,
+                       max_util_cpa_dist=20.0, cpa_horizon_s=10.0)
+    evade.reset(2)
+    evade.set_enabled(np.array([True, True]))
+    pos = np.array([[10.0, 10.0], [100.0, 10.0]])
+    ctx = HelmContext(t=0.0, position=pos, heading=np.zeros(2), speed=np.zeros(2),
+                      speed_max=np.full(2, 2.0), option=np.zeros(2, dtype=np.int64),
+                      contacts=Contacts.empty(2, 2), domain=IvPDomain())
+    # boat 0 has an enemy 10 m north, heading south at it
+    evade.set_threats(np.array([0]), np.array([[10.0, 20.0]]), np.array([180.0]),
+                      np.array([1.0]))
+    agents = np.arange(2)
+    assert list(evade.active(ctx, agents)) == [True, False]
+    grid = evade.objective(ctx, np.array([0])).grid
+    assert len(calls) == 1
+    assert grid.min() < 100.0
+    # new threats on the same context: selected again, and boat 0's gone
+    evade.set_threats(np.array([1]), np.array([[100.0, 25.0]]), np.array([180.0]),
+                      np.array([1.0]))
+    assert list(evade.active(ctx, agents)) == [False, True]
+    assert len(calls) == 2
+    # a new context with the same threats: selected again
+    ctx2 = dataclasses.replace(ctx, t=0.25)
+    assert list(evade.active(ctx2, agents)) == [False, True]
+    assert len(calls) == 3

@@ -216,6 +216,7 @@ class EnemyAvoid(AvoidCollision, _Masked):
         """No threats; every agent off."""
         super().reset(n_agents)
         self.threats = Contacts.empty(n_agents, 2)
+        self._threat_ctx: tuple[HelmContext, Contacts, HelmContext] | None = None
 
     def set_threats(self, owner: np.ndarray, position: np.ndarray, heading: np.ndarray,
                     speed: np.ndarray) -> None:
@@ -234,9 +235,17 @@ class EnemyAvoid(AvoidCollision, _Masked):
             np.zeros(e, dtype=np.int64), np.zeros((e, 2)), np.zeros(e))
 
     def _with_threats(self, ctx: HelmContext) -> HelmContext:
+        """``ctx`` with the threats as its contacts: one context per (helm context,
+        threats), so that :meth:`active` and :meth:`objective` of one decision share
+        avoidance's once-per-context report selection."""
         if self.threats.n_agents != ctx.n_agents:
             self.reset(ctx.n_agents)
-        return ctx.with_contacts(self.threats)
+        memo = self._threat_ctx
+        if memo is not None and memo[0] is ctx and memo[1] is self.threats:
+            return memo[2]
+        threat_ctx = ctx.with_contacts(self.threats)
+        self._threat_ctx = (ctx, self.threats, threat_ctx)
+        return threat_ctx
 
     def active(self, ctx: HelmContext, agents: np.ndarray) -> np.ndarray:
         """Runs for enabled agents with a threat inside ``completed_dist``."""
