@@ -3,6 +3,7 @@ console adapter (conformance check and a short seeded rollout)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -419,3 +420,63 @@ def test_summary_nets_wins_against_losses():
     assert s.net.value == (s.wins - s.losses) / s.games
     assert s.net.ci[0] <= s.net.value <= s.net.ci[1]
     assert "(W − L) / games" in format_table([s])
+
+
+@pytest.mark.parametrize("team", [BLUE_TEAM, RED_TEAM])
+def test_an_observation_sets_every_field_as_its_init(team):
+    r = CTFRules(team_size=2)
+    g = GameState.start(r, np.random.default_rng(0))
+    g.fleet.x[:] = [10.0, 20.0, 150.0, 140.0]
+    g.fleet.y[:] = [5.0, 6.0, 7.0, 8.0]
+    g.fleet.heading[:] = [0.0, 90.0, 271.5, 180.0]
+    g.fleet.speed[:] = [0.5, 1.0, 1.5, 2.0]
+    g.cooldown[:] = [r.tag_cooldown, 1.0, 2.0, r.tag_cooldown]
+    g.tagged[:] = [False, True, False, True]
+    g.has_flag[:] = [True, False, False, False]
+    g.flag_carrier[:] = [-1, 0]
+    g.score[:], g.grabs[:], g.captures[:], g.tags[:] = [3, 4], [5, 6], [1, 2], [7, 8]
+    g.t = 12.5
+    vmax = np.array([2.0, 2.1, 2.2, 2.3])
+    obs = observe(g, r, team, vmax)
+    fields = {f.name for f in dataclasses.fields(TeamObservation)}
+    assert set(vars(obs)) == fields  # every field, nothing else
+    own, enemy = ([0, 1], [2, 3]) if team == BLUE_TEAM else ([2, 3], [0, 1])
+    o, e = team, 1 - team
+    L = r.field_length
+    x = np.array([10.0, 20.0, 150.0, 140.0]) if team == BLUE_TEAM else L - np.array(
+        [10.0, 20.0, 150.0, 140.0])
+    hdg = [0.0, 90.0, 271.5, 180.0] if team == BLUE_TEAM else [0.0, 270.0, 88.5, 180.0]
+    for side, idx in (("own", own), ("enemy", enemy)):
+        assert np.array_equal(getattr(obs, f"{side}_position"),
+                              np.column_stack([x[idx], np.array([5.0, 6.0, 7.0, 8.0])[idx]]))
+        assert np.array_equal(getattr(obs, f"{side}_heading"), np.array(hdg)[idx])
+        assert np.array_equal(getattr(obs, f"{side}_speed"), g.fleet.speed[idx])
+        assert np.array_equal(getattr(obs, f"{side}_tagged"), g.tagged[idx])
+        assert np.array_equal(getattr(obs, f"{side}_has_flag"), g.has_flag[idx])
+        assert np.array_equal(getattr(obs, f"{side}_tag_ready"),
+                              g.cooldown[idx] >= r.tag_cooldown)
+        assert np.array_equal(getattr(obs, f"{side}_cooldown_left"),
+                              r.tag_cooldown - g.cooldown[idx])
+    assert np.array_equal(obs.own_max_speed, vmax[own])
+    flags = r.flags
+    assert np.array_equal(obs.own_flag, [flags[o, 0] if o == BLUE_TEAM else L - flags[o, 0],
+                                         flags[o, 1]])
+    assert np.array_equal(obs.enemy_flag, [flags[e, 0] if o == BLUE_TEAM else L - flags[e, 0],
+                                           flags[e, 1]])
+    assert (obs.own_flag_taken, obs.enemy_flag_taken) == ((False, True) if team == BLUE_TEAM
+                                                          else (True, False))
+    counts = {"score": [3, 4], "grabs": [5, 6], "captures": [1, 2], "tags": [7, 8]}
+    for k, v in counts.items():
+        assert (getattr(obs, f"own_{k}"), getattr(obs, f"enemy_{k}")) == (v[o], v[e])
+        assert type(getattr(obs, f"own_{k}")) is int
+    assert (obs.team, obs.t, obs.time_left, obs.rules) == (team, 12.5, r.duration - 12.5, r)
+    assert obs.field == (r.field_length, r.field_width)
+    assert obs.scrimmage_x == (r.scrimmage_x if team == BLUE_TEAM else L - r.scrimmage_x)
+    # copies: the live state moving on changes nothing in the observation
+    before = obs.own_position.copy()
+    g.fleet.x[:] += 1.0
+    g.tagged[:] = True
+    assert np.array_equal(obs.own_position, before)
+    assert list(obs.own_tagged) == [False, True]  # boats 0, 1 or 2, 3
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        obs.t = 0.0  # type: ignore[misc]

@@ -151,49 +151,92 @@ def observe(state: GameState, rules: CTFRules, team: int,
             max_speed: np.ndarray) -> TeamObservation:
     """What ``team`` sees of ``state``, in its own frame.
 
+    One compiled call (:func:`_observe_fill`) copies and mirrors the state into a few
+    arrays made here; each of the observation's arrays is a contiguous view of one of
+    them (own boats first), so the observation holds copies, not views of the live state.
+
     Args:
         state: the true game state.
         rules: the rules.
         team: 0 blue, 1 red.
         max_speed: top speed of every boat in the game (m/s), (2n,).
     """
-    n = rules.team_size
-    # Index arrays, not slices: the observation holds copies, not views of the live state.
-    own = np.arange(n) if team == BLUE else np.arange(n, 2 * n)
-    enemy = np.arange(n, 2 * n) if team == BLUE else np.arange(n)
-    f = state.fleet
-    pos = np.empty((f.x.shape[0], 2))
-    pos[:, 0] = mirror_x(team, f.x, rules)
-    pos[:, 1] = f.y
-    hdg = mirror_course(team, f.heading)
-    flags = rules.flags
-    own_flag = np.array([mirror_x(team, flags[team, 0], rules), flags[team, 1]])
-    enemy_flag = np.array([mirror_x(team, flags[1 - team, 0], rules), flags[1 - team, 1]])
-    ready = state.cooldown >= rules.tag_cooldown
-    left = rules.tag_cooldown - state.cooldown
-    o, e = team, 1 - team
-    score, grabs = state.score.tolist(), state.grabs.tolist()
-    captures, tags = state.captures.tolist(), state.tags.tolist()
-    carrier = state.flag_carrier.tolist()
-    speed, tagged, has_flag = f.speed, state.tagged, state.has_flag
-    return TeamObservation(
+    n2 = state.team.shape[0]
+    n = n2 // 2
+    pos = np.empty((n2, 2))
+    real = np.empty((4, n2))  # heading, speed, cooldown left, top speed
+    flag = np.empty((3, n2), dtype=np.bool_)  # tagged, has the flag, tag ready
+    homes = np.empty((2, 2))  # own flag, enemy flag
+    counts = np.empty(10, dtype=np.int64)
+    _observe_fill(int(team), state.fleet.rows, state.cooldown, state.tagged, state.has_flag,
+                  np.asarray(max_speed, dtype=float), rules.kernel_values[0],
+                  state.flag_carrier, state.score, state.grabs, state.captures, state.tags,
+                  float(rules.field_length), float(rules.tag_cooldown),
+                  pos, real, flag, homes, counts)
+    c = counts.tolist()
+    obs = object.__new__(TeamObservation)
+    # The frozen dataclass's __init__ sets its 33 fields one object.__setattr__ at a
+    # time; every field is set here (test_an_observation_sets_every_field_as_its_init).
+    obs.__dict__.update(
         team=team, t=state.t, time_left=max(0.0, rules.duration - state.t), rules=rules,
         field=(rules.field_length, rules.field_width),
         scrimmage_x=float(mirror_x(team, rules.scrimmage_x, rules)),
-        own_flag=own_flag, enemy_flag=enemy_flag,
-        own_flag_taken=carrier[o] >= 0,
-        enemy_flag_taken=carrier[e] >= 0,
-        own_position=pos[own], own_heading=hdg[own], own_speed=speed[own],
-        own_tagged=tagged[own], own_has_flag=has_flag[own],
-        own_tag_ready=ready[own], own_cooldown_left=left[own], own_max_speed=max_speed[own],
-        enemy_position=pos[enemy], enemy_heading=hdg[enemy], enemy_speed=speed[enemy],
-        enemy_tagged=tagged[enemy], enemy_has_flag=has_flag[enemy],
-        enemy_tag_ready=ready[enemy], enemy_cooldown_left=left[enemy],
-        own_score=score[o], enemy_score=score[e],
-        own_grabs=grabs[o], enemy_grabs=grabs[e],
-        own_captures=captures[o], enemy_captures=captures[e],
-        own_tags=tags[o], enemy_tags=tags[e],
+        own_flag=homes[0], enemy_flag=homes[1],
+        own_flag_taken=c[8] >= 0, enemy_flag_taken=c[9] >= 0,
+        own_position=pos[:n], own_heading=real[0, :n], own_speed=real[1, :n],
+        own_tagged=flag[0, :n], own_has_flag=flag[1, :n],
+        own_tag_ready=flag[2, :n], own_cooldown_left=real[2, :n], own_max_speed=real[3, :n],
+        enemy_position=pos[n:], enemy_heading=real[0, n:], enemy_speed=real[1, n:],
+        enemy_tagged=flag[0, n:], enemy_has_flag=flag[1, n:],
+        enemy_tag_ready=flag[2, n:], enemy_cooldown_left=real[2, n:],
+        own_score=c[0], enemy_score=c[1], own_grabs=c[2], enemy_grabs=c[3],
+        own_captures=c[4], enemy_captures=c[5], own_tags=c[6], enemy_tags=c[7],
     )
+    return obs
+
+
+@numba.njit(cache=True)
+def _observe_fill(team: int, rows: np.ndarray, cooldown: np.ndarray, tagged: np.ndarray,
+                  has_flag: np.ndarray, max_speed: np.ndarray, flags: np.ndarray,
+                  carrier: np.ndarray, score: np.ndarray, grabs: np.ndarray,
+                  captures: np.ndarray, tags: np.ndarray, length: float,
+                  tag_cooldown: float, pos: np.ndarray, real: np.ndarray, flag: np.ndarray,
+                  homes: np.ndarray, counts: np.ndarray) -> None:
+    """Fill ``team``'s view of a game of 2n boats (blue first), own boats first.
+
+    Reads the fleet's state ``rows`` (x, y, heading, speed first; m, deg, m/s), the
+    boats' ``cooldown`` (s), ``tagged``, ``has_flag`` and ``max_speed`` (m/s), each
+    (2n,), the flag homes ``flags`` (2, 2) m and the per-team counters, each (2,).
+    Fills ``pos`` (2n, 2) m mirrored (x → ``length`` − x for red), ``real`` (4, 2n):
+    heading mirrored (360 − course, mod 360), speed, cooldown left
+    (``tag_cooldown`` − cooldown, s) and top speed; ``flag`` (3, 2n): tagged, has the
+    flag, cooldown full; ``homes`` (2, 2): own flag, enemy flag (m, mirrored); and
+    ``counts`` (10,): score, grabs, captures, tags (own, enemy each), then the carriers
+    of the own and the enemy flag.
+    """
+    n2 = rows.shape[1]
+    n = n2 // 2
+    blue = team == 0
+    o, e = team, 1 - team
+    for j in range(n2):
+        # own boats first: blue's are 0 … n − 1, red's n … 2n − 1
+        b = j if blue else (j + n) % n2
+        x, hdg = rows[0, b], rows[2, b]
+        pos[j, 0] = x if blue else length - x
+        pos[j, 1] = rows[1, b]
+        real[0, j] = hdg if blue else np.mod(360.0 - hdg, 360.0)
+        real[1, j] = rows[3, b]
+        real[2, j] = tag_cooldown - cooldown[b]
+        real[3, j] = max_speed[b]
+        flag[0, j] = tagged[b]
+        flag[1, j] = has_flag[b]
+        flag[2, j] = cooldown[b] >= tag_cooldown
+    for k, t in enumerate((o, e)):
+        homes[k, 0] = flags[t, 0] if blue else length - flags[t, 0]
+        homes[k, 1] = flags[t, 1]
+    for k, arr in enumerate((score, grabs, captures, tags)):
+        counts[2 * k], counts[2 * k + 1] = arr[o], arr[e]
+    counts[8], counts[9] = carrier[o], carrier[e]
 
 
 def guard_station(obs: TeamObservation, radius: float) -> np.ndarray:
