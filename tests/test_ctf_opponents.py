@@ -12,7 +12,7 @@ from test_ctf_game import _obs
 from console.agents.behaviors import avoid_collision
 from console.agents.contacts import Contacts
 from console.agents.ivp import Helm, HelmContext, IvPDomain
-from console.scenarios.ctf.behaviors import EnemyAvoid, KeepIn, Steer
+from console.scenarios.ctf.behaviors import EnemyAvoid, GoTo, KeepIn, Steer
 from console.scenarios.ctf.opponents import DefaultTeam, RuleBasedTeam
 from console.scenarios.ctf.rules import CTFRules
 
@@ -196,3 +196,28 @@ def test_enemy_avoid_selects_the_threats_once_a_decision_and_anew_when_they_chan
     ctx2 = dataclasses.replace(ctx, t=0.25)
     assert list(evade.active(ctx2, agents)) == [False, True]
     assert len(calls) == 3
+
+
+@pytest.mark.parametrize(("targets", "speed"), [
+    ([[1.0, 2.0], [np.nan, 0.0]], 1.0), ([[1.0, 2.0], [3.0, np.inf]], 1.0),
+    ([[1.0, 2.0], [3.0, 4.0]], [1.0, -0.1]), ([[1.0, 2.0], [3.0, 4.0]], [1.0, np.nan]),
+    ([[1.0, 2.0], [3.0, 4.0]], -1.0), ([[1.0, 2.0], [3.0, 4.0]], [1.0, 2.0, 3.0]),
+    ([1.0, 2.0], 1.0)])
+def test_goto_refuses_bad_targets_or_speeds_and_changes_nothing(targets, speed):
+    goto = GoTo("go")
+    goto.set_targets(np.array([[5.0, 6.0], [7.0, 8.0]]), np.array([0.5, 0.0]))
+    with pytest.raises(ValueError, match="must be finite"):
+        goto.set_targets(np.array(targets), speed)
+    assert goto.targets.tolist() == [[5.0, 6.0], [7.0, 8.0]]
+    assert goto.speed.tolist() == [0.5, 0.0]
+
+
+@pytest.mark.parametrize(("course", "speed"), [
+    ([10.0, np.nan], 1.0), ([np.inf, 0.0], 1.0), ([[1.0, 2.0]], 1.0), ([1.0, 2.0], -0.5),
+    ([1.0, 2.0], [1.0, np.nan])])
+def test_steer_refuses_a_bad_course_or_speed_and_changes_nothing(course, speed):
+    steer = Steer()
+    steer.set_command(np.array([10.0, 20.0]), np.array([1.0, 0.0]))
+    with pytest.raises(ValueError, match="must be finite"):
+        steer.set_command(np.array(course), speed)
+    assert steer.course.tolist() == [10.0, 20.0] and steer.speed.tolist() == [1.0, 0.0]

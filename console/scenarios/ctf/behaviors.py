@@ -53,11 +53,21 @@ class _Masked(Behavior):
         return self.enabled[agents]
 
 
+@numba.njit(cache=True)
+def _finite(a: np.ndarray, lowest: float) -> bool:
+    """Every value of ``a`` (any shape) finite and ≥ ``lowest`` (−inf: finite only)."""
+    flat = a.ravel()
+    k = 0
+    while k < flat.shape[0] and np.isfinite(flat[k]) and flat[k] >= lowest:
+        k += 1
+    return k == flat.shape[0]
+
+
 def _speeds(speed: np.ndarray | float, n: int) -> np.ndarray:
     """``speed`` as finite, ≥ 0 (n,) m/s, else ValueError."""
     s = np.array(speed, dtype=float)
     s = np.full(n, s) if s.ndim == 0 else s
-    if s.shape != (n,) or not np.isfinite(s).all() or (s < 0).any():
+    if s.shape != (n,) or not _finite(s, 0.0):
         raise ValueError(f"speed must be finite, ≥ 0 m/s and ({n},), got shape {s.shape}")
     return s
 
@@ -83,7 +93,7 @@ class GoTo(_Masked):
     def set_targets(self, targets: np.ndarray, speed: np.ndarray | float) -> None:
         """Each agent's point (m), (N, 2), and speed (m/s), (N,) or scalar."""
         t = np.array(targets, dtype=float)
-        if t.ndim != 2 or t.shape[1] != 2 or not np.isfinite(t).all():
+        if t.ndim != 2 or t.shape[1] != 2 or not _finite(t, -np.inf):
             raise ValueError(f"targets must be finite (N, 2) m, got shape {t.shape}")
         s = _speeds(speed, t.shape[0])
         if t.shape[0] != self.n_agents:
@@ -116,7 +126,7 @@ class Steer(_Masked):
     def set_command(self, course: np.ndarray, speed: np.ndarray) -> None:
         """Each agent's course (nautical deg) and speed (m/s), each (N,)."""
         c = np.array(course, dtype=float)
-        if c.ndim != 1 or not np.isfinite(c).all():
+        if c.ndim != 1 or not _finite(c, -np.inf):
             raise ValueError(f"course must be finite (N,) deg, got shape {c.shape}")
         s = _speeds(speed, c.shape[0])
         if c.shape[0] != self.n_agents:

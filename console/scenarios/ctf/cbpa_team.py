@@ -459,7 +459,7 @@ class CBPATeamLogic:
         attacking = (option == ATTACK) & ~obs.own_tagged
         defending = (option == DEFEND) & ~obs.own_tagged
         # return home when tagged
-        self.home.set_targets(np.broadcast_to(obs.own_flag, (obs.n_own, 2)), vmax)
+        self.home.set_targets(_at_every(obs.own_flag, obs.n_own), vmax)
         self.home.set_enabled(obs.own_tagged)
         # attack: the enemy flag, or home over the line round the defenders with it
         target = _attack_targets(obs.own_position, obs.own_has_flag, attacking,
@@ -534,9 +534,16 @@ class CBPATeamLogic:
         self.intercept.set_enabled(defending & chasing)
         station = guard_station(obs, p.guard_radius)
         slow = distance(obs.own_position, station) < 4.0
-        self.guard.set_targets(np.broadcast_to(station, (obs.n_own, 2)),
+        self.guard.set_targets(_at_every(station, obs.n_own),
                                np.where(slow, 0.3, p.guard_speed))
         self.guard.set_enabled(defending & ~chasing)
+
+
+def _at_every(point: np.ndarray, n: int) -> np.ndarray:
+    """``point`` (2,) m for each of ``n`` boats, (n, 2) m (a new array)."""
+    out = np.empty((n, 2))
+    out[:] = point
+    return out
 
 
 @numba.njit(cache=True)
