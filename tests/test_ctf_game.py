@@ -480,3 +480,10 @@ def test_an_observation_sets_every_field_as_its_init(team):
     assert list(obs.own_tagged) == [False, True]  # boats 0, 1 or 2, 3
     with pytest.raises(dataclasses.FrozenInstanceError):
         obs.t = 0.0  # type: ignore[misc]
+
+
+def test_an_observation_refuses_top_speeds_of_the_wrong_size():
+    r = CTFRules(team_size=2)
+    g = GameState.start(r, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="max_speed must be"):
+        observe(g, r, BLUE_TEAM, np.full(3, 2.0))

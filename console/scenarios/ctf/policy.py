@@ -161,15 +161,19 @@ def observe(state: GameState, rules: CTFRules, team: int,
         team: 0 blue, 1 red.
         max_speed: top speed of every boat in the game (m/s), (2n,).
     """
-    n2 = state.team.shape[0]
+    n2 = state.fleet.rows.shape[1]
     n = n2 // 2
+    vmax = np.asarray(max_speed, dtype=float)
+    if vmax.shape != (n2,) or n2 != 2 * rules.team_size:
+        raise ValueError(f"max_speed must be ({2 * rules.team_size},) m/s and the game "
+                         f"{2 * rules.team_size} boats, got {vmax.shape} and {n2}")
     pos = np.empty((n2, 2))
     real = np.empty((4, n2))  # heading, speed, cooldown left, top speed
     flag = np.empty((3, n2), dtype=np.bool_)  # tagged, has the flag, tag ready
     homes = np.empty((2, 2))  # own flag, enemy flag
     counts = np.empty(10, dtype=np.int64)
     _observe_fill(int(team), state.fleet.rows, state.cooldown, state.tagged, state.has_flag,
-                  np.asarray(max_speed, dtype=float), rules.kernel_values[0],
+                  vmax, rules.kernel_values[0],
                   state.flag_carrier, state.score, state.grabs, state.captures, state.tags,
                   float(rules.field_length), float(rules.tag_cooldown),
                   pos, real, flag, homes, counts)
