@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import pytest
+
 from console.cli.evaluate import format_summary, summarize, team_figures
 
 
@@ -46,3 +50,15 @@ def test_team_figures_read_sizes_one_boat_teams_and_matches() -> None:
     assert t["one_boat_teams"] == 2 and t["one_boat_teams_with_more_within_j_max"] == 1
     assert t["one_boat_teams_known_s"] == [2.5]
     assert t["matched_with_team"] == 3 and t["match_rate_with_team"] == 3 / 4
+
+
+def test_hvu_refuses_a_set_of_a_key_its_studies_set_themselves(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--set battery_inputs=false`` would turn the battery study's on/off pair into
+    off/off; it is refused before anything runs, with the key named."""
+    from console.cli import main
+
+    code = main(["evaluate", "hvu", "--seeds", "1", "--set", "battery_inputs=false",
+                 "--out", str(tmp_path / "r.json")])
+    assert code == 2 and "--set battery_inputs" in capsys.readouterr().err
+    assert not (tmp_path / "r.json").exists()

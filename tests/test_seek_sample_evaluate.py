@@ -47,6 +47,26 @@ def test_jobs_default_to_the_shipped_mission_and_pair_allocations_by_seed() -> N
     assert len(calm) == 4
 
 
+def test_set_reaches_every_run_and_a_studys_own_key_is_refused() -> None:
+    """``--set`` overrides go into every run of both studies (they were silently dropped);
+    a key a study sets itself (the allocation it compares, the storms of the migration
+    study) would hold in some runs and not others, so it is refused."""
+    import pytest
+
+    from console.cli import CLIError
+
+    jobs = seek_sample_jobs(_args(overrides=["couplings=tuned", "gamma=0.02"]))
+    assert len(jobs) == 6
+    assert all(j[3]["couplings"] == "tuned" and j[3]["gamma"] == "0.02" for j in jobs)
+    assert {j[3]["allocation"] for j in jobs if j[0].startswith("allocation")} == {
+        "cbpa", "kemna"}
+    for key in ("allocation=kemna", "storms=false", "dynamic_attention=true"):
+        with pytest.raises(CLIError, match=key.split("=")[0]):
+            seek_sample_jobs(_args(overrides=[key]))
+    with pytest.raises(CLIError, match="KEY=VALUE"):
+        seek_sample_jobs(_args(overrides=["gamma"]))
+
+
 def test_summary_pairs_by_seed_and_counts_migrations() -> None:
     results = [_alloc("cbpa", 0, 0.5, 1500.0), _alloc("kemna", 0, 0.75, None),
                _alloc("cbpa", 1, 0.75, 1500.0), _alloc("kemna", 1, 0.5, 1490.0),

@@ -72,7 +72,9 @@ def register(p: argparse.ArgumentParser) -> None:
                    help="seek_sample allocation study: blooms in both zones (shipped) or only "
                         "in the start zone")
     p.add_argument("--set", dest="overrides", action="append", default=[],
-                   metavar="KEY=VALUE", help="hvu: override a mission parameter in every run")
+                   metavar="KEY=VALUE",
+                   help="override a mission parameter in every run (hvu, seek_sample); a "
+                        "key a study sets itself is refused")
     p.add_argument("--out", default=None,
                    help="results JSON (default runs/evaluate-<scenario>.json)")
     p.add_argument("--store", default=None,
@@ -95,7 +97,7 @@ def evaluate(args: argparse.Namespace) -> int:
                                                       and args.workers < 1)
             or args.duration <= 0):
         raise CLIError("seeds, workers and duration must be positive")
-    common = _overrides(args.overrides)
+    common = _common_overrides(args, ("battery_inputs", "scripted_intruders"))
     jobs: list[tuple[str, int, float, dict[str, str]]] = []
     # Paired on/off seeds first, so a run cut short still holds whole battery pairs.
     for s in range(max(args.seeds, args.battery_seeds)):
@@ -121,6 +123,19 @@ def evaluate(args: argparse.Namespace) -> int:
     print(format_summary(summary))
     print(f"wrote {out}")
     return 0
+
+
+def _common_overrides(args: argparse.Namespace, own: Sequence[str]) -> dict[str, str]:
+    """``--set`` for every run of an evaluation; a key in ``own`` (one the studies set
+    themselves, e.g. the allocation a study compares) is refused: it would be silently
+    overwritten in some runs and not in others."""
+    common = _overrides(getattr(args, "overrides", None) or [])
+    clash = sorted(set(common) & set(own))
+    if clash:
+        raise CLIError(f"--set {', '.join(clash)}: the evaluation's studies set "
+                       f"{'it' if len(clash) == 1 else 'them'} themselves "
+                       f"({', '.join(own)} are the studies' own)")
+    return common
 
 
 def _overrides(pairs: list[str]) -> dict[str, str]:
@@ -223,7 +238,9 @@ SeekJob = tuple[str, int, float, dict[str, str], float | None]
 def seek_sample_jobs(args: argparse.Namespace) -> list[SeekJob]:
     """The runs of both studies: allocation pairs seed by seed (so that an interrupted
     evaluation still holds whole pairs), then the migration pairs."""
-    world = {}
+    common = _common_overrides(args, ("allocation", "storms", "bloom_zones",
+                                      "dynamic_attention"))
+    world = dict(common)
     if args.storms == "off":
         world["storms"] = "false"
     if args.bloom_zones == "start":
@@ -234,7 +251,7 @@ def seek_sample_jobs(args: argparse.Namespace) -> list[SeekJob]:
                  for alloc in ("cbpa", "kemna")]
     for s in range(args.migration_seeds):
         jobs += [(f"migration_dynamic_{dyn}", s, args.migration_window,
-                  {"storms": "false", "dynamic_attention": dyn}, args.signal_at)
+                  {**common, "storms": "false", "dynamic_attention": dyn}, args.signal_at)
                  for dyn in ("true", "false")]
     return jobs
 
@@ -257,7 +274,8 @@ def evaluate_seek_sample(args: argparse.Namespace) -> int:
         "args": {"seeds": args.seeds, "duration": args.duration, "storms": args.storms,
                  "bloom_zones": args.bloom_zones, "migration_seeds": args.migration_seeds,
                  "signal_at": args.signal_at, "migration_window": args.migration_window,
-                 "workers": args.workers, "engine": args.engine, "address": args.address},
+                 "workers": args.workers, "engine": args.engine, "address": args.address,
+                 "overrides": _overrides(args.overrides)},
         "runs": results}, indent=1))
     print(format_seek_sample(summary))
     print(f"wrote {out}")
