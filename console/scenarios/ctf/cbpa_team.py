@@ -49,7 +49,7 @@ from console.agents.ivp import Behavior, Helm, HelmContext, IvPDomain
 from console.agents.nod import AgentParams, GraphCoupling, NODParams, nod_step
 from console.scenarios.config import nod_param, param
 from console.scenarios.ctf.behaviors import EnemyAvoid, GoTo, KeepIn
-from console.scenarios.ctf.policy import TeamObservation, guard_station
+from console.scenarios.ctf.policy import TeamObservation, guard_station, nearest_free
 from console.scenarios.ctf.rules import CTFRules, distance
 
 OPTIONS = ("attack", "defend")
@@ -602,12 +602,7 @@ def _screen_aims(pos: np.ndarray, free: np.ndarray, carrier: int, e_pos: np.ndar
     for e in np.argsort(urgency, kind="mergesort"):
         if not np.isfinite(urgency[e]):
             break
-        best, near = -1, np.inf
-        for i in range(n):
-            if left[i]:
-                d = math.hypot(pos[i, 0] - e_pos[e, 0], pos[i, 1] - e_pos[e, 1])
-                if d < near:
-                    best, near = i, d
+        best, _ = nearest_free(pos, left, e_pos[e, 0], e_pos[e, 1])
         if best < 0:
             break
         left[best] = False

@@ -28,7 +28,7 @@ import numba
 import numpy as np
 
 from console.scenarios.ctf.cbpa_team import CBPAParams, CBPATeam
-from console.scenarios.ctf.policy import TeamObservation, TeamPolicy, guard_point
+from console.scenarios.ctf.policy import TeamObservation, TeamPolicy, guard_point, nearest_free
 from console.scenarios.ctf.rules import CTFRules
 
 
@@ -339,12 +339,7 @@ def _rule_based_act(pos: np.ndarray, heading: np.ndarray, max_speed: np.ndarray,
     for i in range(n):
         if role[i] != DEFEND:
             continue
-        best, gap = -1, np.inf
-        for e in range(m):
-            if free[e]:
-                d = math.hypot(e_pos[e, 0] - pos[i, 0], e_pos[e, 1] - pos[i, 1])
-                if d < gap:
-                    best, gap = e, d
+        best, gap = nearest_free(e_pos, free, pos[i, 0], pos[i, 1])
         if best < 0:
             ax, ay = guard[0], guard[1]
             if math.hypot(ax - pos[i, 0], ay - pos[i, 1]) < 3.0:

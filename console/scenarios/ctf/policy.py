@@ -252,6 +252,20 @@ def guard_station(obs: TeamObservation, radius: float) -> np.ndarray:
 
 
 @numba.njit(cache=True)
+def nearest_free(points: np.ndarray, free: np.ndarray, x: float, y: float
+                 ) -> tuple[int, float]:
+    """The nearest of ``points`` (k, 2) m with ``free`` (k,) set to (x, y) m, and its
+    distance (m); (−1, inf) if none is free. Ties go to the lower index."""
+    best, near = -1, np.inf
+    for i in range(points.shape[0]):
+        if free[i]:
+            d = math.hypot(points[i, 0] - x, points[i, 1] - y)
+            if d < near:
+                best, near = i, d
+    return best, near
+
+
+@numba.njit(cache=True)
 def guard_point(enemy_position: np.ndarray, enemy_tagged: np.ndarray, own_flag: np.ndarray,
                 enemy_flag: np.ndarray, radius: float) -> np.ndarray:
     """The point ``radius`` (m) from ``own_flag`` (2,) toward the nearest untagged enemy
