@@ -169,6 +169,19 @@ def test_legend_shows_each_kind_of_intruder_in_its_map_colour() -> None:
         assert label in html and color in html
 
 
+def test_legend_items_wrap_whole() -> None:
+    """A narrow panel breaks the legend between items, never inside one ("comm range"
+    used to wrap after "comm"): every chip and its label sit in one nowrap span."""
+    import re
+
+    html = panels.legend_html(["attack", "defend"], ["#ff9900", "#229944"])
+    units = re.findall(r'<span class="cbpa-nowrap">(.*?</span>[^<]*)</span>', html)
+    labels = [re.sub(r"<[^>]+>", "", u).strip() for u in units]
+    assert labels == ["attack", "defend", "undecided (pale)", "stale (link lost)",
+                      "no link", "hold", "isolated", "comm range"]
+    assert all(u.startswith('<span class="cbpa-swatch') for u in units)
+
+
 def test_plot_axes_write_ticks_in_a_margin() -> None:
     from console.server.ui import axes
 

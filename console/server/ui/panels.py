@@ -105,9 +105,12 @@ def legend_html(options: list[str], colors: list[str], *,
              f"{swatch(css(MARK_ISOLATED), shape='round')}isolated",
              f"{swatch(css(RING_COLOR), shape='round')}comm range"]
     rows = [items, objects, marks] if objects else [items, marks]
+    # Each item (chip and label) is one unbreakable unit: a narrow panel wraps a row
+    # between items, never inside a label or between a chip and its label.
     return ('<div class="cbpa" data-testid="legend">' + "".join(
-        f'<div{" class=cbpa-soft" if k else ""}>' + " &nbsp; ".join(r) + "</div>"
-        for k, r in enumerate(rows)) + "</div>")
+        f'<div{" class=cbpa-soft" if k else ""}>'
+        + " &nbsp; ".join(f'<span class="cbpa-nowrap">{item}</span>' for item in r)
+        + "</div>" for k, r in enumerate(rows)) + "</div>")
 
 
 def status_html(snap: dict[str, Any]) -> str:
