@@ -38,7 +38,7 @@ stages, timed in other batches, leave of it.
     python benchmarks/bench_tick.py [--quick] [--cpu] [--split] [--kernels]
 
 ``--split`` adds a line per case with the helm's parts per tick: the scenario's
-``configure_helm``, each behaviour (``active`` + ``objective``) and the solve (their
+``configure_helm``, each behaviour (``active`` + ``objective``, or its ``aim``) and the solve (their
 own timers: they also count inside the ``helm`` stage).
 
 ``--kernels`` adds a line per case with the time per tick spent inside the compiled
@@ -108,7 +108,8 @@ def _stage_times(sim: Simulation, ticks: int, split: dict[str, float] | None = N
     """Seconds per tick over ``ticks`` ticks, and per stage (s per tick).
 
     ``split``: also add to it the helm's parts, s per tick: the scenario's
-    ``configure_helm``, each behaviour (``active`` + ``objective``) and the solve.
+    ``configure_helm``, each behaviour (``active`` + ``objective``, or ``aim`` for a
+    steering behaviour) and the solve.
     """
     acc: dict[str, float] = defaultdict(float)
     sc = sim.scenario
@@ -117,7 +118,10 @@ def _stage_times(sim: Simulation, ticks: int, split: dict[str, float] | None = N
                (sim, "_agents_update", "nod"), (sc, "configure_helm", "helm"),
                (sim.helm, "decide", "helm"), (sim.backend, "step", "dyn")]
     parts: dict[str, float] = defaultdict(float)
-    inner = [(b, name, b.name) for b in sim.helm.behaviors for name in ("active", "objective")]
+    # A steering behaviour hands the helm its aim instead of an objective (a tree from
+    # before the aims has no ``steers``).
+    inner = [(b, name, b.name) for b in sim.helm.behaviors
+             for name in ("active", "aim" if getattr(b, "steers", False) else "objective")]
     inner += [(sc, "configure_helm", "configure"), (helm_module, "solve_terms", "solve")]
     undo: list[tuple[object, str, dict[str, Any]]] = []
 

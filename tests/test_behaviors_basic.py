@@ -365,7 +365,7 @@ def test_a_steering_objective_is_immutable_and_checks_its_targets() -> None:
         obj.course[0, 0] = 1.0  # the rendered parts are not the solver's input
     with pytest.raises(ValueError, match="targets"):
         steer_toward(ctx, np.arange(2), np.zeros((3, 2)), 1.0)
-    with pytest.raises(ValueError, match="course_deg"):
+    with pytest.raises(ValueError, match="targets must be finite"):
         steer_toward(ctx, np.arange(2), np.array([[1.0, 1.0], [np.nan, 0.0]]), 1.0)
     with pytest.raises(ValueError, match="speed"):
         steer_toward(ctx, np.arange(2), np.ones((2, 2)), np.array([1.0, np.inf]))

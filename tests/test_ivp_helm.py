@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from console.agents.behaviors import SteeringBehavior
 from console.agents.contacts import Contacts
 from console.agents.ivp import (
     Behavior,
@@ -16,6 +17,7 @@ from console.agents.ivp import (
     Objective,
     solve,
 )
+from console.agents.ivp.steer import Aim
 
 SETTINGS = settings(max_examples=30, deadline=None, derandomize=True)
 
@@ -132,3 +134,96 @@ def test_helm_rejects_bad_configuration():
     with pytest.raises(ValueError, match="position"):
         HelmContext(0.0, np.zeros((2, 3)), np.zeros(2), np.zeros(2), np.ones(2),
                     np.zeros(2, int), Contacts.empty(2), domain)
+
+
+class FixedAim(SteeringBehavior):
+    """Hands the helm fixed per-agent targets (an aim) and records who asked."""
+
+    def __init__(self, name: str, priority: float, targets: np.ndarray,
+                 speed: np.ndarray, capture: float | None, basewidth: float) -> None:
+        super().__init__(name, priority)
+        self.targets, self.speed = targets, speed
+        self.capture, self.basewidth = capture, basewidth
+        self.asked: list[np.ndarray] = []
+
+    def aim(self, ctx: HelmContext, agents: np.ndarray) -> Aim:
+        self.asked.append(agents.copy())
+        return Aim(self.targets[agents], self.speed[agents], capture_radius=self.capture,
+                   course_basewidth_deg=self.basewidth)
+
+
+@SETTINGS
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 6),
+       kinds=st.lists(st.sampled_from(["aim", "sum", "grid"]), min_size=1, max_size=4))
+def test_a_steering_behaviours_aim_decides_as_its_objective(seed, n, kinds):
+    # The helm hands the solve each steering behaviour's aim, which the compiled solve
+    # completes with the agents' positions and top speeds; the decision is the solve of
+    # the objectives the same behaviours give (objective(): the aim's steering rows),
+    # bit for bit, beside other kinds of objective and with agents inside the capture.
+    rng = np.random.default_rng(seed)
+    domain = IvPDomain(36, 6)
+    A = rng.integers(0, 2, (2, len(kinds)))
+    A[:, 0] = 1
+    behaviors: list[Behavior] = []
+    for q, k in enumerate(kinds):
+        if k == "aim":
+            behaviors.append(FixedAim(
+                f"b{q}", float(rng.integers(1, 5)), rng.uniform(-60, 60, (n, 2)),
+                rng.uniform(-0.5, 3.0, n), [None, 30.0][int(rng.integers(0, 2))],
+                float(rng.uniform(10, 180))))
+        else:
+            behaviors.append(FixedBehavior(f"b{q}", float(rng.integers(1, 5)),
+                                           _random_full(rng, k, n, domain)))
+    helm = Helm(domain, behaviors, A)
+    option = rng.integers(0, 2, n)
+    ctx = HelmContext(t=0.0, position=rng.uniform(-50, 50, (n, 2)),
+                      heading=rng.uniform(0, 360, n), speed=np.zeros(n),
+                      speed_max=rng.uniform(0.5, 2.5, n), option=option,
+                      contacts=Contacts.empty(n), domain=domain)
+    res = helm.decide(ctx)
+    for q, b in enumerate(behaviors):  # asked only where the behaviour runs
+        if isinstance(b, FixedAim):
+            np.testing.assert_array_equal(b.asked[0] if b.asked else np.zeros(0, int),
+                                          np.flatnonzero(res.active[:, q]))
+    for i in range(n):  # each agent: the solve of its running behaviours' objectives
+        ran = [b for q, b in enumerate(behaviors) if res.active[i, q]]
+        ref = solve(domain, [b.objective(ctx, np.array([i])) for b in ran],
+                    np.array([[b.priority for b in ran]]), ctx.speed_max[[i]])
+        assert (res.course[i], res.speed[i], res.utility[i]) == (
+            ref.course[0], ref.speed[0], ref.utility[0])
+    for i in range(n):  # the inspector renders the aims as the same objective
+        assert helm.inspect(ctx, i).decision == (res.course[i], res.speed[i])
+
+
+def test_an_aim_that_is_not_finite_or_not_an_aim_is_refused_by_name():
+    domain = IvPDomain(8, 3)
+    rng = np.random.default_rng(0)
+    ctx = _ctx(domain, np.zeros(2, dtype=int), rng)
+    good = FixedAim("good", 1.0, np.ones((2, 2)), np.ones(2), None, 180.0)
+    for targets, speed, what in ((np.array([[0.0, 1.0], [np.nan, 0.0]]), np.ones(2),
+                                  "targets must be finite"),
+                                 (np.ones((2, 2)), np.array([1.0, np.inf]),
+                                  "speed must be finite")):
+        bad = FixedAim("bad", 1.0, targets, speed, None, 180.0)
+        helm = Helm(domain, [good, bad], np.ones((1, 2)))
+        with pytest.raises(ValueError, match=f"behaviour 'bad': {what}"):
+            helm.decide(ctx)
+        with pytest.raises(ValueError, match=what):
+            bad.objective(ctx, np.arange(2))
+
+    class Wrong(FixedAim):
+        def aim(self, ctx: HelmContext, agents: np.ndarray) -> Aim:
+            return Objective.of_course(np.zeros((len(agents), 8)))  # not an Aim
+
+    helm = Helm(domain, [Wrong("wrong", 1.0, np.ones((2, 2)), np.ones(2), None, 1.0)],
+                np.ones((1, 1)))
+    with pytest.raises(ValueError, match="'wrong': aim\\(\\) returned Objective"):
+        helm.decide(ctx)
+    with pytest.raises(ValueError, match="targets must be"):
+        Aim(np.ones(2), 1.0)
+    with pytest.raises(ValueError, match="speed must be a scalar"):
+        Aim(np.ones((3, 2)), np.ones(2))
+    with pytest.raises(ValueError, match="course_basewidth_deg"):
+        Aim(np.ones((3, 2)), 1.0, course_basewidth_deg=-1.0)
+    with pytest.raises(AttributeError, match="immutable"):
+        Aim(np.ones((3, 2)), 1.0).capture = 2.0  # type: ignore[misc]

@@ -2,7 +2,7 @@
 :class:`console.agents.ivp.Behavior`."""
 
 from console.agents.behaviors._cells import Region
-from console.agents.behaviors._common import steer_course, steer_toward
+from console.agents.behaviors._common import SteeringBehavior, steer_course, steer_toward
 from console.agents.behaviors.avoid_collision import AvoidCollision
 from console.agents.behaviors.intercept import Intercept
 from console.agents.behaviors.loiter import Loiter
@@ -20,6 +20,7 @@ __all__ = [
     "MoveToRegion",
     "OpRegion",
     "Region",
+    "SteeringBehavior",
     "Trail",
     "Voronoi",
     "VoronoiSearch",

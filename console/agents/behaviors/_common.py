@@ -8,14 +8,15 @@ speed (linear down to 0 a full ``speed_max`` away), each 0..50 so the sum is 0..
 
 from __future__ import annotations
 
+import abc
 import math
 
 import numba
 import numpy as np
 
-from console.agents.ivp import HelmContext, Objective
+from console.agents.ivp import Behavior, HelmContext, Objective
 from console.agents.ivp.steer import HALF as HALF  # re-exported: the peaks' height
-from console.agents.ivp.steer import STEER_COLUMNS, _set_steer_row
+from console.agents.ivp.steer import STEER_COLUMNS, Aim, _set_steer_row
 
 
 def steer_course(
@@ -46,8 +47,17 @@ def steer_course(
             else np.ascontiguousarray(arrived, dtype=np.bool_))
     if arrived is not None and stop.shape != (k,):
         raise ValueError(f"arrived must be ({k},) bool, got shape {stop.shape}")
-    return _steering(ctx, vmax, _NONE_2D, _NONE_2D, _rows(course_deg, k, "course_deg"),
-                     _rows(speed, k, "speed"), course_basewidth_deg, -1.0, stop)
+    bw = float(course_basewidth_deg)
+    if not (math.isfinite(bw) and bw >= 0):
+        raise ValueError(f"course_basewidth_deg must be finite and ≥ 0, got {bw}")
+    # The rows are made here and filled by the kernel (an array a compiled call returns
+    # costs more to hand back than to make).
+    rows = np.empty((k, STEER_COLUMNS))
+    fault = _steer_rows(vmax, _rows(course_deg, k, "course_deg"), _rows(speed, k, "speed"),
+                        bw, stop, rows)
+    if fault:
+        raise ValueError("course_deg must be finite" if fault == 1 else "speed must be finite")
+    return Objective.steering(rows, ctx.domain)
 
 
 def _rows(a: np.ndarray | float, k: int, name: str) -> np.ndarray:
@@ -58,50 +68,23 @@ def _rows(a: np.ndarray | float, k: int, name: str) -> np.ndarray:
     return v
 
 
-_NONE_2D = np.zeros((0, 2))
 _NONE_BOOL = np.zeros(0, dtype=np.bool_)
 
 
-def _steering(ctx: HelmContext, vmax: np.ndarray, own: np.ndarray, targets: np.ndarray,
-              course_deg: np.ndarray, speed: np.ndarray, course_basewidth_deg: float,
-              capture: float, arrived: np.ndarray) -> Objective:
-    """The steering objective of :func:`steer_course` / :func:`steer_toward` (their
-    arguments as :func:`_steer_rows` takes them), or ValueError naming the bad input."""
-    bw = float(course_basewidth_deg)
-    if not (math.isfinite(bw) and bw >= 0):
-        raise ValueError(f"course_basewidth_deg must be finite and ≥ 0, got {bw}")
-    # The rows are made here and filled by the kernel (an array a compiled call returns
-    # costs more to hand back than to make).
-    rows = np.empty((vmax.shape[0], STEER_COLUMNS))
-    fault = _steer_rows(vmax, own, targets, course_deg, speed, bw, capture, arrived, rows)
-    if fault:
-        raise ValueError("course_deg must be finite" if fault == 1 else "speed must be finite")
-    return Objective.steering(rows, ctx.domain)
-
-
 @numba.njit(cache=True)
-def _steer_rows(vmax: np.ndarray, own: np.ndarray, targets: np.ndarray,
-                course_deg: np.ndarray, speed: np.ndarray, course_bw: float,
-                capture: float, arrived: np.ndarray, rows: np.ndarray) -> int:
+def _steer_rows(vmax: np.ndarray, course_deg: np.ndarray, speed: np.ndarray,
+                course_bw: float, arrived: np.ndarray, rows: np.ndarray) -> int:
     """Fill ``rows`` (k, 5), the steering rows of k agents of top speeds ``vmax`` (m/s),
-    (k,).
+    (k,), wanting course_deg (one or k values, deg).
 
-    The wanted course is the nautical bearing (deg, [0, 360)) from own[i] to
-    targets[i] (m) when those are given ((k, 2); else (0, 2)), else course_deg (one or
-    k values, deg). An agent has arrived if arrived[i] (when given, (k,) bool), or
-    within ``capture`` (m, when ≥ 0) of its target. The summit is speed (one or k
-    values, m/s) clipped to [0, vmax[i]], 0 if arrived. Returns 0, or 1 (a course) or 2
-    (a speed) not finite, the rows then partly filled.
+    An agent has arrived if arrived[i] (when given, (k,) bool). The summit is speed (one
+    or k values, m/s) clipped to [0, vmax[i]], 0 if arrived. Returns 0, or 1 (a course)
+    or 2 (a speed) not finite, the rows then partly filled.
     """
     k = vmax.shape[0]
     for i in range(k):
-        if targets.shape[0]:
-            dx, dy = targets[i, 0] - own[i, 0], targets[i, 1] - own[i, 1]
-            want = np.mod(np.degrees(np.arctan2(dx, dy)), 360.0)
-            stop = capture >= 0.0 and np.hypot(dx, dy) <= capture
-        else:
-            want = course_deg[0] if course_deg.shape[0] == 1 else course_deg[i]
-            stop = arrived.shape[0] > 0 and arrived[i]
+        want = course_deg[0] if course_deg.shape[0] == 1 else course_deg[i]
+        stop = arrived.shape[0] > 0 and arrived[i]
         v = speed[0] if speed.shape[0] == 1 else speed[i]
         if not np.isfinite(want):
             return 1
@@ -121,7 +104,9 @@ def steer_toward(
     course_basewidth_deg: float = 180.0,
     capture_radius: float | None = None,
 ) -> Objective:
-    """:func:`steer_course` at the bearing from each agent to its target point.
+    """:func:`steer_course` at the bearing from each agent to its target point: the
+    objective of an :class:`~console.agents.ivp.steer.Aim` (what a
+    :class:`SteeringBehavior` hands the helm instead).
 
     Args:
         ctx: the helm context (reads rows ``agents`` of position and speed_max).
@@ -132,17 +117,35 @@ def steer_toward(
         capture_radius: within this distance (m) of its target an agent stops and has
             no course preference; None: never.
     """
-    vmax = ctx.speed_max[agents]
-    k = vmax.shape[0]
+    k = len(agents)
     aim = np.asarray(targets, dtype=float)
     if aim.shape != (k, 2):
         raise ValueError(f"targets must be ({k}, 2) positions in m, got shape {aim.shape}")
-    capture = -1.0 if capture_radius is None else float(capture_radius)
-    return _steering(ctx, vmax, ctx.position[agents], aim, _NONE_1D,
-                     _rows(speed, k, "speed"), course_basewidth_deg, capture, _NONE_BOOL)
+    return Aim(aim, speed, capture_radius=capture_radius,
+               course_basewidth_deg=course_basewidth_deg).objective(
+        ctx.position[agents], ctx.speed_max[agents], ctx.domain)
 
 
-_NONE_1D = np.zeros(0)
+class SteeringBehavior(Behavior):
+    """A behaviour whose objective is to steer toward a point an agent: it hands the
+    helm an :class:`~console.agents.ivp.steer.Aim` (:meth:`aim`), five numbers an agent
+    that the helm's one compiled solve completes and evaluates, instead of an objective.
+
+    Subclasses implement :meth:`aim`; :meth:`objective` is that aim's steering
+    objective (:func:`steer_toward`), for whoever wants one (tests, the inspector).
+    """
+
+    steers = True
+
+    @abc.abstractmethod
+    def aim(self, ctx: HelmContext, agents: np.ndarray) -> Aim:
+        """The aim of the agents ``agents`` (k,), one row each, in order."""
+
+    def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
+        """The steering objective of :meth:`aim`."""
+        agents = np.asarray(agents, dtype=np.int64)
+        return self.aim(ctx, agents).objective(ctx.position[agents], ctx.speed_max[agents],
+                                               ctx.domain)
 
 
 def check_positive(name: str, value: float, *, allow_zero: bool = False) -> float:

@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from console.agents.behaviors._common import check_positive, steer_toward
+from console.agents.behaviors._common import SteeringBehavior, check_positive
 from console.agents.behaviors._geometry import heading_unit
 from console.agents.behaviors.trail import TargetTrack
-from console.agents.ivp import Behavior, HelmContext, Objective
+from console.agents.ivp import HelmContext
+from console.agents.ivp.steer import Aim
 
 
-class Intercept(TargetTrack, Behavior):
+class Intercept(TargetTrack, SteeringBehavior):
     """Head for a lead point on each agent's contact.
 
     Exactly one of ``lead_time_s`` and ``lead_distance`` is given.
@@ -90,9 +91,9 @@ class Intercept(TargetTrack, Behavior):
             self.target_heading[agents]
         )
 
-    def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
-        """Course to the lead point at the intercept speed."""
+    def aim(self, ctx: HelmContext, agents: np.ndarray) -> Aim:
+        """The lead point at the intercept speed."""
         self._require_reset(ctx)
         agents = np.asarray(agents, dtype=np.int64)
         speed = ctx.speed_max[agents] if self.speed is None else self.speed
-        return steer_toward(ctx, agents, self.lead_point(agents), speed)
+        return Aim(self.lead_point(agents), speed)

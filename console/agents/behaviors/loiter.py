@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from console.agents.behaviors._common import check_positive, steer_toward
-from console.agents.ivp import Behavior, HelmContext, Objective
+from console.agents.behaviors._common import SteeringBehavior, check_positive
+from console.agents.ivp import HelmContext
+from console.agents.ivp.steer import Aim
 
 
 def _signed_area(v: np.ndarray) -> np.ndarray:
@@ -21,7 +22,7 @@ def _signed_area(v: np.ndarray) -> np.ndarray:
     return 0.5 * np.sum(x * np.roll(y, -1, axis=-1) - np.roll(x, -1, axis=-1) * y, axis=-1)
 
 
-class Loiter(Behavior):
+class Loiter(SteeringBehavior):
     """Circulate the vertices of a polygon.
 
     Args:
@@ -100,8 +101,8 @@ class Loiter(Behavior):
         v = self.vertices(n_agents)
         return v[np.arange(n_agents), self.index]
 
-    def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
-        """Head for the current vertex, stepping around when it is reached."""
+    def aim(self, ctx: HelmContext, agents: np.ndarray) -> Aim:
+        """The current vertex, stepping around when it is reached."""
         self._require_reset(ctx)
         agents = np.asarray(agents, dtype=np.int64)
         verts = self.vertices(ctx.n_agents)[agents]  # (k, K, 2)
@@ -121,4 +122,4 @@ class Loiter(Behavior):
             idx = np.where(reached, (idx + step) % K, idx)
         self.index[agents] = idx
         self._last_t[agents] = ctx.t
-        return steer_toward(ctx, agents, verts[rows, idx], self.speed)
+        return Aim(verts[rows, idx], self.speed)

@@ -11,8 +11,9 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-from console.agents.behaviors._common import check_points, check_positive, steer_toward
-from console.agents.ivp import Behavior, HelmContext, Objective
+from console.agents.behaviors._common import SteeringBehavior, check_points, check_positive
+from console.agents.ivp import HelmContext
+from console.agents.ivp.steer import Aim
 
 
 def as_polygon(polygon: Polygon | np.ndarray, name: str = "polygon") -> Polygon:
@@ -37,7 +38,7 @@ def aim_point(poly: Polygon) -> np.ndarray:
     return np.array([c.x, c.y])
 
 
-class MoveToRegion(Behavior):
+class MoveToRegion(SteeringBehavior):
     """Head for a polygon's centroid until inside it.
 
     Args:
@@ -81,9 +82,9 @@ class MoveToRegion(Behavior):
         self.inside[agents] = inside
         return ~inside
 
-    def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
+    def aim(self, ctx: HelmContext, agents: np.ndarray) -> Aim:
         """Course to the centroid at the transit speed."""
         agents = np.asarray(agents, dtype=np.int64)
         speed = ctx.speed_max[agents] if self.speed is None else self.speed
         targets = np.broadcast_to(self.goal, (len(agents), 2))
-        return steer_toward(ctx, agents, targets, speed)
+        return Aim(targets, speed)

@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from console.agents.behaviors._common import check_points, check_positive, steer_toward
+from console.agents.behaviors._common import SteeringBehavior, check_points, check_positive
 from console.agents.behaviors._geometry import heading_unit
-from console.agents.ivp import Behavior, HelmContext, Objective
+from console.agents.ivp import HelmContext
+from console.agents.ivp.steer import Aim
 
 
 class TargetTrack:
@@ -70,7 +71,7 @@ class TargetTrack:
         self.target_valid = ok.copy()
 
 
-class Trail(TargetTrack, Behavior):
+class Trail(TargetTrack, SteeringBehavior):
     """Hold a point at a range and relative bearing from each agent's contact.
 
     Args:
@@ -119,7 +120,7 @@ class Trail(TargetTrack, Behavior):
         ang = self.target_heading[agents] + self.relative_angle_deg
         return self.target_position[agents] + self.range_m * heading_unit(ang)
 
-    def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
+    def aim(self, ctx: HelmContext, agents: np.ndarray) -> Aim:
         """Chase the trail point, or keep station on it when in position."""
         self._require_reset(ctx)
         agents = np.asarray(agents, dtype=np.int64)
@@ -141,4 +142,4 @@ class Trail(TargetTrack, Behavior):
         # In position, aim one radius ahead of the point: the course converges on the
         # contact's heading as the agent settles onto the point.
         aim = np.where(in_position[:, None], point + self.nm_radius * along_t, point)
-        return steer_toward(ctx, agents, aim, speed)
+        return Aim(aim, speed)

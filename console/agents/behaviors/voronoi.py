@@ -29,9 +29,10 @@ from console.agents.behaviors._cells import (
     RegionLike,
     agent_cells,
 )
-from console.agents.behaviors._common import check_positive, steer_toward
+from console.agents.behaviors._common import SteeringBehavior, check_positive
 from console.agents.contacts import Contacts
-from console.agents.ivp import Behavior, HelmContext, Objective
+from console.agents.ivp import HelmContext
+from console.agents.ivp.steer import Aim
 
 
 def _check_options(allowed_options: tuple[int, ...] | None) -> tuple[int, ...] | None:
@@ -43,7 +44,7 @@ def _check_options(allowed_options: tuple[int, ...] | None) -> tuple[int, ...] |
     return opts
 
 
-class CellBehavior(Behavior):
+class CellBehavior(SteeringBehavior):
     """What the Voronoi behaviours share: a region, the neighbour rule, each agent's cell.
 
     Args:
@@ -180,8 +181,8 @@ class Voronoi(CellBehavior):
         self.has_cell[agents] = True
         return targets
 
-    def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
-        """Course and speed peaks toward each agent's cell centroid."""
-        targets = self.compute_cells(ctx, agents)
-        return steer_toward(ctx, agents, targets, self.speed, capture_radius=self.capture_radius,
-                            course_basewidth_deg=self.course_basewidth_deg)
+    def aim(self, ctx: HelmContext, agents: np.ndarray) -> Aim:
+        """Each agent's cell centroid at the transit speed (course and speed peaks)."""
+        return Aim(self.compute_cells(ctx, agents), self.speed,
+                   capture_radius=self.capture_radius,
+                   course_basewidth_deg=self.course_basewidth_deg)

@@ -25,10 +25,11 @@ import numba
 import numpy as np
 
 from console.agents.behaviors._cells import Cells, RegionLike, search_targets
-from console.agents.behaviors._common import check_positive, steer_toward
+from console.agents.behaviors._common import check_positive
 from console.agents.behaviors.voronoi import CellBehavior
 from console.agents.contacts import Contacts
-from console.agents.ivp import HelmContext, Objective
+from console.agents.ivp import HelmContext
+from console.agents.ivp.steer import Aim
 
 _TIE = 1e-9
 """Values closer than this count as equal when choosing a target."""
@@ -212,10 +213,10 @@ class VoronoiSearch(CellBehavior):
                               revisit=self.revisit_time_s, scale=self.distance_scale_m,
                               tie=_TIE, target_index=self.target_index, targets=self.targets)
 
-    def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
-        """Course and speed peaks toward each agent's best grid cell."""
+    def aim(self, ctx: HelmContext, agents: np.ndarray) -> Aim:
+        """Each agent's best grid cell at the transit speed (course and speed peaks)."""
         self._require_reset(ctx)
         if self._updated_at != float(ctx.t):
             self.update(ctx)
-        targets = self.compute_targets(ctx, agents)
-        return steer_toward(ctx, agents, targets, self.speed, capture_radius=self.capture_radius)
+        return Aim(self.compute_targets(ctx, agents), self.speed,
+                   capture_radius=self.capture_radius)

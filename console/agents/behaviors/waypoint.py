@@ -11,14 +11,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from console.agents.behaviors._common import check_points, check_positive, steer_toward
-from console.agents.ivp import Behavior, HelmContext, Objective
+from console.agents.behaviors._common import SteeringBehavior, check_points, check_positive
+from console.agents.ivp import HelmContext
+from console.agents.ivp.steer import Aim
 
 _OPENING_M = 0.05
 """Range growth (m) beyond the closest approach that counts as passing a point."""
 
 
-class Waypoint(Behavior):
+class Waypoint(SteeringBehavior):
     """Visit each agent's list of points in order.
 
     Args:
@@ -140,7 +141,7 @@ class Waypoint(Behavior):
                 self._target[i] = self._points[i][nxt]
             agents = agents[~self.done[agents]]
 
-    def objective(self, ctx: HelmContext, agents: np.ndarray) -> Objective:
+    def aim(self, ctx: HelmContext, agents: np.ndarray) -> Aim:
         """Head for the current (or lead) point at the transit speed."""
         self._ensure(ctx.n_agents)
         agents = np.asarray(agents, dtype=np.int64)
@@ -150,7 +151,7 @@ class Waypoint(Behavior):
             aim = _lead_point(self._start[agents], aim, ctx.position[agents], self.lead)
         # An agent that finished this very tick has nowhere to go: hold position.
         speed = np.where(self.done[agents], 0.0, self.speed)
-        return steer_toward(ctx, agents, aim, speed)
+        return Aim(aim, speed)
 
 
 def _lead_point(start: np.ndarray, end: np.ndarray, pos: np.ndarray, lead: float) -> np.ndarray:

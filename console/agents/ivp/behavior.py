@@ -118,10 +118,15 @@ class Behavior(abc.ABC):
     Attributes:
         name: unique name within a helm (shown in the console).
         priority: the weight w_q (MOOS ``priority``), ≥ 0.
+        steers: class attribute, True for a behaviour that hands the helm an
+            :class:`~console.agents.ivp.steer.Aim` (``aim(ctx, agents)``) instead of an
+            objective (``console.agents.behaviors.SteeringBehavior``); the helm registers
+            which behaviours do when it is made.
     """
 
     name: str
     priority: float
+    steers: bool = False
 
     def __init__(self, name: str, priority: float) -> None:
         if not name:

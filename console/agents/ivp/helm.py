@@ -16,7 +16,8 @@ import numpy as np
 from console.agents.ivp.behavior import Behavior, HelmContext
 from console.agents.ivp.domain import IvPDomain
 from console.agents.ivp.objective import Objective
-from console.agents.ivp.solver import _Term, solve_terms
+from console.agents.ivp.solver import AimError, HelmDecision, _Term, solve_terms
+from console.agents.ivp.steer import Aim
 
 
 @dataclass(frozen=True)
@@ -86,6 +87,8 @@ class Helm:
             raise ValueError("option_behaviors entries must be 0 or 1")
         self.option_behaviors = A.astype(bool)
         self.priorities = np.array([b.priority for b in self.behaviors], dtype=float)
+        self._steers = [bool(b.steers) for b in self.behaviors]
+        """Which behaviours hand the helm an :class:`Aim` (registered once, here)."""
 
     @property
     def n_options(self) -> int:
@@ -117,7 +120,7 @@ class Helm:
         cols = self.option_behaviors[ctx.option[agents]].T.tolist()
         whole = agents if every else np.arange(k)
         terms: list[_Term] = []
-        for b, col in zip(self.behaviors, cols, strict=True):
+        for b, col, steers in zip(self.behaviors, cols, self._steers, strict=True):
             if True not in col:
                 continue
             if False in col:
@@ -127,8 +130,7 @@ class Helm:
                 local, idx = list(range(k)), whole
             if type(b).active is Behavior.active and "active" not in vars(b):
                 # No run condition of its own (the default's are all True): nothing to ask.
-                obj = b.objective(ctx, idx if every else agents[idx])
-                terms.append(self._term(b, obj, idx, k))
+                terms.append(self._term(b, ctx, idx if every else agents[idx], steers, idx, k))
                 continue
             run = np.asarray(b.active(ctx, idx if every else agents[idx]), dtype=bool)
             if run.shape != (idx.size,):
@@ -145,26 +147,47 @@ class Helm:
                 if not local:
                     continue
                 idx = np.array(local, dtype=np.intp)
-            obj = b.objective(ctx, idx if every else agents[idx])
-            terms.append(self._term(b, obj, idx, k))
+            terms.append(self._term(b, ctx, idx if every else agents[idx], steers, idx, k))
         active = np.array(cols, dtype=bool).reshape(len(cols), k).T.copy()
         return active, terms
 
-    def _term(self, b: Behavior, obj: Objective, idx: np.ndarray, k: int) -> _Term:
-        """Behaviour ``b``'s objective for rows ``idx`` of k agents, checked, as a term."""
+    def _term(self, b: Behavior, ctx: HelmContext, asked: np.ndarray, steers: bool,
+              idx: np.ndarray, k: int) -> _Term:
+        """Behaviour ``b``'s aim (a steering behaviour) or objective for the agents
+        ``asked``, rows ``idx`` of k agents, checked, as a term."""
+        obj: Objective | Aim
+        if steers:
+            obj = b.aim(ctx, asked)  # type: ignore[attr-defined]  # a SteeringBehavior
+            if type(obj) is not Aim:
+                raise ValueError(f"behaviour {b.name!r}: aim() returned {type(obj).__name__}, "
+                                 "not an Aim")
+        else:
+            obj = b.objective(ctx, asked)
+            obj.check_domain(self.domain)
         if obj.n_agents != idx.size:
+            what = "aim" if steers else "objective"
             raise ValueError(
-                f"behaviour {b.name!r}: objective has {obj.n_agents} rows, expected {idx.size}"
+                f"behaviour {b.name!r}: {what} has {obj.n_agents} rows, expected {idx.size}"
             )
-        obj.check_domain(self.domain)
         return _Term(obj, None if idx.size == k else idx, np.float32(b.priority))
+
+    def _solve(self, terms: list[_Term], active: np.ndarray, speed_max: np.ndarray,
+               position: np.ndarray) -> HelmDecision:
+        """The solve of ``terms`` for agents of these top speeds (m/s), (n,), at these
+        positions (m), (n, 2), or ValueError naming the behaviour whose aim was not
+        finite (``active``, (n, N_b): which behaviours made the terms)."""
+        try:
+            return solve_terms(self.domain, speed_max.shape[0], terms, speed_max, position)
+        except AimError as fault:
+            ran = [b.name for q, b in enumerate(self.behaviors) if active[:, q].any()]
+            raise ValueError(f"behaviour {ran[fault.term]!r}: {fault}") from None
 
     def decide(self, ctx: HelmContext) -> HelmResult:
         """Desired course and speed of every agent this tick."""
         self._check(ctx)
         n = ctx.n_agents
         active, terms = self._run(ctx, np.arange(n), every=True)
-        dec = solve_terms(self.domain, n, terms, ctx.speed_max)
+        dec = self._solve(terms, active, ctx.speed_max, ctx.position)
         idle = ~active.any(axis=1)
         if True in idle.tolist():
             course = np.where(idle, ctx.heading, dec.course)
@@ -192,7 +215,10 @@ class Helm:
         weights = {b.name: 0.0 for b in self.behaviors}
         ran = [b for q, b in enumerate(self.behaviors) if active[0, q]]
         for b, term in zip(ran, terms, strict=True):
-            shares[b.name] = term.objective.render(self.domain)[0] * np.float32(b.priority)
+            obj = term.objective
+            if isinstance(obj, Aim):
+                obj = obj.objective(ctx.position[agents], ctx.speed_max[agents], self.domain)
+            shares[b.name] = obj.render(self.domain)[0] * np.float32(b.priority)
             weights[b.name] = b.priority
         combined = np.zeros((C, S), dtype=np.float32)
         for grid in shares.values():
@@ -200,6 +226,6 @@ class Helm:
         if not active.any():
             decision = (float(ctx.heading[agent]), 0.0)
         else:
-            dec = solve_terms(self.domain, 1, terms, ctx.speed_max[agents])
+            dec = self._solve(terms, active, ctx.speed_max[agents], ctx.position[agents])
             decision = (float(dec.course[0]), float(dec.speed[0]))
         return HelmInspection(combined, shares, weights, decision)

@@ -28,7 +28,11 @@ import numpy as np
 from console.agents.ivp.domain import IvPDomain
 from console.agents.ivp.objective import Objective
 from console.agents.ivp.steer import (
+    AIM_FAULTS,
     STEER_COLUMNS,
+    Aim,
+    _aim_fault,
+    _aim_row,
     _steer_course_value,
     _steer_row,
     _steer_speed_value,
@@ -55,13 +59,14 @@ class HelmDecision:
 
 
 class _Term(NamedTuple):
-    """One weighted objective applied to a subset of agents (rows None = all n).
+    """One weighted objective (or a steering behaviour's :class:`Aim`) applied to a subset
+    of agents (rows None = all n).
 
     ``weight`` is a (k,) float32 array, one per row of the objective, or a float32
     scalar when every row has the same weight (the helm's priorities).
     """
 
-    objective: Objective
+    objective: Objective | Aim
     rows: np.ndarray | None
     weight: np.ndarray | np.float32
 
@@ -99,15 +104,28 @@ def solve(
     return solve_terms(domain, n, terms, vmax)
 
 
+class AimError(ValueError):
+    """A steering aim's target or speed was not finite; ``term`` is its term's index."""
+
+    def __init__(self, message: str, term: int) -> None:
+        super().__init__(message)
+        self.term = term
+
+
 def solve_terms(
-    domain: IvPDomain, n: int, terms: Sequence[_Term], speed_max: np.ndarray
+    domain: IvPDomain, n: int, terms: Sequence[_Term], speed_max: np.ndarray,
+    position: np.ndarray | None = None,
 ) -> HelmDecision:
     """Solve for n agents given weighted objectives on row subsets (used by the helm).
 
     The terms go to one compiled call, :func:`_solve_rows`, as tables: per term its
     kind and where its rows start; per row its agent and weight; and the terms' parts
-    stacked by kind (steering rows, sum-coupled course and speed parts, grids,
-    max-coupled pairs), each in term order.
+    stacked by kind (steering rows, aim rows, sum-coupled course and speed parts, grids,
+    max-coupled pairs), each in term order. ``position`` (m), (n, 2), is needed when a
+    term is an :class:`Aim` (the solve completes it with the agent's position).
+
+    Raises:
+        AimError: an aim's target or speed is not finite.
     """
     C, S = domain.shape
     T = len(terms)
@@ -119,6 +137,9 @@ def solve_terms(
     agents = np.empty(start[T], dtype=np.int64)
     weights = np.empty(start[T], dtype=np.float32)
     steers: list[np.ndarray] = []
+    aim_targets: list[np.ndarray] = []
+    aim_speeds = np.empty(start[T])  # each aim row's speed (m/s), filled term by term
+    aim_terms = np.empty((T, 2))  # each aim term's capture radius (m) and basewidth (deg)
     courses: list[np.ndarray] = []
     speeds: list[np.ndarray] = []
     grids: list[np.ndarray] = []
@@ -129,7 +150,12 @@ def solve_terms(
         a, b = start[t], start[t + 1]
         agents[a:b] = _every(b - a) if term.rows is None else term.rows
         weights[a:b] = term.weight
-        if obj.steer is not None:
+        if type(obj) is Aim:
+            kinds[t] = _AIM
+            aim_targets.append(obj.targets)
+            aim_speeds[a:b] = obj.speeds
+            aim_terms[t, 0], aim_terms[t, 1] = obj.capture, obj.basewidth
+        elif obj.steer is not None:
             kinds[t] = _STEER
             steers.append(obj.steer)
         elif obj.grid is not None:
@@ -151,19 +177,28 @@ def solve_terms(
     # call returns cost more to hand back than to make).
     course, speed, utility = np.empty(n), np.empty(n), np.empty(n)
     ci, si = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
-    _solve_rows(
+    if aim_targets and position is None:
+        raise ValueError("an Aim term needs the agents' positions")
+    fault = _solve_rows(
         n, kinds, start, agents, weights, _stack(steers, (0, STEER_COLUMNS), np.float64),
+        _stack(aim_targets, (0, 2), np.float64), aim_speeds, aim_terms,
+        _NO_POSITION if position is None else position,
         _stack(courses, (0, C)), _stack(speeds, (0, S)), _stack(grids, (0, C, S)),
         _stack(max_courses, (0, C)), _stack(max_speeds, (0, S)), domain.course_values,
         domain.speed_fractions, np.ascontiguousarray(speed_max, dtype=float),
         course, speed, ci, si, utility)
+    if fault:
+        raise AimError(AIM_FAULTS[fault % 4], fault // 4 - 1)
     return HelmDecision(course, speed, ci, si, utility)
 
 
-_SUM_COURSE, _SUM_SPEED, _STEER, _GRID, _MAX = 1, 2, 4, 8, 16
+_NO_POSITION = np.zeros((0, 2))
+
+_SUM_COURSE, _SUM_SPEED, _STEER, _GRID, _MAX, _AIM = 1, 2, 4, 8, 16, 32
 """Kinds of term :func:`_solve_rows` takes: sum-coupled separable with a course part
 and/or a speed part (the two flags added), steering rows (:mod:`~console.agents.ivp.
-steer`, sum-coupled too), a grid, a max-coupled pair."""
+steer`, sum-coupled too), a grid, a max-coupled pair, and aim rows (a steering
+behaviour's :class:`Aim`, completed into steering rows there)."""
 
 
 def _stack(parts: list[np.ndarray], empty: tuple[int, ...], dtype: type = np.float32
@@ -192,29 +227,38 @@ def _every(n: int) -> np.ndarray:
 
 @numba.njit(cache=True)
 def _solve_rows(n: int, kinds: np.ndarray, start: np.ndarray, agent: np.ndarray,
-                weight: np.ndarray, steers: np.ndarray, courses: np.ndarray,
+                weight: np.ndarray, steers: np.ndarray, aim_targets: np.ndarray,
+                aim_speeds: np.ndarray, aim_terms: np.ndarray,
+                position: np.ndarray, courses: np.ndarray,
                 speeds: np.ndarray, grids: np.ndarray, max_courses: np.ndarray,
                 max_speeds: np.ndarray, course_values: np.ndarray,
                 speed_fractions: np.ndarray, speed_max: np.ndarray, course: np.ndarray,
                 speed: np.ndarray, ci: np.ndarray, si: np.ndarray, utility: np.ndarray
-                ) -> None:
+                ) -> int:
     """Fill ``course`` (deg), ``speed`` (m/s), ``ci`` (course index), ``si`` (speed
     index) and ``utility``, each (n,), with every agent's best point for the terms t,
     rows start[t] … start[t+1] − 1 of ``agent`` and ``weight``, of kind kinds[t].
 
-    Each kind's parts are stacked in term order (``steers`` the steering rows,
-    ``courses``/``speeds`` the sum-coupled parts, ``grids``, ``max_courses``/
-    ``max_speeds`` the max-coupled pairs). First every sum-coupled row is added, times
-    its weight, to its agent's course vector a (C,) and speed vector b (S,), in term
-    order; a steering row's parts are evaluated there, over ``course_values`` and
-    ``speed_fractions``, by the functions :func:`~console.agents.ivp.steer._steer_parts`
-    renders them with. Agent i's utility at (c, s) is then a_c + b_s
-    plus, for each of its grid or max-coupled rows in term order, the weight times
-    grid[c, s] or max(course[c], speed[s]); all in float32, as numpy's float32 ops round
-    them (one product, then one sum). Without such rows the best point is the first
-    best course with the first best speed, its utility their float64 sum; with them,
-    the first maximum of the grid in flat order (c·S + s). The speed is
-    speed_max[i] · speed index / (S − 1).
+    Each kind's parts are stacked in term order (``steers`` the steering rows;
+    ``aim_targets`` (m) the aim rows' targets, their speeds (m/s) ``aim_speeds[r]`` by
+    row r, each aim term t's capture radius and basewidth ``aim_terms[t]``, made
+    steering rows with the agent's ``position`` (m) and top speed by
+    :func:`~console.agents.ivp.steer._aim_row`; ``courses``/``speeds`` the sum-coupled
+    parts, ``grids``, ``max_courses``/``max_speeds`` the max-coupled pairs). First every
+    sum-coupled row is added, times its weight, to its agent's course vector a (C,) and
+    speed vector b (S,), in term order; a steering row's parts are evaluated there, over
+    ``course_values`` and ``speed_fractions``, by the functions
+    :func:`~console.agents.ivp.steer._steer_parts` renders them with. Agent i's utility
+    at (c, s) is then a_c + b_s plus, for each of its grid or max-coupled rows in term
+    order, the weight times grid[c, s] or max(course[c], speed[s]); all in float32, as
+    numpy's float32 ops round them (one product, then one sum). Without such rows the
+    best point is the first best course with the first best speed, its utility their
+    float64 sum; with them, the first maximum of the grid in flat order (c·S + s). The
+    speed is speed_max[i] · speed index / (S − 1).
+
+    Returns 0, or 4 · (t + 1) + the fault of term t's first aim row whose target or
+    speed is not finite (:func:`~console.agents.ivp.steer._aim_fault`); the outputs are
+    then not filled.
     """
     C, S = course_values.shape[0], speed_fractions.shape[0]
     acc_c = np.zeros((n, C), dtype=np.float32)
@@ -222,17 +266,35 @@ def _solve_rows(n: int, kinds: np.ndarray, start: np.ndarray, agent: np.ndarray,
     # The sum-coupled rows, and where each heavy row's part lies in its stack.
     h = 0
     for t in range(kinds.shape[0]):
-        if kinds[t] >= _GRID:
+        if kinds[t] in (_GRID, _MAX):
             h += start[t + 1] - start[t]
     heavy = np.empty(h, dtype=np.int64)  # row of each heavy row
     part = np.empty(h, dtype=np.int64)  # its index in grids or max_*
     is_grid = np.empty(h, dtype=np.bool_)  # a grid (else a max-coupled pair)
     count = np.zeros(n + 1, dtype=np.int64)
-    pc = ps = pt = pg = pm = h = 0
+    pc = ps = pt = pa = pg = pm = h = 0
     for t in range(kinds.shape[0]):
         kind = kinds[t]
         for r in range(start[t], start[t + 1]):
             i, w = agent[r], weight[r]
+            if kind in (_STEER, _AIM):
+                if kind == _STEER:
+                    want, bw, arrived, vmax, summit = _steer_row(steers, pt)
+                    pt += 1
+                else:
+                    want, bw, arrived, vmax, summit = _aim_row(
+                        aim_targets[pa, 0], aim_targets[pa, 1], aim_speeds[r],
+                        aim_terms[t, 0], aim_terms[t, 1], position[i, 0], position[i, 1],
+                        speed_max[i])
+                    fault = _aim_fault(want, summit)
+                    if fault:
+                        return 4 * (t + 1) + fault
+                    pa += 1
+                for c in range(C):
+                    acc_c[i, c] += _steer_course_value(course_values[c], want, bw, arrived) * w
+                for s in range(S):
+                    acc_s[i, s] += _steer_speed_value(speed_fractions[s], vmax, summit) * w
+                continue
             if kind & _SUM_COURSE:
                 for c in range(C):
                     acc_c[i, c] += courses[pc, c] * w
@@ -241,14 +303,7 @@ def _solve_rows(n: int, kinds: np.ndarray, start: np.ndarray, agent: np.ndarray,
                 for s in range(S):
                     acc_s[i, s] += speeds[ps, s] * w
                 ps += 1
-            if kind == _STEER:
-                want, bw, arrived, vmax, summit = _steer_row(steers, pt)
-                for c in range(C):
-                    acc_c[i, c] += _steer_course_value(course_values[c], want, bw, arrived) * w
-                for s in range(S):
-                    acc_s[i, s] += _steer_speed_value(speed_fractions[s], vmax, summit) * w
-                pt += 1
-            if kind >= _GRID:
+            if kind in (_GRID, _MAX):
                 heavy[h], is_grid[h] = r, kind == _GRID
                 if kind == _GRID:
                     part[h] = pg
@@ -296,3 +351,4 @@ def _solve_rows(n: int, kinds: np.ndarray, start: np.ndarray, agent: np.ndarray,
     for i in range(n):
         course[i] = course_values[ci[i]]
         speed[i] = speed_max[i] * np.float64(si[i]) / np.float64(S - 1)
+    return 0
