@@ -216,6 +216,9 @@ class Simulation:
         self.option_switches = np.zeros(n, dtype=np.int64)
         self.desired_heading = self.state.heading.copy()
         self.desired_speed = np.zeros(n)
+        self.helm_speed = np.zeros(n)
+        """The helm's desired speed at its last decision (m/s), (N,); ``desired_speed`` is
+        it with held and flat boats at 0."""
         self.link_up = np.ones(n, dtype=bool)
         self.links: list[VehicleLink | None] = [None] * n
         """Per vehicle: its link as the backend last reported it (None: simulated)."""
@@ -306,10 +309,12 @@ class Simulation:
             result = self.helm.decide(ctx)
             self.helm_ctx, self.helm_result = ctx, result
             self.desired_heading = np.asarray(result.course, dtype=float)
-            self.desired_speed = np.asarray(result.speed, dtype=float)
+            self.helm_speed = np.asarray(result.speed, dtype=float)
         on = self.enabled
         self.step_enabled = on
-        self.desired_speed = np.where(on, self.desired_speed, 0.0)
+        # From the helm's last decision each tick, so a boat released from Hold moves on
+        # at once, not at the next decision (up to 1 / helm_hz later).
+        self.desired_speed = np.where(on, self.helm_speed, 0.0)
 
         self.backend.step(self, dt)
         self.tick_count += 1

@@ -120,7 +120,26 @@ def test_the_vehicle_step_moves_the_vehicles_enabled_when_the_tick_read_them() -
     assert sim.state.thrust[1] == 0.0 and sim.state.thrust[2] == 0.0
     assert sim.state.thrust[0] > 0.0 and before[0, 0] != sim.state.x[0]
     sim.apply(Hold(agent=1, on=False))
-    for _ in range(3):  # the next helm decision gives it a speed again
+    for _ in range(3):
         sim.tick()
         assert sim.step_enabled[1]
+    assert sim.state.thrust[1] > 0.0
+
+
+def test_a_boat_released_from_hold_moves_on_at_the_next_tick() -> None:
+    """Release takes the helm's last decision at once: no tick at zero speed waiting for
+    the next decision (which comes up to 1 / helm_hz later)."""
+    sim = _demo()
+    for _ in range(3):
+        sim.tick()
+    sim.apply(Hold(agent=1, on=True))
+    sim.tick()
+    assert sim.desired_speed[1] == 0.0 and sim.helm_result.speed[1] > 0.0
+    while sim.t < sim.next_helm_t - 2 * sim.dt:  # stop short of the next decision
+        sim.tick()
+    sim.apply(Hold(agent=1, on=False))
+    decided = sim.next_helm_t
+    sim.tick()
+    assert sim.next_helm_t == decided  # no decision this tick
+    assert sim.desired_speed[1] == sim.helm_result.speed[1] > 0.0
     assert sim.state.thrust[1] > 0.0
