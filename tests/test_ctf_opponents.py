@@ -39,10 +39,11 @@ def test_rule_based_chases_our_flag_carrier_with_all_but_one():
     obs, r = _obs(blue, red, heading=[90.0] * 6, has_flag=[False] * 3 + [True, False, False],
                   flag_carrier=[3, -1])
     course, speed = _rule_based(obs, r)
-    # The two nearest our flag (boats 0 and 1) chase; the third attacks.
+    # The two nearest our flag (boats 0 and 1) chase; the third attacks: alone against
+    # the two guards at home, it waits on its lane behind the line.
     for i in (0, 1):
         assert _off(course[i], _bearing(blue[i], red[0])) < 45.0
-    assert _off(course[2], _bearing(blue[2], obs.enemy_flag)) < 30.0
+    assert _off(course[2], _bearing(blue[2], (80.0 - 6.0, 40.0 + 20.0))) < 1.0
     assert (speed == 2.0).all()
 
 
@@ -221,3 +222,62 @@ def test_steer_refuses_a_bad_course_or_speed_and_changes_nothing(course, speed):
     with pytest.raises(ValueError, match="must be finite"):
         steer.set_command(np.array(course), speed)
     assert steer.course.tolist() == [10.0, 20.0] and steer.speed.tolist() == [1.0, 0.0]
+
+
+def test_rule_based_attackers_rush_together_past_a_lone_guard():
+    # Two attackers of ours on their side, one ready enemy guard near its flag, its other
+    # boats on our side (intruders: they cannot tag here). Two against one: both go
+    # straight for the flag; the old potential field swung them round the guard.
+    blue = [(25.0, 40.0), (110.0, 30.0), (110.0, 50.0)]
+    red = [(122.0, 40.0), (60.0, 20.0), (60.0, 60.0)]
+    obs, r = _obs(blue, red)
+    course, speed = _rule_based(obs, r)
+    for i in (1, 2):
+        assert _off(course[i], _bearing(blue[i], obs.enemy_flag)) < 1.0
+        assert speed[i] == 2.0
+    # A second ready guard makes it two against two: neither rushes, each keeps off.
+    two, r = _obs(blue, [(122.0, 40.0), (150.0, 40.0), (60.0, 60.0)])
+    course, _ = _rule_based(two, r)
+    for i in (1, 2):
+        assert _off(course[i], _bearing(blue[i], two.enemy_flag)) > 10.0
+
+
+def test_rule_based_lone_attacker_waits_behind_the_line_until_the_guard_cools():
+    # One attacker (the third boat is tagged) against one ready guard: it waits on its
+    # lane 6 m behind the line, 20 m north of the flag's y, where it cannot be tagged.
+    blue = [(25.0, 38.0), (75.0, 40.0), (40.0, 70.0)]
+    red = [(135.0, 40.0), (100.0, 5.0), (100.0, 75.0)]  # two far from their flag
+    tagged = [False, False, True, False, False, False]
+    obs, r = _obs(blue, red, tagged=tagged)
+    course, _ = _rule_based(obs, r)
+    assert _off(course[1], _bearing(blue[1], (74.0, 60.0))) < 1.0
+    # The guard has just tagged (its cooldown runs 30 s): the attacker reaches the
+    # grab zone in 27.5 s, before the guard can tag again, so it goes now.
+    cooling, r = _obs(blue, red, tagged=tagged, cooldown=[30.0] * 3 + [0.0, 30.0, 30.0])
+    course, _ = _rule_based(cooling, r)
+    assert _off(course[1], _bearing(blue[1], cooling.enemy_flag)) < 1.0
+    # A guard on its way home to be untagged counts as ready too.
+    back, r = _obs(blue, [(150.0, 40.0), (100.0, 5.0), (100.0, 75.0)],
+                   tagged=tagged[:3] + [True, False, False])
+    assert _off(_rule_based(back, r)[0][1], _bearing(blue[1], (74.0, 60.0))) < 1.0
+
+
+def test_rule_based_carrier_runs_home_by_the_lane_the_defenders_leave_open():
+    # Our carrier at (125, 40); a ready enemy sits on the straight way home, 30 m off
+    # (outside the potential field's 30 m), two more behind. It takes an outer lane.
+    blue = [(125.0, 40.0), (25.0, 30.0), (25.0, 50.0)]
+    red = [(95.0, 40.0), (150.0, 10.0), (150.0, 70.0)]
+    obs, r = _obs(blue, red, has_flag=[True] + [False] * 5, flag_carrier=[-1, 0])
+    course, _ = _rule_based(obs, r)
+    assert 20.0 < _off(course[0], 270.0) < 80.0
+    # With nobody between it and the line it runs straight across.
+    clear, r = _obs(blue, [(150.0, 40.0), (150.0, 10.0), (150.0, 70.0)],
+                    has_flag=[True] + [False] * 5, flag_carrier=[-1, 0])
+    assert _off(_rule_based(clear, r)[0][0], 270.0) < 5.0
+
+
+@pytest.mark.parametrize("kw", [{"home_lanes": 0}, {"guard_zone": -1.0},
+                                {"rush_margin": float("nan")}, {"stage_offset": np.inf}])
+def test_rule_based_refuses_bad_settings(kw):
+    with pytest.raises(ValueError, match=next(iter(kw))):
+        RuleBasedTeam(**kw)

@@ -213,14 +213,46 @@ class RuleBasedTeam:
             toward the nearest enemy (m).
         max_defenders: most defenders while our flag is home and no teammate carries
             the enemy's (one more while we lead); None: ⌊n / 2⌋.
+        guard_zone: an enemy within this of its own flag (m) is one of its guards; the
+            attack counts the guards that can be ready at the flag when the attackers
+            get there (:func:`_rush`).
+        rush_margin: a guard counts if it can be ready at the flag this long (s) after
+            an attacker's arrival.
+        commit_range: a rushing attacker this close to the flag (m) goes straight in,
+            round no one.
+        stage_back: an attacker that waits stands this far behind the line (m), on its
+            own side, where it cannot be tagged.
+        stage_offset: the waiting attackers' lanes, this far (m) north and south of the
+            enemy flag's y.
+        home_lanes: points along the line a carrier chooses its run home among (≥ 1).
+        home_margin: a carrier takes the nearest of them with this much time (s) to
+            spare before an enemy could tag it there (:func:`_home_lane`).
     """
 
     def __init__(self, *, threat_margin: float = 0.0, avoid_range: float = 30.0,
-                 guard_radius: float = 12.0, max_defenders: int | None = None) -> None:
+                 guard_radius: float = 12.0, max_defenders: int | None = None,
+                 guard_zone: float = 40.0, rush_margin: float = 2.0,
+                 commit_range: float = 20.0, stage_back: float = 6.0,
+                 stage_offset: float = 20.0, home_lanes: int = 9,
+                 home_margin: float = 8.0) -> None:
+        if home_lanes < 1:
+            raise ValueError(f"home_lanes must be at least 1, got {home_lanes}")
+        for name, v in (("guard_zone", guard_zone), ("rush_margin", rush_margin),
+                        ("commit_range", commit_range), ("stage_back", stage_back),
+                        ("stage_offset", stage_offset), ("home_margin", home_margin)):
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name} must be finite and ≥ 0, got {v}")
         self.threat_margin = threat_margin
         self.avoid_range = avoid_range
         self.guard_radius = guard_radius
         self.max_defenders = max_defenders
+        self.guard_zone = guard_zone
+        self.rush_margin = rush_margin
+        self.commit_range = commit_range
+        self.stage_back = stage_back
+        self.stage_offset = stage_offset
+        self.home_lanes = home_lanes
+        self.home_margin = home_margin
 
     def reset(self, team: int, n_boats: int, rules: CTFRules,
               rng: np.random.Generator) -> None:
@@ -232,13 +264,17 @@ class RuleBasedTeam:
         cap = obs.n_own // 2 if self.max_defenders is None else self.max_defenders
         # One more defender while we lead.
         cap += int(obs.own_score > obs.enemy_score)
+        r = obs.rules
         return _rule_based_act(
             obs.own_position, obs.own_heading, obs.own_max_speed, obs.own_tagged,
             obs.own_has_flag, obs.own_tag_ready, obs.enemy_position, obs.enemy_heading,
             obs.enemy_speed, obs.enemy_tagged, obs.enemy_has_flag, obs.enemy_tag_ready,
-            obs.own_flag, obs.enemy_flag, obs.field[0], obs.field[1], obs.scrimmage_x,
-            obs.own_flag_taken, obs.enemy_flag_taken, cap, float(self.threat_margin),
-            float(self.avoid_range), float(self.guard_radius))
+            obs.enemy_cooldown_left, obs.own_flag, obs.enemy_flag, obs.field[0],
+            obs.field[1], obs.scrimmage_x, obs.own_flag_taken, obs.enemy_flag_taken, cap,
+            float(self.threat_margin), float(self.avoid_range), float(self.guard_radius),
+            float(self.guard_zone), float(self.rush_margin), float(self.commit_range),
+            float(self.stage_back), float(self.stage_offset), int(self.home_lanes),
+            float(self.home_margin), float(r.grab_radius), float(r.tag_radius), float(r.untag_radius))
 
 
 @numba.njit(cache=True)
@@ -290,16 +326,116 @@ def _lead_point(e_pos: np.ndarray, e_vel: np.ndarray, gap: float, v_max: float,
 
 
 @numba.njit(cache=True)
+def _rush(pos: np.ndarray, max_speed: np.ndarray, attackers: np.ndarray,
+          e_pos: np.ndarray, e_tagged: np.ndarray, e_cooldown_left: np.ndarray,
+          e_max_speed: float, enemy_flag: np.ndarray, guard_zone: float,
+          rush_margin: float, grab_radius: float, tag_radius: float,
+          untag_radius: float) -> np.ndarray:
+    """Which of the ``attackers`` (indices into ``pos``) rush the flag now, (k,) bool.
+
+    Each attacker's arrival is the time (s) to within ``grab_radius`` of
+    ``enemy_flag`` at its top speed. An enemy guard — untagged within ``guard_zone``
+    (m) of its flag, or tagged and on its way to be untagged there — can meet an
+    attacker at the flag if it can be within ``tag_radius`` of the grab zone and its
+    cooldown full by ``rush_margin`` after that arrival (``e_max_speed``, m/s). Each
+    guard tags one attacker and then cools down, so with the attackers in order of
+    arrival, the first j rush while fewer than j guards can meet the j-th (the
+    largest such j): two attackers go against one ready guard, one alone goes while
+    the only guard cools down or is away; otherwise none rushes (they wait,
+    :func:`_rule_based_act`).
+    """
+    k = attackers.size
+    go = np.zeros(k, dtype=np.bool_)
+    if k == 0:
+        return go
+    arrive = np.empty(k)
+    for q in range(k):
+        i = attackers[q]
+        d = math.hypot(pos[i, 0] - enemy_flag[0], pos[i, 1] - enemy_flag[1])
+        arrive[q] = max(d - grab_radius, 0.0) / max(max_speed[i], 0.1)
+    ready_at = np.full(e_pos.shape[0], np.inf)  # when each guard can tag at the flag
+    reach = grab_radius + tag_radius
+    for e in range(e_pos.shape[0]):
+        d = math.hypot(e_pos[e, 0] - enemy_flag[0], e_pos[e, 1] - enemy_flag[1])
+        if e_tagged[e]:  # untagged at its flag, right where the attackers go
+            there = max(d - untag_radius, 0.0) / max(e_max_speed, 0.1)
+        elif d <= guard_zone:
+            there = max(d - reach, 0.0) / max(e_max_speed, 0.1)
+        else:
+            continue
+        ready_at[e] = max(there, e_cooldown_left[e])
+    order = np.argsort(arrive, kind="mergesort")
+    last = 0
+    for j in range(1, k + 1):
+        t = arrive[order[j - 1]] + rush_margin
+        meet = 0
+        for e in range(e_pos.shape[0]):
+            if ready_at[e] <= t:
+                meet += 1
+        if meet < j:
+            last = j
+    for j in range(last):
+        go[order[j]] = True
+    return go
+
+
+@numba.njit(cache=True)
+def _home_lane(pos: np.ndarray, v: float, e_pos: np.ndarray, e_tagged: np.ndarray,
+               e_cooldown_left: np.ndarray, e_max_speed: float, sx: float,
+               width: float, lanes: int, tag_radius: float, margin: float
+               ) -> tuple[float, float]:
+    """The point a carrier at ``pos`` (2,) m, top speed ``v`` (m/s), runs home to.
+
+    ``lanes`` points 12 m back over the line x = ``sx`` (m), evenly over the field's
+    ``width`` (m) (one: straight across). For each, the spare time is the least, over
+    the untagged enemies, of the time an enemy needs to get within ``tag_radius`` of
+    the point, or until its cooldown is full if later, less the carrier's time to the
+    line there; the carrier takes the nearest point with ``margin`` (s) to spare, or
+    with none the one with the most, the nearer on ties (within 0.5 s). With no
+    untagged enemy it runs straight across."""
+    if lanes == 1:
+        return sx - 12.0, pos[1]
+    spare = np.full(lanes, np.inf)
+    dist = np.empty(lanes)
+    for q in range(lanes):
+        y = width * (q + 0.5) / lanes
+        dist[q] = math.hypot(pos[0] - sx, pos[1] - y)
+        t_me = dist[q] / max(v, 0.1)
+        for e in range(e_pos.shape[0]):
+            if e_tagged[e]:
+                continue
+            g = math.hypot(e_pos[e, 0] - sx, e_pos[e, 1] - y)
+            t_e = max(max(g - tag_radius, 0.0) / max(e_max_speed, 0.1), e_cooldown_left[e])
+            spare[q] = min(spare[q], t_e - t_me)
+    if spare[0] == np.inf:  # nobody can tag
+        return sx - 12.0, pos[1]
+    pick = -1  # the nearest with ``margin`` to spare …
+    for q in range(lanes):
+        if spare[q] >= margin and (pick < 0 or dist[q] < dist[pick]):
+            pick = q
+    if pick < 0:  # … else the most spare, the nearer on ties within 0.5 s
+        most = spare.max()
+        for q in range(lanes):
+            if spare[q] >= most - 0.5 and (pick < 0 or dist[q] < dist[pick]):
+                pick = q
+    return sx - 12.0, width * (pick + 0.5) / lanes
+
+
+@numba.njit(cache=True)
 def _rule_based_act(pos: np.ndarray, heading: np.ndarray, max_speed: np.ndarray,
                     tagged: np.ndarray, has_flag: np.ndarray, tag_ready: np.ndarray,
                     e_pos: np.ndarray, e_heading: np.ndarray, e_speed: np.ndarray,
                     e_tagged: np.ndarray, e_has_flag: np.ndarray, e_tag_ready: np.ndarray,
-                    own_flag: np.ndarray, enemy_flag: np.ndarray, length: float,
-                    width: float, sx: float, own_flag_taken: bool, enemy_flag_taken: bool,
-                    cap: int, threat_margin: float, avoid_range: float,
-                    guard_radius: float) -> tuple[np.ndarray, np.ndarray]:
+                    e_cooldown_left: np.ndarray, own_flag: np.ndarray,
+                    enemy_flag: np.ndarray, length: float, width: float, sx: float,
+                    own_flag_taken: bool, enemy_flag_taken: bool, cap: int,
+                    threat_margin: float, avoid_range: float, guard_radius: float,
+                    guard_zone: float, rush_margin: float, commit_range: float,
+                    stage_back: float, stage_offset: float, home_lanes: int,
+                    home_margin: float, grab_radius: float, tag_radius: float, untag_radius: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
     """The rule-based team's course (deg) and speed (m/s) of each own boat, (n,) each,
-    from a :class:`TeamObservation`'s arrays (own frame, m, deg, m/s).
+    from a :class:`TeamObservation`'s arrays (own frame, m, deg, m/s, s).
 
     * roles (:func:`_roles`), intruders being the live enemies on our side or within
       ``threat_margin`` of the line;
@@ -309,8 +445,17 @@ def _rule_based_act(pos: np.ndarray, heading: np.ndarray, max_speed: np.ndarray,
       aim a short lead ahead of it (up to 6 s, never across the line); one left
       without an intruder waits at the guard point ``guard_radius`` from our flag
       toward the nearest live enemy, slowly (0.3 m/s) once within 3 m of it;
-    * attackers and carriers (to just back over the line, straight across) follow the
-      pull to their goal plus :func:`_repel` from the enemy defenders within
+    * attackers rush together or wait (:func:`_rush`; the enemies' top speed is taken
+      as our fastest boat's): a rushing attacker goes for the flag round the enemies
+      able to tag that are not guards (:func:`_repel` within ``avoid_range``), and
+      straight in once within ``commit_range`` of it; an attacker that does not rush
+      and is still on our side waits on its lane ``stage_back`` behind the line,
+      ``stage_offset`` north or south of the enemy flag (the waiting attackers by y,
+      south first; a lone one on the lane nearer it), slowly once within 3 m; one
+      that does not rush and is already across goes round every enemy able to tag;
+    * a carrier runs to the nearest point back over the line with ``home_margin`` to
+      spare before an enemy could tag it there, or the one with the most
+      (:func:`_home_lane`, ``home_lanes``), round the enemies able to tag within
       ``avoid_range``;
     * everyone adds the walls' push (:func:`_walls`).
     """
@@ -322,6 +467,7 @@ def _rule_based_act(pos: np.ndarray, heading: np.ndarray, max_speed: np.ndarray,
     for e in range(m):
         h = math.radians(e_heading[e])
         e_vel[e, 0], e_vel[e, 1] = math.sin(h) * e_speed[e], math.cos(h) * e_speed[e]
+    e_vmax = max_speed.max() if n else 0.0
     want = np.zeros_like(pos)  # the direction each boat wants to go
     speed = max_speed.copy()
     carrier = np.flatnonzero(e_has_flag)
@@ -349,21 +495,50 @@ def _rule_based_act(pos: np.ndarray, heading: np.ndarray, max_speed: np.ndarray,
             free[best] = False
             ax, ay = _lead_point(e_pos[best], e_vel[best], gap, max_speed[i], 6.0, sx - 2.0)
         want[i, 0], want[i, 1] = ax - pos[i, 0], ay - pos[i, 1]
-    run = np.flatnonzero((role == ATTACK) | (role == CARRY))
-    if run.size:
-        to_goal = np.empty((run.size, 2))
-        for k in range(run.size):
-            i = run[k]
-            # a carrier runs to just back over the line, straight across
-            gx, gy = (sx - 12.0, pos[i, 1]) if role[i] == CARRY else (enemy_flag[0],
-                                                                       enemy_flag[1])
-            to_goal[k, 0], to_goal[k, 1] = gx - pos[i, 0], gy - pos[i, 1]
-        pull = _unit(to_goal)
-        danger = e_pos[~e_tagged & e_tag_ready & (e_pos[:, 0] >= sx)]
-        push = _repel(pos[run], pull, danger, avoid_range)
-        for k in range(run.size):
-            want[run[k], 0] = pull[k, 0] + push[k, 0]
-            want[run[k], 1] = pull[k, 1] + push[k, 1]
+    can_tag = ~e_tagged & e_tag_ready & (e_pos[:, 0] >= sx)
+    is_guard = np.zeros(m, dtype=np.bool_)
+    for e in range(m):
+        is_guard[e] = math.hypot(e_pos[e, 0] - enemy_flag[0],
+                                 e_pos[e, 1] - enemy_flag[1]) <= guard_zone
+    attackers = np.flatnonzero(role == ATTACK)
+    go = _rush(pos, max_speed, attackers, e_pos, e_tagged, e_cooldown_left, e_vmax,
+               enemy_flag, guard_zone, rush_margin, grab_radius, tag_radius, untag_radius)
+    here = np.empty(attackers.size, dtype=np.bool_)
+    for q in range(attackers.size):
+        here[q] = not go[q] and pos[attackers[q], 0] < sx
+    waiting = attackers[here]
+    by_y = waiting[np.argsort(pos[waiting, 1], kind="mergesort")]  # south first
+    for q in range(by_y.size):
+        i = by_y[q]
+        if waiting.size == 1:
+            side = -1.0 if pos[i, 1] < enemy_flag[1] else 1.0
+        else:
+            side = -1.0 if q < waiting.size / 2 else 1.0
+        ax = sx - stage_back
+        ay = min(max(enemy_flag[1] + side * stage_offset, 0.0), width)
+        want[i, 0], want[i, 1] = ax - pos[i, 0], ay - pos[i, 1]
+        if math.hypot(want[i, 0], want[i, 1]) < 3.0:
+            speed[i] = 0.3
+    for q in range(attackers.size):
+        i = attackers[q]
+        if here[q]:
+            continue
+        pull = _unit(np.array([[enemy_flag[0] - pos[i, 0], enemy_flag[1] - pos[i, 1]]]))
+        d = math.hypot(enemy_flag[0] - pos[i, 0], enemy_flag[1] - pos[i, 1])
+        if go[q] and d <= commit_range:
+            push = np.zeros((1, 2))
+        else:
+            danger = e_pos[can_tag & ~is_guard] if go[q] else e_pos[can_tag]
+            push = _repel(pos[i:i + 1], pull, danger, avoid_range)
+        want[i, 0], want[i, 1] = pull[0, 0] + push[0, 0], pull[0, 1] + push[0, 1]
+    for i in range(n):
+        if role[i] != CARRY:
+            continue
+        gx, gy = _home_lane(pos[i], max_speed[i], e_pos, e_tagged, e_cooldown_left,
+                            e_vmax, sx, width, home_lanes, tag_radius, home_margin)
+        pull = _unit(np.array([[gx - pos[i, 0], gy - pos[i, 1]]]))
+        push = _repel(pos[i:i + 1], pull, e_pos[can_tag], avoid_range)
+        want[i, 0], want[i, 1] = pull[0, 0] + push[0, 0], pull[0, 1] + push[0, 1]
     return _courses(_unit(want) + _walls(pos, length, width), heading), speed
 
 
