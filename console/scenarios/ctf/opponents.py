@@ -476,8 +476,9 @@ def _rule_based_act(pos: np.ndarray, heading: np.ndarray, max_speed: np.ndarray,
     * attackers rush together or wait (:func:`_rush`; the enemies' top speed is taken
       as our fastest boat's; an enemy more than ``grab_radius`` + ``tag_radius`` out
       and heading away from its flag is no guard, :func:`_leaving`): a rushing
-      attacker goes for the flag round the enemies able to tag that are not guards (:func:`_repel` within ``avoid_range``), and
-      straight in once within ``commit_range`` of it; an attacker that does not rush
+      attacker goes for the flag round the enemies able to tag that are not guards
+      (:func:`_repel` within ``avoid_range``), and straight in once within
+      ``commit_range`` of it; an attacker that does not rush
       and is still on our side waits on its lane ``stage_back`` behind the line,
       ``stage_offset`` north or south of the enemy flag (the waiting attackers by y,
       south first; a lone one on the lane nearer it), slowly once within 3 m; one
