@@ -281,16 +281,3 @@ def test_rule_based_carrier_runs_home_by_the_lane_the_defenders_leave_open():
 def test_rule_based_refuses_bad_settings(kw):
     with pytest.raises(ValueError, match=next(iter(kw))):
         RuleBasedTeam(**kw)
-
-
-def test_rule_based_does_not_count_an_enemy_on_its_way_out_as_a_guard():
-    # Two attackers against two enemies near their flag: neither rushes (above). One of
-    # the two is 30 m out and heading away at full speed: it is no guard, so they go.
-    blue = [(25.0, 40.0), (110.0, 30.0), (110.0, 50.0)]
-    red = [(122.0, 40.0), (110.0, 40.0), (60.0, 60.0)]
-    stay, r = _obs(blue, red, heading=[90.0] * 3 + [0.0, 270.0, 0.0])
-    stay = dataclasses.replace(stay, enemy_speed=np.array([0.0, 0.0, 2.0]))
-    out = dataclasses.replace(stay, enemy_speed=np.array([0.0, 2.0, 2.0]))
-    for i in (1, 2):
-        assert _off(_rule_based(stay, r)[0][i], _bearing(blue[i], stay.enemy_flag)) > 10.0
-        assert _off(_rule_based(out, r)[0][i], _bearing(blue[i], out.enemy_flag)) < 1.0

@@ -17,9 +17,8 @@ compiled pass over the boats (:func:`_default_act`, :func:`_rule_based_act`).
   preferring boats whose tag is ready), the rest attack; a boat
   whose own flag is safe and whose teammate carries the enemy flag falls back to defend.
   Its attackers attack together: they rush the flag when they outnumber the enemy
-  guards (near their flag and not on their way out) that can be ready there when they
-  arrive (two against one ready guard; one
-  alone while the only guard cools down after a tag or is on its way home to be
+  guards (near their flag) that can be ready there when they arrive (two against one
+  ready guard; one alone while the only guard cools down after a tag or is on its way home to be
   untagged), going round the other enemies able to tag and straight in near the
   flag; otherwise they wait behind the line on lanes north and south of the flag.
   A carrier runs home to the nearest point of the line with time to spare before an
@@ -336,7 +335,6 @@ def _lead_point(e_pos: np.ndarray, e_vel: np.ndarray, gap: float, v_max: float,
 @numba.njit(cache=True)
 def _rush(pos: np.ndarray, max_speed: np.ndarray, attackers: np.ndarray,
           e_pos: np.ndarray, e_tagged: np.ndarray, e_cooldown_left: np.ndarray,
-          leaving: np.ndarray,
           e_max_speed: float, enemy_flag: np.ndarray, guard_zone: float,
           rush_margin: float, grab_radius: float, tag_radius: float,
           untag_radius: float) -> np.ndarray:
@@ -344,8 +342,7 @@ def _rush(pos: np.ndarray, max_speed: np.ndarray, attackers: np.ndarray,
 
     Each attacker's arrival is the time (s) to within ``grab_radius`` of
     ``enemy_flag`` at its top speed. An enemy guard — untagged within ``guard_zone``
-    (m) of its flag and not ``leaving`` it (:func:`_leaving`), or tagged and on its
-    way to be untagged there — can meet an
+    (m) of its flag, or tagged and on its way to be untagged there — can meet an
     attacker at the flag if it can be within ``tag_radius`` of the grab zone and its
     cooldown full by ``rush_margin`` after that arrival (``e_max_speed``, m/s). Each
     guard tags one attacker and then cools down, so with the attackers in order of
@@ -369,7 +366,7 @@ def _rush(pos: np.ndarray, max_speed: np.ndarray, attackers: np.ndarray,
         d = math.hypot(e_pos[e, 0] - enemy_flag[0], e_pos[e, 1] - enemy_flag[1])
         if e_tagged[e]:  # untagged at its flag, right where the attackers go
             there = max(d - untag_radius, 0.0) / max(e_max_speed, 0.1)
-        elif d <= guard_zone and not leaving[e]:
+        elif d <= guard_zone:
             there = max(d - reach, 0.0) / max(e_max_speed, 0.1)
         else:
             continue
@@ -387,23 +384,6 @@ def _rush(pos: np.ndarray, max_speed: np.ndarray, attackers: np.ndarray,
     for j in range(last):
         go[order[j]] = True
     return go
-
-
-@numba.njit(cache=True)
-def _leaving(e_pos: np.ndarray, e_heading: np.ndarray, e_speed: np.ndarray,
-             enemy_flag: np.ndarray, near: float) -> np.ndarray:
-    """Enemies on their way out, (m,) bool: farther than ``near`` (m) from their flag
-    ``enemy_flag`` and moving away from it, at 1 m/s or more and within 45° of
-    straight away (headings nautical deg, speeds m/s)."""
-    out = np.zeros(e_pos.shape[0], dtype=np.bool_)
-    for e in range(e_pos.shape[0]):
-        a0, a1 = e_pos[e, 0] - enemy_flag[0], e_pos[e, 1] - enemy_flag[1]
-        d = math.hypot(a0, a1)
-        if d <= near or e_speed[e] < 1.0:
-            continue
-        h = math.radians(e_heading[e])
-        out[e] = (math.sin(h) * a0 + math.cos(h) * a1) / d >= math.cos(math.radians(45.0))
-    return out
 
 
 @numba.njit(cache=True)
@@ -474,11 +454,9 @@ def _rule_based_act(pos: np.ndarray, heading: np.ndarray, max_speed: np.ndarray,
       without an intruder waits at the guard point ``guard_radius`` from our flag
       toward the nearest live enemy, slowly (0.3 m/s) once within 3 m of it;
     * attackers rush together or wait (:func:`_rush`; the enemies' top speed is taken
-      as our fastest boat's; an enemy more than ``grab_radius`` + ``tag_radius`` out
-      and heading away from its flag is no guard, :func:`_leaving`): a rushing
-      attacker goes for the flag round the enemies able to tag that are not guards
-      (:func:`_repel` within ``avoid_range``), and straight in once within
-      ``commit_range`` of it; an attacker that does not rush
+      as our fastest boat's): a rushing attacker goes for the flag round the enemies
+      able to tag that are not guards (:func:`_repel` within ``avoid_range``), and
+      straight in once within ``commit_range`` of it; an attacker that does not rush
       and is still on our side waits on its lane ``stage_back`` behind the line,
       ``stage_offset`` north or south of the enemy flag (the waiting attackers by y,
       south first; a lone one on the lane nearer it), slowly once within 3 m; one
@@ -531,10 +509,8 @@ def _rule_based_act(pos: np.ndarray, heading: np.ndarray, max_speed: np.ndarray,
         is_guard[e] = math.hypot(e_pos[e, 0] - enemy_flag[0],
                                  e_pos[e, 1] - enemy_flag[1]) <= guard_zone
     attackers = np.flatnonzero(role == ATTACK)
-    leaving = _leaving(e_pos, e_heading, e_speed, enemy_flag, grab_radius + tag_radius)
-    go = _rush(pos, max_speed, attackers, e_pos, e_tagged, e_cooldown_left, leaving,
-               e_vmax, enemy_flag, guard_zone, rush_margin, grab_radius, tag_radius,
-               untag_radius)
+    go = _rush(pos, max_speed, attackers, e_pos, e_tagged, e_cooldown_left, e_vmax,
+               enemy_flag, guard_zone, rush_margin, grab_radius, tag_radius, untag_radius)
     here = np.empty(attackers.size, dtype=np.bool_)
     for q in range(attackers.size):
         here[q] = not go[q] and pos[attackers[q], 0] < sx
