@@ -12,17 +12,18 @@ compiled pass over the boats (:func:`_default_act`, :func:`_rule_based_act`).
   chasing that enemy once it crosses onto our side.
 * :class:`RuleBasedTeam` — role switches on the flag state and the threats: all but
   one of its boats (n − 1 of the free ones, nearest the flag first) chase an enemy
-  carrier; otherwise one defender per intruder (an enemy on our
-  side; at least one, at most ⌊n / 2⌋, one more while ahead on score,
-  preferring boats whose tag is ready), the rest attack; a boat
-  whose own flag is safe and whose teammate carries the enemy flag falls back to defend.
-  Its attackers attack together: they rush the flag when they outnumber the enemy
-  guards (near their flag) that can be ready there when they arrive (two against one
-  ready guard; one alone while the only guard cools down after a tag or is on its way home to be
+  carrier; otherwise one defender per intruder (an enemy on our side; at least one, at
+  most ⌊n / 2⌋, one more while ahead on score, preferring boats whose tag is ready),
+  the rest attack; a boat whose own flag is safe and whose teammate carries the enemy
+  flag falls back to defend. Its attackers attack together: they rush the flag when
+  they outnumber the enemy guards (within 40 m of their flag, or tagged and on their
+  way home) that can be ready there when they arrive (two against one ready guard;
+  one alone while the only guard cools down after a tag or is on its way home to be
   untagged), going round the other enemies able to tag and straight in near the
-  flag; otherwise they wait behind the line on lanes north and south of the flag.
-  A carrier runs home to the nearest point of the line with time to spare before an
-  enemy could tag it there; runners and carriers keep off the walls.
+  flag; otherwise they wait behind the line on lanes north and south of the flag (one
+  already across goes round every enemy able to tag). A carrier runs home to the
+  nearest point of the line with time to spare before an enemy could tag it there;
+  everyone keeps off the walls.
 """
 
 from __future__ import annotations
