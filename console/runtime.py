@@ -56,7 +56,7 @@ from console.messages import Snapshot, VehicleRow, to_wire
 from console.scenarios import config as cfg
 from console.scenarios.base import Scenario
 
-MODEL_VERSION = 4
+MODEL_VERSION = 5
 """The version of the tick's numerics. A recording re-runs to the bit (``cbpa replay
 --verify``) only on the model version that made it. 1: numpy NOD and dynamics (cbpa
 0.1.0 before the compiled kernels); 2: the compiled NOD step and fleet dynamics; 3: the
@@ -64,7 +64,10 @@ compiled comms exchange (message drops are drawn in (receiver, sender) order) an
 argmax (an agent without a grid term takes its best course and best speed exactly); 4:
 the CTF team reads its attack count off plateaus measured with the carrier's input (a
 game with a grab decides otherwise from then on), and seek-and-sample's f_sample is the
-fleet's total effort with deadlines and a sampler's team guess an order of precedence."""
+fleet's total effort with deadlines and a sampler's team guess an order of precedence;
+5: the rule-based CTF opponent's attack (rush together against the guards that can be
+ready, wait behind the line otherwise, the carrier's lane home): every game against it
+decides otherwise."""
 
 
 _NOD_LIMITS: dict[str, tuple[float, float]] = {

@@ -64,12 +64,14 @@ def test_the_ctf_adapter_plays_our_team_as_the_runtimes_agents() -> None:
     from console.scenarios.ctf.rules import CTFRules
 
     rules = CTFRules(duration=60.0)
-    spec = sweep_specs("ctf", {}, seeds=1, seed=0, overrides={"duration": "60"},
+    spec = sweep_specs("ctf", {}, seeds=1, seed=2, overrides={"duration": "60"},
                        reds=["rule-based"])[0]
     batch = ctf_game_result(run_task(spec)["record"])
-    console = play_game("cbpa", "rule-based", rules, seed=0)
-    wrapper = play_game(make_policy("cbpa"), "rule-based", rules, seed=0)
-    assert console.events != wrapper.events  # the two differ on this seed
+    console = play_game("cbpa", "rule-based", rules, seed=2)
+    wrapper = play_game(make_policy("cbpa"), "rule-based", rules, seed=2)
+    # the two differ on this seed (on seed 0 rule-based's waiting attackers leave one
+    # event in 60 s, the same both ways)
+    assert console.events != wrapper.events
     assert batch.events == console.events and batch.score == console.score
 
 
