@@ -11,6 +11,7 @@ from console.scenarios.seek_sample.figures import (
     cascade_figure,
     paired_tests,
     storm_cascades,
+    undecided_acceptance,
     undecided_profile,
 )
 
@@ -48,6 +49,27 @@ def test_undecided_profile_starts_at_each_runs_first_detection() -> None:
     # seed 0 from t = 10 s: 1, 0, 2; seed 1 from t = 20 s: 1, 0; seed 2 never detected
     np.testing.assert_array_equal(ts, [0.0, 10.0, 20.0])
     np.testing.assert_allclose(mean, [1.0, 0.0, 2.0])
+
+
+def test_the_undecided_point_reads_an_eighth_of_the_fleet() -> None:
+    """"Fewer than 1 in 8 boats" is a share of the fleet: with 8 boats a mean below 1
+    boat at every point holds, and 1 boat at one point does not."""
+    res = _results()
+    for r in res["runs"]:
+        r["switches"] = {f"b{i}": 1 for i in range(8)}
+    u = undecided_acceptance(res)
+    # the profile is 1, 0, 2 boats (above): its 2 at +20 s is a quarter of 8
+    assert u["fleet"] == 8 and u["worst"] == 2.0 and u["worst_t"] == 20.0
+    assert u["worst_share"] == 0.25 and u["points_at_or_above"] == 2 and not u["holds"]
+    for r in res["runs"]:
+        if r["study"] == "allocation_cbpa":
+            r["undecided_history"] = [[t, min(u_, 1) if r["seed"] else 0]
+                                      for t, u_ in r["undecided_history"]]
+    u = undecided_acceptance(res)  # seed 0 never undecided, seed 1 at most 1 boat
+    assert u["worst"] == 0.5 and u["worst_share"] == 0.0625 and u["holds"]
+    res["runs"][0]["switches"] = {"a": 1}
+    with pytest.raises(ValueError, match="fleet size"):
+        undecided_acceptance(res)
 
 
 def test_storm_cascades_and_the_figure(tmp_path: Path) -> None:

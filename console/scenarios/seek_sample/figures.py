@@ -63,6 +63,38 @@ def undecided_profile(results: dict[str, Any], allocation: str = "cbpa"
     return ts, np.array([np.mean(acc[t]) for t in ts])
 
 
+def undecided_acceptance(results: dict[str, Any], allocation: str = "cbpa"
+                         ) -> dict[str, Any]:
+    """Issue 19's undecided point on an evaluation: "at every time after the first
+    detection fewer than 1 in 8 boats undecided on average", i.e. the mean over the runs
+    of the number undecided, at every 10 s point of :func:`undecided_profile`, below an
+    eighth of the fleet (below 1 boat for 8).
+
+    Returns:
+        ``fleet`` (boats a run, from each run's per-vehicle switch counts), ``worst``
+        (mean boats undecided at the worst point), ``worst_t`` (s after the first
+        detection), ``worst_share`` (of the fleet), ``time_mean`` (boats), ``points``
+        and ``points_at_or_above`` (of the profile, at or above an eighth of the fleet),
+        ``holds``.
+
+    Raises:
+        ValueError: no run to read, or runs of different fleet sizes.
+    """
+    sizes = {len(r["switches"]) for r in _runs(results, allocation).values()
+             if r.get("switches")}
+    if len(sizes) != 1:
+        raise ValueError(f"the {allocation} runs' fleet size is not one number: {sorted(sizes)}")
+    fleet = sizes.pop()
+    ts, mean = undecided_profile(results, allocation)
+    if not ts.size:
+        raise ValueError(f"no {allocation} run has a first detection")
+    k = int(np.argmax(mean))
+    return {"fleet": fleet, "worst": float(mean[k]), "worst_t": float(ts[k]),
+            "worst_share": float(mean[k]) / fleet, "time_mean": float(mean.mean()),
+            "points": int(ts.size), "points_at_or_above": int((mean >= fleet / 8).sum()),
+            "holds": bool((mean < fleet / 8).all())}
+
+
 def storm_cascades(results: dict[str, Any], allocation: str = "cbpa") -> list[dict[str, Any]]:
     """Per seed, the first storm-triggered migration: seed, t_signal, outcome, arrived,
     connected_throughout and duration_s."""
@@ -135,11 +167,14 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     res = load_results(args.results)
     print("paired unsampled_fraction:", json.dumps(paired_tests(res)))
-    ts, mean = undecided_profile(res)
+    ts, _ = undecided_profile(res)
     if ts.size:
-        k = int(np.argmax(mean))
+        u = undecided_acceptance(res)
         print(f"undecided after the first detection (cbpa): max over time of the mean over "
-              f"seeds {mean[k]:.3f} vehicles at +{ts[k]:.0f} s; time-mean {mean.mean():.3f}")
+              f"seeds {u['worst']:.3f} of {u['fleet']} vehicles ({u['worst_share']:.3f} of "
+              f"the fleet) at +{u['worst_t']:.0f} s; time-mean {u['time_mean']:.3f}; "
+              f"{u['points_at_or_above']} of {u['points']} points at 1/8 of the fleet or "
+              f"more: {'holds' if u['holds'] else 'does not hold'}")
     cas = storm_cascades(res)
     ok = sum(c["outcome"] == "arrived" for c in cas)
     print(f"storm migrations (cbpa): all arrived in {ok}/{len(cas)}; connected throughout in "
@@ -156,4 +191,4 @@ if __name__ == "__main__":
 
 
 __all__ = ["cascade_figure", "load_results", "main", "paired_tests", "storm_cascades",
-           "undecided_profile"]
+           "undecided_acceptance", "undecided_profile"]
