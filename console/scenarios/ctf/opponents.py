@@ -532,23 +532,31 @@ def _rule_based_act(pos: np.ndarray, heading: np.ndarray, max_speed: np.ndarray,
         i = attackers[q]
         if here[q]:
             continue
-        pull = _unit(np.array([[enemy_flag[0] - pos[i, 0], enemy_flag[1] - pos[i, 1]]]))
         d = math.hypot(enemy_flag[0] - pos[i, 0], enemy_flag[1] - pos[i, 1])
         if go[q] and d <= commit_range:
-            push = np.zeros((1, 2))
+            danger = e_pos[:0]  # straight in, round no one
         else:
             danger = e_pos[can_tag & ~is_guard] if go[q] else e_pos[can_tag]
-            push = _repel(pos[i:i + 1], pull, danger, avoid_range)
-        want[i, 0], want[i, 1] = pull[0, 0] + push[0, 0], pull[0, 1] + push[0, 1]
+        want[i, 0], want[i, 1] = _round_to(pos[i:i + 1], enemy_flag[0], enemy_flag[1],
+                                           danger, avoid_range)
     for i in range(n):
         if role[i] != CARRY:
             continue
         gx, gy = _home_lane(pos[i], max_speed[i], e_pos, e_tagged, e_cooldown_left,
                             e_vmax, sx, width, home_lanes, tag_radius, home_margin)
-        pull = _unit(np.array([[gx - pos[i, 0], gy - pos[i, 1]]]))
-        push = _repel(pos[i:i + 1], pull, e_pos[can_tag], avoid_range)
-        want[i, 0], want[i, 1] = pull[0, 0] + push[0, 0], pull[0, 1] + push[0, 1]
+        want[i, 0], want[i, 1] = _round_to(pos[i:i + 1], gx, gy, e_pos[can_tag],
+                                           avoid_range)
     return _courses(_unit(want) + _walls(pos, length, width), heading), speed
+
+
+@numba.njit(cache=True)
+def _round_to(own: np.ndarray, gx: float, gy: float, danger: np.ndarray,
+              avoid_range: float) -> tuple[float, float]:
+    """The direction a runner at ``own`` (1, 2) m wants toward the goal (gx, gy) (m):
+    the unit pull plus :func:`_repel` from the enemies at ``danger`` (d, 2) m."""
+    pull = _unit(np.array([[gx - own[0, 0], gy - own[0, 1]]]))
+    push = _repel(own, pull, danger, avoid_range)
+    return pull[0, 0] + push[0, 0], pull[0, 1] + push[0, 1]
 
 
 POLICIES: dict[str, Callable[[], TeamPolicy]] = {
