@@ -9,14 +9,13 @@ speed (linear down to 0 a full ``speed_max`` away), each 0..50 so the sum is 0..
 from __future__ import annotations
 
 import abc
-import math
 
 import numba
 import numpy as np
 
 from console.agents.ivp import Behavior, HelmContext, Objective
 from console.agents.ivp.steer import HALF as HALF  # re-exported: the peaks' height
-from console.agents.ivp.steer import STEER_COLUMNS, Aim, _set_steer_row
+from console.agents.ivp.steer import STEER_COLUMNS, Aim, _set_steer_row, checked_basewidth
 
 
 def steer_course(
@@ -47,9 +46,7 @@ def steer_course(
             else np.ascontiguousarray(arrived, dtype=np.bool_))
     if arrived is not None and stop.shape != (k,):
         raise ValueError(f"arrived must be ({k},) bool, got shape {stop.shape}")
-    bw = float(course_basewidth_deg)
-    if not (math.isfinite(bw) and bw >= 0):
-        raise ValueError(f"course_basewidth_deg must be finite and ≥ 0, got {bw}")
+    bw = checked_basewidth(course_basewidth_deg)
     # The rows are made here and filled by the kernel (an array a compiled call returns
     # costs more to hand back than to make).
     rows = np.empty((k, STEER_COLUMNS))

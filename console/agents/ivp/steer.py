@@ -127,6 +127,15 @@ def _aim_row(x: float, y: float, v: float, capture: float, basewidth: float, ox:
     return want, basewidth, stop, vmax, 0.0 if stop else min(max(v, 0.0), vmax)
 
 
+def checked_basewidth(course_basewidth_deg: float) -> float:
+    """A steering objective's course basewidth (deg) as a float, or ValueError unless it
+    is finite and ≥ 0."""
+    bw = float(course_basewidth_deg)
+    if not (math.isfinite(bw) and bw >= 0):
+        raise ValueError(f"course_basewidth_deg must be finite and ≥ 0, got {bw}")
+    return bw
+
+
 class Aim:
     """What a steering behaviour hands the helm for k agents: a target point and a
     wanted speed each, a capture radius and a course basewidth (this module's
@@ -175,9 +184,7 @@ class Aim:
                                  f"got {v.size} values")
             if v.size == 1 and aim.shape[0] != 1:
                 v = float(v[0])
-        bw = float(course_basewidth_deg)
-        if not (math.isfinite(bw) and bw >= 0):
-            raise ValueError(f"course_basewidth_deg must be finite and ≥ 0, got {bw}")
+        bw = checked_basewidth(course_basewidth_deg)
         setattr_ = object.__setattr__
         setattr_(self, "targets", aim)
         setattr_(self, "speeds", v)
